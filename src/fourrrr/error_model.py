@@ -1,0 +1,103 @@
+"""Linear error model of the 4RRR (Eqs. 4–8, corrected in SPEC §3).
+
+Per chain n, differentiating the loop ``M = O_n + L1 e(alpha) + L2 e(theta) - L3 e(gamma)``
+and projecting on e(theta_n):
+
+    cos θ δx + sin θ δy + L3 sin(θ-γ) δφ
+      = L1 sin(θ-α) δα + cos(θ-α) δL1 - L3 sin(θ-γ) δβ - cos(θ-γ) δL3
+        + cos θ δXO + sin θ δYO + δL2
+
+i.e. ``J1 δX = J2 δd``. The pose error of commanding the model's inverse kinematics on a
+robot whose geometry differs by δd is ``δX = Je δd``:
+
+- ``weighted=False``: the paper's ``Je = (J1ᵀJ1)⁻¹J1ᵀJ2`` (the linearisation of
+  ``kinematics.forward(model="link")``);
+- ``weighted=True``: ``Je_W = (J1ᵀWJ1)⁻¹J1ᵀWJ2``, ``W = diag(k_n / (L1_n sin(θ_n-α_n))²)``,
+  the linearisation of the servo-compliant equilibrium ``kinematics.forward(model="servo")``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.geometry import N_CHAINS, N_PARAMS, PARAMS_PER_CHAIN, Geometry
+from fourrrr.kinematics import ChainState, _as_batch, chain_state, link_jacobian
+
+
+def _state(geometry: Geometry, poses: npt.ArrayLike, mode: int) -> tuple[ChainState, npt.NDArray[np.float64], bool]:
+    from fourrrr.kinematics import _check_reach
+
+    p, single = _as_batch(poses, 3, "poses")
+    state = chain_state(geometry, p, mode)
+    _check_reach(state.cos_arg, "pose", p)
+    return state, p, single
+
+
+def j1(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDArray[np.float64]:
+    """J1 at poses (3,) or (n, 3) [mm, mm, rad]: shape (4, 3) or (n, 4, 3)."""
+    state, _, single = _state(geometry, poses, mode)
+    out = link_jacobian(geometry, state)
+    return out[0] if single else out
+
+
+def _j2_from_state(geometry: Geometry, state: ChainState) -> npt.NDArray[np.float64]:
+    al, th, ga = state.alpha, state.theta, state.gamma
+    L1, L3 = geometry.L1[None, :], geometry.L3[None, :]
+    blocks = np.stack(
+        [
+            L1 * np.sin(th - al),  # dalpha
+            np.cos(th - al),  # dL1
+            -L3 * np.sin(th - ga),  # dbeta
+            -np.cos(th - ga),  # dL3
+            np.cos(th),  # dXO
+            np.sin(th),  # dYO
+            np.ones_like(th),  # dL2
+        ],
+        axis=-1,
+    )  # (n, 4, 7)
+    n = al.shape[0]
+    out = np.zeros((n, N_CHAINS, N_PARAMS))
+    for c in range(N_CHAINS):
+        out[:, c, c * PARAMS_PER_CHAIN:(c + 1) * PARAMS_PER_CHAIN] = blocks[:, c, :]
+    return out
+
+
+def j2(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDArray[np.float64]:
+    """J2 at poses (3,) or (n, 3): block diagonal, shape (4, 28) or (n, 4, 28)."""
+    state, _, single = _state(geometry, poses, mode)
+    out = _j2_from_state(geometry, state)
+    return out[0] if single else out
+
+
+def chain_weights(geometry: Geometry, state: ChainState, stiffness: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+    """Diagonal of W = k_n / (L1_n sin(θ_n-α_n))², shape (n, 4); only ratios matter."""
+    k = np.ones(N_CHAINS) if stiffness is None else np.asarray(stiffness, dtype=np.float64)
+    return k[None, :] / (geometry.L1[None, :] * np.sin(state.theta - state.alpha)) ** 2
+
+
+def transfer_matrix(
+    geometry: Geometry,
+    poses: npt.ArrayLike,
+    weighted: bool = False,
+    *,
+    stiffness: npt.ArrayLike | None = None,
+    mode: int = 1,
+) -> npt.NDArray[np.float64]:
+    """Error-transfer matrix Je (or Je_W) at poses (3,) or (n, 3) [mm, mm, rad].
+
+    Returns shape (3, 28) or (n, 3, 28): rows δx [mm], δy [mm], δφ [rad] per unit of each
+    error parameter [rad or mm].
+    """
+    state, _, single = _state(geometry, poses, mode)
+    a = link_jacobian(geometry, state)  # (n, 4, 3)
+    b = _j2_from_state(geometry, state)  # (n, 4, 28)
+    if weighted:
+        w = chain_weights(geometry, state, stiffness)
+        aw = a * w[..., None]
+    else:
+        aw = a
+    lhs = np.einsum("nki,nkj->nij", aw, a)
+    rhs = np.einsum("nki,nkj->nij", aw, b)
+    out = np.linalg.solve(lhs, rhs)
+    return out[0] if single else out

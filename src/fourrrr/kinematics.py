@@ -1,0 +1,253 @@
+"""Inverse and forward kinematics of the 4RRR (SPEC §1, §5).
+
+``inverse`` is closed form. The 4RRR is redundant (4 servos, 3 DOF), so with geometric
+errors no pose satisfies all four chains exactly; ``forward`` returns the pose where the
+robot actually settles. Two compliance models are offered:
+
+- ``"servo"`` (default, SPEC §5): rigid links, each servo a rotary spring of stiffness k_n;
+  the pose minimises ``sum_n k_n (alpha_n(pose) - alpha_true_n)^2``. Its linearisation is
+  the stiffness-weighted transfer matrix Je_W.
+- ``"link"``: rigid servos, follower links equally compliant along their axis; the pose
+  minimises ``sum_n (|C_n - B_n| - L2_n)^2``. Its linearisation is the paper's Je.
+
+Angles are unwrapped to lie within pi of the chain's home angle, so they are continuous
+over the workspace: at home, mode +1, alpha ≈ (-81.73°, 8.27°, 98.27°, 188.27°).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.geometry import N_CHAINS, Geometry
+
+
+class WorkspaceError(ValueError):
+    """A pose (or command) that some chain cannot reach. ``chain`` is 1-based."""
+
+    def __init__(self, message: str, chain: int, index: int | None = None):
+        super().__init__(message)
+        self.chain = chain
+        self.index = index
+
+
+FORWARD_TOL_MM = 1e-11  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
+FORWARD_MAX_ITER = 50
+
+
+def _as_batch(x: npt.ArrayLike, width: int, name: str) -> tuple[npt.NDArray[np.float64], bool]:
+    a = np.asarray(x, dtype=np.float64)
+    single = a.ndim == 1
+    a = np.atleast_2d(a)
+    if a.ndim != 2 or a.shape[1] != width:
+        raise ValueError(f"{name}: expected shape ({width},) or (n, {width}), got {np.shape(x)}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise ValueError(f"{name}: row {i} column {j} is {a[i, j]}, must be finite")
+    return a, single
+
+
+def _wrap(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    return (a + np.pi) % (2 * np.pi) - np.pi
+
+
+def _home_reference(mode: int) -> npt.NDArray[np.float64]:
+    """Link angles of the nominal robot at home, used to unwrap angles continuously."""
+    g = Geometry.nominal()
+    d = g.platform_joints(np.zeros(3))[0] - g.base
+    dist = np.linalg.norm(d, axis=1)
+    c = (g.L1 ** 2 + dist ** 2 - g.L2 ** 2) / (2 * g.L1 * dist)
+    return np.arctan2(d[:, 1], d[:, 0]) + mode * np.arccos(c)
+
+
+_HOME_REF = {1: _home_reference(1), -1: _home_reference(-1)}
+
+
+@dataclass(frozen=True)
+class ChainState:
+    """Per-chain angles at a set of poses, each shape (n, 4) [rad].
+
+    alpha: driving-link angle (true, physical); theta: follower-link angle;
+    gamma: platform-joint angle ``beta_n + phi``; cos_arg: the law-of-cosines argument
+    (|cos_arg| > 1 means out of reach).
+    """
+
+    alpha: npt.NDArray[np.float64]
+    theta: npt.NDArray[np.float64]
+    gamma: npt.NDArray[np.float64]
+    cos_arg: npt.NDArray[np.float64]
+
+
+def chain_state(geometry: Geometry, poses: npt.NDArray[np.float64], mode: int = 1) -> ChainState:
+    """True link angles of every chain at poses of shape (n, 3) [mm, mm, rad].
+
+    No reachability check: ``cos_arg`` is clipped for the angles and returned raw.
+    """
+    g = geometry
+    c = g.platform_joints(poses)  # (n, 4, 2)
+    d = c - g.base[None]
+    dist = np.hypot(d[..., 0], d[..., 1])
+    cos_arg = (g.L1 ** 2 + dist ** 2 - g.L2 ** 2) / (2 * g.L1 * dist)
+    ref = _HOME_REF[mode]
+    alpha = np.arctan2(d[..., 1], d[..., 0]) + mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
+    alpha = ref + _wrap(alpha - ref)
+    bx = g.base[None, :, 0] + g.L1 * np.cos(alpha)
+    by = g.base[None, :, 1] + g.L1 * np.sin(alpha)
+    theta = np.arctan2(c[..., 1] - by, c[..., 0] - bx)
+    gamma = g.beta[None, :] + poses[:, 2:3]
+    return ChainState(alpha=alpha, theta=theta, gamma=gamma, cos_arg=cos_arg)
+
+
+def _check_reach(cos_arg: npt.NDArray[np.float64], what: str, rows: npt.NDArray[np.float64]) -> None:
+    out = ~(np.abs(cos_arg) <= 1.0)
+    if out.any():
+        i, n = np.argwhere(out)[0]
+        raise WorkspaceError(
+            f"{what} row {i} ({', '.join(f'{v:.6g}' for v in rows[i])}) is out of reach of chain {n + 1} "
+            f"(law-of-cosines argument {cos_arg[i, n]:.6f}, |.| must be <= 1)",
+            chain=int(n) + 1, index=int(i),
+        )
+
+
+def inverse(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDArray[np.float64]:
+    """Commanded (encoder) joint angles that put the rigid-link robot at ``poses``.
+
+    poses: shape (3,) or (n, 3) [mm, mm, rad]. mode: working mode, +1 (SPEC default) or -1.
+    Returns alpha_cmd, shape (4,) or (n, 4) [rad]: the true link angle minus the zero offset
+    dalpha_n. Raises :class:`WorkspaceError` naming the chain for an unreachable pose.
+    """
+    if mode not in (1, -1):
+        raise ValueError(f"mode must be +1 or -1, got {mode!r}")
+    p, single = _as_batch(poses, 3, "poses")
+    state = chain_state(geometry, p, mode)
+    _check_reach(state.cos_arg, "pose", p)
+    alpha_cmd = state.alpha - geometry.dalpha[None, :]
+    return alpha_cmd[0] if single else alpha_cmd
+
+
+def servo_jacobian(geometry: Geometry, state: ChainState) -> npt.NDArray[np.float64]:
+    """d alpha_n / d pose at the chain state, shape (n, 4, 3) [rad/mm, rad/mm, rad/rad].
+
+    From the loop closure projected on e(theta_n): J1_n dX = L1_n sin(theta_n - alpha_n) dalpha_n.
+    """
+    j1 = link_jacobian(geometry, state)
+    return j1 / (geometry.L1[None, :, None] * np.sin(state.theta - state.alpha)[..., None])
+
+
+def link_jacobian(geometry: Geometry, state: ChainState) -> npt.NDArray[np.float64]:
+    """J1 of SPEC §3: rows [cos θ_n, sin θ_n, L3_n sin(θ_n - γ_n)], shape (n, 4, 3)."""
+    th, ga = state.theta, state.gamma
+    return np.stack([np.cos(th), np.sin(th), geometry.L3[None, :] * np.sin(th - ga)], axis=-1)
+
+
+def _solve_normal(jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64],
+                  w: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Weighted least-squares step (JᵀWJ)⁻¹JᵀWr for a batch of 4×3 systems, shape (n, 3).
+
+    Explicit 3×3 cofactor inverse: ~5× faster than batched ``np.linalg.solve`` here.
+    """
+    jw = jac * w[None, :, None]
+    h = [[np.sum(jw[:, :, i] * jac[:, :, j], axis=1) for j in range(3)] for i in range(3)]
+    b = [np.sum(jw[:, :, i] * r, axis=1) for i in range(3)]
+    c00 = h[1][1] * h[2][2] - h[1][2] * h[2][1]
+    c01 = h[1][2] * h[2][0] - h[1][0] * h[2][2]
+    c02 = h[1][0] * h[2][1] - h[1][1] * h[2][0]
+    c11 = h[0][0] * h[2][2] - h[0][2] * h[2][0]
+    c12 = h[0][1] * h[2][0] - h[0][0] * h[2][1]
+    c22 = h[0][0] * h[1][1] - h[0][1] * h[1][0]
+    det = h[0][0] * c00 + h[0][1] * c01 + h[0][2] * c02
+    x0 = (c00 * b[0] + c01 * b[1] + c02 * b[2]) / det
+    x1 = (c01 * b[0] + c11 * b[1] + c12 * b[2]) / det
+    x2 = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
+    return np.stack([x0, x1, x2], axis=1)
+
+
+def _home_pinv(mode: int) -> npt.NDArray[np.float64]:
+    g = Geometry.nominal()
+    jac = servo_jacobian(g, chain_state(g, np.zeros((1, 3)), mode))[0]
+    return np.linalg.pinv(jac)
+
+
+_HOME_PINV: dict[int, npt.NDArray[np.float64]] = {}
+
+
+def _linear_start(g: Geometry, alpha_true: npt.NDArray[np.float64], mode: int) -> npt.NDArray[np.float64]:
+    """First guess: the nominal robot's home Jacobian applied to the angle change."""
+    if mode not in _HOME_PINV:
+        _HOME_PINV[mode] = _home_pinv(mode)
+    return _wrap(alpha_true - _HOME_REF[mode][None, :]) @ _HOME_PINV[mode].T
+
+
+def forward(
+    geometry: Geometry,
+    alpha_cmd: npt.ArrayLike,
+    *,
+    model: str = "servo",
+    stiffness: npt.ArrayLike | None = None,
+    mode: int = 1,
+    initial: npt.ArrayLike | None = None,
+    tol: float = FORWARD_TOL_MM,
+    max_iter: int = FORWARD_MAX_ITER,
+) -> npt.NDArray[np.float64]:
+    """The pose where the robot settles for commanded angles ``alpha_cmd``.
+
+    alpha_cmd: shape (4,) or (n, 4) [rad], encoder angles; the true link rest angle is
+    ``alpha_cmd + dalpha``. model: ``"servo"`` (SPEC §5 compliant equilibrium) or ``"link"``
+    (the paper's Je, see module doc). stiffness: servo stiffnesses k_n, shape (4,), only their
+    ratios matter (default equal). initial: starting pose(s) (default home).
+    Returns poses, shape (3,) or (n, 3) [mm, mm, rad].
+
+    Solved by batched Gauss-Newton on the stationarity condition; its fixed point is the
+    exact minimiser. Raises :class:`WorkspaceError` naming the chain when the commands
+    cannot be reached, never a NaN.
+    """
+    if model not in ("servo", "link"):
+        raise ValueError(f"model must be 'servo' or 'link', got {model!r}")
+    a, single = _as_batch(alpha_cmd, N_CHAINS, "alpha_cmd")
+    n = a.shape[0]
+    g = geometry
+    k = np.ones(N_CHAINS) if stiffness is None else np.asarray(stiffness, dtype=np.float64)
+    if k.shape != (N_CHAINS,) or not np.all(k > 0):
+        raise ValueError(f"stiffness: expected 4 positive values, got {stiffness!r}")
+    w = k / k.mean()
+    alpha_true = a + g.dalpha[None, :]
+    if initial is None:
+        pose = _linear_start(g, alpha_true, mode)
+    else:
+        pose = np.array(np.broadcast_to(np.asarray(initial, dtype=np.float64), (n, 3)))
+    active = np.arange(n)
+    for _ in range(max_iter):
+        p = pose[active]
+        state = chain_state(g, p, mode)
+        if model == "servo":
+            r = _wrap(state.alpha - alpha_true[active])
+            jac = servo_jacobian(g, state)
+        else:
+            bx = g.base[None, :, 0] + g.L1 * np.cos(alpha_true[active])
+            by = g.base[None, :, 1] + g.L1 * np.sin(alpha_true[active])
+            c = g.platform_joints(p)
+            dx, dy = c[..., 0] - bx, c[..., 1] - by
+            r = np.hypot(dx, dy) - g.L2
+            th = np.arctan2(dy, dx)
+            jac = np.stack([np.cos(th), np.sin(th), g.L3 * np.sin(th - state.gamma)], axis=-1)
+        step = -_solve_normal(jac, r, w)
+        # Keep far-off starts inside the reachable set: cap a step at 50 mm / 0.2 rad.
+        scale = np.maximum(1.0, np.maximum(np.hypot(step[:, 0], step[:, 1]) / 50.0, np.abs(step[:, 2]) / 0.2))
+        step /= scale[:, None]
+        pose[active] = p + step
+        size = np.hypot(step[:, 0], step[:, 1]) + np.abs(step[:, 2]) * g.L3_mm
+        active = active[~(size < tol)]
+        if active.size == 0:
+            break
+    state = chain_state(g, pose, mode)
+    _check_reach(state.cos_arg, "alpha_cmd", a)
+    if active.size:
+        i = int(active[0])
+        raise WorkspaceError(
+            f"alpha_cmd row {i}: forward kinematics did not converge in {max_iter} iterations "
+            f"(commands likely out of the workspace)", chain=int(np.argmax(np.abs(state.cos_arg[i]))) + 1, index=i,
+        )
+    return pose[0] if single else pose
