@@ -219,35 +219,42 @@ def forward(
     else:
         pose = np.array(np.broadcast_to(np.asarray(initial, dtype=np.float64), (n, 3)))
     active = np.arange(n)
-    for _ in range(max_iter):
-        p = pose[active]
-        state = chain_state(g, p, mode)
-        if model == "servo":
-            r = _wrap(state.alpha - alpha_true[active])
-            jac = servo_jacobian(g, state)
-        else:
-            bx = g.base[None, :, 0] + g.L1 * np.cos(alpha_true[active])
-            by = g.base[None, :, 1] + g.L1 * np.sin(alpha_true[active])
-            c = g.platform_joints(p)
-            dx, dy = c[..., 0] - bx, c[..., 1] - by
-            r = np.hypot(dx, dy) - g.L2
-            th = np.arctan2(dy, dx)
-            jac = np.stack([np.cos(th), np.sin(th), g.L3 * np.sin(th - state.gamma)], axis=-1)
-        step = -_solve_normal(jac, r, w)
-        # Keep far-off starts inside the reachable set: cap a step at 50 mm / 0.2 rad.
-        scale = np.maximum(1.0, np.maximum(np.hypot(step[:, 0], step[:, 1]) / 50.0, np.abs(step[:, 2]) / 0.2))
-        step /= scale[:, None]
-        pose[active] = p + step
-        size = np.hypot(step[:, 0], step[:, 1]) + np.abs(step[:, 2]) * g.L3_mm
-        active = active[~(size < tol)]
-        if active.size == 0:
-            break
+    failed = np.zeros(n, dtype=bool)
+    with np.errstate(all="ignore"):
+        for _ in range(max_iter):
+            p = pose[active]
+            state = chain_state(g, p, mode)
+            if model == "servo":
+                r = _wrap(state.alpha - alpha_true[active])
+                jac = servo_jacobian(g, state)
+            else:
+                bx = g.base[None, :, 0] + g.L1 * np.cos(alpha_true[active])
+                by = g.base[None, :, 1] + g.L1 * np.sin(alpha_true[active])
+                c = g.platform_joints(p)
+                dx, dy = c[..., 0] - bx, c[..., 1] - by
+                r = np.hypot(dx, dy) - g.L2
+                th = np.arctan2(dy, dx)
+                jac = np.stack([np.cos(th), np.sin(th), g.L3 * np.sin(th - state.gamma)], axis=-1)
+            step = -_solve_normal(jac, r, w)
+            # Keep far-off starts inside the reachable set: cap a step at 50 mm / 0.2 rad.
+            scale = np.maximum(1.0, np.maximum(np.hypot(step[:, 0], step[:, 1]) / 50.0, np.abs(step[:, 2]) / 0.2))
+            step /= scale[:, None]
+            bad = ~np.all(np.isfinite(step), axis=1)
+            failed[active[bad]] = True
+            pose[active[~bad]] = p[~bad] + step[~bad]
+            size = np.hypot(step[:, 0], step[:, 1]) + np.abs(step[:, 2]) * g.L3_mm
+            active = active[~(bad | (size < tol))]
+            if active.size == 0:
+                break
+    failed[active] = True
     state = chain_state(g, pose, mode)
-    _check_reach(state.cos_arg, "alpha_cmd", a)
-    if active.size:
-        i = int(active[0])
+    if failed.any():
+        i = int(np.flatnonzero(failed)[0])
+        chain = int(np.argmax(np.abs(state.cos_arg[i]))) + 1
         raise WorkspaceError(
-            f"alpha_cmd row {i}: forward kinematics did not converge in {max_iter} iterations "
-            f"(commands likely out of the workspace)", chain=int(np.argmax(np.abs(state.cos_arg[i]))) + 1, index=i,
+            f"alpha_cmd row {i} ({', '.join(f'{v:.6g}' for v in a[i])} rad): no settled pose; the commands are out "
+            f"of the workspace, chain {chain} furthest out of reach (law-of-cosines argument "
+            f"{state.cos_arg[i, chain - 1]:.4f})", chain=chain, index=i,
         )
+    _check_reach(state.cos_arg, "alpha_cmd", a)
     return pose[0] if single else pose

@@ -1,0 +1,138 @@
+"""Non-geometric errors of a real 4RRR (SPEC §5): what a geometric calibration cannot remove.
+
+Each is switchable; together they turn a commanded encoder angle into the rest angle of the
+servo spring and set the passive-joint clearance:
+
+- encoder quantisation: the servo holds an integer count of a ``encoder_bits`` encoder
+  read behind the reducer, so the command is rounded to ``2π / 2**bits``;
+- transmission error of the reducer: per chain, periodic in the physical joint angle
+  (harmonics of one period, e.g. one input-shaft revolution of a reducer stage);
+- servo position noise: each settle ends within a heavy-tailed (Student-t) scatter, which
+  sets the repeatability (ISO 9283, Table III);
+- radial clearance in the passive joints B_n, C_n: a pin in a hole of radius
+  ``clearance_mm``; under axial load a follower link's pins sit on one side, so its
+  effective length changes by ±2·clearance with the sign of its tension.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.geometry import N_CHAINS
+
+
+def _zeros42() -> npt.NDArray[np.float64]:
+    return np.zeros((N_CHAINS, 2))
+
+
+@dataclass(frozen=True)
+class NonGeometric:
+    """Non-geometric error parameters.
+
+    Each ``*_on`` flag switches one error source; :meth:`off` switches all.
+
+    transmission_amp_rad: shape (4, H) amplitude of harmonic h+1 per chain [rad].
+    transmission_phase_rad: shape (4, H) phase of each harmonic [rad].
+    transmission_period_rad: joint-angle period of the first harmonic [rad].
+    """
+
+    encoder_on: bool = True
+    encoder_bits: int = 20
+    transmission_on: bool = True
+    transmission_amp_rad: npt.NDArray[np.float64] = field(default_factory=_zeros42)
+    transmission_phase_rad: npt.NDArray[np.float64] = field(default_factory=_zeros42)
+    transmission_period_rad: float = 2 * np.pi / 30
+    noise_on: bool = True
+    servo_noise_rad: float = 0.0
+    servo_noise_df: float = 3.0
+    clearance_on: bool = True
+    clearance_mm: float = 0.0
+
+    def __post_init__(self) -> None:
+        amp = np.array(self.transmission_amp_rad, dtype=np.float64)
+        phase = np.array(self.transmission_phase_rad, dtype=np.float64)
+        if amp.ndim != 2 or amp.shape[0] != N_CHAINS or phase.shape != amp.shape:
+            raise ValueError(f"transmission_amp_rad/phase: expected equal shapes (4, H), got {amp.shape}, {phase.shape}")
+        for name, v in (("servo_noise_rad", self.servo_noise_rad), ("clearance_mm", self.clearance_mm),
+                        ("transmission_period_rad", self.transmission_period_rad)):
+            if not np.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+        if not np.all(np.isfinite(amp)) or not np.all(np.isfinite(phase)):
+            raise ValueError("transmission_amp_rad/phase must be finite")
+        if not self.servo_noise_df > 0:
+            raise ValueError(f"servo_noise_df must be > 0, got {self.servo_noise_df}")
+        if not 8 <= int(self.encoder_bits) <= 40:
+            raise ValueError(f"encoder_bits must be in 8..40, got {self.encoder_bits}")
+        amp.setflags(write=False)
+        phase.setflags(write=False)
+        object.__setattr__(self, "transmission_amp_rad", amp)
+        object.__setattr__(self, "transmission_phase_rad", phase)
+
+    @classmethod
+    def off(cls) -> "NonGeometric":
+        """No non-geometric error at all: the robot is its geometry."""
+        return cls(encoder_on=False, transmission_on=False, noise_on=False, clearance_on=False)
+
+    def only(self, *sources: str) -> "NonGeometric":
+        """This model with only the named sources on (``encoder``, ``transmission``, ``noise``, ``clearance``)."""
+        known = ("encoder", "transmission", "noise", "clearance")
+        for s in sources:
+            if s not in known:
+                raise ValueError(f"unknown non-geometric source {s!r}; known: {', '.join(known)}")
+        return replace(self, **{f"{s}_on": s in sources for s in known})
+
+    @property
+    def encoder_quantum_rad(self) -> float:
+        """One encoder count [rad]."""
+        return 2 * np.pi / 2 ** int(self.encoder_bits)
+
+    @property
+    def effective_clearance_mm(self) -> float:
+        """Radial clearance in force [mm] (0 when switched off)."""
+        return self.clearance_mm if self.clearance_on else 0.0
+
+    def quantise(self, alpha_cmd: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Command the servo can actually hold, same shape [rad]."""
+        if not self.encoder_on:
+            return alpha_cmd
+        q = self.encoder_quantum_rad
+        return np.round(alpha_cmd / q) * q
+
+    def transmission(self, alpha_link: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Transmission error at physical joint angles, shape (..., 4) [rad]."""
+        if not self.transmission_on:
+            return np.zeros_like(alpha_link)
+        h = np.arange(1, self.transmission_amp_rad.shape[1] + 1)
+        arg = (2 * np.pi / self.transmission_period_rad) * alpha_link[..., None] * h + self.transmission_phase_rad
+        return np.sum(self.transmission_amp_rad * np.sin(arg), axis=-1)
+
+    def noise(self, rng: np.random.Generator, shape: tuple[int, ...]) -> npt.NDArray[np.float64]:
+        """One settle's servo position scatter [rad] (zero when off; draws nothing then)."""
+        if not self.noise_on or self.servo_noise_rad == 0.0:
+            return np.zeros(shape)
+        return self.servo_noise_rad * rng.standard_t(self.servo_noise_df, size=shape)
+
+    def rest_angles(self, alpha_cmd: npt.NDArray[np.float64], dalpha: npt.NDArray[np.float64],
+                    rng: np.random.Generator) -> npt.NDArray[np.float64]:
+        """Rest angles of the servo springs for commands ``alpha_cmd`` (4,) [rad].
+
+        ``alpha_true = q(alpha_cmd) + dalpha + transmission(q(alpha_cmd) + dalpha) + noise``.
+        """
+        held = self.quantise(np.asarray(alpha_cmd, dtype=np.float64))
+        link = held + dalpha
+        return link + self.transmission(link) + self.noise(rng, link.shape)
+
+    def to_dict(self) -> dict:
+        """JSON-ready form."""
+        out = asdict(self)
+        out["transmission_amp_rad"] = self.transmission_amp_rad.tolist()
+        out["transmission_phase_rad"] = self.transmission_phase_rad.tolist()
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "NonGeometric":
+        """Inverse of :meth:`to_dict`."""
+        return cls(**data)

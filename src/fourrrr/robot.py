@@ -1,0 +1,129 @@
+"""The robot interface, and the analytic robot (compliant equilibrium plus non-geometric errors).
+
+A robot takes commanded encoder angles and settles somewhere; the true pose is what a
+laser tracker then measures. :class:`AnalyticRobot` computes that pose in closed-loop
+form (``kinematics.forward`` with the servo model, SPEC §5) and is the fast stand-in for
+:class:`fourrrr.sim.PymunkRobot`, the rigid-body simulation. Both follow :class:`Robot`.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry
+from fourrrr.kinematics import chain_state, forward
+from fourrrr.nongeometric import NonGeometric
+
+SERVO_STIFFNESS = 5e9  # servo position-loop stiffness k [kg·mm²/s²/rad] (= 5000 N·m/rad)
+TORQUE_TO_NM = 1e-6  # kg·mm²/s² -> N·m
+CLEARANCE_FLOAT_FORCE = 1.0  # below this axial load a pin floats and keeps its side [kg·mm/s² = mN]
+
+
+@runtime_checkable
+class Robot(Protocol):
+    """What every robot offers: command the four servos, settle, report the true pose.
+
+    A real robot's driver has no true pose; it stands behind the measurement interface
+    (``fourrrr.measurement``) instead.
+    """
+
+    geometry: Geometry
+
+    def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Drive to encoder angles alpha_cmd (4,) [rad]; return the settled pose (3,) [mm, mm, rad]."""
+        ...
+
+    @property
+    def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
+        """Servo torques after the last move, shape (4,) [N·m]."""
+        ...
+
+    def reseed(self, seed: int | None) -> None:
+        """Restart the robot's random stream (servo noise) and its joint history."""
+        ...
+
+
+def check_command(alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Validate one command, shape (4,) [rad]; a clear error naming the chain otherwise."""
+    a = np.asarray(alpha_cmd, dtype=np.float64)
+    if a.shape != (N_CHAINS,):
+        raise ValueError(f"alpha_cmd: expected 4 joint angles [rad], got shape {a.shape}")
+    for n in range(N_CHAINS):
+        if not np.isfinite(a[n]):
+            raise ValueError(f"alpha_cmd: chain {n + 1} angle is {a[n]}, must be finite")
+    return a
+
+
+def follower_tension(geometry: Geometry, pose: npt.NDArray[np.float64], rest: npt.NDArray[np.float64],
+                     stiffness: float = SERVO_STIFFNESS) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Servo torques and follower-link tensions at a settled pose.
+
+    rest: true rest angles of the servo springs (4,) [rad]. Returns (torque (4,)
+    [kg·mm²/s²], tension (4,) [kg·mm/s²], positive = tension). The follower link is a
+    two-force member, so torque balance on the driving link gives
+    ``tau + L1 T sin(theta - alpha) = 0``.
+    """
+    state = chain_state(geometry, pose[None, :])
+    alpha, theta = state.alpha[0], state.theta[0]
+    torque = stiffness * (rest - alpha)
+    tension = -torque / (geometry.L1 * np.sin(theta - alpha))
+    return torque, tension
+
+
+class AnalyticRobot:
+    """The 4RRR as the analytic compliant equilibrium, with non-geometric errors.
+
+    geometry: the true geometry. nongeometric: error sources (default: none). seed: servo
+    noise stream. Clearance enters as an effective follower length ``L2 ± 2c`` by the sign
+    of the link's tension, with hysteresis below ``CLEARANCE_FLOAT_FORCE``.
+    """
+
+    def __init__(self, geometry: Geometry, nongeometric: NonGeometric | None = None, seed: int | None = 0,
+                 stiffness: float = SERVO_STIFFNESS):
+        self.geometry = geometry
+        self.nongeometric = nongeometric if nongeometric is not None else NonGeometric.off()
+        self.stiffness = float(stiffness)
+        self.reseed(seed)
+
+    def reseed(self, seed: int | None) -> None:
+        self._rng = np.random.default_rng(seed)
+        self._side = np.zeros(N_CHAINS)  # pin side per follower link: +1 tension, -1 compression, 0 centred
+        self._pose = np.zeros(3)
+        self._torque = np.zeros(N_CHAINS)
+
+    def _with_clearance(self, side: npt.NDArray[np.float64]) -> Geometry:
+        c = self.nongeometric.effective_clearance_mm
+        if c == 0.0 or not np.any(side):
+            return self.geometry
+        d = self.geometry.errors.copy()
+        d[I_DL2::PARAMS_PER_CHAIN] += 2 * c * side
+        return self.geometry.with_errors(d)
+
+    def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        a = check_command(alpha_cmd)
+        rest = self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng)
+        side = self._side.copy()
+        for _ in range(4):  # a side switch can flip another link's load; settles in 1–2 passes
+            g = self._with_clearance(side)
+            pose = forward(g, rest - g.dalpha, initial=self._pose)
+            torque, tension = follower_tension(g, pose, rest, self.stiffness)
+            if self.nongeometric.effective_clearance_mm == 0.0:
+                break
+            new = np.where(np.abs(tension) > CLEARANCE_FLOAT_FORCE, np.sign(tension), side)
+            if np.array_equal(new, side):
+                break
+            side = new
+        self._side, self._pose, self._torque = side, pose, torque
+        return pose.copy()
+
+    @property
+    def pose(self) -> npt.NDArray[np.float64]:
+        """Pose after the last move (3,) [mm, mm, rad]."""
+        return self._pose.copy()
+
+    @property
+    def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
+        return self._torque * TORQUE_TO_NM
