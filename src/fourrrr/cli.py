@@ -27,8 +27,83 @@ def _add_robot_args(p: argparse.ArgumentParser) -> None:
 # (measure / repeatability / sensitivity / calibrate / compensate are added below)
 
 
+def _add_measure(sub) -> None:
+    """``fourrrr measure -o data.csv``: a measurement campaign to a SPEC §10 CSV."""
+    p = sub.add_parser("measure", help="run a laser-tracker measurement campaign and write its CSV (SPEC §6, §10)")
+    _add_robot_args(p)
+    p.add_argument("-o", "--output", required=True, help="measurement CSV to write")
+    p.add_argument("--plan", default="paper48", choices=("paper48", "varied-phi"),
+                   help="paper48: the paper's 48-pose grid at phi = 0 (default); varied-phi: same grid, phi ±2°")
+    p.add_argument("--no-return-home", action="store_true", help="go straight from pose to pose (no home move)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+    def handler(args) -> int:
+        from fourrrr.measurement import LaserTracker, plan, run_campaign, write_csv
+        from fourrrr.presets import make_robot
+
+        robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
+                           nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
+        tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
+        m = run_campaign(robot, tracker, plan(args.plan), return_home=not args.no_return_home,
+                         progress=not args.no_progress)
+        write_csv(args.output, m)
+        print(f"wrote {args.output}: {m.summary_line()}")
+        return 0
+
+    p.set_defaults(handler=handler)
+
+
+def _add_repeatability(sub) -> None:
+    """``fourrrr repeatability``: the ISO 9283 test of Table III (SPEC §7)."""
+    p = sub.add_parser("repeatability", help="ISO 9283 pose repeatability, beside the paper's Table III (SPEC §7)")
+    _add_robot_args(p)
+    p.add_argument("--cycles", type=int, default=30, help="cycles P6 -> P1 (default: 30, as the paper)")
+    p.add_argument("--sensor", default="keyence", choices=("keyence", "tracker"),
+                   help="keyence: the paper's 0.025 µm displacement sensor (default); tracker: the AT901-B")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+
+    def handler(args) -> int:
+        from fourrrr.measurement import LaserTracker
+        from fourrrr.presets import make_robot
+        from fourrrr.repeatability import iso9283, keyence_sensor
+
+        if args.cycles < 2:
+            p.error("--cycles must be >= 2")
+        robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
+                           nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
+        sensor = keyence_sensor(seed=[args.seed, 1]) if args.sensor == "keyence" else LaserTracker(seed=[args.seed, 1])
+        result = iso9283(robot, sensor, cycles=args.cycles, progress=not args.no_progress)
+        print(result.format_table(paper=True))
+        return 0
+
+    p.set_defaults(handler=handler)
+
+
+def _add_sensitivity(sub) -> None:
+    """``fourrrr sensitivity -o DIR``: the paper's Fig. 5 and Fig. 6 GESI charts (SPEC §4)."""
+
+    def handler(args: argparse.Namespace) -> int:
+        from fourrrr.sensitivity import figures
+
+        results = figures(args.output, n_grid=args.grid, weighted=args.weighted)
+        for key, res in results.items():
+            print(f"[{key}] {args.output}/gesi_{key}.png")
+            print(res.table())
+            print()
+        return 0
+
+    p = sub.add_parser("sensitivity", help="GESI error-sensitivity charts (paper Figs. 5-6)",
+                       description=_add_sensitivity.__doc__)
+    p.add_argument("-o", "--output", required=True, help="directory for gesi_fig5.png and gesi_fig6.png")
+    p.add_argument("--grid", type=int, default=41, help="grid points per side over the 160 mm square (default 41)")
+    p.add_argument("--weighted", action="store_true",
+                   help="use the servo-weighted Je_W instead of the paper's Je")
+    p.set_defaults(handler=handler)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="fourrrr", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="fourrrr", description="Calibration testbed for the 4RRR redundant planar parallel positioner.")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, value in sorted(globals().items()):
         if name.startswith("_add_") and name != "_add_robot_args" and callable(value):

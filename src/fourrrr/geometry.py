@@ -27,8 +27,8 @@ BETA_RAD = np.pi / 4 * (2 * np.arange(1, N_CHAINS + 1) - 1)  # 45°, 135°, 225�
 CHAIN_PARAMS: tuple[str, ...] = ("dalpha", "dL1", "dbeta", "dL3", "dXO", "dYO", "dL2")
 #: Unit of each per-chain parameter.
 CHAIN_UNITS: tuple[str, ...] = ("rad", "mm", "rad", "mm", "mm", "mm", "mm")
-#: Names of the 28 stacked parameters, e.g. ``dalpha1`` .. ``dL2_4``.
-PARAM_NAMES: tuple[str, ...] = tuple(f"{p}{n}" for n in range(1, N_CHAINS + 1) for p in CHAIN_PARAMS)
+#: Names of the 28 stacked parameters, ``dalpha_1`` .. ``dL2_4`` (parameter, underscore, chain).
+PARAM_NAMES: tuple[str, ...] = tuple(f"{p}_{n}" for n in range(1, N_CHAINS + 1) for p in CHAIN_PARAMS)
 PARAM_UNITS: tuple[str, ...] = CHAIN_UNITS * N_CHAINS
 #: True where the parameter is an angle [rad].
 IS_ANGLE: npt.NDArray[np.bool_] = np.array([u == "rad" for u in PARAM_UNITS])
@@ -41,7 +41,7 @@ GEOMETRY_VERSION = 1
 
 
 def param_index(name: str) -> int:
-    """Index in the 28-vector of a parameter named like ``"dalpha3"`` or ``"dL2_4"``."""
+    """Index in the 28-vector of a parameter named like ``"dalpha_3"`` or ``"dL2_4"``."""
     try:
         return PARAM_NAMES.index(name)
     except ValueError:
@@ -94,6 +94,8 @@ class Geometry:
     @classmethod
     def preset(cls, name: str) -> "Geometry":
         """A named geometry: ``"nominal"`` or ``"paper"`` (the embedded default robot)."""
+        import fourrrr.presets  # noqa: F401  (registers the tuned "paper" errors)
+
         try:
             d = GEOMETRY_PRESETS[name]
         except KeyError:
@@ -159,7 +161,7 @@ class Geometry:
             if not lo < dist[n] < hi:
                 raise ValueError(
                     f"chain {n + 1}: cannot assemble at home, |C{n + 1}-O{n + 1}| = {dist[n]:.3f} mm is outside "
-                    f"({lo:.3f}, {hi:.3f}) mm set by L1_{n + 1}, L2_{n + 1}"
+                    f"({lo:.3f}, {hi:.3f}) mm set by L1 + dL1_{n + 1}, L2 + dL2_{n + 1}"
                 )
 
     def describe(self) -> dict[str, float]:

@@ -33,8 +33,8 @@ class WorkspaceError(ValueError):
         self.index = index
 
 
-FORWARD_TOL_MM = 1e-11  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
-FORWARD_MAX_ITER = 50
+FORWARD_TOL_MM = 1e-9  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
+FORWARD_MAX_ITER = 30
 
 
 def _as_batch(x: npt.ArrayLike, width: int, name: str) -> tuple[npt.NDArray[np.float64], bool]:
@@ -181,6 +181,47 @@ def _linear_start(g: Geometry, alpha_true: npt.NDArray[np.float64], mode: int) -
     return _wrap(alpha_true - _HOME_REF[mode][None, :]) @ _HOME_PINV[mode].T
 
 
+def _objective(g: Geometry, model: str, alpha_true: npt.NDArray[np.float64], w: npt.NDArray[np.float64],
+               p: npt.NDArray[np.float64], mode: int) -> tuple[float, npt.NDArray[np.float64]]:
+    """Weighted sum of squared chain residuals at one pose, and its exact gradient (3,)."""
+    state = chain_state(g, p[None, :], mode)
+    if model == "servo":
+        r = _wrap(state.alpha - alpha_true[None, :])
+        jac = servo_jacobian(g, state)
+    else:
+        b = g.base + g.L1[:, None] * np.stack([np.cos(alpha_true), np.sin(alpha_true)], axis=1)
+        d = g.platform_joints(p[None, :])[0] - b
+        r = (np.hypot(d[:, 0], d[:, 1]) - g.L2)[None, :]
+        th = np.arctan2(d[:, 1], d[:, 0])
+        jac = np.stack([np.cos(th), np.sin(th), g.L3 * np.sin(th - state.gamma[0])], axis=-1)[None]
+    if np.any(np.abs(state.cos_arg) > 1):
+        return np.inf, np.zeros(3)
+    return float(np.sum(w * r[0] ** 2)), 2.0 * (jac[0] * w[:, None]).T @ r[0]
+
+
+def _fallback_minimise(g: Geometry, model: str, alpha_true: npt.NDArray[np.float64], w: npt.NDArray[np.float64],
+                       start: npt.NDArray[np.float64], mode: int, tol: float = FORWARD_TOL_MM) -> npt.NDArray[np.float64] | None:
+    """BFGS, then Newton on the exact gradient (Hessian by central differences) for one row.
+
+    Returns the stationary pose, or None when the Newton step does not fall below ``tol``.
+    """
+    from scipy.optimize import minimize
+
+    f = lambda p: _objective(g, model, alpha_true, w, p, mode)  # noqa: E731
+    p = minimize(f, start, jac=True, method="BFGS", options={"gtol": 1e-14, "maxiter": 500}).x
+    h_fd = 1e-5
+    for _ in range(20):
+        _, grad = f(p)
+        hess = np.stack([(f(p + e)[1] - f(p - e)[1]) / (2 * h_fd) for e in np.eye(3) * h_fd], axis=1)
+        if not (np.all(np.isfinite(grad)) and np.all(np.isfinite(hess))):
+            return None
+        step = -np.linalg.solve(0.5 * (hess + hess.T), grad)
+        p = p + step
+        if np.hypot(step[0], step[1]) + abs(step[2]) * g.L3_mm < tol:
+            return p
+    return None
+
+
 def forward(
     geometry: Geometry,
     alpha_cmd: npt.ArrayLike,
@@ -220,6 +261,9 @@ def forward(
         pose = np.array(np.broadcast_to(np.asarray(initial, dtype=np.float64), (n, 3)))
     active = np.arange(n)
     failed = np.zeros(n, dtype=bool)
+    prev_pose = pose.copy()
+    prev_obj = np.full(n, np.inf)
+    prev_step = np.zeros((n, 3))
     with np.errstate(all="ignore"):
         for _ in range(max_iter):
             p = pose[active]
@@ -235,26 +279,44 @@ def forward(
                 r = np.hypot(dx, dy) - g.L2
                 th = np.arctan2(dy, dx)
                 jac = np.stack([np.cos(th), np.sin(th), g.L3 * np.sin(th - state.gamma)], axis=-1)
-            step = -_solve_normal(jac, r, w)
-            # Keep far-off starts inside the reachable set: cap a step at 50 mm / 0.2 rad.
+            obj = np.sum(w * r ** 2, axis=1)
+            # Backtracking: a Gauss-Newton step that raised the objective (or left the reachable
+            # set) is halved from the previous pose instead; far from the solution GN can overshoot.
+            worse = ~(obj <= prev_obj[active] * (1 + 1e-9) + 1e-30) | (np.abs(state.cos_arg) > 1).any(axis=1)
+            acc = active[~worse]
+            rej = active[worse]
+            step = -_solve_normal(jac[~worse], r[~worse], w)
             scale = np.maximum(1.0, np.maximum(np.hypot(step[:, 0], step[:, 1]) / 50.0, np.abs(step[:, 2]) / 0.2))
-            step /= scale[:, None]
+            step /= scale[:, None]  # cap a step at 50 mm / 0.2 rad
             bad = ~np.all(np.isfinite(step), axis=1)
-            failed[active[bad]] = True
-            pose[active[~bad]] = p[~bad] + step[~bad]
-            size = np.hypot(step[:, 0], step[:, 1]) + np.abs(step[:, 2]) * g.L3_mm
-            active = active[~(bad | (size < tol))]
+            failed[acc[bad]] = True
+            ok = acc[~bad]
+            prev_pose[ok], prev_obj[ok], prev_step[ok] = pose[ok], obj[~worse][~bad], step[~bad]
+            pose[ok] = pose[ok] + step[~bad]
+            prev_step[rej] *= 0.5
+            pose[rej] = prev_pose[rej] + prev_step[rej]
+            size_ok = np.hypot(step[~bad, 0], step[~bad, 1]) + np.abs(step[~bad, 2]) * g.L3_mm
+            size_rej = np.hypot(prev_step[rej, 0], prev_step[rej, 1]) + np.abs(prev_step[rej, 2]) * g.L3_mm
+            done = np.concatenate([ok[size_ok < tol], rej[size_rej < tol]])
+            pose[rej[size_rej < tol]] = prev_pose[rej[size_rej < tol]]
+            active = np.setdiff1d(np.concatenate([ok, rej]), done, assume_unique=True)
             if active.size == 0:
                 break
-    failed[active] = True
+    for i in active:  # large-residual rows where Gauss-Newton crawls: quasi-Newton on the objective
+        sol = _fallback_minimise(g, model, alpha_true[i], w, prev_pose[i], mode)
+        if sol is None:
+            failed[i] = True
+        else:
+            pose[i] = sol
     state = chain_state(g, pose, mode)
     if failed.any():
         i = int(np.flatnonzero(failed)[0])
         chain = int(np.argmax(np.abs(state.cos_arg[i]))) + 1
         raise WorkspaceError(
-            f"alpha_cmd row {i} ({', '.join(f'{v:.6g}' for v in a[i])} rad): no settled pose; the commands are out "
-            f"of the workspace, chain {chain} furthest out of reach (law-of-cosines argument "
-            f"{state.cos_arg[i, chain - 1]:.4f})", chain=chain, index=i,
+            f"alpha_cmd row {i} ({', '.join(f'{v:.6g}' for v in a[i])} rad): forward kinematics found no settled "
+            f"pose in {max_iter} iterations; the commands are likely out of the workspace (chain {chain} is "
+            f"closest to its reach limit, law-of-cosines argument {state.cos_arg[i, chain - 1]:.4f})",
+            chain=chain, index=i,
         )
     _check_reach(state.cos_arg, "alpha_cmd", a)
     return pose[0] if single else pose

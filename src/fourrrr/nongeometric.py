@@ -7,8 +7,9 @@ servo spring and set the passive-joint clearance:
   read behind the reducer, so the command is rounded to ``2π / 2**bits``;
 - transmission error of the reducer: per chain, periodic in the physical joint angle
   (harmonics of one period, e.g. one input-shaft revolution of a reducer stage);
-- servo position noise: each settle ends within a heavy-tailed (Student-t) scatter, which
-  sets the repeatability (ISO 9283, Table III);
+- servo position noise: each settle ends within a Gaussian scatter, and now and then
+  (probability ``servo_slip_prob``) with a larger slip; the heavy tail is what Table III's
+  ``l̄ ± 3S`` shows (3S ≈ 4 l̄, a plain Gaussian gives 1.6 l̄);
 - radial clearance in the passive joints B_n, C_n: a pin in a hole of radius
   ``clearance_mm``; under axial load a follower link's pins sit on one side, so its
   effective length changes by ±2·clearance with the sign of its tension.
@@ -43,27 +44,30 @@ class NonGeometric:
     encoder_bits: int = 20
     transmission_on: bool = True
     transmission_amp_rad: npt.NDArray[np.float64] = field(default_factory=_zeros42)
-    transmission_phase_rad: npt.NDArray[np.float64] = field(default_factory=_zeros42)
+    transmission_phase_rad: npt.NDArray[np.float64] | None = None  # default: zeros shaped like the amplitudes
     transmission_period_rad: float = 2 * np.pi / 30
     noise_on: bool = True
     servo_noise_rad: float = 0.0
-    servo_noise_df: float = 3.0
+    servo_slip_prob: float = 0.0
+    servo_slip_rad: float = 0.0
     clearance_on: bool = True
     clearance_mm: float = 0.0
 
     def __post_init__(self) -> None:
         amp = np.array(self.transmission_amp_rad, dtype=np.float64)
-        phase = np.array(self.transmission_phase_rad, dtype=np.float64)
+        phase = np.zeros_like(amp) if self.transmission_phase_rad is None else np.array(
+            self.transmission_phase_rad, dtype=np.float64)
         if amp.ndim != 2 or amp.shape[0] != N_CHAINS or phase.shape != amp.shape:
             raise ValueError(f"transmission_amp_rad/phase: expected equal shapes (4, H), got {amp.shape}, {phase.shape}")
         for name, v in (("servo_noise_rad", self.servo_noise_rad), ("clearance_mm", self.clearance_mm),
+                        ("servo_slip_rad", self.servo_slip_rad),
                         ("transmission_period_rad", self.transmission_period_rad)):
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be finite and >= 0, got {v}")
         if not np.all(np.isfinite(amp)) or not np.all(np.isfinite(phase)):
             raise ValueError("transmission_amp_rad/phase must be finite")
-        if not self.servo_noise_df > 0:
-            raise ValueError(f"servo_noise_df must be > 0, got {self.servo_noise_df}")
+        if not 0.0 <= self.servo_slip_prob <= 1.0:
+            raise ValueError(f"servo_slip_prob must be in [0, 1], got {self.servo_slip_prob}")
         if not 8 <= int(self.encoder_bits) <= 40:
             raise ValueError(f"encoder_bits must be in 8..40, got {self.encoder_bits}")
         amp.setflags(write=False)
@@ -111,9 +115,13 @@ class NonGeometric:
 
     def noise(self, rng: np.random.Generator, shape: tuple[int, ...]) -> npt.NDArray[np.float64]:
         """One settle's servo position scatter [rad] (zero when off; draws nothing then)."""
-        if not self.noise_on or self.servo_noise_rad == 0.0:
+        if not self.noise_on or (self.servo_noise_rad == 0.0 and self.servo_slip_prob == 0.0):
             return np.zeros(shape)
-        return self.servo_noise_rad * rng.standard_t(self.servo_noise_df, size=shape)
+        # Always three draws per chain, so streams stay aligned whatever the parameters.
+        core = rng.normal(0.0, 1.0, shape)
+        slips = rng.random(shape) < self.servo_slip_prob
+        slip = rng.normal(0.0, 1.0, shape)
+        return self.servo_noise_rad * core + np.where(slips, self.servo_slip_rad * slip, 0.0)
 
     def rest_angles(self, alpha_cmd: npt.NDArray[np.float64], dalpha: npt.NDArray[np.float64],
                     rng: np.random.Generator) -> npt.NDArray[np.float64]:

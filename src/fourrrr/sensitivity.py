@@ -1,0 +1,236 @@
+"""Global error sensitivity index (GESI) of the 4RRR (paper Eqs. 9–10, Figs. 5–6; SPEC §4).
+
+For DOF i (δx, δy, δφ) and error source j (the 28 parameters of SPEC §2), the local
+contribution of source j at a pose is ``|Je_ij δd_j|``; the GESI is its workspace mean over
+the 160 mm × 160 mm square (|x|, |y| ≤ 80 mm, φ = 0), normalised per point by the DOF's
+error (see :func:`gesi` for the normalisation actually used and why).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.error_model import transfer_matrix
+from fourrrr.geometry import CHAIN_PARAMS, IS_ANGLE, N_CHAINS, PARAM_NAMES, PARAMS_PER_CHAIN, Geometry
+
+DOF_NAMES: tuple[str, ...] = ("x", "y", "phi")
+DOF_LABELS: tuple[str, ...] = ("δx", "δy", "δφ")
+
+#: The paper's Fig. 5 and Fig. 6 settings: (angle error [°], length error [mm]).
+FIG5_SETTINGS = (0.01, 0.01)
+FIG6_SETTINGS = (0.05, 0.01)
+
+_KIND_COLOURS = {
+    "dalpha": "#d62728", "dL1": "#1f77b4", "dbeta": "#ff7f0e", "dL3": "#2ca02c",
+    "dXO": "#9467bd", "dYO": "#8c564b", "dL2": "#17becf",
+}
+
+
+def _dof_index(dof: int | str) -> int:
+    if isinstance(dof, str):
+        try:
+            return DOF_NAMES.index(dof)
+        except ValueError:
+            raise ValueError(f"unknown DOF {dof!r}; expected one of {', '.join(DOF_NAMES)}") from None
+    if dof not in (0, 1, 2):
+        raise ValueError(f"DOF index must be 0, 1 or 2, got {dof!r}")
+    return int(dof)
+
+
+@dataclass(frozen=True)
+class GesiResult:
+    """GESI of the 28 error sources for the three DOFs.
+
+    values: shape (3, 28), rows δx, δy, δφ; each row sums to 1 (share of the DOF's
+    worst-case error, workspace mean). names: the 28 parameter names (``PARAM_NAMES``).
+    angle_error_rad / length_error_mm: the error magnitudes used; n_grid, half_width_mm:
+    the workspace grid; weighted: Je_W (True) or the paper's Je (False).
+    """
+
+    values: npt.NDArray[np.float64]
+    names: tuple[str, ...]
+    angle_error_rad: float
+    length_error_mm: float
+    n_grid: int
+    half_width_mm: float
+    weighted: bool
+
+    def by_chain_kind(self) -> npt.NDArray[np.float64]:
+        """values reshaped to (3 DOF, 4 chains, 7 kinds)."""
+        return self.values.reshape(3, N_CHAINS, PARAMS_PER_CHAIN)
+
+    def kind_shares(self, dof: int | str) -> dict[str, float]:
+        """Share of each parameter kind (summed over chains) in one DOF."""
+        s = self.by_chain_kind()[_dof_index(dof)].sum(axis=0)
+        return {k: float(v) for k, v in zip(CHAIN_PARAMS, s)}
+
+    def dominant_kind(self, dof: int | str) -> str:
+        """The parameter kind (e.g. ``"dalpha"``) with the largest total share in one DOF."""
+        shares = self.kind_shares(dof)
+        return max(shares, key=shares.__getitem__)
+
+    def dalpha_share(self, dof: int | str) -> float:
+        """Total share of the four actuated-joint offsets dalpha_n in one DOF."""
+        return self.kind_shares(dof)["dalpha"]
+
+    def chain_shares(self, dof: int | str) -> npt.NDArray[np.float64]:
+        """Share of each chain (all 7 of its sources) in one DOF, shape (4,)."""
+        return self.by_chain_kind()[_dof_index(dof)].sum(axis=1)
+
+    def dominant_chains(self, dof: int | str, k: int = 2) -> tuple[int, ...]:
+        """The ``k`` chains (1-based, ascending) with the largest share in one DOF."""
+        s = self.chain_shares(dof)
+        top = np.argsort(-s, kind="stable")[:k]
+        return tuple(sorted(int(c) + 1 for c in top))
+
+    def top_sources(self, dof: int | str, k: int = 3) -> list[tuple[str, float]]:
+        """The ``k`` largest single sources of one DOF, as (name, GESI), largest first."""
+        row = self.values[_dof_index(dof)]
+        order = np.argsort(-row, kind="stable")[:k]
+        return [(self.names[j], float(row[j])) for j in order]
+
+    def table(self) -> str:
+        """Compact text table: per DOF the dalpha share, dominant chains and top-3 sources."""
+        lines = [f"GESI  angle errors {np.degrees(self.angle_error_rad):.3g}°, length errors "
+                 f"{self.length_error_mm:.3g} mm, {self.n_grid}×{self.n_grid} grid over ±{self.half_width_mm:g} mm, "
+                 f"{'Je_W (servo-weighted)' if self.weighted else 'Je (paper)'}",
+                 f"{'DOF':<4} {'dalpha':>7}  {'chains 1..4':<27}  top 3 sources"]
+        for i, label in enumerate(DOF_NAMES):
+            ch = " ".join(f"{v:.3f}" for v in self.chain_shares(i))
+            top = ", ".join(f"{n} {v:.3f}" for n, v in self.top_sources(i))
+            lines.append(f"{label:<4} {self.dalpha_share(i):7.3f}  {ch:<27}  {top}")
+        return "\n".join(lines)
+
+
+def workspace_grid(n_grid: int = 41, half_width_mm: float = 80.0) -> npt.NDArray[np.float64]:
+    """Poses of an n_grid × n_grid grid over the square |x|, |y| ≤ half_width_mm, φ = 0; (n², 3)."""
+    if n_grid < 2:
+        raise ValueError(f"n_grid must be >= 2, got {n_grid}")
+    if not np.isfinite(half_width_mm) or half_width_mm <= 0:
+        raise ValueError(f"half_width_mm must be positive and finite, got {half_width_mm}")
+    v = np.linspace(-half_width_mm, half_width_mm, n_grid)
+    x, y = np.meshgrid(v, v, indexing="xy")
+    return np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+
+
+def gesi(geometry: Geometry, angle_error_rad: float, length_error_mm: float, n_grid: int = 41,
+         half_width_mm: float = 80.0, weighted: bool = False) -> GesiResult:
+    """GESI (Eq. 10) of the 28 error sources over the workspace square.
+
+    Every angle error source (dalpha_n, dbeta_n) is set to ``angle_error_rad`` [rad] and
+    every length error (dL1_n, dL3_n, dXO_n, dYO_n, dL2_n) to ``length_error_mm`` [mm], as in
+    the paper's Figs. 5–6. ``Je`` (``weighted=False``, the paper's) or ``Je_W``
+    (``weighted=True``) comes from :func:`fourrrr.error_model.transfer_matrix`, evaluated in
+    one batched call on an ``n_grid`` × ``n_grid`` grid over |x|, |y| ≤ ``half_width_mm``, φ = 0.
+
+    Normalisation. Eq. 10 divides ``|Je_ij δd_j|`` by ``|δX_i|``, which the paper does not
+    define. Read as the signed total ``δX_i = Σ_j Je_ij δd_j``, it is ill-posed here: with all
+    errors equal and positive, the contributions cancel by the robot's symmetry (at the
+    centre δX vanishes to rounding), so the ratio blows up near the centre and the workspace
+    mean is dominated by a few near-zero denominators. We therefore normalise by the
+    *worst-case* total ``Σ_j |Je_ij δd_j|`` at each point (all contributions adding up, the
+    paper's stated aim "to obtain the maximum error"). The GESI of source j for DOF i is then
+    its workspace-mean share of that DOF's worst-case error: dimensionless, in [0, 1], and
+    the 28 values of each DOF sum to 1.
+
+    Returns a :class:`GesiResult` holding the (3, 28) array (rows δx, δy, δφ).
+    """
+    for label, v in (("angle_error_rad", angle_error_rad), ("length_error_mm", length_error_mm)):
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"{label} must be positive and finite, got {v}")
+    poses = workspace_grid(n_grid, half_width_mm)
+    je = transfer_matrix(geometry, poses, weighted=weighted)  # (n, 3, 28)
+    dd = np.where(IS_ANGLE, angle_error_rad, length_error_mm)
+    contrib = np.abs(je * dd[None, None, :])  # (n, 3, 28)
+    total = contrib.sum(axis=2, keepdims=True)
+    values = (contrib / total).mean(axis=0)
+    return GesiResult(values=values, names=PARAM_NAMES, angle_error_rad=float(angle_error_rad),
+                      length_error_mm=float(length_error_mm), n_grid=int(n_grid),
+                      half_width_mm=float(half_width_mm), weighted=bool(weighted))
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = None) -> Path:
+    """Bar charts of the GESI like the paper's Fig. 5/6: panels δx, δy, δφ, 28 bars each,
+    grouped by chain and coloured by parameter kind. Written atomically to ``path`` (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    from matplotlib.patches import Patch
+
+    path = Path(path)
+    if title is None:
+        title = (f"4RRR GESI (angle errors {np.degrees(result.angle_error_rad):.3g}°, "
+                 f"length errors {result.length_error_mm:.3g} mm)")
+    gap = 1.0  # spacing between chain groups [bar widths]
+    xpos = np.array([c * (PARAMS_PER_CHAIN + gap) + k for c in range(N_CHAINS) for k in range(PARAMS_PER_CHAIN)])
+    kinds = [CHAIN_PARAMS[j % PARAMS_PER_CHAIN] for j in range(len(result.names))]
+    colours = [_KIND_COLOURS[k] for k in kinds]
+    tick_labels = [f"{k}{j // PARAMS_PER_CHAIN + 1}" for j, k in enumerate(kinds)]
+
+    fig = Figure(figsize=(12, 10), dpi=100)
+    axes = fig.subplots(3, 1)
+    for i, ax in enumerate(axes):
+        row = result.values[i]
+        ax.bar(xpos, row, color=colours, width=0.8, edgecolor="black", linewidth=0.4)
+        ax.set_ylabel(f"GESI to {DOF_LABELS[i]}")
+        ax.set_title(f"({'abc'[i]}) GESI to {DOF_LABELS[i]}  (dalpha share {result.dalpha_share(i):.2f})",
+                     fontsize=10, loc="left")
+        ax.set_xticks(xpos)
+        ax.set_xticklabels(tick_labels, rotation=90, fontsize=7)
+        ax.set_xlim(xpos[0] - 1, xpos[-1] + 1)
+        ax.set_ylim(0, max(float(row.max()) * 1.15, 1e-12))
+        ax.grid(axis="y", alpha=0.3)
+        for c in range(N_CHAINS):
+            centre = c * (PARAMS_PER_CHAIN + gap) + (PARAMS_PER_CHAIN - 1) / 2
+            ax.text(centre, 1.0, f"chain {c + 1}", transform=ax.get_xaxis_transform(), ha="center", va="top",
+                    fontsize=9)
+            if c:
+                ax.axvline(c * (PARAMS_PER_CHAIN + gap) - (gap + 1) / 2, color="grey", linewidth=0.6)
+    handles = [Patch(facecolor=_KIND_COLOURS[k], edgecolor="black", label=k) for k in CHAIN_PARAMS]
+    fig.legend(handles=handles, loc="lower center", ncol=len(CHAIN_PARAMS), frameon=False)
+    fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.04, 1, 0.97))
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.png", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fig.savefig(fh, format="png")
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the usual permissions
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def figures(out_dir: str | os.PathLike, geometry: Geometry | None = None, n_grid: int = 41,
+            weighted: bool = False) -> dict[str, GesiResult]:
+    """Write ``gesi_fig5.png`` (0.01°, 0.01 mm) and ``gesi_fig6.png`` (0.05°, 0.01 mm) into
+    ``out_dir``; return the results keyed ``"fig5"``, ``"fig6"``. Default geometry: nominal."""
+    g = Geometry.nominal() if geometry is None else geometry
+    out = Path(out_dir)
+    results: dict[str, GesiResult] = {}
+    for key, (deg, mm) in (("fig5", FIG5_SETTINGS), ("fig6", FIG6_SETTINGS)):
+        res = gesi(g, np.radians(deg), mm, n_grid=n_grid, weighted=weighted)
+        fig_no = key[-1]
+        plot_gesi(res, out / f"gesi_{key}.png",
+                  title=f"Fig. {fig_no}: 4RRR GESI (angle errors {deg:g}°, length errors {mm:g} mm)")
+        results[key] = res
+    return results

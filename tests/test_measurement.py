@@ -1,0 +1,398 @@
+"""Laser tracker (Eq. 12), plans, campaigns and the CSV files (SPEC §6, §10)."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fourrrr.cli import main
+from fourrrr.geometry import N_PARAMS, Geometry, random_errors
+from fourrrr.kinematics import forward, inverse
+from fourrrr.measurement import (
+    CALIBRATION_PLAN, MEASUREMENT_COLUMNS, PLANS, TEST_POINT_NAMES, TEST_POINTS, CSVFormatError, LaserTracker,
+    Measurements, dense_grid, grid_plan, pose_from_points, read_commands_csv, read_csv, read_targets_csv,
+    run_campaign, varied_phi_plan, write_commands_csv, write_csv, write_targets_csv,
+)
+from fourrrr.nongeometric import NonGeometric
+from fourrrr.robot import AnalyticRobot
+
+HEADER = "x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg,alpha4_deg,m1x_mm,m1y_mm,m2x_mm,m2y_mm"
+
+
+# --- tracker ---------------------------------------------------------------------------------
+
+@settings(max_examples=100, deadline=None)
+@given(x=st.floats(-150, 150), y=st.floats(-150, 150), phi=st.floats(-3.14159, 3.14159),
+       offset=st.floats(1.0, 500.0))
+def test_eq12_inverts_noise_free_points(x, y, phi, offset):
+    tracker = LaserTracker(0.0, 0.0, offset_mm=offset)
+    pose = np.array([x, y, phi])
+    m1, m2 = tracker.measure(pose)
+    assert np.linalg.norm(m2 - m1) == pytest.approx(offset, rel=1e-12)
+    back = pose_from_points(m1, m2)
+    assert back.shape == (3,)
+    assert np.max(np.abs(back - pose)) <= 1e-12
+
+
+def test_eq12_vectorised_and_matches_paper_form():
+    rng = np.random.default_rng(3)
+    poses = np.column_stack([rng.uniform(-80, 80, (50, 2)), rng.uniform(-1.5, 1.5, 50)])
+    m1, m2 = LaserTracker.ideal().measure(poses)
+    assert m1.shape == m2.shape == (50, 2)
+    back = pose_from_points(m1, m2)
+    np.testing.assert_allclose(back, poses, atol=1e-12, rtol=0)
+    # The paper's printed form sgn(dy) acos|dx / r| agrees for |phi| < 90°.
+    d = m2 - m1
+    paper = np.sign(d[:, 1]) * np.arccos(np.abs(d[:, 0] / np.hypot(d[:, 0], d[:, 1])))
+    np.testing.assert_allclose(paper, poses[:, 2], atol=1e-9)
+
+
+def test_coincident_points_rejected():
+    with pytest.raises(ValueError, match="coincide"):
+        pose_from_points([1.0, 2.0], [1.0, 2.0])
+
+
+def test_tracker_noise_statistics():
+    tracker = LaserTracker(seed=11)
+    n = 20000
+    m1, m2 = tracker.measure(np.zeros((n, 3)))
+    ideal1, ideal2 = LaserTracker.ideal().measure(np.zeros((n, 3)))
+    for m, ideal in ((m1, ideal1), (m2, ideal2)):
+        e = m - ideal
+        # std of a sample std ~ sigma / sqrt(2n) = 0.5 %: 3 % is > 5 sigma.
+        assert np.std(e[:, 0], ddof=1) == pytest.approx(1.048e-3, rel=0.03)
+        assert np.std(e[:, 1], ddof=1) == pytest.approx(1.071e-3, rel=0.03)
+        assert abs(e.mean(axis=0)).max() < 5 * 1.071e-3 / math.sqrt(n)
+    # The four noise components are independent.
+    e = np.column_stack([m1 - ideal1, m2 - ideal2])
+    corr = np.corrcoef(e.T)
+    assert np.max(np.abs(corr - np.eye(4))) < 0.04
+    # Orientation noise as predicted: sqrt(2) sigma_y / offset.
+    phi = pose_from_points(m1, m2)[:, 2]
+    assert np.std(phi, ddof=1) == pytest.approx(tracker.sigma_phi_rad, rel=0.03)
+
+
+def test_tracker_seeded():
+    poses = np.tile(CALIBRATION_PLAN[:5], (3, 1))
+    a = LaserTracker(seed=5).measure(poses)
+    b = LaserTracker(seed=5).measure(poses)
+    c = LaserTracker(seed=6).measure(poses)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    assert not np.array_equal(a[0], c[0])
+    t = LaserTracker(seed=5)
+    first = t.measure(poses)[0]
+    t.reseed(5)
+    assert np.array_equal(t.measure(poses)[0], first)
+
+
+@pytest.mark.parametrize("kw", [{"sigma_x_mm": -1.0}, {"sigma_y_mm": float("nan")}, {"offset_mm": 0.0}])
+def test_tracker_rejects_bad_parameters(kw):
+    with pytest.raises(ValueError):
+        LaserTracker(**kw)
+
+
+# --- plans ---------------------------------------------------------------------------------
+
+def test_calibration_plan():
+    p = CALIBRATION_PLAN
+    assert p.shape == (48, 3)
+    assert len({tuple(r) for r in p}) == 48
+    assert not any((r[0] == 0 and r[1] == 0) for r in p)
+    assert np.all(np.abs(p[:, :2]) <= 60.0) and np.all(p[:, 2] == 0.0)
+    assert set(np.unique(p[:, 0])) == set(np.unique(p[:, 1])) == {-60.0, -40.0, -20.0, 0.0, 20.0, 40.0, 60.0}
+    # Documented order: row-major, y in the outer loop.
+    assert np.array_equal(p[:7, 0], [-60, -40, -20, 0, 20, 40, 60]) and np.all(p[:7, 1] == -60)
+    order = np.lexsort((p[:, 0], p[:, 1]))
+    assert np.array_equal(order, np.arange(48))
+    # Nearest neighbour of every pose is 20 mm away.
+    d = np.hypot(p[:, None, 0] - p[None, :, 0], p[:, None, 1] - p[None, :, 1]) + np.eye(48) * 1e9
+    assert np.allclose(d.min(axis=1), 20.0)
+    assert not p.flags.writeable
+
+
+def test_test_points_exactly_as_spec():
+    expected = {"P1": (30, 0), "P2": (0, 30), "P3": (30, 30), "P4": (-30, 0), "P5": (-30, 30), "P6": (0, -30),
+                "P7": (-30, -30), "P8": (30, -30)}
+    assert TEST_POINT_NAMES == tuple(expected)
+    assert TEST_POINTS.shape == (8, 3)
+    for name, row in zip(TEST_POINT_NAMES, TEST_POINTS):
+        assert tuple(row) == (*expected[name], 0.0)
+    # Held out: none is a calibration pose; each lies midway between grid lines.
+    assert not {tuple(r) for r in TEST_POINTS} & {tuple(r) for r in CALIBRATION_PLAN}
+
+
+def test_other_plans():
+    g = dense_grid()
+    assert g.shape == (625, 3) and np.any((g[:, 0] == 0) & (g[:, 1] == 0))
+    assert g[:, :2].min() == -60 and g[:, :2].max() == 60
+    assert grid_plan(7, 60.0, include_origin=True).shape == (49, 3)
+    assert grid_plan(4, 60.0).shape == (16, 3)  # even n: no origin to drop
+    v = varied_phi_plan()
+    assert v.shape == (48, 3)
+    assert np.array_equal(v[:, :2], CALIBRATION_PLAN[:, :2])
+    assert set(np.round(np.degrees(v[:, 2]), 12)) == {-2.0, 2.0}
+    assert abs(np.sum(np.sign(v[:, 2]))) <= 2  # balanced
+    assert np.array_equal(PLANS["varied-phi"], v)
+    inverse(Geometry.nominal(), v)  # every pose reachable (raises otherwise)
+    with pytest.raises(ValueError):
+        grid_plan(1, 60.0)
+
+
+# --- CSV ---------------------------------------------------------------------------------
+
+def _measurements(n=48, seed=0, phi_deg=0.0) -> Measurements:
+    rng = np.random.default_rng(seed)
+    targets = grid_plan(7, 60.0)[:n].copy()
+    targets[:, 2] = np.radians(phi_deg) + rng.normal(0, 0.01, n)  # arbitrary radian floats
+    alpha = inverse(Geometry.nominal(), targets)
+    m1, m2 = LaserTracker(seed=seed).measure(targets + rng.normal(0, 0.05, targets.shape))
+    return Measurements(targets, alpha, m1, m2)
+
+
+def test_csv_round_trip_bit_exact(tmp_path):
+    m = _measurements()
+    path = tmp_path / "data.csv"
+    write_csv(path, m)
+    text = path.read_text()
+    assert text.splitlines()[0] == HEADER
+    assert ",".join(MEASUREMENT_COLUMNS) == HEADER
+    back = read_csv(path, min_rows=48)
+    assert len(back) == 48 and back.true_poses is None
+    for name in ("targets", "alpha_cmd", "m1", "m2"):
+        assert getattr(back, name).tobytes() == getattr(m, name).tobytes(), name
+    # And the file is stable: rewriting what was read gives the same bytes.
+    write_csv(tmp_path / "again.csv", back)
+    assert (tmp_path / "again.csv").read_text() == text
+    # No temp files left behind.
+    assert sorted(os.listdir(tmp_path)) == ["again.csv", "data.csv"]
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-10.0, 10.0, allow_nan=False), min_size=1, max_size=20, unique=True))
+def test_angle_text_round_trip_any_float(tmp_path_factory, phis):
+    path = tmp_path_factory.mktemp("t") / "targets.csv"
+    t = np.column_stack([np.arange(len(phis), dtype=float), np.zeros(len(phis)), phis])
+    write_targets_csv(path, t)
+    assert read_targets_csv(path).tobytes() == t.tobytes()
+
+
+def test_lab_degrees_read_correctly(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_text("x_mm,y_mm,phi_deg\n1,2,30\n3,4,-2.5\n")
+    t = read_targets_csv(path)
+    np.testing.assert_array_max_ulp(t, np.array([[1, 2, math.radians(30)], [3, 4, math.radians(-2.5)]]), maxulp=1)
+    # Degrees convert with correct rounding: 30° is the double nearest to pi/6
+    # (0.52359877559829887307...), one ulp above math.pi / 6.
+    assert t[0, 2] == 0.5235987755982989
+
+
+def test_targets_and_commands_round_trip(tmp_path):
+    m = _measurements(10)
+    write_targets_csv(tmp_path / "t.csv", m.targets)
+    assert (tmp_path / "t.csv").read_text().splitlines()[0] == "x_mm,y_mm,phi_deg"
+    assert read_targets_csv(tmp_path / "t.csv").tobytes() == m.targets.tobytes()
+    write_commands_csv(tmp_path / "c.csv", m.targets, m.alpha_cmd)
+    assert (tmp_path / "c.csv").read_text().splitlines()[0] == \
+        "x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg,alpha4_deg"
+    t, a = read_commands_csv(tmp_path / "c.csv")
+    assert t.tobytes() == m.targets.tobytes() and a.tobytes() == m.alpha_cmd.tobytes()
+
+
+def _good_lines(tmp_path) -> list[str]:
+    write_csv(tmp_path / "good.csv", _measurements(5))
+    return (tmp_path / "good.csv").read_text().splitlines()
+
+
+def _set_cell(line: str, col: int, value: str) -> str:
+    cells = line.split(",")
+    cells[col] = value
+    return ",".join(cells)
+
+
+@pytest.mark.parametrize("mutate, pattern", [
+    # header faults (line 1)
+    (lambda L: [L[0].replace("phi_deg", "phi_rad")] + L[1:], r"line 1, column 'phi_deg'.*'phi_rad'"),
+    (lambda L: [L[0].rsplit(",", 1)[0]] + [l.rsplit(",", 1)[0] for l in L[1:]], r"line 1, column 'm2y_mm'.*lacks"),
+    (lambda L: [L[0] + ",extra"] + [l + ",1.0" for l in L[1:]], r"line 1, column 'extra'.*unexpected"),
+    (lambda L: [",".join(L[0].split(",")[1:] + ["x_mm"])] + L[1:], r"line 1, column 'x_mm'.*out of order"),
+    (lambda L: [], r"empty file"),
+    # data faults: row 3 is file line 4
+    (lambda L: L[:3] + [L[3].rsplit(",", 1)[0]] + L[4:], r"row 3, line 4: 10 fields, expected 11"),
+    (lambda L: L[:3] + [L[3] + ",7"] + L[4:], r"row 3, line 4: 12 fields, expected 11"),
+    (lambda L: L[:3] + [_set_cell(L[3], 1, "")] + L[4:], r"row 3, line 4, column 'y_mm': empty cell"),
+    (lambda L: L[:3] + [_set_cell(L[3], 8, "  ")] + L[4:], r"row 3, line 4, column 'm1y_mm': empty cell"),
+    (lambda L: L[:3] + [_set_cell(L[3], 4, "12.3abc")] + L[4:], r"row 3, line 4, column 'alpha2_deg': '12.3abc' is not a number"),
+    (lambda L: L[:3] + [_set_cell(L[3], 7, "nan")] + L[4:], r"row 3, line 4, column 'm1x_mm': 'nan' is not a finite"),
+    (lambda L: L[:3] + [_set_cell(L[3], 10, "-inf")] + L[4:], r"row 3, line 4, column 'm2y_mm': '-inf' is not a finite"),
+    (lambda L: L[:5] + [",".join(L[2].split(",")[:3] + L[5].split(",")[3:])], r"row 5, line 6.*duplicates row 2"),
+])
+def test_malformed_csv_named(tmp_path, mutate, pattern):
+    lines = mutate(_good_lines(tmp_path))
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(lines) + ("\n" if lines else ""))
+    with pytest.raises(CSVFormatError, match=pattern) as info:
+        read_csv(bad)
+    assert isinstance(info.value, ValueError)
+    assert str(bad) in str(info.value)
+
+
+def test_min_rows_and_blank_lines(tmp_path):
+    lines = _good_lines(tmp_path)
+    path = tmp_path / "few.csv"
+    path.write_text("\n".join(lines[:1] + [lines[1], "", lines[2]]) + "\n\n")
+    assert len(read_csv(path)) == 2
+    with pytest.raises(CSVFormatError, match="2 data rows, need at least 48"):
+        read_csv(path, min_rows=48)
+    # A blank line does not count as a data row, but line numbers stay true to the file.
+    path.write_text("\n".join(lines[:1] + [lines[1], "", _set_cell(lines[2], 0, "x")]) + "\n")
+    with pytest.raises(CSVFormatError, match=r"row 2, line 4, column 'x_mm'"):
+        read_csv(path)
+
+
+def test_other_csv_kinds_validated(tmp_path):
+    path = tmp_path / "t.csv"
+    path.write_text("x_mm,y_mm,phi_deg\n1,2,0\n1,2,0\n")
+    with pytest.raises(CSVFormatError, match="row 2, line 3.*duplicates row 1"):
+        read_targets_csv(path)
+    path.write_text("x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg\n")
+    with pytest.raises(CSVFormatError, match="column 'alpha4_deg'"):
+        read_commands_csv(path)
+
+
+def test_failed_write_never_clobbers(tmp_path, monkeypatch):
+    path = tmp_path / "data.csv"
+    good = _measurements(6)
+    write_csv(path, good)
+    before = path.read_bytes()
+    # Invalid data: refused before anything is written.
+    t = good.targets.copy()
+    t[3, 1] = np.nan
+    with pytest.raises(ValueError, match=r"row 4, column 'y_mm' is nan"):
+        write_targets_csv(path, t)
+    dup = good.targets.copy()
+    dup[4] = dup[1]
+    with pytest.raises(ValueError, match="row 5.*duplicates row 2"):
+        write_commands_csv(path, dup, good.alpha_cmd)
+    # A failure at the last step (the rename) leaves the old file and no temp file.
+    import fourrrr.measurement as mm
+
+    def boom(src, dst):
+        raise OSError("disk gone")
+
+    monkeypatch.setattr(mm.os, "replace", boom)
+    with pytest.raises(OSError, match="disk gone"):
+        write_csv(path, _measurements(6, seed=1))
+    assert path.read_bytes() == before
+    assert os.listdir(tmp_path) == ["data.csv"]
+    # A failure while formatting (mid-file) too.
+    monkeypatch.undo()
+    monkeypatch.setattr(mm, "_deg_text", lambda x: (_ for _ in ()).throw(RuntimeError("mid-write")))
+    with pytest.raises(RuntimeError, match="mid-write"):
+        write_csv(path, _measurements(6, seed=1))
+    assert path.read_bytes() == before
+    assert os.listdir(tmp_path) == ["data.csv"]
+
+
+def test_measurements_validation_and_errors():
+    m = _measurements(4)
+    with pytest.raises(ValueError, match="alpha_cmd: 3 rows"):
+        Measurements(m.targets, m.alpha_cmd[:3], m.m1, m.m2)
+    with pytest.raises(ValueError, match="m2"):
+        Measurements(m.targets, m.alpha_cmd, m.m1, m.m2[:, :1])
+    e = m.errors
+    np.testing.assert_array_equal(e[:, :2], m.m1 - m.targets[:, :2])
+    # δφ wraps: a target at +179.9° measured at -179.9° is a 0.2° error.
+    t = np.array([[0.0, 0.0, math.radians(179.9)]])
+    mm_ = Measurements(t, np.zeros((1, 4)), [[0.0, 0.0]], [[math.cos(math.radians(-179.9)) * 100,
+                                                               math.sin(math.radians(-179.9)) * 100]])
+    assert math.degrees(mm_.errors[0, 2]) == pytest.approx(0.2, abs=1e-9)
+
+
+# --- campaigns -----------------------------------------------------------------------------
+
+def test_campaign_planted_errors():
+    d = random_errors(np.random.default_rng(4), math.radians(0.05), 0.05)
+    true = Geometry.from_errors(d)
+    robot = AnalyticRobot(true, NonGeometric.off())
+    tracker = LaserTracker(seed=2)
+    m = run_campaign(robot, tracker, CALIBRATION_PLAN, progress=False)
+    nominal = Geometry.nominal()
+    cmds = inverse(nominal, CALIBRATION_PLAN)
+    assert np.array_equal(m.alpha_cmd, cmds)  # the controller uses the nominal model
+    expected = forward(true, cmds) - CALIBRATION_PLAN
+    np.testing.assert_allclose(m.true_poses - CALIBRATION_PLAN, expected, atol=1e-9, rtol=0)
+    err = m.errors
+    assert np.max(np.abs(err[:, 0] - expected[:, 0])) < 5 * tracker.sigma_x_mm
+    assert np.max(np.abs(err[:, 1] - expected[:, 1])) < 5 * tracker.sigma_y_mm
+    assert np.max(np.abs(err[:, 2] - expected[:, 2])) < 5 * tracker.sigma_phi_rad
+    # The planted errors are far above the noise: this test can tell them apart.
+    assert np.ptp(expected[:, 0]) > 50 * tracker.sigma_x_mm
+
+
+def test_campaign_nominal_robot_is_pure_noise():
+    robot = AnalyticRobot(Geometry.nominal(), NonGeometric.off())
+    tracker = LaserTracker(seed=3)
+    m = run_campaign(robot, tracker, CALIBRATION_PLAN, progress=False)
+    np.testing.assert_allclose(m.true_poses, CALIBRATION_PLAN, atol=1e-9, rtol=0)
+    err = m.errors
+    assert np.max(np.abs(err[:, 0])) < 5 * tracker.sigma_x_mm
+    assert np.max(np.abs(err[:, 1])) < 5 * tracker.sigma_y_mm
+    assert np.max(np.abs(err[:, 2])) < 5 * tracker.sigma_phi_rad
+    assert 0.5 * tracker.sigma_x_mm < np.std(err[:, 0]) < 1.5 * tracker.sigma_x_mm
+    # With an ideal tracker the errors vanish.
+    m0 = run_campaign(robot, LaserTracker.ideal(), CALIBRATION_PLAN, progress=False)
+    assert np.max(np.abs(m0.errors)) < 1e-9
+
+
+class _RecordingRobot:
+    """Records every command; the pose is the nominal forward kinematics."""
+
+    def __init__(self):
+        self.geometry = Geometry.nominal()
+        self.log: list[np.ndarray] = []
+
+    def move(self, alpha_cmd):
+        self.log.append(np.array(alpha_cmd))
+        return forward(self.geometry, alpha_cmd)
+
+
+def test_campaign_returns_home_and_uses_given_commands():
+    targets = TEST_POINTS[:3]
+    home = inverse(Geometry.nominal(), np.zeros(3))
+    r = _RecordingRobot()
+    run_campaign(r, LaserTracker.ideal(), targets, progress=False)
+    assert len(r.log) == 6
+    for j in range(3):
+        assert np.array_equal(r.log[2 * j], home)
+    r = _RecordingRobot()
+    cmds = inverse(Geometry.nominal(), targets) + 1e-4
+    m = run_campaign(r, LaserTracker.ideal(), targets, commands=cmds, return_home=False, progress=False)
+    assert len(r.log) == 3 and np.array_equal(np.array(r.log), cmds)
+    assert np.array_equal(m.alpha_cmd, cmds)
+    assert np.max(np.abs(m.errors[:, :2])) > 1e-3  # the offset commands moved it off target
+    # A model geometry changes the commands.
+    model = Geometry.from_errors(np.full(N_PARAMS, 1e-4))
+    m = run_campaign(_RecordingRobot(), LaserTracker.ideal(), targets, model_geometry=model, progress=False)
+    assert np.array_equal(m.alpha_cmd, inverse(model, targets))
+
+
+# --- CLI -----------------------------------------------------------------------------------
+
+def test_cli_measure(tmp_path, capsys):
+    out = tmp_path / "data.csv"
+    rc = main(["measure", "--backend", "analytic", "--no-progress", "-o", str(out)])
+    assert rc == 0
+    m = read_csv(out, min_rows=48)
+    assert len(m) == 48
+    assert np.array_equal(m.targets, CALIBRATION_PLAN)
+    line = capsys.readouterr().out.strip()
+    assert "48 poses" in line and "dx" in line and "dphi" in line and "\n" not in line
+    # Same seed, same file.
+    out2 = tmp_path / "again.csv"
+    main(["measure", "--backend", "analytic", "--no-progress", "-o", str(out2)])
+    assert out2.read_bytes() == out.read_bytes()
