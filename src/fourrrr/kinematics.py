@@ -215,7 +215,10 @@ def _fallback_minimise(g: Geometry, model: str, alpha_true: npt.NDArray[np.float
         hess = np.stack([(f(p + e)[1] - f(p - e)[1]) / (2 * h_fd) for e in np.eye(3) * h_fd], axis=1)
         if not (np.all(np.isfinite(grad)) and np.all(np.isfinite(hess))):
             return None
-        step = -np.linalg.solve(0.5 * (hess + hess.T), grad)
+        try:
+            step = -np.linalg.solve(0.5 * (hess + hess.T), grad)
+        except np.linalg.LinAlgError:  # flat or singular: no isolated equilibrium here
+            return None
         p = p + step
         if np.hypot(step[0], step[1]) + abs(step[2]) * g.L3_mm < tol:
             return p

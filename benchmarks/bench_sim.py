@@ -1,0 +1,78 @@
+"""Benchmark of fourrrr.sim.PymunkRobot: move time, settle steps, loop-closure gap and pose error.
+
+    python benchmarks/bench_sim.py [--moves 200] [--json PATH]
+
+Nominal-ish paper geometry (a random 28-vector, 0.05° / 0.05 mm sigma), non-geometric errors off,
+commands from the nominal model's inverse kinematics (so the servos preload each other). Each move
+starts from the previous settled state; the move sizes are 1 mm and 20 mm, random directions,
+kept inside the 160 mm square.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from fourrrr import sim
+from fourrrr.geometry import Geometry, random_errors
+from fourrrr.kinematics import forward, inverse
+
+
+def run(step_mm: float, moves: int, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    g = Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05))
+    nominal = g.nominal_of()
+    robot = sim.PymunkRobot(g)
+    target = np.zeros(3)
+    robot.move(inverse(nominal, target))
+    ms, steps, gaps, err_xy, err_phi = [], [], [], [], []
+    for _ in range(moves):
+        while True:
+            ang = rng.uniform(0, 2 * np.pi)
+            nxt = target + np.array([step_mm * np.cos(ang), step_mm * np.sin(ang), 0.0])
+            if np.all(np.abs(nxt[:2]) <= 80.0):
+                break
+        target = nxt
+        a = inverse(nominal, target)
+        t0 = time.perf_counter()
+        pose = robot.move(a)
+        ms.append((time.perf_counter() - t0) * 1e3)
+        ref = forward(g, a)
+        steps.append(robot.last_settle.steps)
+        gaps.append(robot.last_settle.gap_mm)
+        err_xy.append(float(np.hypot(*(pose[:2] - ref[:2]))))
+        err_phi.append(abs(float(pose[2] - ref[2])))
+    return {
+        "step_mm": step_mm, "moves": moves,
+        "median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)), "max_ms": float(np.max(ms)),
+        "median_steps": float(np.median(steps)), "max_steps": int(np.max(steps)),
+        "max_gap_mm": float(np.max(gaps)), "max_err_xy_mm": float(np.max(err_xy)),
+        "max_err_phi_rad": float(np.max(err_phi)),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--moves", type=int, default=200, help="moves per size (default 200)")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--json", metavar="PATH", help="also write the numbers as JSON here")
+    args = ap.parse_args()
+    rows = [run(s, args.moves, args.seed) for s in (1.0, 20.0)]
+    print(f"PymunkRobot: dt {sim.DT_S:g} s, {sim.SOLVER_ITERATIONS} iterations, check every {sim.CHECK_EVERY_STEPS} steps")
+    print(f"{'move':>7} {'median ms':>10} {'p90 ms':>8} {'steps med/max':>14} {'max gap mm':>11} "
+          f"{'max |dxy| mm':>13} {'max |dphi| rad':>15}")
+    for r in rows:
+        print(f"{r['step_mm']:5.0f}mm {r['median_ms']:10.3f} {r['p90_ms']:8.3f} "
+              f"{r['median_steps']:7.0f}/{r['max_steps']:<6d} {r['max_gap_mm']:11.2e} {r['max_err_xy_mm']:13.2e} "
+              f"{r['max_err_phi_rad']:15.2e}")
+    if args.json:
+        meta = {"dt_s": sim.DT_S, "iterations": sim.SOLVER_ITERATIONS, "check_every_steps": sim.CHECK_EVERY_STEPS}
+        with open(args.json, "w") as fh:
+            json.dump({"config": meta, "results": rows}, fh, indent=2)
+
+
+if __name__ == "__main__":
+    main()

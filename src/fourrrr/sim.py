@@ -1,0 +1,399 @@
+"""Rigid-body simulation of the 4RRR in pymunk (SPEC §5): the robot the calibration is tested on.
+
+Bodies: a static base, four driving links O_n B_n, four follower links B_n C_n and the moving
+platform (centre M, joints C_n), joined by ``pymunk.PivotJoint`` at O_n, B_n, C_n. Each servo is a
+stiff ``pymunk.DampedRotarySpring`` between the driving link and the base whose rest angle is the
+true link angle ``alpha_true`` (``NonGeometric.rest_angles``). A move sets the rest angles and
+steps the world on from where it was until it has settled, detected from the loop-closure gap at
+every joint and every body's speed. No gravity: the robot is horizontal.
+
+Units inside: mm, kg, s, rad; so forces are kg·mm/s² (= mN), torques kg·mm²/s² (= µN·m).
+
+Body conventions: a driving link's body origin sits at O_n and its local +x axis points along
+the link to B_n, so its body angle *is* the link angle alpha_n (SPEC §1: at O_n, from +X, CCW);
+a follower link's origin is B_n and its angle is theta_n; the platform's origin is M, its angle
+is phi (0 at phi = 0), and its joint n sits at local ``L3_n e(beta_n)``.
+
+Passive-joint clearance (pin of B_n / C_n in a hole of radial clearance c): a loaded pin rests
+against its hole wall along the load, and a follower link is a two-force member, so each pin
+sits c along the link axis from its hole centre, outwards under tension, inwards under
+compression. It is modelled so: the pivot anchors on the follower link move by ±c along its axis
+(pin side +1 / -1, 0 = centred at the start), the side is read from the settled link tension,
+and when a side changes the pins cross their holes and the robot settles again. Below
+``robot.CLEARANCE_FLOAT_FORCE`` a pin keeps its side, so the approach direction matters.
+A ``pymunk.SlideJoint(min=0, max=c)`` pin-in-hole was tried and cannot settle: Chipmunk drops a
+slide joint (and its warm-started impulse) in any step that begins with the pin not beyond the
+wall, so a pin pressed on its wall by the servo preload is alternately free and caught and
+rattles at mm/s for ever (measured for dt 0.3–2.5 ms, bias 0.02–0.5/step, global damping).
+
+Determinism: the world is rebuilt from scratch by :meth:`PymunkRobot.reseed` (pymunk's copy and
+pickle do not reproduce runs); with the same arguments and commands two robots give bit-identical
+poses.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+import pymunk
+
+from fourrrr.geometry import N_CHAINS, Geometry
+from fourrrr.kinematics import forward
+from fourrrr.nongeometric import NonGeometric
+from fourrrr.robot import CLEARANCE_FLOAT_FORCE, SERVO_STIFFNESS, TORQUE_TO_NM, check_command
+
+# --- physical model -----------------------------------------------------------------------
+# The equilibrium does not depend on the masses; they shape the settling only. With the
+# follower links and the platform light next to the driving links the platform's generalised
+# mass is nearly proportional to its stiffness (both sum J_nᵀJ_n over the chains), so the three
+# modes share one frequency sqrt(k / I_O) and one damping ratio.
+DRIVING_LINK_MASS_KG = 1.0  # driving link O_n B_n, a uniform rod [kg]
+FOLLOWER_LINK_MASS_KG = 0.05  # follower link B_n C_n, a uniform rod [kg]
+PLATFORM_MASS_KG = 0.1  # moving platform [kg]
+PLATFORM_RADIUS_OF_GYRATION_MM = 80.0  # platform moment of inertia = m r² [mm]
+SPRING_DAMPING_RATIO = 0.25  # servo damping / critical damping 2 sqrt(k I_O) of the link about O_n [-]
+# (0.25, not 1: in pymunk's step the damper acts implicitly on top of the explicit spring;
+# swept with DT_S for the fewest steps to 1e-6 mm over 1 and 20 mm moves.)
+
+# --- integrator ---------------------------------------------------------------------------
+DT_S = 2.5e-3  # time step [s]; omega dt = sqrt(k / I_O) dt ≈ 1.25 at k = 5e9
+SOLVER_ITERATIONS = 30  # pymunk constraint-solver iterations per step [-]
+JOINT_BIAS_PER_STEP = 0.5  # fraction of a joint's position error corrected per step [-]
+
+# --- settling -----------------------------------------------------------------------------
+CHECK_EVERY_STEPS = 10  # settle check every this many steps [-]
+SETTLE_GAP_MM = 1e-6  # loop-closure gap at every joint below this [mm]
+SETTLE_SPEED_MM_S = 1e-3  # every body's linear speed below this [mm/s]
+SETTLE_ANGULAR_SPEED_RAD_S = 1e-5  # every body's angular speed below this [rad/s]
+MAX_SETTLE_STEPS = 20000  # step budget of one settle before SimulationError [-]
+DIVERGED_GAP_MM = 100.0  # a joint gap this large means the integration blew up [mm]
+DIVERGENCE_CHECK_STEPS = 100  # look for a blown-up joint gap every this many steps [-]
+MAX_CLEARANCE_PASSES = 4  # settles per move while pins change side [-]
+
+# --- reachability pre-check ---------------------------------------------------------------
+REACH_MAX_ITER = 8  # Gauss-Newton steps of the fast reachability check [-]
+REACH_TOL_MM = 1e-3  # its convergence: step below this [mm, phi scaled by 100 mm]
+REACH_MARGIN = 1.0 - 1e-9  # a chain is in reach when |law-of-cosines argument| is below this [-]
+
+
+class SimulationError(RuntimeError):
+    """The rigid-body simulation did not settle (step budget spent) or diverged (non-finite state)."""
+
+
+@dataclass(frozen=True)
+class SettleInfo:
+    """How the last move settled.
+
+    steps: time steps taken (all clearance passes); passes: settles (1 unless pins changed side);
+    gap_mm: largest loop-closure gap over all joints [mm]; speed_mm_s: largest body linear speed
+    [mm/s]; angular_speed_rad_s: largest body angular speed [rad/s].
+    """
+
+    steps: int
+    passes: int
+    gap_mm: float
+    speed_mm_s: float
+    angular_speed_rad_s: float
+
+
+@dataclass
+class _Joint:
+    """A joint: its constraint, two bodies and an anchor on each (body-local) [mm]."""
+
+    name: str
+    constraint: pymunk.PivotJoint
+    a: pymunk.Body
+    anchor_a: tuple[float, float]
+    b: pymunk.Body
+    anchor_b: tuple[float, float]
+
+    def set_anchor_b(self, anchor: tuple[float, float]) -> None:
+        self.constraint.anchor_b = anchor
+        self.anchor_b = anchor
+
+    def set_anchor_a(self, anchor: tuple[float, float]) -> None:
+        self.constraint.anchor_a = anchor
+        self.anchor_a = anchor
+
+    def gap(self) -> float:
+        pa = self.a.local_to_world(self.anchor_a)
+        pb = self.b.local_to_world(self.anchor_b)
+        return math.hypot(pa.x - pb.x, pa.y - pb.y)
+
+
+def _rod_moment(mass: float, length: float) -> float:
+    """Moment of inertia of a uniform rod about its centre [kg·mm²]."""
+    return mass * length * length / 12.0
+
+
+def _chain_angles(ch: tuple[float, ...], x: float, y: float, phi: float) -> tuple[float, float, float, float]:
+    """(alpha, theta, gamma, cos_arg) of one chain (mode +1) at a pose, in plain floats [rad]."""
+    ox, oy, l1, l2, l3, beta = ch
+    gamma = beta + phi
+    cx, cy = x + l3 * math.cos(gamma), y + l3 * math.sin(gamma)
+    dx, dy = cx - ox, cy - oy
+    dist = math.hypot(dx, dy)
+    cos_arg = (l1 * l1 + dist * dist - l2 * l2) / (2 * l1 * dist)
+    alpha = math.atan2(dy, dx) + math.acos(max(-1.0, min(1.0, cos_arg)))
+    theta = math.atan2(cy - oy - l1 * math.sin(alpha), cx - ox - l1 * math.cos(alpha))
+    return alpha, theta, gamma, cos_arg
+
+
+def _fast_reachable(chains: list[tuple[float, ...]], start: npt.NDArray[np.float64],
+                    rest: npt.NDArray[np.float64]) -> bool:
+    """True when Gauss-Newton on the servo model converges from ``start`` with all chains in reach.
+
+    False means "not shown reachable" (let ``kinematics.forward`` decide), not "unreachable".
+    """
+    x, y, phi = (float(v) for v in start)
+    for _ in range(REACH_MAX_ITER):
+        h = np.zeros((3, 3))
+        b = np.zeros(3)
+        for ch, r_n in zip(chains, rest):
+            alpha, theta, gamma, cos_arg = _chain_angles(ch, x, y, phi)
+            if not abs(cos_arg) < REACH_MARGIN:
+                return False
+            s = ch[2] * math.sin(theta - alpha)
+            if abs(s) < 1e-9:
+                return False
+            row = np.array([math.cos(theta), math.sin(theta), ch[4] * math.sin(theta - gamma)]) / s
+            res = (alpha - float(r_n) + math.pi) % (2 * math.pi) - math.pi
+            h += np.outer(row, row)
+            b -= row * res
+        try:
+            dx, dy, dphi = np.linalg.solve(h, b)
+        except np.linalg.LinAlgError:
+            return False
+        if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dphi)):
+            return False
+        x, y, phi = x + dx, y + dy, phi + dphi
+        if math.hypot(dx, dy) + abs(dphi) * 100.0 < REACH_TOL_MM:
+            return all(abs(_chain_angles(ch, x, y, phi)[3]) < REACH_MARGIN for ch in chains)
+    return False
+
+
+class PymunkRobot:
+    """The 4RRR as a pymunk rigid-body model, following :class:`fourrrr.robot.Robot`.
+
+    geometry: the true geometry. nongeometric: non-geometric errors (``None`` or ``False``:
+    none). seed: servo-noise stream. stiffness: servo stiffness k [kg·mm²/s²/rad].
+    After each move ``last_settle`` (:class:`SettleInfo`) says how it settled.
+    """
+
+    def __init__(self, geometry: Geometry, nongeometric: NonGeometric | None | bool = None, seed: int | None = 0,
+                 stiffness: float = SERVO_STIFFNESS):
+        self.geometry = geometry
+        if nongeometric is None or nongeometric is False:
+            nongeometric = NonGeometric.off()
+        if not isinstance(nongeometric, NonGeometric):
+            raise TypeError(f"nongeometric: expected a NonGeometric, None or False, got {nongeometric!r}")
+        self.nongeometric = nongeometric
+        self.stiffness = float(stiffness)
+        if not (math.isfinite(self.stiffness) and self.stiffness > 0):
+            raise ValueError(f"stiffness must be a positive finite value, got {stiffness!r}")
+        self.reseed(seed)
+
+    # --- world construction --------------------------------------------------------------
+    def reseed(self, seed: int | None) -> None:
+        """Restart the noise stream and build a fresh world, assembled at home (pins centred)."""
+        self._rng = np.random.default_rng(seed)
+        g = self.geometry
+        self._chains = [(float(g.base[n, 0]), float(g.base[n, 1]), float(g.L1[n]), float(g.L2[n]),
+                         float(g.L3[n]), float(g.beta[n])) for n in range(N_CHAINS)]
+        home = np.zeros(3)
+        self._space = pymunk.Space()
+        self._space.gravity = (0.0, 0.0)
+        self._space.iterations = SOLVER_ITERATIONS
+        self._joints: dict[str, _Joint] = {}
+        self._springs: list[pymunk.DampedRotarySpring] = []
+        self._drivers: list[pymunk.Body] = []
+        self._followers: list[pymunk.Body] = []
+        self._bodies: list[pymunk.Body] = []
+        base = self.add_base()
+        self._platform = self.add_platform(home)
+        for n in range(N_CHAINS):
+            alpha, theta, _, _ = _chain_angles(self._chains[n], 0.0, 0.0, 0.0)
+            self.add_chain(base, n, alpha, theta)
+        self._side = np.zeros(N_CHAINS)  # pin side per follower link: +1 tension, -1 compression, 0 centred
+        self._rest = np.array([d.angle for d in self._drivers])
+        self._pose = home
+        self._torque = np.zeros(N_CHAINS)
+        self.last_settle: SettleInfo | None = None
+
+    def add_base(self) -> pymunk.Body:
+        """The static base: the space's static body, body frame = world frame (O_n are world points)."""
+        return self._space.static_body
+
+    def add_platform(self, pose: npt.NDArray[np.float64]) -> pymunk.Body:
+        """The moving platform at ``pose`` (3,) [mm, mm, rad]."""
+        body = pymunk.Body(PLATFORM_MASS_KG, PLATFORM_MASS_KG * PLATFORM_RADIUS_OF_GYRATION_MM ** 2)
+        body.angle = float(pose[2])  # angle before position: pymunk turns a body about its centre of gravity
+        body.position = (float(pose[0]), float(pose[1]))
+        self._space.add(body)
+        self._bodies.append(body)
+        return body
+
+    def _add_joint(self, name: str, a: pymunk.Body, anchor_a: tuple[float, float], b: pymunk.Body,
+                   anchor_b: tuple[float, float]) -> None:
+        c = pymunk.PivotJoint(a, b, anchor_a, anchor_b)
+        c.error_bias = (1.0 - JOINT_BIAS_PER_STEP) ** (1.0 / DT_S)  # pymunk: error left after 1 s
+        c.collide_bodies = False
+        self._space.add(c)
+        self._joints[name] = _Joint(name, c, a, anchor_a, b, anchor_b)
+
+    def add_chain(self, base: pymunk.Body, n: int, alpha: float, theta: float) -> None:
+        """Chain n (0-based): driving link at angle alpha, follower at theta [rad], servo, joints O, B, C."""
+        ox, oy, l1, l2, l3, beta = self._chains[n]
+        drive = pymunk.Body(DRIVING_LINK_MASS_KG, _rod_moment(DRIVING_LINK_MASS_KG, l1))
+        drive.center_of_gravity = (l1 / 2, 0.0)
+        drive.angle = alpha
+        drive.position = (ox, oy)
+        follow = pymunk.Body(FOLLOWER_LINK_MASS_KG, _rod_moment(FOLLOWER_LINK_MASS_KG, l2))
+        follow.center_of_gravity = (l2 / 2, 0.0)
+        follow.angle = theta
+        follow.position = drive.local_to_world((l1, 0.0))
+        self._space.add(drive, follow)
+        self._bodies += [drive, follow]
+        self._drivers.append(drive)
+        self._followers.append(follow)
+        self._add_joint(f"O{n + 1}", base, (ox, oy), drive, (0.0, 0.0))
+        self._add_joint(f"B{n + 1}", drive, (l1, 0.0), follow, (0.0, 0.0))
+        self._add_joint(f"C{n + 1}", follow, (l2, 0.0), self._platform, (l3 * math.cos(beta), l3 * math.sin(beta)))
+        i_o = _rod_moment(DRIVING_LINK_MASS_KG, l1) + DRIVING_LINK_MASS_KG * (l1 / 2) ** 2  # about O_n
+        damping = SPRING_DAMPING_RATIO * 2.0 * math.sqrt(self.stiffness * i_o)
+        # pymunk's rotary spring drives angle(a) - angle(b) to rest_angle: a = link, b = base.
+        spring = pymunk.DampedRotarySpring(drive, base, alpha, self.stiffness, damping)
+        self._space.add(spring)
+        self._springs.append(spring)
+
+    def _place_pins(self, side: npt.NDArray[np.float64]) -> None:
+        """Put the pins of B_n, C_n on their hole walls: follower anchors ±c along the link axis."""
+        c = self.nongeometric.effective_clearance_mm
+        for n in range(N_CHAINS):
+            s = float(side[n]) * c
+            self._joints[f"B{n + 1}"].set_anchor_b((-s, 0.0))
+            self._joints[f"C{n + 1}"].set_anchor_a((self._chains[n][3] + s, 0.0))
+
+    # --- settling ------------------------------------------------------------------------
+    def _speeds(self) -> tuple[float, float]:
+        speed = ang = 0.0
+        for body in self._bodies:
+            v = body.velocity
+            s = math.hypot(v.x, v.y)
+            w = abs(body.angular_velocity)
+            if not s <= speed:  # also takes a NaN
+                speed = s
+            if not w <= ang:
+                ang = w
+        return speed, ang
+
+    def _max_gap(self) -> float:
+        gap = 0.0
+        for j in self._joints.values():
+            d = j.gap()
+            if not d <= gap:
+                gap = d
+        return gap
+
+    def _settle(self, budget: int) -> tuple[int, float, float, float]:
+        """Step until settled; returns (steps, gap, speed, angular speed)."""
+        step = self._space.step
+        steps = 0
+        while True:
+            for _ in range(CHECK_EVERY_STEPS):
+                step(DT_S)
+            steps += CHECK_EVERY_STEPS
+            speed, ang = self._speeds()
+            if not (math.isfinite(speed) and math.isfinite(ang)):
+                self._diverged(steps)
+            if speed <= SETTLE_SPEED_MM_S and ang <= SETTLE_ANGULAR_SPEED_RAD_S:
+                gap = self._max_gap()
+                if gap <= SETTLE_GAP_MM:
+                    return steps, gap, speed, ang
+            if steps % DIVERGENCE_CHECK_STEPS == 0 and not self._max_gap() < DIVERGED_GAP_MM:
+                self._diverged(steps)
+            if steps >= budget:
+                gap = self._max_gap()
+                raise SimulationError(
+                    f"robot did not settle within {budget} steps ({budget * DT_S:g} s of simulated time): max joint "
+                    f"gap {gap:.3g} mm (limit {SETTLE_GAP_MM:g}), max body speed {speed:.3g} mm/s (limit "
+                    f"{SETTLE_SPEED_MM_S:g}), max angular speed {ang:.3g} rad/s (limit {SETTLE_ANGULAR_SPEED_RAD_S:g})")
+
+    def _diverged(self, steps: int) -> None:
+        bad = [f"body {i}" for i, b in enumerate(self._bodies)
+               if not all(math.isfinite(v) for v in (*b.position, *b.velocity, b.angle, b.angular_velocity))]
+        what = f"non-finite state of {', '.join(bad)}" if bad else f"joint gap {self._max_gap():.3g} mm"
+        raise SimulationError(
+            f"simulation diverged after {steps} steps ({what}): servo stiffness {self.stiffness:g} kg·mm²/s²/rad "
+            f"is unstable with dt {DT_S:g} s (the integration needs sqrt(k / I) dt below about 2)")
+
+    # --- Robot protocol ------------------------------------------------------------------
+    def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Drive to encoder angles alpha_cmd (4,) [rad]; step until settled; return the pose (3,) [mm, mm, rad].
+
+        Raises ValueError (bad command, nothing moves), :class:`fourrrr.WorkspaceError` (out of
+        reach, raised before anything moves) or :class:`SimulationError` (no settle, divergence).
+        """
+        a = check_command(alpha_cmd)
+        g = self.geometry
+        rest = self.nongeometric.rest_angles(a, g.dalpha, self._rng)  # the same draws as AnalyticRobot.move
+        if not _fast_reachable(self._chains, self._pose, rest):
+            forward(g, rest - g.dalpha, initial=self._pose)  # raises WorkspaceError naming the chain
+        link = np.array([d.angle for d in self._drivers])
+        rest = link + (rest - link + np.pi) % (2 * np.pi) - np.pi  # the servo turns the short way
+        for spring, r in zip(self._springs, rest):
+            spring.rest_angle = float(r)
+        self._rest = rest
+        clearance = self.nongeometric.effective_clearance_mm
+        total = passes = 0
+        while True:
+            steps, gap, speed, ang = self._settle(MAX_SETTLE_STEPS)
+            total += steps
+            passes += 1
+            alpha = np.array([d.angle for d in self._drivers])
+            torque = self.stiffness * (rest - alpha)
+            if clearance == 0.0 or passes >= MAX_CLEARANCE_PASSES:
+                break
+            theta = np.array([f.angle for f in self._followers])
+            tension = -torque / (g.L1 * np.sin(theta - alpha))  # two-force member, see robot.follower_tension
+            side = np.where(np.abs(tension) > CLEARANCE_FLOAT_FORCE, np.sign(tension), self._side)
+            if np.array_equal(side, self._side):
+                break
+            self._side = side
+            self._place_pins(side)
+        self.last_settle = SettleInfo(total, passes, gap, speed, ang)
+        p = self._platform
+        self._pose = np.array([p.position.x, p.position.y, p.angle])
+        self._torque = torque
+        return self._pose.copy()
+
+    @property
+    def pose(self) -> npt.NDArray[np.float64]:
+        """Pose after the last move (3,) [mm, mm, rad]."""
+        return self._pose.copy()
+
+    @property
+    def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
+        """Servo spring torques k (rest - alpha) after the last move, shape (4,) [N·m]."""
+        return self._torque * TORQUE_TO_NM
+
+    @property
+    def rest_angles(self) -> npt.NDArray[np.float64]:
+        """Rest angles of the servo springs in the last move (4,) [rad]."""
+        return self._rest.copy()
+
+    @property
+    def pin_sides(self) -> npt.NDArray[np.float64]:
+        """Pin side per follower link (4,): +1 tension, -1 compression, 0 centred (clearance only)."""
+        return self._side.copy()
+
+    def link_angles(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Body angles (alpha, theta) of the driving and follower links now, each (4,) [rad]."""
+        return np.array([d.angle for d in self._drivers]), np.array([f.angle for f in self._followers])
+
+    def joint_gaps_mm(self) -> dict[str, float]:
+        """Loop-closure gap of every joint now [mm], by joint name (O1, B1, C1, ..., C4)."""
+        return {name: j.gap() for name, j in self._joints.items()}

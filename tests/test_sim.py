@@ -1,0 +1,261 @@
+"""The pymunk robot (fourrrr.sim): accuracy against the analytic equilibrium, torques, determinism,
+errors, clearance."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+import fourrrr.sim as sim
+from fourrrr import WorkspaceError
+from fourrrr.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry, random_errors
+from fourrrr.kinematics import chain_state, forward, inverse, servo_jacobian
+from fourrrr.nongeometric import NonGeometric
+from fourrrr.presets import robot_spec
+from fourrrr.robot import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, Robot, follower_tension
+from fourrrr.sim import PymunkRobot, SimulationError
+
+TOL_XY_MM = 1e-4  # SPEC §5
+TOL_PHI_RAD = 1e-6
+
+
+def _random_geometry(rng: np.random.Generator) -> Geometry:
+    return Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05))
+
+
+def _command(g: Geometry, pose) -> np.ndarray:
+    """What a controller with the nominal model commands: inconsistent for the true robot (preload)."""
+    return inverse(g.nominal_of(), np.asarray(pose, dtype=float))
+
+
+def _noisy() -> NonGeometric:
+    amp = np.full((N_CHAINS, 2), 2e-5)
+    phase = np.arange(2 * N_CHAINS, dtype=float).reshape(N_CHAINS, 2)
+    return NonGeometric(transmission_amp_rad=amp, transmission_phase_rad=phase, servo_noise_rad=2e-5,
+                        clearance_mm=0.003)
+
+
+def test_follows_robot_protocol():
+    r = PymunkRobot(Geometry.nominal(), nongeometric=False)
+    assert isinstance(r, Robot)
+    assert r.nongeometric.to_dict() == NonGeometric.off().to_dict()
+    np.testing.assert_array_equal(r.pose, np.zeros(3))
+    assert max(r.joint_gaps_mm().values()) < 1e-9  # assembled closed at home
+
+
+def test_settled_pose_matches_analytic_equilibrium():
+    """54 (geometry, pose) pairs, each reached by moving from the previous settled state."""
+    rng = np.random.default_rng(2024)
+    worst_xy = worst_phi = 0.0
+    count = 0
+    for _ in range(3):
+        g = _random_geometry(rng)
+        robot = PymunkRobot(g)
+        for i in range(18):
+            phi = rng.uniform(-0.05, 0.05) if i % 3 == 0 else 0.0
+            target = np.array([rng.uniform(-80, 80), rng.uniform(-80, 80), phi])
+            a = _command(g, target)
+            pose = robot.move(a)
+            ref = forward(g, a)
+            worst_xy = max(worst_xy, float(np.hypot(*(pose[:2] - ref[:2]))))
+            worst_phi = max(worst_phi, abs(float(pose[2] - ref[2])))
+            assert robot.last_settle.gap_mm <= sim.SETTLE_GAP_MM
+            count += 1
+    assert count >= 50
+    assert worst_xy <= TOL_XY_MM, worst_xy
+    assert worst_phi <= TOL_PHI_RAD, worst_phi
+
+
+def test_small_and_large_moves_from_previous_state():
+    g = _random_geometry(np.random.default_rng(5))
+    robot = PymunkRobot(g)
+    for target in ([1.0, 0.0, 0.0], [1.0, 1.0, 0.0], [21.0, 1.0, 0.0], [21.0, -19.0, 0.01], [-60.0, 70.0, 0.0]):
+        a = _command(g, target)
+        pose = robot.move(a)
+        ref = forward(g, a)
+        assert np.hypot(*(pose[:2] - ref[:2])) <= TOL_XY_MM
+        assert abs(pose[2] - ref[2]) <= TOL_PHI_RAD
+        # the robot moved there physically: it took steps and ended with every joint closed
+        assert robot.last_settle.steps > 0
+        assert max(robot.joint_gaps_mm().values()) <= sim.SETTLE_GAP_MM
+
+
+def test_torques_match_statics_and_show_redundant_actuation():
+    g = _random_geometry(np.random.default_rng(11))
+    robot = PymunkRobot(g)
+    pose = robot.move(_command(g, [30.0, 30.0, 0.0]))
+    tau_sim = robot.servo_torques_Nm
+    tau_ref, _ = follower_tension(g, pose, robot.rest_angles)
+    tau_ref = tau_ref * TORQUE_TO_NM
+    # Tolerance: the body angles differ from the rigid inverse kinematics at the reported pose by
+    # |dalpha/dpose| * (pose error + joint gap); times k.
+    state = chain_state(g, pose[None, :])
+    jac = servo_jacobian(g, state)[0]  # (4, 3) rad per mm, mm, rad
+    dx = np.array([TOL_XY_MM, TOL_XY_MM, TOL_PHI_RAD])
+    dalpha = np.abs(jac) @ dx + sim.SETTLE_GAP_MM / g.L1 * 2
+    tol = SERVO_STIFFNESS * dalpha * TORQUE_TO_NM
+    assert np.all(np.abs(tau_sim - tau_ref) <= tol), (tau_sim - tau_ref, tol)
+    # Redundant actuation: the servos fight each other (torques far above the tolerance) ...
+    assert np.max(np.abs(tau_sim)) > 100 * np.max(tol)
+    # ... while the net generalised force on the platform, sum_n tau_n d alpha_n / d pose, is ~0.
+    net = jac.T @ tau_sim
+    scale = np.abs(jac.T) @ np.abs(tau_sim)
+    assert np.all(np.abs(net) <= 1e-3 * scale), (net, scale)
+    # No geometric error, consistent commands: no fight, torques ~0.
+    nominal = PymunkRobot(Geometry.nominal())
+    nominal.move(inverse(Geometry.nominal(), [30.0, 30.0, 0.0]))
+    assert np.max(np.abs(nominal.servo_torques_Nm)) < 1e-3 * np.max(np.abs(tau_sim))
+
+
+def _sequence(robot, g):
+    out = []
+    for target in ([5.0, 0.0, 0.0], [5.0, 6.0, 0.0], [-20.0, 6.0, 0.01], [0.0, 0.0, 0.0]):
+        out.append(robot.move(_command(g, target)))
+        out.append(robot.servo_torques_Nm)
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("ng", [_noisy(), robot_spec("paper").nongeometric], ids=["noisy", "paper"])
+def test_bit_identical_for_same_seed(ng):
+    g = _random_geometry(np.random.default_rng(3))
+    a = _sequence(PymunkRobot(g, ng, seed=7), g)
+    b = _sequence(PymunkRobot(g, ng, seed=7), g)
+    assert np.array_equal(a, b)  # exactly, not allclose
+    used = PymunkRobot(g, ng, seed=1)
+    _sequence(used, g)
+    used.reseed(7)  # a fresh world and noise stream
+    assert np.array_equal(_sequence(used, g), a)
+
+
+def test_different_seed_differs_when_noise_on():
+    g = _random_geometry(np.random.default_rng(3))
+    a = _sequence(PymunkRobot(g, _noisy(), seed=7), g)
+    b = _sequence(PymunkRobot(g, _noisy(), seed=8), g)
+    assert not np.array_equal(a, b)
+    assert np.max(np.abs(a - b)) > 1e-4
+
+
+def test_same_noise_draws_as_analytic_robot():
+    g = _random_geometry(np.random.default_rng(4))
+    ng = replace(_noisy(), clearance_on=False)
+    pym, ana = PymunkRobot(g, ng, seed=9), AnalyticRobot(g, ng, seed=9)
+    other = AnalyticRobot(g, ng, seed=10)
+    for target in ([10.0, 0.0, 0.0], [10.0, -30.0, 0.0], [-45.0, 20.0, 0.02]):
+        a = _command(g, target)
+        p, q, r = pym.move(a), ana.move(a), other.move(a)
+        assert np.hypot(*(p[:2] - q[:2])) <= TOL_XY_MM and abs(p[2] - q[2]) <= TOL_PHI_RAD
+        assert np.hypot(*(p[:2] - r[:2])) > 10 * TOL_XY_MM  # the noise is visible
+
+
+@pytest.mark.parametrize("bad, chain", [([0.1, np.nan, 0.2, 0.3], 2), ([0.1, 0.2, 0.3, np.inf], 4)])
+def test_non_finite_command_names_chain_and_moves_nothing(bad, chain):
+    g = Geometry.nominal()
+    robot = PymunkRobot(g)
+    before = robot.move(inverse(g, [10.0, 5.0, 0.0]))
+    with pytest.raises(ValueError, match=f"chain {chain}"):
+        robot.move(bad)
+    np.testing.assert_array_equal(robot.pose, before)
+
+
+def test_wrong_shape_command_raises():
+    robot = PymunkRobot(Geometry.nominal())
+    with pytest.raises(ValueError, match="4 joint angles"):
+        robot.move([0.1, 0.2, 0.3])
+    np.testing.assert_array_equal(robot.pose, np.zeros(3))
+
+
+def test_unreachable_command_raises_workspace_error_before_moving(monkeypatch):
+    """The reach check is kinematics.forward's (the fast pre-check only clears easy cases)."""
+    g = Geometry.nominal()
+    robot = PymunkRobot(g)
+    before = robot.move(inverse(g, [10.0, 5.0, 0.0]))
+    calls = []
+
+    def refuse(geometry, alpha_cmd, **kw):
+        calls.append(alpha_cmd)
+        raise WorkspaceError("alpha_cmd row 0 is out of reach of chain 3", chain=3, index=0)
+
+    monkeypatch.setattr(sim, "_fast_reachable", lambda *args: False)
+    monkeypatch.setattr(sim, "forward", refuse)
+    steps_before = robot.last_settle
+    with pytest.raises(WorkspaceError, match="chain 3") as info:
+        robot.move(inverse(g, [12.0, 5.0, 0.0]))
+    assert info.value.chain == 3 and len(calls) == 1
+    np.testing.assert_array_equal(robot.pose, before)
+    assert robot.last_settle is steps_before  # nothing was simulated
+    monkeypatch.undo()
+    assert robot.move(inverse(g, [10.0, 5.0, 0.0])) == pytest.approx(before, abs=1e-6)  # still usable
+
+
+def test_fast_reach_check_agrees_with_forward():
+    g = _random_geometry(np.random.default_rng(6))
+    robot = PymunkRobot(g)
+    a = _command(g, [70.0, -70.0, 0.04])
+    assert sim._fast_reachable(robot._chains, np.zeros(3), a + g.dalpha)
+    far = np.array([1.0, 0.0, 0.0, 0.0]) + inverse(g, [0.0, 0.0, 0.0])
+    try:
+        forward(g, far)
+    except WorkspaceError:
+        assert not sim._fast_reachable(robot._chains, np.zeros(3), far + g.dalpha)
+
+
+def test_absurd_stiffness_diverges_with_simulation_error():
+    robot = PymunkRobot(Geometry.nominal(), stiffness=1e16)
+    with pytest.raises(SimulationError, match="diverged"):
+        robot.move(inverse(Geometry.nominal(), [5.0, 0.0, 0.0]))
+    assert issubclass(SimulationError, RuntimeError)
+
+
+def test_step_budget_raises_simulation_error(monkeypatch):
+    monkeypatch.setattr(sim, "MAX_SETTLE_STEPS", 10)
+    robot = PymunkRobot(Geometry.nominal())
+    with pytest.raises(SimulationError, match="did not settle within 10 steps"):
+        robot.move(inverse(Geometry.nominal(), [20.0, 0.0, 0.0]))
+
+
+def _clearance_bound(g: Geometry, a: np.ndarray, c: float) -> float:
+    """|pose shift| allowed by clearance: each follower link's length moves by 2c, transferred to the pose."""
+    base = forward(g, a)
+    total = 0.0
+    for n in range(N_CHAINS):
+        d = g.errors.copy()
+        d[n * PARAMS_PER_CHAIN + I_DL2] += 2 * c
+        total += float(np.hypot(*(forward(g.with_errors(d), a)[:2] - base[:2])))
+    return total
+
+
+def test_clearance_shift_is_bounded_and_matches_analytic_model():
+    g = _random_geometry(np.random.default_rng(8))
+    c = 0.005
+    ng = replace(NonGeometric.off(), clearance_on=True, clearance_mm=c)
+    pym, ana, free = PymunkRobot(g, ng), AnalyticRobot(g, ng), PymunkRobot(g)
+    shifted = 0
+    for target in ([10.0, 0.0, 0.0], [30.0, 30.0, 0.0], [-40.0, 20.0, 0.0], [20.0, -60.0, 0.03]):
+        a = _command(g, target)
+        p, q, f = pym.move(a), ana.move(a), free.move(a)
+        shift = float(np.hypot(*(p[:2] - f[:2])))
+        assert shift <= 1.01 * _clearance_bound(g, a, c)
+        shifted += shift > 10 * TOL_XY_MM
+        assert np.array_equal(pym.pin_sides, ana._side)
+        assert np.hypot(*(p[:2] - q[:2])) <= TOL_XY_MM and abs(p[2] - q[2]) <= TOL_PHI_RAD
+    assert shifted >= 3  # clearance is felt
+
+
+def test_clearance_unloaded_target_stays_within_clearance():
+    """Commands consistent with the true geometry leave ~no load: the pins may sit either way
+    (the side model flips; SettleInfo.passes shows it) but the pose stays within the clearance."""
+    g = _random_geometry(np.random.default_rng(8))
+    c = 0.005
+    ng = replace(NonGeometric.off(), clearance_on=True, clearance_mm=c)
+    target = inverse(g, [0.0, 0.0, 0.0])
+    for side in (+1, -1):
+        robot = PymunkRobot(g, ng)
+        robot.move(_command(g, [side * 40.0, side * 40.0, side * 0.03]))  # preloaded on the way
+        pose = robot.move(target)
+        assert 1 <= robot.last_settle.passes <= sim.MAX_CLEARANCE_PASSES
+        assert np.hypot(*pose[:2]) <= _clearance_bound(g, target, c)
+        ana = AnalyticRobot(g, ng)
+        ana.move(_command(g, [side * 40.0, side * 40.0, side * 0.03]))
+        assert np.hypot(*(pose[:2] - ana.move(target)[:2])) <= _clearance_bound(g, target, c)
