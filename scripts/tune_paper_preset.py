@@ -22,32 +22,77 @@ PLAN = np.array([[x, y, 0.0] for y in XS for x in XS if not (x == 0 and y == 0)]
 G = np.linspace(-60, 60, 25)
 DENSE = np.array([[x, y, 0.0] for y in G for x in G])
 TARGET = np.array([0.29, 0.39, 0.30, 0.16, 0.14, 0.14])  # before dx, dy range mm, |dphi| deg; after same
+# Servo slips widen a 625-pose range more than the mean: give the "after" ranges more weight.
+COST_WEIGHT = np.array([1.0, 1.0, 1.0, 3.0, 2.0, 1.0])
 
 
-def poses(g: Geometry, ng: NonGeometric, a: np.ndarray) -> np.ndarray:
-    rest = ng.rest_angles(a, g.dalpha, np.random.default_rng(0))
+def cost_of(m: np.ndarray) -> float:
+    return float(np.sum(COST_WEIGHT * np.log(m / TARGET) ** 2))
+
+
+TRACKER_SIGMA = np.array([1.06e-3, 1.06e-3, 1.5e-5])  # tracker noise of a pose [mm, mm, rad]
+
+
+def poses(g: Geometry, ng: NonGeometric, a: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """True poses for commands (batched; clearance, a µm effect, left out for speed)."""
+    rest = ng.rest_angles(a, g.dalpha, rng)
     return forward(g, rest - g.dalpha)
 
 
-def metrics(g: Geometry, ng: NonGeometric) -> np.ndarray:
+def metrics(g: Geometry, ng: NonGeometric, noise_seeds: int = 1) -> np.ndarray:
+    """Table V before (48 poses, measured) and after the paper's method (dense grid, true)."""
     a = inverse(Geometry.nominal(), PLAN)
-    meas = poses(g, ng, a)
-    e = meas - PLAN
-    comp, _ = calibrate(PLAN, a, meas, "paper")
-    after = poses(g, ng, comp.command(DENSE)) - DENSE
-    return np.array([np.ptp(e[:, 0]), np.ptp(e[:, 1]), np.degrees(np.abs(e[:, 2]).max()),
-                     np.ptp(after[:, 0]), np.ptp(after[:, 1]), np.degrees(np.abs(after[:, 2]).max())])
+    out = []
+    for s in range(noise_seeds):
+        rng = np.random.default_rng(s)
+        meas = poses(g, ng, a, rng) + rng.normal(0, 1, PLAN.shape) * TRACKER_SIGMA
+        e = meas - PLAN
+        comp, _ = calibrate(PLAN, a, meas, "paper")
+        after = poses(g, ng, comp.command(DENSE), rng) - DENSE
+        out.append([np.ptp(e[:, 0]), np.ptp(e[:, 1]), np.degrees(np.abs(e[:, 2]).max()),
+                    np.ptp(after[:, 0]), np.ptp(after[:, 1]), np.degrees(np.abs(after[:, 2]).max())])
+    return np.mean(out, axis=0)
+
+
+PAPER_BEFORE_MID_MM = np.array([(-0.08 + 0.21) / 2, (-0.17 + 0.22) / 2])  # centre of Table V "before" [mm]
+
+
+def center_before(d: np.ndarray, ng: NonGeometric) -> np.ndarray:
+    """Shift all four base joints by one vector so the "before" errors centre on Table V's.
+
+    A common shift of every O_n translates the whole robot exactly: ranges, rotation and the
+    calibrated results are unchanged, only the uncalibrated offset moves.
+    """
+    a = inverse(Geometry.nominal(), PLAN)
+    e = poses(Geometry.from_errors(d), replace(ng, noise_on=False), a, np.random.default_rng(0)) - PLAN
+    mid = (e[:, :2].min(axis=0) + e[:, :2].max(axis=0)) / 2
+    out = d.copy()
+    out[4::7] += PAPER_BEFORE_MID_MM[0] - mid[0]
+    out[5::7] += PAPER_BEFORE_MID_MM[1] - mid[1]
+    return out
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--from-preset", action="store_true",
+                    help="skip the random search; refine the current preset with servo and tracker noise on")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     base_ng = NonGeometric(noise_on=False, clearance_on=False)
+    noise_seeds = 1
     best = (np.inf, None)
-    for t in range(args.trials):
+    if args.from_preset:
+        from fourrrr.presets import robot_spec
+
+        spec = robot_spec("paper")
+        ng = replace(spec.nongeometric, clearance_on=False)
+        noise_seeds = 3
+        m = metrics(spec.geometry, ng, noise_seeds)
+        best = (cost_of(m), (spec.geometry.errors.copy(), ng, m))
+        print(f"preset: cost {best[0]:.4f} metrics {np.round(m, 3)}")
+    for t in range(0 if args.from_preset else args.trials):
         d = random_errors(rng, np.radians(rng.uniform(0.03, 0.12)), rng.uniform(0.03, 0.15))
         d[0::7] += np.radians(rng.uniform(-0.12, 0.12))  # common-mode zero offset (assembly)
         period = 2 * np.pi / rng.choice([24, 30, 36, 45, 60, 72, 90])
@@ -60,7 +105,7 @@ def main() -> None:
             m = metrics(Geometry.from_errors(d), ng)
         except ValueError:
             continue
-        cost = float(np.sum(np.log(m / TARGET) ** 2))
+        cost = cost_of(m)
         if cost < best[0]:
             best = (cost, (d, ng, m))
             print(f"trial {t}: cost {cost:.4f} metrics {np.round(m, 3)} period 2pi/{2 * np.pi / period:.0f}")
@@ -68,17 +113,18 @@ def main() -> None:
     for t in range(args.trials):
         cost0, (d0, ng0, _) = best
         d = d0 * rng.uniform(0.9, 1.1, d0.shape)
-        ng = replace(ng0, transmission_amp_rad=ng0.transmission_amp_rad * rng.uniform(0.9, 1.1),
+        ng = replace(ng0, transmission_amp_rad=ng0.transmission_amp_rad * rng.uniform(0.9, 1.1, (4, 1)),
                      transmission_phase_rad=ng0.transmission_phase_rad + rng.normal(0, 0.05, (4, 2)))
         try:
-            m = metrics(Geometry.from_errors(d), ng)
+            m = metrics(Geometry.from_errors(d), ng, noise_seeds)
         except ValueError:
             continue
-        cost = float(np.sum(np.log(m / TARGET) ** 2))
+        cost = cost_of(m)
         if cost < cost0:
             best = (cost, (d, ng, m))
             print(f"refine {t}: cost {cost:.4f} metrics {np.round(m, 3)}")
     cost, (d, ng, m) = best
+    d = center_before(d, ng)
     np.set_printoptions(precision=17, floatmode="unique", linewidth=100)
     print("PAPER_ERRORS =", repr(d))
     print("amp =", repr(ng.transmission_amp_rad), "\nphase =", repr(ng.transmission_phase_rad),

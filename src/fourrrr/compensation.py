@@ -206,10 +206,23 @@ def predistort(targets: npt.NDArray[np.float64], error: Callable[[npt.NDArray[np
     return x
 
 
-#: Loaders by kind; other modules (learned compensators) register theirs.
+def _lazy(module: str, function: str = "from_payload") -> Callable[[dict, Path], Any]:
+    """A loader that imports its module (and so torch / SB3) only when such a file is loaded."""
+
+    def load_it(payload: dict, path: Path) -> Any:
+        import importlib
+
+        return getattr(importlib.import_module(module), function)(payload, path)
+
+    return load_it
+
+
+#: Loaders by kind: ``loader(payload, path_of_the_json_file)``.
 LOADERS: dict[str, Callable[[dict, Path], Any]] = {
     GeometricCompensator.kind: lambda payload, path: GeometricCompensator.from_payload(payload),
     IDWCompensator.kind: lambda payload, path: IDWCompensator.from_payload(payload),
+    "residual-mlp": _lazy("fourrrr.learned"),
+    "rl-policy": _lazy("fourrrr.rl"),
 }
 
 
