@@ -217,6 +217,13 @@ def predicted_errors(model: Geometry, alpha_cmd: npt.NDArray[np.float64],
     return forward(model, alpha_cmd, initial=targets) - targets
 
 
+def minimum_poses(targets: npt.NDArray[np.float64]) -> int:
+    """Fewest poses a plan needs: its number of identifiable parameters (20 at a single
+    orientation, where dbeta/dL3 merge with dXO/dYO; 28 with phi varied)."""
+    phi = np.asarray(targets, dtype=np.float64)[:, 2]
+    return 20 if np.ptp(phi) < 1e-9 else N_PARAMS
+
+
 #: CLI methods: which identification, and whether IDW of the residuals follows.
 COMPENSATION_METHODS = {"paper": ("paper", True), "geometric": ("ours", False), "geometric+idw": ("ours", True)}
 
@@ -242,3 +249,45 @@ def calibrate(targets: npt.NDArray[np.float64], alpha_cmd: npt.NDArray[np.float6
     # commanding the model's IK for x then lands at x + residual(x).
     predicted = forward(ident.geometry, alpha_cmd, initial=measured)
     return IDWCompensator(comp, predicted, measured - predicted), ident
+
+
+def observability_o1(a: npt.NDArray[np.float64], n_poses: int) -> float:
+    """Borm & Menq's observability index O1 = (s_1 ... s_r)^(1/r) / sqrt(m) of a stacked,
+    weighted and scaled identification matrix ``a`` (3 m, 28), over its nonzero singular values."""
+    s = np.linalg.svd(a, compute_uv=False)
+    s = s[s > RANK_RTOL_WEIGHTED * s[0]]
+    return float(np.exp(np.mean(np.log(s))) / np.sqrt(n_poses))
+
+
+def design_blocks(candidates: npt.NDArray[np.float64], model: Geometry | None = None) -> npt.NDArray[np.float64]:
+    """Noise-weighted, scaled Je_W of each candidate pose, shape (k, 3, 28)."""
+    model = model if model is not None else Geometry.nominal()
+    w = row_weights(1)
+    return transfer_matrix(model, candidates, weighted=True) * w[None, :, None] / parameter_scale()[None, None, :]
+
+
+def select_poses(candidates: npt.ArrayLike, budget: int, model: Geometry | None = None) -> npt.NDArray[np.float64]:
+    """Greedy D-optimal plan: ``budget`` poses of ``candidates`` (k, 3) [mm, mm, rad] that
+    maximise log det of the information matrix AᵀA (the product of the squared singular
+    values, i.e. the observability index O1 to the power 2r). Each step adds the candidate
+    of largest gain ``log det(I + A_i M⁻¹ A_iᵀ)`` (matrix determinant lemma); a pose may be
+    chosen once. Deterministic. Returns (budget, 3).
+    """
+    cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
+    if not 1 <= budget <= cand.shape[0]:
+        raise ValueError(f"budget must be in 1..{cand.shape[0]} (number of candidates), got {budget}")
+    blocks = design_blocks(cand, model)
+    # A tiny ridge keeps M invertible while fewer than 28 directions are covered.
+    info = 1e-9 * np.mean(np.einsum("kij,kij->k", blocks, blocks)) * np.eye(N_PARAMS)
+    free = np.ones(cand.shape[0], dtype=bool)
+    chosen: list[int] = []
+    for _ in range(budget):
+        minv = np.linalg.inv(info)
+        inner = np.einsum("kia,ab,kjb->kij", blocks, minv, blocks) + np.eye(3)[None]
+        gain = np.linalg.slogdet(inner)[1]
+        gain[~free] = -np.inf
+        i = int(np.argmax(gain))
+        chosen.append(i)
+        free[i] = False
+        info = info + blocks[i].T @ blocks[i]
+    return cand[chosen]

@@ -4,6 +4,7 @@ registers its parser and a handler; all logic lives in the library modules."""
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from typing import Callable
 
@@ -32,7 +33,7 @@ def _add_measure(sub) -> None:
     p = sub.add_parser("measure", help="run a laser-tracker measurement campaign and write its CSV (SPEC §6, §10)")
     _add_robot_args(p)
     p.add_argument("-o", "--output", required=True, help="measurement CSV to write")
-    p.add_argument("--plan", default="paper48", choices=("paper48", "varied-phi"),
+    p.add_argument("--plan", default="paper48", choices=("paper48", "varied-phi", "optimal48"),
                    help="paper48: the paper's 48-pose grid at phi = 0 (default); varied-phi: same grid, phi ±2°")
     p.add_argument("--no-return-home", action="store_true", help="go straight from pose to pose (no home move)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -101,6 +102,64 @@ def _add_sensitivity(sub) -> None:
     p.set_defaults(handler=handler)
 
 
+def _add_calibrate(sub) -> None:
+    p = sub.add_parser("calibrate", help="identify the geometry from a measurement CSV and write a compensator",
+                       description="Identify the 28 geometric errors from a SPEC §10 measurement CSV (a lab's or "
+                                   "ours) and write the compensator. Prints the identification report.")
+    p.add_argument("csv", help="measurement CSV (SPEC §10)")
+    p.add_argument("--method", default="geometric+idw", choices=("paper", "geometric", "geometric+idw"),
+                   help="paper: the paper's linear identification + IDW; geometric: ours (noise-weighted, "
+                        "servo-compliant, iterated); geometric+idw: ours + IDW (default)")
+    p.add_argument("-o", "--out", required=True, help="compensator file to write (JSON)")
+
+    def run(args: argparse.Namespace) -> int:
+        from fourrrr.calibration import calibrate, minimum_poses
+        from fourrrr.measurement import read_csv
+
+        m = read_csv(args.csv)
+        need = minimum_poses(m.targets)
+        if m.targets.shape[0] < need:
+            raise ValueError(f"{args.csv}: {m.targets.shape[0]} poses, fewer than the {need} identifiable "
+                             f"parameters of this plan; measure at least {need} poses")
+        comp, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, args.method)
+        print(ident.report())
+        comp.save(args.out)
+        print(f"\nwrote {args.method} compensator to {args.out}")
+        return 0
+
+    p.set_defaults(handler=run)
+
+
+def _add_compensate(sub) -> None:
+    p = sub.add_parser("compensate", help="joint commands for target poses from a saved compensator",
+                       description="Read targets (x_mm,y_mm,phi_deg), write the SPEC §10 commands CSV.")
+    p.add_argument("--model", required=True, help="compensator file (from calibrate or training)")
+    p.add_argument("--targets", required=True, help="targets CSV: x_mm,y_mm,phi_deg")
+    p.add_argument("-o", "--out", required=True, help="commands CSV to write")
+
+    def run(args: argparse.Namespace) -> int:
+        from fourrrr.compensation import load
+        from fourrrr.kinematics import WorkspaceError
+        from fourrrr.measurement import read_targets_csv, write_commands_csv
+
+        comp = load(args.model)
+        targets = read_targets_csv(args.targets)
+        try:
+            alpha = comp.command(targets)
+        except WorkspaceError as exc:
+            if exc.index is None:
+                raise
+            x, y, phi = targets[exc.index]
+            raise WorkspaceError(
+                f"{args.targets}: row {exc.index + 1} (x_mm={x:g}, y_mm={y:g}, phi_deg={math.degrees(phi):g}) is out "
+                f"of reach of chain {exc.chain}; nothing written", chain=exc.chain, index=exc.index) from None
+        write_commands_csv(args.out, targets, alpha)
+        print(f"wrote {targets.shape[0]} commands ({comp.kind}) to {args.out}")
+        return 0
+
+    p.set_defaults(handler=run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fourrrr", description="Calibration testbed for the 4RRR redundant planar parallel positioner.")
@@ -114,7 +173,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    return int(args.handler(args) or 0)
+    from fourrrr.compensation import ModelFileError
+    from fourrrr.kinematics import WorkspaceError
+
+    try:
+        return int(args.handler(args) or 0)
+    except (ModelFileError, WorkspaceError, ValueError, FileNotFoundError) as exc:
+        # Bad input is the user's to fix: one clear line, no traceback, nothing written.
+        print(f"fourrrr {args.command}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -210,19 +210,36 @@ TEST_POINTS: FloatArray = _readonly(np.array([
     [-30.0, 30.0, 0.0], [0.0, -30.0, 0.0], [-30.0, -30.0, 0.0], [30.0, -30.0, 0.0],
 ]))
 
-#: Named calibration plans, 48 poses each.
-PLANS: dict[str, FloatArray] = {
+OPTIMAL_PHI_DEG = (-2.0, 0.0, 2.0)  # orientations offered to the pose selection [deg]
+OPTIMAL_GRID_SIDE = 13  # candidate grid per orientation over the 120 mm square (10 mm spacing)
+
+
+def optimal_plan(budget: int = 48, n_side: int = OPTIMAL_GRID_SIDE, half_width_mm: float = 60.0,
+                 phi_deg: Sequence[float] = OPTIMAL_PHI_DEG) -> FloatArray:
+    """Greedy D-optimal plan (``calibration.select_poses``) of ``budget`` poses from a grid of
+    candidates with phi varied; the same measurement budget as the paper's, full rank."""
+    from fourrrr.calibration import select_poses
+
+    axis = _grid_axis(n_side, half_width_mm)
+    cand = np.array([[x, y, np.radians(p)] for p in phi_deg for y in axis for x in axis])
+    return select_poses(cand, budget)
+
+
+#: Named calibration plans, 48 poses each ("optimal48" is computed on first use).
+PLANS: dict[str, FloatArray | None] = {
     "paper48": CALIBRATION_PLAN,
     "varied-phi": _readonly(varied_phi_plan()),
+    "optimal48": None,
 }
 
 
 def plan(name: str) -> FloatArray:
     """A named plan from :data:`PLANS`, shape (k, 3) [mm, mm, rad] (a copy)."""
-    try:
-        return PLANS[name].copy()
-    except KeyError:
-        raise ValueError(f"unknown plan {name!r}; known: {', '.join(PLANS)}") from None
+    if name not in PLANS:
+        raise ValueError(f"unknown plan {name!r}; known: {', '.join(PLANS)}")
+    if PLANS[name] is None:
+        PLANS[name] = _readonly(optimal_plan(48))
+    return PLANS[name].copy()
 
 
 # --- measurements ----------------------------------------------------------------------------

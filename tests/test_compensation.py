@@ -1,0 +1,113 @@
+"""Compensators (SPEC §8): joint-space compensation, IDW (Eq. 13), files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from fourrrr.compensation import (Compensator, GeometricCompensator, IDWCompensator, ModelFileError, idw, load,
+                                  read_model_file)
+from fourrrr.geometry import Geometry, random_errors
+from fourrrr.kinematics import WorkspaceError, forward
+from fourrrr.measurement import CALIBRATION_PLAN, TEST_POINTS
+
+
+def test_geometric_compensation_with_true_geometry_is_exact():
+    g = Geometry.from_errors(random_errors(np.random.default_rng(0), np.radians(0.05), 0.05))
+    comp = GeometricCompensator(g)
+    reached = forward(g, comp.command(TEST_POINTS))
+    assert np.abs(reached - TEST_POINTS).max() < 1e-9
+
+
+def test_idw_exact_at_measured_points_and_weighted_between():
+    rng = np.random.default_rng(1)
+    pts = CALIBRATION_PLAN
+    vals = rng.normal(0, 0.1, (48, 3))
+    assert np.array_equal(idw(pts, vals, pts), vals)
+    q = np.array([[10.0, 10.0, 0.0]])  # midway between four grid poses
+    out = idw(pts, vals, q)[0]
+    d = np.linalg.norm(pts[:, :2] - q[0, :2], axis=1)
+    z = d ** -3.0 / np.sum(d ** -3.0)
+    assert np.allclose(out, z @ vals, rtol=0, atol=1e-15)
+    assert np.all(out <= vals.max(axis=0)) and np.all(out >= vals.min(axis=0))  # a convex combination
+
+
+def test_idw_compensator_predistorts_to_fixed_point():
+    g = Geometry.nominal()
+    pts = CALIBRATION_PLAN
+    shift = np.array([0.05, -0.03, 1e-4])  # a constant residual: the robot lands `shift` off
+    comp = IDWCompensator(GeometricCompensator(g), pts, np.tile(shift, (48, 1)))
+    reached = forward(g, comp.command(TEST_POINTS)) + shift
+    assert np.abs(reached - TEST_POINTS).max() < 1e-12
+
+
+def test_shared_interface_and_round_trip(tmp_path):
+    g = Geometry.from_errors(random_errors(np.random.default_rng(2), np.radians(0.05), 0.05))
+    geo = GeometricCompensator(g)
+    both = IDWCompensator(geo, CALIBRATION_PLAN, np.random.default_rng(3).normal(0, 0.01, (48, 3)))
+    for comp in (geo, both):
+        assert isinstance(comp, Compensator)
+        path = tmp_path / f"{comp.kind}.json"
+        comp.save(path)
+        back = load(path)
+        assert back.kind == comp.kind
+        assert np.array_equal(back.command(TEST_POINTS), comp.command(TEST_POINTS))
+        assert comp.command(TEST_POINTS[0]).shape == (4,)
+
+
+def test_corrupt_or_mismatched_files_are_refused(tmp_path):
+    comp = GeometricCompensator(Geometry.nominal())
+    path = tmp_path / "m.json"
+    comp.save(path)
+    doc = json.loads(path.read_text())
+
+    (tmp_path / "trunc.json").write_text(path.read_text()[:100])
+    with pytest.raises(ModelFileError, match="corrupt or not JSON"):
+        load(tmp_path / "trunc.json")
+
+    edited = json.loads(path.read_text())
+    edited["payload"]["geometry"]["errors"][0] = 1e-3
+    (tmp_path / "edited.json").write_text(json.dumps(edited))
+    with pytest.raises(ModelFileError, match="checksum"):
+        load(tmp_path / "edited.json")
+
+    other = dict(doc, geometry_version=doc["geometry_version"] + 1)
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    with pytest.raises(ModelFileError, match="geometry version"):
+        load(tmp_path / "other.json")
+
+    (tmp_path / "kind.json").write_text(json.dumps(dict(doc, kind="teleport")))
+    with pytest.raises(ModelFileError, match="unknown compensator kind"):
+        load(tmp_path / "kind.json")
+
+    (tmp_path / "alien.json").write_text(json.dumps({"hello": 1}))
+    with pytest.raises(ModelFileError, match="not a fourrrr compensator"):
+        load(tmp_path / "alien.json")
+    with pytest.raises(ModelFileError, match="no such model file"):
+        load(tmp_path / "missing.json")
+    assert read_model_file(path)[0] == "geometric"
+
+
+def test_save_is_atomic_and_keeps_old_file_on_failure(tmp_path, monkeypatch):
+    path = tmp_path / "m.json"
+    GeometricCompensator(Geometry.nominal()).save(path)
+    before = path.read_bytes()
+    import fourrrr.compensation as c
+
+    def boom(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(c.os, "replace", boom)
+    with pytest.raises(OSError):
+        GeometricCompensator(Geometry.from_errors(np.full(28, 1e-4))).save(path)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["m.json"]  # no temp file left
+
+
+def test_unreachable_target_names_chain():
+    with pytest.raises(WorkspaceError) as exc:
+        GeometricCompensator(Geometry.nominal()).command([[0, 0, 0], [300, 0, 0]])
+    assert exc.value.index == 1 and exc.value.chain in (1, 2, 3, 4)
+    assert f"chain {exc.value.chain}" in str(exc.value)

@@ -1,0 +1,70 @@
+"""The "paper" preset looks like the paper's robot (SPEC §5): Table III repeatability, Table V
+before, and after the paper's own method, each within ±30 %."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fourrrr.calibration import calibrate
+from fourrrr.measurement import dense_grid, run_campaign
+from fourrrr.metrics import PAPER_TABLE_V, error_stats
+from fourrrr.presets import make_robot, robot_spec
+from fourrrr.repeatability import PAPER_TABLE_III, iso9283, keyence_sensor
+
+BAND = 0.30  # SPEC §5: "each within ±30%"
+
+
+def within(value: float, target: float) -> bool:
+    return (1 - BAND) * target <= value <= (1 + BAND) * target
+
+
+def test_repeatability_like_table_iii():
+    robot = make_robot("paper", backend="pymunk", seed=0)
+    res = iso9283(robot, keyence_sensor(), progress=False)
+    paper = np.array(list(PAPER_TABLE_III.values()))  # (6, 2): l_bar, 3S [mm]
+    l_bar, three_s = float(np.mean(res.l_bar_mm)), float(np.mean(res.three_s_mm))
+    assert within(l_bar, paper[:, 0].mean()), (l_bar, paper[:, 0].mean())
+    assert within(three_s, paper[:, 1].mean()), (three_s, paper[:, 1].mean())
+    # and every point inside Table III's span (0.002-0.004 ± 0.007-0.015 mm) widened by 30 %
+    assert np.all(res.l_bar_mm <= 0.004 * (1 + BAND) + 0.0015)
+    assert np.all((res.three_s_mm >= 0.007 * (1 - BAND)) & (res.three_s_mm <= 0.015 * (1 + BAND)))
+
+
+def test_uncalibrated_errors_like_table_v_before(paper_campaign):
+    _, _, m = paper_campaign
+    s = error_stats(m.errors)
+    b = PAPER_TABLE_V["before"]
+    assert within(s.dx_range_mm, b["dx_mm"][1] - b["dx_mm"][0]), s.dx_range_mm
+    assert within(s.dy_range_mm, b["dy_mm"][1] - b["dy_mm"][0]), s.dy_range_mm
+    assert within(s.dphi_abs_max_deg, b["dphi_abs_max_deg"]), s.dphi_abs_max_deg
+
+
+def test_paper_method_leaves_table_v_after(paper_campaign):
+    robot, tracker, m = paper_campaign
+    comp, _ = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "paper")
+    dense = dense_grid(25, 60.0)
+    ev = run_campaign(robot, tracker, dense, commands=comp.command(dense), progress=False)
+    s = error_stats(ev.true_poses - dense)
+    a = PAPER_TABLE_V["after"]
+    assert within(s.dx_range_mm, a["dx_mm"][1] - a["dx_mm"][0]), s.dx_range_mm
+    assert within(s.dy_range_mm, a["dy_mm"][1] - a["dy_mm"][0]), s.dy_range_mm
+    assert within(s.dphi_abs_max_deg, a["dphi_abs_max_deg"]), s.dphi_abs_max_deg
+
+
+def test_preset_carries_errors_geometry_cannot_represent(paper_campaign):
+    """The paper's robot kept ~0.08 mm after calibration at ~0.015 mm repeatability: our
+    geometric-only fit must leave residuals far above the tracker noise (SPEC §5)."""
+    _, _, m = paper_campaign
+    _, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
+    assert ident.residual_rms[0] > 20 * 1.06e-3 and ident.residual_rms[1] > 20 * 1.06e-3
+
+
+def test_nominal_preset_and_random_robots():
+    nominal = robot_spec("nominal")
+    assert not np.any(nominal.geometry.errors)
+    a, b = robot_spec("paper", robot_seed=3), robot_spec("paper", robot_seed=3)
+    assert np.array_equal(a.geometry.errors, b.geometry.errors)
+    assert not np.array_equal(a.geometry.errors, robot_spec("paper", robot_seed=4).geometry.errors)
+    with pytest.raises(ValueError, match="unknown preset"):
+        robot_spec("nope")
