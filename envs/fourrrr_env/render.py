@@ -1,0 +1,106 @@
+"""Drawing of the 4RRR for ``FourRRREnv.render``: a PIL ``ImageDraw`` picture, fast (~1 ms).
+
+The mechanism is drawn from a geometry and a pose: base joints O_n, platform joints C_n,
+and the elbows B_n from the rigid-link inverse kinematics of that geometry (the compliant
+settle moves B_n by micrometres, invisible at this scale). Errors are magnified by ``gain``:
+the position error as a red arrow from the target, ``gain × (x, y) error`` long; the
+orientation error as a purple arrow tangent to the platform at the tip of its X' axis,
+``gain × L3 × phi error`` long (the reward's mm scale).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+from PIL import Image, ImageDraw
+
+from fourrrr.geometry import L3_MM, Geometry
+from fourrrr.kinematics import chain_state
+
+VIEW_HALF_WIDTH_MM = 440.0  # half the drawn square; the elbows B_n reach ~401 mm from the centre [mm]
+ARROW_HEAD_PX = 7.0  # length of an arrow head [px]
+
+_BACKGROUND = (255, 255, 255)
+_WORKSPACE = (200, 200, 200)
+_BASE = (40, 40, 40)
+_DRIVING = (31, 119, 180)
+_FOLLOWER = (255, 127, 14)
+_PLATFORM_FILL = (220, 220, 235)
+_PLATFORM_EDGE = (90, 90, 120)
+_TARGET = (44, 160, 44)
+_ERROR_XY = (214, 39, 40)
+_ERROR_PHI = (148, 103, 189)
+_TEXT = (0, 0, 0)
+
+
+def _to_px(xy: npt.ArrayLike, size: int) -> list[tuple[float, float]]:
+    """World [mm] (y up) to image pixels (y down)."""
+    a = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+    s = size / (2.0 * VIEW_HALF_WIDTH_MM)
+    return [(float((p[0] + VIEW_HALF_WIDTH_MM) * s), float((VIEW_HALF_WIDTH_MM - p[1]) * s)) for p in a]
+
+
+def _arrow(draw: ImageDraw.ImageDraw, start: tuple[float, float], end: tuple[float, float],
+           color: tuple[int, int, int], width: int = 2) -> None:
+    draw.line([start, end], fill=color, width=width)
+    dx, dy = end[0] - start[0], end[1] - start[1]
+    length = math.hypot(dx, dy)
+    if length < 1.0:
+        return
+    ux, uy = dx / length, dy / length
+    h = min(ARROW_HEAD_PX, 0.5 * length)
+    left = (end[0] - h * (ux - 0.5 * uy), end[1] - h * (uy + 0.5 * ux))
+    right = (end[0] - h * (ux + 0.5 * uy), end[1] - h * (uy - 0.5 * ux))
+    draw.polygon([end, left, right], fill=color)
+
+
+def draw_robot(geometry: Geometry, pose: npt.ArrayLike, target: npt.ArrayLike, *, size: int = 400,
+               gain: float = 1000.0, workspace_half_width_mm: float = 60.0, caption: str = "") -> npt.NDArray[np.uint8]:
+    """The mechanism at ``pose`` with the magnified error to ``target``, shape (size, size, 3) uint8.
+
+    pose, target: (3,) [mm, mm, rad]. gain: error magnification [-].
+    """
+    pose = np.asarray(pose, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    img = Image.new("RGB", (size, size), _BACKGROUND)
+    draw = ImageDraw.Draw(img)
+    lw = max(1, size // 130)
+    hw = workspace_half_width_mm
+    draw.rectangle(_to_px([[-hw, hw]], size) + _to_px([[hw, -hw]], size), outline=_WORKSPACE, width=1)
+
+    state = chain_state(geometry, pose[None, :])
+    o = geometry.base
+    b = o + geometry.L1[:, None] * np.stack([np.cos(state.alpha[0]), np.sin(state.alpha[0])], axis=1)
+    c = geometry.platform_joints(pose[None, :])[0]
+    o_px, b_px, c_px = _to_px(o, size), _to_px(b, size), _to_px(c, size)
+    draw.polygon(c_px, fill=_PLATFORM_FILL, outline=_PLATFORM_EDGE)
+    r = 1.5 * lw + 1
+    for n in range(len(o_px)):
+        draw.line([o_px[n], b_px[n]], fill=_DRIVING, width=2 * lw)
+        draw.line([b_px[n], c_px[n]], fill=_FOLLOWER, width=lw)
+        ox, oy = o_px[n]
+        draw.rectangle([ox - 2 * r, oy - 2 * r, ox + 2 * r, oy + 2 * r], fill=_BASE)
+        for px, py in (b_px[n], c_px[n]):
+            draw.ellipse([px - r, py - r, px + r, py + r], outline=_BASE, width=1)
+
+    # Target: a cross, and the platform X' axis of the target.
+    (tx, ty), = _to_px(target[:2], size)
+    k = 3 * r
+    draw.line([(tx - k, ty), (tx + k, ty)], fill=_TARGET, width=lw)
+    draw.line([(tx, ty - k), (tx, ty + k)], fill=_TARGET, width=lw)
+    tip = target[:2] + L3_MM * np.array([math.cos(target[2]), math.sin(target[2])])
+    draw.line(_to_px(target[:2], size) + _to_px(tip, size), fill=_TARGET, width=1)
+
+    # Magnified errors.
+    err = pose - target
+    dphi = (err[2] + math.pi) % (2 * math.pi) - math.pi
+    end = target[:2] + gain * err[:2]
+    _arrow(draw, _to_px(target[:2], size)[0], _to_px(end, size)[0], _ERROR_XY, width=lw + 1)
+    tangent = np.array([-math.sin(target[2]), math.cos(target[2])])
+    _arrow(draw, _to_px(tip, size)[0], _to_px(tip + gain * L3_MM * dphi * tangent, size)[0], _ERROR_PHI, width=lw + 1)
+
+    if caption:
+        draw.text((4, 4), caption, fill=_TEXT)
+    return np.asarray(img, dtype=np.uint8)

@@ -1,0 +1,123 @@
+"""The robot cell: a robot plus the laser tracker that measures it, as one small interface.
+
+Whatever drives a 4RRR and measures it (the simulator, or a lab's servo driver and tracker
+software) stands behind :class:`RobotCell`, so code written against it (the Gymnasium env
+``fourrrr_env``, campaign scripts) runs unchanged on a real robot:
+
+- ``move(alpha_cmd) -> (m1, m2)``: command the four servos (encoder angles, shape (4,)
+  [rad]), wait until the robot has settled, measure the two tracker points O1', O2'
+  (each shape (2,) [mm], SPEC §6); the pose follows by Eq. 12
+  (:func:`fourrrr.measurement.pose_from_points`).
+- ``reset(seed)``: bring the cell to its start (home) state and restart its random streams.
+  A real cell may ignore the seed.
+
+Optional attributes, which a real cell may lack (absent, or ``None``):
+
+- ``true_pose``: where the platform really is after the last move (3,) [mm, mm, rad];
+- ``servo_torques_Nm``: the servo torques after the last move (4,) [N·m];
+- ``geometry``: the true :class:`fourrrr.Geometry` (for drawing the mechanism).
+
+:func:`optional_attribute` reads one of them as a float array, or ``None`` when the cell
+does not offer it. :class:`SimulatedCell` is the simulator's cell: any
+:class:`fourrrr.robot.Robot` plus a :class:`fourrrr.measurement.LaserTracker`.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.geometry import Geometry
+from fourrrr.measurement import LaserTracker
+from fourrrr.robot import Robot, check_command
+
+FloatArray = npt.NDArray[np.float64]
+
+#: Names of the attributes a cell may offer; :func:`optional_attribute` reads them.
+OPTIONAL_ATTRIBUTES: tuple[str, ...] = ("true_pose", "servo_torques_Nm", "geometry")
+
+
+@runtime_checkable
+class RobotCell(Protocol):
+    """A 4RRR and its laser tracker: command, settle, measure.
+
+    Required: :meth:`move` and :meth:`reset`. Optional (see the module doc): ``true_pose``
+    (3,) [mm, mm, rad], ``servo_torques_Nm`` (4,) [N·m], ``geometry``.
+    """
+
+    def move(self, alpha_cmd: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """Drive to encoder angles alpha_cmd (4,) [rad], settle, measure; return (m1, m2), each (2,) [mm]."""
+        ...
+
+    def reset(self, seed: int | None = None) -> None:
+        """Return to the start state (robot at home) and restart the random streams from ``seed``."""
+        ...
+
+
+def optional_attribute(cell: object, name: str, shape: tuple[int, ...]) -> FloatArray | None:
+    """A cell's optional attribute ``name`` as a float array of ``shape``, or None if it has none.
+
+    A cell that raises ``AttributeError`` or ``NotImplementedError`` for it, or returns None,
+    has none. A value of another shape is an error (a broken driver, not a missing feature).
+    """
+    try:
+        value = getattr(cell, name)
+    except (AttributeError, NotImplementedError):
+        return None
+    if value is None:
+        return None
+    a = np.array(value, dtype=np.float64)
+    if a.shape != shape:
+        raise ValueError(f"{type(cell).__name__}.{name}: expected shape {shape}, got {a.shape}")
+    return a
+
+
+class SimulatedCell:
+    """A simulated cell: any :class:`fourrrr.robot.Robot` measured by a :class:`LaserTracker`.
+
+    robot: e.g. :class:`fourrrr.sim.PymunkRobot` or :class:`fourrrr.robot.AnalyticRobot`
+    (``fourrrr.presets.make_robot``). tracker: default a tracker with the paper's noise.
+
+    ``reset(seed)`` reseeds the robot (servo noise, fresh world at home) and the tracker from
+    two independent streams spawned from ``seed``; the same seed and the same commands give
+    bit-identical measurements.
+    """
+
+    def __init__(self, robot: Robot, tracker: LaserTracker | None = None):
+        for method in ("move", "reseed"):
+            if not callable(getattr(robot, method, None)):
+                raise TypeError(f"robot: expected a fourrrr.robot.Robot (with .{method}()), got {type(robot).__name__}")
+        self.robot = robot
+        self.tracker = tracker if tracker is not None else LaserTracker()
+        self._true_pose: FloatArray | None = None
+
+    def reset(self, seed: int | None = None) -> None:
+        robot_stream, tracker_stream = np.random.SeedSequence(seed).spawn(2)
+        self.robot.reseed(int(robot_stream.generate_state(1, np.uint64)[0] >> np.uint64(1)))
+        self.tracker.reseed(tracker_stream)
+        self._true_pose = None
+
+    def move(self, alpha_cmd: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        a = check_command(alpha_cmd)
+        pose = np.asarray(self.robot.move(a), dtype=np.float64)
+        self._true_pose = pose.copy()
+        return self.tracker.measure(pose)
+
+    @property
+    def true_pose(self) -> FloatArray | None:
+        """Settled pose after the last move (3,) [mm, mm, rad]; None before the first move."""
+        return None if self._true_pose is None else self._true_pose.copy()
+
+    @property
+    def servo_torques_Nm(self) -> FloatArray | None:
+        """The robot's servo torques after the last move (4,) [N·m]; None before the first move."""
+        if self._true_pose is None:
+            return None
+        return np.array(self.robot.servo_torques_Nm, dtype=np.float64)
+
+    @property
+    def geometry(self) -> Geometry:
+        """The robot's true geometry."""
+        return self.robot.geometry
