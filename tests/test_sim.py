@@ -167,7 +167,7 @@ def test_wrong_shape_command_raises():
 
 
 def test_unreachable_command_raises_workspace_error_before_moving(monkeypatch):
-    """The reach check is kinematics.forward's (the fast pre-check only clears easy cases)."""
+    """The reach check is kinematics.forward's, done before anything is simulated."""
     g = Geometry.nominal()
     robot = PymunkRobot(g)
     before = robot.move(inverse(g, [10.0, 5.0, 0.0]))
@@ -177,7 +177,6 @@ def test_unreachable_command_raises_workspace_error_before_moving(monkeypatch):
         calls.append(alpha_cmd)
         raise WorkspaceError("alpha_cmd row 0 is out of reach of chain 3", chain=3, index=0)
 
-    monkeypatch.setattr(sim, "_fast_reachable", lambda *args: False)
     monkeypatch.setattr(sim, "forward", refuse)
     steps_before = robot.last_settle
     with pytest.raises(WorkspaceError, match="chain 3") as info:
@@ -187,18 +186,6 @@ def test_unreachable_command_raises_workspace_error_before_moving(monkeypatch):
     assert robot.last_settle is steps_before  # nothing was simulated
     monkeypatch.undo()
     assert robot.move(inverse(g, [10.0, 5.0, 0.0])) == pytest.approx(before, abs=1e-6)  # still usable
-
-
-def test_fast_reach_check_agrees_with_forward():
-    g = _random_geometry(np.random.default_rng(6))
-    robot = PymunkRobot(g)
-    a = _command(g, [70.0, -70.0, 0.04])
-    assert sim._fast_reachable(robot._chains, np.zeros(3), a + g.dalpha)
-    far = np.array([1.0, 0.0, 0.0, 0.0]) + inverse(g, [0.0, 0.0, 0.0])
-    try:
-        forward(g, far)
-    except WorkspaceError:
-        assert not sim._fast_reachable(robot._chains, np.zeros(3), far + g.dalpha)
 
 
 def test_absurd_stiffness_diverges_with_simulation_error():

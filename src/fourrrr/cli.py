@@ -160,6 +160,31 @@ def _add_compensate(sub) -> None:
     p.set_defaults(handler=run)
 
 
+def _add_evaluate(sub) -> None:
+    p = sub.add_parser("evaluate", help="the model-based baseline on a simulated robot: Table V on the held-out points",
+                       description="Measure the calibration plan, calibrate nominal / paper / ours / ours + IDW, "
+                                   "and evaluate each on the 8 held-out points and a dense grid (true errors).")
+    _add_robot_args(p)
+    p.add_argument("--plan", default="paper48", choices=("paper48", "varied-phi", "optimal48"))
+    p.add_argument("--dense", type=int, default=25, help="dense grid side over the 120 mm square (default 25)")
+
+    def run(args: argparse.Namespace) -> int:
+        from fourrrr.evaluation import baseline_study, table
+        from fourrrr.measurement import LaserTracker, plan
+        from fourrrr.presets import make_robot
+
+        robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
+                           nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
+        study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), plan(args.plan), args.dense, progress=True)
+        print(f"Held-out points P1..P8 ({args.preset}, {args.backend}, plan {args.plan}, true errors):")
+        print(table(study["held_out"]))
+        print(f"\nDense {args.dense}x{args.dense} grid over the 120 mm square:")
+        print(table(study["dense"]))
+        return 0
+
+    p.set_defaults(handler=run)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="fourrrr", description="Calibration testbed for the 4RRR redundant planar parallel positioner.")

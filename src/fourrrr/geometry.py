@@ -74,6 +74,15 @@ class Geometry:
                 raise ValueError(f"{name} must be a positive finite length, got {value}")
         d.setflags(write=False)
         object.__setattr__(self, "errors", d)
+        # Derived per-chain arrays, computed once: kinematics reads them in every iteration.
+        blocks = d.reshape(N_CHAINS, PARAMS_PER_CHAIN)
+        o = self.L4_mm * np.stack([np.cos(BETA_RAD), np.sin(BETA_RAD)], axis=1) + blocks[:, [I_DXO, I_DYO]]
+        derived = {"_L1": self.L1_mm + blocks[:, I_DL1], "_L2": self.L2_mm + blocks[:, I_DL2],
+                   "_L3": self.L3_mm + blocks[:, I_DL3], "_beta": BETA_RAD + blocks[:, I_DBETA],
+                   "_dalpha": blocks[:, I_DALPHA].copy(), "_base": o}
+        for name, arr in derived.items():
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
         for n in range(N_CHAINS):
             for label, arr in (("L1", self.L1), ("L2", self.L2), ("L3", self.L3)):
                 if arr[n] <= 0:
@@ -111,40 +120,36 @@ class Geometry:
         """This geometry's nominal model (same dimensions, zero errors)."""
         return self.with_errors(np.zeros(N_PARAMS))
 
-    # --- per-chain quantities ------------------------------------------------------------
-    def _block(self, i: int) -> npt.NDArray[np.float64]:
-        return self.errors.reshape(N_CHAINS, PARAMS_PER_CHAIN)[:, i]
-
+    # --- per-chain quantities (read-only, computed once) ----------------------------------
     @property
     def dalpha(self) -> npt.NDArray[np.float64]:
         """Actuated-joint zero offsets, shape (4,) [rad]."""
-        return self._block(I_DALPHA)
+        return self._dalpha
 
     @property
     def L1(self) -> npt.NDArray[np.float64]:
         """Driving-link lengths, shape (4,) [mm]."""
-        return self.L1_mm + self._block(I_DL1)
+        return self._L1
 
     @property
     def L2(self) -> npt.NDArray[np.float64]:
         """Follower-link lengths, shape (4,) [mm]."""
-        return self.L2_mm + self._block(I_DL2)
+        return self._L2
 
     @property
     def L3(self) -> npt.NDArray[np.float64]:
         """Platform-joint radii, shape (4,) [mm]."""
-        return self.L3_mm + self._block(I_DL3)
+        return self._L3
 
     @property
     def beta(self) -> npt.NDArray[np.float64]:
         """Platform-joint angles on the moving platform, shape (4,) [rad]."""
-        return BETA_RAD + self._block(I_DBETA)
+        return self._beta
 
     @property
     def base(self) -> npt.NDArray[np.float64]:
         """Base joints O_n, shape (4, 2) [mm]."""
-        o = self.L4_mm * np.stack([np.cos(BETA_RAD), np.sin(BETA_RAD)], axis=1)
-        return o + np.stack([self._block(I_DXO), self._block(I_DYO)], axis=1)
+        return self._base
 
     def platform_joints(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Platform joints C_n for poses of shape (n, 3) [mm, mm, rad]; returns (n, 4, 2) [mm]."""

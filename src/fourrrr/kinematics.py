@@ -16,6 +16,7 @@ over the workspace: at home, mode +1, alpha ≈ (-81.73°, 8.27°, 98.27°, 188.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +36,7 @@ class WorkspaceError(ValueError):
 
 FORWARD_TOL_MM = 1e-9  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
 FORWARD_MAX_ITER = 30
+FAST_PATH_ROWS = 8  # up to this many commands go through the plain-float solver first
 
 
 def _as_batch(x: npt.ArrayLike, width: int, name: str) -> tuple[npt.NDArray[np.float64], bool]:
@@ -181,20 +183,112 @@ def _linear_start(g: Geometry, alpha_true: npt.NDArray[np.float64], mode: int) -
     return _wrap(alpha_true - _HOME_REF[mode][None, :]) @ _HOME_PINV[mode].T
 
 
+def _terms(g: Geometry, p: npt.NDArray[np.float64], alpha_true: npt.NDArray[np.float64], model: str,
+           mode: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Residuals (n, 4), their pose Jacobian (n, 4, 3) and the law-of-cosines arguments (n, 4).
+
+    e(θ), sin(θ-α), sin(θ-γ) come from the joint positions directly (cross products), not
+    from angles: forward's inner loop needs one atan2 and one acos per chain, nothing more.
+    """
+    gamma = g.beta[None, :] + p[:, 2:3]
+    cg, sg = np.cos(gamma), np.sin(gamma)
+    cx = p[:, 0:1] + g.L3 * cg
+    cy = p[:, 1:2] + g.L3 * sg
+    ox, oy = g.base[:, 0], g.base[:, 1]
+    dx, dy = cx - ox, cy - oy
+    dist = np.hypot(dx, dy)
+    cos_arg = (g.L1 ** 2 + dist ** 2 - g.L2 ** 2) / (2 * g.L1 * dist)
+    if model == "servo":
+        ref = _HOME_REF[mode]
+        alpha = np.arctan2(dy, dx) + mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
+        alpha = ref + _wrap(alpha - ref)
+        r = _wrap(alpha - alpha_true)
+    else:
+        alpha = alpha_true
+    ca, sa = np.cos(alpha), np.sin(alpha)
+    ex, ey = cx - (ox + g.L1 * ca), cy - (oy + g.L1 * sa)
+    length = np.hypot(ex, ey)
+    ex, ey = ex / length, ey / length
+    s_tg = cg * ey - sg * ex  # sin(θ - γ)
+    jac = np.stack([ex, ey, g.L3 * s_tg], axis=-1)
+    if model == "servo":
+        jac = jac / (g.L1 * (ca * ey - sa * ex))[..., None]  # / L1 sin(θ - α)
+    else:
+        r = length - g.L2
+    return r, jac, cos_arg
+
+
+def _forward_one(g: Geometry, alpha_true: npt.NDArray[np.float64], start: npt.NDArray[np.float64],
+                 w: npt.NDArray[np.float64], model: str, mode: int, tol: float) -> npt.NDArray[np.float64] | None:
+    """Plain-float Gauss-Newton for one command (a single move: ~10x less overhead than numpy).
+
+    Returns the pose, or None when it does not converge quickly (the batched solver, with
+    its line search and fallback, then decides).
+    """
+    ref = _HOME_REF[mode]
+    chains = [(float(g.base[n, 0]), float(g.base[n, 1]), float(g.L1[n]), float(g.L2[n]), float(g.L3[n]),
+               float(g.beta[n]), float(alpha_true[n]), float(w[n]), float(ref[n])) for n in range(N_CHAINS)]
+    x, y, phi = (float(v) for v in start)
+    two_pi = 2 * math.pi
+    for _ in range(12):
+        h00 = h01 = h02 = h11 = h12 = h22 = b0 = b1 = b2 = 0.0
+        for ox, oy, l1, l2, l3, beta, at, wn, rf in chains:
+            gam = beta + phi
+            cg, sg = math.cos(gam), math.sin(gam)
+            cx, cy = x + l3 * cg, y + l3 * sg
+            dx, dy = cx - ox, cy - oy
+            d = math.hypot(dx, dy)
+            c = (l1 * l1 + d * d - l2 * l2) / (2 * l1 * d)
+            if not -1.0 < c < 1.0:
+                return None
+            if model == "servo":
+                al = math.atan2(dy, dx) + mode * math.acos(c)
+                al = rf + (al - rf + math.pi) % two_pi - math.pi
+            else:
+                al = at
+            ca, sa = math.cos(al), math.sin(al)
+            ex, ey = cx - ox - l1 * ca, cy - oy - l1 * sa
+            ln = math.hypot(ex, ey)
+            ex, ey = ex / ln, ey / ln
+            j0, j1, j2 = ex, ey, l3 * (cg * ey - sg * ex)
+            if model == "servo":
+                s = l1 * (ca * ey - sa * ex)
+                if abs(s) < 1e-12:
+                    return None
+                j0, j1, j2 = j0 / s, j1 / s, j2 / s
+                r = (al - at + math.pi) % two_pi - math.pi
+            else:
+                r = ln - l2
+            h00 += wn * j0 * j0; h01 += wn * j0 * j1; h02 += wn * j0 * j2  # noqa: E702
+            h11 += wn * j1 * j1; h12 += wn * j1 * j2; h22 += wn * j2 * j2  # noqa: E702
+            b0 += wn * j0 * r; b1 += wn * j1 * r; b2 += wn * j2 * r  # noqa: E702
+        c00 = h11 * h22 - h12 * h12
+        c01 = h12 * h02 - h01 * h22
+        c02 = h01 * h12 - h11 * h02
+        det = h00 * c00 + h01 * c01 + h02 * c02
+        if not abs(det) > 0.0:
+            return None
+        c11 = h00 * h22 - h02 * h02
+        c12 = h01 * h02 - h00 * h12
+        c22 = h00 * h11 - h01 * h01
+        sx = -(c00 * b0 + c01 * b1 + c02 * b2) / det
+        sy = -(c01 * b0 + c11 * b1 + c12 * b2) / det
+        sp = -(c02 * b0 + c12 * b1 + c22 * b2) / det
+        cap = max(1.0, math.hypot(sx, sy) / 50.0, abs(sp) / 0.2)  # same 50 mm / 0.2 rad cap as batched
+        if not math.isfinite(cap):
+            return None
+        sx, sy, sp = sx / cap, sy / cap, sp / cap
+        x, y, phi = x + sx, y + sy, phi + sp
+        if math.hypot(sx, sy) + abs(sp) * g.L3_mm < tol:
+            return np.array([x, y, phi])
+    return None
+
+
 def _objective(g: Geometry, model: str, alpha_true: npt.NDArray[np.float64], w: npt.NDArray[np.float64],
                p: npt.NDArray[np.float64], mode: int) -> tuple[float, npt.NDArray[np.float64]]:
     """Weighted sum of squared chain residuals at one pose, and its exact gradient (3,)."""
-    state = chain_state(g, p[None, :], mode)
-    if model == "servo":
-        r = _wrap(state.alpha - alpha_true[None, :])
-        jac = servo_jacobian(g, state)
-    else:
-        b = g.base + g.L1[:, None] * np.stack([np.cos(alpha_true), np.sin(alpha_true)], axis=1)
-        d = g.platform_joints(p[None, :])[0] - b
-        r = (np.hypot(d[:, 0], d[:, 1]) - g.L2)[None, :]
-        th = np.arctan2(d[:, 1], d[:, 0])
-        jac = np.stack([np.cos(th), np.sin(th), g.L3 * np.sin(th - state.gamma[0])], axis=-1)[None]
-    if np.any(np.abs(state.cos_arg) > 1):
+    r, jac, cos_arg = _terms(g, p[None, :], alpha_true[None, :], model, mode)
+    if np.any(np.abs(cos_arg) > 1):
         return np.inf, np.zeros(3)
     return float(np.sum(w * r[0] ** 2)), 2.0 * (jac[0] * w[:, None]).T @ r[0]
 
@@ -262,7 +356,17 @@ def forward(
         pose = _linear_start(g, alpha_true, mode)
     else:
         pose = np.array(np.broadcast_to(np.asarray(initial, dtype=np.float64), (n, 3)))
-    active = np.arange(n)
+    if n <= FAST_PATH_ROWS:
+        fast = [_forward_one(g, alpha_true[i], pose[i], w, model, mode, tol) for i in range(n)]
+        for i, q in enumerate(fast):
+            if q is not None:
+                pose[i] = q
+        todo = np.array([i for i, q in enumerate(fast) if q is None], dtype=int)
+    else:
+        todo = np.arange(n)
+    if todo.size == 0:  # every row converged in the plain-float solver, in reach at each iterate
+        return pose[0] if single else pose
+    active = todo
     failed = np.zeros(n, dtype=bool)
     prev_pose = pose.copy()
     prev_obj = np.full(n, np.inf)
@@ -270,22 +374,11 @@ def forward(
     with np.errstate(all="ignore"):
         for _ in range(max_iter):
             p = pose[active]
-            state = chain_state(g, p, mode)
-            if model == "servo":
-                r = _wrap(state.alpha - alpha_true[active])
-                jac = servo_jacobian(g, state)
-            else:
-                bx = g.base[None, :, 0] + g.L1 * np.cos(alpha_true[active])
-                by = g.base[None, :, 1] + g.L1 * np.sin(alpha_true[active])
-                c = g.platform_joints(p)
-                dx, dy = c[..., 0] - bx, c[..., 1] - by
-                r = np.hypot(dx, dy) - g.L2
-                th = np.arctan2(dy, dx)
-                jac = np.stack([np.cos(th), np.sin(th), g.L3 * np.sin(th - state.gamma)], axis=-1)
+            r, jac, cos_arg = _terms(g, p, alpha_true[active], model, mode)
             obj = np.sum(w * r ** 2, axis=1)
             # Backtracking: a Gauss-Newton step that raised the objective (or left the reachable
             # set) is halved from the previous pose instead; far from the solution GN can overshoot.
-            worse = ~(obj <= prev_obj[active] * (1 + 1e-9) + 1e-30) | (np.abs(state.cos_arg) > 1).any(axis=1)
+            worse = ~(obj <= prev_obj[active] * (1 + 1e-9) + 1e-30) | (np.abs(cos_arg) > 1).any(axis=1)
             acc = active[~worse]
             rej = active[worse]
             step = -_solve_normal(jac[~worse], r[~worse], w)

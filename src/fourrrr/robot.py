@@ -108,7 +108,7 @@ class AnalyticRobot:
         side = self._side.copy()
         for _ in range(4):  # a side switch can flip another link's load; settles in 1–2 passes
             g = self._with_clearance(side)
-            pose = forward(g, rest - g.dalpha, initial=self._pose)
+            pose = forward(g, rest - g.dalpha)  # equilibrium is unique: start from the linear prediction
             torque, tension = follower_tension(g, pose, rest, self.stiffness)
             if self.nongeometric.effective_clearance_mm == 0.0:
                 break

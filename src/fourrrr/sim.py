@@ -74,9 +74,6 @@ DIVERGENCE_CHECK_STEPS = 100  # look for a blown-up joint gap every this many st
 MAX_CLEARANCE_PASSES = 4  # settles per move while pins change side [-]
 
 # --- reachability pre-check ---------------------------------------------------------------
-REACH_MAX_ITER = 8  # Gauss-Newton steps of the fast reachability check [-]
-REACH_TOL_MM = 1e-3  # its convergence: step below this [mm, phi scaled by 100 mm]
-REACH_MARGIN = 1.0 - 1e-9  # a chain is in reach when |law-of-cosines argument| is below this [-]
 
 
 class SimulationError(RuntimeError):
@@ -140,39 +137,6 @@ def _chain_angles(ch: tuple[float, ...], x: float, y: float, phi: float) -> tupl
     alpha = math.atan2(dy, dx) + math.acos(max(-1.0, min(1.0, cos_arg)))
     theta = math.atan2(cy - oy - l1 * math.sin(alpha), cx - ox - l1 * math.cos(alpha))
     return alpha, theta, gamma, cos_arg
-
-
-def _fast_reachable(chains: list[tuple[float, ...]], start: npt.NDArray[np.float64],
-                    rest: npt.NDArray[np.float64]) -> bool:
-    """True when Gauss-Newton on the servo model converges from ``start`` with all chains in reach.
-
-    False means "not shown reachable" (let ``kinematics.forward`` decide), not "unreachable".
-    """
-    x, y, phi = (float(v) for v in start)
-    for _ in range(REACH_MAX_ITER):
-        h = np.zeros((3, 3))
-        b = np.zeros(3)
-        for ch, r_n in zip(chains, rest):
-            alpha, theta, gamma, cos_arg = _chain_angles(ch, x, y, phi)
-            if not abs(cos_arg) < REACH_MARGIN:
-                return False
-            s = ch[2] * math.sin(theta - alpha)
-            if abs(s) < 1e-9:
-                return False
-            row = np.array([math.cos(theta), math.sin(theta), ch[4] * math.sin(theta - gamma)]) / s
-            res = (alpha - float(r_n) + math.pi) % (2 * math.pi) - math.pi
-            h += np.outer(row, row)
-            b -= row * res
-        try:
-            dx, dy, dphi = np.linalg.solve(h, b)
-        except np.linalg.LinAlgError:
-            return False
-        if not (math.isfinite(dx) and math.isfinite(dy) and math.isfinite(dphi)):
-            return False
-        x, y, phi = x + dx, y + dy, phi + dphi
-        if math.hypot(dx, dy) + abs(dphi) * 100.0 < REACH_TOL_MM:
-            return all(abs(_chain_angles(ch, x, y, phi)[3]) < REACH_MARGIN for ch in chains)
-    return False
 
 
 class PymunkRobot:
@@ -340,8 +304,7 @@ class PymunkRobot:
         a = check_command(alpha_cmd)
         g = self.geometry
         rest = self.nongeometric.rest_angles(a, g.dalpha, self._rng)  # the same draws as AnalyticRobot.move
-        if not _fast_reachable(self._chains, self._pose, rest):
-            forward(g, rest - g.dalpha, initial=self._pose)  # raises WorkspaceError naming the chain
+        forward(g, rest - g.dalpha, initial=self._pose)  # reach check: raises WorkspaceError naming the chain
         link = np.array([d.angle for d in self._drivers])
         rest = link + (rest - link + np.pi) % (2 * np.pi) - np.pi  # the servo turns the short way
         for spring, r in zip(self._springs, rest):

@@ -1,0 +1,83 @@
+"""Evaluate compensators on a robot: command the targets, move (returning home between poses,
+as the campaign does), and compare the attained poses with the targets.
+
+The simulator knows the true pose; a lab only has the tracker's. Both are kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.calibration import calibrate
+from fourrrr.compensation import Compensator, GeometricCompensator
+from fourrrr.geometry import Geometry
+from fourrrr.measurement import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid,
+                                 run_campaign)
+from fourrrr.metrics import ErrorStats, error_stats, format_table_v
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """One compensator on one set of targets.
+
+    true_errors / measured_errors: (n, 3) attained minus target [mm, mm, rad]
+    (true_errors is None for a real robot).
+    """
+
+    name: str
+    targets: npt.NDArray[np.float64]
+    measured_errors: npt.NDArray[np.float64]
+    true_errors: npt.NDArray[np.float64] | None
+
+    @property
+    def errors(self) -> npt.NDArray[np.float64]:
+        """The truth where known, else the measurement."""
+        return self.true_errors if self.true_errors is not None else self.measured_errors
+
+    @property
+    def stats(self) -> ErrorStats:
+        return error_stats(self.errors)
+
+
+def evaluate(robot, tracker: LaserTracker, compensator: Compensator, targets: npt.ArrayLike,
+             name: str | None = None, progress: bool = False) -> Evaluation:
+    """Move ``robot`` to ``compensator.command(targets)`` pose by pose and measure."""
+    t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+    m = run_campaign(robot, tracker, t, commands=compensator.command(t), progress=progress)
+    true = None if m.true_poses is None else m.true_poses - t
+    return Evaluation(name or compensator.kind, t, m.errors, true)
+
+
+BASELINE_METHODS = ("paper", "geometric", "geometric+idw")
+BASELINE_LABELS = {"nominal": "nominal (before)", "paper": "paper: linear + IDW", "geometric": "ours: geometric",
+                   "geometric+idw": "ours: geometric + IDW"}
+
+
+def baseline_compensators(m: Measurements) -> dict[str, Compensator]:
+    """Nominal inverse kinematics and every model-based method calibrated on ``m``."""
+    comps: dict[str, Compensator] = {"nominal": GeometricCompensator(Geometry.nominal())}
+    for method in BASELINE_METHODS:
+        comps[method] = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)[0]
+    return comps
+
+
+def baseline_study(robot, tracker: LaserTracker, plan: npt.ArrayLike = CALIBRATION_PLAN,
+                   dense_n: int = 25, progress: bool = False) -> dict:
+    """The model-based baseline end to end: campaign, calibrate every method, evaluate on the
+    8 held-out points and on a dense grid over the plan's 120 mm square.
+
+    Returns {"measurements", "compensators", "held_out": {name: Evaluation}, "dense": {...}}.
+    """
+    m = run_campaign(robot, tracker, plan, progress=progress)
+    comps = baseline_compensators(m)
+    held = {k: evaluate(robot, tracker, c, TEST_POINTS, k) for k, c in comps.items()}
+    dense = {k: evaluate(robot, tracker, c, dense_grid(dense_n, 60.0), k) for k, c in comps.items()}
+    return {"measurements": m, "compensators": comps, "held_out": held, "dense": dense}
+
+
+def table(evaluations: dict[str, Evaluation]) -> str:
+    """Table V-style comparison of evaluations (the first is "before")."""
+    return format_table_v({BASELINE_LABELS.get(k, k): e.stats for k, e in evaluations.items()})
