@@ -178,7 +178,7 @@ def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = N
     xpos = np.array([c * (PARAMS_PER_CHAIN + gap) + k for c in range(N_CHAINS) for k in range(PARAMS_PER_CHAIN)])
     kinds = [CHAIN_PARAMS[j % PARAMS_PER_CHAIN] for j in range(len(result.names))]
     colours = [_KIND_COLOURS[k] for k in kinds]
-    tick_labels = [f"{k}{j // PARAMS_PER_CHAIN + 1}" for j, k in enumerate(kinds)]
+    tick_labels = list(result.names)
 
     fig = Figure(figsize=(12, 10), dpi=100)
     axes = fig.subplots(3, 1)
