@@ -18,15 +18,15 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Callable, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.fileio import atomic_write_bytes
 from fourrrr.geometry import GEOMETRY_VERSION, Geometry
-from fourrrr.kinematics import _as_batch, inverse
+from fourrrr.kinematics import as_batch, inverse
 
 FILE_FORMAT = "fourrrr-compensator"
 FILE_FORMAT_VERSION = 1
@@ -52,26 +52,6 @@ class Compensator(Protocol):
 
     def save(self, path: str | os.PathLike) -> None:
         ...
-
-
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temp file in the same directory and ``os.replace``."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; a saved model is an ordinary file
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
 def _digest(payload: dict) -> str:
@@ -179,11 +159,11 @@ class IDWCompensator:
 
     def predict_error(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Residual error the geometric model leaves at poses (n, 3) -> (n, 3) [mm, mm, rad]."""
-        p, _ = _as_batch(poses, 3, "poses")
+        p, _ = as_batch(poses, 3, "poses")
         return idw(self.points, self.residuals, p, self.power)
 
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        t, single = _as_batch(target_poses, 3, "target_poses")
+        t, single = as_batch(target_poses, 3, "target_poses")
         x = predistort(t, self.predict_error, self.iterations)
         out = self.base.command(x)
         return out[0] if single else out

@@ -42,11 +42,25 @@ class Evaluation:
         return error_stats(self.errors)
 
 
-def evaluate(robot, tracker: LaserTracker, compensator: Compensator, targets: npt.ArrayLike,
-             name: str | None = None, progress: bool = False) -> Evaluation:
-    """Move ``robot`` to ``compensator.command(targets)`` pose by pose and measure."""
+EVAL_SEED_OFFSET = 7  # evaluation noise streams are [seed, EVAL_SEED_OFFSET] (robot) and [seed, +1] (tracker)
+
+
+def evaluate(robot, compensator: Compensator, targets: npt.ArrayLike = TEST_POINTS, *, seed: int | None = 0,
+             tracker: LaserTracker | None = None, name: str | None = None, progress: bool = False) -> Evaluation:
+    """Move ``robot`` to ``compensator.command(targets)`` pose by pose (home between poses) and measure.
+
+    With ``seed`` the robot's noise stream and the tracker restart from it first, so every
+    compensator evaluated with the same seed sees the same noise (a paired comparison); with
+    ``seed=None`` the robot goes on as it is and ``tracker`` measures.
+    """
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
-    m = run_campaign(robot, tracker, t, commands=compensator.command(t), progress=progress)
+    commands = compensator.command(t)
+    if seed is not None:
+        robot.reseed([seed, EVAL_SEED_OFFSET])
+        tracker = LaserTracker(seed=[seed, EVAL_SEED_OFFSET + 1])
+    if tracker is None:
+        raise ValueError("evaluate: give a tracker when seed is None")
+    m = run_campaign(robot, tracker, t, commands=commands, progress=progress)
     true = None if m.true_poses is None else m.true_poses - t
     return Evaluation(name or compensator.kind, t, m.errors, true)
 
@@ -56,25 +70,29 @@ BASELINE_LABELS = {"nominal": "nominal (before)", "paper": "paper: linear + IDW"
                    "geometric+idw": "ours: geometric + IDW"}
 
 
-def baseline_compensators(m: Measurements) -> dict[str, Compensator]:
-    """Nominal inverse kinematics and every model-based method calibrated on ``m``."""
+def baseline_compensators(m: Measurements) -> tuple[dict[str, Compensator], dict]:
+    """Nominal inverse kinematics and every model-based method calibrated on ``m``.
+
+    Returns (compensators by method, identifications by method).
+    """
     comps: dict[str, Compensator] = {"nominal": GeometricCompensator(Geometry.nominal())}
+    idents = {}
     for method in BASELINE_METHODS:
-        comps[method] = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)[0]
-    return comps
+        comps[method], idents[method] = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
+    return comps, idents
 
 
 def baseline_study(robot, tracker: LaserTracker, plan: npt.ArrayLike = CALIBRATION_PLAN,
-                   dense_n: int = 25, progress: bool = False) -> dict:
+                   dense_n: int = 25, progress: bool = False, seed: int = 0) -> dict:
     """The model-based baseline end to end: campaign, calibrate every method, evaluate on the
     8 held-out points and on a dense grid over the plan's 120 mm square.
 
     Returns {"measurements", "compensators", "held_out": {name: Evaluation}, "dense": {...}}.
     """
     m = run_campaign(robot, tracker, plan, progress=progress)
-    comps = baseline_compensators(m)
-    held = {k: evaluate(robot, tracker, c, TEST_POINTS, k) for k, c in comps.items()}
-    dense = {k: evaluate(robot, tracker, c, dense_grid(dense_n, 60.0), k) for k, c in comps.items()}
+    comps, _ = baseline_compensators(m)
+    held = {k: evaluate(robot, c, TEST_POINTS, seed=seed, name=k) for k, c in comps.items()}
+    dense = {k: evaluate(robot, c, dense_grid(dense_n, 60.0), seed=seed, name=k) for k, c in comps.items()}
     return {"measurements": m, "compensators": comps, "held_out": held, "dense": dense}
 
 

@@ -39,12 +39,16 @@ FORWARD_MAX_ITER = 30
 FAST_PATH_ROWS = 8  # up to this many commands go through the plain-float solver first
 
 
-def _as_batch(x: npt.ArrayLike, width: int, name: str) -> tuple[npt.NDArray[np.float64], bool]:
+def as_batch(x: npt.ArrayLike, width: int, name: str, finite: bool = True) -> tuple[npt.NDArray[np.float64], bool]:
+    """``x`` as a float (n, width) array and whether it was a single row; a clear error
+    naming ``name``, the row and the column for a wrong shape or (with ``finite``) a NaN/inf."""
     a = np.asarray(x, dtype=np.float64)
     single = a.ndim == 1
     a = np.atleast_2d(a)
     if a.ndim != 2 or a.shape[1] != width:
         raise ValueError(f"{name}: expected shape ({width},) or (n, {width}), got {np.shape(x)}")
+    if not finite:
+        return a, single
     bad = ~np.isfinite(a)
     if bad.any():
         i, j = np.argwhere(bad)[0]
@@ -123,7 +127,7 @@ def inverse(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDAr
     """
     if mode not in (1, -1):
         raise ValueError(f"mode must be +1 or -1, got {mode!r}")
-    p, single = _as_batch(poses, 3, "poses")
+    p, single = as_batch(poses, 3, "poses")
     state = chain_state(geometry, p, mode)
     _check_reach(state.cos_arg, "pose", p)
     alpha_cmd = state.alpha - geometry.dalpha[None, :]
@@ -344,7 +348,7 @@ def forward(
     """
     if model not in ("servo", "link"):
         raise ValueError(f"model must be 'servo' or 'link', got {model!r}")
-    a, single = _as_batch(alpha_cmd, N_CHAINS, "alpha_cmd")
+    a, single = as_batch(alpha_cmd, N_CHAINS, "alpha_cmd")
     n = a.shape[0]
     g = geometry
     k = np.ones(N_CHAINS) if stiffness is None else np.asarray(stiffness, dtype=np.float64)

@@ -24,7 +24,6 @@ import io
 import math
 import os
 import sys
-import tempfile
 from dataclasses import dataclass
 from decimal import Decimal, localcontext
 from typing import Sequence
@@ -34,7 +33,8 @@ import numpy.typing as npt
 from tqdm import tqdm
 
 from fourrrr.geometry import N_CHAINS, Geometry
-from fourrrr.kinematics import inverse
+from fourrrr.fileio import atomic_write_text
+from fourrrr.kinematics import as_batch, inverse
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -49,19 +49,6 @@ TRACKER_OFFSET_MM = 100.0
 
 def _wrap(a: FloatArray) -> FloatArray:
     return (a + np.pi) % (2 * np.pi) - np.pi
-
-
-def _batch(x: npt.ArrayLike, width: int, name: str) -> tuple[FloatArray, bool]:
-    a = np.asarray(x, dtype=np.float64)
-    single = a.ndim == 1
-    a = np.atleast_2d(a)
-    if a.ndim != 2 or a.shape[1] != width:
-        raise ValueError(f"{name}: expected shape ({width},) or (n, {width}), got {np.shape(x)}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        i, j = np.argwhere(bad)[0]
-        raise ValueError(f"{name}: row {i} column {j} is {a[i, j]}, must be finite")
-    return a, single
 
 
 class LaserTracker:
@@ -101,7 +88,7 @@ class LaserTracker:
 
     def true_points(self, poses: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Noise-free O1', O2' for poses (3,) or (n, 3) [mm, mm, rad]; each (2,) or (n, 2) [mm]."""
-        p, single = _batch(poses, 3, "poses")
+        p, single = as_batch(poses, 3, "poses")
         m1 = p[:, :2].copy()
         m2 = m1 + self.offset_mm * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=1)
         return (m1[0], m2[0]) if single else (m1, m2)
@@ -111,7 +98,7 @@ class LaserTracker:
 
         Noise is drawn as one (n, 2, 2) block [pose, point (O1', O2'), axis (x, y)].
         """
-        p, single = _batch(poses, 3, "poses")
+        p, single = as_batch(poses, 3, "poses")
         m1, m2 = self.true_points(p)
         noise = self._rng.standard_normal((p.shape[0], 2, 2)) * np.array([self.sigma_x_mm, self.sigma_y_mm])
         m1, m2 = m1 + noise[:, 0], m2 + noise[:, 1]
@@ -128,8 +115,8 @@ def pose_from_points(m1: npt.ArrayLike, m2: npt.ArrayLike) -> FloatArray:
 
     x, y = O1'; phi = atan2 of O2' - O1' (in (-pi, pi]).
     """
-    a, single = _batch(m1, 2, "m1")
-    b, single_b = _batch(m2, 2, "m2")
+    a, single = as_batch(m1, 2, "m1")
+    b, single_b = as_batch(m2, 2, "m2")
     if a.shape != b.shape:
         raise ValueError(f"m1 and m2 differ in shape: {np.shape(m1)} vs {np.shape(m2)}")
     d = b - a
@@ -260,16 +247,16 @@ class Measurements:
     true_poses: FloatArray | None = None
 
     def __post_init__(self) -> None:
-        targets, _ = _batch(self.targets, 3, "targets")
+        targets, _ = as_batch(self.targets, 3, "targets")
         n = targets.shape[0]
         fields: dict[str, FloatArray] = {"targets": targets}
         for name, width in (("alpha_cmd", N_CHAINS), ("m1", 2), ("m2", 2)):
-            a, _ = _batch(getattr(self, name), width, name)
+            a, _ = as_batch(getattr(self, name), width, name)
             if a.shape[0] != n:
                 raise ValueError(f"{name}: {a.shape[0]} rows, targets has {n}")
             fields[name] = a
         if self.true_poses is not None:
-            t, _ = _batch(self.true_poses, 3, "true_poses")
+            t, _ = as_batch(self.true_poses, 3, "true_poses")
             if t.shape[0] != n:
                 raise ValueError(f"true_poses: {t.shape[0]} rows, targets has {n}")
             fields["true_poses"] = t
@@ -331,12 +318,12 @@ def run_campaign(robot, tracker: LaserTracker, targets: npt.ArrayLike, commands:
     matters with joint clearance); the home moves are not measured. A tqdm progress bar
     goes to stderr unless ``progress=False``.
     """
-    t, _ = _batch(targets, 3, "targets")
+    t, _ = as_batch(targets, 3, "targets")
     model = Geometry.nominal() if model_geometry is None else model_geometry
     if commands is None:
         cmds = np.atleast_2d(inverse(model, t, mode=mode))
     else:
-        cmds, _ = _batch(commands, N_CHAINS, "commands")
+        cmds, _ = as_batch(commands, N_CHAINS, "commands")
         if cmds.shape[0] != t.shape[0]:
             raise ValueError(f"commands: {cmds.shape[0]} rows, targets has {t.shape[0]}")
     home = inverse(model, np.zeros(3), mode=mode)
@@ -431,28 +418,6 @@ def _check_duplicates(targets: FloatArray, *, path=None, lines: Sequence[int] | 
         seen[key] = i
 
 
-def _atomic_write(path: str | os.PathLike, text: str) -> None:
-    """Write ``text`` to ``path`` atomically: a temp file in the same folder, fsync, os.replace."""
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{os.path.basename(path)}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(text)
-            f.flush()
-            os.fsync(f.fileno())
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
 def _format_table(columns: Sequence[str], values: FloatArray) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
@@ -466,7 +431,7 @@ def _format_table(columns: Sequence[str], values: FloatArray) -> str:
 def _write_table(path, columns: Sequence[str], values: FloatArray, what: str) -> None:
     _check_values(columns, values, what)
     _check_duplicates(values[:, :3], writing=True)
-    _atomic_write(path, _format_table(columns, values))
+    atomic_write_text(path, _format_table(columns, values))
 
 
 def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) -> FloatArray:
@@ -557,7 +522,7 @@ def read_csv(path: str | os.PathLike, min_rows: int = 1) -> Measurements:
 
 def write_targets_csv(path: str | os.PathLike, targets: npt.ArrayLike) -> None:
     """Write target poses (n, 3) [mm, mm, rad] as ``x_mm,y_mm,phi_deg`` atomically."""
-    t, _ = _batch_lenient(targets, 3, "targets")
+    t, _ = as_batch(targets, 3, "targets", finite=False)
     _write_table(path, TARGET_COLUMNS, t, "targets")
 
 
@@ -569,8 +534,8 @@ def read_targets_csv(path: str | os.PathLike, min_rows: int = 1) -> FloatArray:
 def write_commands_csv(path: str | os.PathLike, targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike) -> None:
     """Write targets (n, 3) [mm, mm, rad] and their commands (n, 4) [rad] as
     ``x_mm,y_mm,phi_deg,alpha1_deg..alpha4_deg`` atomically."""
-    t, _ = _batch_lenient(targets, 3, "targets")
-    a, _ = _batch_lenient(alpha_cmd, N_CHAINS, "alpha_cmd")
+    t, _ = as_batch(targets, 3, "targets", finite=False)
+    a, _ = as_batch(alpha_cmd, N_CHAINS, "alpha_cmd", finite=False)
     if a.shape[0] != t.shape[0]:
         raise ValueError(f"alpha_cmd: {a.shape[0]} rows, targets has {t.shape[0]}; nothing written")
     _write_table(path, COMMAND_COLUMNS, np.column_stack([t, a]), "commands")
@@ -581,13 +546,4 @@ def read_commands_csv(path: str | os.PathLike, min_rows: int = 1) -> tuple[Float
     t = _read_table(path, COMMAND_COLUMNS, min_rows)
     return t[:, :3].copy(), t[:, 3:].copy()
 
-
-def _batch_lenient(x: npt.ArrayLike, width: int, name: str) -> tuple[FloatArray, bool]:
-    """Shape check only; finiteness is checked by the writer with the CSV column named."""
-    a = np.asarray(x, dtype=np.float64)
-    single = a.ndim == 1
-    a = np.atleast_2d(a)
-    if a.ndim != 2 or a.shape[1] != width:
-        raise ValueError(f"{name}: expected shape ({width},) or (n, {width}), got {np.shape(x)}")
-    return a, single
 

@@ -73,7 +73,24 @@ def follower_tension(geometry: Geometry, pose: npt.NDArray[np.float64], rest: np
     return torque, tension
 
 
-class AnalyticRobot:
+class SettledState:
+    """What a robot knows after a move: its settled pose and servo torques (shared by the backends)."""
+
+    _pose: npt.NDArray[np.float64]
+    _torque: npt.NDArray[np.float64]
+
+    @property
+    def pose(self) -> npt.NDArray[np.float64]:
+        """Pose after the last move (3,) [mm, mm, rad]."""
+        return self._pose.copy()
+
+    @property
+    def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
+        """Servo spring torques k (rest - alpha) after the last move, shape (4,) [N·m]."""
+        return self._torque * TORQUE_TO_NM
+
+
+class AnalyticRobot(SettledState):
     """The 4RRR as the analytic compliant equilibrium, with non-geometric errors.
 
     geometry: the true geometry. nongeometric: error sources (default: none). seed: servo
@@ -118,12 +135,3 @@ class AnalyticRobot:
             side = new
         self._side, self._pose, self._torque = side, pose, torque
         return pose.copy()
-
-    @property
-    def pose(self) -> npt.NDArray[np.float64]:
-        """Pose after the last move (3,) [mm, mm, rad]."""
-        return self._pose.copy()
-
-    @property
-    def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
-        return self._torque * TORQUE_TO_NM

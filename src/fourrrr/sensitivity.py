@@ -9,7 +9,6 @@ error (see :func:`gesi` for the normalisation actually used and why).
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.error_model import transfer_matrix
+from fourrrr.fileio import save_figure
 from fourrrr.geometry import CHAIN_PARAMS, IS_ANGLE, N_CHAINS, PARAM_NAMES, PARAMS_PER_CHAIN, Geometry
 
 DOF_NAMES: tuple[str, ...] = ("x", "y", "phi")
@@ -155,12 +155,6 @@ def gesi(geometry: Geometry, angle_error_rad: float, length_error_mm: float, n_g
                       half_width_mm=float(half_width_mm), weighted=bool(weighted))
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = None) -> Path:
     """Bar charts of the GESI like the paper's Fig. 5/6: panels δx, δy, δφ, 28 bars each,
     grouped by chain and coloured by parameter kind. Written atomically to ``path`` (PNG)."""
@@ -204,19 +198,7 @@ def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = N
     fig.suptitle(title)
     fig.tight_layout(rect=(0, 0.04, 1, 0.97))
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.png", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png")
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp creates 0600; give the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    save_figure(fig, path)
     return path
 
 

@@ -43,7 +43,7 @@ import pymunk
 from fourrrr.geometry import N_CHAINS, Geometry
 from fourrrr.kinematics import forward
 from fourrrr.nongeometric import NonGeometric
-from fourrrr.robot import CLEARANCE_FLOAT_FORCE, SERVO_STIFFNESS, TORQUE_TO_NM, check_command
+from fourrrr.robot import CLEARANCE_FLOAT_FORCE, SERVO_STIFFNESS, SettledState, check_command
 
 # --- physical model -----------------------------------------------------------------------
 # The equilibrium does not depend on the masses; they shape the settling only. With the
@@ -139,7 +139,7 @@ def _chain_angles(ch: tuple[float, ...], x: float, y: float, phi: float) -> tupl
     return alpha, theta, gamma, cos_arg
 
 
-class PymunkRobot:
+class PymunkRobot(SettledState):
     """The 4RRR as a pymunk rigid-body model, following :class:`fourrrr.robot.Robot`.
 
     geometry: the true geometry. nongeometric: non-geometric errors (``None`` or ``False``:
@@ -332,16 +332,6 @@ class PymunkRobot:
         self._pose = np.array([p.position.x, p.position.y, p.angle])
         self._torque = torque
         return self._pose.copy()
-
-    @property
-    def pose(self) -> npt.NDArray[np.float64]:
-        """Pose after the last move (3,) [mm, mm, rad]."""
-        return self._pose.copy()
-
-    @property
-    def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
-        """Servo spring torques k (rest - alpha) after the last move, shape (4,) [N·m]."""
-        return self._torque * TORQUE_TO_NM
 
     @property
     def rest_angles(self) -> npt.NDArray[np.float64]:

@@ -1,0 +1,55 @@
+"""Benchmark: `python training/train_residual.py` end to end (issue: <= 60 s on 2 cores), and the
+structured vs pose-space variants over robots 0..N-1 on P1..P8.
+
+    taskset -c 0,1 python benchmarks/bench_train_residual.py [--seeds 5]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seeds", type=int, default=5, help="robots 0..N-1 for the variant comparison (0: skip)")
+    args = ap.parse_args()
+    with tempfile.TemporaryDirectory() as tmp:
+        t = time.perf_counter()
+        r = subprocess.run([sys.executable, str(ROOT / "training" / "train_residual.py"), "--out",
+                            str(Path(tmp) / "m.json"), "--no-progress"], capture_output=True, text=True)
+        wall = time.perf_counter() - t
+    if r.returncode:
+        print(r.stderr)
+        return 1
+    print(f"train_residual.py end to end: {wall:.1f} s (limit 60 s)")
+    if args.seeds:
+        from fourrrr import pipeline
+        from fourrrr.metrics import reduction_pct
+
+        L = pipeline.METHOD_LABELS
+        rms = {k: [] for k in ("paper", "geometric+idw", "mlp-structured", "mlp-pose")}
+        for s in range(args.seeds):
+            res = pipeline.run_story(robot_seed=s, seed=s, out="", progress=False, quiet=True)
+            for k in rms:
+                rms[k].append(res.stats[L[k]].pos_rms_mm * 1e3)
+            red = reduction_pct(res.stats[L["before"]], res.stats[L["mlp-structured"]])
+            print(f"robot {s}: " + "  ".join(f"{k} {v[-1]:.1f} µm" for k, v in rms.items())
+                  + f"  | structured reduction x/y/φ {red['dx']:.1f}/{red['dy']:.1f}/{red['dphi']:.1f} %")
+        for k, v in rms.items():
+            print(f"mean RMS |δxy| {k:<16} {np.mean(v):7.1f} µm")
+        best = min(("mlp-structured", "mlp-pose"), key=lambda k: np.mean(rms[k]))
+        print(f"best variant: {best}; ratio to paper+IDW: {np.mean(rms[best]) / np.mean(rms['paper']):.3f} (target <= 1/3)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,486 @@
+"""Learned compensation: a torch MLP ensemble that predicts what the calibrated geometric model
+gets wrong, and the compensator built on it (kind ``"residual-mlp"``).
+
+Two formulations (``variant``):
+
+- ``"structured"`` (ours, the strong one). The transmission and joint errors of a chain are
+  functions of that chain's joint angle, so the model learns one scalar function per chain in
+  joint space, ``eps_n(alpha_n)`` [rad], and carries it to the pose through the servo-weighted
+  error-transfer matrix: ``r(pose) = Je_W(model, pose)[:, dalpha_n] · eps(alpha(pose))``.
+  Each ``eps_n`` is an MLP on a generic Fourier basis of the chain's angle (half-range sines and
+  cosines over the angle span seen in training, ``harmonics`` of them; no period of any preset is
+  built in) plus a linear read-out of the same basis.
+
+  A geometric calibration run on data with periodic joint errors absorbs part of them into
+  wrong (mm-sized) geometric parameters, and relative to that model the residual is no longer a
+  function of the joint angles alone (measured: 30 µm of misfit on robot ``paper#0``). So the
+  structured variant first *re-identifies* the geometry jointly with a linear Fourier joint-error
+  term (:func:`reidentify`: Gauss-Newton on the servo-compliant model, noise-weighted rows,
+  Tikhonov on the absolute parameters), then trains the ensemble on the residual left by that
+  geometry. The geometry saved with the model is the re-identified one.
+- ``"pose"`` (the naive one): a plain MLP from the normalised pose (x, y, phi) to the pose
+  residual of the calibrated geometric model (method ``"geometric"``).
+
+Both are trained full batch (Adam, float64) on the measured poses with a loss weighted by the
+tracker noise (``calibration.TRACKER_SIGMA_MM``, ``calibration.PHI_SIGMA_RAD``), with weight decay,
+as an ensemble of ``ensemble`` members with different initialisations; the ensemble spread is the
+predictive uncertainty.
+
+Files: ``<stem>.json`` (a ``compensation.write_model_file`` document: geometry, features,
+normalisation, architecture, training-data hash, versions, the weights file name and its
+SHA-256) and ``<stem>.pt`` (a ``torch.save`` of the state dict, loaded with
+``weights_only=True``). Both are written atomically. Training is deterministic: same data and
+seed give byte-identical weights files.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import os
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.calibration import PHI_SIGMA_RAD, TRACKER_SIGMA_MM, parameter_scale
+from fourrrr.compensation import (GeometricCompensator, ModelFileError, atomic_write_bytes, read_model_file,
+                                  write_model_file)
+from fourrrr.error_model import transfer_matrix
+from fourrrr.geometry import GEOMETRY_VERSION, I_DALPHA, N_CHAINS, PARAMS_PER_CHAIN, Geometry
+from fourrrr.kinematics import as_batch, chain_state, forward
+
+KIND = "residual-mlp"
+VARIANTS = ("structured", "pose")
+WEIGHTS_FORMAT = 1
+EPS_SCALE_RAD = 1e-3  # network output unit of the joint-space error [rad]
+POSE_OUT_SCALE = np.array([1e-2, 1e-2, 1e-4])  # network output units of the pose residual [mm, mm, rad]
+POSE_IN_SCALE_MM = 60.0  # pose inputs divided by this (phi counted as L3 mm per rad) [mm]
+ANGLE_MARGIN = 0.1  # the Fourier basis spans the training angle range widened by this fraction each side
+REID_ITER = 8
+REID_RIDGE_GEOM = 1.0  # Tikhonov weight on the scaled geometric parameters (noise-weighted units)
+REID_RIDGE_EPS = 1e-3  # Tikhonov weight on the linear Fourier coefficients [per unit of EPS_SCALE_RAD]
+PREDISTORT_TOL_MM = 1e-7
+PREDISTORT_MAX_ITER = 30
+_DALPHA_COLS = np.arange(N_CHAINS) * PARAMS_PER_CHAIN + I_DALPHA
+
+
+def noise_weights() -> npt.NDArray[np.float64]:
+    """1/σ per pose DOF for the loss: tracker noise in x, y [1/mm] and Eq. 12's φ noise [1/rad]."""
+    return np.array([1.0 / TRACKER_SIGMA_MM, 1.0 / TRACKER_SIGMA_MM, 1.0 / PHI_SIGMA_RAD])
+
+
+# --- features -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class FourierFeatures:
+    """Generic half-range Fourier basis of each chain's joint angle.
+
+    ``u = (alpha - lo_n) / (hi_n - lo_n)``; features ``sin(pi k u), cos(pi k u)``, k = 1..harmonics,
+    shape (..., 4, 2 harmonics). lo, hi: (4,) [rad], from the training angles.
+    """
+
+    harmonics: int
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+
+    @classmethod
+    def from_angles(cls, alpha: npt.NDArray[np.float64], harmonics: int) -> "FourierFeatures":
+        lo, hi = alpha.min(axis=0), alpha.max(axis=0)
+        pad = ANGLE_MARGIN * (hi - lo) + 1e-3
+        return cls(int(harmonics), tuple(float(v) for v in lo - pad), tuple(float(v) for v in hi + pad))
+
+    @property
+    def width(self) -> int:
+        return 2 * self.harmonics
+
+    def __call__(self, alpha: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
+        u = (alpha - lo) / (hi - lo)
+        w = np.pi * np.arange(1, self.harmonics + 1)
+        return np.concatenate([np.sin(w * u[..., None]), np.cos(w * u[..., None])], axis=-1)
+
+    def to_dict(self) -> dict:
+        return {"kind": "fourier-half-range", "input": "link angle alpha_cmd + dalpha of the model [rad]",
+                "harmonics": self.harmonics, "lo_rad": list(self.lo), "hi_rad": list(self.hi)}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "FourierFeatures":
+        if d.get("kind") != "fourier-half-range":
+            raise ValueError(f"unknown feature kind {d.get('kind')!r}")
+        return cls(int(d["harmonics"]), tuple(map(float, d["lo_rad"])), tuple(map(float, d["hi_rad"])))
+
+
+def link_angles(model: Geometry, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The model's link angles alpha_n at poses (n, 3): shape (n, 4) [rad]."""
+    return chain_state(model, poses).alpha
+
+
+def dalpha_transfer(model: Geometry, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Je_W columns of the four joint offsets at poses: shape (n, 3, 4) [mm/rad, rad/rad]."""
+    return transfer_matrix(model, poses, weighted=True)[:, :, _DALPHA_COLS]
+
+
+# --- joint re-identification ----------------------------------------------------------------
+
+@dataclass(frozen=True)
+class Reidentification:
+    geometry: Geometry
+    coef: npt.NDArray[np.float64]  # (4, width) linear Fourier coefficients [EPS_SCALE_RAD]
+    fit_rms: float  # noise-weighted RMS residual of the last linearised fit [-]
+    iterations: int
+
+
+def reidentify(start: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64],
+               features: FourierFeatures, iterations: int = REID_ITER, ridge_geom: float = REID_RIDGE_GEOM,
+               ridge_eps: float = REID_RIDGE_EPS) -> Reidentification:
+    """Geometry identified jointly with a linear per-chain Fourier joint error.
+
+    Model: ``measured = forward(g(d), alpha_cmd + eps(alpha_cmd + dalpha))``, eps_n = Φ_n c_n.
+    Gauss-Newton from ``start`` with noise-weighted rows and Tikhonov on the absolute (scaled)
+    parameters and the Fourier coefficients, so the rank-deficient directions of a phi = 0 plan stay put.
+    """
+    scale = parameter_scale()
+    w = noise_weights()
+    model = start
+    nf = features.width
+    c = np.zeros(N_CHAINS * nf)
+    fit = np.nan
+    it = 0
+    pen = np.concatenate([np.full(scale.size, ridge_geom), np.full(c.size, ridge_eps)])
+    for it in range(1, iterations + 1):
+        phi = features(alpha_cmd + model.dalpha[None, :])  # (n, 4, nf)
+        eps = EPS_SCALE_RAD * np.einsum("ncf,cf->nc", phi, c.reshape(N_CHAINS, nf))
+        pred = forward(model, alpha_cmd + eps, initial=measured)
+        r = measured - pred
+        jj = transfer_matrix(model, pred, weighted=True)
+        je = EPS_SCALE_RAD * np.einsum("nic,ncf->nicf", jj[:, :, _DALPHA_COLS], phi).reshape(len(pred), 3, -1)
+        a = np.concatenate([jj / scale[None, None, :], je], axis=-1) * w[None, :, None]
+        a = a.reshape(-1, a.shape[-1])
+        b = (r * w).reshape(-1)
+        cur = np.concatenate([model.errors * scale, c])
+        step = np.linalg.solve(a.T @ a + np.diag(pen), a.T @ b - pen * cur)
+        fit = float(np.sqrt(np.mean((b - a @ step) ** 2)))
+        model = model.with_errors(model.errors + step[:scale.size] / scale)
+        c = c + step[scale.size:]
+        if np.max(np.abs(step[:scale.size])) < 1e-8:
+            break
+    return Reidentification(model, c.reshape(N_CHAINS, nf), fit, it)
+
+
+# --- torch ensembles ----------------------------------------------------------------------------
+
+def _torch():
+    import torch
+
+    return torch
+
+
+def _ensemble_params(kind: str, n_members: int, width: int, hidden: int, seed: int) -> dict[str, Any]:
+    """Initial parameters of an ensemble, each member from its own generator (seed, member)."""
+    torch = _torch()
+    shape_out = (N_CHAINS,) if kind == "structured" else ()
+    out_dim = 1 if kind == "structured" else 3
+    w1, b1, w2, b2, lin = [], [], [], [], []
+    for m in range(n_members):
+        g = torch.Generator().manual_seed(int(seed) * 1000 + m)
+        s1 = 1.0 / np.sqrt(width)
+        w1.append((torch.rand(*shape_out, width, hidden, generator=g, dtype=torch.float64) * 2 - 1) * s1 * 2)
+        b1.append((torch.rand(*shape_out, hidden, generator=g, dtype=torch.float64) * 2 - 1))
+        # zero read-out: an untrained member predicts no error at all (no harm before it has learned)
+        w2.append(torch.zeros(*shape_out, hidden, out_dim, dtype=torch.float64))
+        b2.append(torch.zeros(*shape_out, out_dim, dtype=torch.float64))
+        lin.append(torch.zeros(*shape_out, width, out_dim, dtype=torch.float64))
+    return {"w1": torch.stack(w1), "b1": torch.stack(b1), "w2": torch.stack(w2), "b2": torch.stack(b2),
+            "lin": torch.stack(lin)}
+
+
+def _net(kind: str, params: dict[str, Any], x):
+    """Ensemble forward. structured: x (n, 4, F) -> (E, n, 4); pose: x (n, F) -> (E, n, 3)."""
+    torch = _torch()
+    if kind == "structured":
+        h = torch.tanh(torch.einsum("ncf,ecfh->ench", x, params["w1"]) + params["b1"][:, None])
+        y = torch.einsum("ench,echo->enco", h, params["w2"]) + params["b2"][:, None]
+        y = y + torch.einsum("ncf,ecfo->enco", x, params["lin"])
+        # the linear Fourier joint error of the re-identification, fixed: the MLP learns what it misses
+        return y[..., 0] + torch.einsum("ncf,cf->nc", x, params["prior"])[None]
+    h = torch.tanh(torch.einsum("nf,efh->enh", x, params["w1"]) + params["b1"][:, None])
+    return torch.einsum("enh,eho->eno", h, params["w2"]) + params["b2"][:, None] + torch.einsum(
+        "nf,efo->eno", x, params["lin"])
+
+
+def pose_inputs(poses: npt.NDArray[np.float64], model: Geometry) -> npt.NDArray[np.float64]:
+    """Normalised pose inputs of the pose variant: (x, y, L3 phi) / POSE_IN_SCALE_MM, shape (n, 3)."""
+    return np.column_stack([poses[:, 0], poses[:, 1], poses[:, 2] * model.L3_mm]) / POSE_IN_SCALE_MM
+
+
+@dataclass
+class TrainConfig:
+    """Training hyper-parameters."""
+
+    variant: str = "structured"
+    ensemble: int = 5
+    hidden: int = 16
+    harmonics: int = 12
+    epochs: int = 1500
+    lr: float = 1e-2
+    weight_decay: float = 1e-1
+    seed: int = 0
+    progress: bool = False
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("variant", "ensemble", "hidden", "harmonics", "epochs", "lr",
+                                              "weight_decay", "seed")}
+
+
+def _train(kind: str, x: npt.NDArray[np.float64], jac: npt.NDArray[np.float64] | None, target: npt.NDArray[np.float64],
+           cfg: TrainConfig, prior: npt.NDArray[np.float64] | None = None) -> tuple[dict[str, Any], float]:
+    """Full-batch Adam on the noise-weighted squared residual plus weight decay. Returns params, final loss."""
+    torch = _torch()
+    from tqdm import tqdm
+
+    threads = torch.get_num_threads()
+    det = torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+    try:
+        torch.manual_seed(cfg.seed)
+        params = _ensemble_params(kind, cfg.ensemble, x.shape[-1], cfg.hidden, cfg.seed)
+        for p in params.values():
+            p.requires_grad_(True)
+        fixed = {} if prior is None else {"prior": torch.tensor(prior)}
+        w = torch.tensor(noise_weights())
+        xt = torch.tensor(x)
+        rt = torch.tensor(target) * w  # (n, 3)
+        jt = None if jac is None else torch.tensor(jac) * w[None, :, None] * EPS_SCALE_RAD  # (n, 3, 4)
+        out_scale = torch.tensor(POSE_OUT_SCALE) * w
+        opt = torch.optim.Adam(list(params.values()), lr=cfg.lr)
+        n = x.shape[0]
+        loss_v = float("nan")
+        bar = tqdm(range(cfg.epochs), desc=f"train {kind}", unit="step", leave=False, disable=not cfg.progress)
+        for step in bar:
+            opt.zero_grad()
+            y = _net(kind, {**params, **fixed}, xt)
+            pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
+            data = ((pred - rt[None]) ** 2).sum() / (n * 3)
+            reg = sum((p ** 2).sum() for k, p in params.items() if k in ("w1", "w2", "lin"))
+            loss = data + cfg.weight_decay * reg / cfg.ensemble
+            loss.backward()
+            opt.step()
+            if step % 100 == 0 or step == cfg.epochs - 1:
+                loss_v = float(data.detach()) / cfg.ensemble
+                bar.set_postfix(loss=f"{loss_v:.3g}")
+        out = {k: p.detach().clone().contiguous() for k, p in params.items()}
+        out.update({k: v.clone().contiguous() for k, v in fixed.items()})
+        return out, loss_v
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(det)
+
+
+def data_hash(alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64]) -> str:
+    """SHA-256 of the training data (commands and measured poses, float64 bytes)."""
+    h = hashlib.sha256()
+    for a in (alpha_cmd, measured):
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+# --- the compensator ----------------------------------------------------------------------------
+
+class LearnedCompensator:
+    """Geometric compensation of a (re-)identified geometry plus a learned residual model.
+
+    ``command(targets)`` pre-distorts each target to the fixed point ``x + e(x) = target`` of the
+    ensemble-mean predicted error ``e`` (iterated until the change is below 1e-7 mm), then
+    commands the inverse kinematics of the geometry at ``x``.
+    """
+
+    kind = KIND
+
+    def __init__(self, geometry: Geometry, variant: str, params: dict[str, Any], features: FourierFeatures | None,
+                 meta: dict | None = None, mode: int = 1):
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+        self.geometry = geometry
+        self.variant = variant
+        self.params = params
+        self.features = features
+        self.meta = dict(meta or {})
+        self.mode = mode
+        self.base = GeometricCompensator(geometry, mode)
+
+    @property
+    def n_members(self) -> int:
+        return int(self.params["w1"].shape[0])
+
+    def predict_members(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Each member's predicted residual at poses (n, 3): shape (E, n, 3) [mm, mm, rad]."""
+        torch = _torch()
+        p, _ = as_batch(poses, 3, "poses")
+        with torch.no_grad():
+            if self.variant == "structured":
+                assert self.features is not None
+                phi = self.features(link_angles(self.geometry, p))
+                eps = _net("structured", self.params, torch.tensor(phi)).numpy() * EPS_SCALE_RAD  # (E, n, 4)
+                return np.einsum("nic,enc->eni", dalpha_transfer(self.geometry, p), eps)
+            y = _net("pose", self.params, torch.tensor(pose_inputs(p, self.geometry))).numpy()
+            return y * POSE_OUT_SCALE
+
+    def predict_error(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Ensemble-mean predicted residual, (n, 3) [mm, mm, rad]."""
+        return self.predict_members(poses).mean(axis=0)
+
+    def predict_std(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Ensemble spread (predictive std) of the residual, (n, 3) [mm, mm, rad]."""
+        return self.predict_members(poses).std(axis=0, ddof=1 if self.n_members > 1 else 0)
+
+    def predistort(self, targets: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        x = targets.copy()
+        for _ in range(PREDISTORT_MAX_ITER):
+            new = targets - self.predict_error(x)
+            change = np.max(np.hypot(new[:, 0] - x[:, 0], new[:, 1] - x[:, 1]) + np.abs(new[:, 2] - x[:, 2]) *
+                            self.geometry.L3_mm)
+            x = new
+            if change < PREDISTORT_TOL_MM:
+                break
+        return x
+
+    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        t, single = as_batch(target_poses, 3, "target_poses")
+        out = self.base.command(self.predistort(t))
+        return out[0] if single else out
+
+    # --- files ---
+    def weights_bytes(self) -> bytes:
+        torch = _torch()
+        buf = io.BytesIO()
+        torch.save({k: v.detach().cpu().contiguous() for k, v in sorted(self.params.items())}, buf)
+        return buf.getvalue()
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``<stem>.pt`` then ``<stem>.json`` (both atomically); returns the weights path."""
+        import torch
+
+        import fourrrr
+
+        path = Path(path)
+        if path.suffix != ".json":
+            path = path.with_suffix(".json")
+        weights = path.with_suffix(".pt")
+        data = self.weights_bytes()
+        atomic_write_bytes(weights, data)
+        payload = {
+            "variant": self.variant,
+            "weights_file": weights.name,
+            "weights_sha256": hashlib.sha256(data).hexdigest(),
+            "weights_format": WEIGHTS_FORMAT,
+            "geometry": self.geometry.to_dict(),
+            "geometry_version": GEOMETRY_VERSION,
+            "mode": self.mode,
+            "features": self.features.to_dict() if self.features is not None else {
+                "kind": "pose", "input": "(x, y, L3 phi) / pose_in_scale_mm"},
+            "normalisation": {"eps_scale_rad": EPS_SCALE_RAD, "pose_out_scale": POSE_OUT_SCALE.tolist(),
+                              "pose_in_scale_mm": POSE_IN_SCALE_MM, "noise_weights": noise_weights().tolist()},
+            "architecture": {"members": self.n_members, "hidden": int(self.params["w1"].shape[-1]),
+                             "activation": "tanh", "linear_skip": True,
+                             "shapes": {k: list(v.shape) for k, v in sorted(self.params.items())}},
+            "versions": {"torch": torch.__version__, "numpy": np.__version__, "fourrrr": fourrrr.__version__,
+                         "python": platform.python_version()},
+            **{k: v for k, v in self.meta.items() if k not in ("variant",)},
+        }
+        write_model_file(path, KIND, payload)
+        return weights
+
+
+def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
+    """Loader for ``compensation.LOADERS["residual-mlp"]``: checks the metadata and the weights hash."""
+    torch = _torch()
+    path = Path(path)
+    try:
+        variant = payload["variant"]
+        wname = payload["weights_file"]
+        digest = payload["weights_sha256"]
+    except KeyError as exc:
+        raise ModelFileError(f"{path}: residual-mlp metadata lacks {exc}") from None
+    if variant not in VARIANTS:
+        raise ModelFileError(f"{path}: unknown residual-mlp variant {variant!r}")
+    if payload.get("weights_format") != WEIGHTS_FORMAT:
+        raise ModelFileError(f"{path}: weights format {payload.get('weights_format')!r}, this fourrrr reads "
+                             f"{WEIGHTS_FORMAT}")
+    if Path(wname).name != wname:
+        raise ModelFileError(f"{path}: weights_file must be a file name beside the JSON, got {wname!r}")
+    wpath = path.parent / wname
+    try:
+        data = wpath.read_bytes()
+    except FileNotFoundError:
+        raise ModelFileError(f"{path}: its weights file {wpath} is missing") from None
+    if hashlib.sha256(data).hexdigest() != digest:
+        raise ModelFileError(f"{path}: weights file {wpath} does not match the SHA-256 in the metadata "
+                             f"(corrupt, or from another training run)")
+    try:
+        state = torch.load(io.BytesIO(data), weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
+        raise ModelFileError(f"{path}: cannot load weights {wpath}: {exc}") from None
+    expect = payload.get("architecture", {}).get("shapes", {})
+    if not isinstance(state, dict) or set(state) != set(expect) or any(
+            list(state[k].shape) != list(expect[k]) for k in expect):
+        raise ModelFileError(f"{path}: weights in {wpath} do not match the architecture in the metadata")
+    features = None if variant == "pose" else FourierFeatures.from_dict(payload["features"])
+    geometry = Geometry.from_dict(payload["geometry"])
+    meta = {k: v for k, v in payload.items() if k in ("training", "training_data_sha256", "uncertainty")}
+    return LearnedCompensator(geometry, variant, dict(state), features, meta, mode=int(payload.get("mode", 1)))
+
+
+def load(path: str | os.PathLike) -> LearnedCompensator:
+    """Load a residual-mlp model file (``<stem>.json``)."""
+    kind, payload = read_model_file(path)
+    if kind != KIND:
+        raise ModelFileError(f"{path}: a {kind!r} model, not {KIND!r}")
+    return from_payload(payload, Path(path))
+
+
+# --- training entry point -----------------------------------------------------------------------
+
+@dataclass
+class TrainResult:
+    compensator: LearnedCompensator
+    loss: float
+    reid: Reidentification | None = None
+    info: dict = field(default_factory=dict)
+
+
+def train(geometric_model: Geometry, alpha_cmd: npt.ArrayLike, measured: npt.ArrayLike,
+          config: TrainConfig | None = None) -> TrainResult:
+    """Train a residual model on top of a calibrated geometric model.
+
+    geometric_model: the result of ``calibrate(..., "geometric")`` (ours); alpha_cmd (n, 4) [rad]
+    the commands sent; measured (n, 3) [mm, mm, rad] the tracker's poses.
+    """
+    cfg = config or TrainConfig()
+    if cfg.variant not in VARIANTS:
+        raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {cfg.variant!r}")
+    a = np.asarray(alpha_cmd, dtype=np.float64)
+    meas = np.asarray(measured, dtype=np.float64)
+    meta = {"training": {**cfg.to_dict(), "n_poses": int(a.shape[0])},
+            "training_data_sha256": data_hash(a, meas)}
+    reid = None
+    if cfg.variant == "structured":
+        feats = FourierFeatures.from_angles(a + geometric_model.dalpha[None, :], cfg.harmonics)
+        reid = reidentify(geometric_model, a, meas, feats)
+        model = reid.geometry
+        pred = forward(model, a, initial=meas)
+        x = feats(link_angles(model, pred))
+        params, loss = _train("structured", x, dalpha_transfer(model, pred), meas - pred, cfg, reid.coef)
+        meta["training"]["reidentification"] = {"iterations": reid.iterations, "fit_rms": reid.fit_rms}
+    else:
+        feats = None
+        model = geometric_model
+        pred = forward(model, a, initial=meas)
+        params, loss = _train("pose", pose_inputs(pred, model), None, meas - pred, cfg)
+    meta["training"]["final_loss"] = loss
+    comp = LearnedCompensator(model, cfg.variant, params, feats, meta)
+    return TrainResult(comp, loss, reid)

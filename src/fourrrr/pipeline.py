@@ -1,0 +1,226 @@
+"""The whole story, as a library: campaign -> calibrate -> train -> evaluate -> Table V.
+
+``run_story`` is what ``python training/train_residual.py`` runs: build the robot, run the
+48-pose campaign (or read a lab's CSV), calibrate with the paper's method and ours, train the
+residual MLPs (structured and pose-space), evaluate every compensator on the eight held-out
+points P1..P8 (return home between poses, the same servo-noise stream for every method), print a
+Table V-style comparison and save the chosen model. ``learning_curve`` is the budget study.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr import evaluation, metrics
+from fourrrr.compensation import GeometricCompensator
+from fourrrr.geometry import Geometry
+from fourrrr.measurement import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
+
+SQUARE_HALF_WIDTH_MM = 60.0
+METHOD_LABELS = {
+    "before": "before (nominal)",
+    "paper": "paper (lin.+IDW)",
+    "geometric": "ours geometric",
+    "geometric+idw": "ours geometric+IDW",
+    "mlp-structured": "MLP structured",
+    "mlp-pose": "MLP pose-space",
+}
+
+
+def budget_plan(budget: int, seed: int = 0) -> npt.NDArray[np.float64]:
+    """Calibration plan of ``budget`` poses over the 120 mm square, phi = 0, shape (budget, 3).
+
+    48 -> the paper's 7 × 7 grid without home; any other budget: a scrambled Halton set (seeded),
+    which never lands on a test point.
+    """
+    if budget == 48:
+        return named_plan("paper48")
+    if budget < 8:
+        raise ValueError(f"budget must be >= 8 poses, got {budget}")
+    from scipy.stats import qmc
+
+    pts = qmc.Halton(d=2, scramble=True, seed=seed).random(budget) * 2 * SQUARE_HALF_WIDTH_MM - SQUARE_HALF_WIDTH_MM
+    return np.column_stack([pts, np.zeros(budget)])
+
+
+def evaluate(robot, compensator, points: npt.NDArray[np.float64] = TEST_POINTS, *, seed: int = 0,
+             nominal_commands: bool = False) -> dict[str, npt.NDArray[np.float64]]:
+    """``evaluation.evaluate`` with paired noise; ``nominal_commands`` evaluates the uncalibrated robot.
+
+    Returns ``{"true": (n, 3), "measured": (n, 3)}`` pose errors [mm, mm, rad].
+    """
+    comp = GeometricCompensator(Geometry.nominal()) if nominal_commands else compensator
+    ev = evaluation.evaluate(robot, comp, points, seed=seed)
+    return {"true": ev.true_errors, "measured": ev.measured_errors}
+
+
+@dataclass
+class StoryResult:
+    """What :func:`run_story` found. errors: method -> true errors at P1..P8 (n, 3) (None without a robot)."""
+
+    errors: dict[str, npt.NDArray[np.float64]] | None
+    measured_errors: dict[str, npt.NDArray[np.float64]] | None
+    table: str
+    model_path: Path | None
+    uncertainty: dict[str, npt.NDArray[np.float64]] = field(default_factory=dict)
+    timings: dict[str, float] = field(default_factory=dict)
+    stats: dict[str, metrics.ErrorStats] = field(default_factory=dict)
+
+
+def _log(msg: str, quiet: bool) -> None:
+    if not quiet:
+        print(msg, flush=True)
+
+
+def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> dict[str, object]:
+    """Every compensator from one measurement set: paper, geometric, geometric+idw, both MLPs."""
+    from fourrrr.learned import train
+
+    meas = m.measured_poses
+    out, idents = evaluation.baseline_compensators(m)
+    del out["nominal"]
+    ident = idents["geometric"]
+    if cfg_struct is not None:
+        out["mlp-structured"] = train(ident.geometry, m.alpha_cmd, meas, cfg_struct).compensator
+    if cfg_pose is not None:
+        out["mlp-pose"] = train(ident.geometry, m.alpha_cmd, meas, cfg_pose).compensator
+    return out
+
+
+def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int = 0, backend: str = "pymunk",
+              plan: str = "paper48", budget: int | None = None, measurements: str | None = None,
+              out: str = "models/residual_mlp.json", variant: str = "structured", epochs: int = 1500,
+              ensemble: int = 5, hidden: int = 16, harmonics: int = 12, lr: float = 1e-2,
+              weight_decay: float = 1e-1, progress: bool = True, quiet: bool = False) -> StoryResult:
+    """The whole story (see module doc). Returns the figures; prints the table unless ``quiet``."""
+    from fourrrr.learned import TrainConfig
+    from fourrrr.presets import make_robot
+
+    t0 = time.perf_counter()
+    timings: dict[str, float] = {}
+    robot = None
+    if measurements is not None:
+        m = read_csv(measurements)
+        _log(f"read {measurements}: {m.summary_line()}", quiet)
+    else:
+        robot = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed)
+        targets = budget_plan(budget, seed) if budget is not None else named_plan(plan)
+        m = run_campaign(robot, LaserTracker(seed=[seed, 1]), targets, progress=progress)
+        _log(f"campaign ({backend}, {preset}{'' if robot_seed is None else f'#{robot_seed}'}): {m.summary_line()}",
+             quiet)
+    timings["campaign_s"] = time.perf_counter() - t0
+
+    t1 = time.perf_counter()
+    base = dict(epochs=epochs, ensemble=ensemble, hidden=hidden, harmonics=harmonics, lr=lr,
+                weight_decay=weight_decay, seed=seed, progress=progress)
+    comps = fit_all(m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), progress)
+    timings["calibrate_train_s"] = time.perf_counter() - t1
+
+    chosen = comps["mlp-structured" if variant == "structured" else "mlp-pose"]
+    model_path = None
+    if out:
+        model_path = Path(out)
+        chosen.meta["uncertainty"] = {"test_points_std_mm_mm_rad": chosen.predict_std(TEST_POINTS).tolist()}
+        chosen.meta["source"] = ({"measurements_csv": str(measurements)} if measurements is not None else
+                                 {"preset": preset, "robot_seed": robot_seed, "noise_seed": seed, "backend": backend,
+                                  "plan": plan if budget is None else f"halton{budget}"})
+        chosen.save(model_path)
+        _log(f"saved {model_path} (+ {model_path.with_suffix('.pt').name})", quiet)
+
+    unc = {k: comps[k].predict_std(TEST_POINTS) for k in ("mlp-structured", "mlp-pose")}
+    errors = measured = None
+    stats: dict[str, metrics.ErrorStats] = {}
+    if robot is None:
+        table = "no simulator behind a lab CSV: nothing to evaluate on; the model was trained and saved."
+    else:
+        t2 = time.perf_counter()
+        errors, measured = {}, {}
+        ev = evaluate(robot, None, seed=seed, nominal_commands=True)
+        errors["before"], measured["before"] = ev["true"], ev["measured"]
+        for k, comp in comps.items():
+            ev = evaluate(robot, comp, seed=seed)
+            errors[k], measured[k] = ev["true"], ev["measured"]
+        timings["evaluate_s"] = time.perf_counter() - t2
+        stats = {METHOD_LABELS[k]: metrics.error_stats(e) for k, e in errors.items()}
+        table = ("True pose errors on the 8 held-out points P1..P8 (simulator truth):\n"
+                 + metrics.format_table_v(stats, before_key=METHOD_LABELS["before"]))
+        mstats = {METHOD_LABELS[k]: metrics.error_stats(e) for k, e in measured.items()}
+        table += ("\n\nSame, as the laser tracker measured them:\n"
+                  + metrics.format_table_v(mstats, before_key=METHOD_LABELS["before"], paper=False))
+        for k in ("mlp-structured", "mlp-pose"):
+            u = unc[k]
+            table += (f"\n{METHOD_LABELS[k]}: predictive std (ensemble spread) at P1..P8: "
+                      f"|xy| mean {np.mean(np.hypot(u[:, 0], u[:, 1])) * 1e3:.2f} µm, "
+                      f"phi mean {np.degrees(np.mean(u[:, 2])):.5f}°")
+    timings["total_s"] = time.perf_counter() - t0
+    table += f"\n(total {timings['total_s']:.1f} s)"
+    _log(table, quiet)
+    return StoryResult(errors, measured, table, model_path, unc, timings, stats)
+
+
+# --- learning curve ---------------------------------------------------------------------------
+
+CURVE_METHODS = ("paper", "geometric", "geometric+idw", "mlp-structured", "mlp-pose")
+
+
+def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str | None = "models/learning_curve.png",
+                   *, preset: str = "paper", backend: str = "pymunk", epochs: int = 1500, ensemble: int = 5,
+                   hidden: int = 16, harmonics: int = 12, lr: float = 1e-2, weight_decay: float = 1e-1,
+                   progress: bool = True, quiet: bool = False) -> dict:
+    """Held-out RMS position error against measurement budget, for robots ``robot_seed = 0..seeds-1``.
+
+    Returns ``{"budgets": [...], "rms_um": {method: (seeds, budgets) array}}`` and writes a PNG.
+    """
+    from tqdm import tqdm
+
+    from fourrrr.learned import TrainConfig
+    from fourrrr.presets import make_robot
+
+    budgets = [int(b) for b in budgets]
+    rms = {k: np.full((seeds, len(budgets)), np.nan) for k in CURVE_METHODS}
+    base = dict(epochs=epochs, ensemble=ensemble, hidden=hidden, harmonics=harmonics, lr=lr,
+                weight_decay=weight_decay)
+    jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
+    for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=not progress):
+        robot = make_robot(preset, backend=backend, seed=s, robot_seed=s)
+        m = run_campaign(robot, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s), progress=False)
+        comps = fit_all(m, TrainConfig(variant="structured", seed=s, **base), TrainConfig(variant="pose", seed=s, **base))
+        for k in CURVE_METHODS:
+            e = evaluate(robot, comps[k], seed=s)["true"]
+            rms[k][s, j] = metrics.error_stats(e).pos_rms_mm * 1e3
+    result = {"budgets": budgets, "rms_um": rms, "seeds": seeds}
+    lines = [f"{'method':<22}" + "".join(f"{b:>10d}" for b in budgets)]
+    for k in CURVE_METHODS:
+        lines.append(f"{METHOD_LABELS[k]:<22}" + "".join(f"{v:>10.1f}" for v in np.mean(rms[k], axis=0)))
+    result["table"] = ("Held-out RMS position error [µm], mean over robots 0.." + str(seeds - 1) + "\n"
+                       + "\n".join(lines))
+    _log(result["table"], quiet)
+    if out_png:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6.4, 4.4))
+        for k in CURVE_METHODS:
+            mu, sd = np.mean(rms[k], axis=0), np.std(rms[k], axis=0)
+            ax.errorbar(budgets, mu, yerr=sd, marker="o", capsize=3, label=METHOD_LABELS[k])
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("measured poses (48: the paper's grid; others: Halton)")
+        ax.set_ylabel("RMS |δ(x, y)| on P1..P8 [µm]")
+        ax.set_title(f"'{preset}' robots 0..{seeds - 1}, true held-out error")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+        fig.tight_layout()
+        Path(out_png).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(out_png, dpi=120)
+        plt.close(fig)
+        _log(f"wrote {out_png}", quiet)
+    return result

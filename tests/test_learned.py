@@ -1,0 +1,117 @@
+"""Learned residual compensator: formulation, no-harm on planted errors, files, determinism."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+
+from fourrrr import compensation, learned  # noqa: E402
+from fourrrr.calibration import calibrate  # noqa: E402
+from fourrrr.geometry import Geometry, random_errors  # noqa: E402
+from fourrrr.measurement import TEST_POINTS, LaserTracker, plan, run_campaign  # noqa: E402
+from fourrrr.nongeometric import NonGeometric  # noqa: E402
+from fourrrr.pipeline import evaluate  # noqa: E402
+from fourrrr.robot import AnalyticRobot  # noqa: E402
+
+FAST = dict(epochs=400, ensemble=3, hidden=8, harmonics=10)
+NOISE_FLOOR_MM = 3 * np.sqrt(2) * 1.06e-3  # 3 σ of a tracker position error |δ(x, y)| (σ 1.06 µm per axis) [mm]
+
+
+def _robot(transmission: bool, seed: int = 3) -> AnalyticRobot:
+    rng = np.random.default_rng(seed)
+    geom = Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05))
+    if transmission:  # planted reducer errors: period 12° (not the preset's 15°), two harmonics per chain
+        ng = NonGeometric(encoder_on=False, noise_on=False, clearance_on=False,
+                          transmission_amp_rad=np.array([[8e-4, 5e-5]] * 4),
+                          transmission_phase_rad=rng.uniform(0, 2 * np.pi, (4, 2)),
+                          transmission_period_rad=np.radians(12.0))
+    else:
+        ng = NonGeometric.off()
+    return AnalyticRobot(geom, ng, seed=0)
+
+
+def _fit(robot, variant="structured", seed=0):
+    m = run_campaign(robot, LaserTracker(seed=[0, 1]), plan("paper48"), progress=False)
+    geo, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
+    res = learned.train(ident.geometry, m.alpha_cmd, m.measured_poses,
+                        learned.TrainConfig(variant=variant, seed=seed, **FAST))
+    return m, geo, res.compensator
+
+
+@pytest.fixture(scope="module")
+def planted():
+    robot = _robot(transmission=True)
+    m, geo, comp = _fit(robot)
+    return robot, m, geo, comp
+
+
+def test_structured_learns_planted_transmission_and_never_harms(planted):
+    robot, _, geo, comp = planted
+    e_geo = evaluate(robot, geo)["true"]
+    e_mlp = evaluate(robot, comp)["true"]
+    pos_geo, pos_mlp = np.hypot(e_geo[:, 0], e_geo[:, 1]), np.hypot(e_mlp[:, 0], e_mlp[:, 1])
+    assert np.all(pos_mlp <= pos_geo + NOISE_FLOOR_MM), (pos_mlp, pos_geo)
+    assert np.sqrt(np.mean(pos_mlp ** 2)) < 0.25 * np.sqrt(np.mean(pos_geo ** 2))
+
+
+def test_no_harm_without_nongeometric_errors():
+    robot = _robot(transmission=False)
+    _, geo, comp = _fit(robot)
+    e_geo = evaluate(robot, geo)["true"]
+    e_mlp = evaluate(robot, comp)["true"]
+    pos_geo, pos_mlp = np.hypot(e_geo[:, 0], e_geo[:, 1]), np.hypot(e_mlp[:, 0], e_mlp[:, 1])
+    assert np.all(pos_mlp <= pos_geo + NOISE_FLOOR_MM), (pos_mlp, pos_geo)
+
+
+def test_predistortion_reaches_fixed_point(planted):
+    comp = planted[3]
+    x = comp.predistort(TEST_POINTS.copy())
+    np.testing.assert_allclose(x + comp.predict_error(x), TEST_POINTS, atol=1e-6)
+    std = comp.predict_std(TEST_POINTS)
+    assert std.shape == (8, 3) and np.all(np.isfinite(std)) and np.all(std >= 0)
+
+
+def test_save_load_round_trip_via_compensation_load(planted, tmp_path):
+    comp = planted[3]
+    comp.save(tmp_path / "m.json")
+    assert (tmp_path / "m.pt").exists()
+    loaded = compensation.load(tmp_path / "m.json")
+    assert isinstance(loaded, learned.LearnedCompensator)
+    np.testing.assert_array_equal(loaded.command(TEST_POINTS), comp.command(TEST_POINTS))
+    doc = json.loads((tmp_path / "m.json").read_text())
+    p = doc["payload"]
+    for key in ("geometry", "features", "normalisation", "training_data_sha256", "versions", "weights_sha256"):
+        assert key in p
+    assert set(p["versions"]) >= {"torch", "numpy", "fourrrr"}
+
+
+def test_corrupt_or_missing_weights_refused(planted, tmp_path):
+    comp = planted[3]
+    comp.save(tmp_path / "m.json")
+    w = tmp_path / "m.pt"
+    data = bytearray(w.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    w.write_bytes(bytes(data))
+    with pytest.raises(compensation.ModelFileError, match="SHA-256"):
+        compensation.load(tmp_path / "m.json")
+    w.unlink()
+    with pytest.raises(compensation.ModelFileError, match="missing"):
+        compensation.load(tmp_path / "m.json")
+
+
+def test_same_seed_same_bytes(planted):
+    _, m, geo, comp = planted
+    again = learned.train(geo.geometry, m.alpha_cmd, m.measured_poses,
+                          learned.TrainConfig(variant="structured", seed=0, **FAST)).compensator
+    assert again.weights_bytes() == comp.weights_bytes()
+
+
+def test_pose_variant_trains_and_predicts(planted):
+    _, m, geo, _ = planted
+    comp = learned.train(geo.geometry, m.alpha_cmd, m.measured_poses,
+                         learned.TrainConfig(variant="pose", **{**FAST, "epochs": 100})).compensator
+    assert comp.command(TEST_POINTS).shape == (8, 4)

@@ -1,0 +1,79 @@
+"""Train the residual-MLP compensator and tell the whole story (campaign -> calibrate -> train ->
+evaluate on P1..P8 -> Table V), CleanRL style: one dataclass of arguments, read by tyro.
+
+    python training/train_residual.py                       # the embedded "paper" robot, pymunk, 48 poses
+    python training/train_residual.py --measurements lab.csv --out models/lab.json
+    python training/train_residual.py --learning-curve      # budget study, ~3-5 min, writes a PNG
+
+All logic lives in ``fourrrr.pipeline``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal, Optional
+
+import tyro
+
+
+@dataclass
+class Args:
+    preset: Literal["paper", "nominal"] = "paper"
+    """robot preset to simulate"""
+    robot_seed: Optional[int] = None
+    """draw robot N of the preset's kind (default: the embedded robot)"""
+    seed: int = 0
+    """servo-noise, tracker-noise and network-initialisation seed"""
+    backend: Literal["pymunk", "analytic"] = "pymunk"
+    """pymunk rigid-body simulation or the analytic compliant equilibrium"""
+    plan: Literal["paper48", "varied-phi"] = "paper48"
+    """named 48-pose calibration plan (ignored when --budget is given)"""
+    budget: Optional[int] = None
+    """measurement budget: this many Halton poses over the 120 mm square instead of --plan (48 = paper grid)"""
+    measurements: Optional[str] = None
+    """train from a lab's measurement CSV (SPEC §10) instead of the simulator (no evaluation then)"""
+    out: str = "models/residual_mlp.json"
+    """where the model goes: PATH.json (metadata) and PATH.pt (weights); empty string: do not save"""
+    variant: Literal["structured", "pose"] = "structured"
+    """which MLP variant to save: per-chain joint-space (structured) or plain pose-space"""
+    epochs: int = 1500
+    """full-batch Adam steps per ensemble"""
+    ensemble: int = 5
+    """ensemble members (different initialisations); their spread is the predictive uncertainty"""
+    hidden: int = 16
+    """hidden units per MLP"""
+    harmonics: int = 12
+    """Fourier harmonics of each chain's joint angle (structured variant)"""
+    lr: float = 1e-2
+    """Adam learning rate"""
+    weight_decay: float = 1e-1
+    """L2 penalty on the network weights (in units of the noise-weighted loss)"""
+    progress: bool = True
+    """show progress bars on stderr"""
+    learning_curve: bool = False
+    """run the learning-curve study instead (held-out error vs budget, >= 5 robots) and write a PNG"""
+    curve_budgets: tuple[int, ...] = (24, 48, 100, 200, 400)
+    """budgets of the learning curve [poses]"""
+    curve_seeds: int = 5
+    """robots (robot_seed 0..N-1) of the learning curve"""
+    curve_png: str = "models/learning_curve.png"
+    """where the learning-curve PNG goes"""
+
+
+def main(args: Args) -> int:
+    from fourrrr import pipeline
+
+    a = asdict(args)
+    common = {k: a[k] for k in ("epochs", "ensemble", "hidden", "harmonics", "lr", "weight_decay", "progress")}
+    if args.learning_curve:
+        pipeline.learning_curve(args.curve_budgets, args.curve_seeds, args.curve_png, preset=args.preset,
+                                backend=args.backend, **common)
+        return 0
+    pipeline.run_story(preset=args.preset, robot_seed=args.robot_seed, seed=args.seed, backend=args.backend,
+                       plan=args.plan, budget=args.budget, measurements=args.measurements, out=args.out,
+                       variant=args.variant, **common)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(tyro.cli(Args)))
