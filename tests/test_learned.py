@@ -115,3 +115,27 @@ def test_pose_variant_trains_and_predicts(planted):
     comp = learned.train(geo.geometry, m.alpha_cmd, m.measured_poses,
                          learned.TrainConfig(variant="pose", **{**FAST, "epochs": 100})).compensator
     assert comp.command(TEST_POINTS).shape == (8, 4)
+
+
+def test_outside_training_box_falls_back_to_geometric_model(planted, tmp_path):
+    """Beyond the training poses' box (plus the ramp) the command is the calibrated geometric
+    model's; inside, the learned model's; across the ramp it moves continuously."""
+    robot, m, geo, comp = planted
+    dom = comp.domain
+    np.testing.assert_allclose(dom.lo[:2], m.measured_poses[:, :2].min(axis=0) - learned.DOMAIN_PAD_MM)
+    corners = np.array([[80.0, 80.0, 0.0], [-80.0, 75.0, 0.0], [0.0, -80.0, 0.0]])
+    np.testing.assert_array_equal(comp.command(corners), geo.command(corners))
+    inside = TEST_POINTS
+    np.testing.assert_array_equal(dom.weight(inside), 1.0)
+    np.testing.assert_array_equal(comp.command(inside), comp.base.command(comp.predistort(inside)))
+    # along a ray out of the box the command changes by no more than its two ends differ
+    xs = np.linspace(dom.hi[0] - 1.0, dom.hi[0] + dom.ramp_mm + 1.0, 200)
+    ray = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
+    w = dom.weight(ray)
+    assert w[0] == 1.0 and w[-1] == 0.0 and np.all(np.diff(w) <= 0)
+    steps = np.abs(np.diff(comp.command(ray), axis=0)).max()
+    assert steps < 1e-3  # rad per 0.06 mm step: no jump at either end of the ramp
+    # the fallback survives a save/load
+    comp.save(tmp_path / "m.json")
+    back = compensation.load(tmp_path / "m.json")
+    np.testing.assert_array_equal(back.command(corners), comp.command(corners))

@@ -22,13 +22,13 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.geometry import N_CHAINS, N_PARAMS, PARAMS_PER_CHAIN, Geometry
-from fourrrr.kinematics import ChainState, _as_batch, chain_state, link_jacobian
+from fourrrr.kinematics import ChainState, as_batch, chain_state, link_jacobian
 
 
 def _state(geometry: Geometry, poses: npt.ArrayLike, mode: int) -> tuple[ChainState, npt.NDArray[np.float64], bool]:
     from fourrrr.kinematics import _check_reach
 
-    p, single = _as_batch(poses, 3, "poses")
+    p, single = as_batch(poses, 3, "poses")
     state = chain_state(geometry, p, mode)
     _check_reach(state.cos_arg, "pose", p)
     return state, p, single

@@ -63,6 +63,10 @@ ANGLE_MARGIN = 0.1  # the Fourier basis spans the training angle range widened b
 REID_ITER = 8
 REID_RIDGE_GEOM = 1.0  # Tikhonov weight on the scaled geometric parameters (noise-weighted units)
 REID_RIDGE_EPS = 1e-3  # Tikhonov weight on the linear Fourier coefficients [per unit of EPS_SCALE_RAD]
+# measured poses sit within the robot's error (< 0.5 mm, < 0.5°·L3) of the targets that were commanded,
+# so the box of the measured poses is widened by this to contain those targets [mm]
+DOMAIN_PAD_MM = 1.0
+DOMAIN_RAMP_MM = 10.0  # outside the training poses' box, blend to the fallback model over this distance [mm]
 PREDISTORT_TOL_MM = 1e-7
 PREDISTORT_MAX_ITER = 30
 _DALPHA_COLS = np.arange(N_CHAINS) * PARAMS_PER_CHAIN + I_DALPHA
@@ -99,7 +103,9 @@ class FourierFeatures:
 
     def __call__(self, alpha: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         lo, hi = np.asarray(self.lo), np.asarray(self.hi)
-        u = (alpha - lo) / (hi - lo)
+        # outside the (padded) training span the basis is held at its edge value: a half-range
+        # Fourier series continued past its interval is arbitrary, not an extrapolation
+        u = np.clip((alpha - lo) / (hi - lo), 0.0, 1.0)
         w = np.pi * np.arange(1, self.harmonics + 1)
         return np.concatenate([np.sin(w * u[..., None]), np.cos(w * u[..., None])], axis=-1)
 
@@ -112,6 +118,53 @@ class FourierFeatures:
         if d.get("kind") != "fourier-half-range":
             raise ValueError(f"unknown feature kind {d.get('kind')!r}")
         return cls(int(d["harmonics"]), tuple(map(float, d["lo_rad"])), tuple(map(float, d["hi_rad"])))
+
+
+@dataclass(frozen=True)
+class Domain:
+    """Where a learned model was trained: the box of the training poses, and what to command outside.
+
+    Inside the box the learned model commands; beyond it the command is blended (raised cosine
+    over ``ramp_mm``, distance with phi counted as L3 phi) into the inverse kinematics of
+    ``fallback``, the calibrated geometric model (ours). Measured: without this, the structured
+    model on the paper robot leaves 9 mm errors at the corners of the 160 mm square (its re-identified
+    geometry and joint-error terms trade off against each other where no pose constrained them).
+
+    lo, hi: (3,) [mm, mm, rad].
+    """
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    fallback: Geometry
+    ramp_mm: float = DOMAIN_RAMP_MM
+
+    @classmethod
+    def from_poses(cls, poses: npt.NDArray[np.float64], fallback: Geometry, ramp_mm: float = DOMAIN_RAMP_MM,
+                   pad_mm: float = DOMAIN_PAD_MM) -> "Domain":
+        """The box of measured poses (n, 3), widened by ``pad_mm`` (phi: pad_mm / L3)."""
+        p = np.asarray(poses, dtype=np.float64)
+        pad = np.array([pad_mm, pad_mm, pad_mm / fallback.L3_mm])
+        return cls(tuple(map(float, p.min(axis=0) - pad)), tuple(map(float, p.max(axis=0) + pad)), fallback,
+                   float(ramp_mm))
+
+    def weight(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Weight of the learned model at poses (n, 3): 1 inside the box, 0 beyond the ramp, shape (n,)."""
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
+        out = np.maximum(lo - poses, 0.0) + np.maximum(poses - hi, 0.0)
+        out[:, 2] *= self.fallback.L3_mm
+        d = np.sqrt(np.sum(out ** 2, axis=1))
+        return np.where(d >= self.ramp_mm, 0.0, 0.5 * (1.0 + np.cos(np.pi * np.minimum(d / self.ramp_mm, 1.0))))
+
+    def to_dict(self) -> dict:
+        return {"lo_mm_mm_rad": list(self.lo), "hi_mm_mm_rad": list(self.hi), "ramp_mm": self.ramp_mm,
+                "fallback_geometry": self.fallback.to_dict(),
+                "rule": "inside the box of the training poses: the learned model; beyond it, blended (raised cosine "
+                        "over ramp_mm, phi counted as L3 phi) into inverse kinematics of fallback_geometry"}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Domain":
+        return cls(tuple(map(float, d["lo_mm_mm_rad"])), tuple(map(float, d["hi_mm_mm_rad"])),
+                   Geometry.from_dict(d["fallback_geometry"]), float(d["ramp_mm"]))
 
 
 def link_angles(model: Geometry, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -302,7 +355,7 @@ class LearnedCompensator:
     kind = KIND
 
     def __init__(self, geometry: Geometry, variant: str, params: dict[str, Any], features: FourierFeatures | None,
-                 meta: dict | None = None, mode: int = 1):
+                 meta: dict | None = None, mode: int = 1, domain: Domain | None = None):
         if variant not in VARIANTS:
             raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
         self.geometry = geometry
@@ -312,6 +365,7 @@ class LearnedCompensator:
         self.meta = dict(meta or {})
         self.mode = mode
         self.base = GeometricCompensator(geometry, mode)
+        self.domain = domain
 
     @property
     def n_members(self) -> int:
@@ -351,7 +405,15 @@ class LearnedCompensator:
 
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         t, single = as_batch(target_poses, 3, "target_poses")
-        out = self.base.command(self.predistort(t))
+        w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
+        out = np.empty((len(t), N_CHAINS))
+        inside = w > 0.0
+        if inside.any():
+            out[inside] = self.base.command(self.predistort(t[inside]))
+        if np.any(w < 1.0):
+            part = w < 1.0
+            fb = GeometricCompensator(self.domain.fallback, self.mode).command(t[part])
+            out[part] = w[part, None] * np.where(inside[part, None], out[part], 0.0) + (1.0 - w[part, None]) * fb
         return out[0] if single else out
 
     # --- files ---
@@ -381,6 +443,7 @@ class LearnedCompensator:
             "geometry": self.geometry.to_dict(),
             "geometry_version": GEOMETRY_VERSION,
             "mode": self.mode,
+            "domain": None if self.domain is None else self.domain.to_dict(),
             "features": self.features.to_dict() if self.features is not None else {
                 "kind": "pose", "input": "(x, y, L3 phi) / pose_in_scale_mm"},
             "normalisation": {"eps_scale_rad": EPS_SCALE_RAD, "pose_out_scale": POSE_OUT_SCALE.tolist(),
@@ -431,8 +494,13 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
         raise ModelFileError(f"{path}: weights in {wpath} do not match the architecture in the metadata")
     features = None if variant == "pose" else FourierFeatures.from_dict(payload["features"])
     geometry = Geometry.from_dict(payload["geometry"])
-    meta = {k: v for k, v in payload.items() if k in ("training", "training_data_sha256", "uncertainty")}
-    return LearnedCompensator(geometry, variant, dict(state), features, meta, mode=int(payload.get("mode", 1)))
+    meta = {k: v for k, v in payload.items() if k in ("training", "training_data_sha256", "uncertainty", "source")}
+    try:
+        domain = None if payload.get("domain") is None else Domain.from_dict(payload["domain"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{path}: bad 'domain' in the metadata: {exc}") from None
+    return LearnedCompensator(geometry, variant, dict(state), features, meta, mode=int(payload.get("mode", 1)),
+                              domain=domain)
 
 
 def load(path: str | os.PathLike) -> LearnedCompensator:
@@ -482,5 +550,5 @@ def train(geometric_model: Geometry, alpha_cmd: npt.ArrayLike, measured: npt.Arr
         pred = forward(model, a, initial=meas)
         params, loss = _train("pose", pose_inputs(pred, model), None, meas - pred, cfg)
     meta["training"]["final_loss"] = loss
-    comp = LearnedCompensator(model, cfg.variant, params, feats, meta)
+    comp = LearnedCompensator(model, cfg.variant, params, feats, meta, domain=Domain.from_poses(meas, geometric_model))
     return TrainResult(comp, loss, reid)
