@@ -108,3 +108,25 @@ def format_table_v(rows: dict[str, ErrorStats], before_key: str | None = None, p
                      f"{a['dy_mm'][1]:<7.2f}{a['dphi_abs_max_deg']:>13.2f}{'':>16}"
                      f"{r['dx']:.1f}/{r['dy']:.1f}/{r['dphi']:.1f}".rjust(20))
     return "\n".join(lines)
+
+
+def format_per_point(errors: dict[str, npt.ArrayLike], points: npt.ArrayLike) -> str:
+    """Per-point errors (the paper's Fig. 16 as text): one row per point, δx / δy [µm] and δφ [m°]
+    per method.
+
+    errors: method name -> (n, 3) errors [mm, mm, rad]; points: (n, 3) targets [mm, mm, rad].
+    """
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    arrs = {k: np.asarray(v, dtype=np.float64).reshape(-1, 3) for k, v in errors.items()}
+    for k, e in arrs.items():
+        if e.shape[0] != pts.shape[0]:
+            raise ValueError(f"format_per_point: {k!r} has {e.shape[0]} rows for {pts.shape[0]} points")
+    width = max(24, *(len(k) + 2 for k in arrs))
+    head = f"{'point':<22}" + "".join(f"{k:>{width}}" for k in arrs)
+    sub = f"{'(x, y) [mm]':<22}" + "".join(f"{'δx, δy [µm]  δφ [m°]':>{width}}" for _ in arrs)
+    lines = [head, sub, "-" * len(head)]
+    for i, p in enumerate(pts):
+        cells = "".join(f"{f'{e[i, 0] * 1e3:+6.1f} {e[i, 1] * 1e3:+6.1f}  {np.degrees(e[i, 2]) * 1e3:+6.1f}':>{width}}"
+                        for e in arrs.values())
+        lines.append(f"{f'P{i + 1} ({p[0]:g}, {p[1]:g})':<22}" + cells)
+    return "\n".join(lines)

@@ -9,6 +9,7 @@ Table V-style comparison and save the chosen model. ``learning_curve`` is the bu
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from dataclasses import dataclass, field
@@ -150,6 +151,8 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
         stats = {METHOD_LABELS[k]: metrics.error_stats(e) for k, e in errors.items()}
         table = ("True pose errors on the 8 held-out points P1..P8 (simulator truth):\n"
                  + metrics.format_table_v(stats, before_key=METHOD_LABELS["before"]))
+        table += ("\n\nPer held-out point (true errors):\n"
+                  + metrics.format_per_point({METHOD_LABELS[k]: e for k, e in errors.items()}, TEST_POINTS))
         mstats = {METHOD_LABELS[k]: metrics.error_stats(e) for k, e in measured.items()}
         table += ("\n\nSame, as the laser tracker measured them:\n"
                   + metrics.format_table_v(mstats, before_key=METHOD_LABELS["before"], paper=False))
@@ -202,25 +205,30 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
                        + "\n".join(lines))
     _log(result["table"], quiet)
     if out_png:
-        import matplotlib
+        from matplotlib.figure import Figure
+        from matplotlib.ticker import FixedLocator, NullLocator, ScalarFormatter
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
+        from fourrrr.fileio import atomic_write_text, save_figure
 
-        fig, ax = plt.subplots(figsize=(6.4, 4.4))
+        fig = Figure(figsize=(6.4, 4.4))
+        ax = fig.add_subplot()
         for k in CURVE_METHODS:
             mu, sd = np.mean(rms[k], axis=0), np.std(rms[k], axis=0)
             ax.errorbar(budgets, mu, yerr=sd, marker="o", capsize=3, label=METHOD_LABELS[k])
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.xaxis.set_major_locator(FixedLocator(list(budgets)))
+        ax.xaxis.set_major_formatter(ScalarFormatter())
+        ax.xaxis.set_minor_locator(NullLocator())
         ax.set_xlabel("measured poses (48: the paper's grid; others: Halton)")
         ax.set_ylabel("RMS |δ(x, y)| on P1..P8 [µm]")
-        ax.set_title(f"'{preset}' robots 0..{seeds - 1}, true held-out error")
+        ax.set_title(f"'{preset}' robots 0..{seeds - 1}, true held-out error, mean ± std")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()
-        Path(out_png).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out_png, dpi=120)
-        plt.close(fig)
-        _log(f"wrote {out_png}", quiet)
+        save_figure(fig, out_png, dpi=110)
+        data = {"budgets": list(budgets), "robots": seeds, "preset": preset, "backend": backend,
+                "rms_um": {k: np.asarray(rms[k]).tolist() for k in CURVE_METHODS}}
+        atomic_write_text(Path(out_png).with_suffix(".json"), json.dumps(data, indent=1))
+        _log(f"wrote {out_png} (+ {Path(out_png).with_suffix('.json').name})", quiet)
     return result
