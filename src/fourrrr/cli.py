@@ -169,8 +169,9 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--dense", type=int, default=25, help="dense grid side over the 120 mm square (default 25)")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.evaluation import baseline_study, table
-        from fourrrr.measurement import LaserTracker, plan
+        from fourrrr.evaluation import BASELINE_LABELS, baseline_study, table
+        from fourrrr.measurement import TEST_POINTS, LaserTracker, plan
+        from fourrrr.metrics import format_per_point
         from fourrrr.presets import make_robot
 
         robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
@@ -178,11 +179,23 @@ def _add_evaluate(sub) -> None:
         study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), plan(args.plan), args.dense, progress=True)
         print(f"Held-out points P1..P8 ({args.preset}, {args.backend}, plan {args.plan}, true errors):")
         print(table(study["held_out"]))
+        print("\nPer held-out point (true errors):")
+        print(format_per_point({BASELINE_LABELS.get(k, k): e.errors for k, e in study["held_out"].items()},
+                               TEST_POINTS))
         print(f"\nDense {args.dense}x{args.dense} grid over the 120 mm square:")
         print(table(study["dense"]))
         return 0
 
     p.set_defaults(handler=run)
+
+
+def _add_report(sub) -> None:
+    from fourrrr import report
+
+    p = sub.add_parser("report", help="comparison report: the paper's tables and figures, every method, many robots",
+                       description=report.__doc__.split("\n\n")[0])
+    report.add_arguments(p)
+    p.set_defaults(handler=report.run)
 
 
 def build_parser() -> argparse.ArgumentParser:

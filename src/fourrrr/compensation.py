@@ -65,8 +65,9 @@ def write_model_file(path: str | os.PathLike, kind: str, payload: dict) -> None:
     atomic_write_bytes(path, json.dumps(doc, indent=1).encode())
 
 
-def read_model_file(path: str | os.PathLike) -> tuple[str, dict]:
-    """Read and verify a compensator file; returns (kind, payload)."""
+def read_model_file(path: str | os.PathLike, kind: str | None = None) -> tuple[str, dict]:
+    """Read and verify a compensator file; returns (kind, payload). With ``kind``, a file of another
+    kind is refused."""
     path = Path(path)
     try:
         doc = json.loads(path.read_text())
@@ -86,6 +87,8 @@ def read_model_file(path: str | os.PathLike) -> tuple[str, dict]:
     payload = doc.get("payload")
     if not isinstance(payload, dict) or doc.get("sha256") != _digest(payload):
         raise ModelFileError(f"{path}: checksum mismatch, the file is corrupt or was edited")
+    if kind is not None and doc.get("kind") != kind:
+        raise ModelFileError(f"{path}: a {doc.get('kind')!r} model, not {kind!r}")
     return str(doc.get("kind")), payload
 
 

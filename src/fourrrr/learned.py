@@ -505,10 +505,7 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
 
 def load(path: str | os.PathLike) -> LearnedCompensator:
     """Load a residual-mlp model file (``<stem>.json``)."""
-    kind, payload = read_model_file(path)
-    if kind != KIND:
-        raise ModelFileError(f"{path}: a {kind!r} model, not {KIND!r}")
-    return from_payload(payload, Path(path))
+    return from_payload(read_model_file(path, KIND)[1], Path(path))
 
 
 # --- training entry point -----------------------------------------------------------------------
