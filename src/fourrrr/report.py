@@ -11,16 +11,17 @@ every number in ``report.md`` is read from ``study.json``.
 from __future__ import annotations
 
 import argparse
+import io
 import json
 import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-from fourrrr.study import METHOD_LABELS, REFERENCE, RL_METHOD, StudyConfig, run_study
+from fourrrr.fileio import atomic_write_bytes, save_figure
+from fourrrr.study import REFERENCE, RL_METHOD, StudyConfig, run_study
 
 FIGURES = ("fig13_dx.png", "fig14_dy.png", "fig15_dphi.png", "fig16_heldout.png", "gesi_fig5.png", "gesi_fig6.png",
            "study_rms.png", "learning_curve.png")
@@ -55,19 +56,7 @@ def _label(study: dict, m: str) -> str:
 # --- figures ------------------------------------------------------------------------------------
 
 def _save(fig, path: Path) -> Path:
-    """Write a matplotlib Figure atomically (temp file in the same folder, then os.replace)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.png", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+    return save_figure(fig, path, dpi=DPI)
 
 
 def _figure(**kw):
@@ -259,16 +248,9 @@ def _shrink_png(path: Path, max_width: int = 900) -> None:
         return
     im = Image.open(path).convert("RGB")
     im = im.resize((max_width, int(round(h * max_width / w))), Image.LANCZOS).quantize(colors=64)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp.png", dir=path.parent)
-    os.close(fd)
-    try:
-        im.save(tmp, format="PNG", optimize=True)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    buf = io.BytesIO()
+    im.save(buf, format="PNG", optimize=True)
+    atomic_write_bytes(path, buf.getvalue())
 
 
 # --- the Markdown ---------------------------------------------------------------------------------
@@ -454,8 +436,8 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
         "evaluation on P1..P8 with the same servo-noise stream for every method.")
     add("- Repeatability: `fourrrr.repeatability.iso9283`; identification: `fourrrr.calibration.identify`; GESI: "
         "`fourrrr.sensitivity.gesi`; learning curve: `fourrrr.pipeline.learning_curve`.")
-    add(f"- Study cache: `cache/` beside this file, one JSON per job, keyed by the study configuration and code "
-        f"version; rerunning the command resumes and only computes what is missing.")
+    add("- Study cache: `cache/` beside this file, one JSON per job, keyed by the study configuration and code "
+        "version; rerunning the command resumes and only computes what is missing.")
     return "\n".join(L) + "\n"
 
 
@@ -515,7 +497,6 @@ def _table_iv(study: dict) -> list[str]:
 
 def write_report(out_dir: str | os.PathLike) -> Path:
     """Write ``report.md`` and the figures from ``<out>/study.json``; returns the report path."""
-    from fourrrr.compensation import atomic_write_bytes
 
     out = Path(out_dir)
     study = json.loads((out / "study.json").read_text())

@@ -158,7 +158,7 @@ def jsonable(x: Any) -> Any:
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
-    from fourrrr.compensation import atomic_write_bytes
+    from fourrrr.fileio import atomic_write_bytes
 
     atomic_write_bytes(path, json.dumps(jsonable(obj), indent=1, allow_nan=False).encode())
 
@@ -278,7 +278,7 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     from fourrrr import pipeline
     from fourrrr.calibration import identify
     from fourrrr.learned import TrainConfig
-    from fourrrr.measurement import TEST_POINTS, LaserTracker, plan as named_plan, run_campaign
+    from fourrrr.measurement import LaserTracker, plan as named_plan, run_campaign
     from fourrrr.sensitivity import workspace_grid
 
     t = time.perf_counter()
@@ -553,7 +553,7 @@ SUMMARY_FIELDS = ("pos_rms_mm", "pos_max_mm", "dx_range_mm", "dy_range_mm", "dph
 
 def assemble(cfg: StudyConfig, jobs: list[_Job], results: dict[str, dict], code: str) -> dict:
     """Everything the report shows, from the job results: per-robot tables and the summaries."""
-    from fourrrr.metrics import error_stats, reduction_pct
+    from fourrrr.metrics import reduction_pct
     from fourrrr.sensitivity import FIG5_SETTINGS, FIG6_SETTINGS, gesi
     from fourrrr.geometry import Geometry, PARAM_NAMES
 
