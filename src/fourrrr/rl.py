@@ -1,0 +1,653 @@
+"""Residual policy learning: an RL policy adds a joint-space correction to the best compensator.
+
+The policy is trained in ``FourRRR-v0`` (``fourrrr_env``) on top of a base compensator (by default
+the residual MLP of ``models/``) and learns, from *measured* errors on the robot, what a model fitted
+to 48 poses (each approached from home) cannot know: the dependence of the error on the direction
+the robot came from (joint clearance) and the use of the redundant fourth servo as preload.
+
+This is the only library module that imports stable-baselines3 (inside functions: ``import
+fourrrr`` never imports it, and ``import fourrrr.rl`` costs nothing until a policy is trained or
+loaded).
+
+- :func:`train`: train SAC (default), TD3 or PPO; every env step is one tracker measurement, so the
+  training budget in measurements equals ``total_timesteps``.
+- :class:`RLCompensator` (kind ``"rl-policy"``): a compensator with the shared interface.
+  ``command(targets)`` treats the rows as a *sequence*: row i is approached from row i-1 (home for
+  row 0), exactly as the env's observation does, and adds ``action_scale_rad * policy(obs)``
+  (deterministic) to the base command.
+- Files: ``<stem>.zip`` (SB3 ``model.save``, written to a temp name and ``os.replace``-d) and
+  ``<stem>.json`` (``compensation.write_model_file``: algorithm, zip name + SHA-256, base
+  compensator file + SHA-256, env options, training budget, seed, versions). :func:`from_payload`
+  refuses a changed zip or base with :class:`fourrrr.compensation.ModelFileError`.
+- :func:`evaluate_approaches`: the held-out test: each of P1..P8 approached ``approaches`` times
+  from random previous targets (seeded), open loop (no tracker in the loop), true and measured
+  errors; the same approach sequence and noise streams for every compensator compared.
+- :func:`repeatability_floor`: the error a perfect deterministic model would still show.
+- :func:`run_study`: what ``python training/train_rl.py`` runs: train over seeds, evaluate policy vs
+  base, floor, table, save.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import platform
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Optional
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.compensation import Compensator, ModelFileError, load as load_compensator, read_model_file, write_model_file
+from fourrrr.geometry import N_CHAINS
+try:
+    from fourrrr.kinematics import as_batch as _as_batch
+except ImportError:  # older name
+    from fourrrr.kinematics import _as_batch
+from fourrrr.measurement import TEST_POINTS, LaserTracker
+
+FloatArray = npt.NDArray[np.float64]
+
+KIND = "rl-policy"
+ALGORITHMS = ("SAC", "TD3", "PPO")
+#: Version of the observation normalisation of ``fourrrr_env.env`` this module rebuilds in
+#: :meth:`RLCompensator.observations`; a file trained with another one is refused.
+OBS_NORMALISATION_VERSION = 1
+DEFAULT_BASE = "models/residual_mlp.json"
+DEFAULT_OUT = "models/rl_policy.json"
+# Env options for training. The base compensator leaves ~8 µm RMS on the paper robot, so the
+# correction range is a few tens of µm (1e-4 rad ≈ 25 µm at an elbow, L1 = 245 mm): a deterministic
+# policy then resolves µm with actions of order 0.1-0.5. The reward scale puts the typical reward near -1.
+ACTION_SCALE_RAD = 1e-4  # joint correction at |action| = 1 [rad]
+REWARD_SCALE_MM = 0.01  # reward -1 per 10 µm of weighted measured error [mm]
+EPISODE_LENGTH = 50  # targets per episode [-]
+WORKSPACE_HALF_WIDTH_MM = 60.0  # targets over the calibration plan's 120 mm square [mm]
+APPROACHES = 20  # approaches per held-out point in the evaluation [-]
+EVAL_SEED = 1000  # evaluation streams are derived from [EVAL_SEED, seed]
+FLOOR_REPEATS = 20  # repeated identical approaches per point for the repeatability floor [-]
+TARGET_IMPROVEMENT = 0.20  # the issue's bar: the policy must beat its base by this fraction [-]
+FLOOR_RATIO_LIMIT = 1.25  # base within this factor of the floor: a 20 % gain is out of reach [-]
+
+
+# --- helpers ---------------------------------------------------------------------------------
+
+def sha256_file(path: str | os.PathLike) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _sb3():
+    import stable_baselines3
+
+    return stable_baselines3
+
+
+def algorithm_class(name: str):
+    """The SB3 class of ``name`` (``"SAC"``, ``"TD3"`` or ``"PPO"``)."""
+    if name.upper() not in ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {name!r}")
+    return getattr(_sb3(), name.upper())
+
+
+def versions() -> dict[str, str]:
+    import gymnasium
+    import torch
+
+    import fourrrr
+
+    return {"stable_baselines3": _sb3().__version__, "torch": torch.__version__, "gymnasium": gymnasium.__version__,
+            "numpy": np.__version__, "fourrrr": fourrrr.__version__, "python": platform.python_version()}
+
+
+# --- the policy as a compensator ---------------------------------------------------------------
+
+class RLCompensator:
+    """Base compensator + ``action_scale_rad`` · deterministic policy(observation) (kind ``"rl-policy"``).
+
+    ``command(target_poses)`` treats the rows as a sequence of moves: the observation of row i has
+    row i-1 as the previous target (home (0, 0, 0) for row 0), the base compensator's command for
+    row i, and the target itself, normalised exactly as ``FourRRR-v0`` does. A single (3,) target is
+    a move from home. The policy is open loop: no measurement is needed to command.
+    """
+
+    kind = KIND
+
+    def __init__(self, model: Any, base: Compensator, action_scale_rad: float, meta: dict | None = None):
+        self.model = model
+        self.base = base
+        self.action_scale_rad = float(action_scale_rad)
+        self.meta = dict(meta or {})
+
+    def observations(self, targets: FloatArray, base_cmds: FloatArray,
+                     previous: FloatArray | None = None) -> npt.NDArray[np.float32]:
+        """The env's observations (n, 10) for a sequence of targets (n, 3) and their base commands (n, 4).
+
+        previous: the pose the robot is at before row 0 (default home).
+        """
+        from fourrrr_env.env import HOME_POSE, OBS_OFFSET, OBS_SCALE
+
+        start = HOME_POSE if previous is None else np.asarray(previous, dtype=np.float64).reshape(3)
+        prev = np.vstack([start[None, :], targets[:-1]])
+        raw = np.hstack([targets, prev, base_cmds])
+        return np.clip((raw - OBS_OFFSET) / OBS_SCALE, -1.0, 1.0).astype(np.float32)
+
+    def correction(self, target_poses: npt.ArrayLike, previous: npt.ArrayLike | None = None) -> FloatArray:
+        """The policy's joint correction (n, 4) [rad] for a sequence of targets."""
+        t, _ = _as_batch(target_poses, 3, "target_poses")
+        base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
+        return self._correction(t, base, previous)
+
+    def _correction(self, t: FloatArray, base: FloatArray, previous) -> FloatArray:
+        obs = self.observations(t, base, None if previous is None else np.asarray(previous, dtype=np.float64))
+        action, _ = self.model.predict(obs, deterministic=True)
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], N_CHAINS), -1.0, 1.0)
+        return self.action_scale_rad * a
+
+    def command(self, target_poses: npt.ArrayLike, previous: npt.ArrayLike | None = None) -> FloatArray:
+        """Commands (4,) or (n, 4) [rad] for targets (3,) or (n, 3) visited in order (see the class doc)."""
+        t, single = _as_batch(target_poses, 3, "target_poses")
+        base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
+        out = base + self._correction(t, base, previous)
+        return out[0] if single else out
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write ``<stem>.zip`` then ``<stem>.json`` (both atomic). Needs ``meta["base_file"]``; returns the zip."""
+        return save_policy(self.model, path, base_file=self.meta["base_file"], algorithm=self.meta["algorithm"],
+                           action_scale_rad=self.action_scale_rad,
+                           extra={k: v for k, v in self.meta.items()
+                                  if k not in ("base_file", "algorithm", "zip_file", "zip_sha256", "base_sha256",
+                                               "obs_normalisation_version", "action_scale_rad", "versions")})
+
+
+def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.PathLike, algorithm: str,
+                action_scale_rad: float, extra: dict | None = None) -> Path:
+    """Save an SB3 model as an ``rl-policy`` compensator: ``<stem>.zip`` + ``<stem>.json``.
+
+    The zip is written by ``model.save`` to a temp file in the target directory and moved into
+    place with ``os.replace``; the JSON (``write_model_file``) records the zip's and the base
+    compensator file's SHA-256. ``base_file`` is stored relative to the JSON's directory.
+    """
+    path = Path(path)
+    if path.suffix != ".json":
+        path = path.with_suffix(".json")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    zpath = path.with_suffix(".zip")
+    fd, tmp = tempfile.mkstemp(prefix=f".{zpath.stem}.", suffix=".zip", dir=path.parent)
+    os.close(fd)
+    try:
+        model.save(tmp)
+        os.replace(tmp, zpath)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    base_file = Path(base_file)
+    payload = {
+        "algorithm": algorithm.upper(),
+        "zip_file": zpath.name,
+        "zip_sha256": sha256_file(zpath),
+        "base_file": os.path.relpath(base_file.resolve(), path.parent.resolve()),
+        "base_sha256": sha256_file(base_file),
+        "obs_normalisation_version": OBS_NORMALISATION_VERSION,
+        "action_scale_rad": float(action_scale_rad),
+        "versions": versions(),
+        **(extra or {}),
+    }
+    write_model_file(path, KIND, payload)
+    return zpath
+
+
+def _find_base(path: Path, name: str) -> Path:
+    """The base compensator file: ``name`` relative to the JSON's folder, else beside the JSON."""
+    cand = path.parent / name
+    if cand.exists():
+        return cand
+    beside = path.parent / Path(name).name
+    if beside.exists():
+        return beside
+    raise ModelFileError(f"{path}: its base compensator {name} is missing (looked in {cand} and {beside})")
+
+
+def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
+    """Loader for ``compensation.LOADERS["rl-policy"]``: verifies the zip's and the base's SHA-256."""
+    path = Path(path)
+    try:
+        algo, zname, zdigest = payload["algorithm"], payload["zip_file"], payload["zip_sha256"]
+        bname, bdigest = payload["base_file"], payload["base_sha256"]
+        scale = float(payload["action_scale_rad"])
+    except KeyError as exc:
+        raise ModelFileError(f"{path}: rl-policy metadata lacks {exc}") from None
+    if algo not in ALGORITHMS:
+        raise ModelFileError(f"{path}: unknown algorithm {algo!r}; known: {', '.join(ALGORITHMS)}")
+    if payload.get("obs_normalisation_version") != OBS_NORMALISATION_VERSION:
+        raise ModelFileError(f"{path}: observation normalisation version {payload.get('obs_normalisation_version')!r}, "
+                             f"this fourrrr builds version {OBS_NORMALISATION_VERSION}; retrain the policy")
+    if Path(zname).name != zname:
+        raise ModelFileError(f"{path}: zip_file must be a file name beside the JSON, got {zname!r}")
+    zpath = path.parent / zname
+    if not zpath.exists():
+        raise ModelFileError(f"{path}: its policy file {zpath} is missing")
+    if sha256_file(zpath) != zdigest:
+        raise ModelFileError(f"{path}: policy file {zpath} does not match the SHA-256 in the metadata "
+                             f"(corrupt, or from another training run)")
+    bpath = _find_base(path, bname)
+    if sha256_file(bpath) != bdigest:
+        raise ModelFileError(f"{path}: base compensator {bpath} has changed since the policy was trained on it "
+                             f"(SHA-256 mismatch); retrain the policy on the new base")
+    base = load_compensator(bpath)
+    try:
+        model = algorithm_class(algo).load(str(zpath), device="cpu")
+    except Exception as exc:  # noqa: BLE001 - any failure to unpack is a bad file
+        raise ModelFileError(f"{path}: cannot load the {algo} policy {zpath}: {exc}") from None
+    meta = {k: v for k, v in payload.items()}
+    return RLCompensator(model, base, scale, meta)
+
+
+def load(path: str | os.PathLike) -> RLCompensator:
+    """Load an ``rl-policy`` file (``<stem>.json``)."""
+    return from_payload(read_model_file(path, KIND)[1], Path(path))
+
+
+# --- training -----------------------------------------------------------------------------------
+
+@dataclass
+class TrainConfig:
+    """Training settings of one policy (``training/train_rl.py`` adds the study's own arguments)."""
+
+    algorithm: Literal["SAC", "TD3", "PPO"] = "SAC"
+    """RL algorithm (stable-baselines3)"""
+    total_timesteps: int = 20_000
+    """env steps per training seed; each is one tracker measurement (the training budget)"""
+    seed: int = 0
+    """SB3, env and evaluation seed of a single training run (the study sets it per seed)"""
+    preset: Literal["paper", "nominal"] = "paper"
+    """robot preset to train and test on"""
+    backend: Literal["pymunk", "analytic"] = "pymunk"
+    """pymunk rigid-body simulation or the analytic compliant equilibrium"""
+    action_scale_rad: float = ACTION_SCALE_RAD
+    """joint correction at |action| = 1 [rad] (1e-4 rad ≈ 25 µm at an elbow)"""
+    reward_scale_mm: float = REWARD_SCALE_MM
+    """reward = -(weighted measured error) / this [mm]"""
+    episode_length: int = EPISODE_LENGTH
+    """targets per episode"""
+    workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM
+    """training targets drawn over |x|, |y| <= this [mm]"""
+    gamma: float = 0.3
+    """discount factor (small: each move's error depends mostly on that move)"""
+    learning_rate: float = 1e-3
+    """optimizer learning rate"""
+    batch_size: int = 256
+    """minibatch size (SAC / TD3)"""
+    net_arch: tuple[int, ...] = (64, 64)
+    """hidden layers of actor and critic"""
+    learning_starts: int = 1000
+    """random-action steps before the first update (SAC / TD3)"""
+    train_freq: int = 1
+    """env steps between updates (SAC / TD3)"""
+    gradient_steps: int = 1
+    """gradient steps per update (SAC / TD3)"""
+    threads: int = 1
+    """torch threads"""
+    tensorboard: Optional[str] = None
+    """log to TensorBoard under this folder (needs the tensorboard package)"""
+    progress: bool = True
+    """show a progress bar on stderr"""
+
+    def env_options(self) -> dict:
+        return {"preset": self.preset, "backend": self.backend, "action_scale_rad": self.action_scale_rad,
+                "reward_scale_mm": self.reward_scale_mm, "episode_length": self.episode_length,
+                "workspace_half_width_mm": self.workspace_half_width_mm}
+
+
+class _Progress:
+    """An SB3 callback factory showing a tqdm bar over the env steps (measurements)."""
+
+    @staticmethod
+    def make(total: int, desc: str, disable: bool):
+        from stable_baselines3.common.callbacks import BaseCallback
+        from tqdm import tqdm
+
+        class Bar(BaseCallback):
+            def _on_training_start(self) -> None:
+                self.bar = tqdm(total=total, desc=desc, unit="meas", file=sys.stderr, disable=disable,
+                                leave=False, mininterval=1.0)
+
+            def _on_step(self) -> bool:
+                self.bar.update(self.training_env.num_envs)
+                rewards = [ep["r"] / ep["l"] for ep in list(self.model.ep_info_buffer)[-5:]] if \
+                    self.model.ep_info_buffer else []
+                if rewards and self.n_calls % 500 == 0:
+                    # mean reward per step -> weighted measured error [µm]
+                    self.bar.set_postfix(err_um=f"{-np.mean(rewards) * self.reward_scale_mm * 1e3:.2f}")
+                return True
+
+            def _on_training_end(self) -> None:
+                self.bar.close()
+
+        return Bar()
+
+
+def make_env(base: Compensator, cfg: TrainConfig, seed: int):
+    """``FourRRR-v0`` on ``base`` with the config's options, counting measurements, Monitor-wrapped, seeded."""
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+
+    import fourrrr  # noqa: F401  registers FourRRR-v0
+
+    class CountMeasurements(gym.Wrapper):
+        """Counts env steps and resets: each is one tracker measurement."""
+
+        def __init__(self, env):
+            super().__init__(env)
+            self.measurement_counts = {"steps": 0, "resets": 0}
+
+        def reset(self, **kwargs):
+            self.measurement_counts["resets"] += 1
+            return self.env.reset(**kwargs)
+
+        def step(self, action):
+            self.measurement_counts["steps"] += 1
+            return self.env.step(action)
+
+    env = gym.make("FourRRR-v0", base_compensator=base, **cfg.env_options())
+    env = Monitor(CountMeasurements(env))
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    return env
+
+
+def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensator, dict]:
+    """Train a policy on top of the compensator in ``base_file``. Returns (SB3 model, base, info).
+
+    info: ``measurements`` (env steps = tracker measurements used), ``train_s``.
+    """
+    import torch
+
+    algo = algorithm_class(cfg.algorithm)
+    if cfg.tensorboard:
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError:
+            raise RuntimeError("--tensorboard needs the tensorboard package (pip install tensorboard)") from None
+    base = load_compensator(base_file)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(max(1, int(cfg.threads)))
+    try:
+        env = make_env(base, cfg, cfg.seed)
+        kwargs: dict[str, Any] = dict(seed=cfg.seed, device="cpu", verbose=0, learning_rate=cfg.learning_rate,
+                                      gamma=cfg.gamma, tensorboard_log=cfg.tensorboard or None,
+                                      policy_kwargs={"net_arch": list(cfg.net_arch)})
+        if cfg.algorithm.upper() in ("SAC", "TD3"):
+            kwargs.update(batch_size=cfg.batch_size, learning_starts=min(cfg.learning_starts, cfg.total_timesteps),
+                          train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
+                          buffer_size=max(cfg.total_timesteps, 1))
+        else:  # PPO
+            kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
+        model = algo("MlpPolicy", env, **kwargs)
+        bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
+        bar.reward_scale_mm = cfg.reward_scale_mm
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=cfg.total_timesteps, callback=bar,
+                    tb_log_name=f"{cfg.algorithm.lower()}_seed{cfg.seed}")
+        train_s = time.perf_counter() - t0
+        counter = env.get_wrapper_attr("measurement_counts")
+        steps, resets = counter["steps"], counter["resets"]
+        env.close()
+    finally:
+        torch.set_num_threads(threads)
+    # every step measures once; every reset moves the robot home and measures it too
+    return model, base, {"steps": steps, "measurements": steps + resets, "resets": resets, "train_s": train_s}
+
+
+# --- evaluation -----------------------------------------------------------------------------------
+
+def _cell(preset: str, backend: str, seed: int):
+    from fourrrr.cell import SimulatedCell
+    from fourrrr.presets import make_robot
+
+    cell = SimulatedCell(make_robot(preset, backend=backend, seed=0), LaserTracker())
+    cell.reset(seed)
+    return cell
+
+
+def approach_sequence(approaches: int = APPROACHES, seed: int = 0, points: FloatArray = TEST_POINTS,
+                      half_width_mm: float = WORKSPACE_HALF_WIDTH_MM) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+    """Targets visited in the held-out test: for each point, ``approaches`` times (random previous
+    target, the point), interleaved over the points in a seeded random order.
+
+    Returns (targets (2 n_points approaches, 3), index (n_points approaches,) of the rows that are
+    held-out points) and the point number of each such row via ``targets``.
+    """
+    rng = np.random.default_rng([EVAL_SEED, seed])
+    order = rng.permutation(np.repeat(np.arange(len(points)), approaches))
+    prev = np.column_stack([rng.uniform(-half_width_mm, half_width_mm, (order.size, 2)), np.zeros(order.size)])
+    seq = np.empty((2 * order.size, 3))
+    seq[0::2] = prev
+    seq[1::2] = points[order]
+    return seq, order
+
+
+def _commands(comp: Compensator | None, seq: FloatArray) -> FloatArray:
+    if comp is None:
+        from fourrrr.geometry import Geometry
+        from fourrrr.kinematics import inverse
+
+        return inverse(Geometry.nominal(), seq)
+    return np.asarray(comp.command(seq), dtype=np.float64).reshape(seq.shape[0], N_CHAINS)
+
+
+def run_sequence(cmds: FloatArray, targets: FloatArray, *, preset: str = "paper", backend: str = "pymunk",
+                 seed: int = 0) -> dict[str, FloatArray]:
+    """Move a fresh robot cell (noise streams from ``seed``) through ``cmds``; true and measured errors (n, 3)."""
+    from fourrrr.measurement import pose_from_points
+
+    cell = _cell(preset, backend, seed)
+    true = np.empty_like(targets)
+    meas = np.empty_like(targets)
+    for i, c in enumerate(cmds):
+        m1, m2 = cell.move(c)
+        meas[i] = pose_from_points(np.asarray(m1), np.asarray(m2))
+        true[i] = cell.true_pose
+    return {"true": _err(true, targets), "measured": _err(meas, targets)}
+
+
+def _err(poses: FloatArray, targets: FloatArray) -> FloatArray:
+    e = poses - targets
+    e[:, 2] = (e[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    return e
+
+
+def evaluate_approaches(compensators: dict[str, Compensator | None], *, approaches: int = APPROACHES, seed: int = 0,
+                        preset: str = "paper", backend: str = "pymunk") -> dict[str, dict[str, FloatArray]]:
+    """The held-out test (module doc): errors at the held-out rows, ``{name: {"true", "measured", "point"}}``.
+
+    Every compensator gets the same approach sequence and the same robot noise streams
+    (``[EVAL_SEED, seed]``); commands are computed open loop for the whole sequence at once
+    (an :class:`RLCompensator` sees each row's previous target). None = nominal inverse kinematics.
+    """
+    seq, order = approach_sequence(approaches, seed)
+    out = {}
+    for name, comp in compensators.items():
+        r = run_sequence(_commands(comp, seq), seq, preset=preset, backend=backend, seed=EVAL_SEED + seed)
+        out[name] = {"true": r["true"][1::2], "measured": r["measured"][1::2], "point": order}
+    return out
+
+
+def rms_stats(errors: FloatArray) -> dict[str, float]:
+    """RMS position error [µm] and RMS phi error [deg] of errors (n, 3)."""
+    pos = np.hypot(errors[:, 0], errors[:, 1])
+    return {"pos_rms_um": float(np.sqrt(np.mean(pos ** 2)) * 1e3),
+            "phi_rms_deg": float(np.degrees(np.sqrt(np.mean(errors[:, 2] ** 2)))),
+            "pos_max_um": float(np.max(pos) * 1e3)}
+
+
+def repeatability_floor(base: Compensator | None, *, repeats: int = FLOOR_REPEATS, seed: int = 0,
+                        preset: str = "paper", backend: str = "pymunk") -> dict[str, float]:
+    """The error a perfect deterministic model would still leave on P1..P8.
+
+    Each point is approached ``repeats`` times along the *same* path (the same previous target and
+    the same commands); a deterministic compensator can at best remove the mean of those attained
+    poses, so the RMS scatter about each point's mean (servo noise + slips; plus tracker noise in
+    the measured version) is the floor. Also returned: the scatter about each point's mean over
+    *random* approaches, what a model that knows the target but not the approach can at best reach.
+    """
+    rng = np.random.default_rng([EVAL_SEED, seed, 1])
+    prev = np.column_stack([rng.uniform(-WORKSPACE_HALF_WIDTH_MM, WORKSPACE_HALF_WIDTH_MM, (len(TEST_POINTS), 2)),
+                            np.zeros(len(TEST_POINTS))])
+    order = np.repeat(np.arange(len(TEST_POINTS)), repeats)
+    seq = np.empty((2 * order.size, 3))
+    seq[0::2] = prev[order]
+    seq[1::2] = TEST_POINTS[order]
+    cmds = _commands(base, seq)
+    r = run_sequence(cmds, seq, preset=preset, backend=backend, seed=EVAL_SEED + seed + 1)
+    out = {}
+    for key in ("true", "measured"):
+        e = r[key][1::2]
+        dev = np.concatenate([e[order == i] - e[order == i].mean(axis=0) for i in range(len(TEST_POINTS))])
+        dev *= math.sqrt(repeats / (repeats - 1))  # unbiased scatter about an estimated mean
+        s = rms_stats(dev)
+        out[f"{key}_pos_rms_um"], out[f"{key}_phi_rms_deg"] = s["pos_rms_um"], s["phi_rms_deg"]
+    return out
+
+
+def target_only_floor(errors: FloatArray, point: npt.NDArray[np.int64]) -> dict[str, float]:
+    """RMS scatter of errors about each held-out point's mean (random approaches): what a model of
+    the target alone (no approach direction) can at best reach on this sequence."""
+    dev = []
+    for i in np.unique(point):
+        e = errors[point == i]
+        dev.append((e - e.mean(axis=0)) * math.sqrt(len(e) / max(len(e) - 1, 1)))
+    s = rms_stats(np.concatenate(dev))
+    return {"pos_rms_um": s["pos_rms_um"], "phi_rms_deg": s["phi_rms_deg"]}
+
+
+# --- the study ------------------------------------------------------------------------------------
+
+@dataclass
+class StudyResult:
+    per_seed: list[dict] = field(default_factory=list)
+    summary: dict = field(default_factory=dict)
+    floor: dict = field(default_factory=dict)
+    table: str = ""
+    model_path: Path | None = None
+    timings: dict = field(default_factory=dict)
+
+
+def _mean_std(values: list[float]) -> tuple[float, float]:
+    a = np.asarray(values, dtype=np.float64)
+    return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
+
+
+def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.PathLike | None = DEFAULT_OUT,
+              seeds: tuple[int, ...] = (0, 1, 2), approaches: int = APPROACHES, evaluate: bool = True,
+              config: TrainConfig | None = None, quiet: bool = False) -> StudyResult:
+    """Train one policy per seed, evaluate each against its base on the same approaches, print a table.
+
+    The policy of the first seed is saved to ``out`` (``<stem>.zip`` + ``<stem>.json``, with the
+    evaluation figures in its metadata).
+    """
+    cfg = config or TrainConfig()
+    if cfg.algorithm.upper() not in ALGORITHMS:
+        raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {cfg.algorithm!r}")
+    if approaches < 1:
+        raise ValueError(f"approaches must be >= 1, got {approaches}")
+    log = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
+    t_start = time.perf_counter()
+    res = StudyResult()
+    saved = None
+    for k, seed in enumerate(seeds):
+        c = TrainConfig(**{**asdict(cfg), "seed": int(seed)})
+        model, base, info = train(base_file, c)
+        comp = RLCompensator(model, base, c.action_scale_rad)
+        row: dict[str, Any] = {"seed": int(seed), **info}
+        if evaluate:
+            t0 = time.perf_counter()
+            ev = evaluate_approaches({"base": base, "policy": comp}, approaches=approaches, seed=int(seed),
+                                     preset=c.preset, backend=c.backend)
+            row["eval_s"] = time.perf_counter() - t0
+            for name, e in ev.items():
+                for key in ("true", "measured"):
+                    row[f"{name}_{key}"] = rms_stats(e[key])
+            row["base_target_only_floor"] = target_only_floor(ev["base"]["true"], ev["base"]["point"])
+            row["improvement"] = 1.0 - row["policy_true"]["pos_rms_um"] / row["base_true"]["pos_rms_um"]
+        log(f"seed {seed}: {info['measurements']} measurements, trained in {info['train_s']:.0f} s"
+            + (f"; held-out RMS |δxy| base {row['base_true']['pos_rms_um']:.2f} µm -> policy "
+               f"{row['policy_true']['pos_rms_um']:.2f} µm ({100 * row['improvement']:+.1f} %)" if evaluate else ""))
+        res.per_seed.append(row)
+        if k == 0 and out:
+            saved = (model, c, row)
+    if evaluate:
+        res.floor = repeatability_floor(load_compensator(base_file), seed=0, preset=cfg.preset, backend=cfg.backend)
+        res.summary = _summarise(res.per_seed)
+        res.table = format_table(res, cfg, approaches)
+        log(res.table)
+    if saved is not None:
+        model, c, row = saved
+        meta = {"training": {**{k: v for k, v in asdict(c).items() if k not in ("tensorboard", "progress")},
+                             "net_arch": list(c.net_arch)},
+                "env_options": c.env_options(),
+                "budget": {"env_steps": row["steps"], "measurements": row["measurements"],
+                           "note": "every env step (and every episode's home move) is one tracker measurement"},
+                "seed": int(c.seed)}
+        if evaluate:
+            meta["evaluation"] = {"approaches_per_point": approaches, "per_seed": _jsonable(res.per_seed),
+                                  "summary": _jsonable(res.summary), "floor": _jsonable(res.floor)}
+        res.model_path = Path(out).with_suffix(".json")
+        save_policy(model, res.model_path, base_file=base_file, algorithm=c.algorithm, action_scale_rad=c.action_scale_rad,
+                    extra=meta)
+        log(f"saved {res.model_path} (+ {res.model_path.with_suffix('.zip').name})")
+    res.timings["total_s"] = time.perf_counter() - t_start
+    log(f"(total {res.timings['total_s']:.0f} s)")
+    return res
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (np.floating, np.integer)):
+        return x.item()
+    return x
+
+
+def _summarise(rows: list[dict]) -> dict:
+    s: dict[str, Any] = {}
+    for name in ("base", "policy"):
+        for key in ("true", "measured"):
+            for stat in ("pos_rms_um", "phi_rms_deg"):
+                s[f"{name}_{key}_{stat}"] = _mean_std([r[f"{name}_{key}"][stat] for r in rows])
+    s["improvement"] = _mean_std([r["improvement"] for r in rows])
+    s["measurements"] = _mean_std([r["measurements"] for r in rows])
+    s["target_only_floor_pos_rms_um"] = _mean_std([r["base_target_only_floor"]["pos_rms_um"] for r in rows])
+    return s
+
+
+def format_table(res: StudyResult, cfg: TrainConfig, approaches: int) -> str:
+    s, f = res.summary, res.floor
+    n = len(res.per_seed)
+    pm = lambda v, d=2: f"{v[0]:.{d}f} ± {v[1]:.{d}f}"  # noqa: E731
+    lines = [f"Held-out test: P1..P8, {approaches} approaches each from random previous targets, open loop, "
+             f"'{cfg.preset}' robot ({cfg.backend}); mean ± std over {n} training seed(s)",
+             f"{'':<26}{'RMS |δxy| true [µm]':>22}{'RMS δφ true [°]':>22}{'RMS |δxy| meas. [µm]':>24}",
+             f"{'base compensator':<26}{pm(s['base_true_pos_rms_um']):>22}{pm(s['base_true_phi_rms_deg'], 5):>22}"
+             f"{pm(s['base_measured_pos_rms_um']):>24}",
+             f"{cfg.algorithm + ' policy + base':<26}{pm(s['policy_true_pos_rms_um']):>22}"
+             f"{pm(s['policy_true_phi_rms_deg'], 5):>22}{pm(s['policy_measured_pos_rms_um']):>24}",
+             f"improvement of the policy on its base (true |δxy| RMS): {100 * s['improvement'][0]:.1f} ± "
+             f"{100 * s['improvement'][1]:.1f} %  (bar: {100 * TARGET_IMPROVEMENT:.0f} %)",
+             f"measurement budget of the policy: {s['measurements'][0]:.0f} tracker measurements per seed "
+             f"({cfg.total_timesteps} env steps + one home move per episode), on top of the base's 48",
+             f"repeatability floor (same path repeated {FLOOR_REPEATS}x, perfect deterministic model): "
+             f"{f['true_pos_rms_um']:.2f} µm, {f['true_phi_rms_deg']:.5f}° true; "
+             f"{f['measured_pos_rms_um']:.2f} µm measured",
+             f"target-only floor (scatter about each point's mean over random approaches, base): "
+             f"{pm(s['target_only_floor_pos_rms_um'])} µm",
+             f"base / floor = {s['base_true_pos_rms_um'][0] / f['true_pos_rms_um']:.2f} "
+             f"(a {100 * TARGET_IMPROVEMENT:.0f} % gain needs base/floor > {1 / (1 - TARGET_IMPROVEMENT):.2f}; "
+             f"within {FLOOR_RATIO_LIMIT}x of the floor it is out of reach)"]
+    return "\n".join(lines)

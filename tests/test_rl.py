@@ -1,0 +1,119 @@
+"""training/train_rl.py end to end, tiny (a few hundred steps), in a subprocess writing into tmp_path;
+then the saved policy as a compensator, its hash checks, and that ``import fourrrr`` stays SB3-free."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("tyro")
+
+ROOT = Path(__file__).resolve().parents[1]
+SCRIPT = ROOT / "training" / "train_rl.py"
+BASE = ROOT / "models" / "residual_mlp.json"
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
+    if not BASE.exists() or not BASE.with_suffix(".pt").exists():
+        pytest.skip("models/residual_mlp.{json,pt} not present")
+    tmp = tmp_path_factory.mktemp("rl")
+    base = tmp / "base.json"
+    shutil.copy(BASE, base)
+    shutil.copy(BASE.with_suffix(".pt"), tmp / BASE.with_suffix(".pt").name)  # the JSON names its weights file
+    out = tmp / "policy.json"
+    r = subprocess.run([sys.executable, str(SCRIPT), "--total-timesteps", "250", "--learning-starts", "100",
+                        "--batch-size", "32", "--seeds", "0", "--approaches", "2", "--backend", "analytic",
+                        "--base", str(base), "--out", str(out), "--no-progress"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return out, r
+
+
+def test_smoke_run_saves_and_reports(trained):
+    out, r = trained
+    assert out.exists() and out.with_suffix(".zip").exists()
+    assert "base compensator" in r.stdout and "SAC policy + base" in r.stdout
+    assert "measurement budget" in r.stdout and "repeatability floor" in r.stdout
+    doc = json.loads(out.read_text())
+    assert doc["kind"] == "rl-policy"
+    p = doc["payload"]
+    assert p["algorithm"] == "SAC" and p["zip_file"] == "policy.zip" and p["base_file"] == "base.json"
+    assert p["budget"]["env_steps"] == 250
+    assert p["budget"]["measurements"] >= 250 + 250 // 50  # plus one home move per episode
+    assert p["seed"] == 0 and "stable_baselines3" in p["versions"]
+
+
+def test_policy_is_a_compensator(trained, tmp_path):
+    from fourrrr.compensation import load
+
+    out, _ = trained
+    comp = load(out)
+    assert comp.kind == "rl-policy"
+    targets = np.array([[30.0, 0.0, 0.0], [0.0, 30.0, 0.0], [-30.0, -30.0, 0.0]])
+    cmd = comp.command(targets)
+    assert cmd.shape == (3, 4) and np.all(np.isfinite(cmd))
+    corr = cmd - comp.base.command(targets)
+    assert np.all(np.abs(corr) <= comp.action_scale_rad + 1e-15)
+    np.testing.assert_array_equal(comp.command(targets), cmd)  # deterministic
+    assert comp.command(targets[0]).shape == (4,)
+    # the sequence matters: row 1 approached from row 0, not from home
+    np.testing.assert_allclose(comp.command(targets[1]), comp.command(targets[1:2], previous=np.zeros(3))[0])
+
+    # `fourrrr compensate` takes it like any other compensator
+    tcsv, ccsv = tmp_path / "t.csv", tmp_path / "c.csv"
+    tcsv.write_text("x_mm,y_mm,phi_deg\n30,0,0\n0,30,0\n-30,-30,0\n")
+    r = subprocess.run([sys.executable, "-m", "fourrrr.cli", "compensate", "--model", str(out), "--targets",
+                        str(tcsv), "-o", str(ccsv)], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert "rl-policy" in r.stdout and len(ccsv.read_text().strip().splitlines()) == 4
+
+
+def test_refuses_changed_zip_or_base(trained, tmp_path):
+    from fourrrr.compensation import ModelFileError, load
+
+    out, _ = trained
+    for name in (out.name, out.with_suffix(".zip").name, "base.json", "residual_mlp.pt"):
+        shutil.copy(out.parent / name, tmp_path / name)
+    policy = tmp_path / out.name
+    load(policy)  # the copy loads
+
+    base = tmp_path / "base.json"
+    original = base.read_bytes()
+    base.write_bytes(original.replace(b'"kind"', b' "kind"', 1))  # still a valid base, but another file
+    with pytest.raises(ModelFileError, match="base compensator"):
+        load(policy)
+    base.write_bytes(original)
+    z = tmp_path / out.with_suffix(".zip").name
+    z.write_bytes(z.read_bytes() + b"x")
+    with pytest.raises(ModelFileError, match="SHA-256"):
+        load(policy)
+    z.unlink()
+    with pytest.raises(ModelFileError, match="missing"):
+        load(policy)
+
+
+def test_import_fourrrr_does_not_import_sb3():
+    code = ("import sys, fourrrr, fourrrr.compensation, fourrrr.rl; "
+            "assert 'stable_baselines3' not in sys.modules, 'SB3 imported'")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 0, r.stderr
+
+
+def test_approach_sequence_is_seeded_and_complete():
+    from fourrrr.measurement import TEST_POINTS
+    from fourrrr.rl import approach_sequence
+
+    seq, order = approach_sequence(20, seed=3)
+    seq2, _ = approach_sequence(20, seed=3)
+    np.testing.assert_array_equal(seq, seq2)
+    assert seq.shape == (2 * 8 * 20, 3) and np.bincount(order).tolist() == [20] * 8
+    np.testing.assert_array_equal(seq[1::2], TEST_POINTS[order])
+    assert np.all(np.abs(seq[0::2, :2]) <= 60.0)

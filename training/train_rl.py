@@ -1,0 +1,48 @@
+"""Residual policy learning on the 4RRR, CleanRL style: one dataclass of arguments, read by tyro.
+
+A policy (SAC by default; TD3 / PPO selectable) adds a joint-space correction to the base
+compensator (the residual MLP of ``models/``), trained in ``FourRRR-v0`` from measured errors;
+then every policy and its base alone are tested on P1..P8, each approached from random
+previous targets, open loop, and compared over the training seeds with the measurement budget
+and the repeatability floor.
+
+    python training/train_rl.py                                  # 3 seeds, saves models/rl_policy.{zip,json}
+    python training/train_rl.py --total-timesteps 5000 --seeds 0 --out /tmp/p.json
+    python training/train_rl.py --algorithm TD3 --tensorboard runs/   # needs `pip install tensorboard`
+
+All logic lives in ``fourrrr.rl``; the training settings are ``fourrrr.rl.TrainConfig``'s fields.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import tyro
+
+from fourrrr import rl
+
+
+@dataclass
+class Args(rl.TrainConfig):
+    seed: tyro.conf.Suppress[int] = 0  # the study trains one policy per --seeds entry
+    out: str = rl.DEFAULT_OUT
+    """where the first seed's policy goes: PATH.json (metadata) and PATH.zip (SB3 model); empty: do not save"""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """training seeds (SB3, env and evaluation streams); the figures are mean ± std over them"""
+    base: str = rl.DEFAULT_BASE
+    """base compensator file the policy corrects (any fourrrr compensator)"""
+    approaches: int = rl.APPROACHES
+    """approaches of each held-out point from random previous targets in the test"""
+    evaluate: bool = True
+    """run the held-out test and the repeatability floor after training"""
+
+
+def main(args: Args) -> int:
+    cfg = rl.TrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.TrainConfig)})
+    rl.run_study(base_file=args.base, out=args.out or None, seeds=tuple(args.seeds), approaches=args.approaches,
+                 evaluate=args.evaluate, config=cfg)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(tyro.cli(Args)))
