@@ -53,7 +53,9 @@ def main() -> None:
     for k, v in results.items():
         print(f"{k:<40}{v:>14.4g}")
     if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=1))
+        from fourrrr.fileio import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(results, indent=1))
 
 
 if __name__ == "__main__":

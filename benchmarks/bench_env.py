@@ -100,12 +100,12 @@ def main() -> None:
     print(f"pymunk vs analytic pose over {acc['steps']} steps: max |dxy| {acc['max_dxy_mm']:.2e} mm, "
           f"max |dphi| {acc['max_dphi_rad']:.2e} rad")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump({"config": {"steps": args.steps, "repeat": args.repeat, "seed": args.seed,
-                                  "python": platform.python_version(), "cpus": os.cpu_count(),
-                                  "platform": sys.platform},
-                       "throughput": rows, "accuracy": acc, "deterministic": det,
-                       "target_steps_per_s": TARGET_STEPS_PER_S}, fh, indent=2)
+        from fourrrr.fileio import atomic_write_text
+
+        doc = {"config": {"steps": args.steps, "repeat": args.repeat, "seed": args.seed,
+                          "python": platform.python_version(), "cpus": os.cpu_count(), "platform": sys.platform},
+               "throughput": rows, "accuracy": acc, "deterministic": det, "target_steps_per_s": TARGET_STEPS_PER_S}
+        atomic_write_text(args.json, json.dumps(doc, indent=2))
 
 
 if __name__ == "__main__":

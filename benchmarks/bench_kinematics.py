@@ -75,8 +75,9 @@ def main(argv: list[str] | None = None) -> int:
     ok = fwd >= FORWARD_TARGET
     print(f"forward target >= {FORWARD_TARGET:,} poses/s: {'met' if ok else 'MISSED'} (slowest model {fwd:,.0f})")
     if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(res, fh, indent=2)
+        from fourrrr.fileio import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(res, indent=2))
     return 0
 
 

@@ -70,8 +70,9 @@ def main() -> None:
               f"{r['max_err_phi_rad']:15.2e}")
     if args.json:
         meta = {"dt_s": sim.DT_S, "iterations": sim.SOLVER_ITERATIONS, "check_every_steps": sim.CHECK_EVERY_STEPS}
-        with open(args.json, "w") as fh:
-            json.dump({"config": meta, "results": rows}, fh, indent=2)
+        from fourrrr.fileio import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps({"config": meta, "results": rows}, indent=2))
 
 
 if __name__ == "__main__":

@@ -74,8 +74,9 @@ def main() -> int:
           f"(limit {LIMIT_S} s: {'ok' if wall <= LIMIT_S else 'OVER'}); CPU time {cpu:.0f} s "
           f"(the wall time of an unshared core; load average now {result['load_average_1min_at_end']})")
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(result, indent=1))
+        from fourrrr.fileio import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(result, indent=1))
         print(f"wrote {args.json}")
     return 0
 

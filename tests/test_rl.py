@@ -67,6 +67,13 @@ def test_policy_is_a_compensator(trained, tmp_path):
     # the sequence matters: row 1 approached from row 0, not from home
     np.testing.assert_allclose(comp.command(targets[1]), comp.command(targets[1:2], previous=np.zeros(3))[0])
 
+    # approached from given poses: row by row the same as a one-row sequence from there
+    prev = np.array([[0.0, 0.0, 0.0], [10.0, -5.0, 0.0], [-40.0, 20.0, 0.0]])
+    each = comp.command_from(targets, prev)
+    for i in range(3):
+        np.testing.assert_allclose(each[i], comp.command(targets[i:i + 1], previous=prev[i])[0], rtol=0, atol=1e-10)  # float32 policy: batch vs row rounding
+    np.testing.assert_allclose(comp.command_from(targets[1:], targets[:-1]), cmd[1:], rtol=0, atol=1e-10)  # float32 policy: batch vs row rounding
+
     # `fourrrr compensate` takes it like any other compensator
     tcsv, ccsv = tmp_path / "t.csv", tmp_path / "c.csv"
     tcsv.write_text("x_mm,y_mm,phi_deg\n30,0,0\n0,30,0\n-30,-30,0\n")

@@ -154,6 +154,22 @@ class RLCompensator:
         out = base + self._correction(t, base, previous)
         return out[0] if single else out
 
+    def command_from(self, target_poses: npt.ArrayLike, previous_poses: npt.ArrayLike) -> FloatArray:
+        """Commands (n, 4) [rad] for targets (n, 3), row i approached from ``previous_poses[i]`` (n, 3)
+        [mm, mm, rad] rather than from the row before (e.g. home before every pose, as
+        ``pipeline.evaluate`` moves)."""
+        t, _ = _as_batch(target_poses, 3, "target_poses")
+        prev, _ = _as_batch(previous_poses, 3, "previous_poses")
+        if prev.shape != t.shape:
+            raise ValueError(f"previous_poses has {prev.shape[0]} rows for {t.shape[0]} targets")
+        base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
+        from fourrrr_env.env import OBS_OFFSET, OBS_SCALE
+
+        obs = np.clip((np.hstack([t, prev, base]) - OBS_OFFSET) / OBS_SCALE, -1.0, 1.0).astype(np.float32)
+        action, _ = self.model.predict(obs, deterministic=True)
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], N_CHAINS), -1.0, 1.0)
+        return base + self.action_scale_rad * a
+
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``<stem>.zip`` then ``<stem>.json`` (both atomic). Needs ``meta["base_file"]``; returns the zip."""
         return save_policy(self.model, path, base_file=self.meta["base_file"], algorithm=self.meta["algorithm"],

@@ -313,6 +313,18 @@ def job_curve(cfg: dict, budget: int) -> dict:
             "wall_s": time.perf_counter() - t}
 
 
+class _FromHome:
+    """An RL policy commanding each target as approached from home (how ``pipeline.evaluate`` moves)."""
+
+    def __init__(self, policy):
+        self.policy = policy
+        self.kind = policy.kind
+
+    def command(self, targets):
+        t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+        return self.policy.command_from(t, np.zeros_like(t))
+
+
 def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
     """An RL policy (``compensation.load``) on P1..P8 and on the map grid of its robot."""
     from fourrrr import pipeline
@@ -321,7 +333,9 @@ def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
 
     t = time.perf_counter()
     try:
-        comp = load(policy_path)
+        policy = load(policy_path)
+        # pipeline.evaluate returns home before every pose, so that is the approach the policy is told
+        comp = _FromHome(policy) if hasattr(policy, "command_from") else policy
         robot = _robot(cfg, robot_seed, seed)
         held = pipeline.evaluate(robot, comp, seed=seed)["true"]
         grid = workspace_grid(cfg["map_grid"], cfg["map_half_width_mm"])
