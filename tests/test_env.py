@@ -324,6 +324,18 @@ def test_reward_is_weighted_measured_error():
     assert abs(info["measured_error_mm"] - info["true_error_mm"]) < 0.01
 
 
+def test_squared_reward_shape():
+    lin = FourRRREnv(backend="analytic", reward_scale_mm=0.01)
+    sq = FourRRREnv(backend="analytic", reward_scale_mm=0.01, reward_shape="squared")
+    lin.reset(seed=3), sq.reset(seed=3)
+    a = np.full(4, 0.3, np.float32)
+    for _ in range(5):
+        _, r_lin, _, _, i_lin = lin.step(a)
+        _, r_sq, _, _, i_sq = sq.step(a)
+        assert i_sq["weighted_error_mm"] == i_lin["weighted_error_mm"]  # same robot, same noise
+        assert r_sq == pytest.approx(-(r_lin ** 2), rel=1e-12)
+
+
 # --- pluggable robot cell -----------------------------------------------------------------------
 
 class MeasurementOnlyCell:
@@ -375,6 +387,7 @@ def test_randomized_geometry():
     ({"backend": "mujoco"}, "backend"), ({"preset": "x"}, "preset"), ({"episode_length": 0}, "episode_length"),
     ({"action_scale_rad": -1.0}, "action_scale_rad"), ({"workspace_half_width_mm": 100.0}, "workspace"),
     ({"render_mode": "ansi"}, "render_mode"), ({"randomize": "all"}, "randomize"),
+    ({"reward_shape": "cubic"}, "reward_shape"),
 ])
 def test_bad_options(kwargs, match):
     with pytest.raises(ValueError, match=match):

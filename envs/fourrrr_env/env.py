@@ -56,6 +56,7 @@ OBS_OFFSET = np.concatenate([np.zeros(6), ALPHA_HOME_RAD])
 
 BACKENDS = ("pymunk", "analytic")
 RANDOMIZE = ("none", "geometry")
+REWARD_SHAPES = ("linear", "squared")
 HOME_POSE = np.zeros(3)  # [mm, mm, rad]
 
 
@@ -184,6 +185,10 @@ class FourRRREnv(gym.Env):
     positioning torque, which lies in the range of J), n from the nominal model at the
     measured pose. ``preload_penalty`` [1/(N·m)] is 0 by default.
 
+    With ``reward_shape="squared"`` the error term is squared, ``-(e / reward_scale_mm)²``:
+    its expectation over zero-mean noise is the squared bias plus a constant, so a learner sees
+    the systematic part undistorted (the absolute value smooths it into a cone).
+
     ## Starting State
 
     On reset the cell is reset (robot assembled at home, fresh noise streams seeded from
@@ -235,6 +240,7 @@ class FourRRREnv(gym.Env):
     - ``phi_half_range_deg``: target orientation range, ≤ 10 (default 0°).
     - ``reward_scale_mm``: see Rewards (default 0.1 mm).
     - ``preload_penalty``: see Rewards (default 0).
+    - ``reward_shape``: ``"linear"`` (default) or ``"squared"``, see Rewards.
     - ``cell``: a :class:`fourrrr.cell.RobotCell` to use instead of the simulator (then
       ``preset``/``backend``/``randomize``/``geometry``/``nongeometric``/``tracker_noise``
       do not apply).
@@ -251,7 +257,7 @@ class FourRRREnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version (``reward_shape`` added later, default unchanged).
     """
 
     # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,
@@ -265,18 +271,20 @@ class FourRRREnv(gym.Env):
                  base_compensator: Compensator | str | os.PathLike | None = None,
                  workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM, phi_half_range_deg: float = 0.0,
                  reward_scale_mm: float = REWARD_SCALE_MM, preload_penalty: float = 0.0,
-                 cell: RobotCell | None = None, render_mode: str | None = None,
+                 reward_shape: str = "linear", cell: RobotCell | None = None, render_mode: str | None = None,
                  render_error_gain: float = RENDER_ERROR_GAIN, render_size_px: int = RENDER_SIZE_PX):
         self._init_kwargs = dict(
             preset=preset, backend=backend, randomize=randomize, geometry=geometry, nongeometric=nongeometric,
             tracker_noise=tracker_noise, episode_length=episode_length, action_scale_rad=action_scale_rad,
             base_compensator=base_compensator, workspace_half_width_mm=workspace_half_width_mm,
             phi_half_range_deg=phi_half_range_deg, reward_scale_mm=reward_scale_mm, preload_penalty=preload_penalty,
-            cell=cell, render_mode=render_mode, render_error_gain=render_error_gain, render_size_px=render_size_px)
+            reward_shape=reward_shape, cell=cell, render_mode=render_mode, render_error_gain=render_error_gain, render_size_px=render_size_px)
         if preset not in PRESETS:
             raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+        if reward_shape not in REWARD_SHAPES:
+            raise ValueError(f"reward_shape must be one of {', '.join(REWARD_SHAPES)}, got {reward_shape!r}")
         if randomize not in RANDOMIZE:
             raise ValueError(f"randomize must be one of {', '.join(RANDOMIZE)}, got {randomize!r}")
         if randomize == "geometry" and preset == "nominal":
@@ -325,6 +333,7 @@ class FourRRREnv(gym.Env):
         self.phi_half_range_rad = math.radians(phi_half_range_deg)
         self.reward_scale_mm = float(reward_scale_mm)
         self.preload_penalty = float(preload_penalty)
+        self.reward_shape = reward_shape
         self.render_mode = render_mode
         self.render_error_gain = float(render_error_gain)
         self.render_size_px = int(render_size_px)
@@ -449,6 +458,8 @@ class FourRRREnv(gym.Env):
         self._t = t + 1
         info["step"] = self._t
         reward = -info["weighted_error_mm"] / self.reward_scale_mm
+        if self.reward_shape == "squared":
+            reward = -reward * reward
         if self.preload_penalty > 0:
             reward -= self.preload_penalty * abs(info["preload_torque_Nm"])
         return float(reward), info

@@ -288,6 +288,8 @@ class TrainConfig:
     """joint correction at |action| = 1 [rad] (1e-4 rad ≈ 25 µm at an elbow)"""
     reward_scale_mm: float = REWARD_SCALE_MM
     """reward = -(weighted measured error) / this [mm]"""
+    reward_shape: Literal["linear", "squared"] = "linear"
+    """env reward: minus the weighted measured error, or minus its square"""
     episode_length: int = EPISODE_LENGTH
     """targets per episode"""
     workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM
@@ -304,6 +306,8 @@ class TrainConfig:
     """random-action steps before the first update (SAC / TD3)"""
     train_freq: int = 1
     """env steps between updates (SAC / TD3)"""
+    ent_coef: str = "auto"
+    """SAC entropy coefficient: "auto", "auto_<initial>" or a number"""
     gradient_steps: int = 1
     """gradient steps per update (SAC / TD3)"""
     threads: int = 1
@@ -315,7 +319,8 @@ class TrainConfig:
 
     def env_options(self) -> dict:
         return {"preset": self.preset, "backend": self.backend, "action_scale_rad": self.action_scale_rad,
-                "reward_scale_mm": self.reward_scale_mm, "episode_length": self.episode_length,
+                "reward_scale_mm": self.reward_scale_mm, "reward_shape": self.reward_shape,
+                "episode_length": self.episode_length,
                 "workspace_half_width_mm": self.workspace_half_width_mm}
 
 
@@ -337,8 +342,8 @@ class _Progress:
                 rewards = [ep["r"] / ep["l"] for ep in list(self.model.ep_info_buffer)[-5:]] if \
                     self.model.ep_info_buffer else []
                 if rewards and self.n_calls % 500 == 0:
-                    # mean reward per step -> weighted measured error [µm]
-                    self.bar.set_postfix(err_um=f"{-np.mean(rewards) * self.reward_scale_mm * 1e3:.2f}")
+                    # mean reward per step of the last episodes
+                    self.bar.set_postfix(reward=f"{np.mean(rewards):.3f}")
                 return True
 
             def _on_training_end(self) -> None:
@@ -401,6 +406,8 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
             kwargs.update(batch_size=cfg.batch_size, learning_starts=min(cfg.learning_starts, cfg.total_timesteps),
                           train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
                           buffer_size=max(cfg.total_timesteps, 1))
+            if cfg.algorithm.upper() == "SAC":
+                kwargs["ent_coef"] = cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
         else:  # PPO
             kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
         model = algo("MlpPolicy", env, **kwargs)
@@ -606,6 +613,8 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
         meta = {"training": {**{k: v for k, v in asdict(c).items() if k not in ("tensorboard", "progress")},
                              "net_arch": list(c.net_arch)},
                 "env_options": c.env_options(),
+                "source": {"preset": c.preset, "robot_seed": None, "backend": c.backend,
+                           "note": "trained in FourRRR-v0 on the preset's embedded robot"},
                 "budget": {"env_steps": row["steps"], "measurements": row["measurements"],
                            "note": "every env step (and every episode's home move) is one tracker measurement"},
                 "seed": int(c.seed)}

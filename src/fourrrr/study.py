@@ -112,7 +112,12 @@ class StudyConfig:
 
 # --- cache keys ---------------------------------------------------------------------------------
 
-_EXCLUDED_FROM_CODE_HASH = {"report.py", "cli.py"}
+# the formatting modules do not change a number; rl.py only matters to the RL jobs, which add its hash
+_EXCLUDED_FROM_CODE_HASH = {"report.py", "cli.py", "rl.py"}
+
+
+def rl_code_version() -> str:
+    return hashlib.sha256((Path(__file__).resolve().parent / "rl.py").read_bytes()).hexdigest()[:12]
 
 
 def code_version() -> str:
@@ -424,7 +429,8 @@ def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[_Job]:
         if pol["seed"] is not None:
             seed = int(pol["seed"])
         jobs.append(_Job(f"rl-{Path(pol['path']).stem}-{_robot_label(rs)}", job_rl, (c, pol["path"], rs, seed),
-                         _key("rl", {**map_p, "robot_seed": rs, "seed": seed, "policy": pol["sha256"]}, code),
+                         _key("rl", {**map_p, "robot_seed": rs, "seed": seed, "policy": pol["sha256"], "rl_code": rl_code_version()},
+                              code),
                          {"policy": pol}))
     # longest first: keeps both cores busy to the end
     order = {"maps": 0, "curve": 1, "robot": 2, "rl": 3}
