@@ -124,3 +124,22 @@ def test_approach_sequence_is_seeded_and_complete():
     assert seq.shape == (2 * 8 * 20, 3) and np.bincount(order).tolist() == [20] * 8
     np.testing.assert_array_equal(seq[1::2], TEST_POINTS[order])
     assert np.all(np.abs(seq[0::2, :2]) <= 60.0)
+
+
+def test_parallel_seeds_equal_sequential(tmp_path):
+    """Each seed is its own seeded run: training them in two processes changes no figure."""
+    from fourrrr import rl
+
+    if not BASE.exists():
+        pytest.skip("models/residual_mlp.json not present")
+    cfg = rl.TrainConfig(total_timesteps=120, learning_starts=60, batch_size=16, backend="analytic", progress=False)
+    kw = dict(base_file=BASE, seeds=(0, 1), approaches=1, config=cfg, quiet=True)
+    one = rl.run_study(out=tmp_path / "a.json", workers=1, **kw)
+    two = rl.run_study(out=tmp_path / "b.json", workers=2, **kw)
+    for a, b in zip(one.per_seed, two.per_seed):
+        assert a["policy_true"] == b["policy_true"] and a["base_true"] == b["base_true"]
+    assert (tmp_path / "a.zip").read_bytes() != b""
+    from fourrrr.compensation import load
+
+    t = np.array([[10.0, 20.0, 0.0], [-30.0, 5.0, 0.0]])
+    np.testing.assert_array_equal(load(tmp_path / "a.json").command(t), load(tmp_path / "b.json").command(t))

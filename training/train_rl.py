@@ -35,12 +35,14 @@ class Args(rl.TrainConfig):
     """approaches of each held-out point from random previous targets in the test"""
     evaluate: bool = True
     """run the held-out test and the repeatability floor after training"""
+    workers: int = 0
+    """seeds trained in parallel, one process each (0: one per CPU core)"""
 
 
 def main(args: Args) -> int:
     cfg = rl.TrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.TrainConfig)})
     rl.run_study(base_file=args.base, out=args.out or None, seeds=tuple(args.seeds), approaches=args.approaches,
-                 evaluate=args.evaluate, config=cfg)
+                 evaluate=args.evaluate, config=cfg, workers=args.workers or None)
     return 0
 
 

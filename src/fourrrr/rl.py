@@ -29,12 +29,14 @@ loaded).
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import hashlib
+import io
 import math
+import multiprocessing
 import os
 import platform
 import sys
-import tempfile
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -43,6 +45,7 @@ from typing import Any, Literal, Optional
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.fileio import atomic_write_bytes
 from fourrrr.compensation import Compensator, ModelFileError, load as load_compensator, read_model_file, write_model_file
 from fourrrr.geometry import N_CHAINS
 try:
@@ -60,10 +63,11 @@ ALGORITHMS = ("SAC", "TD3", "PPO")
 OBS_NORMALISATION_VERSION = 1
 DEFAULT_BASE = "models/residual_mlp.json"
 DEFAULT_OUT = "models/rl_policy.json"
-# Env options for training. The base compensator leaves ~8 µm RMS on the paper robot, so the
-# correction range is a few tens of µm (1e-4 rad ≈ 25 µm at an elbow, L1 = 245 mm): a deterministic
-# policy then resolves µm with actions of order 0.1-0.5. The reward scale puts the typical reward near -1.
-ACTION_SCALE_RAD = 1e-4  # joint correction at |action| = 1 [rad]
+# Env options for training. The base compensator leaves ~8 µm RMS on the paper robot, of which
+# ~6 µm is a systematic bias per target: 3e-5 rad (≈ 7 µm at an elbow, L1 = 245 mm) covers it with
+# actions of order 0.3-1, and keeps exploration noise below the servo scatter. The reward scale puts
+# the typical reward near -1. (Measured, seed 0, 20k steps: 1e-4 rad -2 %, 3e-5 rad +3 to +6 %.)
+ACTION_SCALE_RAD = 3e-5  # joint correction at |action| = 1 [rad]
 REWARD_SCALE_MM = 0.01  # reward -1 per 10 µm of weighted measured error [mm]
 EPISODE_LENGTH = 50  # targets per episode [-]
 WORKSPACE_HALF_WIDTH_MM = 60.0  # targets over the calibration plan's 120 mm square [mm]
@@ -179,28 +183,24 @@ class RLCompensator:
                                                "obs_normalisation_version", "action_scale_rad", "versions")})
 
 
+def zip_bytes(model: Any) -> bytes:
+    """An SB3 model's ``save`` output (the zip) in memory."""
+    buf = io.BytesIO()
+    model.save(buf)
+    return buf.getvalue()
+
+
 def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.PathLike, algorithm: str,
                 action_scale_rad: float, extra: dict | None = None) -> Path:
-    """Save an SB3 model as an ``rl-policy`` compensator: ``<stem>.zip`` + ``<stem>.json``.
-
-    The zip is written by ``model.save`` to a temp file in the target directory and moved into
-    place with ``os.replace``; the JSON (``write_model_file``) records the zip's and the base
-    compensator file's SHA-256. ``base_file`` is stored relative to the JSON's directory.
+    """Save an SB3 model (or its :func:`zip_bytes`) as an ``rl-policy`` compensator: ``<stem>.zip``
+    + ``<stem>.json``, both written atomically; the JSON (``write_model_file``) records the zip's
+    and the base compensator file's SHA-256. ``base_file`` is stored relative to the JSON's directory.
     """
     path = Path(path)
     if path.suffix != ".json":
         path = path.with_suffix(".json")
-    path.parent.mkdir(parents=True, exist_ok=True)
     zpath = path.with_suffix(".zip")
-    fd, tmp = tempfile.mkstemp(prefix=f".{zpath.stem}.", suffix=".zip", dir=path.parent)
-    os.close(fd)
-    try:
-        model.save(tmp)
-        os.replace(tmp, zpath)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write_bytes(zpath, model if isinstance(model, bytes) else zip_bytes(model))
     base_file = Path(base_file)
     payload = {
         "algorithm": algorithm.upper(),
@@ -285,30 +285,32 @@ class TrainConfig:
     backend: Literal["pymunk", "analytic"] = "pymunk"
     """pymunk rigid-body simulation or the analytic compliant equilibrium"""
     action_scale_rad: float = ACTION_SCALE_RAD
-    """joint correction at |action| = 1 [rad] (1e-4 rad ≈ 25 µm at an elbow)"""
+    """joint correction at |action| = 1 [rad] (3e-5 rad ≈ 7 µm at an elbow)"""
     reward_scale_mm: float = REWARD_SCALE_MM
     """reward = -(weighted measured error) / this [mm]"""
-    reward_shape: Literal["linear", "squared"] = "linear"
+    reward_shape: Literal["linear", "squared"] = "squared"
     """env reward: minus the weighted measured error, or minus its square"""
     episode_length: int = EPISODE_LENGTH
     """targets per episode"""
     workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM
     """training targets drawn over |x|, |y| <= this [mm]"""
-    gamma: float = 0.3
-    """discount factor (small: each move's error depends mostly on that move)"""
+    gamma: float = 0.0
+    """discount factor (0: a contextual bandit, each move's error depends on that move and the one before)"""
     learning_rate: float = 1e-3
     """optimizer learning rate"""
     batch_size: int = 256
     """minibatch size (SAC / TD3)"""
     net_arch: tuple[int, ...] = (64, 64)
     """hidden layers of actor and critic"""
-    learning_starts: int = 1000
+    learning_starts: int = 5000
     """random-action steps before the first update (SAC / TD3)"""
     train_freq: int = 1
     """env steps between updates (SAC / TD3)"""
-    ent_coef: str = "auto"
+    ent_coef: str = "0.05"
     """SAC entropy coefficient: "auto", "auto_<initial>" or a number"""
-    gradient_steps: int = 1
+    action_noise_std: float = 0.3
+    """TD3 exploration: Gaussian action noise std (action units)"""
+    gradient_steps: int = 2
     """gradient steps per update (SAC / TD3)"""
     threads: int = 1
     """torch threads"""
@@ -408,6 +410,10 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
                           buffer_size=max(cfg.total_timesteps, 1))
             if cfg.algorithm.upper() == "SAC":
                 kwargs["ent_coef"] = cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
+            else:
+                from stable_baselines3.common.noise import NormalActionNoise
+
+                kwargs["action_noise"] = NormalActionNoise(np.zeros(N_CHAINS), np.full(N_CHAINS, cfg.action_noise_std))
         else:  # PPO
             kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
         model = algo("MlpPolicy", env, **kwargs)
@@ -567,8 +573,11 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
 
 def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.PathLike | None = DEFAULT_OUT,
               seeds: tuple[int, ...] = (0, 1, 2), approaches: int = APPROACHES, evaluate: bool = True,
-              config: TrainConfig | None = None, quiet: bool = False) -> StudyResult:
+              config: TrainConfig | None = None, quiet: bool = False, workers: int | None = None) -> StudyResult:
     """Train one policy per seed, evaluate each against its base on the same approaches, print a table.
+
+    The seeds train in parallel, one process each, up to ``workers`` (default: the CPU count);
+    each run is seeded, so the result does not depend on how many run at once.
 
     The policy of the first seed is saved to ``out`` (``<stem>.zip`` + ``<stem>.json``, with the
     evaluation figures in its metadata).
@@ -582,27 +591,30 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
     t_start = time.perf_counter()
     res = StudyResult()
     saved = None
-    for k, seed in enumerate(seeds):
-        c = TrainConfig(**{**asdict(cfg), "seed": int(seed)})
-        model, base, info = train(base_file, c)
-        comp = RLCompensator(model, base, c.action_scale_rad)
-        row: dict[str, Any] = {"seed": int(seed), **info}
-        if evaluate:
-            t0 = time.perf_counter()
-            ev = evaluate_approaches({"base": base, "policy": comp}, approaches=approaches, seed=int(seed),
-                                     preset=c.preset, backend=c.backend)
-            row["eval_s"] = time.perf_counter() - t0
-            for name, e in ev.items():
-                for key in ("true", "measured"):
-                    row[f"{name}_{key}"] = rms_stats(e[key])
-            row["base_target_only_floor"] = target_only_floor(ev["base"]["true"], ev["base"]["point"])
-            row["improvement"] = 1.0 - row["policy_true"]["pos_rms_um"] / row["base_true"]["pos_rms_um"]
-        log(f"seed {seed}: {info['measurements']} measurements, trained in {info['train_s']:.0f} s"
-            + (f"; held-out RMS |δxy| base {row['base_true']['pos_rms_um']:.2f} µm -> policy "
-               f"{row['policy_true']['pos_rms_um']:.2f} µm ({100 * row['improvement']:+.1f} %)" if evaluate else ""))
-        res.per_seed.append(row)
-        if k == 0 and out:
-            saved = (model, c, row)
+    configs = [TrainConfig(**{**asdict(cfg), "seed": int(seed)}) for seed in seeds]
+    n_workers = max(1, min(len(configs), workers or os.cpu_count() or 1))
+    jobs = [(str(base_file), c, approaches, evaluate, k == 0 and bool(out)) for k, c in enumerate(configs)]
+    rows: dict[int, tuple[dict, bytes | None]] = {}
+    if n_workers == 1:
+        for k, job in enumerate(jobs):
+            rows[k] = _seed_job(*job)
+            _log_seed(log, rows[k][0], evaluate)
+    else:
+        # one seed per process (spawned, one BLAS / torch thread each): the seeds are independent
+        saved_env = {v: os.environ.get(v) for v in _THREAD_VARS}
+        os.environ.update({v: "1" for v in _THREAD_VARS})
+        try:
+            with cf.ProcessPoolExecutor(n_workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+                futs = {ex.submit(_seed_job, *job): k for k, job in enumerate(jobs)}
+                for f in cf.as_completed(futs):
+                    rows[futs[f]] = f.result()
+                    _log_seed(log, rows[futs[f]][0], evaluate)
+        finally:
+            for v, val in saved_env.items():
+                os.environ.pop(v, None) if val is None else os.environ.__setitem__(v, val)
+    res.per_seed = [rows[k][0] for k in range(len(jobs))]
+    if out:
+        saved = (rows[0][1], configs[0], rows[0][0])
     if evaluate:
         res.floor = repeatability_floor(load_compensator(base_file), seed=0, preset=cfg.preset, backend=cfg.backend)
         res.summary = _summarise(res.per_seed)
@@ -628,6 +640,34 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
     res.timings["total_s"] = time.perf_counter() - t_start
     log(f"(total {res.timings['total_s']:.0f} s)")
     return res
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def _seed_job(base_file: str, c: TrainConfig, approaches: int, evaluate: bool,
+              want_zip: bool) -> tuple[dict, bytes | None]:
+    """Train one seed and test it (in a worker process): (row of figures, the policy zip if wanted)."""
+    model, base, info = train(base_file, c)
+    comp = RLCompensator(model, base, c.action_scale_rad)
+    row: dict[str, Any] = {"seed": int(c.seed), **info}
+    if evaluate:
+        t0 = time.perf_counter()
+        ev = evaluate_approaches({"base": base, "policy": comp}, approaches=approaches, seed=int(c.seed),
+                                 preset=c.preset, backend=c.backend)
+        row["eval_s"] = time.perf_counter() - t0
+        for name, e in ev.items():
+            for key in ("true", "measured"):
+                row[f"{name}_{key}"] = rms_stats(e[key])
+        row["base_target_only_floor"] = target_only_floor(ev["base"]["true"], ev["base"]["point"])
+        row["improvement"] = 1.0 - row["policy_true"]["pos_rms_um"] / row["base_true"]["pos_rms_um"]
+    return row, (zip_bytes(model) if want_zip else None)
+
+
+def _log_seed(log, row: dict, evaluate: bool) -> None:
+    log(f"seed {row['seed']}: {row['measurements']} measurements, trained in {row['train_s']:.0f} s"
+        + (f"; held-out RMS |δxy| base {row['base_true']['pos_rms_um']:.2f} µm -> policy "
+           f"{row['policy_true']['pos_rms_um']:.2f} µm ({100 * row['improvement']:+.1f} %)" if evaluate else ""))
 
 
 def _jsonable(x: Any) -> Any:
