@@ -139,3 +139,18 @@ def test_outside_training_box_falls_back_to_geometric_model(planted, tmp_path):
     comp.save(tmp_path / "m.json")
     back = compensation.load(tmp_path / "m.json")
     np.testing.assert_array_equal(back.command(corners), comp.command(corners))
+
+
+def test_weights_do_not_depend_on_blas_threads(planted):
+    """A multi-threaded BLAS sums blocks in a thread-count-dependent order; training pins one thread."""
+    from threadpoolctl import threadpool_limits
+
+    _, m, geo, _ = planted
+    out = []
+    for threads in (1, 2):
+        with threadpool_limits(limits=threads):
+            _, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
+            res = learned.train(ident.geometry, m.alpha_cmd, m.measured_poses,
+                                learned.TrainConfig(variant="structured", seed=0, **FAST))
+        out.append(res.compensator.weights_bytes())
+    assert out[0] == out[1]

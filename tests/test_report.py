@@ -110,12 +110,16 @@ def test_numbers_agree_with_train_residual(quick, tmp_path):
         m = re.match(r"^(.+?)\s{2,}(-?\d+\.\d+) ~ (-?\d+\.\d+)\s+(-?\d+\.\d+) ~ (-?\d+\.\d+)\s+(\d+\.\d+)\s+(\d+\.\d+)",
                      line)
         if m and not m.group(1).startswith("paper:"):
-            printed[m.group(1).strip()] = float(m.group(7))
+            printed[m.group(1).strip()] = m.groups()[1:]
     from fourrrr.pipeline import METHOD_LABELS
 
     assert len(printed) == 6
     for key, s in study["featured"]["held_out"]["stats"].items():
-        assert printed[METHOD_LABELS[key]] == pytest.approx(s["pos_rms_mm"], abs=5e-5), key
+        # the same digits, column by column (the worker processes run one BLAS thread, the script
+        # as many as the machine has: the fits must not depend on that)
+        want = tuple(f"{s[f]:.4f}" for f in ("dx_min_mm", "dx_max_mm", "dy_min_mm", "dy_max_mm",
+                                               "dphi_abs_max_deg", "pos_rms_mm"))
+        assert printed[METHOD_LABELS[key]] == want, key
 
 
 def test_interrupted_study_resumes_from_cache(quick, tmp_path):

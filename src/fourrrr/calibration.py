@@ -22,6 +22,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.determinism import single_threaded
 from fourrrr.error_model import transfer_matrix
 from fourrrr.geometry import IS_ANGLE, N_PARAMS, PARAM_NAMES, PARAM_UNITS, Geometry
 from fourrrr.kinematics import forward
@@ -152,6 +153,7 @@ def _identifiability(a: npt.NDArray[np.float64], col_scale: npt.NDArray[np.float
     return idf, pinv
 
 
+@single_threaded
 def identify(
     targets: npt.NDArray[np.float64],
     alpha_cmd: npt.NDArray[np.float64],
@@ -228,6 +230,7 @@ def minimum_poses(targets: npt.NDArray[np.float64]) -> int:
 COMPENSATION_METHODS = {"paper": ("paper", True), "geometric": ("ours", False), "geometric+idw": ("ours", True)}
 
 
+@single_threaded
 def calibrate(targets: npt.NDArray[np.float64], alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64],
               method: str = "geometric+idw", nominal: Geometry | None = None):
     """Identify and build the compensator of a method: ``paper`` (the paper's linear

@@ -46,6 +46,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.determinism import single_threaded
 from fourrrr.calibration import PHI_SIGMA_RAD, TRACKER_SIGMA_MM, parameter_scale
 from fourrrr.compensation import (GeometricCompensator, ModelFileError, atomic_write_bytes, read_model_file,
                                   write_model_file)
@@ -518,6 +519,7 @@ class TrainResult:
     info: dict = field(default_factory=dict)
 
 
+@single_threaded
 def train(geometric_model: Geometry, alpha_cmd: npt.ArrayLike, measured: npt.ArrayLike,
           config: TrainConfig | None = None) -> TrainResult:
     """Train a residual model on top of a calibrated geometric model.

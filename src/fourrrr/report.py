@@ -161,7 +161,7 @@ def fig_study_rms(study: dict, path: Path) -> Path:
     """Held-out RMS |δxy| per method over the drawn robots: mean ± std bars and each robot."""
     methods = study["methods"]
     summ = study["summary"]["pos_rms_mm"]
-    fig = _figure(figsize=(9, 4.2))
+    fig = _figure(figsize=(9, 4.8))
     ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [3, 2]})
     x = np.arange(len(methods))
     for j, m in enumerate(methods):
@@ -174,7 +174,8 @@ def fig_study_rms(study: dict, path: Path) -> Path:
         pts = [p for p in pts if p is not None]
         ax1.plot(np.full(len(pts), j) + np.linspace(-0.2, 0.2, len(pts)), pts, "k.", ms=4)
     ax1.set_xticks(x)
-    ax1.set_xticklabels([_label(study, m).replace(": ", ":\n") for m in methods], fontsize=7)
+    ax1.set_xticklabels([_label(study, m).replace(": ", ":\n") for m in methods], fontsize=7, rotation=30,
+                        ha="right", rotation_mode="anchor")
     ax1.set_yscale("log")
     ax1.set_ylabel("held-out RMS |δ(x, y)| on P1..P8 [µm]")
     ax1.grid(axis="y", which="both", alpha=0.3)
