@@ -1,12 +1,13 @@
 """Benchmark: `python training/train_residual.py` end to end (issue: <= 60 s on 2 cores), and the
 structured vs pose-space variants over robots 0..N-1 on P1..P8.
 
-    taskset -c 0,1 python benchmarks/bench_train_residual.py [--seeds 5]
+    taskset -c 0,1 python benchmarks/bench_train_residual.py [--seeds 5] [--json PATH]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import tempfile
@@ -21,7 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=5, help="robots 0..N-1 for the variant comparison (0: skip)")
+    ap.add_argument("--json", metavar="PATH", help="also write the figures as JSON here")
     args = ap.parse_args()
+    result: dict = {"benchmark": "train_residual", "limit_s": 60}
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
         r = subprocess.run([sys.executable, str(ROOT / "training" / "train_residual.py"), "--out",
@@ -31,6 +34,7 @@ def main() -> int:
         print(r.stderr)
         return 1
     print(f"train_residual.py end to end: {wall:.1f} s (limit 60 s)")
+    result["wall_s"] = wall
     if args.seeds:
         from fourrrr import pipeline
         from fourrrr.metrics import reduction_pct
@@ -48,6 +52,11 @@ def main() -> int:
             print(f"mean RMS |δxy| {k:<16} {np.mean(v):7.1f} µm")
         best = min(("mlp-structured", "mlp-pose"), key=lambda k: np.mean(rms[k]))
         print(f"best variant: {best}; ratio to paper+IDW: {np.mean(rms[best]) / np.mean(rms['paper']):.3f} (target <= 1/3)")
+        result.update(rms_um=rms, best=best, ratio_to_paper=float(np.mean(rms[best]) / np.mean(rms["paper"])))
+    if args.json:
+        from fourrrr.fileio import atomic_write_text
+
+        atomic_write_text(args.json, json.dumps(result, indent=1))
     return 0
 
 

@@ -26,6 +26,8 @@ def main() -> int:
     if args.only:
         scripts = [s for s in scripts if s.stem.removeprefix("bench_") in args.only]
     merged: dict[str, dict] = {}
+    if args.only and Path(args.out).exists():  # a partial rerun updates those entries, keeps the rest
+        merged = json.loads(Path(args.out).read_text())
     for script in scripts:
         name = script.stem.removeprefix("bench_")
         with tempfile.TemporaryDirectory() as tmp:

@@ -92,9 +92,16 @@ def test_refuses_changed_zip_or_base(trained, tmp_path):
     policy = tmp_path / out.name
     load(policy)  # the copy loads
 
+    from fourrrr.compensation import read_model_file, write_model_file
+
     base = tmp_path / "base.json"
     original = base.read_bytes()
-    base.write_bytes(original.replace(b'"kind"', b' "kind"', 1))  # still a valid base, but another file
+    kind, payload = read_model_file(base)
+    # the same model retrained under other library versions: still the policy's base
+    write_model_file(base, kind, {**payload, "versions": {**payload["versions"], "torch": "9.9.9"}})
+    load(policy)
+    # another model (here: its other working mode): refused
+    write_model_file(base, kind, {**payload, "mode": 2})
     with pytest.raises(ModelFileError, match="base compensator"):
         load(policy)
     base.write_bytes(original)

@@ -180,6 +180,7 @@ class RLCompensator:
                            action_scale_rad=self.action_scale_rad,
                            extra={k: v for k, v in self.meta.items()
                                   if k not in ("base_file", "algorithm", "zip_file", "zip_sha256", "base_sha256",
+                                               "base_payload_sha256",
                                                "obs_normalisation_version", "action_scale_rad", "versions")})
 
 
@@ -208,6 +209,7 @@ def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.Path
         "zip_sha256": sha256_file(zpath),
         "base_file": os.path.relpath(base_file.resolve(), path.parent.resolve()),
         "base_sha256": sha256_file(base_file),
+        "base_payload_sha256": base_digest(base_file),
         "obs_normalisation_version": OBS_NORMALISATION_VERSION,
         "action_scale_rad": float(action_scale_rad),
         "versions": versions(),
@@ -215,6 +217,21 @@ def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.Path
     }
     write_model_file(path, KIND, payload)
     return zpath
+
+
+#: Metadata of a compensator file that does not change what it commands: a base retrained to the
+#: same weights under other library versions is still the base the policy was trained on.
+_VOLATILE_KEYS = ("versions",)
+
+
+def base_digest(path: str | os.PathLike) -> str:
+    """SHA-256 of a compensator file's payload without its version strings (sorted-key JSON); for a
+    residual MLP the payload holds its weights' SHA-256, so the weights are covered."""
+    import json
+
+    _, payload = read_model_file(path)
+    kept = {k: v for k, v in payload.items() if k not in _VOLATILE_KEYS}
+    return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
 
 
 def _find_base(path: Path, name: str) -> Path:
@@ -233,7 +250,10 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
     path = Path(path)
     try:
         algo, zname, zdigest = payload["algorithm"], payload["zip_file"], payload["zip_sha256"]
-        bname, bdigest = payload["base_file"], payload["base_sha256"]
+        bname = payload["base_file"]
+        # files from before base_payload_sha256 pin the base file's bytes
+        bkey, bdigest = (("payload", payload["base_payload_sha256"]) if "base_payload_sha256" in payload
+                         else ("file", payload["base_sha256"]))
         scale = float(payload["action_scale_rad"])
     except KeyError as exc:
         raise ModelFileError(f"{path}: rl-policy metadata lacks {exc}") from None
@@ -251,7 +271,7 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
         raise ModelFileError(f"{path}: policy file {zpath} does not match the SHA-256 in the metadata "
                              f"(corrupt, or from another training run)")
     bpath = _find_base(path, bname)
-    if sha256_file(bpath) != bdigest:
+    if (base_digest(bpath) if bkey == "payload" else sha256_file(bpath)) != bdigest:
         raise ModelFileError(f"{path}: base compensator {bpath} has changed since the policy was trained on it "
                              f"(SHA-256 mismatch); retrain the policy on the new base")
     base = load_compensator(bpath)
