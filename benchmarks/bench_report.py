@@ -20,6 +20,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from common import pinned_cpus, write_json
+
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT_S = 10 * 60  # the limit for --robots 10 on 2 cores [s]
 
@@ -31,8 +33,7 @@ def main() -> int:
     ap.add_argument("--json", metavar="PATH", help="also write the figures as JSON here")
     args = ap.parse_args()
 
-    cpus = sorted(os.sched_getaffinity(0))[:max(1, args.cores)] if hasattr(os, "sched_getaffinity") else None
-    pre = (lambda: os.sched_setaffinity(0, cpus)) if cpus else None
+    cpus, pre = pinned_cpus(args.cores)
     walls = []
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "fourrrr.report", "--preset", "paper", "--robots", str(args.robots), "--out",
@@ -53,11 +54,7 @@ def main() -> int:
     print(f"fourrrr report --robots {args.robots} on {len(cpus) if cpus else os.cpu_count()} CPU(s): "
           f"{walls[0]:.0f} s cold (limit {LIMIT_S} s: {'ok' if walls[0] <= LIMIT_S else 'OVER'}), "
           f"{walls[1]:.1f} s from the cache")
-    if args.json:
-        from fourrrr.fileio import atomic_write_text
-
-        atomic_write_text(args.json, json.dumps(result, indent=1))
-        print(f"wrote {args.json}")
+    write_json(args.json, result)
     return 0
 
 

@@ -22,6 +22,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from common import pinned_cpus, write_json
+
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT_S = 15 * 60  # the limit for a full training run on 2 cores [s]
 
@@ -33,15 +35,11 @@ def main() -> int:
     ap.add_argument("extra", nargs="*", help="further train_rl.py arguments (after --)")
     args = ap.parse_args()
 
-    cpus = None
-    if hasattr(os, "sched_getaffinity"):
-        avail = sorted(os.sched_getaffinity(0))
-        cpus = avail[:max(1, args.cores)]
+    cpus, pre = pinned_cpus(args.cores)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "policy.json"
         cmd = [sys.executable, str(ROOT / "training" / "train_rl.py"), "--out", str(out), "--no-progress",
                *args.extra]
-        pre = (lambda: os.sched_setaffinity(0, cpus)) if cpus else None
         t = time.perf_counter()
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, preexec_fn=pre)
         wall = time.perf_counter() - t
@@ -73,11 +71,7 @@ def main() -> int:
     print(f"train_rl.py end to end on {len(cpus) if cpus else os.cpu_count()} CPU(s): {wall:.0f} s "
           f"(limit {LIMIT_S} s: {'ok' if wall <= LIMIT_S else 'OVER'}); CPU time {cpu:.0f} s "
           f"(the wall time of an unshared core; load average now {result['load_average_1min_at_end']})")
-    if args.json:
-        from fourrrr.fileio import atomic_write_text
-
-        atomic_write_text(args.json, json.dumps(result, indent=1))
-        print(f"wrote {args.json}")
+    write_json(args.json, result)
     return 0
 
 

@@ -15,9 +15,11 @@ from typing import Literal, Optional
 
 import tyro
 
+from fourrrr.learned import HYPERPARAMETERS, Hyperparameters
+
 
 @dataclass
-class Args:
+class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay
     preset: Literal["paper", "nominal"] = "paper"
     """robot preset to simulate"""
     robot_seed: Optional[int] = None
@@ -36,18 +38,6 @@ class Args:
     """where the model goes: PATH.json (metadata) and PATH.pt (weights); empty string: do not save"""
     variant: Literal["structured", "pose"] = "structured"
     """which MLP variant to save: per-chain joint-space (structured) or plain pose-space"""
-    epochs: int = 1500
-    """full-batch Adam steps per ensemble"""
-    ensemble: int = 5
-    """ensemble members (different initialisations); their spread is the predictive uncertainty"""
-    hidden: int = 16
-    """hidden units per MLP"""
-    harmonics: int = 12
-    """Fourier harmonics of each chain's joint angle (structured variant)"""
-    lr: float = 1e-2
-    """Adam learning rate"""
-    weight_decay: float = 1e-1
-    """L2 penalty on the network weights (in units of the noise-weighted loss)"""
     progress: bool = True
     """show progress bars on stderr"""
     learning_curve: bool = False
@@ -64,7 +54,7 @@ def main(args: Args) -> int:
     from fourrrr import pipeline
 
     a = asdict(args)
-    common = {k: a[k] for k in ("epochs", "ensemble", "hidden", "harmonics", "lr", "weight_decay", "progress")}
+    common = {k: a[k] for k in (*HYPERPARAMETERS, "progress")}
     if args.learning_curve:
         pipeline.learning_curve(args.curve_budgets, args.curve_seeds, args.curve_png, preset=args.preset,
                                 backend=args.backend, **common)

@@ -272,16 +272,33 @@ def pose_inputs(poses: npt.NDArray[np.float64], model: Geometry) -> npt.NDArray[
 
 
 @dataclass
-class TrainConfig:
-    """Training hyper-parameters."""
+class Hyperparameters:
+    """The residual MLP's training hyper-parameters: the one place their defaults live (the
+    training script, the pipeline and the report study take them from here)."""
+
+    epochs: int = 1500
+    """full-batch Adam steps per ensemble"""
+    ensemble: int = 5
+    """ensemble members (different initialisations); their spread is the predictive uncertainty"""
+    hidden: int = 16
+    """hidden units per MLP"""
+    harmonics: int = 12
+    """Fourier harmonics of each chain's joint angle (structured variant)"""
+    lr: float = 1e-2
+    """Adam learning rate"""
+    weight_decay: float = 1e-1
+    """L2 penalty on the network weights (in units of the noise-weighted loss)"""
+
+
+HYPERPARAMETERS = tuple(Hyperparameters.__dataclass_fields__)
+DEFAULTS = Hyperparameters()
+
+
+@dataclass
+class TrainConfig(Hyperparameters):
+    """One training run: hyper-parameters, variant, seed."""
 
     variant: str = "structured"
-    ensemble: int = 5
-    hidden: int = 16
-    harmonics: int = 12
-    epochs: int = 1500
-    lr: float = 1e-2
-    weight_decay: float = 1e-1
     seed: int = 0
     progress: bool = False
 

@@ -21,6 +21,7 @@ import numpy.typing as npt
 from fourrrr import evaluation, metrics
 from fourrrr.compensation import GeometricCompensator
 from fourrrr.geometry import Geometry
+from fourrrr.learned import DEFAULTS as HP
 from fourrrr.measurement import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
 
 SQUARE_HALF_WIDTH_MM = 60.0
@@ -96,9 +97,10 @@ def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> di
 
 def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int = 0, backend: str = "pymunk",
               plan: str = "paper48", budget: int | None = None, measurements: str | None = None,
-              out: str = "models/residual_mlp.json", variant: str = "structured", epochs: int = 1500,
-              ensemble: int = 5, hidden: int = 16, harmonics: int = 12, lr: float = 1e-2,
-              weight_decay: float = 1e-1, progress: bool = True, quiet: bool = False) -> StoryResult:
+              out: str = "models/residual_mlp.json", variant: str = "structured", epochs: int = HP.epochs,
+              ensemble: int = HP.ensemble, hidden: int = HP.hidden, harmonics: int = HP.harmonics,
+              lr: float = HP.lr, weight_decay: float = HP.weight_decay, progress: bool = True,
+              quiet: bool = False) -> StoryResult:
     """The whole story (see module doc). Returns the figures; prints the table unless ``quiet``."""
     from fourrrr.learned import TrainConfig
     from fourrrr.presets import make_robot
@@ -173,8 +175,9 @@ CURVE_METHODS = ("paper", "geometric", "geometric+idw", "mlp-structured", "mlp-p
 
 
 def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str | None = "models/learning_curve.png",
-                   *, preset: str = "paper", backend: str = "pymunk", epochs: int = 1500, ensemble: int = 5,
-                   hidden: int = 16, harmonics: int = 12, lr: float = 1e-2, weight_decay: float = 1e-1,
+                   *, preset: str = "paper", backend: str = "pymunk", epochs: int = HP.epochs,
+                   ensemble: int = HP.ensemble, hidden: int = HP.hidden, harmonics: int = HP.harmonics,
+                   lr: float = HP.lr, weight_decay: float = HP.weight_decay,
                    progress: bool = True, quiet: bool = False) -> dict:
     """Held-out RMS position error against measurement budget, for robots ``robot_seed = 0..seeds-1``.
 

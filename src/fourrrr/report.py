@@ -291,8 +291,9 @@ def _repro(study: dict, robot_seed, seed: int) -> str:
         args += ["--backend", cfg["backend"]]
     if cfg["plan"] != "paper48":
         args += ["--plan", cfg["plan"]]
-    defaults = {"epochs": 1500, "ensemble": 5, "hidden": 16, "harmonics": 12, "lr": 1e-2, "weight_decay": 1e-1}
-    for k, d in defaults.items():
+    from fourrrr.learned import DEFAULTS, HYPERPARAMETERS
+
+    for k, d in ((k, getattr(DEFAULTS, k)) for k in HYPERPARAMETERS):
         if cfg[k] != d:
             args += [f"--{k.replace('_', '-')}", f"{cfg[k]:g}"]
     return "python training/train_residual.py " + " ".join(args + ["--out", "/tmp/model.json"])

@@ -42,6 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from fourrrr.learned import DEFAULTS as HP
+
 STUDY_FORMAT = 1
 #: Methods of ``pipeline.run_story``, in table order ("before" = nominal inverse kinematics).
 STORY_METHODS = ("before", "paper", "geometric", "geometric+idw", "mlp-structured", "mlp-pose")
@@ -78,12 +80,12 @@ class StudyConfig:
     backend: str = "pymunk"
     plan: str = "paper48"
     featured_seed: int = 0
-    epochs: int = 1500
-    ensemble: int = 5
-    hidden: int = 16
-    harmonics: int = 12
-    lr: float = 1e-2
-    weight_decay: float = 1e-1
+    epochs: int = HP.epochs
+    ensemble: int = HP.ensemble
+    hidden: int = HP.hidden
+    harmonics: int = HP.harmonics
+    lr: float = HP.lr
+    weight_decay: float = HP.weight_decay
     map_grid: int = 33
     map_half_width_mm: float = 80.0
     curve_budgets: tuple[int, ...] = (24, 48, 100, 200)
