@@ -64,10 +64,13 @@ ANGLE_MARGIN = 0.1  # the Fourier basis spans the training angle range widened b
 REID_ITER = 8
 REID_RIDGE_GEOM = 1.0  # Tikhonov weight on the scaled geometric parameters (noise-weighted units)
 REID_RIDGE_EPS = 1e-3  # Tikhonov weight on the linear Fourier coefficients [per unit of EPS_SCALE_RAD]
-# measured poses sit within the robot's error (< 0.5 mm, < 0.5°·L3) of the targets that were commanded,
-# so the box of the measured poses is widened by this to contain those targets [mm]
-DOMAIN_PAD_MM = 1.0
-DOMAIN_RAMP_MM = 10.0  # outside the training poses' box, blend to the fallback model over this distance [mm]
+# measured poses sit within the robot's error (< 0.4 mm, < 0.3°) of the targets that were commanded,
+# so the box of the measured poses is widened by this to contain those targets [mm] (phi: pad / L3)
+DOMAIN_PAD_MM = 0.5
+# outside the training poses' box, blend to the fallback model over this distance [mm]; short, because
+# the structured model's error grows fast out there (paper robot, corner of the box: 20 µm at 1 mm
+# out, 50 µm at 2 mm, 250 µm at 5 mm, against ~70 µm for the fallback)
+DOMAIN_RAMP_MM = 3.0
 PREDISTORT_TOL_MM = 1e-7
 PREDISTORT_MAX_ITER = 30
 _DALPHA_COLS = np.arange(N_CHAINS) * PARAMS_PER_CHAIN + I_DALPHA
@@ -127,7 +130,7 @@ class Domain:
 
     Inside the box the learned model commands; beyond it the command is blended (raised cosine
     over ``ramp_mm``, distance with phi counted as L3 phi) into the inverse kinematics of
-    ``fallback``, the calibrated geometric model (ours). Measured: without this, the structured
+    ``fallback``, the calibrated geometric model (ours), which extrapolates gracefully. Measured: without this, the structured
     model on the paper robot leaves 9 mm errors at the corners of the 160 mm square (its re-identified
     geometry and joint-error terms trade off against each other where no pose constrained them).
 
