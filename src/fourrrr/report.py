@@ -88,7 +88,8 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
     methods = [m for m in study["methods_featured"] if m in mp["errors"]]
     ncol = 4
     nrow = int(np.ceil(len(methods) / ncol))
-    fig = _figure(figsize=(3.3 * ncol, 3.3 * nrow + 0.6))
+    # constrained layout: the colour bars of the first row would otherwise push titles into ticks
+    fig = _figure(figsize=(3.3 * ncol, 3.3 * nrow + 0.6), layout="constrained")
     axes = fig.subplots(nrow, ncol, squeeze=False)
     step = 2 * h / (n - 1)
     ext = (-h - step / 2, h + step / 2, -h - step / 2, h + step / 2)
@@ -124,7 +125,6 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
                  f"{feat['robot']})\ndots: the 48 calibration poses, ×: P1..P8, dashed: the 120 mm square; "
                  f"after-panels share one colour scale (99th percentile of |{sym}| inside the 120 mm square), "
                  f"grey: not commandable", fontsize=8)
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
     return _save(fig, path)
 
 
