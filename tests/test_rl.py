@@ -145,7 +145,9 @@ def test_parallel_seeds_equal_sequential(tmp_path):
     two = rl.run_study(out=tmp_path / "b.json", workers=2, **kw)
     for a, b in zip(one.per_seed, two.per_seed):
         assert a["policy_true"] == b["policy_true"] and a["base_true"] == b["base_true"]
-    assert (tmp_path / "a.zip").read_bytes() != b""
+    # same seed, same policy weights (the zips differ only in SB3's wall-clock bookkeeping)
+    pa, pb = (json.loads((tmp_path / f"{n}.json").read_text())["payload"] for n in ("a", "b"))
+    assert pa["policy_weights_sha256"] == pb["policy_weights_sha256"]
     from fourrrr.compensation import load
 
     t = np.array([[10.0, 20.0, 0.0], [-30.0, 5.0, 0.0]])

@@ -180,6 +180,7 @@ class RLCompensator:
                            action_scale_rad=self.action_scale_rad,
                            extra={k: v for k, v in self.meta.items()
                                   if k not in ("base_file", "algorithm", "zip_file", "zip_sha256", "base_sha256",
+                                               "policy_weights_sha256",
                                                "base_payload_sha256",
                                                "obs_normalisation_version", "action_scale_rad", "versions")})
 
@@ -189,6 +190,16 @@ def zip_bytes(model: Any) -> bytes:
     buf = io.BytesIO()
     model.save(buf)
     return buf.getvalue()
+
+
+def policy_weights_digest(zip_data: bytes) -> str:
+    """SHA-256 of the policy weights (``policy.pth``) inside an SB3 zip. The zip also carries SB3's
+    run bookkeeping (start time, episode wall times), so two runs of the same seed give the same
+    weights, and this digest, but not the same zip bytes."""
+    import zipfile
+
+    with zipfile.ZipFile(io.BytesIO(zip_data)) as z:
+        return hashlib.sha256(z.read("policy.pth")).hexdigest()
 
 
 def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.PathLike, algorithm: str,
@@ -201,12 +212,14 @@ def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.Path
     if path.suffix != ".json":
         path = path.with_suffix(".json")
     zpath = path.with_suffix(".zip")
-    atomic_write_bytes(zpath, model if isinstance(model, bytes) else zip_bytes(model))
+    data = model if isinstance(model, bytes) else zip_bytes(model)
+    atomic_write_bytes(zpath, data)
     base_file = Path(base_file)
     payload = {
         "algorithm": algorithm.upper(),
         "zip_file": zpath.name,
         "zip_sha256": sha256_file(zpath),
+        "policy_weights_sha256": policy_weights_digest(data),
         "base_file": os.path.relpath(base_file.resolve(), path.parent.resolve()),
         "base_sha256": sha256_file(base_file),
         "base_payload_sha256": base_digest(base_file),
