@@ -152,3 +152,11 @@ def test_parallel_seeds_equal_sequential(tmp_path):
 
     t = np.array([[10.0, 20.0, 0.0], [-30.0, 5.0, 0.0]])
     np.testing.assert_array_equal(load(tmp_path / "a.json").command(t), load(tmp_path / "b.json").command(t))
+
+
+def test_missing_base_is_one_line(tmp_path):
+    r = subprocess.run([sys.executable, str(SCRIPT), "--base", str(tmp_path / "none.json"), "--out",
+                        str(tmp_path / "p.json"), "--no-progress"], capture_output=True, text=True, cwd=ROOT,
+                       timeout=60)
+    assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "none.json" in r.stderr
+    assert not (tmp_path / "p.json").exists()

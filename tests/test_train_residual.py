@@ -47,3 +47,13 @@ def test_help_lists_documented_arguments():
     assert r.returncode == 0
     for flag in ("--budget", "--measurements", "--out", "--epochs", "--learning-curve"):
         assert flag in r.stdout
+
+
+def test_malformed_csv_is_one_line_and_writes_nothing(tmp_path):
+    bad = tmp_path / "lab.csv"
+    bad.write_text("x_mm,y_mm,phi_deg\n1,2,0\n")
+    out = tmp_path / "m.json"
+    r = _run("--measurements", str(bad), "--out", str(out), "--no-progress")
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "alpha1_deg" in r.stderr and "line 1" in r.stderr
+    assert not out.exists() and not out.with_suffix(".pt").exists()

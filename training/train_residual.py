@@ -66,4 +66,6 @@ def main(args: Args) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(tyro.cli(Args)))
+    from fourrrr.cli import run_reporting_errors
+
+    raise SystemExit(run_reporting_errors("train_residual.py", main, tyro.cli(Args)))

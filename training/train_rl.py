@@ -8,7 +8,7 @@ and the repeatability floor.
 
     python training/train_rl.py                                  # 3 seeds, saves models/rl_policy.{zip,json}
     python training/train_rl.py --total-timesteps 5000 --seeds 0 --out /tmp/p.json
-    python training/train_rl.py --algorithm TD3 --tensorboard runs/   # needs `pip install tensorboard`
+    python training/train_rl.py --algorithm TD3 --tensorboard runs/   # needs pip install -e ".[tensorboard]"
 
 All logic lives in ``fourrrr.rl``; the training settings are ``fourrrr.rl.TrainConfig``'s fields.
 """
@@ -47,4 +47,6 @@ def main(args: Args) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main(tyro.cli(Args)))
+    from fourrrr.cli import run_reporting_errors
+
+    raise SystemExit(run_reporting_errors("train_rl.py", main, tyro.cli(Args)))

@@ -208,18 +208,27 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def user_errors() -> tuple[type[BaseException], ...]:
+    """Errors that are bad input (a malformed file, an unreachable pose, a missing optional package)."""
     from fourrrr.compensation import ModelFileError
     from fourrrr.kinematics import WorkspaceError
 
+    return ModelFileError, WorkspaceError, ValueError, FileNotFoundError, ImportError
+
+
+def run_reporting_errors(prog: str, fn, *args) -> int:
+    """``fn(*args)``; bad input is the user's to fix: one clear line on stderr, exit code 2, no traceback."""
     try:
-        return int(args.handler(args) or 0)
-    except (ModelFileError, WorkspaceError, ValueError, FileNotFoundError) as exc:
-        # Bad input is the user's to fix: one clear line, no traceback, nothing written.
-        print(f"fourrrr {args.command}: error: {exc}", file=sys.stderr)
+        return int(fn(*args) or 0)
+    except user_errors() as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return run_reporting_errors(f"fourrrr {args.command}", args.handler, args)
 
 
 if __name__ == "__main__":

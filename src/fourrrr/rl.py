@@ -428,7 +428,7 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
         try:
             import tensorboard  # noqa: F401
         except ImportError:
-            raise RuntimeError("--tensorboard needs the tensorboard package (pip install tensorboard)") from None
+            raise ImportError('--tensorboard needs the tensorboard package (pip install -e ".[tensorboard]")') from None
     base = load_compensator(base_file)
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.threads)))
