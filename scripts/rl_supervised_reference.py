@@ -23,7 +23,7 @@ import torch
 import fourrrr  # noqa: F401  registers FourRRR-v0
 from fourrrr import rl
 from fourrrr.compensation import load
-from fourrrr_env.env import OBS_OFFSET, OBS_SCALE
+from fourrrr_env.env import normalise_observation
 
 ERROR_SCALE = np.array([1e3, 1e3, 1e3 * 112.0])  # fit in µm, phi as the arc at L3 [µm/mm, µm/mm, µm/rad]
 
@@ -64,8 +64,7 @@ def main() -> int:
         def command(self, seq):
             seq = np.asarray(seq, dtype=np.float64).reshape(-1, 3)
             prev = np.vstack([np.zeros((1, 3)), seq[:-1]])
-            raw = np.hstack([seq, prev, base.command(seq)])
-            inp = np.clip((raw - OBS_OFFSET) / OBS_SCALE, -1.0, 1.0)[:, :6]
+            inp = normalise_observation(seq, prev, base.command(seq))[:, :6].astype(np.float64)
             with torch.no_grad():
                 e = net(torch.tensor(inp)).numpy() / ERROR_SCALE
             return base.command(seq - e)

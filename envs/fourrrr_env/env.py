@@ -54,6 +54,17 @@ OBS_SCALE = np.array([POSITION_OBS_SCALE_MM, POSITION_OBS_SCALE_MM, PHI_OBS_SCAL
                      + [ALPHA_OBS_SCALE_RAD] * N_CHAINS)
 OBS_OFFSET = np.concatenate([np.zeros(6), ALPHA_HOME_RAD])
 
+
+def normalise_observation(target: npt.ArrayLike, previous: npt.ArrayLike,
+                          base_cmd: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    """The observation of moves to ``target`` (..., 3) [mm, mm, rad] from ``previous`` (..., 3)
+    commanded by the base at ``base_cmd`` (..., 4) [rad]: shape (..., 10), float32, in [-1, 1].
+    The one definition: the env and the policy compensator (``fourrrr.rl``) both call it."""
+    raw = np.concatenate([np.asarray(target, dtype=np.float64), np.asarray(previous, dtype=np.float64),
+                          np.asarray(base_cmd, dtype=np.float64)], axis=-1)
+    return np.clip((raw - OBS_OFFSET) / OBS_SCALE, -1.0, 1.0).astype(np.float32)
+
+
 BACKENDS = ("pymunk", "analytic")
 RANDOMIZE = ("none", "geometry")
 REWARD_SHAPES = ("linear", "squared")
@@ -508,8 +519,7 @@ class FourRRREnv(gym.Env):
     def _observation(self) -> npt.NDArray[np.float32]:
         t = self._t
         prev = HOME_POSE if t == 0 else self._targets[t - 1]
-        raw = np.concatenate([self._targets[t], prev, self._base_cmds[t]])
-        return np.clip((raw - OBS_OFFSET) / OBS_SCALE, -1.0, 1.0).astype(np.float32)
+        return normalise_observation(self._targets[t], prev, self._base_cmds[t])
 
     # --- rendering --------------------------------------------------------------------------
     def render(self):

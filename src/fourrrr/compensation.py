@@ -92,6 +92,23 @@ def read_model_file(path: str | os.PathLike, kind: str | None = None) -> tuple[s
     return str(doc.get("kind")), payload
 
 
+def read_sidecar(path: str | os.PathLike, field: str, name: str, digest: str, what: str) -> tuple[Path, bytes]:
+    """The file ``name`` (metadata field ``field``) beside the model file ``path``, read and checked
+    against the SHA-256 ``digest`` recorded for it; ``what`` names it in the errors. Returns (its path, its bytes)."""
+    path = Path(path)
+    if Path(name).name != name:
+        raise ModelFileError(f"{path}: {field} must be a file name beside the JSON, got {name!r}")
+    side = path.parent / name
+    try:
+        data = side.read_bytes()
+    except FileNotFoundError:
+        raise ModelFileError(f"{path}: its {what} file {side} is missing") from None
+    if hashlib.sha256(data).hexdigest() != digest:
+        raise ModelFileError(f"{path}: {what} file {side} does not match the SHA-256 in the metadata "
+                             f"(corrupt, or from another training run)")
+    return side, data
+
+
 class GeometricCompensator:
     """Inverse kinematics of a calibrated geometry."""
 

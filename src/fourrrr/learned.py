@@ -49,7 +49,7 @@ import numpy.typing as npt
 from fourrrr.determinism import single_threaded
 from fourrrr.calibration import PHI_SIGMA_RAD, TRACKER_SIGMA_MM, parameter_scale
 from fourrrr.compensation import (GeometricCompensator, ModelFileError, atomic_write_bytes, read_model_file,
-                                  write_model_file)
+                                  read_sidecar, write_model_file)
 from fourrrr.error_model import transfer_matrix
 from fourrrr.geometry import GEOMETRY_VERSION, I_DALPHA, N_CHAINS, PARAMS_PER_CHAIN, Geometry
 from fourrrr.kinematics import as_batch, chain_state, forward
@@ -387,6 +387,7 @@ class LearnedCompensator:
         self.mode = mode
         self.base = GeometricCompensator(geometry, mode)
         self.domain = domain
+        self.fallback = None if domain is None else GeometricCompensator(domain.fallback, mode)
 
     @property
     def n_members(self) -> int:
@@ -427,14 +428,14 @@ class LearnedCompensator:
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         t, single = as_batch(target_poses, 3, "target_poses")
         w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
-        out = np.empty((len(t), N_CHAINS))
+        out = np.zeros((len(t), N_CHAINS))  # rows of weight 0 stay 0 in the learned share below
         inside = w > 0.0
         if inside.any():
             out[inside] = self.base.command(self.predistort(t[inside]))
-        if np.any(w < 1.0):
-            part = w < 1.0
-            fb = GeometricCompensator(self.domain.fallback, self.mode).command(t[part])
-            out[part] = w[part, None] * np.where(inside[part, None], out[part], 0.0) + (1.0 - w[part, None]) * fb
+        part = w < 1.0
+        if part.any():
+            wp = w[part, None]
+            out[part] = wp * out[part] + (1.0 - wp) * self.fallback.command(t[part])
         return out[0] if single else out
 
     # --- files ---
@@ -495,16 +496,7 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
     if payload.get("weights_format") != WEIGHTS_FORMAT:
         raise ModelFileError(f"{path}: weights format {payload.get('weights_format')!r}, this fourrrr reads "
                              f"{WEIGHTS_FORMAT}")
-    if Path(wname).name != wname:
-        raise ModelFileError(f"{path}: weights_file must be a file name beside the JSON, got {wname!r}")
-    wpath = path.parent / wname
-    try:
-        data = wpath.read_bytes()
-    except FileNotFoundError:
-        raise ModelFileError(f"{path}: its weights file {wpath} is missing") from None
-    if hashlib.sha256(data).hexdigest() != digest:
-        raise ModelFileError(f"{path}: weights file {wpath} does not match the SHA-256 in the metadata "
-                             f"(corrupt, or from another training run)")
+    wpath, data = read_sidecar(path, "weights_file", wname, digest, "weights")
     try:
         state = torch.load(io.BytesIO(data), weights_only=True)
     except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file

@@ -33,7 +33,6 @@ import concurrent.futures as cf
 import hashlib
 import io
 import math
-import multiprocessing
 import os
 import platform
 import sys
@@ -45,8 +44,10 @@ from typing import Any, Literal, Optional
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.determinism import single_thread_pool
 from fourrrr.fileio import atomic_write_bytes
-from fourrrr.compensation import Compensator, ModelFileError, load as load_compensator, read_model_file, write_model_file
+from fourrrr.compensation import (Compensator, ModelFileError, load as load_compensator, read_model_file,
+                                  read_sidecar, write_model_file)
 from fourrrr.geometry import N_CHAINS
 try:
     from fourrrr.kinematics import as_batch as _as_batch
@@ -126,36 +127,14 @@ class RLCompensator:
         self.action_scale_rad = float(action_scale_rad)
         self.meta = dict(meta or {})
 
-    def observations(self, targets: FloatArray, base_cmds: FloatArray,
-                     previous: FloatArray | None = None) -> npt.NDArray[np.float32]:
-        """The env's observations (n, 10) for a sequence of targets (n, 3) and their base commands (n, 4).
-
-        previous: the pose the robot is at before row 0 (default home).
-        """
-        from fourrrr_env.env import HOME_POSE, OBS_OFFSET, OBS_SCALE
-
-        start = HOME_POSE if previous is None else np.asarray(previous, dtype=np.float64).reshape(3)
-        prev = np.vstack([start[None, :], targets[:-1]])
-        raw = np.hstack([targets, prev, base_cmds])
-        return np.clip((raw - OBS_OFFSET) / OBS_SCALE, -1.0, 1.0).astype(np.float32)
-
-    def correction(self, target_poses: npt.ArrayLike, previous: npt.ArrayLike | None = None) -> FloatArray:
-        """The policy's joint correction (n, 4) [rad] for a sequence of targets."""
-        t, _ = _as_batch(target_poses, 3, "target_poses")
-        base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
-        return self._correction(t, base, previous)
-
-    def _correction(self, t: FloatArray, base: FloatArray, previous) -> FloatArray:
-        obs = self.observations(t, base, None if previous is None else np.asarray(previous, dtype=np.float64))
-        action, _ = self.model.predict(obs, deterministic=True)
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], N_CHAINS), -1.0, 1.0)
-        return self.action_scale_rad * a
-
     def command(self, target_poses: npt.ArrayLike, previous: npt.ArrayLike | None = None) -> FloatArray:
-        """Commands (4,) or (n, 4) [rad] for targets (3,) or (n, 3) visited in order (see the class doc)."""
+        """Commands (4,) or (n, 4) [rad] for targets (3,) or (n, 3) visited in order (see the class doc);
+        ``previous``: the pose the robot is at before row 0 (default home)."""
+        from fourrrr_env.env import HOME_POSE
+
         t, single = _as_batch(target_poses, 3, "target_poses")
-        base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
-        out = base + self._correction(t, base, previous)
+        start = HOME_POSE if previous is None else np.asarray(previous, dtype=np.float64).reshape(3)
+        out = self._commands(t, np.vstack([start[None, :], t[:-1]]))
         return out[0] if single else out
 
     def command_from(self, target_poses: npt.ArrayLike, previous_poses: npt.ArrayLike) -> FloatArray:
@@ -166,11 +145,14 @@ class RLCompensator:
         prev, _ = _as_batch(previous_poses, 3, "previous_poses")
         if prev.shape != t.shape:
             raise ValueError(f"previous_poses has {prev.shape[0]} rows for {t.shape[0]} targets")
-        base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
-        from fourrrr_env.env import OBS_OFFSET, OBS_SCALE
+        return self._commands(t, prev)
 
-        obs = np.clip((np.hstack([t, prev, base]) - OBS_OFFSET) / OBS_SCALE, -1.0, 1.0).astype(np.float32)
-        action, _ = self.model.predict(obs, deterministic=True)
+    def _commands(self, t: FloatArray, prev: FloatArray) -> FloatArray:
+        """Base command + scaled deterministic action for targets (n, 3) approached from prev (n, 3)."""
+        from fourrrr_env.env import normalise_observation
+
+        base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
+        action, _ = self.model.predict(normalise_observation(t, prev, base), deterministic=True)
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], N_CHAINS), -1.0, 1.0)
         return base + self.action_scale_rad * a
 
@@ -275,21 +257,14 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
     if payload.get("obs_normalisation_version") != OBS_NORMALISATION_VERSION:
         raise ModelFileError(f"{path}: observation normalisation version {payload.get('obs_normalisation_version')!r}, "
                              f"this fourrrr builds version {OBS_NORMALISATION_VERSION}; retrain the policy")
-    if Path(zname).name != zname:
-        raise ModelFileError(f"{path}: zip_file must be a file name beside the JSON, got {zname!r}")
-    zpath = path.parent / zname
-    if not zpath.exists():
-        raise ModelFileError(f"{path}: its policy file {zpath} is missing")
-    if sha256_file(zpath) != zdigest:
-        raise ModelFileError(f"{path}: policy file {zpath} does not match the SHA-256 in the metadata "
-                             f"(corrupt, or from another training run)")
+    zpath, zdata = read_sidecar(path, "zip_file", zname, zdigest, "policy")
     bpath = _find_base(path, bname)
     if (base_digest(bpath) if bkey == "payload" else sha256_file(bpath)) != bdigest:
         raise ModelFileError(f"{path}: base compensator {bpath} has changed since the policy was trained on it "
                              f"(SHA-256 mismatch); retrain the policy on the new base")
     base = load_compensator(bpath)
     try:
-        model = algorithm_class(algo).load(str(zpath), device="cpu")
+        model = algorithm_class(algo).load(io.BytesIO(zdata), device="cpu")  # the bytes just verified
     except Exception as exc:  # noqa: BLE001 - any failure to unpack is a bad file
         raise ModelFileError(f"{path}: cannot load the {algo} policy {zpath}: {exc}") from None
     meta = {k: v for k, v in payload.items()}
@@ -633,18 +608,12 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
             rows[k] = _seed_job(*job)
             _log_seed(log, rows[k][0], evaluate)
     else:
-        # one seed per process (spawned, one BLAS / torch thread each): the seeds are independent
-        saved_env = {v: os.environ.get(v) for v in _THREAD_VARS}
-        os.environ.update({v: "1" for v in _THREAD_VARS})
-        try:
-            with cf.ProcessPoolExecutor(n_workers, mp_context=multiprocessing.get_context("spawn")) as ex:
-                futs = {ex.submit(_seed_job, *job): k for k, job in enumerate(jobs)}
-                for f in cf.as_completed(futs):
-                    rows[futs[f]] = f.result()
-                    _log_seed(log, rows[futs[f]][0], evaluate)
-        finally:
-            for v, val in saved_env.items():
-                os.environ.pop(v, None) if val is None else os.environ.__setitem__(v, val)
+        # one seed per process: the seeds are independent
+        with single_thread_pool(n_workers) as ex:
+            futs = {ex.submit(_seed_job, *job): k for k, job in enumerate(jobs)}
+            for f in cf.as_completed(futs):
+                rows[futs[f]] = f.result()
+                _log_seed(log, rows[futs[f]][0], evaluate)
     res.per_seed = [rows[k][0] for k in range(len(jobs))]
     if out:
         saved = (rows[0][1], configs[0], rows[0][0])
@@ -673,9 +642,6 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
     res.timings["total_s"] = time.perf_counter() - t_start
     log(f"(total {res.timings['total_s']:.0f} s)")
     return res
-
-
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 def _seed_job(base_file: str, c: TrainConfig, approaches: int, evaluate: bool,

@@ -32,7 +32,6 @@ import concurrent.futures as cf
 import hashlib
 import json
 import math
-import multiprocessing
 import os
 import sys
 import time
@@ -42,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from fourrrr.determinism import single_thread_pool
 from fourrrr.learned import DEFAULTS as HP
 
 STUDY_FORMAT = 1
@@ -141,7 +141,7 @@ def _key(kind: str, params: dict, code: str) -> str:
 
 # --- JSON helpers -------------------------------------------------------------------------------
 
-def _arr(x) -> np.ndarray:
+def array_from_json(x) -> np.ndarray:
     """JSON list (None = NaN) back to a float array."""
     return np.array([[np.nan if v is None else v for v in row] for row in x], dtype=np.float64)
 
@@ -455,9 +455,6 @@ def _load_cached(path: Path, key: str) -> dict | None:
     return doc.get("result")
 
 
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-
-
 class JobError(RuntimeError):
     """A study job failed in a worker (its traceback as text: some exceptions do not pickle)."""
 
@@ -494,12 +491,7 @@ def run_study(cfg: StudyConfig, out_dir: str | os.PathLike, *, workers: int | No
         f"learning-curve budgets), {len(results)} cached, {len(todo)} to run on {workers} worker(s)")
     job_wall: dict[str, float] = {}
     if todo:
-        # spawn, with one BLAS / OpenMP thread per worker: a worker per core, and threaded BLAS on
-        # these small matrices is 100x slower when the cores are shared (measured: 18 ms -> 5.6 s)
-        saved = {v: os.environ.get(v) for v in _THREAD_VARS}
-        os.environ.update({v: "1" for v in _THREAD_VARS})
-        ctx = multiprocessing.get_context("spawn")
-        with cf.ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as ex:
+        with single_thread_pool(workers) as ex:
             futs = {ex.submit(_run_job, j.fn, j.args): j for j in todo}
             bar = tqdm(total=len(jobs), initial=len(results), desc="study", unit="job", file=sys.stderr,
                        disable=not progress)
@@ -518,11 +510,6 @@ def run_study(cfg: StudyConfig, out_dir: str | os.PathLike, *, workers: int | No
                 raise
             finally:
                 bar.close()
-                for v, val in saved.items():
-                    if val is None:
-                        os.environ.pop(v, None)
-                    else:
-                        os.environ[v] = val
     # reload through JSON so the study sees exactly what the cache holds
     results = json.loads(json.dumps(jsonable(results)))
     study = assemble(cfg, jobs, results, code)
@@ -590,7 +577,7 @@ def assemble(cfg: StudyConfig, jobs: list[_Job], results: dict[str, dict], code:
     inner = (np.abs(grid[:, 0]) <= 60.0 + 1e-9) & (np.abs(grid[:, 1]) <= 60.0 + 1e-9)
     dense_stats, full_stats = {}, {}
     for k, e in maps["maps"].items():
-        e = _arr(e)
+        e = array_from_json(e)
         dense_stats[k] = finite_stats(e[inner])
         full_stats[k] = finite_stats(e)
     rl_featured = None
@@ -599,7 +586,7 @@ def assemble(cfg: StudyConfig, jobs: list[_Job], results: dict[str, dict], code:
             rl_featured = r
             feat_stats[RL_METHOD] = r["stats"]
             if r.get("map") is not None:
-                e = _arr(r["map"])
+                e = array_from_json(r["map"])
                 dense_stats[RL_METHOD] = finite_stats(e[inner])
                 full_stats[RL_METHOD] = finite_stats(e)
 
