@@ -11,7 +11,6 @@ every number in ``report.md`` is read from ``study.json``.
 from __future__ import annotations
 
 import argparse
-import io
 import json
 import os
 import sys
@@ -21,11 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from fourrrr.fileio import atomic_write_bytes, save_figure
-from fourrrr.study import REFERENCE, RL_METHOD, StudyConfig, run_study
+from fourrrr.study import REFERENCE, RL_METHOD, StudyConfig, array_from_json, run_study
 
 FIGURES = ("fig13_dx.png", "fig14_dy.png", "fig15_dphi.png", "fig16_heldout.png", "gesi_fig5.png", "gesi_fig6.png",
            "study_rms.png", "learning_curve.png")
 DPI = 80
+GESI_DPI = 75  # plot_gesi draws 12 in wide: 900 px, readable on GitHub
 _COLOURS = {"before": "#7f7f7f", "paper": "#1f77b4", "geometric": "#ff7f0e", "geometric+idw": "#2ca02c",
             "mlp-structured": "#d62728", "mlp-pose": "#9467bd", RL_METHOD: "#8c564b"}
 
@@ -60,16 +60,10 @@ def _save(fig, path: Path) -> Path:
 
 
 def _figure(**kw):
-    import matplotlib
-
-    matplotlib.use("Agg")
+    # the object-oriented Figure renders PNG on its own: no pyplot, no global backend switch
     from matplotlib.figure import Figure
 
     return Figure(**kw)
-
-
-def _arr(x) -> np.ndarray:
-    return np.array([[np.nan if v is None else v for v in row] for row in x], dtype=np.float64)
 
 
 _DOF = {"dx": (0, "δx", "µm", 1e3), "dy": (1, "δy", "µm", 1e3), "dphi": (2, "δφ", "m°", np.degrees(1.0) * 1e3)}
@@ -83,7 +77,7 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
     mp = feat["maps"]
     n = mp["n_grid"]
     h = mp["half_width_mm"]
-    grid = _arr(mp["grid"])
+    grid = array_from_json(mp["grid"])
     idx, sym, unit, scale = _DOF[dof]
     methods = [m for m in study["methods_featured"] if m in mp["errors"]]
     ncol = 4
@@ -93,7 +87,7 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
     axes = fig.subplots(nrow, ncol, squeeze=False)
     step = 2 * h / (n - 1)
     ext = (-h - step / 2, h + step / 2, -h - step / 2, h + step / 2)
-    vals = {m: _arr(mp["errors"][m])[:, idx].reshape(n, n) * scale for m in methods}
+    vals = {m: array_from_json(mp["errors"][m])[:, idx].reshape(n, n) * scale for m in methods}
     gx, gy = grid[:, 0].reshape(n, n), grid[:, 1].reshape(n, n)
     in120 = (np.abs(gx) <= 60.0 + 1e-9) & (np.abs(gy) <= 60.0 + 1e-9)
     # the shared scale comes from the calibrated square: outside it every model extrapolates, and
@@ -102,8 +96,8 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
     v_after = float(np.percentile(np.abs(after), 99)) if after.size else 1.0
     cmap = matplotlib.colormaps["RdBu_r"].copy()
     cmap.set_bad("#bbbbbb")
-    cal = _arr(mp["calibration_targets"])
-    test = _arr(study["test_points"])
+    cal = array_from_json(mp["calibration_targets"])
+    test = array_from_json(study["test_points"])
     for ax, m in zip(axes.flat, methods):
         v = vals[m]
         lim = float(np.nanmax(np.abs(v))) if m == "before" else v_after
@@ -139,9 +133,9 @@ def fig_heldout(study: dict, path: Path) -> Path:
     for i, (ax, dof) in enumerate(zip(axes, ("dx", "dy", "dphi"))):
         _, sym, unit, scale = _DOF[dof]
         for j, m in enumerate(methods):
-            e = _arr(feat["errors"][m])[:, i] * scale
+            e = array_from_json(feat["errors"][m])[:, i] * scale
             unc = feat.get("uncertainty", {}).get(m)
-            yerr = None if unc is None else _arr(unc)[:, i] * scale
+            yerr = None if unc is None else array_from_json(unc)[:, i] * scale
             ax.bar(x + (j - (len(methods) - 1) / 2) * w, e, w, yerr=yerr, capsize=2, color=_COLOURS.get(m),
                    label=_label(study, m), error_kw={"lw": 0.8})
         ax.axhline(0, color="k", lw=0.6)
@@ -217,7 +211,7 @@ def fig_learning_curve(study: dict, path: Path) -> Path:
 
 
 def fig_gesi(study: dict, key: str, path: Path) -> Path:
-    """Figs. 5–6 through ``sensitivity.plot_gesi`` from the saved GESI values, then shrunk to DPI."""
+    """Figs. 5–6 through ``sensitivity.plot_gesi`` from the saved GESI values, 900 px wide."""
     from fourrrr.geometry import PARAM_NAMES
     from fourrrr.sensitivity import GesiResult, plot_gesi
 
@@ -227,31 +221,8 @@ def fig_gesi(study: dict, key: str, path: Path) -> Path:
                      weighted=g["weighted"])
     fig_no = key[-1]
     plot_gesi(res, path, title=f"Fig. {fig_no}: 4RRR GESI (angle errors {g['angle_error_deg']:g}°, length errors "
-                               f"{g['length_error_mm']:g} mm, paper's Je)")
-    _shrink_png(path)
+                               f"{g['length_error_mm']:g} mm, paper's Je)", dpi=GESI_DPI)
     return path
-
-
-def _shrink_png(path: Path, max_width: int = 900) -> None:
-    """Downscale a PNG written at another dpi (plot_gesi's 100 dpi, 1200 px) to ``max_width``, atomically."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.image as mpimg
-
-    img = mpimg.imread(path)
-    h, w = img.shape[:2]
-    if w <= max_width:
-        return
-    try:
-        from PIL import Image
-    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
-        return
-    im = Image.open(path).convert("RGB")
-    im = im.resize((max_width, int(round(h * max_width / w))), Image.LANCZOS).quantize(colors=64)
-    buf = io.BytesIO()
-    im.save(buf, format="PNG", optimize=True)
-    atomic_write_bytes(path, buf.getvalue())
 
 
 # --- the Markdown ---------------------------------------------------------------------------------

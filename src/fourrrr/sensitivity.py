@@ -155,12 +155,10 @@ def gesi(geometry: Geometry, angle_error_rad: float, length_error_mm: float, n_g
                       half_width_mm=float(half_width_mm), weighted=bool(weighted))
 
 
-def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = None) -> Path:
+def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = None, dpi: float = 100) -> Path:
     """Bar charts of the GESI like the paper's Fig. 5/6: panels δx, δy, δφ, 28 bars each,
-    grouped by chain and coloured by parameter kind. Written atomically to ``path`` (PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+    grouped by chain and coloured by parameter kind; 12 × 10 in at ``dpi``. Written atomically
+    to ``path`` (PNG)."""
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
@@ -174,7 +172,7 @@ def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = N
     colours = [_KIND_COLOURS[k] for k in kinds]
     tick_labels = list(result.names)
 
-    fig = Figure(figsize=(12, 10), dpi=100)
+    fig = Figure(figsize=(12, 10), dpi=dpi)
     axes = fig.subplots(3, 1)
     for i, ax in enumerate(axes):
         row = result.values[i]
