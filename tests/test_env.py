@@ -472,3 +472,25 @@ def test_fixed_geometry_option():
     assert env.cell.geometry == g
     with pytest.raises(ValueError, match="geometry"):
         FourRRREnv(geometry=g, randomize="geometry")
+
+
+@pytest.mark.parametrize("shape", ["linear", "squared"])
+def test_reward_for_is_the_step_reward_and_previous_target_is_reported(shape):
+    env = gym.make("FourRRR-v0", backend="analytic", reward_shape=shape, preload_penalty=0.5)
+    _, info0 = env.reset(seed=4)
+    np.testing.assert_array_equal(info0["previous_target_pose"], np.zeros(3))
+    targets = []
+    for k in range(5):
+        _, r, _, _, info = env.step(np.full(4, 0.1 * k, dtype=np.float32))
+        targets.append(info["target_pose"])
+        expected_prev = np.zeros(3) if k == 0 else targets[k - 1]
+        np.testing.assert_array_equal(info["previous_target_pose"], expected_prev)
+        # exactly the formula step used
+        assert env.unwrapped.reward_for(info["measured_pose"], info["target_pose"], info) == r
+        # vectorised over targets: a measured pose on the target scores only the preload penalty
+        g = np.stack([info["measured_pose"], info["target_pose"]])
+        rs = env.unwrapped.reward_for(info["measured_pose"], g, info)
+        assert rs.shape == (2,)
+        assert rs[0] == pytest.approx(-0.5 * abs(info["preload_torque_Nm"]), abs=1e-12) and rs[1] == r
+    with pytest.raises(ValueError, match="preload_torque_Nm"):
+        env.unwrapped.reward_for(info["measured_pose"], info["target_pose"])

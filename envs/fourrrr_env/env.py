@@ -196,6 +196,9 @@ class FourRRREnv(gym.Env):
     positioning torque, which lies in the range of J), n from the nominal model at the
     measured pose. ``preload_penalty`` [1/(N·m)] is 0 by default.
 
+    ``env.unwrapped.reward_for(measured_pose, target_pose, info)`` is this formula, vectorised:
+    what a measured pose scores against any target (``fourrrr.rl.parts`` relabels with it).
+
     With ``reward_shape="squared"`` the error term is squared, ``-(e / reward_scale_mm)²``:
     its expectation over zero-mean noise is the squared bias plus a constant, so a learner sees
     the systematic part undistorted (the absolute value smooths it into a cone).
@@ -218,7 +221,8 @@ class FourRRREnv(gym.Env):
 
     ## Info
 
-    Every step (and reset): ``step``; ``target_pose`` (3,) [mm, mm, rad];
+    Every step (and reset): ``step``; ``target_pose`` and ``previous_target_pose`` (the one
+    moved from; home for the first step and the reset) (3,) [mm, mm, rad];
     ``base_cmd_rad``, ``correction_rad``, ``alpha_cmd_rad`` (4,) [rad]; ``m1_mm``, ``m2_mm``
     (2,) the tracker points; ``measured_pose`` (3,); ``measured_error_x_mm``,
     ``measured_error_y_mm``, ``measured_error_mm`` (= |δxy|), ``measured_error_phi_deg``
@@ -268,7 +272,8 @@ class FourRRREnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version (``reward_shape`` added later, default unchanged).
+    * v0: initial version (``reward_shape``, ``reward_for`` and ``info["previous_target_pose"]``
+      added later; nothing an existing caller sees changed).
     """
 
     # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,
@@ -468,12 +473,30 @@ class FourRRREnv(gym.Env):
         info = self._move(self._targets[t], self._base_cmds[t], correction)  # may raise: then t is unchanged
         self._t = t + 1
         info["step"] = self._t
-        reward = -info["weighted_error_mm"] / self.reward_scale_mm
+        reward = self.reward_for(info["measured_pose"], info["target_pose"], info)
+        return float(reward), info
+
+    def reward_for(self, measured_pose: npt.ArrayLike, target_pose: npt.ArrayLike,
+                       info: dict[str, Any] | None = None) -> npt.NDArray[np.float64]:
+        """The reward of Rewards for a measured pose ``measured_pose`` and a target ``target_pose``,
+        both (..., 3) [mm, mm, rad]; shape (...). ``info``: the step's info (its
+        ``preload_torque_Nm`` for ``preload_penalty``; needed only when that is > 0).
+
+        The one formula: ``step`` uses it, and so can a learner that asks what a past command
+        would have scored for another target (hindsight relabelling: the robot's response to a
+        command does not depend on the target it was meant for).
+        """
+        # (not named compute_reward: SB3's checker would take the env for a goal-conditioned one)
+        err = _pose_error(np.asarray(measured_pose, dtype=np.float64), np.asarray(target_pose, dtype=np.float64))
+        weighted = np.hypot(err[..., 0], err[..., 1]) + ORIENTATION_WEIGHT_MM_PER_RAD * np.abs(err[..., 2])
+        reward = -weighted / self.reward_scale_mm
         if self.reward_shape == "squared":
             reward = -reward * reward
         if self.preload_penalty > 0:
-            reward -= self.preload_penalty * abs(info["preload_torque_Nm"])
-        return float(reward), info
+            if info is None:
+                raise ValueError("reward_for: info (with preload_torque_Nm) is needed when preload_penalty > 0")
+            reward = reward - self.preload_penalty * abs(info["preload_torque_Nm"])
+        return np.asarray(reward, dtype=np.float64)
 
     def _move(self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray) -> dict[str, Any]:
         cmd = base_cmd + correction
@@ -492,6 +515,7 @@ class FourRRREnv(gym.Env):
         info = {
             "step": self._t,
             "target_pose": np.array(target, dtype=np.float64),
+            "previous_target_pose": np.array(HOME_POSE if self._t == 0 else self._targets[self._t - 1], dtype=np.float64),
             "base_cmd_rad": np.array(base_cmd, dtype=np.float64),
             "correction_rad": np.array(correction, dtype=np.float64),
             "alpha_cmd_rad": cmd,
@@ -606,7 +630,7 @@ class FourRRREnv(gym.Env):
 
 
 def _pose_error(pose: FloatArray, target: FloatArray) -> FloatArray:
-    """pose - target (3,) [mm, mm, rad], phi wrapped to (-pi, pi]."""
+    """pose - target (..., 3) [mm, mm, rad], phi wrapped to (-pi, pi]."""
     e = np.asarray(pose, dtype=np.float64) - np.asarray(target, dtype=np.float64)
-    e[2] = (e[2] + math.pi) % (2 * math.pi) - math.pi
+    e[..., 2] = (e[..., 2] + math.pi) % (2 * math.pi) - math.pi
     return e
