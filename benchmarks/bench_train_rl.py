@@ -2,10 +2,10 @@
 """Benchmark: `python training/train_rl.py` end to end (issue: a full training run <= 15 min on 2
 CPU cores), with its figures (policy vs base on P1..P8, budget, repeatability floor).
 
-    python benchmarks/bench_train_rl.py [--cores 2] [--json PATH] [-- extra train_rl.py args]
+    python benchmarks/bench_train_rl.py [--cores 2] [--json PATH] [--keep PATH] [-- extra train_rl.py args]
 
 Runs the training script in a subprocess pinned to ``--cores`` CPUs (``os.sched_setaffinity``,
-where the OS has it), the policy written to a temp folder, and times it. The study's numbers are
+where the OS has it), the policy written to a temp folder (or ``--keep PATH``), and times it. The study's numbers are
 read back from the saved policy's metadata.
 """
 
@@ -32,12 +32,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cores", type=int, default=2, help="CPUs to pin the run to (default 2)")
     ap.add_argument("--json", metavar="PATH", help="also write the figures as JSON here")
+    ap.add_argument("--keep", metavar="PATH", help="save the trained policy here (e.g. models/rl_policy.json) "
+                                                   "instead of a temp folder")
     ap.add_argument("extra", nargs="*", help="further train_rl.py arguments (after --)")
     args = ap.parse_args()
 
     cpus, pre = pinned_cpus(args.cores)
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "policy.json"
+        out = Path(args.keep).resolve() if args.keep else Path(tmp) / "policy.json"
         cmd = [sys.executable, str(ROOT / "training" / "train_rl.py"), "--out", str(out), "--no-progress",
                *args.extra]
         t = time.perf_counter()

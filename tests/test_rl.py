@@ -160,3 +160,21 @@ def test_missing_base_is_one_line(tmp_path):
                        timeout=60)
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "none.json" in r.stderr
     assert not (tmp_path / "p.json").exists()
+
+
+def test_policy_correction_fades_out_beyond_its_training_domain():
+    from fourrrr.compensation import GeometricCompensator
+    from fourrrr.geometry import Geometry
+    from fourrrr.rl import DOMAIN_RAMP_MM, RLCompensator
+
+    class FullAction:  # an SB3-like model that always asks for the largest correction
+        def predict(self, obs, deterministic=True):
+            return np.ones((len(obs), 4), dtype=np.float32), None
+
+    base = GeometricCompensator(Geometry.nominal())
+    comp = RLCompensator(FullAction(), base, 1e-4, {"env_options": {"workspace_half_width_mm": 60.0}})
+    t = np.array([[0.0, 0.0, 0.0], [60.0, -59.0, 0.0], [-61.5, 0.0, 0.0], [0.0, 60.0 + DOMAIN_RAMP_MM, 0.0],
+                  [70.0, 0.0, 0.0], [10.0, 10.0, np.radians(0.005)], [10.0, 10.0, np.radians(0.06)],
+                  [10.0, 10.0, np.radians(2.0)]])
+    corr = (comp.command_from(t, np.zeros_like(t)) - base.command(t)) / 1e-4
+    np.testing.assert_allclose(corr, np.outer([1.0, 1.0, 0.5, 0.0, 0.0, 1.0, 0.5, 0.0], np.ones(4)), atol=1e-9)

@@ -114,12 +114,17 @@ class StudyConfig:
 
 # --- cache keys ---------------------------------------------------------------------------------
 
-# the formatting modules do not change a number; rl.py only matters to the RL jobs, which add its hash
-_EXCLUDED_FROM_CODE_HASH = {"report.py", "cli.py", "rl.py"}
+# the formatting modules do not change a number; the rl package (a subfolder, so outside the glob of
+# code_version) only matters to the RL jobs, which add its own hash
+_EXCLUDED_FROM_CODE_HASH = {"report.py", "cli.py"}
 
 
 def rl_code_version() -> str:
-    return hashlib.sha256((Path(__file__).resolve().parent / "rl.py").read_bytes()).hexdigest()[:12]
+    h = hashlib.sha256()
+    for p in sorted((Path(__file__).resolve().parent / "rl").glob("*.py")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:12]
 
 
 def code_version() -> str:

@@ -5,12 +5,16 @@ the residual MLP of ``models/``) and learns, from *measured* errors on the robot
 to 48 poses (each approached from home) cannot know: the dependence of the error on the direction
 the robot came from (joint clearance) and the use of the redundant fourth servo as preload.
 
-This is the only library module that imports stable-baselines3 (inside functions: ``import
-fourrrr`` never imports it, and ``import fourrrr.rl`` costs nothing until a policy is trained or
-loaded).
+This package is the only library code that imports stable-baselines3: :mod:`fourrrr.rl.parts`
+holds the SB3 subclasses, and this module imports it inside functions (``import fourrrr`` never
+imports SB3, and ``import fourrrr.rl`` costs nothing until a policy is trained or loaded).
 
 - :func:`train`: train SAC (default), TD3 or PPO; every env step is one tracker measurement, so the
-  training budget in measurements equals ``total_timesteps``.
+  training budget in measurements equals ``total_timesteps`` (plus one home move per episode).
+  SAC and TD3 use, by default, the two pieces of :mod:`fourrrr.rl.parts` that make the reward's
+  information usable at this noise level: hindsight twins of every measurement in the replay buffer
+  (the reward the same command would have earned for nearby targets: exact, and free of
+  measurements) and a critic shaped like the reward (a norm of an error affine in the action).
 - :class:`RLCompensator` (kind ``"rl-policy"``): a compensator with the shared interface.
   ``command(targets)`` treats the rows as a *sequence*: row i is approached from row i-1 (home for
   row 0), exactly as the env's observation does, and adds ``action_scale_rad * policy(obs)``
@@ -65,10 +69,10 @@ OBS_NORMALISATION_VERSION = 1
 DEFAULT_BASE = "models/residual_mlp.json"
 DEFAULT_OUT = "models/rl_policy.json"
 # Env options for training. The base compensator leaves ~8 µm RMS on the paper robot, of which
-# ~6 µm is a systematic bias per target: 3e-5 rad (≈ 7 µm at an elbow, L1 = 245 mm) covers it with
-# actions of order 0.3-1, and keeps exploration noise below the servo scatter. The reward scale puts
-# the typical reward near -1. (Measured, seed 0, 20k steps: 1e-4 rad -2 %, 3e-5 rad +3 to +6 %.)
-ACTION_SCALE_RAD = 3e-5  # joint correction at |action| = 1 [rad]
+# ~6 µm is a systematic bias per target. 3e-4 rad moves the pose ~34 µm per unit action: the bias
+# needs actions of ~0.2, and the hindsight twins (targets ~15 µm about the measured pose) keep
+# actions inside [-1, 1] (98 % of them at 20k steps). The reward scale puts the typical reward near -1.
+ACTION_SCALE_RAD = 3e-4  # joint correction at |action| = 1 [rad]
 REWARD_SCALE_MM = 0.01  # reward -1 per 10 µm of weighted measured error [mm]
 EPISODE_LENGTH = 50  # targets per episode [-]
 WORKSPACE_HALF_WIDTH_MM = 60.0  # targets over the calibration plan's 120 mm square [mm]
@@ -77,6 +81,11 @@ EVAL_SEED = 1000  # evaluation streams are derived from [EVAL_SEED, seed]
 FLOOR_REPEATS = 20  # repeated identical approaches per point for the repeatability floor [-]
 TARGET_IMPROVEMENT = 0.20  # the issue's bar: the policy must beat its base by this fraction [-]
 FLOOR_RATIO_LIMIT = 1.25  # base within this factor of the floor: a 20 % gain is out of reach [-]
+# Outside its training domain the policy's correction fades out (RLCompensator). The hindsight twins
+# reach ~15 µm past the square and ~1e-4 rad (0.006°) in phi, hence the phi margin.
+DOMAIN_RAMP_MM = 3.0  # x, y distance beyond the training square over which the correction fades [mm]
+DOMAIN_PHI_MARGIN_DEG = 0.01  # |phi| beyond the training range still fully corrected [deg]
+DOMAIN_RAMP_PHI_DEG = 0.1  # then faded out over this [deg]
 
 
 # --- helpers ---------------------------------------------------------------------------------
@@ -117,6 +126,11 @@ class RLCompensator:
     row i-1 as the previous target (home (0, 0, 0) for row 0), the base compensator's command for
     row i, and the target itself, normalised exactly as ``FourRRR-v0`` does. A single (3,) target is
     a move from home. The policy is open loop: no measurement is needed to command.
+
+    The policy has only seen targets of its training square (``workspace_half_width_mm``, from
+    ``meta["env_options"]``, φ = 0): beyond it its correction fades out linearly over
+    ``DOMAIN_RAMP_MM`` (and over ``DOMAIN_RAMP_PHI_DEG`` past ``DOMAIN_PHI_MARGIN_DEG`` in φ), leaving
+    the base alone, rather than extrapolating a correction of up to ``action_scale_rad`` per servo.
     """
 
     kind = KIND
@@ -126,6 +140,19 @@ class RLCompensator:
         self.base = base
         self.action_scale_rad = float(action_scale_rad)
         self.meta = dict(meta or {})
+        options = self.meta.get("env_options", {})
+        self.domain_half_width_mm = float(options.get("workspace_half_width_mm", WORKSPACE_HALF_WIDTH_MM))
+        self.domain_phi_half_range_rad = math.radians(float(options.get("phi_half_range_deg", 0.0)))
+
+    def domain_weight(self, target_poses: FloatArray) -> FloatArray:
+        """Share of the policy's correction applied at targets (n, 3): 1 inside the training
+        domain, falling linearly to 0 over the ramps outside it; shape (n,)."""
+        t = np.asarray(target_poses, dtype=np.float64).reshape(-1, 3)
+        over_mm = np.max(np.abs(t[:, :2]), axis=1) - self.domain_half_width_mm
+        over_phi = np.abs(t[:, 2]) - self.domain_phi_half_range_rad - math.radians(DOMAIN_PHI_MARGIN_DEG)
+        w_xy = np.clip(1.0 - over_mm / DOMAIN_RAMP_MM, 0.0, 1.0)
+        w_phi = np.clip(1.0 - over_phi / math.radians(DOMAIN_RAMP_PHI_DEG), 0.0, 1.0)
+        return w_xy * w_phi
 
     def command(self, target_poses: npt.ArrayLike, previous: npt.ArrayLike | None = None) -> FloatArray:
         """Commands (4,) or (n, 4) [rad] for targets (3,) or (n, 3) visited in order (see the class doc);
@@ -154,7 +181,7 @@ class RLCompensator:
         base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
         action, _ = self.model.predict(normalise_observation(t, prev, base), deterministic=True)
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], N_CHAINS), -1.0, 1.0)
-        return base + self.action_scale_rad * a
+        return base + self.action_scale_rad * self.domain_weight(t)[:, None] * a
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``<stem>.zip`` then ``<stem>.json`` (both atomic). Needs ``meta["base_file"]``; returns the zip."""
@@ -293,10 +320,10 @@ class TrainConfig:
     backend: Literal["pymunk", "analytic"] = "pymunk"
     """pymunk rigid-body simulation or the analytic compliant equilibrium"""
     action_scale_rad: float = ACTION_SCALE_RAD
-    """joint correction at |action| = 1 [rad] (3e-5 rad ≈ 7 µm at an elbow)"""
+    """joint correction at |action| = 1 [rad] (3e-4 rad moves the platform ~34 µm)"""
     reward_scale_mm: float = REWARD_SCALE_MM
     """reward = -(weighted measured error) / this [mm]"""
-    reward_shape: Literal["linear", "squared"] = "squared"
+    reward_shape: Literal["linear", "squared"] = "linear"
     """env reward: minus the weighted measured error, or minus its square"""
     episode_length: int = EPISODE_LENGTH
     """targets per episode"""
@@ -310,16 +337,22 @@ class TrainConfig:
     """minibatch size (SAC / TD3)"""
     net_arch: tuple[int, ...] = (64, 64)
     """hidden layers of actor and critic"""
-    learning_starts: int = 5000
+    learning_starts: int = 2000
     """random-action steps before the first update (SAC / TD3)"""
     train_freq: int = 1
     """env steps between updates (SAC / TD3)"""
-    ent_coef: str = "0.05"
+    ent_coef: str = "0.01"
     """SAC entropy coefficient: "auto", "auto_<initial>" or a number"""
     action_noise_std: float = 0.3
     """TD3 exploration: Gaussian action noise std (action units)"""
     gradient_steps: int = 2
     """gradient steps per update (SAC / TD3)"""
+    critic: Literal["error-model", "mlp"] = "error-model"
+    """SAC / TD3 critic: shaped like the reward (``fourrrr.rl.parts.ErrorModelCritic``) or SB3's plain MLP"""
+    hindsight_copies: int = 4
+    """relabelled twins of each measurement in the replay buffer (SAC / TD3; 0: off); they cost no measurement"""
+    hindsight_sigma_um: float = 15.0
+    """spread of the relabelled targets about the measured pose [µm] (phi: this / 112 mm)"""
     threads: int = 1
     """torch threads"""
     tensorboard: Optional[str] = None
@@ -399,6 +432,10 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
     import torch
 
     algo = algorithm_class(cfg.algorithm)
+    if cfg.critic not in ("error-model", "mlp"):
+        raise ValueError(f"critic must be 'error-model' or 'mlp', got {cfg.critic!r}")
+    if cfg.hindsight_copies < 0:
+        raise ValueError(f"hindsight_copies must be >= 0, got {cfg.hindsight_copies}")
     if cfg.tensorboard:
         try:
             import tensorboard  # noqa: F401
@@ -424,7 +461,22 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
                 kwargs["action_noise"] = NormalActionNoise(np.zeros(N_CHAINS), np.full(N_CHAINS, cfg.action_noise_std))
         else:  # PPO
             kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
-        model = algo("MlpPolicy", env, **kwargs)
+        policy: Any = "MlpPolicy"
+        if cfg.algorithm.upper() in ("SAC", "TD3"):
+            from fourrrr.rl import parts
+            from fourrrr_env.env import normalise_observation
+
+            if cfg.critic == "error-model":
+                policy = parts.ErrorModelSACPolicy if cfg.algorithm.upper() == "SAC" else parts.ErrorModelTD3Policy
+                kwargs["policy_kwargs"]["reward_shape"] = cfg.reward_shape
+            if cfg.hindsight_copies > 0:
+                kwargs["replay_buffer_class"] = parts.HindsightReplayBuffer
+                kwargs["replay_buffer_kwargs"] = {"hindsight": parts.Hindsight(
+                    base_command=base.command, reward_for=env.unwrapped.reward_for, normalise=normalise_observation,
+                    action_scale_rad=cfg.action_scale_rad, copies=cfg.hindsight_copies,
+                    sigma_mm=cfg.hindsight_sigma_um * 1e-3, seed=cfg.seed)}
+                kwargs["buffer_size"] = max(cfg.total_timesteps, 1) * (1 + cfg.hindsight_copies)
+        model = algo(policy, env, **kwargs)
         bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
         bar.reward_scale_mm = cfg.reward_scale_mm
         t0 = time.perf_counter()
@@ -433,11 +485,17 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
         train_s = time.perf_counter() - t0
         counter = env.get_wrapper_attr("measurement_counts")
         steps, resets = counter["steps"], counter["resets"]
+        buffer = getattr(model, "replay_buffer", None)
+        relabelled = int(getattr(buffer, "relabelled", 0))
+        # the buffer (and its hindsight helper, which holds the base and the env) is not part of a policy
+        if hasattr(model, "replay_buffer_kwargs"):
+            model.replay_buffer_kwargs = {}
         env.close()
     finally:
         torch.set_num_threads(threads)
     # every step measures once; every reset moves the robot home and measures it too
-    return model, base, {"steps": steps, "measurements": steps + resets, "resets": resets, "train_s": train_s}
+    return model, base, {"steps": steps, "measurements": steps + resets, "resets": resets,
+                         "relabelled_transitions": relabelled, "train_s": train_s}
 
 
 # --- evaluation -----------------------------------------------------------------------------------
@@ -630,7 +688,9 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
                 "source": {"preset": c.preset, "robot_seed": None, "backend": c.backend,
                            "note": "trained in FourRRR-v0 on the preset's embedded robot"},
                 "budget": {"env_steps": row["steps"], "measurements": row["measurements"],
-                           "note": "every env step (and every episode's home move) is one tracker measurement"},
+                           "relabelled_transitions": row.get("relabelled_transitions", 0),
+                           "note": "every env step (and every episode's home move) is one tracker measurement; "
+                                   "hindsight twins are relabelled copies of those, no measurement"},
                 "seed": int(c.seed)}
         if evaluate:
             meta["evaluation"] = {"approaches_per_point": approaches, "per_seed": _jsonable(res.per_seed),
@@ -648,7 +708,7 @@ def _seed_job(base_file: str, c: TrainConfig, approaches: int, evaluate: bool,
               want_zip: bool) -> tuple[dict, bytes | None]:
     """Train one seed and test it (in a worker process): (row of figures, the policy zip if wanted)."""
     model, base, info = train(base_file, c)
-    comp = RLCompensator(model, base, c.action_scale_rad)
+    comp = RLCompensator(model, base, c.action_scale_rad, {"env_options": c.env_options()})
     row: dict[str, Any] = {"seed": int(c.seed), **info}
     if evaluate:
         t0 = time.perf_counter()
@@ -687,6 +747,7 @@ def _summarise(rows: list[dict]) -> dict:
                 s[f"{name}_{key}_{stat}"] = _mean_std([r[f"{name}_{key}"][stat] for r in rows])
     s["improvement"] = _mean_std([r["improvement"] for r in rows])
     s["measurements"] = _mean_std([r["measurements"] for r in rows])
+    s["relabelled_transitions"] = _mean_std([r.get("relabelled_transitions", 0) for r in rows])
     s["target_only_floor_pos_rms_um"] = _mean_std([r["base_target_only_floor"]["pos_rms_um"] for r in rows])
     return s
 
@@ -705,7 +766,9 @@ def format_table(res: StudyResult, cfg: TrainConfig, approaches: int) -> str:
              f"improvement of the policy on its base (true |δxy| RMS): {100 * s['improvement'][0]:.1f} ± "
              f"{100 * s['improvement'][1]:.1f} %  (bar: {100 * TARGET_IMPROVEMENT:.0f} %)",
              f"measurement budget of the policy: {s['measurements'][0]:.0f} tracker measurements per seed "
-             f"({cfg.total_timesteps} env steps + one home move per episode), on top of the base's 48",
+             f"({cfg.total_timesteps} env steps + one home move per episode), on top of the base's 48"
+             + (f"; plus {s['relabelled_transitions'][0]:.0f} hindsight twins (no measurements)"
+                if s["relabelled_transitions"][0] > 0 else ""),
              f"repeatability floor (same path repeated {FLOOR_REPEATS}x, perfect deterministic model): "
              f"{f['true_pos_rms_um']:.2f} µm, {f['true_phi_rms_deg']:.5f}° true; "
              f"{f['measured_pos_rms_um']:.2f} µm measured",

@@ -1,0 +1,119 @@
+"""fourrrr.rl.parts: the hindsight twins are exact (same command, same measured pose, the env's own
+reward) and the error-model critic has the shape of the reward."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+torch = pytest.importorskip("torch")
+
+import fourrrr  # noqa: E402,F401  registers FourRRR-v0
+from fourrrr.compensation import GeometricCompensator  # noqa: E402
+from fourrrr.geometry import Geometry  # noqa: E402
+from fourrrr.rl import parts  # noqa: E402
+from fourrrr_env.env import OBS_OFFSET, OBS_SCALE, normalise_observation  # noqa: E402
+
+SCALE_RAD = 3e-4
+COPIES = 6
+# twin targets are read back from the float32 observation: x / 80 mm to 2^-24 relative -> ~5 nm
+OBS_TARGET_RESOLUTION_MM = 80.0 * 2.0 ** -23
+
+
+def _deterministic_env(reward_shape: str):
+    """No servo noise, no clearance, ideal tracker: the same command gives the same pose."""
+    base = GeometricCompensator(Geometry.nominal())
+    env = gym.make("FourRRR-v0", preset="nominal", backend="analytic", nongeometric=False, tracker_noise=False, base_compensator=base,
+                   action_scale_rad=SCALE_RAD, reward_shape=reward_shape, reward_scale_mm=0.01).unwrapped
+    return env, base
+
+
+@pytest.mark.parametrize("reward_shape", ["linear", "squared"])
+def test_hindsight_twins_are_what_the_robot_would_have_scored(reward_shape):
+    env, base = _deterministic_env(reward_shape)
+    h = parts.Hindsight(base_command=base.command, reward_for=env.reward_for, normalise=normalise_observation,
+                        action_scale_rad=SCALE_RAD, copies=COPIES, sigma_mm=0.015, seed=3, batch=4)
+    buf = parts.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu", hindsight=h)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    cmds, rows = [], []
+    for _ in range(4):
+        a = rng.uniform(-0.3, 0.3, 4).astype(np.float32)
+        nxt, r, term, trunc, info = env.step(a)
+        buf.add(obs[None], nxt[None], a[None], np.array([r]), np.array([term]), [info])
+        cmds.append(info["alpha_cmd_rad"])
+        rows.append(info)
+        obs = nxt
+    assert buf.size() == 4 + buf.relabelled and buf.relabelled + buf.dropped == 4 * COPIES
+    assert buf.relabelled >= 3 * COPIES
+    # the transitions in storage order: real i, then (after the flush at 4) the twins of 0..3
+    twins_obs = buf.observations[4:buf.size(), 0]
+    twins_act = buf.actions[4:buf.size(), 0].astype(np.float64)
+    twins_rew = buf.rewards[4:buf.size(), 0].astype(np.float64)
+    targets = twins_obs[:, :3].astype(np.float64) * OBS_SCALE[:3] + OBS_OFFSET[:3]
+    # which measurement each twin came from: its command is base(g) + scale * a'
+    implied = base.command(targets) + SCALE_RAD * twins_act
+    src = np.argmin(np.abs(implied[:, None, :] - np.array(cmds)[None]).max(axis=2), axis=1)
+    assert np.all(np.diff(src) >= 0)  # twins of measurement 0 first, then 1, ...
+    jac_rad_per_mm = 0.01  # |d alpha / d pose| of the 4RRR is below 1/100 mm per rad
+    np.testing.assert_allclose(implied, np.array(cmds)[src],
+                               atol=jac_rad_per_mm * OBS_TARGET_RESOLUTION_MM * 4 + 1e-7 * SCALE_RAD)
+    # the robot, given that command again, reaches the same pose: the twin's reward is the env's reward for it
+    for k in range(len(src)):
+        info = rows[src[k]]
+        env.cell.move(info["alpha_cmd_rad"])
+        again = env.cell.true_pose
+        np.testing.assert_allclose(again, info["measured_pose"], atol=1e-9)
+        expected = env.reward_for(again, targets[k], info)
+        # reward = -w / 0.01 mm (or its square): the float32 target moves w by <= 2 resolutions
+        slope = 1.0 / 0.01 * (1.0 if reward_shape == "linear" else 2.0 * abs(float(expected)) ** 0.5)
+        assert abs(twins_rew[k] - expected) <= 4 * OBS_TARGET_RESOLUTION_MM * slope + 1e-4 * abs(expected)
+    assert np.all(np.abs(twins_act) <= 1.0)
+
+
+def test_twins_cost_no_measurement_and_are_seeded():
+    from fourrrr import rl
+
+    cfg = rl.TrainConfig(total_timesteps=300, learning_starts=100, batch_size=32, backend="analytic", progress=False)
+    runs = [rl.train(rl.DEFAULT_BASE, cfg) for _ in range(2)]
+    (m1, _, i1), (m2, _, i2) = runs
+    assert i1["measurements"] == cfg.total_timesteps + i1["resets"]
+    assert i1["relabelled_transitions"] > cfg.total_timesteps  # ~copies per measurement, after a 256 batch
+    assert i1["relabelled_transitions"] == i2["relabelled_transitions"]
+    np.testing.assert_array_equal(m1.replay_buffer.actions, m2.replay_buffer.actions)
+    assert m1.replay_buffer_kwargs == {}  # the helper (base, env) stays out of the saved policy
+
+
+def test_error_model_critic_is_a_norm_of_an_affine_error():
+    env, _ = _deterministic_env("linear")
+    torch.manual_seed(0)
+    critic = parts.ErrorModelCritic(env.observation_space, env.action_space, [8], torch.nn.Flatten(), 10,
+                                    n_critics=1)
+    last = critic.q_networks[0][-1]
+    with torch.no_grad():  # e = (1, -2, 0.5), G = [I3 | 0], c: softplus(0) = log 2, for every observation
+        last.weight.zero_()
+        g = np.zeros((3, 4))
+        g[:, :3] = np.eye(3)
+        last.bias.copy_(torch.tensor(np.concatenate([[1.0, -2.0, 0.5], g.ravel(), [0.0]]), dtype=torch.float32))
+    obs = torch.zeros(5, 10)
+    best = torch.tensor([[-1.0, 2.0, -0.5, 0.7]] * 5)  # G a = -e; the 4th action is G's null direction
+    q_best = critic(obs, best)[0]
+    torch.testing.assert_close(q_best, torch.full((5, 1), -float(np.log(2.0))))
+    other = best + torch.tensor([[0.3, 0.0, 0.0, 0.0], [0.0, -0.4, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0],
+                                 [0.0, 0.0, 0.0, 0.9], [0.3, 0.4, 0.2, 0.0]])
+    q = critic(obs, other)[0][:, 0]
+    expected = -torch.tensor([0.3, 0.4, 0.1, 0.0, 0.5 + 0.2]) - float(np.log(2.0))
+    torch.testing.assert_close(q, expected, atol=1e-5, rtol=0)
+
+
+def test_hindsight_rejects_bad_settings():
+    env, base = _deterministic_env("linear")
+    with pytest.raises(ValueError, match="copies"):
+        parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD, copies=0)
+    with pytest.raises(ValueError, match="sigma"):
+        parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD, sigma_mm=0.0)
+    with pytest.raises(ValueError, match="reward_shape"):
+        parts.ErrorModelCritic(env.observation_space, env.action_space, [8], torch.nn.Flatten(), 10,
+                               reward_shape="cubic")
