@@ -117,3 +117,10 @@ def test_hindsight_rejects_bad_settings():
     with pytest.raises(ValueError, match="reward_shape"):
         parts.ErrorModelCritic(env.observation_space, env.action_space, [8], torch.nn.Flatten(), 10,
                                reward_shape="cubic")
+
+
+def test_hindsight_buffer_takes_one_env():
+    env, base = _deterministic_env("linear")
+    h = parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD)
+    with pytest.raises(ValueError, match="n_envs=2"):
+        parts.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu", n_envs=2, hindsight=h)

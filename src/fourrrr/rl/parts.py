@@ -160,6 +160,10 @@ class HindsightReplayBuffer(ReplayBuffer):
     transition (module doc). Twins are made ``hindsight.batch`` measurements at a time, so the
     newest few hundred measurements wait for theirs. ``relabelled`` and ``dropped`` count them.
 
+    A twin keeps the real transition's successor and ``done``: exact for ``gamma = 0`` (the RL
+    study's setting, a contextual bandit); with ``gamma > 0`` the successor's previous-target slot
+    is the original target, ~15 µm from the twin's.
+
     Needs each step's info keys ``previous_target_pose``, ``alpha_cmd_rad`` and ``measured_pose``
     (``FourRRR-v0`` provides them). Without ``hindsight`` it is a plain ``ReplayBuffer`` (what a
     loaded model gets: the buffer is not part of a saved policy).
@@ -167,6 +171,9 @@ class HindsightReplayBuffer(ReplayBuffer):
 
     def __init__(self, *args: Any, hindsight: Hindsight | None = None, **kwargs: Any):
         super().__init__(*args, **kwargs)
+        if hindsight is not None and self.n_envs != 1:
+            # twins are added one row at a time, which SB3's buffer takes only from a single env
+            raise ValueError(f"HindsightReplayBuffer relabels a single env's transitions, got n_envs={self.n_envs}")
         self.hindsight = hindsight
         self._pending: list[tuple[Any, ...]] = []
         self.relabelled = 0
