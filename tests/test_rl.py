@@ -178,3 +178,8 @@ def test_policy_correction_fades_out_beyond_its_training_domain():
                   [10.0, 10.0, np.radians(2.0)]])
     corr = (comp.command_from(t, np.zeros_like(t)) - base.command(t)) / 1e-4
     np.testing.assert_allclose(corr, np.outer([1.0, 1.0, 0.5, 0.0, 0.0, 1.0, 0.5, 0.0], np.ones(4)), atol=1e-9)
+    # and a move that starts outside the square fades the same way
+    start = np.array([[61.5, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    inside = np.array([[10.0, 10.0, 0.0], [10.0, 10.0, 0.0]])
+    corr = (comp.command_from(inside, start) - base.command(inside)) / 1e-4
+    np.testing.assert_allclose(corr, np.outer([0.5, 1.0], np.ones(4)), atol=1e-9)

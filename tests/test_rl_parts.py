@@ -3,6 +3,8 @@ reward) and the error-model critic has the shape of the reward."""
 
 from __future__ import annotations
 
+import io
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -38,13 +40,14 @@ def test_hindsight_twins_are_what_the_robot_would_have_scored(reward_shape):
     buf = parts.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu", hindsight=h)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
-    cmds, rows = [], []
+    cmds, rows, next_obs = [], [], []
     for _ in range(4):
         a = rng.uniform(-0.3, 0.3, 4).astype(np.float32)
         nxt, r, term, trunc, info = env.step(a)
         buf.add(obs[None], nxt[None], a[None], np.array([r]), np.array([term]), [info])
         cmds.append(info["alpha_cmd_rad"])
         rows.append(info)
+        next_obs.append(nxt)
         obs = nxt
     assert buf.size() == 4 + buf.relabelled and buf.relabelled + buf.dropped == 4 * COPIES
     assert buf.relabelled >= 3 * COPIES
@@ -71,6 +74,19 @@ def test_hindsight_twins_are_what_the_robot_would_have_scored(reward_shape):
         slope = 1.0 / 0.01 * (1.0 if reward_shape == "linear" else 2.0 * abs(float(expected)) ** 0.5)
         assert abs(twins_rew[k] - expected) <= 4 * OBS_TARGET_RESOLUTION_MM * slope + 1e-4 * abs(expected)
     assert np.all(np.abs(twins_act) <= 1.0)
+    # the rest of each twin's observation: the real move's previous target and the base's command for g
+    res = OBS_TARGET_RESOLUTION_MM / 80.0  # float32 resolution of a normalised slot
+    prev = np.array([rows[i]["previous_target_pose"] for i in src])
+    np.testing.assert_allclose(twins_obs[:, 3:6], normalise_observation(prev, prev, base.command(prev))[:, :3],
+                               atol=2 * res)
+    np.testing.assert_allclose(twins_obs[:, 6:10], normalise_observation(targets, prev, base.command(targets))[:, 6:],
+                               atol=2 * res)
+    # twin targets are drawn about the real target (not about the noisy measured pose), ~15 µm
+    spread = targets[:, :2] - np.array([rows[i]["target_pose"][:2] for i in src])
+    assert 0.005 < np.sqrt(np.mean(spread ** 2)) < 0.03
+    # successor and episode end as the real step's
+    np.testing.assert_array_equal(buf.next_observations[4:buf.size(), 0], np.array(next_obs)[src])
+    assert not buf.dones[:buf.size()].any() and not buf.timeouts[:buf.size()].any()
 
 
 def test_twins_cost_no_measurement_and_are_seeded():
@@ -83,7 +99,19 @@ def test_twins_cost_no_measurement_and_are_seeded():
     assert i1["relabelled_transitions"] > cfg.total_timesteps  # ~copies per measurement, after a 256 batch
     assert i1["relabelled_transitions"] == i2["relabelled_transitions"]
     np.testing.assert_array_equal(m1.replay_buffer.actions, m2.replay_buffer.actions)
-    assert m1.replay_buffer_kwargs == {}  # the helper (base, env) stays out of the saved policy
+    # the saved policy holds neither the helper (base, env) nor the buffer; the critic keeps its shape
+    zip_data = rl.zip_bytes(m1)
+    loaded = rl.algorithm_class("SAC").load(io.BytesIO(zip_data), device="cpu")
+    assert loaded.replay_buffer_kwargs == {} and getattr(loaded.replay_buffer, "hindsight", None) is None
+    assert isinstance(loaded.critic, parts.ErrorModelCritic) and loaded.critic.reward_shape == cfg.reward_shape
+    assert not any(w in zip_data for w in (b"base_command", b"reward_for", b"LearnedCompensator"))
+
+
+def test_one_step_pieces_refuse_a_discount():
+    from fourrrr import rl
+
+    with pytest.raises(ValueError, match="gamma must be 0"):
+        rl.train(rl.DEFAULT_BASE, rl.TrainConfig(total_timesteps=10, gamma=0.5, progress=False))
 
 
 def test_error_model_critic_is_a_norm_of_an_affine_error():
@@ -124,3 +152,6 @@ def test_hindsight_buffer_takes_one_env():
     h = parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD)
     with pytest.raises(ValueError, match="n_envs=2"):
         parts.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu", n_envs=2, hindsight=h)
+    with pytest.raises(ValueError, match="optimize_memory_usage"):
+        parts.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu",
+                                    optimize_memory_usage=True, handle_timeout_termination=False, hindsight=h)

@@ -131,6 +131,8 @@ class RLCompensator:
     ``meta["env_options"]``, φ = 0): beyond it its correction fades out linearly over
     ``DOMAIN_RAMP_MM`` (and over ``DOMAIN_RAMP_PHI_DEG`` past ``DOMAIN_PHI_MARGIN_DEG`` in φ), leaving
     the base alone, rather than extrapolating a correction of up to ``action_scale_rad`` per servo.
+    A move from a previous target outside the domain fades the same way (the policy has not seen
+    such a start either).
     """
 
     kind = KIND
@@ -181,7 +183,8 @@ class RLCompensator:
         base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
         action, _ = self.model.predict(normalise_observation(t, prev, base), deterministic=True)
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], N_CHAINS), -1.0, 1.0)
-        return base + self.action_scale_rad * self.domain_weight(t)[:, None] * a
+        weight = np.minimum(self.domain_weight(t), self.domain_weight(prev))
+        return base + self.action_scale_rad * weight[:, None] * a
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``<stem>.zip`` then ``<stem>.json`` (both atomic). Needs ``meta["base_file"]``; returns the zip."""
@@ -436,6 +439,11 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
         raise ValueError(f"critic must be 'error-model' or 'mlp', got {cfg.critic!r}")
     if cfg.hindsight_copies < 0:
         raise ValueError(f"hindsight_copies must be >= 0, got {cfg.hindsight_copies}")
+    one_step = cfg.algorithm.upper() in ("SAC", "TD3") and (cfg.critic == "error-model" or cfg.hindsight_copies > 0)
+    if one_step and cfg.gamma != 0:
+        # the error-model critic is a one-step reward model, and a twin's successor is the real one
+        raise ValueError(f"gamma must be 0 with critic='error-model' or hindsight twins (got gamma={cfg.gamma}); "
+                         "use --critic mlp --hindsight-copies 0 for gamma > 0")
     if cfg.tensorboard:
         try:
             import tensorboard  # noqa: F401
@@ -464,7 +472,7 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
         policy: Any = "MlpPolicy"
         if cfg.algorithm.upper() in ("SAC", "TD3"):
             from fourrrr.rl import parts
-            from fourrrr_env.env import normalise_observation
+            from fourrrr_env.env import ORIENTATION_WEIGHT_MM_PER_RAD, normalise_observation
 
             if cfg.critic == "error-model":
                 policy = parts.ErrorModelSACPolicy if cfg.algorithm.upper() == "SAC" else parts.ErrorModelTD3Policy
@@ -474,7 +482,8 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
                 kwargs["replay_buffer_kwargs"] = {"hindsight": parts.Hindsight(
                     base_command=base.command, reward_for=env.unwrapped.reward_for, normalise=normalise_observation,
                     action_scale_rad=cfg.action_scale_rad, copies=cfg.hindsight_copies,
-                    sigma_mm=cfg.hindsight_sigma_um * 1e-3, seed=cfg.seed)}
+                    sigma_mm=cfg.hindsight_sigma_um * 1e-3, phi_weight_mm_per_rad=ORIENTATION_WEIGHT_MM_PER_RAD,
+                    seed=cfg.seed)}
                 kwargs["buffer_size"] = max(cfg.total_timesteps, 1) * (1 + cfg.hindsight_copies)
         model = algo(policy, env, **kwargs)
         bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)

@@ -14,9 +14,13 @@ random-action rewards, −19 %). Two facts of the problem fix that, neither of w
   ``c`` is therefore also a measurement of the reward ``c`` would have earned for any other target
   ``g``: that of ``m`` against ``g``, with the action that gives ``c`` from ``g``'s base command,
   ``a' = (c - base(g)) / action_scale``. Each stored transition gets ``copies`` relabelled twins,
-  ``g = m + δ`` with δ ~ N(0, σ) (σ in x, y; σ / 112 mm in φ), whose rewards come from the env's
-  own :meth:`~fourrrr_env.env.FourRRREnv.reward_for`. The twins are exact, not modelled: the same
-  command, the same measured pose, the base's real command for ``g``. They cost no measurement.
+  ``g = t + δ`` about the transition's own target t, δ ~ N(0, σ) (σ in x, y; σ / 112 mm in φ),
+  whose rewards come from the env's own :meth:`~fourrrr_env.env.FourRRREnv.reward_for`. Each twin
+  is exact, not modelled: the same command, the same measured pose, the base's real command for
+  ``g``. They cost no measurement. The twin targets are drawn about t, not about the measured pose
+  m: targets drawn about m would depend on this move's noise and over-represent the moves that
+  happened to land near their target, shrinking the error the critic sees by σ² / (σ² + s²)
+  (s: the scatter; HER's bias on noisy systems).
   This is HER's goal relabelling (Andrychowicz et al., NeurIPS 2017) for an action that is a
   correction *relative to* a goal-dependent base command, which SB3's ``HerReplayBuffer`` (it keeps
   the action as stored) cannot do. Twins whose action would leave [-1, 1] are dropped.
@@ -143,7 +147,7 @@ class Hindsight:
     action_scale_rad: float
     copies: int = 4
     sigma_mm: float = 0.015
-    phi_weight_mm_per_rad: float = 112.0
+    phi_weight_mm_per_rad: float = 112.0  # the env's ORIENTATION_WEIGHT_MM_PER_RAD: phi spread = sigma / this
     seed: int = 0
     batch: int = 256  # measurements relabelled per base_command call (one call per step would cost ~15 ms)
 
@@ -174,6 +178,9 @@ class HindsightReplayBuffer(ReplayBuffer):
         if hindsight is not None and self.n_envs != 1:
             # twins are added one row at a time, which SB3's buffer takes only from a single env
             raise ValueError(f"HindsightReplayBuffer relabels a single env's transitions, got n_envs={self.n_envs}")
+        if hindsight is not None and self.optimize_memory_usage:
+            # that mode keeps each next observation in the following slot, which a twin would overwrite
+            raise ValueError("HindsightReplayBuffer does not work with optimize_memory_usage=True")
         self.hindsight = hindsight
         self._pending: list[tuple[Any, ...]] = []
         self.relabelled = 0
@@ -185,6 +192,7 @@ class HindsightReplayBuffer(ReplayBuffer):
             return
         for j, info in enumerate(infos):
             self._pending.append((np.asarray(info["previous_target_pose"], dtype=np.float64),
+                                  np.asarray(info["target_pose"], dtype=np.float64),
                                   np.asarray(info["alpha_cmd_rad"], dtype=np.float64),
                                   np.asarray(info["measured_pose"], dtype=np.float64),
                                   np.array(next_obs[j]), np.array(done[j]), info))
@@ -199,10 +207,11 @@ class HindsightReplayBuffer(ReplayBuffer):
         self._pending = []
         n, k = len(pending), h.copies
         prev = np.array([p[0] for p in pending])
-        cmd = np.array([p[1] for p in pending])
-        measured = np.array([p[2] for p in pending])
+        target = np.array([p[1] for p in pending])
+        cmd = np.array([p[2] for p in pending])
+        measured = np.array([p[3] for p in pending])
         scale = np.array([1.0, 1.0, 1.0 / h.phi_weight_mm_per_rad]) * h.sigma_mm
-        targets = measured[:, None, :] + h.rng.normal(0.0, 1.0, (n, k, 3)) * scale
+        targets = target[:, None, :] + h.rng.normal(0.0, 1.0, (n, k, 3)) * scale
         base = np.asarray(h.base_command(targets.reshape(-1, 3)), dtype=np.float64).reshape(n, k, N_CHAINS)
         actions = (cmd[:, None, :] - base) / h.action_scale_rad
         keep = np.all(np.abs(actions) <= 1.0, axis=2)
@@ -211,9 +220,12 @@ class HindsightReplayBuffer(ReplayBuffer):
             rows = np.flatnonzero(keep[i])
             if rows.size == 0:
                 continue
-            rewards = np.asarray(h.reward_for(measured[i][None, :], targets[i, rows], pending[i][5]), dtype=np.float64)
+            next_obs, done, info = pending[i][4:]
+            rewards = np.asarray(h.reward_for(measured[i][None, :], targets[i, rows], info), dtype=np.float64)
+            # a twin ends its episode as the real step did (a time limit is not a termination)
+            twin_info = [{"TimeLimit.truncated": bool(info.get("TimeLimit.truncated", False))}]
             for r, row in zip(rewards.reshape(-1), rows):
-                super().add(obs[i, row][None], pending[i][3][None], actions[i, row][None].astype(np.float32),
-                            np.array([r], dtype=np.float32), pending[i][4].reshape(1), [{}])
+                super().add(obs[i, row][None], next_obs[None], actions[i, row][None].astype(np.float32),
+                            np.array([r], dtype=np.float32), done.reshape(1), twin_info)
         self.relabelled += int(keep.sum())
         self.dropped += int(keep.size - keep.sum())
