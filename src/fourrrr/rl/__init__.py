@@ -70,8 +70,8 @@ DEFAULT_BASE = "models/residual_mlp.json"
 DEFAULT_OUT = "models/rl_policy.json"
 # Env options for training. The base compensator leaves ~8 µm RMS on the paper robot, of which
 # ~6 µm is a systematic bias per target. 3e-4 rad moves the pose ~34 µm per unit action: the bias
-# needs actions of ~0.2, and the hindsight twins (targets ~15 µm about the measured pose) keep
-# actions inside [-1, 1] (98 % of them at 20k steps). The reward scale puts the typical reward near -1.
+# needs actions of ~0.2, and the hindsight twins (targets ~15 µm about the target) keep
+# actions inside [-1, 1] (95 % of them at 20k steps). The reward scale puts the typical reward near -1.
 ACTION_SCALE_RAD = 3e-4  # joint correction at |action| = 1 [rad]
 REWARD_SCALE_MM = 0.01  # reward -1 per 10 µm of weighted measured error [mm]
 EPISODE_LENGTH = 50  # targets per episode [-]
@@ -355,7 +355,7 @@ class TrainConfig:
     hindsight_copies: int = 4
     """relabelled twins of each measurement in the replay buffer (SAC / TD3; 0: off); they cost no measurement"""
     hindsight_sigma_um: float = 15.0
-    """spread of the relabelled targets about the measured pose [µm] (phi: this / 112 mm)"""
+    """spread of the relabelled targets about the move's target [µm] (phi: this / 112 mm)"""
     threads: int = 1
     """torch threads"""
     tensorboard: Optional[str] = None
