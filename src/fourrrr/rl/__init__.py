@@ -439,8 +439,8 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
         raise ValueError(f"critic must be 'error-model' or 'mlp', got {cfg.critic!r}")
     if cfg.hindsight_copies < 0:
         raise ValueError(f"hindsight_copies must be >= 0, got {cfg.hindsight_copies}")
-    one_step = cfg.algorithm.upper() in ("SAC", "TD3") and (cfg.critic == "error-model" or cfg.hindsight_copies > 0)
-    if one_step and cfg.gamma != 0:
+    off_policy = cfg.algorithm.upper() in ("SAC", "TD3")
+    if off_policy and (cfg.critic == "error-model" or cfg.hindsight_copies > 0) and cfg.gamma != 0:
         # the error-model critic is a one-step reward model, and a twin's successor is the real one
         raise ValueError(f"gamma must be 0 with critic='error-model' or hindsight twins (got gamma={cfg.gamma}); "
                          "use --critic mlp --hindsight-copies 0 for gamma > 0")
@@ -457,34 +457,32 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
         kwargs: dict[str, Any] = dict(seed=cfg.seed, device="cpu", verbose=0, learning_rate=cfg.learning_rate,
                                       gamma=cfg.gamma, tensorboard_log=cfg.tensorboard or None,
                                       policy_kwargs={"net_arch": list(cfg.net_arch)})
-        if cfg.algorithm.upper() in ("SAC", "TD3"):
+        policy: Any = "MlpPolicy"
+        if off_policy:
+            from fourrrr.rl import parts
+            from fourrrr_env.env import normalise_observation
+
+            copies = cfg.hindsight_copies
             kwargs.update(batch_size=cfg.batch_size, learning_starts=min(cfg.learning_starts, cfg.total_timesteps),
                           train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
-                          buffer_size=max(cfg.total_timesteps, 1))
+                          buffer_size=max(cfg.total_timesteps, 1) * (1 + copies))
             if cfg.algorithm.upper() == "SAC":
                 kwargs["ent_coef"] = cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
             else:
                 from stable_baselines3.common.noise import NormalActionNoise
 
                 kwargs["action_noise"] = NormalActionNoise(np.zeros(N_CHAINS), np.full(N_CHAINS, cfg.action_noise_std))
-        else:  # PPO
-            kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
-        policy: Any = "MlpPolicy"
-        if cfg.algorithm.upper() in ("SAC", "TD3"):
-            from fourrrr.rl import parts
-            from fourrrr_env.env import ORIENTATION_WEIGHT_MM_PER_RAD, normalise_observation
-
             if cfg.critic == "error-model":
                 policy = parts.ErrorModelSACPolicy if cfg.algorithm.upper() == "SAC" else parts.ErrorModelTD3Policy
                 kwargs["policy_kwargs"]["reward_shape"] = cfg.reward_shape
-            if cfg.hindsight_copies > 0:
+            if copies:
                 kwargs["replay_buffer_class"] = parts.HindsightReplayBuffer
                 kwargs["replay_buffer_kwargs"] = {"hindsight": parts.Hindsight(
                     base_command=base.command, reward_for=env.unwrapped.reward_for, normalise=normalise_observation,
-                    action_scale_rad=cfg.action_scale_rad, copies=cfg.hindsight_copies,
-                    sigma_mm=cfg.hindsight_sigma_um * 1e-3, phi_weight_mm_per_rad=ORIENTATION_WEIGHT_MM_PER_RAD,
-                    seed=cfg.seed)}
-                kwargs["buffer_size"] = max(cfg.total_timesteps, 1) * (1 + cfg.hindsight_copies)
+                    action_scale_rad=cfg.action_scale_rad, copies=copies,
+                    sigma_mm=cfg.hindsight_sigma_um * 1e-3, seed=cfg.seed)}
+        else:  # PPO: no replay buffer, no Q critic
+            kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
         model = algo(policy, env, **kwargs)
         bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
         bar.reward_scale_mm = cfg.reward_scale_mm

@@ -49,9 +49,9 @@ from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
 from fourrrr.geometry import N_CHAINS
+from fourrrr_env.env import ORIENTATION_WEIGHT_MM_PER_RAD, REWARD_SHAPES
 
 FloatArray = npt.NDArray[np.float64]
-REWARD_SHAPES = ("linear", "squared")
 ERROR_DIMS = 3  # x, y, phi of the pose error [-]
 
 
@@ -99,37 +99,28 @@ class ErrorModelCritic(BaseModel):
         return self._q(self.q_networks[0], features, actions)
 
 
-def _make_error_model_critic(policy, features_extractor) -> ErrorModelCritic:
-    kwargs = policy._update_features_extractor(policy.critic_kwargs, features_extractor)
-    return ErrorModelCritic(**kwargs, reward_shape=policy.reward_shape).to(policy.device)
-
-
-class ErrorModelSACPolicy(SACPolicy):
-    """SB3's SAC policy with :class:`ErrorModelCritic` critics; ``policy_kwargs`` takes ``reward_shape``."""
+class _ErrorModelCritics:
+    """Mixin for an SB3 actor-critic policy: :class:`ErrorModelCritic` critics, and ``reward_shape``
+    among the ``policy_kwargs`` (kept by ``save``/``load``)."""
 
     def __init__(self, *args: Any, reward_shape: str = "linear", **kwargs: Any):
         self.reward_shape = reward_shape  # read by make_critic, which the parent's __init__ calls
         super().__init__(*args, **kwargs)
 
     def make_critic(self, features_extractor=None) -> ErrorModelCritic:
-        return _make_error_model_critic(self, features_extractor)
+        kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
+        return ErrorModelCritic(**kwargs, reward_shape=self.reward_shape).to(self.device)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         return {**super()._get_constructor_parameters(), "reward_shape": self.reward_shape}
 
 
-class ErrorModelTD3Policy(TD3Policy):
+class ErrorModelSACPolicy(_ErrorModelCritics, SACPolicy):
+    """SB3's SAC policy with :class:`ErrorModelCritic` critics; ``policy_kwargs`` takes ``reward_shape``."""
+
+
+class ErrorModelTD3Policy(_ErrorModelCritics, TD3Policy):
     """SB3's TD3 policy with :class:`ErrorModelCritic` critics; ``policy_kwargs`` takes ``reward_shape``."""
-
-    def __init__(self, *args: Any, reward_shape: str = "linear", **kwargs: Any):
-        self.reward_shape = reward_shape
-        super().__init__(*args, **kwargs)
-
-    def make_critic(self, features_extractor=None) -> ErrorModelCritic:
-        return _make_error_model_critic(self, features_extractor)
-
-    def _get_constructor_parameters(self) -> dict[str, Any]:
-        return {**super()._get_constructor_parameters(), "reward_shape": self.reward_shape}
 
 
 @dataclass
@@ -147,7 +138,7 @@ class Hindsight:
     action_scale_rad: float
     copies: int = 4
     sigma_mm: float = 0.015
-    phi_weight_mm_per_rad: float = 112.0  # the env's ORIENTATION_WEIGHT_MM_PER_RAD: phi spread = sigma / this
+    phi_weight_mm_per_rad: float = ORIENTATION_WEIGHT_MM_PER_RAD  # phi spread = sigma / this [mm/rad]
     seed: int = 0
     batch: int = 256  # measurements relabelled per base_command call (one call per step would cost ~15 ms)
 
@@ -191,11 +182,7 @@ class HindsightReplayBuffer(ReplayBuffer):
         if self.hindsight is None:
             return
         for j, info in enumerate(infos):
-            self._pending.append((np.asarray(info["previous_target_pose"], dtype=np.float64),
-                                  np.asarray(info["target_pose"], dtype=np.float64),
-                                  np.asarray(info["alpha_cmd_rad"], dtype=np.float64),
-                                  np.asarray(info["measured_pose"], dtype=np.float64),
-                                  np.array(next_obs[j]), np.array(done[j]), info))
+            self._pending.append((np.array(next_obs[j]), np.array(done[j]), info))
         if len(self._pending) >= self.hindsight.batch:
             self.flush()
 
@@ -206,10 +193,11 @@ class HindsightReplayBuffer(ReplayBuffer):
             return
         self._pending = []
         n, k = len(pending), h.copies
-        prev = np.array([p[0] for p in pending])
-        target = np.array([p[1] for p in pending])
-        cmd = np.array([p[2] for p in pending])
-        measured = np.array([p[3] for p in pending])
+        def column(key: str) -> FloatArray:
+            return np.array([info[key] for _, _, info in pending], dtype=np.float64)
+
+        prev, target = column("previous_target_pose"), column("target_pose")
+        cmd, measured = column("alpha_cmd_rad"), column("measured_pose")
         scale = np.array([1.0, 1.0, 1.0 / h.phi_weight_mm_per_rad]) * h.sigma_mm
         targets = target[:, None, :] + h.rng.normal(0.0, 1.0, (n, k, 3)) * scale
         base = np.asarray(h.base_command(targets.reshape(-1, 3)), dtype=np.float64).reshape(n, k, N_CHAINS)
@@ -220,7 +208,7 @@ class HindsightReplayBuffer(ReplayBuffer):
             rows = np.flatnonzero(keep[i])
             if rows.size == 0:
                 continue
-            next_obs, done, info = pending[i][4:]
+            next_obs, done, info = pending[i]
             rewards = np.asarray(h.reward_for(measured[i][None, :], targets[i, rows], info), dtype=np.float64)
             # a twin ends its episode as the real step did (a time limit is not a termination)
             twin_info = [{"TimeLimit.truncated": bool(info.get("TimeLimit.truncated", False))}]
