@@ -13,6 +13,8 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import fourrrr  # noqa: F401  (registers FourRRR-v0)
 from fourrrr.cell import RobotCell, SimulatedCell
@@ -474,7 +476,7 @@ def test_fixed_geometry_option():
         FourRRREnv(geometry=g, randomize="geometry")
 
 
-@pytest.mark.parametrize("shape", ["linear", "squared"])
+@pytest.mark.parametrize("shape", ["linear", "squared", "quadratic"])
 def test_reward_for_is_the_step_reward_and_previous_target_is_reported(shape):
     env = gym.make("FourRRR-v0", backend="analytic", reward_shape=shape, preload_penalty=0.5)
     _, info0 = env.reset(seed=4)
@@ -494,3 +496,22 @@ def test_reward_for_is_the_step_reward_and_previous_target_is_reported(shape):
         assert rs[0] == pytest.approx(-0.5 * abs(info["preload_torque_Nm"]), abs=1e-12) and rs[1] == r
     with pytest.raises(ValueError, match="preload_torque_Nm"):
         env.unwrapped.reward_for(info["measured_pose"], info["target_pose"])
+
+
+@settings(max_examples=60, deadline=None)
+@given(err=st.tuples(*[st.floats(-0.1, 0.1)] * 2, st.floats(-1e-3, 1e-3)),
+       phi0=st.floats(-0.05, 0.05), scale=st.floats(0.001, 0.2))
+def test_reward_is_a_norm_of_reward_error(err, phi0, scale):
+    """reward_error is the weighted error the reward of each shape is a norm of, in reward units."""
+    target = np.array([1.0, -2.0, phi0])
+    measured = target + np.array(err)
+    shapes = {}
+    for shape in ("linear", "squared", "quadratic"):
+        env = FourRRREnv(backend="analytic", reward_shape=shape, reward_scale_mm=scale)
+        e = env.reward_error(measured, target)
+        np.testing.assert_allclose(e, np.array(err) * [1.0, 1.0, 112.0] / scale, rtol=1e-9, atol=1e-9)
+        shapes[shape] = float(env.reward_for(measured, target))
+    lin = np.hypot(e[0], e[1]) + abs(e[2])
+    assert shapes["linear"] == pytest.approx(-lin, rel=1e-12, abs=1e-12)
+    assert shapes["squared"] == pytest.approx(-lin * lin, rel=1e-12, abs=1e-12)
+    assert shapes["quadratic"] == pytest.approx(-float(e @ e), rel=1e-12, abs=1e-12)

@@ -67,7 +67,7 @@ def normalise_observation(target: npt.ArrayLike, previous: npt.ArrayLike,
 
 BACKENDS = ("pymunk", "analytic")
 RANDOMIZE = ("none", "geometry")
-REWARD_SHAPES = ("linear", "squared")
+REWARD_SHAPES = ("linear", "squared", "quadratic")
 HOME_POSE = np.zeros(3)  # [mm, mm, rad]
 
 
@@ -197,11 +197,16 @@ class FourRRREnv(gym.Env):
     measured pose. ``preload_penalty`` [1/(N·m)] is 0 by default.
 
     ``env.unwrapped.reward_for(measured_pose, target_pose, info)`` is this formula, vectorised:
-    what a measured pose scores against any target (``fourrrr.rl.parts`` relabels with it).
+    what a measured pose scores against any target (``fourrrr.rl.parts`` relabels with it);
+    ``reward_error(measured_pose, target_pose)`` is the error vector it is a norm of,
+    ``(δx, δy, 112 δφ) / reward_scale_mm`` (a learner may regress it: the achieved goal).
 
-    With ``reward_shape="squared"`` the error term is squared, ``-(e / reward_scale_mm)²``:
-    its expectation over zero-mean noise is the squared bias plus a constant, so a learner sees
-    the systematic part undistorted (the absolute value smooths it into a cone).
+    With ``reward_shape="squared"`` the error term is squared, ``-(e / reward_scale_mm)²``.
+    With ``reward_shape="quadratic"`` it is the squared Euclidean weighted error,
+    ``-(δx² + δy² + (112 δφ)²) / reward_scale_mm²``: its expectation over zero-mean noise is the
+    squared systematic error plus a constant (the noise variance), so a learner sees the bias
+    undistorted (an absolute value smooths it into a hyperboloid; the "squared" sum of the two
+    norms keeps a cross term |δxy| |δφ| that noise biases too).
 
     ## Starting State
 
@@ -255,7 +260,7 @@ class FourRRREnv(gym.Env):
     - ``phi_half_range_deg``: target orientation range, ≤ 10 (default 0°).
     - ``reward_scale_mm``: see Rewards (default 0.1 mm).
     - ``preload_penalty``: see Rewards (default 0).
-    - ``reward_shape``: ``"linear"`` (default) or ``"squared"``, see Rewards.
+    - ``reward_shape``: ``"linear"`` (default), ``"squared"`` or ``"quadratic"``, see Rewards.
     - ``cell``: a :class:`fourrrr.cell.RobotCell` to use instead of the simulator (then
       ``preset``/``backend``/``randomize``/``geometry``/``nongeometric``/``tracker_noise``
       do not apply).
@@ -272,8 +277,9 @@ class FourRRREnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version (``reward_shape``, ``reward_for`` and ``info["previous_target_pose"]``
-      added later; nothing an existing caller sees changed).
+    * v0: initial version (``reward_shape`` with its ``"quadratic"`` value, ``reward_for``,
+      ``reward_error`` and ``info["previous_target_pose"]`` added later; nothing an existing
+      caller sees changed).
     """
 
     # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,
@@ -487,16 +493,28 @@ class FourRRREnv(gym.Env):
         command does not depend on the target it was meant for).
         """
         # (not named compute_reward: SB3's checker would take the env for a goal-conditioned one)
-        err = _pose_error(np.asarray(measured_pose, dtype=np.float64), np.asarray(target_pose, dtype=np.float64))
-        weighted = np.hypot(err[..., 0], err[..., 1]) + ORIENTATION_WEIGHT_MM_PER_RAD * np.abs(err[..., 2])
-        reward = -weighted / self.reward_scale_mm
-        if self.reward_shape == "squared":
-            reward = -reward * reward
+        e = self.reward_error(measured_pose, target_pose)
+        if self.reward_shape == "quadratic":
+            reward = -np.sum(e * e, axis=-1)
+        else:
+            reward = -(np.hypot(e[..., 0], e[..., 1]) + np.abs(e[..., 2]))
+            if self.reward_shape == "squared":
+                reward = -reward * reward
         if self.preload_penalty > 0:
             if info is None:
                 raise ValueError("reward_for: info (with preload_torque_Nm) is needed when preload_penalty > 0")
             reward = reward - self.preload_penalty * abs(info["preload_torque_Nm"])
         return np.asarray(reward, dtype=np.float64)
+
+    def reward_error(self, measured_pose: npt.ArrayLike, target_pose: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """The pose error the reward is a norm of: ``(δx, δy, 112 mm/rad · δφ) / reward_scale_mm``,
+        shape (..., 3) [-], δ = measured - target (φ wrapped), both (..., 3) [mm, mm, rad].
+
+        ``reward_for`` is ``-(|e_xy| + |e_φ|)`` ("linear"), its square ("squared") or ``-|e|²``
+        ("quadratic") of this, less the preload penalty; a learner may regress it as the
+        achieved goal the reward is computed from."""
+        err = _pose_error(np.asarray(measured_pose, dtype=np.float64), np.asarray(target_pose, dtype=np.float64))
+        return err * np.array([1.0, 1.0, ORIENTATION_WEIGHT_MM_PER_RAD]) / self.reward_scale_mm
 
     def _move(self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray) -> dict[str, Any]:
         cmd = base_cmd + correction
