@@ -32,11 +32,12 @@ def _deterministic_env(reward_shape: str):
     return env, base
 
 
-@pytest.mark.parametrize("reward_shape", ["linear", "squared"])
+@pytest.mark.parametrize("reward_shape", ["linear", "squared", "quadratic"])
 def test_hindsight_twins_are_what_the_robot_would_have_scored(reward_shape):
     env, base = _deterministic_env(reward_shape)
     h = parts.Hindsight(base_command=base.command, reward_for=env.reward_for, normalise=normalise_observation,
-                        action_scale_rad=SCALE_RAD, copies=COPIES, sigma_mm=0.015, seed=3, batch=4)
+                        action_scale_rad=SCALE_RAD, error_for=env.reward_error, copies=COPIES, sigma_mm=0.015,
+                        seed=3, batch=4)
     buf = parts.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu", hindsight=h)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
@@ -73,6 +74,14 @@ def test_hindsight_twins_are_what_the_robot_would_have_scored(reward_shape):
         # reward = -w / 0.01 mm (or its square): the float32 target moves w by <= 2 resolutions
         slope = 1.0 / 0.01 * (1.0 if reward_shape == "linear" else 2.0 * abs(float(expected)) ** 0.5)
         assert abs(twins_rew[k] - expected) <= 4 * OBS_TARGET_RESOLUTION_MM * slope + 1e-4 * abs(expected)
+        # the stored error vector is the env's, the one the reward is a norm of (float32 storage)
+        np.testing.assert_allclose(buf.errors[4 + k, 0], env.reward_error(again, targets[k]),
+                                   atol=4 * OBS_TARGET_RESOLUTION_MM * 112 / 0.01, rtol=1e-6)
+    for i, info in enumerate(rows):  # and the real rows'
+        np.testing.assert_allclose(buf.errors[i, 0], env.reward_error(info["measured_pose"], info["target_pose"]),
+                                   rtol=1e-6, atol=1e-6)
+        assert float(buf.rewards[i, 0]) == pytest.approx(float(env.reward_for(info["measured_pose"],
+                                                                              info["target_pose"], info)), rel=1e-6)
     assert np.all(np.abs(twins_act) <= 1.0)
     # the rest of each twin's observation: the real move's previous target and the base's command for g
     res = OBS_TARGET_RESOLUTION_MM / 80.0  # float32 resolution of a normalised slot
@@ -139,7 +148,7 @@ def test_error_model_critic_is_a_norm_of_an_affine_error():
 def test_hindsight_rejects_bad_settings():
     env, base = _deterministic_env("linear")
     with pytest.raises(ValueError, match="copies"):
-        parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD, copies=0)
+        parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD, copies=-1)
     with pytest.raises(ValueError, match="sigma"):
         parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD, sigma_mm=0.0)
     with pytest.raises(ValueError, match="reward_shape"):
@@ -155,3 +164,66 @@ def test_hindsight_buffer_takes_one_env():
     with pytest.raises(ValueError, match="optimize_memory_usage"):
         parts.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu",
                                     optimize_memory_usage=True, handle_timeout_termination=False, hindsight=h)
+
+
+class _PlantedBias:
+    """Nominal inverse kinematics aimed off by a known offset: the robot lands at target + offset."""
+
+    kind = "planted-bias"
+
+    def __init__(self, offset_mm_rad):
+        self.offset = np.asarray(offset_mm_rad, dtype=np.float64)
+        self.nominal = GeometricCompensator(Geometry.nominal())
+
+    def command(self, targets):
+        return self.nominal.command(np.asarray(targets, dtype=np.float64) + self.offset)
+
+
+def _planted_sac(offset, *, steps=1500, gamma=0.0, error_for=True):
+    base = _PlantedBias(offset)
+    env = gym.make("FourRRR-v0", preset="nominal", backend="analytic", nongeometric=False, tracker_noise=False,
+                   base_compensator=base, action_scale_rad=SCALE_RAD, reward_shape="quadratic",
+                   reward_scale_mm=0.01, workspace_half_width_mm=20.0)
+    u = env.unwrapped
+    h = parts.Hindsight(base_command=base.command, reward_for=u.reward_for, normalise=normalise_observation,
+                        action_scale_rad=SCALE_RAD, error_for=u.reward_error if error_for else None, copies=2, seed=0)
+    model = parts.ErrorModelSAC(parts.ErrorModelSACPolicy, env, gamma=gamma, learning_starts=300, batch_size=256,
+                                learning_rate=3e-3, ent_coef=0.001, seed=0, device="cpu",
+                                replay_buffer_class=parts.HindsightReplayBuffer,
+                                replay_buffer_kwargs={"hindsight": h},
+                                policy_kwargs={"net_arch": [32, 32], "activation_fn": torch.nn.Tanh,
+                                               "reward_shape": "quadratic"})
+    return model, env, base
+
+
+def test_error_model_sac_recovers_a_planted_bias():
+    """Plant a 25 µm aiming error on a noise-free robot: the critic's error at zero action must find
+    it, and the deterministic policy must cancel it."""
+    offset = np.array([0.02, -0.015, 0.0])  # [mm, mm, rad]: |offset| = 25 µm
+    torch.manual_seed(0)
+    model, env, base = _planted_sac(offset)
+    model.learn(1500)
+    rng = np.random.default_rng(5)
+    targets = np.column_stack([rng.uniform(-15.0, 15.0, (20, 2)), np.zeros(20)])
+    prev = np.column_stack([rng.uniform(-15.0, 15.0, (20, 2)), np.zeros(20)])
+    obs = torch.tensor(normalise_observation(targets, prev, base.command(targets)))
+    with torch.no_grad():
+        err, _ = model.critic.errors(obs, torch.zeros(20, 4))[0]
+    planted = offset * np.array([1.0, 1.0, 112.0]) / 0.01  # the reward's units: (2, -1.5, 0)
+    np.testing.assert_allclose(err.numpy(), np.broadcast_to(planted, (20, 3)), atol=0.25)  # 2.5 µm of 25
+    action, _ = model.predict(obs.numpy(), deterministic=True)
+    cell = env.unwrapped.cell
+    left = []
+    for t, a in zip(targets, action):
+        cell.move(base.command(t) + SCALE_RAD * a)
+        left.append(np.hypot(*(cell.true_pose[:2] - t[:2])))
+    assert np.sqrt(np.mean(np.square(left))) < 0.004  # 25 µm -> under 4 µm [mm]
+
+
+def test_error_model_sac_needs_its_pieces():
+    model, _, _ = _planted_sac(np.zeros(3), gamma=0.5)
+    with pytest.raises(ValueError, match="gamma must be 0"):
+        model.learn(310)
+    model, _, _ = _planted_sac(np.zeros(3), error_for=False)
+    with pytest.raises(ValueError, match="error_for"):
+        model.learn(310)

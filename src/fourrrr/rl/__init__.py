@@ -11,10 +11,11 @@ imports SB3, and ``import fourrrr.rl`` costs nothing until a policy is trained o
 
 - :func:`train`: train SAC (default), TD3 or PPO; every env step is one tracker measurement, so the
   training budget in measurements equals ``total_timesteps`` (plus one home move per episode).
-  SAC and TD3 use, by default, the two pieces of :mod:`fourrrr.rl.parts` that make the reward's
+  SAC and TD3 use, by default, the pieces of :mod:`fourrrr.rl.parts` that make the reward's
   information usable at this noise level: hindsight twins of every measurement in the replay buffer
   (the reward the same command would have earned for nearby targets: exact, and free of
-  measurements) and a critic shaped like the reward (a norm of an error affine in the action).
+  measurements), a critic shaped like the reward (a norm of an error affine in the action), and
+  that critic fitted to the measured error vector the reward is a norm of (``ErrorModelSAC``).
 - :class:`RLCompensator` (kind ``"rl-policy"``): a compensator with the shared interface.
   ``command(targets)`` treats the rows as a *sequence*: row i is approached from row i-1 (home for
   row 0), exactly as the env's observation does, and adds ``action_scale_rad * policy(obs)``
@@ -326,8 +327,9 @@ class TrainConfig:
     """joint correction at |action| = 1 [rad] (3e-4 rad moves the platform ~34 µm)"""
     reward_scale_mm: float = REWARD_SCALE_MM
     """reward = -(weighted measured error) / this [mm]"""
-    reward_shape: Literal["linear", "squared"] = "linear"
-    """env reward: minus the weighted measured error, or minus its square"""
+    reward_shape: Literal["linear", "squared", "quadratic"] = "quadratic"
+    """env reward: minus the weighted measured error, its square, or minus its squared Euclidean norm
+    ("quadratic": the policy then minimises the mean squared error, what an RMS figure measures)"""
     episode_length: int = EPISODE_LENGTH
     """targets per episode"""
     workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM
@@ -350,8 +352,12 @@ class TrainConfig:
     """TD3 exploration: Gaussian action noise std (action units)"""
     gradient_steps: int = 2
     """gradient steps per update (SAC / TD3)"""
-    critic: Literal["error-model", "mlp"] = "error-model"
-    """SAC / TD3 critic: shaped like the reward (``fourrrr.rl.parts.ErrorModelCritic``) or SB3's plain MLP"""
+    critic: Literal["error-model", "reward-fit", "mlp"] = "error-model"
+    """SAC / TD3 critic: shaped like the reward (``fourrrr.rl.parts.ErrorModelCritic``) and fitted to the
+    measured error vector the reward is a norm of ("error-model", ``parts.ErrorModelSAC``), the same critic
+    fitted to the scalar reward as SB3 does ("reward-fit"), or SB3's plain MLP critic ("mlp")"""
+    activation: Literal["tanh", "relu"] = "tanh"
+    """hidden-layer activation of actor and critic (the error field is smooth: tanh fits it with far less data)"""
     hindsight_copies: int = 4
     """relabelled twins of each measurement in the replay buffer (SAC / TD3; 0: off); they cost no measurement"""
     hindsight_sigma_um: float = 15.0
@@ -435,14 +441,16 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
     import torch
 
     algo = algorithm_class(cfg.algorithm)
-    if cfg.critic not in ("error-model", "mlp"):
-        raise ValueError(f"critic must be 'error-model' or 'mlp', got {cfg.critic!r}")
+    if cfg.critic not in ("error-model", "reward-fit", "mlp"):
+        raise ValueError(f"critic must be 'error-model', 'reward-fit' or 'mlp', got {cfg.critic!r}")
+    if cfg.activation not in ("tanh", "relu"):
+        raise ValueError(f"activation must be 'tanh' or 'relu', got {cfg.activation!r}")
     if cfg.hindsight_copies < 0:
         raise ValueError(f"hindsight_copies must be >= 0, got {cfg.hindsight_copies}")
     off_policy = cfg.algorithm.upper() in ("SAC", "TD3")
-    if off_policy and (cfg.critic == "error-model" or cfg.hindsight_copies > 0) and cfg.gamma != 0:
+    if off_policy and (cfg.critic != "mlp" or cfg.hindsight_copies > 0) and cfg.gamma != 0:
         # the error-model critic is a one-step reward model, and a twin's successor is the real one
-        raise ValueError(f"gamma must be 0 with critic='error-model' or hindsight twins (got gamma={cfg.gamma}); "
+        raise ValueError(f"gamma must be 0 with critic={cfg.critic!r} or hindsight twins (got gamma={cfg.gamma}); "
                          "use --critic mlp --hindsight-copies 0 for gamma > 0")
     if cfg.tensorboard:
         try:
@@ -456,7 +464,8 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
         env = make_env(base, cfg, cfg.seed)
         kwargs: dict[str, Any] = dict(seed=cfg.seed, device="cpu", verbose=0, learning_rate=cfg.learning_rate,
                                       gamma=cfg.gamma, tensorboard_log=cfg.tensorboard or None,
-                                      policy_kwargs={"net_arch": list(cfg.net_arch)})
+                                      policy_kwargs={"net_arch": list(cfg.net_arch),
+                                                     "activation_fn": getattr(torch.nn, cfg.activation.capitalize())})
         policy: Any = "MlpPolicy"
         if off_policy:
             from fourrrr.rl import parts
@@ -472,14 +481,18 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
                 from stable_baselines3.common.noise import NormalActionNoise
 
                 kwargs["action_noise"] = NormalActionNoise(np.zeros(N_CHAINS), np.full(N_CHAINS, cfg.action_noise_std))
-            if cfg.critic == "error-model":
-                policy = parts.ErrorModelSACPolicy if cfg.algorithm.upper() == "SAC" else parts.ErrorModelTD3Policy
+            sac = cfg.algorithm.upper() == "SAC"
+            if cfg.critic != "mlp":
+                policy = parts.ErrorModelSACPolicy if sac else parts.ErrorModelTD3Policy
                 kwargs["policy_kwargs"]["reward_shape"] = cfg.reward_shape
-            if copies:
+            if cfg.critic == "error-model":
+                algo = parts.ErrorModelSAC if sac else parts.ErrorModelTD3
+            if copies or cfg.critic == "error-model":
                 kwargs["replay_buffer_class"] = parts.HindsightReplayBuffer
                 kwargs["replay_buffer_kwargs"] = {"hindsight": parts.Hindsight(
                     base_command=base.command, reward_for=env.unwrapped.reward_for, normalise=normalise_observation,
                     action_scale_rad=cfg.action_scale_rad, copies=copies,
+                    error_for=env.unwrapped.reward_error if cfg.critic == "error-model" else None,
                     sigma_mm=cfg.hindsight_sigma_um * 1e-3, seed=cfg.seed)}
         else:  # PPO: no replay buffer, no Q critic
             kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)

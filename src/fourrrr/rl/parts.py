@@ -1,5 +1,6 @@
-"""The stable-baselines3 parts of the policy learner: a critic shaped like the reward, and a replay
-buffer that relabels each measurement with other targets (hindsight).
+"""The stable-baselines3 parts of the policy learner: a critic shaped like the reward, a replay
+buffer that relabels each measurement with other targets (hindsight), and SAC / TD3 whose critic
+is fitted to the measured error vector the reward is a norm of.
 
 Imported by :mod:`fourrrr.rl` only when a policy is trained or loaded (it imports SB3 and torch).
 
@@ -7,7 +8,7 @@ Why. The env's reward is one number per tracker measurement, and the base compen
 bias (≈ 6 µm) is about the size of the robot's own scatter (≈ 4.6 µm). Regressing a generic
 Q(s, a) network on such rewards learns the bias too slowly to be useful within a 20,000-measurement
 budget (measured: SAC with SB3's MLP critic, −6 … +6 %; the same critic fitted offline to 80,000
-random-action rewards, −19 %). Two facts of the problem fix that, neither of which is the answer:
+random-action rewards, −19 %). Three facts of the problem fix that, none of which is the answer:
 
 - **Hindsight** (:class:`HindsightReplayBuffer`). The robot responds to the *command*; it does not
   know what target the command was meant for. A measurement of the pose ``m`` reached by command
@@ -28,8 +29,13 @@ random-action rewards, −19 %). Two facts of the problem fix that, neither of w
   norm of the pose error, and a joint correction of a few µrad moves the pose linearly. So each
   critic is ``Q(s, a) = -h(e(s) + G(s) a) - c(s)``: an MLP gives the pose error e (3, in reward
   units), its response to the action G (3 × 4) and a noise offset c ≥ 0; h is ``|x, y| + |φ|``
-  (``reward_shape="linear"``) or its square. The critic learns the error and its response from the
-  rewards; the actor (SAC's, unchanged) learns to cancel it.
+  (``reward_shape="linear"``), its square, or ``|e|²`` (``"quadratic"``).
+- **Fitted to the error vector** (:class:`ErrorModelSAC`, :class:`ErrorModelTD3`). The reward is
+  a norm of the measured error vector (the env's ``reward_error``: HER's achieved goal against the
+  desired one), so the critic's predicted error ``e + G a`` is regressed on that vector, for every
+  measurement and twin, rather than its norm on the scalar reward; c then takes what the reward
+  leaves. The actor and SAC's entropy learn as in SB3 against the critics' Q. Measured (seed 0,
+  20,000 measurements): the same critic fitted to the scalar reward +3.7 %, to the vector +23 %.
 """
 
 from __future__ import annotations
@@ -44,6 +50,8 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BaseModel
 from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import create_mlp
+from stable_baselines3 import SAC, TD3
+from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
@@ -77,15 +85,38 @@ class ErrorModelCritic(BaseModel):
             self.add_module(f"qf{idx}", q_net)
             self.q_networks.append(q_net)
 
-    def _q(self, q_net: nn.Module, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        out = q_net(features)
+    def _split(self, q_net: nn.Module, features: th.Tensor, actions: th.Tensor,
+               detach_offset: bool = False) -> tuple[th.Tensor, th.Tensor]:
+        """The predicted pose error e + G a (B, 3) [reward units] and the raw offset (B, 1);
+        ``detach_offset``: the offset from the hidden layers' output detached (a loss on it then
+        trains only its own output row)."""
+        hidden = q_net[:-1](features)
+        out = q_net[-1](hidden)
         e = out[:, :ERROR_DIMS]
         g = out[:, ERROR_DIMS:ERROR_DIMS * (1 + self.action_dim)].reshape(-1, ERROR_DIMS, self.action_dim)
-        err = e + th.bmm(g, actions.unsqueeze(2)).squeeze(2)
-        # the env's weighted norm |δxy| + 112 |δφ|: the 112 and the reward scale live in e and G's units
-        norm = th.sqrt(err[:, 0] ** 2 + err[:, 1] ** 2 + 1e-12) + th.abs(err[:, 2])
-        h = norm * norm if self.reward_shape == "squared" else norm
-        return -h.unsqueeze(1) - nn.functional.softplus(out[:, -1:])
+        last = q_net[-1]
+        offset = nn.functional.linear(hidden.detach(), last.weight[-1:], last.bias[-1:]) if detach_offset else out[:, -1:]
+        return e + th.bmm(g, actions.unsqueeze(2)).squeeze(2), offset
+
+    def q_of(self, err: th.Tensor, offset: th.Tensor) -> th.Tensor:
+        """Q (B, 1) of a predicted error (B, 3) and raw offset (B, 1): the env's reward of that error."""
+        if self.reward_shape == "quadratic":
+            h = th.sum(err * err, dim=1)
+        else:
+            # the env's |e_xy| + |e_φ| (e is in reward units: the 112 mm/rad and the scale live in it)
+            norm = th.sqrt(err[:, 0] ** 2 + err[:, 1] ** 2 + 1e-12) + th.abs(err[:, 2])
+            h = norm * norm if self.reward_shape == "squared" else norm
+        return -h.unsqueeze(1) - nn.functional.softplus(offset)
+
+    def _q(self, q_net: nn.Module, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        return self.q_of(*self._split(q_net, features, actions))
+
+    def errors(self, obs: th.Tensor, actions: th.Tensor) -> tuple[tuple[th.Tensor, th.Tensor], ...]:
+        """Per critic, (predicted error (B, 3), raw offset (B, 1) on detached hidden features): what
+        :class:`ErrorModelSAC` fits."""
+        with th.set_grad_enabled(not self.share_features_extractor):
+            features = self.extract_features(obs, self.features_extractor)
+        return tuple(self._split(q_net, features, actions, detach_offset=True) for q_net in self.q_networks)
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         # as SB3's ContinuousCritic: a shared features extractor learns from the actor's loss only
@@ -129,13 +160,17 @@ class Hindsight:
 
     ``base_command``: the base compensator's commands (n, 4) [rad] for targets (n, 3);
     ``reward_for(measured (k, 3), targets (k, 3), info) -> (k,)``: the env's reward;
-    ``normalise(targets (n, 3), previous (n, 3), base_cmds (n, 4)) -> (n, 10)``: the env's observation.
+    ``normalise(targets (n, 3), previous (n, 3), base_cmds (n, 4)) -> (n, 10)``: the env's observation;
+    ``error_for(measured (k, 3), targets (k, 3)) -> (k, 3)``: the env's ``reward_error``, the error
+    vector the reward is a norm of, stored beside every row for :class:`ErrorModelSAC` (None: not stored).
+    ``copies = 0``: no twins (only the error vectors are stored).
     """
 
     base_command: Callable[[FloatArray], FloatArray]
     reward_for: Callable[[FloatArray, FloatArray, dict], FloatArray]
     normalise: Callable[[FloatArray, FloatArray, FloatArray], npt.NDArray[np.float32]]
     action_scale_rad: float
+    error_for: Callable[[FloatArray, FloatArray], FloatArray] | None = None
     copies: int = 4
     sigma_mm: float = 0.015
     phi_weight_mm_per_rad: float = ORIENTATION_WEIGHT_MM_PER_RAD  # phi spread = sigma / this [mm/rad]
@@ -143,8 +178,8 @@ class Hindsight:
     batch: int = 256  # measurements relabelled per base_command call (one call per step would cost ~15 ms)
 
     def __post_init__(self) -> None:
-        if self.copies < 1:
-            raise ValueError(f"hindsight copies must be >= 1, got {self.copies}")
+        if self.copies < 0:
+            raise ValueError(f"hindsight copies must be >= 0, got {self.copies}")
         if not self.sigma_mm > 0:
             raise ValueError(f"hindsight sigma must be > 0 mm, got {self.sigma_mm}")
         self.rng = np.random.default_rng([self.seed, 7])
@@ -173,6 +208,8 @@ class HindsightReplayBuffer(ReplayBuffer):
             # that mode keeps each next observation in the following slot, which a twin would overwrite
             raise ValueError("HindsightReplayBuffer does not work with optimize_memory_usage=True")
         self.hindsight = hindsight
+        # the error vector (reward units) each row's reward is a norm of, where hindsight.error_for is given
+        self.errors = np.zeros((self.buffer_size, self.n_envs, ERROR_DIMS), dtype=np.float32)
         self._pending: list[tuple[Any, ...]] = []
         self.relabelled = 0
         self.dropped = 0
@@ -180,6 +217,11 @@ class HindsightReplayBuffer(ReplayBuffer):
     def add(self, obs, next_obs, action, reward, done, infos: list[dict[str, Any]]) -> None:
         super().add(obs, next_obs, action, reward, done, infos)
         if self.hindsight is None:
+            return
+        if self.hindsight.error_for is not None:
+            self.errors[(self.pos - 1) % self.buffer_size, 0] = self.hindsight.error_for(
+                np.asarray(infos[0]["measured_pose"]), np.asarray(infos[0]["target_pose"]))
+        if self.hindsight.copies == 0:
             return
         for j, info in enumerate(infos):
             self._pending.append((np.array(next_obs[j]), np.array(done[j]), info))
@@ -212,8 +254,131 @@ class HindsightReplayBuffer(ReplayBuffer):
             rewards = np.asarray(h.reward_for(measured[i][None, :], targets[i, rows], info), dtype=np.float64)
             # a twin ends its episode as the real step did (a time limit is not a termination)
             twin_info = [{"TimeLimit.truncated": bool(info.get("TimeLimit.truncated", False))}]
-            for r, row in zip(rewards.reshape(-1), rows):
+            errors = None if h.error_for is None else np.asarray(h.error_for(measured[i][None, :], targets[i, rows]))
+            for j, (r, row) in enumerate(zip(rewards.reshape(-1), rows)):
                 super().add(obs[i, row][None], next_obs[None], actions[i, row][None].astype(np.float32),
                             np.array([r], dtype=np.float32), done.reshape(1), twin_info)
+                if errors is not None:
+                    self.errors[(self.pos - 1) % self.buffer_size, 0] = errors[j]
         self.relabelled += int(keep.sum())
         self.dropped += int(keep.size - keep.sum())
+
+    def sample_with_errors(self, batch_size: int, env=None) -> tuple[Any, th.Tensor]:
+        """A minibatch as ``sample`` gives it, and its rows' error vectors (batch, 3) [reward units]."""
+        upper = self.buffer_size if self.full else self.pos
+        inds = np.random.randint(0, upper, size=batch_size)
+        return self._get_samples(inds, env=env), self.to_torch(self.errors[inds, 0])
+
+
+# --- the learners ------------------------------------------------------------------------------
+
+def _fit_critic(model: Any, replay: Any, errors: th.Tensor) -> float:
+    """One critic step: each critic's predicted error regressed on the measured error vector (the
+    achieved goal the reward is computed from); the offset c, a linear read-out of the *detached*
+    hidden features, on the rest of the reward (the noise), so that Q stays the expected reward.
+    Regressing c through the shared hidden layers would swamp the error's gradient with the
+    heavy-tailed rewards' (measured, seed 0: +7 to +10 % instead of +17 %)."""
+    loss = th.zeros(())
+    for err, offset in model.critic.errors(replay.observations, replay.actions):
+        q = model.critic.q_of(err.detach(), offset)
+        loss = loss + nn.functional.mse_loss(err, errors) + nn.functional.mse_loss(q, replay.rewards)
+    model.critic.optimizer.zero_grad()
+    loss.backward()
+    model.critic.optimizer.step()
+    return float(loss.item())
+
+
+def _check_bandit(model: Any) -> None:
+    if model.gamma != 0:
+        raise ValueError(f"{type(model).__name__} fits a one-step error model: gamma must be 0, got {model.gamma}")
+    if not isinstance(model.critic, ErrorModelCritic) or not isinstance(model.replay_buffer, HindsightReplayBuffer) \
+            or model.replay_buffer.hindsight is None or model.replay_buffer.hindsight.error_for is None:
+        raise ValueError(f"{type(model).__name__} needs an ErrorModel policy and a HindsightReplayBuffer "
+                         "whose Hindsight has error_for")
+
+
+class ErrorModelSAC(SAC):
+    """SB3's SAC for ``gamma = 0`` whose critics are fitted to the measured error *vector*, not the
+    scalar reward: each critic ``Q = -h(e(s) + G(s) a) - c(s)`` (:class:`ErrorModelCritic`) is the
+    env's reward of a predicted pose error, and the prediction is regressed on the error the
+    tracker measured (``Hindsight.error_for``, stored by :class:`HindsightReplayBuffer` for every
+    row, twins included), the offset c on the rest of the reward. The actor and the entropy
+    coefficient learn exactly as in SAC (maximise min Q - α log π). With one step per episode
+    of consequence (γ = 0) there is no bootstrapped target.
+
+    Why: the reward is a norm of that vector, so the vector carries all it says and more (its
+    direction); at this noise level (6 µm of bias under 5 µm of scatter) regressing the norm
+    learns the bias far more slowly (measured, seed 0: an offline fit of the same critic to 20,000
+    random-action measurements and their twins, +4 % on the held-out test against +32 % for the
+    vector fit; online, the default +24 % against +6.5 % fitted to the reward).
+    It is HER's view of the reward as a function of the achieved goal, used for the critic's
+    target. Needs ``policy=ErrorModelSACPolicy`` and the buffer with ``error_for``.
+    """
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        _check_bandit(self)
+        self.policy.set_training_mode(True)
+        optimizers = [self.actor.optimizer, self.critic.optimizer]
+        if self.ent_coef_optimizer is not None:
+            optimizers += [self.ent_coef_optimizer]
+        self._update_learning_rate(optimizers)
+        ent_coefs, actor_losses, critic_losses = [], [], []
+        for _ in range(gradient_steps):
+            replay, errors = self.replay_buffer.sample_with_errors(batch_size, env=self._vec_normalize_env)
+            if self.use_sde:
+                self.actor.reset_noise()
+            actions_pi, log_prob = self.actor.action_log_prob(replay.observations)
+            log_prob = log_prob.reshape(-1, 1)
+            if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
+                ent_coef = th.exp(self.log_ent_coef.detach())
+                ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                self.ent_coef_optimizer.zero_grad()
+                ent_coef_loss.backward()
+                self.ent_coef_optimizer.step()
+            else:
+                ent_coef = self.ent_coef_tensor
+            ent_coefs.append(float(ent_coef.item()))
+            critic_losses.append(_fit_critic(self, replay, errors))
+            # the mean of the critics, not SAC's minimum: with gamma = 0 there is no bootstrapped
+            # target to over-estimate, and the mean of the ensemble is the better error estimate
+            q_pi = th.cat(self.critic(replay.observations, actions_pi), dim=1).mean(dim=1, keepdim=True)
+            actor_loss = (ent_coef * log_prob - q_pi).mean()
+            actor_losses.append(float(actor_loss.item()))
+            self.actor.optimizer.zero_grad()
+            actor_loss.backward()
+            self.actor.optimizer.step()
+        # γ = 0: the target critics are never read; kept equal so a saved model is consistent
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), 1.0)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/ent_coef", np.mean(ent_coefs))
+        self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+
+class ErrorModelTD3(TD3):
+    """SB3's TD3 for ``gamma = 0`` with the critic fit of :class:`ErrorModelSAC` (the actor as in
+    TD3: maximise Q1, delayed updates). Needs ``policy=ErrorModelTD3Policy``."""
+
+    def train(self, gradient_steps: int, batch_size: int = 100) -> None:
+        _check_bandit(self)
+        self.policy.set_training_mode(True)
+        self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
+        actor_losses, critic_losses = [], []
+        for _ in range(gradient_steps):
+            self._n_updates += 1
+            replay, errors = self.replay_buffer.sample_with_errors(batch_size, env=self._vec_normalize_env)
+            critic_losses.append(_fit_critic(self, replay, errors))
+            if self._n_updates % self.policy_delay == 0:
+                # the mean of the critics (ErrorModelSAC says why), not TD3's first critic
+                actor_loss = -th.cat(self.critic(replay.observations, self.actor(replay.observations)), dim=1).mean()
+                actor_losses.append(float(actor_loss.item()))
+                self.actor.optimizer.zero_grad()
+                actor_loss.backward()
+                self.actor.optimizer.step()
+                polyak_update(self.critic.parameters(), self.critic_target.parameters(), 1.0)
+                polyak_update(self.actor.parameters(), self.actor_target.parameters(), 1.0)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        if actor_losses:
+            self.logger.record("train/actor_loss", np.mean(actor_losses))
+        self.logger.record("train/critic_loss", np.mean(critic_losses))
