@@ -179,7 +179,7 @@ class _PlantedBias:
         return self.nominal.command(np.asarray(targets, dtype=np.float64) + self.offset)
 
 
-def _planted_sac(offset, *, steps=1500, gamma=0.0, error_for=True):
+def _planted_sac(offset, *, gamma=0.0, error_for=True):
     base = _PlantedBias(offset)
     env = gym.make("FourRRR-v0", preset="nominal", backend="analytic", nongeometric=False, tracker_noise=False,
                    base_compensator=base, action_scale_rad=SCALE_RAD, reward_shape="quadratic",
@@ -221,9 +221,43 @@ def test_error_model_sac_recovers_a_planted_bias():
 
 
 def test_error_model_sac_needs_its_pieces():
-    model, _, _ = _planted_sac(np.zeros(3), gamma=0.5)
+    """Refused when learning starts, before a single measurement."""
+    model, env, _ = _planted_sac(np.zeros(3), gamma=0.5)
     with pytest.raises(ValueError, match="gamma must be 0"):
         model.learn(310)
+    assert model.num_timesteps == 0 and model.replay_buffer.size() == 0
     model, _, _ = _planted_sac(np.zeros(3), error_for=False)
     with pytest.raises(ValueError, match="error_for"):
         model.learn(310)
+    model, _, _ = _planted_sac(np.zeros(3))
+    model.critic.reward_shape = "linear"  # the env's is quadratic
+    with pytest.raises(ValueError, match="reward_shape"):
+        model.learn(310)
+
+
+def test_error_model_sac_saves_and_loads_as_sac():
+    """What RLCompensator does: a trained ErrorModelSAC saved, loaded by SB3's plain SAC (and by
+    itself), predicts the same actions."""
+    from stable_baselines3 import SAC
+
+    model, _, base = _planted_sac(np.array([0.01, 0.0, 0.0]))
+    model.learn(400)
+    data = io.BytesIO()
+    model.replay_buffer_kwargs = {}
+    model.save(data)
+    obs = normalise_observation(np.array([[1.0, 2.0, 0.0]] * 3), np.zeros((3, 3)), base.command(np.array([[1.0, 2.0, 0.0]] * 3)))
+    want, _ = model.predict(obs, deterministic=True)
+    for cls in (SAC, parts.ErrorModelSAC):
+        data.seek(0)
+        got, _ = cls.load(data, device="cpu").predict(obs, deterministic=True)
+        np.testing.assert_array_equal(got, want)
+
+
+def test_relu_and_plain_sb3_settings_train():
+    from fourrrr import rl
+
+    for critic, copies in (("mlp", 0), ("error-model", 2)):
+        cfg = rl.TrainConfig(total_timesteps=120, learning_starts=60, batch_size=16, backend="analytic", progress=False,
+                             activation="relu", critic=critic, hindsight_copies=copies)
+        model, _, _ = rl.train(rl.DEFAULT_BASE, cfg)
+        assert isinstance(model.actor.latent_pi[1], torch.nn.ReLU)

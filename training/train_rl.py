@@ -5,8 +5,8 @@ compensator (the residual MLP of ``models/``), trained in ``FourRRR-v0`` from me
 then every policy and its base alone are tested on P1..P8, each approached from random
 previous targets, open loop, and compared over the training seeds with the measurement budget
 and the repeatability floor. SAC / TD3 learn with hindsight twins of every measurement and a
-critic shaped like the reward (``fourrrr.rl.parts``; ``--critic mlp --hindsight-copies 0`` is
-plain SB3).
+critic shaped like the reward, fitted to the measured error vector (``fourrrr.rl.parts``;
+``--critic mlp --hindsight-copies 0 --activation relu`` is plain SB3).
 
     python training/train_rl.py                                  # 3 seeds, saves models/rl_policy.{zip,json}
     python training/train_rl.py --total-timesteps 5000 --seeds 0 --out /tmp/p.json

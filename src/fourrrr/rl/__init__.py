@@ -326,7 +326,7 @@ class TrainConfig:
     action_scale_rad: float = ACTION_SCALE_RAD
     """joint correction at |action| = 1 [rad] (3e-4 rad moves the platform ~34 µm)"""
     reward_scale_mm: float = REWARD_SCALE_MM
-    """reward = -(weighted measured error) / this [mm]"""
+    """error unit of the reward: reward = -h(weighted measured error / this), h the reward_shape's norm [mm]"""
     reward_shape: Literal["linear", "squared", "quadratic"] = "quadratic"
     """env reward: minus the weighted measured error, its square, or minus its squared Euclidean norm
     ("quadratic": the policy then minimises the mean squared error, what an RMS figure measures)"""
@@ -465,7 +465,7 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
         kwargs: dict[str, Any] = dict(seed=cfg.seed, device="cpu", verbose=0, learning_rate=cfg.learning_rate,
                                       gamma=cfg.gamma, tensorboard_log=cfg.tensorboard or None,
                                       policy_kwargs={"net_arch": list(cfg.net_arch),
-                                                     "activation_fn": getattr(torch.nn, cfg.activation.capitalize())})
+                                                     "activation_fn": {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[cfg.activation]})
         policy: Any = "MlpPolicy"
         if off_policy:
             from fourrrr.rl import parts

@@ -34,8 +34,9 @@ random-action rewards, −19 %). Three facts of the problem fix that, none of wh
   a norm of the measured error vector (the env's ``reward_error``: HER's achieved goal against the
   desired one), so the critic's predicted error ``e + G a`` is regressed on that vector, for every
   measurement and twin, rather than its norm on the scalar reward; c then takes what the reward
-  leaves. The actor and SAC's entropy learn as in SB3 against the critics' Q. Measured (seed 0,
-  20,000 measurements): the same critic fitted to the scalar reward +3.7 %, to the vector +23 %.
+  leaves. The actor maximises the mean of the critics (less SAC's entropy term). Measured (seed 0,
+  20,000 measurements, quadratic reward): the same critic fitted to the scalar reward +3.7 %
+  (ReLU) / +6.5 % (tanh), to the vector +23.7 % (tanh).
 """
 
 from __future__ import annotations
@@ -277,7 +278,7 @@ def _fit_critic(model: Any, replay: Any, errors: th.Tensor) -> float:
     achieved goal the reward is computed from); the offset c, a linear read-out of the *detached*
     hidden features, on the rest of the reward (the noise), so that Q stays the expected reward.
     Regressing c through the shared hidden layers would swamp the error's gradient with the
-    heavy-tailed rewards' (measured, seed 0: +7 to +10 % instead of +17 %)."""
+    heavy-tailed rewards' (measured, seed 0, batch 256: +10.7 % instead of +23.2 %)."""
     loss = th.zeros(())
     for err, offset in model.critic.errors(replay.observations, replay.actions):
         q = model.critic.q_of(err.detach(), offset)
@@ -289,22 +290,39 @@ def _fit_critic(model: Any, replay: Any, errors: th.Tensor) -> float:
 
 
 def _check_bandit(model: Any) -> None:
+    """Refuse a setting the vector fit cannot serve."""
+    name = type(model).__name__
     if model.gamma != 0:
-        raise ValueError(f"{type(model).__name__} fits a one-step error model: gamma must be 0, got {model.gamma}")
+        raise ValueError(f"{name} fits a one-step error model: gamma must be 0, got {model.gamma}")
     if not isinstance(model.critic, ErrorModelCritic) or not isinstance(model.replay_buffer, HindsightReplayBuffer) \
             or model.replay_buffer.hindsight is None or model.replay_buffer.hindsight.error_for is None:
-        raise ValueError(f"{type(model).__name__} needs an ErrorModel policy and a HindsightReplayBuffer "
-                         "whose Hindsight has error_for")
+        raise ValueError(f"{name} needs an ErrorModel policy and a HindsightReplayBuffer whose Hindsight has error_for")
+    env_shape = getattr(getattr(model.replay_buffer.hindsight.reward_for, "__self__", None), "reward_shape", None)
+    if env_shape is not None and env_shape != model.critic.reward_shape:
+        # the offset c is fitted to the env's rewards through the critic's h: the two must agree
+        raise ValueError(f"{name}: the critic's reward_shape {model.critic.reward_shape!r} is not the env's {env_shape!r}")
+    if model._vec_normalize_env is not None:
+        raise ValueError(f"{name} does not work with VecNormalize (the stored error vectors are not normalised)")
 
 
-class ErrorModelSAC(SAC):
+class _BanditSetup:
+    """Mixin: run :func:`_check_bandit` when learning starts, before the first measurement (not at
+    construction: ``load`` builds the model without the buffer's hindsight, which predicting
+    does not need)."""
+
+    def learn(self, *args: Any, **kwargs: Any):
+        _check_bandit(self)
+        return super().learn(*args, **kwargs)
+
+
+class ErrorModelSAC(_BanditSetup, SAC):
     """SB3's SAC for ``gamma = 0`` whose critics are fitted to the measured error *vector*, not the
     scalar reward: each critic ``Q = -h(e(s) + G(s) a) - c(s)`` (:class:`ErrorModelCritic`) is the
     env's reward of a predicted pose error, and the prediction is regressed on the error the
     tracker measured (``Hindsight.error_for``, stored by :class:`HindsightReplayBuffer` for every
-    row, twins included), the offset c on the rest of the reward. The actor and the entropy
-    coefficient learn exactly as in SAC (maximise min Q - α log π). With one step per episode
-    of consequence (γ = 0) there is no bootstrapped target.
+    row, twins included), the offset c on the rest of the reward. The actor maximises the *mean*
+    of the critics less α log π (SAC takes their minimum, against the over-estimation of a
+    bootstrapped target, which γ = 0 does not have); the entropy coefficient learns as in SAC.
 
     Why: the reward is a norm of that vector, so the vector carries all it says and more (its
     direction); at this noise level (6 µm of bias under 5 µm of scatter) regressing the norm
@@ -316,13 +334,12 @@ class ErrorModelSAC(SAC):
     """
 
     def train(self, gradient_steps: int, batch_size: int = 64) -> None:
-        _check_bandit(self)
         self.policy.set_training_mode(True)
         optimizers = [self.actor.optimizer, self.critic.optimizer]
         if self.ent_coef_optimizer is not None:
             optimizers += [self.ent_coef_optimizer]
         self._update_learning_rate(optimizers)
-        ent_coefs, actor_losses, critic_losses = [], [], []
+        ent_coefs, ent_coef_losses, actor_losses, critic_losses = [], [], [], []
         for _ in range(gradient_steps):
             replay, errors = self.replay_buffer.sample_with_errors(batch_size, env=self._vec_normalize_env)
             if self.use_sde:
@@ -332,6 +349,7 @@ class ErrorModelSAC(SAC):
             if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
                 ent_coef = th.exp(self.log_ent_coef.detach())
                 ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                ent_coef_losses.append(float(ent_coef_loss.item()))
                 self.ent_coef_optimizer.zero_grad()
                 ent_coef_loss.backward()
                 self.ent_coef_optimizer.step()
@@ -352,16 +370,18 @@ class ErrorModelSAC(SAC):
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/ent_coef", np.mean(ent_coefs))
+        if ent_coef_losses:
+            self.logger.record("train/ent_coef_loss", np.mean(ent_coef_losses))
         self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
 
 
-class ErrorModelTD3(TD3):
-    """SB3's TD3 for ``gamma = 0`` with the critic fit of :class:`ErrorModelSAC` (the actor as in
-    TD3: maximise Q1, delayed updates). Needs ``policy=ErrorModelTD3Policy``."""
+class ErrorModelTD3(_BanditSetup, TD3):
+    """SB3's TD3 for ``gamma = 0`` with the critic fit of :class:`ErrorModelSAC` (the actor
+    maximises the mean of the critics, not TD3's first one; delayed updates as in TD3). Needs
+    ``policy=ErrorModelTD3Policy``."""
 
     def train(self, gradient_steps: int, batch_size: int = 100) -> None:
-        _check_bandit(self)
         self.policy.set_training_mode(True)
         self._update_learning_rate([self.actor.optimizer, self.critic.optimizer])
         actor_losses, critic_losses = [], []
