@@ -92,6 +92,15 @@ def read_model_file(path: str | os.PathLike, kind: str | None = None) -> tuple[s
     return str(doc.get("kind")), payload
 
 
+def metadata_fields(payload: dict, path: str | os.PathLike, kind: str, *names: str) -> tuple[Any, ...]:
+    """The values of ``names`` in a model file's payload, in order; a missing one is a
+    :class:`ModelFileError` naming the file, the kind and the field."""
+    missing = [name for name in names if name not in payload]
+    if missing:
+        raise ModelFileError(f"{path}: {kind} metadata lacks {missing[0]!r}")
+    return tuple(payload[name] for name in names)
+
+
 def read_sidecar(path: str | os.PathLike, field: str, name: str, digest: str, what: str) -> tuple[Path, bytes]:
     """The file ``name`` (metadata field ``field``) beside the model file ``path``, read and checked
     against the SHA-256 ``digest`` recorded for it; ``what`` names it in the errors. Returns (its path, its bytes)."""

@@ -48,8 +48,8 @@ import numpy.typing as npt
 
 from fourrrr.determinism import single_threaded
 from fourrrr.calibration import PHI_SIGMA_RAD, TRACKER_SIGMA_MM, parameter_scale
-from fourrrr.compensation import (GeometricCompensator, ModelFileError, atomic_write_bytes, read_model_file,
-                                  read_sidecar, write_model_file)
+from fourrrr.compensation import (GeometricCompensator, ModelFileError, atomic_write_bytes, metadata_fields,
+                                  read_model_file, read_sidecar, write_model_file)
 from fourrrr.error_model import transfer_matrix
 from fourrrr.geometry import GEOMETRY_VERSION, I_DALPHA, N_CHAINS, PARAMS_PER_CHAIN, Geometry
 from fourrrr.kinematics import as_batch, chain_state, forward
@@ -485,12 +485,7 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
     """Loader for ``compensation.LOADERS["residual-mlp"]``: checks the metadata and the weights hash."""
     torch = _torch()
     path = Path(path)
-    try:
-        variant = payload["variant"]
-        wname = payload["weights_file"]
-        digest = payload["weights_sha256"]
-    except KeyError as exc:
-        raise ModelFileError(f"{path}: residual-mlp metadata lacks {exc}") from None
+    variant, wname, digest = metadata_fields(payload, path, "residual-mlp", "variant", "weights_file", "weights_sha256")
     if variant not in VARIANTS:
         raise ModelFileError(f"{path}: unknown residual-mlp variant {variant!r}")
     if payload.get("weights_format") != WEIGHTS_FORMAT:

@@ -51,8 +51,8 @@ import numpy.typing as npt
 
 from fourrrr.determinism import single_thread_pool
 from fourrrr.fileio import atomic_write_bytes
-from fourrrr.compensation import (Compensator, ModelFileError, load as load_compensator, read_model_file,
-                                  read_sidecar, write_model_file)
+from fourrrr.compensation import (Compensator, ModelFileError, load as load_compensator, metadata_fields,
+                                  read_model_file, read_sidecar, write_model_file)
 from fourrrr.geometry import N_CHAINS
 try:
     from fourrrr.kinematics import as_batch as _as_batch
@@ -274,15 +274,11 @@ def _find_base(path: Path, name: str) -> Path:
 def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
     """Loader for ``compensation.LOADERS["rl-policy"]``: verifies the zip's and the base's SHA-256."""
     path = Path(path)
-    try:
-        algo, zname, zdigest = payload["algorithm"], payload["zip_file"], payload["zip_sha256"]
-        bname = payload["base_file"]
-        # files from before base_payload_sha256 pin the base file's bytes
-        bkey, bdigest = (("payload", payload["base_payload_sha256"]) if "base_payload_sha256" in payload
-                         else ("file", payload["base_sha256"]))
-        scale = float(payload["action_scale_rad"])
-    except KeyError as exc:
-        raise ModelFileError(f"{path}: rl-policy metadata lacks {exc}") from None
+    # files from before base_payload_sha256 pin the base file's bytes
+    bfield = "base_payload_sha256" if "base_payload_sha256" in payload else "base_sha256"
+    algo, zname, zdigest, bname, bdigest, scale = metadata_fields(
+        payload, path, KIND, "algorithm", "zip_file", "zip_sha256", "base_file", bfield, "action_scale_rad")
+    scale = float(scale)
     if algo not in ALGORITHMS:
         raise ModelFileError(f"{path}: unknown algorithm {algo!r}; known: {', '.join(ALGORITHMS)}")
     if payload.get("obs_normalisation_version") != OBS_NORMALISATION_VERSION:
@@ -290,7 +286,7 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
                              f"this fourrrr builds version {OBS_NORMALISATION_VERSION}; retrain the policy")
     zpath, zdata = read_sidecar(path, "zip_file", zname, zdigest, "policy")
     bpath = _find_base(path, bname)
-    if (base_digest(bpath) if bkey == "payload" else sha256_file(bpath)) != bdigest:
+    if (base_digest(bpath) if bfield == "base_payload_sha256" else sha256_file(bpath)) != bdigest:
         raise ModelFileError(f"{path}: base compensator {bpath} has changed since the policy was trained on it "
                              f"(SHA-256 mismatch); retrain the policy on the new base")
     base = load_compensator(bpath)
