@@ -210,7 +210,8 @@ class HindsightReplayBuffer(ReplayBuffer):
             raise ValueError("HindsightReplayBuffer does not work with optimize_memory_usage=True")
         self.hindsight = hindsight
         # the error vector (reward units) each row's reward is a norm of, where hindsight.error_for is given
-        self.errors = np.zeros((self.buffer_size, self.n_envs, ERROR_DIMS), dtype=np.float32)
+        stores_errors = hindsight is not None and hindsight.error_for is not None
+        self.errors = np.zeros((self.buffer_size if stores_errors else 0, self.n_envs, ERROR_DIMS), dtype=np.float32)
         self._pending: list[tuple[Any, ...]] = []
         self.relabelled = 0
         self.dropped = 0
