@@ -7,6 +7,8 @@ import json
 import numpy as np
 import pytest
 
+from fourrrr import compensation
+from fourrrr.fileio import PathError
 from fourrrr.compensation import (Compensator, GeometricCompensator, IDWCompensator, ModelFileError, idw, load,
                                   read_model_file)
 from fourrrr.geometry import Geometry, random_errors
@@ -78,9 +80,16 @@ def test_corrupt_or_mismatched_files_are_refused(tmp_path):
     with pytest.raises(ModelFileError, match="geometry version"):
         load(tmp_path / "other.json")
 
+    # the checksum covers the kind: relabelling is caught as an edit; a new kind with a
+    # recomputed checksum is an unknown kind
     (tmp_path / "kind.json").write_text(json.dumps(dict(doc, kind="teleport")))
-    with pytest.raises(ModelFileError, match="unknown compensator kind"):
+    with pytest.raises(ModelFileError, match="checksum"):
         load(tmp_path / "kind.json")
+    relabelled = dict(doc, kind="teleport")
+    relabelled["sha256"] = compensation._digest(relabelled)
+    (tmp_path / "kind2.json").write_text(json.dumps(relabelled))
+    with pytest.raises(ModelFileError, match="unknown compensator kind"):
+        load(tmp_path / "kind2.json")
 
     (tmp_path / "alien.json").write_text(json.dumps({"hello": 1}))
     with pytest.raises(ModelFileError, match="not a fourrrr compensator"):
@@ -100,7 +109,7 @@ def test_save_is_atomic_and_keeps_old_file_on_failure(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(c.os, "replace", boom)
-    with pytest.raises(OSError):
+    with pytest.raises(PathError, match="disk full"):
         GeometricCompensator(Geometry.from_errors(np.full(28, 1e-4))).save(path)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["m.json"]  # no temp file left

@@ -77,8 +77,8 @@ def test_predistortion_reaches_fixed_point(planted):
 
 def test_save_load_round_trip_via_compensation_load(planted, tmp_path):
     comp = planted[3]
-    comp.save(tmp_path / "m.json")
-    assert (tmp_path / "m.pt").exists()
+    weights = comp.save(tmp_path / "m.json")
+    assert weights.parent == tmp_path and weights.name.startswith("m-") and weights.suffix == ".pt"
     loaded = compensation.load(tmp_path / "m.json")
     assert isinstance(loaded, learned.LearnedCompensator)
     np.testing.assert_array_equal(loaded.command(TEST_POINTS), comp.command(TEST_POINTS))
@@ -91,15 +91,14 @@ def test_save_load_round_trip_via_compensation_load(planted, tmp_path):
 
 def test_corrupt_or_missing_weights_refused(planted, tmp_path):
     comp = planted[3]
-    comp.save(tmp_path / "m.json")
-    w = tmp_path / "m.pt"
+    w = comp.save(tmp_path / "m.json")
     data = bytearray(w.read_bytes())
     data[len(data) // 2] ^= 0xFF
     w.write_bytes(bytes(data))
     with pytest.raises(compensation.ModelFileError, match="SHA-256"):
         compensation.load(tmp_path / "m.json")
     w.unlink()
-    with pytest.raises(compensation.ModelFileError, match="missing"):
+    with pytest.raises(compensation.ModelFileError, match="no such weights file"):
         compensation.load(tmp_path / "m.json")
 
 

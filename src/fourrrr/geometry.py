@@ -38,6 +38,20 @@ I_DALPHA, I_DL1, I_DBETA, I_DL3, I_DXO, I_DYO, I_DL2 = range(PARAMS_PER_CHAIN)
 
 #: Version of the geometry definition; saved models record it and refuse a mismatch.
 GEOMETRY_VERSION = 1
+MAX_LENGTH_MM = 1e4  # a link or radius beyond 10 m is no planar positioner's: a file asking for one is not ours [mm]
+MAX_ERROR = 1e3  # bound on any one geometric error in a file [mm or rad]: far past any calibration's
+
+#: JSON Schema of :meth:`Geometry.to_dict` (a model file's geometry is validated against it before use).
+GEOMETRY_SCHEMA: dict = {
+    "type": "object", "required": ["version", "L1_mm", "L2_mm", "L3_mm", "L4_mm", "errors"],
+    "additionalProperties": False,
+    "properties": {
+        "version": {"const": GEOMETRY_VERSION},
+        **{f"L{k}_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_LENGTH_MM} for k in range(1, 5)},
+        "errors": {"type": "array", "minItems": N_PARAMS, "maxItems": N_PARAMS,
+                   "items": {"type": "number", "minimum": -MAX_ERROR, "maximum": MAX_ERROR}},
+    },
+}
 
 
 def param_index(name: str) -> int:

@@ -28,8 +28,10 @@ predictive uncertainty.
 
 Files: ``<stem>.json`` (a ``compensation.write_model_file`` document: geometry, features,
 normalisation, architecture, training-data hash, versions, the weights file name and its
-SHA-256) and ``<stem>.pt`` (a ``torch.save`` of the state dict, loaded with
-``weights_only=True``). Both are written atomically. Training is deterministic: same data and
+SHA-256; validated against :data:`PAYLOAD_SCHEMA` before use) and ``<stem>-<sha16>.pt`` (a
+``torch.save`` of the state dict, content-addressed, loaded with ``weights_only=True``). Both are
+written atomically, the weights first, so replacing a model never leaves a JSON whose weights
+are gone. Training is deterministic: same data and
 seed give byte-identical weights files.
 """
 
@@ -48,10 +50,9 @@ import numpy.typing as npt
 
 from fourrrr.determinism import single_threaded
 from fourrrr.calibration import PHI_SIGMA_RAD, TRACKER_SIGMA_MM, parameter_scale
-from fourrrr.compensation import (GeometricCompensator, ModelFileError, atomic_write_bytes, metadata_fields,
-                                  read_model_file, read_sidecar, write_model_file)
+from fourrrr.compensation import GeometricCompensator, ModelFileError, read_model_file, read_sidecar, write_model_file
 from fourrrr.error_model import transfer_matrix
-from fourrrr.geometry import GEOMETRY_VERSION, I_DALPHA, N_CHAINS, PARAMS_PER_CHAIN, Geometry
+from fourrrr.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION, I_DALPHA, N_CHAINS, PARAMS_PER_CHAIN, Geometry
 from fourrrr.kinematics import as_batch, chain_state, forward
 
 KIND = "residual-mlp"
@@ -74,6 +75,53 @@ DOMAIN_RAMP_MM = 3.0
 PREDISTORT_TOL_MM = 1e-7
 PREDISTORT_MAX_ITER = 30
 _DALPHA_COLS = np.arange(N_CHAINS) * PARAMS_PER_CHAIN + I_DALPHA
+
+
+MAX_MEMBERS = 64  # ensemble members a model file may ask for [-]
+MAX_HIDDEN = 1024  # hidden units per network a model file may ask for [-]
+MAX_HARMONICS = 64  # Fourier harmonics per chain a model file may ask for [-]
+
+
+def _numbers(n: int | None = None) -> dict:
+    return {"type": "array", "items": {"type": "number"}, **({"minItems": n, "maxItems": n} if n else {})}
+
+
+#: JSON Schema of a residual-mlp payload: every field a loader reads, with its type and bounds.
+PAYLOAD_SCHEMA: dict = {
+    "type": "object",
+    "required": ["variant", "weights_file", "weights_sha256", "weights_format", "geometry", "geometry_version",
+                 "mode", "domain", "features", "normalisation", "architecture"],
+    "properties": {
+        "variant": {"enum": list(VARIANTS)},
+        "weights_file": {"type": "string", "minLength": 1, "maxLength": 255},
+        "weights_sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
+        "weights_format": {"const": WEIGHTS_FORMAT},
+        "geometry": GEOMETRY_SCHEMA,
+        "geometry_version": {"const": GEOMETRY_VERSION},
+        "mode": {"enum": [1, -1]},
+        "domain": {"oneOf": [{"type": "null"}, {
+            "type": "object", "required": ["lo_mm_mm_rad", "hi_mm_mm_rad", "ramp_mm", "fallback_geometry"],
+            "properties": {"lo_mm_mm_rad": _numbers(3), "hi_mm_mm_rad": _numbers(3),
+                           "ramp_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e3},
+                           "fallback_geometry": GEOMETRY_SCHEMA, "rule": {"type": "string"}},
+            "additionalProperties": False}]},
+        "features": {"type": "object", "required": ["kind"], "properties": {
+            "kind": {"enum": ["fourier-half-range", "pose"]},
+            "harmonics": {"type": "integer", "minimum": 1, "maximum": MAX_HARMONICS},
+            "lo_rad": _numbers(N_CHAINS), "hi_rad": _numbers(N_CHAINS), "input": {"type": "string"}}},
+        "normalisation": {"type": "object"},
+        "architecture": {"type": "object", "required": ["members", "hidden", "shapes"], "properties": {
+            "members": {"type": "integer", "minimum": 1, "maximum": MAX_MEMBERS},
+            "hidden": {"type": "integer", "minimum": 1, "maximum": MAX_HIDDEN},
+            "shapes": {"type": "object", "additionalProperties": {
+                "type": "array", "maxItems": 4, "items": {"type": "integer", "minimum": 1, "maximum": 4096}}}}},
+        "versions": {"type": "object"},
+        "training": {"type": "object"},
+        "training_data_sha256": {"type": "string"},
+        "uncertainty": {"type": "object"},
+        "source": {"type": "object"},
+    },
+}
 
 
 def noise_weights() -> npt.NDArray[np.float64]:
@@ -446,7 +494,8 @@ class LearnedCompensator:
         return buf.getvalue()
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write ``<stem>.pt`` then ``<stem>.json`` (both atomically); returns the weights path."""
+        """Write the weights (``<stem>-<sha16>.pt``) then ``<stem>.json``, both atomically (see
+        ``compensation.write_model_file``); returns the weights path."""
         import torch
 
         import fourrrr
@@ -454,13 +503,8 @@ class LearnedCompensator:
         path = Path(path)
         if path.suffix != ".json":
             path = path.with_suffix(".json")
-        weights = path.with_suffix(".pt")
-        data = self.weights_bytes()
-        atomic_write_bytes(weights, data)
         payload = {
             "variant": self.variant,
-            "weights_file": weights.name,
-            "weights_sha256": hashlib.sha256(data).hexdigest(),
             "weights_format": WEIGHTS_FORMAT,
             "geometry": self.geometry.to_dict(),
             "geometry_version": GEOMETRY_VERSION,
@@ -477,38 +521,66 @@ class LearnedCompensator:
                          "python": platform.python_version()},
             **{k: v for k, v in self.meta.items() if k not in ("variant",)},
         }
-        write_model_file(path, KIND, payload)
-        return weights
+        write_model_file(path, KIND, payload, sidecars={"weights_file": (".pt", self.weights_bytes())})
+        return path.parent / read_model_file(path, KIND)[1]["weights_file"]
+
+
+def expected_shapes(variant: str, members: int, hidden: int, width: int) -> dict[str, list[int]]:
+    """Parameter shapes of an ensemble (see ``_ensemble_params``); ``width`` the input features."""
+    chains = [N_CHAINS] if variant == "structured" else []
+    out = 1 if variant == "structured" else 3
+    shapes = {"w1": [members, *chains, width, hidden], "b1": [members, *chains, hidden],
+              "w2": [members, *chains, hidden, out], "b2": [members, *chains, out],
+              "lin": [members, *chains, width, out]}
+    if variant == "structured":
+        shapes["prior"] = [N_CHAINS, width]
+    return shapes
 
 
 def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
-    """Loader for ``compensation.LOADERS["residual-mlp"]``: checks the metadata and the weights hash."""
+    """Loader for ``compensation.KINDS["residual-mlp"]`` (``payload`` already matches
+    :data:`PAYLOAD_SCHEMA`): checks the weights' hash, shapes and values."""
     torch = _torch()
     path = Path(path)
-    variant, wname, digest = metadata_fields(payload, path, "residual-mlp", "variant", "weights_file", "weights_sha256")
-    if variant not in VARIANTS:
-        raise ModelFileError(f"{path}: unknown residual-mlp variant {variant!r}")
-    if payload.get("weights_format") != WEIGHTS_FORMAT:
-        raise ModelFileError(f"{path}: weights format {payload.get('weights_format')!r}, this fourrrr reads "
-                             f"{WEIGHTS_FORMAT}")
-    wpath, data = read_sidecar(path, "weights_file", wname, digest, "weights")
+    variant = payload["variant"]
+    if (variant == "structured") != (payload["features"]["kind"] == "fourier-half-range"):
+        raise ModelFileError(f"{path}: residual-mlp variant {variant!r} with features of kind "
+                             f"{payload['features']['kind']!r}")
+    features = None
+    width = 3  # pose inputs (x, y, L3 phi)
+    if variant == "structured":
+        f = payload["features"]
+        if "harmonics" not in f or "lo_rad" not in f or "hi_rad" not in f:
+            raise ModelFileError(f"{path}: residual-mlp features lack harmonics, lo_rad or hi_rad")
+        features = FourierFeatures.from_dict(f)
+        if not all(h > lo for lo, h in zip(features.lo, features.hi)):
+            raise ModelFileError(f"{path}: residual-mlp features: every hi_rad must exceed its lo_rad")
+        width = features.width
+    arch = payload["architecture"]
+    expect = expected_shapes(variant, arch["members"], arch["hidden"], width)
+    if arch["shapes"] != expect:
+        raise ModelFileError(f"{path}: residual-mlp architecture shapes {arch['shapes']} do not fit "
+                             f"{arch['members']} members of {arch['hidden']} hidden units on {width} inputs")
+    wpath, data = read_sidecar(path, "weights_file", payload["weights_file"], payload["weights_sha256"], "weights")
     try:
         state = torch.load(io.BytesIO(data), weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
-        raise ModelFileError(f"{path}: cannot load weights {wpath}: {exc}") from None
-    expect = payload.get("architecture", {}).get("shapes", {})
+    except Exception:  # noqa: BLE001 - any unpickling failure is a bad file
+        raise ModelFileError(f"{path}: weights file {wpath} is not a plain tensor file (refused without "
+                             f"unpickling anything)") from None
     if not isinstance(state, dict) or set(state) != set(expect) or any(
-            list(state[k].shape) != list(expect[k]) for k in expect):
-        raise ModelFileError(f"{path}: weights in {wpath} do not match the architecture in the metadata")
-    features = None if variant == "pose" else FourierFeatures.from_dict(payload["features"])
-    geometry = Geometry.from_dict(payload["geometry"])
+            not isinstance(state[k], torch.Tensor) or list(state[k].shape) != expect[k]
+            or state[k].dtype != torch.float64 or not bool(torch.isfinite(state[k]).all()) for k in expect):
+        raise ModelFileError(f"{path}: weights in {wpath} do not match the architecture in the metadata "
+                             f"(names, shapes, float64, finite)")
+    domain = None
+    if payload["domain"] is not None:
+        d = payload["domain"]
+        if not all(h >= lo for lo, h in zip(d["lo_mm_mm_rad"], d["hi_mm_mm_rad"])):
+            raise ModelFileError(f"{path}: residual-mlp domain: every hi must be at least its lo")
+        domain = Domain.from_dict(d)
     meta = {k: v for k, v in payload.items() if k in ("training", "training_data_sha256", "uncertainty", "source")}
-    try:
-        domain = None if payload.get("domain") is None else Domain.from_dict(payload["domain"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ModelFileError(f"{path}: bad 'domain' in the metadata: {exc}") from None
-    return LearnedCompensator(geometry, variant, dict(state), features, meta, mode=int(payload.get("mode", 1)),
-                              domain=domain)
+    return LearnedCompensator(Geometry.from_dict(payload["geometry"]), variant, dict(state), features, meta,
+                              mode=payload["mode"], domain=domain)
 
 
 def load(path: str | os.PathLike) -> LearnedCompensator:
