@@ -150,7 +150,7 @@ def test_nonfinite_input_raises_value_error(bad):
         with pytest.raises(ValueError, match="finite") as exc:
             fn(g, x)
         assert not isinstance(exc.value, WorkspaceError)
-        with pytest.raises(ValueError, match="row 1"):
+        with pytest.raises(ValueError, match="row 2,"):  # rows are counted from 1, as in a file
             fn(g, np.array([np.zeros(len(x)), x]))
 
 

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fourrrr.cli import main
+from fourrrr.fileio import PathError
 from fourrrr.geometry import N_PARAMS, Geometry, random_errors
 from fourrrr.kinematics import forward, inverse
 from fourrrr.measurement import (
@@ -150,7 +151,8 @@ def _measurements(n=48, seed=0, phi_deg=0.0) -> Measurements:
     targets = grid_plan(7, 60.0)[:n].copy()
     targets[:, 2] = np.radians(phi_deg) + rng.normal(0, 0.01, n)  # arbitrary radian floats
     alpha = inverse(Geometry.nominal(), targets)
-    m1, m2 = LaserTracker(seed=seed).measure(targets + rng.normal(0, 0.05, targets.shape))
+    # errors of a real robot's size: 0.05 mm and 1 mrad (read_csv refuses implausible rows)
+    m1, m2 = LaserTracker(seed=seed).measure(targets + rng.normal(0, 1.0, targets.shape) * [0.05, 0.05, 1e-3])
     return Measurements(targets, alpha, m1, m2)
 
 
@@ -173,7 +175,7 @@ def test_csv_round_trip_bit_exact(tmp_path):
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.floats(-10.0, 10.0, allow_nan=False), min_size=1, max_size=20, unique=True))
+@given(st.lists(st.floats(-1.0, 1.0, allow_nan=False), min_size=1, max_size=20, unique=True))  # reachable: |phi| < 57°
 def test_angle_text_round_trip_any_float(tmp_path_factory, phis):
     path = tmp_path_factory.mktemp("t") / "targets.csv"
     t = np.column_stack([np.arange(len(phis), dtype=float), np.zeros(len(phis)), phis])
@@ -285,7 +287,7 @@ def test_failed_write_never_clobbers(tmp_path, monkeypatch):
         raise OSError("disk gone")
 
     monkeypatch.setattr(mm.os, "replace", boom)
-    with pytest.raises(OSError, match="disk gone"):
+    with pytest.raises(PathError, match="disk gone; nothing written"):
         write_csv(path, _measurements(6, seed=1))
     assert path.read_bytes() == before
     assert os.listdir(tmp_path) == ["data.csv"]

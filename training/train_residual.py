@@ -35,7 +35,7 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     measurements: Optional[str] = None
     """train from a lab's measurement CSV (SPEC §10) instead of the simulator (no evaluation then)"""
     out: str = "models/residual_mlp.json"
-    """where the model goes: PATH.json (metadata) and PATH.pt (weights); empty string: do not save"""
+    """where the model goes: PATH.json (metadata) and PATH-<sha16>.pt (weights) beside it; empty string: do not save"""
     variant: Literal["structured", "pose"] = "structured"
     """which MLP variant to save: per-chain joint-space (structured) or plain pose-space"""
     progress: bool = True
@@ -50,9 +50,26 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """where the learning-curve PNG goes"""
 
 
+def check_args(args: Args) -> None:
+    """Refuse, before any work, what the library would only find late or not at all."""
+    from fourrrr.fileio import check_output
+
+    for name in ("seed", "robot_seed", "budget", "curve_seeds"):
+        value = getattr(args, name)
+        if value is not None and value < 0:
+            raise ValueError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
+    if args.out:
+        if not args.out.endswith(".json"):
+            raise ValueError(f"--out {args.out!r} must end in .json (the weights go beside it)")
+        check_output(args.out, "model file", inputs=[args.measurements])
+    if args.learning_curve:
+        check_output(args.curve_png, "learning-curve figure")
+
+
 def main(args: Args) -> int:
     from fourrrr import pipeline
 
+    check_args(args)
     a = asdict(args)
     common = {k: a[k] for k in (*HYPERPARAMETERS, "progress")}
     if args.learning_curve:

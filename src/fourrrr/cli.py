@@ -11,14 +11,40 @@ from typing import Callable
 from fourrrr.presets import PRESETS
 
 Handler = Callable[[argparse.Namespace], int]
+MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
+
+
+def counting_int(minimum: int, maximum: int = MAX_SEED) -> Callable[[str], int]:
+    """An argparse ``type``: an integer in [minimum, maximum]; argparse names the option in its error."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(f"{value} is outside {minimum}..{maximum}")
+        return value
+
+    return parse
+
+
+SEED = counting_int(0)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (the usage block is what ``--help`` is for)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def _add_robot_args(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that builds a simulated robot."""
     p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
-    p.add_argument("--robot-seed", type=int, default=None,
+    p.add_argument("--robot-seed", type=SEED, default=None,
                    help="draw robot N of the preset's kind instead of the embedded one")
-    p.add_argument("--seed", type=int, default=0, help="servo-noise and tracker-noise seed (default: 0)")
+    p.add_argument("--seed", type=SEED, default=0, help="servo-noise and tracker-noise seed (default: 0)")
     p.add_argument("--backend", default="pymunk", choices=("pymunk", "analytic"),
                    help="pymunk rigid-body simulation (default) or the analytic equilibrium")
     p.add_argument("--no-nongeometric", action="store_true", help="switch every non-geometric error off")
@@ -39,9 +65,11 @@ def _add_measure(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     def handler(args) -> int:
+        from fourrrr.fileio import check_output
         from fourrrr.measurement import LaserTracker, plan, run_campaign, write_csv
         from fourrrr.presets import make_robot
 
+        check_output(args.output, "measurement CSV")
         robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
                            nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
         tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
@@ -58,7 +86,8 @@ def _add_repeatability(sub) -> None:
     """``fourrrr repeatability``: the ISO 9283 test of Table III (SPEC §7)."""
     p = sub.add_parser("repeatability", help="ISO 9283 pose repeatability, beside the paper's Table III (SPEC §7)")
     _add_robot_args(p)
-    p.add_argument("--cycles", type=int, default=30, help="cycles P6 -> P1 (default: 30, as the paper)")
+    p.add_argument("--cycles", type=counting_int(2, 10**6), default=30,
+                   help="cycles P6 -> P1 (default: 30, as the paper)")
     p.add_argument("--sensor", default="keyence", choices=("keyence", "tracker"),
                    help="keyence: the paper's 0.025 µm displacement sensor (default); tracker: the AT901-B")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -68,8 +97,6 @@ def _add_repeatability(sub) -> None:
         from fourrrr.presets import make_robot
         from fourrrr.repeatability import iso9283, keyence_sensor
 
-        if args.cycles < 2:
-            p.error("--cycles must be >= 2")
         robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
                            nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
         sensor = keyence_sensor(seed=[args.seed, 1]) if args.sensor == "keyence" else LaserTracker(seed=[args.seed, 1])
@@ -84,8 +111,10 @@ def _add_sensitivity(sub) -> None:
     """``fourrrr sensitivity -o DIR``: the paper's Fig. 5 and Fig. 6 GESI charts (SPEC §4)."""
 
     def handler(args: argparse.Namespace) -> int:
+        from fourrrr.fileio import check_output_folder
         from fourrrr.sensitivity import figures
 
+        check_output_folder(args.output, "figure folder")
         results = figures(args.output, n_grid=args.grid, weighted=args.weighted)
         for key, res in results.items():
             print(f"[{key}] {args.output}/gesi_{key}.png")
@@ -96,7 +125,7 @@ def _add_sensitivity(sub) -> None:
     p = sub.add_parser("sensitivity", help="GESI error-sensitivity charts (paper Figs. 5-6)",
                        description=_add_sensitivity.__doc__)
     p.add_argument("-o", "--output", required=True, help="directory for gesi_fig5.png and gesi_fig6.png")
-    p.add_argument("--grid", type=int, default=41, help="grid points per side over the 160 mm square (default 41)")
+    p.add_argument("--grid", type=counting_int(2, 1001), default=41, help="grid points per side over the 160 mm square (default 41)")
     p.add_argument("--weighted", action="store_true",
                    help="use the servo-weighted Je_W instead of the paper's Je")
     p.set_defaults(handler=handler)
@@ -116,6 +145,9 @@ def _add_calibrate(sub) -> None:
         from fourrrr.calibration import calibrate, minimum_poses
         from fourrrr.measurement import read_csv
 
+        from fourrrr.fileio import check_output
+
+        check_output(args.out, "compensator file", inputs=[args.csv])
         m = read_csv(args.csv)
         need = minimum_poses(m.targets)
         if m.targets.shape[0] < need:
@@ -138,10 +170,12 @@ def _add_compensate(sub) -> None:
     p.add_argument("-o", "--out", required=True, help="commands CSV to write")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.compensation import load
+        from fourrrr.compensation import load, model_files
+        from fourrrr.fileio import check_output
         from fourrrr.kinematics import WorkspaceError
         from fourrrr.measurement import read_targets_csv, write_commands_csv
 
+        check_output(args.out, "commands CSV", inputs=[args.targets, *model_files(args.model)])
         comp = load(args.model)
         targets = read_targets_csv(args.targets)
         try:
@@ -166,7 +200,7 @@ def _add_evaluate(sub) -> None:
                                    "and evaluate each on the 8 held-out points and a dense grid (true errors).")
     _add_robot_args(p)
     p.add_argument("--plan", default="paper48", choices=("paper48", "varied-phi", "optimal48"))
-    p.add_argument("--dense", type=int, default=25, help="dense grid side over the 120 mm square (default 25)")
+    p.add_argument("--dense", type=counting_int(2, 1001), default=25, help="dense grid side over the 120 mm square (default 25)")
 
     def run(args: argparse.Namespace) -> int:
         from fourrrr.evaluation import BASELINE_LABELS, baseline_study, table
@@ -199,7 +233,7 @@ def _add_report(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="fourrrr", description="Calibration testbed for the 4RRR redundant planar parallel positioner.")
     sub = parser.add_subparsers(dest="command", required=True)
     for name, value in sorted(globals().items()):

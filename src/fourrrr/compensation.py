@@ -371,6 +371,28 @@ KINDS: dict[str, Kind] = {
 }
 
 
+def model_files(path: str | os.PathLike) -> list[Path]:
+    """Every file a model reads: the JSON, its sidecars and, for a model built on another, that
+    model's files (``base_file``). Best effort on a bad file (what it names so far), so that an
+    output can be checked against them before the model is loaded and refused."""
+    path = Path(path)
+    out, todo = [], [path]
+    while todo and len(out) < 16:  # a base chain longer than this is a crafted loop
+        p = todo.pop()
+        out.append(p)
+        try:
+            small = p.is_file() and p.stat().st_size <= MAX_MODEL_FILE_BYTES
+            payload = json.loads(p.read_bytes()).get("payload", {}) if small else {}
+        except (OSError, ValueError, RecursionError, AttributeError):
+            continue
+        if not isinstance(payload, dict):
+            continue
+        for field, name in payload.items():
+            if field.endswith("_file") and isinstance(name, str) and name:
+                (todo if field == "base_file" else out).append(p.parent / name)
+    return out
+
+
 def load(path: str | os.PathLike) -> Compensator:
     """Load any saved compensator; refuses corrupt, unknown or mismatched files."""
     kind, payload = read_model_file(path)

@@ -95,6 +95,16 @@ def check_output(path: str | os.PathLike, what: str, inputs: Iterable[str | os.P
     return path
 
 
+def check_output_folder(path: str | os.PathLike, what: str) -> Path:
+    """Refuse an output folder path that is empty or exists as anything but a folder. Returns it."""
+    if not os.fspath(path):
+        raise PathError(f"empty path given for the {what}")
+    path = Path(path)
+    if os.path.lexists(path) and not path.is_dir():
+        raise PathError(f"{path}: cannot write the {what} there: it is {_kind(os.lstat(path).st_mode)}, not a folder")
+    return path
+
+
 def atomic_write_bytes(path: str | os.PathLike, data: bytes, what: str = "output file") -> Path:
     """Write ``data`` to ``path`` atomically; the folder is created if needed. Refuses (and an OS
     failure, e.g. a full disk, is) a :class:`PathError` naming the path; nothing is left behind."""

@@ -33,6 +33,16 @@ class WorkspaceError(ValueError):
         self.chain = chain
         self.index = index
 
+    def of_rows(self, rows: npt.NDArray[np.int64], targets: npt.NDArray[np.float64]) -> "WorkspaceError":
+        """The same failure for a call on ``targets[rows]``: the row named is the caller's (1-based in the
+        message, 0-based in ``index``). ``targets``: (n, 3) [mm, mm, rad]."""
+        if self.index is None:
+            return self
+        k = int(rows[self.index])
+        x, y, phi = targets[k]
+        return WorkspaceError(f"target row {k + 1} (x {x:.6g} mm, y {y:.6g} mm, phi {np.degrees(phi):.6g}°) is out "
+                              f"of reach of chain {self.chain}", chain=self.chain, index=k)
+
 
 FORWARD_TOL_MM = 1e-9  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
 FORWARD_MAX_ITER = 30
@@ -52,8 +62,16 @@ def as_batch(x: npt.ArrayLike, width: int, name: str, finite: bool = True) -> tu
     bad = ~np.isfinite(a)
     if bad.any():
         i, j = np.argwhere(bad)[0]
-        raise ValueError(f"{name}: row {i} column {j} is {a[i, j]}, must be finite")
+        column = _COLUMN_NAMES.get(width, ())[j] if width in _COLUMN_NAMES else f"column {j + 1}"
+        where = "" if single else f" row {i + 1},"
+        raise ValueError(f"{name}:{where} {column} is {a[i, j]}, must be finite")
     return a, single
+
+
+#: How a value of an (n, width) array is named in an error, by width (poses, commands, points).
+_COLUMN_NAMES: dict[int, tuple[str, ...]] = {3: ("x [mm]", "y [mm]", "phi [rad]"),
+                                             4: tuple(f"alpha{n} [rad]" for n in range(1, 5)),
+                                             2: ("x [mm]", "y [mm]")}
 
 
 def _wrap(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -112,7 +130,7 @@ def _check_reach(cos_arg: npt.NDArray[np.float64], what: str, rows: npt.NDArray[
     if out.any():
         i, n = np.argwhere(out)[0]
         raise WorkspaceError(
-            f"{what} row {i} ({', '.join(f'{v:.6g}' for v in rows[i])}) is out of reach of chain {n + 1} "
+            f"{what} row {i + 1} ({', '.join(f'{v:.6g}' for v in rows[i])}) is out of reach of chain {n + 1} "
             f"(law-of-cosines argument {cos_arg[i, n]:.6f}, |.| must be <= 1)",
             chain=int(n) + 1, index=int(i),
         )

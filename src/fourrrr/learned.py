@@ -43,7 +43,7 @@ import os
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import numpy.typing as npt
@@ -53,7 +53,7 @@ from fourrrr.calibration import PHI_SIGMA_RAD, TRACKER_SIGMA_MM, parameter_scale
 from fourrrr.compensation import GeometricCompensator, ModelFileError, read_model_file, read_sidecar, write_model_file
 from fourrrr.error_model import transfer_matrix
 from fourrrr.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION, I_DALPHA, N_CHAINS, PARAMS_PER_CHAIN, Geometry
-from fourrrr.kinematics import as_batch, chain_state, forward
+from fourrrr.kinematics import WorkspaceError, as_batch, chain_state, forward
 
 KIND = "residual-mlp"
 VARIANTS = ("structured", "pose")
@@ -479,11 +479,11 @@ class LearnedCompensator:
         out = np.zeros((len(t), N_CHAINS))  # rows of weight 0 stay 0 in the learned share below
         inside = w > 0.0
         if inside.any():
-            out[inside] = self.base.command(self.predistort(t[inside]))
+            out[inside] = _rows_of(inside, t, lambda: self.base.command(self.predistort(t[inside])))
         part = w < 1.0
         if part.any():
             wp = w[part, None]
-            out[part] = wp * out[part] + (1.0 - wp) * self.fallback.command(t[part])
+            out[part] = wp * out[part] + (1.0 - wp) * _rows_of(part, t, lambda: self.fallback.command(t[part]))
         return out[0] if single else out
 
     # --- files ---
@@ -523,6 +523,15 @@ class LearnedCompensator:
         }
         write_model_file(path, KIND, payload, sidecars={"weights_file": (".pt", self.weights_bytes())})
         return path.parent / read_model_file(path, KIND)[1]["weights_file"]
+
+
+def _rows_of(mask: npt.NDArray[np.bool_], targets: npt.NDArray[np.float64],
+             call: Callable[[], npt.NDArray[np.float64]]) -> npt.NDArray[np.float64]:
+    """``call()``, a computation on ``targets[mask]``; an unreachable row is named as the caller's row."""
+    try:
+        return call()
+    except WorkspaceError as exc:
+        raise exc.of_rows(np.flatnonzero(mask), targets) from None
 
 
 def expected_shapes(variant: str, members: int, hidden: int, width: int) -> dict[str, list[int]]:

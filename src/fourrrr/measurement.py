@@ -33,8 +33,8 @@ import numpy.typing as npt
 from tqdm import tqdm
 
 from fourrrr.geometry import N_CHAINS, Geometry
-from fourrrr.fileio import atomic_write_text
-from fourrrr.kinematics import as_batch, inverse
+from fourrrr.fileio import atomic_write_text, read_input_bytes
+from fourrrr.kinematics import WorkspaceError, as_batch, inverse
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -348,6 +348,14 @@ COMMAND_COLUMNS: tuple[str, ...] = TARGET_COLUMNS + ALPHA_COLUMNS
 POINT_COLUMNS: tuple[str, ...] = ("m1x_mm", "m1y_mm", "m2x_mm", "m2y_mm")
 #: The measurement CSV header (SPEC §10), in order.
 MEASUREMENT_COLUMNS: tuple[str, ...] = COMMAND_COLUMNS + POINT_COLUMNS
+MAX_CSV_BYTES = 2 * 2**30  # a CSV larger than this is not a campaign (10^7 rows are ~1.5 GB) [bytes]
+# Plausibility of a row: what no measurement of this robot can be. The robot's errors are below
+# 0.5 mm and 0.3° (SPEC §5, Table V "before"), so these bounds are far outside anything real and
+# only catch columns that are not of one pose (swapped, wrong unit, another robot, a typo).
+MAX_COMMAND_DEVIATION_DEG = 5.0  # commanded alpha_n vs the nominal inverse kinematics of the row's target [deg]
+MAX_MEASURED_DEVIATION_MM = 25.0  # measured platform centre O1' vs the row's target [mm]
+MAX_MEASURED_DEVIATION_DEG = 5.0  # measured orientation (O2' - O1') vs the row's target phi [deg]
+MIN_POINT_SEPARATION_MM = 1.0  # O1'-O2' closer than this: tracker noise swamps the orientation [mm]
 
 
 class CSVFormatError(ValueError):
@@ -409,8 +417,8 @@ def _check_duplicates(targets: FloatArray, *, path=None, lines: Sequence[int] | 
     for i, row in enumerate(targets):
         key = (float(row[0]) + 0.0, float(row[1]) + 0.0, float(row[2]) + 0.0)  # +0.0: -0.0 == 0.0
         if key in seen:
-            msg = (f"target pose (x, y, phi) = ({row[0]!r} mm, {row[1]!r} mm, {math.degrees(row[2])!r} deg) "
-                   f"duplicates row {seen[key] + 1}")
+            msg = (f"target pose (x, y, phi) = ({float(row[0])!r} mm, {float(row[1])!r} mm, "
+                   f"{math.degrees(row[2])!r} deg) duplicates row {seen[key] + 1}")
             if writing:
                 raise ValueError(f"row {i + 1}: {msg}; nothing written")
             raise CSVFormatError(msg, path=path, row=i + 1, line=None if lines is None else lines[i],
@@ -435,12 +443,15 @@ def _write_table(path, columns: Sequence[str], values: FloatArray, what: str) ->
 
 
 def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) -> FloatArray:
-    """Parse a CSV with exactly ``columns``; angles (``*_deg``) come back in rad. Shape (n, len(columns))."""
+    """Parse a CSV with exactly ``columns``; angles (``*_deg``) come back in rad. Shape (n, len(columns)).
+    Every row is checked for plausibility (:func:`_check_rows`)."""
+    data = read_input_bytes(path, "CSV file", MAX_CSV_BYTES, error=CSVFormatError)
     try:
-        with open(path, encoding="utf-8-sig", newline="") as f:
-            text = f.read()
+        text = data.decode("utf-8-sig")
     except UnicodeDecodeError as exc:
         raise CSVFormatError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", path=path) from None
+    if "\x00" in text:
+        raise CSVFormatError(f"not a text file (NUL byte at character {text.index(chr(0))})", path=path)
     reader = csv.reader(io.StringIO(text, newline=""))
     try:
         header = next(reader)
@@ -504,7 +515,59 @@ def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) 
         raise CSVFormatError(f"{len(rows)} data rows, need at least {min_rows}", path=path)
     table = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))
     _check_duplicates(table[:, :3], path=path, lines=lines)
+    _check_rows(table, columns, path, lines)
     return table
+
+
+def _check_rows(table: FloatArray, columns: Sequence[str], path: str | os.PathLike, lines: Sequence[int]) -> None:
+    """Refuse the first row (1-based, with its file line) that no pose of this robot can give:
+    a target out of the robot's reach (or |phi| > 180°), a command far from the target's inverse kinematics,
+    measured points far from the target or too close together to give an orientation."""
+
+    def fail(i: int, column: str, message: str) -> None:
+        raise CSVFormatError(message, path=path, row=i + 1, line=lines[i], column=column)
+
+    targets = table[:, :3]
+    turned = np.flatnonzero(np.abs(targets[:, 2]) > math.pi)
+    if turned.size:
+        i = int(turned[0])
+        fail(i, "phi_deg", f"phi_deg = {math.degrees(targets[i, 2]):g} is outside -180 .. 180")
+    try:
+        nominal = inverse(Geometry.nominal(), targets)
+    except WorkspaceError as exc:
+        assert exc.index is not None
+        fail(exc.index, "x_mm,y_mm,phi_deg", f"the target is out of reach of chain {exc.chain} of the robot")
+    if len(columns) > 3 and columns[3] == ALPHA_COLUMNS[0]:
+        dev = np.degrees(np.abs(_wrap(table[:, 3:3 + N_CHAINS] - nominal)))
+        bad = np.argwhere(dev > MAX_COMMAND_DEVIATION_DEG)
+        if bad.size:
+            i, n = (int(v) for v in bad[0])
+            fail(i, ALPHA_COLUMNS[n], f"{ALPHA_COLUMNS[n]} = {math.degrees(table[i, 3 + n]):g} is "
+                 f"{dev[i, n]:.3g}° from the nominal inverse kinematics of the row's target "
+                 f"({math.degrees(nominal[i, n]):.6g}°); more than {MAX_COMMAND_DEVIATION_DEG:g}° means the "
+                 f"columns are not of one pose")
+    if tuple(columns[-4:]) == POINT_COLUMNS:
+        m1, m2 = table[:, -4:-2], table[:, -2:]
+        off = m1 - targets[:, :2]
+        far = np.flatnonzero(np.hypot(off[:, 0], off[:, 1]) > MAX_MEASURED_DEVIATION_MM)
+        if far.size:
+            i = int(far[0])
+            col = "m1x_mm" if abs(off[i, 0]) >= abs(off[i, 1]) else "m1y_mm"
+            fail(i, col, f"the measured centre ({m1[i, 0]:g}, {m1[i, 1]:g}) mm is "
+                 f"{math.hypot(*off[i]):.4g} mm from the target, more than {MAX_MEASURED_DEVIATION_MM:g} mm")
+        d = m2 - m1
+        sep = np.hypot(d[:, 0], d[:, 1])
+        close = np.flatnonzero(sep < MIN_POINT_SEPARATION_MM)
+        if close.size:
+            i = int(close[0])
+            fail(i, "m2x_mm", f"O2' is {sep[i]:.3g} mm from O1', less than {MIN_POINT_SEPARATION_MM:g} mm: "
+                 f"no orientation can be measured")
+        dphi = np.degrees(np.abs(_wrap(np.arctan2(d[:, 1], d[:, 0]) - table[:, 2])))
+        turned = np.flatnonzero(dphi > MAX_MEASURED_DEVIATION_DEG)
+        if turned.size:
+            i = int(turned[0])
+            fail(i, "m2x_mm", f"the measured orientation is {dphi[i]:.3g}° from the target's phi, more than "
+                 f"{MAX_MEASURED_DEVIATION_DEG:g}° (O2' must lie on the platform's X' axis)")
 
 
 def write_csv(path: str | os.PathLike, measurements: Measurements) -> None:
