@@ -41,6 +41,7 @@ import hashlib
 import io
 import os
 import platform
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -572,7 +573,9 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
                              f"{arch['members']} members of {arch['hidden']} hidden units on {width} inputs")
     wpath, data = read_sidecar(path, "weights_file", payload["weights_file"], payload["weights_sha256"], "weights")
     try:
-        state = torch.load(io.BytesIO(data), weights_only=True)
+        with warnings.catch_warnings():  # torch warns about odd pickle protocols before refusing them
+            warnings.simplefilter("ignore")
+            state = torch.load(io.BytesIO(data), weights_only=True)
     except Exception:  # noqa: BLE001 - any unpickling failure is a bad file
         raise ModelFileError(f"{path}: weights file {wpath} is not a plain tensor file (refused without "
                              f"unpickling anything)") from None
