@@ -9,8 +9,11 @@ for a target pre-distorted by the error still predicted there.
   ``f(d) = 1/d^p``, p = 3) of the residual errors measured at the calibration poses; exact
   at a measured pose. The target is pre-distorted to the fixed point ``x + e(x) = target``.
 
-Files are JSON with a SHA-256 of their content and the geometry version; a corrupt file
-or one made for another geometry version is refused with a clear message.
+Files are a JSON envelope (format, versions, kind, payload) with a SHA-256 over all of it, and
+the payload is validated against its kind's JSON Schema (:data:`KINDS`) before any field is
+used; a corrupt, edited, malformed or mismatched file is refused with one line. The hash is
+unkeyed: it detects corruption, not tampering; safety against a crafted file comes from loading
+nothing executable (no pickle) and accepting no value outside the schema.
 """
 
 from __future__ import annotations
@@ -165,7 +168,8 @@ def read_model_file(path: str | os.PathLike, kind: str | None = None) -> tuple[s
                              if isinstance(doc, dict) else f"{path}: not a fourrrr compensator file")
     if doc.get("format_version") != FILE_FORMAT_VERSION:
         raise ModelFileError(f"{path}: file format version {doc.get('format_version')!r}, this fourrrr reads "
-                             f"{FILE_FORMAT_VERSION}; save the model again with this version")
+                             f"{FILE_FORMAT_VERSION} (format 1 files, whose checksum did not cover the kind, are no longer "
+                             f"trusted); calibrate or train again")
     if doc.get("geometry_version") != GEOMETRY_VERSION:
         raise ModelFileError(f"{path}: made for geometry version {doc.get('geometry_version')!r}, this fourrrr "
                              f"uses {GEOMETRY_VERSION}; recalibrate")
