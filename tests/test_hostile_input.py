@@ -263,3 +263,42 @@ def test_replacing_a_model_keeps_a_whole_model_at_every_step(tmp_path, monkeypat
     assert not np.array_equal(new.command(TEST_POINTS), expect_old)
     # the new weights and at most a stale file of the failed try 2 (same content address as the new)
     assert {p.name for p in tmp_path.iterdir()} == {"m.json", weights.name}
+
+
+def _crafted(tmp_path: Path, name: str, text: str) -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.skipif(not MLP.exists(), reason="needs the shipped residual model")
+def test_integrity_covers_the_kind(tmp_path):
+    """An MLP model relabelled 'geometric' (its payload untouched) was used as a geometric model,
+    commands off by 0.24°: the checksum now covers the kind."""
+    doc = json.loads(MLP.read_text())
+    doc["kind"] = "geometric"
+    with pytest.raises(ModelFileError, match="checksum mismatch") as exc:
+        compensation.load(_crafted(tmp_path, "relabelled.json", json.dumps(doc)))
+    _one_line(exc.value)
+
+
+@pytest.mark.parametrize("name, text, needle", [
+    ("deep.json", "[" * 100_000 + "]" * 100_000, "nested too deeply"),
+    ("nan.json", json.dumps(_envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": 1}))
+     .replace('"mode": 1', '"mode": NaN'), "NaN is not a number JSON allows"),
+    ("huge.json", json.dumps(_envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": 1}))
+     .replace('"L1_mm": 245.0', '"L1_mm": 1e999'), "overflows"),
+    ("iterations.json", json.dumps(_envelope("geometric+idw", {
+        "base": {"geometry": Geometry.nominal().to_dict(), "mode": 1}, "points": [[0, 0, 0]],
+        "residuals": [[0, 0, 0]], "power": 3.0, "iterations": 10**9})), "field iterations"),  # would hang
+    ("type.json", json.dumps(_envelope("geometric", {"geometry": dict(Geometry.nominal().to_dict(), errors="abc"),
+                                                     "mode": 1})), "field geometry.errors"),
+    ("mode.json", json.dumps(_envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": "1"})),
+     "field mode"),
+])
+def test_crafted_json_is_refused_by_the_schema(tmp_path, name, text, needle):
+    """Crafted JSON with a valid checksum: deep nesting, non-finite numbers, a loop count that would
+    hang, wrong types. Each one line naming the field; nothing runs."""
+    with pytest.raises(ModelFileError, match=needle) as exc:
+        compensation.load(_crafted(tmp_path, name, text))
+    _one_line(exc.value)
