@@ -3,6 +3,7 @@ errors, clearance."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -10,11 +11,12 @@ import pytest
 
 import fourrrr.sim as sim
 from fourrrr import WorkspaceError
+from fourrrr.cell import SimulatedCell
 from fourrrr.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry, random_errors
 from fourrrr.kinematics import chain_state, forward, inverse, servo_jacobian
 from fourrrr.nongeometric import NonGeometric
 from fourrrr.presets import robot_spec
-from fourrrr.robot import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, Robot, follower_tension
+from fourrrr.robot import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, MoveError, Robot, follower_tension
 from fourrrr.sim import PymunkRobot, SimulationError
 
 TOL_XY_MM = 1e-4  # SPEC §5
@@ -246,3 +248,89 @@ def test_clearance_unloaded_target_stays_within_clearance():
         ana = AnalyticRobot(g, ng)
         ana.move(_command(g, [side * 40.0, side * 40.0, side * 0.03]))
         assert np.hypot(*(pose[:2] - ana.move(target)[:2])) <= _clearance_bound(g, target, c)
+
+
+# --- a failed move leaves the robot as it was (issue 12) -------------------------------------
+
+_START = [10.0, 5.0, 0.0]  # a good pose to be at before the failing move [mm, mm, rad]
+_DIVERGING_TURN_RAD = 0.5  # every servo 0.5 rad past the command of _START: the world flies apart [rad]
+
+
+def _paper_robot(cls=PymunkRobot):
+    spec = robot_spec("paper")  # servo noise on: a draw spent by a failed move would show
+    return cls(spec.geometry, spec.nongeometric, seed=1, stiffness=spec.stiffness)
+
+
+def _robot_state(robot) -> tuple:
+    state = (robot.pose.tolist(), robot.servo_torques_Nm.tolist(), robot._rng.bit_generator.state)
+    if isinstance(robot, PymunkRobot):
+        alpha, theta = robot.link_angles()
+        state += (robot.last_settle, alpha.tolist(), theta.tolist(), robot.joint_gaps_mm(),
+                  robot.pin_sides.tolist(), robot.rest_angles.tolist())
+    return state
+
+
+def _next_moves_equal(robot, twin) -> None:
+    assert _robot_state(robot) == _robot_state(twin)
+    for pose in ([12.0, 4.0, 0.0], [-30.0, 20.0, 0.01]):
+        a = _command(robot.geometry, pose)
+        assert robot.move(a).tolist() == twin.move(a).tolist()
+        assert _robot_state(robot) == _robot_state(twin)
+
+
+def test_diverged_move_is_undone_exactly():
+    robot, twin = _paper_robot(), _paper_robot()
+    a = _command(robot.geometry, _START)
+    robot.move(a), twin.move(a)
+    with pytest.raises(SimulationError, match="diverged") as info:
+        robot.move(a + _DIVERGING_TURN_RAD)
+    assert isinstance(info.value, MoveError) and isinstance(info.value, RuntimeError)
+    assert re.search(r"alpha_cmd \(-0\.88\d*, .*\) rad, servo turn up to 0\.50\d* rad", str(info.value))  # the move
+    _next_moves_equal(robot, twin)
+
+
+def test_move_over_budget_is_undone_exactly(monkeypatch):
+    robot, twin = _paper_robot(), _paper_robot()
+    a = _command(robot.geometry, _START)
+    robot.move(a), twin.move(a)
+    monkeypatch.setattr(sim, "MAX_SETTLE_STEPS", 20)
+    with pytest.raises(SimulationError, match="did not settle"):
+        robot.move(_command(robot.geometry, [12.0, 4.0, 0.0]))
+    monkeypatch.undo()
+    _next_moves_equal(robot, twin)
+
+
+@pytest.mark.parametrize("cls", [PymunkRobot, AnalyticRobot])
+def test_unreachable_move_spends_no_noise_draw(cls):
+    robot, twin = _paper_robot(cls), _paper_robot(cls)
+    a = _command(robot.geometry, _START)
+    robot.move(a), twin.move(a)
+    with pytest.raises(WorkspaceError) as info:
+        robot.move(a + np.array([-1.0, -1.0, 1.0, 1.0]))
+    assert isinstance(info.value, MoveError) and info.value.chain in (1, 2, 3, 4)
+    _next_moves_equal(robot, twin)
+
+
+def test_interrupted_move_is_undone_before_the_next_one(monkeypatch):
+    """Ctrl-C in the middle of a settle: the world is rebuilt when it is next used."""
+    robot, twin = _paper_robot(), _paper_robot()
+    a = _command(robot.geometry, _START)
+    robot.move(a), twin.move(a)
+    calls = []
+
+    def interrupt():
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return (1.0, 1.0)  # still moving
+
+    monkeypatch.setattr(robot, "_speeds", interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        robot.move(_command(robot.geometry, [12.0, 4.0, 0.0]))
+    monkeypatch.undo()
+    _next_moves_equal(robot, twin)
+
+
+def test_robots_say_they_restore_a_failed_move():
+    assert PymunkRobot.restores_failed_move is True and AnalyticRobot.restores_failed_move is True
+    assert SimulatedCell(AnalyticRobot(Geometry.nominal())).restores_failed_move is True

@@ -11,6 +11,13 @@ software) stands behind :class:`RobotCell`, so code written against it (the Gymn
 - ``reset(seed)``: bring the cell to its start (home) state and restart its random streams.
   A real cell may ignore the seed.
 
+A move that fails raises. A cell that is then exactly as before the call (its next move gives
+what it would have given) says so with ``restores_failed_move = True``
+(:func:`restores_failed_move` reads it); the env (``fourrrr_env``) then keeps its episode,
+otherwise it demands a reset. A real robot stopped by a fault is wherever the fault left it:
+it says nothing, and that is the safe default. :class:`SimulatedCell` restores when its robot
+does (``fourrrr.robot.MoveError``: both simulated robots do).
+
 Optional attributes, which a real cell may lack (absent, or ``None``):
 
 - ``true_pose``: where the platform really is after the last move (3,) [mm, mm, rad];
@@ -56,6 +63,15 @@ class RobotCell(Protocol):
         ...
 
 
+def restores_failed_move(cell: object) -> bool:
+    """Whether ``cell`` (or a robot) is left exactly as before a ``move`` that raised: its
+    ``restores_failed_move`` is True. False when it has none (a real robot's safe default)."""
+    try:
+        return getattr(cell, "restores_failed_move", False) is True
+    except (AttributeError, NotImplementedError):
+        return False
+
+
 def optional_attribute(cell: object, name: str, shape: tuple[int, ...]) -> FloatArray | None:
     """A cell's optional attribute ``name`` as a float array of ``shape``, or None if it has none.
 
@@ -82,7 +98,8 @@ class SimulatedCell:
 
     ``reset(seed)`` reseeds the robot (servo noise, fresh world at home) and the tracker from
     two independent streams spawned from ``seed``; the same seed and the same commands give
-    bit-identical measurements.
+    bit-identical measurements. A move the robot refuses measures nothing (the tracker's
+    stream is not touched), so the cell restores a failed move when its robot does.
     """
 
     def __init__(self, robot: Robot, tracker: LaserTracker | None = None):
@@ -104,6 +121,11 @@ class SimulatedCell:
         pose = np.asarray(self.robot.move(a), dtype=np.float64)
         self._true_pose = pose.copy()
         return self.tracker.measure(pose)
+
+    @property
+    def restores_failed_move(self) -> bool:
+        """True when the robot restores a failed move (see the module doc)."""
+        return restores_failed_move(self.robot)
 
     @property
     def true_pose(self) -> FloatArray | None:

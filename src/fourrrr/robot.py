@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry
-from fourrrr.kinematics import chain_state, forward
+from fourrrr.kinematics import WorkspaceError, chain_state, forward
 from fourrrr.nongeometric import NonGeometric
 
 SERVO_STIFFNESS = 5e9  # servo position-loop stiffness k [kg·mm²/s²/rad] (= 5000 N·m/rad)
@@ -22,12 +22,38 @@ TORQUE_TO_NM = 1e-6  # kg·mm²/s² -> N·m
 CLEARANCE_FLOAT_FORCE = 1.0  # below this axial load a pin floats and keeps its side [kg·mm/s² = mN]
 
 
+class MoveError(Exception):
+    """A move the robot did not carry out; the robot is left exactly as it was before the call.
+
+    Its pose, torques, noise stream and joint history are those before the failed ``move``, so
+    its next move gives bit for bit what it would have given had the failed one never been
+    asked for. The two kinds: :class:`UnreachableMoveError` (a :class:`fourrrr.WorkspaceError`,
+    so a ValueError: a chain cannot reach the command, found before anything moves) and
+    :class:`fourrrr.sim.SimulationError` (a RuntimeError: the rigid-body simulation did not
+    settle or diverged).
+    """
+
+
+class UnreachableMoveError(WorkspaceError, MoveError):
+    """A commanded move out of reach of chain ``chain`` (1-based), found before anything moved."""
+
+    @classmethod
+    def of(cls, exc: WorkspaceError) -> UnreachableMoveError:
+        """The same message, chain and row as the kinematics' ``exc``."""
+        return exc if isinstance(exc, cls) else cls(str(exc), chain=exc.chain, index=exc.index)
+
+    def __reduce__(self):  # WorkspaceError's arguments, so it pickles (vector envs send errors between processes)
+        return type(self), (str(self), self.chain, self.index)
+
+
 @runtime_checkable
 class Robot(Protocol):
     """What every robot offers: command the four servos, settle, report the true pose.
 
     A real robot's driver has no true pose; it stands behind the measurement interface
-    (``fourrrr.measurement``) instead.
+    (``fourrrr.measurement``) instead. A robot whose failed ``move`` raises a
+    :class:`MoveError` and leaves it as before (both robots here) says so with the class
+    attribute ``restores_failed_move = True`` (read through ``fourrrr.cell``).
     """
 
     geometry: Geometry
@@ -96,7 +122,10 @@ class AnalyticRobot(SettledState):
     geometry: the true geometry. nongeometric: error sources (default: none). seed: servo
     noise stream. Clearance enters as an effective follower length ``L2 ± 2c`` by the sign
     of the link's tension, with hysteresis below ``CLEARANCE_FLOAT_FORCE``.
+    A command out of reach raises :class:`UnreachableMoveError` and spends no noise draw.
     """
+
+    restores_failed_move = True  # see MoveError
 
     def __init__(self, geometry: Geometry, nongeometric: NonGeometric | None = None, seed: int | None = 0,
                  stiffness: float = SERVO_STIFFNESS):
@@ -120,18 +149,29 @@ class AnalyticRobot(SettledState):
         return self.geometry.with_errors(d)
 
     def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Settle at encoder angles alpha_cmd (4,) [rad]; return the pose (3,) [mm, mm, rad].
+
+        Raises ValueError (bad command) or :class:`UnreachableMoveError`; either leaves the robot as before.
+        """
         a = check_command(alpha_cmd)
-        rest = self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng)
-        side = self._side.copy()
-        for _ in range(4):  # a side switch can flip another link's load; settles in 1–2 passes
-            g = self._with_clearance(side)
-            pose = forward(g, rest - g.dalpha)  # equilibrium is unique: start from the linear prediction
-            torque, tension = follower_tension(g, pose, rest, self.stiffness)
-            if self.nongeometric.effective_clearance_mm == 0.0:
-                break
-            new = np.where(np.abs(tension) > CLEARANCE_FLOAT_FORCE, np.sign(tension), side)
-            if np.array_equal(new, side):
-                break
-            side = new
+        rng_state = self._rng.bit_generator.state  # the noise draw comes first; a failed move must give it back
+        try:
+            rest = self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng)
+            side = self._side.copy()
+            for _ in range(4):  # a side switch can flip another link's load; settles in 1–2 passes
+                g = self._with_clearance(side)
+                pose = forward(g, rest - g.dalpha)  # equilibrium is unique: start from the linear prediction
+                torque, tension = follower_tension(g, pose, rest, self.stiffness)
+                if self.nongeometric.effective_clearance_mm == 0.0:
+                    break
+                new = np.where(np.abs(tension) > CLEARANCE_FLOAT_FORCE, np.sign(tension), side)
+                if np.array_equal(new, side):
+                    break
+                side = new
+        except BaseException as exc:
+            self._rng.bit_generator.state = rng_state  # nothing else was changed yet
+            if isinstance(exc, WorkspaceError):
+                raise UnreachableMoveError.of(exc) from None
+            raise
         self._side, self._pose, self._torque = side, pose, torque
         return pose.copy()

@@ -29,11 +29,22 @@ rattles at mm/s for ever (measured for dt 0.3–2.5 ms, bias 0.02–0.5/step, gl
 Determinism: the world is rebuilt from scratch by :meth:`PymunkRobot.reseed` (pymunk's copy and
 pickle do not reproduce runs); with the same arguments and commands two robots give bit-identical
 poses.
+
+A failed move (:class:`fourrrr.robot.MoveError`) leaves the robot as it was. Out of reach is
+found before anything moves (the noise draw is given back). A move that does not settle or
+diverges has stepped the world into a state that cannot be set back through pymunk (its
+constraints' warm-start impulses are not exposed, and a body's position does not round-trip
+bit for bit), so the robot rebuilds the world and replays the commands since the last reseed,
+which by the determinism above gives the state before the failed move exactly. The replay
+costs about one settle per move since the reseed (the env reseeds every episode); an
+interrupted move (``KeyboardInterrupt``) is replayed when the robot is next used.
 """
 
 from __future__ import annotations
 
 import math
+from array import array
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,9 +52,16 @@ import numpy.typing as npt
 import pymunk
 
 from fourrrr.geometry import N_CHAINS, Geometry
-from fourrrr.kinematics import forward
+from fourrrr.kinematics import WorkspaceError, forward
 from fourrrr.nongeometric import NonGeometric
-from fourrrr.robot import CLEARANCE_FLOAT_FORCE, SERVO_STIFFNESS, SettledState, check_command
+from fourrrr.robot import (
+    CLEARANCE_FLOAT_FORCE,
+    SERVO_STIFFNESS,
+    MoveError,
+    SettledState,
+    UnreachableMoveError,
+    check_command,
+)
 
 # --- physical model -----------------------------------------------------------------------
 # The equilibrium does not depend on the masses; they shape the settling only. With the
@@ -76,8 +94,9 @@ MAX_CLEARANCE_PASSES = 4  # settles per move while pins change side [-]
 # --- reachability pre-check ---------------------------------------------------------------
 
 
-class SimulationError(RuntimeError):
-    """The rigid-body simulation did not settle (step budget spent) or diverged (non-finite state)."""
+class SimulationError(MoveError, RuntimeError):
+    """The rigid-body simulation did not settle (step budget spent) or diverged (non-finite state,
+    or a joint torn apart). A :class:`fourrrr.robot.MoveError`: the robot is as before the move."""
 
 
 @dataclass(frozen=True)
@@ -144,8 +163,11 @@ class PymunkRobot(SettledState):
 
     geometry: the true geometry. nongeometric: non-geometric errors (``None`` or ``False``:
     none). seed: servo-noise stream. stiffness: servo stiffness k [kg·mm²/s²/rad].
-    After each move ``last_settle`` (:class:`SettleInfo`) says how it settled.
+    After each move ``last_settle`` (:class:`SettleInfo`) says how it settled. A failed move
+    leaves the robot exactly as before it (module doc).
     """
+
+    restores_failed_move = True  # see fourrrr.robot.MoveError
 
     def __init__(self, geometry: Geometry, nongeometric: NonGeometric | None | bool = None, seed: int | None = 0,
                  stiffness: float = SERVO_STIFFNESS):
@@ -164,6 +186,14 @@ class PymunkRobot(SettledState):
     def reseed(self, seed: int | None) -> None:
         """Restart the noise stream and build a fresh world, assembled at home (pins centred)."""
         self._rng = np.random.default_rng(seed)
+        self._rng_start = self._rng.bit_generator.state  # where a replay restarts the stream
+        self._history = array("d")  # the commands carried out since, 4 per move, for a replay [rad]
+        self._build_world()
+        self.last_settle: SettleInfo | None = None
+        self._needs_rebuild = False  # True while the world may hold a failed move
+
+    def _build_world(self) -> None:
+        """A fresh world assembled at home (pins centred); the noise stream is not touched."""
         g = self.geometry
         self._chains = [(float(g.base[n, 0]), float(g.base[n, 1]), float(g.L1[n]), float(g.L2[n]),
                          float(g.L3[n]), float(g.beta[n])) for n in range(N_CHAINS)]
@@ -185,7 +215,21 @@ class PymunkRobot(SettledState):
         self._rest = np.array([d.angle for d in self._drivers])
         self._pose = home
         self._torque = np.zeros(N_CHAINS)
-        self.last_settle: SettleInfo | None = None
+
+    def _rebuild(self) -> None:
+        """Put the world back to where the last good move left it: a fresh world, the noise stream
+        from its start, the commands since the reseed replayed (bit-identical, see the module doc)."""
+        self._needs_rebuild = True  # until the replay is complete (it may be interrupted too)
+        self._rng.bit_generator.state = self._rng_start
+        self._build_world()
+        for a in np.array(self._history, dtype=np.float64).reshape(-1, N_CHAINS):
+            self._settle_at(a, self._rest_for(a))  # last_settle is move()'s: the failed move did not set it
+        self._needs_rebuild = False
+
+    def _world(self) -> None:
+        """Called before the world is read or stepped: replays an interrupted move away."""
+        if self._needs_rebuild:
+            self._rebuild()
 
     def add_base(self) -> pymunk.Body:
         """The static base: the space's static body, body frame = world frame (O_n are world points)."""
@@ -262,8 +306,8 @@ class PymunkRobot(SettledState):
                 gap = d
         return gap
 
-    def _settle(self, budget: int) -> tuple[int, float, float, float]:
-        """Step until settled; returns (steps, gap, speed, angular speed)."""
+    def _settle(self, budget: int, move: Callable[[], str]) -> tuple[int, float, float, float]:
+        """Step until settled; returns (steps, gap, speed, angular speed). move() describes the move for an error."""
         step = self._space.step
         steps = 0
         while True:
@@ -272,39 +316,68 @@ class PymunkRobot(SettledState):
             steps += CHECK_EVERY_STEPS
             speed, ang = self._speeds()
             if not (math.isfinite(speed) and math.isfinite(ang)):
-                self._diverged(steps)
+                self._diverged(steps, move())
             if speed <= SETTLE_SPEED_MM_S and ang <= SETTLE_ANGULAR_SPEED_RAD_S:
                 gap = self._max_gap()
                 if gap <= SETTLE_GAP_MM:
                     return steps, gap, speed, ang
             if steps % DIVERGENCE_CHECK_STEPS == 0 and not self._max_gap() < DIVERGED_GAP_MM:
-                self._diverged(steps)
+                self._diverged(steps, move())
             if steps >= budget:
                 gap = self._max_gap()
                 raise SimulationError(
-                    f"robot did not settle within {budget} steps ({budget * DT_S:g} s of simulated time): max joint "
-                    f"gap {gap:.3g} mm (limit {SETTLE_GAP_MM:g}), max body speed {speed:.3g} mm/s (limit "
+                    f"robot did not settle within {budget} steps ({budget * DT_S:g} s of simulated time) on {move()}: "
+                    f"max joint gap {gap:.3g} mm (limit {SETTLE_GAP_MM:g}), max body speed {speed:.3g} mm/s (limit "
                     f"{SETTLE_SPEED_MM_S:g}), max angular speed {ang:.3g} rad/s (limit {SETTLE_ANGULAR_SPEED_RAD_S:g})")
 
-    def _diverged(self, steps: int) -> None:
+    def _diverged(self, steps: int, move: str) -> None:
         bad = [f"body {i}" for i, b in enumerate(self._bodies)
                if not all(math.isfinite(v) for v in (*b.position, *b.velocity, b.angle, b.angular_velocity))]
         what = f"non-finite state of {', '.join(bad)}" if bad else f"joint gap {self._max_gap():.3g} mm"
         raise SimulationError(
-            f"simulation diverged after {steps} steps ({what}): servo stiffness {self.stiffness:g} kg·mm²/s²/rad "
-            f"is unstable with dt {DT_S:g} s (the integration needs sqrt(k / I) dt below about 2)")
+            f"simulation diverged after {steps} steps ({what}) on {move}: too large a servo turn for one move, or "
+            f"servo stiffness {self.stiffness:g} kg·mm²/s²/rad unstable with dt {DT_S:g} s (the integration "
+            f"needs sqrt(k / I) dt below about 2)")
 
     # --- Robot protocol ------------------------------------------------------------------
     def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Drive to encoder angles alpha_cmd (4,) [rad]; step until settled; return the pose (3,) [mm, mm, rad].
 
-        Raises ValueError (bad command, nothing moves), :class:`fourrrr.WorkspaceError` (out of
-        reach, raised before anything moves) or :class:`SimulationError` (no settle, divergence).
+        Raises ValueError (bad command), :class:`fourrrr.robot.UnreachableMoveError` (a
+        :class:`fourrrr.WorkspaceError`: out of reach, found before anything moves) or
+        :class:`SimulationError` (no settle, divergence); each leaves the robot as before the call.
         """
         a = check_command(alpha_cmd)
+        self._world()
+        rng_state = self._rng.bit_generator.state  # the noise draw comes first; a refused move gives it back
+        try:
+            rest = self._rest_for(a)
+            forward(self.geometry, rest - self.geometry.dalpha, initial=self._pose)  # reach check, names the chain
+        except BaseException as exc:
+            self._rng.bit_generator.state = rng_state  # nothing else was changed yet
+            if isinstance(exc, WorkspaceError):
+                raise UnreachableMoveError.of(exc) from None
+            raise
+        self._needs_rebuild = True  # from here on the world moves
+        try:
+            settle = self._settle_at(a, rest)
+        except BaseException as exc:
+            self._rng.bit_generator.state = rng_state
+            if isinstance(exc, Exception):  # not on Ctrl-C: that replays when the robot is next used
+                self._rebuild()  # now, so that the robot is right when the caller sees the error
+            raise
+        self._history.frombytes(a.tobytes())  # exact doubles, 32 bytes a move
+        self._needs_rebuild = False
+        self.last_settle = settle
+        return self._pose.copy()
+
+    def _rest_for(self, a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """True rest angles of the springs for command a (4,) [rad]: draws servo noise."""
+        return self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng)  # the same draws as AnalyticRobot.move
+
+    def _settle_at(self, a: npt.NDArray[np.float64], rest: npt.NDArray[np.float64]) -> SettleInfo:
+        """Set the springs' rest angles from ``rest`` (4,) [rad] (command ``a``), settle, keep pose and torques."""
         g = self.geometry
-        rest = self.nongeometric.rest_angles(a, g.dalpha, self._rng)  # the same draws as AnalyticRobot.move
-        forward(g, rest - g.dalpha, initial=self._pose)  # reach check: raises WorkspaceError naming the chain
         link = np.array([d.angle for d in self._drivers])
         rest = link + (rest - link + np.pi) % (2 * np.pi) - np.pi  # the servo turns the short way
         for spring, r in zip(self._springs, rest):
@@ -313,7 +386,7 @@ class PymunkRobot(SettledState):
         clearance = self.nongeometric.effective_clearance_mm
         total = passes = 0
         while True:
-            steps, gap, speed, ang = self._settle(MAX_SETTLE_STEPS)
+            steps, gap, speed, ang = self._settle(MAX_SETTLE_STEPS, lambda: _describe_move(a, rest - link))
             total += steps
             passes += 1
             alpha = np.array([d.angle for d in self._drivers])
@@ -327,26 +400,47 @@ class PymunkRobot(SettledState):
                 break
             self._side = side
             self._place_pins(side)
-        self.last_settle = SettleInfo(total, passes, gap, speed, ang)
         p = self._platform
         self._pose = np.array([p.position.x, p.position.y, p.angle])
         self._torque = torque
+        return SettleInfo(total, passes, gap, speed, ang)
+
+    @property
+    def pose(self) -> npt.NDArray[np.float64]:
+        """Pose after the last move (3,) [mm, mm, rad]."""
+        self._world()
         return self._pose.copy()
+
+    @property
+    def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
+        """Servo spring torques k (rest - alpha) after the last move, shape (4,) [N·m]."""
+        self._world()
+        return SettledState.servo_torques_Nm.fget(self)
 
     @property
     def rest_angles(self) -> npt.NDArray[np.float64]:
         """Rest angles of the servo springs in the last move (4,) [rad]."""
+        self._world()
         return self._rest.copy()
 
     @property
     def pin_sides(self) -> npt.NDArray[np.float64]:
         """Pin side per follower link (4,): +1 tension, -1 compression, 0 centred (clearance only)."""
+        self._world()
         return self._side.copy()
 
     def link_angles(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
         """Body angles (alpha, theta) of the driving and follower links now, each (4,) [rad]."""
+        self._world()
         return np.array([d.angle for d in self._drivers]), np.array([f.angle for f in self._followers])
 
     def joint_gaps_mm(self) -> dict[str, float]:
         """Loop-closure gap of every joint now [mm], by joint name (O1, B1, C1, ..., C4)."""
+        self._world()
         return {name: j.gap() for name, j in self._joints.items()}
+
+
+def _describe_move(a: npt.NDArray[np.float64], turn: npt.NDArray[np.float64]) -> str:
+    """The move, for a SimulationError: the command (4,) and the largest servo turn (4,) [rad]."""
+    return (f"the move to alpha_cmd ({', '.join(f'{v:.6g}' for v in a)}) rad, servo turn up to "
+            f"{float(np.max(np.abs(turn))):.3g} rad")
