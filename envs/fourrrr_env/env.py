@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
-from fourrrr.cell import RobotCell, SimulatedCell, optional_attribute
+from fourrrr.cell import RobotCell, SimulatedCell, optional_attribute, restores_failed_move
 from fourrrr.compensation import Compensator, load as load_compensator
 from fourrrr.geometry import L3_MM, N_CHAINS, Geometry
 from fourrrr.kinematics import inverse
@@ -149,7 +149,7 @@ class FourRRREnv(gym.Env):
     (default 2e-3 rad, ≈ 0.5 mm at the elbows). The command sent to the robot is
     ``alpha_cmd = base_cmd + action_scale_rad * action``. Values outside [-1, 1] are
     clipped; a wrongly shaped or non-finite action raises ``ValueError`` naming the index
-    and leaves the env untouched.
+    and leaves the env untouched (before any move: never a ``MoveError``, see Episode End).
 
     | Num | Action                          | Min | Max | Unit                      |
     |-----|---------------------------------|-----|-----|---------------------------|
@@ -220,9 +220,29 @@ class FourRRREnv(gym.Env):
     ## Episode End
 
     No termination. Truncation after ``episode_length`` steps (default 50); a further
-    ``step`` raises ``gymnasium.error.ResetNeeded``. A command the robot cannot reach (only
-    with a huge ``action_scale_rad`` or a broken base compensator) raises the robot's
-    ``fourrrr.WorkspaceError`` and the step counter does not advance.
+    ``step`` raises ``gymnasium.error.ResetNeeded``.
+
+    **A failed move** (only with a huge ``action_scale_rad``, hundreds of times the default,
+    or a broken base compensator) raises a ``fourrrr.robot.MoveError``, of one of two kinds:
+
+    - ``fourrrr.robot.UnreachableMoveError``, a ``fourrrr.WorkspaceError`` (so a
+      ``ValueError``; ``.chain`` names the chain): the command is out of reach, found before
+      anything moves;
+    - ``fourrrr.sim.SimulationError`` (a ``RuntimeError``; pymunk backend): the rigid-body
+      simulation did not settle within its step budget or flew apart (the message names the
+      command and the largest servo turn).
+
+    The env is then exactly as if that ``step`` had never been called: the robot (pose,
+    pins, servo noise stream), the tracker's stream, the step counter, the previous target,
+    the observation and ``np_random`` are those before it, so the next ``step``, like a
+    pickled copy, gives bit for bit what it would have given. (The pymunk robot rebuilds its
+    world and replays the episode's moves for that, about a settle per step so far.) The
+    same holds for any cell that says it restores a failed move
+    (``restores_failed_move``, ``fourrrr.cell``). Any other cell (a lab's robot: after a
+    fault it is wherever the fault left it) passes its own exception through, and every
+    later ``step`` raises ``gymnasium.error.ResetNeeded`` until ``reset``; so does a
+    ``step`` after a ``reset`` that raised, or after a move whose result the env refused
+    (e.g. tracker points of the wrong shape).
 
     ## Info
 
@@ -273,13 +293,19 @@ class FourRRREnv(gym.Env):
 
     Pickling (and ``copy.deepcopy``) rebuilds the robot and replays the current episode
     from its seed and actions, rather than pickling the pymunk world; the copy continues
-    exactly as the original.
+    exactly as the original (after a failed step too: it replays the good steps, and a
+    demanded reset is demanded of the copy as well).
 
     ## Version History
 
     * v0: initial version (``reward_shape`` with its ``"quadratic"`` value, ``reward_for``,
       ``reward_error`` and ``info["previous_target_pose"]`` added later; nothing an existing
-      caller sees changed).
+      caller sees changed). Later in v0, a failed move: it used to raise the pymunk robot's
+      bare ``SimulationError`` where ``WorkspaceError`` was documented, and the env went on
+      from the broken world (true errors of tens of mm where a replay gave 0.2 mm; a pickled
+      copy differed). Now both kinds are ``fourrrr.robot.MoveError`` and the env is restored
+      or demands a reset (Episode End); the steps of a run without failures are unchanged,
+      bit for bit.
     """
 
     # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,
@@ -377,6 +403,7 @@ class FourRRREnv(gym.Env):
         self._last: dict[str, Any] | None = None  # last move, for render
         self._episode_rng_state: dict | None = None
         self._actions: list[npt.NDArray[np.float32]] = []
+        self._failure: str | None = None  # why step() demands a reset (Episode End); None: it does not
         self._figure = None
 
     # --- construction helpers ---------------------------------------------------------------
@@ -419,7 +446,13 @@ class FourRRREnv(gym.Env):
         super().reset(seed=seed)
         self._episode_rng_state = self.np_random.bit_generator.state
         self._actions = []
-        info = self._start_episode()
+        self._failure = None
+        try:
+            info = self._start_episode()
+        except BaseException as exc:  # no episode to step in (nor for a copy to replay)
+            self._targets, self._episode_rng_state = None, None
+            self._failure = f"reset() failed ({type(exc).__name__}: {exc})"
+            raise
         if self.render_mode == "human":
             self.render()
         return self._observation(), info
@@ -462,6 +495,8 @@ class FourRRREnv(gym.Env):
 
     def step(self, action: Any):
         a = self._check_action(action)
+        if self._failure is not None:
+            raise gym.error.ResetNeeded(f"{self._failure}; call reset()")
         if self._targets is None:
             raise gym.error.ResetNeeded("call reset() before step()")
         if self._t >= self.episode_length:
@@ -517,8 +552,28 @@ class FourRRREnv(gym.Env):
         return err * np.array([1.0, 1.0, ORIENTATION_WEIGHT_MM_PER_RAD]) / self.reward_scale_mm
 
     def _move(self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray) -> dict[str, Any]:
+        """Move the cell to ``base_cmd + correction`` (4,) [rad] for ``target`` (3,); the step's info.
+
+        Nothing of the env changes before the cell has moved, so a cell that restores a failed
+        move leaves the env as it was; any other failure demands a reset (Episode End).
+        """
         cmd = base_cmd + correction
-        m1, m2 = self.cell.move(cmd)
+        try:
+            m1, m2 = self.cell.move(cmd)
+        except BaseException as exc:
+            if not restores_failed_move(self.cell):
+                self._failure = (f"the last move failed ({type(exc).__name__}: {exc}) and the cell "
+                                 f"{type(self.cell).__name__} does not say it restores a failed move")
+            raise
+        try:
+            return self._moved(target, base_cmd, correction, cmd, m1, m2)
+        except BaseException as exc:  # the robot has moved: the env cannot take the step back
+            self._failure = f"the cell's result of the last move was refused ({type(exc).__name__}: {exc})"
+            raise
+
+    def _moved(self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray, cmd: FloatArray,
+               m1: Any, m2: Any) -> dict[str, Any]:
+        """The info of a move to ``cmd`` (4,) [rad] measured at ``m1``, ``m2`` (2,) [mm]; keeps it for render."""
         m1 = np.array(m1, dtype=np.float64).reshape(2)
         m2 = np.array(m2, dtype=np.float64).reshape(2)
         measured = pose_from_points(m1, m2)
@@ -625,8 +680,10 @@ class FourRRREnv(gym.Env):
         return {
             "kwargs": kwargs,
             "np_random_seed": self._np_random_seed,
+            "np_random_state": None if self._np_random is None else self._np_random.bit_generator.state,
             "episode_rng_state": self._episode_rng_state,
             "actions": [a.copy() for a in self._actions],
+            "failure": self._failure,
             "action_space": self.action_space,
             "spec": self.spec,
         }
@@ -635,16 +692,22 @@ class FourRRREnv(gym.Env):
         self.__init__(**state["kwargs"])
         self.action_space = state["action_space"]
         self.spec = state["spec"]
-        if state["episode_rng_state"] is None:
+        if state["episode_rng_state"] is None:  # before the first reset, or after a failed one
+            if state.get("np_random_state") is not None:  # (.get: a pickle from before these keys)
+                rng = np.random.Generator(np.random.PCG64())
+                rng.bit_generator.state = state["np_random_state"]
+                self._np_random, self._np_random_seed = rng, state["np_random_seed"]
+            self._failure = state.get("failure")
             return
         rng = np.random.Generator(np.random.PCG64())
         rng.bit_generator.state = state["episode_rng_state"]
         self._np_random, self._np_random_seed = rng, state["np_random_seed"]
         self._episode_rng_state = rng.bit_generator.state
         self._start_episode()
-        for a in state["actions"]:
+        for a in state["actions"]:  # the good steps only: a failed one left nothing to replay
             self._step_checked(self._check_action(a))
             self._actions.append(a)
+        self._failure = state.get("failure")
 
 
 def _pose_error(pose: FloatArray, target: FloatArray) -> FloatArray:
