@@ -138,6 +138,9 @@ def test_interrupted_study_resumes_from_cache(quick, tmp_path):
     maps.write_text(maps.read_text()[:100])
     r = _report(out)
     assert "2 to run" in r.stdout, r.stdout
+    # the half-written entry is named on one stderr line; the missing one is simply computed
+    warned = [ln for ln in r.stderr.splitlines() if ln.startswith("cache entry ")]
+    assert len(warned) == 1 and str(maps) in warned[0] and "not JSON" in warned[0], r.stderr
     resumed = json.loads((out / "study.json").read_text())
     assert resumed["timing"]["jobs_run"] == 2
     assert resumed["summary"] == study["summary"]  # deterministic: the redone robot gives the same numbers

@@ -20,8 +20,11 @@ numbers are the same for the same robot and seed):
 
 Cache: one JSON per job under ``<out>/cache/`` (``robot-3-<key>.json``, ...), written atomically,
 keyed by a hash of what that job depends on (preset, backend, plan, training budgets, code version =
-a hash of the library's sources). A rerun loads every finished job and computes only the rest, in a
-``ProcessPoolExecutor`` over the CPU cores, with a tqdm bar. The whole study, with the summary
+a hash of the library's sources). Each entry records its key, the result and a SHA-256 of the
+result; a rerun loads every finished job whose entry checks out (checksum, and the result has the
+schema its job produces: :func:`validate_result`), says on one stderr line which entry it does not
+trust and why, and computes only the rest, in a ``ProcessPoolExecutor`` over the CPU cores, with a
+tqdm bar. A job that failed is not cached. The whole study, with the summary
 statistics (mean ± std over robots, paired comparison against the paper's method), is saved as
 ``<out>/study.json``; the report writer reads only that file.
 """
@@ -29,13 +32,14 @@ statistics (mean ± std over robots, paired comparison against the paper's metho
 from __future__ import annotations
 
 import concurrent.futures as cf
+import functools
 import hashlib
 import json
 import math
 import os
 import sys
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -367,6 +371,137 @@ def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
                 "wall_s": time.perf_counter() - t}
 
 
+# --- what each job returns: the schema a cache entry's result must have ------------------------
+#
+# One schema per job function, in JSON Schema (as the model files use): the keys, value types and
+# row lengths of its result after ``jsonable`` (NaN written as null). Every fresh result is checked
+# against it before it is cached (a job that changes what it returns without its schema stops the
+# study at once, in the tests too), and every cached result before it is used, so a cached result
+# that passes looks to ``assemble`` exactly like a fresh one. The repeated parts are derived, not
+# copied: the statistics' keys from ``metrics.ErrorStats``, the methods from ``STORY_METHODS``, the
+# held-out rows from ``measurement.TEST_POINTS``.
+
+POSE_DOF = 3  # a pose error row: (dx mm, dy mm, dphi rad)
+_NUM = {"type": "number"}  # finite by construction (wall times, grid coordinates, seeds' robots)
+_NUM_OR_NAN = {"type": ["number", "null"]}  # a computed figure; jsonable writes NaN / inf as null
+_INT = {"type": "integer"}
+_STR = {"type": "string"}
+_BOOL = {"type": "boolean"}
+
+
+def _list(items: dict, n: int | None = None) -> dict:
+    return {"type": "array", "items": items, **({} if n is None else {"minItems": n, "maxItems": n})}
+
+
+def _fields(props: dict) -> dict:
+    """An object with exactly these keys."""
+    return {"type": "object", "properties": props, "required": list(props), "additionalProperties": False}
+
+
+def _free(values: dict) -> dict:
+    """An object with any keys (timings, per-method curves), each value of ``values``' schema."""
+    return {"type": "object", "additionalProperties": values}
+
+
+def _opt(schema: dict) -> dict:
+    return {"anyOf": [{"type": "null"}, schema]}
+
+
+@functools.lru_cache(maxsize=None)
+def _result_validators() -> dict:
+    """Job function -> a jsonschema validator of its result."""
+    import jsonschema
+
+    from fourrrr.measurement import TEST_POINTS
+    from fourrrr.metrics import ErrorStats
+
+    stats = _fields({f.name: _INT if f.type in (int, "int") else _NUM_OR_NAN for f in fields(ErrorStats)})
+    rows = _list(_list(_NUM_OR_NAN, POSE_DOF))  # errors over a grid (NaN rows: not reachable)
+    held = _list(_list(_NUM_OR_NAN, POSE_DOF), len(TEST_POINTS))  # errors at P1..P8
+    poses = _list(_list(_NUM, POSE_DOF))
+    per_method = lambda schema: _fields({m: schema for m in STORY_METHODS})  # noqa: E731
+    story = _fields({"errors": per_method(held), "measured_errors": per_method(held), "stats": per_method(stats),
+                     "uncertainty": _free(held), "timings": _free(_NUM), "table": _STR})
+    iso = _fields({"names": _list(_STR), "l_bar_mm": _list(_NUM_OR_NAN), "three_s_mm": _list(_NUM_OR_NAN),
+                   "rp_phi_deg": _list(_NUM_OR_NAN), "cycles": _INT})
+    ident = _fields({"method": _STR, "errors": _list(_NUM_OR_NAN), "std": _list(_NUM_OR_NAN), "rank": _INT,
+                     "condition_number": _NUM_OR_NAN, "singular_values": _list(_NUM_OR_NAN),
+                     "null_combinations": _list(_STR), "null_component": _list(_NUM_OR_NAN),
+                     "identifiable": _list(_BOOL), "iterations": _INT, "residual_rms": _list(_NUM_OR_NAN, POSE_DOF)})
+    schemas = {
+        job_robot: _fields({"robot_seed": _opt(_INT), "seed": _INT, "story": story, "iso9283": iso, "wall_s": _NUM}),
+        job_maps: _fields({"robot_seed": _opt(_INT), "seed": _INT, "held_out_refit": per_method(held), "grid": poses,
+                           "maps": per_method(rows), "calibration_targets": poses,
+                           "identification": _fields({"paper": ident, "ours": ident}),
+                           "true_errors": _list(_NUM), "wall_s": _NUM}),
+        job_curve: _fields({"budget": _INT, "rms_um": _free(_list(_NUM_OR_NAN)), "wall_s": _NUM}),
+        job_rl: _fields({"policy": _STR, "robot_seed": _opt(_INT), "seed": _INT, "errors": _opt(held),
+                         "stats": _opt(stats), "map": _opt(rows), "map_error": _opt(_STR), "error": _opt(_STR),
+                         "wall_s": _NUM}),
+    }
+    return {fn: jsonschema.Draft202012Validator(s) for fn, s in schemas.items()}
+
+
+def _agreement(fn, args: tuple, r: dict) -> str | None:
+    """What a schema cannot say: the result is of this job (its robot, seed, budget, policy) and its
+    lists that are read side by side have the same length."""
+    c = args[0]
+    if fn in (job_robot, job_maps):
+        ident = {"robot_seed": args[1], "seed": args[2]}
+    elif fn is job_curve:
+        ident = {"budget": args[1]}
+    else:
+        ident = {"policy": args[1], "robot_seed": args[2], "seed": args[3]}
+    for k, want in ident.items():
+        if r[k] != want:
+            return f"field {k} is {r[k]!r}, this job's is {want!r}"
+    lengths = []  # (field, its length, the length it must have)
+    n_map = c["map_grid"] ** 2  # workspace_grid: n_grid x n_grid poses
+    if fn is job_robot:
+        iso = r["iso9283"]
+        lengths += [(f"iso9283.{k}", len(iso[k]), len(iso["names"])) for k in ("l_bar_mm", "three_s_mm", "rp_phi_deg")]
+    elif fn is job_maps:
+        lengths += [("grid", len(r["grid"]), n_map)]
+        lengths += [(f"maps.{m}", len(e), n_map) for m, e in r["maps"].items()]
+        n_par = len(r["true_errors"])
+        for m, d in r["identification"].items():
+            lengths += [(f"identification.{m}.{k}", len(d[k]), n_par)
+                        for k in ("errors", "std", "null_component", "identifiable")]
+    elif fn is job_curve:
+        lengths += [(f"rms_um.{m}", len(v), c["curve_seeds"]) for m, v in r["rms_um"].items()]
+    elif r["map"] is not None:
+        lengths += [("map", len(r["map"]), n_map)]
+    for where, n, want in lengths:
+        if n != want:
+            return f"field {where} has {n} entries, not {want}"
+    return None
+
+
+def validate_result(job: "_Job", result: Any) -> str | None:
+    """Why ``result`` (JSON-native, as cached) is not what ``job`` produces, or None when it is."""
+    import jsonschema
+
+    validator = _result_validators().get(job.fn)
+    if validator is None:
+        return f"no result schema for job function {getattr(job.fn, '__name__', job.fn)!r}"
+    error = jsonschema.exceptions.best_match(validator.iter_errors(result))
+    if error is not None:
+        where = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in error.absolute_path).lstrip(".")
+        return _one_line(f"field {where or '(top level)'}: {error.message}")
+    return _agreement(job.fn, job.args, result)
+
+
+def _one_line(text: str, limit: int = 200) -> str:
+    text = " ".join(str(text).split())
+    return text if len(text) <= limit else text[:limit] + " …"
+
+
+def job_failure(result: dict) -> str | None:
+    """The error a job recorded in its result (an RL policy that did not load or whose map failed),
+    or None. Such a result is reported but not cached: the next run tries again."""
+    return result.get("error") or result.get("map_error") if isinstance(result, dict) else None
+
+
 # --- RL policies on disk --------------------------------------------------------------------------
 
 def find_policies(models_dir: str | os.PathLike, preset: str) -> list[dict]:
@@ -450,14 +585,63 @@ def cache_path(out: Path, job: _Job) -> Path:
     return out / "cache" / f"{job.name}-{job.key[:12]}.json"
 
 
-def _load_cached(path: Path, key: str) -> dict | None:
+#: Cache entry layout. 2: {"format", "key", "job", "sha256", "result"}, the checksum over the result's
+#: canonical JSON. Format 1 (no format field, no checksum) entries are recomputed.
+CACHE_FORMAT = 2
+_ENTRY_FIELDS = ("format", "key", "job", "sha256", "result")
+
+
+def result_sha256(result: Any) -> str:
+    """SHA-256 of the canonical JSON of a (JSON-native) result: sorted keys, no spaces."""
+    return hashlib.sha256(json.dumps(result, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+                          ).hexdigest()
+
+
+def cache_entry(job: _Job, result: Any) -> dict:
+    """What the cache file of ``job`` holds: its key, the result and the result's checksum."""
+    return {"format": CACHE_FORMAT, "key": job.key, "job": job.name, "sha256": result_sha256(result),
+            "result": result}
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"{name} is not JSON")  # json.loads would otherwise take NaN / Infinity
+
+
+def _load_cached(path: Path, job: _Job) -> tuple[dict | None, str | None]:
+    """(result, None) for a good entry, (None, None) for none, (None, why) for one not to be trusted:
+    not JSON, a field missing, another job's, a checksum that does not match (an edited or damaged
+    result), or a result unlike what the job produces (:func:`validate_result`)."""
     try:
-        doc = json.loads(path.read_text())
-    except (FileNotFoundError, json.JSONDecodeError, UnicodeDecodeError):
-        return None
-    if not isinstance(doc, dict) or doc.get("key") != key:
-        return None
-    return doc.get("result")
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return None, None
+    except OSError as exc:
+        return None, f"unreadable: {exc.strerror or exc}"
+    try:
+        doc = json.loads(data, parse_constant=_refuse_constant)
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        return None, _one_line(f"not JSON: {exc}")
+    if not isinstance(doc, dict):
+        return None, "not a JSON object"
+    if "format" not in doc and "sha256" not in doc:
+        return None, "no checksum: written by an older fourrrr"
+    missing = [f for f in _ENTRY_FIELDS if f not in doc]
+    if missing:
+        return None, f"no {missing[0]!r} field"
+    if doc["format"] != CACHE_FORMAT:
+        return None, _one_line(f"cache format {doc['format']!r}, this fourrrr reads {CACHE_FORMAT}")
+    if doc["key"] != job.key or doc["job"] != job.name:
+        return None, _one_line(f"the entry of another job ({doc['job']!r}, key {str(doc['key'])[:12]!r})")
+    if doc["sha256"] != result_sha256(doc["result"]):
+        return None, "checksum mismatch: the result was edited or damaged"
+    why = validate_result(job, doc["result"])
+    if why is not None:
+        return None, why
+    return doc["result"], None
+
+
+def _warn(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
 
 
 class JobError(RuntimeError):
@@ -486,7 +670,9 @@ def run_study(cfg: StudyConfig, out_dir: str | os.PathLike, *, workers: int | No
     results: dict[str, dict] = {}
     todo: list[_Job] = []
     for j in jobs:
-        r = _load_cached(cache_path(out, j), j.key)
+        r, why = _load_cached(cache_path(out, j), j)
+        if why is not None:
+            _warn(f"cache entry {cache_path(out, j)} is invalid ({why}); recomputing")
         if r is None:
             todo.append(j)
         else:
@@ -504,7 +690,14 @@ def run_study(cfg: StudyConfig, out_dir: str | os.PathLike, *, workers: int | No
                 for f in cf.as_completed(futs):
                     j = futs[f]
                     r = jsonable(f.result())
-                    atomic_write_json(cache_path(out, j), {"key": j.key, "job": j.name, "result": r})
+                    why = validate_result(j, r)
+                    if why is not None:  # a bug: the job and its schema disagree (see _result_validators)
+                        raise JobError(f"study job {j.name} returned a result unlike its schema ({why})")
+                    failure = job_failure(r)
+                    if failure is None:
+                        atomic_write_json(cache_path(out, j), cache_entry(j, r))
+                    else:
+                        log(f"study: {j.name} failed ({_one_line(failure)}); not cached, tried again next run")
                     results[j.name] = r
                     job_wall[j.name] = float(r.get("wall_s") or 0.0)
                     bar.set_postfix_str(j.name)

@@ -1,0 +1,221 @@
+"""The study's cache is checked before it is trusted: an entry whose result was edited, truncated,
+written by an older fourrrr, or does not have the shape its job produces is reported on one
+stderr line and recomputed; it never enters study.json and never crashes the study. A job that
+failed is not cached.
+
+One quick study (1 drawn robot, one learning-curve budget, no RL policy) is run once; each test
+copies its cache, damages it and reruns. The code version is pinned so that the keys do not move
+when someone edits the sources while the tests run."""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import re
+import shutil
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("torch")
+
+from fourrrr import study  # noqa: E402
+
+PINNED_CODE = "test+pinned"
+# wall-clock figures and the text that quotes one differ between two runs of the same job
+_CLOCK_KEYS = {"timing", "timings", "wall_s"}
+_CLOCK_TEXT = re.compile(r"\(total [0-9.]+ s\)")
+
+
+def _cfg(models_dir: Path) -> study.StudyConfig:
+    # one curve budget and a 5 x 5 map: every kind of job, small enough to validate hundreds of times
+    return study.StudyConfig.quick_config(robots=1, curve_budgets=(24,), map_grid=5, models_dir=str(models_dir))
+
+
+def _numbers(x):
+    """study.json without the wall-clock figures: what must not change when a job is recomputed."""
+    if isinstance(x, dict):
+        return {k: _numbers(v) for k, v in x.items() if k not in _CLOCK_KEYS}
+    if isinstance(x, list):
+        return [_numbers(v) for v in x]
+    if isinstance(x, str):
+        return _CLOCK_TEXT.sub("", x)
+    return x
+
+
+def _sha256(result) -> str:
+    """The checksum the cache records: SHA-256 of the result's canonical JSON (sorted keys, no spaces)."""
+    blob = json.dumps(result, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+@pytest.fixture(scope="module")
+def pinned_code():
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(study, "code_version", lambda: PINNED_CODE)
+        yield
+
+
+@pytest.fixture(scope="module")
+def clean(tmp_path_factory, pinned_code) -> tuple[Path, dict]:
+    base = tmp_path_factory.mktemp("study")
+    out = base / "clean"
+    study.run_study(_cfg(base / "no-models"), out, workers=2, progress=False, log=lambda *a: None)
+    return out, json.loads((out / "study.json").read_text())
+
+
+def _entry(cache: Path, job: str) -> Path:
+    (path,) = cache.glob(f"{job}-*.json")
+    return path
+
+
+def _rerun(clean, tmp_path, capsys, damage) -> tuple[dict, list[str], Path]:
+    """Copy the clean study's cache, ``damage(cache_dir)``, rerun: (study.json, stderr lines, out)."""
+    src, _ = clean
+    out = tmp_path / "out"
+    shutil.copytree(src / "cache", out / "cache")
+    damage(out / "cache")
+    capsys.readouterr()
+    got = study.run_study(_cfg(src.parent / "no-models"), out, workers=2, progress=False, log=lambda *a: None)
+    return got, capsys.readouterr().err.splitlines(), out
+
+
+def _warnings(lines: list[str]) -> list[str]:
+    return [ln for ln in lines if ln.startswith("cache entry ")]
+
+
+def _edit(path: Path, fn, *, fix_checksum: bool) -> None:
+    doc = json.loads(path.read_text())
+    fn(doc["result"])
+    if fix_checksum:
+        doc["sha256"] = _sha256(doc["result"])
+    path.write_text(json.dumps(doc, indent=1))
+
+
+def test_an_edited_number_never_enters_the_study(clean, tmp_path, capsys):
+    _, want = clean
+    edited = {}
+
+    def damage(cache):
+        def halve(r):
+            s = r["story"]["stats"]["paper"]
+            s["pos_rms_mm"] = edited["v"] = s["pos_rms_mm"] * 0.5
+
+        _edit(_entry(cache, "robot-0"), halve, fix_checksum=False)
+
+    got, err, out = _rerun(clean, tmp_path, capsys, damage)
+    warned = _warnings(err)
+    assert len(warned) == 1, err
+    assert str(_entry(out / "cache", "robot-0")) in warned[0] and "checksum" in warned[0]
+    assert warned[0].endswith("; recomputing")
+    assert got["robots"][0]["stats"]["paper"]["pos_rms_mm"] != edited["v"]
+    assert _numbers(got) == _numbers(want)
+    assert got["timing"]["jobs_run"] == 1
+    # the recomputed entry is a good one again: the next run takes everything from the cache, silently
+    capsys.readouterr()
+    again = study.run_study(_cfg(clean[0].parent / "no-models"), out, workers=1, progress=False, log=lambda *a: None)
+    assert again["timing"]["jobs_run"] == 0 and not _warnings(capsys.readouterr().err.splitlines())
+
+
+def test_entries_of_the_wrong_shape_are_recomputed_not_crashed_on(clean, tmp_path, capsys):
+    """Checksums made to match (a writer that got the shape wrong): the schema check catches them."""
+    _, want = clean
+
+    def damage(cache):
+        _edit(_entry(cache, "robot-0"), lambda r: r.pop("iso9283"), fix_checksum=True)
+        _edit(_entry(cache, "robot-featured"),
+              lambda r: r["story"]["stats"]["paper"].__setitem__("pos_rms_mm", "0.01"), fix_checksum=True)
+
+    got, err, out = _rerun(clean, tmp_path, capsys, damage)
+    warned = _warnings(err)
+    assert len(warned) == 2, err
+    assert not any("Traceback" in ln for ln in err)
+    for job, field in (("robot-0", "iso9283"), ("robot-featured", "story.stats.paper.pos_rms_mm")):
+        (line,) = [w for w in warned if str(_entry(out / "cache", job)) in w]
+        assert field in line, line
+    assert _numbers(got) == _numbers(want)
+    assert got["timing"]["jobs_run"] == 2
+
+
+def test_unreadable_old_and_misfiled_entries_are_recomputed(clean, tmp_path, capsys):
+    _, want = clean
+
+    def damage(cache):
+        robot0 = _entry(cache, "robot-0")
+        robot0.write_text(robot0.read_text()[:200])  # half-written
+        # exactly what fourrrr wrote before entries had a checksum: the right key, no checksum
+        feat = _entry(cache, "robot-featured")
+        doc = json.loads(feat.read_text())
+        feat.write_text(json.dumps({"key": doc["key"], "job": doc["job"], "result": doc["result"]}))
+        # another job's (valid) entry copied over this one's file
+        curve = _entry(cache, "curve-24")
+        other = json.loads(feat.read_text()) | {"key": json.loads(curve.read_text())["key"]}
+        other["sha256"] = _sha256(other["result"])
+        curve.write_text(json.dumps(other))
+
+    got, err, out = _rerun(clean, tmp_path, capsys, damage)
+    warned = _warnings(err)
+    assert len(warned) == 3, err
+    assert all(w.endswith("; recomputing") and " is invalid (" in w for w in warned)
+    assert _numbers(got) == _numbers(want)
+    assert got["timing"]["jobs_run"] == 3
+
+
+def test_every_fresh_result_passes_and_every_missing_field_or_wrong_type_fails(clean):
+    """The per-kind schemas accept what the jobs produced and reject each field taken away or of the
+    wrong type (dicts with free keys, such as timings, excepted: a missing timing is fine)."""
+    src, _ = clean
+    cfg = _cfg(src.parent / "no-models")
+    free = {"timings", "uncertainty", "rms_um"}
+    jobs = study.plan_jobs(cfg, PINNED_CODE)
+    assert {j.name.split("-")[0] for j in jobs} == {"robot", "maps", "curve"}
+    for job in jobs:
+        result = json.loads(study.cache_path(src, job).read_text())["result"]
+        assert study.validate_result(job, result) is None, job.name
+
+        def walk(node, where, name):
+            """(container, key or index, path, container's own key) of every dict field and first list item."""
+            if isinstance(node, dict):
+                for k in list(node):
+                    yield node, k, f"{where}.{k}".lstrip("."), name
+                    yield from walk(node[k], f"{where}.{k}", k)
+            elif isinstance(node, list) and node:
+                yield node, 0, f"{where}[0]".lstrip("."), name
+                yield from walk(node[0], f"{where}[0]", name)
+
+        r = copy.deepcopy(result)
+        n_checked = 0
+        for parent, k, where, name in list(walk(r, "", None)):
+            v = parent[k]
+            if isinstance(parent, dict) and name not in free:
+                del parent[k]
+                why = study.validate_result(job, r)
+                parent[k] = v
+                assert why is not None and k in why, (job.name, where, why)
+            parent[k] = {"not": "this"} if not isinstance(v, dict) else [1]
+            why = study.validate_result(job, r)
+            parent[k] = v
+            assert why is not None, (job.name, where)
+            n_checked += 1
+        assert study.validate_result(job, r) is None
+        assert n_checked > 10, job.name
+
+
+def test_a_failed_job_is_not_cached(clean, tmp_path, monkeypatch):
+    """An RL policy that cannot be loaded (here: its file is gone by the time the job runs): the job
+    reports the error in study.json, nothing is cached for it, and the next run tries again."""
+    src, _ = clean
+    gone = tmp_path / "models" / "gone.json"
+    fake = {"path": str(gone), "sha256": "0" * 64, "robot_seed": None, "seed": None, "source_given": False}
+    monkeypatch.setattr(study, "find_policies", lambda models_dir, preset: [fake])
+    out = tmp_path / "out"
+    shutil.copytree(src / "cache", out / "cache")
+    cfg = _cfg(src.parent / "no-models")
+    got = study.run_study(cfg, out, workers=1, progress=False, log=lambda *a: None)
+    (name,) = got["rl"]["results"]
+    assert got["rl"]["results"][name]["error"], got["rl"]["results"][name]
+    assert got["timing"]["jobs_run"] == 1
+    assert not list((out / "cache").glob("rl-*.json"))
+    again = study.run_study(cfg, out, workers=1, progress=False, log=lambda *a: None)
+    assert again["timing"]["jobs_run"] == 1 and again["rl"]["results"][name]["error"]
