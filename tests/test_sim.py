@@ -3,6 +3,7 @@ errors, clearance."""
 
 from __future__ import annotations
 
+import pickle
 import re
 from dataclasses import replace
 
@@ -308,6 +309,9 @@ def test_unreachable_move_spends_no_noise_draw(cls):
     with pytest.raises(WorkspaceError) as info:
         robot.move(a + np.array([-1.0, -1.0, 1.0, 1.0]))
     assert isinstance(info.value, MoveError) and info.value.chain in (1, 2, 3, 4)
+    copy = pickle.loads(pickle.dumps(info.value))  # a vector env's worker sends it to the main process
+    assert (type(copy), str(copy), copy.chain, copy.index) == (type(info.value), str(info.value), info.value.chain,
+                                                               info.value.index)
     _next_moves_equal(robot, twin)
 
 
