@@ -246,8 +246,9 @@ def user_errors() -> tuple[type[BaseException], ...]:
     """Errors that are bad input (a malformed file, an unreachable pose, a missing optional package)."""
     from fourrrr.compensation import ModelFileError
     from fourrrr.kinematics import WorkspaceError
+    from fourrrr.robot import MoveError
 
-    return ModelFileError, WorkspaceError, ValueError, FileNotFoundError, ImportError
+    return ModelFileError, WorkspaceError, MoveError, ValueError, FileNotFoundError, ImportError
 
 
 def run_reporting_errors(prog: str, fn, *args) -> int:

@@ -33,6 +33,9 @@ class WorkspaceError(ValueError):
         self.chain = chain
         self.index = index
 
+    def __reduce__(self):  # its own arguments, so it pickles (vector envs send errors between processes)
+        return type(self), (str(self), self.chain, self.index)
+
     def of_rows(self, rows: npt.NDArray[np.int64], targets: npt.NDArray[np.float64]) -> "WorkspaceError":
         """The same failure for a call on ``targets[rows]``: the row named is the caller's (1-based in the
         message, 0-based in ``index``). ``targets``: (n, 3) [mm, mm, rad]."""
@@ -234,7 +237,8 @@ def _terms(g: Geometry, p: npt.NDArray[np.float64], alpha_true: npt.NDArray[np.f
     s_tg = cg * ey - sg * ex  # sin(θ - γ)
     jac = np.stack([ex, ey, g.L3 * s_tg], axis=-1)
     if model == "servo":
-        jac = jac / (g.L1 * (ca * ey - sa * ex))[..., None]  # / L1 sin(θ - α)
+        with np.errstate(divide="ignore", invalid="ignore"):  # a stretched chain (sin(θ - α) = 0) is
+            jac = jac / (g.L1 * (ca * ey - sa * ex))[..., None]  # singular: inf, which the caller refuses
     else:
         r = length - g.L2
     return r, jac, cos_arg
