@@ -1,5 +1,6 @@
 """training/train_rl.py end to end, tiny (a few hundred steps), in a subprocess writing into tmp_path;
-then the saved policy as a compensator, its hash checks, and that ``import fourrrr`` stays SB3-free."""
+then the saved policy as a compensator, its hash checks, and that ``import fourrrr`` stays SB3-free.
+(The policy file's safety, exactness and schema: ``test_rl_policy_file.py``.)"""
 
 from __future__ import annotations
 
@@ -20,14 +21,29 @@ SCRIPT = ROOT / "training" / "train_rl.py"
 BASE = ROOT / "models" / "residual_mlp.json"
 
 
+def _copy_model(src: Path, dst: Path) -> None:
+    """A model file and the sidecars its payload names, copied to ``dst`` (a JSON path)."""
+    from fourrrr.compensation import read_model_file
+
+    shutil.copy(src, dst)
+    for key, name in read_model_file(src)[1].items():
+        if key.endswith("_file") and key != "base_file":
+            shutil.copy(src.parent / name, dst.parent / name)
+
+
+def _sidecars(path: Path, payload: dict) -> dict:
+    """The sidecars ``payload`` names, as ``write_model_file`` takes them (same bytes, same names)."""
+    return {key: (Path(name).suffix, (path.parent / name).read_bytes())
+            for key, name in payload.items() if key.endswith("_file") and key != "base_file"}
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
-    if not BASE.exists() or not BASE.with_suffix(".pt").exists():
-        pytest.skip("models/residual_mlp.{json,pt} not present")
+    if not BASE.exists():
+        pytest.skip("models/residual_mlp.json not present")
     tmp = tmp_path_factory.mktemp("rl")
     base = tmp / "base.json"
-    shutil.copy(BASE, base)
-    shutil.copy(BASE.with_suffix(".pt"), tmp / BASE.with_suffix(".pt").name)  # the JSON names its weights file
+    _copy_model(BASE, base)
     out = tmp / "policy.json"
     r = subprocess.run([sys.executable, str(SCRIPT), "--total-timesteps", "250", "--learning-starts", "100",
                         "--batch-size", "32", "--seeds", "0", "--approaches", "2", "--backend", "analytic",
@@ -39,13 +55,18 @@ def trained(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
 
 def test_smoke_run_saves_and_reports(trained):
     out, r = trained
-    assert out.exists() and out.with_suffix(".zip").exists()
+    assert out.exists()
     assert "base compensator" in r.stdout and "SAC policy + base" in r.stdout
     assert "measurement budget" in r.stdout and "repeatability floor" in r.stdout
     doc = json.loads(out.read_text())
     assert doc["kind"] == "rl-policy"
     p = doc["payload"]
-    assert p["algorithm"] == "SAC" and p["zip_file"] == "policy.zip" and p["base_file"] == "base.json"
+    assert p["algorithm"] == "SAC" and p["base_file"] == "base.json"
+    # the deployable actor and the training zip, each content-addressed beside the JSON
+    assert p["weights_file"].startswith("policy-") and p["weights_file"].endswith(".pt")
+    assert p["training_zip_file"].startswith("policy-") and p["training_zip_file"].endswith(".zip")
+    assert (out.parent / p["weights_file"]).is_file() and (out.parent / p["training_zip_file"]).is_file()
+    assert p["architecture"]["hidden"] == [64, 64] and p["architecture"]["squash_output"] is True
     assert p["budget"]["env_steps"] == 250
     assert p["budget"]["measurements"] >= 250 + 250 // 50  # plus one home move per episode
     assert p["seed"] == 0 and "stable_baselines3" in p["versions"]
@@ -83,33 +104,41 @@ def test_policy_is_a_compensator(trained, tmp_path):
     assert "rl-policy" in r.stdout and len(ccsv.read_text().strip().splitlines()) == 4
 
 
-def test_refuses_changed_zip_or_base(trained, tmp_path):
-    from fourrrr.compensation import ModelFileError, load
+def test_refuses_changed_weights_or_base(trained, tmp_path):
+    from fourrrr.compensation import ModelFileError, load, read_model_file, write_model_file
 
     out, _ = trained
-    for name in (out.name, out.with_suffix(".zip").name, "base.json", "residual_mlp.pt"):
-        shutil.copy(out.parent / name, tmp_path / name)
+    _copy_model(out, tmp_path / out.name)
+    _copy_model(out.parent / "base.json", tmp_path / "base.json")
     policy = tmp_path / out.name
     load(policy)  # the copy loads
-
-    from fourrrr.compensation import read_model_file, write_model_file
 
     base = tmp_path / "base.json"
     original = base.read_bytes()
     kind, payload = read_model_file(base)
     # the same model retrained under other library versions: still the policy's base
-    write_model_file(base, kind, {**payload, "versions": {**payload["versions"], "torch": "9.9.9"}})
+    write_model_file(base, kind, {**payload, "versions": {**payload["versions"], "torch": "9.9.9"}},
+                     sidecars=_sidecars(base, payload))
     load(policy)
     # another model (here: its other working mode): refused
-    write_model_file(base, kind, {**payload, "mode": 2})
+    write_model_file(base, kind, {**payload, "mode": -1}, sidecars=_sidecars(base, payload))
     with pytest.raises(ModelFileError, match="base compensator"):
         load(policy)
     base.write_bytes(original)
-    z = tmp_path / out.with_suffix(".zip").name
-    z.write_bytes(z.read_bytes() + b"x")
+    load(policy)
+    _, ppayload = read_model_file(policy)
+    # the training zip is not read to command: a changed or missing one does not matter there
+    z = tmp_path / ppayload["training_zip_file"]
+    z.unlink()
+    load(policy)
+    w = tmp_path / ppayload["weights_file"]
+    w.write_bytes(w.read_bytes() + b"x")
     with pytest.raises(ModelFileError, match="SHA-256"):
         load(policy)
-    z.unlink()
+    w.unlink()
+    with pytest.raises(ModelFileError, match="no such"):
+        load(policy)
+    base.unlink()
     with pytest.raises(ModelFileError, match="missing"):
         load(policy)
 
@@ -145,9 +174,9 @@ def test_parallel_seeds_equal_sequential(tmp_path):
     two = rl.run_study(out=tmp_path / "b.json", workers=2, **kw)
     for a, b in zip(one.per_seed, two.per_seed):
         assert a["policy_true"] == b["policy_true"] and a["base_true"] == b["base_true"]
-    # same seed, same policy weights (the zips differ only in SB3's wall-clock bookkeeping)
+    # same seed, same actor weights file (the zips differ only in SB3's wall-clock bookkeeping)
     pa, pb = (json.loads((tmp_path / f"{n}.json").read_text())["payload"] for n in ("a", "b"))
-    assert pa["policy_weights_sha256"] == pb["policy_weights_sha256"]
+    assert pa["weights_sha256"] == pb["weights_sha256"]
     from fourrrr.compensation import load
 
     t = np.array([[10.0, 20.0, 0.0], [-30.0, 5.0, 0.0]])

@@ -6,8 +6,9 @@ to 48 poses (each approached from home) cannot know: the dependence of the error
 the robot came from (joint clearance) and the use of the redundant fourth servo as preload.
 
 This package is the only library code that imports stable-baselines3: :mod:`fourrrr.rl.parts`
-holds the SB3 subclasses, and this module imports it inside functions (``import fourrrr`` never
-imports SB3, and ``import fourrrr.rl`` costs nothing until a policy is trained or loaded).
+holds the SB3 subclasses, and this module imports it inside functions, for training only
+(``import fourrrr`` never imports SB3, ``import fourrrr.rl`` imports neither SB3 nor torch, and
+commanding a saved policy imports torch but not SB3).
 
 - :func:`train`: train SAC (default), TD3 or PPO; every env step is one tracker measurement, so the
   training budget in measurements equals ``total_timesteps`` (plus one home move per episode).
@@ -20,10 +21,16 @@ imports SB3, and ``import fourrrr.rl`` costs nothing until a policy is trained o
   ``command(targets)`` treats the rows as a *sequence*: row i is approached from row i-1 (home for
   row 0), exactly as the env's observation does, and adds ``action_scale_rad * policy(obs)``
   (deterministic) to the base command.
-- Files: ``<stem>.zip`` (SB3 ``model.save``, written to a temp name and ``os.replace``-d) and
-  ``<stem>.json`` (``compensation.write_model_file``: algorithm, zip name + SHA-256, base
-  compensator file + SHA-256, env options, training budget, seed, versions). :func:`from_payload`
-  refuses a changed zip or base with :class:`fourrrr.compensation.ModelFileError`.
+- Files (:func:`save_policy`, each written atomically by ``compensation.write_model_file``):
+  ``<stem>.json`` (algorithm, the actor's architecture, base compensator file + digest, env
+  options, training budget, seed, versions; validated against :data:`PAYLOAD_SCHEMA`),
+  ``<stem>-<sha16>.pt`` (the deterministic actor's weights, plain tensors: :mod:`fourrrr.rl.actor`)
+  and ``<stem>-<sha16>.zip`` (SB3's ``model.save``, for resuming training only). :func:`load` (what
+  ``fourrrr compensate`` and ``compensation.load`` use) reads the JSON and the tensors and never
+  opens the zip: an SB3 zip is cloudpickle, and loading it runs any code it holds, whatever its
+  hashes say. :func:`load_sb3_for_training` opens it, on ``trust=True`` only, with a warning.
+  :func:`from_payload` refuses a changed weights file or base with
+  :class:`fourrrr.compensation.ModelFileError`.
 - :func:`evaluate_approaches`: the held-out test: each of P1..P8 approached ``approaches`` times
   from random previous targets (seeded), open loop (no tracker in the loop), true and measured
   errors; the same approach sequence and noise streams for every compensator compared.
@@ -37,12 +44,13 @@ from __future__ import annotations
 import concurrent.futures as cf
 import hashlib
 import io
+import json
 import math
 import os
 import platform
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Literal, Optional
 
@@ -50,15 +58,13 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.determinism import single_thread_pool
-from fourrrr.fileio import atomic_write_bytes
-from fourrrr.compensation import (Compensator, ModelFileError, load as load_compensator, metadata_fields,
-                                  read_model_file, read_sidecar, write_model_file)
+from fourrrr.compensation import (KINDS, Compensator, ModelFileError, load as load_compensator, read_model_file,
+                                  read_sidecar, validate, write_model_file)
 from fourrrr.geometry import N_CHAINS
-try:
-    from fourrrr.kinematics import as_batch as _as_batch
-except ImportError:  # older name
-    from fourrrr.kinematics import _as_batch
+from fourrrr.kinematics import as_batch as _as_batch
 from fourrrr.measurement import TEST_POINTS, LaserTracker
+from fourrrr.rl.actor import (SQUASHED, WEIGHTS_FORMAT, ActorError, PolicyNet,
+                              architecture_schema as actor_architecture_schema)
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -123,6 +129,10 @@ def versions() -> dict[str, str]:
 class RLCompensator:
     """Base compensator + ``action_scale_rad`` · deterministic policy(observation) (kind ``"rl-policy"``).
 
+    ``model``: anything with SB3's ``predict(obs, deterministic=True) -> (actions, state)``: the
+    :class:`~fourrrr.rl.actor.PolicyNet` of a policy file (what :func:`load` gives; no SB3 needed),
+    or an SB3 model while training and evaluating.
+
     ``command(target_poses)`` treats the rows as a sequence of moves: the observation of row i has
     row i-1 as the previous target (home (0, 0, 0) for row 0), the base compensator's command for
     row i, and the target itself, normalised exactly as ``FourRRR-v0`` does. A single (3,) target is
@@ -134,6 +144,9 @@ class RLCompensator:
     the base alone, rather than extrapolating a correction of up to ``action_scale_rad`` per servo.
     A move from a previous target outside the domain fades the same way (the policy has not seen
     such a start either).
+
+    A target the base cannot reach raises :class:`~fourrrr.kinematics.WorkspaceError` whose
+    ``index`` is that target's row (0-based) in ``target_poses``, whatever rows the base reported.
     """
 
     kind = KIND
@@ -181,21 +194,48 @@ class RLCompensator:
         """Base command + scaled deterministic action for targets (n, 3) approached from prev (n, 3)."""
         from fourrrr_env.env import normalise_observation
 
-        base = np.asarray(self.base.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
+        base = np.asarray(self._base_commands(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
         action, _ = self.model.predict(normalise_observation(t, prev, base), deterministic=True)
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], N_CHAINS), -1.0, 1.0)
         weight = np.minimum(self.domain_weight(t), self.domain_weight(prev))
         return base + self.action_scale_rad * weight[:, None] * a
 
+    def _base_commands(self, t: FloatArray) -> FloatArray:
+        """The base's commands (n, 4) [rad] for targets (n, 3); an unreachable target is a
+        WorkspaceError naming *its* row of ``t``."""
+        from fourrrr.kinematics import WorkspaceError
+
+        try:
+            return self.base.command(t)
+        except WorkspaceError as exc:
+            first = exc
+        # A base may number the rows of a subset it commanded (the residual MLP's fallback does), so
+        # its index is not trusted: the base is row-wise, so the first unreachable row is the
+        # shortest failing prefix, found by bisection (log2(n) calls, on the error path only).
+        good, bad = 0, t.shape[0]  # t[:good] commands, t[:bad] does not
+        while bad - good > 1:
+            mid = (good + bad) // 2
+            try:
+                self.base.command(t[:mid])
+                good = mid
+            except WorkspaceError:
+                bad = mid
+        try:
+            self.base.command(t[bad - 1:bad])
+        except WorkspaceError as exc:
+            x, y, phi = t[bad - 1]
+            raise WorkspaceError(f"target_poses row {bad - 1} (x={x:.6g} mm, y={y:.6g} mm, phi={phi:.6g} rad) is out "
+                                 f"of reach of chain {exc.chain} (base compensator {self.base.kind})",
+                                 chain=exc.chain, index=bad - 1) from None
+        # not row-wise after all: the base's own words, without a row that may be wrong
+        raise WorkspaceError(str(first), chain=first.chain, index=None) from None
+
     def save(self, path: str | os.PathLike) -> Path:
-        """Write ``<stem>.zip`` then ``<stem>.json`` (both atomic). Needs ``meta["base_file"]``; returns the zip."""
+        """Write the policy files (:func:`save_policy`); needs ``meta["base_file"]``. Returns the JSON.
+        The SB3 training zip is written only when ``model`` is an SB3 model."""
         return save_policy(self.model, path, base_file=self.meta["base_file"], algorithm=self.meta["algorithm"],
                            action_scale_rad=self.action_scale_rad,
-                           extra={k: v for k, v in self.meta.items()
-                                  if k not in ("base_file", "algorithm", "zip_file", "zip_sha256", "base_sha256",
-                                               "policy_weights_sha256",
-                                               "base_payload_sha256",
-                                               "obs_normalisation_version", "action_scale_rad", "versions")})
+                           extra={k: v for k, v in self.meta.items() if k not in _WRITTEN_BY_SAVE})
 
 
 def zip_bytes(model: Any) -> bytes:
@@ -205,44 +245,49 @@ def zip_bytes(model: Any) -> bytes:
     return buf.getvalue()
 
 
-def policy_weights_digest(zip_data: bytes) -> str:
-    """SHA-256 of the policy weights (``policy.pth``) inside an SB3 zip. The zip also carries SB3's
-    run bookkeeping (start time, episode wall times), so two runs of the same seed give the same
-    weights, and this digest, but not the same zip bytes."""
-    import zipfile
-
-    with zipfile.ZipFile(io.BytesIO(zip_data)) as z:
-        return hashlib.sha256(z.read("policy.pth")).hexdigest()
+#: Payload fields :func:`save_policy` writes itself (the rest of a policy's metadata is ``extra``).
+_WRITTEN_BY_SAVE = ("algorithm", "architecture", "weights_file", "weights_sha256", "weights_format",
+                    "training_zip_file", "training_zip_sha256", "base_file", "base_sha256", "base_payload_sha256",
+                    "obs_normalisation_version", "action_scale_rad", "versions")
 
 
 def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.PathLike, algorithm: str,
-                action_scale_rad: float, extra: dict | None = None) -> Path:
-    """Save an SB3 model (or its :func:`zip_bytes`) as an ``rl-policy`` compensator: ``<stem>.zip``
-    + ``<stem>.json``, both written atomically; the JSON (``write_model_file``) records the zip's
-    and the base compensator file's SHA-256. ``base_file`` is stored relative to the JSON's directory.
+                action_scale_rad: float, extra: dict | None = None, training_zip: bytes | None = None) -> Path:
+    """Save a policy as an ``rl-policy`` compensator; returns the JSON's path.
+
+    ``model``: an SB3 model (its actor is exported, and its ``save`` zip kept for resuming
+    training) or a :class:`~fourrrr.rl.actor.PolicyNet` (then ``training_zip``, if given, is kept).
+    Files, each written atomically by ``compensation.write_model_file``, sidecars first:
+    ``<stem>-<sha16>.pt`` (the actor's tensors, what :func:`load` reads), ``<stem>-<sha16>.zip``
+    (the SB3 zip, opened only by :func:`load_sb3_for_training`), then ``<stem>.json`` (architecture,
+    both files' names and SHA-256, the base compensator file and its digest, versions, ``extra``).
+    ``base_file`` is stored relative to the JSON's directory.
     """
     path = Path(path)
     if path.suffix != ".json":
         path = path.with_suffix(".json")
-    zpath = path.with_suffix(".zip")
-    data = model if isinstance(model, bytes) else zip_bytes(model)
-    atomic_write_bytes(zpath, data)
+    if isinstance(model, PolicyNet):
+        actor, zdata = model, training_zip
+    else:
+        actor, zdata = PolicyNet.from_sb3(model), training_zip if training_zip is not None else zip_bytes(model)
+    validate(actor.architecture, actor_architecture_schema(), path, "policy architecture")  # what load will ask
     base_file = Path(base_file)
     payload = {
         "algorithm": algorithm.upper(),
-        "zip_file": zpath.name,
-        "zip_sha256": sha256_file(zpath),
-        "policy_weights_sha256": policy_weights_digest(data),
+        "architecture": actor.architecture,
+        "weights_format": WEIGHTS_FORMAT,
         "base_file": os.path.relpath(base_file.resolve(), path.parent.resolve()),
         "base_sha256": sha256_file(base_file),
         "base_payload_sha256": base_digest(base_file),
         "obs_normalisation_version": OBS_NORMALISATION_VERSION,
         "action_scale_rad": float(action_scale_rad),
         "versions": versions(),
-        **(extra or {}),
+        **{k: v for k, v in (extra or {}).items() if k not in _WRITTEN_BY_SAVE},
     }
-    write_model_file(path, KIND, payload)
-    return zpath
+    sidecars = {"weights_file": (".pt", actor.weights_bytes())}
+    if zdata is not None:
+        sidecars["training_zip_file"] = (".zip", zdata)
+    return write_model_file(path, KIND, payload, sidecars=sidecars)
 
 
 #: Metadata of a compensator file that does not change what it commands: a base retrained to the
@@ -250,57 +295,114 @@ def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.Path
 _VOLATILE_KEYS = ("versions",)
 
 
-def base_digest(path: str | os.PathLike) -> str:
-    """SHA-256 of a compensator file's payload without its version strings (sorted-key JSON); for a
-    residual MLP the payload holds its weights' SHA-256, so the weights are covered."""
-    import json
-
-    _, payload = read_model_file(path)
-    kept = {k: v for k, v in payload.items() if k not in _VOLATILE_KEYS}
+def _payload_digest(payload: dict) -> str:
+    """SHA-256 of a payload (sorted-key JSON) without :data:`_VOLATILE_KEYS` and without the names of
+    its sidecars: ``write_model_file`` names a sidecar after the JSON's stem and the sidecar's
+    content, whose SHA-256 (``<field>_sha256``) stays in. A base copied or re-saved under another
+    name is the same model."""
+    kept = {k: v for k, v in payload.items() if k not in _VOLATILE_KEYS
+            and not (k.endswith("_file") and f"{k.removesuffix('_file')}_sha256" in payload)}
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
+
+
+def base_digest(path: str | os.PathLike) -> str:
+    """What a policy pins its base compensator file by (:func:`_payload_digest` of its payload): for a
+    residual MLP the payload holds its weights' SHA-256, so the weights are covered."""
+    return _payload_digest(read_model_file(path)[1])
 
 
 def _find_base(path: Path, name: str) -> Path:
     """The base compensator file: ``name`` relative to the JSON's folder, else beside the JSON."""
     cand = path.parent / name
-    if cand.exists():
+    if cand.is_file():
         return cand
     beside = path.parent / Path(name).name
-    if beside.exists():
+    if beside.is_file():
         return beside
     raise ModelFileError(f"{path}: its base compensator {name} is missing (looked in {cand} and {beside})")
 
 
 def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
-    """Loader for ``compensation.LOADERS["rl-policy"]``: verifies the zip's and the base's SHA-256."""
+    """Loader of ``compensation.KINDS["rl-policy"]``: the actor from its weights file (tensors only,
+    ``torch.load(weights_only=True)``) and the base compensator, both checked against the SHA-256
+    in the payload. Nothing is unpickled and SB3 is not imported; the training zip is not opened."""
     path = Path(path)
-    # files from before base_payload_sha256 pin the base file's bytes
-    bfield = "base_payload_sha256" if "base_payload_sha256" in payload else "base_sha256"
-    algo, zname, zdigest, bname, bdigest, scale = metadata_fields(
-        payload, path, KIND, "algorithm", "zip_file", "zip_sha256", "base_file", bfield, "action_scale_rad")
-    scale = float(scale)
-    if algo not in ALGORITHMS:
-        raise ModelFileError(f"{path}: unknown algorithm {algo!r}; known: {', '.join(ALGORITHMS)}")
-    if payload.get("obs_normalisation_version") != OBS_NORMALISATION_VERSION:
-        raise ModelFileError(f"{path}: observation normalisation version {payload.get('obs_normalisation_version')!r}, "
-                             f"this fourrrr builds version {OBS_NORMALISATION_VERSION}; retrain the policy")
-    zpath, zdata = read_sidecar(path, "zip_file", zname, zdigest, "policy")
-    bpath = _find_base(path, bname)
-    if (base_digest(bpath) if bfield == "base_payload_sha256" else sha256_file(bpath)) != bdigest:
+    validate(payload, PAYLOAD_SCHEMA, path, f"{KIND} model")  # also when called without read_model_file
+    from fourrrr_env.env import OBS_NAMES
+
+    arch = payload["architecture"]
+    if arch["obs_size"] != len(OBS_NAMES) or arch["action_size"] != N_CHAINS:
+        raise ModelFileError(f"{path}: policy takes {arch['obs_size']} observations and gives {arch['action_size']} "
+                             f"actions; FourRRR-v0 has {len(OBS_NAMES)} and {N_CHAINS}")
+    if arch["squash_output"] != SQUASHED[payload["algorithm"]]:
+        raise ModelFileError(f"{path}: a {payload['algorithm']} actor has squash_output="
+                             f"{SQUASHED[payload['algorithm']]}, the file says {arch['squash_output']}")
+    bpath = _find_base(path, payload["base_file"])
+    # the base is read once: its digest is checked on the very payload it is built from
+    bkind, bpayload = read_model_file(bpath)
+    if bkind == KIND:
+        raise ModelFileError(f"{path}: its base compensator {bpath} is itself an {KIND}; the base must be a model")
+    if _payload_digest(bpayload) != payload["base_payload_sha256"]:
         raise ModelFileError(f"{path}: base compensator {bpath} has changed since the policy was trained on it "
                              f"(SHA-256 mismatch); retrain the policy on the new base")
-    base = load_compensator(bpath)
+    wpath, data = read_sidecar(path, "weights_file", payload["weights_file"], payload["weights_sha256"],
+                               "policy weights")
     try:
-        model = algorithm_class(algo).load(io.BytesIO(zdata), device="cpu")  # the bytes just verified
-    except Exception as exc:  # noqa: BLE001 - any failure to unpack is a bad file
-        raise ModelFileError(f"{path}: cannot load the {algo} policy {zpath}: {exc}") from None
-    meta = {k: v for k, v in payload.items()}
-    return RLCompensator(model, base, scale, meta)
+        actor = PolicyNet.from_weights(arch, data)
+    except ActorError as exc:
+        raise ModelFileError(f"{path}: policy weights file {wpath}: {exc}") from None
+    try:
+        base = KINDS[bkind].load(bpayload, bpath)
+    except ModelFileError:
+        raise
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ModelFileError(f"{bpath}: {bkind} payload is invalid ({exc})") from None
+    return RLCompensator(actor, base, payload["action_scale_rad"], dict(payload))
 
 
 def load(path: str | os.PathLike) -> RLCompensator:
-    """Load an ``rl-policy`` file (``<stem>.json``)."""
+    """Load an ``rl-policy`` file (``<stem>.json``) to command the robot: no unpickling, no SB3."""
     return from_payload(read_model_file(path, KIND)[1], Path(path))
+
+
+class UnpicklingWarning(UserWarning):
+    """An SB3 zip is being unpickled: it can run any code its author put in it."""
+
+
+def sb3_from_zip(data: bytes, algorithm: str, *, trust: bool, what: str = "SB3 zip", critic: str | None = None) -> Any:
+    """An SB3 model from its ``save`` zip (bytes). This **unpickles** (cloudpickle): the zip can run
+    any code. Refused unless ``trust=True``; warns (:class:`UnpicklingWarning`) when it goes ahead.
+    ``critic="error-model"`` loads it as :class:`~fourrrr.rl.parts.ErrorModelSAC` / ``TD3``."""
+    if trust is not True:
+        raise ValueError(f"{what}: loading an SB3 zip unpickles it, which runs any code it holds; pass trust=True "
+                         f"only for a file you made (a deployed policy needs only fourrrr.rl.load)")
+    import warnings
+
+    warnings.warn(f"{what}: unpickling an SB3 zip (it can run code); do this only with a file you trust",
+                  UnpicklingWarning, stacklevel=3)
+    cls = algorithm_class(algorithm)
+    if critic == "error-model" and algorithm.upper() in ("SAC", "TD3"):
+        from fourrrr.rl import parts
+
+        cls = parts.ErrorModelSAC if algorithm.upper() == "SAC" else parts.ErrorModelTD3
+    return cls.load(io.BytesIO(data), device="cpu")
+
+
+def load_sb3_for_training(path: str | os.PathLike, *, trust: bool = False) -> Any:
+    """The SB3 model of a policy file's training zip (``training_zip_file``), to resume training.
+
+    This **unpickles** the zip: a crafted one runs arbitrary code, whatever its hashes say (they
+    only prove the files belong together). Refused unless ``trust=True`` (a file you trained
+    yourself); warns when it goes ahead. Deploying a policy never needs this: :func:`load`.
+    The model comes without a replay buffer or env: set them before ``learn``."""
+    path = Path(path)
+    _, payload = read_model_file(path, KIND)
+    if "training_zip_file" not in payload:
+        raise ModelFileError(f"{path}: this policy file has no SB3 training zip (training_zip_file)")
+    zpath, data = read_sidecar(path, "training_zip_file", payload["training_zip_file"],
+                               payload["training_zip_sha256"], "SB3 training zip")
+    return sb3_from_zip(data, payload["algorithm"], trust=trust, what=str(zpath),
+                        critic=payload.get("training", {}).get("critic"))
 
 
 # --- training -----------------------------------------------------------------------------------
@@ -370,6 +472,96 @@ class TrainConfig:
                 "reward_scale_mm": self.reward_scale_mm, "reward_shape": self.reward_shape,
                 "episode_length": self.episode_length,
                 "workspace_half_width_mm": self.workspace_half_width_mm}
+
+
+# --- the policy file's schema ---------------------------------------------------------------------
+
+MAX_ACTION_SCALE_RAD = 1e-2  # joint correction at |action| = 1 [rad]: ~1 mm at the platform, 30x today's
+MAX_DOMAIN_HALF_WIDTH_MM = 1e4  # training square half width [mm]: 10 m, past any planar positioner
+MAX_PHI_HALF_RANGE_DEG = 180.0  # training phi range [deg]
+_HEX64 = {"type": "string", "pattern": "^[0-9a-f]{64}$"}
+_TEXT = {"type": "string", "maxLength": 4096}
+_COUNT = {"type": "integer", "minimum": 0}
+
+
+def _sidecar_name(suffix: str) -> dict:
+    """A file name beside the JSON as ``write_model_file`` makes them: ``<stem>-<sha16><suffix>``."""
+    return {"type": "string", "maxLength": 255, "pattern": r"^[A-Za-z0-9_.+-]+-[0-9a-f]{16}" + suffix.replace(".", r"\.") + "$"}
+
+
+def _training_schema() -> dict:
+    """The ``training`` metadata: :class:`TrainConfig`'s saved fields, each of its type."""
+    def kind(value: Any) -> dict:
+        if isinstance(value, bool):
+            return {"type": "boolean"}
+        if isinstance(value, int):
+            return {"type": "integer"}
+        if isinstance(value, float):
+            return {"type": "number"}
+        if isinstance(value, str):
+            return _TEXT
+        if isinstance(value, tuple):
+            return {"type": "array", "maxItems": 64, "items": {"type": "integer"}}
+        return {"type": ["string", "null"], "maxLength": 4096}
+
+    props = {f.name: kind(getattr(TrainConfig, f.name, None)) for f in fields(TrainConfig)}
+    return {"type": "object", "additionalProperties": False, "properties": props}
+
+
+def _payload_schema() -> dict:
+    env_options = {
+        "type": "object", "additionalProperties": False,
+        "properties": {
+            "preset": _TEXT, "backend": {"enum": ["pymunk", "analytic"]},
+            "action_scale_rad": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_ACTION_SCALE_RAD},
+            "reward_scale_mm": {"type": "number", "exclusiveMinimum": 0},
+            "reward_shape": {"enum": ["linear", "squared", "quadratic"]},
+            "episode_length": {"type": "integer", "minimum": 1},
+            "workspace_half_width_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_DOMAIN_HALF_WIDTH_MM},
+            "phi_half_range_deg": {"type": "number", "minimum": 0, "maximum": MAX_PHI_HALF_RANGE_DEG},
+        },
+    }
+    return {
+        "type": "object", "additionalProperties": False,
+        "required": ["algorithm", "architecture", "weights_file", "weights_sha256", "weights_format", "base_file",
+                     "base_payload_sha256", "obs_normalisation_version", "action_scale_rad"],
+        "dependentRequired": {"training_zip_file": ["training_zip_sha256"],
+                              "training_zip_sha256": ["training_zip_file"]},
+        "properties": {
+            "algorithm": {"enum": list(ALGORITHMS)},
+            "architecture": actor_architecture_schema(),
+            "weights_file": _sidecar_name(".pt"), "weights_sha256": _HEX64,
+            "weights_format": {"const": WEIGHTS_FORMAT},
+            # the SB3 zip, for resuming training only: load never opens it
+            "training_zip_file": _sidecar_name(".zip"), "training_zip_sha256": _HEX64,
+            "base_file": {"type": "string", "minLength": 1, "maxLength": 4096},
+            "base_sha256": _HEX64, "base_payload_sha256": _HEX64,
+            "obs_normalisation_version": {"const": OBS_NORMALISATION_VERSION},
+            "action_scale_rad": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_ACTION_SCALE_RAD},
+            "versions": {"type": "object", "maxProperties": 64, "additionalProperties": _TEXT},
+            "training": _training_schema(),
+            "env_options": env_options,
+            "source": {"type": "object", "additionalProperties": False, "properties": {
+                "preset": _TEXT, "robot_seed": {"type": ["integer", "null"]}, "noise_seed": {"type": ["integer", "null"]},
+                "seed": {"type": ["integer", "null"]}, "backend": _TEXT, "note": _TEXT}},
+            "budget": {"type": "object", "additionalProperties": False, "properties": {
+                "env_steps": _COUNT, "measurements": _COUNT, "relabelled_transitions": _COUNT, "note": _TEXT}},
+            "seed": {"type": "integer"},
+            # figures of the training study, for the reader; nothing is computed from them
+            "evaluation": {"type": "object", "additionalProperties": False, "properties": {
+                "approaches_per_point": {"type": "integer", "minimum": 1}, "per_seed": {"type": "array"},
+                "summary": {"type": "object"}, "floor": {"type": "object"}}},
+            "converted": {"type": "object", "additionalProperties": False, "properties": {
+                "from_zip_sha256": _HEX64, "from_policy_weights_sha256": _HEX64, "from_json_sha256": _HEX64,
+                "trained_base_sha256": _HEX64, "trained_base_payload_sha256": _HEX64,
+                "trained_versions": {"type": "object", "additionalProperties": _TEXT}, "note": _TEXT}},
+        },
+    }
+
+
+#: JSON Schema (Draft 2020-12) of an ``rl-policy`` payload, checked by ``compensation.read_model_file``
+#: before anything is built from it (no SB3 or torch needed to check it).
+PAYLOAD_SCHEMA: dict = _payload_schema()
 
 
 class _Progress:
@@ -661,8 +853,8 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
     The seeds train in parallel, one process each, up to ``workers`` (default: the CPU count);
     each run is seeded, so the result does not depend on how many run at once.
 
-    The policy of the first seed is saved to ``out`` (``<stem>.zip`` + ``<stem>.json``, with the
-    evaluation figures in its metadata).
+    The policy of the first seed is saved to ``out`` (:func:`save_policy`: ``<stem>.json`` with the
+    evaluation figures in its metadata, the actor's weights and the SB3 training zip beside it).
     """
     cfg = config or TrainConfig()
     if cfg.algorithm.upper() not in ALGORITHMS:
@@ -676,7 +868,7 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
     configs = [TrainConfig(**{**asdict(cfg), "seed": int(seed)}) for seed in seeds]
     n_workers = max(1, min(len(configs), workers or os.cpu_count() or 1))
     jobs = [(str(base_file), c, approaches, evaluate, k == 0 and bool(out)) for k, c in enumerate(configs)]
-    rows: dict[int, tuple[dict, bytes | None]] = {}
+    rows: dict[int, tuple[dict, tuple[PolicyNet, bytes] | None]] = {}
     if n_workers == 1:
         for k, job in enumerate(jobs):
             rows[k] = _seed_job(*job)
@@ -697,7 +889,7 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
         res.table = format_table(res, cfg, approaches)
         log(res.table)
     if saved is not None:
-        model, c, row = saved
+        (actor, zdata), c, row = saved
         meta = {"training": {**{k: v for k, v in asdict(c).items() if k not in ("tensorboard", "progress")},
                              "net_arch": list(c.net_arch)},
                 "env_options": c.env_options(),
@@ -712,17 +904,19 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
             meta["evaluation"] = {"approaches_per_point": approaches, "per_seed": _jsonable(res.per_seed),
                                   "summary": _jsonable(res.summary), "floor": _jsonable(res.floor)}
         res.model_path = Path(out).with_suffix(".json")
-        save_policy(model, res.model_path, base_file=base_file, algorithm=c.algorithm, action_scale_rad=c.action_scale_rad,
-                    extra=meta)
-        log(f"saved {res.model_path} (+ {res.model_path.with_suffix('.zip').name})")
+        save_policy(actor, res.model_path, base_file=base_file, algorithm=c.algorithm,
+                    action_scale_rad=c.action_scale_rad, extra=meta, training_zip=zdata)
+        log(f"saved {res.model_path} (+ the actor's weights and the SB3 training zip beside it)")
     res.timings["total_s"] = time.perf_counter() - t_start
     log(f"(total {res.timings['total_s']:.0f} s)")
     return res
 
 
 def _seed_job(base_file: str, c: TrainConfig, approaches: int, evaluate: bool,
-              want_zip: bool) -> tuple[dict, bytes | None]:
-    """Train one seed and test it (in a worker process): (row of figures, the policy zip if wanted)."""
+              want_policy: bool) -> tuple[dict, tuple[PolicyNet, bytes] | None]:
+    """Train one seed and test it (in a worker process): (row of figures, (the exported actor, the SB3
+    zip) if wanted). The actor is exported here, from the live model, so that saving it never
+    needs to unpickle the zip."""
     model, base, info = train(base_file, c)
     comp = RLCompensator(model, base, c.action_scale_rad, {"env_options": c.env_options()})
     row: dict[str, Any] = {"seed": int(c.seed), **info}
@@ -736,7 +930,7 @@ def _seed_job(base_file: str, c: TrainConfig, approaches: int, evaluate: bool,
                 row[f"{name}_{key}"] = rms_stats(e[key])
         row["base_target_only_floor"] = target_only_floor(ev["base"]["true"], ev["base"]["point"])
         row["improvement"] = 1.0 - row["policy_true"]["pos_rms_um"] / row["base_true"]["pos_rms_um"]
-    return row, (zip_bytes(model) if want_zip else None)
+    return row, ((PolicyNet.from_sb3(model), zip_bytes(model)) if want_policy else None)
 
 
 def _log_seed(log, row: dict, evaluate: bool) -> None:
