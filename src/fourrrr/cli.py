@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from typing import Callable
 
@@ -134,27 +135,32 @@ def _add_sensitivity(sub) -> None:
 def _add_calibrate(sub) -> None:
     p = sub.add_parser("calibrate", help="identify the geometry from a measurement CSV and write a compensator",
                        description="Identify the 28 geometric errors from a SPEC §10 measurement CSV (a lab's or "
-                                   "ours) and write the compensator. Prints the identification report.")
+                                   "ours) and write the compensator. Prints the identification report. Every row "
+                                   "is first tested against the fit of the others; outlying rows are refused "
+                                   "(exit 2, named) unless --drop-outliers.")
     p.add_argument("csv", help="measurement CSV (SPEC §10)")
     p.add_argument("--method", default="geometric+idw", choices=("paper", "geometric", "geometric+idw"),
                    help="paper: the paper's linear identification + IDW; geometric: ours (noise-weighted, "
                         "servo-compliant, iterated); geometric+idw: ours + IDW (default)")
     p.add_argument("-o", "--out", required=True, help="compensator file to write (JSON)")
+    p.add_argument("--drop-outliers", action="store_true",
+                   help="leave out the rows that disagree with the fit of the others and say which (default: "
+                        "refuse the file, naming those rows)")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.calibration import calibrate, minimum_poses
+        from fourrrr.calibration import CalibrationError, calibrate
         from fourrrr.measurement import read_csv
 
         from fourrrr.fileio import check_output
 
         check_output(args.out, "compensator file", inputs=[args.csv])
         m = read_csv(args.csv)
-        need = minimum_poses(m.targets)
-        if m.targets.shape[0] < need:
-            raise ValueError(f"{args.csv}: {m.targets.shape[0]} poses, fewer than the {need} identifiable "
-                             f"parameters of this plan; measure at least {need} poses")
-        comp, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, args.method)
-        print(ident.report())
+        try:  # too few poses (calibration.minimum_poses), outlying rows, a fit that does not converge
+            comp, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, args.method,
+                                    drop_outliers=args.drop_outliers, points=(m.m1, m.m2))
+        except CalibrationError as exc:
+            raise exc.in_file(args.csv, "nothing written") from None
+        print(ident.report(m.targets))
         comp.save(args.out)
         print(f"\nwrote {args.method} compensator to {args.out}")
         return 0
@@ -258,6 +264,9 @@ def run_reporting_errors(prog: str, fn, *args) -> int:
     except user_errors() as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader left (``fourrrr calibrate ... | head``): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return 1
 
 
 def main(argv: list[str] | None = None) -> int:
