@@ -138,9 +138,10 @@ def main() -> int:
     old = rl.RLCompensator(model, new.base, payload["action_scale_rad"], payload)
     worst = 0.0
     for name, t in (("P1..P8", TEST_POINTS), (f"{GRID_SIDE}x{GRID_SIDE} grid", grid())):
-        for how, f in (("as a sequence", lambda c: c.command(t)),
-                       ("each from home", lambda c: c.command_from(t, np.zeros_like(t)))):
-            d = float(np.max(np.abs(f(new) - f(old))))
+        home = np.zeros_like(t)
+        for how, a, b in (("as a sequence", new.command(t), old.command(t)),
+                          ("each from home", new.command_from(t, home), old.command_from(t, home))):
+            d = float(np.max(np.abs(a - b)))
             worst = max(worst, d)
             print(f"{name}, {how}: max |command difference| = {d:.3g} rad")
     print(f"wrote {out}: {new.meta['weights_file']} + {new.meta['training_zip_file']}; max difference {worst:.3g} rad")

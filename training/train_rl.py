@@ -8,11 +8,14 @@ and the repeatability floor. SAC / TD3 learn with hindsight twins of every measu
 critic shaped like the reward, fitted to the measured error vector (``fourrrr.rl.parts``;
 ``--critic mlp --hindsight-copies 0 --activation relu`` is plain SB3).
 
-    python training/train_rl.py                                  # 3 seeds, saves models/rl_policy.{zip,json}
+    python training/train_rl.py                                  # 3 seeds, saves models/rl_policy.json (+ files beside)
     python training/train_rl.py --total-timesteps 5000 --seeds 0 --out /tmp/p.json
     python training/train_rl.py --algorithm TD3 --tensorboard runs/   # needs pip install -e ".[tensorboard]"
 
 All logic lives in ``fourrrr.rl``; the training settings are ``fourrrr.rl.TrainConfig``'s fields.
+The saved policy is ``PATH.json`` with, beside it, the actor's weights as plain tensors (what
+``fourrrr compensate`` loads, nothing unpickled) and SB3's zip, kept only to resume training
+(``fourrrr.rl.load_sb3_for_training(PATH, trust=True)``: it unpickles, so only for your own files).
 """
 
 from __future__ import annotations
@@ -28,7 +31,8 @@ from fourrrr import rl
 class Args(rl.TrainConfig):
     seed: tyro.conf.Suppress[int] = 0  # the study trains one policy per --seeds entry
     out: str = rl.DEFAULT_OUT
-    """where the first seed's policy goes: PATH.json (metadata) and PATH.zip (SB3 model); empty: do not save"""
+    """where the first seed's policy goes: PATH.json (metadata), the actor's weights and the SB3 zip beside it,
+    content-addressed (PATH-<sha16>.pt, PATH-<sha16>.zip); empty: do not save"""
     seeds: tuple[int, ...] = (0, 1, 2)
     """training seeds (SB3, env and evaluation streams); the figures are mean ± std over them"""
     base: str = rl.DEFAULT_BASE
