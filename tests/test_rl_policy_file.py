@@ -491,3 +491,14 @@ def test_c_base_resaved_under_another_name_is_still_the_base(tmp_path):
     write_model_file(moved, kind, {**base_payload, "mode": -1}, sidecars={"weights_file": (".pt", weights)})
     with pytest.raises(ModelFileError, match="has changed"):
         load(policy)
+
+
+def test_c_save_writes_nothing_load_would_refuse(tmp_path):
+    from fourrrr import rl
+
+    model = rl.algorithm_class("SAC")("MlpPolicy", _BoxEnv().env, seed=0, device="cpu",
+                                      policy_kwargs={"net_arch": [16, 16]})
+    with pytest.raises(ModelFileError, match="env_options.workspace_half_width_mm"):
+        rl.save_policy(model, tmp_path / "p.json", base_file=_geometric_base(tmp_path), algorithm="SAC",
+                       action_scale_rad=3e-4, extra={"env_options": {"workspace_half_width_mm": -1.0}})
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["base.json"]

@@ -59,7 +59,7 @@ import numpy.typing as npt
 
 from fourrrr.determinism import single_thread_pool
 from fourrrr.compensation import (KINDS, Compensator, ModelFileError, load as load_compensator, read_model_file,
-                                  read_sidecar, validate, write_model_file)
+                                  read_sidecar, sidecar_name, validate, write_model_file)
 from fourrrr.geometry import N_CHAINS
 from fourrrr.kinematics import as_batch as _as_batch
 from fourrrr.measurement import TEST_POINTS, LaserTracker
@@ -270,7 +270,6 @@ def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.Path
         actor, zdata = model, training_zip
     else:
         actor, zdata = PolicyNet.from_sb3(model), training_zip if training_zip is not None else zip_bytes(model)
-    validate(actor.architecture, actor_architecture_schema(), path, "policy architecture")  # what load will ask
     base_file = Path(base_file)
     payload = {
         "algorithm": algorithm.upper(),
@@ -287,6 +286,11 @@ def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.Path
     sidecars = {"weights_file": (".pt", actor.weights_bytes())}
     if zdata is not None:
         sidecars["training_zip_file"] = (".zip", zdata)
+    # never write a file load would refuse: the schema, with the names write_model_file will give
+    named = {f"{field.removesuffix('_file')}_sha256": hashlib.sha256(data).hexdigest() for field, (_, data) in
+             sidecars.items()}
+    named.update({field: sidecar_name(path, data, suffix) for field, (suffix, data) in sidecars.items()})
+    validate({**payload, **named}, PAYLOAD_SCHEMA, path, f"{KIND} model to save")
     return write_model_file(path, KIND, payload, sidecars=sidecars)
 
 
