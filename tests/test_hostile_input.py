@@ -302,3 +302,14 @@ def test_crafted_json_is_refused_by_the_schema(tmp_path, name, text, needle):
     with pytest.raises(ModelFileError, match=needle) as exc:
         compensation.load(_crafted(tmp_path, name, text))
     _one_line(exc.value)
+
+
+def test_rewriting_a_model_keeps_the_sidecars_it_still_names(tmp_path):
+    """Re-saving a payload that keeps its weights file (without passing the bytes again) must not
+    delete that file."""
+    path = tmp_path / "m.json"
+    payload = {"geometry": Geometry.nominal().to_dict(), "mode": 1}
+    compensation.write_model_file(path, "geometric", payload, sidecars={"notes_file": (".bin", b"n")})
+    first = json.loads(path.read_text())["payload"]
+    compensation.write_model_file(path, "geometric", first)
+    assert (tmp_path / first["notes_file"]).read_bytes() == b"n"

@@ -111,6 +111,7 @@ def write_model_file(path: str | os.PathLike, kind: str, payload: dict,
            "kind": kind, "payload": payload}
     doc["sha256"] = _digest(doc)
     atomic_write_bytes(path, json.dumps(doc, indent=1, allow_nan=False).encode())
+    new_sidecars |= {v for k, v in payload.items() if k.endswith("_file") and isinstance(v, str)}  # kept ones too
     for name in old_sidecars - new_sidecars:
         with contextlib.suppress(OSError):  # a stale file left behind costs disk, not correctness
             (path.parent / name).unlink()
