@@ -94,7 +94,7 @@ POOL_PARENT = f"""
 def test_busy_pool_workers_die_with_their_parent(tmp_path):
     parent, pids = _start(POOL_PARENT, tmp_path, 2)
     assert parent.pid not in pids and len(set(pids)) == 2
-    left, took = _kill_parent_and_wait(parent, pids)
+    left, _ = _kill_parent_and_wait(parent, pids)
     assert not left, f"workers {left} still alive {GONE_WITHIN_S} s after their parent was killed"
 
 
@@ -112,7 +112,7 @@ WATCH_PARENT = f"""
 
 def test_the_portable_parent_watch_ends_an_orphan(tmp_path):
     parent, pids = _start(WATCH_PARENT, tmp_path, 1)
-    left, took = _kill_parent_and_wait(parent, pids)
+    left, _ = _kill_parent_and_wait(parent, pids)
     assert not left, f"process {left} still alive {GONE_WITHIN_S} s after its parent was killed"
 
 

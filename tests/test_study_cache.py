@@ -154,7 +154,7 @@ def test_unreadable_old_and_misfiled_entries_are_recomputed(clean, tmp_path, cap
         other["sha256"] = _sha256(other["result"])
         curve.write_text(json.dumps(other))
 
-    got, err, out = _rerun(clean, tmp_path, capsys, damage)
+    got, err, _ = _rerun(clean, tmp_path, capsys, damage)
     warned = _warnings(err)
     assert len(warned) == 3, err
     assert all(w.endswith("; recomputing") and " is invalid (" in w for w in warned)

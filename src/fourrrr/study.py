@@ -382,7 +382,7 @@ def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
 # held-out rows from ``measurement.TEST_POINTS``.
 
 POSE_DOF = 3  # a pose error row: (dx mm, dy mm, dphi rad)
-_NUM = {"type": "number"}  # finite by construction (wall times, grid coordinates, seeds' robots)
+_NUM = {"type": "number"}  # finite by construction (wall times, grid and target poses, true errors)
 _NUM_OR_NAN = {"type": ["number", "null"]}  # a computed figure; jsonable writes NaN / inf as null
 _INT = {"type": "integer"}
 _STR = {"type": "string"}
@@ -407,7 +407,7 @@ def _opt(schema: dict) -> dict:
     return {"anyOf": [{"type": "null"}, schema]}
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _result_validators() -> dict:
     """Job function -> a jsonschema validator of its result."""
     import jsonschema
@@ -419,7 +419,10 @@ def _result_validators() -> dict:
     rows = _list(_list(_NUM_OR_NAN, POSE_DOF))  # errors over a grid (NaN rows: not reachable)
     held = _list(_list(_NUM_OR_NAN, POSE_DOF), len(TEST_POINTS))  # errors at P1..P8
     poses = _list(_list(_NUM, POSE_DOF))
-    per_method = lambda schema: _fields({m: schema for m in STORY_METHODS})  # noqa: E731
+
+    def per_method(schema: dict) -> dict:
+        return _fields({m: schema for m in STORY_METHODS})
+
     story = _fields({"errors": per_method(held), "measured_errors": per_method(held), "stats": per_method(stats),
                      "uncertainty": _free(held), "timings": _free(_NUM), "table": _STR})
     iso = _fields({"names": _list(_STR), "l_bar_mm": _list(_NUM_OR_NAN), "three_s_mm": _list(_NUM_OR_NAN),
@@ -477,7 +480,7 @@ def _agreement(fn, args: tuple, r: dict) -> str | None:
     return None
 
 
-def validate_result(job: "_Job", result: Any) -> str | None:
+def validate_result(job: _Job, result: Any) -> str | None:
     """Why ``result`` (JSON-native, as cached) is not what ``job`` produces, or None when it is."""
     import jsonschema
 
@@ -632,7 +635,11 @@ def _load_cached(path: Path, job: _Job) -> tuple[dict | None, str | None]:
         return None, _one_line(f"cache format {doc['format']!r}, this fourrrr reads {CACHE_FORMAT}")
     if doc["key"] != job.key or doc["job"] != job.name:
         return None, _one_line(f"the entry of another job ({doc['job']!r}, key {str(doc['key'])[:12]!r})")
-    if doc["sha256"] != result_sha256(doc["result"]):
+    try:
+        digest = result_sha256(doc["result"])
+    except RecursionError:  # nested deeper than json.dumps goes: no result of ours
+        return None, "result nested too deep"
+    if doc["sha256"] != digest:
         return None, "checksum mismatch: the result was edited or damaged"
     why = validate_result(job, doc["result"])
     if why is not None:
