@@ -492,28 +492,29 @@ def write_report(out_dir: str | os.PathLike) -> Path:
 # --- command line -------------------------------------------------------------------------------
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
+    from fourrrr.cli import counting_int
     from fourrrr.presets import PRESETS
 
     p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
-    p.add_argument("--robots", type=int, default=None,
+    p.add_argument("--robots", type=counting_int(1, 10_000), default=None,
                    help="drawn robots of the preset in the multi-robot study (default 3; --quick: 1)")
     p.add_argument("--out", default=None, help="report folder (default: reports/<preset>, --quick: reports/<preset>-quick)")
     p.add_argument("--backend", default="pymunk", choices=("pymunk", "analytic"),
                    help="simulator for every robot (default pymunk; analytic agrees to ~µm)")
     p.add_argument("--quick", action="store_true",
                    help="tiny budgets for tests: 60 epochs, ensemble 2, 9x9 maps, 2 learning-curve budgets")
-    p.add_argument("--workers", type=int, default=None, help="worker processes (default: all CPU cores)")
+    p.add_argument("--workers", type=counting_int(1, 1024), default=None, help="worker processes (default: all CPU cores)")
     p.add_argument("--models-dir", default="models", help="where to look for trained RL policies (default models/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
 def run(args: argparse.Namespace) -> int:
+    from fourrrr.fileio import check_output_folder
+
     robots = args.robots if args.robots is not None else (1 if args.quick else 3)
-    if robots < 1:
-        raise ValueError("--robots must be >= 1")
     kw = dict(preset=args.preset, robots=robots, backend=args.backend, models_dir=args.models_dir)
     cfg = StudyConfig.quick_config(**kw) if args.quick else StudyConfig(**kw)
-    out = Path(args.out or f"reports/{args.preset}{'-quick' if args.quick else ''}")
+    out = check_output_folder(args.out or f"reports/{args.preset}{'-quick' if args.quick else ''}", "report folder")
     t0 = time.perf_counter()
     run_study(cfg, out, workers=args.workers, progress=not args.no_progress)
     path = write_report(out)
@@ -522,9 +523,11 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m fourrrr.report", description=__doc__.split("\n\n")[0])
+    from fourrrr.cli import OneLineParser, run_reporting_errors
+
+    p = OneLineParser(prog="python -m fourrrr.report", description=__doc__.split("\n\n")[0])
     add_arguments(p)
-    return run(p.parse_args(argv))
+    return run_reporting_errors("python -m fourrrr.report", run, p.parse_args(argv))
 
 
 if __name__ == "__main__":
