@@ -45,7 +45,25 @@ class Args(rl.TrainConfig):
     """seeds trained in parallel, one process each (0: one per CPU core)"""
 
 
+def check_args(args: Args) -> None:
+    """Refuse, before any training, what would only fail after minutes or not at all."""
+    from fourrrr.compensation import model_files
+    from fourrrr.fileio import check_output
+
+    for name in ("total_timesteps", "approaches", "workers", "episode_length"):
+        value = getattr(args, name, None)
+        if isinstance(value, int) and value < 0:
+            raise ValueError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
+    if any(s < 0 for s in args.seeds) or not args.seeds:
+        raise ValueError(f"--seeds {args.seeds} must be one or more non-negative integers")
+    if args.out:
+        if not args.out.endswith(".json"):
+            raise ValueError(f"--out {args.out!r} must end in .json (the actor and SB3 files go beside it)")
+        check_output(args.out, "policy file", inputs=model_files(args.base))
+
+
 def main(args: Args) -> int:
+    check_args(args)
     cfg = rl.TrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.TrainConfig)})
     rl.run_study(base_file=args.base, out=args.out or None, seeds=tuple(args.seeds), approaches=args.approaches,
                  evaluate=args.evaluate, config=cfg, workers=args.workers or None)
