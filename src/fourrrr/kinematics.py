@@ -117,7 +117,8 @@ def chain_state(geometry: Geometry, poses: npt.NDArray[np.float64], mode: int = 
     c = g.platform_joints(poses)  # (n, 4, 2)
     d = c - g.base[None]
     dist = np.hypot(d[..., 0], d[..., 1])
-    cos_arg = (g.L1 ** 2 + dist ** 2 - g.L2 ** 2) / (2 * g.L1 * dist)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # a pose far out of reach gives
+        cos_arg = (g.L1 ** 2 + dist ** 2 - g.L2 ** 2) / (2 * g.L1 * dist)  # inf/nan: refused by _check_reach
     ref = _HOME_REF[mode]
     alpha = np.arctan2(d[..., 1], d[..., 0]) + mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
     alpha = ref + _wrap(alpha - ref)
