@@ -5,11 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fourrrr.calibration import (calibrate, design_blocks, identify, minimum_poses, observability_o1, parameter_scale,
-                                 select_poses, stacked_jacobian)
+from fourrrr import calibration
+from fourrrr.calibration import (CalibrationError, OutlierError, calibrate, design_blocks, identify, minimum_poses,
+                                 observability_o1, outlier_threshold, parameter_scale, screen_outliers, select_poses,
+                                 stacked_jacobian)
 from fourrrr.geometry import N_PARAMS, PARAM_NAMES, Geometry, random_errors
 from fourrrr.kinematics import forward, inverse
-from fourrrr.measurement import CALIBRATION_PLAN, TEST_POINTS, plan, varied_phi_plan
+from fourrrr.measurement import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, plan, run_campaign,
+                                 varied_phi_plan)
 
 PLANS = {"phi=0": CALIBRATION_PLAN, "varied-phi": varied_phi_plan()}
 
@@ -152,3 +155,143 @@ def test_d_optimal_plan_beats_checkerboard_at_same_budget():
     assert np.array_equal(plan("optimal48"), plan("optimal48"))
     a = design_blocks(chosen).reshape(-1, N_PARAMS)
     assert observability_o1(a, 48) > 0
+
+
+# --- issue 12: silent wrong results (outliers, non-convergence, pose counts) and memory -------------
+
+
+def _with_outlier(m: Measurements, row: int, column: str, mm: float) -> Measurements:
+    """``m`` with ``mm`` added to one tracker coordinate (m1x, m1y, m2x, m2y) of one row."""
+    pts = {"m1": m.m1.copy(), "m2": m.m2.copy()}
+    pts[column[:2]][row, "xy".index(column[2])] += mm
+    return Measurements(m.targets, m.alpha_cmd, pts["m1"], pts["m2"])
+
+
+def _args(m: Measurements):
+    return m.targets, m.alpha_cmd, m.measured_poses
+
+
+@pytest.mark.parametrize("row, column, mm", [(16, "m1x", 10.0), (16, "m1x", 1.0), (0, "m1y", -1.0),
+                                             (47, "m1x", -1.0), (30, "m2y", 10.0)])
+def test_planted_outlier_is_refused_naming_its_row(paper_campaign, row, column, mm):
+    """One wrong tracker coordinate: 1 mm is ~15 times the embedded robot's unmodelled residual
+    (~60 µm after the geometric fit, the bound ~7 times it); the row is named, with its error."""
+    bad = _with_outlier(paper_campaign[2], row, column, mm)
+    for method in ("paper", "geometric", "geometric+idw"):
+        with pytest.raises(OutlierError, match=rf"row {row + 1} \(") as exc:
+            calibrate(*_args(bad), method)
+        sc = exc.value.screen
+        assert sc.dropped == (row,)
+        # what the fit of the other rows predicts is off by the planted error, to the robot's
+        # unmodelled residual there (< 0.2 mm on this robot)
+        off = np.hypot(*sc.residuals[row, :2]) if column != "m2y" else abs(sc.residuals[row, 2]) * 100.0
+        assert abs(off - abs(mm)) < 0.2
+
+
+def test_two_gross_outliers_do_not_mask_each_other(paper_campaign):
+    bad = _with_outlier(_with_outlier(paper_campaign[2], 5, "m1x", 10.0), 40, "m1y", -10.0)
+    with pytest.raises(OutlierError, match=r"row 6 .*row 41 ") as exc:
+        calibrate(*_args(bad), "geometric")
+    assert exc.value.screen.dropped == (5, 40)
+
+
+def test_point_distance_catches_what_the_pose_cannot(paper_campaign):
+    """At phi = 0 an error along O1'O2' (m2x) leaves the pose unchanged; the two points of one row
+    are then not the platform's 100 mm apart, 10 µm beyond the 1.5 µm tracker noise is seen."""
+    bad = _with_outlier(paper_campaign[2], 12, "m2x", 0.02)
+    assert screen_outliers(*_args(bad)).dropped == ()  # the pose cannot tell
+    sc = screen_outliers(*_args(bad), points=(bad.m1, bad.m2))
+    assert sc.dropped == (12,) and abs(sc.distance_offset[12] - 0.02) < 5e-3  # 3 × the 1.5 µm noise
+
+
+def test_drop_outliers_fits_exactly_the_clean_rows(paper_campaign):
+    m = paper_campaign[2]
+    bad = _with_outlier(m, 16, "m1x", 10.0)
+    keep = np.arange(len(m)) != 16
+    clean = m.subset(keep)
+    for method in ("paper", "geometric", "geometric+idw"):
+        comp, ident = calibrate(*_args(bad), method, drop_outliers=True)
+        ref_comp, ref = calibrate(*_args(clean), method)
+        assert ident.screen.dropped == (16,) and ref.screen.dropped == ()
+        assert np.array_equal(ident.errors, ref.errors)
+        assert np.array_equal(comp.command(TEST_POINTS), ref_comp.command(TEST_POINTS))
+        assert "outliers dropped (1 of 48 rows" in ident.report(bad.targets) and "row 17 (" in ident.report(bad.targets)
+
+
+@pytest.mark.parametrize("robot_seed", range(5))
+def test_clean_campaigns_flag_no_row(robot_seed):
+    """Clean 48-pose campaigns of drawn robots (their unmodelled errors: 50-190 µm after the fit,
+    50-180 times the tracker noise) pass the test, with room: the largest score stays below 0.8 of the bound."""
+    from fourrrr.presets import make_robot
+
+    robot = make_robot("paper", backend="analytic", seed=robot_seed, robot_seed=robot_seed)
+    m = run_campaign(robot, LaserTracker(seed=[robot_seed, 1]), CALIBRATION_PLAN, progress=False)
+    sc = screen_outliers(*_args(m), points=(m.m1, m.m2))
+    assert sc.dropped == ()
+    assert max(sc.score.max(), sc.distance_score.max()) < 0.8 * sc.threshold
+    assert np.all(sc.scale[:2] > 30 * calibration.POSE_SIGMA[:2])  # the robust scale took in the unmodelled errors
+
+
+def test_outlier_threshold_is_bonferroni_with_margin():
+    from scipy.stats import norm
+
+    for n in (20, 48, 10_000, 1_000_000):
+        assert outlier_threshold(n) == pytest.approx(1.6 * norm.isf(1e-3 / (6 * n)), rel=1e-12)
+
+
+def test_non_converged_fit_is_an_error_not_a_result(paper_campaign, monkeypatch):
+    m = paper_campaign[2]
+    monkeypatch.setattr(calibration, "MAX_ITER", 3)  # the fit needs 8 here
+    with pytest.raises(CalibrationError, match="did not converge in 3 iterations"):
+        calibrate(*_args(m), "geometric")
+    with pytest.raises(CalibrationError, match=r"method 'ours'.*did not converge in 1 iterations.*last parameter step"):
+        identify(*_args(m), "ours", max_iter=1)
+
+
+@pytest.mark.parametrize("n, plan_name", [(19, "paper48"), (1, "paper48"), (27, "varied-phi")])
+def test_too_few_poses_are_refused(n, plan_name):
+    targets = plan(plan_name)[:n]
+    alpha = inverse(Geometry.nominal(), targets)
+    measured = forward(Geometry.from_errors(_planted(0)), alpha)
+    need = 20 if plan_name == "paper48" else 28
+    with pytest.raises(CalibrationError, match=rf"{n} poses?, fewer than the {need} identifiable"):
+        calibrate(targets, alpha, measured, "geometric")
+    assert minimum_poses(targets, "geometric") == need
+    with pytest.raises(ValueError, match="method must be one of"):
+        minimum_poses(targets, "magic")
+
+
+def test_economy_svd_equals_full_svd_on_48_poses(paper_campaign, monkeypatch):
+    """Up to FULL_SVD_MAX_ROWS the full SVD is kept (bit for bit as before); the economy one that
+    larger campaigns get gives the same identification to 1e-12 relative."""
+    m = paper_campaign[2]
+    full = identify(*_args(m), "ours")
+    monkeypatch.setattr(calibration, "FULL_SVD_MAX_ROWS", 0)
+    econ = identify(*_args(m), "ours")
+    rel = lambda a, b: np.linalg.norm(a - b) / np.linalg.norm(b)  # noqa: E731
+    assert rel(econ.errors, full.errors) < 1e-12
+    assert rel(econ.identifiability.singular_values, full.identifiability.singular_values) < 1e-12
+    assert rel(econ.identifiability.std, full.identifiability.std) < 1e-12
+    p = lambda v: v.T @ v  # noqa: E731  projector onto the unidentifiable directions (sign-free)
+    assert np.abs(p(econ.identifiability.null_space) - p(full.identifiability.null_space)).max() < 1e-9
+
+
+def test_identify_memory_is_linear_in_the_poses():
+    """3,000 poses: the full SVD's u alone was 9,000² doubles (648 MB, 216 kB per pose); the economy
+    fit's arrays peak at 4.8 kB per pose (1,000 to 6,000 poses alike)."""
+    import tracemalloc
+
+    rng = np.random.default_rng(1)
+    n = 3000
+    targets = np.column_stack([rng.uniform(-60, 60, n), rng.uniform(-60, 60, n), np.zeros(n)])
+    alpha = inverse(Geometry.nominal(), targets)
+    sigma = np.array([1.048e-3, 1.071e-3, np.sqrt(2) * 1.071e-3 / 100.0])  # the tracker's, SPEC §6
+    measured = forward(Geometry.from_errors(_planted(2)), alpha) + rng.normal(0, 1, (n, 3)) * sigma
+    tracemalloc.start()
+    try:
+        ident = identify(targets, alpha, measured, "ours")
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert ident.identifiability.rank == 20
+    assert peak < 10e3 * n, f"{peak / 1e6:.0f} MB"

@@ -73,3 +73,51 @@ def test_compensate_refuses_a_corrupt_model(tmp_path, capsys):
     write_targets_csv(targets, TEST_POINTS)
     assert main(["compensate", "--model", str(model), "--targets", str(targets), "-o", str(tmp_path / "o.csv")]) == 2
     assert "corrupt" in capsys.readouterr().err
+
+
+def _with_outlier(lines: list[str], row: int, column: str, mm: float) -> list[str]:
+    """The CSV lines with ``mm`` added to one column of data row ``row`` (1-based)."""
+    j = HEADER.split(",").index(column)
+    cells = lines[row].split(",")
+    cells[j] = repr(float(cells[j]) + mm)
+    return lines[:row] + [",".join(cells)] + lines[row + 1:]
+
+
+@pytest.mark.parametrize("column, mm", [("m1x_mm", 10.0), ("m1x_mm", 1.0), ("m2x_mm", 1.0)])
+def test_an_outlier_row_is_refused_and_writes_nothing(tmp_path, data_csv, column, mm, capsys):
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(_with_outlier(_lines(data_csv), 17, column, mm)) + "\n")
+    model = tmp_path / "model.json"
+    assert main(["calibrate", str(bad), "-o", str(model)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith(f"fourrrr calibrate: error: {bad}: 1 measured pose of 48")
+    assert "row 17 (x_mm=-20, y_mm=-20, phi_deg=0)" in err and "--drop-outliers" in err and "row 18" not in err
+    point = "O1' (m1x_mm, m1y_mm)" if column.startswith("m1") else "O2' (m2x_mm, m2y_mm)"
+    off = float(err.split(point)[1].split(" mm off")[0])
+    assert abs(off - mm) < 0.2  # the named point is off by what was planted, to the robot's unmodelled error
+    assert not model.exists()
+
+
+def test_drop_outliers_drops_the_row_and_fits_the_other_47(tmp_path, data_csv, capsys):
+    lines = _lines(data_csv)
+    bad, clean = tmp_path / "bad.csv", tmp_path / "clean.csv"
+    bad.write_text("\n".join(_with_outlier(lines, 17, "m1x_mm", 10.0)) + "\n")
+    clean.write_text("\n".join(lines[:17] + lines[18:]) + "\n")
+    m_bad, m_clean = tmp_path / "bad.json", tmp_path / "clean.json"
+    assert main(["calibrate", str(bad), "--drop-outliers", "-o", str(m_bad)]) == 0
+    out = capsys.readouterr().out
+    assert "outliers dropped (1 of 48 rows, fit on the other 47" in out and "  row 17 (x_mm=-20" in out
+    assert main(["calibrate", str(clean), "-o", str(m_clean)]) == 0
+    assert "outliers dropped" not in capsys.readouterr().out
+    assert np.array_equal(load(m_bad).command(TEST_POINTS), load(m_clean).command(TEST_POINTS))
+
+
+@pytest.mark.parametrize("rows", [1, 19])
+def test_too_few_poses_are_refused(tmp_path, data_csv, rows, capsys):
+    bad = tmp_path / "few.csv"
+    bad.write_text("\n".join(_lines(data_csv)[:rows + 1]) + "\n")
+    model = tmp_path / "model.json"
+    assert main(["calibrate", str(bad), "-o", str(model)]) == 2
+    err = capsys.readouterr().err
+    assert f"{bad}: {rows} pose" in err and "fewer than the 20 identifiable parameters" in err
+    assert "at least 20 poses" in err and not model.exists()
