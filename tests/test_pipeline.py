@@ -4,6 +4,8 @@ mean range reduction is >= 90 % in x, y and phi."""
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -27,3 +29,30 @@ def test_mlp_beats_paper_method_over_five_robots():
     assert max(ratios) <= 1 / 3, ratios
     for dof in ("dx", "dy", "dphi"):
         assert np.mean([d[dof] for d in reds]) >= 90.0, (dof, reds)
+
+
+def test_minimum_training_poses_counts_the_reidentification_unknowns():
+    """Geometry (20 identifiable at phi = 0, 28 with phi varied) plus 4 chains × 2h Fourier
+    coefficients, 3 equations per pose; never below the calibration's own minimum."""
+    from fourrrr.measurement import plan
+
+    flat, varied = plan("paper48"), plan("varied-phi")
+    assert pipeline.minimum_training_poses(flat, 12) == 39  # ceil((20 + 96) / 3)
+    assert pipeline.minimum_training_poses(varied, 12) == 42  # ceil((28 + 96) / 3)
+    assert pipeline.minimum_training_poses(flat, 1) == 20  # (20 + 8) / 3 < the calibration's 20
+    pipeline.check_training_poses(flat, 12)  # the paper's 48 poses: 144 equations for 116 unknowns
+
+
+def test_run_story_refuses_a_lab_csv_too_small_to_train_from(tmp_path):
+    from fourrrr.calibration import CalibrationError
+    from fourrrr.measurement import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
+    from fourrrr.presets import make_robot
+
+    m = run_campaign(make_robot("paper", backend="analytic"), LaserTracker(seed=1), CALIBRATION_PLAN[:19],
+                     progress=False)
+    csv = tmp_path / "lab.csv"
+    write_csv(csv, m)
+    out = tmp_path / "model.json"
+    with pytest.raises(CalibrationError, match=rf"^{re.escape(str(csv))}: 19 poses, fewer than the 20 identifiable"):
+        pipeline.run_story(measurements=str(csv), out=str(out), progress=False, quiet=True)
+    assert list(tmp_path.iterdir()) == [csv]

@@ -28,11 +28,13 @@ def test_story_then_csv_and_same_bytes(tmp_path):
     r = _run(*TINY, "--out", str(out1))
     assert r.returncode == 0, r.stderr
     assert "MLP structured" in r.stdout and "paper (lin.+IDW)" in r.stdout
-    assert out1.exists() and out1.with_suffix(".pt").exists()
+    # the weights are content-addressed: <stem>-<hash>.pt beside <stem>.json
+    weights = lambda p: sorted(p.parent.glob(f"{p.stem}-*.pt"))  # noqa: E731
+    assert out1.exists() and len(weights(out1)) == 1
     r = _run(*TINY, "--out", str(out2))
     assert r.returncode == 0, r.stderr
     h = lambda p: hashlib.sha256(p.read_bytes()).hexdigest()  # noqa: E731
-    assert h(out1.with_suffix(".pt")) == h(out2.with_suffix(".pt"))
+    assert h(weights(out1)[0]) == h(weights(out2)[0])
 
     csv = tmp_path / "lab.csv"
     subprocess.run([sys.executable, "-m", "fourrrr.cli", "measure", "-o", str(csv), "--backend", "analytic",
@@ -57,3 +59,50 @@ def test_malformed_csv_is_one_line_and_writes_nothing(tmp_path):
     assert r.returncode == 2
     assert r.stderr.strip().count("\n") == 0 and "alpha1_deg" in r.stderr and "line 1" in r.stderr
     assert not out.exists() and not out.with_suffix(".pt").exists()
+
+
+@pytest.fixture(scope="module")
+def lab_lines(tmp_path_factory) -> list[str]:
+    """A clean 48-pose campaign CSV of the embedded robot (analytic backend), as lines."""
+    csv = tmp_path_factory.mktemp("lab") / "lab.csv"
+    subprocess.run([sys.executable, "-m", "fourrrr.cli", "measure", "-o", str(csv), "--backend", "analytic",
+                    "--no-progress"], check=True, cwd=ROOT, capture_output=True)
+    return csv.read_text().splitlines()
+
+
+def _refused(tmp_path: Path, *args: str) -> str:
+    """Run the script into an empty folder; assert exit 2, one line on stderr, no file written. Returns it."""
+    out = tmp_path / "out" / "m.json"
+    out.parent.mkdir()
+    r = _run(*args, "--out", str(out), "--no-progress")
+    assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
+    err = r.stderr.strip()
+    assert err.count("\n") == 0 and err.startswith("train_residual.py: error: "), err
+    assert not any(out.parent.iterdir())
+    return err
+
+
+@pytest.mark.parametrize("rows", [1, 19])
+def test_too_few_poses_are_refused(tmp_path, lab_lines, rows):
+    csv = tmp_path / "few.csv"
+    csv.write_text("\n".join(lab_lines[:rows + 1]) + "\n")
+    err = _refused(tmp_path, "--measurements", str(csv))
+    assert f"{csv}: {rows} pose" in err and "fewer than the 20 identifiable parameters" in err
+    assert "at least 20 poses" in err
+
+
+def test_poses_that_cannot_determine_the_mlp_reidentification_are_refused(tmp_path):
+    """30 poses calibrate the geometry (>= 20) but give 90 equations for the structured MLP's
+    20 + 4 × 24 unknowns at the default 12 harmonics: refused before any campaign is run."""
+    err = _refused(tmp_path, "--backend", "analytic", "--budget", "30")
+    assert "30 poses give 90 equations, fewer than the 116 unknowns" in err and "at least 39 poses" in err
+
+
+def test_an_outlier_row_is_refused(tmp_path, lab_lines):
+    j = lab_lines[0].split(",").index("m1x_mm")
+    cells = lab_lines[17].split(",")
+    cells[j] = repr(float(cells[j]) + 1.0)
+    csv = tmp_path / "bad.csv"
+    csv.write_text("\n".join(lab_lines[:17] + [",".join(cells)] + lab_lines[18:]) + "\n")
+    err = _refused(tmp_path, "--measurements", str(csv))
+    assert f"{csv}: 1 measured pose of 48 disagrees" in err and "row 17 (x_mm=-20, y_mm=-20, phi_deg=0)" in err

@@ -19,8 +19,9 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr import evaluation, metrics
+from fourrrr.calibration import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
 from fourrrr.compensation import GeometricCompensator
-from fourrrr.geometry import Geometry
+from fourrrr.geometry import N_CHAINS, Geometry
 from fourrrr.learned import DEFAULTS as HP
 from fourrrr.measurement import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
 
@@ -80,6 +81,42 @@ def _log(msg: str, quiet: bool) -> None:
         print(msg, flush=True)
 
 
+def _reidentification_unknowns(targets: npt.ArrayLike, harmonics: int) -> tuple[int, int]:
+    """(identifiable geometric parameters, Fourier coefficients) the structured MLP's re-identification solves for."""
+    from fourrrr.learned import FourierFeatures
+
+    width = FourierFeatures(int(harmonics), (0.0,) * N_CHAINS, (1.0,) * N_CHAINS).width
+    return identifiable_parameters(targets), N_CHAINS * width
+
+
+def minimum_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics) -> int:
+    """Fewest poses :func:`fit_all` can determine its parameters from, on a plan of targets (n, 3).
+
+    The geometric calibration needs ``calibration.minimum_poses`` (its identifiable parameters p);
+    the structured MLP then re-identifies them jointly with a linear Fourier joint-error term per
+    chain (``learned.reidentify``: ``N_CHAINS × FourierFeatures.width`` = 8 × harmonics coefficients),
+    so its 3 equations per pose must at least match those p + 8 h unknowns (its ridge only holds what
+    no pose sees). 48 poses at phi = 0 carry 144 equations for the default 20 + 96.
+    """
+    from fourrrr.calibration import minimum_poses
+
+    unknowns = sum(_reidentification_unknowns(targets, harmonics))
+    return max(minimum_poses(targets, "geometric+idw"), -(-unknowns // 3))
+
+
+def check_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics) -> None:
+    """Raise ``CalibrationError`` when targets (n, 3) are fewer than :func:`minimum_training_poses`."""
+    t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+    check_pose_count(t, "geometric+idw")
+    n, need = t.shape[0], minimum_training_poses(t, harmonics)
+    if n < need:
+        p, coef = _reidentification_unknowns(t, harmonics)
+        raise CalibrationError(
+            f"{n} poses give {3 * n} equations, fewer than the {p + coef} unknowns of the structured MLP's "
+            f"re-identification ({p} identifiable geometric parameters + {N_CHAINS} chains × {coef // N_CHAINS} "
+            f"Fourier coefficients at --harmonics {harmonics}): measure at least {need} poses, or lower --harmonics")
+
+
 def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> dict[str, object]:
     """Every compensator from one measurement set: paper, geometric, geometric+idw, both MLPs."""
     from fourrrr.learned import train
@@ -110,10 +147,19 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
     robot = None
     if measurements is not None:
         m = read_csv(measurements)
+        try:
+            # before any fit: too few poses for what is trained, or rows that disagree with the rest
+            check_training_poses(m.targets, harmonics)
+            screen = screen_outliers(m.targets, m.alpha_cmd, m.measured_poses, points=(m.m1, m.m2))
+            if screen.dropped:
+                raise screen.error(m.targets)
+        except CalibrationError as exc:
+            raise exc.in_file(measurements, "nothing trained or written") from None
         _log(f"read {measurements}: {m.summary_line()}", quiet)
     else:
-        robot = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed)
         targets = budget_plan(budget, seed) if budget is not None else named_plan(plan)
+        check_training_poses(targets, harmonics)
+        robot = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed)
         m = run_campaign(robot, LaserTracker(seed=[seed, 1]), targets, progress=progress)
         _log(f"campaign ({backend}, {preset}{'' if robot_seed is None else f'#{robot_seed}'}): {m.summary_line()}",
              quiet)
