@@ -1,23 +1,39 @@
-"""Calibration benchmark: `fourrrr calibrate` on the paper's 48 poses (target ≤ 1 s) and
-batched compensation (target ≥ 100,000 target poses/s).
+"""Calibration benchmark: `fourrrr calibrate` on the paper's 48 poses (target ≤ 1 s), batched
+compensation (target ≥ 100,000 target poses/s), and identification at 10^4 and 10^6 poses
+(memory and time linear in the poses: the economy SVD of the (3n, 28) stacked matrix).
 
-Run: python benchmarks/bench_calibration.py [--json PATH]
+Run: python benchmarks/bench_calibration.py [--json PATH] [--rows 10000 1000000]
+
+Each large identification runs in a fresh child process on synthetic noisy rows (random targets
+over the 120 mm square at phi = 0, commands from the nominal model, poses of a drawn robot's true
+geometry plus the tracker's noise), so that its peak resident memory (``ru_maxrss``) is its own.
+The child reports the wall time of ``identify(..., "ours")`` (the whole nonlinear fit) and of one
+economy SVD of its stacked matrix (the linear-algebra stage), its peak RSS during the stage
+(``VmHWM``, reset when the stage starts), the RSS it had then (imports and data) and the peak of the
+arrays the stage allocated (tracemalloc); ``calibrate`` (the outlier test and the fit) runs at the
+smallest size.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import resource
 import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
 
-from fourrrr.calibration import calibrate
+from fourrrr.calibration import POSE_SIGMA, calibrate
 from fourrrr.measurement import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
 from fourrrr.presets import make_robot
+
+SQUARE_HALF_WIDTH_MM = 60.0  # synthetic targets over the calibration plan's square [mm]
+ROBOT_ANGLE_SIGMA_RAD = np.radians(0.05)  # drawn robot's angle errors, as the paper preset's robots [rad]
+ROBOT_LENGTH_SIGMA_MM = 0.05  # drawn robot's length errors [mm]
 
 
 def best_of(fn, repeat: int = 3) -> float:
@@ -29,11 +45,113 @@ def best_of(fn, repeat: int = 3) -> float:
     return min(times)
 
 
+def synthetic_rows(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n noisy measured poses of a drawn robot: targets (n, 3), commands (n, 4), measured (n, 3) [mm, rad]."""
+    from fourrrr.geometry import Geometry, random_errors
+    from fourrrr.kinematics import forward, inverse
+
+    rng = np.random.default_rng(seed)
+    half = SQUARE_HALF_WIDTH_MM
+    targets = np.column_stack([rng.uniform(-half, half, n), rng.uniform(-half, half, n), np.zeros(n)])
+    true = Geometry.from_errors(random_errors(rng, ROBOT_ANGLE_SIGMA_RAD, ROBOT_LENGTH_SIGMA_MM))
+    alpha = inverse(Geometry.nominal(), targets)
+    measured = forward(true, alpha) + rng.standard_normal((n, 3)) * POSE_SIGMA
+    return targets, alpha, measured
+
+
+def _status_mb(field: str) -> float | None:
+    """A memory figure of this process from /proc/self/status (VmRSS, VmHWM) [MiB], None without /proc."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) / 1024.0  # kB
+    except OSError:
+        pass
+    return None
+
+
+def _reset_peak() -> bool:
+    """Reset this process's peak RSS (VmHWM) to its current RSS (Linux >= 4.0). ``ru_maxrss`` cannot
+    be: it keeps the parent's RSS at the fork that started this child."""
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_mb() -> float:
+    hwm = _status_mb("VmHWM")
+    return hwm if hwm is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
+
+
+def child(data: str, what: str) -> None:
+    """In a fresh process: load the rows, run one stage, print its figures as JSON."""
+    from fourrrr.calibration import identify, parameter_scale, row_weights, stacked_jacobian
+    from fourrrr.determinism import single_threaded
+    from fourrrr.geometry import Geometry
+
+    z = np.load(data)
+    t, a, m = z["targets"], z["alpha"], z["measured"]
+    _reset_peak()
+    out = {"poses": int(t.shape[0]), "rss_after_load_mb": _status_mb("VmRSS") or _peak_mb()}
+    tracemalloc.start()  # numpy reports its arrays to tracemalloc: the stage's own peak, below the imports' RSS
+    tic = time.perf_counter()
+    if what == "identify":
+        ident = identify(t, a, m, "ours")
+        out["iterations"] = ident.iterations
+    elif what == "svd":
+        w = row_weights(t.shape[0])
+        mat = stacked_jacobian(Geometry.nominal(), m, weighted=True) * w[:, None] / parameter_scale()[None, :]
+        tic = time.perf_counter()
+        single_threaded(lambda: np.linalg.svd(mat, full_matrices=False))()
+    else:
+        _, ident = calibrate(t, a, m, what)
+        out["dropped_rows"] = len(ident.screen.dropped)
+    out["wall_s"] = time.perf_counter() - tic
+    out["traced_peak_mb"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
+    out["peak_rss_mb"] = _peak_mb()
+    print(json.dumps(out))
+
+
+def large(rows: list[int]) -> dict[str, float]:
+    results: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for n in rows:
+            data = Path(tmp) / f"rows{n}.npz"
+            t, a, m = synthetic_rows(n)
+            np.savez(data, targets=t, alpha=a, measured=m)
+            del t, a, m
+            stages = ["identify", "svd"] + (["geometric"] if n == min(rows) else [])
+            for what in stages:
+                proc = subprocess.run([sys.executable, __file__, "--child", str(data), what], check=True,
+                                      capture_output=True, text=True)
+                r = json.loads(proc.stdout.strip().splitlines()[-1])
+                key = f"{'calibrate_geometric' if what == 'geometric' else what}_{n}_poses"
+                results[f"{key}_s"] = r["wall_s"]
+                results[f"{key}_peak_rss_mb"] = r["peak_rss_mb"]
+                results[f"{key}_rss_after_load_mb"] = r["rss_after_load_mb"]
+                results[f"{key}_traced_peak_mb"] = r["traced_peak_mb"]
+                if "iterations" in r:
+                    results[f"{key}_iterations"] = r["iterations"]
+            # what the full SVD's u alone would have asked for (before the economy SVD) [GiB]
+            results[f"full_svd_u_{n}_poses_gib"] = (3 * n) ** 2 * 8 / 2 ** 30
+    return results
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the figures to this file")
     ap.add_argument("--n-targets", type=int, default=100_000)
+    ap.add_argument("--rows", type=int, nargs="*", default=[10_000, 1_000_000],
+                    help="poses of the large identifications (default: 10^4 and 10^6; none: skip them)")
+    ap.add_argument("--child", nargs=2, metavar=("DATA", "STAGE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.child:
+        child(*args.child)
+        return
     m = run_campaign(make_robot("paper", seed=0), LaserTracker(seed=1), CALIBRATION_PLAN, progress=False)
     results: dict[str, float] = {}
     for method in ("paper", "geometric", "geometric+idw"):
@@ -49,9 +167,11 @@ def main() -> None:
     for method in ("geometric", "geometric+idw"):
         comp, _ = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
         results[f"compensate_{method}_poses_per_s"] = args.n_targets / best_of(lambda: comp.command(targets))
-    print(f"{'figure':<40}{'value':>14}")
+    if args.rows:
+        results.update(large(sorted(args.rows)))
+    print(f"{'figure':<48}{'value':>14}")
     for k, v in results.items():
-        print(f"{k:<40}{v:>14.4g}")
+        print(f"{k:<48}{v:>14.4g}")
     if args.json:
         from fourrrr.fileio import atomic_write_text
 
