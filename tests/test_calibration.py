@@ -172,14 +172,14 @@ def _args(m: Measurements):
 
 
 @pytest.mark.parametrize("row, column, mm", [(16, "m1x", 10.0), (16, "m1x", 1.0), (0, "m1y", -1.0),
-                                             (47, "m1x", -1.0), (30, "m2y", 10.0)])
+                                             (47, "m1x", -1.0), (30, "m2y", 10.0), (30, "m2y", 2.0)])
 def test_planted_outlier_is_refused_naming_its_row(paper_campaign, row, column, mm):
-    """One wrong tracker coordinate: 1 mm is ~15 times the embedded robot's unmodelled residual
-    (~60 µm after the geometric fit, the bound ~7 times it); the row is named, with its error."""
+    """One wrong tracker coordinate: 1 mm is ~16 times the embedded robot's unmodelled residual
+    (~60 µm after the geometric fit; the bound: 11 times it); the row is named, with its error."""
     bad = _with_outlier(paper_campaign[2], row, column, mm)
     for method in ("paper", "geometric", "geometric+idw"):
         with pytest.raises(OutlierError, match=rf"row {row + 1} \(") as exc:
-            calibrate(*_args(bad), method)
+            calibrate(*_args(bad), method, points=(bad.m1, bad.m2))
         sc = exc.value.screen
         assert sc.dropped == (row,)
         # what the fit of the other rows predicts is off by the planted error, to the robot's
@@ -221,14 +221,15 @@ def test_drop_outliers_fits_exactly_the_clean_rows(paper_campaign):
 @pytest.mark.parametrize("robot_seed", range(5))
 def test_clean_campaigns_flag_no_row(robot_seed):
     """Clean 48-pose campaigns of drawn robots (their unmodelled errors: 50-190 µm after the fit,
-    50-180 times the tracker noise) pass the test, with room: the largest score stays below 0.8 of the bound."""
+    50-180 times the tracker noise) pass the test, with room: on the paper's grid even the Gaussian
+    Bonferroni bound alone (the bound without its margin for unmodelled errors) holds."""
     from fourrrr.presets import make_robot
 
     robot = make_robot("paper", backend="analytic", seed=robot_seed, robot_seed=robot_seed)
     m = run_campaign(robot, LaserTracker(seed=[robot_seed, 1]), CALIBRATION_PLAN, progress=False)
     sc = screen_outliers(*_args(m), points=(m.m1, m.m2))
     assert sc.dropped == ()
-    assert max(sc.score.max(), sc.distance_score.max()) < 0.8 * sc.threshold
+    assert max(sc.score.max(), sc.distance_score.max()) < sc.threshold / calibration.OUTLIER_MARGIN
     assert np.all(sc.scale[:2] > 30 * calibration.POSE_SIGMA[:2])  # the robust scale took in the unmodelled errors
 
 
@@ -236,7 +237,7 @@ def test_outlier_threshold_is_bonferroni_with_margin():
     from scipy.stats import norm
 
     for n in (20, 48, 10_000, 1_000_000):
-        assert outlier_threshold(n) == pytest.approx(1.6 * norm.isf(1e-3 / (6 * n)), rel=1e-12)
+        assert outlier_threshold(n) == pytest.approx(2.5 * norm.isf(1e-3 / (6 * n)), rel=1e-12)
 
 
 def test_non_converged_fit_is_an_error_not_a_result(paper_campaign, monkeypatch):

@@ -17,12 +17,13 @@ Beyond ``FULL_SVD_MAX_ROWS`` rows every SVD is the economy one of the (3n, 28) s
 memory and time linear in the number of poses n.
 
 ``calibrate`` tests every measured pose against the others before it trusts them
-(:func:`screen_outliers`): the pose residual (δx, δy, δφ) of Eq. 12 that the geometric fit
-of the *other* rows predicts, standardised by a robust residual scale that is never below
-the tracker's noise, against a Bonferroni bound over the 3n residuals with a margin for the
-unmodelled (transmission) errors a real robot leaves. Rows beyond it are refused with an
-:class:`OutlierError` naming them, or, with ``drop_outliers=True``, left out of the fit.
-``minimum_poses`` says how many poses a plan needs.
+(:func:`screen_outliers`): the pose residual (δx, δy, δφ) of Eq. 12 against the geometric fit
+of the *other* rows (a core fit that no suspect row pulls), standardised by a robust residual
+scale that is never below the tracker's noise, against a Bonferroni bound over the 3n residuals
+with a margin for the unmodelled (transmission) errors a real robot leaves; with the tracker
+points known, also the distance of the two points, fixed on the platform. Rows beyond the bound
+are refused with an :class:`OutlierError` naming them, or, with ``drop_outliers=True``, left out
+of the fit. :func:`minimum_poses` says how many poses a plan needs.
 
 The residual ``residual(d, ...)`` is a pure function of the parameter vector.
 """
@@ -73,12 +74,15 @@ POSE_SIGMA = np.array([TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker(seed
 MAD_TO_SIGMA = 1.4826  # 1 / Φ⁻¹(3/4): a Gaussian's median absolute value times this is its σ [-]
 OUTLIER_ALPHA = 1e-3  # family-wise false-alarm probability of the test, were the residuals Gaussian [-]
 # The residual a geometric fit leaves on a real robot is a smooth systematic field (the reducers'
-# transmission error), not Gaussian noise, and a plan's high-leverage poses see more of it. Measured
-# with the analytic backend on 100 drawn 'paper' robots per plan (paper48, varied-phi, optimal48,
-# Halton 20..400 poses): the largest standardised residual of a clean campaign reached 1.42 times
-# the Gaussian Bonferroni bound (optimal48: 6.39 against 4.50). The margin keeps every clean
-# campaign in; a 1 mm outlier on the embedded robot (residual scale ~70 µm) still scores >= 10.
-OUTLIER_MARGIN = 1.6
+# transmission error), not Gaussian noise. The margin a clean campaign needs (its largest score
+# against the Gaussian Bonferroni bound, through screen_outliers), measured with the analytic backend
+# on drawn 'paper' robots: paper48 and varied-phi at most 0.98 (500 robots each), Halton 24 and 30
+# poses 1.8 and 1.3 (500 each), the D-optimal optimal48 2.04 (1,000; at a pose it samples alone,
+# e.g. (-30, -60, +2°), whose transmission error no other pose shows). 2.5 keeps them all in with 20 %
+# to spare. On the embedded robot (residual scale ~60 µm and 0.06°) a 1 mm error of m1x_mm or m2x_mm
+# is then caught in every row (by the points' distance), of m1y_mm in 45-47 of 48 rows; an error of
+# O2' across the platform (m2y_mm, orientation only) from 1.5 mm (0.86°) on.
+OUTLIER_MARGIN = 2.5
 LEVERAGE_FLOOR = 1e-12  # eigenvalues of I - H below this: a direction one pose alone determines [-]
 MAX_LISTED_ROWS = 10  # an outlier message names at most this many rows
 
@@ -87,7 +91,7 @@ class CalibrationError(ValueError):
     """A calibration that must not be trusted: too few poses, measurements the fit refuses, or a
     fit that did not converge. The message is one line."""
 
-    def in_file(self, path: str | os.PathLike, note: str = "") -> "CalibrationError":
+    def in_file(self, path: str | os.PathLike, note: str = "") -> CalibrationError:
         """The same error, its message prefixed with the data file it came from (and ``note`` appended)."""
         new = copy.copy(self)
         new.args = (f"{os.fspath(path)}: {self}{'; ' + note if note else ''}",)
@@ -97,7 +101,7 @@ class CalibrationError(ValueError):
 class OutlierError(CalibrationError):
     """Rows of a campaign that disagree with the fit of the others (``screen``: the test)."""
 
-    def __init__(self, message: str, screen: "OutlierScreen | None" = None):
+    def __init__(self, message: str, screen: OutlierScreen | None = None):
         super().__init__(message)
         self.screen = screen
 
@@ -294,8 +298,21 @@ def _svd(a: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], ...]:
     # differ from the economy ones in the last bit (LAPACK builds Q in another order), and every
     # calibration the project has published was computed with it. With fewer rows than parameters it
     # is needed anyway, so that vt spans all 28 parameters (the null space is complete).
-    full = a.shape[0] <= FULL_SVD_MAX_ROWS or a.shape[0] < a.shape[1]
-    return np.linalg.svd(a, full_matrices=full)
+    return _lapack_svd(a, full=a.shape[0] <= FULL_SVD_MAX_ROWS or a.shape[0] < a.shape[1])
+
+
+def _lapack_svd(a: npt.NDArray[np.float64], full: bool) -> tuple[npt.NDArray[np.float64], ...]:
+    """``np.linalg.svd``; where its divide-and-conquer driver (gesdd) fails to converge on a finite
+    matrix (rare; met once: the Gauss-Newton fit of a 48-pose campaign holding a 1 mm outlier), the
+    slower QR-iteration driver (gesvd), which does not fail that way."""
+    try:
+        return np.linalg.svd(a, full_matrices=full)
+    except np.linalg.LinAlgError:
+        if not np.all(np.isfinite(a)):
+            raise
+        import scipy.linalg
+
+        return scipy.linalg.svd(a, full_matrices=full, lapack_driver="gesvd")
 
 
 def _identifiability(a: npt.NDArray[np.float64], col_scale: npt.NDArray[np.float64],
@@ -473,7 +490,7 @@ def check_pose_count(targets: npt.ArrayLike, method: str = "geometric") -> None:
 def outlier_threshold(n_poses: int) -> float:
     """Bound on a pose's largest standardised residual [-]: the Gaussian Bonferroni bound over the
     3 n residuals at family-wise ``OUTLIER_ALPHA`` (two-sided), times ``OUTLIER_MARGIN``.
-    n = 48: 7.19; 10,000: 8.84; 1,000,000: 10.05."""
+    n = 48: 11.24; 10,000: 13.81; 1,000,000: 15.71."""
     # the lower tail, accurate for the tiny probabilities of large n (stdlib: scipy.stats costs 1.5 s to import)
     return OUTLIER_MARGIN * -NormalDist().inv_cdf(OUTLIER_ALPHA / (2 * 3 * n_poses))
 
@@ -550,87 +567,111 @@ def _screen(base: Geometry, targets: npt.NDArray[np.float64], alpha_cmd: npt.NDA
             measured: npt.NDArray[np.float64], max_iter: int,
             points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> tuple[OutlierScreen, _Fit]:
     """The outlier test (see :func:`screen_outliers`). Returns the screen and the final fit of method
-    "ours" on its kept rows (the same computation as ``identify`` on them)."""
+    "ours" on the rows it keeps (the same computation as ``identify`` on them)."""
     n = measured.shape[0]
     bound = outlier_threshold(n)
+    trim = bound / OUTLIER_MARGIN  # the Gaussian bound: rows beyond it stay out of the core fit
     w3 = row_weights(1)
     dist_off = dist_score = None
     if points is None:
-        kept = np.ones(n, dtype=bool)
+        testable = np.ones(n, dtype=bool)
     else:
         dist_off, dist_score, mid = _distances(points)
-        kept = dist_score <= bound  # two points not the platform's distance apart: out from the start
+        testable = dist_score <= bound  # two points not the platform's distance apart: out, whatever the pose
+    kept = testable.copy()
+    if dist_score is not None and kept.sum() < identifiable_parameters(targets[kept]):
+        worst = np.argsort(-dist_score)[:MAX_LISTED_ROWS]
+        raise CalibrationError(
+            f"{n - int(kept.sum())} of {n} rows have their two tracker points not the platform's fixed distance "
+            f"apart (the campaign's median {float(mid):.3f} mm), too many to drop: check the tracker data; worst: "
+            + ", ".join(f"row {j + 1} ({dist_off[j]:+.3f} mm)" for j in worst))
 
     def judge(wr, sub, a_out):
-        """Leave-one-out residuals (n, 3) [mm, mm, rad], their scale (3,), the pose score (n,) and the row's score."""
+        """Leave-one-out residuals (n, 3) [mm, mm, rad], their scale (3,), pose score (n,), row score (n,)."""
         e, b = _leave_one_out(wr, kept, sub, a_out)
         e, b = e / w3, b / w3  # back to mm, mm, rad
-        # robust scale: what the model leaves on most rows, never below the tracker's noise
-        scale = np.maximum(POSE_SIGMA, MAD_TO_SIGMA * np.median(np.abs(b[kept]), axis=0))
+        # robust scale over every testable row (rows out of the fit too: the median does not care, and
+        # the scale cannot shrink as rows leave the core), never below the tracker's noise
+        scale = np.maximum(POSE_SIGMA, MAD_TO_SIGMA * np.median(np.abs(b[testable]), axis=0))
         pose_score = np.max(np.abs(b) / scale, axis=1)
         return e, scale, pose_score, pose_score if dist_score is None else np.maximum(pose_score, dist_score)
 
-    def result(e, scale, pose_score, dropped):
+    def result(judged, dropped):
+        e, scale, pose_score, _ = judged
         return OutlierScreen(e, scale, pose_score, bound, dropped, dist_score, dist_off,
                              None if points is None else _point_offsets(points, e, float(mid)))
 
-    def enough(e, scale, pose_score, score):
-        left = int(kept.sum())
-        if left < identifiable_parameters(targets[kept]):
-            rows = tuple(sorted(int(j) for j in np.argsort(-score)[:n - left]))
-            worst = "; ".join(result(e, scale, pose_score, rows).describe_rows(targets))
+    def trim_worst(score) -> bool:
+        """Leave the worst kept row beyond the Gaussian bound out of the core fit, if enough rows stay."""
+        i = _worst(kept, score, trim)
+        if i is None:
+            return False
+        keep = kept.copy()
+        keep[i] = False
+        if keep.sum() < identifiable_parameters(targets[keep]):
+            return False  # the core is as small as a fit allows: judge with it
+        kept[i] = False
+        return True
+
+    def enough(judged, keep):
+        left = int(keep.sum())
+        if left < identifiable_parameters(targets[keep]):
+            rows = tuple(sorted(int(j) for j in np.argsort(-judged[3])[:n - left]))
+            worst = "; ".join(result(judged, rows).describe_rows(targets))
             raise CalibrationError(
                 f"{n - left} of {n} measured poses disagree with the fit of the rest, too many to drop (fewer than "
-                f"the {identifiable_parameters(targets[kept])} poses a fit needs would be left): the data do not fit "
+                f"the {identifiable_parameters(targets[keep])} poses a fit needs would be left): the data do not fit "
                 f"this robot's model (wrong robot description, units or commands?); worst: {worst}")
 
-    # Stage 1, linear about the nominal model (the first Gauss-Newton step): a gross outlier must
-    # not steer the nonlinear fit (measured: a 10 mm one drives it to a geometry that cannot assemble).
-    pred0 = forward(base, alpha_cmd, initial=measured)
-    a0 = _weighted_blocks(base, pred0)
-    wr0 = (measured - pred0) * w3
-    judged = None
-    while True:
-        if judged is not None:
-            enough(*judged)
-        ak = (a0 if kept.all() else a0[kept]).reshape(-1, N_PARAMS)
-        u, s, vt = np.linalg.svd(ak, full_matrices=ak.shape[0] < ak.shape[1])  # only a screen: economy always
-        rank = int(np.sum(s > RANK_RTOL_WEIGHTED * s[0]))
-        sub = _Subspace(u[:, :rank], s[:rank], vt[:rank].T)
-        del u, ak
-        step = sub.v @ ((sub.u.T @ wr0[kept].reshape(-1)) / sub.s)
-        judged = judge(wr0 - a0 @ step, sub, a0[~kept])
-        i = _worst(kept, judged[-1], bound)
-        if i is None:
-            break
-        kept[i] = False
-    del a0, sub
-
-    # Stage 2, the nonlinear fit: drop the worst row beyond the bound and refit, until none is left;
-    # a row dropped while a worse one still distorted the fit comes back if the refit accepts it.
-    tried: set[bytes] = set()
-    while True:
-        enough(*judged)
+    def fit_nonlinear():
         sel = slice(None) if kept.all() else kept
         fit = _fit_ours(base, alpha_cmd[sel], measured[sel], max_iter)
         model = fit.identification.geometry
         pred = forward(model, alpha_cmd, initial=measured)
         a_out = np.empty((0, 3, N_PARAMS)) if kept.all() else _weighted_blocks(model, pred[~kept])
-        judged = judge((measured - pred) * w3, fit.subspace, a_out)
-        score = judged[-1]
-        i = _worst(kept, score, bound)
-        if i is not None:
-            kept[i] = False
-            continue
-        back = ~kept & (score <= bound)
-        if back.any() and (kept | back).tobytes() not in tried:
-            tried.add((kept | back).tobytes())
-            kept |= back
-            continue
-        break
+        return fit, judge((measured - pred) * w3, fit.subspace, a_out)
+
+    # The core fit: one at a time, the worst row beyond the Gaussian bound leaves the fit, which is
+    # repeated, so that no wrong row pulls the fit (and with it the others' residuals and their scale)
+    # while the rows are judged. First linear about the nominal model (the first Gauss-Newton step),
+    # so that a gross outlier cannot steer the nonlinear fit (measured: a 10 mm one drives it to a
+    # geometry that cannot assemble); then nonlinear. (On clean paper48 campaigns no row leaves it.)
+    pred0 = forward(base, alpha_cmd, initial=measured)
+    a0 = _weighted_blocks(base, pred0)
+    wr0 = (measured - pred0) * w3
+    while True:
+        ak = (a0 if kept.all() else a0[kept]).reshape(-1, N_PARAMS)
+        u, s, vt = _lapack_svd(ak, full=ak.shape[0] < ak.shape[1])  # only a screen: economy always
+        rank = int(np.sum(s > RANK_RTOL_WEIGHTED * s[0]))
+        sub = _Subspace(u[:, :rank], s[:rank], vt[:rank].T)
+        del u, ak
+        step = sub.v @ ((sub.u.T @ wr0[kept].reshape(-1)) / sub.s)
+        if not trim_worst(judge(wr0 - a0 @ step, sub, a0[~kept])[3]):
+            break
+    del a0, sub
+    while True:
+        fit, judged = fit_nonlinear()
+        if not trim_worst(judged[3]):
+            break
+
+    # The verdict: the rows left out come back one at a time, the one most consistent with the fit of
+    # the rows in first (a forward search), each time fitted again, until the next one lies beyond the
+    # bound (the Gaussian one with the margin for unmodelled errors): those left are the outliers. One
+    # at a time, because clean rows left out together (an isolated pose and its nearest neighbour)
+    # see each other's help only once both are back.
+    while True:
+        outside = np.flatnonzero(testable & ~kept)
+        if not outside.size:
+            break
+        j = int(outside[np.argmin(judged[3][outside])])
+        if judged[3][j] > bound:
+            break
+        kept[j] = True
+        fit, judged = fit_nonlinear()
+    enough(judged, kept)
     if not fit.converged:
         raise _not_converged(fit, max_iter)
-    return result(*judged[:3], tuple(int(j) for j in np.flatnonzero(~kept))), fit
+    return result(judged, tuple(int(j) for j in np.flatnonzero(~kept))), fit
 
 
 @single_threaded
@@ -643,20 +684,22 @@ def screen_outliers(targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike, measured: 
     own covariance (a pose's leverage in the plan) and by a robust residual scale per DOF: the
     larger of the tracker noise ``POSE_SIGMA`` and the median absolute standardised residual
     (× ``MAD_TO_SIGMA``), which takes in the unmodelled errors a real robot leaves (the paper
-    robot's: ~50-190 µm after a geometric fit, 50-180 times the tracker's 1 µm). A row whose
-    largest standardised residual exceeds :func:`outlier_threshold` is an outlier. One at a time,
-    the worst is left out and the fit repeated (a linear stage about the nominal model first, so a
-    gross outlier cannot steer the nonlinear fit), so one gross outlier cannot mask itself by
-    pulling the fit, nor raise the others' residuals into the bound. targets, alpha_cmd, measured
-    as :func:`identify`. points: the measured tracker points (m1, m2), (n, 2) each [mm], if known:
-    then a row whose two points are not the platform's fixed distance apart (robust scale, never
-    below the tracker noise, same bound) is an outlier too, whatever its pose (at phi = 0 a wrong
-    m2x_mm leaves the pose unchanged), and the messages say how far each point is off.
-    Raises :class:`CalibrationError` when the fit of the kept rows does not converge, or when so
-    many rows disagree that fewer poses than a fit needs would be left.
+    robot's: ~50-190 µm after a geometric fit, 50-180 times the tracker's 1 µm). The rows are judged
+    against a core fit: one at a time, the worst row beyond the Gaussian Bonferroni bound leaves the
+    fit and the fit is repeated (linear about the nominal model first, so that a gross outlier cannot
+    steer the nonlinear fit), so that no wrong row can pull the fit and hide itself or swell the
+    others' residuals. A row whose largest standardised residual against the core fit exceeds
+    :func:`outlier_threshold` (that bound times ``OUTLIER_MARGIN``) is an outlier; every other row
+    comes back for the final fit. targets, alpha_cmd, measured as :func:`identify`. points: the
+    measured tracker points (m1, m2), (n, 2) each [mm], if known: then a row whose two points are not
+    the platform's fixed distance apart (robust scale, never below the tracker noise, same bound) is
+    an outlier too, whatever its pose (at phi = 0 a wrong m2x_mm leaves the pose unchanged), and the
+    messages say how far each point is off. Raises :class:`CalibrationError` when the final fit does
+    not converge, or when so many rows disagree that fewer poses than a fit needs would be left.
     """
     base = nominal if nominal is not None else Geometry.nominal()
     t, a, m = _as_arrays(targets, alpha_cmd, measured)
+    check_pose_count(t, "ours")
     return _screen(base, t, a, m, max_iter, points)[0]
 
 
