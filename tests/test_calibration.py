@@ -296,3 +296,23 @@ def test_identify_memory_is_linear_in_the_poses():
         tracemalloc.stop()
     assert ident.identifiability.rank == 20
     assert peak < 10e3 * n, f"{peak / 1e6:.0f} MB"
+
+
+def test_a_failing_gesdd_falls_back_to_gesvd(paper_campaign, monkeypatch):
+    """LAPACK's divide-and-conquer SVD can fail to converge on a finite matrix (met: the fit of a
+    48-pose campaign holding a 1 mm outlier; the CLI said only "SVD did not converge"). The fit
+    then takes the QR-iteration driver, to the same identification."""
+    m = paper_campaign[2]
+    ref = identify(*_args(m), "ours")
+    real, calls = np.linalg.svd, []
+
+    def flaky(a, *args, **kw):
+        calls.append(a.shape)
+        if len(calls) == 3:  # the third iteration's SVD fails
+            raise np.linalg.LinAlgError("SVD did not converge")
+        return real(a, *args, **kw)
+
+    monkeypatch.setattr(np.linalg, "svd", flaky)
+    got = identify(*_args(m), "ours")
+    assert len(calls) > 3
+    assert np.linalg.norm(got.errors - ref.errors) < 1e-9 * np.linalg.norm(ref.errors)
