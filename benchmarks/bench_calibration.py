@@ -27,9 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fourrrr.calibration import POSE_SIGMA, calibrate
-from fourrrr.measurement import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
-from fourrrr.presets import make_robot
+from fourrrr.calibration.identification import POSE_SIGMA, calibrate
+from fourrrr.measure.campaign import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
+from fourrrr.robots.presets import make_robot
 
 SQUARE_HALF_WIDTH_MM = 60.0  # synthetic targets over the calibration plan's square [mm]
 ROBOT_ANGLE_SIGMA_RAD = np.radians(0.05)  # drawn robot's angle errors, as the paper preset's robots [rad]
@@ -47,8 +47,8 @@ def best_of(fn, repeat: int = 3) -> float:
 
 def synthetic_rows(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """n noisy measured poses of a drawn robot: targets (n, 3), commands (n, 4), measured (n, 3) [mm, rad]."""
-    from fourrrr.geometry import Geometry, random_errors
-    from fourrrr.kinematics import forward, inverse
+    from fourrrr.model.geometry import Geometry, random_errors
+    from fourrrr.model.kinematics import forward, inverse
 
     rng = np.random.default_rng(seed)
     half = SQUARE_HALF_WIDTH_MM
@@ -89,9 +89,9 @@ def _peak_mb() -> float:
 
 def child(data: str, what: str) -> None:
     """In a fresh process: load the rows, run one stage, print its figures as JSON."""
-    from fourrrr.calibration import identify, parameter_scale, row_weights, stacked_jacobian
+    from fourrrr.calibration.identification import identify, parameter_scale, row_weights, stacked_jacobian
     from fourrrr.determinism import single_threaded
-    from fourrrr.geometry import Geometry
+    from fourrrr.model.geometry import Geometry
 
     z = np.load(data)
     t, a, m = z["targets"], z["alpha"], z["measured"]
@@ -173,7 +173,7 @@ def main() -> None:
     for k, v in results.items():
         print(f"{k:<48}{v:>14.4g}")
     if args.json:
-        from fourrrr.fileio import atomic_write_text
+        from fourrrr.io.files import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(results, indent=1))
 

@@ -100,7 +100,7 @@ def main() -> None:
     print(f"pymunk vs analytic pose over {acc['steps']} steps: max |dxy| {acc['max_dxy_mm']:.2e} mm, "
           f"max |dphi| {acc['max_dphi_rad']:.2e} rad")
     if args.json:
-        from fourrrr.fileio import atomic_write_text
+        from fourrrr.io.files import atomic_write_text
 
         doc = {"config": {"steps": args.steps, "repeat": args.repeat, "seed": args.seed,
                           "python": platform.python_version(), "cpus": os.cpu_count(), "platform": sys.platform},

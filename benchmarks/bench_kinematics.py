@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from fourrrr.error_model import transfer_matrix
-from fourrrr.geometry import Geometry, random_errors
-from fourrrr.kinematics import forward, inverse
+from fourrrr.model.error_model import transfer_matrix
+from fourrrr.model.geometry import Geometry, random_errors
+from fourrrr.model.kinematics import forward, inverse
 
 FORWARD_TARGET = 100_000  # poses/s
 
@@ -75,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     ok = fwd >= FORWARD_TARGET
     print(f"forward target >= {FORWARD_TARGET:,} poses/s: {'met' if ok else 'MISSED'} (slowest model {fwd:,.0f})")
     if args.json:
-        from fourrrr.fileio import atomic_write_text
+        from fourrrr.io.files import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(res, indent=2))
     return 0

@@ -36,7 +36,7 @@ def main() -> int:
     cpus, pre = pinned_cpus(args.cores)
     walls = []
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "fourrrr.report", "--preset", "paper", "--robots", str(args.robots), "--out",
+        cmd = [sys.executable, "-m", "fourrrr.studies.report", "--preset", "paper", "--robots", str(args.robots), "--out",
                str(Path(tmp) / "paper"), "--workers", str(len(cpus) if cpus else args.cores), "--no-progress"]
         for _ in range(2):  # cold, then resumed from the cache
             t = time.perf_counter()

@@ -1,4 +1,4 @@
-"""Benchmark of fourrrr.sim.PymunkRobot: move time, settle steps, loop-closure gap and pose error.
+"""Benchmark of fourrrr.robots.pymunk_robot.PymunkRobot: move time, settle steps, loop-closure gap and pose error.
 
     python benchmarks/bench_sim.py [--moves 200] [--json PATH]
 
@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from fourrrr import sim
-from fourrrr.geometry import Geometry, random_errors
-from fourrrr.kinematics import forward, inverse
+from fourrrr.robots import pymunk_robot as sim
+from fourrrr.model.geometry import Geometry, random_errors
+from fourrrr.model.kinematics import forward, inverse
 
 
 def run(step_mm: float, moves: int, seed: int) -> dict:
@@ -70,7 +70,7 @@ def main() -> None:
               f"{r['max_err_phi_rad']:15.2e}")
     if args.json:
         meta = {"dt_s": sim.DT_S, "iterations": sim.SOLVER_ITERATIONS, "check_every_steps": sim.CHECK_EVERY_STEPS}
-        from fourrrr.fileio import atomic_write_text
+        from fourrrr.io.files import atomic_write_text
 
         atomic_write_text(args.json, json.dumps({"config": meta, "results": rows}, indent=2))
 

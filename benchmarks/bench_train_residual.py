@@ -36,8 +36,8 @@ def main() -> int:
     print(f"train_residual.py end to end: {wall:.1f} s (limit 60 s)")
     result["wall_s"] = wall
     if args.seeds:
-        from fourrrr import pipeline
-        from fourrrr.metrics import reduction_pct
+        from fourrrr.studies import story as pipeline
+        from fourrrr.evaluation.metrics import reduction_pct
 
         L = pipeline.METHOD_LABELS
         rms = {k: [] for k in ("paper", "geometric+idw", "mlp-structured", "mlp-pose")}
@@ -54,7 +54,7 @@ def main() -> int:
         print(f"best variant: {best}; ratio to paper+IDW: {np.mean(rms[best]) / np.mean(rms['paper']):.3f} (target <= 1/3)")
         result.update(rms_um=rms, best=best, ratio_to_paper=float(np.mean(rms[best]) / np.mean(rms["paper"])))
     if args.json:
-        from fourrrr.fileio import atomic_write_text
+        from fourrrr.io.files import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(result, indent=1))
     return 0

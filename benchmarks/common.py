@@ -19,7 +19,7 @@ def pinned_cpus(cores: int) -> tuple[list[int] | None, Callable[[], None] | None
 def write_json(path: str | None, result: dict) -> None:
     """Write a benchmark's figures atomically (nothing when ``path`` is None)."""
     if path:
-        from fourrrr.fileio import atomic_write_text
+        from fourrrr.io.files import atomic_write_text
 
         atomic_write_text(path, json.dumps(result, indent=1))
         print(f"wrote {path}")

@@ -40,7 +40,7 @@ def main() -> int:
                 return proc.returncode
             merged[name] = json.loads(out.read_text()) if out.exists() else {}
             merged[name]["_wall_s"] = round(time.perf_counter() - t, 2)
-    from fourrrr.fileio import atomic_write_text
+    from fourrrr.io.files import atomic_write_text
 
     atomic_write_text(args.out, json.dumps(merged, indent=1))
     print(f"wrote {args.out}")

@@ -33,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from fourrrr import rl
-from fourrrr.compensation import ModelFileError, load, read_model_file
-from fourrrr.measurement import TEST_POINTS
+from fourrrr.compensation.base import ModelFileError, load, read_model_file
+from fourrrr.measure.campaign import TEST_POINTS
 from fourrrr.rl.actor import PolicyNet
 
 ROOT = Path(__file__).resolve().parents[1]

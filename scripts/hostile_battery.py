@@ -84,7 +84,7 @@ doc = json.loads((W / "geo.json").read_text())
 def model(name, mutate, rehash=True):
     d = json.loads(json.dumps(doc)); mutate(d)
     if rehash:
-        from fourrrr import compensation
+        from fourrrr.compensation import base as compensation
         d["sha256"] = compensation._digest(d)
     (W / name).write_text(json.dumps(d)); return name
 case("model kind relabelled (no rehash)", ["compensate", "--model", model("k.json", lambda d: d.update(kind="residual-mlp"), False), "--targets", "targets.csv", "-o", "c.csv"])
@@ -99,7 +99,7 @@ case("model NaN literal", ["compensate", "--model", "nanm.json", "--targets", "t
 idoc = json.loads((W / "idw.json").read_text())
 def imodel(name, mutate):
     d = json.loads(json.dumps(idoc)); mutate(d)
-    from fourrrr import compensation
+    from fourrrr.compensation import base as compensation
     d["sha256"] = compensation._digest(d); (W / name).write_text(json.dumps(d)); return name
 case("idw iterations 1e9 (rehash)", ["compensate", "--model", imodel("it.json", lambda d: d["payload"].update(iterations=10**9)), "--targets", "targets.csv", "-o", "c.csv"])
 case("idw points/residuals mismatch (rehash)", ["compensate", "--model", imodel("pm.json", lambda d: d["payload"]["residuals"].pop()), "--targets", "targets.csv", "-o", "c.csv"])

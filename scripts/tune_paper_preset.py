@@ -12,10 +12,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from fourrrr.calibration import calibrate
-from fourrrr.geometry import Geometry, random_errors
-from fourrrr.kinematics import forward, inverse
-from fourrrr.nongeometric import NonGeometric
+from fourrrr.calibration.identification import calibrate
+from fourrrr.model.geometry import Geometry, random_errors
+from fourrrr.model.kinematics import forward, inverse
+from fourrrr.model.nongeometric import NonGeometric
 
 XS = np.arange(-60, 61, 20.0)
 PLAN = np.array([[x, y, 0.0] for y in XS for x in XS if not (x == 0 and y == 0)])
@@ -84,7 +84,7 @@ def main() -> None:
     noise_seeds = 1
     best = (np.inf, None)
     if args.from_preset:
-        from fourrrr.presets import robot_spec
+        from fourrrr.robots.presets import robot_spec
 
         spec = robot_spec("paper")
         ng = replace(spec.nongeometric, clearance_on=False)

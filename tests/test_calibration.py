@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fourrrr import calibration
-from fourrrr.calibration import (CalibrationError, OutlierError, calibrate, design_blocks, identify, minimum_poses,
+from fourrrr.calibration import identification as calibration
+from fourrrr.calibration.identification import (CalibrationError, OutlierError, calibrate, design_blocks, identify, minimum_poses,
                                  observability_o1, outlier_threshold, parameter_scale, screen_outliers, select_poses,
                                  stacked_jacobian)
-from fourrrr.geometry import N_PARAMS, PARAM_NAMES, Geometry, random_errors
-from fourrrr.kinematics import forward, inverse
-from fourrrr.measurement import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, plan, run_campaign,
+from fourrrr.model.geometry import N_PARAMS, PARAM_NAMES, Geometry, random_errors
+from fourrrr.model.kinematics import forward, inverse
+from fourrrr.measure.campaign import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, plan, run_campaign,
                                  varied_phi_plan)
 
 PLANS = {"phi=0": CALIBRATION_PLAN, "varied-phi": varied_phi_plan()}
@@ -223,7 +223,7 @@ def test_clean_campaigns_flag_no_row(robot_seed):
     """Clean 48-pose campaigns of drawn robots (their unmodelled errors: 50-190 µm after the fit,
     50-180 times the tracker noise) pass the test, with room: on the paper's grid even the Gaussian
     Bonferroni bound alone (the bound without its margin for unmodelled errors) holds."""
-    from fourrrr.presets import make_robot
+    from fourrrr.robots.presets import make_robot
 
     robot = make_robot("paper", backend="analytic", seed=robot_seed, robot_seed=robot_seed)
     m = run_campaign(robot, LaserTracker(seed=[robot_seed, 1]), CALIBRATION_PLAN, progress=False)

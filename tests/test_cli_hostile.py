@@ -89,7 +89,7 @@ def test_input_must_be_a_readable_regular_file(lab, capsys):
 
 
 def test_disk_full_is_one_line_and_leaves_nothing(lab, capsys, monkeypatch):
-    from fourrrr import fileio
+    from fourrrr.io import files as fileio
 
     def full(fd):
         raise OSError(errno.ENOSPC, "No space left on device")

@@ -7,13 +7,13 @@ import json
 import numpy as np
 import pytest
 
-from fourrrr import compensation
-from fourrrr.fileio import PathError
-from fourrrr.compensation import (Compensator, GeometricCompensator, IDWCompensator, ModelFileError, idw, load,
+from fourrrr.compensation import base as compensation
+from fourrrr.io.files import PathError
+from fourrrr.compensation.base import (Compensator, GeometricCompensator, IDWCompensator, ModelFileError, idw, load,
                                   read_model_file)
-from fourrrr.geometry import Geometry, random_errors
-from fourrrr.kinematics import WorkspaceError, forward
-from fourrrr.measurement import CALIBRATION_PLAN, TEST_POINTS
+from fourrrr.model.geometry import Geometry, random_errors
+from fourrrr.model.kinematics import WorkspaceError, forward
+from fourrrr.measure.campaign import CALIBRATION_PLAN, TEST_POINTS
 
 
 def test_geometric_compensation_with_true_geometry_is_exact():
@@ -103,7 +103,7 @@ def test_save_is_atomic_and_keeps_old_file_on_failure(tmp_path, monkeypatch):
     path = tmp_path / "m.json"
     GeometricCompensator(Geometry.nominal()).save(path)
     before = path.read_bytes()
-    import fourrrr.compensation as c
+    import fourrrr.compensation.base as c
 
     def boom(*args, **kwargs):
         raise OSError("disk full")

@@ -1,4 +1,4 @@
-"""The Gymnasium env FourRRR-v0 (envs/fourrrr_env) and the robot-cell interface (fourrrr.cell)."""
+"""The Gymnasium env FourRRR-v0 (envs/fourrrr_env) and the robot-cell interface (fourrrr.measure.cell)."""
 
 from __future__ import annotations
 
@@ -17,13 +17,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import fourrrr  # noqa: F401  (registers FourRRR-v0)
-from fourrrr.cell import RobotCell, SimulatedCell
-from fourrrr.compensation import GeometricCompensator
-from fourrrr.geometry import Geometry
-from fourrrr.kinematics import chain_state, servo_jacobian
-from fourrrr.measurement import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker
-from fourrrr.presets import robot_spec
-from fourrrr.robot import AnalyticRobot
+from fourrrr.measure.cell import RobotCell, SimulatedCell
+from fourrrr.compensation.base import GeometricCompensator
+from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import chain_state, servo_jacobian
+from fourrrr.measure.campaign import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker
+from fourrrr.robots.presets import robot_spec
+from fourrrr.robots.analytic import AnalyticRobot
 from fourrrr_env.env import ALPHA_HOME_RAD, FourRRREnv, internal_force_direction
 
 BACKENDS = ("pymunk", "analytic")
@@ -137,7 +137,7 @@ def test_pickled_env_continues_exactly(backend):
     for a in acts[:6]:
         env.step(a)
     data = pickle.dumps(env)
-    assert b"pymunk.space" not in data and b"fourrrr.sim" not in data  # the world is rebuilt, not pickled
+    assert b"pymunk.space" not in data and b"fourrrr.robots.pymunk_robot" not in data  # the world is rebuilt, not pickled
     clone = pickle.loads(data)
     assert clone.unwrapped.np_random.bit_generator.state == env.unwrapped.np_random.bit_generator.state
     for a in acts[6:12]:

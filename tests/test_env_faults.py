@@ -17,11 +17,11 @@ import pytest
 from fourrrr_env.env import FourRRREnv
 from test_env import _same
 
-from fourrrr.cell import SimulatedCell
-from fourrrr.geometry import Geometry
-from fourrrr.kinematics import WorkspaceError, inverse
-from fourrrr.robot import AnalyticRobot, MoveError
-from fourrrr.sim import SimulationError
+from fourrrr.measure.cell import SimulatedCell
+from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import WorkspaceError, inverse
+from fourrrr.robots.analytic import AnalyticRobot, MoveError
+from fourrrr.robots.pymunk_robot import SimulationError
 
 SEED = 0
 # Measured with seed 0, at each of the first 4 targets (after GOOD[:t]):
@@ -73,7 +73,7 @@ def test_failed_step_leaves_the_env_as_if_it_was_never_called(backend, scale_rad
 
 def test_failed_settle_is_restored_too(monkeypatch):
     """The other SimulationError, a settle that spends its step budget, restores as exactly."""
-    from fourrrr import sim
+    from fourrrr.robots import pymunk_robot as sim
 
     env, twin = _pair("pymunk", DIVERGING_SCALE_RAD)
     _assert_same_steps(env, twin, GOOD[:1])

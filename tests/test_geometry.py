@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-import fourrrr.presets  # noqa: F401  (registers the "paper" geometry preset, see report)
-from fourrrr.geometry import (
+import fourrrr.robots.presets  # noqa: F401  (registers the "paper" geometry preset, see report)
+from fourrrr.model.geometry import (
     BETA_RAD, CHAIN_PARAMS, GEOMETRY_VERSION, IS_ANGLE, N_PARAMS, PARAM_NAMES, Geometry, param_index,
     random_errors,
 )

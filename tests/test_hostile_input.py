@@ -15,11 +15,11 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fourrrr import compensation
-from fourrrr.compensation import GeometricCompensator, IDWCompensator, ModelFileError
-from fourrrr.fileio import PathError
-from fourrrr.geometry import Geometry
-from fourrrr.measurement import (CSVFormatError, MEASUREMENT_COLUMNS, Measurements, read_commands_csv, read_csv,
+from fourrrr.compensation import base as compensation
+from fourrrr.compensation.base import GeometricCompensator, IDWCompensator, ModelFileError
+from fourrrr.io.files import PathError
+from fourrrr.model.geometry import Geometry
+from fourrrr.measure.campaign import (CSVFormatError, MEASUREMENT_COLUMNS, Measurements, read_commands_csv, read_csv,
                                  read_targets_csv, write_csv)
 
 READERS = (read_csv, read_targets_csv, read_commands_csv)
@@ -40,8 +40,8 @@ def _one_line(exc: BaseException) -> None:
 @pytest.fixture(scope="module")
 def good_csv(tmp_path_factory) -> bytes:
     """A plausible 12-pose campaign of the nominal robot, as CSV bytes."""
-    from fourrrr.kinematics import inverse
-    from fourrrr.measurement import LaserTracker, grid_plan
+    from fourrrr.model.kinematics import inverse
+    from fourrrr.measure.campaign import LaserTracker, grid_plan
 
     t = grid_plan(7, 60.0)[:12]
     m1, m2 = LaserTracker(seed=0).measure(t)
@@ -171,8 +171,8 @@ def saved_models(tmp_path_factory):
 def test_model_loader_on_one_field_replaced(saved_models, data):
     """A real model with any one field replaced by arbitrary JSON, checksum recomputed: refused
     with one line, or loaded into a compensator that commands P1..P8 or refuses them in one line."""
-    from fourrrr.kinematics import WorkspaceError
-    from fourrrr.measurement import TEST_POINTS
+    from fourrrr.model.kinematics import WorkspaceError
+    from fourrrr.measure.campaign import TEST_POINTS
 
     name = data.draw(st.sampled_from(sorted(saved_models)))
     path, doc = saved_models[name]
@@ -233,8 +233,9 @@ def test_residual_weights_that_are_a_pickle_never_run(tmp_path, saved_models):
 def test_replacing_a_model_keeps_a_whole_model_at_every_step(tmp_path, monkeypatch):
     """A residual model (JSON + weights) replaced by another: a failure at either rename leaves the old
     one loadable and unchanged; after the switch the new one loads, and the old weights file is gone."""
-    from fourrrr import fileio, learned
-    from fourrrr.measurement import TEST_POINTS
+    from fourrrr.io import files as fileio
+    from fourrrr.compensation import residual_mlp as learned
+    from fourrrr.measure.campaign import TEST_POINTS
 
     old = compensation.load(MLP)
     new = learned.LearnedCompensator(old.geometry, old.variant, {k: v * 1.01 for k, v in old.params.items()},

@@ -9,13 +9,15 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from fourrrr import compensation, learned  # noqa: E402
-from fourrrr.calibration import calibrate  # noqa: E402
-from fourrrr.geometry import Geometry, random_errors  # noqa: E402
-from fourrrr.measurement import TEST_POINTS, LaserTracker, plan, run_campaign  # noqa: E402
-from fourrrr.nongeometric import NonGeometric  # noqa: E402
-from fourrrr.pipeline import evaluate  # noqa: E402
-from fourrrr.robot import AnalyticRobot  # noqa: E402
+from fourrrr.compensation import base as compensation  # noqa: E402
+
+from fourrrr.compensation import residual_mlp as learned
+from fourrrr.calibration.identification import calibrate  # noqa: E402
+from fourrrr.model.geometry import Geometry, random_errors  # noqa: E402
+from fourrrr.measure.campaign import TEST_POINTS, LaserTracker, plan, run_campaign  # noqa: E402
+from fourrrr.model.nongeometric import NonGeometric  # noqa: E402
+from fourrrr.studies.story import evaluate  # noqa: E402
+from fourrrr.robots.analytic import AnalyticRobot  # noqa: E402
 
 FAST = dict(epochs=400, ensemble=3, hidden=8, harmonics=10)
 NOISE_FLOOR_MM = 3 * np.sqrt(2) * 1.06e-3  # 3 σ of a tracker position error |δ(x, y)| (σ 1.06 µm per axis) [mm]

@@ -11,16 +11,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fourrrr.cli import main
-from fourrrr.fileio import PathError
-from fourrrr.geometry import N_PARAMS, Geometry, random_errors
-from fourrrr.kinematics import forward, inverse
-from fourrrr.measurement import (
+from fourrrr.io.files import PathError
+from fourrrr.model.geometry import N_PARAMS, Geometry, random_errors
+from fourrrr.model.kinematics import forward, inverse
+from fourrrr.measure.campaign import (
     CALIBRATION_PLAN, MEASUREMENT_COLUMNS, PLANS, TEST_POINT_NAMES, TEST_POINTS, CSVFormatError, LaserTracker,
     Measurements, dense_grid, grid_plan, pose_from_points, read_commands_csv, read_csv, read_targets_csv,
     run_campaign, varied_phi_plan, write_commands_csv, write_csv, write_targets_csv,
 )
-from fourrrr.nongeometric import NonGeometric
-from fourrrr.robot import AnalyticRobot
+from fourrrr.model.nongeometric import NonGeometric
+from fourrrr.robots.analytic import AnalyticRobot
 
 HEADER = "x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg,alpha4_deg,m1x_mm,m1y_mm,m2x_mm,m2y_mm"
 
@@ -281,7 +281,7 @@ def test_failed_write_never_clobbers(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="row 5.*duplicates row 2"):
         write_commands_csv(path, dup, good.alpha_cmd)
     # A failure at the last step (the rename) leaves the old file and no temp file.
-    import fourrrr.measurement as mm
+    import fourrrr.measure.campaign as mm
 
     def boom(src, dst):
         raise OSError("disk gone")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fourrrr.metrics import PAPER_TABLE_V, error_stats, format_table_v, reduction_pct
+from fourrrr.evaluation.metrics import PAPER_TABLE_V, error_stats, format_table_v, reduction_pct
 
 
 def _paper_stats(which: str):

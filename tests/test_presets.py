@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fourrrr.calibration import calibrate
-from fourrrr.measurement import dense_grid, run_campaign
-from fourrrr.metrics import PAPER_TABLE_V, error_stats
-from fourrrr.presets import make_robot, robot_spec
-from fourrrr.repeatability import PAPER_TABLE_III, iso9283, keyence_sensor
+from fourrrr.calibration.identification import calibrate
+from fourrrr.measure.campaign import dense_grid, run_campaign
+from fourrrr.evaluation.metrics import PAPER_TABLE_V, error_stats
+from fourrrr.robots.presets import make_robot, robot_spec
+from fourrrr.evaluation.repeatability import PAPER_TABLE_III, iso9283, keyence_sensor
 
 BAND = 0.30  # SPEC §5: "each within ±30%"
 

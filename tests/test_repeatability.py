@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from fourrrr.cli import main
-from fourrrr.geometry import Geometry, random_errors
-from fourrrr.kinematics import inverse
-from fourrrr.measurement import LaserTracker
-from fourrrr.nongeometric import NonGeometric
-from fourrrr.repeatability import (
+from fourrrr.model.geometry import Geometry, random_errors
+from fourrrr.model.kinematics import inverse
+from fourrrr.measure.campaign import LaserTracker
+from fourrrr.model.nongeometric import NonGeometric
+from fourrrr.evaluation.repeatability import (
     ISO_POINT_NAMES, ISO_POINTS, KEYENCE_SIGMA_MM, PAPER_TABLE_III, iso9283, keyence_sensor, rp_stats,
 )
-from fourrrr.robot import AnalyticRobot
+from fourrrr.robots.analytic import AnalyticRobot
 
 
 class ScatterRobot:

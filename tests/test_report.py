@@ -15,14 +15,14 @@ import pytest
 
 pytest.importorskip("torch")
 
-from fourrrr.report import FIGURES  # noqa: E402
+from fourrrr.studies.report import FIGURES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICK_TRAINING = ["--epochs", "60", "--ensemble", "2", "--hidden", "4", "--harmonics", "6"]  # = StudyConfig.quick_config
 
 
 def _report(out: Path, *extra: str) -> subprocess.CompletedProcess:
-    r = subprocess.run([sys.executable, "-m", "fourrrr.report", "--quick", "--robots", "2", "--out", str(out),
+    r = subprocess.run([sys.executable, "-m", "fourrrr.studies.report", "--quick", "--robots", "2", "--out", str(out),
                         "--models-dir", str(out / "no-models"), "--no-progress", *extra],
                        capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
@@ -111,7 +111,7 @@ def test_numbers_agree_with_train_residual(quick, tmp_path):
                      line)
         if m and not m.group(1).startswith("paper:"):
             printed[m.group(1).strip()] = m.groups()[1:]
-    from fourrrr.pipeline import METHOD_LABELS
+    from fourrrr.studies.story import METHOD_LABELS
 
     assert len(printed) == 6
     for key, s in study["featured"]["held_out"]["stats"].items():

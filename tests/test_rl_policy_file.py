@@ -32,11 +32,11 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
 from fourrrr.cli import main  # noqa: E402
-from fourrrr.compensation import (GeometricCompensator, ModelFileError, load, read_model_file,  # noqa: E402
+from fourrrr.compensation.base import (GeometricCompensator, ModelFileError, load, read_model_file,  # noqa: E402
                                   write_model_file)
-from fourrrr.geometry import Geometry  # noqa: E402
-from fourrrr.kinematics import WorkspaceError  # noqa: E402
-from fourrrr.measurement import TEST_POINTS  # noqa: E402
+from fourrrr.model.geometry import Geometry  # noqa: E402
+from fourrrr.model.kinematics import WorkspaceError  # noqa: E402
+from fourrrr.measure.campaign import TEST_POINTS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from fourrrr.cli import main
-from fourrrr.geometry import CHAIN_PARAMS, PARAM_NAMES, Geometry
-from fourrrr.sensitivity import figures, gesi, plot_gesi, workspace_grid
+from fourrrr.model.geometry import CHAIN_PARAMS, PARAM_NAMES, Geometry
+from fourrrr.calibration.sensitivity import figures, gesi, plot_gesi, workspace_grid
 
 
 @pytest.fixture(scope="module")

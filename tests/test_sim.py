@@ -1,4 +1,4 @@
-"""The pymunk robot (fourrrr.sim): accuracy against the analytic equilibrium, torques, determinism,
+"""The pymunk robot (fourrrr.robots.pymunk_robot): accuracy against the analytic equilibrium, torques, determinism,
 errors, clearance."""
 
 from __future__ import annotations
@@ -10,15 +10,15 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-import fourrrr.sim as sim
+import fourrrr.robots.pymunk_robot as sim
 from fourrrr import WorkspaceError
-from fourrrr.cell import SimulatedCell
-from fourrrr.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry, random_errors
-from fourrrr.kinematics import chain_state, forward, inverse, servo_jacobian
-from fourrrr.nongeometric import NonGeometric
-from fourrrr.presets import robot_spec
-from fourrrr.robot import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, MoveError, Robot, follower_tension
-from fourrrr.sim import PymunkRobot, SimulationError
+from fourrrr.measure.cell import SimulatedCell
+from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry, random_errors
+from fourrrr.model.kinematics import chain_state, forward, inverse, servo_jacobian
+from fourrrr.model.nongeometric import NonGeometric
+from fourrrr.robots.presets import robot_spec
+from fourrrr.robots.analytic import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, MoveError, Robot, follower_tension
+from fourrrr.robots.pymunk_robot import PymunkRobot, SimulationError
 
 TOL_XY_MM = 1e-4  # SPEC §5
 TOL_PHI_RAD = 1e-6

@@ -20,7 +20,7 @@ import pytest
 
 pytest.importorskip("torch")
 
-from fourrrr import study  # noqa: E402
+from fourrrr.studies import runner as study  # noqa: E402
 
 PINNED_CODE = "test+pinned"
 # wall-clock figures and the text that quotes one differ between two runs of the same job

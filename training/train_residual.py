@@ -5,7 +5,7 @@ evaluate on P1..P8 -> Table V), CleanRL style: one dataclass of arguments, read 
     python training/train_residual.py --measurements lab.csv --out models/lab.json
     python training/train_residual.py --learning-curve      # budget study, ~3-5 min, writes a PNG
 
-All logic lives in ``fourrrr.pipeline``.
+All logic lives in ``fourrrr.studies.story``.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from typing import Literal, Optional
 
 import tyro
 
-from fourrrr.learned import HYPERPARAMETERS, Hyperparameters
+from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
 
 
 @dataclass
@@ -52,7 +52,7 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
 
 def check_args(args: Args) -> None:
     """Refuse, before any work, what the library would only find late or not at all."""
-    from fourrrr.fileio import check_output
+    from fourrrr.io.files import check_output
 
     for name in ("seed", "robot_seed", "budget", "curve_seeds"):
         value = getattr(args, name)
@@ -67,7 +67,7 @@ def check_args(args: Args) -> None:
 
 
 def main(args: Args) -> int:
-    from fourrrr import pipeline
+    from fourrrr.studies import story as pipeline
 
     check_args(args)
     a = asdict(args)

@@ -1,6 +1,6 @@
 """``FourRRR-v0``: learn a joint-space correction on top of a base compensator of the 4RRR.
 
-See :class:`FourRRREnv`. The robot behind the env is any :class:`fourrrr.cell.RobotCell`
+See :class:`FourRRREnv`. The robot behind the env is any :class:`fourrrr.measure.cell.RobotCell`
 (default: the pymunk simulator measured by a simulated laser tracker), so the same env
 runs on a real robot's driver.
 """
@@ -19,14 +19,14 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
-from fourrrr.cell import RobotCell, SimulatedCell, optional_attribute, restores_failed_move
-from fourrrr.compensation import Compensator, load as load_compensator
-from fourrrr.geometry import L3_MM, N_CHAINS, Geometry
-from fourrrr.kinematics import inverse
-from fourrrr.measurement import LaserTracker, pose_from_points
-from fourrrr.nongeometric import NonGeometric
-from fourrrr.presets import PRESETS, robot_spec
-from fourrrr.robot import AnalyticRobot
+from fourrrr.measure.cell import RobotCell, SimulatedCell, optional_attribute, restores_failed_move
+from fourrrr.compensation.base import Compensator, load as load_compensator
+from fourrrr.model.geometry import L3_MM, N_CHAINS, Geometry
+from fourrrr.model.kinematics import inverse
+from fourrrr.measure.campaign import LaserTracker, pose_from_points
+from fourrrr.model.nongeometric import NonGeometric
+from fourrrr.robots.presets import PRESETS, robot_spec
+from fourrrr.robots.analytic import AnalyticRobot
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -138,7 +138,7 @@ class FourRRREnv(gym.Env):
     compensator leaves, which depends on the target and, through clearance, on the
     direction the robot came from.
 
-    The robot is anything that follows :class:`fourrrr.cell.RobotCell` (``move(alpha_cmd)
+    The robot is anything that follows :class:`fourrrr.measure.cell.RobotCell` (``move(alpha_cmd)
     -> (m1, m2)``, ``reset(seed)``), so a lab's driver can replace the simulator (option
     ``cell``). A cell without ``true_pose`` / ``servo_torques_Nm`` gives NaN for those info
     entries; the env still works (``preload_penalty`` then needs to stay 0).
@@ -213,7 +213,7 @@ class FourRRREnv(gym.Env):
     On reset the cell is reset (robot assembled at home, fresh noise streams seeded from
     the env's ``np_random``) and the robot is moved to the base command of home (0, 0, 0);
     with ``randomize="geometry"`` a new robot of the preset's kind is drawn first
-    (``fourrrr.presets.robot_spec(preset, robot_seed)``, ``robot_seed`` from ``np_random``).
+    (``fourrrr.robots.presets.robot_spec(preset, robot_seed)``, ``robot_seed`` from ``np_random``).
     The episode's ``episode_length + 1`` targets are drawn then (the last one is only
     observed, after the final step). Reset ``info`` has the step keys for the home move.
 
@@ -223,12 +223,12 @@ class FourRRREnv(gym.Env):
     ``step`` raises ``gymnasium.error.ResetNeeded``.
 
     **A failed move** (only with a huge ``action_scale_rad``, hundreds of times the default,
-    or a broken base compensator) raises a ``fourrrr.robot.MoveError``, of one of two kinds:
+    or a broken base compensator) raises a ``fourrrr.robots.analytic.MoveError``, of one of two kinds:
 
-    - ``fourrrr.robot.UnreachableMoveError``, a ``fourrrr.WorkspaceError`` (so a
+    - ``fourrrr.robots.analytic.UnreachableMoveError``, a ``fourrrr.WorkspaceError`` (so a
       ``ValueError``; ``.chain`` names the chain): the command is out of reach, found before
       anything moves;
-    - ``fourrrr.sim.SimulationError`` (a ``RuntimeError``; pymunk backend): the rigid-body
+    - ``fourrrr.robots.pymunk_robot.SimulationError`` (a ``RuntimeError``; pymunk backend): the rigid-body
       simulation did not settle within its step budget or flew apart (the message names the
       command and the largest servo turn).
 
@@ -238,7 +238,7 @@ class FourRRREnv(gym.Env):
     pickled copy, gives bit for bit what it would have given. (The pymunk robot rebuilds its
     world and replays the episode's moves for that, about a settle per step so far.) The
     same holds for any cell that says it restores a failed move
-    (``restores_failed_move``, ``fourrrr.cell``). Any other cell (a lab's robot: after a
+    (``restores_failed_move``, ``fourrrr.measure.cell``). Any other cell (a lab's robot: after a
     fault it is wherever the fault left it) passes its own exception through, and every
     later ``step`` raises ``gymnasium.error.ResetNeeded`` until ``reset``; so does a
     ``step`` after a ``reset`` that raised, or after a move whose result the env refused
@@ -266,7 +266,7 @@ class FourRRREnv(gym.Env):
     - ``preset``: ``"paper"`` (default; the embedded robot with non-geometric errors) or
       ``"nominal"`` (error-free).
     - ``backend``: ``"pymunk"`` (default; rigid-body simulation) or ``"analytic"``
-      (compliant equilibrium, ``fourrrr.robot.AnalyticRobot``).
+      (compliant equilibrium, ``fourrrr.robots.analytic.AnalyticRobot``).
     - ``randomize``: ``"none"`` (default; the preset's robot) or ``"geometry"`` (domain
       randomisation: a fresh robot per reset from the preset's tolerances; not for "nominal").
     - ``geometry``: a fixed true :class:`fourrrr.Geometry` instead of the preset's.
@@ -275,13 +275,13 @@ class FourRRREnv(gym.Env):
     - ``episode_length``: steps per episode (default 50).
     - ``action_scale_rad``: correction at |action| = 1 (default 2e-3 rad).
     - ``base_compensator``: None / ``"none"`` (nominal inverse kinematics), a path of a saved
-      compensator (``fourrrr.compensation.load``), or an object with ``command(poses)``.
+      compensator (``fourrrr.compensation.base.load``), or an object with ``command(poses)``.
     - ``workspace_half_width_mm``: target square half-width, ≤ 80 (default 60 mm).
     - ``phi_half_range_deg``: target orientation range, ≤ 10 (default 0°).
     - ``reward_scale_mm``: see Rewards (default 0.1 mm).
     - ``preload_penalty``: see Rewards (default 0).
     - ``reward_shape``: ``"linear"`` (default), ``"squared"`` or ``"quadratic"``, see Rewards.
-    - ``cell``: a :class:`fourrrr.cell.RobotCell` to use instead of the simulator (then
+    - ``cell``: a :class:`fourrrr.measure.cell.RobotCell` to use instead of the simulator (then
       ``preset``/``backend``/``randomize``/``geometry``/``nongeometric``/``tracker_noise``
       do not apply).
     - ``render_mode``: None, ``"rgb_array"`` (uint8 (H, W, 3): the mechanism from the true
@@ -303,7 +303,7 @@ class FourRRREnv(gym.Env):
       caller sees changed). Later in v0, a failed move: it used to raise the pymunk robot's
       bare ``SimulationError`` where ``WorkspaceError`` was documented, and the env went on
       from the broken world (true errors of tens of mm where a replay gave 0.2 mm; a pickled
-      copy differed). Now both kinds are ``fourrrr.robot.MoveError`` and the env is restored
+      copy differed). Now both kinds are ``fourrrr.robots.analytic.MoveError`` and the env is restored
       or demands a reset (Episode End); the steps of a run without failures are unchanged,
       bit for bit.
     """
@@ -343,7 +343,7 @@ class FourRRREnv(gym.Env):
             raise TypeError(f"geometry: expected a fourrrr.Geometry, got {type(geometry).__name__}")
         if cell is not None:
             if not isinstance(cell, RobotCell):
-                raise TypeError(f"cell: expected a fourrrr.cell.RobotCell (with move() and reset()), "
+                raise TypeError(f"cell: expected a fourrrr.measure.cell.RobotCell (with move() and reset()), "
                                 f"got {type(cell).__name__}")
             if randomize != "none" or geometry is not None:
                 raise ValueError("cell is a given robot: randomize and geometry do not apply to it")
@@ -422,7 +422,7 @@ class FourRRREnv(gym.Env):
         geometry = self._fixed_geometry if self._fixed_geometry is not None else spec.geometry
         ng = spec.nongeometric if self.nongeometric else NonGeometric.off()
         if self.backend == "pymunk":
-            from fourrrr.sim import PymunkRobot
+            from fourrrr.robots.pymunk_robot import PymunkRobot
 
             robot = PymunkRobot(geometry, nongeometric=ng, seed=0, stiffness=spec.stiffness)
         else:

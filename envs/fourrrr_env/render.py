@@ -16,8 +16,8 @@ import numpy as np
 import numpy.typing as npt
 from PIL import Image, ImageDraw
 
-from fourrrr.geometry import L3_MM, Geometry
-from fourrrr.kinematics import chain_state
+from fourrrr.model.geometry import L3_MM, Geometry
+from fourrrr.model.kinematics import chain_state
 
 VIEW_HALF_WIDTH_MM = 440.0  # half the drawn square; the elbows B_n reach ~401 mm from the centre [mm]
 ARROW_HEAD_PX = 7.0  # length of an arrow head [px]

@@ -9,7 +9,7 @@ import os
 import sys
 from typing import Callable
 
-from fourrrr.presets import PRESETS
+from fourrrr.robots.presets import PRESETS
 
 Handler = Callable[[argparse.Namespace], int]
 MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
@@ -66,9 +66,9 @@ def _add_measure(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     def handler(args) -> int:
-        from fourrrr.fileio import check_output
-        from fourrrr.measurement import LaserTracker, plan, run_campaign, write_csv
-        from fourrrr.presets import make_robot
+        from fourrrr.io.files import check_output
+        from fourrrr.measure.campaign import LaserTracker, plan, run_campaign, write_csv
+        from fourrrr.robots.presets import make_robot
 
         check_output(args.output, "measurement CSV")
         robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
@@ -94,9 +94,9 @@ def _add_repeatability(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     def handler(args) -> int:
-        from fourrrr.measurement import LaserTracker
-        from fourrrr.presets import make_robot
-        from fourrrr.repeatability import iso9283, keyence_sensor
+        from fourrrr.measure.campaign import LaserTracker
+        from fourrrr.robots.presets import make_robot
+        from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
 
         robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
                            nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
@@ -112,8 +112,8 @@ def _add_sensitivity(sub) -> None:
     """``fourrrr sensitivity -o DIR``: the paper's Fig. 5 and Fig. 6 GESI charts (SPEC §4)."""
 
     def handler(args: argparse.Namespace) -> int:
-        from fourrrr.fileio import check_output_folder
-        from fourrrr.sensitivity import figures
+        from fourrrr.io.files import check_output_folder
+        from fourrrr.calibration.sensitivity import figures
 
         check_output_folder(args.output, "figure folder")
         results = figures(args.output, n_grid=args.grid, weighted=args.weighted)
@@ -148,10 +148,10 @@ def _add_calibrate(sub) -> None:
                         "refuse the file, naming those rows)")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.calibration import CalibrationError, calibrate
-        from fourrrr.measurement import read_csv
+        from fourrrr.calibration.identification import CalibrationError, calibrate
+        from fourrrr.measure.campaign import read_csv
 
-        from fourrrr.fileio import check_output
+        from fourrrr.io.files import check_output
 
         check_output(args.out, "compensator file", inputs=[args.csv])
         m = read_csv(args.csv)
@@ -176,10 +176,10 @@ def _add_compensate(sub) -> None:
     p.add_argument("-o", "--out", required=True, help="commands CSV to write")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.compensation import load, model_files
-        from fourrrr.fileio import check_output
-        from fourrrr.kinematics import WorkspaceError
-        from fourrrr.measurement import read_targets_csv, write_commands_csv
+        from fourrrr.compensation.base import load, model_files
+        from fourrrr.io.files import check_output
+        from fourrrr.model.kinematics import WorkspaceError
+        from fourrrr.measure.campaign import read_targets_csv, write_commands_csv
 
         check_output(args.out, "commands CSV", inputs=[args.targets, *model_files(args.model)])
         comp = load(args.model)
@@ -209,10 +209,10 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--dense", type=counting_int(2, 1001), default=25, help="dense grid side over the 120 mm square (default 25)")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.evaluation import BASELINE_LABELS, baseline_study, table
-        from fourrrr.measurement import TEST_POINTS, LaserTracker, plan
-        from fourrrr.metrics import format_per_point
-        from fourrrr.presets import make_robot
+        from fourrrr.evaluation.baseline import BASELINE_LABELS, baseline_study, table
+        from fourrrr.measure.campaign import TEST_POINTS, LaserTracker, plan
+        from fourrrr.evaluation.metrics import format_per_point
+        from fourrrr.robots.presets import make_robot
 
         robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
                            nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
@@ -230,7 +230,7 @@ def _add_evaluate(sub) -> None:
 
 
 def _add_report(sub) -> None:
-    from fourrrr import report
+    from fourrrr.studies import report
 
     p = sub.add_parser("report", help="comparison report: the paper's tables and figures, every method, many robots",
                        description=report.__doc__.split("\n\n")[0])
@@ -250,9 +250,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def user_errors() -> tuple[type[BaseException], ...]:
     """Errors that are bad input (a malformed file, an unreachable pose, a missing optional package)."""
-    from fourrrr.compensation import ModelFileError
-    from fourrrr.kinematics import WorkspaceError
-    from fourrrr.robot import MoveError
+    from fourrrr.compensation.base import ModelFileError
+    from fourrrr.model.kinematics import WorkspaceError
+    from fourrrr.robots.analytic import MoveError
 
     return ModelFileError, WorkspaceError, MoveError, ValueError, FileNotFoundError, ImportError
 

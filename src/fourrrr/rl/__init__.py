@@ -30,7 +30,7 @@ commanding a saved policy imports torch but not SB3).
   opens the zip: an SB3 zip is cloudpickle, and loading it runs any code it holds, whatever its
   hashes say. :func:`load_sb3_for_training` opens it, on ``trust=True`` only, with a warning.
   :func:`from_payload` refuses a changed weights file or base with
-  :class:`fourrrr.compensation.ModelFileError`.
+  :class:`fourrrr.compensation.base.ModelFileError`.
 - :func:`evaluate_approaches`: the held-out test: each of P1..P8 approached ``approaches`` times
   from random previous targets (seeded), open loop (no tracker in the loop), true and measured
   errors; the same approach sequence and noise streams for every compensator compared.
@@ -58,11 +58,11 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.determinism import single_thread_pool
-from fourrrr.compensation import (KINDS, Compensator, ModelFileError, load as load_compensator, read_model_file,
+from fourrrr.compensation.base import (KINDS, Compensator, ModelFileError, load as load_compensator, read_model_file,
                                   read_sidecar, sidecar_name, validate, write_model_file)
-from fourrrr.geometry import N_CHAINS
-from fourrrr.kinematics import as_batch as _as_batch
-from fourrrr.measurement import TEST_POINTS, LaserTracker
+from fourrrr.model.geometry import N_CHAINS
+from fourrrr.model.kinematics import as_batch as _as_batch
+from fourrrr.measure.campaign import TEST_POINTS, LaserTracker
 from fourrrr.rl.actor import (SQUASHED, WEIGHTS_FORMAT, ActorError, PolicyNet,
                               architecture_schema as actor_architecture_schema)
 
@@ -145,7 +145,7 @@ class RLCompensator:
     A move from a previous target outside the domain fades the same way (the policy has not seen
     such a start either).
 
-    A target the base cannot reach raises :class:`~fourrrr.kinematics.WorkspaceError` whose
+    A target the base cannot reach raises :class:`~fourrrr.model.kinematics.WorkspaceError` whose
     ``index`` is that target's row (0-based) in ``target_poses``, whatever rows the base reported.
     """
 
@@ -203,7 +203,7 @@ class RLCompensator:
     def _base_commands(self, t: FloatArray) -> FloatArray:
         """The base's commands (n, 4) [rad] for targets (n, 3); an unreachable target is a
         WorkspaceError naming *its* row of ``t``."""
-        from fourrrr.kinematics import WorkspaceError
+        from fourrrr.model.kinematics import WorkspaceError
 
         try:
             return self.base.command(t)
@@ -713,8 +713,8 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
 # --- evaluation -----------------------------------------------------------------------------------
 
 def _cell(preset: str, backend: str, seed: int):
-    from fourrrr.cell import SimulatedCell
-    from fourrrr.presets import make_robot
+    from fourrrr.measure.cell import SimulatedCell
+    from fourrrr.robots.presets import make_robot
 
     cell = SimulatedCell(make_robot(preset, backend=backend, seed=0), LaserTracker())
     cell.reset(seed)
@@ -740,8 +740,8 @@ def approach_sequence(approaches: int = APPROACHES, seed: int = 0, points: Float
 
 def _commands(comp: Compensator | None, seq: FloatArray) -> FloatArray:
     if comp is None:
-        from fourrrr.geometry import Geometry
-        from fourrrr.kinematics import inverse
+        from fourrrr.model.geometry import Geometry
+        from fourrrr.model.kinematics import inverse
 
         return inverse(Geometry.nominal(), seq)
     return np.asarray(comp.command(seq), dtype=np.float64).reshape(seq.shape[0], N_CHAINS)
@@ -750,7 +750,7 @@ def _commands(comp: Compensator | None, seq: FloatArray) -> FloatArray:
 def run_sequence(cmds: FloatArray, targets: FloatArray, *, preset: str = "paper", backend: str = "pymunk",
                  seed: int = 0) -> dict[str, FloatArray]:
     """Move a fresh robot cell (noise streams from ``seed``) through ``cmds``; true and measured errors (n, 3)."""
-    from fourrrr.measurement import pose_from_points
+    from fourrrr.measure.campaign import pose_from_points
 
     cell = _cell(preset, backend, seed)
     true = np.empty_like(targets)

@@ -57,7 +57,7 @@ from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
-from fourrrr.geometry import N_CHAINS
+from fourrrr.model.geometry import N_CHAINS
 from fourrrr_env.env import ORIENTATION_WEIGHT_MM_PER_RAD, REWARD_SHAPES
 
 FloatArray = npt.NDArray[np.float64]

@@ -32,9 +32,9 @@ from typing import Any, Callable, Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.fileio import atomic_write_bytes, read_input_bytes
-from fourrrr.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION, Geometry
-from fourrrr.kinematics import as_batch, inverse
+from fourrrr.io.files import atomic_write_bytes, read_input_bytes
+from fourrrr.model.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION, Geometry
+from fourrrr.model.kinematics import as_batch, inverse
 
 FILE_FORMAT = "fourrrr-compensator"
 FILE_FORMAT_VERSION = 2  # 2: the checksum covers the whole envelope (kind and versions too)
@@ -371,7 +371,7 @@ KINDS: dict[str, Kind] = {
     GeometricCompensator.kind: Kind(lambda payload, path: GeometricCompensator.from_payload(payload),
                                     lambda: GEOMETRIC_SCHEMA),
     IDWCompensator.kind: Kind(lambda payload, path: IDWCompensator.from_payload(payload), lambda: IDW_SCHEMA),
-    "residual-mlp": Kind(_lazy("fourrrr.learned", "from_payload"), _lazy("fourrrr.learned", "PAYLOAD_SCHEMA")),
+    "residual-mlp": Kind(_lazy("fourrrr.compensation.residual_mlp", "from_payload"), _lazy("fourrrr.compensation.residual_mlp", "PAYLOAD_SCHEMA")),
     "rl-policy": Kind(_lazy("fourrrr.rl", "from_payload"), _lazy("fourrrr.rl", "PAYLOAD_SCHEMA")),
 }
 

@@ -32,9 +32,9 @@ import numpy as np
 import numpy.typing as npt
 from tqdm import tqdm
 
-from fourrrr.geometry import N_CHAINS, Geometry
-from fourrrr.fileio import atomic_write_text, read_input_bytes
-from fourrrr.kinematics import WorkspaceError, as_batch, inverse
+from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.io.files import atomic_write_text, read_input_bytes
+from fourrrr.model.kinematics import WorkspaceError, as_batch, inverse
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -205,7 +205,7 @@ def optimal_plan(budget: int = 48, n_side: int = OPTIMAL_GRID_SIDE, half_width_m
                  phi_deg: Sequence[float] = OPTIMAL_PHI_DEG) -> FloatArray:
     """Greedy D-optimal plan (``calibration.select_poses``) of ``budget`` poses from a grid of
     candidates with phi varied; the same measurement budget as the paper's, full rank."""
-    from fourrrr.calibration import select_poses
+    from fourrrr.calibration.identification import select_poses
 
     axis = _grid_axis(n_side, half_width_mm)
     cand = np.array([[x, y, np.radians(p)] for p in phi_deg for y in axis for x in axis])

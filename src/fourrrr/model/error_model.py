@@ -21,12 +21,12 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.geometry import N_CHAINS, N_PARAMS, PARAMS_PER_CHAIN, Geometry
-from fourrrr.kinematics import ChainState, as_batch, chain_state, link_jacobian
+from fourrrr.model.geometry import N_CHAINS, N_PARAMS, PARAMS_PER_CHAIN, Geometry
+from fourrrr.model.kinematics import ChainState, as_batch, chain_state, link_jacobian
 
 
 def _state(geometry: Geometry, poses: npt.ArrayLike, mode: int) -> tuple[ChainState, npt.NDArray[np.float64], bool]:
-    from fourrrr.kinematics import _check_reach
+    from fourrrr.model.kinematics import _check_reach
 
     p, single = as_batch(poses, 3, "poses")
     state = chain_state(geometry, p, mode)

@@ -4,16 +4,16 @@ What it computes (all through the library code that ``training/train_residual.py
 numbers are the same for the same robot and seed):
 
 - **featured robot**: the preset's embedded robot (``robot_seed=None``, noise seed
-  ``featured_seed``): :func:`fourrrr.pipeline.run_story` (Table V on P1..P8 for every method),
+  ``featured_seed``): :func:`fourrrr.studies.story.run_story` (Table V on P1..P8 for every method),
   the ISO 9283 repeatability test (Table III), the identification of the paper's method and ours
   with standard deviations and identifiability (Table IV), and the true error maps of every method
   on a dense grid over the 160 mm square (Figs. 13–15). The maps need the compensators, which
   ``run_story`` does not return, so that job repeats the same campaign and
-  :func:`fourrrr.pipeline.fit_all` (deterministic), checks that its held-out errors equal
+  :func:`fourrrr.studies.story.fit_all` (deterministic), checks that its held-out errors equal
   ``run_story``'s, and records the largest difference.
 - **drawn robots** ``#0 .. #N-1`` (``robot_seed=k``, noise seed ``k``): ``run_story`` and ISO 9283 each.
   ``python training/train_residual.py --robot-seed k --seed k`` prints the same Table V.
-- **learning curve**: :func:`fourrrr.pipeline.learning_curve`, one job per budget.
+- **learning curve**: :func:`fourrrr.studies.story.learning_curve`, one job per budget.
 - **RL**: every ``models/*.json`` of kind ``"rl-policy"`` is evaluated (P1..P8 and the maps) on the
   robot it was trained for (its ``source`` metadata; none given: the embedded robot).
 - **GESI** (Figs. 5–6) of the nominal geometry, the paper's Je.
@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from fourrrr.determinism import single_thread_pool
-from fourrrr.learned import DEFAULTS as HP
+from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 
 STUDY_FORMAT = 1
 #: Methods of ``pipeline.run_story``, in table order ("before" = nominal inverse kinematics).
@@ -118,29 +118,69 @@ class StudyConfig:
 
 # --- cache keys ---------------------------------------------------------------------------------
 
-# the formatting modules do not change a number; the rl package (a subfolder, so outside the glob of
-# code_version) only matters to the RL jobs, which add its own hash
-_EXCLUDED_FROM_CODE_HASH = {"report.py", "cli.py"}
+#: The modules whose code the study's numbers come from: the job bodies here and everything they
+#: import, followed to any depth (the report's formatting and the CLI are not reached from them).
+JOB_MODULES = ("fourrrr.studies.runner",)
+RL_JOB_MODULES = ("fourrrr.rl", "fourrrr_env.env")
 
 
-def rl_code_version() -> str:
+def _module_file(name: str) -> Path | None:
+    """The source file of module ``name``, or None when it is not ours or not a module."""
+    import importlib.util
+
+    if not (name == "fourrrr" or name.startswith(("fourrrr.", "fourrrr_env"))):
+        return None
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        return None
+    return Path(spec.origin) if spec is not None and spec.origin and spec.origin.endswith(".py") else None
+
+
+def source_closure(*modules: str) -> list[Path]:
+    """The source files of ``modules`` and of every fourrrr / fourrrr_env module they import, at any
+    depth, imports inside functions included (read from the code, nothing is imported), sorted."""
+    import ast
+
+    seen: dict[str, Path] = {}
+    todo = list(modules)
+    while todo:
+        name = todo.pop()
+        path = _module_file(name)
+        if path is None or name in seen:
+            continue
+        seen[name] = path
+        parts = name.split(".")
+        for pkg in (".".join(parts[:i]) for i in range(1, len(parts))):
+            todo.append(pkg)  # a package's __init__ runs before its module
+        for node in ast.walk(ast.parse(path.read_bytes())):
+            if isinstance(node, ast.Import):
+                todo += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                todo.append(node.module)
+                todo += [f"{node.module}.{a.name}" for a in node.names]  # submodules imported by name
+    return sorted(set(seen.values()))
+
+
+def _hash_files(paths: list[Path]) -> str:
     h = hashlib.sha256()
-    for p in sorted((Path(__file__).resolve().parent / "rl").glob("*.py")):
-        h.update(p.name.encode())
+    for p in paths:
+        h.update(f"{p.parent.name}/{p.name}".encode())
         h.update(p.read_bytes())
     return h.hexdigest()[:12]
 
 
+def rl_code_version() -> str:
+    """A hash of the sources the RL jobs depend on beyond :func:`code_version`'s."""
+    return _hash_files(source_closure(*RL_JOB_MODULES))
+
+
 def code_version() -> str:
-    """fourrrr's version plus a hash of the library's sources that the numbers depend on."""
+    """fourrrr's version plus a hash of every source file the study's jobs depend on (the import
+    closure of :data:`JOB_MODULES`)."""
     import fourrrr
 
-    h = hashlib.sha256(fourrrr.__version__.encode())
-    for p in sorted(Path(__file__).resolve().parent.glob("*.py")):
-        if p.name not in _EXCLUDED_FROM_CODE_HASH:
-            h.update(p.name.encode())
-            h.update(p.read_bytes())
-    return f"{fourrrr.__version__}+{h.hexdigest()[:12]}"
+    return f"{fourrrr.__version__}+{_hash_files(source_closure(*JOB_MODULES))}"
 
 
 def _key(kind: str, params: dict, code: str) -> str:
@@ -174,7 +214,7 @@ def jsonable(x: Any) -> Any:
 
 
 def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
-    from fourrrr.fileio import atomic_write_bytes
+    from fourrrr.io.files import atomic_write_bytes
 
     atomic_write_bytes(path, json.dumps(jsonable(obj), indent=1, allow_nan=False).encode())
 
@@ -182,14 +222,14 @@ def atomic_write_json(path: str | os.PathLike, obj: Any) -> None:
 # --- jobs (run in worker processes; module-level so they pickle) --------------------------------
 
 def _robot(cfg: dict, robot_seed, seed: int):
-    from fourrrr.presets import make_robot
+    from fourrrr.robots.presets import make_robot
 
     return make_robot(cfg["preset"], backend=cfg["backend"], seed=seed, robot_seed=robot_seed)
 
 
 def _story(cfg: dict, robot_seed, seed: int) -> dict:
     """``pipeline.run_story`` for one robot, exactly as ``train_residual.py`` calls it (no model saved)."""
-    from fourrrr import pipeline
+    from fourrrr.studies import story as pipeline
 
     r = pipeline.run_story(preset=cfg["preset"], robot_seed=robot_seed, seed=seed, backend=cfg["backend"],
                            plan=cfg["plan"], out="", progress=False, quiet=True, **cfg["training"])
@@ -199,14 +239,14 @@ def _story(cfg: dict, robot_seed, seed: int) -> dict:
 
 
 def metrics_dict(errors) -> dict:
-    from fourrrr.metrics import error_stats
+    from fourrrr.evaluation.metrics import error_stats
 
     return error_stats(np.asarray(errors)).to_dict()
 
 
 def _iso(cfg: dict, robot_seed, seed: int) -> dict:
     """ISO 9283 as ``fourrrr repeatability --robot-seed K --seed S`` runs it (Keyence sensor)."""
-    from fourrrr.repeatability import iso9283, keyence_sensor
+    from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
 
     res = iso9283(_robot(cfg, robot_seed, seed), keyence_sensor(seed=[seed, 1]), cycles=cfg["iso_cycles"],
                   progress=False)
@@ -249,8 +289,8 @@ class _Fixed:
 def evaluate_map(robot, comp, points, seed: int) -> np.ndarray:
     """True errors of ``comp`` at ``points`` (``pipeline.evaluate``); rows where the compensator's
     command is out of reach (a learned model extrapolating outside the square it was trained on) are NaN."""
-    from fourrrr import pipeline
-    from fourrrr.kinematics import WorkspaceError
+    from fourrrr.studies import story as pipeline
+    from fourrrr.model.kinematics import WorkspaceError
 
     pts = np.asarray(points, dtype=np.float64)
     if comp is None:
@@ -291,11 +331,11 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     Repeats ``run_story``'s campaign and fits (same seeds, deterministic) to get the compensators;
     the held-out errors of this refit are returned for the check against ``run_story``.
     """
-    from fourrrr import pipeline
-    from fourrrr.calibration import identify
-    from fourrrr.learned import TrainConfig
-    from fourrrr.measurement import LaserTracker, plan as named_plan, run_campaign
-    from fourrrr.sensitivity import workspace_grid
+    from fourrrr.studies import story as pipeline
+    from fourrrr.calibration.identification import identify
+    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.measure.campaign import LaserTracker, plan as named_plan, run_campaign
+    from fourrrr.calibration.sensitivity import workspace_grid
 
     t = time.perf_counter()
     robot = _robot(cfg, robot_seed, seed)
@@ -310,7 +350,7 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     for k, comp in comps.items():
         maps[k] = evaluate_map(robot, comp, grid, seed)
     idents = {k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k)) for k in ("paper", "ours")}
-    from fourrrr.presets import robot_spec
+    from fourrrr.robots.presets import robot_spec
 
     return {"robot_seed": robot_seed, "seed": seed, "held_out_refit": held, "grid": grid, "maps": maps,
             "calibration_targets": m.targets, "identification": idents,
@@ -320,7 +360,7 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
 
 def job_curve(cfg: dict, budget: int) -> dict:
     """One budget of ``pipeline.learning_curve`` (robots 0..curve_seeds-1)."""
-    from fourrrr import pipeline
+    from fourrrr.studies import story as pipeline
 
     t = time.perf_counter()
     r = pipeline.learning_curve((budget,), cfg["curve_seeds"], None, preset=cfg["preset"], backend=cfg["backend"],
@@ -343,9 +383,9 @@ class _FromHome:
 
 def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
     """An RL policy (``compensation.load``) on P1..P8 and on the map grid of its robot."""
-    from fourrrr import pipeline
-    from fourrrr.compensation import load
-    from fourrrr.sensitivity import workspace_grid
+    from fourrrr.studies import story as pipeline
+    from fourrrr.compensation.base import load
+    from fourrrr.calibration.sensitivity import workspace_grid
 
     t = time.perf_counter()
     try:
@@ -412,8 +452,8 @@ def _result_validators() -> dict:
     """Job function -> a jsonschema validator of its result."""
     import jsonschema
 
-    from fourrrr.measurement import TEST_POINTS
-    from fourrrr.metrics import ErrorStats
+    from fourrrr.measure.campaign import TEST_POINTS
+    from fourrrr.evaluation.metrics import ErrorStats
 
     stats = _fields({f.name: _INT if f.type in (int, "int") else _NUM_OR_NAN for f in fields(ErrorStats)})
     rows = _list(_list(_NUM_OR_NAN, POSE_DOF))  # errors over a grid (NaN rows: not reachable)
@@ -510,7 +550,7 @@ def job_failure(result: dict) -> str | None:
 def find_policies(models_dir: str | os.PathLike, preset: str) -> list[dict]:
     """``models/*.json`` files of kind ``rl-policy``: path, SHA-256 of the file (and of a weights file
     beside it of the same stem, if any), and the robot it is for (``source`` metadata, else the embedded)."""
-    from fourrrr.compensation import ModelFileError, read_model_file
+    from fourrrr.compensation.base import ModelFileError, read_model_file
 
     out = []
     for p in sorted(Path(models_dir).glob("*.json")):
@@ -767,9 +807,9 @@ SUMMARY_FIELDS = ("pos_rms_mm", "pos_max_mm", "dx_range_mm", "dy_range_mm", "dph
 
 def assemble(cfg: StudyConfig, jobs: list[_Job], results: dict[str, dict], code: str) -> dict:
     """Everything the report shows, from the job results: per-robot tables and the summaries."""
-    from fourrrr.metrics import reduction_pct
-    from fourrrr.sensitivity import FIG5_SETTINGS, FIG6_SETTINGS, gesi
-    from fourrrr.geometry import Geometry, PARAM_NAMES
+    from fourrrr.evaluation.metrics import reduction_pct
+    from fourrrr.calibration.sensitivity import FIG5_SETTINGS, FIG6_SETTINGS, gesi
+    from fourrrr.model.geometry import Geometry, PARAM_NAMES
 
     featured = results["robot-featured"]
     drawn = [results[f"robot-{k}"] for k in range(cfg.robots)]
@@ -796,7 +836,7 @@ def assemble(cfg: StudyConfig, jobs: list[_Job], results: dict[str, dict], code:
                 full_stats[RL_METHOD] = finite_stats(e)
 
     def reductions(stats: dict) -> dict:
-        from fourrrr.metrics import ErrorStats
+        from fourrrr.evaluation.metrics import ErrorStats
 
         fields = set(ErrorStats.__dataclass_fields__)
         b = ErrorStats(**{f: v for f, v in stats["before"].items() if f in fields})
@@ -846,9 +886,9 @@ def assemble(cfg: StudyConfig, jobs: list[_Job], results: dict[str, dict], code:
     rl_info = {"policies": [j.extra["policy"] for j, _ in rl_jobs],
                "results": {j.name: {k: r.get(k) for k in ("policy", "robot_seed", "seed", "stats", "error",
                                                           "map_error")} for j, r in rl_jobs}}
-    from fourrrr.measurement import TEST_POINTS
-    from fourrrr.metrics import PAPER_TABLE_V
-    from fourrrr.repeatability import PAPER_TABLE_III
+    from fourrrr.measure.campaign import TEST_POINTS
+    from fourrrr.evaluation.metrics import PAPER_TABLE_V
+    from fourrrr.evaluation.repeatability import PAPER_TABLE_III
 
     return jsonable({
         "paper_reference": {"table_iii": PAPER_TABLE_III, "table_iv": PAPER_TABLE_IV, "table_v": PAPER_TABLE_V},

@@ -7,7 +7,7 @@ software) stands behind :class:`RobotCell`, so code written against it (the Gymn
 - ``move(alpha_cmd) -> (m1, m2)``: command the four servos (encoder angles, shape (4,)
   [rad]), wait until the robot has settled, measure the two tracker points O1', O2'
   (each shape (2,) [mm], SPEC §6); the pose follows by Eq. 12
-  (:func:`fourrrr.measurement.pose_from_points`).
+  (:func:`fourrrr.measure.campaign.pose_from_points`).
 - ``reset(seed)``: bring the cell to its start (home) state and restart its random streams.
   A real cell may ignore the seed.
 
@@ -16,7 +16,7 @@ what it would have given) says so with ``restores_failed_move = True``
 (:func:`restores_failed_move` reads it); the env (``fourrrr_env``) then keeps its episode,
 otherwise it demands a reset. A real robot stopped by a fault is wherever the fault left it:
 it says nothing, and that is the safe default. :class:`SimulatedCell` restores when its robot
-does (``fourrrr.robot.MoveError``: both simulated robots do).
+does (``fourrrr.robots.analytic.MoveError``: both simulated robots do).
 
 Optional attributes, which a real cell may lack (absent, or ``None``):
 
@@ -26,7 +26,7 @@ Optional attributes, which a real cell may lack (absent, or ``None``):
 
 :func:`optional_attribute` reads one of them as a float array, or ``None`` when the cell
 does not offer it. :class:`SimulatedCell` is the simulator's cell: any
-:class:`fourrrr.robot.Robot` plus a :class:`fourrrr.measurement.LaserTracker`.
+:class:`fourrrr.robots.analytic.Robot` plus a :class:`fourrrr.measure.campaign.LaserTracker`.
 """
 
 from __future__ import annotations
@@ -36,9 +36,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.geometry import Geometry
-from fourrrr.measurement import LaserTracker
-from fourrrr.robot import Robot, check_command
+from fourrrr.model.geometry import Geometry
+from fourrrr.measure.campaign import LaserTracker
+from fourrrr.robots.analytic import Robot, check_command
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -91,10 +91,10 @@ def optional_attribute(cell: object, name: str, shape: tuple[int, ...]) -> Float
 
 
 class SimulatedCell:
-    """A simulated cell: any :class:`fourrrr.robot.Robot` measured by a :class:`LaserTracker`.
+    """A simulated cell: any :class:`fourrrr.robots.analytic.Robot` measured by a :class:`LaserTracker`.
 
-    robot: e.g. :class:`fourrrr.sim.PymunkRobot` or :class:`fourrrr.robot.AnalyticRobot`
-    (``fourrrr.presets.make_robot``). tracker: default a tracker with the paper's noise.
+    robot: e.g. :class:`fourrrr.robots.pymunk_robot.PymunkRobot` or :class:`fourrrr.robots.analytic.AnalyticRobot`
+    (``fourrrr.robots.presets.make_robot``). tracker: default a tracker with the paper's noise.
 
     ``reset(seed)`` reseeds the robot (servo noise, fresh world at home) and the tracker from
     two independent streams spawned from ``seed``; the same seed and the same commands give
@@ -105,7 +105,7 @@ class SimulatedCell:
     def __init__(self, robot: Robot, tracker: LaserTracker | None = None):
         for method in ("move", "reseed"):
             if not callable(getattr(robot, method, None)):
-                raise TypeError(f"robot: expected a fourrrr.robot.Robot (with .{method}()), got {type(robot).__name__}")
+                raise TypeError(f"robot: expected a fourrrr.robots.analytic.Robot (with .{method}()), got {type(robot).__name__}")
         self.robot = robot
         self.tracker = tracker if tracker is not None else LaserTracker()
         self._true_pose: FloatArray | None = None

@@ -3,7 +3,7 @@
 A robot takes commanded encoder angles and settles somewhere; the true pose is what a
 laser tracker then measures. :class:`AnalyticRobot` computes that pose in closed-loop
 form (``kinematics.forward`` with the servo model, SPEC §5) and is the fast stand-in for
-:class:`fourrrr.sim.PymunkRobot`, the rigid-body simulation. Both follow :class:`Robot`.
+:class:`fourrrr.robots.pymunk_robot.PymunkRobot`, the rigid-body simulation. Both follow :class:`Robot`.
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry
-from fourrrr.kinematics import WorkspaceError, chain_state, forward
-from fourrrr.nongeometric import NonGeometric
+from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry
+from fourrrr.model.kinematics import WorkspaceError, chain_state, forward
+from fourrrr.model.nongeometric import NonGeometric
 
 SERVO_STIFFNESS = 5e9  # servo position-loop stiffness k [kg·mm²/s²/rad] (= 5000 N·m/rad)
 TORQUE_TO_NM = 1e-6  # kg·mm²/s² -> N·m
@@ -29,7 +29,7 @@ class MoveError(Exception):
     its next move gives bit for bit what it would have given had the failed one never been
     asked for. The two kinds: :class:`UnreachableMoveError` (a :class:`fourrrr.WorkspaceError`,
     so a ValueError: a chain cannot reach the command, found before anything moves) and
-    :class:`fourrrr.sim.SimulationError` (a RuntimeError: the rigid-body simulation did not
+    :class:`fourrrr.robots.pymunk_robot.SimulationError` (a RuntimeError: the rigid-body simulation did not
     settle or diverged).
     """
 
@@ -51,9 +51,9 @@ class Robot(Protocol):
     """What every robot offers: command the four servos, settle, report the true pose.
 
     A real robot's driver has no true pose; it stands behind the measurement interface
-    (``fourrrr.measurement``) instead. A robot whose failed ``move`` raises a
+    (``fourrrr.measure.campaign``) instead. A robot whose failed ``move`` raises a
     :class:`MoveError` and leaves it as before (both robots here) says so with the class
-    attribute ``restores_failed_move = True`` (read through ``fourrrr.cell``).
+    attribute ``restores_failed_move = True`` (read through ``fourrrr.measure.cell``).
     """
 
     geometry: Geometry

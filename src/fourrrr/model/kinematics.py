@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.geometry import N_CHAINS, Geometry
+from fourrrr.model.geometry import N_CHAINS, Geometry
 
 
 class WorkspaceError(ValueError):

@@ -12,9 +12,9 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from fourrrr.geometry import GEOMETRY_PRESETS, N_CHAINS, Geometry, random_errors
-from fourrrr.nongeometric import NonGeometric
-from fourrrr.robot import SERVO_STIFFNESS, AnalyticRobot
+from fourrrr.model.geometry import GEOMETRY_PRESETS, N_CHAINS, Geometry, random_errors
+from fourrrr.model.nongeometric import NonGeometric
+from fourrrr.robots.analytic import SERVO_STIFFNESS, AnalyticRobot
 
 
 SERVO_NOISE_RAD = 4e-6  # Gaussian settle scatter of each servo, 1 sigma [rad]
@@ -102,7 +102,7 @@ def make_robot(preset: str = "paper", *, backend: str = "pymunk", seed: int | No
     if backend == "analytic":
         return AnalyticRobot(spec.geometry, ng, seed=seed, stiffness=spec.stiffness)
     if backend == "pymunk":
-        from fourrrr.sim import PymunkRobot
+        from fourrrr.robots.pymunk_robot import PymunkRobot
 
         return PymunkRobot(spec.geometry, nongeometric=ng, seed=seed, stiffness=spec.stiffness)
     raise ValueError(f"backend must be 'pymunk' or 'analytic', got {backend!r}")

@@ -1,9 +1,9 @@
-"""``fourrrr report`` / ``python -m fourrrr.report``: the paper's tables and figures reproduced, the
+"""``fourrrr report`` / ``python -m fourrrr.studies.report``: the paper's tables and figures reproduced, the
 new methods beside them, over many robots with error bars.
 
     fourrrr report --preset paper --robots 10 --out reports/paper
 
-runs (or resumes) the multi-robot study of :mod:`fourrrr.study` into ``<out>/cache`` and
+runs (or resumes) the multi-robot study of :mod:`fourrrr.studies.runner` into ``<out>/cache`` and
 ``<out>/study.json``, then writes ``<out>/report.md`` and its PNG figures. The writer only formats:
 every number in ``report.md`` is read from ``study.json``.
 """
@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fourrrr.fileio import atomic_write_bytes, save_figure
-from fourrrr.study import REFERENCE, RL_METHOD, StudyConfig, array_from_json, run_study
+from fourrrr.io.files import atomic_write_bytes, save_figure
+from fourrrr.studies.runner import REFERENCE, RL_METHOD, StudyConfig, array_from_json, run_study
 
 FIGURES = ("fig13_dx.png", "fig14_dy.png", "fig15_dphi.png", "fig16_heldout.png", "gesi_fig5.png", "gesi_fig6.png",
            "study_rms.png", "learning_curve.png")
@@ -212,8 +212,8 @@ def fig_learning_curve(study: dict, path: Path) -> Path:
 
 def fig_gesi(study: dict, key: str, path: Path) -> Path:
     """Figs. 5–6 through ``sensitivity.plot_gesi`` from the saved GESI values, 900 px wide."""
-    from fourrrr.geometry import PARAM_NAMES
-    from fourrrr.sensitivity import GesiResult, plot_gesi
+    from fourrrr.model.geometry import PARAM_NAMES
+    from fourrrr.calibration.sensitivity import GesiResult, plot_gesi
 
     g = study["gesi"][key]
     res = GesiResult(values=np.asarray(g["values"]), names=PARAM_NAMES, angle_error_rad=np.radians(g["angle_error_deg"]),
@@ -262,7 +262,7 @@ def _repro(study: dict, robot_seed, seed: int) -> str:
         args += ["--backend", cfg["backend"]]
     if cfg["plan"] != "paper48":
         args += ["--plan", cfg["plan"]]
-    from fourrrr.learned import DEFAULTS, HYPERPARAMETERS
+    from fourrrr.compensation.residual_mlp import DEFAULTS, HYPERPARAMETERS
 
     for k, d in ((k, getattr(DEFAULTS, k)) for k in HYPERPARAMETERS):
         if cfg[k] != d:
@@ -403,12 +403,12 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("")
     add("## How this was computed")
     add("")
-    add("- Per robot, `fourrrr.pipeline.run_story` (what `training/train_residual.py` runs): the 48-pose laser-tracker "
+    add("- Per robot, `fourrrr.studies.story.run_story` (what `training/train_residual.py` runs): the 48-pose laser-tracker "
         "campaign, the paper's calibration (linear identification at φ = 0 + IDW), ours (noise-weighted, "
         "servo-compliant, iterated; with and without IDW), the residual MLPs (structured joint-space and pose-space), "
         "evaluation on P1..P8 with the same servo-noise stream for every method.")
-    add("- Repeatability: `fourrrr.repeatability.iso9283`; identification: `fourrrr.calibration.identify`; GESI: "
-        "`fourrrr.sensitivity.gesi`; learning curve: `fourrrr.pipeline.learning_curve`.")
+    add("- Repeatability: `fourrrr.evaluation.repeatability.iso9283`; identification: `fourrrr.calibration.identification.identify`; GESI: "
+        "`fourrrr.calibration.sensitivity.gesi`; learning curve: `fourrrr.studies.story.learning_curve`.")
     add("- Study cache: `cache/` beside this file, one JSON per job, keyed by the study configuration and code "
         "version; rerunning the command resumes and only computes what is missing.")
     return "\n".join(L) + "\n"
@@ -493,7 +493,7 @@ def write_report(out_dir: str | os.PathLike) -> Path:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from fourrrr.cli import counting_int
-    from fourrrr.presets import PRESETS
+    from fourrrr.robots.presets import PRESETS
 
     p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
     p.add_argument("--robots", type=counting_int(1, 10_000), default=None,
@@ -509,7 +509,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fourrrr.fileio import check_output_folder
+    from fourrrr.io.files import check_output_folder
 
     robots = args.robots if args.robots is not None else (1 if args.quick else 3)
     kw = dict(preset=args.preset, robots=robots, backend=args.backend, models_dir=args.models_dir)
@@ -525,9 +525,9 @@ def run(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     from fourrrr.cli import OneLineParser, run_reporting_errors
 
-    p = OneLineParser(prog="python -m fourrrr.report", description=__doc__.split("\n\n")[0])
+    p = OneLineParser(prog="python -m fourrrr.studies.report", description=__doc__.split("\n\n")[0])
     add_arguments(p)
-    return run_reporting_errors("python -m fourrrr.report", run, p.parse_args(argv))
+    return run_reporting_errors("python -m fourrrr.studies.report", run, p.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ Determinism: the world is rebuilt from scratch by :meth:`PymunkRobot.reseed` (py
 pickle do not reproduce runs); with the same arguments and commands two robots give bit-identical
 poses.
 
-A failed move (:class:`fourrrr.robot.MoveError`) leaves the robot as it was. Out of reach is
+A failed move (:class:`fourrrr.robots.analytic.MoveError`) leaves the robot as it was. Out of reach is
 found before anything moves (the noise draw is given back). A move that does not settle or
 diverges has stepped the world into a state that cannot be set back through pymunk (its
 constraints' warm-start impulses are not exposed, and a body's position does not round-trip
@@ -51,10 +51,10 @@ import numpy as np
 import numpy.typing as npt
 import pymunk
 
-from fourrrr.geometry import N_CHAINS, Geometry
-from fourrrr.kinematics import WorkspaceError, forward
-from fourrrr.nongeometric import NonGeometric
-from fourrrr.robot import (
+from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.model.kinematics import WorkspaceError, forward
+from fourrrr.model.nongeometric import NonGeometric
+from fourrrr.robots.analytic import (
     CLEARANCE_FLOAT_FORCE,
     SERVO_STIFFNESS,
     MoveError,
@@ -96,7 +96,7 @@ MAX_CLEARANCE_PASSES = 4  # settles per move while pins change side [-]
 
 class SimulationError(MoveError, RuntimeError):
     """The rigid-body simulation did not settle (step budget spent) or diverged (non-finite state,
-    or a joint torn apart). A :class:`fourrrr.robot.MoveError`: the robot is as before the move."""
+    or a joint torn apart). A :class:`fourrrr.robots.analytic.MoveError`: the robot is as before the move."""
 
 
 @dataclass(frozen=True)
@@ -159,7 +159,7 @@ def _chain_angles(ch: tuple[float, ...], x: float, y: float, phi: float) -> tupl
 
 
 class PymunkRobot(SettledState):
-    """The 4RRR as a pymunk rigid-body model, following :class:`fourrrr.robot.Robot`.
+    """The 4RRR as a pymunk rigid-body model, following :class:`fourrrr.robots.analytic.Robot`.
 
     geometry: the true geometry. nongeometric: non-geometric errors (``None`` or ``False``:
     none). seed: servo-noise stream. stiffness: servo stiffness k [kg·mm²/s²/rad].
@@ -167,7 +167,7 @@ class PymunkRobot(SettledState):
     leaves the robot exactly as before it (module doc).
     """
 
-    restores_failed_move = True  # see fourrrr.robot.MoveError
+    restores_failed_move = True  # see fourrrr.robots.analytic.MoveError
 
     def __init__(self, geometry: Geometry, nongeometric: NonGeometric | None | bool = None, seed: int | None = 0,
                  stiffness: float = SERVO_STIFFNESS):
@@ -343,7 +343,7 @@ class PymunkRobot(SettledState):
     def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Drive to encoder angles alpha_cmd (4,) [rad]; step until settled; return the pose (3,) [mm, mm, rad].
 
-        Raises ValueError (bad command), :class:`fourrrr.robot.UnreachableMoveError` (a
+        Raises ValueError (bad command), :class:`fourrrr.robots.analytic.UnreachableMoveError` (a
         :class:`fourrrr.WorkspaceError`: out of reach, found before anything moves) or
         :class:`SimulationError` (no settle, divergence); each leaves the robot as before the call.
         """

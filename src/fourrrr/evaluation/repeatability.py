@@ -28,9 +28,9 @@ import numpy as np
 import numpy.typing as npt
 from tqdm import tqdm
 
-from fourrrr.geometry import Geometry
-from fourrrr.kinematics import inverse
-from fourrrr.measurement import LaserTracker, pose_from_points
+from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import inverse
+from fourrrr.measure.campaign import LaserTracker, pose_from_points
 
 FloatArray = npt.NDArray[np.float64]
 

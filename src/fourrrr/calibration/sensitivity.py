@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.error_model import transfer_matrix
-from fourrrr.fileio import save_figure
-from fourrrr.geometry import CHAIN_PARAMS, IS_ANGLE, N_CHAINS, PARAM_NAMES, PARAMS_PER_CHAIN, Geometry
+from fourrrr.model.error_model import transfer_matrix
+from fourrrr.io.files import save_figure
+from fourrrr.model.geometry import CHAIN_PARAMS, IS_ANGLE, N_CHAINS, PARAM_NAMES, PARAMS_PER_CHAIN, Geometry
 
 DOF_NAMES: tuple[str, ...] = ("x", "y", "phi")
 DOF_LABELS: tuple[str, ...] = ("δx", "δy", "δφ")
@@ -126,7 +126,7 @@ def gesi(geometry: Geometry, angle_error_rad: float, length_error_mm: float, n_g
     Every angle error source (dalpha_n, dbeta_n) is set to ``angle_error_rad`` [rad] and
     every length error (dL1_n, dL3_n, dXO_n, dYO_n, dL2_n) to ``length_error_mm`` [mm], as in
     the paper's Figs. 5–6. ``Je`` (``weighted=False``, the paper's) or ``Je_W``
-    (``weighted=True``) comes from :func:`fourrrr.error_model.transfer_matrix`, evaluated in
+    (``weighted=True``) comes from :func:`fourrrr.model.error_model.transfer_matrix`, evaluated in
     one batched call on an ``n_grid`` × ``n_grid`` grid over |x|, |y| ≤ ``half_width_mm``, φ = 0.
 
     Normalisation. Eq. 10 divides ``|Je_ij δd_j|`` by ``|δX_i|``, which the paper does not

@@ -117,7 +117,7 @@ class Geometry:
     @classmethod
     def preset(cls, name: str) -> "Geometry":
         """A named geometry: ``"nominal"`` or ``"paper"`` (the embedded default robot)."""
-        import fourrrr.presets  # noqa: F401  (registers the tuned "paper" errors)
+        import fourrrr.robots.presets  # noqa: F401  (registers the tuned "paper" errors)
 
         try:
             d = GEOMETRY_PRESETS[name]
@@ -222,5 +222,5 @@ def random_errors(rng: np.random.Generator, angle_sigma_rad: float, length_sigma
     return rng.normal(0.0, 1.0, N_PARAMS) * sigma
 
 
-# Filled in below once the paper preset is tuned (see fourrrr.presets).
+# Filled in below once the paper preset is tuned (see fourrrr.robots.presets).
 GEOMETRY_PRESETS: dict[str, npt.NDArray[np.float64]] = {"nominal": np.zeros(N_PARAMS)}

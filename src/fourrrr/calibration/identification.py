@@ -39,10 +39,10 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.determinism import single_threaded
-from fourrrr.error_model import transfer_matrix
-from fourrrr.geometry import IS_ANGLE, N_CHAINS, N_PARAMS, PARAM_NAMES, PARAM_UNITS, Geometry
-from fourrrr.kinematics import WorkspaceError, forward
-from fourrrr.measurement import (TRACKER_OFFSET_MM, TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker,
+from fourrrr.model.error_model import transfer_matrix
+from fourrrr.model.geometry import IS_ANGLE, N_CHAINS, N_PARAMS, PARAM_NAMES, PARAM_UNITS, Geometry
+from fourrrr.model.kinematics import WorkspaceError, forward
+from fourrrr.measure.campaign import (TRACKER_OFFSET_MM, TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker,
                                  pose_from_points)
 
 # The fit's row weight (x and y alike): SPEC §6's 1.048 and 1.071 µm rounded to one value. Every
@@ -718,7 +718,7 @@ def calibrate(targets: npt.NDArray[np.float64], alpha_cmd: npt.NDArray[np.float6
 
     Returns (compensator, identification).
     """
-    from fourrrr.compensation import GeometricCompensator, IDWCompensator
+    from fourrrr.compensation.base import GeometricCompensator, IDWCompensator
 
     try:
         ident_method, with_idw = COMPENSATION_METHODS[method]

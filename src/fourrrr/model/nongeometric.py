@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.geometry import N_CHAINS
+from fourrrr.model.geometry import N_CHAINS
 
 
 def _zeros42() -> npt.NDArray[np.float64]:

@@ -18,12 +18,14 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr import evaluation, metrics
-from fourrrr.calibration import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
-from fourrrr.compensation import GeometricCompensator
-from fourrrr.geometry import N_CHAINS, Geometry
-from fourrrr.learned import DEFAULTS as HP
-from fourrrr.measurement import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
+from fourrrr.evaluation import baseline as evaluation
+
+from fourrrr.evaluation import metrics
+from fourrrr.calibration.identification import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
+from fourrrr.compensation.base import GeometricCompensator
+from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.compensation.residual_mlp import DEFAULTS as HP
+from fourrrr.measure.campaign import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
 
 SQUARE_HALF_WIDTH_MM = 60.0
 METHOD_LABELS = {
@@ -83,7 +85,7 @@ def _log(msg: str, quiet: bool) -> None:
 
 def _reidentification_unknowns(targets: npt.ArrayLike, harmonics: int) -> tuple[int, int]:
     """(identifiable geometric parameters, Fourier coefficients) the structured MLP's re-identification solves for."""
-    from fourrrr.learned import FourierFeatures
+    from fourrrr.compensation.residual_mlp import FourierFeatures
 
     width = FourierFeatures(int(harmonics), (0.0,) * N_CHAINS, (1.0,) * N_CHAINS).width
     return identifiable_parameters(targets), N_CHAINS * width
@@ -98,7 +100,7 @@ def minimum_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics
     so its 3 equations per pose must at least match those p + 8 h unknowns (its ridge only holds what
     no pose sees). 48 poses at phi = 0 carry 144 equations for the default 20 + 96.
     """
-    from fourrrr.calibration import minimum_poses
+    from fourrrr.calibration.identification import minimum_poses
 
     unknowns = sum(_reidentification_unknowns(targets, harmonics))
     return max(minimum_poses(targets, "geometric+idw"), -(-unknowns // 3))
@@ -119,7 +121,7 @@ def check_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics) 
 
 def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> dict[str, object]:
     """Every compensator from one measurement set: paper, geometric, geometric+idw, both MLPs."""
-    from fourrrr.learned import train
+    from fourrrr.compensation.residual_mlp import train
 
     meas = m.measured_poses
     out, idents = evaluation.baseline_compensators(m)
@@ -139,8 +141,8 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
               lr: float = HP.lr, weight_decay: float = HP.weight_decay, progress: bool = True,
               quiet: bool = False) -> StoryResult:
     """The whole story (see module doc). Returns the figures; prints the table unless ``quiet``."""
-    from fourrrr.learned import TrainConfig
-    from fourrrr.presets import make_robot
+    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.robots.presets import make_robot
 
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
@@ -231,8 +233,8 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
     """
     from tqdm import tqdm
 
-    from fourrrr.learned import TrainConfig
-    from fourrrr.presets import make_robot
+    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.robots.presets import make_robot
 
     budgets = [int(b) for b in budgets]
     rms = {k: np.full((seeds, len(budgets)), np.nan) for k in CURVE_METHODS}
@@ -257,7 +259,7 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
         from matplotlib.figure import Figure
         from matplotlib.ticker import FixedLocator, NullLocator, ScalarFormatter
 
-        from fourrrr.fileio import atomic_write_text, save_figure
+        from fourrrr.io.files import atomic_write_text, save_figure
 
         fig = Figure(figsize=(6.4, 4.4))
         ax = fig.add_subplot()

@@ -11,12 +11,12 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration import calibrate
-from fourrrr.compensation import Compensator, GeometricCompensator
-from fourrrr.geometry import Geometry
-from fourrrr.measurement import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid,
+from fourrrr.calibration.identification import calibrate
+from fourrrr.compensation.base import Compensator, GeometricCompensator
+from fourrrr.model.geometry import Geometry
+from fourrrr.measure.campaign import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid,
                                  run_campaign)
-from fourrrr.metrics import ErrorStats, error_stats, format_table_v
+from fourrrr.evaluation.metrics import ErrorStats, error_stats, format_table_v
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,2 @@
+"""Studies: the main job's story, the multi-robot study and its report."""
+
