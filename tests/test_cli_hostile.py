@@ -134,3 +134,21 @@ def test_train_residual_path_problems_are_one_line(lab, tmp_path):
         err = r.stderr.strip()
         assert r.returncode == 2 and len(err.splitlines()) == 1 and needle in err, (args, err)
         assert _state(lab) == before and not list(tmp_path.iterdir())
+
+
+def test_only_our_errors_become_one_line(capsys):
+    """A FourrrrError is the user's: one line, exit 2. Any other exception is a bug of ours and
+    keeps its traceback (the old CLI turned every ValueError into a one-liner, hiding bugs)."""
+    from fourrrr.cli import run_reporting_errors
+    from fourrrr.errors import CSVFormatError, FourrrrError, InputError
+
+    def fails(exc):
+        raise exc
+
+    for exc in (InputError("--x is -1"), CSVFormatError("bad", path="a.csv", row=3)):
+        assert run_reporting_errors("prog", fails, exc) == 2
+        assert capsys.readouterr().err == f"prog: error: {exc}\n"
+        assert isinstance(exc, FourrrrError) and isinstance(exc, ValueError)
+    for bug in (ValueError("a bug"), KeyError("k"), ImportError("x")):
+        with pytest.raises(type(bug)):
+            run_reporting_errors("prog", fails, bug)

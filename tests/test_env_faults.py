@@ -17,6 +17,7 @@ import pytest
 from fourrrr_env.env import FourRRREnv
 from test_env import _same
 
+from fourrrr.errors import InputError
 from fourrrr.measure.cell import SimulatedCell
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import WorkspaceError, inverse
@@ -102,7 +103,7 @@ def test_non_finite_action_after_a_failure_is_still_a_plain_value_error(bad, ind
         env.step(DIVERGING)
     with pytest.raises(ValueError, match=rf"action\[{index}\]") as info:
         env.step(bad)
-    assert type(info.value) is ValueError  # refused before any move: not a WorkspaceError
+    assert type(info.value) is InputError  # refused before any move: not a WorkspaceError
     _assert_same_steps(env, twin, GOOD[:1])
 
 

@@ -16,6 +16,7 @@ from typing import Literal, Optional
 import tyro
 
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
+from fourrrr.errors import InputError
 
 
 @dataclass
@@ -57,10 +58,10 @@ def check_args(args: Args) -> None:
     for name in ("seed", "robot_seed", "budget", "curve_seeds"):
         value = getattr(args, name)
         if value is not None and value < 0:
-            raise ValueError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
+            raise InputError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
     if args.out:
         if not args.out.endswith(".json"):
-            raise ValueError(f"--out {args.out!r} must end in .json (the weights go beside it)")
+            raise InputError(f"--out {args.out!r} must end in .json (the weights go beside it)")
         check_output(args.out, "model file", inputs=[args.measurements])
     if args.learning_curve:
         check_output(args.curve_png, "learning-curve figure")

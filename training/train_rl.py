@@ -25,6 +25,7 @@ from dataclasses import dataclass, fields
 import tyro
 
 from fourrrr import rl
+from fourrrr.errors import InputError
 
 
 @dataclass
@@ -53,12 +54,12 @@ def check_args(args: Args) -> None:
     for name in ("total_timesteps", "approaches", "workers", "episode_length"):
         value = getattr(args, name, None)
         if isinstance(value, int) and value < 0:
-            raise ValueError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
+            raise InputError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
     if any(s < 0 for s in args.seeds) or not args.seeds:
-        raise ValueError(f"--seeds {args.seeds} must be one or more non-negative integers")
+        raise InputError(f"--seeds {args.seeds} must be one or more non-negative integers")
     if args.out:
         if not args.out.endswith(".json"):
-            raise ValueError(f"--out {args.out!r} must end in .json (the actor and SB3 files go beside it)")
+            raise InputError(f"--out {args.out!r} must end in .json (the actor and SB3 files go beside it)")
         check_output(args.out, "policy file", inputs=model_files(args.base))
 
 

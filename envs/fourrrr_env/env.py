@@ -27,6 +27,7 @@ from fourrrr.measure.campaign import LaserTracker, pose_from_points
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.presets import PRESETS, robot_spec
 from fourrrr.robots.analytic import AnalyticRobot
+from fourrrr.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -328,17 +329,17 @@ class FourRRREnv(gym.Env):
             phi_half_range_deg=phi_half_range_deg, reward_scale_mm=reward_scale_mm, preload_penalty=preload_penalty,
             reward_shape=reward_shape, cell=cell, render_mode=render_mode, render_error_gain=render_error_gain, render_size_px=render_size_px)
         if preset not in PRESETS:
-            raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+            raise InputError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
         if backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+            raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
         if reward_shape not in REWARD_SHAPES:
-            raise ValueError(f"reward_shape must be one of {', '.join(REWARD_SHAPES)}, got {reward_shape!r}")
+            raise InputError(f"reward_shape must be one of {', '.join(REWARD_SHAPES)}, got {reward_shape!r}")
         if randomize not in RANDOMIZE:
-            raise ValueError(f"randomize must be one of {', '.join(RANDOMIZE)}, got {randomize!r}")
+            raise InputError(f"randomize must be one of {', '.join(RANDOMIZE)}, got {randomize!r}")
         if randomize == "geometry" and preset == "nominal":
-            raise ValueError("randomize='geometry' needs a preset with tolerances; 'nominal' has none (use 'paper')")
+            raise InputError("randomize='geometry' needs a preset with tolerances; 'nominal' has none (use 'paper')")
         if randomize == "geometry" and geometry is not None:
-            raise ValueError("geometry fixes the robot, randomize='geometry' draws one per reset: pass one of them")
+            raise InputError("geometry fixes the robot, randomize='geometry' draws one per reset: pass one of them")
         if geometry is not None and not isinstance(geometry, Geometry):
             raise TypeError(f"geometry: expected a fourrrr.Geometry, got {type(geometry).__name__}")
         if cell is not None:
@@ -346,27 +347,27 @@ class FourRRREnv(gym.Env):
                 raise TypeError(f"cell: expected a fourrrr.measure.cell.RobotCell (with move() and reset()), "
                                 f"got {type(cell).__name__}")
             if randomize != "none" or geometry is not None:
-                raise ValueError("cell is a given robot: randomize and geometry do not apply to it")
+                raise InputError("cell is a given robot: randomize and geometry do not apply to it")
         if isinstance(episode_length, bool) or int(episode_length) != episode_length or episode_length < 1:
-            raise ValueError(f"episode_length must be an integer >= 1, got {episode_length!r}")
+            raise InputError(f"episode_length must be an integer >= 1, got {episode_length!r}")
         for name, v in (("action_scale_rad", action_scale_rad), ("reward_scale_mm", reward_scale_mm)):
             if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+                raise InputError(f"{name} must be finite and > 0, got {v!r}")
         if not (np.isfinite(workspace_half_width_mm) and 0 < workspace_half_width_mm <= MAX_WORKSPACE_HALF_WIDTH_MM):
-            raise ValueError(f"workspace_half_width_mm must be in (0, {MAX_WORKSPACE_HALF_WIDTH_MM:g}] mm, "
+            raise InputError(f"workspace_half_width_mm must be in (0, {MAX_WORKSPACE_HALF_WIDTH_MM:g}] mm, "
                              f"got {workspace_half_width_mm!r}")
         if not (np.isfinite(phi_half_range_deg) and 0 <= phi_half_range_deg <= MAX_PHI_HALF_RANGE_DEG):
-            raise ValueError(f"phi_half_range_deg must be in [0, {MAX_PHI_HALF_RANGE_DEG:g}]°, got {phi_half_range_deg!r}")
+            raise InputError(f"phi_half_range_deg must be in [0, {MAX_PHI_HALF_RANGE_DEG:g}]°, got {phi_half_range_deg!r}")
         for name, v in (("preload_penalty", preload_penalty), ("render_error_gain", render_error_gain)):
             if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+                raise InputError(f"{name} must be finite and >= 0, got {v!r}")
         if render_mode is not None and render_mode not in ("rgb_array", "human"):
-            raise ValueError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+            raise InputError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
         if render_mode == "human" and not display_available():
             raise RuntimeError("render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is not set); "
                                "use render_mode='rgb_array' and save or show the frames yourself")
         if int(render_size_px) != render_size_px or not 64 <= render_size_px <= 4096:
-            raise ValueError(f"render_size_px must be an integer in [64, 4096], got {render_size_px!r}")
+            raise InputError(f"render_size_px must be an integer in [64, 4096], got {render_size_px!r}")
 
         if not display_available():
             self.metadata = {**type(self).metadata, "render_modes": ["rgb_array"]}
@@ -438,7 +439,7 @@ class FourRRREnv(gym.Env):
         else:
             out = np.asarray(self.base_compensator.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
         if not np.all(np.isfinite(out)):
-            raise ValueError("base compensator returned a non-finite command")
+            raise InputError("base compensator returned a non-finite command")
         return out
 
     # --- Gymnasium API ----------------------------------------------------------------------
@@ -477,7 +478,7 @@ class FourRRREnv(gym.Env):
         self.cell.reset(cell_seed)
         info = self._move(HOME_POSE, self._home_cmd, np.zeros(N_CHAINS))
         if self.preload_penalty > 0 and not np.all(np.isfinite(info["servo_torques_Nm"])):
-            raise ValueError(f"preload_penalty = {self.preload_penalty:g} needs servo torques, and the cell "
+            raise InputError(f"preload_penalty = {self.preload_penalty:g} needs servo torques, and the cell "
                              f"{type(self.cell).__name__} does not report servo_torques_Nm")
         return info
 
@@ -485,12 +486,12 @@ class FourRRREnv(gym.Env):
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"action: expected 4 numbers (shape (4,)), got {action!r} ({exc})") from None
+            raise InputError(f"action: expected 4 numbers (shape (4,)), got {action!r} ({exc})") from None
         if a.shape != (N_CHAINS,):
-            raise ValueError(f"action: expected shape ({N_CHAINS},), got shape {a.shape}")
+            raise InputError(f"action: expected shape ({N_CHAINS},), got shape {a.shape}")
         for i in range(N_CHAINS):
             if not math.isfinite(a[i]):
-                raise ValueError(f"action[{i}] (correction of servo {i + 1}) is {a[i]}, must be finite")
+                raise InputError(f"action[{i}] (correction of servo {i + 1}) is {a[i]}, must be finite")
         return np.clip(a, -1.0, 1.0)
 
     def step(self, action: Any):
@@ -537,7 +538,7 @@ class FourRRREnv(gym.Env):
                 reward = -reward * reward
         if self.preload_penalty > 0:
             if info is None:
-                raise ValueError("reward_for: info (with preload_torque_Nm) is needed when preload_penalty > 0")
+                raise InputError("reward_for: info (with preload_torque_Nm) is needed when preload_penalty > 0")
             reward = reward - self.preload_penalty * abs(info["preload_torque_Nm"])
         return np.asarray(reward, dtype=np.float64)
 

@@ -249,12 +249,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def user_errors() -> tuple[type[BaseException], ...]:
-    """Errors that are bad input (a malformed file, an unreachable pose, a missing optional package)."""
-    from fourrrr.compensation.base import ModelFileError
-    from fourrrr.model.kinematics import WorkspaceError
-    from fourrrr.robots.analytic import MoveError
+    """Errors that are the user's to fix: exactly the :class:`fourrrr.errors.FourrrrError` family
+    (a bad file or argument, an unreachable pose, a refused calibration, a move the robot did not
+    make, a missing optional package). Anything else is a bug and keeps its traceback."""
+    from fourrrr.errors import FourrrrError
 
-    return ModelFileError, WorkspaceError, MoveError, ValueError, FileNotFoundError, ImportError
+    return (FourrrrError,)
 
 
 def run_reporting_errors(prog: str, fn, *args) -> int:

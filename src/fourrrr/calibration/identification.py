@@ -44,6 +44,7 @@ from fourrrr.model.geometry import IS_ANGLE, N_CHAINS, N_PARAMS, PARAM_NAMES, PA
 from fourrrr.model.kinematics import WorkspaceError, forward
 from fourrrr.measure.campaign import (TRACKER_OFFSET_MM, TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker,
                                  pose_from_points)
+from fourrrr.errors import CalibrationError, InputError, OutlierError
 
 # The fit's row weight (x and y alike): SPEC §6's 1.048 and 1.071 µm rounded to one value. Every
 # calibration and trained model of the project was computed with it, so it stays; the outlier test
@@ -86,24 +87,6 @@ OUTLIER_MARGIN = 2.5
 LEVERAGE_FLOOR = 1e-12  # eigenvalues of I - H below this: a direction one pose alone determines [-]
 MAX_LISTED_ROWS = 10  # an outlier message names at most this many rows
 
-
-class CalibrationError(ValueError):
-    """A calibration that must not be trusted: too few poses, measurements the fit refuses, or a
-    fit that did not converge. The message is one line."""
-
-    def in_file(self, path: str | os.PathLike, note: str = "") -> CalibrationError:
-        """The same error, its message prefixed with the data file it came from (and ``note`` appended)."""
-        new = copy.copy(self)
-        new.args = (f"{os.fspath(path)}: {self}{'; ' + note if note else ''}",)
-        return new
-
-
-class OutlierError(CalibrationError):
-    """Rows of a campaign that disagree with the fit of the others (``screen``: the test)."""
-
-    def __init__(self, message: str, screen: OutlierScreen | None = None):
-        super().__init__(message)
-        self.screen = screen
 
 
 @dataclass(frozen=True)
@@ -411,7 +394,7 @@ def identify(
     :class:`CalibrationError`. No outlier test here: that is :func:`calibrate`'s.
     """
     if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     base = nominal if nominal is not None else Geometry.nominal()
     targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
     n = targets.shape[0]
@@ -469,7 +452,7 @@ def minimum_poses(targets: npt.ArrayLike, method: str = "geometric") -> int:
     :data:`METHODS`.
     """
     if method not in COMPENSATION_METHODS and method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join([*COMPENSATION_METHODS, *METHODS])}, got {method!r}")
+        raise InputError(f"method must be one of {', '.join([*COMPENSATION_METHODS, *METHODS])}, got {method!r}")
     return identifiable_parameters(targets)
 
 
@@ -723,7 +706,7 @@ def calibrate(targets: npt.NDArray[np.float64], alpha_cmd: npt.NDArray[np.float6
     try:
         ident_method, with_idw = COMPENSATION_METHODS[method]
     except KeyError:
-        raise ValueError(f"method must be one of {', '.join(COMPENSATION_METHODS)}, got {method!r}") from None
+        raise InputError(f"method must be one of {', '.join(COMPENSATION_METHODS)}, got {method!r}") from None
     targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
     check_pose_count(targets, method)
     base = nominal if nominal is not None else Geometry.nominal()
@@ -770,7 +753,7 @@ def select_poses(candidates: npt.ArrayLike, budget: int, model: Geometry | None 
     """
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     if not 1 <= budget <= cand.shape[0]:
-        raise ValueError(f"budget must be in 1..{cand.shape[0]} (number of candidates), got {budget}")
+        raise InputError(f"budget must be in 1..{cand.shape[0]} (number of candidates), got {budget}")
     blocks = design_blocks(cand, model)
     # A tiny ridge keeps M invertible while fewer than 28 directions are covered.
     info = 1e-9 * np.mean(np.einsum("kij,kij->k", blocks, blocks)) * np.eye(N_PARAMS)

@@ -18,6 +18,7 @@ import numpy.typing as npt
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.io.files import save_figure
 from fourrrr.model.geometry import CHAIN_PARAMS, IS_ANGLE, N_CHAINS, PARAM_NAMES, PARAMS_PER_CHAIN, Geometry
+from fourrrr.errors import InputError
 
 DOF_NAMES: tuple[str, ...] = ("x", "y", "phi")
 DOF_LABELS: tuple[str, ...] = ("δx", "δy", "δφ")
@@ -37,9 +38,9 @@ def _dof_index(dof: int | str) -> int:
         try:
             return DOF_NAMES.index(dof)
         except ValueError:
-            raise ValueError(f"unknown DOF {dof!r}; expected one of {', '.join(DOF_NAMES)}") from None
+            raise InputError(f"unknown DOF {dof!r}; expected one of {', '.join(DOF_NAMES)}") from None
     if dof not in (0, 1, 2):
-        raise ValueError(f"DOF index must be 0, 1 or 2, got {dof!r}")
+        raise InputError(f"DOF index must be 0, 1 or 2, got {dof!r}")
     return int(dof)
 
 
@@ -111,9 +112,9 @@ class GesiResult:
 def workspace_grid(n_grid: int = 41, half_width_mm: float = 80.0) -> npt.NDArray[np.float64]:
     """Poses of an n_grid × n_grid grid over the square |x|, |y| ≤ half_width_mm, φ = 0; (n², 3)."""
     if n_grid < 2:
-        raise ValueError(f"n_grid must be >= 2, got {n_grid}")
+        raise InputError(f"n_grid must be >= 2, got {n_grid}")
     if not np.isfinite(half_width_mm) or half_width_mm <= 0:
-        raise ValueError(f"half_width_mm must be positive and finite, got {half_width_mm}")
+        raise InputError(f"half_width_mm must be positive and finite, got {half_width_mm}")
     v = np.linspace(-half_width_mm, half_width_mm, n_grid)
     x, y = np.meshgrid(v, v, indexing="xy")
     return np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
@@ -143,7 +144,7 @@ def gesi(geometry: Geometry, angle_error_rad: float, length_error_mm: float, n_g
     """
     for label, v in (("angle_error_rad", angle_error_rad), ("length_error_mm", length_error_mm)):
         if not np.isfinite(v) or v <= 0:
-            raise ValueError(f"{label} must be positive and finite, got {v}")
+            raise InputError(f"{label} must be positive and finite, got {v}")
     poses = workspace_grid(n_grid, half_width_mm)
     je = transfer_matrix(geometry, poses, weighted=weighted)  # (n, 3, 28)
     dd = np.where(IS_ANGLE, angle_error_rad, length_error_mm)

@@ -35,6 +35,7 @@ import numpy.typing as npt
 from fourrrr.io.files import atomic_write_bytes, read_input_bytes
 from fourrrr.model.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION, Geometry
 from fourrrr.model.kinematics import as_batch, inverse
+from fourrrr.errors import InputError, ModelFileError
 
 FILE_FORMAT = "fourrrr-compensator"
 FILE_FORMAT_VERSION = 2  # 2: the checksum covers the whole envelope (kind and versions too)
@@ -45,9 +46,6 @@ ORIENTATION_SCALE_MM = 112.0  # IDW distance: 1 rad of phi counts as L3 mm of tr
 EXACT_DISTANCE_MM = 1e-9  # closer than this a target *is* the measured pose [mm]
 PREDISTORT_ITERATIONS = 3  # fixed-point passes of x = target - e(x)
 
-
-class ModelFileError(ValueError):
-    """A compensator file that cannot be used: corrupt, of another kind or another geometry version."""
 
 
 @runtime_checkable
@@ -134,13 +132,13 @@ def _own_sidecars(path: Path) -> set[str]:
 
 
 def _refuse_constant(name: str) -> float:
-    raise ValueError(f"{name} is not a number JSON allows")
+    raise InputError(f"{name} is not a number JSON allows")
 
 
 def _finite_float(text: str) -> float:
     v = float(text)
     if not math.isfinite(v):
-        raise ValueError(f"{text} overflows a float")
+        raise InputError(f"{text} overflows a float")
     return v
 
 
@@ -286,7 +284,7 @@ class IDWCompensator:
         self.points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         self.residuals = np.asarray(residuals, dtype=np.float64).reshape(-1, 3)
         if self.points.shape != self.residuals.shape or self.points.shape[0] == 0:
-            raise ValueError(f"points {self.points.shape} and residuals {self.residuals.shape} must be equal (m, 3)")
+            raise InputError(f"points {self.points.shape} and residuals {self.residuals.shape} must be equal (m, 3)")
         self.power = float(power)
         self.iterations = int(iterations)
 

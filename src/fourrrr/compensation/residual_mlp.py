@@ -55,6 +55,7 @@ from fourrrr.compensation.base import GeometricCompensator, ModelFileError, read
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION, I_DALPHA, N_CHAINS, PARAMS_PER_CHAIN, Geometry
 from fourrrr.model.kinematics import WorkspaceError, as_batch, chain_state, forward
+from fourrrr.errors import InputError
 
 KIND = "residual-mlp"
 VARIANTS = ("structured", "pose")
@@ -169,7 +170,7 @@ class FourierFeatures:
     @classmethod
     def from_dict(cls, d: dict) -> "FourierFeatures":
         if d.get("kind") != "fourier-half-range":
-            raise ValueError(f"unknown feature kind {d.get('kind')!r}")
+            raise InputError(f"unknown feature kind {d.get('kind')!r}")
         return cls(int(d["harmonics"]), tuple(map(float, d["lo_rad"])), tuple(map(float, d["hi_rad"])))
 
 
@@ -427,7 +428,7 @@ class LearnedCompensator:
     def __init__(self, geometry: Geometry, variant: str, params: dict[str, Any], features: FourierFeatures | None,
                  meta: dict | None = None, mode: int = 1, domain: Domain | None = None):
         if variant not in VARIANTS:
-            raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+            raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
         self.geometry = geometry
         self.variant = variant
         self.params = params
@@ -620,7 +621,7 @@ def train(geometric_model: Geometry, alpha_cmd: npt.ArrayLike, measured: npt.Arr
     """
     cfg = config or TrainConfig()
     if cfg.variant not in VARIANTS:
-        raise ValueError(f"variant must be one of {', '.join(VARIANTS)}, got {cfg.variant!r}")
+        raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {cfg.variant!r}")
     a = np.asarray(alpha_cmd, dtype=np.float64)
     meas = np.asarray(measured, dtype=np.float64)
     meta = {"training": {**cfg.to_dict(), "n_poses": int(a.shape[0])},

@@ -17,6 +17,7 @@ from fourrrr.model.geometry import Geometry
 from fourrrr.measure.campaign import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid,
                                  run_campaign)
 from fourrrr.evaluation.metrics import ErrorStats, error_stats, format_table_v
+from fourrrr.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -59,7 +60,7 @@ def evaluate(robot, compensator: Compensator, targets: npt.ArrayLike = TEST_POIN
         robot.reseed([seed, EVAL_SEED_OFFSET])
         tracker = LaserTracker(seed=[seed, EVAL_SEED_OFFSET + 1])
     if tracker is None:
-        raise ValueError("evaluate: give a tracker when seed is None")
+        raise InputError("evaluate: give a tracker when seed is None")
     m = run_campaign(robot, tracker, t, commands=commands, progress=progress)
     true = None if m.true_poses is None else m.true_poses - t
     return Evaluation(name or compensator.kind, t, m.errors, true)

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import numpy.typing as npt
+from fourrrr.errors import InputError
 
 #: The paper's Table V: (min, max) of δx, δy [mm] before and after, |δφ| max [deg] before and after.
 PAPER_TABLE_V = {
@@ -49,9 +50,9 @@ def error_stats(errors: npt.ArrayLike) -> ErrorStats:
     """Table V statistics of pose errors, shape (n, 3) [mm, mm, rad]."""
     e = np.asarray(errors, dtype=np.float64).reshape(-1, 3)
     if e.shape[0] == 0:
-        raise ValueError("error_stats: no poses")
+        raise InputError("error_stats: no poses")
     if not np.all(np.isfinite(e)):
-        raise ValueError("error_stats: errors must be finite")
+        raise InputError("error_stats: errors must be finite")
     dx, dy, dphi = e[:, 0], e[:, 1], np.degrees(e[:, 2])
     pos = np.hypot(dx, dy)
     rms = lambda v: float(np.sqrt(np.mean(v ** 2)))  # noqa: E731
@@ -89,7 +90,7 @@ def format_table_v(rows: dict[str, ErrorStats], before_key: str | None = None, p
     """
     keys = list(rows)
     if not keys:
-        raise ValueError("format_table_v: no rows")
+        raise InputError("format_table_v: no rows")
     before = rows[before_key or keys[0]]
     head = (f"{'method':<22}{'δx (mm)':>18}{'δy (mm)':>18}{'max|δφ| (°)':>13}{'RMS |δxy| (mm)':>16}"
             f"{'red. x/y/φ (%)':>20}")
@@ -120,7 +121,7 @@ def format_per_point(errors: dict[str, npt.ArrayLike], points: npt.ArrayLike) ->
     arrs = {k: np.asarray(v, dtype=np.float64).reshape(-1, 3) for k, v in errors.items()}
     for k, e in arrs.items():
         if e.shape[0] != pts.shape[0]:
-            raise ValueError(f"format_per_point: {k!r} has {e.shape[0]} rows for {pts.shape[0]} points")
+            raise InputError(f"format_per_point: {k!r} has {e.shape[0]} rows for {pts.shape[0]} points")
     width = max(24, *(len(k) + 2 for k in arrs))
     head = f"{'point':<22}" + "".join(f"{k:>{width}}" for k in arrs)
     sub = f"{'(x, y) [mm]':<22}" + "".join(f"{'δx, δy [µm]  δφ [m°]':>{width}}" for _ in arrs)

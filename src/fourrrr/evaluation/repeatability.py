@@ -31,6 +31,7 @@ from tqdm import tqdm
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import inverse
 from fourrrr.measure.campaign import LaserTracker, pose_from_points
+from fourrrr.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -59,7 +60,7 @@ def rp_stats(positions_mm: npt.ArrayLike) -> tuple[float, float]:
     """Eqs. 15–16 for one point: attained positions (n, 2) [mm] -> (l̄ [mm], S [mm]); n >= 2."""
     p = np.asarray(positions_mm, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 2 or p.shape[0] < 2:
-        raise ValueError(f"positions_mm: expected shape (n >= 2, 2), got {p.shape}")
+        raise InputError(f"positions_mm: expected shape (n >= 2, 2), got {p.shape}")
     bary = p.mean(axis=0)
     d = p - bary
     l = np.hypot(d[:, 0], d[:, 1])
@@ -129,16 +130,16 @@ def iso9283(robot, tracker: LaserTracker, cycles: int = 30, points: npt.ArrayLik
     The robot commands the inverse kinematics of ``model_geometry`` (default nominal).
     """
     if int(cycles) != cycles or cycles < 2:
-        raise ValueError(f"cycles must be an integer >= 2, got {cycles}")
+        raise InputError(f"cycles must be an integer >= 2, got {cycles}")
     cycles = int(cycles)
     pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
-        raise ValueError(f"points: expected finite shape (k, 3) [mm, mm, rad], got {np.shape(points)}")
+        raise InputError(f"points: expected finite shape (k, 3) [mm, mm, rad], got {np.shape(points)}")
     k = pts.shape[0]
     if names is None:
         names = tuple(f"P{j + 1}" for j in range(k))
     if len(names) != k:
-        raise ValueError(f"names: {len(names)} names for {k} points")
+        raise InputError(f"names: {len(names)} names for {k} points")
     model = Geometry.nominal() if model_geometry is None else model_geometry
     cmds = np.atleast_2d(inverse(model, pts, mode=mode))
     m1 = np.empty((k, cycles, 2))

@@ -18,10 +18,8 @@ import stat
 import tempfile
 from pathlib import Path
 from typing import Iterable
+from fourrrr.errors import PathError
 
-
-class PathError(ValueError):
-    """A path that cannot be read or written as asked: one line naming it."""
 
 
 def _describe(exc: OSError) -> str:

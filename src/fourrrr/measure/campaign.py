@@ -35,6 +35,7 @@ from tqdm import tqdm
 from fourrrr.model.geometry import N_CHAINS, Geometry
 from fourrrr.io.files import atomic_write_text, read_input_bytes
 from fourrrr.model.kinematics import WorkspaceError, as_batch, inverse
+from fourrrr.errors import CSVFormatError, InputError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -64,9 +65,9 @@ class LaserTracker:
                  offset_mm: float = TRACKER_OFFSET_MM, seed: int | Sequence[int] | np.random.SeedSequence | None = 0):
         for name, v in (("sigma_x_mm", sigma_x_mm), ("sigma_y_mm", sigma_y_mm)):
             if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+                raise InputError(f"{name} must be finite and >= 0, got {v}")
         if not (np.isfinite(offset_mm) and offset_mm > 0):
-            raise ValueError(f"offset_mm must be finite and > 0, got {offset_mm}")
+            raise InputError(f"offset_mm must be finite and > 0, got {offset_mm}")
         self.sigma_x_mm = float(sigma_x_mm)
         self.sigma_y_mm = float(sigma_y_mm)
         self.offset_mm = float(offset_mm)
@@ -118,11 +119,11 @@ def pose_from_points(m1: npt.ArrayLike, m2: npt.ArrayLike) -> FloatArray:
     a, single = as_batch(m1, 2, "m1")
     b, single_b = as_batch(m2, 2, "m2")
     if a.shape != b.shape:
-        raise ValueError(f"m1 and m2 differ in shape: {np.shape(m1)} vs {np.shape(m2)}")
+        raise InputError(f"m1 and m2 differ in shape: {np.shape(m1)} vs {np.shape(m2)}")
     d = b - a
     if np.any((d[:, 0] == 0) & (d[:, 1] == 0)):
         i = int(np.flatnonzero((d[:, 0] == 0) & (d[:, 1] == 0))[0])
-        raise ValueError(f"row {i}: O1' and O2' coincide, the orientation is undefined")
+        raise InputError(f"row {i}: O1' and O2' coincide, the orientation is undefined")
     pose = np.column_stack([a, np.arctan2(d[:, 1], d[:, 0])])
     return pose[0] if single and single_b else pose
 
@@ -136,9 +137,9 @@ def _readonly(a: FloatArray) -> FloatArray:
 
 def _grid_axis(n_side: int, half_width_mm: float) -> FloatArray:
     if int(n_side) != n_side or n_side < 2:
-        raise ValueError(f"n_side must be an integer >= 2, got {n_side}")
+        raise InputError(f"n_side must be an integer >= 2, got {n_side}")
     if not (np.isfinite(half_width_mm) and half_width_mm > 0):
-        raise ValueError(f"half_width_mm must be finite and > 0, got {half_width_mm}")
+        raise InputError(f"half_width_mm must be finite and > 0, got {half_width_mm}")
     n = int(n_side)
     spacing = 2.0 * half_width_mm / (n - 1)
     return (np.arange(n) - (n - 1) / 2.0) * spacing  # exactly symmetric, exact zero for odd n
@@ -223,7 +224,7 @@ PLANS: dict[str, FloatArray | None] = {
 def plan(name: str) -> FloatArray:
     """A named plan from :data:`PLANS`, shape (k, 3) [mm, mm, rad] (a copy)."""
     if name not in PLANS:
-        raise ValueError(f"unknown plan {name!r}; known: {', '.join(PLANS)}")
+        raise InputError(f"unknown plan {name!r}; known: {', '.join(PLANS)}")
     if PLANS[name] is None:
         PLANS[name] = _readonly(optimal_plan(48))
     return PLANS[name].copy()
@@ -253,12 +254,12 @@ class Measurements:
         for name, width in (("alpha_cmd", N_CHAINS), ("m1", 2), ("m2", 2)):
             a, _ = as_batch(getattr(self, name), width, name)
             if a.shape[0] != n:
-                raise ValueError(f"{name}: {a.shape[0]} rows, targets has {n}")
+                raise InputError(f"{name}: {a.shape[0]} rows, targets has {n}")
             fields[name] = a
         if self.true_poses is not None:
             t, _ = as_batch(self.true_poses, 3, "true_poses")
             if t.shape[0] != n:
-                raise ValueError(f"true_poses: {t.shape[0]} rows, targets has {n}")
+                raise InputError(f"true_poses: {t.shape[0]} rows, targets has {n}")
             fields["true_poses"] = t
         for name, a in fields.items():
             a = np.array(a, dtype=np.float64, copy=True)
@@ -325,7 +326,7 @@ def run_campaign(robot, tracker: LaserTracker, targets: npt.ArrayLike, commands:
     else:
         cmds, _ = as_batch(commands, N_CHAINS, "commands")
         if cmds.shape[0] != t.shape[0]:
-            raise ValueError(f"commands: {cmds.shape[0]} rows, targets has {t.shape[0]}")
+            raise InputError(f"commands: {cmds.shape[0]} rows, targets has {t.shape[0]}")
     home = inverse(model, np.zeros(3), mode=mode)
     n = t.shape[0]
     true_poses = np.empty((n, 3))
@@ -357,24 +358,6 @@ MAX_MEASURED_DEVIATION_MM = 25.0  # measured platform centre O1' vs the row's ta
 MAX_MEASURED_DEVIATION_DEG = 5.0  # measured orientation (O2' - O1') vs the row's target phi [deg]
 MIN_POINT_SEPARATION_MM = 1.0  # O1'-O2' closer than this: tracker noise swamps the orientation [mm]
 
-
-class CSVFormatError(ValueError):
-    """A malformed CSV file. ``row`` is the 1-based data row (None for the header or file),
-    ``line`` the 1-based file line, ``column`` the column name (None when not one column)."""
-
-    def __init__(self, message: str, *, path: str | os.PathLike | None = None, row: int | None = None,
-                 line: int | None = None, column: str | None = None):
-        where = []
-        if path is not None:
-            where.append(os.fspath(path))
-        if row is not None:
-            where.append(f"row {row}")
-        if line is not None:
-            where.append(f"line {line}")
-        if column is not None:
-            where.append(f"column {column!r}")
-        super().__init__(f"{': '.join([', '.join(where), message]) if where else message}")
-        self.path, self.row, self.line, self.column = path, row, line, column
 
 
 # Degrees <-> radians with correct rounding: x_rad = round(Decimal(text) * pi / 180).
@@ -409,7 +392,7 @@ def _check_values(columns: Sequence[str], values: FloatArray, what: str) -> None
     bad = ~np.isfinite(values)
     if bad.any():
         i, j = np.argwhere(bad)[0]
-        raise ValueError(f"{what}: row {i + 1}, column {columns[j]!r} is {values[i, j]}, must be finite; nothing written")
+        raise InputError(f"{what}: row {i + 1}, column {columns[j]!r} is {values[i, j]}, must be finite; nothing written")
 
 
 def _check_duplicates(targets: FloatArray, *, path=None, lines: Sequence[int] | None = None, writing: bool = False) -> None:
@@ -420,7 +403,7 @@ def _check_duplicates(targets: FloatArray, *, path=None, lines: Sequence[int] | 
             msg = (f"target pose (x, y, phi) = ({float(row[0])!r} mm, {float(row[1])!r} mm, "
                    f"{math.degrees(row[2])!r} deg) duplicates row {seen[key] + 1}")
             if writing:
-                raise ValueError(f"row {i + 1}: {msg}; nothing written")
+                raise InputError(f"row {i + 1}: {msg}; nothing written")
             raise CSVFormatError(msg, path=path, row=i + 1, line=None if lines is None else lines[i],
                                  column="x_mm,y_mm,phi_deg")
         seen[key] = i
@@ -600,7 +583,7 @@ def write_commands_csv(path: str | os.PathLike, targets: npt.ArrayLike, alpha_cm
     t, _ = as_batch(targets, 3, "targets", finite=False)
     a, _ = as_batch(alpha_cmd, N_CHAINS, "alpha_cmd", finite=False)
     if a.shape[0] != t.shape[0]:
-        raise ValueError(f"alpha_cmd: {a.shape[0]} rows, targets has {t.shape[0]}; nothing written")
+        raise InputError(f"alpha_cmd: {a.shape[0]} rows, targets has {t.shape[0]}; nothing written")
     _write_table(path, COMMAND_COLUMNS, np.column_stack([t, a]), "commands")
 
 

@@ -39,6 +39,7 @@ import numpy.typing as npt
 from fourrrr.model.geometry import Geometry
 from fourrrr.measure.campaign import LaserTracker
 from fourrrr.robots.analytic import Robot, check_command
+from fourrrr.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -86,7 +87,7 @@ def optional_attribute(cell: object, name: str, shape: tuple[int, ...]) -> Float
         return None
     a = np.array(value, dtype=np.float64)
     if a.shape != shape:
-        raise ValueError(f"{type(cell).__name__}.{name}: expected shape {shape}, got {a.shape}")
+        raise InputError(f"{type(cell).__name__}.{name}: expected shape {shape}, got {a.shape}")
     return a
 
 

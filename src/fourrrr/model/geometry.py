@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+from fourrrr.errors import InputError
 
 N_CHAINS = 4
 PARAMS_PER_CHAIN = 7
@@ -59,7 +60,7 @@ def param_index(name: str) -> int:
     try:
         return PARAM_NAMES.index(name)
     except ValueError:
-        raise ValueError(f"unknown error parameter {name!r}; expected one of {', '.join(PARAM_NAMES)}") from None
+        raise InputError(f"unknown error parameter {name!r}; expected one of {', '.join(PARAM_NAMES)}") from None
 
 
 @dataclass(frozen=True)
@@ -78,14 +79,14 @@ class Geometry:
     def __post_init__(self) -> None:
         d = np.array(self.errors, dtype=np.float64, copy=True).reshape(-1)
         if d.shape != (N_PARAMS,):
-            raise ValueError(f"errors: expected {N_PARAMS} values (SPEC §2 order), got {d.size}")
+            raise InputError(f"errors: expected {N_PARAMS} values (SPEC §2 order), got {d.size}")
         for name, value in zip(PARAM_NAMES, d):
             if not np.isfinite(value):
-                raise ValueError(f"errors: {name} is {value}, must be finite")
+                raise InputError(f"errors: {name} is {value}, must be finite")
         for name in ("L1_mm", "L2_mm", "L3_mm", "L4_mm"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0:
-                raise ValueError(f"{name} must be a positive finite length, got {value}")
+                raise InputError(f"{name} must be a positive finite length, got {value}")
         d.setflags(write=False)
         object.__setattr__(self, "errors", d)
         # Derived per-chain arrays, computed once: kinematics reads them in every iteration.
@@ -100,7 +101,7 @@ class Geometry:
         for n in range(N_CHAINS):
             for label, arr in (("L1", self.L1), ("L2", self.L2), ("L3", self.L3)):
                 if arr[n] <= 0:
-                    raise ValueError(f"chain {n + 1}: {label} + d{label}_{n + 1} = {arr[n]:.6g} mm is not a positive length")
+                    raise InputError(f"chain {n + 1}: {label} + d{label}_{n + 1} = {arr[n]:.6g} mm is not a positive length")
         self._check_assembles()
 
     # --- construction -------------------------------------------------------------------
@@ -122,7 +123,7 @@ class Geometry:
         try:
             d = GEOMETRY_PRESETS[name]
         except KeyError:
-            raise ValueError(f"unknown geometry preset {name!r}; known: {', '.join(GEOMETRY_PRESETS)}") from None
+            raise InputError(f"unknown geometry preset {name!r}; known: {', '.join(GEOMETRY_PRESETS)}") from None
         return cls.from_errors(d)
 
     def with_errors(self, d: npt.ArrayLike) -> "Geometry":
@@ -178,7 +179,7 @@ class Geometry:
         for n in range(N_CHAINS):
             lo, hi = abs(self.L1[n] - self.L2[n]), self.L1[n] + self.L2[n]
             if not lo < dist[n] < hi:
-                raise ValueError(
+                raise InputError(
                     f"chain {n + 1}: cannot assemble at home, |C{n + 1}-O{n + 1}| = {dist[n]:.3f} mm is outside "
                     f"({lo:.3f}, {hi:.3f}) mm set by L1 + dL1_{n + 1}, L2 + dL2_{n + 1}"
                 )
@@ -200,7 +201,7 @@ class Geometry:
         """Inverse of :meth:`to_dict`; refuses another geometry version."""
         version = data.get("version")
         if version != GEOMETRY_VERSION:
-            raise ValueError(f"geometry version {version!r} does not match this fourrrr's version {GEOMETRY_VERSION}")
+            raise InputError(f"geometry version {version!r} does not match this fourrrr's version {GEOMETRY_VERSION}")
         return cls(errors=np.asarray(data["errors"], dtype=np.float64), L1_mm=float(data["L1_mm"]),
                    L2_mm=float(data["L2_mm"]), L3_mm=float(data["L3_mm"]), L4_mm=float(data["L4_mm"]))
 

@@ -23,28 +23,8 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.errors import InputError, WorkspaceError
 
-
-class WorkspaceError(ValueError):
-    """A pose (or command) that some chain cannot reach. ``chain`` is 1-based."""
-
-    def __init__(self, message: str, chain: int, index: int | None = None):
-        super().__init__(message)
-        self.chain = chain
-        self.index = index
-
-    def __reduce__(self):  # its own arguments, so it pickles (vector envs send errors between processes)
-        return type(self), (str(self), self.chain, self.index)
-
-    def of_rows(self, rows: npt.NDArray[np.int64], targets: npt.NDArray[np.float64]) -> "WorkspaceError":
-        """The same failure for a call on ``targets[rows]``: the row named is the caller's (1-based in the
-        message, 0-based in ``index``). ``targets``: (n, 3) [mm, mm, rad]."""
-        if self.index is None:
-            return self
-        k = int(rows[self.index])
-        x, y, phi = targets[k]
-        return WorkspaceError(f"target row {k + 1} (x {x:.6g} mm, y {y:.6g} mm, phi {np.degrees(phi):.6g}°) is out "
-                              f"of reach of chain {self.chain}", chain=self.chain, index=k)
 
 
 FORWARD_TOL_MM = 1e-9  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
@@ -59,7 +39,7 @@ def as_batch(x: npt.ArrayLike, width: int, name: str, finite: bool = True) -> tu
     single = a.ndim == 1
     a = np.atleast_2d(a)
     if a.ndim != 2 or a.shape[1] != width:
-        raise ValueError(f"{name}: expected shape ({width},) or (n, {width}), got {np.shape(x)}")
+        raise InputError(f"{name}: expected shape ({width},) or (n, {width}), got {np.shape(x)}")
     if not finite:
         return a, single
     bad = ~np.isfinite(a)
@@ -67,7 +47,7 @@ def as_batch(x: npt.ArrayLike, width: int, name: str, finite: bool = True) -> tu
         i, j = np.argwhere(bad)[0]
         column = _COLUMN_NAMES.get(width, ())[j] if width in _COLUMN_NAMES else f"column {j + 1}"
         where = "" if single else f" row {i + 1},"
-        raise ValueError(f"{name}:{where} {column} is {a[i, j]}, must be finite")
+        raise InputError(f"{name}:{where} {column} is {a[i, j]}, must be finite")
     return a, single
 
 
@@ -148,7 +128,7 @@ def inverse(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDAr
     dalpha_n. Raises :class:`WorkspaceError` naming the chain for an unreachable pose.
     """
     if mode not in (1, -1):
-        raise ValueError(f"mode must be +1 or -1, got {mode!r}")
+        raise InputError(f"mode must be +1 or -1, got {mode!r}")
     p, single = as_batch(poses, 3, "poses")
     state = chain_state(geometry, p, mode)
     _check_reach(state.cos_arg, "pose", p)
@@ -370,13 +350,13 @@ def forward(
     cannot be reached, never a NaN.
     """
     if model not in ("servo", "link"):
-        raise ValueError(f"model must be 'servo' or 'link', got {model!r}")
+        raise InputError(f"model must be 'servo' or 'link', got {model!r}")
     a, single = as_batch(alpha_cmd, N_CHAINS, "alpha_cmd")
     n = a.shape[0]
     g = geometry
     k = np.ones(N_CHAINS) if stiffness is None else np.asarray(stiffness, dtype=np.float64)
     if k.shape != (N_CHAINS,) or not np.all(k > 0):
-        raise ValueError(f"stiffness: expected 4 positive values, got {stiffness!r}")
+        raise InputError(f"stiffness: expected 4 positive values, got {stiffness!r}")
     w = k / k.mean()
     alpha_true = a + g.dalpha[None, :]
     if initial is None:

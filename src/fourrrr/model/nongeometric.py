@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.model.geometry import N_CHAINS
+from fourrrr.errors import InputError
 
 
 def _zeros42() -> npt.NDArray[np.float64]:
@@ -58,18 +59,18 @@ class NonGeometric:
         phase = np.zeros_like(amp) if self.transmission_phase_rad is None else np.array(
             self.transmission_phase_rad, dtype=np.float64)
         if amp.ndim != 2 or amp.shape[0] != N_CHAINS or phase.shape != amp.shape:
-            raise ValueError(f"transmission_amp_rad/phase: expected equal shapes (4, H), got {amp.shape}, {phase.shape}")
+            raise InputError(f"transmission_amp_rad/phase: expected equal shapes (4, H), got {amp.shape}, {phase.shape}")
         for name, v in (("servo_noise_rad", self.servo_noise_rad), ("clearance_mm", self.clearance_mm),
                         ("servo_slip_rad", self.servo_slip_rad),
                         ("transmission_period_rad", self.transmission_period_rad)):
             if not np.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {v}")
+                raise InputError(f"{name} must be finite and >= 0, got {v}")
         if not np.all(np.isfinite(amp)) or not np.all(np.isfinite(phase)):
-            raise ValueError("transmission_amp_rad/phase must be finite")
+            raise InputError("transmission_amp_rad/phase must be finite")
         if not 0.0 <= self.servo_slip_prob <= 1.0:
-            raise ValueError(f"servo_slip_prob must be in [0, 1], got {self.servo_slip_prob}")
+            raise InputError(f"servo_slip_prob must be in [0, 1], got {self.servo_slip_prob}")
         if not 8 <= int(self.encoder_bits) <= 40:
-            raise ValueError(f"encoder_bits must be in 8..40, got {self.encoder_bits}")
+            raise InputError(f"encoder_bits must be in 8..40, got {self.encoder_bits}")
         amp.setflags(write=False)
         phase.setflags(write=False)
         object.__setattr__(self, "transmission_amp_rad", amp)
@@ -85,7 +86,7 @@ class NonGeometric:
         known = ("encoder", "transmission", "noise", "clearance")
         for s in sources:
             if s not in known:
-                raise ValueError(f"unknown non-geometric source {s!r}; known: {', '.join(known)}")
+                raise InputError(f"unknown non-geometric source {s!r}; known: {', '.join(known)}")
         return replace(self, **{f"{s}_on": s in sources for s in known})
 
     @property

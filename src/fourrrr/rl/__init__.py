@@ -65,6 +65,7 @@ from fourrrr.model.kinematics import as_batch as _as_batch
 from fourrrr.measure.campaign import TEST_POINTS, LaserTracker
 from fourrrr.rl.actor import (SQUASHED, WEIGHTS_FORMAT, ActorError, PolicyNet,
                               architecture_schema as actor_architecture_schema)
+from fourrrr.errors import InputError, MissingDependencyError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -110,7 +111,7 @@ def _sb3():
 def algorithm_class(name: str):
     """The SB3 class of ``name`` (``"SAC"``, ``"TD3"`` or ``"PPO"``)."""
     if name.upper() not in ALGORITHMS:
-        raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {name!r}")
+        raise InputError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {name!r}")
     return getattr(_sb3(), name.upper())
 
 
@@ -187,7 +188,7 @@ class RLCompensator:
         t, _ = _as_batch(target_poses, 3, "target_poses")
         prev, _ = _as_batch(previous_poses, 3, "previous_poses")
         if prev.shape != t.shape:
-            raise ValueError(f"previous_poses has {prev.shape[0]} rows for {t.shape[0]} targets")
+            raise InputError(f"previous_poses has {prev.shape[0]} rows for {t.shape[0]} targets")
         return self._commands(t, prev)
 
     def _commands(self, t: FloatArray, prev: FloatArray) -> FloatArray:
@@ -378,7 +379,7 @@ def sb3_from_zip(data: bytes, algorithm: str, *, trust: bool, what: str = "SB3 z
     any code. Refused unless ``trust=True``; warns (:class:`UnpicklingWarning`) when it goes ahead.
     ``critic="error-model"`` loads it as :class:`~fourrrr.rl.parts.ErrorModelSAC` / ``TD3``."""
     if trust is not True:
-        raise ValueError(f"{what}: loading an SB3 zip unpickles it, which runs any code it holds; pass trust=True "
+        raise InputError(f"{what}: loading an SB3 zip unpickles it, which runs any code it holds; pass trust=True "
                          f"only for a file you made (a deployed policy needs only fourrrr.rl.load)")
     import warnings
 
@@ -634,21 +635,21 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
 
     algo = algorithm_class(cfg.algorithm)
     if cfg.critic not in ("error-model", "reward-fit", "mlp"):
-        raise ValueError(f"critic must be 'error-model', 'reward-fit' or 'mlp', got {cfg.critic!r}")
+        raise InputError(f"critic must be 'error-model', 'reward-fit' or 'mlp', got {cfg.critic!r}")
     if cfg.activation not in ("tanh", "relu"):
-        raise ValueError(f"activation must be 'tanh' or 'relu', got {cfg.activation!r}")
+        raise InputError(f"activation must be 'tanh' or 'relu', got {cfg.activation!r}")
     if cfg.hindsight_copies < 0:
-        raise ValueError(f"hindsight_copies must be >= 0, got {cfg.hindsight_copies}")
+        raise InputError(f"hindsight_copies must be >= 0, got {cfg.hindsight_copies}")
     off_policy = cfg.algorithm.upper() in ("SAC", "TD3")
     if off_policy and (cfg.critic != "mlp" or cfg.hindsight_copies > 0) and cfg.gamma != 0:
         # the error-model critic is a one-step reward model, and a twin's successor is the real one
-        raise ValueError(f"gamma must be 0 with critic={cfg.critic!r} or hindsight twins (got gamma={cfg.gamma}); "
+        raise InputError(f"gamma must be 0 with critic={cfg.critic!r} or hindsight twins (got gamma={cfg.gamma}); "
                          "use --critic mlp --hindsight-copies 0 for gamma > 0")
     if cfg.tensorboard:
         try:
             import tensorboard  # noqa: F401
         except ImportError:
-            raise ImportError('--tensorboard needs the tensorboard package (pip install -e ".[tensorboard]")') from None
+            raise MissingDependencyError('--tensorboard needs the tensorboard package (pip install -e ".[tensorboard]")') from None
     base = load_compensator(base_file)
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.threads)))
@@ -862,9 +863,9 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
     """
     cfg = config or TrainConfig()
     if cfg.algorithm.upper() not in ALGORITHMS:
-        raise ValueError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {cfg.algorithm!r}")
+        raise InputError(f"algorithm must be one of {', '.join(ALGORITHMS)}, got {cfg.algorithm!r}")
     if approaches < 1:
-        raise ValueError(f"approaches must be >= 1, got {approaches}")
+        raise InputError(f"approaches must be >= 1, got {approaches}")
     log = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     t_start = time.perf_counter()
     res = StudyResult()

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+from fourrrr.errors import ActorError, InputError
 
 #: Layout of the weights file: ``hidden.<i>.weight`` (units_i, inputs_i), ``hidden.<i>.bias``
 #: (units_i,), ``out.weight`` (action_size, units_last), ``out.bias`` (action_size,), all float32.
@@ -46,10 +47,6 @@ MAX_LAYER_UNITS = 4096  # units per hidden layer [-]; 8 such layers are 512 MB o
 MAX_IO_SIZE = 256  # observation or action entries [-]
 MAX_ACTION_BOUND = 1e6  # |low|, |high| of the action space [action units]
 
-
-class ActorError(ValueError):
-    """Weights or an architecture that do not make a deterministic actor (one line, no file name:
-    the caller adds it)."""
 
 
 def architecture_schema() -> dict:
@@ -124,11 +121,11 @@ class PolicyNet:
         import torch
 
         if not deterministic:
-            raise ValueError("a deployed policy is deterministic: predict(..., deterministic=True)")
+            raise InputError("a deployed policy is deterministic: predict(..., deterministic=True)")
         obs = np.array(observation)
         size = self.architecture["obs_size"]
         if not (obs.shape == (size,) or (obs.ndim == 2 and obs.shape[1] == size and obs.shape[0] > 0)):
-            raise ValueError(f"observation: expected shape ({size},) or (n, {size}), got {obs.shape}")
+            raise InputError(f"observation: expected shape ({size},) or (n, {size}), got {obs.shape}")
         single = obs.ndim == 1
         with torch.no_grad():
             # SB3: torch.as_tensor keeps the dtype, preprocess_obs casts a Box observation to float32

@@ -59,6 +59,7 @@ from torch import nn
 
 from fourrrr.model.geometry import N_CHAINS
 from fourrrr_env.env import ORIENTATION_WEIGHT_MM_PER_RAD, REWARD_SHAPES
+from fourrrr.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
 ERROR_DIMS = 3  # x, y, phi of the pose error [-]
@@ -74,7 +75,7 @@ class ErrorModelCritic(BaseModel):
         super().__init__(observation_space, action_space, features_extractor=features_extractor,
                          normalize_images=normalize_images)
         if reward_shape not in REWARD_SHAPES:
-            raise ValueError(f"reward_shape must be one of {', '.join(REWARD_SHAPES)}, got {reward_shape!r}")
+            raise InputError(f"reward_shape must be one of {', '.join(REWARD_SHAPES)}, got {reward_shape!r}")
         self.action_dim = get_action_dim(action_space)
         self.reward_shape = reward_shape
         self.share_features_extractor = share_features_extractor
@@ -180,9 +181,9 @@ class Hindsight:
 
     def __post_init__(self) -> None:
         if self.copies < 0:
-            raise ValueError(f"hindsight copies must be >= 0, got {self.copies}")
+            raise InputError(f"hindsight copies must be >= 0, got {self.copies}")
         if not self.sigma_mm > 0:
-            raise ValueError(f"hindsight sigma must be > 0 mm, got {self.sigma_mm}")
+            raise InputError(f"hindsight sigma must be > 0 mm, got {self.sigma_mm}")
         self.rng = np.random.default_rng([self.seed, 7])
 
 
@@ -204,10 +205,10 @@ class HindsightReplayBuffer(ReplayBuffer):
         super().__init__(*args, **kwargs)
         if hindsight is not None and self.n_envs != 1:
             # twins are added one row at a time, which SB3's buffer takes only from a single env
-            raise ValueError(f"HindsightReplayBuffer relabels a single env's transitions, got n_envs={self.n_envs}")
+            raise InputError(f"HindsightReplayBuffer relabels a single env's transitions, got n_envs={self.n_envs}")
         if hindsight is not None and self.optimize_memory_usage:
             # that mode keeps each next observation in the following slot, which a twin would overwrite
-            raise ValueError("HindsightReplayBuffer does not work with optimize_memory_usage=True")
+            raise InputError("HindsightReplayBuffer does not work with optimize_memory_usage=True")
         self.hindsight = hindsight
         # the error vector (reward units) each row's reward is a norm of, where hindsight.error_for is given
         stores_errors = hindsight is not None and hindsight.error_for is not None
@@ -294,16 +295,16 @@ def _check_bandit(model: Any) -> None:
     """Refuse a setting the vector fit cannot serve."""
     name = type(model).__name__
     if model.gamma != 0:
-        raise ValueError(f"{name} fits a one-step error model: gamma must be 0, got {model.gamma}")
+        raise InputError(f"{name} fits a one-step error model: gamma must be 0, got {model.gamma}")
     if not isinstance(model.critic, ErrorModelCritic) or not isinstance(model.replay_buffer, HindsightReplayBuffer) \
             or model.replay_buffer.hindsight is None or model.replay_buffer.hindsight.error_for is None:
-        raise ValueError(f"{name} needs an ErrorModel policy and a HindsightReplayBuffer whose Hindsight has error_for")
+        raise InputError(f"{name} needs an ErrorModel policy and a HindsightReplayBuffer whose Hindsight has error_for")
     env_shape = getattr(getattr(model.replay_buffer.hindsight.reward_for, "__self__", None), "reward_shape", None)
     if env_shape is not None and env_shape != model.critic.reward_shape:
         # the offset c is fitted to the env's rewards through the critic's h: the two must agree
-        raise ValueError(f"{name}: the critic's reward_shape {model.critic.reward_shape!r} is not the env's {env_shape!r}")
+        raise InputError(f"{name}: the critic's reward_shape {model.critic.reward_shape!r} is not the env's {env_shape!r}")
     if model._vec_normalize_env is not None:
-        raise ValueError(f"{name} does not work with VecNormalize (the stored error vectors are not normalised)")
+        raise InputError(f"{name} does not work with VecNormalize (the stored error vectors are not normalised)")
 
 
 class _BanditSetup:

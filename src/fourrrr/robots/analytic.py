@@ -16,34 +16,12 @@ import numpy.typing as npt
 from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry
 from fourrrr.model.kinematics import WorkspaceError, chain_state, forward
 from fourrrr.model.nongeometric import NonGeometric
+from fourrrr.errors import InputError, MoveError, UnreachableMoveError
 
 SERVO_STIFFNESS = 5e9  # servo position-loop stiffness k [kg·mm²/s²/rad] (= 5000 N·m/rad)
 TORQUE_TO_NM = 1e-6  # kg·mm²/s² -> N·m
 CLEARANCE_FLOAT_FORCE = 1.0  # below this axial load a pin floats and keeps its side [kg·mm/s² = mN]
 
-
-class MoveError(Exception):
-    """A move the robot did not carry out; the robot is left exactly as it was before the call.
-
-    Its pose, torques, noise stream and joint history are those before the failed ``move``, so
-    its next move gives bit for bit what it would have given had the failed one never been
-    asked for. The two kinds: :class:`UnreachableMoveError` (a :class:`fourrrr.WorkspaceError`,
-    so a ValueError: a chain cannot reach the command, found before anything moves) and
-    :class:`fourrrr.robots.pymunk_robot.SimulationError` (a RuntimeError: the rigid-body simulation did not
-    settle or diverged).
-    """
-
-
-class UnreachableMoveError(WorkspaceError, MoveError):
-    """A commanded move out of reach of chain ``chain`` (1-based), found before anything moved."""
-
-    @classmethod
-    def of(cls, exc: WorkspaceError) -> UnreachableMoveError:
-        """The same message, chain and row as the kinematics' ``exc``."""
-        return exc if isinstance(exc, cls) else cls(str(exc), chain=exc.chain, index=exc.index)
-
-    def __reduce__(self):  # WorkspaceError's arguments, so it pickles (vector envs send errors between processes)
-        return type(self), (str(self), self.chain, self.index)
 
 
 @runtime_checkable
@@ -76,10 +54,10 @@ def check_command(alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Validate one command, shape (4,) [rad]; a clear error naming the chain otherwise."""
     a = np.asarray(alpha_cmd, dtype=np.float64)
     if a.shape != (N_CHAINS,):
-        raise ValueError(f"alpha_cmd: expected 4 joint angles [rad], got shape {a.shape}")
+        raise InputError(f"alpha_cmd: expected 4 joint angles [rad], got shape {a.shape}")
     for n in range(N_CHAINS):
         if not np.isfinite(a[n]):
-            raise ValueError(f"alpha_cmd: chain {n + 1} angle is {a[n]}, must be finite")
+            raise InputError(f"alpha_cmd: chain {n + 1} angle is {a[n]}, must be finite")
     return a
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from fourrrr.model.geometry import GEOMETRY_PRESETS, N_CHAINS, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import SERVO_STIFFNESS, AnalyticRobot
+from fourrrr.errors import InputError
 
 
 SERVO_NOISE_RAD = 4e-6  # Gaussian settle scatter of each servo, 1 sigma [rad]
@@ -81,7 +82,7 @@ def robot_spec(name: str = "paper", robot_seed: int | None = None) -> RobotSpec:
     if name == "nominal":
         return RobotSpec(name, Geometry.nominal(), NonGeometric.off())
     if name != "paper":
-        raise ValueError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
+        raise InputError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
     if robot_seed is None:
         return RobotSpec(name, Geometry.from_errors(PAPER_ERRORS), PAPER_NONGEOMETRIC)
     rng = np.random.default_rng(robot_seed)
@@ -105,7 +106,7 @@ def make_robot(preset: str = "paper", *, backend: str = "pymunk", seed: int | No
         from fourrrr.robots.pymunk_robot import PymunkRobot
 
         return PymunkRobot(spec.geometry, nongeometric=ng, seed=seed, stiffness=spec.stiffness)
-    raise ValueError(f"backend must be 'pymunk' or 'analytic', got {backend!r}")
+    raise InputError(f"backend must be 'pymunk' or 'analytic', got {backend!r}")
 
 
 GEOMETRY_PRESETS["paper"] = PAPER_ERRORS

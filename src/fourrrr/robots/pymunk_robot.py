@@ -62,6 +62,7 @@ from fourrrr.robots.analytic import (
     UnreachableMoveError,
     check_command,
 )
+from fourrrr.errors import InputError, SimulationError
 
 # --- physical model -----------------------------------------------------------------------
 # The equilibrium does not depend on the masses; they shape the settling only. With the
@@ -93,10 +94,6 @@ MAX_CLEARANCE_PASSES = 4  # settles per move while pins change side [-]
 
 # --- reachability pre-check ---------------------------------------------------------------
 
-
-class SimulationError(MoveError, RuntimeError):
-    """The rigid-body simulation did not settle (step budget spent) or diverged (non-finite state,
-    or a joint torn apart). A :class:`fourrrr.robots.analytic.MoveError`: the robot is as before the move."""
 
 
 @dataclass(frozen=True)
@@ -179,7 +176,7 @@ class PymunkRobot(SettledState):
         self.nongeometric = nongeometric
         self.stiffness = float(stiffness)
         if not (math.isfinite(self.stiffness) and self.stiffness > 0):
-            raise ValueError(f"stiffness must be a positive finite value, got {stiffness!r}")
+            raise InputError(f"stiffness must be a positive finite value, got {stiffness!r}")
         self.reseed(seed)
 
     # --- world construction --------------------------------------------------------------

@@ -47,6 +47,7 @@ import numpy as np
 
 from fourrrr.determinism import single_thread_pool
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
+from fourrrr.errors import InputError, JobError
 
 STUDY_FORMAT = 1
 #: Methods of ``pipeline.run_story``, in table order ("before" = nominal inverse kinematics).
@@ -647,7 +648,7 @@ def cache_entry(job: _Job, result: Any) -> dict:
 
 
 def _refuse_constant(name: str):
-    raise ValueError(f"{name} is not JSON")  # json.loads would otherwise take NaN / Infinity
+    raise InputError(f"{name} is not JSON")  # json.loads would otherwise take NaN / Infinity
 
 
 def _load_cached(path: Path, job: _Job) -> tuple[dict | None, str | None]:
@@ -690,9 +691,6 @@ def _load_cached(path: Path, job: _Job) -> tuple[dict | None, str | None]:
 def _warn(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
-
-class JobError(RuntimeError):
-    """A study job failed in a worker (its traceback as text: some exceptions do not pickle)."""
 
 
 def _run_job(fn, args):

@@ -26,6 +26,7 @@ from fourrrr.compensation.base import GeometricCompensator
 from fourrrr.model.geometry import N_CHAINS, Geometry
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 from fourrrr.measure.campaign import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
+from fourrrr.errors import InputError
 
 SQUARE_HALF_WIDTH_MM = 60.0
 METHOD_LABELS = {
@@ -47,7 +48,7 @@ def budget_plan(budget: int, seed: int = 0) -> npt.NDArray[np.float64]:
     if budget == 48:
         return named_plan("paper48")
     if budget < 8:
-        raise ValueError(f"budget must be >= 8 poses, got {budget}")
+        raise InputError(f"budget must be >= 8 poses, got {budget}")
     from scipy.stats import qmc
 
     pts = qmc.Halton(d=2, scramble=True, seed=seed).random(budget) * 2 * SQUARE_HALF_WIDTH_MM - SQUARE_HALF_WIDTH_MM
