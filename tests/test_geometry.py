@@ -8,7 +8,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-import fourrrr.robots.presets  # noqa: F401  (registers the "paper" geometry preset, see report)
 from fourrrr.model.geometry import (
     BETA_RAD, CHAIN_PARAMS, GEOMETRY_VERSION, IS_ANGLE, N_PARAMS, PARAM_NAMES, Geometry, param_index,
     random_errors,
@@ -90,12 +89,6 @@ def test_from_dict_refuses_version_mismatch():
         Geometry.from_dict(data)
 
 
-def test_presets_exist():
-    assert Geometry.preset("nominal") == Geometry.nominal()
-    g = Geometry.preset("paper")
-    assert g.errors.shape == (28,) and np.all(np.isfinite(g.errors))
-    with pytest.raises(ValueError, match="unknown geometry preset"):
-        Geometry.preset("no-such-robot")
 
 
 @pytest.mark.parametrize("name", ["dalpha_1", "dL1_2", "dL2_1", "dYO_4", "dL2_4"])

@@ -9,7 +9,8 @@ import pytest
 from fourrrr.calibration.identification import calibrate
 from fourrrr.measure.campaign import dense_grid, run_campaign
 from fourrrr.evaluation.metrics import PAPER_TABLE_V, error_stats
-from fourrrr.robots.presets import make_robot, robot_spec
+from fourrrr.model.geometry import Geometry
+from fourrrr.robots.presets import make_robot, preset_geometry, robot_spec
 from fourrrr.evaluation.repeatability import PAPER_TABLE_III, iso9283, keyence_sensor
 
 BAND = 0.30  # SPEC §5: "each within ±30%"
@@ -68,3 +69,11 @@ def test_nominal_preset_and_random_robots():
     assert not np.array_equal(a.geometry.errors, robot_spec("paper", robot_seed=4).geometry.errors)
     with pytest.raises(ValueError, match="unknown preset"):
         robot_spec("nope")
+
+
+def test_presets_exist():
+    assert preset_geometry("nominal") == Geometry.nominal()
+    g = preset_geometry("paper")
+    assert g.errors.shape == (28,) and np.all(np.isfinite(g.errors))
+    with pytest.raises(ValueError, match="unknown preset"):
+        preset_geometry("no-such-robot")

@@ -115,17 +115,6 @@ class Geometry:
         """Nominal dimensions with the 28 errors ``d`` (rad, mm; SPEC §2 order)."""
         return cls(errors=np.asarray(d, dtype=np.float64))
 
-    @classmethod
-    def preset(cls, name: str) -> "Geometry":
-        """A named geometry: ``"nominal"`` or ``"paper"`` (the embedded default robot)."""
-        import fourrrr.robots.presets  # noqa: F401  (registers the tuned "paper" errors)
-
-        try:
-            d = GEOMETRY_PRESETS[name]
-        except KeyError:
-            raise InputError(f"unknown geometry preset {name!r}; known: {', '.join(GEOMETRY_PRESETS)}") from None
-        return cls.from_errors(d)
-
     def with_errors(self, d: npt.ArrayLike) -> "Geometry":
         """Same nominal dimensions, other errors."""
         return Geometry(errors=np.asarray(d, dtype=np.float64), L1_mm=self.L1_mm, L2_mm=self.L2_mm,
@@ -222,6 +211,3 @@ def random_errors(rng: np.random.Generator, angle_sigma_rad: float, length_sigma
     sigma = np.where(IS_ANGLE, angle_sigma_rad, length_sigma_mm)
     return rng.normal(0.0, 1.0, N_PARAMS) * sigma
 
-
-# Filled in below once the paper preset is tuned (see fourrrr.robots.presets).
-GEOMETRY_PRESETS: dict[str, npt.NDArray[np.float64]] = {"nominal": np.zeros(N_PARAMS)}

@@ -11,8 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 import numpy as np
+import numpy.typing as npt
 
-from fourrrr.model.geometry import GEOMETRY_PRESETS, N_CHAINS, Geometry, random_errors
+from fourrrr.model.geometry import N_PARAMS, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import SERVO_STIFFNESS, AnalyticRobot
 from fourrrr.errors import InputError
@@ -74,22 +75,64 @@ PAPER_NONGEOMETRIC = NonGeometric(
 PAPER_ANGLE_SIGMA_RAD = np.radians(0.05)
 PAPER_LENGTH_SIGMA_MM = 0.05
 
-PRESETS = ("nominal", "paper")
+@dataclass(frozen=True)
+class Preset:
+    """A kind of robot: its embedded robot, and the tolerances that draw further robots of its kind.
+
+    errors: the embedded robot's 28 geometric errors, shape (28,) [rad, mm], SPEC §2 order.
+    angle_sigma_rad, length_sigma_mm: 1 sigma of a drawn robot's errors; None: the kind has only
+    the embedded robot (a robot_seed gives that one).
+    """
+
+    errors: npt.NDArray[np.float64]
+    nongeometric: NonGeometric
+    angle_sigma_rad: float | None = None
+    length_sigma_mm: float | None = None
+
+    def spec(self, name: str, robot_seed: int | None = None) -> RobotSpec:
+        """The embedded robot; with ``robot_seed`` (and tolerances), robot k of this kind."""
+        if robot_seed is None or self.angle_sigma_rad is None or self.length_sigma_mm is None:
+            return RobotSpec(name, Geometry.from_errors(self.errors), self.nongeometric)
+        rng = np.random.default_rng(robot_seed)
+        d = random_errors(rng, self.angle_sigma_rad, self.length_sigma_mm)
+        ng = replace(self.nongeometric,
+                     transmission_phase_rad=rng.uniform(0, 2 * np.pi, self.nongeometric.transmission_phase_rad.shape))
+        return RobotSpec(f"{name}#{robot_seed}", Geometry.from_errors(d), ng)
+
+
+#: The robot presets by name (a new kind of robot: a ``Preset`` and a line here).
+PRESETS: dict[str, Preset] = {
+    "nominal": Preset(np.zeros(N_PARAMS), NonGeometric.off()),
+    "paper": Preset(PAPER_ERRORS, PAPER_NONGEOMETRIC, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM),
+}
 
 
 def robot_spec(name: str = "paper", robot_seed: int | None = None) -> RobotSpec:
     """The preset's robot; with ``robot_seed``, a random robot of the same kind."""
-    if name == "nominal":
-        return RobotSpec(name, Geometry.nominal(), NonGeometric.off())
-    if name != "paper":
-        raise InputError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}")
-    if robot_seed is None:
-        return RobotSpec(name, Geometry.from_errors(PAPER_ERRORS), PAPER_NONGEOMETRIC)
-    rng = np.random.default_rng(robot_seed)
-    d = random_errors(rng, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM)
-    ng = replace(PAPER_NONGEOMETRIC,
-                 transmission_phase_rad=rng.uniform(0, 2 * np.pi, PAPER_NONGEOMETRIC.transmission_phase_rad.shape))
-    return RobotSpec(f"{name}#{robot_seed}", Geometry.from_errors(d), ng)
+    try:
+        preset = PRESETS[name]
+    except KeyError:
+        raise InputError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None
+    return preset.spec(name, robot_seed)
+
+
+def preset_geometry(name: str) -> Geometry:
+    """The true geometry of a preset's embedded robot (``"nominal"``: no errors)."""
+    return robot_spec(name).geometry
+
+
+def _analytic(spec: RobotSpec, nongeometric: NonGeometric, seed: int | None):
+    return AnalyticRobot(spec.geometry, nongeometric, seed=seed, stiffness=spec.stiffness)
+
+
+def _pymunk(spec: RobotSpec, nongeometric: NonGeometric, seed: int | None):
+    from fourrrr.robots.pymunk_robot import PymunkRobot  # pymunk is imported only by who simulates with it
+
+    return PymunkRobot(spec.geometry, nongeometric=nongeometric, seed=seed, stiffness=spec.stiffness)
+
+
+#: Robot backends by name: (spec, non-geometric errors, servo-noise seed) -> robot.
+BACKENDS = {"pymunk": _pymunk, "analytic": _analytic}
 
 
 def make_robot(preset: str = "paper", *, backend: str = "pymunk", seed: int | None = 0,
@@ -100,13 +143,6 @@ def make_robot(preset: str = "paper", *, backend: str = "pymunk", seed: int | No
     """
     spec = robot_spec(preset, robot_seed)
     ng = spec.nongeometric if nongeometric else NonGeometric.off()
-    if backend == "analytic":
-        return AnalyticRobot(spec.geometry, ng, seed=seed, stiffness=spec.stiffness)
-    if backend == "pymunk":
-        from fourrrr.robots.pymunk_robot import PymunkRobot
-
-        return PymunkRobot(spec.geometry, nongeometric=ng, seed=seed, stiffness=spec.stiffness)
-    raise InputError(f"backend must be 'pymunk' or 'analytic', got {backend!r}")
-
-
-GEOMETRY_PRESETS["paper"] = PAPER_ERRORS
+    if backend not in BACKENDS:
+        raise InputError(f"backend must be {' or '.join(map(repr, BACKENDS))}, got {backend!r}")
+    return BACKENDS[backend](spec, ng, seed)
