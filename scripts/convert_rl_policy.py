@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from fourrrr import rl
-from fourrrr.compensation.base import ModelFileError, load, read_model_file
+from fourrrr.compensation import ModelFileError, load, read_model_file
 from fourrrr.measure.campaign import TEST_POINTS
 from fourrrr.rl.actor import PolicyNet
 

@@ -139,7 +139,7 @@ def model(name, mutate, rehash=True):
     d = json.loads(json.dumps(doc))
     mutate(d)
     if rehash:
-        from fourrrr.compensation import base as compensation
+        from fourrrr.io import model_file as compensation
 
         d["sha256"] = compensation._digest(d)
     (W / name).write_text(json.dumps(d))
@@ -216,7 +216,7 @@ idoc = json.loads((W / "idw.json").read_text())
 def imodel(name, mutate):
     d = json.loads(json.dumps(idoc))
     mutate(d)
-    from fourrrr.compensation import base as compensation
+    from fourrrr.io import model_file as compensation
 
     d["sha256"] = compensation._digest(d)
     (W / name).write_text(json.dumps(d))

@@ -7,10 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from fourrrr.compensation import base as compensation
+from fourrrr.compensation import Compensator, GeometricCompensator, IDWCompensator, ModelFileError, idw, load, read_model_file
+from fourrrr.io import model_file
 from fourrrr.io.files import PathError
-from fourrrr.compensation.base import (Compensator, GeometricCompensator, IDWCompensator, ModelFileError, idw, load,
-                                  read_model_file)
 from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model.kinematics import WorkspaceError, forward
 from fourrrr.measure.campaign import CALIBRATION_PLAN, TEST_POINTS
@@ -86,7 +85,7 @@ def test_corrupt_or_mismatched_files_are_refused(tmp_path):
     with pytest.raises(ModelFileError, match="checksum"):
         load(tmp_path / "kind.json")
     relabelled = dict(doc, kind="teleport")
-    relabelled["sha256"] = compensation._digest(relabelled)
+    relabelled["sha256"] = model_file._digest(relabelled)
     (tmp_path / "kind2.json").write_text(json.dumps(relabelled))
     with pytest.raises(ModelFileError, match="unknown compensator kind"):
         load(tmp_path / "kind2.json")
@@ -103,7 +102,7 @@ def test_save_is_atomic_and_keeps_old_file_on_failure(tmp_path, monkeypatch):
     path = tmp_path / "m.json"
     GeometricCompensator(Geometry.nominal()).save(path)
     before = path.read_bytes()
-    import fourrrr.compensation.base as c
+    import fourrrr.io.files as c
 
     def boom(*args, **kwargs):
         raise OSError("disk full")

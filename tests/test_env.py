@@ -18,7 +18,7 @@ from hypothesis import strategies as st
 
 import fourrrr  # noqa: F401  (registers FourRRR-v0)
 from fourrrr.measure.cell import RobotCell, SimulatedCell
-from fourrrr.compensation.base import GeometricCompensator
+from fourrrr.compensation import GeometricCompensator
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import chain_state, servo_jacobian
 from fourrrr.measure.campaign import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker

@@ -15,8 +15,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from fourrrr.compensation import base as compensation
-from fourrrr.compensation.base import GeometricCompensator, IDWCompensator, ModelFileError
+import fourrrr.compensation as compensation
+from fourrrr.compensation import GeometricCompensator, IDWCompensator, ModelFileError
+from fourrrr.io import model_file
 from fourrrr.io.files import PathError
 from fourrrr.model.geometry import Geometry
 from fourrrr.measure.campaign import (CSVFormatError, MEASUREMENT_COLUMNS, Measurements, read_commands_csv, read_csv,
@@ -102,9 +103,9 @@ JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_
 
 
 def _envelope(kind: str, payload) -> dict:
-    doc = {"format": compensation.FILE_FORMAT, "format_version": compensation.FILE_FORMAT_VERSION,
+    doc = {"format": model_file.FILE_FORMAT, "format_version": model_file.FILE_FORMAT_VERSION,
            "geometry_version": 1, "kind": kind, "payload": payload}
-    doc["sha256"] = compensation._digest(doc)
+    doc["sha256"] = model_file._digest(doc)
     return doc
 
 

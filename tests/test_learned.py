@@ -9,7 +9,7 @@ import pytest
 
 torch = pytest.importorskip("torch")
 
-from fourrrr.compensation import base as compensation  # noqa: E402
+import fourrrr.compensation as compensation  # noqa: E402
 
 from fourrrr.compensation import residual_mlp as learned
 from fourrrr.calibration.identification import calibrate  # noqa: E402

@@ -23,7 +23,7 @@ BASE = ROOT / "models" / "residual_mlp.json"
 
 def _copy_model(src: Path, dst: Path) -> None:
     """A model file and the sidecars its payload names, copied to ``dst`` (a JSON path)."""
-    from fourrrr.compensation.base import read_model_file
+    from fourrrr.compensation import read_model_file
 
     shutil.copy(src, dst)
     for key, name in read_model_file(src)[1].items():
@@ -73,7 +73,7 @@ def test_smoke_run_saves_and_reports(trained):
 
 
 def test_policy_is_a_compensator(trained, tmp_path):
-    from fourrrr.compensation.base import load
+    from fourrrr.compensation import load
 
     out, _ = trained
     comp = load(out)
@@ -105,7 +105,7 @@ def test_policy_is_a_compensator(trained, tmp_path):
 
 
 def test_refuses_changed_weights_or_base(trained, tmp_path):
-    from fourrrr.compensation.base import ModelFileError, load, read_model_file, write_model_file
+    from fourrrr.compensation import ModelFileError, load, read_model_file, write_model_file
 
     out, _ = trained
     _copy_model(out, tmp_path / out.name)
@@ -144,7 +144,7 @@ def test_refuses_changed_weights_or_base(trained, tmp_path):
 
 
 def test_import_fourrrr_does_not_import_sb3():
-    code = ("import sys, fourrrr, fourrrr.compensation.base, fourrrr.rl; "
+    code = ("import sys, fourrrr, fourrrr.compensation, fourrrr.rl; "
             "assert 'stable_baselines3' not in sys.modules, 'SB3 imported'")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr
@@ -177,7 +177,7 @@ def test_parallel_seeds_equal_sequential(tmp_path):
     # same seed, same actor weights file (the zips differ only in SB3's wall-clock bookkeeping)
     pa, pb = (json.loads((tmp_path / f"{n}.json").read_text())["payload"] for n in ("a", "b"))
     assert pa["weights_sha256"] == pb["weights_sha256"]
-    from fourrrr.compensation.base import load
+    from fourrrr.compensation import load
 
     t = np.array([[10.0, 20.0, 0.0], [-30.0, 5.0, 0.0]])
     np.testing.assert_array_equal(load(tmp_path / "a.json").command(t), load(tmp_path / "b.json").command(t))
@@ -192,7 +192,7 @@ def test_missing_base_is_one_line(tmp_path):
 
 
 def test_policy_correction_fades_out_beyond_its_training_domain():
-    from fourrrr.compensation.base import GeometricCompensator
+    from fourrrr.compensation import GeometricCompensator
     from fourrrr.model.geometry import Geometry
     from fourrrr.rl import DOMAIN_RAMP_MM, RLCompensator
 

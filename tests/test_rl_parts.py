@@ -13,7 +13,7 @@ pytest.importorskip("stable_baselines3")
 torch = pytest.importorskip("torch")
 
 import fourrrr  # noqa: E402,F401  registers FourRRR-v0
-from fourrrr.compensation.base import GeometricCompensator  # noqa: E402
+from fourrrr.compensation import GeometricCompensator  # noqa: E402
 from fourrrr.model.geometry import Geometry  # noqa: E402
 from fourrrr.rl import parts  # noqa: E402
 from fourrrr_env.env import OBS_OFFSET, OBS_SCALE, normalise_observation  # noqa: E402

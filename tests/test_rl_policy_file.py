@@ -32,7 +32,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
 from fourrrr.cli import main  # noqa: E402
-from fourrrr.compensation.base import (GeometricCompensator, ModelFileError, load, read_model_file,  # noqa: E402
+from fourrrr.compensation import (GeometricCompensator, ModelFileError, load, read_model_file,  # noqa: E402
                                   write_model_file)
 from fourrrr.model.geometry import Geometry  # noqa: E402
 from fourrrr.model.kinematics import WorkspaceError  # noqa: E402

@@ -48,7 +48,7 @@ class Args(rl.TrainConfig):
 
 def check_args(args: Args) -> None:
     """Refuse, before any training, what would only fail after minutes or not at all."""
-    from fourrrr.compensation.base import model_files
+    from fourrrr.compensation import model_files
     from fourrrr.io.files import check_output
 
     for name in ("total_timesteps", "approaches", "workers", "episode_length"):

@@ -20,7 +20,7 @@ import numpy.typing as npt
 from gymnasium import spaces
 
 from fourrrr.measure.cell import RobotCell, SimulatedCell, optional_attribute, restores_failed_move
-from fourrrr.compensation.base import Compensator, load as load_compensator
+from fourrrr.compensation import Compensator, load as load_compensator
 from fourrrr.model.geometry import L3_MM, N_CHAINS, Geometry
 from fourrrr.model.kinematics import inverse
 from fourrrr.measure.campaign import LaserTracker, pose_from_points

@@ -176,7 +176,7 @@ def _add_compensate(sub) -> None:
     p.add_argument("-o", "--out", required=True, help="commands CSV to write")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.compensation.base import load, model_files
+        from fourrrr.compensation import load, model_files
         from fourrrr.io.files import check_output
         from fourrrr.model.kinematics import WorkspaceError
         from fourrrr.measure.campaign import read_targets_csv, write_commands_csv

@@ -701,7 +701,7 @@ def calibrate(targets: npt.NDArray[np.float64], alpha_cmd: npt.NDArray[np.float6
 
     Returns (compensator, identification).
     """
-    from fourrrr.compensation.base import GeometricCompensator, IDWCompensator
+    from fourrrr.compensation import GeometricCompensator, IDWCompensator
 
     try:
         ident_method, with_idw = COMPENSATION_METHODS[method]

@@ -51,7 +51,9 @@ import numpy.typing as npt
 
 from fourrrr.determinism import single_threaded
 from fourrrr.calibration.identification import PHI_SIGMA_RAD, TRACKER_SIGMA_MM, parameter_scale
-from fourrrr.compensation.base import GeometricCompensator, ModelFileError, read_model_file, read_sidecar, write_model_file
+from fourrrr.compensation.geometric import GeometricCompensator
+from fourrrr.errors import ModelFileError
+from fourrrr.io.model_file import read_model_file, read_sidecar, write_model_file
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION, I_DALPHA, N_CHAINS, PARAMS_PER_CHAIN, Geometry
 from fourrrr.model.kinematics import WorkspaceError, as_batch, chain_state, forward

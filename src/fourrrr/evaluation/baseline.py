@@ -12,7 +12,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration.identification import calibrate
-from fourrrr.compensation.base import Compensator, GeometricCompensator
+from fourrrr.compensation import Compensator, GeometricCompensator
 from fourrrr.model.geometry import Geometry
 from fourrrr.measure.campaign import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid,
                                  run_campaign)

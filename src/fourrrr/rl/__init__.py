@@ -58,7 +58,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.determinism import single_thread_pool
-from fourrrr.compensation.base import (KINDS, Compensator, ModelFileError, load as load_compensator, read_model_file,
+from fourrrr.compensation import (KINDS, Compensator, ModelFileError, load as load_compensator, read_model_file,
                                   read_sidecar, sidecar_name, validate, write_model_file)
 from fourrrr.model.geometry import N_CHAINS
 from fourrrr.model.kinematics import as_batch as _as_batch

@@ -385,7 +385,7 @@ class _FromHome:
 def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
     """An RL policy (``compensation.load``) on P1..P8 and on the map grid of its robot."""
     from fourrrr.studies import story as pipeline
-    from fourrrr.compensation.base import load
+    from fourrrr.compensation import load
     from fourrrr.calibration.sensitivity import workspace_grid
 
     t = time.perf_counter()
@@ -551,7 +551,7 @@ def job_failure(result: dict) -> str | None:
 def find_policies(models_dir: str | os.PathLike, preset: str) -> list[dict]:
     """``models/*.json`` files of kind ``rl-policy``: path, SHA-256 of the file (and of a weights file
     beside it of the same stem, if any), and the robot it is for (``source`` metadata, else the embedded)."""
-    from fourrrr.compensation.base import ModelFileError, read_model_file
+    from fourrrr.compensation import ModelFileError, read_model_file
 
     out = []
     for p in sorted(Path(models_dir).glob("*.json")):

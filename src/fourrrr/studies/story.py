@@ -22,7 +22,7 @@ from fourrrr.evaluation import baseline as evaluation
 
 from fourrrr.evaluation import metrics
 from fourrrr.calibration.identification import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
-from fourrrr.compensation.base import GeometricCompensator
+from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.model.geometry import N_CHAINS, Geometry
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 from fourrrr.measure.campaign import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign

@@ -1,0 +1,41 @@
+"""Geometric compensation: the inverse kinematics of a (calibrated) geometry."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.io.model_file import write_model_file
+from fourrrr.model.geometry import GEOMETRY_SCHEMA, Geometry
+from fourrrr.model.kinematics import inverse
+
+#: Payload schema of the ``geometric`` kind.
+GEOMETRIC_SCHEMA: dict = {
+    "type": "object", "required": ["geometry", "mode"], "additionalProperties": False,
+    "properties": {"geometry": GEOMETRY_SCHEMA, "mode": {"enum": [1, -1]}},
+}
+
+
+class GeometricCompensator:
+    """Inverse kinematics of a calibrated geometry."""
+
+    kind = "geometric"
+
+    def __init__(self, geometry: Geometry, mode: int = 1):
+        self.geometry = geometry
+        self.mode = mode
+
+    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        return inverse(self.geometry, target_poses, mode=self.mode)
+
+    def to_payload(self) -> dict:
+        return {"geometry": self.geometry.to_dict(), "mode": self.mode}
+
+    @classmethod
+    def from_payload(cls, payload: dict) -> "GeometricCompensator":
+        return cls(Geometry.from_dict(payload["geometry"]), mode=int(payload.get("mode", 1)))
+
+    def save(self, path: str | os.PathLike) -> None:
+        write_model_file(path, self.kind, self.to_payload())

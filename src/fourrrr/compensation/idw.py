@@ -1,0 +1,109 @@
+"""Geometric compensation plus inverse-distance weighting (Eq. 13, ``f(d) = 1/d^p``, p = 3) of
+the residual errors measured at the calibration poses; exact at a measured pose. The target is
+pre-distorted to the fixed point ``x + e(x) = target``."""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.compensation.base import predistort
+from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
+from fourrrr.errors import InputError
+from fourrrr.io.model_file import write_model_file
+from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import as_batch
+
+IDW_POWER = 3.0  # Eq. 13: f(d) = 1/d^3
+MAX_IDW_POWER = 16.0  # a larger power is nearest-neighbour in all but name, and overflows d^-p [-]
+MAX_PREDISTORT_ITERATIONS = 50  # a file asking more is not ours (a crafted one could hang the caller) [-]
+ORIENTATION_SCALE_MM = 112.0  # IDW distance: 1 rad of phi counts as L3 mm of travel [mm/rad]
+EXACT_DISTANCE_MM = 1e-9  # closer than this a target *is* the measured pose [mm]
+PREDISTORT_ITERATIONS = 3  # fixed-point passes of x = target - e(x)
+
+
+def idw(points: npt.NDArray[np.float64], values: npt.NDArray[np.float64], queries: npt.NDArray[np.float64],
+        power: float = IDW_POWER) -> npt.NDArray[np.float64]:
+    """Inverse-distance weighting (Eq. 13): values at queries, exact at the points.
+
+    points: (m, 3) [mm, mm, rad]; values: (m, k); queries: (n, 3). Returns (n, k). The
+    distance counts phi at ``ORIENTATION_SCALE_MM`` per rad.
+    """
+    # Squared distances column by column: no (n, m, 3) temporary, ~3x faster for large n.
+    d2 = np.subtract.outer(queries[:, 0], points[:, 0]) ** 2
+    d2 += np.subtract.outer(queries[:, 1], points[:, 1]) ** 2
+    d2 += (ORIENTATION_SCALE_MM * np.subtract.outer(queries[:, 2], points[:, 2])) ** 2
+    exact = d2 < EXACT_DISTANCE_MM ** 2
+    d2 = np.maximum(d2, EXACT_DISTANCE_MM ** 2)
+    f = 1.0 / (d2 * np.sqrt(d2)) if power == 3.0 else d2 ** (-0.5 * power)  # p = 3 without a pow()
+    f[exact] = 0.0
+    out = (f @ values) / np.sum(f, axis=1, keepdims=True)
+    hit = exact.any(axis=1)
+    if hit.any():
+        out[hit] = values[np.argmax(exact[hit], axis=1)]
+    return out
+
+
+class IDWCompensator:
+    """Geometric compensation plus IDW of the residual errors at the measured poses.
+
+    points: (m, 3) measured target poses [mm, mm, rad]; residuals: (m, 3) the pose errors
+    left by the geometric model there [mm, mm, rad].
+    """
+
+    kind = "geometric+idw"
+
+    def __init__(self, base: GeometricCompensator, points: npt.ArrayLike, residuals: npt.ArrayLike,
+                 power: float = IDW_POWER, iterations: int = PREDISTORT_ITERATIONS):
+        self.base = base
+        self.points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        self.residuals = np.asarray(residuals, dtype=np.float64).reshape(-1, 3)
+        if self.points.shape != self.residuals.shape or self.points.shape[0] == 0:
+            raise InputError(f"points {self.points.shape} and residuals {self.residuals.shape} must be equal (m, 3)")
+        self.power = float(power)
+        self.iterations = int(iterations)
+
+    @property
+    def geometry(self) -> Geometry:
+        return self.base.geometry
+
+    def predict_error(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Residual error the geometric model leaves at poses (n, 3) -> (n, 3) [mm, mm, rad]."""
+        p, _ = as_batch(poses, 3, "poses")
+        return idw(self.points, self.residuals, p, self.power)
+
+    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        t, single = as_batch(target_poses, 3, "target_poses")
+        x = predistort(t, self.predict_error, self.iterations)
+        out = self.base.command(x)
+        return out[0] if single else out
+
+    def to_payload(self) -> dict:
+        return {"base": self.base.to_payload(), "points": self.points.tolist(), "residuals": self.residuals.tolist(),
+                "power": self.power, "iterations": self.iterations}
+
+    @classmethod
+    def from_payload(cls, payload: dict) -> "IDWCompensator":
+        return cls(GeometricCompensator.from_payload(payload["base"]), payload["points"], payload["residuals"],
+                   payload["power"], payload["iterations"])
+
+    def save(self, path: str | os.PathLike) -> None:
+        write_model_file(path, self.kind, self.to_payload())
+
+
+def _pose_rows(max_rows: int = 10**6) -> dict:
+    """JSON Schema of a list of (x_mm, y_mm, phi_rad) rows."""
+    return {"type": "array", "minItems": 1, "maxItems": max_rows,
+            "items": {"type": "array", "minItems": 3, "maxItems": 3, "items": {"type": "number"}}}
+
+
+#: Payload schema of the ``geometric+idw`` kind.
+IDW_SCHEMA: dict = {
+    "type": "object", "required": ["base", "points", "residuals", "power", "iterations"],
+    "additionalProperties": False,
+    "properties": {"base": GEOMETRIC_SCHEMA, "points": _pose_rows(), "residuals": _pose_rows(),
+                   "power": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_IDW_POWER},
+                   "iterations": {"type": "integer", "minimum": 0, "maximum": MAX_PREDISTORT_ITERATIONS}},
+}

@@ -1,0 +1,234 @@
+"""The model-file envelope (SPEC §8): a JSON document (format, versions, kind, payload) with a
+SHA-256 over all of it, and content-addressed sidecar files beside it (weights, policies).
+
+The payload is validated against its kind's JSON Schema before any field is used; a corrupt,
+edited, malformed or mismatched file is refused with one line. The hash is unkeyed: it detects
+corruption, not tampering; safety against a crafted file comes from loading nothing executable
+(no pickle) and accepting no value outside the schema.
+
+This module knows no compensator: :mod:`fourrrr.compensation.registry` tells it, once, which
+kinds exist and their schemas (:func:`register_kinds`), so that the io layer never imports the
+compensators above it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import os
+import re
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+from fourrrr.errors import InputError, ModelFileError
+from fourrrr.io.files import atomic_write_bytes, read_input_bytes
+
+FILE_FORMAT = "fourrrr-compensator"
+FILE_FORMAT_VERSION = 2  # 2: the checksum covers the whole envelope (kind and versions too)
+
+#: What the envelope is told by :func:`register_kinds`: kind -> a callable returning its payload's
+#: JSON Schema (the learned kinds build theirs on first use), in the order the errors list them,
+#: and the geometry version every file carries.
+_KIND_SCHEMAS: dict[str, Callable[[], dict]] = {}
+_GEOMETRY_VERSION: list[int] = []
+
+
+def register_kinds(schemas: Mapping[str, Callable[[], dict]], geometry_version: int) -> None:
+    """Tell the envelope every kind a model file may have and the geometry version it carries
+    (called by :mod:`fourrrr.compensation.registry` when it is imported)."""
+    _KIND_SCHEMAS.clear()
+    _KIND_SCHEMAS.update(schemas)
+    _GEOMETRY_VERSION[:] = [geometry_version]
+
+
+def _geometry_version() -> int:
+    if not _GEOMETRY_VERSION:  # a bug, not the user's: read or written before fourrrr.compensation was imported
+        raise RuntimeError("model_file: no kinds registered; import fourrrr.compensation first")
+    return _GEOMETRY_VERSION[0]
+
+
+#: Largest model JSON read [bytes]: a compensator's metadata is kilobytes (an IDW model of 10^5
+#: poses ~20 MB); anything larger is not one, and reading it whole would only cost memory.
+MAX_MODEL_FILE_BYTES = 64 * 2**20
+#: Largest weights / policy file beside a model JSON [bytes] (today's are < 0.3 MB).
+MAX_SIDECAR_BYTES = 256 * 2**20
+_ENVELOPE_FIELDS = ("format", "format_version", "geometry_version", "kind", "payload")
+
+
+def _canonical(obj: Any) -> bytes:
+    return json.dumps(obj, sort_keys=True, allow_nan=False, separators=(",", ":")).encode()
+
+
+def _digest(doc: dict) -> str:
+    """SHA-256 of every field of the envelope but the checksum itself: the kind and versions are
+    covered, not only the payload."""
+    return hashlib.sha256(_canonical({k: doc.get(k) for k in _ENVELOPE_FIELDS})).hexdigest()
+
+
+def sidecar_name(path: str | os.PathLike, data: bytes, suffix: str) -> str:
+    """Content-addressed name of a file beside the model JSON ``path``: ``<stem>-<sha256[:16]><suffix>``.
+    A new model's weights never overwrite the old model's, so the JSON's ``os.replace`` switches
+    from one whole model to the other."""
+    return f"{Path(path).stem}-{hashlib.sha256(data).hexdigest()[:16]}{suffix}"
+
+
+def write_model_file(path: str | os.PathLike, kind: str, payload: dict,
+                     sidecars: dict[str, tuple[str, bytes]] | None = None) -> Path:
+    """Save a compensator: ``sidecars`` (``{field: (suffix, bytes)}``, e.g. ``{"weights_file": (".pt", b)}``)
+    first, each under its content-addressed :func:`sidecar_name` (``payload[field]`` its name,
+    ``payload[<field minus _file>_sha256]`` its SHA-256), then the JSON envelope (format, versions,
+    kind, payload, checksum of all of them), each atomically. Sidecars of the model the JSON replaced
+    that the new one does not use are removed last: at every moment the file at ``path`` is a whole
+    model, the old one or the new one. Returns the JSON's path."""
+    path = Path(path)
+    payload = dict(payload)
+    new_sidecars: set[str] = set()
+    for field, (suffix, data) in (sidecars or {}).items():
+        name = sidecar_name(path, data, suffix)
+        atomic_write_bytes(path.parent / name, data)
+        payload[field] = name
+        payload[f"{field.removesuffix('_file')}_sha256"] = hashlib.sha256(data).hexdigest()
+        new_sidecars.add(name)
+    old_sidecars = _own_sidecars(path)
+    doc = {"format": FILE_FORMAT, "format_version": FILE_FORMAT_VERSION, "geometry_version": _geometry_version(),
+           "kind": kind, "payload": payload}
+    doc["sha256"] = _digest(doc)
+    atomic_write_bytes(path, json.dumps(doc, indent=1, allow_nan=False).encode())
+    new_sidecars |= {v for k, v in payload.items() if k.endswith("_file") and isinstance(v, str)}  # kept ones too
+    for name in old_sidecars - new_sidecars:
+        with contextlib.suppress(OSError):  # a stale file left behind costs disk, not correctness
+            (path.parent / name).unlink()
+    return path
+
+
+def _own_sidecars(path: Path) -> set[str]:
+    """Names of the content-addressed sidecars the model JSON at ``path`` now refers to (empty when
+    there is none, or it is not a readable model file of ours)."""
+    try:
+        doc = json.loads(path.read_bytes()) if path.is_file() else None
+    except (OSError, ValueError, RecursionError):
+        return set()
+    payload = doc.get("payload") if isinstance(doc, dict) else None
+    if not isinstance(payload, dict):
+        return set()
+    pattern = re.compile(re.escape(path.stem) + r"-[0-9a-f]{16}\.[A-Za-z0-9]+")
+    return {v for k, v in payload.items()
+            if k.endswith("_file") and isinstance(v, str) and pattern.fullmatch(v)}
+
+
+def _refuse_constant(name: str) -> float:
+    raise InputError(f"{name} is not a number JSON allows")
+
+
+def _finite_float(text: str) -> float:
+    v = float(text)
+    if not math.isfinite(v):
+        raise InputError(f"{text} overflows a float")
+    return v
+
+
+def parse_json(data: bytes, path: str | os.PathLike, what: str) -> Any:
+    """Strict JSON of a file we read: UTF-8, no NaN / Infinity, no number that overflows, nesting
+    within Python's limits; anything else a :class:`ModelFileError` naming ``path``."""
+    try:
+        return json.loads(data.decode("utf-8"), parse_constant=_refuse_constant, parse_float=_finite_float)
+    except UnicodeDecodeError as exc:
+        raise ModelFileError(f"{path}: not a {what} (not UTF-8 text: {exc.reason} at byte {exc.start})") from None
+    except RecursionError:
+        raise ModelFileError(f"{path}: not a {what} (JSON nested too deeply)") from None
+    except ValueError as exc:  # json.JSONDecodeError is one
+        raise ModelFileError(f"{path}: not a {what} (corrupt or not JSON: {exc})") from None
+
+
+def read_model_file(path: str | os.PathLike, kind: str | None = None) -> tuple[str, dict]:
+    """Read, verify and validate a compensator file; returns (kind, payload). With ``kind``, a file of
+    another kind is refused. The payload is checked against its kind's schema (:func:`register_kinds`) before
+    anyone uses it, so a loader sees only well-formed values."""
+    path = Path(path)
+    data = read_input_bytes(path, "model file", MAX_MODEL_FILE_BYTES, error=ModelFileError)
+    doc = parse_json(data, path, "fourrrr model file")
+    if not isinstance(doc, dict) or doc.get("format") != FILE_FORMAT:
+        raise ModelFileError(f"{path}: not a fourrrr compensator file (format field is {doc.get('format')!r})"
+                             if isinstance(doc, dict) else f"{path}: not a fourrrr compensator file")
+    if doc.get("format_version") != FILE_FORMAT_VERSION:
+        raise ModelFileError(f"{path}: file format version {doc.get('format_version')!r}, this fourrrr reads "
+                             f"{FILE_FORMAT_VERSION} (format 1 files, whose checksum did not cover the kind, are no longer "
+                             f"trusted); calibrate or train again")
+    geometry_version = _geometry_version()
+    if doc.get("geometry_version") != geometry_version:
+        raise ModelFileError(f"{path}: made for geometry version {doc.get('geometry_version')!r}, this fourrrr "
+                             f"uses {geometry_version}; recalibrate")
+    extra = sorted(set(doc) - set(_ENVELOPE_FIELDS) - {"sha256"})
+    if extra:
+        raise ModelFileError(f"{path}: unexpected field {extra[0]!r} in the model file")
+    if doc.get("sha256") != _digest(doc):
+        raise ModelFileError(f"{path}: checksum mismatch, the file is corrupt or was edited")
+    found = doc["kind"]
+    if found not in _KIND_SCHEMAS:
+        raise ModelFileError(f"{path}: unknown compensator kind {found!r}; known: {', '.join(_KIND_SCHEMAS)}")
+    if kind is not None and found != kind:
+        raise ModelFileError(f"{path}: a {found!r} model, not {kind!r}")
+    validate(doc["payload"], _KIND_SCHEMAS[found](), path, f"{found} model")
+    return found, doc["payload"]
+
+
+def validate(instance: Any, schema: dict, path: str | os.PathLike, what: str) -> None:
+    """Check ``instance`` against a JSON Schema; the first violation is a :class:`ModelFileError`
+    naming the file and the field path (``payload.base.points[3]``)."""
+    import jsonschema
+
+    error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(instance))
+    if error is not None:
+        where = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in error.absolute_path)
+        raise ModelFileError(f"{path}: {what}: field {where.lstrip('.') or '(top level)'}: {_short(error.message)}")
+
+
+def _short(message: str, limit: int = 160) -> str:
+    return message if len(message) <= limit else message[:limit] + " …"
+
+
+def metadata_fields(payload: dict, path: str | os.PathLike, kind: str, *names: str) -> tuple[Any, ...]:
+    """The values of ``names`` in a model file's payload, in order; a missing one is a
+    :class:`ModelFileError` naming the file, the kind and the field."""
+    missing = [name for name in names if name not in payload]
+    if missing:
+        raise ModelFileError(f"{path}: {kind} metadata lacks {missing[0]!r}")
+    return tuple(payload[name] for name in names)
+
+
+def read_sidecar(path: str | os.PathLike, field: str, name: str, digest: str, what: str) -> tuple[Path, bytes]:
+    """The file ``name`` (metadata field ``field``) beside the model file ``path``, read and checked
+    against the SHA-256 ``digest`` recorded for it; ``what`` names it in the errors. Returns (its path, its bytes)."""
+    path = Path(path)
+    if not isinstance(name, str) or Path(name).name != name or name in ("", ".", ".."):
+        raise ModelFileError(f"{path}: {field} must be a file name beside the JSON, got {name!r}")
+    side = path.parent / name
+    data = read_input_bytes(side, f"{what} file of {path}", MAX_SIDECAR_BYTES, error=ModelFileError)
+    if hashlib.sha256(data).hexdigest() != digest:
+        raise ModelFileError(f"{path}: {what} file {side} does not match the SHA-256 in the metadata "
+                             f"(corrupt, or from another training run)")
+    return side, data
+
+
+def model_files(path: str | os.PathLike) -> list[Path]:
+    """Every file a model reads: the JSON, its sidecars and, for a model built on another, that
+    model's files (``base_file``). Best effort on a bad file (what it names so far), so that an
+    output can be checked against them before the model is loaded and refused."""
+    path = Path(path)
+    out, todo = [], [path]
+    while todo and len(out) < 16:  # a base chain longer than this is a crafted loop
+        p = todo.pop()
+        out.append(p)
+        try:
+            small = p.is_file() and p.stat().st_size <= MAX_MODEL_FILE_BYTES
+            payload = json.loads(p.read_bytes()).get("payload", {}) if small else {}
+        except (OSError, ValueError, RecursionError, AttributeError):
+            continue
+        if not isinstance(payload, dict):
+            continue
+        for field, name in payload.items():
+            if field.endswith("_file") and isinstance(name, str) and name:
+                (todo if field == "base_file" else out).append(p.parent / name)
+    return out
