@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fourrrr.calibration.identification import POSE_SIGMA, calibrate
-from fourrrr.measure.campaign import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
+from fourrrr.calibration.outliers import POSE_SIGMA
+from fourrrr.compensation import calibrate
+from fourrrr.measure import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
 from fourrrr.robots.presets import make_robot
 
 SQUARE_HALF_WIDTH_MM = 60.0  # synthetic targets over the calibration plan's square [mm]
@@ -89,7 +90,8 @@ def _peak_mb() -> float:
 
 def child(data: str, what: str) -> None:
     """In a fresh process: load the rows, run one stage, print its figures as JSON."""
-    from fourrrr.calibration.identification import identify, parameter_scale, row_weights, stacked_jacobian
+    from fourrrr.calibration import identify, stacked_jacobian
+    from fourrrr.measure import parameter_scale, row_weights
     from fourrrr.determinism import single_threaded
     from fourrrr.model.geometry import Geometry
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from fourrrr import rl
 from fourrrr.compensation import ModelFileError, load, read_model_file
-from fourrrr.measure.campaign import TEST_POINTS
+from fourrrr.measure import TEST_POINTS
 from fourrrr.rl.actor import PolicyNet
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -3,7 +3,7 @@ Table V "before", and reducer transmission errors that the paper's method (linea
 identification + IDW) cannot remove, so that "after" looks like Table V too.
 
 Run: python scripts/tune_paper_preset.py [--trials N]. Prints the best candidate as Python
-literals for src/fourrrr/presets.py. Deterministic for a given --seed.
+literals for src/fourrrr/robots/presets.py. Deterministic for a given --seed.
 """
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from fourrrr.calibration.identification import calibrate
+from fourrrr.compensation import calibrate
 from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model.kinematics import forward, inverse
 from fourrrr.model.nongeometric import NonGeometric

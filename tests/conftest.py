@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 @pytest.fixture(scope="session")
 def paper_campaign():
     """The embedded paper robot (pymunk), measured on the paper's 48-pose plan: (robot, tracker, measurements)."""
-    from fourrrr.measure.campaign import CALIBRATION_PLAN, LaserTracker, run_campaign
+    from fourrrr.measure import CALIBRATION_PLAN, LaserTracker, run_campaign
     from fourrrr.robots.presets import make_robot
 
     robot = make_robot("paper", backend="pymunk", seed=0)

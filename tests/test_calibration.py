@@ -6,13 +6,14 @@ import numpy as np
 import pytest
 
 from fourrrr.calibration import identification as calibration
-from fourrrr.calibration.identification import (CalibrationError, OutlierError, calibrate, design_blocks, identify, minimum_poses,
-                                 observability_o1, outlier_threshold, parameter_scale, screen_outliers, select_poses,
+from fourrrr.calibration import outliers
+from fourrrr.calibration import (CalibrationError, OutlierError, identify, minimum_poses, outlier_threshold, screen_outliers,
                                  stacked_jacobian)
+from fourrrr.compensation import calibrate
 from fourrrr.model.geometry import N_PARAMS, PARAM_NAMES, Geometry, random_errors
 from fourrrr.model.kinematics import forward, inverse
-from fourrrr.measure.campaign import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, plan, run_campaign,
-                                 varied_phi_plan)
+from fourrrr.measure import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, design_blocks, observability_o1,
+                             parameter_scale, plan, run_campaign, select_poses, varied_phi_plan)
 
 PLANS = {"phi=0": CALIBRATION_PLAN, "varied-phi": varied_phi_plan()}
 
@@ -229,8 +230,8 @@ def test_clean_campaigns_flag_no_row(robot_seed):
     m = run_campaign(robot, LaserTracker(seed=[robot_seed, 1]), CALIBRATION_PLAN, progress=False)
     sc = screen_outliers(*_args(m), points=(m.m1, m.m2))
     assert sc.dropped == ()
-    assert max(sc.score.max(), sc.distance_score.max()) < sc.threshold / calibration.OUTLIER_MARGIN
-    assert np.all(sc.scale[:2] > 30 * calibration.POSE_SIGMA[:2])  # the robust scale took in the unmodelled errors
+    assert max(sc.score.max(), sc.distance_score.max()) < sc.threshold / outliers.OUTLIER_MARGIN
+    assert np.all(sc.scale[:2] > 30 * outliers.POSE_SIGMA[:2])  # the robust scale took in the unmodelled errors
 
 
 def test_outlier_threshold_is_bonferroni_with_margin():
@@ -242,7 +243,7 @@ def test_outlier_threshold_is_bonferroni_with_margin():
 
 def test_non_converged_fit_is_an_error_not_a_result(paper_campaign, monkeypatch):
     m = paper_campaign[2]
-    monkeypatch.setattr(calibration, "MAX_ITER", 3)  # the fit needs 8 here
+    monkeypatch.setattr(outliers, "MAX_ITER", 3)  # the fit needs 8 here
     with pytest.raises(CalibrationError, match="did not converge in 3 iterations"):
         calibrate(*_args(m), "geometric")
     with pytest.raises(CalibrationError, match=r"method 'ours'.*did not converge in 1 iterations.*last parameter step"):

@@ -7,7 +7,7 @@ import pytest
 
 from fourrrr.cli import main
 from fourrrr.compensation import load
-from fourrrr.measure.campaign import TEST_POINTS, read_commands_csv, write_csv, write_targets_csv
+from fourrrr.measure import TEST_POINTS, read_commands_csv, write_csv, write_targets_csv
 
 HEADER = "x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg,alpha4_deg,m1x_mm,m1y_mm,m2x_mm,m2y_mm"
 

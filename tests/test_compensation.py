@@ -12,7 +12,7 @@ from fourrrr.io import model_file
 from fourrrr.io.files import PathError
 from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model.kinematics import WorkspaceError, forward
-from fourrrr.measure.campaign import CALIBRATION_PLAN, TEST_POINTS
+from fourrrr.measure import CALIBRATION_PLAN, TEST_POINTS
 
 
 def test_geometric_compensation_with_true_geometry_is_exact():

@@ -21,7 +21,7 @@ from fourrrr.measure.cell import RobotCell, SimulatedCell
 from fourrrr.compensation import GeometricCompensator
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import chain_state, servo_jacobian
-from fourrrr.measure.campaign import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker
+from fourrrr.measure import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker
 from fourrrr.robots.presets import robot_spec
 from fourrrr.robots.analytic import AnalyticRobot
 from fourrrr_env.env import ALPHA_HOME_RAD, FourRRREnv, internal_force_direction

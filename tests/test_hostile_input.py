@@ -20,7 +20,7 @@ from fourrrr.compensation import GeometricCompensator, IDWCompensator, ModelFile
 from fourrrr.io import model_file
 from fourrrr.io.files import PathError
 from fourrrr.model.geometry import Geometry
-from fourrrr.measure.campaign import (CSVFormatError, MEASUREMENT_COLUMNS, Measurements, read_commands_csv, read_csv,
+from fourrrr.measure import (CSVFormatError, MEASUREMENT_COLUMNS, Measurements, read_commands_csv, read_csv,
                                  read_targets_csv, write_csv)
 
 READERS = (read_csv, read_targets_csv, read_commands_csv)
@@ -42,7 +42,7 @@ def _one_line(exc: BaseException) -> None:
 def good_csv(tmp_path_factory) -> bytes:
     """A plausible 12-pose campaign of the nominal robot, as CSV bytes."""
     from fourrrr.model.kinematics import inverse
-    from fourrrr.measure.campaign import LaserTracker, grid_plan
+    from fourrrr.measure import LaserTracker, grid_plan
 
     t = grid_plan(7, 60.0)[:12]
     m1, m2 = LaserTracker(seed=0).measure(t)
@@ -173,7 +173,7 @@ def test_model_loader_on_one_field_replaced(saved_models, data):
     """A real model with any one field replaced by arbitrary JSON, checksum recomputed: refused
     with one line, or loaded into a compensator that commands P1..P8 or refuses them in one line."""
     from fourrrr.model.kinematics import WorkspaceError
-    from fourrrr.measure.campaign import TEST_POINTS
+    from fourrrr.measure import TEST_POINTS
 
     name = data.draw(st.sampled_from(sorted(saved_models)))
     path, doc = saved_models[name]
@@ -236,7 +236,7 @@ def test_replacing_a_model_keeps_a_whole_model_at_every_step(tmp_path, monkeypat
     one loadable and unchanged; after the switch the new one loads, and the old weights file is gone."""
     from fourrrr.io import files as fileio
     from fourrrr.compensation import residual_mlp as learned
-    from fourrrr.measure.campaign import TEST_POINTS
+    from fourrrr.measure import TEST_POINTS
 
     old = compensation.load(MLP)
     new = learned.LearnedCompensator(old.geometry, old.variant, {k: v * 1.01 for k, v in old.params.items()},

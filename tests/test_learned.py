@@ -12,9 +12,9 @@ torch = pytest.importorskip("torch")
 import fourrrr.compensation as compensation  # noqa: E402
 
 from fourrrr.compensation import residual_mlp as learned
-from fourrrr.calibration.identification import calibrate  # noqa: E402
+from fourrrr.compensation import calibrate  # noqa: E402
 from fourrrr.model.geometry import Geometry, random_errors  # noqa: E402
-from fourrrr.measure.campaign import TEST_POINTS, LaserTracker, plan, run_campaign  # noqa: E402
+from fourrrr.measure import TEST_POINTS, LaserTracker, plan, run_campaign  # noqa: E402
 from fourrrr.model.nongeometric import NonGeometric  # noqa: E402
 from fourrrr.studies.story import evaluate  # noqa: E402
 from fourrrr.robots.analytic import AnalyticRobot  # noqa: E402

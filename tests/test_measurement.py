@@ -14,7 +14,7 @@ from fourrrr.cli import main
 from fourrrr.io.files import PathError
 from fourrrr.model.geometry import N_PARAMS, Geometry, random_errors
 from fourrrr.model.kinematics import forward, inverse
-from fourrrr.measure.campaign import (
+from fourrrr.measure import (
     CALIBRATION_PLAN, MEASUREMENT_COLUMNS, PLANS, TEST_POINT_NAMES, TEST_POINTS, CSVFormatError, LaserTracker,
     Measurements, dense_grid, grid_plan, pose_from_points, read_commands_csv, read_csv, read_targets_csv,
     run_campaign, varied_phi_plan, write_commands_csv, write_csv, write_targets_csv,
@@ -138,7 +138,7 @@ def test_other_plans():
     assert np.array_equal(v[:, :2], CALIBRATION_PLAN[:, :2])
     assert set(np.round(np.degrees(v[:, 2]), 12)) == {-2.0, 2.0}
     assert abs(np.sum(np.sign(v[:, 2]))) <= 2  # balanced
-    assert np.array_equal(PLANS["varied-phi"], v)
+    assert np.array_equal(PLANS["varied-phi"](), v)
     inverse(Geometry.nominal(), v)  # every pose reachable (raises otherwise)
     with pytest.raises(ValueError):
         grid_plan(1, 60.0)
@@ -281,7 +281,7 @@ def test_failed_write_never_clobbers(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="row 5.*duplicates row 2"):
         write_commands_csv(path, dup, good.alpha_cmd)
     # A failure at the last step (the rename) leaves the old file and no temp file.
-    import fourrrr.measure.campaign as mm
+    import fourrrr.measure.files as mm
 
     def boom(src, dst):
         raise OSError("disk gone")

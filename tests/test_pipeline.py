@@ -34,7 +34,7 @@ def test_mlp_beats_paper_method_over_five_robots():
 def test_minimum_training_poses_counts_the_reidentification_unknowns():
     """Geometry (20 identifiable at phi = 0, 28 with phi varied) plus 4 chains × 2h Fourier
     coefficients, 3 equations per pose; never below the calibration's own minimum."""
-    from fourrrr.measure.campaign import plan
+    from fourrrr.measure import plan
 
     flat, varied = plan("paper48"), plan("varied-phi")
     assert pipeline.minimum_training_poses(flat, 12) == 39  # ceil((20 + 96) / 3)
@@ -45,7 +45,7 @@ def test_minimum_training_poses_counts_the_reidentification_unknowns():
 
 def test_run_story_refuses_a_lab_csv_too_small_to_train_from(tmp_path):
     from fourrrr.calibration.identification import CalibrationError
-    from fourrrr.measure.campaign import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
+    from fourrrr.measure import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
     from fourrrr.robots.presets import make_robot
 
     m = run_campaign(make_robot("paper", backend="analytic"), LaserTracker(seed=1), CALIBRATION_PLAN[:19],

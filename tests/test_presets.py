@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fourrrr.calibration.identification import calibrate
-from fourrrr.measure.campaign import dense_grid, run_campaign
+from fourrrr.compensation import calibrate
+from fourrrr.measure import dense_grid, run_campaign
 from fourrrr.evaluation.metrics import PAPER_TABLE_V, error_stats
 from fourrrr.model.geometry import Geometry
 from fourrrr.robots.presets import make_robot, preset_geometry, robot_spec

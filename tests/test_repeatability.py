@@ -10,7 +10,7 @@ import pytest
 from fourrrr.cli import main
 from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model.kinematics import inverse
-from fourrrr.measure.campaign import LaserTracker
+from fourrrr.measure import LaserTracker
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.evaluation.repeatability import (
     ISO_POINT_NAMES, ISO_POINTS, KEYENCE_SIGMA_MM, PAPER_TABLE_III, iso9283, keyence_sensor, rp_stats,

@@ -151,7 +151,7 @@ def test_import_fourrrr_does_not_import_sb3():
 
 
 def test_approach_sequence_is_seeded_and_complete():
-    from fourrrr.measure.campaign import TEST_POINTS
+    from fourrrr.measure import TEST_POINTS
     from fourrrr.rl import approach_sequence
 
     seq, order = approach_sequence(20, seed=3)

@@ -36,7 +36,7 @@ from fourrrr.compensation import (GeometricCompensator, ModelFileError, load, re
                                   write_model_file)
 from fourrrr.model.geometry import Geometry  # noqa: E402
 from fourrrr.model.kinematics import WorkspaceError  # noqa: E402
-from fourrrr.measure.campaign import TEST_POINTS  # noqa: E402
+from fourrrr.measure import TEST_POINTS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"

@@ -23,7 +23,7 @@ from fourrrr.measure.cell import RobotCell, SimulatedCell, optional_attribute, r
 from fourrrr.compensation import Compensator, load as load_compensator
 from fourrrr.model.geometry import L3_MM, N_CHAINS, Geometry
 from fourrrr.model.kinematics import inverse
-from fourrrr.measure.campaign import LaserTracker, pose_from_points
+from fourrrr.measure import LaserTracker, pose_from_points
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.presets import PRESETS, robot_spec
 from fourrrr.robots.analytic import AnalyticRobot

@@ -9,6 +9,7 @@ import os
 import sys
 from typing import Callable
 
+from fourrrr.measure.plans import PLANS
 from fourrrr.robots.presets import PRESETS
 
 Handler = Callable[[argparse.Namespace], int]
@@ -60,14 +61,14 @@ def _add_measure(sub) -> None:
     p = sub.add_parser("measure", help="run a laser-tracker measurement campaign and write its CSV (SPEC §6, §10)")
     _add_robot_args(p)
     p.add_argument("-o", "--output", required=True, help="measurement CSV to write")
-    p.add_argument("--plan", default="paper48", choices=("paper48", "varied-phi", "optimal48"),
+    p.add_argument("--plan", default="paper48", choices=PLANS,
                    help="paper48: the paper's 48-pose grid at phi = 0 (default); varied-phi: same grid, phi ±2°")
     p.add_argument("--no-return-home", action="store_true", help="go straight from pose to pose (no home move)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     def handler(args) -> int:
         from fourrrr.io.files import check_output
-        from fourrrr.measure.campaign import LaserTracker, plan, run_campaign, write_csv
+        from fourrrr.measure import LaserTracker, plan, run_campaign, write_csv
         from fourrrr.robots.presets import make_robot
 
         check_output(args.output, "measurement CSV")
@@ -94,7 +95,7 @@ def _add_repeatability(sub) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     def handler(args) -> int:
-        from fourrrr.measure.campaign import LaserTracker
+        from fourrrr.measure import LaserTracker
         from fourrrr.robots.presets import make_robot
         from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
 
@@ -148,8 +149,9 @@ def _add_calibrate(sub) -> None:
                         "refuse the file, naming those rows)")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.calibration.identification import CalibrationError, calibrate
-        from fourrrr.measure.campaign import read_csv
+        from fourrrr.calibration import CalibrationError
+        from fourrrr.compensation.calibrate import calibrate
+        from fourrrr.measure import read_csv
 
         from fourrrr.io.files import check_output
 
@@ -179,7 +181,7 @@ def _add_compensate(sub) -> None:
         from fourrrr.compensation import load, model_files
         from fourrrr.io.files import check_output
         from fourrrr.model.kinematics import WorkspaceError
-        from fourrrr.measure.campaign import read_targets_csv, write_commands_csv
+        from fourrrr.measure import read_targets_csv, write_commands_csv
 
         check_output(args.out, "commands CSV", inputs=[args.targets, *model_files(args.model)])
         comp = load(args.model)
@@ -205,12 +207,12 @@ def _add_evaluate(sub) -> None:
                        description="Measure the calibration plan, calibrate nominal / paper / ours / ours + IDW, "
                                    "and evaluate each on the 8 held-out points and a dense grid (true errors).")
     _add_robot_args(p)
-    p.add_argument("--plan", default="paper48", choices=("paper48", "varied-phi", "optimal48"))
+    p.add_argument("--plan", default="paper48", choices=PLANS)
     p.add_argument("--dense", type=counting_int(2, 1001), default=25, help="dense grid side over the 120 mm square (default 25)")
 
     def run(args: argparse.Namespace) -> int:
         from fourrrr.evaluation.baseline import BASELINE_LABELS, baseline_study, table
-        from fourrrr.measure.campaign import TEST_POINTS, LaserTracker, plan
+        from fourrrr.measure import TEST_POINTS, LaserTracker, plan
         from fourrrr.evaluation.metrics import format_per_point
         from fourrrr.robots.presets import make_robot
 

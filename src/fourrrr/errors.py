@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 if TYPE_CHECKING:
-    from fourrrr.calibration.identification import OutlierScreen
+    from fourrrr.calibration.outliers import OutlierScreen
 
 
 class FourrrrError(Exception):

@@ -1,6 +1,9 @@
-"""Model-based calibration: identification and sensitivity (GESI)."""
+"""Model-based calibration: identification, the outlier test, re-identification, sensitivity (GESI)."""
 
-from fourrrr.calibration.identification import CalibrationError, Identifiability, Identification, OutlierError, OutlierScreen, calibrate, check_pose_count, design_blocks, identifiable_parameters, identify, minimum_poses, observability_o1, outlier_threshold, parameter_scale, predicted_errors, residual, row_weights, screen_outliers, select_poses, stacked_jacobian
+from fourrrr.calibration.identification import COMPENSATION_METHODS, METHODS, Identifiability, Identification, check_pose_count, identifiable_parameters, identify, minimum_poses, predicted_errors, residual, stacked_jacobian
+from fourrrr.calibration.outliers import OutlierScreen, identify_screened, outlier_threshold, screen_outliers
+from fourrrr.calibration.reidentify import EPS_SCALE_RAD, JointBasis, Reidentification, reidentify
 from fourrrr.calibration.sensitivity import GesiResult, figures, gesi, plot_gesi, workspace_grid
+from fourrrr.errors import CalibrationError, OutlierError
 
-__all__ = ['CalibrationError', 'GesiResult', 'Identifiability', 'Identification', 'OutlierError', 'OutlierScreen', 'calibrate', 'check_pose_count', 'design_blocks', 'figures', 'gesi', 'identifiable_parameters', 'identify', 'minimum_poses', 'observability_o1', 'outlier_threshold', 'parameter_scale', 'plot_gesi', 'predicted_errors', 'residual', 'row_weights', 'screen_outliers', 'select_poses', 'stacked_jacobian', 'workspace_grid']
+__all__ = ['COMPENSATION_METHODS', 'EPS_SCALE_RAD', 'METHODS', 'CalibrationError', 'GesiResult', 'Identifiability', 'Identification', 'JointBasis', 'OutlierError', 'OutlierScreen', 'Reidentification', 'check_pose_count', 'figures', 'gesi', 'identifiable_parameters', 'identify', 'identify_screened', 'minimum_poses', 'outlier_threshold', 'plot_gesi', 'predicted_errors', 'reidentify', 'residual', 'screen_outliers', 'stacked_jacobian', 'workspace_grid']

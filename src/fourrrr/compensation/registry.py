@@ -89,7 +89,7 @@ class FitContext:
     def calibrate(self, method: str) -> tuple[Compensator, Any]:
         """``calibration.calibrate`` of ``method`` on the campaign: (compensator, identification)."""
         if method not in self.calibrations:
-            from fourrrr.calibration.identification import calibrate
+            from fourrrr.compensation.calibrate import calibrate
 
             m = self.measurements
             self.calibrations[method] = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)

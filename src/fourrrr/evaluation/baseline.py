@@ -11,10 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration.identification import calibrate
+from fourrrr.compensation import calibrate
 from fourrrr.compensation import Compensator, GeometricCompensator
 from fourrrr.model.geometry import Geometry
-from fourrrr.measure.campaign import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid,
+from fourrrr.measure import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid,
                                  run_campaign)
 from fourrrr.evaluation.metrics import ErrorStats, error_stats, format_table_v
 from fourrrr.errors import InputError

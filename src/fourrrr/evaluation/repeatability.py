@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import inverse
-from fourrrr.measure.campaign import LaserTracker, pose_from_points
+from fourrrr.measure import LaserTracker, pose_from_points
 from fourrrr.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]

@@ -37,7 +37,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.model.geometry import Geometry
-from fourrrr.measure.campaign import LaserTracker
+from fourrrr.measure.tracker import LaserTracker
 from fourrrr.robots.analytic import Robot, check_command
 from fourrrr.errors import InputError
 

@@ -36,6 +36,10 @@ IS_ANGLE: npt.NDArray[np.bool_] = np.array([u == "rad" for u in PARAM_UNITS])
 
 # Index of each parameter kind inside a chain's 7-block.
 I_DALPHA, I_DL1, I_DBETA, I_DL3, I_DXO, I_DYO, I_DL2 = range(PARAMS_PER_CHAIN)
+#: Indices of the four joint offsets dalpha_1..dalpha_4 in the 28-vector.
+DALPHA_INDEX: npt.NDArray[np.intp] = np.arange(N_CHAINS) * PARAMS_PER_CHAIN + I_DALPHA
+#: Where a pose error's phi is weighed with its x, y: as the arc it sweeps on the platform circle [mm/rad].
+ORIENTATION_ARC_MM_PER_RAD = L3_MM
 
 #: Version of the geometry definition; saved models record it and refuse a mismatch.
 GEOMETRY_VERSION = 1

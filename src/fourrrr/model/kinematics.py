@@ -57,7 +57,8 @@ _COLUMN_NAMES: dict[int, tuple[str, ...]] = {3: ("x [mm]", "y [mm]", "phi [rad]"
                                              2: ("x [mm]", "y [mm]")}
 
 
-def _wrap(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+def wrap_angle(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Angles [rad] wrapped to [-pi, pi)."""
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
@@ -101,7 +102,7 @@ def chain_state(geometry: Geometry, poses: npt.NDArray[np.float64], mode: int = 
         cos_arg = (g.L1 ** 2 + dist ** 2 - g.L2 ** 2) / (2 * g.L1 * dist)  # inf/nan: refused by _check_reach
     ref = _HOME_REF[mode]
     alpha = np.arctan2(d[..., 1], d[..., 0]) + mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
-    alpha = ref + _wrap(alpha - ref)
+    alpha = ref + wrap_angle(alpha - ref)
     bx = g.base[None, :, 0] + g.L1 * np.cos(alpha)
     by = g.base[None, :, 1] + g.L1 * np.sin(alpha)
     theta = np.arctan2(c[..., 1] - by, c[..., 0] - bx)
@@ -186,7 +187,7 @@ def _linear_start(g: Geometry, alpha_true: npt.NDArray[np.float64], mode: int) -
     """First guess: the nominal robot's home Jacobian applied to the angle change."""
     if mode not in _HOME_PINV:
         _HOME_PINV[mode] = _home_pinv(mode)
-    return _wrap(alpha_true - _HOME_REF[mode][None, :]) @ _HOME_PINV[mode].T
+    return wrap_angle(alpha_true - _HOME_REF[mode][None, :]) @ _HOME_PINV[mode].T
 
 
 def _terms(g: Geometry, p: npt.NDArray[np.float64], alpha_true: npt.NDArray[np.float64], model: str,
@@ -207,8 +208,8 @@ def _terms(g: Geometry, p: npt.NDArray[np.float64], alpha_true: npt.NDArray[np.f
     if model == "servo":
         ref = _HOME_REF[mode]
         alpha = np.arctan2(dy, dx) + mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
-        alpha = ref + _wrap(alpha - ref)
-        r = _wrap(alpha - alpha_true)
+        alpha = ref + wrap_angle(alpha - ref)
+        r = wrap_angle(alpha - alpha_true)
     else:
         alpha = alpha_true
     ca, sa = np.cos(alpha), np.sin(alpha)

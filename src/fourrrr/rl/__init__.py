@@ -62,7 +62,7 @@ from fourrrr.compensation import (KINDS, Compensator, ModelFileError, load as lo
                                   read_sidecar, sidecar_name, validate, write_model_file)
 from fourrrr.model.geometry import N_CHAINS
 from fourrrr.model.kinematics import as_batch as _as_batch
-from fourrrr.measure.campaign import TEST_POINTS, LaserTracker
+from fourrrr.measure import TEST_POINTS, LaserTracker
 from fourrrr.rl.actor import (SQUASHED, WEIGHTS_FORMAT, ActorError, PolicyNet,
                               architecture_schema as actor_architecture_schema)
 from fourrrr.errors import InputError, MissingDependencyError
@@ -751,7 +751,7 @@ def _commands(comp: Compensator | None, seq: FloatArray) -> FloatArray:
 def run_sequence(cmds: FloatArray, targets: FloatArray, *, preset: str = "paper", backend: str = "pymunk",
                  seed: int = 0) -> dict[str, FloatArray]:
     """Move a fresh robot cell (noise streams from ``seed``) through ``cmds``; true and measured errors (n, 3)."""
-    from fourrrr.measure.campaign import pose_from_points
+    from fourrrr.measure import pose_from_points
 
     cell = _cell(preset, backend, seed)
     true = np.empty_like(targets)

@@ -335,7 +335,7 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     from fourrrr.studies import story as pipeline
     from fourrrr.calibration.identification import identify
     from fourrrr.compensation.residual_mlp import TrainConfig
-    from fourrrr.measure.campaign import LaserTracker, plan as named_plan, run_campaign
+    from fourrrr.measure import LaserTracker, plan as named_plan, run_campaign
     from fourrrr.calibration.sensitivity import workspace_grid
 
     t = time.perf_counter()
@@ -453,7 +453,7 @@ def _result_validators() -> dict:
     """Job function -> a jsonschema validator of its result."""
     import jsonschema
 
-    from fourrrr.measure.campaign import TEST_POINTS
+    from fourrrr.measure import TEST_POINTS
     from fourrrr.evaluation.metrics import ErrorStats
 
     stats = _fields({f.name: _INT if f.type in (int, "int") else _NUM_OR_NAN for f in fields(ErrorStats)})
@@ -884,7 +884,7 @@ def assemble(cfg: StudyConfig, jobs: list[_Job], results: dict[str, dict], code:
     rl_info = {"policies": [j.extra["policy"] for j, _ in rl_jobs],
                "results": {j.name: {k: r.get(k) for k in ("policy", "robot_seed", "seed", "stats", "error",
                                                           "map_error")} for j, r in rl_jobs}}
-    from fourrrr.measure.campaign import TEST_POINTS
+    from fourrrr.measure import TEST_POINTS
     from fourrrr.evaluation.metrics import PAPER_TABLE_V
     from fourrrr.evaluation.repeatability import PAPER_TABLE_III
 

@@ -21,11 +21,11 @@ import numpy.typing as npt
 from fourrrr.evaluation import baseline as evaluation
 
 from fourrrr.evaluation import metrics
-from fourrrr.calibration.identification import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
+from fourrrr.calibration import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.model.geometry import N_CHAINS, Geometry
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
-from fourrrr.measure.campaign import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
+from fourrrr.measure import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
 from fourrrr.errors import InputError
 
 SQUARE_HALF_WIDTH_MM = 60.0

@@ -1,0 +1,346 @@
+"""The outlier test of a campaign: every measured pose against the geometric fit of the others.
+
+``fourrrr.compensation.calibrate`` (through :func:`identify_screened`) tests every measured pose against the others before it trusts them
+(:func:`screen_outliers`): the pose residual (δx, δy, δφ) of Eq. 12 against the geometric fit
+of the *other* rows (a core fit that no suspect row pulls), standardised by a robust residual
+scale that is never below the tracker's noise, against a Bonferroni bound over the 3n residuals
+with a margin for the unmodelled (transmission) errors a real robot leaves; with the tracker
+points known, also the distance of the two points, fixed on the platform. Rows beyond the bound
+are refused with an :class:`OutlierError` naming them, or, with ``drop_outliers=True``, left out
+of the fit. :func:`minimum_poses` says how many poses a plan needs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from statistics import NormalDist
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.calibration.identification import (MAX_ITER, RANK_RTOL_WEIGHTED, Identification, _Fit, _Subspace,
+                                                _as_arrays, _fit_ours, _lapack_svd, _not_converged, check_pose_count,
+                                                identifiable_parameters, identify)
+from fourrrr.determinism import single_threaded
+from fourrrr.errors import CalibrationError, OutlierError
+from fourrrr.measure import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker, design_blocks, pose_from_points, row_weights
+from fourrrr.model.geometry import N_PARAMS, Geometry
+from fourrrr.model.kinematics import forward
+
+#: Tracker noise of one measured pose (δx [mm], δy [mm], δφ [rad]): SPEC §6's per-axis σ, and the
+#: orientation noise of Eq. 12 from the tracker's own formula.
+POSE_SIGMA = np.array([TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker(seed=0).sigma_phi_rad])
+MAD_TO_SIGMA = 1.4826  # 1 / Φ⁻¹(3/4): a Gaussian's median absolute value times this is its σ [-]
+OUTLIER_ALPHA = 1e-3  # family-wise false-alarm probability of the test, were the residuals Gaussian [-]
+# The residual a geometric fit leaves on a real robot is a smooth systematic field (the reducers'
+# transmission error), not Gaussian noise. The margin a clean campaign needs (its largest score
+# against the Gaussian Bonferroni bound, through screen_outliers), measured with the analytic backend
+# on drawn 'paper' robots: paper48 and varied-phi at most 0.98 (500 robots each), Halton 24 and 30
+# poses 1.8 and 1.3 (500 each), the D-optimal optimal48 2.04 (1,000; at a pose it samples alone,
+# e.g. (-30, -60, +2°), whose transmission error no other pose shows). 2.5 keeps them all in with 20 %
+# to spare. On the embedded robot (residual scale ~60 µm and 0.06°) a 1 mm error of m1x_mm or m2x_mm
+# is then caught in every row (by the points' distance), of m1y_mm in 45-47 of 48 rows; an error of
+# O2' across the platform (m2y_mm, orientation only) from 1.5 mm (0.86°) on.
+OUTLIER_MARGIN = 2.5
+LEVERAGE_FLOOR = 1e-12  # eigenvalues of I - H below this: a direction one pose alone determines [-]
+MAX_LISTED_ROWS = 10  # an outlier message names at most this many rows
+
+
+@dataclass(frozen=True)
+class OutlierScreen:
+    """The outlier test of a campaign (see :func:`screen_outliers`).
+
+    residuals: (n, 3) each row's measured pose minus the pose that the fit of the *other* rows
+    predicts for its commands [mm, mm, rad] (linearised for a row in the fit, exact for a row left
+    out). scale: (3,) the robust residual scale per DOF [mm, mm, rad], never below the tracker noise
+    ``POSE_SIGMA``. score: (n,) each row's largest standardised pose residual [-]; threshold: the
+    bound on it and on ``distance_score`` [-]. dropped: 0-based indices of the rows the fit leaves
+    out, ascending. With the tracker points known: distance_score (n,) [-] and distance_offset
+    (n,) [mm], how far |O2' - O1'| of each row is from the campaign's median; point_offsets (n, 2)
+    [mm], how far the measured O1', O2' lie from where the fit of the other rows puts them.
+    """
+
+    residuals: npt.NDArray[np.float64]
+    scale: npt.NDArray[np.float64]
+    score: npt.NDArray[np.float64]
+    threshold: float
+    dropped: tuple[int, ...]
+    distance_score: npt.NDArray[np.float64] | None = None
+    distance_offset: npt.NDArray[np.float64] | None = None
+    point_offsets: npt.NDArray[np.float64] | None = None
+
+    @property
+    def kept(self) -> npt.NDArray[np.bool_]:
+        """(n,) True for the rows the fit uses."""
+        keep = np.ones(self.score.shape[0], dtype=bool)
+        keep[list(self.dropped)] = False
+        return keep
+
+    def describe_rows(self, targets: npt.NDArray[np.float64], rows: tuple[int, ...] | None = None) -> list[str]:
+        """Each row (default: the dropped ones) in words, e.g. ``row 17 (x_mm=-20, y_mm=-20, phi_deg=0):
+        9.932 mm from the fit of the others (δx +9.932 mm, δy -0.072 mm, δφ +0.0319°; 174× the residual
+        scale), O1' (m1x_mm, m1y_mm) 9.932 mm off, O2' (m2x_mm, m2y_mm) 0.079 mm off, |O2' - O1'|
+        -9.998 mm from the campaign's median``; at most ``MAX_LISTED_ROWS`` of them, then ``and N more``."""
+        rows = self.dropped if rows is None else rows
+        parts = []
+        for i in rows[:MAX_LISTED_ROWS]:
+            x, y, phi = targets[i]
+            ex, ey, ephi = self.residuals[i]
+            text = (f"row {i + 1} (x_mm={x:g}, y_mm={y:g}, phi_deg={np.degrees(phi):g}): {np.hypot(ex, ey):.3f} mm "
+                    f"from the fit of the others (δx {ex:+.3f} mm, δy {ey:+.3f} mm, δφ {np.degrees(ephi):+.4f}°; "
+                    f"{self.score[i]:.1f}× the residual scale)")
+            if self.point_offsets is not None and self.distance_offset is not None:
+                text += (f", O1' (m1x_mm, m1y_mm) {self.point_offsets[i, 0]:.3f} mm off, O2' (m2x_mm, m2y_mm) "
+                         f"{self.point_offsets[i, 1]:.3f} mm off, |O2' - O1'| {self.distance_offset[i]:+.3f} mm "
+                         f"from the campaign's median")
+            parts.append(text)
+        if len(rows) > MAX_LISTED_ROWS:
+            parts.append(f"and {len(rows) - MAX_LISTED_ROWS} more")
+        return parts
+
+    def scale_text(self) -> str:
+        """The residual scale and the bound, in words."""
+        return (f"residual scale {self.scale[0] * 1e3:.1f} µm, {self.scale[1] * 1e3:.1f} µm, "
+                f"{np.degrees(self.scale[2]):.4f}° (x, y, phi), bound {self.threshold:.2f}× that")
+
+    def error(self, targets: npt.NDArray[np.float64]) -> OutlierError:
+        """The refusal of the dropped rows: one line naming each (see :meth:`describe_rows`), and what to do."""
+        k = len(self.dropped)
+        return OutlierError(
+            f"{k} measured pose{'s' if k > 1 else ''} of {self.score.shape[0]} disagree{'' if k > 1 else 's'} with the "
+            f"geometric fit of the others beyond the tracker noise and the unmodelled errors ({self.scale_text()}): "
+            f"{'; '.join(self.describe_rows(targets))}; check {'these rows' if k > 1 else 'that row'}, or drop "
+            f"{'them' if k > 1 else 'it'} explicitly (--drop-outliers)", self)
+
+
+def outlier_threshold(n_poses: int) -> float:
+    """Bound on a pose's largest standardised residual [-]: the Gaussian Bonferroni bound over the
+    3 n residuals at family-wise ``OUTLIER_ALPHA`` (two-sided), times ``OUTLIER_MARGIN``.
+    n = 48: 11.24; 10,000: 13.81; 1,000,000: 15.71."""
+    # the lower tail, accurate for the tiny probabilities of large n (stdlib: scipy.stats costs 1.5 s to import)
+    return OUTLIER_MARGIN * -NormalDist().inv_cdf(OUTLIER_ALPHA / (2 * 3 * n_poses))
+
+
+def _leave_one_out(wr: npt.NDArray[np.float64], kept: npt.NDArray[np.bool_], sub: _Subspace,
+                   a_out: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Each row against the fit of the others, in noise-weighted units.
+
+    wr: (n, 3) weighted residuals of every row against the fit of the ``kept`` rows; sub: that
+    fit's identifiable subspace (u: the kept rows in order); a_out: (n - k, 3, 28) weighted, scaled
+    Jacobian of the rows left out. Returns e (n, 3), the measured pose minus what the fit of the
+    other rows predicts (linearised), and b (n, 3), e standardised by its own covariance, whose
+    components have the residual noise's spread wherever the pose sits in the plan.
+    """
+    n = wr.shape[0]
+    m = np.empty((n, 3, 3))
+    uk = sub.u.reshape(-1, 3, sub.u.shape[1])
+    # A row in the fit keeps only (I - H_ii) r of its error (H the hat matrix, H_ii its 3 × 3 block):
+    # e = (I - H_ii)⁻¹ r, Cov e ∝ (I - H_ii)⁻¹. A row left out: e = r, Cov e ∝ I + G_jj, its own noise
+    # plus the fit's prediction error there (G_jj = a_j (AᵀA)⁺ a_jᵀ). Either way b = M^-½ r.
+    m[kept] = np.eye(3) - np.einsum("nir,njr->nij", uk, uk)
+    if a_out.shape[0]:
+        g = np.einsum("nia,ar->nir", a_out, sub.v / sub.s)
+        m[~kept] = np.eye(3) + np.einsum("nir,njr->nij", g, g)
+    ev, vec = np.linalg.eigh(m)
+    ev = np.maximum(ev, LEVERAGE_FLOOR)
+    proj = np.einsum("nji,nj->ni", vec, wr)  # wr in M's eigenbasis
+    b = np.einsum("nij,nj->ni", vec, proj / np.sqrt(ev))
+    e = np.where(kept[:, None], np.einsum("nij,nj->ni", vec, proj / ev), wr)
+    return e, b
+
+
+def _worst(kept: npt.NDArray[np.bool_], score: npt.NDArray[np.float64], bound: float) -> int | None:
+    """The kept row of largest score beyond ``bound``, or None."""
+    idx = np.flatnonzero(kept & (score > bound))
+    return int(idx[np.argmax(score[idx])]) if idx.size else None
+
+
+def _distances(points: tuple[npt.ArrayLike, npt.ArrayLike]) -> tuple[npt.NDArray[np.float64], ...]:
+    """Rigid-body check of the tracker points: both sit on the platform, so |O2' - O1'| is the same
+    in every row up to the tracker noise. This sees what the pose cannot: at phi = 0 an error along
+    O1'O2' (m2x_mm) leaves Eq. 12's pose unchanged to first order.
+
+    points: (m1, m2), (n, 2) each [mm]. Returns each row's distance minus the campaign's median (n,)
+    [mm], the same in units of its robust scale (n,) [-], and the median (a 0-d array) [mm].
+    """
+    a, b = (np.asarray(v, dtype=np.float64).reshape(-1, 2) for v in points)
+    dist = np.hypot(*(b - a).T)
+    mid = np.median(dist)
+    # along O1'O2' each point has at most the larger axis noise: σ_d <= sqrt(2) max(σx, σy)
+    sigma = np.sqrt(2.0) * max(TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM)
+    scale = max(sigma, MAD_TO_SIGMA * float(np.median(np.abs(dist - mid))))
+    return dist - mid, np.abs(dist - mid) / scale, mid
+
+
+def _point_offsets(points: tuple[npt.ArrayLike, npt.ArrayLike], residuals: npt.NDArray[np.float64],
+                   offset_mm: float) -> npt.NDArray[np.float64]:
+    """How far the measured O1', O2' (points: (n, 2) each [mm]) lie from where the fit of the other
+    rows puts them (its pose: measured minus ``residuals`` (n, 3), O2' ``offset_mm`` along X'):
+    (n, 2) [mm]."""
+    a, b = (np.asarray(v, dtype=np.float64).reshape(-1, 2) for v in points)
+    pose = pose_from_points(a, b) - residuals
+    o2 = pose[:, :2] + offset_mm * np.column_stack([np.cos(pose[:, 2]), np.sin(pose[:, 2])])
+    return np.column_stack([np.hypot(*(a - pose[:, :2]).T), np.hypot(*(b - o2).T)])
+
+
+def _screen(base: Geometry, targets: npt.NDArray[np.float64], alpha_cmd: npt.NDArray[np.float64],
+            measured: npt.NDArray[np.float64], max_iter: int,
+            points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> tuple[OutlierScreen, _Fit]:
+    """The outlier test (see :func:`screen_outliers`). Returns the screen and the final fit of method
+    "ours" on the rows it keeps (the same computation as ``identify`` on them)."""
+    n = measured.shape[0]
+    bound = outlier_threshold(n)
+    trim = bound / OUTLIER_MARGIN  # the Gaussian bound: rows beyond it stay out of the core fit
+    w3 = row_weights(1)
+    dist_off = dist_score = None
+    if points is None:
+        testable = np.ones(n, dtype=bool)
+    else:
+        dist_off, dist_score, mid = _distances(points)
+        testable = dist_score <= bound  # two points not the platform's distance apart: out, whatever the pose
+    kept = testable.copy()
+    if dist_score is not None and kept.sum() < identifiable_parameters(targets[kept]):
+        worst = np.argsort(-dist_score)[:MAX_LISTED_ROWS]
+        raise CalibrationError(
+            f"{n - int(kept.sum())} of {n} rows have their two tracker points not the platform's fixed distance "
+            f"apart (the campaign's median {float(mid):.3f} mm), too many to drop: check the tracker data; worst: "
+            + ", ".join(f"row {j + 1} ({dist_off[j]:+.3f} mm)" for j in worst))
+
+    def judge(wr, sub, a_out):
+        """Leave-one-out residuals (n, 3) [mm, mm, rad], their scale (3,), pose score (n,), row score (n,)."""
+        e, b = _leave_one_out(wr, kept, sub, a_out)
+        e, b = e / w3, b / w3  # back to mm, mm, rad
+        # robust scale over every testable row (rows out of the fit too: the median does not care, and
+        # the scale cannot shrink as rows leave the core), never below the tracker's noise
+        scale = np.maximum(POSE_SIGMA, MAD_TO_SIGMA * np.median(np.abs(b[testable]), axis=0))
+        pose_score = np.max(np.abs(b) / scale, axis=1)
+        return e, scale, pose_score, pose_score if dist_score is None else np.maximum(pose_score, dist_score)
+
+    def result(judged, dropped):
+        e, scale, pose_score, _ = judged
+        return OutlierScreen(e, scale, pose_score, bound, dropped, dist_score, dist_off,
+                             None if points is None else _point_offsets(points, e, float(mid)))
+
+    def trim_worst(score) -> bool:
+        """Leave the worst kept row beyond the Gaussian bound out of the core fit, if enough rows stay."""
+        i = _worst(kept, score, trim)
+        if i is None:
+            return False
+        keep = kept.copy()
+        keep[i] = False
+        if keep.sum() < identifiable_parameters(targets[keep]):
+            return False  # the core is as small as a fit allows: judge with it
+        kept[i] = False
+        return True
+
+    def enough(judged, keep):
+        left = int(keep.sum())
+        if left < identifiable_parameters(targets[keep]):
+            rows = tuple(sorted(int(j) for j in np.argsort(-judged[3])[:n - left]))
+            worst = "; ".join(result(judged, rows).describe_rows(targets))
+            raise CalibrationError(
+                f"{n - left} of {n} measured poses disagree with the fit of the rest, too many to drop (fewer than "
+                f"the {identifiable_parameters(targets[keep])} poses a fit needs would be left): the data do not fit "
+                f"this robot's model (wrong robot description, units or commands?); worst: {worst}")
+
+    def fit_nonlinear():
+        sel = slice(None) if kept.all() else kept
+        fit = _fit_ours(base, alpha_cmd[sel], measured[sel], max_iter)
+        model = fit.identification.geometry
+        pred = forward(model, alpha_cmd, initial=measured)
+        a_out = np.empty((0, 3, N_PARAMS)) if kept.all() else design_blocks(pred[~kept], model)
+        return fit, judge((measured - pred) * w3, fit.subspace, a_out)
+
+    # The core fit: one at a time, the worst row beyond the Gaussian bound leaves the fit, which is
+    # repeated, so that no wrong row pulls the fit (and with it the others' residuals and their scale)
+    # while the rows are judged. First linear about the nominal model (the first Gauss-Newton step),
+    # so that a gross outlier cannot steer the nonlinear fit (measured: a 10 mm one drives it to a
+    # geometry that cannot assemble); then nonlinear. (On clean paper48 campaigns no row leaves it.)
+    pred0 = forward(base, alpha_cmd, initial=measured)
+    a0 = design_blocks(pred0, base)
+    wr0 = (measured - pred0) * w3
+    while True:
+        ak = (a0 if kept.all() else a0[kept]).reshape(-1, N_PARAMS)
+        u, s, vt = _lapack_svd(ak, full=ak.shape[0] < ak.shape[1])  # only a screen: economy always
+        rank = int(np.sum(s > RANK_RTOL_WEIGHTED * s[0]))
+        sub = _Subspace(u[:, :rank], s[:rank], vt[:rank].T)
+        del u, ak
+        step = sub.v @ ((sub.u.T @ wr0[kept].reshape(-1)) / sub.s)
+        if not trim_worst(judge(wr0 - a0 @ step, sub, a0[~kept])[3]):
+            break
+    del a0, sub
+    while True:
+        fit, judged = fit_nonlinear()
+        if not trim_worst(judged[3]):
+            break
+
+    # The verdict: the rows left out come back one at a time, the one most consistent with the fit of
+    # the rows in first (a forward search), each time fitted again, until the next one lies beyond the
+    # bound (the Gaussian one with the margin for unmodelled errors): those left are the outliers. One
+    # at a time, because clean rows left out together (an isolated pose and its nearest neighbour)
+    # see each other's help only once both are back.
+    while True:
+        outside = np.flatnonzero(testable & ~kept)
+        if not outside.size:
+            break
+        j = int(outside[np.argmin(judged[3][outside])])
+        if judged[3][j] > bound:
+            break
+        kept[j] = True
+        fit, judged = fit_nonlinear()
+    enough(judged, kept)
+    if not fit.converged:
+        raise _not_converged(fit, max_iter)
+    return result(judged, tuple(int(j) for j in np.flatnonzero(~kept))), fit
+
+
+@single_threaded
+def screen_outliers(targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike, measured: npt.ArrayLike,
+                    nominal: Geometry | None = None, max_iter: int = MAX_ITER,
+                    points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> OutlierScreen:
+    """Test every measured pose against the geometric fit (method "ours") of the others.
+
+    Per row, the pose residual (δx, δy, δφ) against the fit of the other rows, standardised by its
+    own covariance (a pose's leverage in the plan) and by a robust residual scale per DOF: the
+    larger of the tracker noise ``POSE_SIGMA`` and the median absolute standardised residual
+    (× ``MAD_TO_SIGMA``), which takes in the unmodelled errors a real robot leaves (the paper
+    robot's: ~50-190 µm after a geometric fit, 50-180 times the tracker's 1 µm). The rows are judged
+    against a core fit: one at a time, the worst row beyond the Gaussian Bonferroni bound leaves the
+    fit and the fit is repeated (linear about the nominal model first, so that a gross outlier cannot
+    steer the nonlinear fit), so that no wrong row can pull the fit and hide itself or swell the
+    others' residuals. A row whose largest standardised residual against the core fit exceeds
+    :func:`outlier_threshold` (that bound times ``OUTLIER_MARGIN``) is an outlier; every other row
+    comes back for the final fit. targets, alpha_cmd, measured as :func:`identify`. points: the
+    measured tracker points (m1, m2), (n, 2) each [mm], if known: then a row whose two points are not
+    the platform's fixed distance apart (robust scale, never below the tracker noise, same bound) is
+    an outlier too, whatever its pose (at phi = 0 a wrong m2x_mm leaves the pose unchanged), and the
+    messages say how far each point is off. Raises :class:`CalibrationError` when the final fit does
+    not converge, or when so many rows disagree that fewer poses than a fit needs would be left.
+    """
+    base = nominal if nominal is not None else Geometry.nominal()
+    t, a, m = _as_arrays(targets, alpha_cmd, measured)
+    check_pose_count(t, "ours")
+    return _screen(base, t, a, m, max_iter, points)[0]
+
+
+@single_threaded
+def identify_screened(targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike, measured: npt.ArrayLike,
+                      method: str = "ours", nominal: Geometry | None = None, *, drop_outliers: bool = False,
+                      points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> Identification:
+    """:func:`identify` after the outlier test (:func:`screen_outliers`), the identification a
+    calibration trusts. Outliers raise :class:`OutlierError` naming them; with ``drop_outliers`` they
+    are left out of the fit and ``screen.dropped`` names them (``screen.kept``: the rows it used).
+    targets, alpha_cmd, measured, points as :func:`screen_outliers`; method ``"paper"`` or ``"ours"``.
+    """
+    base = nominal if nominal is not None else Geometry.nominal()
+    targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
+    check_pose_count(targets, method)
+    screen, fit = _screen(base, targets, alpha_cmd, measured, MAX_ITER, points)
+    if screen.dropped:
+        if not drop_outliers:
+            raise screen.error(targets)
+        keep = screen.kept
+        targets, alpha_cmd, measured = targets[keep], alpha_cmd[keep], measured[keep]
+    # the screen's last fit is method "ours" on exactly these rows: the same numbers as identify's
+    ident = fit.identification if method == "ours" else identify(targets, alpha_cmd, measured, method, nominal)
+    return replace(ident, screen=screen)

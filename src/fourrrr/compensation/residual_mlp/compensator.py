@@ -1,0 +1,147 @@
+"""The residual-mlp compensator: geometric compensation plus the learned residual model."""
+
+from __future__ import annotations
+
+import io
+import os
+import platform
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.calibration import EPS_SCALE_RAD
+from fourrrr.compensation.geometric import GeometricCompensator
+from fourrrr.compensation.residual_mlp.domain import Domain
+from fourrrr.compensation.residual_mlp.features import FourierFeatures, POSE_IN_SCALE_MM, dalpha_transfer, link_angles, pose_inputs
+from fourrrr.compensation.residual_mlp.network import POSE_OUT_SCALE, ensemble_forward, noise_weights, torch_module
+from fourrrr.compensation.residual_mlp.schema import KIND, VARIANTS, WEIGHTS_FORMAT
+from fourrrr.errors import InputError
+from fourrrr.io.model_file import read_model_file, write_model_file
+from fourrrr.model.geometry import GEOMETRY_VERSION, N_CHAINS, Geometry
+from fourrrr.model.kinematics import WorkspaceError, as_batch
+
+PREDISTORT_TOL_MM = 1e-7  # the pre-distortion fixed point is reached when a step moves less [mm]
+PREDISTORT_MAX_ITER = 30
+
+
+class LearnedCompensator:
+    """Geometric compensation of a (re-)identified geometry plus a learned residual model.
+
+    ``command(targets)`` pre-distorts each target to the fixed point ``x + e(x) = target`` of the
+    ensemble-mean predicted error ``e`` (iterated until the change is below 1e-7 mm), then
+    commands the inverse kinematics of the geometry at ``x``.
+    """
+
+    kind = KIND
+
+    def __init__(self, geometry: Geometry, variant: str, params: dict[str, Any], features: FourierFeatures | None,
+                 meta: dict | None = None, mode: int = 1, domain: Domain | None = None):
+        if variant not in VARIANTS:
+            raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+        self.geometry = geometry
+        self.variant = variant
+        self.params = params
+        self.features = features
+        self.meta = dict(meta or {})
+        self.mode = mode
+        self.base = GeometricCompensator(geometry, mode)
+        self.domain = domain
+        self.fallback = None if domain is None else GeometricCompensator(domain.fallback, mode)
+
+    @property
+    def n_members(self) -> int:
+        return int(self.params["w1"].shape[0])
+
+    def predict_members(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Each member's predicted residual at poses (n, 3): shape (E, n, 3) [mm, mm, rad]."""
+        torch = torch_module()
+        p, _ = as_batch(poses, 3, "poses")
+        with torch.no_grad():
+            if self.variant == "structured":
+                assert self.features is not None
+                phi = self.features(link_angles(self.geometry, p))
+                eps = ensemble_forward("structured", self.params, torch.tensor(phi)).numpy() * EPS_SCALE_RAD  # (E, n, 4)
+                return np.einsum("nic,enc->eni", dalpha_transfer(self.geometry, p), eps)
+            y = ensemble_forward("pose", self.params, torch.tensor(pose_inputs(p, self.geometry))).numpy()
+            return y * POSE_OUT_SCALE
+
+    def predict_error(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Ensemble-mean predicted residual, (n, 3) [mm, mm, rad]."""
+        return self.predict_members(poses).mean(axis=0)
+
+    def predict_std(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Ensemble spread (predictive std) of the residual, (n, 3) [mm, mm, rad]."""
+        return self.predict_members(poses).std(axis=0, ddof=1 if self.n_members > 1 else 0)
+
+    def predistort(self, targets: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        x = targets.copy()
+        for _ in range(PREDISTORT_MAX_ITER):
+            new = targets - self.predict_error(x)
+            change = np.max(np.hypot(new[:, 0] - x[:, 0], new[:, 1] - x[:, 1]) + np.abs(new[:, 2] - x[:, 2]) *
+                            self.geometry.L3_mm)
+            x = new
+            if change < PREDISTORT_TOL_MM:
+                break
+        return x
+
+    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        t, single = as_batch(target_poses, 3, "target_poses")
+        w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
+        out = np.zeros((len(t), N_CHAINS))  # rows of weight 0 stay 0 in the learned share below
+        inside = w > 0.0
+        if inside.any():
+            out[inside] = _rows_of(inside, t, lambda: self.base.command(self.predistort(t[inside])))
+        part = w < 1.0
+        if part.any():
+            wp = w[part, None]
+            out[part] = wp * out[part] + (1.0 - wp) * _rows_of(part, t, lambda: self.fallback.command(t[part]))
+        return out[0] if single else out
+
+    # --- files ---
+    def weights_bytes(self) -> bytes:
+        torch = torch_module()
+        buf = io.BytesIO()
+        torch.save({k: v.detach().cpu().contiguous() for k, v in sorted(self.params.items())}, buf)
+        return buf.getvalue()
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the weights (``<stem>-<sha16>.pt``) then ``<stem>.json``, both atomically (see
+        ``compensation.write_model_file``); returns the weights path."""
+        import torch
+
+        import fourrrr
+
+        path = Path(path)
+        if path.suffix != ".json":
+            path = path.with_suffix(".json")
+        payload = {
+            "variant": self.variant,
+            "weights_format": WEIGHTS_FORMAT,
+            "geometry": self.geometry.to_dict(),
+            "geometry_version": GEOMETRY_VERSION,
+            "mode": self.mode,
+            "domain": None if self.domain is None else self.domain.to_dict(),
+            "features": self.features.to_dict() if self.features is not None else {
+                "kind": "pose", "input": "(x, y, L3 phi) / pose_in_scale_mm"},
+            "normalisation": {"eps_scale_rad": EPS_SCALE_RAD, "pose_out_scale": POSE_OUT_SCALE.tolist(),
+                              "pose_in_scale_mm": POSE_IN_SCALE_MM, "noise_weights": noise_weights().tolist()},
+            "architecture": {"members": self.n_members, "hidden": int(self.params["w1"].shape[-1]),
+                             "activation": "tanh", "linear_skip": True,
+                             "shapes": {k: list(v.shape) for k, v in sorted(self.params.items())}},
+            "versions": {"torch": torch.__version__, "numpy": np.__version__, "fourrrr": fourrrr.__version__,
+                         "python": platform.python_version()},
+            **{k: v for k, v in self.meta.items() if k not in ("variant",)},
+        }
+        write_model_file(path, KIND, payload, sidecars={"weights_file": (".pt", self.weights_bytes())})
+        return path.parent / read_model_file(path, KIND)[1]["weights_file"]
+
+
+def _rows_of(mask: npt.NDArray[np.bool_], targets: npt.NDArray[np.float64],
+             call: Callable[[], npt.NDArray[np.float64]]) -> npt.NDArray[np.float64]:
+    """``call()``, a computation on ``targets[mask]``; an unreachable row is named as the caller's row."""
+    try:
+        return call()
+    except WorkspaceError as exc:
+        raise exc.of_rows(np.flatnonzero(mask), targets) from None

@@ -1,0 +1,65 @@
+"""Where a learned model was trained, and the blend to the geometric fallback outside it."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.model.geometry import Geometry
+
+# measured poses sit within the robot's error (< 0.4 mm, < 0.3°) of the targets that were commanded,
+# so the box of the measured poses is widened by this to contain those targets [mm] (phi: pad / L3)
+DOMAIN_PAD_MM = 0.5
+# outside the training poses' box, blend to the fallback model over this distance [mm]; short, because
+# the structured model's error grows fast out there (paper robot, corner of the box: 20 µm at 1 mm
+# out, 50 µm at 2 mm, 250 µm at 5 mm, against ~70 µm for the fallback)
+DOMAIN_RAMP_MM = 3.0
+
+
+@dataclass(frozen=True)
+class Domain:
+    """Where a learned model was trained: the box of the training poses, and what to command outside.
+
+    Inside the box the learned model commands; beyond it the command is blended (raised cosine
+    over ``ramp_mm``, distance with phi counted as L3 phi) into the inverse kinematics of
+    ``fallback``, the calibrated geometric model (ours), which extrapolates gracefully. Measured: without this, the structured
+    model on the paper robot leaves 9 mm errors at the corners of the 160 mm square (its re-identified
+    geometry and joint-error terms trade off against each other where no pose constrained them).
+
+    lo, hi: (3,) [mm, mm, rad].
+    """
+
+    lo: tuple[float, float, float]
+    hi: tuple[float, float, float]
+    fallback: Geometry
+    ramp_mm: float = DOMAIN_RAMP_MM
+
+    @classmethod
+    def from_poses(cls, poses: npt.NDArray[np.float64], fallback: Geometry, ramp_mm: float = DOMAIN_RAMP_MM,
+                   pad_mm: float = DOMAIN_PAD_MM) -> "Domain":
+        """The box of measured poses (n, 3), widened by ``pad_mm`` (phi: pad_mm / L3)."""
+        p = np.asarray(poses, dtype=np.float64)
+        pad = np.array([pad_mm, pad_mm, pad_mm / fallback.L3_mm])
+        return cls(tuple(map(float, p.min(axis=0) - pad)), tuple(map(float, p.max(axis=0) + pad)), fallback,
+                   float(ramp_mm))
+
+    def weight(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Weight of the learned model at poses (n, 3): 1 inside the box, 0 beyond the ramp, shape (n,)."""
+        lo, hi = np.asarray(self.lo), np.asarray(self.hi)
+        out = np.maximum(lo - poses, 0.0) + np.maximum(poses - hi, 0.0)
+        out[:, 2] *= self.fallback.L3_mm
+        d = np.sqrt(np.sum(out ** 2, axis=1))
+        return np.where(d >= self.ramp_mm, 0.0, 0.5 * (1.0 + np.cos(np.pi * np.minimum(d / self.ramp_mm, 1.0))))
+
+    def to_dict(self) -> dict:
+        return {"lo_mm_mm_rad": list(self.lo), "hi_mm_mm_rad": list(self.hi), "ramp_mm": self.ramp_mm,
+                "fallback_geometry": self.fallback.to_dict(),
+                "rule": "inside the box of the training poses: the learned model; beyond it, blended (raised cosine "
+                        "over ramp_mm, phi counted as L3 phi) into inverse kinematics of fallback_geometry"}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Domain":
+        return cls(tuple(map(float, d["lo_mm_mm_rad"])), tuple(map(float, d["hi_mm_mm_rad"])),
+                   Geometry.from_dict(d["fallback_geometry"]), float(d["ramp_mm"]))

@@ -1,0 +1,167 @@
+"""The residual MLP ensemble in torch: its parameters, forward pass, hyper-parameters and training.
+
+Trained full batch (Adam, float64) on the measured poses with a loss weighted by the fit's noise
+weights (``measure.row_weights``), with weight decay, as an ensemble of ``ensemble`` members with
+different initialisations; the ensemble spread is the predictive uncertainty. Training is
+deterministic: same data and seed give byte-identical weights.
+"""
+
+from __future__ import annotations
+
+import hashlib
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.calibration import EPS_SCALE_RAD
+from fourrrr.measure import row_weights
+from fourrrr.model.geometry import N_CHAINS
+
+POSE_OUT_SCALE = np.array([1e-2, 1e-2, 1e-4])  # network output units of the pose residual [mm, mm, rad]
+
+
+def noise_weights() -> npt.NDArray[np.float64]:
+    """1/σ per pose DOF for the loss: the fit's weights in x, y [1/mm] and φ [1/rad], shape (3,)."""
+    return row_weights(1)
+
+
+def torch_module():
+    import torch
+
+    return torch
+
+
+def initial_params(kind: str, n_members: int, width: int, hidden: int, seed: int) -> dict[str, Any]:
+    """Initial parameters of an ensemble, each member from its own generator (seed, member)."""
+    torch = torch_module()
+    shape_out = (N_CHAINS,) if kind == "structured" else ()
+    out_dim = 1 if kind == "structured" else 3
+    w1, b1, w2, b2, lin = [], [], [], [], []
+    for m in range(n_members):
+        g = torch.Generator().manual_seed(int(seed) * 1000 + m)
+        s1 = 1.0 / np.sqrt(width)
+        w1.append((torch.rand(*shape_out, width, hidden, generator=g, dtype=torch.float64) * 2 - 1) * s1 * 2)
+        b1.append((torch.rand(*shape_out, hidden, generator=g, dtype=torch.float64) * 2 - 1))
+        # zero read-out: an untrained member predicts no error at all (no harm before it has learned)
+        w2.append(torch.zeros(*shape_out, hidden, out_dim, dtype=torch.float64))
+        b2.append(torch.zeros(*shape_out, out_dim, dtype=torch.float64))
+        lin.append(torch.zeros(*shape_out, width, out_dim, dtype=torch.float64))
+    return {"w1": torch.stack(w1), "b1": torch.stack(b1), "w2": torch.stack(w2), "b2": torch.stack(b2),
+            "lin": torch.stack(lin)}
+
+
+def ensemble_forward(kind: str, params: dict[str, Any], x):
+    """Ensemble forward. structured: x (n, 4, F) -> (E, n, 4); pose: x (n, F) -> (E, n, 3)."""
+    torch = torch_module()
+    if kind == "structured":
+        h = torch.tanh(torch.einsum("ncf,ecfh->ench", x, params["w1"]) + params["b1"][:, None])
+        y = torch.einsum("ench,echo->enco", h, params["w2"]) + params["b2"][:, None]
+        y = y + torch.einsum("ncf,ecfo->enco", x, params["lin"])
+        # the linear Fourier joint error of the re-identification, fixed: the MLP learns what it misses
+        return y[..., 0] + torch.einsum("ncf,cf->nc", x, params["prior"])[None]
+    h = torch.tanh(torch.einsum("nf,efh->enh", x, params["w1"]) + params["b1"][:, None])
+    return torch.einsum("enh,eho->eno", h, params["w2"]) + params["b2"][:, None] + torch.einsum(
+        "nf,efo->eno", x, params["lin"])
+
+
+@dataclass
+class Hyperparameters:
+    """The residual MLP's training hyper-parameters: the one place their defaults live (the
+    training script, the pipeline and the report study take them from here)."""
+
+    epochs: int = 1500
+    """full-batch Adam steps per ensemble"""
+    ensemble: int = 5
+    """ensemble members (different initialisations); their spread is the predictive uncertainty"""
+    hidden: int = 16
+    """hidden units per MLP"""
+    harmonics: int = 12
+    """Fourier harmonics of each chain's joint angle (structured variant)"""
+    lr: float = 1e-2
+    """Adam learning rate"""
+    weight_decay: float = 1e-1
+    """L2 penalty on the network weights (in units of the noise-weighted loss)"""
+
+
+HYPERPARAMETERS = tuple(Hyperparameters.__dataclass_fields__)
+DEFAULTS = Hyperparameters()
+
+
+@dataclass
+class TrainConfig(Hyperparameters):
+    """One training run: hyper-parameters, variant, seed."""
+
+    variant: str = "structured"
+    seed: int = 0
+    progress: bool = False
+
+    def to_dict(self) -> dict:
+        return {k: getattr(self, k) for k in ("variant", "ensemble", "hidden", "harmonics", "epochs", "lr",
+                                              "weight_decay", "seed")}
+
+
+def fit_ensemble(kind: str, x: npt.NDArray[np.float64], jac: npt.NDArray[np.float64] | None, target: npt.NDArray[np.float64],
+           cfg: TrainConfig, prior: npt.NDArray[np.float64] | None = None) -> tuple[dict[str, Any], float]:
+    """Full-batch Adam on the noise-weighted squared residual plus weight decay. Returns params, final loss."""
+    torch = torch_module()
+    from tqdm import tqdm
+
+    threads = torch.get_num_threads()
+    det = torch.are_deterministic_algorithms_enabled()
+    torch.set_num_threads(1)
+    torch.use_deterministic_algorithms(True)
+    try:
+        torch.manual_seed(cfg.seed)
+        params = initial_params(kind, cfg.ensemble, x.shape[-1], cfg.hidden, cfg.seed)
+        for p in params.values():
+            p.requires_grad_(True)
+        fixed = {} if prior is None else {"prior": torch.tensor(prior)}
+        w = torch.tensor(noise_weights())
+        xt = torch.tensor(x)
+        rt = torch.tensor(target) * w  # (n, 3)
+        jt = None if jac is None else torch.tensor(jac) * w[None, :, None] * EPS_SCALE_RAD  # (n, 3, 4)
+        out_scale = torch.tensor(POSE_OUT_SCALE) * w
+        opt = torch.optim.Adam(list(params.values()), lr=cfg.lr)
+        n = x.shape[0]
+        loss_v = float("nan")
+        bar = tqdm(range(cfg.epochs), desc=f"train {kind}", unit="step", leave=False, disable=not cfg.progress)
+        for step in bar:
+            opt.zero_grad()
+            y = ensemble_forward(kind, {**params, **fixed}, xt)
+            pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
+            data = ((pred - rt[None]) ** 2).sum() / (n * 3)
+            reg = sum((p ** 2).sum() for k, p in params.items() if k in ("w1", "w2", "lin"))
+            loss = data + cfg.weight_decay * reg / cfg.ensemble
+            loss.backward()
+            opt.step()
+            if step % 100 == 0 or step == cfg.epochs - 1:
+                loss_v = float(data.detach()) / cfg.ensemble
+                bar.set_postfix(loss=f"{loss_v:.3g}")
+        out = {k: p.detach().clone().contiguous() for k, p in params.items()}
+        out.update({k: v.clone().contiguous() for k, v in fixed.items()})
+        return out, loss_v
+    finally:
+        torch.set_num_threads(threads)
+        torch.use_deterministic_algorithms(det)
+
+
+def data_hash(alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64]) -> str:
+    """SHA-256 of the training data (commands and measured poses, float64 bytes)."""
+    h = hashlib.sha256()
+    for a in (alpha_cmd, measured):
+        h.update(np.ascontiguousarray(a, dtype=np.float64).tobytes())
+    return h.hexdigest()
+
+
+def expected_shapes(variant: str, members: int, hidden: int, width: int) -> dict[str, list[int]]:
+    """Parameter shapes of an ensemble (see :func:`initial_params`); ``width`` the input features."""
+    chains = [N_CHAINS] if variant == "structured" else []
+    out = 1 if variant == "structured" else 3
+    shapes = {"w1": [members, *chains, width, hidden], "b1": [members, *chains, hidden],
+              "w2": [members, *chains, hidden, out], "b2": [members, *chains, out],
+              "lin": [members, *chains, width, out]}
+    if variant == "structured":
+        shapes["prior"] = [N_CHAINS, width]
+    return shapes

@@ -1,0 +1,61 @@
+"""The residual-mlp model file: the JSON Schema of its payload and the bounds a file may ask for.
+
+Files: ``<stem>.json`` (an ``io.model_file`` document: geometry, features, normalisation,
+architecture, training-data hash, versions, the weights file name and its SHA-256; validated against
+:data:`PAYLOAD_SCHEMA` before use) and ``<stem>-<sha16>.pt`` (a ``torch.save`` of the state dict,
+content-addressed, loaded with ``weights_only=True``).
+"""
+
+from __future__ import annotations
+
+from fourrrr.compensation.registry import RESIDUAL_MLP_KIND
+from fourrrr.model.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION, N_CHAINS
+
+KIND = RESIDUAL_MLP_KIND
+VARIANTS = ("structured", "pose")
+WEIGHTS_FORMAT = 1
+MAX_MEMBERS = 64  # ensemble members a model file may ask for [-]
+MAX_HIDDEN = 1024  # hidden units per network a model file may ask for [-]
+MAX_HARMONICS = 64  # Fourier harmonics per chain a model file may ask for [-]
+
+
+def _numbers(n: int | None = None) -> dict:
+    return {"type": "array", "items": {"type": "number"}, **({"minItems": n, "maxItems": n} if n else {})}
+
+
+#: JSON Schema of a residual-mlp payload: every field a loader reads, with its type and bounds.
+PAYLOAD_SCHEMA: dict = {
+    "type": "object",
+    "required": ["variant", "weights_file", "weights_sha256", "weights_format", "geometry", "geometry_version",
+                 "mode", "domain", "features", "normalisation", "architecture"],
+    "properties": {
+        "variant": {"enum": list(VARIANTS)},
+        "weights_file": {"type": "string", "minLength": 1, "maxLength": 255},
+        "weights_sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
+        "weights_format": {"const": WEIGHTS_FORMAT},
+        "geometry": GEOMETRY_SCHEMA,
+        "geometry_version": {"const": GEOMETRY_VERSION},
+        "mode": {"enum": [1, -1]},
+        "domain": {"oneOf": [{"type": "null"}, {
+            "type": "object", "required": ["lo_mm_mm_rad", "hi_mm_mm_rad", "ramp_mm", "fallback_geometry"],
+            "properties": {"lo_mm_mm_rad": _numbers(3), "hi_mm_mm_rad": _numbers(3),
+                           "ramp_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e3},
+                           "fallback_geometry": GEOMETRY_SCHEMA, "rule": {"type": "string"}},
+            "additionalProperties": False}]},
+        "features": {"type": "object", "required": ["kind"], "properties": {
+            "kind": {"enum": ["fourier-half-range", "pose"]},
+            "harmonics": {"type": "integer", "minimum": 1, "maximum": MAX_HARMONICS},
+            "lo_rad": _numbers(N_CHAINS), "hi_rad": _numbers(N_CHAINS), "input": {"type": "string"}}},
+        "normalisation": {"type": "object"},
+        "architecture": {"type": "object", "required": ["members", "hidden", "shapes"], "properties": {
+            "members": {"type": "integer", "minimum": 1, "maximum": MAX_MEMBERS},
+            "hidden": {"type": "integer", "minimum": 1, "maximum": MAX_HIDDEN},
+            "shapes": {"type": "object", "additionalProperties": {
+                "type": "array", "maxItems": 4, "items": {"type": "integer", "minimum": 1, "maximum": 4096}}}}},
+        "versions": {"type": "object"},
+        "training": {"type": "object"},
+        "training_data_sha256": {"type": "string"},
+        "uncertainty": {"type": "object"},
+        "source": {"type": "object"},
+    },
+}

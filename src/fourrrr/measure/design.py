@@ -1,0 +1,83 @@
+"""The weighted, scaled identification matrix of a plan, and the optimal design built on it.
+
+Every pose contributes the three rows (δx, δy, δφ) of Je_W (the servo-compliant error-transfer
+matrix), each divided by the noise σ the fit weights it with, and each column scaled so that rad
+and mm count alike. The geometric fit (``fourrrr.calibration``) solves with this matrix, and the
+D-optimal plan (:func:`select_poses`) maximises its information: both must weight alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.errors import InputError
+from fourrrr.measure.tracker import TRACKER_OFFSET_MM
+from fourrrr.model.error_model import transfer_matrix
+from fourrrr.model.geometry import IS_ANGLE, N_PARAMS, Geometry
+
+# The fit's row weight σ (x and y alike): SPEC §6's per-axis tracker noise (TRACKER_SIGMA_X_MM,
+# TRACKER_SIGMA_Y_MM: 1.048 and 1.071 µm) rounded to one value. It is not the tracker's noise but the
+# weighting every calibration and trained model of the project was computed with, so it stays; the
+# outlier test judges against the tracker's own constants.
+FIT_WEIGHT_SIGMA_MM = 1.06e-3  # [mm]
+#: The fit's orientation weight σ: Eq. 12's noise from two points `TRACKER_OFFSET_MM` apart [rad].
+FIT_WEIGHT_PHI_RAD = np.sqrt(2.0) * FIT_WEIGHT_SIGMA_MM / TRACKER_OFFSET_MM
+ANGLE_SCALE_MM = 100.0  # an angle error of 1 rad counts as this many mm in the minimum-norm solve [mm/rad]
+# Rank cut of the weighted, scaled matrix: at phi = 0 the 8 directions dbeta/dL3 ~ dXO/dYO are seen
+# only through the tiny settled phi (s ~ 1e-6 s_max, noise-dominated); the 20 others reach ~1e-3, a
+# full-rank varied-phi plan ~7e-4. Cut in the gap.
+RANK_RTOL_WEIGHTED = 1e-4
+
+
+def parameter_scale() -> npt.NDArray[np.float64]:
+    """Column scaling that brings rad and mm to one size: angles × ``ANGLE_SCALE_MM``. Shape (28,)."""
+    return np.where(IS_ANGLE, ANGLE_SCALE_MM, 1.0)
+
+
+def row_weights(n_poses: int) -> npt.NDArray[np.float64]:
+    """Noise weights 1/σ for stacked rows (δx, δy, δφ per pose), shape (3 n,) [1/mm, 1/mm, 1/rad]."""
+    w = np.array([1.0 / FIT_WEIGHT_SIGMA_MM, 1.0 / FIT_WEIGHT_SIGMA_MM, 1.0 / FIT_WEIGHT_PHI_RAD])
+    return np.tile(w, n_poses)
+
+
+def observability_o1(a: npt.NDArray[np.float64], n_poses: int) -> float:
+    """Borm & Menq's observability index O1 = (s_1 ... s_r)^(1/r) / sqrt(m) of a stacked,
+    weighted and scaled identification matrix ``a`` (3 m, 28), over its nonzero singular values."""
+    s = np.linalg.svd(a, compute_uv=False)
+    s = s[s > RANK_RTOL_WEIGHTED * s[0]]
+    return float(np.exp(np.mean(np.log(s))) / np.sqrt(n_poses))
+
+
+def design_blocks(candidates: npt.NDArray[np.float64], model: Geometry | None = None) -> npt.NDArray[np.float64]:
+    """Noise-weighted, scaled Je_W of each candidate pose (k, 3) [mm, mm, rad], shape (k, 3, 28)."""
+    model = model if model is not None else Geometry.nominal()
+    w = row_weights(1)
+    return transfer_matrix(model, candidates, weighted=True) * w[None, :, None] / parameter_scale()[None, None, :]
+
+
+def select_poses(candidates: npt.ArrayLike, budget: int, model: Geometry | None = None) -> npt.NDArray[np.float64]:
+    """Greedy D-optimal plan: ``budget`` poses of ``candidates`` (k, 3) [mm, mm, rad] that
+    maximise log det of the information matrix AᵀA (the product of the squared singular
+    values, i.e. the observability index O1 to the power 2r). Each step adds the candidate
+    of largest gain ``log det(I + A_i M⁻¹ A_iᵀ)`` (matrix determinant lemma); a pose may be
+    chosen once. Deterministic. Returns (budget, 3).
+    """
+    cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
+    if not 1 <= budget <= cand.shape[0]:
+        raise InputError(f"budget must be in 1..{cand.shape[0]} (number of candidates), got {budget}")
+    blocks = design_blocks(cand, model)
+    # A tiny ridge keeps M invertible while fewer than 28 directions are covered.
+    info = 1e-9 * np.mean(np.einsum("kij,kij->k", blocks, blocks)) * np.eye(N_PARAMS)
+    free = np.ones(cand.shape[0], dtype=bool)
+    chosen: list[int] = []
+    for _ in range(budget):
+        minv = np.linalg.inv(info)
+        inner = np.einsum("kia,ab,kjb->kij", blocks, minv, blocks) + np.eye(3)[None]
+        gain = np.linalg.slogdet(inner)[1]
+        gain[~free] = -np.inf
+        i = int(np.argmax(gain))
+        chosen.append(i)
+        free[i] = False
+        info = info + blocks[i].T @ blocks[i]
+    return cand[chosen]

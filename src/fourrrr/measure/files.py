@@ -1,0 +1,277 @@
+"""The measurement CSV files (SPEC §10): readers, writers and the plausibility check of a row.
+
+Files are written atomically (a temporary file in the same folder, then ``os.replace``) and read
+strictly: a malformed file raises :class:`CSVFormatError` naming the data row (1-based), the file
+line and the column at fault. Lengths are written with ``repr`` (shortest round-trip text). Angles
+are written in degrees as the shortest text that converts back to the same radian float, and
+degrees are converted to radians with correct rounding (exact decimal arithmetic), so
+``read_csv(write_csv(m))`` reproduces every array bit for bit.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+import os
+from decimal import Decimal, localcontext
+from typing import Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.errors import CSVFormatError, InputError
+from fourrrr.io.files import atomic_write_text, read_input_bytes
+from fourrrr.measure.campaign import Measurements
+from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.model.kinematics import WorkspaceError, as_batch, inverse, wrap_angle
+
+FloatArray = npt.NDArray[np.float64]
+
+TARGET_COLUMNS: tuple[str, ...] = ("x_mm", "y_mm", "phi_deg")
+ALPHA_COLUMNS: tuple[str, ...] = tuple(f"alpha{n}_deg" for n in range(1, N_CHAINS + 1))
+COMMAND_COLUMNS: tuple[str, ...] = TARGET_COLUMNS + ALPHA_COLUMNS
+POINT_COLUMNS: tuple[str, ...] = ("m1x_mm", "m1y_mm", "m2x_mm", "m2y_mm")
+#: The measurement CSV header (SPEC §10), in order.
+MEASUREMENT_COLUMNS: tuple[str, ...] = COMMAND_COLUMNS + POINT_COLUMNS
+MAX_CSV_BYTES = 2 * 2**30  # a CSV larger than this is not a campaign (10^7 rows are ~1.5 GB) [bytes]
+# Plausibility of a row: what no measurement of this robot can be. The robot's errors are below
+# 0.5 mm and 0.3° (SPEC §5, Table V "before"), so these bounds are far outside anything real and
+# only catch columns that are not of one pose (swapped, wrong unit, another robot, a typo).
+MAX_COMMAND_DEVIATION_DEG = 5.0  # commanded alpha_n vs the nominal inverse kinematics of the row's target [deg]
+MAX_MEASURED_DEVIATION_MM = 25.0  # measured platform centre O1' vs the row's target [mm]
+MAX_MEASURED_DEVIATION_DEG = 5.0  # measured orientation (O2' - O1') vs the row's target phi [deg]
+MIN_POINT_SEPARATION_MM = 1.0  # O1'-O2' closer than this: tracker noise swamps the orientation [mm]
+
+
+# Degrees <-> radians with correct rounding: x_rad = round(Decimal(text) * pi / 180).
+_PI = Decimal("3.14159265358979323846264338327950288419716939937510582097494459")
+_DEC_PREC = 60
+
+
+def _rad_from_deg_text(text: str) -> float:
+    with localcontext() as ctx:
+        ctx.prec = _DEC_PREC
+        return float(Decimal(text.strip()) * _PI / 180)
+
+
+def _deg_text(x_rad: float) -> str:
+    """Shortest decimal text of x_rad in degrees that converts back to exactly x_rad."""
+    with localcontext() as ctx:
+        ctx.prec = _DEC_PREC
+        exact = Decimal(x_rad) * 180 / _PI
+    guess = float(exact)
+    for cand in (guess, math.nextafter(guess, math.inf), math.nextafter(guess, -math.inf)):
+        text = repr(cand)
+        if _rad_from_deg_text(text) == x_rad:
+            return text
+    for digits in range(17, _DEC_PREC):
+        text = f"{exact:.{digits}g}"
+        if _rad_from_deg_text(text) == x_rad:
+            return text
+    raise AssertionError(f"no degree text converts back to {x_rad!r}")  # pragma: no cover
+
+
+def _check_values(columns: Sequence[str], values: FloatArray, what: str) -> None:
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise InputError(f"{what}: row {i + 1}, column {columns[j]!r} is {values[i, j]}, must be finite; nothing written")
+
+
+def _check_duplicates(targets: FloatArray, *, path=None, lines: Sequence[int] | None = None, writing: bool = False) -> None:
+    seen: dict[tuple[float, float, float], int] = {}
+    for i, row in enumerate(targets):
+        key = (float(row[0]) + 0.0, float(row[1]) + 0.0, float(row[2]) + 0.0)  # +0.0: -0.0 == 0.0
+        if key in seen:
+            msg = (f"target pose (x, y, phi) = ({float(row[0])!r} mm, {float(row[1])!r} mm, "
+                   f"{math.degrees(row[2])!r} deg) duplicates row {seen[key] + 1}")
+            if writing:
+                raise InputError(f"row {i + 1}: {msg}; nothing written")
+            raise CSVFormatError(msg, path=path, row=i + 1, line=None if lines is None else lines[i],
+                                 column="x_mm,y_mm,phi_deg")
+        seen[key] = i
+
+
+def _format_table(columns: Sequence[str], values: FloatArray) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    deg = [c.endswith("_deg") for c in columns]
+    for row in values:
+        w.writerow([_deg_text(float(v)) if d else repr(float(v)) for v, d in zip(row, deg)])
+    return buf.getvalue()
+
+
+def _write_table(path, columns: Sequence[str], values: FloatArray, what: str) -> None:
+    _check_values(columns, values, what)
+    _check_duplicates(values[:, :3], writing=True)
+    atomic_write_text(path, _format_table(columns, values))
+
+
+def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) -> FloatArray:
+    """Parse a CSV with exactly ``columns``; angles (``*_deg``) come back in rad. Shape (n, len(columns)).
+    Every row is checked for plausibility (:func:`_check_rows`)."""
+    data = read_input_bytes(path, "CSV file", MAX_CSV_BYTES, error=CSVFormatError)
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise CSVFormatError(f"not UTF-8 text ({exc.reason} at byte {exc.start})", path=path) from None
+    if "\x00" in text:
+        raise CSVFormatError(f"not a text file (NUL byte at character {text.index(chr(0))})", path=path)
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next(reader)
+    except StopIteration:
+        raise CSVFormatError(f"empty file, expected the header {','.join(columns)}", path=path, line=1) from None
+    except csv.Error as exc:
+        raise CSVFormatError(f"unreadable header: {exc}", path=path, line=1) from None
+    header = [h.strip() for h in header]
+    expected = list(columns)
+    if header != expected:
+        missing = [c for c in expected if c not in header]
+        extra = [h for h in header if h not in expected]
+        if missing and extra and len(header) == len(expected):
+            j = next(k for k, (h, e) in enumerate(zip(header, expected)) if h != e)
+            msg = f"header column {j + 1} is {header[j]!r}, expected {expected[j]!r}"
+            col = expected[j]
+        elif missing:
+            msg = f"header lacks column(s) {', '.join(map(repr, missing))}"
+            col = missing[0]
+        elif extra:
+            msg = f"header has unexpected column(s) {', '.join(map(repr, extra))}"
+            col = extra[0]
+        elif len(set(header)) != len(header):
+            dup = next(h for h in header if header.count(h) > 1)
+            msg, col = f"header repeats column {dup!r}", dup
+        else:
+            j = next(k for k, (h, e) in enumerate(zip(header, expected)) if h != e)
+            msg, col = f"header column {j + 1} is {header[j]!r}, expected {expected[j]!r} (columns out of order)", expected[j]
+        raise CSVFormatError(f"{msg}; expected exactly {','.join(expected)}", path=path, line=1, column=col)
+    deg = [c.endswith("_deg") for c in columns]
+    rows: list[list[float]] = []
+    lines: list[int] = []
+    try:
+        for fields in reader:
+            line = reader.line_num
+            if not fields or (len(fields) == 1 and not fields[0].strip()):
+                continue  # a blank line
+            row_no = len(rows) + 1
+            if len(fields) != len(columns):
+                raise CSVFormatError(f"{len(fields)} fields, expected {len(columns)} ({','.join(columns)})",
+                                     path=path, row=row_no, line=line)
+            values = []
+            for text_cell, name, is_deg in zip(fields, columns, deg):
+                cell = text_cell.strip()
+                if not cell:
+                    raise CSVFormatError("empty cell", path=path, row=row_no, line=line, column=name)
+                try:
+                    v = float(cell)
+                except ValueError:
+                    raise CSVFormatError(f"{cell!r} is not a number", path=path, row=row_no, line=line,
+                                         column=name) from None
+                if not math.isfinite(v):
+                    raise CSVFormatError(f"{cell!r} is not a finite number", path=path, row=row_no, line=line,
+                                         column=name)
+                values.append(_rad_from_deg_text(cell) if is_deg else v)
+            rows.append(values)
+            lines.append(line)
+    except csv.Error as exc:
+        raise CSVFormatError(f"malformed CSV: {exc}", path=path, line=reader.line_num) from None
+    if len(rows) < min_rows:
+        raise CSVFormatError(f"{len(rows)} data rows, need at least {min_rows}", path=path)
+    table = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))
+    _check_duplicates(table[:, :3], path=path, lines=lines)
+    _check_rows(table, columns, path, lines)
+    return table
+
+
+def _check_rows(table: FloatArray, columns: Sequence[str], path: str | os.PathLike, lines: Sequence[int]) -> None:
+    """Refuse the first row (1-based, with its file line) that no pose of this robot can give:
+    a target out of the robot's reach (or |phi| > 180°), a command far from the target's inverse kinematics,
+    measured points far from the target or too close together to give an orientation."""
+
+    def fail(i: int, column: str, message: str) -> None:
+        raise CSVFormatError(message, path=path, row=i + 1, line=lines[i], column=column)
+
+    targets = table[:, :3]
+    turned = np.flatnonzero(np.abs(targets[:, 2]) > math.pi)
+    if turned.size:
+        i = int(turned[0])
+        fail(i, "phi_deg", f"phi_deg = {math.degrees(targets[i, 2]):g} is outside -180 .. 180")
+    try:
+        nominal = inverse(Geometry.nominal(), targets)
+    except WorkspaceError as exc:
+        assert exc.index is not None
+        fail(exc.index, "x_mm,y_mm,phi_deg", f"the target is out of reach of chain {exc.chain} of the robot")
+    if len(columns) > 3 and columns[3] == ALPHA_COLUMNS[0]:
+        dev = np.degrees(np.abs(wrap_angle(table[:, 3:3 + N_CHAINS] - nominal)))
+        bad = np.argwhere(dev > MAX_COMMAND_DEVIATION_DEG)
+        if bad.size:
+            i, n = (int(v) for v in bad[0])
+            fail(i, ALPHA_COLUMNS[n], f"{ALPHA_COLUMNS[n]} = {math.degrees(table[i, 3 + n]):g} is "
+                 f"{dev[i, n]:.3g}° from the nominal inverse kinematics of the row's target "
+                 f"({math.degrees(nominal[i, n]):.6g}°); more than {MAX_COMMAND_DEVIATION_DEG:g}° means the "
+                 f"columns are not of one pose")
+    if tuple(columns[-4:]) == POINT_COLUMNS:
+        m1, m2 = table[:, -4:-2], table[:, -2:]
+        off = m1 - targets[:, :2]
+        far = np.flatnonzero(np.hypot(off[:, 0], off[:, 1]) > MAX_MEASURED_DEVIATION_MM)
+        if far.size:
+            i = int(far[0])
+            col = "m1x_mm" if abs(off[i, 0]) >= abs(off[i, 1]) else "m1y_mm"
+            fail(i, col, f"the measured centre ({m1[i, 0]:g}, {m1[i, 1]:g}) mm is "
+                 f"{math.hypot(*off[i]):.4g} mm from the target, more than {MAX_MEASURED_DEVIATION_MM:g} mm")
+        d = m2 - m1
+        sep = np.hypot(d[:, 0], d[:, 1])
+        close = np.flatnonzero(sep < MIN_POINT_SEPARATION_MM)
+        if close.size:
+            i = int(close[0])
+            fail(i, "m2x_mm", f"O2' is {sep[i]:.3g} mm from O1', less than {MIN_POINT_SEPARATION_MM:g} mm: "
+                 f"no orientation can be measured")
+        dphi = np.degrees(np.abs(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - table[:, 2])))
+        turned = np.flatnonzero(dphi > MAX_MEASURED_DEVIATION_DEG)
+        if turned.size:
+            i = int(turned[0])
+            fail(i, "m2x_mm", f"the measured orientation is {dphi[i]:.3g}° from the target's phi, more than "
+                 f"{MAX_MEASURED_DEVIATION_DEG:g}° (O2' must lie on the platform's X' axis)")
+
+
+def write_csv(path: str | os.PathLike, measurements: Measurements) -> None:
+    """Write a measurement CSV (SPEC §10 header) atomically; ``true_poses`` is not written."""
+    m = measurements
+    values = np.column_stack([m.targets, m.alpha_cmd, m.m1, m.m2])
+    _write_table(path, MEASUREMENT_COLUMNS, values, "measurements")
+
+
+def read_csv(path: str | os.PathLike, min_rows: int = 1) -> Measurements:
+    """Read a measurement CSV; :class:`CSVFormatError` on anything malformed (see module doc)."""
+    t = _read_table(path, MEASUREMENT_COLUMNS, min_rows)
+    return Measurements(targets=t[:, 0:3], alpha_cmd=t[:, 3:7], m1=t[:, 7:9], m2=t[:, 9:11])
+
+
+def write_targets_csv(path: str | os.PathLike, targets: npt.ArrayLike) -> None:
+    """Write target poses (n, 3) [mm, mm, rad] as ``x_mm,y_mm,phi_deg`` atomically."""
+    t, _ = as_batch(targets, 3, "targets", finite=False)
+    _write_table(path, TARGET_COLUMNS, t, "targets")
+
+
+def read_targets_csv(path: str | os.PathLike, min_rows: int = 1) -> FloatArray:
+    """Read a targets CSV; returns (n, 3) [mm, mm, rad]."""
+    return _read_table(path, TARGET_COLUMNS, min_rows)
+
+
+def write_commands_csv(path: str | os.PathLike, targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike) -> None:
+    """Write targets (n, 3) [mm, mm, rad] and their commands (n, 4) [rad] as
+    ``x_mm,y_mm,phi_deg,alpha1_deg..alpha4_deg`` atomically."""
+    t, _ = as_batch(targets, 3, "targets", finite=False)
+    a, _ = as_batch(alpha_cmd, N_CHAINS, "alpha_cmd", finite=False)
+    if a.shape[0] != t.shape[0]:
+        raise InputError(f"alpha_cmd: {a.shape[0]} rows, targets has {t.shape[0]}; nothing written")
+    _write_table(path, COMMAND_COLUMNS, np.column_stack([t, a]), "commands")
+
+
+def read_commands_csv(path: str | os.PathLike, min_rows: int = 1) -> tuple[FloatArray, FloatArray]:
+    """Read a commands CSV; returns targets (n, 3) [mm, mm, rad] and alpha_cmd (n, 4) [rad]."""
+    t = _read_table(path, COMMAND_COLUMNS, min_rows)
+    return t[:, :3].copy(), t[:, 3:].copy()

@@ -1,0 +1,121 @@
+"""Measurement plans: target poses of a campaign, shape (n, 3) [mm, mm, rad] (SPEC §6).
+
+Grids are row-major with y in the outer loop. :data:`PLANS` names the 48-pose calibration plans
+that the CLI and the studies offer (a new plan: a builder and a line there).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.errors import InputError
+from fourrrr.measure.design import select_poses
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _readonly(a: FloatArray) -> FloatArray:
+    a.setflags(write=False)
+    return a
+
+
+def _grid_axis(n_side: int, half_width_mm: float) -> FloatArray:
+    if int(n_side) != n_side or n_side < 2:
+        raise InputError(f"n_side must be an integer >= 2, got {n_side}")
+    if not (np.isfinite(half_width_mm) and half_width_mm > 0):
+        raise InputError(f"half_width_mm must be finite and > 0, got {half_width_mm}")
+    n = int(n_side)
+    spacing = 2.0 * half_width_mm / (n - 1)
+    return (np.arange(n) - (n - 1) / 2.0) * spacing  # exactly symmetric, exact zero for odd n
+
+
+def grid_plan(n_side: int = 7, half_width_mm: float = 60.0, phi_rad: float = 0.0,
+              include_origin: bool = False) -> FloatArray:
+    """A square grid of poses, shape (k, 3) [mm, mm, rad].
+
+    ``n_side`` points per side over [-half_width_mm, half_width_mm]², all at orientation
+    ``phi_rad``. Order: row-major with y in the outer loop (y ascending, then x ascending).
+    ``include_origin=False`` drops the pose (0, 0) (home), present for odd ``n_side``.
+    """
+    axis = _grid_axis(n_side, half_width_mm)
+    yy, xx = np.meshgrid(axis, axis, indexing="ij")
+    pts = np.column_stack([xx.ravel(), yy.ravel(), np.full(xx.size, float(phi_rad))])
+    if not include_origin:
+        pts = pts[~((pts[:, 0] == 0.0) & (pts[:, 1] == 0.0))]
+    return pts
+
+
+def dense_grid(n: int = 25, half_width_mm: float = 60.0, phi_rad: float = 0.0) -> FloatArray:
+    """Dense grid for error maps (origin included), shape (n², 3) [mm, mm, rad], order as :func:`grid_plan`."""
+    return grid_plan(n, half_width_mm, phi_rad, include_origin=True)
+
+
+def varied_phi_plan(n_side: int = 7, half_width_mm: float = 60.0, phi_amp_deg: float = 2.0,
+                    include_origin: bool = False) -> FloatArray:
+    """The :func:`grid_plan` grid with orientation varied, shape (k, 3) [mm, mm, rad].
+
+    phi = +phi_amp_deg on the grid's "black" squares ((ix + iy) even, ix, iy the grid
+    indices from the -x, -y corner) and -phi_amp_deg on the "white" ones: a checkerboard.
+    With phi varied the 28 parameters become identifiable (SPEC §8).
+    """
+    base = grid_plan(n_side, half_width_mm, 0.0, include_origin=True)
+    axis = _grid_axis(n_side, half_width_mm)
+    spacing = axis[1] - axis[0]
+    ix = np.rint((base[:, 0] - axis[0]) / spacing).astype(int)
+    iy = np.rint((base[:, 1] - axis[0]) / spacing).astype(int)
+    amp = math.radians(phi_amp_deg)
+    base[:, 2] = np.where((ix + iy) % 2 == 0, amp, -amp)
+    if not include_origin:
+        base = base[~((base[:, 0] == 0.0) & (base[:, 1] == 0.0))]
+    return base
+
+
+#: The paper's calibration plan (Step 1): 7 × 7 grid at 20 mm over [-60, 60]² mm without
+#: the origin, phi = 0; shape (48, 3) [mm, mm, rad], row-major, y outer loop.
+CALIBRATION_PLAN: FloatArray = _readonly(grid_plan(7, 60.0))
+
+#: Names of the held-out test points (SPEC §6).
+TEST_POINT_NAMES: tuple[str, ...] = tuple(f"P{k}" for k in range(1, 9))
+#: Held-out test points P1..P8 (SPEC §6), shape (8, 3) [mm, mm, rad].
+TEST_POINTS: FloatArray = _readonly(np.array([
+    [30.0, 0.0, 0.0], [0.0, 30.0, 0.0], [30.0, 30.0, 0.0], [-30.0, 0.0, 0.0],
+    [-30.0, 30.0, 0.0], [0.0, -30.0, 0.0], [-30.0, -30.0, 0.0], [30.0, -30.0, 0.0],
+]))
+
+OPTIMAL_PHI_DEG = (-2.0, 0.0, 2.0)  # orientations offered to the pose selection [deg]
+OPTIMAL_GRID_SIDE = 13  # candidate grid per orientation over the 120 mm square (10 mm spacing)
+
+
+def optimal_plan(budget: int = 48, n_side: int = OPTIMAL_GRID_SIDE, half_width_mm: float = 60.0,
+                 phi_deg: Sequence[float] = OPTIMAL_PHI_DEG) -> FloatArray:
+    """Greedy D-optimal plan (:func:`fourrrr.measure.design.select_poses`) of ``budget`` poses from a
+    grid of candidates with phi varied; the same measurement budget as the paper's, full rank."""
+    axis = _grid_axis(n_side, half_width_mm)
+    cand = np.array([[x, y, np.radians(p)] for p in phi_deg for y in axis for x in axis])
+    return select_poses(cand, budget)
+
+
+#: Named calibration plans, 48 poses each: name -> builder.
+PLANS: dict[str, Callable[[], FloatArray]] = {
+    "paper48": lambda: CALIBRATION_PLAN,
+    "varied-phi": varied_phi_plan,
+    "optimal48": lambda: optimal_plan(48),
+}
+
+
+@functools.cache
+def _built(name: str) -> FloatArray:
+    # each plan is built once (optimal48 takes a D-optimal search), then handed out as copies
+    return _readonly(np.array(PLANS[name](), dtype=np.float64))
+
+
+def plan(name: str) -> FloatArray:
+    """A named plan from :data:`PLANS`, shape (k, 3) [mm, mm, rad] (a copy)."""
+    if name not in PLANS:
+        raise InputError(f"unknown plan {name!r}; known: {', '.join(PLANS)}")
+    return _built(name).copy()
