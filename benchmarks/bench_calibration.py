@@ -49,7 +49,7 @@ def best_of(fn, repeat: int = 3) -> float:
 def synthetic_rows(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """n noisy measured poses of a drawn robot: targets (n, 3), commands (n, 4), measured (n, 3) [mm, rad]."""
     from fourrrr.model.geometry import Geometry, random_errors
-    from fourrrr.model.kinematics import forward, inverse
+    from fourrrr.model import forward, inverse
 
     rng = np.random.default_rng(seed)
     half = SQUARE_HALF_WIDTH_MM

@@ -18,7 +18,7 @@ import numpy as np
 
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry, random_errors
-from fourrrr.model.kinematics import forward, inverse
+from fourrrr.model import forward, inverse
 
 FORWARD_TARGET = 100_000  # poses/s
 

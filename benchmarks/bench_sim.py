@@ -18,7 +18,7 @@ import numpy as np
 
 from fourrrr.robots import pymunk_robot as sim
 from fourrrr.model.geometry import Geometry, random_errors
-from fourrrr.model.kinematics import forward, inverse
+from fourrrr.model import forward, inverse
 
 
 def run(step_mm: float, moves: int, seed: int) -> dict:

@@ -14,7 +14,7 @@ import numpy as np
 
 from fourrrr.compensation import calibrate
 from fourrrr.model.geometry import Geometry, random_errors
-from fourrrr.model.kinematics import forward, inverse
+from fourrrr.model import forward, inverse
 from fourrrr.model.nongeometric import NonGeometric
 
 XS = np.arange(-60, 61, 20.0)

@@ -11,7 +11,7 @@ from fourrrr.calibration import (CalibrationError, OutlierError, identify, minim
                                  stacked_jacobian)
 from fourrrr.compensation import calibrate
 from fourrrr.model.geometry import N_PARAMS, PARAM_NAMES, Geometry, random_errors
-from fourrrr.model.kinematics import forward, inverse
+from fourrrr.model import forward, inverse
 from fourrrr.measure import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, design_blocks, observability_o1,
                              parameter_scale, plan, run_campaign, select_poses, varied_phi_plan)
 

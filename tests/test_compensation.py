@@ -11,7 +11,7 @@ from fourrrr.compensation import Compensator, GeometricCompensator, IDWCompensat
 from fourrrr.io import model_file
 from fourrrr.io.files import PathError
 from fourrrr.model.geometry import Geometry, random_errors
-from fourrrr.model.kinematics import WorkspaceError, forward
+from fourrrr.model import WorkspaceError, forward
 from fourrrr.measure import CALIBRATION_PLAN, TEST_POINTS
 
 

@@ -11,7 +11,7 @@ from hypothesis.extra.numpy import arrays
 
 from fourrrr.model.error_model import j1, j2, transfer_matrix
 from fourrrr.model.geometry import IS_ANGLE, N_PARAMS, PARAMS_PER_CHAIN, Geometry, param_index
-from fourrrr.model.kinematics import forward, inverse
+from fourrrr.model import forward, inverse
 
 NOMINAL = Geometry.nominal()
 SCALE = np.where(IS_ANGLE, np.radians(0.05), 0.05)  # the paper's error size: 0.05°, 0.05 mm

@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from fourrrr.cli import main
 from fourrrr.io.files import PathError
 from fourrrr.model.geometry import N_PARAMS, Geometry, random_errors
-from fourrrr.model.kinematics import forward, inverse
+from fourrrr.model import forward, inverse
 from fourrrr.measure import (
     CALIBRATION_PLAN, MEASUREMENT_COLUMNS, PLANS, TEST_POINT_NAMES, TEST_POINTS, CSVFormatError, LaserTracker,
     Measurements, dense_grid, grid_plan, pose_from_points, read_commands_csv, read_csv, read_targets_csv,

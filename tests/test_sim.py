@@ -14,7 +14,7 @@ import fourrrr.robots.pymunk_robot as sim
 from fourrrr import WorkspaceError
 from fourrrr.measure.cell import SimulatedCell
 from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry, random_errors
-from fourrrr.model.kinematics import chain_state, forward, inverse, servo_jacobian
+from fourrrr.model import chain_state, forward, inverse, servo_jacobian
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.presets import robot_spec
 from fourrrr.robots.analytic import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, MoveError, Robot, follower_tension
@@ -170,7 +170,7 @@ def test_wrong_shape_command_raises():
 
 
 def test_unreachable_command_raises_workspace_error_before_moving(monkeypatch):
-    """The reach check is kinematics.forward's, done before anything is simulated."""
+    """The reach check is model.forward's, done before anything is simulated."""
     g = Geometry.nominal()
     robot = PymunkRobot(g)
     before = robot.move(inverse(g, [10.0, 5.0, 0.0]))

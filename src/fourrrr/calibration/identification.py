@@ -33,7 +33,7 @@ import numpy.typing as npt
 from fourrrr.determinism import single_threaded
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import N_CHAINS, N_PARAMS, PARAM_NAMES, PARAM_UNITS, Geometry
-from fourrrr.model.kinematics import WorkspaceError, forward
+from fourrrr.model import WorkspaceError, forward
 from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, row_weights
 from fourrrr.errors import CalibrationError, InputError
 

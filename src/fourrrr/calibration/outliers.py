@@ -25,7 +25,7 @@ from fourrrr.determinism import single_threaded
 from fourrrr.errors import CalibrationError, OutlierError
 from fourrrr.measure import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker, design_blocks, pose_from_points, row_weights
 from fourrrr.model.geometry import N_PARAMS, Geometry
-from fourrrr.model.kinematics import forward
+from fourrrr.model import forward
 
 #: Tracker noise of one measured pose (δx [mm], δy [mm], δφ [rad]): SPEC §6's per-axis σ, and the
 #: orientation noise of Eq. 12 from the tracker's own formula.

@@ -18,7 +18,7 @@ import numpy.typing as npt
 from fourrrr.measure import parameter_scale, row_weights
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import DALPHA_INDEX, N_CHAINS, Geometry
-from fourrrr.model.kinematics import forward
+from fourrrr.model import forward
 
 EPS_SCALE_RAD = 1e-3  # unit of the joint-error coefficients (and of the residual MLP's output) [rad]
 REID_ITER = 8

@@ -12,7 +12,7 @@ from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import InputError
 from fourrrr.model.geometry import Geometry
-from fourrrr.model.kinematics import forward
+from fourrrr.model import forward
 
 
 @single_threaded

@@ -11,9 +11,9 @@ i.e. ``J1 δX = J2 δd``. The pose error of commanding the model's inverse kinem
 robot whose geometry differs by δd is ``δX = Je δd``:
 
 - ``weighted=False``: the paper's ``Je = (J1ᵀJ1)⁻¹J1ᵀJ2`` (the linearisation of
-  ``kinematics.forward(model="link")``);
+  ``forward.forward(model="link")``);
 - ``weighted=True``: ``Je_W = (J1ᵀWJ1)⁻¹J1ᵀWJ2``, ``W = diag(k_n / (L1_n sin(θ_n-α_n))²)``,
-  the linearisation of the servo-compliant equilibrium ``kinematics.forward(model="servo")``.
+  the linearisation of the servo-compliant equilibrium ``forward.forward(model="servo")``.
 """
 
 from __future__ import annotations
@@ -22,15 +22,13 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.model.geometry import N_CHAINS, N_PARAMS, PARAMS_PER_CHAIN, Geometry
-from fourrrr.model.kinematics import ChainState, as_batch, chain_state, link_jacobian
+from fourrrr.model.kinematics import ChainState, as_batch, chain_state, check_reach, link_jacobian
 
 
 def _state(geometry: Geometry, poses: npt.ArrayLike, mode: int) -> tuple[ChainState, npt.NDArray[np.float64], bool]:
-    from fourrrr.model.kinematics import _check_reach
-
     p, single = as_batch(poses, 3, "poses")
     state = chain_state(geometry, p, mode)
-    _check_reach(state.cos_arg, "pose", p)
+    check_reach(state.cos_arg, "pose", p)
     return state, p, single
 
 

@@ -2,7 +2,7 @@
 
 A robot takes commanded encoder angles and settles somewhere; the true pose is what a
 laser tracker then measures. :class:`AnalyticRobot` computes that pose in closed-loop
-form (``kinematics.forward`` with the servo model, SPEC §5) and is the fast stand-in for
+form (``model.forward`` with the servo model, SPEC §5) and is the fast stand-in for
 :class:`fourrrr.robots.pymunk_robot.PymunkRobot`, the rigid-body simulation. Both follow :class:`Robot`.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry
-from fourrrr.model.kinematics import WorkspaceError, chain_state, forward
+from fourrrr.model import WorkspaceError, chain_state, forward
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.errors import InputError, MoveError, UnreachableMoveError
 

@@ -52,7 +52,7 @@ import numpy.typing as npt
 import pymunk
 
 from fourrrr.model.geometry import N_CHAINS, Geometry
-from fourrrr.model.kinematics import WorkspaceError, forward
+from fourrrr.model import WorkspaceError, forward
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import (
     CLEARANCE_FLOAT_FORCE,

@@ -16,7 +16,7 @@ from fourrrr.compensation.residual_mlp.schema import VARIANTS
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import InputError
 from fourrrr.model.geometry import Geometry
-from fourrrr.model.kinematics import forward
+from fourrrr.model import forward
 
 
 @dataclass
