@@ -29,12 +29,8 @@ import numpy as np
 
 from fourrrr.calibration.outliers import POSE_SIGMA
 from fourrrr.compensation import calibrate
-from fourrrr.measure import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
-from fourrrr.robots.presets import make_robot
-
-SQUARE_HALF_WIDTH_MM = 60.0  # synthetic targets over the calibration plan's square [mm]
-ROBOT_ANGLE_SIGMA_RAD = np.radians(0.05)  # drawn robot's angle errors, as the paper preset's robots [rad]
-ROBOT_LENGTH_SIGMA_MM = 0.05  # drawn robot's length errors [mm]
+from fourrrr.measure import CALIBRATION_PLAN, PLAN_HALF_WIDTH_MM, LaserTracker, run_campaign, write_csv
+from fourrrr.robots.presets import PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM, make_robot
 
 
 def best_of(fn, repeat: int = 3) -> float:
@@ -52,9 +48,9 @@ def synthetic_rows(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.nd
     from fourrrr.model import forward, inverse
 
     rng = np.random.default_rng(seed)
-    half = SQUARE_HALF_WIDTH_MM
+    half = PLAN_HALF_WIDTH_MM  # synthetic targets over the calibration plan's square
     targets = np.column_stack([rng.uniform(-half, half, n), rng.uniform(-half, half, n), np.zeros(n)])
-    true = Geometry.from_errors(random_errors(rng, ROBOT_ANGLE_SIGMA_RAD, ROBOT_LENGTH_SIGMA_MM))
+    true = Geometry.from_errors(random_errors(rng, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM))  # of the paper's kind
     alpha = inverse(Geometry.nominal(), targets)
     measured = forward(true, alpha) + rng.standard_normal((n, 3)) * POSE_SIGMA
     return targets, alpha, measured

@@ -15,12 +15,10 @@ import numpy as np
 from fourrrr.compensation import calibrate
 from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model import forward, inverse
+from fourrrr.measure import CALIBRATION_PLAN as PLAN, dense_grid
 from fourrrr.model.nongeometric import NonGeometric
 
-XS = np.arange(-60, 61, 20.0)
-PLAN = np.array([[x, y, 0.0] for y in XS for x in XS if not (x == 0 and y == 0)])
-G = np.linspace(-60, 60, 25)
-DENSE = np.array([[x, y, 0.0] for y in G for x in G])
+DENSE = dense_grid()
 TARGET = np.array([0.29, 0.39, 0.30, 0.16, 0.14, 0.14])  # before dx, dy range mm, |dphi| deg; after same
 # Servo slips widen a 625-pose range more than the mean: give the "after" ranges more weight.
 COST_WEIGHT = np.array([1.0, 1.0, 1.0, 3.0, 2.0, 1.0])
@@ -30,7 +28,9 @@ def cost_of(m: np.ndarray) -> float:
     return float(np.sum(COST_WEIGHT * np.log(m / TARGET) ** 2))
 
 
-TRACKER_SIGMA = np.array([1.06e-3, 1.06e-3, 1.5e-5])  # tracker noise of a pose [mm, mm, rad]
+# pose noise of the search [mm, mm, rad]: the fit's weights (measure.FIT_WEIGHT_SIGMA_MM, FIT_WEIGHT_PHI_RAD)
+# rounded; the preset was tuned with these numbers
+TRACKER_SIGMA = np.array([1.06e-3, 1.06e-3, 1.5e-5])
 
 
 def poses(g: Geometry, ng: NonGeometric, a: np.ndarray, rng: np.random.Generator) -> np.ndarray:

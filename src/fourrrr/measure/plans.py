@@ -18,6 +18,11 @@ from fourrrr.measure.design import select_poses
 
 FloatArray = npt.NDArray[np.float64]
 
+PLAN_HALF_WIDTH_MM = 60.0  # half side of the paper's calibration square, [-60, 60]² mm [mm]
+PLAN_GRID_SIDE = 7  # the paper's grid: 7 × 7 poses at 20 mm, the origin left out [-]
+DENSE_GRID_SIDE = 25  # error maps: 25 × 25 poses at 5 mm [-]
+PLAN_POSES = 48  # the paper's measurement budget, that of every named plan [-]
+VARIED_PHI_DEG = 2.0  # orientation of the varied-phi plan's checkerboard, ± this [deg]
 
 def _readonly(a: FloatArray) -> FloatArray:
     a.setflags(write=False)
@@ -34,7 +39,7 @@ def _grid_axis(n_side: int, half_width_mm: float) -> FloatArray:
     return (np.arange(n) - (n - 1) / 2.0) * spacing  # exactly symmetric, exact zero for odd n
 
 
-def grid_plan(n_side: int = 7, half_width_mm: float = 60.0, phi_rad: float = 0.0,
+def grid_plan(n_side: int = PLAN_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_MM, phi_rad: float = 0.0,
               include_origin: bool = False) -> FloatArray:
     """A square grid of poses, shape (k, 3) [mm, mm, rad].
 
@@ -50,12 +55,12 @@ def grid_plan(n_side: int = 7, half_width_mm: float = 60.0, phi_rad: float = 0.0
     return pts
 
 
-def dense_grid(n: int = 25, half_width_mm: float = 60.0, phi_rad: float = 0.0) -> FloatArray:
+def dense_grid(n: int = DENSE_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_MM, phi_rad: float = 0.0) -> FloatArray:
     """Dense grid for error maps (origin included), shape (n², 3) [mm, mm, rad], order as :func:`grid_plan`."""
     return grid_plan(n, half_width_mm, phi_rad, include_origin=True)
 
 
-def varied_phi_plan(n_side: int = 7, half_width_mm: float = 60.0, phi_amp_deg: float = 2.0,
+def varied_phi_plan(n_side: int = PLAN_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_MM, phi_amp_deg: float = VARIED_PHI_DEG,
                     include_origin: bool = False) -> FloatArray:
     """The :func:`grid_plan` grid with orientation varied, shape (k, 3) [mm, mm, rad].
 
@@ -77,7 +82,7 @@ def varied_phi_plan(n_side: int = 7, half_width_mm: float = 60.0, phi_amp_deg: f
 
 #: The paper's calibration plan (Step 1): 7 × 7 grid at 20 mm over [-60, 60]² mm without
 #: the origin, phi = 0; shape (48, 3) [mm, mm, rad], row-major, y outer loop.
-CALIBRATION_PLAN: FloatArray = _readonly(grid_plan(7, 60.0))
+CALIBRATION_PLAN: FloatArray = _readonly(grid_plan(PLAN_GRID_SIDE, PLAN_HALF_WIDTH_MM))
 
 #: Names of the held-out test points (SPEC §6).
 TEST_POINT_NAMES: tuple[str, ...] = tuple(f"P{k}" for k in range(1, 9))
@@ -91,7 +96,7 @@ OPTIMAL_PHI_DEG = (-2.0, 0.0, 2.0)  # orientations offered to the pose selection
 OPTIMAL_GRID_SIDE = 13  # candidate grid per orientation over the 120 mm square (10 mm spacing)
 
 
-def optimal_plan(budget: int = 48, n_side: int = OPTIMAL_GRID_SIDE, half_width_mm: float = 60.0,
+def optimal_plan(budget: int = PLAN_POSES, n_side: int = OPTIMAL_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_MM,
                  phi_deg: Sequence[float] = OPTIMAL_PHI_DEG) -> FloatArray:
     """Greedy D-optimal plan (:func:`fourrrr.measure.design.select_poses`) of ``budget`` poses from a
     grid of candidates with phi varied; the same measurement budget as the paper's, full rank."""
@@ -104,7 +109,7 @@ def optimal_plan(budget: int = 48, n_side: int = OPTIMAL_GRID_SIDE, half_width_m
 PLANS: dict[str, Callable[[], FloatArray]] = {
     "paper48": lambda: CALIBRATION_PLAN,
     "varied-phi": varied_phi_plan,
-    "optimal48": lambda: optimal_plan(48),
+    "optimal48": lambda: optimal_plan(PLAN_POSES),
 }
 
 
