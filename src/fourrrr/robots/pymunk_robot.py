@@ -51,8 +51,9 @@ import numpy as np
 import numpy.typing as npt
 import pymunk
 
-from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.errors import InputError, SimulationError
 from fourrrr.model import WorkspaceError, forward
+from fourrrr.model.geometry import N_CHAINS, Geometry
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import (
     CLEARANCE_FLOAT_FORCE,
@@ -62,20 +63,16 @@ from fourrrr.robots.analytic import (
     UnreachableMoveError,
     check_command,
 )
-from fourrrr.errors import InputError, SimulationError
-
-# --- physical model -----------------------------------------------------------------------
-# The equilibrium does not depend on the masses; they shape the settling only. With the
-# follower links and the platform light next to the driving links the platform's generalised
-# mass is nearly proportional to its stiffness (both sum J_nᵀJ_n over the chains), so the three
-# modes share one frequency sqrt(k / I_O) and one damping ratio.
-DRIVING_LINK_MASS_KG = 1.0  # driving link O_n B_n, a uniform rod [kg]
-FOLLOWER_LINK_MASS_KG = 0.05  # follower link B_n C_n, a uniform rod [kg]
-PLATFORM_MASS_KG = 0.1  # moving platform [kg]
-PLATFORM_RADIUS_OF_GYRATION_MM = 80.0  # platform moment of inertia = m r² [mm]
-SPRING_DAMPING_RATIO = 0.25  # servo damping / critical damping 2 sqrt(k I_O) of the link about O_n [-]
-# (0.25, not 1: in pymunk's step the damper acts implicitly on top of the explicit spring;
-# swept with DT_S for the fewest steps to 1e-6 mm over 1 and 20 mm moves.)
+from fourrrr.robots.pymunk_parts import (
+    DRIVING_LINK_MASS_KG,
+    FOLLOWER_LINK_MASS_KG,
+    PLATFORM_MASS_KG,
+    PLATFORM_RADIUS_OF_GYRATION_MM,
+    SPRING_DAMPING_RATIO,
+    Joint,
+    chain_angles,
+    rod_moment,
+)
 
 # --- integrator ---------------------------------------------------------------------------
 DT_S = 2.5e-3  # time step [s]; omega dt = sqrt(k / I_O) dt ≈ 1.25 at k = 5e9
@@ -92,9 +89,6 @@ DIVERGED_GAP_MM = 100.0  # a joint gap this large means the integration blew up 
 DIVERGENCE_CHECK_STEPS = 100  # look for a blown-up joint gap every this many steps [-]
 MAX_CLEARANCE_PASSES = 4  # settles per move while pins change side [-]
 
-# --- reachability pre-check ---------------------------------------------------------------
-
-
 
 @dataclass(frozen=True)
 class SettleInfo:
@@ -110,49 +104,6 @@ class SettleInfo:
     gap_mm: float
     speed_mm_s: float
     angular_speed_rad_s: float
-
-
-@dataclass
-class _Joint:
-    """A joint: its constraint, two bodies and an anchor on each (body-local) [mm]."""
-
-    name: str
-    constraint: pymunk.PivotJoint
-    a: pymunk.Body
-    anchor_a: tuple[float, float]
-    b: pymunk.Body
-    anchor_b: tuple[float, float]
-
-    def set_anchor_b(self, anchor: tuple[float, float]) -> None:
-        self.constraint.anchor_b = anchor
-        self.anchor_b = anchor
-
-    def set_anchor_a(self, anchor: tuple[float, float]) -> None:
-        self.constraint.anchor_a = anchor
-        self.anchor_a = anchor
-
-    def gap(self) -> float:
-        pa = self.a.local_to_world(self.anchor_a)
-        pb = self.b.local_to_world(self.anchor_b)
-        return math.hypot(pa.x - pb.x, pa.y - pb.y)
-
-
-def _rod_moment(mass: float, length: float) -> float:
-    """Moment of inertia of a uniform rod about its centre [kg·mm²]."""
-    return mass * length * length / 12.0
-
-
-def _chain_angles(ch: tuple[float, ...], x: float, y: float, phi: float) -> tuple[float, float, float, float]:
-    """(alpha, theta, gamma, cos_arg) of one chain (mode +1) at a pose, in plain floats [rad]."""
-    ox, oy, l1, l2, l3, beta = ch
-    gamma = beta + phi
-    cx, cy = x + l3 * math.cos(gamma), y + l3 * math.sin(gamma)
-    dx, dy = cx - ox, cy - oy
-    dist = math.hypot(dx, dy)
-    cos_arg = (l1 * l1 + dist * dist - l2 * l2) / (2 * l1 * dist)
-    alpha = math.atan2(dy, dx) + math.acos(max(-1.0, min(1.0, cos_arg)))
-    theta = math.atan2(cy - oy - l1 * math.sin(alpha), cx - ox - l1 * math.cos(alpha))
-    return alpha, theta, gamma, cos_arg
 
 
 class PymunkRobot(SettledState):
@@ -198,7 +149,7 @@ class PymunkRobot(SettledState):
         self._space = pymunk.Space()
         self._space.gravity = (0.0, 0.0)
         self._space.iterations = SOLVER_ITERATIONS
-        self._joints: dict[str, _Joint] = {}
+        self._joints: dict[str, Joint] = {}
         self._springs: list[pymunk.DampedRotarySpring] = []
         self._drivers: list[pymunk.Body] = []
         self._followers: list[pymunk.Body] = []
@@ -206,7 +157,7 @@ class PymunkRobot(SettledState):
         base = self.add_base()
         self._platform = self.add_platform(home)
         for n in range(N_CHAINS):
-            alpha, theta, _, _ = _chain_angles(self._chains[n], 0.0, 0.0, 0.0)
+            alpha, theta, _, _ = chain_angles(self._chains[n], 0.0, 0.0, 0.0)
             self.add_chain(base, n, alpha, theta)
         self._side = np.zeros(N_CHAINS)  # pin side per follower link: +1 tension, -1 compression, 0 centred
         self._rest = np.array([d.angle for d in self._drivers])
@@ -247,16 +198,16 @@ class PymunkRobot(SettledState):
         c.error_bias = (1.0 - JOINT_BIAS_PER_STEP) ** (1.0 / DT_S)  # pymunk: error left after 1 s
         c.collide_bodies = False
         self._space.add(c)
-        self._joints[name] = _Joint(name, c, a, anchor_a, b, anchor_b)
+        self._joints[name] = Joint(name, c, a, anchor_a, b, anchor_b)
 
     def add_chain(self, base: pymunk.Body, n: int, alpha: float, theta: float) -> None:
         """Chain n (0-based): driving link at angle alpha, follower at theta [rad], servo, joints O, B, C."""
         ox, oy, l1, l2, l3, beta = self._chains[n]
-        drive = pymunk.Body(DRIVING_LINK_MASS_KG, _rod_moment(DRIVING_LINK_MASS_KG, l1))
+        drive = pymunk.Body(DRIVING_LINK_MASS_KG, rod_moment(DRIVING_LINK_MASS_KG, l1))
         drive.center_of_gravity = (l1 / 2, 0.0)
         drive.angle = alpha
         drive.position = (ox, oy)
-        follow = pymunk.Body(FOLLOWER_LINK_MASS_KG, _rod_moment(FOLLOWER_LINK_MASS_KG, l2))
+        follow = pymunk.Body(FOLLOWER_LINK_MASS_KG, rod_moment(FOLLOWER_LINK_MASS_KG, l2))
         follow.center_of_gravity = (l2 / 2, 0.0)
         follow.angle = theta
         follow.position = drive.local_to_world((l1, 0.0))
@@ -267,7 +218,7 @@ class PymunkRobot(SettledState):
         self._add_joint(f"O{n + 1}", base, (ox, oy), drive, (0.0, 0.0))
         self._add_joint(f"B{n + 1}", drive, (l1, 0.0), follow, (0.0, 0.0))
         self._add_joint(f"C{n + 1}", follow, (l2, 0.0), self._platform, (l3 * math.cos(beta), l3 * math.sin(beta)))
-        i_o = _rod_moment(DRIVING_LINK_MASS_KG, l1) + DRIVING_LINK_MASS_KG * (l1 / 2) ** 2  # about O_n
+        i_o = rod_moment(DRIVING_LINK_MASS_KG, l1) + DRIVING_LINK_MASS_KG * (l1 / 2) ** 2  # about O_n
         damping = SPRING_DAMPING_RATIO * 2.0 * math.sqrt(self.stiffness * i_o)
         # pymunk's rotary spring drives angle(a) - angle(b) to rest_angle: a = link, b = base.
         spring = pymunk.DampedRotarySpring(drive, base, alpha, self.stiffness, damping)
