@@ -39,13 +39,15 @@ def main() -> int:
         from fourrrr.studies import story as pipeline
         from fourrrr.evaluation.metrics import reduction_pct
 
-        L = pipeline.METHOD_LABELS
+        from fourrrr.compensation.registry import BEFORE, METHODS
+
+        L = {k: m.table_label for k, m in METHODS.items()}
         rms = {k: [] for k in ("paper", "geometric+idw", "mlp-structured", "mlp-pose")}
         for s in range(args.seeds):
             res = pipeline.run_story(robot_seed=s, seed=s, out="", progress=False, quiet=True)
             for k in rms:
                 rms[k].append(res.stats[L[k]].pos_rms_mm * 1e3)
-            red = reduction_pct(res.stats[L["before"]], res.stats[L["mlp-structured"]])
+            red = reduction_pct(res.stats[L[BEFORE]], res.stats[L["mlp-structured"]])
             print(f"robot {s}: " + "  ".join(f"{k} {v[-1]:.1f} µm" for k, v in rms.items())
                   + f"  | structured reduction x/y/φ {red['dx']:.1f}/{red['dy']:.1f}/{red['dphi']:.1f} %")
         for k, v in rms.items():

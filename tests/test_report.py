@@ -15,6 +15,7 @@ import pytest
 
 pytest.importorskip("torch")
 
+from fourrrr.compensation.registry import BEFORE  # noqa: E402
 from fourrrr.studies.report import FIGURES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -78,7 +79,7 @@ def test_table_v_numbers_come_from_study_json(quick):
         assert tv[2] == f"{s['dy_min_mm']:.4f} ~ {s['dy_max_mm']:.4f}"
         assert tv[3] == f"{s['dphi_abs_max_deg']:.4f}"
         assert tv[4] == f"{s['pos_rms_mm'] * 1e3:.2f}"
-        if m != "before":
+        if m != BEFORE:
             red = held["reduction_pct"][m]
             assert tv[6] == f"{red['dx']:.1f} / {red['dy']:.1f} / {red['dphi']:.1f}"
         head = rows[0]
@@ -111,7 +112,7 @@ def test_numbers_agree_with_train_residual(quick, tmp_path):
                      line)
         if m and not m.group(1).startswith("paper:"):
             printed[m.group(1).strip()] = m.groups()[1:]
-    from fourrrr.studies.story import METHOD_LABELS
+    from fourrrr.compensation.registry import METHODS
 
     assert len(printed) == 6
     for key, s in study["featured"]["held_out"]["stats"].items():
@@ -119,7 +120,7 @@ def test_numbers_agree_with_train_residual(quick, tmp_path):
         # as many as the machine has: the fits must not depend on that)
         want = tuple(f"{s[f]:.4f}" for f in ("dx_min_mm", "dx_max_mm", "dy_min_mm", "dy_max_mm",
                                                "dphi_abs_max_deg", "pos_rms_mm"))
-        assert printed[METHOD_LABELS[key]] == want, key
+        assert printed[METHODS[key].table_label] == want, key
 
 
 def test_interrupted_study_resumes_from_cache(quick, tmp_path):

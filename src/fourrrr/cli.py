@@ -134,15 +134,17 @@ def _add_sensitivity(sub) -> None:
 
 
 def _add_calibrate(sub) -> None:
+    from fourrrr.compensation.registry import DEFAULT_CALIBRATION, METHODS, calibration_methods
+
     p = sub.add_parser("calibrate", help="identify the geometry from a measurement CSV and write a compensator",
                        description="Identify the 28 geometric errors from a SPEC §10 measurement CSV (a lab's or "
                                    "ours) and write the compensator. Prints the identification report. Every row "
                                    "is first tested against the fit of the others; outlying rows are refused "
                                    "(exit 2, named) unless --drop-outliers.")
     p.add_argument("csv", help="measurement CSV (SPEC §10)")
-    p.add_argument("--method", default="geometric+idw", choices=("paper", "geometric", "geometric+idw"),
-                   help="paper: the paper's linear identification + IDW; geometric: ours (noise-weighted, "
-                        "servo-compliant, iterated); geometric+idw: ours + IDW (default)")
+    p.add_argument("--method", default=DEFAULT_CALIBRATION, choices=calibration_methods(),
+                   help="; ".join(f"{k}: {METHODS[k].label}" for k in calibration_methods())
+                        + f" (default: {DEFAULT_CALIBRATION})")
     p.add_argument("-o", "--out", required=True, help="compensator file to write (JSON)")
     p.add_argument("--drop-outliers", action="store_true",
                    help="leave out the rows that disagree with the fit of the others and say which (default: "
@@ -211,7 +213,8 @@ def _add_evaluate(sub) -> None:
     p.add_argument("--dense", type=counting_int(2, 1001), default=25, help="dense grid side over the 120 mm square (default 25)")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.evaluation.baseline import BASELINE_LABELS, baseline_study, table
+        from fourrrr.compensation.registry import METHODS
+        from fourrrr.evaluation.baseline import baseline_study, table
         from fourrrr.measure import TEST_POINTS, LaserTracker, plan
         from fourrrr.evaluation.metrics import format_per_point
         from fourrrr.robots.presets import make_robot
@@ -222,7 +225,7 @@ def _add_evaluate(sub) -> None:
         print(f"Held-out points P1..P8 ({args.preset}, {args.backend}, plan {args.plan}, true errors):")
         print(table(study["held_out"]))
         print("\nPer held-out point (true errors):")
-        print(format_per_point({BASELINE_LABELS.get(k, k): e.errors for k, e in study["held_out"].items()},
+        print(format_per_point({METHODS[k].label: e.errors for k, e in study["held_out"].items()},
                                TEST_POINTS))
         print(f"\nDense {args.dense}x{args.dense} grid over the 120 mm square:")
         print(table(study["dense"]))

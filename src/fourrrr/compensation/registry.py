@@ -87,7 +87,7 @@ class FitContext:
     calibrations: dict[str, tuple[Compensator, Any]] = field(default_factory=dict)
 
     def calibrate(self, method: str) -> tuple[Compensator, Any]:
-        """``calibration.calibrate`` of ``method`` on the campaign: (compensator, identification)."""
+        """``compensation.calibrate`` of ``method`` on the campaign: (compensator, identification)."""
         if method not in self.calibrations:
             from fourrrr.compensation.calibrate import calibrate
 

@@ -11,9 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.compensation import calibrate
-from fourrrr.compensation import Compensator, GeometricCompensator
-from fourrrr.model.geometry import Geometry
+from fourrrr.compensation import METHODS, Compensator, FitContext, fit_methods
 from fourrrr.measure import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid,
                                  run_campaign)
 from fourrrr.evaluation.metrics import ErrorStats, error_stats, format_table_v
@@ -66,21 +64,14 @@ def evaluate(robot, compensator: Compensator, targets: npt.ArrayLike = TEST_POIN
     return Evaluation(name or compensator.kind, t, m.errors, true)
 
 
-BASELINE_METHODS = ("paper", "geometric", "geometric+idw")
-BASELINE_LABELS = {"nominal": "nominal (before)", "paper": "paper: linear + IDW", "geometric": "ours: geometric",
-                   "geometric+idw": "ours: geometric + IDW"}
-
-
 def baseline_compensators(m: Measurements) -> tuple[dict[str, Compensator], dict]:
-    """Nominal inverse kinematics and every model-based method calibrated on ``m``.
+    """Every model-based method of the registry (nominal inverse kinematics first) fitted on ``m``.
 
-    Returns (compensators by method, identifications by method).
+    Returns (compensators by method, identifications by calibrated method).
     """
-    comps: dict[str, Compensator] = {"nominal": GeometricCompensator(Geometry.nominal())}
-    idents = {}
-    for method in BASELINE_METHODS:
-        comps[method], idents[method] = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
-    return comps, idents
+    ctx = FitContext(m)
+    comps = fit_methods(ctx, model_based_only=True)
+    return comps, {k: ident for k, (_, ident) in ctx.calibrations.items()}
 
 
 def baseline_study(robot, tracker: LaserTracker, plan: npt.ArrayLike = CALIBRATION_PLAN,
@@ -99,4 +90,4 @@ def baseline_study(robot, tracker: LaserTracker, plan: npt.ArrayLike = CALIBRATI
 
 def table(evaluations: dict[str, Evaluation]) -> str:
     """Table V-style comparison of evaluations (the first is "before")."""
-    return format_table_v({BASELINE_LABELS.get(k, k): e.stats for k, e in evaluations.items()})
+    return format_table_v({METHODS[k].label if k in METHODS else k: e.stats for k, e in evaluations.items()})

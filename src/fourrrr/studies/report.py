@@ -4,7 +4,7 @@ new methods beside them, over many robots with error bars.
     fourrrr report --preset paper --robots 10 --out reports/paper
 
 runs (or resumes) the multi-robot study of :mod:`fourrrr.studies.runner` into ``<out>/cache`` and
-``<out>/study.json``, then writes ``<out>/report.md`` and its PNG figures. The writer only formats:
+``<out>/study.json``, then writes ``<out>/report.md`` and its PNG figures (:mod:`fourrrr.studies.figures`). The writer only formats:
 every number in ``report.md`` is read from ``study.json``.
 """
 
@@ -19,210 +19,12 @@ from pathlib import Path
 
 import numpy as np
 
-from fourrrr.io.files import atomic_write_bytes, save_figure
-from fourrrr.studies.runner import REFERENCE, RL_METHOD, StudyConfig, array_from_json, run_study
-
-FIGURES = ("fig13_dx.png", "fig14_dy.png", "fig15_dphi.png", "fig16_heldout.png", "gesi_fig5.png", "gesi_fig6.png",
-           "study_rms.png", "learning_curve.png")
-DPI = 80
-GESI_DPI = 75  # plot_gesi draws 12 in wide: 900 px, readable on GitHub
-_COLOURS = {"before": "#7f7f7f", "paper": "#1f77b4", "geometric": "#ff7f0e", "geometric+idw": "#2ca02c",
-            "mlp-structured": "#d62728", "mlp-pose": "#9467bd", RL_METHOD: "#8c564b"}
-
-
-# --- small formatting helpers -------------------------------------------------------------------
-
-def _f(x, nd: int = 2, scale: float = 1.0) -> str:
-    return "—" if x is None else f"{x * scale:.{nd}f}"
-
-
-def _pm(d: dict, nd: int = 1, scale: float = 1.0) -> str:
-    """'mean ± std' of a _mean_std dict."""
-    if not d or d.get("mean") is None:
-        return "—"
-    if d.get("std") is None:
-        return f"{d['mean'] * scale:.{nd}f}"
-    return f"{d['mean'] * scale:.{nd}f} ± {d['std'] * scale:.{nd}f}"
-
-
-def _p(x) -> str:
-    return "—" if x is None else (f"{x:.2g}" if x >= 1e-3 else f"{x:.1e}")
-
-
-def _label(study: dict, m: str) -> str:
-    return study["labels"].get(m, m)
-
-
-# --- figures ------------------------------------------------------------------------------------
-
-def _save(fig, path: Path) -> Path:
-    return save_figure(fig, path, dpi=DPI)
-
-
-def _figure(**kw):
-    # the object-oriented Figure renders PNG on its own: no pyplot, no global backend switch
-    from matplotlib.figure import Figure
-
-    return Figure(**kw)
-
-
-_DOF = {"dx": (0, "δx", "µm", 1e3), "dy": (1, "δy", "µm", 1e3), "dphi": (2, "δφ", "m°", np.degrees(1.0) * 1e3)}
-
-
-def fig_error_map(study: dict, dof: str, path: Path) -> Path:
-    """Figs. 13–15: one DOF's true error over the 160 mm square, before and after every method."""
-    import matplotlib
-
-    feat = study["featured"]
-    mp = feat["maps"]
-    n = mp["n_grid"]
-    h = mp["half_width_mm"]
-    grid = array_from_json(mp["grid"])
-    idx, sym, unit, scale = _DOF[dof]
-    methods = [m for m in study["methods_featured"] if m in mp["errors"]]
-    ncol = 4
-    nrow = int(np.ceil(len(methods) / ncol))
-    # constrained layout: the colour bars of the first row would otherwise push titles into ticks
-    fig = _figure(figsize=(3.3 * ncol, 3.3 * nrow + 0.6), layout="constrained")
-    axes = fig.subplots(nrow, ncol, squeeze=False)
-    step = 2 * h / (n - 1)
-    ext = (-h - step / 2, h + step / 2, -h - step / 2, h + step / 2)
-    vals = {m: array_from_json(mp["errors"][m])[:, idx].reshape(n, n) * scale for m in methods}
-    gx, gy = grid[:, 0].reshape(n, n), grid[:, 1].reshape(n, n)
-    in120 = (np.abs(gx) <= 60.0 + 1e-9) & (np.abs(gy) <= 60.0 + 1e-9)
-    # the shared scale comes from the calibrated square: outside it every model extrapolates, and
-    # one method's corners would wash out every other panel
-    after = np.concatenate([v[in120 & np.isfinite(v)] for m, v in vals.items() if m != "before"] or [np.zeros(1)])
-    v_after = float(np.percentile(np.abs(after), 99)) if after.size else 1.0
-    cmap = matplotlib.colormaps["RdBu_r"].copy()
-    cmap.set_bad("#bbbbbb")
-    cal = array_from_json(mp["calibration_targets"])
-    test = array_from_json(study["test_points"])
-    for ax, m in zip(axes.flat, methods):
-        v = vals[m]
-        lim = float(np.nanmax(np.abs(v))) if m == "before" else v_after
-        lim = lim if np.isfinite(lim) and lim > 0 else 1.0
-        im = ax.imshow(v, origin="lower", extent=ext, cmap=cmap, vmin=-lim, vmax=lim, interpolation="nearest")
-        ax.plot(cal[:, 0], cal[:, 1], "k.", ms=2.5)
-        ax.plot(test[:, 0], test[:, 1], "x", color="lime", ms=5, mew=1.5)
-        ax.plot([-60, 60, 60, -60, -60], [-60, -60, 60, 60, -60], "k--", lw=0.6)
-        s = feat["full160"]["stats"].get(m, {})
-        rng = ("" if not s.get("n") else
-               f"\nrange {_f(s[('dx', 'dy')[idx] + '_range_mm'] if idx < 2 else s['dphi_range_deg'], 1, scale if idx < 2 else 1e3)} {unit}")
-        ax.set_title(_label(study, m) + rng, fontsize=8)
-        ax.tick_params(labelsize=7)
-        if m == "before" or m == methods[1]:
-            fig.colorbar(im, ax=ax, shrink=0.8).ax.tick_params(labelsize=7)
-    for ax in list(axes.flat)[len(methods):]:
-        ax.axis("off")
-    fig.suptitle(f"{sym} [{unit}], true error over the 160 mm square ({study['config']['backend']} backend, robot "
-                 f"{feat['robot']})\ndots: the 48 calibration poses, ×: P1..P8, dashed: the 120 mm square; "
-                 f"after-panels share one colour scale (99th percentile of |{sym}| inside the 120 mm square), "
-                 f"grey: not commandable", fontsize=8)
-    return _save(fig, path)
-
-
-def fig_heldout(study: dict, path: Path) -> Path:
-    """Fig. 16: errors at the 8 held-out points, every method (MLP bars with the ensemble's σ)."""
-    feat = study["featured"]["held_out"]
-    methods = [m for m in study["methods_featured"] if m in feat["errors"]]
-    fig = _figure(figsize=(11, 7.5))
-    axes = fig.subplots(3, 1, sharex=True)
-    x = np.arange(8)
-    w = 0.8 / len(methods)
-    for i, (ax, dof) in enumerate(zip(axes, ("dx", "dy", "dphi"))):
-        _, sym, unit, scale = _DOF[dof]
-        for j, m in enumerate(methods):
-            e = array_from_json(feat["errors"][m])[:, i] * scale
-            unc = feat.get("uncertainty", {}).get(m)
-            yerr = None if unc is None else array_from_json(unc)[:, i] * scale
-            ax.bar(x + (j - (len(methods) - 1) / 2) * w, e, w, yerr=yerr, capsize=2, color=_COLOURS.get(m),
-                   label=_label(study, m), error_kw={"lw": 0.8})
-        ax.axhline(0, color="k", lw=0.6)
-        ax.set_ylabel(f"{sym} [{unit}]")
-        ax.grid(axis="y", alpha=0.3)
-    axes[-1].set_xticks(x)
-    axes[-1].set_xticklabels([f"P{k + 1}\n({p[0]:g}, {p[1]:g})" for k, p in enumerate(study["test_points"])],
-                             fontsize=8)
-    axes[0].legend(fontsize=7, ncol=4, loc="upper left")
-    fig.suptitle(f"Fig. 16: true errors at the held-out points, robot {study['featured']['robot']} "
-                 f"({study['config']['backend']}); MLP error bars: ensemble predictive σ", fontsize=9)
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
-    return _save(fig, path)
-
-
-def fig_study_rms(study: dict, path: Path) -> Path:
-    """Held-out RMS |δxy| per method over the drawn robots: mean ± std bars and each robot."""
-    methods = study["methods"]
-    summ = study["summary"]["pos_rms_mm"]
-    fig = _figure(figsize=(9, 4.8))
-    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [3, 2]})
-    x = np.arange(len(methods))
-    for j, m in enumerate(methods):
-        s = summ[m]
-        if s["mean"] is None:
-            continue
-        ax1.bar(j, s["mean"] * 1e3, yerr=(s["std"] or 0) * 1e3, capsize=4, color=_COLOURS.get(m), alpha=0.8)
-        pts = [r["stats"][m]["pos_rms_mm"] * 1e3 if m != RL_METHOD else (r["rl_stats"] or {}).get("pos_rms_mm")
-               for r in study["robots"]]
-        pts = [p for p in pts if p is not None]
-        ax1.plot(np.full(len(pts), j) + np.linspace(-0.2, 0.2, len(pts)), pts, "k.", ms=4)
-    ax1.set_xticks(x)
-    ax1.set_xticklabels([_label(study, m).replace(": ", ":\n") for m in methods], fontsize=7, rotation=30,
-                        ha="right", rotation_mode="anchor")
-    ax1.set_yscale("log")
-    ax1.set_ylabel("held-out RMS |δ(x, y)| on P1..P8 [µm]")
-    ax1.grid(axis="y", which="both", alpha=0.3)
-    ax1.set_title(f"{len(study['robots'])} robots: mean ± std, dots: each robot", fontsize=9)
-    pr = study["paired_pos_rms"]
-    others = [m for m in methods if m != REFERENCE and pr.get(m, {}).get("n")]
-    for j, m in enumerate(others):
-        d = pr[m]
-        ax2.barh(j, d["diff_mean"] * 1e3, xerr=(d["diff_std"] or 0) * 1e3, capsize=3, color=_COLOURS.get(m))
-    ax2.axvline(0, color="k", lw=0.6)
-    ax2.set_yticks(np.arange(len(others)))
-    ax2.set_yticklabels([_label(study, m) for m in others], fontsize=7)
-    ax2.set_xlabel(f"RMS minus {_label(study, REFERENCE)} [µm] (paired)", fontsize=8)
-    ax2.grid(axis="x", alpha=0.3)
-    ax2.set_title("paired difference, mean ± std", fontsize=9)
-    fig.tight_layout()
-    return _save(fig, path)
-
-
-def fig_learning_curve(study: dict, path: Path) -> Path:
-    lc = study["learning_curve"]
-    fig = _figure(figsize=(6.4, 4.4))
-    ax = fig.subplots()
-    for m, rows in lc["summary"].items():
-        mu = [r["mean"] for r in rows]
-        sd = [r["std"] or 0.0 for r in rows]
-        ax.errorbar(lc["budgets"], mu, yerr=sd, marker="o", capsize=3, label=_label(study, m), color=_COLOURS.get(m))
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xticks(lc["budgets"])
-    ax.set_xticklabels([str(b) for b in lc["budgets"]])
-    ax.set_xlabel("measured poses (48: the paper's grid; others: Halton)")
-    ax.set_ylabel("RMS |δ(x, y)| on P1..P8 [µm]")
-    ax.set_title(f"learning curve, robots 0..{study['config']['curve_seeds'] - 1}, mean ± std", fontsize=9)
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    return _save(fig, path)
-
-
-def fig_gesi(study: dict, key: str, path: Path) -> Path:
-    """Figs. 5–6 through ``sensitivity.plot_gesi`` from the saved GESI values, 900 px wide."""
-    from fourrrr.model.geometry import PARAM_NAMES
-    from fourrrr.calibration.sensitivity import GesiResult, plot_gesi
-
-    g = study["gesi"][key]
-    res = GesiResult(values=np.asarray(g["values"]), names=PARAM_NAMES, angle_error_rad=np.radians(g["angle_error_deg"]),
-                     length_error_mm=g["length_error_mm"], n_grid=g["n_grid"], half_width_mm=g["half_width_mm"],
-                     weighted=g["weighted"])
-    fig_no = key[-1]
-    plot_gesi(res, path, title=f"Fig. {fig_no}: 4RRR GESI (angle errors {g['angle_error_deg']:g}°, length errors "
-                               f"{g['length_error_mm']:g} mm, paper's Je)", dpi=GESI_DPI)
-    return path
+from fourrrr.compensation.registry import REFERENCE, RL_METHOD
+from fourrrr.io.files import atomic_write_bytes
+from fourrrr.studies.config import StudyConfig
+from fourrrr.studies.figures import (FIGURES, fig_error_map, fig_gesi, fig_heldout, fig_learning_curve, fig_study_rms,
+                                     mean_std_text, method_label, p_text)
+from fourrrr.studies.runner import run_study
 
 
 # --- the Markdown ---------------------------------------------------------------------------------
@@ -233,12 +35,12 @@ def _table_v_rows(study: dict, block: dict, methods: list[str]) -> list[str]:
     for m in methods:
         s = block["stats"].get(m)
         if not s or not s.get("n"):
-            rows.append(f"| {_label(study, m)} | — | — | — | — | — | not evaluated |")
+            rows.append(f"| {method_label(study, m)} | — | — | — | — | — | not evaluated |")
             continue
         red = block["reduction_pct"].get(m)
         red_s = "—" if red is None else f"{red['dx']:.1f} / {red['dy']:.1f} / {red['dphi']:.1f}"
         fail = f" ({s['n_failed']} of {s['n'] + s['n_failed']} points not commandable)" if s.get("n_failed") else ""
-        rows.append(f"| {_label(study, m)}{fail} | {s['dx_min_mm']:.4f} ~ {s['dx_max_mm']:.4f} | "
+        rows.append(f"| {method_label(study, m)}{fail} | {s['dx_min_mm']:.4f} ~ {s['dx_max_mm']:.4f} | "
                     f"{s['dy_min_mm']:.4f} ~ {s['dy_max_mm']:.4f} | {s['dphi_abs_max_deg']:.4f} | "
                     f"{s['pos_rms_mm'] * 1e3:.2f} | {s['pos_max_mm'] * 1e3:.2f} | {red_s} |")
     ref = study["paper_reference"]["table_v"]
@@ -310,12 +112,12 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     for m in methods:
         d = pr.get(m, {})
         wins = "—" if m == REFERENCE or not d.get("n") else f"{d['wins']} / {d['n']}"
-        dm = "—" if m == REFERENCE else _pm({"mean": d.get("diff_mean"), "std": d.get("diff_std")}, 1, 1e3)
-        add(f"| {_label(study, m)} | {_pm(sm['pos_rms_mm'][m], 1, 1e3)} | {_pm(sm['pos_max_mm'][m], 1, 1e3)} | "
-            f"{_pm(sm['dphi_abs_max_deg'][m], 1, 1e3)} | {dm} | {wins} | "
-            f"{'—' if m == REFERENCE else _p(d.get('t_p'))} | {'—' if m == REFERENCE else _p(d.get('wilcoxon_p'))} |")
+        dm = "—" if m == REFERENCE else mean_std_text({"mean": d.get("diff_mean"), "std": d.get("diff_std")}, 1, 1e3)
+        add(f"| {method_label(study, m)} | {mean_std_text(sm['pos_rms_mm'][m], 1, 1e3)} | {mean_std_text(sm['pos_max_mm'][m], 1, 1e3)} | "
+            f"{mean_std_text(sm['dphi_abs_max_deg'][m], 1, 1e3)} | {dm} | {wins} | "
+            f"{'—' if m == REFERENCE else p_text(d.get('t_p'))} | {'—' if m == REFERENCE else p_text(d.get('wilcoxon_p'))} |")
     if RL_METHOD not in methods:
-        add(f"| {_label(study, RL_METHOD)} | — | — | — | — | — | — | — |")
+        add(f"| {method_label(study, RL_METHOD)} | — | — | — | — | — | — | — |")
     add("")
     add(_rl_note(study))
     add("")
@@ -365,8 +167,8 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("|---|---|---|---|---|")
     for j, name in enumerate(iso["names"]):
         pp = ref3.get(name)
-        add(f"| {name} | {iso['l_bar_mm'][j]:.4f} ± {iso['three_s_mm'][j]:.4f} | {_pm(isum['l_bar_mm'][j], 4)} | "
-            f"{_pm(isum['three_s_mm'][j], 4)} | {'—' if pp is None else f'{pp[0]:.4f} ± {pp[1]:.4f}'} |")
+        add(f"| {name} | {iso['l_bar_mm'][j]:.4f} ± {iso['three_s_mm'][j]:.4f} | {mean_std_text(isum['l_bar_mm'][j], 4)} | "
+            f"{mean_std_text(isum['three_s_mm'][j], 4)} | {'—' if pp is None else f'{pp[0]:.4f} ± {pp[1]:.4f}'} |")
     add("")
     add("## Table IV: identified parameters")
     add("")
@@ -397,7 +199,7 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("| method | " + " | ".join(f"{b} poses" for b in lc["budgets"]) + " |")
     add("|---|" + "---|" * len(lc["budgets"]))
     for m, rows in lc["summary"].items():
-        add(f"| {_label(study, m)} | " + " | ".join(_pm(r, 1) for r in rows) + " |")
+        add(f"| {method_label(study, m)} | " + " | ".join(mean_std_text(r, 1) for r in rows) + " |")
     add("")
     add(f"![learning curve]({figures['learning_curve.png']})")
     add("")
@@ -417,7 +219,7 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
 def _rl_note(study: dict) -> str:
     rl = study["rl"]
     if not rl["policies"]:
-        return (f"**{_label(study, RL_METHOD)}: not trained** — no `models/*.json` of kind `rl-policy` was found; RL "
+        return (f"**{method_label(study, RL_METHOD)}: not trained** — no `models/*.json` of kind `rl-policy` was found; RL "
                 f"training takes minutes per robot, so it is not part of the per-robot study.")
     parts = []
     for name, r in rl["results"].items():
@@ -426,7 +228,7 @@ def _rl_note(study: dict) -> str:
             parts.append(f"`{r['policy']}` on {rob}: evaluation failed ({r['error']})")
         else:
             parts.append(f"`{r['policy']}` on {rob}: RMS |δxy| {r['stats']['pos_rms_mm'] * 1e3:.2f} µm")
-    return (f"**{_label(study, RL_METHOD)}**: trained per robot (minutes each), so only where a policy exists: "
+    return (f"**{method_label(study, RL_METHOD)}**: trained per robot (minutes each), so only where a policy exists: "
             + "; ".join(parts) + ". Robots without a policy show —.")
 
 

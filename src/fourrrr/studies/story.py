@@ -23,20 +23,13 @@ from fourrrr.evaluation import baseline as evaluation
 from fourrrr.evaluation import metrics
 from fourrrr.calibration import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
 from fourrrr.compensation.geometric import GeometricCompensator
+from fourrrr.compensation.registry import BEFORE, DEFAULT_CALIBRATION, LEARNED_METHODS, METHODS, FitContext, fit_methods
 from fourrrr.model.geometry import N_CHAINS, Geometry
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 from fourrrr.measure import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
 from fourrrr.errors import InputError
 
 SQUARE_HALF_WIDTH_MM = 60.0
-METHOD_LABELS = {
-    "before": "before (nominal)",
-    "paper": "paper (lin.+IDW)",
-    "geometric": "ours geometric",
-    "geometric+idw": "ours geometric+IDW",
-    "mlp-structured": "MLP structured",
-    "mlp-pose": "MLP pose-space",
-}
 
 
 def budget_plan(budget: int, seed: int = 0) -> npt.NDArray[np.float64]:
@@ -104,13 +97,13 @@ def minimum_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics
     from fourrrr.calibration.identification import minimum_poses
 
     unknowns = sum(_reidentification_unknowns(targets, harmonics))
-    return max(minimum_poses(targets, "geometric+idw"), -(-unknowns // 3))
+    return max(minimum_poses(targets, DEFAULT_CALIBRATION), -(-unknowns // 3))
 
 
 def check_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics) -> None:
     """Raise ``CalibrationError`` when targets (n, 3) are fewer than :func:`minimum_training_poses`."""
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
-    check_pose_count(t, "geometric+idw")
+    check_pose_count(t, DEFAULT_CALIBRATION)
     n, need = t.shape[0], minimum_training_poses(t, harmonics)
     if n < need:
         p, coef = _reidentification_unknowns(t, harmonics)
@@ -121,18 +114,9 @@ def check_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics) 
 
 
 def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> dict[str, object]:
-    """Every compensator from one measurement set: paper, geometric, geometric+idw, both MLPs."""
-    from fourrrr.compensation.residual_mlp import train
-
-    meas = m.measured_poses
-    out, idents = evaluation.baseline_compensators(m)
-    del out["nominal"]
-    ident = idents["geometric"]
-    if cfg_struct is not None:
-        out["mlp-structured"] = train(ident.geometry, m.alpha_cmd, meas, cfg_struct).compensator
-    if cfg_pose is not None:
-        out["mlp-pose"] = train(ident.geometry, m.alpha_cmd, meas, cfg_pose).compensator
-    return out
+    """Every method of the registry fitted on one measurement set, in table order (nominal inverse
+    kinematics first); a learned one whose config is None is left out."""
+    return fit_methods(FitContext(m, {"structured": cfg_struct, "pose": cfg_pose}))
 
 
 def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int = 0, backend: str = "pymunk",
@@ -174,7 +158,7 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
     comps = fit_all(m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), progress)
     timings["calibrate_train_s"] = time.perf_counter() - t1
 
-    chosen = comps["mlp-structured" if variant == "structured" else "mlp-pose"]
+    chosen = comps[LEARNED_METHODS["structured" if variant == "structured" else "pose"]]
     model_path = None
     if out:
         model_path = Path(out)
@@ -185,7 +169,7 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
         chosen.save(model_path)
         _log(f"saved {model_path} (+ {model_path.with_suffix('.pt').name})", quiet)
 
-    unc = {k: comps[k].predict_std(TEST_POINTS) for k in ("mlp-structured", "mlp-pose")}
+    unc = {k: c.predict_std(TEST_POINTS) for k, c in comps.items() if hasattr(c, "predict_std")}
     errors = measured = None
     stats: dict[str, metrics.ErrorStats] = {}
     if robot is None:
@@ -193,23 +177,21 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
     else:
         t2 = time.perf_counter()
         errors, measured = {}, {}
-        ev = evaluate(robot, None, seed=seed, nominal_commands=True)
-        errors["before"], measured["before"] = ev["true"], ev["measured"]
         for k, comp in comps.items():
             ev = evaluate(robot, comp, seed=seed)
             errors[k], measured[k] = ev["true"], ev["measured"]
         timings["evaluate_s"] = time.perf_counter() - t2
-        stats = {METHOD_LABELS[k]: metrics.error_stats(e) for k, e in errors.items()}
+        label = {k: METHODS[k].table_label for k in errors}
+        stats = {label[k]: metrics.error_stats(e) for k, e in errors.items()}
         table = ("True pose errors on the 8 held-out points P1..P8 (simulator truth):\n"
-                 + metrics.format_table_v(stats, before_key=METHOD_LABELS["before"]))
+                 + metrics.format_table_v(stats, before_key=label[BEFORE]))
         table += ("\n\nPer held-out point (true errors):\n"
-                  + metrics.format_per_point({METHOD_LABELS[k]: e for k, e in errors.items()}, TEST_POINTS))
-        mstats = {METHOD_LABELS[k]: metrics.error_stats(e) for k, e in measured.items()}
+                  + metrics.format_per_point({label[k]: e for k, e in errors.items()}, TEST_POINTS))
+        mstats = {label[k]: metrics.error_stats(e) for k, e in measured.items()}
         table += ("\n\nSame, as the laser tracker measured them:\n"
-                  + metrics.format_table_v(mstats, before_key=METHOD_LABELS["before"], paper=False))
-        for k in ("mlp-structured", "mlp-pose"):
-            u = unc[k]
-            table += (f"\n{METHOD_LABELS[k]}: predictive std (ensemble spread) at P1..P8: "
+                  + metrics.format_table_v(mstats, before_key=label[BEFORE], paper=False))
+        for k, u in unc.items():
+            table += (f"\n{label[k]}: predictive std (ensemble spread) at P1..P8: "
                       f"|xy| mean {np.mean(np.hypot(u[:, 0], u[:, 1])) * 1e3:.2f} µm, "
                       f"phi mean {np.degrees(np.mean(u[:, 2])):.5f}°")
     timings["total_s"] = time.perf_counter() - t0
@@ -220,7 +202,6 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
 
 # --- learning curve ---------------------------------------------------------------------------
 
-CURVE_METHODS = ("paper", "geometric", "geometric+idw", "mlp-structured", "mlp-pose")
 
 
 def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str | None = "models/learning_curve.png",
@@ -238,7 +219,8 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
     from fourrrr.robots.presets import make_robot
 
     budgets = [int(b) for b in budgets]
-    rms = {k: np.full((seeds, len(budgets)), np.nan) for k in CURVE_METHODS}
+    curve_methods = [k for k, m in METHODS.items() if m.fit is not None and k != BEFORE]
+    rms = {k: np.full((seeds, len(budgets)), np.nan) for k in curve_methods}
     base = dict(epochs=epochs, ensemble=ensemble, hidden=hidden, harmonics=harmonics, lr=lr,
                 weight_decay=weight_decay)
     jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
@@ -246,13 +228,13 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
         robot = make_robot(preset, backend=backend, seed=s, robot_seed=s)
         m = run_campaign(robot, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s), progress=False)
         comps = fit_all(m, TrainConfig(variant="structured", seed=s, **base), TrainConfig(variant="pose", seed=s, **base))
-        for k in CURVE_METHODS:
+        for k in curve_methods:
             e = evaluate(robot, comps[k], seed=s)["true"]
             rms[k][s, j] = metrics.error_stats(e).pos_rms_mm * 1e3
     result = {"budgets": budgets, "rms_um": rms, "seeds": seeds}
     lines = [f"{'method':<22}" + "".join(f"{b:>10d}" for b in budgets)]
-    for k in CURVE_METHODS:
-        lines.append(f"{METHOD_LABELS[k]:<22}" + "".join(f"{v:>10.1f}" for v in np.mean(rms[k], axis=0)))
+    for k in curve_methods:
+        lines.append(f"{METHODS[k].table_label:<22}" + "".join(f"{v:>10.1f}" for v in np.mean(rms[k], axis=0)))
     result["table"] = ("Held-out RMS position error [µm], mean over robots 0.." + str(seeds - 1) + "\n"
                        + "\n".join(lines))
     _log(result["table"], quiet)
@@ -264,9 +246,9 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
 
         fig = Figure(figsize=(6.4, 4.4))
         ax = fig.add_subplot()
-        for k in CURVE_METHODS:
+        for k in curve_methods:
             mu, sd = np.mean(rms[k], axis=0), np.std(rms[k], axis=0)
-            ax.errorbar(budgets, mu, yerr=sd, marker="o", capsize=3, label=METHOD_LABELS[k])
+            ax.errorbar(budgets, mu, yerr=sd, marker="o", capsize=3, label=METHODS[k].table_label)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.xaxis.set_major_locator(FixedLocator(list(budgets)))
@@ -280,7 +262,7 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
         fig.tight_layout()
         save_figure(fig, out_png, dpi=110)
         data = {"budgets": list(budgets), "robots": seeds, "preset": preset, "backend": backend,
-                "rms_um": {k: np.asarray(rms[k]).tolist() for k in CURVE_METHODS}}
+                "rms_um": {k: np.asarray(rms[k]).tolist() for k in curve_methods}}
         atomic_write_text(Path(out_png).with_suffix(".json"), json.dumps(data, indent=1))
         _log(f"wrote {out_png} (+ {Path(out_png).with_suffix('.json').name})", quiet)
     return result

@@ -1,0 +1,54 @@
+"""What the multi-robot study's numbers depend on, besides the code: :class:`StudyConfig`."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+
+from fourrrr.compensation.residual_mlp import DEFAULTS as HP
+
+STUDY_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """Everything the study's numbers depend on (besides the code)."""
+
+    preset: str = "paper"
+    robots: int = 3
+    backend: str = "pymunk"
+    plan: str = "paper48"
+    featured_seed: int = 0
+    epochs: int = HP.epochs
+    ensemble: int = HP.ensemble
+    hidden: int = HP.hidden
+    harmonics: int = HP.harmonics
+    lr: float = HP.lr
+    weight_decay: float = HP.weight_decay
+    map_grid: int = 33
+    map_half_width_mm: float = 80.0
+    curve_budgets: tuple[int, ...] = (24, 48, 100, 200)
+    curve_seeds: int = 3
+    iso_cycles: int = 30
+    gesi_grid: int = 41
+    models_dir: str = "models"
+    quick: bool = False
+
+    @classmethod
+    def quick_config(cls, preset: str = "paper", robots: int = 1, **kw) -> "StudyConfig":
+        """Tiny budgets for tests: few epochs, coarse grids (the same ones as ``test_train_residual``)."""
+        base = dict(preset=preset, robots=robots, epochs=60, ensemble=2, hidden=4, harmonics=6, map_grid=9,
+                    curve_budgets=(24, 48), curve_seeds=1, iso_cycles=5, gesi_grid=11, quick=True)
+        base.update(kw)
+        return cls(**base)
+
+    def training(self) -> dict:
+        return {k: getattr(self, k) for k in ("epochs", "ensemble", "hidden", "harmonics", "lr", "weight_decay")}
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["curve_budgets"] = list(self.curve_budgets)
+        return d
+
+
+def with_robots(cfg: StudyConfig, n: int) -> StudyConfig:
+    return replace(cfg, robots=int(n))

@@ -1,0 +1,199 @@
+"""The study's job bodies, run in worker processes (module level, so they pickle). Each returns
+a plain dict (:mod:`fourrrr.studies.schemas` says its shape); :data:`fourrrr.studies.cache.JOB_MODULES`
+hashes this module's import closure, so every module a job runs is in its cache key."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def _robot(cfg: dict, robot_seed, seed: int):
+    from fourrrr.robots.presets import make_robot
+
+    return make_robot(cfg["preset"], backend=cfg["backend"], seed=seed, robot_seed=robot_seed)
+
+
+def _story(cfg: dict, robot_seed, seed: int) -> dict:
+    """``pipeline.run_story`` for one robot, exactly as ``train_residual.py`` calls it (no model saved)."""
+    from fourrrr.studies import story as pipeline
+
+    r = pipeline.run_story(preset=cfg["preset"], robot_seed=robot_seed, seed=seed, backend=cfg["backend"],
+                           plan=cfg["plan"], out="", progress=False, quiet=True, **cfg["training"])
+    stats = {k: metrics_dict(e) for k, e in r.errors.items()}
+    return {"errors": r.errors, "measured_errors": r.measured_errors, "stats": stats,
+            "uncertainty": r.uncertainty, "timings": r.timings, "table": r.table}
+
+
+def metrics_dict(errors) -> dict:
+    from fourrrr.evaluation.metrics import error_stats
+
+    return error_stats(np.asarray(errors)).to_dict()
+
+
+def _iso(cfg: dict, robot_seed, seed: int) -> dict:
+    """ISO 9283 as ``fourrrr repeatability --robot-seed K --seed S`` runs it (Keyence sensor)."""
+    from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
+
+    res = iso9283(_robot(cfg, robot_seed, seed), keyence_sensor(seed=[seed, 1]), cycles=cfg["iso_cycles"],
+                  progress=False)
+    return {"names": list(res.names), "l_bar_mm": res.l_bar_mm, "three_s_mm": res.three_s_mm,
+            "rp_phi_deg": res.rp_phi_deg, "cycles": res.cycles}
+
+
+def job_robot(cfg: dict, robot_seed, seed: int) -> dict:
+    """One robot: the story (every method on P1..P8) and its repeatability."""
+    t = time.perf_counter()
+    out = {"robot_seed": robot_seed, "seed": seed, "story": _story(cfg, robot_seed, seed),
+           "iso9283": _iso(cfg, robot_seed, seed)}
+    out["wall_s"] = time.perf_counter() - t
+    return out
+
+
+def _identification(ident) -> dict:
+    idf = ident.identifiability
+    null = np.asarray(idf.null_space)
+    # a parameter is identifiable on its own when its axis has no component in the null space
+    null_comp = np.linalg.norm(null, axis=0) if null.size else np.zeros(len(ident.errors))
+    return {"method": ident.method, "errors": ident.errors, "std": idf.std, "rank": idf.rank,
+            "condition_number": idf.condition_number, "singular_values": idf.singular_values,
+            "null_combinations": idf.null_combinations(), "null_component": null_comp,
+            "identifiable": null_comp < 1e-6, "iterations": ident.iterations, "residual_rms": ident.residual_rms}
+
+
+class _Fixed:
+    """A compensator stand-in that replays precomputed commands (see :func:`evaluate_map`)."""
+
+    kind = "fixed"
+
+    def __init__(self, commands):
+        self.commands = commands
+
+    def command(self, points):
+        return self.commands
+
+
+def evaluate_map(robot, comp, points, seed: int) -> np.ndarray:
+    """True errors of ``comp`` at ``points`` (``pipeline.evaluate``); rows where the compensator's
+    command is out of reach (a learned model extrapolating outside the square it was trained on) are NaN."""
+    from fourrrr.studies import story as pipeline
+    from fourrrr.model.kinematics import WorkspaceError
+
+    pts = np.asarray(points, dtype=np.float64)
+    if comp is None:
+        return pipeline.evaluate(robot, None, pts, seed=seed, nominal_commands=True)["true"]
+    try:
+        cmds = np.asarray(comp.command(pts))
+        ok = np.ones(len(pts), dtype=bool)
+    except WorkspaceError:
+        cmds = np.full((len(pts), 4), np.nan)
+        ok = np.zeros(len(pts), dtype=bool)
+        for i, p in enumerate(pts):
+            try:
+                cmds[i] = comp.command(p[None])[0]
+                ok[i] = True
+            except WorkspaceError:
+                pass
+    out = np.full((len(pts), 3), np.nan)
+    if ok.any():
+        try:
+            out[ok] = pipeline.evaluate(robot, _Fixed(cmds[ok]), pts[ok], seed=seed)["true"]
+        except WorkspaceError:
+            pass
+    return out
+
+
+def finite_stats(errors) -> dict:
+    """error_stats over the finite rows, plus ``n_failed`` (rows that could not be commanded)."""
+    e = np.asarray(errors, dtype=np.float64)
+    ok = np.all(np.isfinite(e), axis=1)
+    d = metrics_dict(e[ok]) if ok.any() else {}
+    d["n_failed"] = int((~ok).sum())
+    return d
+
+
+def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
+    """Identification tables and dense true-error maps of every method on one robot.
+
+    Repeats ``run_story``'s campaign and fits (same seeds, deterministic) to get the compensators;
+    the held-out errors of this refit are returned for the check against ``run_story``.
+    """
+    from fourrrr.studies import story as pipeline
+    from fourrrr.calibration.identification import identify
+    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.measure import LaserTracker, plan as named_plan, run_campaign
+    from fourrrr.calibration.sensitivity import workspace_grid
+
+    t = time.perf_counter()
+    robot = _robot(cfg, robot_seed, seed)
+    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg["plan"]), progress=False)
+    base = dict(cfg["training"], seed=seed, progress=False)
+    comps = pipeline.fit_all(m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base))
+    held = {}
+    for k, comp in comps.items():
+        held[k] = pipeline.evaluate(robot, comp, seed=seed)["true"]
+    grid = workspace_grid(cfg["map_grid"], cfg["map_half_width_mm"])
+    maps = {}
+    for k, comp in comps.items():
+        maps[k] = evaluate_map(robot, comp, grid, seed)
+    idents = {k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k)) for k in ("paper", "ours")}
+    from fourrrr.robots.presets import robot_spec
+
+    return {"robot_seed": robot_seed, "seed": seed, "held_out_refit": held, "grid": grid, "maps": maps,
+            "calibration_targets": m.targets, "identification": idents,
+            "true_errors": robot_spec(cfg["preset"], robot_seed).geometry.errors,
+            "wall_s": time.perf_counter() - t}
+
+
+def job_curve(cfg: dict, budget: int) -> dict:
+    """One budget of ``pipeline.learning_curve`` (robots 0..curve_seeds-1)."""
+    from fourrrr.studies import story as pipeline
+
+    t = time.perf_counter()
+    r = pipeline.learning_curve((budget,), cfg["curve_seeds"], None, preset=cfg["preset"], backend=cfg["backend"],
+                                progress=False, quiet=True, **cfg["training"])
+    return {"budget": budget, "rms_um": {k: v[:, 0] for k, v in r["rms_um"].items()},
+            "wall_s": time.perf_counter() - t}
+
+
+class _FromHome:
+    """An RL policy commanding each target as approached from home (how ``pipeline.evaluate`` moves)."""
+
+    def __init__(self, policy):
+        self.policy = policy
+        self.kind = policy.kind
+
+    def command(self, targets):
+        t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+        return self.policy.command_from(t, np.zeros_like(t))
+
+
+def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
+    """An RL policy (``compensation.load``) on P1..P8 and on the map grid of its robot."""
+    from fourrrr.studies import story as pipeline
+    from fourrrr.compensation import load
+    from fourrrr.calibration.sensitivity import workspace_grid
+
+    t = time.perf_counter()
+    try:
+        policy = load(policy_path)
+        # pipeline.evaluate returns home before every pose, so that is the approach the policy is told
+        comp = _FromHome(policy) if hasattr(policy, "command_from") else policy
+        robot = _robot(cfg, robot_seed, seed)
+        held = pipeline.evaluate(robot, comp, seed=seed)["true"]
+        grid = workspace_grid(cfg["map_grid"], cfg["map_half_width_mm"])
+        try:
+            mp = evaluate_map(robot, comp, grid, seed)
+        except Exception as exc:  # noqa: BLE001 - a policy may not cover the whole 160 mm square
+            mp = None
+            map_error = f"{type(exc).__name__}: {exc}"
+        else:
+            map_error = None
+        return {"policy": policy_path, "robot_seed": robot_seed, "seed": seed, "errors": held,
+                "stats": metrics_dict(held), "map": mp, "map_error": map_error, "error": None,
+                "wall_s": time.perf_counter() - t}
+    except Exception as exc:  # noqa: BLE001 - a broken policy file is reported, not fatal
+        return {"policy": policy_path, "robot_seed": robot_seed, "seed": seed, "errors": None, "stats": None,
+                "map": None, "map_error": None, "error": f"{type(exc).__name__}: {exc}",
+                "wall_s": time.perf_counter() - t}

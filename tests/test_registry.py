@@ -1,0 +1,125 @@
+"""One registry of compensators: a method added to ``compensation.registry.METHODS`` (here a toy one,
+registered by the test alone) shows up in ``fourrrr evaluate``'s table and in the report's study
+without any other code knowing it; and the study's cache keys hash every module its jobs run."""
+
+from __future__ import annotations
+
+import ast
+import shutil
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+import pytest
+
+from fourrrr.compensation import registry
+from fourrrr.compensation.registry import FitContext, Method
+from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import inverse
+
+TOY = "nominal-offset"
+TOY_LABEL = "toy: nominal + 5 µm"
+TOY_OFFSET = np.array([0.005, 0.0, 0.0])  # the toy aims this far off the target [mm, mm, rad]
+
+
+class NominalOffset:
+    """Nominal inverse kinematics of the target shifted by a constant: the least a compensator is."""
+
+    kind = TOY
+
+    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        return inverse(Geometry.nominal(), np.asarray(target_poses, dtype=np.float64) + TOY_OFFSET)
+
+    def save(self, path) -> None:  # pragma: no cover - the toy has no file kind
+        raise NotImplementedError
+
+
+def _fit(ctx: FitContext) -> NominalOffset:
+    return NominalOffset()
+
+
+@pytest.fixture
+def toy(monkeypatch):
+    monkeypatch.setitem(registry.METHODS, TOY, Method(TOY_LABEL, "#000000", _fit, "toy offset", model_based=True))
+
+
+def test_a_registered_method_is_in_evaluate_s_table(toy, capsys):
+    from fourrrr.cli import main
+
+    assert main(["evaluate", "--backend", "analytic", "--dense", "3"]) == 0
+    out = capsys.readouterr().out
+    held, dense = out.split("Dense 3x3 grid")
+    for block in (held, dense):
+        assert TOY_LABEL in block
+        for m in registry.METHODS.values():
+            if m.model_based:
+                assert m.label in block
+
+
+def test_a_registered_method_is_in_the_study_and_report(toy, tmp_path):
+    pytest.importorskip("torch")
+    from fourrrr.studies.config import StudyConfig
+    from fourrrr.studies.report import write_report
+    from fourrrr.studies.runner import run_study
+
+    cfg = StudyConfig.quick_config(robots=1, backend="analytic", curve_budgets=(24,), map_grid=5,
+                                   models_dir=str(tmp_path / "no-models"))
+    study = run_study(cfg, tmp_path / "r", progress=False, log=lambda *a: None, in_process=True)
+    assert TOY in study["methods"] and study["labels"][TOY] == TOY_LABEL
+    feat = study["featured"]
+    assert feat["held_out"]["stats"][TOY]["n"] == 8
+    assert TOY in feat["maps"]["errors"] and TOY in study["learning_curve"]["rms_um"]
+    assert study["paired_pos_rms"][TOY]["n"] == 1
+    report = write_report(tmp_path / "r").read_text()
+    assert report.count(TOY_LABEL) >= 4  # headline, Table V (held-out, 120 mm, 160 mm), learning curve
+
+
+# --- the cache key covers every module the jobs run ----------------------------------------------
+
+SRC = Path(__file__).resolve().parents[1] / "src"
+
+
+def _closure() -> set[str]:
+    from fourrrr.studies.cache import JOB_MODULES, source_closure
+
+    return {p.resolve().relative_to(SRC).as_posix() for p in source_closure(*JOB_MODULES)
+            if p.resolve().is_relative_to(SRC)}
+
+
+def test_job_closure_has_what_the_jobs_run_and_not_the_report():
+    files = _closure()
+    for need in ("fourrrr/studies/jobs.py", "fourrrr/studies/story.py", "fourrrr/model/kinematics.py",
+                 "fourrrr/compensation/registry.py", "fourrrr/compensation/idw.py", "fourrrr/io/model_file.py",
+                 "fourrrr/calibration/identification.py", "fourrrr/measure/campaign.py"):
+        assert need in files, need
+    assert any(f.startswith("fourrrr/compensation/residual_mlp") for f in files)
+    assert "fourrrr/cli.py" not in files
+    assert not any(f.startswith(("fourrrr/studies/report", "fourrrr/studies/figures", "fourrrr/studies/runner"))
+                   for f in files)
+    # every fourrrr module jobs.py imports, at any depth of its functions, is in the closure
+    tree = ast.parse((SRC / "fourrrr/studies/jobs.py").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("fourrrr"):
+            for a in node.names:
+                sub = SRC / (node.module.replace(".", "/") + f"/{a.name}.py")
+                mod = SRC / (node.module.replace(".", "/") + ".py")
+                pkg = SRC / (node.module.replace(".", "/") + "/__init__.py")
+                path = next(p for p in (sub, mod, pkg) if p.exists())
+                assert path.relative_to(SRC).as_posix() in files, (node.module, a.name)
+
+
+def test_editing_a_dependency_changes_the_code_hash(tmp_path):
+    from fourrrr.studies.cache import JOB_MODULES, hash_files, source_closure
+
+    paths = source_closure(*JOB_MODULES)
+    copies = []
+    for p in paths:
+        q = tmp_path / p.parent.name / p.name
+        q.parent.mkdir(exist_ok=True)
+        if not q.exists():
+            shutil.copyfile(p, q)
+        copies.append(q)
+    assert hash_files(copies) == hash_files(paths)
+    kin = next(q for q in copies if q.parent.name == "model" and q.name == "kinematics.py")
+    kin.write_text(kin.read_text() + "\n# an edit\n")
+    assert hash_files(copies) != hash_files(paths)
