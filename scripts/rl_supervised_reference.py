@@ -23,7 +23,7 @@ import torch
 import fourrrr  # noqa: F401  registers FourRRR-v0
 from fourrrr import rl
 from fourrrr.compensation import load
-from fourrrr_env.env import normalise_observation
+from fourrrr.rl.spaces import normalise_observation
 
 ERROR_SCALE = np.array([1e3, 1e3, 1e3 * 112.0])  # fit in µm, phi as the arc at L3 [µm/mm, µm/mm, µm/rad]
 

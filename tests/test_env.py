@@ -24,7 +24,9 @@ from fourrrr.model.kinematics import chain_state, servo_jacobian
 from fourrrr.measure import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker
 from fourrrr.robots.presets import robot_spec
 from fourrrr.robots.analytic import AnalyticRobot
-from fourrrr_env.env import ALPHA_HOME_RAD, FourRRREnv, internal_force_direction
+from fourrrr.model.nullspace import internal_force_direction
+from fourrrr.rl.spaces import ALPHA_HOME_RAD
+from fourrrr_env.env import FourRRREnv
 
 BACKENDS = ("pymunk", "analytic")
 
@@ -52,6 +54,17 @@ def _actions(n: int, seed: int = 0) -> list[np.ndarray]:
 
 
 # --- registration ---------------------------------------------------------------------------
+
+def test_one_registration_for_both_ways_in():
+    """fourrrr registers the env by its entry-point string, fourrrr_env with the same function."""
+    import gymnasium as gym
+
+    import fourrrr_env
+
+    assert fourrrr_env.register_envs is fourrrr.register_env
+    assert (fourrrr_env.ENV_ID, fourrrr_env.ENTRY_POINT) == (fourrrr.ENV_ID, fourrrr.ENV_ENTRY_POINT)
+    assert gym.spec("FourRRR-v0").entry_point == "fourrrr_env.env:FourRRREnv"
+
 
 def test_registration_is_cheap_idempotent_and_works_both_ways():
     out = _run_python("""

@@ -194,7 +194,7 @@ def test_missing_base_is_one_line(tmp_path):
 def test_policy_correction_fades_out_beyond_its_training_domain():
     from fourrrr.compensation import GeometricCompensator
     from fourrrr.model.geometry import Geometry
-    from fourrrr.rl import DOMAIN_RAMP_MM, RLCompensator
+    from fourrrr.rl import POLICY_DOMAIN_RAMP_MM, RLCompensator
 
     class FullAction:  # an SB3-like model that always asks for the largest correction
         def predict(self, obs, deterministic=True):
@@ -202,7 +202,7 @@ def test_policy_correction_fades_out_beyond_its_training_domain():
 
     base = GeometricCompensator(Geometry.nominal())
     comp = RLCompensator(FullAction(), base, 1e-4, {"env_options": {"workspace_half_width_mm": 60.0}})
-    t = np.array([[0.0, 0.0, 0.0], [60.0, -59.0, 0.0], [-61.5, 0.0, 0.0], [0.0, 60.0 + DOMAIN_RAMP_MM, 0.0],
+    t = np.array([[0.0, 0.0, 0.0], [60.0, -59.0, 0.0], [-61.5, 0.0, 0.0], [0.0, 60.0 + POLICY_DOMAIN_RAMP_MM, 0.0],
                   [70.0, 0.0, 0.0], [10.0, 10.0, np.radians(0.005)], [10.0, 10.0, np.radians(0.06)],
                   [10.0, 10.0, np.radians(2.0)]])
     corr = (comp.command_from(t, np.zeros_like(t)) - base.command(t)) / 1e-4
@@ -212,3 +212,82 @@ def test_policy_correction_fades_out_beyond_its_training_domain():
     inside = np.array([[10.0, 10.0, 0.0], [10.0, 10.0, 0.0]])
     corr = (comp.command_from(inside, start) - base.command(inside)) / 1e-4
     np.testing.assert_allclose(corr, np.outer([0.5, 1.0], np.ones(4)), atol=1e-9)
+
+
+# --- the algorithm registry --------------------------------------------------------------------
+
+def test_a_registered_algorithm_trains(monkeypatch):
+    """Adding an algorithm is one line: an alias of SAC trains, and, being of the SAC family, with the
+    error-model critic."""
+    from stable_baselines3 import SAC
+
+    from fourrrr import rl
+    from fourrrr.rl import parts
+
+    monkeypatch.setitem(rl.ALGOS, "TINYSAC", SAC)
+    cfg = rl.TrainConfig(algorithm="tinysac", total_timesteps=40, learning_starts=20, batch_size=16,
+                         episode_length=10, hindsight_copies=1, backend="analytic", progress=False)
+    model, _, info = rl.train(BASE, cfg)
+    assert isinstance(model, parts.ErrorModelSAC) and info["steps"] == 40
+
+
+def test_a_string_entry_of_a_missing_package_is_one_line(monkeypatch):
+    from fourrrr import rl
+    from fourrrr.errors import MissingDependencyError
+
+    monkeypatch.setitem(rl.ALGOS, "NOPE", "no_such_rl_package:Nope")
+    with pytest.raises(MissingDependencyError, match="pip install no-such-rl-package"):
+        rl.algorithm_class("nope")
+    with pytest.raises(MissingDependencyError):
+        rl.run_study(config=rl.TrainConfig(algorithm="NOPE"), quiet=True)
+
+
+def test_an_unknown_algorithm_is_an_input_error():
+    from fourrrr import rl
+    from fourrrr.errors import InputError
+
+    with pytest.raises(InputError, match="algorithm must be one of SAC, TD3, PPO"):
+        rl.run_study(config=rl.TrainConfig(algorithm="A2B"), quiet=True)
+
+
+# --- the rl-zoo hyperparameter file ---------------------------------------------------------------
+
+def test_rl_zoo_hyperparameters_are_the_training_defaults():
+    yaml = pytest.importorskip("yaml")
+    import gymnasium as gym
+    import torch
+
+    from fourrrr import rl
+
+    hp = yaml.safe_load((ROOT / "hyperparams" / "sac.yml").read_text())["FourRRR-v0"]
+    cfg = rl.TrainConfig()
+    assert hp["policy"] == "MlpPolicy" and hp["n_timesteps"] == cfg.total_timesteps
+    for key in ("learning_rate", "batch_size", "gamma", "learning_starts", "train_freq", "gradient_steps"):
+        assert hp[key] == getattr(cfg, key), key
+    assert hp["ent_coef"] == float(cfg.ent_coef)
+    assert hp["buffer_size"] == cfg.total_timesteps  # what train gives plain SAC: no hindsight twins
+    policy_kwargs = eval(hp["policy_kwargs"], {"dict": dict, "nn": torch.nn})  # as rl-zoo reads it
+    assert policy_kwargs == {"net_arch": list(cfg.net_arch), "activation_fn": torch.nn.Tanh}
+    assert cfg.activation == "tanh"
+    env_kwargs = dict(hp["env_kwargs"])
+    assert env_kwargs.pop("base_compensator") == rl.DEFAULT_BASE
+    assert env_kwargs == cfg.env_options()
+    env = gym.make("FourRRR-v0", **{**hp["env_kwargs"], "base_compensator": str(BASE)})
+    assert env.reset(seed=0)[0].shape == (10,)
+    env.close()
+
+
+# --- layering ---------------------------------------------------------------------------------------
+
+def test_the_library_never_imports_the_env_package():
+    """fourrrr_env sits above the library: no module of fourrrr imports it (the env is registered and
+    made by its entry-point string)."""
+    import ast
+
+    offenders = []
+    for path in sorted((ROOT / "src" / "fourrrr").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            offenders += [f"{path.relative_to(ROOT)}:{node.lineno}" for n in names if n.split(".")[0] == "fourrrr_env"]
+    assert not offenders, offenders

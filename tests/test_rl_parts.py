@@ -16,7 +16,7 @@ import fourrrr  # noqa: E402,F401  registers FourRRR-v0
 from fourrrr.compensation import GeometricCompensator  # noqa: E402
 from fourrrr.model.geometry import Geometry  # noqa: E402
 from fourrrr.rl import parts  # noqa: E402
-from fourrrr_env.env import OBS_OFFSET, OBS_SCALE, normalise_observation  # noqa: E402
+from fourrrr.rl.spaces import OBS_OFFSET, OBS_SCALE, normalise_observation  # noqa: E402
 
 SCALE_RAD = 3e-4
 COPIES = 6

@@ -7,11 +7,8 @@ runs on a real robot's driver.
 
 from __future__ import annotations
 
-import functools
 import math
 import os
-import sys
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -19,107 +16,26 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
-from fourrrr.measure.cell import RobotCell, SimulatedCell, optional_attribute, restores_failed_move
-from fourrrr.compensation import Compensator, load as load_compensator
-from fourrrr.model.geometry import L3_MM, N_CHAINS, Geometry
-from fourrrr.model.kinematics import inverse
-from fourrrr.measure import LaserTracker, pose_from_points
-from fourrrr.model.nongeometric import NonGeometric
-from fourrrr.robots.presets import PRESETS, robot_spec
-from fourrrr.robots.analytic import AnalyticRobot
+from fourrrr.compensation import Compensator
 from fourrrr.errors import InputError
+from fourrrr.measure import RobotCell, optional_attribute, pose_from_points, restores_failed_move
+from fourrrr.model import Geometry, inverse
+from fourrrr.model.geometry import N_CHAINS
+from fourrrr.model.nullspace import internal_force_direction
+from fourrrr.rl.spaces import (EPISODE_LENGTH, HOME_POSE, OBS_NAMES, ORIENTATION_WEIGHT_MM_PER_RAD,
+                               WORKSPACE_HALF_WIDTH_MM, normalise_observation, pose_error, reward_error,
+                               reward_of_error)
+from fourrrr_env.info import step_info
+from fourrrr_env.render import Rendering
+from fourrrr_env.replay import ReplayPickling
+from fourrrr_env.options import (DEFAULT_ACTION_SCALE_RAD, DEFAULT_REWARD_SCALE_MM, RENDER_ERROR_GAIN, RENDER_SIZE_PX,
+                                 build_cell, check_options, display_available, parse_action,
+                                 resolve_compensator)
 
 FloatArray = npt.NDArray[np.float64]
 
-# --- physical constants and scales ------------------------------------------------------
-ORIENTATION_WEIGHT_MM_PER_RAD = L3_MM  # phi error counts as its arc on the platform circle, L3 = 112 [mm/rad]
-REWARD_SCALE_MM = 0.1  # default reward scale: -1 per 0.1 mm of weighted error (the paper's calibrated level) [mm]
-ACTION_SCALE_RAD = 2e-3  # default joint correction at |action| = 1 (≈ 0.5 mm at the elbow, L1 = 245 mm) [rad]
-WORKSPACE_HALF_WIDTH_MM = 60.0  # default target square: the calibration plan's 120 mm square [mm]
-MAX_WORKSPACE_HALF_WIDTH_MM = 80.0  # SPEC §1 study workspace, the 160 mm square [mm]
-MAX_PHI_HALF_RANGE_DEG = 10.0  # largest target orientation range allowed [deg]
-EPISODE_LENGTH = 50  # default number of targets (steps) per episode [-]
-RENDER_ERROR_GAIN = 1000.0  # default magnification of the drawn pose error [-]
-RENDER_SIZE_PX = 400  # default side of the rgb_array image [px]
 
-# --- observation normalisation (fixed, independent of the options) ----------------------
-POSITION_OBS_SCALE_MM = MAX_WORKSPACE_HALF_WIDTH_MM  # x, y slots: x / 80 mm [mm]
-PHI_OBS_SCALE_RAD = math.radians(MAX_PHI_HALF_RANGE_DEG)  # phi slots: phi / 10° [rad]
-ALPHA_OBS_SCALE_RAD = 0.6  # command slots: (alpha - alpha_home) / 0.6 rad; the 160 mm square, ±10°, needs ≤ 0.51 [rad]
-#: Nominal home joint angles, mode +1 (SPEC §1: -81.73°, 8.27°, 98.27°, 188.27°) [rad].
-ALPHA_HOME_RAD = inverse(Geometry.nominal(), np.zeros(3))
-
-OBS_NAMES: tuple[str, ...] = ("target_x", "target_y", "target_phi", "prev_target_x", "prev_target_y",
-                              "prev_target_phi", "base_cmd_1", "base_cmd_2", "base_cmd_3", "base_cmd_4")
-OBS_SCALE = np.array([POSITION_OBS_SCALE_MM, POSITION_OBS_SCALE_MM, PHI_OBS_SCALE_RAD] * 2
-                     + [ALPHA_OBS_SCALE_RAD] * N_CHAINS)
-OBS_OFFSET = np.concatenate([np.zeros(6), ALPHA_HOME_RAD])
-
-
-def normalise_observation(target: npt.ArrayLike, previous: npt.ArrayLike,
-                          base_cmd: npt.ArrayLike) -> npt.NDArray[np.float32]:
-    """The observation of moves to ``target`` (..., 3) [mm, mm, rad] from ``previous`` (..., 3)
-    commanded by the base at ``base_cmd`` (..., 4) [rad]: shape (..., 10), float32, in [-1, 1].
-    The one definition: the env and the policy compensator (``fourrrr.rl``) both call it."""
-    raw = np.concatenate([np.asarray(target, dtype=np.float64), np.asarray(previous, dtype=np.float64),
-                          np.asarray(base_cmd, dtype=np.float64)], axis=-1)
-    return np.clip((raw - OBS_OFFSET) / OBS_SCALE, -1.0, 1.0).astype(np.float32)
-
-
-BACKENDS = ("pymunk", "analytic")
-RANDOMIZE = ("none", "geometry")
-REWARD_SHAPES = ("linear", "squared", "quadratic")
-HOME_POSE = np.zeros(3)  # [mm, mm, rad]
-
-
-def display_available() -> bool:
-    """Whether a window can be opened (for ``render_mode="human"``)."""
-    if sys.platform in ("win32", "darwin"):
-        return True
-    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
-
-
-@functools.lru_cache(maxsize=64)
-def _chain_constants(geometry: Geometry) -> tuple[tuple[float, ...], ...]:
-    """Per chain (XO, YO, L1, L2, L3, beta) as plain floats [mm, rad]."""
-    return tuple((float(geometry.base[n, 0]), float(geometry.base[n, 1]), float(geometry.L1[n]),
-                  float(geometry.L2[n]), float(geometry.L3[n]), float(geometry.beta[n])) for n in range(N_CHAINS))
-
-
-def internal_force_direction(geometry: Geometry, pose: npt.ArrayLike) -> FloatArray:
-    """Unit vector n (4,) spanning the null space of Jᵀ, J = ``kinematics.servo_jacobian`` at ``pose``.
-
-    Jᵀ maps servo torques to the generalized force on the platform (virtual work,
-    τ·δα = F·δX), so torques along n push on nothing: they are the internal force
-    (preload) of the redundant robot. The same n spans the null space of the pose map
-    δX = (JᵀJ)⁻¹Jᵀ δα: a joint correction along n changes the preload, not the pose (to first
-    order). Sign: n[0] > 0. Computed as the generalized cross product (signed 3×3 minors) of
-    the three columns of J, in plain floats (~15 µs).
-    """
-    x, y, phi = (float(v) for v in np.asarray(pose, dtype=np.float64))
-    rows = []
-    for ox, oy, l1, l2, l3, beta in _chain_constants(geometry):
-        gamma = beta + phi
-        cx, cy = x + l3 * math.cos(gamma), y + l3 * math.sin(gamma)
-        dx, dy = cx - ox, cy - oy
-        dist = math.hypot(dx, dy)
-        cos_arg = max(-1.0, min(1.0, (l1 * l1 + dist * dist - l2 * l2) / (2 * l1 * dist)))
-        alpha = math.atan2(dy, dx) + math.acos(cos_arg)  # working mode +1
-        theta = math.atan2(cy - oy - l1 * math.sin(alpha), cx - ox - l1 * math.cos(alpha))
-        s = l1 * math.sin(theta - alpha)
-        rows.append((math.cos(theta) / s, math.sin(theta) / s, l3 * math.sin(theta - gamma) / s))
-
-    def det3(a: tuple, b: tuple, c: tuple) -> float:
-        return (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
-                + a[2] * (b[0] * c[1] - b[1] * c[0]))
-
-    r0, r1, r2, r3 = rows
-    v = np.array([det3(r1, r2, r3), -det3(r0, r2, r3), det3(r0, r1, r3), -det3(r0, r1, r2)])
-    v /= np.linalg.norm(v)
-    return v if v[0] > 0 else -v
-
-
-class FourRRREnv(gym.Env):
+class FourRRREnv(Rendering, ReplayPickling, gym.Env):
     """
     ## Description
 
@@ -160,7 +76,7 @@ class FourRRREnv(gym.Env):
     | 3   | correction of servo 4 (alpha_4) | -1  | 1   | ``action_scale_rad`` rad  |
 
     Four corrections for three DOF: one direction (the null space of the pose map,
-    :func:`internal_force_direction`) changes only the internal force (preload) of the
+    :func:`fourrrr.model.nullspace.internal_force_direction`) changes only the internal force (preload) of the
     robot, visible in ``info["servo_torques_Nm"]`` and ``info["preload_torque_Nm"]``.
 
     ## Observation Space
@@ -306,7 +222,11 @@ class FourRRREnv(gym.Env):
       from the broken world (true errors of tens of mm where a replay gave 0.2 mm; a pickled
       copy differed). Now both kinds are ``fourrrr.robots.analytic.MoveError`` and the env is restored
       or demands a reset (Episode End); the steps of a run without failures are unchanged,
-      bit for bit.
+      bit for bit. Later in v0, code moved, no behaviour change: the observation and reward
+      definitions live in ``fourrrr.rl.spaces`` (shared with the policy compensator), the null
+      vector in ``fourrrr.model.nullspace``, the option checks and cell building in
+      ``fourrrr_env.options``; ``fourrrr`` registers the env by its entry-point string. Every
+      observation, reward and info entry is the same, bit for bit.
     """
 
     # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,
@@ -316,10 +236,10 @@ class FourRRREnv(gym.Env):
 
     def __init__(self, preset: str = "paper", backend: str = "pymunk", randomize: str = "none",
                  geometry: Geometry | None = None, nongeometric: bool = True, tracker_noise: bool = True,
-                 episode_length: int = EPISODE_LENGTH, action_scale_rad: float = ACTION_SCALE_RAD,
+                 episode_length: int = EPISODE_LENGTH, action_scale_rad: float = DEFAULT_ACTION_SCALE_RAD,
                  base_compensator: Compensator | str | os.PathLike | None = None,
                  workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM, phi_half_range_deg: float = 0.0,
-                 reward_scale_mm: float = REWARD_SCALE_MM, preload_penalty: float = 0.0,
+                 reward_scale_mm: float = DEFAULT_REWARD_SCALE_MM, preload_penalty: float = 0.0,
                  reward_shape: str = "linear", cell: RobotCell | None = None, render_mode: str | None = None,
                  render_error_gain: float = RENDER_ERROR_GAIN, render_size_px: int = RENDER_SIZE_PX):
         self._init_kwargs = dict(
@@ -328,46 +248,7 @@ class FourRRREnv(gym.Env):
             base_compensator=base_compensator, workspace_half_width_mm=workspace_half_width_mm,
             phi_half_range_deg=phi_half_range_deg, reward_scale_mm=reward_scale_mm, preload_penalty=preload_penalty,
             reward_shape=reward_shape, cell=cell, render_mode=render_mode, render_error_gain=render_error_gain, render_size_px=render_size_px)
-        if preset not in PRESETS:
-            raise InputError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
-        if backend not in BACKENDS:
-            raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
-        if reward_shape not in REWARD_SHAPES:
-            raise InputError(f"reward_shape must be one of {', '.join(REWARD_SHAPES)}, got {reward_shape!r}")
-        if randomize not in RANDOMIZE:
-            raise InputError(f"randomize must be one of {', '.join(RANDOMIZE)}, got {randomize!r}")
-        if randomize == "geometry" and preset == "nominal":
-            raise InputError("randomize='geometry' needs a preset with tolerances; 'nominal' has none (use 'paper')")
-        if randomize == "geometry" and geometry is not None:
-            raise InputError("geometry fixes the robot, randomize='geometry' draws one per reset: pass one of them")
-        if geometry is not None and not isinstance(geometry, Geometry):
-            raise TypeError(f"geometry: expected a fourrrr.Geometry, got {type(geometry).__name__}")
-        if cell is not None:
-            if not isinstance(cell, RobotCell):
-                raise TypeError(f"cell: expected a fourrrr.measure.cell.RobotCell (with move() and reset()), "
-                                f"got {type(cell).__name__}")
-            if randomize != "none" or geometry is not None:
-                raise InputError("cell is a given robot: randomize and geometry do not apply to it")
-        if isinstance(episode_length, bool) or int(episode_length) != episode_length or episode_length < 1:
-            raise InputError(f"episode_length must be an integer >= 1, got {episode_length!r}")
-        for name, v in (("action_scale_rad", action_scale_rad), ("reward_scale_mm", reward_scale_mm)):
-            if not (np.isfinite(v) and v > 0):
-                raise InputError(f"{name} must be finite and > 0, got {v!r}")
-        if not (np.isfinite(workspace_half_width_mm) and 0 < workspace_half_width_mm <= MAX_WORKSPACE_HALF_WIDTH_MM):
-            raise InputError(f"workspace_half_width_mm must be in (0, {MAX_WORKSPACE_HALF_WIDTH_MM:g}] mm, "
-                             f"got {workspace_half_width_mm!r}")
-        if not (np.isfinite(phi_half_range_deg) and 0 <= phi_half_range_deg <= MAX_PHI_HALF_RANGE_DEG):
-            raise InputError(f"phi_half_range_deg must be in [0, {MAX_PHI_HALF_RANGE_DEG:g}]°, got {phi_half_range_deg!r}")
-        for name, v in (("preload_penalty", preload_penalty), ("render_error_gain", render_error_gain)):
-            if not (np.isfinite(v) and v >= 0):
-                raise InputError(f"{name} must be finite and >= 0, got {v!r}")
-        if render_mode is not None and render_mode not in ("rgb_array", "human"):
-            raise InputError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
-        if render_mode == "human" and not display_available():
-            raise RuntimeError("render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is not set); "
-                               "use render_mode='rgb_array' and save or show the frames yourself")
-        if int(render_size_px) != render_size_px or not 64 <= render_size_px <= 4096:
-            raise InputError(f"render_size_px must be an integer in [64, 4096], got {render_size_px!r}")
+        check_options(**self._init_kwargs)
 
         if not display_available():
             self.metadata = {**type(self).metadata, "render_modes": ["rgb_array"]}
@@ -387,7 +268,7 @@ class FourRRREnv(gym.Env):
         self.render_error_gain = float(render_error_gain)
         self.render_size_px = int(render_size_px)
         self.model_geometry = Geometry.nominal()  # the controller's model: base "none" and the null space n
-        self.base_compensator = self._resolve_compensator(base_compensator)
+        self.base_compensator = resolve_compensator(base_compensator)
         self._fixed_geometry = geometry
         self._own_cell = cell is None
         self.cell: RobotCell | None = cell
@@ -407,29 +288,9 @@ class FourRRREnv(gym.Env):
         self._failure: str | None = None  # why step() demands a reset (Episode End); None: it does not
         self._figure = None
 
-    # --- construction helpers ---------------------------------------------------------------
-    def _resolve_compensator(self, base: Any) -> Compensator | None:
-        if base is None or (isinstance(base, str) and base == "none"):
-            return None
-        if isinstance(base, (str, os.PathLike)):
-            return load_compensator(Path(base))
-        if not callable(getattr(base, "command", None)):
-            raise TypeError(f"base_compensator: expected None, 'none', a compensator file or an object with "
-                            f"command(poses), got {type(base).__name__}")
-        return base
-
-    def _build_cell(self, robot_seed: int | None) -> SimulatedCell:
-        spec = robot_spec(self.preset, robot_seed)
-        geometry = self._fixed_geometry if self._fixed_geometry is not None else spec.geometry
-        ng = spec.nongeometric if self.nongeometric else NonGeometric.off()
-        if self.backend == "pymunk":
-            from fourrrr.robots.pymunk_robot import PymunkRobot
-
-            robot = PymunkRobot(geometry, nongeometric=ng, seed=0, stiffness=spec.stiffness)
-        else:
-            robot = AnalyticRobot(geometry, ng, seed=0, stiffness=spec.stiffness)
-        tracker = LaserTracker() if self.tracker_noise else LaserTracker.ideal()
-        return SimulatedCell(robot, tracker)
+    def _build_cell(self, robot_seed: int | None) -> RobotCell:
+        return build_cell(self.preset, self.backend, robot_seed=robot_seed, geometry=self._fixed_geometry,
+                          nongeometric=self.nongeometric, tracker_noise=self.tracker_noise)
 
     def base_commands(self, targets: npt.ArrayLike) -> FloatArray:
         """Base compensator's commands for targets (n, 3) [mm, mm, rad] -> (n, 4) [rad]."""
@@ -483,16 +344,7 @@ class FourRRREnv(gym.Env):
         return info
 
     def _check_action(self, action: Any) -> npt.NDArray[np.float64]:
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"action: expected 4 numbers (shape (4,)), got {action!r} ({exc})") from None
-        if a.shape != (N_CHAINS,):
-            raise InputError(f"action: expected shape ({N_CHAINS},), got shape {a.shape}")
-        for i in range(N_CHAINS):
-            if not math.isfinite(a[i]):
-                raise InputError(f"action[{i}] (correction of servo {i + 1}) is {a[i]}, must be finite")
-        return np.clip(a, -1.0, 1.0)
+        return parse_action(action)
 
     def step(self, action: Any):
         a = self._check_action(action)
@@ -529,13 +381,7 @@ class FourRRREnv(gym.Env):
         command does not depend on the target it was meant for).
         """
         # (not named compute_reward: SB3's checker would take the env for a goal-conditioned one)
-        e = self.reward_error(measured_pose, target_pose)
-        if self.reward_shape == "quadratic":
-            reward = -np.sum(e * e, axis=-1)
-        else:
-            reward = -(np.hypot(e[..., 0], e[..., 1]) + np.abs(e[..., 2]))
-            if self.reward_shape == "squared":
-                reward = -reward * reward
+        reward = reward_of_error(self.reward_error(measured_pose, target_pose), self.reward_shape)
         if self.preload_penalty > 0:
             if info is None:
                 raise InputError("reward_for: info (with preload_torque_Nm) is needed when preload_penalty > 0")
@@ -549,8 +395,7 @@ class FourRRREnv(gym.Env):
         ``reward_for`` is ``-(|e_xy| + |e_φ|)`` ("linear"), its square ("squared") or ``-|e|²``
         ("quadratic") of this, less the preload penalty; a learner may regress it as the
         achieved goal the reward is computed from."""
-        err = _pose_error(np.asarray(measured_pose, dtype=np.float64), np.asarray(target_pose, dtype=np.float64))
-        return err * np.array([1.0, 1.0, ORIENTATION_WEIGHT_MM_PER_RAD]) / self.reward_scale_mm
+        return reward_error(measured_pose, target_pose, self.reward_scale_mm)
 
     def _move(self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray) -> dict[str, Any]:
         """Move the cell to ``base_cmd + correction`` (4,) [rad] for ``target`` (3,); the step's info.
@@ -575,42 +420,12 @@ class FourRRREnv(gym.Env):
     def _moved(self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray, cmd: FloatArray,
                m1: Any, m2: Any) -> dict[str, Any]:
         """The info of a move to ``cmd`` (4,) [rad] measured at ``m1``, ``m2`` (2,) [mm]; keeps it for render."""
-        m1 = np.array(m1, dtype=np.float64).reshape(2)
-        m2 = np.array(m2, dtype=np.float64).reshape(2)
-        measured = pose_from_points(m1, m2)
-        err = _pose_error(measured, target)
         true_pose = optional_attribute(self.cell, "true_pose", (3,))
-        true_err = np.full(3, np.nan) if true_pose is None else _pose_error(true_pose, target)
-        torques = optional_attribute(self.cell, "servo_torques_Nm", (N_CHAINS,))
-        if torques is None:
-            torques, preload = np.full(N_CHAINS, np.nan), math.nan
-        else:
-            preload = float(internal_force_direction(self.model_geometry, measured) @ torques)
-        info = {
-            "step": self._t,
-            "target_pose": np.array(target, dtype=np.float64),
-            "previous_target_pose": np.array(HOME_POSE if self._t == 0 else self._targets[self._t - 1], dtype=np.float64),
-            "base_cmd_rad": np.array(base_cmd, dtype=np.float64),
-            "correction_rad": np.array(correction, dtype=np.float64),
-            "alpha_cmd_rad": cmd,
-            "m1_mm": m1,
-            "m2_mm": m2,
-            "measured_pose": measured.copy(),
-            "measured_error_x_mm": float(err[0]),
-            "measured_error_y_mm": float(err[1]),
-            "measured_error_mm": float(math.hypot(err[0], err[1])),
-            "measured_error_phi_deg": float(math.degrees(err[2])),
-            "weighted_error_mm": float(math.hypot(err[0], err[1]) + ORIENTATION_WEIGHT_MM_PER_RAD * abs(err[2])),
-            "true_pose": np.full(3, np.nan) if true_pose is None else true_pose.copy(),
-            "true_error_x_mm": float(true_err[0]),
-            "true_error_y_mm": float(true_err[1]),
-            "true_error_mm": float(math.hypot(true_err[0], true_err[1])),
-            "true_error_phi_deg": float(math.degrees(true_err[2])),
-            "servo_torques_Nm": torques,
-            "preload_torque_Nm": preload,
-            "robot_seed": self._robot_seed,
-        }
-        self._last = {"target": np.array(target, dtype=np.float64), "measured": measured.copy(),
+        info = step_info(step=self._t, target=target, previous=HOME_POSE if self._t == 0 else self._targets[self._t - 1],
+                         base_cmd=base_cmd, correction=correction, cmd=cmd, m1=m1, m2=m2, true_pose=true_pose,
+                         torques=optional_attribute(self.cell, "servo_torques_Nm", (N_CHAINS,)),
+                         model_geometry=self.model_geometry, robot_seed=self._robot_seed)
+        self._last = {"target": np.array(target, dtype=np.float64), "measured": info["measured_pose"].copy(),
                       "true_pose": None if true_pose is None else true_pose.copy(), "info": dict(info)}
         return info
 
@@ -618,101 +433,3 @@ class FourRRREnv(gym.Env):
         t = self._t
         prev = HOME_POSE if t == 0 else self._targets[t - 1]
         return normalise_observation(self._targets[t], prev, self._base_cmds[t])
-
-    # --- rendering --------------------------------------------------------------------------
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
-            return None
-        frame = self._frame()
-        if self.render_mode == "rgb_array":
-            return frame
-        self._show(frame)
-        return None
-
-    def _frame(self) -> npt.NDArray[np.uint8]:
-        from fourrrr_env.render import draw_robot
-
-        if self._last is None:
-            raise gym.error.ResetNeeded("call reset() before render()")
-        geometry = getattr(self.cell, "geometry", None)
-        if not isinstance(geometry, Geometry):
-            geometry = self.model_geometry
-        last = self._last
-        pose = last["true_pose"] if last["true_pose"] is not None else last["measured"]
-        info = last["info"]
-        err_mm = info["true_error_mm"] if last["true_pose"] is not None else info["measured_error_mm"]
-        err_phi = info["true_error_phi_deg"] if last["true_pose"] is not None else info["measured_error_phi_deg"]
-        caption = (f"step {self._t}/{self.episode_length}  err {1e3 * err_mm:.1f} um, {err_phi:+.4f} deg  "
-                   f"(arrows x{self.render_error_gain:g})")
-        return draw_robot(geometry, pose, last["target"], size=self.render_size_px, gain=self.render_error_gain,
-                          workspace_half_width_mm=self.workspace_half_width_mm, caption=caption)
-
-    def _show(self, frame: npt.NDArray[np.uint8]) -> None:
-        import matplotlib.pyplot as plt
-
-        if self._figure is None:
-            plt.ion()
-            fig, ax = plt.subplots(figsize=(6, 6))
-            ax.set_axis_off()
-            self._figure = (fig, ax.imshow(frame))
-            if fig.canvas.manager is not None:
-                fig.canvas.manager.set_window_title("FourRRR-v0")
-        else:
-            self._figure[1].set_data(frame)
-        self._figure[0].canvas.draw_idle()
-        plt.pause(1.0 / self.metadata["render_fps"])
-
-    def close(self) -> None:
-        if self._figure is not None:
-            import matplotlib.pyplot as plt
-
-            plt.close(self._figure[0])
-            self._figure = None
-
-    # --- pickling: rebuild the robot, replay the episode ------------------------------------
-    def __getstate__(self) -> dict[str, Any]:
-        kwargs = dict(self._init_kwargs)
-        kwargs["base_compensator"] = self.base_compensator  # the loaded object: the copy needs no file
-        if self._own_cell:
-            kwargs["cell"] = None
-        else:
-            kwargs["cell"] = self.cell
-        return {
-            "kwargs": kwargs,
-            "np_random_seed": self._np_random_seed,
-            "np_random_state": None if self._np_random is None else self._np_random.bit_generator.state,
-            "episode_rng_state": self._episode_rng_state,
-            "actions": [a.copy() for a in self._actions],
-            "failure": self._failure,
-            "action_space": self.action_space,
-            "spec": self.spec,
-        }
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(**state["kwargs"])
-        self.action_space = state["action_space"]
-        self.spec = state["spec"]
-        if state["episode_rng_state"] is None:  # before the first reset, or after a failed one
-            if state.get("np_random_state") is not None:  # (.get: a pickle from before these keys)
-                rng = np.random.Generator(np.random.PCG64())
-                rng.bit_generator.state = state["np_random_state"]
-                self._np_random, self._np_random_seed = rng, state["np_random_seed"]
-            self._failure = state.get("failure")
-            return
-        rng = np.random.Generator(np.random.PCG64())
-        rng.bit_generator.state = state["episode_rng_state"]
-        self._np_random, self._np_random_seed = rng, state["np_random_seed"]
-        self._episode_rng_state = rng.bit_generator.state
-        self._start_episode()
-        for a in state["actions"]:  # the good steps only: a failed one left nothing to replay
-            self._step_checked(self._check_action(a))
-            self._actions.append(a)
-        self._failure = state.get("failure")
-
-
-def _pose_error(pose: FloatArray, target: FloatArray) -> FloatArray:
-    """pose - target (..., 3) [mm, mm, rad], phi wrapped to (-pi, pi]."""
-    e = np.asarray(pose, dtype=np.float64) - np.asarray(target, dtype=np.float64)
-    e[..., 2] = (e[..., 2] + math.pi) % (2 * math.pi) - math.pi
-    return e

@@ -11,8 +11,10 @@ orientation error as a purple arrow tangent to the platform at the tip of its X'
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
+import gymnasium as gym
 import numpy.typing as npt
 from PIL import Image, ImageDraw
 
@@ -104,3 +106,73 @@ def draw_robot(geometry: Geometry, pose: npt.ArrayLike, target: npt.ArrayLike, *
     if caption:
         draw.text((4, 4), caption, fill=_TEXT)
     return np.asarray(img, dtype=np.uint8)
+
+
+def caption(step: int, episode_length: int, info: dict[str, Any], truth: bool, gain: float) -> str:
+    """The picture's caption: the step and the pose error of ``info`` (true if ``truth``, else measured)."""
+    err_mm = info["true_error_mm"] if truth else info["measured_error_mm"]
+    err_phi = info["true_error_phi_deg"] if truth else info["measured_error_phi_deg"]
+    return f"step {step}/{episode_length}  err {1e3 * err_mm:.1f} um, {err_phi:+.4f} deg  (arrows x{gain:g})"
+
+
+class Window:
+    """A matplotlib window showing the frames of ``render_mode="human"`` (imports matplotlib when built)."""
+
+    def __init__(self, frame: npt.NDArray[np.uint8], title: str):
+        import matplotlib.pyplot as plt
+
+        plt.ion()
+        self.figure, ax = plt.subplots(figsize=(6, 6))
+        ax.set_axis_off()
+        self.image = ax.imshow(frame)
+        if self.figure.canvas.manager is not None:
+            self.figure.canvas.manager.set_window_title(title)
+
+    def show(self, frame: npt.NDArray[np.uint8], fps: float) -> None:
+        import matplotlib.pyplot as plt
+
+        self.image.set_data(frame)
+        self.figure.canvas.draw_idle()
+        plt.pause(1.0 / fps)
+
+    def close(self) -> None:
+        import matplotlib.pyplot as plt
+
+        plt.close(self.figure)
+
+
+class Rendering:
+    """``render`` / ``close`` of :class:`fourrrr_env.env.FourRRREnv` (a mixin: it draws the env's last
+    move, ``_last``, and keeps the window in ``_figure``)."""
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or 'human'")
+            return None
+        frame = self._frame()
+        if self.render_mode == "rgb_array":
+            return frame
+        self._show(frame)
+        return None
+
+    def _frame(self) -> npt.NDArray[np.uint8]:
+        if self._last is None:
+            raise gym.error.ResetNeeded("call reset() before render()")
+        geometry = getattr(self.cell, "geometry", None)
+        if not isinstance(geometry, Geometry):
+            geometry = self.model_geometry
+        last, truth = self._last, self._last["true_pose"] is not None
+        text = caption(self._t, self.episode_length, last["info"], truth, self.render_error_gain)
+        return draw_robot(geometry, last["true_pose"] if truth else last["measured"], last["target"],
+                          size=self.render_size_px, gain=self.render_error_gain,
+                          workspace_half_width_mm=self.workspace_half_width_mm, caption=text)
+
+    def _show(self, frame: npt.NDArray[np.uint8]) -> None:
+        if self._figure is None:
+            self._figure = Window(frame, "FourRRR-v0")
+        self._figure.show(frame, self.metadata["render_fps"])
+
+    def close(self) -> None:
+        if self._figure is not None:
+            self._figure.close()
+            self._figure = None

@@ -227,12 +227,20 @@ class PolicyNet:
         return cls(architecture, params)
 
 
-def _algorithm_name(model: Any) -> str:
-    """``"SAC"``, ``"TD3"`` or ``"PPO"`` for a model of one of those SB3 classes (or a subclass)."""
-    for cls in type(model).__mro__:
+def exported_algorithm(algorithm: type) -> str | None:
+    """``"SAC"``, ``"TD3"`` or ``"PPO"`` for one of those SB3 classes (or a subclass); None otherwise."""
+    for cls in algorithm.__mro__:
         if cls.__name__ in SQUASHED and cls.__module__.startswith("stable_baselines3"):
             return cls.__name__
-    raise ActorError(f"{type(model).__name__} is not an SB3 SAC, TD3 or PPO model")
+    return None
+
+
+def _algorithm_name(model: Any) -> str:
+    """:func:`exported_algorithm` of a model's class; an ActorError if it has none."""
+    name = exported_algorithm(type(model))
+    if name is None:
+        raise ActorError(f"{type(model).__name__} is not an SB3 SAC, TD3 or PPO model")
+    return name
 
 
 _TORCH_REASON = re.compile(r"(Unsupported [^\n]*?)(?: was not|\. |\.?$)", re.MULTILINE)

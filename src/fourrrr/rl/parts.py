@@ -16,7 +16,7 @@ random-action rewards, −19 %). Three facts of the problem fix that, none of wh
   ``g``: that of ``m`` against ``g``, with the action that gives ``c`` from ``g``'s base command,
   ``a' = (c - base(g)) / action_scale``. Each stored transition gets ``copies`` relabelled twins,
   ``g = t + δ`` about the transition's own target t, δ ~ N(0, σ) (σ in x, y; σ / 112 mm in φ),
-  whose rewards come from the env's own :meth:`~fourrrr_env.env.FourRRREnv.reward_for`. Each twin
+  whose rewards come from the env's own ``reward_for`` (``FourRRR-v0``). Each twin
   is exact, not modelled: the same command, the same measured pose, the base's real command for
   ``g``. They cost no measurement. The twin targets are drawn about t, not about the measured pose
   m: targets drawn about m would depend on this move's noise and over-represent the moves that
@@ -58,7 +58,7 @@ from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
 from fourrrr.model.geometry import N_CHAINS
-from fourrrr_env.env import ORIENTATION_WEIGHT_MM_PER_RAD, REWARD_SHAPES
+from fourrrr.rl.spaces import ORIENTATION_WEIGHT_MM_PER_RAD, REWARD_SHAPES
 from fourrrr.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
@@ -404,3 +404,13 @@ class ErrorModelTD3(_BanditSetup, TD3):
         if actor_losses:
             self.logger.record("train/actor_loss", np.mean(actor_losses))
         self.logger.record("train/critic_loss", np.mean(critic_losses))
+
+
+def error_model_classes(cls: type) -> tuple[type, type] | None:
+    """(the error-model algorithm, the policy with the reward-shaped critic) of a SAC or TD3 family
+    class; None for any other algorithm (it trains with ``critic="mlp"`` only)."""
+    if issubclass(cls, SAC):
+        return ErrorModelSAC, ErrorModelSACPolicy
+    if issubclass(cls, TD3):
+        return ErrorModelTD3, ErrorModelTD3Policy
+    return None

@@ -1,0 +1,60 @@
+"""The ``info`` dict of a ``FourRRR-v0`` step (see the env's Info section)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.measure import pose_from_points
+from fourrrr.model import Geometry
+from fourrrr.model.geometry import N_CHAINS
+from fourrrr.model.nullspace import internal_force_direction
+from fourrrr.rl.spaces import ORIENTATION_WEIGHT_MM_PER_RAD, pose_error
+
+FloatArray = npt.NDArray[np.float64]
+
+
+def _error_entries(prefix: str, err: FloatArray) -> dict[str, float]:
+    """x, y, |xy| [mm] and phi [deg] entries of a pose error (3,) [mm, mm, rad]."""
+    return {f"{prefix}_error_x_mm": float(err[0]), f"{prefix}_error_y_mm": float(err[1]),
+            f"{prefix}_error_mm": float(math.hypot(err[0], err[1])),
+            f"{prefix}_error_phi_deg": float(math.degrees(err[2]))}
+
+
+def step_info(*, step: int, target: FloatArray, previous: FloatArray, base_cmd: FloatArray, correction: FloatArray,
+              cmd: FloatArray, m1: Any, m2: Any, true_pose: FloatArray | None, torques: FloatArray | None,
+              model_geometry: Geometry, robot_seed: int) -> dict[str, Any]:
+    """The info of a move to ``target`` (3,) from ``previous`` (3,) [mm, mm, rad] at ``cmd`` (4,) [rad],
+    measured at ``m1``, ``m2`` (2,) [mm]; ``true_pose`` (3,) and ``torques`` (4,) [N·m] when the cell
+    tells them (else NaN entries). The preload is the torque along the null vector of Jᵀ of the
+    controller's model at the measured pose."""
+    m1 = np.array(m1, dtype=np.float64).reshape(2)
+    m2 = np.array(m2, dtype=np.float64).reshape(2)
+    measured = pose_from_points(m1, m2)
+    err = pose_error(measured, target)
+    true_err = np.full(3, np.nan) if true_pose is None else pose_error(true_pose, target)
+    if torques is None:
+        torques, preload = np.full(N_CHAINS, np.nan), math.nan
+    else:
+        preload = float(internal_force_direction(model_geometry, measured) @ torques)
+    return {
+        "step": step,
+        "target_pose": np.array(target, dtype=np.float64),
+        "previous_target_pose": np.array(previous, dtype=np.float64),
+        "base_cmd_rad": np.array(base_cmd, dtype=np.float64),
+        "correction_rad": np.array(correction, dtype=np.float64),
+        "alpha_cmd_rad": cmd,
+        "m1_mm": m1,
+        "m2_mm": m2,
+        "measured_pose": measured.copy(),
+        **_error_entries("measured", err),
+        "weighted_error_mm": float(math.hypot(err[0], err[1]) + ORIENTATION_WEIGHT_MM_PER_RAD * abs(err[2])),
+        "true_pose": np.full(3, np.nan) if true_pose is None else true_pose.copy(),
+        **_error_entries("true", true_err),
+        "servo_torques_Nm": torques,
+        "preload_torque_Nm": preload,
+        "robot_seed": robot_seed,
+    }

@@ -1,0 +1,127 @@
+"""The options of ``FourRRR-v0``: their defaults, their checks, and what they build (the robot cell,
+the base compensator). The observation and reward definitions are the library's
+(:mod:`fourrrr.rl.spaces`)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.compensation import Compensator, load as load_compensator
+from fourrrr.errors import InputError
+from fourrrr.measure import LaserTracker, RobotCell, SimulatedCell
+from fourrrr.model import Geometry, NonGeometric
+from fourrrr.model.geometry import N_CHAINS
+from fourrrr.rl.spaces import MAX_PHI_HALF_RANGE_DEG, MAX_WORKSPACE_HALF_WIDTH_MM, REWARD_SHAPES
+from fourrrr.robots import BACKENDS, PRESETS, robot_spec
+
+# The env's own defaults: a correction and a reward unit at the level of the paper's calibrated
+# robot. ``fourrrr.rl.TrainConfig`` trains on top of a far better base with smaller ones.
+DEFAULT_ACTION_SCALE_RAD = 2e-3  # joint correction at |action| = 1 (≈ 0.5 mm at the elbow, L1 = 245 mm) [rad]
+DEFAULT_REWARD_SCALE_MM = 0.1  # reward -1 per 0.1 mm of weighted error (the paper's calibrated level) [mm]
+RENDER_ERROR_GAIN = 1000.0  # default magnification of the drawn pose error [-]
+RENDER_SIZE_PX = 400  # default side of the rgb_array image [px]
+MIN_RENDER_SIZE_PX, MAX_RENDER_SIZE_PX = 64, 4096  # allowed image side [px]
+
+RANDOMIZE = ("none", "geometry")
+RENDER_MODES = ("rgb_array", "human")
+
+
+def display_available() -> bool:
+    """Whether a window can be opened (for ``render_mode="human"``)."""
+    if sys.platform in ("win32", "darwin"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def check_options(*, preset: str, backend: str, randomize: str, geometry: Any, cell: Any, episode_length: Any,
+                  action_scale_rad: float, reward_scale_mm: float, workspace_half_width_mm: float,
+                  phi_half_range_deg: float, preload_penalty: float, reward_shape: str, render_mode: str | None,
+                  render_error_gain: float, render_size_px: Any, **_: Any) -> None:
+    """Refuse a bad combination of ``FourRRREnv`` arguments (InputError, or TypeError for a wrong type)."""
+    if preset not in PRESETS:
+        raise InputError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
+    if backend not in BACKENDS:
+        raise InputError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    if reward_shape not in REWARD_SHAPES:
+        raise InputError(f"reward_shape must be one of {', '.join(REWARD_SHAPES)}, got {reward_shape!r}")
+    if randomize not in RANDOMIZE:
+        raise InputError(f"randomize must be one of {', '.join(RANDOMIZE)}, got {randomize!r}")
+    if randomize == "geometry" and preset == "nominal":
+        raise InputError("randomize='geometry' needs a preset with tolerances; 'nominal' has none (use 'paper')")
+    if randomize == "geometry" and geometry is not None:
+        raise InputError("geometry fixes the robot, randomize='geometry' draws one per reset: pass one of them")
+    if geometry is not None and not isinstance(geometry, Geometry):
+        raise TypeError(f"geometry: expected a fourrrr.Geometry, got {type(geometry).__name__}")
+    if cell is not None:
+        if not isinstance(cell, RobotCell):
+            raise TypeError(f"cell: expected a fourrrr.measure.cell.RobotCell (with move() and reset()), "
+                            f"got {type(cell).__name__}")
+        if randomize != "none" or geometry is not None:
+            raise InputError("cell is a given robot: randomize and geometry do not apply to it")
+    if isinstance(episode_length, bool) or int(episode_length) != episode_length or episode_length < 1:
+        raise InputError(f"episode_length must be an integer >= 1, got {episode_length!r}")
+    for name, v in (("action_scale_rad", action_scale_rad), ("reward_scale_mm", reward_scale_mm)):
+        if not (np.isfinite(v) and v > 0):
+            raise InputError(f"{name} must be finite and > 0, got {v!r}")
+    if not (np.isfinite(workspace_half_width_mm) and 0 < workspace_half_width_mm <= MAX_WORKSPACE_HALF_WIDTH_MM):
+        raise InputError(f"workspace_half_width_mm must be in (0, {MAX_WORKSPACE_HALF_WIDTH_MM:g}] mm, "
+                         f"got {workspace_half_width_mm!r}")
+    if not (np.isfinite(phi_half_range_deg) and 0 <= phi_half_range_deg <= MAX_PHI_HALF_RANGE_DEG):
+        raise InputError(f"phi_half_range_deg must be in [0, {MAX_PHI_HALF_RANGE_DEG:g}]°, got {phi_half_range_deg!r}")
+    for name, v in (("preload_penalty", preload_penalty), ("render_error_gain", render_error_gain)):
+        if not (np.isfinite(v) and v >= 0):
+            raise InputError(f"{name} must be finite and >= 0, got {v!r}")
+    if render_mode is not None and render_mode not in RENDER_MODES:
+        raise InputError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
+    if render_mode == "human" and not display_available():
+        raise RuntimeError("render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is not set); "
+                           "use render_mode='rgb_array' and save or show the frames yourself")
+    if int(render_size_px) != render_size_px or not MIN_RENDER_SIZE_PX <= render_size_px <= MAX_RENDER_SIZE_PX:
+        raise InputError(f"render_size_px must be an integer in [{MIN_RENDER_SIZE_PX}, {MAX_RENDER_SIZE_PX}], "
+                         f"got {render_size_px!r}")
+
+
+def parse_action(action: Any) -> npt.NDArray[np.float64]:
+    """An action as 4 finite numbers clipped to [-1, 1]; InputError naming the bad entry otherwise."""
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"action: expected 4 numbers (shape (4,)), got {action!r} ({exc})") from None
+    if a.shape != (N_CHAINS,):
+        raise InputError(f"action: expected shape ({N_CHAINS},), got shape {a.shape}")
+    for i in range(N_CHAINS):
+        if not math.isfinite(a[i]):
+            raise InputError(f"action[{i}] (correction of servo {i + 1}) is {a[i]}, must be finite")
+    return np.clip(a, -1.0, 1.0)
+
+
+def resolve_compensator(base: Any) -> Compensator | None:
+    """The ``base_compensator`` option as an object (None: nominal inverse kinematics)."""
+    if base is None or (isinstance(base, str) and base == "none"):
+        return None
+    if isinstance(base, (str, os.PathLike)):
+        return load_compensator(Path(base))
+    if not callable(getattr(base, "command", None)):
+        raise TypeError(f"base_compensator: expected None, 'none', a compensator file or an object with "
+                        f"command(poses), got {type(base).__name__}")
+    return base
+
+
+def build_cell(preset: str, backend: str, *, robot_seed: int | None, geometry: Geometry | None,
+               nongeometric: bool, tracker_noise: bool) -> SimulatedCell:
+    """The simulated cell of the options: the preset's robot (``robot_seed``: a drawn one; ``geometry``:
+    this true geometry instead), its non-geometric errors unless switched off, a laser tracker."""
+    spec = robot_spec(preset, robot_seed)
+    if geometry is not None:
+        spec = dataclasses.replace(spec, geometry=geometry)
+    ng = spec.nongeometric if nongeometric else NonGeometric.off()
+    robot = BACKENDS[backend](spec, ng, 0)
+    return SimulatedCell(robot, LaserTracker() if tracker_noise else LaserTracker.ideal())

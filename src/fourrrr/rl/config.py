@@ -1,0 +1,90 @@
+"""Training settings of one policy (:class:`TrainConfig`) and the study's defaults."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal, Optional
+
+from fourrrr.rl.spaces import EPISODE_LENGTH, WORKSPACE_HALF_WIDTH_MM
+
+__all__ = ["ACTIVATIONS", "CRITICS", "DEFAULT_BASE", "DEFAULT_OUT", "POLICY_ACTION_SCALE_RAD",
+           "POLICY_REWARD_SCALE_MM", "TrainConfig"]
+
+DEFAULT_BASE = "models/residual_mlp.json"
+DEFAULT_OUT = "models/rl_policy.json"
+# Env options for training (the env's own defaults suit the paper's calibrated level, 30x worse).
+# The base compensator leaves ~8 µm RMS on the paper robot, of which ~6 µm is a systematic bias per
+# target. 3e-4 rad moves the pose ~34 µm per unit action: the bias needs actions of ~0.2, and the
+# hindsight twins (targets ~15 µm about the target) keep actions inside [-1, 1] (95 % of them at 20k
+# steps). The reward scale puts the typical reward near -1.
+POLICY_ACTION_SCALE_RAD = 3e-4  # joint correction at |action| = 1 [rad]
+POLICY_REWARD_SCALE_MM = 0.01  # reward -1 per 10 µm of weighted measured error [mm]
+CRITICS = ("error-model", "reward-fit", "mlp")
+ACTIVATIONS = ("tanh", "relu")
+
+
+@dataclass
+class TrainConfig:
+    """Training settings of one policy (``training/train_rl.py`` adds the study's own arguments)."""
+
+    algorithm: str = "SAC"
+    """RL algorithm: a key of ``fourrrr.rl.ALGOS`` (SAC, TD3, PPO; TQC with sb3-contrib)"""
+    total_timesteps: int = 20_000
+    """env steps per training seed; each is one tracker measurement (the training budget)"""
+    seed: int = 0
+    """SB3, env and evaluation seed of a single training run (the study sets it per seed)"""
+    preset: Literal["paper", "nominal"] = "paper"
+    """robot preset to train and test on"""
+    backend: Literal["pymunk", "analytic"] = "pymunk"
+    """pymunk rigid-body simulation or the analytic compliant equilibrium"""
+    action_scale_rad: float = POLICY_ACTION_SCALE_RAD
+    """joint correction at |action| = 1 [rad] (3e-4 rad moves the platform ~34 µm)"""
+    reward_scale_mm: float = POLICY_REWARD_SCALE_MM
+    """error unit of the reward: reward = -h(weighted measured error / this), h the reward_shape's norm [mm]"""
+    reward_shape: Literal["linear", "squared", "quadratic"] = "quadratic"
+    """env reward: minus the weighted measured error, its square, or minus its squared Euclidean norm
+    ("quadratic": the policy then minimises the mean squared error, what an RMS figure measures)"""
+    episode_length: int = EPISODE_LENGTH
+    """targets per episode"""
+    workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM
+    """training targets drawn over |x|, |y| <= this [mm]"""
+    gamma: float = 0.0
+    """discount factor (0: a contextual bandit, each move's error depends on that move and the one before)"""
+    learning_rate: float = 1e-3
+    """optimizer learning rate"""
+    batch_size: int = 256
+    """minibatch size (SAC / TD3)"""
+    net_arch: tuple[int, ...] = (64, 64)
+    """hidden layers of actor and critic"""
+    learning_starts: int = 2000
+    """random-action steps before the first update (SAC / TD3)"""
+    train_freq: int = 1
+    """env steps between updates (SAC / TD3)"""
+    ent_coef: str = "0.01"
+    """SAC entropy coefficient: "auto", "auto_<initial>" or a number"""
+    action_noise_std: float = 0.3
+    """TD3 exploration: Gaussian action noise std (action units)"""
+    gradient_steps: int = 2
+    """gradient steps per update (SAC / TD3)"""
+    critic: Literal["error-model", "reward-fit", "mlp"] = "error-model"
+    """SAC / TD3 critic: shaped like the reward (``fourrrr.rl.parts.ErrorModelCritic``) and fitted to the
+    measured error vector the reward is a norm of ("error-model", ``parts.ErrorModelSAC``), the same critic
+    fitted to the scalar reward as SB3 does ("reward-fit"), or SB3's plain MLP critic ("mlp")"""
+    activation: Literal["tanh", "relu"] = "tanh"
+    """hidden-layer activation of actor and critic (the error field is smooth: tanh fits it with far less data)"""
+    hindsight_copies: int = 4
+    """relabelled twins of each measurement in the replay buffer (SAC / TD3; 0: off); they cost no measurement"""
+    hindsight_sigma_um: float = 15.0
+    """spread of the relabelled targets about the move's target [µm] (phi: this / 112 mm)"""
+    threads: int = 1
+    """torch threads"""
+    tensorboard: Optional[str] = None
+    """log to TensorBoard under this folder (needs the tensorboard package)"""
+    progress: bool = True
+    """show a progress bar on stderr"""
+
+    def env_options(self) -> dict:
+        return {"preset": self.preset, "backend": self.backend, "action_scale_rad": self.action_scale_rad,
+                "reward_scale_mm": self.reward_scale_mm, "reward_shape": self.reward_shape,
+                "episode_length": self.episode_length,
+                "workspace_half_width_mm": self.workspace_half_width_mm}

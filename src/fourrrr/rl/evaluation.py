@@ -1,0 +1,137 @@
+"""The held-out test of a policy against its base (:func:`evaluate_approaches`) and the floors no
+deterministic compensator can beat (:func:`repeatability_floor`, :func:`target_only_floor`)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.compensation import Compensator
+from fourrrr.measure import TEST_POINTS, LaserTracker
+from fourrrr.model.geometry import N_CHAINS
+from fourrrr.rl.spaces import WORKSPACE_HALF_WIDTH_MM, pose_error
+
+__all__ = ["APPROACHES", "EVAL_SEED", "FLOOR_REPEATS", "approach_sequence", "evaluate_approaches",
+           "repeatability_floor", "rms_stats", "run_sequence", "target_only_floor"]
+
+FloatArray = npt.NDArray[np.float64]
+
+APPROACHES = 20  # approaches per held-out point in the evaluation [-]
+EVAL_SEED = 1000  # evaluation streams are derived from [EVAL_SEED, seed]
+FLOOR_REPEATS = 20  # repeated identical approaches per point for the repeatability floor [-]
+
+
+def _cell(preset: str, backend: str, seed: int):
+    from fourrrr.measure.cell import SimulatedCell
+    from fourrrr.robots.presets import make_robot
+
+    cell = SimulatedCell(make_robot(preset, backend=backend, seed=0), LaserTracker())
+    cell.reset(seed)
+    return cell
+
+
+def approach_sequence(approaches: int = APPROACHES, seed: int = 0, points: FloatArray = TEST_POINTS,
+                      half_width_mm: float = WORKSPACE_HALF_WIDTH_MM) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+    """Targets visited in the held-out test: for each point, ``approaches`` times (random previous
+    target, the point), interleaved over the points in a seeded random order.
+
+    Returns (targets (2 n_points approaches, 3), index (n_points approaches,) of the rows that are
+    held-out points) and the point number of each such row via ``targets``.
+    """
+    rng = np.random.default_rng([EVAL_SEED, seed])
+    order = rng.permutation(np.repeat(np.arange(len(points)), approaches))
+    prev = np.column_stack([rng.uniform(-half_width_mm, half_width_mm, (order.size, 2)), np.zeros(order.size)])
+    seq = np.empty((2 * order.size, 3))
+    seq[0::2] = prev
+    seq[1::2] = points[order]
+    return seq, order
+
+
+def _commands(comp: Compensator | None, seq: FloatArray) -> FloatArray:
+    if comp is None:
+        from fourrrr.model.geometry import Geometry
+        from fourrrr.model.kinematics import inverse
+
+        return inverse(Geometry.nominal(), seq)
+    return np.asarray(comp.command(seq), dtype=np.float64).reshape(seq.shape[0], N_CHAINS)
+
+
+def run_sequence(cmds: FloatArray, targets: FloatArray, *, preset: str = "paper", backend: str = "pymunk",
+                 seed: int = 0) -> dict[str, FloatArray]:
+    """Move a fresh robot cell (noise streams from ``seed``) through ``cmds``; true and measured errors (n, 3)."""
+    from fourrrr.measure import pose_from_points
+
+    cell = _cell(preset, backend, seed)
+    true = np.empty_like(targets)
+    meas = np.empty_like(targets)
+    for i, c in enumerate(cmds):
+        m1, m2 = cell.move(c)
+        meas[i] = pose_from_points(np.asarray(m1), np.asarray(m2))
+        true[i] = cell.true_pose
+    return {"true": pose_error(true, targets), "measured": pose_error(meas, targets)}
+
+
+def evaluate_approaches(compensators: dict[str, Compensator | None], *, approaches: int = APPROACHES, seed: int = 0,
+                        preset: str = "paper", backend: str = "pymunk") -> dict[str, dict[str, FloatArray]]:
+    """The held-out test (module doc): errors at the held-out rows, ``{name: {"true", "measured", "point"}}``.
+
+    Every compensator gets the same approach sequence and the same robot noise streams
+    (``[EVAL_SEED, seed]``); commands are computed open loop for the whole sequence at once
+    (an :class:`RLCompensator` sees each row's previous target). None = nominal inverse kinematics.
+    """
+    seq, order = approach_sequence(approaches, seed)
+    out = {}
+    for name, comp in compensators.items():
+        r = run_sequence(_commands(comp, seq), seq, preset=preset, backend=backend, seed=EVAL_SEED + seed)
+        out[name] = {"true": r["true"][1::2], "measured": r["measured"][1::2], "point": order}
+    return out
+
+
+def rms_stats(errors: FloatArray) -> dict[str, float]:
+    """RMS position error [µm] and RMS phi error [deg] of errors (n, 3)."""
+    pos = np.hypot(errors[:, 0], errors[:, 1])
+    return {"pos_rms_um": float(np.sqrt(np.mean(pos ** 2)) * 1e3),
+            "phi_rms_deg": float(np.degrees(np.sqrt(np.mean(errors[:, 2] ** 2)))),
+            "pos_max_um": float(np.max(pos) * 1e3)}
+
+
+def repeatability_floor(base: Compensator | None, *, repeats: int = FLOOR_REPEATS, seed: int = 0,
+                        preset: str = "paper", backend: str = "pymunk") -> dict[str, float]:
+    """The error a perfect deterministic model would still leave on P1..P8.
+
+    Each point is approached ``repeats`` times along the *same* path (the same previous target and
+    the same commands); a deterministic compensator can at best remove the mean of those attained
+    poses, so the RMS scatter about each point's mean (servo noise + slips; plus tracker noise in
+    the measured version) is the floor. Also returned: the scatter about each point's mean over
+    *random* approaches, what a model that knows the target but not the approach can at best reach.
+    """
+    rng = np.random.default_rng([EVAL_SEED, seed, 1])
+    prev = np.column_stack([rng.uniform(-WORKSPACE_HALF_WIDTH_MM, WORKSPACE_HALF_WIDTH_MM, (len(TEST_POINTS), 2)),
+                            np.zeros(len(TEST_POINTS))])
+    order = np.repeat(np.arange(len(TEST_POINTS)), repeats)
+    seq = np.empty((2 * order.size, 3))
+    seq[0::2] = prev[order]
+    seq[1::2] = TEST_POINTS[order]
+    cmds = _commands(base, seq)
+    r = run_sequence(cmds, seq, preset=preset, backend=backend, seed=EVAL_SEED + seed + 1)
+    out = {}
+    for key in ("true", "measured"):
+        e = r[key][1::2]
+        dev = np.concatenate([e[order == i] - e[order == i].mean(axis=0) for i in range(len(TEST_POINTS))])
+        dev *= math.sqrt(repeats / (repeats - 1))  # unbiased scatter about an estimated mean
+        s = rms_stats(dev)
+        out[f"{key}_pos_rms_um"], out[f"{key}_phi_rms_deg"] = s["pos_rms_um"], s["phi_rms_deg"]
+    return out
+
+
+def target_only_floor(errors: FloatArray, point: npt.NDArray[np.int64]) -> dict[str, float]:
+    """RMS scatter of errors about each held-out point's mean (random approaches): what a model of
+    the target alone (no approach direction) can at best reach on this sequence."""
+    dev = []
+    for i in np.unique(point):
+        e = errors[point == i]
+        dev.append((e - e.mean(axis=0)) * math.sqrt(len(e) / max(len(e) - 1, 1)))
+    s = rms_stats(np.concatenate(dev))
+    return {"pos_rms_um": s["pos_rms_um"], "phi_rms_deg": s["phi_rms_deg"]}

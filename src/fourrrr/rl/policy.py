@@ -1,0 +1,139 @@
+"""The policy as a compensator: :class:`RLCompensator` (kind ``"rl-policy"``)."""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.compensation import Compensator
+from fourrrr.errors import InputError
+from fourrrr.model.geometry import N_CHAINS
+from fourrrr.model.kinematics import as_batch as _as_batch
+from fourrrr.rl.spaces import HOME_POSE, WORKSPACE_HALF_WIDTH_MM, normalise_observation
+
+__all__ = ["KIND", "POLICY_DOMAIN_PHI_MARGIN_DEG", "POLICY_DOMAIN_RAMP_MM", "POLICY_DOMAIN_RAMP_PHI_DEG",
+           "RLCompensator"]
+
+FloatArray = npt.NDArray[np.float64]
+
+KIND = "rl-policy"
+# Outside its training domain the policy's correction fades out (RLCompensator). The hindsight twins
+# reach ~15 µm past the square and ~1e-4 rad (0.006°) in phi, hence the phi margin.
+POLICY_DOMAIN_RAMP_MM = 3.0  # x, y distance beyond the training square over which the correction fades [mm]
+POLICY_DOMAIN_PHI_MARGIN_DEG = 0.01  # |phi| beyond the training range still fully corrected [deg]
+POLICY_DOMAIN_RAMP_PHI_DEG = 0.1  # then faded out over this [deg]
+
+
+class RLCompensator:
+    """Base compensator + ``action_scale_rad`` · deterministic policy(observation) (kind ``"rl-policy"``).
+
+    ``model``: anything with SB3's ``predict(obs, deterministic=True) -> (actions, state)``: the
+    :class:`~fourrrr.rl.actor.PolicyNet` of a policy file (what :func:`load` gives; no SB3 needed),
+    or an SB3 model while training and evaluating.
+
+    ``command(target_poses)`` treats the rows as a sequence of moves: the observation of row i has
+    row i-1 as the previous target (home (0, 0, 0) for row 0), the base compensator's command for
+    row i, and the target itself, normalised exactly as ``FourRRR-v0`` does. A single (3,) target is
+    a move from home. The policy is open loop: no measurement is needed to command.
+
+    The policy has only seen targets of its training square (``workspace_half_width_mm``, from
+    ``meta["env_options"]``, φ = 0): beyond it its correction fades out linearly over
+    ``POLICY_DOMAIN_RAMP_MM`` (and over ``POLICY_DOMAIN_RAMP_PHI_DEG`` past ``POLICY_DOMAIN_PHI_MARGIN_DEG`` in φ), leaving
+    the base alone, rather than extrapolating a correction of up to ``action_scale_rad`` per servo.
+    A move from a previous target outside the domain fades the same way (the policy has not seen
+    such a start either).
+
+    A target the base cannot reach raises :class:`~fourrrr.model.kinematics.WorkspaceError` whose
+    ``index`` is that target's row (0-based) in ``target_poses``, whatever rows the base reported.
+    """
+
+    kind = KIND
+
+    def __init__(self, model: Any, base: Compensator, action_scale_rad: float, meta: dict | None = None):
+        self.model = model
+        self.base = base
+        self.action_scale_rad = float(action_scale_rad)
+        self.meta = dict(meta or {})
+        options = self.meta.get("env_options", {})
+        self.domain_half_width_mm = float(options.get("workspace_half_width_mm", WORKSPACE_HALF_WIDTH_MM))
+        self.domain_phi_half_range_rad = math.radians(float(options.get("phi_half_range_deg", 0.0)))
+
+    def domain_weight(self, target_poses: FloatArray) -> FloatArray:
+        """Share of the policy's correction applied at targets (n, 3): 1 inside the training
+        domain, falling linearly to 0 over the ramps outside it; shape (n,)."""
+        t = np.asarray(target_poses, dtype=np.float64).reshape(-1, 3)
+        over_mm = np.max(np.abs(t[:, :2]), axis=1) - self.domain_half_width_mm
+        over_phi = np.abs(t[:, 2]) - self.domain_phi_half_range_rad - math.radians(POLICY_DOMAIN_PHI_MARGIN_DEG)
+        w_xy = np.clip(1.0 - over_mm / POLICY_DOMAIN_RAMP_MM, 0.0, 1.0)
+        w_phi = np.clip(1.0 - over_phi / math.radians(POLICY_DOMAIN_RAMP_PHI_DEG), 0.0, 1.0)
+        return w_xy * w_phi
+
+    def command(self, target_poses: npt.ArrayLike, previous: npt.ArrayLike | None = None) -> FloatArray:
+        """Commands (4,) or (n, 4) [rad] for targets (3,) or (n, 3) visited in order (see the class doc);
+        ``previous``: the pose the robot is at before row 0 (default home)."""
+        t, single = _as_batch(target_poses, 3, "target_poses")
+        start = HOME_POSE if previous is None else np.asarray(previous, dtype=np.float64).reshape(3)
+        out = self._commands(t, np.vstack([start[None, :], t[:-1]]))
+        return out[0] if single else out
+
+    def command_from(self, target_poses: npt.ArrayLike, previous_poses: npt.ArrayLike) -> FloatArray:
+        """Commands (n, 4) [rad] for targets (n, 3), row i approached from ``previous_poses[i]`` (n, 3)
+        [mm, mm, rad] rather than from the row before (e.g. home before every pose, as
+        ``pipeline.evaluate`` moves)."""
+        t, _ = _as_batch(target_poses, 3, "target_poses")
+        prev, _ = _as_batch(previous_poses, 3, "previous_poses")
+        if prev.shape != t.shape:
+            raise InputError(f"previous_poses has {prev.shape[0]} rows for {t.shape[0]} targets")
+        return self._commands(t, prev)
+
+    def _commands(self, t: FloatArray, prev: FloatArray) -> FloatArray:
+        """Base command + scaled deterministic action for targets (n, 3) approached from prev (n, 3)."""
+        base = np.asarray(self._base_commands(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
+        action, _ = self.model.predict(normalise_observation(t, prev, base), deterministic=True)
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], N_CHAINS), -1.0, 1.0)
+        weight = np.minimum(self.domain_weight(t), self.domain_weight(prev))
+        return base + self.action_scale_rad * weight[:, None] * a
+
+    def _base_commands(self, t: FloatArray) -> FloatArray:
+        """The base's commands (n, 4) [rad] for targets (n, 3); an unreachable target is a
+        WorkspaceError naming *its* row of ``t``."""
+        from fourrrr.model.kinematics import WorkspaceError
+
+        try:
+            return self.base.command(t)
+        except WorkspaceError as exc:
+            first = exc
+        # A base may number the rows of a subset it commanded (the residual MLP's fallback does), so
+        # its index is not trusted: the base is row-wise, so the first unreachable row is the
+        # shortest failing prefix, found by bisection (log2(n) calls, on the error path only).
+        good, bad = 0, t.shape[0]  # t[:good] commands, t[:bad] does not
+        while bad - good > 1:
+            mid = (good + bad) // 2
+            try:
+                self.base.command(t[:mid])
+                good = mid
+            except WorkspaceError:
+                bad = mid
+        try:
+            self.base.command(t[bad - 1:bad])
+        except WorkspaceError as exc:
+            x, y, phi = t[bad - 1]
+            raise WorkspaceError(f"target_poses row {bad - 1} (x={x:.6g} mm, y={y:.6g} mm, phi={phi:.6g} rad) is out "
+                                 f"of reach of chain {exc.chain} (base compensator {self.base.kind})",
+                                 chain=exc.chain, index=bad - 1) from None
+        # not row-wise after all: the base's own words, without a row that may be wrong
+        raise WorkspaceError(str(first), chain=first.chain, index=None) from None
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the policy files (:func:`save_policy`); needs ``meta["base_file"]``. Returns the JSON.
+        The SB3 training zip is written only when ``model`` is an SB3 model."""
+        from fourrrr.rl.policy_file import WRITTEN_BY_SAVE, save_policy
+
+        return save_policy(self.model, path, base_file=self.meta["base_file"], algorithm=self.meta["algorithm"],
+                           action_scale_rad=self.action_scale_rad,
+                           extra={k: v for k, v in self.meta.items() if k not in WRITTEN_BY_SAVE})

@@ -1,0 +1,171 @@
+"""Training a policy in ``FourRRR-v0`` on top of a base compensator (:func:`train`)."""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from typing import Any
+
+import numpy as np
+
+from fourrrr.compensation import Compensator, load as load_compensator
+from fourrrr.errors import InputError, MissingDependencyError
+from fourrrr.model.geometry import N_CHAINS
+from fourrrr.rl.algos import algorithm_class, has_parameter, is_off_policy
+from fourrrr.rl.config import ACTIVATIONS, CRITICS, TrainConfig
+from fourrrr.rl.spaces import normalise_observation
+
+__all__ = ["make_env", "train"]
+
+
+class _Progress:
+    """An SB3 callback factory showing a tqdm bar over the env steps (measurements)."""
+
+    @staticmethod
+    def make(total: int, desc: str, disable: bool):
+        from stable_baselines3.common.callbacks import BaseCallback
+        from tqdm import tqdm
+
+        class Bar(BaseCallback):
+            def _on_training_start(self) -> None:
+                self.bar = tqdm(total=total, desc=desc, unit="meas", file=sys.stderr, disable=disable,
+                                leave=False, mininterval=1.0)
+
+            def _on_step(self) -> bool:
+                self.bar.update(self.training_env.num_envs)
+                rewards = [ep["r"] / ep["l"] for ep in list(self.model.ep_info_buffer)[-5:]] if \
+                    self.model.ep_info_buffer else []
+                if rewards and self.n_calls % 500 == 0:
+                    # mean reward per step of the last episodes
+                    self.bar.set_postfix(reward=f"{np.mean(rewards):.3f}")
+                return True
+
+            def _on_training_end(self) -> None:
+                self.bar.close()
+
+        return Bar()
+
+
+def make_env(base: Compensator, cfg: TrainConfig, seed: int):
+    """``FourRRR-v0`` on ``base`` with the config's options, counting measurements, Monitor-wrapped, seeded."""
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+
+    import fourrrr  # noqa: F401  registers FourRRR-v0 (by its entry-point string)
+
+    class CountMeasurements(gym.Wrapper):
+        """Counts env steps and resets: each is one tracker measurement."""
+
+        def __init__(self, env):
+            super().__init__(env)
+            self.measurement_counts = {"steps": 0, "resets": 0}
+
+        def reset(self, **kwargs):
+            self.measurement_counts["resets"] += 1
+            return self.env.reset(**kwargs)
+
+        def step(self, action):
+            self.measurement_counts["steps"] += 1
+            return self.env.step(action)
+
+    env = gym.make("FourRRR-v0", base_compensator=base, **cfg.env_options())
+    env = Monitor(CountMeasurements(env))
+    env.reset(seed=seed)
+    env.action_space.seed(seed)
+    return env
+
+
+def _choices(names: tuple[str, ...]) -> str:
+    return ", ".join(f"'{n}'" for n in names[:-1]) + f" or '{names[-1]}'"
+
+
+def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensator, dict]:
+    """Train a policy on top of the compensator in ``base_file``. Returns (SB3 model, base, info).
+
+    info: ``measurements`` (env steps = tracker measurements used), ``train_s``.
+    """
+    import torch
+
+    algo = algorithm_class(cfg.algorithm)
+    if cfg.critic not in CRITICS:
+        raise InputError(f"critic must be {_choices(CRITICS)}, got {cfg.critic!r}")
+    if cfg.activation not in ACTIVATIONS:
+        raise InputError(f"activation must be {_choices(ACTIVATIONS)}, got {cfg.activation!r}")
+    if cfg.hindsight_copies < 0:
+        raise InputError(f"hindsight_copies must be >= 0, got {cfg.hindsight_copies}")
+    off_policy = is_off_policy(algo)
+    error_model = None
+    if off_policy and cfg.critic != "mlp":
+        from fourrrr.rl import parts
+
+        error_model = parts.error_model_classes(algo)
+        if error_model is None:
+            raise InputError(f"critic={cfg.critic!r} needs a SAC or TD3 family algorithm, {cfg.algorithm} is "
+                             f"{algo.__name__}; use --critic mlp")
+    if off_policy and (cfg.critic != "mlp" or cfg.hindsight_copies > 0) and cfg.gamma != 0:
+        # the error-model critic is a one-step reward model, and a twin's successor is the real one
+        raise InputError(f"gamma must be 0 with critic={cfg.critic!r} or hindsight twins (got gamma={cfg.gamma}); "
+                         "use --critic mlp --hindsight-copies 0 for gamma > 0")
+    if cfg.tensorboard:
+        try:
+            import tensorboard  # noqa: F401
+        except ImportError:
+            raise MissingDependencyError('--tensorboard needs the tensorboard package (pip install -e ".[tensorboard]")') from None
+    base = load_compensator(base_file)
+    threads = torch.get_num_threads()
+    torch.set_num_threads(max(1, int(cfg.threads)))
+    try:
+        env = make_env(base, cfg, cfg.seed)
+        kwargs: dict[str, Any] = dict(seed=cfg.seed, device="cpu", verbose=0, learning_rate=cfg.learning_rate,
+                                      gamma=cfg.gamma, tensorboard_log=cfg.tensorboard or None,
+                                      policy_kwargs={"net_arch": list(cfg.net_arch),
+                                                     "activation_fn": {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[cfg.activation]})
+        policy: Any = "MlpPolicy"
+        if off_policy:
+            from fourrrr.rl import parts
+
+            copies = cfg.hindsight_copies
+            kwargs.update(batch_size=cfg.batch_size, learning_starts=min(cfg.learning_starts, cfg.total_timesteps),
+                          train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
+                          buffer_size=max(cfg.total_timesteps, 1) * (1 + copies))
+            if has_parameter(algo, "ent_coef"):  # SAC-like: entropy-regularised exploration
+                kwargs["ent_coef"] = cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
+            else:
+                from stable_baselines3.common.noise import NormalActionNoise
+
+                kwargs["action_noise"] = NormalActionNoise(np.zeros(N_CHAINS), np.full(N_CHAINS, cfg.action_noise_std))
+            if error_model is not None:
+                policy = error_model[1]
+                kwargs["policy_kwargs"]["reward_shape"] = cfg.reward_shape
+                if cfg.critic == "error-model":
+                    algo = error_model[0]
+            if copies or cfg.critic == "error-model":
+                kwargs["replay_buffer_class"] = parts.HindsightReplayBuffer
+                kwargs["replay_buffer_kwargs"] = {"hindsight": parts.Hindsight(
+                    base_command=base.command, reward_for=env.unwrapped.reward_for, normalise=normalise_observation,
+                    action_scale_rad=cfg.action_scale_rad, copies=copies,
+                    error_for=env.unwrapped.reward_error if cfg.critic == "error-model" else None,
+                    sigma_mm=cfg.hindsight_sigma_um * 1e-3, seed=cfg.seed)}
+        else:  # on-policy (PPO): no replay buffer, no Q critic
+            kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
+        model = algo(policy, env, **kwargs)
+        bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
+        bar.reward_scale_mm = cfg.reward_scale_mm
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=cfg.total_timesteps, callback=bar,
+                    tb_log_name=f"{cfg.algorithm.lower()}_seed{cfg.seed}")
+        train_s = time.perf_counter() - t0
+        counter = env.get_wrapper_attr("measurement_counts")
+        steps, resets = counter["steps"], counter["resets"]
+        buffer = getattr(model, "replay_buffer", None)
+        relabelled = int(getattr(buffer, "relabelled", 0))
+        # the buffer (and its hindsight helper, which holds the base and the env) is not part of a policy
+        if hasattr(model, "replay_buffer_kwargs"):
+            model.replay_buffer_kwargs = {}
+        env.close()
+    finally:
+        torch.set_num_threads(threads)
+    # every step measures once; every reset moves the robot home and measures it too
+    return model, base, {"steps": steps, "measurements": steps + resets, "resets": resets,
+                         "relabelled_transitions": relabelled, "train_s": train_s}
