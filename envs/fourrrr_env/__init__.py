@@ -12,7 +12,9 @@ Without gymnasium installed, importing this package does nothing. The registrati
 
 from __future__ import annotations
 
-from fourrrr import ENV_ENTRY_POINT as ENTRY_POINT, ENV_ID, register_env as register_envs
+from fourrrr import ENV_ENTRY_POINT as ENTRY_POINT
+from fourrrr import ENV_ID
+from fourrrr import register_env as register_envs
 
 __all__ = ["ENV_ID", "ENTRY_POINT", "FourRRREnv", "register_envs"]
 

@@ -18,19 +18,32 @@ from gymnasium import spaces
 
 from fourrrr.compensation import Compensator
 from fourrrr.errors import InputError
-from fourrrr.measure import RobotCell, optional_attribute, pose_from_points, restores_failed_move
+from fourrrr.measure import RobotCell, optional_attribute, restores_failed_move
 from fourrrr.model import Geometry, inverse
 from fourrrr.model.geometry import N_CHAINS
-from fourrrr.model.nullspace import internal_force_direction
-from fourrrr.rl.spaces import (EPISODE_LENGTH, HOME_POSE, OBS_NAMES, ORIENTATION_WEIGHT_MM_PER_RAD,
-                               WORKSPACE_HALF_WIDTH_MM, normalise_observation, pose_error, reward_error,
-                               reward_of_error)
+from fourrrr.rl.spaces import (
+    EPISODE_LENGTH,
+    HOME_POSE,
+    OBS_NAMES,
+    WORKSPACE_HALF_WIDTH_MM,
+    normalise_observation,
+    reward_error,
+    reward_of_error,
+)
 from fourrrr_env.info import step_info
+from fourrrr_env.options import (
+    DEFAULT_ACTION_SCALE_RAD,
+    DEFAULT_REWARD_SCALE_MM,
+    RENDER_ERROR_GAIN,
+    RENDER_SIZE_PX,
+    build_cell,
+    check_options,
+    display_available,
+    parse_action,
+    resolve_compensator,
+)
 from fourrrr_env.render import Rendering
 from fourrrr_env.replay import ReplayPickling
-from fourrrr_env.options import (DEFAULT_ACTION_SCALE_RAD, DEFAULT_REWARD_SCALE_MM, RENDER_ERROR_GAIN, RENDER_SIZE_PX,
-                                 build_cell, check_options, display_available, parse_action,
-                                 resolve_compensator)
 
 FloatArray = npt.NDArray[np.float64]
 

@@ -14,7 +14,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.compensation import Compensator, load as load_compensator
+from fourrrr.compensation import Compensator
+from fourrrr.compensation import load as load_compensator
 from fourrrr.errors import InputError
 from fourrrr.measure import LaserTracker, RobotCell, SimulatedCell
 from fourrrr.model import Geometry, NonGeometric

@@ -13,8 +13,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
 import gymnasium as gym
+import numpy as np
 import numpy.typing as npt
 from PIL import Image, ImageDraw
 

@@ -18,8 +18,9 @@ the policy), :mod:`~fourrrr.rl.algos` (:data:`ALGOS`, the algorithm registry), :
 (the exported actor), :mod:`~fourrrr.rl.training`, :mod:`~fourrrr.rl.evaluation`,
 :mod:`~fourrrr.rl.study`; :mod:`~fourrrr.rl.parts` (the SB3 subclasses).
 
-- :func:`train`: train SAC (default), TD3, PPO or any algorithm of :data:`ALGOS`; every env step is one tracker measurement, so the
-  training budget in measurements equals ``total_timesteps`` (plus one home move per episode).
+- :func:`train`: train SAC (default), TD3, PPO or any algorithm of :data:`ALGOS`; every env step
+  is one tracker measurement, so the training budget in measurements equals ``total_timesteps``
+  (plus one home move per episode).
   SAC and TD3 use, by default, the pieces of :mod:`fourrrr.rl.parts` that make the reward's
   information usable at this noise level: hindsight twins of every measurement in the replay buffer
   (the reward the same command would have earned for nearby targets: exact, and free of
@@ -49,18 +50,47 @@ the policy), :mod:`~fourrrr.rl.algos` (:data:`ALGOS`, the algorithm registry), :
 
 
 from __future__ import annotations
+
 from fourrrr.rl.algos import ALGOS, algorithm_class
 from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, POLICY_ACTION_SCALE_RAD, POLICY_REWARD_SCALE_MM, TrainConfig
-from fourrrr.rl.evaluation import (APPROACHES, EVAL_SEED, FLOOR_REPEATS, approach_sequence, evaluate_approaches,
-                                   repeatability_floor, rms_stats, run_sequence, target_only_floor)
-from fourrrr.rl.policy import (KIND, POLICY_DOMAIN_PHI_MARGIN_DEG, POLICY_DOMAIN_RAMP_MM, POLICY_DOMAIN_RAMP_PHI_DEG,
-                               RLCompensator)
-from fourrrr.rl.policy_file import (UnpicklingWarning, base_digest, from_payload, load, load_sb3_for_training,
-                                    save_policy, sb3_from_zip, sha256_file, versions, zip_bytes)
-from fourrrr.rl.schema import (MAX_ACTION_SCALE_RAD, MAX_DOMAIN_HALF_WIDTH_MM, MAX_FILE_PHI_HALF_RANGE_DEG,
-                               PAYLOAD_SCHEMA)
+from fourrrr.rl.evaluation import (
+                                   APPROACHES,
+                                   EVAL_SEED,
+                                   FLOOR_REPEATS,
+                                   approach_sequence,
+                                   evaluate_approaches,
+                                   repeatability_floor,
+                                   rms_stats,
+                                   run_sequence,
+                                   target_only_floor,
+)
+from fourrrr.rl.policy import (
+                                   KIND,
+                                   POLICY_DOMAIN_PHI_MARGIN_DEG,
+                                   POLICY_DOMAIN_RAMP_MM,
+                                   POLICY_DOMAIN_RAMP_PHI_DEG,
+                                   RLCompensator,
+)
+from fourrrr.rl.policy_file import (
+                                   UnpicklingWarning,
+                                   base_digest,
+                                   from_payload,
+                                   load,
+                                   load_sb3_for_training,
+                                   save_policy,
+                                   sb3_from_zip,
+                                   sha256_file,
+                                   versions,
+                                   zip_bytes,
+)
+from fourrrr.rl.schema import (
+                                   MAX_ACTION_SCALE_RAD,
+                                   MAX_DOMAIN_HALF_WIDTH_MM,
+                                   MAX_FILE_PHI_HALF_RANGE_DEG,
+                                   PAYLOAD_SCHEMA,
+)
 from fourrrr.rl.spaces import EPISODE_LENGTH, OBS_NORMALISATION_VERSION, WORKSPACE_HALF_WIDTH_MM
-from fourrrr.rl.study import FLOOR_RATIO_LIMIT, StudyResult, TARGET_IMPROVEMENT, format_table, run_study
+from fourrrr.rl.study import FLOOR_RATIO_LIMIT, TARGET_IMPROVEMENT, StudyResult, format_table, run_study
 from fourrrr.rl.training import make_env, train
 
 __all__ = ["ALGOS", "APPROACHES", "DEFAULT_BASE", "DEFAULT_OUT", "EPISODE_LENGTH", "EVAL_SEED", "FLOOR_RATIO_LIMIT",

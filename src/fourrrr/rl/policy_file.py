@@ -13,8 +13,15 @@ from typing import Any
 
 import numpy as np
 
-from fourrrr.compensation import (KINDS, ModelFileError, read_model_file, read_sidecar, sidecar_name, validate,
-                                  write_model_file)
+from fourrrr.compensation import (
+    KINDS,
+    ModelFileError,
+    read_model_file,
+    read_sidecar,
+    sidecar_name,
+    validate,
+    write_model_file,
+)
 from fourrrr.errors import InputError
 from fourrrr.model.geometry import N_CHAINS
 from fourrrr.rl.actor import SQUASHED, WEIGHTS_FORMAT, ActorError, PolicyNet

@@ -5,7 +5,8 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import Any
 
-from fourrrr.rl.actor import SQUASHED, WEIGHTS_FORMAT, architecture_schema as actor_architecture_schema
+from fourrrr.rl.actor import SQUASHED, WEIGHTS_FORMAT
+from fourrrr.rl.actor import architecture_schema as actor_architecture_schema
 from fourrrr.rl.config import TrainConfig
 from fourrrr.rl.spaces import OBS_NORMALISATION_VERSION
 

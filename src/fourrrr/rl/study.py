@@ -18,8 +18,14 @@ from fourrrr.errors import InputError
 from fourrrr.rl.actor import SQUASHED, PolicyNet, exported_algorithm
 from fourrrr.rl.algos import algorithm_class
 from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, TrainConfig
-from fourrrr.rl.evaluation import APPROACHES, FLOOR_REPEATS, evaluate_approaches, repeatability_floor, rms_stats, \
-    target_only_floor
+from fourrrr.rl.evaluation import (
+    APPROACHES,
+    FLOOR_REPEATS,
+    evaluate_approaches,
+    repeatability_floor,
+    rms_stats,
+    target_only_floor,
+)
 from fourrrr.rl.policy import RLCompensator
 from fourrrr.rl.policy_file import save_policy, zip_bytes
 from fourrrr.rl.training import train

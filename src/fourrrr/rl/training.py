@@ -9,7 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from fourrrr.compensation import Compensator, load as load_compensator
+from fourrrr.compensation import Compensator
+from fourrrr.compensation import load as load_compensator
 from fourrrr.errors import InputError, MissingDependencyError
 from fourrrr.model.geometry import N_CHAINS
 from fourrrr.rl.algos import algorithm_class, has_parameter, is_off_policy
