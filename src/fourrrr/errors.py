@@ -11,13 +11,11 @@ from __future__ import annotations
 
 import copy
 import os
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-if TYPE_CHECKING:
-    from fourrrr.calibration.outliers import OutlierScreen
 
 
 class FourrrrError(Exception):
@@ -126,7 +124,7 @@ class CalibrationError(FourrrrError, ValueError):
 class OutlierError(CalibrationError):
     """Rows of a campaign that disagree with the fit of the others (``screen``: the test)."""
 
-    def __init__(self, message: str, screen: OutlierScreen | None = None):
+    def __init__(self, message: str, screen: Any = None):  # a calibration.outliers.OutlierScreen
         super().__init__(message)
         self.screen = screen
 
