@@ -18,60 +18,9 @@ The saved policy is ``PATH.json`` with, beside it, the actor's weights as plain 
 (``fourrrr.rl.load_sb3_for_training(PATH, trust=True)``: it unpickles, so only for your own files).
 """
 
-from __future__ import annotations
+from fourrrr.rl.train_cli import Args, cli
 
-from dataclasses import dataclass, fields
-
-import tyro
-
-from fourrrr import rl
-from fourrrr.errors import InputError
-
-
-@dataclass
-class Args(rl.TrainConfig):
-    seed: tyro.conf.Suppress[int] = 0  # the study trains one policy per --seeds entry
-    out: str = rl.DEFAULT_OUT
-    """where the first seed's policy goes: PATH.json (metadata), the actor's weights and the SB3 zip beside it,
-    content-addressed (PATH-<sha16>.pt, PATH-<sha16>.zip); empty: do not save"""
-    seeds: tuple[int, ...] = (0, 1, 2)
-    """training seeds (SB3, env and evaluation streams); the figures are mean ± std over them"""
-    base: str = rl.DEFAULT_BASE
-    """base compensator file the policy corrects (any fourrrr compensator)"""
-    approaches: int = rl.APPROACHES
-    """approaches of each held-out point from random previous targets in the test"""
-    evaluate: bool = True
-    """run the held-out test and the repeatability floor after training"""
-    workers: int = 0
-    """seeds trained in parallel, one process each (0: one per CPU core)"""
-
-
-def check_args(args: Args) -> None:
-    """Refuse, before any training, what would only fail after minutes or not at all."""
-    from fourrrr.compensation import model_files
-    from fourrrr.io.files import check_output
-
-    for name in ("total_timesteps", "approaches", "workers", "episode_length"):
-        value = getattr(args, name, None)
-        if isinstance(value, int) and value < 0:
-            raise InputError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
-    if any(s < 0 for s in args.seeds) or not args.seeds:
-        raise InputError(f"--seeds {args.seeds} must be one or more non-negative integers")
-    if args.out:
-        if not args.out.endswith(".json"):
-            raise InputError(f"--out {args.out!r} must end in .json (the actor and SB3 files go beside it)")
-        check_output(args.out, "policy file", inputs=model_files(args.base))
-
-
-def main(args: Args) -> int:
-    check_args(args)
-    cfg = rl.TrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.TrainConfig)})
-    rl.run_study(base_file=args.base, out=args.out or None, seeds=tuple(args.seeds), approaches=args.approaches,
-                 evaluate=args.evaluate, config=cfg, workers=args.workers or None)
-    return 0
-
+__all__ = ["Args", "cli"]
 
 if __name__ == "__main__":
-    from fourrrr.cli import run_reporting_errors
-
-    raise SystemExit(run_reporting_errors("train_rl.py", main, tyro.cli(Args)))
+    raise SystemExit(cli(prog="train_rl.py"))

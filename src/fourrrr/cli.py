@@ -12,35 +12,10 @@ from typing import Callable
 from fourrrr.measure.plans import PLANS
 from fourrrr.robots.presets import PRESETS
 
+from fourrrr.console import SEED, OneLineParser, counting_int, run_reporting_errors, user_errors
+
 Handler = Callable[[argparse.Namespace], int]
-MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
-
-
-def counting_int(minimum: int, maximum: int = MAX_SEED) -> Callable[[str], int]:
-    """An argparse ``type``: an integer in [minimum, maximum]; argparse names the option in its error."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-        if not minimum <= value <= maximum:
-            raise argparse.ArgumentTypeError(f"{value} is outside {minimum}..{maximum}")
-        return value
-
-    return parse
-
-
-SEED = counting_int(0)
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """argparse with its usage errors on one line (the usage block is what ``--help`` is for)."""
-
-    def error(self, message: str):  # type: ignore[override]
-        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
-
-
+__all__ = ["build_parser", "counting_int", "main", "run_reporting_errors", "user_errors"]
 def _add_robot_args(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that builds a simulated robot."""
     p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
@@ -243,6 +218,19 @@ def _add_report(sub) -> None:
     p.set_defaults(handler=report.run)
 
 
+#: Commands whose options are a training dataclass (read by tyro): name -> (module, help).
+TRAINING_COMMANDS: dict[str, tuple[str, str]] = {
+    "train-residual": ("fourrrr.studies.train_residual",
+                       "the main job: measure, calibrate, train the residual MLP, Table V (= training/train_residual.py)"),
+    "train-rl": ("fourrrr.rl.train_cli", "RL fine-tuning on top of the residual MLP (= training/train_rl.py)"),
+}
+
+
+def _add_training(sub) -> None:
+    for name, (_, help_text) in TRAINING_COMMANDS.items():
+        sub.add_parser(name, help=help_text, add_help=False)  # its options: fourrrr NAME --help
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="fourrrr", description="Calibration testbed for the 4RRR redundant planar parallel positioner.")
@@ -253,28 +241,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def user_errors() -> tuple[type[BaseException], ...]:
-    """Errors that are the user's to fix: exactly the :class:`fourrrr.errors.FourrrrError` family
-    (a bad file or argument, an unreachable pose, a refused calibration, a move the robot did not
-    make, a missing optional package). Anything else is a bug and keeps its traceback."""
-    from fourrrr.errors import FourrrrError
-
-    return (FourrrrError,)
-
-
-def run_reporting_errors(prog: str, fn, *args) -> int:
-    """``fn(*args)``; bad input is the user's to fix: one clear line on stderr, exit code 2, no traceback."""
-    try:
-        return int(fn(*args) or 0)
-    except user_errors() as exc:
-        print(f"{prog}: error: {exc}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # the reader left (``fourrrr calibrate ... | head``): stop quietly
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
-        return 1
-
-
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in TRAINING_COMMANDS:
+        import importlib
+
+        module = importlib.import_module(TRAINING_COMMANDS[argv[0]][0])
+        return int(module.cli(argv[1:], prog=f"fourrrr {argv[0]}"))
     parser = build_parser()
     args = parser.parse_args(argv)
     return run_reporting_errors(f"fourrrr {args.command}", args.handler, args)

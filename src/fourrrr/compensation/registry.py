@@ -18,6 +18,7 @@ from fourrrr.compensation.base import Compensator
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.compensation.idw import IDW_SCHEMA, IDWCompensator
 from fourrrr.errors import ModelFileError
+from fourrrr.io.shipped import model_or_shipped
 from fourrrr.io.model_file import read_model_file, register_kinds
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
 
@@ -63,7 +64,9 @@ register_kinds({name: (lambda name=name: KINDS[name].schema()) for name in KINDS
 
 
 def load(path: str | os.PathLike) -> Compensator:
-    """Load any saved compensator; refuses corrupt, unknown or mismatched files."""
+    """Load any saved compensator; refuses corrupt, unknown or mismatched files. A repository default
+    ``models/<name>`` that is not there (a wheel installed elsewhere) is the shipped model of that name."""
+    path = model_or_shipped(path)
     kind, payload = read_model_file(path)
     try:
         return KINDS[kind].load(payload, Path(path))

@@ -22,6 +22,7 @@ import re
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
+from fourrrr.io.shipped import model_or_shipped
 from fourrrr.errors import InputError, ModelFileError
 from fourrrr.io.files import atomic_write_bytes, read_input_bytes
 
@@ -216,7 +217,7 @@ def model_files(path: str | os.PathLike) -> list[Path]:
     """Every file a model reads: the JSON, its sidecars and, for a model built on another, that
     model's files (``base_file``). Best effort on a bad file (what it names so far), so that an
     output can be checked against them before the model is loaded and refused."""
-    path = Path(path)
+    path = model_or_shipped(path)
     out, todo = [], [path]
     while todo and len(out) < 16:  # a base chain longer than this is a crafted loop
         p = todo.pop()

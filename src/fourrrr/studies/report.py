@@ -294,7 +294,7 @@ def write_report(out_dir: str | os.PathLike) -> Path:
 # --- command line -------------------------------------------------------------------------------
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from fourrrr.cli import counting_int
+    from fourrrr.console import counting_int
     from fourrrr.robots.presets import PRESETS
 
     p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
@@ -325,7 +325,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from fourrrr.cli import OneLineParser, run_reporting_errors
+    from fourrrr.console import OneLineParser, run_reporting_errors
 
     p = OneLineParser(prog="python -m fourrrr.studies.report", description=__doc__.split("\n\n")[0])
     add_arguments(p)

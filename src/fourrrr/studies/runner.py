@@ -60,8 +60,13 @@ def find_policies(models_dir: str | os.PathLike, preset: str) -> list[dict]:
     beside it of the same stem, if any), and the robot it is for (``source`` metadata, else the embedded)."""
     from fourrrr.compensation import ModelFileError, read_model_file
 
+    from fourrrr.io.shipped import model_or_shipped
+
+    # the repository's default models/ (a link) or, from a wheel installed elsewhere, the shipped models
+    folder = model_or_shipped(Path(models_dir) / "rl_policy.json").parent if Path(models_dir) == Path("models") \
+        else Path(models_dir)
     out = []
-    for p in sorted(Path(models_dir).glob("*.json")):
+    for p in sorted(folder.glob("*.json")):
         try:
             kind, payload = read_model_file(p)
         except ModelFileError:

@@ -1,0 +1,59 @@
+"""Command-line plumbing every command shares: integer options with ranges, usage errors on one
+line, and the rule that exactly the project's own errors become a one-line message (exit 2)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from typing import Any, Callable
+
+MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
+
+
+def counting_int(minimum: int, maximum: int = MAX_SEED) -> Callable[[str], int]:
+    """An argparse ``type``: an integer in [minimum, maximum]; argparse names the option in its error."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if not minimum <= value <= maximum:
+            raise argparse.ArgumentTypeError(f"{value} is outside {minimum}..{maximum}")
+        return value
+
+    return parse
+
+
+SEED = counting_int(0)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (the usage block is what ``--help`` is for)."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def user_errors() -> tuple[type[BaseException], ...]:
+    """Errors that are the user's to fix: exactly the :class:`fourrrr.errors.FourrrrError` family
+    (a bad file or argument, an unreachable pose, a refused calibration, a move the robot did not
+    make, a missing optional package). Anything else is a bug and keeps its traceback."""
+    from fourrrr.errors import FourrrrError
+
+    return (FourrrrError,)
+
+
+def run_reporting_errors(prog: str, fn: Callable[..., Any], *args: Any) -> int:
+    """``fn(*args)``; bad input is the user's to fix: one clear line on stderr, exit code 2, no traceback."""
+    try:
+        return int(fn(*args) or 0)
+    except user_errors() as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:  # the reader left (``fourrrr calibrate ... | head``): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
+        return 1
+
+

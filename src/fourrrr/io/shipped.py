@@ -1,0 +1,30 @@
+"""The trained models shipped inside the package (``fourrrr/models/``), found with
+``importlib.resources``, so that the defaults work from a wheel installed anywhere."""
+
+from __future__ import annotations
+
+import os
+from importlib import resources
+from pathlib import Path
+
+SHIPPED_PACKAGE = "fourrrr.models"
+#: The default residual model a command falls back to when no path is given [file name].
+DEFAULT_RESIDUAL_MODEL = "residual_mlp.json"
+#: The default RL policy [file name].
+DEFAULT_RL_POLICY = "rl_policy.json"
+
+
+def shipped_model(name: str) -> Path:
+    """The path of the shipped model file ``name`` (e.g. ``"residual_mlp.json"``)."""
+    return Path(os.fspath(resources.files(SHIPPED_PACKAGE) / name))  # type: ignore[arg-type]
+
+
+def model_or_shipped(path: str | os.PathLike) -> Path:
+    """``path`` when it exists; otherwise, for a path of the form ``models/<name>`` (the repository's
+    defaults) the shipped model of that name; otherwise ``path`` (its reader names it as missing)."""
+    p = Path(path)
+    if p.exists():
+        return p
+    if p.parent == Path("models") and (shipped_model(p.name)).exists():
+        return shipped_model(p.name)
+    return p

@@ -1,0 +1,82 @@
+"""RL fine-tuning's command line (``python training/train_rl.py``, ``fourrrr train-rl``).
+
+Residual policy learning on the 4RRR, CleanRL style: one dataclass of arguments, read by tyro.
+
+A policy (SAC by default; TD3 / PPO selectable) adds a joint-space correction to the base
+compensator (the residual MLP of ``models/``), trained in ``FourRRR-v0`` from measured errors;
+then every policy and its base alone are tested on P1..P8, each approached from random
+previous targets, open loop, and compared over the training seeds with the measurement budget
+and the repeatability floor. SAC / TD3 learn with hindsight twins of every measurement and a
+critic shaped like the reward, fitted to the measured error vector (``fourrrr.rl.parts``;
+``--critic mlp --hindsight-copies 0 --activation relu`` is plain SB3).
+
+    python training/train_rl.py                                  # 3 seeds, saves models/rl_policy.json (+ files beside)
+    python training/train_rl.py --total-timesteps 5000 --seeds 0 --out /tmp/p.json
+    python training/train_rl.py --algorithm TD3 --tensorboard runs/   # needs pip install -e ".[tensorboard]"
+
+All logic lives in ``fourrrr.rl``; the training settings are ``fourrrr.rl.TrainConfig``'s fields.
+The saved policy is ``PATH.json`` with, beside it, the actor's weights as plain tensors (what
+``fourrrr compensate`` loads, nothing unpickled) and SB3's zip, kept only to resume training
+(``fourrrr.rl.load_sb3_for_training(PATH, trust=True)``: it unpickles, so only for your own files).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import tyro
+
+from fourrrr import rl
+from fourrrr.errors import InputError
+
+
+@dataclass
+class Args(rl.TrainConfig):
+    seed: tyro.conf.Suppress[int] = 0  # the study trains one policy per --seeds entry
+    out: str = rl.DEFAULT_OUT
+    """where the first seed's policy goes: PATH.json (metadata), the actor's weights and the SB3 zip beside it,
+    content-addressed (PATH-<sha16>.pt, PATH-<sha16>.zip); empty: do not save"""
+    seeds: tuple[int, ...] = (0, 1, 2)
+    """training seeds (SB3, env and evaluation streams); the figures are mean ± std over them"""
+    base: str = rl.DEFAULT_BASE
+    """base compensator file the policy corrects (any fourrrr compensator)"""
+    approaches: int = rl.APPROACHES
+    """approaches of each held-out point from random previous targets in the test"""
+    evaluate: bool = True
+    """run the held-out test and the repeatability floor after training"""
+    workers: int = 0
+    """seeds trained in parallel, one process each (0: one per CPU core)"""
+
+
+def check_args(args: Args) -> None:
+    """Refuse, before any training, what would only fail after minutes or not at all."""
+    from fourrrr.compensation import model_files
+    from fourrrr.io.files import check_output
+
+    for name in ("total_timesteps", "approaches", "workers", "episode_length"):
+        value = getattr(args, name, None)
+        if isinstance(value, int) and value < 0:
+            raise InputError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
+    if any(s < 0 for s in args.seeds) or not args.seeds:
+        raise InputError(f"--seeds {args.seeds} must be one or more non-negative integers")
+    if args.out:
+        if not args.out.endswith(".json"):
+            raise InputError(f"--out {args.out!r} must end in .json (the actor and SB3 files go beside it)")
+        check_output(args.out, "policy file", inputs=model_files(args.base))
+
+
+def main(args: Args) -> int:
+    check_args(args)
+    cfg = rl.TrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.TrainConfig)})
+    rl.run_study(base_file=args.base, out=args.out or None, seeds=tuple(args.seeds), approaches=args.approaches,
+                 evaluate=args.evaluate, config=cfg, workers=args.workers or None)
+    return 0
+
+
+def cli(argv: list[str] | None = None, prog: str = "train_rl.py") -> int:
+    """Parse ``argv`` (default: the command line) into :class:`Args` and run :func:`main`; bad input is
+    one line and exit code 2."""
+    from fourrrr.console import run_reporting_errors
+
+    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog))
+
