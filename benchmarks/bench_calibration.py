@@ -13,6 +13,7 @@ economy SVD of its stacked matrix (the linear-algebra stage), its peak RSS durin
 arrays the stage allocated (tracemalloc); ``calibrate`` (the outlier test and the fit) runs at the
 smallest size.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -44,8 +45,8 @@ def best_of(fn, repeat: int = 3) -> float:
 
 def synthetic_rows(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """n noisy measured poses of a drawn robot: targets (n, 3), commands (n, 4), measured (n, 3) [mm, rad]."""
-    from fourrrr.model.geometry import Geometry, random_errors
     from fourrrr.model import forward, inverse
+    from fourrrr.model.geometry import Geometry, random_errors
 
     rng = np.random.default_rng(seed)
     half = PLAN_HALF_WIDTH_MM  # synthetic targets over the calibration plan's square
@@ -87,8 +88,8 @@ def _peak_mb() -> float:
 def child(data: str, what: str) -> None:
     """In a fresh process: load the rows, run one stage, print its figures as JSON."""
     from fourrrr.calibration import identify, stacked_jacobian
-    from fourrrr.measure import parameter_scale, row_weights
     from fourrrr.determinism import single_threaded
+    from fourrrr.measure import parameter_scale, row_weights
     from fourrrr.model.geometry import Geometry
 
     z = np.load(data)
@@ -109,7 +110,7 @@ def child(data: str, what: str) -> None:
         _, ident = calibrate(t, a, m, what)
         out["dropped_rows"] = len(ident.screen.dropped)
     out["wall_s"] = time.perf_counter() - tic
-    out["traced_peak_mb"] = tracemalloc.get_traced_memory()[1] / 2 ** 20
+    out["traced_peak_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
     out["peak_rss_mb"] = _peak_mb()
     print(json.dumps(out))
 
@@ -124,8 +125,9 @@ def large(rows: list[int]) -> dict[str, float]:
             del t, a, m
             stages = ["identify", "svd"] + (["geometric"] if n == min(rows) else [])
             for what in stages:
-                proc = subprocess.run([sys.executable, __file__, "--child", str(data), what], check=True,
-                                      capture_output=True, text=True)
+                proc = subprocess.run(
+                    [sys.executable, __file__, "--child", str(data), what], check=True, capture_output=True, text=True
+                )
                 r = json.loads(proc.stdout.strip().splitlines()[-1])
                 key = f"{'calibrate_geometric' if what == 'geometric' else what}_{n}_poses"
                 results[f"{key}_s"] = r["wall_s"]
@@ -135,7 +137,7 @@ def large(rows: list[int]) -> dict[str, float]:
                 if "iterations" in r:
                     results[f"{key}_iterations"] = r["iterations"]
             # what the full SVD's u alone would have asked for (before the economy SVD) [GiB]
-            results[f"full_svd_u_{n}_poses_gib"] = (3 * n) ** 2 * 8 / 2 ** 30
+            results[f"full_svd_u_{n}_poses_gib"] = (3 * n) ** 2 * 8 / 2**30
     return results
 
 
@@ -143,8 +145,13 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", help="write the figures to this file")
     ap.add_argument("--n-targets", type=int, default=100_000)
-    ap.add_argument("--rows", type=int, nargs="*", default=[10_000, 1_000_000],
-                    help="poses of the large identifications (default: 10^4 and 10^6; none: skip them)")
+    ap.add_argument(
+        "--rows",
+        type=int,
+        nargs="*",
+        default=[10_000, 1_000_000],
+        help="poses of the large identifications (default: 10^4 and 10^6; none: skip them)",
+    )
     ap.add_argument("--child", nargs=2, metavar=("DATA", "STAGE"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -153,18 +160,21 @@ def main() -> None:
     m = run_campaign(make_robot("paper", seed=0), LaserTracker(seed=1), CALIBRATION_PLAN, progress=False)
     results: dict[str, float] = {}
     for method in ("paper", "geometric", "geometric+idw"):
-        results[f"identify_{method}_s"] = best_of(lambda: calibrate(m.targets, m.alpha_cmd, m.measured_poses, method))
+        results[f"identify_{method}_s"] = best_of(
+            lambda method=method: calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
+        )
     with tempfile.TemporaryDirectory() as tmp:
         csv = Path(tmp) / "data.csv"
         write_csv(csv, m)
         cmd = [sys.executable, "-m", "fourrrr.cli", "calibrate", str(csv), "-o", str(Path(tmp) / "m.json")]
         results["cli_calibrate_wall_s"] = best_of(lambda: subprocess.run(cmd, check=True, capture_output=True))
     rng = np.random.default_rng(0)
-    targets = np.column_stack([rng.uniform(-60, 60, args.n_targets), rng.uniform(-60, 60, args.n_targets),
-                               np.zeros(args.n_targets)])
+    targets = np.column_stack(
+        [rng.uniform(-60, 60, args.n_targets), rng.uniform(-60, 60, args.n_targets), np.zeros(args.n_targets)]
+    )
     for method in ("geometric", "geometric+idw"):
         comp, _ = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
-        results[f"compensate_{method}_poses_per_s"] = args.n_targets / best_of(lambda: comp.command(targets))
+        results[f"compensate_{method}_poses_per_s"] = args.n_targets / best_of(lambda comp=comp: comp.command(targets))
     if args.rows:
         results.update(large(sorted(args.rows)))
     print(f"{'figure':<48}{'value':>14}")

@@ -48,8 +48,13 @@ def throughput(backend: str, steps: int, repeat: int, seed: int) -> dict:
     for k in range(n_resets):
         env.reset(seed=k)
     reset_ms = (time.perf_counter() - t0) / n_resets * 1e3
-    return {"backend": backend, "steps": steps, "steps_per_s": steps / best, "ms_per_step": best / steps * 1e3,
-            "reset_ms": reset_ms}
+    return {
+        "backend": backend,
+        "steps": steps,
+        "steps_per_s": steps / best,
+        "ms_per_step": best / steps * 1e3,
+        "reset_ms": reset_ms,
+    }
 
 
 def accuracy(steps: int, seed: int) -> dict:
@@ -71,8 +76,7 @@ def determinism(backend: str, steps: int, seed: int) -> bool:
     same = np.array_equal(outs[0][0], outs[1][0])
     for a in _actions(steps, seed):
         (o1, r1, _, _, i1), (o2, r2, _, _, i2) = (e.step(a) for e in envs)
-        same &= np.array_equal(o1, o2) and r1 == r2 and all(
-            np.array_equal(i1[k], i2[k]) for k in i1)
+        same &= np.array_equal(o1, o2) and r1 == r2 and all(np.array_equal(i1[k], i2[k]) for k in i1)
     return bool(same)
 
 
@@ -88,23 +92,41 @@ def main() -> None:
     acc = accuracy(200, args.seed)
     det = {b: determinism(b, 50, args.seed) for b in ("pymunk", "analytic")}
 
-    print(f"FourRRR-v0, preset paper, 50-step episodes (resets included), random actions; "
-          f"python {platform.python_version()}, {os.cpu_count()} CPUs")
+    print(
+        f"FourRRR-v0, preset paper, 50-step episodes (resets included), random actions; "
+        f"python {platform.python_version()}, {os.cpu_count()} CPUs"
+    )
     print(f"{'backend':>9} {'steps/s':>9} {'ms/step':>8} {'reset ms':>9} {'same seed == ':>13}")
     for r in rows:
-        print(f"{r['backend']:>9} {r['steps_per_s']:9.0f} {r['ms_per_step']:8.3f} {r['reset_ms']:9.2f} "
-              f"{str(det[r['backend']]):>13}")
+        print(
+            f"{r['backend']:>9} {r['steps_per_s']:9.0f} {r['ms_per_step']:8.3f} {r['reset_ms']:9.2f} "
+            f"{str(det[r['backend']]):>13}"
+        )
     pym = rows[0]["steps_per_s"]
-    print(f"pymunk target {TARGET_STEPS_PER_S} steps/s: {'met' if pym >= TARGET_STEPS_PER_S else 'NOT met'} "
-          f"({pym:.0f})")
-    print(f"pymunk vs analytic pose over {acc['steps']} steps: max |dxy| {acc['max_dxy_mm']:.2e} mm, "
-          f"max |dphi| {acc['max_dphi_rad']:.2e} rad")
+    print(
+        f"pymunk target {TARGET_STEPS_PER_S} steps/s: {'met' if pym >= TARGET_STEPS_PER_S else 'NOT met'} ({pym:.0f})"
+    )
+    print(
+        f"pymunk vs analytic pose over {acc['steps']} steps: max |dxy| {acc['max_dxy_mm']:.2e} mm, "
+        f"max |dphi| {acc['max_dphi_rad']:.2e} rad"
+    )
     if args.json:
         from fourrrr.io.files import atomic_write_text
 
-        doc = {"config": {"steps": args.steps, "repeat": args.repeat, "seed": args.seed,
-                          "python": platform.python_version(), "cpus": os.cpu_count(), "platform": sys.platform},
-               "throughput": rows, "accuracy": acc, "deterministic": det, "target_steps_per_s": TARGET_STEPS_PER_S}
+        doc = {
+            "config": {
+                "steps": args.steps,
+                "repeat": args.repeat,
+                "seed": args.seed,
+                "python": platform.python_version(),
+                "cpus": os.cpu_count(),
+                "platform": sys.platform,
+            },
+            "throughput": rows,
+            "accuracy": acc,
+            "deterministic": det,
+            "target_steps_per_s": TARGET_STEPS_PER_S,
+        }
         atomic_write_text(args.json, json.dumps(doc, indent=2))
 
 

@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
+from fourrrr.model import forward, inverse
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry, random_errors
-from fourrrr.model import forward, inverse
 
 FORWARD_TARGET = 100_000  # poses/s
 
@@ -53,9 +53,15 @@ def run(n: int, repeat: int, seed: int = 0) -> dict:
     # sanity: the settled poses are within a millimetre of the targets
     err = np.abs(forward(g_true, cmds)[:, :2] - poses[:, :2]).max()
     return {
-        "n": n, "repeat": repeat, "python": sys.version.split()[0], "numpy": np.__version__,
-        "machine": platform.machine(), "cpus": os.cpu_count(), "max_forward_offset_mm": float(err),
-        "forward_target_poses_per_s": FORWARD_TARGET, "results": rows,
+        "n": n,
+        "repeat": repeat,
+        "python": sys.version.split()[0],
+        "numpy": np.__version__,
+        "machine": platform.machine(),
+        "cpus": os.cpu_count(),
+        "max_forward_offset_mm": float(err),
+        "forward_target_poses_per_s": FORWARD_TARGET,
+        "results": rows,
     }
 
 
@@ -66,8 +72,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", metavar="PATH", help="also write the figures as JSON")
     args = ap.parse_args(argv)
     res = run(args.n, args.repeat)
-    print(f"fourrrr kinematics benchmark: {res['n']} poses, best of {res['repeat']}, "
-          f"python {res['python']}, numpy {res['numpy']}, {res['cpus']} CPUs")
+    print(
+        f"fourrrr kinematics benchmark: {res['n']} poses, best of {res['repeat']}, "
+        f"python {res['python']}, numpy {res['numpy']}, {res['cpus']} CPUs"
+    )
     print(f"{'operation':<22} {'best [s]':>10} {'poses/s':>12}")
     for r in res["results"]:
         print(f"{r['name']:<22} {r['best_s']:10.4f} {r['poses_per_s']:12,.0f}")

@@ -36,8 +36,20 @@ def main() -> int:
     cpus, pre = pinned_cpus(args.cores)
     walls = []
     with tempfile.TemporaryDirectory() as tmp:
-        cmd = [sys.executable, "-m", "fourrrr.studies.report", "--preset", "paper", "--robots", str(args.robots), "--out",
-               str(Path(tmp) / "paper"), "--workers", str(len(cpus) if cpus else args.cores), "--no-progress"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "fourrrr.studies.report",
+            "--preset",
+            "paper",
+            "--robots",
+            str(args.robots),
+            "--out",
+            str(Path(tmp) / "paper"),
+            "--workers",
+            str(len(cpus) if cpus else args.cores),
+            "--no-progress",
+        ]
         for _ in range(2):  # cold, then resumed from the cache
             t = time.perf_counter()
             r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, preexec_fn=pre)
@@ -46,14 +58,22 @@ def main() -> int:
                 print(r.stdout[-3000:], r.stderr[-3000:], sep="\n")
                 return 1
         study = json.loads((Path(tmp) / "paper" / "study.json").read_text())
-    result = {"benchmark": "report", "command": f"fourrrr report --preset paper --robots {args.robots}",
-              "cpus": cpus if cpus is not None else os.cpu_count(), "wall_s": walls[0], "resumed_wall_s": walls[1],
-              "limit_s": LIMIT_S, "within_limit": walls[0] <= LIMIT_S,
-              "job_wall_s": study["timing"]["job_wall_s"] if "timing" in study else None,
-              "platform": {"python": platform.python_version(), "machine": platform.machine()}}
-    print(f"fourrrr report --robots {args.robots} on {len(cpus) if cpus else os.cpu_count()} CPU(s): "
-          f"{walls[0]:.0f} s cold (limit {LIMIT_S} s: {'ok' if walls[0] <= LIMIT_S else 'OVER'}), "
-          f"{walls[1]:.1f} s from the cache")
+    result = {
+        "benchmark": "report",
+        "command": f"fourrrr report --preset paper --robots {args.robots}",
+        "cpus": cpus if cpus is not None else os.cpu_count(),
+        "wall_s": walls[0],
+        "resumed_wall_s": walls[1],
+        "limit_s": LIMIT_S,
+        "within_limit": walls[0] <= LIMIT_S,
+        "job_wall_s": study["timing"]["job_wall_s"] if "timing" in study else None,
+        "platform": {"python": platform.python_version(), "machine": platform.machine()},
+    }
+    print(
+        f"fourrrr report --robots {args.robots} on {len(cpus) if cpus else os.cpu_count()} CPU(s): "
+        f"{walls[0]:.0f} s cold (limit {LIMIT_S} s: {'ok' if walls[0] <= LIMIT_S else 'OVER'}), "
+        f"{walls[1]:.1f} s from the cache"
+    )
     write_json(args.json, result)
     return 0
 

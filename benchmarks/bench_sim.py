@@ -16,9 +16,9 @@ import time
 
 import numpy as np
 
-from fourrrr.robots import pymunk_robot as sim
-from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model import forward, inverse
+from fourrrr.model.geometry import Geometry, random_errors
+from fourrrr.robots import pymunk_robot as sim
 
 
 def run(step_mm: float, moves: int, seed: int) -> dict:
@@ -46,10 +46,15 @@ def run(step_mm: float, moves: int, seed: int) -> dict:
         err_xy.append(float(np.hypot(*(pose[:2] - ref[:2]))))
         err_phi.append(abs(float(pose[2] - ref[2])))
     return {
-        "step_mm": step_mm, "moves": moves,
-        "median_ms": float(np.median(ms)), "p90_ms": float(np.percentile(ms, 90)), "max_ms": float(np.max(ms)),
-        "median_steps": float(np.median(steps)), "max_steps": int(np.max(steps)),
-        "max_gap_mm": float(np.max(gaps)), "max_err_xy_mm": float(np.max(err_xy)),
+        "step_mm": step_mm,
+        "moves": moves,
+        "median_ms": float(np.median(ms)),
+        "p90_ms": float(np.percentile(ms, 90)),
+        "max_ms": float(np.max(ms)),
+        "median_steps": float(np.median(steps)),
+        "max_steps": int(np.max(steps)),
+        "max_gap_mm": float(np.max(gaps)),
+        "max_err_xy_mm": float(np.max(err_xy)),
         "max_err_phi_rad": float(np.max(err_phi)),
     }
 
@@ -61,13 +66,19 @@ def main() -> None:
     ap.add_argument("--json", metavar="PATH", help="also write the numbers as JSON here")
     args = ap.parse_args()
     rows = [run(s, args.moves, args.seed) for s in (1.0, 20.0)]
-    print(f"PymunkRobot: dt {sim.DT_S:g} s, {sim.SOLVER_ITERATIONS} iterations, check every {sim.CHECK_EVERY_STEPS} steps")
-    print(f"{'move':>7} {'median ms':>10} {'p90 ms':>8} {'steps med/max':>14} {'max gap mm':>11} "
-          f"{'max |dxy| mm':>13} {'max |dphi| rad':>15}")
+    print(
+        f"PymunkRobot: dt {sim.DT_S:g} s, {sim.SOLVER_ITERATIONS} iterations, check every {sim.CHECK_EVERY_STEPS} steps"
+    )
+    print(
+        f"{'move':>7} {'median ms':>10} {'p90 ms':>8} {'steps med/max':>14} {'max gap mm':>11} "
+        f"{'max |dxy| mm':>13} {'max |dphi| rad':>15}"
+    )
     for r in rows:
-        print(f"{r['step_mm']:5.0f}mm {r['median_ms']:10.3f} {r['p90_ms']:8.3f} "
-              f"{r['median_steps']:7.0f}/{r['max_steps']:<6d} {r['max_gap_mm']:11.2e} {r['max_err_xy_mm']:13.2e} "
-              f"{r['max_err_phi_rad']:15.2e}")
+        print(
+            f"{r['step_mm']:5.0f}mm {r['median_ms']:10.3f} {r['p90_ms']:8.3f} "
+            f"{r['median_steps']:7.0f}/{r['max_steps']:<6d} {r['max_gap_mm']:11.2e} {r['max_err_xy_mm']:13.2e} "
+            f"{r['max_err_phi_rad']:15.2e}"
+        )
     if args.json:
         meta = {"dt_s": sim.DT_S, "iterations": sim.SOLVER_ITERATIONS, "check_every_steps": sim.CHECK_EVERY_STEPS}
         from fourrrr.io.files import atomic_write_text

@@ -27,8 +27,17 @@ def main() -> int:
     result: dict = {"benchmark": "train_residual", "limit_s": 60}
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        r = subprocess.run([sys.executable, str(ROOT / "training" / "train_residual.py"), "--out",
-                            str(Path(tmp) / "m.json"), "--no-progress"], capture_output=True, text=True)
+        r = subprocess.run(
+            [
+                sys.executable,
+                str(ROOT / "training" / "train_residual.py"),
+                "--out",
+                str(Path(tmp) / "m.json"),
+                "--no-progress",
+            ],
+            capture_output=True,
+            text=True,
+        )
         wall = time.perf_counter() - t
     if r.returncode:
         print(r.stderr)
@@ -36,10 +45,9 @@ def main() -> int:
     print(f"train_residual.py end to end: {wall:.1f} s (limit 60 s)")
     result["wall_s"] = wall
     if args.seeds:
-        from fourrrr.studies import story as pipeline
-        from fourrrr.evaluation.metrics import reduction_pct
-
         from fourrrr.compensation.registry import BEFORE, METHODS
+        from fourrrr.evaluation.metrics import reduction_pct
+        from fourrrr.studies import story as pipeline
 
         L = {k: m.table_label for k, m in METHODS.items()}
         rms = {k: [] for k in ("paper", "geometric+idw", "mlp-structured", "mlp-pose")}
@@ -48,12 +56,17 @@ def main() -> int:
             for k in rms:
                 rms[k].append(res.stats[L[k]].pos_rms_mm * 1e3)
             red = reduction_pct(res.stats[L[BEFORE]], res.stats[L["mlp-structured"]])
-            print(f"robot {s}: " + "  ".join(f"{k} {v[-1]:.1f} µm" for k, v in rms.items())
-                  + f"  | structured reduction x/y/φ {red['dx']:.1f}/{red['dy']:.1f}/{red['dphi']:.1f} %")
+            print(
+                f"robot {s}: "
+                + "  ".join(f"{k} {v[-1]:.1f} µm" for k, v in rms.items())
+                + f"  | structured reduction x/y/φ {red['dx']:.1f}/{red['dy']:.1f}/{red['dphi']:.1f} %"
+            )
         for k, v in rms.items():
             print(f"mean RMS |δxy| {k:<16} {np.mean(v):7.1f} µm")
         best = min(("mlp-structured", "mlp-pose"), key=lambda k: np.mean(rms[k]))
-        print(f"best variant: {best}; ratio to paper+IDW: {np.mean(rms[best]) / np.mean(rms['paper']):.3f} (target <= 1/3)")
+        print(
+            f"best variant: {best}; ratio to paper+IDW: {np.mean(rms[best]) / np.mean(rms['paper']):.3f} (target <= 1/3)"
+        )
         result.update(rms_um=rms, best=best, ratio_to_paper=float(np.mean(rms[best]) / np.mean(rms["paper"])))
     if args.json:
         from fourrrr.io.files import atomic_write_text

@@ -32,16 +32,18 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--cores", type=int, default=2, help="CPUs to pin the run to (default 2)")
     ap.add_argument("--json", metavar="PATH", help="also write the figures as JSON here")
-    ap.add_argument("--keep", metavar="PATH", help="save the trained policy here (e.g. models/rl_policy.json) "
-                                                   "instead of a temp folder")
+    ap.add_argument(
+        "--keep",
+        metavar="PATH",
+        help="save the trained policy here (e.g. models/rl_policy.json) instead of a temp folder",
+    )
     ap.add_argument("extra", nargs="*", help="further train_rl.py arguments (after --)")
     args = ap.parse_args()
 
     cpus, pre = pinned_cpus(args.cores)
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(args.keep).resolve() if args.keep else Path(tmp) / "policy.json"
-        cmd = [sys.executable, str(ROOT / "training" / "train_rl.py"), "--out", str(out), "--no-progress",
-               *args.extra]
+        cmd = [sys.executable, str(ROOT / "training" / "train_rl.py"), "--out", str(out), "--no-progress", *args.extra]
         t = time.perf_counter()
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, preexec_fn=pre)
         wall = time.perf_counter() - t
@@ -67,12 +69,18 @@ def main() -> int:
         "per_seed": ev.get("per_seed"),
         "summary": ev.get("summary"),
         "floor": ev.get("floor"),
-        "platform": {"python": platform.python_version(), "machine": platform.machine(),
-                     "processor": platform.processor(), **payload.get("versions", {})},
+        "platform": {
+            "python": platform.python_version(),
+            "machine": platform.machine(),
+            "processor": platform.processor(),
+            **payload.get("versions", {}),
+        },
     }
-    print(f"train_rl.py end to end on {len(cpus) if cpus else os.cpu_count()} CPU(s): {wall:.0f} s "
-          f"(limit {LIMIT_S} s: {'ok' if wall <= LIMIT_S else 'OVER'}); CPU time {cpu:.0f} s "
-          f"(the wall time of an unshared core; load average now {result['load_average_1min_at_end']})")
+    print(
+        f"train_rl.py end to end on {len(cpus) if cpus else os.cpu_count()} CPU(s): {wall:.0f} s "
+        f"(limit {LIMIT_S} s: {'ok' if wall <= LIMIT_S else 'OVER'}); CPU time {cpu:.0f} s "
+        f"(the wall time of an unshared core; load average now {result['load_average_1min_at_end']})"
+    )
     write_json(args.json, result)
     return 0
 

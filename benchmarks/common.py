@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import os
-from typing import Callable
+from collections.abc import Callable
 
 
 def pinned_cpus(cores: int) -> tuple[list[int] | None, Callable[[], None] | None]:
@@ -12,7 +12,7 @@ def pinned_cpus(cores: int) -> tuple[list[int] | None, Callable[[], None] | None
     (None, None where the OS has no ``sched_setaffinity``)."""
     if not hasattr(os, "sched_getaffinity"):
         return None, None
-    cpus = sorted(os.sched_getaffinity(0))[:max(1, cores)]
+    cpus = sorted(os.sched_getaffinity(0))[: max(1, cores)]
     return cpus, (lambda: os.sched_setaffinity(0, cpus))
 
 

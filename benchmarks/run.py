@@ -4,6 +4,7 @@ Run: python benchmarks/run.py [--only NAME ...] [--out benchmarks/results.json]
 Each ``bench_*.py`` here is a standalone script taking ``--json PATH``; this runs them one
 after another (on this machine's cores, nothing else running) and merges their figures.
 """
+
 from __future__ import annotations
 
 import argparse

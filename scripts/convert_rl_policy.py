@@ -100,15 +100,23 @@ def main() -> int:
         raise SystemExit(f"{args.rev}:{args.old_base} is not the base the policy was trained on")
     _, base_payload = read_model_file(args.base)
     renamed = {"weights_file", "versions"}  # what re-saving changes without changing the model
-    differ = sorted(k for k in (set(base_payload) | set(old_base_payload)) - renamed
-                    if base_payload.get(k) != old_base_payload.get(k))
+    differ = sorted(
+        k
+        for k in (set(base_payload) | set(old_base_payload)) - renamed
+        if base_payload.get(k) != old_base_payload.get(k)
+    )
     if differ:
         raise SystemExit(f"{args.base} is not the policy's base re-saved: {', '.join(differ)} differ")
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", rl.UnpicklingWarning)  # trusted: a committed file of this repository
-        model = rl.sb3_from_zip(zdata, payload["algorithm"], trust=True, what=f"{args.rev}:{args.old}.zip",
-                                critic=payload.get("training", {}).get("critic"))
+        model = rl.sb3_from_zip(
+            zdata,
+            payload["algorithm"],
+            trust=True,
+            what=f"{args.rev}:{args.old}.zip",
+            critic=payload.get("training", {}).get("critic"),
+        )
     actor = PolicyNet.from_sb3(model)
     obs = np.random.default_rng(0).uniform(-1.0, 1.0, (CHECK_OBSERVATIONS, actor.architecture["obs_size"]))
     want, _ = model.predict(obs.astype(np.float32), deterministic=True)
@@ -118,15 +126,25 @@ def main() -> int:
 
     extra = {k: v for k, v in payload.items() if k not in _SUPERSEDED}
     extra["converted"] = {
-        "from_json_sha256": sha(old_json), "from_zip_sha256": payload["zip_sha256"],
+        "from_json_sha256": sha(old_json),
+        "from_zip_sha256": payload["zip_sha256"],
         "from_policy_weights_sha256": payload["policy_weights_sha256"],
-        "trained_base_sha256": payload["base_sha256"], "trained_base_payload_sha256": payload["base_payload_sha256"],
+        "trained_base_sha256": payload["base_sha256"],
+        "trained_base_payload_sha256": payload["base_payload_sha256"],
         "trained_versions": payload["versions"],
         "note": f"actor exported from the SB3 zip of {args.rev} (scripts/convert_rl_policy.py); predictions equal "
-                f"SB3's bit for bit; the base is the same model re-saved (weights file renamed)"}
+        f"SB3's bit for bit; the base is the same model re-saved (weights file renamed)",
+    }
     out = Path(args.out)
-    rl.save_policy(actor, out, base_file=args.base, algorithm=payload["algorithm"],
-                   action_scale_rad=payload["action_scale_rad"], extra=extra, training_zip=zdata)
+    rl.save_policy(
+        actor,
+        out,
+        base_file=args.base,
+        algorithm=payload["algorithm"],
+        action_scale_rad=payload["action_scale_rad"],
+        extra=extra,
+        training_zip=zdata,
+    )
     legacy = out.with_suffix(".zip")
     if legacy.is_file() and legacy.read_bytes() == zdata:
         legacy.unlink()  # now kept as the content-addressed training sidecar
@@ -139,8 +157,10 @@ def main() -> int:
     worst = 0.0
     for name, t in (("P1..P8", TEST_POINTS), (f"{GRID_SIDE}x{GRID_SIDE} grid", grid())):
         home = np.zeros_like(t)
-        for how, a, b in (("as a sequence", new.command(t), old.command(t)),
-                          ("each from home", new.command_from(t, home), old.command_from(t, home))):
+        for how, a, b in (
+            ("as a sequence", new.command(t), old.command(t)),
+            ("each from home", new.command_from(t, home), old.command_from(t, home)),
+        ):
             d = float(np.max(np.abs(a - b)))
             worst = max(worst, d)
             print(f"{name}, {how}: max |command difference| = {d:.3g} rad")

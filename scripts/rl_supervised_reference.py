@@ -36,21 +36,27 @@ def main() -> int:
     args = ap.parse_args()
 
     base = load(args.base)
-    env = gym.make("FourRRR-v0", base_compensator=base, workspace_half_width_mm=rl.WORKSPACE_HALF_WIDTH_MM,
-                   episode_length=rl.EPISODE_LENGTH)
+    env = gym.make(
+        "FourRRR-v0",
+        base_compensator=base,
+        workspace_half_width_mm=rl.WORKSPACE_HALF_WIDTH_MM,
+        episode_length=rl.EPISODE_LENGTH,
+    )
     obs, errs = [], []
     o, _ = env.reset(seed=args.seed)
     for _ in range(args.steps):
         o2, _, _, truncated, info = env.step(np.zeros(4, np.float32))
         obs.append(o[:6])  # target and previous target (normalised)
-        errs.append([info["measured_error_x_mm"], info["measured_error_y_mm"],
-                     np.radians(info["measured_error_phi_deg"])])
+        errs.append(
+            [info["measured_error_x_mm"], info["measured_error_y_mm"], np.radians(info["measured_error_phi_deg"])]
+        )
         o = env.reset()[0] if truncated else o2
     x = torch.tensor(np.array(obs), dtype=torch.float64)
     y = torch.tensor(np.array(errs) * ERROR_SCALE)
     torch.manual_seed(args.seed)
-    net = torch.nn.Sequential(torch.nn.Linear(6, 64), torch.nn.Tanh(), torch.nn.Linear(64, 64), torch.nn.Tanh(),
-                              torch.nn.Linear(64, 3)).double()
+    net = torch.nn.Sequential(
+        torch.nn.Linear(6, 64), torch.nn.Tanh(), torch.nn.Linear(64, 64), torch.nn.Tanh(), torch.nn.Linear(64, 3)
+    ).double()
     opt = torch.optim.Adam(net.parameters(), 3e-3)
     for _ in range(3000):
         opt.zero_grad()
@@ -74,7 +80,9 @@ def main() -> int:
     print(f"{args.steps} measurements (zero corrections), MLP fit residual {loss.item() ** 0.5:.2f} µm (weighted)")
     for k, v in s.items():
         print(f"{k:<10} held-out RMS |δxy| {v['pos_rms_um']:.2f} µm, RMS δφ {v['phi_rms_deg']:.5f}°")
-    print(f"reference improves on the base by {100 * (1 - s['reference']['pos_rms_um'] / s['base']['pos_rms_um']):.1f} %")
+    print(
+        f"reference improves on the base by {100 * (1 - s['reference']['pos_rms_um'] / s['base']['pos_rms_um']):.1f} %"
+    )
     return 0
 
 

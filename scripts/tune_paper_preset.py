@@ -5,6 +5,7 @@ identification + IDW) cannot remove, so that "after" looks like Table V too.
 Run: python scripts/tune_paper_preset.py [--trials N]. Prints the best candidate as Python
 literals for src/fourrrr/robots/presets.py. Deterministic for a given --seed.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -13,9 +14,10 @@ from dataclasses import replace
 import numpy as np
 
 from fourrrr.compensation import calibrate
-from fourrrr.model.geometry import Geometry, random_errors
+from fourrrr.measure import CALIBRATION_PLAN as PLAN
+from fourrrr.measure import dense_grid
 from fourrrr.model import forward, inverse
-from fourrrr.measure import CALIBRATION_PLAN as PLAN, dense_grid
+from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 
 DENSE = dense_grid()
@@ -49,8 +51,16 @@ def metrics(g: Geometry, ng: NonGeometric, noise_seeds: int = 1) -> np.ndarray:
         e = meas - PLAN
         comp, _ = calibrate(PLAN, a, meas, "paper")
         after = poses(g, ng, comp.command(DENSE), rng) - DENSE
-        out.append([np.ptp(e[:, 0]), np.ptp(e[:, 1]), np.degrees(np.abs(e[:, 2]).max()),
-                    np.ptp(after[:, 0]), np.ptp(after[:, 1]), np.degrees(np.abs(after[:, 2]).max())])
+        out.append(
+            [
+                np.ptp(e[:, 0]),
+                np.ptp(e[:, 1]),
+                np.degrees(np.abs(e[:, 2]).max()),
+                np.ptp(after[:, 0]),
+                np.ptp(after[:, 1]),
+                np.degrees(np.abs(after[:, 2]).max()),
+            ]
+        )
     return np.mean(out, axis=0)
 
 
@@ -76,8 +86,11 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=400)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--from-preset", action="store_true",
-                    help="skip the random search; refine the current preset with servo and tracker noise on")
+    ap.add_argument(
+        "--from-preset",
+        action="store_true",
+        help="skip the random search; refine the current preset with servo and tracker noise on",
+    )
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
     base_ng = NonGeometric(noise_on=False, clearance_on=False)
@@ -99,8 +112,12 @@ def main() -> None:
         amp1 = np.radians(rng.uniform(0.01, 0.08)) * rng.uniform(0.7, 1.3, 4)
         amp2 = amp1 * rng.uniform(0.0, 0.4)
         ph = rng.uniform(0, 2 * np.pi) + rng.normal(0, rng.uniform(0, 1.0), (4, 2))
-        ng = replace(base_ng, transmission_amp_rad=np.stack([amp1, amp2], 1), transmission_phase_rad=ph,
-                     transmission_period_rad=period)
+        ng = replace(
+            base_ng,
+            transmission_amp_rad=np.stack([amp1, amp2], 1),
+            transmission_phase_rad=ph,
+            transmission_period_rad=period,
+        )
         try:
             m = metrics(Geometry.from_errors(d), ng)
         except ValueError:
@@ -113,8 +130,11 @@ def main() -> None:
     for t in range(args.trials):
         cost0, (d0, ng0, _) = best
         d = d0 * rng.uniform(0.9, 1.1, d0.shape)
-        ng = replace(ng0, transmission_amp_rad=ng0.transmission_amp_rad * rng.uniform(0.9, 1.1, (4, 1)),
-                     transmission_phase_rad=ng0.transmission_phase_rad + rng.normal(0, 0.05, (4, 2)))
+        ng = replace(
+            ng0,
+            transmission_amp_rad=ng0.transmission_amp_rad * rng.uniform(0.9, 1.1, (4, 1)),
+            transmission_phase_rad=ng0.transmission_phase_rad + rng.normal(0, 0.05, (4, 2)),
+        )
         try:
             m = metrics(Geometry.from_errors(d), ng, noise_seeds)
         except ValueError:
@@ -127,8 +147,14 @@ def main() -> None:
     d = center_before(d, ng)
     np.set_printoptions(precision=17, floatmode="unique", linewidth=100)
     print("PAPER_ERRORS =", repr(d))
-    print("amp =", repr(ng.transmission_amp_rad), "\nphase =", repr(ng.transmission_phase_rad),
-          "\nperiod =", repr(ng.transmission_period_rad))
+    print(
+        "amp =",
+        repr(ng.transmission_amp_rad),
+        "\nphase =",
+        repr(ng.transmission_phase_rad),
+        "\nperiod =",
+        repr(ng.transmission_period_rad),
+    )
 
 
 if __name__ == "__main__":

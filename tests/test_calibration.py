@@ -5,15 +5,33 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fourrrr.calibration import (
+    CalibrationError,
+    OutlierError,
+    identify,
+    minimum_poses,
+    outlier_threshold,
+    outliers,
+    screen_outliers,
+    stacked_jacobian,
+)
 from fourrrr.calibration import identification as calibration
-from fourrrr.calibration import outliers
-from fourrrr.calibration import (CalibrationError, OutlierError, identify, minimum_poses, outlier_threshold, screen_outliers,
-                                 stacked_jacobian)
 from fourrrr.compensation import calibrate
-from fourrrr.model.geometry import N_PARAMS, PARAM_NAMES, Geometry, random_errors
+from fourrrr.measure import (
+    CALIBRATION_PLAN,
+    TEST_POINTS,
+    LaserTracker,
+    Measurements,
+    design_blocks,
+    observability_o1,
+    parameter_scale,
+    plan,
+    run_campaign,
+    select_poses,
+    varied_phi_plan,
+)
 from fourrrr.model import forward, inverse
-from fourrrr.measure import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, design_blocks, observability_o1,
-                             parameter_scale, plan, run_campaign, select_poses, varied_phi_plan)
+from fourrrr.model.geometry import N_PARAMS, PARAM_NAMES, Geometry, random_errors
 
 PLANS = {"phi=0": CALIBRATION_PLAN, "varied-phi": varied_phi_plan()}
 
@@ -44,7 +62,7 @@ def test_ours_recovers_planted_errors(plan_name, seed):
     # (~1e-3 rad), far below the noise (SPEC §8), and the truncated solve leaves them out.
     a = design_blocks(targets).reshape(-1, N_PARAMS)
     _, s, vt = np.linalg.svd(a)
-    proj = _projector(vt[int(np.sum(s > 1e-9 * s[0])):])
+    proj = _projector(vt[int(np.sum(s > 1e-9 * s[0])) :])
     d = (proj @ (_planted(seed) * scale)) / scale
     measured = forward(Geometry.from_errors(d), alpha)
     ident = identify(targets, alpha, measured, "ours")
@@ -107,8 +125,9 @@ def test_parameter_std_matches_monte_carlo():
     clean = forward(Geometry.from_errors(d), alpha)
     rng = np.random.default_rng(0)
     sigma = np.array([1.06e-3, 1.06e-3, np.sqrt(2) * 1.06e-3 / 100.0])
-    runs = np.array([identify(targets, alpha, clean + rng.normal(0, 1, clean.shape) * sigma, "ours").errors
-                     for _ in range(60)])
+    runs = np.array(
+        [identify(targets, alpha, clean + rng.normal(0, 1, clean.shape) * sigma, "ours").errors for _ in range(60)]
+    )
     predicted = identify(targets, alpha, clean, "ours").identifiability.std
     ratio = runs.std(axis=0, ddof=1) / predicted
     # 60 samples: the sample std is within ~±25 % of the truth at 3 sigma
@@ -172,8 +191,10 @@ def _args(m: Measurements):
     return m.targets, m.alpha_cmd, m.measured_poses
 
 
-@pytest.mark.parametrize("row, column, mm", [(16, "m1x", 10.0), (16, "m1x", 1.0), (0, "m1y", -1.0),
-                                             (47, "m1x", -1.0), (30, "m2y", 10.0), (30, "m2y", 2.0)])
+@pytest.mark.parametrize(
+    "row, column, mm",
+    [(16, "m1x", 10.0), (16, "m1x", 1.0), (0, "m1y", -1.0), (47, "m1x", -1.0), (30, "m2y", 10.0), (30, "m2y", 2.0)],
+)
 def test_planted_outlier_is_refused_naming_its_row(paper_campaign, row, column, mm):
     """One wrong tracker coordinate: 1 mm is ~16 times the embedded robot's unmodelled residual
     (~60 µm after the geometric fit; the bound: 11 times it); the row is named, with its error."""

@@ -38,13 +38,16 @@ def _lines(data_csv):
     return data_csv.read_text().splitlines()
 
 
-@pytest.mark.parametrize("mutate, expect", [
-    (lambda ls: [ls[0].replace("m2y_mm", "")] + ls[1:], "column"),
-    (lambda ls: ls[:3] + [ls[3].replace(ls[3].split(",")[1], "abc", 1)] + ls[4:], "row 3"),
-    (lambda ls: ls[:5] + [",".join(["nan"] + ls[5].split(",")[1:])] + ls[6:], "row 5"),
-    (lambda ls: ls[:8] + [ls[2]] + ls[8:], "duplicate"),
-    (lambda ls: ls[:11], "fewer than the 20 identifiable"),
-])
+@pytest.mark.parametrize(
+    "mutate, expect",
+    [
+        (lambda ls: [ls[0].replace("m2y_mm", "")] + ls[1:], "column"),
+        (lambda ls: ls[:3] + [ls[3].replace(ls[3].split(",")[1], "abc", 1)] + ls[4:], "row 3"),
+        (lambda ls: ls[:5] + [",".join(["nan"] + ls[5].split(",")[1:])] + ls[6:], "row 5"),
+        (lambda ls: ls[:8] + [ls[2]] + ls[8:], "duplicate"),
+        (lambda ls: ls[:11], "fewer than the 20 identifiable"),
+    ],
+)
 def test_malformed_input_is_refused_and_writes_nothing(tmp_path, data_csv, mutate, expect, capsys):
     bad = tmp_path / "bad.csv"
     bad.write_text("\n".join(mutate(_lines(data_csv))) + "\n")
@@ -80,7 +83,7 @@ def _with_outlier(lines: list[str], row: int, column: str, mm: float) -> list[st
     j = HEADER.split(",").index(column)
     cells = lines[row].split(",")
     cells[j] = repr(float(cells[j]) + mm)
-    return lines[:row] + [",".join(cells)] + lines[row + 1:]
+    return lines[:row] + [",".join(cells)] + lines[row + 1 :]
 
 
 @pytest.mark.parametrize("column, mm", [("m1x_mm", 10.0), ("m1x_mm", 1.0), ("m2x_mm", 1.0)])
@@ -115,7 +118,7 @@ def test_drop_outliers_drops_the_row_and_fits_the_other_47(tmp_path, data_csv, c
 @pytest.mark.parametrize("rows", [1, 19])
 def test_too_few_poses_are_refused(tmp_path, data_csv, rows, capsys):
     bad = tmp_path / "few.csv"
-    bad.write_text("\n".join(_lines(data_csv)[:rows + 1]) + "\n")
+    bad.write_text("\n".join(_lines(data_csv)[: rows + 1]) + "\n")
     model = tmp_path / "model.json"
     assert main(["calibrate", str(bad), "-o", str(model)]) == 2
     err = capsys.readouterr().err

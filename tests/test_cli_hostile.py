@@ -59,18 +59,31 @@ def _refused(lab: Path, capsys, argv: list[str], *needles: str) -> str:
 def test_output_never_replaces_an_input(lab, capsys):
     d = str(lab)
     _refused(lab, capsys, ["calibrate", f"{d}/data.csv", "-o", f"{d}/data.csv"], "would overwrite the input")
-    _refused(lab, capsys, ["compensate", "--model", f"{d}/model.json", "--targets", f"{d}/targets.csv",
-                           "-o", f"{d}/targets.csv"], "would overwrite the input")
-    _refused(lab, capsys, ["compensate", "--model", f"{d}/model.json", "--targets", f"{d}/targets.csv",
-                           "-o", f"{d}/model.json"], "would overwrite the input")
+    _refused(
+        lab,
+        capsys,
+        ["compensate", "--model", f"{d}/model.json", "--targets", f"{d}/targets.csv", "-o", f"{d}/targets.csv"],
+        "would overwrite the input",
+    )
+    _refused(
+        lab,
+        capsys,
+        ["compensate", "--model", f"{d}/model.json", "--targets", f"{d}/targets.csv", "-o", f"{d}/model.json"],
+        "would overwrite the input",
+    )
     # the same file by another name is the same file
     _refused(lab, capsys, ["calibrate", f"{d}/data.csv", "-o", f"{d}/folder/../data.csv"], "would overwrite")
 
 
 def test_output_must_be_a_regular_file(lab, capsys):
     d = str(lab)
-    for target, kind in ((f"{d}/folder", "a folder"), (f"{d}/fifo", "a FIFO"), (f"{d}/link.json", "symbolic link"),
-                         ("/dev/full", "character device"), ("/dev/null", "character device")):
+    for target, kind in (
+        (f"{d}/folder", "a folder"),
+        (f"{d}/fifo", "a FIFO"),
+        (f"{d}/link.json", "symbolic link"),
+        ("/dev/full", "character device"),
+        ("/dev/null", "character device"),
+    ):
         _refused(lab, capsys, ["calibrate", f"{d}/data.csv", "-o", target], target, kind)
     _refused(lab, capsys, ["calibrate", f"{d}/data.csv", "-o", ""], "empty path")
     _refused(lab, capsys, ["calibrate", f"{d}/data.csv", "-o", f"{d}/data.csv/m.json"], "not a folder")
@@ -82,10 +95,18 @@ def test_input_must_be_a_readable_regular_file(lab, capsys):
     _refused(lab, capsys, ["calibrate", f"{d}/folder", "-o", f"{d}/x.json"], f"{d}/folder", "a folder")
     _refused(lab, capsys, ["calibrate", f"{d}/fifo", "-o", f"{d}/x.json"], "a FIFO")  # would block if opened
     _refused(lab, capsys, ["calibrate", f"{d}/missing.csv", "-o", f"{d}/x.json"], "no such CSV file")
-    _refused(lab, capsys, ["compensate", "--model", f"{d}/folder", "--targets", f"{d}/targets.csv",
-                           "-o", f"{d}/c.csv"], "a folder")
-    _refused(lab, capsys, ["compensate", "--model", f"{d}/model.json", "--targets", f"{d}/fifo",
-                           "-o", f"{d}/c.csv"], "a FIFO")
+    _refused(
+        lab,
+        capsys,
+        ["compensate", "--model", f"{d}/folder", "--targets", f"{d}/targets.csv", "-o", f"{d}/c.csv"],
+        "a folder",
+    )
+    _refused(
+        lab,
+        capsys,
+        ["compensate", "--model", f"{d}/model.json", "--targets", f"{d}/fifo", "-o", f"{d}/c.csv"],
+        "a FIFO",
+    )
 
 
 def test_disk_full_is_one_line_and_leaves_nothing(lab, capsys, monkeypatch):
@@ -95,8 +116,13 @@ def test_disk_full_is_one_line_and_leaves_nothing(lab, capsys, monkeypatch):
         raise OSError(errno.ENOSPC, "No space left on device")
 
     monkeypatch.setattr(fileio.os, "fsync", full)
-    _refused(lab, capsys, ["compensate", "--model", f"{lab}/model.json", "--targets", f"{lab}/targets.csv",
-                           "-o", f"{lab}/c.csv"], f"{lab}/c.csv", "no space left on the device")
+    _refused(
+        lab,
+        capsys,
+        ["compensate", "--model", f"{lab}/model.json", "--targets", f"{lab}/targets.csv", "-o", f"{lab}/c.csv"],
+        f"{lab}/c.csv",
+        "no space left on the device",
+    )
 
 
 def test_unwritable_folder_is_one_line(lab, capsys):
@@ -104,13 +130,16 @@ def test_unwritable_folder_is_one_line(lab, capsys):
     _refused(lab, capsys, ["calibrate", f"{lab}/data.csv", "-o", "/proc/fourrrr-test.json"], "/proc/fourrrr-test.json")
 
 
-@pytest.mark.parametrize("argv, option", [
-    (["measure", "--seed", "-1", "-o", "x.csv"], "--seed"),
-    (["measure", "--robot-seed", "x", "-o", "x.csv"], "--robot-seed"),
-    (["repeatability", "--cycles", "1"], "--cycles"),
-    (["evaluate", "--dense", "0"], "--dense"),
-    (["sensitivity", "-o", "s", "--grid", "-4"], "--grid"),
-])
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["measure", "--seed", "-1", "-o", "x.csv"], "--seed"),
+        (["measure", "--robot-seed", "x", "-o", "x.csv"], "--robot-seed"),
+        (["repeatability", "--cycles", "1"], "--cycles"),
+        (["evaluate", "--dense", "0"], "--dense"),
+        (["sensitivity", "-o", "s", "--grid", "-4"], "--grid"),
+    ],
+)
 def test_usage_errors_name_the_option_on_one_line(argv, option, capsys):
     with pytest.raises(SystemExit) as exc:
         main(argv)
@@ -120,15 +149,22 @@ def test_usage_errors_name_the_option_on_one_line(argv, option, capsys):
 
 
 def _train(tmp_path, *args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(REPO / "training" / "train_residual.py"), "--no-progress", *args],
-                          cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    return subprocess.run(
+        [sys.executable, str(REPO / "training" / "train_residual.py"), "--no-progress", *args],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
 
 
 def test_train_residual_path_problems_are_one_line(lab, tmp_path):
-    for args, needle in ((["--measurements", f"{lab}/data.csv", "--out", f"{lab}/data.csv"], "must end in .json"),
-                         (["--measurements", f"{lab}/folder", "--out", str(tmp_path / "m.json")], "a folder"),
-                         (["--measurements", f"{lab}/data.csv", "--out", f"{lab}/folder"], "must end in .json"),
-                         (["--seed", "-1", "--out", str(tmp_path / "m.json")], "--seed is -1")):
+    for args, needle in (
+        (["--measurements", f"{lab}/data.csv", "--out", f"{lab}/data.csv"], "must end in .json"),
+        (["--measurements", f"{lab}/folder", "--out", str(tmp_path / "m.json")], "a folder"),
+        (["--measurements", f"{lab}/data.csv", "--out", f"{lab}/folder"], "must end in .json"),
+        (["--seed", "-1", "--out", str(tmp_path / "m.json")], "--seed is -1"),
+    ):
         before = _state(lab)
         r = _train(tmp_path, *args)
         err = r.stderr.strip()

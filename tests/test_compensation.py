@@ -7,12 +7,20 @@ import json
 import numpy as np
 import pytest
 
-from fourrrr.compensation import Compensator, GeometricCompensator, IDWCompensator, ModelFileError, idw, load, read_model_file
+from fourrrr.compensation import (
+    Compensator,
+    GeometricCompensator,
+    IDWCompensator,
+    ModelFileError,
+    idw,
+    load,
+    read_model_file,
+)
 from fourrrr.io import model_file
 from fourrrr.io.files import PathError
-from fourrrr.model.geometry import Geometry, random_errors
-from fourrrr.model import WorkspaceError, forward
 from fourrrr.measure import CALIBRATION_PLAN, TEST_POINTS
+from fourrrr.model import WorkspaceError, forward
+from fourrrr.model.geometry import Geometry, random_errors
 
 
 def test_geometric_compensation_with_true_geometry_is_exact():
@@ -30,7 +38,7 @@ def test_idw_exact_at_measured_points_and_weighted_between():
     q = np.array([[10.0, 10.0, 0.0]])  # midway between four grid poses
     out = idw(pts, vals, q)[0]
     d = np.linalg.norm(pts[:, :2] - q[0, :2], axis=1)
-    z = d ** -3.0 / np.sum(d ** -3.0)
+    z = d**-3.0 / np.sum(d**-3.0)
     assert np.allclose(out, z @ vals, rtol=0, atol=1e-15)
     assert np.all(out <= vals.max(axis=0)) and np.all(out >= vals.min(axis=0))  # a convex combination
 

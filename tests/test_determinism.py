@@ -46,8 +46,9 @@ def _start(script: str, tmp_path: Path, n_pids: int) -> tuple[subprocess.Popen, 
     and wait until ``n_pids`` are there."""
     path = tmp_path / "parent.py"
     path.write_text(textwrap.dedent(script))
-    parent = subprocess.Popen([sys.executable, str(path), str(tmp_path)], stdout=subprocess.DEVNULL,
-                              stderr=subprocess.PIPE, text=True)
+    parent = subprocess.Popen(
+        [sys.executable, str(path), str(tmp_path)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     deadline = time.monotonic() + STARTUP_TIMEOUT_S
     while len(pids := sorted(int(p.name[4:]) for p in tmp_path.glob("pid-*"))) < n_pids:
         if parent.poll() is not None:

@@ -17,15 +17,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import fourrrr  # noqa: F401  (registers FourRRR-v0)
-from fourrrr.measure.cell import RobotCell, SimulatedCell
 from fourrrr.compensation import GeometricCompensator
+from fourrrr.measure import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker
+from fourrrr.measure.cell import RobotCell, SimulatedCell
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import chain_state, servo_jacobian
-from fourrrr.measure import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker
-from fourrrr.robots.presets import robot_spec
-from fourrrr.robots.analytic import AnalyticRobot
 from fourrrr.model.nullspace import internal_force_direction
 from fourrrr.rl.spaces import ALPHA_HOME_RAD
+from fourrrr.robots.analytic import AnalyticRobot
+from fourrrr.robots.presets import robot_spec
 from fourrrr_env.env import FourRRREnv
 
 BACKENDS = ("pymunk", "analytic")
@@ -54,6 +54,7 @@ def _actions(n: int, seed: int = 0) -> list[np.ndarray]:
 
 
 # --- registration ---------------------------------------------------------------------------
+
 
 def test_one_registration_for_both_ways_in():
     """fourrrr registers the env by its entry-point string, fourrrr_env with the same function."""
@@ -93,6 +94,7 @@ def test_registration_is_cheap_idempotent_and_works_both_ways():
 
 # --- API checkers -----------------------------------------------------------------------------
 
+
 def test_gymnasium_check_env_no_warnings():
     from gymnasium.utils.env_checker import check_env
 
@@ -123,6 +125,7 @@ def test_spaces_are_clean():
 
 # --- determinism and copies ---------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_same_seed_gives_identical_episodes(backend):
     envs = [gym.make("FourRRR-v0", backend=backend) for _ in range(2)]
@@ -150,7 +153,9 @@ def test_pickled_env_continues_exactly(backend):
     for a in acts[:6]:
         env.step(a)
     data = pickle.dumps(env)
-    assert b"pymunk.space" not in data and b"fourrrr.robots.pymunk_robot" not in data  # the world is rebuilt, not pickled
+    assert (
+        b"pymunk.space" not in data and b"fourrrr.robots.pymunk_robot" not in data
+    )  # the world is rebuilt, not pickled
     clone = pickle.loads(data)
     assert clone.unwrapped.np_random.bit_generator.state == env.unwrapped.np_random.bit_generator.state
     for a in acts[6:12]:
@@ -205,13 +210,17 @@ def test_sb3_subproc_vec_env():
 
 # --- bad actions ----------------------------------------------------------------------------
 
-@pytest.mark.parametrize("bad, match", [
-    (np.zeros(3, np.float32), r"shape \(4,\)"),
-    (np.zeros((1, 4), np.float32), r"shape \(4,\)"),
-    (np.array([0, 0, np.nan, 0], np.float32), r"action\[2\]"),
-    (np.array([0, np.inf, 0, 0], np.float32), r"action\[1\]"),
-    ("abcd", r"action"),
-])
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        (np.zeros(3, np.float32), r"shape \(4,\)"),
+        (np.zeros((1, 4), np.float32), r"shape \(4,\)"),
+        (np.array([0, 0, np.nan, 0], np.float32), r"action\[2\]"),
+        (np.array([0, np.inf, 0, 0], np.float32), r"action\[1\]"),
+        ("abcd", r"action"),
+    ],
+)
 def test_bad_action_raises_and_moves_nothing(bad, match):
     env, twin = (FourRRREnv(backend="pymunk", episode_length=10) for _ in range(2))
     env.reset(seed=5)
@@ -244,6 +253,7 @@ def test_out_of_box_action_is_clipped_and_episode_end():
 
 # --- observation semantics --------------------------------------------------------------------
 
+
 def test_observation_slots():
     env = FourRRREnv(backend="analytic", episode_length=5)
     obs, info = env.reset(seed=9)
@@ -259,6 +269,7 @@ def test_observation_slots():
 
 
 # --- physics -----------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_nominal_robot_error_is_tracker_noise_only(backend):
@@ -284,10 +295,12 @@ def test_true_geometry_compensator_beats_nominal_ik(tmp_path):
         env.reset(seed=4)
         infos = [env.step(np.zeros(4, np.float32))[4] for _ in range(30)]
         results[name] = infos
-    err = {k: np.mean([i["true_error_mm"] + 112 * abs(math.radians(i["true_error_phi_deg"])) for i in v])
-           for k, v in results.items()}
+    err = {
+        k: np.mean([i["true_error_mm"] + 112 * abs(math.radians(i["true_error_phi_deg"])) for i in v])
+        for k, v in results.items()
+    }
     assert err["object"] < 0.7 * err["none"], err  # measured: 0.19 vs 0.41 mm
-    assert all(_same(a, b) for a, b in zip(results["object"], results["file"]))  # file == object
+    assert all(_same(a, b) for a, b in zip(results["object"], results["file"], strict=False))  # file == object
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -302,11 +315,13 @@ def test_preload_action_changes_torque_not_pose(backend):
     np.testing.assert_allclose(jac.T @ n, 0.0, atol=1e-12)  # n spans the null space of Jᵀ
     move_x = jac @ np.array([1.0, 0.0, 0.0])  # a correction that moves the platform along x
     acts = [np.zeros(4), n / np.abs(n).max(), move_x / np.abs(move_x).max()]
-    zero, preload, move = (e.step(a.astype(np.float32))[4] for e, a in zip(envs, acts))
+    zero, preload, move = (e.step(a.astype(np.float32))[4] for e, a in zip(envs, acts, strict=False))
 
     def delta(info):
         d = info["true_pose"] - zero["true_pose"]
-        return math.hypot(d[0], d[1]) + 112 * abs(d[2]), float(np.linalg.norm(info["servo_torques_Nm"] - zero["servo_torques_Nm"]))
+        return math.hypot(d[0], d[1]) + 112 * abs(d[2]), float(
+            np.linalg.norm(info["servo_torques_Nm"] - zero["servo_torques_Nm"])
+        )
 
     dpose_p, dtau_p = delta(preload)
     dpose_m, dtau_m = delta(move)
@@ -348,10 +363,11 @@ def test_squared_reward_shape():
         _, r_lin, _, _, i_lin = lin.step(a)
         _, r_sq, _, _, i_sq = sq.step(a)
         assert i_sq["weighted_error_mm"] == i_lin["weighted_error_mm"]  # same robot, same noise
-        assert r_sq == pytest.approx(-(r_lin ** 2), rel=1e-12)
+        assert r_sq == pytest.approx(-(r_lin**2), rel=1e-12)
 
 
 # --- pluggable robot cell -----------------------------------------------------------------------
+
 
 class MeasurementOnlyCell:
     """What a real robot's driver offers: move and measure, no true pose, no torques."""
@@ -398,18 +414,26 @@ def test_randomized_geometry():
         FourRRREnv(preset="nominal", randomize="geometry")
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"backend": "mujoco"}, "backend"), ({"preset": "x"}, "preset"), ({"episode_length": 0}, "episode_length"),
-    ({"action_scale_rad": -1.0}, "action_scale_rad"), ({"workspace_half_width_mm": 100.0}, "workspace"),
-    ({"render_mode": "ansi"}, "render_mode"), ({"randomize": "all"}, "randomize"),
-    ({"reward_shape": "cubic"}, "reward_shape"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"backend": "mujoco"}, "backend"),
+        ({"preset": "x"}, "preset"),
+        ({"episode_length": 0}, "episode_length"),
+        ({"action_scale_rad": -1.0}, "action_scale_rad"),
+        ({"workspace_half_width_mm": 100.0}, "workspace"),
+        ({"render_mode": "ansi"}, "render_mode"),
+        ({"randomize": "all"}, "randomize"),
+        ({"reward_shape": "cubic"}, "reward_shape"),
+    ],
+)
 def test_bad_options(kwargs, match):
     with pytest.raises(ValueError, match=match):
         FourRRREnv(**kwargs)
 
 
 # --- rendering ---------------------------------------------------------------------------------
+
 
 def test_rgb_array_render():
     env = gym.make("FourRRR-v0", render_mode="rgb_array", render_size_px=300)
@@ -512,8 +536,11 @@ def test_reward_for_is_the_step_reward_and_previous_target_is_reported(shape):
 
 
 @settings(max_examples=60, deadline=None)
-@given(err=st.tuples(*[st.floats(-0.1, 0.1)] * 2, st.floats(-1e-3, 1e-3)),
-       phi0=st.floats(-0.05, 0.05), scale=st.floats(0.001, 0.2))
+@given(
+    err=st.tuples(*[st.floats(-0.1, 0.1)] * 2, st.floats(-1e-3, 1e-3)),
+    phi0=st.floats(-0.05, 0.05),
+    scale=st.floats(0.001, 0.2),
+)
 def test_reward_is_a_norm_of_reward_error(err, phi0, scale):
     """reward_error is the weighted error the reward of each shape is a norm of, in reward units."""
     target = np.array([1.0, -2.0, phi0])

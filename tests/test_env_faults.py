@@ -14,7 +14,6 @@ import pickle
 import gymnasium as gym
 import numpy as np
 import pytest
-from fourrrr_env.env import FourRRREnv
 from test_env import _same
 
 from fourrrr.errors import InputError
@@ -23,6 +22,7 @@ from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import WorkspaceError, inverse
 from fourrrr.robots.analytic import AnalyticRobot, MoveError
 from fourrrr.robots.pymunk_robot import SimulationError
+from fourrrr_env.env import FourRRREnv
 
 SEED = 0
 # Measured with seed 0, at each of the first 4 targets (after GOOD[:t]):
@@ -30,13 +30,14 @@ DIVERGING_SCALE_RAD = 0.5  # |action| = 1 turns a servo by 0.5 rad (29°) [rad]
 DIVERGING = np.ones(4, np.float32)  # pymunk: "simulation diverged after 400-900 steps" (analytic: reachable)
 UNREACHABLE_SCALE_RAD = 1.0  # [rad]
 UNREACHABLE = -np.ones(4, np.float32)  # both backends: kinematics.forward finds no pose
-GOOD = [np.array(a, np.float32) for a in ([0.01, -0.02, 0.0, 0.01], [-0.01, 0.0, 0.02, 0.0],
-                                          [0.0, 0.01, -0.01, 0.02], [0.02, 0.0, 0.0, -0.01])]
+GOOD = [
+    np.array(a, np.float32)
+    for a in ([0.01, -0.02, 0.0, 0.01], [-0.01, 0.0, 0.02, 0.0], [0.0, 0.01, -0.01, 0.02], [0.02, 0.0, 0.0, -0.01])
+]
 
 
 def _pair(backend: str, scale_rad: float, **kw) -> tuple[FourRRREnv, FourRRREnv]:
-    envs = tuple(FourRRREnv(backend=backend, action_scale_rad=scale_rad, episode_length=10, **kw)
-                 for _ in range(2))
+    envs = tuple(FourRRREnv(backend=backend, action_scale_rad=scale_rad, episode_length=10, **kw) for _ in range(2))
     for e in envs:
         e.reset(seed=SEED)
     return envs
@@ -55,9 +56,11 @@ def _fail(env, action, expected: type[Exception]) -> Exception:
     return info.value
 
 
-CASES = [("pymunk", DIVERGING_SCALE_RAD, DIVERGING, SimulationError),
-         ("pymunk", UNREACHABLE_SCALE_RAD, UNREACHABLE, WorkspaceError),
-         ("analytic", UNREACHABLE_SCALE_RAD, UNREACHABLE, WorkspaceError)]
+CASES = [
+    ("pymunk", DIVERGING_SCALE_RAD, DIVERGING, SimulationError),
+    ("pymunk", UNREACHABLE_SCALE_RAD, UNREACHABLE, WorkspaceError),
+    ("analytic", UNREACHABLE_SCALE_RAD, UNREACHABLE, WorkspaceError),
+]
 
 
 @pytest.mark.parametrize("backend, scale_rad, action, expected", CASES)
@@ -95,8 +98,9 @@ def test_pickled_copy_after_a_failure_equals_the_original(backend, scale_rad, ac
     _assert_same_steps(env, clone, GOOD[1:])
 
 
-@pytest.mark.parametrize("bad, index", [(np.array([0, 0, np.nan, 0], np.float32), 2),
-                                        (np.array([np.inf, 0, 0, 0], np.float32), 0)])
+@pytest.mark.parametrize(
+    "bad, index", [(np.array([0, 0, np.nan, 0], np.float32), 2), (np.array([np.inf, 0, 0, 0], np.float32), 0)]
+)
 def test_non_finite_action_after_a_failure_is_still_a_plain_value_error(bad, index):
     env, twin = _pair("pymunk", DIVERGING_SCALE_RAD)
     with pytest.raises(MoveError):
@@ -121,8 +125,9 @@ class _ForgetfulCell:
 
 
 def test_cell_that_cannot_restore_demands_a_reset():
-    env, fresh = (FourRRREnv(cell=_ForgetfulCell(), action_scale_rad=UNREACHABLE_SCALE_RAD, episode_length=10)
-                  for _ in range(2))
+    env, fresh = (
+        FourRRREnv(cell=_ForgetfulCell(), action_scale_rad=UNREACHABLE_SCALE_RAD, episode_length=10) for _ in range(2)
+    )
     env.reset(seed=SEED)
     env.step(GOOD[0])
     with pytest.raises(WorkspaceError):

@@ -9,9 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
+from fourrrr.model import forward, inverse
 from fourrrr.model.error_model import j1, j2, transfer_matrix
 from fourrrr.model.geometry import IS_ANGLE, N_PARAMS, PARAMS_PER_CHAIN, Geometry, param_index
-from fourrrr.model import forward, inverse
 
 NOMINAL = Geometry.nominal()
 SCALE = np.where(IS_ANGLE, np.radians(0.05), 0.05)  # the paper's error size: 0.05°, 0.05 mm
@@ -51,8 +51,9 @@ def test_batched_equals_rows():
     g = Geometry.from_errors(rng.uniform(-1, 1, 28) * SCALE)
     for w in (False, True):
         batch = transfer_matrix(g, p, weighted=w)
-        np.testing.assert_allclose(batch, np.array([transfer_matrix(g, row, weighted=w) for row in p]),
-                                   rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(
+            batch, np.array([transfer_matrix(g, row, weighted=w) for row in p]), rtol=1e-13, atol=1e-13
+        )
 
 
 @pytest.mark.parametrize("model,weighted", [("link", False), ("servo", True)])
@@ -64,11 +65,13 @@ def test_columns_match_central_differences(model, weighted):
         h = 1e-5 if IS_ANGLE[j] else 1e-3
         d = np.zeros(N_PARAMS)
         d[j] = h
-        fd = (forward(Geometry.from_errors(d), a, model=model)
-              - forward(Geometry.from_errors(-d), a, model=model)) / (2 * h)
+        fd = (forward(Geometry.from_errors(d), a, model=model) - forward(Geometry.from_errors(-d), a, model=model)) / (
+            2 * h
+        )
         # central difference error O(h²) ~ 1e-6 relative; Je entries are O(1..300)
-        np.testing.assert_allclose(je[:, j], fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(je[:, j]).max()),
-                                   err_msg=f"column {j}")
+        np.testing.assert_allclose(
+            je[:, j], fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(je[:, j]).max()), err_msg=f"column {j}"
+        )
 
 
 @settings(max_examples=40, deadline=None)
@@ -134,10 +137,14 @@ def test_weighted_equals_paper_at_centre():
 
 def test_equal_stiffness_scale_invariant():
     p = np.array([-50.0, 20.0, 0.02])
-    np.testing.assert_allclose(transfer_matrix(NOMINAL, p, weighted=True),
-                               transfer_matrix(NOMINAL, p, weighted=True, stiffness=[7.0] * 4), rtol=1e-12)
-    assert not np.allclose(transfer_matrix(NOMINAL, p, weighted=True),
-                           transfer_matrix(NOMINAL, p, weighted=True, stiffness=[1, 2, 3, 4]))
+    np.testing.assert_allclose(
+        transfer_matrix(NOMINAL, p, weighted=True),
+        transfer_matrix(NOMINAL, p, weighted=True, stiffness=[7.0] * 4),
+        rtol=1e-12,
+    )
+    assert not np.allclose(
+        transfer_matrix(NOMINAL, p, weighted=True), transfer_matrix(NOMINAL, p, weighted=True, stiffness=[1, 2, 3, 4])
+    )
 
 
 def test_pure_translation_errors():

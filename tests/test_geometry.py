@@ -9,7 +9,14 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from fourrrr.model.geometry import (
-    BETA_RAD, CHAIN_PARAMS, GEOMETRY_VERSION, IS_ANGLE, N_PARAMS, PARAM_NAMES, Geometry, param_index,
+    BETA_RAD,
+    CHAIN_PARAMS,
+    GEOMETRY_VERSION,
+    IS_ANGLE,
+    N_PARAMS,
+    PARAM_NAMES,
+    Geometry,
+    param_index,
     random_errors,
 )
 
@@ -47,7 +54,7 @@ def test_param_names_and_units():
 def test_from_errors_round_trip(d):
     g = Geometry.from_errors(d)
     np.testing.assert_array_equal(g.errors, d)
-    assert g.describe() == dict(zip(PARAM_NAMES, map(float, d)))
+    assert g.describe() == dict(zip(PARAM_NAMES, map(float, d), strict=False))
     # the per-chain views pick the right entries
     blk = d.reshape(4, 7)
     np.testing.assert_array_equal(g.dalpha, blk[:, 0])
@@ -87,8 +94,6 @@ def test_from_dict_refuses_version_mismatch():
     del data["version"]
     with pytest.raises(ValueError, match="version"):
         Geometry.from_dict(data)
-
-
 
 
 @pytest.mark.parametrize("name", ["dalpha_1", "dL1_2", "dL2_1", "dYO_4", "dL2_4"])

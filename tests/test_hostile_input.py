@@ -19,9 +19,15 @@ import fourrrr.compensation as compensation
 from fourrrr.compensation import GeometricCompensator, IDWCompensator, ModelFileError
 from fourrrr.io import model_file
 from fourrrr.io.files import PathError
+from fourrrr.measure import (
+    CSVFormatError,
+    Measurements,
+    read_commands_csv,
+    read_csv,
+    read_targets_csv,
+    write_csv,
+)
 from fourrrr.model.geometry import Geometry
-from fourrrr.measure import (CSVFormatError, MEASUREMENT_COLUMNS, Measurements, read_commands_csv, read_csv,
-                                 read_targets_csv, write_csv)
 
 READERS = (read_csv, read_targets_csv, read_commands_csv)
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
@@ -41,8 +47,8 @@ def _one_line(exc: BaseException) -> None:
 @pytest.fixture(scope="module")
 def good_csv(tmp_path_factory) -> bytes:
     """A plausible 12-pose campaign of the nominal robot, as CSV bytes."""
-    from fourrrr.model.kinematics import inverse
     from fourrrr.measure import LaserTracker, grid_plan
+    from fourrrr.model.kinematics import inverse
 
     t = grid_plan(7, 60.0)[:12]
     m1, m2 = LaserTracker(seed=0).measure(t)
@@ -74,12 +80,14 @@ def test_csv_readers_on_mutated_rows(tmp_path, good_csv, data):
     how = data.draw(st.sampled_from(["cell", "cut", "double", "number"]))
     if how == "cell":
         cells[data.draw(st.integers(0, len(cells) - 1))] = data.draw(
-            st.text(alphabet=string.printable + "µ−×\u00a0\ufeff", max_size=12))
+            st.text(alphabet=string.printable + "µ−×\u00a0\ufeff", max_size=12)
+        )
     elif how == "number":
-        cells[data.draw(st.integers(0, len(cells) - 1))] = repr(data.draw(st.floats(allow_nan=True,
-                                                                                   allow_infinity=True)))
+        cells[data.draw(st.integers(0, len(cells) - 1))] = repr(
+            data.draw(st.floats(allow_nan=True, allow_infinity=True))
+        )
     elif how == "cut":
-        cells = cells[:data.draw(st.integers(1, len(cells) - 1))]  # (a blank line is skipped, by design)
+        cells = cells[: data.draw(st.integers(1, len(cells) - 1))]  # (a blank line is skipped, by design)
     else:
         cells = cells + cells
     lines[row] = ",".join(cells)
@@ -96,15 +104,21 @@ def test_csv_readers_on_mutated_rows(tmp_path, good_csv, data):
     assert _files(tmp_path) == before
 
 
-JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False)
-                    | st.text(max_size=8),
-                    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner,
-                                                                                 max_size=4), max_leaves=20)
+JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False, allow_infinity=False) | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
+    max_leaves=20,
+)
 
 
 def _envelope(kind: str, payload) -> dict:
-    doc = {"format": model_file.FILE_FORMAT, "format_version": model_file.FILE_FORMAT_VERSION,
-           "geometry_version": 1, "kind": kind, "payload": payload}
+    doc = {
+        "format": model_file.FILE_FORMAT,
+        "format_version": model_file.FILE_FORMAT_VERSION,
+        "geometry_version": 1,
+        "kind": kind,
+        "payload": payload,
+    }
     doc["sha256"] = model_file._digest(doc)
     return doc
 
@@ -150,7 +164,8 @@ def _payloads(tmp_path_factory) -> dict[str, tuple[Path, dict]]:
     geo = Geometry.from_errors(np.full(28, 1e-4))
     GeometricCompensator(geo).save(folder / "geo.json")
     IDWCompensator(GeometricCompensator(geo), [[0, 0, 0], [10, 0, 0]], [[1e-3, 0, 0], [0, 1e-3, 0]]).save(
-        folder / "idw.json")
+        folder / "idw.json"
+    )
     out = {name: folder / f"{name}.json" for name in ("geo", "idw")}
     if MLP.exists():
         import shutil
@@ -172,8 +187,8 @@ def saved_models(tmp_path_factory):
 def test_model_loader_on_one_field_replaced(saved_models, data):
     """A real model with any one field replaced by arbitrary JSON, checksum recomputed: refused
     with one line, or loaded into a compensator that commands P1..P8 or refuses them in one line."""
-    from fourrrr.model.kinematics import WorkspaceError
     from fourrrr.measure import TEST_POINTS
+    from fourrrr.model.kinematics import WorkspaceError
 
     name = data.draw(st.sampled_from(sorted(saved_models)))
     path, doc = saved_models[name]
@@ -234,13 +249,20 @@ def test_residual_weights_that_are_a_pickle_never_run(tmp_path, saved_models):
 def test_replacing_a_model_keeps_a_whole_model_at_every_step(tmp_path, monkeypatch):
     """A residual model (JSON + weights) replaced by another: a failure at either rename leaves the old
     one loadable and unchanged; after the switch the new one loads, and the old weights file is gone."""
-    from fourrrr.io import files as fileio
     from fourrrr.compensation import residual_mlp as learned
+    from fourrrr.io import files as fileio
     from fourrrr.measure import TEST_POINTS
 
     old = compensation.load(MLP)
-    new = learned.LearnedCompensator(old.geometry, old.variant, {k: v * 1.01 for k, v in old.params.items()},
-                                     old.features, old.meta, old.mode, old.domain)
+    new = learned.LearnedCompensator(
+        old.geometry,
+        old.variant,
+        {k: v * 1.01 for k, v in old.params.items()},
+        old.features,
+        old.meta,
+        old.mode,
+        old.domain,
+    )
     path = tmp_path / "m.json"
     old.save(path)
     expect_old = compensation.load(path).command(TEST_POINTS)
@@ -248,7 +270,7 @@ def test_replacing_a_model_keeps_a_whole_model_at_every_step(tmp_path, monkeypat
     for fail_at in (1, 2):  # 1: the new weights' rename, 2: the JSON's rename
         calls = {"n": 0}
 
-        def flaky(src, dst, _fail_at=fail_at):
+        def flaky(src, dst, _fail_at=fail_at, calls=calls):
             calls["n"] += 1
             if calls["n"] == _fail_at:
                 raise OSError(28, "No space left on device")
@@ -284,20 +306,54 @@ def test_integrity_covers_the_kind(tmp_path):
     _one_line(exc.value)
 
 
-@pytest.mark.parametrize("name, text, needle", [
-    ("deep.json", "[" * 100_000 + "]" * 100_000, "nested too deeply"),
-    ("nan.json", json.dumps(_envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": 1}))
-     .replace('"mode": 1', '"mode": NaN'), "NaN is not a number JSON allows"),
-    ("huge.json", json.dumps(_envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": 1}))
-     .replace('"L1_mm": 245.0', '"L1_mm": 1e999'), "overflows"),
-    ("iterations.json", json.dumps(_envelope("geometric+idw", {
-        "base": {"geometry": Geometry.nominal().to_dict(), "mode": 1}, "points": [[0, 0, 0]],
-        "residuals": [[0, 0, 0]], "power": 3.0, "iterations": 10**9})), "field iterations"),  # would hang
-    ("type.json", json.dumps(_envelope("geometric", {"geometry": dict(Geometry.nominal().to_dict(), errors="abc"),
-                                                     "mode": 1})), "field geometry.errors"),
-    ("mode.json", json.dumps(_envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": "1"})),
-     "field mode"),
-])
+@pytest.mark.parametrize(
+    "name, text, needle",
+    [
+        ("deep.json", "[" * 100_000 + "]" * 100_000, "nested too deeply"),
+        (
+            "nan.json",
+            json.dumps(_envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": 1})).replace(
+                '"mode": 1', '"mode": NaN'
+            ),
+            "NaN is not a number JSON allows",
+        ),
+        (
+            "huge.json",
+            json.dumps(_envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": 1})).replace(
+                '"L1_mm": 245.0', '"L1_mm": 1e999'
+            ),
+            "overflows",
+        ),
+        (
+            "iterations.json",
+            json.dumps(
+                _envelope(
+                    "geometric+idw",
+                    {
+                        "base": {"geometry": Geometry.nominal().to_dict(), "mode": 1},
+                        "points": [[0, 0, 0]],
+                        "residuals": [[0, 0, 0]],
+                        "power": 3.0,
+                        "iterations": 10**9,
+                    },
+                )
+            ),
+            "field iterations",
+        ),  # would hang
+        (
+            "type.json",
+            json.dumps(
+                _envelope("geometric", {"geometry": dict(Geometry.nominal().to_dict(), errors="abc"), "mode": 1})
+            ),
+            "field geometry.errors",
+        ),
+        (
+            "mode.json",
+            json.dumps(_envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": "1"})),
+            "field mode",
+        ),
+    ],
+)
 def test_crafted_json_is_refused_by_the_schema(tmp_path, name, text, needle):
     """Crafted JSON with a valid checksum: deep nesting, non-finite numbers, a loop count that would
     hang, wrong types. Each one line naming the field; nothing runs."""

@@ -8,8 +8,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from fourrrr.model.geometry import BETA_RAD, IS_ANGLE, N_PARAMS, Geometry
 from fourrrr.model import WorkspaceError, chain_state, forward, inverse, servo_jacobian
+from fourrrr.model.geometry import BETA_RAD, IS_ANGLE, N_PARAMS, Geometry
 
 ANGLE_ERR = np.radians(0.05)  # the paper's size of angle errors [rad]
 LENGTH_ERR = 0.05  # and of length errors [mm]

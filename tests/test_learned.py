@@ -10,14 +10,13 @@ import pytest
 torch = pytest.importorskip("torch")
 
 import fourrrr.compensation as compensation  # noqa: E402
-
-from fourrrr.compensation import residual_mlp as learned
 from fourrrr.compensation import calibrate  # noqa: E402
-from fourrrr.model.geometry import Geometry, random_errors  # noqa: E402
+from fourrrr.compensation import residual_mlp as learned  # noqa: E402
 from fourrrr.measure import TEST_POINTS, LaserTracker, plan, run_campaign  # noqa: E402
+from fourrrr.model.geometry import Geometry, random_errors  # noqa: E402
 from fourrrr.model.nongeometric import NonGeometric  # noqa: E402
-from fourrrr.studies.story import evaluate  # noqa: E402
 from fourrrr.robots.analytic import AnalyticRobot  # noqa: E402
+from fourrrr.studies.story import evaluate  # noqa: E402
 
 FAST = dict(epochs=400, ensemble=3, hidden=8, harmonics=10)
 NOISE_FLOOR_MM = 3 * np.sqrt(2) * 1.06e-3  # 3 σ of a tracker position error |δ(x, y)| (σ 1.06 µm per axis) [mm]
@@ -27,10 +26,14 @@ def _robot(transmission: bool, seed: int = 3) -> AnalyticRobot:
     rng = np.random.default_rng(seed)
     geom = Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05))
     if transmission:  # planted reducer errors: period 12° (not the preset's 15°), two harmonics per chain
-        ng = NonGeometric(encoder_on=False, noise_on=False, clearance_on=False,
-                          transmission_amp_rad=np.array([[8e-4, 5e-5]] * 4),
-                          transmission_phase_rad=rng.uniform(0, 2 * np.pi, (4, 2)),
-                          transmission_period_rad=np.radians(12.0))
+        ng = NonGeometric(
+            encoder_on=False,
+            noise_on=False,
+            clearance_on=False,
+            transmission_amp_rad=np.array([[8e-4, 5e-5]] * 4),
+            transmission_phase_rad=rng.uniform(0, 2 * np.pi, (4, 2)),
+            transmission_period_rad=np.radians(12.0),
+        )
     else:
         ng = NonGeometric.off()
     return AnalyticRobot(geom, ng, seed=0)
@@ -39,8 +42,9 @@ def _robot(transmission: bool, seed: int = 3) -> AnalyticRobot:
 def _fit(robot, variant="structured", seed=0):
     m = run_campaign(robot, LaserTracker(seed=[0, 1]), plan("paper48"), progress=False)
     geo, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
-    res = learned.train(ident.geometry, m.alpha_cmd, m.measured_poses,
-                        learned.TrainConfig(variant=variant, seed=seed, **FAST))
+    res = learned.train(
+        ident.geometry, m.alpha_cmd, m.measured_poses, learned.TrainConfig(variant=variant, seed=seed, **FAST)
+    )
     return m, geo, res.compensator
 
 
@@ -57,7 +61,7 @@ def test_structured_learns_planted_transmission_and_never_harms(planted):
     e_mlp = evaluate(robot, comp)["true"]
     pos_geo, pos_mlp = np.hypot(e_geo[:, 0], e_geo[:, 1]), np.hypot(e_mlp[:, 0], e_mlp[:, 1])
     assert np.all(pos_mlp <= pos_geo + NOISE_FLOOR_MM), (pos_mlp, pos_geo)
-    assert np.sqrt(np.mean(pos_mlp ** 2)) < 0.25 * np.sqrt(np.mean(pos_geo ** 2))
+    assert np.sqrt(np.mean(pos_mlp**2)) < 0.25 * np.sqrt(np.mean(pos_geo**2))
 
 
 def test_no_harm_without_nongeometric_errors():
@@ -106,15 +110,17 @@ def test_corrupt_or_missing_weights_refused(planted, tmp_path):
 
 def test_same_seed_same_bytes(planted):
     _, m, geo, comp = planted
-    again = learned.train(geo.geometry, m.alpha_cmd, m.measured_poses,
-                          learned.TrainConfig(variant="structured", seed=0, **FAST)).compensator
+    again = learned.train(
+        geo.geometry, m.alpha_cmd, m.measured_poses, learned.TrainConfig(variant="structured", seed=0, **FAST)
+    ).compensator
     assert again.weights_bytes() == comp.weights_bytes()
 
 
 def test_pose_variant_trains_and_predicts(planted):
     _, m, geo, _ = planted
-    comp = learned.train(geo.geometry, m.alpha_cmd, m.measured_poses,
-                         learned.TrainConfig(variant="pose", **{**FAST, "epochs": 100})).compensator
+    comp = learned.train(
+        geo.geometry, m.alpha_cmd, m.measured_poses, learned.TrainConfig(variant="pose", **{**FAST, "epochs": 100})
+    ).compensator
     assert comp.command(TEST_POINTS).shape == (8, 4)
 
 
@@ -151,7 +157,8 @@ def test_weights_do_not_depend_on_blas_threads(planted):
     for threads in (1, 2):
         with threadpool_limits(limits=threads):
             _, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
-            res = learned.train(ident.geometry, m.alpha_cmd, m.measured_poses,
-                                learned.TrainConfig(variant="structured", seed=0, **FAST))
+            res = learned.train(
+                ident.geometry, m.alpha_cmd, m.measured_poses, learned.TrainConfig(variant="structured", seed=0, **FAST)
+            )
         out.append(res.compensator.weights_bytes())
     assert out[0] == out[1]

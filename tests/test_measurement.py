@@ -12,13 +12,29 @@ from hypothesis import strategies as st
 
 from fourrrr.cli import main
 from fourrrr.io.files import PathError
-from fourrrr.model.geometry import N_PARAMS, Geometry, random_errors
-from fourrrr.model import forward, inverse
 from fourrrr.measure import (
-    CALIBRATION_PLAN, MEASUREMENT_COLUMNS, PLANS, TEST_POINT_NAMES, TEST_POINTS, CSVFormatError, LaserTracker,
-    Measurements, dense_grid, grid_plan, pose_from_points, read_commands_csv, read_csv, read_targets_csv,
-    run_campaign, varied_phi_plan, write_commands_csv, write_csv, write_targets_csv,
+    CALIBRATION_PLAN,
+    MEASUREMENT_COLUMNS,
+    PLANS,
+    TEST_POINT_NAMES,
+    TEST_POINTS,
+    CSVFormatError,
+    LaserTracker,
+    Measurements,
+    dense_grid,
+    grid_plan,
+    pose_from_points,
+    read_commands_csv,
+    read_csv,
+    read_targets_csv,
+    run_campaign,
+    varied_phi_plan,
+    write_commands_csv,
+    write_csv,
+    write_targets_csv,
 )
+from fourrrr.model import forward, inverse
+from fourrrr.model.geometry import N_PARAMS, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import AnalyticRobot
 
@@ -27,9 +43,9 @@ HEADER = "x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg,alpha4_deg,m1x_mm,m
 
 # --- tracker ---------------------------------------------------------------------------------
 
+
 @settings(max_examples=100, deadline=None)
-@given(x=st.floats(-150, 150), y=st.floats(-150, 150), phi=st.floats(-3.14159, 3.14159),
-       offset=st.floats(1.0, 500.0))
+@given(x=st.floats(-150, 150), y=st.floats(-150, 150), phi=st.floats(-3.14159, 3.14159), offset=st.floats(1.0, 500.0))
 def test_eq12_inverts_noise_free_points(x, y, phi, offset):
     tracker = LaserTracker(0.0, 0.0, offset_mm=offset)
     pose = np.array([x, y, phi])
@@ -99,6 +115,7 @@ def test_tracker_rejects_bad_parameters(kw):
 
 # --- plans ---------------------------------------------------------------------------------
 
+
 def test_calibration_plan():
     p = CALIBRATION_PLAN
     assert p.shape == (48, 3)
@@ -117,11 +134,19 @@ def test_calibration_plan():
 
 
 def test_test_points_exactly_as_spec():
-    expected = {"P1": (30, 0), "P2": (0, 30), "P3": (30, 30), "P4": (-30, 0), "P5": (-30, 30), "P6": (0, -30),
-                "P7": (-30, -30), "P8": (30, -30)}
+    expected = {
+        "P1": (30, 0),
+        "P2": (0, 30),
+        "P3": (30, 30),
+        "P4": (-30, 0),
+        "P5": (-30, 30),
+        "P6": (0, -30),
+        "P7": (-30, -30),
+        "P8": (30, -30),
+    }
     assert TEST_POINT_NAMES == tuple(expected)
     assert TEST_POINTS.shape == (8, 3)
-    for name, row in zip(TEST_POINT_NAMES, TEST_POINTS):
+    for name, row in zip(TEST_POINT_NAMES, TEST_POINTS, strict=False):
         assert tuple(row) == (*expected[name], 0.0)
     # Held out: none is a calibration pose; each lies midway between grid lines.
     assert not {tuple(r) for r in TEST_POINTS} & {tuple(r) for r in CALIBRATION_PLAN}
@@ -145,6 +170,7 @@ def test_other_plans():
 
 
 # --- CSV ---------------------------------------------------------------------------------
+
 
 def _measurements(n=48, seed=0, phi_deg=0.0) -> Measurements:
     rng = np.random.default_rng(seed)
@@ -199,8 +225,9 @@ def test_targets_and_commands_round_trip(tmp_path):
     assert (tmp_path / "t.csv").read_text().splitlines()[0] == "x_mm,y_mm,phi_deg"
     assert read_targets_csv(tmp_path / "t.csv").tobytes() == m.targets.tobytes()
     write_commands_csv(tmp_path / "c.csv", m.targets, m.alpha_cmd)
-    assert (tmp_path / "c.csv").read_text().splitlines()[0] == \
-        "x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg,alpha4_deg"
+    assert (tmp_path / "c.csv").read_text().splitlines()[
+        0
+    ] == "x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg,alpha4_deg"
     t, a = read_commands_csv(tmp_path / "c.csv")
     assert t.tobytes() == m.targets.tobytes() and a.tobytes() == m.alpha_cmd.tobytes()
 
@@ -216,23 +243,38 @@ def _set_cell(line: str, col: int, value: str) -> str:
     return ",".join(cells)
 
 
-@pytest.mark.parametrize("mutate, pattern", [
-    # header faults (line 1)
-    (lambda L: [L[0].replace("phi_deg", "phi_rad")] + L[1:], r"line 1, column 'phi_deg'.*'phi_rad'"),
-    (lambda L: [L[0].rsplit(",", 1)[0]] + [l.rsplit(",", 1)[0] for l in L[1:]], r"line 1, column 'm2y_mm'.*lacks"),
-    (lambda L: [L[0] + ",extra"] + [l + ",1.0" for l in L[1:]], r"line 1, column 'extra'.*unexpected"),
-    (lambda L: [",".join(L[0].split(",")[1:] + ["x_mm"])] + L[1:], r"line 1, column 'x_mm'.*out of order"),
-    (lambda L: [], r"empty file"),
-    # data faults: row 3 is file line 4
-    (lambda L: L[:3] + [L[3].rsplit(",", 1)[0]] + L[4:], r"row 3, line 4: 10 fields, expected 11"),
-    (lambda L: L[:3] + [L[3] + ",7"] + L[4:], r"row 3, line 4: 12 fields, expected 11"),
-    (lambda L: L[:3] + [_set_cell(L[3], 1, "")] + L[4:], r"row 3, line 4, column 'y_mm': empty cell"),
-    (lambda L: L[:3] + [_set_cell(L[3], 8, "  ")] + L[4:], r"row 3, line 4, column 'm1y_mm': empty cell"),
-    (lambda L: L[:3] + [_set_cell(L[3], 4, "12.3abc")] + L[4:], r"row 3, line 4, column 'alpha2_deg': '12.3abc' is not a number"),
-    (lambda L: L[:3] + [_set_cell(L[3], 7, "nan")] + L[4:], r"row 3, line 4, column 'm1x_mm': 'nan' is not a finite"),
-    (lambda L: L[:3] + [_set_cell(L[3], 10, "-inf")] + L[4:], r"row 3, line 4, column 'm2y_mm': '-inf' is not a finite"),
-    (lambda L: L[:5] + [",".join(L[2].split(",")[:3] + L[5].split(",")[3:])], r"row 5, line 6.*duplicates row 2"),
-])
+@pytest.mark.parametrize(
+    "mutate, pattern",
+    [
+        # header faults (line 1)
+        (lambda L: [L[0].replace("phi_deg", "phi_rad")] + L[1:], r"line 1, column 'phi_deg'.*'phi_rad'"),
+        (
+            lambda L: [L[0].rsplit(",", 1)[0]] + [row.rsplit(",", 1)[0] for row in L[1:]],
+            r"line 1, column 'm2y_mm'.*lacks",
+        ),
+        (lambda L: [L[0] + ",extra"] + [row + ",1.0" for row in L[1:]], r"line 1, column 'extra'.*unexpected"),
+        (lambda L: [",".join(L[0].split(",")[1:] + ["x_mm"])] + L[1:], r"line 1, column 'x_mm'.*out of order"),
+        (lambda L: [], r"empty file"),
+        # data faults: row 3 is file line 4
+        (lambda L: L[:3] + [L[3].rsplit(",", 1)[0]] + L[4:], r"row 3, line 4: 10 fields, expected 11"),
+        (lambda L: L[:3] + [L[3] + ",7"] + L[4:], r"row 3, line 4: 12 fields, expected 11"),
+        (lambda L: L[:3] + [_set_cell(L[3], 1, "")] + L[4:], r"row 3, line 4, column 'y_mm': empty cell"),
+        (lambda L: L[:3] + [_set_cell(L[3], 8, "  ")] + L[4:], r"row 3, line 4, column 'm1y_mm': empty cell"),
+        (
+            lambda L: L[:3] + [_set_cell(L[3], 4, "12.3abc")] + L[4:],
+            r"row 3, line 4, column 'alpha2_deg': '12.3abc' is not a number",
+        ),
+        (
+            lambda L: L[:3] + [_set_cell(L[3], 7, "nan")] + L[4:],
+            r"row 3, line 4, column 'm1x_mm': 'nan' is not a finite",
+        ),
+        (
+            lambda L: L[:3] + [_set_cell(L[3], 10, "-inf")] + L[4:],
+            r"row 3, line 4, column 'm2y_mm': '-inf' is not a finite",
+        ),
+        (lambda L: L[:5] + [",".join(L[2].split(",")[:3] + L[5].split(",")[3:])], r"row 5, line 6.*duplicates row 2"),
+    ],
+)
 def test_malformed_csv_named(tmp_path, mutate, pattern):
     lines = mutate(_good_lines(tmp_path))
     bad = tmp_path / "bad.csv"
@@ -310,12 +352,17 @@ def test_measurements_validation_and_errors():
     np.testing.assert_array_equal(e[:, :2], m.m1 - m.targets[:, :2])
     # δφ wraps: a target at +179.9° measured at -179.9° is a 0.2° error.
     t = np.array([[0.0, 0.0, math.radians(179.9)]])
-    mm_ = Measurements(t, np.zeros((1, 4)), [[0.0, 0.0]], [[math.cos(math.radians(-179.9)) * 100,
-                                                               math.sin(math.radians(-179.9)) * 100]])
+    mm_ = Measurements(
+        t,
+        np.zeros((1, 4)),
+        [[0.0, 0.0]],
+        [[math.cos(math.radians(-179.9)) * 100, math.sin(math.radians(-179.9)) * 100]],
+    )
     assert math.degrees(mm_.errors[0, 2]) == pytest.approx(0.2, abs=1e-9)
 
 
 # --- campaigns -----------------------------------------------------------------------------
+
 
 def test_campaign_planted_errors():
     d = random_errors(np.random.default_rng(4), math.radians(0.05), 0.05)
@@ -384,6 +431,7 @@ def test_campaign_returns_home_and_uses_given_commands():
 
 
 # --- CLI -----------------------------------------------------------------------------------
+
 
 def test_cli_measure(tmp_path, capsys):
     out = tmp_path / "data.csv"

@@ -10,8 +10,9 @@ from fourrrr.evaluation.metrics import PAPER_TABLE_V, error_stats, format_table_
 
 def _paper_stats(which: str):
     t = PAPER_TABLE_V[which]
-    e = np.array([[t["dx_mm"][0], t["dy_mm"][0], 0.0], [t["dx_mm"][1], t["dy_mm"][1],
-                                                         np.radians(t["dphi_abs_max_deg"])]])
+    e = np.array(
+        [[t["dx_mm"][0], t["dy_mm"][0], 0.0], [t["dx_mm"][1], t["dy_mm"][1], np.radians(t["dphi_abs_max_deg"])]]
+    )
     return error_stats(e)
 
 

@@ -11,8 +11,8 @@ import pytest
 
 pytest.importorskip("torch")
 
-from fourrrr.studies import story as pipeline  # noqa: E402
 from fourrrr.evaluation.metrics import error_stats, reduction_pct  # noqa: E402
+from fourrrr.studies import story as pipeline  # noqa: E402
 
 ROBOTS = range(5)
 
@@ -48,8 +48,9 @@ def test_run_story_refuses_a_lab_csv_too_small_to_train_from(tmp_path):
     from fourrrr.measure import CALIBRATION_PLAN, LaserTracker, run_campaign, write_csv
     from fourrrr.robots.presets import make_robot
 
-    m = run_campaign(make_robot("paper", backend="analytic"), LaserTracker(seed=1), CALIBRATION_PLAN[:19],
-                     progress=False)
+    m = run_campaign(
+        make_robot("paper", backend="analytic"), LaserTracker(seed=1), CALIBRATION_PLAN[:19], progress=False
+    )
     csv = tmp_path / "lab.csv"
     write_csv(csv, m)
     out = tmp_path / "model.json"

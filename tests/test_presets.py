@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from fourrrr.compensation import calibrate
-from fourrrr.measure import dense_grid, run_campaign
 from fourrrr.evaluation.metrics import PAPER_TABLE_V, error_stats
+from fourrrr.evaluation.repeatability import PAPER_TABLE_III, iso9283, keyence_sensor
+from fourrrr.measure import dense_grid, run_campaign
 from fourrrr.model.geometry import Geometry
 from fourrrr.robots.presets import make_robot, preset_geometry, robot_spec
-from fourrrr.evaluation.repeatability import PAPER_TABLE_III, iso9283, keyence_sensor
 
 BAND = 0.30  # SPEC §5: "each within ±30%"
 

@@ -62,8 +62,9 @@ def test_a_registered_method_is_in_the_study_and_report(toy, tmp_path):
     from fourrrr.studies.report import write_report
     from fourrrr.studies.runner import run_study
 
-    cfg = StudyConfig.quick_config(robots=1, backend="analytic", curve_budgets=(24,), map_grid=5,
-                                   models_dir=str(tmp_path / "no-models"))
+    cfg = StudyConfig.quick_config(
+        robots=1, backend="analytic", curve_budgets=(24,), map_grid=5, models_dir=str(tmp_path / "no-models")
+    )
     study = run_study(cfg, tmp_path / "r", progress=False, log=lambda *a: None, in_process=True)
     assert TOY in study["methods"] and study["labels"][TOY] == TOY_LABEL
     feat = study["featured"]
@@ -82,20 +83,29 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 def _closure() -> set[str]:
     from fourrrr.studies.cache import JOB_MODULES, source_closure
 
-    return {p.resolve().relative_to(SRC).as_posix() for p in source_closure(*JOB_MODULES)
-            if p.resolve().is_relative_to(SRC)}
+    return {
+        p.resolve().relative_to(SRC).as_posix() for p in source_closure(*JOB_MODULES) if p.resolve().is_relative_to(SRC)
+    }
 
 
 def test_job_closure_has_what_the_jobs_run_and_not_the_report():
     files = _closure()
-    for need in ("fourrrr/studies/jobs.py", "fourrrr/studies/story.py", "fourrrr/model/kinematics.py",
-                 "fourrrr/compensation/registry.py", "fourrrr/compensation/idw.py", "fourrrr/io/model_file.py",
-                 "fourrrr/calibration/identification.py", "fourrrr/measure/campaign.py"):
+    for need in (
+        "fourrrr/studies/jobs.py",
+        "fourrrr/studies/story.py",
+        "fourrrr/model/kinematics.py",
+        "fourrrr/compensation/registry.py",
+        "fourrrr/compensation/idw.py",
+        "fourrrr/io/model_file.py",
+        "fourrrr/calibration/identification.py",
+        "fourrrr/measure/campaign.py",
+    ):
         assert need in files, need
     assert any(f.startswith("fourrrr/compensation/residual_mlp") for f in files)
     assert "fourrrr/cli.py" not in files
-    assert not any(f.startswith(("fourrrr/studies/report", "fourrrr/studies/figures", "fourrrr/studies/runner"))
-                   for f in files)
+    assert not any(
+        f.startswith(("fourrrr/studies/report", "fourrrr/studies/figures", "fourrrr/studies/runner")) for f in files
+    )
     # every fourrrr module jobs.py imports, at any depth of its functions, is in the closure
     tree = ast.parse((SRC / "fourrrr/studies/jobs.py").read_text())
     for node in ast.walk(tree):

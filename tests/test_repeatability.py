@@ -8,13 +8,19 @@ import numpy as np
 import pytest
 
 from fourrrr.cli import main
+from fourrrr.evaluation.repeatability import (
+    ISO_POINT_NAMES,
+    ISO_POINTS,
+    KEYENCE_SIGMA_MM,
+    PAPER_TABLE_III,
+    iso9283,
+    keyence_sensor,
+    rp_stats,
+)
+from fourrrr.measure import LaserTracker
 from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model.kinematics import inverse
-from fourrrr.measure import LaserTracker
 from fourrrr.model.nongeometric import NonGeometric
-from fourrrr.evaluation.repeatability import (
-    ISO_POINT_NAMES, ISO_POINTS, KEYENCE_SIGMA_MM, PAPER_TABLE_III, iso9283, keyence_sensor, rp_stats,
-)
 from fourrrr.robots.analytic import AnalyticRobot
 
 
@@ -27,7 +33,7 @@ class ScatterRobot:
     def __init__(self, points, sigma_mm=0.0, sigma_phi_rad=0.0, seed=0):
         self.geometry = Geometry.nominal()
         cmds = inverse(self.geometry, points)
-        self._targets = {c.tobytes(): p for c, p in zip(cmds, np.asarray(points, dtype=float))}
+        self._targets = {c.tobytes(): p for c, p in zip(cmds, np.asarray(points, dtype=float), strict=False)}
         self.sigma = np.array([sigma_mm, sigma_mm, sigma_phi_rad])
         self.rng = np.random.default_rng(seed)
         self.log: list[bytes] = []
@@ -71,8 +77,9 @@ def test_zero_noise_gives_zero_rp():
     # Planted geometric errors plus the deterministic non-geometric ones (encoder,
     # transmission): no scatter at all, so every attained position repeats exactly.
     d = random_errors(np.random.default_rng(1), math.radians(0.05), 0.05)
-    ng = NonGeometric(transmission_amp_rad=np.full((4, 1), 1e-5),
-                      transmission_phase_rad=np.zeros((4, 1))).only("encoder", "transmission")
+    ng = NonGeometric(transmission_amp_rad=np.full((4, 1), 1e-5), transmission_phase_rad=np.zeros((4, 1))).only(
+        "encoder", "transmission"
+    )
     robot = AnalyticRobot(Geometry.from_errors(d), ng, seed=0)
     res = iso9283(robot, LaserTracker.ideal(), cycles=5, progress=False)
     assert np.max(res.l_bar_mm) <= 1e-12 and np.max(res.three_s_mm) <= 1e-12
@@ -84,8 +91,7 @@ def test_zero_noise_gives_zero_rp():
 def test_rayleigh_mean_distance():
     sigma = 2e-3  # mm per axis
     cycles = 2000
-    res = iso9283(ScatterRobot(ISO_POINTS, sigma_mm=sigma, seed=7), LaserTracker.ideal(), cycles=cycles,
-                  progress=False)
+    res = iso9283(ScatterRobot(ISO_POINTS, sigma_mm=sigma, seed=7), LaserTracker.ideal(), cycles=cycles, progress=False)
     rayleigh_mean = sigma * math.sqrt(math.pi / 2)
     rayleigh_std = sigma * math.sqrt(2 - math.pi / 2)
     se = rayleigh_std / math.sqrt(cycles)  # ≈ 1.2 % of the mean
@@ -110,8 +116,9 @@ def test_tracker_noise_adds_to_rp():
 
 def test_orientation_repeatability():
     sigma_phi = 1e-4
-    res = iso9283(ScatterRobot(ISO_POINTS, sigma_phi_rad=sigma_phi, seed=3), LaserTracker.ideal(), cycles=500,
-                  progress=False)
+    res = iso9283(
+        ScatterRobot(ISO_POINTS, sigma_phi_rad=sigma_phi, seed=3), LaserTracker.ideal(), cycles=500, progress=False
+    )
     # A sample std over 500 cycles scatters by 1/sqrt(2 * 500) = 3.2 %: 15 % is > 4 SE.
     np.testing.assert_allclose(res.rp_phi_deg, math.degrees(3 * sigma_phi), rtol=0.15)
     assert np.max(res.l_bar_mm) < 1e-12  # the centre point does not move with phi
@@ -122,7 +129,7 @@ def test_format_table():
     text = res.format_table()
     lines = text.splitlines()
     assert "30 cycles" in lines[0]
-    rows = [l for l in lines if l.startswith("P")]
+    rows = [line for line in lines if line.startswith("P")]
     assert [r.split()[0] for r in rows] == list(ISO_POINT_NAMES)
     for j, row in enumerate(rows):
         assert f"{res.l_bar_mm[j]:.4f} ± {res.three_s_mm[j]:.4f}" in row
@@ -143,5 +150,5 @@ def test_cli_repeatability(capsys):
     out = capsys.readouterr().out
     assert "3 cycles" in out
     for name, (l_bar, three_s) in PAPER_TABLE_III.items():
-        row = next(l for l in out.splitlines() if l.startswith(name + " "))
+        row = next(line for line in out.splitlines() if line.startswith(name + " "))
         assert f"{l_bar:.4f} ± {three_s:.4f}" in row

@@ -19,13 +19,39 @@ from fourrrr.compensation.registry import BEFORE  # noqa: E402
 from fourrrr.studies.report import FIGURES  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-QUICK_TRAINING = ["--epochs", "60", "--ensemble", "2", "--hidden", "4", "--harmonics", "6"]  # = StudyConfig.quick_config
+QUICK_TRAINING = [
+    "--epochs",
+    "60",
+    "--ensemble",
+    "2",
+    "--hidden",
+    "4",
+    "--harmonics",
+    "6",
+]  # = StudyConfig.quick_config
 
 
 def _report(out: Path, *extra: str) -> subprocess.CompletedProcess:
-    r = subprocess.run([sys.executable, "-m", "fourrrr.studies.report", "--quick", "--robots", "2", "--out", str(out),
-                        "--models-dir", str(out / "no-models"), "--no-progress", *extra],
-                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fourrrr.studies.report",
+            "--quick",
+            "--robots",
+            "2",
+            "--out",
+            str(out),
+            "--models-dir",
+            str(out / "no-models"),
+            "--no-progress",
+            *extra,
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     return r
 
@@ -102,14 +128,26 @@ def test_numbers_agree_with_train_residual(quick, tmp_path):
     """The featured robot's Table V is what ``train_residual.py`` prints with the same settings."""
     out, _ = quick
     study = json.loads((out / "study.json").read_text())
-    r = subprocess.run([sys.executable, str(ROOT / "training" / "train_residual.py"), *QUICK_TRAINING, "--out",
-                        str(tmp_path / "m.json"), "--no-progress"], capture_output=True, text=True, cwd=ROOT,
-                       timeout=300)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "training" / "train_residual.py"),
+            *QUICK_TRAINING,
+            "--out",
+            str(tmp_path / "m.json"),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     printed = {}
     for line in r.stdout.split("Same, as the laser tracker")[0].splitlines():
-        m = re.match(r"^(.+?)\s{2,}(-?\d+\.\d+) ~ (-?\d+\.\d+)\s+(-?\d+\.\d+) ~ (-?\d+\.\d+)\s+(\d+\.\d+)\s+(\d+\.\d+)",
-                     line)
+        m = re.match(
+            r"^(.+?)\s{2,}(-?\d+\.\d+) ~ (-?\d+\.\d+)\s+(-?\d+\.\d+) ~ (-?\d+\.\d+)\s+(\d+\.\d+)\s+(\d+\.\d+)", line
+        )
         if m and not m.group(1).startswith("paper:"):
             printed[m.group(1).strip()] = m.groups()[1:]
     from fourrrr.compensation.registry import METHODS
@@ -118,8 +156,10 @@ def test_numbers_agree_with_train_residual(quick, tmp_path):
     for key, s in study["featured"]["held_out"]["stats"].items():
         # the same digits, column by column (the worker processes run one BLAS thread, the script
         # as many as the machine has: the fits must not depend on that)
-        want = tuple(f"{s[f]:.4f}" for f in ("dx_min_mm", "dx_max_mm", "dy_min_mm", "dy_max_mm",
-                                               "dphi_abs_max_deg", "pos_rms_mm"))
+        want = tuple(
+            f"{s[f]:.4f}"
+            for f in ("dx_min_mm", "dx_max_mm", "dy_min_mm", "dy_max_mm", "dphi_abs_max_deg", "pos_rms_mm")
+        )
         assert printed[METHODS[key].table_label] == want, key
 
 
@@ -148,10 +188,16 @@ def test_interrupted_study_resumes_from_cache(quick, tmp_path):
 
 
 def test_cli_entry_point_and_bad_arguments(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "fourrrr.cli", "report", "--help"], capture_output=True, text=True,
-                       cwd=ROOT, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "fourrrr.cli", "report", "--help"], capture_output=True, text=True, cwd=ROOT, timeout=60
+    )
     assert r.returncode == 0 and "--robots" in r.stdout and "--out" in r.stdout
-    r = subprocess.run([sys.executable, "-m", "fourrrr.cli", "report", "--robots", "0", "--out", str(tmp_path / "x")],
-                       capture_output=True, text=True, cwd=ROOT, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "fourrrr.cli", "report", "--robots", "0", "--out", str(tmp_path / "x")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert r.returncode == 2 and "--robots" in r.stderr
     assert not (tmp_path / "x").exists()

@@ -33,8 +33,11 @@ def _copy_model(src: Path, dst: Path) -> None:
 
 def _sidecars(path: Path, payload: dict) -> dict:
     """The sidecars ``payload`` names, as ``write_model_file`` takes them (same bytes, same names)."""
-    return {key: (Path(name).suffix, (path.parent / name).read_bytes())
-            for key, name in payload.items() if key.endswith("_file") and key != "base_file"}
+    return {
+        key: (Path(name).suffix, (path.parent / name).read_bytes())
+        for key, name in payload.items()
+        if key.endswith("_file") and key != "base_file"
+    }
 
 
 @pytest.fixture(scope="module")
@@ -45,10 +48,33 @@ def trained(tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess]:
     base = tmp / "base.json"
     _copy_model(BASE, base)
     out = tmp / "policy.json"
-    r = subprocess.run([sys.executable, str(SCRIPT), "--total-timesteps", "250", "--learning-starts", "100",
-                        "--batch-size", "32", "--seeds", "0", "--approaches", "2", "--backend", "analytic",
-                        "--base", str(base), "--out", str(out), "--no-progress"],
-                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--total-timesteps",
+            "250",
+            "--learning-starts",
+            "100",
+            "--batch-size",
+            "32",
+            "--seeds",
+            "0",
+            "--approaches",
+            "2",
+            "--backend",
+            "analytic",
+            "--base",
+            str(base),
+            "--out",
+            str(out),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     return out, r
 
@@ -92,14 +118,34 @@ def test_policy_is_a_compensator(trained, tmp_path):
     prev = np.array([[0.0, 0.0, 0.0], [10.0, -5.0, 0.0], [-40.0, 20.0, 0.0]])
     each = comp.command_from(targets, prev)
     for i in range(3):
-        np.testing.assert_allclose(each[i], comp.command(targets[i:i + 1], previous=prev[i])[0], rtol=0, atol=1e-10)  # float32 policy: batch vs row rounding
-    np.testing.assert_allclose(comp.command_from(targets[1:], targets[:-1]), cmd[1:], rtol=0, atol=1e-10)  # float32 policy: batch vs row rounding
+        np.testing.assert_allclose(
+            each[i], comp.command(targets[i : i + 1], previous=prev[i])[0], rtol=0, atol=1e-10
+        )  # float32 policy: batch vs row rounding
+    np.testing.assert_allclose(
+        comp.command_from(targets[1:], targets[:-1]), cmd[1:], rtol=0, atol=1e-10
+    )  # float32 policy: batch vs row rounding
 
     # `fourrrr compensate` takes it like any other compensator
     tcsv, ccsv = tmp_path / "t.csv", tmp_path / "c.csv"
     tcsv.write_text("x_mm,y_mm,phi_deg\n30,0,0\n0,30,0\n-30,-30,0\n")
-    r = subprocess.run([sys.executable, "-m", "fourrrr.cli", "compensate", "--model", str(out), "--targets",
-                        str(tcsv), "-o", str(ccsv)], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "fourrrr.cli",
+            "compensate",
+            "--model",
+            str(out),
+            "--targets",
+            str(tcsv),
+            "-o",
+            str(ccsv),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert r.returncode == 0, r.stderr
     assert "rl-policy" in r.stdout and len(ccsv.read_text().strip().splitlines()) == 4
 
@@ -117,8 +163,12 @@ def test_refuses_changed_weights_or_base(trained, tmp_path):
     original = base.read_bytes()
     kind, payload = read_model_file(base)
     # the same model retrained under other library versions: still the policy's base
-    write_model_file(base, kind, {**payload, "versions": {**payload["versions"], "torch": "9.9.9"}},
-                     sidecars=_sidecars(base, payload))
+    write_model_file(
+        base,
+        kind,
+        {**payload, "versions": {**payload["versions"], "torch": "9.9.9"}},
+        sidecars=_sidecars(base, payload),
+    )
     load(policy)
     # another model (here: its other working mode): refused
     write_model_file(base, kind, {**payload, "mode": -1}, sidecars=_sidecars(base, payload))
@@ -144,8 +194,10 @@ def test_refuses_changed_weights_or_base(trained, tmp_path):
 
 
 def test_import_fourrrr_does_not_import_sb3():
-    code = ("import sys, fourrrr, fourrrr.compensation, fourrrr.rl; "
-            "assert 'stable_baselines3' not in sys.modules, 'SB3 imported'")
+    code = (
+        "import sys, fourrrr, fourrrr.compensation, fourrrr.rl; "
+        "assert 'stable_baselines3' not in sys.modules, 'SB3 imported'"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 0, r.stderr
 
@@ -172,7 +224,7 @@ def test_parallel_seeds_equal_sequential(tmp_path):
     kw = dict(base_file=BASE, seeds=(0, 1), approaches=1, config=cfg, quiet=True)
     one = rl.run_study(out=tmp_path / "a.json", workers=1, **kw)
     two = rl.run_study(out=tmp_path / "b.json", workers=2, **kw)
-    for a, b in zip(one.per_seed, two.per_seed):
+    for a, b in zip(one.per_seed, two.per_seed, strict=False):
         assert a["policy_true"] == b["policy_true"] and a["base_true"] == b["base_true"]
     # same seed, same actor weights file (the zips differ only in SB3's wall-clock bookkeeping)
     pa, pb = (json.loads((tmp_path / f"{n}.json").read_text())["payload"] for n in ("a", "b"))
@@ -184,9 +236,21 @@ def test_parallel_seeds_equal_sequential(tmp_path):
 
 
 def test_missing_base_is_one_line(tmp_path):
-    r = subprocess.run([sys.executable, str(SCRIPT), "--base", str(tmp_path / "none.json"), "--out",
-                        str(tmp_path / "p.json"), "--no-progress"], capture_output=True, text=True, cwd=ROOT,
-                       timeout=60)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(SCRIPT),
+            "--base",
+            str(tmp_path / "none.json"),
+            "--out",
+            str(tmp_path / "p.json"),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
     assert r.returncode == 2 and r.stderr.strip().count("\n") == 0 and "none.json" in r.stderr
     assert not (tmp_path / "p.json").exists()
 
@@ -202,9 +266,18 @@ def test_policy_correction_fades_out_beyond_its_training_domain():
 
     base = GeometricCompensator(Geometry.nominal())
     comp = RLCompensator(FullAction(), base, 1e-4, {"env_options": {"workspace_half_width_mm": 60.0}})
-    t = np.array([[0.0, 0.0, 0.0], [60.0, -59.0, 0.0], [-61.5, 0.0, 0.0], [0.0, 60.0 + POLICY_DOMAIN_RAMP_MM, 0.0],
-                  [70.0, 0.0, 0.0], [10.0, 10.0, np.radians(0.005)], [10.0, 10.0, np.radians(0.06)],
-                  [10.0, 10.0, np.radians(2.0)]])
+    t = np.array(
+        [
+            [0.0, 0.0, 0.0],
+            [60.0, -59.0, 0.0],
+            [-61.5, 0.0, 0.0],
+            [0.0, 60.0 + POLICY_DOMAIN_RAMP_MM, 0.0],
+            [70.0, 0.0, 0.0],
+            [10.0, 10.0, np.radians(0.005)],
+            [10.0, 10.0, np.radians(0.06)],
+            [10.0, 10.0, np.radians(2.0)],
+        ]
+    )
     corr = (comp.command_from(t, np.zeros_like(t)) - base.command(t)) / 1e-4
     np.testing.assert_allclose(corr, np.outer([1.0, 1.0, 0.5, 0.0, 0.0, 1.0, 0.5, 0.0], np.ones(4)), atol=1e-9)
     # and a move that starts outside the square fades the same way
@@ -216,6 +289,7 @@ def test_policy_correction_fades_out_beyond_its_training_domain():
 
 # --- the algorithm registry --------------------------------------------------------------------
 
+
 def test_a_registered_algorithm_trains(monkeypatch):
     """Adding an algorithm is one line: an alias of SAC trains, and, being of the SAC family, with the
     error-model critic."""
@@ -225,8 +299,16 @@ def test_a_registered_algorithm_trains(monkeypatch):
     from fourrrr.rl import parts
 
     monkeypatch.setitem(rl.ALGOS, "TINYSAC", SAC)
-    cfg = rl.TrainConfig(algorithm="tinysac", total_timesteps=40, learning_starts=20, batch_size=16,
-                         episode_length=10, hindsight_copies=1, backend="analytic", progress=False)
+    cfg = rl.TrainConfig(
+        algorithm="tinysac",
+        total_timesteps=40,
+        learning_starts=20,
+        batch_size=16,
+        episode_length=10,
+        hindsight_copies=1,
+        backend="analytic",
+        progress=False,
+    )
     model, _, info = rl.train(BASE, cfg)
     assert isinstance(model, parts.ErrorModelSAC) and info["steps"] == 40
 
@@ -251,6 +333,7 @@ def test_an_unknown_algorithm_is_an_input_error():
 
 
 # --- the rl-zoo hyperparameter file ---------------------------------------------------------------
+
 
 def test_rl_zoo_hyperparameters_are_the_training_defaults():
     yaml = pytest.importorskip("yaml")
@@ -279,6 +362,7 @@ def test_rl_zoo_hyperparameters_are_the_training_defaults():
 
 # --- layering ---------------------------------------------------------------------------------------
 
+
 def test_the_library_never_imports_the_env_package():
     """fourrrr_env sits above the library: no module of fourrrr imports it (the env is registered and
     made by its entry-point string)."""
@@ -287,7 +371,12 @@ def test_the_library_never_imports_the_env_package():
     offenders = []
     for path in sorted((ROOT / "src" / "fourrrr").rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else \
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            names = (
+                [a.name for a in node.names]
+                if isinstance(node, ast.Import)
+                else [node.module or ""]
+                if isinstance(node, ast.ImportFrom)
+                else []
+            )
             offenders += [f"{path.relative_to(ROOT)}:{node.lineno}" for n in names if n.split(".")[0] == "fourrrr_env"]
     assert not offenders, offenders

@@ -32,11 +32,16 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("stable_baselines3")
 
 from fourrrr.cli import main  # noqa: E402
-from fourrrr.compensation import (GeometricCompensator, ModelFileError, load, read_model_file,  # noqa: E402
-                                  write_model_file)
+from fourrrr.compensation import (  # noqa: E402
+    GeometricCompensator,
+    ModelFileError,
+    load,
+    read_model_file,
+    write_model_file,
+)
+from fourrrr.measure import TEST_POINTS  # noqa: E402
 from fourrrr.model.geometry import Geometry  # noqa: E402
 from fourrrr.model.kinematics import WorkspaceError  # noqa: E402
-from fourrrr.measure import TEST_POINTS  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
@@ -76,7 +81,9 @@ def _crafted_zip(zdata: bytes, target: Path, hostile: str) -> bytes:
             body = src.read(item.filename)
             if hostile == "cloudpickle-in-data" and item.filename == "data":
                 data = json.loads(body)
-                data["observation_space"][":serialized:"] = base64.b64encode(pickle.dumps(_CreatesFile(target))).decode()
+                data["observation_space"][":serialized:"] = base64.b64encode(
+                    pickle.dumps(_CreatesFile(target))
+                ).decode()
                 body = json.dumps(data).encode()
             elif hostile == "pickle-in-policy.pth" and item.filename == "policy.pth":
                 buf = io.BytesIO()
@@ -98,15 +105,26 @@ def _rewrite(policy: Path, payload: dict, sidecars: dict | None = None) -> None:
 
 def _targets_csv(tmp_path: Path, rows: np.ndarray) -> Path:
     p = tmp_path / "targets.csv"
-    p.write_text("x_mm,y_mm,phi_deg\n" + "".join(f"{float(x)!r},{float(y)!r},{float(np.degrees(phi))!r}\n" for x, y, phi in rows))
+    p.write_text(
+        "x_mm,y_mm,phi_deg\n" + "".join(f"{float(x)!r},{float(y)!r},{float(np.degrees(phi))!r}\n" for x, y, phi in rows)
+    )
     return p
 
 
 def _compensate(tmp_path: Path, policy: Path, capsys, rows: np.ndarray = TEST_POINTS) -> tuple[int, str]:
     """``fourrrr compensate`` (its main, in this process): exit code and stderr."""
     capsys.readouterr()
-    rc = main(["compensate", "--model", str(policy), "--targets", str(_targets_csv(tmp_path, rows)),
-               "-o", str(tmp_path / "commands.csv")])
+    rc = main(
+        [
+            "compensate",
+            "--model",
+            str(policy),
+            "--targets",
+            str(_targets_csv(tmp_path, rows)),
+            "-o",
+            str(tmp_path / "commands.csv"),
+        ]
+    )
     return rc, capsys.readouterr().err
 
 
@@ -116,6 +134,7 @@ def _one_line_refusal(text: str) -> None:
 
 
 # --- (a) nothing a policy file names is unpickled ------------------------------------------------
+
 
 @pytest.mark.parametrize("hostile", ["cloudpickle-in-data", "pickle-in-policy.pth"])
 @pytest.mark.parametrize("place", ["zip_file", "training_zip_file", "weights_file", "base_file"])
@@ -189,16 +208,19 @@ def test_a_pickled_weights_file_is_refused_in_one_line_of_ours(tmp_path, capsys)
 def test_a_commanding_a_policy_imports_no_sb3(tmp_path):
     policy = _shipped_copy(tmp_path)
     csv = _targets_csv(tmp_path, TEST_POINTS)
-    code = ("import sys; from fourrrr.cli import main; "
-            f"rc = main(['compensate', '--model', {str(policy)!r}, '--targets', {str(csv)!r}, '-o', "
-            f"{str(tmp_path / 'c.csv')!r}]); "
-            "assert rc == 0, rc; assert 'stable_baselines3' not in sys.modules, 'SB3 imported'")
+    code = (
+        "import sys; from fourrrr.cli import main; "
+        f"rc = main(['compensate', '--model', {str(policy)!r}, '--targets', {str(csv)!r}, '-o', "
+        f"{str(tmp_path / 'c.csv')!r}]); "
+        "assert rc == 0, rc; assert 'stable_baselines3' not in sys.modules, 'SB3 imported'"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert len((tmp_path / "c.csv").read_text().strip().splitlines()) == 1 + len(TEST_POINTS)
 
 
 # --- (b) the exported actor is SB3's predict -------------------------------------------------------
+
 
 def _grid(side: int = 25, half_width_mm: float = 60.0) -> np.ndarray:
     g = np.linspace(-half_width_mm, half_width_mm, side)
@@ -252,8 +274,13 @@ def test_b_fresh_models_predict_as_sb3(algorithm, activation):
     obs = np.random.default_rng(1).uniform(-1, 1, (2000, 10)).astype(np.float32)
     for low, high in ((-1.0, 1.0), (-2.0, 0.5)):  # SAC / TD3 unscale, PPO clips: also off [-1, 1]
         act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[activation]
-        model = rl.algorithm_class(algorithm)("MlpPolicy", _BoxEnv(low, high).env, seed=3, device="cpu",
-                                              policy_kwargs={"net_arch": [32, 16, 8], "activation_fn": act})
+        model = rl.algorithm_class(algorithm)(
+            "MlpPolicy",
+            _BoxEnv(low, high).env,
+            seed=3,
+            device="cpu",
+            policy_kwargs={"net_arch": [32, 16, 8], "activation_fn": act},
+        )
         with torch.no_grad():  # outputs well past the bounds, so that squashing and clipping matter
             for p in model.policy.parameters():
                 p.mul_(4.0)
@@ -279,11 +306,18 @@ def _small_policy(tmp_path: Path, algorithm: str = "SAC", seed: int = 0) -> tupl
     """An untrained SB3 model on the nominal geometry, saved as a policy file: (JSON, model)."""
     from fourrrr import rl
 
-    model = rl.algorithm_class(algorithm)("MlpPolicy", _BoxEnv().env, seed=seed, device="cpu",
-                                          policy_kwargs={"net_arch": [16, 16]})
+    model = rl.algorithm_class(algorithm)(
+        "MlpPolicy", _BoxEnv().env, seed=seed, device="cpu", policy_kwargs={"net_arch": [16, 16]}
+    )
     path = tmp_path / "policy.json"
-    rl.save_policy(model, path, base_file=_geometric_base(tmp_path), algorithm=algorithm, action_scale_rad=3e-4,
-                   extra={"env_options": {"workspace_half_width_mm": 60.0}})
+    rl.save_policy(
+        model,
+        path,
+        base_file=_geometric_base(tmp_path),
+        algorithm=algorithm,
+        action_scale_rad=3e-4,
+        extra={"env_options": {"workspace_half_width_mm": 60.0}},
+    )
     return path, model
 
 
@@ -310,10 +344,12 @@ def test_b_a_replaced_policy_is_whole(tmp_path):
     assert np.any(after != before)
     _, payload = read_model_file(second)
     assert sorted(p.name for p in tmp_path.glob("policy*")) == sorted(
-        ["policy.json", payload["weights_file"], payload["training_zip_file"]])
+        ["policy.json", payload["weights_file"], payload["training_zip_file"]]
+    )
 
 
 # --- (c) the schema ----------------------------------------------------------------------------
+
 
 def _set(doc: dict, dotted: str, value) -> None:
     *path, last = dotted.split(".")
@@ -332,7 +368,7 @@ SCHEMA_CASES = [
     ("action_scale_rad", 1.0, "action_scale_rad"),
     ("architecture", _DELETE, "architecture"),
     ("weights_sha256", _DELETE, "weights_sha256"),
-    ("architecture.hidden", [10 ** 9], "architecture.hidden[0]"),
+    ("architecture.hidden", [10**9], "architecture.hidden[0]"),
     ("architecture.hidden", [16] * 100, "architecture.hidden"),
     ("architecture.activation", "sigmoid", "architecture.activation"),
     ("architecture.obs_size", "10", "architecture.obs_size"),
@@ -362,7 +398,7 @@ def test_c_schema_refuses_in_one_line(tmp_path, field, value, named):
 def test_c_cli_exit_2_for_a_huge_layer_and_nan(tmp_path, capsys):
     path, _ = _small_policy(tmp_path)
     _, payload = read_model_file(path)
-    payload["architecture"]["hidden"] = [10 ** 9, 16]
+    payload["architecture"]["hidden"] = [10**9, 16]
     _rewrite(path, payload)
     rc, err = _compensate(tmp_path, path, capsys)
     assert rc == 2 and "architecture.hidden[0]" in err and err.count("\n") == 1, err
@@ -418,6 +454,7 @@ def test_c_changed_weights_or_base_are_refused(tmp_path):
 
 
 # --- (d) rows ------------------------------------------------------------------------------------
+
 
 class _SubsetBase:
     """A base that, like the residual MLP's fallback, commands some rows as a subset and so numbers
@@ -496,9 +533,16 @@ def test_c_base_resaved_under_another_name_is_still_the_base(tmp_path):
 def test_c_save_writes_nothing_load_would_refuse(tmp_path):
     from fourrrr import rl
 
-    model = rl.algorithm_class("SAC")("MlpPolicy", _BoxEnv().env, seed=0, device="cpu",
-                                      policy_kwargs={"net_arch": [16, 16]})
+    model = rl.algorithm_class("SAC")(
+        "MlpPolicy", _BoxEnv().env, seed=0, device="cpu", policy_kwargs={"net_arch": [16, 16]}
+    )
     with pytest.raises(ModelFileError, match="env_options.workspace_half_width_mm"):
-        rl.save_policy(model, tmp_path / "p.json", base_file=_geometric_base(tmp_path), algorithm="SAC",
-                       action_scale_rad=3e-4, extra={"env_options": {"workspace_half_width_mm": -1.0}})
+        rl.save_policy(
+            model,
+            tmp_path / "p.json",
+            base_file=_geometric_base(tmp_path),
+            algorithm="SAC",
+            action_scale_rad=3e-4,
+            extra={"env_options": {"workspace_half_width_mm": -1.0}},
+        )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["base.json"]

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fourrrr.calibration.sensitivity import figures, gesi, plot_gesi, workspace_grid
 from fourrrr.cli import main
 from fourrrr.model.geometry import CHAIN_PARAMS, PARAM_NAMES, Geometry
-from fourrrr.calibration.sensitivity import figures, gesi, plot_gesi, workspace_grid
 
 
 @pytest.fixture(scope="module")

@@ -13,11 +13,11 @@ import pytest
 import fourrrr.robots.pymunk_robot as sim
 from fourrrr import WorkspaceError
 from fourrrr.measure.cell import SimulatedCell
-from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry, random_errors
 from fourrrr.model import chain_state, forward, inverse, servo_jacobian
+from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
-from fourrrr.robots.presets import robot_spec
 from fourrrr.robots.analytic import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, MoveError, Robot, follower_tension
+from fourrrr.robots.presets import robot_spec
 from fourrrr.robots.pymunk_robot import PymunkRobot, SimulationError
 
 TOL_XY_MM = 1e-4  # SPEC §5
@@ -36,8 +36,9 @@ def _command(g: Geometry, pose) -> np.ndarray:
 def _noisy() -> NonGeometric:
     amp = np.full((N_CHAINS, 2), 2e-5)
     phase = np.arange(2 * N_CHAINS, dtype=float).reshape(N_CHAINS, 2)
-    return NonGeometric(transmission_amp_rad=amp, transmission_phase_rad=phase, servo_noise_rad=2e-5,
-                        clearance_mm=0.003)
+    return NonGeometric(
+        transmission_amp_rad=amp, transmission_phase_rad=phase, servo_noise_rad=2e-5, clearance_mm=0.003
+    )
 
 
 def test_follows_robot_protocol():
@@ -266,8 +267,14 @@ def _robot_state(robot) -> tuple:
     state = (robot.pose.tolist(), robot.servo_torques_Nm.tolist(), robot._rng.bit_generator.state)
     if isinstance(robot, PymunkRobot):
         alpha, theta = robot.link_angles()
-        state += (robot.last_settle, alpha.tolist(), theta.tolist(), robot.joint_gaps_mm(),
-                  robot.pin_sides.tolist(), robot.rest_angles.tolist())
+        state += (
+            robot.last_settle,
+            alpha.tolist(),
+            theta.tolist(),
+            robot.joint_gaps_mm(),
+            robot.pin_sides.tolist(),
+            robot.rest_angles.tolist(),
+        )
     return state
 
 
@@ -310,8 +317,12 @@ def test_unreachable_move_spends_no_noise_draw(cls):
         robot.move(a + np.array([-1.0, -1.0, 1.0, 1.0]))
     assert isinstance(info.value, MoveError) and info.value.chain in (1, 2, 3, 4)
     copy = pickle.loads(pickle.dumps(info.value))  # a vector env's worker sends it to the main process
-    assert (type(copy), str(copy), copy.chain, copy.index) == (type(info.value), str(info.value), info.value.chain,
-                                                               info.value.index)
+    assert (type(copy), str(copy), copy.chain, copy.index) == (
+        type(info.value),
+        str(info.value),
+        info.value.chain,
+        info.value.index,
+    )
     _next_moves_equal(robot, twin)
 
 

@@ -124,8 +124,11 @@ def test_entries_of_the_wrong_shape_are_recomputed_not_crashed_on(clean, tmp_pat
 
     def damage(cache):
         _edit(_entry(cache, "robot-0"), lambda r: r.pop("iso9283"), fix_checksum=True)
-        _edit(_entry(cache, "robot-featured"),
-              lambda r: r["story"]["stats"]["paper"].__setitem__("pos_rms_mm", "0.01"), fix_checksum=True)
+        _edit(
+            _entry(cache, "robot-featured"),
+            lambda r: r["story"]["stats"]["paper"].__setitem__("pos_rms_mm", "0.01"),
+            fix_checksum=True,
+        )
 
     got, err, out = _rerun(clean, tmp_path, capsys, damage)
     warned = _warnings(err)

@@ -14,13 +14,23 @@ pytest.importorskip("tyro")
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "training" / "train_residual.py"
-TINY = ["--backend", "analytic", "--epochs", "60", "--ensemble", "2", "--hidden", "4", "--harmonics", "6",
-        "--no-progress"]
+TINY = [
+    "--backend",
+    "analytic",
+    "--epochs",
+    "60",
+    "--ensemble",
+    "2",
+    "--hidden",
+    "4",
+    "--harmonics",
+    "6",
+    "--no-progress",
+]
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, cwd=ROOT,
-                          timeout=120)
+    return subprocess.run([sys.executable, str(SCRIPT), *args], capture_output=True, text=True, cwd=ROOT, timeout=120)
 
 
 def test_story_then_csv_and_same_bytes(tmp_path):
@@ -37,8 +47,12 @@ def test_story_then_csv_and_same_bytes(tmp_path):
     assert h(weights(out1)[0]) == h(weights(out2)[0])
 
     csv = tmp_path / "lab.csv"
-    subprocess.run([sys.executable, "-m", "fourrrr.cli", "measure", "-o", str(csv), "--backend", "analytic",
-                    "--no-progress"], check=True, cwd=ROOT, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "fourrrr.cli", "measure", "-o", str(csv), "--backend", "analytic", "--no-progress"],
+        check=True,
+        cwd=ROOT,
+        capture_output=True,
+    )
     r = _run(*TINY, "--measurements", str(csv), "--out", str(tmp_path / "lab.json"))
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "lab.json").exists()
@@ -65,8 +79,12 @@ def test_malformed_csv_is_one_line_and_writes_nothing(tmp_path):
 def lab_lines(tmp_path_factory) -> list[str]:
     """A clean 48-pose campaign CSV of the embedded robot (analytic backend), as lines."""
     csv = tmp_path_factory.mktemp("lab") / "lab.csv"
-    subprocess.run([sys.executable, "-m", "fourrrr.cli", "measure", "-o", str(csv), "--backend", "analytic",
-                    "--no-progress"], check=True, cwd=ROOT, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "fourrrr.cli", "measure", "-o", str(csv), "--backend", "analytic", "--no-progress"],
+        check=True,
+        cwd=ROOT,
+        capture_output=True,
+    )
     return csv.read_text().splitlines()
 
 
@@ -85,7 +103,7 @@ def _refused(tmp_path: Path, *args: str) -> str:
 @pytest.mark.parametrize("rows", [1, 19])
 def test_too_few_poses_are_refused(tmp_path, lab_lines, rows):
     csv = tmp_path / "few.csv"
-    csv.write_text("\n".join(lab_lines[:rows + 1]) + "\n")
+    csv.write_text("\n".join(lab_lines[: rows + 1]) + "\n")
     err = _refused(tmp_path, "--measurements", str(csv))
     assert f"{csv}: {rows} pose" in err and "fewer than the 20 identifiable parameters" in err
     assert "at least 20 poses" in err

@@ -247,20 +247,47 @@ class FourRRREnv(Rendering, ReplayPickling, gym.Env):
     # in this process (no "human" without a display), which is what the env checkers try.
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
-    def __init__(self, preset: str = "paper", backend: str = "pymunk", randomize: str = "none",
-                 geometry: Geometry | None = None, nongeometric: bool = True, tracker_noise: bool = True,
-                 episode_length: int = EPISODE_LENGTH, action_scale_rad: float = DEFAULT_ACTION_SCALE_RAD,
-                 base_compensator: Compensator | str | os.PathLike | None = None,
-                 workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM, phi_half_range_deg: float = 0.0,
-                 reward_scale_mm: float = DEFAULT_REWARD_SCALE_MM, preload_penalty: float = 0.0,
-                 reward_shape: str = "linear", cell: RobotCell | None = None, render_mode: str | None = None,
-                 render_error_gain: float = RENDER_ERROR_GAIN, render_size_px: int = RENDER_SIZE_PX):
+    def __init__(
+        self,
+        preset: str = "paper",
+        backend: str = "pymunk",
+        randomize: str = "none",
+        geometry: Geometry | None = None,
+        nongeometric: bool = True,
+        tracker_noise: bool = True,
+        episode_length: int = EPISODE_LENGTH,
+        action_scale_rad: float = DEFAULT_ACTION_SCALE_RAD,
+        base_compensator: Compensator | str | os.PathLike | None = None,
+        workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM,
+        phi_half_range_deg: float = 0.0,
+        reward_scale_mm: float = DEFAULT_REWARD_SCALE_MM,
+        preload_penalty: float = 0.0,
+        reward_shape: str = "linear",
+        cell: RobotCell | None = None,
+        render_mode: str | None = None,
+        render_error_gain: float = RENDER_ERROR_GAIN,
+        render_size_px: int = RENDER_SIZE_PX,
+    ):
         self._init_kwargs = dict(
-            preset=preset, backend=backend, randomize=randomize, geometry=geometry, nongeometric=nongeometric,
-            tracker_noise=tracker_noise, episode_length=episode_length, action_scale_rad=action_scale_rad,
-            base_compensator=base_compensator, workspace_half_width_mm=workspace_half_width_mm,
-            phi_half_range_deg=phi_half_range_deg, reward_scale_mm=reward_scale_mm, preload_penalty=preload_penalty,
-            reward_shape=reward_shape, cell=cell, render_mode=render_mode, render_error_gain=render_error_gain, render_size_px=render_size_px)
+            preset=preset,
+            backend=backend,
+            randomize=randomize,
+            geometry=geometry,
+            nongeometric=nongeometric,
+            tracker_noise=tracker_noise,
+            episode_length=episode_length,
+            action_scale_rad=action_scale_rad,
+            base_compensator=base_compensator,
+            workspace_half_width_mm=workspace_half_width_mm,
+            phi_half_range_deg=phi_half_range_deg,
+            reward_scale_mm=reward_scale_mm,
+            preload_penalty=preload_penalty,
+            reward_shape=reward_shape,
+            cell=cell,
+            render_mode=render_mode,
+            render_error_gain=render_error_gain,
+            render_size_px=render_size_px,
+        )
         check_options(**self._init_kwargs)
 
         if not display_available():
@@ -302,8 +329,14 @@ class FourRRREnv(Rendering, ReplayPickling, gym.Env):
         self._figure = None
 
     def _build_cell(self, robot_seed: int | None) -> RobotCell:
-        return build_cell(self.preset, self.backend, robot_seed=robot_seed, geometry=self._fixed_geometry,
-                          nongeometric=self.nongeometric, tracker_noise=self.tracker_noise)
+        return build_cell(
+            self.preset,
+            self.backend,
+            robot_seed=robot_seed,
+            geometry=self._fixed_geometry,
+            nongeometric=self.nongeometric,
+            tracker_noise=self.tracker_noise,
+        )
 
     def base_commands(self, targets: npt.ArrayLike) -> FloatArray:
         """Base compensator's commands for targets (n, 3) [mm, mm, rad] -> (n, 4) [rad]."""
@@ -335,11 +368,11 @@ class FourRRREnv(Rendering, ReplayPickling, gym.Env):
     def _start_episode(self) -> dict[str, Any]:
         rng = self.np_random
         if self.randomize == "geometry":
-            self._robot_seed = int(rng.integers(0, 2 ** 31 - 1))
+            self._robot_seed = int(rng.integers(0, 2**31 - 1))
             self.cell = self._build_cell(self._robot_seed)
         else:
             self._robot_seed = -1
-        cell_seed = int(rng.integers(0, 2 ** 63 - 1))
+        cell_seed = int(rng.integers(0, 2**63 - 1))
         n = self.episode_length + 1
         hw = self.workspace_half_width_mm
         xy = rng.uniform(-hw, hw, size=(n, 2))
@@ -352,8 +385,10 @@ class FourRRREnv(Rendering, ReplayPickling, gym.Env):
         self.cell.reset(cell_seed)
         info = self._move(HOME_POSE, self._home_cmd, np.zeros(N_CHAINS))
         if self.preload_penalty > 0 and not np.all(np.isfinite(info["servo_torques_Nm"])):
-            raise InputError(f"preload_penalty = {self.preload_penalty:g} needs servo torques, and the cell "
-                             f"{type(self.cell).__name__} does not report servo_torques_Nm")
+            raise InputError(
+                f"preload_penalty = {self.preload_penalty:g} needs servo torques, and the cell "
+                f"{type(self.cell).__name__} does not report servo_torques_Nm"
+            )
         return info
 
     def _check_action(self, action: Any) -> npt.NDArray[np.float64]:
@@ -383,8 +418,9 @@ class FourRRREnv(Rendering, ReplayPickling, gym.Env):
         reward = self.reward_for(info["measured_pose"], info["target_pose"], info)
         return float(reward), info
 
-    def reward_for(self, measured_pose: npt.ArrayLike, target_pose: npt.ArrayLike,
-                       info: dict[str, Any] | None = None) -> npt.NDArray[np.float64]:
+    def reward_for(
+        self, measured_pose: npt.ArrayLike, target_pose: npt.ArrayLike, info: dict[str, Any] | None = None
+    ) -> npt.NDArray[np.float64]:
         """The reward of Rewards for a measured pose ``measured_pose`` and a target ``target_pose``,
         both (..., 3) [mm, mm, rad]; shape (...). ``info``: the step's info (its
         ``preload_torque_Nm`` for ``preload_penalty``; needed only when that is > 0).
@@ -421,8 +457,10 @@ class FourRRREnv(Rendering, ReplayPickling, gym.Env):
             m1, m2 = self.cell.move(cmd)
         except BaseException as exc:
             if not restores_failed_move(self.cell):
-                self._failure = (f"the last move failed ({type(exc).__name__}: {exc}) and the cell "
-                                 f"{type(self.cell).__name__} does not say it restores a failed move")
+                self._failure = (
+                    f"the last move failed ({type(exc).__name__}: {exc}) and the cell "
+                    f"{type(self.cell).__name__} does not say it restores a failed move"
+                )
             raise
         try:
             return self._moved(target, base_cmd, correction, cmd, m1, m2)
@@ -430,16 +468,31 @@ class FourRRREnv(Rendering, ReplayPickling, gym.Env):
             self._failure = f"the cell's result of the last move was refused ({type(exc).__name__}: {exc})"
             raise
 
-    def _moved(self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray, cmd: FloatArray,
-               m1: Any, m2: Any) -> dict[str, Any]:
+    def _moved(
+        self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray, cmd: FloatArray, m1: Any, m2: Any
+    ) -> dict[str, Any]:
         """The info of a move to ``cmd`` (4,) [rad] measured at ``m1``, ``m2`` (2,) [mm]; keeps it for render."""
         true_pose = optional_attribute(self.cell, "true_pose", (3,))
-        info = step_info(step=self._t, target=target, previous=HOME_POSE if self._t == 0 else self._targets[self._t - 1],
-                         base_cmd=base_cmd, correction=correction, cmd=cmd, m1=m1, m2=m2, true_pose=true_pose,
-                         torques=optional_attribute(self.cell, "servo_torques_Nm", (N_CHAINS,)),
-                         model_geometry=self.model_geometry, robot_seed=self._robot_seed)
-        self._last = {"target": np.array(target, dtype=np.float64), "measured": info["measured_pose"].copy(),
-                      "true_pose": None if true_pose is None else true_pose.copy(), "info": dict(info)}
+        info = step_info(
+            step=self._t,
+            target=target,
+            previous=HOME_POSE if self._t == 0 else self._targets[self._t - 1],
+            base_cmd=base_cmd,
+            correction=correction,
+            cmd=cmd,
+            m1=m1,
+            m2=m2,
+            true_pose=true_pose,
+            torques=optional_attribute(self.cell, "servo_torques_Nm", (N_CHAINS,)),
+            model_geometry=self.model_geometry,
+            robot_seed=self._robot_seed,
+        )
+        self._last = {
+            "target": np.array(target, dtype=np.float64),
+            "measured": info["measured_pose"].copy(),
+            "true_pose": None if true_pose is None else true_pose.copy(),
+            "info": dict(info),
+        }
         return info
 
     def _observation(self) -> npt.NDArray[np.float32]:

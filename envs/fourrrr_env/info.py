@@ -19,14 +19,29 @@ FloatArray = npt.NDArray[np.float64]
 
 def _error_entries(prefix: str, err: FloatArray) -> dict[str, float]:
     """x, y, |xy| [mm] and phi [deg] entries of a pose error (3,) [mm, mm, rad]."""
-    return {f"{prefix}_error_x_mm": float(err[0]), f"{prefix}_error_y_mm": float(err[1]),
-            f"{prefix}_error_mm": float(math.hypot(err[0], err[1])),
-            f"{prefix}_error_phi_deg": float(math.degrees(err[2]))}
+    return {
+        f"{prefix}_error_x_mm": float(err[0]),
+        f"{prefix}_error_y_mm": float(err[1]),
+        f"{prefix}_error_mm": float(math.hypot(err[0], err[1])),
+        f"{prefix}_error_phi_deg": float(math.degrees(err[2])),
+    }
 
 
-def step_info(*, step: int, target: FloatArray, previous: FloatArray, base_cmd: FloatArray, correction: FloatArray,
-              cmd: FloatArray, m1: Any, m2: Any, true_pose: FloatArray | None, torques: FloatArray | None,
-              model_geometry: Geometry, robot_seed: int) -> dict[str, Any]:
+def step_info(
+    *,
+    step: int,
+    target: FloatArray,
+    previous: FloatArray,
+    base_cmd: FloatArray,
+    correction: FloatArray,
+    cmd: FloatArray,
+    m1: Any,
+    m2: Any,
+    true_pose: FloatArray | None,
+    torques: FloatArray | None,
+    model_geometry: Geometry,
+    robot_seed: int,
+) -> dict[str, Any]:
     """The info of a move to ``target`` (3,) from ``previous`` (3,) [mm, mm, rad] at ``cmd`` (4,) [rad],
     measured at ``m1``, ``m2`` (2,) [mm]; ``true_pose`` (3,) and ``torques`` (4,) [N·m] when the cell
     tells them (else NaN entries). The preload is the torque along the null vector of Jᵀ of the

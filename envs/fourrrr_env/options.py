@@ -42,10 +42,25 @@ def display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def check_options(*, preset: str, backend: str, randomize: str, geometry: Any, cell: Any, episode_length: Any,
-                  action_scale_rad: float, reward_scale_mm: float, workspace_half_width_mm: float,
-                  phi_half_range_deg: float, preload_penalty: float, reward_shape: str, render_mode: str | None,
-                  render_error_gain: float, render_size_px: Any, **_: Any) -> None:
+def check_options(
+    *,
+    preset: str,
+    backend: str,
+    randomize: str,
+    geometry: Any,
+    cell: Any,
+    episode_length: Any,
+    action_scale_rad: float,
+    reward_scale_mm: float,
+    workspace_half_width_mm: float,
+    phi_half_range_deg: float,
+    preload_penalty: float,
+    reward_shape: str,
+    render_mode: str | None,
+    render_error_gain: float,
+    render_size_px: Any,
+    **_: Any,
+) -> None:
     """Refuse a bad combination of ``FourRRREnv`` arguments (InputError, or TypeError for a wrong type)."""
     if preset not in PRESETS:
         raise InputError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
@@ -63,8 +78,9 @@ def check_options(*, preset: str, backend: str, randomize: str, geometry: Any, c
         raise TypeError(f"geometry: expected a fourrrr.Geometry, got {type(geometry).__name__}")
     if cell is not None:
         if not isinstance(cell, RobotCell):
-            raise TypeError(f"cell: expected a fourrrr.measure.cell.RobotCell (with move() and reset()), "
-                            f"got {type(cell).__name__}")
+            raise TypeError(
+                f"cell: expected a fourrrr.measure.cell.RobotCell (with move() and reset()), got {type(cell).__name__}"
+            )
         if randomize != "none" or geometry is not None:
             raise InputError("cell is a given robot: randomize and geometry do not apply to it")
     if isinstance(episode_length, bool) or int(episode_length) != episode_length or episode_length < 1:
@@ -73,8 +89,10 @@ def check_options(*, preset: str, backend: str, randomize: str, geometry: Any, c
         if not (np.isfinite(v) and v > 0):
             raise InputError(f"{name} must be finite and > 0, got {v!r}")
     if not (np.isfinite(workspace_half_width_mm) and 0 < workspace_half_width_mm <= MAX_WORKSPACE_HALF_WIDTH_MM):
-        raise InputError(f"workspace_half_width_mm must be in (0, {MAX_WORKSPACE_HALF_WIDTH_MM:g}] mm, "
-                         f"got {workspace_half_width_mm!r}")
+        raise InputError(
+            f"workspace_half_width_mm must be in (0, {MAX_WORKSPACE_HALF_WIDTH_MM:g}] mm, "
+            f"got {workspace_half_width_mm!r}"
+        )
     if not (np.isfinite(phi_half_range_deg) and 0 <= phi_half_range_deg <= MAX_PHI_HALF_RANGE_DEG):
         raise InputError(f"phi_half_range_deg must be in [0, {MAX_PHI_HALF_RANGE_DEG:g}]°, got {phi_half_range_deg!r}")
     for name, v in (("preload_penalty", preload_penalty), ("render_error_gain", render_error_gain)):
@@ -83,11 +101,14 @@ def check_options(*, preset: str, backend: str, randomize: str, geometry: Any, c
     if render_mode is not None and render_mode not in RENDER_MODES:
         raise InputError(f"render_mode must be None, 'rgb_array' or 'human', got {render_mode!r}")
     if render_mode == "human" and not display_available():
-        raise RuntimeError("render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is not set); "
-                           "use render_mode='rgb_array' and save or show the frames yourself")
+        raise RuntimeError(
+            "render_mode='human' needs a display (DISPLAY / WAYLAND_DISPLAY is not set); "
+            "use render_mode='rgb_array' and save or show the frames yourself"
+        )
     if int(render_size_px) != render_size_px or not MIN_RENDER_SIZE_PX <= render_size_px <= MAX_RENDER_SIZE_PX:
-        raise InputError(f"render_size_px must be an integer in [{MIN_RENDER_SIZE_PX}, {MAX_RENDER_SIZE_PX}], "
-                         f"got {render_size_px!r}")
+        raise InputError(
+            f"render_size_px must be an integer in [{MIN_RENDER_SIZE_PX}, {MAX_RENDER_SIZE_PX}], got {render_size_px!r}"
+        )
 
 
 def parse_action(action: Any) -> npt.NDArray[np.float64]:
@@ -111,13 +132,22 @@ def resolve_compensator(base: Any) -> Compensator | None:
     if isinstance(base, (str, os.PathLike)):
         return load_compensator(Path(base))
     if not callable(getattr(base, "command", None)):
-        raise TypeError(f"base_compensator: expected None, 'none', a compensator file or an object with "
-                        f"command(poses), got {type(base).__name__}")
+        raise TypeError(
+            f"base_compensator: expected None, 'none', a compensator file or an object with "
+            f"command(poses), got {type(base).__name__}"
+        )
     return base
 
 
-def build_cell(preset: str, backend: str, *, robot_seed: int | None, geometry: Geometry | None,
-               nongeometric: bool, tracker_noise: bool) -> SimulatedCell:
+def build_cell(
+    preset: str,
+    backend: str,
+    *,
+    robot_seed: int | None,
+    geometry: Geometry | None,
+    nongeometric: bool,
+    tracker_noise: bool,
+) -> SimulatedCell:
     """The simulated cell of the options: the preset's robot (``robot_seed``: a drawn one; ``geometry``:
     this true geometry instead), its non-geometric errors unless switched off, a laser tracker."""
     spec = robot_spec(preset, robot_seed)

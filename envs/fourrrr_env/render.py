@@ -44,8 +44,13 @@ def _to_px(xy: npt.ArrayLike, size: int) -> list[tuple[float, float]]:
     return [(float((p[0] + VIEW_HALF_WIDTH_MM) * s), float((VIEW_HALF_WIDTH_MM - p[1]) * s)) for p in a]
 
 
-def _arrow(draw: ImageDraw.ImageDraw, start: tuple[float, float], end: tuple[float, float],
-           color: tuple[int, int, int], width: int = 2) -> None:
+def _arrow(
+    draw: ImageDraw.ImageDraw,
+    start: tuple[float, float],
+    end: tuple[float, float],
+    color: tuple[int, int, int],
+    width: int = 2,
+) -> None:
     draw.line([start, end], fill=color, width=width)
     dx, dy = end[0] - start[0], end[1] - start[1]
     length = math.hypot(dx, dy)
@@ -58,8 +63,16 @@ def _arrow(draw: ImageDraw.ImageDraw, start: tuple[float, float], end: tuple[flo
     draw.polygon([end, left, right], fill=color)
 
 
-def draw_robot(geometry: Geometry, pose: npt.ArrayLike, target: npt.ArrayLike, *, size: int = 400,
-               gain: float = 1000.0, workspace_half_width_mm: float = 60.0, caption: str = "") -> npt.NDArray[np.uint8]:
+def draw_robot(
+    geometry: Geometry,
+    pose: npt.ArrayLike,
+    target: npt.ArrayLike,
+    *,
+    size: int = 400,
+    gain: float = 1000.0,
+    workspace_half_width_mm: float = 60.0,
+    caption: str = "",
+) -> npt.NDArray[np.uint8]:
     """The mechanism at ``pose`` with the magnified error to ``target``, shape (size, size, 3) uint8.
 
     pose, target: (3,) [mm, mm, rad]. gain: error magnification [-].
@@ -88,7 +101,7 @@ def draw_robot(geometry: Geometry, pose: npt.ArrayLike, target: npt.ArrayLike, *
             draw.ellipse([px - r, py - r, px + r, py + r], outline=_BASE, width=1)
 
     # Target: a cross, and the platform X' axis of the target.
-    (tx, ty), = _to_px(target[:2], size)
+    ((tx, ty),) = _to_px(target[:2], size)
     k = 3 * r
     draw.line([(tx - k, ty), (tx + k, ty)], fill=_TARGET, width=lw)
     draw.line([(tx, ty - k), (tx, ty + k)], fill=_TARGET, width=lw)
@@ -163,9 +176,15 @@ class Rendering:
             geometry = self.model_geometry
         last, truth = self._last, self._last["true_pose"] is not None
         text = caption(self._t, self.episode_length, last["info"], truth, self.render_error_gain)
-        return draw_robot(geometry, last["true_pose"] if truth else last["measured"], last["target"],
-                          size=self.render_size_px, gain=self.render_error_gain,
-                          workspace_half_width_mm=self.workspace_half_width_mm, caption=text)
+        return draw_robot(
+            geometry,
+            last["true_pose"] if truth else last["measured"],
+            last["target"],
+            size=self.render_size_px,
+            gain=self.render_error_gain,
+            workspace_half_width_mm=self.workspace_half_width_mm,
+            caption=text,
+        )
 
     def _show(self, frame: npt.NDArray[np.uint8]) -> None:
         if self._figure is None:

@@ -51,4 +51,3 @@ class ReplayPickling:
             self._step_checked(self._check_action(a))
             self._actions.append(a)
         self._failure = state.get("failure")
-

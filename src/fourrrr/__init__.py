@@ -1,4 +1,5 @@
 """fourrrr: calibration testbed for the 4RRR redundant planar parallel positioner."""
+
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import WorkspaceError
 

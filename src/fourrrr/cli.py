@@ -5,25 +5,30 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
-from typing import Callable
+from collections.abc import Callable
 
+from fourrrr.console import SEED, OneLineParser, counting_int, run_reporting_errors, user_errors
 from fourrrr.measure.plans import PLANS
 from fourrrr.robots.presets import PRESETS
 
-from fourrrr.console import SEED, OneLineParser, counting_int, run_reporting_errors, user_errors
-
 Handler = Callable[[argparse.Namespace], int]
 __all__ = ["build_parser", "counting_int", "main", "run_reporting_errors", "user_errors"]
+
+
 def _add_robot_args(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that builds a simulated robot."""
     p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
-    p.add_argument("--robot-seed", type=SEED, default=None,
-                   help="draw robot N of the preset's kind instead of the embedded one")
+    p.add_argument(
+        "--robot-seed", type=SEED, default=None, help="draw robot N of the preset's kind instead of the embedded one"
+    )
     p.add_argument("--seed", type=SEED, default=0, help="servo-noise and tracker-noise seed (default: 0)")
-    p.add_argument("--backend", default="pymunk", choices=("pymunk", "analytic"),
-                   help="pymunk rigid-body simulation (default) or the analytic equilibrium")
+    p.add_argument(
+        "--backend",
+        default="pymunk",
+        choices=("pymunk", "analytic"),
+        help="pymunk rigid-body simulation (default) or the analytic equilibrium",
+    )
     p.add_argument("--no-nongeometric", action="store_true", help="switch every non-geometric error off")
 
 
@@ -36,8 +41,12 @@ def _add_measure(sub) -> None:
     p = sub.add_parser("measure", help="run a laser-tracker measurement campaign and write its CSV (SPEC §6, §10)")
     _add_robot_args(p)
     p.add_argument("-o", "--output", required=True, help="measurement CSV to write")
-    p.add_argument("--plan", default="paper48", choices=PLANS,
-                   help="paper48: the paper's 48-pose grid at phi = 0 (default); varied-phi: same grid, phi ±2°")
+    p.add_argument(
+        "--plan",
+        default="paper48",
+        choices=PLANS,
+        help="paper48: the paper's 48-pose grid at phi = 0 (default); varied-phi: same grid, phi ±2°",
+    )
     p.add_argument("--no-return-home", action="store_true", help="go straight from pose to pose (no home move)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
@@ -47,11 +56,17 @@ def _add_measure(sub) -> None:
         from fourrrr.robots.presets import make_robot
 
         check_output(args.output, "measurement CSV")
-        robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
-                           nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
+        robot = make_robot(
+            args.preset,
+            backend=args.backend,
+            seed=args.seed,
+            nongeometric=not args.no_nongeometric,
+            robot_seed=args.robot_seed,
+        )
         tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
-        m = run_campaign(robot, tracker, plan(args.plan), return_home=not args.no_return_home,
-                         progress=not args.no_progress)
+        m = run_campaign(
+            robot, tracker, plan(args.plan), return_home=not args.no_return_home, progress=not args.no_progress
+        )
         write_csv(args.output, m)
         print(f"wrote {args.output}: {m.summary_line()}")
         return 0
@@ -63,19 +78,29 @@ def _add_repeatability(sub) -> None:
     """``fourrrr repeatability``: the ISO 9283 test of Table III (SPEC §7)."""
     p = sub.add_parser("repeatability", help="ISO 9283 pose repeatability, beside the paper's Table III (SPEC §7)")
     _add_robot_args(p)
-    p.add_argument("--cycles", type=counting_int(2, 10**6), default=30,
-                   help="cycles P6 -> P1 (default: 30, as the paper)")
-    p.add_argument("--sensor", default="keyence", choices=("keyence", "tracker"),
-                   help="keyence: the paper's 0.025 µm displacement sensor (default); tracker: the AT901-B")
+    p.add_argument(
+        "--cycles", type=counting_int(2, 10**6), default=30, help="cycles P6 -> P1 (default: 30, as the paper)"
+    )
+    p.add_argument(
+        "--sensor",
+        default="keyence",
+        choices=("keyence", "tracker"),
+        help="keyence: the paper's 0.025 µm displacement sensor (default); tracker: the AT901-B",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
     def handler(args) -> int:
+        from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
         from fourrrr.measure import LaserTracker
         from fourrrr.robots.presets import make_robot
-        from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
 
-        robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
-                           nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
+        robot = make_robot(
+            args.preset,
+            backend=args.backend,
+            seed=args.seed,
+            nongeometric=not args.no_nongeometric,
+            robot_seed=args.robot_seed,
+        )
         sensor = keyence_sensor(seed=[args.seed, 1]) if args.sensor == "keyence" else LaserTracker(seed=[args.seed, 1])
         result = iso9283(robot, sensor, cycles=args.cycles, progress=not args.no_progress)
         print(result.format_table(paper=True))
@@ -88,8 +113,8 @@ def _add_sensitivity(sub) -> None:
     """``fourrrr sensitivity -o DIR``: the paper's Fig. 5 and Fig. 6 GESI charts (SPEC §4)."""
 
     def handler(args: argparse.Namespace) -> int:
-        from fourrrr.io.files import check_output_folder
         from fourrrr.calibration.sensitivity import figures
+        from fourrrr.io.files import check_output_folder
 
         check_output_folder(args.output, "figure folder")
         results = figures(args.output, n_grid=args.grid, weighted=args.weighted)
@@ -99,44 +124,64 @@ def _add_sensitivity(sub) -> None:
             print()
         return 0
 
-    p = sub.add_parser("sensitivity", help="GESI error-sensitivity charts (paper Figs. 5-6)",
-                       description=_add_sensitivity.__doc__)
+    p = sub.add_parser(
+        "sensitivity", help="GESI error-sensitivity charts (paper Figs. 5-6)", description=_add_sensitivity.__doc__
+    )
     p.add_argument("-o", "--output", required=True, help="directory for gesi_fig5.png and gesi_fig6.png")
-    p.add_argument("--grid", type=counting_int(2, 1001), default=41, help="grid points per side over the 160 mm square (default 41)")
-    p.add_argument("--weighted", action="store_true",
-                   help="use the servo-weighted Je_W instead of the paper's Je")
+    p.add_argument(
+        "--grid",
+        type=counting_int(2, 1001),
+        default=41,
+        help="grid points per side over the 160 mm square (default 41)",
+    )
+    p.add_argument("--weighted", action="store_true", help="use the servo-weighted Je_W instead of the paper's Je")
     p.set_defaults(handler=handler)
 
 
 def _add_calibrate(sub) -> None:
     from fourrrr.compensation.registry import DEFAULT_CALIBRATION, METHODS, calibration_methods
 
-    p = sub.add_parser("calibrate", help="identify the geometry from a measurement CSV and write a compensator",
-                       description="Identify the 28 geometric errors from a SPEC §10 measurement CSV (a lab's or "
-                                   "ours) and write the compensator. Prints the identification report. Every row "
-                                   "is first tested against the fit of the others; outlying rows are refused "
-                                   "(exit 2, named) unless --drop-outliers.")
+    p = sub.add_parser(
+        "calibrate",
+        help="identify the geometry from a measurement CSV and write a compensator",
+        description="Identify the 28 geometric errors from a SPEC §10 measurement CSV (a lab's or "
+        "ours) and write the compensator. Prints the identification report. Every row "
+        "is first tested against the fit of the others; outlying rows are refused "
+        "(exit 2, named) unless --drop-outliers.",
+    )
     p.add_argument("csv", help="measurement CSV (SPEC §10)")
-    p.add_argument("--method", default=DEFAULT_CALIBRATION, choices=calibration_methods(),
-                   help="; ".join(f"{k}: {METHODS[k].label}" for k in calibration_methods())
-                        + f" (default: {DEFAULT_CALIBRATION})")
+    p.add_argument(
+        "--method",
+        default=DEFAULT_CALIBRATION,
+        choices=calibration_methods(),
+        help="; ".join(f"{k}: {METHODS[k].label}" for k in calibration_methods())
+        + f" (default: {DEFAULT_CALIBRATION})",
+    )
     p.add_argument("-o", "--out", required=True, help="compensator file to write (JSON)")
-    p.add_argument("--drop-outliers", action="store_true",
-                   help="leave out the rows that disagree with the fit of the others and say which (default: "
-                        "refuse the file, naming those rows)")
+    p.add_argument(
+        "--drop-outliers",
+        action="store_true",
+        help="leave out the rows that disagree with the fit of the others and say which (default: "
+        "refuse the file, naming those rows)",
+    )
 
     def run(args: argparse.Namespace) -> int:
         from fourrrr.calibration import CalibrationError
         from fourrrr.compensation.calibrate import calibrate
-        from fourrrr.measure import read_csv
-
         from fourrrr.io.files import check_output
+        from fourrrr.measure import read_csv
 
         check_output(args.out, "compensator file", inputs=[args.csv])
         m = read_csv(args.csv)
         try:  # too few poses (calibration.minimum_poses), outlying rows, a fit that does not converge
-            comp, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, args.method,
-                                    drop_outliers=args.drop_outliers, points=(m.m1, m.m2))
+            comp, ident = calibrate(
+                m.targets,
+                m.alpha_cmd,
+                m.measured_poses,
+                args.method,
+                drop_outliers=args.drop_outliers,
+                points=(m.m1, m.m2),
+            )
         except CalibrationError as exc:
             raise exc.in_file(args.csv, "nothing written") from None
         print(ident.report(m.targets))
@@ -148,8 +193,11 @@ def _add_calibrate(sub) -> None:
 
 
 def _add_compensate(sub) -> None:
-    p = sub.add_parser("compensate", help="joint commands for target poses from a saved compensator",
-                       description="Read targets (x_mm,y_mm,phi_deg), write the SPEC §10 commands CSV.")
+    p = sub.add_parser(
+        "compensate",
+        help="joint commands for target poses from a saved compensator",
+        description="Read targets (x_mm,y_mm,phi_deg), write the SPEC §10 commands CSV.",
+    )
     p.add_argument("--model", required=True, help="compensator file (from calibrate or training)")
     p.add_argument("--targets", required=True, help="targets CSV: x_mm,y_mm,phi_deg")
     p.add_argument("-o", "--out", required=True, help="commands CSV to write")
@@ -157,8 +205,8 @@ def _add_compensate(sub) -> None:
     def run(args: argparse.Namespace) -> int:
         from fourrrr.compensation import load, model_files
         from fourrrr.io.files import check_output
-        from fourrrr.model.kinematics import WorkspaceError
         from fourrrr.measure import read_targets_csv, write_commands_csv
+        from fourrrr.model.kinematics import WorkspaceError
 
         check_output(args.out, "commands CSV", inputs=[args.targets, *model_files(args.model)])
         comp = load(args.model)
@@ -171,7 +219,10 @@ def _add_compensate(sub) -> None:
             x, y, phi = targets[exc.index]
             raise WorkspaceError(
                 f"{args.targets}: row {exc.index + 1} (x_mm={x:g}, y_mm={y:g}, phi_deg={math.degrees(phi):g}) is out "
-                f"of reach of chain {exc.chain}; nothing written", chain=exc.chain, index=exc.index) from None
+                f"of reach of chain {exc.chain}; nothing written",
+                chain=exc.chain,
+                index=exc.index,
+            ) from None
         write_commands_csv(args.out, targets, alpha)
         print(f"wrote {targets.shape[0]} commands ({comp.kind}) to {args.out}")
         return 0
@@ -180,28 +231,37 @@ def _add_compensate(sub) -> None:
 
 
 def _add_evaluate(sub) -> None:
-    p = sub.add_parser("evaluate", help="the model-based baseline on a simulated robot: Table V on the held-out points",
-                       description="Measure the calibration plan, calibrate nominal / paper / ours / ours + IDW, "
-                                   "and evaluate each on the 8 held-out points and a dense grid (true errors).")
+    p = sub.add_parser(
+        "evaluate",
+        help="the model-based baseline on a simulated robot: Table V on the held-out points",
+        description="Measure the calibration plan, calibrate nominal / paper / ours / ours + IDW, "
+        "and evaluate each on the 8 held-out points and a dense grid (true errors).",
+    )
     _add_robot_args(p)
     p.add_argument("--plan", default="paper48", choices=PLANS)
-    p.add_argument("--dense", type=counting_int(2, 1001), default=25, help="dense grid side over the 120 mm square (default 25)")
+    p.add_argument(
+        "--dense", type=counting_int(2, 1001), default=25, help="dense grid side over the 120 mm square (default 25)"
+    )
 
     def run(args: argparse.Namespace) -> int:
         from fourrrr.compensation.registry import METHODS
         from fourrrr.evaluation.baseline import baseline_study, table
-        from fourrrr.measure import TEST_POINTS, LaserTracker, plan
         from fourrrr.evaluation.metrics import format_per_point
+        from fourrrr.measure import TEST_POINTS, LaserTracker, plan
         from fourrrr.robots.presets import make_robot
 
-        robot = make_robot(args.preset, backend=args.backend, seed=args.seed,
-                           nongeometric=not args.no_nongeometric, robot_seed=args.robot_seed)
+        robot = make_robot(
+            args.preset,
+            backend=args.backend,
+            seed=args.seed,
+            nongeometric=not args.no_nongeometric,
+            robot_seed=args.robot_seed,
+        )
         study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), plan(args.plan), args.dense, progress=True)
         print(f"Held-out points P1..P8 ({args.preset}, {args.backend}, plan {args.plan}, true errors):")
         print(table(study["held_out"]))
         print("\nPer held-out point (true errors):")
-        print(format_per_point({METHODS[k].label: e.errors for k, e in study["held_out"].items()},
-                               TEST_POINTS))
+        print(format_per_point({METHODS[k].label: e.errors for k, e in study["held_out"].items()}, TEST_POINTS))
         print(f"\nDense {args.dense}x{args.dense} grid over the 120 mm square:")
         print(table(study["dense"]))
         return 0
@@ -212,16 +272,21 @@ def _add_evaluate(sub) -> None:
 def _add_report(sub) -> None:
     from fourrrr.studies import report
 
-    p = sub.add_parser("report", help="comparison report: the paper's tables and figures, every method, many robots",
-                       description=report.__doc__.split("\n\n")[0])
+    p = sub.add_parser(
+        "report",
+        help="comparison report: the paper's tables and figures, every method, many robots",
+        description=report.__doc__.split("\n\n")[0],
+    )
     report.add_arguments(p)
     p.set_defaults(handler=report.run)
 
 
 #: Commands whose options are a training dataclass (read by tyro): name -> (module, help).
 TRAINING_COMMANDS: dict[str, tuple[str, str]] = {
-    "train-residual": ("fourrrr.studies.train_residual",
-                       "the main job: measure, calibrate, train the residual MLP, Table V (= training/train_residual.py)"),
+    "train-residual": (
+        "fourrrr.studies.train_residual",
+        "the main job: measure, calibrate, train the residual MLP, Table V (= training/train_residual.py)",
+    ),
     "train-rl": ("fourrrr.rl.train_cli", "RL fine-tuning on top of the residual MLP (= training/train_rl.py)"),
 }
 
@@ -233,7 +298,8 @@ def _add_training(sub) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
-        prog="fourrrr", description="Calibration testbed for the 4RRR redundant planar parallel positioner.")
+        prog="fourrrr", description="Calibration testbed for the 4RRR redundant planar parallel positioner."
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     for name, value in sorted(globals().items()):
         if name.startswith("_add_") and name != "_add_robot_args" and callable(value):

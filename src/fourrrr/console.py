@@ -6,7 +6,8 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
 
@@ -55,5 +56,3 @@ def run_reporting_errors(prog: str, fn: Callable[..., Any], *args: Any) -> int:
     except BrokenPipeError:  # the reader left (``fourrrr calibrate ... | head``): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
         return 1
-
-

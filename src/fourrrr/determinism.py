@@ -18,7 +18,8 @@ import signal
 import sys
 import threading
 import time
-from typing import Callable, Iterator, TypeVar
+from collections.abc import Callable, Iterator
+from typing import TypeVar
 
 from threadpoolctl import threadpool_limits
 
@@ -107,8 +108,12 @@ def single_thread_pool(max_workers: int) -> Iterator[cf.ProcessPoolExecutor]:
     saved = {v: os.environ.get(v) for v in _THREAD_VARS}
     os.environ.update({v: "1" for v in _THREAD_VARS})
     try:
-        with cf.ProcessPoolExecutor(max_workers=max_workers, mp_context=multiprocessing.get_context("spawn"),
-                                    initializer=die_with_parent, initargs=(os.getpid(),)) as ex:
+        with cf.ProcessPoolExecutor(
+            max_workers=max_workers,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=die_with_parent,
+            initargs=(os.getpid(),),
+        ) as ex:
             yield ex
     finally:
         for v, val in saved.items():

@@ -17,7 +17,6 @@ import numpy as np
 import numpy.typing as npt
 
 
-
 class FourrrrError(Exception):
     """An error the user can fix (bad input, an impossible request); reported in one line."""
 
@@ -38,8 +37,15 @@ class CSVFormatError(FourrrrError, ValueError):
     """A malformed CSV file. ``row`` is the 1-based data row (None for the header or file),
     ``line`` the 1-based file line, ``column`` the column name (None when not one column)."""
 
-    def __init__(self, message: str, *, path: str | os.PathLike | None = None, row: int | None = None,
-                 line: int | None = None, column: str | None = None):
+    def __init__(
+        self,
+        message: str,
+        *,
+        path: str | os.PathLike | None = None,
+        row: int | None = None,
+        line: int | None = None,
+        column: str | None = None,
+    ):
         where = []
         if path is not None:
             where.append(os.fspath(path))
@@ -80,8 +86,12 @@ class WorkspaceError(FourrrrError, ValueError):
             return self
         k = int(rows[self.index])
         x, y, phi = targets[k]
-        return WorkspaceError(f"target row {k + 1} (x {x:.6g} mm, y {y:.6g} mm, phi {np.degrees(phi):.6g}°) is out "
-                              f"of reach of chain {self.chain}", chain=self.chain, index=k)
+        return WorkspaceError(
+            f"target row {k + 1} (x {x:.6g} mm, y {y:.6g} mm, phi {np.degrees(phi):.6g}°) is out "
+            f"of reach of chain {self.chain}",
+            chain=self.chain,
+            index=k,
+        )
 
 
 class MoveError(FourrrrError):

@@ -1,9 +1,48 @@
 """Model-based calibration: identification, the outlier test, re-identification, sensitivity (GESI)."""
 
-from fourrrr.calibration.identification import COMPENSATION_METHODS, METHODS, Identifiability, Identification, check_pose_count, identifiable_parameters, identify, minimum_poses, predicted_errors, residual, stacked_jacobian
+from fourrrr.calibration.identification import (
+    COMPENSATION_METHODS,
+    METHODS,
+    Identifiability,
+    Identification,
+    check_pose_count,
+    identifiable_parameters,
+    identify,
+    minimum_poses,
+    predicted_errors,
+    residual,
+    stacked_jacobian,
+)
 from fourrrr.calibration.outliers import OutlierScreen, identify_screened, outlier_threshold, screen_outliers
 from fourrrr.calibration.reidentify import EPS_SCALE_RAD, JointBasis, Reidentification, reidentify
 from fourrrr.calibration.sensitivity import GesiResult, figures, gesi, plot_gesi, workspace_grid
 from fourrrr.errors import CalibrationError, OutlierError
 
-__all__ = ['COMPENSATION_METHODS', 'EPS_SCALE_RAD', 'METHODS', 'CalibrationError', 'GesiResult', 'Identifiability', 'Identification', 'JointBasis', 'OutlierError', 'OutlierScreen', 'Reidentification', 'check_pose_count', 'figures', 'gesi', 'identifiable_parameters', 'identify', 'identify_screened', 'minimum_poses', 'outlier_threshold', 'plot_gesi', 'predicted_errors', 'reidentify', 'residual', 'screen_outliers', 'stacked_jacobian', 'workspace_grid']
+__all__ = [
+    "COMPENSATION_METHODS",
+    "EPS_SCALE_RAD",
+    "METHODS",
+    "CalibrationError",
+    "GesiResult",
+    "Identifiability",
+    "Identification",
+    "JointBasis",
+    "OutlierError",
+    "OutlierScreen",
+    "Reidentification",
+    "check_pose_count",
+    "figures",
+    "gesi",
+    "identifiable_parameters",
+    "identify",
+    "identify_screened",
+    "minimum_poses",
+    "outlier_threshold",
+    "plot_gesi",
+    "predicted_errors",
+    "reidentify",
+    "residual",
+    "screen_outliers",
+    "stacked_jacobian",
+    "workspace_grid",
+]

@@ -31,11 +31,11 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.determinism import single_threaded
+from fourrrr.errors import CalibrationError, InputError
+from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, row_weights
+from fourrrr.model import WorkspaceError, forward
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import N_CHAINS, N_PARAMS, PARAM_NAMES, PARAM_UNITS, Geometry
-from fourrrr.model import WorkspaceError, forward
-from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, row_weights
-from fourrrr.errors import CalibrationError, InputError
 
 if TYPE_CHECKING:
     from fourrrr.calibration.outliers import OutlierScreen
@@ -124,8 +124,10 @@ class Identification:
         sc = self.screen
         if sc is not None and sc.dropped:
             lines.append("")
-            lines.append(f"outliers dropped ({len(sc.dropped)} of {sc.score.shape[0]} rows, fit on the other "
-                         f"{sc.score.shape[0] - len(sc.dropped)}; {sc.scale_text()}):")
+            lines.append(
+                f"outliers dropped ({len(sc.dropped)} of {sc.score.shape[0]} rows, fit on the other "
+                f"{sc.score.shape[0] - len(sc.dropped)}; {sc.scale_text()}):"
+            )
             if targets is None:
                 lines.append("  rows " + ", ".join(str(i + 1) for i in sc.dropped))
             else:
@@ -138,8 +140,9 @@ def stacked_jacobian(model: Geometry, poses: npt.NDArray[np.float64], weighted: 
     return transfer_matrix(model, poses, weighted=weighted).reshape(-1, N_PARAMS)
 
 
-def residual(d: npt.NDArray[np.float64], base: Geometry, alpha_cmd: npt.NDArray[np.float64],
-             measured: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+def residual(
+    d: npt.NDArray[np.float64], base: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
     """Measured minus model-predicted poses for errors ``d``, stacked shape (3 n,) [mm, mm, rad].
 
     d: (28,) [rad, mm]; base: supplies the nominal dimensions; alpha_cmd: (n, 4) [rad]
@@ -183,8 +186,9 @@ def _lapack_svd(a: npt.NDArray[np.float64], full: bool) -> tuple[npt.NDArray[np.
         return scipy.linalg.svd(a, full_matrices=full, lapack_driver="gesvd")
 
 
-def _identifiability(a: npt.NDArray[np.float64], col_scale: npt.NDArray[np.float64],
-                     rtol: float) -> tuple[Identifiability, npt.NDArray[np.float64], _Subspace]:
+def _identifiability(
+    a: npt.NDArray[np.float64], col_scale: npt.NDArray[np.float64], rtol: float
+) -> tuple[Identifiability, npt.NDArray[np.float64], _Subspace]:
     """SVD of the (weighted, column-scaled) matrix ``a`` (3n, 28). Returns the report, its
     pseudo-inverse (28, 3n) and the identifiable subspace."""
     u, s, vt = _svd(a)
@@ -194,10 +198,11 @@ def _identifiability(a: npt.NDArray[np.float64], col_scale: npt.NDArray[np.float
     pinv = (v_r / s_r) @ u_r.T  # in scaled parameters
     null = vt[rank:] / col_scale[None, :]  # back to rad / mm
     null /= np.linalg.norm(null, axis=1, keepdims=True)
-    cov_scaled = (v_r / s_r ** 2) @ v_r.T
+    cov_scaled = (v_r / s_r**2) @ v_r.T
     std = np.sqrt(np.diag(cov_scaled)) / col_scale
-    idf = Identifiability(rank=rank, singular_values=s, condition_number=float(s_r[0] / s_r[-1]),
-                          null_space=null, std=std)
+    idf = Identifiability(
+        rank=rank, singular_values=s, condition_number=float(s_r[0] / s_r[-1]), null_space=null, std=std
+    )
     return idf, pinv, _Subspace(u_r, s_r, v_r)
 
 
@@ -211,8 +216,9 @@ class _Fit:
     last_step_mm: float  # largest scaled parameter step of the last iteration [mm]
 
 
-def _fit_ours(base: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64],
-              max_iter: int) -> _Fit:
+def _fit_ours(
+    base: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64], max_iter: int
+) -> _Fit:
     """Gauss-Newton of method "ours" (see module doc); reports, does not raise, non-convergence."""
     n = measured.shape[0]
     w = row_weights(n)
@@ -232,7 +238,8 @@ def _fit_ours(base: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.
             raise CalibrationError(
                 f"method 'ours': Gauss-Newton diverged at iteration {it} (noise-weighted residual RMS "
                 f"{history[-1]:.4g} σ the iteration before): {exc}; the measurements do not fit the model: look "
-                f"for outlying rows or a wrong robot description") from None
+                f"for outlying rows or a wrong robot description"
+            ) from None
         r = (measured - predicted).reshape(-1)
         history.append(float(np.sqrt(np.mean((w * r) ** 2))))
         a = stacked_jacobian(model, predicted, weighted=True) * w[:, None] / scale[None, :]
@@ -244,7 +251,7 @@ def _fit_ours(base: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.
             break
     assert idf is not None and sub is not None
     r = residual(d, base, alpha_cmd, measured).reshape(n, 3)
-    ident = Identification("ours", d, base.with_errors(d), idf, it, np.sqrt(np.mean(r ** 2, axis=0)), history)
+    ident = Identification("ours", d, base.with_errors(d), idf, it, np.sqrt(np.mean(r**2, axis=0)), history)
     return _Fit(ident, sub, step_max < STEP_TOL, step_max)
 
 
@@ -254,7 +261,8 @@ def _not_converged(fit: _Fit, max_iter: int) -> CalibrationError:
         f"method 'ours': Gauss-Newton did not converge in {max_iter} iterations: last parameter step "
         f"{fit.last_step_mm:.3g} mm (scaled; tolerance {STEP_TOL:g} mm), noise-weighted residual RMS "
         f"{h[-1]:.4g} σ (first {h[0]:.4g} σ); the measurements do not fit the model: look for outlying rows "
-        f"or a wrong robot description")
+        f"or a wrong robot description"
+    )
 
 
 def _as_arrays(*arrays: npt.ArrayLike) -> list[npt.NDArray[np.float64]]:
@@ -291,7 +299,7 @@ def identify(
         d = pinv @ dx
         idf = replace(idf, std=_paper_std(pinv, n))
         r = residual(d, base, alpha_cmd, measured).reshape(n, 3)
-        return Identification(method, d, base.with_errors(d), idf, 1, np.sqrt(np.mean(r ** 2, axis=0)))
+        return Identification(method, d, base.with_errors(d), idf, 1, np.sqrt(np.mean(r**2, axis=0)))
     fit = _fit_ours(base, alpha_cmd, measured, max_iter)
     if not fit.converged:
         raise _not_converged(fit, max_iter)
@@ -305,8 +313,9 @@ def _paper_std(pinv: npt.NDArray[np.float64], n: int) -> npt.NDArray[np.float64]
     return np.sqrt(np.diag(cov))
 
 
-def predicted_errors(model: Geometry, alpha_cmd: npt.NDArray[np.float64],
-                     targets: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+def predicted_errors(
+    model: Geometry, alpha_cmd: npt.NDArray[np.float64], targets: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
     """Pose errors the model predicts for commands sent for targets: (n, 3) [mm, mm, rad]."""
     return forward(model, alpha_cmd, initial=targets) - targets
 
@@ -346,9 +355,9 @@ def check_pose_count(targets: npt.ArrayLike, method: str = "geometric") -> None:
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
     n, p, need = t.shape[0], identifiable_parameters(t), minimum_poses(t, method)
     if n < need:
-        why = ("phi varied" if p == N_PARAMS else "one orientation, where dbeta and dL3 merge with dXO and dYO")
+        why = "phi varied" if p == N_PARAMS else "one orientation, where dbeta and dL3 merge with dXO and dYO"
         raise CalibrationError(
             f"{n} pose{'s' if n != 1 else ''}, fewer than the {p} identifiable parameters of this plan ({why}): "
             f"the {method} calibration needs at least {need} poses (3 equations each: on average one for the fit, "
-            f"two to test each pose against the others); measure at least {need} poses")
-
+            f"two to test each pose against the others); measure at least {need} poses"
+        )

@@ -18,14 +18,32 @@ from statistics import NormalDist
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration.identification import (MAX_ITER, RANK_RTOL_WEIGHTED, Identification, _Fit, _Subspace,
-                                                _as_arrays, _fit_ours, _lapack_svd, _not_converged, check_pose_count,
-                                                identifiable_parameters, identify)
+from fourrrr.calibration.identification import (
+    MAX_ITER,
+    RANK_RTOL_WEIGHTED,
+    Identification,
+    _as_arrays,
+    _Fit,
+    _fit_ours,
+    _lapack_svd,
+    _not_converged,
+    _Subspace,
+    check_pose_count,
+    identifiable_parameters,
+    identify,
+)
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import CalibrationError, OutlierError
-from fourrrr.measure import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker, design_blocks, pose_from_points, row_weights
-from fourrrr.model.geometry import N_PARAMS, Geometry
+from fourrrr.measure import (
+    TRACKER_SIGMA_X_MM,
+    TRACKER_SIGMA_Y_MM,
+    LaserTracker,
+    design_blocks,
+    pose_from_points,
+    row_weights,
+)
 from fourrrr.model import forward
+from fourrrr.model.geometry import N_PARAMS, Geometry
 
 #: Tracker noise of one measured pose (δx [mm], δy [mm], δφ [rad]): SPEC §6's per-axis σ, and the
 #: orientation noise of Eq. 12 from the tracker's own formula.
@@ -86,13 +104,17 @@ class OutlierScreen:
         for i in rows[:MAX_LISTED_ROWS]:
             x, y, phi = targets[i]
             ex, ey, ephi = self.residuals[i]
-            text = (f"row {i + 1} (x_mm={x:g}, y_mm={y:g}, phi_deg={np.degrees(phi):g}): {np.hypot(ex, ey):.3f} mm "
-                    f"from the fit of the others (δx {ex:+.3f} mm, δy {ey:+.3f} mm, δφ {np.degrees(ephi):+.4f}°; "
-                    f"{self.score[i]:.1f}× the residual scale)")
+            text = (
+                f"row {i + 1} (x_mm={x:g}, y_mm={y:g}, phi_deg={np.degrees(phi):g}): {np.hypot(ex, ey):.3f} mm "
+                f"from the fit of the others (δx {ex:+.3f} mm, δy {ey:+.3f} mm, δφ {np.degrees(ephi):+.4f}°; "
+                f"{self.score[i]:.1f}× the residual scale)"
+            )
             if self.point_offsets is not None and self.distance_offset is not None:
-                text += (f", O1' (m1x_mm, m1y_mm) {self.point_offsets[i, 0]:.3f} mm off, O2' (m2x_mm, m2y_mm) "
-                         f"{self.point_offsets[i, 1]:.3f} mm off, |O2' - O1'| {self.distance_offset[i]:+.3f} mm "
-                         f"from the campaign's median")
+                text += (
+                    f", O1' (m1x_mm, m1y_mm) {self.point_offsets[i, 0]:.3f} mm off, O2' (m2x_mm, m2y_mm) "
+                    f"{self.point_offsets[i, 1]:.3f} mm off, |O2' - O1'| {self.distance_offset[i]:+.3f} mm "
+                    f"from the campaign's median"
+                )
             parts.append(text)
         if len(rows) > MAX_LISTED_ROWS:
             parts.append(f"and {len(rows) - MAX_LISTED_ROWS} more")
@@ -100,8 +122,10 @@ class OutlierScreen:
 
     def scale_text(self) -> str:
         """The residual scale and the bound, in words."""
-        return (f"residual scale {self.scale[0] * 1e3:.1f} µm, {self.scale[1] * 1e3:.1f} µm, "
-                f"{np.degrees(self.scale[2]):.4f}° (x, y, phi), bound {self.threshold:.2f}× that")
+        return (
+            f"residual scale {self.scale[0] * 1e3:.1f} µm, {self.scale[1] * 1e3:.1f} µm, "
+            f"{np.degrees(self.scale[2]):.4f}° (x, y, phi), bound {self.threshold:.2f}× that"
+        )
 
     def error(self, targets: npt.NDArray[np.float64]) -> OutlierError:
         """The refusal of the dropped rows: one line naming each (see :meth:`describe_rows`), and what to do."""
@@ -110,7 +134,9 @@ class OutlierScreen:
             f"{k} measured pose{'s' if k > 1 else ''} of {self.score.shape[0]} disagree{'' if k > 1 else 's'} with the "
             f"geometric fit of the others beyond the tracker noise and the unmodelled errors ({self.scale_text()}): "
             f"{'; '.join(self.describe_rows(targets))}; check {'these rows' if k > 1 else 'that row'}, or drop "
-            f"{'them' if k > 1 else 'it'} explicitly (--drop-outliers)", self)
+            f"{'them' if k > 1 else 'it'} explicitly (--drop-outliers)",
+            self,
+        )
 
 
 def outlier_threshold(n_poses: int) -> float:
@@ -121,8 +147,9 @@ def outlier_threshold(n_poses: int) -> float:
     return OUTLIER_MARGIN * -NormalDist().inv_cdf(OUTLIER_ALPHA / (2 * 3 * n_poses))
 
 
-def _leave_one_out(wr: npt.NDArray[np.float64], kept: npt.NDArray[np.bool_], sub: _Subspace,
-                   a_out: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+def _leave_one_out(
+    wr: npt.NDArray[np.float64], kept: npt.NDArray[np.bool_], sub: _Subspace, a_out: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Each row against the fit of the others, in noise-weighted units.
 
     wr: (n, 3) weighted residuals of every row against the fit of the ``kept`` rows; sub: that
@@ -172,8 +199,9 @@ def _distances(points: tuple[npt.ArrayLike, npt.ArrayLike]) -> tuple[npt.NDArray
     return dist - mid, np.abs(dist - mid) / scale, mid
 
 
-def _point_offsets(points: tuple[npt.ArrayLike, npt.ArrayLike], residuals: npt.NDArray[np.float64],
-                   offset_mm: float) -> npt.NDArray[np.float64]:
+def _point_offsets(
+    points: tuple[npt.ArrayLike, npt.ArrayLike], residuals: npt.NDArray[np.float64], offset_mm: float
+) -> npt.NDArray[np.float64]:
     """How far the measured O1', O2' (points: (n, 2) each [mm]) lie from where the fit of the other
     rows puts them (its pose: measured minus ``residuals`` (n, 3), O2' ``offset_mm`` along X'):
     (n, 2) [mm]."""
@@ -183,9 +211,14 @@ def _point_offsets(points: tuple[npt.ArrayLike, npt.ArrayLike], residuals: npt.N
     return np.column_stack([np.hypot(*(a - pose[:, :2]).T), np.hypot(*(b - o2).T)])
 
 
-def _screen(base: Geometry, targets: npt.NDArray[np.float64], alpha_cmd: npt.NDArray[np.float64],
-            measured: npt.NDArray[np.float64], max_iter: int,
-            points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> tuple[OutlierScreen, _Fit]:
+def _screen(
+    base: Geometry,
+    targets: npt.NDArray[np.float64],
+    alpha_cmd: npt.NDArray[np.float64],
+    measured: npt.NDArray[np.float64],
+    max_iter: int,
+    points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+) -> tuple[OutlierScreen, _Fit]:
     """The outlier test (see :func:`screen_outliers`). Returns the screen and the final fit of method
     "ours" on the rows it keeps (the same computation as ``identify`` on them)."""
     n = measured.shape[0]
@@ -204,7 +237,8 @@ def _screen(base: Geometry, targets: npt.NDArray[np.float64], alpha_cmd: npt.NDA
         raise CalibrationError(
             f"{n - int(kept.sum())} of {n} rows have their two tracker points not the platform's fixed distance "
             f"apart (the campaign's median {float(mid):.3f} mm), too many to drop: check the tracker data; worst: "
-            + ", ".join(f"row {j + 1} ({dist_off[j]:+.3f} mm)" for j in worst))
+            + ", ".join(f"row {j + 1} ({dist_off[j]:+.3f} mm)" for j in worst)
+        )
 
     def judge(wr, sub, a_out):
         """Leave-one-out residuals (n, 3) [mm, mm, rad], their scale (3,), pose score (n,), row score (n,)."""
@@ -218,8 +252,16 @@ def _screen(base: Geometry, targets: npt.NDArray[np.float64], alpha_cmd: npt.NDA
 
     def result(judged, dropped):
         e, scale, pose_score, _ = judged
-        return OutlierScreen(e, scale, pose_score, bound, dropped, dist_score, dist_off,
-                             None if points is None else _point_offsets(points, e, float(mid)))
+        return OutlierScreen(
+            e,
+            scale,
+            pose_score,
+            bound,
+            dropped,
+            dist_score,
+            dist_off,
+            None if points is None else _point_offsets(points, e, float(mid)),
+        )
 
     def trim_worst(score) -> bool:
         """Leave the worst kept row beyond the Gaussian bound out of the core fit, if enough rows stay."""
@@ -236,12 +278,13 @@ def _screen(base: Geometry, targets: npt.NDArray[np.float64], alpha_cmd: npt.NDA
     def enough(judged, keep):
         left = int(keep.sum())
         if left < identifiable_parameters(targets[keep]):
-            rows = tuple(sorted(int(j) for j in np.argsort(-judged[3])[:n - left]))
+            rows = tuple(sorted(int(j) for j in np.argsort(-judged[3])[: n - left]))
             worst = "; ".join(result(judged, rows).describe_rows(targets))
             raise CalibrationError(
                 f"{n - left} of {n} measured poses disagree with the fit of the rest, too many to drop (fewer than "
                 f"the {identifiable_parameters(targets[keep])} poses a fit needs would be left): the data do not fit "
-                f"this robot's model (wrong robot description, units or commands?); worst: {worst}")
+                f"this robot's model (wrong robot description, units or commands?); worst: {worst}"
+            )
 
     def fit_nonlinear():
         sel = slice(None) if kept.all() else kept
@@ -295,9 +338,14 @@ def _screen(base: Geometry, targets: npt.NDArray[np.float64], alpha_cmd: npt.NDA
 
 
 @single_threaded
-def screen_outliers(targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike, measured: npt.ArrayLike,
-                    nominal: Geometry | None = None, max_iter: int = MAX_ITER,
-                    points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> OutlierScreen:
+def screen_outliers(
+    targets: npt.ArrayLike,
+    alpha_cmd: npt.ArrayLike,
+    measured: npt.ArrayLike,
+    nominal: Geometry | None = None,
+    max_iter: int = MAX_ITER,
+    points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+) -> OutlierScreen:
     """Test every measured pose against the geometric fit (method "ours") of the others.
 
     Per row, the pose residual (δx, δy, δφ) against the fit of the other rows, standardised by its
@@ -324,9 +372,16 @@ def screen_outliers(targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike, measured: 
 
 
 @single_threaded
-def identify_screened(targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike, measured: npt.ArrayLike,
-                      method: str = "ours", nominal: Geometry | None = None, *, drop_outliers: bool = False,
-                      points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None) -> Identification:
+def identify_screened(
+    targets: npt.ArrayLike,
+    alpha_cmd: npt.ArrayLike,
+    measured: npt.ArrayLike,
+    method: str = "ours",
+    nominal: Geometry | None = None,
+    *,
+    drop_outliers: bool = False,
+    points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+) -> Identification:
     """:func:`identify` after the outlier test (:func:`screen_outliers`), the identification a
     calibration trusts. Outliers raise :class:`OutlierError` naming them; with ``drop_outliers`` they
     are left out of the fit and ``screen.dropped`` names them (``screen.kept``: the rows it used).

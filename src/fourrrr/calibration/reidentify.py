@@ -16,9 +16,9 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.measure import parameter_scale, row_weights
+from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import DALPHA_INDEX, N_CHAINS, Geometry
-from fourrrr.model import forward
 
 EPS_SCALE_RAD = 1e-3  # unit of the joint-error coefficients (and of the residual MLP's output) [rad]
 REID_ITER = 8
@@ -44,9 +44,15 @@ class Reidentification:
     iterations: int
 
 
-def reidentify(start: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64],
-               features: JointBasis, iterations: int = REID_ITER, ridge_geom: float = REID_RIDGE_GEOM,
-               ridge_eps: float = REID_RIDGE_EPS) -> Reidentification:
+def reidentify(
+    start: Geometry,
+    alpha_cmd: npt.NDArray[np.float64],
+    measured: npt.NDArray[np.float64],
+    features: JointBasis,
+    iterations: int = REID_ITER,
+    ridge_geom: float = REID_RIDGE_GEOM,
+    ridge_eps: float = REID_RIDGE_EPS,
+) -> Reidentification:
     """Geometry identified jointly with a linear per-chain joint error.
 
     Model: ``measured = forward(g(d), alpha_cmd + eps(alpha_cmd + dalpha))``, eps_n = Φ_n c_n.
@@ -62,7 +68,7 @@ def reidentify(start: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: np
     fit = np.nan
     it = 0
     pen = np.concatenate([np.full(scale.size, ridge_geom), np.full(c.size, ridge_eps)])
-    for it in range(1, iterations + 1):
+    for it in range(1, iterations + 1):  # noqa: B007 - `it` is the iteration count reported after the loop
         phi = features(alpha_cmd + model.dalpha[None, :])  # (n, 4, nf)
         eps = EPS_SCALE_RAD * np.einsum("ncf,cf->nc", phi, c.reshape(N_CHAINS, nf))
         pred = forward(model, alpha_cmd + eps, initial=measured)
@@ -75,8 +81,8 @@ def reidentify(start: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: np
         cur = np.concatenate([model.errors * scale, c])
         step = np.linalg.solve(a.T @ a + np.diag(pen), a.T @ b - pen * cur)
         fit = float(np.sqrt(np.mean((b - a @ step) ** 2)))
-        model = model.with_errors(model.errors + step[:scale.size] / scale)
-        c = c + step[scale.size:]
-        if np.max(np.abs(step[:scale.size])) < REID_STEP_TOL:
+        model = model.with_errors(model.errors + step[: scale.size] / scale)
+        c = c + step[scale.size :]
+        if np.max(np.abs(step[: scale.size])) < REID_STEP_TOL:
             break
     return Reidentification(model, c.reshape(N_CHAINS, nf), fit, it)

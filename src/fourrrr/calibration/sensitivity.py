@@ -15,10 +15,10 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.model.error_model import transfer_matrix
-from fourrrr.io.files import save_figure
-from fourrrr.model.geometry import CHAIN_PARAMS, IS_ANGLE, N_CHAINS, PARAM_NAMES, PARAMS_PER_CHAIN, Geometry
 from fourrrr.errors import InputError
+from fourrrr.io.files import save_figure
+from fourrrr.model.error_model import transfer_matrix
+from fourrrr.model.geometry import CHAIN_PARAMS, IS_ANGLE, N_CHAINS, PARAM_NAMES, PARAMS_PER_CHAIN, Geometry
 
 DOF_NAMES: tuple[str, ...] = ("x", "y", "phi")
 DOF_LABELS: tuple[str, ...] = ("δx", "δy", "δφ")
@@ -28,8 +28,13 @@ FIG5_SETTINGS = (0.01, 0.01)
 FIG6_SETTINGS = (0.05, 0.01)
 
 _KIND_COLOURS = {
-    "dalpha": "#d62728", "dL1": "#1f77b4", "dbeta": "#ff7f0e", "dL3": "#2ca02c",
-    "dXO": "#9467bd", "dYO": "#8c564b", "dL2": "#17becf",
+    "dalpha": "#d62728",
+    "dL1": "#1f77b4",
+    "dbeta": "#ff7f0e",
+    "dL3": "#2ca02c",
+    "dXO": "#9467bd",
+    "dYO": "#8c564b",
+    "dL2": "#17becf",
 }
 
 
@@ -69,7 +74,7 @@ class GesiResult:
     def kind_shares(self, dof: int | str) -> dict[str, float]:
         """Share of each parameter kind (summed over chains) in one DOF."""
         s = self.by_chain_kind()[_dof_index(dof)].sum(axis=0)
-        return {k: float(v) for k, v in zip(CHAIN_PARAMS, s)}
+        return {k: float(v) for k, v in zip(CHAIN_PARAMS, s, strict=False)}
 
     def dominant_kind(self, dof: int | str) -> str:
         """The parameter kind (e.g. ``"dalpha"``) with the largest total share in one DOF."""
@@ -98,10 +103,12 @@ class GesiResult:
 
     def table(self) -> str:
         """Compact text table: per DOF the dalpha share, dominant chains and top-3 sources."""
-        lines = [f"GESI  angle errors {np.degrees(self.angle_error_rad):.3g}°, length errors "
-                 f"{self.length_error_mm:.3g} mm, {self.n_grid}×{self.n_grid} grid over ±{self.half_width_mm:g} mm, "
-                 f"{'Je_W (servo-weighted)' if self.weighted else 'Je (paper)'}",
-                 f"{'DOF':<4} {'dalpha':>7}  {'chains 1..4':<27}  top 3 sources"]
+        lines = [
+            f"GESI  angle errors {np.degrees(self.angle_error_rad):.3g}°, length errors "
+            f"{self.length_error_mm:.3g} mm, {self.n_grid}×{self.n_grid} grid over ±{self.half_width_mm:g} mm, "
+            f"{'Je_W (servo-weighted)' if self.weighted else 'Je (paper)'}",
+            f"{'DOF':<4} {'dalpha':>7}  {'chains 1..4':<27}  top 3 sources",
+        ]
         for i, label in enumerate(DOF_NAMES):
             ch = " ".join(f"{v:.3f}" for v in self.chain_shares(i))
             top = ", ".join(f"{n} {v:.3f}" for n, v in self.top_sources(i))
@@ -120,8 +127,14 @@ def workspace_grid(n_grid: int = 41, half_width_mm: float = 80.0) -> npt.NDArray
     return np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
 
 
-def gesi(geometry: Geometry, angle_error_rad: float, length_error_mm: float, n_grid: int = 41,
-         half_width_mm: float = 80.0, weighted: bool = False) -> GesiResult:
+def gesi(
+    geometry: Geometry,
+    angle_error_rad: float,
+    length_error_mm: float,
+    n_grid: int = 41,
+    half_width_mm: float = 80.0,
+    weighted: bool = False,
+) -> GesiResult:
     """GESI (Eq. 10) of the 28 error sources over the workspace square.
 
     Every angle error source (dalpha_n, dbeta_n) is set to ``angle_error_rad`` [rad] and
@@ -151,9 +164,15 @@ def gesi(geometry: Geometry, angle_error_rad: float, length_error_mm: float, n_g
     contrib = np.abs(je * dd[None, None, :])  # (n, 3, 28)
     total = contrib.sum(axis=2, keepdims=True)
     values = (contrib / total).mean(axis=0)
-    return GesiResult(values=values, names=PARAM_NAMES, angle_error_rad=float(angle_error_rad),
-                      length_error_mm=float(length_error_mm), n_grid=int(n_grid),
-                      half_width_mm=float(half_width_mm), weighted=bool(weighted))
+    return GesiResult(
+        values=values,
+        names=PARAM_NAMES,
+        angle_error_rad=float(angle_error_rad),
+        length_error_mm=float(length_error_mm),
+        n_grid=int(n_grid),
+        half_width_mm=float(half_width_mm),
+        weighted=bool(weighted),
+    )
 
 
 def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = None, dpi: float = 100) -> Path:
@@ -165,8 +184,10 @@ def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = N
 
     path = Path(path)
     if title is None:
-        title = (f"4RRR GESI (angle errors {np.degrees(result.angle_error_rad):.3g}°, "
-                 f"length errors {result.length_error_mm:.3g} mm)")
+        title = (
+            f"4RRR GESI (angle errors {np.degrees(result.angle_error_rad):.3g}°, "
+            f"length errors {result.length_error_mm:.3g} mm)"
+        )
     gap = 1.0  # spacing between chain groups [bar widths]
     xpos = np.array([c * (PARAMS_PER_CHAIN + gap) + k for c in range(N_CHAINS) for k in range(PARAMS_PER_CHAIN)])
     kinds = [CHAIN_PARAMS[j % PARAMS_PER_CHAIN] for j in range(len(result.names))]
@@ -179,8 +200,11 @@ def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = N
         row = result.values[i]
         ax.bar(xpos, row, color=colours, width=0.8, edgecolor="black", linewidth=0.4)
         ax.set_ylabel(f"GESI to {DOF_LABELS[i]}")
-        ax.set_title(f"({'abc'[i]}) GESI to {DOF_LABELS[i]}  (dalpha share {result.dalpha_share(i):.2f})",
-                     fontsize=10, loc="left")
+        ax.set_title(
+            f"({'abc'[i]}) GESI to {DOF_LABELS[i]}  (dalpha share {result.dalpha_share(i):.2f})",
+            fontsize=10,
+            loc="left",
+        )
         ax.set_xticks(xpos)
         ax.set_xticklabels(tick_labels, rotation=90, fontsize=7)
         ax.set_xlim(xpos[0] - 1, xpos[-1] + 1)
@@ -188,8 +212,9 @@ def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = N
         ax.grid(axis="y", alpha=0.3)
         for c in range(N_CHAINS):
             centre = c * (PARAMS_PER_CHAIN + gap) + (PARAMS_PER_CHAIN - 1) / 2
-            ax.text(centre, 1.0, f"chain {c + 1}", transform=ax.get_xaxis_transform(), ha="center", va="top",
-                    fontsize=9)
+            ax.text(
+                centre, 1.0, f"chain {c + 1}", transform=ax.get_xaxis_transform(), ha="center", va="top", fontsize=9
+            )
             if c:
                 ax.axvline(c * (PARAMS_PER_CHAIN + gap) - (gap + 1) / 2, color="grey", linewidth=0.6)
     handles = [Patch(facecolor=_KIND_COLOURS[k], edgecolor="black", label=k) for k in CHAIN_PARAMS]
@@ -201,8 +226,9 @@ def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = N
     return path
 
 
-def figures(out_dir: str | os.PathLike, geometry: Geometry | None = None, n_grid: int = 41,
-            weighted: bool = False) -> dict[str, GesiResult]:
+def figures(
+    out_dir: str | os.PathLike, geometry: Geometry | None = None, n_grid: int = 41, weighted: bool = False
+) -> dict[str, GesiResult]:
     """Write ``gesi_fig5.png`` (0.01°, 0.01 mm) and ``gesi_fig6.png`` (0.05°, 0.01 mm) into
     ``out_dir``; return the results keyed ``"fig5"``, ``"fig6"``. Default geometry: nominal."""
     g = Geometry.nominal() if geometry is None else geometry
@@ -211,7 +237,10 @@ def figures(out_dir: str | os.PathLike, geometry: Geometry | None = None, n_grid
     for key, (deg, mm) in (("fig5", FIG5_SETTINGS), ("fig6", FIG6_SETTINGS)):
         res = gesi(g, np.radians(deg), mm, n_grid=n_grid, weighted=weighted)
         fig_no = key[-1]
-        plot_gesi(res, out / f"gesi_{key}.png",
-                  title=f"Fig. {fig_no}: 4RRR GESI (angle errors {deg:g}°, length errors {mm:g} mm)")
+        plot_gesi(
+            res,
+            out / f"gesi_{key}.png",
+            title=f"Fig. {fig_no}: 4RRR GESI (angle errors {deg:g}°, length errors {mm:g} mm)",
+        )
         results[key] = res
     return results

@@ -9,7 +9,8 @@ there (:func:`predistort`). The kinds: :mod:`fourrrr.compensation.registry`.
 from __future__ import annotations
 
 import os
-from typing import Callable, Protocol, runtime_checkable
+from collections.abc import Callable
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -25,12 +26,14 @@ class Compensator(Protocol):
         """Commands for targets (3,) or (n, 3) [mm, mm, rad] -> (4,) or (n, 4) [rad]."""
         ...
 
-    def save(self, path: str | os.PathLike) -> None:
-        ...
+    def save(self, path: str | os.PathLike) -> None: ...
 
 
-def predistort(targets: npt.NDArray[np.float64], error: Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]],
-               iterations: int) -> npt.NDArray[np.float64]:
+def predistort(
+    targets: npt.NDArray[np.float64],
+    error: Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]],
+    iterations: int,
+) -> npt.NDArray[np.float64]:
     """Fixed point of ``x = target - error(x)``: the pose to ask the model for, shape (n, 3)."""
     x = targets.copy()
     for _ in range(iterations):

@@ -11,15 +11,21 @@ from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import InputError
-from fourrrr.model.geometry import Geometry
 from fourrrr.model import forward
+from fourrrr.model.geometry import Geometry
 
 
 @single_threaded
-def calibrate(targets: npt.NDArray[np.float64], alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64],
-              method: str = "geometric+idw", nominal: Geometry | None = None, *, drop_outliers: bool = False,
-              points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None
-              ) -> tuple[GeometricCompensator | IDWCompensator, Identification]:
+def calibrate(
+    targets: npt.NDArray[np.float64],
+    alpha_cmd: npt.NDArray[np.float64],
+    measured: npt.NDArray[np.float64],
+    method: str = "geometric+idw",
+    nominal: Geometry | None = None,
+    *,
+    drop_outliers: bool = False,
+    points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+) -> tuple[GeometricCompensator | IDWCompensator, Identification]:
     """Identify and build the compensator of a method: ``paper`` (the paper's linear
     identification + IDW), ``geometric`` (ours) or ``geometric+idw`` (ours + IDW).
 
@@ -39,8 +45,9 @@ def calibrate(targets: npt.NDArray[np.float64], alpha_cmd: npt.NDArray[np.float6
         raise InputError(f"method must be one of {', '.join(COMPENSATION_METHODS)}, got {method!r}") from None
     targets, alpha_cmd, measured = (np.asarray(a, dtype=np.float64) for a in (targets, alpha_cmd, measured))
     check_pose_count(targets, method)
-    ident = identify_screened(targets, alpha_cmd, measured, ident_method, nominal, drop_outliers=drop_outliers,
-                              points=points)
+    ident = identify_screened(
+        targets, alpha_cmd, measured, ident_method, nominal, drop_outliers=drop_outliers, points=points
+    )
     comp = GeometricCompensator(ident.geometry)
     if not with_idw:
         return comp, ident

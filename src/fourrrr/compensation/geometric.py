@@ -13,7 +13,9 @@ from fourrrr.model.kinematics import inverse
 
 #: Payload schema of the ``geometric`` kind.
 GEOMETRIC_SCHEMA: dict = {
-    "type": "object", "required": ["geometry", "mode"], "additionalProperties": False,
+    "type": "object",
+    "required": ["geometry", "mode"],
+    "additionalProperties": False,
     "properties": {"geometry": GEOMETRY_SCHEMA, "mode": {"enum": [1, -1]}},
 }
 
@@ -34,7 +36,7 @@ class GeometricCompensator:
         return {"geometry": self.geometry.to_dict(), "mode": self.mode}
 
     @classmethod
-    def from_payload(cls, payload: dict) -> "GeometricCompensator":
+    def from_payload(cls, payload: dict) -> GeometricCompensator:
         return cls(Geometry.from_dict(payload["geometry"]), mode=int(payload.get("mode", 1)))
 
     def save(self, path: str | os.PathLike) -> None:

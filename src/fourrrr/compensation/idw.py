@@ -24,8 +24,12 @@ EXACT_DISTANCE_MM = 1e-9  # closer than this a target *is* the measured pose [mm
 PREDISTORT_ITERATIONS = 3  # fixed-point passes of x = target - e(x)
 
 
-def idw(points: npt.NDArray[np.float64], values: npt.NDArray[np.float64], queries: npt.NDArray[np.float64],
-        power: float = IDW_POWER) -> npt.NDArray[np.float64]:
+def idw(
+    points: npt.NDArray[np.float64],
+    values: npt.NDArray[np.float64],
+    queries: npt.NDArray[np.float64],
+    power: float = IDW_POWER,
+) -> npt.NDArray[np.float64]:
     """Inverse-distance weighting (Eq. 13): values at queries, exact at the points.
 
     points: (m, 3) [mm, mm, rad]; values: (m, k); queries: (n, 3). Returns (n, k). The
@@ -35,8 +39,8 @@ def idw(points: npt.NDArray[np.float64], values: npt.NDArray[np.float64], querie
     d2 = np.subtract.outer(queries[:, 0], points[:, 0]) ** 2
     d2 += np.subtract.outer(queries[:, 1], points[:, 1]) ** 2
     d2 += (ORIENTATION_SCALE_MM * np.subtract.outer(queries[:, 2], points[:, 2])) ** 2
-    exact = d2 < EXACT_DISTANCE_MM ** 2
-    d2 = np.maximum(d2, EXACT_DISTANCE_MM ** 2)
+    exact = d2 < EXACT_DISTANCE_MM**2
+    d2 = np.maximum(d2, EXACT_DISTANCE_MM**2)
     f = 1.0 / (d2 * np.sqrt(d2)) if power == 3.0 else d2 ** (-0.5 * power)  # p = 3 without a pow()
     f[exact] = 0.0
     out = (f @ values) / np.sum(f, axis=1, keepdims=True)
@@ -55,8 +59,14 @@ class IDWCompensator:
 
     kind = "geometric+idw"
 
-    def __init__(self, base: GeometricCompensator, points: npt.ArrayLike, residuals: npt.ArrayLike,
-                 power: float = IDW_POWER, iterations: int = PREDISTORT_ITERATIONS):
+    def __init__(
+        self,
+        base: GeometricCompensator,
+        points: npt.ArrayLike,
+        residuals: npt.ArrayLike,
+        power: float = IDW_POWER,
+        iterations: int = PREDISTORT_ITERATIONS,
+    ):
         self.base = base
         self.points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
         self.residuals = np.asarray(residuals, dtype=np.float64).reshape(-1, 3)
@@ -81,13 +91,23 @@ class IDWCompensator:
         return out[0] if single else out
 
     def to_payload(self) -> dict:
-        return {"base": self.base.to_payload(), "points": self.points.tolist(), "residuals": self.residuals.tolist(),
-                "power": self.power, "iterations": self.iterations}
+        return {
+            "base": self.base.to_payload(),
+            "points": self.points.tolist(),
+            "residuals": self.residuals.tolist(),
+            "power": self.power,
+            "iterations": self.iterations,
+        }
 
     @classmethod
-    def from_payload(cls, payload: dict) -> "IDWCompensator":
-        return cls(GeometricCompensator.from_payload(payload["base"]), payload["points"], payload["residuals"],
-                   payload["power"], payload["iterations"])
+    def from_payload(cls, payload: dict) -> IDWCompensator:
+        return cls(
+            GeometricCompensator.from_payload(payload["base"]),
+            payload["points"],
+            payload["residuals"],
+            payload["power"],
+            payload["iterations"],
+        )
 
     def save(self, path: str | os.PathLike) -> None:
         write_model_file(path, self.kind, self.to_payload())
@@ -95,15 +115,24 @@ class IDWCompensator:
 
 def _pose_rows(max_rows: int = 10**6) -> dict:
     """JSON Schema of a list of (x_mm, y_mm, phi_rad) rows."""
-    return {"type": "array", "minItems": 1, "maxItems": max_rows,
-            "items": {"type": "array", "minItems": 3, "maxItems": 3, "items": {"type": "number"}}}
+    return {
+        "type": "array",
+        "minItems": 1,
+        "maxItems": max_rows,
+        "items": {"type": "array", "minItems": 3, "maxItems": 3, "items": {"type": "number"}},
+    }
 
 
 #: Payload schema of the ``geometric+idw`` kind.
 IDW_SCHEMA: dict = {
-    "type": "object", "required": ["base", "points", "residuals", "power", "iterations"],
+    "type": "object",
+    "required": ["base", "points", "residuals", "power", "iterations"],
     "additionalProperties": False,
-    "properties": {"base": GEOMETRIC_SCHEMA, "points": _pose_rows(), "residuals": _pose_rows(),
-                   "power": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_IDW_POWER},
-                   "iterations": {"type": "integer", "minimum": 0, "maximum": MAX_PREDISTORT_ITERATIONS}},
+    "properties": {
+        "base": GEOMETRIC_SCHEMA,
+        "points": _pose_rows(),
+        "residuals": _pose_rows(),
+        "power": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_IDW_POWER},
+        "iterations": {"type": "integer", "minimum": 0, "maximum": MAX_PREDISTORT_ITERATIONS},
+    },
 }

@@ -10,16 +10,17 @@ from __future__ import annotations
 
 import importlib
 import os
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Mapping
+from typing import TYPE_CHECKING, Any
 
 from fourrrr.compensation.base import Compensator
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.compensation.idw import IDW_SCHEMA, IDWCompensator
 from fourrrr.errors import ModelFileError
-from fourrrr.io.shipped import model_or_shipped
 from fourrrr.io.model_file import read_model_file, register_kinds
+from fourrrr.io.shipped import model_or_shipped
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
 
 if TYPE_CHECKING:
@@ -52,11 +53,14 @@ class Kind:
 
 #: Every kind a model file can have.
 KINDS: dict[str, Kind] = {
-    GeometricCompensator.kind: Kind(lambda payload, path: GeometricCompensator.from_payload(payload),
-                                    lambda: GEOMETRIC_SCHEMA),
+    GeometricCompensator.kind: Kind(
+        lambda payload, path: GeometricCompensator.from_payload(payload), lambda: GEOMETRIC_SCHEMA
+    ),
     IDWCompensator.kind: Kind(lambda payload, path: IDWCompensator.from_payload(payload), lambda: IDW_SCHEMA),
-    RESIDUAL_MLP_KIND: Kind(_lazy("fourrrr.compensation.residual_mlp", "from_payload"),
-                            _lazy("fourrrr.compensation.residual_mlp", "PAYLOAD_SCHEMA")),
+    RESIDUAL_MLP_KIND: Kind(
+        _lazy("fourrrr.compensation.residual_mlp", "from_payload"),
+        _lazy("fourrrr.compensation.residual_mlp", "PAYLOAD_SCHEMA"),
+    ),
     RL_POLICY_KIND: Kind(_lazy("fourrrr.rl", "from_payload"), _lazy("fourrrr.rl", "PAYLOAD_SCHEMA")),
 }
 # the envelope validates each payload against its kind's schema; it sees the table, not the classes
@@ -156,12 +160,20 @@ LEARNED_METHODS = {"structured": "mlp-structured", "pose": "mlp-pose"}
 #: Every method, in table order.
 METHODS: dict[str, Method] = {
     BEFORE: Method("nominal (before)", "#7f7f7f", _nominal, "before (nominal)", model_based=True),
-    REFERENCE: Method("paper: linear + IDW", "#1f77b4", _calibrated(REFERENCE), "paper (lin.+IDW)",
-                      model_based=True, calibrated=True),
-    "geometric": Method("ours: geometric", "#ff7f0e", _calibrated("geometric"), "ours geometric",
-                        model_based=True, calibrated=True),
-    DEFAULT_CALIBRATION: Method("ours: geometric + IDW", "#2ca02c", _calibrated(DEFAULT_CALIBRATION),
-                                "ours geometric+IDW", model_based=True, calibrated=True),
+    REFERENCE: Method(
+        "paper: linear + IDW", "#1f77b4", _calibrated(REFERENCE), "paper (lin.+IDW)", model_based=True, calibrated=True
+    ),
+    "geometric": Method(
+        "ours: geometric", "#ff7f0e", _calibrated("geometric"), "ours geometric", model_based=True, calibrated=True
+    ),
+    DEFAULT_CALIBRATION: Method(
+        "ours: geometric + IDW",
+        "#2ca02c",
+        _calibrated(DEFAULT_CALIBRATION),
+        "ours geometric+IDW",
+        model_based=True,
+        calibrated=True,
+    ),
     LEARNED_METHODS["structured"]: Method("ours: MLP structured", "#d62728", _mlp("structured"), "MLP structured"),
     LEARNED_METHODS["pose"]: Method("ours: MLP pose-space", "#9467bd", _mlp("pose"), "MLP pose-space"),
     RL_METHOD: Method("ours: RL policy", "#8c564b"),

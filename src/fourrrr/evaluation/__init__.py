@@ -4,4 +4,19 @@ from fourrrr.evaluation.baseline import Evaluation, baseline_compensators, basel
 from fourrrr.evaluation.metrics import ErrorStats, error_stats, format_per_point, format_table_v, reduction_pct
 from fourrrr.evaluation.repeatability import RepeatabilityResult, iso9283, keyence_sensor, rp_stats
 
-__all__ = ['ErrorStats', 'Evaluation', 'RepeatabilityResult', 'baseline_compensators', 'baseline_study', 'error_stats', 'evaluate', 'format_per_point', 'format_table_v', 'iso9283', 'keyence_sensor', 'reduction_pct', 'rp_stats', 'table']
+__all__ = [
+    "ErrorStats",
+    "Evaluation",
+    "RepeatabilityResult",
+    "baseline_compensators",
+    "baseline_study",
+    "error_stats",
+    "evaluate",
+    "format_per_point",
+    "format_table_v",
+    "iso9283",
+    "keyence_sensor",
+    "reduction_pct",
+    "rp_stats",
+    "table",
+]

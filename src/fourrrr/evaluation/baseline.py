@@ -12,10 +12,9 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.compensation import METHODS, Compensator, FitContext, fit_methods
-from fourrrr.measure import (CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid,
-                                 run_campaign)
-from fourrrr.evaluation.metrics import ErrorStats, error_stats, format_table_v
 from fourrrr.errors import InputError
+from fourrrr.evaluation.metrics import ErrorStats, error_stats, format_table_v
+from fourrrr.measure import CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid, run_campaign
 
 
 @dataclass(frozen=True)
@@ -44,8 +43,16 @@ class Evaluation:
 EVAL_SEED_OFFSET = 7  # evaluation noise streams are [seed, EVAL_SEED_OFFSET] (robot) and [seed, +1] (tracker)
 
 
-def evaluate(robot, compensator: Compensator, targets: npt.ArrayLike = TEST_POINTS, *, seed: int | None = 0,
-             tracker: LaserTracker | None = None, name: str | None = None, progress: bool = False) -> Evaluation:
+def evaluate(
+    robot,
+    compensator: Compensator,
+    targets: npt.ArrayLike = TEST_POINTS,
+    *,
+    seed: int | None = 0,
+    tracker: LaserTracker | None = None,
+    name: str | None = None,
+    progress: bool = False,
+) -> Evaluation:
     """Move ``robot`` to ``compensator.command(targets)`` pose by pose (home between poses) and measure.
 
     With ``seed`` the robot's noise stream and the tracker restart from it first, so every
@@ -74,8 +81,14 @@ def baseline_compensators(m: Measurements) -> tuple[dict[str, Compensator], dict
     return comps, {k: ident for k, (_, ident) in ctx.calibrations.items()}
 
 
-def baseline_study(robot, tracker: LaserTracker, plan: npt.ArrayLike = CALIBRATION_PLAN,
-                   dense_n: int = 25, progress: bool = False, seed: int = 0) -> dict:
+def baseline_study(
+    robot,
+    tracker: LaserTracker,
+    plan: npt.ArrayLike = CALIBRATION_PLAN,
+    dense_n: int = 25,
+    progress: bool = False,
+    seed: int = 0,
+) -> dict:
     """The model-based baseline end to end: campaign, calibrate every method, evaluate on the
     8 held-out points and on a dense grid over the plan's 120 mm square.
 

@@ -7,6 +7,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import numpy.typing as npt
+
 from fourrrr.errors import InputError
 
 #: The paper's Table V: (min, max) of δx, δy [mm] before and after, |δφ| max [deg] before and after.
@@ -55,17 +56,28 @@ def error_stats(errors: npt.ArrayLike) -> ErrorStats:
         raise InputError("error_stats: errors must be finite")
     dx, dy, dphi = e[:, 0], e[:, 1], np.degrees(e[:, 2])
     pos = np.hypot(dx, dy)
-    rms = lambda v: float(np.sqrt(np.mean(v ** 2)))  # noqa: E731
+    rms = lambda v: float(np.sqrt(np.mean(v**2)))  # noqa: E731
     return ErrorStats(
         n=int(e.shape[0]),
-        dx_min_mm=float(dx.min()), dx_max_mm=float(dx.max()),
-        dy_min_mm=float(dy.min()), dy_max_mm=float(dy.max()),
-        dphi_min_deg=float(dphi.min()), dphi_max_deg=float(dphi.max()),
-        dx_range_mm=float(np.ptp(dx)), dy_range_mm=float(np.ptp(dy)), dphi_range_deg=float(np.ptp(dphi)),
+        dx_min_mm=float(dx.min()),
+        dx_max_mm=float(dx.max()),
+        dy_min_mm=float(dy.min()),
+        dy_max_mm=float(dy.max()),
+        dphi_min_deg=float(dphi.min()),
+        dphi_max_deg=float(dphi.max()),
+        dx_range_mm=float(np.ptp(dx)),
+        dy_range_mm=float(np.ptp(dy)),
+        dphi_range_deg=float(np.ptp(dphi)),
         dphi_abs_max_deg=float(np.abs(dphi).max()),
-        dx_rms_mm=rms(dx), dy_rms_mm=rms(dy), dphi_rms_deg=rms(dphi),
-        dx_mean_mm=float(dx.mean()), dy_mean_mm=float(dy.mean()), dphi_mean_deg=float(dphi.mean()),
-        pos_rms_mm=rms(pos), pos_max_mm=float(pos.max()), pos_mean_mm=float(pos.mean()),
+        dx_rms_mm=rms(dx),
+        dy_rms_mm=rms(dy),
+        dphi_rms_deg=rms(dphi),
+        dx_mean_mm=float(dx.mean()),
+        dy_mean_mm=float(dy.mean()),
+        dphi_mean_deg=float(dphi.mean()),
+        pos_rms_mm=rms(pos),
+        pos_max_mm=float(pos.max()),
+        pos_mean_mm=float(pos.mean()),
     )
 
 
@@ -92,22 +104,29 @@ def format_table_v(rows: dict[str, ErrorStats], before_key: str | None = None, p
     if not keys:
         raise InputError("format_table_v: no rows")
     before = rows[before_key or keys[0]]
-    head = (f"{'method':<22}{'δx (mm)':>18}{'δy (mm)':>18}{'max|δφ| (°)':>13}{'RMS |δxy| (mm)':>16}"
-            f"{'red. x/y/φ (%)':>20}")
+    head = (
+        f"{'method':<22}{'δx (mm)':>18}{'δy (mm)':>18}{'max|δφ| (°)':>13}{'RMS |δxy| (mm)':>16}{'red. x/y/φ (%)':>20}"
+    )
     lines = [head, "-" * len(head)]
     for k in keys:
         s = rows[k]
         red = reduction_pct(before, s)
         red_s = "" if s is before else f"{red['dx']:.1f}/{red['dy']:.1f}/{red['dphi']:.1f}"
-        lines.append(f"{k:<22}{s.dx_min_mm:>8.4f} ~ {s.dx_max_mm:<7.4f}{s.dy_min_mm:>8.4f} ~ {s.dy_max_mm:<7.4f}"
-                     f"{s.dphi_abs_max_deg:>13.4f}{s.pos_rms_mm:>16.4f}{red_s:>20}")
+        lines.append(
+            f"{k:<22}{s.dx_min_mm:>8.4f} ~ {s.dx_max_mm:<7.4f}{s.dy_min_mm:>8.4f} ~ {s.dy_max_mm:<7.4f}"
+            f"{s.dphi_abs_max_deg:>13.4f}{s.pos_rms_mm:>16.4f}{red_s:>20}"
+        )
     if paper:
         b, a, r = PAPER_TABLE_V["before"], PAPER_TABLE_V["after"], PAPER_TABLE_V["reduction_pct"]
-        lines.append(f"{'paper: before':<22}{b['dx_mm'][0]:>8.2f} ~ {b['dx_mm'][1]:<7.2f}{b['dy_mm'][0]:>8.2f} ~ "
-                     f"{b['dy_mm'][1]:<7.2f}{b['dphi_abs_max_deg']:>13.2f}{'':>16}")
-        lines.append(f"{'paper: after':<22}{a['dx_mm'][0]:>8.2f} ~ {a['dx_mm'][1]:<7.2f}{a['dy_mm'][0]:>8.2f} ~ "
-                     f"{a['dy_mm'][1]:<7.2f}{a['dphi_abs_max_deg']:>13.2f}{'':>16}"
-                     f"{r['dx']:.1f}/{r['dy']:.1f}/{r['dphi']:.1f}".rjust(20))
+        lines.append(
+            f"{'paper: before':<22}{b['dx_mm'][0]:>8.2f} ~ {b['dx_mm'][1]:<7.2f}{b['dy_mm'][0]:>8.2f} ~ "
+            f"{b['dy_mm'][1]:<7.2f}{b['dphi_abs_max_deg']:>13.2f}{'':>16}"
+        )
+        lines.append(
+            f"{'paper: after':<22}{a['dx_mm'][0]:>8.2f} ~ {a['dx_mm'][1]:<7.2f}{a['dy_mm'][0]:>8.2f} ~ "
+            f"{a['dy_mm'][1]:<7.2f}{a['dphi_abs_max_deg']:>13.2f}{'':>16}"
+            f"{r['dx']:.1f}/{r['dy']:.1f}/{r['dphi']:.1f}".rjust(20)
+        )
     return "\n".join(lines)
 
 
@@ -127,7 +146,9 @@ def format_per_point(errors: dict[str, npt.ArrayLike], points: npt.ArrayLike) ->
     sub = f"{'(x, y) [mm]':<22}" + "".join(f"{'δx, δy [µm]  δφ [m°]':>{width}}" for _ in arrs)
     lines = [head, sub, "-" * len(head)]
     for i, p in enumerate(pts):
-        cells = "".join(f"{f'{e[i, 0] * 1e3:+6.1f} {e[i, 1] * 1e3:+6.1f}  {np.degrees(e[i, 2]) * 1e3:+6.1f}':>{width}}"
-                        for e in arrs.values())
+        cells = "".join(
+            f"{f'{e[i, 0] * 1e3:+6.1f} {e[i, 1] * 1e3:+6.1f}  {np.degrees(e[i, 2]) * 1e3:+6.1f}':>{width}}"
+            for e in arrs.values()
+        )
         lines.append(f"{f'P{i + 1} ({p[0]:g}, {p[1]:g})':<22}" + cells)
     return "\n".join(lines)

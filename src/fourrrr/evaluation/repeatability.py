@@ -28,10 +28,10 @@ import numpy as np
 import numpy.typing as npt
 from tqdm import tqdm
 
+from fourrrr.errors import InputError
+from fourrrr.measure import LaserTracker, pose_from_points
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import inverse
-from fourrrr.measure import LaserTracker, pose_from_points
-from fourrrr.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -43,8 +43,12 @@ ISO_POINTS.setflags(write=False)
 
 #: The paper's Table III: point -> (l̄ [mm], 3S [mm]).
 PAPER_TABLE_III: dict[str, tuple[float, float]] = {
-    "P1": (0.0017, 0.0072), "P2": (0.0030, 0.0116), "P3": (0.0033, 0.0114),
-    "P4": (0.0039, 0.0114), "P5": (0.0040, 0.0146), "P6": (0.0031, 0.0117),
+    "P1": (0.0017, 0.0072),
+    "P2": (0.0030, 0.0116),
+    "P3": (0.0033, 0.0114),
+    "P4": (0.0039, 0.0114),
+    "P5": (0.0040, 0.0146),
+    "P6": (0.0031, 0.0117),
 }
 
 #: Keyence LK-H050 repeatability (the paper's instrument for Table III) [mm].
@@ -63,8 +67,8 @@ def rp_stats(positions_mm: npt.ArrayLike) -> tuple[float, float]:
         raise InputError(f"positions_mm: expected shape (n >= 2, 2), got {p.shape}")
     bary = p.mean(axis=0)
     d = p - bary
-    l = np.hypot(d[:, 0], d[:, 1])
-    return float(l.mean()), float(l.std(ddof=1))
+    dist = np.hypot(d[:, 0], d[:, 1])
+    return float(dist.mean()), float(dist.std(ddof=1))
 
 
 @dataclass(frozen=True)
@@ -121,9 +125,17 @@ class RepeatabilityResult:
         return "\n".join(lines)
 
 
-def iso9283(robot, tracker: LaserTracker, cycles: int = 30, points: npt.ArrayLike = ISO_POINTS, *,
-            names: tuple[str, ...] | None = None, model_geometry: Geometry | None = None, mode: int = 1,
-            progress: bool = True) -> RepeatabilityResult:
+def iso9283(
+    robot,
+    tracker: LaserTracker,
+    cycles: int = 30,
+    points: npt.ArrayLike = ISO_POINTS,
+    *,
+    names: tuple[str, ...] | None = None,
+    model_geometry: Geometry | None = None,
+    mode: int = 1,
+    progress: bool = True,
+) -> RepeatabilityResult:
     """ISO 9283 pose repeatability of ``robot`` measured by ``tracker`` (see module doc).
 
     points: (k, 3) [mm, mm, rad], visited in reverse order (P_k first) in every cycle.
@@ -150,5 +162,6 @@ def iso9283(robot, tracker: LaserTracker, cycles: int = 30, points: npt.ArrayLik
             m1[j, c], m2[j, c] = tracker.measure(pose)
     phi = pose_from_points(m1.reshape(-1, 2), m2.reshape(-1, 2))[:, 2].reshape(k, cycles)
     stats = np.array([rp_stats(m1[j]) for j in range(k)])
-    return RepeatabilityResult(names=tuple(names), points=pts, attained_mm=m1, attained_phi_rad=phi,
-                               l_bar_mm=stats[:, 0], s_mm=stats[:, 1])
+    return RepeatabilityResult(
+        names=tuple(names), points=pts, attained_mm=m1, attained_phi_rad=phi, l_bar_mm=stats[:, 0], s_mm=stats[:, 1]
+    )

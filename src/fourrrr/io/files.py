@@ -16,31 +16,42 @@ import io
 import os
 import stat
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Iterable
+
 from fourrrr.errors import PathError
 
 
-
 def _describe(exc: OSError) -> str:
-    return {errno.ENOSPC: "no space left on the device", errno.EACCES: "permission denied",
-            errno.EPERM: "operation not permitted", errno.EROFS: "read-only file system",
-            errno.EDQUOT: "disk quota exceeded", errno.ENAMETOOLONG: "file name too long",
-            errno.ENOTDIR: "a part of the path is not a folder", errno.EISDIR: "is a folder",
-            errno.ENOENT: "no such file or folder"}.get(exc.errno or -1, exc.strerror or str(exc))
+    return {
+        errno.ENOSPC: "no space left on the device",
+        errno.EACCES: "permission denied",
+        errno.EPERM: "operation not permitted",
+        errno.EROFS: "read-only file system",
+        errno.EDQUOT: "disk quota exceeded",
+        errno.ENAMETOOLONG: "file name too long",
+        errno.ENOTDIR: "a part of the path is not a folder",
+        errno.EISDIR: "is a folder",
+        errno.ENOENT: "no such file or folder",
+    }.get(exc.errno or -1, exc.strerror or str(exc))
 
 
 def _kind(mode: int) -> str:
-    for test, name in ((stat.S_ISREG, "a file"), (stat.S_ISDIR, "a folder"), (stat.S_ISLNK, "a symbolic link"), (stat.S_ISFIFO, "a FIFO"),
-                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"),
-                       (stat.S_ISSOCK, "a socket")):
+    for test, name in (
+        (stat.S_ISREG, "a file"),
+        (stat.S_ISDIR, "a folder"),
+        (stat.S_ISLNK, "a symbolic link"),
+        (stat.S_ISFIFO, "a FIFO"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+    ):
         if test(mode):
             return name
     return "not a regular file"
 
 
-def read_input_bytes(path: str | os.PathLike, what: str, max_bytes: int,
-                     error: type[ValueError] = PathError) -> bytes:
+def read_input_bytes(path: str | os.PathLike, what: str, max_bytes: int, error: type[ValueError] = PathError) -> bytes:
     """The bytes of the regular file ``path`` (``what`` names it in errors); ``error`` (a ValueError
     subclass taking one message) for a missing, unreadable, non-regular or oversized file."""
     path = Path(path)
@@ -85,8 +96,9 @@ def check_output(path: str | os.PathLike, what: str, inputs: Iterable[str | os.P
     except OSError as exc:
         raise PathError(f"{path}: cannot write the {what}: {_describe(exc)}") from None
     if st is not None and not stat.S_ISREG(st.st_mode):
-        raise PathError(f"{path}: cannot write the {what}: it is {_kind(st.st_mode)}; an output replaces only a "
-                        f"regular file")
+        raise PathError(
+            f"{path}: cannot write the {what}: it is {_kind(st.st_mode)}; an output replaces only a regular file"
+        )
     for source in inputs:
         if source is not None and os.fspath(source) and _same_file(path, Path(source)):
             raise PathError(f"{path}: the {what} would overwrite the input {source}; choose another output path")

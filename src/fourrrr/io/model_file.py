@@ -19,12 +19,13 @@ import json
 import math
 import os
 import re
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any
 
-from fourrrr.io.shipped import model_or_shipped
 from fourrrr.errors import InputError, ModelFileError
 from fourrrr.io.files import atomic_write_bytes, read_input_bytes
+from fourrrr.io.shipped import model_or_shipped
 
 FILE_FORMAT = "fourrrr-compensator"
 FILE_FORMAT_VERSION = 2  # 2: the checksum covers the whole envelope (kind and versions too)
@@ -75,8 +76,9 @@ def sidecar_name(path: str | os.PathLike, data: bytes, suffix: str) -> str:
     return f"{Path(path).stem}-{hashlib.sha256(data).hexdigest()[:16]}{suffix}"
 
 
-def write_model_file(path: str | os.PathLike, kind: str, payload: dict,
-                     sidecars: dict[str, tuple[str, bytes]] | None = None) -> Path:
+def write_model_file(
+    path: str | os.PathLike, kind: str, payload: dict, sidecars: dict[str, tuple[str, bytes]] | None = None
+) -> Path:
     """Save a compensator: ``sidecars`` (``{field: (suffix, bytes)}``, e.g. ``{"weights_file": (".pt", b)}``)
     first, each under its content-addressed :func:`sidecar_name` (``payload[field]`` its name,
     ``payload[<field minus _file>_sha256]`` its SHA-256), then the JSON envelope (format, versions,
@@ -93,8 +95,13 @@ def write_model_file(path: str | os.PathLike, kind: str, payload: dict,
         payload[f"{field.removesuffix('_file')}_sha256"] = hashlib.sha256(data).hexdigest()
         new_sidecars.add(name)
     old_sidecars = _own_sidecars(path)
-    doc = {"format": FILE_FORMAT, "format_version": FILE_FORMAT_VERSION, "geometry_version": _geometry_version(),
-           "kind": kind, "payload": payload}
+    doc = {
+        "format": FILE_FORMAT,
+        "format_version": FILE_FORMAT_VERSION,
+        "geometry_version": _geometry_version(),
+        "kind": kind,
+        "payload": payload,
+    }
     doc["sha256"] = _digest(doc)
     atomic_write_bytes(path, json.dumps(doc, indent=1, allow_nan=False).encode())
     new_sidecars |= {v for k, v in payload.items() if k.endswith("_file") and isinstance(v, str)}  # kept ones too
@@ -115,8 +122,7 @@ def _own_sidecars(path: Path) -> set[str]:
     if not isinstance(payload, dict):
         return set()
     pattern = re.compile(re.escape(path.stem) + r"-[0-9a-f]{16}\.[A-Za-z0-9]+")
-    return {v for k, v in payload.items()
-            if k.endswith("_file") and isinstance(v, str) and pattern.fullmatch(v)}
+    return {v for k, v in payload.items() if k.endswith("_file") and isinstance(v, str) and pattern.fullmatch(v)}
 
 
 def _refuse_constant(name: str) -> float:
@@ -151,16 +157,23 @@ def read_model_file(path: str | os.PathLike, kind: str | None = None) -> tuple[s
     data = read_input_bytes(path, "model file", MAX_MODEL_FILE_BYTES, error=ModelFileError)
     doc = parse_json(data, path, "fourrrr model file")
     if not isinstance(doc, dict) or doc.get("format") != FILE_FORMAT:
-        raise ModelFileError(f"{path}: not a fourrrr compensator file (format field is {doc.get('format')!r})"
-                             if isinstance(doc, dict) else f"{path}: not a fourrrr compensator file")
+        raise ModelFileError(
+            f"{path}: not a fourrrr compensator file (format field is {doc.get('format')!r})"
+            if isinstance(doc, dict)
+            else f"{path}: not a fourrrr compensator file"
+        )
     if doc.get("format_version") != FILE_FORMAT_VERSION:
-        raise ModelFileError(f"{path}: file format version {doc.get('format_version')!r}, this fourrrr reads "
-                             f"{FILE_FORMAT_VERSION} (format 1 files, whose checksum did not cover the kind, are no longer "
-                             f"trusted); calibrate or train again")
+        raise ModelFileError(
+            f"{path}: file format version {doc.get('format_version')!r}, this fourrrr reads "
+            f"{FILE_FORMAT_VERSION} (format 1 files, whose checksum did not cover the kind, are no longer "
+            f"trusted); calibrate or train again"
+        )
     geometry_version = _geometry_version()
     if doc.get("geometry_version") != geometry_version:
-        raise ModelFileError(f"{path}: made for geometry version {doc.get('geometry_version')!r}, this fourrrr "
-                             f"uses {geometry_version}; recalibrate")
+        raise ModelFileError(
+            f"{path}: made for geometry version {doc.get('geometry_version')!r}, this fourrrr "
+            f"uses {geometry_version}; recalibrate"
+        )
     extra = sorted(set(doc) - set(_ENVELOPE_FIELDS) - {"sha256"})
     if extra:
         raise ModelFileError(f"{path}: unexpected field {extra[0]!r} in the model file")
@@ -208,8 +221,10 @@ def read_sidecar(path: str | os.PathLike, field: str, name: str, digest: str, wh
     side = path.parent / name
     data = read_input_bytes(side, f"{what} file of {path}", MAX_SIDECAR_BYTES, error=ModelFileError)
     if hashlib.sha256(data).hexdigest() != digest:
-        raise ModelFileError(f"{path}: {what} file {side} does not match the SHA-256 in the metadata "
-                             f"(corrupt, or from another training run)")
+        raise ModelFileError(
+            f"{path}: {what} file {side} does not match the SHA-256 in the metadata "
+            f"(corrupt, or from another training run)"
+        )
     return side, data
 
 

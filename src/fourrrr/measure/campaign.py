@@ -70,34 +70,51 @@ class Measurements:
         e[:, 2] = wrap_angle(e[:, 2])
         return e
 
-    def subset(self, index: npt.ArrayLike) -> "Measurements":
+    def subset(self, index: npt.ArrayLike) -> Measurements:
         """The rows ``index`` (an index array or boolean mask)."""
         idx = np.asarray(index)
-        return Measurements(self.targets[idx], self.alpha_cmd[idx], self.m1[idx], self.m2[idx],
-                            None if self.true_poses is None else self.true_poses[idx])
+        return Measurements(
+            self.targets[idx],
+            self.alpha_cmd[idx],
+            self.m1[idx],
+            self.m2[idx],
+            None if self.true_poses is None else self.true_poses[idx],
+        )
 
     def summary(self) -> dict[str, float]:
         """Error figures: ``n``, ``dx_min_mm``, ``dx_max_mm``, ``dy_min_mm``, ``dy_max_mm``, ``max_abs_dphi_deg``."""
         e = self.errors
         return {
             "n": len(self),
-            "dx_min_mm": float(e[:, 0].min()), "dx_max_mm": float(e[:, 0].max()),
-            "dy_min_mm": float(e[:, 1].min()), "dy_max_mm": float(e[:, 1].max()),
+            "dx_min_mm": float(e[:, 0].min()),
+            "dx_max_mm": float(e[:, 0].max()),
+            "dy_min_mm": float(e[:, 1].min()),
+            "dy_max_mm": float(e[:, 1].max()),
             "max_abs_dphi_deg": float(np.degrees(np.abs(e[:, 2]).max())),
         }
 
     def summary_line(self) -> str:
         """One line: pose count, δx/δy ranges [mm], max |δφ| [deg]."""
         s = self.summary()
-        return (f"{s['n']} poses: dx {s['dx_min_mm']:+.4f} .. {s['dx_max_mm']:+.4f} mm "
-                f"(range {s['dx_max_mm'] - s['dx_min_mm']:.4f}), dy {s['dy_min_mm']:+.4f} .. "
-                f"{s['dy_max_mm']:+.4f} mm (range {s['dy_max_mm'] - s['dy_min_mm']:.4f}), "
-                f"max |dphi| {s['max_abs_dphi_deg']:.4f} deg")
+        return (
+            f"{s['n']} poses: dx {s['dx_min_mm']:+.4f} .. {s['dx_max_mm']:+.4f} mm "
+            f"(range {s['dx_max_mm'] - s['dx_min_mm']:.4f}), dy {s['dy_min_mm']:+.4f} .. "
+            f"{s['dy_max_mm']:+.4f} mm (range {s['dy_max_mm'] - s['dy_min_mm']:.4f}), "
+            f"max |dphi| {s['max_abs_dphi_deg']:.4f} deg"
+        )
 
 
-def run_campaign(robot, tracker: LaserTracker, targets: npt.ArrayLike, commands: npt.ArrayLike | None = None, *,
-                 model_geometry: Geometry | None = None, return_home: bool = True, mode: int = 1,
-                 progress: bool = True) -> Measurements:
+def run_campaign(
+    robot,
+    tracker: LaserTracker,
+    targets: npt.ArrayLike,
+    commands: npt.ArrayLike | None = None,
+    *,
+    model_geometry: Geometry | None = None,
+    return_home: bool = True,
+    mode: int = 1,
+    progress: bool = True,
+) -> Measurements:
     """Measure ``robot`` at ``targets`` (n, 3) [mm, mm, rad] with ``tracker``.
 
     The controller only knows a model of the robot: by default it commands the inverse

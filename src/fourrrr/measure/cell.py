@@ -36,10 +36,10 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.model.geometry import Geometry
-from fourrrr.measure.tracker import LaserTracker
-from fourrrr.robots.analytic import Robot, check_command
 from fourrrr.errors import InputError
+from fourrrr.measure.tracker import LaserTracker
+from fourrrr.model.geometry import Geometry
+from fourrrr.robots.analytic import Robot, check_command
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -106,7 +106,9 @@ class SimulatedCell:
     def __init__(self, robot: Robot, tracker: LaserTracker | None = None):
         for method in ("move", "reseed"):
             if not callable(getattr(robot, method, None)):
-                raise TypeError(f"robot: expected a fourrrr.robots.analytic.Robot (with .{method}()), got {type(robot).__name__}")
+                raise TypeError(
+                    f"robot: expected a fourrrr.robots.analytic.Robot (with .{method}()), got {type(robot).__name__}"
+                )
         self.robot = robot
         self.tracker = tracker if tracker is not None else LaserTracker()
         self._true_pose: FloatArray | None = None

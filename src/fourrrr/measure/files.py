@@ -14,8 +14,8 @@ import csv
 import io
 import math
 import os
+from collections.abc import Sequence
 from decimal import Decimal, localcontext
-from typing import Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -76,20 +76,27 @@ def _check_values(columns: Sequence[str], values: FloatArray, what: str) -> None
     bad = ~np.isfinite(values)
     if bad.any():
         i, j = np.argwhere(bad)[0]
-        raise InputError(f"{what}: row {i + 1}, column {columns[j]!r} is {values[i, j]}, must be finite; nothing written")
+        raise InputError(
+            f"{what}: row {i + 1}, column {columns[j]!r} is {values[i, j]}, must be finite; nothing written"
+        )
 
 
-def _check_duplicates(targets: FloatArray, *, path=None, lines: Sequence[int] | None = None, writing: bool = False) -> None:
+def _check_duplicates(
+    targets: FloatArray, *, path=None, lines: Sequence[int] | None = None, writing: bool = False
+) -> None:
     seen: dict[tuple[float, float, float], int] = {}
     for i, row in enumerate(targets):
         key = (float(row[0]) + 0.0, float(row[1]) + 0.0, float(row[2]) + 0.0)  # +0.0: -0.0 == 0.0
         if key in seen:
-            msg = (f"target pose (x, y, phi) = ({float(row[0])!r} mm, {float(row[1])!r} mm, "
-                   f"{math.degrees(row[2])!r} deg) duplicates row {seen[key] + 1}")
+            msg = (
+                f"target pose (x, y, phi) = ({float(row[0])!r} mm, {float(row[1])!r} mm, "
+                f"{math.degrees(row[2])!r} deg) duplicates row {seen[key] + 1}"
+            )
             if writing:
                 raise InputError(f"row {i + 1}: {msg}; nothing written")
-            raise CSVFormatError(msg, path=path, row=i + 1, line=None if lines is None else lines[i],
-                                 column="x_mm,y_mm,phi_deg")
+            raise CSVFormatError(
+                msg, path=path, row=i + 1, line=None if lines is None else lines[i], column="x_mm,y_mm,phi_deg"
+            )
         seen[key] = i
 
 
@@ -99,7 +106,7 @@ def _format_table(columns: Sequence[str], values: FloatArray) -> str:
     w.writerow(columns)
     deg = [c.endswith("_deg") for c in columns]
     for row in values:
-        w.writerow([_deg_text(float(v)) if d else repr(float(v)) for v, d in zip(row, deg)])
+        w.writerow([_deg_text(float(v)) if d else repr(float(v)) for v, d in zip(row, deg, strict=False)])
     return buf.getvalue()
 
 
@@ -132,7 +139,7 @@ def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) 
         missing = [c for c in expected if c not in header]
         extra = [h for h in header if h not in expected]
         if missing and extra and len(header) == len(expected):
-            j = next(k for k, (h, e) in enumerate(zip(header, expected)) if h != e)
+            j = next(k for k, (h, e) in enumerate(zip(header, expected, strict=False)) if h != e)
             msg = f"header column {j + 1} is {header[j]!r}, expected {expected[j]!r}"
             col = expected[j]
         elif missing:
@@ -145,8 +152,11 @@ def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) 
             dup = next(h for h in header if header.count(h) > 1)
             msg, col = f"header repeats column {dup!r}", dup
         else:
-            j = next(k for k, (h, e) in enumerate(zip(header, expected)) if h != e)
-            msg, col = f"header column {j + 1} is {header[j]!r}, expected {expected[j]!r} (columns out of order)", expected[j]
+            j = next(k for k, (h, e) in enumerate(zip(header, expected, strict=False)) if h != e)
+            msg, col = (
+                f"header column {j + 1} is {header[j]!r}, expected {expected[j]!r} (columns out of order)",
+                expected[j],
+            )
         raise CSVFormatError(f"{msg}; expected exactly {','.join(expected)}", path=path, line=1, column=col)
     deg = [c.endswith("_deg") for c in columns]
     rows: list[list[float]] = []
@@ -158,21 +168,27 @@ def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) 
                 continue  # a blank line
             row_no = len(rows) + 1
             if len(fields) != len(columns):
-                raise CSVFormatError(f"{len(fields)} fields, expected {len(columns)} ({','.join(columns)})",
-                                     path=path, row=row_no, line=line)
+                raise CSVFormatError(
+                    f"{len(fields)} fields, expected {len(columns)} ({','.join(columns)})",
+                    path=path,
+                    row=row_no,
+                    line=line,
+                )
             values = []
-            for text_cell, name, is_deg in zip(fields, columns, deg):
+            for text_cell, name, is_deg in zip(fields, columns, deg, strict=False):
                 cell = text_cell.strip()
                 if not cell:
                     raise CSVFormatError("empty cell", path=path, row=row_no, line=line, column=name)
                 try:
                     v = float(cell)
                 except ValueError:
-                    raise CSVFormatError(f"{cell!r} is not a number", path=path, row=row_no, line=line,
-                                         column=name) from None
+                    raise CSVFormatError(
+                        f"{cell!r} is not a number", path=path, row=row_no, line=line, column=name
+                    ) from None
                 if not math.isfinite(v):
-                    raise CSVFormatError(f"{cell!r} is not a finite number", path=path, row=row_no, line=line,
-                                         column=name)
+                    raise CSVFormatError(
+                        f"{cell!r} is not a finite number", path=path, row=row_no, line=line, column=name
+                    )
                 values.append(_rad_from_deg_text(cell) if is_deg else v)
             rows.append(values)
             lines.append(line)
@@ -205,14 +221,18 @@ def _check_rows(table: FloatArray, columns: Sequence[str], path: str | os.PathLi
         assert exc.index is not None
         fail(exc.index, "x_mm,y_mm,phi_deg", f"the target is out of reach of chain {exc.chain} of the robot")
     if len(columns) > 3 and columns[3] == ALPHA_COLUMNS[0]:
-        dev = np.degrees(np.abs(wrap_angle(table[:, 3:3 + N_CHAINS] - nominal)))
+        dev = np.degrees(np.abs(wrap_angle(table[:, 3 : 3 + N_CHAINS] - nominal)))
         bad = np.argwhere(dev > MAX_COMMAND_DEVIATION_DEG)
         if bad.size:
             i, n = (int(v) for v in bad[0])
-            fail(i, ALPHA_COLUMNS[n], f"{ALPHA_COLUMNS[n]} = {math.degrees(table[i, 3 + n]):g} is "
-                 f"{dev[i, n]:.3g}° from the nominal inverse kinematics of the row's target "
-                 f"({math.degrees(nominal[i, n]):.6g}°); more than {MAX_COMMAND_DEVIATION_DEG:g}° means the "
-                 f"columns are not of one pose")
+            fail(
+                i,
+                ALPHA_COLUMNS[n],
+                f"{ALPHA_COLUMNS[n]} = {math.degrees(table[i, 3 + n]):g} is "
+                f"{dev[i, n]:.3g}° from the nominal inverse kinematics of the row's target "
+                f"({math.degrees(nominal[i, n]):.6g}°); more than {MAX_COMMAND_DEVIATION_DEG:g}° means the "
+                f"columns are not of one pose",
+            )
     if tuple(columns[-4:]) == POINT_COLUMNS:
         m1, m2 = table[:, -4:-2], table[:, -2:]
         off = m1 - targets[:, :2]
@@ -220,21 +240,33 @@ def _check_rows(table: FloatArray, columns: Sequence[str], path: str | os.PathLi
         if far.size:
             i = int(far[0])
             col = "m1x_mm" if abs(off[i, 0]) >= abs(off[i, 1]) else "m1y_mm"
-            fail(i, col, f"the measured centre ({m1[i, 0]:g}, {m1[i, 1]:g}) mm is "
-                 f"{math.hypot(*off[i]):.4g} mm from the target, more than {MAX_MEASURED_DEVIATION_MM:g} mm")
+            fail(
+                i,
+                col,
+                f"the measured centre ({m1[i, 0]:g}, {m1[i, 1]:g}) mm is "
+                f"{math.hypot(*off[i]):.4g} mm from the target, more than {MAX_MEASURED_DEVIATION_MM:g} mm",
+            )
         d = m2 - m1
         sep = np.hypot(d[:, 0], d[:, 1])
         close = np.flatnonzero(sep < MIN_POINT_SEPARATION_MM)
         if close.size:
             i = int(close[0])
-            fail(i, "m2x_mm", f"O2' is {sep[i]:.3g} mm from O1', less than {MIN_POINT_SEPARATION_MM:g} mm: "
-                 f"no orientation can be measured")
+            fail(
+                i,
+                "m2x_mm",
+                f"O2' is {sep[i]:.3g} mm from O1', less than {MIN_POINT_SEPARATION_MM:g} mm: "
+                f"no orientation can be measured",
+            )
         dphi = np.degrees(np.abs(wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - table[:, 2])))
         turned = np.flatnonzero(dphi > MAX_MEASURED_DEVIATION_DEG)
         if turned.size:
             i = int(turned[0])
-            fail(i, "m2x_mm", f"the measured orientation is {dphi[i]:.3g}° from the target's phi, more than "
-                 f"{MAX_MEASURED_DEVIATION_DEG:g}° (O2' must lie on the platform's X' axis)")
+            fail(
+                i,
+                "m2x_mm",
+                f"the measured orientation is {dphi[i]:.3g}° from the target's phi, more than "
+                f"{MAX_MEASURED_DEVIATION_DEG:g}° (O2' must lie on the platform's X' axis)",
+            )
 
 
 def write_csv(path: str | os.PathLike, measurements: Measurements) -> None:

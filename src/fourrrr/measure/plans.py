@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -23,6 +23,7 @@ PLAN_GRID_SIDE = 7  # the paper's grid: 7 × 7 poses at 20 mm, the origin left o
 DENSE_GRID_SIDE = 25  # error maps: 25 × 25 poses at 5 mm [-]
 PLAN_POSES = 48  # the paper's measurement budget, that of every named plan [-]
 VARIED_PHI_DEG = 2.0  # orientation of the varied-phi plan's checkerboard, ± this [deg]
+
 
 def _readonly(a: FloatArray) -> FloatArray:
     a.setflags(write=False)
@@ -39,8 +40,12 @@ def _grid_axis(n_side: int, half_width_mm: float) -> FloatArray:
     return (np.arange(n) - (n - 1) / 2.0) * spacing  # exactly symmetric, exact zero for odd n
 
 
-def grid_plan(n_side: int = PLAN_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_MM, phi_rad: float = 0.0,
-              include_origin: bool = False) -> FloatArray:
+def grid_plan(
+    n_side: int = PLAN_GRID_SIDE,
+    half_width_mm: float = PLAN_HALF_WIDTH_MM,
+    phi_rad: float = 0.0,
+    include_origin: bool = False,
+) -> FloatArray:
     """A square grid of poses, shape (k, 3) [mm, mm, rad].
 
     ``n_side`` points per side over [-half_width_mm, half_width_mm]², all at orientation
@@ -60,8 +65,12 @@ def dense_grid(n: int = DENSE_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_
     return grid_plan(n, half_width_mm, phi_rad, include_origin=True)
 
 
-def varied_phi_plan(n_side: int = PLAN_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_MM, phi_amp_deg: float = VARIED_PHI_DEG,
-                    include_origin: bool = False) -> FloatArray:
+def varied_phi_plan(
+    n_side: int = PLAN_GRID_SIDE,
+    half_width_mm: float = PLAN_HALF_WIDTH_MM,
+    phi_amp_deg: float = VARIED_PHI_DEG,
+    include_origin: bool = False,
+) -> FloatArray:
     """The :func:`grid_plan` grid with orientation varied, shape (k, 3) [mm, mm, rad].
 
     phi = +phi_amp_deg on the grid's "black" squares ((ix + iy) even, ix, iy the grid
@@ -87,17 +96,31 @@ CALIBRATION_PLAN: FloatArray = _readonly(grid_plan(PLAN_GRID_SIDE, PLAN_HALF_WID
 #: Names of the held-out test points (SPEC §6).
 TEST_POINT_NAMES: tuple[str, ...] = tuple(f"P{k}" for k in range(1, 9))
 #: Held-out test points P1..P8 (SPEC §6), shape (8, 3) [mm, mm, rad].
-TEST_POINTS: FloatArray = _readonly(np.array([
-    [30.0, 0.0, 0.0], [0.0, 30.0, 0.0], [30.0, 30.0, 0.0], [-30.0, 0.0, 0.0],
-    [-30.0, 30.0, 0.0], [0.0, -30.0, 0.0], [-30.0, -30.0, 0.0], [30.0, -30.0, 0.0],
-]))
+TEST_POINTS: FloatArray = _readonly(
+    np.array(
+        [
+            [30.0, 0.0, 0.0],
+            [0.0, 30.0, 0.0],
+            [30.0, 30.0, 0.0],
+            [-30.0, 0.0, 0.0],
+            [-30.0, 30.0, 0.0],
+            [0.0, -30.0, 0.0],
+            [-30.0, -30.0, 0.0],
+            [30.0, -30.0, 0.0],
+        ]
+    )
+)
 
 OPTIMAL_PHI_DEG = (-2.0, 0.0, 2.0)  # orientations offered to the pose selection [deg]
 OPTIMAL_GRID_SIDE = 13  # candidate grid per orientation over the 120 mm square (10 mm spacing)
 
 
-def optimal_plan(budget: int = PLAN_POSES, n_side: int = OPTIMAL_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_MM,
-                 phi_deg: Sequence[float] = OPTIMAL_PHI_DEG) -> FloatArray:
+def optimal_plan(
+    budget: int = PLAN_POSES,
+    n_side: int = OPTIMAL_GRID_SIDE,
+    half_width_mm: float = PLAN_HALF_WIDTH_MM,
+    phi_deg: Sequence[float] = OPTIMAL_PHI_DEG,
+) -> FloatArray:
     """Greedy D-optimal plan (:func:`fourrrr.measure.design.select_poses`) of ``budget`` poses from a
     grid of candidates with phi varied; the same measurement budget as the paper's, full rank."""
     axis = _grid_axis(n_side, half_width_mm)

@@ -9,7 +9,7 @@ same for |phi| < 90°).
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
@@ -35,8 +35,13 @@ class LaserTracker:
     gives the same numbers for the same sequence of calls.
     """
 
-    def __init__(self, sigma_x_mm: float = TRACKER_SIGMA_X_MM, sigma_y_mm: float = TRACKER_SIGMA_Y_MM,
-                 offset_mm: float = TRACKER_OFFSET_MM, seed: int | Sequence[int] | np.random.SeedSequence | None = 0):
+    def __init__(
+        self,
+        sigma_x_mm: float = TRACKER_SIGMA_X_MM,
+        sigma_y_mm: float = TRACKER_SIGMA_Y_MM,
+        offset_mm: float = TRACKER_OFFSET_MM,
+        seed: int | Sequence[int] | np.random.SeedSequence | None = 0,
+    ):
         for name, v in (("sigma_x_mm", sigma_x_mm), ("sigma_y_mm", sigma_y_mm)):
             if not (np.isfinite(v) and v >= 0):
                 raise InputError(f"{name} must be finite and >= 0, got {v}")
@@ -48,7 +53,7 @@ class LaserTracker:
         self.reseed(seed)
 
     @classmethod
-    def ideal(cls, offset_mm: float = TRACKER_OFFSET_MM) -> "LaserTracker":
+    def ideal(cls, offset_mm: float = TRACKER_OFFSET_MM) -> LaserTracker:
         """A noise-free tracker."""
         return cls(0.0, 0.0, offset_mm)
 

@@ -57,7 +57,7 @@ def _j2_from_state(geometry: Geometry, state: ChainState) -> npt.NDArray[np.floa
     n = al.shape[0]
     out = np.zeros((n, N_CHAINS, N_PARAMS))
     for c in range(N_CHAINS):
-        out[:, c, c * PARAMS_PER_CHAIN:(c + 1) * PARAMS_PER_CHAIN] = blocks[:, c, :]
+        out[:, c, c * PARAMS_PER_CHAIN : (c + 1) * PARAMS_PER_CHAIN] = blocks[:, c, :]
     return out
 
 
@@ -68,7 +68,9 @@ def j2(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDArray[n
     return out[0] if single else out
 
 
-def chain_weights(geometry: Geometry, state: ChainState, stiffness: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+def chain_weights(
+    geometry: Geometry, state: ChainState, stiffness: npt.ArrayLike | None = None
+) -> npt.NDArray[np.float64]:
     """Diagonal of W = k_n / (L1_n sin(θ_n-α_n))², shape (n, 4); only ratios matter."""
     k = np.ones(N_CHAINS) if stiffness is None else np.asarray(stiffness, dtype=np.float64)
     return k[None, :] / (geometry.L1[None, :] * np.sin(state.theta - state.alpha)) ** 2

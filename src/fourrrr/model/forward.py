@@ -15,16 +15,16 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError, WorkspaceError
 from fourrrr.model.geometry import N_CHAINS, Geometry
-from fourrrr.model.kinematics import (HOME_ALPHA_RAD, as_batch, chain_state, check_reach, servo_jacobian,
-                                      wrap_angle)
+from fourrrr.model.kinematics import HOME_ALPHA_RAD, as_batch, chain_state, check_reach, servo_jacobian, wrap_angle
 
 FORWARD_TOL_MM = 1e-9  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
 FORWARD_MAX_ITER = 30
 FAST_PATH_ROWS = 8  # up to this many commands go through the plain-float solver first
 
 
-def _solve_normal(jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64],
-                  w: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+def _solve_normal(
+    jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64], w: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
     """Weighted least-squares step (JᵀWJ)⁻¹JᵀWr for a batch of 4×3 systems, shape (n, 3).
 
     Explicit 3×3 cofactor inverse: ~5× faster than batched ``np.linalg.solve`` here.
@@ -61,8 +61,9 @@ def _linear_start(g: Geometry, alpha_true: npt.NDArray[np.float64], mode: int) -
     return wrap_angle(alpha_true - HOME_ALPHA_RAD[mode][None, :]) @ _HOME_PINV[mode].T
 
 
-def _terms(g: Geometry, p: npt.NDArray[np.float64], alpha_true: npt.NDArray[np.float64], model: str,
-           mode: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+def _terms(
+    g: Geometry, p: npt.NDArray[np.float64], alpha_true: npt.NDArray[np.float64], model: str, mode: int
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Residuals (n, 4), their pose Jacobian (n, 4, 3) and the law-of-cosines arguments (n, 4).
 
     e(θ), sin(θ-α), sin(θ-γ) come from the joint positions directly (cross products), not
@@ -75,7 +76,7 @@ def _terms(g: Geometry, p: npt.NDArray[np.float64], alpha_true: npt.NDArray[np.f
     ox, oy = g.base[:, 0], g.base[:, 1]
     dx, dy = cx - ox, cy - oy
     dist = np.hypot(dx, dy)
-    cos_arg = (g.L1 ** 2 + dist ** 2 - g.L2 ** 2) / (2 * g.L1 * dist)
+    cos_arg = (g.L1**2 + dist**2 - g.L2**2) / (2 * g.L1 * dist)
     if model == "servo":
         ref = HOME_ALPHA_RAD[mode]
         alpha = np.arctan2(dy, dx) + mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
@@ -97,16 +98,35 @@ def _terms(g: Geometry, p: npt.NDArray[np.float64], alpha_true: npt.NDArray[np.f
     return r, jac, cos_arg
 
 
-def _forward_one(g: Geometry, alpha_true: npt.NDArray[np.float64], start: npt.NDArray[np.float64],
-                 w: npt.NDArray[np.float64], model: str, mode: int, tol: float) -> npt.NDArray[np.float64] | None:
+def _forward_one(
+    g: Geometry,
+    alpha_true: npt.NDArray[np.float64],
+    start: npt.NDArray[np.float64],
+    w: npt.NDArray[np.float64],
+    model: str,
+    mode: int,
+    tol: float,
+) -> npt.NDArray[np.float64] | None:
     """Plain-float Gauss-Newton for one command (a single move: ~10x less overhead than numpy).
 
     Returns the pose, or None when it does not converge quickly (the batched solver, with
     its line search and fallback, then decides).
     """
     ref = HOME_ALPHA_RAD[mode]
-    chains = [(float(g.base[n, 0]), float(g.base[n, 1]), float(g.L1[n]), float(g.L2[n]), float(g.L3[n]),
-               float(g.beta[n]), float(alpha_true[n]), float(w[n]), float(ref[n])) for n in range(N_CHAINS)]
+    chains = [
+        (
+            float(g.base[n, 0]),
+            float(g.base[n, 1]),
+            float(g.L1[n]),
+            float(g.L2[n]),
+            float(g.L3[n]),
+            float(g.beta[n]),
+            float(alpha_true[n]),
+            float(w[n]),
+            float(ref[n]),
+        )
+        for n in range(N_CHAINS)
+    ]
     x, y, phi = (float(v) for v in start)
     two_pi = 2 * math.pi
     for _ in range(12):
@@ -138,9 +158,15 @@ def _forward_one(g: Geometry, alpha_true: npt.NDArray[np.float64], start: npt.ND
                 r = (al - at + math.pi) % two_pi - math.pi
             else:
                 r = ln - l2
-            h00 += wn * j0 * j0; h01 += wn * j0 * j1; h02 += wn * j0 * j2  # noqa: E702
-            h11 += wn * j1 * j1; h12 += wn * j1 * j2; h22 += wn * j2 * j2  # noqa: E702
-            b0 += wn * j0 * r; b1 += wn * j1 * r; b2 += wn * j2 * r  # noqa: E702
+            h00 += wn * j0 * j0
+            h01 += wn * j0 * j1
+            h02 += wn * j0 * j2  # noqa: E702
+            h11 += wn * j1 * j1
+            h12 += wn * j1 * j2
+            h22 += wn * j2 * j2  # noqa: E702
+            b0 += wn * j0 * r
+            b1 += wn * j1 * r
+            b2 += wn * j2 * r  # noqa: E702
         c00 = h11 * h22 - h12 * h12
         c01 = h12 * h02 - h01 * h22
         c02 = h01 * h12 - h11 * h02
@@ -163,8 +189,14 @@ def _forward_one(g: Geometry, alpha_true: npt.NDArray[np.float64], start: npt.ND
     return None
 
 
-def _objective(g: Geometry, model: str, alpha_true: npt.NDArray[np.float64], w: npt.NDArray[np.float64],
-               p: npt.NDArray[np.float64], mode: int) -> tuple[float, npt.NDArray[np.float64]]:
+def _objective(
+    g: Geometry,
+    model: str,
+    alpha_true: npt.NDArray[np.float64],
+    w: npt.NDArray[np.float64],
+    p: npt.NDArray[np.float64],
+    mode: int,
+) -> tuple[float, npt.NDArray[np.float64]]:
     """Weighted sum of squared chain residuals at one pose, and its exact gradient (3,)."""
     r, jac, cos_arg = _terms(g, p[None, :], alpha_true[None, :], model, mode)
     if np.any(np.abs(cos_arg) > 1):
@@ -172,8 +204,15 @@ def _objective(g: Geometry, model: str, alpha_true: npt.NDArray[np.float64], w: 
     return float(np.sum(w * r[0] ** 2)), 2.0 * (jac[0] * w[:, None]).T @ r[0]
 
 
-def _fallback_minimise(g: Geometry, model: str, alpha_true: npt.NDArray[np.float64], w: npt.NDArray[np.float64],
-                       start: npt.NDArray[np.float64], mode: int, tol: float = FORWARD_TOL_MM) -> npt.NDArray[np.float64] | None:
+def _fallback_minimise(
+    g: Geometry,
+    model: str,
+    alpha_true: npt.NDArray[np.float64],
+    w: npt.NDArray[np.float64],
+    start: npt.NDArray[np.float64],
+    mode: int,
+    tol: float = FORWARD_TOL_MM,
+) -> npt.NDArray[np.float64] | None:
     """BFGS, then Newton on the exact gradient (Hessian by central differences) for one row.
 
     Returns the stationary pose, or None when the Newton step does not fall below ``tol``.
@@ -254,7 +293,7 @@ def forward(
         for _ in range(max_iter):
             p = pose[active]
             r, jac, cos_arg = _terms(g, p, alpha_true[active], model, mode)
-            obj = np.sum(w * r ** 2, axis=1)
+            obj = np.sum(w * r**2, axis=1)
             # Backtracking: a Gauss-Newton step that raised the objective (or left the reachable
             # set) is halved from the previous pose instead; far from the solution GN can overshoot.
             worse = ~(obj <= prev_obj[active] * (1 + 1e-9) + 1e-30) | (np.abs(cos_arg) > 1).any(axis=1)
@@ -291,7 +330,8 @@ def forward(
             f"alpha_cmd row {i} ({', '.join(f'{v:.6g}' for v in a[i])} rad): forward kinematics found no settled "
             f"pose in {max_iter} iterations; the commands are likely out of the workspace (chain {chain} is "
             f"closest to its reach limit, law-of-cosines argument {state.cos_arg[i, chain - 1]:.4f})",
-            chain=chain, index=i,
+            chain=chain,
+            index=i,
         )
     check_reach(state.cos_arg, "alpha_cmd", a)
     return pose[0] if single else pose

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
+
 from fourrrr.errors import InputError
 
 N_CHAINS = 4
@@ -48,13 +49,18 @@ MAX_ERROR = 1e3  # bound on any one geometric error in a file [mm or rad]: far p
 
 #: JSON Schema of :meth:`Geometry.to_dict` (a model file's geometry is validated against it before use).
 GEOMETRY_SCHEMA: dict = {
-    "type": "object", "required": ["version", "L1_mm", "L2_mm", "L3_mm", "L4_mm", "errors"],
+    "type": "object",
+    "required": ["version", "L1_mm", "L2_mm", "L3_mm", "L4_mm", "errors"],
     "additionalProperties": False,
     "properties": {
         "version": {"const": GEOMETRY_VERSION},
         **{f"L{k}_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_LENGTH_MM} for k in range(1, 5)},
-        "errors": {"type": "array", "minItems": N_PARAMS, "maxItems": N_PARAMS,
-                   "items": {"type": "number", "minimum": -MAX_ERROR, "maximum": MAX_ERROR}},
+        "errors": {
+            "type": "array",
+            "minItems": N_PARAMS,
+            "maxItems": N_PARAMS,
+            "items": {"type": "number", "minimum": -MAX_ERROR, "maximum": MAX_ERROR},
+        },
     },
 }
 
@@ -84,7 +90,7 @@ class Geometry:
         d = np.array(self.errors, dtype=np.float64, copy=True).reshape(-1)
         if d.shape != (N_PARAMS,):
             raise InputError(f"errors: expected {N_PARAMS} values (SPEC §2 order), got {d.size}")
-        for name, value in zip(PARAM_NAMES, d):
+        for name, value in zip(PARAM_NAMES, d, strict=False):
             if not np.isfinite(value):
                 raise InputError(f"errors: {name} is {value}, must be finite")
         for name in ("L1_mm", "L2_mm", "L3_mm", "L4_mm"):
@@ -96,35 +102,47 @@ class Geometry:
         # Derived per-chain arrays, computed once: kinematics reads them in every iteration.
         blocks = d.reshape(N_CHAINS, PARAMS_PER_CHAIN)
         o = self.L4_mm * np.stack([np.cos(BETA_RAD), np.sin(BETA_RAD)], axis=1) + blocks[:, [I_DXO, I_DYO]]
-        derived = {"_L1": self.L1_mm + blocks[:, I_DL1], "_L2": self.L2_mm + blocks[:, I_DL2],
-                   "_L3": self.L3_mm + blocks[:, I_DL3], "_beta": BETA_RAD + blocks[:, I_DBETA],
-                   "_dalpha": blocks[:, I_DALPHA].copy(), "_base": o}
+        derived = {
+            "_L1": self.L1_mm + blocks[:, I_DL1],
+            "_L2": self.L2_mm + blocks[:, I_DL2],
+            "_L3": self.L3_mm + blocks[:, I_DL3],
+            "_beta": BETA_RAD + blocks[:, I_DBETA],
+            "_dalpha": blocks[:, I_DALPHA].copy(),
+            "_base": o,
+        }
         for name, arr in derived.items():
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
         for n in range(N_CHAINS):
             for label, arr in (("L1", self.L1), ("L2", self.L2), ("L3", self.L3)):
                 if arr[n] <= 0:
-                    raise InputError(f"chain {n + 1}: {label} + d{label}_{n + 1} = {arr[n]:.6g} mm is not a positive length")
+                    raise InputError(
+                        f"chain {n + 1}: {label} + d{label}_{n + 1} = {arr[n]:.6g} mm is not a positive length"
+                    )
         self._check_assembles()
 
     # --- construction -------------------------------------------------------------------
     @classmethod
-    def nominal(cls) -> "Geometry":
+    def nominal(cls) -> Geometry:
         """The paper's nominal robot: L1..L4 = 245, 242, 112, 400 mm, no errors."""
         return cls()
 
     @classmethod
-    def from_errors(cls, d: npt.ArrayLike) -> "Geometry":
+    def from_errors(cls, d: npt.ArrayLike) -> Geometry:
         """Nominal dimensions with the 28 errors ``d`` (rad, mm; SPEC §2 order)."""
         return cls(errors=np.asarray(d, dtype=np.float64))
 
-    def with_errors(self, d: npt.ArrayLike) -> "Geometry":
+    def with_errors(self, d: npt.ArrayLike) -> Geometry:
         """Same nominal dimensions, other errors."""
-        return Geometry(errors=np.asarray(d, dtype=np.float64), L1_mm=self.L1_mm, L2_mm=self.L2_mm,
-                        L3_mm=self.L3_mm, L4_mm=self.L4_mm)
+        return Geometry(
+            errors=np.asarray(d, dtype=np.float64),
+            L1_mm=self.L1_mm,
+            L2_mm=self.L2_mm,
+            L3_mm=self.L3_mm,
+            L4_mm=self.L4_mm,
+        )
 
-    def nominal_of(self) -> "Geometry":
+    def nominal_of(self) -> Geometry:
         """This geometry's nominal model (same dimensions, zero errors)."""
         return self.with_errors(np.zeros(N_PARAMS))
 
@@ -179,24 +197,32 @@ class Geometry:
 
     def describe(self) -> dict[str, float]:
         """The 28 errors by name, in their units (rad, mm)."""
-        return {name: float(v) for name, v in zip(PARAM_NAMES, self.errors)}
+        return {name: float(v) for name, v in zip(PARAM_NAMES, self.errors, strict=False)}
 
     def to_dict(self) -> dict:
         """JSON-ready form (for model metadata)."""
         return {
             "version": GEOMETRY_VERSION,
-            "L1_mm": self.L1_mm, "L2_mm": self.L2_mm, "L3_mm": self.L3_mm, "L4_mm": self.L4_mm,
+            "L1_mm": self.L1_mm,
+            "L2_mm": self.L2_mm,
+            "L3_mm": self.L3_mm,
+            "L4_mm": self.L4_mm,
             "errors": [float(v) for v in self.errors],
         }
 
     @classmethod
-    def from_dict(cls, data: dict) -> "Geometry":
+    def from_dict(cls, data: dict) -> Geometry:
         """Inverse of :meth:`to_dict`; refuses another geometry version."""
         version = data.get("version")
         if version != GEOMETRY_VERSION:
             raise InputError(f"geometry version {version!r} does not match this fourrrr's version {GEOMETRY_VERSION}")
-        return cls(errors=np.asarray(data["errors"], dtype=np.float64), L1_mm=float(data["L1_mm"]),
-                   L2_mm=float(data["L2_mm"]), L3_mm=float(data["L3_mm"]), L4_mm=float(data["L4_mm"]))
+        return cls(
+            errors=np.asarray(data["errors"], dtype=np.float64),
+            L1_mm=float(data["L1_mm"]),
+            L2_mm=float(data["L2_mm"]),
+            L3_mm=float(data["L3_mm"]),
+            L4_mm=float(data["L4_mm"]),
+        )
 
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, Geometry):
@@ -214,4 +240,3 @@ def random_errors(rng: np.random.Generator, angle_sigma_rad: float, length_sigma
     """
     sigma = np.where(IS_ANGLE, angle_sigma_rad, length_sigma_mm)
     return rng.normal(0.0, 1.0, N_PARAMS) * sigma
-

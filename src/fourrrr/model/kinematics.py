@@ -21,10 +21,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.model.geometry import Geometry
 from fourrrr.errors import InputError, WorkspaceError
-
-
+from fourrrr.model.geometry import Geometry
 
 
 def as_batch(x: npt.ArrayLike, width: int, name: str, finite: bool = True) -> tuple[npt.NDArray[np.float64], bool]:
@@ -47,9 +45,11 @@ def as_batch(x: npt.ArrayLike, width: int, name: str, finite: bool = True) -> tu
 
 
 #: How a value of an (n, width) array is named in an error, by width (poses, commands, points).
-_COLUMN_NAMES: dict[int, tuple[str, ...]] = {3: ("x [mm]", "y [mm]", "phi [rad]"),
-                                             4: tuple(f"alpha{n} [rad]" for n in range(1, 5)),
-                                             2: ("x [mm]", "y [mm]")}
+_COLUMN_NAMES: dict[int, tuple[str, ...]] = {
+    3: ("x [mm]", "y [mm]", "phi [rad]"),
+    4: tuple(f"alpha{n} [rad]" for n in range(1, 5)),
+    2: ("x [mm]", "y [mm]"),
+}
 
 
 def wrap_angle(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -62,7 +62,7 @@ def _home_reference(mode: int) -> npt.NDArray[np.float64]:
     g = Geometry.nominal()
     d = g.platform_joints(np.zeros(3))[0] - g.base
     dist = np.linalg.norm(d, axis=1)
-    c = (g.L1 ** 2 + dist ** 2 - g.L2 ** 2) / (2 * g.L1 * dist)
+    c = (g.L1**2 + dist**2 - g.L2**2) / (2 * g.L1 * dist)
     return np.arctan2(d[:, 1], d[:, 0]) + mode * np.arccos(c)
 
 
@@ -95,7 +95,7 @@ def chain_state(geometry: Geometry, poses: npt.NDArray[np.float64], mode: int = 
     d = c - g.base[None]
     dist = np.hypot(d[..., 0], d[..., 1])
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # a pose far out of reach gives
-        cos_arg = (g.L1 ** 2 + dist ** 2 - g.L2 ** 2) / (2 * g.L1 * dist)  # inf/nan: refused by check_reach
+        cos_arg = (g.L1**2 + dist**2 - g.L2**2) / (2 * g.L1 * dist)  # inf/nan: refused by check_reach
     ref = HOME_ALPHA_RAD[mode]
     alpha = np.arctan2(d[..., 1], d[..., 0]) + mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
     alpha = ref + wrap_angle(alpha - ref)
@@ -113,7 +113,8 @@ def check_reach(cos_arg: npt.NDArray[np.float64], what: str, rows: npt.NDArray[n
         raise WorkspaceError(
             f"{what} row {i + 1} ({', '.join(f'{v:.6g}' for v in rows[i])}) is out of reach of chain {n + 1} "
             f"(law-of-cosines argument {cos_arg[i, n]:.6f}, |.| must be <= 1)",
-            chain=int(n) + 1, index=int(i),
+            chain=int(n) + 1,
+            index=int(i),
         )
 
 

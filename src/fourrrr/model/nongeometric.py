@@ -22,8 +22,8 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.model.geometry import N_CHAINS
 from fourrrr.errors import InputError
+from fourrrr.model.geometry import N_CHAINS
 
 
 def _zeros42() -> npt.NDArray[np.float64]:
@@ -56,13 +56,21 @@ class NonGeometric:
 
     def __post_init__(self) -> None:
         amp = np.array(self.transmission_amp_rad, dtype=np.float64)
-        phase = np.zeros_like(amp) if self.transmission_phase_rad is None else np.array(
-            self.transmission_phase_rad, dtype=np.float64)
+        phase = (
+            np.zeros_like(amp)
+            if self.transmission_phase_rad is None
+            else np.array(self.transmission_phase_rad, dtype=np.float64)
+        )
         if amp.ndim != 2 or amp.shape[0] != N_CHAINS or phase.shape != amp.shape:
-            raise InputError(f"transmission_amp_rad/phase: expected equal shapes (4, H), got {amp.shape}, {phase.shape}")
-        for name, v in (("servo_noise_rad", self.servo_noise_rad), ("clearance_mm", self.clearance_mm),
-                        ("servo_slip_rad", self.servo_slip_rad),
-                        ("transmission_period_rad", self.transmission_period_rad)):
+            raise InputError(
+                f"transmission_amp_rad/phase: expected equal shapes (4, H), got {amp.shape}, {phase.shape}"
+            )
+        for name, v in (
+            ("servo_noise_rad", self.servo_noise_rad),
+            ("clearance_mm", self.clearance_mm),
+            ("servo_slip_rad", self.servo_slip_rad),
+            ("transmission_period_rad", self.transmission_period_rad),
+        ):
             if not np.isfinite(v) or v < 0:
                 raise InputError(f"{name} must be finite and >= 0, got {v}")
         if not np.all(np.isfinite(amp)) or not np.all(np.isfinite(phase)):
@@ -77,11 +85,11 @@ class NonGeometric:
         object.__setattr__(self, "transmission_phase_rad", phase)
 
     @classmethod
-    def off(cls) -> "NonGeometric":
+    def off(cls) -> NonGeometric:
         """No non-geometric error at all: the robot is its geometry."""
         return cls(encoder_on=False, transmission_on=False, noise_on=False, clearance_on=False)
 
-    def only(self, *sources: str) -> "NonGeometric":
+    def only(self, *sources: str) -> NonGeometric:
         """This model with only the named sources on (``encoder``, ``transmission``, ``noise``, ``clearance``)."""
         known = ("encoder", "transmission", "noise", "clearance")
         for s in sources:
@@ -124,8 +132,9 @@ class NonGeometric:
         slip = rng.normal(0.0, 1.0, shape)
         return self.servo_noise_rad * core + np.where(slips, self.servo_slip_rad * slip, 0.0)
 
-    def rest_angles(self, alpha_cmd: npt.NDArray[np.float64], dalpha: npt.NDArray[np.float64],
-                    rng: np.random.Generator) -> npt.NDArray[np.float64]:
+    def rest_angles(
+        self, alpha_cmd: npt.NDArray[np.float64], dalpha: npt.NDArray[np.float64], rng: np.random.Generator
+    ) -> npt.NDArray[np.float64]:
         """Rest angles of the servo springs for commands ``alpha_cmd`` (4,) [rad].
 
         ``alpha_true = q(alpha_cmd) + dalpha + transmission(q(alpha_cmd) + dalpha) + noise``.
@@ -142,6 +151,6 @@ class NonGeometric:
         return out
 
     @classmethod
-    def from_dict(cls, data: dict) -> "NonGeometric":
+    def from_dict(cls, data: dict) -> NonGeometric:
         """Inverse of :meth:`to_dict`."""
         return cls(**data)

@@ -16,8 +16,17 @@ __all__ = ["internal_force_direction"]
 @functools.lru_cache(maxsize=64)
 def _chain_constants(geometry: Geometry) -> tuple[tuple[float, ...], ...]:
     """Per chain (XO, YO, L1, L2, L3, beta) as plain floats [mm, rad]."""
-    return tuple((float(geometry.base[n, 0]), float(geometry.base[n, 1]), float(geometry.L1[n]),
-                  float(geometry.L2[n]), float(geometry.L3[n]), float(geometry.beta[n])) for n in range(N_CHAINS))
+    return tuple(
+        (
+            float(geometry.base[n, 0]),
+            float(geometry.base[n, 1]),
+            float(geometry.L1[n]),
+            float(geometry.L2[n]),
+            float(geometry.L3[n]),
+            float(geometry.beta[n]),
+        )
+        for n in range(N_CHAINS)
+    )
 
 
 def internal_force_direction(geometry: Geometry, pose: npt.ArrayLike) -> npt.NDArray[np.float64]:
@@ -46,8 +55,9 @@ def internal_force_direction(geometry: Geometry, pose: npt.ArrayLike) -> npt.NDA
         rows.append((math.cos(theta) / s, math.sin(theta) / s, l3 * math.sin(theta - gamma) / s))
 
     def det3(a: tuple, b: tuple, c: tuple) -> float:
-        return (a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0])
-                + a[2] * (b[0] * c[1] - b[1] * c[0]))
+        return (
+            a[0] * (b[1] * c[2] - b[2] * c[1]) - a[1] * (b[0] * c[2] - b[2] * c[0]) + a[2] * (b[0] * c[1] - b[1] * c[0])
+        )
 
     r0, r1, r2, r3 = rows
     v = np.array([det3(r1, r2, r3), -det3(r0, r2, r3), det3(r0, r1, r3), -det3(r0, r1, r2)])

@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 import numpy.typing as npt
+
 from fourrrr.errors import ActorError, InputError
 
 #: Layout of the weights file: ``hidden.<i>.weight`` (units_i, inputs_i), ``hidden.<i>.bias``
@@ -48,22 +49,32 @@ MAX_IO_SIZE = 256  # observation or action entries [-]
 MAX_ACTION_BOUND = 1e6  # |low|, |high| of the action space [action units]
 
 
-
 def architecture_schema() -> dict:
     """JSON Schema of :attr:`PolicyNet.architecture`."""
     size = {"type": "integer", "minimum": 1, "maximum": MAX_IO_SIZE}
-    bounds = {"type": "array", "minItems": 1, "maxItems": MAX_IO_SIZE,
-              "items": {"type": "number", "minimum": -MAX_ACTION_BOUND, "maximum": MAX_ACTION_BOUND}}
+    bounds = {
+        "type": "array",
+        "minItems": 1,
+        "maxItems": MAX_IO_SIZE,
+        "items": {"type": "number", "minimum": -MAX_ACTION_BOUND, "maximum": MAX_ACTION_BOUND},
+    }
     return {
-        "type": "object", "additionalProperties": False,
+        "type": "object",
+        "additionalProperties": False,
         "required": ["obs_size", "action_size", "hidden", "activation", "squash_output", "action_low", "action_high"],
         "properties": {
-            "obs_size": size, "action_size": size,
-            "hidden": {"type": "array", "minItems": 1, "maxItems": MAX_HIDDEN_LAYERS,
-                       "items": {"type": "integer", "minimum": 1, "maximum": MAX_LAYER_UNITS}},
+            "obs_size": size,
+            "action_size": size,
+            "hidden": {
+                "type": "array",
+                "minItems": 1,
+                "maxItems": MAX_HIDDEN_LAYERS,
+                "items": {"type": "integer", "minimum": 1, "maximum": MAX_LAYER_UNITS},
+            },
             "activation": {"enum": list(ACTIVATIONS)},
             "squash_output": {"type": "boolean"},
-            "action_low": bounds, "action_high": bounds,
+            "action_low": bounds,
+            "action_high": bounds,
         },
     }
 
@@ -94,8 +105,10 @@ class PolicyNet:
         arch = self.architecture
         low, high = (np.asarray(arch[k], dtype=np.float32) for k in ("action_low", "action_high"))
         if low.shape != (arch["action_size"],) or high.shape != low.shape:
-            raise ActorError(f"action_low / action_high must have action_size = {arch['action_size']} entries, "
-                             f"got {low.size} and {high.size}")
+            raise ActorError(
+                f"action_low / action_high must have action_size = {arch['action_size']} entries, "
+                f"got {low.size} and {high.size}"
+            )
         if not np.all(low < high):
             raise ActorError("action_low must be below action_high in every entry")
         # SB3 holds the bounds as the action space's float32 arrays; its arithmetic is on those
@@ -114,8 +127,9 @@ class PolicyNet:
         x = F.linear(x, self.params["out.weight"], self.params["out.bias"])
         return torch.tanh(x) if self.architecture["squash_output"] else x
 
-    def predict(self, observation: npt.ArrayLike, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[npt.NDArray[np.float32], None]:
+    def predict(
+        self, observation: npt.ArrayLike, state: Any = None, episode_start: Any = None, deterministic: bool = True
+    ) -> tuple[npt.NDArray[np.float32], None]:
         """Actions (n, action_size) or (action_size,) float32 in [action_low, action_high] for
         observations (n, obs_size) or (obs_size,), as SB3's ``predict(..., deterministic=True)``."""
         import torch
@@ -147,7 +161,7 @@ class PolicyNet:
         return buf.getvalue()
 
     @classmethod
-    def from_weights(cls, architecture: dict, data: bytes) -> "PolicyNet":
+    def from_weights(cls, architecture: dict, data: bytes) -> PolicyNet:
         """The actor of a weights file (its bytes) and an architecture that a schema has accepted.
         Nothing is unpickled: ``torch.load(weights_only=True)`` builds tensors only, and refuses any
         other object. Raises :class:`ActorError` (one line) for anything but the expected tensors."""
@@ -164,8 +178,12 @@ class PolicyNet:
         params = {}
         for name, shape in expect.items():
             t = state[name]
-            if not isinstance(t, torch.Tensor) or t.layout != torch.strided or t.dtype != torch.float32 \
-                    or tuple(t.shape) != shape:
+            if (
+                not isinstance(t, torch.Tensor)
+                or t.layout != torch.strided
+                or t.dtype != torch.float32
+                or tuple(t.shape) != shape
+            ):
                 what = f"{t.dtype} {tuple(t.shape)}" if isinstance(t, torch.Tensor) else type(t).__name__
                 raise ActorError(f"tensor {name} is {what}, the architecture needs float32 {shape}")
             if not bool(torch.isfinite(t).all()):
@@ -174,7 +192,7 @@ class PolicyNet:
         return cls(architecture, params)
 
     @classmethod
-    def from_sb3(cls, model: Any) -> "PolicyNet":
+    def from_sb3(cls, model: Any) -> PolicyNet:
         """The deterministic actor of an SB3 SAC, TD3 or PPO model with a flat Box observation and action
         space and an MLP policy; anything else (gSDE, image or dict observations, another network) is
         an :class:`ActorError`: it would not be what ``predict`` does."""
@@ -185,8 +203,12 @@ class PolicyNet:
         if getattr(policy, "use_sde", False) or getattr(getattr(model, "actor", None), "use_sde", False):
             raise ActorError(f"{name} with gSDE is not exported (its deterministic action is not a plain MLP)")
         obs_space, act_space = model.observation_space, model.action_space
-        if type(obs_space).__name__ != "Box" or len(obs_space.shape) != 1 or \
-                type(act_space).__name__ != "Box" or len(act_space.shape) != 1:
+        if (
+            type(obs_space).__name__ != "Box"
+            or len(obs_space.shape) != 1
+            or type(act_space).__name__ != "Box"
+            or len(act_space.shape) != 1
+        ):
             raise ActorError(f"only flat Box observation and action spaces are exported, got {obs_space} / {act_space}")
         if name == "SAC":
             extractor, layers = model.actor.features_extractor, [*model.actor.latent_pi, model.actor.mu]
@@ -207,17 +229,24 @@ class PolicyNet:
         acts = [m for m in layers if not isinstance(m, nn.Linear)]
         kinds = {type(m) for m in acts}
         # the exported layout: Linear, act, Linear, act, ..., Linear (no activation after the last)
-        if not linears or any(isinstance(m, nn.Linear) != (i % 2 == 0) for i, m in enumerate(layers)) \
-                or len(linears) != len(acts) + 1 or len(kinds) > 1 or not kinds <= {nn.Tanh, nn.ReLU}:
+        if (
+            not linears
+            or any(isinstance(m, nn.Linear) != (i % 2 == 0) for i, m in enumerate(layers))
+            or len(linears) != len(acts) + 1
+            or len(kinds) > 1
+            or not kinds <= {nn.Tanh, nn.ReLU}
+        ):
             raise ActorError(f"{name} actor is not Linear, (Tanh | ReLU), ..., Linear: {layers}")
         if len(linears) < 2:
             raise ActorError(f"{name} actor has no hidden layer")
         architecture = {
-            "obs_size": int(obs_space.shape[0]), "action_size": int(act_space.shape[0]),
+            "obs_size": int(obs_space.shape[0]),
+            "action_size": int(act_space.shape[0]),
             "hidden": [int(m.out_features) for m in linears[:-1]],
             "activation": "tanh" if kinds == {nn.Tanh} else "relu",
             "squash_output": squash,
-            "action_low": [float(v) for v in act_space.low], "action_high": [float(v) for v in act_space.high],
+            "action_low": [float(v) for v in act_space.low],
+            "action_high": [float(v) for v in act_space.high],
         }
         params = {}
         for i, m in enumerate(linears):

@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Optional
+from typing import Literal
 
 from fourrrr.rl.spaces import EPISODE_LENGTH, WORKSPACE_HALF_WIDTH_MM
 
-__all__ = ["ACTIVATIONS", "CRITICS", "DEFAULT_BASE", "DEFAULT_OUT", "POLICY_ACTION_SCALE_RAD",
-           "POLICY_REWARD_SCALE_MM", "TrainConfig"]
+__all__ = [
+    "ACTIVATIONS",
+    "CRITICS",
+    "DEFAULT_BASE",
+    "DEFAULT_OUT",
+    "POLICY_ACTION_SCALE_RAD",
+    "POLICY_REWARD_SCALE_MM",
+    "TrainConfig",
+]
 
 DEFAULT_BASE = "models/residual_mlp.json"
 DEFAULT_OUT = "models/rl_policy.json"
@@ -78,13 +85,18 @@ class TrainConfig:
     """spread of the relabelled targets about the move's target [µm] (phi: this / 112 mm)"""
     threads: int = 1
     """torch threads"""
-    tensorboard: Optional[str] = None
+    tensorboard: str | None = None
     """log to TensorBoard under this folder (needs the tensorboard package)"""
     progress: bool = True
     """show a progress bar on stderr"""
 
     def env_options(self) -> dict:
-        return {"preset": self.preset, "backend": self.backend, "action_scale_rad": self.action_scale_rad,
-                "reward_scale_mm": self.reward_scale_mm, "reward_shape": self.reward_shape,
-                "episode_length": self.episode_length,
-                "workspace_half_width_mm": self.workspace_half_width_mm}
+        return {
+            "preset": self.preset,
+            "backend": self.backend,
+            "action_scale_rad": self.action_scale_rad,
+            "reward_scale_mm": self.reward_scale_mm,
+            "reward_shape": self.reward_shape,
+            "episode_length": self.episode_length,
+            "workspace_half_width_mm": self.workspace_half_width_mm,
+        }

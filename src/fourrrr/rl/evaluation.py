@@ -13,8 +13,17 @@ from fourrrr.measure import TEST_POINTS, LaserTracker
 from fourrrr.model.geometry import N_CHAINS
 from fourrrr.rl.spaces import WORKSPACE_HALF_WIDTH_MM, pose_error
 
-__all__ = ["APPROACHES", "EVAL_SEED", "FLOOR_REPEATS", "approach_sequence", "evaluate_approaches",
-           "repeatability_floor", "rms_stats", "run_sequence", "target_only_floor"]
+__all__ = [
+    "APPROACHES",
+    "EVAL_SEED",
+    "FLOOR_REPEATS",
+    "approach_sequence",
+    "evaluate_approaches",
+    "repeatability_floor",
+    "rms_stats",
+    "run_sequence",
+    "target_only_floor",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -32,8 +41,12 @@ def _cell(preset: str, backend: str, seed: int):
     return cell
 
 
-def approach_sequence(approaches: int = APPROACHES, seed: int = 0, points: FloatArray = TEST_POINTS,
-                      half_width_mm: float = WORKSPACE_HALF_WIDTH_MM) -> tuple[FloatArray, npt.NDArray[np.int64]]:
+def approach_sequence(
+    approaches: int = APPROACHES,
+    seed: int = 0,
+    points: FloatArray = TEST_POINTS,
+    half_width_mm: float = WORKSPACE_HALF_WIDTH_MM,
+) -> tuple[FloatArray, npt.NDArray[np.int64]]:
     """Targets visited in the held-out test: for each point, ``approaches`` times (random previous
     target, the point), interleaved over the points in a seeded random order.
 
@@ -58,8 +71,9 @@ def _commands(comp: Compensator | None, seq: FloatArray) -> FloatArray:
     return np.asarray(comp.command(seq), dtype=np.float64).reshape(seq.shape[0], N_CHAINS)
 
 
-def run_sequence(cmds: FloatArray, targets: FloatArray, *, preset: str = "paper", backend: str = "pymunk",
-                 seed: int = 0) -> dict[str, FloatArray]:
+def run_sequence(
+    cmds: FloatArray, targets: FloatArray, *, preset: str = "paper", backend: str = "pymunk", seed: int = 0
+) -> dict[str, FloatArray]:
     """Move a fresh robot cell (noise streams from ``seed``) through ``cmds``; true and measured errors (n, 3)."""
     from fourrrr.measure import pose_from_points
 
@@ -73,8 +87,14 @@ def run_sequence(cmds: FloatArray, targets: FloatArray, *, preset: str = "paper"
     return {"true": pose_error(true, targets), "measured": pose_error(meas, targets)}
 
 
-def evaluate_approaches(compensators: dict[str, Compensator | None], *, approaches: int = APPROACHES, seed: int = 0,
-                        preset: str = "paper", backend: str = "pymunk") -> dict[str, dict[str, FloatArray]]:
+def evaluate_approaches(
+    compensators: dict[str, Compensator | None],
+    *,
+    approaches: int = APPROACHES,
+    seed: int = 0,
+    preset: str = "paper",
+    backend: str = "pymunk",
+) -> dict[str, dict[str, FloatArray]]:
     """The held-out test (module doc): errors at the held-out rows, ``{name: {"true", "measured", "point"}}``.
 
     Every compensator gets the same approach sequence and the same robot noise streams
@@ -92,13 +112,21 @@ def evaluate_approaches(compensators: dict[str, Compensator | None], *, approach
 def rms_stats(errors: FloatArray) -> dict[str, float]:
     """RMS position error [µm] and RMS phi error [deg] of errors (n, 3)."""
     pos = np.hypot(errors[:, 0], errors[:, 1])
-    return {"pos_rms_um": float(np.sqrt(np.mean(pos ** 2)) * 1e3),
-            "phi_rms_deg": float(np.degrees(np.sqrt(np.mean(errors[:, 2] ** 2)))),
-            "pos_max_um": float(np.max(pos) * 1e3)}
+    return {
+        "pos_rms_um": float(np.sqrt(np.mean(pos**2)) * 1e3),
+        "phi_rms_deg": float(np.degrees(np.sqrt(np.mean(errors[:, 2] ** 2)))),
+        "pos_max_um": float(np.max(pos) * 1e3),
+    }
 
 
-def repeatability_floor(base: Compensator | None, *, repeats: int = FLOOR_REPEATS, seed: int = 0,
-                        preset: str = "paper", backend: str = "pymunk") -> dict[str, float]:
+def repeatability_floor(
+    base: Compensator | None,
+    *,
+    repeats: int = FLOOR_REPEATS,
+    seed: int = 0,
+    preset: str = "paper",
+    backend: str = "pymunk",
+) -> dict[str, float]:
     """The error a perfect deterministic model would still leave on P1..P8.
 
     Each point is approached ``repeats`` times along the *same* path (the same previous target and
@@ -108,8 +136,12 @@ def repeatability_floor(base: Compensator | None, *, repeats: int = FLOOR_REPEAT
     *random* approaches, what a model that knows the target but not the approach can at best reach.
     """
     rng = np.random.default_rng([EVAL_SEED, seed, 1])
-    prev = np.column_stack([rng.uniform(-WORKSPACE_HALF_WIDTH_MM, WORKSPACE_HALF_WIDTH_MM, (len(TEST_POINTS), 2)),
-                            np.zeros(len(TEST_POINTS))])
+    prev = np.column_stack(
+        [
+            rng.uniform(-WORKSPACE_HALF_WIDTH_MM, WORKSPACE_HALF_WIDTH_MM, (len(TEST_POINTS), 2)),
+            np.zeros(len(TEST_POINTS)),
+        ]
+    )
     order = np.repeat(np.arange(len(TEST_POINTS)), repeats)
     seq = np.empty((2 * order.size, 3))
     seq[0::2] = prev[order]

@@ -41,25 +41,26 @@ random-action rewards, −19 %). Three facts of the problem fix that, none of wh
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 import torch as th
+from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.policies import BaseModel
 from stable_baselines3.common.preprocessing import get_action_dim
 from stable_baselines3.common.torch_layers import create_mlp
-from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
+from fourrrr.errors import InputError
 from fourrrr.model.geometry import N_CHAINS
 from fourrrr.rl.spaces import ORIENTATION_WEIGHT_MM_PER_RAD, REWARD_SHAPES
-from fourrrr.errors import InputError
 
 FloatArray = npt.NDArray[np.float64]
 ERROR_DIMS = 3  # x, y, phi of the pose error [-]
@@ -69,11 +70,22 @@ class ErrorModelCritic(BaseModel):
     """``n_critics`` critics ``Q(s, a) = -h(e(s) + G(s) a) - softplus(c(s))`` (module doc), a drop-in
     for SB3's ``ContinuousCritic`` (same constructor, ``forward`` and ``q1_forward``)."""
 
-    def __init__(self, observation_space, action_space, net_arch: list[int], features_extractor, features_dim: int,
-                 activation_fn: type[nn.Module] = nn.ReLU, normalize_images: bool = True, n_critics: int = 2,
-                 share_features_extractor: bool = True, reward_shape: str = "linear"):
-        super().__init__(observation_space, action_space, features_extractor=features_extractor,
-                         normalize_images=normalize_images)
+    def __init__(
+        self,
+        observation_space,
+        action_space,
+        net_arch: list[int],
+        features_extractor,
+        features_dim: int,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        normalize_images: bool = True,
+        n_critics: int = 2,
+        share_features_extractor: bool = True,
+        reward_shape: str = "linear",
+    ):
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
         if reward_shape not in REWARD_SHAPES:
             raise InputError(f"reward_shape must be one of {', '.join(REWARD_SHAPES)}, got {reward_shape!r}")
         self.action_dim = get_action_dim(action_space)
@@ -87,17 +99,20 @@ class ErrorModelCritic(BaseModel):
             self.add_module(f"qf{idx}", q_net)
             self.q_networks.append(q_net)
 
-    def _split(self, q_net: nn.Module, features: th.Tensor, actions: th.Tensor,
-               detach_offset: bool = False) -> tuple[th.Tensor, th.Tensor]:
+    def _split(
+        self, q_net: nn.Module, features: th.Tensor, actions: th.Tensor, detach_offset: bool = False
+    ) -> tuple[th.Tensor, th.Tensor]:
         """The predicted pose error e + G a (B, 3) [reward units] and the raw offset (B, 1);
         ``detach_offset``: the offset from the hidden layers' output detached (a loss on it then
         trains only its own output row)."""
         hidden = q_net[:-1](features)
         out = q_net[-1](hidden)
         e = out[:, :ERROR_DIMS]
-        g = out[:, ERROR_DIMS:ERROR_DIMS * (1 + self.action_dim)].reshape(-1, ERROR_DIMS, self.action_dim)
+        g = out[:, ERROR_DIMS : ERROR_DIMS * (1 + self.action_dim)].reshape(-1, ERROR_DIMS, self.action_dim)
         last = q_net[-1]
-        offset = nn.functional.linear(hidden.detach(), last.weight[-1:], last.bias[-1:]) if detach_offset else out[:, -1:]
+        offset = (
+            nn.functional.linear(hidden.detach(), last.weight[-1:], last.bias[-1:]) if detach_offset else out[:, -1:]
+        )
         return e + th.bmm(g, actions.unsqueeze(2)).squeeze(2), offset
 
     def q_of(self, err: th.Tensor, offset: th.Tensor) -> th.Tensor:
@@ -223,7 +238,8 @@ class HindsightReplayBuffer(ReplayBuffer):
             return
         if self.hindsight.error_for is not None:
             self.errors[(self.pos - 1) % self.buffer_size, 0] = self.hindsight.error_for(
-                np.asarray(infos[0]["measured_pose"]), np.asarray(infos[0]["target_pose"]))
+                np.asarray(infos[0]["measured_pose"]), np.asarray(infos[0]["target_pose"])
+            )
         if self.hindsight.copies == 0:
             return
         for j, info in enumerate(infos):
@@ -238,6 +254,7 @@ class HindsightReplayBuffer(ReplayBuffer):
             return
         self._pending = []
         n, k = len(pending), h.copies
+
         def column(key: str) -> FloatArray:
             return np.array([info[key] for _, _, info in pending], dtype=np.float64)
 
@@ -258,9 +275,15 @@ class HindsightReplayBuffer(ReplayBuffer):
             # a twin ends its episode as the real step did (a time limit is not a termination)
             twin_info = [{"TimeLimit.truncated": bool(info.get("TimeLimit.truncated", False))}]
             errors = None if h.error_for is None else np.asarray(h.error_for(measured[i][None, :], targets[i, rows]))
-            for j, (r, row) in enumerate(zip(rewards.reshape(-1), rows)):
-                super().add(obs[i, row][None], next_obs[None], actions[i, row][None].astype(np.float32),
-                            np.array([r], dtype=np.float32), done.reshape(1), twin_info)
+            for j, (r, row) in enumerate(zip(rewards.reshape(-1), rows, strict=False)):
+                super().add(
+                    obs[i, row][None],
+                    next_obs[None],
+                    actions[i, row][None].astype(np.float32),
+                    np.array([r], dtype=np.float32),
+                    done.reshape(1),
+                    twin_info,
+                )
                 if errors is not None:
                     self.errors[(self.pos - 1) % self.buffer_size, 0] = errors[j]
         self.relabelled += int(keep.sum())
@@ -274,6 +297,7 @@ class HindsightReplayBuffer(ReplayBuffer):
 
 
 # --- the learners ------------------------------------------------------------------------------
+
 
 def _fit_critic(model: Any, replay: Any, errors: th.Tensor) -> float:
     """One critic step: each critic's predicted error regressed on the measured error vector (the
@@ -296,13 +320,19 @@ def _check_bandit(model: Any) -> None:
     name = type(model).__name__
     if model.gamma != 0:
         raise InputError(f"{name} fits a one-step error model: gamma must be 0, got {model.gamma}")
-    if not isinstance(model.critic, ErrorModelCritic) or not isinstance(model.replay_buffer, HindsightReplayBuffer) \
-            or model.replay_buffer.hindsight is None or model.replay_buffer.hindsight.error_for is None:
+    if (
+        not isinstance(model.critic, ErrorModelCritic)
+        or not isinstance(model.replay_buffer, HindsightReplayBuffer)
+        or model.replay_buffer.hindsight is None
+        or model.replay_buffer.hindsight.error_for is None
+    ):
         raise InputError(f"{name} needs an ErrorModel policy and a HindsightReplayBuffer whose Hindsight has error_for")
     env_shape = getattr(getattr(model.replay_buffer.hindsight.reward_for, "__self__", None), "reward_shape", None)
     if env_shape is not None and env_shape != model.critic.reward_shape:
         # the offset c is fitted to the env's rewards through the critic's h: the two must agree
-        raise InputError(f"{name}: the critic's reward_shape {model.critic.reward_shape!r} is not the env's {env_shape!r}")
+        raise InputError(
+            f"{name}: the critic's reward_shape {model.critic.reward_shape!r} is not the env's {env_shape!r}"
+        )
     if model._vec_normalize_env is not None:
         raise InputError(f"{name} does not work with VecNormalize (the stored error vectors are not normalised)")
 

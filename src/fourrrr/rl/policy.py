@@ -16,8 +16,13 @@ from fourrrr.model.geometry import N_CHAINS
 from fourrrr.model.kinematics import as_batch as _as_batch
 from fourrrr.rl.spaces import HOME_POSE, WORKSPACE_HALF_WIDTH_MM, normalise_observation
 
-__all__ = ["KIND", "POLICY_DOMAIN_PHI_MARGIN_DEG", "POLICY_DOMAIN_RAMP_MM", "POLICY_DOMAIN_RAMP_PHI_DEG",
-           "RLCompensator"]
+__all__ = [
+    "KIND",
+    "POLICY_DOMAIN_PHI_MARGIN_DEG",
+    "POLICY_DOMAIN_RAMP_MM",
+    "POLICY_DOMAIN_RAMP_PHI_DEG",
+    "RLCompensator",
+]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -120,12 +125,15 @@ class RLCompensator:
             except WorkspaceError:
                 bad = mid
         try:
-            self.base.command(t[bad - 1:bad])
+            self.base.command(t[bad - 1 : bad])
         except WorkspaceError as exc:
             x, y, phi = t[bad - 1]
-            raise WorkspaceError(f"target_poses row {bad - 1} (x={x:.6g} mm, y={y:.6g} mm, phi={phi:.6g} rad) is out "
-                                 f"of reach of chain {exc.chain} (base compensator {self.base.kind})",
-                                 chain=exc.chain, index=bad - 1) from None
+            raise WorkspaceError(
+                f"target_poses row {bad - 1} (x={x:.6g} mm, y={y:.6g} mm, phi={phi:.6g} rad) is out "
+                f"of reach of chain {exc.chain} (base compensator {self.base.kind})",
+                chain=exc.chain,
+                index=bad - 1,
+            ) from None
         # not row-wise after all: the base's own words, without a row that may be wrong
         raise WorkspaceError(str(first), chain=first.chain, index=None) from None
 
@@ -134,6 +142,11 @@ class RLCompensator:
         The SB3 training zip is written only when ``model`` is an SB3 model."""
         from fourrrr.rl.policy_file import WRITTEN_BY_SAVE, save_policy
 
-        return save_policy(self.model, path, base_file=self.meta["base_file"], algorithm=self.meta["algorithm"],
-                           action_scale_rad=self.action_scale_rad,
-                           extra={k: v for k, v in self.meta.items() if k not in WRITTEN_BY_SAVE})
+        return save_policy(
+            self.model,
+            path,
+            base_file=self.meta["base_file"],
+            algorithm=self.meta["algorithm"],
+            action_scale_rad=self.action_scale_rad,
+            extra={k: v for k, v in self.meta.items() if k not in WRITTEN_BY_SAVE},
+        )

@@ -30,8 +30,19 @@ from fourrrr.rl.policy import KIND, RLCompensator
 from fourrrr.rl.schema import PAYLOAD_SCHEMA
 from fourrrr.rl.spaces import OBS_NAMES, OBS_NORMALISATION_VERSION
 
-__all__ = ["UnpicklingWarning", "WRITTEN_BY_SAVE", "base_digest", "from_payload", "load", "load_sb3_for_training",
-           "save_policy", "sb3_from_zip", "sha256_file", "versions", "zip_bytes"]
+__all__ = [
+    "UnpicklingWarning",
+    "WRITTEN_BY_SAVE",
+    "base_digest",
+    "from_payload",
+    "load",
+    "load_sb3_for_training",
+    "save_policy",
+    "sb3_from_zip",
+    "sha256_file",
+    "versions",
+    "zip_bytes",
+]
 
 
 def sha256_file(path: str | os.PathLike) -> str:
@@ -45,8 +56,14 @@ def versions() -> dict[str, str]:
 
     import fourrrr
 
-    return {"stable_baselines3": stable_baselines3.__version__, "torch": torch.__version__, "gymnasium": gymnasium.__version__,
-            "numpy": np.__version__, "fourrrr": fourrrr.__version__, "python": platform.python_version()}
+    return {
+        "stable_baselines3": stable_baselines3.__version__,
+        "torch": torch.__version__,
+        "gymnasium": gymnasium.__version__,
+        "numpy": np.__version__,
+        "fourrrr": fourrrr.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def zip_bytes(model: Any) -> bytes:
@@ -57,13 +74,33 @@ def zip_bytes(model: Any) -> bytes:
 
 
 #: Payload fields :func:`save_policy` writes itself (the rest of a policy's metadata is ``extra``).
-WRITTEN_BY_SAVE = ("algorithm", "architecture", "weights_file", "weights_sha256", "weights_format",
-                    "training_zip_file", "training_zip_sha256", "base_file", "base_sha256", "base_payload_sha256",
-                    "obs_normalisation_version", "action_scale_rad", "versions")
+WRITTEN_BY_SAVE = (
+    "algorithm",
+    "architecture",
+    "weights_file",
+    "weights_sha256",
+    "weights_format",
+    "training_zip_file",
+    "training_zip_sha256",
+    "base_file",
+    "base_sha256",
+    "base_payload_sha256",
+    "obs_normalisation_version",
+    "action_scale_rad",
+    "versions",
+)
 
 
-def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.PathLike, algorithm: str,
-                action_scale_rad: float, extra: dict | None = None, training_zip: bytes | None = None) -> Path:
+def save_policy(
+    model: Any,
+    path: str | os.PathLike,
+    *,
+    base_file: str | os.PathLike,
+    algorithm: str,
+    action_scale_rad: float,
+    extra: dict | None = None,
+    training_zip: bytes | None = None,
+) -> Path:
     """Save a policy as an ``rl-policy`` compensator; returns the JSON's path.
 
     ``model``: an SB3 model (its actor is exported, and its ``save`` zip kept for resuming
@@ -98,8 +135,10 @@ def save_policy(model: Any, path: str | os.PathLike, *, base_file: str | os.Path
     if zdata is not None:
         sidecars["training_zip_file"] = (".zip", zdata)
     # never write a file load would refuse: the schema, with the names write_model_file will give
-    named = {f"{field.removesuffix('_file')}_sha256": hashlib.sha256(data).hexdigest() for field, (_, data) in
-             sidecars.items()}
+    named = {
+        f"{field.removesuffix('_file')}_sha256": hashlib.sha256(data).hexdigest()
+        for field, (_, data) in sidecars.items()
+    }
     named.update({field: sidecar_name(path, data, suffix) for field, (suffix, data) in sidecars.items()})
     validate({**payload, **named}, PAYLOAD_SCHEMA, path, f"{KIND} model to save")
     return write_model_file(path, KIND, payload, sidecars=sidecars)
@@ -115,8 +154,11 @@ def _payload_digest(payload: dict) -> str:
     its sidecars: ``write_model_file`` names a sidecar after the JSON's stem and the sidecar's
     content, whose SHA-256 (``<field>_sha256``) stays in. A base copied or re-saved under another
     name is the same model."""
-    kept = {k: v for k, v in payload.items() if k not in _VOLATILE_KEYS
-            and not (k.endswith("_file") and f"{k.removesuffix('_file')}_sha256" in payload)}
+    kept = {
+        k: v
+        for k, v in payload.items()
+        if k not in _VOLATILE_KEYS and not (k.endswith("_file") and f"{k.removesuffix('_file')}_sha256" in payload)
+    }
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
 
 
@@ -145,21 +187,28 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
     validate(payload, PAYLOAD_SCHEMA, path, f"{KIND} model")  # also when called without read_model_file
     arch = payload["architecture"]
     if arch["obs_size"] != len(OBS_NAMES) or arch["action_size"] != N_CHAINS:
-        raise ModelFileError(f"{path}: policy takes {arch['obs_size']} observations and gives {arch['action_size']} "
-                             f"actions; FourRRR-v0 has {len(OBS_NAMES)} and {N_CHAINS}")
+        raise ModelFileError(
+            f"{path}: policy takes {arch['obs_size']} observations and gives {arch['action_size']} "
+            f"actions; FourRRR-v0 has {len(OBS_NAMES)} and {N_CHAINS}"
+        )
     if arch["squash_output"] != SQUASHED[payload["algorithm"]]:
-        raise ModelFileError(f"{path}: a {payload['algorithm']} actor has squash_output="
-                             f"{SQUASHED[payload['algorithm']]}, the file says {arch['squash_output']}")
+        raise ModelFileError(
+            f"{path}: a {payload['algorithm']} actor has squash_output="
+            f"{SQUASHED[payload['algorithm']]}, the file says {arch['squash_output']}"
+        )
     bpath = _find_base(path, payload["base_file"])
     # the base is read once: its digest is checked on the very payload it is built from
     bkind, bpayload = read_model_file(bpath)
     if bkind == KIND:
         raise ModelFileError(f"{path}: its base compensator {bpath} is itself an {KIND}; the base must be a model")
     if _payload_digest(bpayload) != payload["base_payload_sha256"]:
-        raise ModelFileError(f"{path}: base compensator {bpath} has changed since the policy was trained on it "
-                             f"(SHA-256 mismatch); retrain the policy on the new base")
-    wpath, data = read_sidecar(path, "weights_file", payload["weights_file"], payload["weights_sha256"],
-                               "policy weights")
+        raise ModelFileError(
+            f"{path}: base compensator {bpath} has changed since the policy was trained on it "
+            f"(SHA-256 mismatch); retrain the policy on the new base"
+        )
+    wpath, data = read_sidecar(
+        path, "weights_file", payload["weights_file"], payload["weights_sha256"], "policy weights"
+    )
     try:
         actor = PolicyNet.from_weights(arch, data)
     except ActorError as exc:
@@ -187,12 +236,17 @@ def sb3_from_zip(data: bytes, algorithm: str, *, trust: bool, what: str = "SB3 z
     any code. Refused unless ``trust=True``; warns (:class:`UnpicklingWarning`) when it goes ahead.
     ``critic="error-model"`` loads it as :class:`~fourrrr.rl.parts.ErrorModelSAC` / ``TD3``."""
     if trust is not True:
-        raise InputError(f"{what}: loading an SB3 zip unpickles it, which runs any code it holds; pass trust=True "
-                         f"only for a file you made (a deployed policy needs only fourrrr.rl.load)")
+        raise InputError(
+            f"{what}: loading an SB3 zip unpickles it, which runs any code it holds; pass trust=True "
+            f"only for a file you made (a deployed policy needs only fourrrr.rl.load)"
+        )
     import warnings
 
-    warnings.warn(f"{what}: unpickling an SB3 zip (it can run code); do this only with a file you trust",
-                  UnpicklingWarning, stacklevel=3)
+    warnings.warn(
+        f"{what}: unpickling an SB3 zip (it can run code); do this only with a file you trust",
+        UnpicklingWarning,
+        stacklevel=3,
+    )
     cls = algorithm_class(algorithm)
     if critic == "error-model":
         from fourrrr.rl import parts
@@ -212,8 +266,9 @@ def load_sb3_for_training(path: str | os.PathLike, *, trust: bool = False) -> An
     _, payload = read_model_file(path, KIND)
     if "training_zip_file" not in payload:
         raise ModelFileError(f"{path}: this policy file has no SB3 training zip (training_zip_file)")
-    zpath, data = read_sidecar(path, "training_zip_file", payload["training_zip_file"],
-                               payload["training_zip_sha256"], "SB3 training zip")
-    return sb3_from_zip(data, payload["algorithm"], trust=trust, what=str(zpath),
-                        critic=payload.get("training", {}).get("critic"))
-
+    zpath, data = read_sidecar(
+        path, "training_zip_file", payload["training_zip_file"], payload["training_zip_sha256"], "SB3 training zip"
+    )
+    return sb3_from_zip(
+        data, payload["algorithm"], trust=trust, what=str(zpath), critic=payload.get("training", {}).get("critic")
+    )

@@ -23,11 +23,16 @@ _COUNT = {"type": "integer", "minimum": 0}
 
 def _sidecar_name(suffix: str) -> dict:
     """A file name beside the JSON as ``write_model_file`` makes them: ``<stem>-<sha16><suffix>``."""
-    return {"type": "string", "maxLength": 255, "pattern": r"^[A-Za-z0-9_.+-]+-[0-9a-f]{16}" + suffix.replace(".", r"\.") + "$"}
+    return {
+        "type": "string",
+        "maxLength": 255,
+        "pattern": r"^[A-Za-z0-9_.+-]+-[0-9a-f]{16}" + suffix.replace(".", r"\.") + "$",
+    }
 
 
 def _training_schema() -> dict:
     """The ``training`` metadata: :class:`TrainConfig`'s saved fields, each of its type."""
+
     def kind(value: Any) -> dict:
         if isinstance(value, bool):
             return {"type": "boolean"}
@@ -47,9 +52,11 @@ def _training_schema() -> dict:
 
 def _payload_schema() -> dict:
     env_options = {
-        "type": "object", "additionalProperties": False,
+        "type": "object",
+        "additionalProperties": False,
         "properties": {
-            "preset": _TEXT, "backend": {"enum": ["pymunk", "analytic"]},
+            "preset": _TEXT,
+            "backend": {"enum": ["pymunk", "analytic"]},
             "action_scale_rad": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_ACTION_SCALE_RAD},
             "reward_scale_mm": {"type": "number", "exclusiveMinimum": 0},
             "reward_shape": {"enum": ["linear", "squared", "quadratic"]},
@@ -59,39 +66,87 @@ def _payload_schema() -> dict:
         },
     }
     return {
-        "type": "object", "additionalProperties": False,
-        "required": ["algorithm", "architecture", "weights_file", "weights_sha256", "weights_format", "base_file",
-                     "base_payload_sha256", "obs_normalisation_version", "action_scale_rad"],
-        "dependentRequired": {"training_zip_file": ["training_zip_sha256"],
-                              "training_zip_sha256": ["training_zip_file"]},
+        "type": "object",
+        "additionalProperties": False,
+        "required": [
+            "algorithm",
+            "architecture",
+            "weights_file",
+            "weights_sha256",
+            "weights_format",
+            "base_file",
+            "base_payload_sha256",
+            "obs_normalisation_version",
+            "action_scale_rad",
+        ],
+        "dependentRequired": {
+            "training_zip_file": ["training_zip_sha256"],
+            "training_zip_sha256": ["training_zip_file"],
+        },
         "properties": {
             "algorithm": {"enum": list(SQUASHED)},  # the actors a file can hold
             "architecture": actor_architecture_schema(),
-            "weights_file": _sidecar_name(".pt"), "weights_sha256": _HEX64,
+            "weights_file": _sidecar_name(".pt"),
+            "weights_sha256": _HEX64,
             "weights_format": {"const": WEIGHTS_FORMAT},
             # the SB3 zip, for resuming training only: load never opens it
-            "training_zip_file": _sidecar_name(".zip"), "training_zip_sha256": _HEX64,
+            "training_zip_file": _sidecar_name(".zip"),
+            "training_zip_sha256": _HEX64,
             "base_file": {"type": "string", "minLength": 1, "maxLength": 4096},
-            "base_sha256": _HEX64, "base_payload_sha256": _HEX64,
+            "base_sha256": _HEX64,
+            "base_payload_sha256": _HEX64,
             "obs_normalisation_version": {"const": OBS_NORMALISATION_VERSION},
             "action_scale_rad": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_ACTION_SCALE_RAD},
             "versions": {"type": "object", "maxProperties": 64, "additionalProperties": _TEXT},
             "training": _training_schema(),
             "env_options": env_options,
-            "source": {"type": "object", "additionalProperties": False, "properties": {
-                "preset": _TEXT, "robot_seed": {"type": ["integer", "null"]}, "noise_seed": {"type": ["integer", "null"]},
-                "seed": {"type": ["integer", "null"]}, "backend": _TEXT, "note": _TEXT}},
-            "budget": {"type": "object", "additionalProperties": False, "properties": {
-                "env_steps": _COUNT, "measurements": _COUNT, "relabelled_transitions": _COUNT, "note": _TEXT}},
+            "source": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "preset": _TEXT,
+                    "robot_seed": {"type": ["integer", "null"]},
+                    "noise_seed": {"type": ["integer", "null"]},
+                    "seed": {"type": ["integer", "null"]},
+                    "backend": _TEXT,
+                    "note": _TEXT,
+                },
+            },
+            "budget": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "env_steps": _COUNT,
+                    "measurements": _COUNT,
+                    "relabelled_transitions": _COUNT,
+                    "note": _TEXT,
+                },
+            },
             "seed": {"type": "integer"},
             # figures of the training study, for the reader; nothing is computed from them
-            "evaluation": {"type": "object", "additionalProperties": False, "properties": {
-                "approaches_per_point": {"type": "integer", "minimum": 1}, "per_seed": {"type": "array"},
-                "summary": {"type": "object"}, "floor": {"type": "object"}}},
-            "converted": {"type": "object", "additionalProperties": False, "properties": {
-                "from_zip_sha256": _HEX64, "from_policy_weights_sha256": _HEX64, "from_json_sha256": _HEX64,
-                "trained_base_sha256": _HEX64, "trained_base_payload_sha256": _HEX64,
-                "trained_versions": {"type": "object", "additionalProperties": _TEXT}, "note": _TEXT}},
+            "evaluation": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "approaches_per_point": {"type": "integer", "minimum": 1},
+                    "per_seed": {"type": "array"},
+                    "summary": {"type": "object"},
+                    "floor": {"type": "object"},
+                },
+            },
+            "converted": {
+                "type": "object",
+                "additionalProperties": False,
+                "properties": {
+                    "from_zip_sha256": _HEX64,
+                    "from_policy_weights_sha256": _HEX64,
+                    "from_json_sha256": _HEX64,
+                    "trained_base_sha256": _HEX64,
+                    "trained_base_payload_sha256": _HEX64,
+                    "trained_versions": {"type": "object", "additionalProperties": _TEXT},
+                    "note": _TEXT,
+                },
+            },
         },
     }
 

@@ -17,10 +17,27 @@ import numpy.typing as npt
 from fourrrr.model.geometry import L3_MM, N_CHAINS, Geometry
 from fourrrr.model.kinematics import inverse
 
-__all__ = ["ALPHA_HOME_RAD", "ALPHA_OBS_SCALE_RAD", "EPISODE_LENGTH", "HOME_POSE", "MAX_PHI_HALF_RANGE_DEG",
-           "MAX_WORKSPACE_HALF_WIDTH_MM", "OBS_NAMES", "OBS_NORMALISATION_VERSION", "OBS_OFFSET", "OBS_SCALE",
-           "ORIENTATION_WEIGHT_MM_PER_RAD", "PHI_OBS_SCALE_RAD", "POSITION_OBS_SCALE_MM", "REWARD_SHAPES",
-           "WORKSPACE_HALF_WIDTH_MM", "normalise_observation", "pose_error", "reward_error", "reward_of_error"]
+__all__ = [
+    "ALPHA_HOME_RAD",
+    "ALPHA_OBS_SCALE_RAD",
+    "EPISODE_LENGTH",
+    "HOME_POSE",
+    "MAX_PHI_HALF_RANGE_DEG",
+    "MAX_WORKSPACE_HALF_WIDTH_MM",
+    "OBS_NAMES",
+    "OBS_NORMALISATION_VERSION",
+    "OBS_OFFSET",
+    "OBS_SCALE",
+    "ORIENTATION_WEIGHT_MM_PER_RAD",
+    "PHI_OBS_SCALE_RAD",
+    "POSITION_OBS_SCALE_MM",
+    "REWARD_SHAPES",
+    "WORKSPACE_HALF_WIDTH_MM",
+    "normalise_observation",
+    "pose_error",
+    "reward_error",
+    "reward_of_error",
+]
 
 # --- the task's extent ----------------------------------------------------------------------------
 WORKSPACE_HALF_WIDTH_MM = 60.0  # default target square: the calibration plan's 120 mm square [mm]
@@ -38,19 +55,37 @@ ALPHA_OBS_SCALE_RAD = 0.6  # command slots: (alpha - alpha_home) / 0.6 rad; the 
 #: Nominal home joint angles, mode +1 (SPEC §1: -81.73°, 8.27°, 98.27°, 188.27°) [rad].
 ALPHA_HOME_RAD = inverse(Geometry.nominal(), np.zeros(3))
 
-OBS_NAMES: tuple[str, ...] = ("target_x", "target_y", "target_phi", "prev_target_x", "prev_target_y",
-                              "prev_target_phi", "base_cmd_1", "base_cmd_2", "base_cmd_3", "base_cmd_4")
-OBS_SCALE = np.array([POSITION_OBS_SCALE_MM, POSITION_OBS_SCALE_MM, PHI_OBS_SCALE_RAD] * 2
-                     + [ALPHA_OBS_SCALE_RAD] * N_CHAINS)
+OBS_NAMES: tuple[str, ...] = (
+    "target_x",
+    "target_y",
+    "target_phi",
+    "prev_target_x",
+    "prev_target_y",
+    "prev_target_phi",
+    "base_cmd_1",
+    "base_cmd_2",
+    "base_cmd_3",
+    "base_cmd_4",
+)
+OBS_SCALE = np.array(
+    [POSITION_OBS_SCALE_MM, POSITION_OBS_SCALE_MM, PHI_OBS_SCALE_RAD] * 2 + [ALPHA_OBS_SCALE_RAD] * N_CHAINS
+)
 OBS_OFFSET = np.concatenate([np.zeros(6), ALPHA_HOME_RAD])
 
 
-def normalise_observation(target: npt.ArrayLike, previous: npt.ArrayLike,
-                          base_cmd: npt.ArrayLike) -> npt.NDArray[np.float32]:
+def normalise_observation(
+    target: npt.ArrayLike, previous: npt.ArrayLike, base_cmd: npt.ArrayLike
+) -> npt.NDArray[np.float32]:
     """The observation of moves to ``target`` (..., 3) [mm, mm, rad] from ``previous`` (..., 3)
     commanded by the base at ``base_cmd`` (..., 4) [rad]: shape (..., 10), float32, in [-1, 1]."""
-    raw = np.concatenate([np.asarray(target, dtype=np.float64), np.asarray(previous, dtype=np.float64),
-                          np.asarray(base_cmd, dtype=np.float64)], axis=-1)
+    raw = np.concatenate(
+        [
+            np.asarray(target, dtype=np.float64),
+            np.asarray(previous, dtype=np.float64),
+            np.asarray(base_cmd, dtype=np.float64),
+        ],
+        axis=-1,
+    )
     return np.clip((raw - OBS_OFFSET) / OBS_SCALE, -1.0, 1.0).astype(np.float32)
 
 
@@ -66,8 +101,9 @@ def pose_error(pose: npt.ArrayLike, target: npt.ArrayLike) -> npt.NDArray[np.flo
     return e
 
 
-def reward_error(measured_pose: npt.ArrayLike, target_pose: npt.ArrayLike,
-                 reward_scale_mm: float) -> npt.NDArray[np.float64]:
+def reward_error(
+    measured_pose: npt.ArrayLike, target_pose: npt.ArrayLike, reward_scale_mm: float
+) -> npt.NDArray[np.float64]:
     """The pose error the reward is a norm of: ``(δx, δy, 112 mm/rad · δφ) / reward_scale_mm``,
     shape (..., 3) [-], δ = measured - target (φ wrapped), both (..., 3) [mm, mm, rad]."""
     err = pose_error(measured_pose, target_pose)

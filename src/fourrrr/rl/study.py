@@ -51,9 +51,17 @@ def _mean_std(values: list[float]) -> tuple[float, float]:
     return float(a.mean()), float(a.std(ddof=1)) if a.size > 1 else 0.0
 
 
-def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.PathLike | None = DEFAULT_OUT,
-              seeds: tuple[int, ...] = (0, 1, 2), approaches: int = APPROACHES, evaluate: bool = True,
-              config: TrainConfig | None = None, quiet: bool = False, workers: int | None = None) -> StudyResult:
+def run_study(
+    *,
+    base_file: str | os.PathLike = DEFAULT_BASE,
+    out: str | os.PathLike | None = DEFAULT_OUT,
+    seeds: tuple[int, ...] = (0, 1, 2),
+    approaches: int = APPROACHES,
+    evaluate: bool = True,
+    config: TrainConfig | None = None,
+    quiet: bool = False,
+    workers: int | None = None,
+) -> StudyResult:
     """Train one policy per seed, evaluate each against its base on the same approaches, print a table.
 
     The seeds train in parallel, one process each, up to ``workers`` (default: the CPU count);
@@ -65,8 +73,10 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
     cfg = config or TrainConfig()
     algo = algorithm_class(cfg.algorithm)
     if out and exported_algorithm(algo) is None:
-        raise InputError(f"a policy file holds {', '.join(SQUASHED)} actors, not {algo.__name__} "
-                         f"({cfg.algorithm}); train it without saving (out=None, --out '')")
+        raise InputError(
+            f"a policy file holds {', '.join(SQUASHED)} actors, not {algo.__name__} "
+            f"({cfg.algorithm}); train it without saving (out=None, --out '')"
+        )
     if approaches < 1:
         raise InputError(f"approaches must be >= 1, got {approaches}")
     log = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
@@ -98,30 +108,53 @@ def run_study(*, base_file: str | os.PathLike = DEFAULT_BASE, out: str | os.Path
         log(res.table)
     if saved is not None:
         (actor, zdata), c, row = saved
-        meta = {"training": {**{k: v for k, v in asdict(c).items() if k not in ("tensorboard", "progress")},
-                             "net_arch": list(c.net_arch)},
-                "env_options": c.env_options(),
-                "source": {"preset": c.preset, "robot_seed": None, "backend": c.backend,
-                           "note": "trained in FourRRR-v0 on the preset's embedded robot"},
-                "budget": {"env_steps": row["steps"], "measurements": row["measurements"],
-                           "relabelled_transitions": row.get("relabelled_transitions", 0),
-                           "note": "every env step (and every episode's home move) is one tracker measurement; "
-                                   "hindsight twins are relabelled copies of those, no measurement"},
-                "seed": int(c.seed)}
+        meta = {
+            "training": {
+                **{k: v for k, v in asdict(c).items() if k not in ("tensorboard", "progress")},
+                "net_arch": list(c.net_arch),
+            },
+            "env_options": c.env_options(),
+            "source": {
+                "preset": c.preset,
+                "robot_seed": None,
+                "backend": c.backend,
+                "note": "trained in FourRRR-v0 on the preset's embedded robot",
+            },
+            "budget": {
+                "env_steps": row["steps"],
+                "measurements": row["measurements"],
+                "relabelled_transitions": row.get("relabelled_transitions", 0),
+                "note": "every env step (and every episode's home move) is one tracker measurement; "
+                "hindsight twins are relabelled copies of those, no measurement",
+            },
+            "seed": int(c.seed),
+        }
         if evaluate:
-            meta["evaluation"] = {"approaches_per_point": approaches, "per_seed": _jsonable(res.per_seed),
-                                  "summary": _jsonable(res.summary), "floor": _jsonable(res.floor)}
+            meta["evaluation"] = {
+                "approaches_per_point": approaches,
+                "per_seed": _jsonable(res.per_seed),
+                "summary": _jsonable(res.summary),
+                "floor": _jsonable(res.floor),
+            }
         res.model_path = Path(out).with_suffix(".json")
-        save_policy(actor, res.model_path, base_file=base_file, algorithm=c.algorithm,
-                    action_scale_rad=c.action_scale_rad, extra=meta, training_zip=zdata)
+        save_policy(
+            actor,
+            res.model_path,
+            base_file=base_file,
+            algorithm=c.algorithm,
+            action_scale_rad=c.action_scale_rad,
+            extra=meta,
+            training_zip=zdata,
+        )
         log(f"saved {res.model_path} (+ the actor's weights and the SB3 training zip beside it)")
     res.timings["total_s"] = time.perf_counter() - t_start
     log(f"(total {res.timings['total_s']:.0f} s)")
     return res
 
 
-def _seed_job(base_file: str, c: TrainConfig, approaches: int, evaluate: bool,
-              want_policy: bool) -> tuple[dict, tuple[PolicyNet, bytes] | None]:
+def _seed_job(
+    base_file: str, c: TrainConfig, approaches: int, evaluate: bool, want_policy: bool
+) -> tuple[dict, tuple[PolicyNet, bytes] | None]:
     """Train one seed and test it (in a worker process): (row of figures, (the exported actor, the SB3
     zip) if wanted). The actor is exported here, from the live model, so that saving it never
     needs to unpickle the zip."""
@@ -130,8 +163,9 @@ def _seed_job(base_file: str, c: TrainConfig, approaches: int, evaluate: bool,
     row: dict[str, Any] = {"seed": int(c.seed), **info}
     if evaluate:
         t0 = time.perf_counter()
-        ev = evaluate_approaches({"base": base, "policy": comp}, approaches=approaches, seed=int(c.seed),
-                                 preset=c.preset, backend=c.backend)
+        ev = evaluate_approaches(
+            {"base": base, "policy": comp}, approaches=approaches, seed=int(c.seed), preset=c.preset, backend=c.backend
+        )
         row["eval_s"] = time.perf_counter() - t0
         for name, e in ev.items():
             for key in ("true", "measured"):
@@ -142,9 +176,15 @@ def _seed_job(base_file: str, c: TrainConfig, approaches: int, evaluate: bool,
 
 
 def _log_seed(log, row: dict, evaluate: bool) -> None:
-    log(f"seed {row['seed']}: {row['measurements']} measurements, trained in {row['train_s']:.0f} s"
-        + (f"; held-out RMS |δxy| base {row['base_true']['pos_rms_um']:.2f} µm -> policy "
-           f"{row['policy_true']['pos_rms_um']:.2f} µm ({100 * row['improvement']:+.1f} %)" if evaluate else ""))
+    log(
+        f"seed {row['seed']}: {row['measurements']} measurements, trained in {row['train_s']:.0f} s"
+        + (
+            f"; held-out RMS |δxy| base {row['base_true']['pos_rms_um']:.2f} µm -> policy "
+            f"{row['policy_true']['pos_rms_um']:.2f} µm ({100 * row['improvement']:+.1f} %)"
+            if evaluate
+            else ""
+        )
+    )
 
 
 def _jsonable(x: Any) -> Any:
@@ -174,25 +214,30 @@ def format_table(res: StudyResult, cfg: TrainConfig, approaches: int) -> str:
     s, f = res.summary, res.floor
     n = len(res.per_seed)
     pm = lambda v, d=2: f"{v[0]:.{d}f} ± {v[1]:.{d}f}"  # noqa: E731
-    lines = [f"Held-out test: P1..P8, {approaches} approaches each from random previous targets, open loop, "
-             f"'{cfg.preset}' robot ({cfg.backend}); mean ± std over {n} training seed(s)",
-             f"{'':<26}{'RMS |δxy| true [µm]':>22}{'RMS δφ true [°]':>22}{'RMS |δxy| meas. [µm]':>24}",
-             f"{'base compensator':<26}{pm(s['base_true_pos_rms_um']):>22}{pm(s['base_true_phi_rms_deg'], 5):>22}"
-             f"{pm(s['base_measured_pos_rms_um']):>24}",
-             f"{cfg.algorithm + ' policy + base':<26}{pm(s['policy_true_pos_rms_um']):>22}"
-             f"{pm(s['policy_true_phi_rms_deg'], 5):>22}{pm(s['policy_measured_pos_rms_um']):>24}",
-             f"improvement of the policy on its base (true |δxy| RMS): {100 * s['improvement'][0]:.1f} ± "
-             f"{100 * s['improvement'][1]:.1f} %  (bar: {100 * TARGET_IMPROVEMENT:.0f} %)",
-             f"measurement budget of the policy: {s['measurements'][0]:.0f} tracker measurements per seed "
-             f"({cfg.total_timesteps} env steps + one home move per episode), on top of the base's 48"
-             + (f"; plus {s['relabelled_transitions'][0]:.0f} hindsight twins (no measurements)"
-                if s["relabelled_transitions"][0] > 0 else ""),
-             f"repeatability floor (same path repeated {FLOOR_REPEATS}x, perfect deterministic model): "
-             f"{f['true_pos_rms_um']:.2f} µm, {f['true_phi_rms_deg']:.5f}° true; "
-             f"{f['measured_pos_rms_um']:.2f} µm measured",
-             f"target-only floor (scatter about each point's mean over random approaches, base): "
-             f"{pm(s['target_only_floor_pos_rms_um'])} µm",
-             f"base / floor = {s['base_true_pos_rms_um'][0] / f['true_pos_rms_um']:.2f} "
-             f"(a {100 * TARGET_IMPROVEMENT:.0f} % gain needs base/floor > {1 / (1 - TARGET_IMPROVEMENT):.2f}; "
-             f"within {FLOOR_RATIO_LIMIT}x of the floor it is out of reach)"]
+    lines = [
+        f"Held-out test: P1..P8, {approaches} approaches each from random previous targets, open loop, "
+        f"'{cfg.preset}' robot ({cfg.backend}); mean ± std over {n} training seed(s)",
+        f"{'':<26}{'RMS |δxy| true [µm]':>22}{'RMS δφ true [°]':>22}{'RMS |δxy| meas. [µm]':>24}",
+        f"{'base compensator':<26}{pm(s['base_true_pos_rms_um']):>22}{pm(s['base_true_phi_rms_deg'], 5):>22}"
+        f"{pm(s['base_measured_pos_rms_um']):>24}",
+        f"{cfg.algorithm + ' policy + base':<26}{pm(s['policy_true_pos_rms_um']):>22}"
+        f"{pm(s['policy_true_phi_rms_deg'], 5):>22}{pm(s['policy_measured_pos_rms_um']):>24}",
+        f"improvement of the policy on its base (true |δxy| RMS): {100 * s['improvement'][0]:.1f} ± "
+        f"{100 * s['improvement'][1]:.1f} %  (bar: {100 * TARGET_IMPROVEMENT:.0f} %)",
+        f"measurement budget of the policy: {s['measurements'][0]:.0f} tracker measurements per seed "
+        f"({cfg.total_timesteps} env steps + one home move per episode), on top of the base's 48"
+        + (
+            f"; plus {s['relabelled_transitions'][0]:.0f} hindsight twins (no measurements)"
+            if s["relabelled_transitions"][0] > 0
+            else ""
+        ),
+        f"repeatability floor (same path repeated {FLOOR_REPEATS}x, perfect deterministic model): "
+        f"{f['true_pos_rms_um']:.2f} µm, {f['true_phi_rms_deg']:.5f}° true; "
+        f"{f['measured_pos_rms_um']:.2f} µm measured",
+        f"target-only floor (scatter about each point's mean over random approaches, base): "
+        f"{pm(s['target_only_floor_pos_rms_um'])} µm",
+        f"base / floor = {s['base_true_pos_rms_um'][0] / f['true_pos_rms_um']:.2f} "
+        f"(a {100 * TARGET_IMPROVEMENT:.0f} % gain needs base/floor > {1 / (1 - TARGET_IMPROVEMENT):.2f}; "
+        f"within {FLOOR_RATIO_LIMIT}x of the floor it is out of reach)",
+    ]
     return "\n".join(lines)

@@ -68,8 +68,15 @@ def check_args(args: Args) -> None:
 def main(args: Args) -> int:
     check_args(args)
     cfg = rl.TrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.TrainConfig)})
-    rl.run_study(base_file=args.base, out=args.out or None, seeds=tuple(args.seeds), approaches=args.approaches,
-                 evaluate=args.evaluate, config=cfg, workers=args.workers or None)
+    rl.run_study(
+        base_file=args.base,
+        out=args.out or None,
+        seeds=tuple(args.seeds),
+        approaches=args.approaches,
+        evaluate=args.evaluate,
+        config=cfg,
+        workers=args.workers or None,
+    )
     return 0
 
 
@@ -79,4 +86,3 @@ def cli(argv: list[str] | None = None, prog: str = "train_rl.py") -> int:
     from fourrrr.console import run_reporting_errors
 
     return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog))
-

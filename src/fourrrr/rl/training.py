@@ -30,13 +30,17 @@ class _Progress:
 
         class Bar(BaseCallback):
             def _on_training_start(self) -> None:
-                self.bar = tqdm(total=total, desc=desc, unit="meas", file=sys.stderr, disable=disable,
-                                leave=False, mininterval=1.0)
+                self.bar = tqdm(
+                    total=total, desc=desc, unit="meas", file=sys.stderr, disable=disable, leave=False, mininterval=1.0
+                )
 
             def _on_step(self) -> bool:
                 self.bar.update(self.training_env.num_envs)
-                rewards = [ep["r"] / ep["l"] for ep in list(self.model.ep_info_buffer)[-5:]] if \
-                    self.model.ep_info_buffer else []
+                rewards = (
+                    [ep["r"] / ep["l"] for ep in list(self.model.ep_info_buffer)[-5:]]
+                    if self.model.ep_info_buffer
+                    else []
+                )
                 if rewards and self.n_calls % 500 == 0:
                     # mean reward per step of the last episodes
                     self.bar.set_postfix(reward=f"{np.mean(rewards):.3f}")
@@ -102,34 +106,52 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
 
         error_model = parts.error_model_classes(algo)
         if error_model is None:
-            raise InputError(f"critic={cfg.critic!r} needs a SAC or TD3 family algorithm, {cfg.algorithm} is "
-                             f"{algo.__name__}; use --critic mlp")
+            raise InputError(
+                f"critic={cfg.critic!r} needs a SAC or TD3 family algorithm, {cfg.algorithm} is "
+                f"{algo.__name__}; use --critic mlp"
+            )
     if off_policy and (cfg.critic != "mlp" or cfg.hindsight_copies > 0) and cfg.gamma != 0:
         # the error-model critic is a one-step reward model, and a twin's successor is the real one
-        raise InputError(f"gamma must be 0 with critic={cfg.critic!r} or hindsight twins (got gamma={cfg.gamma}); "
-                         "use --critic mlp --hindsight-copies 0 for gamma > 0")
+        raise InputError(
+            f"gamma must be 0 with critic={cfg.critic!r} or hindsight twins (got gamma={cfg.gamma}); "
+            "use --critic mlp --hindsight-copies 0 for gamma > 0"
+        )
     if cfg.tensorboard:
         try:
             import tensorboard  # noqa: F401
         except ImportError:
-            raise MissingDependencyError('--tensorboard needs the tensorboard package (pip install -e ".[tensorboard]")') from None
+            raise MissingDependencyError(
+                '--tensorboard needs the tensorboard package (pip install -e ".[tensorboard]")'
+            ) from None
     base = load_compensator(base_file)
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.threads)))
     try:
         env = make_env(base, cfg, cfg.seed)
-        kwargs: dict[str, Any] = dict(seed=cfg.seed, device="cpu", verbose=0, learning_rate=cfg.learning_rate,
-                                      gamma=cfg.gamma, tensorboard_log=cfg.tensorboard or None,
-                                      policy_kwargs={"net_arch": list(cfg.net_arch),
-                                                     "activation_fn": {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[cfg.activation]})
+        kwargs: dict[str, Any] = dict(
+            seed=cfg.seed,
+            device="cpu",
+            verbose=0,
+            learning_rate=cfg.learning_rate,
+            gamma=cfg.gamma,
+            tensorboard_log=cfg.tensorboard or None,
+            policy_kwargs={
+                "net_arch": list(cfg.net_arch),
+                "activation_fn": {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[cfg.activation],
+            },
+        )
         policy: Any = "MlpPolicy"
         if off_policy:
             from fourrrr.rl import parts
 
             copies = cfg.hindsight_copies
-            kwargs.update(batch_size=cfg.batch_size, learning_starts=min(cfg.learning_starts, cfg.total_timesteps),
-                          train_freq=cfg.train_freq, gradient_steps=cfg.gradient_steps,
-                          buffer_size=max(cfg.total_timesteps, 1) * (1 + copies))
+            kwargs.update(
+                batch_size=cfg.batch_size,
+                learning_starts=min(cfg.learning_starts, cfg.total_timesteps),
+                train_freq=cfg.train_freq,
+                gradient_steps=cfg.gradient_steps,
+                buffer_size=max(cfg.total_timesteps, 1) * (1 + copies),
+            )
             if has_parameter(algo, "ent_coef"):  # SAC-like: entropy-regularised exploration
                 kwargs["ent_coef"] = cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
             else:
@@ -143,19 +165,27 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
                     algo = error_model[0]
             if copies or cfg.critic == "error-model":
                 kwargs["replay_buffer_class"] = parts.HindsightReplayBuffer
-                kwargs["replay_buffer_kwargs"] = {"hindsight": parts.Hindsight(
-                    base_command=base.command, reward_for=env.unwrapped.reward_for, normalise=normalise_observation,
-                    action_scale_rad=cfg.action_scale_rad, copies=copies,
-                    error_for=env.unwrapped.reward_error if cfg.critic == "error-model" else None,
-                    sigma_mm=cfg.hindsight_sigma_um * 1e-3, seed=cfg.seed)}
+                kwargs["replay_buffer_kwargs"] = {
+                    "hindsight": parts.Hindsight(
+                        base_command=base.command,
+                        reward_for=env.unwrapped.reward_for,
+                        normalise=normalise_observation,
+                        action_scale_rad=cfg.action_scale_rad,
+                        copies=copies,
+                        error_for=env.unwrapped.reward_error if cfg.critic == "error-model" else None,
+                        sigma_mm=cfg.hindsight_sigma_um * 1e-3,
+                        seed=cfg.seed,
+                    )
+                }
         else:  # on-policy (PPO): no replay buffer, no Q critic
             kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
         model = algo(policy, env, **kwargs)
         bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
         bar.reward_scale_mm = cfg.reward_scale_mm
         t0 = time.perf_counter()
-        model.learn(total_timesteps=cfg.total_timesteps, callback=bar,
-                    tb_log_name=f"{cfg.algorithm.lower()}_seed{cfg.seed}")
+        model.learn(
+            total_timesteps=cfg.total_timesteps, callback=bar, tb_log_name=f"{cfg.algorithm.lower()}_seed{cfg.seed}"
+        )
         train_s = time.perf_counter() - t0
         counter = env.get_wrapper_attr("measurement_counts")
         steps, resets = counter["steps"], counter["resets"]
@@ -168,5 +198,14 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
     finally:
         torch.set_num_threads(threads)
     # every step measures once; every reset moves the robot home and measures it too
-    return model, base, {"steps": steps, "measurements": steps + resets, "resets": resets,
-                         "relabelled_transitions": relabelled, "train_s": train_s}
+    return (
+        model,
+        base,
+        {
+            "steps": steps,
+            "measurements": steps + resets,
+            "resets": resets,
+            "relabelled_transitions": relabelled,
+            "train_s": train_s,
+        },
+    )

@@ -1,7 +1,33 @@
 """Robots: the analytic equilibrium, the pymunk rigid-body simulator, the presets."""
 
-from fourrrr.robots.analytic import AnalyticRobot, MoveError, Robot, SettledState, UnreachableMoveError, check_command, follower_tension
+from fourrrr.robots.analytic import (
+    AnalyticRobot,
+    MoveError,
+    Robot,
+    SettledState,
+    UnreachableMoveError,
+    check_command,
+    follower_tension,
+)
 from fourrrr.robots.presets import BACKENDS, PRESETS, Preset, RobotSpec, make_robot, preset_geometry, robot_spec
 from fourrrr.robots.pymunk_robot import PymunkRobot, SettleInfo, SimulationError
 
-__all__ = ['BACKENDS', 'PRESETS', 'AnalyticRobot', 'MoveError', 'Preset', 'PymunkRobot', 'Robot', 'RobotSpec', 'SettleInfo', 'SettledState', 'SimulationError', 'UnreachableMoveError', 'check_command', 'follower_tension', 'make_robot', 'preset_geometry', 'robot_spec']
+__all__ = [
+    "BACKENDS",
+    "PRESETS",
+    "AnalyticRobot",
+    "MoveError",
+    "Preset",
+    "PymunkRobot",
+    "Robot",
+    "RobotSpec",
+    "SettleInfo",
+    "SettledState",
+    "SimulationError",
+    "UnreachableMoveError",
+    "check_command",
+    "follower_tension",
+    "make_robot",
+    "preset_geometry",
+    "robot_spec",
+]

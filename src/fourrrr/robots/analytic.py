@@ -13,15 +13,14 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry
+from fourrrr.errors import InputError, UnreachableMoveError
 from fourrrr.model import WorkspaceError, chain_state, forward
+from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry
 from fourrrr.model.nongeometric import NonGeometric
-from fourrrr.errors import InputError, MoveError, UnreachableMoveError
 
 SERVO_STIFFNESS = 5e9  # servo position-loop stiffness k [kg·mm²/s²/rad] (= 5000 N·m/rad)
 TORQUE_TO_NM = 1e-6  # kg·mm²/s² -> N·m
 CLEARANCE_FLOAT_FORCE = 1.0  # below this axial load a pin floats and keeps its side [kg·mm/s² = mN]
-
 
 
 @runtime_checkable
@@ -61,8 +60,9 @@ def check_command(alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
     return a
 
 
-def follower_tension(geometry: Geometry, pose: npt.NDArray[np.float64], rest: npt.NDArray[np.float64],
-                     stiffness: float = SERVO_STIFFNESS) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+def follower_tension(
+    geometry: Geometry, pose: npt.NDArray[np.float64], rest: npt.NDArray[np.float64], stiffness: float = SERVO_STIFFNESS
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Servo torques and follower-link tensions at a settled pose.
 
     rest: true rest angles of the servo springs (4,) [rad]. Returns (torque (4,)
@@ -105,8 +105,13 @@ class AnalyticRobot(SettledState):
 
     restores_failed_move = True  # see MoveError
 
-    def __init__(self, geometry: Geometry, nongeometric: NonGeometric | None = None, seed: int | None = 0,
-                 stiffness: float = SERVO_STIFFNESS):
+    def __init__(
+        self,
+        geometry: Geometry,
+        nongeometric: NonGeometric | None = None,
+        seed: int | None = 0,
+        stiffness: float = SERVO_STIFFNESS,
+    ):
         self.geometry = geometry
         self.nongeometric = nongeometric if nongeometric is not None else NonGeometric.off()
         self.stiffness = float(stiffness)

@@ -13,11 +13,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.errors import InputError
 from fourrrr.model.geometry import N_PARAMS, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import SERVO_STIFFNESS, AnalyticRobot
-from fourrrr.errors import InputError
-
 
 SERVO_NOISE_RAD = 4e-6  # Gaussian settle scatter of each servo, 1 sigma [rad]
 SERVO_SLIP_PROB = 0.10  # chance that a settle ends with a slip [-]
@@ -35,8 +34,12 @@ class RobotSpec:
     stiffness: float = SERVO_STIFFNESS
 
     def to_dict(self) -> dict:
-        return {"name": self.name, "geometry": self.geometry.to_dict(), "nongeometric": self.nongeometric.to_dict(),
-                "stiffness": self.stiffness}
+        return {
+            "name": self.name,
+            "geometry": self.geometry.to_dict(),
+            "nongeometric": self.nongeometric.to_dict(),
+            "stiffness": self.stiffness,
+        }
 
 
 # The paper preset's numbers, found by ``python scripts/tune_paper_preset.py --trials 300``
@@ -44,26 +47,56 @@ class RobotSpec:
 # "before" interval by a common base shift: the geometric errors reproduce Table V "before" over the 48 poses, the reducer
 # transmission errors (period 15° of joint angle, ~0.06°) what the paper's method leaves
 # ("after") on the dense grid. Noise and clearance set Table III's repeatability (SPEC §5, §7).
-PAPER_ERRORS = np.array([-8.0311024720185881e-04,  5.4495661037385602e-02, -1.1946378767783302e-04,
-       -3.3727407696846394e-02, -9.5384166361606737e-03,  1.5893703568321330e-01,
-        6.9843326865148422e-02, -1.4069337077371720e-03, -2.8501405917406335e-02,
-       -1.2614596403720733e-04,  1.1563921882627384e-01, -3.5066092402548399e-01,
-        3.5179543400609786e-01, -6.8007965382405666e-02, -2.6358454565514858e-03,
-        8.9640494312539634e-02, -1.0036595423351445e-03,  5.4961736179885562e-03,
-       -3.8215017935201878e-01,  1.9527044613454536e-01,  1.0766050290273810e-01,
-       -9.6856611926550559e-04,  9.6200172094726727e-02,  3.2531508089312945e-04,
-       -9.9245065554642728e-02, -2.8857337265533400e-01,  1.6821545698958199e-01,
-       -1.1497541324796887e-01])  # [rad, mm], SPEC §2 order
+PAPER_ERRORS = np.array(
+    [
+        -8.0311024720185881e-04,
+        5.4495661037385602e-02,
+        -1.1946378767783302e-04,
+        -3.3727407696846394e-02,
+        -9.5384166361606737e-03,
+        1.5893703568321330e-01,
+        6.9843326865148422e-02,
+        -1.4069337077371720e-03,
+        -2.8501405917406335e-02,
+        -1.2614596403720733e-04,
+        1.1563921882627384e-01,
+        -3.5066092402548399e-01,
+        3.5179543400609786e-01,
+        -6.8007965382405666e-02,
+        -2.6358454565514858e-03,
+        8.9640494312539634e-02,
+        -1.0036595423351445e-03,
+        5.4961736179885562e-03,
+        -3.8215017935201878e-01,
+        1.9527044613454536e-01,
+        1.0766050290273810e-01,
+        -9.6856611926550559e-04,
+        9.6200172094726727e-02,
+        3.2531508089312945e-04,
+        -9.9245065554642728e-02,
+        -2.8857337265533400e-01,
+        1.6821545698958199e-01,
+        -1.1497541324796887e-01,
+    ]
+)  # [rad, mm], SPEC §2 order
 PAPER_NONGEOMETRIC = NonGeometric(
     encoder_bits=20,  # Yaskawa 20-bit encoder, read behind the reducer
-    transmission_amp_rad=np.array([[9.0981865522931217e-04, 4.0135856150669342e-05],
-       [8.4163171264392566e-04, 3.7127848672221602e-05],
-       [9.2535074001634510e-04, 4.0821040519168825e-05],
-       [1.0451332909360870e-03, 4.6105143241664996e-05]]),
-    transmission_phase_rad=np.array([[ 2.1251695988541384 ,  0.3656990433129846 ],
-       [ 2.1173886173660303 , -0.11350437266793914],
-       [ 1.1404147036681378 , -0.6761855355813786 ],
-       [ 1.2109080942294892 ,  2.019592883272987  ]]),
+    transmission_amp_rad=np.array(
+        [
+            [9.0981865522931217e-04, 4.0135856150669342e-05],
+            [8.4163171264392566e-04, 3.7127848672221602e-05],
+            [9.2535074001634510e-04, 4.0821040519168825e-05],
+            [1.0451332909360870e-03, 4.6105143241664996e-05],
+        ]
+    ),
+    transmission_phase_rad=np.array(
+        [
+            [2.1251695988541384, 0.3656990433129846],
+            [2.1173886173660303, -0.11350437266793914],
+            [1.1404147036681378, -0.6761855355813786],
+            [1.2109080942294892, 2.019592883272987],
+        ]
+    ),
     transmission_period_rad=2 * np.pi / 24,  # 15° of joint angle
     servo_noise_rad=SERVO_NOISE_RAD,
     servo_slip_prob=SERVO_SLIP_PROB,
@@ -74,6 +107,7 @@ PAPER_NONGEOMETRIC = NonGeometric(
 # Tolerances for drawing further robots of the paper's kind (1 sigma).
 PAPER_ANGLE_SIGMA_RAD = np.radians(0.05)
 PAPER_LENGTH_SIGMA_MM = 0.05
+
 
 @dataclass(frozen=True)
 class Preset:
@@ -95,8 +129,10 @@ class Preset:
             return RobotSpec(name, Geometry.from_errors(self.errors), self.nongeometric)
         rng = np.random.default_rng(robot_seed)
         d = random_errors(rng, self.angle_sigma_rad, self.length_sigma_mm)
-        ng = replace(self.nongeometric,
-                     transmission_phase_rad=rng.uniform(0, 2 * np.pi, self.nongeometric.transmission_phase_rad.shape))
+        ng = replace(
+            self.nongeometric,
+            transmission_phase_rad=rng.uniform(0, 2 * np.pi, self.nongeometric.transmission_phase_rad.shape),
+        )
         return RobotSpec(f"{name}#{robot_seed}", Geometry.from_errors(d), ng)
 
 
@@ -135,8 +171,14 @@ def _pymunk(spec: RobotSpec, nongeometric: NonGeometric, seed: int | None):
 BACKENDS = {"pymunk": _pymunk, "analytic": _analytic}
 
 
-def make_robot(preset: str = "paper", *, backend: str = "pymunk", seed: int | None = 0,
-               nongeometric: bool = True, robot_seed: int | None = None):
+def make_robot(
+    preset: str = "paper",
+    *,
+    backend: str = "pymunk",
+    seed: int | None = 0,
+    nongeometric: bool = True,
+    robot_seed: int | None = None,
+):
     """Build a robot of a preset. backend: ``"pymunk"`` (rigid-body sim) or ``"analytic"``.
 
     seed: the servo-noise stream. nongeometric=False switches every non-geometric error off.

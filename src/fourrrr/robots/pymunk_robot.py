@@ -58,7 +58,6 @@ from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import (
     CLEARANCE_FLOAT_FORCE,
     SERVO_STIFFNESS,
-    MoveError,
     SettledState,
     UnreachableMoveError,
     check_command,
@@ -117,8 +116,13 @@ class PymunkRobot(SettledState):
 
     restores_failed_move = True  # see fourrrr.robots.analytic.MoveError
 
-    def __init__(self, geometry: Geometry, nongeometric: NonGeometric | None | bool = None, seed: int | None = 0,
-                 stiffness: float = SERVO_STIFFNESS):
+    def __init__(
+        self,
+        geometry: Geometry,
+        nongeometric: NonGeometric | None | bool = None,
+        seed: int | None = 0,
+        stiffness: float = SERVO_STIFFNESS,
+    ):
         self.geometry = geometry
         if nongeometric is None or nongeometric is False:
             nongeometric = NonGeometric.off()
@@ -143,8 +147,10 @@ class PymunkRobot(SettledState):
     def _build_world(self) -> None:
         """A fresh world assembled at home (pins centred); the noise stream is not touched."""
         g = self.geometry
-        self._chains = [(float(g.base[n, 0]), float(g.base[n, 1]), float(g.L1[n]), float(g.L2[n]),
-                         float(g.L3[n]), float(g.beta[n])) for n in range(N_CHAINS)]
+        self._chains = [
+            (float(g.base[n, 0]), float(g.base[n, 1]), float(g.L1[n]), float(g.L2[n]), float(g.L3[n]), float(g.beta[n]))
+            for n in range(N_CHAINS)
+        ]
         home = np.zeros(3)
         self._space = pymunk.Space()
         self._space.gravity = (0.0, 0.0)
@@ -185,15 +191,16 @@ class PymunkRobot(SettledState):
 
     def add_platform(self, pose: npt.NDArray[np.float64]) -> pymunk.Body:
         """The moving platform at ``pose`` (3,) [mm, mm, rad]."""
-        body = pymunk.Body(PLATFORM_MASS_KG, PLATFORM_MASS_KG * PLATFORM_RADIUS_OF_GYRATION_MM ** 2)
+        body = pymunk.Body(PLATFORM_MASS_KG, PLATFORM_MASS_KG * PLATFORM_RADIUS_OF_GYRATION_MM**2)
         body.angle = float(pose[2])  # angle before position: pymunk turns a body about its centre of gravity
         body.position = (float(pose[0]), float(pose[1]))
         self._space.add(body)
         self._bodies.append(body)
         return body
 
-    def _add_joint(self, name: str, a: pymunk.Body, anchor_a: tuple[float, float], b: pymunk.Body,
-                   anchor_b: tuple[float, float]) -> None:
+    def _add_joint(
+        self, name: str, a: pymunk.Body, anchor_a: tuple[float, float], b: pymunk.Body, anchor_b: tuple[float, float]
+    ) -> None:
         c = pymunk.PivotJoint(a, b, anchor_a, anchor_b)
         c.error_bias = (1.0 - JOINT_BIAS_PER_STEP) ** (1.0 / DT_S)  # pymunk: error left after 1 s
         c.collide_bodies = False
@@ -276,16 +283,21 @@ class PymunkRobot(SettledState):
                 raise SimulationError(
                     f"robot did not settle within {budget} steps ({budget * DT_S:g} s of simulated time) on {move()}: "
                     f"max joint gap {gap:.3g} mm (limit {SETTLE_GAP_MM:g}), max body speed {speed:.3g} mm/s (limit "
-                    f"{SETTLE_SPEED_MM_S:g}), max angular speed {ang:.3g} rad/s (limit {SETTLE_ANGULAR_SPEED_RAD_S:g})")
+                    f"{SETTLE_SPEED_MM_S:g}), max angular speed {ang:.3g} rad/s (limit {SETTLE_ANGULAR_SPEED_RAD_S:g})"
+                )
 
     def _diverged(self, steps: int, move: str) -> None:
-        bad = [f"body {i}" for i, b in enumerate(self._bodies)
-               if not all(math.isfinite(v) for v in (*b.position, *b.velocity, b.angle, b.angular_velocity))]
+        bad = [
+            f"body {i}"
+            for i, b in enumerate(self._bodies)
+            if not all(math.isfinite(v) for v in (*b.position, *b.velocity, b.angle, b.angular_velocity))
+        ]
         what = f"non-finite state of {', '.join(bad)}" if bad else f"joint gap {self._max_gap():.3g} mm"
         raise SimulationError(
             f"simulation diverged after {steps} steps ({what}) on {move}: too large a servo turn for one move, or "
             f"servo stiffness {self.stiffness:g} kg·mm²/s²/rad unstable with dt {DT_S:g} s (the integration "
-            f"needs sqrt(k / I) dt below about 2)")
+            f"needs sqrt(k / I) dt below about 2)"
+        )
 
     # --- Robot protocol ------------------------------------------------------------------
     def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
@@ -328,7 +340,7 @@ class PymunkRobot(SettledState):
         g = self.geometry
         link = np.array([d.angle for d in self._drivers])
         rest = link + (rest - link + np.pi) % (2 * np.pi) - np.pi  # the servo turns the short way
-        for spring, r in zip(self._springs, rest):
+        for spring, r in zip(self._springs, rest, strict=False):
             spring.rest_angle = float(r)
         self._rest = rest
         clearance = self.nongeometric.effective_clearance_mm
@@ -390,5 +402,7 @@ class PymunkRobot(SettledState):
 
 def _describe_move(a: npt.NDArray[np.float64], turn: npt.NDArray[np.float64]) -> str:
     """The move, for a SimulationError: the command (4,) and the largest servo turn (4,) [rad]."""
-    return (f"the move to alpha_cmd ({', '.join(f'{v:.6g}' for v in a)}) rad, servo turn up to "
-            f"{float(np.max(np.abs(turn))):.3g} rad")
+    return (
+        f"the move to alpha_cmd ({', '.join(f'{v:.6g}' for v in a)}) rad, servo turn up to "
+        f"{float(np.max(np.abs(turn))):.3g} rad"
+    )

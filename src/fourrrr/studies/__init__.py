@@ -1,2 +1,1 @@
 """Studies: the main job's story, the multi-robot study and its report."""
-

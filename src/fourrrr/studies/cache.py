@@ -90,6 +90,7 @@ def job_key(kind: str, params: dict, code: str) -> str:
 
 # --- JSON helpers -------------------------------------------------------------------------------
 
+
 def array_from_json(x) -> np.ndarray:
     """JSON list (None = NaN) back to a float array."""
     return np.array([[np.nan if v is None else v for v in row] for row in x], dtype=np.float64)
@@ -127,14 +128,14 @@ _ENTRY_FIELDS = ("format", "key", "job", "sha256", "result")
 
 def result_sha256(result: Any) -> str:
     """SHA-256 of the canonical JSON of a (JSON-native) result: sorted keys, no spaces."""
-    return hashlib.sha256(json.dumps(result, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
-                          ).hexdigest()
+    return hashlib.sha256(
+        json.dumps(result, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+    ).hexdigest()
 
 
 def cache_entry(job, result: Any) -> dict:
     """What the cache file of ``job`` holds: its key, the result and the result's checksum."""
-    return {"format": CACHE_FORMAT, "key": job.key, "job": job.name, "sha256": result_sha256(result),
-            "result": result}
+    return {"format": CACHE_FORMAT, "key": job.key, "job": job.name, "sha256": result_sha256(result), "result": result}
 
 
 def _refuse_constant(name: str):

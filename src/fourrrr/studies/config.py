@@ -34,10 +34,22 @@ class StudyConfig:
     quick: bool = False
 
     @classmethod
-    def quick_config(cls, preset: str = "paper", robots: int = 1, **kw) -> "StudyConfig":
+    def quick_config(cls, preset: str = "paper", robots: int = 1, **kw) -> StudyConfig:
         """Tiny budgets for tests: few epochs, coarse grids (the same ones as ``test_train_residual``)."""
-        base = dict(preset=preset, robots=robots, epochs=60, ensemble=2, hidden=4, harmonics=6, map_grid=9,
-                    curve_budgets=(24, 48), curve_seeds=1, iso_cycles=5, gesi_grid=11, quick=True)
+        base = dict(
+            preset=preset,
+            robots=robots,
+            epochs=60,
+            ensemble=2,
+            hidden=4,
+            harmonics=6,
+            map_grid=9,
+            curve_budgets=(24, 48),
+            curve_seeds=1,
+            iso_cycles=5,
+            gesi_grid=11,
+            quick=True,
+        )
         base.update(kw)
         return cls(**base)
 

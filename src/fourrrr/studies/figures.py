@@ -11,8 +11,16 @@ from fourrrr.compensation.registry import BEFORE, METHODS, REFERENCE, RL_METHOD
 from fourrrr.io.files import save_figure
 from fourrrr.studies.cache import array_from_json
 
-FIGURES = ("fig13_dx.png", "fig14_dy.png", "fig15_dphi.png", "fig16_heldout.png", "gesi_fig5.png", "gesi_fig6.png",
-           "study_rms.png", "learning_curve.png")
+FIGURES = (
+    "fig13_dx.png",
+    "fig14_dy.png",
+    "fig15_dphi.png",
+    "fig16_heldout.png",
+    "gesi_fig5.png",
+    "gesi_fig6.png",
+    "study_rms.png",
+    "learning_curve.png",
+)
 DPI = 80
 GESI_DPI = 75  # plot_gesi draws 12 in wide: 900 px, readable on GitHub
 
@@ -85,7 +93,7 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
     cmap.set_bad("#bbbbbb")
     cal = array_from_json(mp["calibration_targets"])
     test = array_from_json(study["test_points"])
-    for ax, m in zip(axes.flat, methods):
+    for ax, m in zip(axes.flat, methods, strict=False):
         v = vals[m]
         lim = float(np.nanmax(np.abs(v))) if m == BEFORE else v_after
         lim = lim if np.isfinite(lim) and lim > 0 else 1.0
@@ -94,18 +102,24 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
         ax.plot(test[:, 0], test[:, 1], "x", color="lime", ms=5, mew=1.5)
         ax.plot([-60, 60, 60, -60, -60], [-60, -60, 60, 60, -60], "k--", lw=0.6)
         s = feat["full160"]["stats"].get(m, {})
-        rng = ("" if not s.get("n") else
-               f"\nrange {number_text(s[('dx', 'dy')[idx] + '_range_mm'] if idx < 2 else s['dphi_range_deg'], 1, scale if idx < 2 else 1e3)} {unit}")
+        rng = (
+            ""
+            if not s.get("n")
+            else f"\nrange {number_text(s[('dx', 'dy')[idx] + '_range_mm'] if idx < 2 else s['dphi_range_deg'], 1, scale if idx < 2 else 1e3)} {unit}"
+        )
         ax.set_title(method_label(study, m) + rng, fontsize=8)
         ax.tick_params(labelsize=7)
         if m == BEFORE or m == methods[1]:
             fig.colorbar(im, ax=ax, shrink=0.8).ax.tick_params(labelsize=7)
-    for ax in list(axes.flat)[len(methods):]:
+    for ax in list(axes.flat)[len(methods) :]:
         ax.axis("off")
-    fig.suptitle(f"{sym} [{unit}], true error over the 160 mm square ({study['config']['backend']} backend, robot "
-                 f"{feat['robot']})\ndots: the 48 calibration poses, ×: P1..P8, dashed: the 120 mm square; "
-                 f"after-panels share one colour scale (99th percentile of |{sym}| inside the 120 mm square), "
-                 f"grey: not commandable", fontsize=8)
+    fig.suptitle(
+        f"{sym} [{unit}], true error over the 160 mm square ({study['config']['backend']} backend, robot "
+        f"{feat['robot']})\ndots: the 48 calibration poses, ×: P1..P8, dashed: the 120 mm square; "
+        f"after-panels share one colour scale (99th percentile of |{sym}| inside the 120 mm square), "
+        f"grey: not commandable",
+        fontsize=8,
+    )
     return _save(fig, path)
 
 
@@ -117,23 +131,35 @@ def fig_heldout(study: dict, path: Path) -> Path:
     axes = fig.subplots(3, 1, sharex=True)
     x = np.arange(8)
     w = 0.8 / len(methods)
-    for i, (ax, dof) in enumerate(zip(axes, ("dx", "dy", "dphi"))):
+    for i, (ax, dof) in enumerate(zip(axes, ("dx", "dy", "dphi"), strict=False)):
         _, sym, unit, scale = _DOF[dof]
         for j, m in enumerate(methods):
             e = array_from_json(feat["errors"][m])[:, i] * scale
             unc = feat.get("uncertainty", {}).get(m)
             yerr = None if unc is None else array_from_json(unc)[:, i] * scale
-            ax.bar(x + (j - (len(methods) - 1) / 2) * w, e, w, yerr=yerr, capsize=2, color=_colour(m),
-                   label=method_label(study, m), error_kw={"lw": 0.8})
+            ax.bar(
+                x + (j - (len(methods) - 1) / 2) * w,
+                e,
+                w,
+                yerr=yerr,
+                capsize=2,
+                color=_colour(m),
+                label=method_label(study, m),
+                error_kw={"lw": 0.8},
+            )
         ax.axhline(0, color="k", lw=0.6)
         ax.set_ylabel(f"{sym} [{unit}]")
         ax.grid(axis="y", alpha=0.3)
     axes[-1].set_xticks(x)
-    axes[-1].set_xticklabels([f"P{k + 1}\n({p[0]:g}, {p[1]:g})" for k, p in enumerate(study["test_points"])],
-                             fontsize=8)
+    axes[-1].set_xticklabels(
+        [f"P{k + 1}\n({p[0]:g}, {p[1]:g})" for k, p in enumerate(study["test_points"])], fontsize=8
+    )
     axes[0].legend(fontsize=7, ncol=4, loc="upper left")
-    fig.suptitle(f"Fig. 16: true errors at the held-out points, robot {study['featured']['robot']} "
-                 f"({study['config']['backend']}); MLP error bars: ensemble predictive σ", fontsize=9)
+    fig.suptitle(
+        f"Fig. 16: true errors at the held-out points, robot {study['featured']['robot']} "
+        f"({study['config']['backend']}); MLP error bars: ensemble predictive σ",
+        fontsize=9,
+    )
     fig.tight_layout(rect=(0, 0, 1, 0.96))
     return _save(fig, path)
 
@@ -150,13 +176,20 @@ def fig_study_rms(study: dict, path: Path) -> Path:
         if s["mean"] is None:
             continue
         ax1.bar(j, s["mean"] * 1e3, yerr=(s["std"] or 0) * 1e3, capsize=4, color=_colour(m), alpha=0.8)
-        pts = [r["stats"][m]["pos_rms_mm"] * 1e3 if m != RL_METHOD else (r["rl_stats"] or {}).get("pos_rms_mm")
-               for r in study["robots"]]
+        pts = [
+            r["stats"][m]["pos_rms_mm"] * 1e3 if m != RL_METHOD else (r["rl_stats"] or {}).get("pos_rms_mm")
+            for r in study["robots"]
+        ]
         pts = [p for p in pts if p is not None]
         ax1.plot(np.full(len(pts), j) + np.linspace(-0.2, 0.2, len(pts)), pts, "k.", ms=4)
     ax1.set_xticks(x)
-    ax1.set_xticklabels([method_label(study, m).replace(": ", ":\n") for m in methods], fontsize=7, rotation=30,
-                        ha="right", rotation_mode="anchor")
+    ax1.set_xticklabels(
+        [method_label(study, m).replace(": ", ":\n") for m in methods],
+        fontsize=7,
+        rotation=30,
+        ha="right",
+        rotation_mode="anchor",
+    )
     ax1.set_yscale("log")
     ax1.set_ylabel("held-out RMS |δ(x, y)| on P1..P8 [µm]")
     ax1.grid(axis="y", which="both", alpha=0.3)
@@ -199,14 +232,25 @@ def fig_learning_curve(study: dict, path: Path) -> Path:
 
 def fig_gesi(study: dict, key: str, path: Path) -> Path:
     """Figs. 5–6 through ``sensitivity.plot_gesi`` from the saved GESI values, 900 px wide."""
-    from fourrrr.model.geometry import PARAM_NAMES
     from fourrrr.calibration.sensitivity import GesiResult, plot_gesi
+    from fourrrr.model.geometry import PARAM_NAMES
 
     g = study["gesi"][key]
-    res = GesiResult(values=np.asarray(g["values"]), names=PARAM_NAMES, angle_error_rad=np.radians(g["angle_error_deg"]),
-                     length_error_mm=g["length_error_mm"], n_grid=g["n_grid"], half_width_mm=g["half_width_mm"],
-                     weighted=g["weighted"])
+    res = GesiResult(
+        values=np.asarray(g["values"]),
+        names=PARAM_NAMES,
+        angle_error_rad=np.radians(g["angle_error_deg"]),
+        length_error_mm=g["length_error_mm"],
+        n_grid=g["n_grid"],
+        half_width_mm=g["half_width_mm"],
+        weighted=g["weighted"],
+    )
     fig_no = key[-1]
-    plot_gesi(res, path, title=f"Fig. {fig_no}: 4RRR GESI (angle errors {g['angle_error_deg']:g}°, length errors "
-                               f"{g['length_error_mm']:g} mm, paper's Je)", dpi=GESI_DPI)
+    plot_gesi(
+        res,
+        path,
+        title=f"Fig. {fig_no}: 4RRR GESI (angle errors {g['angle_error_deg']:g}°, length errors "
+        f"{g['length_error_mm']:g} mm, paper's Je)",
+        dpi=GESI_DPI,
+    )
     return path

@@ -19,11 +19,26 @@ def _story(cfg: dict, robot_seed, seed: int) -> dict:
     """``pipeline.run_story`` for one robot, exactly as ``train_residual.py`` calls it (no model saved)."""
     from fourrrr.studies import story as pipeline
 
-    r = pipeline.run_story(preset=cfg["preset"], robot_seed=robot_seed, seed=seed, backend=cfg["backend"],
-                           plan=cfg["plan"], out="", progress=False, quiet=True, **cfg["training"])
+    r = pipeline.run_story(
+        preset=cfg["preset"],
+        robot_seed=robot_seed,
+        seed=seed,
+        backend=cfg["backend"],
+        plan=cfg["plan"],
+        out="",
+        progress=False,
+        quiet=True,
+        **cfg["training"],
+    )
     stats = {k: metrics_dict(e) for k, e in r.errors.items()}
-    return {"errors": r.errors, "measured_errors": r.measured_errors, "stats": stats,
-            "uncertainty": r.uncertainty, "timings": r.timings, "table": r.table}
+    return {
+        "errors": r.errors,
+        "measured_errors": r.measured_errors,
+        "stats": stats,
+        "uncertainty": r.uncertainty,
+        "timings": r.timings,
+        "table": r.table,
+    }
 
 
 def metrics_dict(errors) -> dict:
@@ -36,17 +51,27 @@ def _iso(cfg: dict, robot_seed, seed: int) -> dict:
     """ISO 9283 as ``fourrrr repeatability --robot-seed K --seed S`` runs it (Keyence sensor)."""
     from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
 
-    res = iso9283(_robot(cfg, robot_seed, seed), keyence_sensor(seed=[seed, 1]), cycles=cfg["iso_cycles"],
-                  progress=False)
-    return {"names": list(res.names), "l_bar_mm": res.l_bar_mm, "three_s_mm": res.three_s_mm,
-            "rp_phi_deg": res.rp_phi_deg, "cycles": res.cycles}
+    res = iso9283(
+        _robot(cfg, robot_seed, seed), keyence_sensor(seed=[seed, 1]), cycles=cfg["iso_cycles"], progress=False
+    )
+    return {
+        "names": list(res.names),
+        "l_bar_mm": res.l_bar_mm,
+        "three_s_mm": res.three_s_mm,
+        "rp_phi_deg": res.rp_phi_deg,
+        "cycles": res.cycles,
+    }
 
 
 def job_robot(cfg: dict, robot_seed, seed: int) -> dict:
     """One robot: the story (every method on P1..P8) and its repeatability."""
     t = time.perf_counter()
-    out = {"robot_seed": robot_seed, "seed": seed, "story": _story(cfg, robot_seed, seed),
-           "iso9283": _iso(cfg, robot_seed, seed)}
+    out = {
+        "robot_seed": robot_seed,
+        "seed": seed,
+        "story": _story(cfg, robot_seed, seed),
+        "iso9283": _iso(cfg, robot_seed, seed),
+    }
     out["wall_s"] = time.perf_counter() - t
     return out
 
@@ -56,10 +81,19 @@ def _identification(ident) -> dict:
     null = np.asarray(idf.null_space)
     # a parameter is identifiable on its own when its axis has no component in the null space
     null_comp = np.linalg.norm(null, axis=0) if null.size else np.zeros(len(ident.errors))
-    return {"method": ident.method, "errors": ident.errors, "std": idf.std, "rank": idf.rank,
-            "condition_number": idf.condition_number, "singular_values": idf.singular_values,
-            "null_combinations": idf.null_combinations(), "null_component": null_comp,
-            "identifiable": null_comp < 1e-6, "iterations": ident.iterations, "residual_rms": ident.residual_rms}
+    return {
+        "method": ident.method,
+        "errors": ident.errors,
+        "std": idf.std,
+        "rank": idf.rank,
+        "condition_number": idf.condition_number,
+        "singular_values": idf.singular_values,
+        "null_combinations": idf.null_combinations(),
+        "null_component": null_comp,
+        "identifiable": null_comp < 1e-6,
+        "iterations": ident.iterations,
+        "residual_rms": ident.residual_rms,
+    }
 
 
 class _Fixed:
@@ -77,8 +111,8 @@ class _Fixed:
 def evaluate_map(robot, comp, points, seed: int) -> np.ndarray:
     """True errors of ``comp`` at ``points`` (``pipeline.evaluate``); rows where the compensator's
     command is out of reach (a learned model extrapolating outside the square it was trained on) are NaN."""
-    from fourrrr.studies import story as pipeline
     from fourrrr.model.kinematics import WorkspaceError
+    from fourrrr.studies import story as pipeline
 
     pts = np.asarray(points, dtype=np.float64)
     if comp is None:
@@ -119,11 +153,12 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     Repeats ``run_story``'s campaign and fits (same seeds, deterministic) to get the compensators;
     the held-out errors of this refit are returned for the check against ``run_story``.
     """
-    from fourrrr.studies import story as pipeline
     from fourrrr.calibration.identification import identify
-    from fourrrr.compensation.residual_mlp import TrainConfig
-    from fourrrr.measure import LaserTracker, plan as named_plan, run_campaign
     from fourrrr.calibration.sensitivity import workspace_grid
+    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.measure import LaserTracker, run_campaign
+    from fourrrr.measure import plan as named_plan
+    from fourrrr.studies import story as pipeline
 
     t = time.perf_counter()
     robot = _robot(cfg, robot_seed, seed)
@@ -140,10 +175,17 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     idents = {k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k)) for k in ("paper", "ours")}
     from fourrrr.robots.presets import robot_spec
 
-    return {"robot_seed": robot_seed, "seed": seed, "held_out_refit": held, "grid": grid, "maps": maps,
-            "calibration_targets": m.targets, "identification": idents,
-            "true_errors": robot_spec(cfg["preset"], robot_seed).geometry.errors,
-            "wall_s": time.perf_counter() - t}
+    return {
+        "robot_seed": robot_seed,
+        "seed": seed,
+        "held_out_refit": held,
+        "grid": grid,
+        "maps": maps,
+        "calibration_targets": m.targets,
+        "identification": idents,
+        "true_errors": robot_spec(cfg["preset"], robot_seed).geometry.errors,
+        "wall_s": time.perf_counter() - t,
+    }
 
 
 def job_curve(cfg: dict, budget: int) -> dict:
@@ -151,10 +193,17 @@ def job_curve(cfg: dict, budget: int) -> dict:
     from fourrrr.studies import story as pipeline
 
     t = time.perf_counter()
-    r = pipeline.learning_curve((budget,), cfg["curve_seeds"], None, preset=cfg["preset"], backend=cfg["backend"],
-                                progress=False, quiet=True, **cfg["training"])
-    return {"budget": budget, "rms_um": {k: v[:, 0] for k, v in r["rms_um"].items()},
-            "wall_s": time.perf_counter() - t}
+    r = pipeline.learning_curve(
+        (budget,),
+        cfg["curve_seeds"],
+        None,
+        preset=cfg["preset"],
+        backend=cfg["backend"],
+        progress=False,
+        quiet=True,
+        **cfg["training"],
+    )
+    return {"budget": budget, "rms_um": {k: v[:, 0] for k, v in r["rms_um"].items()}, "wall_s": time.perf_counter() - t}
 
 
 class _FromHome:
@@ -171,9 +220,9 @@ class _FromHome:
 
 def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
     """An RL policy (``compensation.load``) on P1..P8 and on the map grid of its robot."""
-    from fourrrr.studies import story as pipeline
-    from fourrrr.compensation import load
     from fourrrr.calibration.sensitivity import workspace_grid
+    from fourrrr.compensation import load
+    from fourrrr.studies import story as pipeline
 
     t = time.perf_counter()
     try:
@@ -190,10 +239,26 @@ def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
             map_error = f"{type(exc).__name__}: {exc}"
         else:
             map_error = None
-        return {"policy": policy_path, "robot_seed": robot_seed, "seed": seed, "errors": held,
-                "stats": metrics_dict(held), "map": mp, "map_error": map_error, "error": None,
-                "wall_s": time.perf_counter() - t}
+        return {
+            "policy": policy_path,
+            "robot_seed": robot_seed,
+            "seed": seed,
+            "errors": held,
+            "stats": metrics_dict(held),
+            "map": mp,
+            "map_error": map_error,
+            "error": None,
+            "wall_s": time.perf_counter() - t,
+        }
     except Exception as exc:  # noqa: BLE001 - a broken policy file is reported, not fatal
-        return {"policy": policy_path, "robot_seed": robot_seed, "seed": seed, "errors": None, "stats": None,
-                "map": None, "map_error": None, "error": f"{type(exc).__name__}: {exc}",
-                "wall_s": time.perf_counter() - t}
+        return {
+            "policy": policy_path,
+            "robot_seed": robot_seed,
+            "seed": seed,
+            "errors": None,
+            "stats": None,
+            "map": None,
+            "map_error": None,
+            "error": f"{type(exc).__name__}: {exc}",
+            "wall_s": time.perf_counter() - t,
+        }

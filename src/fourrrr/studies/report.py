@@ -22,16 +22,28 @@ import numpy as np
 from fourrrr.compensation.registry import REFERENCE, RL_METHOD
 from fourrrr.io.files import atomic_write_bytes
 from fourrrr.studies.config import StudyConfig
-from fourrrr.studies.figures import (FIGURES, fig_error_map, fig_gesi, fig_heldout, fig_learning_curve, fig_study_rms,
-                                     mean_std_text, method_label, p_text)
+from fourrrr.studies.figures import (
+    FIGURES,
+    fig_error_map,
+    fig_gesi,
+    fig_heldout,
+    fig_learning_curve,
+    fig_study_rms,
+    mean_std_text,
+    method_label,
+    p_text,
+)
 from fourrrr.studies.runner import run_study
-
 
 # --- the Markdown ---------------------------------------------------------------------------------
 
+
 def _table_v_rows(study: dict, block: dict, methods: list[str]) -> list[str]:
-    rows = ["| method | δx (mm) | δy (mm) | max \\|δφ\\| (°) | RMS \\|δxy\\| (µm) | max \\|δxy\\| (µm) | "
-            "reduction δx / δy / δφ (%) |", "|---|---|---|---|---|---|---|"]
+    rows = [
+        "| method | δx (mm) | δy (mm) | max \\|δφ\\| (°) | RMS \\|δxy\\| (µm) | max \\|δxy\\| (µm) | "
+        "reduction δx / δy / δφ (%) |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for m in methods:
         s = block["stats"].get(m)
         if not s or not s.get("n"):
@@ -40,16 +52,22 @@ def _table_v_rows(study: dict, block: dict, methods: list[str]) -> list[str]:
         red = block["reduction_pct"].get(m)
         red_s = "—" if red is None else f"{red['dx']:.1f} / {red['dy']:.1f} / {red['dphi']:.1f}"
         fail = f" ({s['n_failed']} of {s['n'] + s['n_failed']} points not commandable)" if s.get("n_failed") else ""
-        rows.append(f"| {method_label(study, m)}{fail} | {s['dx_min_mm']:.4f} ~ {s['dx_max_mm']:.4f} | "
-                    f"{s['dy_min_mm']:.4f} ~ {s['dy_max_mm']:.4f} | {s['dphi_abs_max_deg']:.4f} | "
-                    f"{s['pos_rms_mm'] * 1e3:.2f} | {s['pos_max_mm'] * 1e3:.2f} | {red_s} |")
+        rows.append(
+            f"| {method_label(study, m)}{fail} | {s['dx_min_mm']:.4f} ~ {s['dx_max_mm']:.4f} | "
+            f"{s['dy_min_mm']:.4f} ~ {s['dy_max_mm']:.4f} | {s['dphi_abs_max_deg']:.4f} | "
+            f"{s['pos_rms_mm'] * 1e3:.2f} | {s['pos_max_mm'] * 1e3:.2f} | {red_s} |"
+        )
     ref = study["paper_reference"]["table_v"]
     b, a, r = ref["before"], ref["after"], ref["reduction_pct"]
-    rows.append(f"| *paper's robot, before (Table V)* | {b['dx_mm'][0]:.2f} ~ {b['dx_mm'][1]:.2f} | "
-                f"{b['dy_mm'][0]:.2f} ~ {b['dy_mm'][1]:.2f} | {b['dphi_abs_max_deg']:.2f} | — | — | — |")
-    rows.append(f"| *paper's robot, after its method (Table V)* | {a['dx_mm'][0]:.2f} ~ {a['dx_mm'][1]:.2f} | "
-                f"{a['dy_mm'][0]:.2f} ~ {a['dy_mm'][1]:.2f} | {a['dphi_abs_max_deg']:.2f} | — | — | "
-                f"{r['dx']:.1f} / {r['dy']:.1f} / {r['dphi']:.1f} |")
+    rows.append(
+        f"| *paper's robot, before (Table V)* | {b['dx_mm'][0]:.2f} ~ {b['dx_mm'][1]:.2f} | "
+        f"{b['dy_mm'][0]:.2f} ~ {b['dy_mm'][1]:.2f} | {b['dphi_abs_max_deg']:.2f} | — | — | — |"
+    )
+    rows.append(
+        f"| *paper's robot, after its method (Table V)* | {a['dx_mm'][0]:.2f} ~ {a['dx_mm'][1]:.2f} | "
+        f"{a['dy_mm'][0]:.2f} ~ {a['dy_mm'][1]:.2f} | {a['dphi_abs_max_deg']:.2f} | — | — | "
+        f"{r['dx']:.1f} / {r['dy']:.1f} / {r['dphi']:.1f} |"
+    )
     return rows
 
 
@@ -81,31 +99,45 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     nrob = len(study["robots"])
     L = []
     add = L.append
-    add(f"# 4RRR calibration report: preset \"{cfg['preset']}\"")
+    add(f'# 4RRR calibration report: preset "{cfg["preset"]}"')
     add("")
-    add(f"Yao et al. (2017), *Error modeling and calibration of a 4RRR redundant positioning system*: the paper's "
+    add(
+        f"Yao et al. (2017), *Error modeling and calibration of a 4RRR redundant positioning system*: the paper's "
         f"tables and figures reproduced on the simulated robot, with the new methods beside the paper's. Generated "
         f"by `fourrrr report --preset {cfg['preset']} --robots {cfg['robots']}{' --quick' if cfg['quick'] else ''}` "
-        f"(fourrrr {study['code_version']}); every number below is read from [`study.json`](study.json).")
+        f"(fourrrr {study['code_version']}); every number below is read from [`study.json`](study.json)."
+    )
     add("")
-    add(f"- **Featured robot**: the embedded `{cfg['preset']}` robot (noise seed {feat['seed']}), {cfg['backend']} "
+    add(
+        f"- **Featured robot**: the embedded `{cfg['preset']}` robot (noise seed {feat['seed']}), {cfg['backend']} "
         f"backend, plan `{cfg['plan']}` (48 poses, φ = 0), evaluated on the eight held-out points P1..P8 with the "
-        f"simulator's true pose. Same numbers as `{_repro(study, None, feat['seed'])}` prints.")
-    add(f"- **Multi-robot study**: {nrob} robots drawn from the preset (`robot_seed` k = 0..{nrob - 1}, noise seed k); "
-        f"robot k reproduces with `{_repro(study, 'k', 1).replace('--seed 1', '--seed k')}`.")
-    add(f"- Training: {cfg['epochs']} epochs, ensemble {cfg['ensemble']}, {cfg['hidden']} hidden units, "
-        f"{cfg['harmonics']} harmonics{' (**quick mode**: tiny budgets, numbers not representative)' if cfg['quick'] else ''}.")
-    add(f"- Wall time of this run: **{tim['wall_s']:.0f} s** on {tim['workers']} worker process(es) "
-        f"({tim['cpu_count']} CPU cores), {tim['jobs_run']} jobs computed, {tim['jobs_cached']} from the cache.")
+        f"simulator's true pose. Same numbers as `{_repro(study, None, feat['seed'])}` prints."
+    )
+    add(
+        f"- **Multi-robot study**: {nrob} robots drawn from the preset (`robot_seed` k = 0..{nrob - 1}, noise seed k); "
+        f"robot k reproduces with `{_repro(study, 'k', 1).replace('--seed 1', '--seed k')}`."
+    )
+    add(
+        f"- Training: {cfg['epochs']} epochs, ensemble {cfg['ensemble']}, {cfg['hidden']} hidden units, "
+        f"{cfg['harmonics']} harmonics{' (**quick mode**: tiny budgets, numbers not representative)' if cfg['quick'] else ''}."
+    )
+    add(
+        f"- Wall time of this run: **{tim['wall_s']:.0f} s** on {tim['workers']} worker process(es) "
+        f"({tim['cpu_count']} CPU cores), {tim['jobs_run']} jobs computed, {tim['jobs_cached']} from the cache."
+    )
     add("")
     add("## Headline: held-out accuracy over robots")
     add("")
-    add(f"True RMS position error |δ(x, y)| on P1..P8, mean ± std over the {nrob} drawn robots; the paired columns "
+    add(
+        f"True RMS position error |δ(x, y)| on P1..P8, mean ± std over the {nrob} drawn robots; the paired columns "
         f"compare each method with the paper's method robot by robot (difference of RMS, robots where the method is "
-        f"better, two-sided paired t-test and Wilcoxon signed-rank p-values).")
+        f"better, two-sided paired t-test and Wilcoxon signed-rank p-values)."
+    )
     add("")
-    add("| method | RMS \\|δxy\\| (µm) | max \\|δxy\\| (µm) | max \\|δφ\\| (m°) | Δ vs paper (µm) | "
-        "better than paper | t-test p | Wilcoxon p |")
+    add(
+        "| method | RMS \\|δxy\\| (µm) | max \\|δxy\\| (µm) | max \\|δφ\\| (m°) | Δ vs paper (µm) | "
+        "better than paper | t-test p | Wilcoxon p |"
+    )
     add("|---|---|---|---|---|---|---|---|")
     sm = study["summary"]
     pr = study["paired_pos_rms"]
@@ -113,9 +145,11 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
         d = pr.get(m, {})
         wins = "—" if m == REFERENCE or not d.get("n") else f"{d['wins']} / {d['n']}"
         dm = "—" if m == REFERENCE else mean_std_text({"mean": d.get("diff_mean"), "std": d.get("diff_std")}, 1, 1e3)
-        add(f"| {method_label(study, m)} | {mean_std_text(sm['pos_rms_mm'][m], 1, 1e3)} | {mean_std_text(sm['pos_max_mm'][m], 1, 1e3)} | "
+        add(
+            f"| {method_label(study, m)} | {mean_std_text(sm['pos_rms_mm'][m], 1, 1e3)} | {mean_std_text(sm['pos_max_mm'][m], 1, 1e3)} | "
             f"{mean_std_text(sm['dphi_abs_max_deg'][m], 1, 1e3)} | {dm} | {wins} | "
-            f"{'—' if m == REFERENCE else p_text(d.get('t_p'))} | {'—' if m == REFERENCE else p_text(d.get('wilcoxon_p'))} |")
+            f"{'—' if m == REFERENCE else p_text(d.get('t_p'))} | {'—' if m == REFERENCE else p_text(d.get('wilcoxon_p'))} |"
+        )
     if RL_METHOD not in methods:
         add(f"| {method_label(study, RL_METHOD)} | — | — | — | — | — | — | — |")
     add("")
@@ -125,14 +159,18 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("")
     add("## Table V: before and after calibration, every method")
     add("")
-    add(f"Featured robot ({feat['robot']}), **held-out points P1..P8**, true errors. The last two rows are the "
+    add(
+        f"Featured robot ({feat['robot']}), **held-out points P1..P8**, true errors. The last two rows are the "
         f"paper's own Table V (its real robot, errors over its measured points); reduction = 1 − range after / range "
-        f"before per DOF (max |δφ| for φ), as the paper computes it.")
+        f"before per DOF (max |δφ| for φ), as the paper computes it."
+    )
     add("")
     L.extend(_table_v_rows(study, feat["held_out"], fm))
     add("")
-    add(f"Same robot on the dense {cfg['map_grid']} × {cfg['map_grid']} grid, restricted to the **120 mm square** "
-        f"the calibration poses cover (SPEC §5 compares \"after\" there):")
+    add(
+        f"Same robot on the dense {cfg['map_grid']} × {cfg['map_grid']} grid, restricted to the **120 mm square** "
+        f'the calibration poses cover (SPEC §5 compares "after" there):'
+    )
     add("")
     L.extend(_table_v_rows(study, feat["dense120"], fm))
     add("")
@@ -140,14 +178,18 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("")
     L.extend(_table_v_rows(study, feat["full160"], fm))
     add("")
-    add(f"Consistency: the error maps come from a refit of the same campaign; its held-out errors differ from "
-        f"`run_story`'s by at most {feat['refit_max_diff_mm'] * 1e3:.3g} µm.")
+    add(
+        f"Consistency: the error maps come from a refit of the same campaign; its held-out errors differ from "
+        f"`run_story`'s by at most {feat['refit_max_diff_mm'] * 1e3:.3g} µm."
+    )
     add("")
     add("## Figs. 13–15: error maps before and after")
     add("")
-    add(f"True errors (simulator, {cfg['backend']} backend) on a {cfg['map_grid']} × {cfg['map_grid']} grid over the "
+    add(
+        f"True errors (simulator, {cfg['backend']} backend) on a {cfg['map_grid']} × {cfg['map_grid']} grid over the "
         f"160 mm square, φ = 0, returning home between poses; black dots: the 48 calibration poses; green ×: the "
-        f"held-out points; dashed: the 120 mm square. \"Before\" has its own colour scale, the methods share one.")
+        f'held-out points; dashed: the 120 mm square. "Before" has its own colour scale, the methods share one.'
+    )
     add("")
     for f, cap in (("fig13_dx.png", "Fig. 13: δx"), ("fig14_dy.png", "Fig. 14: δy"), ("fig15_dphi.png", "Fig. 15: δφ")):
         add(f"![{cap}]({figures[f]})")
@@ -167,8 +209,10 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("|---|---|---|---|---|")
     for j, name in enumerate(iso["names"]):
         pp = ref3.get(name)
-        add(f"| {name} | {iso['l_bar_mm'][j]:.4f} ± {iso['three_s_mm'][j]:.4f} | {mean_std_text(isum['l_bar_mm'][j], 4)} | "
-            f"{mean_std_text(isum['three_s_mm'][j], 4)} | {'—' if pp is None else f'{pp[0]:.4f} ± {pp[1]:.4f}'} |")
+        add(
+            f"| {name} | {iso['l_bar_mm'][j]:.4f} ± {iso['three_s_mm'][j]:.4f} | {mean_std_text(isum['l_bar_mm'][j], 4)} | "
+            f"{mean_std_text(isum['three_s_mm'][j], 4)} | {'—' if pp is None else f'{pp[0]:.4f} ± {pp[1]:.4f}'} |"
+        )
     add("")
     add("## Table IV: identified parameters")
     add("")
@@ -178,8 +222,10 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("")
     for key in ("fig5", "fig6"):
         g = study["gesi"][key]
-        add(f"Angle errors {g['angle_error_deg']:g}°, length errors {g['length_error_mm']:g} mm, "
-            f"{g['n_grid']} × {g['n_grid']} grid over the 160 mm square, the paper's Je:")
+        add(
+            f"Angle errors {g['angle_error_deg']:g}°, length errors {g['length_error_mm']:g} mm, "
+            f"{g['n_grid']} × {g['n_grid']} grid over the 160 mm square, the paper's Je:"
+        )
         add("")
         add("| DOF | share of the four δα | dominant chains | top sources |")
         add("|---|---|---|---|")
@@ -192,9 +238,11 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("## Learning curve")
     add("")
     lc = study["learning_curve"]
-    add(f"Held-out RMS |δxy| [µm] against the measurement budget (48: the paper's grid; others: scrambled Halton "
+    add(
+        f"Held-out RMS |δxy| [µm] against the measurement budget (48: the paper's grid; others: scrambled Halton "
         f"poses over the 120 mm square), robots 0..{cfg['curve_seeds'] - 1}, mean ± std "
-        f"(`pipeline.learning_curve`).")
+        f"(`pipeline.learning_curve`)."
+    )
     add("")
     add("| method | " + " | ".join(f"{b} poses" for b in lc["budgets"]) + " |")
     add("|---|" + "---|" * len(lc["budgets"]))
@@ -205,31 +253,42 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("")
     add("## How this was computed")
     add("")
-    add("- Per robot, `fourrrr.studies.story.run_story` (what `training/train_residual.py` runs): the 48-pose laser-tracker "
+    add(
+        "- Per robot, `fourrrr.studies.story.run_story` (what `training/train_residual.py` runs): the 48-pose laser-tracker "
         "campaign, the paper's calibration (linear identification at φ = 0 + IDW), ours (noise-weighted, "
         "servo-compliant, iterated; with and without IDW), the residual MLPs (structured joint-space and pose-space), "
-        "evaluation on P1..P8 with the same servo-noise stream for every method.")
-    add("- Repeatability: `fourrrr.evaluation.repeatability.iso9283`; identification: `fourrrr.calibration.identification.identify`; GESI: "
-        "`fourrrr.calibration.sensitivity.gesi`; learning curve: `fourrrr.studies.story.learning_curve`.")
-    add("- Study cache: `cache/` beside this file, one JSON per job, keyed by the study configuration and code "
-        "version; rerunning the command resumes and only computes what is missing.")
+        "evaluation on P1..P8 with the same servo-noise stream for every method."
+    )
+    add(
+        "- Repeatability: `fourrrr.evaluation.repeatability.iso9283`; identification: `fourrrr.calibration.identification.identify`; GESI: "
+        "`fourrrr.calibration.sensitivity.gesi`; learning curve: `fourrrr.studies.story.learning_curve`."
+    )
+    add(
+        "- Study cache: `cache/` beside this file, one JSON per job, keyed by the study configuration and code "
+        "version; rerunning the command resumes and only computes what is missing."
+    )
     return "\n".join(L) + "\n"
 
 
 def _rl_note(study: dict) -> str:
     rl = study["rl"]
     if not rl["policies"]:
-        return (f"**{method_label(study, RL_METHOD)}: not trained** — no `models/*.json` of kind `rl-policy` was found; RL "
-                f"training takes minutes per robot, so it is not part of the per-robot study.")
+        return (
+            f"**{method_label(study, RL_METHOD)}: not trained** — no `models/*.json` of kind `rl-policy` was found; RL "
+            f"training takes minutes per robot, so it is not part of the per-robot study."
+        )
     parts = []
-    for name, r in rl["results"].items():
+    for _name, r in rl["results"].items():
         rob = "the embedded robot" if r["robot_seed"] is None else f"robot #{r['robot_seed']}"
         if r.get("error"):
             parts.append(f"`{r['policy']}` on {rob}: evaluation failed ({r['error']})")
         else:
             parts.append(f"`{r['policy']}` on {rob}: RMS |δxy| {r['stats']['pos_rms_mm'] * 1e3:.2f} µm")
-    return (f"**{method_label(study, RL_METHOD)}**: trained per robot (minutes each), so only where a policy exists: "
-            + "; ".join(parts) + ". Robots without a policy show —.")
+    return (
+        f"**{method_label(study, RL_METHOD)}**: trained per robot (minutes each), so only where a policy exists: "
+        + "; ".join(parts)
+        + ". Robots without a policy show —."
+    )
 
 
 def _table_iv(study: dict) -> list[str]:
@@ -239,18 +298,26 @@ def _table_iv(study: dict) -> list[str]:
     true = feat["true_errors"]
     ref = study["paper_reference"]["table_iv"]
     rows = []
-    for key, what in (("paper", "paper's method (one unweighted solve about the nominal model)"),
-                      ("ours", "ours (noise-weighted, servo-compliant, iterated, truncated SVD)")):
+    for key, what in (
+        ("paper", "paper's method (one unweighted solve about the nominal model)"),
+        ("ours", "ours (noise-weighted, servo-compliant, iterated, truncated SVD)"),
+    ):
         d = ids[key]
-        rows.append(f"- {what}: rank {d['rank']} of {len(names)}, condition number {d['condition_number']:.3g}, "
-                    f"residual RMS δx {d['residual_rms'][0] * 1e3:.2f} µm, δy {d['residual_rms'][1] * 1e3:.2f} µm, "
-                    f"δφ {np.degrees(d['residual_rms'][2]) * 1e3:.3f} m°.")
-    rows.append(f"- Not identifiable at φ = 0 ({len(ids['ours']['null_combinations'])} directions, minimum-norm "
-                f"solution taken): " + "; ".join(f"`{c}`" for c in ids["ours"]["null_combinations"]) + ".")
+        rows.append(
+            f"- {what}: rank {d['rank']} of {len(names)}, condition number {d['condition_number']:.3g}, "
+            f"residual RMS δx {d['residual_rms'][0] * 1e3:.2f} µm, δy {d['residual_rms'][1] * 1e3:.2f} µm, "
+            f"δφ {np.degrees(d['residual_rms'][2]) * 1e3:.3f} m°."
+        )
+    rows.append(
+        f"- Not identifiable at φ = 0 ({len(ids['ours']['null_combinations'])} directions, minimum-norm "
+        f"solution taken): " + "; ".join(f"`{c}`" for c in ids["ours"]["null_combinations"]) + "."
+    )
     rows.append("")
-    rows.append("Identified value ± σ (σ from the tracker noise) [mrad, µm]; *true*: the simulated robot's error; "
-                "identifiable: the parameter's axis has no component in the null space of the plan; last column: "
-                "the paper's Table IV as printed (its units and row labels).")
+    rows.append(
+        "Identified value ± σ (σ from the tracker noise) [mrad, µm]; *true*: the simulated robot's error; "
+        "identifiable: the parameter's axis has no component in the null space of the plan; last column: "
+        "the paper's Table IV as printed (its units and row labels)."
+    )
     rows.append("")
     rows.append("| parameter | true | paper's method ± σ | ours ± σ | identifiable | paper's Table IV |")
     rows.append("|---|---|---|---|---|---|")
@@ -265,8 +332,9 @@ def _table_iv(study: dict) -> list[str]:
             std = d["std"][i]
             cells.append(f"{d['errors'][i] * 1e3:.2f} ± {'—' if std is None else f'{std * 1e3:.2f}'}")
         ok = ids["ours"]["identifiable"][i]
-        rows.append(f"| {n} ({unit}) | {true[i] * 1e3:.2f} | {cells[0]} | {cells[1]} | {'yes' if ok else 'no'} | "
-                    f"{pv_s} |")
+        rows.append(
+            f"| {n} ({unit}) | {true[i] * 1e3:.2f} | {cells[0]} | {cells[1]} | {'yes' if ok else 'no'} | {pv_s} |"
+        )
     return rows
 
 
@@ -293,19 +361,35 @@ def write_report(out_dir: str | os.PathLike) -> Path:
 
 # --- command line -------------------------------------------------------------------------------
 
+
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from fourrrr.console import counting_int
     from fourrrr.robots.presets import PRESETS
 
     p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
-    p.add_argument("--robots", type=counting_int(1, 10_000), default=None,
-                   help="drawn robots of the preset in the multi-robot study (default 3; --quick: 1)")
-    p.add_argument("--out", default=None, help="report folder (default: reports/<preset>, --quick: reports/<preset>-quick)")
-    p.add_argument("--backend", default="pymunk", choices=("pymunk", "analytic"),
-                   help="simulator for every robot (default pymunk; analytic agrees to ~µm)")
-    p.add_argument("--quick", action="store_true",
-                   help="tiny budgets for tests: 60 epochs, ensemble 2, 9x9 maps, 2 learning-curve budgets")
-    p.add_argument("--workers", type=counting_int(1, 1024), default=None, help="worker processes (default: all CPU cores)")
+    p.add_argument(
+        "--robots",
+        type=counting_int(1, 10_000),
+        default=None,
+        help="drawn robots of the preset in the multi-robot study (default 3; --quick: 1)",
+    )
+    p.add_argument(
+        "--out", default=None, help="report folder (default: reports/<preset>, --quick: reports/<preset>-quick)"
+    )
+    p.add_argument(
+        "--backend",
+        default="pymunk",
+        choices=("pymunk", "analytic"),
+        help="simulator for every robot (default pymunk; analytic agrees to ~µm)",
+    )
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="tiny budgets for tests: 60 epochs, ensemble 2, 9x9 maps, 2 learning-curve budgets",
+    )
+    p.add_argument(
+        "--workers", type=counting_int(1, 1024), default=None, help="worker processes (default: all CPU cores)"
+    )
     p.add_argument("--models-dir", default="models", help="where to look for trained RL policies (default models/)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 

@@ -38,33 +38,43 @@ import json
 import os
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from fourrrr.compensation.registry import RL_POLICY_KIND
 from fourrrr.determinism import single_thread_pool
 from fourrrr.errors import JobError
-from fourrrr.studies.cache import (atomic_write_json, cache_entry, code_version, job_key, jsonable, load_cached,
-                                   rl_code_version)
+from fourrrr.studies.cache import (
+    atomic_write_json,
+    cache_entry,
+    code_version,
+    job_key,
+    jsonable,
+    load_cached,
+    rl_code_version,
+)
 from fourrrr.studies.config import StudyConfig
 from fourrrr.studies.jobs import job_curve, job_maps, job_rl, job_robot
 from fourrrr.studies.schemas import job_failure, one_line, validate_result
 from fourrrr.studies.stats import assemble
 
-
 # --- RL policies on disk --------------------------------------------------------------------------
+
 
 def find_policies(models_dir: str | os.PathLike, preset: str) -> list[dict]:
     """``models/*.json`` files of kind ``rl-policy``: path, SHA-256 of the file (and of a weights file
     beside it of the same stem, if any), and the robot it is for (``source`` metadata, else the embedded)."""
     from fourrrr.compensation import ModelFileError, read_model_file
-
     from fourrrr.io.shipped import model_or_shipped
 
     # the repository's default models/ (a link) or, from a wheel installed elsewhere, the shipped models
-    folder = model_or_shipped(Path(models_dir) / "rl_policy.json").parent if Path(models_dir) == Path("models") \
+    folder = (
+        model_or_shipped(Path(models_dir) / "rl_policy.json").parent
+        if Path(models_dir) == Path("models")
         else Path(models_dir)
+    )
     out = []
     for p in sorted(folder.glob("*.json")):
         try:
@@ -81,12 +91,20 @@ def find_policies(models_dir: str | os.PathLike, preset: str) -> list[dict]:
         pol_preset = src.get("preset", preset)
         if pol_preset != preset:
             continue
-        out.append({"path": str(p), "sha256": h.hexdigest(), "robot_seed": src.get("robot_seed"),
-                    "seed": src.get("noise_seed", src.get("seed")), "source_given": bool(src)})
+        out.append(
+            {
+                "path": str(p),
+                "sha256": h.hexdigest(),
+                "robot_seed": src.get("robot_seed"),
+                "seed": src.get("noise_seed", src.get("seed")),
+                "source_given": bool(src),
+            }
+        )
     return out
 
 
 # --- the study ----------------------------------------------------------------------------------
+
 
 @dataclass
 class Job:
@@ -103,19 +121,38 @@ def _robot_label(robot_seed) -> str:
 
 def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
     code = code or code_version()
-    c = {"preset": cfg.preset, "backend": cfg.backend, "plan": cfg.plan, "training": cfg.training(),
-         "iso_cycles": cfg.iso_cycles, "map_grid": cfg.map_grid, "map_half_width_mm": cfg.map_half_width_mm,
-         "curve_seeds": cfg.curve_seeds}
+    c = {
+        "preset": cfg.preset,
+        "backend": cfg.backend,
+        "plan": cfg.plan,
+        "training": cfg.training(),
+        "iso_cycles": cfg.iso_cycles,
+        "map_grid": cfg.map_grid,
+        "map_half_width_mm": cfg.map_half_width_mm,
+        "curve_seeds": cfg.curve_seeds,
+    }
     story_p = {k: c[k] for k in ("preset", "backend", "plan", "training", "iso_cycles")}
     map_p = {k: c[k] for k in ("preset", "backend", "plan", "training", "map_grid", "map_half_width_mm")}
     curve_p = {k: c[k] for k in ("preset", "backend", "training", "curve_seeds")}
     jobs: list[Job] = []
     robots = [(None, cfg.featured_seed)] + [(k, k) for k in range(cfg.robots)]
     for rs, seed in robots:
-        jobs.append(Job(f"robot-{_robot_label(rs)}", job_robot, (c, rs, seed),
-                         job_key("robot", {**story_p, "robot_seed": rs, "seed": seed}, code)))
-    jobs.append(Job("maps-featured", job_maps, (c, None, cfg.featured_seed),
-                     job_key("maps", {**map_p, "robot_seed": None, "seed": cfg.featured_seed}, code)))
+        jobs.append(
+            Job(
+                f"robot-{_robot_label(rs)}",
+                job_robot,
+                (c, rs, seed),
+                job_key("robot", {**story_p, "robot_seed": rs, "seed": seed}, code),
+            )
+        )
+    jobs.append(
+        Job(
+            "maps-featured",
+            job_maps,
+            (c, None, cfg.featured_seed),
+            job_key("maps", {**map_p, "robot_seed": None, "seed": cfg.featured_seed}, code),
+        )
+    )
     for b in cfg.curve_budgets:
         jobs.append(Job(f"curve-{b}", job_curve, (c, int(b)), job_key("curve", {**curve_p, "budget": int(b)}, code)))
     drawn = {None} | set(range(cfg.robots))
@@ -126,14 +163,24 @@ def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
         seed = cfg.featured_seed if rs is None else rs
         if pol["seed"] is not None:
             seed = int(pol["seed"])
-        jobs.append(Job(f"rl-{Path(pol['path']).stem}-{_robot_label(rs)}", job_rl, (c, pol["path"], rs, seed),
-                         job_key("rl", {**map_p, "robot_seed": rs, "seed": seed, "policy": pol["sha256"], "rl_code": rl_code_version()},
-                              code),
-                         {"policy": pol}))
+        jobs.append(
+            Job(
+                f"rl-{Path(pol['path']).stem}-{_robot_label(rs)}",
+                job_rl,
+                (c, pol["path"], rs, seed),
+                job_key(
+                    "rl",
+                    {**map_p, "robot_seed": rs, "seed": seed, "policy": pol["sha256"], "rl_code": rl_code_version()},
+                    code,
+                ),
+                {"policy": pol},
+            )
+        )
     # longest first: keeps both cores busy to the end
     order = {"maps": 0, "curve": 1, "robot": 2, "rl": 3}
-    jobs.sort(key=lambda j: (order[j.name.split("-")[0]], -int(j.name.split("-")[1]) if j.name.startswith("curve")
-                             else 0))
+    jobs.sort(
+        key=lambda j: (order[j.name.split("-")[0]], -int(j.name.split("-")[1]) if j.name.startswith("curve") else 0)
+    )
     return jobs
 
 
@@ -172,8 +219,15 @@ def _in_process() -> Iterator[cf.Executor]:
     yield _InProcess()
 
 
-def run_study(cfg: StudyConfig, out_dir: str | os.PathLike, *, workers: int | None = None, progress: bool = True,
-              log=print, in_process: bool = False) -> dict:
+def run_study(
+    cfg: StudyConfig,
+    out_dir: str | os.PathLike,
+    *,
+    workers: int | None = None,
+    progress: bool = True,
+    log=print,
+    in_process: bool = False,
+) -> dict:
     """Run (or resume) the study, write ``<out>/study.json`` and return its content. ``in_process``:
     the jobs run one after another in this process, not in worker processes."""
     from tqdm import tqdm
@@ -194,14 +248,17 @@ def run_study(cfg: StudyConfig, out_dir: str | os.PathLike, *, workers: int | No
         else:
             results[j.name] = r
     workers = max(1, min(workers or os.cpu_count() or 1, max(1, len(todo))))
-    log(f"study: {len(jobs)} jobs ({cfg.robots} drawn robots + the embedded one, {len(cfg.curve_budgets)} "
-        f"learning-curve budgets), {len(results)} cached, {len(todo)} to run on {workers} worker(s)")
+    log(
+        f"study: {len(jobs)} jobs ({cfg.robots} drawn robots + the embedded one, {len(cfg.curve_budgets)} "
+        f"learning-curve budgets), {len(results)} cached, {len(todo)} to run on {workers} worker(s)"
+    )
     job_wall: dict[str, float] = {}
     if todo:
-        with (_in_process() if in_process else single_thread_pool(workers)) as ex:
+        with _in_process() if in_process else single_thread_pool(workers) as ex:
             futs = {ex.submit(_run_job, j.fn, j.args): j for j in todo}
-            bar = tqdm(total=len(jobs), initial=len(results), desc="study", unit="job", file=sys.stderr,
-                       disable=not progress)
+            bar = tqdm(
+                total=len(jobs), initial=len(results), desc="study", unit="job", file=sys.stderr, disable=not progress
+            )
             try:
                 for f in cf.as_completed(futs):
                     j = futs[f]
@@ -227,10 +284,18 @@ def run_study(cfg: StudyConfig, out_dir: str | os.PathLike, *, workers: int | No
     # reload through JSON so the study sees exactly what the cache holds
     results = json.loads(json.dumps(jsonable(results)))
     study = assemble(cfg, jobs, results, code)
-    study["timing"] = {"wall_s": time.perf_counter() - t0, "workers": workers, "cpu_count": os.cpu_count(),
-                       "jobs_total": len(jobs), "jobs_cached": len(jobs) - len(todo), "jobs_run": len(todo),
-                       "job_wall_s": job_wall}
+    study["timing"] = {
+        "wall_s": time.perf_counter() - t0,
+        "workers": workers,
+        "cpu_count": os.cpu_count(),
+        "jobs_total": len(jobs),
+        "jobs_cached": len(jobs) - len(todo),
+        "jobs_run": len(todo),
+        "job_wall_s": job_wall,
+    }
     atomic_write_json(out / "study.json", study)
-    log(f"study: done in {study['timing']['wall_s']:.1f} s ({len(todo)} jobs run, "
-        f"{len(jobs) - len(todo)} from cache) -> {out / 'study.json'}")
+    log(
+        f"study: done in {study['timing']['wall_s']:.1f} s ({len(todo)} jobs run, "
+        f"{len(jobs) - len(todo)} from cache) -> {out / 'study.json'}"
+    )
     return json.loads((out / "study.json").read_text())

@@ -48,8 +48,8 @@ def _result_validators(methods: tuple[str, ...]) -> dict:
     """Job function -> a jsonschema validator of its result."""
     import jsonschema
 
-    from fourrrr.measure import TEST_POINTS
     from fourrrr.evaluation.metrics import ErrorStats
+    from fourrrr.measure import TEST_POINTS
 
     stats = _fields({f.name: _INT if f.type in (int, "int") else _NUM_OR_NAN for f in fields(ErrorStats)})
     rows = _list(_list(_NUM_OR_NAN, POSE_DOF))  # errors over a grid (NaN rows: not reachable)
@@ -59,24 +59,69 @@ def _result_validators(methods: tuple[str, ...]) -> dict:
     def per_method(schema: dict) -> dict:
         return _fields({m: schema for m in methods})
 
-    story = _fields({"errors": per_method(held), "measured_errors": per_method(held), "stats": per_method(stats),
-                     "uncertainty": _free(held), "timings": _free(_NUM), "table": _STR})
-    iso = _fields({"names": _list(_STR), "l_bar_mm": _list(_NUM_OR_NAN), "three_s_mm": _list(_NUM_OR_NAN),
-                   "rp_phi_deg": _list(_NUM_OR_NAN), "cycles": _INT})
-    ident = _fields({"method": _STR, "errors": _list(_NUM_OR_NAN), "std": _list(_NUM_OR_NAN), "rank": _INT,
-                     "condition_number": _NUM_OR_NAN, "singular_values": _list(_NUM_OR_NAN),
-                     "null_combinations": _list(_STR), "null_component": _list(_NUM_OR_NAN),
-                     "identifiable": _list(_BOOL), "iterations": _INT, "residual_rms": _list(_NUM_OR_NAN, POSE_DOF)})
+    story = _fields(
+        {
+            "errors": per_method(held),
+            "measured_errors": per_method(held),
+            "stats": per_method(stats),
+            "uncertainty": _free(held),
+            "timings": _free(_NUM),
+            "table": _STR,
+        }
+    )
+    iso = _fields(
+        {
+            "names": _list(_STR),
+            "l_bar_mm": _list(_NUM_OR_NAN),
+            "three_s_mm": _list(_NUM_OR_NAN),
+            "rp_phi_deg": _list(_NUM_OR_NAN),
+            "cycles": _INT,
+        }
+    )
+    ident = _fields(
+        {
+            "method": _STR,
+            "errors": _list(_NUM_OR_NAN),
+            "std": _list(_NUM_OR_NAN),
+            "rank": _INT,
+            "condition_number": _NUM_OR_NAN,
+            "singular_values": _list(_NUM_OR_NAN),
+            "null_combinations": _list(_STR),
+            "null_component": _list(_NUM_OR_NAN),
+            "identifiable": _list(_BOOL),
+            "iterations": _INT,
+            "residual_rms": _list(_NUM_OR_NAN, POSE_DOF),
+        }
+    )
     schemas = {
         job_robot: _fields({"robot_seed": _opt(_INT), "seed": _INT, "story": story, "iso9283": iso, "wall_s": _NUM}),
-        job_maps: _fields({"robot_seed": _opt(_INT), "seed": _INT, "held_out_refit": per_method(held), "grid": poses,
-                           "maps": per_method(rows), "calibration_targets": poses,
-                           "identification": _fields({"paper": ident, "ours": ident}),
-                           "true_errors": _list(_NUM), "wall_s": _NUM}),
+        job_maps: _fields(
+            {
+                "robot_seed": _opt(_INT),
+                "seed": _INT,
+                "held_out_refit": per_method(held),
+                "grid": poses,
+                "maps": per_method(rows),
+                "calibration_targets": poses,
+                "identification": _fields({"paper": ident, "ours": ident}),
+                "true_errors": _list(_NUM),
+                "wall_s": _NUM,
+            }
+        ),
         job_curve: _fields({"budget": _INT, "rms_um": _free(_list(_NUM_OR_NAN)), "wall_s": _NUM}),
-        job_rl: _fields({"policy": _STR, "robot_seed": _opt(_INT), "seed": _INT, "errors": _opt(held),
-                         "stats": _opt(stats), "map": _opt(rows), "map_error": _opt(_STR), "error": _opt(_STR),
-                         "wall_s": _NUM}),
+        job_rl: _fields(
+            {
+                "policy": _STR,
+                "robot_seed": _opt(_INT),
+                "seed": _INT,
+                "errors": _opt(held),
+                "stats": _opt(stats),
+                "map": _opt(rows),
+                "map_error": _opt(_STR),
+                "error": _opt(_STR),
+                "wall_s": _NUM,
+            }
+        ),
     }
     return {fn: jsonschema.Draft202012Validator(s) for fn, s in schemas.items()}
 
@@ -104,8 +149,10 @@ def _agreement(fn, args: tuple, r: dict) -> str | None:
         lengths += [(f"maps.{m}", len(e), n_map) for m, e in r["maps"].items()]
         n_par = len(r["true_errors"])
         for m, d in r["identification"].items():
-            lengths += [(f"identification.{m}.{k}", len(d[k]), n_par)
-                        for k in ("errors", "std", "null_component", "identifiable")]
+            lengths += [
+                (f"identification.{m}.{k}", len(d[k]), n_par)
+                for k in ("errors", "std", "null_component", "identifiable")
+            ]
     elif fn is job_curve:
         lengths += [(f"rms_um.{m}", len(v), c["curve_seeds"]) for m, v in r["rms_um"].items()]
     elif r["map"] is not None:

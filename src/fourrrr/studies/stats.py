@@ -26,8 +26,13 @@ def _mean_std(v: list[float]) -> dict:
     a = np.asarray([x for x in v if x is not None], dtype=np.float64)
     if a.size == 0:
         return {"n": 0, "mean": None, "std": None, "min": None, "max": None}
-    return {"n": int(a.size), "mean": float(a.mean()), "std": float(a.std(ddof=1)) if a.size > 1 else None,
-            "min": float(a.min()), "max": float(a.max())}
+    return {
+        "n": int(a.size),
+        "mean": float(a.mean()),
+        "std": float(a.std(ddof=1)) if a.size > 1 else None,
+        "min": float(a.min()),
+        "max": float(a.max()),
+    }
 
 
 def paired(values: dict[str, list[float]], reference: str = REFERENCE) -> dict:
@@ -41,8 +46,13 @@ def paired(values: dict[str, list[float]], reference: str = REFERENCE) -> dict:
         a = np.asarray(v, dtype=np.float64)
         ok = np.isfinite(a) & np.isfinite(ref)
         d = a[ok] - ref[ok]
-        res = {"n": int(d.size), **{f"diff_{s}": x for s, x in _mean_std(d.tolist()).items() if s != "n"},
-               "wins": int(np.sum(d < 0)), "t_p": None, "wilcoxon_p": None}
+        res = {
+            "n": int(d.size),
+            **{f"diff_{s}": x for s, x in _mean_std(d.tolist()).items() if s != "n"},
+            "wins": int(np.sum(d < 0)),
+            "t_p": None,
+            "wilcoxon_p": None,
+        }
         if k != reference and d.size >= 2 and np.any(d != 0):
             with np.errstate(all="ignore"):
                 t = stats.ttest_rel(a[ok], ref[ok])
@@ -60,9 +70,9 @@ SUMMARY_FIELDS = ("pos_rms_mm", "pos_max_mm", "dx_range_mm", "dy_range_mm", "dph
 
 def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) -> dict:
     """Everything the report shows, from the job results: per-robot tables and the summaries."""
-    from fourrrr.evaluation.metrics import reduction_pct
     from fourrrr.calibration.sensitivity import FIG5_SETTINGS, FIG6_SETTINGS, gesi
-    from fourrrr.model.geometry import Geometry, PARAM_NAMES
+    from fourrrr.evaluation.metrics import reduction_pct
+    from fourrrr.model.geometry import PARAM_NAMES, Geometry
 
     featured = results["robot-featured"]
     drawn = [results[f"robot-{k}"] for k in range(cfg.robots)]
@@ -79,7 +89,7 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
         dense_stats[k] = finite_stats(e[inner])
         full_stats[k] = finite_stats(e)
     rl_featured = None
-    for j, r in rl_jobs:
+    for _j, r in rl_jobs:
         if r.get("robot_seed") is None and r.get("stats") is not None and rl_featured is None:
             rl_featured = r
             feat_stats[RL_METHOD] = r["stats"]
@@ -93,11 +103,16 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
 
         fields = set(ErrorStats.__dataclass_fields__)
         b = ErrorStats(**{f: v for f, v in stats[BEFORE].items() if f in fields})
-        return {k: reduction_pct(b, ErrorStats(**{f: v for f, v in s.items() if f in fields}))
-                for k, s in stats.items() if k != BEFORE and s.get("n")}
+        return {
+            k: reduction_pct(b, ErrorStats(**{f: v for f, v in s.items() if f in fields}))
+            for k, s in stats.items()
+            if k != BEFORE and s.get("n")
+        }
 
-    refit_diff = max(float(np.max(np.abs(np.asarray(maps["held_out_refit"][k]) -
-                                         np.asarray(featured["story"]["errors"][k])))) for k in fitted_methods())
+    refit_diff = max(
+        float(np.max(np.abs(np.asarray(maps["held_out_refit"][k]) - np.asarray(featured["story"]["errors"][k]))))
+        for k in fitted_methods()
+    )
 
     # multi-robot summary over the drawn robots
     methods = list(fitted_methods())
@@ -116,8 +131,10 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
 
     iso_rows = np.array([r["iso9283"]["l_bar_mm"] for r in drawn]) if drawn else np.zeros((0, 6))
     iso3 = np.array([r["iso9283"]["three_s_mm"] for r in drawn]) if drawn else np.zeros((0, 6))
-    iso_summary = {"l_bar_mm": [_mean_std(iso_rows[:, j].tolist()) for j in range(iso_rows.shape[1])],
-                   "three_s_mm": [_mean_std(iso3[:, j].tolist()) for j in range(iso3.shape[1])]}
+    iso_summary = {
+        "l_bar_mm": [_mean_std(iso_rows[:, j].tolist()) for j in range(iso_rows.shape[1])],
+        "three_s_mm": [_mean_std(iso3[:, j].tolist()) for j in range(iso3.shape[1])],
+    }
 
     curve = {"budgets": [], "rms_um": {}}
     for b in cfg.curve_budgets:
@@ -130,42 +147,86 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
     gesi_out = {}
     for key, (deg, mm) in (("fig5", FIG5_SETTINGS), ("fig6", FIG6_SETTINGS)):
         g = gesi(Geometry.nominal(), np.radians(deg), mm, n_grid=cfg.gesi_grid)
-        gesi_out[key] = {"values": g.values, "angle_error_deg": deg, "length_error_mm": mm, "n_grid": g.n_grid,
-                         "half_width_mm": g.half_width_mm, "weighted": g.weighted,
-                         "dalpha_share": [g.dalpha_share(i) for i in range(3)],
-                         "dominant_chains": [list(g.dominant_chains(i)) for i in range(3)],
-                         "top_sources": [g.top_sources(i) for i in range(3)]}
+        gesi_out[key] = {
+            "values": g.values,
+            "angle_error_deg": deg,
+            "length_error_mm": mm,
+            "n_grid": g.n_grid,
+            "half_width_mm": g.half_width_mm,
+            "weighted": g.weighted,
+            "dalpha_share": [g.dalpha_share(i) for i in range(3)],
+            "dominant_chains": [list(g.dominant_chains(i)) for i in range(3)],
+            "top_sources": [g.top_sources(i) for i in range(3)],
+        }
 
-    rl_info = {"policies": [j.extra["policy"] for j, _ in rl_jobs],
-               "results": {j.name: {k: r.get(k) for k in ("policy", "robot_seed", "seed", "stats", "error",
-                                                          "map_error")} for j, r in rl_jobs}}
-    from fourrrr.measure import TEST_POINTS
+    rl_info = {
+        "policies": [j.extra["policy"] for j, _ in rl_jobs],
+        "results": {
+            j.name: {k: r.get(k) for k in ("policy", "robot_seed", "seed", "stats", "error", "map_error")}
+            for j, r in rl_jobs
+        },
+    }
     from fourrrr.evaluation.metrics import PAPER_TABLE_V
     from fourrrr.evaluation.repeatability import PAPER_TABLE_III
+    from fourrrr.measure import TEST_POINTS
 
-    return jsonable({
-        "paper_reference": {"table_iii": PAPER_TABLE_III, "table_iv": PAPER_TABLE_IV, "table_v": PAPER_TABLE_V},
-        "format": STUDY_FORMAT, "config": cfg.to_dict(), "code_version": code, "labels": labels(),
-        "param_names": list(PARAM_NAMES), "test_points": TEST_POINTS,
-        "featured": {"robot": f"{cfg.preset} (embedded)", "seed": cfg.featured_seed,
-                     "held_out": {"stats": feat_stats, "reduction_pct": reductions(feat_stats),
-                                  "errors": {**featured["story"]["errors"],
-                                             **({RL_METHOD: rl_featured["errors"]} if rl_featured else {})},
-                                  "uncertainty": featured["story"]["uncertainty"]},
-                     "dense120": {"stats": dense_stats, "reduction_pct": reductions(dense_stats)},
-                     "full160": {"stats": full_stats, "reduction_pct": reductions(full_stats)},
-                     "maps": {"grid": maps["grid"], "n_grid": cfg.map_grid, "half_width_mm": cfg.map_half_width_mm,
-                              "errors": {**maps["maps"], **({RL_METHOD: rl_featured["map"]}
-                                                           if rl_featured and rl_featured.get("map") else {})},
-                              "calibration_targets": maps["calibration_targets"]},
-                     "refit_max_diff_mm": refit_diff,
-                     "identification": maps["identification"], "true_errors": maps["true_errors"],
-                     "iso9283": featured["iso9283"], "story_table": featured["story"]["table"],
-                     "timings": featured["story"]["timings"]},
-        "robots": [{"robot_seed": r["robot_seed"], "seed": r["seed"], "stats": r["story"]["stats"],
-                    "rl_stats": (rl_by_robot.get(k) or {}).get("stats"), "iso9283": r["iso9283"],
-                    "timings": r["story"]["timings"]} for k, r in enumerate(drawn)],
-        "methods": methods,
-        "summary": summary, "paired_pos_rms": paired_rms, "iso_summary": iso_summary,
-        "learning_curve": curve, "gesi": gesi_out, "rl": rl_info,
-    })
+    return jsonable(
+        {
+            "paper_reference": {"table_iii": PAPER_TABLE_III, "table_iv": PAPER_TABLE_IV, "table_v": PAPER_TABLE_V},
+            "format": STUDY_FORMAT,
+            "config": cfg.to_dict(),
+            "code_version": code,
+            "labels": labels(),
+            "param_names": list(PARAM_NAMES),
+            "test_points": TEST_POINTS,
+            "featured": {
+                "robot": f"{cfg.preset} (embedded)",
+                "seed": cfg.featured_seed,
+                "held_out": {
+                    "stats": feat_stats,
+                    "reduction_pct": reductions(feat_stats),
+                    "errors": {
+                        **featured["story"]["errors"],
+                        **({RL_METHOD: rl_featured["errors"]} if rl_featured else {}),
+                    },
+                    "uncertainty": featured["story"]["uncertainty"],
+                },
+                "dense120": {"stats": dense_stats, "reduction_pct": reductions(dense_stats)},
+                "full160": {"stats": full_stats, "reduction_pct": reductions(full_stats)},
+                "maps": {
+                    "grid": maps["grid"],
+                    "n_grid": cfg.map_grid,
+                    "half_width_mm": cfg.map_half_width_mm,
+                    "errors": {
+                        **maps["maps"],
+                        **({RL_METHOD: rl_featured["map"]} if rl_featured and rl_featured.get("map") else {}),
+                    },
+                    "calibration_targets": maps["calibration_targets"],
+                },
+                "refit_max_diff_mm": refit_diff,
+                "identification": maps["identification"],
+                "true_errors": maps["true_errors"],
+                "iso9283": featured["iso9283"],
+                "story_table": featured["story"]["table"],
+                "timings": featured["story"]["timings"],
+            },
+            "robots": [
+                {
+                    "robot_seed": r["robot_seed"],
+                    "seed": r["seed"],
+                    "stats": r["story"]["stats"],
+                    "rl_stats": (rl_by_robot.get(k) or {}).get("stats"),
+                    "iso9283": r["iso9283"],
+                    "timings": r["story"]["timings"],
+                }
+                for k, r in enumerate(drawn)
+            ],
+            "methods": methods,
+            "summary": summary,
+            "paired_pos_rms": paired_rms,
+            "iso_summary": iso_summary,
+            "learning_curve": curve,
+            "gesi": gesi_out,
+            "rl": rl_info,
+        }
+    )

@@ -18,16 +18,16 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.evaluation import baseline as evaluation
-
-from fourrrr.evaluation import metrics
 from fourrrr.calibration import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.registry import BEFORE, DEFAULT_CALIBRATION, LEARNED_METHODS, METHODS, FitContext, fit_methods
-from fourrrr.model.geometry import N_CHAINS, Geometry
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
-from fourrrr.measure import TEST_POINTS, LaserTracker, Measurements, plan as named_plan, read_csv, run_campaign
 from fourrrr.errors import InputError
+from fourrrr.evaluation import baseline as evaluation
+from fourrrr.evaluation import metrics
+from fourrrr.measure import TEST_POINTS, LaserTracker, Measurements, read_csv, run_campaign
+from fourrrr.measure import plan as named_plan
+from fourrrr.model.geometry import N_CHAINS, Geometry
 
 SQUARE_HALF_WIDTH_MM = 60.0
 
@@ -48,8 +48,9 @@ def budget_plan(budget: int, seed: int = 0) -> npt.NDArray[np.float64]:
     return np.column_stack([pts, np.zeros(budget)])
 
 
-def evaluate(robot, compensator, points: npt.NDArray[np.float64] = TEST_POINTS, *, seed: int = 0,
-             nominal_commands: bool = False) -> dict[str, npt.NDArray[np.float64]]:
+def evaluate(
+    robot, compensator, points: npt.NDArray[np.float64] = TEST_POINTS, *, seed: int = 0, nominal_commands: bool = False
+) -> dict[str, npt.NDArray[np.float64]]:
     """``evaluation.evaluate`` with paired noise; ``nominal_commands`` evaluates the uncalibrated robot.
 
     Returns ``{"true": (n, 3), "measured": (n, 3)}`` pose errors [mm, mm, rad].
@@ -110,7 +111,8 @@ def check_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics) 
         raise CalibrationError(
             f"{n} poses give {3 * n} equations, fewer than the {p + coef} unknowns of the structured MLP's "
             f"re-identification ({p} identifiable geometric parameters + {N_CHAINS} chains × {coef // N_CHAINS} "
-            f"Fourier coefficients at --harmonics {harmonics}): measure at least {need} poses, or lower --harmonics")
+            f"Fourier coefficients at --harmonics {harmonics}): measure at least {need} poses, or lower --harmonics"
+        )
 
 
 def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> dict[str, object]:
@@ -119,12 +121,26 @@ def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> di
     return fit_methods(FitContext(m, {"structured": cfg_struct, "pose": cfg_pose}))
 
 
-def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int = 0, backend: str = "pymunk",
-              plan: str = "paper48", budget: int | None = None, measurements: str | None = None,
-              out: str = "models/residual_mlp.json", variant: str = "structured", epochs: int = HP.epochs,
-              ensemble: int = HP.ensemble, hidden: int = HP.hidden, harmonics: int = HP.harmonics,
-              lr: float = HP.lr, weight_decay: float = HP.weight_decay, progress: bool = True,
-              quiet: bool = False) -> StoryResult:
+def run_story(
+    *,
+    preset: str = "paper",
+    robot_seed: int | None = None,
+    seed: int = 0,
+    backend: str = "pymunk",
+    plan: str = "paper48",
+    budget: int | None = None,
+    measurements: str | None = None,
+    out: str = "models/residual_mlp.json",
+    variant: str = "structured",
+    epochs: int = HP.epochs,
+    ensemble: int = HP.ensemble,
+    hidden: int = HP.hidden,
+    harmonics: int = HP.harmonics,
+    lr: float = HP.lr,
+    weight_decay: float = HP.weight_decay,
+    progress: bool = True,
+    quiet: bool = False,
+) -> StoryResult:
     """The whole story (see module doc). Returns the figures; prints the table unless ``quiet``."""
     from fourrrr.compensation.residual_mlp import TrainConfig
     from fourrrr.robots.presets import make_robot
@@ -148,13 +164,22 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
         check_training_poses(targets, harmonics)
         robot = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed)
         m = run_campaign(robot, LaserTracker(seed=[seed, 1]), targets, progress=progress)
-        _log(f"campaign ({backend}, {preset}{'' if robot_seed is None else f'#{robot_seed}'}): {m.summary_line()}",
-             quiet)
+        _log(
+            f"campaign ({backend}, {preset}{'' if robot_seed is None else f'#{robot_seed}'}): {m.summary_line()}", quiet
+        )
     timings["campaign_s"] = time.perf_counter() - t0
 
     t1 = time.perf_counter()
-    base = dict(epochs=epochs, ensemble=ensemble, hidden=hidden, harmonics=harmonics, lr=lr,
-                weight_decay=weight_decay, seed=seed, progress=progress)
+    base = dict(
+        epochs=epochs,
+        ensemble=ensemble,
+        hidden=hidden,
+        harmonics=harmonics,
+        lr=lr,
+        weight_decay=weight_decay,
+        seed=seed,
+        progress=progress,
+    )
     comps = fit_all(m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), progress)
     timings["calibrate_train_s"] = time.perf_counter() - t1
 
@@ -163,9 +188,17 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
     if out:
         model_path = Path(out)
         chosen.meta["uncertainty"] = {"test_points_std_mm_mm_rad": chosen.predict_std(TEST_POINTS).tolist()}
-        chosen.meta["source"] = ({"measurements_csv": str(measurements)} if measurements is not None else
-                                 {"preset": preset, "robot_seed": robot_seed, "noise_seed": seed, "backend": backend,
-                                  "plan": plan if budget is None else f"halton{budget}"})
+        chosen.meta["source"] = (
+            {"measurements_csv": str(measurements)}
+            if measurements is not None
+            else {
+                "preset": preset,
+                "robot_seed": robot_seed,
+                "noise_seed": seed,
+                "backend": backend,
+                "plan": plan if budget is None else f"halton{budget}",
+            }
+        )
         chosen.save(model_path)
         _log(f"saved {model_path} (+ {model_path.with_suffix('.pt').name})", quiet)
 
@@ -183,17 +216,22 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
         timings["evaluate_s"] = time.perf_counter() - t2
         label = {k: METHODS[k].table_label for k in errors}
         stats = {label[k]: metrics.error_stats(e) for k, e in errors.items()}
-        table = ("True pose errors on the 8 held-out points P1..P8 (simulator truth):\n"
-                 + metrics.format_table_v(stats, before_key=label[BEFORE]))
-        table += ("\n\nPer held-out point (true errors):\n"
-                  + metrics.format_per_point({label[k]: e for k, e in errors.items()}, TEST_POINTS))
+        table = "True pose errors on the 8 held-out points P1..P8 (simulator truth):\n" + metrics.format_table_v(
+            stats, before_key=label[BEFORE]
+        )
+        table += "\n\nPer held-out point (true errors):\n" + metrics.format_per_point(
+            {label[k]: e for k, e in errors.items()}, TEST_POINTS
+        )
         mstats = {label[k]: metrics.error_stats(e) for k, e in measured.items()}
-        table += ("\n\nSame, as the laser tracker measured them:\n"
-                  + metrics.format_table_v(mstats, before_key=label[BEFORE], paper=False))
+        table += "\n\nSame, as the laser tracker measured them:\n" + metrics.format_table_v(
+            mstats, before_key=label[BEFORE], paper=False
+        )
         for k, u in unc.items():
-            table += (f"\n{label[k]}: predictive std (ensemble spread) at P1..P8: "
-                      f"|xy| mean {np.mean(np.hypot(u[:, 0], u[:, 1])) * 1e3:.2f} µm, "
-                      f"phi mean {np.degrees(np.mean(u[:, 2])):.5f}°")
+            table += (
+                f"\n{label[k]}: predictive std (ensemble spread) at P1..P8: "
+                f"|xy| mean {np.mean(np.hypot(u[:, 0], u[:, 1])) * 1e3:.2f} µm, "
+                f"phi mean {np.degrees(np.mean(u[:, 2])):.5f}°"
+            )
     timings["total_s"] = time.perf_counter() - t0
     table += f"\n(total {timings['total_s']:.1f} s)"
     _log(table, quiet)
@@ -203,12 +241,22 @@ def run_story(*, preset: str = "paper", robot_seed: int | None = None, seed: int
 # --- learning curve ---------------------------------------------------------------------------
 
 
-
-def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str | None = "models/learning_curve.png",
-                   *, preset: str = "paper", backend: str = "pymunk", epochs: int = HP.epochs,
-                   ensemble: int = HP.ensemble, hidden: int = HP.hidden, harmonics: int = HP.harmonics,
-                   lr: float = HP.lr, weight_decay: float = HP.weight_decay,
-                   progress: bool = True, quiet: bool = False) -> dict:
+def learning_curve(
+    budgets=(24, 48, 100, 200, 400),
+    seeds: int = 5,
+    out_png: str | None = "models/learning_curve.png",
+    *,
+    preset: str = "paper",
+    backend: str = "pymunk",
+    epochs: int = HP.epochs,
+    ensemble: int = HP.ensemble,
+    hidden: int = HP.hidden,
+    harmonics: int = HP.harmonics,
+    lr: float = HP.lr,
+    weight_decay: float = HP.weight_decay,
+    progress: bool = True,
+    quiet: bool = False,
+) -> dict:
     """Held-out RMS position error against measurement budget, for robots ``robot_seed = 0..seeds-1``.
 
     Returns ``{"budgets": [...], "rms_um": {method: (seeds, budgets) array}}`` and writes a PNG.
@@ -221,13 +269,14 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
     budgets = [int(b) for b in budgets]
     curve_methods = [k for k, m in METHODS.items() if m.fit is not None and k != BEFORE]
     rms = {k: np.full((seeds, len(budgets)), np.nan) for k in curve_methods}
-    base = dict(epochs=epochs, ensemble=ensemble, hidden=hidden, harmonics=harmonics, lr=lr,
-                weight_decay=weight_decay)
+    base = dict(epochs=epochs, ensemble=ensemble, hidden=hidden, harmonics=harmonics, lr=lr, weight_decay=weight_decay)
     jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
     for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=not progress):
         robot = make_robot(preset, backend=backend, seed=s, robot_seed=s)
         m = run_campaign(robot, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s), progress=False)
-        comps = fit_all(m, TrainConfig(variant="structured", seed=s, **base), TrainConfig(variant="pose", seed=s, **base))
+        comps = fit_all(
+            m, TrainConfig(variant="structured", seed=s, **base), TrainConfig(variant="pose", seed=s, **base)
+        )
         for k in curve_methods:
             e = evaluate(robot, comps[k], seed=s)["true"]
             rms[k][s, j] = metrics.error_stats(e).pos_rms_mm * 1e3
@@ -235,8 +284,9 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
     lines = [f"{'method':<22}" + "".join(f"{b:>10d}" for b in budgets)]
     for k in curve_methods:
         lines.append(f"{METHODS[k].table_label:<22}" + "".join(f"{v:>10.1f}" for v in np.mean(rms[k], axis=0)))
-    result["table"] = ("Held-out RMS position error [µm], mean over robots 0.." + str(seeds - 1) + "\n"
-                       + "\n".join(lines))
+    result["table"] = (
+        "Held-out RMS position error [µm], mean over robots 0.." + str(seeds - 1) + "\n" + "\n".join(lines)
+    )
     _log(result["table"], quiet)
     if out_png:
         from matplotlib.figure import Figure
@@ -261,8 +311,13 @@ def learning_curve(budgets=(24, 48, 100, 200, 400), seeds: int = 5, out_png: str
         ax.legend(fontsize=8)
         fig.tight_layout()
         save_figure(fig, out_png, dpi=110)
-        data = {"budgets": list(budgets), "robots": seeds, "preset": preset, "backend": backend,
-                "rms_um": {k: np.asarray(rms[k]).tolist() for k in curve_methods}}
+        data = {
+            "budgets": list(budgets),
+            "robots": seeds,
+            "preset": preset,
+            "backend": backend,
+            "rms_um": {k: np.asarray(rms[k]).tolist() for k in curve_methods},
+        }
         atomic_write_text(Path(out_png).with_suffix(".json"), json.dumps(data, indent=1))
         _log(f"wrote {out_png} (+ {Path(out_png).with_suffix('.json').name})", quiet)
     return result

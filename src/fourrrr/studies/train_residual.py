@@ -13,7 +13,7 @@ All logic lives in ``fourrrr.studies.story``.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Literal, Optional
+from typing import Literal
 
 import tyro
 
@@ -25,7 +25,7 @@ from fourrrr.errors import InputError
 class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay
     preset: Literal["paper", "nominal"] = "paper"
     """robot preset to simulate"""
-    robot_seed: Optional[int] = None
+    robot_seed: int | None = None
     """draw robot N of the preset's kind (default: the embedded robot)"""
     seed: int = 0
     """servo-noise, tracker-noise and network-initialisation seed"""
@@ -33,9 +33,9 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """pymunk rigid-body simulation or the analytic compliant equilibrium"""
     plan: Literal["paper48", "varied-phi"] = "paper48"
     """named 48-pose calibration plan (ignored when --budget is given)"""
-    budget: Optional[int] = None
+    budget: int | None = None
     """measurement budget: this many Halton poses over the 120 mm square instead of --plan (48 = paper grid)"""
-    measurements: Optional[str] = None
+    measurements: str | None = None
     """train from a lab's measurement CSV (SPEC §10) instead of the simulator (no evaluation then)"""
     out: str = "models/residual_mlp.json"
     """where the model goes: PATH.json (metadata) and PATH-<sha16>.pt (weights) beside it; empty string: do not save"""
@@ -76,12 +76,22 @@ def main(args: Args) -> int:
     a = asdict(args)
     common = {k: a[k] for k in (*HYPERPARAMETERS, "progress")}
     if args.learning_curve:
-        pipeline.learning_curve(args.curve_budgets, args.curve_seeds, args.curve_png, preset=args.preset,
-                                backend=args.backend, **common)
+        pipeline.learning_curve(
+            args.curve_budgets, args.curve_seeds, args.curve_png, preset=args.preset, backend=args.backend, **common
+        )
         return 0
-    pipeline.run_story(preset=args.preset, robot_seed=args.robot_seed, seed=args.seed, backend=args.backend,
-                       plan=args.plan, budget=args.budget, measurements=args.measurements, out=args.out,
-                       variant=args.variant, **common)
+    pipeline.run_story(
+        preset=args.preset,
+        robot_seed=args.robot_seed,
+        seed=args.seed,
+        backend=args.backend,
+        plan=args.plan,
+        budget=args.budget,
+        measurements=args.measurements,
+        out=args.out,
+        variant=args.variant,
+        **common,
+    )
     return 0
 
 
@@ -91,4 +101,3 @@ def cli(argv: list[str] | None = None, prog: str = "train_residual.py") -> int:
     from fourrrr.console import run_reporting_errors
 
     return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog))
-

@@ -29,10 +29,69 @@ ensemble, its hyper-parameters and training loop), ``training`` (:func:`train`),
 from fourrrr.calibration import EPS_SCALE_RAD, Reidentification, reidentify
 from fourrrr.compensation.residual_mlp.compensator import PREDISTORT_MAX_ITER, PREDISTORT_TOL_MM, LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import DOMAIN_PAD_MM, DOMAIN_RAMP_MM, Domain
-from fourrrr.compensation.residual_mlp.features import ANGLE_MARGIN, POSE_IN_SCALE_MM, FourierFeatures, dalpha_transfer, link_angles, pose_inputs
+from fourrrr.compensation.residual_mlp.features import (
+    ANGLE_MARGIN,
+    POSE_IN_SCALE_MM,
+    FourierFeatures,
+    dalpha_transfer,
+    link_angles,
+    pose_inputs,
+)
 from fourrrr.compensation.residual_mlp.loader import from_payload, load
-from fourrrr.compensation.residual_mlp.network import DEFAULTS, HYPERPARAMETERS, POSE_OUT_SCALE, Hyperparameters, TrainConfig, data_hash, expected_shapes, noise_weights
-from fourrrr.compensation.residual_mlp.schema import KIND, MAX_HARMONICS, MAX_HIDDEN, MAX_MEMBERS, PAYLOAD_SCHEMA, VARIANTS, WEIGHTS_FORMAT
+from fourrrr.compensation.residual_mlp.network import (
+    DEFAULTS,
+    HYPERPARAMETERS,
+    POSE_OUT_SCALE,
+    Hyperparameters,
+    TrainConfig,
+    data_hash,
+    expected_shapes,
+    noise_weights,
+)
+from fourrrr.compensation.residual_mlp.schema import (
+    KIND,
+    MAX_HARMONICS,
+    MAX_HIDDEN,
+    MAX_MEMBERS,
+    PAYLOAD_SCHEMA,
+    VARIANTS,
+    WEIGHTS_FORMAT,
+)
 from fourrrr.compensation.residual_mlp.training import TrainResult, train
 
-__all__ = ['ANGLE_MARGIN', 'DEFAULTS', 'DOMAIN_PAD_MM', 'DOMAIN_RAMP_MM', 'Domain', 'EPS_SCALE_RAD', 'FourierFeatures', 'HYPERPARAMETERS', 'Hyperparameters', 'KIND', 'LearnedCompensator', 'MAX_HARMONICS', 'MAX_HIDDEN', 'MAX_MEMBERS', 'PAYLOAD_SCHEMA', 'POSE_IN_SCALE_MM', 'POSE_OUT_SCALE', 'PREDISTORT_MAX_ITER', 'PREDISTORT_TOL_MM', 'Reidentification', 'TrainConfig', 'TrainResult', 'VARIANTS', 'WEIGHTS_FORMAT', 'dalpha_transfer', 'data_hash', 'expected_shapes', 'from_payload', 'link_angles', 'load', 'noise_weights', 'pose_inputs', 'reidentify', 'train']
+__all__ = [
+    "ANGLE_MARGIN",
+    "DEFAULTS",
+    "DOMAIN_PAD_MM",
+    "DOMAIN_RAMP_MM",
+    "Domain",
+    "EPS_SCALE_RAD",
+    "FourierFeatures",
+    "HYPERPARAMETERS",
+    "Hyperparameters",
+    "KIND",
+    "LearnedCompensator",
+    "MAX_HARMONICS",
+    "MAX_HIDDEN",
+    "MAX_MEMBERS",
+    "PAYLOAD_SCHEMA",
+    "POSE_IN_SCALE_MM",
+    "POSE_OUT_SCALE",
+    "PREDISTORT_MAX_ITER",
+    "PREDISTORT_TOL_MM",
+    "Reidentification",
+    "TrainConfig",
+    "TrainResult",
+    "VARIANTS",
+    "WEIGHTS_FORMAT",
+    "dalpha_transfer",
+    "data_hash",
+    "expected_shapes",
+    "from_payload",
+    "link_angles",
+    "load",
+    "noise_weights",
+    "pose_inputs",
+    "reidentify",
+    "train",
+]

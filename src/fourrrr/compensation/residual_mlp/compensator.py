@@ -5,8 +5,9 @@ from __future__ import annotations
 import io
 import os
 import platform
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -14,7 +15,13 @@ import numpy.typing as npt
 from fourrrr.calibration import EPS_SCALE_RAD
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.residual_mlp.domain import Domain
-from fourrrr.compensation.residual_mlp.features import FourierFeatures, POSE_IN_SCALE_MM, dalpha_transfer, link_angles, pose_inputs
+from fourrrr.compensation.residual_mlp.features import (
+    POSE_IN_SCALE_MM,
+    FourierFeatures,
+    dalpha_transfer,
+    link_angles,
+    pose_inputs,
+)
 from fourrrr.compensation.residual_mlp.network import POSE_OUT_SCALE, ensemble_forward, noise_weights, torch_module
 from fourrrr.compensation.residual_mlp.schema import KIND, VARIANTS, WEIGHTS_FORMAT
 from fourrrr.errors import InputError
@@ -36,8 +43,16 @@ class LearnedCompensator:
 
     kind = KIND
 
-    def __init__(self, geometry: Geometry, variant: str, params: dict[str, Any], features: FourierFeatures | None,
-                 meta: dict | None = None, mode: int = 1, domain: Domain | None = None):
+    def __init__(
+        self,
+        geometry: Geometry,
+        variant: str,
+        params: dict[str, Any],
+        features: FourierFeatures | None,
+        meta: dict | None = None,
+        mode: int = 1,
+        domain: Domain | None = None,
+    ):
         if variant not in VARIANTS:
             raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
         self.geometry = geometry
@@ -62,7 +77,9 @@ class LearnedCompensator:
             if self.variant == "structured":
                 assert self.features is not None
                 phi = self.features(link_angles(self.geometry, p))
-                eps = ensemble_forward("structured", self.params, torch.tensor(phi)).numpy() * EPS_SCALE_RAD  # (E, n, 4)
+                eps = (
+                    ensemble_forward("structured", self.params, torch.tensor(phi)).numpy() * EPS_SCALE_RAD
+                )  # (E, n, 4)
                 return np.einsum("nic,enc->eni", dalpha_transfer(self.geometry, p), eps)
             y = ensemble_forward("pose", self.params, torch.tensor(pose_inputs(p, self.geometry))).numpy()
             return y * POSE_OUT_SCALE
@@ -79,8 +96,9 @@ class LearnedCompensator:
         x = targets.copy()
         for _ in range(PREDISTORT_MAX_ITER):
             new = targets - self.predict_error(x)
-            change = np.max(np.hypot(new[:, 0] - x[:, 0], new[:, 1] - x[:, 1]) + np.abs(new[:, 2] - x[:, 2]) *
-                            self.geometry.L3_mm)
+            change = np.max(
+                np.hypot(new[:, 0] - x[:, 0], new[:, 1] - x[:, 1]) + np.abs(new[:, 2] - x[:, 2]) * self.geometry.L3_mm
+            )
             x = new
             if change < PREDISTORT_TOL_MM:
                 break
@@ -123,23 +141,37 @@ class LearnedCompensator:
             "geometry_version": GEOMETRY_VERSION,
             "mode": self.mode,
             "domain": None if self.domain is None else self.domain.to_dict(),
-            "features": self.features.to_dict() if self.features is not None else {
-                "kind": "pose", "input": "(x, y, L3 phi) / pose_in_scale_mm"},
-            "normalisation": {"eps_scale_rad": EPS_SCALE_RAD, "pose_out_scale": POSE_OUT_SCALE.tolist(),
-                              "pose_in_scale_mm": POSE_IN_SCALE_MM, "noise_weights": noise_weights().tolist()},
-            "architecture": {"members": self.n_members, "hidden": int(self.params["w1"].shape[-1]),
-                             "activation": "tanh", "linear_skip": True,
-                             "shapes": {k: list(v.shape) for k, v in sorted(self.params.items())}},
-            "versions": {"torch": torch.__version__, "numpy": np.__version__, "fourrrr": fourrrr.__version__,
-                         "python": platform.python_version()},
+            "features": self.features.to_dict()
+            if self.features is not None
+            else {"kind": "pose", "input": "(x, y, L3 phi) / pose_in_scale_mm"},
+            "normalisation": {
+                "eps_scale_rad": EPS_SCALE_RAD,
+                "pose_out_scale": POSE_OUT_SCALE.tolist(),
+                "pose_in_scale_mm": POSE_IN_SCALE_MM,
+                "noise_weights": noise_weights().tolist(),
+            },
+            "architecture": {
+                "members": self.n_members,
+                "hidden": int(self.params["w1"].shape[-1]),
+                "activation": "tanh",
+                "linear_skip": True,
+                "shapes": {k: list(v.shape) for k, v in sorted(self.params.items())},
+            },
+            "versions": {
+                "torch": torch.__version__,
+                "numpy": np.__version__,
+                "fourrrr": fourrrr.__version__,
+                "python": platform.python_version(),
+            },
             **{k: v for k, v in self.meta.items() if k not in ("variant",)},
         }
         write_model_file(path, KIND, payload, sidecars={"weights_file": (".pt", self.weights_bytes())})
         return path.parent / read_model_file(path, KIND)[1]["weights_file"]
 
 
-def _rows_of(mask: npt.NDArray[np.bool_], targets: npt.NDArray[np.float64],
-             call: Callable[[], npt.NDArray[np.float64]]) -> npt.NDArray[np.float64]:
+def _rows_of(
+    mask: npt.NDArray[np.bool_], targets: npt.NDArray[np.float64], call: Callable[[], npt.NDArray[np.float64]]
+) -> npt.NDArray[np.float64]:
     """``call()``, a computation on ``targets[mask]``; an unreachable row is named as the caller's row."""
     try:
         return call()

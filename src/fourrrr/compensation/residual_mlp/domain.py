@@ -37,29 +37,43 @@ class Domain:
     ramp_mm: float = DOMAIN_RAMP_MM
 
     @classmethod
-    def from_poses(cls, poses: npt.NDArray[np.float64], fallback: Geometry, ramp_mm: float = DOMAIN_RAMP_MM,
-                   pad_mm: float = DOMAIN_PAD_MM) -> "Domain":
+    def from_poses(
+        cls,
+        poses: npt.NDArray[np.float64],
+        fallback: Geometry,
+        ramp_mm: float = DOMAIN_RAMP_MM,
+        pad_mm: float = DOMAIN_PAD_MM,
+    ) -> Domain:
         """The box of measured poses (n, 3), widened by ``pad_mm`` (phi: pad_mm / L3)."""
         p = np.asarray(poses, dtype=np.float64)
         pad = np.array([pad_mm, pad_mm, pad_mm / fallback.L3_mm])
-        return cls(tuple(map(float, p.min(axis=0) - pad)), tuple(map(float, p.max(axis=0) + pad)), fallback,
-                   float(ramp_mm))
+        return cls(
+            tuple(map(float, p.min(axis=0) - pad)), tuple(map(float, p.max(axis=0) + pad)), fallback, float(ramp_mm)
+        )
 
     def weight(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Weight of the learned model at poses (n, 3): 1 inside the box, 0 beyond the ramp, shape (n,)."""
         lo, hi = np.asarray(self.lo), np.asarray(self.hi)
         out = np.maximum(lo - poses, 0.0) + np.maximum(poses - hi, 0.0)
         out[:, 2] *= self.fallback.L3_mm
-        d = np.sqrt(np.sum(out ** 2, axis=1))
+        d = np.sqrt(np.sum(out**2, axis=1))
         return np.where(d >= self.ramp_mm, 0.0, 0.5 * (1.0 + np.cos(np.pi * np.minimum(d / self.ramp_mm, 1.0))))
 
     def to_dict(self) -> dict:
-        return {"lo_mm_mm_rad": list(self.lo), "hi_mm_mm_rad": list(self.hi), "ramp_mm": self.ramp_mm,
-                "fallback_geometry": self.fallback.to_dict(),
-                "rule": "inside the box of the training poses: the learned model; beyond it, blended (raised cosine "
-                        "over ramp_mm, phi counted as L3 phi) into inverse kinematics of fallback_geometry"}
+        return {
+            "lo_mm_mm_rad": list(self.lo),
+            "hi_mm_mm_rad": list(self.hi),
+            "ramp_mm": self.ramp_mm,
+            "fallback_geometry": self.fallback.to_dict(),
+            "rule": "inside the box of the training poses: the learned model; beyond it, blended (raised cosine "
+            "over ramp_mm, phi counted as L3 phi) into inverse kinematics of fallback_geometry",
+        }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Domain":
-        return cls(tuple(map(float, d["lo_mm_mm_rad"])), tuple(map(float, d["hi_mm_mm_rad"])),
-                   Geometry.from_dict(d["fallback_geometry"]), float(d["ramp_mm"]))
+    def from_dict(cls, d: dict) -> Domain:
+        return cls(
+            tuple(map(float, d["lo_mm_mm_rad"])),
+            tuple(map(float, d["hi_mm_mm_rad"])),
+            Geometry.from_dict(d["fallback_geometry"]),
+            float(d["ramp_mm"]),
+        )

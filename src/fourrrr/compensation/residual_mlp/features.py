@@ -31,7 +31,7 @@ class FourierFeatures:
     hi: tuple[float, ...]
 
     @classmethod
-    def from_angles(cls, alpha: npt.NDArray[np.float64], harmonics: int) -> "FourierFeatures":
+    def from_angles(cls, alpha: npt.NDArray[np.float64], harmonics: int) -> FourierFeatures:
         lo, hi = alpha.min(axis=0), alpha.max(axis=0)
         pad = ANGLE_MARGIN * (hi - lo) + ANGLE_PAD_RAD
         return cls(int(harmonics), tuple(float(v) for v in lo - pad), tuple(float(v) for v in hi + pad))
@@ -49,11 +49,16 @@ class FourierFeatures:
         return np.concatenate([np.sin(w * u[..., None]), np.cos(w * u[..., None])], axis=-1)
 
     def to_dict(self) -> dict:
-        return {"kind": "fourier-half-range", "input": "link angle alpha_cmd + dalpha of the model [rad]",
-                "harmonics": self.harmonics, "lo_rad": list(self.lo), "hi_rad": list(self.hi)}
+        return {
+            "kind": "fourier-half-range",
+            "input": "link angle alpha_cmd + dalpha of the model [rad]",
+            "harmonics": self.harmonics,
+            "lo_rad": list(self.lo),
+            "hi_rad": list(self.hi),
+        }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "FourierFeatures":
+    def from_dict(cls, d: dict) -> FourierFeatures:
         if d.get("kind") != "fourier-half-range":
             raise InputError(f"unknown feature kind {d.get('kind')!r}")
         return cls(int(d["harmonics"]), tuple(map(float, d["lo_rad"])), tuple(map(float, d["hi_rad"])))

@@ -24,8 +24,9 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
     path = Path(path)
     variant = payload["variant"]
     if (variant == "structured") != (payload["features"]["kind"] == "fourier-half-range"):
-        raise ModelFileError(f"{path}: residual-mlp variant {variant!r} with features of kind "
-                             f"{payload['features']['kind']!r}")
+        raise ModelFileError(
+            f"{path}: residual-mlp variant {variant!r} with features of kind {payload['features']['kind']!r}"
+        )
     features = None
     width = 3  # pose inputs (x, y, L3 phi)
     if variant == "structured":
@@ -33,36 +34,55 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
         if "harmonics" not in f or "lo_rad" not in f or "hi_rad" not in f:
             raise ModelFileError(f"{path}: residual-mlp features lack harmonics, lo_rad or hi_rad")
         features = FourierFeatures.from_dict(f)
-        if not all(h > lo for lo, h in zip(features.lo, features.hi)):
+        if not all(h > lo for lo, h in zip(features.lo, features.hi, strict=False)):
             raise ModelFileError(f"{path}: residual-mlp features: every hi_rad must exceed its lo_rad")
         width = features.width
     arch = payload["architecture"]
     expect = expected_shapes(variant, arch["members"], arch["hidden"], width)
     if arch["shapes"] != expect:
-        raise ModelFileError(f"{path}: residual-mlp architecture shapes {arch['shapes']} do not fit "
-                             f"{arch['members']} members of {arch['hidden']} hidden units on {width} inputs")
+        raise ModelFileError(
+            f"{path}: residual-mlp architecture shapes {arch['shapes']} do not fit "
+            f"{arch['members']} members of {arch['hidden']} hidden units on {width} inputs"
+        )
     wpath, data = read_sidecar(path, "weights_file", payload["weights_file"], payload["weights_sha256"], "weights")
     try:
         with warnings.catch_warnings():  # torch warns about odd pickle protocols before refusing them
             warnings.simplefilter("ignore")
             state = torch.load(io.BytesIO(data), weights_only=True)
     except Exception:  # noqa: BLE001 - any unpickling failure is a bad file
-        raise ModelFileError(f"{path}: weights file {wpath} is not a plain tensor file (refused without "
-                             f"unpickling anything)") from None
-    if not isinstance(state, dict) or set(state) != set(expect) or any(
-            not isinstance(state[k], torch.Tensor) or list(state[k].shape) != expect[k]
-            or state[k].dtype != torch.float64 or not bool(torch.isfinite(state[k]).all()) for k in expect):
-        raise ModelFileError(f"{path}: weights in {wpath} do not match the architecture in the metadata "
-                             f"(names, shapes, float64, finite)")
+        raise ModelFileError(
+            f"{path}: weights file {wpath} is not a plain tensor file (refused without unpickling anything)"
+        ) from None
+    if (
+        not isinstance(state, dict)
+        or set(state) != set(expect)
+        or any(
+            not isinstance(state[k], torch.Tensor)
+            or list(state[k].shape) != expect[k]
+            or state[k].dtype != torch.float64
+            or not bool(torch.isfinite(state[k]).all())
+            for k in expect
+        )
+    ):
+        raise ModelFileError(
+            f"{path}: weights in {wpath} do not match the architecture in the metadata (names, shapes, float64, finite)"
+        )
     domain = None
     if payload["domain"] is not None:
         d = payload["domain"]
-        if not all(h >= lo for lo, h in zip(d["lo_mm_mm_rad"], d["hi_mm_mm_rad"])):
+        if not all(h >= lo for lo, h in zip(d["lo_mm_mm_rad"], d["hi_mm_mm_rad"], strict=False)):
             raise ModelFileError(f"{path}: residual-mlp domain: every hi must be at least its lo")
         domain = Domain.from_dict(d)
     meta = {k: v for k, v in payload.items() if k in ("training", "training_data_sha256", "uncertainty", "source")}
-    return LearnedCompensator(Geometry.from_dict(payload["geometry"]), variant, dict(state), features, meta,
-                              mode=payload["mode"], domain=domain)
+    return LearnedCompensator(
+        Geometry.from_dict(payload["geometry"]),
+        variant,
+        dict(state),
+        features,
+        meta,
+        mode=payload["mode"],
+        domain=domain,
+    )
 
 
 def load(path: str | os.PathLike) -> LearnedCompensator:

@@ -43,13 +43,18 @@ def initial_params(kind: str, n_members: int, width: int, hidden: int, seed: int
         g = torch.Generator().manual_seed(int(seed) * 1000 + m)
         s1 = 1.0 / np.sqrt(width)
         w1.append((torch.rand(*shape_out, width, hidden, generator=g, dtype=torch.float64) * 2 - 1) * s1 * 2)
-        b1.append((torch.rand(*shape_out, hidden, generator=g, dtype=torch.float64) * 2 - 1))
+        b1.append(torch.rand(*shape_out, hidden, generator=g, dtype=torch.float64) * 2 - 1)
         # zero read-out: an untrained member predicts no error at all (no harm before it has learned)
         w2.append(torch.zeros(*shape_out, hidden, out_dim, dtype=torch.float64))
         b2.append(torch.zeros(*shape_out, out_dim, dtype=torch.float64))
         lin.append(torch.zeros(*shape_out, width, out_dim, dtype=torch.float64))
-    return {"w1": torch.stack(w1), "b1": torch.stack(b1), "w2": torch.stack(w2), "b2": torch.stack(b2),
-            "lin": torch.stack(lin)}
+    return {
+        "w1": torch.stack(w1),
+        "b1": torch.stack(b1),
+        "w2": torch.stack(w2),
+        "b2": torch.stack(b2),
+        "lin": torch.stack(lin),
+    }
 
 
 def ensemble_forward(kind: str, params: dict[str, Any], x):
@@ -62,8 +67,11 @@ def ensemble_forward(kind: str, params: dict[str, Any], x):
         # the linear Fourier joint error of the re-identification, fixed: the MLP learns what it misses
         return y[..., 0] + torch.einsum("ncf,cf->nc", x, params["prior"])[None]
     h = torch.tanh(torch.einsum("nf,efh->enh", x, params["w1"]) + params["b1"][:, None])
-    return torch.einsum("enh,eho->eno", h, params["w2"]) + params["b2"][:, None] + torch.einsum(
-        "nf,efo->eno", x, params["lin"])
+    return (
+        torch.einsum("enh,eho->eno", h, params["w2"])
+        + params["b2"][:, None]
+        + torch.einsum("nf,efo->eno", x, params["lin"])
+    )
 
 
 @dataclass
@@ -98,12 +106,20 @@ class TrainConfig(Hyperparameters):
     progress: bool = False
 
     def to_dict(self) -> dict:
-        return {k: getattr(self, k) for k in ("variant", "ensemble", "hidden", "harmonics", "epochs", "lr",
-                                              "weight_decay", "seed")}
+        return {
+            k: getattr(self, k)
+            for k in ("variant", "ensemble", "hidden", "harmonics", "epochs", "lr", "weight_decay", "seed")
+        }
 
 
-def fit_ensemble(kind: str, x: npt.NDArray[np.float64], jac: npt.NDArray[np.float64] | None, target: npt.NDArray[np.float64],
-           cfg: TrainConfig, prior: npt.NDArray[np.float64] | None = None) -> tuple[dict[str, Any], float]:
+def fit_ensemble(
+    kind: str,
+    x: npt.NDArray[np.float64],
+    jac: npt.NDArray[np.float64] | None,
+    target: npt.NDArray[np.float64],
+    cfg: TrainConfig,
+    prior: npt.NDArray[np.float64] | None = None,
+) -> tuple[dict[str, Any], float]:
     """Full-batch Adam on the noise-weighted squared residual plus weight decay. Returns params, final loss."""
     torch = torch_module()
     from tqdm import tqdm
@@ -132,7 +148,7 @@ def fit_ensemble(kind: str, x: npt.NDArray[np.float64], jac: npt.NDArray[np.floa
             y = ensemble_forward(kind, {**params, **fixed}, xt)
             pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
             data = ((pred - rt[None]) ** 2).sum() / (n * 3)
-            reg = sum((p ** 2).sum() for k, p in params.items() if k in ("w1", "w2", "lin"))
+            reg = sum((p**2).sum() for k, p in params.items() if k in ("w1", "w2", "lin"))
             loss = data + cfg.weight_decay * reg / cfg.ensemble
             loss.backward()
             opt.step()
@@ -159,9 +175,13 @@ def expected_shapes(variant: str, members: int, hidden: int, width: int) -> dict
     """Parameter shapes of an ensemble (see :func:`initial_params`); ``width`` the input features."""
     chains = [N_CHAINS] if variant == "structured" else []
     out = 1 if variant == "structured" else 3
-    shapes = {"w1": [members, *chains, width, hidden], "b1": [members, *chains, hidden],
-              "w2": [members, *chains, hidden, out], "b2": [members, *chains, out],
-              "lin": [members, *chains, width, out]}
+    shapes = {
+        "w1": [members, *chains, width, hidden],
+        "b1": [members, *chains, hidden],
+        "w2": [members, *chains, hidden, out],
+        "b2": [members, *chains, out],
+        "lin": [members, *chains, width, out],
+    }
     if variant == "structured":
         shapes["prior"] = [N_CHAINS, width]
     return shapes

@@ -26,8 +26,19 @@ def _numbers(n: int | None = None) -> dict:
 #: JSON Schema of a residual-mlp payload: every field a loader reads, with its type and bounds.
 PAYLOAD_SCHEMA: dict = {
     "type": "object",
-    "required": ["variant", "weights_file", "weights_sha256", "weights_format", "geometry", "geometry_version",
-                 "mode", "domain", "features", "normalisation", "architecture"],
+    "required": [
+        "variant",
+        "weights_file",
+        "weights_sha256",
+        "weights_format",
+        "geometry",
+        "geometry_version",
+        "mode",
+        "domain",
+        "features",
+        "normalisation",
+        "architecture",
+    ],
     "properties": {
         "variant": {"enum": list(VARIANTS)},
         "weights_file": {"type": "string", "minLength": 1, "maxLength": 255},
@@ -36,22 +47,51 @@ PAYLOAD_SCHEMA: dict = {
         "geometry": GEOMETRY_SCHEMA,
         "geometry_version": {"const": GEOMETRY_VERSION},
         "mode": {"enum": [1, -1]},
-        "domain": {"oneOf": [{"type": "null"}, {
-            "type": "object", "required": ["lo_mm_mm_rad", "hi_mm_mm_rad", "ramp_mm", "fallback_geometry"],
-            "properties": {"lo_mm_mm_rad": _numbers(3), "hi_mm_mm_rad": _numbers(3),
-                           "ramp_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e3},
-                           "fallback_geometry": GEOMETRY_SCHEMA, "rule": {"type": "string"}},
-            "additionalProperties": False}]},
-        "features": {"type": "object", "required": ["kind"], "properties": {
-            "kind": {"enum": ["fourier-half-range", "pose"]},
-            "harmonics": {"type": "integer", "minimum": 1, "maximum": MAX_HARMONICS},
-            "lo_rad": _numbers(N_CHAINS), "hi_rad": _numbers(N_CHAINS), "input": {"type": "string"}}},
+        "domain": {
+            "oneOf": [
+                {"type": "null"},
+                {
+                    "type": "object",
+                    "required": ["lo_mm_mm_rad", "hi_mm_mm_rad", "ramp_mm", "fallback_geometry"],
+                    "properties": {
+                        "lo_mm_mm_rad": _numbers(3),
+                        "hi_mm_mm_rad": _numbers(3),
+                        "ramp_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e3},
+                        "fallback_geometry": GEOMETRY_SCHEMA,
+                        "rule": {"type": "string"},
+                    },
+                    "additionalProperties": False,
+                },
+            ]
+        },
+        "features": {
+            "type": "object",
+            "required": ["kind"],
+            "properties": {
+                "kind": {"enum": ["fourier-half-range", "pose"]},
+                "harmonics": {"type": "integer", "minimum": 1, "maximum": MAX_HARMONICS},
+                "lo_rad": _numbers(N_CHAINS),
+                "hi_rad": _numbers(N_CHAINS),
+                "input": {"type": "string"},
+            },
+        },
         "normalisation": {"type": "object"},
-        "architecture": {"type": "object", "required": ["members", "hidden", "shapes"], "properties": {
-            "members": {"type": "integer", "minimum": 1, "maximum": MAX_MEMBERS},
-            "hidden": {"type": "integer", "minimum": 1, "maximum": MAX_HIDDEN},
-            "shapes": {"type": "object", "additionalProperties": {
-                "type": "array", "maxItems": 4, "items": {"type": "integer", "minimum": 1, "maximum": 4096}}}}},
+        "architecture": {
+            "type": "object",
+            "required": ["members", "hidden", "shapes"],
+            "properties": {
+                "members": {"type": "integer", "minimum": 1, "maximum": MAX_MEMBERS},
+                "hidden": {"type": "integer", "minimum": 1, "maximum": MAX_HIDDEN},
+                "shapes": {
+                    "type": "object",
+                    "additionalProperties": {
+                        "type": "array",
+                        "maxItems": 4,
+                        "items": {"type": "integer", "minimum": 1, "maximum": 4096},
+                    },
+                },
+            },
+        },
         "versions": {"type": "object"},
         "training": {"type": "object"},
         "training_data_sha256": {"type": "string"},

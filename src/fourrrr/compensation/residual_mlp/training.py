@@ -15,8 +15,8 @@ from fourrrr.compensation.residual_mlp.network import TrainConfig, data_hash, fi
 from fourrrr.compensation.residual_mlp.schema import VARIANTS
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import InputError
-from fourrrr.model.geometry import Geometry
 from fourrrr.model import forward
+from fourrrr.model.geometry import Geometry
 
 
 @dataclass
@@ -28,8 +28,9 @@ class TrainResult:
 
 
 @single_threaded
-def train(geometric_model: Geometry, alpha_cmd: npt.ArrayLike, measured: npt.ArrayLike,
-          config: TrainConfig | None = None) -> TrainResult:
+def train(
+    geometric_model: Geometry, alpha_cmd: npt.ArrayLike, measured: npt.ArrayLike, config: TrainConfig | None = None
+) -> TrainResult:
     """Train a residual model on top of a calibrated geometric model.
 
     geometric_model: the result of ``calibrate(..., "geometric")`` (ours); alpha_cmd (n, 4) [rad]
@@ -40,8 +41,7 @@ def train(geometric_model: Geometry, alpha_cmd: npt.ArrayLike, measured: npt.Arr
         raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {cfg.variant!r}")
     a = np.asarray(alpha_cmd, dtype=np.float64)
     meas = np.asarray(measured, dtype=np.float64)
-    meta = {"training": {**cfg.to_dict(), "n_poses": int(a.shape[0])},
-            "training_data_sha256": data_hash(a, meas)}
+    meta = {"training": {**cfg.to_dict(), "n_poses": int(a.shape[0])}, "training_data_sha256": data_hash(a, meas)}
     reid = None
     if cfg.variant == "structured":
         feats = FourierFeatures.from_angles(a + geometric_model.dalpha[None, :], cfg.harmonics)
