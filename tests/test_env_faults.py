@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 from test_env import _same
 
-from fourrrr.errors import InputError
+from fourrrr.errors import InputError, MoveError
 from fourrrr.measure.cell import SimulatedCell
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import WorkspaceError, inverse
-from fourrrr.robots.analytic import AnalyticRobot, MoveError
+from fourrrr.robots.analytic import AnalyticRobot
 from fourrrr.robots.pymunk_robot import SimulationError
 from fourrrr_env.env import FourRRREnv
 

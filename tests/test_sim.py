@@ -12,13 +12,14 @@ import pytest
 
 import fourrrr.robots.pymunk_robot as sim
 from fourrrr import WorkspaceError
+from fourrrr.errors import MoveError, SimulationError
 from fourrrr.measure.cell import SimulatedCell
 from fourrrr.model import chain_state, forward, inverse, servo_jacobian
 from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
-from fourrrr.robots.analytic import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, MoveError, Robot, follower_tension
+from fourrrr.robots.analytic import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, Robot, follower_tension
 from fourrrr.robots.presets import robot_spec
-from fourrrr.robots.pymunk_robot import PymunkRobot, SimulationError
+from fourrrr.robots.pymunk_robot import PymunkRobot
 
 TOL_XY_MM = 1e-4  # SPEC §5
 TOL_PHI_RAD = 1e-6

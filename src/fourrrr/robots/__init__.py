@@ -1,16 +1,15 @@
 """Robots: the analytic equilibrium, the pymunk rigid-body simulator, the presets."""
 
+from fourrrr.errors import MoveError, SimulationError, UnreachableMoveError
 from fourrrr.robots.analytic import (
     AnalyticRobot,
-    MoveError,
     Robot,
     SettledState,
-    UnreachableMoveError,
     check_command,
     follower_tension,
 )
 from fourrrr.robots.presets import BACKENDS, PRESETS, Preset, RobotSpec, make_robot, preset_geometry, robot_spec
-from fourrrr.robots.pymunk_robot import PymunkRobot, SettleInfo, SimulationError
+from fourrrr.robots.pymunk_robot import PymunkRobot, SettleInfo
 
 __all__ = [
     "BACKENDS",
