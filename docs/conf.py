@@ -39,3 +39,17 @@ myst_heading_anchors = 3
 # furo where it is installed, else the theme that ships with Sphinx.
 html_theme = "furo" if importlib.util.find_spec("furo") is not None else "alabaster"
 html_title = "fourrrr"
+
+
+def _plain_text_docstrings(app, what, name, obj, options, lines):
+    """The code's docstrings are plain text, not reStructuredText: |x| is an absolute value and
+    a lone * a product, not a substitution or emphasis."""
+    import re
+
+    for i, line in enumerate(lines):
+        line = line.replace("|", r"\|")
+        lines[i] = re.sub(r"(?<![\w*`\\])\*(?![\w*`])", r"\*", line)
+
+
+def setup(app):
+    app.connect("autodoc-process-docstring", _plain_text_docstrings)
