@@ -26,7 +26,7 @@ class Compensator(Protocol):
         """Commands for targets (3,) or (n, 3) [mm, mm, rad] -> (4,) or (n, 4) [rad]."""
         ...
 
-    def save(self, path: str | os.PathLike) -> None: ...
+    def save(self, path: str | os.PathLike) -> object: ...  # some return the path they wrote
 
 
 def predistort(

@@ -63,8 +63,14 @@ KINDS: dict[str, Kind] = {
     ),
     RL_POLICY_KIND: Kind(_lazy("fourrrr.rl", "from_payload"), _lazy("fourrrr.rl", "PAYLOAD_SCHEMA")),
 }
+
+
 # the envelope validates each payload against its kind's schema; it sees the table, not the classes
-register_kinds({name: (lambda name=name: KINDS[name].schema()) for name in KINDS}, GEOMETRY_VERSION)
+def _schema_of(name: str) -> Callable[[], dict]:
+    return lambda: KINDS[name].schema()
+
+
+register_kinds({name: _schema_of(name) for name in KINDS}, GEOMETRY_VERSION)
 
 
 def load(path: str | os.PathLike) -> Compensator:

@@ -233,7 +233,8 @@ def model_files(path: str | os.PathLike) -> list[Path]:
     model's files (``base_file``). Best effort on a bad file (what it names so far), so that an
     output can be checked against them before the model is loaded and refused."""
     path = model_or_shipped(path)
-    out, todo = [], [path]
+    out: list[Path] = []
+    todo = [path]
     while todo and len(out) < 16:  # a base chain longer than this is a crafted loop
         p = todo.pop()
         out.append(p)

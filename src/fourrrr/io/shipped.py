@@ -16,7 +16,7 @@ DEFAULT_RL_POLICY = "rl_policy.json"
 
 def shipped_model(name: str) -> Path:
     """The path of the shipped model file ``name`` (e.g. ``"residual_mlp.json"``)."""
-    return Path(os.fspath(resources.files(SHIPPED_PACKAGE) / name))  # type: ignore[arg-type]
+    return Path(str(resources.files(SHIPPED_PACKAGE) / name))
 
 
 def model_or_shipped(path: str | os.PathLike) -> Path:

@@ -9,6 +9,7 @@ in the paper's order ``[dalpha, dL1, dbeta, dL3, dXO, dYO, dL2]`` (rad, mm).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -85,6 +86,13 @@ class Geometry:
     L2_mm: float = L2_MM
     L3_mm: float = L3_MM
     L4_mm: float = L4_MM
+    if TYPE_CHECKING:  # derived per-chain arrays, set in __post_init__ (not dataclass fields at run time)
+        _L1: npt.NDArray[np.float64] = field(init=False)
+        _L2: npt.NDArray[np.float64] = field(init=False)
+        _L3: npt.NDArray[np.float64] = field(init=False)
+        _beta: npt.NDArray[np.float64] = field(init=False)
+        _dalpha: npt.NDArray[np.float64] = field(init=False)
+        _base: npt.NDArray[np.float64] = field(init=False)
 
     def __post_init__(self) -> None:
         d = np.array(self.errors, dtype=np.float64, copy=True).reshape(-1)

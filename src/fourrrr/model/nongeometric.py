@@ -18,6 +18,7 @@ servo spring and set the passive-joint clearance:
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -84,6 +85,11 @@ class NonGeometric:
         object.__setattr__(self, "transmission_amp_rad", amp)
         object.__setattr__(self, "transmission_phase_rad", phase)
 
+    @property
+    def _phase(self) -> npt.NDArray[np.float64]:
+        """``transmission_phase_rad``, never None once constructed (``__post_init__`` fills it in)."""
+        return cast("npt.NDArray[np.float64]", self.transmission_phase_rad)
+
     @classmethod
     def off(cls) -> NonGeometric:
         """No non-geometric error at all: the robot is its geometry."""
@@ -95,7 +101,8 @@ class NonGeometric:
         for s in sources:
             if s not in known:
                 raise InputError(f"unknown non-geometric source {s!r}; known: {', '.join(known)}")
-        return replace(self, **{f"{s}_on": s in sources for s in known})
+        flags: dict[str, Any] = {f"{s}_on": s in sources for s in known}
+        return replace(self, **flags)
 
     @property
     def encoder_quantum_rad(self) -> float:
@@ -119,7 +126,7 @@ class NonGeometric:
         if not self.transmission_on:
             return np.zeros_like(alpha_link)
         h = np.arange(1, self.transmission_amp_rad.shape[1] + 1)
-        arg = (2 * np.pi / self.transmission_period_rad) * alpha_link[..., None] * h + self.transmission_phase_rad
+        arg = (2 * np.pi / self.transmission_period_rad) * alpha_link[..., None] * h + self._phase
         return np.sum(self.transmission_amp_rad * np.sin(arg), axis=-1)
 
     def noise(self, rng: np.random.Generator, shape: tuple[int, ...]) -> npt.NDArray[np.float64]:
@@ -147,7 +154,7 @@ class NonGeometric:
         """JSON-ready form."""
         out = asdict(self)
         out["transmission_amp_rad"] = self.transmission_amp_rad.tolist()
-        out["transmission_phase_rad"] = self.transmission_phase_rad.tolist()
+        out["transmission_phase_rad"] = self._phase.tolist()
         return out
 
     @classmethod

@@ -113,8 +113,11 @@ class LearnedCompensator:
             out[inside] = _rows_of(inside, t, lambda: self.base.command(self.predistort(t[inside])))
         part = w < 1.0
         if part.any():
+            fallback = self.fallback
+            if fallback is None:  # unreachable: a weight below 1 comes only from a domain, which sets a fallback
+                raise AttributeError("'NoneType' object has no attribute 'command'")
             wp = w[part, None]
-            out[part] = wp * out[part] + (1.0 - wp) * _rows_of(part, t, lambda: self.fallback.command(t[part]))
+            out[part] = wp * out[part] + (1.0 - wp) * _rows_of(part, t, lambda: fallback.command(t[part]))
         return out[0] if single else out
 
     # --- files ---

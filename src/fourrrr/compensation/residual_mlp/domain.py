@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -16,6 +18,11 @@ DOMAIN_PAD_MM = 0.5
 # the structured model's error grows fast out there (paper robot, corner of the box: 20 µm at 1 mm
 # out, 50 µm at 2 mm, 250 µm at 5 mm, against ~70 µm for the fallback)
 DOMAIN_RAMP_MM = 3.0
+
+
+def _triple(values: Iterable[Any]) -> tuple[float, float, float]:
+    """``tuple(map(float, values))``, typed as the (3,) box corner it is (its length is not checked here)."""
+    return cast("tuple[float, float, float]", tuple(map(float, values)))
 
 
 @dataclass(frozen=True)
@@ -47,9 +54,7 @@ class Domain:
         """The box of measured poses (n, 3), widened by ``pad_mm`` (phi: pad_mm / L3)."""
         p = np.asarray(poses, dtype=np.float64)
         pad = np.array([pad_mm, pad_mm, pad_mm / fallback.L3_mm])
-        return cls(
-            tuple(map(float, p.min(axis=0) - pad)), tuple(map(float, p.max(axis=0) + pad)), fallback, float(ramp_mm)
-        )
+        return cls(_triple(p.min(axis=0) - pad), _triple(p.max(axis=0) + pad), fallback, float(ramp_mm))
 
     def weight(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Weight of the learned model at poses (n, 3): 1 inside the box, 0 beyond the ramp, shape (n,)."""
@@ -72,8 +77,8 @@ class Domain:
     @classmethod
     def from_dict(cls, d: dict) -> Domain:
         return cls(
-            tuple(map(float, d["lo_mm_mm_rad"])),
-            tuple(map(float, d["hi_mm_mm_rad"])),
+            _triple(d["lo_mm_mm_rad"]),
+            _triple(d["hi_mm_mm_rad"]),
             Geometry.from_dict(d["fallback_geometry"]),
             float(d["ramp_mm"]),
         )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -41,7 +42,10 @@ def train(
         raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {cfg.variant!r}")
     a = np.asarray(alpha_cmd, dtype=np.float64)
     meas = np.asarray(measured, dtype=np.float64)
-    meta = {"training": {**cfg.to_dict(), "n_poses": int(a.shape[0])}, "training_data_sha256": data_hash(a, meas)}
+    meta: dict[str, Any] = {
+        "training": {**cfg.to_dict(), "n_poses": int(a.shape[0])},
+        "training_data_sha256": data_hash(a, meas),
+    }
     reid = None
     if cfg.variant == "structured":
         feats = FourierFeatures.from_angles(a + geometric_model.dalpha[None, :], cfg.harmonics)
