@@ -33,7 +33,7 @@ SEED = counting_int(0)
 class OneLineParser(argparse.ArgumentParser):
     """argparse with its usage errors on one line (the usage block is what ``--help`` is for)."""
 
-    def error(self, message: str):  # type: ignore[override]
+    def error(self, message: str):
         self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 

@@ -240,7 +240,7 @@ def _fit_ours(
                 f"{history[-1]:.4g} σ the iteration before): {exc}; the measurements do not fit the model: look "
                 f"for outlying rows or a wrong robot description"
             ) from None
-        r = (measured - predicted).reshape(-1)
+        r: npt.NDArray[np.float64] = (measured - predicted).reshape(-1)
         history.append(float(np.sqrt(np.mean((w * r) ** 2))))
         a = stacked_jacobian(model, predicted, weighted=True) * w[:, None] / scale[None, :]
         idf, pinv, sub = _identifiability(a, scale, RANK_RTOL_WEIGHTED)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable, Sequence
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -37,7 +38,7 @@ def _grid_axis(n_side: int, half_width_mm: float) -> FloatArray:
         raise InputError(f"half_width_mm must be finite and > 0, got {half_width_mm}")
     n = int(n_side)
     spacing = 2.0 * half_width_mm / (n - 1)
-    return (np.arange(n) - (n - 1) / 2.0) * spacing  # exactly symmetric, exact zero for odd n
+    return cast(FloatArray, (np.arange(n) - (n - 1) / 2.0) * spacing)  # exactly symmetric, exact zero for odd n
 
 
 def grid_plan(

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import importlib
 import inspect
-from typing import Any
+from typing import Any, cast
 
 from fourrrr.errors import InputError, MissingDependencyError
 
@@ -59,5 +59,5 @@ def is_off_policy(cls: type) -> bool:
 
 def has_parameter(cls: type, name: str) -> bool:
     """Whether the constructor of ``cls`` takes ``name``."""
-    params: Any = inspect.signature(cls.__init__).parameters
+    params: Any = inspect.signature(cast(Any, cls).__init__).parameters
     return name in params

@@ -4,6 +4,7 @@ deterministic compensator can beat (:func:`repeatability_floor`, :func:`target_o
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -94,7 +95,7 @@ def evaluate_approaches(
     seed: int = 0,
     preset: str = "paper",
     backend: str = "pymunk",
-) -> dict[str, dict[str, FloatArray]]:
+) -> dict[str, dict[str, npt.NDArray[Any]]]:
     """The held-out test (module doc): errors at the held-out rows, ``{name: {"true", "measured", "point"}}``.
 
     Every compensator gets the same approach sequence and the same robot noise streams

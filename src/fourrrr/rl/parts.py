@@ -43,16 +43,17 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import numpy.typing as npt
 import torch as th
 from stable_baselines3 import SAC, TD3
 from stable_baselines3.common.buffers import ReplayBuffer
-from stable_baselines3.common.policies import BaseModel
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BaseModel, BasePolicy
 from stable_baselines3.common.preprocessing import get_action_dim
-from stable_baselines3.common.torch_layers import create_mlp
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
 from stable_baselines3.common.utils import polyak_update
 from stable_baselines3.sac.policies import SACPolicy
 from stable_baselines3.td3.policies import TD3Policy
@@ -92,15 +93,20 @@ class ErrorModelCritic(BaseModel):
         self.reward_shape = reward_shape
         self.share_features_extractor = share_features_extractor
         self.n_critics = n_critics
-        self.q_networks: list[nn.Module] = []
+        self.q_networks: list[nn.Sequential] = []
         n_out = ERROR_DIMS + ERROR_DIMS * self.action_dim + 1
         for idx in range(n_critics):
             q_net = nn.Sequential(*create_mlp(features_dim, n_out, net_arch, activation_fn))
             self.add_module(f"qf{idx}", q_net)
             self.q_networks.append(q_net)
 
+    def _extractor(self) -> BaseFeaturesExtractor:
+        if self.features_extractor is None:  # what SB3's extract_features would hit calling None
+            raise TypeError("'NoneType' object is not callable")
+        return self.features_extractor
+
     def _split(
-        self, q_net: nn.Module, features: th.Tensor, actions: th.Tensor, detach_offset: bool = False
+        self, q_net: nn.Sequential, features: th.Tensor, actions: th.Tensor, detach_offset: bool = False
     ) -> tuple[th.Tensor, th.Tensor]:
         """The predicted pose error e + G a (B, 3) [reward units] and the raw offset (B, 1);
         ``detach_offset``: the offset from the hidden layers' output detached (a loss on it then
@@ -109,7 +115,7 @@ class ErrorModelCritic(BaseModel):
         out = q_net[-1](hidden)
         e = out[:, :ERROR_DIMS]
         g = out[:, ERROR_DIMS : ERROR_DIMS * (1 + self.action_dim)].reshape(-1, ERROR_DIMS, self.action_dim)
-        last = q_net[-1]
+        last = cast(nn.Linear, q_net[-1])
         offset = (
             nn.functional.linear(hidden.detach(), last.weight[-1:], last.bias[-1:]) if detach_offset else out[:, -1:]
         )
@@ -125,37 +131,46 @@ class ErrorModelCritic(BaseModel):
             h = norm * norm if self.reward_shape == "squared" else norm
         return -h.unsqueeze(1) - nn.functional.softplus(offset)
 
-    def _q(self, q_net: nn.Module, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
+    def _q(self, q_net: nn.Sequential, features: th.Tensor, actions: th.Tensor) -> th.Tensor:
         return self.q_of(*self._split(q_net, features, actions))
 
     def errors(self, obs: th.Tensor, actions: th.Tensor) -> tuple[tuple[th.Tensor, th.Tensor], ...]:
         """Per critic, (predicted error (B, 3), raw offset (B, 1) on detached hidden features): what
         :class:`ErrorModelSAC` fits."""
         with th.set_grad_enabled(not self.share_features_extractor):
-            features = self.extract_features(obs, self.features_extractor)
+            features = self.extract_features(obs, self._extractor())
         return tuple(self._split(q_net, features, actions, detach_offset=True) for q_net in self.q_networks)
 
     def forward(self, obs: th.Tensor, actions: th.Tensor) -> tuple[th.Tensor, ...]:
         # as SB3's ContinuousCritic: a shared features extractor learns from the actor's loss only
         with th.set_grad_enabled(not self.share_features_extractor):
-            features = self.extract_features(obs, self.features_extractor)
+            features = self.extract_features(obs, self._extractor())
         return tuple(self._q(q_net, features, actions) for q_net in self.q_networks)
 
     def q1_forward(self, obs: th.Tensor, actions: th.Tensor) -> th.Tensor:
         with th.no_grad():
-            features = self.extract_features(obs, self.features_extractor)
+            features = self.extract_features(obs, self._extractor())
         return self._q(self.q_networks[0], features, actions)
 
 
-class _ErrorModelCritics:
+if TYPE_CHECKING:  # what the mixins are mixed into (typing only: at run time they stay plain mixins)
+    _PolicyBase = BasePolicy
+    _AlgorithmBase = OffPolicyAlgorithm
+else:
+    _PolicyBase = _AlgorithmBase = object
+
+
+class _ErrorModelCritics(_PolicyBase):
     """Mixin for an SB3 actor-critic policy: :class:`ErrorModelCritic` critics, and ``reward_shape``
     among the ``policy_kwargs`` (kept by ``save``/``load``)."""
+
+    critic_kwargs: dict[str, Any]  # set by SACPolicy's / TD3Policy's __init__
 
     def __init__(self, *args: Any, reward_shape: str = "linear", **kwargs: Any):
         self.reward_shape = reward_shape  # read by make_critic, which the parent's __init__ calls
         super().__init__(*args, **kwargs)
 
-    def make_critic(self, features_extractor=None) -> ErrorModelCritic:
+    def make_critic(self, features_extractor: BaseFeaturesExtractor | None = None) -> ErrorModelCritic:
         kwargs = self._update_features_extractor(self.critic_kwargs, features_extractor)
         return ErrorModelCritic(**kwargs, reward_shape=self.reward_shape).to(self.device)
 
@@ -163,11 +178,11 @@ class _ErrorModelCritics:
         return {**super()._get_constructor_parameters(), "reward_shape": self.reward_shape}
 
 
-class ErrorModelSACPolicy(_ErrorModelCritics, SACPolicy):
+class ErrorModelSACPolicy(_ErrorModelCritics, SACPolicy):  # type: ignore[misc]  # make_critic: an ErrorModelCritic, not SB3's ContinuousCritic
     """SB3's SAC policy with :class:`ErrorModelCritic` critics; ``policy_kwargs`` takes ``reward_shape``."""
 
 
-class ErrorModelTD3Policy(_ErrorModelCritics, TD3Policy):
+class ErrorModelTD3Policy(_ErrorModelCritics, TD3Policy):  # type: ignore[misc]  # make_critic: as above
     """SB3's TD3 policy with :class:`ErrorModelCritic` critics; ``policy_kwargs`` takes ``reward_shape``."""
 
 
@@ -337,7 +352,7 @@ def _check_bandit(model: Any) -> None:
         raise InputError(f"{name} does not work with VecNormalize (the stored error vectors are not normalised)")
 
 
-class _BanditSetup:
+class _BanditSetup(_AlgorithmBase):
     """Mixin: run :func:`_check_bandit` when learning starts, before the first measurement (not at
     construction: ``load`` builds the model without the buffer's hindsight, which predicting
     does not need)."""
@@ -373,14 +388,16 @@ class ErrorModelSAC(_BanditSetup, SAC):
         self._update_learning_rate(optimizers)
         ent_coefs, ent_coef_losses, actor_losses, critic_losses = [], [], [], []
         for _ in range(gradient_steps):
-            replay, errors = self.replay_buffer.sample_with_errors(batch_size, env=self._vec_normalize_env)
+            replay, errors = cast(HindsightReplayBuffer, self.replay_buffer).sample_with_errors(
+                batch_size, env=self._vec_normalize_env
+            )
             if self.use_sde:
                 self.actor.reset_noise()
             actions_pi, log_prob = self.actor.action_log_prob(replay.observations)
             log_prob = log_prob.reshape(-1, 1)
             if self.ent_coef_optimizer is not None and self.log_ent_coef is not None:
                 ent_coef = th.exp(self.log_ent_coef.detach())
-                ent_coef_loss = -(self.log_ent_coef * (log_prob + self.target_entropy).detach()).mean()
+                ent_coef_loss = -(self.log_ent_coef * (log_prob + cast(float, self.target_entropy)).detach()).mean()
                 ent_coef_losses.append(float(ent_coef_loss.item()))
                 self.ent_coef_optimizer.zero_grad()
                 ent_coef_loss.backward()
@@ -419,7 +436,9 @@ class ErrorModelTD3(_BanditSetup, TD3):
         actor_losses, critic_losses = [], []
         for _ in range(gradient_steps):
             self._n_updates += 1
-            replay, errors = self.replay_buffer.sample_with_errors(batch_size, env=self._vec_normalize_env)
+            replay, errors = cast(HindsightReplayBuffer, self.replay_buffer).sample_with_errors(
+                batch_size, env=self._vec_normalize_env
+            )
             critic_losses.append(_fit_critic(self, replay, errors))
             if self._n_updates % self.policy_delay == 0:
                 # the mean of the critics (ErrorModelSAC says why), not TD3's first critic

@@ -9,7 +9,7 @@ import json
 import os
 import platform
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -29,6 +29,9 @@ from fourrrr.rl.algos import algorithm_class
 from fourrrr.rl.policy import KIND, RLCompensator
 from fourrrr.rl.schema import PAYLOAD_SCHEMA
 from fourrrr.rl.spaces import OBS_NAMES, OBS_NORMALISATION_VERSION
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
 
 __all__ = [
     "UnpicklingWarning",
@@ -247,11 +250,11 @@ def sb3_from_zip(data: bytes, algorithm: str, *, trust: bool, what: str = "SB3 z
         UnpicklingWarning,
         stacklevel=3,
     )
-    cls = algorithm_class(algorithm)
+    cls = cast("type[BaseAlgorithm]", algorithm_class(algorithm))
     if critic == "error-model":
         from fourrrr.rl import parts
 
-        cls = (parts.error_model_classes(cls) or (cls,))[0]
+        cls = cast("type[BaseAlgorithm]", (parts.error_model_classes(cls) or (cls,))[0])
     return cls.load(io.BytesIO(data), device="cpu")
 
 

@@ -8,7 +8,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -82,7 +82,7 @@ def run_study(
     log = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     t_start = time.perf_counter()
     res = StudyResult()
-    saved = None
+    saved: tuple[tuple[PolicyNet, bytes] | None, TrainConfig, dict] | None = None
     configs = [TrainConfig(**{**asdict(cfg), "seed": int(seed)}) for seed in seeds]
     n_workers = max(1, min(len(configs), workers or os.cpu_count() or 1))
     jobs = [(str(base_file), c, approaches, evaluate, k == 0 and bool(out)) for k, c in enumerate(configs)]
@@ -107,7 +107,10 @@ def run_study(
         res.table = format_table(res, cfg, approaches)
         log(res.table)
     if saved is not None:
-        (actor, zdata), c, row = saved
+        policy, c, row = saved
+        if policy is None:  # the first seed's job exports its policy whenever out is set
+            raise TypeError("cannot unpack non-iterable NoneType object")
+        actor, zdata = policy
         meta = {
             "training": {
                 **{k: v for k, v in asdict(c).items() if k not in ("tensorboard", "progress")},
@@ -136,7 +139,7 @@ def run_study(
                 "summary": _jsonable(res.summary),
                 "floor": _jsonable(res.floor),
             }
-        res.model_path = Path(out).with_suffix(".json")
+        res.model_path = Path(cast("str | os.PathLike", out)).with_suffix(".json")
         save_policy(
             actor,
             res.model_path,

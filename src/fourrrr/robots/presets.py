@@ -127,11 +127,14 @@ class Preset:
         """The embedded robot; with ``robot_seed`` (and tolerances), robot k of this kind."""
         if robot_seed is None or self.angle_sigma_rad is None or self.length_sigma_mm is None:
             return RobotSpec(name, Geometry.from_errors(self.errors), self.nongeometric)
+        phase = self.nongeometric.transmission_phase_rad
+        if phase is None:  # NonGeometric.__post_init__ always fills it in
+            raise AttributeError("'NoneType' object has no attribute 'shape'")
         rng = np.random.default_rng(robot_seed)
         d = random_errors(rng, self.angle_sigma_rad, self.length_sigma_mm)
         ng = replace(
             self.nongeometric,
-            transmission_phase_rad=rng.uniform(0, 2 * np.pi, self.nongeometric.transmission_phase_rad.shape),
+            transmission_phase_rad=rng.uniform(0, 2 * np.pi, phase.shape),
         )
         return RobotSpec(f"{name}#{robot_seed}", Geometry.from_errors(d), ng)
 

@@ -375,7 +375,7 @@ class PymunkRobot(SettledState):
     def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
         """Servo spring torques k (rest - alpha) after the last move, shape (4,) [N·m]."""
         self._world()
-        return SettledState.servo_torques_Nm.fget(self)
+        return super().servo_torques_Nm
 
     @property
     def rest_angles(self) -> npt.NDArray[np.float64]:
