@@ -4,6 +4,7 @@ mean; position error |δ(x, y)| in mm and orientation in degrees."""
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -11,7 +12,7 @@ import numpy.typing as npt
 from fourrrr.errors import InputError
 
 #: The paper's Table V: (min, max) of δx, δy [mm] before and after, |δφ| max [deg] before and after.
-PAPER_TABLE_V = {
+PAPER_TABLE_V: dict[str, dict[str, Any]] = {
     "before": {"dx_mm": (-0.08, 0.21), "dy_mm": (-0.17, 0.22), "dphi_abs_max_deg": 0.30},
     "after": {"dx_mm": (-0.08, 0.08), "dy_mm": (-0.09, 0.05), "dphi_abs_max_deg": 0.14},
     "reduction_pct": {"dx": 44.8, "dy": 64.1, "dphi": 53.3},

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 
@@ -36,7 +37,7 @@ class StudyConfig:
     @classmethod
     def quick_config(cls, preset: str = "paper", robots: int = 1, **kw) -> StudyConfig:
         """Tiny budgets for tests: few epochs, coarse grids (the same ones as ``test_train_residual``)."""
-        base = dict(
+        base: dict[str, Any] = dict(
             preset=preset,
             robots=robots,
             epochs=60,

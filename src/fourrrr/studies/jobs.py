@@ -30,6 +30,8 @@ def _story(cfg: dict, robot_seed, seed: int) -> dict:
         quiet=True,
         **cfg["training"],
     )
+    if r.errors is None:  # a simulated robot always has true errors; what .items() on None would raise
+        raise AttributeError("'NoneType' object has no attribute 'items'")
     stats = {k: metrics_dict(e) for k, e in r.errors.items()}
     return {
         "errors": r.errors,
@@ -232,6 +234,7 @@ def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
         robot = _robot(cfg, robot_seed, seed)
         held = pipeline.evaluate(robot, comp, seed=seed)["true"]
         grid = workspace_grid(cfg["map_grid"], cfg["map_half_width_mm"])
+        map_error: str | None
         try:
             mp = evaluate_map(robot, comp, grid, seed)
         except Exception as exc:  # noqa: BLE001 - a policy may not cover the whole 160 mm square

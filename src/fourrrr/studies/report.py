@@ -97,7 +97,7 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     methods = study["methods"]
     fm = study["methods_featured"]
     nrob = len(study["robots"])
-    L = []
+    L: list[str] = []
     add = L.append
     add(f'# 4RRR calibration report: preset "{cfg["preset"]}"')
     add("")

@@ -87,7 +87,8 @@ def find_policies(models_dir: str | os.PathLike, preset: str) -> list[dict]:
         for side in sorted(p.parent.glob(p.stem + ".*")):
             if side != p and side.is_file():
                 h.update(side.read_bytes())
-        src = payload.get("source") if isinstance(payload.get("source"), dict) else {}
+        raw_src = payload.get("source")
+        src: dict[str, Any] = raw_src if isinstance(raw_src, dict) else {}
         pol_preset = src.get("preset", preset)
         if pol_preset != preset:
             continue

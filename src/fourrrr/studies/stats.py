@@ -3,6 +3,8 @@ paper's method, the paper's own tables; :func:`assemble` builds ``study.json``'s
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from fourrrr.compensation.registry import BEFORE, REFERENCE, RL_METHOD, fitted_methods, labels
@@ -136,7 +138,7 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
         "three_s_mm": [_mean_std(iso3[:, j].tolist()) for j in range(iso3.shape[1])],
     }
 
-    curve = {"budgets": [], "rms_um": {}}
+    curve: dict[str, Any] = {"budgets": [], "rms_um": {}}
     for b in cfg.curve_budgets:
         r = results[f"curve-{b}"]
         curve["budgets"].append(int(b))

@@ -14,6 +14,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -28,6 +29,10 @@ from fourrrr.evaluation import metrics
 from fourrrr.measure import TEST_POINTS, LaserTracker, Measurements, read_csv, run_campaign
 from fourrrr.measure import plan as named_plan
 from fourrrr.model.geometry import N_CHAINS, Geometry
+
+if TYPE_CHECKING:
+    from fourrrr.compensation.base import Compensator
+    from fourrrr.compensation.residual_mlp import LearnedCompensator
 
 SQUARE_HALF_WIDTH_MM = 60.0
 
@@ -57,6 +62,8 @@ def evaluate(
     """
     comp = GeometricCompensator(Geometry.nominal()) if nominal_commands else compensator
     ev = evaluation.evaluate(robot, comp, points, seed=seed)
+    if ev.true_errors is None:
+        raise InputError("evaluate: the robot reports no true poses (a simulator is needed)")
     return {"true": ev.true_errors, "measured": ev.measured_errors}
 
 
@@ -115,7 +122,7 @@ def check_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics) 
         )
 
 
-def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> dict[str, object]:
+def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> dict[str, Compensator]:
     """Every method of the registry fitted on one measurement set, in table order (nominal inverse
     kinematics first); a learned one whose config is None is left out."""
     return fit_methods(FitContext(m, {"structured": cfg_struct, "pose": cfg_pose}))
@@ -170,7 +177,7 @@ def run_story(
     timings["campaign_s"] = time.perf_counter() - t0
 
     t1 = time.perf_counter()
-    base = dict(
+    base: dict[str, Any] = dict(
         epochs=epochs,
         ensemble=ensemble,
         hidden=hidden,
@@ -183,7 +190,8 @@ def run_story(
     comps = fit_all(m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), progress)
     timings["calibrate_train_s"] = time.perf_counter() - t1
 
-    chosen = comps[LEARNED_METHODS["structured" if variant == "structured" else "pose"]]
+    # the learned methods are fitted as LearnedCompensator
+    chosen = cast("LearnedCompensator", comps[LEARNED_METHODS["structured" if variant == "structured" else "pose"]])
     model_path = None
     if out:
         model_path = Path(out)
@@ -269,7 +277,9 @@ def learning_curve(
     budgets = [int(b) for b in budgets]
     curve_methods = [k for k, m in METHODS.items() if m.fit is not None and k != BEFORE]
     rms = {k: np.full((seeds, len(budgets)), np.nan) for k in curve_methods}
-    base = dict(epochs=epochs, ensemble=ensemble, hidden=hidden, harmonics=harmonics, lr=lr, weight_decay=weight_decay)
+    base: dict[str, Any] = dict(
+        epochs=epochs, ensemble=ensemble, hidden=hidden, harmonics=harmonics, lr=lr, weight_decay=weight_decay
+    )
     jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
     for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=not progress):
         robot = make_robot(preset, backend=backend, seed=s, robot_seed=s)
