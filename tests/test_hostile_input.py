@@ -19,6 +19,7 @@ import fourrrr.compensation as compensation
 from fourrrr.compensation import GeometricCompensator, IDWCompensator, ModelFileError
 from fourrrr.io import model_file
 from fourrrr.io.files import PathError
+from fourrrr.io.shipped import shipped_model
 from fourrrr.measure import (
     CSVFormatError,
     Measurements,
@@ -31,7 +32,7 @@ from fourrrr.model.geometry import Geometry
 
 READERS = (read_csv, read_targets_csv, read_commands_csv)
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-MLP = Path(__file__).resolve().parents[1] / "models" / "residual_mlp.json"
+MLP = shipped_model("residual_mlp.json")  # the shipped model (the repository's models/ links there)
 
 
 def _files(folder: Path) -> dict[str, bytes]:

@@ -16,9 +16,11 @@ import pytest
 pytest.importorskip("stable_baselines3")
 pytest.importorskip("tyro")
 
+from fourrrr.io.shipped import shipped_model  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "training" / "train_rl.py"
-BASE = ROOT / "models" / "residual_mlp.json"
+BASE = shipped_model("residual_mlp.json")  # the shipped model (the repository's models/ links there)
 
 
 def _copy_model(src: Path, dst: Path) -> None:

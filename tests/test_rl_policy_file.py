@@ -39,12 +39,13 @@ from fourrrr.compensation import (  # noqa: E402
     read_model_file,
     write_model_file,
 )
+from fourrrr.io.shipped import shipped_model  # noqa: E402
 from fourrrr.measure import TEST_POINTS  # noqa: E402
 from fourrrr.model.geometry import Geometry  # noqa: E402
 from fourrrr.model.kinematics import WorkspaceError  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-MODELS = ROOT / "models"
+MODELS = shipped_model("rl_policy.json").parent  # the shipped models (the repository's models/ links there)
 UNREACHABLE_MM = 400.0  # x of a target no chain of the paper robot reaches [mm]
 TORCH_ADVICE = "weights_only"  # torch's refusal tells the reader to set weights_only=False, i.e. to run the file
 
