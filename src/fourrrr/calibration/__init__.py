@@ -2,7 +2,11 @@
 
 from fourrrr.calibration.identification import (
     COMPENSATION_METHODS,
+    GEOMETRIC_IDW_METHOD,
+    GEOMETRIC_METHOD,
     METHODS,
+    OURS,
+    PAPER,
     Identifiability,
     Identification,
     check_pose_count,
@@ -19,6 +23,10 @@ from fourrrr.calibration.sensitivity import GesiResult, figures, gesi, plot_gesi
 from fourrrr.errors import CalibrationError, OutlierError
 
 __all__ = [
+    "GEOMETRIC_IDW_METHOD",
+    "GEOMETRIC_METHOD",
+    "OURS",
+    "PAPER",
     "COMPENSATION_METHODS",
     "EPS_SCALE_RAD",
     "METHODS",

@@ -49,7 +49,11 @@ STEP_TOL = 1e-10  # stop when the scaled parameter step is below this [mm]
 # full one, bit for bit as before (its u is at most 1,200² doubles, 11.5 MB); beyond, the economy one.
 FULL_SVD_MAX_ROWS = 1200
 
-METHODS = ("paper", "ours")
+PAPER = "paper"  # the paper's identification (one linear solve) and, with IDW, its compensation method
+OURS = "ours"  # our identification (noise-weighted, servo-compliant, iterated)
+METHODS = (PAPER, OURS)
+GEOMETRIC_METHOD = "geometric"  # compensation: inverse kinematics of our identified geometry
+GEOMETRIC_IDW_METHOD = "geometric+idw"  # compensation: ours + IDW of the residuals
 
 
 @dataclass(frozen=True)
@@ -291,7 +295,7 @@ def identify(
     base = nominal if nominal is not None else Geometry.nominal()
     targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
     n = targets.shape[0]
-    if method == "paper":
+    if method == PAPER:
         # Eq. 11 as printed: one unweighted solve about the nominal model at the targets.
         a = stacked_jacobian(base, targets, weighted=False)
         idf, pinv, _ = _identifiability(a, np.ones(N_PARAMS), RANK_RTOL_EXACT)
@@ -323,7 +327,8 @@ def predicted_errors(
 # --- how many poses ------------------------------------------------------------------------------
 
 #: Calibration methods of :func:`calibrate`: which identification, and whether IDW of the residuals follows.
-COMPENSATION_METHODS = {"paper": ("paper", True), "geometric": ("ours", False), "geometric+idw": ("ours", True)}
+#: Compensation method -> (identification method, IDW on top).
+COMPENSATION_METHODS = {PAPER: (PAPER, True), GEOMETRIC_METHOD: (OURS, False), GEOMETRIC_IDW_METHOD: (OURS, True)}
 PHI_VARIED_RAD = 1e-9  # a plan whose orientations span more than this varies phi [rad]
 
 
@@ -334,7 +339,7 @@ def identifiable_parameters(targets: npt.ArrayLike) -> int:
     return N_PARAMS if np.ptp(phi) > PHI_VARIED_RAD else N_PARAMS - 2 * N_CHAINS
 
 
-def minimum_poses(targets: npt.ArrayLike, method: str = "geometric") -> int:
+def minimum_poses(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD) -> int:
     """Fewest poses a calibration of ``method`` needs on this plan: as many as its identifiable
     parameters p (20 at one orientation, 28 with phi varied).
 
@@ -350,7 +355,7 @@ def minimum_poses(targets: npt.ArrayLike, method: str = "geometric") -> int:
     return identifiable_parameters(targets)
 
 
-def check_pose_count(targets: npt.ArrayLike, method: str = "geometric") -> None:
+def check_pose_count(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD) -> None:
     """Raise :class:`CalibrationError` when targets (n, 3) are fewer than :func:`minimum_poses`."""
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
     n, p, need = t.shape[0], identifiable_parameters(t), minimum_poses(t, method)

@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import COMPENSATION_METHODS, check_pose_count, identify_screened
-from fourrrr.calibration.identification import Identification
+from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD, Identification
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.determinism import single_threaded
@@ -20,7 +20,7 @@ def calibrate(
     targets: npt.NDArray[np.float64],
     alpha_cmd: npt.NDArray[np.float64],
     measured: npt.NDArray[np.float64],
-    method: str = "geometric+idw",
+    method: str = GEOMETRIC_IDW_METHOD,
     nominal: Geometry | None = None,
     *,
     drop_outliers: bool = False,

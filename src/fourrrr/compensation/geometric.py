@@ -7,6 +7,7 @@ import os
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.calibration.identification import GEOMETRIC_METHOD
 from fourrrr.io.model_file import write_model_file
 from fourrrr.model.geometry import GEOMETRY_SCHEMA, Geometry
 from fourrrr.model.kinematics import inverse
@@ -23,7 +24,7 @@ GEOMETRIC_SCHEMA: dict = {
 class GeometricCompensator:
     """Inverse kinematics of a calibrated geometry."""
 
-    kind = "geometric"
+    kind = GEOMETRIC_METHOD
 
     def __init__(self, geometry: Geometry, mode: int = 1):
         self.geometry = geometry

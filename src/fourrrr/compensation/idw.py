@@ -9,6 +9,7 @@ import os
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
 from fourrrr.compensation.base import predistort
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.errors import InputError
@@ -57,7 +58,7 @@ class IDWCompensator:
     left by the geometric model there [mm, mm, rad].
     """
 
-    kind = "geometric+idw"
+    kind = GEOMETRIC_IDW_METHOD
 
     def __init__(
         self,

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD, GEOMETRIC_METHOD, PAPER
 from fourrrr.compensation.base import Compensator
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.compensation.idw import IDW_SCHEMA, IDWCompensator
@@ -151,14 +152,14 @@ def _mlp(variant: str) -> Fit:
         if cfg is None:
             return None
         m = ctx.measurements
-        return train(ctx.calibrate("geometric")[1].geometry, m.alpha_cmd, m.measured_poses, cfg).compensator
+        return train(ctx.calibrate(GEOMETRIC_METHOD)[1].geometry, m.alpha_cmd, m.measured_poses, cfg).compensator
 
     return fit
 
 
 BEFORE = "before"  # the uncalibrated robot: nominal inverse kinematics; reductions are against it
-REFERENCE = "paper"  # the paired comparison of the study is against this method
-DEFAULT_CALIBRATION = "geometric+idw"  # ``fourrrr calibrate``'s default, and what the MLPs' poses must support
+REFERENCE = PAPER  # the paired comparison of the study is against this method
+DEFAULT_CALIBRATION = GEOMETRIC_IDW_METHOD  # ``fourrrr calibrate``'s default, and what the MLPs' poses must support
 RL_METHOD = "rl"
 #: The learned methods by MLP variant (``TrainConfig.variant``).
 LEARNED_METHODS = {"structured": "mlp-structured", "pose": "mlp-pose"}
@@ -169,8 +170,8 @@ METHODS: dict[str, Method] = {
     REFERENCE: Method(
         "paper: linear + IDW", "#1f77b4", _calibrated(REFERENCE), "paper (lin.+IDW)", model_based=True, calibrated=True
     ),
-    "geometric": Method(
-        "ours: geometric", "#ff7f0e", _calibrated("geometric"), "ours geometric", model_based=True, calibrated=True
+    GEOMETRIC_METHOD: Method(
+        "ours: geometric", "#ff7f0e", _calibrated(GEOMETRIC_METHOD), "ours geometric", model_based=True, calibrated=True
     ),
     DEFAULT_CALIBRATION: Method(
         "ours: geometric + IDW",

@@ -155,6 +155,7 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     Repeats ``run_story``'s campaign and fits (same seeds, deterministic) to get the compensators;
     the held-out errors of this refit are returned for the check against ``run_story``.
     """
+    from fourrrr.calibration.identification import METHODS as IDENTIFICATIONS
     from fourrrr.calibration.identification import identify
     from fourrrr.calibration.sensitivity import workspace_grid
     from fourrrr.compensation.residual_mlp import TrainConfig
@@ -174,7 +175,7 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     maps = {}
     for k, comp in comps.items():
         maps[k] = evaluate_map(robot, comp, grid, seed)
-    idents = {k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k)) for k in ("paper", "ours")}
+    idents = {k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k)) for k in IDENTIFICATIONS}
     from fourrrr.robots.presets import robot_spec
 
     return {

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
+from fourrrr.calibration import METHODS as IDENTIFICATIONS
+from fourrrr.calibration import OURS, PAPER
 from fourrrr.compensation.registry import REFERENCE, RL_METHOD
 from fourrrr.io.files import atomic_write_bytes
 from fourrrr.studies.config import StudyConfig
@@ -299,8 +301,8 @@ def _table_iv(study: dict) -> list[str]:
     ref = study["paper_reference"]["table_iv"]
     rows = []
     for key, what in (
-        ("paper", "paper's method (one unweighted solve about the nominal model)"),
-        ("ours", "ours (noise-weighted, servo-compliant, iterated, truncated SVD)"),
+        (PAPER, "paper's method (one unweighted solve about the nominal model)"),
+        (OURS, "ours (noise-weighted, servo-compliant, iterated, truncated SVD)"),
     ):
         d = ids[key]
         rows.append(
@@ -327,7 +329,7 @@ def _table_iv(study: dict) -> list[str]:
         pv = ref.get(kind)
         pv_s = "—" if pv is None else f"{pv[1][int(chain) - 1]:.4f} {pv[0]}"
         cells = []
-        for key in ("paper", "ours"):
+        for key in IDENTIFICATIONS:
             d = ids[key]
             std = d["std"][i]
             cells.append(f"{d['errors'][i] * 1e3:.2f} ± {'—' if std is None else f'{std * 1e3:.2f}'}")

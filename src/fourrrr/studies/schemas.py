@@ -6,6 +6,7 @@ import functools
 from dataclasses import fields
 from typing import Any
 
+from fourrrr.calibration import METHODS as IDENTIFICATIONS
 from fourrrr.compensation.registry import fitted_methods
 from fourrrr.studies.jobs import job_curve, job_maps, job_rl, job_robot
 
@@ -103,7 +104,7 @@ def _result_validators(methods: tuple[str, ...]) -> dict:
                 "grid": poses,
                 "maps": per_method(rows),
                 "calibration_targets": poses,
-                "identification": _fields({"paper": ident, "ours": ident}),
+                "identification": _fields(dict.fromkeys(IDENTIFICATIONS, ident)),
                 "true_errors": _list(_NUM),
                 "wall_s": _NUM,
             }
