@@ -12,6 +12,7 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
+import fourrrr
 from fourrrr.compensation import registry
 from fourrrr.compensation.registry import FitContext, Method
 from fourrrr.model.geometry import Geometry
@@ -77,7 +78,8 @@ def test_a_registered_method_is_in_the_study_and_report(toy, tmp_path):
 
 # --- the cache key covers every module the jobs run ----------------------------------------------
 
-SRC = Path(__file__).resolve().parents[1] / "src"
+# where the package is imported from: src/ in the repository, site-packages from an sdist or wheel
+SRC = Path(fourrrr.__file__).resolve().parents[1]
 
 
 def _closure() -> set[str]:
