@@ -16,6 +16,19 @@ Handler = Callable[[argparse.Namespace], int]
 __all__ = ["build_parser", "counting_int", "main", "run_reporting_errors", "user_errors"]
 
 
+def _robot_from_args(args: argparse.Namespace):
+    """The simulated robot that the options of :func:`_add_robot_args` describe."""
+    from fourrrr.robots.presets import make_robot
+
+    return make_robot(
+        args.preset,
+        backend=args.backend,
+        seed=args.seed,
+        nongeometric=not args.no_nongeometric,
+        robot_seed=args.robot_seed,
+    )
+
+
 def _add_robot_args(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that builds a simulated robot."""
     p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
@@ -53,16 +66,9 @@ def _add_measure(sub) -> None:
     def handler(args) -> int:
         from fourrrr.io.files import check_output
         from fourrrr.measure import LaserTracker, plan, run_campaign, write_csv
-        from fourrrr.robots.presets import make_robot
 
         check_output(args.output, "measurement CSV")
-        robot = make_robot(
-            args.preset,
-            backend=args.backend,
-            seed=args.seed,
-            nongeometric=not args.no_nongeometric,
-            robot_seed=args.robot_seed,
-        )
+        robot = _robot_from_args(args)
         tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
         m = run_campaign(
             robot, tracker, plan(args.plan), return_home=not args.no_return_home, progress=not args.no_progress
@@ -92,15 +98,8 @@ def _add_repeatability(sub) -> None:
     def handler(args) -> int:
         from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
         from fourrrr.measure import LaserTracker
-        from fourrrr.robots.presets import make_robot
 
-        robot = make_robot(
-            args.preset,
-            backend=args.backend,
-            seed=args.seed,
-            nongeometric=not args.no_nongeometric,
-            robot_seed=args.robot_seed,
-        )
+        robot = _robot_from_args(args)
         sensor = keyence_sensor(seed=[args.seed, 1]) if args.sensor == "keyence" else LaserTracker(seed=[args.seed, 1])
         result = iso9283(robot, sensor, cycles=args.cycles, progress=not args.no_progress)
         print(result.format_table(paper=True))
@@ -248,15 +247,8 @@ def _add_evaluate(sub) -> None:
         from fourrrr.evaluation.baseline import baseline_study, table
         from fourrrr.evaluation.metrics import format_per_point
         from fourrrr.measure import TEST_POINTS, LaserTracker, plan
-        from fourrrr.robots.presets import make_robot
 
-        robot = make_robot(
-            args.preset,
-            backend=args.backend,
-            seed=args.seed,
-            nongeometric=not args.no_nongeometric,
-            robot_seed=args.robot_seed,
-        )
+        robot = _robot_from_args(args)
         study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), plan(args.plan), args.dense, progress=True)
         print(f"Held-out points P1..P8 ({args.preset}, {args.backend}, plan {args.plan}, true errors):")
         print(table(study["held_out"]))
