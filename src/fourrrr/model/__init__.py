@@ -1,10 +1,21 @@
-"""The mechanism's mathematics: geometry, kinematics, error model, non-geometric errors."""
+"""The mechanism's mathematics: robot descriptions, geometry, kinematics, error model, non-geometric errors."""
 
+from fourrrr.model.description import (
+    ROBOT_FILES,
+    RobotDescription,
+    load_robot,
+    paper_robot,
+    parse_robot,
+    parse_robot_toml,
+    read_robot_file,
+    shipped_robot,
+)
 from fourrrr.model.error_model import chain_weights, j1, j2, transfer_matrix
 from fourrrr.model.forward import forward
-from fourrrr.model.geometry import Geometry, param_index, random_errors
+from fourrrr.model.geometry import Geometry, param_index, param_names, random_errors
 from fourrrr.model.kinematics import (
     ChainState,
+    alpha_columns,
     WorkspaceError,
     as_batch,
     chain_state,
@@ -16,10 +27,13 @@ from fourrrr.model.kinematics import (
 from fourrrr.model.nongeometric import NonGeometric
 
 __all__ = [
+    "ROBOT_FILES",
     "ChainState",
     "Geometry",
     "NonGeometric",
+    "RobotDescription",
     "WorkspaceError",
+    "alpha_columns",
     "as_batch",
     "chain_state",
     "chain_weights",
@@ -28,9 +42,16 @@ __all__ = [
     "j1",
     "j2",
     "link_jacobian",
+    "load_robot",
+    "paper_robot",
     "param_index",
+    "param_names",
+    "parse_robot",
+    "parse_robot_toml",
     "random_errors",
+    "read_robot_file",
     "servo_jacobian",
+    "shipped_robot",
     "transfer_matrix",
     "wrap_angle",
 ]

@@ -1,4 +1,4 @@
-"""Linear error model of the 4RRR (Eqs. 4–8, corrected in SPEC §3).
+"""Linear error model of a planar n-RRR (Eqs. 4–8, corrected in SPEC §3; n chains, SPEC §11).
 
 Per chain n, differentiating the loop ``M = O_n + L1 e(alpha) + L2 e(theta) - L3 e(gamma)``
 and projecting on e(theta_n):
@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.model.geometry import N_CHAINS, N_PARAMS, PARAMS_PER_CHAIN, Geometry
+from fourrrr.model.geometry import PARAMS_PER_CHAIN, Geometry
 from fourrrr.model.kinematics import ChainState, as_batch, chain_state, check_reach, link_jacobian
 
 
@@ -33,7 +33,7 @@ def _state(geometry: Geometry, poses: npt.ArrayLike, mode: int) -> tuple[ChainSt
 
 
 def j1(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDArray[np.float64]:
-    """J1 at poses (3,) or (n, 3) [mm, mm, rad]: shape (4, 3) or (n, 4, 3)."""
+    """J1 at poses (3,) or (m, 3) [mm, mm, rad]: shape (n, 3) or (m, n, 3) for n chains."""
     state, _, single = _state(geometry, poses, mode)
     out = link_jacobian(geometry, state)
     return out[0] if single else out
@@ -53,16 +53,16 @@ def _j2_from_state(geometry: Geometry, state: ChainState) -> npt.NDArray[np.floa
             np.ones_like(th),  # dL2
         ],
         axis=-1,
-    )  # (n, 4, 7)
-    n = al.shape[0]
-    out = np.zeros((n, N_CHAINS, N_PARAMS))
-    for c in range(N_CHAINS):
+    )  # (m, n, 7)
+    m, nc = al.shape
+    out = np.zeros((m, nc, nc * PARAMS_PER_CHAIN))
+    for c in range(nc):
         out[:, c, c * PARAMS_PER_CHAIN : (c + 1) * PARAMS_PER_CHAIN] = blocks[:, c, :]
     return out
 
 
 def j2(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDArray[np.float64]:
-    """J2 at poses (3,) or (n, 3): block diagonal, shape (4, 28) or (n, 4, 28)."""
+    """J2 at poses (3,) or (m, 3): block diagonal, shape (n, 7n) or (m, n, 7n)."""
     state, _, single = _state(geometry, poses, mode)
     out = _j2_from_state(geometry, state)
     return out[0] if single else out
@@ -71,8 +71,10 @@ def j2(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDArray[n
 def chain_weights(
     geometry: Geometry, state: ChainState, stiffness: npt.ArrayLike | None = None
 ) -> npt.NDArray[np.float64]:
-    """Diagonal of W = k_n / (L1_n sin(θ_n-α_n))², shape (n, 4); only ratios matter."""
-    k = np.ones(N_CHAINS) if stiffness is None else np.asarray(stiffness, dtype=np.float64)
+    """Diagonal of W = k_n / (L1_n sin(θ_n-α_n))², shape (m, n); only ratios matter.
+
+    stiffness: k_n, shape (n,) (default: the robot description's relative stiffnesses)."""
+    k = geometry.stiffness if stiffness is None else np.asarray(stiffness, dtype=np.float64)
     return k[None, :] / (geometry.L1[None, :] * np.sin(state.theta - state.alpha)) ** 2
 
 
@@ -84,14 +86,14 @@ def transfer_matrix(
     stiffness: npt.ArrayLike | None = None,
     mode: int = 1,
 ) -> npt.NDArray[np.float64]:
-    """Error-transfer matrix Je (or Je_W) at poses (3,) or (n, 3) [mm, mm, rad].
+    """Error-transfer matrix Je (or Je_W) at poses (3,) or (m, 3) [mm, mm, rad].
 
-    Returns shape (3, 28) or (n, 3, 28): rows δx [mm], δy [mm], δφ [rad] per unit of each
-    error parameter [rad or mm].
+    Returns shape (3, 7n) or (m, 3, 7n): rows δx [mm], δy [mm], δφ [rad] per unit of each
+    error parameter [rad or mm]. For n = 3 both are J1⁻¹J2 (no redundancy to weigh).
     """
     state, _, single = _state(geometry, poses, mode)
-    a = link_jacobian(geometry, state)  # (n, 4, 3)
-    b = _j2_from_state(geometry, state)  # (n, 4, 28)
+    a = link_jacobian(geometry, state)  # (m, n, 3)
+    b = _j2_from_state(geometry, state)  # (m, n, 7n)
     if weighted:
         w = chain_weights(geometry, state, stiffness)
         aw = a * w[..., None]

@@ -1,9 +1,11 @@
-"""Forward kinematics of the 4RRR: the pose where the robot settles for commanded angles (SPEC §5).
+"""Forward kinematics of a planar n-RRR: the pose where the robot settles for commanded angles (SPEC §5, §11).
 
-The 4RRR is redundant (4 servos, 3 DOF), so with geometric errors no pose satisfies all four
-chains exactly. Two compliance models (see :mod:`fourrrr.model.kinematics`): ``"servo"`` (the
-stiffness-weighted equilibrium, default) and ``"link"`` (the paper's Je). Gauss-Newton, batched,
-with a plain-float path for a few commands and a scipy minimisation as the fallback.
+With n >= 4 chains the robot is redundant (n servos, 3 DOF), so with geometric errors no pose
+satisfies every chain exactly. Two compliance models (see :mod:`fourrrr.model.kinematics`):
+``"servo"`` (the stiffness-weighted equilibrium, default) and ``"link"`` (the paper's Je). With
+n = 3 both are the exact forward kinematics: the residuals vanish at the solution, and the
+iteration from the previous pose (``initial``) finds the assembly nearest it. Gauss-Newton,
+batched, with a plain-float path for a few commands and a scipy minimisation as the fallback.
 """
 
 from __future__ import annotations
@@ -14,8 +16,9 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError, WorkspaceError
-from fourrrr.model.geometry import N_CHAINS, Geometry
-from fourrrr.model.kinematics import HOME_ALPHA_RAD, as_batch, chain_state, check_reach, servo_jacobian, wrap_angle
+from fourrrr.model.description import RobotDescription
+from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import alpha_columns, as_batch, chain_state, check_reach, servo_jacobian, wrap_angle
 
 FORWARD_TOL_MM = 1e-9  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
 FORWARD_MAX_ITER = 30
@@ -25,7 +28,7 @@ FAST_PATH_ROWS = 8  # up to this many commands go through the plain-float solver
 def _solve_normal(
     jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64], w: npt.NDArray[np.float64]
 ) -> npt.NDArray[np.float64]:
-    """Weighted least-squares step (JᵀWJ)⁻¹JᵀWr for a batch of 4×3 systems, shape (n, 3).
+    """Weighted least-squares step (JᵀWJ)⁻¹JᵀWr for a batch of n×3 systems, shape (m, 3).
 
     Explicit 3×3 cofactor inverse: ~5× faster than batched ``np.linalg.solve`` here.
     """
@@ -45,26 +48,27 @@ def _solve_normal(
     return np.stack([x0, x1, x2], axis=1)
 
 
-def _home_pinv(mode: int) -> npt.NDArray[np.float64]:
-    g = Geometry.nominal()
+def _home_pinv(robot: RobotDescription, mode: int) -> npt.NDArray[np.float64]:
+    g = Geometry.nominal(robot)
     jac = servo_jacobian(g, chain_state(g, np.zeros((1, 3)), mode))[0]
     return np.linalg.pinv(jac)
 
 
-_HOME_PINV: dict[int, npt.NDArray[np.float64]] = {}
+_HOME_PINV: dict[tuple[RobotDescription, int], npt.NDArray[np.float64]] = {}
 
 
 def _linear_start(g: Geometry, alpha_true: npt.NDArray[np.float64], mode: int) -> npt.NDArray[np.float64]:
     """First guess: the nominal robot's home Jacobian applied to the angle change."""
-    if mode not in _HOME_PINV:
-        _HOME_PINV[mode] = _home_pinv(mode)
-    return wrap_angle(alpha_true - HOME_ALPHA_RAD[mode][None, :]) @ _HOME_PINV[mode].T
+    key = (g.robot, mode)
+    if key not in _HOME_PINV:
+        _HOME_PINV[key] = _home_pinv(g.robot, mode)
+    return wrap_angle(alpha_true - g.robot.home_alpha(mode)[None, :]) @ _HOME_PINV[key].T
 
 
 def _terms(
     g: Geometry, p: npt.NDArray[np.float64], alpha_true: npt.NDArray[np.float64], model: str, mode: int
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """Residuals (n, 4), their pose Jacobian (n, 4, 3) and the law-of-cosines arguments (n, 4).
+    """Residuals (m, n), their pose Jacobian (m, n, 3) and the law-of-cosines arguments (m, n).
 
     e(θ), sin(θ-α), sin(θ-γ) come from the joint positions directly (cross products), not
     from angles: forward's inner loop needs one atan2 and one acos per chain, nothing more.
@@ -78,8 +82,8 @@ def _terms(
     dist = np.hypot(dx, dy)
     cos_arg = (g.L1**2 + dist**2 - g.L2**2) / (2 * g.L1 * dist)
     if model == "servo":
-        ref = HOME_ALPHA_RAD[mode]
-        alpha = np.arctan2(dy, dx) + mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
+        ref = g.robot.home_alpha(mode)
+        alpha = np.arctan2(dy, dx) + (mode * g.mode) * np.arccos(np.clip(cos_arg, -1.0, 1.0))
         alpha = ref + wrap_angle(alpha - ref)
         r = wrap_angle(alpha - alpha_true)
     else:
@@ -112,7 +116,8 @@ def _forward_one(
     Returns the pose, or None when it does not converge quickly (the batched solver, with
     its line search and fallback, then decides).
     """
-    ref = HOME_ALPHA_RAD[mode]
+    ref = g.robot.home_alpha(mode)
+    chain_mode = mode * g.mode
     chains = [
         (
             float(g.base[n, 0]),
@@ -124,14 +129,15 @@ def _forward_one(
             float(alpha_true[n]),
             float(w[n]),
             float(ref[n]),
+            float(chain_mode[n]),
         )
-        for n in range(N_CHAINS)
+        for n in range(g.n_chains)
     ]
     x, y, phi = (float(v) for v in start)
     two_pi = 2 * math.pi
     for _ in range(12):
         h00 = h01 = h02 = h11 = h12 = h22 = b0 = b1 = b2 = 0.0
-        for ox, oy, l1, l2, l3, beta, at, wn, rf in chains:
+        for ox, oy, l1, l2, l3, beta, at, wn, rf, md in chains:
             gam = beta + phi
             cg, sg = math.cos(gam), math.sin(gam)
             cx, cy = x + l3 * cg, y + l3 * sg
@@ -141,7 +147,7 @@ def _forward_one(
             if not -1.0 < c < 1.0:
                 return None
             if model == "servo":
-                al = math.atan2(dy, dx) + mode * math.acos(c)
+                al = math.atan2(dy, dx) + md * math.acos(c)
                 al = rf + (al - rf + math.pi) % two_pi - math.pi
             else:
                 al = at
@@ -184,7 +190,7 @@ def _forward_one(
             return None
         sx, sy, sp = sx / cap, sy / cap, sp / cap
         x, y, phi = x + sx, y + sy, phi + sp
-        if math.hypot(sx, sy) + abs(sp) * g.L3_mm < tol:
+        if math.hypot(sx, sy) + abs(sp) * g.orientation_arc_mm_per_rad < tol:
             return np.array([x, y, phi])
     return None
 
@@ -232,7 +238,7 @@ def _fallback_minimise(
         except np.linalg.LinAlgError:  # flat or singular: no isolated equilibrium here
             return None
         p = p + step
-        if np.hypot(step[0], step[1]) + abs(step[2]) * g.L3_mm < tol:
+        if np.hypot(step[0], step[1]) + abs(step[2]) * g.orientation_arc_mm_per_rad < tol:
             return p
     return None
 
@@ -250,11 +256,12 @@ def forward(
 ) -> npt.NDArray[np.float64]:
     """The pose where the robot settles for commanded angles ``alpha_cmd``.
 
-    alpha_cmd: shape (4,) or (n, 4) [rad], encoder angles; the true link rest angle is
-    ``alpha_cmd + dalpha``. model: ``"servo"`` (SPEC §5 compliant equilibrium) or ``"link"``
-    (the paper's Je, see module doc). stiffness: servo stiffnesses k_n, shape (4,), only their
-    ratios matter (default equal). initial: starting pose(s) (default home).
-    Returns poses, shape (3,) or (n, 3) [mm, mm, rad].
+    alpha_cmd: shape (n,) or (m, n) [rad] for the robot's n chains, encoder angles; the true
+    link rest angle is ``alpha_cmd + dalpha``. model: ``"servo"`` (SPEC §5 compliant equilibrium)
+    or ``"link"`` (the paper's Je, see module doc). stiffness: servo stiffnesses k_n, shape (n,),
+    only their ratios matter (default: the robot description's). initial: starting pose(s)
+    (default: the nominal home Jacobian's linear guess; for a 3RRR pass the previous pose to stay
+    on its assembly). Returns poses, shape (3,) or (m, 3) [mm, mm, rad].
 
     Solved by batched Gauss-Newton on the stationarity condition; its fixed point is the
     exact minimiser. Raises :class:`WorkspaceError` naming the chain when the commands
@@ -262,12 +269,13 @@ def forward(
     """
     if model not in ("servo", "link"):
         raise InputError(f"model must be 'servo' or 'link', got {model!r}")
-    a, single = as_batch(alpha_cmd, N_CHAINS, "alpha_cmd")
-    n = a.shape[0]
     g = geometry
-    k = np.ones(N_CHAINS) if stiffness is None else np.asarray(stiffness, dtype=np.float64)
-    if k.shape != (N_CHAINS,) or not np.all(k > 0):
-        raise InputError(f"stiffness: expected 4 positive values, got {stiffness!r}")
+    nc = g.n_chains
+    a, single = as_batch(alpha_cmd, nc, "alpha_cmd", columns=alpha_columns(nc))
+    n = a.shape[0]
+    k = g.stiffness if stiffness is None else np.asarray(stiffness, dtype=np.float64)
+    if k.shape != (nc,) or not np.all(k > 0):
+        raise InputError(f"stiffness: expected {nc} positive values (one per chain), got {stiffness!r}")
     w = k / k.mean()
     alpha_true = a + g.dalpha[None, :]
     if initial is None:
@@ -309,8 +317,9 @@ def forward(
             pose[ok] = pose[ok] + step[~bad]
             prev_step[rej] *= 0.5
             pose[rej] = prev_pose[rej] + prev_step[rej]
-            size_ok = np.hypot(step[~bad, 0], step[~bad, 1]) + np.abs(step[~bad, 2]) * g.L3_mm
-            size_rej = np.hypot(prev_step[rej, 0], prev_step[rej, 1]) + np.abs(prev_step[rej, 2]) * g.L3_mm
+            arc = g.orientation_arc_mm_per_rad
+            size_ok = np.hypot(step[~bad, 0], step[~bad, 1]) + np.abs(step[~bad, 2]) * arc
+            size_rej = np.hypot(prev_step[rej, 0], prev_step[rej, 1]) + np.abs(prev_step[rej, 2]) * arc
             done = np.concatenate([ok[size_ok < tol], rej[size_rej < tol]])
             pose[rej[size_rej < tol]] = prev_pose[rej[size_rej < tol]]
             active = np.setdiff1d(np.concatenate([ok, rej]), done, assume_unique=True)

@@ -1,8 +1,8 @@
-"""Inverse kinematics of the 4RRR (SPEC §1), the chain state and the chain Jacobians.
+"""Inverse kinematics of a planar n-RRR (SPEC §1, §11), the chain state and the chain Jacobians.
 
-``inverse`` is closed form. The 4RRR is redundant (4 servos, 3 DOF), so with geometric
-errors no pose satisfies all four chains exactly; ``fourrrr.model.forward`` returns the pose
-where the robot actually settles, in one of two compliance models:
+``inverse`` is closed form. With n >= 4 chains the robot is redundant (n servos, 3 DOF), so
+with geometric errors no pose satisfies every chain exactly; ``fourrrr.model.forward`` returns
+the pose where the robot actually settles, in one of two compliance models:
 
 - ``"servo"`` (default, SPEC §5): rigid links, each servo a rotary spring of stiffness k_n;
   the pose minimises ``sum_n k_n (alpha_n(pose) - alpha_true_n)^2``. Its linearisation is
@@ -10,8 +10,9 @@ where the robot actually settles, in one of two compliance models:
 - ``"link"``: rigid servos, follower links equally compliant along their axis; the pose
   minimises ``sum_n (|C_n - B_n| - L2_n)^2``. Its linearisation is the paper's Je.
 
-Angles are unwrapped to lie within pi of the chain's home angle, so they are continuous
-over the workspace: at home, mode +1, alpha ≈ (-81.73°, 8.27°, 98.27°, 188.27°).
+Each chain has its working mode (the robot description's, flipped by ``mode=-1``). Angles are
+unwrapped to lie within pi of the nominal robot's home angle, so they are continuous over the
+workspace: the paper's 4RRR at home, mode +1, has alpha ≈ (-81.73°, 8.27°, 98.27°, 188.27°).
 """
 
 from __future__ import annotations
@@ -25,9 +26,14 @@ from fourrrr.errors import InputError, WorkspaceError
 from fourrrr.model.geometry import Geometry
 
 
-def as_batch(x: npt.ArrayLike, width: int, name: str, finite: bool = True) -> tuple[npt.NDArray[np.float64], bool]:
+def as_batch(
+    x: npt.ArrayLike, width: int, name: str, finite: bool = True, columns: tuple[str, ...] | None = None
+) -> tuple[npt.NDArray[np.float64], bool]:
     """``x`` as a float (n, width) array and whether it was a single row; a clear error
-    naming ``name``, the row and the column for a wrong shape or (with ``finite``) a NaN/inf."""
+    naming ``name``, the row and the column for a wrong shape or (with ``finite``) a NaN/inf.
+
+    columns: the names of the columns in errors (default: poses for width 3, points for 2,
+    joint angles otherwise; pass :func:`alpha_columns` for a 3RRR's commands)."""
     a = np.asarray(x, dtype=np.float64)
     single = a.ndim == 1
     a = np.atleast_2d(a)
@@ -38,18 +44,23 @@ def as_batch(x: npt.ArrayLike, width: int, name: str, finite: bool = True) -> tu
     bad = ~np.isfinite(a)
     if bad.any():
         i, j = np.argwhere(bad)[0]
-        column = _COLUMN_NAMES.get(width, ())[j] if width in _COLUMN_NAMES else f"column {j + 1}"
+        names = columns if columns is not None else _COLUMN_NAMES.get(width, alpha_columns(width))
+        column = names[j] if j < len(names) else f"column {j + 1}"
         where = "" if single else f" row {i + 1},"
         raise InputError(f"{name}:{where} {column} is {a[i, j]}, must be finite")
     return a, single
 
 
-#: How a value of an (n, width) array is named in an error, by width (poses, commands, points).
+#: How a value of an (n, width) array is named in an error, by width (poses, points).
 _COLUMN_NAMES: dict[int, tuple[str, ...]] = {
     3: ("x [mm]", "y [mm]", "phi [rad]"),
-    4: tuple(f"alpha{n} [rad]" for n in range(1, 5)),
     2: ("x [mm]", "y [mm]"),
 }
+
+
+def alpha_columns(n_chains: int) -> tuple[str, ...]:
+    """Names of the joint-angle columns of an (m, n) command array in errors."""
+    return tuple(f"alpha{c} [rad]" for c in range(1, n_chains + 1))
 
 
 def wrap_angle(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
@@ -57,22 +68,11 @@ def wrap_angle(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-def _home_reference(mode: int) -> npt.NDArray[np.float64]:
-    """Link angles of the nominal robot at home, used to unwrap angles continuously."""
-    g = Geometry.nominal()
-    d = g.platform_joints(np.zeros(3))[0] - g.base
-    dist = np.linalg.norm(d, axis=1)
-    c = (g.L1**2 + dist**2 - g.L2**2) / (2 * g.L1 * dist)
-    return np.arctan2(d[:, 1], d[:, 0]) + mode * np.arccos(c)
-
-
-#: The nominal robot's link angles at home by mode, shape (4,) each [rad] (the unwrapping reference).
-HOME_ALPHA_RAD = {1: _home_reference(1), -1: _home_reference(-1)}
 
 
 @dataclass(frozen=True)
 class ChainState:
-    """Per-chain angles at a set of poses, each shape (n, 4) [rad].
+    """Per-chain angles at m poses, each shape (m, n) [rad].
 
     alpha: driving-link angle (true, physical); theta: follower-link angle;
     gamma: platform-joint angle ``beta_n + phi``; cos_arg: the law-of-cosines argument
@@ -91,13 +91,13 @@ def chain_state(geometry: Geometry, poses: npt.NDArray[np.float64], mode: int = 
     No reachability check: ``cos_arg`` is clipped for the angles and returned raw.
     """
     g = geometry
-    c = g.platform_joints(poses)  # (n, 4, 2)
+    c = g.platform_joints(poses)  # (m, n, 2)
     d = c - g.base[None]
     dist = np.hypot(d[..., 0], d[..., 1])
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # a pose far out of reach gives
         cos_arg = (g.L1**2 + dist**2 - g.L2**2) / (2 * g.L1 * dist)  # inf/nan: refused by check_reach
-    ref = HOME_ALPHA_RAD[mode]
-    alpha = np.arctan2(d[..., 1], d[..., 0]) + mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
+    ref = g.robot.home_alpha(mode)
+    alpha = np.arctan2(d[..., 1], d[..., 0]) + (mode * g.mode) * np.arccos(np.clip(cos_arg, -1.0, 1.0))
     alpha = ref + wrap_angle(alpha - ref)
     bx = g.base[None, :, 0] + g.L1 * np.cos(alpha)
     by = g.base[None, :, 1] + g.L1 * np.sin(alpha)
@@ -121,8 +121,9 @@ def check_reach(cos_arg: npt.NDArray[np.float64], what: str, rows: npt.NDArray[n
 def inverse(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDArray[np.float64]:
     """Commanded (encoder) joint angles that put the rigid-link robot at ``poses``.
 
-    poses: shape (3,) or (n, 3) [mm, mm, rad]. mode: working mode, +1 (SPEC default) or -1.
-    Returns alpha_cmd, shape (4,) or (n, 4) [rad]: the true link angle minus the zero offset
+    poses: shape (3,) or (m, 3) [mm, mm, rad]. mode: +1 (the robot's working modes, SPEC §11)
+    or -1 (every chain flipped). Returns alpha_cmd, shape (n,) or (m, n) [rad] for n chains:
+    the true link angle minus the zero offset
     dalpha_n. Raises :class:`WorkspaceError` naming the chain for an unreachable pose.
     """
     if mode not in (1, -1):
@@ -135,7 +136,7 @@ def inverse(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDAr
 
 
 def servo_jacobian(geometry: Geometry, state: ChainState) -> npt.NDArray[np.float64]:
-    """d alpha_n / d pose at the chain state, shape (n, 4, 3) [rad/mm, rad/mm, rad/rad].
+    """d alpha_n / d pose at the chain state, shape (m, n, 3) [rad/mm, rad/mm, rad/rad].
 
     From the loop closure projected on e(theta_n): J1_n dX = L1_n sin(theta_n - alpha_n) dalpha_n.
     """
@@ -144,6 +145,6 @@ def servo_jacobian(geometry: Geometry, state: ChainState) -> npt.NDArray[np.floa
 
 
 def link_jacobian(geometry: Geometry, state: ChainState) -> npt.NDArray[np.float64]:
-    """J1 of SPEC §3: rows [cos θ_n, sin θ_n, L3_n sin(θ_n - γ_n)], shape (n, 4, 3)."""
+    """J1 of SPEC §3: rows [cos θ_n, sin θ_n, L3_n sin(θ_n - γ_n)], shape (m, n, 3)."""
     th, ga = state.theta, state.gamma
     return np.stack([np.cos(th), np.sin(th), geometry.L3[None, :] * np.sin(th - ga)], axis=-1)

@@ -1,4 +1,4 @@
-"""Non-geometric errors of a real 4RRR (SPEC §5): what a geometric calibration cannot remove.
+"""Non-geometric errors of a real n-RRR (SPEC §5): what a geometric calibration cannot remove.
 
 Each is switchable; together they turn a commanded encoder angle into the rest angle of the
 servo spring and set the passive-joint clearance:
@@ -24,11 +24,9 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError
-from fourrrr.model.geometry import N_CHAINS
 
-
-def _zeros42() -> npt.NDArray[np.float64]:
-    return np.zeros((N_CHAINS, 2))
+def _no_harmonics() -> npt.NDArray[np.float64]:
+    return np.zeros((0, 0))
 
 
 @dataclass(frozen=True)
@@ -37,15 +35,16 @@ class NonGeometric:
 
     Each ``*_on`` flag switches one error source; :meth:`off` switches all.
 
-    transmission_amp_rad: shape (4, H) amplitude of harmonic h+1 per chain [rad].
-    transmission_phase_rad: shape (4, H) phase of each harmonic [rad].
+    transmission_amp_rad: shape (n, H) amplitude of harmonic h+1 per chain [rad]; (0, 0), the
+    default, is no transmission error on any chain (a robot checks n against its chains).
+    transmission_phase_rad: shape (n, H) phase of each harmonic [rad].
     transmission_period_rad: joint-angle period of the first harmonic [rad].
     """
 
     encoder_on: bool = True
     encoder_bits: int = 20
     transmission_on: bool = True
-    transmission_amp_rad: npt.NDArray[np.float64] = field(default_factory=_zeros42)
+    transmission_amp_rad: npt.NDArray[np.float64] = field(default_factory=_no_harmonics)
     transmission_phase_rad: npt.NDArray[np.float64] | None = None  # default: zeros shaped like the amplitudes
     transmission_period_rad: float = 2 * np.pi / 30
     noise_on: bool = True
@@ -62,9 +61,9 @@ class NonGeometric:
             if self.transmission_phase_rad is None
             else np.array(self.transmission_phase_rad, dtype=np.float64)
         )
-        if amp.ndim != 2 or amp.shape[0] != N_CHAINS or phase.shape != amp.shape:
+        if amp.ndim != 2 or phase.shape != amp.shape:
             raise InputError(
-                f"transmission_amp_rad/phase: expected equal shapes (4, H), got {amp.shape}, {phase.shape}"
+                f"transmission_amp_rad/phase: expected equal shapes (n chains, H), got {amp.shape}, {phase.shape}"
             )
         for name, v in (
             ("servo_noise_rad", self.servo_noise_rad),
@@ -89,6 +88,14 @@ class NonGeometric:
     def _phase(self) -> npt.NDArray[np.float64]:
         """``transmission_phase_rad``, never None once constructed (``__post_init__`` fills it in)."""
         return cast("npt.NDArray[np.float64]", self.transmission_phase_rad)
+
+    def check_chains(self, n_chains: int) -> None:
+        """Refuse transmission harmonics given for another number of chains than the robot's."""
+        rows = self.transmission_amp_rad.shape[0]
+        if self.transmission_amp_rad.size and rows != n_chains:
+            raise InputError(
+                f"transmission_amp_rad: {rows} rows of harmonics for a robot of {n_chains} chains (one row per chain)"
+            )
 
     @classmethod
     def off(cls) -> NonGeometric:
@@ -122,8 +129,8 @@ class NonGeometric:
         return np.round(alpha_cmd / q) * q
 
     def transmission(self, alpha_link: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """Transmission error at physical joint angles, shape (..., 4) [rad]."""
-        if not self.transmission_on:
+        """Transmission error at physical joint angles, shape (..., n) [rad]."""
+        if not self.transmission_on or self.transmission_amp_rad.size == 0:
             return np.zeros_like(alpha_link)
         h = np.arange(1, self.transmission_amp_rad.shape[1] + 1)
         arg = (2 * np.pi / self.transmission_period_rad) * alpha_link[..., None] * h + self._phase
@@ -142,7 +149,7 @@ class NonGeometric:
     def rest_angles(
         self, alpha_cmd: npt.NDArray[np.float64], dalpha: npt.NDArray[np.float64], rng: np.random.Generator
     ) -> npt.NDArray[np.float64]:
-        """Rest angles of the servo springs for commands ``alpha_cmd`` (4,) [rad].
+        """Rest angles of the servo springs for commands ``alpha_cmd`` (n,) [rad].
 
         ``alpha_true = q(alpha_cmd) + dalpha + transmission(q(alpha_cmd) + dalpha) + noise``.
         """

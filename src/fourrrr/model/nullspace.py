@@ -1,4 +1,6 @@
-"""The redundant direction of the 4RRR: the null space of Jᵀ (internal force, preload)."""
+"""The redundant directions of an n-RRR: the null space of Jᵀ (internal force, preload).
+
+A 4RRR has one such direction; a 3RRR none (its servos fix the pose, no preload); n chains n - 3."""
 
 from __future__ import annotations
 
@@ -8,14 +10,14 @@ import math
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.model.geometry import Geometry
 
-__all__ = ["internal_force_direction"]
+__all__ = ["internal_force_basis", "internal_force_direction"]
 
 
 @functools.lru_cache(maxsize=64)
 def _chain_constants(geometry: Geometry) -> tuple[tuple[float, ...], ...]:
-    """Per chain (XO, YO, L1, L2, L3, beta) as plain floats [mm, rad]."""
+    """Per chain (XO, YO, L1, L2, L3, beta, working mode) as plain floats [mm, rad, -]."""
     return tuple(
         (
             float(geometry.base[n, 0]),
@@ -24,14 +26,44 @@ def _chain_constants(geometry: Geometry) -> tuple[tuple[float, ...], ...]:
             float(geometry.L2[n]),
             float(geometry.L3[n]),
             float(geometry.beta[n]),
+            float(geometry.mode[n]),
         )
-        for n in range(N_CHAINS)
+        for n in range(geometry.n_chains)
     )
 
 
+def _servo_rows(geometry: Geometry, pose: npt.ArrayLike) -> list[tuple[float, float, float]]:
+    x, y, phi = (float(v) for v in np.asarray(pose, dtype=np.float64))
+    rows = []
+    for ox, oy, l1, l2, l3, beta, md in _chain_constants(geometry):
+        gamma = beta + phi
+        cx, cy = x + l3 * math.cos(gamma), y + l3 * math.sin(gamma)
+        dx, dy = cx - ox, cy - oy
+        dist = math.hypot(dx, dy)
+        cos_arg = max(-1.0, min(1.0, (l1 * l1 + dist * dist - l2 * l2) / (2 * l1 * dist)))
+        alpha = math.atan2(dy, dx) + md * math.acos(cos_arg)
+        theta = math.atan2(cy - oy - l1 * math.sin(alpha), cx - ox - l1 * math.cos(alpha))
+        s = l1 * math.sin(theta - alpha)
+        rows.append((math.cos(theta) / s, math.sin(theta) / s, l3 * math.sin(theta - gamma) / s))
+    return rows
+
+
+def internal_force_basis(geometry: Geometry, pose: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """Orthonormal basis of the null space of Jᵀ at ``pose`` (3,) [mm, mm, rad], shape (n, n - 3).
+
+    For n = 4 its one column is :func:`internal_force_direction`; for a 3RRR it has no column.
+    """
+    if geometry.n_chains == 4:
+        return internal_force_direction(geometry, pose)[:, None]
+    jac = np.array(_servo_rows(geometry, pose))
+    u, _, _ = np.linalg.svd(jac, full_matrices=True)
+    basis = u[:, 3:]
+    return basis * np.where(basis[0:1] < 0, -1.0, 1.0)
+
+
 def internal_force_direction(geometry: Geometry, pose: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Unit vector n (4,) spanning the null space of Jᵀ, J = ``kinematics.servo_jacobian`` at ``pose``
-    (3,) [mm, mm, rad].
+    """Unit vector n (4,) spanning the null space of Jᵀ of a 4RRR, J = ``kinematics.servo_jacobian``
+    at ``pose`` (3,) [mm, mm, rad]. Other chain counts: :func:`internal_force_basis`.
 
     Jᵀ maps servo torques to the generalized force on the platform (virtual work,
     τ·δα = F·δX), so torques along n push on nothing: they are the internal force
@@ -41,18 +73,10 @@ def internal_force_direction(geometry: Geometry, pose: npt.ArrayLike) -> npt.NDA
     the three columns of J, in plain floats (~15 µs: the env calls it every step, where the
     vectorised ``kinematics`` functions cost more in array overhead than in arithmetic).
     """
-    x, y, phi = (float(v) for v in np.asarray(pose, dtype=np.float64))
-    rows = []
-    for ox, oy, l1, l2, l3, beta in _chain_constants(geometry):
-        gamma = beta + phi
-        cx, cy = x + l3 * math.cos(gamma), y + l3 * math.sin(gamma)
-        dx, dy = cx - ox, cy - oy
-        dist = math.hypot(dx, dy)
-        cos_arg = max(-1.0, min(1.0, (l1 * l1 + dist * dist - l2 * l2) / (2 * l1 * dist)))
-        alpha = math.atan2(dy, dx) + math.acos(cos_arg)  # working mode +1
-        theta = math.atan2(cy - oy - l1 * math.sin(alpha), cx - ox - l1 * math.cos(alpha))
-        s = l1 * math.sin(theta - alpha)
-        rows.append((math.cos(theta) / s, math.sin(theta) / s, l3 * math.sin(theta - gamma) / s))
+    if geometry.n_chains != 4:
+        raise ValueError(f"internal_force_direction is the one redundant direction of a 4RRR; this robot has "
+                         f"{geometry.n_chains} chains (use internal_force_basis)")
+    rows = _servo_rows(geometry, pose)
 
     def det3(a: tuple, b: tuple, c: tuple) -> float:
         return (
