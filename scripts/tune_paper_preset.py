@@ -21,6 +21,7 @@ from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 
 DENSE = dense_grid()
+N_CHAINS = Geometry.nominal().n_chains  # the paper's 4RRR: the preset is defined on it
 TARGET = np.array([0.29, 0.39, 0.30, 0.16, 0.14, 0.14])  # before dx, dy range mm, |dphi| deg; after same
 # Servo slips widen a 625-pose range more than the mean: give the "after" ranges more weight.
 COST_WEIGHT = np.array([1.0, 1.0, 1.0, 3.0, 2.0, 1.0])
@@ -68,7 +69,7 @@ PAPER_BEFORE_MID_MM = np.array([(-0.08 + 0.21) / 2, (-0.17 + 0.22) / 2])  # cent
 
 
 def center_before(d: np.ndarray, ng: NonGeometric) -> np.ndarray:
-    """Shift all four base joints by one vector so the "before" errors centre on Table V's.
+    """Shift every base joint by one vector so the "before" errors centre on Table V's.
 
     A common shift of every O_n translates the whole robot exactly: ranges, rotation and the
     calibrated results are unchanged, only the uncalibrated offset moves.
@@ -106,12 +107,12 @@ def main() -> None:
         best = (cost_of(m), (spec.geometry.errors.copy(), ng, m))
         print(f"preset: cost {best[0]:.4f} metrics {np.round(m, 3)}")
     for t in range(0 if args.from_preset else args.trials):
-        d = random_errors(rng, np.radians(rng.uniform(0.03, 0.12)), rng.uniform(0.03, 0.15))
+        d = random_errors(rng, np.radians(rng.uniform(0.03, 0.12)), rng.uniform(0.03, 0.15), N_CHAINS)
         d[0::7] += np.radians(rng.uniform(-0.12, 0.12))  # common-mode zero offset (assembly)
         period = 2 * np.pi / rng.choice([24, 30, 36, 45, 60, 72, 90])
-        amp1 = np.radians(rng.uniform(0.01, 0.08)) * rng.uniform(0.7, 1.3, 4)
+        amp1 = np.radians(rng.uniform(0.01, 0.08)) * rng.uniform(0.7, 1.3, N_CHAINS)
         amp2 = amp1 * rng.uniform(0.0, 0.4)
-        ph = rng.uniform(0, 2 * np.pi) + rng.normal(0, rng.uniform(0, 1.0), (4, 2))
+        ph = rng.uniform(0, 2 * np.pi) + rng.normal(0, rng.uniform(0, 1.0), (N_CHAINS, 2))
         ng = replace(
             base_ng,
             transmission_amp_rad=np.stack([amp1, amp2], 1),
@@ -132,8 +133,8 @@ def main() -> None:
         d = d0 * rng.uniform(0.9, 1.1, d0.shape)
         ng = replace(
             ng0,
-            transmission_amp_rad=ng0.transmission_amp_rad * rng.uniform(0.9, 1.1, (4, 1)),
-            transmission_phase_rad=ng0.transmission_phase_rad + rng.normal(0, 0.05, (4, 2)),
+            transmission_amp_rad=ng0.transmission_amp_rad * rng.uniform(0.9, 1.1, (N_CHAINS, 1)),
+            transmission_phase_rad=ng0.transmission_phase_rad + rng.normal(0, 0.05, (N_CHAINS, 2)),
         )
         try:
             m = metrics(Geometry.from_errors(d), ng, noise_seeds)

@@ -10,12 +10,22 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from fourrrr.model import forward, inverse
+from fourrrr.model.description import shipped_robot
 from fourrrr.model.error_model import j1, j2, transfer_matrix
-from fourrrr.model.geometry import IS_ANGLE, N_PARAMS, PARAMS_PER_CHAIN, Geometry, param_index
+from fourrrr.model.geometry import PARAMS_PER_CHAIN, Geometry, is_angle, random_errors
+from fourrrr.model.geometry import param_index as _param_index
 
 NOMINAL = Geometry.nominal()
+N_PARAMS = NOMINAL.n_params  # the paper's 4RRR: 28
+IS_ANGLE = NOMINAL.is_angle
 SCALE = np.where(IS_ANGLE, np.radians(0.05), 0.05)  # the paper's error size: 0.05°, 0.05 mm
-L3 = 112.0
+L3 = NOMINAL.orientation_arc_mm_per_rad  # phi weighed as the arc on the platform circle: 112 mm
+
+
+def param_index(name: str) -> int:
+    """Index of a paper-robot parameter (4 chains)."""
+    return _param_index(name, NOMINAL.n_chains)
+
 
 coord = st.floats(-80.0, 80.0, allow_nan=False)
 poses_st = st.tuples(coord, coord, st.floats(-0.1, 0.1, allow_nan=False)).map(np.array)
@@ -156,3 +166,59 @@ def test_pure_translation_errors():
         d[param_index(f"dYO_{n}")] = -0.02
     for w in (False, True):
         np.testing.assert_allclose(transfer_matrix(NOMINAL, p, weighted=w) @ d, [0.03, -0.02, 0.0], atol=1e-13)
+
+
+# --- any planar n-RRR (SPEC §11): the shipped example robots ---------------------------------
+@pytest.mark.parametrize("name", ["3rrr-120", "4rrr-asym"])
+@pytest.mark.parametrize("model,weighted", [("link", False), ("servo", True)])
+def test_columns_match_central_differences_any_robot(name, model, weighted):
+    """Je (link model) and Je_W with the description's stiffnesses (servo model) are the
+    derivatives of forward with respect to the 7n errors, on a robot that already has errors."""
+    robot = shipped_robot(name)
+    n_params = robot.n_params
+    angle = is_angle(robot.n_chains)
+    rng = np.random.default_rng(5)
+    base = Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05, robot.n_chains), robot=robot)
+    ws = robot.workspace
+    for p in (np.array([0.6, -0.4, 0.3]), np.array([-0.9, 0.9, -1.0])) * np.array(
+        [ws.half_width_mm, ws.half_width_mm, np.radians(ws.phi_half_range_deg)]
+    ):
+        a = inverse(base, p)
+        je = transfer_matrix(base, p, weighted=weighted)
+        assert je.shape == (3, n_params)
+        for j in range(n_params):
+            h = 1e-5 if angle[j] else 1e-3
+            d = np.zeros(n_params)
+            d[j] = h
+            plus = forward(base.with_errors(base.errors + d), a, model=model)
+            minus = forward(base.with_errors(base.errors - d), a, model=model)
+            fd = (plus - minus) / (2 * h)
+            # as for the paper's robot: the O(h²) remainder ~1e-6 relative, Je entries O(1..300)
+            np.testing.assert_allclose(
+                je[:, j], fd, rtol=1e-5, atol=1e-6 * (1 + np.abs(je[:, j]).max()), err_msg=f"{name} column {j}"
+            )
+
+
+@pytest.mark.parametrize("name", ["3rrr-120", "4rrr-asym"])
+def test_shapes_any_robot(name):
+    robot = shipped_robot(name)
+    n = robot.n_chains
+    g = Geometry.nominal(robot)
+    batch = np.zeros((5, 3))
+    assert j1(g, batch).shape == (5, n, 3)
+    assert j2(g, batch).shape == (5, n, 7 * n)
+    assert transfer_matrix(g, batch, weighted=True).shape == (5, 3, 7 * n)
+    b = j2(g, np.array([10.0, 5.0, 0.0]))
+    for c in range(n):
+        mask = np.ones(7 * n, dtype=bool)
+        mask[c * PARAMS_PER_CHAIN : (c + 1) * PARAMS_PER_CHAIN] = False
+        assert np.all(b[c, mask] == 0.0)
+    # a common shift of every base joint moves the platform by exactly that shift
+    d = np.zeros(7 * n)
+    for c in range(1, n + 1):
+        d[_param_index(f"dXO_{c}", n)] = 0.03
+        d[_param_index(f"dYO_{c}", n)] = -0.02
+    for w in (False, True):
+        np.testing.assert_allclose(
+            transfer_matrix(g, np.array([10.0, 60.0, 0.0]), weighted=w) @ d, [0.03, -0.02, 0.0], atol=1e-13
+        )

@@ -9,7 +9,15 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
 from fourrrr.model import WorkspaceError, chain_state, forward, inverse, servo_jacobian
-from fourrrr.model.geometry import BETA_RAD, IS_ANGLE, N_PARAMS, Geometry
+from fourrrr.model.description import paper_robot, parse_robot, shipped_robot
+from fourrrr.model.error_model import transfer_matrix
+from fourrrr.model.geometry import Geometry, is_angle, random_errors
+from fourrrr.model.nullspace import internal_force_basis, internal_force_direction
+
+PAPER = paper_robot()
+N_PARAMS = PAPER.n_params  # 28
+IS_ANGLE = is_angle(PAPER.n_chains)
+BETA_RAD = PAPER.angle
 
 ANGLE_ERR = np.radians(0.05)  # the paper's size of angle errors [rad]
 LENGTH_ERR = 0.05  # and of length errors [mm]
@@ -164,3 +172,154 @@ def test_bad_arguments():
         forward(g, np.zeros(4), model="rigid")
     with pytest.raises(ValueError, match="stiffness"):
         forward(g, inverse(g, np.zeros(3)), stiffness=[1, 1, 1, 0])
+
+
+# --- any planar n-RRR (SPEC §11): the shipped example robots ---------------------------------
+ROBOTS = ["3rrr-120", "4rrr-asym", "paper-4rrr"]
+unit = st.floats(-1.0, 1.0, allow_nan=False)
+unit_pose = st.tuples(unit, unit, unit).map(np.array)  # scaled to a robot's study square below
+seeds = st.integers(0, 2**32 - 1)
+
+
+def _study_pose(robot, u: np.ndarray) -> np.ndarray:
+    """A pose of the robot's study square and phi range from u in [-1, 1]^3 [mm, mm, rad]."""
+    ws = robot.workspace
+    return u * np.array([ws.half_width_mm, ws.half_width_mm, np.radians(ws.phi_half_range_deg)])
+
+
+def _perturbed(robot, seed: int) -> Geometry:
+    """The robot with 7n errors of the paper's size (0.05°, 0.05 mm sigma)."""
+    rng = np.random.default_rng(seed)
+    return Geometry.from_errors(random_errors(rng, ANGLE_ERR, LENGTH_ERR, robot.n_chains), robot=robot)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+@settings(max_examples=40, deadline=None)
+@given(u=st.lists(unit_pose, min_size=1, max_size=6).map(np.array), seed=seeds, model=models, mode=modes)
+def test_round_trip_any_robot(name, u, seed, model, mode):
+    """forward(inverse(p)) = p within 1e-9 mm (phi as the arc it sweeps) over the study square."""
+    robot = shipped_robot(name)
+    g = _perturbed(robot, seed)
+    p = _study_pose(robot, u)
+    a = inverse(g, p, mode=mode)
+    assert a.shape == (len(p), robot.n_chains)
+    np.testing.assert_allclose(_loop_gap(g, p, a), 0.0, atol=1e-9)
+    for q in (forward(g, a, model=model, mode=mode), np.array([forward(g, row, model=model, mode=mode) for row in a])):
+        assert np.all(np.hypot(*(q - p)[:, :2].T) <= 1e-9)
+        assert np.all(np.abs(q[:, 2] - p[:, 2]) * g.orientation_arc_mm_per_rad <= 1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(u=unit_pose, seed=seeds, offset=arrays(np.float64, 3, elements=st.floats(-1.0, 1.0, allow_nan=False)))
+def test_3rrr_forward_is_exact(u, seed, offset):
+    """A 3RRR has no redundancy: the settled pose satisfies all three chains exactly, whatever the
+    commands (here 0.05° off a pose's), and in both compliance models; started from the previous
+    pose it stays on that assembly."""
+    robot = shipped_robot("3rrr-120")
+    g = _perturbed(robot, seed)
+    p = _study_pose(robot, u)
+    a = inverse(g, p) + offset * ANGLE_ERR
+    q = forward(g, a)
+    np.testing.assert_allclose(inverse(g, q), a, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(_loop_gap(g, q, a), 0.0, atol=1e-9)
+    np.testing.assert_allclose(forward(g, a, model="link"), q, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(forward(g, a, initial=p), q, rtol=0, atol=1e-9)
+
+
+def test_3rrr_has_no_redundancy():
+    robot = shipped_robot("3rrr-120")
+    g = _perturbed(robot, 7)
+    rng = np.random.default_rng(7)
+    p = _study_pose(robot, rng.uniform(-1, 1, (20, 3)))
+    je, jw = transfer_matrix(g, p), transfer_matrix(g, p, weighted=True)
+    assert je.shape == (20, 3, 21)
+    # Both are J1⁻¹J2; they differ by the rounding of the two normal-equation solves, which
+    # grows with J1's condition number (< 10 here): relative ~cond² x 1e-16.
+    np.testing.assert_allclose(jw, je, rtol=0, atol=1e-11 * np.abs(je).max())
+    for pose in p[:5]:
+        assert internal_force_basis(g, pose).shape == (3, 0)
+
+
+@pytest.mark.parametrize("mode", [1, -1])
+@settings(max_examples=30, deadline=None)
+@given(u=unit_pose)
+def test_asymmetric_robot_working_modes(mode, u):
+    """4rrr-asym has chain 3 in mode -1: its elbow B_3 lies clockwise of the ray O_3 -> C_3, the
+    others' counter-clockwise (mode=-1 flips every chain), anywhere in the study square."""
+    robot = shipped_robot("4rrr-asym")
+    g = Geometry.nominal(robot)
+    np.testing.assert_array_equal(g.mode, [1.0, 1.0, -1.0, 1.0])
+    p = _study_pose(robot, u)
+    a = inverse(g, p, mode=mode)
+    oc = g.platform_joints(p)[0] - g.base
+    ob = g.L1[:, None] * np.stack([np.cos(a), np.sin(a)], axis=1)
+    side = np.sign(oc[:, 0] * ob[:, 1] - oc[:, 1] * ob[:, 0])
+    np.testing.assert_array_equal(side, mode * g.mode)
+
+
+def test_stiffness_weighting_matters_and_is_linearised_by_je_w():
+    """4rrr-asym's servos have stiffnesses (1, 1.3, 0.8, 1): the settled pose of a robot with
+    errors differs from the equal-stiffness one by a measurable amount, and each is linearised by
+    Je_W with its own stiffnesses (remainder second order: halving the errors quarters it)."""
+    robot = shipped_robot("4rrr-asym")
+    nominal = Geometry.nominal(robot)
+    np.testing.assert_array_equal(nominal.stiffness, [1.0, 1.3, 0.8, 1.0])
+    p = np.array([40.0, -30.0, 0.05])
+    a = inverse(nominal, p)
+    d = random_errors(np.random.default_rng(3), ANGLE_ERR, LENGTH_ERR, robot.n_chains)
+    g = nominal.with_errors(d)
+    q_own = forward(g, a)
+    q_equal = forward(g, a, stiffness=np.ones(4))
+    np.testing.assert_array_equal(forward(g, a, stiffness=robot.stiffness), q_own)  # the default
+    gap_mm = np.hypot(*(q_own - q_equal)[:2])
+    assert gap_mm > 1e-4  # 100 nm: 1e5 x the solver tolerance
+    for k, q in ((robot.stiffness, q_own), (np.ones(4), q_equal)):
+        jw = transfer_matrix(nominal, p, weighted=True, stiffness=k)
+        r1 = q - p - jw @ d
+        r2 = forward(nominal.with_errors(d / 2), a, stiffness=k) - p - jw @ (d / 2)
+        size1 = np.hypot(r1[0], r1[1]) + nominal.orientation_arc_mm_per_rad * abs(r1[2])
+        size2 = np.hypot(r2[0], r2[1]) + nominal.orientation_arc_mm_per_rad * abs(r2[2])
+        assert size1 < 0.05 * gap_mm  # the linear model resolves the stiffness effect
+        assert 3.0 < size1 / size2 < 5.0
+    assert (
+        np.abs(
+            transfer_matrix(nominal, p, weighted=True)
+            - transfer_matrix(nominal, p, weighted=True, stiffness=np.ones(4))
+        ).max()
+        > 1e-3
+    )
+
+
+@pytest.mark.parametrize("name", ["paper-4rrr", "4rrr-asym"])
+@settings(max_examples=30, deadline=None)
+@given(u=unit_pose, seed=seeds)
+def test_internal_force_basis_of_4rrr(name, u, seed):
+    """For n = 4 the basis is the one internal-force direction; Jᵀ n = 0 (torques along it move nothing)."""
+    robot = shipped_robot(name)
+    g = _perturbed(robot, seed)
+    p = _study_pose(robot, u)
+    basis = internal_force_basis(g, p)
+    assert basis.shape == (4, 1)
+    np.testing.assert_array_equal(basis[:, 0], internal_force_direction(g, p))
+    jac = servo_jacobian(g, chain_state(g, p[None]))[0]  # (4, 3) [rad/mm, rad/rad]
+    # |J| ~ 5e-3 rad/mm: an exact null vector leaves rounding ~1e-18
+    np.testing.assert_allclose(jac.T @ basis, 0.0, atol=1e-15)
+    assert np.linalg.norm(basis) == pytest.approx(1.0, abs=1e-15) and basis[0, 0] > 0
+
+
+def test_internal_force_basis_of_5_chains():
+    """n = 5 (a robot file the project does not ship): an orthonormal (5, 2) basis of Jᵀ's null space."""
+    paper = paper_robot().to_dict()
+    chains = paper["chains"][:3] + [dict(paper["chains"][3], platform_angle_deg=300.0), paper["chains"][3]]
+    chains[3]["base_xy_mm"] = [400 * np.cos(np.radians(300.0)), 400 * np.sin(np.radians(300.0))]
+    chains[4] = dict(chains[4], platform_angle_deg=340.0)
+    chains[4]["base_xy_mm"] = [400 * np.cos(np.radians(340.0)), 400 * np.sin(np.radians(340.0))]
+    robot = parse_robot(dict(paper, name="5rrr", chains=chains))
+    g = _perturbed(robot, 11)
+    for p in _study_pose(robot, np.random.default_rng(11).uniform(-1, 1, (10, 3))):
+        basis = internal_force_basis(g, p)
+        assert basis.shape == (5, 2)
+        np.testing.assert_allclose(basis.T @ basis, np.eye(2), atol=1e-14)
+        jac = servo_jacobian(g, chain_state(g, p[None]))[0]
+        np.testing.assert_allclose(jac.T @ basis, 0.0, atol=1e-15)
+        np.testing.assert_allclose(forward(g, inverse(g, p)), p, rtol=0, atol=1e-9)

@@ -15,8 +15,8 @@ from fourrrr.model.forward import forward
 from fourrrr.model.geometry import Geometry, param_index, param_names, random_errors
 from fourrrr.model.kinematics import (
     ChainState,
-    alpha_columns,
     WorkspaceError,
+    alpha_columns,
     as_batch,
     chain_state,
     inverse,

@@ -219,7 +219,7 @@ class RobotDescription:
 
     def to_toml(self) -> str:
         """The description as a robot file (floats written to round-trip exactly)."""
-        lines = [f"name = {json.dumps(self.name)}", ""]
+        lines = [f"name = {_toml_string(self.name)}", ""]
         for c in self.to_dict()["chains"]:
             lines.append("[[chains]]")
             lines.append(f"base_xy_mm = [{c['base_xy_mm'][0]!r}, {c['base_xy_mm'][1]!r}]")
@@ -232,6 +232,19 @@ class RobotDescription:
         for key, value in self.to_dict()["workspace"].items():
             lines.append(f"{key} = {value!r}")
         return "\n".join(lines) + "\n"
+
+
+def _toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: quotes, backslashes and control characters escaped."""
+    out = []
+    for ch in text:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
 # --- parsing ------------------------------------------------------------------------------
@@ -257,9 +270,7 @@ def _chain(raw: Any, i: int) -> ChainSpec:
         raise InputError(f"{where}: expected a [[chains]] table, got {type(raw).__name__}")
     unknown = sorted(set(raw) - set(_CHAIN_KEYS) - set(_CHAIN_OPTIONAL))
     if unknown:
-        raise InputError(
-            f"{where}: unknown key {unknown[0]!r}; a chain has {', '.join(_CHAIN_KEYS + _CHAIN_OPTIONAL)}"
-        )
+        raise InputError(f"{where}: unknown key {unknown[0]!r}; a chain has {', '.join(_CHAIN_KEYS + _CHAIN_OPTIONAL)}")
     for key in _CHAIN_KEYS:
         if key not in raw:
             raise InputError(f"{where}: missing key {key!r}")
@@ -334,10 +345,18 @@ def _chain_terms(
     dist = np.hypot(dx, dy)
     cos_arg = (robot.L1**2 + dist**2 - robot.L2**2) / (2 * robot.L1 * dist)
     alpha = np.arctan2(dy, dx) + robot.mode * np.arccos(np.clip(cos_arg, -1.0, 1.0))
-    theta = np.arctan2(cy - robot.base[:, 1] - robot.L1 * np.sin(alpha), cx - robot.base[:, 0] - robot.L1 * np.cos(alpha))
+    theta = np.arctan2(
+        cy - robot.base[:, 1] - robot.L1 * np.sin(alpha), cx - robot.base[:, 0] - robot.L1 * np.cos(alpha)
+    )
     arc = robot.orientation_arc_mm_per_rad
     j1 = np.stack([np.cos(theta), np.sin(theta), robot.radius * np.sin(theta - gamma) / arc], axis=-1)
     return cos_arg, np.sin(theta - alpha), j1
+
+
+def _at(pose: npt.NDArray[np.float64]) -> str:
+    """A pose in a message: "(x, y) mm", with phi in degrees where it is not 0."""
+    x, y, phi = pose
+    return f"({x:g}, {y:g}) mm" + (f", phi {math.degrees(phi):g}°" if phi else "")
 
 
 def _check_pose(robot: RobotDescription, poses: npt.NDArray[np.float64], what: str) -> None:
@@ -346,33 +365,31 @@ def _check_pose(robot: RobotDescription, poses: npt.NDArray[np.float64], what: s
     out = ~(np.abs(cos_arg) < 1.0)
     if out.any():
         i, n = np.argwhere(out)[0]
-        x, y, _ = poses[i]
         raise InputError(
-            f"chains[{n + 1}]: cannot reach {what} ({x:g}, {y:g}) mm: |C{n + 1} - O{n + 1}| is outside "
+            f"chains[{n + 1}]: cannot reach {what} {_at(poses[i])}: |C{n + 1} - O{n + 1}| is outside "
             f"|L1 - L2| .. L1 + L2 (law-of-cosines argument {cos_arg[i, n]:.4f})"
         )
     weak = np.abs(sine) < MIN_CHAIN_SINE
     if weak.any():
         i, n = np.argwhere(weak)[0]
-        x, y, _ = poses[i]
         raise InputError(
-            f"chains[{n + 1}]: at {what} ({x:g}, {y:g}) mm the chain is near a serial singularity "
+            f"chains[{n + 1}]: at {what} {_at(poses[i])} the chain is near a serial singularity "
             f"(|sin(theta - alpha)| = {abs(sine[i, n]):.3f} < {MIN_CHAIN_SINE}: links nearly stretched or folded)"
         )
     s = np.linalg.svd(j1, compute_uv=False)
     cond = s[:, -1] / s[:, 0]
     if (cond < MIN_J1_CONDITION).any():
         i = int(np.argmin(cond))
-        x, y, _ = poses[i]
         raise InputError(
-            f"chains: at {what} ({x:g}, {y:g}) mm the platform is near a parallel singularity (J1's singular "
+            f"chains: at {what} {_at(poses[i])} the platform is near a parallel singularity (J1's singular "
             f"value ratio {cond[i]:.3g} < {MIN_J1_CONDITION}): the chains' follower links do not hold its 3 DOF"
         )
 
 
 def check_robot(robot: RobotDescription) -> None:
     """Refuse a robot that cannot be assembled or used: home out of reach or near a singularity,
-    or a study square with such points (one line naming the chain or key)."""
+    or a study square (phi = 0) or calibration square turned by ±phi_half_range_deg with such
+    points (one line naming the chain or key)."""
     _check_stiffness(robot.chains)
     _check_pose(robot, np.zeros((1, 3)), "the home pose")
     h = robot.workspace.half_width_mm
@@ -383,6 +400,16 @@ def check_robot(robot: RobotDescription) -> None:
         _check_pose(robot, grid, "the study-square point")
     except InputError as exc:
         raise InputError(f"workspace.half_width_mm = {h:g}: {exc}") from None
+    # Plans that vary phi turn the platform by up to ±phi_half_range_deg on the calibration square.
+    phi = math.radians(robot.workspace.phi_half_range_deg)
+    if phi > 0:
+        c = np.linspace(-robot.workspace.calibration_half_width_mm, robot.workspace.calibration_half_width_mm, 5)
+        cx, cy = (a.ravel() for a in np.meshgrid(c, c))
+        turned = np.concatenate([np.column_stack([cx, cy, np.full(cx.size, s * phi)]) for s in (1.0, -1.0)])
+        try:
+            _check_pose(robot, turned, "the turned calibration-square point")
+        except InputError as exc:
+            raise InputError(f"workspace.phi_half_range_deg = {robot.workspace.phi_half_range_deg:g}: {exc}") from None
 
 
 def parse_robot(data: Any, source: str = "robot") -> RobotDescription:
@@ -398,6 +425,10 @@ def parse_robot(data: Any, source: str = "robot") -> RobotDescription:
         name = data.get("name", "robot")
         if not isinstance(name, str) or len(name) > 200:
             raise InputError(f"name: expected text of at most 200 characters, got {name!r}")
+        try:
+            name.encode("utf-8")
+        except UnicodeEncodeError:
+            raise InputError(f"name: not valid Unicode text, got {name!r}") from None
         raw_chains = data["chains"]
         if not isinstance(raw_chains, list):
             raise InputError("chains: expected [[chains]] tables")
@@ -440,7 +471,7 @@ def read_robot_file(path: str | Path) -> RobotDescription:
     return parse_robot_toml(text, f"robot file {p}")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def shipped_robot(name: str) -> RobotDescription:
     """A robot description shipped with fourrrr, by name (``ROBOT_FILES``)."""
     if name not in ROBOT_FILES:

@@ -259,7 +259,8 @@ def forward(
     alpha_cmd: shape (n,) or (m, n) [rad] for the robot's n chains, encoder angles; the true
     link rest angle is ``alpha_cmd + dalpha``. model: ``"servo"`` (SPEC §5 compliant equilibrium)
     or ``"link"`` (the paper's Je, see module doc). stiffness: servo stiffnesses k_n, shape (n,),
-    only their ratios matter (default: the robot description's). initial: starting pose(s)
+    only their ratios matter (default: the robot description's); the servo model's weights (the
+    link model's chains weigh the same). initial: starting pose(s)
     (default: the nominal home Jacobian's linear guess; for a 3RRR pass the previous pose to stay
     on its assembly). Returns poses, shape (3,) or (m, 3) [mm, mm, rad].
 
@@ -276,7 +277,9 @@ def forward(
     k = g.stiffness if stiffness is None else np.asarray(stiffness, dtype=np.float64)
     if k.shape != (nc,) or not np.all(k > 0):
         raise InputError(f"stiffness: expected {nc} positive values (one per chain), got {stiffness!r}")
-    w = k / k.mean()
+    # The servo model weighs each chain by its servo's stiffness; in the link model the servos are
+    # rigid and the follower links equally compliant, so the chains weigh the same (the paper's Je).
+    w = k / k.mean() if model == "servo" else np.ones(nc)
     alpha_true = a + g.dalpha[None, :]
     if initial is None:
         pose = _linear_start(g, alpha_true, mode)

@@ -71,9 +71,7 @@ ROBOT_SCHEMA: dict = {
         "workspace": {
             "type": "object",
             "additionalProperties": False,
-            "properties": {
-                k: _NUMBER for k in ("half_width_mm", "calibration_half_width_mm", "phi_half_range_deg")
-            },
+            "properties": {k: _NUMBER for k in ("half_width_mm", "calibration_half_width_mm", "phi_half_range_deg")},
         },
     },
 }
@@ -98,7 +96,9 @@ GEOMETRY_SCHEMA: dict = {
             "additionalProperties": False,
             "properties": {
                 "version": {"const": 1},
-                **{f"L{k}_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_LENGTH_MM} for k in range(1, 5)},
+                **{
+                    f"L{k}_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_LENGTH_MM} for k in range(1, 5)
+                },
                 "errors": _ERRORS_SCHEMA,
             },
         },
@@ -136,27 +136,32 @@ def param_index(name: str, n_chains: int) -> int:
         raise InputError(f"unknown error parameter {name!r}; expected one of {', '.join(names)}") from None
 
 
-def _paper_robot_of(lengths: dict[str, float]) -> RobotDescription:
-    """A version-1 file's robot: the paper's layout with its four lengths [mm]."""
-    from fourrrr.model.description import ChainSpec, RobotDescription, check_robot
+def _paper_robot_of(lengths: dict[str, Any]) -> RobotDescription:
+    """A version-1 file's robot: the paper's layout with its four lengths [mm] (refused by name
+    when one is not a positive length, or when the robot they give cannot be assembled)."""
+    from fourrrr.model.description import parse_robot
 
+    for key, value in lengths.items():
+        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and 0.0 < value <= MAX_LENGTH_MM
+        if not ok:  # NaN fails the comparison too
+            raise InputError(
+                f"geometry version 1: {key} must be a positive length up to {MAX_LENGTH_MM:g} mm, got {value!r}"
+            )
     beta = np.pi / 4 * (2 * np.arange(1, 5) - 1)
-    l4 = lengths["L4_mm"]
-    chains = tuple(
-        ChainSpec(
-            base_xy_mm=(float(l4 * np.cos(b)), float(l4 * np.sin(b))),
-            platform_radius_mm=lengths["L3_mm"],
-            platform_angle_deg=float(np.degrees(b)),
-            L1_mm=lengths["L1_mm"],
-            L2_mm=lengths["L2_mm"],
-        )
+    l4 = float(lengths["L4_mm"])
+    chains = [
+        {
+            "base_xy_mm": [float(l4 * np.cos(b)), float(l4 * np.sin(b))],
+            "platform_radius_mm": float(lengths["L3_mm"]),
+            "platform_angle_deg": float(np.degrees(b)),
+            "L1_mm": float(lengths["L1_mm"]),
+            "L2_mm": float(lengths["L2_mm"]),
+            "mode": 1,
+        }
         for b in beta
-    )
-    robot = RobotDescription("paper-4rrr", chains)
-    if robot == paper_robot():
-        return paper_robot()
-    check_robot(robot)
-    return robot
+    ]
+    robot = parse_robot({"name": "paper-4rrr", "chains": chains}, "geometry version 1")
+    return paper_robot() if robot == paper_robot() else robot
 
 
 class Geometry:
@@ -326,7 +331,10 @@ class Geometry:
         """Inverse of :meth:`to_dict`; reads version 1 (the paper's 4RRR by its four lengths) too."""
         version = data.get("version")
         if version == 1:
-            lengths = {k: float(data[k]) for k in ("L1_mm", "L2_mm", "L3_mm", "L4_mm")}
+            missing = [k for k in ("L1_mm", "L2_mm", "L3_mm", "L4_mm") if k not in data]
+            if missing:
+                raise InputError(f"geometry version 1: missing key {missing[0]!r}")
+            lengths = {k: data[k] for k in ("L1_mm", "L2_mm", "L3_mm", "L4_mm")}
             return cls(errors=np.asarray(data["errors"], dtype=np.float64), robot=_paper_robot_of(lengths))
         if version != GEOMETRY_VERSION:
             raise InputError(f"geometry version {version!r} does not match this fourrrr's version {GEOMETRY_VERSION}")

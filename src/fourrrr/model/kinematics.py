@@ -68,8 +68,6 @@ def wrap_angle(a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     return (a + np.pi) % (2 * np.pi) - np.pi
 
 
-
-
 @dataclass(frozen=True)
 class ChainState:
     """Per-chain angles at m poses, each shape (m, n) [rad].

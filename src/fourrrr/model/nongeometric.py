@@ -25,6 +25,7 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 
+
 def _no_harmonics() -> npt.NDArray[np.float64]:
     return np.zeros((0, 0))
 

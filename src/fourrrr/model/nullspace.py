@@ -74,8 +74,10 @@ def internal_force_direction(geometry: Geometry, pose: npt.ArrayLike) -> npt.NDA
     vectorised ``kinematics`` functions cost more in array overhead than in arithmetic).
     """
     if geometry.n_chains != 4:
-        raise ValueError(f"internal_force_direction is the one redundant direction of a 4RRR; this robot has "
-                         f"{geometry.n_chains} chains (use internal_force_basis)")
+        raise ValueError(
+            f"internal_force_direction is the one redundant direction of a 4RRR; this robot has "
+            f"{geometry.n_chains} chains (use internal_force_basis)"
+        )
     rows = _servo_rows(geometry, pose)
 
     def det3(a: tuple, b: tuple, c: tuple) -> float:
