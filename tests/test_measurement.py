@@ -14,7 +14,6 @@ from fourrrr.cli import main
 from fourrrr.io.files import PathError
 from fourrrr.measure import (
     CALIBRATION_PLAN,
-    MEASUREMENT_COLUMNS,
     PLANS,
     TEST_POINT_NAMES,
     TEST_POINTS,
@@ -23,18 +22,22 @@ from fourrrr.measure import (
     Measurements,
     dense_grid,
     grid_plan,
+    measurement_columns,
+    plan,
     pose_from_points,
     read_commands_csv,
     read_csv,
     read_targets_csv,
     run_campaign,
+    test_points,
     varied_phi_plan,
     write_commands_csv,
     write_csv,
     write_targets_csv,
 )
 from fourrrr.model import forward, inverse
-from fourrrr.model.geometry import N_PARAMS, Geometry, random_errors
+from fourrrr.model.description import parse_robot_toml, robot_text, shipped_robot
+from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import AnalyticRobot
 
@@ -188,7 +191,7 @@ def test_csv_round_trip_bit_exact(tmp_path):
     write_csv(path, m)
     text = path.read_text()
     assert text.splitlines()[0] == HEADER
-    assert ",".join(MEASUREMENT_COLUMNS) == HEADER
+    assert ",".join(measurement_columns(4)) == HEADER
     back = read_csv(path, min_rows=48)
     assert len(back) == 48 and back.true_poses is None
     for name in ("targets", "alpha_cmd", "m1", "m2"):
@@ -365,7 +368,7 @@ def test_measurements_validation_and_errors():
 
 
 def test_campaign_planted_errors():
-    d = random_errors(np.random.default_rng(4), math.radians(0.05), 0.05)
+    d = random_errors(np.random.default_rng(4), math.radians(0.05), 0.05, 4)
     true = Geometry.from_errors(d)
     robot = AnalyticRobot(true, NonGeometric.off())
     tracker = LaserTracker(seed=2)
@@ -425,7 +428,7 @@ def test_campaign_returns_home_and_uses_given_commands():
     assert np.array_equal(m.alpha_cmd, cmds)
     assert np.max(np.abs(m.errors[:, :2])) > 1e-3  # the offset commands moved it off target
     # A model geometry changes the commands.
-    model = Geometry.from_errors(np.full(N_PARAMS, 1e-4))
+    model = Geometry.from_errors(np.full(Geometry.nominal().n_params, 1e-4))
     m = run_campaign(_RecordingRobot(), LaserTracker.ideal(), targets, model_geometry=model, progress=False)
     assert np.array_equal(m.alpha_cmd, inverse(model, targets))
 
@@ -446,3 +449,111 @@ def test_cli_measure(tmp_path, capsys):
     out2 = tmp_path / "again.csv"
     main(["measure", "--backend", "analytic", "--no-progress", "-o", str(out2)])
     assert out2.read_bytes() == out.read_bytes()
+
+
+# --- any planar n-RRR (SPEC §10, §11): n angle columns, plans over the robot's workspace --------
+
+EXAMPLE_ROBOTS = ("3rrr-120", "4rrr-asym")
+
+
+def _robot_measurements(robot, n: int = 12, seed: int = 0) -> Measurements:
+    """A campaign of the robot's nominal geometry with errors of a real robot's size."""
+    rng = np.random.default_rng(seed)
+    targets = plan("paper48", robot=robot)[:n].copy()
+    targets[:, 2] = rng.normal(0, 0.01, n)
+    alpha = inverse(Geometry.nominal(robot), targets)
+    m1, m2 = LaserTracker(seed=seed).measure(targets + rng.normal(0, 1.0, targets.shape) * [0.05, 0.05, 1e-3])
+    return Measurements(targets, alpha, m1, m2)
+
+
+@pytest.mark.parametrize("name", EXAMPLE_ROBOTS)
+def test_csv_round_trip_with_n_angle_columns(tmp_path, name):
+    robot = shipped_robot(name)
+    n = robot.n_chains
+    m = _robot_measurements(robot)
+    assert m.n_chains == n and m.alpha_cmd.shape == (12, n)
+    write_csv(tmp_path / "m.csv", m)
+    header = (tmp_path / "m.csv").read_text().splitlines()[0]
+    assert header == ",".join(
+        ["x_mm", "y_mm", "phi_deg"]
+        + [f"alpha{c}_deg" for c in range(1, n + 1)]
+        + ["m1x_mm", "m1y_mm", "m2x_mm", "m2y_mm"]
+    )
+    back = read_csv(tmp_path / "m.csv", robot=robot)
+    for field in ("targets", "alpha_cmd", "m1", "m2"):
+        assert getattr(back, field).tobytes() == getattr(m, field).tobytes(), field
+    write_commands_csv(tmp_path / "c.csv", m.targets, m.alpha_cmd)
+    t, a = read_commands_csv(tmp_path / "c.csv", robot=name)
+    assert t.tobytes() == m.targets.tobytes() and a.tobytes() == m.alpha_cmd.tobytes()
+
+
+@pytest.mark.parametrize("written, read", [("3rrr-120", None), (None, "3rrr-120"), ("3rrr-120", "4rrr-asym")])
+def test_csv_of_another_chain_count_refused_with_the_expected_header(tmp_path, written, read):
+    """A 4-column file read for the 3RRR (and vice versa): one line naming the expected header."""
+    desc_w, desc_r = (Geometry.nominal(shipped_robot(r) if r else None).robot for r in (written, read))
+    write_csv(tmp_path / "m.csv", _robot_measurements(desc_w))
+    with pytest.raises(CSVFormatError) as info:
+        read_csv(tmp_path / "m.csv", robot=read)
+    msg = str(info.value)
+    assert "\n" not in msg and "line 1" in msg
+    assert f"{desc_w.n_chains} joint-angle columns" in msg and f"has {desc_r.n_chains} chains" in msg
+    assert msg.endswith("expected exactly " + ",".join(measurement_columns(desc_r.n_chains)))
+
+
+def test_row_plausibility_is_checked_per_chain_of_the_robot(tmp_path):
+    robot = shipped_robot("3rrr-120")
+    write_csv(tmp_path / "m.csv", _robot_measurements(robot, 5))
+    lines = (tmp_path / "m.csv").read_text().splitlines()
+    bad = tmp_path / "bad.csv"
+    bad.write_text("\n".join(lines[:3] + [_set_cell(lines[3], 5, str(float(lines[3].split(",")[5]) + 10))] + lines[4:]))
+    with pytest.raises(CSVFormatError, match=r"row 3, line 4, column 'alpha3_deg': alpha3_deg = .* from the nominal"):
+        read_csv(bad, robot=robot)
+    bad.write_text("\n".join(lines[:2] + [_set_cell(lines[2], 0, "400")] + lines[3:]))
+    with pytest.raises(CSVFormatError, match=r"row 2, line 3.*out of reach of chain \d of the robot"):
+        read_csv(bad, robot=robot)
+
+
+def _with_workspace(name: str, half: float, calibration_half: float, phi_half_deg: float):
+    text = robot_text(shipped_robot(name)).split("[workspace]")[0]
+    text += (
+        f"[workspace]\nhalf_width_mm = {half}\ncalibration_half_width_mm = {calibration_half}\n"
+        f"phi_half_range_deg = {phi_half_deg}\n"
+    )
+    return parse_robot_toml(text, "test robot")
+
+
+@pytest.mark.parametrize("name", EXAMPLE_ROBOTS)
+def test_plans_and_test_points_scale_with_the_workspace(name):
+    small = _with_workspace(name, 40.0, 30.0, 5.0)  # half the paper's numbers
+    half = np.array([0.5, 0.5, 0.5])  # x, y scale with the square, phi with the orientation range
+    np.testing.assert_array_equal(test_points(small), TEST_POINTS * half)
+    assert np.max(np.abs(test_points(small)[:, :2])) == 15.0
+    for key in ("paper48", "varied-phi"):
+        np.testing.assert_allclose(plan(key, robot=small), plan(key) * half, rtol=1e-15, atol=1e-15)
+    opt = plan("optimal48", robot=small)
+    assert opt.shape == (48, 3) and np.max(np.abs(opt[:, :2])) <= 30.0
+    assert set(np.round(np.degrees(opt[:, 2]), 9)) <= {-1.0, 0.0, 1.0}
+    # the shipped robot has the paper's workspace: the paper's plans and points
+    np.testing.assert_array_equal(test_points(name), TEST_POINTS)
+    np.testing.assert_array_equal(plan("varied-phi", robot=name), plan("varied-phi"))
+
+
+@pytest.mark.parametrize("name", EXAMPLE_ROBOTS)
+def test_campaign_and_design_of_any_robot(name):
+    robot = shipped_robot(name)
+    nominal = Geometry.nominal(robot)
+    true = nominal.with_errors(random_errors(np.random.default_rng(4), math.radians(0.05), 0.05, robot.n_chains))
+    targets = plan("paper48", robot=robot)
+    m = run_campaign(AnalyticRobot(true), LaserTracker.ideal(), targets, progress=False)
+    assert np.array_equal(m.alpha_cmd, inverse(nominal, targets))  # the robot's own nominal model
+    assert m.alpha_cmd.shape == (48, robot.n_chains)
+    np.testing.assert_allclose(m.errors, m.true_poses - targets, atol=1e-12)
+    from fourrrr.measure import design_blocks, parameter_scale
+
+    blocks = design_blocks(plan("optimal48", robot=robot), nominal)
+    assert blocks.shape == (48, 3, 7 * robot.n_chains)
+    assert parameter_scale(robot.n_chains).shape == (7 * robot.n_chains,)
+    # the D-optimal plan of the robot's 7n parameters with phi varied is of full rank
+    a = blocks.reshape(-1, 7 * robot.n_chains)
+    s = np.linalg.svd(a, compute_uv=False)
+    assert np.sum(s > 1e-4 * s[0]) == 7 * robot.n_chains

@@ -9,9 +9,10 @@ import pytest
 from fourrrr.compensation import calibrate
 from fourrrr.evaluation.metrics import PAPER_TABLE_V, error_stats
 from fourrrr.evaluation.repeatability import PAPER_TABLE_III, iso9283, keyence_sensor
-from fourrrr.measure import dense_grid, run_campaign
+from fourrrr.measure import LaserTracker, dense_grid, plan, run_campaign
+from fourrrr.model.description import paper_robot, shipped_robot
 from fourrrr.model.geometry import Geometry
-from fourrrr.robots.presets import make_robot, preset_geometry, robot_spec
+from fourrrr.robots.presets import PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM, make_robot, preset_geometry, robot_spec
 
 BAND = 0.30  # SPEC §5: "each within ±30%"
 
@@ -77,3 +78,57 @@ def test_presets_exist():
     assert g.errors.shape == (28,) and np.all(np.isfinite(g.errors))
     with pytest.raises(ValueError, match="unknown preset"):
         preset_geometry("no-such-robot")
+
+
+# --- presets on another robot description (SPEC §11) -----------------------------------------
+
+
+def test_paper_preset_on_the_paper_description_is_the_paper_preset():
+    for seed in (None, 3):
+        a = robot_spec("paper", seed)
+        for b in (robot_spec("paper", seed, robot=paper_robot()), robot_spec("paper", seed, robot="paper-4rrr")):
+            assert (b.name, b.geometry, b.stiffness) == (a.name, a.geometry, a.stiffness)
+            assert b.nongeometric.to_dict() == a.nongeometric.to_dict()
+
+
+@pytest.mark.parametrize("name", ["3rrr-120", "4rrr-asym"])
+def test_presets_on_another_robot(name):
+    robot = shipped_robot(name)
+    n = robot.n_chains
+    spec = robot_spec("paper", robot=robot)
+    assert spec.geometry.robot == robot and spec.geometry.errors.shape == (7 * n,)
+    paper_ng = robot_spec("paper").nongeometric
+    assert spec.nongeometric.transmission_amp_rad.shape == (n, paper_ng.transmission_amp_rad.shape[1])
+    # transmission errors of the paper's size on every chain; the paper's noise and clearance
+    np.testing.assert_allclose(
+        spec.nongeometric.transmission_amp_rad, paper_ng.transmission_amp_rad.mean(axis=0)[None].repeat(n, 0)
+    )
+    assert spec.nongeometric.clearance_mm == paper_ng.clearance_mm
+    assert spec.nongeometric.servo_noise_rad == paper_ng.servo_noise_rad
+    # errors drawn with the paper's tolerances (seed None -> 0), a robot seed draws another robot
+    g = spec.geometry
+    assert np.all(np.abs(g.errors[g.is_angle]) < 5 * PAPER_ANGLE_SIGMA_RAD)
+    assert np.all(np.abs(g.errors[~g.is_angle]) < 5 * PAPER_LENGTH_SIGMA_MM)
+    assert robot_spec("paper", 0, robot=robot).geometry == g
+    assert robot_spec("paper", 1, robot=robot).geometry != g
+    nominal = robot_spec("nominal", robot=name)
+    assert nominal.geometry == Geometry.nominal(robot)
+    assert nominal.nongeometric.to_dict() == robot_spec("nominal").nongeometric.to_dict()
+    assert preset_geometry("nominal", robot) == Geometry.nominal(robot)
+    assert make_robot("paper", backend="analytic", robot=name).geometry == g
+
+
+def test_3rrr_robot_is_deterministic():
+    """Same seeds, same commands: bit-identical campaigns of the 3RRR on both backends."""
+    targets = plan("paper48", robot="3rrr-120")[::4]
+
+    def campaign(backend, seed, robot_seed=None):
+        robot = make_robot("paper", backend=backend, seed=seed, robot_seed=robot_seed, robot="3rrr-120")
+        m = run_campaign(robot, LaserTracker(seed=1), targets, progress=False)
+        return np.concatenate([m.true_poses, m.m1, m.m2, m.alpha_cmd], axis=1)
+
+    for backend in ("pymunk", "analytic"):
+        a = campaign(backend, 5)
+        assert np.array_equal(a, campaign(backend, 5))  # exactly, not allclose
+        assert not np.array_equal(a, campaign(backend, 6))  # servo noise on
+        assert not np.array_equal(a, campaign(backend, 5, robot_seed=2))  # another robot of the kind

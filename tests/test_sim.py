@@ -15,7 +15,8 @@ from fourrrr import WorkspaceError
 from fourrrr.errors import MoveError, SimulationError
 from fourrrr.measure.cell import SimulatedCell
 from fourrrr.model import chain_state, forward, inverse, servo_jacobian
-from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry, random_errors
+from fourrrr.model.description import shipped_robot
+from fourrrr.model.geometry import I_DL2, PARAMS_PER_CHAIN, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, Robot, follower_tension
 from fourrrr.robots.presets import robot_spec
@@ -23,10 +24,14 @@ from fourrrr.robots.pymunk_robot import PymunkRobot
 
 TOL_XY_MM = 1e-4  # SPEC §5
 TOL_PHI_RAD = 1e-6
+N_CHAINS = Geometry.nominal().n_chains  # the paper's robot, which the tests below without a robot are of
+EXAMPLE_ROBOTS = ("3rrr-120", "4rrr-asym")  # shipped robots other than the paper's (SPEC §11)
 
 
-def _random_geometry(rng: np.random.Generator) -> Geometry:
-    return Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05))
+def _random_geometry(rng: np.random.Generator, robot=None) -> Geometry:
+    """A true geometry: the robot's (default the paper's) 7n errors drawn at 0.05° / 0.05 mm."""
+    nominal = Geometry.nominal(robot)
+    return Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05, nominal.n_chains), nominal.robot)
 
 
 def _command(g: Geometry, pose) -> np.ndarray:
@@ -350,3 +355,67 @@ def test_interrupted_move_is_undone_before_the_next_one(monkeypatch):
 def test_robots_say_they_restore_a_failed_move():
     assert PymunkRobot.restores_failed_move is True and AnalyticRobot.restores_failed_move is True
     assert SimulatedCell(AnalyticRobot(Geometry.nominal())).restores_failed_move is True
+
+
+# --- any planar n-RRR (SPEC §11): the shipped 3RRR and asymmetric 4RRR --------------------------
+
+
+def _settled_reference(g: Geometry, a: np.ndarray, previous: np.ndarray) -> np.ndarray:
+    """The analytic settled pose: the stiffness-weighted equilibrium (n >= 4), the exact forward
+    kinematics on the assembly nearest the previous pose (n = 3)."""
+    return forward(g, a, initial=previous) if g.n_chains == 3 else forward(g, a)
+
+
+@pytest.mark.parametrize("name", EXAMPLE_ROBOTS)
+def test_settled_pose_matches_analytic_equilibrium_of_any_robot(name):
+    """Over the robot's study square and orientation range, each pose reached from the previous
+    one, with 7n random geometric errors: pymunk = the analytic compliant equilibrium."""
+    desc = shipped_robot(name)
+    rng = np.random.default_rng(17)
+    g = _random_geometry(rng, desc)
+    robot, ana = PymunkRobot(g), AnalyticRobot(g)
+    assert [s.stiffness for s in robot._springs] == list(SERVO_STIFFNESS * desc.stiffness)
+    half, phi = desc.workspace.half_width_mm, np.radians(desc.workspace.phi_half_range_deg)
+    worst_xy = worst_phi = 0.0
+    ref = np.zeros(3)
+    for i in range(14):
+        target = np.array([rng.uniform(-half, half), rng.uniform(-half, half), rng.uniform(-phi, phi) * (i % 2)])
+        a = _command(g, target)
+        ref = _settled_reference(g, a, ref)
+        pose, q = robot.move(a), ana.move(a)
+        assert np.hypot(*(q[:2] - ref[:2])) <= 1e-9 and abs(q[2] - ref[2]) <= 1e-12
+        worst_xy = max(worst_xy, float(np.hypot(*(pose[:2] - ref[:2]))))
+        worst_phi = max(worst_phi, abs(float(pose[2] - ref[2])))
+        assert robot.last_settle.gap_mm <= sim.SETTLE_GAP_MM
+        if g.n_chains == 3:  # non-redundant: every chain exactly where commanded, no servo preload
+            np.testing.assert_allclose(inverse(g, ref), a, atol=1e-12)
+    assert worst_xy <= TOL_XY_MM, worst_xy
+    assert worst_phi <= TOL_PHI_RAD, worst_phi
+
+
+def test_asymmetric_robot_balances_unequal_servo_stiffnesses():
+    """Redundant with servos of stiffness k_n = SERVO_STIFFNESS × (1, 1.3, 0.8, 1): the torques
+    k_n (rest - alpha) fight, their net generalised force on the platform is ~0."""
+    g = _random_geometry(np.random.default_rng(11), shipped_robot("4rrr-asym"))
+    robot = PymunkRobot(g)
+    pose = robot.move(_command(g, [30.0, -20.0, 0.02]))
+    tau = robot.servo_torques_Nm
+    tau_ref, _ = follower_tension(g, pose, robot.rest_angles)
+    rest_minus_alpha = robot.rest_angles - robot.link_angles()[0]
+    np.testing.assert_allclose(tau / rest_minus_alpha, SERVO_STIFFNESS * g.stiffness * TORQUE_TO_NM, rtol=1e-12)
+    jac = servo_jacobian(g, chain_state(g, pose[None, :]))[0]
+    assert np.max(np.abs(tau)) > 1e3 * np.max(np.abs(tau - tau_ref * TORQUE_TO_NM))
+    net = jac.T @ tau
+    assert np.all(np.abs(net) <= 1e-3 * (np.abs(jac.T) @ np.abs(tau))), net
+
+
+@pytest.mark.parametrize("cls", [PymunkRobot, AnalyticRobot])
+def test_nongeometric_errors_are_per_chain(cls):
+    g = Geometry.nominal(shipped_robot("3rrr-120"))
+    with pytest.raises(ValueError, match="4 rows of harmonics for a robot of 3 chains"):
+        cls(g, _noisy())
+    robot = cls(g, replace(_noisy(), transmission_amp_rad=np.full((3, 2), 2e-5), transmission_phase_rad=None))
+    with pytest.raises(ValueError, match="expected 3 joint angles"):
+        robot.move(inverse(Geometry.nominal(), np.zeros(3)))
+    pose = robot.move(inverse(g, [10.0, 5.0, 0.0]))
+    assert 1e-5 < np.hypot(pose[0] - 10.0, pose[1] - 5.0) < 0.1  # transmission, noise and clearance felt

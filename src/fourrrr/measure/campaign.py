@@ -15,8 +15,9 @@ from tqdm import tqdm
 
 from fourrrr.errors import InputError
 from fourrrr.measure.tracker import LaserTracker, pose_from_points
-from fourrrr.model.geometry import N_CHAINS, Geometry
-from fourrrr.model.kinematics import as_batch, inverse, wrap_angle
+from fourrrr.model.description import MIN_CHAINS
+from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import alpha_columns, as_batch, inverse, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -25,9 +26,10 @@ FloatArray = npt.NDArray[np.float64]
 class Measurements:
     """One measurement campaign (or a lab's CSV).
 
-    targets: (n, 3) [mm, mm, rad], target poses. alpha_cmd: (n, 4) [rad], the encoder
-    angles commanded there. m1, m2: (n, 2) [mm], measured O1' and O2'. true_poses:
-    (n, 3) [mm, mm, rad], where the simulated robot really was (None for measured data).
+    targets: (m, 3) [mm, mm, rad], target poses. alpha_cmd: (m, n) [rad], the encoder
+    angles commanded there, one per chain of the robot (n >= 3). m1, m2: (m, 2) [mm], measured
+    O1' and O2'. true_poses: (m, 3) [mm, mm, rad], where the simulated robot really was (None for
+    measured data).
     """
 
     targets: FloatArray
@@ -40,8 +42,14 @@ class Measurements:
         targets, _ = as_batch(self.targets, 3, "targets")
         n = targets.shape[0]
         fields: dict[str, FloatArray] = {"targets": targets}
-        for name, width in (("alpha_cmd", N_CHAINS), ("m1", 2), ("m2", 2)):
-            a, _ = as_batch(getattr(self, name), width, name)
+        nc = np.shape(self.alpha_cmd)[-1] if np.ndim(self.alpha_cmd) in (1, 2) else -1
+        if nc < MIN_CHAINS:
+            raise InputError(
+                f"alpha_cmd: expected shape (m, n), one angle per chain (n >= {MIN_CHAINS}), got {np.shape(self.alpha_cmd)}"
+            )
+        for name, width in (("alpha_cmd", nc), ("m1", 2), ("m2", 2)):
+            columns = alpha_columns(nc) if name == "alpha_cmd" else None
+            a, _ = as_batch(getattr(self, name), width, name, columns=columns)
             if a.shape[0] != n:
                 raise InputError(f"{name}: {a.shape[0]} rows, targets has {n}")
             fields[name] = a
@@ -57,6 +65,11 @@ class Measurements:
 
     def __len__(self) -> int:
         return int(self.targets.shape[0])
+
+    @property
+    def n_chains(self) -> int:
+        """Joint angles per command: the robot's chain count."""
+        return int(self.alpha_cmd.shape[1])
 
     @property
     def measured_poses(self) -> FloatArray:
@@ -118,19 +131,24 @@ def run_campaign(
     """Measure ``robot`` at ``targets`` (n, 3) [mm, mm, rad] with ``tracker``.
 
     The controller only knows a model of the robot: by default it commands the inverse
-    kinematics of ``model_geometry`` (default the nominal geometry, never the robot's true
-    one); ``commands`` (n, 4) [rad] overrides that (e.g. compensated commands). With
+    kinematics of ``model_geometry`` (default the nominal geometry of the robot's description,
+    never the robot's true one; the paper's for a robot without a ``geometry``); ``commands``
+    (n_poses, n_chains) [rad] overrides that (e.g. compensated commands). With
     ``return_home`` (default, the paper's Steps 2–3) the robot goes to the model's home
     command before every measured pose, so every pose is approached the same way (this
     matters with joint clearance); the home moves are not measured. A tqdm progress bar
     goes to stderr unless ``progress=False``.
     """
     t, _ = as_batch(targets, 3, "targets")
-    model = Geometry.nominal() if model_geometry is None else model_geometry
+    if model_geometry is not None:
+        model = model_geometry
+    else:
+        true = getattr(robot, "geometry", None)
+        model = true.nominal_of() if isinstance(true, Geometry) else Geometry.nominal()
     if commands is None:
         cmds = np.atleast_2d(inverse(model, t, mode=mode))
     else:
-        cmds, _ = as_batch(commands, N_CHAINS, "commands")
+        cmds, _ = as_batch(commands, model.n_chains, "commands", columns=alpha_columns(model.n_chains))
         if cmds.shape[0] != t.shape[0]:
             raise InputError(f"commands: {cmds.shape[0]} rows, targets has {t.shape[0]}")
     home = inverse(model, np.zeros(3), mode=mode)

@@ -1,10 +1,10 @@
 """The robot cell: a robot plus the laser tracker that measures it, as one small interface.
 
-Whatever drives a 4RRR and measures it (the simulator, or a lab's servo driver and tracker
+Whatever drives an n-RRR (the paper's 4RRR, a 3RRR, ...) and measures it (the simulator, or a lab's servo driver and tracker
 software) stands behind :class:`RobotCell`, so code written against it (the Gymnasium env
 ``fourrrr_env``, campaign scripts) runs unchanged on a real robot:
 
-- ``move(alpha_cmd) -> (m1, m2)``: command the four servos (encoder angles, shape (4,)
+- ``move(alpha_cmd) -> (m1, m2)``: command the n servos (encoder angles, shape (n,)
   [rad]), wait until the robot has settled, measure the two tracker points O1', O2'
   (each shape (2,) [mm], SPEC §6); the pose follows by Eq. 12
   (:func:`fourrrr.measure.campaign.pose_from_points`).
@@ -21,7 +21,7 @@ does (``fourrrr.robots.analytic.MoveError``: both simulated robots do).
 Optional attributes, which a real cell may lack (absent, or ``None``):
 
 - ``true_pose``: where the platform really is after the last move (3,) [mm, mm, rad];
-- ``servo_torques_Nm``: the servo torques after the last move (4,) [N·m];
+- ``servo_torques_Nm``: the servo torques after the last move (n,) [N·m];
 - ``geometry``: the true :class:`fourrrr.Geometry` (for drawing the mechanism).
 
 :func:`optional_attribute` reads one of them as a float array, or ``None`` when the cell
@@ -49,14 +49,14 @@ OPTIONAL_ATTRIBUTES: tuple[str, ...] = ("true_pose", "servo_torques_Nm", "geomet
 
 @runtime_checkable
 class RobotCell(Protocol):
-    """A 4RRR and its laser tracker: command, settle, measure.
+    """An n-RRR and its laser tracker: command, settle, measure.
 
     Required: :meth:`move` and :meth:`reset`. Optional (see the module doc): ``true_pose``
-    (3,) [mm, mm, rad], ``servo_torques_Nm`` (4,) [N·m], ``geometry``.
+    (3,) [mm, mm, rad], ``servo_torques_Nm`` (n,) [N·m], ``geometry``.
     """
 
     def move(self, alpha_cmd: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
-        """Drive to encoder angles alpha_cmd (4,) [rad], settle, measure; return (m1, m2), each (2,) [mm]."""
+        """Drive to encoder angles alpha_cmd (n,) [rad], settle, measure; return (m1, m2), each (2,) [mm]."""
         ...
 
     def reset(self, seed: int | None = None) -> None:
@@ -120,7 +120,7 @@ class SimulatedCell:
         self._true_pose = None
 
     def move(self, alpha_cmd: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
-        a = check_command(alpha_cmd)
+        a = check_command(alpha_cmd, self.robot.geometry.n_chains)
         pose = np.asarray(self.robot.move(a), dtype=np.float64)
         self._true_pose = pose.copy()
         return self.tracker.measure(pose)
@@ -137,7 +137,7 @@ class SimulatedCell:
 
     @property
     def servo_torques_Nm(self) -> FloatArray | None:
-        """The robot's servo torques after the last move (4,) [N·m]; None before the first move."""
+        """The robot's servo torques after the last move (n,) [N·m]; None before the first move."""
         if self._true_pose is None:
             return None
         return np.array(self.robot.servo_torques_Nm, dtype=np.float64)

@@ -13,8 +13,9 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 from fourrrr.measure.tracker import TRACKER_OFFSET_MM
+from fourrrr.model.description import paper_robot
 from fourrrr.model.error_model import transfer_matrix
-from fourrrr.model.geometry import IS_ANGLE, N_PARAMS, Geometry
+from fourrrr.model.geometry import Geometry, is_angle
 
 # The fit's row weight σ (x and y alike): SPEC §6's per-axis tracker noise (TRACKER_SIGMA_X_MM,
 # TRACKER_SIGMA_Y_MM: 1.048 and 1.071 µm) rounded to one value. It is not the tracker's noise but the
@@ -30,9 +31,11 @@ ANGLE_SCALE_MM = 100.0  # an angle error of 1 rad counts as this many mm in the 
 RANK_RTOL_WEIGHTED = 1e-4
 
 
-def parameter_scale() -> npt.NDArray[np.float64]:
-    """Column scaling that brings rad and mm to one size: angles × ``ANGLE_SCALE_MM``. Shape (28,)."""
-    return np.where(IS_ANGLE, ANGLE_SCALE_MM, 1.0)
+def parameter_scale(n_chains: int | None = None) -> npt.NDArray[np.float64]:
+    """Column scaling that brings rad and mm to one size: angles × ``ANGLE_SCALE_MM``. Shape (7n,)
+    for ``n_chains`` chains (default: the paper's robot's)."""
+    n = paper_robot().n_chains if n_chains is None else n_chains
+    return np.where(is_angle(n), ANGLE_SCALE_MM, 1.0)
 
 
 def row_weights(n_poses: int) -> npt.NDArray[np.float64]:
@@ -43,17 +46,19 @@ def row_weights(n_poses: int) -> npt.NDArray[np.float64]:
 
 def observability_o1(a: npt.NDArray[np.float64], n_poses: int) -> float:
     """Borm & Menq's observability index O1 = (s_1 ... s_r)^(1/r) / sqrt(m) of a stacked,
-    weighted and scaled identification matrix ``a`` (3 m, 28), over its nonzero singular values."""
+    weighted and scaled identification matrix ``a`` (3 m, 7n), over its nonzero singular values."""
     s = np.linalg.svd(a, compute_uv=False)
     s = s[s > RANK_RTOL_WEIGHTED * s[0]]
     return float(np.exp(np.mean(np.log(s))) / np.sqrt(n_poses))
 
 
 def design_blocks(candidates: npt.NDArray[np.float64], model: Geometry | None = None) -> npt.NDArray[np.float64]:
-    """Noise-weighted, scaled Je_W of each candidate pose (k, 3) [mm, mm, rad], shape (k, 3, 28)."""
+    """Noise-weighted, scaled Je_W of each candidate pose (k, 3) [mm, mm, rad], shape (k, 3, 7n) for the
+    model's n chains (default: the paper's nominal robot)."""
     model = model if model is not None else Geometry.nominal()
     w = row_weights(1)
-    return transfer_matrix(model, candidates, weighted=True) * w[None, :, None] / parameter_scale()[None, None, :]
+    scale = parameter_scale(model.n_chains)
+    return transfer_matrix(model, candidates, weighted=True) * w[None, :, None] / scale[None, None, :]
 
 
 def select_poses(candidates: npt.ArrayLike, budget: int, model: Geometry | None = None) -> npt.NDArray[np.float64]:
@@ -61,14 +66,15 @@ def select_poses(candidates: npt.ArrayLike, budget: int, model: Geometry | None 
     maximise log det of the information matrix AᵀA (the product of the squared singular
     values, i.e. the observability index O1 to the power 2r). Each step adds the candidate
     of largest gain ``log det(I + A_i M⁻¹ A_iᵀ)`` (matrix determinant lemma); a pose may be
-    chosen once. Deterministic. Returns (budget, 3).
+    chosen once. Deterministic. Returns (budget, 3). model: the geometry the information is of
+    (default: the paper's nominal robot; a robot of n chains has 7n parameters).
     """
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     if not 1 <= budget <= cand.shape[0]:
         raise InputError(f"budget must be in 1..{cand.shape[0]} (number of candidates), got {budget}")
     blocks = design_blocks(cand, model)
-    # A tiny ridge keeps M invertible while fewer than 28 directions are covered.
-    info = 1e-9 * np.mean(np.einsum("kij,kij->k", blocks, blocks)) * np.eye(N_PARAMS)
+    # A tiny ridge keeps M invertible while fewer than 7n directions are covered.
+    info = 1e-9 * np.mean(np.einsum("kij,kij->k", blocks, blocks)) * np.eye(blocks.shape[2])
     free = np.ones(cand.shape[0], dtype=bool)
     chosen: list[int] = []
     for _ in range(budget):

@@ -1,5 +1,9 @@
 """The measurement CSV files (SPEC §10): readers, writers and the plausibility check of a row.
 
+A robot of n chains (SPEC §11) has the n angle columns ``alpha1_deg..alphan_deg``
+(:func:`alpha_columns_deg`); a reader given the robot (default: the paper's 4RRR) refuses a file
+whose angle columns are of another count with one line naming the header it expected.
+
 Files are written atomically (a temporary file in the same folder, then ``os.replace``) and read
 strictly: a malformed file raises :class:`CSVFormatError` naming the data row (1-based), the file
 line and the column at fault. Lengths are written with ``repr`` (shortest round-trip text). Angles
@@ -14,6 +18,7 @@ import csv
 import io
 import math
 import os
+import re
 from collections.abc import Sequence
 from decimal import Decimal, localcontext
 
@@ -23,17 +28,32 @@ import numpy.typing as npt
 from fourrrr.errors import CSVFormatError, InputError
 from fourrrr.io.files import atomic_write_text, read_input_bytes
 from fourrrr.measure.campaign import Measurements
-from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.model.description import MIN_CHAINS, RobotDescription, load_robot
+from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import WorkspaceError, as_batch, inverse, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
 
 TARGET_COLUMNS: tuple[str, ...] = ("x_mm", "y_mm", "phi_deg")
-ALPHA_COLUMNS: tuple[str, ...] = tuple(f"alpha{n}_deg" for n in range(1, N_CHAINS + 1))
-COMMAND_COLUMNS: tuple[str, ...] = TARGET_COLUMNS + ALPHA_COLUMNS
 POINT_COLUMNS: tuple[str, ...] = ("m1x_mm", "m1y_mm", "m2x_mm", "m2y_mm")
-#: The measurement CSV header (SPEC §10), in order.
-MEASUREMENT_COLUMNS: tuple[str, ...] = COMMAND_COLUMNS + POINT_COLUMNS
+_ALPHA_COLUMN = re.compile(r"alpha[0-9]+_deg")
+
+
+def alpha_columns_deg(n_chains: int) -> tuple[str, ...]:
+    """The joint-angle columns of a robot of ``n_chains`` chains: ``alpha1_deg`` .. ``alphan_deg``."""
+    return tuple(f"alpha{c}_deg" for c in range(1, n_chains + 1))
+
+
+def command_columns(n_chains: int) -> tuple[str, ...]:
+    """The commands CSV header: targets and the n joint angles (SPEC §10)."""
+    return TARGET_COLUMNS + alpha_columns_deg(n_chains)
+
+
+def measurement_columns(n_chains: int) -> tuple[str, ...]:
+    """The measurement CSV header (SPEC §10) of a robot of ``n_chains`` chains, in order."""
+    return command_columns(n_chains) + POINT_COLUMNS
+
+
 MAX_CSV_BYTES = 2 * 2**30  # a CSV larger than this is not a campaign (10^7 rows are ~1.5 GB) [bytes]
 # Plausibility of a row: what no measurement of this robot can be. The robot's errors are below
 # 0.5 mm and 0.3° (SPEC §5, Table V "before"), so these bounds are far outside anything real and
@@ -116,9 +136,9 @@ def _write_table(path, columns: Sequence[str], values: FloatArray, what: str) ->
     atomic_write_text(path, _format_table(columns, values))
 
 
-def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) -> FloatArray:
+def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int, robot: RobotDescription) -> FloatArray:
     """Parse a CSV with exactly ``columns``; angles (``*_deg``) come back in rad. Shape (n, len(columns)).
-    Every row is checked for plausibility (:func:`_check_rows`)."""
+    Every row is checked for plausibility against ``robot`` (:func:`_check_rows`)."""
     data = read_input_bytes(path, "CSV file", MAX_CSV_BYTES, error=CSVFormatError)
     try:
         text = data.decode("utf-8-sig")
@@ -135,6 +155,17 @@ def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) 
         raise CSVFormatError(f"unreadable header: {exc}", path=path, line=1) from None
     header = [h.strip() for h in header]
     expected = list(columns)
+    angles = [h for h in header if _ALPHA_COLUMN.fullmatch(h)]
+    angles_expected = [c for c in expected if _ALPHA_COLUMN.fullmatch(c)]
+    if angles and angles_expected and len(angles) != len(angles_expected):  # a file of another robot
+        col = next((c for c in [*angles_expected, *angles] if (c in angles) != (c in angles_expected)), None)
+        raise CSVFormatError(
+            f"the header has {len(angles)} joint-angle columns, the robot {robot.name!r} has "
+            f"{len(angles_expected)} chains; expected exactly {','.join(expected)}",
+            path=path,
+            line=1,
+            column=col,
+        )
     if header != expected:
         missing = [c for c in expected if c not in header]
         extra = [h for h in header if h not in expected]
@@ -198,12 +229,18 @@ def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int) 
         raise CSVFormatError(f"{len(rows)} data rows, need at least {min_rows}", path=path)
     table = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))
     _check_duplicates(table[:, :3], path=path, lines=lines)
-    _check_rows(table, columns, path, lines)
+    _check_rows(table, columns, path, lines, robot)
     return table
 
 
-def _check_rows(table: FloatArray, columns: Sequence[str], path: str | os.PathLike, lines: Sequence[int]) -> None:
-    """Refuse the first row (1-based, with its file line) that no pose of this robot can give:
+def _check_rows(
+    table: FloatArray,
+    columns: Sequence[str],
+    path: str | os.PathLike,
+    lines: Sequence[int],
+    robot: RobotDescription,
+) -> None:
+    """Refuse the first row (1-based, with its file line) that no pose of ``robot`` can give:
     a target out of the robot's reach (or |phi| > 180°), a command far from the target's inverse kinematics,
     measured points far from the target or too close together to give an orientation."""
 
@@ -216,19 +253,20 @@ def _check_rows(table: FloatArray, columns: Sequence[str], path: str | os.PathLi
         i = int(turned[0])
         fail(i, "phi_deg", f"phi_deg = {math.degrees(targets[i, 2]):g} is outside -180 .. 180")
     try:
-        nominal = inverse(Geometry.nominal(), targets)
+        nominal = inverse(Geometry.nominal(robot), targets)
     except WorkspaceError as exc:
         assert exc.index is not None
         fail(exc.index, "x_mm,y_mm,phi_deg", f"the target is out of reach of chain {exc.chain} of the robot")
-    if len(columns) > 3 and columns[3] == ALPHA_COLUMNS[0]:
-        dev = np.degrees(np.abs(wrap_angle(table[:, 3 : 3 + N_CHAINS] - nominal)))
+    angles = alpha_columns_deg(robot.n_chains)
+    if len(columns) > 3 and columns[3] == angles[0]:
+        dev = np.degrees(np.abs(wrap_angle(table[:, 3 : 3 + robot.n_chains] - nominal)))
         bad = np.argwhere(dev > MAX_COMMAND_DEVIATION_DEG)
         if bad.size:
             i, n = (int(v) for v in bad[0])
             fail(
                 i,
-                ALPHA_COLUMNS[n],
-                f"{ALPHA_COLUMNS[n]} = {math.degrees(table[i, 3 + n]):g} is "
+                angles[n],
+                f"{angles[n]} = {math.degrees(table[i, 3 + n]):g} is "
                 f"{dev[i, n]:.3g}° from the nominal inverse kinematics of the row's target "
                 f"({math.degrees(nominal[i, n]):.6g}°); more than {MAX_COMMAND_DEVIATION_DEG:g}° means the "
                 f"columns are not of one pose",
@@ -270,16 +308,20 @@ def _check_rows(table: FloatArray, columns: Sequence[str], path: str | os.PathLi
 
 
 def write_csv(path: str | os.PathLike, measurements: Measurements) -> None:
-    """Write a measurement CSV (SPEC §10 header) atomically; ``true_poses`` is not written."""
+    """Write a measurement CSV (SPEC §10 header, one angle column per chain) atomically;
+    ``true_poses`` is not written."""
     m = measurements
     values = np.column_stack([m.targets, m.alpha_cmd, m.m1, m.m2])
-    _write_table(path, MEASUREMENT_COLUMNS, values, "measurements")
+    _write_table(path, measurement_columns(m.n_chains), values, "measurements")
 
 
-def read_csv(path: str | os.PathLike, min_rows: int = 1) -> Measurements:
-    """Read a measurement CSV; :class:`CSVFormatError` on anything malformed (see module doc)."""
-    t = _read_table(path, MEASUREMENT_COLUMNS, min_rows)
-    return Measurements(targets=t[:, 0:3], alpha_cmd=t[:, 3:7], m1=t[:, 7:9], m2=t[:, 9:11])
+def read_csv(path: str | os.PathLike, robot: RobotDescription | str | None = None, min_rows: int = 1) -> Measurements:
+    """Read a measurement CSV of ``robot`` (a description, shipped name or path; default the
+    paper's 4RRR); :class:`CSVFormatError` on anything malformed (see module doc)."""
+    desc = load_robot(robot)
+    n = desc.n_chains
+    t = _read_table(path, measurement_columns(n), min_rows, desc)
+    return Measurements(targets=t[:, 0:3], alpha_cmd=t[:, 3 : 3 + n], m1=t[:, 3 + n : 5 + n], m2=t[:, 5 + n : 7 + n])
 
 
 def write_targets_csv(path: str | os.PathLike, targets: npt.ArrayLike) -> None:
@@ -288,22 +330,34 @@ def write_targets_csv(path: str | os.PathLike, targets: npt.ArrayLike) -> None:
     _write_table(path, TARGET_COLUMNS, t, "targets")
 
 
-def read_targets_csv(path: str | os.PathLike, min_rows: int = 1) -> FloatArray:
-    """Read a targets CSV; returns (n, 3) [mm, mm, rad]."""
-    return _read_table(path, TARGET_COLUMNS, min_rows)
+def read_targets_csv(
+    path: str | os.PathLike, robot: RobotDescription | str | None = None, min_rows: int = 1
+) -> FloatArray:
+    """Read a targets CSV, every target in reach of ``robot`` (default the paper's); returns (n, 3) [mm, mm, rad]."""
+    return _read_table(path, TARGET_COLUMNS, min_rows, load_robot(robot))
 
 
 def write_commands_csv(path: str | os.PathLike, targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike) -> None:
-    """Write targets (n, 3) [mm, mm, rad] and their commands (n, 4) [rad] as
-    ``x_mm,y_mm,phi_deg,alpha1_deg..alpha4_deg`` atomically."""
+    """Write targets (m, 3) [mm, mm, rad] and their commands (m, n) [rad] for n chains as
+    ``x_mm,y_mm,phi_deg,alpha1_deg..alphan_deg`` atomically."""
     t, _ = as_batch(targets, 3, "targets", finite=False)
-    a, _ = as_batch(alpha_cmd, N_CHAINS, "alpha_cmd", finite=False)
+    width = np.shape(alpha_cmd)[-1] if np.ndim(alpha_cmd) in (1, 2) else -1
+    if width < MIN_CHAINS:
+        raise InputError(
+            f"alpha_cmd: expected shape (n,) or (m, n), one angle per chain (n >= {MIN_CHAINS}), got "
+            f"{np.shape(alpha_cmd)}; nothing written"
+        )
+    a, _ = as_batch(alpha_cmd, width, "alpha_cmd", finite=False)
     if a.shape[0] != t.shape[0]:
         raise InputError(f"alpha_cmd: {a.shape[0]} rows, targets has {t.shape[0]}; nothing written")
-    _write_table(path, COMMAND_COLUMNS, np.column_stack([t, a]), "commands")
+    _write_table(path, command_columns(width), np.column_stack([t, a]), "commands")
 
 
-def read_commands_csv(path: str | os.PathLike, min_rows: int = 1) -> tuple[FloatArray, FloatArray]:
-    """Read a commands CSV; returns targets (n, 3) [mm, mm, rad] and alpha_cmd (n, 4) [rad]."""
-    t = _read_table(path, COMMAND_COLUMNS, min_rows)
+def read_commands_csv(
+    path: str | os.PathLike, robot: RobotDescription | str | None = None, min_rows: int = 1
+) -> tuple[FloatArray, FloatArray]:
+    """Read a commands CSV of ``robot`` (default the paper's); returns targets (m, 3) [mm, mm, rad]
+    and alpha_cmd (m, n) [rad]."""
+    desc = load_robot(robot)
+    t = _read_table(path, command_columns(desc.n_chains), min_rows, desc)
     return t[:, :3].copy(), t[:, 3:].copy()

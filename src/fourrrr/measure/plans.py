@@ -1,7 +1,10 @@
 """Measurement plans: target poses of a campaign, shape (n, 3) [mm, mm, rad] (SPEC §6).
 
 Grids are row-major with y in the outer loop. :data:`PLANS` names the 48-pose calibration plans
-that the CLI and the studies offer (a new plan: a builder and a line there).
+that the CLI and the studies offer (a new plan: a builder and a line there). A plan is laid over
+a robot's workspace (SPEC §11): its calibration square ``calibration_half_width_mm`` and, for
+the orientations, its ``phi_half_range_deg`` relative to the paper's; on the paper's robot the
+plans are the paper's. The held-out points P1..P8 sit at half the calibration half width.
 """
 
 from __future__ import annotations
@@ -16,6 +19,8 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 from fourrrr.measure.design import select_poses
+from fourrrr.model.description import RobotDescription, load_robot, paper_robot
+from fourrrr.model.geometry import Geometry
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -96,21 +101,21 @@ CALIBRATION_PLAN: FloatArray = _readonly(grid_plan(PLAN_GRID_SIDE, PLAN_HALF_WID
 
 #: Names of the held-out test points (SPEC §6).
 TEST_POINT_NAMES: tuple[str, ...] = tuple(f"P{k}" for k in range(1, 9))
-#: Held-out test points P1..P8 (SPEC §6), shape (8, 3) [mm, mm, rad].
-TEST_POINTS: FloatArray = _readonly(
-    np.array(
-        [
-            [30.0, 0.0, 0.0],
-            [0.0, 30.0, 0.0],
-            [30.0, 30.0, 0.0],
-            [-30.0, 0.0, 0.0],
-            [-30.0, 30.0, 0.0],
-            [0.0, -30.0, 0.0],
-            [-30.0, -30.0, 0.0],
-            [30.0, -30.0, 0.0],
-        ]
-    )
-)
+# P1..P8 in units of their offset h from home (SPEC §6: the paper's h = 30 mm).
+_TEST_POINT_PATTERN = ((1, 0), (0, 1), (1, 1), (-1, 0), (-1, 1), (0, -1), (-1, -1), (1, -1))
+
+
+def test_points(robot: RobotDescription | str | None = None) -> FloatArray:
+    """Held-out test points P1..P8 (SPEC §6) of ``robot`` (default: the paper's), shape (8, 3)
+    [mm, mm, rad]: x, y in {-h, 0, h} with h = half the calibration half width (paper: 30 mm), phi = 0."""
+    h = load_robot(robot).workspace.calibration_half_width_mm / 2.0
+    return np.array([[sx * h, sy * h, 0.0] for sx, sy in _TEST_POINT_PATTERN], dtype=np.float64)
+
+
+test_points.__test__ = False  # type: ignore[attr-defined]  # not a pytest test when imported into a test module
+
+#: The paper's held-out test points P1..P8 (SPEC §6), shape (8, 3) [mm, mm, rad].
+TEST_POINTS: FloatArray = _readonly(test_points())
 
 OPTIMAL_PHI_DEG = (-2.0, 0.0, 2.0)  # orientations offered to the pose selection [deg]
 OPTIMAL_GRID_SIDE = 13  # candidate grid per orientation over the 120 mm square (10 mm spacing)
@@ -121,30 +126,57 @@ def optimal_plan(
     n_side: int = OPTIMAL_GRID_SIDE,
     half_width_mm: float = PLAN_HALF_WIDTH_MM,
     phi_deg: Sequence[float] = OPTIMAL_PHI_DEG,
+    model: Geometry | None = None,
 ) -> FloatArray:
     """Greedy D-optimal plan (:func:`fourrrr.measure.design.select_poses`) of ``budget`` poses from a
-    grid of candidates with phi varied; the same measurement budget as the paper's, full rank."""
+    grid of candidates with phi varied; the same measurement budget as the paper's, full rank.
+    model: the nominal robot the information is of (default: the paper's)."""
     axis = _grid_axis(n_side, half_width_mm)
     cand = np.array([[x, y, np.radians(p)] for p in phi_deg for y in axis for x in axis])
-    return select_poses(cand, budget)
+    return select_poses(cand, budget, model)
 
 
-#: Named calibration plans, 48 poses each: name -> builder.
-PLANS: dict[str, Callable[[], FloatArray]] = {
-    "paper48": lambda: CALIBRATION_PLAN,
-    "varied-phi": varied_phi_plan,
-    "optimal48": lambda: optimal_plan(PLAN_POSES),
+def _phi_scale(robot: RobotDescription) -> float:
+    """The robot's orientation range relative to the paper's [-]: a plan's phi scale."""
+    return robot.workspace.phi_half_range_deg / paper_robot().workspace.phi_half_range_deg
+
+
+def _paper48(robot: RobotDescription | None = None) -> FloatArray:
+    robot = load_robot(robot)
+    return grid_plan(PLAN_GRID_SIDE, robot.workspace.calibration_half_width_mm)
+
+
+def _varied_phi(robot: RobotDescription | None = None) -> FloatArray:
+    robot = load_robot(robot)
+    amp = VARIED_PHI_DEG * _phi_scale(robot)
+    return varied_phi_plan(PLAN_GRID_SIDE, robot.workspace.calibration_half_width_mm, amp)
+
+
+def _optimal48(robot: RobotDescription | None = None) -> FloatArray:
+    robot = load_robot(robot)
+    phi = tuple(p * _phi_scale(robot) for p in OPTIMAL_PHI_DEG)
+    half = robot.workspace.calibration_half_width_mm
+    return optimal_plan(PLAN_POSES, OPTIMAL_GRID_SIDE, half, phi, Geometry.nominal(robot))
+
+
+#: Named calibration plans, 48 poses each: name -> builder (robot description, default the paper's
+#: -> poses (48, 3) [mm, mm, rad]).
+PLANS: dict[str, Callable[..., FloatArray]] = {
+    "paper48": _paper48,
+    "varied-phi": _varied_phi,
+    "optimal48": _optimal48,
 }
 
 
 @functools.cache
-def _built(name: str) -> FloatArray:
-    # each plan is built once (optimal48 takes a D-optimal search), then handed out as copies
-    return _readonly(np.array(PLANS[name](), dtype=np.float64))
+def _built(name: str, robot: RobotDescription) -> FloatArray:
+    # each plan is built once per robot (optimal48 takes a D-optimal search), then handed out as copies
+    return _readonly(np.array(PLANS[name](robot), dtype=np.float64))
 
 
-def plan(name: str) -> FloatArray:
-    """A named plan from :data:`PLANS`, shape (k, 3) [mm, mm, rad] (a copy)."""
+def plan(name: str, robot: RobotDescription | str | None = None) -> FloatArray:
+    """A named plan from :data:`PLANS` over ``robot``'s workspace (default: the paper's robot),
+    shape (k, 3) [mm, mm, rad] (a copy)."""
     if name not in PLANS:
         raise InputError(f"unknown plan {name!r}; known: {', '.join(PLANS)}")
-    return _built(name).copy()
+    return _built(name, load_robot(robot)).copy()

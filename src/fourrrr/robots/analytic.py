@@ -15,17 +15,17 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError, UnreachableMoveError
 from fourrrr.model import WorkspaceError, chain_state, forward
-from fourrrr.model.geometry import I_DL2, N_CHAINS, PARAMS_PER_CHAIN, Geometry
+from fourrrr.model.geometry import I_DL2, PARAMS_PER_CHAIN, Geometry
 from fourrrr.model.nongeometric import NonGeometric
 
-SERVO_STIFFNESS = 5e9  # servo position-loop stiffness k [kg·mm²/s²/rad] (= 5000 N·m/rad)
+SERVO_STIFFNESS = 5e9  # servo position-loop stiffness k of relative stiffness 1 [kg·mm²/s²/rad] (= 5000 N·m/rad)
 TORQUE_TO_NM = 1e-6  # kg·mm²/s² -> N·m
 CLEARANCE_FLOAT_FORCE = 1.0  # below this axial load a pin floats and keeps its side [kg·mm/s² = mN]
 
 
 @runtime_checkable
 class Robot(Protocol):
-    """What every robot offers: command the four servos, settle, report the true pose.
+    """What every robot offers: command the n servos, settle, report the true pose.
 
     A real robot's driver has no true pose; it stands behind the measurement interface
     (``fourrrr.measure.campaign``) instead. A robot whose failed ``move`` raises a
@@ -36,12 +36,12 @@ class Robot(Protocol):
     geometry: Geometry
 
     def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Drive to encoder angles alpha_cmd (4,) [rad]; return the settled pose (3,) [mm, mm, rad]."""
+        """Drive to encoder angles alpha_cmd (n,) [rad]; return the settled pose (3,) [mm, mm, rad]."""
         ...
 
     @property
     def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
-        """Servo torques after the last move, shape (4,) [N·m]."""
+        """Servo torques after the last move, shape (n,) [N·m]."""
         ...
 
     def reseed(self, seed: int | None) -> None:
@@ -49,12 +49,13 @@ class Robot(Protocol):
         ...
 
 
-def check_command(alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    """Validate one command, shape (4,) [rad]; a clear error naming the chain otherwise."""
+def check_command(alpha_cmd: npt.ArrayLike, n_chains: int) -> npt.NDArray[np.float64]:
+    """Validate one command of a robot of ``n_chains`` chains, shape (n_chains,) [rad]; a clear
+    error naming the chain otherwise."""
     a = np.asarray(alpha_cmd, dtype=np.float64)
-    if a.shape != (N_CHAINS,):
-        raise InputError(f"alpha_cmd: expected 4 joint angles [rad], got shape {a.shape}")
-    for n in range(N_CHAINS):
+    if a.shape != (n_chains,):
+        raise InputError(f"alpha_cmd: expected {n_chains} joint angles [rad], got shape {a.shape}")
+    for n in range(n_chains):
         if not np.isfinite(a[n]):
             raise InputError(f"alpha_cmd: chain {n + 1} angle is {a[n]}, must be finite")
     return a
@@ -65,16 +66,23 @@ def follower_tension(
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Servo torques and follower-link tensions at a settled pose.
 
-    rest: true rest angles of the servo springs (4,) [rad]. Returns (torque (4,)
-    [kg·mm²/s²], tension (4,) [kg·mm/s²], positive = tension). The follower link is a
+    rest: true rest angles of the servo springs (n,) [rad]. stiffness: the servo stiffness of
+    relative stiffness 1 [kg·mm²/s²/rad]; chain n's servo is ``stiffness * k_n`` with the robot
+    description's relative stiffness k_n (:func:`chain_stiffness`). Returns (torque (n,)
+    [kg·mm²/s²], tension (n,) [kg·mm/s²], positive = tension). The follower link is a
     two-force member, so torque balance on the driving link gives
     ``tau + L1 T sin(theta - alpha) = 0``.
     """
     state = chain_state(geometry, pose[None, :])
     alpha, theta = state.alpha[0], state.theta[0]
-    torque = stiffness * (rest - alpha)
+    torque = chain_stiffness(geometry, stiffness) * (rest - alpha)
     tension = -torque / (geometry.L1 * np.sin(theta - alpha))
     return torque, tension
+
+
+def chain_stiffness(geometry: Geometry, stiffness: float = SERVO_STIFFNESS) -> npt.NDArray[np.float64]:
+    """Absolute servo stiffness of every chain, ``stiffness * k_n``, shape (n,) [kg·mm²/s²/rad]."""
+    return stiffness * geometry.stiffness
 
 
 class SettledState:
@@ -90,15 +98,18 @@ class SettledState:
 
     @property
     def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
-        """Servo spring torques k (rest - alpha) after the last move, shape (4,) [N·m]."""
+        """Servo spring torques k_n (rest - alpha) after the last move, shape (n,) [N·m]."""
         return self._torque * TORQUE_TO_NM
 
 
 class AnalyticRobot(SettledState):
-    """The 4RRR as the analytic compliant equilibrium, with non-geometric errors.
+    """An n-RRR as the analytic compliant equilibrium, with non-geometric errors.
 
-    geometry: the true geometry. nongeometric: error sources (default: none). seed: servo
-    noise stream. Clearance enters as an effective follower length ``L2 ± 2c`` by the sign
+    geometry: the true geometry (its ``robot`` gives the chains, their working modes and relative
+    stiffnesses). nongeometric: error sources (default: none; transmission harmonics, if any, one
+    row per chain). seed: servo noise stream. stiffness: the servo stiffness of relative stiffness
+    1 [kg·mm²/s²/rad]. For n >= 4 chains the pose is the stiffness-weighted equilibrium; for a 3RRR
+    the exact forward kinematics on the assembly nearest the previous pose. Clearance enters as an effective follower length ``L2 ± 2c`` by the sign
     of the link's tension, with hysteresis below ``CLEARANCE_FLOAT_FORCE``.
     A command out of reach raises :class:`UnreachableMoveError` and spends no noise draw.
     """
@@ -114,14 +125,16 @@ class AnalyticRobot(SettledState):
     ):
         self.geometry = geometry
         self.nongeometric = nongeometric if nongeometric is not None else NonGeometric.off()
+        self.nongeometric.check_chains(geometry.n_chains)
         self.stiffness = float(stiffness)
         self.reseed(seed)
 
     def reseed(self, seed: int | None) -> None:
         self._rng = np.random.default_rng(seed)
-        self._side = np.zeros(N_CHAINS)  # pin side per follower link: +1 tension, -1 compression, 0 centred
+        n = self.geometry.n_chains
+        self._side = np.zeros(n)  # pin side per follower link: +1 tension, -1 compression, 0 centred
         self._pose = np.zeros(3)
-        self._torque = np.zeros(N_CHAINS)
+        self._torque = np.zeros(n)
 
     def _with_clearance(self, side: npt.NDArray[np.float64]) -> Geometry:
         c = self.nongeometric.effective_clearance_mm
@@ -132,18 +145,21 @@ class AnalyticRobot(SettledState):
         return self.geometry.with_errors(d)
 
     def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Settle at encoder angles alpha_cmd (4,) [rad]; return the pose (3,) [mm, mm, rad].
+        """Settle at encoder angles alpha_cmd (n,) [rad]; return the pose (3,) [mm, mm, rad].
 
         Raises ValueError (bad command) or :class:`UnreachableMoveError`; either leaves the robot as before.
         """
-        a = check_command(alpha_cmd)
+        a = check_command(alpha_cmd, self.geometry.n_chains)
+        # n >= 4: the equilibrium is unique, start from the linear prediction; a 3RRR has several
+        # assemblies: the one nearest the previous pose (SPEC §11)
+        initial = self._pose if self.geometry.n_chains == 3 else None
         rng_state = self._rng.bit_generator.state  # the noise draw comes first; a failed move must give it back
         try:
             rest = self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng)
             side = self._side.copy()
             for _ in range(4):  # a side switch can flip another link's load; settles in 1–2 passes
                 g = self._with_clearance(side)
-                pose = forward(g, rest - g.dalpha)  # equilibrium is unique: start from the linear prediction
+                pose = forward(g, rest - g.dalpha, initial=initial)
                 torque, tension = follower_tension(g, pose, rest, self.stiffness)
                 if self.nongeometric.effective_clearance_mm == 0.0:
                     break

@@ -1,9 +1,12 @@
 """Named robots: the embedded default ``"paper"`` robot, the error-free ``"nominal"`` one,
-and random robots of the same kind (for multi-robot studies).
+and random robots of the same kind (for multi-robot studies), on the paper's 4RRR or on any
+robot description (SPEC §11).
 
-A preset fixes the true geometry (28 errors) and the non-geometric errors. ``robot_spec(name)``
+A preset fixes the true geometry (7n errors) and the non-geometric errors. ``robot_spec(name)``
 gives the embedded robot; ``robot_spec(name, robot_seed=k)`` draws robot k of that kind
-from the preset's tolerances.
+from the preset's tolerances. The presets are defined on the paper's robot; for another robot
+(``robot=``) the ``"paper"`` preset draws that robot's 7n errors with the paper's tolerances and
+gives each chain transmission errors of the paper's size (:meth:`Preset.spec_for`).
 """
 
 from __future__ import annotations
@@ -14,7 +17,8 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError
-from fourrrr.model.geometry import N_PARAMS, Geometry, random_errors
+from fourrrr.model.description import RobotDescription, load_robot, paper_robot
+from fourrrr.model.geometry import PARAMS_PER_CHAIN, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import SERVO_STIFFNESS, AnalyticRobot
 
@@ -113,9 +117,9 @@ PAPER_LENGTH_SIGMA_MM = 0.05
 class Preset:
     """A kind of robot: its embedded robot, and the tolerances that draw further robots of its kind.
 
-    errors: the embedded robot's 28 geometric errors, shape (28,) [rad, mm], SPEC §2 order.
-    angle_sigma_rad, length_sigma_mm: 1 sigma of a drawn robot's errors; None: the kind has only
-    the embedded robot (a robot_seed gives that one).
+    errors: the embedded robot's geometric errors on the paper's 4RRR, shape (28,) [rad, mm], SPEC §2
+    order (all zero: the kind is error-free on any robot). angle_sigma_rad, length_sigma_mm: 1 sigma
+    of a drawn robot's errors; None: the kind has only the embedded robot (a robot_seed gives that one).
     """
 
     errors: npt.NDArray[np.float64]
@@ -131,33 +135,69 @@ class Preset:
         if phase is None:  # NonGeometric.__post_init__ always fills it in
             raise AttributeError("'NoneType' object has no attribute 'shape'")
         rng = np.random.default_rng(robot_seed)
-        d = random_errors(rng, self.angle_sigma_rad, self.length_sigma_mm)
+        d = random_errors(rng, self.angle_sigma_rad, self.length_sigma_mm, self.errors.size // PARAMS_PER_CHAIN)
         ng = replace(
             self.nongeometric,
             transmission_phase_rad=rng.uniform(0, 2 * np.pi, phase.shape),
         )
         return RobotSpec(f"{name}#{robot_seed}", Geometry.from_errors(d), ng)
 
+    def spec_for(self, name: str, robot: RobotDescription, robot_seed: int | None = None) -> RobotSpec:
+        """This kind of robot on another description ``robot`` (n chains).
+
+        An error-free kind stays error-free, without non-geometric errors. Otherwise the robot's 7n
+        errors are drawn with the kind's tolerances from ``robot_seed`` (None: 0), and each chain gets
+        the transmission harmonics of the embedded robot's mean size with phases drawn likewise; the
+        other non-geometric errors are the embedded robot's. A kind without tolerances has only the
+        paper's robot.
+        """
+        n = robot.n_chains
+        if not np.any(self.errors):
+            return RobotSpec(f"{name}@{robot.name}", Geometry.nominal(robot), NonGeometric.off())
+        if self.angle_sigma_rad is None or self.length_sigma_mm is None:
+            raise InputError(f"preset {name!r} is defined only on the paper's robot, not on {robot.name!r}")
+        seed = 0 if robot_seed is None else robot_seed
+        rng = np.random.default_rng(seed)
+        d = random_errors(rng, self.angle_sigma_rad, self.length_sigma_mm, n)
+        amp = self.nongeometric.transmission_amp_rad
+        ng = replace(
+            self.nongeometric,
+            transmission_amp_rad=np.broadcast_to(amp.mean(axis=0), (n, amp.shape[1])).copy(),
+            transmission_phase_rad=rng.uniform(0, 2 * np.pi, (n, amp.shape[1])),
+        )
+        tag = "" if robot_seed is None else f"#{robot_seed}"
+        return RobotSpec(f"{name}@{robot.name}{tag}", Geometry.from_errors(d, robot), ng)
+
 
 #: The robot presets by name (a new kind of robot: a ``Preset`` and a line here).
 PRESETS: dict[str, Preset] = {
-    "nominal": Preset(np.zeros(N_PARAMS), NonGeometric.off()),
+    "nominal": Preset(np.zeros(PAPER_ERRORS.size), NonGeometric.off()),
     "paper": Preset(PAPER_ERRORS, PAPER_NONGEOMETRIC, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM),
 }
 
 
-def robot_spec(name: str = "paper", robot_seed: int | None = None) -> RobotSpec:
-    """The preset's robot; with ``robot_seed``, a random robot of the same kind."""
+def robot_spec(
+    name: str = "paper", robot_seed: int | None = None, robot: RobotDescription | str | None = None
+) -> RobotSpec:
+    """The preset's robot; with ``robot_seed``, a random robot of the same kind.
+
+    robot: the robot description (or a name or path ``load_robot`` takes); None or the paper's
+    4RRR: the preset as defined; another robot: :meth:`Preset.spec_for`.
+    """
     try:
         preset = PRESETS[name]
     except KeyError:
         raise InputError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None
+    if robot is not None:
+        desc = load_robot(robot)
+        if desc != paper_robot():
+            return preset.spec_for(name, desc, robot_seed)
     return preset.spec(name, robot_seed)
 
 
-def preset_geometry(name: str) -> Geometry:
-    """The true geometry of a preset's embedded robot (``"nominal"``: no errors)."""
-    return robot_spec(name).geometry
+def preset_geometry(name: str, robot: RobotDescription | str | None = None) -> Geometry:
+    """The true geometry of a preset's embedded robot (``"nominal"``: no errors) on ``robot`` (default: the paper's)."""
+    return robot_spec(name, robot=robot).geometry
 
 
 def _analytic(spec: RobotSpec, nongeometric: NonGeometric, seed: int | None):
@@ -181,12 +221,14 @@ def make_robot(
     seed: int | None = 0,
     nongeometric: bool = True,
     robot_seed: int | None = None,
+    robot: RobotDescription | str | None = None,
 ):
     """Build a robot of a preset. backend: ``"pymunk"`` (rigid-body sim) or ``"analytic"``.
 
     seed: the servo-noise stream. nongeometric=False switches every non-geometric error off.
+    robot: the robot description, or a shipped name or ``.toml`` path (default: the paper's 4RRR).
     """
-    spec = robot_spec(preset, robot_seed)
+    spec = robot_spec(preset, robot_seed, robot)
     ng = spec.nongeometric if nongeometric else NonGeometric.off()
     if backend not in BACKENDS:
         raise InputError(f"backend must be {' or '.join(map(repr, BACKENDS))}, got {backend!r}")

@@ -1,10 +1,13 @@
-"""The pieces of the pymunk model of the 4RRR: its bodies' masses, a joint, plain-float chain angles."""
+"""The pieces of the pymunk model of an n-RRR: its bodies' masses, a joint, plain-float chain angles,
+how a move settled."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
+import numpy as np
+import numpy.typing as npt
 import pymunk
 
 # --- physical model -----------------------------------------------------------------------
@@ -52,13 +55,40 @@ def rod_moment(mass: float, length: float) -> float:
 
 
 def chain_angles(ch: tuple[float, ...], x: float, y: float, phi: float) -> tuple[float, float, float, float]:
-    """(alpha, theta, gamma, cos_arg) of one chain (mode +1) at a pose, in plain floats [rad]."""
-    ox, oy, l1, l2, l3, beta = ch
+    """(alpha, theta, gamma, cos_arg) of one chain at a pose, in plain floats [rad].
+
+    ch: (ox, oy, L1, L2, L3, beta, mode) [mm, mm, mm, mm, mm, rad, ±1] of the chain, its working mode
+    the sign of the elbow angle."""
+    ox, oy, l1, l2, l3, beta, mode = ch
     gamma = beta + phi
     cx, cy = x + l3 * math.cos(gamma), y + l3 * math.sin(gamma)
     dx, dy = cx - ox, cy - oy
     dist = math.hypot(dx, dy)
     cos_arg = (l1 * l1 + dist * dist - l2 * l2) / (2 * l1 * dist)
-    alpha = math.atan2(dy, dx) + math.acos(max(-1.0, min(1.0, cos_arg)))
+    alpha = math.atan2(dy, dx) + mode * math.acos(max(-1.0, min(1.0, cos_arg)))
     theta = math.atan2(cy - oy - l1 * math.sin(alpha), cx - ox - l1 * math.cos(alpha))
     return alpha, theta, gamma, cos_arg
+
+
+@dataclass(frozen=True)
+class SettleInfo:
+    """How the last move settled.
+
+    steps: time steps taken (all clearance passes); passes: settles (1 unless pins changed side);
+    gap_mm: largest loop-closure gap over all joints [mm]; speed_mm_s: largest body linear speed
+    [mm/s]; angular_speed_rad_s: largest body angular speed [rad/s].
+    """
+
+    steps: int
+    passes: int
+    gap_mm: float
+    speed_mm_s: float
+    angular_speed_rad_s: float
+
+
+def describe_move(a: npt.NDArray[np.float64], turn: npt.NDArray[np.float64]) -> str:
+    """The move, for a SimulationError: the command (n,) and the largest servo turn (n,) [rad]."""
+    return (
+        f"the move to alpha_cmd ({', '.join(f'{v:.6g}' for v in a)}) rad, servo turn up to "
+        f"{float(np.max(np.abs(turn))):.3g} rad"
+    )

@@ -1,9 +1,11 @@
-"""Rigid-body simulation of the 4RRR in pymunk (SPEC §5): the robot the calibration is tested on.
+"""Rigid-body simulation of an n-RRR in pymunk (SPEC §5, §11): the robot the calibration is tested on.
 
-Bodies: a static base, four driving links O_n B_n, four follower links B_n C_n and the moving
+Bodies: a static base, n driving links O_n B_n, n follower links B_n C_n and the moving
 platform (centre M, joints C_n), joined by ``pymunk.PivotJoint`` at O_n, B_n, C_n. Each servo is a
 stiff ``pymunk.DampedRotarySpring`` between the driving link and the base whose rest angle is the
-true link angle ``alpha_true`` (``NonGeometric.rest_angles``). A move sets the rest angles and
+true link angle ``alpha_true`` (``NonGeometric.rest_angles``) and whose stiffness is the servo
+stiffness times the chain's relative stiffness k_n (the robot description's). The chains are
+assembled at home in their working modes; a 3RRR then stays on that assembly, moving continuously. A move sets the rest angles and
 steps the world on from where it was until it has settled, detected from the loop-closure gap at
 every joint and every body's speed. No gravity: the robot is horizontal.
 
@@ -45,7 +47,6 @@ from __future__ import annotations
 import math
 from array import array
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
@@ -53,13 +54,14 @@ import pymunk
 
 from fourrrr.errors import InputError, SimulationError
 from fourrrr.model import WorkspaceError, forward
-from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.model.geometry import Geometry
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import (
     CLEARANCE_FLOAT_FORCE,
     SERVO_STIFFNESS,
     SettledState,
     UnreachableMoveError,
+    chain_stiffness,
     check_command,
 )
 from fourrrr.robots.pymunk_parts import (
@@ -69,7 +71,9 @@ from fourrrr.robots.pymunk_parts import (
     PLATFORM_RADIUS_OF_GYRATION_MM,
     SPRING_DAMPING_RATIO,
     Joint,
+    SettleInfo,
     chain_angles,
+    describe_move,
     rod_moment,
 )
 
@@ -89,27 +93,13 @@ DIVERGENCE_CHECK_STEPS = 100  # look for a blown-up joint gap every this many st
 MAX_CLEARANCE_PASSES = 4  # settles per move while pins change side [-]
 
 
-@dataclass(frozen=True)
-class SettleInfo:
-    """How the last move settled.
-
-    steps: time steps taken (all clearance passes); passes: settles (1 unless pins changed side);
-    gap_mm: largest loop-closure gap over all joints [mm]; speed_mm_s: largest body linear speed
-    [mm/s]; angular_speed_rad_s: largest body angular speed [rad/s].
-    """
-
-    steps: int
-    passes: int
-    gap_mm: float
-    speed_mm_s: float
-    angular_speed_rad_s: float
-
-
 class PymunkRobot(SettledState):
-    """The 4RRR as a pymunk rigid-body model, following :class:`fourrrr.robots.analytic.Robot`.
+    """An n-RRR as a pymunk rigid-body model, following :class:`fourrrr.robots.analytic.Robot`.
 
-    geometry: the true geometry. nongeometric: non-geometric errors (``None`` or ``False``:
-    none). seed: servo-noise stream. stiffness: servo stiffness k [kg·mm²/s²/rad].
+    geometry: the true geometry (its ``robot``: chains, working modes, relative stiffnesses k_n).
+    nongeometric: non-geometric errors (``None`` or ``False``: none; transmission harmonics one row
+    per chain). seed: servo-noise stream. stiffness: servo stiffness of relative stiffness 1
+    [kg·mm²/s²/rad]; chain n's servo spring has ``stiffness * k_n``.
     After each move ``last_settle`` (:class:`SettleInfo`) says how it settled. A failed move
     leaves the robot exactly as before it (module doc).
     """
@@ -128,10 +118,13 @@ class PymunkRobot(SettledState):
             nongeometric = NonGeometric.off()
         if not isinstance(nongeometric, NonGeometric):
             raise TypeError(f"nongeometric: expected a NonGeometric, None or False, got {nongeometric!r}")
+        nongeometric.check_chains(geometry.n_chains)
         self.nongeometric = nongeometric
         self.stiffness = float(stiffness)
         if not (math.isfinite(self.stiffness) and self.stiffness > 0):
             raise InputError(f"stiffness must be a positive finite value, got {stiffness!r}")
+        self._stiffness_n = chain_stiffness(geometry, self.stiffness)  # per chain (n,) [kg·mm²/s²/rad]
+        self._k = [float(k) for k in self._stiffness_n]
         self.reseed(seed)
 
     # --- world construction --------------------------------------------------------------
@@ -139,7 +132,7 @@ class PymunkRobot(SettledState):
         """Restart the noise stream and build a fresh world, assembled at home (pins centred)."""
         self._rng = np.random.default_rng(seed)
         self._rng_start = self._rng.bit_generator.state  # where a replay restarts the stream
-        self._history = array("d")  # the commands carried out since, 4 per move, for a replay [rad]
+        self._history = array("d")  # the commands carried out since, n per move, for a replay [rad]
         self._build_world()
         self.last_settle: SettleInfo | None = None
         self._needs_rebuild = False  # True while the world may hold a failed move
@@ -147,9 +140,19 @@ class PymunkRobot(SettledState):
     def _build_world(self) -> None:
         """A fresh world assembled at home (pins centred); the noise stream is not touched."""
         g = self.geometry
+        nc = g.n_chains
+        mode = g.mode
         self._chains = [
-            (float(g.base[n, 0]), float(g.base[n, 1]), float(g.L1[n]), float(g.L2[n]), float(g.L3[n]), float(g.beta[n]))
-            for n in range(N_CHAINS)
+            (
+                float(g.base[n, 0]),
+                float(g.base[n, 1]),
+                float(g.L1[n]),
+                float(g.L2[n]),
+                float(g.L3[n]),
+                float(g.beta[n]),
+                float(mode[n]),
+            )
+            for n in range(nc)
         ]
         home = np.zeros(3)
         self._space = pymunk.Space()
@@ -162,13 +165,13 @@ class PymunkRobot(SettledState):
         self._bodies: list[pymunk.Body] = []
         base = self.add_base()
         self._platform = self.add_platform(home)
-        for n in range(N_CHAINS):
+        for n in range(nc):
             alpha, theta, _, _ = chain_angles(self._chains[n], 0.0, 0.0, 0.0)
             self.add_chain(base, n, alpha, theta)
-        self._side = np.zeros(N_CHAINS)  # pin side per follower link: +1 tension, -1 compression, 0 centred
+        self._side = np.zeros(nc)  # pin side per follower link: +1 tension, -1 compression, 0 centred
         self._rest = np.array([d.angle for d in self._drivers])
         self._pose = home
-        self._torque = np.zeros(N_CHAINS)
+        self._torque = np.zeros(nc)
 
     def _rebuild(self) -> None:
         """Put the world back to where the last good move left it: a fresh world, the noise stream
@@ -176,7 +179,7 @@ class PymunkRobot(SettledState):
         self._needs_rebuild = True  # until the replay is complete (it may be interrupted too)
         self._rng.bit_generator.state = self._rng_start
         self._build_world()
-        for a in np.array(self._history, dtype=np.float64).reshape(-1, N_CHAINS):
+        for a in np.array(self._history, dtype=np.float64).reshape(-1, self.geometry.n_chains):
             self._settle_at(a, self._rest_for(a))  # last_settle is move()'s: the failed move did not set it
         self._needs_rebuild = False
 
@@ -209,7 +212,8 @@ class PymunkRobot(SettledState):
 
     def add_chain(self, base: pymunk.Body, n: int, alpha: float, theta: float) -> None:
         """Chain n (0-based): driving link at angle alpha, follower at theta [rad], servo, joints O, B, C."""
-        ox, oy, l1, l2, l3, beta = self._chains[n]
+        ox, oy, l1, l2, l3, beta, _ = self._chains[n]
+        k = self._k[n]
         drive = pymunk.Body(DRIVING_LINK_MASS_KG, rod_moment(DRIVING_LINK_MASS_KG, l1))
         drive.center_of_gravity = (l1 / 2, 0.0)
         drive.angle = alpha
@@ -226,16 +230,16 @@ class PymunkRobot(SettledState):
         self._add_joint(f"B{n + 1}", drive, (l1, 0.0), follow, (0.0, 0.0))
         self._add_joint(f"C{n + 1}", follow, (l2, 0.0), self._platform, (l3 * math.cos(beta), l3 * math.sin(beta)))
         i_o = rod_moment(DRIVING_LINK_MASS_KG, l1) + DRIVING_LINK_MASS_KG * (l1 / 2) ** 2  # about O_n
-        damping = SPRING_DAMPING_RATIO * 2.0 * math.sqrt(self.stiffness * i_o)
+        damping = SPRING_DAMPING_RATIO * 2.0 * math.sqrt(k * i_o)
         # pymunk's rotary spring drives angle(a) - angle(b) to rest_angle: a = link, b = base.
-        spring = pymunk.DampedRotarySpring(drive, base, alpha, self.stiffness, damping)
+        spring = pymunk.DampedRotarySpring(drive, base, alpha, k, damping)
         self._space.add(spring)
         self._springs.append(spring)
 
     def _place_pins(self, side: npt.NDArray[np.float64]) -> None:
         """Put the pins of B_n, C_n on their hole walls: follower anchors ±c along the link axis."""
         c = self.nongeometric.effective_clearance_mm
-        for n in range(N_CHAINS):
+        for n in range(self.geometry.n_chains):
             s = float(side[n]) * c
             self._joints[f"B{n + 1}"].set_anchor_b((-s, 0.0))
             self._joints[f"C{n + 1}"].set_anchor_a((self._chains[n][3] + s, 0.0))
@@ -295,19 +299,19 @@ class PymunkRobot(SettledState):
         what = f"non-finite state of {', '.join(bad)}" if bad else f"joint gap {self._max_gap():.3g} mm"
         raise SimulationError(
             f"simulation diverged after {steps} steps ({what}) on {move}: too large a servo turn for one move, or "
-            f"servo stiffness {self.stiffness:g} kg·mm²/s²/rad unstable with dt {DT_S:g} s (the integration "
+            f"servo stiffness up to {max(self._k):g} kg·mm²/s²/rad unstable with dt {DT_S:g} s (the integration "
             f"needs sqrt(k / I) dt below about 2)"
         )
 
     # --- Robot protocol ------------------------------------------------------------------
     def move(self, alpha_cmd: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Drive to encoder angles alpha_cmd (4,) [rad]; step until settled; return the pose (3,) [mm, mm, rad].
+        """Drive to encoder angles alpha_cmd (n,) [rad]; step until settled; return the pose (3,) [mm, mm, rad].
 
         Raises ValueError (bad command), :class:`fourrrr.robots.analytic.UnreachableMoveError` (a
         :class:`fourrrr.WorkspaceError`: out of reach, found before anything moves) or
         :class:`SimulationError` (no settle, divergence); each leaves the robot as before the call.
         """
-        a = check_command(alpha_cmd)
+        a = check_command(alpha_cmd, self.geometry.n_chains)
         self._world()
         rng_state = self._rng.bit_generator.state  # the noise draw comes first; a refused move gives it back
         try:
@@ -332,11 +336,11 @@ class PymunkRobot(SettledState):
         return self._pose.copy()
 
     def _rest_for(self, a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """True rest angles of the springs for command a (4,) [rad]: draws servo noise."""
+        """True rest angles of the springs for command a (n,) [rad]: draws servo noise."""
         return self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng)  # the same draws as AnalyticRobot.move
 
     def _settle_at(self, a: npt.NDArray[np.float64], rest: npt.NDArray[np.float64]) -> SettleInfo:
-        """Set the springs' rest angles from ``rest`` (4,) [rad] (command ``a``), settle, keep pose and torques."""
+        """Set the springs' rest angles from ``rest`` (n,) [rad] (command ``a``), settle, keep pose and torques."""
         g = self.geometry
         link = np.array([d.angle for d in self._drivers])
         rest = link + (rest - link + np.pi) % (2 * np.pi) - np.pi  # the servo turns the short way
@@ -346,11 +350,11 @@ class PymunkRobot(SettledState):
         clearance = self.nongeometric.effective_clearance_mm
         total = passes = 0
         while True:
-            steps, gap, speed, ang = self._settle(MAX_SETTLE_STEPS, lambda: _describe_move(a, rest - link))
+            steps, gap, speed, ang = self._settle(MAX_SETTLE_STEPS, lambda: describe_move(a, rest - link))
             total += steps
             passes += 1
             alpha = np.array([d.angle for d in self._drivers])
-            torque = self.stiffness * (rest - alpha)
+            torque = self._stiffness_n * (rest - alpha)
             if clearance == 0.0 or passes >= MAX_CLEARANCE_PASSES:
                 break
             theta = np.array([f.angle for f in self._followers])
@@ -373,36 +377,28 @@ class PymunkRobot(SettledState):
 
     @property
     def servo_torques_Nm(self) -> npt.NDArray[np.float64]:
-        """Servo spring torques k (rest - alpha) after the last move, shape (4,) [N·m]."""
+        """Servo spring torques k_n (rest - alpha) after the last move, shape (n,) [N·m]."""
         self._world()
         return super().servo_torques_Nm
 
     @property
     def rest_angles(self) -> npt.NDArray[np.float64]:
-        """Rest angles of the servo springs in the last move (4,) [rad]."""
+        """Rest angles of the servo springs in the last move (n,) [rad]."""
         self._world()
         return self._rest.copy()
 
     @property
     def pin_sides(self) -> npt.NDArray[np.float64]:
-        """Pin side per follower link (4,): +1 tension, -1 compression, 0 centred (clearance only)."""
+        """Pin side per follower link (n,): +1 tension, -1 compression, 0 centred (clearance only)."""
         self._world()
         return self._side.copy()
 
     def link_angles(self) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """Body angles (alpha, theta) of the driving and follower links now, each (4,) [rad]."""
+        """Body angles (alpha, theta) of the driving and follower links now, each (n,) [rad]."""
         self._world()
         return np.array([d.angle for d in self._drivers]), np.array([f.angle for f in self._followers])
 
     def joint_gaps_mm(self) -> dict[str, float]:
-        """Loop-closure gap of every joint now [mm], by joint name (O1, B1, C1, ..., C4)."""
+        """Loop-closure gap of every joint now [mm], by joint name (O1, B1, C1, ..., Cn)."""
         self._world()
         return {name: j.gap() for name, j in self._joints.items()}
-
-
-def _describe_move(a: npt.NDArray[np.float64], turn: npt.NDArray[np.float64]) -> str:
-    """The move, for a SimulationError: the command (4,) and the largest servo turn (4,) [rad]."""
-    return (
-        f"the move to alpha_cmd ({', '.join(f'{v:.6g}' for v in a)}) rad, servo turn up to "
-        f"{float(np.max(np.abs(turn))):.3g} rad"
-    )
