@@ -1,6 +1,8 @@
 """Calibration benchmark: `fourrrr calibrate` on the paper's 48 poses (target ≤ 1 s), batched
 compensation (target ≥ 100,000 target poses/s), and identification at 10^4 and 10^6 poses
-(memory and time linear in the poses: the economy SVD of the (3n, 28) stacked matrix).
+(memory and time linear in the poses: the economy SVD of the (3m, 7n) stacked matrix); the same
+figures for the shipped 3RRR (``3rrr-120``, 21 parameters; keys prefixed ``3rrr_``), its large
+identification at the smallest size only.
 
 Run: python benchmarks/bench_calibration.py [--json PATH] [--rows 10000 1000000]
 
@@ -30,8 +32,12 @@ import numpy as np
 
 from fourrrr.calibration.outliers import POSE_SIGMA
 from fourrrr.compensation import calibrate
-from fourrrr.measure import CALIBRATION_PLAN, PLAN_HALF_WIDTH_MM, LaserTracker, run_campaign, write_csv
+from fourrrr.measure import LaserTracker, plan, run_campaign, write_csv
+from fourrrr.model.description import PAPER_ROBOT, load_robot
+from fourrrr.model.geometry import Geometry
 from fourrrr.robots.presets import PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM, make_robot
+
+ROBOTS = {PAPER_ROBOT: "", "3rrr-120": "3rrr_"}  # robot -> prefix of its figures' keys
 
 
 def best_of(fn, repeat: int = 3) -> float:
@@ -43,16 +49,19 @@ def best_of(fn, repeat: int = 3) -> float:
     return min(times)
 
 
-def synthetic_rows(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """n noisy measured poses of a drawn robot: targets (n, 3), commands (n, 4), measured (n, 3) [mm, rad]."""
+def synthetic_rows(n: int, seed: int = 0, robot: str = PAPER_ROBOT) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """n noisy measured poses of a drawn robot of the description ``robot``: targets (n, 3), commands
+    (n, chains), measured (n, 3) [mm, rad]."""
     from fourrrr.model import forward, inverse
-    from fourrrr.model.geometry import Geometry, random_errors
+    from fourrrr.model.geometry import random_errors
 
+    desc = load_robot(robot)
     rng = np.random.default_rng(seed)
-    half = PLAN_HALF_WIDTH_MM  # synthetic targets over the calibration plan's square
+    half = desc.workspace.calibration_half_width_mm  # synthetic targets over the calibration plan's square
     targets = np.column_stack([rng.uniform(-half, half, n), rng.uniform(-half, half, n), np.zeros(n)])
-    true = Geometry.from_errors(random_errors(rng, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM))  # of the paper's kind
-    alpha = inverse(Geometry.nominal(), targets)
+    # of the paper's kind
+    true = Geometry.from_errors(random_errors(rng, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM, desc.n_chains), desc)
+    alpha = inverse(Geometry.nominal(desc), targets)
     measured = forward(true, alpha) + rng.standard_normal((n, 3)) * POSE_SIGMA
     return targets, alpha, measured
 
@@ -85,13 +94,13 @@ def _peak_mb() -> float:
     return hwm if hwm is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
 
 
-def child(data: str, what: str) -> None:
-    """In a fresh process: load the rows, run one stage, print its figures as JSON."""
+def child(data: str, what: str, robot: str) -> None:
+    """In a fresh process: load the rows of ``robot``, run one stage, print its figures as JSON."""
     from fourrrr.calibration import identify, stacked_jacobian
     from fourrrr.determinism import single_threaded
     from fourrrr.measure import parameter_scale, row_weights
-    from fourrrr.model.geometry import Geometry
 
+    nominal = Geometry.nominal(load_robot(robot))
     z = np.load(data)
     t, a, m = z["targets"], z["alpha"], z["measured"]
     _reset_peak()
@@ -99,15 +108,17 @@ def child(data: str, what: str) -> None:
     tracemalloc.start()  # numpy reports its arrays to tracemalloc: the stage's own peak, below the imports' RSS
     tic = time.perf_counter()
     if what == "identify":
-        ident = identify(t, a, m, "ours")
+        ident = identify(t, a, m, "ours", nominal=nominal)
         out["iterations"] = ident.iterations
     elif what == "svd":
         w = row_weights(t.shape[0])
-        mat = stacked_jacobian(Geometry.nominal(), m, weighted=True) * w[:, None] / parameter_scale()[None, :]
+        scale = parameter_scale(nominal.n_chains)
+        mat = stacked_jacobian(nominal, m, weighted=True) * w[:, None] / scale[None, :]
         tic = time.perf_counter()
         single_threaded(lambda: np.linalg.svd(mat, full_matrices=False))()
     else:
-        _, ident = calibrate(t, a, m, what)
+        _, ident = calibrate(t, a, m, what, nominal)
+        assert ident.screen is not None  # calibrate always screens
         out["dropped_rows"] = len(ident.screen.dropped)
     out["wall_s"] = time.perf_counter() - tic
     out["traced_peak_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
@@ -115,21 +126,25 @@ def child(data: str, what: str) -> None:
     print(json.dumps(out))
 
 
-def large(rows: list[int]) -> dict[str, float]:
+def large(rows: list[int], robot: str = PAPER_ROBOT) -> dict[str, float]:
     results: dict[str, float] = {}
+    prefix = ROBOTS[robot]
     with tempfile.TemporaryDirectory() as tmp:
         for n in rows:
             data = Path(tmp) / f"rows{n}.npz"
-            t, a, m = synthetic_rows(n)
+            t, a, m = synthetic_rows(n, robot=robot)
             np.savez(data, targets=t, alpha=a, measured=m)
             del t, a, m
             stages = ["identify", "svd"] + (["geometric"] if n == min(rows) else [])
             for what in stages:
                 proc = subprocess.run(
-                    [sys.executable, __file__, "--child", str(data), what], check=True, capture_output=True, text=True
+                    [sys.executable, __file__, "--child", str(data), what, robot],
+                    check=True,
+                    capture_output=True,
+                    text=True,
                 )
                 r = json.loads(proc.stdout.strip().splitlines()[-1])
-                key = f"{'calibrate_geometric' if what == 'geometric' else what}_{n}_poses"
+                key = f"{prefix}{'calibrate_geometric' if what == 'geometric' else what}_{n}_poses"
                 results[f"{key}_s"] = r["wall_s"]
                 results[f"{key}_peak_rss_mb"] = r["peak_rss_mb"]
                 results[f"{key}_rss_after_load_mb"] = r["rss_after_load_mb"]
@@ -137,7 +152,37 @@ def large(rows: list[int]) -> dict[str, float]:
                 if "iterations" in r:
                     results[f"{key}_iterations"] = r["iterations"]
             # what the full SVD's u alone would have asked for (before the economy SVD) [GiB]
-            results[f"full_svd_u_{n}_poses_gib"] = (3 * n) ** 2 * 8 / 2**30
+            results[f"{prefix}full_svd_u_{n}_poses_gib"] = (3 * n) ** 2 * 8 / 2**30
+    return results
+
+
+def small(robot: str, n_targets: int) -> dict[str, float]:
+    """The 48-pose figures of ``robot``: calibrate per method, the CLI, batched compensation."""
+    prefix, desc = ROBOTS[robot], load_robot(robot)
+    nominal = Geometry.nominal(desc)
+    sim = make_robot("paper", seed=0, robot=desc)
+    m = run_campaign(sim, LaserTracker(seed=1), plan("paper48", robot=desc), progress=False)
+    results: dict[str, float] = {}
+    for method in ("paper", "geometric", "geometric+idw"):
+        results[f"{prefix}identify_{method}_s"] = best_of(
+            lambda method=method: calibrate(m.targets, m.alpha_cmd, m.measured_poses, method, nominal)
+        )
+    with tempfile.TemporaryDirectory() as tmp:
+        csv = Path(tmp) / "data.csv"
+        write_csv(csv, m)
+        cmd = [sys.executable, "-m", "fourrrr.cli", "calibrate", str(csv), "-o", str(Path(tmp) / "m.json")]
+        cmd += [] if robot == PAPER_ROBOT else ["--robot", robot]
+        results[f"{prefix}cli_calibrate_wall_s"] = best_of(lambda: subprocess.run(cmd, check=True, capture_output=True))
+    rng = np.random.default_rng(0)
+    half = desc.workspace.calibration_half_width_mm
+    targets = np.column_stack(
+        [rng.uniform(-half, half, n_targets), rng.uniform(-half, half, n_targets), np.zeros(n_targets)]
+    )
+    for method in ("geometric", "geometric+idw"):
+        comp, _ = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method, nominal)
+        results[f"{prefix}compensate_{method}_poses_per_s"] = n_targets / best_of(
+            lambda comp=comp: comp.command(targets)
+        )
     return results
 
 
@@ -152,31 +197,17 @@ def main() -> None:
         default=[10_000, 1_000_000],
         help="poses of the large identifications (default: 10^4 and 10^6; none: skip them)",
     )
-    ap.add_argument("--child", nargs=2, metavar=("DATA", "STAGE"), help=argparse.SUPPRESS)
+    ap.add_argument("--child", nargs=3, metavar=("DATA", "STAGE", "ROBOT"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         child(*args.child)
         return
-    m = run_campaign(make_robot("paper", seed=0), LaserTracker(seed=1), CALIBRATION_PLAN, progress=False)
     results: dict[str, float] = {}
-    for method in ("paper", "geometric", "geometric+idw"):
-        results[f"identify_{method}_s"] = best_of(
-            lambda method=method: calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
-        )
-    with tempfile.TemporaryDirectory() as tmp:
-        csv = Path(tmp) / "data.csv"
-        write_csv(csv, m)
-        cmd = [sys.executable, "-m", "fourrrr.cli", "calibrate", str(csv), "-o", str(Path(tmp) / "m.json")]
-        results["cli_calibrate_wall_s"] = best_of(lambda: subprocess.run(cmd, check=True, capture_output=True))
-    rng = np.random.default_rng(0)
-    targets = np.column_stack(
-        [rng.uniform(-60, 60, args.n_targets), rng.uniform(-60, 60, args.n_targets), np.zeros(args.n_targets)]
-    )
-    for method in ("geometric", "geometric+idw"):
-        comp, _ = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
-        results[f"compensate_{method}_poses_per_s"] = args.n_targets / best_of(lambda comp=comp: comp.command(targets))
+    for robot in ROBOTS:
+        results.update(small(robot, args.n_targets))
     if args.rows:
         results.update(large(sorted(args.rows)))
+        results.update(large([min(args.rows)], "3rrr-120"))
     print(f"{'figure':<48}{'value':>14}")
     for k, v in results.items():
         print(f"{k:<48}{v:>14.4g}")

@@ -9,6 +9,7 @@ from fourrrr.calibration import (
     CalibrationError,
     OutlierError,
     identify,
+    identify_screened,
     minimum_poses,
     outlier_threshold,
     outliers,
@@ -31,21 +32,24 @@ from fourrrr.measure import (
     varied_phi_plan,
 )
 from fourrrr.model import forward, inverse
-from fourrrr.model.geometry import N_PARAMS, PARAM_NAMES, Geometry, random_errors
+from fourrrr.model.geometry import Geometry, random_errors
 
+PAPER_ROBOT = Geometry.nominal()
+N_PARAMS, PARAM_NAMES = PAPER_ROBOT.n_params, PAPER_ROBOT.param_names
 PLANS = {"phi=0": CALIBRATION_PLAN, "varied-phi": varied_phi_plan()}
 
 
 def _projector(null_space_scaled: np.ndarray) -> np.ndarray:
     """Orthogonal projector onto the identifiable subspace, in scaled parameters."""
+    n_params = null_space_scaled.shape[1]
     if null_space_scaled.shape[0] == 0:
-        return np.eye(N_PARAMS)
+        return np.eye(n_params)
     q, _ = np.linalg.qr(null_space_scaled.T)
-    return np.eye(N_PARAMS) - q @ q.T
+    return np.eye(n_params) - q @ q.T
 
 
 def _planted(seed: int) -> np.ndarray:
-    return random_errors(np.random.default_rng(seed), np.radians(0.05), 0.05)
+    return random_errors(np.random.default_rng(seed), np.radians(0.05), 0.05, PAPER_ROBOT.n_chains)
 
 
 @pytest.mark.parametrize("plan_name", list(PLANS))
@@ -338,3 +342,212 @@ def test_a_failing_gesdd_falls_back_to_gesvd(paper_campaign, monkeypatch):
     got = identify(*_args(m), "ours")
     assert len(calls) > 3
     assert np.linalg.norm(got.errors - ref.errors) < 1e-9 * np.linalg.norm(ref.errors)
+
+
+# --- issue 14: identification of any n-RRR (7n parameters) ---------------------------------------
+
+ROBOTS = ("3rrr-120", "4rrr-asym")
+ROBOT_PLANS = {"phi=0": "paper48", "varied-phi": "varied-phi"}
+
+
+def _robot(name):
+    from fourrrr.model.description import shipped_robot
+
+    desc = shipped_robot(name)
+    return desc, Geometry.nominal(desc)
+
+
+def _merge_directions(desc) -> np.ndarray:
+    """The 2n parameter directions that a plan at phi = 0 cannot see (SPEC §8), (2n, 7n) [rad, mm]:
+    at a fixed orientation, moving C_n in the platform (dL3_n radially, dbeta_n tangentially, r_n dbeta_n
+    mm) moves it in the base frame by a fixed vector; shifting O_n (dXO_n, dYO_n) by the same vector
+    leaves the chain as it was."""
+    from fourrrr.model.geometry import I_DBETA, I_DL3, I_DXO, I_DYO, PARAMS_PER_CHAIN
+
+    out = np.zeros((2 * desc.n_chains, desc.n_params))
+    for c, (b, r) in enumerate(zip(desc.angle, desc.radius, strict=True)):
+        o = c * PARAMS_PER_CHAIN
+        out[2 * c, [o + I_DL3, o + I_DXO, o + I_DYO]] = 1.0, np.cos(b), np.sin(b)
+        out[2 * c + 1, [o + I_DBETA, o + I_DXO, o + I_DYO]] = 1.0, -r * np.sin(b), r * np.cos(b)
+    return out
+
+
+@pytest.mark.parametrize("name", ["paper-4rrr", *ROBOTS])
+def test_rank_5n_at_one_orientation_7n_with_phi_varied_per_robot(name):
+    """Measured on each robot's 48-pose plans, for both identifications: rank 5n at phi = 0, the 2n
+    missing directions exactly each chain's dbeta, dL3 merged with its dXO, dYO; 7n with phi varied."""
+    desc, nominal = _robot(name)
+    n = desc.n_chains
+    flat, varied = plan("paper48", robot=desc), plan("varied-phi", robot=desc)
+    merge = _merge_directions(desc)
+    for weighted in (False, True):
+        a = stacked_jacobian(nominal, flat, weighted)
+        assert np.abs(a @ merge.T).max() < 1e-12 * np.abs(a).max()  # unseen at phi = 0 ...
+        a_v = stacked_jacobian(nominal, varied, weighted)
+        assert np.abs(a_v @ merge.T).max() > 1e-3 * np.abs(a_v).max()  # ... seen with phi varied
+    for method in calibration.METHODS:
+        idf = calibration.plan_identifiability(flat, desc, method)
+        assert idf.rank == 5 * n and idf.null_space.shape == (2 * n, 7 * n) and idf.names == nominal.param_names
+        # its null space is the span of the merge directions: stacking them adds no dimension
+        assert np.linalg.matrix_rank(np.vstack([idf.null_space, merge]), tol=1e-6) == 2 * n
+        assert calibration.plan_identifiability(varied, desc, method).rank == 7 * n
+    assert calibration.identifiable_parameters(flat, desc) == 5 * n == minimum_poses(flat, robot=desc)
+    assert calibration.identifiable_parameters(varied, nominal) == 7 * n == minimum_poses(varied, robot=nominal)
+
+
+def _identify_robot(name, plan_name, d, tracker):
+    """A campaign of the noise-free analytic robot (errors d, no non-geometric errors) on the named plan,
+    measured by ``tracker``, identified by method "ours". Returns (identification, projector onto the
+    plan's identifiable subspace in scaled parameters, scale)."""
+    from fourrrr.model.nongeometric import NonGeometric
+    from fourrrr.robots.analytic import AnalyticRobot
+
+    desc, nominal = _robot(name)
+    targets = plan(plan_name, robot=desc)
+    robot = AnalyticRobot(Geometry.from_errors(d, desc), NonGeometric.off(), seed=0)
+    m = run_campaign(robot, tracker, targets, progress=False)
+    assert m.alpha_cmd.shape == (48, desc.n_chains)
+    ident = identify(m.targets, m.alpha_cmd, m.measured_poses, "ours", nominal=nominal)
+    a = design_blocks(targets, nominal).reshape(-1, desc.n_params)
+    _, s, vt = np.linalg.svd(a)
+    return ident, _projector(vt[int(np.sum(s > 1e-9 * s[0])) :]), parameter_scale(desc.n_chains)
+
+
+def _planted_of(name, seed):
+    return random_errors(np.random.default_rng(seed), np.radians(0.05), 0.05, _robot(name)[0].n_chains)
+
+
+@pytest.mark.parametrize("plan_name", list(ROBOT_PLANS.values()))
+@pytest.mark.parametrize("name", ROBOTS)
+def test_ours_recovers_planted_errors_of_any_robot_noise_free(name, plan_name):
+    """Noise-free: with phi varied every planted parameter comes back to 1e-9 relative (measured
+    ~1e-10); at phi = 0 the part of a planted vector in the identifiable subspace comes back to 1e-5
+    relative (measured <= 1.5e-6: the 2n merged directions are seen only through the settled phi,
+    s ~ 1e-6 s_max, and the rank cut drops them, so the truncated solve's subspace is the nominal
+    design's to that much)."""
+    for seed in (0, 1):
+        planted = _planted_of(name, seed)
+        ident, proj, scale = _identify_robot(name, plan_name, planted, LaserTracker.ideal())
+        n = ident.geometry.n_chains
+        if plan_name == "varied-phi":
+            assert ident.identifiability.rank == 7 * n
+            assert np.linalg.norm((ident.errors - planted) * scale) <= 1e-9 * np.linalg.norm(planted * scale)
+        else:
+            assert ident.identifiability.rank == 5 * n
+            d = (proj @ (planted * scale)) / scale  # its identifiable part only
+            ident, proj, scale = _identify_robot(name, plan_name, d, LaserTracker.ideal())
+            assert np.linalg.norm(proj @ ((ident.errors - d) * scale)) <= 1e-5 * np.linalg.norm(proj @ (d * scale))
+        assert ident.residual_rms.max() < 1e-9
+        assert ident.geometry.robot == _robot(name)[0]
+
+
+@pytest.mark.parametrize("plan_name", list(ROBOT_PLANS.values()))
+@pytest.mark.parametrize("name", ROBOTS)
+def test_ours_recovers_planted_errors_of_any_robot_with_tracker_noise(name, plan_name):
+    """With the tracker's noise (SPEC §6) and the whole planted vector: on the identifiable subspace
+    the error is what the noise allows. Each component within 5 of the identification's own standard
+    deviations (measured: at most 3.0), and the error's squared Mahalanobis norm in the plan's
+    information matrix a chi-square of rank degrees of freedom, below its 1e-6 quantile (measured:
+    11-28 for ranks 15-28, as a chi-square's mean says). At phi = 0
+    the planted unidentifiable part leaks in through the settled phi, at most 0.03 σ (measured)."""
+    from scipy.stats import chi2
+
+    for seed in (0, 1):
+        planted = _planted_of(name, seed)
+        ident, proj, scale = _identify_robot(name, plan_name, planted, LaserTracker(seed=[seed, 14]))
+        idf = ident.identifiability
+        err = proj @ ((ident.errors - planted) * scale)  # scaled [mm]
+        assert np.all(np.abs(err / scale) <= 5 * idf.std + 1e-15), np.max(np.abs(err / scale) / idf.std)
+        # information of the plan's identifiable directions (noise-weighted, scaled): s_i² along v_i
+        a = design_blocks(plan(plan_name, robot=ident.geometry.robot), ident.geometry.nominal_of())
+        _, s, vt = np.linalg.svd(a.reshape(-1, ident.geometry.n_params))
+        r = idf.rank
+        mahalanobis2 = float(np.sum((s[:r] * (vt[:r] @ err)) ** 2))
+        assert mahalanobis2 < chi2.isf(1e-6, r), (mahalanobis2, r)
+
+
+@pytest.mark.parametrize("plan_name", list(ROBOT_PLANS.values()))
+@pytest.mark.parametrize("name", ROBOTS)
+def test_paper_method_recovers_planted_errors_of_its_linear_model_any_robot(name, plan_name):
+    """The paper's unweighted one-step solve on any robot: exact for data of its own model δX = Je δd."""
+    desc, nominal = _robot(name)
+    targets = plan(plan_name, robot=desc)
+    alpha = inverse(nominal, targets)
+    d = _planted_of(name, 7)
+    measured = targets + (stacked_jacobian(nominal, targets, weighted=False) @ d).reshape(-1, 3)
+    ident = identify(targets, alpha, measured, "paper", nominal=nominal)
+    assert ident.identifiability.rank == (5 if plan_name == "paper48" else 7) * desc.n_chains
+    proj = _projector(ident.identifiability.null_space)
+    assert np.linalg.norm(proj @ (ident.errors - d)) <= 1e-6 * np.linalg.norm(proj @ d)
+
+
+def test_report_of_a_3rrr_names_its_21_parameters():
+    desc, nominal = _robot("3rrr-120")
+    targets = plan("paper48", robot=desc)
+    alpha = inverse(nominal, targets)
+    measured = forward(Geometry.from_errors(_planted_of("3rrr-120", 3), desc), alpha)
+    text = identify(targets, alpha, measured, "ours", nominal=nominal).report()
+    assert "rank 15 of 21" in text and "unidentifiable combinations (6)" in text
+    assert all(name in text for name in nominal.param_names) and "_4" not in text
+
+
+def test_commands_of_another_robot_are_refused_naming_the_columns():
+    desc, nominal = _robot("3rrr-120")
+    targets = plan("paper48", robot=desc)
+    alpha4 = inverse(Geometry.nominal(), targets)  # the paper's 4RRR's commands
+    with pytest.raises(ValueError, match=r"alpha_cmd: expected shape \(m, 3\).*'3rrr-120'.*alpha3"):
+        identify(targets, alpha4, targets, "ours", nominal=nominal)
+    with pytest.raises(ValueError, match=r"expected shape \(m, 3\)"):
+        screen_outliers(targets, alpha4, targets, nominal=nominal)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_too_few_poses_of_another_robot(name):
+    desc, nominal = _robot(name)
+    n = desc.n_chains
+    flat = plan("paper48", robot=desc)
+    alpha = inverse(nominal, flat)
+    with pytest.raises(CalibrationError, match=rf"{5 * n - 1} poses, fewer than the {5 * n} identifiable"):
+        calibration.check_pose_count(flat[: 5 * n - 1], "geometric", desc)
+    calibration.check_pose_count(flat[: 5 * n], "geometric", desc)
+    with pytest.raises(CalibrationError, match=rf"fewer than the {5 * n} identifiable"):
+        screen_outliers(flat[: 5 * n - 1], alpha[: 5 * n - 1], flat[: 5 * n - 1], nominal=nominal)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_outlier_test_of_another_robot(name):
+    """A clean campaign of the robot's 'paper' preset (its drawn errors, transmission errors of the
+    paper's size) passes the outlier test; a 1 mm error of one tracker coordinate is named."""
+    from fourrrr.robots.presets import make_robot
+
+    desc, nominal = _robot(name)
+    robot = make_robot("paper", backend="analytic", seed=0, robot=desc)
+    m = run_campaign(robot, LaserTracker(seed=[0, 1]), plan("paper48", robot=desc), progress=False)
+    sc = screen_outliers(*_args(m), nominal=nominal, points=(m.m1, m.m2))
+    assert sc.dropped == ()
+    bad = _with_outlier(m, 20, "m1x", 1.0)
+    with pytest.raises(OutlierError, match=r"row 21 \("):
+        identify_screened(*_args(bad), "ours", nominal, points=(bad.m1, bad.m2))
+
+
+def test_reidentify_any_robot_recovers_a_linear_joint_error():
+    """The joint re-identification of a 3RRR: a planted per-chain joint error on the Fourier basis
+    (3 chains × width coefficients) is fitted with the geometry, to far below the noise."""
+    from fourrrr.calibration import EPS_SCALE_RAD, reidentify
+
+    class Basis:
+        width = 4
+
+        def __call__(self, a):
+            return np.stack([np.sin(a), np.cos(a), np.sin(2 * a), np.cos(2 * a)], axis=-1)
+
+    desc, nominal = _robot("3rrr-120")
+    targets = plan("varied-phi", robot=desc)
+    alpha = inverse(nominal, targets)
+    g = Geometry.from_errors(_planted_of("3rrr-120", 4), desc)
+    coef = np.random.default_rng(4).normal(0, 0.3, (3, 4))  # [EPS_SCALE_RAD]: ~0.3 mrad
+    eps = EPS_SCALE_RAD * np.einsum("ncf,cf->nc", Basis()(alpha + g.dalpha[None, :]), coef)
+    measured = forward(g, alpha + eps)
+    reid = reidentify(nominal, alpha, measured, Basis(), iterations=20)
+    assert reid.coef.shape == (3, 4) and reid.geometry.robot == desc
+    assert reid.fit_rms < 0.05  # noise-weighted: 5 % of the tracker noise

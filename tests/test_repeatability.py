@@ -76,7 +76,7 @@ def test_cycle_order_p6_to_p1():
 def test_zero_noise_gives_zero_rp():
     # Planted geometric errors plus the deterministic non-geometric ones (encoder,
     # transmission): no scatter at all, so every attained position repeats exactly.
-    d = random_errors(np.random.default_rng(1), math.radians(0.05), 0.05)
+    d = random_errors(np.random.default_rng(1), math.radians(0.05), 0.05, 4)
     ng = NonGeometric(transmission_amp_rad=np.full((4, 1), 1e-5), transmission_phase_rad=np.zeros((4, 1))).only(
         "encoder", "transmission"
     )
@@ -152,3 +152,30 @@ def test_cli_repeatability(capsys):
     for name, (l_bar, three_s) in PAPER_TABLE_III.items():
         row = next(line for line in out.splitlines() if line.startswith(name + " "))
         assert f"{l_bar:.4f} ± {three_s:.4f}" in row
+
+
+# --- issue 14: any n-RRR ------------------------------------------------------------------------
+
+
+def test_iso_points_scale_with_the_robots_calibration_square():
+    from fourrrr.evaluation.repeatability import iso_points
+    from fourrrr.model.description import RobotDescription, Workspace, shipped_robot
+
+    assert np.array_equal(iso_points(), ISO_POINTS) and np.array_equal(iso_points("paper-4rrr"), ISO_POINTS)
+    assert np.array_equal(iso_points("3rrr-120"), ISO_POINTS)  # the same 60 mm calibration square
+    r = shipped_robot("3rrr-120")
+    small = RobotDescription(r.name, r.chains, Workspace(40.0, 30.0, 5.0))
+    np.testing.assert_array_equal(iso_points(small), ISO_POINTS * 0.5)  # 0.5 mm apart
+
+
+def test_iso9283_on_a_3rrr():
+    """The 3RRR's commands have 3 columns; a robot without scatter repeats exactly, off target by
+    its geometric errors."""
+    from fourrrr.model.description import shipped_robot
+
+    desc = shipped_robot("3rrr-120")
+    d = random_errors(np.random.default_rng(2), math.radians(0.05), 0.05, desc.n_chains)
+    robot = AnalyticRobot(Geometry.from_errors(d, desc), NonGeometric.off(), seed=0)
+    res = iso9283(robot, LaserTracker.ideal(), cycles=3, progress=False)
+    assert res.attained_mm.shape == (6, 3, 2) and np.max(res.three_s_mm) <= 1e-12
+    assert np.max(np.abs(res.mean_error_mm)) > 1e-3

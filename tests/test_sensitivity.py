@@ -7,7 +7,7 @@ import pytest
 
 from fourrrr.calibration.sensitivity import figures, gesi, plot_gesi, workspace_grid
 from fourrrr.cli import main
-from fourrrr.model.geometry import CHAIN_PARAMS, PARAM_NAMES, Geometry
+from fourrrr.model.geometry import CHAIN_PARAMS, Geometry
 
 
 @pytest.fixture(scope="module")
@@ -22,7 +22,7 @@ def fig5():
 
 def test_shape_names_and_normalisation(fig6):
     assert fig6.values.shape == (3, 28)
-    assert fig6.names == PARAM_NAMES
+    assert fig6.names == Geometry.nominal().param_names
     assert np.all(fig6.values >= 0)
     np.testing.assert_allclose(fig6.values.sum(axis=1), 1.0, rtol=0, atol=1e-12)
 
@@ -129,3 +129,60 @@ def test_cli(tmp_path, capsys):
     for dof in ("x", "y", "phi"):
         assert any(line.startswith(dof + " ") for line in out.splitlines())
     assert (tmp_path / "gesi_fig5.png").exists() and (tmp_path / "gesi_fig6.png").exists()
+
+
+# --- issue 14: the GESI of any n-RRR ----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def rrr3():
+    from fourrrr.model.description import shipped_robot
+
+    g = Geometry.nominal(shipped_robot("3rrr-120"))
+    return {deg: gesi(g, np.radians(deg), 0.01) for deg in (0.01, 0.05)}, g
+
+
+def test_3rrr_each_dalpha_dominates_as_in_the_paper(rrr3):
+    """The 3RRR as the paper's 4RRR: in every DOF the actuated-joint offsets dominate (measured at
+    Fig. 6: 0.65 of every DOF, dbeta next with 0.25), each dalpha_n is the largest source of its own
+    chain, the two largest sources are dalpha's, and magnifying the angle errors strengthens them."""
+    res, g = rrr3
+    fig5, fig6 = res[0.01], res[0.05]
+    assert fig6.values.shape == (3, 21) and fig6.names == g.param_names and fig6.n_chains == 3
+    np.testing.assert_allclose(fig6.values.sum(axis=1), 1.0, rtol=0, atol=1e-12)
+    for dof in range(3):
+        shares = fig6.kind_shares(dof)
+        assert fig6.dominant_kind(dof) == "dalpha" and fig5.dominant_kind(dof) == "dalpha"
+        assert shares["dalpha"] > 2 * max(v for k, v in shares.items() if k != "dalpha"), shares
+        assert all(name.startswith("dalpha") for name, _ in fig6.top_sources(dof, 2))
+        for res_ in (fig5, fig6):
+            per_chain = res_.by_chain_kind()[dof]  # (3 chains, 7 kinds)
+            assert np.all(np.argmax(per_chain, axis=1) == CHAIN_PARAMS.index("dalpha"))
+        assert fig6.dalpha_share(dof) > fig5.dalpha_share(dof) + 0.1
+
+
+def test_3rrr_orientation_shares_follow_its_120_degree_symmetry(rrr3):
+    """Rotating the 3RRR by 120° maps chain n onto chain n + 1: the sources a chain carries with it
+    (dalpha, dL1, dbeta, dL3, dL2; not dXO, dYO, fixed in the base frame) weigh alike in δφ, which the
+    rotation leaves unchanged. Only the square grid breaks the symmetry (measured: within 0.004)."""
+    fig6 = rrr3[0][0.05]
+    phi = fig6.by_chain_kind()[2]
+    carried = [CHAIN_PARAMS.index(k) for k in ("dalpha", "dL1", "dbeta", "dL3", "dL2")]
+    assert np.ptp(phi[:, carried], axis=0).max() < 0.01
+    assert np.ptp(fig6.chain_shares("phi")) < 0.01
+
+
+def test_3rrr_weighted_equals_paper_gesi(rrr3):
+    """n = 3: no redundancy, Je_W = Je = J1⁻¹J2 whatever the stiffnesses, so both GESIs agree."""
+    res, g = rrr3
+    w = gesi(g, np.radians(0.05), 0.01, weighted=True)
+    np.testing.assert_allclose(w.values, res[0.05].values, rtol=0, atol=1e-12)
+
+
+def test_figures_of_a_3rrr(tmp_path):
+    results = figures(tmp_path, n_grid=11, robot="3rrr-120")
+    assert results["fig6"].n_chains == 3 and "chains 1..3" in results["fig6"].table()
+    for name in ("gesi_fig5.png", "gesi_fig6.png"):
+        _check_png(tmp_path / name)
+    with pytest.raises(ValueError, match="robot"):
+        figures(tmp_path, Geometry.nominal(), n_grid=5, robot="3rrr-120")

@@ -1,4 +1,5 @@
-"""Model-based calibration: identification, the outlier test, re-identification, sensitivity (GESI)."""
+"""Model-based calibration of any planar n-RRR: identification, the outlier test, re-identification,
+sensitivity (GESI)."""
 
 from fourrrr.calibration.identification import (
     COMPENSATION_METHODS,
@@ -9,12 +10,16 @@ from fourrrr.calibration.identification import (
     PAPER,
     Identifiability,
     Identification,
+    RobotLike,
+    check_command_width,
     check_pose_count,
     identifiable_parameters,
     identify,
     minimum_poses,
+    plan_identifiability,
     predicted_errors,
     residual,
+    robot_of,
     stacked_jacobian,
 )
 from fourrrr.calibration.outliers import OutlierScreen, identify_screened, outlier_threshold, screen_outliers
@@ -38,6 +43,8 @@ __all__ = [
     "OutlierError",
     "OutlierScreen",
     "Reidentification",
+    "RobotLike",
+    "check_command_width",
     "check_pose_count",
     "figures",
     "gesi",
@@ -46,10 +53,12 @@ __all__ = [
     "identify_screened",
     "minimum_poses",
     "outlier_threshold",
+    "plan_identifiability",
     "plot_gesi",
     "predicted_errors",
     "reidentify",
     "residual",
+    "robot_of",
     "screen_outliers",
     "stacked_jacobian",
     "workspace_grid",

@@ -1,4 +1,4 @@
-"""Identification of the 28 geometric errors from measured poses (SPEC §8, Eq. 11).
+"""Identification of the 7n geometric errors of an n-chain robot from measured poses (SPEC §8, Eq. 11).
 
 Two methods:
 
@@ -13,8 +13,13 @@ Two methods:
 
 Both report the identifiability of the plan: rank, singular values, condition number, the
 unidentifiable parameter combinations and the parameter standard deviations from the noise.
-Beyond ``FULL_SVD_MAX_ROWS`` rows every SVD is the economy one of the (3n, 28) stacked matrix:
-memory and time linear in the number of poses n.
+Beyond ``FULL_SVD_MAX_ROWS`` rows every SVD is the economy one of the (3m, 7n) stacked matrix:
+memory and time linear in the number of poses m.
+
+The robot is that of the ``nominal`` geometry (default: the paper's 4RRR, 28 parameters).
+:func:`identifiable_parameters` says how many parameters a plan of a robot can identify: 7n with
+phi varied, 5n at one orientation (each chain's dbeta, dL3 merge with its dXO, dYO), computed
+from the robot's own stacked matrix.
 
 The outlier test that a calibration runs first is in :mod:`fourrrr.calibration.outliers`;
 :func:`minimum_poses` says how many poses a plan needs.
@@ -24,6 +29,7 @@ The residual ``residual(d, ...)`` is a pure function of the parameter vector.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
@@ -32,10 +38,12 @@ import numpy.typing as npt
 
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import CalibrationError, InputError
-from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, row_weights
+from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, plan, row_weights
 from fourrrr.model import WorkspaceError, forward
+from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.model.error_model import transfer_matrix
-from fourrrr.model.geometry import N_CHAINS, N_PARAMS, PARAM_NAMES, PARAM_UNITS, Geometry
+from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import alpha_columns
 
 if TYPE_CHECKING:
     from fourrrr.calibration.outliers import OutlierScreen
@@ -61,9 +69,10 @@ class Identifiability:
     """Identifiability of a plan: what the measurements can and cannot tell apart.
 
     singular_values: of the (weighted, scaled) stacked matrix, descending.
-    null_space: shape (28 - rank, 28), unit vectors in parameter units (rad, mm) of the
-    combinations the plan cannot see. std: shape (28,) standard deviation of each identified
-    parameter from the measurement noise [rad, mm], on the identifiable subspace.
+    null_space: shape (7n - rank, 7n), unit vectors in parameter units (rad, mm) of the
+    combinations the plan cannot see. std: shape (7n,) standard deviation of each identified
+    parameter from the measurement noise [rad, mm], on the identifiable subspace. names: the
+    7n parameter names of the robot (``Geometry.param_names``).
     """
 
     rank: int
@@ -71,13 +80,19 @@ class Identifiability:
     condition_number: float
     null_space: npt.NDArray[np.float64]
     std: npt.NDArray[np.float64]
+    names: tuple[str, ...]
+
+    @property
+    def n_params(self) -> int:
+        """The robot's 7n parameters."""
+        return len(self.names)
 
     def null_combinations(self, top: int = 3) -> list[str]:
         """Each unidentifiable direction as its largest components, e.g. ``+0.71·dbeta_1 -0.70·dXO_1``."""
         out = []
         for v in self.null_space:
             order = np.argsort(-np.abs(v))[:top]
-            terms = [f"{v[i]:+.2f}·{PARAM_NAMES[i]}" for i in order if abs(v[i]) > 0.05]
+            terms = [f"{v[i]:+.2f}·{self.names[i]}" for i in order if abs(v[i]) > 0.05]
             out.append(" ".join(terms))
         return out
 
@@ -86,7 +101,7 @@ class Identifiability:
 class Identification:
     """Result of an identification.
 
-    errors: the identified 28-vector [rad, mm]; geometry: the calibrated model.
+    errors: the identified 7n-vector [rad, mm]; geometry: the calibrated model (of the nominal's robot).
     residual_rms: RMS of the pose residuals after the fit, per DOF (3,) [mm, mm, rad].
     screen: the outlier test that ``identify_screened`` ran (None from ``identify``); the fit used
     only ``screen.kept`` rows.
@@ -104,20 +119,21 @@ class Identification:
     def report(self, targets: npt.NDArray[np.float64] | None = None) -> str:
         """Human-readable identification report (Table IV style plus identifiability).
 
-        targets: (n, 3) the rows given to ``calibrate`` [mm, mm, rad], to name dropped rows by pose.
+        targets: (m, 3) the rows given to ``calibrate`` [mm, mm, rad], to name dropped rows by pose.
         """
         idf = self.identifiability
         lines = [
             f"method: {self.method}   iterations: {self.iterations}",
-            f"rank {idf.rank} of {N_PARAMS}   condition number {idf.condition_number:.3g}",
+            f"rank {idf.rank} of {idf.n_params}   condition number {idf.condition_number:.3g}",
             "singular values: " + " ".join(f"{s:.3g}" for s in idf.singular_values),
             f"residual RMS: dx {self.residual_rms[0] * 1e3:.2f} µm, dy {self.residual_rms[1] * 1e3:.2f} µm, "
             f"dphi {np.degrees(self.residual_rms[2]):.5f}°",
             "",
             f"{'parameter':<10}{'identified':>14}{'std':>12}  unit",
         ]
-        for i, name in enumerate(PARAM_NAMES):
-            scale, unit = (1e3, "mrad") if PARAM_UNITS[i] == "rad" else (1e3, "µm")
+        units = self.geometry.param_units
+        for i, name in enumerate(idf.names):
+            scale, unit = (1e3, "mrad") if units[i] == "rad" else (1e3, "µm")
             std = idf.std[i] * scale
             std_s = f"{std:12.4f}" if np.isfinite(std) else f"{'-':>12}"
             lines.append(f"{name:<10}{self.errors[i] * scale:14.4f}{std_s}  {unit}")
@@ -140,17 +156,17 @@ class Identification:
 
 
 def stacked_jacobian(model: Geometry, poses: npt.NDArray[np.float64], weighted: bool) -> npt.NDArray[np.float64]:
-    """Je (or Je_W) of every pose stacked: shape (3 n, 28)."""
-    return transfer_matrix(model, poses, weighted=weighted).reshape(-1, N_PARAMS)
+    """Je (or Je_W, with the robot's stiffnesses) of every pose (m, 3) stacked: shape (3 m, 7n)."""
+    return transfer_matrix(model, poses, weighted=weighted).reshape(-1, model.n_params)
 
 
 def residual(
     d: npt.NDArray[np.float64], base: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64]
 ) -> npt.NDArray[np.float64]:
-    """Measured minus model-predicted poses for errors ``d``, stacked shape (3 n,) [mm, mm, rad].
+    """Measured minus model-predicted poses for errors ``d``, stacked shape (3 m,) [mm, mm, rad].
 
-    d: (28,) [rad, mm]; base: supplies the nominal dimensions; alpha_cmd: (n, 4) [rad]
-    commanded at each pose; measured: (n, 3) [mm, mm, rad].
+    d: (7n,) [rad, mm]; base: supplies the robot and its nominal dimensions; alpha_cmd: (m, n)
+    [rad] commanded at each pose; measured: (m, 3) [mm, mm, rad].
     """
     predicted = forward(base.with_errors(d), alpha_cmd, initial=measured)
     return (measured - predicted).reshape(-1)
@@ -158,7 +174,7 @@ def residual(
 
 @dataclass(frozen=True)
 class _Subspace:
-    """The identifiable part of a truncated SVD ``a ≈ u s vᵀ``: u (3n, r), s (r,), v (28, r)."""
+    """The identifiable part of a truncated SVD ``a ≈ u s vᵀ``: u (3m, r), s (r,), v (7n, r)."""
 
     u: npt.NDArray[np.float64]
     s: npt.NDArray[np.float64]
@@ -166,13 +182,13 @@ class _Subspace:
 
 
 def _svd(a: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], ...]:
-    """SVD of a stacked matrix (m, 28): u (m, k), s (k,), vt (28, 28), k = min(m, 28) beyond
+    """SVD of a stacked matrix (m, 7n): u (m, k), s (k,), vt (7n, 7n), k = min(m, 7n) beyond
     ``FULL_SVD_MAX_ROWS`` rows, where memory and time grow linearly with m."""
-    # The economy u is (m, 28), not (m, m): the full u of 5,040 poses alone is 15,120² doubles (1.8 GB),
+    # The economy u is (m, 7n), not (m, m): the full u of 5,040 poses alone is 15,120² doubles (1.8 GB),
     # of 10^6 poses 72 TB. Up to FULL_SVD_MAX_ROWS rows the full SVD is kept: its first 28 columns of u
     # differ from the economy ones in the last bit (LAPACK builds Q in another order), and every
     # calibration the project has published was computed with it. With fewer rows than parameters it
-    # is needed anyway, so that vt spans all 28 parameters (the null space is complete).
+    # is needed anyway, so that vt spans all 7n parameters (the null space is complete).
     return _lapack_svd(a, full=a.shape[0] <= FULL_SVD_MAX_ROWS or a.shape[0] < a.shape[1])
 
 
@@ -191,10 +207,10 @@ def _lapack_svd(a: npt.NDArray[np.float64], full: bool) -> tuple[npt.NDArray[np.
 
 
 def _identifiability(
-    a: npt.NDArray[np.float64], col_scale: npt.NDArray[np.float64], rtol: float
+    a: npt.NDArray[np.float64], col_scale: npt.NDArray[np.float64], rtol: float, names: tuple[str, ...]
 ) -> tuple[Identifiability, npt.NDArray[np.float64], _Subspace]:
-    """SVD of the (weighted, column-scaled) matrix ``a`` (3n, 28). Returns the report, its
-    pseudo-inverse (28, 3n) and the identifiable subspace."""
+    """SVD of the (weighted, column-scaled) matrix ``a`` (3m, 7n) of parameters ``names``. Returns
+    the report, its pseudo-inverse (7n, 3m) and the identifiable subspace."""
     u, s, vt = _svd(a)
     keep = s > rtol * s[0]
     rank = int(keep.sum())
@@ -205,7 +221,12 @@ def _identifiability(
     cov_scaled = (v_r / s_r**2) @ v_r.T
     std = np.sqrt(np.diag(cov_scaled)) / col_scale
     idf = Identifiability(
-        rank=rank, singular_values=s, condition_number=float(s_r[0] / s_r[-1]), null_space=null, std=std
+        rank=rank,
+        singular_values=s,
+        condition_number=float(s_r[0] / s_r[-1]),
+        null_space=null,
+        std=std,
+        names=names,
     )
     return idf, pinv, _Subspace(u_r, s_r, v_r)
 
@@ -226,8 +247,8 @@ def _fit_ours(
     """Gauss-Newton of method "ours" (see module doc); reports, does not raise, non-convergence."""
     n = measured.shape[0]
     w = row_weights(n)
-    scale = parameter_scale()
-    d = np.zeros(N_PARAMS)
+    scale = parameter_scale(base.n_chains)
+    d = np.zeros(base.n_params)
     history: list[float] = []
     idf = sub = None
     it = 0
@@ -247,7 +268,7 @@ def _fit_ours(
         r: npt.NDArray[np.float64] = (measured - predicted).reshape(-1)
         history.append(float(np.sqrt(np.mean((w * r) ** 2))))
         a = stacked_jacobian(model, predicted, weighted=True) * w[:, None] / scale[None, :]
-        idf, pinv, sub = _identifiability(a, scale, RANK_RTOL_WEIGHTED)
+        idf, pinv, sub = _identifiability(a, scale, RANK_RTOL_WEIGHTED, base.param_names)
         step = (pinv @ (w * r)) / scale
         d = d + step
         step_max = float(np.max(np.abs(step * scale)))
@@ -282,11 +303,12 @@ def identify(
     nominal: Geometry | None = None,
     max_iter: int = MAX_ITER,
 ) -> Identification:
-    """Identify the 28 errors from measured poses.
+    """Identify the robot's 7n errors from measured poses.
 
-    targets: (n, 3) the poses the commands were computed for by the nominal model
-    [mm, mm, rad]; alpha_cmd: (n, 4) the commands sent [rad]; measured: (n, 3) the tracker's
-    poses [mm, mm, rad]. method: ``"paper"`` or ``"ours"`` (see module doc). max_iter: the
+    targets: (m, 3) the poses the commands were computed for by the nominal model
+    [mm, mm, rad]; alpha_cmd: (m, n) the commands sent [rad]; measured: (m, 3) the tracker's
+    poses [mm, mm, rad]. method: ``"paper"`` or ``"ours"`` (see module doc). nominal: the robot's
+    nominal geometry (default: the paper's 4RRR), whose chains the commands drive. max_iter: the
     Gauss-Newton cap of ``"ours"``; reaching it without meeting ``STEP_TOL`` raises
     :class:`CalibrationError`. No outlier test here: that is :func:`identify_screened`'s.
     """
@@ -294,11 +316,12 @@ def identify(
         raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
     base = nominal if nominal is not None else Geometry.nominal()
     targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
+    check_command_width(alpha_cmd, base)
     n = targets.shape[0]
     if method == PAPER:
         # Eq. 11 as printed: one unweighted solve about the nominal model at the targets.
         a = stacked_jacobian(base, targets, weighted=False)
-        idf, pinv, _ = _identifiability(a, np.ones(N_PARAMS), RANK_RTOL_EXACT)
+        idf, pinv, _ = _identifiability(a, np.ones(base.n_params), RANK_RTOL_EXACT, base.param_names)
         dx = (measured - forward(base, alpha_cmd, initial=targets)).reshape(-1)
         d = pinv @ dx
         idf = replace(idf, std=_paper_std(pinv, n))
@@ -320,7 +343,7 @@ def _paper_std(pinv: npt.NDArray[np.float64], n: int) -> npt.NDArray[np.float64]
 def predicted_errors(
     model: Geometry, alpha_cmd: npt.NDArray[np.float64], targets: npt.NDArray[np.float64]
 ) -> npt.NDArray[np.float64]:
-    """Pose errors the model predicts for commands sent for targets: (n, 3) [mm, mm, rad]."""
+    """Pose errors the model predicts for commands (m, n) sent for targets (m, 3): (m, 3) [mm, mm, rad]."""
     return forward(model, alpha_cmd, initial=targets) - targets
 
 
@@ -330,21 +353,71 @@ def predicted_errors(
 #: Compensation method -> (identification method, IDW on top).
 COMPENSATION_METHODS = {PAPER: (PAPER, True), GEOMETRIC_METHOD: (OURS, False), GEOMETRIC_IDW_METHOD: (OURS, True)}
 PHI_VARIED_RAD = 1e-9  # a plan whose orientations span more than this varies phi [rad]
+#: The plans over which :func:`identifiable_parameters` measures a robot's rank: one orientation, phi varied.
+RANK_PLANS = {False: "paper48", True: "varied-phi"}
+
+#: A robot as the functions below take it: a description, a shipped name or TOML path, a geometry
+#: (its robot), or None (the paper's 4RRR).
+RobotLike = RobotDescription | Geometry | str | None
 
 
-def identifiable_parameters(targets: npt.ArrayLike) -> int:
-    """Parameters a plan of targets (n, 3) [mm, mm, rad] can identify: 28 with phi varied; 20 at a
-    single orientation, where each chain's dbeta, dL3 merge with its dXO, dYO (SPEC §8)."""
+def robot_of(robot: RobotLike) -> RobotDescription:
+    """The robot description of ``robot`` (see :data:`RobotLike`)."""
+    return robot.robot if isinstance(robot, Geometry) else load_robot(robot)
+
+
+def check_command_width(alpha_cmd: npt.NDArray[np.float64], model: Geometry) -> None:
+    """Raise :class:`InputError` unless the commands have one column per chain of the model's robot."""
+    n = model.n_chains
+    if alpha_cmd.ndim != 2 or alpha_cmd.shape[1] != n:
+        raise InputError(
+            f"alpha_cmd: expected shape (m, {n}), one column per chain of robot {model.robot.name!r} "
+            f"({', '.join(alpha_columns(n))}), got {alpha_cmd.shape}"
+        )
+
+
+def plan_identifiability(targets: npt.ArrayLike, robot: RobotLike = None, method: str = OURS) -> Identifiability:
+    """What a plan of targets (m, 3) [mm, mm, rad] can identify on a robot, before any measurement:
+    the SVD of its stacked matrix about the nominal model at the targets, as the identification of
+    ``method`` weighs it (``"ours"``: Je_W with the robot's stiffnesses, noise-weighted rows, scaled
+    columns, rank cut ``RANK_RTOL_WEIGHTED``; ``"paper"``: Je in raw units, cut ``RANK_RTOL_EXACT``).
+    The null space is named with the robot's parameter names."""
+    if method not in METHODS:
+        raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    base = Geometry.nominal(robot_of(robot))
+    t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+    if method == PAPER:
+        a = stacked_jacobian(base, t, weighted=False)
+        return _identifiability(a, np.ones(base.n_params), RANK_RTOL_EXACT, base.param_names)[0]
+    scale = parameter_scale(base.n_chains)
+    a = stacked_jacobian(base, t, weighted=True) * row_weights(t.shape[0])[:, None] / scale[None, :]
+    return _identifiability(a, scale, RANK_RTOL_WEIGHTED, base.param_names)[0]
+
+
+@functools.lru_cache(maxsize=32)
+def _robot_rank(robot: RobotDescription, phi_varied: bool) -> int:
+    return plan_identifiability(plan(RANK_PLANS[phi_varied], robot=robot), robot).rank
+
+
+def identifiable_parameters(targets: npt.ArrayLike, robot: RobotLike = None) -> int:
+    """Parameters a plan of targets (m, 3) [mm, mm, rad] can identify on ``robot`` (default: the
+    paper's 4RRR): 7n with phi varied; 5n at a single orientation, where each chain's dbeta, dL3
+    merge with its dXO, dYO (moving C_n in the platform at fixed phi moves it as a shift of O_n would;
+    SPEC §8). Not taken on trust from the formula: the rank of the robot's stacked matrix
+    (:func:`plan_identifiability`) over its 48-pose plan of that kind (:data:`RANK_PLANS`, scaled to
+    its workspace), measured once per robot. The paper's 4RRR: 20 and 28; the shipped 3RRR: 15 and
+    21; the asymmetric 4RRR: 20 and 28."""
     phi = np.asarray(targets, dtype=np.float64).reshape(-1, 3)[:, 2]
-    return N_PARAMS if np.ptp(phi) > PHI_VARIED_RAD else N_PARAMS - 2 * N_CHAINS
+    return _robot_rank(robot_of(robot), bool(np.ptp(phi) > PHI_VARIED_RAD) if phi.size else False)
 
 
-def minimum_poses(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD) -> int:
-    """Fewest poses a calibration of ``method`` needs on this plan: as many as its identifiable
-    parameters p (20 at one orientation, 28 with phi varied).
+def minimum_poses(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot: RobotLike = None) -> int:
+    """Fewest poses a calibration of ``method`` needs on this plan of ``robot`` (default: the paper's):
+    as many as its identifiable parameters p (:func:`identifiable_parameters`: 5n at one orientation,
+    7n with phi varied; the paper's 4RRR: 20 and 28).
 
-    Each pose gives 3 equations (δx, δy, δφ). With n >= p poses the fit spends on average at most one
-    of them per pose, and the outlier test keeps the other 2 n >= 2 p to judge each pose by the rest;
+    Each pose gives 3 equations (δx, δy, δφ). With m >= p poses the fit spends on average at most one
+    of them per pose, and the outlier test keeps the other 2 m >= 2 p to judge each pose by the rest;
     with fewer, a pose's own residual is mostly fitted away (its leverage nears 1) and a wrong row
     could not be seen. Every method identifies the same p parameters (the paper's unweighted Je has
     the same rank as ours, IDW adds none); ``method`` is one of :data:`COMPENSATION_METHODS` or
@@ -352,15 +425,22 @@ def minimum_poses(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD) -> int
     """
     if method not in COMPENSATION_METHODS and method not in METHODS:
         raise InputError(f"method must be one of {', '.join([*COMPENSATION_METHODS, *METHODS])}, got {method!r}")
-    return identifiable_parameters(targets)
+    return identifiable_parameters(targets, robot)
 
 
-def check_pose_count(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD) -> None:
-    """Raise :class:`CalibrationError` when targets (n, 3) are fewer than :func:`minimum_poses`."""
+def check_pose_count(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot: RobotLike = None) -> None:
+    """Raise :class:`CalibrationError` when targets (m, 3) are fewer than :func:`minimum_poses`."""
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
-    n, p, need = t.shape[0], identifiable_parameters(t), minimum_poses(t, method)
+    desc = robot_of(robot)
+    n, p, need = t.shape[0], identifiable_parameters(t, desc), minimum_poses(t, method, desc)
     if n < need:
-        why = "phi varied" if p == N_PARAMS else "one orientation, where dbeta and dL3 merge with dXO and dYO"
+        why = (
+            "phi varied"
+            if p == desc.n_params
+            else "one orientation, where dbeta and dL3 merge with dXO and dYO"
+            if p == desc.n_params - 2 * desc.n_chains
+            else f"rank {p} of this robot's {desc.n_params} parameters"
+        )
         raise CalibrationError(
             f"{n} pose{'s' if n != 1 else ''}, fewer than the {p} identifiable parameters of this plan ({why}): "
             f"the {method} calibration needs at least {need} poses (3 equations each: on average one for the fit, "

@@ -28,6 +28,7 @@ from fourrrr.calibration.identification import (
     _lapack_svd,
     _not_converged,
     _Subspace,
+    check_command_width,
     check_pose_count,
     identifiable_parameters,
     identify,
@@ -43,7 +44,7 @@ from fourrrr.measure import (
     row_weights,
 )
 from fourrrr.model import forward
-from fourrrr.model.geometry import N_PARAMS, Geometry
+from fourrrr.model.geometry import Geometry
 
 #: Tracker noise of one measured pose (δx [mm], δy [mm], δφ [rad]): SPEC §6's per-axis σ, and the
 #: orientation noise of Eq. 12 from the tracker's own formula.
@@ -153,8 +154,8 @@ def _leave_one_out(
     """Each row against the fit of the others, in noise-weighted units.
 
     wr: (n, 3) weighted residuals of every row against the fit of the ``kept`` rows; sub: that
-    fit's identifiable subspace (u: the kept rows in order); a_out: (n - k, 3, 28) weighted, scaled
-    Jacobian of the rows left out. Returns e (n, 3), the measured pose minus what the fit of the
+    fit's identifiable subspace (u: the kept rows in order); a_out: (n - k, 3, p) weighted, scaled
+    Jacobian of the rows left out (p = 7 per chain). Returns e (n, 3), the measured pose minus what the fit of the
     other rows predicts (linearised), and b (n, 3), e standardised by its own covariance, whose
     components have the residual noise's spread wherever the pose sits in the plan.
     """
@@ -232,7 +233,7 @@ def _screen(
         dist_off, dist_score, mid = _distances(points)
         testable = dist_score <= bound  # two points not the platform's distance apart: out, whatever the pose
     kept = testable.copy()
-    if dist_score is not None and kept.sum() < identifiable_parameters(targets[kept]):
+    if dist_score is not None and kept.sum() < identifiable_parameters(targets[kept], base):
         worst = np.argsort(-dist_score)[:MAX_LISTED_ROWS]
         if dist_off is None:  # set together with dist_score
             raise TypeError("'NoneType' object is not subscriptable")
@@ -272,19 +273,19 @@ def _screen(
             return False
         keep = kept.copy()
         keep[i] = False
-        if keep.sum() < identifiable_parameters(targets[keep]):
+        if keep.sum() < identifiable_parameters(targets[keep], base):
             return False  # the core is as small as a fit allows: judge with it
         kept[i] = False
         return True
 
     def enough(judged, keep):
         left = int(keep.sum())
-        if left < identifiable_parameters(targets[keep]):
+        if left < identifiable_parameters(targets[keep], base):
             rows = tuple(sorted(int(j) for j in np.argsort(-judged[3])[: n - left]))
             worst = "; ".join(result(judged, rows).describe_rows(targets))
             raise CalibrationError(
                 f"{n - left} of {n} measured poses disagree with the fit of the rest, too many to drop (fewer than "
-                f"the {identifiable_parameters(targets[keep])} poses a fit needs would be left): the data do not fit "
+                f"the {identifiable_parameters(targets[keep], base)} poses a fit needs would be left): the data do not fit "
                 f"this robot's model (wrong robot description, units or commands?); worst: {worst}"
             )
 
@@ -293,7 +294,7 @@ def _screen(
         fit = _fit_ours(base, alpha_cmd[sel], measured[sel], max_iter)
         model = fit.identification.geometry
         pred = forward(model, alpha_cmd, initial=measured)
-        a_out = np.empty((0, 3, N_PARAMS)) if kept.all() else design_blocks(pred[~kept], model)
+        a_out = np.empty((0, 3, base.n_params)) if kept.all() else design_blocks(pred[~kept], model)
         return fit, judge((measured - pred) * w3, fit.subspace, a_out)
 
     # The core fit: one at a time, the worst row beyond the Gaussian bound leaves the fit, which is
@@ -305,7 +306,7 @@ def _screen(
     a0 = design_blocks(pred0, base)
     wr0 = (measured - pred0) * w3
     while True:
-        ak = (a0 if kept.all() else a0[kept]).reshape(-1, N_PARAMS)
+        ak = (a0 if kept.all() else a0[kept]).reshape(-1, base.n_params)
         u, s, vt = _lapack_svd(ak, full=ak.shape[0] < ak.shape[1])  # only a screen: economy always
         rank = int(np.sum(s > RANK_RTOL_WEIGHTED * s[0]))
         sub = _Subspace(u[:, :rank], s[:rank], vt[:rank].T)
@@ -360,7 +361,7 @@ def screen_outliers(
     steer the nonlinear fit), so that no wrong row can pull the fit and hide itself or swell the
     others' residuals. A row whose largest standardised residual against the core fit exceeds
     :func:`outlier_threshold` (that bound times ``OUTLIER_MARGIN``) is an outlier; every other row
-    comes back for the final fit. targets, alpha_cmd, measured as :func:`identify`. points: the
+    comes back for the final fit. targets, alpha_cmd, measured, nominal as :func:`identify`. points: the
     measured tracker points (m1, m2), (n, 2) each [mm], if known: then a row whose two points are not
     the platform's fixed distance apart (robust scale, never below the tracker noise, same bound) is
     an outlier too, whatever its pose (at phi = 0 a wrong m2x_mm leaves the pose unchanged), and the
@@ -369,7 +370,8 @@ def screen_outliers(
     """
     base = nominal if nominal is not None else Geometry.nominal()
     t, a, m = _as_arrays(targets, alpha_cmd, measured)
-    check_pose_count(t, "ours")
+    check_command_width(a, base)
+    check_pose_count(t, "ours", base)
     return _screen(base, t, a, m, max_iter, points)[0]
 
 
@@ -391,7 +393,8 @@ def identify_screened(
     """
     base = nominal if nominal is not None else Geometry.nominal()
     targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
-    check_pose_count(targets, method)
+    check_command_width(alpha_cmd, base)
+    check_pose_count(targets, method, base)
     screen, fit = _screen(base, targets, alpha_cmd, measured, MAX_ITER, points)
     if screen.dropped:
         if not drop_outliers:

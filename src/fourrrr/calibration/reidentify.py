@@ -15,10 +15,11 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.calibration.identification import check_command_width
 from fourrrr.measure import parameter_scale, row_weights
 from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
-from fourrrr.model.geometry import DALPHA_INDEX, N_CHAINS, Geometry
+from fourrrr.model.geometry import Geometry
 
 EPS_SCALE_RAD = 1e-3  # unit of the joint-error coefficients (and of the residual MLP's output) [rad]
 REID_ITER = 8
@@ -28,7 +29,7 @@ REID_STEP_TOL = 1e-8  # stop when the largest scaled geometric step is below thi
 
 
 class JointBasis(Protocol):
-    """A basis of functions of each chain's joint angle: (..., 4) [rad] -> (..., 4, width)."""
+    """A basis of functions of each chain's joint angle: (..., n) [rad] -> (..., n, width)."""
 
     @property
     def width(self) -> int: ...
@@ -39,7 +40,7 @@ class JointBasis(Protocol):
 @dataclass(frozen=True)
 class Reidentification:
     geometry: Geometry
-    coef: npt.NDArray[np.float64]  # (4, width) linear joint-error coefficients [EPS_SCALE_RAD]
+    coef: npt.NDArray[np.float64]  # (n, width) linear joint-error coefficients per chain [EPS_SCALE_RAD]
     fit_rms: float  # noise-weighted RMS residual of the last linearised fit [-]
     iterations: int
 
@@ -56,25 +57,28 @@ def reidentify(
     """Geometry identified jointly with a linear per-chain joint error.
 
     Model: ``measured = forward(g(d), alpha_cmd + eps(alpha_cmd + dalpha))``, eps_n = Φ_n c_n.
-    alpha_cmd: (n, 4) [rad]; measured: (n, 3) [mm, mm, rad]. Gauss-Newton from ``start`` with
+    alpha_cmd: (m, n) [rad] for the n chains of ``start``'s robot; measured: (m, 3) [mm, mm, rad].
+    Gauss-Newton from ``start`` with
     noise-weighted rows and Tikhonov on the absolute (scaled) parameters and the coefficients, so
     the rank-deficient directions of a phi = 0 plan stay put.
     """
-    scale = parameter_scale()
+    alpha_cmd = np.asarray(alpha_cmd, dtype=np.float64)
+    check_command_width(alpha_cmd, start)
+    scale = parameter_scale(start.n_chains)
     w = row_weights(1)
     model = start
-    nf = features.width
-    c = np.zeros(N_CHAINS * nf)
+    nc, nf = start.n_chains, features.width
+    c = np.zeros(nc * nf)
     fit = np.nan
     it = 0
     pen = np.concatenate([np.full(scale.size, ridge_geom), np.full(c.size, ridge_eps)])
     for it in range(1, iterations + 1):  # noqa: B007 - `it` is the iteration count reported after the loop
-        phi = features(alpha_cmd + model.dalpha[None, :])  # (n, 4, nf)
-        eps = EPS_SCALE_RAD * np.einsum("ncf,cf->nc", phi, c.reshape(N_CHAINS, nf))
+        phi = features(alpha_cmd + model.dalpha[None, :])  # (m, n, nf)
+        eps = EPS_SCALE_RAD * np.einsum("ncf,cf->nc", phi, c.reshape(nc, nf))
         pred = forward(model, alpha_cmd + eps, initial=measured)
         r = measured - pred
         jj = transfer_matrix(model, pred, weighted=True)
-        je = EPS_SCALE_RAD * np.einsum("nic,ncf->nicf", jj[:, :, DALPHA_INDEX], phi).reshape(len(pred), 3, -1)
+        je = EPS_SCALE_RAD * np.einsum("nic,ncf->nicf", jj[:, :, model.dalpha_index], phi).reshape(len(pred), 3, -1)
         a = np.concatenate([jj / scale[None, None, :], je], axis=-1) * w[None, :, None]
         a = a.reshape(-1, a.shape[-1])
         b = (r * w).reshape(-1)
@@ -85,4 +89,4 @@ def reidentify(
         c = c + step[scale.size :]
         if np.max(np.abs(step[: scale.size])) < REID_STEP_TOL:
             break
-    return Reidentification(model, c.reshape(N_CHAINS, nf), fit, it)
+    return Reidentification(model, c.reshape(nc, nf), fit, it)

@@ -1,9 +1,10 @@
-"""Global error sensitivity index (GESI) of the 4RRR (paper Eqs. 9–10, Figs. 5–6; SPEC §4).
+"""Global error sensitivity index (GESI) of an n-RRR (paper Eqs. 9–10, Figs. 5–6; SPEC §4).
 
-For DOF i (δx, δy, δφ) and error source j (the 28 parameters of SPEC §2), the local
+For DOF i (δx, δy, δφ) and error source j (the 7n parameters of SPEC §2, §11), the local
 contribution of source j at a pose is ``|Je_ij δd_j|``; the GESI is its workspace mean over
-the 160 mm × 160 mm square (|x|, |y| ≤ 80 mm, φ = 0), normalised per point by the DOF's
-error (see :func:`gesi` for the normalisation actually used and why).
+the robot's study square (the paper's 4RRR: 160 mm × 160 mm, |x|, |y| ≤ 80 mm, φ = 0),
+normalised per point by the DOF's error (see :func:`gesi` for the normalisation actually used
+and why).
 """
 
 from __future__ import annotations
@@ -17,10 +18,12 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 from fourrrr.io.files import save_figure
+from fourrrr.model.description import RobotDescription, Workspace, load_robot
 from fourrrr.model.error_model import transfer_matrix
-from fourrrr.model.geometry import CHAIN_PARAMS, IS_ANGLE, N_CHAINS, PARAM_NAMES, PARAMS_PER_CHAIN, Geometry
+from fourrrr.model.geometry import CHAIN_PARAMS, PARAMS_PER_CHAIN, Geometry
 
 DOF_NAMES: tuple[str, ...] = ("x", "y", "phi")
+STUDY_HALF_WIDTH_MM = Workspace().half_width_mm  # the paper's study square, |x|, |y| <= 80 mm [mm]
 DOF_LABELS: tuple[str, ...] = ("δx", "δy", "δφ")
 
 #: The paper's Fig. 5 and Fig. 6 settings: (angle error [°], length error [mm]).
@@ -51,10 +54,10 @@ def _dof_index(dof: int | str) -> int:
 
 @dataclass(frozen=True)
 class GesiResult:
-    """GESI of the 28 error sources for the three DOFs.
+    """GESI of the 7n error sources of an n-chain robot for the three DOFs.
 
-    values: shape (3, 28), rows δx, δy, δφ; each row sums to 1 (share of the DOF's
-    worst-case error, workspace mean). names: the 28 parameter names (``PARAM_NAMES``).
+    values: shape (3, 7n), rows δx, δy, δφ; each row sums to 1 (share of the DOF's
+    worst-case error, workspace mean). names: the 7n parameter names (``Geometry.param_names``).
     angle_error_rad / length_error_mm: the error magnitudes used; n_grid, half_width_mm:
     the workspace grid; weighted: Je_W (True) or the paper's Je (False).
     """
@@ -67,9 +70,14 @@ class GesiResult:
     half_width_mm: float
     weighted: bool
 
+    @property
+    def n_chains(self) -> int:
+        """Chains of the robot (7 sources each)."""
+        return self.values.shape[1] // PARAMS_PER_CHAIN
+
     def by_chain_kind(self) -> npt.NDArray[np.float64]:
-        """values reshaped to (3 DOF, 4 chains, 7 kinds)."""
-        return self.values.reshape(3, N_CHAINS, PARAMS_PER_CHAIN)
+        """values reshaped to (3 DOF, n chains, 7 kinds)."""
+        return self.values.reshape(3, self.n_chains, PARAMS_PER_CHAIN)
 
     def kind_shares(self, dof: int | str) -> dict[str, float]:
         """Share of each parameter kind (summed over chains) in one DOF."""
@@ -82,11 +90,11 @@ class GesiResult:
         return max(shares, key=shares.__getitem__)
 
     def dalpha_share(self, dof: int | str) -> float:
-        """Total share of the four actuated-joint offsets dalpha_n in one DOF."""
+        """Total share of the n actuated-joint offsets dalpha_n in one DOF."""
         return self.kind_shares(dof)["dalpha"]
 
     def chain_shares(self, dof: int | str) -> npt.NDArray[np.float64]:
-        """Share of each chain (all 7 of its sources) in one DOF, shape (4,)."""
+        """Share of each chain (all 7 of its sources) in one DOF, shape (n,)."""
         return self.by_chain_kind()[_dof_index(dof)].sum(axis=1)
 
     def dominant_chains(self, dof: int | str, k: int = 2) -> tuple[int, ...]:
@@ -103,20 +111,21 @@ class GesiResult:
 
     def table(self) -> str:
         """Compact text table: per DOF the dalpha share, dominant chains and top-3 sources."""
+        width = max(27, 6 * self.n_chains - 1)  # the chain shares' column (27 for the paper's 4RRR)
         lines = [
             f"GESI  angle errors {np.degrees(self.angle_error_rad):.3g}°, length errors "
             f"{self.length_error_mm:.3g} mm, {self.n_grid}×{self.n_grid} grid over ±{self.half_width_mm:g} mm, "
             f"{'Je_W (servo-weighted)' if self.weighted else 'Je (paper)'}",
-            f"{'DOF':<4} {'dalpha':>7}  {'chains 1..4':<27}  top 3 sources",
+            f"{'DOF':<4} {'dalpha':>7}  {f'chains 1..{self.n_chains}':<{width}}  top 3 sources",
         ]
         for i, label in enumerate(DOF_NAMES):
             ch = " ".join(f"{v:.3f}" for v in self.chain_shares(i))
             top = ", ".join(f"{n} {v:.3f}" for n, v in self.top_sources(i))
-            lines.append(f"{label:<4} {self.dalpha_share(i):7.3f}  {ch:<27}  {top}")
+            lines.append(f"{label:<4} {self.dalpha_share(i):7.3f}  {ch:<{width}}  {top}")
         return "\n".join(lines)
 
 
-def workspace_grid(n_grid: int = 41, half_width_mm: float = 80.0) -> npt.NDArray[np.float64]:
+def workspace_grid(n_grid: int = 41, half_width_mm: float = STUDY_HALF_WIDTH_MM) -> npt.NDArray[np.float64]:
     """Poses of an n_grid × n_grid grid over the square |x|, |y| ≤ half_width_mm, φ = 0; (n², 3)."""
     if n_grid < 2:
         raise InputError(f"n_grid must be >= 2, got {n_grid}")
@@ -132,16 +141,18 @@ def gesi(
     angle_error_rad: float,
     length_error_mm: float,
     n_grid: int = 41,
-    half_width_mm: float = 80.0,
+    half_width_mm: float | None = None,
     weighted: bool = False,
 ) -> GesiResult:
-    """GESI (Eq. 10) of the 28 error sources over the workspace square.
+    """GESI (Eq. 10) of the robot's 7n error sources over its workspace square.
 
     Every angle error source (dalpha_n, dbeta_n) is set to ``angle_error_rad`` [rad] and
     every length error (dL1_n, dL3_n, dXO_n, dYO_n, dL2_n) to ``length_error_mm`` [mm], as in
     the paper's Figs. 5–6. ``Je`` (``weighted=False``, the paper's) or ``Je_W``
-    (``weighted=True``) comes from :func:`fourrrr.model.error_model.transfer_matrix`, evaluated in
-    one batched call on an ``n_grid`` × ``n_grid`` grid over |x|, |y| ≤ ``half_width_mm``, φ = 0.
+    (``weighted=True``, with the robot's relative stiffnesses) comes from
+    :func:`fourrrr.model.error_model.transfer_matrix`, evaluated in one batched call on an
+    ``n_grid`` × ``n_grid`` grid over |x|, |y| ≤ ``half_width_mm``, φ = 0 (default: the robot's
+    study square, ``workspace.half_width_mm``; the paper's: 80 mm).
 
     Normalisation. Eq. 10 divides ``|Je_ij δd_j|`` by ``|δX_i|``, which the paper does not
     define. Read as the signed total ``δX_i = Σ_j Je_ij δd_j``, it is ill-posed here: with all
@@ -151,22 +162,24 @@ def gesi(
     *worst-case* total ``Σ_j |Je_ij δd_j|`` at each point (all contributions adding up, the
     paper's stated aim "to obtain the maximum error"). The GESI of source j for DOF i is then
     its workspace-mean share of that DOF's worst-case error: dimensionless, in [0, 1], and
-    the 28 values of each DOF sum to 1.
+    the 7n values of each DOF sum to 1.
 
-    Returns a :class:`GesiResult` holding the (3, 28) array (rows δx, δy, δφ).
+    Returns a :class:`GesiResult` holding the (3, 7n) array (rows δx, δy, δφ).
     """
     for label, v in (("angle_error_rad", angle_error_rad), ("length_error_mm", length_error_mm)):
         if not np.isfinite(v) or v <= 0:
             raise InputError(f"{label} must be positive and finite, got {v}")
+    if half_width_mm is None:
+        half_width_mm = geometry.robot.workspace.half_width_mm
     poses = workspace_grid(n_grid, half_width_mm)
-    je = transfer_matrix(geometry, poses, weighted=weighted)  # (n, 3, 28)
-    dd = np.where(IS_ANGLE, angle_error_rad, length_error_mm)
-    contrib = np.abs(je * dd[None, None, :])  # (n, 3, 28)
+    je = transfer_matrix(geometry, poses, weighted=weighted)  # (m, 3, 7n)
+    dd = np.where(geometry.is_angle, angle_error_rad, length_error_mm)
+    contrib = np.abs(je * dd[None, None, :])  # (m, 3, 7n)
     total = contrib.sum(axis=2, keepdims=True)
     values = (contrib / total).mean(axis=0)
     return GesiResult(
         values=values,
-        names=PARAM_NAMES,
+        names=geometry.param_names,
         angle_error_rad=float(angle_error_rad),
         length_error_mm=float(length_error_mm),
         n_grid=int(n_grid),
@@ -176,25 +189,26 @@ def gesi(
 
 
 def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = None, dpi: float = 100) -> Path:
-    """Bar charts of the GESI like the paper's Fig. 5/6: panels δx, δy, δφ, 28 bars each,
-    grouped by chain and coloured by parameter kind; 12 × 10 in at ``dpi``. Written atomically
-    to ``path`` (PNG)."""
+    """Bar charts of the GESI like the paper's Fig. 5/6: panels δx, δy, δφ, 7n bars each,
+    grouped in n chains and coloured by parameter kind; 12 × 10 in at ``dpi`` (wider beyond four
+    chains). Written atomically to ``path`` (PNG)."""
     from matplotlib.figure import Figure
     from matplotlib.patches import Patch
 
     path = Path(path)
+    n = result.n_chains
     if title is None:
         title = (
-            f"4RRR GESI (angle errors {np.degrees(result.angle_error_rad):.3g}°, "
+            f"{n}RRR GESI (angle errors {np.degrees(result.angle_error_rad):.3g}°, "
             f"length errors {result.length_error_mm:.3g} mm)"
         )
     gap = 1.0  # spacing between chain groups [bar widths]
-    xpos = np.array([c * (PARAMS_PER_CHAIN + gap) + k for c in range(N_CHAINS) for k in range(PARAMS_PER_CHAIN)])
+    xpos = np.array([c * (PARAMS_PER_CHAIN + gap) + k for c in range(n) for k in range(PARAMS_PER_CHAIN)])
     kinds = [CHAIN_PARAMS[j % PARAMS_PER_CHAIN] for j in range(len(result.names))]
     colours = [_KIND_COLOURS[k] for k in kinds]
     tick_labels = list(result.names)
 
-    fig = Figure(figsize=(12, 10), dpi=dpi)
+    fig = Figure(figsize=(max(12.0, 3.0 * n), 10), dpi=dpi)
     axes = fig.subplots(3, 1)
     for i, ax in enumerate(axes):
         row = result.values[i]
@@ -210,7 +224,7 @@ def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = N
         ax.set_xlim(xpos[0] - 1, xpos[-1] + 1)
         ax.set_ylim(0, max(float(row.max()) * 1.15, 1e-12))
         ax.grid(axis="y", alpha=0.3)
-        for c in range(N_CHAINS):
+        for c in range(n):
             centre = c * (PARAMS_PER_CHAIN + gap) + (PARAMS_PER_CHAIN - 1) / 2
             ax.text(
                 centre, 1.0, f"chain {c + 1}", transform=ax.get_xaxis_transform(), ha="center", va="top", fontsize=9
@@ -227,11 +241,21 @@ def plot_gesi(result: GesiResult, path: str | os.PathLike, title: str | None = N
 
 
 def figures(
-    out_dir: str | os.PathLike, geometry: Geometry | None = None, n_grid: int = 41, weighted: bool = False
+    out_dir: str | os.PathLike,
+    geometry: Geometry | None = None,
+    n_grid: int = 41,
+    weighted: bool = False,
+    robot: RobotDescription | str | None = None,
 ) -> dict[str, GesiResult]:
     """Write ``gesi_fig5.png`` (0.01°, 0.01 mm) and ``gesi_fig6.png`` (0.05°, 0.01 mm) into
-    ``out_dir``; return the results keyed ``"fig5"``, ``"fig6"``. Default geometry: nominal."""
-    g = Geometry.nominal() if geometry is None else geometry
+    ``out_dir``; return the results keyed ``"fig5"``, ``"fig6"``. geometry: default the nominal
+    geometry of ``robot`` (a description, shipped name or TOML path; default the paper's 4RRR);
+    any robot is plotted with its n chains over its study square."""
+    if geometry is not None and robot is not None and geometry.robot != load_robot(robot):
+        raise InputError(
+            f"figures: geometry of robot {geometry.robot.name!r} given for robot {load_robot(robot).name!r}"
+        )
+    g = Geometry.nominal(load_robot(robot)) if geometry is None else geometry
     out = Path(out_dir)
     results: dict[str, GesiResult] = {}
     for key, (deg, mm) in (("fig5", FIG5_SETTINGS), ("fig6", FIG6_SETTINGS)):
@@ -240,7 +264,7 @@ def figures(
         plot_gesi(
             res,
             out / f"gesi_{key}.png",
-            title=f"Fig. {fig_no}: 4RRR GESI (angle errors {deg:g}°, length errors {mm:g} mm)",
+            title=f"Fig. {fig_no}: {g.n_chains}RRR GESI (angle errors {deg:g}°, length errors {mm:g} mm)",
         )
         results[key] = res
     return results

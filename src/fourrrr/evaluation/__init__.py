@@ -2,7 +2,7 @@
 
 from fourrrr.evaluation.baseline import Evaluation, baseline_compensators, baseline_study, evaluate, table
 from fourrrr.evaluation.metrics import ErrorStats, error_stats, format_per_point, format_table_v, reduction_pct
-from fourrrr.evaluation.repeatability import RepeatabilityResult, iso9283, keyence_sensor, rp_stats
+from fourrrr.evaluation.repeatability import RepeatabilityResult, iso9283, iso_points, keyence_sensor, rp_stats
 
 __all__ = [
     "ErrorStats",
@@ -15,6 +15,7 @@ __all__ = [
     "format_per_point",
     "format_table_v",
     "iso9283",
+    "iso_points",
     "keyence_sensor",
     "reduction_pct",
     "rp_stats",

@@ -1,6 +1,10 @@
 """Evaluate compensators on a robot: command the targets, move (returning home between poses,
 as the campaign does), and compare the attained poses with the targets.
 
+Any n-RRR: the robot's description (``robot.geometry.robot``) sets the held-out points
+(``test_points``), the calibration plan and the dense grid (its calibration square); for the
+paper's 4RRR they are the paper's.
+
 The simulator knows the true pose; a lab only has the tracker's. Both are kept.
 """
 
@@ -14,7 +18,11 @@ import numpy.typing as npt
 from fourrrr.compensation import METHODS, Compensator, FitContext, fit_methods
 from fourrrr.errors import InputError
 from fourrrr.evaluation.metrics import ErrorStats, error_stats, format_table_v
-from fourrrr.measure import CALIBRATION_PLAN, TEST_POINTS, LaserTracker, Measurements, dense_grid, run_campaign
+from fourrrr.measure import LaserTracker, Measurements, dense_grid, run_campaign, test_points
+from fourrrr.measure import plan as named_plan
+from fourrrr.model.description import RobotDescription
+
+BASELINE_PLAN = "paper48"  # the plan of baseline_study unless one is given: the paper's 7 × 7 grid, scaled
 
 
 @dataclass(frozen=True)
@@ -46,7 +54,7 @@ EVAL_SEED_OFFSET = 7  # evaluation noise streams are [seed, EVAL_SEED_OFFSET] (r
 def evaluate(
     robot,
     compensator: Compensator,
-    targets: npt.ArrayLike = TEST_POINTS,
+    targets: npt.ArrayLike | None = None,
     *,
     seed: int | None = 0,
     tracker: LaserTracker | None = None,
@@ -55,11 +63,11 @@ def evaluate(
 ) -> Evaluation:
     """Move ``robot`` to ``compensator.command(targets)`` pose by pose (home between poses) and measure.
 
-    With ``seed`` the robot's noise stream and the tracker restart from it first, so every
+    targets: (m, 3) [mm, mm, rad]; default: the robot's held-out points P1..P8 (``test_points``). With ``seed`` the robot's noise stream and the tracker restart from it first, so every
     compensator evaluated with the same seed sees the same noise (a paired comparison); with
     ``seed=None`` the robot goes on as it is and ``tracker`` measures.
     """
-    t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+    t = np.asarray(test_points(robot.geometry.robot) if targets is None else targets, dtype=np.float64).reshape(-1, 3)
     commands = compensator.command(t)
     if seed is not None:
         robot.reseed([seed, EVAL_SEED_OFFSET])
@@ -71,12 +79,15 @@ def evaluate(
     return Evaluation(name or compensator.kind, t, m.errors, true)
 
 
-def baseline_compensators(m: Measurements) -> tuple[dict[str, Compensator], dict]:
-    """Every model-based method of the registry (nominal inverse kinematics first) fitted on ``m``.
+def baseline_compensators(
+    m: Measurements, robot: RobotDescription | None = None
+) -> tuple[dict[str, Compensator], dict]:
+    """Every model-based method of the registry (nominal inverse kinematics first) fitted on ``m``,
+    a campaign of ``robot`` (default: the campaign's own robot, else the paper's).
 
     Returns (compensators by method, identifications by calibrated method).
     """
-    ctx = FitContext(m)
+    ctx = FitContext(m, robot=robot)
     comps = fit_methods(ctx, model_based_only=True)
     return comps, {k: ident for k, (_, ident) in ctx.calibrations.items()}
 
@@ -84,20 +95,25 @@ def baseline_compensators(m: Measurements) -> tuple[dict[str, Compensator], dict
 def baseline_study(
     robot,
     tracker: LaserTracker,
-    plan: npt.ArrayLike = CALIBRATION_PLAN,
+    plan: npt.ArrayLike | None = None,
     dense_n: int = 25,
     progress: bool = False,
     seed: int = 0,
 ) -> dict:
-    """The model-based baseline end to end: campaign, calibrate every method, evaluate on the
-    8 held-out points and on a dense grid over the plan's 120 mm square.
+    """The model-based baseline end to end on ``robot`` (any n-RRR; its description is
+    ``robot.geometry.robot``): campaign on ``plan`` (default: :data:`BASELINE_PLAN` scaled to the
+    robot's calibration square), calibrate every method, evaluate on the 8 held-out points
+    (``test_points``) and on a dense grid over the calibration square (the paper's: 120 mm).
 
     Returns {"measurements", "compensators", "held_out": {name: Evaluation}, "dense": {...}}.
     """
-    m = run_campaign(robot, tracker, plan, progress=progress)
-    comps, _ = baseline_compensators(m)
-    held = {k: evaluate(robot, c, TEST_POINTS, seed=seed, name=k) for k, c in comps.items()}
-    dense = {k: evaluate(robot, c, dense_grid(dense_n, 60.0), seed=seed, name=k) for k, c in comps.items()}
+    desc = robot.geometry.robot
+    targets = named_plan(BASELINE_PLAN, robot=desc) if plan is None else plan
+    m = run_campaign(robot, tracker, targets, progress=progress)
+    comps, _ = baseline_compensators(m, desc)
+    held = {k: evaluate(robot, c, test_points(desc), seed=seed, name=k) for k, c in comps.items()}
+    grid = dense_grid(dense_n, desc.workspace.calibration_half_width_mm)
+    dense = {k: evaluate(robot, c, grid, seed=seed, name=k) for k, c in comps.items()}
     return {"measurements": m, "compensators": comps, "held_out": held, "dense": dense}
 
 

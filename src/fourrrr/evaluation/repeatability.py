@@ -14,7 +14,8 @@ ISO 9283's orientation repeatability (±3 S of the attained orientation) is repo
 
 Test points: the paper's six points are 1 mm apart but it does not print where; here
 (SPEC §7, our choice) ``P_k = (k - 1, 0) mm, phi = 0``, k = 1..6, on the X axis from
-the home pose. The paper measured them with a Keyence LK-H050 laser displacement
+the home pose. Another robot's points (:func:`iso_points`) are spaced in proportion to its
+calibration square: ``(k - 1) × calibration_half_width_mm / 60 mm`` (the paper's: exactly 1 mm). The paper measured them with a Keyence LK-H050 laser displacement
 sensor (0.025 µm repeatability), not the tracker: :func:`keyence_sensor` models it as a
 two-axis instrument with that noise.
 """
@@ -30,6 +31,7 @@ from tqdm import tqdm
 
 from fourrrr.errors import InputError
 from fourrrr.measure import LaserTracker, pose_from_points
+from fourrrr.model.description import RobotDescription, Workspace, load_robot
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import inverse
 
@@ -37,9 +39,26 @@ FloatArray = npt.NDArray[np.float64]
 
 #: Names of the ISO 9283 test points.
 ISO_POINT_NAMES: tuple[str, ...] = tuple(f"P{k}" for k in range(1, 7))
-#: The test points P1..P6: (k - 1, 0) mm, phi = 0, 1 mm apart; shape (6, 3) [mm, mm, rad].
-ISO_POINTS: FloatArray = np.array([[float(k), 0.0, 0.0] for k in range(6)])
-ISO_POINTS.setflags(write=False)
+#: The paper's ISO 9283 point spacing, 1 mm, over its calibration square of half width
+#: ``PAPER_CALIBRATION_HALF_WIDTH_MM`` (60 mm); another robot's points are spaced in proportion [mm].
+ISO_SPACING_MM = 1.0
+PAPER_CALIBRATION_HALF_WIDTH_MM = Workspace().calibration_half_width_mm  # [mm]
+
+
+def iso_points(robot: RobotDescription | str | None = None) -> FloatArray:
+    """The ISO 9283 test points P1..P6 of ``robot`` (default: the paper's 4RRR): ``((k - 1) s, 0, 0)``,
+    k = 1..6, on the X axis from home, with the spacing s = ``ISO_SPACING_MM`` × the robot's
+    calibration half width / ``PAPER_CALIBRATION_HALF_WIDTH_MM`` (the paper's: exactly 1 mm); shape (6, 3)
+    [mm, mm, rad], read-only."""
+    half = load_robot(robot).workspace.calibration_half_width_mm
+    spacing = ISO_SPACING_MM * (half / PAPER_CALIBRATION_HALF_WIDTH_MM)
+    pts = np.array([[float(k) * spacing, 0.0, 0.0] for k in range(len(ISO_POINT_NAMES))])
+    pts.setflags(write=False)
+    return pts
+
+
+#: The paper's test points P1..P6: (k - 1, 0) mm, phi = 0, 1 mm apart; shape (6, 3) [mm, mm, rad].
+ISO_POINTS: FloatArray = iso_points()
 
 #: The paper's Table III: point -> (l̄ [mm], 3S [mm]).
 PAPER_TABLE_III: dict[str, tuple[float, float]] = {
@@ -129,7 +148,7 @@ def iso9283(
     robot,
     tracker: LaserTracker,
     cycles: int = 30,
-    points: npt.ArrayLike = ISO_POINTS,
+    points: npt.ArrayLike | None = None,
     *,
     names: tuple[str, ...] | None = None,
     model_geometry: Geometry | None = None,
@@ -138,21 +157,23 @@ def iso9283(
 ) -> RepeatabilityResult:
     """ISO 9283 pose repeatability of ``robot`` measured by ``tracker`` (see module doc).
 
-    points: (k, 3) [mm, mm, rad], visited in reverse order (P_k first) in every cycle.
-    The robot commands the inverse kinematics of ``model_geometry`` (default nominal).
+    points: (k, 3) [mm, mm, rad], visited in reverse order (P_k first) in every cycle; default
+    the :func:`iso_points` of the model's robot (the paper's: :data:`ISO_POINTS`). The robot
+    commands the inverse kinematics of ``model_geometry`` (default: the nominal geometry of its
+    own robot, ``robot.geometry.robot``).
     """
     if int(cycles) != cycles or cycles < 2:
         raise InputError(f"cycles must be an integer >= 2, got {cycles}")
     cycles = int(cycles)
-    pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
+    model = Geometry.nominal(robot.geometry.robot) if model_geometry is None else model_geometry
+    pts = np.atleast_2d(np.asarray(iso_points(model.robot) if points is None else points, dtype=np.float64))
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
-        raise InputError(f"points: expected finite shape (k, 3) [mm, mm, rad], got {np.shape(points)}")
+        raise InputError(f"points: expected finite shape (k, 3) [mm, mm, rad], got {pts.shape}")
     k = pts.shape[0]
     if names is None:
         names = tuple(f"P{j + 1}" for j in range(k))
     if len(names) != k:
         raise InputError(f"names: {len(names)} names for {k} points")
-    model = Geometry.nominal() if model_geometry is None else model_geometry
     cmds = np.atleast_2d(inverse(model, pts, mode=mode))
     m1 = np.empty((k, cycles, 2))
     m2 = np.empty((k, cycles, 2))
