@@ -1,7 +1,7 @@
 """Benchmark: `python training/train_residual.py` end to end (issue: <= 60 s on 2 cores), and the
 structured vs pose-space variants over robots 0..N-1 on P1..P8.
 
-    taskset -c 0,1 python benchmarks/bench_train_residual.py [--seeds 5] [--json PATH]
+    taskset -c 0,1 python benchmarks/bench_train_residual.py [--seeds 5] [--robot 3rrr-120] [--json PATH]
 """
 
 from __future__ import annotations
@@ -23,8 +23,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seeds", type=int, default=5, help="robots 0..N-1 for the variant comparison (0: skip)")
     ap.add_argument("--json", metavar="PATH", help="also write the figures as JSON here")
+    ap.add_argument("--robot", help="robot description: a shipped name or a .toml file (default the paper's 4RRR)")
     args = ap.parse_args()
-    result: dict = {"benchmark": "train_residual", "limit_s": 60}
+    result: dict = {"benchmark": "train_residual", "limit_s": 60, "robot": args.robot or "paper-4rrr"}
+    robot_args = [] if args.robot is None else ["--robot", args.robot]
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
         r = subprocess.run(
@@ -34,6 +36,7 @@ def main() -> int:
                 "--out",
                 str(Path(tmp) / "m.json"),
                 "--no-progress",
+                *robot_args,
             ],
             capture_output=True,
             text=True,
@@ -52,7 +55,7 @@ def main() -> int:
         L = {k: m.table_label for k, m in METHODS.items()}
         rms = {k: [] for k in ("paper", "geometric+idw", "mlp-structured", "mlp-pose")}
         for s in range(args.seeds):
-            res = pipeline.run_story(robot_seed=s, seed=s, out="", progress=False, quiet=True)
+            res = pipeline.run_story(robot=args.robot, robot_seed=s, seed=s, out="", progress=False, quiet=True)
             for k in rms:
                 rms[k].append(res.stats[L[k]].pos_rms_mm * 1e3)
             red = reduction_pct(res.stats[L[BEFORE]], res.stats[L["mlp-structured"]])

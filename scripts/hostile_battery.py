@@ -199,12 +199,45 @@ case(
     [
         "compensate",
         "--model",
-        model("L1.json", lambda d: d["payload"]["geometry"].update(L1_mm=-5)),
+        model("L1.json", lambda d: d["payload"]["geometry"]["robot"]["chains"][0].update(L1_mm=-5)),
         "--targets",
         "targets.csv",
         "-o",
         "c.csv",
     ],
+)
+# the robot a model file records (issue 14)
+case(
+    "model of another robot (--robot 3rrr-120)",
+    ["compensate", "--model", "geo.json", "--targets", "targets.csv", "-o", "c.csv", "--robot", "3rrr-120"],
+)
+case(
+    "model recorded robot edited (no rehash)",
+    [
+        "compensate",
+        "--model",
+        model("re.json", lambda d: d["robot"].update(toml=d["robot"]["toml"].replace("245.0", "246.0", 1)), False),
+        "--targets",
+        "targets.csv",
+        "-o",
+        "c.csv",
+    ],
+)
+case(
+    "model recorded robot not TOML (rehash)",
+    [
+        "compensate",
+        "--model",
+        model("rt.json", lambda d: d["robot"].update(toml="[[chains]\n")),
+        "--targets",
+        "targets.csv",
+        "-o",
+        "c.csv",
+    ],
+)
+case(
+    "model recorded robot missing (rehash)",
+    ["compensate", "--model", model("rm.json", lambda d: d.pop("robot")), "--targets", "targets.csv", "-o", "c.csv"],
 )
 (W / "deep.json").write_text("[" * 100000 + "]" * 100000)
 case("model deep nesting", ["compensate", "--model", "deep.json", "--targets", "targets.csv", "-o", "c.csv"])

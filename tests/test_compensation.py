@@ -14,17 +14,22 @@ from fourrrr.compensation import (
     ModelFileError,
     idw,
     load,
+    read_model_envelope,
     read_model_file,
+    recorded_robot,
 )
 from fourrrr.io import model_file
 from fourrrr.io.files import PathError
 from fourrrr.measure import CALIBRATION_PLAN, TEST_POINTS
 from fourrrr.model import WorkspaceError, forward
+from fourrrr.model.description import load_robot, paper_robot, parse_robot_toml, shipped_robot
 from fourrrr.model.geometry import Geometry, random_errors
+
+ARC = Geometry.nominal().orientation_arc_mm_per_rad  # IDW: phi counted at the platform radius [mm/rad]
 
 
 def test_geometric_compensation_with_true_geometry_is_exact():
-    g = Geometry.from_errors(random_errors(np.random.default_rng(0), np.radians(0.05), 0.05))
+    g = Geometry.from_errors(random_errors(np.random.default_rng(0), np.radians(0.05), 0.05, 4))
     comp = GeometricCompensator(g)
     reached = forward(g, comp.command(TEST_POINTS))
     assert np.abs(reached - TEST_POINTS).max() < 1e-9
@@ -34,9 +39,9 @@ def test_idw_exact_at_measured_points_and_weighted_between():
     rng = np.random.default_rng(1)
     pts = CALIBRATION_PLAN
     vals = rng.normal(0, 0.1, (48, 3))
-    assert np.array_equal(idw(pts, vals, pts), vals)
+    assert np.array_equal(idw(pts, vals, pts, ARC), vals)
     q = np.array([[10.0, 10.0, 0.0]])  # midway between four grid poses
-    out = idw(pts, vals, q)[0]
+    out = idw(pts, vals, q, ARC)[0]
     d = np.linalg.norm(pts[:, :2] - q[0, :2], axis=1)
     z = d**-3.0 / np.sum(d**-3.0)
     assert np.allclose(out, z @ vals, rtol=0, atol=1e-15)
@@ -53,7 +58,7 @@ def test_idw_compensator_predistorts_to_fixed_point():
 
 
 def test_shared_interface_and_round_trip(tmp_path):
-    g = Geometry.from_errors(random_errors(np.random.default_rng(2), np.radians(0.05), 0.05))
+    g = Geometry.from_errors(random_errors(np.random.default_rng(2), np.radians(0.05), 0.05, 4))
     geo = GeometricCompensator(g)
     both = IDWCompensator(geo, CALIBRATION_PLAN, np.random.default_rng(3).normal(0, 0.01, (48, 3)))
     for comp in (geo, both):
@@ -127,3 +132,86 @@ def test_unreachable_target_names_chain():
         GeometricCompensator(Geometry.nominal()).command([[0, 0, 0], [300, 0, 0]])
     assert exc.value.index == 1 and exc.value.chain in (1, 2, 3, 4)
     assert f"chain {exc.value.chain}" in str(exc.value)
+
+
+# --- any robot, and the robot a model file records (issue 14) --------------------------------------
+
+THREE = shipped_robot("3rrr-120")
+
+
+def _three_models() -> tuple[GeometricCompensator, IDWCompensator]:
+    g = Geometry.from_errors(random_errors(np.random.default_rng(4), np.radians(0.05), 0.05, THREE.n_chains), THREE)
+    geo = GeometricCompensator(g)
+    return geo, IDWCompensator(geo, CALIBRATION_PLAN, np.random.default_rng(5).normal(0, 0.01, (48, 3)))
+
+
+def test_3rrr_models_command_save_load_and_record_their_robot(tmp_path):
+    """A 3RRR's geometric and IDW models: three commands per target, exact after a save/load, and the
+    file records the 3RRR (its text parses back to the same SHA-256)."""
+    for comp in _three_models():
+        reached = forward(
+            comp.geometry,
+            comp.base.command(TEST_POINTS) if isinstance(comp, IDWCompensator) else comp.command(TEST_POINTS),
+        )
+        assert np.abs(reached - TEST_POINTS).max() < 1e-9
+        path = tmp_path / f"{comp.kind}.json"
+        comp.save(path)
+        back = load(path, robot=THREE)
+        assert back.geometry.robot == THREE and back.command(TEST_POINTS).shape == (8, 3)
+        assert np.array_equal(back.command(TEST_POINTS), comp.command(TEST_POINTS))
+        record = read_model_envelope(path).robot
+        assert record is not None and record.sha256 == THREE.sha256
+        assert parse_robot_toml(record.text).sha256 == THREE.sha256 == recorded_robot(path).sha256
+        assert load(path, robot="3rrr-120").geometry.robot == THREE  # a shipped name works too
+
+
+def test_a_model_of_another_robot_is_refused_in_one_line(tmp_path):
+    geo, both = _three_models()
+    geo.save(tmp_path / "three.json")
+    GeometricCompensator(Geometry.nominal()).save(tmp_path / "paper.json")
+    asym = tmp_path / "asym.toml"
+    asym.write_text(shipped_robot("4rrr-asym").to_toml())
+    for path, wanted, found in (
+        (tmp_path / "three.json", "paper-4rrr", "3rrr-120"),
+        (tmp_path / "three.json", asym, "3rrr-120"),
+        (tmp_path / "paper.json", "3rrr-120", "paper-4rrr"),
+    ):
+        with pytest.raises(ModelFileError) as exc:
+            load(path, robot=wanted)
+        text = str(exc.value)
+        assert "\n" not in text
+        want = load_robot(wanted)
+        assert f"model was calibrated for robot '{found}' (sha256 {load_robot(found).sha256[:16]}), " in text
+        assert text.endswith(f"not '{want.name}' (sha256 {want.sha256[:16]})")
+
+
+def test_an_old_format_file_reads_as_the_paper_robot(tmp_path):
+    """A file of format 2 (before robot files: no robot recorded, geometry version 1) is the paper's robot."""
+    errors = random_errors(np.random.default_rng(6), np.radians(0.05), 0.05, 4)
+    v1 = {"version": 1, "L1_mm": 245.0, "L2_mm": 242.0, "L3_mm": 112.0, "L4_mm": 400.0, "errors": errors.tolist()}
+    doc = {"format": model_file.FILE_FORMAT, "format_version": 2, "geometry_version": 1, "kind": "geometric"}
+    doc["payload"] = {"geometry": v1, "mode": 1}
+    doc["sha256"] = model_file._digest(doc, 2)
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(doc))
+    assert read_model_envelope(path).robot is None and read_model_envelope(path).format_version == 2
+    comp = load(path, robot="paper-4rrr")
+    assert comp.geometry == Geometry.from_errors(errors) and comp.geometry.robot == paper_robot()
+    assert recorded_robot(path) == paper_robot()
+    with pytest.raises(ModelFileError, match="calibrated for robot 'paper-4rrr'.*not '3rrr-120'"):
+        load(path, robot=THREE)
+    # a format-2 file is read as the paper's robot: the checksum of format 3 would not match it
+    relabelled = dict(doc, format_version=3)
+    (tmp_path / "relabelled.json").write_text(json.dumps(relabelled))
+    with pytest.raises(ModelFileError, match="checksum"):
+        load(tmp_path / "relabelled.json")
+
+
+def test_3rrr_unreachable_target_names_row_and_chain():
+    """A target the model's robot cannot reach: one line naming the row and the chain, for both kinds."""
+    for comp in _three_models():
+        with pytest.raises(WorkspaceError) as exc:
+            comp.command([[0, 0, 0], [10, 0, 0], [300, 0, 0]])
+        text = str(exc.value)
+        assert exc.value.index == 2 and exc.value.chain in (1, 2, 3)
+        assert f"chain {exc.value.chain}" in text and "\n" not in text

@@ -28,6 +28,7 @@ from fourrrr.measure import (
     read_targets_csv,
     write_csv,
 )
+from fourrrr.model.description import paper_robot, shipped_robot
 from fourrrr.model.geometry import Geometry
 
 READERS = (read_csv, read_targets_csv, read_commands_csv)
@@ -112,12 +113,17 @@ JSON = st.recursive(
 )
 
 
-def _envelope(kind: str, payload) -> dict:
+PAPER_RECORD = compensation.robot_record(paper_robot()).to_dict()
+
+
+def _envelope(kind: str, payload, robot: dict | None = None) -> dict:
+    """A well-formed envelope (checksum computed) around ``payload``, recording ``robot`` (default the paper's)."""
     doc = {
         "format": model_file.FILE_FORMAT,
         "format_version": model_file.FILE_FORMAT_VERSION,
         "geometry_version": 1,
         "kind": kind,
+        "robot": PAPER_RECORD if robot is None else robot,
         "payload": payload,
     }
     doc["sha256"] = model_file._digest(doc)
@@ -372,3 +378,64 @@ def test_rewriting_a_model_keeps_the_sidecars_it_still_names(tmp_path):
     first = json.loads(path.read_text())["payload"]
     compensation.write_model_file(path, "geometric", first)
     assert (tmp_path / first["notes_file"]).read_bytes() == b"n"
+
+
+# --- the robot a model file records (issue 14) ----------------------------------------------------
+
+
+def _geometric_doc(robot_name: str = "paper-4rrr") -> dict:
+    payload = {"geometry": Geometry.nominal(shipped_robot(robot_name)).to_dict(), "mode": 1}
+    return _envelope("geometric", payload, compensation.robot_record(shipped_robot(robot_name)).to_dict())
+
+
+def test_an_edited_recorded_robot_fails_the_checksum(tmp_path):
+    """The envelope's SHA-256 covers the recorded robot: one link length changed in its text is an edit."""
+    doc = _geometric_doc("3rrr-120")
+    assert compensation.load(_crafted(tmp_path, "ok.json", json.dumps(doc))).geometry.robot == shipped_robot("3rrr-120")
+    doc["robot"]["toml"] = doc["robot"]["toml"].replace("L1_mm = 245.0", "L1_mm = 246.0", 1)
+    assert "246.0" in doc["robot"]["toml"]
+    with pytest.raises(ModelFileError, match="checksum mismatch") as exc:
+        compensation.load(_crafted(tmp_path, "edited.json", json.dumps(doc)))
+    _one_line(exc.value)
+
+
+@pytest.mark.parametrize(
+    "toml, needle",
+    [
+        ("name = 'x'\n[[chains]\n", "not a valid robot file .*not valid TOML"),  # not TOML
+        ("name = 'x'\n", "not a valid robot file .*missing key 'chains'"),  # TOML, not a robot
+        ("\n".join(shipped_robot("3rrr-120").to_toml().split("\n")[:-10]) + "\n", "not a valid robot file"),
+    ],
+)
+def test_a_recorded_robot_that_does_not_parse_is_refused_in_one_line(tmp_path, toml, needle):
+    """A crafted file (checksum recomputed) whose recorded robot text is no robot file."""
+    doc = _envelope(
+        "geometric", {"geometry": Geometry.nominal().to_dict(), "mode": 1}, {"sha256": "0" * 64, "toml": toml}
+    )
+    with pytest.raises(ModelFileError, match=needle) as exc:
+        compensation.load(_crafted(tmp_path, "bad-robot.json", json.dumps(doc)))
+    _one_line(exc.value)
+
+
+def test_a_recorded_robot_must_be_its_sha_and_its_geometry_s_robot(tmp_path):
+    """Checksum recomputed: a text of another robot than the recorded SHA-256, or a record of another
+    robot than the payload's geometry, are refused in one line each."""
+    doc = _geometric_doc("paper-4rrr")
+    doc = _envelope(doc["kind"], doc["payload"], dict(doc["robot"], sha256=shipped_robot("3rrr-120").sha256))
+    with pytest.raises(ModelFileError, match="not the recorded sha256") as exc:
+        compensation.load(_crafted(tmp_path, "sha.json", json.dumps(doc)))
+    _one_line(exc.value)
+    doc = _envelope(doc["kind"], doc["payload"], compensation.robot_record(shipped_robot("3rrr-120")).to_dict())
+    with pytest.raises(ModelFileError, match="records robot '3rrr-120'.*geometry is of robot 'paper-4rrr'") as exc:
+        compensation.load(_crafted(tmp_path, "mixed.json", json.dumps(doc)))
+    _one_line(exc.value)
+
+
+@pytest.mark.parametrize("record", [None, "text", {"sha256": "0" * 64}, {"sha256": "xyz", "toml": "a"}])
+def test_a_malformed_robot_record_is_refused_by_its_schema(tmp_path, record):
+    doc = _envelope("geometric", {"geometry": Geometry.nominal().to_dict(), "mode": 1})
+    doc["robot"] = record
+    doc["sha256"] = model_file._digest(doc)
+    with pytest.raises(ModelFileError, match="recorded robot: field") as exc:
+        compensation.load(_crafted(tmp_path, "record.json", json.dumps(doc)))
+    _one_line(exc.value)

@@ -12,7 +12,10 @@ torch = pytest.importorskip("torch")
 import fourrrr.compensation as compensation  # noqa: E402
 from fourrrr.compensation import calibrate  # noqa: E402
 from fourrrr.compensation import residual_mlp as learned  # noqa: E402
-from fourrrr.measure import TEST_POINTS, LaserTracker, plan, run_campaign  # noqa: E402
+from fourrrr.compensation.registry import BEFORE, LEARNED_METHODS, REFERENCE, FitContext, fit_methods  # noqa: E402
+from fourrrr.io.shipped import shipped_model  # noqa: E402
+from fourrrr.measure import TEST_POINTS, LaserTracker, plan, run_campaign, test_points  # noqa: E402
+from fourrrr.model.description import paper_robot, shipped_robot  # noqa: E402
 from fourrrr.model.geometry import Geometry, random_errors  # noqa: E402
 from fourrrr.model.nongeometric import NonGeometric  # noqa: E402
 from fourrrr.robots.analytic import AnalyticRobot  # noqa: E402
@@ -24,7 +27,7 @@ NOISE_FLOOR_MM = 3 * np.sqrt(2) * 1.06e-3  # 3 σ of a tracker position error |�
 
 def _robot(transmission: bool, seed: int = 3) -> AnalyticRobot:
     rng = np.random.default_rng(seed)
-    geom = Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05))
+    geom = Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05, 4))
     if transmission:  # planted reducer errors: period 12° (not the preset's 15°), two harmonics per chain
         ng = NonGeometric(
             encoder_on=False,
@@ -162,3 +165,57 @@ def test_weights_do_not_depend_on_blas_threads(planted):
             )
         out.append(res.compensator.weights_bytes())
     assert out[0] == out[1]
+
+
+# --- other robots (issue 14) -----------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module", params=["3rrr-120", "4rrr-asym"])
+def other_robot(request):
+    """A shipped robot of the paper's kind (its errors drawn with the paper's tolerances, its
+    transmission errors of the paper's size), its 48-pose campaign, and every model-based method plus
+    the structured MLP fitted on it."""
+    from fourrrr.robots.presets import make_robot
+
+    robot = shipped_robot(request.param)
+    sim = make_robot("paper", backend="analytic", seed=0, robot=robot)
+    m = run_campaign(sim, LaserTracker(seed=[0, 1]), plan("paper48", robot=robot), progress=False)
+    cfg = learned.TrainConfig(variant="structured", seed=0, **FAST)
+    return robot, sim, fit_methods(FitContext(m, {"structured": cfg}, robot=robot))
+
+
+def test_structured_mlp_beats_the_paper_on_another_robot(other_robot):
+    """On the held-out points of the robot's own workspace (P1..P8 at ± half its calibration half
+    width) the structured MLP (one network per chain) leaves at most half the paper's method's (linear
+    identification + IDW) largest position error, and a quarter of the uncalibrated robot's."""
+    robot, sim, comps = other_robot
+    worst = {}
+    for k in (BEFORE, REFERENCE, LEARNED_METHODS["structured"]):
+        e = evaluate(sim, comps[k], test_points(robot))["true"]
+        worst[k] = np.hypot(e[:, 0], e[:, 1]).max()
+    mlp = worst[LEARNED_METHODS["structured"]]
+    assert mlp < 0.5 * worst[REFERENCE] and mlp < 0.25 * worst[BEFORE], worst
+
+
+def test_another_robot_s_mlp_saves_loads_and_refuses_other_robots(other_robot, tmp_path):
+    robot, _, comps = other_robot
+    comp = comps[LEARNED_METHODS["structured"]]
+    assert comp.params["w1"].shape[1] == robot.n_chains and comp.params["prior"].shape[0] == robot.n_chains
+    comp.save(tmp_path / "m.json")
+    back = compensation.load(tmp_path / "m.json", robot=robot)
+    pts = test_points(robot)
+    assert back.command(pts).shape == (8, robot.n_chains)
+    np.testing.assert_array_equal(back.command(pts), comp.command(pts))
+    assert compensation.recorded_robot(tmp_path / "m.json") == robot
+    with pytest.raises(compensation.ModelFileError, match=f"calibrated for robot '{robot.name}'.*not 'paper-4rrr'"):
+        compensation.load(tmp_path / "m.json", robot=paper_robot())
+
+
+def test_the_shipped_model_is_an_old_format_file_of_the_paper_robot():
+    """The shipped residual model predates robot files (format 2, geometry version 1): read as the paper's."""
+    path = shipped_model("residual_mlp.json")
+    assert compensation.read_model_envelope(path).robot is None
+    comp = compensation.load(path, robot="paper-4rrr")
+    assert comp.geometry.robot == paper_robot() and comp.command(TEST_POINTS).shape == (8, 4)
+    with pytest.raises(compensation.ModelFileError, match="not '3rrr-120'"):
+        compensation.load(path, robot="3rrr-120")

@@ -124,3 +124,36 @@ def test_an_outlier_row_is_refused(tmp_path, lab_lines):
     csv.write_text("\n".join(lab_lines[:17] + [",".join(cells)] + lab_lines[18:]) + "\n")
     err = _refused(tmp_path, "--measurements", str(csv))
     assert f"{csv}: 1 measured pose of 48 disagrees" in err and "row 17 (x_mm=-20, y_mm=-20, phi_deg=0)" in err
+
+
+def test_another_robot_end_to_end(tmp_path):
+    """``--robot 3rrr-120``: its own campaign, Table V on its own P1..P8, and a model that records it."""
+    from fourrrr.compensation import load, recorded_robot
+    from fourrrr.model.description import shipped_robot
+
+    out = tmp_path / "three.json"
+    r = _run(*TINY, "--robot", "3rrr-120", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "campaign (3rrr-120," in r.stdout and "MLP structured" in r.stdout and "paper (lin.+IDW)" in r.stdout
+    assert recorded_robot(out) == shipped_robot("3rrr-120")
+    assert load(out, robot="3rrr-120").geometry.n_chains == 3
+
+    csv = tmp_path / "three.csv"  # a lab's 3RRR campaign: three angle columns
+    cmd = [sys.executable, "-m", "fourrrr.cli", "measure", "-o", str(csv), "--backend", "analytic", "--no-progress"]
+    subprocess.run([*cmd, "--robot", "3rrr-120"], check=True, cwd=ROOT, capture_output=True)
+    r = _run(*TINY, "--measurements", str(csv), "--robot", "3rrr-120", "--out", str(tmp_path / "lab.json"))
+    assert r.returncode == 0, r.stderr
+    assert recorded_robot(tmp_path / "lab.json") == shipped_robot("3rrr-120")
+    err = _refused(tmp_path, "--measurements", str(csv))  # read as the paper's 4RRR: the header is not its
+    assert "alpha4_deg" in err
+
+
+@pytest.mark.parametrize(
+    "text, needle",
+    [("name = 'x'\n", "missing key 'chains'"), ("[[chains]\n", "not valid TOML")],
+)
+def test_a_bad_robot_file_is_one_line_before_any_work(tmp_path, text, needle):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    err = _refused(tmp_path, "--robot", str(bad))
+    assert str(bad) in err and needle in err

@@ -1,10 +1,20 @@
 """Compensators: target poses in, joint commands out; geometric, IDW, residual MLP; the registry."""
 
-from fourrrr.compensation.base import Compensator, predistort
+from fourrrr.compensation.base import Compensator, predistort, robot_record
 from fourrrr.compensation.calibrate import calibrate
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.idw import IDWCompensator, idw
-from fourrrr.compensation.registry import KINDS, METHODS, FitContext, Kind, Method, fit_methods, load
+from fourrrr.compensation.registry import (
+    KINDS,
+    METHODS,
+    FitContext,
+    Kind,
+    Method,
+    fit_methods,
+    load,
+    load_compensator,
+    recorded_robot,
+)
 from fourrrr.compensation.residual_mlp import (
     Domain,
     FourierFeatures,
@@ -25,9 +35,12 @@ from fourrrr.compensation.residual_mlp import (
 )
 from fourrrr.errors import ModelFileError
 from fourrrr.io.model_file import (
+    ModelFile,
+    RobotRecord,
     metadata_fields,
     model_files,
     parse_json,
+    read_model_envelope,
     read_model_file,
     read_sidecar,
     sidecar_name,
@@ -49,8 +62,10 @@ __all__ = [
     "LearnedCompensator",
     "METHODS",
     "Method",
+    "ModelFile",
     "ModelFileError",
     "Reidentification",
+    "RobotRecord",
     "TrainConfig",
     "TrainResult",
     "dalpha_transfer",
@@ -61,15 +76,19 @@ __all__ = [
     "idw",
     "link_angles",
     "load",
+    "load_compensator",
     "metadata_fields",
     "model_files",
     "noise_weights",
     "parse_json",
     "pose_inputs",
     "predistort",
+    "read_model_envelope",
     "read_model_file",
+    "recorded_robot",
     "read_sidecar",
     "reidentify",
+    "robot_record",
     "sidecar_name",
     "train",
     "validate",

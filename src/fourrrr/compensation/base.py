@@ -15,6 +15,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.io.model_file import RobotRecord
+from fourrrr.model.description import RobotDescription, robot_text
+
 
 @runtime_checkable
 class Compensator(Protocol):
@@ -23,10 +26,15 @@ class Compensator(Protocol):
     kind: str
 
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Commands for targets (3,) or (n, 3) [mm, mm, rad] -> (4,) or (n, 4) [rad]."""
+        """Commands for targets (3,) or (m, 3) [mm, mm, rad] -> (n,) or (m, n) [rad], n the robot's chains."""
         ...
 
     def save(self, path: str | os.PathLike) -> object: ...  # some return the path they wrote
+
+
+def robot_record(robot: RobotDescription) -> RobotRecord:
+    """What a model file records of the robot it was calibrated for: its SHA-256 and robot-file text."""
+    return RobotRecord(robot.sha256, robot_text(robot))
 
 
 def predistort(

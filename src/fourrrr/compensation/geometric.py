@@ -8,6 +8,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration.identification import GEOMETRIC_METHOD
+from fourrrr.compensation.base import robot_record
 from fourrrr.io.model_file import write_model_file
 from fourrrr.model.geometry import GEOMETRY_SCHEMA, Geometry
 from fourrrr.model.kinematics import inverse
@@ -22,7 +23,8 @@ GEOMETRIC_SCHEMA: dict = {
 
 
 class GeometricCompensator:
-    """Inverse kinematics of a calibrated geometry."""
+    """Inverse kinematics of a calibrated geometry (of any robot: ``geometry.robot``), in working
+    mode ``mode`` (+1: each chain in the mode its description gives; -1: every chain flipped)."""
 
     kind = GEOMETRIC_METHOD
 
@@ -41,4 +43,4 @@ class GeometricCompensator:
         return cls(Geometry.from_dict(payload["geometry"]), mode=int(payload.get("mode", 1)))
 
     def save(self, path: str | os.PathLike) -> None:
-        write_model_file(path, self.kind, self.to_payload())
+        write_model_file(path, self.kind, self.to_payload(), robot=robot_record(self.geometry.robot))

@@ -10,7 +10,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
-from fourrrr.compensation.base import predistort
+from fourrrr.compensation.base import predistort, robot_record
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.errors import InputError
 from fourrrr.io.model_file import write_model_file
@@ -20,7 +20,6 @@ from fourrrr.model.kinematics import as_batch
 IDW_POWER = 3.0  # Eq. 13: f(d) = 1/d^3
 MAX_IDW_POWER = 16.0  # a larger power is nearest-neighbour in all but name, and overflows d^-p [-]
 MAX_PREDISTORT_ITERATIONS = 50  # a file asking more is not ours (a crafted one could hang the caller) [-]
-ORIENTATION_SCALE_MM = 112.0  # IDW distance: 1 rad of phi counts as L3 mm of travel [mm/rad]
 EXACT_DISTANCE_MM = 1e-9  # closer than this a target *is* the measured pose [mm]
 PREDISTORT_ITERATIONS = 3  # fixed-point passes of x = target - e(x)
 
@@ -29,17 +28,19 @@ def idw(
     points: npt.NDArray[np.float64],
     values: npt.NDArray[np.float64],
     queries: npt.NDArray[np.float64],
+    orientation_mm_per_rad: float,
     power: float = IDW_POWER,
 ) -> npt.NDArray[np.float64]:
     """Inverse-distance weighting (Eq. 13): values at queries, exact at the points.
 
     points: (m, 3) [mm, mm, rad]; values: (m, k); queries: (n, 3). Returns (n, k). The
-    distance counts phi at ``ORIENTATION_SCALE_MM`` per rad.
+    distance counts phi at ``orientation_mm_per_rad`` [mm/rad] (the robot's
+    ``orientation_arc_mm_per_rad``: the arc a rad of phi sweeps on its platform, 112 mm for the paper's).
     """
     # Squared distances column by column: no (n, m, 3) temporary, ~3x faster for large n.
     d2 = np.subtract.outer(queries[:, 0], points[:, 0]) ** 2
     d2 += np.subtract.outer(queries[:, 1], points[:, 1]) ** 2
-    d2 += (ORIENTATION_SCALE_MM * np.subtract.outer(queries[:, 2], points[:, 2])) ** 2
+    d2 += (orientation_mm_per_rad * np.subtract.outer(queries[:, 2], points[:, 2])) ** 2
     exact = d2 < EXACT_DISTANCE_MM**2
     d2 = np.maximum(d2, EXACT_DISTANCE_MM**2)
     f = 1.0 / (d2 * np.sqrt(d2)) if power == 3.0 else d2 ** (-0.5 * power)  # p = 3 without a pow()
@@ -83,7 +84,7 @@ class IDWCompensator:
     def predict_error(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Residual error the geometric model leaves at poses (n, 3) -> (n, 3) [mm, mm, rad]."""
         p, _ = as_batch(poses, 3, "poses")
-        return idw(self.points, self.residuals, p, self.power)
+        return idw(self.points, self.residuals, p, self.geometry.orientation_arc_mm_per_rad, self.power)
 
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         t, single = as_batch(target_poses, 3, "target_poses")
@@ -111,7 +112,7 @@ class IDWCompensator:
         )
 
     def save(self, path: str | os.PathLike) -> None:
-        write_model_file(path, self.kind, self.to_payload())
+        write_model_file(path, self.kind, self.to_payload(), robot=robot_record(self.geometry.robot))
 
 
 def _pose_rows(max_rows: int = 10**6) -> dict:

@@ -16,12 +16,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD, GEOMETRIC_METHOD, PAPER
-from fourrrr.compensation.base import Compensator
+from fourrrr.compensation.base import Compensator, robot_record
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.compensation.idw import IDW_SCHEMA, IDWCompensator
-from fourrrr.errors import ModelFileError
-from fourrrr.io.model_file import read_model_file, register_kinds
+from fourrrr.errors import InputError, ModelFileError
+from fourrrr.io.model_file import RobotRecord, read_model_envelope, register_kinds
 from fourrrr.io.shipped import model_or_shipped
+from fourrrr.model.description import RobotDescription, load_robot, paper_robot, parse_robot_toml
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
 
 if TYPE_CHECKING:
@@ -71,20 +72,115 @@ def _schema_of(name: str) -> Callable[[], dict]:
     return lambda: KINDS[name].schema()
 
 
-register_kinds({name: _schema_of(name) for name in KINDS}, GEOMETRY_VERSION)
+# --- the robot a model file records -------------------------------------------------------------
+
+#: The geometry versions a model file may carry: the one written first, then the paper-only version 1.
+GEOMETRY_VERSIONS = (GEOMETRY_VERSION, 1)
+_SHA_SHOWN = 16  # hex digits of a robot's SHA-256 an error message shows
 
 
-def load(path: str | os.PathLike) -> Compensator:
-    """Load any saved compensator; refuses corrupt, unknown or mismatched files. A repository default
-    ``models/<name>`` that is not there (a wheel installed elsewhere) is the shipped model of that name."""
-    path = model_or_shipped(path)
-    kind, payload = read_model_file(path)
+def _describe(robot: RobotDescription) -> str:
+    return f"{robot.name!r} (sha256 {robot.sha256[:_SHA_SHOWN]})"
+
+
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
+def _parse_record(record: RobotRecord | None, path: Path) -> RobotDescription:
+    """The robot of a file's record (None, a format-2 file: the paper's robot), parsed and checked."""
+    if record is None:
+        return paper_robot()
     try:
-        return KINDS[kind].load(payload, Path(path))
+        robot = parse_robot_toml(record.text, "recorded robot")
+    except InputError as exc:
+        raise ModelFileError(
+            f"{path}: the robot the model records is not a valid robot file ({_one_line(exc)})"
+        ) from None
+    if robot.sha256 != record.sha256:
+        raise ModelFileError(
+            f"{path}: the recorded robot's text is robot {_describe(robot)}, not the recorded "
+            f"sha256 {record.sha256[:_SHA_SHOWN]}; the file was edited"
+        )
+    return robot
+
+
+def recorded_robot(path: str | os.PathLike) -> RobotDescription:
+    """The robot a model file was calibrated for (the paper's robot for a format-2 file)."""
+    path = model_or_shipped(path)
+    return _parse_record(read_model_envelope(path).robot, Path(path))
+
+
+def _payload_geometry(payload: dict) -> dict | None:
+    for holder in (payload, payload.get("base")):
+        if isinstance(holder, dict) and isinstance(holder.get("geometry"), dict):
+            return holder["geometry"]
+    return None
+
+
+def _robot_of_payload(kind: str, payload: dict, path: Path) -> RobotRecord:
+    """The robot of a payload written without ``robot=``: its geometry's (``geometry`` or
+    ``base.geometry``), or, for a model built on another (``base_file``), the base file's."""
+    geometry = _payload_geometry(payload)
+    try:
+        if geometry is not None:
+            return robot_record(Geometry.from_dict(geometry).robot)
+        base = payload.get("base_file")
+        if isinstance(base, str) and base:
+            cand = path.parent / base
+            return robot_record(recorded_robot(cand if cand.is_file() else path.parent / Path(base).name))
+    except (InputError, KeyError, TypeError, ValueError) as exc:
+        if isinstance(exc, ModelFileError):
+            raise
+        raise ModelFileError(f"{path}: cannot tell the robot of this {kind} model ({_one_line(exc)})") from None
+    raise ModelFileError(f"{path}: cannot tell the robot of this {kind} model: no geometry or base_file; pass robot=")
+
+
+register_kinds({name: _schema_of(name) for name in KINDS}, GEOMETRY_VERSIONS, _robot_of_payload)
+
+
+def _model_geometry(comp: Any) -> Geometry | None:
+    """The geometry a compensator commands with (its own, or its base compensator's)."""
+    for holder in (comp, getattr(comp, "base", None)):
+        geometry = getattr(holder, "geometry", None)
+        if isinstance(geometry, Geometry):
+            return geometry
+    return None
+
+
+def load(path: str | os.PathLike, robot: RobotDescription | str | os.PathLike | None = None) -> Compensator:
+    """Load any saved compensator; refuses corrupt, unknown or mismatched files. A repository default
+    ``models/<name>`` that is not there (a wheel installed elsewhere) is the shipped model of that name.
+
+    robot: the robot it is to command (a description, a shipped name or a robot-file path; None:
+    any). A model calibrated for another robot is refused with one line, as is a file whose recorded
+    robot does not parse, does not hash to its recorded SHA-256 or is not its geometry's robot."""
+    path = model_or_shipped(path)
+    found = read_model_envelope(path)
+    model_robot = _parse_record(found.robot, Path(path))
+    try:
+        comp = KINDS[found.kind].load(found.payload, Path(path))
     except ModelFileError:
         raise
     except (KeyError, TypeError, ValueError) as exc:
-        raise ModelFileError(f"{path}: {kind} payload is invalid ({exc})") from None
+        raise ModelFileError(f"{path}: {found.kind} payload is invalid ({exc})") from None
+    geometry = _model_geometry(comp)
+    if geometry is not None and geometry.robot != model_robot:
+        raise ModelFileError(
+            f"{path}: the file records robot {_describe(model_robot)} but its geometry is of robot "
+            f"{_describe(geometry.robot)}"
+        )
+    if robot is not None:
+        wanted = load_robot(robot if isinstance(robot, (RobotDescription, str)) else Path(robot))
+        if wanted != model_robot:
+            raise ModelFileError(
+                f"{path}: model was calibrated for robot {_describe(model_robot)}, not {_describe(wanted)}"
+            )
+    return comp
+
+
+#: The same function under the name the cross-layer API gives it.
+load_compensator = load
 
 
 # --- methods ------------------------------------------------------------------------------------
@@ -92,13 +188,28 @@ def load(path: str | os.PathLike) -> Compensator:
 
 @dataclass
 class FitContext:
-    """What a method is fitted from: one calibration campaign and the training configurations of
+    """What a method is fitted from: one calibration campaign of ``robot`` (a description; None: the
+    campaign's own ``robot`` if it has one, else the paper's) and the training configurations of
     the learned methods (``TrainConfig`` by MLP variant; None or absent: not trained). Calibrations
     are computed once per context and shared (the MLPs start from the geometric one)."""
 
     measurements: Measurements
     training: Mapping[str, Any] = field(default_factory=dict)
     calibrations: dict[str, tuple[Compensator, Any]] = field(default_factory=dict)
+    robot: RobotDescription | None = None
+
+    @property
+    def description(self) -> RobotDescription:
+        """The robot the campaign was measured on."""
+        robot = self.robot if self.robot is not None else getattr(self.measurements, "robot", None)
+        desc = robot if isinstance(robot, RobotDescription) else paper_robot()
+        width = self.measurements.alpha_cmd.shape[-1]
+        if width != desc.n_chains:
+            raise InputError(
+                f"the campaign has {width} joint angles per pose, robot {desc.name!r} has {desc.n_chains} chains; "
+                f"fit it with the robot it was measured on (FitContext robot=)"
+            )
+        return desc
 
     def calibrate(self, method: str) -> tuple[Compensator, Any]:
         """``compensation.calibrate`` of ``method`` on the campaign: (compensator, identification)."""
@@ -106,7 +217,8 @@ class FitContext:
             from fourrrr.compensation.calibrate import calibrate
 
             m = self.measurements
-            self.calibrations[method] = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
+            nominal = Geometry.nominal(self.description)
+            self.calibrations[method] = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method, nominal)
         return self.calibrations[method]
 
 
@@ -137,7 +249,7 @@ class Method:
 
 
 def _nominal(ctx: FitContext) -> Compensator:
-    return GeometricCompensator(Geometry.nominal())
+    return GeometricCompensator(Geometry.nominal(ctx.description))
 
 
 def _calibrated(method: str) -> Fit:

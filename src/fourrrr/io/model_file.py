@@ -1,5 +1,11 @@
-"""The model-file envelope (SPEC §8): a JSON document (format, versions, kind, payload) with a
-SHA-256 over all of it, and content-addressed sidecar files beside it (weights, policies).
+"""The model-file envelope (SPEC §8): a JSON document (format, versions, kind, the robot it was
+calibrated for, payload) with a SHA-256 over all of it, and content-addressed sidecar files beside
+it (weights, policies).
+
+Format 3 records the robot description (SPEC §11) the model was calibrated for: its SHA-256 and
+its robot-file text (:class:`RobotRecord`). Format 2 files (before robot files existed) carry no
+robot and are read as the paper's robot. The io layer keeps the record as plain strings; the
+compensation layer parses it and compares robots.
 
 The payload is validated against its kind's JSON Schema before any field is used; a corrupt,
 edited, malformed or mismatched file is refused with one line. The hash is unkeyed: it detects
@@ -19,7 +25,8 @@ import json
 import math
 import os
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,27 +35,65 @@ from fourrrr.io.files import atomic_write_bytes, read_input_bytes
 from fourrrr.io.shipped import model_or_shipped
 
 FILE_FORMAT = "fourrrr-compensator"
-FILE_FORMAT_VERSION = 2  # 2: the checksum covers the whole envelope (kind and versions too)
+#: 2: the checksum covers the whole envelope (kind and versions too); 3: and the robot it was calibrated for.
+FILE_FORMAT_VERSION = 3
+#: Format versions read: 2 (no robot recorded: the paper's robot) and this one.
+READ_FORMAT_VERSIONS = (2, FILE_FORMAT_VERSION)
+#: Largest recorded robot-file text [characters] (a robot file is at most 1 MiB; today's are < 2 kB).
+MAX_ROBOT_TEXT = 1 << 20
+
+
+@dataclass(frozen=True)
+class RobotRecord:
+    """The robot a model was calibrated for, as a model file records it: the description's
+    SHA-256 (64 hex digits, of its numbers) and its robot-file TOML text (SPEC §11)."""
+
+    sha256: str
+    text: str
+
+    def to_dict(self) -> dict[str, str]:
+        return {"sha256": self.sha256, "toml": self.text}
+
+
+@dataclass(frozen=True)
+class ModelFile:
+    """A model file, read and verified: its kind, its payload (schema-checked), the robot it records
+    (None for a format-2 file: the paper's robot) and its format version."""
+
+    kind: str
+    payload: dict
+    robot: RobotRecord | None
+    format_version: int
+
+
+#: Given a kind, its payload and the JSON's path, the robot the payload was made for.
+RobotOf = Callable[[str, dict, Path], RobotRecord]
 
 #: What the envelope is told by :func:`register_kinds`: kind -> a callable returning its payload's
-#: JSON Schema (the learned kinds build theirs on first use), in the order the errors list them,
-#: and the geometry version every file carries.
+#: JSON Schema (the learned kinds build theirs on first use), in the order the errors list them;
+#: the geometry versions a file may carry (the first is the one written); and how to tell the
+#: robot of a payload written without an explicit one.
 _KIND_SCHEMAS: dict[str, Callable[[], dict]] = {}
-_GEOMETRY_VERSION: list[int] = []
+_GEOMETRY_VERSIONS: list[int] = []
+_ROBOT_OF: list[RobotOf] = []
 
 
-def register_kinds(schemas: Mapping[str, Callable[[], dict]], geometry_version: int) -> None:
-    """Tell the envelope every kind a model file may have and the geometry version it carries
-    (called by :mod:`fourrrr.compensation.registry` when it is imported)."""
+def register_kinds(
+    schemas: Mapping[str, Callable[[], dict]], geometry_versions: Iterable[int], robot_of: RobotOf
+) -> None:
+    """Tell the envelope every kind a model file may have, the geometry versions it may carry (the
+    first is written, all are read) and ``robot_of`` (the robot of a payload, for a file written
+    without ``robot=``); called by :mod:`fourrrr.compensation.registry` when it is imported."""
     _KIND_SCHEMAS.clear()
     _KIND_SCHEMAS.update(schemas)
-    _GEOMETRY_VERSION[:] = [geometry_version]
+    _GEOMETRY_VERSIONS[:] = list(geometry_versions)
+    _ROBOT_OF[:] = [robot_of]
 
 
-def _geometry_version() -> int:
-    if not _GEOMETRY_VERSION:  # a bug, not the user's: read or written before fourrrr.compensation was imported
+def _geometry_versions() -> list[int]:
+    if not _GEOMETRY_VERSIONS:  # a bug, not the user's: read or written before fourrrr.compensation was imported
         raise RuntimeError("model_file: no kinds registered; import fourrrr.compensation first")
-    return _GEOMETRY_VERSION[0]
+    return _GEOMETRY_VERSIONS
 
 
 #: Largest model JSON read [bytes]: a compensator's metadata is kilobytes (an IDW model of 10^5
@@ -56,17 +101,21 @@ def _geometry_version() -> int:
 MAX_MODEL_FILE_BYTES = 64 * 2**20
 #: Largest weights / policy file beside a model JSON [bytes] (today's are < 0.3 MB).
 MAX_SIDECAR_BYTES = 256 * 2**20
-_ENVELOPE_FIELDS = ("format", "format_version", "geometry_version", "kind", "payload")
+#: The fields of an envelope by format version (the checksum is over all of them).
+_ENVELOPE_FIELDS: dict[int, tuple[str, ...]] = {
+    2: ("format", "format_version", "geometry_version", "kind", "payload"),
+    3: ("format", "format_version", "geometry_version", "kind", "robot", "payload"),
+}
 
 
 def _canonical(obj: Any) -> bytes:
     return json.dumps(obj, sort_keys=True, allow_nan=False, separators=(",", ":")).encode()
 
 
-def _digest(doc: dict) -> str:
-    """SHA-256 of every field of the envelope but the checksum itself: the kind and versions are
-    covered, not only the payload."""
-    return hashlib.sha256(_canonical({k: doc.get(k) for k in _ENVELOPE_FIELDS})).hexdigest()
+def _digest(doc: dict, version: int = FILE_FORMAT_VERSION) -> str:
+    """SHA-256 of every field of the envelope of format ``version`` but the checksum itself: the
+    kind, the versions and the robot are covered, not only the payload."""
+    return hashlib.sha256(_canonical({k: doc.get(k) for k in _ENVELOPE_FIELDS[version]})).hexdigest()
 
 
 def sidecar_name(path: str | os.PathLike, data: bytes, suffix: str) -> str:
@@ -77,16 +126,25 @@ def sidecar_name(path: str | os.PathLike, data: bytes, suffix: str) -> str:
 
 
 def write_model_file(
-    path: str | os.PathLike, kind: str, payload: dict, sidecars: dict[str, tuple[str, bytes]] | None = None
+    path: str | os.PathLike,
+    kind: str,
+    payload: dict,
+    sidecars: dict[str, tuple[str, bytes]] | None = None,
+    *,
+    robot: RobotRecord | None = None,
 ) -> Path:
     """Save a compensator: ``sidecars`` (``{field: (suffix, bytes)}``, e.g. ``{"weights_file": (".pt", b)}``)
     first, each under its content-addressed :func:`sidecar_name` (``payload[field]`` its name,
     ``payload[<field minus _file>_sha256]`` its SHA-256), then the JSON envelope (format, versions,
-    kind, payload, checksum of all of them), each atomically. Sidecars of the model the JSON replaced
-    that the new one does not use are removed last: at every moment the file at ``path`` is a whole
-    model, the old one or the new one. Returns the JSON's path."""
+    kind, robot, payload, checksum of all of them), each atomically. ``robot``: the robot the model
+    was calibrated for (default: the one the registry finds for the payload, e.g. its geometry's).
+    Sidecars of the model the JSON replaced that the new one does not use are removed last: at every
+    moment the file at ``path`` is a whole model, the old one or the new one. Returns the JSON's path."""
     path = Path(path)
     payload = dict(payload)
+    geometry_version = _geometry_versions()[0]  # registered, else a RuntimeError before anything is written
+    if robot is None:
+        robot = _ROBOT_OF[0](kind, payload, path)
     new_sidecars: set[str] = set()
     for field, (suffix, data) in (sidecars or {}).items():
         name = sidecar_name(path, data, suffix)
@@ -98,8 +156,9 @@ def write_model_file(
     doc = {
         "format": FILE_FORMAT,
         "format_version": FILE_FORMAT_VERSION,
-        "geometry_version": _geometry_version(),
+        "geometry_version": geometry_version,
         "kind": kind,
+        "robot": robot.to_dict(),
         "payload": payload,
     }
     doc["sha256"] = _digest(doc)
@@ -153,6 +212,23 @@ def read_model_file(path: str | os.PathLike, kind: str | None = None) -> tuple[s
     """Read, verify and validate a compensator file; returns (kind, payload). With ``kind``, a file of
     another kind is refused. The payload is checked against its kind's schema (:func:`register_kinds`) before
     anyone uses it, so a loader sees only well-formed values."""
+    found = read_model_envelope(path, kind)
+    return found.kind, found.payload
+
+
+_ROBOT_RECORD_SCHEMA: dict = {
+    "type": "object",
+    "required": ["sha256", "toml"],
+    "additionalProperties": False,
+    "properties": {
+        "sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
+        "toml": {"type": "string", "minLength": 1, "maxLength": MAX_ROBOT_TEXT},
+    },
+}
+
+
+def read_model_envelope(path: str | os.PathLike, kind: str | None = None) -> ModelFile:
+    """:func:`read_model_file`, with the robot the file records and its format version."""
     path = Path(path)
     data = read_input_bytes(path, "model file", MAX_MODEL_FILE_BYTES, error=ModelFileError)
     doc = parse_json(data, path, "fourrrr model file")
@@ -162,30 +238,39 @@ def read_model_file(path: str | os.PathLike, kind: str | None = None) -> tuple[s
             if isinstance(doc, dict)
             else f"{path}: not a fourrrr compensator file"
         )
-    if doc.get("format_version") != FILE_FORMAT_VERSION:
+    version = doc.get("format_version")
+    if isinstance(version, bool) or version not in READ_FORMAT_VERSIONS:
         raise ModelFileError(
-            f"{path}: file format version {doc.get('format_version')!r}, this fourrrr reads "
-            f"{FILE_FORMAT_VERSION} (format 1 files, whose checksum did not cover the kind, are no longer "
-            f"trusted); calibrate or train again"
+            f"{path}: file format version {version!r}, this fourrrr reads "
+            f"{' and '.join(map(str, READ_FORMAT_VERSIONS))} (format 1 files, whose checksum did not cover "
+            f"the kind, are no longer trusted); calibrate or train again"
         )
-    geometry_version = _geometry_version()
-    if doc.get("geometry_version") != geometry_version:
+    geometry_versions = _geometry_versions()
+    found_geometry = doc.get("geometry_version")
+    if isinstance(found_geometry, bool) or found_geometry not in geometry_versions:
         raise ModelFileError(
-            f"{path}: made for geometry version {doc.get('geometry_version')!r}, this fourrrr "
-            f"uses {geometry_version}; recalibrate"
+            f"{path}: made for geometry version {found_geometry!r}, this fourrrr "
+            f"reads {' and '.join(map(str, sorted(geometry_versions)))}; recalibrate"
         )
-    extra = sorted(set(doc) - set(_ENVELOPE_FIELDS) - {"sha256"})
+    fields = _ENVELOPE_FIELDS[version]
+    extra = sorted(set(doc) - set(fields) - {"sha256"})
     if extra:
         raise ModelFileError(f"{path}: unexpected field {extra[0]!r} in the model file")
-    if doc.get("sha256") != _digest(doc):
+    if doc.get("sha256") != _digest(doc, version):
         raise ModelFileError(f"{path}: checksum mismatch, the file is corrupt or was edited")
+    robot = None
+    if "robot" in fields:
+        if "robot" not in doc:
+            raise ModelFileError(f"{path}: a format {version} model file must record its robot (field 'robot')")
+        validate(doc.get("robot"), _ROBOT_RECORD_SCHEMA, path, "recorded robot")
+        robot = RobotRecord(doc["robot"]["sha256"], doc["robot"]["toml"])
     found = doc["kind"]
     if found not in _KIND_SCHEMAS:
         raise ModelFileError(f"{path}: unknown compensator kind {found!r}; known: {', '.join(_KIND_SCHEMAS)}")
     if kind is not None and found != kind:
         raise ModelFileError(f"{path}: a {found!r} model, not {kind!r}")
     validate(doc["payload"], _KIND_SCHEMAS[found](), path, f"{found} model")
-    return found, doc["payload"]
+    return ModelFile(found, doc["payload"], robot, version)
 
 
 def validate(instance: Any, schema: dict, path: str | os.PathLike, what: str) -> None:
@@ -195,8 +280,26 @@ def validate(instance: Any, schema: dict, path: str | os.PathLike, what: str) ->
 
     error = jsonschema.exceptions.best_match(jsonschema.Draft202012Validator(schema).iter_errors(instance))
     if error is not None:
+        error = _closest_branch(error)
         where = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in error.absolute_path)
         raise ModelFileError(f"{path}: {what}: field {where.lstrip('.') or '(top level)'}: {_short(error.message)}")
+
+
+def _closest_branch(error: Any) -> Any:
+    """For a value that fits none of a ``oneOf``/``anyOf`` (e.g. a geometry of version 2 or 1), the
+    error of the branch it came closest to (the fewest errors, when one branch has fewest), so that
+    the message names the field that is wrong rather than the whole value."""
+    import jsonschema
+
+    while error.context:
+        branches: dict[Any, list] = {}
+        for e in error.context:
+            branches.setdefault(e.relative_schema_path[0] if e.relative_schema_path else None, []).append(e)
+        sizes = sorted(len(b) for b in branches.values())
+        if len(sizes) > 1 and sizes[0] == sizes[1]:
+            break  # no branch is closer than another
+        error = jsonschema.exceptions.best_match(min(branches.values(), key=len))
+    return error
 
 
 def _short(message: str, limit: int = 160) -> str:

@@ -4,7 +4,8 @@ Train the residual-MLP compensator and tell the whole story (campaign -> calibra
 evaluate on P1..P8 -> Table V), CleanRL style: one dataclass of arguments, read by tyro.
 
     python training/train_residual.py                       # the embedded "paper" robot, pymunk, 48 poses
-    python training/train_residual.py --measurements lab.csv --out models/lab.json
+    python training/train_residual.py --robot 3rrr-120 --out /tmp/3rrr.json   # a shipped robot, or a .toml file
+    python training/train_residual.py --measurements lab.csv --robot lab.toml --out models/lab.json
     python training/train_residual.py --learning-curve      # budget study, ~3-5 min, writes a PNG
 
 All logic lives in ``fourrrr.studies.story``.
@@ -23,8 +24,10 @@ from fourrrr.errors import InputError
 
 @dataclass
 class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay
+    robot: str | None = None
+    """robot description: a shipped name (paper-4rrr, 3rrr-120, 4rrr-asym) or a .toml file (SPEC §11); default the paper's 4RRR"""
     preset: Literal["paper", "nominal"] = "paper"
-    """robot preset to simulate"""
+    """robot preset to simulate (on --robot: "paper" draws its errors with the paper's tolerances)"""
     robot_seed: int | None = None
     """draw robot N of the preset's kind (default: the embedded robot)"""
     seed: int = 0
@@ -56,7 +59,9 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
 def check_args(args: Args) -> None:
     """Refuse, before any work, what the library would only find late or not at all."""
     from fourrrr.io.files import check_output
+    from fourrrr.model.description import load_robot
 
+    load_robot(args.robot)  # a robot file that cannot describe a robot: one line, before anything runs
     for name in ("seed", "robot_seed", "budget", "curve_seeds"):
         value = getattr(args, name)
         if value is not None and value < 0:
@@ -64,7 +69,7 @@ def check_args(args: Args) -> None:
     if args.out:
         if not args.out.endswith(".json"):
             raise InputError(f"--out {args.out!r} must end in .json (the weights go beside it)")
-        check_output(args.out, "model file", inputs=[args.measurements])
+        check_output(args.out, "model file", inputs=[args.measurements, args.robot])
     if args.learning_curve:
         check_output(args.curve_png, "learning-curve figure")
 
@@ -77,10 +82,17 @@ def main(args: Args) -> int:
     common = {k: a[k] for k in (*HYPERPARAMETERS, "progress")}
     if args.learning_curve:
         pipeline.learning_curve(
-            args.curve_budgets, args.curve_seeds, args.curve_png, preset=args.preset, backend=args.backend, **common
+            args.curve_budgets,
+            args.curve_seeds,
+            args.curve_png,
+            robot=args.robot,
+            preset=args.preset,
+            backend=args.backend,
+            **common,
         )
         return 0
     pipeline.run_story(
+        robot=args.robot,
         preset=args.preset,
         robot_seed=args.robot_seed,
         seed=args.seed,

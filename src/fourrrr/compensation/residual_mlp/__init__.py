@@ -31,10 +31,10 @@ from fourrrr.compensation.residual_mlp.compensator import PREDISTORT_MAX_ITER, P
 from fourrrr.compensation.residual_mlp.domain import DOMAIN_PAD_MM, DOMAIN_RAMP_MM, Domain
 from fourrrr.compensation.residual_mlp.features import (
     ANGLE_MARGIN,
-    POSE_IN_SCALE_MM,
     FourierFeatures,
     dalpha_transfer,
     link_angles,
+    pose_in_scale_mm,
     pose_inputs,
 )
 from fourrrr.compensation.residual_mlp.loader import from_payload, load
@@ -75,7 +75,6 @@ __all__ = [
     "MAX_HIDDEN",
     "MAX_MEMBERS",
     "PAYLOAD_SCHEMA",
-    "POSE_IN_SCALE_MM",
     "POSE_OUT_SCALE",
     "PREDISTORT_MAX_ITER",
     "PREDISTORT_TOL_MM",
@@ -91,6 +90,7 @@ __all__ = [
     "link_angles",
     "load",
     "noise_weights",
+    "pose_in_scale_mm",
     "pose_inputs",
     "reidentify",
     "train",

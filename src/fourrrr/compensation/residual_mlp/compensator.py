@@ -13,20 +13,21 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import EPS_SCALE_RAD
+from fourrrr.compensation.base import robot_record
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.residual_mlp.domain import Domain
 from fourrrr.compensation.residual_mlp.features import (
-    POSE_IN_SCALE_MM,
     FourierFeatures,
     dalpha_transfer,
     link_angles,
+    pose_in_scale_mm,
     pose_inputs,
 )
 from fourrrr.compensation.residual_mlp.network import POSE_OUT_SCALE, ensemble_forward, noise_weights, torch_module
 from fourrrr.compensation.residual_mlp.schema import KIND, VARIANTS, WEIGHTS_FORMAT
 from fourrrr.errors import InputError
 from fourrrr.io.model_file import read_model_file, write_model_file
-from fourrrr.model.geometry import GEOMETRY_VERSION, N_CHAINS, Geometry
+from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
 from fourrrr.model.kinematics import WorkspaceError, as_batch
 
 PREDISTORT_TOL_MM = 1e-7  # the pre-distortion fixed point is reached when a step moves less [mm]
@@ -38,7 +39,8 @@ class LearnedCompensator:
 
     ``command(targets)`` pre-distorts each target to the fixed point ``x + e(x) = target`` of the
     ensemble-mean predicted error ``e`` (iterated until the change is below 1e-7 mm), then
-    commands the inverse kinematics of the geometry at ``x``.
+    commands the inverse kinematics of the geometry at ``x``. Any robot: ``geometry.robot``, its n
+    chains each with their network (structured variant).
     """
 
     kind = KIND
@@ -70,7 +72,7 @@ class LearnedCompensator:
         return int(self.params["w1"].shape[0])
 
     def predict_members(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Each member's predicted residual at poses (n, 3): shape (E, n, 3) [mm, mm, rad]."""
+        """Each member's predicted residual at poses (m, 3): shape (E, m, 3) [mm, mm, rad]."""
         torch = torch_module()
         p, _ = as_batch(poses, 3, "poses")
         with torch.no_grad():
@@ -79,26 +81,25 @@ class LearnedCompensator:
                 phi = self.features(link_angles(self.geometry, p))
                 eps = (
                     ensemble_forward("structured", self.params, torch.tensor(phi)).numpy() * EPS_SCALE_RAD
-                )  # (E, n, 4)
+                )  # (E, m, n)
                 return np.einsum("nic,enc->eni", dalpha_transfer(self.geometry, p), eps)
             y = ensemble_forward("pose", self.params, torch.tensor(pose_inputs(p, self.geometry))).numpy()
             return y * POSE_OUT_SCALE
 
     def predict_error(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Ensemble-mean predicted residual, (n, 3) [mm, mm, rad]."""
+        """Ensemble-mean predicted residual, (m, 3) [mm, mm, rad]."""
         return self.predict_members(poses).mean(axis=0)
 
     def predict_std(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Ensemble spread (predictive std) of the residual, (n, 3) [mm, mm, rad]."""
+        """Ensemble spread (predictive std) of the residual, (m, 3) [mm, mm, rad]."""
         return self.predict_members(poses).std(axis=0, ddof=1 if self.n_members > 1 else 0)
 
     def predistort(self, targets: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         x = targets.copy()
+        arc = self.geometry.orientation_arc_mm_per_rad
         for _ in range(PREDISTORT_MAX_ITER):
             new = targets - self.predict_error(x)
-            change = np.max(
-                np.hypot(new[:, 0] - x[:, 0], new[:, 1] - x[:, 1]) + np.abs(new[:, 2] - x[:, 2]) * self.geometry.L3_mm
-            )
+            change = np.max(np.hypot(new[:, 0] - x[:, 0], new[:, 1] - x[:, 1]) + np.abs(new[:, 2] - x[:, 2]) * arc)
             x = new
             if change < PREDISTORT_TOL_MM:
                 break
@@ -107,7 +108,7 @@ class LearnedCompensator:
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         t, single = as_batch(target_poses, 3, "target_poses")
         w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
-        out = np.zeros((len(t), N_CHAINS))  # rows of weight 0 stay 0 in the learned share below
+        out = np.zeros((len(t), self.geometry.n_chains))  # rows of weight 0 stay 0 in the learned share below
         inside = w > 0.0
         if inside.any():
             out[inside] = _rows_of(inside, t, lambda: self.base.command(self.predistort(t[inside])))
@@ -146,11 +147,11 @@ class LearnedCompensator:
             "domain": None if self.domain is None else self.domain.to_dict(),
             "features": self.features.to_dict()
             if self.features is not None
-            else {"kind": "pose", "input": "(x, y, L3 phi) / pose_in_scale_mm"},
+            else {"kind": "pose", "input": "(x, y, r phi) / pose_in_scale_mm, r the mean platform radius"},
             "normalisation": {
                 "eps_scale_rad": EPS_SCALE_RAD,
                 "pose_out_scale": POSE_OUT_SCALE.tolist(),
-                "pose_in_scale_mm": POSE_IN_SCALE_MM,
+                "pose_in_scale_mm": pose_in_scale_mm(self.geometry),
                 "noise_weights": noise_weights().tolist(),
             },
             "architecture": {
@@ -168,7 +169,13 @@ class LearnedCompensator:
             },
             **{k: v for k, v in self.meta.items() if k not in ("variant",)},
         }
-        write_model_file(path, KIND, payload, sidecars={"weights_file": (".pt", self.weights_bytes())})
+        write_model_file(
+            path,
+            KIND,
+            payload,
+            sidecars={"weights_file": (".pt", self.weights_bytes())},
+            robot=robot_record(self.geometry.robot),
+        )
         return path.parent / read_model_file(path, KIND)[1]["weights_file"]
 
 

@@ -12,7 +12,8 @@ import numpy.typing as npt
 from fourrrr.model.geometry import Geometry
 
 # measured poses sit within the robot's error (< 0.4 mm, < 0.3°) of the targets that were commanded,
-# so the box of the measured poses is widened by this to contain those targets [mm] (phi: pad / L3)
+# so the box of the measured poses is widened by this to contain those targets [mm] (phi: pad / r, r the
+# robot's orientation_arc_mm_per_rad)
 DOMAIN_PAD_MM = 0.5
 # outside the training poses' box, blend to the fallback model over this distance [mm]; short, because
 # the structured model's error grows fast out there (paper robot, corner of the box: 20 µm at 1 mm
@@ -30,7 +31,7 @@ class Domain:
     """Where a learned model was trained: the box of the training poses, and what to command outside.
 
     Inside the box the learned model commands; beyond it the command is blended (raised cosine
-    over ``ramp_mm``, distance with phi counted as L3 phi) into the inverse kinematics of
+    over ``ramp_mm``, distance with phi counted as r phi, r the robot's ``orientation_arc_mm_per_rad``) into the inverse kinematics of
     ``fallback``, the calibrated geometric model (ours), which extrapolates gracefully. Measured: without this, the structured
     model on the paper robot leaves 9 mm errors at the corners of the 160 mm square (its re-identified
     geometry and joint-error terms trade off against each other where no pose constrained them).
@@ -51,16 +52,16 @@ class Domain:
         ramp_mm: float = DOMAIN_RAMP_MM,
         pad_mm: float = DOMAIN_PAD_MM,
     ) -> Domain:
-        """The box of measured poses (n, 3), widened by ``pad_mm`` (phi: pad_mm / L3)."""
+        """The box of measured poses (n, 3), widened by ``pad_mm`` (phi: pad_mm / r)."""
         p = np.asarray(poses, dtype=np.float64)
-        pad = np.array([pad_mm, pad_mm, pad_mm / fallback.L3_mm])
+        pad = np.array([pad_mm, pad_mm, pad_mm / fallback.orientation_arc_mm_per_rad])
         return cls(_triple(p.min(axis=0) - pad), _triple(p.max(axis=0) + pad), fallback, float(ramp_mm))
 
     def weight(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Weight of the learned model at poses (n, 3): 1 inside the box, 0 beyond the ramp, shape (n,)."""
         lo, hi = np.asarray(self.lo), np.asarray(self.hi)
         out = np.maximum(lo - poses, 0.0) + np.maximum(poses - hi, 0.0)
-        out[:, 2] *= self.fallback.L3_mm
+        out[:, 2] *= self.fallback.orientation_arc_mm_per_rad
         d = np.sqrt(np.sum(out**2, axis=1))
         return np.where(d >= self.ramp_mm, 0.0, 0.5 * (1.0 + np.cos(np.pi * np.minimum(d / self.ramp_mm, 1.0))))
 
@@ -71,7 +72,7 @@ class Domain:
             "ramp_mm": self.ramp_mm,
             "fallback_geometry": self.fallback.to_dict(),
             "rule": "inside the box of the training poses: the learned model; beyond it, blended (raised cosine "
-            "over ramp_mm, phi counted as L3 phi) into inverse kinematics of fallback_geometry",
+            "over ramp_mm, phi counted as r phi, r the robot's mean platform radius) into inverse kinematics of fallback_geometry",
         }
 
     @classmethod

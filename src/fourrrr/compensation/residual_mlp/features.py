@@ -10,10 +10,9 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 from fourrrr.model.error_model import transfer_matrix
-from fourrrr.model.geometry import DALPHA_INDEX, Geometry
+from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import chain_state
 
-POSE_IN_SCALE_MM = 60.0  # pose inputs divided by this (phi counted as L3 mm per rad) [mm]
 ANGLE_MARGIN = 0.1  # the Fourier basis spans the training angle range widened by this fraction each side
 ANGLE_PAD_RAD = 1e-3  # and by this much more, so that a chain whose angle never moved still has a span [rad]
 
@@ -23,7 +22,7 @@ class FourierFeatures:
     """Generic half-range Fourier basis of each chain's joint angle.
 
     ``u = (alpha - lo_n) / (hi_n - lo_n)``; features ``sin(pi k u), cos(pi k u)``, k = 1..harmonics,
-    shape (..., 4, 2 harmonics). lo, hi: (4,) [rad], from the training angles.
+    shape (..., n, 2 harmonics) for n chains. lo, hi: (n,) [rad], from the training angles.
     """
 
     harmonics: int
@@ -65,15 +64,22 @@ class FourierFeatures:
 
 
 def link_angles(model: Geometry, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """The model's link angles alpha_n at poses (n, 3): shape (n, 4) [rad]."""
+    """The model's link angles alpha_n at poses (m, 3): shape (m, n) [rad], n chains."""
     return chain_state(model, poses).alpha
 
 
 def dalpha_transfer(model: Geometry, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Je_W columns of the four joint offsets at poses: shape (n, 3, 4) [mm/rad, rad/rad]."""
-    return transfer_matrix(model, poses, weighted=True)[:, :, DALPHA_INDEX]
+    """Je_W columns of the n joint offsets at poses (m, 3): shape (m, 3, n) [mm/rad, rad/rad]."""
+    return transfer_matrix(model, poses, weighted=True)[:, :, model.dalpha_index]
+
+
+def pose_in_scale_mm(model: Geometry) -> float:
+    """What the pose variant divides its inputs by: the robot's calibration half width [mm] (60 for the paper's)."""
+    return float(model.robot.workspace.calibration_half_width_mm)
 
 
 def pose_inputs(poses: npt.NDArray[np.float64], model: Geometry) -> npt.NDArray[np.float64]:
-    """Normalised pose inputs of the pose variant: (x, y, L3 phi) / POSE_IN_SCALE_MM, shape (n, 3)."""
-    return np.column_stack([poses[:, 0], poses[:, 1], poses[:, 2] * model.L3_mm]) / POSE_IN_SCALE_MM
+    """Normalised pose inputs of the pose variant: (x, y, r phi) / :func:`pose_in_scale_mm`, shape (m, 3),
+    r the robot's ``orientation_arc_mm_per_rad``."""
+    arc = model.orientation_arc_mm_per_rad
+    return np.column_stack([poses[:, 0], poses[:, 1], poses[:, 2] * arc]) / pose_in_scale_mm(model)

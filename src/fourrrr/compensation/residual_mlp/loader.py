@@ -27,22 +27,30 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
         raise ModelFileError(
             f"{path}: residual-mlp variant {variant!r} with features of kind {payload['features']['kind']!r}"
         )
+    geometry = Geometry.from_dict(payload["geometry"])
+    n_chains = geometry.n_chains
     features = None
-    width = 3  # pose inputs (x, y, L3 phi)
+    width = 3  # pose inputs (x, y, r phi)
     if variant == "structured":
         f = payload["features"]
         if "harmonics" not in f or "lo_rad" not in f or "hi_rad" not in f:
             raise ModelFileError(f"{path}: residual-mlp features lack harmonics, lo_rad or hi_rad")
         features = FourierFeatures.from_dict(f)
+        if len(features.lo) != n_chains or len(features.hi) != n_chains:
+            raise ModelFileError(
+                f"{path}: residual-mlp features: lo_rad and hi_rad need one value per chain of its robot "
+                f"({n_chains}), got {len(features.lo)} and {len(features.hi)}"
+            )
         if not all(h > lo for lo, h in zip(features.lo, features.hi, strict=False)):
             raise ModelFileError(f"{path}: residual-mlp features: every hi_rad must exceed its lo_rad")
         width = features.width
     arch = payload["architecture"]
-    expect = expected_shapes(variant, arch["members"], arch["hidden"], width)
+    expect = expected_shapes(variant, arch["members"], arch["hidden"], width, n_chains)
     if arch["shapes"] != expect:
         raise ModelFileError(
             f"{path}: residual-mlp architecture shapes {arch['shapes']} do not fit "
             f"{arch['members']} members of {arch['hidden']} hidden units on {width} inputs"
+            + (f" for {n_chains} chains" if variant == "structured" else "")
         )
     wpath, data = read_sidecar(path, "weights_file", payload["weights_file"], payload["weights_sha256"], "weights")
     try:
@@ -73,9 +81,13 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
         if not all(h >= lo for lo, h in zip(d["lo_mm_mm_rad"], d["hi_mm_mm_rad"], strict=False)):
             raise ModelFileError(f"{path}: residual-mlp domain: every hi must be at least its lo")
         domain = Domain.from_dict(d)
+        if domain.fallback.robot != geometry.robot:
+            raise ModelFileError(
+                f"{path}: residual-mlp domain: the fallback geometry is of another robot than the model's"
+            )
     meta = {k: v for k, v in payload.items() if k in ("training", "training_data_sha256", "uncertainty", "source")}
     return LearnedCompensator(
-        Geometry.from_dict(payload["geometry"]),
+        geometry,
         variant,
         dict(state),
         features,

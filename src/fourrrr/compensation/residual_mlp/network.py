@@ -17,7 +17,6 @@ import numpy.typing as npt
 
 from fourrrr.calibration import EPS_SCALE_RAD
 from fourrrr.measure import row_weights
-from fourrrr.model.geometry import N_CHAINS
 
 POSE_OUT_SCALE = np.array([1e-2, 1e-2, 1e-4])  # network output units of the pose residual [mm, mm, rad]
 
@@ -33,10 +32,11 @@ def torch_module():
     return torch
 
 
-def initial_params(kind: str, n_members: int, width: int, hidden: int, seed: int) -> dict[str, Any]:
-    """Initial parameters of an ensemble, each member from its own generator (seed, member)."""
+def initial_params(kind: str, n_members: int, width: int, hidden: int, seed: int, n_chains: int) -> dict[str, Any]:
+    """Initial parameters of an ensemble, each member from its own generator (seed, member); the
+    structured variant has one network per chain (``n_chains`` of them, stacked)."""
     torch = torch_module()
-    shape_out = (N_CHAINS,) if kind == "structured" else ()
+    shape_out = (n_chains,) if kind == "structured" else ()
     out_dim = 1 if kind == "structured" else 3
     w1, b1, w2, b2, lin = [], [], [], [], []
     for m in range(n_members):
@@ -58,7 +58,7 @@ def initial_params(kind: str, n_members: int, width: int, hidden: int, seed: int
 
 
 def ensemble_forward(kind: str, params: dict[str, Any], x):
-    """Ensemble forward. structured: x (n, 4, F) -> (E, n, 4); pose: x (n, F) -> (E, n, 3)."""
+    """Ensemble forward. structured: x (m, n, F) -> (E, m, n), n chains; pose: x (m, F) -> (E, m, 3)."""
     torch = torch_module()
     if kind == "structured":
         h = torch.tanh(torch.einsum("ncf,ecfh->ench", x, params["w1"]) + params["b1"][:, None])
@@ -120,7 +120,10 @@ def fit_ensemble(
     cfg: TrainConfig,
     prior: npt.NDArray[np.float64] | None = None,
 ) -> tuple[dict[str, Any], float]:
-    """Full-batch Adam on the noise-weighted squared residual plus weight decay. Returns params, final loss."""
+    """Full-batch Adam on the noise-weighted squared residual plus weight decay. Returns params, final loss.
+
+    structured: x (m, n, F) the chains' features, jac (m, 3, n) their joint-offset columns, prior (n, F);
+    pose: x (m, 3). target: (m, 3) pose residuals [mm, mm, rad]."""
     torch = torch_module()
     from tqdm import tqdm
 
@@ -130,14 +133,15 @@ def fit_ensemble(
     torch.use_deterministic_algorithms(True)
     try:
         torch.manual_seed(cfg.seed)
-        params = initial_params(kind, cfg.ensemble, x.shape[-1], cfg.hidden, cfg.seed)
+        n_chains = x.shape[1] if kind == "structured" else 0
+        params = initial_params(kind, cfg.ensemble, x.shape[-1], cfg.hidden, cfg.seed, n_chains)
         for p in params.values():
             p.requires_grad_(True)
         fixed = {} if prior is None else {"prior": torch.tensor(prior)}
         w = torch.tensor(noise_weights())
         xt = torch.tensor(x)
         rt = torch.tensor(target) * w  # (n, 3)
-        jt = None if jac is None else torch.tensor(jac) * w[None, :, None] * EPS_SCALE_RAD  # (n, 3, 4)
+        jt = None if jac is None else torch.tensor(jac) * w[None, :, None] * EPS_SCALE_RAD  # (m, 3, n)
         out_scale = torch.tensor(POSE_OUT_SCALE) * w
         opt = torch.optim.Adam(list(params.values()), lr=cfg.lr)
         n = x.shape[0]
@@ -171,9 +175,10 @@ def data_hash(alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float
     return h.hexdigest()
 
 
-def expected_shapes(variant: str, members: int, hidden: int, width: int) -> dict[str, list[int]]:
-    """Parameter shapes of an ensemble (see :func:`initial_params`); ``width`` the input features."""
-    chains = [N_CHAINS] if variant == "structured" else []
+def expected_shapes(variant: str, members: int, hidden: int, width: int, n_chains: int) -> dict[str, list[int]]:
+    """Parameter shapes of an ensemble (see :func:`initial_params`); ``width`` the input features,
+    ``n_chains`` the robot's chains (one network each in the structured variant)."""
+    chains = [n_chains] if variant == "structured" else []
     out = 1 if variant == "structured" else 3
     shapes = {
         "w1": [members, *chains, width, hidden],
@@ -183,5 +188,5 @@ def expected_shapes(variant: str, members: int, hidden: int, width: int) -> dict
         "lin": [members, *chains, width, out],
     }
     if variant == "structured":
-        shapes["prior"] = [N_CHAINS, width]
+        shapes["prior"] = [n_chains, width]
     return shapes

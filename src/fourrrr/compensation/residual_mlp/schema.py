@@ -9,7 +9,8 @@ content-addressed, loaded with ``weights_only=True``).
 from __future__ import annotations
 
 from fourrrr.compensation.registry import RESIDUAL_MLP_KIND
-from fourrrr.model.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION, N_CHAINS
+from fourrrr.model.description import MAX_CHAINS, MIN_CHAINS
+from fourrrr.model.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION
 
 KIND = RESIDUAL_MLP_KIND
 VARIANTS = ("structured", "pose")
@@ -19,8 +20,10 @@ MAX_HIDDEN = 1024  # hidden units per network a model file may ask for [-]
 MAX_HARMONICS = 64  # Fourier harmonics per chain a model file may ask for [-]
 
 
-def _numbers(n: int | None = None) -> dict:
-    return {"type": "array", "items": {"type": "number"}, **({"minItems": n, "maxItems": n} if n else {})}
+def _numbers(lo: int | None = None, hi: int | None = None) -> dict:
+    """A list of ``lo`` (to ``hi``) numbers."""
+    sizes = {} if lo is None else {"minItems": lo, "maxItems": lo if hi is None else hi}
+    return {"type": "array", "items": {"type": "number"}, **sizes}
 
 
 #: JSON Schema of a residual-mlp payload: every field a loader reads, with its type and bounds.
@@ -45,7 +48,7 @@ PAYLOAD_SCHEMA: dict = {
         "weights_sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
         "weights_format": {"const": WEIGHTS_FORMAT},
         "geometry": GEOMETRY_SCHEMA,
-        "geometry_version": {"const": GEOMETRY_VERSION},
+        "geometry_version": {"enum": [GEOMETRY_VERSION, 1]},  # 1: a file of the paper's robot, before robot files
         "mode": {"enum": [1, -1]},
         "domain": {
             "oneOf": [
@@ -70,8 +73,8 @@ PAYLOAD_SCHEMA: dict = {
             "properties": {
                 "kind": {"enum": ["fourier-half-range", "pose"]},
                 "harmonics": {"type": "integer", "minimum": 1, "maximum": MAX_HARMONICS},
-                "lo_rad": _numbers(N_CHAINS),
-                "hi_rad": _numbers(N_CHAINS),
+                "lo_rad": _numbers(MIN_CHAINS, MAX_CHAINS),  # one per chain (the loader checks the count)
+                "hi_rad": _numbers(MIN_CHAINS, MAX_CHAINS),
                 "input": {"type": "string"},
             },
         },

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import Reidentification, reidentify
@@ -18,6 +17,7 @@ from fourrrr.determinism import single_threaded
 from fourrrr.errors import InputError
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import alpha_columns, as_batch
 
 
 @dataclass
@@ -34,14 +34,17 @@ def train(
 ) -> TrainResult:
     """Train a residual model on top of a calibrated geometric model.
 
-    geometric_model: the result of ``calibrate(..., "geometric")`` (ours); alpha_cmd (n, 4) [rad]
-    the commands sent; measured (n, 3) [mm, mm, rad] the tracker's poses.
+    geometric_model: the result of ``calibrate(..., "geometric")`` (ours), of any robot
+    (``geometric_model.robot``, n chains); alpha_cmd (m, n) [rad] the commands sent; measured (m, 3)
+    [mm, mm, rad] the tracker's poses.
     """
     cfg = config or TrainConfig()
     if cfg.variant not in VARIANTS:
         raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {cfg.variant!r}")
-    a = np.asarray(alpha_cmd, dtype=np.float64)
-    meas = np.asarray(measured, dtype=np.float64)
+    a, _ = as_batch(alpha_cmd, geometric_model.n_chains, "alpha_cmd", columns=alpha_columns(geometric_model.n_chains))
+    meas, _ = as_batch(measured, 3, "measured")
+    if a.shape[0] != meas.shape[0]:
+        raise InputError(f"measured: {meas.shape[0]} rows, alpha_cmd has {a.shape[0]}")
     meta: dict[str, Any] = {
         "training": {**cfg.to_dict(), "n_poses": int(a.shape[0])},
         "training_data_sha256": data_hash(a, meas),
