@@ -23,7 +23,7 @@ from fourrrr.measure.cell import RobotCell, SimulatedCell
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import chain_state, servo_jacobian
 from fourrrr.model.nullspace import internal_force_direction
-from fourrrr.rl.spaces import ALPHA_HOME_RAD
+from fourrrr.rl.spaces import spaces_of
 from fourrrr.robots.analytic import AnalyticRobot
 from fourrrr.robots.presets import robot_spec
 from fourrrr_env.env import FourRRREnv
@@ -263,7 +263,7 @@ def test_observation_slots():
         obs, _, _, _, info = env.step(np.zeros(4, np.float32))
         target = info["target_pose"]
         np.testing.assert_allclose(prev_obs[:2], target[:2] / 80.0, rtol=1e-6)  # float32
-        np.testing.assert_allclose(prev_obs[6:], (info["base_cmd_rad"] - ALPHA_HOME_RAD) / 0.6, atol=1e-7)
+        np.testing.assert_allclose(prev_obs[6:], (info["base_cmd_rad"] - spaces_of().alpha_home_rad) / 0.6, atol=1e-7)
         np.testing.assert_array_equal(obs[3:6], prev_obs[0:3])  # where it came from
         assert np.all(np.abs(target[:2]) <= 60.0)
 

@@ -382,3 +382,32 @@ def test_the_library_never_imports_the_env_package():
             )
             offenders += [f"{path.relative_to(ROOT)}:{node.lineno}" for n in names if n.split(".")[0] == "fourrrr_env"]
     assert not offenders, offenders
+
+
+def test_a_3rrr_policy_trains_end_to_end(tmp_path):
+    """``train_rl.py --robot 3rrr-120`` trains in PlanarRRR-v0 on a 3RRR base and saves a policy of
+    three actions that records the 3RRR; the paper's base is refused for it in one line."""
+    from fourrrr.compensation import GeometricCompensator, load, read_model_envelope
+    from fourrrr.model.description import load_robot
+    from fourrrr.model.geometry import Geometry
+
+    robot = load_robot("3rrr-120")
+    base = tmp_path / "base3.json"
+    GeometricCompensator(Geometry.nominal(robot)).save(base)
+    out = tmp_path / "policy3.json"
+    tiny = ["--total-timesteps", "250", "--learning-starts", "100", "--batch-size", "32", "--seeds", "0"]
+    tiny += ["--approaches", "2", "--backend", "analytic", "--no-progress"]
+    args = [sys.executable, str(SCRIPT), *tiny, "--robot", "3rrr-120", "--out", str(out)]
+    r = subprocess.run([*args, "--base", str(base)], capture_output=True, text=True, cwd=ROOT, timeout=180)
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "of '3rrr-120'" in r.stdout and "SAC policy + base" in r.stdout
+    doc = read_model_envelope(out)
+    assert doc.robot.sha256 == robot.sha256
+    assert doc.payload["architecture"]["obs_size"] == 9 and doc.payload["architecture"]["action_size"] == 3
+    assert doc.payload["budget"]["env_steps"] == 250
+    comp = load(out, robot="3rrr-120")
+    assert comp.command(np.array([[10.0, -20.0, 0.0]])).shape == (1, 3)
+    if BASE.exists():  # the paper's model as the base of a 3RRR policy: one line, before any training
+        bad = subprocess.run([*args, "--base", str(BASE)], capture_output=True, text=True, cwd=ROOT, timeout=60)
+        assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0, bad.stderr
+        assert "paper-4rrr" in bad.stderr and "3rrr-120" in bad.stderr

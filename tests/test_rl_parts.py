@@ -16,7 +16,7 @@ import fourrrr  # noqa: E402,F401  registers FourRRR-v0
 from fourrrr.compensation import GeometricCompensator  # noqa: E402
 from fourrrr.model.geometry import Geometry  # noqa: E402
 from fourrrr.rl import parts  # noqa: E402
-from fourrrr.rl.spaces import OBS_OFFSET, OBS_SCALE, normalise_observation  # noqa: E402
+from fourrrr.rl.spaces import normalise_observation, spaces_of  # noqa: E402
 
 SCALE_RAD = 3e-4
 COPIES = 6
@@ -73,7 +73,7 @@ def test_hindsight_twins_are_what_the_robot_would_have_scored(reward_shape):
     twins_obs = buf.observations[4 : buf.size(), 0]
     twins_act = buf.actions[4 : buf.size(), 0].astype(np.float64)
     twins_rew = buf.rewards[4 : buf.size(), 0].astype(np.float64)
-    targets = twins_obs[:, :3].astype(np.float64) * OBS_SCALE[:3] + OBS_OFFSET[:3]
+    targets = twins_obs[:, :3].astype(np.float64) * spaces_of().obs_scale[:3] + spaces_of().obs_offset[:3]
     # which measurement each twin came from: its command is base(g) + scale * a'
     implied = base.command(targets) + SCALE_RAD * twins_act
     src = np.argmin(np.abs(implied[:, None, :] - np.array(cmds)[None]).max(axis=2), axis=1)

@@ -37,6 +37,8 @@ from fourrrr.compensation import (  # noqa: E402
     ModelFileError,
     load,
     read_model_file,
+    recorded_robot,
+    robot_record,
     write_model_file,
 )
 from fourrrr.io.shipped import shipped_model  # noqa: E402
@@ -101,7 +103,9 @@ def _rewrite(policy: Path, payload: dict, sidecars: dict | None = None) -> None:
     for field, suffix in (("weights_file", ".pt"), ("training_zip_file", ".zip")):
         if field not in sidecars and field in payload:
             sidecars[field] = (suffix, (policy.parent / payload[field]).read_bytes())
-    write_model_file(policy, "rl-policy", payload, sidecars=sidecars)
+    # the robot the policy records, given explicitly: the envelope would otherwise read it from the base file
+    robot = robot_record(recorded_robot(policy))
+    write_model_file(policy, "rl-policy", payload, sidecars=sidecars, robot=robot)
 
 
 def _targets_csv(tmp_path: Path, rows: np.ndarray) -> Path:
@@ -373,7 +377,7 @@ SCHEMA_CASES = [
     ("architecture.hidden", [16] * 100, "architecture.hidden"),
     ("architecture.activation", "sigmoid", "architecture.activation"),
     ("architecture.obs_size", "10", "architecture.obs_size"),
-    ("architecture.obs_size", 11, "FourRRR-v0 has 10"),
+    ("architecture.obs_size", 11, "robot 'paper-4rrr' (4 chains) has 10 and 4"),
     ("architecture.squash_output", False, "squash_output"),
     ("weights_file", "../policy-0123456789abcdef.pt", "weights_file"),
     ("zip_file", "policy.zip", "zip_file"),
@@ -389,7 +393,8 @@ def test_c_schema_refuses_in_one_line(tmp_path, field, value, named):
     path, _ = _small_policy(tmp_path)
     _, payload = read_model_file(path)
     _set(payload, field, value)
-    write_model_file(path, "rl-policy", payload)  # refused before any sidecar is read
+    # refused before any sidecar is read (the robot given: the envelope cannot read a broken base_file's)
+    write_model_file(path, "rl-policy", payload, robot=robot_record(recorded_robot(path)))
     with pytest.raises(ModelFileError) as exc:
         load(path)
     msg = str(exc.value)
@@ -547,3 +552,69 @@ def test_c_save_writes_nothing_load_would_refuse(tmp_path):
             extra={"env_options": {"workspace_half_width_mm": -1.0}},
         )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["base.json"]
+
+
+# --- (d) a policy is one robot's ---------------------------------------------------------------------
+
+
+def test_d_a_paper_policy_is_refused_for_the_3rrr_in_one_line(tmp_path):
+    from fourrrr import rl
+
+    policy = _shipped_copy(tmp_path)  # a file from before robot files: the paper's robot
+    assert rl.load(policy).robot.name == "paper-4rrr"
+    for loader in (rl.load, load):
+        with pytest.raises(ModelFileError) as exc:
+            loader(policy, robot="3rrr-120")
+        _one_line_refusal(str(exc.value))
+        assert "paper-4rrr" in str(exc.value) and "3rrr-120" in str(exc.value) and str(policy) in str(exc.value)
+    np.testing.assert_array_equal(  # the paper's robot named: the same policy, the same commands
+        rl.load(policy, robot="paper-4rrr").command(TEST_POINTS), rl.load(policy).command(TEST_POINTS)
+    )
+
+
+def _box_env(n: int):
+    """The smallest env SB3 builds a model on, of a robot of ``n`` chains: 6 + n observations, n actions."""
+    import gymnasium as gym
+
+    class Env(gym.Env):
+        observation_space = gym.spaces.Box(-1.0, 1.0, (6 + n,), np.float32)
+        action_space = gym.spaces.Box(-1.0, 1.0, (n,), np.float32)
+
+        def reset(self, seed=None, options=None):
+            return np.zeros(6 + n, np.float32), {}
+
+        def step(self, action):
+            return np.zeros(6 + n, np.float32), 0.0, False, False, {}
+
+    return Env()
+
+
+def test_d_a_3rrr_policy_records_its_robot_and_commands_three_servos(tmp_path):
+    from fourrrr import rl
+    from fourrrr.compensation import read_model_envelope
+    from fourrrr.measure import test_points
+    from fourrrr.model.description import load_robot
+
+    robot = load_robot("3rrr-120")
+    base = tmp_path / "base3.json"
+    GeometricCompensator(Geometry.nominal(robot)).save(base)
+    model = rl.algorithm_class("SAC")("MlpPolicy", _box_env(3), seed=0, device="cpu", policy_kwargs={"net_arch": [8]})
+    path = rl.save_policy(model, tmp_path / "p3.json", base_file=base, algorithm="SAC", action_scale_rad=3e-4)
+    assert read_model_envelope(path).robot.sha256 == robot.sha256  # the envelope records the 3RRR
+    comp = rl.load(path, robot="3rrr-120")
+    t = test_points(robot)
+    cmd = comp.command(t)
+    assert cmd.shape == (len(t), 3) and comp.geometry.robot == robot
+    sb3 = rl.RLCompensator(model, comp.base, 3e-4, comp.meta)  # the robot from the base
+    np.testing.assert_array_equal(sb3.command(t), cmd)
+    assert np.all(np.abs(cmd - comp.base.command(t)) <= 3e-4 + 1e-15)
+    with pytest.raises(ModelFileError) as exc:
+        rl.load(path, robot="paper-4rrr")
+    _one_line_refusal(str(exc.value))
+    # an actor of another action size is refused before anything is written
+    four = rl.algorithm_class("SAC")("MlpPolicy", _box_env(4), seed=0, device="cpu", policy_kwargs={"net_arch": [8]})
+    with pytest.raises(ModelFileError) as exc:
+        rl.save_policy(four, tmp_path / "p4.json", base_file=base, algorithm="SAC", action_scale_rad=3e-4)
+    _one_line_refusal(str(exc.value))
+    assert "gives 4 actions" in str(exc.value) and "'3rrr-120' (3 chains)" in str(exc.value)
+    assert not (tmp_path / "p4.json").exists()

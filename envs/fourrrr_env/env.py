@@ -1,54 +1,26 @@
-"""``FourRRR-v0``: learn a joint-space correction on top of a base compensator of the 4RRR.
+"""``FourRRR-v0``: learn a joint-space correction on top of a base compensator of the paper's 4RRR.
 
-See :class:`FourRRREnv`. The robot behind the env is any :class:`fourrrr.measure.cell.RobotCell`
+See :class:`FourRRREnv`: :class:`fourrrr_env.planar.PlanarRRREnv` (``PlanarRRR-v0``, any planar
+n-RRR) on the paper's robot. The robot behind the env is any :class:`fourrrr.measure.cell.RobotCell`
 (default: the pymunk simulator measured by a simulated laser tracker), so the same env
 runs on a real robot's driver.
 """
 
 from __future__ import annotations
 
-import math
 import os
-from typing import Any
-
-import gymnasium as gym
-import numpy as np
-import numpy.typing as npt
-from gymnasium import spaces
 
 from fourrrr.compensation import Compensator
-from fourrrr.errors import InputError
-from fourrrr.measure import RobotCell, optional_attribute, restores_failed_move
-from fourrrr.model import Geometry, inverse
-from fourrrr.model.geometry import N_CHAINS
-from fourrrr.rl.spaces import (
-    EPISODE_LENGTH,
-    HOME_POSE,
-    OBS_NAMES,
-    WORKSPACE_HALF_WIDTH_MM,
-    normalise_observation,
-    reward_error,
-    reward_of_error,
-)
-from fourrrr_env.info import step_info
-from fourrrr_env.options import (
-    DEFAULT_ACTION_SCALE_RAD,
-    DEFAULT_REWARD_SCALE_MM,
-    RENDER_ERROR_GAIN,
-    RENDER_SIZE_PX,
-    build_cell,
-    check_options,
-    display_available,
-    parse_action,
-    resolve_compensator,
-)
-from fourrrr_env.render import Rendering
-from fourrrr_env.replay import ReplayPickling
+from fourrrr.measure import RobotCell
+from fourrrr.model import Geometry
+from fourrrr.rl.spaces import EPISODE_LENGTH, WORKSPACE_HALF_WIDTH_MM
+from fourrrr_env.options import DEFAULT_ACTION_SCALE_RAD, DEFAULT_REWARD_SCALE_MM, RENDER_ERROR_GAIN, RENDER_SIZE_PX
+from fourrrr_env.planar import PlanarRRREnv
 
-FloatArray = npt.NDArray[np.float64]
+__all__ = ["FourRRREnv", "PlanarRRREnv"]
 
 
-class FourRRREnv(Rendering, ReplayPickling, gym.Env):
+class FourRRREnv(PlanarRRREnv):
     """
     ## Description
 
@@ -240,12 +212,12 @@ class FourRRREnv(Rendering, ReplayPickling, gym.Env):
       vector in ``fourrrr.model.nullspace``, the option checks and cell building in
       ``fourrrr_env.options``; ``fourrrr`` registers the env by its entry-point string. Every
       observation, reward and info entry is the same, bit for bit.
+      Later in v0 (issue 14, robot description files): ``FourRRR-v0`` is ``PlanarRRR-v0``
+      (:class:`fourrrr_env.planar.PlanarRRREnv`) on the paper's robot, ``robots/paper-4rrr.toml``,
+      and stays the paper's robot, unchanged in behaviour: every observation, reward and info entry
+      of a seeded episode is the same, bit for bit, and the shipped policy gives the same commands.
+      Another robot (a 3RRR, an asymmetric 4RRR, ...) is ``PlanarRRR-v0``'s ``robot=`` argument.
     """
-
-    # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,
-    # which says clearly when there is no display); an instance lists the modes it can render
-    # in this process (no "human" without a display), which is what the env checkers try.
-    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
     def __init__(
         self,
@@ -268,234 +240,6 @@ class FourRRREnv(Rendering, ReplayPickling, gym.Env):
         render_error_gain: float = RENDER_ERROR_GAIN,
         render_size_px: int = RENDER_SIZE_PX,
     ):
-        self._init_kwargs = dict(
-            preset=preset,
-            backend=backend,
-            randomize=randomize,
-            geometry=geometry,
-            nongeometric=nongeometric,
-            tracker_noise=tracker_noise,
-            episode_length=episode_length,
-            action_scale_rad=action_scale_rad,
-            base_compensator=base_compensator,
-            workspace_half_width_mm=workspace_half_width_mm,
-            phi_half_range_deg=phi_half_range_deg,
-            reward_scale_mm=reward_scale_mm,
-            preload_penalty=preload_penalty,
-            reward_shape=reward_shape,
-            cell=cell,
-            render_mode=render_mode,
-            render_error_gain=render_error_gain,
-            render_size_px=render_size_px,
-        )
-        check_options(**self._init_kwargs)
-
-        if not display_available():
-            self.metadata = {**type(self).metadata, "render_modes": ["rgb_array"]}
-        self.preset = preset
-        self.backend = backend
-        self.randomize = randomize
-        self.nongeometric = bool(nongeometric)
-        self.tracker_noise = bool(tracker_noise)
-        self.episode_length = int(episode_length)
-        self.action_scale_rad = float(action_scale_rad)
-        self.workspace_half_width_mm = float(workspace_half_width_mm)
-        self.phi_half_range_rad = math.radians(phi_half_range_deg)
-        self.reward_scale_mm = float(reward_scale_mm)
-        self.preload_penalty = float(preload_penalty)
-        self.reward_shape = reward_shape
-        self.render_mode = render_mode
-        self.render_error_gain = float(render_error_gain)
-        self.render_size_px = int(render_size_px)
-        self.model_geometry = Geometry.nominal()  # the controller's model: base "none" and the null space n
-        self.base_compensator = resolve_compensator(base_compensator)
-        self._fixed_geometry = geometry
-        self._own_cell = cell is None
-        self.cell: RobotCell | None = cell
-        if self._own_cell and randomize == "none":
-            self.cell = self._build_cell(None)
-
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(N_CHAINS,), dtype=np.float32)
-        self.observation_space = spaces.Box(-1.0, 1.0, shape=(len(OBS_NAMES),), dtype=np.float32)
-
-        self._targets: FloatArray | None = None  # (episode_length + 1, 3) [mm, mm, rad]
-        self._base_cmds: FloatArray | None = None  # (episode_length + 1, 4) [rad]
-        self._t = 0
-        self._robot_seed = -1
-        self._last: dict[str, Any] | None = None  # last move, for render
-        self._episode_rng_state: dict | None = None
-        self._actions: list[npt.NDArray[np.float32]] = []
-        self._failure: str | None = None  # why step() demands a reset (Episode End); None: it does not
-        self._figure = None
-
-    def _build_cell(self, robot_seed: int | None) -> RobotCell:
-        return build_cell(
-            self.preset,
-            self.backend,
-            robot_seed=robot_seed,
-            geometry=self._fixed_geometry,
-            nongeometric=self.nongeometric,
-            tracker_noise=self.tracker_noise,
-        )
-
-    def base_commands(self, targets: npt.ArrayLike) -> FloatArray:
-        """Base compensator's commands for targets (n, 3) [mm, mm, rad] -> (n, 4) [rad]."""
-        t = np.atleast_2d(np.asarray(targets, dtype=np.float64))
-        if self.base_compensator is None:
-            out = inverse(self.model_geometry, t)
-        else:
-            out = np.asarray(self.base_compensator.command(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
-        if not np.all(np.isfinite(out)):
-            raise InputError("base compensator returned a non-finite command")
-        return out
-
-    # --- Gymnasium API ----------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        super().reset(seed=seed)
-        self._episode_rng_state = self.np_random.bit_generator.state
-        self._actions = []
-        self._failure = None
-        try:
-            info = self._start_episode()
-        except BaseException as exc:  # no episode to step in (nor for a copy to replay)
-            self._targets, self._episode_rng_state = None, None
-            self._failure = f"reset() failed ({type(exc).__name__}: {exc})"
-            raise
-        if self.render_mode == "human":
-            self.render()
-        return self._observation(), info
-
-    def _start_episode(self) -> dict[str, Any]:
-        rng = self.np_random
-        if self.randomize == "geometry":
-            self._robot_seed = int(rng.integers(0, 2**31 - 1))
-            self.cell = self._build_cell(self._robot_seed)
-        else:
-            self._robot_seed = -1
-        cell_seed = int(rng.integers(0, 2**63 - 1))
-        n = self.episode_length + 1
-        hw = self.workspace_half_width_mm
-        xy = rng.uniform(-hw, hw, size=(n, 2))
-        phi = rng.uniform(-self.phi_half_range_rad, self.phi_half_range_rad, size=(n, 1))
-        self._targets = np.hstack([xy, phi])
-        self._base_cmds = self.base_commands(self._targets)
-        self._home_cmd = self.base_commands(HOME_POSE)[0]
-        self._t = 0
-        assert self.cell is not None
-        self.cell.reset(cell_seed)
-        info = self._move(HOME_POSE, self._home_cmd, np.zeros(N_CHAINS))
-        if self.preload_penalty > 0 and not np.all(np.isfinite(info["servo_torques_Nm"])):
-            raise InputError(
-                f"preload_penalty = {self.preload_penalty:g} needs servo torques, and the cell "
-                f"{type(self.cell).__name__} does not report servo_torques_Nm"
-            )
-        return info
-
-    def _check_action(self, action: Any) -> npt.NDArray[np.float64]:
-        return parse_action(action)
-
-    def step(self, action: Any):
-        a = self._check_action(action)
-        if self._failure is not None:
-            raise gym.error.ResetNeeded(f"{self._failure}; call reset()")
-        if self._targets is None:
-            raise gym.error.ResetNeeded("call reset() before step()")
-        if self._t >= self.episode_length:
-            raise gym.error.ResetNeeded(f"the episode is over ({self.episode_length} steps, truncated); call reset()")
-        reward, info = self._step_checked(a)
-        self._actions.append(np.array(action, dtype=np.float64))
-        if self.render_mode == "human":
-            self.render()
-        truncated = self._t >= self.episode_length
-        return self._observation(), reward, False, truncated, info
-
-    def _step_checked(self, a: npt.NDArray[np.float64]) -> tuple[float, dict[str, Any]]:
-        t = self._t
-        correction = self.action_scale_rad * a
-        info = self._move(self._targets[t], self._base_cmds[t], correction)  # may raise: then t is unchanged
-        self._t = t + 1
-        info["step"] = self._t
-        reward = self.reward_for(info["measured_pose"], info["target_pose"], info)
-        return float(reward), info
-
-    def reward_for(
-        self, measured_pose: npt.ArrayLike, target_pose: npt.ArrayLike, info: dict[str, Any] | None = None
-    ) -> npt.NDArray[np.float64]:
-        """The reward of Rewards for a measured pose ``measured_pose`` and a target ``target_pose``,
-        both (..., 3) [mm, mm, rad]; shape (...). ``info``: the step's info (its
-        ``preload_torque_Nm`` for ``preload_penalty``; needed only when that is > 0).
-
-        The one formula: ``step`` uses it, and so can a learner that asks what a past command
-        would have scored for another target (hindsight relabelling: the robot's response to a
-        command does not depend on the target it was meant for).
-        """
-        # (not named compute_reward: SB3's checker would take the env for a goal-conditioned one)
-        reward = reward_of_error(self.reward_error(measured_pose, target_pose), self.reward_shape)
-        if self.preload_penalty > 0:
-            if info is None:
-                raise InputError("reward_for: info (with preload_torque_Nm) is needed when preload_penalty > 0")
-            reward = reward - self.preload_penalty * abs(info["preload_torque_Nm"])
-        return np.asarray(reward, dtype=np.float64)
-
-    def reward_error(self, measured_pose: npt.ArrayLike, target_pose: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """The pose error the reward is a norm of: ``(δx, δy, 112 mm/rad · δφ) / reward_scale_mm``,
-        shape (..., 3) [-], δ = measured - target (φ wrapped), both (..., 3) [mm, mm, rad].
-
-        ``reward_for`` is ``-(|e_xy| + |e_φ|)`` ("linear"), its square ("squared") or ``-|e|²``
-        ("quadratic") of this, less the preload penalty; a learner may regress it as the
-        achieved goal the reward is computed from."""
-        return reward_error(measured_pose, target_pose, self.reward_scale_mm)
-
-    def _move(self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray) -> dict[str, Any]:
-        """Move the cell to ``base_cmd + correction`` (4,) [rad] for ``target`` (3,); the step's info.
-
-        Nothing of the env changes before the cell has moved, so a cell that restores a failed
-        move leaves the env as it was; any other failure demands a reset (Episode End).
-        """
-        cmd = base_cmd + correction
-        try:
-            m1, m2 = self.cell.move(cmd)
-        except BaseException as exc:
-            if not restores_failed_move(self.cell):
-                self._failure = (
-                    f"the last move failed ({type(exc).__name__}: {exc}) and the cell "
-                    f"{type(self.cell).__name__} does not say it restores a failed move"
-                )
-            raise
-        try:
-            return self._moved(target, base_cmd, correction, cmd, m1, m2)
-        except BaseException as exc:  # the robot has moved: the env cannot take the step back
-            self._failure = f"the cell's result of the last move was refused ({type(exc).__name__}: {exc})"
-            raise
-
-    def _moved(
-        self, target: FloatArray, base_cmd: FloatArray, correction: FloatArray, cmd: FloatArray, m1: Any, m2: Any
-    ) -> dict[str, Any]:
-        """The info of a move to ``cmd`` (4,) [rad] measured at ``m1``, ``m2`` (2,) [mm]; keeps it for render."""
-        true_pose = optional_attribute(self.cell, "true_pose", (3,))
-        info = step_info(
-            step=self._t,
-            target=target,
-            previous=HOME_POSE if self._t == 0 else self._targets[self._t - 1],
-            base_cmd=base_cmd,
-            correction=correction,
-            cmd=cmd,
-            m1=m1,
-            m2=m2,
-            true_pose=true_pose,
-            torques=optional_attribute(self.cell, "servo_torques_Nm", (N_CHAINS,)),
-            model_geometry=self.model_geometry,
-            robot_seed=self._robot_seed,
-        )
-        self._last = {
-            "target": np.array(target, dtype=np.float64),
-            "measured": info["measured_pose"].copy(),
-            "true_pose": None if true_pose is None else true_pose.copy(),
-            "info": dict(info),
-        }
-        return info
-
-    def _observation(self) -> npt.NDArray[np.float32]:
-        t = self._t
-        prev = HOME_POSE if t == 0 else self._targets[t - 1]
-        return normalise_observation(self._targets[t], prev, self._base_cmds[t])
+        options = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+        super().__init__(robot=None, **options)
+        self._init_kwargs = options  # what a pickled copy is rebuilt from: the paper's robot is implied

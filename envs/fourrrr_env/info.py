@@ -1,4 +1,4 @@
-"""The ``info`` dict of a ``FourRRR-v0`` step (see the env's Info section)."""
+"""The ``info`` dict of a ``FourRRR-v0`` / ``PlanarRRR-v0`` step (see the env's Info section)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,8 @@ import numpy.typing as npt
 
 from fourrrr.measure import pose_from_points
 from fourrrr.model import Geometry
-from fourrrr.model.geometry import N_CHAINS
-from fourrrr.model.nullspace import internal_force_direction
-from fourrrr.rl.spaces import ORIENTATION_WEIGHT_MM_PER_RAD, pose_error
+from fourrrr.model.nullspace import internal_force_basis, internal_force_direction
+from fourrrr.rl.spaces import pose_error
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -25,6 +24,18 @@ def _error_entries(prefix: str, err: FloatArray) -> dict[str, float]:
         f"{prefix}_error_mm": float(math.hypot(err[0], err[1])),
         f"{prefix}_error_phi_deg": float(math.degrees(err[2])),
     }
+
+
+def preload_torque(model_geometry: Geometry, pose: FloatArray, torques: FloatArray) -> float:
+    """The internal-force (preload) torque of servo ``torques`` (n,) [N·m] at ``pose`` (3,): for n = 4
+    the signed component along the unit null vector of Jᵀ (``internal_force_direction``), for n > 4
+    the norm of its projection on that null space, 0 for a 3RRR (no internal force) [N·m]."""
+    n = model_geometry.n_chains
+    if n == 4:
+        return float(internal_force_direction(model_geometry, pose) @ torques)
+    if n == 3:
+        return 0.0
+    return float(np.linalg.norm(internal_force_basis(model_geometry, pose).T @ torques))
 
 
 def step_info(
@@ -41,20 +52,21 @@ def step_info(
     torques: FloatArray | None,
     model_geometry: Geometry,
     robot_seed: int,
+    orientation_weight_mm_per_rad: float,
 ) -> dict[str, Any]:
-    """The info of a move to ``target`` (3,) from ``previous`` (3,) [mm, mm, rad] at ``cmd`` (4,) [rad],
-    measured at ``m1``, ``m2`` (2,) [mm]; ``true_pose`` (3,) and ``torques`` (4,) [N·m] when the cell
-    tells them (else NaN entries). The preload is the torque along the null vector of Jᵀ of the
-    controller's model at the measured pose."""
+    """The info of a move to ``target`` (3,) from ``previous`` (3,) [mm, mm, rad] at ``cmd`` (n,) [rad],
+    measured at ``m1``, ``m2`` (2,) [mm]; ``true_pose`` (3,) and ``torques`` (n,) [N·m] when the cell
+    tells them (else NaN entries). The preload is :func:`preload_torque` of the controller's model
+    at the measured pose; ``weighted_error_mm`` weighs phi by ``orientation_weight_mm_per_rad``."""
     m1 = np.array(m1, dtype=np.float64).reshape(2)
     m2 = np.array(m2, dtype=np.float64).reshape(2)
     measured = pose_from_points(m1, m2)
     err = pose_error(measured, target)
     true_err = np.full(3, np.nan) if true_pose is None else pose_error(true_pose, target)
     if torques is None:
-        torques, preload = np.full(N_CHAINS, np.nan), math.nan
+        torques, preload = np.full(model_geometry.n_chains, np.nan), math.nan
     else:
-        preload = float(internal_force_direction(model_geometry, measured) @ torques)
+        preload = preload_torque(model_geometry, measured, torques)
     return {
         "step": step,
         "target_pose": np.array(target, dtype=np.float64),
@@ -66,7 +78,7 @@ def step_info(
         "m2_mm": m2,
         "measured_pose": measured.copy(),
         **_error_entries("measured", err),
-        "weighted_error_mm": float(math.hypot(err[0], err[1]) + ORIENTATION_WEIGHT_MM_PER_RAD * abs(err[2])),
+        "weighted_error_mm": float(math.hypot(err[0], err[1]) + orientation_weight_mm_per_rad * abs(err[2])),
         "true_pose": np.full(3, np.nan) if true_pose is None else true_pose.copy(),
         **_error_entries("true", true_err),
         "servo_torques_Nm": torques,

@@ -1,6 +1,6 @@
-"""The options of ``FourRRR-v0``: their defaults, their checks, and what they build (the robot cell,
-the base compensator). The observation and reward definitions are the library's
-(:mod:`fourrrr.rl.spaces`)."""
+"""The options of ``FourRRR-v0`` and ``PlanarRRR-v0``: their defaults, their checks, and what they
+build (the robot cell, the base compensator). The observation and reward definitions are the
+library's (:mod:`fourrrr.rl.spaces`)."""
 
 from __future__ import annotations
 
@@ -19,8 +19,9 @@ from fourrrr.compensation import load as load_compensator
 from fourrrr.errors import InputError
 from fourrrr.measure import LaserTracker, RobotCell, SimulatedCell
 from fourrrr.model import Geometry, NonGeometric
-from fourrrr.model.geometry import N_CHAINS
-from fourrrr.rl.spaces import MAX_PHI_HALF_RANGE_DEG, MAX_WORKSPACE_HALF_WIDTH_MM, REWARD_SHAPES
+from fourrrr.model.description import RobotDescription
+from fourrrr.rl.policy import robot_of_compensator
+from fourrrr.rl.spaces import REWARD_SHAPES, RobotSpaces
 from fourrrr.robots import BACKENDS, PRESETS, robot_spec
 
 # The env's own defaults: a correction and a reward unit at the level of the paper's calibrated
@@ -42,7 +43,12 @@ def display_available() -> bool:
     return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
+def _robot_line(robot: RobotDescription) -> str:
+    return f"robot {robot.name!r} (sha256 {robot.sha256[:16]})"
+
+
 def check_options(
+    spaces: RobotSpaces,
     *,
     preset: str,
     backend: str,
@@ -61,7 +67,9 @@ def check_options(
     render_size_px: Any,
     **_: Any,
 ) -> None:
-    """Refuse a bad combination of ``FourRRREnv`` arguments (InputError, or TypeError for a wrong type)."""
+    """Refuse a bad combination of the env's arguments for the robot of ``spaces`` (InputError, or
+    TypeError for a wrong type); the target square and phi range stay within the robot's study workspace."""
+    robot = spaces.robot
     if preset not in PRESETS:
         raise InputError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
     if backend not in BACKENDS:
@@ -76,6 +84,8 @@ def check_options(
         raise InputError("geometry fixes the robot, randomize='geometry' draws one per reset: pass one of them")
     if geometry is not None and not isinstance(geometry, Geometry):
         raise TypeError(f"geometry: expected a fourrrr.Geometry, got {type(geometry).__name__}")
+    if geometry is not None and geometry.robot != robot:
+        raise InputError(f"geometry is one of {_robot_line(geometry.robot)}, the env's is {_robot_line(robot)}")
     if cell is not None:
         if not isinstance(cell, RobotCell):
             raise TypeError(
@@ -83,18 +93,21 @@ def check_options(
             )
         if randomize != "none" or geometry is not None:
             raise InputError("cell is a given robot: randomize and geometry do not apply to it")
+        cell_geometry = getattr(cell, "geometry", None)
+        if isinstance(cell_geometry, Geometry) and cell_geometry.robot != robot:
+            raise InputError(
+                f"cell is a robot of {_robot_line(cell_geometry.robot)}, the env's is {_robot_line(robot)}"
+            )
     if isinstance(episode_length, bool) or int(episode_length) != episode_length or episode_length < 1:
         raise InputError(f"episode_length must be an integer >= 1, got {episode_length!r}")
     for name, v in (("action_scale_rad", action_scale_rad), ("reward_scale_mm", reward_scale_mm)):
         if not (np.isfinite(v) and v > 0):
             raise InputError(f"{name} must be finite and > 0, got {v!r}")
-    if not (np.isfinite(workspace_half_width_mm) and 0 < workspace_half_width_mm <= MAX_WORKSPACE_HALF_WIDTH_MM):
-        raise InputError(
-            f"workspace_half_width_mm must be in (0, {MAX_WORKSPACE_HALF_WIDTH_MM:g}] mm, "
-            f"got {workspace_half_width_mm!r}"
-        )
-    if not (np.isfinite(phi_half_range_deg) and 0 <= phi_half_range_deg <= MAX_PHI_HALF_RANGE_DEG):
-        raise InputError(f"phi_half_range_deg must be in [0, {MAX_PHI_HALF_RANGE_DEG:g}]°, got {phi_half_range_deg!r}")
+    max_mm, max_deg = spaces.max_workspace_half_width_mm, spaces.max_phi_half_range_deg
+    if not (np.isfinite(workspace_half_width_mm) and 0 < workspace_half_width_mm <= max_mm):
+        raise InputError(f"workspace_half_width_mm must be in (0, {max_mm:g}] mm, got {workspace_half_width_mm!r}")
+    if not (np.isfinite(phi_half_range_deg) and 0 <= phi_half_range_deg <= max_deg):
+        raise InputError(f"phi_half_range_deg must be in [0, {max_deg:g}]°, got {phi_half_range_deg!r}")
     for name, v in (("preload_penalty", preload_penalty), ("render_error_gain", render_error_gain)):
         if not (np.isfinite(v) and v >= 0):
             raise InputError(f"{name} must be finite and >= 0, got {v!r}")
@@ -111,31 +124,35 @@ def check_options(
         )
 
 
-def parse_action(action: Any) -> npt.NDArray[np.float64]:
-    """An action as 4 finite numbers clipped to [-1, 1]; InputError naming the bad entry otherwise."""
+def parse_action(action: Any, n_chains: int) -> npt.NDArray[np.float64]:
+    """An action as ``n_chains`` finite numbers clipped to [-1, 1]; InputError naming the bad entry otherwise."""
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"action: expected 4 numbers (shape (4,)), got {action!r} ({exc})") from None
-    if a.shape != (N_CHAINS,):
-        raise InputError(f"action: expected shape ({N_CHAINS},), got shape {a.shape}")
-    for i in range(N_CHAINS):
+        raise InputError(f"action: expected {n_chains} numbers (shape ({n_chains},)), got {action!r} ({exc})") from None
+    if a.shape != (n_chains,):
+        raise InputError(f"action: expected shape ({n_chains},), got shape {a.shape}")
+    for i in range(n_chains):
         if not math.isfinite(a[i]):
             raise InputError(f"action[{i}] (correction of servo {i + 1}) is {a[i]}, must be finite")
     return np.clip(a, -1.0, 1.0)
 
 
-def resolve_compensator(base: Any) -> Compensator | None:
-    """The ``base_compensator`` option as an object (None: nominal inverse kinematics)."""
+def resolve_compensator(base: Any, robot: RobotDescription) -> Compensator | None:
+    """The ``base_compensator`` option as an object (None: nominal inverse kinematics); a model of
+    another robot than ``robot`` is refused with one line."""
     if base is None or (isinstance(base, str) and base == "none"):
         return None
     if isinstance(base, (str, os.PathLike)):
-        return load_compensator(Path(base))
+        return load_compensator(Path(base), robot=robot)
     if not callable(getattr(base, "command", None)):
         raise TypeError(
             f"base_compensator: expected None, 'none', a compensator file or an object with "
             f"command(poses), got {type(base).__name__}"
         )
+    base_robot = robot_of_compensator(base)
+    if base_robot is not None and base_robot != robot:
+        raise InputError(f"base_compensator is a model of {_robot_line(base_robot)}, the env's is {_robot_line(robot)}")
     return base
 
 
@@ -147,12 +164,14 @@ def build_cell(
     geometry: Geometry | None,
     nongeometric: bool,
     tracker_noise: bool,
+    robot: RobotDescription | None = None,
 ) -> SimulatedCell:
-    """The simulated cell of the options: the preset's robot (``robot_seed``: a drawn one; ``geometry``:
-    this true geometry instead), its non-geometric errors unless switched off, a laser tracker."""
-    spec = robot_spec(preset, robot_seed)
+    """The simulated cell of the options: the preset's ``robot`` (None: the paper's; ``robot_seed``: a
+    drawn one; ``geometry``: this true geometry instead), its non-geometric errors unless switched
+    off, a laser tracker."""
+    spec = robot_spec(preset, robot_seed) if robot is None else robot_spec(preset, robot_seed, robot=robot)
     if geometry is not None:
         spec = dataclasses.replace(spec, geometry=geometry)
     ng = spec.nongeometric if nongeometric else NonGeometric.off()
-    robot = BACKENDS[backend](spec, ng, 0)
-    return SimulatedCell(robot, LaserTracker() if tracker_noise else LaserTracker.ideal())
+    simulated = BACKENDS[backend](spec, ng, 0)
+    return SimulatedCell(simulated, LaserTracker() if tracker_noise else LaserTracker.ideal())

@@ -1,11 +1,13 @@
-"""Drawing of the 4RRR for ``FourRRREnv.render``: a PIL ``ImageDraw`` picture, fast (~1 ms).
+"""Drawing of an n-RRR for the envs' ``render``: a PIL ``ImageDraw`` picture, fast (~1 ms).
 
 The mechanism is drawn from a geometry and a pose: base joints O_n, platform joints C_n,
 and the elbows B_n from the rigid-link inverse kinematics of that geometry (the compliant
 settle moves B_n by micrometres, invisible at this scale). Errors are magnified by ``gain``:
 the position error as a red arrow from the target, ``gain × (x, y) error`` long; the
 orientation error as a purple arrow tangent to the platform at the tip of its X' axis,
-``gain × L3 × phi error`` long (the reward's mm scale).
+``gain × r × phi error`` long, r the robot's mean platform radius (the reward's mm scale; 112 mm
+for the paper's robot). The view is a square of half width 1.1 × the farthest base joint from the
+centre (rounded to 10 mm: 440 mm for the paper's robot, whose elbows reach ~401 mm).
 """
 
 from __future__ import annotations
@@ -18,10 +20,11 @@ import numpy as np
 import numpy.typing as npt
 from PIL import Image, ImageDraw
 
-from fourrrr.model.geometry import L3_MM, Geometry
+from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import chain_state
 
-VIEW_HALF_WIDTH_MM = 440.0  # half the drawn square; the elbows B_n reach ~401 mm from the centre [mm]
+VIEW_MARGIN = 1.1  # half the drawn square over the farthest base joint's distance from the centre [-]
+VIEW_ROUNDING_MM = 10.0  # the view's half width is rounded to this [mm]
 ARROW_HEAD_PX = 7.0  # length of an arrow head [px]
 
 _BACKGROUND = (255, 255, 255)
@@ -37,11 +40,17 @@ _ERROR_PHI = (148, 103, 189)
 _TEXT = (0, 0, 0)
 
 
-def _to_px(xy: npt.ArrayLike, size: int) -> list[tuple[float, float]]:
-    """World [mm] (y up) to image pixels (y down)."""
+def view_half_width_mm(geometry: Geometry) -> float:
+    """Half the drawn square [mm]: 1.1 × the farthest base joint's distance, rounded to 10 mm."""
+    reach = VIEW_MARGIN * float(np.max(np.hypot(geometry.base[:, 0], geometry.base[:, 1])))
+    return max(VIEW_ROUNDING_MM, VIEW_ROUNDING_MM * round(reach / VIEW_ROUNDING_MM))
+
+
+def _to_px(xy: npt.ArrayLike, size: int, view_mm: float) -> list[tuple[float, float]]:
+    """World [mm] (y up) to image pixels (y down), the view ``view_mm`` half width [mm]."""
     a = np.atleast_2d(np.asarray(xy, dtype=np.float64))
-    s = size / (2.0 * VIEW_HALF_WIDTH_MM)
-    return [(float((p[0] + VIEW_HALF_WIDTH_MM) * s), float((VIEW_HALF_WIDTH_MM - p[1]) * s)) for p in a]
+    s = size / (2.0 * view_mm)
+    return [(float((p[0] + view_mm) * s), float((view_mm - p[1]) * s)) for p in a]
 
 
 def _arrow(
@@ -79,17 +88,19 @@ def draw_robot(
     """
     pose = np.asarray(pose, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
+    view = view_half_width_mm(geometry)
+    arc = geometry.orientation_arc_mm_per_rad
     img = Image.new("RGB", (size, size), _BACKGROUND)
     draw = ImageDraw.Draw(img)
     lw = max(1, size // 130)
     hw = workspace_half_width_mm
-    draw.rectangle(_to_px([[-hw, hw]], size) + _to_px([[hw, -hw]], size), outline=_WORKSPACE, width=1)
+    draw.rectangle(_to_px([[-hw, hw]], size, view) + _to_px([[hw, -hw]], size, view), outline=_WORKSPACE, width=1)
 
     state = chain_state(geometry, pose[None, :])
     o = geometry.base
     b = o + geometry.L1[:, None] * np.stack([np.cos(state.alpha[0]), np.sin(state.alpha[0])], axis=1)
     c = geometry.platform_joints(pose[None, :])[0]
-    o_px, b_px, c_px = _to_px(o, size), _to_px(b, size), _to_px(c, size)
+    o_px, b_px, c_px = _to_px(o, size, view), _to_px(b, size, view), _to_px(c, size, view)
     draw.polygon(c_px, fill=_PLATFORM_FILL, outline=_PLATFORM_EDGE)
     r = 1.5 * lw + 1
     for n in range(len(o_px)):
@@ -101,20 +112,21 @@ def draw_robot(
             draw.ellipse([px - r, py - r, px + r, py + r], outline=_BASE, width=1)
 
     # Target: a cross, and the platform X' axis of the target.
-    ((tx, ty),) = _to_px(target[:2], size)
+    ((tx, ty),) = _to_px(target[:2], size, view)
     k = 3 * r
     draw.line([(tx - k, ty), (tx + k, ty)], fill=_TARGET, width=lw)
     draw.line([(tx, ty - k), (tx, ty + k)], fill=_TARGET, width=lw)
-    tip = target[:2] + L3_MM * np.array([math.cos(target[2]), math.sin(target[2])])
-    draw.line(_to_px(target[:2], size) + _to_px(tip, size), fill=_TARGET, width=1)
+    tip = target[:2] + arc * np.array([math.cos(target[2]), math.sin(target[2])])
+    draw.line(_to_px(target[:2], size, view) + _to_px(tip, size, view), fill=_TARGET, width=1)
 
     # Magnified errors.
     err = pose - target
     dphi = (err[2] + math.pi) % (2 * math.pi) - math.pi
     end = target[:2] + gain * err[:2]
-    _arrow(draw, _to_px(target[:2], size)[0], _to_px(end, size)[0], _ERROR_XY, width=lw + 1)
+    _arrow(draw, _to_px(target[:2], size, view)[0], _to_px(end, size, view)[0], _ERROR_XY, width=lw + 1)
     tangent = np.array([-math.sin(target[2]), math.cos(target[2])])
-    _arrow(draw, _to_px(tip, size)[0], _to_px(tip + gain * L3_MM * dphi * tangent, size)[0], _ERROR_PHI, width=lw + 1)
+    tip_end = tip + gain * arc * dphi * tangent
+    _arrow(draw, _to_px(tip, size, view)[0], _to_px(tip_end, size, view)[0], _ERROR_PHI, width=lw + 1)
 
     if caption:
         draw.text((4, 4), caption, fill=_TEXT)
@@ -155,7 +167,7 @@ class Window:
 
 
 class Rendering:
-    """``render`` / ``close`` of :class:`fourrrr_env.env.FourRRREnv` (a mixin: it draws the env's last
+    """``render`` / ``close`` of the envs (:class:`fourrrr_env.planar.PlanarRRREnv`; a mixin: it draws the env's last
     move, ``_last``, and keeps the window in ``_figure``)."""
 
     def render(self):
@@ -188,7 +200,7 @@ class Rendering:
 
     def _show(self, frame: npt.NDArray[np.uint8]) -> None:
         if self._figure is None:
-            self._figure = Window(frame, "FourRRR-v0")
+            self._figure = Window(frame, self.spec.id if self.spec is not None else type(self).__name__)
         self._figure.show(frame, self.metadata["render_fps"])
 
     def close(self) -> None:

@@ -1,9 +1,12 @@
 """Residual policy learning: an RL policy adds a joint-space correction to the best compensator.
 
-The policy is trained in ``FourRRR-v0`` (``fourrrr_env``) on top of a base compensator (by default
-the residual MLP of ``models/``) and learns, from *measured* errors on the robot, what a model fitted
+The policy is trained in ``FourRRR-v0`` (``fourrrr_env``; the paper's 4RRR) or ``PlanarRRR-v0`` (any
+planar n-RRR, ``TrainConfig.robot``) on top of a base compensator of that robot (by default the
+residual MLP of ``models/``) and learns, from *measured* errors on the robot, what a model fitted
 to 48 poses (each approached from home) cannot know: the dependence of the error on the direction
-the robot came from (joint clearance) and the use of the redundant fourth servo as preload.
+the robot came from (joint clearance) and the use of the redundant servos as preload. A policy is
+one robot's: its sizes are that robot's (6 + n observations, n actions), its file records the robot
+(the envelope's, that of its base model), and :func:`load` with ``robot=`` refuses another's.
 
 This package is the only library code that imports stable-baselines3: :mod:`fourrrr.rl.parts`
 holds the SB3 subclasses, and the modules import it inside functions, for training only
@@ -11,8 +14,8 @@ holds the SB3 subclasses, and the modules import it inside functions, for traini
 commanding a saved policy imports torch but not SB3). No module here imports the env package
 ``fourrrr_env`` (it sits above the library): training makes the env with ``gymnasium.make``.
 
-Modules, one concept each: :mod:`~fourrrr.rl.spaces` (the env's observation and reward, shared with
-the policy), :mod:`~fourrrr.rl.algos` (:data:`ALGOS`, the algorithm registry), :mod:`~fourrrr.rl.config`
+Modules, one concept each: :mod:`~fourrrr.rl.spaces` (the env's observation and reward per robot,
+:func:`spaces_of`, shared with the policy), :mod:`~fourrrr.rl.algos` (:data:`ALGOS`, the algorithm registry), :mod:`~fourrrr.rl.config`
 (:class:`TrainConfig`), :mod:`~fourrrr.rl.policy` (:class:`RLCompensator`),
 :mod:`~fourrrr.rl.policy_file` and :mod:`~fourrrr.rl.schema` (its files), :mod:`~fourrrr.rl.actor`
 (the exported actor), :mod:`~fourrrr.rl.training`, :mod:`~fourrrr.rl.evaluation`,
@@ -40,7 +43,7 @@ the policy), :mod:`~fourrrr.rl.algos` (:data:`ALGOS`, the algorithm registry), :
   hashes say. :func:`load_sb3_for_training` opens it, on ``trust=True`` only, with a warning.
   :func:`from_payload` refuses a changed weights file or base with
   :class:`fourrrr.errors.ModelFileError`.
-- :func:`evaluate_approaches`: the held-out test: each of P1..P8 approached ``approaches`` times
+- :func:`evaluate_approaches`: the held-out test: each of the robot's P1..P8 approached ``approaches`` times
   from random previous targets (seeded), open loop (no tracker in the loop), true and measured
   errors; the same approach sequence and noise streams for every compensator compared.
 - :func:`repeatability_floor`: the error a perfect deterministic model would still show.
@@ -73,6 +76,7 @@ from fourrrr.rl.policy import (
 from fourrrr.rl.policy_file import (
     UnpicklingWarning,
     base_digest,
+    check_policy_robot,
     from_payload,
     load,
     load_sb3_for_training,
@@ -88,7 +92,7 @@ from fourrrr.rl.schema import (
     MAX_FILE_PHI_HALF_RANGE_DEG,
     PAYLOAD_SCHEMA,
 )
-from fourrrr.rl.spaces import EPISODE_LENGTH, OBS_NORMALISATION_VERSION, WORKSPACE_HALF_WIDTH_MM
+from fourrrr.rl.spaces import EPISODE_LENGTH, OBS_NORMALISATION_VERSION, WORKSPACE_HALF_WIDTH_MM, RobotSpaces, spaces_of
 from fourrrr.rl.study import FLOOR_RATIO_LIMIT, TARGET_IMPROVEMENT, StudyResult, format_table, run_study
 from fourrrr.rl.training import make_env, train
 
@@ -113,6 +117,7 @@ __all__ = [
     "POLICY_DOMAIN_RAMP_PHI_DEG",
     "POLICY_REWARD_SCALE_MM",
     "RLCompensator",
+    "RobotSpaces",
     "StudyResult",
     "TARGET_IMPROVEMENT",
     "TrainConfig",
@@ -121,6 +126,7 @@ __all__ = [
     "algorithm_class",
     "approach_sequence",
     "base_digest",
+    "check_policy_robot",
     "evaluate_approaches",
     "format_table",
     "from_payload",
@@ -134,6 +140,7 @@ __all__ = [
     "save_policy",
     "sb3_from_zip",
     "sha256_file",
+    "spaces_of",
     "target_only_floor",
     "train",
     "versions",

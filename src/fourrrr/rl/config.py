@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from fourrrr.rl.spaces import EPISODE_LENGTH, WORKSPACE_HALF_WIDTH_MM
+from fourrrr.rl.spaces import EPISODE_LENGTH, spaces_of
 
 __all__ = [
     "ACTIVATIONS",
@@ -40,8 +40,12 @@ class TrainConfig:
     """env steps per training seed; each is one tracker measurement (the training budget)"""
     seed: int = 0
     """SB3, env and evaluation seed of a single training run (the study sets it per seed)"""
+    robot: str | None = None
+    """robot description file (SPEC §11) or shipped name (``3rrr-120``, ``4rrr-asym``) to train and
+    test on; None: the paper's 4RRR (the base compensator must be a model of this robot)"""
     preset: Literal["paper", "nominal"] = "paper"
-    """robot preset to train and test on"""
+    """robot preset to train and test on: for another robot, "paper" draws its errors with the
+    paper's tolerances"""
     backend: Literal["pymunk", "analytic"] = "pymunk"
     """pymunk rigid-body simulation or the analytic compliant equilibrium"""
     action_scale_rad: float = POLICY_ACTION_SCALE_RAD
@@ -53,8 +57,9 @@ class TrainConfig:
     ("quadratic": the policy then minimises the mean squared error, what an RMS figure measures)"""
     episode_length: int = EPISODE_LENGTH
     """targets per episode"""
-    workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM
-    """training targets drawn over |x|, |y| <= this [mm]"""
+    workspace_half_width_mm: float | None = None
+    """training targets drawn over |x|, |y| <= this [mm] (None: the robot's calibration square, 60 mm
+    for the paper's robot)"""
     gamma: float = 0.0
     """discount factor (0: a contextual bandit, each move's error depends on that move and the one before)"""
     learning_rate: float = 1e-3
@@ -90,7 +95,14 @@ class TrainConfig:
     progress: bool = True
     """show a progress bar on stderr"""
 
+    def half_width_mm(self) -> float:
+        """The training square's half width [mm]: the option, else the robot's calibration square."""
+        if self.workspace_half_width_mm is not None:
+            return float(self.workspace_half_width_mm)
+        return spaces_of(self.robot).workspace_half_width_mm
+
     def env_options(self) -> dict:
+        """The options of the env (``PlanarRRR-v0``'s, less ``robot`` and ``base_compensator``) this trains in."""
         return {
             "preset": self.preset,
             "backend": self.backend,
@@ -98,5 +110,5 @@ class TrainConfig:
             "reward_scale_mm": self.reward_scale_mm,
             "reward_shape": self.reward_shape,
             "episode_length": self.episode_length,
-            "workspace_half_width_mm": self.workspace_half_width_mm,
+            "workspace_half_width_mm": self.half_width_mm(),
         }

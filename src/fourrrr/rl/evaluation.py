@@ -10,9 +10,9 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.compensation import Compensator
-from fourrrr.measure import TEST_POINTS, LaserTracker
-from fourrrr.model.geometry import N_CHAINS
-from fourrrr.rl.spaces import WORKSPACE_HALF_WIDTH_MM, pose_error
+from fourrrr.measure import LaserTracker, test_points
+from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.rl.spaces import pose_error, spaces_of
 
 __all__ = [
     "APPROACHES",
@@ -27,17 +27,18 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
+RobotArg = RobotDescription | str | None  # a description, a shipped name or a robot file (None: the paper's)
 
 APPROACHES = 20  # approaches per held-out point in the evaluation [-]
 EVAL_SEED = 1000  # evaluation streams are derived from [EVAL_SEED, seed]
 FLOOR_REPEATS = 20  # repeated identical approaches per point for the repeatability floor [-]
 
 
-def _cell(preset: str, backend: str, seed: int):
+def _cell(preset: str, backend: str, seed: int, robot: RobotArg = None):
     from fourrrr.measure.cell import SimulatedCell
     from fourrrr.robots.presets import make_robot
 
-    cell = SimulatedCell(make_robot(preset, backend=backend, seed=0), LaserTracker())
+    cell = SimulatedCell(make_robot(preset, backend=backend, seed=0, robot=robot), LaserTracker())
     cell.reset(seed)
     return cell
 
@@ -45,15 +46,21 @@ def _cell(preset: str, backend: str, seed: int):
 def approach_sequence(
     approaches: int = APPROACHES,
     seed: int = 0,
-    points: FloatArray = TEST_POINTS,
-    half_width_mm: float = WORKSPACE_HALF_WIDTH_MM,
+    points: FloatArray | None = None,
+    half_width_mm: float | None = None,
+    robot: RobotArg = None,
 ) -> tuple[FloatArray, npt.NDArray[np.int64]]:
     """Targets visited in the held-out test: for each point, ``approaches`` times (random previous
-    target, the point), interleaved over the points in a seeded random order.
+    target, the point), interleaved over the points in a seeded random order. ``points`` default to
+    the robot's P1..P8 (``measure.test_points(robot)``), ``half_width_mm`` (the previous targets'
+    square) to its calibration square.
 
     Returns (targets (2 n_points approaches, 3), index (n_points approaches,) of the rows that are
     held-out points) and the point number of each such row via ``targets``.
     """
+    points = test_points(robot) if points is None else points
+    if half_width_mm is None:
+        half_width_mm = spaces_of(robot).workspace_half_width_mm
     rng = np.random.default_rng([EVAL_SEED, seed])
     order = rng.permutation(np.repeat(np.arange(len(points)), approaches))
     prev = np.column_stack([rng.uniform(-half_width_mm, half_width_mm, (order.size, 2)), np.zeros(order.size)])
@@ -63,22 +70,31 @@ def approach_sequence(
     return seq, order
 
 
-def _commands(comp: Compensator | None, seq: FloatArray) -> FloatArray:
+def _commands(comp: Compensator | None, seq: FloatArray, robot: RobotArg = None) -> FloatArray:
+    """Commands (m, n_chains) [rad] of ``comp`` for the targets (m, 3); None: the robot's nominal inverse kinematics."""
+    desc = load_robot(robot)
     if comp is None:
         from fourrrr.model.geometry import Geometry
         from fourrrr.model.kinematics import inverse
 
-        return inverse(Geometry.nominal(), seq)
-    return np.asarray(comp.command(seq), dtype=np.float64).reshape(seq.shape[0], N_CHAINS)
+        return inverse(Geometry.nominal(desc), seq)
+    return np.asarray(comp.command(seq), dtype=np.float64).reshape(seq.shape[0], desc.n_chains)
 
 
 def run_sequence(
-    cmds: FloatArray, targets: FloatArray, *, preset: str = "paper", backend: str = "pymunk", seed: int = 0
+    cmds: FloatArray,
+    targets: FloatArray,
+    *,
+    preset: str = "paper",
+    backend: str = "pymunk",
+    seed: int = 0,
+    robot: RobotArg = None,
 ) -> dict[str, FloatArray]:
-    """Move a fresh robot cell (noise streams from ``seed``) through ``cmds``; true and measured errors (n, 3)."""
+    """Move a fresh robot cell of ``robot`` (noise streams from ``seed``) through ``cmds`` (m, n_chains);
+    true and measured errors (m, 3)."""
     from fourrrr.measure import pose_from_points
 
-    cell = _cell(preset, backend, seed)
+    cell = _cell(preset, backend, seed, robot)
     true = np.empty_like(targets)
     meas = np.empty_like(targets)
     for i, c in enumerate(cmds):
@@ -95,17 +111,20 @@ def evaluate_approaches(
     seed: int = 0,
     preset: str = "paper",
     backend: str = "pymunk",
+    robot: RobotArg = None,
 ) -> dict[str, dict[str, npt.NDArray[Any]]]:
     """The held-out test (module doc): errors at the held-out rows, ``{name: {"true", "measured", "point"}}``.
 
     Every compensator gets the same approach sequence and the same robot noise streams
     (``[EVAL_SEED, seed]``); commands are computed open loop for the whole sequence at once
     (an :class:`RLCompensator` sees each row's previous target). None = nominal inverse kinematics.
+    ``robot``: the robot (its P1..P8, its cell; None: the paper's).
     """
-    seq, order = approach_sequence(approaches, seed)
+    seq, order = approach_sequence(approaches, seed, robot=robot)
     out = {}
     for name, comp in compensators.items():
-        r = run_sequence(_commands(comp, seq), seq, preset=preset, backend=backend, seed=EVAL_SEED + seed)
+        cmds = _commands(comp, seq, robot)
+        r = run_sequence(cmds, seq, preset=preset, backend=backend, seed=EVAL_SEED + seed, robot=robot)
         out[name] = {"true": r["true"][1::2], "measured": r["measured"][1::2], "point": order}
     return out
 
@@ -127,8 +146,9 @@ def repeatability_floor(
     seed: int = 0,
     preset: str = "paper",
     backend: str = "pymunk",
+    robot: RobotArg = None,
 ) -> dict[str, float]:
-    """The error a perfect deterministic model would still leave on P1..P8.
+    """The error a perfect deterministic model would still leave on the robot's P1..P8.
 
     Each point is approached ``repeats`` times along the *same* path (the same previous target and
     the same commands); a deterministic compensator can at best remove the mean of those attained
@@ -136,23 +156,20 @@ def repeatability_floor(
     the measured version) is the floor. Also returned: the scatter about each point's mean over
     *random* approaches, what a model that knows the target but not the approach can at best reach.
     """
+    points = test_points(robot)
+    hw = spaces_of(robot).workspace_half_width_mm
     rng = np.random.default_rng([EVAL_SEED, seed, 1])
-    prev = np.column_stack(
-        [
-            rng.uniform(-WORKSPACE_HALF_WIDTH_MM, WORKSPACE_HALF_WIDTH_MM, (len(TEST_POINTS), 2)),
-            np.zeros(len(TEST_POINTS)),
-        ]
-    )
-    order = np.repeat(np.arange(len(TEST_POINTS)), repeats)
+    prev = np.column_stack([rng.uniform(-hw, hw, (len(points), 2)), np.zeros(len(points))])
+    order = np.repeat(np.arange(len(points)), repeats)
     seq = np.empty((2 * order.size, 3))
     seq[0::2] = prev[order]
-    seq[1::2] = TEST_POINTS[order]
-    cmds = _commands(base, seq)
-    r = run_sequence(cmds, seq, preset=preset, backend=backend, seed=EVAL_SEED + seed + 1)
+    seq[1::2] = points[order]
+    cmds = _commands(base, seq, robot)
+    r = run_sequence(cmds, seq, preset=preset, backend=backend, seed=EVAL_SEED + seed + 1, robot=robot)
     out = {}
     for key in ("true", "measured"):
         e = r[key][1::2]
-        dev = np.concatenate([e[order == i] - e[order == i].mean(axis=0) for i in range(len(TEST_POINTS))])
+        dev = np.concatenate([e[order == i] - e[order == i].mean(axis=0) for i in range(len(points))])
         dev *= math.sqrt(repeats / (repeats - 1))  # unbiased scatter about an estimated mean
         s = rms_stats(dev)
         out[f"{key}_pos_rms_um"], out[f"{key}_phi_rms_deg"] = s["pos_rms_um"], s["phi_rms_deg"]

@@ -15,8 +15,9 @@ random-action rewards, −19 %). Three facts of the problem fix that, none of wh
   ``c`` is therefore also a measurement of the reward ``c`` would have earned for any other target
   ``g``: that of ``m`` against ``g``, with the action that gives ``c`` from ``g``'s base command,
   ``a' = (c - base(g)) / action_scale``. Each stored transition gets ``copies`` relabelled twins,
-  ``g = t + δ`` about the transition's own target t, δ ~ N(0, σ) (σ in x, y; σ / 112 mm in φ),
-  whose rewards come from the env's own ``reward_for`` (``FourRRR-v0``). Each twin
+  ``g = t + δ`` about the transition's own target t, δ ~ N(0, σ) (σ in x, y; σ / w in φ, w the
+  robot's orientation weight, 112 mm for the paper's), whose rewards come from the env's own
+  ``reward_for`` (``FourRRR-v0``, ``PlanarRRR-v0``). Each twin
   is exact, not modelled: the same command, the same measured pose, the base's real command for
   ``g``. They cost no measurement. The twin targets are drawn about t, not about the measured pose
   m: targets drawn about m would depend on this move's noise and over-represent the moves that
@@ -28,7 +29,7 @@ random-action rewards, −19 %). Three facts of the problem fix that, none of wh
 - **A critic shaped like the reward** (:class:`ErrorModelCritic`). The reward is minus a weighted
   norm of the pose error, and a joint correction of a few µrad moves the pose linearly. So each
   critic is ``Q(s, a) = -h(e(s) + G(s) a) - c(s)``: an MLP gives the pose error e (3, in reward
-  units), its response to the action G (3 × 4) and a noise offset c ≥ 0; h is ``|x, y| + |φ|``
+  units), its response to the action G (3 × n, n the robot's chains) and a noise offset c ≥ 0; h is ``|x, y| + |φ|``
   (``reward_shape="linear"``), its square, or ``|e|²`` (``"quadratic"``).
 - **Fitted to the error vector** (:class:`ErrorModelSAC`, :class:`ErrorModelTD3`). The reward is
   a norm of the measured error vector (the env's ``reward_error``: HER's achieved goal against the
@@ -60,8 +61,7 @@ from stable_baselines3.td3.policies import TD3Policy
 from torch import nn
 
 from fourrrr.errors import InputError
-from fourrrr.model.geometry import N_CHAINS
-from fourrrr.rl.spaces import ORIENTATION_WEIGHT_MM_PER_RAD, REWARD_SHAPES
+from fourrrr.rl.spaces import REWARD_SHAPES, spaces_of
 
 FloatArray = npt.NDArray[np.float64]
 ERROR_DIMS = 3  # x, y, phi of the pose error [-]
@@ -190,9 +190,11 @@ class ErrorModelTD3Policy(_ErrorModelCritics, TD3Policy):  # type: ignore[misc] 
 class Hindsight:
     """What :class:`HindsightReplayBuffer` needs to relabel a measurement with other targets.
 
-    ``base_command``: the base compensator's commands (n, 4) [rad] for targets (n, 3);
+    ``base_command``: the base compensator's commands (n, n_chains) [rad] for targets (n, 3);
     ``reward_for(measured (k, 3), targets (k, 3), info) -> (k,)``: the env's reward;
-    ``normalise(targets (n, 3), previous (n, 3), base_cmds (n, 4)) -> (n, 10)``: the env's observation;
+    ``normalise(targets (n, 3), previous (n, 3), base_cmds (n, n_chains)) -> (n, 6 + n_chains)``: the
+    env's observation; ``phi_weight_mm_per_rad``: the env's orientation weight (default the paper
+    robot's, 112 mm/rad);
     ``error_for(measured (k, 3), targets (k, 3)) -> (k, 3)``: the env's ``reward_error``, the error
     vector the reward is a norm of, stored beside every row for :class:`ErrorModelSAC` (None: not stored).
     ``copies = 0``: no twins (only the error vectors are stored).
@@ -205,7 +207,7 @@ class Hindsight:
     error_for: Callable[[FloatArray, FloatArray], FloatArray] | None = None
     copies: int = 4
     sigma_mm: float = 0.015
-    phi_weight_mm_per_rad: float = ORIENTATION_WEIGHT_MM_PER_RAD  # phi spread = sigma / this [mm/rad]
+    phi_weight_mm_per_rad: float = spaces_of().orientation_weight_mm_per_rad  # phi spread = sigma / this [mm/rad]
     seed: int = 0
     batch: int = 256  # measurements relabelled per base_command call (one call per step would cost ~15 ms)
 
@@ -277,7 +279,7 @@ class HindsightReplayBuffer(ReplayBuffer):
         cmd, measured = column("alpha_cmd_rad"), column("measured_pose")
         scale = np.array([1.0, 1.0, 1.0 / h.phi_weight_mm_per_rad]) * h.sigma_mm
         targets = target[:, None, :] + h.rng.normal(0.0, 1.0, (n, k, 3)) * scale
-        base = np.asarray(h.base_command(targets.reshape(-1, 3)), dtype=np.float64).reshape(n, k, N_CHAINS)
+        base = np.asarray(h.base_command(targets.reshape(-1, 3)), dtype=np.float64).reshape(n, k, cmd.shape[1])
         actions = (cmd[:, None, :] - base) / h.action_scale_rad
         keep = np.all(np.abs(actions) <= 1.0, axis=2)
         obs = h.normalise(targets, np.repeat(prev[:, None, :], k, axis=1), base)

@@ -12,9 +12,10 @@ import numpy.typing as npt
 
 from fourrrr.compensation import Compensator
 from fourrrr.errors import InputError
-from fourrrr.model.geometry import N_CHAINS
+from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import as_batch as _as_batch
-from fourrrr.rl.spaces import HOME_POSE, WORKSPACE_HALF_WIDTH_MM, normalise_observation
+from fourrrr.rl.spaces import HOME_POSE, spaces_of
 
 __all__ = [
     "KIND",
@@ -22,6 +23,7 @@ __all__ = [
     "POLICY_DOMAIN_RAMP_MM",
     "POLICY_DOMAIN_RAMP_PHI_DEG",
     "RLCompensator",
+    "robot_of_compensator",
 ]
 
 FloatArray = npt.NDArray[np.float64]
@@ -34,6 +36,12 @@ POLICY_DOMAIN_PHI_MARGIN_DEG = 0.01  # |phi| beyond the training range still ful
 POLICY_DOMAIN_RAMP_PHI_DEG = 0.1  # then faded out over this [deg]
 
 
+def robot_of_compensator(comp: Any) -> RobotDescription | None:
+    """The robot a compensator was made for (its ``geometry.robot``), None if it does not say."""
+    robot = getattr(getattr(comp, "geometry", None), "robot", None)
+    return robot if isinstance(robot, RobotDescription) else None
+
+
 class RLCompensator:
     """Base compensator + ``action_scale_rad`` · deterministic policy(observation) (kind ``"rl-policy"``).
 
@@ -41,9 +49,14 @@ class RLCompensator:
     :class:`~fourrrr.rl.actor.PolicyNet` of a policy file (what :func:`load` gives; no SB3 needed),
     or an SB3 model while training and evaluating.
 
+    ``robot``: the robot the policy was trained for (a description, shipped name or path; default:
+    the base compensator's robot, else the paper's). Its chain count n fixes the policy's sizes
+    (6 + n observations, n actions) and its description the observation's normalisation;
+    ``geometry`` is the base's (its ``robot`` is this robot), else the robot's nominal geometry.
+
     ``command(target_poses)`` treats the rows as a sequence of moves: the observation of row i has
     row i-1 as the previous target (home (0, 0, 0) for row 0), the base compensator's command for
-    row i, and the target itself, normalised exactly as ``FourRRR-v0`` does. A single (3,) target is
+    row i, and the target itself, normalised exactly as the env (``FourRRR-v0``, ``PlanarRRR-v0``) does. A single (3,) target is
     a move from home. The policy is open loop: no measurement is needed to command.
 
     The policy has only seen targets of its training square (``workspace_half_width_mm``, from
@@ -59,13 +72,30 @@ class RLCompensator:
 
     kind = KIND
 
-    def __init__(self, model: Any, base: Compensator, action_scale_rad: float, meta: dict | None = None):
+    def __init__(
+        self,
+        model: Any,
+        base: Compensator,
+        action_scale_rad: float,
+        meta: dict | None = None,
+        robot: RobotDescription | str | None = None,
+    ):
         self.model = model
         self.base = base
         self.action_scale_rad = float(action_scale_rad)
         self.meta = dict(meta or {})
+        base_robot = robot_of_compensator(base)
+        self.robot = load_robot(robot) if robot is not None else base_robot or load_robot(None)
+        if base_robot is not None and base_robot != self.robot:
+            raise InputError(
+                f"the base compensator is a model of robot {base_robot.name!r} (sha256 {base_robot.sha256[:16]}), "
+                f"the policy's robot is {self.robot.name!r} (sha256 {self.robot.sha256[:16]})"
+            )
+        self.spaces = spaces_of(self.robot)
+        base_geometry = getattr(base, "geometry", None)
+        self.geometry = base_geometry if base_robot is not None else Geometry.nominal(self.robot)
         options = self.meta.get("env_options", {})
-        self.domain_half_width_mm = float(options.get("workspace_half_width_mm", WORKSPACE_HALF_WIDTH_MM))
+        self.domain_half_width_mm = float(options.get("workspace_half_width_mm", self.spaces.workspace_half_width_mm))
         self.domain_phi_half_range_rad = math.radians(float(options.get("phi_half_range_deg", 0.0)))
 
     def domain_weight(self, target_poses: FloatArray) -> FloatArray:
@@ -79,7 +109,7 @@ class RLCompensator:
         return w_xy * w_phi
 
     def command(self, target_poses: npt.ArrayLike, previous: npt.ArrayLike | None = None) -> FloatArray:
-        """Commands (4,) or (n, 4) [rad] for targets (3,) or (n, 3) visited in order (see the class doc);
+        """Commands (n_chains,) or (m, n_chains) [rad] for targets (3,) or (n, 3) visited in order (see the class doc);
         ``previous``: the pose the robot is at before row 0 (default home)."""
         t, single = _as_batch(target_poses, 3, "target_poses")
         start = HOME_POSE if previous is None else np.asarray(previous, dtype=np.float64).reshape(3)
@@ -87,7 +117,7 @@ class RLCompensator:
         return out[0] if single else out
 
     def command_from(self, target_poses: npt.ArrayLike, previous_poses: npt.ArrayLike) -> FloatArray:
-        """Commands (n, 4) [rad] for targets (n, 3), row i approached from ``previous_poses[i]`` (n, 3)
+        """Commands (n, n_chains) [rad] for targets (n, 3), row i approached from ``previous_poses[i]`` (n, 3)
         [mm, mm, rad] rather than from the row before (e.g. home before every pose, as
         ``pipeline.evaluate`` moves)."""
         t, _ = _as_batch(target_poses, 3, "target_poses")
@@ -98,14 +128,15 @@ class RLCompensator:
 
     def _commands(self, t: FloatArray, prev: FloatArray) -> FloatArray:
         """Base command + scaled deterministic action for targets (n, 3) approached from prev (n, 3)."""
-        base = np.asarray(self._base_commands(t), dtype=np.float64).reshape(t.shape[0], N_CHAINS)
-        action, _ = self.model.predict(normalise_observation(t, prev, base), deterministic=True)
-        a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], N_CHAINS), -1.0, 1.0)
+        n = self.robot.n_chains
+        base = np.asarray(self._base_commands(t), dtype=np.float64).reshape(t.shape[0], n)
+        action, _ = self.model.predict(self.spaces.normalise(t, prev, base), deterministic=True)
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], n), -1.0, 1.0)
         weight = np.minimum(self.domain_weight(t), self.domain_weight(prev))
         return base + self.action_scale_rad * weight[:, None] * a
 
     def _base_commands(self, t: FloatArray) -> FloatArray:
-        """The base's commands (n, 4) [rad] for targets (n, 3); an unreachable target is a
+        """The base's commands (n, n_chains) [rad] for targets (n, 3); an unreachable target is a
         WorkspaceError naming *its* row of ``t``."""
         from fourrrr.model.kinematics import WorkspaceError
 

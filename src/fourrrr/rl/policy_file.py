@@ -23,12 +23,12 @@ from fourrrr.compensation import (
     write_model_file,
 )
 from fourrrr.errors import InputError
-from fourrrr.model.geometry import N_CHAINS
+from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.rl.actor import SQUASHED, WEIGHTS_FORMAT, ActorError, PolicyNet
 from fourrrr.rl.algos import algorithm_class
-from fourrrr.rl.policy import KIND, RLCompensator
+from fourrrr.rl.policy import KIND, RLCompensator, robot_of_compensator
 from fourrrr.rl.schema import PAYLOAD_SCHEMA
-from fourrrr.rl.spaces import OBS_NAMES, OBS_NORMALISATION_VERSION
+from fourrrr.rl.spaces import OBS_NORMALISATION_VERSION, spaces_of
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -37,6 +37,7 @@ __all__ = [
     "UnpicklingWarning",
     "WRITTEN_BY_SAVE",
     "base_digest",
+    "check_policy_robot",
     "from_payload",
     "load",
     "load_sb3_for_training",
@@ -112,7 +113,9 @@ def save_policy(
     ``<stem>-<sha16>.pt`` (the actor's tensors, what :func:`load` reads), ``<stem>-<sha16>.zip``
     (the SB3 zip, opened only by :func:`load_sb3_for_training`), then ``<stem>.json`` (architecture,
     both files' names and SHA-256, the base compensator file and its digest, versions, ``extra``).
-    ``base_file`` is stored relative to the JSON's directory.
+    ``base_file`` is stored relative to the JSON's directory. The envelope records the robot the
+    policy was trained for: the base model's (``compensation.recorded_robot``); a policy whose
+    sizes are not that robot's (6 + n observations, n actions) is refused before anything is written.
     """
     path = Path(path)
     if path.suffix != ".json":
@@ -122,6 +125,10 @@ def save_policy(
     else:
         actor, zdata = PolicyNet.from_sb3(model), training_zip if training_zip is not None else zip_bytes(model)
     base_file = Path(base_file)
+    from fourrrr.compensation import recorded_robot, robot_record
+
+    robot = recorded_robot(base_file)
+    _check_sizes(actor.architecture, robot, path)
     payload = {
         "algorithm": algorithm.upper(),
         "architecture": actor.architecture,
@@ -144,7 +151,7 @@ def save_policy(
     }
     named.update({field: sidecar_name(path, data, suffix) for field, (suffix, data) in sidecars.items()})
     validate({**payload, **named}, PAYLOAD_SCHEMA, path, f"{KIND} model to save")
-    return write_model_file(path, KIND, payload, sidecars=sidecars)
+    return write_model_file(path, KIND, payload, sidecars=sidecars, robot=robot_record(robot))
 
 
 #: Metadata of a compensator file that does not change what it commands: a base retrained to the
@@ -182,18 +189,41 @@ def _find_base(path: Path, name: str) -> Path:
     raise ModelFileError(f"{path}: its base compensator {name} is missing (looked in {cand} and {beside})")
 
 
+def _check_sizes(arch: dict, robot: RobotDescription, path: Path) -> None:
+    """Refuse an actor whose sizes are not those of ``robot``'s env (6 + n observations, n actions)."""
+    sp = spaces_of(robot)
+    if arch["obs_size"] != sp.obs_size or arch["action_size"] != sp.n_chains:
+        raise ModelFileError(
+            f"{path}: policy takes {arch['obs_size']} observations and gives {arch['action_size']} "
+            f"actions; the env of robot {robot.name!r} ({robot.n_chains} chains) has {sp.obs_size} and {sp.n_chains}"
+        )
+
+
+def check_policy_robot(policy_robot: RobotDescription, wanted: RobotDescription | str, path: str | os.PathLike) -> None:
+    """Refuse (one line) a policy trained for another robot than ``wanted`` (a description, shipped
+    name or robot file path)."""
+    want = load_robot(wanted)
+    if policy_robot != want:
+        raise ModelFileError(
+            f"{path}: policy was trained for robot {policy_robot.name!r} (sha256 {policy_robot.sha256[:16]}), "
+            f"not {want.name!r} (sha256 {want.sha256[:16]})"
+        )
+
+
 def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
     """Loader of ``compensation.KINDS["rl-policy"]``: the actor from its weights file (tensors only,
     ``torch.load(weights_only=True)``) and the base compensator, both checked against the SHA-256
-    in the payload. Nothing is unpickled and SB3 is not imported; the training zip is not opened."""
+    in the payload. Nothing is unpickled and SB3 is not imported; the training zip is not opened.
+
+    The policy's robot is the one its file records (the paper's for a file from before robot files);
+    the base must be a model of that robot and the actor of that robot's sizes."""
+    from fourrrr.compensation import recorded_robot
+
     path = Path(path)
     validate(payload, PAYLOAD_SCHEMA, path, f"{KIND} model")  # also when called without read_model_file
+    robot = recorded_robot(path)
     arch = payload["architecture"]
-    if arch["obs_size"] != len(OBS_NAMES) or arch["action_size"] != N_CHAINS:
-        raise ModelFileError(
-            f"{path}: policy takes {arch['obs_size']} observations and gives {arch['action_size']} "
-            f"actions; FourRRR-v0 has {len(OBS_NAMES)} and {N_CHAINS}"
-        )
+    _check_sizes(arch, robot, path)
     if arch["squash_output"] != SQUASHED[payload["algorithm"]]:
         raise ModelFileError(
             f"{path}: a {payload['algorithm']} actor has squash_output="
@@ -222,12 +252,23 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
         raise
     except (KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(f"{bpath}: {bkind} payload is invalid ({exc})") from None
-    return RLCompensator(actor, base, payload["action_scale_rad"], dict(payload))
+    base_robot = robot_of_compensator(base)
+    if base_robot is not None and base_robot != robot:
+        raise ModelFileError(
+            f"{path}: policy was trained for robot {robot.name!r} (sha256 {robot.sha256[:16]}), its base "
+            f"compensator {bpath} is a model of {base_robot.name!r} (sha256 {base_robot.sha256[:16]})"
+        )
+    return RLCompensator(actor, base, payload["action_scale_rad"], dict(payload), robot=robot)
 
 
-def load(path: str | os.PathLike) -> RLCompensator:
-    """Load an ``rl-policy`` file (``<stem>.json``) to command the robot: no unpickling, no SB3."""
-    return from_payload(read_model_file(path, KIND)[1], Path(path))
+def load(path: str | os.PathLike, robot: RobotDescription | str | None = None) -> RLCompensator:
+    """Load an ``rl-policy`` file (``<stem>.json``) to command the robot: no unpickling, no SB3.
+    ``robot`` (a description, shipped name or robot file path): refuse, with one line, a policy
+    trained for another robot (None: no check)."""
+    comp = from_payload(read_model_file(path, KIND)[1], Path(path))
+    if robot is not None:
+        check_policy_robot(comp.robot, robot, path)
+    return comp
 
 
 class UnpicklingWarning(UserWarning):

@@ -46,7 +46,13 @@ def _training_schema() -> dict:
             return {"type": "array", "maxItems": 64, "items": {"type": "integer"}}
         return {"type": ["string", "null"], "maxLength": 4096}
 
-    props = {f.name: kind(getattr(TrainConfig, f.name, None)) for f in fields(TrainConfig)}
+    def field_kind(f: Any) -> dict:
+        default = getattr(TrainConfig, f.name, None)
+        if default is None and "float" in str(f.type):  # an optional number (None: the robot's own)
+            return {"type": ["number", "null"]}
+        return kind(default)
+
+    props = {f.name: field_kind(f) for f in fields(TrainConfig)}
     return {"type": "object", "additionalProperties": False, "properties": props}
 
 

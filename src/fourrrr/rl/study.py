@@ -15,6 +15,7 @@ import numpy as np
 from fourrrr.compensation import load as load_compensator
 from fourrrr.determinism import single_thread_pool
 from fourrrr.errors import InputError
+from fourrrr.model.description import load_robot
 from fourrrr.rl.actor import SQUASHED, PolicyNet, exported_algorithm
 from fourrrr.rl.algos import algorithm_class
 from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, TrainConfig
@@ -102,7 +103,13 @@ def run_study(
     if out:
         saved = (rows[0][1], configs[0], rows[0][0])
     if evaluate:
-        res.floor = repeatability_floor(load_compensator(base_file), seed=0, preset=cfg.preset, backend=cfg.backend)
+        res.floor = repeatability_floor(
+            load_compensator(base_file, robot=cfg.robot),
+            seed=0,
+            preset=cfg.preset,
+            backend=cfg.backend,
+            robot=cfg.robot,
+        )
         res.summary = _summarise(res.per_seed)
         res.table = format_table(res, cfg, approaches)
         log(res.table)
@@ -121,7 +128,9 @@ def run_study(
                 "preset": c.preset,
                 "robot_seed": None,
                 "backend": c.backend,
-                "note": "trained in FourRRR-v0 on the preset's embedded robot",
+                "note": "trained in FourRRR-v0 on the preset's embedded robot"
+                if c.robot is None
+                else f"trained in PlanarRRR-v0 on the preset's robot of {load_robot(c.robot).name!r}",
             },
             "budget": {
                 "env_steps": row["steps"],
@@ -167,7 +176,12 @@ def _seed_job(
     if evaluate:
         t0 = time.perf_counter()
         ev = evaluate_approaches(
-            {"base": base, "policy": comp}, approaches=approaches, seed=int(c.seed), preset=c.preset, backend=c.backend
+            {"base": base, "policy": comp},
+            approaches=approaches,
+            seed=int(c.seed),
+            preset=c.preset,
+            backend=c.backend,
+            robot=c.robot,
         )
         row["eval_s"] = time.perf_counter() - t0
         for name, e in ev.items():
@@ -219,7 +233,8 @@ def format_table(res: StudyResult, cfg: TrainConfig, approaches: int) -> str:
     pm = lambda v, d=2: f"{v[0]:.{d}f} ± {v[1]:.{d}f}"  # noqa: E731
     lines = [
         f"Held-out test: P1..P8, {approaches} approaches each from random previous targets, open loop, "
-        f"'{cfg.preset}' robot ({cfg.backend}); mean ± std over {n} training seed(s)",
+        f"'{cfg.preset}' robot{'' if cfg.robot is None else ' of ' + repr(load_robot(cfg.robot).name)} "
+        f"({cfg.backend}); mean ± std over {n} training seed(s)",
         f"{'':<26}{'RMS |δxy| true [µm]':>22}{'RMS δφ true [°]':>22}{'RMS |δxy| meas. [µm]':>24}",
         f"{'base compensator':<26}{pm(s['base_true_pos_rms_um']):>22}{pm(s['base_true_phi_rms_deg'], 5):>22}"
         f"{pm(s['base_measured_pos_rms_um']):>24}",

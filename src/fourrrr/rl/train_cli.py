@@ -13,6 +13,11 @@ critic shaped like the reward, fitted to the measured error vector (``fourrrr.rl
     python training/train_rl.py                                  # 3 seeds, saves models/rl_policy.json (+ files beside)
     python training/train_rl.py --total-timesteps 5000 --seeds 0 --out /tmp/p.json
     python training/train_rl.py --algorithm TD3 --tensorboard runs/   # needs pip install -e ".[tensorboard]"
+    python training/train_rl.py --robot robots/3rrr-120.toml --base my_3rrr_model.json --out 3rrr_policy.json
+
+``--robot FILE`` (a robot description file, SPEC §11, or a shipped name: ``3rrr-120``, ``4rrr-asym``)
+trains in ``PlanarRRR-v0`` on that robot; the base compensator must be a model of it (its file
+records its robot). Without it the robot is the paper's 4RRR (``FourRRR-v0``).
 
 All logic lives in ``fourrrr.rl``; the training settings are ``fourrrr.rl.TrainConfig``'s fields.
 The saved policy is ``PATH.json`` with, beside it, the actor's weights as plain tensors (what
@@ -50,9 +55,18 @@ class Args(rl.TrainConfig):
 
 def check_args(args: Args) -> None:
     """Refuse, before any training, what would only fail after minutes or not at all."""
-    from fourrrr.compensation import model_files
+    from fourrrr.compensation import model_files, recorded_robot
     from fourrrr.io.files import check_output
+    from fourrrr.model.description import load_robot
 
+    robot = load_robot(args.robot)  # a bad robot file: one line, before anything else
+    base_robot = recorded_robot(args.base)
+    if base_robot != robot:
+        raise InputError(
+            f"--base {args.base} is a model of robot {base_robot.name!r} (sha256 {base_robot.sha256[:16]}), "
+            f"not of {'--robot ' + repr(robot.name) if args.robot is not None else 'the paper robot (no --robot)'} "
+            f"(sha256 {robot.sha256[:16]})"
+        )
     for name in ("total_timesteps", "approaches", "workers", "episode_length"):
         value = getattr(args, name, None)
         if isinstance(value, int) and value < 0:

@@ -1,4 +1,5 @@
-"""Training a policy in ``FourRRR-v0`` on top of a base compensator (:func:`train`)."""
+"""Training a policy in ``FourRRR-v0`` (the paper's robot) or ``PlanarRRR-v0`` (any other robot) on
+top of a base compensator of that robot (:func:`train`)."""
 
 from __future__ import annotations
 
@@ -12,10 +13,8 @@ import numpy as np
 from fourrrr.compensation import Compensator
 from fourrrr.compensation import load as load_compensator
 from fourrrr.errors import InputError, MissingDependencyError
-from fourrrr.model.geometry import N_CHAINS
 from fourrrr.rl.algos import algorithm_class, has_parameter, is_off_policy
 from fourrrr.rl.config import ACTIVATIONS, CRITICS, TrainConfig
-from fourrrr.rl.spaces import normalise_observation
 
 __all__ = ["make_env", "train"]
 
@@ -53,11 +52,12 @@ class _Progress:
 
 
 def make_env(base: Compensator, cfg: TrainConfig, seed: int):
-    """``FourRRR-v0`` on ``base`` with the config's options, counting measurements, Monitor-wrapped, seeded."""
+    """The env on ``base`` with the config's options, counting measurements, Monitor-wrapped, seeded:
+    ``FourRRR-v0`` for the paper's robot (``cfg.robot`` None), else ``PlanarRRR-v0`` of ``cfg.robot``."""
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
 
-    import fourrrr  # noqa: F401  registers FourRRR-v0 (by its entry-point string)
+    import fourrrr  # noqa: F401  registers FourRRR-v0 and PlanarRRR-v0 (by their entry-point strings)
 
     class CountMeasurements(gym.Wrapper):
         """Counts env steps and resets: each is one tracker measurement."""
@@ -74,7 +74,10 @@ def make_env(base: Compensator, cfg: TrainConfig, seed: int):
             self.measurement_counts["steps"] += 1
             return self.env.step(action)
 
-    env = gym.make("FourRRR-v0", base_compensator=base, **cfg.env_options())
+    if cfg.robot is None:
+        env = gym.make("FourRRR-v0", base_compensator=base, **cfg.env_options())
+    else:
+        env = gym.make("PlanarRRR-v0", robot=cfg.robot, base_compensator=base, **cfg.env_options())
     env = Monitor(CountMeasurements(env))
     env.reset(seed=seed)
     env.action_space.seed(seed)
@@ -123,7 +126,7 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
             raise MissingDependencyError(
                 '--tensorboard needs the tensorboard package (pip install -e ".[tensorboard]")'
             ) from None
-    base = load_compensator(base_file)
+    base = load_compensator(base_file, robot=cfg.robot)
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.threads)))
     try:
@@ -157,7 +160,8 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
             else:
                 from stable_baselines3.common.noise import NormalActionNoise
 
-                kwargs["action_noise"] = NormalActionNoise(np.zeros(N_CHAINS), np.full(N_CHAINS, cfg.action_noise_std))
+                n = env.action_space.shape[0]  # one servo per chain
+                kwargs["action_noise"] = NormalActionNoise(np.zeros(n), np.full(n, cfg.action_noise_std))
             if error_model is not None:
                 policy = error_model[1]
                 kwargs["policy_kwargs"]["reward_shape"] = cfg.reward_shape
@@ -169,11 +173,12 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
                     "hindsight": parts.Hindsight(
                         base_command=base.command,
                         reward_for=env.unwrapped.reward_for,
-                        normalise=normalise_observation,
+                        normalise=env.unwrapped.spaces.normalise,
                         action_scale_rad=cfg.action_scale_rad,
                         copies=copies,
                         error_for=env.unwrapped.reward_error if cfg.critic == "error-model" else None,
                         sigma_mm=cfg.hindsight_sigma_um * 1e-3,
+                        phi_weight_mm_per_rad=env.unwrapped.spaces.orientation_weight_mm_per_rad,
                         seed=cfg.seed,
                     )
                 }
