@@ -16,6 +16,13 @@ Handler = Callable[[argparse.Namespace], int]
 __all__ = ["build_parser", "counting_int", "main", "run_reporting_errors", "user_errors"]
 
 
+def _description(args: argparse.Namespace):
+    """The robot description ``--robot`` names (a shipped name or a TOML file; default the paper's)."""
+    from fourrrr.model.description import load_robot
+
+    return load_robot(args.robot)
+
+
 def _robot_from_args(args: argparse.Namespace):
     """The simulated robot that the options of :func:`_add_robot_args` describe."""
     from fourrrr.robots.presets import make_robot
@@ -26,12 +33,28 @@ def _robot_from_args(args: argparse.Namespace):
         seed=args.seed,
         nongeometric=not args.no_nongeometric,
         robot_seed=args.robot_seed,
+        robot=_description(args),
+    )
+
+
+def _add_robot_file_arg(p: argparse.ArgumentParser, what: str = "the robot") -> None:
+    from fourrrr.model.description import PAPER_ROBOT, ROBOT_FILES
+
+    p.add_argument(
+        "--robot",
+        default=None,
+        metavar="FILE",
+        help=f"{what}: a robot description file (TOML, SPEC §11) or a shipped robot "
+        f"({', '.join(ROBOT_FILES)}; default: {PAPER_ROBOT}, the paper's 4RRR)",
     )
 
 
 def _add_robot_args(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that builds a simulated robot."""
-    p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
+    _add_robot_file_arg(p, "the simulated robot's nominal geometry")
+    p.add_argument(
+        "--preset", default="paper", choices=PRESETS, help="robot preset: its errors, on --robot (default: paper)"
+    )
     p.add_argument(
         "--robot-seed", type=SEED, default=None, help="draw robot N of the preset's kind instead of the embedded one"
     )
@@ -70,9 +93,8 @@ def _add_measure(sub) -> None:
         check_output(args.output, "measurement CSV")
         robot = _robot_from_args(args)
         tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
-        m = run_campaign(
-            robot, tracker, plan(args.plan), return_home=not args.no_return_home, progress=not args.no_progress
-        )
+        targets = plan(args.plan, robot=robot.geometry.robot)
+        m = run_campaign(robot, tracker, targets, return_home=not args.no_return_home, progress=not args.no_progress)
         write_csv(args.output, m)
         print(f"wrote {args.output}: {m.summary_line()}")
         return 0
@@ -116,7 +138,7 @@ def _add_sensitivity(sub) -> None:
         from fourrrr.io.files import check_output_folder
 
         check_output_folder(args.output, "figure folder")
-        results = figures(args.output, n_grid=args.grid, weighted=args.weighted)
+        results = figures(args.output, n_grid=args.grid, weighted=args.weighted, robot=_description(args))
         for key, res in results.items():
             print(f"[{key}] {args.output}/gesi_{key}.png")
             print(res.table())
@@ -127,11 +149,12 @@ def _add_sensitivity(sub) -> None:
         "sensitivity", help="GESI error-sensitivity charts (paper Figs. 5-6)", description=_add_sensitivity.__doc__
     )
     p.add_argument("-o", "--output", required=True, help="directory for gesi_fig5.png and gesi_fig6.png")
+    _add_robot_file_arg(p)
     p.add_argument(
         "--grid",
         type=counting_int(2, 1001),
         default=41,
-        help="grid points per side over the 160 mm square (default 41)",
+        help="grid points per side over the robot's study square (the paper's: 160 mm; default 41)",
     )
     p.add_argument("--weighted", action="store_true", help="use the servo-weighted Je_W instead of the paper's Je")
     p.set_defaults(handler=handler)
@@ -143,12 +166,14 @@ def _add_calibrate(sub) -> None:
     p = sub.add_parser(
         "calibrate",
         help="identify the geometry from a measurement CSV and write a compensator",
-        description="Identify the 28 geometric errors from a SPEC §10 measurement CSV (a lab's or "
-        "ours) and write the compensator. Prints the identification report. Every row "
+        description="Identify the 7n geometric errors (28 for the paper's 4RRR) from a SPEC §10 measurement "
+        "CSV (a lab's or ours) of the robot --robot describes and write the compensator, which records "
+        "that robot. Prints the identification report. Every row "
         "is first tested against the fit of the others; outlying rows are refused "
         "(exit 2, named) unless --drop-outliers.",
     )
     p.add_argument("csv", help="measurement CSV (SPEC §10)")
+    _add_robot_file_arg(p, "the robot the CSV was measured on")
     p.add_argument(
         "--method",
         default=DEFAULT_CALIBRATION,
@@ -170,8 +195,9 @@ def _add_calibrate(sub) -> None:
         from fourrrr.io.files import check_output
         from fourrrr.measure import read_csv
 
-        check_output(args.out, "compensator file", inputs=[args.csv])
-        m = read_csv(args.csv)
+        desc = _description(args)
+        check_output(args.out, "compensator file", inputs=[args.csv, *([args.robot] if args.robot else [])])
+        m = read_csv(args.csv, robot=desc)
         try:  # too few poses (calibration.minimum_poses), outlying rows, a fit that does not converge
             comp, ident = calibrate(
                 m.targets,
@@ -180,6 +206,7 @@ def _add_calibrate(sub) -> None:
                 args.method,
                 drop_outliers=args.drop_outliers,
                 points=(m.m1, m.m2),
+                robot=desc,
             )
         except CalibrationError as exc:
             raise exc.in_file(args.csv, "nothing written") from None
@@ -200,15 +227,17 @@ def _add_compensate(sub) -> None:
     p.add_argument("--model", required=True, help="compensator file (from calibrate or training)")
     p.add_argument("--targets", required=True, help="targets CSV: x_mm,y_mm,phi_deg")
     p.add_argument("-o", "--out", required=True, help="commands CSV to write")
+    _add_robot_file_arg(p, "refuse a model calibrated for another robot than this one")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.compensation import load, model_files
+        from fourrrr.compensation import load, model_files, recorded_robot
         from fourrrr.io.files import check_output
         from fourrrr.measure import read_targets_csv, write_commands_csv
         from fourrrr.model.kinematics import WorkspaceError
 
-        check_output(args.out, "commands CSV", inputs=[args.targets, *model_files(args.model)])
-        comp = load(args.model)
+        inputs = [args.targets, *model_files(args.model), *([args.robot] if args.robot else [])]
+        check_output(args.out, "commands CSV", inputs=inputs)
+        comp = load(args.model, robot=None if args.robot is None else _description(args))
         targets = read_targets_csv(args.targets)
         try:
             alpha = comp.command(targets)
@@ -218,7 +247,7 @@ def _add_compensate(sub) -> None:
             x, y, phi = targets[exc.index]
             raise WorkspaceError(
                 f"{args.targets}: row {exc.index + 1} (x_mm={x:g}, y_mm={y:g}, phi_deg={math.degrees(phi):g}) is out "
-                f"of reach of chain {exc.chain}; nothing written",
+                f"of reach of chain {exc.chain} of robot {recorded_robot(args.model).name!r}; nothing written",
                 chain=exc.chain,
                 index=exc.index,
             ) from None
@@ -234,27 +263,33 @@ def _add_evaluate(sub) -> None:
         "evaluate",
         help="the model-based baseline on a simulated robot: Table V on the held-out points",
         description="Measure the calibration plan, calibrate nominal / paper / ours / ours + IDW, "
-        "and evaluate each on the 8 held-out points and a dense grid (true errors).",
+        "and evaluate each on the robot's 8 held-out points and a dense grid (true errors).",
     )
     _add_robot_args(p)
     p.add_argument("--plan", default="paper48", choices=PLANS)
     p.add_argument(
-        "--dense", type=counting_int(2, 1001), default=25, help="dense grid side over the 120 mm square (default 25)"
+        "--dense",
+        type=counting_int(2, 1001),
+        default=25,
+        help="dense grid side over the calibration square (the paper's: 120 mm; default 25)",
     )
 
     def run(args: argparse.Namespace) -> int:
         from fourrrr.compensation.registry import METHODS
         from fourrrr.evaluation.baseline import baseline_study, table
         from fourrrr.evaluation.metrics import format_per_point
-        from fourrrr.measure import TEST_POINTS, LaserTracker, plan
+        from fourrrr.measure import LaserTracker, plan, test_points
 
         robot = _robot_from_args(args)
-        study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), plan(args.plan), args.dense, progress=True)
-        print(f"Held-out points P1..P8 ({args.preset}, {args.backend}, plan {args.plan}, true errors):")
+        desc = robot.geometry.robot
+        targets = plan(args.plan, robot=desc)
+        study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), targets, args.dense, progress=True)
+        print(f"Held-out points P1..P8 ({desc.name}, {args.preset}, {args.backend}, plan {args.plan}, true errors):")
         print(table(study["held_out"]))
         print("\nPer held-out point (true errors):")
-        print(format_per_point({METHODS[k].label: e.errors for k, e in study["held_out"].items()}, TEST_POINTS))
-        print(f"\nDense {args.dense}x{args.dense} grid over the 120 mm square:")
+        print(format_per_point({METHODS[k].label: e.errors for k, e in study["held_out"].items()}, test_points(desc)))
+        side = 2 * desc.workspace.calibration_half_width_mm
+        print(f"\nDense {args.dense}x{args.dense} grid over the {side:g} mm calibration square:")
         print(table(study["dense"]))
         return 0
 
@@ -290,11 +325,12 @@ def _add_training(sub) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
-        prog="fourrrr", description="Calibration testbed for the 4RRR redundant planar parallel positioner."
+        prog="fourrrr",
+        description="Calibration testbed for planar n-RRR parallel positioners (default: the paper's 4RRR).",
     )
     sub = parser.add_subparsers(dest="command", required=True)
     for name, value in sorted(globals().items()):
-        if name.startswith("_add_") and name != "_add_robot_args" and callable(value):
+        if name.startswith("_add_") and name not in ("_add_robot_args", "_add_robot_file_arg") and callable(value):
             value(sub)
     return parser
 

@@ -14,6 +14,7 @@ STUDY_FORMAT = 1
 class StudyConfig:
     """Everything the study's numbers depend on (besides the code)."""
 
+    robot: str = "paper-4rrr"  # a shipped robot's name or a robot description file (TOML)
     preset: str = "paper"
     robots: int = 3
     backend: str = "pymunk"
@@ -26,7 +27,7 @@ class StudyConfig:
     lr: float = HP.lr
     weight_decay: float = HP.weight_decay
     map_grid: int = 33
-    map_half_width_mm: float = 80.0
+    map_half_width_mm: float | None = None  # None: the robot's study square (the paper's: 80 mm)
     curve_budgets: tuple[int, ...] = (24, 48, 100, 200)
     curve_seeds: int = 3
     iso_cycles: int = 30
@@ -53,6 +54,14 @@ class StudyConfig:
         )
         base.update(kw)
         return cls(**base)
+
+    def map_half_width(self) -> float:
+        """Half width of the error maps [mm]: ``map_half_width_mm``, else the robot's study square."""
+        if self.map_half_width_mm is not None:
+            return float(self.map_half_width_mm)
+        from fourrrr.model.description import load_robot
+
+        return load_robot(self.robot).workspace.half_width_mm
 
     def training(self) -> dict:
         return {k: getattr(self, k) for k in ("epochs", "ensemble", "hidden", "harmonics", "lr", "weight_decay")}

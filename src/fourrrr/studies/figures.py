@@ -64,8 +64,14 @@ def _figure(**kw):
 _DOF = {"dx": (0, "δx", "µm", 1e3), "dy": (1, "δy", "µm", 1e3), "dphi": (2, "δφ", "m°", np.degrees(1.0) * 1e3)}
 
 
+def _squares(study: dict) -> tuple[float, float]:
+    """(study square, calibration square) half widths of the study's robot [mm] (the paper's: 80, 60)."""
+    ws = study.get("robot", {}).get("workspace", {})
+    return float(ws.get("half_width_mm", 80.0)), float(ws.get("calibration_half_width_mm", 60.0))
+
+
 def fig_error_map(study: dict, dof: str, path: Path) -> Path:
-    """Figs. 13–15: one DOF's true error over the 160 mm square, before and after every method."""
+    """Figs. 13–15: one DOF's true error over the study square, before and after every method."""
     import matplotlib
 
     feat = study["featured"]
@@ -84,13 +90,13 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
     ext = (-h - step / 2, h + step / 2, -h - step / 2, h + step / 2)
     vals = {m: array_from_json(mp["errors"][m])[:, idx].reshape(n, n) * scale for m in methods}
     gx, gy = grid[:, 0].reshape(n, n), grid[:, 1].reshape(n, n)
-    in120 = (np.abs(gx) <= 60.0 + 1e-9) & (np.abs(gy) <= 60.0 + 1e-9)
+    _, c = _squares(study)
+    in120 = (np.abs(gx) <= c + 1e-9) & (np.abs(gy) <= c + 1e-9)
     # the shared scale comes from the calibrated square: outside it every model extrapolates, and
     # one method's corners would wash out every other panel
     after = np.concatenate([v[in120 & np.isfinite(v)] for m, v in vals.items() if m != BEFORE] or [np.zeros(1)])
     v_after = float(np.percentile(np.abs(after), 99)) if after.size else 1.0
-    cmap = matplotlib.colormaps["RdBu_r"].copy()
-    cmap.set_bad("#bbbbbb")
+    cmap = matplotlib.colormaps["RdBu_r"].with_extremes(bad="#bbbbbb")
     cal = array_from_json(mp["calibration_targets"])
     test = array_from_json(study["test_points"])
     for ax, m in zip(axes.flat, methods, strict=False):
@@ -100,7 +106,7 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
         im = ax.imshow(v, origin="lower", extent=ext, cmap=cmap, vmin=-lim, vmax=lim, interpolation="nearest")
         ax.plot(cal[:, 0], cal[:, 1], "k.", ms=2.5)
         ax.plot(test[:, 0], test[:, 1], "x", color="lime", ms=5, mew=1.5)
-        ax.plot([-60, 60, 60, -60, -60], [-60, -60, 60, 60, -60], "k--", lw=0.6)
+        ax.plot([-c, c, c, -c, -c], [-c, -c, c, c, -c], "k--", lw=0.6)
         s = feat["full160"]["stats"].get(m, {})
         rng = (
             ""
@@ -114,9 +120,9 @@ def fig_error_map(study: dict, dof: str, path: Path) -> Path:
     for ax in list(axes.flat)[len(methods) :]:
         ax.axis("off")
     fig.suptitle(
-        f"{sym} [{unit}], true error over the 160 mm square ({study['config']['backend']} backend, robot "
-        f"{feat['robot']})\ndots: the 48 calibration poses, ×: P1..P8, dashed: the 120 mm square; "
-        f"after-panels share one colour scale (99th percentile of |{sym}| inside the 120 mm square), "
+        f"{sym} [{unit}], true error over the {2 * h:g} mm square ({study['config']['backend']} backend, robot "
+        f"{feat['robot']})\ndots: the {len(cal)} calibration poses, ×: P1..P8, dashed: the {2 * c:g} mm square; "
+        f"after-panels share one colour scale (99th percentile of |{sym}| inside the {2 * c:g} mm square), "
         f"grey: not commandable",
         fontsize=8,
     )
@@ -233,12 +239,11 @@ def fig_learning_curve(study: dict, path: Path) -> Path:
 def fig_gesi(study: dict, key: str, path: Path) -> Path:
     """Figs. 5–6 through ``sensitivity.plot_gesi`` from the saved GESI values, 900 px wide."""
     from fourrrr.calibration.sensitivity import GesiResult, plot_gesi
-    from fourrrr.model.geometry import PARAM_NAMES
 
     g = study["gesi"][key]
     res = GesiResult(
         values=np.asarray(g["values"]),
-        names=PARAM_NAMES,
+        names=tuple(study["param_names"]),
         angle_error_rad=np.radians(g["angle_error_deg"]),
         length_error_mm=g["length_error_mm"],
         n_grid=g["n_grid"],
@@ -249,7 +254,7 @@ def fig_gesi(study: dict, key: str, path: Path) -> Path:
     plot_gesi(
         res,
         path,
-        title=f"Fig. {fig_no}: 4RRR GESI (angle errors {g['angle_error_deg']:g}°, length errors "
+        title=f"Fig. {fig_no}: {study.get('robot', {}).get('name', 'paper-4rrr')} GESI (angle errors {g['angle_error_deg']:g}°, length errors "
         f"{g['length_error_mm']:g} mm, paper's Je)",
         dpi=GESI_DPI,
     )

@@ -9,10 +9,17 @@ import time
 import numpy as np
 
 
+def _description(cfg: dict):
+    """The study's robot description (recorded in the job config as its numbers, so in the cache key)."""
+    from fourrrr.model.description import robot_from_dict
+
+    return robot_from_dict(cfg["robot"])
+
+
 def _robot(cfg: dict, robot_seed, seed: int):
     from fourrrr.robots.presets import make_robot
 
-    return make_robot(cfg["preset"], backend=cfg["backend"], seed=seed, robot_seed=robot_seed)
+    return make_robot(cfg["preset"], backend=cfg["backend"], seed=seed, robot_seed=robot_seed, robot=_description(cfg))
 
 
 def _story(cfg: dict, robot_seed, seed: int) -> dict:
@@ -20,6 +27,7 @@ def _story(cfg: dict, robot_seed, seed: int) -> dict:
     from fourrrr.studies import story as pipeline
 
     r = pipeline.run_story(
+        robot=_description(cfg),
         preset=cfg["preset"],
         robot_seed=robot_seed,
         seed=seed,
@@ -123,7 +131,7 @@ def evaluate_map(robot, comp, points, seed: int) -> np.ndarray:
         cmds = np.asarray(comp.command(pts))
         ok = np.ones(len(pts), dtype=bool)
     except WorkspaceError:
-        cmds = np.full((len(pts), 4), np.nan)
+        cmds = np.full((len(pts), robot.geometry.n_chains), np.nan)
         ok = np.zeros(len(pts), dtype=bool)
         for i, p in enumerate(pts):
             try:
@@ -161,11 +169,13 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     from fourrrr.compensation.residual_mlp import TrainConfig
     from fourrrr.measure import LaserTracker, run_campaign
     from fourrrr.measure import plan as named_plan
+    from fourrrr.model.geometry import Geometry
     from fourrrr.studies import story as pipeline
 
     t = time.perf_counter()
     robot = _robot(cfg, robot_seed, seed)
-    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg["plan"]), progress=False)
+    desc = robot.geometry.robot
+    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg["plan"], robot=desc), progress=False)
     base = dict(cfg["training"], seed=seed, progress=False)
     comps = pipeline.fit_all(m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base))
     held = {}
@@ -175,7 +185,11 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     maps = {}
     for k, comp in comps.items():
         maps[k] = evaluate_map(robot, comp, grid, seed)
-    idents = {k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k)) for k in IDENTIFICATIONS}
+    nominal = Geometry.nominal(desc)
+    idents = {
+        k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k, nominal=nominal))
+        for k in IDENTIFICATIONS
+    }
     from fourrrr.robots.presets import robot_spec
 
     return {
@@ -186,7 +200,7 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
         "maps": maps,
         "calibration_targets": m.targets,
         "identification": idents,
-        "true_errors": robot_spec(cfg["preset"], robot_seed).geometry.errors,
+        "true_errors": robot_spec(cfg["preset"], robot_seed, robot=desc).geometry.errors,
         "wall_s": time.perf_counter() - t,
     }
 
@@ -200,6 +214,7 @@ def job_curve(cfg: dict, budget: int) -> dict:
         (budget,),
         cfg["curve_seeds"],
         None,
+        robot=_description(cfg),
         preset=cfg["preset"],
         backend=cfg["backend"],
         progress=False,

@@ -2,6 +2,7 @@
 new methods beside them, over many robots with error bars.
 
     fourrrr report --preset paper --robots 10 --out reports/paper
+    fourrrr report --robot 3rrr-120 --robots 10          # any robot description file (SPEC §11)
 
 runs (or resumes) the multi-robot study of :mod:`fourrrr.studies.runner` into ``<out>/cache`` and
 ``<out>/study.json``, then writes ``<out>/report.md`` and its PNG figures (:mod:`fourrrr.studies.figures`). The writer only formats:
@@ -73,9 +74,14 @@ def _table_v_rows(study: dict, block: dict, methods: list[str]) -> list[str]:
     return rows
 
 
+def _robot_arg(study: dict) -> list[str]:
+    robot = study["config"].get("robot", "paper-4rrr")
+    return [] if robot == "paper-4rrr" else ["--robot", str(robot)]
+
+
 def _repro(study: dict, robot_seed, seed: int) -> str:
     cfg = study["config"]
-    args = []
+    args = _robot_arg(study)
     if robot_seed is not None:
         args += ["--robot-seed", str(robot_seed)]
     if seed != 0:
@@ -101,14 +107,26 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     nrob = len(study["robots"])
     L: list[str] = []
     add = L.append
-    add(f'# 4RRR calibration report: preset "{cfg["preset"]}"')
+    robot = study.get("robot", {"name": "paper-4rrr", "chains": [None] * 4})
+    n_chains = len(robot["chains"])
+    paper_robot = cfg.get("robot", "paper-4rrr") == "paper-4rrr"
+    kind = "4RRR" if paper_robot else f"{robot['name']} ({n_chains} chains)"
+    add(f'# {kind} calibration report: preset "{cfg["preset"]}"')
     add("")
+    cmd = " ".join(["fourrrr report", *_robot_arg(study), f"--preset {cfg['preset']} --robots {cfg['robots']}"])
     add(
         f"Yao et al. (2017), *Error modeling and calibration of a 4RRR redundant positioning system*: the paper's "
         f"tables and figures reproduced on the simulated robot, with the new methods beside the paper's. Generated "
-        f"by `fourrrr report --preset {cfg['preset']} --robots {cfg['robots']}{' --quick' if cfg['quick'] else ''}` "
+        f"by `{cmd}{' --quick' if cfg['quick'] else ''}` "
         f"(fourrrr {study['code_version']}); every number below is read from [`study.json`](study.json)."
     )
+    if not paper_robot:
+        add("")
+        add(
+            f"**Robot**: `{robot['name']}`, {n_chains} RRR chains ({7 * n_chains} geometric error parameters), "
+            f"described by `{cfg['robot']}`; the paper's method and ours are applied to it unchanged. The rows "
+            f"marked *paper's robot* are the paper's own 4RRR, for scale only."
+        )
     add("")
     add(
         f"- **Featured robot**: the embedded `{cfg['preset']}` robot (noise seed {feat['seed']}), {cfg['backend']} "
@@ -368,7 +386,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     from fourrrr.console import counting_int
     from fourrrr.robots.presets import PRESETS
 
-    p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset (default: paper)")
+    p.add_argument(
+        "--robot",
+        default="paper-4rrr",
+        metavar="FILE",
+        help="robot description file (TOML, SPEC §11) or shipped robot name (default: paper-4rrr)",
+    )
+    p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset: its errors (default: paper)")
     p.add_argument(
         "--robots",
         type=counting_int(1, 10_000),
@@ -376,7 +400,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="drawn robots of the preset in the multi-robot study (default 3; --quick: 1)",
     )
     p.add_argument(
-        "--out", default=None, help="report folder (default: reports/<preset>, --quick: reports/<preset>-quick)"
+        "--out",
+        default=None,
+        help="report folder (default: reports/<preset> for the paper's robot, reports/<robot>-<preset> for "
+        "another; --quick adds -quick)",
     )
     p.add_argument(
         "--backend",
@@ -398,11 +425,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from fourrrr.io.files import check_output_folder
+    from fourrrr.model.description import PAPER_ROBOT, load_robot
 
+    desc = load_robot(args.robot)  # a bad robot file is refused before any work
     robots = args.robots if args.robots is not None else (1 if args.quick else 3)
-    kw = dict(preset=args.preset, robots=robots, backend=args.backend, models_dir=args.models_dir)
+    kw = dict(robot=args.robot, preset=args.preset, robots=robots, backend=args.backend, models_dir=args.models_dir)
     cfg = StudyConfig.quick_config(**kw) if args.quick else StudyConfig(**kw)
-    out = check_output_folder(args.out or f"reports/{args.preset}{'-quick' if args.quick else ''}", "report folder")
+    stem = args.preset if args.robot == PAPER_ROBOT else f"{desc.name}-{args.preset}"
+    out = check_output_folder(args.out or f"reports/{stem}{'-quick' if args.quick else ''}", "report folder")
     t0 = time.perf_counter()
     run_study(cfg, out, workers=args.workers, progress=not args.no_progress)
     path = write_report(out)

@@ -122,19 +122,22 @@ def _robot_label(robot_seed) -> str:
 
 def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
     code = code or code_version()
+    from fourrrr.model.description import load_robot
+
     c = {
+        "robot": load_robot(cfg.robot).to_dict(),
         "preset": cfg.preset,
         "backend": cfg.backend,
         "plan": cfg.plan,
         "training": cfg.training(),
         "iso_cycles": cfg.iso_cycles,
         "map_grid": cfg.map_grid,
-        "map_half_width_mm": cfg.map_half_width_mm,
+        "map_half_width_mm": cfg.map_half_width(),
         "curve_seeds": cfg.curve_seeds,
     }
-    story_p = {k: c[k] for k in ("preset", "backend", "plan", "training", "iso_cycles")}
-    map_p = {k: c[k] for k in ("preset", "backend", "plan", "training", "map_grid", "map_half_width_mm")}
-    curve_p = {k: c[k] for k in ("preset", "backend", "training", "curve_seeds")}
+    story_p = {k: c[k] for k in ("robot", "preset", "backend", "plan", "training", "iso_cycles")}
+    map_p = {k: c[k] for k in ("robot", "preset", "backend", "plan", "training", "map_grid", "map_half_width_mm")}
+    curve_p = {k: c[k] for k in ("robot", "preset", "backend", "training", "curve_seeds")}
     jobs: list[Job] = []
     robots = [(None, cfg.featured_seed)] + [(k, k) for k in range(cfg.robots)]
     for rs, seed in robots:

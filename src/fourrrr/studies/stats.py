@@ -74,17 +74,20 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
     """Everything the report shows, from the job results: per-robot tables and the summaries."""
     from fourrrr.calibration.sensitivity import FIG5_SETTINGS, FIG6_SETTINGS, gesi
     from fourrrr.evaluation.metrics import reduction_pct
-    from fourrrr.model.geometry import PARAM_NAMES, Geometry
+    from fourrrr.model.description import load_robot
+    from fourrrr.model.geometry import Geometry
 
+    desc = load_robot(cfg.robot)
+    calib_half = desc.workspace.calibration_half_width_mm
     featured = results["robot-featured"]
     drawn = [results[f"robot-{k}"] for k in range(cfg.robots)]
     maps = results["maps-featured"]
     rl_jobs = [(j, results[j.name]) for j in jobs if j.name.startswith("rl-")]
 
-    # featured Table V: held-out P1..P8 (run_story) and the dense 120 mm square of the maps
+    # featured Table V: held-out P1..P8 (run_story) and the dense calibration square (the paper's 120 mm) of the maps
     feat_stats = dict(featured["story"]["stats"])
     grid = np.asarray(maps["grid"])
-    inner = (np.abs(grid[:, 0]) <= 60.0 + 1e-9) & (np.abs(grid[:, 1]) <= 60.0 + 1e-9)
+    inner = (np.abs(grid[:, 0]) <= calib_half + 1e-9) & (np.abs(grid[:, 1]) <= calib_half + 1e-9)
     dense_stats, full_stats = {}, {}
     for k, e in maps["maps"].items():
         e = array_from_json(e)
@@ -148,7 +151,7 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
 
     gesi_out = {}
     for key, (deg, mm) in (("fig5", FIG5_SETTINGS), ("fig6", FIG6_SETTINGS)):
-        g = gesi(Geometry.nominal(), np.radians(deg), mm, n_grid=cfg.gesi_grid)
+        g = gesi(Geometry.nominal(desc), np.radians(deg), mm, n_grid=cfg.gesi_grid)
         gesi_out[key] = {
             "values": g.values,
             "angle_error_deg": deg,
@@ -170,19 +173,22 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
     }
     from fourrrr.evaluation.metrics import PAPER_TABLE_V
     from fourrrr.evaluation.repeatability import PAPER_TABLE_III
-    from fourrrr.measure import TEST_POINTS
+    from fourrrr.measure import test_points
 
     return jsonable(
         {
             "paper_reference": {"table_iii": PAPER_TABLE_III, "table_iv": PAPER_TABLE_IV, "table_v": PAPER_TABLE_V},
             "format": STUDY_FORMAT,
             "config": cfg.to_dict(),
+            "robot": desc.to_dict(),
             "code_version": code,
             "labels": labels(),
-            "param_names": list(PARAM_NAMES),
-            "test_points": TEST_POINTS,
+            "param_names": list(Geometry.nominal(desc).param_names),
+            "test_points": test_points(desc),
             "featured": {
-                "robot": f"{cfg.preset} (embedded)",
+                "robot": f"{desc.name}, {cfg.preset} (embedded)"
+                if desc.name != "paper-4rrr"
+                else f"{cfg.preset} (embedded)",
                 "seed": cfg.featured_seed,
                 "held_out": {
                     "stats": feat_stats,
@@ -198,7 +204,7 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
                 "maps": {
                     "grid": maps["grid"],
                     "n_grid": cfg.map_grid,
-                    "half_width_mm": cfg.map_half_width_mm,
+                    "half_width_mm": cfg.map_half_width(),
                     "errors": {
                         **maps["maps"],
                         **({RL_METHOD: rl_featured["map"]} if rl_featured and rl_featured.get("map") else {}),

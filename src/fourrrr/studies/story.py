@@ -26,42 +26,52 @@ from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 from fourrrr.errors import InputError
 from fourrrr.evaluation import baseline as evaluation
 from fourrrr.evaluation import metrics
-from fourrrr.measure import TEST_POINTS, LaserTracker, Measurements, read_csv, run_campaign
+from fourrrr.measure import LaserTracker, Measurements, read_csv, run_campaign, test_points
 from fourrrr.measure import plan as named_plan
-from fourrrr.model.geometry import N_CHAINS, Geometry
+from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.geometry import Geometry
 
 if TYPE_CHECKING:
     from fourrrr.compensation.base import Compensator
     from fourrrr.compensation.residual_mlp import LearnedCompensator
 
-SQUARE_HALF_WIDTH_MM = 60.0
 
-
-def budget_plan(budget: int, seed: int = 0) -> npt.NDArray[np.float64]:
-    """Calibration plan of ``budget`` poses over the 120 mm square, phi = 0, shape (budget, 3).
+def budget_plan(budget: int, seed: int = 0, robot: RobotDescription | None = None) -> npt.NDArray[np.float64]:
+    """Calibration plan of ``budget`` poses over the robot's calibration square (the paper's: 120 mm),
+    phi = 0, shape (budget, 3) [mm, mm, rad].
 
     48 -> the paper's 7 × 7 grid without home; any other budget: a scrambled Halton set (seeded),
     which never lands on a test point.
     """
+    desc = load_robot(robot)
     if budget == 48:
-        return named_plan("paper48")
+        return named_plan("paper48", robot=desc)
     if budget < 8:
         raise InputError(f"budget must be >= 8 poses, got {budget}")
     from scipy.stats import qmc
 
-    pts = qmc.Halton(d=2, scramble=True, seed=seed).random(budget) * 2 * SQUARE_HALF_WIDTH_MM - SQUARE_HALF_WIDTH_MM
+    half = desc.workspace.calibration_half_width_mm
+    pts = qmc.Halton(d=2, scramble=True, seed=seed).random(budget) * 2 * half - half
     return np.column_stack([pts, np.zeros(budget)])
 
 
 def evaluate(
-    robot, compensator, points: npt.NDArray[np.float64] = TEST_POINTS, *, seed: int = 0, nominal_commands: bool = False
+    robot,
+    compensator,
+    points: npt.NDArray[np.float64] | None = None,
+    *,
+    seed: int = 0,
+    nominal_commands: bool = False,
 ) -> dict[str, npt.NDArray[np.float64]]:
     """``evaluation.evaluate`` with paired noise; ``nominal_commands`` evaluates the uncalibrated robot.
 
-    Returns ``{"true": (n, 3), "measured": (n, 3)}`` pose errors [mm, mm, rad].
+    points: poses (m, 3) [mm, mm, rad] (default: the robot's held-out points P1..P8).
+    Returns ``{"true": (m, 3), "measured": (m, 3)}`` pose errors [mm, mm, rad].
     """
-    comp = GeometricCompensator(Geometry.nominal()) if nominal_commands else compensator
-    ev = evaluation.evaluate(robot, comp, points, seed=seed)
+    desc = robot.geometry.robot
+    pts = test_points(desc) if points is None else points
+    comp = GeometricCompensator(Geometry.nominal(desc)) if nominal_commands else compensator
+    ev = evaluation.evaluate(robot, comp, pts, seed=seed)
     if ev.true_errors is None:
         raise InputError("evaluate: the robot reports no true poses (a simulator is needed)")
     return {"true": ev.true_errors, "measured": ev.measured_errors}
@@ -85,51 +95,65 @@ def _log(msg: str, quiet: bool) -> None:
         print(msg, flush=True)
 
 
-def _reidentification_unknowns(targets: npt.ArrayLike, harmonics: int) -> tuple[int, int]:
+def _reidentification_unknowns(
+    targets: npt.ArrayLike, harmonics: int, robot: RobotDescription | None = None
+) -> tuple[int, int]:
     """(identifiable geometric parameters, Fourier coefficients) the structured MLP's re-identification solves for."""
     from fourrrr.compensation.residual_mlp import FourierFeatures
 
-    width = FourierFeatures(int(harmonics), (0.0,) * N_CHAINS, (1.0,) * N_CHAINS).width
-    return identifiable_parameters(targets), N_CHAINS * width
+    desc = load_robot(robot)
+    n = desc.n_chains
+    width = FourierFeatures(int(harmonics), (0.0,) * n, (1.0,) * n).width
+    return identifiable_parameters(targets, desc), n * width
 
 
-def minimum_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics) -> int:
-    """Fewest poses :func:`fit_all` can determine its parameters from, on a plan of targets (n, 3).
+def minimum_training_poses(
+    targets: npt.ArrayLike, harmonics: int = HP.harmonics, robot: RobotDescription | None = None
+) -> int:
+    """Fewest poses :func:`fit_all` can determine its parameters from, on a plan of targets (m, 3).
 
     The geometric calibration needs ``calibration.minimum_poses`` (its identifiable parameters p);
     the structured MLP then re-identifies them jointly with a linear Fourier joint-error term per
-    chain (``learned.reidentify``: ``N_CHAINS × FourierFeatures.width`` = 8 × harmonics coefficients),
-    so its 3 equations per pose must at least match those p + 8 h unknowns (its ridge only holds what
-    no pose sees). 48 poses at phi = 0 carry 144 equations for the default 20 + 96.
+    chain (``learned.reidentify``: n chains × ``FourierFeatures.width`` = 2n × harmonics coefficients),
+    so its 3 equations per pose must at least match those p + 2nh unknowns (its ridge only holds what
+    no pose sees). For the paper's 4RRR, 48 poses at phi = 0 carry 144 equations for the default 20 + 96.
     """
     from fourrrr.calibration.identification import minimum_poses
 
-    unknowns = sum(_reidentification_unknowns(targets, harmonics))
-    return max(minimum_poses(targets, DEFAULT_CALIBRATION), -(-unknowns // 3))
+    desc = load_robot(robot)
+    unknowns = sum(_reidentification_unknowns(targets, harmonics, desc))
+    return max(minimum_poses(targets, DEFAULT_CALIBRATION, desc), -(-unknowns // 3))
 
 
-def check_training_poses(targets: npt.ArrayLike, harmonics: int = HP.harmonics) -> None:
-    """Raise ``CalibrationError`` when targets (n, 3) are fewer than :func:`minimum_training_poses`."""
+def check_training_poses(
+    targets: npt.ArrayLike, harmonics: int = HP.harmonics, robot: RobotDescription | None = None
+) -> None:
+    """Raise ``CalibrationError`` when targets (m, 3) are fewer than :func:`minimum_training_poses`."""
+    desc = load_robot(robot)
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
-    check_pose_count(t, DEFAULT_CALIBRATION)
-    n, need = t.shape[0], minimum_training_poses(t, harmonics)
+    check_pose_count(t, DEFAULT_CALIBRATION, desc)
+    n, need = t.shape[0], minimum_training_poses(t, harmonics, desc)
     if n < need:
-        p, coef = _reidentification_unknowns(t, harmonics)
+        p, coef = _reidentification_unknowns(t, harmonics, desc)
+        nc = desc.n_chains
         raise CalibrationError(
             f"{n} poses give {3 * n} equations, fewer than the {p + coef} unknowns of the structured MLP's "
-            f"re-identification ({p} identifiable geometric parameters + {N_CHAINS} chains × {coef // N_CHAINS} "
+            f"re-identification ({p} identifiable geometric parameters + {nc} chains × {coef // nc} "
             f"Fourier coefficients at --harmonics {harmonics}): measure at least {need} poses, or lower --harmonics"
         )
 
 
-def fit_all(m: Measurements, cfg_struct, cfg_pose, progress: bool = False) -> dict[str, Compensator]:
-    """Every method of the registry fitted on one measurement set, in table order (nominal inverse
-    kinematics first); a learned one whose config is None is left out."""
-    return fit_methods(FitContext(m, {"structured": cfg_struct, "pose": cfg_pose}))
+def fit_all(
+    m: Measurements, cfg_struct, cfg_pose, progress: bool = False, robot: RobotDescription | None = None
+) -> dict[str, Compensator]:
+    """Every method of the registry fitted on one measurement set of ``robot`` (default the paper's),
+    in table order (nominal inverse kinematics first); a learned one whose config is None is left out."""
+    return fit_methods(FitContext(m, {"structured": cfg_struct, "pose": cfg_pose}, robot=robot))
 
 
 def run_story(
     *,
+    robot: str | RobotDescription | None = None,
     preset: str = "paper",
     robot_seed: int | None = None,
     seed: int = 0,
@@ -148,32 +172,39 @@ def run_story(
     progress: bool = True,
     quiet: bool = False,
 ) -> StoryResult:
-    """The whole story (see module doc). Returns the figures; prints the table unless ``quiet``."""
+    """The whole story (see module doc) on ``robot`` (a description, shipped name or TOML path;
+    default the paper's 4RRR). Returns the figures; prints the table unless ``quiet``."""
     from fourrrr.compensation.residual_mlp import TrainConfig
     from fourrrr.robots.presets import make_robot
 
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
-    robot = None
+    desc = load_robot(robot)
+    sim = None
     if measurements is not None:
-        m = read_csv(measurements)
+        m = read_csv(measurements, robot=desc)
         try:
             # before any fit: too few poses for what is trained, or rows that disagree with the rest
-            check_training_poses(m.targets, harmonics)
-            screen = screen_outliers(m.targets, m.alpha_cmd, m.measured_poses, points=(m.m1, m.m2))
+            check_training_poses(m.targets, harmonics, desc)
+            screen = screen_outliers(
+                m.targets, m.alpha_cmd, m.measured_poses, points=(m.m1, m.m2), nominal=Geometry.nominal(desc)
+            )
             if screen.dropped:
                 raise screen.error(m.targets)
         except CalibrationError as exc:
             raise exc.in_file(measurements, "nothing trained or written") from None
         _log(f"read {measurements}: {m.summary_line()}", quiet)
     else:
-        targets = budget_plan(budget, seed) if budget is not None else named_plan(plan)
-        check_training_poses(targets, harmonics)
-        robot = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed)
-        m = run_campaign(robot, LaserTracker(seed=[seed, 1]), targets, progress=progress)
+        targets = budget_plan(budget, seed, desc) if budget is not None else named_plan(plan, robot=desc)
+        check_training_poses(targets, harmonics, desc)
+        sim = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed, robot=desc)
+        m = run_campaign(sim, LaserTracker(seed=[seed, 1]), targets, progress=progress)
         _log(
-            f"campaign ({backend}, {preset}{'' if robot_seed is None else f'#{robot_seed}'}): {m.summary_line()}", quiet
+            f"campaign ({desc.name}, {backend}, {preset}{'' if robot_seed is None else f'#{robot_seed}'}): "
+            f"{m.summary_line()}",
+            quiet,
         )
+    points = test_points(desc)
     timings["campaign_s"] = time.perf_counter() - t0
 
     t1 = time.perf_counter()
@@ -187,7 +218,9 @@ def run_story(
         seed=seed,
         progress=progress,
     )
-    comps = fit_all(m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), progress)
+    comps = fit_all(
+        m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), progress, robot=desc
+    )
     timings["calibrate_train_s"] = time.perf_counter() - t1
 
     # the learned methods are fitted as LearnedCompensator
@@ -195,11 +228,12 @@ def run_story(
     model_path = None
     if out:
         model_path = Path(out)
-        chosen.meta["uncertainty"] = {"test_points_std_mm_mm_rad": chosen.predict_std(TEST_POINTS).tolist()}
+        chosen.meta["uncertainty"] = {"test_points_std_mm_mm_rad": chosen.predict_std(points).tolist()}
         chosen.meta["source"] = (
             {"measurements_csv": str(measurements)}
             if measurements is not None
             else {
+                "robot": desc.name,
                 "preset": preset,
                 "robot_seed": robot_seed,
                 "noise_seed": seed,
@@ -210,16 +244,16 @@ def run_story(
         chosen.save(model_path)
         _log(f"saved {model_path} (+ {model_path.with_suffix('.pt').name})", quiet)
 
-    unc = {k: c.predict_std(TEST_POINTS) for k, c in comps.items() if hasattr(c, "predict_std")}
+    unc = {k: c.predict_std(points) for k, c in comps.items() if hasattr(c, "predict_std")}
     errors = measured = None
     stats: dict[str, metrics.ErrorStats] = {}
-    if robot is None:
+    if sim is None:
         table = "no simulator behind a lab CSV: nothing to evaluate on; the model was trained and saved."
     else:
         t2 = time.perf_counter()
         errors, measured = {}, {}
         for k, comp in comps.items():
-            ev = evaluate(robot, comp, seed=seed)
+            ev = evaluate(sim, comp, points, seed=seed)
             errors[k], measured[k] = ev["true"], ev["measured"]
         timings["evaluate_s"] = time.perf_counter() - t2
         label = {k: METHODS[k].table_label for k in errors}
@@ -228,7 +262,7 @@ def run_story(
             stats, before_key=label[BEFORE]
         )
         table += "\n\nPer held-out point (true errors):\n" + metrics.format_per_point(
-            {label[k]: e for k, e in errors.items()}, TEST_POINTS
+            {label[k]: e for k, e in errors.items()}, points
         )
         mstats = {label[k]: metrics.error_stats(e) for k, e in measured.items()}
         table += "\n\nSame, as the laser tracker measured them:\n" + metrics.format_table_v(
@@ -254,6 +288,7 @@ def learning_curve(
     seeds: int = 5,
     out_png: str | None = "models/learning_curve.png",
     *,
+    robot: str | RobotDescription | None = None,
     preset: str = "paper",
     backend: str = "pymunk",
     epochs: int = HP.epochs,
@@ -274,6 +309,7 @@ def learning_curve(
     from fourrrr.compensation.residual_mlp import TrainConfig
     from fourrrr.robots.presets import make_robot
 
+    desc = load_robot(robot)
     budgets = [int(b) for b in budgets]
     curve_methods = [k for k, m in METHODS.items() if m.fit is not None and k != BEFORE]
     rms = {k: np.full((seeds, len(budgets)), np.nan) for k in curve_methods}
@@ -282,13 +318,16 @@ def learning_curve(
     )
     jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
     for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=not progress):
-        robot = make_robot(preset, backend=backend, seed=s, robot_seed=s)
-        m = run_campaign(robot, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s), progress=False)
+        sim = make_robot(preset, backend=backend, seed=s, robot_seed=s, robot=desc)
+        m = run_campaign(sim, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s, desc), progress=False)
         comps = fit_all(
-            m, TrainConfig(variant="structured", seed=s, **base), TrainConfig(variant="pose", seed=s, **base)
+            m,
+            TrainConfig(variant="structured", seed=s, **base),
+            TrainConfig(variant="pose", seed=s, **base),
+            robot=desc,
         )
         for k in curve_methods:
-            e = evaluate(robot, comps[k], seed=s)["true"]
+            e = evaluate(sim, comps[k], seed=s)["true"]
             rms[k][s, j] = metrics.error_stats(e).pos_rms_mm * 1e3
     result = {"budgets": budgets, "rms_um": rms, "seeds": seeds}
     lines = [f"{'method':<22}" + "".join(f"{b:>10d}" for b in budgets)]
@@ -316,7 +355,7 @@ def learning_curve(
         ax.xaxis.set_minor_locator(NullLocator())
         ax.set_xlabel("measured poses (48: the paper's grid; others: Halton)")
         ax.set_ylabel("RMS |δ(x, y)| on P1..P8 [µm]")
-        ax.set_title(f"'{preset}' robots 0..{seeds - 1}, true held-out error, mean ± std")
+        ax.set_title(f"{desc.name}, '{preset}' robots 0..{seeds - 1}, true held-out error, mean ± std")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
         fig.tight_layout()
@@ -324,6 +363,7 @@ def learning_curve(
         data = {
             "budgets": list(budgets),
             "robots": seeds,
+            "robot": desc.name,
             "preset": preset,
             "backend": backend,
             "rms_um": {k: np.asarray(rms[k]).tolist() for k in curve_methods},
