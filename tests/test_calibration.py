@@ -13,6 +13,7 @@ from fourrrr.calibration import (
     minimum_poses,
     outlier_threshold,
     outliers,
+    pose_count,
     screen_outliers,
     stacked_jacobian,
 )
@@ -386,13 +387,13 @@ def test_rank_5n_at_one_orientation_7n_with_phi_varied_per_robot(name):
         a_v = stacked_jacobian(nominal, varied, weighted)
         assert np.abs(a_v @ merge.T).max() > 1e-3 * np.abs(a_v).max()  # ... seen with phi varied
     for method in calibration.METHODS:
-        idf = calibration.plan_identifiability(flat, desc, method)
+        idf = pose_count.plan_identifiability(flat, desc, method)
         assert idf.rank == 5 * n and idf.null_space.shape == (2 * n, 7 * n) and idf.names == nominal.param_names
         # its null space is the span of the merge directions: stacking them adds no dimension
         assert np.linalg.matrix_rank(np.vstack([idf.null_space, merge]), tol=1e-6) == 2 * n
-        assert calibration.plan_identifiability(varied, desc, method).rank == 7 * n
-    assert calibration.identifiable_parameters(flat, desc) == 5 * n == minimum_poses(flat, robot=desc)
-    assert calibration.identifiable_parameters(varied, nominal) == 7 * n == minimum_poses(varied, robot=nominal)
+        assert pose_count.plan_identifiability(varied, desc, method).rank == 7 * n
+    assert pose_count.identifiable_parameters(flat, desc) == 5 * n == minimum_poses(flat, robot=desc)
+    assert pose_count.identifiable_parameters(varied, nominal) == 7 * n == minimum_poses(varied, robot=nominal)
 
 
 def _identify_robot(name, plan_name, d, tracker):
@@ -508,8 +509,8 @@ def test_too_few_poses_of_another_robot(name):
     flat = plan("paper48", robot=desc)
     alpha = inverse(nominal, flat)
     with pytest.raises(CalibrationError, match=rf"{5 * n - 1} poses, fewer than the {5 * n} identifiable"):
-        calibration.check_pose_count(flat[: 5 * n - 1], "geometric", desc)
-    calibration.check_pose_count(flat[: 5 * n], "geometric", desc)
+        pose_count.check_pose_count(flat[: 5 * n - 1], "geometric", desc)
+    pose_count.check_pose_count(flat[: 5 * n], "geometric", desc)
     with pytest.raises(CalibrationError, match=rf"fewer than the {5 * n} identifiable"):
         screen_outliers(flat[: 5 * n - 1], alpha[: 5 * n - 1], flat[: 5 * n - 1], nominal=nominal)
 

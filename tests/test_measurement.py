@@ -509,7 +509,7 @@ def test_row_plausibility_is_checked_per_chain_of_the_robot(tmp_path):
     with pytest.raises(CSVFormatError, match=r"row 3, line 4, column 'alpha3_deg': alpha3_deg = .* from the nominal"):
         read_csv(bad, robot=robot)
     bad.write_text("\n".join(lines[:2] + [_set_cell(lines[2], 0, "400")] + lines[3:]))
-    with pytest.raises(CSVFormatError, match=r"row 2, line 3.*out of reach of chain \d of the robot"):
+    with pytest.raises(CSVFormatError, match=r"row 2, line 3.*out of reach of chain \d of robot "):
         read_csv(bad, robot=robot)
 
 

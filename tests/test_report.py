@@ -201,3 +201,27 @@ def test_cli_entry_point_and_bad_arguments(tmp_path):
     )
     assert r.returncode == 2 and "--robots" in r.stderr
     assert not (tmp_path / "x").exists()
+
+
+def test_a_report_on_the_3rrr(tmp_path):
+    """``--robot 3rrr-120``: the study runs on that robot (21 parameters, its own P1..P8, its rank) and
+    the report names it; every method of Table V is evaluated and the structured MLP beats the paper's."""
+    from fourrrr.measure import test_points
+    from fourrrr.model.description import shipped_robot
+
+    out = tmp_path / "r3"
+    _report(out, "--robot", "3rrr-120")
+    study = json.loads((out / "study.json").read_text())
+    md = (out / "report.md").read_text()
+    three = shipped_robot("3rrr-120")
+    assert study["robot"] == three.to_dict()
+    assert len(study["param_names"]) == 21 and study["param_names"][-1] == "dL2_3"
+    assert np.array_equal(np.asarray(study["test_points"]), test_points(three))
+    assert study["featured"]["identification"]["ours"]["rank"] == 15  # 5n at phi = 0
+    assert md.startswith("# 3rrr-120 (3 chains) calibration report")
+    assert "--robot 3rrr-120" in md
+    stats = study["featured"]["held_out"]["stats"]
+    for m, s in stats.items():
+        if s.get("n"):
+            assert len(_cells(md, study["labels"][m])) >= 4, m
+    assert stats["mlp-structured"]["pos_max_mm"] < stats["paper"]["pos_max_mm"]

@@ -238,7 +238,7 @@ def _add_compensate(sub) -> None:
         inputs = [args.targets, *model_files(args.model), *([args.robot] if args.robot else [])]
         check_output(args.out, "commands CSV", inputs=inputs)
         comp = load(args.model, robot=None if args.robot is None else _description(args))
-        targets = read_targets_csv(args.targets)
+        targets = read_targets_csv(args.targets, robot=recorded_robot(args.model))
         try:
             alpha = comp.command(targets)
         except WorkspaceError as exc:
@@ -285,12 +285,14 @@ def _add_evaluate(sub) -> None:
         targets = plan(args.plan, robot=desc)
         study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), targets, args.dense, progress=True)
         print(f"Held-out points P1..P8 ({desc.name}, {args.preset}, {args.backend}, plan {args.plan}, true errors):")
-        print(table(study["held_out"]))
+        from fourrrr.model.description import paper_robot
+
+        print(table(study["held_out"], paper=desc == paper_robot()))
         print("\nPer held-out point (true errors):")
         print(format_per_point({METHODS[k].label: e.errors for k, e in study["held_out"].items()}, test_points(desc)))
         side = 2 * desc.workspace.calibration_half_width_mm
         print(f"\nDense {args.dense}x{args.dense} grid over the {side:g} mm calibration square:")
-        print(table(study["dense"]))
+        print(table(study["dense"], paper=desc == paper_robot()))
         return 0
 
     p.set_defaults(handler=run)

@@ -12,17 +12,19 @@ from fourrrr.calibration.identification import (
     Identification,
     RobotLike,
     check_command_width,
-    check_pose_count,
-    identifiable_parameters,
     identify,
-    minimum_poses,
-    plan_identifiability,
     predicted_errors,
     residual,
     robot_of,
     stacked_jacobian,
 )
 from fourrrr.calibration.outliers import OutlierScreen, identify_screened, outlier_threshold, screen_outliers
+from fourrrr.calibration.pose_count import (
+    check_pose_count,
+    identifiable_parameters,
+    minimum_poses,
+    plan_identifiability,
+)
 from fourrrr.calibration.reidentify import EPS_SCALE_RAD, JointBasis, Reidentification, reidentify
 from fourrrr.calibration.sensitivity import GesiResult, figures, gesi, plot_gesi, workspace_grid
 from fourrrr.errors import CalibrationError, OutlierError

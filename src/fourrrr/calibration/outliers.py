@@ -7,7 +7,7 @@ scale that is never below the tracker's noise, against a Bonferroni bound over t
 with a margin for the unmodelled (transmission) errors a real robot leaves; with the tracker
 points known, also the distance of the two points, fixed on the platform. Rows beyond the bound
 are refused with an :class:`OutlierError` naming them, or, with ``drop_outliers=True``, left out
-of the fit. :func:`minimum_poses` says how many poses a plan needs.
+of the fit. :func:`fourrrr.calibration.pose_count.minimum_poses` says how many poses a plan needs.
 """
 
 from __future__ import annotations
@@ -29,10 +29,9 @@ from fourrrr.calibration.identification import (
     _not_converged,
     _Subspace,
     check_command_width,
-    check_pose_count,
-    identifiable_parameters,
     identify,
 )
+from fourrrr.calibration.pose_count import check_pose_count, identifiable_parameters
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import CalibrationError, OutlierError
 from fourrrr.measure import (

@@ -117,6 +117,8 @@ def baseline_study(
     return {"measurements": m, "compensators": comps, "held_out": held, "dense": dense}
 
 
-def table(evaluations: dict[str, Evaluation]) -> str:
-    """Table V-style comparison of evaluations (the first is "before")."""
-    return format_table_v({METHODS[k].label if k in METHODS else k: e.stats for k, e in evaluations.items()})
+def table(evaluations: dict[str, Evaluation], paper: bool = True) -> str:
+    """Table V-style comparison of evaluations (the first is "before"); ``paper``: with the paper's own
+    Table V rows beside (its robot's: leave them out for another robot)."""
+    stats = {METHODS[k].label if k in METHODS else k: e.stats for k, e in evaluations.items()}
+    return format_table_v(stats, paper=paper)

@@ -256,7 +256,7 @@ def _check_rows(
         nominal = inverse(Geometry.nominal(robot), targets)
     except WorkspaceError as exc:
         assert exc.index is not None
-        fail(exc.index, "x_mm,y_mm,phi_deg", f"the target is out of reach of chain {exc.chain} of the robot")
+        fail(exc.index, "x_mm,y_mm,phi_deg", f"the target is out of reach of chain {exc.chain} of robot {robot.name!r}")
     angles = alpha_columns_deg(robot.n_chains)
     if len(columns) > 3 and columns[3] == angles[0]:
         dev = np.degrees(np.abs(wrap_angle(table[:, 3 : 3 + robot.n_chains] - nominal)))

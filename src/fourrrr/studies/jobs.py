@@ -177,7 +177,9 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     desc = robot.geometry.robot
     m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg["plan"], robot=desc), progress=False)
     base = dict(cfg["training"], seed=seed, progress=False)
-    comps = pipeline.fit_all(m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base))
+    comps = pipeline.fit_all(
+        m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), robot=desc
+    )
     held = {}
     for k, comp in comps.items():
         held[k] = pipeline.evaluate(robot, comp, seed=seed)["true"]

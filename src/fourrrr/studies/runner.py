@@ -46,6 +46,7 @@ from typing import Any
 from fourrrr.compensation.registry import RL_POLICY_KIND
 from fourrrr.determinism import single_thread_pool
 from fourrrr.errors import JobError
+from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.studies.cache import (
     atomic_write_json,
     cache_entry,
@@ -63,11 +64,14 @@ from fourrrr.studies.stats import assemble
 # --- RL policies on disk --------------------------------------------------------------------------
 
 
-def find_policies(models_dir: str | os.PathLike, preset: str) -> list[dict]:
-    """``models/*.json`` files of kind ``rl-policy``: path, SHA-256 of the file (and of a weights file
-    beside it of the same stem, if any), and the robot it is for (``source`` metadata, else the embedded)."""
-    from fourrrr.compensation import ModelFileError, read_model_file
+def find_policies(models_dir: str | os.PathLike, preset: str, robot: RobotDescription | None = None) -> list[dict]:
+    """``models/*.json`` files of kind ``rl-policy`` for ``robot`` (default the paper's): path, SHA-256 of
+    the file (and of a weights file beside it of the same stem, if any), and the robot it is for
+    (``source`` metadata, else the embedded). A policy recorded for another robot description is skipped."""
+    from fourrrr.compensation import ModelFileError, read_model_file, recorded_robot
     from fourrrr.io.shipped import model_or_shipped
+
+    desc = load_robot(robot)
 
     # the repository's default models/ (a link) or, from a wheel installed elsewhere, the shipped models
     folder = (
@@ -82,6 +86,11 @@ def find_policies(models_dir: str | os.PathLike, preset: str) -> list[dict]:
         except ModelFileError:
             continue
         if kind != RL_POLICY_KIND:
+            continue
+        try:
+            if recorded_robot(p) != desc:
+                continue
+        except ModelFileError:
             continue
         h = hashlib.sha256(p.read_bytes())
         for side in sorted(p.parent.glob(p.stem + ".*")):
@@ -122,8 +131,6 @@ def _robot_label(robot_seed) -> str:
 
 def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
     code = code or code_version()
-    from fourrrr.model.description import load_robot
-
     c = {
         "robot": load_robot(cfg.robot).to_dict(),
         "preset": cfg.preset,
@@ -160,7 +167,7 @@ def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
     for b in cfg.curve_budgets:
         jobs.append(Job(f"curve-{b}", job_curve, (c, int(b)), job_key("curve", {**curve_p, "budget": int(b)}, code)))
     drawn = {None} | set(range(cfg.robots))
-    for pol in find_policies(cfg.models_dir, cfg.preset):
+    for pol in find_policies(cfg.models_dir, cfg.preset, load_robot(cfg.robot)):
         rs = pol["robot_seed"]
         if rs not in drawn:
             continue

@@ -28,7 +28,7 @@ from fourrrr.evaluation import baseline as evaluation
 from fourrrr.evaluation import metrics
 from fourrrr.measure import LaserTracker, Measurements, read_csv, run_campaign, test_points
 from fourrrr.measure import plan as named_plan
-from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.description import RobotDescription, load_robot, paper_robot
 from fourrrr.model.geometry import Geometry
 
 if TYPE_CHECKING:
@@ -118,7 +118,7 @@ def minimum_training_poses(
     so its 3 equations per pose must at least match those p + 2nh unknowns (its ridge only holds what
     no pose sees). For the paper's 4RRR, 48 poses at phi = 0 carry 144 equations for the default 20 + 96.
     """
-    from fourrrr.calibration.identification import minimum_poses
+    from fourrrr.calibration.pose_count import minimum_poses
 
     desc = load_robot(robot)
     unknowns = sum(_reidentification_unknowns(targets, harmonics, desc))
@@ -241,8 +241,8 @@ def run_story(
                 "plan": plan if budget is None else f"halton{budget}",
             }
         )
-        chosen.save(model_path)
-        _log(f"saved {model_path} (+ {model_path.with_suffix('.pt').name})", quiet)
+        weights = chosen.save(model_path)
+        _log(f"saved {model_path} (+ {Path(weights).name})", quiet)
 
     unc = {k: c.predict_std(points) for k, c in comps.items() if hasattr(c, "predict_std")}
     errors = measured = None
@@ -258,8 +258,9 @@ def run_story(
         timings["evaluate_s"] = time.perf_counter() - t2
         label = {k: METHODS[k].table_label for k in errors}
         stats = {label[k]: metrics.error_stats(e) for k, e in errors.items()}
+        # the paper's own Table V rows are its robot's: beside another robot's they would read as that robot's
         table = "True pose errors on the 8 held-out points P1..P8 (simulator truth):\n" + metrics.format_table_v(
-            stats, before_key=label[BEFORE]
+            stats, before_key=label[BEFORE], paper=desc == paper_robot()
         )
         table += "\n\nPer held-out point (true errors):\n" + metrics.format_per_point(
             {label[k]: e for k, e in errors.items()}, points
