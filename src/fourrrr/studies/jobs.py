@@ -86,9 +86,12 @@ def job_robot(cfg: dict, robot_seed, seed: int) -> dict:
     return out
 
 
-def _identification(ident) -> dict:
+def _identification(ident, plan_null) -> dict:
+    """The identification's figures; ``plan_null``: the null space (k, 7n) of the plan about the
+    nominal model, where the unseen directions are exact (about the identified model, whose settled
+    phi is not exactly 0, they are only nearly so, and every axis has a small component in them)."""
     idf = ident.identifiability
-    null = np.asarray(idf.null_space)
+    null = np.asarray(plan_null)
     # a parameter is identifiable on its own when its axis has no component in the null space
     null_comp = np.linalg.norm(null, axis=0) if null.size else np.zeros(len(ident.errors))
     return {
@@ -165,6 +168,7 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     """
     from fourrrr.calibration.identification import METHODS as IDENTIFICATIONS
     from fourrrr.calibration.identification import identify
+    from fourrrr.calibration.pose_count import plan_identifiability
     from fourrrr.calibration.sensitivity import workspace_grid
     from fourrrr.compensation.residual_mlp import TrainConfig
     from fourrrr.measure import LaserTracker, run_campaign
@@ -188,8 +192,9 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     for k, comp in comps.items():
         maps[k] = evaluate_map(robot, comp, grid, seed)
     nominal = Geometry.nominal(desc)
+    plan_null = plan_identifiability(m.targets, desc).null_space
     idents = {
-        k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k, nominal=nominal))
+        k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k, nominal=nominal), plan_null)
         for k in IDENTIFICATIONS
     }
     from fourrrr.robots.presets import robot_spec

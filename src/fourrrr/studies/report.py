@@ -247,7 +247,7 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
             f"{g['n_grid']} × {g['n_grid']} grid over the 160 mm square, the paper's Je:"
         )
         add("")
-        add("| DOF | share of the four δα | dominant chains | top sources |")
+        add("| DOF | share of the δα_n | dominant chains | top sources |")
         add("|---|---|---|---|")
         for i, dof in enumerate(("δx", "δy", "δφ")):
             top = ", ".join(f"{n} {v:.3f}" for n, v in g["top_sources"][i])
@@ -333,14 +333,19 @@ def _table_iv(study: dict) -> list[str]:
         f"solution taken): " + "; ".join(f"`{c}`" for c in ids["ours"]["null_combinations"]) + "."
     )
     rows.append("")
+    # the paper's Table IV is its 4RRR's: beside another robot's parameters it would read as theirs
+    paper_robot = study["config"].get("robot", "paper-4rrr") == "paper-4rrr"
     rows.append(
         "Identified value ± σ (σ from the tracker noise) [mrad, µm]; *true*: the simulated robot's error; "
-        "identifiable: the parameter's axis has no component in the null space of the plan; last column: "
-        "the paper's Table IV as printed (its units and row labels)."
+        "identifiable: the parameter's axis has no component in the null space of the plan"
+        + ("; last column: the paper's Table IV as printed (its units and row labels)." if paper_robot else ".")
     )
     rows.append("")
-    rows.append("| parameter | true | paper's method ± σ | ours ± σ | identifiable | paper's Table IV |")
-    rows.append("|---|---|---|---|---|---|")
+    rows.append(
+        "| parameter | true | paper's method ± σ | ours ± σ | identifiable |"
+        + (" paper's Table IV |" if paper_robot else "")
+    )
+    rows.append("|---|---|---|---|---|" + ("---|" if paper_robot else ""))
     for i, n in enumerate(names):
         kind, chain = n.rsplit("_", 1)
         unit = "mrad" if kind in ("dalpha", "dbeta") else "µm"
@@ -353,7 +358,8 @@ def _table_iv(study: dict) -> list[str]:
             cells.append(f"{d['errors'][i] * 1e3:.2f} ± {'—' if std is None else f'{std * 1e3:.2f}'}")
         ok = ids["ours"]["identifiable"][i]
         rows.append(
-            f"| {n} ({unit}) | {true[i] * 1e3:.2f} | {cells[0]} | {cells[1]} | {'yes' if ok else 'no'} | {pv_s} |"
+            f"| {n} ({unit}) | {true[i] * 1e3:.2f} | {cells[0]} | {cells[1]} | {'yes' if ok else 'no'} |"
+            + (f" {pv_s} |" if paper_robot else "")
         )
     return rows
 
