@@ -211,7 +211,7 @@ def test_a_failed_job_is_not_cached(clean, tmp_path, monkeypatch):
     src, _ = clean
     gone = tmp_path / "models" / "gone.json"
     fake = {"path": str(gone), "sha256": "0" * 64, "robot_seed": None, "seed": None, "source_given": False}
-    monkeypatch.setattr(study, "find_policies", lambda models_dir, preset: [fake])
+    monkeypatch.setattr(study, "find_policies", lambda models_dir, preset, robot=None: [fake])
     out = tmp_path / "out"
     shutil.copytree(src / "cache", out / "cache")
     cfg = _cfg(src.parent / "no-models")
@@ -222,3 +222,21 @@ def test_a_failed_job_is_not_cached(clean, tmp_path, monkeypatch):
     assert not list((out / "cache").glob("rl-*.json"))
     again = study.run_study(cfg, out, workers=1, progress=False, log=lambda *a: None)
     assert again["timing"]["jobs_run"] == 1 and again["rl"]["results"][name]["error"]
+
+
+def test_a_policy_of_another_robot_is_not_in_the_study(tmp_path):
+    """``find_policies`` keeps the RL policies recorded for the study's robot: the shipped policy (the
+    paper's 4RRR) is found for that robot and skipped for the 3RRR."""
+    import shutil
+
+    from fourrrr.io.shipped import shipped_model
+    from fourrrr.model.description import shipped_robot
+
+    src = shipped_model("rl_policy.json")
+    for p in src.parent.glob("rl_policy*"):
+        shutil.copy(p, tmp_path / p.name)
+    for p in src.parent.glob("residual_mlp*"):
+        shutil.copy(p, tmp_path / p.name)
+    paper = study.find_policies(tmp_path, "paper")
+    assert [Path(p["path"]).name for p in paper] == ["rl_policy.json"]
+    assert study.find_policies(tmp_path, "paper", shipped_robot("3rrr-120")) == []
