@@ -4,7 +4,6 @@ library's (:mod:`fourrrr.rl.spaces`)."""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import sys
@@ -17,12 +16,12 @@ import numpy.typing as npt
 from fourrrr.compensation import Compensator
 from fourrrr.compensation import load as load_compensator
 from fourrrr.errors import InputError
-from fourrrr.measure import LaserTracker, RobotCell, SimulatedCell
-from fourrrr.model import Geometry, NonGeometric
+from fourrrr.measure import RobotCell, SimulatedCell, simulated_cell
+from fourrrr.model import Geometry
 from fourrrr.model.description import RobotDescription
 from fourrrr.rl.policy import robot_of_compensator
 from fourrrr.rl.spaces import REWARD_SHAPES, RobotSpaces
-from fourrrr.robots import BACKENDS, PRESETS, robot_spec
+from fourrrr.robots import BACKENDS, PRESETS
 
 # The env's own defaults: a correction and a reward unit at the level of the paper's calibrated
 # robot. ``fourrrr.rl.TrainConfig`` trains on top of a far better base with smaller ones.
@@ -166,12 +165,13 @@ def build_cell(
     tracker_noise: bool,
     robot: RobotDescription | None = None,
 ) -> SimulatedCell:
-    """The simulated cell of the options: the preset's ``robot`` (None: the paper's; ``robot_seed``: a
-    drawn one; ``geometry``: this true geometry instead), its non-geometric errors unless switched
-    off, a laser tracker."""
-    spec = robot_spec(preset, robot_seed) if robot is None else robot_spec(preset, robot_seed, robot=robot)
-    if geometry is not None:
-        spec = dataclasses.replace(spec, geometry=geometry)
-    ng = spec.nongeometric if nongeometric else NonGeometric.off()
-    simulated = BACKENDS[backend](spec, ng, 0)
-    return SimulatedCell(simulated, LaserTracker() if tracker_noise else LaserTracker.ideal())
+    """The simulated cell of the options (``fourrrr.measure.simulated_cell``)."""
+    return simulated_cell(
+        preset,
+        backend,
+        robot_seed=robot_seed,
+        geometry=geometry,
+        nongeometric=nongeometric,
+        tracker_noise=tracker_noise,
+        robot=robot,
+    )

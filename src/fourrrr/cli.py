@@ -299,15 +299,15 @@ def _add_evaluate(sub) -> None:
 
 
 def _add_report(sub) -> None:
-    from fourrrr.studies import report
+    from fourrrr.studies import report, report_cli
 
     p = sub.add_parser(
         "report",
         help="comparison report: the paper's tables and figures, every method, many robots",
         description=report.__doc__.split("\n\n")[0],
     )
-    report.add_arguments(p)
-    p.set_defaults(handler=report.run)
+    report_cli.add_arguments(p)
+    p.set_defaults(handler=report_cli.run)
 
 
 #: Commands whose options are a training dataclass (read by tyro): name -> (module, help).

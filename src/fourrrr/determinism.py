@@ -96,6 +96,31 @@ _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 @contextlib.contextmanager
+def one_thread() -> Iterator[None]:
+    """Everything inside on one thread, whatever the process started with (a Dask worker does not
+    get :func:`single_thread_pool`'s environment): the thread variables set to 1 (for a library
+    loaded inside), every loaded BLAS / OpenMP pool limited to 1 (threadpoolctl) and torch's
+    intra-op pool set to 1 when torch is loaded. All restored afterwards."""
+    saved = {v: os.environ.get(v) for v in _THREAD_VARS}
+    os.environ.update({v: "1" for v in _THREAD_VARS})
+    torch = sys.modules.get("torch")
+    torch_threads = torch.get_num_threads() if torch is not None else None
+    try:
+        if torch is not None:
+            torch.set_num_threads(1)
+        with threadpool_limits(limits=1):
+            yield
+    finally:
+        if torch is not None and torch_threads is not None:
+            torch.set_num_threads(torch_threads)
+        for v, val in saved.items():
+            if val is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = val
+
+
+@contextlib.contextmanager
 def single_thread_pool(max_workers: int) -> Iterator[cf.ProcessPoolExecutor]:
     """A ProcessPoolExecutor of spawned workers that start with one BLAS / OpenMP thread each.
 

@@ -141,3 +141,8 @@ class OutlierError(CalibrationError):
 
 class JobError(RuntimeError):
     """A study job failed in a worker (its traceback as text: some exceptions do not pickle)."""
+
+
+class ClusterError(FourrrrError, RuntimeError):
+    """A study engine that cannot be used: a Dask scheduler that does not answer, or a worker that
+    runs other code than the driver (one line naming the address or the job)."""

@@ -2,7 +2,13 @@
 
 from fourrrr.errors import CSVFormatError
 from fourrrr.measure.campaign import Measurements, run_campaign
-from fourrrr.measure.cell import RobotCell, SimulatedCell, optional_attribute, restores_failed_move
+from fourrrr.measure.cell import (
+    RobotCell,
+    SimulatedCell,
+    optional_attribute,
+    restores_failed_move,
+    simulated_cell,
+)
 from fourrrr.measure.design import (
     ANGLE_SCALE_MM,
     FIT_WEIGHT_PHI_RAD,
@@ -92,6 +98,7 @@ __all__ = [
     "read_csv",
     "read_targets_csv",
     "restores_failed_move",
+    "simulated_cell",
     "row_weights",
     "run_campaign",
     "select_poses",

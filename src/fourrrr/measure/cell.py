@@ -38,6 +38,7 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 from fourrrr.measure.tracker import LaserTracker
+from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import Geometry
 from fourrrr.robots.analytic import Robot, check_command
 
@@ -146,3 +147,28 @@ class SimulatedCell:
     def geometry(self) -> Geometry:
         """The robot's true geometry."""
         return self.robot.geometry
+
+
+def simulated_cell(
+    preset: str,
+    backend: str,
+    *,
+    robot_seed: int | None = None,
+    geometry: Geometry | None = None,
+    nongeometric: bool = True,
+    tracker_noise: bool = True,
+    robot: RobotDescription | None = None,
+) -> SimulatedCell:
+    """A simulated cell: the preset's robot on ``robot`` (None: the paper's; ``robot_seed``: robot k
+    of the preset's kind; ``geometry``: this true geometry instead), its non-geometric errors unless
+    switched off, a laser tracker (ideal without ``tracker_noise``)."""
+    import dataclasses
+
+    from fourrrr.model.nongeometric import NonGeometric
+    from fourrrr.robots.presets import BACKENDS, robot_spec
+
+    spec = robot_spec(preset, robot_seed) if robot is None else robot_spec(preset, robot_seed, robot=robot)
+    if geometry is not None:
+        spec = dataclasses.replace(spec, geometry=geometry)
+    ng = spec.nongeometric if nongeometric else NonGeometric.off()
+    return SimulatedCell(BACKENDS[backend](spec, ng, 0), LaserTracker() if tracker_noise else LaserTracker.ideal())

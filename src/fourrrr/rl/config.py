@@ -46,6 +46,8 @@ class TrainConfig:
     preset: Literal["paper", "nominal"] = "paper"
     """robot preset to train and test on: for another robot, "paper" draws its errors with the
     paper's tolerances"""
+    robot_seed: int | None = None
+    """train on robot N of the preset's kind (``robots.robot_spec(preset, N)``); None: its embedded robot"""
     backend: Literal["pymunk", "analytic"] = "pymunk"
     """pymunk rigid-body simulation or the analytic compliant equilibrium"""
     action_scale_rad: float = POLICY_ACTION_SCALE_RAD

@@ -50,6 +50,8 @@ def _training_schema() -> dict:
         default = getattr(TrainConfig, f.name, None)
         if default is None and "float" in str(f.type):  # an optional number (None: the robot's own)
             return {"type": ["number", "null"]}
+        if default is None and "int" in str(f.type):  # an optional count or seed (None: the embedded robot)
+            return {"type": ["integer", "null"]}
         return kind(default)
 
     props = {f.name: field_kind(f) for f in fields(TrainConfig)}

@@ -126,11 +126,18 @@ def run_study(
             "env_options": c.env_options(),
             "source": {
                 "preset": c.preset,
-                "robot_seed": None,
+                "robot_seed": c.robot_seed,
                 "backend": c.backend,
-                "note": "trained in FourRRR-v0 on the preset's embedded robot"
-                if c.robot is None
-                else f"trained in PlanarRRR-v0 on the preset's robot of {load_robot(c.robot).name!r}",
+                "note": (
+                    "trained in FourRRR-v0"
+                    if c.robot is None
+                    else f"trained in PlanarRRR-v0 of {load_robot(c.robot).name!r}"
+                )
+                + (
+                    " on the preset's embedded robot"
+                    if c.robot_seed is None
+                    else f" on robot #{c.robot_seed} of the preset"
+                ),
             },
             "budget": {
                 "env_steps": row["steps"],

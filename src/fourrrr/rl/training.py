@@ -74,10 +74,16 @@ def make_env(base: Compensator, cfg: TrainConfig, seed: int):
             self.measurement_counts["steps"] += 1
             return self.env.step(action)
 
+    extra: dict[str, Any] = {}
+    if cfg.robot_seed is not None:  # a drawn robot: its own geometry and non-geometric errors
+        from fourrrr.measure import simulated_cell
+        from fourrrr.model.description import load_robot
+
+        extra["cell"] = simulated_cell(cfg.preset, cfg.backend, robot_seed=cfg.robot_seed, robot=load_robot(cfg.robot))
     if cfg.robot is None:
-        env = gym.make("FourRRR-v0", base_compensator=base, **cfg.env_options())
+        env = gym.make("FourRRR-v0", base_compensator=base, **cfg.env_options(), **extra)
     else:
-        env = gym.make("PlanarRRR-v0", robot=cfg.robot, base_compensator=base, **cfg.env_options())
+        env = gym.make("PlanarRRR-v0", robot=cfg.robot, base_compensator=base, **cfg.env_options(), **extra)
     env = Monitor(CountMeasurements(env))
     env.reset(seed=seed)
     env.action_space.seed(seed)

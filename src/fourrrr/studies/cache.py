@@ -20,7 +20,7 @@ from fourrrr.studies.schemas import one_line, validate_result
 
 #: The modules whose code the study's numbers come from: the job bodies and everything they
 #: import, followed to any depth (the report's formatting and the CLI are not reached from them).
-JOB_MODULES = ("fourrrr.studies.jobs",)
+JOB_MODULES = ("fourrrr.studies.jobs", "fourrrr.studies.rl_jobs")
 RL_JOB_MODULES = ("fourrrr.rl", "fourrrr_env.env")
 
 

@@ -6,8 +6,11 @@ from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
+from fourrrr.rl.config import TrainConfig as RLConfig
 
 STUDY_FORMAT = 1
+RL_STEPS = RLConfig.total_timesteps  # one policy per robot, trained as train_rl.py trains one seed
+QUICK_RL_STEPS = 300  # --quick: enough to run every stage of the training, no more
 
 
 @dataclass(frozen=True)
@@ -33,6 +36,8 @@ class StudyConfig:
     iso_cycles: int = 30
     gesi_grid: int = 41
     models_dir: str = "models"
+    rl: bool = False  # train an RL policy for every robot of the study (``fourrrr report --rl``)
+    rl_steps: int = RL_STEPS  # env steps (tracker measurements) per robot's policy
     quick: bool = False
 
     @classmethod
@@ -50,6 +55,7 @@ class StudyConfig:
             curve_seeds=1,
             iso_cycles=5,
             gesi_grid=11,
+            rl_steps=QUICK_RL_STEPS,
             quick=True,
         )
         base.update(kw)

@@ -1,10 +1,19 @@
 """The study's job bodies, run in worker processes (module level, so they pickle). Each returns
 a plain dict (:mod:`fourrrr.studies.schemas` says its shape); :data:`fourrrr.studies.cache.JOB_MODULES`
-hashes this module's import closure, so every module a job runs is in its cache key."""
+hashes this module's import closure, so every module a job runs is in its cache key.
+
+A job reads nothing from its worker's disk but the installed code: the robot description travels in
+the job config as its numbers, and an RL policy as the bytes of every file it reads
+(:func:`model_bundle`), rebuilt in a temporary folder in the worker (:func:`unpacked`)."""
 
 from __future__ import annotations
 
+import contextlib
+import os
+import tempfile
 import time
+from collections.abc import Iterator
+from pathlib import Path, PurePosixPath
 
 import numpy as np
 
@@ -231,6 +240,39 @@ def job_curve(cfg: dict, budget: int) -> dict:
     return {"budget": budget, "rms_um": {k: v[:, 0] for k, v in r["rms_um"].items()}, "wall_s": time.perf_counter() - t}
 
 
+def model_bundle(path: str | os.PathLike) -> dict:
+    """A saved model as plain data: ``{"path": path as given, "root": the folder the files are named
+    from, "main": the JSON's name under it, "files": {name: bytes}}``, the files being every one the
+    model reads (:func:`fourrrr.io.model_file.model_files`: the JSON, the sidecars it names, its base
+    model's files) that exists, named by their POSIX path under their common folder, so that a base
+    named by a relative path is found again where the bundle is unpacked."""
+    from fourrrr.io.model_file import model_files
+
+    found = [Path(p).resolve() for p in model_files(path)]
+    root = Path(os.path.commonpath([p.parent for p in found]))
+    return {
+        "path": str(path),
+        "root": str(root),
+        "main": found[0].relative_to(root).as_posix(),
+        "files": {p.relative_to(root).as_posix(): p.read_bytes() for p in found if p.is_file()},
+    }
+
+
+@contextlib.contextmanager
+def unpacked(bundle: dict) -> Iterator[Path]:
+    """The files of :func:`model_bundle`'s ``bundle`` written to a temporary folder, which is yielded
+    (the model's JSON is ``folder / bundle["main"]``) and removed afterwards."""
+    with tempfile.TemporaryDirectory(prefix="fourrrr-job-") as tmp:
+        for name, data in bundle["files"].items():
+            rel = PurePosixPath(name)
+            if rel.is_absolute() or ".." in rel.parts:
+                raise ValueError(f"model bundle file name {name!r} is not inside its folder")
+            dest = Path(tmp, *rel.parts)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            dest.write_bytes(data)
+        yield Path(tmp)
+
+
 class _FromHome:
     """An RL policy commanding each target as approached from home (how ``pipeline.evaluate`` moves)."""
 
@@ -243,15 +285,26 @@ class _FromHome:
         return self.policy.command_from(t, np.zeros_like(t))
 
 
-def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
-    """An RL policy (``compensation.load``) on P1..P8 and on the map grid of its robot."""
+def job_rl(cfg: dict, policy: dict, robot_seed, seed: int) -> dict:
+    """An RL policy (``policy``: its :func:`model_bundle`) on P1..P8 and on the map grid of its robot;
+    errors name the driver's files, not the worker's temporary copies."""
+    t = time.perf_counter()
+    with unpacked(policy) as tmp:
+        r = _rl(cfg, policy["path"], tmp / policy["main"], robot_seed, seed)
+    for k in ("error", "map_error"):
+        if r[k] is not None:
+            r[k] = r[k].replace(str(tmp), policy["root"])
+    r["wall_s"] = time.perf_counter() - t
+    return r
+
+
+def _rl(cfg: dict, policy_path: str, local: Path, robot_seed, seed: int) -> dict:
     from fourrrr.calibration.sensitivity import workspace_grid
     from fourrrr.compensation import load
     from fourrrr.studies import story as pipeline
 
-    t = time.perf_counter()
     try:
-        policy = load(policy_path)
+        policy = load(local)
         # pipeline.evaluate returns home before every pose, so that is the approach the policy is told
         comp = _FromHome(policy) if hasattr(policy, "command_from") else policy
         robot = _robot(cfg, robot_seed, seed)
@@ -274,7 +327,7 @@ def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
             "map": mp,
             "map_error": map_error,
             "error": None,
-            "wall_s": time.perf_counter() - t,
+            "wall_s": 0.0,
         }
     except Exception as exc:  # noqa: BLE001 - a broken policy file is reported, not fatal
         return {
@@ -286,5 +339,5 @@ def job_rl(cfg: dict, policy_path: str, robot_seed, seed: int) -> dict:
             "map": None,
             "map_error": None,
             "error": f"{type(exc).__name__}: {exc}",
-            "wall_s": time.perf_counter() - t,
+            "wall_s": 0.0,
         }

@@ -11,11 +11,9 @@ every number in ``report.md`` is read from ``study.json``.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +22,6 @@ from fourrrr.calibration import METHODS as IDENTIFICATIONS
 from fourrrr.calibration import OURS, PAPER
 from fourrrr.compensation.registry import REFERENCE, RL_METHOD
 from fourrrr.io.files import atomic_write_bytes
-from fourrrr.studies.config import StudyConfig
 from fourrrr.studies.figures import (
     FIGURES,
     fig_error_map,
@@ -36,7 +33,6 @@ from fourrrr.studies.figures import (
     method_label,
     p_text,
 )
-from fourrrr.studies.runner import run_study
 
 # --- the Markdown ---------------------------------------------------------------------------------
 
@@ -292,6 +288,17 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
 
 def _rl_note(study: dict) -> str:
     rl = study["rl"]
+    cfg = study["config"]
+    if cfg.get("rl"):
+        results = [r for r in rl["results"].values() if r.get("stats")]
+        failed = [r for r in rl["results"].values() if r.get("error")]
+        return (
+            f"**{method_label(study, RL_METHOD)}**: a policy trained in the study for every robot "
+            f"(`fourrrr report --rl`, {cfg['rl_steps']:,} env steps = tracker measurements each, on top of that "
+            f"robot's structured MLP, seeded by the robot's noise seed), evaluated like every other method"
+            + (f"; {len(failed)} failed: " + "; ".join(str(r["error"]) for r in failed) if failed else "")
+            + f" ({len(results)} policies)."
+        )
     if not rl["policies"]:
         return (
             f"**{method_label(study, RL_METHOD)}: not trained** — no `models/*.json` of kind `rl-policy` was found; RL "
@@ -385,74 +392,7 @@ def write_report(out_dir: str | os.PathLike) -> Path:
     return path
 
 
-# --- command line -------------------------------------------------------------------------------
-
-
-def add_arguments(p: argparse.ArgumentParser) -> None:
-    from fourrrr.console import counting_int
-    from fourrrr.robots.presets import PRESETS
-
-    p.add_argument(
-        "--robot",
-        default="paper-4rrr",
-        metavar="FILE",
-        help="robot description file (TOML, SPEC §11) or shipped robot name (default: paper-4rrr)",
-    )
-    p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset: its errors (default: paper)")
-    p.add_argument(
-        "--robots",
-        type=counting_int(1, 10_000),
-        default=None,
-        help="drawn robots of the preset in the multi-robot study (default 3; --quick: 1)",
-    )
-    p.add_argument(
-        "--out",
-        default=None,
-        help="report folder (default: reports/<preset> for the paper's robot, reports/<robot>-<preset> for "
-        "another; --quick adds -quick)",
-    )
-    p.add_argument(
-        "--backend",
-        default="pymunk",
-        choices=("pymunk", "analytic"),
-        help="simulator for every robot (default pymunk; analytic agrees to ~µm)",
-    )
-    p.add_argument(
-        "--quick",
-        action="store_true",
-        help="tiny budgets for tests: 60 epochs, ensemble 2, 9x9 maps, 2 learning-curve budgets",
-    )
-    p.add_argument(
-        "--workers", type=counting_int(1, 1024), default=None, help="worker processes (default: all CPU cores)"
-    )
-    p.add_argument("--models-dir", default="models", help="where to look for trained RL policies (default models/)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-
-
-def run(args: argparse.Namespace) -> int:
-    from fourrrr.io.files import check_output_folder
-    from fourrrr.model.description import PAPER_ROBOT, load_robot
-
-    desc = load_robot(args.robot)  # a bad robot file is refused before any work
-    robots = args.robots if args.robots is not None else (1 if args.quick else 3)
-    kw = dict(robot=args.robot, preset=args.preset, robots=robots, backend=args.backend, models_dir=args.models_dir)
-    cfg = StudyConfig.quick_config(**kw) if args.quick else StudyConfig(**kw)
-    stem = args.preset if args.robot == PAPER_ROBOT else f"{desc.name}-{args.preset}"
-    out = check_output_folder(args.out or f"reports/{stem}{'-quick' if args.quick else ''}", "report folder")
-    t0 = time.perf_counter()
-    run_study(cfg, out, workers=args.workers, progress=not args.no_progress)
-    path = write_report(out)
-    print(f"wrote {path} and {len(FIGURES)} figures in {time.perf_counter() - t0:.1f} s")
-    return 0
-
-
-def main(argv: list[str] | None = None) -> int:
-    from fourrrr.console import OneLineParser, run_reporting_errors
-
-    p = OneLineParser(prog="python -m fourrrr.studies.report", description=__doc__.split("\n\n")[0])
-    add_arguments(p)
-    return run_reporting_errors("python -m fourrrr.studies.report", run, p.parse_args(argv))
-
-
 if __name__ == "__main__":
+    from fourrrr.studies.report_cli import main
+
     sys.exit(main())

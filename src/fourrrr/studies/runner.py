@@ -23,8 +23,11 @@ keyed by a hash of what that job depends on (preset, backend, plan, training bud
 a hash of the library's sources). Each entry records its key, the result and a SHA-256 of the
 result; a rerun loads every finished job whose entry checks out (checksum, and the result has the
 schema its job produces: :func:`fourrrr.studies.schemas.validate_result`), says on one stderr line which entry it does not
-trust and why, and computes only the rest, in a ``ProcessPoolExecutor`` over the CPU cores, with a
-tqdm bar. A job that failed is not cached. The whole study, with the summary
+trust and why, and computes only the rest on an engine of :mod:`fourrrr.studies.engines` (a process
+pool over the CPU cores, or a Dask cluster), with a tqdm bar over the finished jobs. Each job carries
+what it reads (the robot description, the policy's files as bytes) and returns the code version it
+ran; a result of other code than the driver's is refused. The cache stays on the driver. A job that
+failed is not cached. The whole study, with the summary
 statistics (mean ± std over robots, paired comparison against the paper's method), is saved as
 ``<out>/study.json``; the report writer reads only that file.
 """
@@ -32,21 +35,19 @@ statistics (mean ± std over robots, paired comparison against the paper's metho
 from __future__ import annotations
 
 import concurrent.futures as cf
-import contextlib
 import hashlib
 import json
 import os
 import sys
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from fourrrr.compensation.registry import RL_POLICY_KIND
-from fourrrr.determinism import single_thread_pool
 from fourrrr.errors import JobError
 from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.studies import cache, engines
 from fourrrr.studies.cache import (
     atomic_write_json,
     cache_entry,
@@ -57,7 +58,8 @@ from fourrrr.studies.cache import (
     rl_code_version,
 )
 from fourrrr.studies.config import StudyConfig
-from fourrrr.studies.jobs import job_curve, job_maps, job_rl, job_robot
+from fourrrr.studies.jobs import job_curve, job_maps, job_rl, job_robot, model_bundle
+from fourrrr.studies.rl_jobs import RL_TRAINED_POLICY, job_rl_train
 from fourrrr.studies.schemas import job_failure, one_line, validate_result
 from fourrrr.studies.stats import assemble
 
@@ -167,7 +169,29 @@ def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
     for b in cfg.curve_budgets:
         jobs.append(Job(f"curve-{b}", job_curve, (c, int(b)), job_key("curve", {**curve_p, "budget": int(b)}, code)))
     drawn = {None} | set(range(cfg.robots))
-    for pol in find_policies(cfg.models_dir, cfg.preset, load_robot(cfg.robot)):
+    if cfg.rl:  # a policy trained for every robot, in the study: models/ is not looked at
+        rl_c = {**c, "rl_steps": int(cfg.rl_steps)}
+        for rs, seed in robots:
+            jobs.append(
+                Job(
+                    f"rl-trained-{_robot_label(rs)}",
+                    job_rl_train,
+                    (rl_c, rs, seed),
+                    job_key(
+                        "rl-train",
+                        {
+                            **map_p,
+                            "rl_steps": int(cfg.rl_steps),
+                            "robot_seed": rs,
+                            "seed": seed,
+                            "rl_code": rl_code_version(),
+                        },
+                        code,
+                    ),
+                    {"policy": {"path": RL_TRAINED_POLICY, "sha256": None, "robot_seed": rs, "seed": seed}},
+                )
+            )
+    for pol in [] if cfg.rl else find_policies(cfg.models_dir, cfg.preset, load_robot(cfg.robot)):
         rs = pol["robot_seed"]
         if rs not in drawn:
             continue
@@ -178,7 +202,7 @@ def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
             Job(
                 f"rl-{Path(pol['path']).stem}-{_robot_label(rs)}",
                 job_rl,
-                (c, pol["path"], rs, seed),
+                (c, model_bundle(pol["path"]), rs, seed),
                 job_key(
                     "rl",
                     {**map_p, "robot_seed": rs, "seed": seed, "policy": pol["sha256"], "rl_code": rl_code_version()},
@@ -187,10 +211,13 @@ def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
                 {"policy": pol},
             )
         )
-    # longest first: keeps both cores busy to the end
+    # longest first: keeps both cores busy to the end (a policy trained in the study takes minutes)
     order = {"maps": 0, "curve": 1, "robot": 2, "rl": 3}
     jobs.sort(
-        key=lambda j: (order[j.name.split("-")[0]], -int(j.name.split("-")[1]) if j.name.startswith("curve") else 0)
+        key=lambda j: (
+            -1 if j.name.startswith("rl-trained-") else order[j.name.split("-")[0]],
+            -int(j.name.split("-")[1]) if j.name.startswith("curve") else 0,
+        )
     )
     return jobs
 
@@ -203,33 +230,6 @@ def _warn(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
-def _run_job(fn, args):
-    try:
-        return fn(*args)
-    except Exception:  # noqa: BLE001
-        import traceback
-
-        raise JobError(traceback.format_exc()) from None
-
-
-class _InProcess(cf.Executor):
-    """Runs each job at once in this process: what a registry patched here (a test's) needs, since
-    the pool's spawned workers import the registry afresh."""
-
-    def submit(self, fn, /, *args, **kwargs) -> cf.Future:
-        f: cf.Future = cf.Future()
-        try:
-            f.set_result(fn(*args, **kwargs))
-        except BaseException as exc:  # noqa: BLE001 - re-raised by f.result(), as a pool would
-            f.set_exception(exc)
-        return f
-
-
-@contextlib.contextmanager
-def _in_process() -> Iterator[cf.Executor]:
-    yield _InProcess()
-
-
 def run_study(
     cfg: StudyConfig,
     out_dir: str | os.PathLike,
@@ -238,15 +238,23 @@ def run_study(
     progress: bool = True,
     log=print,
     in_process: bool = False,
+    engine: str | None = None,
+    address: str | None = None,
 ) -> dict:
-    """Run (or resume) the study, write ``<out>/study.json`` and return its content. ``in_process``:
-    the jobs run one after another in this process, not in worker processes."""
+    """Run (or resume) the study, write ``<out>/study.json`` and return its content.
+
+    engine: where the jobs run (:data:`fourrrr.studies.engines.ENGINES`; None: ``dask`` when an
+    ``address`` is given, else ``local``); address: a running Dask scheduler's (``tcp://HOST:PORT``);
+    workers: the local pool's processes (default: the CPU cores) or the ``LocalCluster``'s (default 2).
+    ``in_process``: the jobs run one after another in this process (the ``in-process`` engine)."""
     from tqdm import tqdm
 
+    engine = engines.engine_name("in-process" if in_process else engine, address)
     out = Path(out_dir)
     (out / "cache").mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     code = code_version()
+    driver_code = cache.code_version()  # what the workers must run (``code``, the keys', may be pinned)
     jobs = plan_jobs(cfg, code)
     results: dict[str, dict] = {}
     todo: list[Job] = []
@@ -258,22 +266,26 @@ def run_study(
             todo.append(j)
         else:
             results[j.name] = r
-    workers = max(1, min(workers or os.cpu_count() or 1, max(1, len(todo))))
-    log(
+    summary = (
         f"study: {len(jobs)} jobs ({cfg.robots} drawn robots + the embedded one, {len(cfg.curve_budgets)} "
-        f"learning-curve budgets), {len(results)} cached, {len(todo)} to run on {workers} worker(s)"
+        f"learning-curve budgets), {len(results)} cached, {len(todo)} to run"
     )
     job_wall: dict[str, float] = {}
-    if todo:
-        with _in_process() if in_process else single_thread_pool(workers) as ex:
-            futs = {ex.submit(_run_job, j.fn, j.args): j for j in todo}
+    ran_on: dict = {"engine": engine, "workers": 0, "address": address}
+    if not todo:
+        log(summary)
+    else:
+        with engines.open_engine(engine, workers=workers, address=address, n_jobs=len(todo)) as eng:
+            ran_on = engines.info(eng)
+            log(f"{summary} on {eng.where}")
+            futs = {eng.executor.submit(engines.run_job, j.fn, j.args): j for j in todo}
             bar = tqdm(
                 total=len(jobs), initial=len(results), desc="study", unit="job", file=sys.stderr, disable=not progress
             )
             try:
                 for f in cf.as_completed(futs):
                     j = futs[f]
-                    r = jsonable(f.result())
+                    r = jsonable(engines.check_code(j.name, f.result(), driver_code))
                     why = validate_result(j, r)
                     if why is not None:  # a bug: the job and its schema disagree (see _result_validators)
                         raise JobError(f"study job {j.name} returned a result unlike its schema ({why})")
@@ -297,7 +309,7 @@ def run_study(
     study = assemble(cfg, jobs, results, code)
     study["timing"] = {
         "wall_s": time.perf_counter() - t0,
-        "workers": workers,
+        **ran_on,
         "cpu_count": os.cpu_count(),
         "jobs_total": len(jobs),
         "jobs_cached": len(jobs) - len(todo),

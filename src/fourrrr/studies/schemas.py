@@ -9,6 +9,7 @@ from typing import Any
 from fourrrr.calibration import METHODS as IDENTIFICATIONS
 from fourrrr.compensation.registry import fitted_methods
 from fourrrr.studies.jobs import job_curve, job_maps, job_rl, job_robot
+from fourrrr.studies.rl_jobs import RL_TRAINED_POLICY, job_rl_train
 
 # One schema per job function, in JSON Schema (as the model files use): the keys, value types and
 # row lengths of its result after ``jsonable`` (NaN written as null). Every fresh result is checked
@@ -94,6 +95,17 @@ def _result_validators(methods: tuple[str, ...]) -> dict:
             "residual_rms": _list(_NUM_OR_NAN, POSE_DOF),
         }
     )
+    rl_fields = {
+        "policy": _STR,
+        "robot_seed": _opt(_INT),
+        "seed": _INT,
+        "errors": _opt(held),
+        "stats": _opt(stats),
+        "map": _opt(rows),
+        "map_error": _opt(_STR),
+        "error": _opt(_STR),
+        "wall_s": _NUM,
+    }
     schemas = {
         job_robot: _fields({"robot_seed": _opt(_INT), "seed": _INT, "story": story, "iso9283": iso, "wall_s": _NUM}),
         job_maps: _fields(
@@ -110,19 +122,8 @@ def _result_validators(methods: tuple[str, ...]) -> dict:
             }
         ),
         job_curve: _fields({"budget": _INT, "rms_um": _free(_list(_NUM_OR_NAN)), "wall_s": _NUM}),
-        job_rl: _fields(
-            {
-                "policy": _STR,
-                "robot_seed": _opt(_INT),
-                "seed": _INT,
-                "errors": _opt(held),
-                "stats": _opt(stats),
-                "map": _opt(rows),
-                "map_error": _opt(_STR),
-                "error": _opt(_STR),
-                "wall_s": _NUM,
-            }
-        ),
+        job_rl: _fields(rl_fields),
+        job_rl_train: _fields({**rl_fields, "measurements": _INT, "train_s": _NUM}),
     }
     return {fn: jsonschema.Draft202012Validator(s) for fn, s in schemas.items()}
 
@@ -135,8 +136,10 @@ def _agreement(fn, args: tuple, r: dict) -> str | None:
         ident = {"robot_seed": args[1], "seed": args[2]}
     elif fn is job_curve:
         ident = {"budget": args[1]}
+    elif fn is job_rl_train:
+        ident = {"policy": RL_TRAINED_POLICY, "robot_seed": args[1], "seed": args[2]}
     else:
-        ident = {"policy": args[1], "robot_seed": args[2], "seed": args[3]}
+        ident = {"policy": args[1]["path"], "robot_seed": args[2], "seed": args[3]}
     for k, want in ident.items():
         if r[k] != want:
             return f"field {k} is {r[k]!r}, this job's is {want!r}"

@@ -1,0 +1,75 @@
+"""RL for every robot of the study (``fourrrr report --rl``): one job per robot trains a policy on
+top of that robot's structured residual MLP and evaluates it like every other method.
+
+The job is self-contained: it measures the robot's campaign and fits its residual MLP again (the
+same seeds as ``run_story``, so the same model, bit for bit), trains the policy on that robot
+(``rl.TrainConfig.robot_seed``) and scores it on the robot's P1..P8, approached from home as
+``story.evaluate`` does. It reads no file; the result has the shape of :func:`jobs.job_rl`'s, so
+the statistics and the report treat a policy trained here like a policy found in ``models/``.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+RL_TRAINED_POLICY = "trained in the study"  # the ``policy`` field of a result of this job
+
+
+def job_rl_train(cfg: dict, robot_seed, seed: int) -> dict:
+    """Train and evaluate one robot's policy (``cfg``: the study's job config, with ``rl_steps``)."""
+    from fourrrr.calibration.sensitivity import workspace_grid
+    from fourrrr.compensation.registry import LEARNED_METHODS
+    from fourrrr.compensation.residual_mlp import TrainConfig as MLPConfig
+    from fourrrr.measure import LaserTracker, run_campaign
+    from fourrrr.measure import plan as named_plan
+    from fourrrr.rl.policy import RLCompensator
+    from fourrrr.rl.training import TrainConfig, train
+    from fourrrr.studies import story as pipeline
+    from fourrrr.studies.jobs import _description, _FromHome, _robot, evaluate_map, metrics_dict
+
+    t = time.perf_counter()
+    desc = _description(cfg)
+    robot = _robot(cfg, robot_seed, seed)
+    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg["plan"], robot=desc), progress=False)
+    base_cfg = dict(cfg["training"], seed=seed, progress=False)
+    base = pipeline.fit_all(
+        m, MLPConfig(variant="structured", **base_cfg), MLPConfig(variant="pose", **base_cfg), robot=desc
+    )[LEARNED_METHODS["structured"]]
+    with tempfile.TemporaryDirectory(prefix="fourrrr-rl-") as tmp:
+        robot_file = Path(tmp) / "robot.toml"
+        robot_file.write_text(desc.to_toml())
+        base_file = Path(tmp) / "base.json"
+        base.save(base_file)
+        tcfg = TrainConfig(
+            total_timesteps=int(cfg["rl_steps"]),
+            seed=seed,
+            robot=str(robot_file),
+            preset=cfg["preset"],
+            robot_seed=robot_seed,
+            backend=cfg["backend"],
+            threads=1,
+            progress=False,
+        )
+        model, trained_base, info = train(base_file, tcfg)
+        policy = RLCompensator(model, trained_base, tcfg.action_scale_rad, {"env_options": tcfg.env_options()})
+    comp = _FromHome(policy)
+    held = pipeline.evaluate(_robot(cfg, robot_seed, seed), comp, seed=seed)["true"]
+    mp = None
+    if robot_seed is None:  # the featured robot's maps carry the RL panel too
+        grid = workspace_grid(cfg["map_grid"], cfg["map_half_width_mm"])
+        mp = evaluate_map(_robot(cfg, robot_seed, seed), comp, grid, seed)
+    return {
+        "policy": RL_TRAINED_POLICY,
+        "robot_seed": robot_seed,
+        "seed": seed,
+        "errors": held,
+        "stats": metrics_dict(held),
+        "map": mp,
+        "map_error": None,
+        "error": None,
+        "measurements": int(info["measurements"]),
+        "train_s": float(info["train_s"]),
+        "wall_s": time.perf_counter() - t,
+    }
