@@ -282,3 +282,16 @@ def test_a_policy_travels_as_bytes_and_commands_the_same(study_dir, tmp_path):
         assert not tmp.is_relative_to(study_dir)
         got = load(tmp / bundle["main"]).command(pts)
     np.testing.assert_array_equal(got, want)
+
+
+def test_an_interrupted_distributed_study_resumes_from_the_drivers_cache(study_dir, external, external_run):
+    """The cache is the driver's: with two results gone (as if the study had stopped before them), a
+    rerun on the cluster computes exactly those two and reads the rest, with the same numbers."""
+    cache = study_dir / "external" / "cache"
+    gone = [next(cache.glob("robot-0-*.json")), next(cache.glob("curve-24-*.json"))]
+    for p in gone:
+        p.unlink()
+    again = _run(study_dir, "external", address=external["address"])
+    assert (again["timing"]["jobs_run"], again["timing"]["jobs_cached"]) == (2, N_JOBS - 2)
+    assert all(p.exists() for p in gone)
+    assert _numbers(again) == _numbers(external_run)
