@@ -70,6 +70,16 @@ def _table_v_rows(study: dict, block: dict, methods: list[str]) -> list[str]:
     return rows
 
 
+def _engine_text(timing: dict) -> str:
+    """Where the jobs ran, for the wall-time line ("" for the local process pool)."""
+    engine = timing.get("engine", "local")
+    if engine == "local":
+        return ""
+    if timing.get("address"):
+        return f"of the Dask cluster at {timing['address']} "
+    return "of a Dask LocalCluster on this machine "
+
+
 def _robot_arg(study: dict) -> list[str]:
     robot = study["config"].get("robot", "paper-4rrr")
     return [] if robot == "paper-4rrr" else ["--robot", str(robot)]
@@ -139,7 +149,8 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     )
     add(
         f"- Wall time of this run: **{tim['wall_s']:.0f} s** on {tim['workers']} worker process(es) "
-        f"({tim['cpu_count']} CPU cores), {tim['jobs_run']} jobs computed, {tim['jobs_cached']} from the cache."
+        f"{_engine_text(tim)}({tim['cpu_count']} CPU cores), {tim['jobs_run']} jobs computed, "
+        f"{tim['jobs_cached']} from the cache."
     )
     add("")
     add("## Headline: held-out accuracy over robots")
