@@ -22,6 +22,7 @@ from fourrrr.calibration import METHODS as IDENTIFICATIONS
 from fourrrr.calibration import OURS, PAPER
 from fourrrr.compensation.registry import REFERENCE, RL_METHOD
 from fourrrr.io.files import atomic_write_bytes
+from fourrrr.studies.config import QUICK_RL_STEPS, RL_STEPS
 from fourrrr.studies.figures import (
     FIGURES,
     fig_error_map,
@@ -119,7 +120,14 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     kind = "4RRR" if paper_robot else f"{robot['name']} ({n_chains} chains)"
     add(f'# {kind} calibration report: preset "{cfg["preset"]}"')
     add("")
-    cmd = " ".join(["fourrrr report", *_robot_arg(study), f"--preset {cfg['preset']} --robots {cfg['robots']}"])
+    rl_args = []
+    if cfg.get("rl"):
+        rl_args = ["--rl"] + (
+            [] if cfg["rl_steps"] in (RL_STEPS, QUICK_RL_STEPS) else [f"--rl-steps {cfg['rl_steps']}"]
+        )
+    cmd = " ".join(
+        ["fourrrr report", *_robot_arg(study), f"--preset {cfg['preset']} --robots {cfg['robots']}", *rl_args]
+    )
     add(
         f"Yao et al. (2017), *Error modeling and calibration of a 4RRR redundant positioning system*: the paper's "
         f"tables and figures reproduced on the simulated robot, with the new methods beside the paper's. Generated "
