@@ -140,6 +140,8 @@ class RobotDescription:
         self.mode: npt.NDArray[np.float64]
         self.stiffness: npt.NDArray[np.float64]
         self.sha256 = hashlib.sha256(json.dumps(self._numbers(), sort_keys=True).encode()).hexdigest()
+        # read in every iteration of forward's solvers (a single move's too): computed once
+        self._arc_mm_per_rad = float(np.mean(self.radius))
         self._home: dict[int, npt.NDArray[np.float64]] = {}
 
     # --- identity --------------------------------------------------------------------------
@@ -156,7 +158,7 @@ class RobotDescription:
     def orientation_arc_mm_per_rad(self) -> float:
         """Where a pose error's phi is weighed with its x, y: as the arc it sweeps on the platform
         circle, the mean platform radius [mm/rad] (112 for the paper's robot)."""
-        return float(np.mean(self.radius))
+        return self._arc_mm_per_rad
 
     def _numbers(self) -> dict[str, Any]:
         d = self.to_dict()

@@ -135,6 +135,7 @@ def _forward_one(
     ]
     x, y, phi = (float(v) for v in start)
     two_pi = 2 * math.pi
+    arc = g.orientation_arc_mm_per_rad
     for _ in range(12):
         h00 = h01 = h02 = h11 = h12 = h22 = b0 = b1 = b2 = 0.0
         for ox, oy, l1, l2, l3, beta, at, wn, rf, md in chains:
@@ -190,7 +191,7 @@ def _forward_one(
             return None
         sx, sy, sp = sx / cap, sy / cap, sp / cap
         x, y, phi = x + sx, y + sy, phi + sp
-        if math.hypot(sx, sy) + abs(sp) * g.orientation_arc_mm_per_rad < tol:
+        if math.hypot(sx, sy) + abs(sp) * arc < tol:
             return np.array([x, y, phi])
     return None
 
