@@ -275,7 +275,8 @@ def _set_cell(line: str, col: int, value: str) -> str:
             lambda L: L[:3] + [_set_cell(L[3], 10, "-inf")] + L[4:],
             r"row 3, line 4, column 'm2y_mm': '-inf' is not a finite",
         ),
-        (lambda L: L[:5] + [",".join(L[2].split(",")[:3] + L[5].split(",")[3:])], r"row 5, line 6.*duplicates row 2"),
+        # a repeated target is a repeat measurement; a row equal to another in every column is a copy
+        (lambda L: L[:5] + [L[2]], r"row 5, line 6: duplicates row 2 \(line 3\) in every column"),
     ],
 )
 def test_malformed_csv_named(tmp_path, mutate, pattern):

@@ -35,6 +35,7 @@ from fourrrr.calibration.pose_count import check_pose_count, identifiable_parame
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import CalibrationError, OutlierError
 from fourrrr.measure import (
+    MAD_TO_SIGMA,
     TRACKER_SIGMA_X_MM,
     TRACKER_SIGMA_Y_MM,
     LaserTracker,
@@ -48,7 +49,6 @@ from fourrrr.model.geometry import Geometry
 #: Tracker noise of one measured pose (δx [mm], δy [mm], δφ [rad]): SPEC §6's per-axis σ, and the
 #: orientation noise of Eq. 12 from the tracker's own formula.
 POSE_SIGMA = np.array([TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker(seed=0).sigma_phi_rad])
-MAD_TO_SIGMA = 1.4826  # 1 / Φ⁻¹(3/4): a Gaussian's median absolute value times this is its σ [-]
 OUTLIER_ALPHA = 1e-3  # family-wise false-alarm probability of the test, were the residuals Gaussian [-]
 # The residual a geometric fit leaves on a real robot is a smooth systematic field (the reducers'
 # transmission error), not Gaussian noise. The margin a clean campaign needs (its largest score
@@ -62,6 +62,9 @@ OUTLIER_ALPHA = 1e-3  # family-wise false-alarm probability of the test, were th
 OUTLIER_MARGIN = 2.5
 LEVERAGE_FLOOR = 1e-12  # eigenvalues of I - H below this: a direction one pose alone determines [-]
 MAX_LISTED_ROWS = 10  # an outlier message names at most this many rows
+# A row is judged against its own repeats in a group of at least this many rows: of two rows that
+# disagree neither can be named (the geometric test still judges both).
+REPEAT_MIN_SIZE = 3
 
 
 @dataclass(frozen=True)
@@ -76,6 +79,13 @@ class OutlierScreen:
     out, ascending. With the tracker points known: distance_score (n,) [-] and distance_offset
     (n,) [mm], how far |O2' - O1'| of each row is from the campaign's median; point_offsets (n, 2)
     [mm], how far the measured O1', O2' lie from where the fit of the other rows puts them.
+
+    With repeated targets (see :func:`screen_outliers`): slips, 0-based indices of the rows that
+    disagree with their own repeats (a servo slip, a tracker glitch) but lie within the geometric
+    test's bound, left out of the fit like ``dropped`` but not refused (ascending, disjoint from it); repeat_deviation (n, 3) [mm, mm, rad], each row's deviation from
+    the median of its other repeats, and repeat_score (n,) [-], its largest ratio to repeat_scale (3,)
+    [mm, mm, rad] (NaN for rows of targets measured fewer than ``REPEAT_MIN_SIZE`` times);
+    repeat_threshold [-], the bound on repeat_score. Without repeats all are empty or None.
     """
 
     residuals: npt.NDArray[np.float64]
@@ -86,12 +96,18 @@ class OutlierScreen:
     distance_score: npt.NDArray[np.float64] | None = None
     distance_offset: npt.NDArray[np.float64] | None = None
     point_offsets: npt.NDArray[np.float64] | None = None
+    slips: tuple[int, ...] = ()
+    repeat_deviation: npt.NDArray[np.float64] | None = None
+    repeat_score: npt.NDArray[np.float64] | None = None
+    repeat_scale: npt.NDArray[np.float64] | None = None
+    repeat_threshold: float | None = None
 
     @property
     def kept(self) -> npt.NDArray[np.bool_]:
-        """(n,) True for the rows the fit uses."""
+        """(n,) True for the rows the fit uses (neither dropped nor slips)."""
         keep = np.ones(self.score.shape[0], dtype=bool)
         keep[list(self.dropped)] = False
+        keep[list(self.slips)] = False
         return keep
 
     def describe_rows(self, targets: npt.NDArray[np.float64], rows: tuple[int, ...] | None = None) -> list[str]:
@@ -114,6 +130,16 @@ class OutlierScreen:
                     f", O1' (m1x_mm, m1y_mm) {self.point_offsets[i, 0]:.3f} mm off, O2' (m2x_mm, m2y_mm) "
                     f"{self.point_offsets[i, 1]:.3f} mm off, |O2' - O1'| {self.distance_offset[i]:+.3f} mm "
                     f"from the campaign's median"
+                )
+            if (
+                self.repeat_score is not None
+                and self.repeat_deviation is not None
+                and np.isfinite(self.repeat_score[i])
+            ):
+                dx, dy, dphi = self.repeat_deviation[i]
+                text += (
+                    f", {np.hypot(dx, dy) * 1e3:.1f} µm and {np.degrees(dphi):+.4f}° from the median of its other "
+                    f"repeats ({self.repeat_score[i]:.1f}× the repeatability)"
                 )
             parts.append(text)
         if len(rows) > MAX_LISTED_ROWS:
@@ -364,14 +390,18 @@ def screen_outliers(
     measured tracker points (m1, m2), (n, 2) each [mm], if known: then a row whose two points are not
     the platform's fixed distance apart (robust scale, never below the tracker noise, same bound) is
     an outlier too, whatever its pose (at phi = 0 a wrong m2x_mm leaves the pose unchanged), and the
-    messages say how far each point is off. Raises :class:`CalibrationError` when the final fit does
+    messages say how far each point is off. A target measured several times is judged as one pose
+    (the median of its rows), and each of its rows against its other repeats (at least
+    ``REPEAT_MIN_SIZE`` rows): see :func:`fourrrr.calibration.repeat_screen.screen_repeated` and ``OutlierScreen.slips``. Raises :class:`CalibrationError` when the final fit does
     not converge, or when so many rows disagree that fewer poses than a fit needs would be left.
     """
     base = nominal if nominal is not None else Geometry.nominal()
     t, a, m = _as_arrays(targets, alpha_cmd, measured)
     check_command_width(a, base)
     check_pose_count(t, "ours", base)
-    return _screen(base, t, a, m, max_iter, points)[0]
+    from fourrrr.calibration.repeat_screen import screen_repeated  # it builds on this module's screen
+
+    return screen_repeated(base, t, a, m, max_iter, points)[0]
 
 
 @single_threaded
@@ -394,10 +424,12 @@ def identify_screened(
     targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
     check_command_width(alpha_cmd, base)
     check_pose_count(targets, method, base)
-    screen, fit = _screen(base, targets, alpha_cmd, measured, MAX_ITER, points)
-    if screen.dropped:
-        if not drop_outliers:
-            raise screen.error(targets)
+    from fourrrr.calibration.repeat_screen import screen_repeated
+
+    screen, fit = screen_repeated(base, targets, alpha_cmd, measured, MAX_ITER, points)
+    if screen.dropped and not drop_outliers:
+        raise screen.error(targets)
+    if screen.dropped or screen.slips:
         keep = screen.kept
         targets, alpha_cmd, measured = targets[keep], alpha_cmd[keep], measured[keep]
     # the screen's last fit is method "ours" on exactly these rows: the same numbers as identify's

@@ -27,7 +27,7 @@ from fourrrr.calibration.identification import (
     stacked_jacobian,
 )
 from fourrrr.errors import CalibrationError, InputError
-from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, plan, row_weights
+from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, plan, repeat_groups, row_weights
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import Geometry
 
@@ -79,7 +79,9 @@ def minimum_poses(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot:
     Each pose gives 3 equations (δx, δy, δφ). With m >= p poses the fit spends on average at most one
     of them per pose, and the outlier test keeps the other 2 m >= 2 p to judge each pose by the rest;
     with fewer, a pose's own residual is mostly fitted away (its leverage nears 1) and a wrong row
-    could not be seen. Every method identifies the same p parameters (the paper's unweighted Je has
+    could not be seen. m counts **distinct** poses (:func:`distinct_poses`): a target measured k
+    times gives the same 3 equations k times, which average the noise but say nothing more about the
+    geometry (the stacked matrix has the same rank), and its repeats cannot test it against the rest. Every method identifies the same p parameters (the paper's unweighted Je has
     the same rank as ours, IDW adds none); ``method`` is one of :data:`COMPENSATION_METHODS` or
     :data:`METHODS`.
     """
@@ -88,12 +90,22 @@ def minimum_poses(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot:
     return identifiable_parameters(targets, robot)
 
 
+def distinct_poses(targets: npt.ArrayLike) -> int:
+    """How many different target poses targets (m, 3) [mm, mm, rad] hold: a target measured several
+    times counts once (exact equality, :func:`fourrrr.measure.repeat_groups`)."""
+    groups = repeat_groups(targets)
+    return int(groups.max()) + 1 if groups.size else 0
+
+
 def check_pose_count(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot: RobotLike = None) -> None:
-    """Raise :class:`CalibrationError` when targets (m, 3) are fewer than :func:`minimum_poses`."""
+    """Raise :class:`CalibrationError` when targets (m, 3) hold fewer distinct poses than
+    :func:`minimum_poses` (repeats of a target count once)."""
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
     desc = robot_of(robot)
-    n, p, need = t.shape[0], identifiable_parameters(t, desc), minimum_poses(t, method, desc)
+    n, p, need = distinct_poses(t), identifiable_parameters(t, desc), minimum_poses(t, method, desc)
     if n < need:
+        rows = t.shape[0]
+        counted = f" ({rows} rows: repeats of a target count once)" if rows != n else ""
         why = (
             "phi varied"
             if p == desc.n_params
@@ -102,7 +114,8 @@ def check_pose_count(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, rob
             else f"rank {p} of this robot's {desc.n_params} parameters"
         )
         raise CalibrationError(
-            f"{n} pose{'s' if n != 1 else ''}, fewer than the {p} identifiable parameters of this plan ({why}): "
-            f"the {method} calibration needs at least {need} poses (3 equations each: on average one for the fit, "
-            f"two to test each pose against the others); measure at least {need} poses"
+            f"{n} {'distinct ' if counted else ''}pose{'s' if n != 1 else ''}{counted}, fewer than the {p} "
+            f"identifiable parameters of this plan ({why}): the {method} calibration needs at least {need} "
+            f"{'distinct ' if counted else ''}poses (3 equations each: on average one for the fit, two to test each "
+            f"pose against the others); measure at least {need} {'different ' if counted else ''}poses"
         )

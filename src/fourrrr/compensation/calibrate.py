@@ -67,7 +67,7 @@ def calibrate(
     if not with_idw:
         return comp, ident
     assert ident.screen is not None
-    if ident.screen.dropped:
+    if not np.all(ident.screen.kept):  # rows dropped as outliers, or slips among a target's repeats
         alpha_cmd, measured = alpha_cmd[ident.screen.kept], measured[ident.screen.kept]
     # The residual is keyed by the pose the calibrated model expects for the commands sent:
     # commanding the model's IK for x then lands at x + residual(x).

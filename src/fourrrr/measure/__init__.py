@@ -50,6 +50,15 @@ from fourrrr.measure.plans import (
     test_points,
     varied_phi_plan,
 )
+from fourrrr.measure.repeats import (
+    MAD_TO_SIGMA,
+    Repeatability,
+    loo_median_deviation,
+    median_variance,
+    repeat_groups,
+    repeat_outliers,
+    repeatability,
+)
 from fourrrr.measure.tracker import (
     TRACKER_OFFSET_MM,
     TRACKER_SIGMA_X_MM,
@@ -59,6 +68,7 @@ from fourrrr.measure.tracker import (
 )
 
 __all__ = [
+    "MAD_TO_SIGMA",
     "ANGLE_SCALE_MM",
     "CALIBRATION_PLAN",
     "CSVFormatError",
@@ -74,6 +84,7 @@ __all__ = [
     "PLANS",
     "POINT_COLUMNS",
     "RANK_RTOL_WEIGHTED",
+    "Repeatability",
     "RobotCell",
     "SimulatedCell",
     "TARGET_COLUMNS",
@@ -87,7 +98,9 @@ __all__ = [
     "dense_grid",
     "design_blocks",
     "grid_plan",
+    "loo_median_deviation",
     "measurement_columns",
+    "median_variance",
     "observability_o1",
     "optimal_plan",
     "optional_attribute",
@@ -97,6 +110,9 @@ __all__ = [
     "read_commands_csv",
     "read_csv",
     "read_targets_csv",
+    "repeat_groups",
+    "repeat_outliers",
+    "repeatability",
     "restores_failed_move",
     "simulated_cell",
     "row_weights",

@@ -14,6 +14,7 @@ import numpy.typing as npt
 from tqdm import tqdm
 
 from fourrrr.errors import InputError
+from fourrrr.measure.repeats import IntArray, Repeatability, repeat_groups, repeatability
 from fourrrr.measure.tracker import LaserTracker, pose_from_points
 from fourrrr.model.description import MIN_CHAINS
 from fourrrr.model.geometry import Geometry
@@ -94,6 +95,17 @@ class Measurements:
             None if self.true_poses is None else self.true_poses[idx],
         )
 
+    def repeat_groups(self) -> IntArray:
+        """Group index of every row, shape (m,): rows of exactly equal targets (a target measured
+        several times) share one, numbered 0, 1, ... by first row (:func:`fourrrr.measure.repeats.repeat_groups`)."""
+        return repeat_groups(self.targets)
+
+    def repeatability(self) -> Repeatability | None:
+        """The within-target scatter of the measured pose (robot repeatability plus tracker noise),
+        pooled over the targets measured at least twice; None when none is
+        (:func:`fourrrr.measure.repeats.repeatability`)."""
+        return repeatability(self.errors, self.repeat_groups())
+
     def summary(self) -> dict[str, float]:
         """Error figures: ``n``, ``dx_min_mm``, ``dx_max_mm``, ``dy_min_mm``, ``dy_max_mm``, ``max_abs_dphi_deg``."""
         e = self.errors
@@ -107,13 +119,15 @@ class Measurements:
         }
 
     def summary_line(self) -> str:
-        """One line: pose count, δx/δy ranges [mm], max |δφ| [deg]."""
+        """One line: pose count, δx/δy ranges [mm], max |δφ| [deg], and the repeatability when a
+        target is measured more than once (:meth:`Repeatability.text`)."""
         s = self.summary()
+        rep = self.repeatability()
         return (
             f"{s['n']} poses: dx {s['dx_min_mm']:+.4f} .. {s['dx_max_mm']:+.4f} mm "
             f"(range {s['dx_max_mm'] - s['dx_min_mm']:.4f}), dy {s['dy_min_mm']:+.4f} .. "
             f"{s['dy_max_mm']:+.4f} mm (range {s['dy_max_mm'] - s['dy_min_mm']:.4f}), "
-            f"max |dphi| {s['max_abs_dphi_deg']:.4f} deg"
+            f"max |dphi| {s['max_abs_dphi_deg']:.4f} deg" + ("" if rep is None else f"; {rep.text()}")
         )
 
 

@@ -10,6 +10,10 @@ line and the column at fault. Lengths are written with ``repr`` (shortest round-
 are written in degrees as the shortest text that converts back to the same radian float, and
 degrees are converted to radians with correct rounding (exact decimal arithmetic), so
 ``read_csv(write_csv(m))`` reproduces every array bit for bit.
+
+A measurement file may measure a target several times (one row per repeat, each with its own
+readings: :meth:`Measurements.repeatability`); a row equal to another in every column is a copy and
+refused. Targets and commands files refuse a repeated target.
 """
 
 from __future__ import annotations
@@ -102,22 +106,37 @@ def _check_values(columns: Sequence[str], values: FloatArray, what: str) -> None
 
 
 def _check_duplicates(
-    targets: FloatArray, *, path=None, lines: Sequence[int] | None = None, writing: bool = False
+    table: FloatArray, columns: Sequence[str], *, path=None, lines: Sequence[int] | None = None, writing: bool = False
 ) -> None:
-    seen: dict[tuple[float, float, float], int] = {}
-    for i, row in enumerate(targets):
-        key = (float(row[0]) + 0.0, float(row[1]) + 0.0, float(row[2]) + 0.0)  # +0.0: -0.0 == 0.0
-        if key in seen:
+    """Refuse a repeated row. A measurement table (with the tracker points) may measure a target
+    several times, each row with its own readings; only a row equal to another in *every* column is
+    refused, a copy (a repeated move never reads bit-identical tracker points). A targets or
+    commands table, which has no measured values, refuses a repeated target."""
+    measured = tuple(columns[-len(POINT_COLUMNS) :]) == POINT_COLUMNS
+    keys = table if measured else table[:, :3]
+    seen: dict[tuple[float, ...], int] = {}
+    for i, row in enumerate(keys):
+        key = tuple(float(v) + 0.0 for v in row)  # +0.0: -0.0 == 0.0
+        if key not in seen:
+            seen[key] = i
+            continue
+        j = seen[key]
+        where = "" if lines is None else f" (line {lines[j]})"
+        if measured:
+            msg = (
+                f"duplicates row {j + 1}{where} in every column, measured points included: a copy of that row, "
+                f"not a repeated measurement (a repeat never reads bit-identical tracker points); delete one"
+            )
+            column = None
+        else:
             msg = (
                 f"target pose (x, y, phi) = ({float(row[0])!r} mm, {float(row[1])!r} mm, "
-                f"{math.degrees(row[2])!r} deg) duplicates row {seen[key] + 1}"
+                f"{math.degrees(row[2])!r} deg) duplicates row {j + 1}{where}"
             )
-            if writing:
-                raise InputError(f"row {i + 1}: {msg}; nothing written")
-            raise CSVFormatError(
-                msg, path=path, row=i + 1, line=None if lines is None else lines[i], column="x_mm,y_mm,phi_deg"
-            )
-        seen[key] = i
+            column = "x_mm,y_mm,phi_deg"
+        if writing:
+            raise InputError(f"row {i + 1}: {msg}; nothing written")
+        raise CSVFormatError(msg, path=path, row=i + 1, line=None if lines is None else lines[i], column=column)
 
 
 def _format_table(columns: Sequence[str], values: FloatArray) -> str:
@@ -132,7 +151,7 @@ def _format_table(columns: Sequence[str], values: FloatArray) -> str:
 
 def _write_table(path, columns: Sequence[str], values: FloatArray, what: str) -> None:
     _check_values(columns, values, what)
-    _check_duplicates(values[:, :3], writing=True)
+    _check_duplicates(values, columns, writing=True)
     atomic_write_text(path, _format_table(columns, values))
 
 
@@ -228,7 +247,7 @@ def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int, 
     if len(rows) < min_rows:
         raise CSVFormatError(f"{len(rows)} data rows, need at least {min_rows}", path=path)
     table = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))
-    _check_duplicates(table[:, :3], path=path, lines=lines)
+    _check_duplicates(table, columns, path=path, lines=lines)
     _check_rows(table, columns, path, lines, robot)
     return table
 
