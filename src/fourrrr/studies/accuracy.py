@@ -1,0 +1,391 @@
+"""Accuracy against the floor: every fitted method, the fit floor and the oracle, scored alike.
+
+For each robot of a preset, noise seed and plan (or Halton budget, :func:`story.budget_plan`) the
+study runs the campaign as :func:`story.run_story` does, fits every method of the registry
+(:func:`story.fit_all`, default hyper-parameters), the fit floor (the robot's true model class
+fitted to the same measurements, :func:`evaluation.floor.fit_floor`) and the oracle (true geometry
+and transmission, :func:`evaluation.floor.oracle_compensator`), and scores each
+(:func:`evaluation.floor.score`) on the held-out points P1..P8 (``repeats`` moves each, paired
+noise) and on the dense grid (the calibration square at 10 mm), with the bias part of each (the
+same commands on the noise-free robot). Where a compensator predicts a sigma, its coverage of the
+true dense-grid error is recorded. ``docs/accuracy.md`` describes the method.
+
+    python -m fourrrr.studies.accuracy --robots 10 --plan paper48 --out runs/accuracy
+    python -m fourrrr.studies.accuracy --robots 5 --budgets 48 100 200 400 1600 --out runs/curve
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+import tyro
+
+from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
+from fourrrr.errors import InputError
+
+FLOOR, ORACLE = "floor", "oracle"  # the study's two yardsticks, after the registry's methods
+LABELS = {FLOOR: "floor (true model class, fitted)", ORACLE: "oracle (true geometry + transmission)"}
+SIGMA_METHODS = ("predict_sigma", "predict_std")  # a compensator's predictive sigma, first found is used
+RESULT_VERSION = 1
+
+
+def _plain(x: Any) -> Any:
+    """JSON-ready: arrays to nested lists, NaN to None (strict JSON)."""
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _plain(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def _sigma(comp: Any, targets: npt.NDArray[np.float64]) -> tuple[str, npt.NDArray[np.float64]] | None:
+    for name in SIGMA_METHODS:
+        f = getattr(comp, name, None)
+        if callable(f):
+            return name, np.asarray(f(targets), dtype=np.float64).reshape(-1, 3)
+    return None
+
+
+def _domain_weight(comp: Any, targets: npt.NDArray[np.float64]) -> npt.NDArray[np.float64] | None:
+    domain = getattr(comp, "domain", None)
+    weight = getattr(domain, "weight", None)
+    return None if not callable(weight) else np.asarray(weight(targets), dtype=np.float64)
+
+
+def method_record(comp: Any, held, dense) -> dict:
+    """The figures of one compensator: RMS |δxy| [µm] and the raw errors [mm, mm, rad]."""
+    from fourrrr.evaluation.floor import coverage
+
+    rec: dict[str, Any] = {
+        "held_single_um": held.rms_um("single"),
+        "held_repeats_um": held.rms_um("repeats"),
+        "held_bias_um": held.rms_um("bias"),
+        "dense_um": dense.rms_um("single"),
+        "dense_bias_um": dense.rms_um("bias"),
+        "held_failed": held.n_failed,
+        "dense_failed": dense.n_failed,
+        "held_errors": held.errors,
+        "held_bias": held.bias,
+        "dense_errors": dense.errors[0],
+        "dense_bias": dense.bias,
+    }
+    cv = getattr(comp, "meta", {}).get("training", {}).get("cross_validation")
+    if cv and "chosen" in cv:  # what the learned model's cross-validation chose, for the record
+        rec["cv_chosen"] = cv["chosen"]
+    sig = _sigma(comp, dense.targets)
+    if sig is not None:
+        weight = _domain_weight(comp, dense.targets)
+        rec["sigma_source"] = sig[0]
+        rec["dense_sigma"] = sig[1]
+        rec["coverage"] = coverage(dense.errors[0], sig[1])
+        if weight is not None:
+            rec["dense_domain_weight"] = weight
+            inside = weight >= 1.0
+            rec["coverage_inside"] = coverage(dense.errors[0][inside], sig[1][inside])
+    return rec
+
+
+def run_case(
+    robot_seed: int,
+    noise_seed: int,
+    setting: str | int,
+    *,
+    desc,
+    preset: str,
+    backend: str,
+    repeats: int,
+    training: dict[str, Any],
+) -> dict:
+    """One robot, noise seed and plan (a name) or Halton budget (an int): every method scored."""
+    from fourrrr.calibration import GEOMETRIC_METHOD
+    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.evaluation.floor import dense_targets, fit_floor, noise_free_copy, oracle_compensator, score
+    from fourrrr.measure import LaserTracker, run_campaign, test_points
+    from fourrrr.measure import plan as named_plan
+    from fourrrr.rl.evaluation import target_only_floor
+    from fourrrr.robots.presets import make_robot
+    from fourrrr.studies import story
+
+    t0 = time.perf_counter()
+    sim = make_robot(preset, backend=backend, seed=noise_seed, robot_seed=robot_seed, robot=desc)
+    targets = story.budget_plan(setting, noise_seed, desc) if isinstance(setting, int) else named_plan(setting, desc)
+    m = run_campaign(sim, LaserTracker(seed=[noise_seed, 1]), targets, progress=False)
+    cfg = {**training, "seed": noise_seed, "progress": False}
+    comps: dict[str, Any] = dict(
+        story.fit_all(m, TrainConfig(variant="structured", **cfg), TrainConfig(variant="pose", **cfg), robot=desc)
+    )
+    geometric = getattr(comps.get(GEOMETRIC_METHOD), "geometry", None)
+    if geometric is None:
+        raise InputError(f"the registry fitted no {GEOMETRIC_METHOD!r} method: the floor has no start")
+    comps[FLOOR] = fit_floor(geometric, m.alpha_cmd, m.measured_poses, sim.nongeometric)
+    comps[ORACLE] = oracle_compensator(sim)
+    t_fit = time.perf_counter() - t0
+    quiet = noise_free_copy(sim)
+    held_pts, grid = test_points(desc), dense_targets(desc)
+    methods = {}
+    for k, comp in comps.items():
+        held = score(sim, comp, held_pts, noise_seed, repeats, noise_free=quiet)
+        dense = score(sim, comp, grid, noise_seed, 1, noise_free=quiet)
+        methods[k] = method_record(comp, held, dense)
+    oracle_held = np.asarray(methods[ORACLE]["held_errors"])
+    point = np.tile(np.arange(len(held_pts)), repeats)
+    reid = comps[FLOOR].reidentification
+    return {
+        "robot_seed": robot_seed,
+        "noise_seed": noise_seed,
+        "setting": setting,
+        "n_poses": len(targets),
+        "methods": methods,
+        "oracle_target_only_um": target_only_floor(oracle_held.reshape(-1, 3), point)["pos_rms_um"]
+        if repeats > 1
+        else math.nan,
+        "floor_fit": {
+            "iterations": reid.iterations,
+            "fit_rms": reid.fit_rms,
+            "stop": getattr(reid, "stop", ""),
+            "coef": reid.coef,
+        },
+        "fit_s": t_fit,
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def accuracy_study(
+    robots: Iterable[int] = range(10),
+    noise_seeds: Sequence[int] = (0,),
+    plans: Sequence[str] = ("paper48",),
+    budgets: Sequence[int] | None = None,
+    repeats: int = 10,
+    *,
+    robot=None,
+    preset: str = "paper",
+    backend: str = "pymunk",
+    training: dict[str, Any] | None = None,
+    out_json: str | Path | None = None,
+    progress: bool = True,
+) -> dict:
+    """The study (module doc): one case per (robot seed, noise seed, plan or budget).
+
+    budgets: Halton budgets [poses] (48: the paper's grid) instead of ``plans`` (the learning curve).
+    training: hyper-parameters of the learned methods (default: ``Hyperparameters()``). out_json:
+    written atomically after every case. Returns ``{"config", "labels", "runs": [case dicts]}``
+    (arrays as numpy); :func:`format_table` summarises it.
+    """
+    from tqdm import tqdm
+
+    from fourrrr.compensation import METHODS
+    from fourrrr.model.description import load_robot
+
+    desc = load_robot(robot)
+    if repeats < 1:
+        raise InputError(f"repeats must be >= 1, got {repeats}")
+    settings: list[str | int] = [int(b) for b in budgets] if budgets is not None else [str(p) for p in plans]
+    if not settings:
+        raise InputError("give at least one plan or budget")
+    train = asdict(Hyperparameters()) if training is None else {**asdict(Hyperparameters()), **training}
+    cases = [(r, s, p) for p in settings for r in robots for s in noise_seeds]
+    result: dict[str, Any] = {
+        "version": RESULT_VERSION,
+        "config": {
+            "robot": desc.name,
+            "preset": preset,
+            "backend": backend,
+            "robots": sorted({r for r, _, _ in cases}),
+            "noise_seeds": list(noise_seeds),
+            "mode": "budgets" if budgets is not None else "plans",
+            "settings": settings,
+            "repeats": repeats,
+            "training": train,
+        },
+        "labels": {**{k: m.label for k, m in METHODS.items()}, **LABELS},
+        "runs": [],
+    }
+    t0 = time.perf_counter()
+    for r, s, p in tqdm(cases, desc="accuracy", unit="case", file=sys.stderr, disable=not progress):
+        result["runs"].append(
+            run_case(r, s, p, desc=desc, preset=preset, backend=backend, repeats=repeats, training=train)
+        )
+        result["wall_s"] = time.perf_counter() - t0
+        if out_json is not None:
+            write_result(result, out_json)
+    return result
+
+
+def write_result(result: dict, path: str | Path) -> Path:
+    """The result as strict JSON (NaN as null), written atomically."""
+    from fourrrr.io.files import atomic_write_text
+
+    return atomic_write_text(path, json.dumps(_plain(result), indent=None, separators=(",", ":")), "accuracy result")
+
+
+def read_result(path: str | Path) -> dict:
+    """A result written by :func:`write_result` (nulls back to NaN in the summary figures)."""
+    return json.loads(Path(path).read_text(encoding="utf-8"))
+
+
+# --- summary ------------------------------------------------------------------------------------
+
+SUMMARY_KEYS = ("held_single_um", "held_repeats_um", "held_bias_um", "dense_um", "dense_bias_um")
+
+
+def _num(v: Any) -> float:
+    return math.nan if v is None else float(v)
+
+
+def summarise(result: dict) -> dict:
+    """Per setting and method, over the runs (robots × noise seeds): mean and std of each RMS
+    [µm], of dense / held-out (single pass) and of the ratios to the floor (held-out over the
+    repeated moves, dense), plus the oracle's target-only floor. ``{setting: {method: {key: (mean, std)}}}``."""
+    out: dict[str, dict] = {}
+    for setting in result["config"]["settings"]:
+        runs = [r for r in result["runs"] if r["setting"] == setting]
+        if not runs:
+            continue
+        per: dict[str, dict[str, list[float]]] = {}
+        for run in runs:
+            fl = run["methods"][FLOOR]
+            for k, rec in run["methods"].items():
+                d = per.setdefault(k, {})
+                vals = {key: _num(rec[key]) for key in SUMMARY_KEYS}
+                vals["dense_over_held"] = vals["dense_um"] / vals["held_single_um"]
+                vals["held_over_floor"] = vals["held_repeats_um"] / _num(fl["held_repeats_um"])
+                vals["dense_over_floor"] = vals["dense_um"] / _num(fl["dense_um"])
+                vals["failed"] = float(rec["held_failed"] + rec["dense_failed"])
+                for key, v in vals.items():
+                    d.setdefault(key, []).append(v)
+        stats = {k: {key: _mean_std(v) for key, v in d.items()} for k, d in per.items()}
+        stats["_target_only"] = {"um": _mean_std([_num(r["oracle_target_only_um"]) for r in runs])}
+        stats["_n"] = {"runs": (float(len(runs)), 0.0)}
+        out[str(setting)] = stats
+    return out
+
+
+def _mean_std(v: list[float]) -> tuple[float, float]:
+    a = np.asarray(v, dtype=np.float64)
+    a = a[np.isfinite(a)]
+    return (float(np.mean(a)), float(np.std(a))) if a.size else (math.nan, math.nan)
+
+
+def _pm(ms: tuple[float, float], digits: int = 1) -> str:
+    m, s = ms
+    return "—" if not math.isfinite(m) else f"{m:.{digits}f} ± {s:.{digits}f}"
+
+
+def format_table(result: dict) -> str:
+    """Markdown tables, one per plan or budget: rows the methods, the floor and the oracle; mean ± std over runs."""
+    labels, summary = result["labels"], summarise(result)
+    reps = result["config"]["repeats"]
+    blocks = []
+    for setting, stats in summary.items():
+        n = int(stats["_n"]["runs"][0])
+        title = f"{setting} poses (Halton; 48: the paper's grid)" if setting.isdigit() else f"plan {setting}"
+        lines = [
+            f"**{title}**, {result['config']['preset']} preset, {n} runs (robots × noise seeds), "
+            f"RMS |δ(x, y)| [µm], true errors, mean ± std:",
+            "",
+            f"| method | held-out 1 pass | held-out {reps} moves | held-out bias | dense | dense bias "
+            "| dense / held-out | ÷ floor held-out | ÷ floor dense | not commanded |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        for k, st in stats.items():
+            if k.startswith("_"):
+                continue
+            cells = [_pm(st[key]) for key in SUMMARY_KEYS]
+            cells += [_pm(st[key], 2) for key in ("dense_over_held", "held_over_floor", "dense_over_floor")]
+            cells.append(f"{st['failed'][0] * n:.0f}")
+            lines.append(f"| {labels.get(k, k)} | " + " | ".join(cells) + " |")
+        lines.append(
+            f"\nOracle's target-only floor (scatter of its {reps} moves about each point's mean): "
+            f"{_pm(stats['_target_only']['um'])} µm."
+        )
+        blocks.append("\n".join(lines))
+    wall = result.get("wall_s")
+    tail = f"\n\n(wall time {wall:.0f} s)" if isinstance(wall, (int, float)) else ""
+    return "\n\n".join(blocks) + tail
+
+
+# --- command line -------------------------------------------------------------------------------
+
+
+@dataclass
+class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay of the learned methods
+    robots: int = 10
+    """robots robot_seed = first_robot .. first_robot + robots - 1 of the preset's kind"""
+    first_robot: int = 0
+    """the first robot seed"""
+    noise_seeds: tuple[int, ...] = (0,)
+    """servo-, tracker- and initialisation-noise seeds; every robot is run with each"""
+    plan: tuple[Literal["paper48", "varied-phi", "optimal48"], ...] = ("paper48",)
+    """named calibration plans (ignored with --budgets)"""
+    budgets: tuple[int, ...] | None = None
+    """Halton budgets [poses] instead of --plan (48: the paper's grid): the learning curve"""
+    repeats: int = 10
+    """moves per held-out point (paired noise streams)"""
+    robot: str | None = None
+    """robot description: a shipped name or a .toml file; default the paper's 4RRR"""
+    preset: Literal["paper", "nominal"] = "paper"
+    """robot preset to simulate"""
+    backend: Literal["pymunk", "analytic"] = "pymunk"
+    """pymunk rigid-body simulation or the analytic compliant equilibrium"""
+    out: str = "accuracy"
+    """output folder: accuracy.json, accuracy.md and the figures (PNG, data JSON beside each)"""
+    progress: bool = True
+    """show a progress bar on stderr"""
+
+
+def main(args: Args) -> int:
+    from fourrrr.io.files import atomic_write_text, check_output_folder
+    from fourrrr.studies import accuracy_figures
+
+    for name in ("robots", "first_robot", "repeats"):
+        if getattr(args, name) < (1 if name != "first_robot" else 0):
+            raise InputError(f"--{name.replace('_', '-')} is {getattr(args, name)}, too small")
+    out = check_output_folder(args.out, "accuracy study folder")
+    a = asdict(args)
+    result = accuracy_study(
+        range(args.first_robot, args.first_robot + args.robots),
+        args.noise_seeds,
+        args.plan,
+        args.budgets,
+        args.repeats,
+        robot=args.robot,
+        preset=args.preset,
+        backend=args.backend,
+        training={k: a[k] for k in HYPERPARAMETERS},
+        out_json=out / "accuracy.json",
+        progress=args.progress,
+    )
+    table = format_table(result)
+    atomic_write_text(out / "accuracy.md", table + "\n", "accuracy table")
+    written = accuracy_figures.write_figures(result, out)
+    print(table)
+    print("wrote " + ", ".join(str(p) for p in [out / "accuracy.json", out / "accuracy.md", *written]))
+    return 0
+
+
+def cli(argv: list[str] | None = None, prog: str = "python -m fourrrr.studies.accuracy") -> int:
+    """Parse ``argv`` into :class:`Args` and run :func:`main`; bad input is one line and exit code 2."""
+    from fourrrr.console import run_reporting_errors
+
+    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog))
+
+
+if __name__ == "__main__":
+    sys.exit(cli())
