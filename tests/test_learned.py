@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,6 @@ import fourrrr.compensation as compensation  # noqa: E402
 from fourrrr.compensation import calibrate  # noqa: E402
 from fourrrr.compensation import residual_mlp as learned  # noqa: E402
 from fourrrr.compensation.registry import BEFORE, LEARNED_METHODS, REFERENCE, FitContext, fit_methods  # noqa: E402
-from fourrrr.io.shipped import shipped_model  # noqa: E402
 from fourrrr.measure import TEST_POINTS, LaserTracker, plan, run_campaign, test_points  # noqa: E402
 from fourrrr.model.description import paper_robot, shipped_robot  # noqa: E402
 from fourrrr.model.geometry import Geometry, random_errors  # noqa: E402
@@ -127,28 +127,34 @@ def test_pose_variant_trains_and_predicts(planted):
     assert comp.command(TEST_POINTS).shape == (8, 4)
 
 
-def test_outside_training_box_falls_back_to_geometric_model(planted, tmp_path):
-    """Beyond the training poses' box (plus the ramp) the command is the calibrated geometric
-    model's; inside, the learned model's; across the ramp it moves continuously."""
+def test_away_from_the_data_falls_back_to_geometric_idw(planted, tmp_path):
+    """Farther than the margin plus the ramp from the training targets' convex hull, the command is
+    the fallback's (the geometric calibration + IDW of the same poses); inside it, the learned
+    model's; across the ramp it moves continuously. Margin and ramp are the plan's largest
+    nearest-neighbour spacing (20 mm on the paper's grid)."""
     robot, m, geo, comp = planted
     dom = comp.domain
-    np.testing.assert_allclose(dom.lo[:2], m.measured_poses[:, :2].min(axis=0) - learned.DOMAIN_PAD_MM)
-    corners = np.array([[80.0, 80.0, 0.0], [-80.0, 75.0, 0.0], [0.0, -80.0, 0.0]])
-    np.testing.assert_array_equal(comp.command(corners), geo.command(corners))
+    assert isinstance(dom, learned.Support) and dom.fallback.kind == "geometric+idw"
+    assert dom.ramp_mm == pytest.approx(20.0, abs=1e-9) and dom.radius_mm == dom.ramp_mm
+    np.testing.assert_array_equal(dom.distance(plan("paper48") * [0.999, 0.999, 1.0]), 0.0)
+    corners = np.array([[100.0, 100.0, 0.0], [-100.0, 105.0, 0.0], [0.0, -105.0, 0.0]])
+    assert np.all(dom.distance(corners) >= dom.radius_mm + dom.ramp_mm)
+    np.testing.assert_array_equal(comp.command(corners), dom.fallback.command(corners))
     inside = TEST_POINTS
     np.testing.assert_array_equal(dom.weight(inside), 1.0)
     np.testing.assert_array_equal(comp.command(inside), comp.base.command(comp.predistort(inside)))
-    # along a ray out of the box the command changes by no more than its two ends differ
-    xs = np.linspace(dom.hi[0] - 1.0, dom.hi[0] + dom.ramp_mm + 1.0, 200)
+    # along a ray out of the plan the weight falls monotonically from 1 to 0, the command without a jump
+    xs = np.linspace(60.0, 60.0 + dom.radius_mm + dom.ramp_mm + 1.0, 800)
     ray = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
     w = dom.weight(ray)
     assert w[0] == 1.0 and w[-1] == 0.0 and np.all(np.diff(w) <= 0)
     steps = np.abs(np.diff(comp.command(ray), axis=0)).max()
-    assert steps < 1e-3  # rad per 0.06 mm step: no jump at either end of the ramp
+    assert steps < 1e-3  # rad per 0.1 mm step: no jump at either end of the ramp
     # the fallback survives a save/load
     comp.save(tmp_path / "m.json")
     back = compensation.load(tmp_path / "m.json")
     np.testing.assert_array_equal(back.command(corners), comp.command(corners))
+    np.testing.assert_array_equal(back.predict_sigma(inside), comp.predict_sigma(inside))
 
 
 def test_weights_do_not_depend_on_blas_threads(planted):
@@ -211,10 +217,16 @@ def test_another_robot_s_mlp_saves_loads_and_refuses_other_robots(other_robot, t
         compensation.load(tmp_path / "m.json", robot=paper_robot())
 
 
-def test_the_shipped_model_is_an_old_format_file_of_the_paper_robot():
-    """The shipped residual model predates robot files (format 2, geometry version 1): read as the paper's."""
-    path = shipped_model("residual_mlp.json")
+FORMAT2_MODEL = Path(__file__).parent / "data" / "format2" / "residual_mlp.json"
+
+
+def test_a_model_file_of_before_robot_files_reads_as_the_paper_robot():
+    """A residual model from before robot files (format 2, geometry version 1, a box domain; the
+    shipped model until the cross-validated one, kept in tests/data): read as the paper's, and it
+    still commands (its box domain and geometric fallback)."""
+    path = FORMAT2_MODEL
     assert compensation.read_model_envelope(path).robot is None
+    assert isinstance(compensation.load(path).domain, learned.Domain)
     comp = compensation.load(path, robot="paper-4rrr")
     assert comp.geometry.robot == paper_robot() and comp.command(TEST_POINTS).shape == (8, 4)
     with pytest.raises(compensation.ModelFileError, match="not '3rrr-120'"):

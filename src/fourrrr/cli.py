@@ -5,10 +5,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from collections.abc import Callable
 
 from fourrrr.console import SEED, OneLineParser, counting_int, run_reporting_errors, user_errors
+from fourrrr.errors import InputError
 from fourrrr.measure.plans import PLANS
 from fourrrr.robots.presets import PRESETS
 
@@ -227,6 +229,12 @@ def _add_compensate(sub) -> None:
     p.add_argument("--model", required=True, help="compensator file (from calibrate or training)")
     p.add_argument("--targets", required=True, help="targets CSV: x_mm,y_mm,phi_deg")
     p.add_argument("-o", "--out", required=True, help="commands CSV to write")
+    p.add_argument(
+        "--sigma",
+        metavar="CSV",
+        help="also write the predictive σ of the true pose error per target (learned models): "
+        "x_mm,y_mm,phi_deg,sigma_x_mm,sigma_y_mm,sigma_phi_deg,learned_weight",
+    )
     _add_robot_file_arg(p, "refuse a model calibrated for another robot than this one")
 
     def run(args: argparse.Namespace) -> int:
@@ -237,7 +245,15 @@ def _add_compensate(sub) -> None:
 
         inputs = [args.targets, *model_files(args.model), *([args.robot] if args.robot else [])]
         check_output(args.out, "commands CSV", inputs=inputs)
+        if args.sigma is not None:
+            if os.path.abspath(args.sigma) == os.path.abspath(args.out):
+                raise InputError(f"--sigma {args.sigma!r} is the commands CSV --out; give it its own file")
+            check_output(args.sigma, "sigma CSV", inputs=inputs)
         comp = load(args.model, robot=None if args.robot is None else _description(args))
+        if args.sigma is not None and not hasattr(comp, "predict_sigma"):
+            raise InputError(
+                f"--sigma: a {comp.kind} model carries no predictive uncertainty (a residual-mlp model does); nothing written"
+            )
         targets = read_targets_csv(args.targets, robot=recorded_robot(args.model))
         try:
             alpha = comp.command(targets)
@@ -251,11 +267,31 @@ def _add_compensate(sub) -> None:
                 chain=exc.chain,
                 index=exc.index,
             ) from None
+        sigma_text = None if args.sigma is None else _sigma_csv(comp, targets)
         write_commands_csv(args.out, targets, alpha)
         print(f"wrote {targets.shape[0]} commands ({comp.kind}) to {args.out}")
+        if sigma_text is not None:
+            from fourrrr.io.files import atomic_write_text
+
+            atomic_write_text(args.sigma, sigma_text)
+            print(f"wrote the predictive σ of {targets.shape[0]} targets to {args.sigma}")
         return 0
 
     p.set_defaults(handler=run)
+
+
+def _sigma_csv(comp, targets) -> str:
+    """The ``compensate --sigma`` table: per target its σ per DOF and the learned model's weight."""
+    import numpy as np
+
+    sigma = comp.predict_sigma(targets)
+    w = np.ones(len(targets)) if comp.domain is None else comp.domain.weight(targets)
+    lines = ["x_mm,y_mm,phi_deg,sigma_x_mm,sigma_y_mm,sigma_phi_deg,learned_weight"]
+    for t, s, wi in zip(targets, sigma, w, strict=True):
+        lines.append(
+            f"{t[0]!r},{t[1]!r},{math.degrees(t[2])!r},{s[0]:.6e},{s[1]:.6e},{math.degrees(s[2]):.6e},{wi:.6f}"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def _add_evaluate(sub) -> None:

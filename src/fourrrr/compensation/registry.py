@@ -264,7 +264,16 @@ def _mlp(variant: str) -> Fit:
         if cfg is None:
             return None
         m = ctx.measurements
-        return train(ctx.calibrate(GEOMETRIC_METHOD)[1].geometry, m.alpha_cmd, m.measured_poses, cfg).compensator
+        rep = m.repeatability() if hasattr(m, "repeatability") else None
+        return train(
+            ctx.calibrate(GEOMETRIC_METHOD)[1].geometry,
+            m.alpha_cmd,
+            m.measured_poses,
+            cfg,
+            targets=m.targets,
+            fallback=ctx.calibrate(DEFAULT_CALIBRATION)[0],
+            repeatability=None if rep is None else rep.sigma_mm_mm_rad,
+        ).compensator
 
     return fit
 

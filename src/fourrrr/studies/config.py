@@ -29,6 +29,7 @@ class StudyConfig:
     harmonics: int = HP.harmonics
     lr: float = HP.lr
     weight_decay: float = HP.weight_decay
+    select: bool = HP.select
     map_grid: int = 33
     map_half_width_mm: float | None = None  # None: the robot's study square (the paper's: 80 mm)
     curve_budgets: tuple[int, ...] = (24, 48, 100, 200)
@@ -70,7 +71,9 @@ class StudyConfig:
         return load_robot(self.robot).workspace.half_width_mm
 
     def training(self) -> dict:
-        return {k: getattr(self, k) for k in ("epochs", "ensemble", "hidden", "harmonics", "lr", "weight_decay")}
+        return {
+            k: getattr(self, k) for k in ("epochs", "ensemble", "hidden", "harmonics", "lr", "weight_decay", "select")
+        }
 
     def to_dict(self) -> dict:
         d = asdict(self)

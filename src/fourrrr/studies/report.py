@@ -100,7 +100,9 @@ def _repro(study: dict, robot_seed, seed: int) -> str:
     from fourrrr.compensation.residual_mlp import DEFAULTS, HYPERPARAMETERS
 
     for k, d in ((k, getattr(DEFAULTS, k)) for k in HYPERPARAMETERS):
-        if cfg[k] != d:
+        if isinstance(d, bool) and cfg.get(k, d) != d:
+            args += [f"--{'' if cfg[k] else 'no-'}{k.replace('_', '-')}"]
+        elif not isinstance(d, bool) and cfg[k] != d:
             args += [f"--{k.replace('_', '-')}", f"{cfg[k]:g}"]
     return "python training/train_residual.py " + " ".join(args + ["--out", "/tmp/model.json"])
 
@@ -153,7 +155,12 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     )
     add(
         f"- Training: {cfg['epochs']} epochs, ensemble {cfg['ensemble']}, {cfg['hidden']} hidden units, "
-        f"{cfg['harmonics']} harmonics{' (**quick mode**: tiny budgets, numbers not representative)' if cfg['quick'] else ''}."
+        + (
+            "Fourier size, MLP and weight decay chosen per robot by cross-validation"
+            if cfg.get("select", False)
+            else f"{cfg['harmonics']} harmonics"
+        )
+        + f"{' (**quick mode**: tiny budgets, numbers not representative)' if cfg['quick'] else ''}."
     )
     add(
         f"- Wall time of this run: **{tim['wall_s']:.0f} s** on {tim['workers']} worker process(es) "

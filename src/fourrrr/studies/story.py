@@ -169,6 +169,7 @@ def run_story(
     harmonics: int = HP.harmonics,
     lr: float = HP.lr,
     weight_decay: float = HP.weight_decay,
+    select: bool = HP.select,
     progress: bool = True,
     quiet: bool = False,
 ) -> StoryResult:
@@ -215,6 +216,7 @@ def run_story(
         harmonics=harmonics,
         lr=lr,
         weight_decay=weight_decay,
+        select=select,
         seed=seed,
         progress=progress,
     )
@@ -222,13 +224,16 @@ def run_story(
         m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), progress, robot=desc
     )
     timings["calibrate_train_s"] = time.perf_counter() - t1
+    for k in LEARNED_METHODS.values():
+        if k in comps:
+            _log(f"{METHODS[k].table_label}: {training_line(cast('LearnedCompensator', comps[k]))}", quiet)
 
     # the learned methods are fitted as LearnedCompensator
     chosen = cast("LearnedCompensator", comps[LEARNED_METHODS["structured" if variant == "structured" else "pose"]])
     model_path = None
     if out:
         model_path = Path(out)
-        chosen.meta["uncertainty"] = {"test_points_std_mm_mm_rad": chosen.predict_std(points).tolist()}
+        chosen.meta["uncertainty"] = {"test_points_sigma_mm_mm_rad": chosen.predict_sigma(points).tolist()}
         chosen.meta["source"] = (
             {"measurements_csv": str(measurements)}
             if measurements is not None
@@ -244,7 +249,7 @@ def run_story(
         weights = chosen.save(model_path)
         _log(f"saved {model_path} (+ {Path(weights).name})", quiet)
 
-    unc = {k: c.predict_std(points) for k, c in comps.items() if hasattr(c, "predict_std")}
+    unc = {k: c.predict_sigma(points) for k, c in comps.items() if hasattr(c, "predict_sigma")}
     errors = measured = None
     stats: dict[str, metrics.ErrorStats] = {}
     if sim is None:
@@ -271,7 +276,7 @@ def run_story(
         )
         for k, u in unc.items():
             table += (
-                f"\n{label[k]}: predictive std (ensemble spread) at P1..P8: "
+                f"\n{label[k]}: predictive σ of the true error at P1..P8: "
                 f"|xy| mean {np.mean(np.hypot(u[:, 0], u[:, 1])) * 1e3:.2f} µm, "
                 f"phi mean {np.degrees(np.mean(u[:, 2])):.5f}°"
             )
@@ -279,6 +284,28 @@ def run_story(
     table += f"\n(total {timings['total_s']:.1f} s)"
     _log(table, quiet)
     return StoryResult(errors, measured, table, model_path, unc, timings, stats)
+
+
+def training_line(comp: LearnedCompensator) -> str:
+    """What a learned model's training chose and how its re-identification stopped, one line."""
+    t = comp.meta.get("training", {})
+    parts = []
+    cv = t.get("cross_validation")
+    if cv and "skipped" in cv:
+        parts.append(f"cross-validation skipped: {cv['skipped']}")
+    elif cv:
+        curve = ", ".join(f"{c['candidate']} {c['rms_xy_um']:.1f}" for c in cv["curve"])
+        parts.append(f"cross-validation (left-out RMS µm: {curve}) chose {cv['chosen']}")
+    r = t.get("reidentification")
+    if r:
+        parts.append(
+            f"re-identification: {r['iterations']} iterations, {r['stop']}, fit RMS {r['fit_rms']:.2f} (noise units), "
+            f"{r['outlier_poses']} poses down-weighted as outliers"
+        )
+    rep = t.get("noise_sigma_mm_mm_rad")
+    if rep:
+        parts.append(f"noise σ x/y {rep[0] * 1e3:.2f}/{rep[1] * 1e3:.2f} µm")
+    return "; ".join(parts) if parts else "trained as configured"
 
 
 # --- learning curve ---------------------------------------------------------------------------
@@ -298,6 +325,7 @@ def learning_curve(
     harmonics: int = HP.harmonics,
     lr: float = HP.lr,
     weight_decay: float = HP.weight_decay,
+    select: bool = HP.select,
     progress: bool = True,
     quiet: bool = False,
 ) -> dict:
@@ -315,7 +343,13 @@ def learning_curve(
     curve_methods = [k for k, m in METHODS.items() if m.fit is not None and k != BEFORE]
     rms = {k: np.full((seeds, len(budgets)), np.nan) for k in curve_methods}
     base: dict[str, Any] = dict(
-        epochs=epochs, ensemble=ensemble, hidden=hidden, harmonics=harmonics, lr=lr, weight_decay=weight_decay
+        epochs=epochs,
+        ensemble=ensemble,
+        hidden=hidden,
+        harmonics=harmonics,
+        lr=lr,
+        weight_decay=weight_decay,
+        select=select,
     )
     jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
     for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=not progress):

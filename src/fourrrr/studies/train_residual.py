@@ -6,7 +6,7 @@ evaluate on P1..P8 -> Table V), CleanRL style: one dataclass of arguments, read 
     python training/train_residual.py                       # the embedded "paper" robot, pymunk, 48 poses
     python training/train_residual.py --robot 3rrr-120 --out /tmp/3rrr.json   # a shipped robot, or a .toml file
     python training/train_residual.py --measurements lab.csv --robot lab.toml --out models/lab.json
-    python training/train_residual.py --learning-curve      # budget study, ~3-5 min, writes a PNG
+    python training/train_residual.py --learning-curve      # budget study with the floors, writes PNGs
 
 All logic lives in ``fourrrr.studies.story``.
 """
@@ -47,8 +47,9 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     progress: bool = True
     """show progress bars on stderr"""
     learning_curve: bool = False
-    """run the learning-curve study instead (held-out error vs budget, >= 5 robots) and write a PNG"""
-    curve_budgets: tuple[int, ...] = (24, 48, 100, 200, 400)
+    """run the learning-curve study instead (held-out and dense-grid error vs budget, the floors beside
+    them, >= 5 robots) and write its PNG, a coverage PNG beside it, its table and JSON"""
+    curve_budgets: tuple[int, ...] = (48, 100, 200, 400, 1600)
     """budgets of the learning curve [poses]"""
     curve_seeds: int = 5
     """robots (robot_seed 0..N-1) of the learning curve"""
@@ -71,7 +72,16 @@ def check_args(args: Args) -> None:
             raise InputError(f"--out {args.out!r} must end in .json (the weights go beside it)")
         check_output(args.out, "model file", inputs=[args.measurements, args.robot])
     if args.learning_curve:
-        check_output(args.curve_png, "learning-curve figure")
+        from pathlib import Path
+
+        png = Path(args.curve_png)
+        check_output(png, "learning-curve figure")
+        for path, what in (
+            (png.with_name(png.stem + "_coverage.png"), "coverage figure"),
+            (png.with_suffix(".md"), "learning-curve table"),
+            (png.with_suffix(".study.json"), "learning-curve study"),
+        ):
+            check_output(path, what)
 
 
 def main(args: Args) -> int:
@@ -81,15 +91,7 @@ def main(args: Args) -> int:
     a = asdict(args)
     common = {k: a[k] for k in (*HYPERPARAMETERS, "progress")}
     if args.learning_curve:
-        pipeline.learning_curve(
-            args.curve_budgets,
-            args.curve_seeds,
-            args.curve_png,
-            robot=args.robot,
-            preset=args.preset,
-            backend=args.backend,
-            **common,
-        )
+        learning_curve(args, {k: a[k] for k in HYPERPARAMETERS})
         return 0
     pipeline.run_story(
         robot=args.robot,
@@ -105,6 +107,36 @@ def main(args: Args) -> int:
         **common,
     )
     return 0
+
+
+def learning_curve(args: Args, training: dict) -> dict:
+    """``--learning-curve``: the accuracy study over the budgets (robots 0..curve_seeds-1, held-out
+    P1..P8 with 10 moves and the dense grid, floors beside them); writes the curve figure at
+    ``curve_png``, the coverage figure beside it, and the study's JSON and table."""
+    from pathlib import Path
+
+    from fourrrr.io.files import atomic_write_text
+    from fourrrr.studies import accuracy, accuracy_figures
+
+    png = Path(args.curve_png)
+    result = accuracy.accuracy_study(
+        range(args.curve_seeds),
+        (0,),
+        budgets=args.curve_budgets,
+        robot=args.robot,
+        preset=args.preset,
+        backend=args.backend,
+        training=training,
+        out_json=png.with_suffix(".study.json"),
+        progress=args.progress,
+    )
+    table = accuracy.format_table(result)
+    atomic_write_text(png.with_suffix(".md"), table + "\n", "learning-curve table")
+    written = accuracy_figures.curve_figure(result, png)
+    written += accuracy_figures.coverage_figure(result, png.with_name(png.stem + "_coverage.png"))
+    print(table)
+    print("wrote " + ", ".join(str(p) for p in [png.with_suffix(".study.json"), png.with_suffix(".md"), *written]))
+    return result
 
 
 def cli(argv: list[str] | None = None, prog: str = "train_residual.py") -> int:

@@ -23,12 +23,13 @@ Two formulations (``variant``):
 
 Modules: ``features`` (inputs), ``domain`` (where it was trained), ``network`` (the torch
 ensemble, its hyper-parameters and training loop), ``training`` (:func:`train`), ``compensator``
-(:class:`LearnedCompensator`, its file), ``schema`` and ``loader`` (the model file).
+(:class:`LearnedCompensator`, its file), ``selection`` (the cross-validation that chooses the
+structured model's capacity), ``schema`` and ``loader`` (the model file).
 """
 
 from fourrrr.calibration import EPS_SCALE_RAD, Reidentification, reidentify
 from fourrrr.compensation.residual_mlp.compensator import PREDISTORT_MAX_ITER, PREDISTORT_TOL_MM, LearnedCompensator
-from fourrrr.compensation.residual_mlp.domain import DOMAIN_PAD_MM, DOMAIN_RAMP_MM, Domain
+from fourrrr.compensation.residual_mlp.domain import DOMAIN_PAD_MM, DOMAIN_RAMP_MM, Domain, Support
 from fourrrr.compensation.residual_mlp.features import (
     ANGLE_MARGIN,
     FourierFeatures,
@@ -57,7 +58,8 @@ from fourrrr.compensation.residual_mlp.schema import (
     VARIANTS,
     WEIGHTS_FORMAT,
 )
-from fourrrr.compensation.residual_mlp.training import TrainResult, train
+from fourrrr.compensation.residual_mlp.selection import Selection
+from fourrrr.compensation.residual_mlp.training import TrainResult, noise_sigma, train
 
 __all__ = [
     "ANGLE_MARGIN",
@@ -65,6 +67,8 @@ __all__ = [
     "DOMAIN_PAD_MM",
     "DOMAIN_RAMP_MM",
     "Domain",
+    "Support",
+    "Selection",
     "EPS_SCALE_RAD",
     "FourierFeatures",
     "HYPERPARAMETERS",
@@ -93,5 +97,6 @@ __all__ = [
     "pose_in_scale_mm",
     "pose_inputs",
     "reidentify",
+    "noise_sigma",
     "train",
 ]

@@ -15,7 +15,7 @@ import numpy.typing as npt
 from fourrrr.calibration import EPS_SCALE_RAD
 from fourrrr.compensation.base import robot_record
 from fourrrr.compensation.geometric import GeometricCompensator
-from fourrrr.compensation.residual_mlp.domain import Domain
+from fourrrr.compensation.residual_mlp.domain import Domain, Support
 from fourrrr.compensation.residual_mlp.features import (
     FourierFeatures,
     dalpha_transfer,
@@ -53,7 +53,10 @@ class LearnedCompensator:
         features: FourierFeatures | None,
         meta: dict | None = None,
         mode: int = 1,
-        domain: Domain | None = None,
+        domain: Domain | Support | None = None,
+        *,
+        covariance: npt.NDArray[np.float64] | None = None,
+        residual_sigma: npt.ArrayLike | None = None,
     ):
         if variant not in VARIANTS:
             raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
@@ -64,8 +67,21 @@ class LearnedCompensator:
         self.meta = dict(meta or {})
         self.mode = mode
         self.base = GeometricCompensator(geometry, mode)
+        # the structured model's parameter covariance (scaled geometry, coef) and the per-DOF scatter
+        # its fit left [mm, mm, rad]: with the ensemble spread, its predictive σ (None: not known)
+        self.covariance = covariance
+        self.residual_sigma = None if residual_sigma is None else np.asarray(residual_sigma, dtype=np.float64)
+        self.domain: Domain | Support | None = None
+        self.fallback: Any = None
+        if domain is not None:
+            self.attach_domain(domain)
+
+    def attach_domain(self, domain: Domain | Support) -> None:
+        """Where the model commands, and what commands elsewhere (``domain``'s fallback)."""
         self.domain = domain
-        self.fallback = None if domain is None else GeometricCompensator(domain.fallback, mode)
+        self.fallback = (
+            domain.fallback if isinstance(domain, Support) else GeometricCompensator(domain.fallback, self.mode)
+        )
 
     @property
     def n_members(self) -> int:
@@ -93,6 +109,32 @@ class LearnedCompensator:
     def predict_std(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Ensemble spread (predictive std) of the residual, (m, 3) [mm, mm, rad]."""
         return self.predict_members(poses).std(axis=0, ddof=1 if self.n_members > 1 else 0)
+
+    def predict_sigma(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Predictive σ of the true pose error after commanding targets (m, 3): shape (m, 3) [mm, mm, rad].
+
+        Where the model commands: the parameter covariance carried to the pose (structured), the
+        ensemble's spread and the scatter the fit left, in quadrature; where the fallback commands,
+        the fallback's cross-validated error; blended by the domain's weight (variances)."""
+        t, _ = as_batch(target_poses, 3, "target_poses")
+        w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
+        var = np.zeros((len(t), 3))
+        inside = w > 0.0
+        if inside.any():
+            x = _rows_of(inside, t, lambda: self.predistort(t[inside]))
+            v = self.predict_std(x) ** 2 if self.n_members > 1 else np.zeros_like(x)
+            if self.residual_sigma is not None:
+                v = v + self.residual_sigma[None, :] ** 2
+            if self.covariance is not None and self.covariance.size and self.features is not None:
+                from fourrrr.calibration.reidentify import pose_jacobian
+
+                g = pose_jacobian(self.geometry, x, self.features(link_angles(self.geometry, x)))
+                v = v + np.einsum("mip,pq,miq->mi", g, self.covariance, g)
+            var[inside] = v
+        sigma_f = None if self.domain is None else getattr(self.domain, "fallback_sigma", None)
+        if sigma_f is not None:
+            var = w[:, None] * var + (1.0 - w[:, None]) * np.asarray(sigma_f)[None, :] ** 2
+        return np.sqrt(var)
 
     def predistort(self, targets: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         x = targets.copy()
@@ -125,7 +167,10 @@ class LearnedCompensator:
     def weights_bytes(self) -> bytes:
         torch = torch_module()
         buf = io.BytesIO()
-        torch.save({k: v.detach().cpu().contiguous() for k, v in sorted(self.params.items())}, buf)
+        state = {k: v.detach().cpu().contiguous() for k, v in sorted(self.params.items())}
+        if self.covariance is not None:
+            state["reid_cov"] = torch.tensor(np.ascontiguousarray(self.covariance, dtype=np.float64))
+        torch.save(dict(sorted(state.items())), buf)
         return buf.getvalue()
 
     def save(self, path: str | os.PathLike) -> Path:
@@ -145,6 +190,12 @@ class LearnedCompensator:
             "geometry_version": GEOMETRY_VERSION,
             "mode": self.mode,
             "domain": None if self.domain is None else self.domain.to_dict(),
+            "uncertainty_model": {
+                "residual_sigma_mm_mm_rad": None if self.residual_sigma is None else self.residual_sigma.tolist(),
+                "covariance": "reid_cov in the weights file: (scaled geometric errors [mm], coef [EPS_SCALE_RAD])"
+                if self.covariance is not None
+                else None,
+            },
             "features": self.features.to_dict()
             if self.features is not None
             else {"kind": "pose", "input": "(x, y, r phi) / pose_in_scale_mm, r the mean platform radius"},

@@ -7,12 +7,14 @@ import os
 import warnings
 from pathlib import Path
 
+import numpy as np
+
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
-from fourrrr.compensation.residual_mlp.domain import Domain
+from fourrrr.compensation.residual_mlp.domain import Domain, Support
 from fourrrr.compensation.residual_mlp.features import FourierFeatures
 from fourrrr.compensation.residual_mlp.network import expected_shapes, torch_module
 from fourrrr.compensation.residual_mlp.schema import KIND
-from fourrrr.errors import ModelFileError
+from fourrrr.errors import InputError, ModelFileError
 from fourrrr.io.model_file import read_model_file, read_sidecar
 from fourrrr.model.geometry import Geometry
 
@@ -52,6 +54,13 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
             f"{arch['members']} members of {arch['hidden']} hidden units on {width} inputs"
             + (f" for {n_chains} chains" if variant == "structured" else "")
         )
+    um = payload.get("uncertainty_model") or {}
+    with_cov = um.get("covariance") is not None
+    if with_cov:
+        if variant != "structured":
+            raise ModelFileError(f"{path}: residual-mlp: a parameter covariance belongs to the structured variant only")
+        n_theta = 7 * n_chains + n_chains * width
+        expect = {**expect, "reid_cov": [n_theta, n_theta]}
     wpath, data = read_sidecar(path, "weights_file", payload["weights_file"], payload["weights_sha256"], "weights")
     try:
         with warnings.catch_warnings():  # torch warns about odd pickle protocols before refusing them
@@ -75,8 +84,20 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
         raise ModelFileError(
             f"{path}: weights in {wpath} do not match the architecture in the metadata (names, shapes, float64, finite)"
         )
-    domain = None
-    if payload["domain"] is not None:
+    domain: Domain | Support | None = None
+    if payload["domain"] is not None and payload["domain"].get("kind") == "support":
+        d = payload["domain"]
+        try:
+            domain = Support.from_dict(d)
+        except (KeyError, TypeError, ValueError, InputError) as exc:
+            raise ModelFileError(
+                f"{path}: residual-mlp domain: the fallback compensator is malformed ({exc})"
+            ) from None
+        if domain.fallback_geometry.robot != geometry.robot:
+            raise ModelFileError(
+                f"{path}: residual-mlp domain: the fallback geometry is of another robot than the model's"
+            )
+    elif payload["domain"] is not None:
         d = payload["domain"]
         if not all(h >= lo for lo, h in zip(d["lo_mm_mm_rad"], d["hi_mm_mm_rad"], strict=False)):
             raise ModelFileError(f"{path}: residual-mlp domain: every hi must be at least its lo")
@@ -86,14 +107,25 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
                 f"{path}: residual-mlp domain: the fallback geometry is of another robot than the model's"
             )
     meta = {k: v for k, v in payload.items() if k in ("training", "training_data_sha256", "uncertainty", "source")}
+    state = dict(state)
+    cov = state.pop("reid_cov").numpy() if with_cov else None
+    if cov is not None and (not np.allclose(cov, cov.T) or np.any(np.diag(cov) < 0)):
+        raise ModelFileError(
+            f"{path}: residual-mlp: reid_cov in {wpath} is not a covariance (symmetric, diagonal >= 0)"
+        )
+    sigma = um.get("residual_sigma_mm_mm_rad")
+    if sigma is not None and any(v < 0 for v in sigma):
+        raise ModelFileError(f"{path}: residual-mlp: uncertainty_model.residual_sigma_mm_mm_rad must be >= 0")
     return LearnedCompensator(
         geometry,
         variant,
-        dict(state),
+        state,
         features,
         meta,
         mode=payload["mode"],
         domain=domain,
+        covariance=cov,
+        residual_sigma=sigma,
     )
 
 

@@ -90,7 +90,11 @@ class Hyperparameters:
     lr: float = 1e-2
     """Adam learning rate"""
     weight_decay: float = 1e-1
-    """L2 penalty on the network weights (in units of the noise-weighted loss)"""
+    """L2 penalty on the network weights (in units of the noise-weighted loss); with --select, the
+    cross-validation's choice replaces it"""
+    select: bool = True
+    """structured variant: choose the Fourier size, the MLP and its weight decay by cross-validation
+    (False: train ``harmonics`` and ``weight_decay`` as given)"""
 
 
 HYPERPARAMETERS = tuple(Hyperparameters.__dataclass_fields__)
@@ -108,7 +112,7 @@ class TrainConfig(Hyperparameters):
     def to_dict(self) -> dict:
         return {
             k: getattr(self, k)
-            for k in ("variant", "ensemble", "hidden", "harmonics", "epochs", "lr", "weight_decay", "seed")
+            for k in ("variant", "ensemble", "hidden", "harmonics", "epochs", "lr", "weight_decay", "seed", "select")
         }
 
 
@@ -119,11 +123,17 @@ def fit_ensemble(
     target: npt.NDArray[np.float64],
     cfg: TrainConfig,
     prior: npt.NDArray[np.float64] | None = None,
+    *,
+    noise: npt.NDArray[np.float64] | None = None,
+    pose_weights: npt.NDArray[np.float64] | None = None,
 ) -> tuple[dict[str, Any], float]:
     """Full-batch Adam on the noise-weighted squared residual plus weight decay. Returns params, final loss.
 
     structured: x (m, n, F) the chains' features, jac (m, 3, n) their joint-offset columns, prior (n, F);
-    pose: x (m, 3). target: (m, 3) pose residuals [mm, mm, rad]."""
+    pose: x (m, 3). target: (m, 3) pose residuals [mm, mm, rad]. noise: (3,) σ per DOF the loss is
+    weighted by [mm, mm, rad] (default: :func:`noise_weights`'s); pose_weights: (m,) a weight per
+    pose on its squared residual (the re-identification's Huber weights: a slip it down-weighted is
+    down-weighted here too; default all 1). ``cfg.epochs`` 0: the initial (zero read-out) parameters."""
     torch = torch_module()
     from tqdm import tqdm
 
@@ -138,9 +148,10 @@ def fit_ensemble(
         for p in params.values():
             p.requires_grad_(True)
         fixed = {} if prior is None else {"prior": torch.tensor(prior)}
-        w = torch.tensor(noise_weights())
+        w = torch.tensor(noise_weights() if noise is None else 1.0 / np.asarray(noise, dtype=np.float64))
         xt = torch.tensor(x)
         rt = torch.tensor(target) * w  # (n, 3)
+        pw = torch.ones(x.shape[0], dtype=torch.float64) if pose_weights is None else torch.tensor(pose_weights)
         jt = None if jac is None else torch.tensor(jac) * w[None, :, None] * EPS_SCALE_RAD  # (m, 3, n)
         out_scale = torch.tensor(POSE_OUT_SCALE) * w
         opt = torch.optim.Adam(list(params.values()), lr=cfg.lr)
@@ -151,7 +162,7 @@ def fit_ensemble(
             opt.zero_grad()
             y = ensemble_forward(kind, {**params, **fixed}, xt)
             pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
-            data = ((pred - rt[None]) ** 2).sum() / (n * 3)
+            data = (((pred - rt[None]) ** 2) * pw[None, :, None]).sum() / (n * 3)
             reg = sum((p**2).sum() for k, p in params.items() if k in ("w1", "w2", "lin"))
             loss = data + cfg.weight_decay * reg / cfg.ensemble
             loss.backward()
@@ -159,6 +170,11 @@ def fit_ensemble(
             if step % 100 == 0 or step == cfg.epochs - 1:
                 loss_v = float(data.detach()) / cfg.ensemble
                 bar.set_postfix(loss=f"{loss_v:.3g}")
+        if cfg.epochs == 0:
+            with torch.no_grad():
+                y = ensemble_forward(kind, {**params, **fixed}, xt)
+                pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
+                loss_v = float((((pred - rt[None]) ** 2) * pw[None, :, None]).sum() / (n * 3)) / cfg.ensemble
         out = {k: p.detach().clone().contiguous() for k, p in params.items()}
         out.update({k: v.clone().contiguous() for k, v in fixed.items()})
         return out, loss_v

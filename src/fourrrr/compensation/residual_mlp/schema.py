@@ -8,6 +8,9 @@ content-addressed, loaded with ``weights_only=True``).
 
 from __future__ import annotations
 
+from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD, GEOMETRIC_METHOD
+from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA
+from fourrrr.compensation.idw import IDW_SCHEMA
 from fourrrr.compensation.registry import RESIDUAL_MLP_KIND
 from fourrrr.model.description import MAX_CHAINS, MIN_CHAINS
 from fourrrr.model.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION
@@ -18,6 +21,7 @@ WEIGHTS_FORMAT = 1
 MAX_MEMBERS = 64  # ensemble members a model file may ask for [-]
 MAX_HIDDEN = 1024  # hidden units per network a model file may ask for [-]
 MAX_HARMONICS = 64  # Fourier harmonics per chain a model file may ask for [-]
+MAX_SUPPORT_POINTS = 100_000  # training targets a model file's domain may list [-]
 
 
 def _numbers(lo: int | None = None, hi: int | None = None) -> dict:
@@ -65,7 +69,55 @@ PAYLOAD_SCHEMA: dict = {
                     },
                     "additionalProperties": False,
                 },
+                {
+                    "type": "object",
+                    "required": [
+                        "kind",
+                        "points_mm_mm_rad",
+                        "radius_mm",
+                        "ramp_mm",
+                        "learned",
+                        "fallback",
+                        "fallback_sigma_mm_mm_rad",
+                    ],
+                    "properties": {
+                        "kind": {"const": "support"},
+                        "points_mm_mm_rad": {
+                            "type": "array",
+                            "minItems": 1,
+                            "maxItems": MAX_SUPPORT_POINTS,
+                            "items": _numbers(3),
+                        },
+                        "radius_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e3},
+                        "ramp_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": 1e3},
+                        "learned": {"type": "boolean"},
+                        "fallback": {
+                            "oneOf": [
+                                {
+                                    "type": "object",
+                                    "required": ["kind", "payload"],
+                                    "properties": {"kind": {"const": kind}, "payload": schema},
+                                    "additionalProperties": False,
+                                }
+                                for kind, schema in (
+                                    (GEOMETRIC_METHOD, GEOMETRIC_SCHEMA),
+                                    (GEOMETRIC_IDW_METHOD, IDW_SCHEMA),
+                                )
+                            ]
+                        },
+                        "fallback_sigma_mm_mm_rad": _numbers(3),
+                        "rule": {"type": "string"},
+                    },
+                    "additionalProperties": False,
+                },
             ]
+        },
+        "uncertainty_model": {
+            "type": "object",
+            "properties": {
+                "residual_sigma_mm_mm_rad": {"oneOf": [{"type": "null"}, _numbers(3)]},
+                "covariance": {"type": ["string", "null"]},
+            },
         },
         "features": {
             "type": "object",

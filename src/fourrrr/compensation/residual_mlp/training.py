@@ -1,20 +1,37 @@
-"""Training a residual model on top of a calibrated geometric model (both variants)."""
+"""Training a residual model on top of a calibrated geometric model (both variants).
+
+The structured variant's capacity is chosen by cross-validation on the measurements alone
+(``selection``): the geometric calibration + IDW, the re-identified geometry with a linear Fourier
+joint error of each candidate size, or that plus the MLP. The chosen model is then fitted on every
+pose; its predictive σ combines the re-identification's parameter covariance, the residual scatter
+and (with the MLP) the ensemble's spread.
+"""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
+import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration import Reidentification, reidentify
+from fourrrr.calibration import Reidentification, minimum_poses
+from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
+from fourrrr.compensation.residual_mlp import selection as sel
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
-from fourrrr.compensation.residual_mlp.domain import Domain
-from fourrrr.compensation.residual_mlp.features import FourierFeatures, dalpha_transfer, link_angles, pose_inputs
-from fourrrr.compensation.residual_mlp.network import TrainConfig, data_hash, fit_ensemble
+from fourrrr.compensation.residual_mlp.domain import Support
+from fourrrr.compensation.residual_mlp.features import FourierFeatures, dalpha_transfer, pose_inputs
+from fourrrr.compensation.residual_mlp.network import (
+    TrainConfig,
+    data_hash,
+    ensemble_forward,
+    fit_ensemble,
+    torch_module,
+)
 from fourrrr.compensation.residual_mlp.schema import VARIANTS
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import InputError
+from fourrrr.measure import row_weights
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import alpha_columns, as_batch
@@ -26,43 +43,191 @@ class TrainResult:
     loss: float
     reid: Reidentification | None = None
     info: dict = field(default_factory=dict)
+    selection: sel.Selection | None = None
+
+
+def noise_sigma(repeatability: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+    """σ per pose DOF the fits weigh rows by: the tracker's, or the measured repeatability where it
+    is larger, shape (3,) [mm, mm, rad]."""
+    s = 1.0 / row_weights(1)
+    if repeatability is None:
+        return s
+    return np.maximum(s, np.asarray(repeatability, dtype=np.float64))
+
+
+def _effective_sigma(residuals: npt.NDArray[np.float64], n_params_eff: float) -> npt.NDArray[np.float64]:
+    """Per-DOF RMS of a fit's residuals (m, 3), corrected for the parameters it spent: (3,) [mm, mm, rad]."""
+    m = len(residuals)
+    dof = max(m - n_params_eff / 3.0, 1.0)
+    return np.sqrt(np.sum(residuals**2, axis=0) / dof)
 
 
 @single_threaded
 def train(
-    geometric_model: Geometry, alpha_cmd: npt.ArrayLike, measured: npt.ArrayLike, config: TrainConfig | None = None
+    geometric_model: Geometry,
+    alpha_cmd: npt.ArrayLike,
+    measured: npt.ArrayLike,
+    config: TrainConfig | None = None,
+    *,
+    targets: npt.ArrayLike | None = None,
+    fallback: Any = None,
+    repeatability: npt.ArrayLike | None = None,
 ) -> TrainResult:
     """Train a residual model on top of a calibrated geometric model.
 
     geometric_model: the result of ``calibrate(..., "geometric")`` (ours), of any robot
     (``geometric_model.robot``, n chains); alpha_cmd (m, n) [rad] the commands sent; measured (m, 3)
-    [mm, mm, rad] the tracker's poses.
+    [mm, mm, rad] the tracker's poses; targets (m, 3) the poses commanded (default: the nominal
+    forward kinematics of alpha_cmd, which is the target when the commands were its nominal inverse
+    kinematics); fallback: the compensator outside the data's support and the cross-validation's
+    baseline (default: the geometric calibration + IDW of these measurements); repeatability: (3,)
+    the measured per-DOF scatter of repeated poses [mm, mm, rad], if any.
     """
     cfg = config or TrainConfig()
     if cfg.variant not in VARIANTS:
         raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {cfg.variant!r}")
-    a, _ = as_batch(alpha_cmd, geometric_model.n_chains, "alpha_cmd", columns=alpha_columns(geometric_model.n_chains))
+    nc = geometric_model.n_chains
+    a, _ = as_batch(alpha_cmd, nc, "alpha_cmd", columns=alpha_columns(nc))
     meas, _ = as_batch(measured, 3, "measured")
     if a.shape[0] != meas.shape[0]:
         raise InputError(f"measured: {meas.shape[0]} rows, alpha_cmd has {a.shape[0]}")
+    nominal = Geometry.nominal(geometric_model.robot)
+    if targets is None:
+        tgt = forward(nominal, a)
+    else:
+        tgt, _ = as_batch(targets, 3, "targets")
+        if tgt.shape[0] != a.shape[0]:
+            raise InputError(f"targets: {tgt.shape[0]} rows, alpha_cmd has {a.shape[0]}")
+    if fallback is None:
+        from fourrrr.compensation.calibrate import calibrate
+
+        fallback = calibrate(tgt, a, meas, GEOMETRIC_IDW_METHOD, nominal, drop_outliers=True)[0]
+    noise = noise_sigma(repeatability)
     meta: dict[str, Any] = {
-        "training": {**cfg.to_dict(), "n_poses": int(a.shape[0])},
+        "training": {**cfg.to_dict(), "n_poses": int(a.shape[0]), "noise_sigma_mm_mm_rad": noise.tolist()},
         "training_data_sha256": data_hash(a, meas),
     }
-    reid = None
     if cfg.variant == "structured":
-        feats = FourierFeatures.from_angles(a + geometric_model.dalpha[None, :], cfg.harmonics)
-        reid = reidentify(geometric_model, a, meas, feats)
-        model = reid.geometry
-        pred = forward(model, a, initial=meas)
-        x = feats(link_angles(model, pred))
-        params, loss = fit_ensemble("structured", x, dalpha_transfer(model, pred), meas - pred, cfg, reid.coef)
-        meta["training"]["reidentification"] = {"iterations": reid.iterations, "fit_rms": reid.fit_rms}
-    else:
-        feats = None
-        model = geometric_model
-        pred = forward(model, a, initial=meas)
-        params, loss = fit_ensemble("pose", pose_inputs(pred, model), None, meas - pred, cfg)
+        return _train_structured(geometric_model, a, meas, tgt, cfg, fallback, noise, meta)
+    pred = forward(geometric_model, a, initial=meas)
+    params, loss = fit_ensemble("pose", pose_inputs(pred, geometric_model), None, meas - pred, cfg, noise=noise)
     meta["training"]["final_loss"] = loss
-    comp = LearnedCompensator(model, cfg.variant, params, feats, meta, domain=Domain.from_poses(meas, geometric_model))
-    return TrainResult(comp, loss, reid)
+    comp = LearnedCompensator(geometric_model, cfg.variant, params, None, meta)
+    resid = meas - pred - comp.predict_error(pred)
+    sigma = _effective_sigma(resid, 0.0)
+    comp.residual_sigma = sigma
+    comp.attach_domain(Support.from_targets(tgt, fallback, sigma))
+    return TrainResult(comp, loss)
+
+
+def _cv(
+    geometric_model: Geometry,
+    a: npt.NDArray[np.float64],
+    meas: npt.NDArray[np.float64],
+    tgt: npt.NDArray[np.float64],
+    cfg: TrainConfig,
+    noise: npt.NDArray[np.float64],
+    fallback: Any,
+) -> tuple[sel.Selection, dict[int, tuple[Reidentification, FourierFeatures]]]:
+    """The cross-validation of :mod:`selection` on these measurements; also the linear fits on
+    every pose (by harmonics), one of which becomes the model."""
+    groups = sel.target_groups(tgt)
+    weights = 1.0 / noise
+    fits = {h: sel.fit_linear(geometric_model, a, meas, h, noise) for h in sel.HARMONIC_CANDIDATES}
+    scale = sel.scale_of(fits[max(fits)][0].residuals, noise)
+    candidates = [sel.Candidate(sel.BASELINE)] + [sel.Candidate(sel.linear_name(h), h) for h in fits]
+    scores: dict[str, dict] = {}
+    res = sel.idw_loo_residuals(fallback, a, meas, groups) if hasattr(fallback, "power") else None
+    if res is not None:
+        scores[sel.BASELINE] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO)
+    for h, (reid, feats) in fits.items():
+        res = sel.press_residuals(reid, feats, a, meas, noise, groups)
+        scores[sel.linear_name(h)] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO)
+    best = min((c for c in candidates if c.name in scores), key=lambda c: scores[c.name]["score"])
+    rule = (
+        "the lowest leave-one-target-out score; the MLP only where it beats its linear model on paired folds by > 1 SE"
+    )
+    out = sel.Selection(best, candidates, scores, 0, rule)
+    if best.harmonics == 0:
+        return out, fits
+    k = sel.fold_count(int(groups.max()) + 1, minimum_poses(tgt, GEOMETRIC_IDW_METHOD, geometric_model.robot))
+    if k is None:
+        return out, fits
+    from fourrrr.compensation.calibrate import calibrate
+
+    nominal = Geometry.nominal(geometric_model.robot)
+    cv_cfg = replace(cfg, ensemble=sel.CV_ENSEMBLE, weight_decay=sel.MLP_WEIGHT_DECAY, progress=False)
+    torch = torch_module()
+    lin_res, mlp_res = np.empty_like(meas), np.empty_like(meas)
+    folds = sel.target_folds(tgt, k, cfg.seed)
+    for te in folds:
+        tr = np.setdiff1d(np.arange(len(meas)), te)
+        start = calibrate(tgt[tr], a[tr], meas[tr], "geometric", nominal, drop_outliers=True)[1].geometry
+        reid, feats = sel.fit_linear(start, a[tr], meas[tr], best.harmonics, noise, span_alpha=a)
+        lin_res[te] = meas[te] - sel.linear_prediction(reid, feats, a[te], meas[te])
+        x, jac, pred = sel.mlp_inputs(reid, feats, a[tr], meas[tr])
+        params, _ = fit_ensemble(
+            "structured", x, jac, meas[tr] - pred, cv_cfg, reid.coef, noise=noise, pose_weights=reid.pose_weights
+        )
+        model = reid.geometry
+        p = forward(model, a[te], initial=meas[te])
+        with torch.no_grad():
+            eps = ensemble_forward("structured", params, torch.tensor(feats(a[te] + model.dalpha[None, :])))
+        e = eps.numpy().mean(axis=0) * sel.EPS_SCALE_RAD
+        mlp_res[te] = meas[te] - p - np.einsum("nic,nc->ni", dalpha_transfer(model, p), e)
+    l_lin, l_mlp = sel.capped_loss(lin_res, weights, scale), sel.capped_loss(mlp_res, weights, scale)
+    paired = f"{len(folds)}-fold, paired with {best.name}"
+    scores[f"{best.name} ({len(folds)}-fold)"] = sel.summary(lin_res, l_lin, paired)
+    scores[sel.MLP] = sel.summary(mlp_res, l_mlp, paired)
+    diff = l_mlp - l_lin
+    se = float(np.std(diff, ddof=1) / np.sqrt(len(diff)))
+    mlp_c = sel.Candidate(sel.MLP, best.harmonics, True)
+    lin_k = sel.Candidate(f"{best.name} ({len(folds)}-fold)", best.harmonics)
+    chosen = mlp_c if float(np.mean(diff)) + se < 0.0 else best
+    return sel.Selection(chosen, [*candidates, lin_k, mlp_c], scores, len(folds), rule), fits
+
+
+def _train_structured(geometric_model, a, meas, tgt, cfg: TrainConfig, fallback, noise, meta) -> TrainResult:
+    choice = None
+    if cfg.select:
+        choice, fits = _cv(geometric_model, a, meas, tgt, cfg, noise, fallback)
+        meta["training"]["cross_validation"] = choice.to_dict()
+        chosen = choice.chosen
+        lin = [c for c in choice.candidates if c.harmonics > 0 and c.name in choice.scores and not c.mlp]
+        harmonics = chosen.harmonics or min(lin, key=lambda c: choice.scores[c.name]["score"]).harmonics
+        reid, feats = fits[harmonics]
+        base = choice.scores.get(sel.BASELINE)
+        fallback_sigma = None if base is None else np.asarray(base["rms_mm_mm_rad"])
+        use_mlp, learned, wd = chosen.mlp, chosen.name != sel.BASELINE, sel.MLP_WEIGHT_DECAY
+    else:
+        harmonics, use_mlp, learned, wd = cfg.harmonics, True, True, cfg.weight_decay
+        fallback_sigma = None
+        reid, feats = sel.fit_linear(geometric_model, a, meas, harmonics, noise)
+    meta["training"]["reidentification"] = reid.to_dict()
+    x, jac, pred = sel.mlp_inputs(reid, feats, a, meas)
+    run = replace(cfg, weight_decay=wd, harmonics=harmonics)
+    if not use_mlp:
+        run = replace(run, ensemble=1, epochs=0)  # no MLP: a zero read-out, the linear joint error alone
+    params, loss = fit_ensemble(
+        "structured", x, jac, meas - pred, run, reid.coef, noise=noise, pose_weights=reid.pose_weights
+    )
+    meta["training"].update({"final_loss": loss, "mlp": use_mlp, "harmonics_used": harmonics})
+    model = reid.geometry
+    comp = LearnedCompensator(model, cfg.variant, params, feats, meta)
+    comp.covariance = reid.covariance
+    resid = meas - pred - comp.predict_error(pred)
+    sigma = _effective_sigma(resid, _effective_parameters(reid, noise, model, pred, feats, a))
+    comp.residual_sigma = sigma
+    fs = sigma if fallback_sigma is None else fallback_sigma
+    comp.attach_domain(Support.from_targets(tgt, fallback, fs, learned=learned))
+    return TrainResult(comp, loss, reid, selection=choice)
+
+
+def _effective_parameters(reid: Reidentification, noise, model, pred, feats, a) -> float:
+    """Trace of the regularised fit's hat matrix: the parameters the data paid for [-]."""
+    from fourrrr.calibration.reidentify import pose_jacobian
+
+    j = pose_jacobian(model, pred, feats(a + model.dalpha[None, :])) / noise[None, :, None]
+    j = j * np.sqrt(reid.pose_weights)[:, None, None]
+    j2 = j.reshape(-1, j.shape[-1])
+    return float(np.trace(reid.covariance @ (j2.T @ j2)) / reid.scale**2)
