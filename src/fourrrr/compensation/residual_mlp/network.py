@@ -2,8 +2,9 @@
 
 Trained full batch (Adam, float64) on the measured poses with a loss weighted by the fit's noise
 weights (``measure.row_weights``), with weight decay, as an ensemble of ``ensemble`` members with
-different initialisations; the ensemble spread is the predictive uncertainty. Training is
-deterministic: same data and seed give byte-identical weights.
+different initialisations; the ensemble spread is one term of the predictive σ
+(``LearnedCompensator.predict_sigma``). Training is deterministic: same data and seed give
+byte-identical weights.
 """
 
 from __future__ import annotations
@@ -82,11 +83,12 @@ class Hyperparameters:
     epochs: int = 1500
     """full-batch Adam steps per ensemble"""
     ensemble: int = 5
-    """ensemble members (different initialisations); their spread is the predictive uncertainty"""
+    """ensemble members (different initialisations); their spread is one term of the predictive σ"""
     hidden: int = 16
     """hidden units per MLP"""
     harmonics: int = 12
-    """Fourier harmonics of each chain's joint angle (structured variant)"""
+    """Fourier harmonics of each chain's joint angle (structured variant; with --select, the
+    cross-validation chooses among 2..16 instead)"""
     lr: float = 1e-2
     """Adam learning rate"""
     weight_decay: float = 1e-1
