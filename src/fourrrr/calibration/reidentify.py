@@ -112,6 +112,30 @@ def pose_jacobian(
     return np.concatenate([jj / scale[None, None, :], je], axis=-1)
 
 
+def joint_error(phi: npt.NDArray[np.float64], coef: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The linear joint error ``eps_n = EPS_SCALE_RAD * Φ_n c_n`` from basis values phi (m, n, width)
+    and coefficients (n, width) [EPS_SCALE_RAD]: shape (m, n) [rad]."""
+    return EPS_SCALE_RAD * np.einsum("ncf,cf->nc", phi, coef)
+
+
+def joint_error_prediction(
+    model: Geometry,
+    coef: npt.NDArray[np.float64],
+    features: JointBasis,
+    alpha_cmd: npt.NDArray[np.float64],
+    initial: npt.ArrayLike | None,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Where commands (m, n) [rad] land on ``model`` with the joint error of ``coef`` added at the
+    link angle ``alpha_cmd + dalpha``: (basis values (m, n, width), poses (m, 3) [mm, mm, rad])."""
+    phi = features(alpha_cmd + model.dalpha[None, :])
+    return phi, forward(model, alpha_cmd + joint_error(phi, coef), initial=initial)
+
+
+def pose_rms(r: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """RMS over the 3 DOF of each pose's residual (m, 3) (noise units): shape (m,)."""
+    return np.sqrt(np.sum(r**2, axis=1) / 3.0)
+
+
 def huber_weights(u: npt.NDArray[np.float64], k: float = HUBER_K) -> npt.NDArray[np.float64]:
     """IRLS weights ψ(u)/u of Huber's loss at |u| (scale units), same shape."""
     a = np.abs(u)
@@ -126,8 +150,7 @@ def huber_loss(u: npt.NDArray[np.float64], k: float = HUBER_K) -> npt.NDArray[np
 
 def robust_scale(r: npt.NDArray[np.float64]) -> float:
     """MAD scale of the per-pose residual norms / sqrt(3) (r: (m, 3) noise units), floored at 1e-12."""
-    u = np.sqrt(np.sum(r**2, axis=1) / 3.0)
-    return max(float(np.median(u)) / CHI3_MEDIAN_PER_SIGMA, 1e-12)  # so that a Gaussian reads 1
+    return max(float(np.median(pose_rms(r))) / CHI3_MEDIAN_PER_SIGMA, 1e-12)  # so that a Gaussian reads 1
 
 
 def reidentify(
@@ -162,13 +185,15 @@ def reidentify(
 
     def state(theta: npt.NDArray[np.float64]):
         model = start.with_errors(theta[: scale.size] / scale)
-        phi = features(alpha_cmd + model.dalpha[None, :])  # (m, n, nf)
-        eps = EPS_SCALE_RAD * np.einsum("ncf,cf->nc", phi, theta[scale.size :].reshape(nc, nf))
-        pred = forward(model, alpha_cmd + eps, initial=measured)
+        phi, pred = joint_error_prediction(model, theta[scale.size :].reshape(nc, nf), features, alpha_cmd, measured)
         return model, phi, pred, (measured - pred) * w[None, :]
 
+    def omega_of(r: npt.NDArray[np.float64], s: float) -> npt.NDArray[np.float64]:
+        """The poses' Huber weights at scale s (all 1 when not robust), shape (m,)."""
+        return huber_weights(pose_rms(r) / s) if robust else np.ones(len(r))
+
     def objective(r: npt.NDArray[np.float64], theta: npt.NDArray[np.float64], s: float) -> float:
-        u = np.sqrt(np.sum(r**2, axis=1) / 3.0) / s
+        u = pose_rms(r) / s
         data = float(np.sum(huber_loss(u))) * 2.0 * 3.0 * s**2 if robust else float(np.sum(r**2))
         d = theta - theta0
         return data + float(d @ pen @ d)
@@ -184,7 +209,7 @@ def reidentify(
     history = [j]
     stop, it = f"iteration limit ({iterations})", 0
     for it in range(1, iterations + 1):  # noqa: B007 - `it` is the iteration count reported after the loop
-        omega = huber_weights(np.sqrt(np.sum(r**2, axis=1) / 3.0) / s) if robust else np.ones(len(r))
+        omega = omega_of(r, s)
         a = pose_jacobian(model, pred, phi) * w[None, :, None]
         aw = a * np.sqrt(omega)[:, None, None]
         aw2, rw = aw.reshape(-1, aw.shape[-1]), (r * np.sqrt(omega)[:, None]).reshape(-1)
@@ -221,7 +246,7 @@ def reidentify(
                 else "step below tolerance"
             )
             break
-    omega = huber_weights(np.sqrt(np.sum(r**2, axis=1) / 3.0) / s) if robust else np.ones(len(r))
+    omega = omega_of(r, s)
     a = pose_jacobian(model, pred, phi) * w[None, :, None] * np.sqrt(omega)[:, None, None]
     a2 = a.reshape(-1, a.shape[-1])
     cov = s**2 * np.linalg.inv(a2.T @ a2 + pen)

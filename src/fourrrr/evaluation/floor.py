@@ -30,6 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import EPS_SCALE_RAD, Reidentification, reidentify, workspace_grid
+from fourrrr.calibration.reidentify import joint_error
 from fourrrr.errors import InputError, WorkspaceError
 from fourrrr.evaluation.baseline import EVAL_SEED_OFFSET
 from fourrrr.measure import LaserTracker, run_campaign
@@ -135,7 +136,7 @@ def linear_joint_error(basis: Any, coef: FloatArray) -> Callable[[FloatArray], F
     """``eps_n = EPS_SCALE_RAD * basis(link)_n @ coef_n`` (as ``calibration.reidentify`` models it):
     link angles (m, n) [rad] -> (m, n) [rad]; coef: (n, basis.width) [EPS_SCALE_RAD]."""
     c = np.asarray(coef, dtype=np.float64)
-    return lambda link: EPS_SCALE_RAD * np.einsum("mcf,cf->mc", basis(link), c)
+    return lambda link: joint_error(basis(link), c)
 
 
 def fit_floor(

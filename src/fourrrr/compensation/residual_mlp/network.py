@@ -159,12 +159,17 @@ def fit_ensemble(
         opt = torch.optim.Adam(list(params.values()), lr=cfg.lr)
         n = x.shape[0]
         loss_v = float("nan")
+
+        def data_loss():
+            """The ensemble's summed, pose-weighted mean squared residual in noise units (a tensor)."""
+            y = ensemble_forward(kind, {**params, **fixed}, xt)
+            pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
+            return (((pred - rt[None]) ** 2) * pw[None, :, None]).sum() / (n * 3)
+
         bar = tqdm(range(cfg.epochs), desc=f"train {kind}", unit="step", leave=False, disable=not cfg.progress)
         for step in bar:
             opt.zero_grad()
-            y = ensemble_forward(kind, {**params, **fixed}, xt)
-            pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
-            data = (((pred - rt[None]) ** 2) * pw[None, :, None]).sum() / (n * 3)
+            data = data_loss()
             reg = sum((p**2).sum() for k, p in params.items() if k in ("w1", "w2", "lin"))
             loss = data + cfg.weight_decay * reg / cfg.ensemble
             loss.backward()
@@ -174,9 +179,7 @@ def fit_ensemble(
                 bar.set_postfix(loss=f"{loss_v:.3g}")
         if cfg.epochs == 0:
             with torch.no_grad():
-                y = ensemble_forward(kind, {**params, **fixed}, xt)
-                pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
-                loss_v = float((((pred - rt[None]) ** 2) * pw[None, :, None]).sum() / (n * 3)) / cfg.ensemble
+                loss_v = float(data_loss()) / cfg.ensemble
         out = {k: p.detach().clone().contiguous() for k, p in params.items()}
         out.update({k: v.clone().contiguous() for k, v in fixed.items()})
         return out, loss_v

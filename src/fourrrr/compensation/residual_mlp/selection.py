@@ -30,8 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration import EPS_SCALE_RAD, Reidentification, reidentify
-from fourrrr.calibration.reidentify import pose_jacobian, robust_scale
+from fourrrr.calibration import Reidentification, reidentify
+from fourrrr.calibration.reidentify import joint_error_prediction, pose_jacobian, pose_rms, robust_scale
 from fourrrr.compensation.idw import idw
 from fourrrr.compensation.residual_mlp.features import FourierFeatures, dalpha_transfer
 from fourrrr.model import forward
@@ -92,7 +92,7 @@ def capped_loss(
     RMS over the DOF u, scored u² up to c = CV_CAP scales and 2 c u - c² beyond (Huber's loss,
     doubled): shape (m,). Linear, not capped, beyond c: a slip counts no more than its size, and a
     candidate that cannot predict a pose at all is not excused by a cap."""
-    u = np.sqrt(np.sum((resid * weights[None, :]) ** 2, axis=1) / 3.0)
+    u = pose_rms(resid * weights[None, :])
     c = CV_CAP * scale
     return np.where(u <= c, u**2, 2.0 * c * u - c**2)
 
@@ -153,10 +153,7 @@ def linear_prediction(
     reid: Reidentification, features: FourierFeatures, alpha_cmd: npt.NDArray[np.float64], initial
 ) -> npt.NDArray[np.float64]:
     """Where the re-identified model says commands (m, n) [rad] land: (m, 3) [mm, mm, rad]."""
-    model = reid.geometry
-    phi = features(alpha_cmd + model.dalpha[None, :])
-    eps = EPS_SCALE_RAD * np.einsum("ncf,cf->nc", phi, reid.coef)
-    return forward(model, alpha_cmd + eps, initial=initial)
+    return joint_error_prediction(reid.geometry, reid.coef, features, alpha_cmd, initial)[1]
 
 
 def press_residuals(

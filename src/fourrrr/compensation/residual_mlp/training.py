@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration import Reidentification, minimum_poses
+from fourrrr.calibration import EPS_SCALE_RAD, Reidentification, minimum_poses
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
 from fourrrr.compensation.residual_mlp import selection as sel
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
@@ -173,7 +173,7 @@ def _cv(
         p = forward(model, a[te], initial=meas[te])
         with torch.no_grad():
             eps = ensemble_forward("structured", params, torch.tensor(feats(a[te] + model.dalpha[None, :])))
-        e = eps.numpy().mean(axis=0) * sel.EPS_SCALE_RAD
+        e = eps.numpy().mean(axis=0) * EPS_SCALE_RAD
         mlp_res[te] = meas[te] - p - np.einsum("nic,nc->ni", dalpha_transfer(model, p), e)
     l_lin, l_mlp = sel.capped_loss(lin_res, weights, scale), sel.capped_loss(mlp_res, weights, scale)
     paired = f"{len(folds)}-fold, paired with {best.name}"
