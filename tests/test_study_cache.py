@@ -12,7 +12,6 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import re
 import shutil
 from pathlib import Path
 
@@ -20,12 +19,11 @@ import pytest
 
 pytest.importorskip("torch")
 
+from study_numbers import without_clock  # noqa: E402
+
 from fourrrr.studies import runner as study  # noqa: E402
 
 PINNED_CODE = "test+pinned"
-# wall-clock figures and the text that quotes one differ between two runs of the same job
-_CLOCK_KEYS = {"timing", "timings", "wall_s"}
-_CLOCK_TEXT = re.compile(r"\(total [0-9.]+ s\)")
 
 
 def _cfg(models_dir: Path) -> study.StudyConfig:
@@ -35,13 +33,7 @@ def _cfg(models_dir: Path) -> study.StudyConfig:
 
 def _numbers(x):
     """study.json without the wall-clock figures: what must not change when a job is recomputed."""
-    if isinstance(x, dict):
-        return {k: _numbers(v) for k, v in x.items() if k not in _CLOCK_KEYS}
-    if isinstance(x, list):
-        return [_numbers(v) for v in x]
-    if isinstance(x, str):
-        return _CLOCK_TEXT.sub("", x)
-    return x
+    return without_clock(x)
 
 
 def _sha256(result) -> str:

@@ -26,27 +26,21 @@ pytest.importorskip("torch")
 distributed = pytest.importorskip("distributed")
 psutil = pytest.importorskip("psutil")
 
+from study_numbers import CLOCK_KEYS, without_clock  # noqa: E402
+
 from fourrrr.errors import ClusterError, FourrrrError  # noqa: E402
 from fourrrr.studies import engines  # noqa: E402
 from fourrrr.studies import runner as study  # noqa: E402
 
 LOOPBACK = "127.0.0.1"
 START_S = 90  # the most a scheduler or worker may take to start on a busy machine [s]
-# what differs between two runs of the same jobs: wall clocks, the text that quotes one, the engine
-_CLOCK_KEYS = {"timing", "timings", "wall_s", "code_version"}
-_CLOCK_TEXT = re.compile(r"\(total [0-9.]+ s\)")
 CFG = study.StudyConfig.quick_config(robots=2, curve_budgets=(24,), map_grid=5, models_dir="models")
 N_JOBS = 1 + 2 + 1 + 1 + 1  # the featured robot, 2 drawn ones, the maps, one curve budget, the policy
 
 
 def _numbers(x):
-    if isinstance(x, dict):
-        return {k: _numbers(v) for k, v in x.items() if k not in _CLOCK_KEYS}
-    if isinstance(x, list):
-        return [_numbers(v) for v in x]
-    if isinstance(x, str):
-        return _CLOCK_TEXT.sub("", x)
-    return x
+    """study.json without the wall-clock figures, nor the code version a job reports."""
+    return without_clock(x, CLOCK_KEYS | {"code_version"})
 
 
 @pytest.fixture(scope="module")
