@@ -17,8 +17,8 @@ from hypothesis import strategies as st
 
 from fourrrr.calibration import EPS_SCALE_RAD, workspace_grid
 from fourrrr.compensation.calibrate import calibrate
+from fourrrr.compensation.residual_mlp import PeriodicFeatures
 from fourrrr.evaluation.floor import (
-    PeriodicFeatures,
     coverage,
     dense_targets,
     fit_floor,

@@ -14,6 +14,7 @@ import fourrrr.compensation as compensation  # noqa: E402
 from fourrrr.compensation import calibrate  # noqa: E402
 from fourrrr.compensation import residual_mlp as learned  # noqa: E402
 from fourrrr.compensation.registry import BEFORE, LEARNED_METHODS, REFERENCE, FitContext, fit_methods  # noqa: E402
+from fourrrr.io import model_file  # noqa: E402
 from fourrrr.measure import TEST_POINTS, LaserTracker, plan, run_campaign, test_points  # noqa: E402
 from fourrrr.model.description import paper_robot, shipped_robot  # noqa: E402
 from fourrrr.model.geometry import Geometry, random_errors  # noqa: E402
@@ -109,6 +110,43 @@ def test_corrupt_or_missing_weights_refused(planted, tmp_path):
     w.unlink()
     with pytest.raises(compensation.ModelFileError, match="no such weights file"):
         compensation.load(tmp_path / "m.json")
+
+
+def test_the_screen_finds_a_planted_reducer_period(planted):
+    """The planted reducers' period is 12° of joint angle (360°/30), not the preset's 15° (360°/24):
+    the period screen ranks it first, the cross-validation keeps it over every half-range basis,
+    and the model file carries the periodic basis that recovers the planted error to below the
+    tracker's noise at P1..P8."""
+    robot, m, geo, comp = planted
+    from fourrrr.compensation.residual_mlp import selection as sel
+
+    groups = sel.target_groups(m.targets)
+    noise = learned.noise_sigma()
+    top = sel.screen_periods(geo.geometry, m.alpha_cmd, m.measured_poses, noise, groups, 1.0)
+    assert top[0].period_count == 30
+    cv = comp.meta["training"]["cross_validation"]
+    assert cv["period_count"] == 30, cv["chosen"]
+    assert isinstance(comp.features, learned.PeriodicFeatures)
+    assert comp.features.period_rad == pytest.approx(np.radians(12.0), rel=1e-12)
+    e = evaluate(robot, comp)["true"]
+    assert np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2)) < NOISE_FLOOR_MM
+
+
+def test_a_periodic_model_file_with_a_bad_period_is_refused(planted, tmp_path):
+    comp = planted[3]
+    comp.save(tmp_path / "m.json")
+    doc = json.loads((tmp_path / "m.json").read_text())
+    assert doc["payload"]["features"]["kind"] == "fourier-periodic"
+    for bad, why in ((0.0, "period_rad"), (None, "period_rad")):
+        d = json.loads(json.dumps(doc))
+        if bad is None:
+            del d["payload"]["features"]["period_rad"]
+        else:
+            d["payload"]["features"]["period_rad"] = bad
+        d["sha256"] = model_file._digest(d)  # a well-formed file: the loader's checks, not the checksum, refuse it
+        (tmp_path / "bad.json").write_text(json.dumps(d))  # beside m.json: it names the same weights file
+        with pytest.raises(compensation.ModelFileError, match=why):
+            compensation.load(tmp_path / "bad.json")
 
 
 def test_same_seed_same_bytes(planted):

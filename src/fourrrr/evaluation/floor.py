@@ -31,6 +31,7 @@ import numpy.typing as npt
 
 from fourrrr.calibration import EPS_SCALE_RAD, Reidentification, reidentify, workspace_grid
 from fourrrr.calibration.reidentify import joint_error
+from fourrrr.compensation.residual_mlp.features import PeriodicFeatures
 from fourrrr.errors import InputError, WorkspaceError
 from fourrrr.evaluation.baseline import EVAL_SEED_OFFSET
 from fourrrr.measure import LaserTracker, run_campaign
@@ -47,36 +48,6 @@ DENSE_GRID_SIDE = 13  # the 120 mm calibration square at 10 mm: 13 × 13 targets
 UM_PER_MM = 1e3
 #: k of the coverage curve: |err| <= k sigma [-]
 COVERAGE_KS = tuple(float(k) for k in np.round(np.arange(0.5, 3.01, 0.25), 2))
-
-
-@dataclass(frozen=True)
-class PeriodicFeatures:
-    """The harmonics of one known period in each chain's joint angle (a ``calibration.JointBasis``).
-
-    ``w = 2π / period_rad``; features ``sin(h w alpha)`` for h = 1..harmonics, then ``cos(h w alpha)``,
-    shape (..., n, 2 harmonics) for joint angles alpha (..., n) [rad]. It is the model class of the
-    simulator's transmission error (``NonGeometric.transmission``): ``amp sin(h w a + phase) =
-    amp cos(phase) sin(h w a) + amp sin(phase) cos(h w a)``.
-    """
-
-    period_rad: float
-    harmonics: int
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.period_rad) and self.period_rad > 0):
-            raise InputError(f"period_rad must be positive and finite, got {self.period_rad}")
-        if int(self.harmonics) != self.harmonics or self.harmonics < 0:
-            raise InputError(f"harmonics must be a non-negative integer, got {self.harmonics}")
-
-    @property
-    def width(self) -> int:
-        return 2 * int(self.harmonics)
-
-    def __call__(self, alpha: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        arg = np.asarray(alpha, dtype=np.float64)[..., None] * (
-            (2 * np.pi / self.period_rad) * np.arange(1, int(self.harmonics) + 1)
-        )
-        return np.concatenate([np.sin(arg), np.cos(arg)], axis=-1)
 
 
 def transmission_basis(nongeometric: NonGeometric) -> PeriodicFeatures:

@@ -32,7 +32,10 @@ from fourrrr.compensation.residual_mlp.compensator import PREDISTORT_MAX_ITER, P
 from fourrrr.compensation.residual_mlp.domain import DOMAIN_PAD_MM, DOMAIN_RAMP_MM, Domain, Support
 from fourrrr.compensation.residual_mlp.features import (
     ANGLE_MARGIN,
+    JOINT_FEATURES,
     FourierFeatures,
+    JointFeatures,
+    PeriodicFeatures,
     dalpha_transfer,
     link_angles,
     pose_in_scale_mm,
@@ -71,6 +74,9 @@ __all__ = [
     "Selection",
     "EPS_SCALE_RAD",
     "FourierFeatures",
+    "JOINT_FEATURES",
+    "JointFeatures",
+    "PeriodicFeatures",
     "HYPERPARAMETERS",
     "Hyperparameters",
     "KIND",

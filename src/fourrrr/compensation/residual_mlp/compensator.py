@@ -17,7 +17,7 @@ from fourrrr.compensation.base import robot_record
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.residual_mlp.domain import Domain, Support
 from fourrrr.compensation.residual_mlp.features import (
-    FourierFeatures,
+    JointFeatures,
     dalpha_transfer,
     link_angles,
     pose_in_scale_mm,
@@ -50,7 +50,7 @@ class LearnedCompensator:
         geometry: Geometry,
         variant: str,
         params: dict[str, Any],
-        features: FourierFeatures | None,
+        features: JointFeatures | None,
         meta: dict | None = None,
         mode: int = 1,
         domain: Domain | Support | None = None,

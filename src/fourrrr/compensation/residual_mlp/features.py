@@ -1,8 +1,10 @@
-"""Inputs of the residual MLP: a Fourier basis of each chain's joint angle (structured variant),
-the normalised pose (pose variant), and the joint-offset columns that carry a joint error to the pose."""
+"""Inputs of the residual MLP: a basis of each chain's joint angle (structured variant: a generic
+half-range Fourier basis over the data's span, or the harmonics of one reducer period), the
+normalised pose (pose variant), and the joint-offset columns that carry a joint error to the pose."""
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +63,57 @@ class FourierFeatures:
         if d.get("kind") != "fourier-half-range":
             raise InputError(f"unknown feature kind {d.get('kind')!r}")
         return cls(int(d["harmonics"]), tuple(map(float, d["lo_rad"])), tuple(map(float, d["hi_rad"])))
+
+
+@dataclass(frozen=True)
+class PeriodicFeatures:
+    """The harmonics of one period in each chain's joint angle: a reducer's transmission error.
+
+    ``w = 2π / period_rad``; features ``sin(h w alpha)`` for h = 1..harmonics, then ``cos(h w alpha)``,
+    shape (..., n, 2 harmonics) for joint angles alpha (..., n) [rad]. Periodic, so it continues past
+    the data as the error of a rotating part does (where a half-range series can only be held).
+    """
+
+    period_rad: float
+    harmonics: int
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.period_rad) and self.period_rad > 0):
+            raise InputError(f"period_rad must be positive and finite, got {self.period_rad}")
+        if int(self.harmonics) != self.harmonics or self.harmonics < 0:
+            raise InputError(f"harmonics must be a non-negative integer, got {self.harmonics}")
+
+    @property
+    def width(self) -> int:
+        return 2 * int(self.harmonics)
+
+    def __call__(self, alpha: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        arg = np.asarray(alpha, dtype=np.float64)[..., None] * (
+            (2 * np.pi / self.period_rad) * np.arange(1, int(self.harmonics) + 1)
+        )
+        return np.concatenate([np.sin(arg), np.cos(arg)], axis=-1)
+
+    def to_dict(self) -> dict:
+        return {
+            "kind": "fourier-periodic",
+            "input": "link angle alpha_cmd + dalpha of the model [rad]",
+            "harmonics": int(self.harmonics),
+            "period_rad": float(self.period_rad),
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PeriodicFeatures:
+        if d.get("kind") != "fourier-periodic":
+            raise InputError(f"unknown feature kind {d.get('kind')!r}")
+        return cls(float(d["period_rad"]), int(d["harmonics"]))
+
+
+JointFeatures = FourierFeatures | PeriodicFeatures
+#: A structured model's joint-angle basis by its ``kind`` in a model file.
+JOINT_FEATURES: dict[str, type[FourierFeatures] | type[PeriodicFeatures]] = {
+    "fourier-half-range": FourierFeatures,
+    "fourier-periodic": PeriodicFeatures,
+}
 
 
 def link_angles(model: Geometry, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:

@@ -11,7 +11,7 @@ import numpy as np
 
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Domain, Support
-from fourrrr.compensation.residual_mlp.features import FourierFeatures
+from fourrrr.compensation.residual_mlp.features import JOINT_FEATURES, FourierFeatures, JointFeatures
 from fourrrr.compensation.residual_mlp.network import expected_shapes, torch_module
 from fourrrr.compensation.residual_mlp.schema import KIND
 from fourrrr.errors import InputError, ModelFileError
@@ -25,15 +25,24 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
     torch = torch_module()
     path = Path(path)
     variant = payload["variant"]
-    if (variant == "structured") != (payload["features"]["kind"] == "fourier-half-range"):
+    if (variant == "structured") != (payload["features"]["kind"] in JOINT_FEATURES):
         raise ModelFileError(
             f"{path}: residual-mlp variant {variant!r} with features of kind {payload['features']['kind']!r}"
         )
     geometry = Geometry.from_dict(payload["geometry"])
     n_chains = geometry.n_chains
-    features = None
+    features: JointFeatures | None = None
     width = 3  # pose inputs (x, y, r phi)
-    if variant == "structured":
+    if variant == "structured" and payload["features"]["kind"] == "fourier-periodic":
+        f = payload["features"]
+        if "harmonics" not in f or "period_rad" not in f:
+            raise ModelFileError(f"{path}: residual-mlp periodic features lack harmonics or period_rad")
+        try:
+            features = JOINT_FEATURES["fourier-periodic"].from_dict(f)
+        except InputError as e:
+            raise ModelFileError(f"{path}: residual-mlp features: {e}") from None
+        width = features.width
+    elif variant == "structured":
         f = payload["features"]
         if "harmonics" not in f or "lo_rad" not in f or "hi_rad" not in f:
             raise ModelFileError(f"{path}: residual-mlp features lack harmonics, lo_rad or hi_rad")

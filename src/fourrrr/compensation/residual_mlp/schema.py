@@ -123,8 +123,9 @@ PAYLOAD_SCHEMA: dict = {
             "type": "object",
             "required": ["kind"],
             "properties": {
-                "kind": {"enum": ["fourier-half-range", "pose"]},
+                "kind": {"enum": ["fourier-half-range", "fourier-periodic", "pose"]},
                 "harmonics": {"type": "integer", "minimum": 1, "maximum": MAX_HARMONICS},
+                "period_rad": {"type": "number", "exclusiveMinimum": 0},
                 "lo_rad": _numbers(MIN_CHAINS, MAX_CHAINS),  # one per chain (the loader checks the count)
                 "hi_rad": _numbers(MIN_CHAINS, MAX_CHAINS),
                 "input": {"type": "string"},

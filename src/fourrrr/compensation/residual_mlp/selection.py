@@ -1,8 +1,20 @@
 """Capacity chosen from the data: cross-validation over the structured model's candidates.
 
 The candidates: the geometric calibration + IDW (the project's default, the fallback of every
-learned model), the re-identified geometry with a linear Fourier joint error of ``h`` harmonics
-for each ``h`` of :data:`HARMONIC_CANDIDATES`, and the best of those with the residual MLP on top.
+learned model), the re-identified geometry with a linear joint error on a basis of each chain's
+angle — a generic half-range Fourier series of ``h`` harmonics over the data's span for each ``h``
+of :data:`HARMONIC_CANDIDATES`, and the harmonics of the reducer periods a screen finds in the data
+(:func:`screen_periods`) — and the best of those with the residual MLP on top.
+
+A reducer's transmission error is periodic in the joint angle; its period is a property of the
+drive (360°/N of joint angle), not of the plan. The screen scores every period of
+:data:`PERIOD_COUNTS` (with :data:`PERIOD_HARMONICS` harmonics) by the same leave-one-target-out
+identity on the fit linearised at the geometric calibration (milliseconds each), and the best
+:data:`PERIOD_KEEP` are fitted in full and cross-validated with the rest. Where the data show a
+period, its basis continues past the measured poses as the error itself does; a half-range
+series can only be held at its edge value there (measured, paper preset robots 0..2, 100
+scattered poses: dense-grid bias 6.5..7.0 µm with the best half-range basis, its error at the
+square's corners up to 58 µm).
 
 Scores are *leave-one-target-out* (a target measured several times is left out with all its
 repeats, so a repeat never scores its twin):
@@ -15,9 +27,9 @@ repeats, so a repeat never scores its twin):
   of bias on P1..P8, where 12 give 2.8);
 - the baseline's with its geometry fitted on every pose and the IDW of each target's residual
   from the *other* targets' residuals (a little optimistic for the baseline, never against it);
-- the MLP, which has no such identity, by paired k-fold refits against its linear model: it is
-  chosen only when it beats it on the same folds by more than one standard error of the
-  difference.
+- the MLP, which has no such identity, by k-fold refits beside its linear model on the same
+  folds: it is chosen only when it beats it by more than one standard error of the linear
+  model's score (the one-standard-error rule: the simpler model stands).
 
 Each pose's term is its squared residual in noise units up to ``CV_CAP`` robust scales and
 linear beyond (Huber's loss: a servo slip in a left-out pose says little about a candidate).
@@ -31,13 +43,25 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import Reidentification, reidentify
-from fourrrr.calibration.reidentify import joint_error_prediction, pose_jacobian, pose_rms, robust_scale
+from fourrrr.calibration.reidentify import (
+    REID_RIDGE_EPS,
+    REID_RIDGE_GEOM,
+    joint_error_prediction,
+    pose_jacobian,
+    pose_rms,
+    robust_scale,
+)
 from fourrrr.compensation.idw import idw
-from fourrrr.compensation.residual_mlp.features import FourierFeatures, dalpha_transfer
+from fourrrr.compensation.residual_mlp.features import FourierFeatures, JointFeatures, PeriodicFeatures, dalpha_transfer
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
 
 HARMONIC_CANDIDATES = (2, 4, 6, 8, 12, 16)  # Fourier harmonics per chain tried by cross-validation [-]
+# reducer periods screened: 360°/N of joint angle for N = 2..60 (180° .. 6°; the paper preset's is
+# N = 24). Beyond 60 the paper's 20 mm grid samples a chain's angle less than twice a period
+PERIOD_COUNTS = tuple(range(2, 61))
+PERIOD_HARMONICS = (1, 2)  # harmonics of a screened period [-]
+PERIOD_KEEP = 2  # the screen's best (period, harmonics) pairs fitted in full and cross-validated [-]
 MLP_WEIGHT_DECAY = 1.0  # the MLP candidate's weight decay (noise units); 0.1 interpolated the noise at 48 poses
 CV_FOLDS = 5  # folds of the MLP's paired cross-validation [-]
 CV_ENSEMBLE = 2  # ensemble members of the MLP inside the cross-validation [-]
@@ -51,13 +75,26 @@ def linear_name(h: int) -> str:
     return f"linear-h{h}"
 
 
+def periodic_name(n: int, h: int) -> str:
+    """e.g. ``periodic-24x-h2``: 2 harmonics of the period 360°/24."""
+    return f"periodic-{n}x-h{h}"
+
+
 @dataclass(frozen=True)
 class Candidate:
-    """One model of the cross-validation: ``harmonics`` 0 is the baseline; ``mlp`` adds the MLP."""
+    """One model of the cross-validation: ``harmonics`` 0 is the baseline; ``period_count`` N > 0: the
+    basis is the harmonics of the period 360°/N (else a half-range series); ``mlp`` adds the MLP."""
 
     name: str
     harmonics: int = 0
     mlp: bool = False
+    period_count: int = 0
+
+    def basis(self, span_alpha: npt.NDArray[np.float64]) -> JointFeatures:
+        """This candidate's joint-angle basis; a half-range series spans the link angles span_alpha (k, n) [rad]."""
+        if self.period_count:
+            return PeriodicFeatures(2.0 * np.pi / self.period_count, self.harmonics)
+        return FourierFeatures.from_angles(span_alpha, self.harmonics)
 
 
 @dataclass
@@ -78,6 +115,7 @@ class Selection:
         return {
             "chosen": self.chosen.name,
             "harmonics": self.chosen.harmonics,
+            "period_count": self.chosen.period_count,
             "mlp": self.chosen.mlp,
             "folds": self.folds,
             "rule": self.rule,
@@ -132,25 +170,85 @@ def target_folds(targets: npt.NDArray[np.float64], k: int, seed: int) -> list[np
     return [np.flatnonzero(fold_of_group[group] == f) for f in range(k)]
 
 
-def fit_linear(
+def fit_candidate(
     start: Geometry,
     alpha_cmd: npt.NDArray[np.float64],
     measured: npt.NDArray[np.float64],
-    harmonics: int,
+    candidate: Candidate,
     noise: npt.NDArray[np.float64],
     span_alpha: npt.NDArray[np.float64] | None = None,
-) -> tuple[Reidentification, FourierFeatures]:
-    """The linear candidate of ``harmonics``: re-identification from ``start`` (m poses). The
+) -> tuple[Reidentification, JointFeatures]:
+    """A linear candidate: re-identification from ``start`` (m poses) on its basis. A half-range
     basis spans ``span_alpha`` (k, n) [rad] (default: alpha_cmd): in k-fold refits every pose's
     command, so a held-out edge pose is not outside its fold's basis (the commands are the plan,
     known before anything is measured)."""
     span = alpha_cmd if span_alpha is None else span_alpha
-    feats = FourierFeatures.from_angles(span + start.dalpha[None, :], harmonics)
+    feats = candidate.basis(span + start.dalpha[None, :])
     return reidentify(start, alpha_cmd, measured, feats, noise=noise), feats
 
 
+def loo_residuals(
+    a: npt.NDArray[np.float64],
+    m_inv: npt.NDArray[np.float64],
+    e: npt.NDArray[np.float64],
+    groups: npt.NDArray[np.int64],
+    batched: bool = True,
+) -> npt.NDArray[np.float64]:
+    """Leave-one-target-out residuals ``(I - H_gg)^-1 e_g`` of a regularised least-squares fit: a
+    (m, 3, p) its weighted Jacobian, m_inv (p, p) the inverse of its regularised normal matrix, e
+    (m, 3) its weighted residuals, groups (m,) each row's target; shape (m, 3). Where every target
+    has as many rows, one batched solve (``batched``), else a solve per target."""
+    sizes = np.bincount(groups)
+    out = np.empty_like(e)
+    if batched and bool(np.all(sizes == sizes[0])):
+        k = int(sizes[0])
+        order = np.argsort(groups, kind="stable")  # each target's rows side by side
+        ag = a[order].reshape(-1, 3 * k, a.shape[-1])
+        hh = np.eye(3 * k)[None] - np.einsum("gip,pq,gjq->gij", ag, m_inv, ag)
+        out[order] = np.linalg.solve(hh, e[order].reshape(-1, 3 * k, 1)).reshape(-1, 3)
+        return out
+    for g in np.unique(groups):
+        rows = np.flatnonzero(groups == g)
+        blk = a[rows].reshape(-1, a.shape[-1])
+        out[rows] = np.linalg.solve(np.eye(len(blk)) - blk @ m_inv @ blk.T, e[rows].reshape(-1)).reshape(-1, 3)
+    return out
+
+
+def screen_periods(
+    start: Geometry,
+    alpha_cmd: npt.NDArray[np.float64],
+    measured: npt.NDArray[np.float64],
+    noise: npt.NDArray[np.float64],
+    groups: npt.NDArray[np.int64],
+    scale: float,
+    keep: int = PERIOD_KEEP,
+) -> list[Candidate]:
+    """The ``keep`` periodic candidates (of :data:`PERIOD_COUNTS` × :data:`PERIOD_HARMONICS`) with the
+    lowest leave-one-target-out score of the ridge fit linearised at ``start`` (the geometric
+    calibration): residuals ``(I - H_gg)^-1 r_g`` as in :func:`press_residuals`, scored by
+    :func:`capped_loss` at ``scale``."""
+    w = 1.0 / np.asarray(noise, dtype=np.float64)
+    pred = forward(start, alpha_cmd, initial=measured)
+    r0 = ((measured - pred) * w[None, :]).reshape(-1)
+    link = alpha_cmd + start.dalpha[None, :]
+    scored: list[tuple[float, Candidate]] = []
+    for n in PERIOD_COUNTS:
+        for h in PERIOD_HARMONICS:
+            c = Candidate(periodic_name(n, h), h, period_count=n)
+            a = pose_jacobian(start, pred, c.basis(link)(link)) * w[None, :, None]
+            a2 = a.reshape(-1, a.shape[-1])
+            ng = a2.shape[1] - start.n_chains * 2 * h
+            pen = np.concatenate([np.full(ng, REID_RIDGE_GEOM), np.full(a2.shape[1] - ng, REID_RIDGE_EPS)])
+            m_inv = np.linalg.inv(a2.T @ a2 + np.diag(pen))
+            e = (r0 - a2 @ (m_inv @ (a2.T @ r0))).reshape(-1, 3)
+            out = loo_residuals(a, m_inv, e, groups)
+            scored.append((float(np.mean(capped_loss(out / w[None, :], w, scale))), c))
+    scored.sort(key=lambda t: t[0])
+    return [c for _, c in scored[:keep]]
+
+
 def linear_prediction(
-    reid: Reidentification, features: FourierFeatures, alpha_cmd: npt.NDArray[np.float64], initial
+    reid: Reidentification, features: JointFeatures, alpha_cmd: npt.NDArray[np.float64], initial
 ) -> npt.NDArray[np.float64]:
     """Where the re-identified model says commands (m, n) [rad] land: (m, 3) [mm, mm, rad]."""
     return joint_error_prediction(reid.geometry, reid.coef, features, alpha_cmd, initial)[1]
@@ -158,7 +256,7 @@ def linear_prediction(
 
 def press_residuals(
     reid: Reidentification,
-    features: FourierFeatures,
+    features: JointFeatures,
     alpha_cmd: npt.NDArray[np.float64],
     measured: npt.NDArray[np.float64],
     noise: npt.NDArray[np.float64],
@@ -172,13 +270,7 @@ def press_residuals(
     sw = np.sqrt(reid.pose_weights)[:, None]
     a = pose_jacobian(model, pred, features(alpha_cmd + model.dalpha[None, :])) * (w[None, :] * sw)[:, :, None]
     m_inv = reid.covariance / reid.scale**2  # (A^T Ω A + P)^-1
-    r = reid.residuals * w[None, :] * sw
-    out = np.empty_like(r)
-    for g in np.unique(groups):
-        rows = np.flatnonzero(groups == g)
-        ag = a[rows].reshape(-1, a.shape[-1])
-        h = ag @ m_inv @ ag.T
-        out[rows] = np.linalg.solve(np.eye(len(h)) - h, r[rows].reshape(-1)).reshape(-1, 3)
+    out = loo_residuals(a, m_inv, reid.residuals * w[None, :] * sw, groups)
     return out / (w[None, :] * sw)
 
 
@@ -207,7 +299,7 @@ def scale_of(residuals: npt.NDArray[np.float64], noise: npt.NDArray[np.float64])
 
 
 def mlp_inputs(
-    reid: Reidentification, feats: FourierFeatures, alpha_cmd: npt.NDArray[np.float64], measured
+    reid: Reidentification, feats: JointFeatures, alpha_cmd: npt.NDArray[np.float64], measured
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """The MLP's training inputs on top of a linear candidate: features at the commanded angle plus
     dalpha (what the re-identification uses), the joint-offset columns at the model's pose, and
@@ -224,16 +316,22 @@ __all__ = [
     "HARMONIC_CANDIDATES",
     "LOO",
     "MLP",
+    "PERIOD_COUNTS",
+    "PERIOD_HARMONICS",
+    "PERIOD_KEEP",
     "Selection",
     "capped_loss",
-    "fit_linear",
+    "fit_candidate",
     "fold_count",
     "idw_loo_residuals",
     "linear_name",
     "linear_prediction",
+    "loo_residuals",
     "mlp_inputs",
+    "periodic_name",
     "press_residuals",
     "scale_of",
+    "screen_periods",
     "summary",
     "target_folds",
     "target_groups",

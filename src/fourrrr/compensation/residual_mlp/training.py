@@ -20,7 +20,7 @@ from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
 from fourrrr.compensation.residual_mlp import selection as sel
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Support
-from fourrrr.compensation.residual_mlp.features import FourierFeatures, dalpha_transfer, pose_inputs
+from fourrrr.compensation.residual_mlp.features import JointFeatures, dalpha_transfer, pose_inputs
 from fourrrr.compensation.residual_mlp.network import (
     TrainConfig,
     data_hash,
@@ -128,24 +128,28 @@ def _cv(
     cfg: TrainConfig,
     noise: npt.NDArray[np.float64],
     fallback: Any,
-) -> tuple[sel.Selection, dict[int, tuple[Reidentification, FourierFeatures]]]:
+) -> tuple[sel.Selection, dict[str, tuple[Reidentification, JointFeatures]]]:
     """The cross-validation of :mod:`selection` on these measurements; also the linear fits on
-    every pose (by harmonics), one of which becomes the model."""
+    every pose (by candidate name), one of which becomes the model."""
     groups = sel.target_groups(tgt)
     weights = 1.0 / noise
-    fits = {h: sel.fit_linear(geometric_model, a, meas, h, noise) for h in sel.HARMONIC_CANDIDATES}
-    scale = sel.scale_of(fits[max(fits)][0].residuals, noise)
-    candidates = [sel.Candidate(sel.BASELINE)] + [sel.Candidate(sel.linear_name(h), h) for h in fits]
+    half_range = [sel.Candidate(sel.linear_name(h), h) for h in sel.HARMONIC_CANDIDATES]
+    fits = {c.name: sel.fit_candidate(geometric_model, a, meas, c, noise) for c in half_range}
+    scale = sel.scale_of(fits[half_range[-1].name][0].residuals, noise)
+    periodic = sel.screen_periods(geometric_model, a, meas, noise, groups, scale)
+    fits.update({c.name: sel.fit_candidate(geometric_model, a, meas, c, noise) for c in periodic})
+    candidates = [sel.Candidate(sel.BASELINE), *half_range, *periodic]
     scores: dict[str, dict] = {}
     res = sel.idw_loo_residuals(fallback, a, meas, groups) if hasattr(fallback, "power") else None
     if res is not None:
         scores[sel.BASELINE] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO)
-    for h, (reid, feats) in fits.items():
+    for name, (reid, feats) in fits.items():
         res = sel.press_residuals(reid, feats, a, meas, noise, groups)
-        scores[sel.linear_name(h)] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO)
+        scores[name] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO)
     best = min((c for c in candidates if c.name in scores), key=lambda c: scores[c.name]["score"])
     rule = (
-        "the lowest leave-one-target-out score; the MLP only where it beats its linear model on paired folds by > 1 SE"
+        "the lowest leave-one-target-out score; the MLP only where it beats its linear model on the same folds"
+        " by more than one standard error of the linear model's score"
     )
     out = sel.Selection(best, candidates, scores, 0, rule)
     if best.harmonics == 0:
@@ -163,7 +167,7 @@ def _cv(
     for te in folds:
         tr = np.setdiff1d(np.arange(len(meas)), te)
         start = calibrate(tgt[tr], a[tr], meas[tr], "geometric", nominal, drop_outliers=True)[1].geometry
-        reid, feats = sel.fit_linear(start, a[tr], meas[tr], best.harmonics, noise, span_alpha=a)
+        reid, feats = sel.fit_candidate(start, a[tr], meas[tr], best, noise, span_alpha=a)
         lin_res[te] = meas[te] - sel.linear_prediction(reid, feats, a[te], meas[te])
         x, jac, pred = sel.mlp_inputs(reid, feats, a[tr], meas[tr])
         params, _ = fit_ensemble(
@@ -179,11 +183,14 @@ def _cv(
     paired = f"{len(folds)}-fold, paired with {best.name}"
     scores[f"{best.name} ({len(folds)}-fold)"] = sel.summary(lin_res, l_lin, paired)
     scores[sel.MLP] = sel.summary(mlp_res, l_mlp, paired)
-    diff = l_mlp - l_lin
-    se = float(np.std(diff, ddof=1) / np.sqrt(len(diff)))
-    mlp_c = sel.Candidate(sel.MLP, best.harmonics, True)
-    lin_k = sel.Candidate(f"{best.name} ({len(folds)}-fold)", best.harmonics)
-    chosen = mlp_c if float(np.mean(diff)) + se < 0.0 else best
+    # the one-standard-error rule: the simpler (linear) model stands unless the MLP is better by more
+    # than its score's standard error. A paired difference's SE is small whenever the two models
+    # are alike (weight decay keeps the MLP near its linear prior), so that test kept MLPs that
+    # were 2 % better in cross-validation and worse on P1..P8 (paper preset robots 0, 1)
+    se = float(np.std(l_lin, ddof=1) / np.sqrt(len(l_lin)))
+    mlp_c = replace(best, name=sel.MLP, mlp=True)
+    lin_k = replace(best, name=f"{best.name} ({len(folds)}-fold)")
+    chosen = mlp_c if float(np.mean(l_mlp)) < float(np.mean(l_lin)) - se else best
     return sel.Selection(chosen, [*candidates, lin_k, mlp_c], scores, len(folds), rule), fits
 
 
@@ -193,16 +200,20 @@ def _train_structured(geometric_model, a, meas, tgt, cfg: TrainConfig, fallback,
         choice, fits = _cv(geometric_model, a, meas, tgt, cfg, noise, fallback)
         meta["training"]["cross_validation"] = choice.to_dict()
         chosen = choice.chosen
-        lin = [c for c in choice.candidates if c.harmonics > 0 and c.name in choice.scores and not c.mlp]
-        harmonics = chosen.harmonics or min(lin, key=lambda c: choice.scores[c.name]["score"]).harmonics
-        reid, feats = fits[harmonics]
+        lin = [c for c in choice.candidates if c.name in fits]
+        # the MLP sits on the best linear candidate; the baseline keeps it for the model file's record
+        linear = chosen if chosen.name in fits else min(lin, key=lambda c: choice.scores[c.name]["score"])
+        harmonics = linear.harmonics
+        reid, feats = fits[linear.name]
         base = choice.scores.get(sel.BASELINE)
         fallback_sigma = None if base is None else np.asarray(base["rms_mm_mm_rad"])
         use_mlp, learned, wd = chosen.mlp, chosen.name != sel.BASELINE, sel.MLP_WEIGHT_DECAY
     else:
         harmonics, use_mlp, learned, wd = cfg.harmonics, True, True, cfg.weight_decay
         fallback_sigma = None
-        reid, feats = sel.fit_linear(geometric_model, a, meas, harmonics, noise)
+        reid, feats = sel.fit_candidate(
+            geometric_model, a, meas, sel.Candidate(sel.linear_name(harmonics), harmonics), noise
+        )
     meta["training"]["reidentification"] = reid.to_dict()
     x, jac, pred = sel.mlp_inputs(reid, feats, a, meas)
     run = replace(cfg, weight_decay=wd, harmonics=harmonics)
@@ -211,7 +222,7 @@ def _train_structured(geometric_model, a, meas, tgt, cfg: TrainConfig, fallback,
     params, loss = fit_ensemble(
         "structured", x, jac, meas - pred, run, reid.coef, noise=noise, pose_weights=reid.pose_weights
     )
-    meta["training"].update({"final_loss": loss, "mlp": use_mlp, "harmonics_used": harmonics})
+    meta["training"].update({"final_loss": loss, "mlp": use_mlp, "harmonics_used": harmonics, "basis": feats.to_dict()})
     model = reid.geometry
     comp = LearnedCompensator(model, cfg.variant, params, feats, meta)
     comp.covariance = reid.covariance
