@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 torch = pytest.importorskip("torch")
 
@@ -269,3 +271,19 @@ def test_a_model_file_of_before_robot_files_reads_as_the_paper_robot():
     assert comp.geometry.robot == paper_robot() and comp.command(TEST_POINTS).shape == (8, 4)
     with pytest.raises(compensation.ModelFileError, match="not '3rrr-120'"):
         compensation.load(path, robot="3rrr-120")
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 10_000), st.integers(2, 60))
+def test_support_ramp_is_the_largest_nearest_neighbour_spacing(seed, n):
+    """The support's ramp is the plan's largest nearest-target spacing in (x, y, r phi) (at least
+    its minimum), as the m x m distances give it; found with a tree, so 100,000 targets fit."""
+    from fourrrr.compensation.residual_mlp.domain import SUPPORT_MIN_MM
+
+    rng = np.random.default_rng(seed)
+    pts = np.column_stack([rng.uniform(-60, 60, (n, 2)), np.radians(rng.uniform(-2, 2, n))])
+    fb = compensation.GeometricCompensator(Geometry.nominal(paper_robot()))
+    q = pts * np.array([1.0, 1.0, fb.geometry.orientation_arc_mm_per_rad])
+    d = np.sqrt(np.sum((q[:, None] - q[None]) ** 2, axis=-1)) + np.diag(np.full(n, np.inf))
+    dom = learned.Support.from_targets(pts, fb, (1e-3, 1e-3, 1e-5))
+    assert dom.ramp_mm == pytest.approx(max(SUPPORT_MIN_MM, d.min(axis=1).max()), rel=1e-12)

@@ -169,10 +169,12 @@ class Support:
         arc = fallback.geometry.orientation_arc_mm_per_rad
         ramp = SUPPORT_MIN_MM
         if len(pts) > 1:
+            from scipy.spatial import cKDTree
+
             q = pts * np.array([1.0, 1.0, arc])
-            d2 = np.sum((q[:, None, :] - q[None, :, :]) ** 2, axis=-1)
-            np.fill_diagonal(d2, np.inf)
-            ramp = max(ramp, float(np.sqrt(d2.min(axis=1)).max()))
+            # each target's nearest other target (the points are distinct: the first hit is itself);
+            # a tree, not the m x m distance matrix, so that 100,000 targets need no 80 GB
+            ramp = max(ramp, float(cKDTree(q).query(q, k=2)[0][:, 1].max()))
         sigma = _triple(np.asarray(fallback_sigma, dtype=np.float64))
         return cls(pts, max(DOMAIN_PAD_MM, ramp), ramp, fallback, sigma, learned)
 
