@@ -182,6 +182,32 @@ def test_d_optimal_plan_beats_checkerboard_at_same_budget():
     assert observability_o1(a, 48) > 0
 
 
+def test_optimal48_is_d_optimal_for_the_geometry_and_a_joint_error():
+    """optimal48's information is of the geometry and a 6-harmonic joint error per chain (what the
+    learned model identifies): full column rank for both, and more of that information than the
+    plan selected for the geometry alone, which sat at the square's edges."""
+    from fourrrr.measure.plans import OPTIMAL_JOINT_HARMONICS, optimal_plan
+
+    h = OPTIMAL_JOINT_HARMONICS
+    joint = plan("optimal48")
+    geometry_only = optimal_plan(joint_harmonics=0)
+    assert joint.shape == geometry_only.shape == (48, 3) and not np.array_equal(joint, geometry_only)
+    # the information of one candidate set: the basis spans the same link angles for both plans
+    g = np.linspace(-60, 60, 13)
+    cand = np.array([[x, y, np.radians(p)] for p in (-2, 0, 2) for y in g for x in g])
+    blocks = design_blocks(cand, joint_harmonics=h)
+    index = {tuple(np.round(c, 12)): i for i, c in enumerate(cand)}
+
+    def info(p):
+        a = blocks[[index[tuple(np.round(r, 12))] for r in p]].reshape(-1, blocks.shape[-1])
+        return a.T @ a
+
+    width = N_PARAMS + 2 * 4 * h
+    assert blocks.shape[-1] == width
+    assert np.linalg.matrix_rank(info(joint)) == width
+    assert np.linalg.slogdet(info(joint))[1] > np.linalg.slogdet(info(geometry_only))[1] + 10.0
+
+
 # --- issue 12: silent wrong results (outliers, non-convergence, pose counts) and memory -------------
 
 

@@ -32,8 +32,8 @@ from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, row_weights
 from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry
+from fourrrr.model.joint_basis import EPS_SCALE_RAD as EPS_SCALE_RAD  # the coefficients' unit, re-exported
 
-EPS_SCALE_RAD = 1e-3  # unit of the joint-error coefficients (and of the residual MLP's output) [rad]
 REID_MAX_ITER = 40  # Gauss-Newton iterations at most [-]
 # Tikhonov weight on the scaled geometric parameters' change from the start (noise units): it holds
 # what the plan does not constrain (1e-4 let dL3 run to -162 mm on a noisy paper48 campaign); 1

@@ -31,12 +31,12 @@ import numpy.typing as npt
 
 from fourrrr.calibration import EPS_SCALE_RAD, Reidentification, reidentify, workspace_grid
 from fourrrr.calibration.reidentify import joint_error
-from fourrrr.compensation.residual_mlp.features import PeriodicFeatures
 from fourrrr.errors import InputError, WorkspaceError
 from fourrrr.evaluation.baseline import EVAL_SEED_OFFSET
 from fourrrr.measure import LaserTracker, run_campaign
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import Geometry
+from fourrrr.model.joint_basis import PeriodicFeatures
 from fourrrr.model.kinematics import as_batch, inverse
 from fourrrr.model.nongeometric import NonGeometric
 

@@ -16,6 +16,8 @@ from fourrrr.measure.tracker import TRACKER_OFFSET_MM
 from fourrrr.model.description import paper_robot
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry, is_angle
+from fourrrr.model.joint_basis import EPS_SCALE_RAD, FourierFeatures
+from fourrrr.model.kinematics import inverse
 
 # The fit's row weight σ (x and y alike): SPEC §6's per-axis tracker noise (TRACKER_SIGMA_X_MM,
 # TRACKER_SIGMA_Y_MM: 1.048 and 1.071 µm) rounded to one value. It is not the tracker's noise but the
@@ -52,27 +54,46 @@ def observability_o1(a: npt.NDArray[np.float64], n_poses: int) -> float:
     return float(np.exp(np.mean(np.log(s))) / np.sqrt(n_poses))
 
 
-def design_blocks(candidates: npt.NDArray[np.float64], model: Geometry | None = None) -> npt.NDArray[np.float64]:
+def design_blocks(
+    candidates: npt.NDArray[np.float64], model: Geometry | None = None, joint_harmonics: int = 0
+) -> npt.NDArray[np.float64]:
     """Noise-weighted, scaled Je_W of each candidate pose (k, 3) [mm, mm, rad], shape (k, 3, 7n) for the
-    model's n chains (default: the paper's nominal robot)."""
+    model's n chains (default: the paper's nominal robot). ``joint_harmonics`` h > 0 appends the
+    columns of a per-chain joint error on a half-range Fourier basis of h harmonics over the
+    candidates' link angles (``model.joint_basis.FourierFeatures``, what the learned model
+    identifies beside the geometry), per unit of its coefficients (EPS_SCALE_RAD, as the fit
+    scales them): shape (k, 3, 7n + 2 n h)."""
     model = model if model is not None else Geometry.nominal()
     w = row_weights(1)
     scale = parameter_scale(model.n_chains)
-    return transfer_matrix(model, candidates, weighted=True) * w[None, :, None] / scale[None, None, :]
+    jj = transfer_matrix(model, candidates, weighted=True) * w[None, :, None]
+    geo = jj / scale[None, None, :]
+    if joint_harmonics <= 0:
+        return geo
+    alpha = inverse(model, candidates) + model.dalpha[None, :]
+    phi = FourierFeatures.from_angles(alpha, joint_harmonics)(alpha)
+    # a joint error eps_n moves the pose as the joint offset dalpha_n does: its columns times the basis
+    je = EPS_SCALE_RAD * np.einsum("kic,kcf->kicf", jj[:, :, model.dalpha_index], phi).reshape(len(candidates), 3, -1)
+    return np.concatenate([geo, je], axis=-1)
 
 
-def select_poses(candidates: npt.ArrayLike, budget: int, model: Geometry | None = None) -> npt.NDArray[np.float64]:
+def select_poses(
+    candidates: npt.ArrayLike, budget: int, model: Geometry | None = None, joint_harmonics: int = 0
+) -> npt.NDArray[np.float64]:
     """Greedy D-optimal plan: ``budget`` poses of ``candidates`` (k, 3) [mm, mm, rad] that
     maximise log det of the information matrix AᵀA (the product of the squared singular
     values, i.e. the observability index O1 to the power 2r). Each step adds the candidate
     of largest gain ``log det(I + A_i M⁻¹ A_iᵀ)`` (matrix determinant lemma); a pose may be
     chosen once. Deterministic. Returns (budget, 3). model: the geometry the information is of
-    (default: the paper's nominal robot; a robot of n chains has 7n parameters).
+    (default: the paper's nominal robot; a robot of n chains has 7n parameters); joint_harmonics:
+    the information is also of a per-chain joint error of that many harmonics (:func:`design_blocks`;
+    D-optimality does not depend on how the parameters are scaled; the greedy start's tiny ridge does,
+    a little, so the joint error counts in the fit's unit of its coefficients).
     """
     cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
     if not 1 <= budget <= cand.shape[0]:
         raise InputError(f"budget must be in 1..{cand.shape[0]} (number of candidates), got {budget}")
-    blocks = design_blocks(cand, model)
+    blocks = design_blocks(cand, model, joint_harmonics)
     # A tiny ridge keeps M invertible while fewer than 7n directions are covered.
     info = 1e-9 * np.mean(np.einsum("kij,kij->k", blocks, blocks)) * np.eye(blocks.shape[2])
     free = np.ones(cand.shape[0], dtype=bool)

@@ -119,6 +119,12 @@ TEST_POINTS: FloatArray = _readonly(test_points())
 
 OPTIMAL_PHI_DEG = (-2.0, 0.0, 2.0)  # orientations offered to the pose selection [deg]
 OPTIMAL_GRID_SIDE = 13  # candidate grid per orientation over the 120 mm square (10 mm spacing)
+# the optimal plan's information is also of a per-chain joint error of this many half-range
+# harmonics (what the learned model identifies): selected for the geometry alone, the 48 poses sat
+# at the square's edges and left every method, the fit floor included, at 1.4x the grid's error at
+# P1..P8 (paper preset robots 0..4); with it, the learned model's bias at P1..P8 fell from
+# 7.3..7.9 to 2.7..3.0 µm on robots 0, 1 (grid: 2.1..2.5) and on the dense grid below the grid's
+OPTIMAL_JOINT_HARMONICS = 6
 
 
 def optimal_plan(
@@ -127,13 +133,15 @@ def optimal_plan(
     half_width_mm: float = PLAN_HALF_WIDTH_MM,
     phi_deg: Sequence[float] = OPTIMAL_PHI_DEG,
     model: Geometry | None = None,
+    joint_harmonics: int = OPTIMAL_JOINT_HARMONICS,
 ) -> FloatArray:
     """Greedy D-optimal plan (:func:`fourrrr.measure.design.select_poses`) of ``budget`` poses from a
-    grid of candidates with phi varied; the same measurement budget as the paper's, full rank.
+    grid of candidates with phi varied, for the geometry and a per-chain joint error of
+    ``joint_harmonics`` harmonics; the same measurement budget as the paper's, full rank.
     model: the nominal robot the information is of (default: the paper's)."""
     axis = _grid_axis(n_side, half_width_mm)
     cand = np.array([[x, y, np.radians(p)] for p in phi_deg for y in axis for x in axis])
-    return select_poses(cand, budget, model)
+    return select_poses(cand, budget, model, joint_harmonics)
 
 
 def _phi_scale(robot: RobotDescription) -> float:
