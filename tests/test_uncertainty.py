@@ -38,6 +38,10 @@ def test_compensate_writes_sigma_per_target(tmp_path):
     assert list(rows[0]) == ["x_mm", "y_mm", "phi_deg", "sigma_x_mm", "sigma_y_mm", "sigma_phi_deg", "learned_weight"]
     sig = np.array([[float(r["sigma_x_mm"]), float(r["sigma_y_mm"]), float(r["sigma_phi_deg"])] for r in rows])
     w = np.array([float(r["learned_weight"]) for r in rows])
+    # the targets come back as the numbers they were (the file is read by other tools, not by numpy)
+    back = np.array([[float(r["x_mm"]), float(r["y_mm"]), float(r["phi_deg"])] for r in rows])
+    np.testing.assert_array_equal(back[:, :2], targets[:, :2])
+    np.testing.assert_allclose(np.radians(back[:, 2]), targets[:, 2], atol=1e-15)
     assert np.all(sig > 0) and np.all(np.isfinite(sig))
     np.testing.assert_array_equal(w[:8], 1.0)
     np.testing.assert_array_equal(w[8:], 0.0)

@@ -289,7 +289,9 @@ def _sigma_csv(comp, targets) -> str:
     lines = ["x_mm,y_mm,phi_deg,sigma_x_mm,sigma_y_mm,sigma_phi_deg,learned_weight"]
     for t, s, wi in zip(targets, sigma, w, strict=True):
         lines.append(
-            f"{t[0]!r},{t[1]!r},{math.degrees(t[2])!r},{s[0]:.6e},{s[1]:.6e},{math.degrees(s[2]):.6e},{wi:.6f}"
+            # the targets as Python floats' repr (exact round trip; a numpy scalar's repr is "np.float64(...)")
+            f"{float(t[0])!r},{float(t[1])!r},{math.degrees(t[2])!r},"
+            f"{s[0]:.6e},{s[1]:.6e},{math.degrees(s[2]):.6e},{wi:.6f}"
         )
     return "\n".join(lines) + "\n"
 
