@@ -33,6 +33,7 @@ from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.joint_basis import EPS_SCALE_RAD as EPS_SCALE_RAD  # the coefficients' unit, re-exported
+from fourrrr.model.joint_basis import joint_error_columns
 
 REID_MAX_ITER = 40  # Gauss-Newton iterations at most [-]
 # Tikhonov weight on the scaled geometric parameters' change from the start (noise units): it holds
@@ -102,13 +103,17 @@ class Reidentification:
 
 
 def pose_jacobian(
-    model: Geometry, poses: npt.NDArray[np.float64], phi: npt.NDArray[np.float64]
+    model: Geometry,
+    poses: npt.NDArray[np.float64],
+    phi: npt.NDArray[np.float64],
+    transfer: npt.NDArray[np.float64] | None = None,
 ) -> npt.NDArray[np.float64]:
     """d pose / d θ at poses (m, 3) [mm, mm, rad], θ = (scaled geometric errors, coef), for basis
-    values phi (m, n, width): shape (m, 3, 7n + n width) [mm or rad per unit of θ]."""
+    values phi (m, n, width): shape (m, 3, 7n + n width) [mm or rad per unit of θ]. transfer: the
+    model's servo-weighted Je at those poses, (m, 3, 7n), where the caller has it already."""
     scale = parameter_scale(model.n_chains)
-    jj = transfer_matrix(model, poses, weighted=True)
-    je = EPS_SCALE_RAD * np.einsum("nic,ncf->nicf", jj[:, :, model.dalpha_index], phi).reshape(len(poses), 3, -1)
+    jj = transfer_matrix(model, poses, weighted=True) if transfer is None else transfer
+    je = joint_error_columns(jj[:, :, model.dalpha_index], phi)
     return np.concatenate([jj / scale[None, None, :], je], axis=-1)
 
 

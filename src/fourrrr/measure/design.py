@@ -16,7 +16,7 @@ from fourrrr.measure.tracker import TRACKER_OFFSET_MM
 from fourrrr.model.description import paper_robot
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry, is_angle
-from fourrrr.model.joint_basis import EPS_SCALE_RAD, FourierFeatures
+from fourrrr.model.joint_basis import FourierFeatures, joint_error_columns
 from fourrrr.model.kinematics import inverse
 
 # The fit's row weight σ (x and y alike): SPEC §6's per-axis tracker noise (TRACKER_SIGMA_X_MM,
@@ -72,9 +72,7 @@ def design_blocks(
         return geo
     alpha = inverse(model, candidates) + model.dalpha[None, :]
     phi = FourierFeatures.from_angles(alpha, joint_harmonics)(alpha)
-    # a joint error eps_n moves the pose as the joint offset dalpha_n does: its columns times the basis
-    je = EPS_SCALE_RAD * np.einsum("kic,kcf->kicf", jj[:, :, model.dalpha_index], phi).reshape(len(candidates), 3, -1)
-    return np.concatenate([geo, je], axis=-1)
+    return np.concatenate([geo, joint_error_columns(jj[:, :, model.dalpha_index], phi)], axis=-1)
 
 
 def select_poses(

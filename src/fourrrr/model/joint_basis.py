@@ -117,3 +117,14 @@ JOINT_FEATURES: dict[str, type[FourierFeatures] | type[PeriodicFeatures]] = {
     "fourier-half-range": FourierFeatures,
     "fourier-periodic": PeriodicFeatures,
 }
+
+
+def joint_error_columns(
+    offset_columns: npt.NDArray[np.float64], phi: npt.NDArray[np.float64]
+) -> npt.NDArray[np.float64]:
+    """d pose / d c of a linear joint error ``eps_n = EPS_SCALE_RAD * Φ_n c_n``: a joint error moves
+    the pose as the joint offset dalpha_n does, so its columns are the offsets' columns
+    offset_columns (m, 3, n) times the basis values phi (m, n, width): shape (m, 3, n width), per
+    unit of the coefficients (EPS_SCALE_RAD)."""
+    cols = np.einsum("mic,mcf->micf", offset_columns, phi)
+    return EPS_SCALE_RAD * cols.reshape(offset_columns.shape[0], offset_columns.shape[1], -1)

@@ -54,6 +54,7 @@ from fourrrr.calibration.reidentify import (
 from fourrrr.compensation.idw import idw
 from fourrrr.compensation.residual_mlp.features import FourierFeatures, JointFeatures, PeriodicFeatures, dalpha_transfer
 from fourrrr.model import forward
+from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry
 
 HARMONIC_CANDIDATES = (2, 4, 6, 8, 12, 16)  # Fourier harmonics per chain tried by cross-validation [-]
@@ -231,11 +232,12 @@ def screen_periods(
     pred = forward(start, alpha_cmd, initial=measured)
     r0 = ((measured - pred) * w[None, :]).reshape(-1)
     link = alpha_cmd + start.dalpha[None, :]
+    jj = transfer_matrix(start, pred, weighted=True)  # the geometry's columns: the same for every candidate
     scored: list[tuple[float, Candidate]] = []
     for n in PERIOD_COUNTS:
         for h in PERIOD_HARMONICS:
             c = Candidate(periodic_name(n, h), h, period_count=n)
-            a = pose_jacobian(start, pred, c.basis(link)(link)) * w[None, :, None]
+            a = pose_jacobian(start, pred, c.basis(link)(link), transfer=jj) * w[None, :, None]
             a2 = a.reshape(-1, a.shape[-1])
             ng = a2.shape[1] - start.n_chains * 2 * h
             pen = np.concatenate([np.full(ng, REID_RIDGE_GEOM), np.full(a2.shape[1] - ng, REID_RIDGE_EPS)])
