@@ -51,7 +51,7 @@ from fourrrr.calibration.reidentify import (
     pose_rms,
     robust_scale,
 )
-from fourrrr.compensation.idw import idw
+from fourrrr.compensation.idw import IDWCompensator, idw
 from fourrrr.compensation.residual_mlp.features import FourierFeatures, JointFeatures, PeriodicFeatures, dalpha_transfer
 from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
@@ -277,7 +277,10 @@ def press_residuals(
 
 
 def idw_loo_residuals(
-    comp, alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64], groups: npt.NDArray[np.int64]
+    comp: IDWCompensator,
+    alpha_cmd: npt.NDArray[np.float64],
+    measured: npt.NDArray[np.float64],
+    groups: npt.NDArray[np.int64],
 ) -> npt.NDArray[np.float64]:
     """Left-out residuals (m, 3) [mm, mm, rad] of a geometric + IDW compensator: each target's
     measured pose against its geometry's prediction plus the IDW of the *other* targets' residuals."""

@@ -17,6 +17,7 @@ import numpy.typing as npt
 
 from fourrrr.calibration import EPS_SCALE_RAD, Reidentification, minimum_poses
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
+from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.compensation.residual_mlp import selection as sel
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Support
@@ -140,7 +141,8 @@ def _cv(
     fits.update({c.name: sel.fit_candidate(geometric_model, a, meas, c, noise) for c in periodic})
     candidates = [sel.Candidate(sel.BASELINE), *half_range, *periodic]
     scores: dict[str, dict] = {}
-    res = sel.idw_loo_residuals(fallback, a, meas, groups) if hasattr(fallback, "power") else None
+    # a geometric fallback has no interpolation to leave a target out of: no baseline score then
+    res = sel.idw_loo_residuals(fallback, a, meas, groups) if isinstance(fallback, IDWCompensator) else None
     if res is not None:
         scores[sel.BASELINE] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO)
     for name, (reid, feats) in fits.items():
