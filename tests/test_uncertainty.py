@@ -97,3 +97,84 @@ def test_repeated_targets_set_the_noise_level_the_fits_weigh_by():
     noise = np.asarray(comp.meta["training"]["noise_sigma_mm_mm_rad"])
     np.testing.assert_allclose(noise, noise_sigma(rep.sigma), rtol=1e-12)
     assert noise[0] > 2.5 * 1.06e-3 and noise[1] > 2.5 * 1.06e-3
+
+
+def test_a_joint_sigma_that_is_not_one_is_refused(tmp_path):
+    """The servos' scatter in a model file must be a number >= 0: refused at save and, in a file
+    written otherwise (checksum intact), at load; the error names the field."""
+    import json
+
+    from fourrrr.io import model_file
+
+    comp = load(MODEL)
+    assert comp.joint_sigma is not None and comp.joint_sigma > 0
+    comp.save(tmp_path / "m.json")
+    comp.joint_sigma = -comp.joint_sigma
+    with pytest.raises(ModelFileError, match="joint_sigma_rad"):
+        comp.save(tmp_path / "neg.json")
+    doc = json.loads((tmp_path / "m.json").read_text())
+    doc["payload"]["uncertainty_model"]["joint_sigma_rad"] = -1e-5
+    doc["sha256"] = model_file._digest(doc)
+    (tmp_path / "bad.json").write_text(json.dumps(doc))
+    with pytest.raises(ModelFileError, match="joint_sigma_rad"):
+        load(tmp_path / "bad.json")
+
+
+def test_sigma_in_the_plane_is_the_servo_scatter_through_the_kinematics():
+    """Where the model commands, σ_x² and σ_y² are the ensemble's, the covariance's and the joint
+    scatter's through the joint-to-pose transfer at the commanded pose; with the covariance and the
+    joint scatter removed, the constant per-DOF scatter alone."""
+    from fourrrr.compensation.residual_mlp.features import joint_scatter_gain
+
+    comp = load(MODEL)
+    x = comp.predistort(TEST_POINTS)
+    full = comp.predict_sigma(TEST_POINTS)
+    comp.covariance = None
+    servo = comp.predict_sigma(TEST_POINTS)
+    np.testing.assert_allclose(servo[:, :2], comp.joint_sigma * joint_scatter_gain(comp.geometry, x)[:, :2], rtol=1e-9)
+    np.testing.assert_allclose(servo[:, 2], comp.residual_sigma[2], rtol=1e-9)
+    assert np.all(full[:, :2] > servo[:, :2])
+    comp.joint_sigma = None
+    np.testing.assert_allclose(comp.predict_sigma(TEST_POINTS), np.tile(comp.residual_sigma, (8, 1)), rtol=1e-9)
+
+
+def test_interval_sigma_reads_the_tail_of_slipping_servos():
+    """For Gaussian residuals the interval σ is their σ (to the quantile's sampling error). The
+    paper preset's moves are a mixture: about a third has a servo slip (4 servos at 10 % each),
+    some 15× the settle scatter. ±2 RMS holds fewer than a Gaussian's 95.4 % of such a mixture
+    (92 %), and ±2 interval σ holds that share."""
+    from fourrrr.compensation.residual_mlp.selection import INTERVAL_K, interval_sigma
+
+    rng = np.random.default_rng(0)
+    n = 20_000
+    g = rng.normal(size=(n, 1))
+    assert abs(interval_sigma(g)[0] - 1.0) < 0.03
+    slips = np.where(rng.random((n, 1)) < 1 - 0.9**4, 15.0, 1.0) * rng.normal(size=(n, 1))
+    rms = float(np.sqrt(np.mean(slips**2)))
+    assert np.mean(np.abs(slips) <= INTERVAL_K * rms) < 0.93
+    s = interval_sigma(slips)[0]
+    assert s > rms
+    assert abs(np.mean(np.abs(slips) <= INTERVAL_K * s) - 0.9545) < 0.005
+
+
+def test_sigma_covers_fresh_moves_on_a_robot_whose_campaign_read_little_y_scatter():
+    """Paper preset robot 1, noise seed 0, the paper's 48 poses: the campaign's y residuals read
+    2.6 µm of scatter where the robot's moves scatter 3.4 µm. σ pools x and y through the
+    kinematics and takes the cross-validated error, and |error| <= 2 σ holds on >= 90 % of the
+    dense grid's moves per axis (169 targets: 90 % is 3.7 binomial σ below the 95.4 % aimed at;
+    a σ from the y residuals alone covered 87 %)."""
+    from fourrrr.compensation.registry import FitContext, fit_methods
+    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.evaluation.floor import coverage, dense_targets, noise_free_copy, score
+    from fourrrr.measure import LaserTracker, plan, run_campaign
+    from fourrrr.model.description import load_robot
+    from fourrrr.robots.presets import make_robot
+
+    sim = make_robot("paper", seed=0, robot_seed=1)
+    m = run_campaign(sim, LaserTracker(seed=[0, 1]), plan("paper48"), progress=False)
+    comp = fit_methods(FitContext(m, {"structured": TrainConfig(variant="structured", seed=0)}))["mlp-structured"]
+    grid = dense_targets(load_robot(None))
+    e = score(sim, comp, grid, 0, 1, noise_free=noise_free_copy(sim)).errors[0]
+    c = coverage(e, comp.predict_sigma(grid))
+    i = c["k"].index(2.0)
+    assert c["x"][i] >= 0.90 and c["y"][i] >= 0.90

@@ -19,6 +19,7 @@ from fourrrr.compensation.residual_mlp.domain import Domain, Support
 from fourrrr.compensation.residual_mlp.features import (
     JointFeatures,
     dalpha_transfer,
+    joint_scatter_gain,
     link_angles,
     pose_in_scale_mm,
     pose_inputs,
@@ -57,6 +58,7 @@ class LearnedCompensator:
         *,
         covariance: npt.NDArray[np.float64] | None = None,
         residual_sigma: npt.ArrayLike | None = None,
+        joint_sigma: float | None = None,
     ):
         if variant not in VARIANTS:
             raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
@@ -71,6 +73,9 @@ class LearnedCompensator:
         # its fit left [mm, mm, rad]: with the ensemble spread, its predictive σ (None: not known)
         self.covariance = covariance
         self.residual_sigma = None if residual_sigma is None else np.asarray(residual_sigma, dtype=np.float64)
+        # the servos' scatter [rad], carried to x and y through the kinematics in place of residual_sigma's
+        # constant x, y (None: those stand)
+        self.joint_sigma = joint_sigma
         self.domain: Domain | Support | None = None
         self.fallback: Any = None
         if domain is not None:
@@ -114,7 +119,8 @@ class LearnedCompensator:
         """Predictive σ of the true pose error after commanding targets (m, 3): shape (m, 3) [mm, mm, rad].
 
         Where the model commands: the parameter covariance carried to the pose (structured), the
-        ensemble's spread and the scatter the fit left, in quadrature; where the fallback commands,
+        ensemble's spread and the scatter the fit left (in x and y, where ``joint_sigma`` is known,
+        the servos' scatter through the kinematics at each target), in quadrature; where the fallback commands,
         the fallback's cross-validated error; blended by the domain's weight (variances)."""
         t, _ = as_batch(target_poses, 3, "target_poses")
         w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
@@ -124,7 +130,10 @@ class LearnedCompensator:
             x = _rows_of(inside, t, lambda: self.predistort(t[inside]))
             v = self.predict_std(x) ** 2 if self.n_members > 1 else np.zeros_like(x)
             if self.residual_sigma is not None:
-                v = v + self.residual_sigma[None, :] ** 2
+                r = np.broadcast_to(self.residual_sigma[None, :] ** 2, v.shape).copy()
+                if self.joint_sigma is not None:
+                    r[:, :2] = (self.joint_sigma * joint_scatter_gain(self.geometry, x)[:, :2]) ** 2
+                v = v + r
             if self.covariance is not None and self.covariance.size and self.features is not None:
                 from fourrrr.calibration.reidentify import pose_jacobian
 
@@ -192,6 +201,7 @@ class LearnedCompensator:
             "domain": None if self.domain is None else self.domain.to_dict(),
             "uncertainty_model": {
                 "residual_sigma_mm_mm_rad": None if self.residual_sigma is None else self.residual_sigma.tolist(),
+                "joint_sigma_rad": self.joint_sigma,
                 "covariance": "reid_cov in the weights file: (scaled geometric errors [mm], coef [EPS_SCALE_RAD])"
                 if self.covariance is not None
                 else None,

@@ -27,6 +27,7 @@ __all__ = [
     "JointFeatures",
     "PeriodicFeatures",
     "dalpha_transfer",
+    "joint_scatter_gain",
     "link_angles",
     "pose_in_scale_mm",
     "pose_inputs",
@@ -41,6 +42,12 @@ def link_angles(model: Geometry, poses: npt.NDArray[np.float64]) -> npt.NDArray[
 def dalpha_transfer(model: Geometry, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Je_W columns of the n joint offsets at poses (m, 3): shape (m, 3, n) [mm/rad, rad/rad]."""
     return transfer_matrix(model, poses, weighted=True)[:, :, model.dalpha_index]
+
+
+def joint_scatter_gain(model: Geometry, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """The pose scatter per DOF that an independent scatter of 1 rad on every joint leaves at poses
+    (m, 3): the row norms of :func:`dalpha_transfer`, shape (m, 3) [mm/rad, mm/rad, rad/rad]."""
+    return np.sqrt(np.sum(dalpha_transfer(model, poses) ** 2, axis=2))
 
 
 def pose_in_scale_mm(model: Geometry) -> float:

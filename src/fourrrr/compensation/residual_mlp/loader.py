@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import math
 import os
 import warnings
 from pathlib import Path
@@ -125,6 +126,9 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
     sigma = um.get("residual_sigma_mm_mm_rad")
     if sigma is not None and any(v < 0 for v in sigma):
         raise ModelFileError(f"{path}: residual-mlp: uncertainty_model.residual_sigma_mm_mm_rad must be >= 0")
+    joint_sigma = um.get("joint_sigma_rad")
+    if joint_sigma is not None and not (math.isfinite(joint_sigma) and joint_sigma >= 0):
+        raise ModelFileError(f"{path}: residual-mlp: uncertainty_model.joint_sigma_rad must be finite and >= 0")
     return LearnedCompensator(
         geometry,
         variant,
@@ -135,6 +139,7 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
         domain=domain,
         covariance=cov,
         residual_sigma=sigma,
+        joint_sigma=None if joint_sigma is None else float(joint_sigma),
     )
 
 

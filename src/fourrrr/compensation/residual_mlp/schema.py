@@ -116,6 +116,7 @@ PAYLOAD_SCHEMA: dict = {
             "type": "object",
             "properties": {
                 "residual_sigma_mm_mm_rad": {"oneOf": [{"type": "null"}, _numbers(3)]},
+                "joint_sigma_rad": {"oneOf": [{"type": "null"}, {"type": "number", "minimum": 0}]},
                 "covariance": {"type": ["string", "null"]},
             },
         },

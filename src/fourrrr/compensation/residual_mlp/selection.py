@@ -37,6 +37,7 @@ linear beyond (Huber's loss: a servo slip in a left-out pose says little about a
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -57,6 +58,7 @@ from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry
 
+INTERVAL_K = 2.0  # the predictive σ is set so that ±INTERVAL_K σ holds as much as a Gaussian's would [-]
 HARMONIC_CANDIDATES = (2, 4, 6, 8, 12, 16)  # Fourier harmonics per chain tried by cross-validation [-]
 # reducer periods screened: 360°/N of joint angle for N = 2..60 (180° .. 6°; the paper preset's is
 # N = 24). Beyond 60 the paper's 20 mm grid samples a chain's angle less than twice a period
@@ -136,14 +138,39 @@ def capped_loss(
     return np.where(u <= c, u**2, 2.0 * c * u - c**2)
 
 
-def summary(resid: npt.NDArray[np.float64], loss: npt.NDArray[np.float64], method: str) -> dict:
-    return {
+def interval_sigma(resid: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Per column, the σ whose ±``INTERVAL_K`` σ holds a Gaussian's share of the residuals (m, k):
+    (k,), in the residuals' units. A servo that slips now and then makes the scatter heavy-tailed, so its RMS
+    holds fewer than that at ±2 RMS (the paper preset's kind of scatter: 92 %)."""
+    level = math.erf(INTERVAL_K / math.sqrt(2.0))
+    return np.quantile(np.abs(resid), level, axis=0) / INTERVAL_K
+
+
+def summary(
+    resid: npt.NDArray[np.float64],
+    loss: npt.NDArray[np.float64],
+    method: str,
+    gain: npt.NDArray[np.float64] | None = None,
+) -> dict:
+    """A candidate's scores from its left-out residuals (m, 3) [mm, mm, rad] and loss terms (m,);
+    with ``gain`` (m, 3), :func:`~fourrrr.compensation.residual_mlp.features.joint_scatter_gain` at
+    the rows' poses, also the joint scatter that explains the x and y residuals together [rad]."""
+    out = {
         "score": float(np.mean(loss)),
         "se": float(np.std(loss, ddof=1) / np.sqrt(len(loss))) if len(loss) > 1 else 0.0,
         "rms_xy_um": float(np.sqrt(np.mean(resid[:, 0] ** 2 + resid[:, 1] ** 2)) * 1e3),
         "rms_mm_mm_rad": [float(v) for v in np.sqrt(np.mean(resid**2, axis=0))],
+        "interval_sigma_mm_mm_rad": [float(v) for v in interval_sigma(resid)],
         "method": method,
     }
+    if gain is not None:
+        # x and y pooled: both read the same servos' scatter, through the kinematics, so together
+        # they estimate it from twice the rows (one campaign's y alone read 2.3 µm where the robot's
+        # moves scatter 3.4 µm, paper preset noise seed 0)
+        z = (resid[:, :2] / gain[:, :2]).reshape(-1, 1)
+        out["joint_rms_rad"] = float(np.sqrt(np.mean(z**2)))
+        out["joint_interval_sigma_rad"] = float(interval_sigma(z)[0])
+    return out
 
 
 def target_groups(targets: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:

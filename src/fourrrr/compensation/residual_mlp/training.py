@@ -9,6 +9,7 @@ and (with the MLP) the ensemble's spread.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -21,7 +22,7 @@ from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.compensation.residual_mlp import selection as sel
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Support
-from fourrrr.compensation.residual_mlp.features import JointFeatures, dalpha_transfer, pose_inputs
+from fourrrr.compensation.residual_mlp.features import JointFeatures, dalpha_transfer, joint_scatter_gain, pose_inputs
 from fourrrr.compensation.residual_mlp.network import (
     TrainConfig,
     data_hash,
@@ -134,6 +135,7 @@ def _cv(
     every pose (by candidate name), one of which becomes the model."""
     groups = sel.target_groups(tgt)
     weights = 1.0 / noise
+    gain = joint_scatter_gain(geometric_model, meas)
     half_range = [sel.Candidate(sel.linear_name(h), h) for h in sel.HARMONIC_CANDIDATES]
     fits = {c.name: sel.fit_candidate(geometric_model, a, meas, c, noise) for c in half_range}
     scale = sel.scale_of(fits[half_range[-1].name][0].residuals, noise)
@@ -144,10 +146,10 @@ def _cv(
     # a geometric fallback has no interpolation to leave a target out of: no baseline score then
     res = sel.idw_loo_residuals(fallback, a, meas, groups) if isinstance(fallback, IDWCompensator) else None
     if res is not None:
-        scores[sel.BASELINE] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO)
+        scores[sel.BASELINE] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO, gain)
     for name, (reid, feats) in fits.items():
         res = sel.press_residuals(reid, feats, a, meas, noise, groups)
-        scores[name] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO)
+        scores[name] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO, gain)
     best = min((c for c in candidates if c.name in scores), key=lambda c: scores[c.name]["score"])
     rule = (
         "the lowest leave-one-target-out score; the MLP only where it beats its linear model on the same folds"
@@ -183,8 +185,8 @@ def _cv(
         mlp_res[te] = meas[te] - p - np.einsum("nic,nc->ni", dalpha_transfer(model, p), e)
     l_lin, l_mlp = sel.capped_loss(lin_res, weights, scale), sel.capped_loss(mlp_res, weights, scale)
     paired = f"{len(folds)}-fold, paired with {best.name}"
-    scores[f"{best.name} ({len(folds)}-fold)"] = sel.summary(lin_res, l_lin, paired)
-    scores[sel.MLP] = sel.summary(mlp_res, l_mlp, paired)
+    scores[f"{best.name} ({len(folds)}-fold)"] = sel.summary(lin_res, l_lin, paired, gain)
+    scores[sel.MLP] = sel.summary(mlp_res, l_mlp, paired, gain)
     # the one-standard-error rule: the simpler (linear) model stands unless the MLP is better by more
     # than its score's standard error. A paired difference's SE is small whenever the two models
     # are alike (weight decay keeps the MLP near its linear prior), so that test kept MLPs that
@@ -227,20 +229,62 @@ def _train_structured(geometric_model, a, meas, tgt, cfg: TrainConfig, fallback,
     meta["training"].update({"final_loss": loss, "mlp": use_mlp, "harmonics_used": harmonics, "basis": feats.to_dict()})
     model = reid.geometry
     comp = LearnedCompensator(model, cfg.variant, params, feats, meta)
-    comp.covariance = reid.covariance
+    p_eff, comp.covariance = _effective_parameters(reid, noise, model, pred, feats, a)
     resid = meas - pred - comp.predict_error(pred)
-    sigma = _effective_sigma(resid, _effective_parameters(reid, noise, model, pred, feats, a))
+    sigma = _effective_sigma(resid, p_eff)
+    if choice is not None and learned:
+        # the in-sample scatter, even corrected for the parameters spent, follows the campaign's noise
+        # draw and misses the model class's misfit; the cross-validated error at a left-out target has
+        # both, so the predictive σ's floor is the larger of the two (paper preset, robots 0-4: the
+        # in-sample y scatter was 2.2-3.5 µm against 3.4 µm of scatter at new targets)
+        key = sel.MLP if chosen.mlp else chosen.name
+        cv = choice.scores[key]
+        sigma = np.maximum.reduce([sigma, np.asarray(cv["rms_mm_mm_rad"]), np.asarray(cv["interval_sigma_mm_mm_rad"])])
+        comp.joint_sigma = _joint_sigma(resid, joint_scatter_gain(model, meas), p_eff, cv)
     comp.residual_sigma = sigma
     fs = sigma if fallback_sigma is None else fallback_sigma
     comp.attach_domain(Support.from_targets(tgt, fallback, fs, learned=learned))
     return TrainResult(comp, loss, reid, selection=choice)
 
 
-def _effective_parameters(reid: Reidentification, noise, model, pred, feats, a) -> float:
-    """Trace of the regularised fit's hat matrix: the parameters the data paid for [-]."""
+def _joint_sigma(resid: npt.NDArray[np.float64], gain: npt.NDArray[np.float64], p_eff: float, cv: dict) -> float:
+    """The joint scatter [rad] behind the x and y residuals (m, 3) [mm, mm, rad], ``gain`` (m, 3) their
+    :func:`joint_scatter_gain`: the largest of the in-sample estimate (corrected for the parameters
+    spent) and the cross-validation's RMS and interval scales (``cv``, the chosen candidate's score)."""
+    from scipy.stats import t as student_t
+
+    z = resid[:, :2] / gain[:, :2]
+    dof = max(z.size - p_eff * 2.0 / 3.0, 1.0)
+    scale = max(float(np.sqrt(np.sum(z**2) / dof)), cv["joint_rms_rad"], cv["joint_interval_sigma_rad"])
+    # a scale read off residuals is itself uncertain, the more so the heavier the tail (servo slips):
+    # the interval about a new move is Student's t with the estimate's effective degrees of freedom,
+    # 2 dof / (kurtosis - 1) (Gaussian: kurtosis 3, dof), so σ grows by t's quantile over the normal's
+    kurtosis = float(np.mean(z**4) / max(np.mean(z**2) ** 2, 1e-300))
+    nu = max(2.0 * dof / max(kurtosis - 1.0, 2.0), 1.0)
+    level = 0.5 * (1.0 + math.erf(sel.INTERVAL_K / math.sqrt(2.0)))
+    return scale * float(student_t.ppf(level, nu)) / sel.INTERVAL_K
+
+
+def _effective_parameters(
+    reid: Reidentification, noise, model, pred, feats, a
+) -> tuple[float, npt.NDArray[np.float64]]:
+    """The parameters the data paid for (the trace of the regularised fit's hat matrix) [-], and the
+    fit's parameter covariance as the robust (sandwich) estimate, (p, p) in ``reid.covariance``'s units.
+
+    ``reid.covariance`` is s² (AᵀΩA + P)⁻¹ with s the Huber fit's robust scale: right for Gaussian
+    noise, too small where servo slips make it heavy-tailed (paper preset robots 0-4: the dense
+    grid's noise-free error 2.0 µm RMS per axis against 0.8-1.0 µm predicted). The sandwich
+    B⁻¹ (Σ_i g_i g_iᵀ) B⁻¹, g_i pose i's term of the gradient, reads the spread from the residuals
+    themselves; a target's repeats are one pose each (their noise is independent)."""
     from fourrrr.calibration.reidentify import pose_jacobian
 
     j = pose_jacobian(model, pred, feats(a + model.dalpha[None, :])) / noise[None, :, None]
     j = j * np.sqrt(reid.pose_weights)[:, None, None]
     j2 = j.reshape(-1, j.shape[-1])
-    return float(np.trace(reid.covariance @ (j2.T @ j2)) / reid.scale**2)
+    b_inv = reid.covariance / reid.scale**2
+    p_eff = float(np.trace(b_inv @ (j2.T @ j2)))
+    r = reid.residuals / noise[None, :] * np.sqrt(reid.pose_weights)[:, None]
+    g = np.einsum("mdp,md->mp", j, r)
+    rows = j2.shape[0]
+    meat = g.T @ g * rows / max(rows - p_eff, 1.0)
+    return p_eff, b_inv @ meat @ b_inv
