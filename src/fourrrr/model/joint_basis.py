@@ -20,6 +20,10 @@ from fourrrr.errors import InputError
 EPS_SCALE_RAD = 1e-3  # unit of the joint-error coefficients (and of the residual MLP's output) [rad]
 ANGLE_MARGIN = 0.1  # the Fourier basis spans the training angle range widened by this fraction each side
 ANGLE_PAD_RAD = 1e-3  # and by this much more, so that a chain whose angle never moved still has a span [rad]
+# the reducer periods 360°/N a learned model looks for (and a plan is made robust over), N of this range,
+# each with up to the largest of PERIOD_HARMONICS harmonics
+PERIOD_COUNTS = tuple(range(2, 61))
+PERIOD_HARMONICS = (1, 2)  # harmonics of one period [-]
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,8 @@ repeats, so a repeat never scores its twin):
   from the *other* targets' residuals (a little optimistic for the baseline, never against it);
 - the MLP, which has no such identity, by k-fold refits beside its linear model on the same
   folds: it is chosen only when it beats it by more than one standard error of the linear
-  model's score (the one-standard-error rule: the simpler model stands).
+  model's score (the one-standard-error rule: the simpler model stands), and beats the linear
+  model's leave-one-target-out score as well (:func:`mlp_stands`).
 
 Each pose's term is its squared residual in noise units up to ``CV_CAP`` robust scales and
 linear beyond (Huber's loss: a servo slip in a left-out pose says little about a candidate).
@@ -57,13 +58,13 @@ from fourrrr.compensation.residual_mlp.features import FourierFeatures, JointFea
 from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry
+from fourrrr.model.joint_basis import PERIOD_COUNTS, PERIOD_HARMONICS
 
 INTERVAL_K = 2.0  # the predictive σ is set so that ±INTERVAL_K σ holds as much as a Gaussian's would [-]
 HARMONIC_CANDIDATES = (2, 4, 6, 8, 12, 16)  # Fourier harmonics per chain tried by cross-validation [-]
-# reducer periods screened: 360°/N of joint angle for N = 2..60 (180° .. 6°; the paper preset's is
-# N = 24). Beyond 60 the paper's 20 mm grid samples a chain's angle less than twice a period
-PERIOD_COUNTS = tuple(range(2, 61))
-PERIOD_HARMONICS = (1, 2)  # harmonics of a screened period [-]
+# reducer periods screened: model.joint_basis.PERIOD_COUNTS, 360°/N of joint angle for N = 2..60
+# (180° .. 6°; the paper preset's is N = 24). Beyond 60 the paper's 20 mm grid samples a chain's
+# angle less than twice a period
 PERIOD_KEEP = 2  # the screen's best (period, harmonics) pairs fitted in full and cross-validated [-]
 MLP_WEIGHT_DECAY = 1.0  # the MLP candidate's weight decay (noise units); 0.1 interpolated the noise at 48 poses
 CV_FOLDS = 5  # folds of the MLP's paired cross-validation [-]
@@ -124,6 +125,21 @@ class Selection:
             "rule": self.rule,
             "curve": [{"candidate": c.name, **self.scores[c.name]} for c in self.candidates if c.name in self.scores],
         }
+
+
+def mlp_stands(l_lin: npt.NDArray[np.float64], l_mlp: npt.NDArray[np.float64], full_score: float) -> bool:
+    """Whether the MLP is kept over its linear model: its k-fold loss terms ``l_mlp`` (m,) beat the
+    linear model's on the same folds ``l_lin`` (m,) by more than one standard error of the linear
+    model's score, *and* beat the linear model's leave-one-target-out score ``full_score``.
+
+    The k-fold linear twin is handicapped, a fifth of the poses short: a basis near what 48 poses
+    identify refits badly on 38. An MLP on top then repairs the handicap, not the model (measured:
+    paper preset robot 1 on a D-optimal-φ grid plan, the linear twin 25.1 against 10.5 left out,
+    the MLP 16.1 and kept by the paired rule alone; it doubled the bias at P1..P8, 5.8 µm against
+    the floor's 2.8)."""
+    se = float(np.std(l_lin, ddof=1) / np.sqrt(len(l_lin)))
+    mean_mlp = float(np.mean(l_mlp))
+    return mean_mlp < float(np.mean(l_lin)) - se and mean_mlp < full_score
 
 
 def capped_loss(

@@ -153,7 +153,7 @@ def _cv(
     best = min((c for c in candidates if c.name in scores), key=lambda c: scores[c.name]["score"])
     rule = (
         "the lowest leave-one-target-out score; the MLP only where it beats its linear model on the same folds"
-        " by more than one standard error of the linear model's score"
+        " by more than one standard error of the linear model's score, and its leave-one-target-out score too"
     )
     out = sel.Selection(best, candidates, scores, 0, rule)
     if best.harmonics == 0:
@@ -191,10 +191,9 @@ def _cv(
     # than its score's standard error. A paired difference's SE is small whenever the two models
     # are alike (weight decay keeps the MLP near its linear prior), so that test kept MLPs that
     # were 2 % better in cross-validation and worse on P1..P8 (paper preset robots 0, 1)
-    se = float(np.std(l_lin, ddof=1) / np.sqrt(len(l_lin)))
     mlp_c = replace(best, name=sel.MLP, mlp=True)
     lin_k = replace(best, name=f"{best.name} ({len(folds)}-fold)")
-    chosen = mlp_c if float(np.mean(l_mlp)) < float(np.mean(l_lin)) - se else best
+    chosen = mlp_c if sel.mlp_stands(l_lin, l_mlp, scores[best.name]["score"]) else best
     return sel.Selection(chosen, [*candidates, lin_k, mlp_c], scores, len(folds), rule), fits
 
 
