@@ -251,7 +251,7 @@ def _num(v: Any) -> float:
 
 def summarise(result: dict) -> dict:
     """Per setting and method, over the runs (robots × noise seeds): mean and std of each RMS
-    [µm], of dense / held-out (single pass) and of the ratios to the floor (held-out over the
+    [µm], of dense / held-out (single passes, and bias parts) and of the ratios to the floor (held-out over the
     repeated moves, dense), plus the oracle's target-only floor. ``{setting: {method: {key: (mean, std)}}}``."""
     out: dict[str, dict] = {}
     for setting in result["config"]["settings"]:
@@ -265,6 +265,8 @@ def summarise(result: dict) -> dict:
                 d = per.setdefault(k, {})
                 vals = {key: _num(rec[key]) for key in SUMMARY_KEYS}
                 vals["dense_over_held"] = vals["dense_um"] / vals["held_single_um"]
+                # like with like: what the method leaves, without the one noise draw of 8 single passes
+                vals["dense_over_held_bias"] = vals["dense_bias_um"] / vals["held_bias_um"]
                 vals["held_over_floor"] = vals["held_repeats_um"] / _num(fl["held_repeats_um"])
                 vals["dense_over_floor"] = vals["dense_um"] / _num(fl["dense_um"])
                 vals["failed"] = float(rec["held_failed"] + rec["dense_failed"])
@@ -301,14 +303,15 @@ def format_table(result: dict) -> str:
             f"RMS |δ(x, y)| [µm], true errors, mean ± std:",
             "",
             f"| method | held-out 1 pass | held-out {reps} moves | held-out bias | dense | dense bias "
-            "| dense / held-out | ÷ floor held-out | ÷ floor dense | not commanded |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            "| dense / held-out | dense / held-out, bias | ÷ floor held-out | ÷ floor dense | not commanded |",
+            "|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for k, st in stats.items():
             if k.startswith("_"):
                 continue
             cells = [_pm(st[key]) for key in SUMMARY_KEYS]
-            cells += [_pm(st[key], 2) for key in ("dense_over_held", "held_over_floor", "dense_over_floor")]
+            ratios = ("dense_over_held", "dense_over_held_bias", "held_over_floor", "dense_over_floor")
+            cells += [_pm(st[key], 2) for key in ratios]
             cells.append(f"{st['failed'][0] * n:.0f}")
             lines.append(f"| {labels.get(k, k)} | " + " | ".join(cells) + " |")
         lines.append(
