@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fourrrr.calibration import (
     CalibrationError,
@@ -21,6 +23,7 @@ from fourrrr.calibration import identification as calibration
 from fourrrr.compensation import calibrate
 from fourrrr.measure import (
     CALIBRATION_PLAN,
+    RANK_RTOL_WEIGHTED,
     TEST_POINTS,
     LaserTracker,
     Measurements,
@@ -182,30 +185,83 @@ def test_d_optimal_plan_beats_checkerboard_at_same_budget():
     assert observability_o1(a, 48) > 0
 
 
-def test_optimal48_is_d_optimal_for_the_geometry_and_a_joint_error():
-    """optimal48's information is of the geometry and a 6-harmonic joint error per chain (what the
-    learned model identifies): full column rank for both, and more of that information than the
-    plan selected for the geometry alone, which sat at the square's edges."""
-    from fourrrr.measure.plans import OPTIMAL_JOINT_HARMONICS, optimal_plan
+def _integrated_criterion(poses, cand_blocks_of, w, prior):
+    """Brute force: the mean over bases of tr(W (AᵀA + P)⁻¹), A the plan's stacked blocks."""
+    total = 0.0
+    for blocks, wb in zip(cand_blocks_of(poses), w, strict=True):
+        a = blocks.reshape(-1, blocks.shape[-1])
+        total += float(np.trace(wb @ np.linalg.inv(a.T @ a + np.diag(prior))))
+    return total / len(w)
 
-    h = OPTIMAL_JOINT_HARMONICS
-    joint = plan("optimal48")
-    geometry_only = optimal_plan(joint_harmonics=0)
-    assert joint.shape == geometry_only.shape == (48, 3) and not np.array_equal(joint, geometry_only)
-    # the information of one candidate set: the basis spans the same link angles for both plans
+
+def _region(cand, model, counts):
+    from fourrrr.measure.design import DESIGN_RIDGE_COEF, DESIGN_RIDGE_GEOM, period_blocks
+
+    region = period_blocks(cand, model, counts)
+    xy = region[:, :, :2, :].reshape(region.shape[0], -1, region.shape[-1])
+    w = np.einsum("bri,brj->bij", xy, xy) / len(cand)
+    n_geo = 7 * model.n_chains
+    prior = np.concatenate([np.full(n_geo, DESIGN_RIDGE_GEOM), np.full(region.shape[-1] - n_geo, DESIGN_RIDGE_COEF)])
+    return w, prior
+
+
+def test_optimal48_is_i_optimal_over_reducer_periods():
+    """optimal48 has the lowest mean variance of the predicted x, y error over its candidate square
+    (13 × 13 at φ = -2°, 0, +2°), averaged over every reducer period 360°/N the learned model looks
+    for: lower than the paper's grid (whose φ = 0 leaves 8 directions to the prior), the varied-φ
+    checkerboard and the D-optimal plan for the geometry and a 6-harmonic joint error (optimal48
+    before); and it still sees all 28 geometric parameters (φ varied)."""
+    from fourrrr.measure.design import period_blocks
+    from fourrrr.model.joint_basis import PERIOD_COUNTS
+
+    model = Geometry.nominal()
     g = np.linspace(-60, 60, 13)
     cand = np.array([[x, y, np.radians(p)] for p in (-2, 0, 2) for y in g for x in g])
-    blocks = design_blocks(cand, joint_harmonics=h)
-    index = {tuple(np.round(c, 12)): i for i, c in enumerate(cand)}
+    w, prior = _region(cand, model, PERIOD_COUNTS)
 
-    def info(p):
-        a = blocks[[index[tuple(np.round(r, 12))] for r in p]].reshape(-1, blocks.shape[-1])
-        return a.T @ a
+    def crit(poses):
+        return _integrated_criterion(poses, lambda q: period_blocks(q, model, PERIOD_COUNTS), w, prior)
 
-    width = N_PARAMS + 2 * 4 * h
-    assert blocks.shape[-1] == width
-    assert np.linalg.matrix_rank(info(joint)) == width
-    assert np.linalg.slogdet(info(joint))[1] > np.linalg.slogdet(info(geometry_only))[1] + 10.0
+    ours = crit(plan("optimal48"))
+    others = [crit(p) for p in (plan("paper48"), plan("varied-phi"), select_poses(cand, 48, joint_harmonics=6))]
+    assert all(ours < 0.99 * c for c in others), (ours, others)  # 0.694 against 3870, 0.703, 0.717
+    a = design_blocks(plan("optimal48")).reshape(-1, N_PARAMS)
+    assert np.linalg.matrix_rank(a, tol=RANK_RTOL_WEIGHTED * np.linalg.norm(a, 2)) == N_PARAMS
+
+
+@settings(max_examples=8, deadline=None)
+@given(st.integers(0, 10_000))
+def test_the_integrated_greedy_takes_the_best_step(seed):
+    """Each pose :func:`select_poses_integrated` adds is the candidate whose addition lowers the
+    brute-force criterion most (the Woodbury update is exact)."""
+    from fourrrr.measure import select_poses_integrated
+    from fourrrr.measure.design import period_blocks
+
+    model = Geometry.nominal()
+    rng = np.random.default_rng(seed)
+    cand = np.column_stack([rng.uniform(-60, 60, (24, 2)), np.radians(rng.uniform(-2, 2, 24))])
+    counts = (12, 24)
+    w, prior = _region(cand, model, counts)
+    chosen = select_poses_integrated(cand, 3, model, counts)
+    for step in range(3):
+        before = chosen[:step]
+        taken = {tuple(r) for r in before}  # a pose is chosen once
+        scores = [
+            np.inf
+            if tuple(c) in taken
+            else _integrated_criterion(
+                np.vstack([before, c[None]]), lambda q: period_blocks(q, model, counts), w, prior
+            )
+            for c in cand
+        ]
+        assert np.array_equal(chosen[step], cand[int(np.argmin(scores))])
+
+
+def test_the_design_prior_is_the_fits_ridge():
+    from fourrrr.calibration.reidentify import REID_RIDGE_EPS, REID_RIDGE_GEOM
+    from fourrrr.measure.design import DESIGN_RIDGE_COEF, DESIGN_RIDGE_GEOM
+
+    assert (DESIGN_RIDGE_GEOM, DESIGN_RIDGE_COEF) == (REID_RIDGE_GEOM, REID_RIDGE_EPS)
 
 
 # --- issue 12: silent wrong results (outliers, non-convergence, pose counts) and memory -------------

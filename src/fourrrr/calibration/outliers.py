@@ -54,7 +54,7 @@ OUTLIER_ALPHA = 1e-3  # family-wise false-alarm probability of the test, were th
 # transmission error), not Gaussian noise. The margin a clean campaign needs (its largest score
 # against the Gaussian Bonferroni bound, through screen_outliers), measured with the analytic backend
 # on drawn 'paper' robots: paper48 and varied-phi at most 0.98 (500 robots each), Halton 24 and 30
-# poses 1.8 and 1.3 (500 each), the D-optimal optimal48 1.13 (1,000; the plan chosen for the geometry
+# poses 1.8 and 1.3 (500 each), the I-optimal optimal48 1.18 (1,000; a D-optimal plan chosen for the geometry
 # alone reached 2.04, at a pose it sampled alone, e.g. (-30, -60, +2°), whose transmission error no
 # other pose shows). 2.5 keeps them all in with 20 % to spare. On the embedded robot (residual scale ~60 µm and 0.06°) a 1 mm error of m1x_mm or m2x_mm
 # is then caught in every row (by the points' distance), of m1y_mm in 45-47 of 48 rows; an error of

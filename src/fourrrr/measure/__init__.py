@@ -19,6 +19,7 @@ from fourrrr.measure.design import (
     parameter_scale,
     row_weights,
     select_poses,
+    select_poses_integrated,
 )
 from fourrrr.measure.files import (
     POINT_COLUMNS,
@@ -118,6 +119,7 @@ __all__ = [
     "row_weights",
     "run_campaign",
     "select_poses",
+    "select_poses_integrated",
     "test_points",
     "varied_phi_plan",
     "write_commands_csv",

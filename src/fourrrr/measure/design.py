@@ -4,6 +4,11 @@ Every pose contributes the three rows (δx, δy, δφ) of Je_W (the servo-compli
 matrix), each divided by the noise σ the fit weights it with, and each column scaled so that rad
 and mm count alike. The geometric fit (``fourrrr.calibration``) solves with this matrix, and the
 D-optimal plan (:func:`select_poses`) maximises its information: both must weight alike.
+
+The I-optimal plan (:func:`select_poses_integrated`) is for what a user of the compensated robot
+sees: the variance of the *predicted* pose error over a region of targets, for the geometry and a
+reducer's periodic joint error, averaged over every period the learned model looks for (the
+period is not known before the data are), with the fit's ridge as the prior information.
 """
 
 from __future__ import annotations
@@ -16,7 +21,13 @@ from fourrrr.measure.tracker import TRACKER_OFFSET_MM
 from fourrrr.model.description import paper_robot
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry, is_angle
-from fourrrr.model.joint_basis import FourierFeatures, joint_error_columns
+from fourrrr.model.joint_basis import (
+    PERIOD_COUNTS,
+    PERIOD_HARMONICS,
+    FourierFeatures,
+    PeriodicFeatures,
+    joint_error_columns,
+)
 from fourrrr.model.kinematics import inverse
 
 # The fit's row weight σ (x and y alike): SPEC §6's per-axis tracker noise (TRACKER_SIGMA_X_MM,
@@ -31,6 +42,12 @@ ANGLE_SCALE_MM = 100.0  # an angle error of 1 rad counts as this many mm in the 
 # only through the tiny settled phi (s ~ 1e-6 s_max, noise-dominated); the 20 others reach ~1e-3, a
 # full-rank varied-phi plan ~7e-4. Cut in the gap.
 RANK_RTOL_WEIGHTED = 1e-4
+# The prior information of the I-optimal design: the joint re-identification's ridge toward the
+# geometric calibration (scaled geometry) and toward zero (joint-error coefficients), in the units
+# of design_blocks' columns (calibration.reidentify's REID_RIDGE_GEOM and REID_RIDGE_EPS; a test
+# holds them equal)
+DESIGN_RIDGE_GEOM = 0.1
+DESIGN_RIDGE_COEF = 1.0
 
 
 def parameter_scale(n_chains: int | None = None) -> npt.NDArray[np.float64]:
@@ -105,4 +122,69 @@ def select_poses(
         chosen.append(i)
         free[i] = False
         info = info + blocks[i].T @ blocks[i]
+    return cand[chosen]
+
+
+def period_blocks(
+    candidates: npt.NDArray[np.float64],
+    model: Geometry,
+    period_counts: tuple[int, ...] = PERIOD_COUNTS,
+    harmonics: int = max(PERIOD_HARMONICS),
+) -> npt.NDArray[np.float64]:
+    """:func:`design_blocks` of the geometry and a per-chain joint error on the harmonics of each
+    reducer period 360°/N, N of ``period_counts``: shape (K, k, 3, 7n + 2 n harmonics) for K periods
+    and k candidates (k, 3) [mm, mm, rad]."""
+    w = row_weights(1)
+    scale = parameter_scale(model.n_chains)
+    jj = transfer_matrix(model, candidates, weighted=True) * w[None, :, None]
+    geo = jj / scale[None, None, :]
+    alpha = inverse(model, candidates) + model.dalpha[None, :]
+    offsets = jj[:, :, model.dalpha_index]
+    out = [
+        np.concatenate([geo, joint_error_columns(offsets, PeriodicFeatures(2 * np.pi / n, harmonics)(alpha))], -1)
+        for n in period_counts
+    ]
+    return np.stack(out)
+
+
+def select_poses_integrated(
+    candidates: npt.ArrayLike,
+    budget: int,
+    model: Geometry | None = None,
+    period_counts: tuple[int, ...] = PERIOD_COUNTS,
+    harmonics: int = max(PERIOD_HARMONICS),
+) -> npt.NDArray[np.float64]:
+    """Greedy I-optimal plan: ``budget`` poses of ``candidates`` (k, 3) [mm, mm, rad] that minimise
+    the mean variance of the predicted x and y error over the candidates themselves (the region the
+    plan is for), averaged over the joint-error bases of :func:`period_blocks`, with the fit's ridge
+    (``DESIGN_RIDGE_*``) as prior information. Each step adds the candidate that lowers it most,
+    ``tr(W M⁻¹ Aᵢᵀ (I + Aᵢ M⁻¹ Aᵢᵀ)⁻¹ Aᵢ M⁻¹)`` per basis (Woodbury); a pose may be chosen once.
+    Deterministic. Returns (budget, 3). model: the geometry the information is of (default: the
+    paper's nominal robot)."""
+    cand = np.asarray(candidates, dtype=np.float64).reshape(-1, 3)
+    if not 1 <= budget <= cand.shape[0]:
+        raise InputError(f"budget must be in 1..{cand.shape[0]} (number of candidates), got {budget}")
+    model = model if model is not None else Geometry.nominal()
+    a = period_blocks(cand, model, period_counts, harmonics)  # (K, k, 3, p)
+    n_bases, k, _, p = a.shape
+    xy = a[:, :, :2, :].reshape(n_bases, 2 * k, p)
+    w = np.einsum("bri,brj->bij", xy, xy) / k  # (K, p, p): the region's x, y prediction weight
+    n_geo = 7 * model.n_chains
+    prior = np.concatenate([np.full(n_geo, DESIGN_RIDGE_GEOM), np.full(p - n_geo, DESIGN_RIDGE_COEF)])
+    m_inv = np.broadcast_to(np.diag(1.0 / prior), (n_bases, p, p)).copy()
+    flat = a.reshape(n_bases, 3 * k, p)
+    free = np.ones(k, dtype=bool)
+    chosen: list[int] = []
+    for _ in range(budget):
+        b = (flat @ m_inv).reshape(n_bases, k, 3, p)  # A_i M⁻¹
+        s = np.eye(3) + np.einsum("bkip,bkjp->bkij", b, a)
+        bw = (b.reshape(n_bases, 3 * k, p) @ w).reshape(n_bases, k, 3, p)
+        bwb = np.einsum("bkip,bkjp->bkij", bw, b)
+        gain = np.einsum("bkij,bkji->k", np.linalg.inv(s), bwb)
+        gain[~free] = -np.inf
+        i = int(np.argmax(gain))
+        chosen.append(i)
+        free[i] = False
+        bi = b[:, i]  # (K, 3, p)
+        m_inv = m_inv - np.einsum("bip,biq->bpq", bi, np.linalg.solve(s[:, i], bi))
     return cand[chosen]

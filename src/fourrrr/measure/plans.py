@@ -18,7 +18,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError
-from fourrrr.measure.design import select_poses
+from fourrrr.measure.design import select_poses_integrated
 from fourrrr.model.description import RobotDescription, load_robot, paper_robot
 from fourrrr.model.geometry import Geometry
 
@@ -119,12 +119,13 @@ TEST_POINTS: FloatArray = _readonly(test_points())
 
 OPTIMAL_PHI_DEG = (-2.0, 0.0, 2.0)  # orientations offered to the pose selection [deg]
 OPTIMAL_GRID_SIDE = 13  # candidate grid per orientation over the 120 mm square (10 mm spacing)
-# the optimal plan's information is also of a per-chain joint error of this many half-range
-# harmonics (what the learned model identifies): selected for the geometry alone, the 48 poses sat
-# at the square's edges and left every method, the fit floor included, at 1.4x the grid's error at
-# P1..P8 (paper preset robots 0..4); with it, the learned model's bias at P1..P8 fell from
-# 7.3..7.9 to 2.7..3.0 µm on robots 0, 1 (grid: 2.1..2.5) and on the dense grid below the grid's
-OPTIMAL_JOINT_HARMONICS = 6
+# optimal48 is I-optimal for the compensated error over the square at these orientations, for the
+# geometry and a reducer's periodic joint error of any period the learned model looks for. Chosen
+# D-optimal instead (the most information on the parameters), its poses sat at the square's edges:
+# for the geometry alone every method, the fit floor included, was 1.4x the grid's error at P1..P8
+# (paper preset robots 0..4); with a 6-harmonic joint error too, 3 % above the grid there (6.6
+# against 6.4 µm over 10 moves, bias 2.9 against 2.3). The I-optimal plan is at or below the grid on every
+# figure (docs/accuracy.md)
 
 
 def optimal_plan(
@@ -133,15 +134,16 @@ def optimal_plan(
     half_width_mm: float = PLAN_HALF_WIDTH_MM,
     phi_deg: Sequence[float] = OPTIMAL_PHI_DEG,
     model: Geometry | None = None,
-    joint_harmonics: int = OPTIMAL_JOINT_HARMONICS,
 ) -> FloatArray:
-    """Greedy D-optimal plan (:func:`fourrrr.measure.design.select_poses`) of ``budget`` poses from a
-    grid of candidates with phi varied, for the geometry and a per-chain joint error of
-    ``joint_harmonics`` harmonics; the same measurement budget as the paper's, full rank.
-    model: the nominal robot the information is of (default: the paper's)."""
+    """Greedy I-optimal plan (:func:`fourrrr.measure.design.select_poses_integrated`) of ``budget``
+    poses from a grid of ``n_side`` ² candidates per orientation of ``phi_deg`` over the square of
+    ``half_width_mm``: the lowest mean variance of the predicted error over those candidates, for the
+    geometry and a periodic joint error per chain, averaged over the reducer periods; the same
+    measurement budget as the paper's. model: the nominal robot the information is of (default: the
+    paper's)."""
     axis = _grid_axis(n_side, half_width_mm)
     cand = np.array([[x, y, np.radians(p)] for p in phi_deg for y in axis for x in axis])
-    return select_poses(cand, budget, model, joint_harmonics)
+    return select_poses_integrated(cand, budget, model)
 
 
 def _phi_scale(robot: RobotDescription) -> float:
@@ -178,7 +180,7 @@ PLANS: dict[str, Callable[..., FloatArray]] = {
 
 @functools.cache
 def _built(name: str, robot: RobotDescription) -> FloatArray:
-    # each plan is built once per robot (optimal48 takes a D-optimal search), then handed out as copies
+    # each plan is built once per robot (optimal48 takes an I-optimal search, 3-4 s), then handed out as copies
     return _readonly(np.array(PLANS[name](robot), dtype=np.float64))
 
 
