@@ -81,15 +81,26 @@ def design_blocks(
     identifies beside the geometry), per unit of its coefficients (EPS_SCALE_RAD, as the fit
     scales them): shape (k, 3, 7n + 2 n h)."""
     model = model if model is not None else Geometry.nominal()
-    w = row_weights(1)
-    scale = parameter_scale(model.n_chains)
-    jj = transfer_matrix(model, candidates, weighted=True) * w[None, :, None]
-    geo = jj / scale[None, None, :]
+    geo, offsets = _weighted_columns(candidates, model)
     if joint_harmonics <= 0:
         return geo
-    alpha = inverse(model, candidates) + model.dalpha[None, :]
+    alpha = _link_angles(candidates, model)
     phi = FourierFeatures.from_angles(alpha, joint_harmonics)(alpha)
-    return np.concatenate([geo, joint_error_columns(jj[:, :, model.dalpha_index], phi)], axis=-1)
+    return np.concatenate([geo, joint_error_columns(offsets, phi)], axis=-1)
+
+
+def _weighted_columns(
+    candidates: npt.NDArray[np.float64], model: Geometry
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The noise-weighted Je_W of candidates (k, 3): its scaled geometric columns (k, 3, 7n) and,
+    unscaled, the joint offsets' columns (k, 3, n) that carry a joint error to the pose."""
+    jj = transfer_matrix(model, candidates, weighted=True) * row_weights(1)[None, :, None]
+    return jj / parameter_scale(model.n_chains)[None, None, :], jj[:, :, model.dalpha_index]
+
+
+def _link_angles(candidates: npt.NDArray[np.float64], model: Geometry) -> npt.NDArray[np.float64]:
+    """The link angles alpha + dalpha at candidates (k, 3): what a joint-error basis reads, (k, n) [rad]."""
+    return inverse(model, candidates) + model.dalpha[None, :]
 
 
 def select_poses(
@@ -134,14 +145,10 @@ def period_blocks(
     """:func:`design_blocks` of the geometry and a per-chain joint error on the harmonics of each
     reducer period 360°/N, N of ``period_counts``: shape (K, k, 3, 7n + 2 n harmonics) for K periods
     and k candidates (k, 3) [mm, mm, rad]."""
-    w = row_weights(1)
-    scale = parameter_scale(model.n_chains)
-    jj = transfer_matrix(model, candidates, weighted=True) * w[None, :, None]
-    geo = jj / scale[None, None, :]
-    alpha = inverse(model, candidates) + model.dalpha[None, :]
-    offsets = jj[:, :, model.dalpha_index]
+    geo, offsets = _weighted_columns(candidates, model)
+    alpha = _link_angles(candidates, model)
     out = [
-        np.concatenate([geo, joint_error_columns(offsets, PeriodicFeatures(2 * np.pi / n, harmonics)(alpha))], -1)
+        np.concatenate([geo, joint_error_columns(offsets, PeriodicFeatures.of_count(n, harmonics)(alpha))], -1)
         for n in period_counts
     ]
     return np.stack(out)

@@ -90,6 +90,11 @@ class PeriodicFeatures:
         if int(self.harmonics) != self.harmonics or self.harmonics < 0:
             raise InputError(f"harmonics must be a non-negative integer, got {self.harmonics}")
 
+    @classmethod
+    def of_count(cls, period_count: int, harmonics: int) -> PeriodicFeatures:
+        """The harmonics of the period 360°/``period_count`` (a reducer's N)."""
+        return cls(2.0 * np.pi / period_count, harmonics)
+
     @property
     def width(self) -> int:
         return 2 * int(self.harmonics)

@@ -97,7 +97,7 @@ class Candidate:
     def basis(self, span_alpha: npt.NDArray[np.float64]) -> JointFeatures:
         """This candidate's joint-angle basis; a half-range series spans the link angles span_alpha (k, n) [rad]."""
         if self.period_count:
-            return PeriodicFeatures(2.0 * np.pi / self.period_count, self.harmonics)
+            return PeriodicFeatures.of_count(self.period_count, self.harmonics)
         return FourierFeatures.from_angles(span_alpha, self.harmonics)
 
 
@@ -137,9 +137,13 @@ def mlp_stands(l_lin: npt.NDArray[np.float64], l_mlp: npt.NDArray[np.float64], f
     paper preset robot 1 on a D-optimal-φ grid plan, the linear twin 25.1 against 10.5 left out,
     the MLP 16.1 and kept by the paired rule alone; it doubled the bias at P1..P8, 5.8 µm against
     the floor's 2.8)."""
-    se = float(np.std(l_lin, ddof=1) / np.sqrt(len(l_lin)))
     mean_mlp = float(np.mean(l_mlp))
-    return mean_mlp < float(np.mean(l_lin)) - se and mean_mlp < full_score
+    return mean_mlp < float(np.mean(l_lin)) - standard_error(l_lin) and mean_mlp < full_score
+
+
+def standard_error(loss: npt.NDArray[np.float64]) -> float:
+    """The standard error of a score, the mean of its loss terms (m,) (0 for a single term)."""
+    return float(np.std(loss, ddof=1) / np.sqrt(len(loss))) if len(loss) > 1 else 0.0
 
 
 def capped_loss(
@@ -173,7 +177,7 @@ def summary(
     the rows' poses, also the joint scatter that explains the x and y residuals together [rad]."""
     out = {
         "score": float(np.mean(loss)),
-        "se": float(np.std(loss, ddof=1) / np.sqrt(len(loss))) if len(loss) > 1 else 0.0,
+        "se": standard_error(loss),
         "rms_xy_um": float(np.sqrt(np.mean(resid[:, 0] ** 2 + resid[:, 1] ** 2)) * 1e3),
         "rms_mm_mm_rad": [float(v) for v in np.sqrt(np.mean(resid**2, axis=0))],
         "interval_sigma_mm_mm_rad": [float(v) for v in interval_sigma(resid)],
