@@ -6,6 +6,7 @@ from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
+from fourrrr.compensation.residual_mlp import Hyperparameters
 from fourrrr.rl.config import TrainConfig as RLConfig
 
 STUDY_FORMAT = 1
@@ -70,10 +71,17 @@ class StudyConfig:
 
         return load_robot(self.robot).workspace.half_width_mm
 
-    def training(self) -> dict:
-        return {
-            k: getattr(self, k) for k in ("epochs", "ensemble", "hidden", "harmonics", "lr", "weight_decay", "select")
-        }
+    def training(self) -> Hyperparameters:
+        """The residual MLP's hyper-parameters of this study."""
+        return Hyperparameters(
+            epochs=self.epochs,
+            ensemble=self.ensemble,
+            hidden=self.hidden,
+            harmonics=self.harmonics,
+            lr=self.lr,
+            weight_decay=self.weight_decay,
+            select=self.select,
+        )
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -83,3 +91,43 @@ class StudyConfig:
 
 def with_robots(cfg: StudyConfig, n: int) -> StudyConfig:
     return replace(cfg, robots=int(n))
+
+
+@dataclass(frozen=True)
+class JobConfig:
+    """What a study's job computes from, typed (it travels to the worker with the job, pickled by the
+    engine, never read from a file): the robot as its description's numbers, the preset, backend and
+    plan, the residual MLP's hyper-parameters and the grids. :meth:`key_params` is the part of a job's
+    cache key that comes from it."""
+
+    robot: dict[str, Any]  # RobotDescription.to_dict(): the robot's numbers, so they are in the cache key
+    preset: str
+    backend: str
+    plan: str
+    training: Hyperparameters
+    iso_cycles: int
+    map_grid: int
+    map_half_width_mm: float
+    curve_seeds: int
+    rl_steps: int = RL_STEPS  # env steps of a policy trained in the study (``fourrrr report --rl``)
+
+    @classmethod
+    def of(cls, cfg: StudyConfig) -> JobConfig:
+        from fourrrr.model.description import load_robot
+
+        return cls(
+            robot=load_robot(cfg.robot).to_dict(),
+            preset=cfg.preset,
+            backend=cfg.backend,
+            plan=cfg.plan,
+            training=cfg.training(),
+            iso_cycles=cfg.iso_cycles,
+            map_grid=cfg.map_grid,
+            map_half_width_mm=cfg.map_half_width(),
+            curve_seeds=cfg.curve_seeds,
+            rl_steps=int(cfg.rl_steps),
+        )
+
+    def key_params(self, *names: str) -> dict[str, Any]:
+        """The named fields as the JSON a cache key hashes (the hyper-parameters as a dict)."""
+        return {k: asdict(self.training) if k == "training" else getattr(self, k) for k in names}

@@ -13,39 +13,42 @@ import os
 import tempfile
 import time
 from collections.abc import Iterator
+from dataclasses import asdict
 from pathlib import Path, PurePosixPath
 
 import numpy as np
 
+from fourrrr.studies.config import JobConfig
 
-def _description(cfg: dict):
+
+def _description(cfg: JobConfig):
     """The study's robot description (recorded in the job config as its numbers, so in the cache key)."""
     from fourrrr.model.description import robot_from_dict
 
-    return robot_from_dict(cfg["robot"])
+    return robot_from_dict(cfg.robot)
 
 
-def _robot(cfg: dict, robot_seed, seed: int):
+def _robot(cfg: JobConfig, robot_seed, seed: int):
     from fourrrr.robots.presets import make_robot
 
-    return make_robot(cfg["preset"], backend=cfg["backend"], seed=seed, robot_seed=robot_seed, robot=_description(cfg))
+    return make_robot(cfg.preset, backend=cfg.backend, seed=seed, robot_seed=robot_seed, robot=_description(cfg))
 
 
-def _story(cfg: dict, robot_seed, seed: int) -> dict:
+def _story(cfg: JobConfig, robot_seed, seed: int) -> dict:
     """``pipeline.run_story`` for one robot, exactly as ``train_residual.py`` calls it (no model saved)."""
     from fourrrr.studies import story as pipeline
 
     r = pipeline.run_story(
         robot=_description(cfg),
-        preset=cfg["preset"],
+        preset=cfg.preset,
         robot_seed=robot_seed,
         seed=seed,
-        backend=cfg["backend"],
-        plan=cfg["plan"],
+        backend=cfg.backend,
+        plan=cfg.plan,
         out="",
         progress=False,
         quiet=True,
-        **cfg["training"],
+        **asdict(cfg.training),
     )
     if r.errors is None:  # a simulated robot always has true errors; what .items() on None would raise
         raise AttributeError("'NoneType' object has no attribute 'items'")
@@ -66,13 +69,11 @@ def metrics_dict(errors) -> dict:
     return error_stats(np.asarray(errors)).to_dict()
 
 
-def _iso(cfg: dict, robot_seed, seed: int) -> dict:
+def _iso(cfg: JobConfig, robot_seed, seed: int) -> dict:
     """ISO 9283 as ``fourrrr repeatability --robot-seed K --seed S`` runs it (Keyence sensor)."""
     from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
 
-    res = iso9283(
-        _robot(cfg, robot_seed, seed), keyence_sensor(seed=[seed, 1]), cycles=cfg["iso_cycles"], progress=False
-    )
+    res = iso9283(_robot(cfg, robot_seed, seed), keyence_sensor(seed=[seed, 1]), cycles=cfg.iso_cycles, progress=False)
     return {
         "names": list(res.names),
         "l_bar_mm": res.l_bar_mm,
@@ -82,7 +83,7 @@ def _iso(cfg: dict, robot_seed, seed: int) -> dict:
     }
 
 
-def job_robot(cfg: dict, robot_seed, seed: int) -> dict:
+def job_robot(cfg: JobConfig, robot_seed, seed: int) -> dict:
     """One robot: the story (every method on P1..P8) and its repeatability."""
     t = time.perf_counter()
     out = {
@@ -169,7 +170,7 @@ def finite_stats(errors) -> dict:
     return d
 
 
-def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
+def job_maps(cfg: JobConfig, robot_seed, seed: int) -> dict:
     """Identification tables and dense true-error maps of every method on one robot.
 
     Repeats ``run_story``'s campaign and fits (same seeds, deterministic) to get the compensators;
@@ -188,15 +189,17 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
     t = time.perf_counter()
     robot = _robot(cfg, robot_seed, seed)
     desc = robot.geometry.robot
-    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg["plan"], robot=desc), progress=False)
-    base = dict(cfg["training"], seed=seed, progress=False)
+    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg.plan, robot=desc), progress=False)
     comps = pipeline.fit_all(
-        m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), robot=desc
+        m,
+        TrainConfig.of(cfg.training, variant="structured", seed=seed),
+        TrainConfig.of(cfg.training, variant="pose", seed=seed),
+        robot=desc,
     )
     held = {}
     for k, comp in comps.items():
         held[k] = pipeline.evaluate(robot, comp, seed=seed)["true"]
-    grid = workspace_grid(cfg["map_grid"], cfg["map_half_width_mm"])
+    grid = workspace_grid(cfg.map_grid, cfg.map_half_width_mm)
     maps = {}
     for k, comp in comps.items():
         maps[k] = evaluate_map(robot, comp, grid, seed)
@@ -216,26 +219,26 @@ def job_maps(cfg: dict, robot_seed, seed: int) -> dict:
         "maps": maps,
         "calibration_targets": m.targets,
         "identification": idents,
-        "true_errors": robot_spec(cfg["preset"], robot_seed, robot=desc).geometry.errors,
+        "true_errors": robot_spec(cfg.preset, robot_seed, robot=desc).geometry.errors,
         "wall_s": time.perf_counter() - t,
     }
 
 
-def job_curve(cfg: dict, budget: int) -> dict:
+def job_curve(cfg: JobConfig, budget: int) -> dict:
     """One budget of ``pipeline.learning_curve`` (robots 0..curve_seeds-1)."""
     from fourrrr.studies import story as pipeline
 
     t = time.perf_counter()
     r = pipeline.learning_curve(
         (budget,),
-        cfg["curve_seeds"],
+        cfg.curve_seeds,
         None,
         robot=_description(cfg),
-        preset=cfg["preset"],
-        backend=cfg["backend"],
+        preset=cfg.preset,
+        backend=cfg.backend,
         progress=False,
         quiet=True,
-        **cfg["training"],
+        **asdict(cfg.training),
     )
     return {"budget": budget, "rms_um": {k: v[:, 0] for k, v in r["rms_um"].items()}, "wall_s": time.perf_counter() - t}
 
@@ -285,7 +288,7 @@ class _FromHome:
         return self.policy.command_from(t, np.zeros_like(t))
 
 
-def job_rl(cfg: dict, policy: dict, robot_seed, seed: int) -> dict:
+def job_rl(cfg: JobConfig, policy: dict, robot_seed, seed: int) -> dict:
     """An RL policy (``policy``: its :func:`model_bundle`) on P1..P8 and on the map grid of its robot;
     errors name the driver's files, not the worker's temporary copies."""
     t = time.perf_counter()
@@ -298,7 +301,7 @@ def job_rl(cfg: dict, policy: dict, robot_seed, seed: int) -> dict:
     return r
 
 
-def _rl(cfg: dict, policy_path: str, local: Path, robot_seed, seed: int) -> dict:
+def _rl(cfg: JobConfig, policy_path: str, local: Path, robot_seed, seed: int) -> dict:
     from fourrrr.calibration.sensitivity import workspace_grid
     from fourrrr.compensation import load
     from fourrrr.studies import story as pipeline
@@ -309,7 +312,7 @@ def _rl(cfg: dict, policy_path: str, local: Path, robot_seed, seed: int) -> dict
         comp = _FromHome(policy) if hasattr(policy, "command_from") else policy
         robot = _robot(cfg, robot_seed, seed)
         held = pipeline.evaluate(robot, comp, seed=seed)["true"]
-        grid = workspace_grid(cfg["map_grid"], cfg["map_half_width_mm"])
+        grid = workspace_grid(cfg.map_grid, cfg.map_half_width_mm)
         map_error: str | None
         try:
             mp = evaluate_map(robot, comp, grid, seed)

@@ -14,10 +14,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from fourrrr.studies.config import JobConfig
+
 RL_TRAINED_POLICY = "trained in the study"  # the ``policy`` field of a result of this job
 
 
-def job_rl_train(cfg: dict, robot_seed, seed: int) -> dict:
+def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
     """Train and evaluate one robot's policy (``cfg``: the study's job config, with ``rl_steps``)."""
     from fourrrr.calibration.sensitivity import workspace_grid
     from fourrrr.compensation.registry import LEARNED_METHODS
@@ -32,10 +34,12 @@ def job_rl_train(cfg: dict, robot_seed, seed: int) -> dict:
     t = time.perf_counter()
     desc = _description(cfg)
     robot = _robot(cfg, robot_seed, seed)
-    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg["plan"], robot=desc), progress=False)
-    base_cfg = dict(cfg["training"], seed=seed, progress=False)
+    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg.plan, robot=desc), progress=False)
     base = pipeline.fit_all(
-        m, MLPConfig(variant="structured", **base_cfg), MLPConfig(variant="pose", **base_cfg), robot=desc
+        m,
+        MLPConfig.of(cfg.training, variant="structured", seed=seed),
+        MLPConfig.of(cfg.training, variant="pose", seed=seed),
+        robot=desc,
     )[LEARNED_METHODS["structured"]]
     with tempfile.TemporaryDirectory(prefix="fourrrr-rl-") as tmp:
         robot_file = Path(tmp) / "robot.toml"
@@ -43,12 +47,12 @@ def job_rl_train(cfg: dict, robot_seed, seed: int) -> dict:
         base_file = Path(tmp) / "base.json"
         base.save(base_file)
         tcfg = TrainConfig(
-            total_timesteps=int(cfg["rl_steps"]),
+            total_timesteps=cfg.rl_steps,
             seed=seed,
             robot=str(robot_file),
-            preset=cfg["preset"],
+            preset=cfg.preset,
             robot_seed=robot_seed,
-            backend=cfg["backend"],
+            backend=cfg.backend,
             threads=1,
             progress=False,
         )
@@ -58,7 +62,7 @@ def job_rl_train(cfg: dict, robot_seed, seed: int) -> dict:
     held = pipeline.evaluate(_robot(cfg, robot_seed, seed), comp, seed=seed)["true"]
     mp = None
     if robot_seed is None:  # the featured robot's maps carry the RL panel too
-        grid = workspace_grid(cfg["map_grid"], cfg["map_half_width_mm"])
+        grid = workspace_grid(cfg.map_grid, cfg.map_half_width_mm)
         mp = evaluate_map(_robot(cfg, robot_seed, seed), comp, grid, seed)
     return {
         "policy": RL_TRAINED_POLICY,

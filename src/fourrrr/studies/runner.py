@@ -57,7 +57,7 @@ from fourrrr.studies.cache import (
     load_cached,
     rl_code_version,
 )
-from fourrrr.studies.config import StudyConfig
+from fourrrr.studies.config import JobConfig, StudyConfig
 from fourrrr.studies.jobs import job_curve, job_maps, job_rl, job_robot, model_bundle
 from fourrrr.studies.rl_jobs import RL_TRAINED_POLICY, job_rl_train
 from fourrrr.studies.schemas import job_failure, one_line, validate_result
@@ -133,20 +133,10 @@ def _robot_label(robot_seed) -> str:
 
 def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
     code = code or code_version()
-    c = {
-        "robot": load_robot(cfg.robot).to_dict(),
-        "preset": cfg.preset,
-        "backend": cfg.backend,
-        "plan": cfg.plan,
-        "training": cfg.training(),
-        "iso_cycles": cfg.iso_cycles,
-        "map_grid": cfg.map_grid,
-        "map_half_width_mm": cfg.map_half_width(),
-        "curve_seeds": cfg.curve_seeds,
-    }
-    story_p = {k: c[k] for k in ("robot", "preset", "backend", "plan", "training", "iso_cycles")}
-    map_p = {k: c[k] for k in ("robot", "preset", "backend", "plan", "training", "map_grid", "map_half_width_mm")}
-    curve_p = {k: c[k] for k in ("robot", "preset", "backend", "training", "curve_seeds")}
+    c = JobConfig.of(cfg)
+    story_p = c.key_params("robot", "preset", "backend", "plan", "training", "iso_cycles")
+    map_p = c.key_params("robot", "preset", "backend", "plan", "training", "map_grid", "map_half_width_mm")
+    curve_p = c.key_params("robot", "preset", "backend", "training", "curve_seeds")
     jobs: list[Job] = []
     robots = [(None, cfg.featured_seed)] + [(k, k) for k in range(cfg.robots)]
     for rs, seed in robots:
@@ -170,13 +160,12 @@ def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
         jobs.append(Job(f"curve-{b}", job_curve, (c, int(b)), job_key("curve", {**curve_p, "budget": int(b)}, code)))
     drawn = {None} | set(range(cfg.robots))
     if cfg.rl:  # a policy trained for every robot, in the study: models/ is not looked at
-        rl_c = {**c, "rl_steps": int(cfg.rl_steps)}
         for rs, seed in robots:
             jobs.append(
                 Job(
                     f"rl-trained-{_robot_label(rs)}",
                     job_rl_train,
-                    (rl_c, rs, seed),
+                    (c, rs, seed),
                     job_key(
                         "rl-train",
                         {

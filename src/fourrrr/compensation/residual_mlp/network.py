@@ -10,7 +10,7 @@ byte-identical weights.
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -110,6 +110,11 @@ class TrainConfig(Hyperparameters):
     variant: str = "structured"
     seed: int = 0
     progress: bool = False
+
+    @classmethod
+    def of(cls, hp: Hyperparameters, *, variant: str, seed: int, progress: bool = False) -> TrainConfig:
+        """The run of hyper-parameters ``hp`` for ``variant`` and ``seed``."""
+        return cls(**asdict(hp), variant=variant, seed=seed, progress=progress)
 
     def to_dict(self) -> dict:
         return {
