@@ -3,7 +3,7 @@
 
     python training/train_residual.py                       # the embedded "paper" robot, pymunk, 48 poses
     python training/train_residual.py --robot 3rrr-120      # another robot: a shipped name or a .toml file
-    python training/train_residual.py --measurements lab.csv --out models/lab.json
+    python training/train_residual.py --measurements lab.csv --out lab-model.json
     python training/train_residual.py --learning-curve      # budget study, ~3-5 min, writes a PNG
 """
 

@@ -83,12 +83,41 @@ def _same_file(a: Path, b: Path) -> bool:
     return os.path.abspath(a) == os.path.abspath(b)
 
 
+def package_roots() -> tuple[Path, ...]:
+    """The installed packages of this distribution, which no command writes into: the library (this
+    file's grandparent) and the env package beside it (found without importing it: its code is a
+    layer above this one)."""
+    import importlib.util
+
+    roots = [Path(__file__).resolve().parents[1]]
+    spec = importlib.util.find_spec("fourrrr_env")
+    if spec is not None and spec.submodule_search_locations:
+        roots += [Path(p).resolve() for p in spec.submodule_search_locations]
+    return tuple(roots)
+
+
+def inside_package(path: str | os.PathLike) -> Path | None:
+    """The installed package folder that ``path`` (resolved, links followed) lies in, else None."""
+    target = Path(os.path.realpath(path))
+    for root in package_roots():
+        if target == root or root in target.parents:
+            return root
+    return None
+
+
 def check_output(path: str | os.PathLike, what: str, inputs: Iterable[str | os.PathLike | None] = ()) -> Path:
     """Refuse, before any work is done, an output path that is empty, an existing folder, symlink,
-    FIFO or device, or the same file as one of ``inputs`` (``None`` entries are skipped). Returns it."""
+    FIFO or device, inside the installed package (whose shipped files every command reads and a
+    wheel carries), or the same file as one of ``inputs`` (``None`` entries are skipped). Returns it."""
     if not os.fspath(path):
         raise PathError(f"empty path given for the {what}")
     path = Path(path)
+    root = inside_package(path)
+    if root is not None:
+        raise PathError(
+            f"{path}: cannot write the {what} inside the installed package ({root}); the package is read-only "
+            f"to its commands (its shipped models are read by name): write it elsewhere, e.g. runs/{path.name}"
+        )
     try:
         st = os.lstat(path)
     except FileNotFoundError:

@@ -12,6 +12,18 @@ SHIPPED_PACKAGE = "fourrrr.models"
 DEFAULT_RESIDUAL_MODEL = "residual_mlp.json"
 #: The default RL policy [file name].
 DEFAULT_RL_POLICY = "rl_policy.json"
+#: Where the training commands write by default: a folder of the working directory, never the
+#: installed package (whose shipped models every command reads, and which a retrain on another
+#: machine would change in the last bits).
+RUNS_DIR = "runs"
+#: ``python training/train_residual.py``'s model file by default [path, relative to the working directory].
+DEFAULT_RESIDUAL_OUT = f"{RUNS_DIR}/{DEFAULT_RESIDUAL_MODEL}"
+#: ``python training/train_rl.py``'s policy file by default [path, relative to the working directory].
+DEFAULT_RL_OUT = f"{RUNS_DIR}/{DEFAULT_RL_POLICY}"
+#: ``--learning-curve``'s figure by default [path, relative to the working directory].
+DEFAULT_CURVE_PNG = f"{RUNS_DIR}/learning_curve.png"
+#: The shipped residual model, as the commands name it (``models/<name>`` resolves to the shipped file).
+SHIPPED_RESIDUAL = f"models/{DEFAULT_RESIDUAL_MODEL}"
 
 
 def shipped_model(name: str) -> Path:

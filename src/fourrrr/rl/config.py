@@ -17,8 +17,9 @@ __all__ = [
     "TrainConfig",
 ]
 
-DEFAULT_BASE = "models/residual_mlp.json"
-DEFAULT_OUT = "models/rl_policy.json"
+from fourrrr.io.shipped import DEFAULT_RL_OUT as DEFAULT_OUT
+from fourrrr.io.shipped import SHIPPED_RESIDUAL as DEFAULT_BASE
+
 # Env options for training (the env's own defaults suit the paper's calibrated level, 30x worse).
 # The base compensator leaves ~8 µm RMS on the paper robot, of which ~6 µm is a systematic bias per
 # target. 3e-4 rad moves the pose ~34 µm per unit action: the bias needs actions of ~0.2, and the
@@ -43,13 +44,13 @@ class TrainConfig:
     robot: str | None = None
     """robot description file (SPEC §11) or shipped name (``3rrr-120``, ``4rrr-asym``) to train and
     test on; None: the paper's 4RRR (the base compensator must be a model of this robot)"""
-    preset: Literal["paper", "nominal"] = "paper"
-    """robot preset to train and test on: for another robot, "paper" draws its errors with the
-    paper's tolerances"""
+    preset: str = "paper"
+    """robot preset to train and test on, a name of robots.PRESETS: for another robot, "paper" draws
+    its errors with the paper's tolerances"""
     robot_seed: int | None = None
     """train on robot N of the preset's kind (``robots.robot_spec(preset, N)``); None: its embedded robot"""
-    backend: Literal["pymunk", "analytic"] = "pymunk"
-    """pymunk rigid-body simulation or the analytic compliant equilibrium"""
+    backend: str = "pymunk"
+    """simulator, a name of robots.BACKENDS: pymunk rigid-body simulation or the analytic compliant equilibrium"""
     action_scale_rad: float = POLICY_ACTION_SCALE_RAD
     """joint correction at |action| = 1 [rad] (3e-4 rad moves the platform ~34 µm)"""
     reward_scale_mm: float = POLICY_REWARD_SCALE_MM

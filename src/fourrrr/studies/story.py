@@ -20,12 +20,14 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
+from fourrrr.calibration.reidentify import ITERATION_LIMIT
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.registry import BEFORE, DEFAULT_CALIBRATION, LEARNED_METHODS, METHODS, FitContext, fit_methods
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 from fourrrr.errors import InputError
 from fourrrr.evaluation import baseline as evaluation
 from fourrrr.evaluation import metrics
+from fourrrr.io.shipped import DEFAULT_CURVE_PNG, DEFAULT_RESIDUAL_OUT
 from fourrrr.measure import LaserTracker, Measurements, read_csv, run_campaign, test_points
 from fourrrr.measure import plan as named_plan
 from fourrrr.model.description import RobotDescription, load_robot, paper_robot
@@ -126,29 +128,45 @@ def minimum_training_poses(
 
 
 def check_training_poses(
-    targets: npt.ArrayLike, harmonics: int = HP.harmonics, robot: RobotDescription | None = None
+    targets: npt.ArrayLike,
+    harmonics: int = HP.harmonics,
+    robot: RobotDescription | None = None,
+    select: bool = False,
 ) -> None:
-    """Raise ``CalibrationError`` when targets (m, 3) are fewer than :func:`minimum_training_poses`."""
+    """Raise ``CalibrationError`` when targets (m, 3) are fewer than :func:`minimum_training_poses`
+    at ``harmonics``, or with ``select`` (the cross-validation chooses the capacity, among the sizes
+    these targets determine) at its smallest candidate."""
+    from fourrrr.compensation.residual_mlp.selection import HARMONIC_CANDIDATES
+
     desc = load_robot(robot)
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
     check_pose_count(t, DEFAULT_CALIBRATION, desc)
-    n, need = t.shape[0], minimum_training_poses(t, harmonics, desc)
+    h = min(HARMONIC_CANDIDATES) if select else harmonics
+    n, need = t.shape[0], minimum_training_poses(t, h, desc)
     if n < need:
-        p, coef = _reidentification_unknowns(t, harmonics, desc)
+        p, coef = _reidentification_unknowns(t, h, desc)
         nc = desc.n_chains
+        at = f"the cross-validation's smallest basis, {h} harmonics" if select else f"--harmonics {h}"
         raise CalibrationError(
             f"{n} poses give {3 * n} equations, fewer than the {p + coef} unknowns of the structured MLP's "
             f"re-identification ({p} identifiable geometric parameters + {nc} chains × {coef // nc} "
-            f"Fourier coefficients at --harmonics {harmonics}): measure at least {need} poses, or lower --harmonics"
+            f"Fourier coefficients at {at}): measure at least {need} poses"
+            + ("" if select else ", or lower --harmonics")
         )
 
 
 def fit_all(
-    m: Measurements, cfg_struct, cfg_pose, progress: bool = False, robot: RobotDescription | None = None
+    m: Measurements,
+    cfg_struct,
+    cfg_pose,
+    progress: bool = False,
+    robot: RobotDescription | None = None,
+    failed: dict[str, str] | None = None,
 ) -> dict[str, Compensator]:
     """Every method of the registry fitted on one measurement set of ``robot`` (default the paper's),
-    in table order (nominal inverse kinematics first); a learned one whose config is None is left out."""
-    return fit_methods(FitContext(m, {"structured": cfg_struct, "pose": cfg_pose}, robot=robot))
+    in table order (nominal inverse kinematics first); a learned one whose config is None is left out.
+    ``failed``: see ``compensation.registry.fit_methods``."""
+    return fit_methods(FitContext(m, {"structured": cfg_struct, "pose": cfg_pose}, robot=robot), failed=failed)
 
 
 def run_story(
@@ -161,7 +179,7 @@ def run_story(
     plan: str = "paper48",
     budget: int | None = None,
     measurements: str | None = None,
-    out: str = "models/residual_mlp.json",
+    out: str = DEFAULT_RESIDUAL_OUT,
     variant: str = "structured",
     epochs: int = HP.epochs,
     ensemble: int = HP.ensemble,
@@ -186,7 +204,7 @@ def run_story(
         m = read_csv(measurements, robot=desc)
         try:
             # before any fit: too few poses for what is trained, or rows that disagree with the rest
-            check_training_poses(m.targets, harmonics, desc)
+            check_training_poses(m.targets, harmonics, desc, select)
             screen = screen_outliers(
                 m.targets, m.alpha_cmd, m.measured_poses, points=(m.m1, m.m2), nominal=Geometry.nominal(desc)
             )
@@ -197,7 +215,7 @@ def run_story(
         _log(f"read {measurements}: {m.summary_line()}", quiet)
     else:
         targets = budget_plan(budget, seed, desc) if budget is not None else named_plan(plan, robot=desc)
-        check_training_poses(targets, harmonics, desc)
+        check_training_poses(targets, harmonics, desc, select)
         sim = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed, robot=desc)
         m = run_campaign(sim, LaserTracker(seed=[seed, 1]), targets, progress=progress)
         _log(
@@ -220,10 +238,18 @@ def run_story(
         seed=seed,
         progress=progress,
     )
+    failed: dict[str, str] = {}
     comps = fit_all(
-        m, TrainConfig(variant="structured", **base), TrainConfig(variant="pose", **base), progress, robot=desc
+        m,
+        TrainConfig(variant="structured", **base),
+        TrainConfig(variant="pose", **base),
+        progress,
+        robot=desc,
+        failed=failed,
     )
     timings["calibrate_train_s"] = time.perf_counter() - t1
+    for k, why in failed.items():
+        print(f"{METHODS[k].table_label}: not fitted, so not in the table: {why}", file=sys.stderr, flush=True)
     for k in LEARNED_METHODS.values():
         if k in comps:
             _log(f"{METHODS[k].table_label}: {training_line(cast('LearnedCompensator', comps[k]))}", quiet)
@@ -299,8 +325,9 @@ def training_line(comp: LearnedCompensator) -> str:
     r = t.get("reidentification")
     if r:
         parts.append(
-            f"re-identification: {r['iterations']} iterations, {r['stop']}, fit RMS {r['fit_rms']:.2f} (noise units), "
-            f"{r['outlier_poses']} poses down-weighted as outliers"
+            f"re-identification: {r['iterations']} iterations, {r['stop']}"
+            + (" (NOT CONVERGED: the fit was still moving)" if str(r["stop"]).startswith(ITERATION_LIMIT) else "")
+            + f", fit RMS {r['fit_rms']:.2f} (noise units), {r['outlier_poses']} poses down-weighted as outliers"
         )
     rep = t.get("noise_sigma_mm_mm_rad")
     if rep:
@@ -314,7 +341,7 @@ def training_line(comp: LearnedCompensator) -> str:
 def learning_curve(
     budgets=(24, 48, 100, 200, 400),
     seeds: int = 5,
-    out_png: str | None = "models/learning_curve.png",
+    out_png: str | None = DEFAULT_CURVE_PNG,
     *,
     robot: str | RobotDescription | None = None,
     preset: str = "paper",

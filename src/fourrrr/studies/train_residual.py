@@ -5,7 +5,7 @@ evaluate on P1..P8 -> Table V), CleanRL style: one dataclass of arguments, read 
 
     python training/train_residual.py                       # the embedded "paper" robot, pymunk, 48 poses
     python training/train_residual.py --robot 3rrr-120 --out /tmp/3rrr.json   # a shipped robot, or a .toml file
-    python training/train_residual.py --measurements lab.csv --robot lab.toml --out models/lab.json
+    python training/train_residual.py --measurements lab.csv --robot lab.toml --out lab-model.json
     python training/train_residual.py --learning-curve      # budget study with the floors, writes PNGs
 
 All logic lives in ``fourrrr.studies.story``.
@@ -20,28 +20,34 @@ import tyro
 
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
 from fourrrr.errors import InputError
+from fourrrr.io.shipped import DEFAULT_CURVE_PNG, DEFAULT_RESIDUAL_OUT
+
+CHOICES = ("plan", "preset", "backend")  # options whose names come from a registry (measure.choices)
 
 
 @dataclass
 class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay
     robot: str | None = None
     """robot description: a shipped name (paper-4rrr, 3rrr-120, 4rrr-asym) or a .toml file (SPEC §11); default the paper's 4RRR"""
-    preset: Literal["paper", "nominal"] = "paper"
-    """robot preset to simulate (on --robot: "paper" draws its errors with the paper's tolerances)"""
+    preset: str = "paper"
+    """robot preset to simulate, a name of robots.PRESETS (on --robot: "paper" draws its errors with the paper's
+    tolerances)"""
     robot_seed: int | None = None
     """draw robot N of the preset's kind (default: the embedded robot)"""
     seed: int = 0
     """servo-noise, tracker-noise and network-initialisation seed"""
-    backend: Literal["pymunk", "analytic"] = "pymunk"
-    """pymunk rigid-body simulation or the analytic compliant equilibrium"""
-    plan: Literal["paper48", "varied-phi"] = "paper48"
-    """named 48-pose calibration plan (ignored when --budget is given)"""
+    backend: str = "pymunk"
+    """simulator, a name of robots.BACKENDS: pymunk rigid-body simulation or the analytic compliant equilibrium"""
+    plan: str = "paper48"
+    """named calibration plan, a name of measure.PLANS (ignored when --budget is given)"""
     budget: int | None = None
     """measurement budget: this many Halton poses over the 120 mm square instead of --plan (48 = paper grid)"""
     measurements: str | None = None
     """train from a lab's measurement CSV (SPEC §10) instead of the simulator (no evaluation then)"""
-    out: str = "models/residual_mlp.json"
-    """where the model goes: PATH.json (metadata) and PATH-<sha16>.pt (weights) beside it; empty string: do not save"""
+    out: str = DEFAULT_RESIDUAL_OUT
+    """where the model goes: PATH.json (metadata) and PATH-<sha16>.pt (weights) beside it, relative to the working
+    directory (never inside the installed package, whose shipped model is read as models/residual_mlp.json); empty
+    string: do not save"""
     variant: Literal["structured", "pose"] = "structured"
     """which MLP variant to save: per-chain joint-space (structured) or plain pose-space"""
     progress: bool = True
@@ -53,16 +59,19 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """budgets of the learning curve [poses]"""
     curve_seeds: int = 5
     """robots (robot_seed 0..N-1) of the learning curve"""
-    curve_png: str = "models/learning_curve.png"
-    """where the learning-curve PNG goes"""
+    curve_png: str = DEFAULT_CURVE_PNG
+    """where the learning-curve PNG goes (its table, study JSON and coverage PNG beside it)"""
 
 
 def check_args(args: Args) -> None:
     """Refuse, before any work, what the library would only find late or not at all."""
     from fourrrr.io.files import check_output
+    from fourrrr.measure.choices import check_choice
     from fourrrr.model.description import load_robot
 
     load_robot(args.robot)  # a robot file that cannot describe a robot: one line, before anything runs
+    for option in CHOICES:
+        check_choice(option, getattr(args, option))
     for name in ("seed", "robot_seed", "budget", "curve_seeds"):
         value = getattr(args, name)
         if value is not None and value < 0:
@@ -143,5 +152,7 @@ def cli(argv: list[str] | None = None, prog: str = "train_residual.py") -> int:
     """Parse ``argv`` (default: the command line) into :class:`Args` and run :func:`main`; bad input is
     one line and exit code 2."""
     from fourrrr.console import run_reporting_errors
+    from fourrrr.measure.choices import choices_text
 
-    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog))
+    description = f"{__doc__.splitlines()[0]}\n\n{choices_text(*CHOICES)}"
+    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog, description=description))
