@@ -11,8 +11,9 @@ from collections.abc import Callable
 
 from fourrrr.console import SEED, OneLineParser, counting_int, run_reporting_errors, user_errors
 from fourrrr.errors import InputError
+from fourrrr.measure.choices import plan_help
 from fourrrr.measure.plans import PLANS
-from fourrrr.robots.presets import PRESETS
+from fourrrr.robots.presets import BACKENDS, PRESETS
 
 Handler = Callable[[argparse.Namespace], int]
 __all__ = ["build_parser", "counting_int", "main", "run_reporting_errors", "user_errors"]
@@ -64,8 +65,8 @@ def _add_robot_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--backend",
         default="pymunk",
-        choices=("pymunk", "analytic"),
-        help="pymunk rigid-body simulation (default) or the analytic equilibrium",
+        choices=BACKENDS,
+        help="pymunk: rigid-body simulation (default); analytic: the compliant equilibrium",
     )
     p.add_argument("--no-nongeometric", action="store_true", help="switch every non-geometric error off")
 
@@ -83,7 +84,7 @@ def _add_measure(sub) -> None:
         "--plan",
         default="paper48",
         choices=PLANS,
-        help="paper48: the paper's 48-pose grid at phi = 0 (default); varied-phi: same grid, phi ±2°",
+        help=plan_help() + " (default: paper48)",
     )
     p.add_argument("--no-return-home", action="store_true", help="go straight from pose to pose (no home move)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
@@ -180,7 +181,7 @@ def _add_calibrate(sub) -> None:
         "--method",
         default=DEFAULT_CALIBRATION,
         choices=calibration_methods(),
-        help="; ".join(f"{k}: {METHODS[k].label}" for k in calibration_methods())
+        help="; ".join(f"{k} ({METHODS[k].label})" for k in calibration_methods())
         + f" (default: {DEFAULT_CALIBRATION})",
     )
     p.add_argument("-o", "--out", required=True, help="compensator file to write (JSON)")
@@ -304,7 +305,7 @@ def _add_evaluate(sub) -> None:
         "and evaluate each on the robot's 8 held-out points and a dense grid (true errors).",
     )
     _add_robot_args(p)
-    p.add_argument("--plan", default="paper48", choices=PLANS)
+    p.add_argument("--plan", default="paper48", choices=PLANS, help=plan_help() + " (default: paper48)")
     p.add_argument(
         "--dense",
         type=counting_int(2, 1001),

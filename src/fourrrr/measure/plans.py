@@ -152,17 +152,20 @@ def _phi_scale(robot: RobotDescription) -> float:
 
 
 def _paper48(robot: RobotDescription | None = None) -> FloatArray:
+    """the paper's 7 x 7 grid without home, at phi = 0"""
     robot = load_robot(robot)
     return grid_plan(PLAN_GRID_SIDE, robot.workspace.calibration_half_width_mm)
 
 
 def _varied_phi(robot: RobotDescription | None = None) -> FloatArray:
+    """the same grid, phi +-2 deg as a checkerboard"""
     robot = load_robot(robot)
     amp = VARIED_PHI_DEG * _phi_scale(robot)
     return varied_phi_plan(PLAN_GRID_SIDE, robot.workspace.calibration_half_width_mm, amp)
 
 
 def _optimal48(robot: RobotDescription | None = None) -> FloatArray:
+    """48 I-optimal poses (geometry + reducer joint errors)"""
     robot = load_robot(robot)
     phi = tuple(p * _phi_scale(robot) for p in OPTIMAL_PHI_DEG)
     half = robot.workspace.calibration_half_width_mm
@@ -170,7 +173,7 @@ def _optimal48(robot: RobotDescription | None = None) -> FloatArray:
 
 
 #: Named calibration plans, 48 poses each: name -> builder (robot description, default the paper's
-#: -> poses (48, 3) [mm, mm, rad]).
+#: -> poses (48, 3) [mm, mm, rad]); the builder's docstring, one line, is its ``--plan`` help.
 PLANS: dict[str, Callable[..., FloatArray]] = {
     "paper48": _paper48,
     "varied-phi": _varied_phi,

@@ -57,9 +57,12 @@ def check_args(args: Args) -> None:
     """Refuse, before any training, what would only fail after minutes or not at all."""
     from fourrrr.compensation import model_files, recorded_robot
     from fourrrr.io.files import check_output
+    from fourrrr.measure.choices import check_choice
     from fourrrr.model.description import load_robot
 
     robot = load_robot(args.robot)  # a bad robot file: one line, before anything else
+    for option in ("preset", "backend"):
+        check_choice(option, getattr(args, option))
     base_robot = recorded_robot(args.base)
     if base_robot != robot:
         raise InputError(
@@ -98,5 +101,9 @@ def cli(argv: list[str] | None = None, prog: str = "train_rl.py") -> int:
     """Parse ``argv`` (default: the command line) into :class:`Args` and run :func:`main`; bad input is
     one line and exit code 2."""
     from fourrrr.console import run_reporting_errors
+    from fourrrr.measure.choices import choices_text
 
-    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog))
+    description = (
+        f"{__doc__.splitlines()[0]}\n\n{choices_text('preset', 'backend')}\n--algorithm: one of {', '.join(rl.ALGOS)}"
+    )
+    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog, description=description))

@@ -23,7 +23,7 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -327,6 +327,9 @@ def format_table(result: dict) -> str:
 # --- command line -------------------------------------------------------------------------------
 
 
+CHOICES = ("plan", "preset", "backend")  # options whose names come from a registry (measure.choices)
+
+
 @dataclass
 class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay of the learned methods
     robots: int = 10
@@ -335,18 +338,18 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """the first robot seed"""
     noise_seeds: tuple[int, ...] = (0,)
     """servo-, tracker- and initialisation-noise seeds; every robot is run with each"""
-    plan: tuple[Literal["paper48", "varied-phi", "optimal48"], ...] = ("paper48",)
-    """named calibration plans (ignored with --budgets)"""
+    plan: tuple[str, ...] = ("paper48",)
+    """named calibration plans, names of measure.PLANS (ignored with --budgets)"""
     budgets: tuple[int, ...] | None = None
     """Halton budgets [poses] instead of --plan (48: the paper's grid): the learning curve"""
     repeats: int = 10
     """moves per held-out point (paired noise streams)"""
     robot: str | None = None
     """robot description: a shipped name or a .toml file; default the paper's 4RRR"""
-    preset: Literal["paper", "nominal"] = "paper"
-    """robot preset to simulate"""
-    backend: Literal["pymunk", "analytic"] = "pymunk"
-    """pymunk rigid-body simulation or the analytic compliant equilibrium"""
+    preset: str = "paper"
+    """robot preset to simulate, a name of robots.PRESETS"""
+    backend: str = "pymunk"
+    """simulator, a name of robots.BACKENDS: pymunk rigid-body simulation or the analytic compliant equilibrium"""
     out: str = "accuracy"
     """output folder: accuracy.json, accuracy.md and the figures (PNG, data JSON beside each)"""
     progress: bool = True
@@ -355,8 +358,11 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
 
 def main(args: Args) -> int:
     from fourrrr.io.files import atomic_write_text, check_output_folder
+    from fourrrr.measure.choices import check_choice
     from fourrrr.studies import accuracy_figures
 
+    for option in CHOICES:
+        check_choice(option, getattr(args, option))
     for name in ("robots", "first_robot", "repeats"):
         if getattr(args, name) < (1 if name != "first_robot" else 0):
             raise InputError(f"--{name.replace('_', '-')} is {getattr(args, name)}, too small")
@@ -386,8 +392,10 @@ def main(args: Args) -> int:
 def cli(argv: list[str] | None = None, prog: str = "python -m fourrrr.studies.accuracy") -> int:
     """Parse ``argv`` into :class:`Args` and run :func:`main`; bad input is one line and exit code 2."""
     from fourrrr.console import run_reporting_errors
+    from fourrrr.measure.choices import choices_text
 
-    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog))
+    description = f"The accuracy study against the fit floor.\n\n{choices_text(*CHOICES)}"
+    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog, description=description))
 
 
 if __name__ == "__main__":

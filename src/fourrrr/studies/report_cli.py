@@ -18,7 +18,7 @@ from fourrrr.studies.runner import run_study
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     from fourrrr.console import counting_int
-    from fourrrr.robots.presets import PRESETS
+    from fourrrr.robots.presets import BACKENDS, PRESETS
 
     p.add_argument(
         "--robot",
@@ -42,7 +42,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--backend",
         default="pymunk",
-        choices=("pymunk", "analytic"),
+        choices=BACKENDS,
         help="simulator for every robot (default pymunk; analytic agrees to ~µm)",
     )
     p.add_argument(

@@ -1,0 +1,36 @@
+"""The named choices every command offers, read from their registries when asked (never copied):
+plans (:data:`fourrrr.measure.PLANS`), robot presets (:data:`fourrrr.robots.PRESETS`) and simulator
+backends (:data:`fourrrr.robots.BACKENDS`). A plan or preset registered at run time is offered by
+every command that takes one, in its ``--help`` and its checks."""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+
+from fourrrr.errors import InputError
+from fourrrr.measure.plans import PLANS
+from fourrrr.robots.presets import BACKENDS, PRESETS
+
+#: option name -> registry, for the commands' help texts and checks
+REGISTRIES: dict[str, Mapping[str, object]] = {"plan": PLANS, "preset": PRESETS, "backend": BACKENDS}
+
+
+def check_choice(option: str, value: str | Iterable[str] | None, choices: Mapping[str, object] | None = None) -> None:
+    """Refuse (one line naming ``--option`` and the valid names) a value, or any of a tuple of values,
+    that is not a key of the option's registry; None passes (the option was not given)."""
+    if value is None:
+        return
+    registry = REGISTRIES[option] if choices is None else choices
+    for v in (value,) if isinstance(value, str) else value:
+        if v not in registry:
+            raise InputError(f"--{option} {v!r} is not one of {', '.join(registry)}")
+
+
+def plan_help() -> str:
+    """``--plan``'s help: each registered plan and the first line of its builder's docstring."""
+    return "; ".join(f"{k}: {(b.__doc__ or '').strip().splitlines()[0] if b.__doc__ else k}" for k, b in PLANS.items())
+
+
+def choices_text(*options: str) -> str:
+    """One line per option: its registered names, for a command's ``--help``."""
+    return "\n".join(f"--{o}: one of {', '.join(REGISTRIES[o])}" for o in options)
