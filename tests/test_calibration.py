@@ -634,3 +634,29 @@ def test_reidentify_any_robot_recovers_a_linear_joint_error():
     reid = reidentify(nominal, alpha, measured, Basis(), iterations=20)
     assert reid.coef.shape == (3, 4) and reid.geometry.robot == desc
     assert reid.fit_rms < 0.05  # noise-weighted: 5 % of the tracker noise
+
+
+def test_a_large_residual_fit_descends_and_converges_on_a_6rrr():
+    """A 6RRR under six chains' reducer errors leaves ~71 σ to the geometry: full Gauss-Newton steps
+    zig-zagged about the minimum for 50 iterations (81 -> 243 -> 81 σ ...) and the fit was refused.
+    With halved steps every iterate descends and the fit converges; the paper's one-step solve gives
+    a geometry that cannot be assembled, which is a CalibrationError naming the method."""
+    from pathlib import Path
+
+    from fourrrr.calibration import CalibrationError
+    from fourrrr.calibration.identification import identify
+    from fourrrr.measure import LaserTracker, plan, run_campaign
+    from fourrrr.model.description import load_robot
+    from fourrrr.model.geometry import Geometry
+    from fourrrr.robots.presets import make_robot
+
+    desc = load_robot(Path(__file__).parent / "data" / "6rrr-ring.toml")
+    sim = make_robot("paper", backend="analytic", seed=0, robot=desc)
+    m = run_campaign(sim, LaserTracker(seed=[0, 1]), plan("paper48", robot=desc), progress=False)
+    nominal = Geometry.nominal(desc)
+    fit = identify(m.targets, m.alpha_cmd, m.measured_poses, "ours", nominal=nominal)
+    h = np.asarray(fit.history)
+    assert np.all(np.diff(h) <= 0.0) and fit.iterations < 20
+    assert h[-1] < 0.9 * h[0]
+    with pytest.raises(CalibrationError, match="method 'paper': .*cannot be assembled"):
+        identify(m.targets, m.alpha_cmd, m.measured_poses, "paper", nominal=nominal)

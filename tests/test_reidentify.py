@@ -96,3 +96,25 @@ def test_unconstrained_directions_stay_at_the_geometric_calibration():
     d = (r.geometry.errors - ident.geometry.errors) * scale
     along = (null * scale[None, :]) @ d / np.linalg.norm(null * scale[None, :], axis=1)
     assert np.max(np.abs(along)) < 0.1
+
+
+def test_a_fit_stopped_at_its_iteration_limit_is_said_to_be_unconverged():
+    """The training log said "40 iterations, iteration limit (40)" as if that were a stop like any other."""
+    from fourrrr.calibration.reidentify import ITERATION_LIMIT
+    from fourrrr.studies.story import training_line
+
+    class Comp:
+        meta = {
+            "training": {
+                "reidentification": {
+                    "iterations": 40,
+                    "stop": f"{ITERATION_LIMIT} (40)",
+                    "fit_rms": 2.0,
+                    "outlier_poses": 0,
+                }
+            }
+        }
+
+    assert "NOT CONVERGED" in training_line(Comp())  # type: ignore[arg-type]
+    Comp.meta["training"]["reidentification"]["stop"] = "step below tolerance"
+    assert "NOT CONVERGED" not in training_line(Comp())  # type: ignore[arg-type]

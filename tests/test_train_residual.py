@@ -111,9 +111,45 @@ def test_too_few_poses_are_refused(tmp_path, lab_lines, rows):
 
 def test_poses_that_cannot_determine_the_mlp_reidentification_are_refused(tmp_path):
     """30 poses calibrate the geometry (>= 20) but give 90 equations for the structured MLP's
-    20 + 4 × 24 unknowns at the default 12 harmonics: refused before any campaign is run."""
-    err = _refused(tmp_path, "--backend", "analytic", "--budget", "30")
+    20 + 4 × 24 unknowns at 12 harmonics asked for (--no-select): refused before any campaign is run.
+    (With the default --select the capacity follows the poses: see the 5RRR and 6RRR below.)"""
+    err = _refused(tmp_path, "--backend", "analytic", "--budget", "30", "--no-select", "--harmonics", "12")
     assert "30 poses give 90 equations, fewer than the 116 unknowns" in err and "at least 39 poses" in err
+    assert "or lower --harmonics" in err
+
+
+def _candidate_harmonics(name: str) -> int:
+    return int(name.split("-h")[1].split()[0])
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("ring, chains", [("5rrr-ring", 5), ("6rrr-ring", 6)])
+def test_a_5rrr_and_a_6rrr_train_from_48_poses_with_no_capacity_option(tmp_path, ring, chains):
+    """The default capacity follows the poses and chains: no --harmonics needed; no candidate of the
+    cross-validation has more unknowns than 47 targets' equations (3 × 47 = 141); the structured
+    model beats the paper's method, which on the 6RRR gives no robot that assembles (said, not fatal)."""
+    from fourrrr.calibration import identifiable_parameters
+    from fourrrr.compensation import load
+    from fourrrr.measure import plan
+
+    out = tmp_path / f"{ring}.json"
+    robot = ROOT / "tests" / "data" / f"{ring}.toml"
+    tiny = [a for a in TINY if a not in ("--harmonics", "6")]
+    r = _run(*tiny, "--robot", str(robot), "--out", str(out))
+    assert r.returncode == 0, r.stderr[-3000:]
+    rms = {}
+    for line in r.stdout.split("True pose errors on the 8 held-out points")[1].splitlines()[3:10]:
+        cells = line.split()
+        if cells and cells[0] in ("paper", "MLP"):
+            rms[" ".join(cells[:2])] = float(cells[-2])
+    assert rms["MLP structured"] < rms.get("paper (lin.+IDW)", float("inf"))
+    if "paper (lin.+IDW)" not in rms:
+        assert "paper (lin.+IDW): not fitted" in r.stderr and "cannot be assembled" in r.stderr
+    cv = load(out, robot=str(robot)).meta["training"]["cross_validation"]
+    p = identifiable_parameters(plan("paper48", robot=str(robot)), str(robot))
+    for c in cv["curve"]:
+        if "-h" in c["candidate"]:
+            assert p + 2 * chains * _candidate_harmonics(c["candidate"]) <= 3 * 47, c["candidate"]
 
 
 def test_an_outlier_row_is_refused(tmp_path, lab_lines):

@@ -25,6 +25,10 @@ class InputError(FourrrrError, ValueError):
     """An argument or value that cannot be used (out of range, wrong shape, not finite, unknown name)."""
 
 
+class ConvergenceWarning(UserWarning):
+    """A fit that stopped before it converged: its result stands, but may be worse than the data allow."""
+
+
 class MissingDependencyError(FourrrrError, ImportError):
     """An optional package that a requested feature needs is not installed."""
 

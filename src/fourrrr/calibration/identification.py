@@ -49,6 +49,11 @@ RANK_RTOL_EXACT = 1e-9  # unweighted solve: only exactly dependent directions (s
 # iterations, 20-pose Halton plans (slow along their weakly seen directions) in up to 19.
 MAX_ITER = 50
 STEP_TOL = 1e-10  # stop when the scaled parameter step is below this [mm]
+# A Gauss-Newton step that raises the noise-weighted residual is halved, up to this many times. On a
+# large-residual fit (a 6RRR's geometry under six chains' reducer errors, 62-71 σ left) the full
+# steps zig-zag about the minimum (81 -> 243 -> 81 σ, then up and down by 0.003 σ for 50 steps);
+# where every full step descends (the paper's robots) the iterates are the same, bit for bit.
+STEP_HALVINGS = 8
 # Up to this many stacked rows (400 poses, the largest campaign of the learning curve) the SVD is the
 # full one, bit for bit as before (its u is at most 1,200² doubles, 11.5 MB); beyond, the economy one.
 FULL_SVD_MAX_ROWS = 1200
@@ -249,25 +254,39 @@ def _fit_ours(
     idf = sub = None
     it = 0
     step_max = np.inf
+    model = base.with_errors(d)
+    predicted = forward(model, alpha_cmd, initial=measured)  # raises for commands the nominal model cannot reach
     for it in range(1, max_iter + 1):
-        try:
-            model = base.with_errors(d)
-            predicted = forward(model, alpha_cmd, initial=measured)
-        except (WorkspaceError, ValueError) as exc:
-            if it == 1:
-                raise  # the data themselves (commands the nominal model cannot reach)
-            raise CalibrationError(
-                f"method 'ours': Gauss-Newton diverged at iteration {it} (noise-weighted residual RMS "
-                f"{history[-1]:.4g} σ the iteration before): {exc}; the measurements do not fit the model: look "
-                f"for outlying rows or a wrong robot description"
-            ) from None
         r: npt.NDArray[np.float64] = (measured - predicted).reshape(-1)
         history.append(float(np.sqrt(np.mean((w * r) ** 2))))
         a = stacked_jacobian(model, predicted, weighted=True) * w[:, None] / scale[None, :]
         idf, pinv, sub = _identifiability(a, scale, RANK_RTOL_WEIGHTED, base.param_names)
         step = (pinv @ (w * r)) / scale
-        d = d + step
-        step_max = float(np.max(np.abs(step * scale)))
+        t, failure = 1.0, None
+        for _ in range(STEP_HALVINGS + 1):
+            try:
+                c_model = base.with_errors(d + t * step)
+                c_pred = forward(c_model, alpha_cmd, initial=measured)
+            except (WorkspaceError, ValueError) as exc:
+                failure, t = exc, 0.5 * t
+                continue
+            failure = None
+            if float(np.sqrt(np.mean((w * (measured - c_pred).reshape(-1)) ** 2))) <= history[-1]:
+                break
+            t *= 0.5
+        else:
+            if failure is not None:
+                raise CalibrationError(
+                    f"method 'ours': Gauss-Newton diverged at iteration {it} (noise-weighted residual RMS "
+                    f"{history[-1]:.4g} σ): {failure}; the measurements do not fit the model: look "
+                    f"for outlying rows or a wrong robot description"
+                ) from None
+            # no descent left along the step: the fit sits at its minimum to working precision
+            step_max = 0.0
+            break
+        d = d + t * step  # t = 1.0: the full step, bit for bit
+        model, predicted = c_model, c_pred
+        step_max = float(np.max(np.abs(t * step * scale)))
         if step_max < STEP_TOL:
             break
     assert idf is not None and sub is not None
@@ -321,8 +340,15 @@ def identify(
         dx = (measured - forward(base, alpha_cmd, initial=targets)).reshape(-1)
         d = pinv @ dx
         idf = replace(idf, std=_paper_std(pinv, n))
+        try:
+            model = base.with_errors(d)
+        except InputError as exc:  # e.g. a 6RRR: its near-singular directions take millimetres
+            raise CalibrationError(
+                f"method 'paper': the one-step unweighted solve gave a geometry that cannot be assembled ({exc}); "
+                f"the paper's linearisation does not hold on this robot's errors: use method 'ours'"
+            ) from None
         r = residual(d, base, alpha_cmd, measured).reshape(n, 3)
-        return Identification(method, d, base.with_errors(d), idf, 1, np.sqrt(np.mean(r**2, axis=0)))
+        return Identification(method, d, model, idf, 1, np.sqrt(np.mean(r**2, axis=0)))
     fit = _fit_ours(base, alpha_cmd, measured, max_iter)
     if not fit.converged:
         raise _not_converged(fit, max_iter)

@@ -67,6 +67,9 @@ class JointBasis(Protocol):
     def __call__(self, alpha: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
 
 
+ITERATION_LIMIT = "iteration limit"  # how a fit that ran out of iterations records its stop
+
+
 @dataclass(frozen=True)
 class Reidentification:
     """What :func:`reidentify` found.
@@ -89,6 +92,11 @@ class Reidentification:
     residuals: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
     pose_weights: npt.NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     history: tuple[float, ...] = ()
+
+    @property
+    def converged(self) -> bool:
+        """False when the fit stopped at its iteration limit, still moving (its parameters are not settled)."""
+        return not self.stop.startswith(ITERATION_LIMIT)
 
     def to_dict(self) -> dict:
         """The stopping rule's record (for a model file's metadata)."""
@@ -212,7 +220,7 @@ def reidentify(
     s = robust_scale(r) if robust else 1.0
     j = objective(r, theta, s)
     history = [j]
-    stop, it = f"iteration limit ({iterations})", 0
+    stop, it = f"{ITERATION_LIMIT} ({iterations})", 0
     for it in range(1, iterations + 1):  # noqa: B007 - `it` is the iteration count reported after the loop
         omega = omega_of(r, s)
         a = pose_jacobian(model, pred, phi) * w[None, :, None]

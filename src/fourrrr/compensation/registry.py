@@ -318,13 +318,28 @@ def calibration_methods() -> tuple[str, ...]:
     return tuple(k for k, m in METHODS.items() if m.calibrated)
 
 
-def fit_methods(ctx: FitContext, *, model_based_only: bool = False) -> dict[str, Compensator]:
-    """Every method fitted on ``ctx``'s campaign, in table order (those whose fit returns None left out)."""
+def fit_methods(
+    ctx: FitContext, *, model_based_only: bool = False, failed: dict[str, str] | None = None
+) -> dict[str, Compensator]:
+    """Every method fitted on ``ctx``'s campaign, in table order (those whose fit returns None left out).
+
+    With ``failed`` (a dict to fill), a method other than :data:`DEFAULT_CALIBRATION` (which the
+    learned methods build on) whose fit raises a ``CalibrationError`` is left out and its one-line
+    reason recorded there (the paper's one-step solve on a 6RRR gives no robot that assembles);
+    without it, the error is raised."""
+    from fourrrr.calibration import CalibrationError
+
     out = {}
     for k, m in METHODS.items():
         if m.fit is None or (model_based_only and not m.model_based):
             continue
-        comp = m.fit(ctx)
+        try:
+            comp = m.fit(ctx)
+        except CalibrationError as exc:
+            if failed is None or k == DEFAULT_CALIBRATION:
+                raise
+            failed[k] = str(exc)
+            continue
         if comp is not None:
             out[k] = comp
     return out

@@ -113,9 +113,11 @@ def format_table_v(rows: dict[str, ErrorStats], before_key: str | None = None, p
         s = rows[k]
         red = reduction_pct(before, s)
         red_s = "" if s is before else f"{red['dx']:.1f}/{red['dy']:.1f}/{red['dphi']:.1f}"
+        # every column starts with a space of its own: a value wider than its column (a method that
+        # leaves millimetres) pushes the row on, never into its neighbour; equal output where it fits
         lines.append(
-            f"{k:<22}{s.dx_min_mm:>8.4f} ~ {s.dx_max_mm:<7.4f}{s.dy_min_mm:>8.4f} ~ {s.dy_max_mm:<7.4f}"
-            f"{s.dphi_abs_max_deg:>13.4f}{s.pos_rms_mm:>16.4f}{red_s:>20}"
+            f"{k:<22} {s.dx_min_mm:>7.4f} ~ {s.dx_max_mm:<7.4f} {s.dy_min_mm:>7.4f} ~ {s.dy_max_mm:<7.4f}"
+            f" {s.dphi_abs_max_deg:>12.4f} {s.pos_rms_mm:>15.4f} {red_s:>19}"
         )
     if paper:
         b, a, r = PAPER_TABLE_V["before"], PAPER_TABLE_V["after"], PAPER_TABLE_V["reduction_pct"]

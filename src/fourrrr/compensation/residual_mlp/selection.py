@@ -75,6 +75,18 @@ MLP = "mlp"
 LOO = "leave-one-target-out"
 
 
+def supported_harmonics(
+    harmonics: tuple[int, ...], n_targets: int, identifiable: int, n_chains: int
+) -> tuple[int, ...]:
+    """Those of ``harmonics`` whose re-identification the data can determine with a target left out:
+    its unknowns (``identifiable`` geometric parameters + 2 ``n_chains`` h joint-error coefficients)
+    at most the 3 (``n_targets`` - 1) equations of the other targets. Beyond that the fit is decided
+    by its ridge, not the data, and its left-out score means nothing (a 5RRR on 48 poses scored
+    402 and 3,102 µm at h = 12 and 16)."""
+    cap = 3 * (int(n_targets) - 1)
+    return tuple(h for h in harmonics if identifiable + 2 * n_chains * int(h) <= cap)
+
+
 def linear_name(h: int) -> str:
     return f"linear-h{h}"
 
@@ -270,8 +282,9 @@ def screen_periods(
     groups: npt.NDArray[np.int64],
     scale: float,
     keep: int = PERIOD_KEEP,
+    harmonics: tuple[int, ...] = PERIOD_HARMONICS,
 ) -> list[Candidate]:
-    """The ``keep`` periodic candidates (of :data:`PERIOD_COUNTS` × :data:`PERIOD_HARMONICS`) with the
+    """The ``keep`` periodic candidates (of :data:`PERIOD_COUNTS` × ``harmonics``) with the
     lowest leave-one-target-out score of the ridge fit linearised at ``start`` (the geometric
     calibration): residuals ``(I - H_gg)^-1 r_g`` as in :func:`press_residuals`, scored by
     :func:`capped_loss` at ``scale``."""
@@ -282,7 +295,7 @@ def screen_periods(
     jj = transfer_matrix(start, pred, weighted=True)  # the geometry's columns: the same for every candidate
     scored: list[tuple[float, Candidate]] = []
     for n in PERIOD_COUNTS:
-        for h in PERIOD_HARMONICS:
+        for h in harmonics:
             c = Candidate(periodic_name(n, h), h, period_count=n)
             a = pose_jacobian(start, pred, c.basis(link)(link), transfer=jj) * w[None, :, None]
             a2 = a.reshape(-1, a.shape[-1])

@@ -10,13 +10,20 @@ and (with the MLP) the ensemble's spread.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration import EPS_SCALE_RAD, Reidentification, minimum_poses
+from fourrrr.calibration import (
+    EPS_SCALE_RAD,
+    CalibrationError,
+    Reidentification,
+    identifiable_parameters,
+    minimum_poses,
+)
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
 from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.compensation.residual_mlp import selection as sel
@@ -32,10 +39,11 @@ from fourrrr.compensation.residual_mlp.network import (
 )
 from fourrrr.compensation.residual_mlp.schema import VARIANTS
 from fourrrr.determinism import single_threaded
-from fourrrr.errors import InputError
+from fourrrr.errors import ConvergenceWarning, InputError
 from fourrrr.measure import row_weights
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
+from fourrrr.model.joint_basis import PERIOD_HARMONICS
 from fourrrr.model.kinematics import alpha_columns, as_batch
 
 
@@ -136,10 +144,28 @@ def _cv(
     groups = sel.target_groups(tgt)
     weights = 1.0 / noise
     gain = joint_scatter_gain(geometric_model, meas)
-    half_range = [sel.Candidate(sel.linear_name(h), h) for h in sel.HARMONIC_CANDIDATES]
+    # only the candidates these targets can determine (the capacity follows the pose and chain count)
+    n_targets, n_chains = int(groups.max()) + 1, geometric_model.n_chains
+    n_geom = identifiable_parameters(tgt, geometric_model.robot)
+    supported = sel.supported_harmonics(sel.HARMONIC_CANDIDATES, n_targets, n_geom, n_chains)
+    if not supported:
+        raise CalibrationError(
+            f"{n_targets} targets cannot determine the structured MLP's joint-error fit: even "
+            f"{min(sel.HARMONIC_CANDIDATES)} harmonics give {n_geom + 2 * n_chains * min(sel.HARMONIC_CANDIDATES)} "
+            f"unknowns for {3 * (n_targets - 1)} equations with a target left out; measure more poses"
+        )
+    half_range = [sel.Candidate(sel.linear_name(h), h) for h in supported]
     fits = {c.name: sel.fit_candidate(geometric_model, a, meas, c, noise) for c in half_range}
     scale = sel.scale_of(fits[half_range[-1].name][0].residuals, noise)
-    periodic = sel.screen_periods(geometric_model, a, meas, noise, groups, scale)
+    periodic = sel.screen_periods(
+        geometric_model,
+        a,
+        meas,
+        noise,
+        groups,
+        scale,
+        harmonics=sel.supported_harmonics(PERIOD_HARMONICS, n_targets, n_geom, n_chains),
+    )
     fits.update({c.name: sel.fit_candidate(geometric_model, a, meas, c, noise) for c in periodic})
     candidates = [sel.Candidate(sel.BASELINE), *half_range, *periodic]
     scores: dict[str, dict] = {}
@@ -218,6 +244,14 @@ def _train_structured(geometric_model, a, meas, tgt, cfg: TrainConfig, fallback,
             geometric_model, a, meas, sel.Candidate(sel.linear_name(harmonics), harmonics), noise
         )
     meta["training"]["reidentification"] = reid.to_dict()
+    if not reid.converged:
+        warnings.warn(
+            f"structured MLP: the joint-error re-identification stopped at its {reid.stop} still moving: its "
+            f"geometry and joint-error coefficients are not settled, so the model may leave more error than "
+            f"these measurements allow (more poses, or fewer harmonics with --no-select, let it converge)",
+            ConvergenceWarning,
+            stacklevel=2,
+        )
     x, jac, pred = sel.mlp_inputs(reid, feats, a, meas)
     run = replace(cfg, weight_decay=wd, harmonics=harmonics)
     if not use_mlp:
