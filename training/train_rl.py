@@ -1,7 +1,7 @@
 """RL fine-tuning of the residual model on the 4RRR (the settings and what it does:
 ``fourrrr.rl.train_cli``; ``python training/train_rl.py --help`` lists them).
 
-    python training/train_rl.py                                  # 3 seeds, saves models/rl_policy.json (+ files beside)
+    python training/train_rl.py                                  # 3 seeds, saves runs/rl_policy.json (+ files beside)
     python training/train_rl.py --total-timesteps 5000 --seeds 0 --out /tmp/p.json
 """
 

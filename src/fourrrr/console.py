@@ -12,6 +12,13 @@ from typing import Any
 MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
 
 
+def bar_disabled(progress: bool) -> bool | None:
+    """tqdm's ``disable=`` for a progress bar asked for with ``progress``: off when not asked for, and
+    None (tqdm's own test: off unless stderr is a terminal) when asked for, so that a log redirected
+    to a file gets no bar fragments (``train structured: 0step [00:00, ?step/s]``)."""
+    return True if not progress else None
+
+
 def counting_int(minimum: int, maximum: int = MAX_SEED) -> Callable[[str], int]:
     """An argparse ``type``: an integer in [minimum, maximum]; argparse names the option in its error."""
 

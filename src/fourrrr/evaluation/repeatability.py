@@ -29,6 +29,7 @@ import numpy as np
 import numpy.typing as npt
 from tqdm import tqdm
 
+from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
 from fourrrr.measure import LaserTracker, pose_from_points
 from fourrrr.model.description import RobotDescription, Workspace, load_robot
@@ -177,7 +178,9 @@ def iso9283(
     cmds = np.atleast_2d(inverse(model, pts, mode=mode))
     m1 = np.empty((k, cycles, 2))
     m2 = np.empty((k, cycles, 2))
-    for c in tqdm(range(cycles), desc="ISO 9283", unit="cycle", file=sys.stderr, disable=not progress, leave=False):
+    for c in tqdm(
+        range(cycles), desc="ISO 9283", unit="cycle", file=sys.stderr, disable=bar_disabled(progress), leave=False
+    ):
         for j in range(k - 1, -1, -1):
             pose = robot.move(cmds[j])
             m1[j, c], m2[j, c] = tracker.measure(pose)

@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 from tqdm import tqdm
 
+from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
 from fourrrr.measure.repeats import IntArray, Repeatability, repeat_groups, repeatability
 from fourrrr.measure.tracker import LaserTracker, pose_from_points
@@ -170,7 +171,7 @@ def run_campaign(
     true_poses = np.empty((n, 3))
     m1 = np.empty((n, 2))
     m2 = np.empty((n, 2))
-    for j in tqdm(range(n), desc="measure", unit="pose", file=sys.stderr, disable=not progress, leave=False):
+    for j in tqdm(range(n), desc="measure", unit="pose", file=sys.stderr, disable=bar_disabled(progress), leave=False):
         if return_home:
             robot.move(home)
         pose = np.asarray(robot.move(cmds[j]), dtype=np.float64)

@@ -31,6 +31,7 @@ import functools
 import hashlib
 import json
 import math
+import os
 import sys
 from dataclasses import dataclass
 from importlib import resources
@@ -40,7 +41,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.errors import InputError
+from fourrrr.errors import InputError, PathError
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -496,6 +497,9 @@ def load_robot(name_or_path: str | Path | RobotDescription | None) -> RobotDescr
     key = str(name_or_path)
     if key in ROBOT_FILES:
         return shipped_robot(key)
+    if not Path(key).exists() and Path(key).suffix != ".toml" and os.sep not in key:
+        # a bare name that is neither a shipped robot nor a file: most likely a mistyped name
+        raise PathError(f"{key}: no such robot file, and not a shipped robot ({', '.join(ROBOT_FILES)})")
     return read_robot_file(key)
 
 

@@ -10,7 +10,7 @@ and the repeatability floor. SAC / TD3 learn with hindsight twins of every measu
 critic shaped like the reward, fitted to the measured error vector (``fourrrr.rl.parts``;
 ``--critic mlp --hindsight-copies 0 --activation relu`` is plain SB3).
 
-    python training/train_rl.py                                  # 3 seeds, saves models/rl_policy.json (+ files beside)
+    python training/train_rl.py                                  # 3 seeds, saves runs/rl_policy.json (+ files beside)
     python training/train_rl.py --total-timesteps 5000 --seeds 0 --out /tmp/p.json
     python training/train_rl.py --algorithm TD3 --tensorboard runs/   # needs pip install -e ".[tensorboard]"
     python training/train_rl.py --robot robots/3rrr-120.toml --base my_3rrr_model.json --out 3rrr_policy.json

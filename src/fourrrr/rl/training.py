@@ -30,7 +30,13 @@ class _Progress:
         class Bar(BaseCallback):
             def _on_training_start(self) -> None:
                 self.bar = tqdm(
-                    total=total, desc=desc, unit="meas", file=sys.stderr, disable=disable, leave=False, mininterval=1.0
+                    total=total,
+                    desc=desc,
+                    unit="meas",
+                    file=sys.stderr,
+                    disable=True if disable else None,
+                    leave=False,
+                    mininterval=1.0,
                 )
 
             def _on_step(self) -> bool:

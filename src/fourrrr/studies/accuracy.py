@@ -30,6 +30,7 @@ import numpy.typing as npt
 import tyro
 
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
+from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
 
 FLOOR, ORACLE = "floor", "oracle"  # the study's two yardsticks, after the registry's methods
@@ -218,7 +219,7 @@ def accuracy_study(
         "runs": [],
     }
     t0 = time.perf_counter()
-    for r, s, p in tqdm(cases, desc="accuracy", unit="case", file=sys.stderr, disable=not progress):
+    for r, s, p in tqdm(cases, desc="accuracy", unit="case", file=sys.stderr, disable=bar_disabled(progress)):
         result["runs"].append(
             run_case(r, s, p, desc=desc, preset=preset, backend=backend, repeats=repeats, training=train)
         )

@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from fourrrr.compensation.registry import RL_POLICY_KIND
+from fourrrr.console import bar_disabled
 from fourrrr.errors import JobError
 from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.studies import cache, engines
@@ -256,7 +257,7 @@ def run_study(
         else:
             results[j.name] = r
     summary = (
-        f"study: {len(jobs)} jobs ({cfg.robots} drawn robots + the embedded one, {len(cfg.curve_budgets)} "
+        f"study: {len(jobs)} jobs ({cfg.robots} drawn robot{'s' if cfg.robots != 1 else ''} + the embedded one, {len(cfg.curve_budgets)} "
         f"learning-curve budgets), {len(results)} cached, {len(todo)} to run"
     )
     job_wall: dict[str, float] = {}
@@ -269,7 +270,12 @@ def run_study(
             log(f"{summary} on {eng.where}")
             futs = {eng.executor.submit(engines.run_job, j.fn, j.args): j for j in todo}
             bar = tqdm(
-                total=len(jobs), initial=len(results), desc="study", unit="job", file=sys.stderr, disable=not progress
+                total=len(jobs),
+                initial=len(results),
+                desc="study",
+                unit="job",
+                file=sys.stderr,
+                disable=bar_disabled(progress),
             )
             try:
                 for f in cf.as_completed(futs):

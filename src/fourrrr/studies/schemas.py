@@ -144,7 +144,7 @@ def _agreement(fn, args: tuple, r: dict) -> str | None:
         if r[k] != want:
             return f"field {k} is {r[k]!r}, this job's is {want!r}"
     lengths = []  # (field, its length, the length it must have)
-    n_map = c["map_grid"] ** 2  # workspace_grid: n_grid x n_grid poses
+    n_map = c.map_grid**2  # workspace_grid: n_grid x n_grid poses
     if fn is job_robot:
         iso = r["iso9283"]
         lengths += [(f"iso9283.{k}", len(iso[k]), len(iso["names"])) for k in ("l_bar_mm", "three_s_mm", "rp_phi_deg")]
@@ -158,7 +158,7 @@ def _agreement(fn, args: tuple, r: dict) -> str | None:
                 for k in ("errors", "std", "null_component", "identifiable")
             ]
     elif fn is job_curve:
-        lengths += [(f"rms_um.{m}", len(v), c["curve_seeds"]) for m, v in r["rms_um"].items()]
+        lengths += [(f"rms_um.{m}", len(v), c.curve_seeds) for m, v in r["rms_um"].items()]
     elif r["map"] is not None:
         lengths += [("map", len(r["map"]), n_map)]
     for where, n, want in lengths:

@@ -24,6 +24,7 @@ from fourrrr.calibration.reidentify import ITERATION_LIMIT
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.registry import BEFORE, DEFAULT_CALIBRATION, LEARNED_METHODS, METHODS, FitContext, fit_methods
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
+from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
 from fourrrr.evaluation import baseline as evaluation
 from fourrrr.evaluation import metrics
@@ -379,7 +380,7 @@ def learning_curve(
         select=select,
     )
     jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
-    for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=not progress):
+    for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=bar_disabled(progress)):
         sim = make_robot(preset, backend=backend, seed=s, robot_seed=s, robot=desc)
         m = run_campaign(sim, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s, desc), progress=False)
         comps = fit_all(

@@ -17,6 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import EPS_SCALE_RAD
+from fourrrr.console import bar_disabled
 from fourrrr.measure import row_weights
 
 POSE_OUT_SCALE = np.array([1e-2, 1e-2, 1e-4])  # network output units of the pose residual [mm, mm, rad]
@@ -171,7 +172,9 @@ def fit_ensemble(
             pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
             return (((pred - rt[None]) ** 2) * pw[None, :, None]).sum() / (n * 3)
 
-        bar = tqdm(range(cfg.epochs), desc=f"train {kind}", unit="step", leave=False, disable=not cfg.progress)
+        bar = tqdm(
+            range(cfg.epochs), desc=f"train {kind}", unit="step", leave=False, disable=bar_disabled(cfg.progress)
+        )
         for step in bar:
             opt.zero_grad()
             data = data_loss()
