@@ -49,11 +49,15 @@ RANK_RTOL_EXACT = 1e-9  # unweighted solve: only exactly dependent directions (s
 # iterations, 20-pose Halton plans (slow along their weakly seen directions) in up to 19.
 MAX_ITER = 50
 STEP_TOL = 1e-10  # stop when the scaled parameter step is below this [mm]
-# A Gauss-Newton step that raises the noise-weighted residual is halved, up to this many times. On a
-# large-residual fit (a 6RRR's geometry under six chains' reducer errors, 62-71 σ left) the full
-# steps zig-zag about the minimum (81 -> 243 -> 81 σ, then up and down by 0.003 σ for 50 steps);
-# where every full step descends (the paper's robots) the iterates are the same, bit for bit.
+# A Gauss-Newton step that raises the noise-weighted residual by more than STEP_RISE_RTOL of itself is
+# halved, up to STEP_HALVINGS times, and from then on every step must descend (a step that cannot is
+# the minimum, to working precision). On a large-residual fit (a 6RRR's geometry under six chains'
+# reducer errors, 62-71 σ left) the full steps zig-zag about the minimum (81 -> 243 -> 81 σ, then up
+# and down by 4e-5 of itself for 50 steps). Near a minimum a full step may raise the residual by
+# rounding (1e-12 of itself): that step is taken as before, so where no step rises by more (the
+# paper's robots) the iterates are the full steps, bit for bit.
 STEP_HALVINGS = 8
+STEP_RISE_RTOL = 1e-9
 # Up to this many stacked rows (400 poses, the largest campaign of the learning curve) the SVD is the
 # full one, bit for bit as before (its u is at most 1,200² doubles, 11.5 MB); beyond, the economy one.
 FULL_SVD_MAX_ROWS = 1200
@@ -256,6 +260,7 @@ def _fit_ours(
     step_max = np.inf
     model = base.with_errors(d)
     predicted = forward(model, alpha_cmd, initial=measured)  # raises for commands the nominal model cannot reach
+    rise = STEP_RISE_RTOL  # 0.0 once a step had to be halved
     for it in range(1, max_iter + 1):
         r: npt.NDArray[np.float64] = (measured - predicted).reshape(-1)
         history.append(float(np.sqrt(np.mean((w * r) ** 2))))
@@ -268,12 +273,12 @@ def _fit_ours(
                 c_model = base.with_errors(d + t * step)
                 c_pred = forward(c_model, alpha_cmd, initial=measured)
             except (WorkspaceError, ValueError) as exc:
-                failure, t = exc, 0.5 * t
+                failure, t, rise = exc, 0.5 * t, 0.0
                 continue
             failure = None
-            if float(np.sqrt(np.mean((w * (measured - c_pred).reshape(-1)) ** 2))) <= history[-1]:
+            if float(np.sqrt(np.mean((w * (measured - c_pred).reshape(-1)) ** 2))) <= history[-1] * (1 + rise):
                 break
-            t *= 0.5
+            t, rise = 0.5 * t, 0.0
         else:
             if failure is not None:
                 raise CalibrationError(
