@@ -323,3 +323,16 @@ def test_internal_force_basis_of_5_chains():
         jac = servo_jacobian(g, chain_state(g, p[None]))[0]
         np.testing.assert_allclose(jac.T @ basis, 0.0, atol=1e-15)
         np.testing.assert_allclose(forward(g, inverse(g, p)), p, rtol=0, atol=1e-9)
+
+
+def test_an_unreachable_pose_is_named_in_millimetres():
+    """The reach error spoke of a "law-of-cosines argument 1.4103"; it now says where the platform
+    joint is and what the chain's links span, in mm: chain 2's base is 400 mm from home, so the
+    pose (300, 0) puts C2 at |(300 - 79.2, 79.2) - (-282.8, 282.8)| = 543.3 mm, beyond L1 + L2 = 487."""
+    from fourrrr.errors import WorkspaceError
+
+    with pytest.raises(WorkspaceError) as exc:
+        inverse(Geometry.nominal(), np.array([[300.0, 0.0, 0.0]]))
+    msg = str(exc.value)
+    assert "chain 2" in msg and "|C2 - O2| = 543.261 mm" in msg and "3.000 .. 487.000 mm" in msg
+    assert "law-of-cosines" not in msg

@@ -368,9 +368,13 @@ def _check_pose(robot: RobotDescription, poses: npt.NDArray[np.float64], what: s
     out = ~(np.abs(cos_arg) < 1.0)
     if out.any():
         i, n = np.argwhere(out)[0]
+        gamma = robot.angle[n] + poses[i, 2]
+        c = poses[i, :2] + robot.radius[n] * np.array([np.cos(gamma), np.sin(gamma)])
+        dist = float(np.hypot(*(c - robot.base[n])))
+        lo, hi = abs(robot.L1[n] - robot.L2[n]), robot.L1[n] + robot.L2[n]
         raise InputError(
-            f"chains[{n + 1}]: cannot reach {what} {_at(poses[i])}: |C{n + 1} - O{n + 1}| is outside "
-            f"|L1 - L2| .. L1 + L2 (law-of-cosines argument {cos_arg[i, n]:.4f})"
+            f"chains[{n + 1}]: cannot reach {what} {_at(poses[i])}: |C{n + 1} - O{n + 1}| = {dist:.3f} mm is outside "
+            f"its reach |L1 - L2| .. L1 + L2 = {lo:.3f} .. {hi:.3f} mm"
         )
     weak = np.abs(sine) < MIN_CHAIN_SINE
     if weak.any():

@@ -28,7 +28,7 @@ from fourrrr.model.kinematics import ChainState, as_batch, chain_state, check_re
 def _state(geometry: Geometry, poses: npt.ArrayLike, mode: int) -> tuple[ChainState, npt.NDArray[np.float64], bool]:
     p, single = as_batch(poses, 3, "poses")
     state = chain_state(geometry, p, mode)
-    check_reach(state.cos_arg, "pose", p)
+    check_reach(geometry, state, "pose", p)
     return state, p, single
 
 

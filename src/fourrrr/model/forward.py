@@ -18,7 +18,15 @@ import numpy.typing as npt
 from fourrrr.errors import InputError, WorkspaceError
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import Geometry
-from fourrrr.model.kinematics import alpha_columns, as_batch, chain_state, check_reach, servo_jacobian, wrap_angle
+from fourrrr.model.kinematics import (
+    alpha_columns,
+    as_batch,
+    chain_state,
+    check_reach,
+    reach_text,
+    servo_jacobian,
+    wrap_angle,
+)
 
 FORWARD_TOL_MM = 1e-9  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
 FORWARD_MAX_ITER = 30
@@ -342,9 +350,9 @@ def forward(
         raise WorkspaceError(
             f"alpha_cmd row {i} ({', '.join(f'{v:.6g}' for v in a[i])} rad): forward kinematics found no settled "
             f"pose in {max_iter} iterations; the commands are likely out of the workspace (chain {chain} is "
-            f"closest to its reach limit, law-of-cosines argument {state.cos_arg[i, chain - 1]:.4f})",
+            f"closest to its reach limit: {reach_text(g, state, i, chain - 1)})",
             chain=chain,
             index=i,
         )
-    check_reach(state.cos_arg, "alpha_cmd", a)
+    check_reach(g, state, "alpha_cmd", a)
     return pose[0] if single else pose

@@ -74,13 +74,15 @@ class ChainState:
 
     alpha: driving-link angle (true, physical); theta: follower-link angle;
     gamma: platform-joint angle ``beta_n + phi``; cos_arg: the law-of-cosines argument
-    (|cos_arg| > 1 means out of reach).
+    (|cos_arg| > 1 means out of reach); dist_mm: the distance |C_n - O_n| from base to platform
+    joint [mm], which must lie in the chain's reach |L1 - L2| .. L1 + L2.
     """
 
     alpha: npt.NDArray[np.float64]
     theta: npt.NDArray[np.float64]
     gamma: npt.NDArray[np.float64]
     cos_arg: npt.NDArray[np.float64]
+    dist_mm: npt.NDArray[np.float64]
 
 
 def chain_state(geometry: Geometry, poses: npt.NDArray[np.float64], mode: int = 1) -> ChainState:
@@ -101,16 +103,22 @@ def chain_state(geometry: Geometry, poses: npt.NDArray[np.float64], mode: int = 
     by = g.base[None, :, 1] + g.L1 * np.sin(alpha)
     theta = np.arctan2(c[..., 1] - by, c[..., 0] - bx)
     gamma = g.beta[None, :] + poses[:, 2:3]
-    return ChainState(alpha=alpha, theta=theta, gamma=gamma, cos_arg=cos_arg)
+    return ChainState(alpha=alpha, theta=theta, gamma=gamma, cos_arg=cos_arg, dist_mm=dist)
 
 
-def check_reach(cos_arg: npt.NDArray[np.float64], what: str, rows: npt.NDArray[np.float64]) -> None:
-    out = ~(np.abs(cos_arg) <= 1.0)
+def reach_text(geometry: Geometry, state: ChainState, i: int, n: int) -> str:
+    """Chain n's (0-based) reach at pose i in millimetres: where its platform joint is against what its links span."""
+    lo, hi = abs(geometry.L1[n] - geometry.L2[n]), geometry.L1[n] + geometry.L2[n]
+    return f"|C{n + 1} - O{n + 1}| = {state.dist_mm[i, n]:.3f} mm, its reach |L1 - L2| .. L1 + L2 = {lo:.3f} .. {hi:.3f} mm"
+
+
+def check_reach(geometry: Geometry, state: ChainState, what: str, rows: npt.NDArray[np.float64]) -> None:
+    out = ~(np.abs(state.cos_arg) <= 1.0)
     if out.any():
         i, n = np.argwhere(out)[0]
         raise WorkspaceError(
             f"{what} row {i + 1} ({', '.join(f'{v:.6g}' for v in rows[i])}) is out of reach of chain {n + 1} "
-            f"(law-of-cosines argument {cos_arg[i, n]:.6f}, |.| must be <= 1)",
+            f"({reach_text(geometry, state, int(i), int(n))})",
             chain=int(n) + 1,
             index=int(i),
         )
@@ -128,7 +136,7 @@ def inverse(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDAr
         raise InputError(f"mode must be +1 or -1, got {mode!r}")
     p, single = as_batch(poses, 3, "poses")
     state = chain_state(geometry, p, mode)
-    check_reach(state.cos_arg, "pose", p)
+    check_reach(geometry, state, "pose", p)
     alpha_cmd = state.alpha - geometry.dalpha[None, :]
     return alpha_cmd[0] if single else alpha_cmd
 
