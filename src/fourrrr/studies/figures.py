@@ -170,6 +170,15 @@ def fig_heldout(study: dict, path: Path) -> Path:
     return _save(fig, path)
 
 
+def robot_pos_rms_um(robot: dict, method: str) -> float | None:
+    """One robot's held-out RMS |δ(x, y)| of ``method`` [µm] (None: not evaluated on it). The RL
+    policy's stats sit apart (``rl_stats``), in mm like every other method's."""
+    stats = robot["stats"].get(method) if method != RL_METHOD else robot.get("rl_stats")
+    if not stats or stats.get("pos_rms_mm") is None:
+        return None
+    return float(stats["pos_rms_mm"]) * 1e3
+
+
 def fig_study_rms(study: dict, path: Path) -> Path:
     """Held-out RMS |δxy| per method over the drawn robots: mean ± std bars and each robot."""
     methods = study["methods"]
@@ -182,10 +191,7 @@ def fig_study_rms(study: dict, path: Path) -> Path:
         if s["mean"] is None:
             continue
         ax1.bar(j, s["mean"] * 1e3, yerr=(s["std"] or 0) * 1e3, capsize=4, color=_colour(m), alpha=0.8)
-        pts = [
-            r["stats"][m]["pos_rms_mm"] * 1e3 if m != RL_METHOD else (r["rl_stats"] or {}).get("pos_rms_mm")
-            for r in study["robots"]
-        ]
+        pts = [robot_pos_rms_um(r, m) for r in study["robots"]]
         pts = [p for p in pts if p is not None]
         ax1.plot(np.full(len(pts), j) + np.linspace(-0.2, 0.2, len(pts)), pts, "k.", ms=4)
     ax1.set_xticks(x)
