@@ -1,5 +1,5 @@
-"""Render the benchmark figures of README.md and docs/ from benchmarks/results.json, so that two pages
-can no longer disagree (one number, one source).
+"""Render the benchmark figures of README.md and docs/ from benchmarks/results.json, and README's table
+of named choices from their registries, so that two pages can no longer disagree (one number, one source).
 
     python benchmarks/run.py               # measure: writes benchmarks/results.json
     python benchmarks/render.py            # rewrite every rendered block from it
@@ -178,12 +178,34 @@ def report_line(r: dict) -> str:
     )
 
 
+def choices_table(r: dict) -> str:
+    """The named choices of the commands, from their registries (not from the results)."""
+    from fourrrr.compensation.registry import METHODS, calibration_methods
+    from fourrrr.measure.choices import plan_help
+    from fourrrr.rl.algos import ALGOS
+    from fourrrr.robots.presets import BACKENDS, PRESETS
+
+    code = lambda names: ", ".join(f"`{k}`" for k in names)  # noqa: E731
+    return "\n".join(
+        [
+            "| option | choices |",
+            "|---|---|",
+            f"| `--plan` | {plan_help()} |",
+            f"| `--preset` | {code(PRESETS)} |",
+            f"| `--backend` | {code(BACKENDS)} |",
+            f"| `fourrrr calibrate --method` | {'; '.join(f'`{k}` ({METHODS[k].label})' for k in calibration_methods())} |",
+            f"| `train_rl.py --algorithm` | {code(ALGOS)} |",
+        ]
+    )
+
+
 #: (page, block name) -> what renders it from the results
 BLOCKS: dict[tuple[str, str], Callable[[dict], str]] = {
     ("README.md", "benchmarks"): lambda r: _table(_rows(r, detail=False)),
     ("docs/benchmarks.md", "benchmarks"): lambda r: _table(_rows(r, detail=True)),
     ("docs/environment.md", "env-speed"): env_table,
     ("docs/reports.md", "report-time"): report_line,
+    ("README.md", "choices"): choices_table,
 }
 
 
