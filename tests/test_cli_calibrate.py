@@ -9,6 +9,9 @@ from fourrrr.cli import main
 from fourrrr.compensation import load
 from fourrrr.measure import TEST_POINTS, read_commands_csv, write_csv, write_targets_csv
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_cli_calibrate")
+
 HEADER = "x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg,alpha4_deg,m1x_mm,m1y_mm,m2x_mm,m2y_mm"
 
 

@@ -15,6 +15,9 @@ import pytest
 
 from fourrrr.cli import main
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_cli_hostile")
+
 REPO = Path(__file__).resolve().parents[1]
 
 

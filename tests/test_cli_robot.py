@@ -19,6 +19,9 @@ from fourrrr.compensation import load
 from fourrrr.measure import read_commands_csv, test_points, write_targets_csv
 from fourrrr.model.description import robot_text, shipped_robot
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_cli_robot")
+
 THREE = shipped_robot("3rrr-120")
 HEADER_3 = "x_mm,y_mm,phi_deg,alpha1_deg,alpha2_deg,alpha3_deg,m1x_mm,m1y_mm,m2x_mm,m2y_mm"
 

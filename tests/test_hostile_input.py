@@ -31,6 +31,9 @@ from fourrrr.measure import (
 from fourrrr.model.description import paper_robot, shipped_robot
 from fourrrr.model.geometry import Geometry
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_hostile_input")
+
 READERS = (read_csv, read_targets_csv, read_commands_csv)
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 MLP = shipped_model("residual_mlp.json")  # the shipped model (the repository's models/ links there)

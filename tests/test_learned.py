@@ -24,6 +24,9 @@ from fourrrr.model.nongeometric import NonGeometric  # noqa: E402
 from fourrrr.robots.analytic import AnalyticRobot  # noqa: E402
 from fourrrr.studies.story import evaluate  # noqa: E402
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_learned")
+
 FAST = dict(epochs=400, ensemble=3, hidden=8, harmonics=10)
 NOISE_FLOOR_MM = 3 * np.sqrt(2) * 1.06e-3  # 3 σ of a tracker position error |δ(x, y)| (σ 1.06 µm per axis) [mm]
 

@@ -33,6 +33,9 @@ from fourrrr.model.kinematics import inverse
 from fourrrr.robots.analytic import AnalyticRobot
 from fourrrr.robots.presets import make_robot, robot_spec
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_repeats")
+
 K = 5  # repeats of each pose of the paper's 48-pose plan
 
 

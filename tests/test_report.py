@@ -18,6 +18,9 @@ pytest.importorskip("torch")
 from fourrrr.compensation.registry import BEFORE  # noqa: E402
 from fourrrr.studies.report import FIGURES  # noqa: E402
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_report")
+
 ROOT = Path(__file__).resolve().parents[1]
 QUICK_TRAINING = [
     "--epochs",

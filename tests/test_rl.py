@@ -18,6 +18,9 @@ pytest.importorskip("tyro")
 
 from fourrrr.io.shipped import shipped_model  # noqa: E402
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_rl")
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "training" / "train_rl.py"
 BASE = shipped_model("residual_mlp.json")  # the shipped model (the repository's models/ links there)
@@ -411,3 +414,22 @@ def test_a_3rrr_policy_trains_end_to_end(tmp_path):
         bad = subprocess.run([*args, "--base", str(BASE)], capture_output=True, text=True, cwd=ROOT, timeout=60)
         assert bad.returncode == 2 and bad.stderr.strip().count("\n") == 0, bad.stderr
         assert "paper-4rrr" in bad.stderr and "3rrr-120" in bad.stderr
+
+
+def test_training_leaves_no_sb3_log_folder_in_the_temp_dir(tmp_path):
+    """SB3's default logger made a folder SB3-<date> in the temp dir for every run (30 in one session)."""
+    import os
+
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run(
+        [sys.executable, str(root / "training" / "train_rl.py"), "--total-timesteps", "300", "--seeds", "0"]
+        + ["--out", "", "--no-evaluate", "--no-progress"],
+        env=dict(os.environ, TMPDIR=str(tmp)),
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert not list(tmp.glob("SB3-*")), sorted(p.name for p in tmp.iterdir())

@@ -15,6 +15,9 @@ from fourrrr.compensation.registry import RL_METHOD
 from fourrrr.studies.config import QUICK_RL_STEPS
 from fourrrr.studies.rl_jobs import RL_TRAINED_POLICY
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_rl_jobs")
+
 ROOT = Path(__file__).resolve().parents[1]
 ROBOTS = 2
 

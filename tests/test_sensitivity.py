@@ -9,6 +9,9 @@ from fourrrr.calibration.sensitivity import figures, gesi, plot_gesi, workspace_
 from fourrrr.cli import main
 from fourrrr.model.geometry import CHAIN_PARAMS, Geometry
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_sensitivity")
+
 
 @pytest.fixture(scope="module")
 def fig6():

@@ -23,6 +23,9 @@ from study_numbers import without_clock  # noqa: E402
 
 from fourrrr.studies import runner as study  # noqa: E402
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_study_cache")
+
 PINNED_CODE = "test+pinned"
 
 

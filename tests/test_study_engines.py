@@ -32,6 +32,9 @@ from fourrrr.errors import ClusterError, FourrrrError  # noqa: E402
 from fourrrr.studies import engines  # noqa: E402
 from fourrrr.studies import runner as study  # noqa: E402
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_study_engines")
+
 LOOPBACK = "127.0.0.1"
 START_S = 90  # the most a scheduler or worker may take to start on a busy machine [s]
 CFG = study.StudyConfig.quick_config(robots=2, curve_budgets=(24,), map_grid=5, models_dir="models")

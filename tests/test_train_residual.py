@@ -9,6 +9,9 @@ from pathlib import Path
 
 import pytest
 
+# its module fixtures are built once: the whole file runs on one pytest-xdist worker
+pytestmark = pytest.mark.xdist_group("test_train_residual")
+
 pytest.importorskip("torch")
 pytest.importorskip("tyro")
 

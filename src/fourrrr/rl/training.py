@@ -197,6 +197,11 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
         else:  # on-policy (PPO): no replay buffer, no Q critic
             kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
         model = algo(policy, env, **kwargs)
+        if not cfg.tensorboard:
+            from stable_baselines3.common.logger import Logger
+
+            # a logger with no outputs: SB3's default makes a folder SB3-<date> in the temp dir per run
+            model.set_logger(Logger(folder=None, output_formats=[]))
         bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
         bar.reward_scale_mm = cfg.reward_scale_mm
         t0 = time.perf_counter()
