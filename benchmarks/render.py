@@ -20,6 +20,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results.json"
+ROBOTS = ("paper-4rrr", "3rrr-120", "4rrr-asym")  # the shipped robots, in the benchmarks' order
 
 
 def n(x: float) -> str:
@@ -68,11 +69,8 @@ def _rows(r: dict, detail: bool) -> list[tuple[str, str, str]]:
     fwd = [_kin(r, k) for k in ("forward servo", "forward servo 3rrr-120", "forward servo 4rrr-asym")]
     link = [_kin(r, k) for k in ("forward link", "forward link 3rrr-120", "forward link 4rrr-asym")]
     err_xy, err_phi = _sim_err(r)
-    sims = {
-        rb: (_sim(r, rb, 1.0)["median_ms"], _sim(r, rb, 20.0)["median_ms"])
-        for rb in ("paper-4rrr", "3rrr-120", "4rrr-asym")
-    }
-    env = {(rb, b): _env(r, rb, b) for rb in ("paper-4rrr", "3rrr-120", "4rrr-asym") for b in ("pymunk", "analytic")}
+    sims = {rb: (_sim(r, rb, 1.0)["median_ms"], _sim(r, rb, 20.0)["median_ms"]) for rb in ROBOTS}
+    env = {(rb, b): _env(r, rb, b) for rb in ROBOTS for b in ("pymunk", "analytic")}
     if detail:
         kin = (
             f"paper 4RRR {n(fwd[0])} / {n(link[0])} poses/s; 3RRR {n(fwd[1])} / {n(link[1])}; asymmetric 4RRR "
@@ -163,9 +161,9 @@ def _table(rows: list[tuple[str, str, str]]) -> str:
 
 def env_table(r: dict) -> str:
     acc = {x["robot"]: x["max_dxy_mm"] for x in r["env"]["accuracy"]}
-    label = {"paper-4rrr": "paper-4rrr (`FourRRR-v0`)", "3rrr-120": "3rrr-120", "4rrr-asym": "4rrr-asym"}
     lines = ["| robot | pymunk steps/s | analytic steps/s | pymunk vs analytic pose (200 steps) |", "|---|---|---|---|"]
-    for rb, name in label.items():
+    for rb in ROBOTS:
+        name = f"{rb} (`FourRRR-v0`)" if rb == "paper-4rrr" else rb
         lines.append(f"| {name} | {n(_env(r, rb, 'pymunk'))} | {n(_env(r, rb, 'analytic'))} | {e(acc[rb])} mm |")
     return "\n".join(lines)
 
@@ -180,7 +178,7 @@ def report_line(r: dict) -> str:
 
 def choices_table(r: dict) -> str:
     """The named choices of the commands, from their registries (not from the results)."""
-    from fourrrr.compensation.registry import METHODS, calibration_methods
+    from fourrrr.compensation.registry import calibration_method_help
     from fourrrr.measure.choices import plan_help
     from fourrrr.rl.algos import ALGOS
     from fourrrr.robots.presets import BACKENDS, PRESETS
@@ -193,7 +191,7 @@ def choices_table(r: dict) -> str:
             f"| `--plan` | {plan_help()} |",
             f"| `--preset` | {code(PRESETS)} |",
             f"| `--backend` | {code(BACKENDS)} |",
-            f"| `fourrrr calibrate --method` | {'; '.join(f'`{k}` ({METHODS[k].label})' for k in calibration_methods())} |",
+            f"| `fourrrr calibrate --method` | {calibration_method_help('`')} |",
             f"| `train_rl.py --algorithm` | {code(ALGOS)} |",
         ]
     )

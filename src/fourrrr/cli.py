@@ -164,7 +164,7 @@ def _add_sensitivity(sub) -> None:
 
 
 def _add_calibrate(sub) -> None:
-    from fourrrr.compensation.registry import DEFAULT_CALIBRATION, METHODS, calibration_methods
+    from fourrrr.compensation.registry import DEFAULT_CALIBRATION, calibration_method_help, calibration_methods
 
     p = sub.add_parser(
         "calibrate",
@@ -181,8 +181,7 @@ def _add_calibrate(sub) -> None:
         "--method",
         default=DEFAULT_CALIBRATION,
         choices=calibration_methods(),
-        help="; ".join(f"{k} ({METHODS[k].label})" for k in calibration_methods())
-        + f" (default: {DEFAULT_CALIBRATION})",
+        help=calibration_method_help() + f" (default: {DEFAULT_CALIBRATION})",
     )
     p.add_argument("-o", "--out", required=True, help="compensator file to write (JSON)")
     p.add_argument(

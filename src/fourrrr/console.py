@@ -12,6 +12,11 @@ from typing import Any
 MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
 
 
+def plural(n: int, noun: str) -> str:
+    """``"3 drawn robots"``, ``"1 drawn robot"``: a count and its noun, for a message."""
+    return f"{n} {noun}{'s' if n != 1 else ''}"
+
+
 def bar_disabled(progress: bool) -> bool | None:
     """tqdm's ``disable=`` for a progress bar asked for with ``progress``: off when not asked for, and
     None (tqdm's own test: off unless stderr is a terminal) when asked for, so that a log redirected

@@ -318,6 +318,11 @@ def calibration_methods() -> tuple[str, ...]:
     return tuple(k for k, m in METHODS.items() if m.calibrated)
 
 
+def calibration_method_help(quote: str = "") -> str:
+    """``paper (paper: linear + IDW); geometric (ours: geometric); ...``: each choice and its label."""
+    return "; ".join(f"{quote}{k}{quote} ({METHODS[k].label})" for k in calibration_methods())
+
+
 def fit_methods(
     ctx: FitContext, *, model_based_only: bool = False, failed: dict[str, str] | None = None
 ) -> dict[str, Compensator]:

@@ -28,9 +28,16 @@ def check_choice(option: str, value: str | Iterable[str] | None, choices: Mappin
 
 def plan_help() -> str:
     """``--plan``'s help: each registered plan and the first line of its builder's docstring."""
-    return "; ".join(f"{k}: {(b.__doc__ or '').strip().splitlines()[0] if b.__doc__ else k}" for k, b in PLANS.items())
+    return "; ".join(f"{k}: {(b.__doc__ or k).strip().splitlines()[0]}" for k, b in PLANS.items())
+
+
+def check_choices(args: object, options: Iterable[str] = tuple(REGISTRIES)) -> None:
+    """:func:`check_choice` of every one of ``options`` that ``args`` (a command's parsed arguments) carries."""
+    for option in options:
+        check_choice(option, getattr(args, option))
 
 
 def choices_text(*options: str) -> str:
-    """One line per option: its registered names, for a command's ``--help``."""
+    """One line per option (default: every registry's): its registered names, for a command's ``--help``."""
+    options = options or tuple(REGISTRIES)
     return "\n".join(f"--{o}: one of {', '.join(REGISTRIES[o])}" for o in options)

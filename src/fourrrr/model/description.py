@@ -339,8 +339,8 @@ def _check_stiffness(chains: tuple[ChainSpec, ...]) -> None:
 
 def _chain_terms(
     robot: RobotDescription, poses: npt.NDArray[np.float64]
-) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-    """(cos_arg, sin(theta - alpha), J1 rows scaled) of the nominal robot at poses (m, 3)."""
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """(cos_arg, sin(theta - alpha), J1 rows scaled, |C_n - O_n| [mm]) of the nominal robot at poses (m, 3)."""
     gamma = robot.angle[None, :] + poses[:, 2:3]
     cx = poses[:, 0:1] + robot.radius * np.cos(gamma)
     cy = poses[:, 1:2] + robot.radius * np.sin(gamma)
@@ -353,7 +353,7 @@ def _chain_terms(
     )
     arc = robot.orientation_arc_mm_per_rad
     j1 = np.stack([np.cos(theta), np.sin(theta), robot.radius * np.sin(theta - gamma) / arc], axis=-1)
-    return cos_arg, np.sin(theta - alpha), j1
+    return cos_arg, np.sin(theta - alpha), j1, dist
 
 
 def _at(pose: npt.NDArray[np.float64]) -> str:
@@ -364,16 +364,13 @@ def _at(pose: npt.NDArray[np.float64]) -> str:
 
 def _check_pose(robot: RobotDescription, poses: npt.NDArray[np.float64], what: str) -> None:
     with np.errstate(all="ignore"):
-        cos_arg, sine, j1 = _chain_terms(robot, poses)
+        cos_arg, sine, j1, dist = _chain_terms(robot, poses)
     out = ~(np.abs(cos_arg) < 1.0)
     if out.any():
         i, n = np.argwhere(out)[0]
-        gamma = robot.angle[n] + poses[i, 2]
-        c = poses[i, :2] + robot.radius[n] * np.array([np.cos(gamma), np.sin(gamma)])
-        dist = float(np.hypot(*(c - robot.base[n])))
         lo, hi = abs(robot.L1[n] - robot.L2[n]), robot.L1[n] + robot.L2[n]
         raise InputError(
-            f"chains[{n + 1}]: cannot reach {what} {_at(poses[i])}: |C{n + 1} - O{n + 1}| = {dist:.3f} mm is outside "
+            f"chains[{n + 1}]: cannot reach {what} {_at(poses[i])}: |C{n + 1} - O{n + 1}| = {dist[i, n]:.3f} mm is outside "
             f"its reach |L1 - L2| .. L1 + L2 = {lo:.3f} .. {hi:.3f} mm"
         )
     weak = np.abs(sine) < MIN_CHAIN_SINE

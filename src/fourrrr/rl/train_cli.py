@@ -57,12 +57,11 @@ def check_args(args: Args) -> None:
     """Refuse, before any training, what would only fail after minutes or not at all."""
     from fourrrr.compensation import model_files, recorded_robot
     from fourrrr.io.files import check_output
-    from fourrrr.measure.choices import check_choice
+    from fourrrr.measure.choices import check_choices
     from fourrrr.model.description import load_robot
 
     robot = load_robot(args.robot)  # a bad robot file: one line, before anything else
-    for option in ("preset", "backend"):
-        check_choice(option, getattr(args, option))
+    check_choices(args, ("preset", "backend"))
     base_robot = recorded_robot(args.base)
     if base_robot != robot:
         raise InputError(

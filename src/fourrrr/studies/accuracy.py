@@ -328,9 +328,6 @@ def format_table(result: dict) -> str:
 # --- command line -------------------------------------------------------------------------------
 
 
-CHOICES = ("plan", "preset", "backend")  # options whose names come from a registry (measure.choices)
-
-
 @dataclass
 class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay of the learned methods
     robots: int = 10
@@ -359,11 +356,10 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
 
 def main(args: Args) -> int:
     from fourrrr.io.files import atomic_write_text, check_output_folder
-    from fourrrr.measure.choices import check_choice
+    from fourrrr.measure.choices import check_choices
     from fourrrr.studies import accuracy_figures
 
-    for option in CHOICES:
-        check_choice(option, getattr(args, option))
+    check_choices(args)  # --plan (a tuple of names), --preset, --backend against their registries
     for name in ("robots", "first_robot", "repeats"):
         if getattr(args, name) < (1 if name != "first_robot" else 0):
             raise InputError(f"--{name.replace('_', '-')} is {getattr(args, name)}, too small")
@@ -395,7 +391,7 @@ def cli(argv: list[str] | None = None, prog: str = "python -m fourrrr.studies.ac
     from fourrrr.console import run_reporting_errors
     from fourrrr.measure.choices import choices_text
 
-    description = f"The accuracy study against the fit floor.\n\n{choices_text(*CHOICES)}"
+    description = f"The accuracy study against the fit floor.\n\n{choices_text()}"
     return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog, description=description))
 
 

@@ -6,7 +6,7 @@ from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
-from fourrrr.compensation.residual_mlp import Hyperparameters
+from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
 from fourrrr.rl.config import TrainConfig as RLConfig
 
 STUDY_FORMAT = 1
@@ -73,15 +73,7 @@ class StudyConfig:
 
     def training(self) -> Hyperparameters:
         """The residual MLP's hyper-parameters of this study."""
-        return Hyperparameters(
-            epochs=self.epochs,
-            ensemble=self.ensemble,
-            hidden=self.hidden,
-            harmonics=self.harmonics,
-            lr=self.lr,
-            weight_decay=self.weight_decay,
-            select=self.select,
-        )
+        return Hyperparameters(**{k: getattr(self, k) for k in HYPERPARAMETERS})
 
     def to_dict(self) -> dict:
         d = asdict(self)

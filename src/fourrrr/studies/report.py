@@ -21,6 +21,7 @@ import numpy as np
 from fourrrr.calibration import METHODS as IDENTIFICATIONS
 from fourrrr.calibration import OURS, PAPER
 from fourrrr.compensation.registry import REFERENCE, RL_METHOD
+from fourrrr.console import plural
 from fourrrr.io.files import atomic_write_bytes
 from fourrrr.studies.config import QUICK_RL_STEPS, RL_STEPS
 from fourrrr.studies.figures import (
@@ -36,11 +37,6 @@ from fourrrr.studies.figures import (
 )
 
 # --- the Markdown ---------------------------------------------------------------------------------
-
-
-def _drawn(n: int) -> str:
-    """``"3 drawn robots"``, ``"1 drawn robot"``."""
-    return f"{n} drawn robot{'s' if n != 1 else ''}"
 
 
 def _table_v_rows(study: dict, block: dict, methods: list[str]) -> list[str]:
@@ -155,7 +151,7 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
         f"simulator's true pose. Same numbers as `{_repro(study, None, feat['seed'])}` prints."
     )
     add(
-        f"- **Multi-robot study**: {nrob} robot{'s' if nrob != 1 else ''} drawn from the preset (`robot_seed` k = 0..{nrob - 1}, noise seed k); "
+        f"- **Multi-robot study**: {plural(nrob, 'robot')} drawn from the preset (`robot_seed` k = 0..{nrob - 1}, noise seed k); "
         f"robot k reproduces with `{_repro(study, 'k', 1).replace('--seed 1', '--seed k')}`."
     )
     add(
@@ -176,7 +172,7 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add("## Headline: held-out accuracy over robots")
     add("")
     add(
-        f"True RMS position error |δ(x, y)| on P1..P8, mean ± std over the {_drawn(nrob)}; the paired columns "
+        f"True RMS position error |δ(x, y)| on P1..P8, mean ± std over the {plural(nrob, 'drawn robot')}; the paired columns "
         f"compare each method with the paper's method robot by robot (difference of RMS, robots where the method is "
         f"better, two-sided paired t-test and Wilcoxon signed-rank p-values)."
     )
@@ -252,7 +248,9 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     ref3 = study["paper_reference"]["table_iii"]
     add(f"{iso['cycles']} cycles P6 → P1, 1 mm apart, Keyence-like sensor (0.025 µm); RP = l̄ ± 3S [mm].")
     add("")
-    add(f"| test point | featured robot | {_drawn(nrob)}: l̄ (mean ± std) | 3S (mean ± std) | paper (Table III) |")
+    add(
+        f"| test point | featured robot | {plural(nrob, 'drawn robot')}: l̄ (mean ± std) | 3S (mean ± std) | paper (Table III) |"
+    )
     add("|---|---|---|---|---|")
     for j, name in enumerate(iso["names"]):
         pp = ref3.get(name)

@@ -45,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from fourrrr.compensation.registry import RL_POLICY_KIND
-from fourrrr.console import bar_disabled
+from fourrrr.console import bar_disabled, plural
 from fourrrr.errors import JobError
 from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.studies import cache, engines
@@ -257,7 +257,7 @@ def run_study(
         else:
             results[j.name] = r
     summary = (
-        f"study: {len(jobs)} jobs ({cfg.robots} drawn robot{'s' if cfg.robots != 1 else ''} + the embedded one, {len(cfg.curve_budgets)} "
+        f"study: {len(jobs)} jobs ({plural(cfg.robots, 'drawn robot')} + the embedded one, {len(cfg.curve_budgets)} "
         f"learning-curve budgets), {len(results)} cached, {len(todo)} to run"
     )
     job_wall: dict[str, float] = {}

@@ -22,8 +22,6 @@ from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
 from fourrrr.errors import InputError
 from fourrrr.io.shipped import DEFAULT_CURVE_PNG, DEFAULT_RESIDUAL_OUT
 
-CHOICES = ("plan", "preset", "backend")  # options whose names come from a registry (measure.choices)
-
 
 @dataclass
 class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay
@@ -66,12 +64,11 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
 def check_args(args: Args) -> None:
     """Refuse, before any work, what the library would only find late or not at all."""
     from fourrrr.io.files import check_output
-    from fourrrr.measure.choices import check_choice
+    from fourrrr.measure.choices import check_choices
     from fourrrr.model.description import load_robot
 
     load_robot(args.robot)  # a robot file that cannot describe a robot: one line, before anything runs
-    for option in CHOICES:
-        check_choice(option, getattr(args, option))
+    check_choices(args)  # --plan, --preset, --backend against their registries
     for name in ("seed", "robot_seed", "budget", "curve_seeds"):
         value = getattr(args, name)
         if value is not None and value < 0:
@@ -154,5 +151,5 @@ def cli(argv: list[str] | None = None, prog: str = "train_residual.py") -> int:
     from fourrrr.console import run_reporting_errors
     from fourrrr.measure.choices import choices_text
 
-    description = f"{__doc__.splitlines()[0]}\n\n{choices_text(*CHOICES)}"
+    description = f"{__doc__.splitlines()[0]}\n\n{choices_text()}"
     return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog, description=description))
