@@ -17,6 +17,7 @@ from fourrrr.compensation import GeometricCompensator  # noqa: E402
 from fourrrr.model.geometry import Geometry  # noqa: E402
 from fourrrr.rl import parts  # noqa: E402
 from fourrrr.rl.spaces import normalise_observation, spaces_of  # noqa: E402
+from fourrrr.rl.training import silent_logger  # noqa: E402
 
 SCALE_RAD = 3e-4
 COPIES = 6
@@ -251,6 +252,7 @@ def _planted_sac(offset, *, gamma=0.0, error_for=True):
         replay_buffer_kwargs={"hindsight": h},
         policy_kwargs={"net_arch": [32, 32], "activation_fn": torch.nn.Tanh, "reward_shape": "quadratic"},
     )
+    model.set_logger(silent_logger())  # SB3's default logger leaves a folder SB3-<date> in the temp dir
     return model, env, base
 
 

@@ -100,6 +100,13 @@ def _choices(names: tuple[str, ...]) -> str:
     return ", ".join(f"'{n}'" for n in names[:-1]) + f" or '{names[-1]}'"
 
 
+def silent_logger() -> Any:
+    """An SB3 logger with no outputs: SB3's default makes a folder SB3-<date> in the temp dir per run."""
+    from stable_baselines3.common.logger import Logger
+
+    return Logger(folder=None, output_formats=[])
+
+
 def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensator, dict]:
     """Train a policy on top of the compensator in ``base_file``. Returns (SB3 model, base, info).
 
@@ -198,10 +205,7 @@ def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensa
             kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
         model = algo(policy, env, **kwargs)
         if not cfg.tensorboard:
-            from stable_baselines3.common.logger import Logger
-
-            # a logger with no outputs: SB3's default makes a folder SB3-<date> in the temp dir per run
-            model.set_logger(Logger(folder=None, output_formats=[]))
+            model.set_logger(silent_logger())
         bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
         bar.reward_scale_mm = cfg.reward_scale_mm
         t0 = time.perf_counter()
