@@ -292,3 +292,38 @@ def test_an_interrupted_distributed_study_resumes_from_the_drivers_cache(study_d
     assert (again["timing"]["jobs_run"], again["timing"]["jobs_cached"]) == (2, N_JOBS - 2)
     assert all(p.exists() for p in gone)
     assert _numbers(again) == _numbers(external_run)
+
+
+def test_a_worker_slow_to_exit_is_let_exit_not_killed(tmp_path):
+    """distributed's own close kills a worker still alive after 4 s ("Worker process still alive after
+    4.0 seconds, killing", two lines at the end of every --engine dask run on a loaded machine). A
+    worker whose exit waits 5 s on a thread of its job must be let finish: no such line, and the
+    thread's last act is done."""
+    import logging
+
+    done = tmp_path / "done"
+
+    def slow_exit(path: str) -> int:
+        import threading
+        import time
+        from pathlib import Path
+
+        def finish() -> None:
+            time.sleep(5.0)  # longer than distributed's 0.8 x 5 s
+            Path(path).write_text("let exit")
+
+        threading.Thread(target=finish, daemon=False).start()  # the process waits for it to exit
+        return 1
+
+    lines: list[str] = []
+    handler = logging.Handler()
+    handler.emit = lambda record: lines.append(record.getMessage())  # type: ignore[method-assign]
+    nanny = logging.getLogger("distributed.nanny")
+    nanny.addHandler(handler)
+    try:
+        with engines.open_engine("dask", workers=1, n_jobs=1) as eng:
+            assert eng.executor.submit(slow_exit, str(done)).result(timeout=START_S) == 1
+    finally:
+        nanny.removeHandler(handler)
+    assert not [m for m in lines if "still alive" in m], lines
+    assert done.read_text() == "let exit"

@@ -18,6 +18,7 @@ functions: they pickle, and nothing is read from the worker's disk but the insta
 
 from __future__ import annotations
 
+import asyncio
 import concurrent.futures as cf
 import contextlib
 import functools
@@ -43,6 +44,10 @@ RETRIES = 2
 LOCAL_CLUSTER_WORKERS = 2
 #: The only interface a cluster started here listens on.
 LOOPBACK = "127.0.0.1"
+#: How long each worker of a LocalCluster started here may take to exit when the study ends [s].
+#: distributed's own close gives it 0.8 x 5 s, then kills it with the warning "Worker process still
+#: alive after 4.0 seconds, killing", which a loaded machine's teardown of a torch worker can reach.
+WORKER_CLOSE_TIMEOUT_S = 30.0
 
 
 @dataclass
@@ -146,6 +151,15 @@ def _connect(distributed, address: str):
         ) from None
 
 
+def _close_workers(cluster: Any) -> None:
+    """Close the cluster's workers, giving each :data:`WORKER_CLOSE_TIMEOUT_S` to exit on its own."""
+
+    async def close_all() -> None:
+        await asyncio.gather(*(w.close(timeout=WORKER_CLOSE_TIMEOUT_S) for w in list(cluster.workers.values())))
+
+    cluster.sync(close_all)
+
+
 @contextlib.contextmanager
 def _dask(workers: int | None, address: str | None, n_jobs: int) -> Iterator[Engine]:
     distributed = _distributed()
@@ -163,6 +177,7 @@ def _dask(workers: int | None, address: str | None, n_jobs: int) -> Iterator[Eng
                     scheduler_kwargs={"dashboard": False, "dashboard_address": f"{LOOPBACK}:0"},
                 )
             )
+            stack.callback(_close_workers, cluster)  # after the client below has closed, before the cluster
             client = stack.enter_context(distributed.Client(cluster, set_as_default=False))
             where = f"a dask LocalCluster at {cluster.scheduler_address}"
         else:
