@@ -7,7 +7,6 @@ import argparse
 import math
 import os
 import sys
-from collections.abc import Callable
 
 from fourrrr.console import SEED, OneLineParser, counting_int, run_reporting_errors, user_errors
 from fourrrr.errors import InputError
@@ -15,7 +14,6 @@ from fourrrr.measure.choices import plan_help
 from fourrrr.measure.plans import PLANS
 from fourrrr.robots.presets import BACKENDS, PRESETS
 
-Handler = Callable[[argparse.Namespace], int]
 __all__ = ["build_parser", "counting_int", "main", "run_reporting_errors", "user_errors"]
 
 

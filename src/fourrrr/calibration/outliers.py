@@ -260,8 +260,8 @@ def _screen(
     kept = testable.copy()
     if dist_score is not None and kept.sum() < identifiable_parameters(targets[kept], base):
         worst = np.argsort(-dist_score)[:MAX_LISTED_ROWS]
-        if dist_off is None:  # set together with dist_score
-            raise TypeError("'NoneType' object is not subscriptable")
+        if dist_off is None:
+            raise RuntimeError("the distance offsets unset: _distances sets them with their scores")
         raise CalibrationError(
             f"{n - int(kept.sum())} of {n} rows have their two tracker points not the platform's fixed distance "
             f"apart (the campaign's median {float(mid):.3f} mm), too many to drop: check the tracker data; worst: "

@@ -44,8 +44,6 @@ from fourrrr.robots.analytic import Robot, check_command
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Names of the attributes a cell may offer; :func:`optional_attribute` reads them.
-OPTIONAL_ATTRIBUTES: tuple[str, ...] = ("true_pose", "servo_torques_Nm", "geometry")
 
 
 @runtime_checkable

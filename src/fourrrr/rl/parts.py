@@ -101,8 +101,8 @@ class ErrorModelCritic(BaseModel):
             self.q_networks.append(q_net)
 
     def _extractor(self) -> BaseFeaturesExtractor:
-        if self.features_extractor is None:  # what SB3's extract_features would hit calling None
-            raise TypeError("'NoneType' object is not callable")
+        if self.features_extractor is None:
+            raise RuntimeError("the critic has no features extractor: SB3 builds it with the critic")
         return self.features_extractor
 
     def _split(

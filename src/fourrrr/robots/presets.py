@@ -132,8 +132,8 @@ class Preset:
         if robot_seed is None or self.angle_sigma_rad is None or self.length_sigma_mm is None:
             return RobotSpec(name, Geometry.from_errors(self.errors), self.nongeometric)
         phase = self.nongeometric.transmission_phase_rad
-        if phase is None:  # NonGeometric.__post_init__ always fills it in
-            raise AttributeError("'NoneType' object has no attribute 'shape'")
+        if phase is None:
+            raise RuntimeError("NonGeometric.transmission_phase_rad unset: its __post_init__ always sets it")
         rng = np.random.default_rng(robot_seed)
         d = random_errors(rng, self.angle_sigma_rad, self.length_sigma_mm, self.errors.size // PARAMS_PER_CHAIN)
         ng = replace(

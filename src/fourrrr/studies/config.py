@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import Any
 
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
@@ -79,10 +79,6 @@ class StudyConfig:
         d = asdict(self)
         d["curve_budgets"] = list(self.curve_budgets)
         return d
-
-
-def with_robots(cfg: StudyConfig, n: int) -> StudyConfig:
-    return replace(cfg, robots=int(n))
 
 
 @dataclass(frozen=True)

@@ -50,8 +50,8 @@ def _story(cfg: JobConfig, robot_seed, seed: int) -> dict:
         quiet=True,
         **asdict(cfg.training),
     )
-    if r.errors is None:  # a simulated robot always has true errors; what .items() on None would raise
-        raise AttributeError("'NoneType' object has no attribute 'items'")
+    if r.errors is None:
+        raise RuntimeError("a simulated robot's story has no true errors: the simulator reports its true pose")
     stats = {k: metrics_dict(e) for k, e in r.errors.items()}
     return {
         "errors": r.errors,

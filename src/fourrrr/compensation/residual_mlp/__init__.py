@@ -7,9 +7,10 @@ Two formulations (``variant``):
   functions of that chain's joint angle, so the model learns one scalar function per chain in
   joint space, ``eps_n(alpha_n)`` [rad], and carries it to the pose through the servo-weighted
   error-transfer matrix: ``r(pose) = Je_W(model, pose)[:, dalpha_n] · eps(alpha(pose))``.
-  Each ``eps_n`` is an MLP on a generic Fourier basis of the chain's angle (half-range sines and
-  cosines over the angle span seen in training, ``harmonics`` of them; no period of any preset is
-  built in) plus a linear read-out of the same basis.
+  Each ``eps_n`` is an MLP on a Fourier basis of the chain's angle plus a linear read-out of the same
+  basis. The basis is chosen by cross-validation on the measurements (``selection``): half-range sines
+  and cosines over the angle span seen in training, or the harmonics of a reducer period 360°/N,
+  N = 2..60, that a screen of the residuals ranks first. No preset's period is given to it.
 
   A geometric calibration run on data with periodic joint errors absorbs part of them into
   wrong (mm-sized) geometric parameters, and relative to that model the residual is no longer a

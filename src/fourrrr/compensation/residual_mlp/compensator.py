@@ -166,8 +166,8 @@ class LearnedCompensator:
         part = w < 1.0
         if part.any():
             fallback = self.fallback
-            if fallback is None:  # unreachable: a weight below 1 comes only from a domain, which sets a fallback
-                raise AttributeError("'NoneType' object has no attribute 'command'")
+            if fallback is None:
+                raise RuntimeError("a domain weight below 1 without a fallback: a domain always sets one")
             wp = w[part, None]
             out[part] = wp * out[part] + (1.0 - wp) * _rows_of(part, t, lambda: fallback.command(t[part]))
         return out[0] if single else out

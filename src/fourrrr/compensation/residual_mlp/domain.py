@@ -48,19 +48,6 @@ class Domain:
     fallback: Geometry
     ramp_mm: float = DOMAIN_RAMP_MM
 
-    @classmethod
-    def from_poses(
-        cls,
-        poses: npt.NDArray[np.float64],
-        fallback: Geometry,
-        ramp_mm: float = DOMAIN_RAMP_MM,
-        pad_mm: float = DOMAIN_PAD_MM,
-    ) -> Domain:
-        """The box of measured poses (n, 3), widened by ``pad_mm`` (phi: pad_mm / r)."""
-        p = np.asarray(poses, dtype=np.float64)
-        pad = np.array([pad_mm, pad_mm, pad_mm / fallback.orientation_arc_mm_per_rad])
-        return cls(_triple(p.min(axis=0) - pad), _triple(p.max(axis=0) + pad), fallback, float(ramp_mm))
-
     def weight(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Weight of the learned model at poses (n, 3): 1 inside the box, 0 beyond the ramp, shape (n,)."""
         lo, hi = np.asarray(self.lo), np.asarray(self.hi)
