@@ -1,5 +1,6 @@
-"""Render the benchmark figures of README.md and docs/ from benchmarks/results.json, and README's table
-of named choices from their registries, so that two pages can no longer disagree (one number, one source).
+"""Render the benchmark figures of README.md and docs/ from benchmarks/results.json, the accuracy figures
+from the committed study summaries (benchmarks/render_studies.py), and README's table of named choices
+from their registries, so that two pages can no longer disagree (one number, one source).
 
     python benchmarks/run.py               # measure: writes benchmarks/results.json
     python benchmarks/render.py            # rewrite every rendered block from it
@@ -214,17 +215,45 @@ def rendered(text: str, name: str, body: str, page: str) -> str:
     return pat.sub(lambda m: m.group(1) + body + m.group(3), text, count=1)
 
 
+def _studies():
+    """benchmarks/render_studies.py, the accuracy blocks (a sibling file, not a package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("render_studies", Path(__file__).with_name("render_studies.py"))
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def main(argv: list[str] | None = None) -> int:
+    studies = _studies()
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="change nothing; exit 1 if a page differs from the results")
     ap.add_argument("--results", default=str(RESULTS), help="the benchmarks' figures (JSON)")
+    ap.add_argument(
+        "--source",
+        action="append",
+        default=[],
+        metavar="NAME=FILE",
+        help=f"read a study source from FILE instead (names: {', '.join(studies.SOURCES)})",
+    )
     args = ap.parse_args(argv)
+    paths = {k: ROOT / v for k, v in studies.SOURCES.items()}
+    for item in args.source:
+        name, sep, file = item.partition("=")
+        if not sep or name not in paths:
+            ap.error(f"--source {item!r}: expected NAME=FILE, NAME one of {', '.join(paths)}")
+        paths[name] = Path(file)
     results = json.loads(Path(args.results).read_text())
+    sources = {k: json.loads(p.read_text(encoding="utf-8")) for k, p in paths.items()}
+    blocks = {key: (lambda _s, fn=fn: fn(results)) for key, fn in BLOCKS.items()}
+    blocks.update({key: (lambda s, fn=fn: fn(s)) for key, (_, fn) in studies.BLOCKS.items()})
     stale = []
-    for (page, name), render in BLOCKS.items():
+    for (page, name), render in blocks.items():
         path = ROOT / page
         old = path.read_text()
-        new = rendered(old, name, render(results), page)
+        new = rendered(old, name, render(sources), page)
         if new != old:
             stale.append(f"{page} ({name})")
             if not args.check:

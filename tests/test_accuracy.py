@@ -7,6 +7,7 @@ is Gaussian (slips switched off) and so is the pose error it causes, to first or
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
 
@@ -194,14 +195,12 @@ def test_study_floor_beats_every_method_and_round_trips(tmp_path):
     from fourrrr.compensation.registry import BEFORE
     from fourrrr.robots.presets import make_robot
     from fourrrr.studies import story
-    from fourrrr.studies.accuracy import FLOOR, ORACLE, accuracy_study, format_table, read_result, summarise
-    from fourrrr.studies.accuracy_figures import write_figures
+    from fourrrr.studies.accuracy import FLOOR, ORACLE, cli, read_result
+    from fourrrr.studies.accuracy_summary import format_table, summarise, summary_record
 
-    out = tmp_path / "acc.json"
-    result = accuracy_study(
-        [0], (0,), ("paper48",), repeats=3, backend="analytic", training={"epochs": 300, "ensemble": 2},
-        out_json=out, progress=False,
-    )  # fmt: skip
+    args = ["--robots", "1", "--repeats", "3", "--backend", "analytic", "--epochs", "300", "--ensemble", "2"]
+    assert cli([*args, "--out", str(tmp_path), "--no-progress"], prog="accuracy") == 0
+    result = read_result(tmp_path / "accuracy.json")  # strict JSON: NaN as null
     run = result["runs"][0]
     recs = run["methods"]
     floor = recs[FLOOR]
@@ -218,9 +217,28 @@ def test_study_floor_beats_every_method_and_round_trips(tmp_path):
     robot = make_robot("paper", backend="analytic", seed=0, robot_seed=0)
     before = story.evaluate(robot, None, seed=0, nominal_commands=True)["true"]
     assert recs[BEFORE]["held_single_um"] == pytest.approx(pos_rms_um(before), rel=1e-9)
-    # strict JSON round trip: the same table and summary from the file
-    back = read_result(out)
-    assert format_table(back) == format_table(result)
-    assert summarise(back) == summarise(result)
-    written = write_figures(back, tmp_path)
-    assert {p.name for p in written} >= {"accuracy_methods.png", "accuracy_methods.json"}
+    # the round trip: the table written from the study in memory is the one read back from the file
+    assert (tmp_path / "accuracy.md").read_text() == format_table(result) + "\n"
+    # the compact record the docs render from, written beside it: the same figures, no raw errors
+    text = (tmp_path / "accuracy_summary.json").read_text()
+    assert json.loads(text) == json.loads(json.dumps(summary_record(result)).replace("NaN", "null"))
+    st = json.loads(text)["settings"]["paper48"]
+    assert st["methods"][FLOOR]["held_repeats_um"] == list(summarise(result)["paper48"][FLOOR]["held_repeats_um"])
+    assert st["coverage"]["mlp-structured"]["all"]["n"] == len(recs["mlp-structured"]["dense_errors"])
+    assert len(text) < 60_000
+    written = sorted(p.name for p in tmp_path.glob("accuracy_*.png"))
+    assert "accuracy_methods.png" in written and (tmp_path / "accuracy_methods.json").is_file()
+
+
+def test_pooled_coverage_weighs_each_run_by_its_rows():
+    """Two runs of 10 and 30 rows covering 50 % and 100 % pool to 87.5 %, not their mean 75 %."""
+    from fourrrr.studies.accuracy_summary import pooled_coverage
+
+    def run(frac, n):
+        cov = {"k": [2.0], "n": n, **{a: [frac] for a in ("x", "y", "both", "radial")}}
+        return {"methods": {"m": {"coverage": cov}}}
+
+    pooled = pooled_coverage([run(0.5, 10), run(1.0, 30)], "m")
+    assert pooled is not None and pooled["n"] == 40
+    assert pooled["y"] == pytest.approx([0.875])
+    assert pooled_coverage([run(0.5, 10)], "other") is None

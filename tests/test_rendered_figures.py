@@ -33,3 +33,18 @@ def test_a_figure_edited_by_hand_is_found(tmp_path, capsys):
     assert _render().main(["--check", "--results", str(f)]) == 1
     out = capsys.readouterr().out
     assert "README.md (benchmarks)" in out and "docs/environment.md (env-speed)" in out
+
+
+def test_an_accuracy_figure_changed_in_its_study_summary_is_found(tmp_path, capsys):
+    """The accuracy figures are rendered from the committed study summaries (docs/data/): one figure
+    changed there makes README, docs/accuracy.md and docs/learned.md stale."""
+    import json
+
+    d = json.loads((ROOT / "docs" / "data" / "accuracy-paper48.json").read_text())
+    d["settings"]["paper48"]["methods"]["mlp-structured"]["held_repeats_um"][0] += 1.0
+    f = tmp_path / "a.json"
+    f.write_text(json.dumps(d))
+    assert _render().main(["--check", "--source", f"accuracy-paper48={f}"]) == 1
+    out = capsys.readouterr().out
+    for block in ("README.md (accuracy)", "docs/accuracy.md (accuracy-paper48)", "docs/learned.md (ten-robots)"):
+        assert block in out, out

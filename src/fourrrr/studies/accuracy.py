@@ -32,8 +32,8 @@ import tyro
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
 from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
+from fourrrr.studies.accuracy_summary import FLOOR, ORACLE, format_table, summary_record
 
-FLOOR, ORACLE = "floor", "oracle"  # the study's two yardsticks, after the registry's methods
 LABELS = {FLOOR: "floor (true model class, fitted)", ORACLE: "oracle (true geometry + transmission)"}
 SIGMA_METHODS = ("predict_sigma", "predict_std")  # a compensator's predictive sigma, first found is used
 RESULT_VERSION = 1
@@ -236,93 +236,16 @@ def write_result(result: dict, path: str | Path) -> Path:
     return atomic_write_text(path, json.dumps(_plain(result), indent=None, separators=(",", ":")), "accuracy result")
 
 
+def write_summary(result: dict, path: str | Path) -> Path:
+    """:func:`accuracy_summary.summary_record` of the result as strict, indented JSON, written atomically."""
+    from fourrrr.io.files import atomic_write_text
+
+    return atomic_write_text(path, json.dumps(_plain(summary_record(result)), indent=1) + "\n", "accuracy summary")
+
+
 def read_result(path: str | Path) -> dict:
     """A result written by :func:`write_result` (nulls back to NaN in the summary figures)."""
     return json.loads(Path(path).read_text(encoding="utf-8"))
-
-
-# --- summary ------------------------------------------------------------------------------------
-
-SUMMARY_KEYS = ("held_single_um", "held_repeats_um", "held_bias_um", "dense_um", "dense_bias_um")
-
-
-def _num(v: Any) -> float:
-    return math.nan if v is None else float(v)
-
-
-def summarise(result: dict) -> dict:
-    """Per setting and method, over the runs (robots × noise seeds): mean and std of each RMS
-    [µm], of dense / held-out (single passes, and bias parts) and of the ratios to the floor (held-out over the
-    repeated moves, dense), plus the oracle's target-only floor. ``{setting: {method: {key: (mean, std)}}}``."""
-    out: dict[str, dict] = {}
-    for setting in result["config"]["settings"]:
-        runs = [r for r in result["runs"] if r["setting"] == setting]
-        if not runs:
-            continue
-        per: dict[str, dict[str, list[float]]] = {}
-        for run in runs:
-            fl = run["methods"][FLOOR]
-            for k, rec in run["methods"].items():
-                d = per.setdefault(k, {})
-                vals = {key: _num(rec[key]) for key in SUMMARY_KEYS}
-                vals["dense_over_held"] = vals["dense_um"] / vals["held_single_um"]
-                # like with like: what the method leaves, without the one noise draw of 8 single passes
-                vals["dense_over_held_bias"] = vals["dense_bias_um"] / vals["held_bias_um"]
-                vals["held_over_floor"] = vals["held_repeats_um"] / _num(fl["held_repeats_um"])
-                vals["dense_over_floor"] = vals["dense_um"] / _num(fl["dense_um"])
-                vals["failed"] = float(rec["held_failed"] + rec["dense_failed"])
-                for key, v in vals.items():
-                    d.setdefault(key, []).append(v)
-        stats = {k: {key: _mean_std(v) for key, v in d.items()} for k, d in per.items()}
-        stats["_target_only"] = {"um": _mean_std([_num(r["oracle_target_only_um"]) for r in runs])}
-        stats["_n"] = {"runs": (float(len(runs)), 0.0)}
-        out[str(setting)] = stats
-    return out
-
-
-def _mean_std(v: list[float]) -> tuple[float, float]:
-    a = np.asarray(v, dtype=np.float64)
-    a = a[np.isfinite(a)]
-    return (float(np.mean(a)), float(np.std(a))) if a.size else (math.nan, math.nan)
-
-
-def _pm(ms: tuple[float, float], digits: int = 1) -> str:
-    m, s = ms
-    return "—" if not math.isfinite(m) else f"{m:.{digits}f} ± {s:.{digits}f}"
-
-
-def format_table(result: dict) -> str:
-    """Markdown tables, one per plan or budget: rows the methods, the floor and the oracle; mean ± std over runs."""
-    labels, summary = result["labels"], summarise(result)
-    reps = result["config"]["repeats"]
-    blocks = []
-    for setting, stats in summary.items():
-        n = int(stats["_n"]["runs"][0])
-        title = f"{setting} poses (Halton; 48: the paper's grid)" if setting.isdigit() else f"plan {setting}"
-        lines = [
-            f"**{title}**, {result['config']['preset']} preset, {n} runs (robots × noise seeds), "
-            f"RMS |δ(x, y)| [µm], true errors, mean ± std:",
-            "",
-            f"| method | held-out 1 pass | held-out {reps} moves | held-out bias | dense | dense bias "
-            "| dense / held-out | dense / held-out, bias | ÷ floor held-out | ÷ floor dense | not commanded |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
-        ]
-        for k, st in stats.items():
-            if k.startswith("_"):
-                continue
-            cells = [_pm(st[key]) for key in SUMMARY_KEYS]
-            ratios = ("dense_over_held", "dense_over_held_bias", "held_over_floor", "dense_over_floor")
-            cells += [_pm(st[key], 2) for key in ratios]
-            cells.append(f"{st['failed'][0] * n:.0f}")
-            lines.append(f"| {labels.get(k, k)} | " + " | ".join(cells) + " |")
-        lines.append(
-            f"\nOracle's target-only floor (scatter of its {reps} moves about each point's mean): "
-            f"{_pm(stats['_target_only']['um'])} µm."
-        )
-        blocks.append("\n".join(lines))
-    wall = result.get("wall_s")
-    tail = f"\n\n(wall time {wall:.0f} s)" if isinstance(wall, (int, float)) else ""
-    return "\n\n".join(blocks) + tail
 
 
 # --- command line -------------------------------------------------------------------------------
@@ -380,9 +303,11 @@ def main(args: Args) -> int:
     )
     table = format_table(result)
     atomic_write_text(out / "accuracy.md", table + "\n", "accuracy table")
+    write_summary(result, out / "accuracy_summary.json")
     written = accuracy_figures.write_figures(result, out)
     print(table)
-    print("wrote " + ", ".join(str(p) for p in [out / "accuracy.json", out / "accuracy.md", *written]))
+    files = [out / "accuracy.json", out / "accuracy.md", out / "accuracy_summary.json", *written]
+    print("wrote " + ", ".join(str(p) for p in files))
     return 0
 
 

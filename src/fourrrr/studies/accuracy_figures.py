@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from fourrrr.studies.accuracy import FLOOR, ORACLE, summarise
+from fourrrr.studies.accuracy_summary import FLOOR, ORACLE, summarise
 
 FIG_DPI = 110
 FLOOR_COLOUR, ORACLE_COLOUR = "#000000", "#7f7f7f"

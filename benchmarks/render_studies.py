@@ -1,0 +1,253 @@
+"""The accuracy figures of README.md and docs/, rendered by ``benchmarks/render.py`` from the committed
+study summaries (``docs/data/accuracy-*.json``: each is the ``accuracy_summary.json`` that
+``python -m fourrrr.studies.accuracy`` writes, copied) and the paper report's ``study.json``.
+
+    python -m fourrrr.studies.accuracy --robots 10 --plan paper48 --out runs/a          # -> accuracy-paper48
+    python -m fourrrr.studies.accuracy --robots 5 --plan paper48 varied-phi optimal48 --out runs/b  # -> plans
+    python -m fourrrr.studies.accuracy --robots 5 --noise-seeds 0 1 2 3 4 --out runs/c  # -> accuracy-seeds
+    cp runs/a/accuracy_summary.json docs/data/accuracy-paper48.json   # (b, c likewise), then render.py
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+#: source name -> its file, relative to the repository root
+SOURCES = {
+    "accuracy-paper48": "docs/data/accuracy-paper48.json",
+    "accuracy-plans": "docs/data/accuracy-plans.json",
+    "accuracy-seeds": "docs/data/accuracy-seeds.json",
+    "report-paper": "reports/paper/study.json",
+}
+LEARNED, PAPER, FLOOR, ORACLE = "mlp-structured", "paper", "floor", "oracle"
+ON_FLOOR = 1.05  # a ratio to the floor at most this is called "on the floor"
+K_INTERVAL = 2.0  # the coverage interval the pages quote: |e| <= 2 sigma
+PLAN_NOTES = {
+    "paper48": "φ = 0 grid",
+    "varied-phi": "±2° checkerboard",
+    "optimal48": "I-optimal over the reducer periods",
+}
+Src = dict[str, dict]
+
+
+def pm(ms: list[float], d: int = 1) -> str:
+    return f"{ms[0]:.{d}f} ± {ms[1]:.{d}f}"
+
+
+def f(ms: list[float], d: int = 1) -> str:
+    return f"{ms[0]:.{d}f}"
+
+
+def pct(x: float) -> str:
+    return f"{100 * x:.1f} %"
+
+
+def pct2(a: float, b: float) -> str:
+    """Two shares as the pages print a pair: 95.0 / 95.7 %."""
+    return f"{100 * a:.1f} / {100 * b:.1f} %"
+
+
+def _setting(src: Src, name: str, setting: str = "paper48") -> dict:
+    return src[name]["settings"][setting]
+
+
+def _cov(cov: dict, axis: str, k: float = K_INTERVAL) -> float:
+    i = min(range(len(cov["k"])), key=lambda j: abs(cov["k"][j] - k))
+    return float(cov[axis][i])
+
+
+def _runs_text(st: dict, what: str) -> str:
+    return f"{st['runs']} {what}" if st["runs"] != 1 else f"1 {what.rstrip('s')}"
+
+
+def _floor_words(held: float, dense: float) -> str:
+    if held <= ON_FLOOR and dense <= ON_FLOOR:
+        return "**on the floor**"
+    return f"**{max(held, dense):.2f} × the floor**"
+
+
+def _chosen(st: dict) -> str:
+    c = st["cv_chosen"].get(LEARNED, {})
+    return ", ".join(f"`{k}` on {v} of {st['runs']}" for k, v in sorted(c.items(), key=lambda kv: -kv[1])) or "—"
+
+
+# --- README -------------------------------------------------------------------------------------
+
+
+def headline(src: Src) -> str:
+    """README's accuracy paragraph: the featured robot (the paper report) and robots 0-9 (the study)."""
+    held = src["report-paper"]["featured"]["held_out"]["stats"]
+    ours, theirs = held[LEARNED]["pos_rms_mm"] * 1e3, held[PAPER]["pos_rms_mm"] * 1e3
+    st = _setting(src, "accuracy-paper48")
+    m, fl, pp = st["methods"][LEARNED], st["methods"][FLOOR], st["methods"][PAPER]
+    reps = src["accuracy-paper48"]["config"]["repeats"]
+    return (
+        f"On the embedded robot the structured residual model leaves **{ours:.1f} µm** RMS on P1–P8 against "
+        f"{theirs:.1f} µm for the paper's method with IDW. Over robots 0–{st['runs'] - 1} of the paper preset it "
+        f"leaves {pm(m['held_repeats_um'])} µm over {reps} repeated moves per held-out point and "
+        f"{pm(m['dense_um'])} µm on a dense grid of the calibration square: "
+        f"{_floor_words(m['held_over_floor'][0], m['dense_over_floor'][0])} "
+        f"({f(m['held_over_floor'], 2)} and {f(m['dense_over_floor'], 2)} × the simulator's true model class "
+        f"fitted to the same noisy measurements, {f(fl['held_repeats_um'])} and {f(fl['dense_um'])} µm), where "
+        f"the paper's method leaves {f(pp['held_repeats_um'])} and {f(pp['dense_um'])} µm."
+    )
+
+
+# --- docs/accuracy.md ---------------------------------------------------------------------------
+
+_COLUMNS = (
+    ("held_single_um", 1),
+    ("held_repeats_um", 1),
+    ("held_bias_um", 1),
+    ("dense_um", 1),
+    ("dense_bias_um", 1),
+    ("dense_over_held", 2),
+    ("dense_over_held_bias", 2),
+    ("held_over_floor", 2),
+    ("dense_over_floor", 2),
+)
+
+
+def _methods_rows(doc: dict, st: dict) -> list[str]:
+    rows = []
+    for k, m in st["methods"].items():
+        cells = [pm(m[key], d) for key, d in _COLUMNS]
+        label = doc["labels"].get(k, k)
+        if k == LEARNED:
+            label, cells = f"**{label}**", [f"**{c}**" for c in cells]
+        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def accuracy_table(src: Src) -> str:
+    doc = src["accuracy-paper48"]
+    st = _setting(src, "accuracy-paper48")
+    reps = doc["config"]["repeats"]
+    m = st["methods"][LEARNED]
+    head = (
+        f"| method | held-out 1 pass | held-out {reps} moves | held-out bias | dense | dense bias | dense / held-out "
+        "| dense / held-out, bias | ÷ floor, held-out | ÷ floor, dense |"
+    )
+    return "\n".join(
+        [
+            f"{_runs_text(st, 'robots')}, noise seed {doc['config']['noise_seeds'][0]}, {st['n_poses']} poses, "
+            f"{doc['config']['backend']}; wall time {doc['wall_s']:.0f} s. RMS $|\\delta(x, y)|$ in "
+            "µm, true errors, mean ± std over the robots (the ratios: mean over the robots of each robot's ratio).",
+            "",
+            head,
+            "|" + "---|" * 10,
+            *_methods_rows(doc, st),
+            "",
+            f"The oracle's target-only floor (the scatter of its {reps} moves about each point's mean) is "
+            f"{f(st['target_only_um'])} µm. The structured model is "
+            f"{_floor_words(m['held_over_floor'][0], m['dense_over_floor'][0])}: {f(m['held_over_floor'], 2)} × on "
+            f"P1..P8 over repeated moves and {f(m['dense_over_floor'], 2)} × on the dense grid, and "
+            f"{m['held_repeats_um'][0] / st['target_only_um'][0]:.2f} × the oracle's target-only floor. Its "
+            f"cross-validation chose {_chosen(st)} robots.",
+        ]
+    )
+
+
+def single_pass(src: Src) -> str:
+    """The single-pass dense / held-out ratio per noise seed (the seeds study)."""
+    p48 = _setting(src, "accuracy-paper48")
+    st = _setting(src, "accuracy-seeds")
+    seeds = st["per_noise_seed"]
+    ratio = " / ".join(f(seeds[s][LEARNED]["dense_over_held"], 2) for s in seeds)
+    floor = " / ".join(f(seeds[s][FLOOR]["dense_over_held"], 2) for s in seeds)
+    held = " / ".join(f(seeds[s][LEARNED]["held_single_um"]) for s in seeds)
+    m, fl, orc = (p48["methods"][k] for k in (LEARNED, FLOOR, ORACLE))
+    return (
+        f"On robots 0–{p48['runs'] - 1} the single-pass ratio dense / held-out reads "
+        f"{f(m['dense_over_held'], 2)} (the floor {f(fl['dense_over_held'], 2)}, the oracle "
+        f"{f(orc['dense_over_held'], 2)} on the same noise streams); the ratio of the bias parts reads "
+        f"{pm(m['dense_over_held_bias'], 2)} (floor {f(fl['dense_over_held_bias'], 2)}, oracle "
+        f"{f(orc['dense_over_held_bias'], 2)}). Over robots 0–4 and noise seeds "
+        f"{', '.join(seeds)} ({st['runs']} campaigns) the single-pass ratio is {f(st['methods'][LEARNED]['dense_over_held'], 2)} "
+        f"on average; per noise seed {ratio}, where the floor reads {floor}. The eight held-out single "
+        f"passes per seed read {held} µm."
+    )
+
+
+def coverage(src: Src) -> str:
+    st = _setting(src, "accuracy-paper48")
+    cov = st["coverage"][LEARNED]
+    a = cov["all"]
+    ys = [_cov(c, "y") for c in cov["per_robot"].values()]
+    return (
+        f"**Coverage** of the predictive σ on the dense grid ({a['n']:,} targets, single pass, per axis, "
+        f"$|e| \\le 2\\sigma$): **{pct(_cov(a, 'x'))} in $x$, {pct(_cov(a, 'y'))} in $y$** (a Gaussian: "
+        f"{pct(math.erf(K_INTERVAL / math.sqrt(2)))}), {pct(_cov(a, 'both'))} both at once, "
+        f"{pct(_cov(a, 'radial'))} radially against $\\sigma_r$. Per robot, $y$ is at {100 * min(ys):.1f}–"
+        f"{pct(max(ys))}. At ±1σ it holds {pct2(_cov(a, 'x', 1.0), _cov(a, 'y', 1.0))} (Gaussian "
+        f"{pct(math.erf(1 / math.sqrt(2)))}), at ±3σ {pct2(_cov(a, 'x', 3.0), _cov(a, 'y', 3.0))} "
+        f"(Gaussian {pct(math.erf(3 / math.sqrt(2)))})."
+    )
+
+
+def seeds_coverage(src: Src) -> str:
+    st = _setting(src, "accuracy-seeds")
+    cov = st["coverage"][LEARNED]
+    per = ", ".join(f"{pct2(_cov(c, 'x'), _cov(c, 'y'))} (seed {s})" for s, c in cov["per_noise_seed"].items())
+    rest = [s for s in st["per_noise_seed"] if s != "0"]
+    m = [st["per_noise_seed"][s][LEARNED] for s in rest]
+    fl = [st["per_noise_seed"][s][FLOOR] for s in rest]
+    mean = lambda rows, key: sum(r[key][0] for r in rows) / len(rows)  # noqa: E731
+    return (
+        f"Over robots 0–4 and noise seeds {', '.join(cov['per_noise_seed'])} ({st['runs']} campaigns, "
+        f"`--robots 5 --noise-seeds 0 1 2 3 4`, {src['accuracy-seeds']['wall_s']:.0f} s) the coverage at 2σ is "
+        f"**{pct2(_cov(cov['all'], 'x'), _cov(cov['all'], 'y'))}** in $x$ / $y$; per noise seed {per}. "
+        f"On seeds {', '.join(rest)} the structured model leaves {mean(m, 'held_repeats_um'):.2f} µm over the "
+        f"repeated moves at P1..P8 (floor {mean(fl, 'held_repeats_um'):.2f}) and {mean(m, 'dense_um'):.2f} µm on "
+        f"the dense grid (floor {mean(fl, 'dense_um'):.2f})."
+    )
+
+
+def plans_table(src: Src) -> str:
+    doc = src["accuracy-plans"]
+    lines = [
+        f"Robots 0–{doc['config']['robots'][-1]}, noise seed {doc['config']['noise_seeds'][0]}, "
+        f"{doc['wall_s']:.0f} s; the structured model and its floor, RMS $|\\delta(x, y)|$ in µm:",
+        "",
+        "| plan | held-out, 10 moves | its floor | held-out bias | dense | its floor | dense bias | ÷ floor held-out / dense |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for plan, st in doc["settings"].items():
+        m, fl = st["methods"][LEARNED], st["methods"][FLOOR]
+        lines.append(
+            f"| `{plan}` ({st['n_poses']} poses, {PLAN_NOTES.get(plan, plan)}) | {pm(m['held_repeats_um'])} | "
+            f"{f(fl['held_repeats_um'])} | {f(m['held_bias_um'])} | {pm(m['dense_um'])} | {f(fl['dense_um'])} | "
+            f"{f(m['dense_bias_um'])} | {f(m['held_over_floor'], 2)} / {f(m['dense_over_floor'], 2)} |"
+        )
+    return "\n".join(lines)
+
+
+# --- docs/learned.md ----------------------------------------------------------------------------
+
+
+def learned_table(src: Src) -> str:
+    doc = src["accuracy-paper48"]
+    st = _setting(src, "accuracy-paper48")
+    reps = doc["config"]["repeats"]
+    lines = [f"| method | held-out P1–P8, {reps} moves (µm) | dense grid (µm) |", "|---|---|---|"]
+    for k, m in st["methods"].items():
+        if k == ORACLE:
+            continue
+        label, a, b = doc["labels"].get(k, k), pm(m["held_repeats_um"]), pm(m["dense_um"])
+        if k == LEARNED:
+            label, a, b = f"**{label}**", f"**{a}**", f"**{b}**"
+        lines.append(f"| {label} | {a} | {b} |")
+    return "\n".join(lines)
+
+
+#: (page, block name) -> (the sources it reads, what renders it)
+BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
+    ("README.md", "accuracy"): (("report-paper", "accuracy-paper48"), headline),
+    ("docs/accuracy.md", "accuracy-paper48"): (("accuracy-paper48",), accuracy_table),
+    ("docs/accuracy.md", "single-pass"): (("accuracy-paper48", "accuracy-seeds"), single_pass),
+    ("docs/accuracy.md", "coverage"): (("accuracy-paper48",), coverage),
+    ("docs/accuracy.md", "seeds-coverage"): (("accuracy-seeds",), seeds_coverage),
+    ("docs/accuracy.md", "plans"): (("accuracy-plans",), plans_table),
+    ("docs/learned.md", "ten-robots"): (("accuracy-paper48",), learned_table),
+}
