@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from fourrrr import rl
-from fourrrr.compensation import ModelFileError, load, read_model_file
+from fourrrr.compensation import ModelFileError, load_compensator, read_model_file
 from fourrrr.measure import TEST_POINTS
 from fourrrr.rl.actor import PolicyNet
 
@@ -150,7 +150,7 @@ def main() -> int:
         legacy.unlink()  # now kept as the content-addressed training sidecar
         print(f"removed {legacy} (the same bytes are the training sidecar now)")
 
-    new = load(out)
+    new = load_compensator(out)
     if not isinstance(new.model, PolicyNet):
         raise SystemExit("the converted policy did not load as plain tensors")
     old = rl.RLCompensator(model, new.base, payload["action_scale_rad"], payload)

@@ -22,7 +22,7 @@ import torch
 
 import fourrrr  # noqa: F401  registers FourRRR-v0
 from fourrrr import rl
-from fourrrr.compensation import load
+from fourrrr.compensation import load_compensator
 from fourrrr.rl.spaces import normalise_observation
 
 ERROR_SCALE = np.array([1e3, 1e3, 1e3 * 112.0])  # fit in µm, phi as the arc at L3 [µm/mm, µm/mm, µm/rad]
@@ -35,7 +35,7 @@ def main() -> int:
     ap.add_argument("--base", default=rl.DEFAULT_BASE)
     args = ap.parse_args()
 
-    base = load(args.base)
+    base = load_compensator(args.base)
     env = gym.make(
         "FourRRR-v0",
         base_compensator=base,

@@ -468,7 +468,7 @@ def test_rank_5n_at_one_orientation_7n_with_phi_varied_per_robot(name):
         assert np.abs(a @ merge.T).max() < 1e-12 * np.abs(a).max()  # unseen at phi = 0 ...
         a_v = stacked_jacobian(nominal, varied, weighted)
         assert np.abs(a_v @ merge.T).max() > 1e-3 * np.abs(a_v).max()  # ... seen with phi varied
-    for method in calibration.METHODS:
+    for method in calibration.IDENTIFICATION_METHODS:
         idf = pose_count.plan_identifiability(flat, desc, method)
         assert idf.rank == 5 * n and idf.null_space.shape == (2 * n, 7 * n) and idf.names == nominal.param_names
         # its null space is the span of the merge directions: stacking them adds no dimension

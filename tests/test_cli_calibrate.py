@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from fourrrr.cli import main
-from fourrrr.compensation import load
+from fourrrr.compensation import load_compensator
 from fourrrr.measure import TEST_POINTS, read_commands_csv, write_csv, write_targets_csv
 
 # its module fixtures are built once: the whole file runs on one pytest-xdist worker
@@ -34,7 +34,7 @@ def test_calibrate_then_compensate(tmp_path, data_csv, method, capsys):
     assert main(["compensate", "--model", str(model), "--targets", str(targets), "-o", str(cmds)]) == 0
     t, a = read_commands_csv(cmds)
     assert np.array_equal(t, TEST_POINTS)
-    assert np.allclose(a, load(model).command(TEST_POINTS), rtol=0, atol=1e-15)
+    assert np.allclose(a, load_compensator(model).command(TEST_POINTS), rtol=0, atol=1e-15)
 
 
 def _lines(data_csv):
@@ -115,7 +115,7 @@ def test_drop_outliers_drops_the_row_and_fits_the_other_47(tmp_path, data_csv, c
     assert "outliers dropped (1 of 48 rows, fit on the other 47" in out and "  row 17 (x_mm=-20" in out
     assert main(["calibrate", str(clean), "-o", str(m_clean)]) == 0
     assert "outliers dropped" not in capsys.readouterr().out
-    assert np.array_equal(load(m_bad).command(TEST_POINTS), load(m_clean).command(TEST_POINTS))
+    assert np.array_equal(load_compensator(m_bad).command(TEST_POINTS), load_compensator(m_clean).command(TEST_POINTS))
 
 
 @pytest.mark.parametrize("rows", [1, 19])

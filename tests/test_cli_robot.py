@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from fourrrr.cli import main
-from fourrrr.compensation import load
+from fourrrr.compensation import load_compensator
 from fourrrr.measure import read_commands_csv, test_points, write_targets_csv
 from fourrrr.model.description import robot_text, shipped_robot
 
@@ -54,7 +54,7 @@ def test_measure_writes_three_angle_columns(lab):
 
 def test_calibrate_identifies_21_parameters_and_records_the_robot(lab):
     _, _, _, model = lab
-    comp = load(model)
+    comp = load_compensator(model)
     assert comp.geometry.robot == THREE
     assert comp.geometry.n_params == 21
     doc = json.loads(model.read_text())
@@ -84,7 +84,7 @@ def test_compensate_on_the_right_robot(lab):
     t, a = read_commands_csv(cmds, robot=THREE)
     assert a.shape == (8, 3)
     assert np.array_equal(t, pts)
-    assert np.allclose(a, load(model).command(pts), rtol=0, atol=1e-15)
+    assert np.allclose(a, load_compensator(model).command(pts), rtol=0, atol=1e-15)
 
 
 def test_compensate_refuses_a_model_of_another_robot(lab, capsys):

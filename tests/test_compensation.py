@@ -13,7 +13,7 @@ from fourrrr.compensation import (
     IDWCompensator,
     ModelFileError,
     idw,
-    load,
+    load_compensator,
     read_model_envelope,
     read_model_file,
     recorded_robot,
@@ -65,7 +65,7 @@ def test_shared_interface_and_round_trip(tmp_path):
         assert isinstance(comp, Compensator)
         path = tmp_path / f"{comp.kind}.json"
         comp.save(path)
-        back = load(path)
+        back = load_compensator(path)
         assert back.kind == comp.kind
         assert np.array_equal(back.command(TEST_POINTS), comp.command(TEST_POINTS))
         assert comp.command(TEST_POINTS[0]).shape == (4,)
@@ -79,35 +79,35 @@ def test_corrupt_or_mismatched_files_are_refused(tmp_path):
 
     (tmp_path / "trunc.json").write_text(path.read_text()[:100])
     with pytest.raises(ModelFileError, match="corrupt or not JSON"):
-        load(tmp_path / "trunc.json")
+        load_compensator(tmp_path / "trunc.json")
 
     edited = json.loads(path.read_text())
     edited["payload"]["geometry"]["errors"][0] = 1e-3
     (tmp_path / "edited.json").write_text(json.dumps(edited))
     with pytest.raises(ModelFileError, match="checksum"):
-        load(tmp_path / "edited.json")
+        load_compensator(tmp_path / "edited.json")
 
     other = dict(doc, geometry_version=doc["geometry_version"] + 1)
     (tmp_path / "other.json").write_text(json.dumps(other))
     with pytest.raises(ModelFileError, match="geometry version"):
-        load(tmp_path / "other.json")
+        load_compensator(tmp_path / "other.json")
 
     # the checksum covers the kind: relabelling is caught as an edit; a new kind with a
     # recomputed checksum is an unknown kind
     (tmp_path / "kind.json").write_text(json.dumps(dict(doc, kind="teleport")))
     with pytest.raises(ModelFileError, match="checksum"):
-        load(tmp_path / "kind.json")
+        load_compensator(tmp_path / "kind.json")
     relabelled = dict(doc, kind="teleport")
     relabelled["sha256"] = model_file._digest(relabelled)
     (tmp_path / "kind2.json").write_text(json.dumps(relabelled))
     with pytest.raises(ModelFileError, match="unknown compensator kind"):
-        load(tmp_path / "kind2.json")
+        load_compensator(tmp_path / "kind2.json")
 
     (tmp_path / "alien.json").write_text(json.dumps({"hello": 1}))
     with pytest.raises(ModelFileError, match="not a fourrrr compensator"):
-        load(tmp_path / "alien.json")
+        load_compensator(tmp_path / "alien.json")
     with pytest.raises(ModelFileError, match="no such model file"):
-        load(tmp_path / "missing.json")
+        load_compensator(tmp_path / "missing.json")
     assert read_model_file(path)[0] == "geometric"
 
 
@@ -156,13 +156,13 @@ def test_3rrr_models_command_save_load_and_record_their_robot(tmp_path):
         assert np.abs(reached - TEST_POINTS).max() < 1e-9
         path = tmp_path / f"{comp.kind}.json"
         comp.save(path)
-        back = load(path, robot=THREE)
+        back = load_compensator(path, robot=THREE)
         assert back.geometry.robot == THREE and back.command(TEST_POINTS).shape == (8, 3)
         assert np.array_equal(back.command(TEST_POINTS), comp.command(TEST_POINTS))
         record = read_model_envelope(path).robot
         assert record is not None and record.sha256 == THREE.sha256
         assert parse_robot_toml(record.text).sha256 == THREE.sha256 == recorded_robot(path).sha256
-        assert load(path, robot="3rrr-120").geometry.robot == THREE  # a shipped name works too
+        assert load_compensator(path, robot="3rrr-120").geometry.robot == THREE  # a shipped name works too
 
 
 def test_a_model_of_another_robot_is_refused_in_one_line(tmp_path):
@@ -177,7 +177,7 @@ def test_a_model_of_another_robot_is_refused_in_one_line(tmp_path):
         (tmp_path / "paper.json", "3rrr-120", "paper-4rrr"),
     ):
         with pytest.raises(ModelFileError) as exc:
-            load(path, robot=wanted)
+            load_compensator(path, robot=wanted)
         text = str(exc.value)
         assert "\n" not in text
         want = load_robot(wanted)
@@ -195,16 +195,16 @@ def test_an_old_format_file_reads_as_the_paper_robot(tmp_path):
     path = tmp_path / "old.json"
     path.write_text(json.dumps(doc))
     assert read_model_envelope(path).robot is None and read_model_envelope(path).format_version == 2
-    comp = load(path, robot="paper-4rrr")
+    comp = load_compensator(path, robot="paper-4rrr")
     assert comp.geometry == Geometry.from_errors(errors) and comp.geometry.robot == paper_robot()
     assert recorded_robot(path) == paper_robot()
     with pytest.raises(ModelFileError, match="calibrated for robot 'paper-4rrr'.*not '3rrr-120'"):
-        load(path, robot=THREE)
+        load_compensator(path, robot=THREE)
     # a format-2 file is read as the paper's robot: the checksum of format 3 would not match it
     relabelled = dict(doc, format_version=3)
     (tmp_path / "relabelled.json").write_text(json.dumps(relabelled))
     with pytest.raises(ModelFileError, match="checksum"):
-        load(tmp_path / "relabelled.json")
+        load_compensator(tmp_path / "relabelled.json")
 
 
 def test_3rrr_unreachable_target_names_row_and_chain():

@@ -57,14 +57,16 @@ def _actions(n: int, seed: int = 0) -> list[np.ndarray]:
 
 
 def test_one_registration_for_both_ways_in():
-    """fourrrr registers the env by its entry-point string, fourrrr_env with the same function."""
+    """fourrrr registers the env through fourrrr_env's entry point, by its entry-point string."""
+    import importlib.metadata
+
     import gymnasium as gym
 
     import fourrrr_env
 
-    assert fourrrr_env.register_envs is fourrrr.register_env
-    assert (fourrrr_env.ENV_ID, fourrrr_env.ENTRY_POINT) == (fourrrr.ENV_ID, fourrrr.ENV_ENTRY_POINT)
-    assert gym.spec("FourRRR-v0").entry_point == "fourrrr_env.env:FourRRREnv"
+    (ep,) = importlib.metadata.entry_points(group=fourrrr.ENV_PLUGIN_GROUP, name="fourrrr_env")
+    assert ep.load() is fourrrr_env.register_envs
+    assert gym.spec(fourrrr_env.ENV_ID).entry_point == fourrrr_env.ENTRY_POINT == "fourrrr_env.env:FourRRREnv"
 
 
 def test_registration_is_cheap_idempotent_and_works_both_ways():

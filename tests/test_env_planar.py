@@ -14,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import fourrrr
+import fourrrr  # noqa: F401  registers the envs
 from fourrrr.compensation import GeometricCompensator
 from fourrrr.errors import InputError
 from fourrrr.measure import TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker
@@ -55,7 +55,11 @@ def _one_line(exc: BaseException) -> str:
 
 
 def test_importing_fourrrr_registers_both_envs_cheaply():
-    assert gym.spec("PlanarRRR-v0").entry_point == fourrrr.PLANAR_ENV_ENTRY_POINT == "fourrrr_env.planar:PlanarRRREnv"
+    import fourrrr_env
+
+    assert (
+        gym.spec("PlanarRRR-v0").entry_point == fourrrr_env.PLANAR_ENV_ENTRY_POINT == "fourrrr_env.planar:PlanarRRREnv"
+    )
     assert gym.spec("FourRRR-v0").entry_point == "fourrrr_env.env:FourRRREnv"
     code = """
         import sys, warnings

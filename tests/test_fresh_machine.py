@@ -54,7 +54,11 @@ def test_the_main_job_leaves_the_package_as_cloned(tmp_path):
     )
     assert status.returncode == 0 and status.stdout == "", status.stdout
     check = subprocess.run(
-        [sys.executable, "-c", "from fourrrr.compensation import load; print(load('models/rl_policy.json').kind)"],
+        [
+            sys.executable,
+            "-c",
+            "from fourrrr.compensation import load_compensator; print(load_compensator('models/rl_policy.json').kind)",
+        ],
         cwd=clone,
         env=_env(clone),
         capture_output=True,

@@ -135,7 +135,7 @@ def _envelope(kind: str, payload, robot: dict | None = None) -> dict:
 
 def _load_quietly(path: Path):
     try:
-        return compensation.load(path)
+        return compensation.load_compensator(path)
     except ModelFileError as exc:
         _one_line(exc)
         return None
@@ -250,7 +250,7 @@ def test_residual_weights_that_are_a_pickle_never_run(tmp_path, saved_models):
     model = tmp_path / "m.json"
     model.write_text(json.dumps(_envelope("residual-mlp", payload)))
     with pytest.raises(ModelFileError, match="not a plain tensor file") as exc:
-        compensation.load(model)
+        compensation.load_compensator(model)
     _one_line(exc.value)
     assert not pwned.exists()
 
@@ -263,7 +263,7 @@ def test_replacing_a_model_keeps_a_whole_model_at_every_step(tmp_path, monkeypat
     from fourrrr.io import files as fileio
     from fourrrr.measure import TEST_POINTS
 
-    old = compensation.load(MLP)
+    old = compensation.load_compensator(MLP)
     new = learned.LearnedCompensator(
         old.geometry,
         old.variant,
@@ -275,7 +275,7 @@ def test_replacing_a_model_keeps_a_whole_model_at_every_step(tmp_path, monkeypat
     )
     path = tmp_path / "m.json"
     old.save(path)
-    expect_old = compensation.load(path).command(TEST_POINTS)
+    expect_old = compensation.load_compensator(path).command(TEST_POINTS)
     real_replace = os.replace
     for fail_at in (1, 2):  # 1: the new weights' rename, 2: the JSON's rename
         calls = {"n": 0}
@@ -290,10 +290,10 @@ def test_replacing_a_model_keeps_a_whole_model_at_every_step(tmp_path, monkeypat
         with pytest.raises(PathError, match="no space left on the device"):
             new.save(path)
         monkeypatch.setattr(fileio.os, "replace", real_replace)
-        assert np.array_equal(compensation.load(path).command(TEST_POINTS), expect_old)
+        assert np.array_equal(compensation.load_compensator(path).command(TEST_POINTS), expect_old)
         assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
     weights = new.save(path)
-    assert np.array_equal(compensation.load(path).command(TEST_POINTS), new.command(TEST_POINTS))
+    assert np.array_equal(compensation.load_compensator(path).command(TEST_POINTS), new.command(TEST_POINTS))
     assert not np.array_equal(new.command(TEST_POINTS), expect_old)
     # the new weights and at most a stale file of the failed try 2 (same content address as the new)
     assert {p.name for p in tmp_path.iterdir()} == {"m.json", weights.name}
@@ -312,7 +312,7 @@ def test_integrity_covers_the_kind(tmp_path):
     doc = json.loads(MLP.read_text())
     doc["kind"] = "geometric"
     with pytest.raises(ModelFileError, match="checksum mismatch") as exc:
-        compensation.load(_crafted(tmp_path, "relabelled.json", json.dumps(doc)))
+        compensation.load_compensator(_crafted(tmp_path, "relabelled.json", json.dumps(doc)))
     _one_line(exc.value)
 
 
@@ -368,7 +368,7 @@ def test_crafted_json_is_refused_by_the_schema(tmp_path, name, text, needle):
     """Crafted JSON with a valid checksum: deep nesting, non-finite numbers, a loop count that would
     hang, wrong types. Each one line naming the field; nothing runs."""
     with pytest.raises(ModelFileError, match=needle) as exc:
-        compensation.load(_crafted(tmp_path, name, text))
+        compensation.load_compensator(_crafted(tmp_path, name, text))
     _one_line(exc.value)
 
 
@@ -394,11 +394,13 @@ def _geometric_doc(robot_name: str = "paper-4rrr") -> dict:
 def test_an_edited_recorded_robot_fails_the_checksum(tmp_path):
     """The envelope's SHA-256 covers the recorded robot: one link length changed in its text is an edit."""
     doc = _geometric_doc("3rrr-120")
-    assert compensation.load(_crafted(tmp_path, "ok.json", json.dumps(doc))).geometry.robot == shipped_robot("3rrr-120")
+    assert compensation.load_compensator(
+        _crafted(tmp_path, "ok.json", json.dumps(doc))
+    ).geometry.robot == shipped_robot("3rrr-120")
     doc["robot"]["toml"] = doc["robot"]["toml"].replace("L1_mm = 245.0", "L1_mm = 246.0", 1)
     assert "246.0" in doc["robot"]["toml"]
     with pytest.raises(ModelFileError, match="checksum mismatch") as exc:
-        compensation.load(_crafted(tmp_path, "edited.json", json.dumps(doc)))
+        compensation.load_compensator(_crafted(tmp_path, "edited.json", json.dumps(doc)))
     _one_line(exc.value)
 
 
@@ -416,7 +418,7 @@ def test_a_recorded_robot_that_does_not_parse_is_refused_in_one_line(tmp_path, t
         "geometric", {"geometry": Geometry.nominal().to_dict(), "mode": 1}, {"sha256": "0" * 64, "toml": toml}
     )
     with pytest.raises(ModelFileError, match=needle) as exc:
-        compensation.load(_crafted(tmp_path, "bad-robot.json", json.dumps(doc)))
+        compensation.load_compensator(_crafted(tmp_path, "bad-robot.json", json.dumps(doc)))
     _one_line(exc.value)
 
 
@@ -426,11 +428,11 @@ def test_a_recorded_robot_must_be_its_sha_and_its_geometry_s_robot(tmp_path):
     doc = _geometric_doc("paper-4rrr")
     doc = _envelope(doc["kind"], doc["payload"], dict(doc["robot"], sha256=shipped_robot("3rrr-120").sha256))
     with pytest.raises(ModelFileError, match="not the recorded sha256") as exc:
-        compensation.load(_crafted(tmp_path, "sha.json", json.dumps(doc)))
+        compensation.load_compensator(_crafted(tmp_path, "sha.json", json.dumps(doc)))
     _one_line(exc.value)
     doc = _envelope(doc["kind"], doc["payload"], compensation.robot_record(shipped_robot("3rrr-120")).to_dict())
     with pytest.raises(ModelFileError, match="records robot '3rrr-120'.*geometry is of robot 'paper-4rrr'") as exc:
-        compensation.load(_crafted(tmp_path, "mixed.json", json.dumps(doc)))
+        compensation.load_compensator(_crafted(tmp_path, "mixed.json", json.dumps(doc)))
     _one_line(exc.value)
 
 
@@ -440,5 +442,5 @@ def test_a_malformed_robot_record_is_refused_by_its_schema(tmp_path, record):
     doc["robot"] = record
     doc["sha256"] = model_file._digest(doc)
     with pytest.raises(ModelFileError, match="recorded robot: field") as exc:
-        compensation.load(_crafted(tmp_path, "record.json", json.dumps(doc)))
+        compensation.load_compensator(_crafted(tmp_path, "record.json", json.dumps(doc)))
     _one_line(exc.value)

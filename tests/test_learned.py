@@ -52,7 +52,7 @@ def _fit(robot, variant="structured", seed=0):
     m = run_campaign(robot, LaserTracker(seed=[0, 1]), plan("paper48"), progress=False)
     geo, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
     res = learned.train(
-        ident.geometry, m.alpha_cmd, m.measured_poses, learned.TrainConfig(variant=variant, seed=seed, **FAST)
+        ident.geometry, m.alpha_cmd, m.measured_poses, learned.MLPTrainConfig(variant=variant, seed=seed, **FAST)
     )
     return m, geo, res.compensator
 
@@ -94,7 +94,7 @@ def test_save_load_round_trip_via_compensation_load(planted, tmp_path):
     comp = planted[3]
     weights = comp.save(tmp_path / "m.json")
     assert weights.parent == tmp_path and weights.name.startswith("m-") and weights.suffix == ".pt"
-    loaded = compensation.load(tmp_path / "m.json")
+    loaded = compensation.load_compensator(tmp_path / "m.json")
     assert isinstance(loaded, learned.LearnedCompensator)
     np.testing.assert_array_equal(loaded.command(TEST_POINTS), comp.command(TEST_POINTS))
     doc = json.loads((tmp_path / "m.json").read_text())
@@ -111,10 +111,10 @@ def test_corrupt_or_missing_weights_refused(planted, tmp_path):
     data[len(data) // 2] ^= 0xFF
     w.write_bytes(bytes(data))
     with pytest.raises(compensation.ModelFileError, match="SHA-256"):
-        compensation.load(tmp_path / "m.json")
+        compensation.load_compensator(tmp_path / "m.json")
     w.unlink()
     with pytest.raises(compensation.ModelFileError, match="no such weights file"):
-        compensation.load(tmp_path / "m.json")
+        compensation.load_compensator(tmp_path / "m.json")
 
 
 def test_the_screen_finds_a_planted_reducer_period(planted):
@@ -151,13 +151,13 @@ def test_a_periodic_model_file_with_a_bad_period_is_refused(planted, tmp_path):
         d["sha256"] = model_file._digest(d)  # a well-formed file: the loader's checks, not the checksum, refuse it
         (tmp_path / "bad.json").write_text(json.dumps(d))  # beside m.json: it names the same weights file
         with pytest.raises(compensation.ModelFileError, match=why):
-            compensation.load(tmp_path / "bad.json")
+            compensation.load_compensator(tmp_path / "bad.json")
 
 
 def test_same_seed_same_bytes(planted):
     _, m, geo, comp = planted
     again = learned.train(
-        geo.geometry, m.alpha_cmd, m.measured_poses, learned.TrainConfig(variant="structured", seed=0, **FAST)
+        geo.geometry, m.alpha_cmd, m.measured_poses, learned.MLPTrainConfig(variant="structured", seed=0, **FAST)
     ).compensator
     assert again.weights_bytes() == comp.weights_bytes()
 
@@ -165,7 +165,7 @@ def test_same_seed_same_bytes(planted):
 def test_pose_variant_trains_and_predicts(planted):
     _, m, geo, _ = planted
     comp = learned.train(
-        geo.geometry, m.alpha_cmd, m.measured_poses, learned.TrainConfig(variant="pose", **{**FAST, "epochs": 100})
+        geo.geometry, m.alpha_cmd, m.measured_poses, learned.MLPTrainConfig(variant="pose", **{**FAST, "epochs": 100})
     ).compensator
     assert comp.command(TEST_POINTS).shape == (8, 4)
 
@@ -195,7 +195,7 @@ def test_away_from_the_data_falls_back_to_geometric_idw(planted, tmp_path):
     assert steps < 1e-3  # rad per 0.1 mm step: no jump at either end of the ramp
     # the fallback survives a save/load
     comp.save(tmp_path / "m.json")
-    back = compensation.load(tmp_path / "m.json")
+    back = compensation.load_compensator(tmp_path / "m.json")
     np.testing.assert_array_equal(back.command(corners), comp.command(corners))
     np.testing.assert_array_equal(back.predict_sigma(inside), comp.predict_sigma(inside))
 
@@ -210,7 +210,10 @@ def test_weights_do_not_depend_on_blas_threads(planted):
         with threadpool_limits(limits=threads):
             _, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
             res = learned.train(
-                ident.geometry, m.alpha_cmd, m.measured_poses, learned.TrainConfig(variant="structured", seed=0, **FAST)
+                ident.geometry,
+                m.alpha_cmd,
+                m.measured_poses,
+                learned.MLPTrainConfig(variant="structured", seed=0, **FAST),
             )
         out.append(res.compensator.weights_bytes())
     assert out[0] == out[1]
@@ -229,7 +232,7 @@ def other_robot(request):
     robot = shipped_robot(request.param)
     sim = make_robot("paper", backend="analytic", seed=0, robot=robot)
     m = run_campaign(sim, LaserTracker(seed=[0, 1]), plan("paper48", robot=robot), progress=False)
-    cfg = learned.TrainConfig(variant="structured", seed=0, **FAST)
+    cfg = learned.MLPTrainConfig(variant="structured", seed=0, **FAST)
     return robot, sim, fit_methods(FitContext(m, {"structured": cfg}, robot=robot))
 
 
@@ -251,13 +254,13 @@ def test_another_robot_s_mlp_saves_loads_and_refuses_other_robots(other_robot, t
     comp = comps[LEARNED_METHODS["structured"]]
     assert comp.params["w1"].shape[1] == robot.n_chains and comp.params["prior"].shape[0] == robot.n_chains
     comp.save(tmp_path / "m.json")
-    back = compensation.load(tmp_path / "m.json", robot=robot)
+    back = compensation.load_compensator(tmp_path / "m.json", robot=robot)
     pts = test_points(robot)
     assert back.command(pts).shape == (8, robot.n_chains)
     np.testing.assert_array_equal(back.command(pts), comp.command(pts))
     assert compensation.recorded_robot(tmp_path / "m.json") == robot
     with pytest.raises(compensation.ModelFileError, match=f"calibrated for robot '{robot.name}'.*not 'paper-4rrr'"):
-        compensation.load(tmp_path / "m.json", robot=paper_robot())
+        compensation.load_compensator(tmp_path / "m.json", robot=paper_robot())
 
 
 FORMAT2_MODEL = Path(__file__).parent / "data" / "format2" / "residual_mlp.json"
@@ -269,11 +272,11 @@ def test_a_model_file_of_before_robot_files_reads_as_the_paper_robot():
     still commands (its box domain and geometric fallback)."""
     path = FORMAT2_MODEL
     assert compensation.read_model_envelope(path).robot is None
-    assert isinstance(compensation.load(path).domain, learned.Domain)
-    comp = compensation.load(path, robot="paper-4rrr")
+    assert isinstance(compensation.load_compensator(path).domain, learned.Domain)
+    comp = compensation.load_compensator(path, robot="paper-4rrr")
     assert comp.geometry.robot == paper_robot() and comp.command(TEST_POINTS).shape == (8, 4)
     with pytest.raises(compensation.ModelFileError, match="not '3rrr-120'"):
-        compensation.load(path, robot="3rrr-120")
+        compensation.load_compensator(path, robot="3rrr-120")
 
 
 @settings(max_examples=25, deadline=None)

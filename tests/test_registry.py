@@ -1,6 +1,9 @@
-"""One registry of compensators: a method added to ``compensation.registry.METHODS`` (here a toy one,
-registered by the test alone) shows up in ``fourrrr evaluate``'s table and in the report's study
-without any other code knowing it; and the study's cache keys hash every module its jobs run."""
+"""One registry of compensators: a compensator defined here, outside the package, and registered
+through the public API (``compensation.register_kind`` for its model-file kind,
+``compensation.register_method`` for its method) shows up in ``fourrrr calibrate --method``,
+``fourrrr compensate``, ``fourrrr evaluate``'s table and the report's study without any file of the
+package knowing it; the package's own plug-in (the RL policy) comes in by its entry point; and the
+study's cache keys hash every module its jobs run."""
 
 from __future__ import annotations
 
@@ -13,14 +16,23 @@ import numpy.typing as npt
 import pytest
 
 import fourrrr
+from fourrrr import compensation
 from fourrrr.compensation import registry
-from fourrrr.compensation.registry import FitContext, Method
+from fourrrr.compensation.registry import FitContext, Kind, Method
+from fourrrr.model.description import RobotDescription, paper_robot
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import inverse
 
 TOY = "nominal-offset"
 TOY_LABEL = "toy: nominal + 5 µm"
 TOY_OFFSET = np.array([0.005, 0.0, 0.0])  # the toy aims this far off the target [mm, mm, rad]
+CSV_RAD = 1e-12  # a command's round trip through the CSV's degrees text (repr, then radians) [rad]
+TOY_SCHEMA = {
+    "type": "object",
+    "required": ["offset_mm_mm_rad"],
+    "additionalProperties": False,
+    "properties": {"offset_mm_mm_rad": {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}},
+}
 
 
 class NominalOffset:
@@ -28,20 +40,75 @@ class NominalOffset:
 
     kind = TOY
 
-    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        return inverse(Geometry.nominal(), np.asarray(target_poses, dtype=np.float64) + TOY_OFFSET)
+    def __init__(self, robot: RobotDescription, offset: npt.ArrayLike = TOY_OFFSET) -> None:
+        self.robot = robot
+        self.offset = np.asarray(offset, dtype=np.float64)
 
-    def save(self, path) -> None:  # pragma: no cover - the toy has no file kind
-        raise NotImplementedError
+    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        return inverse(Geometry.nominal(self.robot), np.asarray(target_poses, dtype=np.float64) + self.offset)
+
+    def save(self, path) -> None:
+        payload = {"offset_mm_mm_rad": self.offset.tolist()}
+        compensation.write_model_file(path, TOY, payload, robot=compensation.robot_record(self.robot))
 
 
 def _fit(ctx: FitContext) -> NominalOffset:
-    return NominalOffset()
+    return NominalOffset(ctx.description)
+
+
+def _load(payload: dict, path: Path) -> NominalOffset:
+    return NominalOffset(paper_robot(), payload["offset_mm_mm_rad"])
 
 
 @pytest.fixture
-def toy(monkeypatch):
-    monkeypatch.setitem(registry.METHODS, TOY, Method(TOY_LABEL, "#000000", _fit, "toy offset", model_based=True))
+def toy():
+    """The toy registered as a third party would, and taken out again afterwards."""
+    compensation.register_kind(TOY, Kind(_load, lambda: TOY_SCHEMA))
+    compensation.register_method(
+        TOY, Method(TOY_LABEL, "#000000", _fit, "toy offset", model_based=True, calibrated=True)
+    )
+    yield
+    del registry.KINDS[TOY], registry.METHODS[TOY]
+
+
+def test_a_taken_name_is_refused():
+    from fourrrr.errors import InputError
+
+    with pytest.raises(InputError, match="compensation method 'paper' is already registered"):
+        compensation.register_method("paper", Method("again", "#000000"))
+
+
+def test_the_rl_policy_comes_in_by_its_entry_point():
+    """No module of the compensation layer names fourrrr.rl: its kind and method are the plug-in's."""
+    import importlib.metadata
+
+    from fourrrr.rl import plugin
+
+    (ep,) = importlib.metadata.entry_points(group=registry.PLUGIN_GROUP, name="rl")
+    assert ep.load() is plugin.register
+    assert registry.METHODS[plugin.RL_METHOD].label == plugin.RL_LABEL and "rl-policy" in registry.KINDS
+    src = Path(registry.__file__).parent
+    assert not [p.name for p in src.rglob("*.py") if "fourrrr.rl" in p.read_text()]
+
+
+def test_a_registered_method_calibrates_and_compensates_from_the_command_line(toy, tmp_path, capsys):
+    from fourrrr.cli import main
+    from fourrrr.measure import read_commands_csv
+
+    with pytest.raises(SystemExit):
+        main(["calibrate", "--help"])
+    assert TOY in capsys.readouterr().out
+    csv, model = tmp_path / "m.csv", tmp_path / "toy.json"
+    assert main(["measure", "--backend", "analytic", "-o", str(csv)]) == 0
+    assert main(["calibrate", str(csv), "--method", TOY, "-o", str(model)]) == 0
+    assert f"wrote {TOY} compensator" in capsys.readouterr().out
+    assert compensation.read_model_file(model)[0] == TOY
+    targets = tmp_path / "t.csv"
+    targets.write_text("x_mm,y_mm,phi_deg\n10,-5,0\n-20,30,1\n")
+    assert main(["compensate", "--model", str(model), "--targets", str(targets), "-o", str(tmp_path / "c.csv")]) == 0
+    _, got = read_commands_csv(tmp_path / "c.csv")
+    want = NominalOffset(paper_robot()).command(np.array([[10.0, -5.0, 0.0], [-20.0, 30.0, np.radians(1.0)]]))
+    np.testing.assert_allclose(got, want, rtol=0, atol=CSV_RAD)
 
 
 def test_a_registered_method_is_in_evaluate_s_table(toy, capsys):

@@ -318,12 +318,14 @@ def test_calibrate_cli_on_repeats_csv(tmp_path, paper_repeats, capsys):
     assert main(["calibrate", str(data), "--method", "geometric", "-o", str(model)]) == 0
     out = capsys.readouterr().out
     assert "rank 20 of 28" in out and model.exists()
-    from fourrrr.compensation import load
+    from fourrrr.compensation import load_compensator
 
     ident = identify_screened(m.targets, m.alpha_cmd, m.measured_poses, points=(m.m1, m.m2))
     assert ident.screen is not None and ident.screen.dropped == () and len(ident.screen.slips) > 0
     # the saved model is the fit without the slips, bit for bit
-    np.testing.assert_array_equal(load(model).command(m.targets[:5]), inverse(ident.geometry, m.targets[:5]))
+    np.testing.assert_array_equal(
+        load_compensator(model).command(m.targets[:5]), inverse(ident.geometry, m.targets[:5])
+    )
     # a pasted copy of a row: refused, exit 2, nothing written
     lines = data.read_text().splitlines()
     bad = tmp_path / "bad.csv"

@@ -233,7 +233,7 @@ def test_a_report_on_the_3rrr(tmp_path):
 def test_the_rl_dots_of_the_study_figure_are_in_micrometres_like_every_other_row():
     """reports/paper/study_rms.png drew the RL row's per-robot dots at 1e-3..1e-2 (mm read as µm)
     beside its 5.2 µm bar."""
-    from fourrrr.compensation.registry import RL_METHOD
+    from fourrrr.rl.plugin import RL_METHOD
     from fourrrr.studies.figures import robot_pos_rms_um
 
     robot = {"stats": {"ours-mlp-structured": {"pos_rms_mm": 0.0056}}, "rl_stats": {"pos_rms_mm": 0.0052}}

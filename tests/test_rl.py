@@ -104,10 +104,10 @@ def test_smoke_run_saves_and_reports(trained):
 
 
 def test_policy_is_a_compensator(trained, tmp_path):
-    from fourrrr.compensation import load
+    from fourrrr.compensation import load_compensator
 
     out, _ = trained
-    comp = load(out)
+    comp = load_compensator(out)
     assert comp.kind == "rl-policy"
     targets = np.array([[30.0, 0.0, 0.0], [0.0, 30.0, 0.0], [-30.0, -30.0, 0.0]])
     cmd = comp.command(targets)
@@ -156,13 +156,13 @@ def test_policy_is_a_compensator(trained, tmp_path):
 
 
 def test_refuses_changed_weights_or_base(trained, tmp_path):
-    from fourrrr.compensation import ModelFileError, load, read_model_file, write_model_file
+    from fourrrr.compensation import ModelFileError, load_compensator, read_model_file, write_model_file
 
     out, _ = trained
     _copy_model(out, tmp_path / out.name)
     _copy_model(out.parent / "base.json", tmp_path / "base.json")
     policy = tmp_path / out.name
-    load(policy)  # the copy loads
+    load_compensator(policy)  # the copy loads
 
     base = tmp_path / "base.json"
     original = base.read_bytes()
@@ -174,28 +174,28 @@ def test_refuses_changed_weights_or_base(trained, tmp_path):
         {**payload, "versions": {**payload["versions"], "torch": "9.9.9"}},
         sidecars=_sidecars(base, payload),
     )
-    load(policy)
+    load_compensator(policy)
     # another model (here: its other working mode): refused
     write_model_file(base, kind, {**payload, "mode": -1}, sidecars=_sidecars(base, payload))
     with pytest.raises(ModelFileError, match="base compensator"):
-        load(policy)
+        load_compensator(policy)
     base.write_bytes(original)
-    load(policy)
+    load_compensator(policy)
     _, ppayload = read_model_file(policy)
     # the training zip is not read to command: a changed or missing one does not matter there
     z = tmp_path / ppayload["training_zip_file"]
     z.unlink()
-    load(policy)
+    load_compensator(policy)
     w = tmp_path / ppayload["weights_file"]
     w.write_bytes(w.read_bytes() + b"x")
     with pytest.raises(ModelFileError, match="SHA-256"):
-        load(policy)
+        load_compensator(policy)
     w.unlink()
     with pytest.raises(ModelFileError, match="no such"):
-        load(policy)
+        load_compensator(policy)
     base.unlink()
     with pytest.raises(ModelFileError, match="missing"):
-        load(policy)
+        load_compensator(policy)
 
 
 def test_import_fourrrr_does_not_import_sb3():
@@ -225,7 +225,7 @@ def test_parallel_seeds_equal_sequential(tmp_path):
 
     if not BASE.exists():
         pytest.skip("models/residual_mlp.json not present")
-    cfg = rl.TrainConfig(total_timesteps=120, learning_starts=60, batch_size=16, backend="analytic", progress=False)
+    cfg = rl.RLTrainConfig(total_timesteps=120, learning_starts=60, batch_size=16, backend="analytic", progress=False)
     kw = dict(base_file=BASE, seeds=(0, 1), approaches=1, config=cfg, quiet=True)
     one = rl.run_study(out=tmp_path / "a.json", workers=1, **kw)
     two = rl.run_study(out=tmp_path / "b.json", workers=2, **kw)
@@ -234,10 +234,12 @@ def test_parallel_seeds_equal_sequential(tmp_path):
     # same seed, same actor weights file (the zips differ only in SB3's wall-clock bookkeeping)
     pa, pb = (json.loads((tmp_path / f"{n}.json").read_text())["payload"] for n in ("a", "b"))
     assert pa["weights_sha256"] == pb["weights_sha256"]
-    from fourrrr.compensation import load
+    from fourrrr.compensation import load_compensator
 
     t = np.array([[10.0, 20.0, 0.0], [-30.0, 5.0, 0.0]])
-    np.testing.assert_array_equal(load(tmp_path / "a.json").command(t), load(tmp_path / "b.json").command(t))
+    np.testing.assert_array_equal(
+        load_compensator(tmp_path / "a.json").command(t), load_compensator(tmp_path / "b.json").command(t)
+    )
 
 
 def test_missing_base_is_one_line(tmp_path):
@@ -304,7 +306,7 @@ def test_a_registered_algorithm_trains(monkeypatch):
     from fourrrr.rl import parts
 
     monkeypatch.setitem(rl.ALGOS, "TINYSAC", SAC)
-    cfg = rl.TrainConfig(
+    cfg = rl.RLTrainConfig(
         algorithm="tinysac",
         total_timesteps=40,
         learning_starts=20,
@@ -326,7 +328,7 @@ def test_a_string_entry_of_a_missing_package_is_one_line(monkeypatch):
     with pytest.raises(MissingDependencyError, match="pip install no-such-rl-package"):
         rl.algorithm_class("nope")
     with pytest.raises(MissingDependencyError):
-        rl.run_study(config=rl.TrainConfig(algorithm="NOPE"), quiet=True)
+        rl.run_study(config=rl.RLTrainConfig(algorithm="NOPE"), quiet=True)
 
 
 def test_an_unknown_algorithm_is_an_input_error():
@@ -334,7 +336,7 @@ def test_an_unknown_algorithm_is_an_input_error():
     from fourrrr.errors import InputError
 
     with pytest.raises(InputError, match="algorithm must be one of SAC, TD3, PPO"):
-        rl.run_study(config=rl.TrainConfig(algorithm="A2B"), quiet=True)
+        rl.run_study(config=rl.RLTrainConfig(algorithm="A2B"), quiet=True)
 
 
 # --- the rl-zoo hyperparameter file ---------------------------------------------------------------
@@ -348,7 +350,7 @@ def test_rl_zoo_hyperparameters_are_the_training_defaults():
     from fourrrr import rl
 
     hp = yaml.safe_load((ROOT / "hyperparams" / "sac.yml").read_text())["FourRRR-v0"]
-    cfg = rl.TrainConfig()
+    cfg = rl.RLTrainConfig()
     assert hp["policy"] == "MlpPolicy" and hp["n_timesteps"] == cfg.total_timesteps
     for key in ("learning_rate", "batch_size", "gamma", "learning_starts", "train_freq", "gradient_steps"):
         assert hp[key] == getattr(cfg, key), key
@@ -390,7 +392,7 @@ def test_the_library_never_imports_the_env_package():
 def test_a_3rrr_policy_trains_end_to_end(tmp_path):
     """``train_rl.py --robot 3rrr-120`` trains in PlanarRRR-v0 on a 3RRR base and saves a policy of
     three actions that records the 3RRR; the paper's base is refused for it in one line."""
-    from fourrrr.compensation import GeometricCompensator, load, read_model_envelope
+    from fourrrr.compensation import GeometricCompensator, load_compensator, read_model_envelope
     from fourrrr.model.description import load_robot
     from fourrrr.model.geometry import Geometry
 
@@ -408,7 +410,7 @@ def test_a_3rrr_policy_trains_end_to_end(tmp_path):
     assert doc.robot.sha256 == robot.sha256
     assert doc.payload["architecture"]["obs_size"] == 9 and doc.payload["architecture"]["action_size"] == 3
     assert doc.payload["budget"]["env_steps"] == 250
-    comp = load(out, robot="3rrr-120")
+    comp = load_compensator(out, robot="3rrr-120")
     assert comp.command(np.array([[10.0, -20.0, 0.0]])).shape == (1, 3)
     if BASE.exists():  # the paper's model as the base of a 3RRR policy: one line, before any training
         bad = subprocess.run([*args, "--base", str(BASE)], capture_output=True, text=True, cwd=ROOT, timeout=60)

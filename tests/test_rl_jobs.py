@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fourrrr.compensation.registry import RL_METHOD
+from fourrrr.rl.plugin import RL_METHOD
 from fourrrr.studies.config import QUICK_RL_STEPS
 from fourrrr.studies.rl_jobs import RL_TRAINED_POLICY
 

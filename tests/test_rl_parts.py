@@ -128,7 +128,7 @@ def test_hindsight_twins_are_what_the_robot_would_have_scored(reward_shape):
 def test_twins_cost_no_measurement_and_are_seeded():
     from fourrrr import rl
 
-    cfg = rl.TrainConfig(total_timesteps=300, learning_starts=100, batch_size=32, backend="analytic", progress=False)
+    cfg = rl.RLTrainConfig(total_timesteps=300, learning_starts=100, batch_size=32, backend="analytic", progress=False)
     runs = [rl.train(rl.DEFAULT_BASE, cfg) for _ in range(2)]
     (m1, _, i1), (m2, _, i2) = runs
     assert i1["measurements"] == cfg.total_timesteps + i1["resets"]
@@ -147,7 +147,7 @@ def test_one_step_pieces_refuse_a_discount():
     from fourrrr import rl
 
     with pytest.raises(ValueError, match="gamma must be 0"):
-        rl.train(rl.DEFAULT_BASE, rl.TrainConfig(total_timesteps=10, gamma=0.5, progress=False))
+        rl.train(rl.DEFAULT_BASE, rl.RLTrainConfig(total_timesteps=10, gamma=0.5, progress=False))
 
 
 def test_error_model_critic_is_a_norm_of_an_affine_error():
@@ -319,7 +319,7 @@ def test_relu_and_plain_sb3_settings_train():
     from fourrrr import rl
 
     for critic, copies in (("mlp", 0), ("error-model", 2)):
-        cfg = rl.TrainConfig(
+        cfg = rl.RLTrainConfig(
             total_timesteps=120,
             learning_starts=60,
             batch_size=16,

@@ -35,7 +35,7 @@ from fourrrr.cli import main  # noqa: E402
 from fourrrr.compensation import (  # noqa: E402
     GeometricCompensator,
     ModelFileError,
-    load,
+    load_compensator,
     read_model_file,
     recorded_robot,
     robot_record,
@@ -156,7 +156,7 @@ def test_a_crafted_zip_named_anywhere_never_runs(tmp_path, capsys, place, hostil
         _rewrite(policy, payload, {place: (".pt" if place == "weights_file" else ".zip", zdata)})
 
     try:
-        comp = load(policy)
+        comp = load_compensator(policy)
     except ModelFileError as exc:
         _one_line_refusal(str(exc))
         comp = None
@@ -183,7 +183,7 @@ def test_a_the_crafted_zip_is_real_and_only_the_explicit_trusted_loader_opens_it
     with pytest.raises(ValueError, match="trust=True"):
         rl.load_sb3_for_training(policy)
     assert not target.exists()
-    load(policy).command(TEST_POINTS)
+    load_compensator(policy).command(TEST_POINTS)
     assert not target.exists()
     with pytest.warns(rl.UnpicklingWarning, match="unpickling"):
         with pytest.raises(Exception):  # noqa: B017 - the unpickled object is no observation space
@@ -201,7 +201,7 @@ def test_a_pickled_weights_file_is_refused_in_one_line_of_ours(tmp_path, capsys)
     assert (tmp_path / "control").exists()  # unpickled, such a file runs
     _rewrite(policy, read_model_file(policy)[1], {"weights_file": (".pt", buf.getvalue())})
     with pytest.raises(ModelFileError, match="not a plain tensor file") as exc:
-        load(policy)
+        load_compensator(policy)
     _one_line_refusal(str(exc.value))
     assert "Unsupported global" in str(exc.value) and ".open" in str(exc.value)  # what torch objected to
     rc, err = _compensate(tmp_path, policy, capsys)
@@ -238,7 +238,7 @@ def test_b_shipped_policy_commands_equal_its_sb3_zip(tmp_path):
     from fourrrr.rl.actor import PolicyNet
 
     policy = _shipped_copy(tmp_path)
-    comp = load(policy)
+    comp = load_compensator(policy)
     assert isinstance(comp.model, PolicyNet)
     with pytest.warns(rl.UnpicklingWarning):
         model = rl.load_sb3_for_training(policy, trust=True)  # the committed, trusted zip
@@ -331,7 +331,7 @@ def test_b_saved_policy_commands_as_the_sb3_model(tmp_path, algorithm):
     from fourrrr import rl
 
     path, model = _small_policy(tmp_path, algorithm)
-    comp = load(path)
+    comp = load_compensator(path)
     sb3 = rl.RLCompensator(model, comp.base, 3e-4, comp.meta)
     t = _grid(9)
     np.testing.assert_array_equal(comp.command(t), sb3.command(t))
@@ -342,10 +342,10 @@ def test_b_saved_policy_commands_as_the_sb3_model(tmp_path, algorithm):
 def test_b_a_replaced_policy_is_whole(tmp_path):
     """Saving over a policy leaves the new one's files only, and the JSON names them."""
     first, _ = _small_policy(tmp_path, seed=0)
-    before = load(first).command(TEST_POINTS)
+    before = load_compensator(first).command(TEST_POINTS)
     second, _ = _small_policy(tmp_path, seed=1)
     assert second == first
-    after = load(second).command(TEST_POINTS)
+    after = load_compensator(second).command(TEST_POINTS)
     assert np.any(after != before)
     _, payload = read_model_file(second)
     assert sorted(p.name for p in tmp_path.glob("policy*")) == sorted(
@@ -396,7 +396,7 @@ def test_c_schema_refuses_in_one_line(tmp_path, field, value, named):
     # refused before any sidecar is read (the robot given: the envelope cannot read a broken base_file's)
     write_model_file(path, "rl-policy", payload, robot=robot_record(recorded_robot(path)))
     with pytest.raises(ModelFileError) as exc:
-        load(path)
+        load_compensator(path)
     msg = str(exc.value)
     assert named in msg and str(path) in msg and "\n" not in msg, msg
 
@@ -435,7 +435,7 @@ def test_c_bad_weights_are_refused_in_one_line(tmp_path, defect):
     torch.save(state, buf)
     _rewrite(path, payload, {"weights_file": (".pt", buf.getvalue())})
     with pytest.raises(ModelFileError, match="policy weights file") as exc:
-        load(path)
+        load_compensator(path)
     assert "\n" not in str(exc.value)
 
 
@@ -445,18 +445,18 @@ def test_c_changed_weights_or_base_are_refused(tmp_path):
     w = tmp_path / payload["weights_file"]
     w.write_bytes(w.read_bytes() + b"x")
     with pytest.raises(ModelFileError, match="SHA-256"):
-        load(path)
+        load_compensator(path)
     path, _ = _small_policy(tmp_path)
     GeometricCompensator(Geometry.nominal(), mode=-1).save(tmp_path / "base.json")
     with pytest.raises(ModelFileError, match="base compensator .* has changed"):
-        load(path)
+        load_compensator(path)
     # a policy as its own base (or another policy as its base) is refused, not recursed into
     path, _ = _small_policy(tmp_path)
     _, payload = read_model_file(path)
     shutil.copy(path, tmp_path / "other.json")
     _rewrite(path, {**payload, "base_file": "other.json", "base_payload_sha256": hashlib.sha256(b"x").hexdigest()})
     with pytest.raises(ModelFileError, match="itself an rl-policy"):
-        load(path)
+        load_compensator(path)
 
 
 # --- (d) rows ------------------------------------------------------------------------------------
@@ -508,7 +508,7 @@ def test_d_unreachable_target_is_named_by_its_row_whatever_the_base_says():
 
 def test_d_shipped_policy_names_row_4(tmp_path, capsys):
     policy = _shipped_copy(tmp_path)
-    comp = load(policy)
+    comp = load_compensator(policy)
     with pytest.raises(WorkspaceError) as exc:
         comp.command(_row4_targets())
     assert exc.value.index == 3
@@ -529,11 +529,11 @@ def test_c_base_resaved_under_another_name_is_still_the_base(tmp_path):
     assert read_model_file(moved)[1]["weights_file"].startswith("moved_base-")
     _, payload = read_model_file(policy)
     _rewrite(policy, {**payload, "base_file": moved.name})
-    before = load(MODELS / "rl_policy.json").command(TEST_POINTS)
-    np.testing.assert_array_equal(load(policy).command(TEST_POINTS), before)
+    before = load_compensator(MODELS / "rl_policy.json").command(TEST_POINTS)
+    np.testing.assert_array_equal(load_compensator(policy).command(TEST_POINTS), before)
     write_model_file(moved, kind, {**base_payload, "mode": -1}, sidecars={"weights_file": (".pt", weights)})
     with pytest.raises(ModelFileError, match="has changed"):
-        load(policy)
+        load_compensator(policy)
 
 
 def test_c_save_writes_nothing_load_would_refuse(tmp_path):
@@ -561,14 +561,14 @@ def test_d_a_paper_policy_is_refused_for_the_3rrr_in_one_line(tmp_path):
     from fourrrr import rl
 
     policy = _shipped_copy(tmp_path)  # a file from before robot files: the paper's robot
-    assert rl.load(policy).robot.name == "paper-4rrr"
-    for loader in (rl.load, load):
+    assert rl.load_policy(policy).robot.name == "paper-4rrr"
+    for loader in (rl.load_policy, load_compensator):
         with pytest.raises(ModelFileError) as exc:
             loader(policy, robot="3rrr-120")
         _one_line_refusal(str(exc.value))
         assert "paper-4rrr" in str(exc.value) and "3rrr-120" in str(exc.value) and str(policy) in str(exc.value)
     np.testing.assert_array_equal(  # the paper's robot named: the same policy, the same commands
-        rl.load(policy, robot="paper-4rrr").command(TEST_POINTS), rl.load(policy).command(TEST_POINTS)
+        rl.load_policy(policy, robot="paper-4rrr").command(TEST_POINTS), rl.load_policy(policy).command(TEST_POINTS)
     )
 
 
@@ -601,7 +601,7 @@ def test_d_a_3rrr_policy_records_its_robot_and_commands_three_servos(tmp_path):
     model = rl.algorithm_class("SAC")("MlpPolicy", _box_env(3), seed=0, device="cpu", policy_kwargs={"net_arch": [8]})
     path = rl.save_policy(model, tmp_path / "p3.json", base_file=base, algorithm="SAC", action_scale_rad=3e-4)
     assert read_model_envelope(path).robot.sha256 == robot.sha256  # the envelope records the 3RRR
-    comp = rl.load(path, robot="3rrr-120")
+    comp = rl.load_policy(path, robot="3rrr-120")
     t = test_points(robot)
     cmd = comp.command(t)
     assert cmd.shape == (len(t), 3) and comp.geometry.robot == robot
@@ -609,7 +609,7 @@ def test_d_a_3rrr_policy_records_its_robot_and_commands_three_servos(tmp_path):
     np.testing.assert_array_equal(sb3.command(t), cmd)
     assert np.all(np.abs(cmd - comp.base.command(t)) <= 3e-4 + 1e-15)
     with pytest.raises(ModelFileError) as exc:
-        rl.load(path, robot="paper-4rrr")
+        rl.load_policy(path, robot="paper-4rrr")
     _one_line_refusal(str(exc.value))
     # an actor of another action size is refused before anything is written
     four = rl.algorithm_class("SAC")("MlpPolicy", _box_env(4), seed=0, device="cpu", policy_kwargs={"net_arch": [8]})

@@ -65,7 +65,7 @@ def test_a_plan_on_which_the_paired_rule_kept_a_harmful_mlp():
 
     pytest.importorskip("torch")
     from fourrrr.compensation.registry import FitContext, fit_methods
-    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.evaluation.floor import fit_floor, noise_free_copy, score
     from fourrrr.measure import TEST_POINTS, LaserTracker, read_targets_csv, run_campaign
     from fourrrr.robots.presets import make_robot
@@ -73,7 +73,7 @@ def test_a_plan_on_which_the_paired_rule_kept_a_harmful_mlp():
     plan = read_targets_csv(Path(__file__).parent / "data" / "grid_dopt_phi48.csv")
     sim = make_robot("paper", seed=0, robot_seed=1)
     m = run_campaign(sim, LaserTracker(seed=[0, 1]), plan, progress=False)
-    comps = fit_methods(FitContext(m, {"structured": TrainConfig(variant="structured", seed=0)}))
+    comps = fit_methods(FitContext(m, {"structured": MLPTrainConfig(variant="structured", seed=0)}))
     comp = comps["mlp-structured"]
     cv = comp.meta["training"]["cross_validation"]
     assert cv["chosen"].startswith("periodic-"), cv["chosen"]

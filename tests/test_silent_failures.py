@@ -16,7 +16,7 @@ pytest.importorskip("torch")
 
 from fourrrr.calibration.sensitivity import workspace_grid  # noqa: E402
 from fourrrr.compensation.registry import FitContext, fit_methods  # noqa: E402
-from fourrrr.compensation.residual_mlp import TrainConfig  # noqa: E402
+from fourrrr.compensation.residual_mlp import MLPTrainConfig  # noqa: E402
 from fourrrr.measure import LaserTracker, Measurements, plan, run_campaign, test_points  # noqa: E402
 from fourrrr.robots.presets import BACKENDS, make_robot, robot_spec  # noqa: E402
 from fourrrr.studies.story import budget_plan, evaluate  # noqa: E402
@@ -29,7 +29,7 @@ MILD = 0.03  # the mild robot's reducer errors, as a fraction of the preset's (~
 
 def _fit(m: Measurements, seed: int = 0) -> dict:
     return fit_methods(
-        FitContext(m, {"structured": TrainConfig(variant="structured", seed=seed)}), model_based_only=False
+        FitContext(m, {"structured": MLPTrainConfig(variant="structured", seed=seed)}), model_based_only=False
     )
 
 

@@ -265,7 +265,7 @@ def test_a_policy_travels_as_bytes_and_commands_the_same(study_dir, tmp_path):
     empty folder it loads and commands exactly as the original."""
     import numpy as np
 
-    from fourrrr.compensation import load
+    from fourrrr.compensation import load_compensator
     from fourrrr.studies.jobs import model_bundle, unpacked
 
     src = study_dir / "models" / "rl_policy.json"
@@ -274,10 +274,10 @@ def test_a_policy_travels_as_bytes_and_commands_the_same(study_dir, tmp_path):
     names = sorted(p.name for p in src.parent.iterdir())
     assert sorted(bundle["files"]) == names  # the JSON, its weights and zip, the base and its weights
     pts = np.array([[10.0, -20.0, 0.0], [-30.0, 5.0, 0.0]])
-    want = load(src).command(pts)
+    want = load_compensator(src).command(pts)
     with unpacked(bundle) as tmp:
         assert not tmp.is_relative_to(study_dir)
-        got = load(tmp / bundle["main"]).command(pts)
+        got = load_compensator(tmp / bundle["main"]).command(pts)
     np.testing.assert_array_equal(got, want)
 
 

@@ -132,7 +132,7 @@ def test_a_5rrr_and_a_6rrr_train_from_48_poses_with_no_capacity_option(tmp_path,
     cross-validation has more unknowns than 47 targets' equations (3 × 47 = 141); the structured
     model beats the paper's method, which on the 6RRR gives no robot that assembles (said, not fatal)."""
     from fourrrr.calibration import identifiable_parameters
-    from fourrrr.compensation import load
+    from fourrrr.compensation import load_compensator
     from fourrrr.measure import plan
 
     out = tmp_path / f"{ring}.json"
@@ -148,7 +148,7 @@ def test_a_5rrr_and_a_6rrr_train_from_48_poses_with_no_capacity_option(tmp_path,
     assert rms["MLP structured"] < rms.get("paper (lin.+IDW)", float("inf"))
     if "paper (lin.+IDW)" not in rms:
         assert "paper (lin.+IDW): not fitted" in r.stderr and "cannot be assembled" in r.stderr
-    cv = load(out, robot=str(robot)).meta["training"]["cross_validation"]
+    cv = load_compensator(out, robot=str(robot)).meta["training"]["cross_validation"]
     p = identifiable_parameters(plan("paper48", robot=str(robot)), str(robot))
     for c in cv["curve"]:
         if "-h" in c["candidate"]:
@@ -167,7 +167,7 @@ def test_an_outlier_row_is_refused(tmp_path, lab_lines):
 
 def test_another_robot_end_to_end(tmp_path):
     """``--robot 3rrr-120``: its own campaign, Table V on its own P1..P8, and a model that records it."""
-    from fourrrr.compensation import load, recorded_robot
+    from fourrrr.compensation import load_compensator, recorded_robot
     from fourrrr.model.description import shipped_robot
 
     out = tmp_path / "three.json"
@@ -175,7 +175,7 @@ def test_another_robot_end_to_end(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "campaign (3rrr-120," in r.stdout and "MLP structured" in r.stdout and "paper (lin.+IDW)" in r.stdout
     assert recorded_robot(out) == shipped_robot("3rrr-120")
-    assert load(out, robot="3rrr-120").geometry.n_chains == 3
+    assert load_compensator(out, robot="3rrr-120").geometry.n_chains == 3
 
     csv = tmp_path / "three.csv"  # a lab's 3RRR campaign: three angle columns
     cmd = [sys.executable, "-m", "fourrrr.cli", "measure", "-o", str(csv), "--backend", "analytic", "--no-progress"]

@@ -14,7 +14,7 @@ import pytest
 pytest.importorskip("torch")
 
 from fourrrr.cli import main  # noqa: E402
-from fourrrr.compensation import load  # noqa: E402
+from fourrrr.compensation import load_compensator  # noqa: E402
 from fourrrr.errors import ModelFileError  # noqa: E402
 from fourrrr.io.shipped import shipped_model  # noqa: E402
 from fourrrr.measure import TEST_POINTS, write_targets_csv  # noqa: E402
@@ -27,7 +27,7 @@ def test_compensate_writes_sigma_per_target(tmp_path):
     """Every target gets σ_x, σ_y, σ_phi > 0 and its learned weight; at P1..P8 (inside the plan)
     weight 1 and σ_x, σ_y below the fallback's; at 41 mm beyond the plan (past its 20 mm margin and 20 mm ramp) weight 0 and
     exactly the fallback's cross-validated error."""
-    comp = load(MODEL)
+    comp = load_compensator(MODEL)
     targets = np.vstack([TEST_POINTS, FAR])
     tpath, out, spath = tmp_path / "t.csv", tmp_path / "c.csv", tmp_path / "s.csv"
     write_targets_csv(tpath, targets)
@@ -71,13 +71,13 @@ def test_sigma_is_refused_for_a_model_without_one(tmp_path, paper_campaign):
 
 def test_a_covariance_that_is_not_one_is_refused(tmp_path):
     """A model file whose re-identification covariance is not symmetric is refused at load."""
-    comp = load(MODEL)
+    comp = load_compensator(MODEL)
     cov = comp.covariance.copy()
     cov[0, 1] += 1.0
     comp.covariance = cov
     comp.save(tmp_path / "m.json")
     with pytest.raises(ModelFileError, match="reid_cov"):
-        load(tmp_path / "m.json")
+        load_compensator(tmp_path / "m.json")
 
 
 def test_repeated_targets_set_the_noise_level_the_fits_weigh_by():
@@ -85,7 +85,7 @@ def test_repeated_targets_set_the_noise_level_the_fits_weigh_by():
     repeatability where it exceeds the tracker's (the servo scatter of the preset: ~4 µm against
     1.06 µm), recorded in the model's metadata, and the fit is re-weighted by it."""
     from fourrrr.compensation.registry import FitContext, fit_methods
-    from fourrrr.compensation.residual_mlp import TrainConfig, noise_sigma
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig, noise_sigma
     from fourrrr.measure import LaserTracker, plan, run_campaign
     from fourrrr.robots.presets import make_robot
 
@@ -93,7 +93,7 @@ def test_repeated_targets_set_the_noise_level_the_fits_weigh_by():
     m = run_campaign(sim, LaserTracker(seed=[0, 1]), np.repeat(plan("paper48"), 3, axis=0), progress=False)
     rep = m.repeatability()
     assert rep is not None and rep.n_groups_repeated == 48
-    comp = fit_methods(FitContext(m, {"structured": TrainConfig(variant="structured")}))["mlp-structured"]
+    comp = fit_methods(FitContext(m, {"structured": MLPTrainConfig(variant="structured")}))["mlp-structured"]
     noise = np.asarray(comp.meta["training"]["noise_sigma_mm_mm_rad"])
     np.testing.assert_allclose(noise, noise_sigma(rep.sigma), rtol=1e-12)
     assert noise[0] > 2.5 * 1.06e-3 and noise[1] > 2.5 * 1.06e-3
@@ -106,7 +106,7 @@ def test_a_joint_sigma_that_is_not_one_is_refused(tmp_path):
 
     from fourrrr.io import model_file
 
-    comp = load(MODEL)
+    comp = load_compensator(MODEL)
     assert comp.joint_sigma is not None and comp.joint_sigma > 0
     comp.save(tmp_path / "m.json")
     comp.joint_sigma = -comp.joint_sigma
@@ -117,7 +117,7 @@ def test_a_joint_sigma_that_is_not_one_is_refused(tmp_path):
     doc["sha256"] = model_file._digest(doc)
     (tmp_path / "bad.json").write_text(json.dumps(doc))
     with pytest.raises(ModelFileError, match="joint_sigma_rad"):
-        load(tmp_path / "bad.json")
+        load_compensator(tmp_path / "bad.json")
 
 
 def test_sigma_in_the_plane_is_the_servo_scatter_through_the_kinematics():
@@ -126,7 +126,7 @@ def test_sigma_in_the_plane_is_the_servo_scatter_through_the_kinematics():
     joint scatter removed, the constant per-DOF scatter alone."""
     from fourrrr.compensation.residual_mlp.features import joint_scatter_gain
 
-    comp = load(MODEL)
+    comp = load_compensator(MODEL)
     x = comp.predistort(TEST_POINTS)
     full = comp.predict_sigma(TEST_POINTS)
     comp.covariance = None
@@ -164,7 +164,7 @@ def test_sigma_covers_fresh_moves_on_a_robot_whose_campaign_read_little_y_scatte
     dense grid's moves per axis (169 targets: 90 % is 3.7 binomial σ below the 95.4 % aimed at;
     a σ from the y residuals alone covered 87 %)."""
     from fourrrr.compensation.registry import FitContext, fit_methods
-    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.evaluation.floor import coverage, dense_targets, noise_free_copy, score
     from fourrrr.measure import LaserTracker, plan, run_campaign
     from fourrrr.model.description import load_robot
@@ -172,7 +172,7 @@ def test_sigma_covers_fresh_moves_on_a_robot_whose_campaign_read_little_y_scatte
 
     sim = make_robot("paper", seed=0, robot_seed=1)
     m = run_campaign(sim, LaserTracker(seed=[0, 1]), plan("paper48"), progress=False)
-    comp = fit_methods(FitContext(m, {"structured": TrainConfig(variant="structured", seed=0)}))["mlp-structured"]
+    comp = fit_methods(FitContext(m, {"structured": MLPTrainConfig(variant="structured", seed=0)}))["mlp-structured"]
     grid = dense_targets(load_robot(None))
     e = score(sim, comp, grid, 0, 1, noise_free=noise_free_copy(sim)).errors[0]
     c = coverage(e, comp.predict_sigma(grid))

@@ -4,8 +4,8 @@
 Importing this package (or ``fourrrr``) registers both with Gymnasium, once and cheaply: the entry
 points are strings, so neither the env modules, pymunk, nor any learning library (torch,
 stable-baselines3) is imported until ``gymnasium.make`` builds an env. Without gymnasium installed,
-importing this package does nothing. The registration itself is ``fourrrr.register_env`` (one
-definition of the ids and entry points).
+importing this package does nothing. ``import fourrrr`` registers them too, through this package's
+``fourrrr.envs`` entry point (``pyproject.toml``), so the library never names the envs.
 
     import fourrrr, gymnasium as gym
     env = gym.make("FourRRR-v0")              # or gym.make("fourrrr_env:FourRRR-v0")
@@ -14,12 +14,16 @@ definition of the ids and entry points).
 
 from __future__ import annotations
 
-from fourrrr import ENV_ENTRY_POINT as ENTRY_POINT
-from fourrrr import ENV_ID, PLANAR_ENV_ENTRY_POINT, PLANAR_ENV_ID
-from fourrrr import register_env as register_envs
+ENV_ID = "FourRRR-v0"  # the paper's 4RRR
+ENTRY_POINT = "fourrrr_env.env:FourRRREnv"
+PLANAR_ENV_ID = "PlanarRRR-v0"  # any planar n-RRR (robot=)
+PLANAR_ENV_ENTRY_POINT = "fourrrr_env.planar:PlanarRRREnv"
+#: Every env id and its entry point.
+ENVS = {ENV_ID: ENTRY_POINT, PLANAR_ENV_ID: PLANAR_ENV_ENTRY_POINT}
 
 __all__ = [
     "ENTRY_POINT",
+    "ENVS",
     "ENV_ID",
     "FourRRREnv",
     "PLANAR_ENV_ENTRY_POINT",
@@ -27,6 +31,19 @@ __all__ = [
     "PlanarRRREnv",
     "register_envs",
 ]
+
+
+def register_envs() -> bool:
+    """Register ``FourRRR-v0`` and ``PlanarRRR-v0`` unless they already are (so re-registering never
+    warns); False without gymnasium. ``import fourrrr`` calls it through its entry point."""
+    try:
+        import gymnasium
+    except ImportError:
+        return False
+    for env_id, entry_point in ENVS.items():
+        if env_id not in gymnasium.registry:
+            gymnasium.register(id=env_id, entry_point=entry_point)
+    return True
 
 
 def __getattr__(name: str):

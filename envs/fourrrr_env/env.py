@@ -177,7 +177,7 @@ class FourRRREnv(PlanarRRREnv):
     - ``episode_length``: steps per episode (default 50).
     - ``action_scale_rad``: correction at |action| = 1 (default 2e-3 rad).
     - ``base_compensator``: None / ``"none"`` (nominal inverse kinematics), a path of a saved
-      compensator (``fourrrr.compensation.base.load``), or an object with ``command(poses)``.
+      compensator (read by ``fourrrr.compensation.load_compensator``), or an object with ``command(poses)``.
     - ``workspace_half_width_mm``: target square half-width, ≤ 80 (default 60 mm).
     - ``phi_half_range_deg``: target orientation range, ≤ 10 (default 0°).
     - ``reward_scale_mm``: see Rewards (default 0.1 mm).
@@ -200,23 +200,13 @@ class FourRRREnv(PlanarRRREnv):
 
     ## Version History
 
-    * v0: initial version (``reward_shape`` with its ``"quadratic"`` value, ``reward_for``,
-      ``reward_error`` and ``info["previous_target_pose"]`` added later; nothing an existing
-      caller sees changed). Later in v0, a failed move: it used to raise the pymunk robot's
-      bare ``SimulationError`` where ``WorkspaceError`` was documented, and the env went on
-      from the broken world (true errors of tens of mm where a replay gave 0.2 mm; a pickled
-      copy differed). Now both kinds are ``fourrrr.robots.analytic.MoveError`` and the env is restored
-      or demands a reset (Episode End); the steps of a run without failures are unchanged,
-      bit for bit. Later in v0, code moved, no behaviour change: the observation and reward
-      definitions live in ``fourrrr.rl.spaces`` (shared with the policy compensator), the null
-      vector in ``fourrrr.model.nullspace``, the option checks and cell building in
-      ``fourrrr_env.options``; ``fourrrr`` registers the env by its entry-point string. Every
-      observation, reward and info entry is the same, bit for bit.
-      Later in v0 (issue 14, robot description files): ``FourRRR-v0`` is ``PlanarRRR-v0``
-      (:class:`fourrrr_env.planar.PlanarRRREnv`) on the paper's robot, ``robots/paper-4rrr.toml``,
-      and stays the paper's robot, unchanged in behaviour: every observation, reward and info entry
-      of a seeded episode is the same, bit for bit, and the shipped policy gives the same commands.
-      Another robot (a 3RRR, an asymmetric 4RRR, ...) is ``PlanarRRR-v0``'s ``robot=`` argument.
+    * v0: initial version. Added within v0, with every observation, reward and info entry of a
+      seeded episode unchanged: the ``reward_shape`` option (with ``"quadratic"``), the
+      ``reward_for`` and ``reward_error`` methods and ``info["previous_target_pose"]``. Changed
+      within v0: a move the robot cannot make raises ``fourrrr.robots.analytic.MoveError`` (it
+      raised pymunk's ``SimulationError`` and went on from a broken world), and the env is
+      restored or demands a reset (Episode End); ``FourRRR-v0`` is ``PlanarRRR-v0`` on the paper's
+      robot, whose ``robot=`` argument takes any other.
     """
 
     def __init__(

@@ -13,8 +13,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.compensation import Compensator
-from fourrrr.compensation import load as load_compensator
+from fourrrr.compensation import Compensator, load_compensator
 from fourrrr.errors import InputError
 from fourrrr.measure import RobotCell, SimulatedCell, simulated_cell
 from fourrrr.model import Geometry
@@ -24,7 +23,7 @@ from fourrrr.rl.spaces import REWARD_SHAPES, RobotSpaces
 from fourrrr.robots import BACKENDS, PRESETS
 
 # The env's own defaults: a correction and a reward unit at the level of the paper's calibrated
-# robot. ``fourrrr.rl.TrainConfig`` trains on top of a far better base with smaller ones.
+# robot. ``fourrrr.rl.RLTrainConfig`` trains on top of a far better base with smaller ones.
 DEFAULT_ACTION_SCALE_RAD = 2e-3  # joint correction at |action| = 1 (≈ 0.5 mm at the elbow, L1 = 245 mm) [rad]
 DEFAULT_REWARD_SCALE_MM = 0.1  # reward -1 per 0.1 mm of weighted error (the paper's calibrated level) [mm]
 RENDER_ERROR_GAIN = 1000.0  # default magnification of the drawn pose error [-]

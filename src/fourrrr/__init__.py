@@ -3,39 +3,27 @@
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import WorkspaceError
 
-__all__ = [
-    "ENVS",
-    "ENV_ENTRY_POINT",
-    "ENV_ID",
-    "Geometry",
-    "PLANAR_ENV_ENTRY_POINT",
-    "PLANAR_ENV_ID",
-    "WorkspaceError",
-    "register_env",
-]
+__all__ = ["ENV_PLUGIN_GROUP", "Geometry", "WorkspaceError", "register_env"]
 __version__ = "0.1.0"
 
-# The Gymnasium envs live above the library (envs/fourrrr_env) and the library never imports them:
-# they are registered by their entry-point strings, so nothing of them (nor pymunk, torch, SB3) is
-# imported until gymnasium.make builds one. fourrrr_env registers with this same function.
-ENV_ID = "FourRRR-v0"  # the paper's 4RRR
-ENV_ENTRY_POINT = "fourrrr_env.env:FourRRREnv"
-PLANAR_ENV_ID = "PlanarRRR-v0"  # any planar n-RRR (robot=)
-PLANAR_ENV_ENTRY_POINT = "fourrrr_env.planar:PlanarRRREnv"
-#: Every env id and its entry point.
-ENVS = {ENV_ID: ENV_ENTRY_POINT, PLANAR_ENV_ID: PLANAR_ENV_ENTRY_POINT}
+#: The entry-point group of the Gymnasium envs built on this library (``fourrrr_env`` names its
+#: registration there in ``pyproject.toml``): the library never imports the envs, nor names them.
+ENV_PLUGIN_GROUP = "fourrrr.envs"
 
 
 def register_env() -> bool:
-    """Register ``FourRRR-v0`` and ``PlanarRRR-v0`` unless they already are (so re-registering never
-    warns); False without gymnasium."""
+    """Register the envs of every :data:`ENV_PLUGIN_GROUP` entry point with Gymnasium (``FourRRR-v0``
+    and ``PlanarRRR-v0`` from ``fourrrr_env``), once and cheaply: each registers its ids by
+    entry-point strings, so no env module (nor pymunk, torch, SB3) is imported until
+    ``gymnasium.make`` builds one. False without gymnasium."""
+    import importlib.metadata
+
     try:
-        import gymnasium
+        import gymnasium  # noqa: F401
     except ImportError:
         return False
-    for env_id, entry_point in ENVS.items():
-        if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=entry_point)
+    for ep in importlib.metadata.entry_points(group=ENV_PLUGIN_GROUP):
+        ep.load()()
     return True
 
 

@@ -77,7 +77,7 @@ def _add_measure(sub) -> None:
     """``fourrrr measure -o data.csv``: a measurement campaign to a SPEC §10 CSV."""
     p = sub.add_parser("measure", help="run a laser-tracker measurement campaign and write its CSV (SPEC §6, §10)")
     _add_robot_args(p)
-    p.add_argument("-o", "--output", required=True, help="measurement CSV to write")
+    p.add_argument("-o", "--out", required=True, help="measurement CSV to write")
     p.add_argument(
         "--plan",
         default="paper48",
@@ -91,13 +91,13 @@ def _add_measure(sub) -> None:
         from fourrrr.io.files import check_output
         from fourrrr.measure import LaserTracker, plan, run_campaign, write_csv
 
-        check_output(args.output, "measurement CSV")
+        check_output(args.out, "measurement CSV")
         robot = _robot_from_args(args)
         tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
         targets = plan(args.plan, robot=robot.geometry.robot)
         m = run_campaign(robot, tracker, targets, return_home=not args.no_return_home, progress=not args.no_progress)
-        write_csv(args.output, m)
-        print(f"wrote {args.output}: {m.summary_line()}")
+        write_csv(args.out, m)
+        print(f"wrote {args.out}: {m.summary_line()}")
         return 0
 
     p.set_defaults(handler=handler)
@@ -138,10 +138,10 @@ def _add_sensitivity(sub) -> None:
         from fourrrr.calibration.sensitivity import figures
         from fourrrr.io.files import check_output_folder
 
-        check_output_folder(args.output, "figure folder")
-        results = figures(args.output, n_grid=args.grid, weighted=args.weighted, robot=_description(args))
+        check_output_folder(args.out, "figure folder")
+        results = figures(args.out, n_grid=args.grid, weighted=args.weighted, robot=_description(args))
         for key, res in results.items():
-            print(f"[{key}] {args.output}/gesi_{key}.png")
+            print(f"[{key}] {args.out}/gesi_{key}.png")
             print(res.table())
             print()
         return 0
@@ -149,7 +149,7 @@ def _add_sensitivity(sub) -> None:
     p = sub.add_parser(
         "sensitivity", help="GESI error-sensitivity charts (paper Figs. 5-6)", description=_add_sensitivity.__doc__
     )
-    p.add_argument("-o", "--output", required=True, help="directory for gesi_fig5.png and gesi_fig6.png")
+    p.add_argument("-o", "--out", required=True, help="directory for gesi_fig5.png and gesi_fig6.png")
     _add_robot_file_arg(p)
     p.add_argument(
         "--grid",
@@ -190,14 +190,28 @@ def _add_calibrate(sub) -> None:
     )
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.calibration import CalibrationError
+        from fourrrr.calibration import COMPENSATION_METHODS, CalibrationError
         from fourrrr.compensation.calibrate import calibrate
+        from fourrrr.compensation.registry import METHODS, FitContext
         from fourrrr.io.files import check_output
         from fourrrr.measure import read_csv
 
         desc = _description(args)
         check_output(args.out, "compensator file", inputs=[args.csv, *([args.robot] if args.robot else [])])
         m = read_csv(args.csv, robot=desc)
+        if args.method not in COMPENSATION_METHODS:  # a registered method: its own fit, no identification report
+            method = METHODS[args.method]
+            if method.fit is None:
+                raise InputError(f"--method {args.method}: this method is not fitted from a campaign")
+            try:
+                fitted = method.fit(FitContext(m, robot=desc))
+            except CalibrationError as exc:
+                raise exc.in_file(args.csv, "nothing written") from None
+            if fitted is None:
+                raise InputError(f"--method {args.method}: its fit gave no compensator for {args.csv}")
+            fitted.save(args.out)
+            print(f"fitted {method.label} on {len(m.targets)} poses\nwrote {args.method} compensator to {args.out}")
+            return 0
         try:  # too few poses (calibration.minimum_poses), outlying rows, a fit that does not converge
             comp, ident = calibrate(
                 m.targets,
@@ -236,7 +250,7 @@ def _add_compensate(sub) -> None:
     _add_robot_file_arg(p, "refuse a model calibrated for another robot than this one")
 
     def run(args: argparse.Namespace) -> int:
-        from fourrrr.compensation import load, model_files, recorded_robot
+        from fourrrr.compensation import load_compensator, model_files
         from fourrrr.io.files import check_output
         from fourrrr.measure import read_targets_csv, write_commands_csv
         from fourrrr.model.kinematics import WorkspaceError
@@ -247,12 +261,12 @@ def _add_compensate(sub) -> None:
             if os.path.abspath(args.sigma) == os.path.abspath(args.out):
                 raise InputError(f"--sigma {args.sigma!r} is the commands CSV --out; give it its own file")
             check_output(args.sigma, "sigma CSV", inputs=inputs)
-        comp = load(args.model, robot=None if args.robot is None else _description(args))
+        comp = load_compensator(args.model, robot=None if args.robot is None else _description(args))
         if args.sigma is not None and not hasattr(comp, "predict_sigma"):
             raise InputError(
                 f"--sigma: a {comp.kind} model carries no predictive uncertainty (a residual-mlp model does); nothing written"
             )
-        targets = read_targets_csv(args.targets, robot=recorded_robot(args.model))
+        targets = read_targets_csv(args.targets, robot=comp.robot)
         try:
             alpha = comp.command(targets)
         except WorkspaceError as exc:
@@ -261,7 +275,7 @@ def _add_compensate(sub) -> None:
             x, y, phi = targets[exc.index]
             raise WorkspaceError(
                 f"{args.targets}: row {exc.index + 1} (x_mm={x:g}, y_mm={y:g}, phi_deg={math.degrees(phi):g}) is out "
-                f"of reach of chain {exc.chain} of robot {recorded_robot(args.model).name!r}; nothing written",
+                f"of reach of chain {exc.chain} of robot {comp.robot.name!r}; nothing written",
                 chain=exc.chain,
                 index=exc.index,
             ) from None
@@ -361,15 +375,27 @@ def _add_training(sub) -> None:
         sub.add_parser(name, help=help_text, add_help=False)  # its options: fourrrr NAME --help
 
 
+#: Each subcommand's ``_add_<name>``, in the order ``fourrrr --help`` lists them.
+SUBCOMMANDS = (
+    _add_calibrate,
+    _add_compensate,
+    _add_evaluate,
+    _add_measure,
+    _add_repeatability,
+    _add_report,
+    _add_sensitivity,
+    _add_training,
+)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineParser(
         prog="fourrrr",
         description="Calibration testbed for planar n-RRR parallel positioners (default: the paper's 4RRR).",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    for name, value in sorted(globals().items()):
-        if name.startswith("_add_") and name not in ("_add_robot_args", "_add_robot_file_arg") and callable(value):
-            value(sub)
+    for add in SUBCOMMANDS:
+        add(sub)
     return parser
 
 

@@ -64,7 +64,7 @@ FULL_SVD_MAX_ROWS = 1200
 
 PAPER = "paper"  # the paper's identification (one linear solve) and, with IDW, its compensation method
 OURS = "ours"  # our identification (noise-weighted, servo-compliant, iterated)
-METHODS = (PAPER, OURS)
+IDENTIFICATION_METHODS = (PAPER, OURS)
 GEOMETRIC_METHOD = "geometric"  # compensation: inverse kinematics of our identified geometry
 GEOMETRIC_IDW_METHOD = "geometric+idw"  # compensation: ours + IDW of the residuals
 
@@ -332,8 +332,8 @@ def identify(
     Gauss-Newton cap of ``"ours"``; reaching it without meeting ``STEP_TOL`` raises
     :class:`CalibrationError`. No outlier test here: that is :func:`identify_screened`'s.
     """
-    if method not in METHODS:
-        raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method not in IDENTIFICATION_METHODS:
+        raise InputError(f"method must be one of {', '.join(IDENTIFICATION_METHODS)}, got {method!r}")
     base = nominal if nominal is not None else Geometry.nominal()
     targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
     check_command_width(alpha_cmd, base)

@@ -16,7 +16,7 @@ import numpy.typing as npt
 from fourrrr.calibration.identification import (
     COMPENSATION_METHODS,
     GEOMETRIC_METHOD,
-    METHODS,
+    IDENTIFICATION_METHODS,
     OURS,
     PAPER,
     RANK_RTOL_EXACT,
@@ -42,8 +42,8 @@ def plan_identifiability(targets: npt.ArrayLike, robot: RobotLike = None, method
     ``method`` weighs it (``"ours"``: Je_W with the robot's stiffnesses, noise-weighted rows, scaled
     columns, rank cut ``RANK_RTOL_WEIGHTED``; ``"paper"``: Je in raw units, cut ``RANK_RTOL_EXACT``).
     The null space is named with the robot's parameter names."""
-    if method not in METHODS:
-        raise InputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if method not in IDENTIFICATION_METHODS:
+        raise InputError(f"method must be one of {', '.join(IDENTIFICATION_METHODS)}, got {method!r}")
     base = Geometry.nominal(robot_of(robot))
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
     if method == PAPER:
@@ -83,10 +83,12 @@ def minimum_poses(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot:
     times gives the same 3 equations k times, which average the noise but say nothing more about the
     geometry (the stacked matrix has the same rank), and its repeats cannot test it against the rest. Every method identifies the same p parameters (the paper's unweighted Je has
     the same rank as ours, IDW adds none); ``method`` is one of :data:`COMPENSATION_METHODS` or
-    :data:`METHODS`.
+    :data:`IDENTIFICATION_METHODS`.
     """
-    if method not in COMPENSATION_METHODS and method not in METHODS:
-        raise InputError(f"method must be one of {', '.join([*COMPENSATION_METHODS, *METHODS])}, got {method!r}")
+    if method not in COMPENSATION_METHODS and method not in IDENTIFICATION_METHODS:
+        raise InputError(
+            f"method must be one of {', '.join([*COMPENSATION_METHODS, *IDENTIFICATION_METHODS])}, got {method!r}"
+        )
     return identifiable_parameters(targets, robot)
 
 

@@ -4,24 +4,27 @@ from fourrrr.compensation.base import Compensator, predistort, robot_record
 from fourrrr.compensation.calibrate import calibrate
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.idw import IDWCompensator, idw
+from fourrrr.compensation.model_files import read_model_envelope, read_model_file, write_model_file
 from fourrrr.compensation.registry import (
     KINDS,
     METHODS,
     FitContext,
     Kind,
     Method,
+    Registry,
     fit_methods,
-    load,
     load_compensator,
     recorded_robot,
+    register_kind,
+    register_method,
 )
 from fourrrr.compensation.residual_mlp import (
     Domain,
     FourierFeatures,
     Hyperparameters,
     LearnedCompensator,
+    MLPTrainConfig,
     Reidentification,
-    TrainConfig,
     TrainResult,
     dalpha_transfer,
     data_hash,
@@ -40,12 +43,9 @@ from fourrrr.io.model_file import (
     metadata_fields,
     model_files,
     parse_json,
-    read_model_envelope,
-    read_model_file,
     read_sidecar,
     sidecar_name,
     validate,
-    write_model_file,
 )
 
 __all__ = [
@@ -65,8 +65,11 @@ __all__ = [
     "ModelFile",
     "ModelFileError",
     "Reidentification",
+    "Registry",
     "RobotRecord",
-    "TrainConfig",
+    "register_kind",
+    "register_method",
+    "MLPTrainConfig",
     "TrainResult",
     "dalpha_transfer",
     "data_hash",
@@ -75,7 +78,6 @@ __all__ = [
     "from_payload",
     "idw",
     "link_angles",
-    "load",
     "load_compensator",
     "metadata_fields",
     "model_files",

@@ -25,6 +25,11 @@ class Compensator(Protocol):
 
     kind: str
 
+    @property
+    def robot(self) -> RobotDescription:
+        """The robot it commands (the one its model file records)."""
+        ...
+
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Commands for targets (3,) or (m, 3) [mm, mm, rad] -> (n,) or (m, n) [rad], n the robot's chains."""
         ...

@@ -9,7 +9,8 @@ import numpy.typing as npt
 
 from fourrrr.calibration.identification import GEOMETRIC_METHOD
 from fourrrr.compensation.base import robot_record
-from fourrrr.io.model_file import write_model_file
+from fourrrr.compensation.model_files import write_model_file
+from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import GEOMETRY_SCHEMA, Geometry
 from fourrrr.model.kinematics import inverse
 
@@ -27,6 +28,11 @@ class GeometricCompensator:
     mode ``mode`` (+1: each chain in the mode its description gives; -1: every chain flipped)."""
 
     kind = GEOMETRIC_METHOD
+
+    @property
+    def robot(self) -> RobotDescription:
+        """The robot it commands: its geometry's."""
+        return self.geometry.robot
 
     def __init__(self, geometry: Geometry, mode: int = 1):
         self.geometry = geometry

@@ -12,8 +12,9 @@ import numpy.typing as npt
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
 from fourrrr.compensation.base import predistort, robot_record
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
+from fourrrr.compensation.model_files import write_model_file
 from fourrrr.errors import InputError
-from fourrrr.io.model_file import write_model_file
+from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import as_batch
 
@@ -60,6 +61,11 @@ class IDWCompensator:
     """
 
     kind = GEOMETRIC_IDW_METHOD
+
+    @property
+    def robot(self) -> RobotDescription:
+        """The robot it commands: its geometry's."""
+        return self.geometry.robot
 
     def __init__(
         self,

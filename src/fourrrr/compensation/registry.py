@@ -1,16 +1,26 @@
 """Every compensator fourrrr knows, in two tables: what a model file may hold (:data:`KINDS`) and
-what a study compares (:data:`METHODS`). Each method key and label is spelled here and nowhere
-else; the CLI, ``evaluate``, the story, the study and its report iterate :data:`METHODS`.
+what a study compares (:data:`METHODS`). Each method key and label is spelled where it is
+registered and nowhere else; the CLI, ``evaluate``, the story, the study and its report iterate
+:data:`METHODS`.
 
-Adding a compensator: a module with its class (``command``, and ``save`` when it has a file
-kind) and one line in :data:`METHODS` (plus one in :data:`KINDS` for a new file kind).
+Adding a compensator of this layer: a module with its class (``command``, and ``save`` when it has
+a file kind) and one line in :data:`METHODS` (plus one in :data:`KINDS` for a new file kind). A
+layer above (the RL policy) or another package adds its own with :func:`register_method` and
+:func:`register_kind`, called by a function it names as an entry point of the group
+:data:`PLUGIN_GROUP` in its package metadata::
+
+    [project.entry-points."fourrrr.plugins"]
+    my-compensator = "my_package.fourrrr_plugin:register"
+
+The plug-ins are loaded the first time a table is read, so nothing here imports them.
 """
 
 from __future__ import annotations
 
 import importlib
+import importlib.metadata
 import os
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping, MutableMapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -19,8 +29,9 @@ from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD, GEOMETRIC_M
 from fourrrr.compensation.base import Compensator, robot_record
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.compensation.idw import IDW_SCHEMA, IDWCompensator
+from fourrrr.compensation.model_files import read_model_envelope
 from fourrrr.errors import InputError, ModelFileError
-from fourrrr.io.model_file import RobotRecord, read_model_envelope, register_kinds
+from fourrrr.io.model_file import RobotRecord
 from fourrrr.io.shipped import model_or_shipped
 from fourrrr.model.description import RobotDescription, load_robot, paper_robot, parse_robot_toml
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
@@ -31,7 +42,8 @@ if TYPE_CHECKING:
 # --- file kinds ---------------------------------------------------------------------------------
 
 RESIDUAL_MLP_KIND = "residual-mlp"
-RL_POLICY_KIND = "rl-policy"
+#: The entry-point group whose functions register plug-in kinds and methods (module doc).
+PLUGIN_GROUP = "fourrrr.plugins"
 
 
 def _lazy(module: str, attribute: str) -> Callable[..., Any]:
@@ -53,23 +65,78 @@ class Kind:
     schema: Callable[[], dict]
 
 
+_plugins_loaded = False
+
+
+def load_plugins() -> None:
+    """Call every entry point of :data:`PLUGIN_GROUP` once (each registers its kinds and methods).
+    A plug-in that fails to load is one line naming it."""
+    global _plugins_loaded
+    if _plugins_loaded:
+        return
+    _plugins_loaded = True  # first: a plug-in reads the tables while it registers
+    for ep in sorted(importlib.metadata.entry_points(group=PLUGIN_GROUP), key=lambda e: e.name):
+        try:
+            ep.load()()
+        except Exception as exc:  # noqa: BLE001 - a third party's error, reported with its name
+            raise InputError(f"fourrrr plug-in {ep.name!r} ({ep.value}) failed to register: {exc}") from exc
+
+
+class Registry(MutableMapping[str, Any]):
+    """A table of this module: the entries defined here, then those the plug-ins register (loaded on
+    the first read, :func:`load_plugins`), in that order."""
+
+    def __init__(self, what: str, entries: Mapping[str, Any]) -> None:
+        self._what = what
+        self._entries = dict(entries)
+
+    def __getitem__(self, key: str) -> Any:
+        load_plugins()
+        return self._entries[key]
+
+    def __iter__(self) -> Iterator[str]:
+        load_plugins()
+        return iter(self._entries)
+
+    def __len__(self) -> int:
+        load_plugins()
+        return len(self._entries)
+
+    def __setitem__(self, key: str, value: Any) -> None:
+        self._entries[key] = value
+
+    def __delitem__(self, key: str) -> None:
+        del self._entries[key]
+
+    def add(self, key: str, value: Any) -> None:
+        """Register ``value`` as ``key``; a key already taken is refused (one line)."""
+        if not isinstance(key, str) or not key or key != key.strip():
+            raise InputError(f"a {self._what} needs a non-empty name without surrounding spaces, got {key!r}")
+        if key in self._entries:
+            raise InputError(f"{self._what} {key!r} is already registered")
+        self._entries[key] = value
+
+
 #: Every kind a model file can have.
-KINDS: dict[str, Kind] = {
-    GeometricCompensator.kind: Kind(
-        lambda payload, path: GeometricCompensator.from_payload(payload), lambda: GEOMETRIC_SCHEMA
-    ),
-    IDWCompensator.kind: Kind(lambda payload, path: IDWCompensator.from_payload(payload), lambda: IDW_SCHEMA),
-    RESIDUAL_MLP_KIND: Kind(
-        _lazy("fourrrr.compensation.residual_mlp", "from_payload"),
-        _lazy("fourrrr.compensation.residual_mlp", "PAYLOAD_SCHEMA"),
-    ),
-    RL_POLICY_KIND: Kind(_lazy("fourrrr.rl", "from_payload"), _lazy("fourrrr.rl", "PAYLOAD_SCHEMA")),
-}
+KINDS: Registry = Registry(
+    "compensator kind",
+    {
+        GeometricCompensator.kind: Kind(
+            lambda payload, path: GeometricCompensator.from_payload(payload), lambda: GEOMETRIC_SCHEMA
+        ),
+        IDWCompensator.kind: Kind(lambda payload, path: IDWCompensator.from_payload(payload), lambda: IDW_SCHEMA),
+        RESIDUAL_MLP_KIND: Kind(
+            _lazy("fourrrr.compensation.residual_mlp", "from_payload"),
+            _lazy("fourrrr.compensation.residual_mlp", "PAYLOAD_SCHEMA"),
+        ),
+    },
+)
 
 
-# the envelope validates each payload against its kind's schema; it sees the table, not the classes
-def _schema_of(name: str) -> Callable[[], dict]:
-    return lambda: KINDS[name].schema()
+def register_kind(name: str, kind: Kind) -> None:
+    """Let model files hold compensators of kind ``name`` (``kind.load`` builds one from a payload
+    ``kind.schema()`` accepted)."""
+    KINDS.add(name, kind)
 
 
 # --- the robot a model file records -------------------------------------------------------------
@@ -118,7 +185,7 @@ def _payload_geometry(payload: dict) -> dict | None:
     return None
 
 
-def _robot_of_payload(kind: str, payload: dict, path: Path) -> RobotRecord:
+def robot_of_payload(kind: str, payload: dict, path: Path) -> RobotRecord:
     """The robot of a payload written without ``robot=``: its geometry's (``geometry`` or
     ``base.geometry``), or, for a model built on another (``base_file``), the base file's."""
     geometry = _payload_geometry(payload)
@@ -136,9 +203,6 @@ def _robot_of_payload(kind: str, payload: dict, path: Path) -> RobotRecord:
     raise ModelFileError(f"{path}: cannot tell the robot of this {kind} model: no geometry or base_file; pass robot=")
 
 
-register_kinds({name: _schema_of(name) for name in KINDS}, GEOMETRY_VERSIONS, _robot_of_payload)
-
-
 def _model_geometry(comp: Any) -> Geometry | None:
     """The geometry a compensator commands with (its own, or its base compensator's)."""
     for holder in (comp, getattr(comp, "base", None)):
@@ -148,7 +212,7 @@ def _model_geometry(comp: Any) -> Geometry | None:
     return None
 
 
-def load(path: str | os.PathLike, robot: RobotDescription | str | os.PathLike | None = None) -> Compensator:
+def load_compensator(path: str | os.PathLike, robot: RobotDescription | str | os.PathLike | None = None) -> Compensator:
     """Load any saved compensator; refuses corrupt, unknown or mismatched files. A repository default
     ``models/<name>`` that is not there (a wheel installed elsewhere) is the shipped model of that name.
 
@@ -179,10 +243,6 @@ def load(path: str | os.PathLike, robot: RobotDescription | str | os.PathLike | 
     return comp
 
 
-#: The same function under the name the cross-layer API gives it.
-load_compensator = load
-
-
 # --- methods ------------------------------------------------------------------------------------
 
 
@@ -190,7 +250,7 @@ load_compensator = load
 class FitContext:
     """What a method is fitted from: one calibration campaign of ``robot`` (a description; None: the
     campaign's own ``robot`` if it has one, else the paper's) and the training configurations of
-    the learned methods (``TrainConfig`` by MLP variant; None or absent: not trained). Calibrations
+    the learned methods (``MLPTrainConfig`` by MLP variant; None or absent: not trained). Calibrations
     are computed once per context and shared (the MLPs start from the geometric one)."""
 
     measurements: Measurements
@@ -281,31 +341,48 @@ def _mlp(variant: str) -> Fit:
 BEFORE = "before"  # the uncalibrated robot: nominal inverse kinematics; reductions are against it
 REFERENCE = PAPER  # the paired comparison of the study is against this method
 DEFAULT_CALIBRATION = GEOMETRIC_IDW_METHOD  # ``fourrrr calibrate``'s default, and what the MLPs' poses must support
-RL_METHOD = "rl"
-#: The learned methods by MLP variant (``TrainConfig.variant``).
+#: The learned methods by MLP variant (``MLPTrainConfig.variant``).
 LEARNED_METHODS = {"structured": "mlp-structured", "pose": "mlp-pose"}
 
-#: Every method, in table order.
-METHODS: dict[str, Method] = {
-    BEFORE: Method("nominal (before)", "#7f7f7f", _nominal, "before (nominal)", model_based=True),
-    REFERENCE: Method(
-        "paper: linear + IDW", "#1f77b4", _calibrated(REFERENCE), "paper (lin.+IDW)", model_based=True, calibrated=True
-    ),
-    GEOMETRIC_METHOD: Method(
-        "ours: geometric", "#ff7f0e", _calibrated(GEOMETRIC_METHOD), "ours geometric", model_based=True, calibrated=True
-    ),
-    DEFAULT_CALIBRATION: Method(
-        "ours: geometric + IDW",
-        "#2ca02c",
-        _calibrated(DEFAULT_CALIBRATION),
-        "ours geometric+IDW",
-        model_based=True,
-        calibrated=True,
-    ),
-    LEARNED_METHODS["structured"]: Method("ours: MLP structured", "#d62728", _mlp("structured"), "MLP structured"),
-    LEARNED_METHODS["pose"]: Method("ours: MLP pose-space", "#9467bd", _mlp("pose"), "MLP pose-space"),
-    RL_METHOD: Method("ours: RL policy", "#8c564b"),
-}
+#: Every method, in table order (plug-ins' after these).
+METHODS: Registry = Registry(
+    "compensation method",
+    {
+        BEFORE: Method("nominal (before)", "#7f7f7f", _nominal, "before (nominal)", model_based=True),
+        REFERENCE: Method(
+            "paper: linear + IDW",
+            "#1f77b4",
+            _calibrated(REFERENCE),
+            "paper (lin.+IDW)",
+            model_based=True,
+            calibrated=True,
+        ),
+        GEOMETRIC_METHOD: Method(
+            "ours: geometric",
+            "#ff7f0e",
+            _calibrated(GEOMETRIC_METHOD),
+            "ours geometric",
+            model_based=True,
+            calibrated=True,
+        ),
+        DEFAULT_CALIBRATION: Method(
+            "ours: geometric + IDW",
+            "#2ca02c",
+            _calibrated(DEFAULT_CALIBRATION),
+            "ours geometric+IDW",
+            model_based=True,
+            calibrated=True,
+        ),
+        LEARNED_METHODS["structured"]: Method("ours: MLP structured", "#d62728", _mlp("structured"), "MLP structured"),
+        LEARNED_METHODS["pose"]: Method("ours: MLP pose-space", "#9467bd", _mlp("pose"), "MLP pose-space"),
+    },
+)
+
+
+def register_method(key: str, method: Method) -> None:
+    """Add ``method`` to what the study and ``fourrrr evaluate`` compare (and, with
+    ``method.calibrated``, to ``fourrrr calibrate --method``), after the methods already there."""
+    METHODS.add(key, method)
 
 
 def fitted_methods() -> tuple[str, ...]:

@@ -44,7 +44,7 @@ FloatArray = npt.NDArray[np.float64]
 
 FIXED_POINT_TOL_RAD = 1e-13  # joint-space fixed point converged: largest command change [rad]
 FIXED_POINT_MAX_ITER = 60  # contraction ~ amp 2π H / period (paper: 0.05): 10 iterations suffice [-]
-DENSE_GRID_SIDE = 13  # the 120 mm calibration square at 10 mm: 13 × 13 targets [-]
+ACCURACY_GRID_SIDE = 13  # the 120 mm calibration square at 10 mm: 13 × 13 targets [-]
 UM_PER_MM = 1e3
 #: k of the coverage curve: |err| <= k sigma [-]
 COVERAGE_KS = tuple(float(k) for k in np.round(np.arange(0.5, 3.01, 0.25), 2))
@@ -143,8 +143,8 @@ def noise_free_copy(robot: Any) -> Any:
 
 def dense_targets(robot: RobotDescription) -> FloatArray:
     """The dense grid: the robot's calibration square (paper: 120 mm) at 10 mm on the paper's robot,
-    :data:`DENSE_GRID_SIDE` ² targets at phi = 0, shape (169, 3) [mm, mm, rad]."""
-    return workspace_grid(DENSE_GRID_SIDE, robot.workspace.calibration_half_width_mm)
+    :data:`ACCURACY_GRID_SIDE` ² targets at phi = 0, shape (169, 3) [mm, mm, rad]."""
+    return workspace_grid(ACCURACY_GRID_SIDE, robot.workspace.calibration_half_width_mm)
 
 
 def repeat_seed(seed: int, r: int) -> list[int]:

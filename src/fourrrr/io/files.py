@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import functools
 import io
 import os
 import stat
@@ -83,16 +84,29 @@ def _same_file(a: Path, b: Path) -> bool:
     return os.path.abspath(a) == os.path.abspath(b)
 
 
+DISTRIBUTION = "fourrrr"  # this project's distribution name, whose metadata lists its packages
+
+
+@functools.cache
+def own_packages() -> frozenset[str]:
+    """The top-level packages this distribution installs (the library and the env package above it),
+    read from the installed metadata, so no layer names another."""
+    import importlib.metadata
+
+    dists = importlib.metadata.packages_distributions()
+    return frozenset({"fourrrr"} | {top for top, names in dists.items() if DISTRIBUTION in names})
+
+
 def package_roots() -> tuple[Path, ...]:
-    """The installed packages of this distribution, which no command writes into: the library (this
-    file's grandparent) and the env package beside it (found without importing it: its code is a
-    layer above this one)."""
+    """The installed packages of this distribution, which no command writes into (found without
+    importing them: the env package is a layer above this one)."""
     import importlib.util
 
     roots = [Path(__file__).resolve().parents[1]]
-    spec = importlib.util.find_spec("fourrrr_env")
-    if spec is not None and spec.submodule_search_locations:
-        roots += [Path(p).resolve() for p in spec.submodule_search_locations]
+    for name in sorted(own_packages() - {"fourrrr"}):
+        spec = importlib.util.find_spec(name)
+        if spec is not None and spec.submodule_search_locations:
+            roots += [Path(p).resolve() for p in spec.submodule_search_locations]
     return tuple(roots)
 
 

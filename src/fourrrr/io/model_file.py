@@ -7,14 +7,14 @@ its robot-file text (:class:`RobotRecord`). Format 2 files (before robot files e
 robot and are read as the paper's robot. The io layer keeps the record as plain strings; the
 compensation layer parses it and compares robots.
 
-The payload is validated against its kind's JSON Schema before any field is used; a corrupt,
-edited, malformed or mismatched file is refused with one line. The hash is unkeyed: it detects
-corruption, not tampering; safety against a crafted file comes from loading nothing executable
-(no pickle) and accepting no value outside the schema.
+A corrupt, edited, malformed or mismatched file is refused with one line. The hash is unkeyed: it
+detects corruption, not tampering; safety against a crafted file comes from loading nothing
+executable (no pickle) and accepting no value outside the schema.
 
-This module knows no compensator: :mod:`fourrrr.compensation.registry` tells it, once, which
-kinds exist and their schemas (:func:`register_kinds`), so that the io layer never imports the
-compensators above it.
+This module knows no compensator and keeps no table of them: its callers pass the kinds they know
+and the geometry versions they read (:func:`read_envelope`, :func:`write_envelope`).
+``fourrrr.compensation.model_files`` is that caller: it validates each payload against its kind's
+JSON Schema before any field is used.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ import json
 import math
 import os
 import re
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Collection
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -66,36 +66,6 @@ class ModelFile:
     format_version: int
 
 
-#: Given a kind, its payload and the JSON's path, the robot the payload was made for.
-RobotOf = Callable[[str, dict, Path], RobotRecord]
-
-#: What the envelope is told by :func:`register_kinds`: kind -> a callable returning its payload's
-#: JSON Schema (the learned kinds build theirs on first use), in the order the errors list them;
-#: the geometry versions a file may carry (the first is the one written); and how to tell the
-#: robot of a payload written without an explicit one.
-_KIND_SCHEMAS: dict[str, Callable[[], dict]] = {}
-_GEOMETRY_VERSIONS: list[int] = []
-_ROBOT_OF: list[RobotOf] = []
-
-
-def register_kinds(
-    schemas: Mapping[str, Callable[[], dict]], geometry_versions: Iterable[int], robot_of: RobotOf
-) -> None:
-    """Tell the envelope every kind a model file may have, the geometry versions it may carry (the
-    first is written, all are read) and ``robot_of`` (the robot of a payload, for a file written
-    without ``robot=``); called by :mod:`fourrrr.compensation.registry` when it is imported."""
-    _KIND_SCHEMAS.clear()
-    _KIND_SCHEMAS.update(schemas)
-    _GEOMETRY_VERSIONS[:] = list(geometry_versions)
-    _ROBOT_OF[:] = [robot_of]
-
-
-def _geometry_versions() -> list[int]:
-    if not _GEOMETRY_VERSIONS:  # a bug, not the user's: read or written before fourrrr.compensation was imported
-        raise RuntimeError("model_file: no kinds registered; import fourrrr.compensation first")
-    return _GEOMETRY_VERSIONS
-
-
 #: Largest model JSON read [bytes]: a compensator's metadata is kilobytes (an IDW model of 10^5
 #: poses ~20 MB); anything larger is not one, and reading it whole would only cost memory.
 MAX_MODEL_FILE_BYTES = 64 * 2**20
@@ -125,26 +95,25 @@ def sidecar_name(path: str | os.PathLike, data: bytes, suffix: str) -> str:
     return f"{Path(path).stem}-{hashlib.sha256(data).hexdigest()[:16]}{suffix}"
 
 
-def write_model_file(
+def write_envelope(
     path: str | os.PathLike,
     kind: str,
     payload: dict,
     sidecars: dict[str, tuple[str, bytes]] | None = None,
     *,
-    robot: RobotRecord | None = None,
+    robot: RobotRecord,
+    geometry_version: int,
 ) -> Path:
     """Save a compensator: ``sidecars`` (``{field: (suffix, bytes)}``, e.g. ``{"weights_file": (".pt", b)}``)
     first, each under its content-addressed :func:`sidecar_name` (``payload[field]`` its name,
     ``payload[<field minus _file>_sha256]`` its SHA-256), then the JSON envelope (format, versions,
     kind, robot, payload, checksum of all of them), each atomically. ``robot``: the robot the model
-    was calibrated for (default: the one the registry finds for the payload, e.g. its geometry's).
+    was calibrated for; ``geometry_version``: the version of its geometry parameters. The envelope
+    knows no kinds: ``fourrrr.compensation.write_model_file`` checks the kind and finds the robot.
     Sidecars of the model the JSON replaced that the new one does not use are removed last: at every
     moment the file at ``path`` is a whole model, the old one or the new one. Returns the JSON's path."""
     path = Path(path)
     payload = dict(payload)
-    geometry_version = _geometry_versions()[0]  # registered, else a RuntimeError before anything is written
-    if robot is None:
-        robot = _ROBOT_OF[0](kind, payload, path)
     new_sidecars: set[str] = set()
     for field, (suffix, data) in (sidecars or {}).items():
         name = sidecar_name(path, data, suffix)
@@ -208,14 +177,6 @@ def parse_json(data: bytes, path: str | os.PathLike, what: str) -> Any:
         raise ModelFileError(f"{path}: not a {what} (corrupt or not JSON: {exc})") from None
 
 
-def read_model_file(path: str | os.PathLike, kind: str | None = None) -> tuple[str, dict]:
-    """Read, verify and validate a compensator file; returns (kind, payload). With ``kind``, a file of
-    another kind is refused. The payload is checked against its kind's schema (:func:`register_kinds`) before
-    anyone uses it, so a loader sees only well-formed values."""
-    found = read_model_envelope(path, kind)
-    return found.kind, found.payload
-
-
 _ROBOT_RECORD_SCHEMA: dict = {
     "type": "object",
     "required": ["sha256", "toml"],
@@ -227,8 +188,17 @@ _ROBOT_RECORD_SCHEMA: dict = {
 }
 
 
-def read_model_envelope(path: str | os.PathLike, kind: str | None = None) -> ModelFile:
-    """:func:`read_model_file`, with the robot the file records and its format version."""
+def read_envelope(
+    path: str | os.PathLike,
+    *,
+    known_kinds: Collection[str],
+    geometry_versions: Collection[int],
+    kind: str | None = None,
+) -> ModelFile:
+    """Read and verify a model file's envelope (format, versions, fields, checksum, recorded robot):
+    its kind must be one of ``known_kinds`` (and ``kind``, when given), its geometry version one of
+    ``geometry_versions``. The payload is returned as read: checking it against its kind's schema is
+    the caller's (``fourrrr.compensation.read_model_envelope``), which knows the kinds."""
     path = Path(path)
     data = read_input_bytes(path, "model file", MAX_MODEL_FILE_BYTES, error=ModelFileError)
     doc = parse_json(data, path, "fourrrr model file")
@@ -245,7 +215,6 @@ def read_model_envelope(path: str | os.PathLike, kind: str | None = None) -> Mod
             f"{' and '.join(map(str, READ_FORMAT_VERSIONS))} (format 1 files, whose checksum did not cover "
             f"the kind, are no longer trusted); calibrate or train again"
         )
-    geometry_versions = _geometry_versions()
     found_geometry = doc.get("geometry_version")
     if isinstance(found_geometry, bool) or found_geometry not in geometry_versions:
         raise ModelFileError(
@@ -265,11 +234,10 @@ def read_model_envelope(path: str | os.PathLike, kind: str | None = None) -> Mod
         validate(doc.get("robot"), _ROBOT_RECORD_SCHEMA, path, "recorded robot")
         robot = RobotRecord(doc["robot"]["sha256"], doc["robot"]["toml"])
     found = doc["kind"]
-    if found not in _KIND_SCHEMAS:
-        raise ModelFileError(f"{path}: unknown compensator kind {found!r}; known: {', '.join(_KIND_SCHEMAS)}")
+    if found not in known_kinds:
+        raise ModelFileError(f"{path}: unknown compensator kind {found!r}; known: {', '.join(known_kinds)}")
     if kind is not None and found != kind:
         raise ModelFileError(f"{path}: a {found!r} model, not {kind!r}")
-    validate(doc["payload"], _KIND_SCHEMAS[found](), path, f"{found} model")
     return ModelFile(found, doc["payload"], robot, version)
 
 

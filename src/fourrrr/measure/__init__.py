@@ -36,7 +36,7 @@ from fourrrr.measure.files import (
 )
 from fourrrr.measure.plans import (
     CALIBRATION_PLAN,
-    DENSE_GRID_SIDE,
+    MAP_GRID_SIDE,
     PLAN_GRID_SIDE,
     PLAN_HALF_WIDTH_MM,
     PLAN_POSES,
@@ -73,7 +73,7 @@ __all__ = [
     "ANGLE_SCALE_MM",
     "CALIBRATION_PLAN",
     "CSVFormatError",
-    "DENSE_GRID_SIDE",
+    "MAP_GRID_SIDE",
     "PLAN_GRID_SIDE",
     "PLAN_HALF_WIDTH_MM",
     "PLAN_POSES",

@@ -45,7 +45,6 @@ from fourrrr.robots.analytic import Robot, check_command
 FloatArray = npt.NDArray[np.float64]
 
 
-
 @runtime_checkable
 class RobotCell(Protocol):
     """An n-RRR and its laser tracker: command, settle, measure.

@@ -26,7 +26,7 @@ FloatArray = npt.NDArray[np.float64]
 
 PLAN_HALF_WIDTH_MM = 60.0  # half side of the paper's calibration square, [-60, 60]² mm [mm]
 PLAN_GRID_SIDE = 7  # the paper's grid: 7 × 7 poses at 20 mm, the origin left out [-]
-DENSE_GRID_SIDE = 25  # error maps: 25 × 25 poses at 5 mm [-]
+MAP_GRID_SIDE = 25  # error maps: 25 × 25 poses at 5 mm [-]
 PLAN_POSES = 48  # the paper's measurement budget, that of every named plan [-]
 VARIED_PHI_DEG = 2.0  # orientation of the varied-phi plan's checkerboard, ± this [deg]
 
@@ -66,7 +66,7 @@ def grid_plan(
     return pts
 
 
-def dense_grid(n: int = DENSE_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_MM, phi_rad: float = 0.0) -> FloatArray:
+def dense_grid(n: int = MAP_GRID_SIDE, half_width_mm: float = PLAN_HALF_WIDTH_MM, phi_rad: float = 0.0) -> FloatArray:
     """Dense grid for error maps (origin included), shape (n², 3) [mm, mm, rad], order as :func:`grid_plan`."""
     return grid_plan(n, half_width_mm, phi_rad, include_origin=True)
 

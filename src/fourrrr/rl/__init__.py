@@ -1,12 +1,12 @@
 """Residual policy learning: an RL policy adds a joint-space correction to the best compensator.
 
 The policy is trained in ``FourRRR-v0`` (``fourrrr_env``; the paper's 4RRR) or ``PlanarRRR-v0`` (any
-planar n-RRR, ``TrainConfig.robot``) on top of a base compensator of that robot (by default the
+planar n-RRR, ``RLTrainConfig.robot``) on top of a base compensator of that robot (by default the
 residual MLP of ``models/``) and learns, from *measured* errors on the robot, what a model fitted
 to 48 poses (each approached from home) cannot know: the dependence of the error on the direction
 the robot came from (joint clearance) and the use of the redundant servos as preload. A policy is
 one robot's: its sizes are that robot's (6 + n observations, n actions), its file records the robot
-(the envelope's, that of its base model), and :func:`load` with ``robot=`` refuses another's.
+(the envelope's, that of its base model), and :func:`load_policy` with ``robot=`` refuses another's.
 
 This package is the only library code that imports stable-baselines3: :mod:`fourrrr.rl.parts`
 holds the SB3 subclasses, and the modules import it inside functions, for training only
@@ -16,7 +16,7 @@ commanding a saved policy imports torch but not SB3). No module here imports the
 
 Modules, one concept each: :mod:`~fourrrr.rl.spaces` (the env's observation and reward per robot,
 :func:`spaces_of`, shared with the policy), :mod:`~fourrrr.rl.algos` (:data:`ALGOS`, the algorithm registry), :mod:`~fourrrr.rl.config`
-(:class:`TrainConfig`), :mod:`~fourrrr.rl.policy` (:class:`RLCompensator`),
+(:class:`RLTrainConfig`), :mod:`~fourrrr.rl.policy` (:class:`RLCompensator`),
 :mod:`~fourrrr.rl.policy_file` and :mod:`~fourrrr.rl.schema` (its files), :mod:`~fourrrr.rl.actor`
 (the exported actor), :mod:`~fourrrr.rl.training`, :mod:`~fourrrr.rl.evaluation`,
 :mod:`~fourrrr.rl.study`; :mod:`~fourrrr.rl.parts` (the SB3 subclasses).
@@ -37,8 +37,8 @@ Modules, one concept each: :mod:`~fourrrr.rl.spaces` (the env's observation and 
   ``<stem>.json`` (algorithm, the actor's architecture, base compensator file + digest, env
   options, training budget, seed, versions; validated against :data:`PAYLOAD_SCHEMA`),
   ``<stem>-<sha16>.pt`` (the deterministic actor's weights, plain tensors: :mod:`fourrrr.rl.actor`)
-  and ``<stem>-<sha16>.zip`` (SB3's ``model.save``, for resuming training only). :func:`load` (what
-  ``fourrrr compensate`` and ``compensation.load`` use) reads the JSON and the tensors and never
+  and ``<stem>-<sha16>.zip`` (SB3's ``model.save``, for resuming training only). :func:`load_policy` (what
+  ``fourrrr compensate`` and ``compensation.load_compensator`` use) reads the JSON and the tensors and never
   opens the zip: an SB3 zip is cloudpickle, and loading it runs any code it holds, whatever its
   hashes say. :func:`load_sb3_for_training` opens it, on ``trust=True`` only, with a warning.
   :func:`from_payload` refuses a changed weights file or base with
@@ -54,7 +54,7 @@ Modules, one concept each: :mod:`~fourrrr.rl.spaces` (the env's observation and 
 from __future__ import annotations
 
 from fourrrr.rl.algos import ALGOS, algorithm_class
-from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, POLICY_ACTION_SCALE_RAD, POLICY_REWARD_SCALE_MM, TrainConfig
+from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, POLICY_ACTION_SCALE_RAD, POLICY_REWARD_SCALE_MM, RLTrainConfig
 from fourrrr.rl.evaluation import (
     APPROACHES,
     EVAL_SEED,
@@ -78,7 +78,7 @@ from fourrrr.rl.policy_file import (
     base_digest,
     check_policy_robot,
     from_payload,
-    load,
+    load_policy,
     load_sb3_for_training,
     save_policy,
     sb3_from_zip,
@@ -120,7 +120,7 @@ __all__ = [
     "RobotSpaces",
     "StudyResult",
     "TARGET_IMPROVEMENT",
-    "TrainConfig",
+    "RLTrainConfig",
     "UnpicklingWarning",
     "WORKSPACE_HALF_WIDTH_MM",
     "algorithm_class",
@@ -130,7 +130,7 @@ __all__ = [
     "evaluate_approaches",
     "format_table",
     "from_payload",
-    "load",
+    "load_policy",
     "load_sb3_for_training",
     "make_env",
     "repeatability_floor",

@@ -6,11 +6,11 @@ such as sb3-contrib, which then only need to be installed to train with that ent
 algorithm is one line::
 
     from stable_baselines3 import SAC
-    rl.ALGOS["MYSAC"] = SAC          # keys are upper case; TrainConfig(algorithm="mysac") finds it
+    rl.ALGOS["MYSAC"] = SAC          # keys are upper case; RLTrainConfig(algorithm="mysac") finds it
 
 What ``train`` does with a class follows from the class, not from its name: off-policy ones
 (an ``OffPolicyAlgorithm``) get the replay buffer, hindsight twins and, for a SAC or TD3 family
-member, the error-model critic; those with an ``ent_coef`` argument get ``TrainConfig.ent_coef``,
+member, the error-model critic; those with an ``ent_coef`` argument get ``RLTrainConfig.ent_coef``,
 the other off-policy ones Gaussian action noise; on-policy ones a rollout length. A policy file
 holds SAC, TD3 or PPO actors only (:data:`fourrrr.rl.actor.SQUASHED`).
 """

@@ -1,4 +1,4 @@
-"""Training settings of one policy (:class:`TrainConfig`) and the study's defaults."""
+"""Training settings of one policy (:class:`RLTrainConfig`) and the study's defaults."""
 
 from __future__ import annotations
 
@@ -12,9 +12,11 @@ __all__ = [
     "CRITICS",
     "DEFAULT_BASE",
     "DEFAULT_OUT",
+    "ENV_ID",
+    "PLANAR_ENV_ID",
     "POLICY_ACTION_SCALE_RAD",
     "POLICY_REWARD_SCALE_MM",
-    "TrainConfig",
+    "RLTrainConfig",
 ]
 
 from fourrrr.io.shipped import DEFAULT_RL_OUT as DEFAULT_OUT
@@ -28,11 +30,14 @@ from fourrrr.io.shipped import SHIPPED_RESIDUAL as DEFAULT_BASE
 POLICY_ACTION_SCALE_RAD = 3e-4  # joint correction at |action| = 1 [rad]
 POLICY_REWARD_SCALE_MM = 0.01  # reward -1 per 10 µm of weighted measured error [mm]
 CRITICS = ("error-model", "reward-fit", "mlp")
+# the Gymnasium ids the policies train in (registered by fourrrr_env through fourrrr.register_env)
+ENV_ID = "FourRRR-v0"  # the paper's 4RRR
+PLANAR_ENV_ID = "PlanarRRR-v0"  # any planar n-RRR (robot=)
 ACTIVATIONS = ("tanh", "relu")
 
 
 @dataclass
-class TrainConfig:
+class RLTrainConfig:
     """Training settings of one policy (``training/train_rl.py`` adds the study's own arguments)."""
 
     algorithm: str = "SAC"

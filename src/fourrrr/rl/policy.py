@@ -46,7 +46,7 @@ class RLCompensator:
     """Base compensator + ``action_scale_rad`` · deterministic policy(observation) (kind ``"rl-policy"``).
 
     ``model``: anything with SB3's ``predict(obs, deterministic=True) -> (actions, state)``: the
-    :class:`~fourrrr.rl.actor.PolicyNet` of a policy file (what :func:`load` gives; no SB3 needed),
+    :class:`~fourrrr.rl.actor.PolicyNet` of a policy file (what :func:`~fourrrr.rl.policy_file.load_policy` gives; no SB3 needed),
     or an SB3 model while training and evaluating.
 
     ``robot``: the robot the policy was trained for (a description, shipped name or path; default:

@@ -1,4 +1,4 @@
-"""The files of a policy: save (:func:`save_policy`), load to command (:func:`load`, no unpickling),
+"""The files of a policy: save (:func:`save_policy`), load to command (:func:`load_policy`, no unpickling),
 and the SB3 training zip (:func:`load_sb3_for_training`, unpickles, on ``trust=True`` only)."""
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ __all__ = [
     "base_digest",
     "check_policy_robot",
     "from_payload",
-    "load",
+    "load_policy",
     "load_sb3_for_training",
     "save_policy",
     "sb3_from_zip",
@@ -110,7 +110,7 @@ def save_policy(
     ``model``: an SB3 model (its actor is exported, and its ``save`` zip kept for resuming
     training) or a :class:`~fourrrr.rl.actor.PolicyNet` (then ``training_zip``, if given, is kept).
     Files, each written atomically by ``compensation.write_model_file``, sidecars first:
-    ``<stem>-<sha16>.pt`` (the actor's tensors, what :func:`load` reads), ``<stem>-<sha16>.zip``
+    ``<stem>-<sha16>.pt`` (the actor's tensors, what :func:`load_policy` reads), ``<stem>-<sha16>.zip``
     (the SB3 zip, opened only by :func:`load_sb3_for_training`), then ``<stem>.json`` (architecture,
     both files' names and SHA-256, the base compensator file and its digest, versions, ``extra``).
     ``base_file`` is stored relative to the JSON's directory. The envelope records the robot the
@@ -144,7 +144,7 @@ def save_policy(
     sidecars = {"weights_file": (".pt", actor.weights_bytes())}
     if zdata is not None:
         sidecars["training_zip_file"] = (".zip", zdata)
-    # never write a file load would refuse: the schema, with the names write_model_file will give
+    # never write a file load_policy would refuse: the schema, with the names write_model_file will give
     named = {
         f"{field.removesuffix('_file')}_sha256": hashlib.sha256(data).hexdigest()
         for field, (_, data) in sidecars.items()
@@ -261,7 +261,7 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
     return RLCompensator(actor, base, payload["action_scale_rad"], dict(payload), robot=robot)
 
 
-def load(path: str | os.PathLike, robot: RobotDescription | str | None = None) -> RLCompensator:
+def load_policy(path: str | os.PathLike, robot: RobotDescription | str | None = None) -> RLCompensator:
     """Load an ``rl-policy`` file (``<stem>.json``) to command the robot: no unpickling, no SB3.
     ``robot`` (a description, shipped name or robot file path): refuse, with one line, a policy
     trained for another robot (None: no check)."""
@@ -282,7 +282,7 @@ def sb3_from_zip(data: bytes, algorithm: str, *, trust: bool, what: str = "SB3 z
     if trust is not True:
         raise InputError(
             f"{what}: loading an SB3 zip unpickles it, which runs any code it holds; pass trust=True "
-            f"only for a file you made (a deployed policy needs only fourrrr.rl.load)"
+            f"only for a file you made (a deployed policy needs only fourrrr.rl.load_policy)"
         )
     import warnings
 
@@ -304,7 +304,7 @@ def load_sb3_for_training(path: str | os.PathLike, *, trust: bool = False) -> An
 
     This **unpickles** the zip: a crafted one runs arbitrary code, whatever its hashes say (they
     only prove the files belong together). Refused unless ``trust=True`` (a file you trained
-    yourself); warns when it goes ahead. Deploying a policy never needs this: :func:`load`.
+    yourself); warns when it goes ahead. Deploying a policy never needs this: :func:`load_policy`.
     The model comes without a replay buffer or env: set them before ``learn``."""
     path = Path(path)
     _, payload = read_model_file(path, KIND)

@@ -7,7 +7,7 @@ from typing import Any
 
 from fourrrr.rl.actor import SQUASHED, WEIGHTS_FORMAT
 from fourrrr.rl.actor import architecture_schema as actor_architecture_schema
-from fourrrr.rl.config import TrainConfig
+from fourrrr.rl.config import RLTrainConfig
 from fourrrr.rl.spaces import OBS_NORMALISATION_VERSION
 
 __all__ = ["MAX_ACTION_SCALE_RAD", "MAX_DOMAIN_HALF_WIDTH_MM", "MAX_FILE_PHI_HALF_RANGE_DEG", "PAYLOAD_SCHEMA"]
@@ -31,7 +31,7 @@ def _sidecar_name(suffix: str) -> dict:
 
 
 def _training_schema() -> dict:
-    """The ``training`` metadata: :class:`TrainConfig`'s saved fields, each of its type."""
+    """The ``training`` metadata: :class:`RLTrainConfig`'s saved fields, each of its type."""
 
     def kind(value: Any) -> dict:
         if isinstance(value, bool):
@@ -47,14 +47,14 @@ def _training_schema() -> dict:
         return {"type": ["string", "null"], "maxLength": 4096}
 
     def field_kind(f: Any) -> dict:
-        default = getattr(TrainConfig, f.name, None)
+        default = getattr(RLTrainConfig, f.name, None)
         if default is None and "float" in str(f.type):  # an optional number (None: the robot's own)
             return {"type": ["number", "null"]}
         if default is None and "int" in str(f.type):  # an optional count or seed (None: the embedded robot)
             return {"type": ["integer", "null"]}
         return kind(default)
 
-    props = {f.name: field_kind(f) for f in fields(TrainConfig)}
+    props = {f.name: field_kind(f) for f in fields(RLTrainConfig)}
     return {"type": "object", "additionalProperties": False, "properties": props}
 
 

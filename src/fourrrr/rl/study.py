@@ -12,13 +12,13 @@ from typing import Any, cast
 
 import numpy as np
 
-from fourrrr.compensation import load as load_compensator
+from fourrrr.compensation import load_compensator
 from fourrrr.determinism import single_thread_pool
 from fourrrr.errors import InputError
 from fourrrr.model.description import load_robot
 from fourrrr.rl.actor import SQUASHED, PolicyNet, exported_algorithm
 from fourrrr.rl.algos import algorithm_class
-from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, TrainConfig
+from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, RLTrainConfig
 from fourrrr.rl.evaluation import (
     APPROACHES,
     FLOOR_REPEATS,
@@ -59,7 +59,7 @@ def run_study(
     seeds: tuple[int, ...] = (0, 1, 2),
     approaches: int = APPROACHES,
     evaluate: bool = True,
-    config: TrainConfig | None = None,
+    config: RLTrainConfig | None = None,
     quiet: bool = False,
     workers: int | None = None,
 ) -> StudyResult:
@@ -71,7 +71,7 @@ def run_study(
     The policy of the first seed is saved to ``out`` (:func:`save_policy`: ``<stem>.json`` with the
     evaluation figures in its metadata, the actor's weights and the SB3 training zip beside it).
     """
-    cfg = config or TrainConfig()
+    cfg = config or RLTrainConfig()
     algo = algorithm_class(cfg.algorithm)
     if out and exported_algorithm(algo) is None:
         raise InputError(
@@ -83,8 +83,8 @@ def run_study(
     log = (lambda *a: None) if quiet else (lambda *a: print(*a, flush=True))
     t_start = time.perf_counter()
     res = StudyResult()
-    saved: tuple[tuple[PolicyNet, bytes] | None, TrainConfig, dict] | None = None
-    configs = [TrainConfig(**{**asdict(cfg), "seed": int(seed)}) for seed in seeds]
+    saved: tuple[tuple[PolicyNet, bytes] | None, RLTrainConfig, dict] | None = None
+    configs = [RLTrainConfig(**{**asdict(cfg), "seed": int(seed)}) for seed in seeds]
     n_workers = max(1, min(len(configs), workers or os.cpu_count() or 1))
     jobs = [(str(base_file), c, approaches, evaluate, k == 0 and bool(out)) for k, c in enumerate(configs)]
     rows: dict[int, tuple[dict, tuple[PolicyNet, bytes] | None]] = {}
@@ -172,7 +172,7 @@ def run_study(
 
 
 def _seed_job(
-    base_file: str, c: TrainConfig, approaches: int, evaluate: bool, want_policy: bool
+    base_file: str, c: RLTrainConfig, approaches: int, evaluate: bool, want_policy: bool
 ) -> tuple[dict, tuple[PolicyNet, bytes] | None]:
     """Train one seed and test it (in a worker process): (row of figures, (the exported actor, the SB3
     zip) if wanted). The actor is exported here, from the live model, so that saving it never
@@ -234,7 +234,7 @@ def _summarise(rows: list[dict]) -> dict:
     return s
 
 
-def format_table(res: StudyResult, cfg: TrainConfig, approaches: int) -> str:
+def format_table(res: StudyResult, cfg: RLTrainConfig, approaches: int) -> str:
     s, f = res.summary, res.floor
     n = len(res.per_seed)
     pm = lambda v, d=2: f"{v[0]:.{d}f} ± {v[1]:.{d}f}"  # noqa: E731

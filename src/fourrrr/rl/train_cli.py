@@ -19,7 +19,7 @@ critic shaped like the reward, fitted to the measured error vector (``fourrrr.rl
 trains in ``PlanarRRR-v0`` on that robot; the base compensator must be a model of it (its file
 records its robot). Without it the robot is the paper's 4RRR (``FourRRR-v0``).
 
-All logic lives in ``fourrrr.rl``; the training settings are ``fourrrr.rl.TrainConfig``'s fields.
+All logic lives in ``fourrrr.rl``; the training settings are ``fourrrr.rl.RLTrainConfig``'s fields.
 The saved policy is ``PATH.json`` with, beside it, the actor's weights as plain tensors (what
 ``fourrrr compensate`` loads, nothing unpickled) and SB3's zip, kept only to resume training
 (``fourrrr.rl.load_sb3_for_training(PATH, trust=True)``: it unpickles, so only for your own files).
@@ -28,6 +28,7 @@ The saved policy is ``PATH.json`` with, beside it, the actor's weights as plain 
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
+from typing import Annotated
 
 import tyro
 
@@ -36,9 +37,9 @@ from fourrrr.errors import InputError
 
 
 @dataclass
-class Args(rl.TrainConfig):
+class Args(rl.RLTrainConfig):
     seed: tyro.conf.Suppress[int] = 0  # the study trains one policy per --seeds entry
-    out: str = rl.DEFAULT_OUT
+    out: Annotated[str, tyro.conf.arg(aliases=("-o",))] = rl.DEFAULT_OUT
     """where the first seed's policy goes: PATH.json (metadata), the actor's weights and the SB3 zip beside it,
     content-addressed (PATH-<sha16>.pt, PATH-<sha16>.zip); empty: do not save"""
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -83,7 +84,7 @@ def check_args(args: Args) -> None:
 
 def main(args: Args) -> int:
     check_args(args)
-    cfg = rl.TrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.TrainConfig)})
+    cfg = rl.RLTrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.RLTrainConfig)})
     rl.run_study(
         base_file=args.base,
         out=args.out or None,

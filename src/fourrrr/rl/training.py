@@ -10,11 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from fourrrr.compensation import Compensator
-from fourrrr.compensation import load as load_compensator
+from fourrrr.compensation import Compensator, load_compensator
 from fourrrr.errors import InputError, MissingDependencyError
 from fourrrr.rl.algos import algorithm_class, has_parameter, is_off_policy
-from fourrrr.rl.config import ACTIVATIONS, CRITICS, TrainConfig
+from fourrrr.rl.config import ACTIVATIONS, CRITICS, ENV_ID, PLANAR_ENV_ID, RLTrainConfig
 
 __all__ = ["make_env", "train"]
 
@@ -57,7 +56,7 @@ class _Progress:
         return Bar()
 
 
-def make_env(base: Compensator, cfg: TrainConfig, seed: int):
+def make_env(base: Compensator, cfg: RLTrainConfig, seed: int):
     """The env on ``base`` with the config's options, counting measurements, Monitor-wrapped, seeded:
     ``FourRRR-v0`` for the paper's robot (``cfg.robot`` None), else ``PlanarRRR-v0`` of ``cfg.robot``."""
     import gymnasium as gym
@@ -87,9 +86,9 @@ def make_env(base: Compensator, cfg: TrainConfig, seed: int):
 
         extra["cell"] = simulated_cell(cfg.preset, cfg.backend, robot_seed=cfg.robot_seed, robot=load_robot(cfg.robot))
     if cfg.robot is None:
-        env = gym.make("FourRRR-v0", base_compensator=base, **cfg.env_options(), **extra)
+        env = gym.make(ENV_ID, base_compensator=base, **cfg.env_options(), **extra)
     else:
-        env = gym.make("PlanarRRR-v0", robot=cfg.robot, base_compensator=base, **cfg.env_options(), **extra)
+        env = gym.make(PLANAR_ENV_ID, robot=cfg.robot, base_compensator=base, **cfg.env_options(), **extra)
     env = Monitor(CountMeasurements(env))
     env.reset(seed=seed)
     env.action_space.seed(seed)
@@ -107,7 +106,7 @@ def silent_logger() -> Any:
     return Logger(folder=None, output_formats=[])
 
 
-def train(base_file: str | os.PathLike, cfg: TrainConfig) -> tuple[Any, Compensator, dict]:
+def train(base_file: str | os.PathLike, cfg: RLTrainConfig) -> tuple[Any, Compensator, dict]:
     """Train a policy on top of the compensator in ``base_file``. Returns (SB3 model, base, info).
 
     info: ``measurements`` (env steps = tracker measurements used), ``train_s``.

@@ -23,7 +23,7 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -116,7 +116,7 @@ def run_case(
 ) -> dict:
     """One robot, noise seed and plan (a name) or Halton budget (an int): every method scored."""
     from fourrrr.calibration import GEOMETRIC_METHOD
-    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.evaluation.floor import dense_targets, fit_floor, noise_free_copy, oracle_compensator, score
     from fourrrr.measure import LaserTracker, run_campaign, test_points
     from fourrrr.measure import plan as named_plan
@@ -130,7 +130,7 @@ def run_case(
     m = run_campaign(sim, LaserTracker(seed=[noise_seed, 1]), targets, progress=False)
     cfg = {**training, "seed": noise_seed, "progress": False}
     comps: dict[str, Any] = dict(
-        story.fit_all(m, TrainConfig(variant="structured", **cfg), TrainConfig(variant="pose", **cfg), robot=desc)
+        story.fit_all(m, MLPTrainConfig(variant="structured", **cfg), MLPTrainConfig(variant="pose", **cfg), robot=desc)
     )
     geometric = getattr(comps.get(GEOMETRIC_METHOD), "geometry", None)
     if geometric is None:
@@ -271,7 +271,7 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """robot preset to simulate, a name of robots.PRESETS"""
     backend: str = "pymunk"
     """simulator, a name of robots.BACKENDS: pymunk rigid-body simulation or the analytic compliant equilibrium"""
-    out: str = "accuracy"
+    out: Annotated[str, tyro.conf.arg(aliases=("-o",))] = "accuracy"
     """output folder: accuracy.json, accuracy.md and the figures (PNG, data JSON beside each)"""
     progress: bool = True
     """show a progress bar on stderr"""

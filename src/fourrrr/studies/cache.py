@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from fourrrr.errors import InputError
+from fourrrr.io.files import own_packages
 from fourrrr.studies.config import STUDY_FORMAT
 from fourrrr.studies.schemas import one_line, validate_result
 
@@ -21,14 +22,36 @@ from fourrrr.studies.schemas import one_line, validate_result
 #: The modules whose code the study's numbers come from: the job bodies and everything they
 #: import, followed to any depth (the report's formatting and the CLI are not reached from them).
 JOB_MODULES = ("fourrrr.studies.jobs", "fourrrr.studies.rl_jobs")
-RL_JOB_MODULES = ("fourrrr.rl", "fourrrr_env.env")
+
+
+def plugin_modules() -> list[str]:
+    """The modules the package metadata plugs in (compensator kinds and methods, the envs): links an
+    import statement does not show, read from the entry points, not listed here."""
+    import importlib.metadata
+
+    from fourrrr import ENV_PLUGIN_GROUP
+    from fourrrr.compensation.registry import PLUGIN_GROUP
+
+    groups = (PLUGIN_GROUP, ENV_PLUGIN_GROUP)
+    return sorted({ep.module for g in groups for ep in importlib.metadata.entry_points(group=g)})
+
+
+def env_modules(*env_ids: str) -> list[str]:
+    """The modules Gymnasium builds ``env_ids`` from (their registered entry points)."""
+    import gymnasium as gym
+
+    import fourrrr
+
+    fourrrr.register_env()
+    points = [gym.spec(i).entry_point for i in env_ids]
+    return sorted({p.split(":")[0] for p in points if isinstance(p, str)})
 
 
 def _module_file(name: str) -> Path | None:
     """The source file of module ``name``, or None when it is not ours or not a module."""
     import importlib.util
 
-    if not (name == "fourrrr" or name.startswith(("fourrrr.", "fourrrr_env"))):
+    if name.split(".")[0] not in own_packages():
         return None
     try:
         spec = importlib.util.find_spec(name)
@@ -38,7 +61,7 @@ def _module_file(name: str) -> Path | None:
 
 
 def source_closure(*modules: str) -> list[Path]:
-    """The source files of ``modules`` and of every fourrrr / fourrrr_env module they import, at any
+    """The source files of ``modules`` and of every module of this distribution they import, at any
     depth, imports inside functions included (read from the code, nothing is imported), sorted."""
     import ast
 
@@ -72,15 +95,17 @@ def hash_files(paths: list[Path]) -> str:
 
 def rl_code_version() -> str:
     """A hash of the sources the RL jobs depend on beyond :func:`code_version`'s."""
-    return hash_files(source_closure(*RL_JOB_MODULES))
+    from fourrrr.rl.config import ENV_ID, PLANAR_ENV_ID
+
+    return hash_files(source_closure("fourrrr.rl", *env_modules(ENV_ID, PLANAR_ENV_ID)))
 
 
 def code_version() -> str:
     """fourrrr's version plus a hash of every source file the study's jobs depend on (the import
-    closure of :data:`JOB_MODULES`)."""
+    closure of :data:`JOB_MODULES` and of the plug-ins, :func:`plugin_modules`)."""
     import fourrrr
 
-    return f"{fourrrr.__version__}+{hash_files(source_closure(*JOB_MODULES))}"
+    return f"{fourrrr.__version__}+{hash_files(source_closure(*JOB_MODULES, *plugin_modules()))}"
 
 
 def job_key(kind: str, params: dict, code: str) -> str:

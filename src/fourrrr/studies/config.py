@@ -7,10 +7,10 @@ from typing import Any
 
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
-from fourrrr.rl.config import TrainConfig as RLConfig
+from fourrrr.rl.config import RLTrainConfig
 
 STUDY_FORMAT = 1
-RL_STEPS = RLConfig.total_timesteps  # one policy per robot, trained as train_rl.py trains one seed
+RL_STEPS = RLTrainConfig.total_timesteps  # one policy per robot, trained as train_rl.py trains one seed
 QUICK_RL_STEPS = 300  # --quick: enough to run every stage of the training, no more
 
 

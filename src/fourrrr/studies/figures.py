@@ -7,8 +7,9 @@ from pathlib import Path
 
 import numpy as np
 
-from fourrrr.compensation.registry import BEFORE, METHODS, REFERENCE, RL_METHOD
+from fourrrr.compensation.registry import BEFORE, METHODS, REFERENCE
 from fourrrr.io.files import save_figure
+from fourrrr.rl.plugin import RL_METHOD
 from fourrrr.studies.cache import array_from_json
 
 FIGURES = (

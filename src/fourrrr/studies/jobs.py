@@ -176,11 +176,10 @@ def job_maps(cfg: JobConfig, robot_seed, seed: int) -> dict:
     Repeats ``run_story``'s campaign and fits (same seeds, deterministic) to get the compensators;
     the held-out errors of this refit are returned for the check against ``run_story``.
     """
-    from fourrrr.calibration.identification import METHODS as IDENTIFICATIONS
-    from fourrrr.calibration.identification import identify
+    from fourrrr.calibration.identification import IDENTIFICATION_METHODS, identify
     from fourrrr.calibration.pose_count import plan_identifiability
     from fourrrr.calibration.sensitivity import workspace_grid
-    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.measure import LaserTracker, run_campaign
     from fourrrr.measure import plan as named_plan
     from fourrrr.model.geometry import Geometry
@@ -192,8 +191,8 @@ def job_maps(cfg: JobConfig, robot_seed, seed: int) -> dict:
     m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg.plan, robot=desc), progress=False)
     comps = pipeline.fit_all(
         m,
-        TrainConfig.of(cfg.training, variant="structured", seed=seed),
-        TrainConfig.of(cfg.training, variant="pose", seed=seed),
+        MLPTrainConfig.of(cfg.training, variant="structured", seed=seed),
+        MLPTrainConfig.of(cfg.training, variant="pose", seed=seed),
         robot=desc,
     )
     held = {}
@@ -207,7 +206,7 @@ def job_maps(cfg: JobConfig, robot_seed, seed: int) -> dict:
     plan_null = plan_identifiability(m.targets, desc).null_space
     idents = {
         k: _identification(identify(m.targets, m.alpha_cmd, m.measured_poses, k, nominal=nominal), plan_null)
-        for k in IDENTIFICATIONS
+        for k in IDENTIFICATION_METHODS
     }
     from fourrrr.robots.presets import robot_spec
 
@@ -303,11 +302,11 @@ def job_rl(cfg: JobConfig, policy: dict, robot_seed, seed: int) -> dict:
 
 def _rl(cfg: JobConfig, policy_path: str, local: Path, robot_seed, seed: int) -> dict:
     from fourrrr.calibration.sensitivity import workspace_grid
-    from fourrrr.compensation import load
+    from fourrrr.compensation import load_compensator
     from fourrrr.studies import story as pipeline
 
     try:
-        policy = load(local)
+        policy = load_compensator(local)
         # pipeline.evaluate returns home before every pose, so that is the approach the policy is told
         comp = _FromHome(policy) if hasattr(policy, "command_from") else policy
         robot = _robot(cfg, robot_seed, seed)

@@ -18,11 +18,11 @@ from pathlib import Path
 
 import numpy as np
 
-from fourrrr.calibration import METHODS as IDENTIFICATIONS
-from fourrrr.calibration import OURS, PAPER
-from fourrrr.compensation.registry import REFERENCE, RL_METHOD
+from fourrrr.calibration import IDENTIFICATION_METHODS, OURS, PAPER
+from fourrrr.compensation.registry import REFERENCE
 from fourrrr.console import plural
 from fourrrr.io.files import atomic_write_bytes
+from fourrrr.rl.plugin import RL_METHOD
 from fourrrr.studies.config import QUICK_RL_STEPS, RL_STEPS
 from fourrrr.studies.figures import (
     FIGURES,
@@ -388,7 +388,7 @@ def _table_iv(study: dict) -> list[str]:
         pv = ref.get(kind)
         pv_s = "—" if pv is None else f"{pv[1][int(chain) - 1]:.4f} {pv[0]}"
         cells = []
-        for key in IDENTIFICATIONS:
+        for key in IDENTIFICATION_METHODS:
             d = ids[key]
             std = d["std"][i]
             cells.append(f"{d['errors'][i] * 1e3:.2f} ± {'—' if std is None else f'{std * 1e3:.2f}'}")

@@ -34,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="drawn robots of the preset in the multi-robot study (default 3; --quick: 1)",
     )
     p.add_argument(
+        "-o",
         "--out",
         default=None,
         help="report folder (default: reports/<preset> for the paper's robot, reports/<robot>-<preset> for "

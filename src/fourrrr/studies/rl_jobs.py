@@ -3,7 +3,7 @@ top of that robot's structured residual MLP and evaluates it like every other me
 
 The job is self-contained: it measures the robot's campaign and fits its residual MLP again (the
 same seeds as ``run_story``, so the same model, bit for bit), trains the policy on that robot
-(``rl.TrainConfig.robot_seed``) and scores it on the robot's P1..P8, approached from home as
+(``rl.RLTrainConfig.robot_seed``) and scores it on the robot's P1..P8, approached from home as
 ``story.evaluate`` does. It reads no file; the result has the shape of :func:`jobs.job_rl`'s, so
 the statistics and the report treat a policy trained here like a policy found in ``models/``.
 """
@@ -23,11 +23,11 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
     """Train and evaluate one robot's policy (``cfg``: the study's job config, with ``rl_steps``)."""
     from fourrrr.calibration.sensitivity import workspace_grid
     from fourrrr.compensation.registry import LEARNED_METHODS
-    from fourrrr.compensation.residual_mlp import TrainConfig as MLPConfig
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.measure import LaserTracker, run_campaign
     from fourrrr.measure import plan as named_plan
     from fourrrr.rl.policy import RLCompensator
-    from fourrrr.rl.training import TrainConfig, train
+    from fourrrr.rl.training import RLTrainConfig, train
     from fourrrr.studies import story as pipeline
     from fourrrr.studies.jobs import _description, _FromHome, _robot, evaluate_map, metrics_dict
 
@@ -37,8 +37,8 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
     m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg.plan, robot=desc), progress=False)
     base = pipeline.fit_all(
         m,
-        MLPConfig.of(cfg.training, variant="structured", seed=seed),
-        MLPConfig.of(cfg.training, variant="pose", seed=seed),
+        MLPTrainConfig.of(cfg.training, variant="structured", seed=seed),
+        MLPTrainConfig.of(cfg.training, variant="pose", seed=seed),
         robot=desc,
     )[LEARNED_METHODS["structured"]]
     with tempfile.TemporaryDirectory(prefix="fourrrr-rl-") as tmp:
@@ -46,7 +46,7 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
         robot_file.write_text(desc.to_toml())
         base_file = Path(tmp) / "base.json"
         base.save(base_file)
-        tcfg = TrainConfig(
+        tcfg = RLTrainConfig(
             total_timesteps=cfg.rl_steps,
             seed=seed,
             robot=str(robot_file),

@@ -44,10 +44,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from fourrrr.compensation.registry import RL_POLICY_KIND
 from fourrrr.console import bar_disabled, plural
 from fourrrr.errors import JobError
 from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.rl.policy import KIND as RL_POLICY_KIND
 from fourrrr.studies import cache, engines
 from fourrrr.studies.cache import (
     atomic_write_json,

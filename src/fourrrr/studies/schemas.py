@@ -6,7 +6,7 @@ import functools
 from dataclasses import fields
 from typing import Any
 
-from fourrrr.calibration import METHODS as IDENTIFICATIONS
+from fourrrr.calibration import IDENTIFICATION_METHODS
 from fourrrr.compensation.registry import fitted_methods
 from fourrrr.studies.jobs import job_curve, job_maps, job_rl, job_robot
 from fourrrr.studies.rl_jobs import RL_TRAINED_POLICY, job_rl_train
@@ -116,7 +116,7 @@ def _result_validators(methods: tuple[str, ...]) -> dict:
                 "grid": poses,
                 "maps": per_method(rows),
                 "calibration_targets": poses,
-                "identification": _fields(dict.fromkeys(IDENTIFICATIONS, ident)),
+                "identification": _fields(dict.fromkeys(IDENTIFICATION_METHODS, ident)),
                 "true_errors": _list(_NUM),
                 "wall_s": _NUM,
             }

@@ -7,7 +7,8 @@ from typing import Any
 
 import numpy as np
 
-from fourrrr.compensation.registry import BEFORE, REFERENCE, RL_METHOD, fitted_methods, labels
+from fourrrr.compensation.registry import BEFORE, REFERENCE, fitted_methods, labels
+from fourrrr.rl.plugin import RL_METHOD
 from fourrrr.studies.cache import array_from_json, jsonable
 from fourrrr.studies.config import STUDY_FORMAT, StudyConfig
 from fourrrr.studies.jobs import finite_stats

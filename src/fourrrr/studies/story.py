@@ -194,7 +194,7 @@ def run_story(
 ) -> StoryResult:
     """The whole story (see module doc) on ``robot`` (a description, shipped name or TOML path;
     default the paper's 4RRR). Returns the figures; prints the table unless ``quiet``."""
-    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.robots.presets import make_robot
 
     t0 = time.perf_counter()
@@ -242,8 +242,8 @@ def run_story(
     failed: dict[str, str] = {}
     comps = fit_all(
         m,
-        TrainConfig(variant="structured", **base),
-        TrainConfig(variant="pose", **base),
+        MLPTrainConfig(variant="structured", **base),
+        MLPTrainConfig(variant="pose", **base),
         progress,
         robot=desc,
         failed=failed,
@@ -363,7 +363,7 @@ def learning_curve(
     """
     from tqdm import tqdm
 
-    from fourrrr.compensation.residual_mlp import TrainConfig
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.robots.presets import make_robot
 
     desc = load_robot(robot)
@@ -385,8 +385,8 @@ def learning_curve(
         m = run_campaign(sim, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s, desc), progress=False)
         comps = fit_all(
             m,
-            TrainConfig(variant="structured", seed=s, **base),
-            TrainConfig(variant="pose", seed=s, **base),
+            MLPTrainConfig(variant="structured", seed=s, **base),
+            MLPTrainConfig(variant="pose", seed=s, **base),
             robot=desc,
         )
         for k in curve_methods:

@@ -14,7 +14,7 @@ All logic lives in ``fourrrr.studies.story``.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from typing import Literal
+from typing import Annotated, Literal
 
 import tyro
 
@@ -42,7 +42,7 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """measurement budget: this many Halton poses over the 120 mm square instead of --plan (48 = paper grid)"""
     measurements: str | None = None
     """train from a lab's measurement CSV (SPEC §10) instead of the simulator (no evaluation then)"""
-    out: str = DEFAULT_RESIDUAL_OUT
+    out: Annotated[str, tyro.conf.arg(aliases=("-o",))] = DEFAULT_RESIDUAL_OUT
     """where the model goes: PATH.json (metadata) and PATH-<sha16>.pt (weights) beside it, relative to the working
     directory (never inside the installed package, whose shipped model is read as models/residual_mlp.json); empty
     string: do not save"""

@@ -42,13 +42,13 @@ from fourrrr.compensation.residual_mlp.features import (
     pose_in_scale_mm,
     pose_inputs,
 )
-from fourrrr.compensation.residual_mlp.loader import from_payload, load
+from fourrrr.compensation.residual_mlp.loader import from_payload, load_learned
 from fourrrr.compensation.residual_mlp.network import (
     DEFAULTS,
     HYPERPARAMETERS,
     POSE_OUT_SCALE,
     Hyperparameters,
-    TrainConfig,
+    MLPTrainConfig,
     data_hash,
     expected_shapes,
     noise_weights,
@@ -90,7 +90,7 @@ __all__ = [
     "PREDISTORT_MAX_ITER",
     "PREDISTORT_TOL_MM",
     "Reidentification",
-    "TrainConfig",
+    "MLPTrainConfig",
     "TrainResult",
     "VARIANTS",
     "WEIGHTS_FORMAT",
@@ -99,7 +99,7 @@ __all__ = [
     "expected_shapes",
     "from_payload",
     "link_angles",
-    "load",
+    "load_learned",
     "noise_weights",
     "pose_in_scale_mm",
     "pose_inputs",

@@ -15,6 +15,7 @@ import numpy.typing as npt
 from fourrrr.calibration import EPS_SCALE_RAD
 from fourrrr.compensation.base import robot_record
 from fourrrr.compensation.geometric import GeometricCompensator
+from fourrrr.compensation.model_files import read_model_file, write_model_file
 from fourrrr.compensation.residual_mlp.domain import Domain, Support
 from fourrrr.compensation.residual_mlp.features import (
     JointFeatures,
@@ -27,7 +28,7 @@ from fourrrr.compensation.residual_mlp.features import (
 from fourrrr.compensation.residual_mlp.network import POSE_OUT_SCALE, ensemble_forward, noise_weights, torch_module
 from fourrrr.compensation.residual_mlp.schema import KIND, VARIANTS, WEIGHTS_FORMAT
 from fourrrr.errors import InputError
-from fourrrr.io.model_file import read_model_file, write_model_file
+from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
 from fourrrr.model.kinematics import WorkspaceError, as_batch
 
@@ -45,6 +46,11 @@ class LearnedCompensator:
     """
 
     kind = KIND
+
+    @property
+    def robot(self) -> RobotDescription:
+        """The robot it commands: its geometry's."""
+        return self.geometry.robot
 
     def __init__(
         self,

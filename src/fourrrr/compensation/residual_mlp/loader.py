@@ -10,13 +10,14 @@ from pathlib import Path
 
 import numpy as np
 
+from fourrrr.compensation.model_files import read_model_file
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Domain, Support
 from fourrrr.compensation.residual_mlp.features import JOINT_FEATURES, FourierFeatures, JointFeatures
 from fourrrr.compensation.residual_mlp.network import expected_shapes, torch_module
 from fourrrr.compensation.residual_mlp.schema import KIND
 from fourrrr.errors import InputError, ModelFileError
-from fourrrr.io.model_file import read_model_file, read_sidecar
+from fourrrr.io.model_file import read_sidecar
 from fourrrr.model.geometry import Geometry
 
 
@@ -143,6 +144,6 @@ def from_payload(payload: dict, path: str | os.PathLike) -> LearnedCompensator:
     )
 
 
-def load(path: str | os.PathLike) -> LearnedCompensator:
+def load_learned(path: str | os.PathLike) -> LearnedCompensator:
     """Load a residual-mlp model file (``<stem>.json``)."""
     return from_payload(read_model_file(path, KIND)[1], Path(path))

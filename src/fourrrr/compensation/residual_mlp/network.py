@@ -105,7 +105,7 @@ DEFAULTS = Hyperparameters()
 
 
 @dataclass
-class TrainConfig(Hyperparameters):
+class MLPTrainConfig(Hyperparameters):
     """One training run: hyper-parameters, variant, seed."""
 
     variant: str = "structured"
@@ -113,7 +113,7 @@ class TrainConfig(Hyperparameters):
     progress: bool = False
 
     @classmethod
-    def of(cls, hp: Hyperparameters, *, variant: str, seed: int, progress: bool = False) -> TrainConfig:
+    def of(cls, hp: Hyperparameters, *, variant: str, seed: int, progress: bool = False) -> MLPTrainConfig:
         """The run of hyper-parameters ``hp`` for ``variant`` and ``seed``."""
         return cls(**asdict(hp), variant=variant, seed=seed, progress=progress)
 
@@ -129,7 +129,7 @@ def fit_ensemble(
     x: npt.NDArray[np.float64],
     jac: npt.NDArray[np.float64] | None,
     target: npt.NDArray[np.float64],
-    cfg: TrainConfig,
+    cfg: MLPTrainConfig,
     prior: npt.NDArray[np.float64] | None = None,
     *,
     noise: npt.NDArray[np.float64] | None = None,

@@ -31,7 +31,7 @@ from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Support
 from fourrrr.compensation.residual_mlp.features import JointFeatures, dalpha_transfer, joint_scatter_gain, pose_inputs
 from fourrrr.compensation.residual_mlp.network import (
-    TrainConfig,
+    MLPTrainConfig,
     data_hash,
     ensemble_forward,
     fit_ensemble,
@@ -77,7 +77,7 @@ def train(
     geometric_model: Geometry,
     alpha_cmd: npt.ArrayLike,
     measured: npt.ArrayLike,
-    config: TrainConfig | None = None,
+    config: MLPTrainConfig | None = None,
     *,
     targets: npt.ArrayLike | None = None,
     fallback: Any = None,
@@ -93,7 +93,7 @@ def train(
     baseline (default: the geometric calibration + IDW of these measurements); repeatability: (3,)
     the measured per-DOF scatter of repeated poses [mm, mm, rad], if any.
     """
-    cfg = config or TrainConfig()
+    cfg = config or MLPTrainConfig()
     if cfg.variant not in VARIANTS:
         raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {cfg.variant!r}")
     nc = geometric_model.n_chains
@@ -135,7 +135,7 @@ def _cv(
     a: npt.NDArray[np.float64],
     meas: npt.NDArray[np.float64],
     tgt: npt.NDArray[np.float64],
-    cfg: TrainConfig,
+    cfg: MLPTrainConfig,
     noise: npt.NDArray[np.float64],
     fallback: Any,
 ) -> tuple[sel.Selection, dict[str, tuple[Reidentification, JointFeatures]]]:
@@ -223,7 +223,7 @@ def _cv(
     return sel.Selection(chosen, [*candidates, lin_k, mlp_c], scores, len(folds), rule), fits
 
 
-def _train_structured(geometric_model, a, meas, tgt, cfg: TrainConfig, fallback, noise, meta) -> TrainResult:
+def _train_structured(geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallback, noise, meta) -> TrainResult:
     choice = None
     if cfg.select:
         choice, fits = _cv(geometric_model, a, meas, tgt, cfg, noise, fallback)
