@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fourrrr.calibration import check_pose_count, identify_screened, screen_outliers
-from fourrrr.calibration.outliers import _screen
+from fourrrr.calibration.outliers import screen_rows
 from fourrrr.calibration.pose_count import distinct_poses
 from fourrrr.cli import main
 from fourrrr.errors import CalibrationError, CSVFormatError, InputError, OutlierError
@@ -263,7 +263,7 @@ def test_slip_among_repeats_found(slip_free_repeats):
     assert "from the median of its other repeats" in scr.describe_rows(s.targets, scr.slips)[0]
     # Judged row by row against the geometric fit of the others (the test without repeats), the
     # transmission error it leaves (~60 µm of scale) hides the slip.
-    old, _ = _screen(Geometry.nominal(), s.targets, s.alpha_cmd, s.measured_poses, 30, (s.m1, s.m2))
+    old, _ = screen_rows(Geometry.nominal(), s.targets, s.alpha_cmd, s.measured_poses, 30, (s.m1, s.m2))
     assert old.dropped == ()
     # identify_screened fits without the slip and does not refuse the file for it
     ident = identify_screened(s.targets, s.alpha_cmd, s.measured_poses, points=(s.m1, s.m2))

@@ -178,7 +178,7 @@ def residual(
 
 
 @dataclass(frozen=True)
-class _Subspace:
+class Subspace:
     """The identifiable part of a truncated SVD ``a ≈ u s vᵀ``: u (3m, r), s (r,), v (7n, r)."""
 
     u: npt.NDArray[np.float64]
@@ -194,10 +194,10 @@ def _svd(a: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], ...]:
     # differ from the economy ones in the last bit (LAPACK builds Q in another order), and every
     # calibration the project has published was computed with it. With fewer rows than parameters it
     # is needed anyway, so that vt spans all 7n parameters (the null space is complete).
-    return _lapack_svd(a, full=a.shape[0] <= FULL_SVD_MAX_ROWS or a.shape[0] < a.shape[1])
+    return lapack_svd(a, full=a.shape[0] <= FULL_SVD_MAX_ROWS or a.shape[0] < a.shape[1])
 
 
-def _lapack_svd(a: npt.NDArray[np.float64], full: bool) -> tuple[npt.NDArray[np.float64], ...]:
+def lapack_svd(a: npt.NDArray[np.float64], full: bool) -> tuple[npt.NDArray[np.float64], ...]:
     """``np.linalg.svd``; where its divide-and-conquer driver (gesdd) fails to converge on a finite
     matrix (rare; met once: the Gauss-Newton fit of a 48-pose campaign holding a 1 mm outlier), the
     slower QR-iteration driver (gesvd), which does not fail that way."""
@@ -211,9 +211,9 @@ def _lapack_svd(a: npt.NDArray[np.float64], full: bool) -> tuple[npt.NDArray[np.
         return scipy.linalg.svd(a, full_matrices=full, lapack_driver="gesvd")
 
 
-def _identifiability(
+def identifiability_of(
     a: npt.NDArray[np.float64], col_scale: npt.NDArray[np.float64], rtol: float, names: tuple[str, ...]
-) -> tuple[Identifiability, npt.NDArray[np.float64], _Subspace]:
+) -> tuple[Identifiability, npt.NDArray[np.float64], Subspace]:
     """SVD of the (weighted, column-scaled) matrix ``a`` (3m, 7n) of parameters ``names``. Returns
     the report, its pseudo-inverse (7n, 3m) and the identifiable subspace."""
     u, s, vt = _svd(a)
@@ -233,22 +233,22 @@ def _identifiability(
         std=std,
         names=names,
     )
-    return idf, pinv, _Subspace(u_r, s_r, v_r)
+    return idf, pinv, Subspace(u_r, s_r, v_r)
 
 
 @dataclass(frozen=True)
-class _Fit:
+class FitResult:
     """One Gauss-Newton run of method "ours". subspace: of its last linearisation."""
 
     identification: Identification
-    subspace: _Subspace
+    subspace: Subspace
     converged: bool
     last_step_mm: float  # largest scaled parameter step of the last iteration [mm]
 
 
-def _fit_ours(
+def fit_ours(
     base: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64], max_iter: int
-) -> _Fit:
+) -> FitResult:
     """Gauss-Newton of method "ours" (see module doc); reports, does not raise, non-convergence."""
     n = measured.shape[0]
     w = row_weights(n)
@@ -265,7 +265,7 @@ def _fit_ours(
         r: npt.NDArray[np.float64] = (measured - predicted).reshape(-1)
         history.append(float(np.sqrt(np.mean((w * r) ** 2))))
         a = stacked_jacobian(model, predicted, weighted=True) * w[:, None] / scale[None, :]
-        idf, pinv, sub = _identifiability(a, scale, RANK_RTOL_WEIGHTED, base.param_names)
+        idf, pinv, sub = identifiability_of(a, scale, RANK_RTOL_WEIGHTED, base.param_names)
         step = (pinv @ (w * r)) / scale
         t, failure = 1.0, None
         for _ in range(STEP_HALVINGS + 1):
@@ -297,10 +297,10 @@ def _fit_ours(
     assert idf is not None and sub is not None
     r = residual(d, base, alpha_cmd, measured).reshape(n, 3)
     ident = Identification("ours", d, base.with_errors(d), idf, it, np.sqrt(np.mean(r**2, axis=0)), history)
-    return _Fit(ident, sub, step_max < STEP_TOL, step_max)
+    return FitResult(ident, sub, step_max < STEP_TOL, step_max)
 
 
-def _not_converged(fit: _Fit, max_iter: int) -> CalibrationError:
+def not_converged(fit: FitResult, max_iter: int) -> CalibrationError:
     h = fit.identification.history
     return CalibrationError(
         f"method 'ours': Gauss-Newton did not converge in {max_iter} iterations: last parameter step "
@@ -310,7 +310,7 @@ def _not_converged(fit: _Fit, max_iter: int) -> CalibrationError:
     )
 
 
-def _as_arrays(*arrays: npt.ArrayLike) -> list[npt.NDArray[np.float64]]:
+def as_arrays(*arrays: npt.ArrayLike) -> list[npt.NDArray[np.float64]]:
     return [np.asarray(a, dtype=np.float64) for a in arrays]
 
 
@@ -335,13 +335,13 @@ def identify(
     if method not in IDENTIFICATION_METHODS:
         raise InputError(f"method must be one of {', '.join(IDENTIFICATION_METHODS)}, got {method!r}")
     base = nominal if nominal is not None else Geometry.nominal()
-    targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
+    targets, alpha_cmd, measured = as_arrays(targets, alpha_cmd, measured)
     check_command_width(alpha_cmd, base)
     n = targets.shape[0]
     if method == PAPER:
         # Eq. 11 as printed: one unweighted solve about the nominal model at the targets.
         a = stacked_jacobian(base, targets, weighted=False)
-        idf, pinv, _ = _identifiability(a, np.ones(base.n_params), RANK_RTOL_EXACT, base.param_names)
+        idf, pinv, _ = identifiability_of(a, np.ones(base.n_params), RANK_RTOL_EXACT, base.param_names)
         dx = (measured - forward(base, alpha_cmd, initial=targets)).reshape(-1)
         d = pinv @ dx
         idf = replace(idf, std=_paper_std(pinv, n))
@@ -354,9 +354,9 @@ def identify(
             ) from None
         r = residual(d, base, alpha_cmd, measured).reshape(n, 3)
         return Identification(method, d, model, idf, 1, np.sqrt(np.mean(r**2, axis=0)))
-    fit = _fit_ours(base, alpha_cmd, measured, max_iter)
+    fit = fit_ours(base, alpha_cmd, measured, max_iter)
     if not fit.converged:
-        raise _not_converged(fit, max_iter)
+        raise not_converged(fit, max_iter)
     return fit.identification
 
 

@@ -21,15 +21,15 @@ import numpy.typing as npt
 from fourrrr.calibration.identification import (
     MAX_ITER,
     RANK_RTOL_WEIGHTED,
+    FitResult,
     Identification,
-    _as_arrays,
-    _Fit,
-    _fit_ours,
-    _lapack_svd,
-    _not_converged,
-    _Subspace,
+    Subspace,
+    as_arrays,
     check_command_width,
+    fit_ours,
     identify,
+    lapack_svd,
+    not_converged,
 )
 from fourrrr.calibration.pose_count import check_pose_count, identifiable_parameters
 from fourrrr.determinism import single_threaded
@@ -174,7 +174,7 @@ def outlier_threshold(n_poses: int) -> float:
 
 
 def _leave_one_out(
-    wr: npt.NDArray[np.float64], kept: npt.NDArray[np.bool_], sub: _Subspace, a_out: npt.NDArray[np.float64]
+    wr: npt.NDArray[np.float64], kept: npt.NDArray[np.bool_], sub: Subspace, a_out: npt.NDArray[np.float64]
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Each row against the fit of the others, in noise-weighted units.
 
@@ -208,7 +208,7 @@ def _worst(kept: npt.NDArray[np.bool_], score: npt.NDArray[np.float64], bound: f
     return int(idx[np.argmax(score[idx])]) if idx.size else None
 
 
-def _distances(points: tuple[npt.ArrayLike, npt.ArrayLike]) -> tuple[npt.NDArray[np.float64], ...]:
+def point_distances(points: tuple[npt.ArrayLike, npt.ArrayLike]) -> tuple[npt.NDArray[np.float64], ...]:
     """Rigid-body check of the tracker points: both sit on the platform, so |O2' - O1'| is the same
     in every row up to the tracker noise. This sees what the pose cannot: at phi = 0 an error along
     O1'O2' (m2x_mm) leaves Eq. 12's pose unchanged to first order.
@@ -225,7 +225,7 @@ def _distances(points: tuple[npt.ArrayLike, npt.ArrayLike]) -> tuple[npt.NDArray
     return dist - mid, np.abs(dist - mid) / scale, mid
 
 
-def _point_offsets(
+def tracker_point_offsets(
     points: tuple[npt.ArrayLike, npt.ArrayLike], residuals: npt.NDArray[np.float64], offset_mm: float
 ) -> npt.NDArray[np.float64]:
     """How far the measured O1', O2' (points: (n, 2) each [mm]) lie from where the fit of the other
@@ -237,14 +237,14 @@ def _point_offsets(
     return np.column_stack([np.hypot(*(a - pose[:, :2]).T), np.hypot(*(b - o2).T)])
 
 
-def _screen(
+def screen_rows(
     base: Geometry,
     targets: npt.NDArray[np.float64],
     alpha_cmd: npt.NDArray[np.float64],
     measured: npt.NDArray[np.float64],
     max_iter: int,
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-) -> tuple[OutlierScreen, _Fit]:
+) -> tuple[OutlierScreen, FitResult]:
     """The outlier test (see :func:`screen_outliers`). Returns the screen and the final fit of method
     "ours" on the rows it keeps (the same computation as ``identify`` on them)."""
     n = measured.shape[0]
@@ -255,13 +255,13 @@ def _screen(
     if points is None:
         testable = np.ones(n, dtype=bool)
     else:
-        dist_off, dist_score, mid = _distances(points)
+        dist_off, dist_score, mid = point_distances(points)
         testable = dist_score <= bound  # two points not the platform's distance apart: out, whatever the pose
     kept = testable.copy()
     if dist_score is not None and kept.sum() < identifiable_parameters(targets[kept], base):
         worst = np.argsort(-dist_score)[:MAX_LISTED_ROWS]
         if dist_off is None:
-            raise RuntimeError("the distance offsets unset: _distances sets them with their scores")
+            raise RuntimeError("the distance offsets unset: point_distances sets them with their scores")
         raise CalibrationError(
             f"{n - int(kept.sum())} of {n} rows have their two tracker points not the platform's fixed distance "
             f"apart (the campaign's median {float(mid):.3f} mm), too many to drop: check the tracker data; worst: "
@@ -288,7 +288,7 @@ def _screen(
             dropped,
             dist_score,
             dist_off,
-            None if points is None else _point_offsets(points, e, float(mid)),
+            None if points is None else tracker_point_offsets(points, e, float(mid)),
         )
 
     def trim_worst(score) -> bool:
@@ -316,7 +316,7 @@ def _screen(
 
     def fit_nonlinear():
         sel = slice(None) if kept.all() else kept
-        fit = _fit_ours(base, alpha_cmd[sel], measured[sel], max_iter)
+        fit = fit_ours(base, alpha_cmd[sel], measured[sel], max_iter)
         model = fit.identification.geometry
         pred = forward(model, alpha_cmd, initial=measured)
         a_out = np.empty((0, 3, base.n_params)) if kept.all() else design_blocks(pred[~kept], model)
@@ -332,9 +332,9 @@ def _screen(
     wr0 = (measured - pred0) * w3
     while True:
         ak = (a0 if kept.all() else a0[kept]).reshape(-1, base.n_params)
-        u, s, vt = _lapack_svd(ak, full=ak.shape[0] < ak.shape[1])  # only a screen: economy always
+        u, s, vt = lapack_svd(ak, full=ak.shape[0] < ak.shape[1])  # only a screen: economy always
         rank = int(np.sum(s > RANK_RTOL_WEIGHTED * s[0]))
-        sub = _Subspace(u[:, :rank], s[:rank], vt[:rank].T)
+        sub = Subspace(u[:, :rank], s[:rank], vt[:rank].T)
         del u, ak
         step = sub.v @ ((sub.u.T @ wr0[kept].reshape(-1)) / sub.s)
         if not trim_worst(judge(wr0 - a0 @ step, sub, a0[~kept])[3]):
@@ -361,7 +361,7 @@ def _screen(
         fit, judged = fit_nonlinear()
     enough(judged, kept)
     if not fit.converged:
-        raise _not_converged(fit, max_iter)
+        raise not_converged(fit, max_iter)
     return result(judged, tuple(int(j) for j in np.flatnonzero(~kept))), fit
 
 
@@ -396,7 +396,7 @@ def screen_outliers(
     not converge, or when so many rows disagree that fewer poses than a fit needs would be left.
     """
     base = nominal if nominal is not None else Geometry.nominal()
-    t, a, m = _as_arrays(targets, alpha_cmd, measured)
+    t, a, m = as_arrays(targets, alpha_cmd, measured)
     check_command_width(a, base)
     check_pose_count(t, "ours", base)
     from fourrrr.calibration.repeat_screen import screen_repeated  # it builds on this module's screen
@@ -421,7 +421,7 @@ def identify_screened(
     targets, alpha_cmd, measured, points as :func:`screen_outliers`; method ``"paper"`` or ``"ours"``.
     """
     base = nominal if nominal is not None else Geometry.nominal()
-    targets, alpha_cmd, measured = _as_arrays(targets, alpha_cmd, measured)
+    targets, alpha_cmd, measured = as_arrays(targets, alpha_cmd, measured)
     check_command_width(alpha_cmd, base)
     check_pose_count(targets, method, base)
     from fourrrr.calibration.repeat_screen import screen_repeated

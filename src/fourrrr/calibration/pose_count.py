@@ -22,7 +22,7 @@ from fourrrr.calibration.identification import (
     RANK_RTOL_EXACT,
     Identifiability,
     RobotLike,
-    _identifiability,
+    identifiability_of,
     robot_of,
     stacked_jacobian,
 )
@@ -48,10 +48,10 @@ def plan_identifiability(targets: npt.ArrayLike, robot: RobotLike = None, method
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
     if method == PAPER:
         a = stacked_jacobian(base, t, weighted=False)
-        return _identifiability(a, np.ones(base.n_params), RANK_RTOL_EXACT, base.param_names)[0]
+        return identifiability_of(a, np.ones(base.n_params), RANK_RTOL_EXACT, base.param_names)[0]
     scale = parameter_scale(base.n_chains)
     a = stacked_jacobian(base, t, weighted=True) * row_weights(t.shape[0])[:, None] / scale[None, :]
-    return _identifiability(a, scale, RANK_RTOL_WEIGHTED, base.param_names)[0]
+    return identifiability_of(a, scale, RANK_RTOL_WEIGHTED, base.param_names)[0]
 
 
 @functools.lru_cache(maxsize=32)

@@ -10,14 +10,14 @@ from fourrrr.calibration.outliers import (
     OUTLIER_MARGIN,
     POSE_SIGMA,
     REPEAT_MIN_SIZE,
+    FitResult,
     OutlierScreen,
-    _distances,
-    _Fit,
-    _fit_ours,
-    _not_converged,
-    _point_offsets,
-    _screen,
+    fit_ours,
+    not_converged,
     outlier_threshold,
+    point_distances,
+    screen_rows,
+    tracker_point_offsets,
 )
 from fourrrr.calibration.pose_count import identifiable_parameters
 from fourrrr.errors import CalibrationError
@@ -33,8 +33,8 @@ def screen_repeated(
     measured: npt.NDArray[np.float64],
     max_iter: int,
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-) -> tuple[OutlierScreen, _Fit]:
-    """:func:`_screen` for a campaign that may measure a target several times.
+) -> tuple[OutlierScreen, FitResult]:
+    """:func:`screen_rows` for a campaign that may measure a target several times.
 
     Leaving one row out is not leaving its pose out: its repeats stay in the fit and pull it toward
     the row (a wrong target typed for all of them would hide itself), and the geometric test's scale
@@ -42,23 +42,23 @@ def screen_repeated(
     each row is judged against its own repeats (:func:`fourrrr.measure.repeat_outliers`, scale the
     robust repeatability, never below the tracker noise, at the Gaussian Bonferroni bound: repeats of
     one move share every systematic error, so no margin for them); each target's robust centre (the
-    median of its unflagged rows) is judged by :func:`_screen` as one pose; a flagged row is a slip
+    median of its unflagged rows) is judged by :func:`screen_rows` as one pose; a flagged row is a slip
     unless it is further from its repeats than the geometric bound allows any pose to be from the fit
     (then it is dropped like an outlier); the final fit uses every row neither dropped nor a slip.
-    Without a repeated target this is :func:`_screen`, unchanged.
+    Without a repeated target this is :func:`screen_rows`, unchanged.
     """
     n = measured.shape[0]
     groups = repeat_groups(targets)
     counts = np.bincount(groups)
     if counts.max() < 2:
-        return _screen(base, targets, alpha_cmd, measured, max_iter, points)
+        return screen_rows(base, targets, alpha_cmd, measured, max_iter, points)
     err = measured - targets
     err[:, 2] = wrap_angle(err[:, 2])
     dist_off = dist_score = None
     mid = np.zeros(())  # the campaign's median point distance, once known [mm]
     bad = np.zeros(n, dtype=bool)
     if points is not None:
-        dist_off, dist_score, mid = _distances(points)
+        dist_off, dist_score, mid = point_distances(points)
         bad = dist_score > outlier_threshold(n)
     rep = repeatability(err[~bad], groups[~bad])
     rep_scale = POSE_SIGMA if rep is None else np.maximum(POSE_SIGMA, rep.robust_sigma)
@@ -73,7 +73,7 @@ def screen_repeated(
     centre = np.array([np.median(err[use & (groups == g)], axis=0) for g in present]).reshape(-1, 3)
     cmd = np.array([np.median(alpha_cmd[use & (groups == g)], axis=0) for g in present]).reshape(-1, alpha_cmd.shape[1])
     tg = np.array([targets[np.flatnonzero(groups == g)[0]] for g in present]).reshape(-1, 3)
-    pose_screen, _ = _screen(base, tg, cmd, tg + centre, max_iter)
+    pose_screen, _ = screen_rows(base, tg, cmd, tg + centre, max_iter)
     where = np.full(counts.size, -1)
     where[present] = np.arange(present.size)
     gi = where[groups]  # each row's target in the pose screen (-1: none of its rows is usable)
@@ -93,9 +93,9 @@ def screen_repeated(
             f"too many to drop (fewer than the {need} distinct poses a fit needs would be left): the data do not fit "
             f"this robot's model (wrong robot description, units or commands?)"
         )
-    fit = _fit_ours(base, alpha_cmd[kept], measured[kept], max_iter)
+    fit = fit_ours(base, alpha_cmd[kept], measured[kept], max_iter)
     if not fit.converged:
-        raise _not_converged(fit, max_iter)
+        raise not_converged(fit, max_iter)
     screen = OutlierScreen(
         residuals,
         pose_screen.scale,
@@ -104,7 +104,7 @@ def screen_repeated(
         tuple(int(j) for j in np.flatnonzero(dropped)),
         dist_score,
         dist_off,
-        None if points is None else _point_offsets(points, residuals, float(mid)),
+        None if points is None else tracker_point_offsets(points, residuals, float(mid)),
         slips=tuple(int(j) for j in np.flatnonzero(slips)),
         repeat_deviation=rdev,
         repeat_score=rscore,

@@ -39,14 +39,14 @@ SIGMA_METHODS = ("predict_sigma", "predict_std")  # a compensator's predictive s
 RESULT_VERSION = 1
 
 
-def _plain(x: Any) -> Any:
+def plain_json(x: Any) -> Any:
     """JSON-ready: arrays to nested lists, NaN to None (strict JSON)."""
     if isinstance(x, dict):
-        return {str(k): _plain(v) for k, v in x.items()}
+        return {str(k): plain_json(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_plain(v) for v in x]
+        return [plain_json(v) for v in x]
     if isinstance(x, np.ndarray):
-        return _plain(x.tolist())
+        return plain_json(x.tolist())
     if isinstance(x, (np.floating, float)):
         return None if not math.isfinite(float(x)) else float(x)
     if isinstance(x, np.integer):
@@ -233,14 +233,16 @@ def write_result(result: dict, path: str | Path) -> Path:
     """The result as strict JSON (NaN as null), written atomically."""
     from fourrrr.io.files import atomic_write_text
 
-    return atomic_write_text(path, json.dumps(_plain(result), indent=None, separators=(",", ":")), "accuracy result")
+    return atomic_write_text(
+        path, json.dumps(plain_json(result), indent=None, separators=(",", ":")), "accuracy result"
+    )
 
 
 def write_summary(result: dict, path: str | Path) -> Path:
     """:func:`accuracy_summary.summary_record` of the result as strict, indented JSON, written atomically."""
     from fourrrr.io.files import atomic_write_text
 
-    return atomic_write_text(path, json.dumps(_plain(summary_record(result)), indent=1) + "\n", "accuracy summary")
+    return atomic_write_text(path, json.dumps(plain_json(summary_record(result)), indent=1) + "\n", "accuracy summary")
 
 
 def read_result(path: str | Path) -> dict:

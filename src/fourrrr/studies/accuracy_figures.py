@@ -33,12 +33,12 @@ def _colour(k: str) -> str | None:
 
 def _save(fig: Any, data: dict, path: Path) -> list[Path]:
     from fourrrr.io.files import atomic_write_text, save_figure
-    from fourrrr.studies.accuracy import _plain
+    from fourrrr.studies.accuracy import plain_json
 
     fig.tight_layout()
     save_figure(fig, path, dpi=FIG_DPI)
     side = path.with_suffix(".json")
-    atomic_write_text(side, json.dumps(_plain(data), indent=1), "figure data")
+    atomic_write_text(side, json.dumps(plain_json(data), indent=1), "figure data")
     return [path, side]
 
 

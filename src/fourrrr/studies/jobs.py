@@ -21,17 +21,17 @@ import numpy as np
 from fourrrr.studies.config import JobConfig
 
 
-def _description(cfg: JobConfig):
+def job_description(cfg: JobConfig):
     """The study's robot description (recorded in the job config as its numbers, so in the cache key)."""
     from fourrrr.model.description import robot_from_dict
 
     return robot_from_dict(cfg.robot)
 
 
-def _robot(cfg: JobConfig, robot_seed, seed: int):
+def robot_of_job(cfg: JobConfig, robot_seed, seed: int):
     from fourrrr.robots.presets import make_robot
 
-    return make_robot(cfg.preset, backend=cfg.backend, seed=seed, robot_seed=robot_seed, robot=_description(cfg))
+    return make_robot(cfg.preset, backend=cfg.backend, seed=seed, robot_seed=robot_seed, robot=job_description(cfg))
 
 
 def _story(cfg: JobConfig, robot_seed, seed: int) -> dict:
@@ -39,7 +39,7 @@ def _story(cfg: JobConfig, robot_seed, seed: int) -> dict:
     from fourrrr.studies import story as pipeline
 
     r = pipeline.run_story(
-        robot=_description(cfg),
+        robot=job_description(cfg),
         preset=cfg.preset,
         robot_seed=robot_seed,
         seed=seed,
@@ -73,7 +73,9 @@ def _iso(cfg: JobConfig, robot_seed, seed: int) -> dict:
     """ISO 9283 as ``fourrrr repeatability --robot-seed K --seed S`` runs it (Keyence sensor)."""
     from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
 
-    res = iso9283(_robot(cfg, robot_seed, seed), keyence_sensor(seed=[seed, 1]), cycles=cfg.iso_cycles, progress=False)
+    res = iso9283(
+        robot_of_job(cfg, robot_seed, seed), keyence_sensor(seed=[seed, 1]), cycles=cfg.iso_cycles, progress=False
+    )
     return {
         "names": list(res.names),
         "l_bar_mm": res.l_bar_mm,
@@ -186,7 +188,7 @@ def job_maps(cfg: JobConfig, robot_seed, seed: int) -> dict:
     from fourrrr.studies import story as pipeline
 
     t = time.perf_counter()
-    robot = _robot(cfg, robot_seed, seed)
+    robot = robot_of_job(cfg, robot_seed, seed)
     desc = robot.geometry.robot
     m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg.plan, robot=desc), progress=False)
     comps = pipeline.fit_all(
@@ -232,7 +234,7 @@ def job_curve(cfg: JobConfig, budget: int) -> dict:
         (budget,),
         cfg.curve_seeds,
         None,
-        robot=_description(cfg),
+        robot=job_description(cfg),
         preset=cfg.preset,
         backend=cfg.backend,
         progress=False,
@@ -275,7 +277,7 @@ def unpacked(bundle: dict) -> Iterator[Path]:
         yield Path(tmp)
 
 
-class _FromHome:
+class FromHome:
     """An RL policy commanding each target as approached from home (how ``pipeline.evaluate`` moves)."""
 
     def __init__(self, policy):
@@ -308,8 +310,8 @@ def _rl(cfg: JobConfig, policy_path: str, local: Path, robot_seed, seed: int) ->
     try:
         policy = load_compensator(local)
         # pipeline.evaluate returns home before every pose, so that is the approach the policy is told
-        comp = _FromHome(policy) if hasattr(policy, "command_from") else policy
-        robot = _robot(cfg, robot_seed, seed)
+        comp = FromHome(policy) if hasattr(policy, "command_from") else policy
+        robot = robot_of_job(cfg, robot_seed, seed)
         held = pipeline.evaluate(robot, comp, seed=seed)["true"]
         grid = workspace_grid(cfg.map_grid, cfg.map_half_width_mm)
         map_error: str | None

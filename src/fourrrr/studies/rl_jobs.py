@@ -29,11 +29,11 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
     from fourrrr.rl.policy import RLCompensator
     from fourrrr.rl.training import RLTrainConfig, train
     from fourrrr.studies import story as pipeline
-    from fourrrr.studies.jobs import _description, _FromHome, _robot, evaluate_map, metrics_dict
+    from fourrrr.studies.jobs import FromHome, evaluate_map, job_description, metrics_dict, robot_of_job
 
     t = time.perf_counter()
-    desc = _description(cfg)
-    robot = _robot(cfg, robot_seed, seed)
+    desc = job_description(cfg)
+    robot = robot_of_job(cfg, robot_seed, seed)
     m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg.plan, robot=desc), progress=False)
     base = pipeline.fit_all(
         m,
@@ -58,12 +58,12 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
         )
         model, trained_base, info = train(base_file, tcfg)
         policy = RLCompensator(model, trained_base, tcfg.action_scale_rad, {"env_options": tcfg.env_options()})
-    comp = _FromHome(policy)
-    held = pipeline.evaluate(_robot(cfg, robot_seed, seed), comp, seed=seed)["true"]
+    comp = FromHome(policy)
+    held = pipeline.evaluate(robot_of_job(cfg, robot_seed, seed), comp, seed=seed)["true"]
     mp = None
     if robot_seed is None:  # the featured robot's maps carry the RL panel too
         grid = workspace_grid(cfg.map_grid, cfg.map_half_width_mm)
-        mp = evaluate_map(_robot(cfg, robot_seed, seed), comp, grid, seed)
+        mp = evaluate_map(robot_of_job(cfg, robot_seed, seed), comp, grid, seed)
     return {
         "policy": RL_TRAINED_POLICY,
         "robot_seed": robot_seed,
