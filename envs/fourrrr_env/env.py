@@ -8,13 +8,8 @@ runs on a real robot's driver.
 
 from __future__ import annotations
 
-import os
+from typing import Any
 
-from fourrrr.compensation import Compensator
-from fourrrr.measure import RobotCell
-from fourrrr.model import Geometry
-from fourrrr.rl.spaces import EPISODE_LENGTH, WORKSPACE_HALF_WIDTH_MM
-from fourrrr_env.options import DEFAULT_ACTION_SCALE_RAD, DEFAULT_REWARD_SCALE_MM, RENDER_ERROR_GAIN, RENDER_SIZE_PX
 from fourrrr_env.planar import PlanarRRREnv
 
 __all__ = ["FourRRREnv", "PlanarRRREnv"]
@@ -209,27 +204,8 @@ class FourRRREnv(PlanarRRREnv):
       robot, whose ``robot=`` argument takes any other.
     """
 
-    def __init__(
-        self,
-        preset: str = "paper",
-        backend: str = "pymunk",
-        randomize: str = "none",
-        geometry: Geometry | None = None,
-        nongeometric: bool = True,
-        tracker_noise: bool = True,
-        episode_length: int = EPISODE_LENGTH,
-        action_scale_rad: float = DEFAULT_ACTION_SCALE_RAD,
-        base_compensator: Compensator | str | os.PathLike | None = None,
-        workspace_half_width_mm: float = WORKSPACE_HALF_WIDTH_MM,
-        phi_half_range_deg: float = 0.0,
-        reward_scale_mm: float = DEFAULT_REWARD_SCALE_MM,
-        preload_penalty: float = 0.0,
-        reward_shape: str = "linear",
-        cell: RobotCell | None = None,
-        render_mode: str | None = None,
-        render_error_gain: float = RENDER_ERROR_GAIN,
-        render_size_px: int = RENDER_SIZE_PX,
-    ):
-        options = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+    env_id = "FourRRR-v0"
+
+    def __init__(self, **options: Any):
         super().__init__(robot=None, **options)
         self._init_kwargs = options  # what a pickled copy is rebuilt from: the paper's robot is implied

@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 import os
 import sys
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,7 @@ from fourrrr.measure import RobotCell, SimulatedCell, simulated_cell
 from fourrrr.model import Geometry
 from fourrrr.model.description import RobotDescription
 from fourrrr.rl.policy import robot_of_compensator
-from fourrrr.rl.spaces import REWARD_SHAPES, RobotSpaces
+from fourrrr.rl.spaces import EPISODE_LENGTH, REWARD_SHAPES, RobotSpaces
 from fourrrr.robots import BACKENDS, PRESETS
 
 # The env's own defaults: a correction and a reward unit at the level of the paper's calibrated
@@ -32,6 +33,42 @@ MIN_RENDER_SIZE_PX, MAX_RENDER_SIZE_PX = 64, 4096  # allowed image side [px]
 
 RANDOMIZE = ("none", "geometry")
 RENDER_MODES = ("rgb_array", "human")
+
+
+@dataclass(frozen=True)
+class EnvOptions:
+    """Every option of ``PlanarRRR-v0`` and ``FourRRR-v0`` but ``robot``, declared once: its name,
+    type and default (the envs' class docstrings say what each does; :func:`check_options` checks
+    them against the robot). ``workspace_half_width_mm`` None: the robot's calibration square."""
+
+    preset: str = "paper"
+    backend: str = "pymunk"
+    randomize: str = "none"
+    geometry: Geometry | None = None
+    nongeometric: bool = True
+    tracker_noise: bool = True
+    episode_length: int = EPISODE_LENGTH
+    action_scale_rad: float = DEFAULT_ACTION_SCALE_RAD
+    base_compensator: Compensator | str | os.PathLike | None = None
+    workspace_half_width_mm: float | None = None
+    phi_half_range_deg: float = 0.0
+    reward_scale_mm: float = DEFAULT_REWARD_SCALE_MM
+    preload_penalty: float = 0.0
+    reward_shape: str = "linear"
+    cell: RobotCell | None = None
+    render_mode: str | None = None
+    render_error_gain: float = RENDER_ERROR_GAIN
+    render_size_px: int = RENDER_SIZE_PX
+
+    @classmethod
+    def of(cls, options: dict[str, Any], env_id: str, takes_robot: bool = True) -> EnvOptions:
+        """The options given to ``env_id``; an unknown name is one line listing the known ones."""
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(options) - set(names))
+        if unknown:
+            known = ", ".join((["robot"] if takes_robot else []) + names)
+            raise TypeError(f"{env_id} has no option {unknown[0]!r}; its options: {known}")
+        return cls(**options)
 
 
 def display_available() -> bool:

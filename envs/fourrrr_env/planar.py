@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+from dataclasses import fields, replace
 from typing import Any
 
 import gymnasium as gym
@@ -17,18 +18,14 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
-from fourrrr.compensation import Compensator
 from fourrrr.errors import InputError
 from fourrrr.measure import RobotCell, optional_attribute, restores_failed_move
 from fourrrr.model import Geometry, inverse
 from fourrrr.model.description import RobotDescription, load_robot
-from fourrrr.rl.spaces import EPISODE_LENGTH, HOME_POSE, reward_of_error, spaces_of
+from fourrrr.rl.spaces import HOME_POSE, reward_of_error, spaces_of
 from fourrrr_env.info import step_info
 from fourrrr_env.options import (
-    DEFAULT_ACTION_SCALE_RAD,
-    DEFAULT_REWARD_SCALE_MM,
-    RENDER_ERROR_GAIN,
-    RENDER_SIZE_PX,
+    EnvOptions,
     build_cell,
     check_options,
     display_available,
@@ -152,59 +149,43 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
     # in this process (no "human" without a display), which is what the env checkers try.
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
-    def __init__(
-        self,
-        robot: RobotDescription | str | os.PathLike | None = None,
-        preset: str = "paper",
-        backend: str = "pymunk",
-        randomize: str = "none",
-        geometry: Geometry | None = None,
-        nongeometric: bool = True,
-        tracker_noise: bool = True,
-        episode_length: int = EPISODE_LENGTH,
-        action_scale_rad: float = DEFAULT_ACTION_SCALE_RAD,
-        base_compensator: Compensator | str | os.PathLike | None = None,
-        workspace_half_width_mm: float | None = None,
-        phi_half_range_deg: float = 0.0,
-        reward_scale_mm: float = DEFAULT_REWARD_SCALE_MM,
-        preload_penalty: float = 0.0,
-        reward_shape: str = "linear",
-        cell: RobotCell | None = None,
-        render_mode: str | None = None,
-        render_error_gain: float = RENDER_ERROR_GAIN,
-        render_size_px: int = RENDER_SIZE_PX,
-    ):
-        self._init_kwargs = {k: v for k, v in locals().items() if k not in ("self", "__class__")}
+    env_id = "PlanarRRR-v0"  # its name in a refusal of an unknown option
+
+    def __init__(self, robot: RobotDescription | str | os.PathLike | None = None, **options: Any):
+        opts = EnvOptions.of(options, self.env_id, takes_robot=self.env_id == "PlanarRRR-v0")
+        self._init_kwargs: dict[str, Any] = {"robot": robot, **options}  # what a pickled copy is rebuilt from
         self.robot = load_robot(None if robot is None else robot if isinstance(robot, RobotDescription) else str(robot))
         self.spaces = spaces_of(self.robot)
-        if workspace_half_width_mm is None:
-            workspace_half_width_mm = self.spaces.workspace_half_width_mm
-        check_options(self.spaces, **{**self._init_kwargs, "workspace_half_width_mm": workspace_half_width_mm})
+        half_width_mm = opts.workspace_half_width_mm
+        if half_width_mm is None:  # the robot's calibration square
+            half_width_mm = self.spaces.workspace_half_width_mm
+            opts = replace(opts, workspace_half_width_mm=half_width_mm)
+        check_options(self.spaces, **{f.name: getattr(opts, f.name) for f in fields(opts)})
 
         if not display_available():
             self.metadata = {**type(self).metadata, "render_modes": ["rgb_array"]}
         self.n_chains = self.robot.n_chains
-        self.preset = preset
-        self.backend = backend
-        self.randomize = randomize
-        self.nongeometric = bool(nongeometric)
-        self.tracker_noise = bool(tracker_noise)
-        self.episode_length = int(episode_length)
-        self.action_scale_rad = float(action_scale_rad)
-        self.workspace_half_width_mm = float(workspace_half_width_mm)
-        self.phi_half_range_rad = math.radians(phi_half_range_deg)
-        self.reward_scale_mm = float(reward_scale_mm)
-        self.preload_penalty = float(preload_penalty)
-        self.reward_shape = reward_shape
-        self.render_mode = render_mode
-        self.render_error_gain = float(render_error_gain)
-        self.render_size_px = int(render_size_px)
+        self.preset = opts.preset
+        self.backend = opts.backend
+        self.randomize = opts.randomize
+        self.nongeometric = bool(opts.nongeometric)
+        self.tracker_noise = bool(opts.tracker_noise)
+        self.episode_length = int(opts.episode_length)
+        self.action_scale_rad = float(opts.action_scale_rad)
+        self.workspace_half_width_mm = float(half_width_mm)
+        self.phi_half_range_rad = math.radians(opts.phi_half_range_deg)
+        self.reward_scale_mm = float(opts.reward_scale_mm)
+        self.preload_penalty = float(opts.preload_penalty)
+        self.reward_shape = opts.reward_shape
+        self.render_mode = opts.render_mode
+        self.render_error_gain = float(opts.render_error_gain)
+        self.render_size_px = int(opts.render_size_px)
         self.model_geometry = Geometry.nominal(self.robot)  # the controller's model: base "none" and the null space
-        self.base_compensator = resolve_compensator(base_compensator, self.robot)
-        self._fixed_geometry = geometry
-        self._own_cell = cell is None
-        self.cell: RobotCell | None = cell
-        if self._own_cell and randomize == "none":
+        self.base_compensator = resolve_compensator(opts.base_compensator, self.robot)
+        self._fixed_geometry = opts.geometry
+        self._own_cell = opts.cell is None
+        self.cell: RobotCell | None = opts.cell
+        if self._own_cell and opts.randomize == "none":
             self.cell = self._build_cell(None)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.n_chains,), dtype=np.float32)
