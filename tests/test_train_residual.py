@@ -196,3 +196,22 @@ def test_a_bad_robot_file_is_one_line_before_any_work(tmp_path, text, needle):
     bad.write_text(text)
     err = _refused(tmp_path, "--robot", str(bad))
     assert str(bad) in err and needle in err
+
+
+def test_the_learning_curve_writes_its_table_figures_and_summary(tmp_path, capsys):
+    """``--learning-curve`` on one robot and one small budget: the study's table, its figures and the
+    compact summary the docs render from, whose figures are the table's."""
+    import json
+
+    from fourrrr.studies.train_residual import cli
+
+    png = tmp_path / "curve.png"
+    args = ["--learning-curve", "--curve-seeds", "1", "--curve-budgets", "24", "--epochs", "100", "--ensemble", "2"]
+    assert cli([*args, "--backend", "analytic", "--curve-png", str(png), "--no-progress"]) == 0
+    summary = json.loads((tmp_path / "curve_summary.json").read_text())
+    st = summary["settings"]["24"]
+    assert st["runs"] == 1 and st["n_poses"] == 24
+    held = st["methods"]["mlp-structured"]["held_repeats_um"][0]
+    assert f"{held:.1f}" in (tmp_path / "curve.md").read_text()
+    assert png.is_file() and (tmp_path / "curve_coverage.png").is_file()
+    assert "curve_summary.json" in capsys.readouterr().out

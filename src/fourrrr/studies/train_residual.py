@@ -138,7 +138,8 @@ def learning_curve(args: Args, training: dict) -> dict:
     )
     table = accuracy.format_table(result)
     atomic_write_text(png.with_suffix(".md"), table + "\n", "learning-curve table")
-    written = accuracy_figures.curve_figure(result, png)
+    summary = accuracy.write_summary(result, png.with_name(png.stem + "_summary.json"))
+    written = [summary, *accuracy_figures.curve_figure(result, png)]
     written += accuracy_figures.coverage_figure(result, png.with_name(png.stem + "_coverage.png"))
     print(table)
     print("wrote " + ", ".join(str(p) for p in [png.with_suffix(".study.json"), png.with_suffix(".md"), *written]))
