@@ -13,7 +13,6 @@ import os
 import tempfile
 import time
 from collections.abc import Iterator
-from dataclasses import asdict
 from pathlib import Path, PurePosixPath
 
 import numpy as np
@@ -48,7 +47,7 @@ def _story(cfg: JobConfig, robot_seed, seed: int) -> dict:
         out="",
         progress=False,
         quiet=True,
-        **asdict(cfg.training),
+        hp=cfg.training,
     )
     if r.errors is None:
         raise RuntimeError("a simulated robot's story has no true errors: the simulator reports its true pose")
@@ -239,7 +238,7 @@ def job_curve(cfg: JobConfig, budget: int) -> dict:
         backend=cfg.backend,
         progress=False,
         quiet=True,
-        **asdict(cfg.training),
+        hp=cfg.training,
     )
     return {"budget": budget, "rms_um": {k: v[:, 0] for k, v in r["rms_um"].items()}, "wall_s": time.perf_counter() - t}
 

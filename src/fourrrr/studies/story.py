@@ -14,7 +14,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, cast
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -24,6 +24,7 @@ from fourrrr.calibration.reidentify import ITERATION_LIMIT
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.registry import BEFORE, DEFAULT_CALIBRATION, LEARNED_METHODS, METHODS, FitContext, fit_methods
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
+from fourrrr.compensation.residual_mlp import Hyperparameters
 from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
 from fourrrr.evaluation import baseline as evaluation
@@ -182,18 +183,13 @@ def run_story(
     measurements: str | None = None,
     out: str = DEFAULT_RESIDUAL_OUT,
     variant: str = "structured",
-    epochs: int = HP.epochs,
-    ensemble: int = HP.ensemble,
-    hidden: int = HP.hidden,
-    harmonics: int = HP.harmonics,
-    lr: float = HP.lr,
-    weight_decay: float = HP.weight_decay,
-    select: bool = HP.select,
+    hp: Hyperparameters = HP,
     progress: bool = True,
     quiet: bool = False,
 ) -> StoryResult:
     """The whole story (see module doc) on ``robot`` (a description, shipped name or TOML path;
-    default the paper's 4RRR). Returns the figures; prints the table unless ``quiet``."""
+    default the paper's 4RRR), the learned methods trained with ``hp``. Returns the figures; prints
+    the table unless ``quiet``."""
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.robots.presets import make_robot
 
@@ -205,7 +201,7 @@ def run_story(
         m = read_csv(measurements, robot=desc)
         try:
             # before any fit: too few poses for what is trained, or rows that disagree with the rest
-            check_training_poses(m.targets, harmonics, desc, select)
+            check_training_poses(m.targets, hp.harmonics, desc, hp.select)
             screen = screen_outliers(
                 m.targets, m.alpha_cmd, m.measured_poses, points=(m.m1, m.m2), nominal=Geometry.nominal(desc)
             )
@@ -216,7 +212,7 @@ def run_story(
         _log(f"read {measurements}: {m.summary_line()}", quiet)
     else:
         targets = budget_plan(budget, seed, desc) if budget is not None else named_plan(plan, robot=desc)
-        check_training_poses(targets, harmonics, desc, select)
+        check_training_poses(targets, hp.harmonics, desc, hp.select)
         sim = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed, robot=desc)
         m = run_campaign(sim, LaserTracker(seed=[seed, 1]), targets, progress=progress)
         _log(
@@ -228,22 +224,11 @@ def run_story(
     timings["campaign_s"] = time.perf_counter() - t0
 
     t1 = time.perf_counter()
-    base: dict[str, Any] = dict(
-        epochs=epochs,
-        ensemble=ensemble,
-        hidden=hidden,
-        harmonics=harmonics,
-        lr=lr,
-        weight_decay=weight_decay,
-        select=select,
-        seed=seed,
-        progress=progress,
-    )
     failed: dict[str, str] = {}
     comps = fit_all(
         m,
-        MLPTrainConfig(variant="structured", **base),
-        MLPTrainConfig(variant="pose", **base),
+        MLPTrainConfig.of(hp, variant="structured", seed=seed, progress=progress),
+        MLPTrainConfig.of(hp, variant="pose", seed=seed, progress=progress),
         progress,
         robot=desc,
         failed=failed,
@@ -347,13 +332,7 @@ def learning_curve(
     robot: str | RobotDescription | None = None,
     preset: str = "paper",
     backend: str = "pymunk",
-    epochs: int = HP.epochs,
-    ensemble: int = HP.ensemble,
-    hidden: int = HP.hidden,
-    harmonics: int = HP.harmonics,
-    lr: float = HP.lr,
-    weight_decay: float = HP.weight_decay,
-    select: bool = HP.select,
+    hp: Hyperparameters = HP,
     progress: bool = True,
     quiet: bool = False,
 ) -> dict:
@@ -370,23 +349,14 @@ def learning_curve(
     budgets = [int(b) for b in budgets]
     curve_methods = [k for k, m in METHODS.items() if m.fit is not None and k != BEFORE]
     rms = {k: np.full((seeds, len(budgets)), np.nan) for k in curve_methods}
-    base: dict[str, Any] = dict(
-        epochs=epochs,
-        ensemble=ensemble,
-        hidden=hidden,
-        harmonics=harmonics,
-        lr=lr,
-        weight_decay=weight_decay,
-        select=select,
-    )
     jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
     for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=bar_disabled(progress)):
         sim = make_robot(preset, backend=backend, seed=s, robot_seed=s, robot=desc)
         m = run_campaign(sim, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s, desc), progress=False)
         comps = fit_all(
             m,
-            MLPTrainConfig(variant="structured", seed=s, **base),
-            MLPTrainConfig(variant="pose", seed=s, **base),
+            MLPTrainConfig.of(hp, variant="structured", seed=s),
+            MLPTrainConfig.of(hp, variant="pose", seed=s),
             robot=desc,
         )
         for k in curve_methods:

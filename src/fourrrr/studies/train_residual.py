@@ -95,7 +95,6 @@ def main(args: Args) -> int:
 
     check_args(args)
     a = asdict(args)
-    common = {k: a[k] for k in (*HYPERPARAMETERS, "progress")}
     if args.learning_curve:
         learning_curve(args, {k: a[k] for k in HYPERPARAMETERS})
         return 0
@@ -110,7 +109,8 @@ def main(args: Args) -> int:
         measurements=args.measurements,
         out=args.out,
         variant=args.variant,
-        **common,
+        hp=Hyperparameters(**{k: a[k] for k in HYPERPARAMETERS}),
+        progress=args.progress,
     )
     return 0
 
