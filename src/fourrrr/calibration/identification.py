@@ -35,6 +35,7 @@ import numpy.typing as npt
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import CalibrationError, InputError
 from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, row_weights
+from fourrrr.measure.design import FIT_POSE_SIGMA
 from fourrrr.model import WorkspaceError, forward
 from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.model.error_model import transfer_matrix
@@ -362,7 +363,7 @@ def identify(
 
 def _paper_std(pinv: npt.NDArray[np.float64], n: int) -> npt.NDArray[np.float64]:
     """Noise propagated through the paper's unweighted pseudo-inverse: sqrt(diag(P Σ Pᵀ)) [rad, mm]."""
-    sigma = 1.0 / row_weights(n)
+    sigma = np.tile(FIT_POSE_SIGMA, n)
     cov = (pinv * sigma[None, :] ** 2) @ pinv.T
     return np.sqrt(np.diag(cov))
 

@@ -36,19 +36,22 @@ from fourrrr.determinism import single_threaded
 from fourrrr.errors import CalibrationError, OutlierError
 from fourrrr.measure import (
     MAD_TO_SIGMA,
+    TRACKER_OFFSET_MM,
     TRACKER_SIGMA_X_MM,
     TRACKER_SIGMA_Y_MM,
-    LaserTracker,
     design_blocks,
     pose_from_points,
     row_weights,
 )
+from fourrrr.measure.tracker import orientation_sigma_rad
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
 
 #: Tracker noise of one measured pose (δx [mm], δy [mm], δφ [rad]): SPEC §6's per-axis σ, and the
 #: orientation noise of Eq. 12 from the tracker's own formula.
-POSE_SIGMA = np.array([TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, LaserTracker(seed=0).sigma_phi_rad])
+POSE_SIGMA = np.array(
+    [TRACKER_SIGMA_X_MM, TRACKER_SIGMA_Y_MM, orientation_sigma_rad(TRACKER_SIGMA_Y_MM, TRACKER_OFFSET_MM)]
+)
 OUTLIER_ALPHA = 1e-3  # family-wise false-alarm probability of the test, were the residuals Gaussian [-]
 # The residual a geometric fit leaves on a real robot is a smooth systematic field (the reducers'
 # transmission error), not Gaussian noise. The margin a clean campaign needs (its largest score

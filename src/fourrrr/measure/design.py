@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError
-from fourrrr.measure.tracker import TRACKER_OFFSET_MM
+from fourrrr.measure.tracker import TRACKER_OFFSET_MM, orientation_sigma_rad
 from fourrrr.model.description import paper_robot
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry, is_angle
@@ -36,7 +36,10 @@ from fourrrr.model.kinematics import inverse
 # outlier test judges against the tracker's own constants.
 FIT_WEIGHT_SIGMA_MM = 1.06e-3  # [mm]
 #: The fit's orientation weight σ: Eq. 12's noise from two points `TRACKER_OFFSET_MM` apart [rad].
-FIT_WEIGHT_PHI_RAD = np.sqrt(2.0) * FIT_WEIGHT_SIGMA_MM / TRACKER_OFFSET_MM
+FIT_WEIGHT_PHI_RAD = orientation_sigma_rad(FIT_WEIGHT_SIGMA_MM, TRACKER_OFFSET_MM)
+#: The fit's weights 1/σ of one pose's rows (δx, δy, δφ) [1/mm, 1/mm, 1/rad], and their σ [mm, mm, rad].
+FIT_ROW_WEIGHTS = np.array([1.0 / FIT_WEIGHT_SIGMA_MM, 1.0 / FIT_WEIGHT_SIGMA_MM, 1.0 / FIT_WEIGHT_PHI_RAD])
+FIT_POSE_SIGMA = 1.0 / FIT_ROW_WEIGHTS
 ANGLE_SCALE_MM = 100.0  # an angle error of 1 rad counts as this many mm in the minimum-norm solve [mm/rad]
 # Rank cut of the weighted, scaled matrix: at phi = 0 the 8 directions dbeta/dL3 ~ dXO/dYO are seen
 # only through the tiny settled phi (s ~ 1e-6 s_max, noise-dominated); the 20 others reach ~1e-3, a
@@ -59,8 +62,7 @@ def parameter_scale(n_chains: int | None = None) -> npt.NDArray[np.float64]:
 
 def row_weights(n_poses: int) -> npt.NDArray[np.float64]:
     """Noise weights 1/σ for stacked rows (δx, δy, δφ per pose), shape (3 n,) [1/mm, 1/mm, 1/rad]."""
-    w = np.array([1.0 / FIT_WEIGHT_SIGMA_MM, 1.0 / FIT_WEIGHT_SIGMA_MM, 1.0 / FIT_WEIGHT_PHI_RAD])
-    return np.tile(w, n_poses)
+    return np.tile(FIT_ROW_WEIGHTS, n_poses)
 
 
 def observability_o1(a: npt.NDArray[np.float64], n_poses: int) -> float:

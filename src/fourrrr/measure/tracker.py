@@ -26,6 +26,12 @@ TRACKER_SIGMA_Y_MM = 1.071e-3
 TRACKER_OFFSET_MM = 100.0
 
 
+def orientation_sigma_rad(sigma_mm: float, offset_mm: float) -> float:
+    """σ of the Eq. 12 orientation from two points ``offset_mm`` apart, each read with σ ``sigma_mm``
+    across the line between them (small-noise limit, phi = 0) [rad]: the one place of this formula."""
+    return math.sqrt(2.0) * sigma_mm / offset_mm
+
+
 class LaserTracker:
     """A laser tracker measuring two points on the moving platform (SPEC §6).
 
@@ -64,7 +70,7 @@ class LaserTracker:
     @property
     def sigma_phi_rad(self) -> float:
         """Standard deviation of the Eq. 12 orientation at phi = 0 [rad] (small-noise limit)."""
-        return math.sqrt(2.0) * self.sigma_y_mm / self.offset_mm
+        return orientation_sigma_rad(self.sigma_y_mm, self.offset_mm)
 
     def true_points(self, poses: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Noise-free O1', O2' for poses (3,) or (n, 3) [mm, mm, rad]; each (2,) or (n, 2) [mm]."""

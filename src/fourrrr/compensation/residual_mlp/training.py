@@ -40,7 +40,7 @@ from fourrrr.compensation.residual_mlp.network import (
 from fourrrr.compensation.residual_mlp.schema import VARIANTS
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import ConvergenceWarning, InputError
-from fourrrr.measure import row_weights
+from fourrrr.measure.design import FIT_POSE_SIGMA
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.joint_basis import PERIOD_HARMONICS
@@ -59,7 +59,7 @@ class TrainResult:
 def noise_sigma(repeatability: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
     """σ per pose DOF the fits weigh rows by: the tracker's, or the measured repeatability where it
     is larger, shape (3,) [mm, mm, rad]."""
-    s = 1.0 / row_weights(1)
+    s = FIT_POSE_SIGMA.copy()
     if repeatability is None:
         return s
     return np.maximum(s, np.asarray(repeatability, dtype=np.float64))
