@@ -84,15 +84,11 @@ class LearnedCompensator:
         self.joint_sigma = joint_sigma
         self.domain: Domain | Support | None = None
         self.fallback: Any = None
-        if domain is not None:
-            self.attach_domain(domain)
-
-    def attach_domain(self, domain: Domain | Support) -> None:
-        """Where the model commands, and what commands elsewhere (``domain``'s fallback)."""
-        self.domain = domain
-        self.fallback = (
-            domain.fallback if isinstance(domain, Support) else GeometricCompensator(domain.fallback, self.mode)
-        )
+        if domain is not None:  # where the model commands, and what commands elsewhere (its fallback)
+            self.domain = domain
+            self.fallback = (
+                domain.fallback if isinstance(domain, Support) else GeometricCompensator(domain.fallback, self.mode)
+            )
 
     @property
     def n_members(self) -> int:

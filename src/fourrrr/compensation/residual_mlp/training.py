@@ -122,11 +122,11 @@ def train(
     pred = forward(geometric_model, a, initial=meas)
     params, loss = fit_ensemble("pose", pose_inputs(pred, geometric_model), None, meas - pred, cfg, noise=noise)
     meta["training"]["final_loss"] = loss
-    comp = LearnedCompensator(geometric_model, cfg.variant, params, None, meta)
-    resid = meas - pred - comp.predict_error(pred)
-    sigma = _effective_sigma(resid, 0.0)
-    comp.residual_sigma = sigma
-    comp.attach_domain(Support.from_targets(tgt, fallback, sigma))
+    # the fitted networks alone, to read their residual; the model returned is built whole from it
+    core = LearnedCompensator(geometric_model, cfg.variant, params, None, meta)
+    sigma = _effective_sigma(meas - pred - core.predict_error(pred), 0.0)
+    domain = Support.from_targets(tgt, fallback, sigma)
+    comp = LearnedCompensator(geometric_model, cfg.variant, params, None, meta, domain=domain, residual_sigma=sigma)
     return TrainResult(comp, loss)
 
 
@@ -261,10 +261,12 @@ def _train_structured(geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallba
     )
     meta["training"].update({"final_loss": loss, "mlp": use_mlp, "harmonics_used": harmonics, "basis": feats.to_dict()})
     model = reid.geometry
-    comp = LearnedCompensator(model, cfg.variant, params, feats, meta)
-    p_eff, comp.covariance = _effective_parameters(reid, noise, model, pred, feats, a)
-    resid = meas - pred - comp.predict_error(pred)
+    # the fitted networks alone, to read their residual; the model returned is built whole from it
+    core = LearnedCompensator(model, cfg.variant, params, feats, meta)
+    p_eff, covariance = _effective_parameters(reid, noise, model, pred, feats, a)
+    resid = meas - pred - core.predict_error(pred)
     sigma = _effective_sigma(resid, p_eff)
+    joint_sigma = None
     if choice is not None and learned:
         # the in-sample scatter, even corrected for the parameters spent, follows the campaign's noise
         # draw and misses the model class's misfit; the cross-validated error at a left-out target has
@@ -273,10 +275,19 @@ def _train_structured(geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallba
         key = sel.MLP if chosen.mlp else chosen.name
         cv = choice.scores[key]
         sigma = np.maximum.reduce([sigma, np.asarray(cv["rms_mm_mm_rad"]), np.asarray(cv["interval_sigma_mm_mm_rad"])])
-        comp.joint_sigma = _joint_sigma(resid, joint_scatter_gain(model, meas), p_eff, cv)
-    comp.residual_sigma = sigma
+        joint_sigma = _joint_sigma(resid, joint_scatter_gain(model, meas), p_eff, cv)
     fs = sigma if fallback_sigma is None else fallback_sigma
-    comp.attach_domain(Support.from_targets(tgt, fallback, fs, learned=learned))
+    comp = LearnedCompensator(
+        model,
+        cfg.variant,
+        params,
+        feats,
+        meta,
+        domain=Support.from_targets(tgt, fallback, fs, learned=learned),
+        covariance=covariance,
+        residual_sigma=sigma,
+        joint_sigma=joint_sigma,
+    )
     return TrainResult(comp, loss, reid, selection=choice)
 
 
