@@ -225,11 +225,11 @@ def job_maps(cfg: JobConfig, robot_seed, seed: int) -> dict:
 
 
 def job_curve(cfg: JobConfig, budget: int) -> dict:
-    """One budget of ``pipeline.learning_curve`` (robots 0..curve_seeds-1)."""
-    from fourrrr.studies import story as pipeline
+    """One budget of ``learning_curve.learning_curve`` (robots 0..curve_seeds-1)."""
+    from fourrrr.studies.learning_curve import learning_curve
 
     t = time.perf_counter()
-    r = pipeline.learning_curve(
+    r = learning_curve(
         (budget,),
         cfg.curve_seeds,
         None,

@@ -286,7 +286,7 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     add(
         f"Held-out RMS |δxy| [µm] against the measurement budget (48: the paper's grid; others: scrambled Halton "
         f"poses over the 120 mm square), robots 0..{cfg['curve_seeds'] - 1}, mean ± std "
-        f"(`pipeline.learning_curve`)."
+        f"(`fourrrr.studies.learning_curve`)."
     )
     add("")
     add("| method | " + " | ".join(f"{b} poses" for b in lc["budgets"]) + " |")
@@ -306,7 +306,7 @@ def markdown(study: dict, figures: dict[str, str]) -> str:
     )
     add(
         "- Repeatability: `fourrrr.evaluation.repeatability.iso9283`; identification: `fourrrr.calibration.identification.identify`; GESI: "
-        "`fourrrr.calibration.sensitivity.gesi`; learning curve: `fourrrr.studies.story.learning_curve`."
+        "`fourrrr.calibration.sensitivity.gesi`; learning curve: `fourrrr.studies.learning_curve.learning_curve`."
     )
     add(
         "- Study cache: `cache/` beside this file, one JSON per job, keyed by the study configuration and code "

@@ -13,7 +13,7 @@ numbers are the same for the same robot and seed):
   ``run_story``'s, and records the largest difference.
 - **drawn robots** ``#0 .. #N-1`` (``robot_seed=k``, noise seed ``k``): ``run_story`` and ISO 9283 each.
   ``python training/train_residual.py --robot-seed k --seed k`` prints the same Table V.
-- **learning curve**: :func:`fourrrr.studies.story.learning_curve`, one job per budget.
+- **learning curve**: :func:`fourrrr.studies.learning_curve.learning_curve`, one job per budget.
 - **RL**: every ``models/*.json`` of kind ``"rl-policy"`` is evaluated (P1..P8 and the maps) on the
   robot it was trained for (its ``source`` metadata; none given: the embedded robot).
 - **GESI** (Figs. 5–6) of the nominal geometry, the paper's Je.

@@ -9,12 +9,11 @@ Table V-style comparison and save the chosen model. ``learning_curve`` is the bu
 
 from __future__ import annotations
 
-import json
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -25,11 +24,10 @@ from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.registry import BEFORE, DEFAULT_CALIBRATION, LEARNED_METHODS, METHODS, FitContext, fit_methods
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 from fourrrr.compensation.residual_mlp import Hyperparameters
-from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
 from fourrrr.evaluation import baseline as evaluation
 from fourrrr.evaluation import metrics
-from fourrrr.io.shipped import DEFAULT_CURVE_PNG, DEFAULT_RESIDUAL_OUT
+from fourrrr.io.shipped import DEFAULT_RESIDUAL_OUT
 from fourrrr.measure import LaserTracker, Measurements, read_csv, run_campaign, test_points
 from fourrrr.measure import plan as named_plan
 from fourrrr.model.description import RobotDescription, load_robot, paper_robot
@@ -94,7 +92,8 @@ class StoryResult:
     stats: dict[str, metrics.ErrorStats] = field(default_factory=dict)
 
 
-def _log(msg: str, quiet: bool) -> None:
+def log_unless_quiet(msg: str, quiet: bool) -> None:
+    """Print ``msg`` (a progress line of the story) unless ``quiet``."""
     if not quiet:
         print(msg, flush=True)
 
@@ -188,38 +187,18 @@ def run_story(
     quiet: bool = False,
 ) -> StoryResult:
     """The whole story (see module doc) on ``robot`` (a description, shipped name or TOML path;
-    default the paper's 4RRR), the learned methods trained with ``hp``. Returns the figures; prints
-    the table unless ``quiet``."""
+    default the paper's 4RRR), the learned methods trained with ``hp``: the campaign (or a lab's
+    CSV), every method fitted, the chosen learned model saved at ``out``, every method evaluated on
+    P1..P8. Returns the figures; prints the table unless ``quiet``."""
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
-    from fourrrr.robots.presets import make_robot
 
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     desc = load_robot(robot)
-    sim = None
     if measurements is not None:
-        m = read_csv(measurements, robot=desc)
-        try:
-            # before any fit: too few poses for what is trained, or rows that disagree with the rest
-            check_training_poses(m.targets, hp.harmonics, desc, hp.select)
-            screen = screen_outliers(
-                m.targets, m.alpha_cmd, m.measured_poses, points=(m.m1, m.m2), nominal=Geometry.nominal(desc)
-            )
-            if screen.dropped:
-                raise screen.error(m.targets)
-        except CalibrationError as exc:
-            raise exc.in_file(measurements, "nothing trained or written") from None
-        _log(f"read {measurements}: {m.summary_line()}", quiet)
+        m, sim = _read_campaign(measurements, desc, hp, quiet), None
     else:
-        targets = budget_plan(budget, seed, desc) if budget is not None else named_plan(plan, robot=desc)
-        check_training_poses(targets, hp.harmonics, desc, hp.select)
-        sim = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed, robot=desc)
-        m = run_campaign(sim, LaserTracker(seed=[seed, 1]), targets, progress=progress)
-        _log(
-            f"campaign ({desc.name}, {backend}, {preset}{'' if robot_seed is None else f'#{robot_seed}'}): "
-            f"{m.summary_line()}",
-            quiet,
-        )
+        m, sim = _simulated_campaign(desc, preset, robot_seed, seed, backend, plan, budget, hp, progress, quiet)
     points = test_points(desc)
     timings["campaign_s"] = time.perf_counter() - t0
 
@@ -238,15 +217,13 @@ def run_story(
         print(f"{METHODS[k].table_label}: not fitted, so not in the table: {why}", file=sys.stderr, flush=True)
     for k in LEARNED_METHODS.values():
         if k in comps:
-            _log(f"{METHODS[k].table_label}: {training_line(cast('LearnedCompensator', comps[k]))}", quiet)
+            log_unless_quiet(f"{METHODS[k].table_label}: {training_line(cast('LearnedCompensator', comps[k]))}", quiet)
 
     # the learned methods are fitted as LearnedCompensator
     chosen = cast("LearnedCompensator", comps[LEARNED_METHODS["structured" if variant == "structured" else "pose"]])
     model_path = None
     if out:
-        model_path = Path(out)
-        chosen.meta["uncertainty"] = {"test_points_sigma_mm_mm_rad": chosen.predict_sigma(points).tolist()}
-        chosen.meta["source"] = (
+        source = (
             {"measurements_csv": str(measurements)}
             if measurements is not None
             else {
@@ -258,8 +235,7 @@ def run_story(
                 "plan": plan if budget is None else f"halton{budget}",
             }
         )
-        weights = chosen.save(model_path)
-        _log(f"saved {model_path} (+ {Path(weights).name})", quiet)
+        model_path = _save_model(chosen, Path(out), points, source, quiet)
 
     unc = {k: c.predict_sigma(points) for k, c in comps.items() if hasattr(c, "predict_sigma")}
     errors = measured = None
@@ -273,29 +249,85 @@ def run_story(
             ev = evaluate(sim, comp, points, seed=seed)
             errors[k], measured[k] = ev["true"], ev["measured"]
         timings["evaluate_s"] = time.perf_counter() - t2
-        label = {k: METHODS[k].table_label for k in errors}
-        stats = {label[k]: metrics.error_stats(e) for k, e in errors.items()}
-        # the paper's own Table V rows are its robot's: beside another robot's they would read as that robot's
-        table = "True pose errors on the 8 held-out points P1..P8 (simulator truth):\n" + metrics.format_table_v(
-            stats, before_key=label[BEFORE], paper=desc == paper_robot()
-        )
-        table += "\n\nPer held-out point (true errors):\n" + metrics.format_per_point(
-            {label[k]: e for k, e in errors.items()}, points
-        )
-        mstats = {label[k]: metrics.error_stats(e) for k, e in measured.items()}
-        table += "\n\nSame, as the laser tracker measured them:\n" + metrics.format_table_v(
-            mstats, before_key=label[BEFORE], paper=False
-        )
-        for k, u in unc.items():
-            table += (
-                f"\n{label[k]}: predictive σ of the true error at P1..P8: "
-                f"|xy| mean {np.mean(np.hypot(u[:, 0], u[:, 1])) * 1e3:.2f} µm, "
-                f"phi mean {np.degrees(np.mean(u[:, 2])):.5f}°"
-            )
+        table, stats = _story_table(errors, measured, unc, points, desc)
     timings["total_s"] = time.perf_counter() - t0
     table += f"\n(total {timings['total_s']:.1f} s)"
-    _log(table, quiet)
+    log_unless_quiet(table, quiet)
     return StoryResult(errors, measured, table, model_path, unc, timings, stats)
+
+
+def _read_campaign(path: str, desc: RobotDescription, hp: Hyperparameters, quiet: bool) -> Measurements:
+    """A lab's measurement CSV, refused before any fit if it has too few poses for what is trained or
+    rows that disagree with the rest."""
+    m = read_csv(path, robot=desc)
+    try:
+        check_training_poses(m.targets, hp.harmonics, desc, hp.select)
+        screen = screen_outliers(
+            m.targets, m.alpha_cmd, m.measured_poses, points=(m.m1, m.m2), nominal=Geometry.nominal(desc)
+        )
+        if screen.dropped:
+            raise screen.error(m.targets)
+    except CalibrationError as exc:
+        raise exc.in_file(path, "nothing trained or written") from None
+    log_unless_quiet(f"read {path}: {m.summary_line()}", quiet)
+    return m
+
+
+def _simulated_campaign(
+    desc: RobotDescription,
+    preset: str,
+    robot_seed: int | None,
+    seed: int,
+    backend: str,
+    plan: str,
+    budget: int | None,
+    hp: Hyperparameters,
+    progress: bool,
+    quiet: bool,
+) -> tuple[Measurements, Any]:
+    """The plan (or a Halton ``budget``) measured on the simulated robot: (measurements, robot)."""
+    from fourrrr.robots.presets import make_robot
+
+    targets = budget_plan(budget, seed, desc) if budget is not None else named_plan(plan, robot=desc)
+    check_training_poses(targets, hp.harmonics, desc, hp.select)
+    sim = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed, robot=desc)
+    m = run_campaign(sim, LaserTracker(seed=[seed, 1]), targets, progress=progress)
+    tag = "" if robot_seed is None else f"#{robot_seed}"
+    log_unless_quiet(f"campaign ({desc.name}, {backend}, {preset}{tag}): {m.summary_line()}", quiet)
+    return m, sim
+
+
+def _save_model(chosen: LearnedCompensator, path: Path, points, source: dict, quiet: bool) -> Path:
+    """The chosen model saved with its predictive σ at P1..P8 and where its data came from."""
+    chosen.meta["uncertainty"] = {"test_points_sigma_mm_mm_rad": chosen.predict_sigma(points).tolist()}
+    chosen.meta["source"] = source
+    weights = chosen.save(path)
+    log_unless_quiet(f"saved {path} (+ {Path(weights).name})", quiet)
+    return path
+
+
+def _story_table(errors: dict, measured: dict, unc: dict, points, desc: RobotDescription) -> tuple[str, dict]:
+    """Table V of every method on P1..P8 (true and as measured), per point, and the predictive σ."""
+    label = {k: METHODS[k].table_label for k in errors}
+    stats = {label[k]: metrics.error_stats(e) for k, e in errors.items()}
+    # the paper's own Table V rows are its robot's: beside another robot's they would read as that robot's
+    table = "True pose errors on the 8 held-out points P1..P8 (simulator truth):\n" + metrics.format_table_v(
+        stats, before_key=label[BEFORE], paper=desc == paper_robot()
+    )
+    table += "\n\nPer held-out point (true errors):\n" + metrics.format_per_point(
+        {label[k]: e for k, e in errors.items()}, points
+    )
+    mstats = {label[k]: metrics.error_stats(e) for k, e in measured.items()}
+    table += "\n\nSame, as the laser tracker measured them:\n" + metrics.format_table_v(
+        mstats, before_key=label[BEFORE], paper=False
+    )
+    for k, u in unc.items():
+        table += (
+            f"\n{label[k]}: predictive σ of the true error at P1..P8: "
+            f"|xy| mean {np.mean(np.hypot(u[:, 0], u[:, 1])) * 1e3:.2f} µm, "
+            f"phi mean {np.degrees(np.mean(u[:, 2])):.5f}°"
+        )
+    return table, stats
 
 
 def training_line(comp: LearnedCompensator) -> str:
@@ -319,88 +351,3 @@ def training_line(comp: LearnedCompensator) -> str:
     if rep:
         parts.append(f"noise σ x/y {rep[0] * 1e3:.2f}/{rep[1] * 1e3:.2f} µm")
     return "; ".join(parts) if parts else "trained as configured"
-
-
-# --- learning curve ---------------------------------------------------------------------------
-
-
-def learning_curve(
-    budgets=(24, 48, 100, 200, 400),
-    seeds: int = 5,
-    out_png: str | None = DEFAULT_CURVE_PNG,
-    *,
-    robot: str | RobotDescription | None = None,
-    preset: str = "paper",
-    backend: str = "pymunk",
-    hp: Hyperparameters = HP,
-    progress: bool = True,
-    quiet: bool = False,
-) -> dict:
-    """Held-out RMS position error against measurement budget, for robots ``robot_seed = 0..seeds-1``.
-
-    Returns ``{"budgets": [...], "rms_um": {method: (seeds, budgets) array}}`` and writes a PNG.
-    """
-    from tqdm import tqdm
-
-    from fourrrr.compensation.residual_mlp import MLPTrainConfig
-    from fourrrr.robots.presets import make_robot
-
-    desc = load_robot(robot)
-    budgets = [int(b) for b in budgets]
-    curve_methods = [k for k, m in METHODS.items() if m.fit is not None and k != BEFORE]
-    rms = {k: np.full((seeds, len(budgets)), np.nan) for k in curve_methods}
-    jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
-    for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=bar_disabled(progress)):
-        sim = make_robot(preset, backend=backend, seed=s, robot_seed=s, robot=desc)
-        m = run_campaign(sim, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s, desc), progress=False)
-        comps = fit_all(
-            m,
-            MLPTrainConfig.of(hp, variant="structured", seed=s),
-            MLPTrainConfig.of(hp, variant="pose", seed=s),
-            robot=desc,
-        )
-        for k in curve_methods:
-            e = evaluate(sim, comps[k], seed=s)["true"]
-            rms[k][s, j] = metrics.error_stats(e).pos_rms_mm * 1e3
-    result = {"budgets": budgets, "rms_um": rms, "seeds": seeds}
-    lines = [f"{'method':<22}" + "".join(f"{b:>10d}" for b in budgets)]
-    for k in curve_methods:
-        lines.append(f"{METHODS[k].table_label:<22}" + "".join(f"{v:>10.1f}" for v in np.mean(rms[k], axis=0)))
-    result["table"] = (
-        "Held-out RMS position error [µm], mean over robots 0.." + str(seeds - 1) + "\n" + "\n".join(lines)
-    )
-    _log(result["table"], quiet)
-    if out_png:
-        from matplotlib.figure import Figure
-        from matplotlib.ticker import FixedLocator, NullLocator, ScalarFormatter
-
-        from fourrrr.io.files import atomic_write_text, save_figure
-
-        fig = Figure(figsize=(6.4, 4.4))
-        ax = fig.add_subplot()
-        for k in curve_methods:
-            mu, sd = np.mean(rms[k], axis=0), np.std(rms[k], axis=0)
-            ax.errorbar(budgets, mu, yerr=sd, marker="o", capsize=3, label=METHODS[k].table_label)
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        ax.xaxis.set_major_locator(FixedLocator(list(budgets)))
-        ax.xaxis.set_major_formatter(ScalarFormatter())
-        ax.xaxis.set_minor_locator(NullLocator())
-        ax.set_xlabel("measured poses (48: the paper's grid; others: Halton)")
-        ax.set_ylabel("RMS |δ(x, y)| on P1..P8 [µm]")
-        ax.set_title(f"{desc.name}, '{preset}' robots 0..{seeds - 1}, true held-out error, mean ± std")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-        fig.tight_layout()
-        save_figure(fig, out_png, dpi=110)
-        data = {
-            "budgets": list(budgets),
-            "robots": seeds,
-            "robot": desc.name,
-            "preset": preset,
-            "backend": backend,
-            "rms_um": {k: np.asarray(rms[k]).tolist() for k in curve_methods},
-        }
-        atomic_write_text(Path(out_png).with_suffix(".json"), json.dumps(data, indent=1))
-        _log(f"wrote {out_png} (+ {Path(out_png).with_suffix('.json').name})", quiet)
-    return result
