@@ -209,7 +209,7 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
             geometry=self._fixed_geometry,
             nongeometric=self.nongeometric,
             tracker_noise=self.tracker_noise,
-            robot=None if self.robot == load_robot(None) else self.robot,
+            robot=self.robot,  # the paper's description builds what None would (robot_spec)
         )
 
     def base_commands(self, targets: npt.ArrayLike) -> FloatArray:
