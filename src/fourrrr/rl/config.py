@@ -36,7 +36,7 @@ PLANAR_ENV_ID = "PlanarRRR-v0"  # any planar n-RRR (robot=)
 ACTIVATIONS = ("tanh", "relu")
 
 
-@dataclass
+@dataclass(frozen=True)
 class RLTrainConfig:
     """Training settings of one policy (``training/train_rl.py`` adds the study's own arguments)."""
 

@@ -36,7 +36,7 @@ from fourrrr import rl
 from fourrrr.errors import InputError
 
 
-@dataclass
+@dataclass(frozen=True)
 class Args(rl.RLTrainConfig):
     seed: tyro.conf.Suppress[int] = 0  # the study trains one policy per --seeds entry
     out: Annotated[str, tyro.conf.arg(aliases=("-o",))] = rl.DEFAULT_OUT

@@ -253,7 +253,7 @@ def read_result(path: str | Path) -> dict:
 # --- command line -------------------------------------------------------------------------------
 
 
-@dataclass
+@dataclass(frozen=True)
 class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay of the learned methods
     robots: int = 10
     """robots robot_seed = first_robot .. first_robot + robots - 1 of the preset's kind"""

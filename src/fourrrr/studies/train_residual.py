@@ -23,7 +23,7 @@ from fourrrr.errors import InputError
 from fourrrr.io.shipped import DEFAULT_CURVE_PNG, DEFAULT_RESIDUAL_OUT
 
 
-@dataclass
+@dataclass(frozen=True)
 class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_decay
     robot: str | None = None
     """robot description: a shipped name (paper-4rrr, 3rrr-120, 4rrr-asym) or a .toml file (SPEC §11); default the paper's 4RRR"""

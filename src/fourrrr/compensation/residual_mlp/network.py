@@ -76,7 +76,7 @@ def ensemble_forward(kind: str, params: dict[str, Any], x):
     )
 
 
-@dataclass
+@dataclass(frozen=True)
 class Hyperparameters:
     """The residual MLP's training hyper-parameters: the one place their defaults live (the
     training script, the pipeline and the report study take them from here)."""
@@ -104,7 +104,7 @@ HYPERPARAMETERS = tuple(Hyperparameters.__dataclass_fields__)
 DEFAULTS = Hyperparameters()
 
 
-@dataclass
+@dataclass(frozen=True)
 class MLPTrainConfig(Hyperparameters):
     """One training run: hyper-parameters, variant, seed."""
 
