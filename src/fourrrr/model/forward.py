@@ -127,19 +127,8 @@ def _forward_one(
     ref = g.robot.home_alpha(mode)
     chain_mode = mode * g.mode
     chains = [
-        (
-            float(g.base[n, 0]),
-            float(g.base[n, 1]),
-            float(g.L1[n]),
-            float(g.L2[n]),
-            float(g.L3[n]),
-            float(g.beta[n]),
-            float(alpha_true[n]),
-            float(w[n]),
-            float(ref[n]),
-            float(chain_mode[n]),
-        )
-        for n in range(g.n_chains)
+        (*c[:6], float(alpha_true[n]), float(w[n]), float(ref[n]), float(chain_mode[n]))
+        for n, c in enumerate(g.chain_constants())
     ]
     x, y, phi = (float(v) for v in start)
     two_pi = 2 * math.pi

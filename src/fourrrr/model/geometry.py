@@ -164,6 +164,23 @@ def _paper_robot_of(lengths: dict[str, Any]) -> RobotDescription:
     return paper_robot() if robot == paper_robot() else robot
 
 
+@functools.lru_cache(maxsize=64)
+def _chain_constants(geometry: Geometry) -> tuple[tuple[float, ...], ...]:
+    g = geometry
+    return tuple(
+        (
+            float(g.base[n, 0]),
+            float(g.base[n, 1]),
+            float(g.L1[n]),
+            float(g.L2[n]),
+            float(g.L3[n]),
+            float(g.beta[n]),
+            float(g.mode[n]),
+        )
+        for n in range(g.n_chains)
+    )
+
+
 class Geometry:
     """A robot's geometry: its nominal description plus the 7n geometric errors (immutable).
 
@@ -223,6 +240,11 @@ class Geometry:
     def nominal_of(self) -> Geometry:
         """This geometry's nominal model (same robot, zero errors)."""
         return Geometry(robot=self.robot)
+
+    def chain_constants(self) -> tuple[tuple[float, ...], ...]:
+        """Per chain (XO, YO, L1, L2, L3, beta, working mode) as plain floats [mm, rad, -]: what the
+        scalar loops of the kinematics and the simulator read (cached per geometry)."""
+        return _chain_constants(self)
 
     # --- sizes and names ----------------------------------------------------------------
     @property

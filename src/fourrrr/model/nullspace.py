@@ -4,7 +4,6 @@ A 4RRR has one such direction; a 3RRR none (its servos fix the pose, no preload)
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -15,27 +14,10 @@ from fourrrr.model.geometry import Geometry
 __all__ = ["internal_force_basis", "internal_force_direction"]
 
 
-@functools.lru_cache(maxsize=64)
-def _chain_constants(geometry: Geometry) -> tuple[tuple[float, ...], ...]:
-    """Per chain (XO, YO, L1, L2, L3, beta, working mode) as plain floats [mm, rad, -]."""
-    return tuple(
-        (
-            float(geometry.base[n, 0]),
-            float(geometry.base[n, 1]),
-            float(geometry.L1[n]),
-            float(geometry.L2[n]),
-            float(geometry.L3[n]),
-            float(geometry.beta[n]),
-            float(geometry.mode[n]),
-        )
-        for n in range(geometry.n_chains)
-    )
-
-
 def _servo_rows(geometry: Geometry, pose: npt.ArrayLike) -> list[tuple[float, float, float]]:
     x, y, phi = (float(v) for v in np.asarray(pose, dtype=np.float64))
     rows = []
-    for ox, oy, l1, l2, l3, beta, md in _chain_constants(geometry):
+    for ox, oy, l1, l2, l3, beta, md in geometry.chain_constants():
         gamma = beta + phi
         cx, cy = x + l3 * math.cos(gamma), y + l3 * math.sin(gamma)
         dx, dy = cx - ox, cy - oy

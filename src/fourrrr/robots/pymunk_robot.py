@@ -141,19 +141,7 @@ class PymunkRobot(SettledState):
         """A fresh world assembled at home (pins centred); the noise stream is not touched."""
         g = self.geometry
         nc = g.n_chains
-        mode = g.mode
-        self._chains = [
-            (
-                float(g.base[n, 0]),
-                float(g.base[n, 1]),
-                float(g.L1[n]),
-                float(g.L2[n]),
-                float(g.L3[n]),
-                float(g.beta[n]),
-                float(mode[n]),
-            )
-            for n in range(nc)
-        ]
+        self._chains = list(g.chain_constants())
         home = np.zeros(3)
         self._space = pymunk.Space()
         self._space.gravity = (0.0, 0.0)
