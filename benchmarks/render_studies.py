@@ -241,6 +241,59 @@ def learned_table(src: Src) -> str:
     return "\n".join(lines)
 
 
+# --- docs/reports.md and docs/rl.md: the paper report over ten robots ------------------------------
+
+RL = "rl"
+
+
+def _per_robot_um(study: dict, method: str) -> list[float]:
+    """Each drawn robot's held-out RMS |δxy| [µm] of ``method`` (the RL row from its own record)."""
+    key = "rl_stats" if method == RL else "stats"
+    return [(r[key] if method == RL else r[key][method])["pos_rms_mm"] * 1e3 for r in study["robots"]]
+
+
+def report_summary(src: Src) -> str:
+    study = src["report-paper"]
+    s = study["summary"]["pos_rms_mm"]
+    um = lambda k: f"{s[k]['mean'] * 1e3:.1f} ± {s[k]['std'] * 1e3:.1f}"  # noqa: E731
+    t = study["timing"]
+    return (
+        f"The committed `reports/paper/report.md` (`fourrrr report --preset paper --robots {len(study['robots'])} "
+        f"--rl`, {t['wall_s']:,.0f} s on {t['workers']} {t['engine']} workers of {t['cpu_count']} cores) leaves, over "
+        f"robots 0–{len(study['robots']) - 1} on P1–P8 in one pass, {um(LEARNED)} µm with the structured model and "
+        f"{um(RL)} µm with its RL policies."
+    )
+
+
+def rl_table(src: Src) -> str:
+    from scipy import stats
+
+    study = src["report-paper"]
+    s, paired = study["summary"]["pos_rms_mm"], study["paired_pos_rms"]
+    rl, mlp = _per_robot_um(study, RL), _per_robot_um(study, LEARNED)
+    n = len(rl)
+    wins = sum(a < b for a, b in zip(rl, mlp, strict=True))
+    t_p, w_p = stats.ttest_rel(rl, mlp).pvalue, stats.wilcoxon(rl, mlp).pvalue
+    um = lambda k: f"{s[k]['mean'] * 1e3:.1f} ± {s[k]['std'] * 1e3:.1f}"  # noqa: E731
+    vs_paper = lambda k: f"{paired[k]['wins']} / {paired[k]['n']}"  # noqa: E731
+    return "\n".join(
+        [
+            "| method | RMS \\|δxy\\| (µm) | better than the paper's method | better than the structured MLP |",
+            "|---|---|---|---|",
+            f"| paper: linear + IDW | {um(PAPER)} | — | — |",
+            f"| ours: MLP structured | {um(LEARNED)} | {vs_paper(LEARNED)} | — |",
+            f"| ours: RL policy | {um(RL)} | {vs_paper(RL)} (paired t-test p = {paired[RL]['t_p']:.1e}) | "
+            f"{wins} / {n} (p = {t_p:.2g}, Wilcoxon {w_p:.2g}) |",
+            "",
+            f"Per robot the policy leaves {min(rl):.1f} to {max(rl):.1f} µm where its base leaves {min(mlp):.1f} to "
+            f"{max(mlp):.1f} µm. The study took {study['timing']['wall_s']:,.0f} s on {study['timing']['workers']} "
+            f"{study['timing']['engine']} workers; one policy "
+            f"{min(v for k, v in study['timing']['job_wall_s'].items() if k.startswith('rl-trained')):,.0f}–"
+            f"{max(v for k, v in study['timing']['job_wall_s'].items() if k.startswith('rl-trained')):,.0f} s.",
+        ]
+    )
+
+
 #: (page, block name) -> (the sources it reads, what renders it)
 BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
     ("README.md", "accuracy"): (("report-paper", "accuracy-paper48"), headline),
@@ -250,4 +303,6 @@ BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
     ("docs/accuracy.md", "seeds-coverage"): (("accuracy-seeds",), seeds_coverage),
     ("docs/accuracy.md", "plans"): (("accuracy-plans",), plans_table),
     ("docs/learned.md", "ten-robots"): (("accuracy-paper48",), learned_table),
+    ("docs/reports.md", "report-paper"): (("report-paper",), report_summary),
+    ("docs/rl.md", "rl-ten-robots"): (("report-paper",), rl_table),
 }
