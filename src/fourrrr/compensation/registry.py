@@ -75,7 +75,9 @@ def load_plugins() -> None:
     if _plugins_loaded:
         return
     _plugins_loaded = True  # first: a plug-in reads the tables while it registers
-    for ep in sorted(importlib.metadata.entry_points(group=PLUGIN_GROUP), key=lambda e: e.name):
+    # one call per (name, target): a distribution installed twice lists its entry points twice
+    found = {(ep.name, ep.value): ep for ep in importlib.metadata.entry_points(group=PLUGIN_GROUP)}
+    for ep in sorted(found.values(), key=lambda e: e.name):
         try:
             ep.load()()
         except Exception as exc:  # noqa: BLE001 - a third party's error, reported with its name
