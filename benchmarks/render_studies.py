@@ -18,6 +18,7 @@ SOURCES = {
     "accuracy-paper48": "docs/data/accuracy-paper48.json",
     "accuracy-plans": "docs/data/accuracy-plans.json",
     "accuracy-seeds": "docs/data/accuracy-seeds.json",
+    "accuracy-curve": "docs/data/accuracy-curve.json",
     "report-paper": "reports/paper/study.json",
 }
 LEARNED, PAPER, FLOOR, ORACLE = "mlp-structured", "paper", "floor", "oracle"
@@ -241,6 +242,37 @@ def learned_table(src: Src) -> str:
     return "\n".join(lines)
 
 
+def curve_table(src: Src) -> str:
+    """docs/learned.md's learning curve: the structured model and its floor per budget, and the
+    sentence of what the curve shows."""
+    doc = src["accuracy-curve"]
+    lines = [
+        "| poses | held-out, 10 moves | floor | dense grid | floor | dense bias | its floor | cross-validation chose |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    held, dense, bias = [], [], []
+    for setting, st in doc["settings"].items():
+        m, fl = st["methods"][LEARNED], st["methods"][FLOOR]
+        held.append(m["held_over_floor"][0])
+        dense.append(m["dense_over_floor"][0])
+        bias.append(m["dense_bias_um"][0])
+        chose = ", ".join(f"`{k}` ×{v}" for k, v in sorted(st["cv_chosen"].get(LEARNED, {}).items()))
+        poses = f"{int(setting):,}" + (" (grid)" if setting == "48" else "")
+        lines.append(
+            f"| {poses} | {pm(m['held_repeats_um'], 2)} | {f(fl['held_repeats_um'], 2)} | {pm(m['dense_um'], 2)} | "
+            f"{f(fl['dense_um'], 2)} | {f(m['dense_bias_um'])} | {f(fl['dense_bias_um'])} | {chose} |"
+        )
+    first = next(iter(doc["settings"].values()))
+    lines += [
+        "",
+        f"Robots 0–{doc['config']['robots'][-1]}, wall time {doc['wall_s']:,.0f} s. The oracle's target-only floor "
+        f"is {f(first['target_only_um'])} µm. Over the budgets the structured model is {min(held):.2f}–"
+        f"{max(held):.2f} × its floor on the held-out points and {min(dense):.2f}–{max(dense):.2f} × on the dense "
+        f"grid, and its dense bias part goes {bias[0]:.1f} → {bias[-1]:.1f} µm from the fewest poses to the most.",
+    ]
+    return "\n".join(lines)
+
+
 # --- docs/reports.md and docs/rl.md: the paper report over ten robots ------------------------------
 
 RL = "rl"
@@ -303,6 +335,7 @@ BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
     ("docs/accuracy.md", "seeds-coverage"): (("accuracy-seeds",), seeds_coverage),
     ("docs/accuracy.md", "plans"): (("accuracy-plans",), plans_table),
     ("docs/learned.md", "ten-robots"): (("accuracy-paper48",), learned_table),
+    ("docs/learned.md", "learning-curve"): (("accuracy-curve",), curve_table),
     ("docs/reports.md", "report-paper"): (("report-paper",), report_summary),
     ("docs/rl.md", "rl-ten-robots"): (("report-paper",), rl_table),
 }
