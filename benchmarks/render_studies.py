@@ -273,6 +273,24 @@ def curve_table(src: Src) -> str:
     return "\n".join(lines)
 
 
+def curve_coverage(src: Src) -> str:
+    """docs/accuracy.md: the predictive σ's coverage at 2σ per budget of the learning curve."""
+    doc = src["accuracy-curve"]
+    parts, grid = [], ""
+    for setting, st in doc["settings"].items():
+        cov = st["coverage"][LEARNED]["all"]
+        text = pct2(_cov(cov, "x"), _cov(cov, "y"))
+        if setting == "48":
+            grid = f"; on the grid of the same campaigns (48 poses) {text}"
+        else:
+            parts.append(f"{text} ({int(setting):,} poses)")
+    n = next(iter(doc["settings"].values()))["coverage"][LEARNED]["all"]["n"]
+    return (
+        f"On the scattered plans of the learning curve (robots 0–{doc['config']['robots'][-1]}, Halton poses, "
+        f"{n:,} dense targets per budget) the per-axis coverage at 2σ is {', '.join(parts)} in $x$ / $y${grid}."
+    )
+
+
 # --- docs/reports.md and docs/rl.md: the paper report over ten robots ------------------------------
 
 RL = "rl"
@@ -334,6 +352,7 @@ BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
     ("docs/accuracy.md", "coverage"): (("accuracy-paper48",), coverage),
     ("docs/accuracy.md", "seeds-coverage"): (("accuracy-seeds",), seeds_coverage),
     ("docs/accuracy.md", "plans"): (("accuracy-plans",), plans_table),
+    ("docs/accuracy.md", "curve-coverage"): (("accuracy-curve",), curve_coverage),
     ("docs/learned.md", "ten-robots"): (("accuracy-paper48",), learned_table),
     ("docs/learned.md", "learning-curve"): (("accuracy-curve",), curve_table),
     ("docs/reports.md", "report-paper"): (("report-paper",), report_summary),
