@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from fourrrr_env import ENV_ID
 from fourrrr_env.planar import PlanarRRREnv
 
 __all__ = ["FourRRREnv", "PlanarRRREnv"]
@@ -204,7 +205,8 @@ class FourRRREnv(PlanarRRREnv):
       robot, whose ``robot=`` argument takes any other.
     """
 
-    env_id = "FourRRR-v0"
+    env_id = ENV_ID
+    takes_robot = False  # always the paper's robot
 
     def __init__(self, **options: Any):
         super().__init__(robot=None, **options)

@@ -23,6 +23,7 @@ from fourrrr.measure import RobotCell, optional_attribute, restores_failed_move
 from fourrrr.model import Geometry, inverse
 from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.rl.spaces import HOME_POSE, reward_of_error, spaces_of
+from fourrrr_env import PLANAR_ENV_ID
 from fourrrr_env.info import step_info
 from fourrrr_env.options import (
     EnvOptions,
@@ -149,10 +150,11 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
     # in this process (no "human" without a display), which is what the env checkers try.
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
 
-    env_id = "PlanarRRR-v0"  # its name in a refusal of an unknown option
+    env_id = PLANAR_ENV_ID  # its name in a refusal of an unknown option
+    takes_robot = True  # ``robot=`` is one of its options
 
     def __init__(self, robot: RobotDescription | str | os.PathLike | None = None, **options: Any):
-        opts = EnvOptions.of(options, self.env_id, takes_robot=self.env_id == "PlanarRRR-v0")
+        opts = EnvOptions.of(options, self.env_id, takes_robot=self.takes_robot)
         self._init_kwargs: dict[str, Any] = {"robot": robot, **options}  # what a pickled copy is rebuilt from
         self.robot = load_robot(None if robot is None else robot if isinstance(robot, RobotDescription) else str(robot))
         self.spaces = spaces_of(self.robot)

@@ -16,13 +16,13 @@ def register_env() -> bool:
     and ``PlanarRRR-v0`` from ``fourrrr_env``), once and cheaply: each registers its ids by
     entry-point strings, so no env module (nor pymunk, torch, SB3) is imported until
     ``gymnasium.make`` builds one. False without gymnasium."""
-    import importlib.metadata
+    from fourrrr.io.distribution import entry_points
 
     try:
         import gymnasium  # noqa: F401
     except ImportError:
         return False
-    for ep in importlib.metadata.entry_points(group=ENV_PLUGIN_GROUP):
+    for ep in entry_points(ENV_PLUGIN_GROUP):
         ep.load()()
     return True
 

@@ -18,7 +18,6 @@ The plug-ins are loaded the first time a table is read, so nothing here imports 
 from __future__ import annotations
 
 import importlib
-import importlib.metadata
 import os
 from collections.abc import Callable, Iterator, Mapping, MutableMapping
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensato
 from fourrrr.compensation.idw import IDW_SCHEMA, IDWCompensator
 from fourrrr.compensation.model_files import read_model_envelope
 from fourrrr.errors import InputError, ModelFileError
+from fourrrr.io.distribution import entry_points
 from fourrrr.io.model_file import RobotRecord
 from fourrrr.io.shipped import model_or_shipped
 from fourrrr.model.description import RobotDescription, load_robot, paper_robot, parse_robot_toml
@@ -75,9 +75,7 @@ def load_plugins() -> None:
     if _plugins_loaded:
         return
     _plugins_loaded = True  # first: a plug-in reads the tables while it registers
-    # one call per (name, target): a distribution installed twice lists its entry points twice
-    found = {(ep.name, ep.value): ep for ep in importlib.metadata.entry_points(group=PLUGIN_GROUP)}
-    for ep in sorted(found.values(), key=lambda e: e.name):
+    for ep in entry_points(PLUGIN_GROUP):
         try:
             ep.load()()
         except Exception as exc:  # noqa: BLE001 - a third party's error, reported with its name

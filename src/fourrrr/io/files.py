@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import errno
-import functools
 import io
 import os
 import stat
@@ -84,23 +83,12 @@ def _same_file(a: Path, b: Path) -> bool:
     return os.path.abspath(a) == os.path.abspath(b)
 
 
-DISTRIBUTION = "fourrrr"  # this project's distribution name, whose metadata lists its packages
-
-
-@functools.cache
-def own_packages() -> frozenset[str]:
-    """The top-level packages this distribution installs (the library and the env package above it),
-    read from the installed metadata, so no layer names another."""
-    import importlib.metadata
-
-    dists = importlib.metadata.packages_distributions()
-    return frozenset({"fourrrr"} | {top for top, names in dists.items() if DISTRIBUTION in names})
-
-
 def package_roots() -> tuple[Path, ...]:
     """The installed packages of this distribution, which no command writes into (found without
     importing them: the env package is a layer above this one)."""
     import importlib.util
+
+    from fourrrr.io.distribution import own_packages
 
     roots = [Path(__file__).resolve().parents[1]]
     for name in sorted(own_packages() - {"fourrrr"}):

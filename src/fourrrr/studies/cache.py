@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from fourrrr.errors import InputError
-from fourrrr.io.files import own_packages
+from fourrrr.io.distribution import entry_points, own_packages
 from fourrrr.studies.config import STUDY_FORMAT
 from fourrrr.studies.schemas import one_line, validate_result
 
@@ -27,22 +27,18 @@ JOB_MODULES = ("fourrrr.studies.jobs", "fourrrr.studies.rl_jobs")
 def plugin_modules() -> list[str]:
     """The modules the package metadata plugs in (compensator kinds and methods, the envs): links an
     import statement does not show, read from the entry points, not listed here."""
-    import importlib.metadata
-
     from fourrrr import ENV_PLUGIN_GROUP
     from fourrrr.compensation.registry import PLUGIN_GROUP
 
-    groups = (PLUGIN_GROUP, ENV_PLUGIN_GROUP)
-    return sorted({ep.module for g in groups for ep in importlib.metadata.entry_points(group=g)})
+    return sorted({ep.module for g in (PLUGIN_GROUP, ENV_PLUGIN_GROUP) for ep in entry_points(g)})
 
 
 def env_modules(*env_ids: str) -> list[str]:
     """The modules Gymnasium builds ``env_ids`` from (their registered entry points)."""
     import gymnasium as gym
 
-    import fourrrr
+    import fourrrr  # noqa: F401  registers the envs (fourrrr.register_env)
 
-    fourrrr.register_env()
     points = [gym.spec(i).entry_point for i in env_ids]
     return sorted({p.split(":")[0] for p in points if isinstance(p, str)})
 
