@@ -53,6 +53,12 @@ def _setting(src: Src, name: str, setting: str = "paper48") -> dict:
     return src[name]["settings"][setting]
 
 
+def _robots(doc: dict) -> str:
+    """The robot seeds a study ran, as the pages print them: ``0–9``."""
+    robots = doc["config"]["robots"]
+    return f"{robots[0]}–{robots[-1]}" if len(robots) > 1 else f"{robots[0]}"
+
+
 def _cov(cov: dict, axis: str, k: float = K_INTERVAL) -> float:
     i = min(range(len(cov["k"])), key=lambda j: abs(cov["k"][j] - k))
     return float(cov[axis][i])
@@ -85,7 +91,7 @@ def headline(src: Src) -> str:
     reps = src["accuracy-paper48"]["config"]["repeats"]
     return (
         f"On the embedded robot the structured residual model leaves **{ours:.1f} µm** RMS on P1–P8 against "
-        f"{theirs:.1f} µm for the paper's method with IDW. Over robots 0–{st['runs'] - 1} of the paper preset it "
+        f"{theirs:.1f} µm for the paper's method with IDW. Over robots {_robots(src['accuracy-paper48'])} of the paper preset it "
         f"leaves {pm(m['held_repeats_um'])} µm over {reps} repeated moves per held-out point and "
         f"{pm(m['dense_um'])} µm on a dense grid of the calibration square: "
         f"{_floor_words(m['held_over_floor'][0], m['dense_over_floor'][0])} "
@@ -160,11 +166,11 @@ def single_pass(src: Src) -> str:
     held = " / ".join(f(seeds[s][LEARNED]["held_single_um"]) for s in seeds)
     m, fl, orc = (p48["methods"][k] for k in (LEARNED, FLOOR, ORACLE))
     return (
-        f"On robots 0–{p48['runs'] - 1} the single-pass ratio dense / held-out reads "
+        f"On robots {_robots(src['accuracy-paper48'])} the single-pass ratio dense / held-out reads "
         f"{f(m['dense_over_held'], 2)} (the floor {f(fl['dense_over_held'], 2)}, the oracle "
         f"{f(orc['dense_over_held'], 2)} on the same noise streams); the ratio of the bias parts reads "
         f"{pm(m['dense_over_held_bias'], 2)} (floor {f(fl['dense_over_held_bias'], 2)}, oracle "
-        f"{f(orc['dense_over_held_bias'], 2)}). Over robots 0–4 and noise seeds "
+        f"{f(orc['dense_over_held_bias'], 2)}). Over robots {_robots(src['accuracy-seeds'])} and noise seeds "
         f"{', '.join(seeds)} ({st['runs']} campaigns) the single-pass ratio is {f(st['methods'][LEARNED]['dense_over_held'], 2)} "
         f"on average; per noise seed {ratio}, where the floor reads {floor}. The eight held-out single "
         f"passes per seed read {held} µm."
@@ -191,13 +197,15 @@ def seeds_coverage(src: Src) -> str:
     st = _setting(src, "accuracy-seeds")
     cov = st["coverage"][LEARNED]
     per = ", ".join(f"{pct2(_cov(c, 'x'), _cov(c, 'y'))} (seed {s})" for s, c in cov["per_noise_seed"].items())
-    rest = [s for s in st["per_noise_seed"] if s != "0"]
+    doc = src["accuracy-seeds"]
+    rest = list(st["per_noise_seed"])[1:]  # the seeds beside the first, the other studies' one
     m = [st["per_noise_seed"][s][LEARNED] for s in rest]
     fl = [st["per_noise_seed"][s][FLOOR] for s in rest]
     mean = lambda rows, key: sum(r[key][0] for r in rows) / len(rows)  # noqa: E731
     return (
-        f"Over robots 0–4 and noise seeds {', '.join(cov['per_noise_seed'])} ({st['runs']} campaigns, "
-        f"`--robots 5 --noise-seeds 0 1 2 3 4`, {src['accuracy-seeds']['wall_s']:.0f} s) the coverage at 2σ is "
+        f"Over robots {_robots(doc)} and noise seeds {', '.join(cov['per_noise_seed'])} ({st['runs']} campaigns, "
+        f"`--robots {len(doc['config']['robots'])} --noise-seeds {' '.join(map(str, doc['config']['noise_seeds']))}`, "
+        f"{doc['wall_s']:.0f} s) the coverage at 2σ is "
         f"**{pct2(_cov(cov['all'], 'x'), _cov(cov['all'], 'y'))}** in $x$ / $y$; per noise seed {per}. "
         f"On seeds {', '.join(rest)} the structured model leaves {mean(m, 'held_repeats_um'):.2f} µm over the "
         f"repeated moves at P1..P8 (floor {mean(fl, 'held_repeats_um'):.2f}) and {mean(m, 'dense_um'):.2f} µm on "
@@ -208,7 +216,7 @@ def seeds_coverage(src: Src) -> str:
 def plans_table(src: Src) -> str:
     doc = src["accuracy-plans"]
     lines = [
-        f"Robots 0–{doc['config']['robots'][-1]}, noise seed {doc['config']['noise_seeds'][0]}, "
+        f"Robots {_robots(doc)}, noise seed {doc['config']['noise_seeds'][0]}, "
         f"{doc['wall_s']:.0f} s; the structured model and its floor, RMS $|\\delta(x, y)|$ in µm:",
         "",
         "| plan | held-out, 10 moves | its floor | held-out bias | dense | its floor | dense bias | ÷ floor held-out / dense |",
@@ -265,7 +273,7 @@ def curve_table(src: Src) -> str:
     first = next(iter(doc["settings"].values()))
     lines += [
         "",
-        f"Robots 0–{doc['config']['robots'][-1]}, wall time {doc['wall_s']:,.0f} s. The oracle's target-only floor "
+        f"Robots {_robots(doc)}, wall time {doc['wall_s']:,.0f} s. The oracle's target-only floor "
         f"is {f(first['target_only_um'])} µm. Over the budgets the structured model is {min(held):.2f}–"
         f"{max(held):.2f} × its floor on the held-out points and {min(dense):.2f}–{max(dense):.2f} × on the dense "
         f"grid, and its dense bias part goes {bias[0]:.1f} → {bias[-1]:.1f} µm from the fewest poses to the most.",
@@ -286,7 +294,7 @@ def curve_coverage(src: Src) -> str:
             parts.append(f"{text} ({int(setting):,} poses)")
     n = next(iter(doc["settings"].values()))["coverage"][LEARNED]["all"]["n"]
     return (
-        f"On the scattered plans of the learning curve (robots 0–{doc['config']['robots'][-1]}, Halton poses, "
+        f"On the scattered plans of the learning curve (robots {_robots(doc)}, Halton poses, "
         f"{n:,} dense targets per budget) the per-axis coverage at 2σ is {', '.join(parts)} in $x$ / $y${grid}."
     )
 
@@ -310,7 +318,7 @@ def report_summary(src: Src) -> str:
     return (
         f"The committed `reports/paper/report.md` (`fourrrr report --preset paper --robots {len(study['robots'])} "
         f"--rl`, {t['wall_s']:,.0f} s on {t['workers']} {t['engine']} workers of {t['cpu_count']} cores) leaves, over "
-        f"robots 0–{len(study['robots']) - 1} on P1–P8 in one pass, {um(LEARNED)} µm with the structured model and "
+        f"robots {study['robots'][0]['robot_seed']}–{study['robots'][-1]['robot_seed']} on P1–P8 in one pass, {um(LEARNED)} µm with the structured model and "
         f"{um(RL)} µm with its RL policies."
     )
 

@@ -159,7 +159,7 @@ def summary_record(result: dict) -> dict[str, Any]:
         }
     return {
         "version": SUMMARY_VERSION,
-        "config": {k: v for k, v in result["config"].items()},
+        "config": dict(result["config"]),
         "labels": result["labels"],
         "wall_s": result.get("wall_s"),
         "settings": settings,
