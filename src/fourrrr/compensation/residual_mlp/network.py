@@ -34,6 +34,19 @@ def torch_module():
     return torch
 
 
+def set_deterministic(mode: bool, warn_only: bool = False) -> None:
+    """Make torch's ops deterministic (or not). ``torch.use_deterministic_algorithms`` also sets a
+    flag of the ``torch.compile`` back end and imports it for that (2.3 s in each process that
+    trains, measured on 2 cores); nothing here compiles, so the ops' flag alone is set where this
+    torch has it."""
+    torch = torch_module()
+    setter = getattr(torch._C, "_set_deterministic_algorithms", None)
+    if setter is None:  # a torch without the private setter: the public call, inductor import and all
+        torch.use_deterministic_algorithms(mode, warn_only=warn_only)
+    else:
+        setter(mode, warn_only=warn_only)
+
+
 def initial_params(kind: str, n_members: int, width: int, hidden: int, seed: int, n_chains: int) -> dict[str, Any]:
     """Initial parameters of an ensemble, each member from its own generator (seed, member); the
     structured variant has one network per chain (``n_chains`` of them, stacked)."""
@@ -146,9 +159,9 @@ def fit_ensemble(
     from tqdm import tqdm
 
     threads = torch.get_num_threads()
-    det = torch.are_deterministic_algorithms_enabled()
+    det = (torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled())
     torch.set_num_threads(1)
-    torch.use_deterministic_algorithms(True)
+    set_deterministic(True)
     try:
         torch.manual_seed(cfg.seed)
         n_chains = x.shape[1] if kind == "structured" else 0
@@ -162,13 +175,18 @@ def fit_ensemble(
         pw = torch.ones(x.shape[0], dtype=torch.float64) if pose_weights is None else torch.tensor(pose_weights)
         jt = None if jac is None else torch.tensor(jac) * w[None, :, None] * EPS_SCALE_RAD  # (m, 3, n)
         out_scale = torch.tensor(POSE_OUT_SCALE) * w
-        opt = torch.optim.Adam(list(params.values()), lr=cfg.lr)
+        # foreach: one call updates the five parameter tensors (the same float64 operations, so the
+        # same bytes as the per-tensor loop, measured; 7 % less training time in a 1.5 k-step fit)
+        opt = torch.optim.Adam(list(params.values()), lr=cfg.lr, foreach=True)
         n = x.shape[0]
         loss_v = float("nan")
 
+        decayed = [p for k, p in params.items() if k in ("w1", "w2", "lin")]  # weight decay's tensors
+        every = {**params, **fixed}  # the same tensors: Adam updates them in place
+
         def data_loss():
             """The ensemble's summed, pose-weighted mean squared residual in noise units (a tensor)."""
-            y = ensemble_forward(kind, {**params, **fixed}, xt)
+            y = ensemble_forward(kind, every, xt)
             pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
             return (((pred - rt[None]) ** 2) * pw[None, :, None]).sum() / (n * 3)
 
@@ -178,7 +196,7 @@ def fit_ensemble(
         for step in bar:
             opt.zero_grad()
             data = data_loss()
-            reg = sum((p**2).sum() for k, p in params.items() if k in ("w1", "w2", "lin"))
+            reg = sum((p**2).sum() for p in decayed)
             loss = data + cfg.weight_decay * reg / cfg.ensemble
             loss.backward()
             opt.step()
@@ -193,7 +211,7 @@ def fit_ensemble(
         return out, loss_v
     finally:
         torch.set_num_threads(threads)
-        torch.use_deterministic_algorithms(det)
+        set_deterministic(*det)  # the caller's setting, as it was
 
 
 def data_hash(alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64]) -> str:
