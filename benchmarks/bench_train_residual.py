@@ -50,12 +50,15 @@ def main() -> int:
     if args.seeds:
         from fourrrr.compensation.registry import BEFORE, METHODS
         from fourrrr.evaluation.metrics import reduction_pct
+        from fourrrr.model.description import load_robot
         from fourrrr.studies import story as pipeline
 
         L = {k: m.table_label for k, m in METHODS.items()}
         rms = {k: [] for k in ("paper", "geometric+idw", "mlp-structured", "mlp-pose")}
         for s in range(args.seeds):
-            res = pipeline.run_story(robot=args.robot, robot_seed=s, seed=s, out="", progress=False, quiet=True)
+            res = pipeline.run_story(
+                robot=load_robot(args.robot), robot_seed=s, seed=s, out="", progress=False, quiet=True
+            )
             for k in rms:
                 rms[k].append(res.stats[L[k]].pos_rms_mm * 1e3)
             red = reduction_pct(res.stats[L[BEFORE]], res.stats[L["mlp-structured"]])

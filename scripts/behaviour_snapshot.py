@@ -55,7 +55,7 @@ def shipped_commands() -> dict[str, str]:
     from fourrrr.measure import test_points
 
     comp = load_compensator("models/residual_mlp.json")
-    held = test_points(None)
+    held = test_points()
     half = 60.0  # [mm] the paper robot's calibration square is 120 mm
     g = np.linspace(-half, half, GRID_SIDE)
     xx, yy = np.meshgrid(g, g)

@@ -162,7 +162,10 @@ def test_3rrr_models_command_save_load_and_record_their_robot(tmp_path):
         record = read_model_envelope(path).robot
         assert record is not None and record.sha256 == THREE.sha256
         assert parse_robot_toml(record.text).sha256 == THREE.sha256 == recorded_robot(path).sha256
-        assert load_compensator(path, robot="3rrr-120").geometry.robot == THREE  # a shipped name works too
+        assert load_compensator(path, robot=shipped_robot("3rrr-120")).geometry.robot == THREE
+        # a robot's name or file is resolved at the edges (the CLI, the envs), never in the library
+        with pytest.raises(TypeError, match=r"load_compensator .*robot must be a RobotDescription, got str '3rrr-120'"):
+            load_compensator(path, robot="3rrr-120")  # type: ignore[arg-type]
 
 
 def test_a_model_of_another_robot_is_refused_in_one_line(tmp_path):
@@ -177,7 +180,7 @@ def test_a_model_of_another_robot_is_refused_in_one_line(tmp_path):
         (tmp_path / "paper.json", "3rrr-120", "paper-4rrr"),
     ):
         with pytest.raises(ModelFileError) as exc:
-            load_compensator(path, robot=wanted)
+            load_compensator(path, robot=load_robot(wanted))
         text = str(exc.value)
         assert "\n" not in text
         want = load_robot(wanted)
@@ -195,7 +198,7 @@ def test_an_old_format_file_reads_as_the_paper_robot(tmp_path):
     path = tmp_path / "old.json"
     path.write_text(json.dumps(doc))
     assert read_model_envelope(path).robot is None and read_model_envelope(path).format_version == 2
-    comp = load_compensator(path, robot="paper-4rrr")
+    comp = load_compensator(path, robot=shipped_robot("paper-4rrr"))
     assert comp.geometry == Geometry.from_errors(errors) and comp.geometry.robot == paper_robot()
     assert recorded_robot(path) == paper_robot()
     with pytest.raises(ModelFileError, match="calibrated for robot 'paper-4rrr'.*not '3rrr-120'"):

@@ -273,10 +273,10 @@ def test_a_model_file_of_before_robot_files_reads_as_the_paper_robot():
     path = FORMAT2_MODEL
     assert compensation.read_model_envelope(path).robot is None
     assert isinstance(compensation.load_compensator(path).domain, learned.Domain)
-    comp = compensation.load_compensator(path, robot="paper-4rrr")
+    comp = compensation.load_compensator(path, robot=shipped_robot("paper-4rrr"))
     assert comp.geometry.robot == paper_robot() and comp.command(TEST_POINTS).shape == (8, 4)
     with pytest.raises(compensation.ModelFileError, match="not '3rrr-120'"):
-        compensation.load_compensator(path, robot="3rrr-120")
+        compensation.load_compensator(path, robot=shipped_robot("3rrr-120"))
 
 
 @settings(max_examples=25, deadline=None)

@@ -36,7 +36,7 @@ from fourrrr.measure import (
     write_targets_csv,
 )
 from fourrrr.model import forward, inverse
-from fourrrr.model.description import parse_robot_toml, robot_text, shipped_robot
+from fourrrr.model.description import paper_robot, parse_robot_toml, robot_text, shipped_robot
 from fourrrr.model.geometry import Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import AnalyticRobot
@@ -484,17 +484,17 @@ def test_csv_round_trip_with_n_angle_columns(tmp_path, name):
     for field in ("targets", "alpha_cmd", "m1", "m2"):
         assert getattr(back, field).tobytes() == getattr(m, field).tobytes(), field
     write_commands_csv(tmp_path / "c.csv", m.targets, m.alpha_cmd)
-    t, a = read_commands_csv(tmp_path / "c.csv", robot=name)
+    t, a = read_commands_csv(tmp_path / "c.csv", robot=robot)
     assert t.tobytes() == m.targets.tobytes() and a.tobytes() == m.alpha_cmd.tobytes()
 
 
 @pytest.mark.parametrize("written, read", [("3rrr-120", None), (None, "3rrr-120"), ("3rrr-120", "4rrr-asym")])
 def test_csv_of_another_chain_count_refused_with_the_expected_header(tmp_path, written, read):
     """A 4-column file read for the 3RRR (and vice versa): one line naming the expected header."""
-    desc_w, desc_r = (Geometry.nominal(shipped_robot(r) if r else None).robot for r in (written, read))
+    desc_w, desc_r = (Geometry.nominal(shipped_robot(r) if r else paper_robot()).robot for r in (written, read))
     write_csv(tmp_path / "m.csv", _robot_measurements(desc_w))
     with pytest.raises(CSVFormatError) as info:
-        read_csv(tmp_path / "m.csv", robot=read)
+        read_csv(tmp_path / "m.csv", robot=desc_r)
     msg = str(info.value)
     assert "\n" not in msg and "line 1" in msg
     assert f"{desc_w.n_chains} joint-angle columns" in msg and f"has {desc_r.n_chains} chains" in msg
@@ -535,8 +535,8 @@ def test_plans_and_test_points_scale_with_the_workspace(name):
     assert opt.shape == (48, 3) and np.max(np.abs(opt[:, :2])) <= 30.0
     assert set(np.round(np.degrees(opt[:, 2]), 9)) <= {-1.0, 0.0, 1.0}
     # the shipped robot has the paper's workspace: the paper's plans and points
-    np.testing.assert_array_equal(test_points(name), TEST_POINTS)
-    np.testing.assert_array_equal(plan("varied-phi", robot=name), plan("varied-phi"))
+    np.testing.assert_array_equal(test_points(shipped_robot(name)), TEST_POINTS)
+    np.testing.assert_array_equal(plan("varied-phi", robot=shipped_robot(name)), plan("varied-phi"))
 
 
 @pytest.mark.parametrize("name", EXAMPLE_ROBOTS)

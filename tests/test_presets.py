@@ -86,7 +86,10 @@ def test_presets_exist():
 def test_paper_preset_on_the_paper_description_is_the_paper_preset():
     for seed in (None, 3):
         a = robot_spec("paper", seed)
-        for b in (robot_spec("paper", seed, robot=paper_robot()), robot_spec("paper", seed, robot="paper-4rrr")):
+        for b in (
+            robot_spec("paper", seed, robot=paper_robot()),
+            robot_spec("paper", seed, robot=shipped_robot("paper-4rrr")),
+        ):
             assert (b.name, b.geometry, b.stiffness) == (a.name, a.geometry, a.stiffness)
             assert b.nongeometric.to_dict() == a.nongeometric.to_dict()
 
@@ -111,19 +114,19 @@ def test_presets_on_another_robot(name):
     assert np.all(np.abs(g.errors[~g.is_angle]) < 5 * PAPER_LENGTH_SIGMA_MM)
     assert robot_spec("paper", 0, robot=robot).geometry == g
     assert robot_spec("paper", 1, robot=robot).geometry != g
-    nominal = robot_spec("nominal", robot=name)
+    nominal = robot_spec("nominal", robot=robot)
     assert nominal.geometry == Geometry.nominal(robot)
     assert nominal.nongeometric.to_dict() == robot_spec("nominal").nongeometric.to_dict()
     assert preset_geometry("nominal", robot) == Geometry.nominal(robot)
-    assert make_robot("paper", backend="analytic", robot=name).geometry == g
+    assert make_robot("paper", backend="analytic", robot=robot).geometry == g
 
 
 def test_3rrr_robot_is_deterministic():
     """Same seeds, same commands: bit-identical campaigns of the 3RRR on both backends."""
-    targets = plan("paper48", robot="3rrr-120")[::4]
+    targets = plan("paper48", robot=shipped_robot("3rrr-120"))[::4]
 
     def campaign(backend, seed, robot_seed=None):
-        robot = make_robot("paper", backend=backend, seed=seed, robot_seed=robot_seed, robot="3rrr-120")
+        robot = make_robot("paper", backend=backend, seed=seed, robot_seed=robot_seed, robot=shipped_robot("3rrr-120"))
         m = run_campaign(robot, LaserTracker(seed=1), targets, progress=False)
         return np.concatenate([m.true_poses, m.m1, m.m2, m.alpha_cmd], axis=1)
 

@@ -161,8 +161,10 @@ def test_iso_points_scale_with_the_robots_calibration_square():
     from fourrrr.evaluation.repeatability import iso_points
     from fourrrr.model.description import RobotDescription, Workspace, shipped_robot
 
-    assert np.array_equal(iso_points(), ISO_POINTS) and np.array_equal(iso_points("paper-4rrr"), ISO_POINTS)
-    assert np.array_equal(iso_points("3rrr-120"), ISO_POINTS)  # the same 60 mm calibration square
+    assert np.array_equal(iso_points(), ISO_POINTS) and np.array_equal(
+        iso_points(shipped_robot("paper-4rrr")), ISO_POINTS
+    )
+    assert np.array_equal(iso_points(shipped_robot("3rrr-120")), ISO_POINTS)  # the same 60 mm calibration square
     r = shipped_robot("3rrr-120")
     small = RobotDescription(r.name, r.chains, Workspace(40.0, 30.0, 5.0))
     np.testing.assert_array_equal(iso_points(small), ISO_POINTS * 0.5)  # 0.5 mm apart

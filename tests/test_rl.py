@@ -17,6 +17,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("tyro")
 
 from fourrrr.io.shipped import shipped_model  # noqa: E402
+from fourrrr.model.description import shipped_robot  # noqa: E402
 
 # its module fixtures are built once: the whole file runs on one pytest-xdist worker
 pytestmark = pytest.mark.xdist_group("test_rl")
@@ -410,7 +411,7 @@ def test_a_3rrr_policy_trains_end_to_end(tmp_path):
     assert doc.robot.sha256 == robot.sha256
     assert doc.payload["architecture"]["obs_size"] == 9 and doc.payload["architecture"]["action_size"] == 3
     assert doc.payload["budget"]["env_steps"] == 250
-    comp = load_compensator(out, robot="3rrr-120")
+    comp = load_compensator(out, robot=shipped_robot("3rrr-120"))
     assert comp.command(np.array([[10.0, -20.0, 0.0]])).shape == (1, 3)
     if BASE.exists():  # the paper's model as the base of a 3RRR policy: one line, before any training
         bad = subprocess.run([*args, "--base", str(BASE)], capture_output=True, text=True, cwd=ROOT, timeout=60)

@@ -43,6 +43,7 @@ from fourrrr.compensation import (  # noqa: E402
 )
 from fourrrr.io.shipped import shipped_model  # noqa: E402
 from fourrrr.measure import TEST_POINTS  # noqa: E402
+from fourrrr.model.description import shipped_robot  # noqa: E402
 from fourrrr.model.geometry import Geometry  # noqa: E402
 from fourrrr.model.kinematics import WorkspaceError  # noqa: E402
 
@@ -564,11 +565,12 @@ def test_d_a_paper_policy_is_refused_for_the_3rrr_in_one_line(tmp_path):
     assert rl.load_policy(policy).robot.name == "paper-4rrr"
     for loader in (rl.load_policy, load_compensator):
         with pytest.raises(ModelFileError) as exc:
-            loader(policy, robot="3rrr-120")
+            loader(policy, robot=shipped_robot("3rrr-120"))
         _one_line_refusal(str(exc.value))
         assert "paper-4rrr" in str(exc.value) and "3rrr-120" in str(exc.value) and str(policy) in str(exc.value)
     np.testing.assert_array_equal(  # the paper's robot named: the same policy, the same commands
-        rl.load_policy(policy, robot="paper-4rrr").command(TEST_POINTS), rl.load_policy(policy).command(TEST_POINTS)
+        rl.load_policy(policy, robot=shipped_robot("paper-4rrr")).command(TEST_POINTS),
+        rl.load_policy(policy).command(TEST_POINTS),
     )
 
 
@@ -601,7 +603,7 @@ def test_d_a_3rrr_policy_records_its_robot_and_commands_three_servos(tmp_path):
     model = rl.algorithm_class("SAC")("MlpPolicy", _box_env(3), seed=0, device="cpu", policy_kwargs={"net_arch": [8]})
     path = rl.save_policy(model, tmp_path / "p3.json", base_file=base, algorithm="SAC", action_scale_rad=3e-4)
     assert read_model_envelope(path).robot.sha256 == robot.sha256  # the envelope records the 3RRR
-    comp = rl.load_policy(path, robot="3rrr-120")
+    comp = rl.load_policy(path, robot=shipped_robot("3rrr-120"))
     t = test_points(robot)
     cmd = comp.command(t)
     assert cmd.shape == (len(t), 3) and comp.geometry.robot == robot
@@ -609,7 +611,7 @@ def test_d_a_3rrr_policy_records_its_robot_and_commands_three_servos(tmp_path):
     np.testing.assert_array_equal(sb3.command(t), cmd)
     assert np.all(np.abs(cmd - comp.base.command(t)) <= 3e-4 + 1e-15)
     with pytest.raises(ModelFileError) as exc:
-        rl.load_policy(path, robot="paper-4rrr")
+        rl.load_policy(path, robot=shipped_robot("paper-4rrr"))
     _one_line_refusal(str(exc.value))
     # an actor of another action size is refused before anything is written
     four = rl.algorithm_class("SAC")("MlpPolicy", _box_env(4), seed=0, device="cpu", policy_kwargs={"net_arch": [8]})

@@ -7,6 +7,7 @@ import pytest
 
 from fourrrr.calibration.sensitivity import figures, gesi, plot_gesi, workspace_grid
 from fourrrr.cli import main
+from fourrrr.model.description import shipped_robot
 from fourrrr.model.geometry import CHAIN_PARAMS, Geometry
 
 # its module fixtures are built once: the whole file runs on one pytest-xdist worker
@@ -183,9 +184,9 @@ def test_3rrr_weighted_equals_paper_gesi(rrr3):
 
 
 def test_figures_of_a_3rrr(tmp_path):
-    results = figures(tmp_path, n_grid=11, robot="3rrr-120")
+    """The geometry carries its robot: the 3RRR's figures have its 3 chains (there is no second robot
+    argument to disagree with it)."""
+    results = figures(tmp_path, Geometry.nominal(shipped_robot("3rrr-120")), n_grid=11)
     assert results["fig6"].n_chains == 3 and "chains 1..3" in results["fig6"].table()
     for name in ("gesi_fig5.png", "gesi_fig6.png"):
         _check_png(tmp_path / name)
-    with pytest.raises(ValueError, match="robot"):
-        figures(tmp_path, Geometry.nominal(), n_grid=5, robot="3rrr-120")

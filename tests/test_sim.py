@@ -15,7 +15,7 @@ from fourrrr import WorkspaceError
 from fourrrr.errors import MoveError, SimulationError
 from fourrrr.measure.cell import SimulatedCell
 from fourrrr.model import chain_state, forward, inverse, servo_jacobian
-from fourrrr.model.description import shipped_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, shipped_robot
 from fourrrr.model.geometry import I_DL2, PARAMS_PER_CHAIN, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import SERVO_STIFFNESS, TORQUE_TO_NM, AnalyticRobot, Robot, follower_tension
@@ -28,7 +28,7 @@ N_CHAINS = Geometry.nominal().n_chains  # the paper's robot, which the tests bel
 EXAMPLE_ROBOTS = ("3rrr-120", "4rrr-asym")  # shipped robots other than the paper's (SPEC §11)
 
 
-def _random_geometry(rng: np.random.Generator, robot=None) -> Geometry:
+def _random_geometry(rng: np.random.Generator, robot: RobotDescription = DEFAULT_ROBOT) -> Geometry:
     """A true geometry: the robot's (default the paper's) 7n errors drawn at 0.05° / 0.05 mm."""
     nominal = Geometry.nominal(robot)
     return Geometry.from_errors(random_errors(rng, np.radians(0.05), 0.05, nominal.n_chains), nominal.robot)

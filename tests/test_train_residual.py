@@ -134,6 +134,7 @@ def test_a_5rrr_and_a_6rrr_train_from_48_poses_with_no_capacity_option(tmp_path,
     from fourrrr.calibration import identifiable_parameters
     from fourrrr.compensation import load_compensator
     from fourrrr.measure import plan
+    from fourrrr.model.description import load_robot
 
     out = tmp_path / f"{ring}.json"
     robot = ROOT / "tests" / "data" / f"{ring}.toml"
@@ -148,8 +149,9 @@ def test_a_5rrr_and_a_6rrr_train_from_48_poses_with_no_capacity_option(tmp_path,
     assert rms["MLP structured"] < rms.get("paper (lin.+IDW)", float("inf"))
     if "paper (lin.+IDW)" not in rms:
         assert "paper (lin.+IDW): not fitted" in r.stderr and "cannot be assembled" in r.stderr
-    cv = load_compensator(out, robot=str(robot)).meta["training"]["cross_validation"]
-    p = identifiable_parameters(plan("paper48", robot=str(robot)), str(robot))
+    desc = load_robot(str(robot))
+    cv = load_compensator(out, robot=desc).meta["training"]["cross_validation"]
+    p = identifiable_parameters(plan("paper48", robot=desc), desc)
     for c in cv["curve"]:
         if "-h" in c["candidate"]:
             assert p + 2 * chains * _candidate_harmonics(c["candidate"]) <= 3 * 47, c["candidate"]
@@ -175,7 +177,7 @@ def test_another_robot_end_to_end(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "campaign (3rrr-120," in r.stdout and "MLP structured" in r.stdout and "paper (lin.+IDW)" in r.stdout
     assert recorded_robot(out) == shipped_robot("3rrr-120")
-    assert load_compensator(out, robot="3rrr-120").geometry.n_chains == 3
+    assert load_compensator(out, robot=shipped_robot("3rrr-120")).geometry.n_chains == 3
 
     csv = tmp_path / "three.csv"  # a lab's 3RRR campaign: three angle columns
     cmd = [sys.executable, "-m", "fourrrr.cli", "measure", "-o", str(csv), "--backend", "analytic", "--no-progress"]

@@ -18,7 +18,7 @@ from fourrrr.compensation import Compensator, load_compensator
 from fourrrr.errors import InputError
 from fourrrr.measure import RobotCell, SimulatedCell, simulated_cell
 from fourrrr.model import Geometry
-from fourrrr.model.description import RobotDescription
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription
 from fourrrr.rl.policy import robot_of_compensator
 from fourrrr.rl.spaces import EPISODE_LENGTH, REWARD_SHAPES, RobotSpaces
 from fourrrr.robots import BACKENDS, PRESETS
@@ -199,7 +199,7 @@ def build_cell(
     geometry: Geometry | None,
     nongeometric: bool,
     tracker_noise: bool,
-    robot: RobotDescription | None = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
 ) -> SimulatedCell:
     """The simulated cell of the options (``fourrrr.measure.simulated_cell``)."""
     return simulated_cell(

@@ -211,7 +211,7 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
             geometry=self._fixed_geometry,
             nongeometric=self.nongeometric,
             tracker_noise=self.tracker_noise,
-            robot=self.robot,  # the paper's description builds what None would (robot_spec)
+            robot=self.robot,
         )
 
     def base_commands(self, targets: npt.ArrayLike) -> FloatArray:

@@ -1,9 +1,10 @@
 """fourrrr: calibration testbed for planar n-RRR parallel positioners (the paper's 4RRR and any other)."""
 
+from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import WorkspaceError
 
-__all__ = ["ENV_PLUGIN_GROUP", "Geometry", "WorkspaceError", "register_env"]
+__all__ = ["ENV_PLUGIN_GROUP", "Geometry", "RobotDescription", "WorkspaceError", "load_robot", "register_env"]
 __version__ = "0.1.0"
 
 #: The entry-point group of the Gymnasium envs built on this library (``fourrrr_env`` names its

@@ -137,9 +137,11 @@ def _add_sensitivity(sub) -> None:
     def handler(args: argparse.Namespace) -> int:
         from fourrrr.calibration.sensitivity import figures
         from fourrrr.io.files import check_output_folder
+        from fourrrr.model.geometry import Geometry
 
         check_output_folder(args.out, "figure folder")
-        results = figures(args.out, n_grid=args.grid, weighted=args.weighted, robot=_description(args))
+        nominal = Geometry.nominal(_description(args))
+        results = figures(args.out, nominal, n_grid=args.grid, weighted=args.weighted)
         for key, res in results.items():
             print(f"[{key}] {args.out}/gesi_{key}.png")
             print(res.table())
@@ -195,6 +197,7 @@ def _add_calibrate(sub) -> None:
         from fourrrr.compensation.registry import METHODS, FitContext
         from fourrrr.io.files import check_output
         from fourrrr.measure import read_csv
+        from fourrrr.model.geometry import Geometry
 
         desc = _description(args)
         check_output(args.out, "compensator file", inputs=[args.csv, *([args.robot] if args.robot else [])])
@@ -218,9 +221,9 @@ def _add_calibrate(sub) -> None:
                 m.alpha_cmd,
                 m.measured_poses,
                 args.method,
+                Geometry.nominal(desc),
                 drop_outliers=args.drop_outliers,
                 points=(m.m1, m.m2),
-                robot=desc,
             )
         except CalibrationError as exc:
             raise exc.in_file(args.csv, "nothing written") from None

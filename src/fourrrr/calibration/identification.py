@@ -37,7 +37,7 @@ from fourrrr.errors import CalibrationError, InputError
 from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, row_weights
 from fourrrr.measure.design import FIT_POSE_SIGMA
 from fourrrr.model import WorkspaceError, forward
-from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.description import RobotDescription, expect_robot
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import alpha_columns
@@ -381,14 +381,13 @@ def predicted_errors(
 #: Compensation method -> (identification method, IDW on top).
 COMPENSATION_METHODS = {PAPER: (PAPER, True), GEOMETRIC_METHOD: (OURS, False), GEOMETRIC_IDW_METHOD: (OURS, True)}
 
-#: A robot as the functions below take it: a description, a shipped name or TOML path, a geometry
-#: (its robot), or None (the paper's 4RRR).
-RobotLike = RobotDescription | Geometry | str | None
+#: A robot as the functions below take it: a description or a geometry (its robot).
+RobotLike = RobotDescription | Geometry
 
 
 def robot_of(robot: RobotLike) -> RobotDescription:
     """The robot description of ``robot`` (see :data:`RobotLike`)."""
-    return robot.robot if isinstance(robot, Geometry) else load_robot(robot)
+    return robot.robot if isinstance(robot, Geometry) else expect_robot(robot, "calibration")
 
 
 def check_command_width(alpha_cmd: npt.NDArray[np.float64], model: Geometry) -> None:

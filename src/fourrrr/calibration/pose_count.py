@@ -28,7 +28,7 @@ from fourrrr.calibration.identification import (
 )
 from fourrrr.errors import CalibrationError, InputError
 from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, plan, repeat_groups, row_weights
-from fourrrr.model.description import RobotDescription
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription
 from fourrrr.model.geometry import Geometry
 
 PHI_VARIED_RAD = 1e-9  # a plan whose orientations span more than this varies phi [rad]
@@ -36,7 +36,9 @@ PHI_VARIED_RAD = 1e-9  # a plan whose orientations span more than this varies ph
 RANK_PLANS = {False: "paper48", True: "varied-phi"}
 
 
-def plan_identifiability(targets: npt.ArrayLike, robot: RobotLike = None, method: str = OURS) -> Identifiability:
+def plan_identifiability(
+    targets: npt.ArrayLike, robot: RobotLike = DEFAULT_ROBOT, method: str = OURS
+) -> Identifiability:
     """What a plan of targets (m, 3) [mm, mm, rad] can identify on a robot, before any measurement:
     the SVD of its stacked matrix about the nominal model at the targets, as the identification of
     ``method`` weighs it (``"ours"``: Je_W with the robot's stiffnesses, noise-weighted rows, scaled
@@ -59,7 +61,7 @@ def _robot_rank(robot: RobotDescription, phi_varied: bool) -> int:
     return plan_identifiability(plan(RANK_PLANS[phi_varied], robot=robot), robot).rank
 
 
-def identifiable_parameters(targets: npt.ArrayLike, robot: RobotLike = None) -> int:
+def identifiable_parameters(targets: npt.ArrayLike, robot: RobotLike = DEFAULT_ROBOT) -> int:
     """Parameters a plan of targets (m, 3) [mm, mm, rad] can identify on ``robot`` (default: the
     paper's 4RRR): 7n with phi varied; 5n at a single orientation, where each chain's dbeta, dL3
     merge with its dXO, dYO (moving C_n in the platform at fixed phi moves it as a shift of O_n would;
@@ -71,7 +73,7 @@ def identifiable_parameters(targets: npt.ArrayLike, robot: RobotLike = None) -> 
     return _robot_rank(robot_of(robot), bool(np.ptp(phi) > PHI_VARIED_RAD) if phi.size else False)
 
 
-def minimum_poses(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot: RobotLike = None) -> int:
+def minimum_poses(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot: RobotLike = DEFAULT_ROBOT) -> int:
     """Fewest poses a calibration of ``method`` needs on this plan of ``robot`` (default: the paper's):
     as many as its identifiable parameters p (:func:`identifiable_parameters`: 5n at one orientation,
     7n with phi varied; the paper's 4RRR: 20 and 28).
@@ -99,7 +101,7 @@ def distinct_poses(targets: npt.ArrayLike) -> int:
     return int(groups.max()) + 1 if groups.size else 0
 
 
-def check_pose_count(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot: RobotLike = None) -> None:
+def check_pose_count(targets: npt.ArrayLike, method: str = GEOMETRIC_METHOD, robot: RobotLike = DEFAULT_ROBOT) -> None:
     """Raise :class:`CalibrationError` when targets (m, 3) hold fewer distinct poses than
     :func:`minimum_poses` (repeats of a target count once)."""
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)

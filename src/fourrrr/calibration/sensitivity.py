@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 from fourrrr.io.files import save_figure
-from fourrrr.model.description import RobotDescription, Workspace, load_robot
+from fourrrr.model.description import Workspace
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import CHAIN_PARAMS, PARAMS_PER_CHAIN, Geometry
 
@@ -245,17 +245,12 @@ def figures(
     geometry: Geometry | None = None,
     n_grid: int = 41,
     weighted: bool = False,
-    robot: RobotDescription | str | None = None,
 ) -> dict[str, GesiResult]:
     """Write ``gesi_fig5.png`` (0.01°, 0.01 mm) and ``gesi_fig6.png`` (0.05°, 0.01 mm) into
-    ``out_dir``; return the results keyed ``"fig5"``, ``"fig6"``. geometry: default the nominal
-    geometry of ``robot`` (a description, shipped name or TOML path; default the paper's 4RRR);
-    any robot is plotted with its n chains over its study square."""
-    if geometry is not None and robot is not None and geometry.robot != load_robot(robot):
-        raise InputError(
-            f"figures: geometry of robot {geometry.robot.name!r} given for robot {load_robot(robot).name!r}"
-        )
-    g = Geometry.nominal(load_robot(robot)) if geometry is None else geometry
+    ``out_dir``; return the results keyed ``"fig5"``, ``"fig6"``. geometry: the robot's geometry
+    (its robot is in it; default the paper's nominal 4RRR); any robot is plotted with its n chains
+    over its study square."""
+    g = Geometry.nominal() if geometry is None else geometry
     out = Path(out_dir)
     results: dict[str, GesiResult] = {}
     for key, (deg, mm) in (("fig5", FIG5_SETTINGS), ("fig6", FIG6_SETTINGS)):

@@ -12,7 +12,7 @@ from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import InputError
 from fourrrr.model import forward
-from fourrrr.model.description import RobotDescription, load_robot, paper_robot
+from fourrrr.model.description import DEFAULT_ROBOT
 from fourrrr.model.geometry import Geometry
 
 
@@ -26,13 +26,11 @@ def calibrate(
     *,
     drop_outliers: bool = False,
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-    robot: RobotDescription | str | None = None,
 ) -> tuple[GeometricCompensator | IDWCompensator, Identification]:
     """Identify and build the compensator of a method: ``paper`` (the paper's linear
     identification + IDW), ``geometric`` (ours) or ``geometric+idw`` (ours + IDW).
 
-    robot: the robot measured (a description or a shipped name / robot-file path; default: the
-    robot of ``nominal``, else the paper's); ``nominal`` defaults to its nominal geometry.
+    nominal: the nominal geometry of the robot measured, which it carries (default: the paper's 4RRR).
     targets (m, 3) [mm, mm, rad], alpha_cmd (m, n) [rad] (n the robot's chains), measured (m, 3)
     [mm, mm, rad] as ``calibration.identify``. Every row is first tested against the others
     (``calibration.screen_outliers``). Outliers raise :class:`OutlierError` naming them; with
@@ -47,14 +45,8 @@ def calibrate(
         ident_method, with_idw = COMPENSATION_METHODS[method]
     except KeyError:
         raise InputError(f"method must be one of {', '.join(COMPENSATION_METHODS)}, got {method!r}") from None
-    if robot is not None:
-        desc = load_robot(robot)
-        if nominal is None:
-            nominal = Geometry.nominal(desc)
-        elif nominal.robot != desc:
-            raise InputError(f"nominal is a geometry of robot {nominal.robot.name!r}, not of robot {desc.name!r}")
     targets, alpha_cmd, measured = (np.asarray(a, dtype=np.float64) for a in (targets, alpha_cmd, measured))
-    desc = nominal.robot if nominal is not None else paper_robot()
+    desc = nominal.robot if nominal is not None else DEFAULT_ROBOT
     if alpha_cmd.ndim == 2 and alpha_cmd.shape[1] != desc.n_chains:
         raise InputError(
             f"alpha_cmd: {alpha_cmd.shape[1]} joint angles per pose, robot {desc.name!r} has {desc.n_chains} chains"

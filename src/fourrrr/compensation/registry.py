@@ -33,7 +33,7 @@ from fourrrr.errors import InputError, ModelFileError
 from fourrrr.io.distribution import entry_points
 from fourrrr.io.model_file import RobotRecord
 from fourrrr.io.shipped import model_or_shipped
-from fourrrr.model.description import RobotDescription, load_robot, paper_robot, parse_robot_toml
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot, parse_robot_toml
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
 
 if TYPE_CHECKING:
@@ -157,7 +157,7 @@ def _one_line(text: object) -> str:
 def _parse_record(record: RobotRecord | None, path: Path) -> RobotDescription:
     """The robot of a file's record (None, a format-2 file: the paper's robot), parsed and checked."""
     if record is None:
-        return paper_robot()
+        return DEFAULT_ROBOT
     try:
         robot = parse_robot_toml(record.text, "recorded robot")
     except InputError as exc:
@@ -212,12 +212,11 @@ def _model_geometry(comp: Any) -> Geometry | None:
     return None
 
 
-def load_compensator(path: str | os.PathLike, robot: RobotDescription | str | os.PathLike | None = None) -> Compensator:
+def load_compensator(path: str | os.PathLike, robot: RobotDescription | None = None) -> Compensator:
     """Load any saved compensator; refuses corrupt, unknown or mismatched files. A repository default
     ``models/<name>`` that is not there (a wheel installed elsewhere) is the shipped model of that name.
 
-    robot: the robot it is to command (a description, a shipped name or a robot-file path; None:
-    any). A model calibrated for another robot is refused with one line, as is a file whose recorded
+    robot: the robot it is to command (None: whichever robot the file records). A model calibrated for another robot is refused with one line, as is a file whose recorded
     robot does not parse, does not hash to its recorded SHA-256 or is not its geometry's robot."""
     path = model_or_shipped(path)
     found = read_model_envelope(path)
@@ -235,7 +234,7 @@ def load_compensator(path: str | os.PathLike, robot: RobotDescription | str | os
             f"{_describe(geometry.robot)}"
         )
     if robot is not None:
-        wanted = load_robot(robot if isinstance(robot, (RobotDescription, str)) else Path(robot))
+        wanted = expect_robot(robot, f"load_compensator {path}")
         if wanted != model_robot:
             raise ModelFileError(
                 f"{path}: model was calibrated for robot {_describe(model_robot)}, not {_describe(wanted)}"
@@ -262,7 +261,7 @@ class FitContext:
     def description(self) -> RobotDescription:
         """The robot the campaign was measured on."""
         robot = self.robot if self.robot is not None else getattr(self.measurements, "robot", None)
-        desc = robot if isinstance(robot, RobotDescription) else paper_robot()
+        desc = robot if isinstance(robot, RobotDescription) else DEFAULT_ROBOT
         width = self.measurements.alpha_cmd.shape[-1]
         if width != desc.n_chains:
             raise InputError(

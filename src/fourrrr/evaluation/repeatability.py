@@ -32,7 +32,7 @@ from tqdm import tqdm
 from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
 from fourrrr.measure import LaserTracker, pose_from_points
-from fourrrr.model.description import RobotDescription, Workspace, load_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, Workspace, expect_robot
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import inverse
 
@@ -46,12 +46,12 @@ ISO_SPACING_MM = 1.0
 PAPER_CALIBRATION_HALF_WIDTH_MM = Workspace().calibration_half_width_mm  # [mm]
 
 
-def iso_points(robot: RobotDescription | str | None = None) -> FloatArray:
+def iso_points(robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     """The ISO 9283 test points P1..P6 of ``robot`` (default: the paper's 4RRR): ``((k - 1) s, 0, 0)``,
     k = 1..6, on the X axis from home, with the spacing s = ``ISO_SPACING_MM`` × the robot's
     calibration half width / ``PAPER_CALIBRATION_HALF_WIDTH_MM`` (the paper's: exactly 1 mm); shape (6, 3)
     [mm, mm, rad], read-only."""
-    half = load_robot(robot).workspace.calibration_half_width_mm
+    half = expect_robot(robot, "iso_points").workspace.calibration_half_width_mm
     spacing = ISO_SPACING_MM * (half / PAPER_CALIBRATION_HALF_WIDTH_MM)
     pts = np.array([[float(k) * spacing, 0.0, 0.0] for k in range(len(ISO_POINT_NAMES))])
     pts.setflags(write=False)

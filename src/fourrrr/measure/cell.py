@@ -38,7 +38,7 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 from fourrrr.measure.tracker import LaserTracker
-from fourrrr.model.description import RobotDescription
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription
 from fourrrr.model.geometry import Geometry
 from fourrrr.robots.analytic import Robot, check_command
 
@@ -154,9 +154,9 @@ def simulated_cell(
     geometry: Geometry | None = None,
     nongeometric: bool = True,
     tracker_noise: bool = True,
-    robot: RobotDescription | None = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
 ) -> SimulatedCell:
-    """A simulated cell: the preset's robot on ``robot`` (None: the paper's; ``robot_seed``: robot k
+    """A simulated cell: the preset's robot on ``robot`` (default the paper's; ``robot_seed``: robot k
     of the preset's kind; ``geometry``: this true geometry instead), its non-geometric errors unless
     switched off, a laser tracker (ideal without ``tracker_noise``)."""
     import dataclasses
@@ -164,7 +164,7 @@ def simulated_cell(
     from fourrrr.model.nongeometric import NonGeometric
     from fourrrr.robots.presets import BACKENDS, robot_spec
 
-    spec = robot_spec(preset, robot_seed) if robot is None else robot_spec(preset, robot_seed, robot=robot)
+    spec = robot_spec(preset, robot_seed, robot=robot)
     if geometry is not None:
         spec = dataclasses.replace(spec, geometry=geometry)
     ng = spec.nongeometric if nongeometric else NonGeometric.off()

@@ -32,7 +32,7 @@ import numpy.typing as npt
 from fourrrr.errors import CSVFormatError, InputError
 from fourrrr.io.files import atomic_write_text, read_input_bytes
 from fourrrr.measure.campaign import Measurements
-from fourrrr.model.description import MIN_CHAINS, RobotDescription, load_robot
+from fourrrr.model.description import DEFAULT_ROBOT, MIN_CHAINS, RobotDescription, expect_robot
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import WorkspaceError, as_batch, inverse, wrap_angle
 
@@ -334,10 +334,10 @@ def write_csv(path: str | os.PathLike, measurements: Measurements) -> None:
     _write_table(path, measurement_columns(m.n_chains), values, "measurements")
 
 
-def read_csv(path: str | os.PathLike, robot: RobotDescription | str | None = None, min_rows: int = 1) -> Measurements:
-    """Read a measurement CSV of ``robot`` (a description, shipped name or path; default the
-    paper's 4RRR); :class:`CSVFormatError` on anything malformed (see module doc)."""
-    desc = load_robot(robot)
+def read_csv(path: str | os.PathLike, robot: RobotDescription = DEFAULT_ROBOT, min_rows: int = 1) -> Measurements:
+    """Read a measurement CSV of ``robot`` (default the paper's 4RRR); :class:`CSVFormatError` on
+    anything malformed (see module doc)."""
+    desc = expect_robot(robot, "read_csv")
     n = desc.n_chains
     t = _read_table(path, measurement_columns(n), min_rows, desc)
     return Measurements(targets=t[:, 0:3], alpha_cmd=t[:, 3 : 3 + n], m1=t[:, 3 + n : 5 + n], m2=t[:, 5 + n : 7 + n])
@@ -349,11 +349,9 @@ def write_targets_csv(path: str | os.PathLike, targets: npt.ArrayLike) -> None:
     _write_table(path, TARGET_COLUMNS, t, "targets")
 
 
-def read_targets_csv(
-    path: str | os.PathLike, robot: RobotDescription | str | None = None, min_rows: int = 1
-) -> FloatArray:
+def read_targets_csv(path: str | os.PathLike, robot: RobotDescription = DEFAULT_ROBOT, min_rows: int = 1) -> FloatArray:
     """Read a targets CSV, every target in reach of ``robot`` (default the paper's); returns (n, 3) [mm, mm, rad]."""
-    return _read_table(path, TARGET_COLUMNS, min_rows, load_robot(robot))
+    return _read_table(path, TARGET_COLUMNS, min_rows, expect_robot(robot, "read_targets_csv"))
 
 
 def write_commands_csv(path: str | os.PathLike, targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike) -> None:
@@ -373,10 +371,10 @@ def write_commands_csv(path: str | os.PathLike, targets: npt.ArrayLike, alpha_cm
 
 
 def read_commands_csv(
-    path: str | os.PathLike, robot: RobotDescription | str | None = None, min_rows: int = 1
+    path: str | os.PathLike, robot: RobotDescription = DEFAULT_ROBOT, min_rows: int = 1
 ) -> tuple[FloatArray, FloatArray]:
     """Read a commands CSV of ``robot`` (default the paper's); returns targets (m, 3) [mm, mm, rad]
     and alpha_cmd (m, n) [rad]."""
-    desc = load_robot(robot)
+    desc = expect_robot(robot, "read_commands_csv")
     t = _read_table(path, command_columns(desc.n_chains), min_rows, desc)
     return t[:, :3].copy(), t[:, 3:].copy()

@@ -19,7 +19,7 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 from fourrrr.measure.design import select_poses_integrated
-from fourrrr.model.description import RobotDescription, load_robot, paper_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.model.geometry import Geometry
 
 FloatArray = npt.NDArray[np.float64]
@@ -105,10 +105,10 @@ TEST_POINT_NAMES: tuple[str, ...] = tuple(f"P{k}" for k in range(1, 9))
 _TEST_POINT_PATTERN = ((1, 0), (0, 1), (1, 1), (-1, 0), (-1, 1), (0, -1), (-1, -1), (1, -1))
 
 
-def test_points(robot: RobotDescription | str | None = None) -> FloatArray:
+def test_points(robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     """Held-out test points P1..P8 (SPEC §6) of ``robot`` (default: the paper's), shape (8, 3)
     [mm, mm, rad]: x, y in {-h, 0, h} with h = half the calibration half width (paper: 30 mm), phi = 0."""
-    h = load_robot(robot).workspace.calibration_half_width_mm / 2.0
+    h = expect_robot(robot, "test_points").workspace.calibration_half_width_mm / 2.0
     return np.array([[sx * h, sy * h, 0.0] for sx, sy in _TEST_POINT_PATTERN], dtype=np.float64)
 
 
@@ -148,25 +148,22 @@ def optimal_plan(
 
 def _phi_scale(robot: RobotDescription) -> float:
     """The robot's orientation range relative to the paper's [-]: a plan's phi scale."""
-    return robot.workspace.phi_half_range_deg / paper_robot().workspace.phi_half_range_deg
+    return robot.workspace.phi_half_range_deg / DEFAULT_ROBOT.workspace.phi_half_range_deg
 
 
-def _paper48(robot: RobotDescription | None = None) -> FloatArray:
+def _paper48(robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     """the paper's 7 x 7 grid without home, at phi = 0"""
-    robot = load_robot(robot)
     return grid_plan(PLAN_GRID_SIDE, robot.workspace.calibration_half_width_mm)
 
 
-def _varied_phi(robot: RobotDescription | None = None) -> FloatArray:
+def _varied_phi(robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     """the same grid, phi +-2 deg as a checkerboard"""
-    robot = load_robot(robot)
     amp = VARIED_PHI_DEG * _phi_scale(robot)
     return varied_phi_plan(PLAN_GRID_SIDE, robot.workspace.calibration_half_width_mm, amp)
 
 
-def _optimal48(robot: RobotDescription | None = None) -> FloatArray:
+def _optimal48(robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     """48 I-optimal poses (geometry + reducer joint errors)"""
-    robot = load_robot(robot)
     phi = tuple(p * _phi_scale(robot) for p in OPTIMAL_PHI_DEG)
     half = robot.workspace.calibration_half_width_mm
     return optimal_plan(PLAN_POSES, OPTIMAL_GRID_SIDE, half, phi, Geometry.nominal(robot))
@@ -187,9 +184,9 @@ def _built(name: str, robot: RobotDescription) -> FloatArray:
     return _readonly(np.array(PLANS[name](robot), dtype=np.float64))
 
 
-def plan(name: str, robot: RobotDescription | str | None = None) -> FloatArray:
+def plan(name: str, robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     """A named plan from :data:`PLANS` over ``robot``'s workspace (default: the paper's robot),
     shape (k, 3) [mm, mm, rad] (a copy)."""
     if name not in PLANS:
         raise InputError(f"unknown plan {name!r}; known: {', '.join(PLANS)}")
-    return _built(name, load_robot(robot)).copy()
+    return _built(name, expect_robot(robot, f"plan {name!r}")).copy()

@@ -1,8 +1,10 @@
 """The mechanism's mathematics: robot descriptions, geometry, kinematics, error model, non-geometric errors."""
 
 from fourrrr.model.description import (
+    DEFAULT_ROBOT,
     ROBOT_FILES,
     RobotDescription,
+    expect_robot,
     load_robot,
     paper_robot,
     parse_robot,
@@ -27,6 +29,7 @@ from fourrrr.model.kinematics import (
 from fourrrr.model.nongeometric import NonGeometric
 
 __all__ = [
+    "DEFAULT_ROBOT",
     "ROBOT_FILES",
     "ChainState",
     "Geometry",
@@ -37,6 +40,7 @@ __all__ = [
     "as_batch",
     "chain_state",
     "chain_weights",
+    "expect_robot",
     "forward",
     "inverse",
     "j1",

@@ -489,8 +489,25 @@ def paper_robot() -> RobotDescription:
     return shipped_robot(PAPER_ROBOT)
 
 
+#: The paper's 4RRR (SPEC §1): the default of every ``robot`` parameter below the edges (the CLI,
+#: the envs, the training scripts), which resolve a name or a file once, with :func:`load_robot`.
+DEFAULT_ROBOT: RobotDescription = paper_robot()
+
+
+def expect_robot(robot: object, where: str) -> RobotDescription:
+    """``robot`` itself, if it is a :class:`RobotDescription`; else a TypeError naming ``where`` and the
+    one function that turns a shipped name or a robot file into one."""
+    if isinstance(robot, RobotDescription):
+        return robot
+    raise TypeError(
+        f"{where}: robot must be a RobotDescription, got {type(robot).__name__} {robot!r} "
+        f"(fourrrr.load_robot(name_or_path) reads a shipped robot or a robot file)"
+    )
+
+
 def load_robot(name_or_path: str | Path | RobotDescription | None) -> RobotDescription:
-    """A robot from a shipped name, a ``.toml`` path or a description (None: the paper's robot)."""
+    """The one resolver of a robot argument, for the edges (the CLI, the envs, the training scripts): a
+    shipped name, a ``.toml`` path or a description (None: the paper's robot)."""
     if name_or_path is None:
         return paper_robot()
     if isinstance(name_or_path, RobotDescription):

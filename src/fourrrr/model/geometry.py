@@ -18,10 +18,11 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 from fourrrr.model.description import (
+    DEFAULT_ROBOT,
     MAX_CHAINS,
     MAX_LENGTH_MM,
     RobotDescription,
-    paper_robot,
+    expect_robot,
     robot_from_dict,
 )
 
@@ -161,7 +162,7 @@ def _paper_robot_of(lengths: dict[str, Any]) -> RobotDescription:
         for b in beta
     ]
     robot = parse_robot({"name": "paper-4rrr", "chains": chains}, "geometry version 1")
-    return paper_robot() if robot == paper_robot() else robot
+    return DEFAULT_ROBOT if robot == DEFAULT_ROBOT else robot
 
 
 @functools.lru_cache(maxsize=64)
@@ -188,8 +189,8 @@ class Geometry:
     robot: the nominal robot (default: the paper's 4RRR).
     """
 
-    def __init__(self, errors: npt.ArrayLike | None = None, robot: RobotDescription | None = None) -> None:
-        self.robot = paper_robot() if robot is None else robot
+    def __init__(self, errors: npt.ArrayLike | None = None, robot: RobotDescription = DEFAULT_ROBOT) -> None:
+        self.robot = expect_robot(robot, "Geometry")
         n = self.robot.n_chains
         d = np.zeros(7 * n) if errors is None else np.array(errors, dtype=np.float64, copy=True).reshape(-1)
         if d.shape != (PARAMS_PER_CHAIN * n,):
@@ -224,12 +225,12 @@ class Geometry:
 
     # --- construction -------------------------------------------------------------------
     @classmethod
-    def nominal(cls, robot: RobotDescription | None = None) -> Geometry:
+    def nominal(cls, robot: RobotDescription = DEFAULT_ROBOT) -> Geometry:
         """A robot's nominal geometry, no errors (default: the paper's 4RRR)."""
         return cls(robot=robot)
 
     @classmethod
-    def from_errors(cls, d: npt.ArrayLike, robot: RobotDescription | None = None) -> Geometry:
+    def from_errors(cls, d: npt.ArrayLike, robot: RobotDescription = DEFAULT_ROBOT) -> Geometry:
         """The robot's nominal geometry (default the paper's) with the 7n errors ``d`` (rad, mm)."""
         return cls(errors=np.asarray(d, dtype=np.float64), robot=robot)
 

@@ -54,7 +54,14 @@ Modules, one concept each: :mod:`~fourrrr.rl.spaces` (the env's observation and 
 from __future__ import annotations
 
 from fourrrr.rl.algos import ALGOS, algorithm_class
-from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, POLICY_ACTION_SCALE_RAD, POLICY_REWARD_SCALE_MM, RLTrainConfig
+from fourrrr.rl.config import (
+    DEFAULT_BASE,
+    DEFAULT_OUT,
+    POLICY_ACTION_SCALE_RAD,
+    POLICY_REWARD_SCALE_MM,
+    RLSettings,
+    RLTrainConfig,
+)
 from fourrrr.rl.evaluation import (
     APPROACHES,
     EVAL_SEED,
@@ -120,6 +127,7 @@ __all__ = [
     "RobotSpaces",
     "StudyResult",
     "TARGET_IMPROVEMENT",
+    "RLSettings",
     "RLTrainConfig",
     "UnpicklingWarning",
     "WORKSPACE_HALF_WIDTH_MM",

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.rl.spaces import EPISODE_LENGTH, spaces_of
 
 __all__ = [
@@ -16,6 +17,7 @@ __all__ = [
     "PLANAR_ENV_ID",
     "POLICY_ACTION_SCALE_RAD",
     "POLICY_REWARD_SCALE_MM",
+    "RLSettings",
     "RLTrainConfig",
 ]
 
@@ -37,8 +39,9 @@ ACTIVATIONS = ("tanh", "relu")
 
 
 @dataclass(frozen=True)
-class RLTrainConfig:
-    """Training settings of one policy (``training/train_rl.py`` adds the study's own arguments)."""
+class RLSettings:
+    """Training settings of one policy but its robot (``training/train_rl.py`` adds ``--robot`` and
+    the study's own arguments; :class:`RLTrainConfig` adds the robot, resolved)."""
 
     algorithm: str = "SAC"
     """RL algorithm: a key of ``fourrrr.rl.ALGOS`` (SAC, TD3, PPO; TQC with sb3-contrib)"""
@@ -46,9 +49,6 @@ class RLTrainConfig:
     """env steps per training seed; each is one tracker measurement (the training budget)"""
     seed: int = 0
     """SB3, env and evaluation seed of a single training run (the study sets it per seed)"""
-    robot: str | None = None
-    """robot description file (SPEC §11) or shipped name (``3rrr-120``, ``4rrr-asym``) to train and
-    test on; None: the paper's 4RRR (the base compensator must be a model of this robot)"""
     preset: str = "paper"
     """robot preset to train and test on, a name of robots.PRESETS: for another robot, "paper" draws
     its errors with the paper's tolerances"""
@@ -102,6 +102,25 @@ class RLTrainConfig:
     """log to TensorBoard under this folder (needs the tensorboard package)"""
     progress: bool = True
     """show a progress bar on stderr"""
+
+
+@dataclass(frozen=True)
+class RLTrainConfig(RLSettings):
+    """Training settings of one policy, on its robot."""
+
+    robot: RobotDescription = DEFAULT_ROBOT
+    """the robot to train and test on (default the paper's 4RRR); the base compensator must be a model of it"""
+
+    def __post_init__(self) -> None:
+        expect_robot(self.robot, "RLTrainConfig")
+
+    def settings(self) -> dict:
+        """The settings as keyword arguments, but the robot (for ``dataclasses.replace`` or a record)."""
+        return {f: getattr(self, f) for f in RLSettings.__dataclass_fields__}
+
+    def robot_record(self) -> str | None:
+        """The robot as a policy file's ``training`` record names it: None for the paper's 4RRR, else its name."""
+        return None if self.robot == DEFAULT_ROBOT else self.robot.name
 
     def half_width_mm(self) -> float:
         """The training square's half width [mm]: the option, else the robot's calibration square."""

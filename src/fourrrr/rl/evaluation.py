@@ -11,7 +11,7 @@ import numpy.typing as npt
 
 from fourrrr.compensation import Compensator
 from fourrrr.measure import LaserTracker, test_points
-from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription
 from fourrrr.rl.spaces import pose_error, spaces_of
 
 __all__ = [
@@ -27,14 +27,13 @@ __all__ = [
 ]
 
 FloatArray = npt.NDArray[np.float64]
-RobotArg = RobotDescription | str | None  # a description, a shipped name or a robot file (None: the paper's)
 
 APPROACHES = 20  # approaches per held-out point in the evaluation [-]
 EVAL_SEED = 1000  # evaluation streams are derived from [EVAL_SEED, seed]
 FLOOR_REPEATS = 20  # repeated identical approaches per point for the repeatability floor [-]
 
 
-def _cell(preset: str, backend: str, seed: int, robot: RobotArg = None):
+def _cell(preset: str, backend: str, seed: int, robot: RobotDescription = DEFAULT_ROBOT):
     from fourrrr.measure.cell import SimulatedCell
     from fourrrr.robots.presets import make_robot
 
@@ -48,7 +47,7 @@ def approach_sequence(
     seed: int = 0,
     points: FloatArray | None = None,
     half_width_mm: float | None = None,
-    robot: RobotArg = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
 ) -> tuple[FloatArray, npt.NDArray[np.int64]]:
     """Targets visited in the held-out test: for each point, ``approaches`` times (random previous
     target, the point), interleaved over the points in a seeded random order. ``points`` default to
@@ -70,9 +69,9 @@ def approach_sequence(
     return seq, order
 
 
-def _commands(comp: Compensator | None, seq: FloatArray, robot: RobotArg = None) -> FloatArray:
+def _commands(comp: Compensator | None, seq: FloatArray, robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     """Commands (m, n_chains) [rad] of ``comp`` for the targets (m, 3); None: the robot's nominal inverse kinematics."""
-    desc = load_robot(robot)
+    desc = robot
     if comp is None:
         from fourrrr.model.geometry import Geometry
         from fourrrr.model.kinematics import inverse
@@ -88,7 +87,7 @@ def run_sequence(
     preset: str = "paper",
     backend: str = "pymunk",
     seed: int = 0,
-    robot: RobotArg = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
 ) -> dict[str, FloatArray]:
     """Move a fresh robot cell of ``robot`` (noise streams from ``seed``) through ``cmds`` (m, n_chains);
     true and measured errors (m, 3)."""
@@ -111,14 +110,14 @@ def evaluate_approaches(
     seed: int = 0,
     preset: str = "paper",
     backend: str = "pymunk",
-    robot: RobotArg = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
 ) -> dict[str, dict[str, npt.NDArray[Any]]]:
     """The held-out test (module doc): errors at the held-out rows, ``{name: {"true", "measured", "point"}}``.
 
     Every compensator gets the same approach sequence and the same robot noise streams
     (``[EVAL_SEED, seed]``); commands are computed open loop for the whole sequence at once
     (an :class:`RLCompensator` sees each row's previous target). None = nominal inverse kinematics.
-    ``robot``: the robot (its P1..P8, its cell; None: the paper's).
+    ``robot``: the robot (its P1..P8, its cell; default the paper's).
     """
     seq, order = approach_sequence(approaches, seed, robot=robot)
     out = {}
@@ -146,7 +145,7 @@ def repeatability_floor(
     seed: int = 0,
     preset: str = "paper",
     backend: str = "pymunk",
-    robot: RobotArg = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
 ) -> dict[str, float]:
     """The error a perfect deterministic model would still leave on the robot's P1..P8.
 

@@ -12,7 +12,7 @@ import numpy.typing as npt
 
 from fourrrr.compensation import Compensator
 from fourrrr.errors import InputError
-from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import as_batch as _as_batch
 from fourrrr.rl.spaces import HOME_POSE, spaces_of
@@ -78,14 +78,15 @@ class RLCompensator:
         base: Compensator,
         action_scale_rad: float,
         meta: dict | None = None,
-        robot: RobotDescription | str | None = None,
+        robot: RobotDescription | None = None,
     ):
         self.model = model
         self.base = base
         self.action_scale_rad = float(action_scale_rad)
         self.meta = dict(meta or {})
         base_robot = robot_of_compensator(base)
-        self.robot = load_robot(robot) if robot is not None else base_robot or load_robot(None)
+        # None: the base compensator's robot (the paper's, for a base that records none)
+        self.robot = expect_robot(robot, "RLCompensator") if robot is not None else base_robot or DEFAULT_ROBOT
         if base_robot is not None and base_robot != self.robot:
             raise InputError(
                 f"the base compensator is a model of robot {base_robot.name!r} (sha256 {base_robot.sha256[:16]}), "

@@ -23,7 +23,7 @@ from fourrrr.compensation import (
     write_model_file,
 )
 from fourrrr.errors import InputError
-from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.description import RobotDescription, expect_robot
 from fourrrr.rl.actor import SQUASHED, WEIGHTS_FORMAT, ActorError, PolicyNet
 from fourrrr.rl.algos import algorithm_class
 from fourrrr.rl.policy import KIND, RLCompensator, robot_of_compensator
@@ -199,10 +199,9 @@ def _check_sizes(arch: dict, robot: RobotDescription, path: Path) -> None:
         )
 
 
-def check_policy_robot(policy_robot: RobotDescription, wanted: RobotDescription | str, path: str | os.PathLike) -> None:
-    """Refuse (one line) a policy trained for another robot than ``wanted`` (a description, shipped
-    name or robot file path)."""
-    want = load_robot(wanted)
+def check_policy_robot(policy_robot: RobotDescription, wanted: RobotDescription, path: str | os.PathLike) -> None:
+    """Refuse (one line) a policy trained for another robot than ``wanted``."""
+    want = expect_robot(wanted, f"policy {path}")
     if policy_robot != want:
         raise ModelFileError(
             f"{path}: policy was trained for robot {policy_robot.name!r} (sha256 {policy_robot.sha256[:16]}), "
@@ -261,10 +260,9 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
     return RLCompensator(actor, base, payload["action_scale_rad"], dict(payload), robot=robot)
 
 
-def load_policy(path: str | os.PathLike, robot: RobotDescription | str | None = None) -> RLCompensator:
+def load_policy(path: str | os.PathLike, robot: RobotDescription | None = None) -> RLCompensator:
     """Load an ``rl-policy`` file (``<stem>.json``) to command the robot: no unpickling, no SB3.
-    ``robot`` (a description, shipped name or robot file path): refuse, with one line, a policy
-    trained for another robot (None: no check)."""
+    ``robot``: refuse, with one line, a policy trained for another robot (None: no check)."""
     comp = from_payload(read_model_file(path, KIND)[1], Path(path))
     if robot is not None:
         check_policy_robot(comp.robot, robot, path)

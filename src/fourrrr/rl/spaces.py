@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 
 __all__ = [
     "ALPHA_OBS_SCALE_RAD",
@@ -135,10 +135,10 @@ def _spaces(robot: RobotDescription) -> RobotSpaces:
     )
 
 
-def spaces_of(robot: RobotDescription | str | None = None) -> RobotSpaces:
-    """The :class:`RobotSpaces` of ``robot`` (a description, a shipped name or a file path; None: the
-    paper's robot). Cached per robot (by its numbers' SHA-256)."""
-    return _spaces(load_robot(robot))
+def spaces_of(robot: RobotDescription = DEFAULT_ROBOT) -> RobotSpaces:
+    """The :class:`RobotSpaces` of ``robot`` (default the paper's robot). Cached per robot (by its
+    numbers' SHA-256)."""
+    return _spaces(expect_robot(robot, "spaces_of"))
 
 
 #: The paper robot's default target square (its calibration square's half width) [mm].
@@ -149,9 +149,9 @@ def normalise_observation(
     target: npt.ArrayLike,
     previous: npt.ArrayLike,
     base_cmd: npt.ArrayLike,
-    robot: RobotDescription | str | None = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
 ) -> npt.NDArray[np.float32]:
-    """:meth:`RobotSpaces.normalise` of ``robot`` (None: the paper's robot): (..., 6 + n) float32."""
+    """:meth:`RobotSpaces.normalise` of ``robot`` (default the paper's robot): (..., 6 + n) float32."""
     return spaces_of(robot).normalise(target, previous, base_cmd)
 
 
@@ -159,9 +159,9 @@ def reward_error(
     measured_pose: npt.ArrayLike,
     target_pose: npt.ArrayLike,
     reward_scale_mm: float,
-    robot: RobotDescription | str | None = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
 ) -> npt.NDArray[np.float64]:
-    """:meth:`RobotSpaces.reward_error` of ``robot`` (None: the paper's robot): (..., 3) [-]."""
+    """:meth:`RobotSpaces.reward_error` of ``robot`` (default the paper's robot): (..., 3) [-]."""
     return spaces_of(robot).reward_error(measured_pose, target_pose, reward_scale_mm)
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import os
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -15,7 +15,6 @@ import numpy as np
 from fourrrr.compensation import load_compensator
 from fourrrr.determinism import single_thread_pool
 from fourrrr.errors import InputError
-from fourrrr.model.description import load_robot
 from fourrrr.rl.actor import SQUASHED, PolicyNet, exported_algorithm
 from fourrrr.rl.algos import algorithm_class
 from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, RLTrainConfig
@@ -84,7 +83,7 @@ def run_study(
     t_start = time.perf_counter()
     res = StudyResult()
     saved: tuple[tuple[PolicyNet, bytes] | None, RLTrainConfig, dict] | None = None
-    configs = [RLTrainConfig(**{**asdict(cfg), "seed": int(seed)}) for seed in seeds]
+    configs = [replace(cfg, seed=int(seed)) for seed in seeds]
     n_workers = max(1, min(len(configs), workers or os.cpu_count() or 1))
     jobs = [(str(base_file), c, approaches, evaluate, k == 0 and bool(out)) for k, c in enumerate(configs)]
     rows: dict[int, tuple[dict, tuple[PolicyNet, bytes] | None]] = {}
@@ -120,7 +119,8 @@ def run_study(
         actor, zdata = policy
         meta = {
             "training": {
-                **{k: v for k, v in asdict(c).items() if k not in ("tensorboard", "progress")},
+                **{k: v for k, v in c.settings().items() if k not in ("tensorboard", "progress")},
+                "robot": c.robot_record(),
                 "net_arch": list(c.net_arch),
             },
             "env_options": c.env_options(),
@@ -130,8 +130,8 @@ def run_study(
                 "backend": c.backend,
                 "note": (
                     "trained in FourRRR-v0"
-                    if c.robot is None
-                    else f"trained in PlanarRRR-v0 of {load_robot(c.robot).name!r}"
+                    if c.robot_record() is None
+                    else f"trained in PlanarRRR-v0 of {c.robot.name!r}"
                 )
                 + (
                     " on the preset's embedded robot"
@@ -240,7 +240,7 @@ def format_table(res: StudyResult, cfg: RLTrainConfig, approaches: int) -> str:
     pm = lambda v, d=2: f"{v[0]:.{d}f} ± {v[1]:.{d}f}"  # noqa: E731
     lines = [
         f"Held-out test: P1..P8, {approaches} approaches each from random previous targets, open loop, "
-        f"'{cfg.preset}' robot{'' if cfg.robot is None else ' of ' + repr(load_robot(cfg.robot).name)} "
+        f"'{cfg.preset}' robot{'' if cfg.robot_record() is None else ' of ' + repr(cfg.robot.name)} "
         f"({cfg.backend}); mean ± std over {n} training seed(s)",
         f"{'':<26}{'RMS |δxy| true [µm]':>22}{'RMS δφ true [°]':>22}{'RMS |δxy| meas. [µm]':>24}",
         f"{'base compensator':<26}{pm(s['base_true_pos_rms_um']):>22}{pm(s['base_true_phi_rms_deg'], 5):>22}"

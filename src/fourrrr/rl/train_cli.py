@@ -34,11 +34,15 @@ import tyro
 
 from fourrrr import rl
 from fourrrr.errors import InputError
+from fourrrr.model.description import RobotDescription
 
 
 @dataclass(frozen=True)
-class Args(rl.RLTrainConfig):
+class Args(rl.RLSettings):
     seed: tyro.conf.Suppress[int] = 0  # the study trains one policy per --seeds entry
+    robot: str | None = None
+    """robot description file (SPEC §11) or shipped name (``3rrr-120``, ``4rrr-asym``) to train and
+    test on; default the paper's 4RRR (the base compensator must be a model of this robot)"""
     out: Annotated[str, tyro.conf.arg(aliases=("-o",))] = rl.DEFAULT_OUT
     """where the first seed's policy goes: PATH.json (metadata), the actor's weights and the SB3 zip beside it,
     content-addressed (PATH-<sha16>.pt, PATH-<sha16>.zip); empty: do not save"""
@@ -54,8 +58,9 @@ class Args(rl.RLTrainConfig):
     """seeds trained in parallel, one process each (0: one per CPU core)"""
 
 
-def check_args(args: Args) -> None:
-    """Refuse, before any training, what would only fail after minutes or not at all."""
+def check_args(args: Args) -> RobotDescription:
+    """Refuse, before any training, what would only fail after minutes or not at all; returns the
+    robot ``--robot`` names (its one resolution: the library is handed the description)."""
     from fourrrr.compensation import model_files, recorded_robot
     from fourrrr.io.files import check_output
     from fourrrr.measure.choices import check_choices
@@ -80,11 +85,12 @@ def check_args(args: Args) -> None:
         if not args.out.endswith(".json"):
             raise InputError(f"--out {args.out!r} must end in .json (the actor and SB3 files go beside it)")
         check_output(args.out, "policy file", inputs=model_files(args.base))
+    return robot
 
 
 def main(args: Args) -> int:
-    check_args(args)
-    cfg = rl.RLTrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.RLTrainConfig)})
+    robot = check_args(args)
+    cfg = rl.RLTrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.RLSettings)}, robot=robot)
     rl.run_study(
         base_file=args.base,
         out=args.out or None,

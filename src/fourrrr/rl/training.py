@@ -12,6 +12,7 @@ import numpy as np
 
 from fourrrr.compensation import Compensator, load_compensator
 from fourrrr.errors import InputError, MissingDependencyError
+from fourrrr.model.description import DEFAULT_ROBOT
 from fourrrr.rl.algos import algorithm_class, has_parameter, is_off_policy
 from fourrrr.rl.config import ACTIVATIONS, CRITICS, ENV_ID, PLANAR_ENV_ID, RLTrainConfig
 
@@ -58,7 +59,7 @@ class _Progress:
 
 def make_env(base: Compensator, cfg: RLTrainConfig, seed: int):
     """The env on ``base`` with the config's options, counting measurements, Monitor-wrapped, seeded:
-    ``FourRRR-v0`` for the paper's robot (``cfg.robot`` None), else ``PlanarRRR-v0`` of ``cfg.robot``."""
+    ``FourRRR-v0`` for the paper's robot, else ``PlanarRRR-v0`` of ``cfg.robot``."""
     import gymnasium as gym
     from stable_baselines3.common.monitor import Monitor
 
@@ -82,10 +83,9 @@ def make_env(base: Compensator, cfg: RLTrainConfig, seed: int):
     extra: dict[str, Any] = {}
     if cfg.robot_seed is not None:  # a drawn robot: its own geometry and non-geometric errors
         from fourrrr.measure import simulated_cell
-        from fourrrr.model.description import load_robot
 
-        extra["cell"] = simulated_cell(cfg.preset, cfg.backend, robot_seed=cfg.robot_seed, robot=load_robot(cfg.robot))
-    if cfg.robot is None:
+        extra["cell"] = simulated_cell(cfg.preset, cfg.backend, robot_seed=cfg.robot_seed, robot=cfg.robot)
+    if cfg.robot == DEFAULT_ROBOT:
         env = gym.make(ENV_ID, base_compensator=base, **cfg.env_options(), **extra)
     else:
         env = gym.make(PLANAR_ENV_ID, robot=cfg.robot, base_compensator=base, **cfg.env_options(), **extra)

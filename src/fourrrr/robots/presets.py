@@ -17,7 +17,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError
-from fourrrr.model.description import RobotDescription, load_robot, paper_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.model.geometry import PARAMS_PER_CHAIN, Geometry, random_errors
 from fourrrr.model.nongeometric import NonGeometric
 from fourrrr.robots.analytic import SERVO_STIFFNESS, AnalyticRobot
@@ -177,25 +177,23 @@ PRESETS: dict[str, Preset] = {
 
 
 def robot_spec(
-    name: str = "paper", robot_seed: int | None = None, robot: RobotDescription | str | None = None
+    name: str = "paper", robot_seed: int | None = None, robot: RobotDescription = DEFAULT_ROBOT
 ) -> RobotSpec:
     """The preset's robot; with ``robot_seed``, a random robot of the same kind.
 
-    robot: the robot description (or a name or path ``load_robot`` takes); None or the paper's
-    4RRR: the preset as defined; another robot: :meth:`Preset.spec_for`.
+    robot: the robot description; the paper's 4RRR (the default): the preset as defined; another
+    robot: :meth:`Preset.spec_for`.
     """
     try:
         preset = PRESETS[name]
     except KeyError:
         raise InputError(f"unknown preset {name!r}; known: {', '.join(PRESETS)}") from None
-    if robot is not None:
-        desc = load_robot(robot)
-        if desc != paper_robot():
-            return preset.spec_for(name, desc, robot_seed)
+    if expect_robot(robot, f"robot_spec {name!r}") != DEFAULT_ROBOT:
+        return preset.spec_for(name, robot, robot_seed)
     return preset.spec(name, robot_seed)
 
 
-def preset_geometry(name: str, robot: RobotDescription | str | None = None) -> Geometry:
+def preset_geometry(name: str, robot: RobotDescription = DEFAULT_ROBOT) -> Geometry:
     """The true geometry of a preset's embedded robot (``"nominal"``: no errors) on ``robot`` (default: the paper's)."""
     return robot_spec(name, robot=robot).geometry
 
@@ -221,12 +219,12 @@ def make_robot(
     seed: int | None = 0,
     nongeometric: bool = True,
     robot_seed: int | None = None,
-    robot: RobotDescription | str | None = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
 ):
     """Build a robot of a preset. backend: ``"pymunk"`` (rigid-body sim) or ``"analytic"``.
 
     seed: the servo-noise stream. nongeometric=False switches every non-geometric error off.
-    robot: the robot description, or a shipped name or ``.toml`` path (default: the paper's 4RRR).
+    robot: the robot description (default: the paper's 4RRR).
     """
     spec = robot_spec(preset, robot_seed, robot)
     ng = spec.nongeometric if nongeometric else NonGeometric.off()

@@ -32,6 +32,7 @@ import tyro
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
 from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot, load_robot
 from fourrrr.studies.accuracy_summary import FLOOR, ORACLE, format_table, summary_record
 
 LABELS = {FLOOR: "floor (true model class, fitted)", ORACLE: "oracle (true geometry + transmission)"}
@@ -108,7 +109,7 @@ def run_case(
     noise_seed: int,
     setting: str | int,
     *,
-    desc,
+    desc: RobotDescription,
     preset: str,
     backend: str,
     repeats: int,
@@ -175,7 +176,7 @@ def accuracy_study(
     budgets: Sequence[int] | None = None,
     repeats: int = 10,
     *,
-    robot=None,
+    robot: RobotDescription = DEFAULT_ROBOT,
     preset: str = "paper",
     backend: str = "pymunk",
     training: dict[str, Any] | None = None,
@@ -192,9 +193,8 @@ def accuracy_study(
     from tqdm import tqdm
 
     from fourrrr.compensation import METHODS
-    from fourrrr.model.description import load_robot
 
-    desc = load_robot(robot)
+    desc = expect_robot(robot, "accuracy_study")
     if repeats < 1:
         raise InputError(f"repeats must be >= 1, got {repeats}")
     settings: list[str | int] = [int(b) for b in budgets] if budgets is not None else [str(p) for p in plans]
@@ -285,6 +285,7 @@ def main(args: Args) -> int:
     from fourrrr.studies import accuracy_figures
 
     check_choices(args)  # --plan (a tuple of names), --preset, --backend against their registries
+    robot = load_robot(args.robot)  # the one resolution of --robot, before any work
     for name in ("robots", "first_robot", "repeats"):
         if getattr(args, name) < (1 if name != "first_robot" else 0):
             raise InputError(f"--{name.replace('_', '-')} is {getattr(args, name)}, too small")
@@ -296,7 +297,7 @@ def main(args: Args) -> int:
         args.plan,
         args.budgets,
         args.repeats,
-        robot=args.robot,
+        robot=robot,
         preset=args.preset,
         backend=args.backend,
         training={k: a[k] for k in HYPERPARAMETERS},

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
+from fourrrr.model.description import DEFAULT_ROBOT, PAPER_ROBOT, RobotDescription, expect_robot
 from fourrrr.rl.config import RLTrainConfig
 
 STUDY_FORMAT = 1
@@ -18,7 +19,8 @@ QUICK_RL_STEPS = 300  # --quick: enough to run every stage of the training, no m
 class StudyConfig:
     """Everything the study's numbers depend on (besides the code)."""
 
-    robot: str = "paper-4rrr"  # a shipped robot's name or a robot description file (TOML)
+    robot: RobotDescription = DEFAULT_ROBOT  # the robot, resolved once by the command line
+    robot_source: str = PAPER_ROBOT  # how it was named there: a shipped robot or a robot file (TOML)
     preset: str = "paper"
     robots: int = 3
     backend: str = "pymunk"
@@ -63,22 +65,24 @@ class StudyConfig:
         base.update(kw)
         return cls(**base)
 
+    def __post_init__(self) -> None:
+        expect_robot(self.robot, "StudyConfig")
+
     def map_half_width(self) -> float:
         """Half width of the error maps [mm]: ``map_half_width_mm``, else the robot's study square."""
         if self.map_half_width_mm is not None:
             return float(self.map_half_width_mm)
-        from fourrrr.model.description import load_robot
-
-        return load_robot(self.robot).workspace.half_width_mm
+        return self.robot.workspace.half_width_mm
 
     def training(self) -> Hyperparameters:
         """The residual MLP's hyper-parameters of this study."""
         return Hyperparameters(**{k: getattr(self, k) for k in HYPERPARAMETERS})
 
     def to_dict(self) -> dict:
-        d = asdict(self)
+        """study.json's ``config``: the robot as it was named (its numbers are study.json's ``robot``)."""
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("robot", "robot_source")}
         d["curve_budgets"] = list(self.curve_budgets)
-        return d
+        return {"robot": self.robot_source, **d}
 
 
 @dataclass(frozen=True)
@@ -101,10 +105,8 @@ class JobConfig:
 
     @classmethod
     def of(cls, cfg: StudyConfig) -> JobConfig:
-        from fourrrr.model.description import load_robot
-
         return cls(
-            robot=load_robot(cfg.robot).to_dict(),
+            robot=cfg.robot.to_dict(),
             preset=cfg.preset,
             backend=cfg.backend,
             plan=cfg.plan,

@@ -18,7 +18,7 @@ from fourrrr.console import bar_disabled
 from fourrrr.evaluation import metrics
 from fourrrr.io.shipped import DEFAULT_CURVE_PNG
 from fourrrr.measure import LaserTracker, run_campaign
-from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.studies.story import budget_plan, evaluate, fit_all, log_unless_quiet
 
 
@@ -27,7 +27,7 @@ def learning_curve(
     seeds: int = 5,
     out_png: str | None = DEFAULT_CURVE_PNG,
     *,
-    robot: str | RobotDescription | None = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
     preset: str = "paper",
     backend: str = "pymunk",
     hp: Hyperparameters = HP,
@@ -43,7 +43,7 @@ def learning_curve(
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.robots.presets import make_robot
 
-    desc = load_robot(robot)
+    desc = expect_robot(robot, "learning_curve")
     budgets = [int(b) for b in budgets]
     curve_methods = [k for k, m in METHODS.items() if m.fit is not None and k != BEFORE]
     rms = {k: np.full((seeds, len(budgets)), np.nan) for k in curve_methods}

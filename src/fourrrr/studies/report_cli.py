@@ -90,14 +90,22 @@ def run(args: argparse.Namespace) -> int:
     from fourrrr.io.files import check_output_folder
     from fourrrr.model.description import PAPER_ROBOT, load_robot
 
-    desc = load_robot(args.robot)  # a bad robot file is refused before any work
+    desc = load_robot(args.robot)  # the one resolution of --robot: a bad robot file is refused before any work
     robots = args.robots if args.robots is not None else (1 if args.quick else 3)
-    kw = dict(robot=args.robot, preset=args.preset, robots=robots, backend=args.backend, models_dir=args.models_dir)
+    source = PAPER_ROBOT if args.robot is None else str(args.robot)
+    kw = dict(
+        robot=desc,
+        robot_source=source,
+        preset=args.preset,
+        robots=robots,
+        backend=args.backend,
+        models_dir=args.models_dir,
+    )
     kw["rl"] = bool(args.rl)
     if args.rl_steps is not None:
         kw["rl_steps"] = int(args.rl_steps)
     cfg = StudyConfig.quick_config(**kw) if args.quick else StudyConfig(**kw)
-    stem = args.preset if args.robot == PAPER_ROBOT else f"{desc.name}-{args.preset}"
+    stem = args.preset if source == PAPER_ROBOT else f"{desc.name}-{args.preset}"
     out = check_output_folder(args.out or f"reports/{stem}{'-quick' if args.quick else ''}", "report folder")
     t0 = time.perf_counter()
     run_study(cfg, out, workers=args.workers, progress=not args.no_progress, engine=args.engine, address=args.address)

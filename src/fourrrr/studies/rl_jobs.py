@@ -42,14 +42,12 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
         robot=desc,
     )[LEARNED_METHODS["structured"]]
     with tempfile.TemporaryDirectory(prefix="fourrrr-rl-") as tmp:
-        robot_file = Path(tmp) / "robot.toml"
-        robot_file.write_text(desc.to_toml())
         base_file = Path(tmp) / "base.json"
         base.save(base_file)
         tcfg = RLTrainConfig(
             total_timesteps=cfg.rl_steps,
             seed=seed,
-            robot=str(robot_file),
+            robot=desc,
             preset=cfg.preset,
             robot_seed=robot_seed,
             backend=cfg.backend,

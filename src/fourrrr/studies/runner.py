@@ -46,7 +46,7 @@ from typing import Any
 
 from fourrrr.console import bar_disabled, plural
 from fourrrr.errors import JobError
-from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.rl.policy import KIND as RL_POLICY_KIND
 from fourrrr.studies import cache, engines
 from fourrrr.studies.cache import (
@@ -67,14 +67,14 @@ from fourrrr.studies.stats import assemble
 # --- RL policies on disk --------------------------------------------------------------------------
 
 
-def find_policies(models_dir: str | os.PathLike, preset: str, robot: RobotDescription | None = None) -> list[dict]:
+def find_policies(models_dir: str | os.PathLike, preset: str, robot: RobotDescription = DEFAULT_ROBOT) -> list[dict]:
     """``models/*.json`` files of kind ``rl-policy`` for ``robot`` (default the paper's): path, SHA-256 of
     the file (and of a weights file beside it of the same stem, if any), and the robot it is for
     (``source`` metadata, else the embedded). A policy recorded for another robot description is skipped."""
     from fourrrr.compensation import ModelFileError, read_model_file, recorded_robot
     from fourrrr.io.shipped import model_or_shipped
 
-    desc = load_robot(robot)
+    desc = expect_robot(robot, "find_policies")
 
     # the repository's default models/ (a link) or, from a wheel installed elsewhere, the shipped models
     folder = (
@@ -181,7 +181,7 @@ def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
                     {"policy": {"path": RL_TRAINED_POLICY, "sha256": None, "robot_seed": rs, "seed": seed}},
                 )
             )
-    for pol in [] if cfg.rl else find_policies(cfg.models_dir, cfg.preset, load_robot(cfg.robot)):
+    for pol in [] if cfg.rl else find_policies(cfg.models_dir, cfg.preset, cfg.robot):
         rs = pol["robot_seed"]
         if rs not in drawn:
             continue

@@ -75,10 +75,9 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
     """Everything the report shows, from the job results: per-robot tables and the summaries."""
     from fourrrr.calibration.sensitivity import FIG5_SETTINGS, FIG6_SETTINGS, gesi
     from fourrrr.evaluation.metrics import reduction_pct
-    from fourrrr.model.description import load_robot
     from fourrrr.model.geometry import Geometry
 
-    desc = load_robot(cfg.robot)
+    desc = cfg.robot
     calib_half = desc.workspace.calibration_half_width_mm
     featured = results["robot-featured"]
     drawn = [results[f"robot-{k}"] for k in range(cfg.robots)]

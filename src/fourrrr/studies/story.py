@@ -30,7 +30,7 @@ from fourrrr.evaluation import metrics
 from fourrrr.io.shipped import DEFAULT_RESIDUAL_OUT
 from fourrrr.measure import LaserTracker, Measurements, read_csv, run_campaign, test_points
 from fourrrr.measure import plan as named_plan
-from fourrrr.model.description import RobotDescription, load_robot, paper_robot
+from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.model.geometry import Geometry
 
 if TYPE_CHECKING:
@@ -38,14 +38,14 @@ if TYPE_CHECKING:
     from fourrrr.compensation.residual_mlp import LearnedCompensator
 
 
-def budget_plan(budget: int, seed: int = 0, robot: RobotDescription | None = None) -> npt.NDArray[np.float64]:
+def budget_plan(budget: int, seed: int = 0, robot: RobotDescription = DEFAULT_ROBOT) -> npt.NDArray[np.float64]:
     """Calibration plan of ``budget`` poses over the robot's calibration square (the paper's: 120 mm),
     phi = 0, shape (budget, 3) [mm, mm, rad].
 
     48 -> the paper's 7 × 7 grid without home; any other budget: a scrambled Halton set (seeded),
     which never lands on a test point.
     """
-    desc = load_robot(robot)
+    desc = expect_robot(robot, "budget_plan")
     if budget == 48:
         return named_plan("paper48", robot=desc)
     if budget < 8:
@@ -99,19 +99,19 @@ def log_unless_quiet(msg: str, quiet: bool) -> None:
 
 
 def _reidentification_unknowns(
-    targets: npt.ArrayLike, harmonics: int, robot: RobotDescription | None = None
+    targets: npt.ArrayLike, harmonics: int, robot: RobotDescription = DEFAULT_ROBOT
 ) -> tuple[int, int]:
     """(identifiable geometric parameters, Fourier coefficients) the structured MLP's re-identification solves for."""
     from fourrrr.compensation.residual_mlp import FourierFeatures
 
-    desc = load_robot(robot)
+    desc = robot
     n = desc.n_chains
     width = FourierFeatures(int(harmonics), (0.0,) * n, (1.0,) * n).width
     return identifiable_parameters(targets, desc), n * width
 
 
 def minimum_training_poses(
-    targets: npt.ArrayLike, harmonics: int = HP.harmonics, robot: RobotDescription | None = None
+    targets: npt.ArrayLike, harmonics: int = HP.harmonics, robot: RobotDescription = DEFAULT_ROBOT
 ) -> int:
     """Fewest poses :func:`fit_all` can determine its parameters from, on a plan of targets (m, 3).
 
@@ -123,7 +123,7 @@ def minimum_training_poses(
     """
     from fourrrr.calibration.pose_count import minimum_poses
 
-    desc = load_robot(robot)
+    desc = robot
     unknowns = sum(_reidentification_unknowns(targets, harmonics, desc))
     return max(minimum_poses(targets, DEFAULT_CALIBRATION, desc), -(-unknowns // 3))
 
@@ -131,7 +131,7 @@ def minimum_training_poses(
 def check_training_poses(
     targets: npt.ArrayLike,
     harmonics: int = HP.harmonics,
-    robot: RobotDescription | None = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
     select: bool = False,
 ) -> None:
     """Raise ``CalibrationError`` when targets (m, 3) are fewer than :func:`minimum_training_poses`
@@ -139,7 +139,7 @@ def check_training_poses(
     these targets determine) at its smallest candidate."""
     from fourrrr.compensation.residual_mlp.selection import HARMONIC_CANDIDATES
 
-    desc = load_robot(robot)
+    desc = expect_robot(robot, "check_training_poses")
     t = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
     check_pose_count(t, DEFAULT_CALIBRATION, desc)
     h = min(HARMONIC_CANDIDATES) if select else harmonics
@@ -161,7 +161,7 @@ def fit_all(
     cfg_struct,
     cfg_pose,
     progress: bool = False,
-    robot: RobotDescription | None = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
     failed: dict[str, str] | None = None,
 ) -> dict[str, Compensator]:
     """Every method of the registry fitted on one measurement set of ``robot`` (default the paper's),
@@ -172,7 +172,7 @@ def fit_all(
 
 def run_story(
     *,
-    robot: str | RobotDescription | None = None,
+    robot: RobotDescription = DEFAULT_ROBOT,
     preset: str = "paper",
     robot_seed: int | None = None,
     seed: int = 0,
@@ -186,15 +186,15 @@ def run_story(
     progress: bool = True,
     quiet: bool = False,
 ) -> StoryResult:
-    """The whole story (see module doc) on ``robot`` (a description, shipped name or TOML path;
-    default the paper's 4RRR), the learned methods trained with ``hp``: the campaign (or a lab's
+    """The whole story (see module doc) on ``robot`` (default the paper's 4RRR), the learned
+    methods trained with ``hp``: the campaign (or a lab's
     CSV), every method fitted, the chosen learned model saved at ``out``, every method evaluated on
     P1..P8. Returns the figures; prints the table unless ``quiet``."""
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
 
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
-    desc = load_robot(robot)
+    desc = expect_robot(robot, "run_story")
     if measurements is not None:
         m, sim = _read_campaign(measurements, desc, hp, quiet), None
     else:
@@ -312,7 +312,7 @@ def _story_table(errors: dict, measured: dict, unc: dict, points, desc: RobotDes
     stats = {label[k]: metrics.error_stats(e) for k, e in errors.items()}
     # the paper's own Table V rows are its robot's: beside another robot's they would read as that robot's
     table = "True pose errors on the 8 held-out points P1..P8 (simulator truth):\n" + metrics.format_table_v(
-        stats, before_key=label[BEFORE], paper=desc == paper_robot()
+        stats, before_key=label[BEFORE], paper=desc == DEFAULT_ROBOT
     )
     table += "\n\nPer held-out point (true errors):\n" + metrics.format_per_point(
         {label[k]: e for k, e in errors.items()}, points

@@ -21,6 +21,7 @@ import tyro
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
 from fourrrr.errors import InputError
 from fourrrr.io.shipped import DEFAULT_CURVE_PNG, DEFAULT_RESIDUAL_OUT
+from fourrrr.model.description import RobotDescription
 
 
 @dataclass(frozen=True)
@@ -61,13 +62,14 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """where the learning-curve PNG goes (its table, study JSON and coverage PNG beside it)"""
 
 
-def check_args(args: Args) -> None:
-    """Refuse, before any work, what the library would only find late or not at all."""
+def check_args(args: Args) -> RobotDescription:
+    """Refuse, before any work, what the library would only find late or not at all; returns the
+    robot ``--robot`` names (its one resolution: the library is handed the description)."""
     from fourrrr.io.files import check_output
     from fourrrr.measure.choices import check_choices
     from fourrrr.model.description import load_robot
 
-    load_robot(args.robot)  # a robot file that cannot describe a robot: one line, before anything runs
+    robot = load_robot(args.robot)  # a robot file that cannot describe a robot: one line, before anything runs
     check_choices(args)  # --plan, --preset, --backend against their registries
     for name in ("seed", "robot_seed", "budget", "curve_seeds"):
         value = getattr(args, name)
@@ -88,18 +90,19 @@ def check_args(args: Args) -> None:
             (png.with_suffix(".study.json"), "learning-curve study"),
         ):
             check_output(path, what)
+    return robot
 
 
 def main(args: Args) -> int:
     from fourrrr.studies import story as pipeline
 
-    check_args(args)
+    robot = check_args(args)
     a = asdict(args)
     if args.learning_curve:
-        learning_curve(args, {k: a[k] for k in HYPERPARAMETERS})
+        learning_curve(args, robot, {k: a[k] for k in HYPERPARAMETERS})
         return 0
     pipeline.run_story(
-        robot=args.robot,
+        robot=robot,
         preset=args.preset,
         robot_seed=args.robot_seed,
         seed=args.seed,
@@ -115,7 +118,7 @@ def main(args: Args) -> int:
     return 0
 
 
-def learning_curve(args: Args, training: dict) -> dict:
+def learning_curve(args: Args, robot: RobotDescription, training: dict) -> dict:
     """``--learning-curve``: the accuracy study over the budgets (robots 0..curve_seeds-1, held-out
     P1..P8 with 10 moves and the dense grid, floors beside them); writes the curve figure at
     ``curve_png``, the coverage figure beside it, and the study's JSON and table."""
@@ -129,7 +132,7 @@ def learning_curve(args: Args, training: dict) -> dict:
         range(args.curve_seeds),
         (0,),
         budgets=args.curve_budgets,
-        robot=args.robot,
+        robot=robot,
         preset=args.preset,
         backend=args.backend,
         training=training,
