@@ -117,8 +117,8 @@ def child(data: str, what: str, robot: str) -> None:
         tic = time.perf_counter()
         single_threaded(lambda: np.linalg.svd(mat, full_matrices=False))()
     else:
-        _, ident = calibrate(t, a, m, what, nominal)
-        assert ident.screen is not None  # calibrate always screens
+        ident = calibrate(t, a, m, what, nominal).identification
+        assert ident is not None and ident.screen is not None  # calibrate always screens
         out["dropped_rows"] = len(ident.screen.dropped)
     out["wall_s"] = time.perf_counter() - tic
     out["traced_peak_mb"] = tracemalloc.get_traced_memory()[1] / 2**20
@@ -179,7 +179,7 @@ def small(robot: str, n_targets: int) -> dict[str, float]:
         [rng.uniform(-half, half, n_targets), rng.uniform(-half, half, n_targets), np.zeros(n_targets)]
     )
     for method in ("geometric", "geometric+idw"):
-        comp, _ = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method, nominal)
+        comp = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method, nominal)
         results[f"{prefix}compensate_{method}_poses_per_s"] = n_targets / best_of(
             lambda comp=comp: comp.command(targets)
         )

@@ -50,7 +50,7 @@ def metrics(g: Geometry, ng: NonGeometric, noise_seeds: int = 1) -> np.ndarray:
         rng = np.random.default_rng(s)
         meas = poses(g, ng, a, rng) + rng.normal(0, 1, PLAN.shape) * TRACKER_SIGMA
         e = meas - PLAN
-        comp, _ = calibrate(PLAN, a, meas, "paper")
+        comp = calibrate(PLAN, a, meas, "paper")
         after = poses(g, ng, comp.command(DENSE), rng) - DENSE
         out.append(
             [

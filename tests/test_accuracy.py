@@ -123,7 +123,7 @@ def test_floor_recovers_planted_transmission_without_noise():
     robot = _robot("transmission")  # no noise, no quantisation, no clearance: the data are exact
     m = run_campaign(robot, LaserTracker(seed=[0, 1]), named_plan("paper48"), progress=False)
     nominal = Geometry.nominal(robot.geometry.robot)
-    _, ident = calibrate(m.targets, m.alpha_cmd, m.true_poses, "geometric", nominal)
+    ident = calibrate(m.targets, m.alpha_cmd, m.true_poses, "geometric", nominal).identification
     floor = fit_floor(ident.geometry, m.alpha_cmd, m.true_poses, robot.nongeometric)
     got, true = floor.reidentification.coef, true_coefficients(robot.nongeometric)
     h = got.shape[1] // 2

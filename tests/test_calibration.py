@@ -8,6 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fourrrr.calibration import (
+    COMPENSATION_METHODS,
     CalibrationError,
     OutlierError,
     identify,
@@ -153,7 +154,10 @@ def test_weighting_matters_for_phi(paper_campaign):
 def test_calibrate_methods_and_their_compensators(paper_campaign):
     _, _, m = paper_campaign
     for method, kind in (("paper", "geometric+idw"), ("geometric", "geometric"), ("geometric+idw", "geometric+idw")):
-        comp, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
+        comp = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method)
+        # the compensator is built with the identification it came from (the IDW one: its base's)
+        assert comp.identification is not None and comp.identification.geometry == comp.geometry
+        assert comp.identification.method == COMPENSATION_METHODS[method][0]
         assert comp.kind == kind
         assert comp.command(TEST_POINTS).shape == (8, 4)
     with pytest.raises(ValueError, match="method must be one of"):
@@ -319,8 +323,10 @@ def test_drop_outliers_fits_exactly_the_clean_rows(paper_campaign):
     keep = np.arange(len(m)) != 16
     clean = m.subset(keep)
     for method in ("paper", "geometric", "geometric+idw"):
-        comp, ident = calibrate(*_args(bad), method, drop_outliers=True)
-        ref_comp, ref = calibrate(*_args(clean), method)
+        comp = calibrate(*_args(bad), method, drop_outliers=True)
+        ident = comp.identification
+        ref_comp = calibrate(*_args(clean), method)
+        ref = ref_comp.identification
         assert ident.screen.dropped == (16,) and ref.screen.dropped == ()
         assert np.array_equal(ident.errors, ref.errors)
         assert np.array_equal(comp.command(TEST_POINTS), ref_comp.command(TEST_POINTS))

@@ -50,7 +50,8 @@ def _robot(transmission: bool, seed: int = 3) -> AnalyticRobot:
 
 def _fit(robot, variant="structured", seed=0):
     m = run_campaign(robot, LaserTracker(seed=[0, 1]), plan("paper48"), progress=False)
-    geo, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
+    geo = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
+    ident = geo.identification
     res = learned.train(
         ident.geometry, m.alpha_cmd, m.measured_poses, learned.MLPTrainConfig(variant=variant, seed=seed, **FAST)
     )
@@ -208,7 +209,7 @@ def test_weights_do_not_depend_on_blas_threads(planted):
     out = []
     for threads in (1, 2):
         with threadpool_limits(limits=threads):
-            _, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
+            ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric").identification
             res = learned.train(
                 ident.geometry,
                 m.alpha_cmd,

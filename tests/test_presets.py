@@ -44,7 +44,7 @@ def test_uncalibrated_errors_like_table_v_before(paper_campaign):
 
 def test_paper_method_leaves_table_v_after(paper_campaign):
     robot, tracker, m = paper_campaign
-    comp, _ = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "paper")
+    comp = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "paper")
     dense = dense_grid(25, 60.0)
     ev = run_campaign(robot, tracker, dense, commands=comp.command(dense), progress=False)
     s = error_stats(ev.true_poses - dense)
@@ -58,7 +58,7 @@ def test_preset_carries_errors_geometry_cannot_represent(paper_campaign):
     """The paper's robot kept ~0.08 mm after calibration at ~0.015 mm repeatability: our
     geometric-only fit must leave residuals far above the tracker noise (SPEC §5)."""
     _, _, m = paper_campaign
-    _, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
+    ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric").identification
     assert ident.residual_rms[0] > 20 * 1.06e-3 and ident.residual_rms[1] > 20 * 1.06e-3
 
 

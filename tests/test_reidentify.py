@@ -32,7 +32,7 @@ def _robot(noise: bool = False) -> AnalyticRobot:
 def _fit(robot, budget: int, tracker_sigma: float = 0.0, **kw):
     tracker = LaserTracker(seed=[0, 1], sigma_x_mm=tracker_sigma, sigma_y_mm=tracker_sigma)
     m = run_campaign(robot, tracker, budget_plan(budget, 0), progress=False)
-    _, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric", drop_outliers=True)
+    ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric", drop_outliers=True).identification
     feats = FourierFeatures.from_angles(m.alpha_cmd + ident.geometry.dalpha[None, :], 12)
     return m, feats, reidentify(ident.geometry, m.alpha_cmd, m.measured_poses, feats, **kw)
 
@@ -65,7 +65,7 @@ def test_a_slip_is_down_weighted_not_fitted():
     robot = _robot()
     tracker = LaserTracker(seed=[0, 1], sigma_x_mm=0.0, sigma_y_mm=0.0)
     m = run_campaign(robot, tracker, budget_plan(100, 0), progress=False)
-    _, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric")
+    ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric").identification
     feats = FourierFeatures.from_angles(m.alpha_cmd + ident.geometry.dalpha[None, :], 12)
     meas = m.measured_poses.copy()
     meas[17, :2] += 30e-3 / np.sqrt(2)
@@ -89,7 +89,7 @@ def test_unconstrained_directions_stay_at_the_geometric_calibration():
 
     robot = _robot(noise=True)
     m, feats, r = _fit(robot, 100, TRACKER_SIGMA_MM)
-    _, ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric", drop_outliers=True)
+    ident = calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric", drop_outliers=True).identification
     null = plan_identifiability(m.targets).null_space  # (k, 28) unit vectors in parameter units
     assert null.shape[0] == 8
     scale = parameter_scale(4)

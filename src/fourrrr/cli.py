@@ -216,7 +216,7 @@ def _add_calibrate(sub) -> None:
             print(f"fitted {method.label} on {len(m.targets)} poses\nwrote {args.method} compensator to {args.out}")
             return 0
         try:  # too few poses (calibration.minimum_poses), outlying rows, a fit that does not converge
-            comp, ident = calibrate(
+            comp = calibrate(
                 m.targets,
                 m.alpha_cmd,
                 m.measured_poses,
@@ -227,7 +227,8 @@ def _add_calibrate(sub) -> None:
             )
         except CalibrationError as exc:
             raise exc.in_file(args.csv, "nothing written") from None
-        print(ident.report(m.targets))
+        assert comp.identification is not None  # calibrate builds it with its identification
+        print(comp.identification.report(m.targets))
         comp.save(args.out)
         print(f"\nwrote {args.method} compensator to {args.out}")
         return 0

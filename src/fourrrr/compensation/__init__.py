@@ -2,6 +2,7 @@
 
 from fourrrr.compensation.base import Compensator, predistort, robot_record
 from fourrrr.compensation.calibrate import calibrate
+from fourrrr.compensation.estimators import Calibration, ResidualMLP
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.idw import IDWCompensator, idw
 from fourrrr.compensation.model_files import read_model_envelope, read_model_file, write_model_file
@@ -49,6 +50,8 @@ from fourrrr.io.model_file import (
 )
 
 __all__ = [
+    "Calibration",
+    "ResidualMLP",
     "Compensator",
     "Domain",
     "calibrate",

@@ -6,7 +6,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import COMPENSATION_METHODS, check_pose_count, identify_screened
-from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD, Identification
+from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.determinism import single_threaded
@@ -26,7 +26,7 @@ def calibrate(
     *,
     drop_outliers: bool = False,
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-) -> tuple[GeometricCompensator | IDWCompensator, Identification]:
+) -> GeometricCompensator | IDWCompensator:
     """Identify and build the compensator of a method: ``paper`` (the paper's linear
     identification + IDW), ``geometric`` (ours) or ``geometric+idw`` (ours + IDW).
 
@@ -39,7 +39,7 @@ def calibrate(
     (n, 2) each [mm], if known. Raises :class:`CalibrationError` for fewer poses than
     ``calibration.minimum_poses`` or a fit that does not converge.
 
-    Returns (compensator, identification).
+    Returns the compensator, built whole: its ``identification`` is the fit it came from.
     """
     try:
         ident_method, with_idw = COMPENSATION_METHODS[method]
@@ -55,13 +55,13 @@ def calibrate(
     ident = identify_screened(
         targets, alpha_cmd, measured, ident_method, nominal, drop_outliers=drop_outliers, points=points
     )
-    comp = GeometricCompensator(ident.geometry)
+    comp = GeometricCompensator(ident.geometry, identification=ident)
     if not with_idw:
-        return comp, ident
+        return comp
     assert ident.screen is not None
     if not np.all(ident.screen.kept):  # rows dropped as outliers, or slips among a target's repeats
         alpha_cmd, measured = alpha_cmd[ident.screen.kept], measured[ident.screen.kept]
     # The residual is keyed by the pose the calibrated model expects for the commands sent:
     # commanding the model's IK for x then lands at x + residual(x).
     predicted = forward(ident.geometry, alpha_cmd, initial=measured)
-    return IDWCompensator(comp, predicted, measured - predicted), ident
+    return IDWCompensator(comp, predicted, measured - predicted)

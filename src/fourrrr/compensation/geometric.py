@@ -7,7 +7,7 @@ import os
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration.identification import GEOMETRIC_METHOD
+from fourrrr.calibration.identification import GEOMETRIC_METHOD, Identification
 from fourrrr.compensation.base import robot_record
 from fourrrr.compensation.model_files import write_model_file
 from fourrrr.model.description import RobotDescription
@@ -25,7 +25,9 @@ GEOMETRIC_SCHEMA: dict = {
 
 class GeometricCompensator:
     """Inverse kinematics of a calibrated geometry (of any robot: ``geometry.robot``), in working
-    mode ``mode`` (+1: each chain in the mode its description gives; -1: every chain flipped)."""
+    mode ``mode`` (+1: each chain in the mode its description gives; -1: every chain flipped).
+    ``identification``: the identification it was fitted by (``calibrate``), None when read from a
+    file or built from a geometry."""
 
     kind = GEOMETRIC_METHOD
 
@@ -34,9 +36,10 @@ class GeometricCompensator:
         """The robot it commands: its geometry's."""
         return self.geometry.robot
 
-    def __init__(self, geometry: Geometry, mode: int = 1):
+    def __init__(self, geometry: Geometry, mode: int = 1, identification: Identification | None = None):
         self.geometry = geometry
         self.mode = mode
+        self.identification = identification
 
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         return inverse(self.geometry, target_poses, mode=self.mode)

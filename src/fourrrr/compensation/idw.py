@@ -9,7 +9,7 @@ import os
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
+from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD, Identification
 from fourrrr.compensation.base import predistort, robot_record
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.compensation.model_files import write_model_file
@@ -86,6 +86,11 @@ class IDWCompensator:
     @property
     def geometry(self) -> Geometry:
         return self.base.geometry
+
+    @property
+    def identification(self) -> Identification | None:
+        """The identification of its geometric base (None when read from a file)."""
+        return self.base.identification
 
     def predict_error(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Residual error the geometric model leaves at poses (n, 3) -> (n, 3) [mm, mm, rad]."""

@@ -254,7 +254,7 @@ class FitContext:
 
     measurements: Measurements
     training: Mapping[str, Any] = field(default_factory=dict)
-    calibrations: dict[str, tuple[Compensator, Any]] = field(default_factory=dict)
+    calibrations: dict[str, GeometricCompensator | IDWCompensator] = field(default_factory=dict)
     robot: RobotDescription | None = None
 
     @property
@@ -270,8 +270,8 @@ class FitContext:
             )
         return desc
 
-    def calibrate(self, method: str) -> tuple[Compensator, Any]:
-        """``compensation.calibrate`` of ``method`` on the campaign: (compensator, identification)."""
+    def calibrate(self, method: str) -> GeometricCompensator | IDWCompensator:
+        """``compensation.calibrate`` of ``method`` on the campaign (its ``identification`` inside)."""
         if method not in self.calibrations:
             from fourrrr.compensation.calibrate import calibrate
 
@@ -312,7 +312,7 @@ def _nominal(ctx: FitContext) -> Compensator:
 
 
 def _calibrated(method: str) -> Fit:
-    return lambda ctx: ctx.calibrate(method)[0]
+    return lambda ctx: ctx.calibrate(method)
 
 
 def _mlp(variant: str) -> Fit:
@@ -325,12 +325,12 @@ def _mlp(variant: str) -> Fit:
         m = ctx.measurements
         rep = m.repeatability() if hasattr(m, "repeatability") else None
         return train(
-            ctx.calibrate(GEOMETRIC_METHOD)[1].geometry,
+            ctx.calibrate(GEOMETRIC_METHOD).geometry,
             m.alpha_cmd,
             m.measured_poses,
             cfg,
             targets=m.targets,
-            fallback=ctx.calibrate(DEFAULT_CALIBRATION)[0],
+            fallback=ctx.calibrate(DEFAULT_CALIBRATION),
             repeatability=None if rep is None else rep.sigma_mm_mm_rad,
         ).compensator
 

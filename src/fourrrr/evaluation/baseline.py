@@ -79,17 +79,11 @@ def evaluate(
     return Evaluation(name or compensator.kind, t, m.errors, true)
 
 
-def baseline_compensators(
-    m: Measurements, robot: RobotDescription | None = None
-) -> tuple[dict[str, Compensator], dict]:
+def baseline_compensators(m: Measurements, robot: RobotDescription | None = None) -> dict[str, Compensator]:
     """Every model-based method of the registry (nominal inverse kinematics first) fitted on ``m``,
-    a campaign of ``robot`` (default: the campaign's own robot, else the paper's).
-
-    Returns (compensators by method, identifications by calibrated method).
-    """
-    ctx = FitContext(m, robot=robot)
-    comps = fit_methods(ctx, model_based_only=True)
-    return comps, {k: ident for k, (_, ident) in ctx.calibrations.items()}
+    a campaign of ``robot`` (None: the campaign's own robot, else the paper's), by method; a
+    calibrated one carries its ``identification``."""
+    return fit_methods(FitContext(m, robot=robot), model_based_only=True)
 
 
 def baseline_study(
@@ -110,7 +104,7 @@ def baseline_study(
     desc = robot.geometry.robot
     targets = named_plan(BASELINE_PLAN, robot=desc) if plan is None else plan
     m = run_campaign(robot, tracker, targets, progress=progress)
-    comps, _ = baseline_compensators(m, desc)
+    comps = baseline_compensators(m, desc)
     held = {k: evaluate(robot, c, test_points(desc), seed=seed, name=k) for k, c in comps.items()}
     grid = dense_grid(dense_n, desc.workspace.calibration_half_width_mm)
     dense = {k: evaluate(robot, c, grid, seed=seed, name=k) for k, c in comps.items()}

@@ -111,7 +111,7 @@ def train(
     if fallback is None:
         from fourrrr.compensation.calibrate import calibrate
 
-        fallback = calibrate(tgt, a, meas, GEOMETRIC_IDW_METHOD, nominal, drop_outliers=True)[0]
+        fallback = calibrate(tgt, a, meas, GEOMETRIC_IDW_METHOD, nominal, drop_outliers=True)
     noise = noise_sigma(repeatability)
     meta: dict[str, Any] = {
         "training": {**cfg.to_dict(), "n_poses": int(a.shape[0]), "noise_sigma_mm_mm_rad": noise.tolist()},
@@ -196,7 +196,7 @@ def _cv(
     folds = sel.target_folds(tgt, k, cfg.seed)
     for te in folds:
         tr = np.setdiff1d(np.arange(len(meas)), te)
-        start = calibrate(tgt[tr], a[tr], meas[tr], "geometric", nominal, drop_outliers=True)[1].geometry
+        start = calibrate(tgt[tr], a[tr], meas[tr], "geometric", nominal, drop_outliers=True).geometry
         reid, feats = sel.fit_candidate(start, a[tr], meas[tr], best, noise, span_alpha=a)
         lin_res[te] = meas[te] - sel.linear_prediction(reid, feats, a[te], meas[te])
         x, jac, pred = sel.mlp_inputs(reid, feats, a[tr], meas[tr])
