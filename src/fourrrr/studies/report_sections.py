@@ -1,0 +1,464 @@
+"""The Markdown of ``report.md``, section by section, from ``study.json`` (and the figures' file
+names): every number is read from the study, none computed here."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from fourrrr.calibration import IDENTIFICATION_METHODS, OURS, PAPER
+from fourrrr.compensation.registry import REFERENCE
+from fourrrr.console import plural
+from fourrrr.rl.plugin import RL_METHOD
+from fourrrr.studies.config import QUICK_RL_STEPS, RL_STEPS
+from fourrrr.studies.figures import mean_std_text, method_label, p_text
+
+__all__ = ["markdown"]
+
+
+def markdown(study: dict, figures: dict[str, str]) -> str:
+    """``report.md``: its sections in order (``figures``: each figure's file name, by its name)."""
+    parts = [
+        _section_header(study),
+        _section_headline(study, figures),
+        _section_table_v(study),
+        _section_error_maps(study, figures),
+        _section_held_out_points(study, figures),
+        _section_table_iii(study),
+        _section_table_iv(study),
+        _section_gesi(study, figures),
+        _section_learning_curve(study, figures),
+        _section_how_computed(study),
+    ]
+    return "\n".join(line for part in parts for line in part) + "\n"
+
+
+def _table_v_rows(study: dict, block: dict, methods: list[str]) -> list[str]:
+    rows = [
+        "| method | δx (mm) | δy (mm) | max \\|δφ\\| (°) | RMS \\|δxy\\| (µm) | max \\|δxy\\| (µm) | "
+        "reduction δx / δy / δφ (%) |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for m in methods:
+        s = block["stats"].get(m)
+        if not s or not s.get("n"):
+            rows.append(f"| {method_label(study, m)} | — | — | — | — | — | not evaluated |")
+            continue
+        red = block["reduction_pct"].get(m)
+        red_s = "—" if red is None else f"{red['dx']:.1f} / {red['dy']:.1f} / {red['dphi']:.1f}"
+        fail = f" ({s['n_failed']} of {s['n'] + s['n_failed']} points not commandable)" if s.get("n_failed") else ""
+        rows.append(
+            f"| {method_label(study, m)}{fail} | {s['dx_min_mm']:.4f} ~ {s['dx_max_mm']:.4f} | "
+            f"{s['dy_min_mm']:.4f} ~ {s['dy_max_mm']:.4f} | {s['dphi_abs_max_deg']:.4f} | "
+            f"{s['pos_rms_mm'] * 1e3:.2f} | {s['pos_max_mm'] * 1e3:.2f} | {red_s} |"
+        )
+    ref = study["paper_reference"]["table_v"]
+    b, a, r = ref["before"], ref["after"], ref["reduction_pct"]
+    rows.append(
+        f"| *paper's robot, before (Table V)* | {b['dx_mm'][0]:.2f} ~ {b['dx_mm'][1]:.2f} | "
+        f"{b['dy_mm'][0]:.2f} ~ {b['dy_mm'][1]:.2f} | {b['dphi_abs_max_deg']:.2f} | — | — | — |"
+    )
+    rows.append(
+        f"| *paper's robot, after its method (Table V)* | {a['dx_mm'][0]:.2f} ~ {a['dx_mm'][1]:.2f} | "
+        f"{a['dy_mm'][0]:.2f} ~ {a['dy_mm'][1]:.2f} | {a['dphi_abs_max_deg']:.2f} | — | — | "
+        f"{r['dx']:.1f} / {r['dy']:.1f} / {r['dphi']:.1f} |"
+    )
+    return rows
+
+
+def _engine_text(timing: dict) -> str:
+    """Where the jobs ran, for the wall-time line ("" for the local process pool)."""
+    engine = timing.get("engine", "local")
+    if engine == "local":
+        return ""
+    if timing.get("address"):
+        return f"of the Dask cluster at {timing['address']} "
+    return "of a Dask LocalCluster on this machine "
+
+
+def _robot_arg(study: dict) -> list[str]:
+    robot = study["config"].get("robot", "paper-4rrr")
+    return [] if robot == "paper-4rrr" else ["--robot", str(robot)]
+
+
+def _repro(study: dict, robot_seed, seed: int) -> str:
+    cfg = study["config"]
+    args = _robot_arg(study)
+    if robot_seed is not None:
+        args += ["--robot-seed", str(robot_seed)]
+    if seed != 0:
+        args += ["--seed", str(seed)]
+    if cfg["backend"] != "pymunk":
+        args += ["--backend", cfg["backend"]]
+    if cfg["plan"] != "paper48":
+        args += ["--plan", cfg["plan"]]
+    from fourrrr.compensation.residual_mlp import DEFAULTS, HYPERPARAMETERS
+
+    for k, d in ((k, getattr(DEFAULTS, k)) for k in HYPERPARAMETERS):
+        if isinstance(d, bool) and cfg.get(k, d) != d:
+            args += [f"--{'' if cfg[k] else 'no-'}{k.replace('_', '-')}"]
+        elif not isinstance(d, bool) and cfg[k] != d:
+            args += [f"--{k.replace('_', '-')}", f"{cfg[k]:g}"]
+    return "python training/train_residual.py " + " ".join(args + ["--out", "/tmp/model.json"])
+
+
+def _section_header(study: dict) -> list[str]:
+    """The title, what generated it, the featured robot and the study's settings."""
+    cfg = study["config"]
+    feat = study["featured"]
+    tim = study["timing"]
+    nrob = len(study["robots"])
+    L: list[str] = []
+    add = L.append
+    robot = study.get("robot", {"name": "paper-4rrr", "chains": [None] * 4})
+    n_chains = len(robot["chains"])
+    paper_robot = cfg.get("robot", "paper-4rrr") == "paper-4rrr"
+    kind = "4RRR" if paper_robot else f"{robot['name']} ({n_chains} chains)"
+    add(f'# {kind} calibration report: preset "{cfg["preset"]}"')
+    add("")
+    rl_args = []
+    if cfg.get("rl"):
+        rl_args = ["--rl"] + (
+            [] if cfg["rl_steps"] in (RL_STEPS, QUICK_RL_STEPS) else [f"--rl-steps {cfg['rl_steps']}"]
+        )
+    cmd = " ".join(
+        ["fourrrr report", *_robot_arg(study), f"--preset {cfg['preset']} --robots {cfg['robots']}", *rl_args]
+    )
+    add(
+        f"Yao et al. (2017), *Error modeling and calibration of a 4RRR redundant positioning system*: the paper's "
+        f"tables and figures reproduced on the simulated robot, with the new methods beside the paper's. Generated "
+        f"by `{cmd}{' --quick' if cfg['quick'] else ''}` "
+        f"(fourrrr {study['code_version']}); every number below is read from [`study.json`](study.json)."
+    )
+    if not paper_robot:
+        add("")
+        add(
+            f"**Robot**: `{robot['name']}`, {n_chains} RRR chains ({7 * n_chains} geometric error parameters), "
+            f"described by `{cfg['robot']}`; the paper's method and ours are applied to it unchanged. The rows "
+            f"marked *paper's robot* are the paper's own 4RRR, for scale only."
+        )
+    add("")
+    add(
+        f"- **Featured robot**: the embedded `{cfg['preset']}` robot (noise seed {feat['seed']}), {cfg['backend']} "
+        f"backend, plan `{cfg['plan']}` (48 poses, φ = 0), evaluated on the eight held-out points P1..P8 with the "
+        f"simulator's true pose. Same numbers as `{_repro(study, None, feat['seed'])}` prints."
+    )
+    add(
+        f"- **Multi-robot study**: {plural(nrob, 'robot')} drawn from the preset (`robot_seed` k = 0..{nrob - 1}, noise seed k); "
+        f"robot k reproduces with `{_repro(study, 'k', 1).replace('--seed 1', '--seed k')}`."
+    )
+    add(
+        f"- Training: {cfg['epochs']} epochs, ensemble {cfg['ensemble']}, {cfg['hidden']} hidden units, "
+        + (
+            "Fourier size, MLP and weight decay chosen per robot by cross-validation"
+            if cfg.get("select", False)
+            else f"{cfg['harmonics']} harmonics"
+        )
+        + f"{' (**quick mode**: tiny budgets, numbers not representative)' if cfg['quick'] else ''}."
+    )
+    add(
+        f"- Wall time of this run: **{tim['wall_s']:.0f} s** on {tim['workers']} worker process(es) "
+        f"{_engine_text(tim)}({tim['cpu_count']} CPU cores), {tim['jobs_run']} jobs computed, "
+        f"{tim['jobs_cached']} from the cache."
+    )
+    add("")
+    return L
+
+
+def _section_headline(study: dict, figures: dict[str, str]) -> list[str]:
+    """Held-out accuracy over the drawn robots, paired against the paper's method."""
+    methods = study["methods"]
+    nrob = len(study["robots"])
+    L: list[str] = []
+    add = L.append
+    add("## Headline: held-out accuracy over robots")
+    add("")
+    add(
+        f"True RMS position error |δ(x, y)| on P1..P8, mean ± std over the {plural(nrob, 'drawn robot')}; the paired columns "
+        f"compare each method with the paper's method robot by robot (difference of RMS, robots where the method is "
+        f"better, two-sided paired t-test and Wilcoxon signed-rank p-values)."
+    )
+    add("")
+    add(
+        "| method | RMS \\|δxy\\| (µm) | max \\|δxy\\| (µm) | max \\|δφ\\| (m°) | Δ vs paper (µm) | "
+        "better than paper | t-test p | Wilcoxon p |"
+    )
+    add("|---|---|---|---|---|---|---|---|")
+    sm = study["summary"]
+    pr = study["paired_pos_rms"]
+    for m in methods:
+        d = pr.get(m, {})
+        wins = "—" if m == REFERENCE or not d.get("n") else f"{d['wins']} / {d['n']}"
+        dm = "—" if m == REFERENCE else mean_std_text({"mean": d.get("diff_mean"), "std": d.get("diff_std")}, 1, 1e3)
+        add(
+            f"| {method_label(study, m)} | {mean_std_text(sm['pos_rms_mm'][m], 1, 1e3)} | {mean_std_text(sm['pos_max_mm'][m], 1, 1e3)} | "
+            f"{mean_std_text(sm['dphi_abs_max_deg'][m], 1, 1e3)} | {dm} | {wins} | "
+            f"{'—' if m == REFERENCE else p_text(d.get('t_p'))} | {'—' if m == REFERENCE else p_text(d.get('wilcoxon_p'))} |"
+        )
+    if RL_METHOD not in methods:
+        add(f"| {method_label(study, RL_METHOD)} | — | — | — | — | — | — | — |")
+    add("")
+    add(_rl_note(study))
+    add("")
+    add(f"![held-out RMS over robots]({figures['study_rms.png']})")
+    add("")
+    return L
+
+
+def _section_table_v(study: dict) -> list[str]:
+    """The paper's Table V on the featured robot: P1..P8, the 120 mm and the 160 mm square."""
+    cfg = study["config"]
+    feat = study["featured"]
+    fm = study["methods_featured"]
+    L: list[str] = []
+    add = L.append
+    add("## Table V: before and after calibration, every method")
+    add("")
+    add(
+        f"Featured robot ({feat['robot']}), **held-out points P1..P8**, true errors. The last two rows are the "
+        f"paper's own Table V (its real robot, errors over its measured points); reduction = 1 − range after / range "
+        f"before per DOF (max |δφ| for φ), as the paper computes it."
+    )
+    add("")
+    L.extend(_table_v_rows(study, feat["held_out"], fm))
+    add("")
+    add(
+        f"Same robot on the dense {cfg['map_grid']} × {cfg['map_grid']} grid, restricted to the **120 mm square** "
+        f'the calibration poses cover (SPEC §5 compares "after" there):'
+    )
+    add("")
+    L.extend(_table_v_rows(study, feat["dense120"], fm))
+    add("")
+    add("And over the whole **160 mm square** (outside the 120 mm square every model extrapolates):")
+    add("")
+    L.extend(_table_v_rows(study, feat["full160"], fm))
+    add("")
+    add(
+        f"Consistency: the error maps come from a refit of the same campaign; its held-out errors differ from "
+        f"`run_story`'s by at most {feat['refit_max_diff_mm'] * 1e3:.3g} µm."
+    )
+    add("")
+    return L
+
+
+def _section_error_maps(study: dict, figures: dict[str, str]) -> list[str]:
+    """Figs. 13-15: the featured robot's true-error maps."""
+    cfg = study["config"]
+    L: list[str] = []
+    add = L.append
+    add("## Figs. 13–15: error maps before and after")
+    add("")
+    add(
+        f"True errors (simulator, {cfg['backend']} backend) on a {cfg['map_grid']} × {cfg['map_grid']} grid over the "
+        f"160 mm square, φ = 0, returning home between poses; black dots: the 48 calibration poses; green ×: the "
+        f'held-out points; dashed: the 120 mm square. "Before" has its own colour scale, the methods share one.'
+    )
+    add("")
+    for f, cap in (("fig13_dx.png", "Fig. 13: δx"), ("fig14_dy.png", "Fig. 14: δy"), ("fig15_dphi.png", "Fig. 15: δφ")):
+        add(f"![{cap}]({figures[f]})")
+        add("")
+    return L
+
+
+def _section_held_out_points(study: dict, figures: dict[str, str]) -> list[str]:
+    """Fig. 16: the eight held-out points."""
+    L: list[str] = []
+    add = L.append
+    add("## Fig. 16: the eight held-out points")
+    add("")
+    add(f"![Fig. 16]({figures['fig16_heldout.png']})")
+    add("")
+    return L
+
+
+def _section_table_iii(study: dict) -> list[str]:
+    """Table III: ISO 9283 repeatability, beside the paper's."""
+    feat = study["featured"]
+    nrob = len(study["robots"])
+    L: list[str] = []
+    add = L.append
+    add("## Table III: repeatability (ISO 9283)")
+    add("")
+    iso = feat["iso9283"]
+    isum = study["iso_summary"]
+    ref3 = study["paper_reference"]["table_iii"]
+    add(f"{iso['cycles']} cycles P6 → P1, 1 mm apart, Keyence-like sensor (0.025 µm); RP = l̄ ± 3S [mm].")
+    add("")
+    add(
+        f"| test point | featured robot | {plural(nrob, 'drawn robot')}: l̄ (mean ± std) | 3S (mean ± std) | paper (Table III) |"
+    )
+    add("|---|---|---|---|---|")
+    for j, name in enumerate(iso["names"]):
+        pp = ref3.get(name)
+        add(
+            f"| {name} | {iso['l_bar_mm'][j]:.4f} ± {iso['three_s_mm'][j]:.4f} | {mean_std_text(isum['l_bar_mm'][j], 4)} | "
+            f"{mean_std_text(isum['three_s_mm'][j], 4)} | {'—' if pp is None else f'{pp[0]:.4f} ± {pp[1]:.4f}'} |"
+        )
+    add("")
+    return L
+
+
+def _section_table_iv(study: dict) -> list[str]:
+    """Table IV: the identified parameters."""
+    L: list[str] = []
+    add = L.append
+    add("## Table IV: identified parameters")
+    add("")
+    L.extend(_table_iv(study))
+    add("")
+    return L
+
+
+def _section_gesi(study: dict, figures: dict[str, str]) -> list[str]:
+    """Figs. 5-6: the GESI tables and charts."""
+    L: list[str] = []
+    add = L.append
+    add("## Figs. 5–6: global error sensitivity (GESI)")
+    add("")
+    for key in ("fig5", "fig6"):
+        g = study["gesi"][key]
+        add(
+            f"Angle errors {g['angle_error_deg']:g}°, length errors {g['length_error_mm']:g} mm, "
+            f"{g['n_grid']} × {g['n_grid']} grid over the 160 mm square, the paper's Je:"
+        )
+        add("")
+        add("| DOF | share of the δα_n | dominant chains | top sources |")
+        add("|---|---|---|---|")
+        for i, dof in enumerate(("δx", "δy", "δφ")):
+            top = ", ".join(f"{n} {v:.3f}" for n, v in g["top_sources"][i])
+            add(f"| {dof} | {g['dalpha_share'][i]:.3f} | {', '.join(map(str, g['dominant_chains'][i]))} | {top} |")
+        add("")
+        add(f"![GESI {key}]({figures[f'gesi_{key}.png']})")
+        add("")
+    return L
+
+
+def _section_learning_curve(study: dict, figures: dict[str, str]) -> list[str]:
+    """The learning curve: held-out error against the measurement budget."""
+    cfg = study["config"]
+    L: list[str] = []
+    add = L.append
+    add("## Learning curve")
+    add("")
+    lc = study["learning_curve"]
+    add(
+        f"Held-out RMS |δxy| [µm] against the measurement budget (48: the paper's grid; others: scrambled Halton "
+        f"poses over the 120 mm square), robots 0..{cfg['curve_seeds'] - 1}, mean ± std "
+        f"(`fourrrr.studies.learning_curve`)."
+    )
+    add("")
+    add("| method | " + " | ".join(f"{b} poses" for b in lc["budgets"]) + " |")
+    add("|---|" + "---|" * len(lc["budgets"]))
+    for m, rows in lc["summary"].items():
+        add(f"| {method_label(study, m)} | " + " | ".join(mean_std_text(r, 1) for r in rows) + " |")
+    add("")
+    add(f"![learning curve]({figures['learning_curve.png']})")
+    add("")
+    return L
+
+
+def _section_how_computed(study: dict) -> list[str]:
+    """Which library functions computed what, and the cache."""
+    L: list[str] = []
+    add = L.append
+    add("## How this was computed")
+    add("")
+    add(
+        "- Per robot, `fourrrr.studies.story.run_story` (what `training/train_residual.py` runs): the 48-pose laser-tracker "
+        "campaign, the paper's calibration (linear identification at φ = 0 + IDW), ours (noise-weighted, "
+        "servo-compliant, iterated; with and without IDW), the residual MLPs (structured joint-space and pose-space), "
+        "evaluation on P1..P8 with the same servo-noise stream for every method."
+    )
+    add(
+        "- Repeatability: `fourrrr.evaluation.repeatability.iso9283`; identification: `fourrrr.calibration.identification.identify`; GESI: "
+        "`fourrrr.calibration.sensitivity.gesi`; learning curve: `fourrrr.studies.learning_curve.learning_curve`."
+    )
+    add(
+        "- Study cache: `cache/` beside this file, one JSON per job, keyed by the study configuration and code "
+        "version; rerunning the command resumes and only computes what is missing."
+    )
+    return L
+
+
+def _rl_note(study: dict) -> str:
+    rl = study["rl"]
+    cfg = study["config"]
+    if cfg.get("rl"):
+        results = [r for r in rl["results"].values() if r.get("stats")]
+        failed = [r for r in rl["results"].values() if r.get("error")]
+        return (
+            f"**{method_label(study, RL_METHOD)}**: a policy trained in the study for every robot "
+            f"(`fourrrr report --rl`, {cfg['rl_steps']:,} env steps = tracker measurements each, on top of that "
+            f"robot's structured MLP, seeded by the robot's noise seed), evaluated like every other method"
+            + (f"; {len(failed)} failed: " + "; ".join(str(r["error"]) for r in failed) if failed else "")
+            + f" ({len(results)} policies)."
+        )
+    if not rl["policies"]:
+        return (
+            f"**{method_label(study, RL_METHOD)}: not trained** — no `models/*.json` of kind `rl-policy` was found; RL "
+            f"training takes minutes per robot, so it is not part of the per-robot study."
+        )
+    parts = []
+    for _name, r in rl["results"].items():
+        rob = "the embedded robot" if r["robot_seed"] is None else f"robot #{r['robot_seed']}"
+        if r.get("error"):
+            parts.append(f"`{r['policy']}` on {rob}: evaluation failed ({r['error']})")
+        else:
+            parts.append(f"`{r['policy']}` on {rob}: RMS |δxy| {r['stats']['pos_rms_mm'] * 1e3:.2f} µm")
+    return (
+        f"**{method_label(study, RL_METHOD)}**: trained per robot (minutes each), so only where a policy exists: "
+        + "; ".join(parts)
+        + ". Robots without a policy show —."
+    )
+
+
+def _table_iv(study: dict) -> list[str]:
+    feat = study["featured"]
+    ids = feat["identification"]
+    names = study["param_names"]
+    true = feat["true_errors"]
+    ref = study["paper_reference"]["table_iv"]
+    rows = []
+    for key, what in (
+        (PAPER, "paper's method (one unweighted solve about the nominal model)"),
+        (OURS, "ours (noise-weighted, servo-compliant, iterated, truncated SVD)"),
+    ):
+        d = ids[key]
+        rows.append(
+            f"- {what}: rank {d['rank']} of {len(names)}, condition number {d['condition_number']:.3g}, "
+            f"residual RMS δx {d['residual_rms'][0] * 1e3:.2f} µm, δy {d['residual_rms'][1] * 1e3:.2f} µm, "
+            f"δφ {np.degrees(d['residual_rms'][2]) * 1e3:.3f} m°."
+        )
+    rows.append(
+        f"- Not identifiable at φ = 0 ({len(ids['ours']['null_combinations'])} directions, minimum-norm "
+        f"solution taken): " + "; ".join(f"`{c}`" for c in ids["ours"]["null_combinations"]) + "."
+    )
+    rows.append("")
+    # the paper's Table IV is its 4RRR's: beside another robot's parameters it would read as theirs
+    paper_robot = study["config"].get("robot", "paper-4rrr") == "paper-4rrr"
+    rows.append(
+        "Identified value ± σ (σ from the tracker noise) [mrad, µm]; *true*: the simulated robot's error; "
+        "identifiable: the parameter's axis has no component in the null space of the plan"
+        + ("; last column: the paper's Table IV as printed (its units and row labels)." if paper_robot else ".")
+    )
+    rows.append("")
+    rows.append(
+        "| parameter | true | paper's method ± σ | ours ± σ | identifiable |"
+        + (" paper's Table IV |" if paper_robot else "")
+    )
+    rows.append("|---|---|---|---|---|" + ("---|" if paper_robot else ""))
+    for i, n in enumerate(names):
+        kind, chain = n.rsplit("_", 1)
+        unit = "mrad" if kind in ("dalpha", "dbeta") else "µm"
+        pv = ref.get(kind)
+        pv_s = "—" if pv is None else f"{pv[1][int(chain) - 1]:.4f} {pv[0]}"
+        cells = []
+        for key in IDENTIFICATION_METHODS:
+            d = ids[key]
+            std = d["std"][i]
+            cells.append(f"{d['errors'][i] * 1e3:.2f} ± {'—' if std is None else f'{std * 1e3:.2f}'}")
+        ok = ids["ours"]["identifiable"][i]
+        rows.append(
+            f"| {n} ({unit}) | {true[i] * 1e3:.2f} | {cells[0]} | {cells[1]} | {'yes' if ok else 'no'} |"
+            + (f" {pv_s} |" if paper_robot else "")
+        )
+    return rows
