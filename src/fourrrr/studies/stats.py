@@ -71,20 +71,25 @@ def paired(values: dict[str, list[float]], reference: str = REFERENCE) -> dict:
 SUMMARY_FIELDS = ("pos_rms_mm", "pos_max_mm", "dx_range_mm", "dy_range_mm", "dphi_abs_max_deg", "dphi_rms_deg")
 
 
-def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) -> dict:
-    """Everything the report shows, from the job results: per-robot tables and the summaries."""
-    from fourrrr.calibration.sensitivity import FIG5_SETTINGS, FIG6_SETTINGS, gesi
-    from fourrrr.evaluation.metrics import reduction_pct
-    from fourrrr.model.geometry import Geometry
+def _reductions(stats: dict) -> dict:
+    """Range reduction of each method against ``before``, per DOF [%] (methods with no figures left out)."""
+    from fourrrr.evaluation.metrics import ErrorStats, reduction_pct
 
+    fields = set(ErrorStats.__dataclass_fields__)
+    b = ErrorStats(**{f: v for f, v in stats[BEFORE].items() if f in fields})
+    return {
+        k: reduction_pct(b, ErrorStats(**{f: v for f, v in s.items() if f in fields}))
+        for k, s in stats.items()
+        if k != BEFORE and s.get("n")
+    }
+
+
+def _featured_record(cfg: StudyConfig, featured: dict, maps: dict, rl_jobs: list) -> dict:
+    """The featured robot: its Table V blocks (held-out P1..P8 as run_story scored them, the dense
+    calibration square, the paper's 120 mm, and the whole map square, by method, its RL policy's
+    where the study has one), its maps, identification and repeatability."""
     desc = cfg.robot
-    calib_half = desc.workspace.calibration_half_width_mm
-    featured = results["robot-featured"]
-    drawn = [results[f"robot-{k}"] for k in range(cfg.robots)]
-    maps = results["maps-featured"]
-    rl_jobs = [(j, results[j.name]) for j in jobs if j.name.startswith("rl-")]
-
-    # featured Table V: held-out P1..P8 (run_story) and the dense calibration square (the paper's 120 mm) of the maps
+    calib_half = cfg.robot.workspace.calibration_half_width_mm
     feat_stats = dict(featured["story"]["stats"])
     grid = np.asarray(maps["grid"])
     inner = (np.abs(grid[:, 0]) <= calib_half + 1e-9) & (np.abs(grid[:, 1]) <= calib_half + 1e-9)
@@ -102,26 +107,47 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
                 e = array_from_json(r["map"])
                 dense_stats[RL_METHOD] = finite_stats(e[inner])
                 full_stats[RL_METHOD] = finite_stats(e)
-
-    def reductions(stats: dict) -> dict:
-        from fourrrr.evaluation.metrics import ErrorStats
-
-        fields = set(ErrorStats.__dataclass_fields__)
-        b = ErrorStats(**{f: v for f, v in stats[BEFORE].items() if f in fields})
-        return {
-            k: reduction_pct(b, ErrorStats(**{f: v for f, v in s.items() if f in fields}))
-            for k, s in stats.items()
-            if k != BEFORE and s.get("n")
-        }
-
     refit_diff = max(
         float(np.max(np.abs(np.asarray(maps["held_out_refit"][k]) - np.asarray(featured["story"]["errors"][k]))))
         for k in fitted_methods()
     )
+    return {
+        "robot": f"{desc.name}, {cfg.preset} (embedded)" if desc.name != "paper-4rrr" else f"{cfg.preset} (embedded)",
+        "seed": cfg.featured_seed,
+        "held_out": {
+            "stats": feat_stats,
+            "reduction_pct": _reductions(feat_stats),
+            "errors": {
+                **featured["story"]["errors"],
+                **({RL_METHOD: rl_featured["errors"]} if rl_featured else {}),
+            },
+            "uncertainty": featured["story"]["uncertainty"],
+        },
+        "dense120": {"stats": dense_stats, "reduction_pct": _reductions(dense_stats)},
+        "full160": {"stats": full_stats, "reduction_pct": _reductions(full_stats)},
+        "maps": {
+            "grid": maps["grid"],
+            "n_grid": cfg.map_grid,
+            "half_width_mm": cfg.map_half_width(),
+            "errors": {
+                **maps["maps"],
+                **({RL_METHOD: rl_featured["map"]} if rl_featured and rl_featured.get("map") else {}),
+            },
+            "calibration_targets": maps["calibration_targets"],
+        },
+        "refit_max_diff_mm": refit_diff,
+        "identification": maps["identification"],
+        "true_errors": maps["true_errors"],
+        "iso9283": featured["iso9283"],
+        "story_table": featured["story"]["table"],
+        "timings": featured["story"]["timings"],
+    }
 
-    # multi-robot summary over the drawn robots
+
+def _robot_summary(cfg: StudyConfig, drawn: list[dict], rl_by_robot: dict) -> tuple[list[str], dict, dict]:
+    """Over the drawn robots: the methods shown (RL where a drawn robot has a policy), each figure's
+    mean ± std by method, and the paired comparison of the RMS position error with the paper's."""
     methods = list(fitted_methods())
-    rl_by_robot = {r.get("robot_seed"): r for _, r in rl_jobs if r.get("stats") is not None}
     if any(k in rl_by_robot for k in range(cfg.robots)):
         methods.append(RL_METHOD)
     per_robot: dict[str, dict[str, list]] = {f: {m: [] for m in methods} for f in SUMMARY_FIELDS}
@@ -132,15 +158,21 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
                 per_robot[f][m].append(None if s is None else s[f])
     summary = {f: {m: _mean_std(v) for m, v in per_robot[f].items()} for f in SUMMARY_FIELDS}
     pr = {m: [np.nan if x is None else x for x in v] for m, v in per_robot["pos_rms_mm"].items()}
-    paired_rms = paired(pr) if cfg.robots else {}
+    return methods, summary, paired(pr) if cfg.robots else {}
 
+
+def _iso_summary(drawn: list[dict]) -> dict:
+    """ISO 9283 l̄ and 3S per test point, mean ± std over the drawn robots [mm]."""
     iso_rows = np.array([r["iso9283"]["l_bar_mm"] for r in drawn]) if drawn else np.zeros((0, 6))
     iso3 = np.array([r["iso9283"]["three_s_mm"] for r in drawn]) if drawn else np.zeros((0, 6))
-    iso_summary = {
+    return {
         "l_bar_mm": [_mean_std(iso_rows[:, j].tolist()) for j in range(iso_rows.shape[1])],
         "three_s_mm": [_mean_std(iso3[:, j].tolist()) for j in range(iso3.shape[1])],
     }
 
+
+def _learning_curve(cfg: StudyConfig, results: dict[str, dict]) -> dict[str, Any]:
+    """The curve jobs' held-out RMS [µm] by budget and method, with mean ± std."""
     curve: dict[str, Any] = {"budgets": [], "rms_um": {}}
     for b in cfg.curve_budgets:
         r = results[f"curve-{b}"]
@@ -148,11 +180,18 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
         for m, v in r["rms_um"].items():
             curve["rms_um"].setdefault(m, []).append(v)
     curve["summary"] = {m: [_mean_std(v) for v in vs] for m, vs in curve["rms_um"].items()}
+    return curve
 
-    gesi_out = {}
+
+def _gesi_tables(cfg: StudyConfig) -> dict:
+    """The paper's Figs. 5 and 6 (GESI) of the robot's nominal geometry."""
+    from fourrrr.calibration.sensitivity import FIG5_SETTINGS, FIG6_SETTINGS, gesi
+    from fourrrr.model.geometry import Geometry
+
+    out = {}
     for key, (deg, mm) in (("fig5", FIG5_SETTINGS), ("fig6", FIG6_SETTINGS)):
-        g = gesi(Geometry.nominal(desc), np.radians(deg), mm, n_grid=cfg.gesi_grid)
-        gesi_out[key] = {
+        g = gesi(Geometry.nominal(cfg.robot), np.radians(deg), mm, n_grid=cfg.gesi_grid)
+        out[key] = {
             "values": g.values,
             "angle_error_deg": deg,
             "length_error_mm": mm,
@@ -163,7 +202,20 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
             "dominant_chains": [list(g.dominant_chains(i)) for i in range(3)],
             "top_sources": [g.top_sources(i) for i in range(3)],
         }
+    return out
 
+
+def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) -> dict:
+    """Everything the report shows, from the job results: per-robot tables and the summaries."""
+    from fourrrr.model.geometry import Geometry
+
+    desc = cfg.robot
+    featured = results["robot-featured"]
+    drawn = [results[f"robot-{k}"] for k in range(cfg.robots)]
+    maps = results["maps-featured"]
+    rl_jobs = [(j, results[j.name]) for j in jobs if j.name.startswith("rl-")]
+    rl_by_robot = {r.get("robot_seed"): r for _, r in rl_jobs if r.get("stats") is not None}
+    methods, summary, paired_rms = _robot_summary(cfg, drawn, rl_by_robot)
     rl_info = {
         "policies": [j.extra["policy"] for j, _ in rl_jobs],
         "results": {
@@ -185,39 +237,7 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
             "labels": labels(),
             "param_names": list(Geometry.nominal(desc).param_names),
             "test_points": test_points(desc),
-            "featured": {
-                "robot": f"{desc.name}, {cfg.preset} (embedded)"
-                if desc.name != "paper-4rrr"
-                else f"{cfg.preset} (embedded)",
-                "seed": cfg.featured_seed,
-                "held_out": {
-                    "stats": feat_stats,
-                    "reduction_pct": reductions(feat_stats),
-                    "errors": {
-                        **featured["story"]["errors"],
-                        **({RL_METHOD: rl_featured["errors"]} if rl_featured else {}),
-                    },
-                    "uncertainty": featured["story"]["uncertainty"],
-                },
-                "dense120": {"stats": dense_stats, "reduction_pct": reductions(dense_stats)},
-                "full160": {"stats": full_stats, "reduction_pct": reductions(full_stats)},
-                "maps": {
-                    "grid": maps["grid"],
-                    "n_grid": cfg.map_grid,
-                    "half_width_mm": cfg.map_half_width(),
-                    "errors": {
-                        **maps["maps"],
-                        **({RL_METHOD: rl_featured["map"]} if rl_featured and rl_featured.get("map") else {}),
-                    },
-                    "calibration_targets": maps["calibration_targets"],
-                },
-                "refit_max_diff_mm": refit_diff,
-                "identification": maps["identification"],
-                "true_errors": maps["true_errors"],
-                "iso9283": featured["iso9283"],
-                "story_table": featured["story"]["table"],
-                "timings": featured["story"]["timings"],
-            },
+            "featured": _featured_record(cfg, featured, maps, rl_jobs),
             "robots": [
                 {
                     "robot_seed": r["robot_seed"],
@@ -232,9 +252,9 @@ def assemble(cfg: StudyConfig, jobs: list, results: dict[str, dict], code: str) 
             "methods": methods,
             "summary": summary,
             "paired_pos_rms": paired_rms,
-            "iso_summary": iso_summary,
-            "learning_curve": curve,
-            "gesi": gesi_out,
+            "iso_summary": _iso_summary(drawn),
+            "learning_curve": _learning_curve(cfg, results),
+            "gesi": _gesi_tables(cfg),
             "rl": rl_info,
         }
     )
