@@ -106,13 +106,9 @@ def silent_logger() -> Any:
     return Logger(folder=None, output_formats=[])
 
 
-def train(base_file: str | os.PathLike, cfg: RLTrainConfig) -> tuple[Any, Compensator, dict]:
-    """Train a policy on top of the compensator in ``base_file``. Returns (SB3 model, base, info).
-
-    info: ``measurements`` (env steps = tracker measurements used), ``train_s``.
-    """
-    import torch
-
+def _checked(cfg: RLTrainConfig) -> tuple[Any, tuple[Any, Any] | None]:
+    """The algorithm class of ``cfg`` and, for an error-model critic, its (algorithm, policy) classes;
+    refuses (one line, before any env is built) settings that cannot train together."""
     algo = algorithm_class(cfg.algorithm)
     if cfg.critic not in CRITICS:
         raise InputError(f"critic must be {_choices(CRITICS)}, got {cfg.critic!r}")
@@ -144,6 +140,91 @@ def train(base_file: str | os.PathLike, cfg: RLTrainConfig) -> tuple[Any, Compen
             raise MissingDependencyError(
                 '--tensorboard needs the tensorboard package (pip install -e ".[tensorboard]")'
             ) from None
+    return algo, error_model
+
+
+def _off_policy_settings(
+    cfg: RLTrainConfig, algo: Any, error_model: tuple[Any, Any] | None, env: Any, base: Compensator, kwargs: dict
+) -> tuple[Any, Any]:
+    """SAC / TD3: the replay and exploration settings into ``kwargs``; returns the (algorithm, policy)
+    to build: the error-model critic's where ``cfg.critic`` asks for it, with the hindsight buffer."""
+    from fourrrr.rl import parts
+
+    policy: Any = "MlpPolicy"
+    copies = cfg.hindsight_copies
+    kwargs.update(
+        batch_size=cfg.batch_size,
+        learning_starts=min(cfg.learning_starts, cfg.total_timesteps),
+        train_freq=cfg.train_freq,
+        gradient_steps=cfg.gradient_steps,
+        buffer_size=max(cfg.total_timesteps, 1) * (1 + copies),
+    )
+    if has_parameter(algo, "ent_coef"):  # SAC-like: entropy-regularised exploration
+        kwargs["ent_coef"] = cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
+    else:
+        from stable_baselines3.common.noise import NormalActionNoise
+
+        n = env.action_space.shape[0]  # one servo per chain
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), np.full(n, cfg.action_noise_std))
+    if error_model is not None:
+        policy = error_model[1]
+        kwargs["policy_kwargs"]["reward_shape"] = cfg.reward_shape
+        if cfg.critic == "error-model":
+            algo = error_model[0]
+    if copies or cfg.critic == "error-model":
+        kwargs["replay_buffer_class"] = parts.HindsightReplayBuffer
+        kwargs["replay_buffer_kwargs"] = {
+            "hindsight": parts.Hindsight(
+                base_command=base.command,
+                reward_for=env.unwrapped.reward_for,
+                normalise=env.unwrapped.spaces.normalise,
+                action_scale_rad=cfg.action_scale_rad,
+                copies=copies,
+                error_for=env.unwrapped.reward_error if cfg.critic == "error-model" else None,
+                sigma_mm=cfg.hindsight_sigma_um * 1e-3,
+                phi_weight_mm_per_rad=env.unwrapped.spaces.orientation_weight_mm_per_rad,
+                seed=cfg.seed,
+            )
+        }
+    return algo, policy
+
+
+def _learn(model: Any, env: Any, cfg: RLTrainConfig) -> dict:
+    """Run the training, then count what it cost: every step measures once; every reset moves the
+    robot home and measures it too."""
+    if not cfg.tensorboard:
+        model.set_logger(silent_logger())
+    bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
+    bar.reward_scale_mm = cfg.reward_scale_mm
+    t0 = time.perf_counter()
+    model.learn(
+        total_timesteps=cfg.total_timesteps, callback=bar, tb_log_name=f"{cfg.algorithm.lower()}_seed{cfg.seed}"
+    )
+    train_s = time.perf_counter() - t0
+    counter = env.get_wrapper_attr("measurement_counts")
+    steps, resets = counter["steps"], counter["resets"]
+    buffer = getattr(model, "replay_buffer", None)
+    relabelled = int(getattr(buffer, "relabelled", 0))
+    # the buffer (and its hindsight helper, which holds the base and the env) is not part of a policy
+    if hasattr(model, "replay_buffer_kwargs"):
+        model.replay_buffer_kwargs = {}
+    return {
+        "steps": steps,
+        "measurements": steps + resets,
+        "resets": resets,
+        "relabelled_transitions": relabelled,
+        "train_s": train_s,
+    }
+
+
+def train(base_file: str | os.PathLike, cfg: RLTrainConfig) -> tuple[Any, Compensator, dict]:
+    """Train a policy on top of the compensator in ``base_file``. Returns (SB3 model, base, info).
+
+    info: ``measurements`` (env steps = tracker measurements used), ``train_s``.
+    """
+    import torch
+
+    algo, error_model = _checked(cfg)
     base = load_compensator(base_file, robot=cfg.robot)
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.threads)))
@@ -162,75 +243,13 @@ def train(base_file: str | os.PathLike, cfg: RLTrainConfig) -> tuple[Any, Compen
             },
         )
         policy: Any = "MlpPolicy"
-        if off_policy:
-            from fourrrr.rl import parts
-
-            copies = cfg.hindsight_copies
-            kwargs.update(
-                batch_size=cfg.batch_size,
-                learning_starts=min(cfg.learning_starts, cfg.total_timesteps),
-                train_freq=cfg.train_freq,
-                gradient_steps=cfg.gradient_steps,
-                buffer_size=max(cfg.total_timesteps, 1) * (1 + copies),
-            )
-            if has_parameter(algo, "ent_coef"):  # SAC-like: entropy-regularised exploration
-                kwargs["ent_coef"] = cfg.ent_coef if cfg.ent_coef.startswith("auto") else float(cfg.ent_coef)
-            else:
-                from stable_baselines3.common.noise import NormalActionNoise
-
-                n = env.action_space.shape[0]  # one servo per chain
-                kwargs["action_noise"] = NormalActionNoise(np.zeros(n), np.full(n, cfg.action_noise_std))
-            if error_model is not None:
-                policy = error_model[1]
-                kwargs["policy_kwargs"]["reward_shape"] = cfg.reward_shape
-                if cfg.critic == "error-model":
-                    algo = error_model[0]
-            if copies or cfg.critic == "error-model":
-                kwargs["replay_buffer_class"] = parts.HindsightReplayBuffer
-                kwargs["replay_buffer_kwargs"] = {
-                    "hindsight": parts.Hindsight(
-                        base_command=base.command,
-                        reward_for=env.unwrapped.reward_for,
-                        normalise=env.unwrapped.spaces.normalise,
-                        action_scale_rad=cfg.action_scale_rad,
-                        copies=copies,
-                        error_for=env.unwrapped.reward_error if cfg.critic == "error-model" else None,
-                        sigma_mm=cfg.hindsight_sigma_um * 1e-3,
-                        phi_weight_mm_per_rad=env.unwrapped.spaces.orientation_weight_mm_per_rad,
-                        seed=cfg.seed,
-                    )
-                }
+        if is_off_policy(algo):
+            algo, policy = _off_policy_settings(cfg, algo, error_model, env, base, kwargs)
         else:  # on-policy (PPO): no replay buffer, no Q critic
             kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
         model = algo(policy, env, **kwargs)
-        if not cfg.tensorboard:
-            model.set_logger(silent_logger())
-        bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
-        bar.reward_scale_mm = cfg.reward_scale_mm
-        t0 = time.perf_counter()
-        model.learn(
-            total_timesteps=cfg.total_timesteps, callback=bar, tb_log_name=f"{cfg.algorithm.lower()}_seed{cfg.seed}"
-        )
-        train_s = time.perf_counter() - t0
-        counter = env.get_wrapper_attr("measurement_counts")
-        steps, resets = counter["steps"], counter["resets"]
-        buffer = getattr(model, "replay_buffer", None)
-        relabelled = int(getattr(buffer, "relabelled", 0))
-        # the buffer (and its hindsight helper, which holds the base and the env) is not part of a policy
-        if hasattr(model, "replay_buffer_kwargs"):
-            model.replay_buffer_kwargs = {}
+        info = _learn(model, env, cfg)
         env.close()
     finally:
         torch.set_num_threads(threads)
-    # every step measures once; every reset moves the robot home and measures it too
-    return (
-        model,
-        base,
-        {
-            "steps": steps,
-            "measurements": steps + resets,
-            "resets": resets,
-            "relabelled_transitions": relabelled,
-            "train_s": train_s,
-        },
-    )
+    return model, base, info
