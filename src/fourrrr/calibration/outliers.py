@@ -240,6 +240,150 @@ def tracker_point_offsets(
     return np.column_stack([np.hypot(*(a - pose[:, :2]).T), np.hypot(*(b - o2).T)])
 
 
+class _RowScreen:
+    """The state of one outlier test (:func:`screen_rows`): the campaign, the bound and which rows are
+    in the core fit (``kept``), with the steps of the test as methods."""
+
+    def __init__(
+        self,
+        base: Geometry,
+        targets: npt.NDArray[np.float64],
+        alpha_cmd: npt.NDArray[np.float64],
+        measured: npt.NDArray[np.float64],
+        max_iter: int,
+        points: tuple[npt.ArrayLike, npt.ArrayLike] | None,
+    ) -> None:
+        self.base, self.targets, self.alpha_cmd, self.measured = base, targets, alpha_cmd, measured
+        self.max_iter, self.points = max_iter, points
+        self.n = n = measured.shape[0]
+        self.bound = outlier_threshold(n)
+        self.trim = self.bound / OUTLIER_MARGIN  # the Gaussian bound: rows beyond it stay out of the core fit
+        self.w3 = row_weights(1)
+        self.dist_off = self.dist_score = None
+        self.mid: float | None = None
+        if points is None:
+            self.testable = np.ones(n, dtype=bool)
+        else:
+            self.dist_off, self.dist_score, mid = point_distances(points)
+            self.mid = float(mid)  # the campaign's median distance of the two points [mm]
+            # two points not the platform's distance apart: out, whatever the pose
+            self.testable = self.dist_score <= self.bound
+        self.kept = self.testable.copy()
+
+    def check_distances(self) -> None:
+        """Refuse a campaign with too many rows whose two points are not the platform's distance apart."""
+        kept, n = self.kept, self.n
+        if self.dist_score is None or kept.sum() >= identifiable_parameters(self.targets[kept], self.base):
+            return
+        worst = np.argsort(-self.dist_score)[:MAX_LISTED_ROWS]
+        if self.dist_off is None:
+            raise RuntimeError("the distance offsets unset: point_distances sets them with their scores")
+        raise CalibrationError(
+            f"{n - int(kept.sum())} of {n} rows have their two tracker points not the platform's fixed distance "
+            f"apart (the campaign's median {self.mid:.3f} mm), too many to drop: check the tracker data; worst: "
+            + ", ".join(f"row {j + 1} ({self.dist_off[j]:+.3f} mm)" for j in worst)
+        )
+
+    def judge(self, wr, sub, a_out):
+        """Leave-one-out residuals (n, 3) [mm, mm, rad], their scale (3,), pose score (n,), row score (n,)."""
+        e, b = _leave_one_out(wr, self.kept, sub, a_out)
+        e, b = e / self.w3, b / self.w3  # back to mm, mm, rad
+        # robust scale over every testable row (rows out of the fit too: the median does not care, and
+        # the scale cannot shrink as rows leave the core), never below the tracker's noise
+        scale = np.maximum(POSE_SIGMA, MAD_TO_SIGMA * np.median(np.abs(b[self.testable]), axis=0))
+        pose_score = np.max(np.abs(b) / scale, axis=1)
+        return e, scale, pose_score, pose_score if self.dist_score is None else np.maximum(pose_score, self.dist_score)
+
+    def result(self, judged, dropped) -> OutlierScreen:
+        e, scale, pose_score, _ = judged
+        return OutlierScreen(
+            e,
+            scale,
+            pose_score,
+            self.bound,
+            dropped,
+            self.dist_score,
+            self.dist_off,
+            None if self.points is None or self.mid is None else tracker_point_offsets(self.points, e, self.mid),
+        )
+
+    def trim_worst(self, score) -> bool:
+        """Leave the worst kept row beyond the Gaussian bound out of the core fit, if enough rows stay."""
+        i = _worst(self.kept, score, self.trim)
+        if i is None:
+            return False
+        keep = self.kept.copy()
+        keep[i] = False
+        if keep.sum() < identifiable_parameters(self.targets[keep], self.base):
+            return False  # the core is as small as a fit allows: judge with it
+        self.kept[i] = False
+        return True
+
+    def enough(self, judged) -> None:
+        """Refuse a campaign that would keep fewer rows than a fit needs."""
+        keep, n = self.kept, self.n
+        left = int(keep.sum())
+        if left < identifiable_parameters(self.targets[keep], self.base):
+            rows = tuple(sorted(int(j) for j in np.argsort(-judged[3])[: n - left]))
+            worst = "; ".join(self.result(judged, rows).describe_rows(self.targets))
+            raise CalibrationError(
+                f"{n - left} of {n} measured poses disagree with the fit of the rest, too many to drop (fewer than "
+                f"the {identifiable_parameters(self.targets[keep], self.base)} poses a fit needs would be left): the data do not fit "
+                f"this robot's model (wrong robot description, units or commands?); worst: {worst}"
+            )
+
+    def fit_nonlinear(self):
+        """Our fit on the kept rows, and every row judged against it."""
+        kept, base = self.kept, self.base
+        sel = slice(None) if kept.all() else kept
+        fit = fit_ours(base, self.alpha_cmd[sel], self.measured[sel], self.max_iter)
+        model = fit.identification.geometry
+        pred = forward(model, self.alpha_cmd, initial=self.measured)
+        a_out = np.empty((0, 3, base.n_params)) if kept.all() else design_blocks(pred[~kept], model)
+        return fit, self.judge((self.measured - pred) * self.w3, fit.subspace, a_out)
+
+    def trim_linear(self) -> None:
+        """The core fit's first stage, linear about the nominal model (the first Gauss-Newton step), so
+        that a gross outlier cannot steer the nonlinear fit (measured: a 10 mm one drives it to a
+        geometry that cannot assemble): the worst row beyond the Gaussian bound leaves, and again."""
+        base, kept = self.base, self.kept
+        pred0 = forward(base, self.alpha_cmd, initial=self.measured)
+        a0 = design_blocks(pred0, base)
+        wr0 = (self.measured - pred0) * self.w3
+        while True:
+            ak = (a0 if kept.all() else a0[kept]).reshape(-1, base.n_params)
+            u, s, vt = lapack_svd(ak, full=ak.shape[0] < ak.shape[1])  # only a screen: economy always
+            rank = int(np.sum(s > RANK_RTOL_WEIGHTED * s[0]))
+            sub = Subspace(u[:, :rank], s[:rank], vt[:rank].T)
+            del u, ak
+            step = sub.v @ ((sub.u.T @ wr0[kept].reshape(-1)) / sub.s)
+            if not self.trim_worst(self.judge(wr0 - a0 @ step, sub, a0[~kept])[3]):
+                break
+
+    def trim_nonlinear(self):
+        """The core fit's second stage, nonlinear: the worst row beyond the bound leaves, and again."""
+        while True:
+            fit, judged = self.fit_nonlinear()
+            if not self.trim_worst(judged[3]):
+                return fit, judged
+
+    def readmit(self, fit, judged):
+        """The verdict: the rows left out come back one at a time, the one most consistent with the fit
+        of the rows in first (a forward search), each time fitted again, until the next one lies beyond
+        the bound (the Gaussian one with the margin for unmodelled errors): those left are the
+        outliers. One at a time, because clean rows left out together (an isolated pose and its
+        nearest neighbour) see each other's help only once both are back."""
+        while True:
+            outside = np.flatnonzero(self.testable & ~self.kept)
+            if not outside.size:
+                return fit, judged
+            j = int(outside[np.argmin(judged[3][outside])])
+            if judged[3][j] > self.bound:
+                return fit, judged
+            self.kept[j] = True
+            fit, judged = self.fit_nonlinear()
+
+
 def screen_rows(
     base: Geometry,
     targets: npt.NDArray[np.float64],
@@ -249,123 +393,20 @@ def screen_rows(
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
 ) -> tuple[OutlierScreen, FitResult]:
     """The outlier test (see :func:`screen_outliers`). Returns the screen and the final fit of method
-    "ours" on the rows it keeps (the same computation as ``identify`` on them)."""
-    n = measured.shape[0]
-    bound = outlier_threshold(n)
-    trim = bound / OUTLIER_MARGIN  # the Gaussian bound: rows beyond it stay out of the core fit
-    w3 = row_weights(1)
-    dist_off = dist_score = None
-    if points is None:
-        testable = np.ones(n, dtype=bool)
-    else:
-        dist_off, dist_score, mid = point_distances(points)
-        testable = dist_score <= bound  # two points not the platform's distance apart: out, whatever the pose
-    kept = testable.copy()
-    if dist_score is not None and kept.sum() < identifiable_parameters(targets[kept], base):
-        worst = np.argsort(-dist_score)[:MAX_LISTED_ROWS]
-        if dist_off is None:
-            raise RuntimeError("the distance offsets unset: point_distances sets them with their scores")
-        raise CalibrationError(
-            f"{n - int(kept.sum())} of {n} rows have their two tracker points not the platform's fixed distance "
-            f"apart (the campaign's median {float(mid):.3f} mm), too many to drop: check the tracker data; worst: "
-            + ", ".join(f"row {j + 1} ({dist_off[j]:+.3f} mm)" for j in worst)
-        )
+    "ours" on the rows it keeps (the same computation as ``identify`` on them).
 
-    def judge(wr, sub, a_out):
-        """Leave-one-out residuals (n, 3) [mm, mm, rad], their scale (3,), pose score (n,), row score (n,)."""
-        e, b = _leave_one_out(wr, kept, sub, a_out)
-        e, b = e / w3, b / w3  # back to mm, mm, rad
-        # robust scale over every testable row (rows out of the fit too: the median does not care, and
-        # the scale cannot shrink as rows leave the core), never below the tracker's noise
-        scale = np.maximum(POSE_SIGMA, MAD_TO_SIGMA * np.median(np.abs(b[testable]), axis=0))
-        pose_score = np.max(np.abs(b) / scale, axis=1)
-        return e, scale, pose_score, pose_score if dist_score is None else np.maximum(pose_score, dist_score)
-
-    def result(judged, dropped):
-        e, scale, pose_score, _ = judged
-        return OutlierScreen(
-            e,
-            scale,
-            pose_score,
-            bound,
-            dropped,
-            dist_score,
-            dist_off,
-            None if points is None else tracker_point_offsets(points, e, float(mid)),
-        )
-
-    def trim_worst(score) -> bool:
-        """Leave the worst kept row beyond the Gaussian bound out of the core fit, if enough rows stay."""
-        i = _worst(kept, score, trim)
-        if i is None:
-            return False
-        keep = kept.copy()
-        keep[i] = False
-        if keep.sum() < identifiable_parameters(targets[keep], base):
-            return False  # the core is as small as a fit allows: judge with it
-        kept[i] = False
-        return True
-
-    def enough(judged, keep):
-        left = int(keep.sum())
-        if left < identifiable_parameters(targets[keep], base):
-            rows = tuple(sorted(int(j) for j in np.argsort(-judged[3])[: n - left]))
-            worst = "; ".join(result(judged, rows).describe_rows(targets))
-            raise CalibrationError(
-                f"{n - left} of {n} measured poses disagree with the fit of the rest, too many to drop (fewer than "
-                f"the {identifiable_parameters(targets[keep], base)} poses a fit needs would be left): the data do not fit "
-                f"this robot's model (wrong robot description, units or commands?); worst: {worst}"
-            )
-
-    def fit_nonlinear():
-        sel = slice(None) if kept.all() else kept
-        fit = fit_ours(base, alpha_cmd[sel], measured[sel], max_iter)
-        model = fit.identification.geometry
-        pred = forward(model, alpha_cmd, initial=measured)
-        a_out = np.empty((0, 3, base.n_params)) if kept.all() else design_blocks(pred[~kept], model)
-        return fit, judge((measured - pred) * w3, fit.subspace, a_out)
-
-    # The core fit: one at a time, the worst row beyond the Gaussian bound leaves the fit, which is
-    # repeated, so that no wrong row pulls the fit (and with it the others' residuals and their scale)
-    # while the rows are judged. First linear about the nominal model (the first Gauss-Newton step),
-    # so that a gross outlier cannot steer the nonlinear fit (measured: a 10 mm one drives it to a
-    # geometry that cannot assemble); then nonlinear. (On clean paper48 campaigns no row leaves it.)
-    pred0 = forward(base, alpha_cmd, initial=measured)
-    a0 = design_blocks(pred0, base)
-    wr0 = (measured - pred0) * w3
-    while True:
-        ak = (a0 if kept.all() else a0[kept]).reshape(-1, base.n_params)
-        u, s, vt = lapack_svd(ak, full=ak.shape[0] < ak.shape[1])  # only a screen: economy always
-        rank = int(np.sum(s > RANK_RTOL_WEIGHTED * s[0]))
-        sub = Subspace(u[:, :rank], s[:rank], vt[:rank].T)
-        del u, ak
-        step = sub.v @ ((sub.u.T @ wr0[kept].reshape(-1)) / sub.s)
-        if not trim_worst(judge(wr0 - a0 @ step, sub, a0[~kept])[3]):
-            break
-    del a0, sub
-    while True:
-        fit, judged = fit_nonlinear()
-        if not trim_worst(judged[3]):
-            break
-
-    # The verdict: the rows left out come back one at a time, the one most consistent with the fit of
-    # the rows in first (a forward search), each time fitted again, until the next one lies beyond the
-    # bound (the Gaussian one with the margin for unmodelled errors): those left are the outliers. One
-    # at a time, because clean rows left out together (an isolated pose and its nearest neighbour)
-    # see each other's help only once both are back.
-    while True:
-        outside = np.flatnonzero(testable & ~kept)
-        if not outside.size:
-            break
-        j = int(outside[np.argmin(judged[3][outside])])
-        if judged[3][j] > bound:
-            break
-        kept[j] = True
-        fit, judged = fit_nonlinear()
-    enough(judged, kept)
+    The core fit: one at a time, the worst row beyond the Gaussian bound leaves the fit, which is
+    repeated, so that no wrong row pulls the fit (and with it the others' residuals and their scale)
+    while the rows are judged, first linearly, then nonlinearly; then the rows left out are readmitted
+    one by one while they agree (on clean paper48 campaigns no row leaves it)."""
+    screen = _RowScreen(base, targets, alpha_cmd, measured, max_iter, points)
+    screen.check_distances()
+    screen.trim_linear()
+    fit, judged = screen.readmit(*screen.trim_nonlinear())
+    screen.enough(judged)
     if not fit.converged:
         raise not_converged(fit, max_iter)
-    return result(judged, tuple(int(j) for j in np.flatnonzero(~kept))), fit
+    return screen.result(judged, tuple(int(j) for j in np.flatnonzero(~screen.kept))), fit
 
 
 @single_threaded
