@@ -14,8 +14,6 @@ from fourrrr.measure import plans
 from fourrrr.measure.choices import check_choice
 from fourrrr.robots import presets
 
-pytest.importorskip("tyro")
-
 TOY_PLAN, TOY_PRESET = "toy-ring48", "toy-flawless"
 
 
@@ -51,7 +49,7 @@ def _help(capsys, argv) -> str:
     ],
 )
 def test_a_registered_plan_and_preset_are_offered(toys, capsys, argv, offered):
-    text = " ".join(_help(capsys, argv).split())  # tyro and argparse wrap lines
+    text = " ".join(_help(capsys, argv).split())  # argparse wraps lines
     for name in offered:
         assert name in text, (argv, name)
 

@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 pytest.importorskip("torch")
-pytest.importorskip("tyro")
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--backend", "analytic", "--epochs", "60", "--ensemble", "2", "--hidden", "4", "--no-progress"]

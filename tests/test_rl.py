@@ -14,7 +14,6 @@ import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
-pytest.importorskip("tyro")
 
 from fourrrr.io.shipped import shipped_model  # noqa: E402
 from fourrrr.model.description import shipped_robot  # noqa: E402

@@ -61,7 +61,6 @@ def test_the_main_job_resolves_its_robot_once(tmp_path, monkeypatch, capsys):
     """``train_residual.py --robot 3rrr-120``: campaign, calibration, training, evaluation and the saved
     model all work from the one description ``check_args`` resolved."""
     pytest.importorskip("torch")
-    pytest.importorskip("tyro")
     from fourrrr.compensation import recorded_robot
     from fourrrr.studies import train_residual
 

@@ -13,7 +13,6 @@ import pytest
 pytestmark = pytest.mark.xdist_group("test_train_residual")
 
 pytest.importorskip("torch")
-pytest.importorskip("tyro")
 
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "training" / "train_residual.py"

@@ -364,7 +364,7 @@ def _add_report(sub) -> None:
     p.set_defaults(handler=report_cli.run)
 
 
-#: Commands whose options are a training dataclass (read by tyro): name -> (module, help).
+#: Commands whose options are a config dataclass (console.parse_config): name -> (module, help).
 TRAINING_COMMANDS: dict[str, tuple[str, str]] = {
     "train-residual": (
         "fourrrr.studies.train_residual",

@@ -1,13 +1,23 @@
 """Command-line plumbing every command shares: integer options with ranges, usage errors on one
-line, and the rule that exactly the project's own errors become a one-line message (exit 2)."""
+line, a config dataclass as a command's options (the training scripts' and the accuracy study's),
+and the rule that exactly the project's own errors become a one-line message (exit 2)."""
 
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses
+import inspect
 import os
 import sys
+import textwrap
+import types
+import typing
 from collections.abc import Callable
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, TypeVar
+
+C = TypeVar("C")
 
 MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
 
@@ -68,3 +78,96 @@ def run_reporting_errors(prog: str, fn: Callable[..., Any], *args: Any) -> int:
     except BrokenPipeError:  # the reader left (``fourrrr calibrate ... | head``): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit's flush
         return 1
+
+
+# --- a frozen config dataclass as a command's options ----------------------------------------------
+
+
+@dataclass(frozen=True)
+class Option:
+    """How a config field appears on the command line, as ``typing.Annotated`` metadata:
+    ``aliases`` (``("-o",)``) beside its ``--long-name``, or ``hidden`` (not an option at all)."""
+
+    aliases: tuple[str, ...] = ()
+    hidden: bool = False
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """Each field's docstring (the string literal under it, as CleanRL writes its configs), from the
+    class and its dataclass bases, by field name."""
+    docs: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            body = ast.parse(textwrap.dedent(inspect.getsource(klass))).body[0]
+        except (OSError, TypeError):  # no source (a frozen app): the options go without help
+            continue
+        stmts = body.body if isinstance(body, ast.ClassDef) else []
+        for a, b in zip(stmts, stmts[1:], strict=False):
+            if (
+                isinstance(a, ast.AnnAssign)
+                and isinstance(a.target, ast.Name)
+                and isinstance(b, ast.Expr)
+                and isinstance(b.value, ast.Constant)
+                and isinstance(b.value.value, str)
+            ):
+                docs[a.target.id] = " ".join(b.value.value.split())
+    return docs
+
+
+def _scalar(kind: Any, optional: bool) -> Callable[[str], Any]:
+    """An argparse ``type`` for ``kind`` (int, float, str); ``None`` given for an optional field is None."""
+
+    def parse(text: str) -> Any:
+        if optional and text == "None":
+            return None
+        try:
+            return kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not {'an' if kind is int else 'a'} {kind.__name__}"
+            ) from None
+
+    return parse
+
+
+def add_config_options(parser: argparse.ArgumentParser, cls: type) -> None:
+    """One ``--field-name`` option per field of the config dataclass ``cls``, typed by its annotation
+    (bool: ``--x`` / ``--no-x``; a tuple: one or more values; a Literal: its choices; ``X | None``:
+    also the word None), its docstring and its default as the help."""
+    hints = typing.get_type_hints(cls, include_extras=True)
+    docs = field_docs(cls)
+    for f in dataclasses.fields(cls):
+        hint, option = hints[f.name], Option()
+        if typing.get_origin(hint) is typing.Annotated:
+            hint, *meta = typing.get_args(hint)
+            option = next((m for m in meta if isinstance(m, Option)), option)
+        if option.hidden:
+            continue
+        default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[operator]
+        shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
+        args = {"dest": f.name, "default": default, "help": f"{docs.get(f.name, '')} (default: {shown})".strip()}
+        names = ["--" + f.name.replace("_", "-"), *option.aliases]
+        members = typing.get_args(hint)
+        optional = typing.get_origin(hint) in (typing.Union, types.UnionType) and type(None) in members
+        kind = next(k for k in members if k is not type(None)) if optional else hint
+        if kind is bool:
+            parser.add_argument(*names, action=argparse.BooleanOptionalAction, **args)
+        elif typing.get_origin(kind) is tuple:
+            item = typing.get_args(kind)[0]
+            parser.add_argument(*names, nargs="+", type=_scalar(item, False), metavar=item.__name__.upper(), **args)
+        elif typing.get_origin(kind) is typing.Literal:
+            parser.add_argument(*names, choices=typing.get_args(kind), **args)
+        else:
+            metavar = kind.__name__.upper() + ("|None" if optional else "")
+            parser.add_argument(*names, type=_scalar(kind, optional), metavar=metavar, **args)
+
+
+def parse_config(cls: type[C], argv: list[str] | None, prog: str, description: str) -> C:
+    """``cls`` built from the command line ``argv`` (:func:`add_config_options`); a usage error is
+    one line and exit code 2 (:class:`OneLineParser`)."""
+    parser = OneLineParser(prog=prog, description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_config_options(parser, cls)
+    ns = vars(parser.parse_args(argv))
+    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in ns.items()})

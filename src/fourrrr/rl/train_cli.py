@@ -1,6 +1,6 @@
 """RL fine-tuning's command line (``python training/train_rl.py``, ``fourrrr train-rl``).
 
-Residual policy learning on the 4RRR, CleanRL style: one dataclass of arguments, read by tyro.
+Residual policy learning on the 4RRR, CleanRL style: one dataclass of arguments, each field an option (``fourrrr.console.parse_config``).
 
 A policy (SAC by default; TD3 / PPO selectable) adds a joint-space correction to the base
 compensator (the residual MLP of ``models/``), trained in ``FourRRR-v0`` from measured errors;
@@ -30,20 +30,19 @@ from __future__ import annotations
 from dataclasses import dataclass, fields
 from typing import Annotated
 
-import tyro
-
 from fourrrr import rl
+from fourrrr.console import Option, parse_config
 from fourrrr.errors import InputError
 from fourrrr.model.description import RobotDescription
 
 
 @dataclass(frozen=True)
 class Args(rl.RLSettings):
-    seed: tyro.conf.Suppress[int] = 0  # the study trains one policy per --seeds entry
+    seed: Annotated[int, Option(hidden=True)] = 0  # the study trains one policy per --seeds entry
     robot: str | None = None
     """robot description file (SPEC §11) or shipped name (``3rrr-120``, ``4rrr-asym``) to train and
     test on; default the paper's 4RRR (the base compensator must be a model of this robot)"""
-    out: Annotated[str, tyro.conf.arg(aliases=("-o",))] = rl.DEFAULT_OUT
+    out: Annotated[str, Option(aliases=("-o",))] = rl.DEFAULT_OUT
     """where the first seed's policy goes: PATH.json (metadata), the actor's weights and the SB3 zip beside it,
     content-addressed (PATH-<sha16>.pt, PATH-<sha16>.zip); empty: do not save"""
     seeds: tuple[int, ...] = (0, 1, 2)
@@ -112,4 +111,4 @@ def cli(argv: list[str] | None = None, prog: str = "train_rl.py") -> int:
     description = (
         f"{__doc__.splitlines()[0]}\n\n{choices_text('preset', 'backend')}\n--algorithm: one of {', '.join(rl.ALGOS)}"
     )
-    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog, description=description))
+    return run_reporting_errors(prog, main, parse_config(Args, argv, prog, description))

@@ -27,10 +27,9 @@ from typing import Annotated, Any
 
 import numpy as np
 import numpy.typing as npt
-import tyro
 
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
-from fourrrr.console import bar_disabled
+from fourrrr.console import Option, bar_disabled, parse_config
 from fourrrr.errors import InputError
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot, load_robot
 from fourrrr.studies.accuracy_summary import FLOOR, ORACLE, format_table, summary_record
@@ -273,7 +272,7 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """robot preset to simulate, a name of robots.PRESETS"""
     backend: str = "pymunk"
     """simulator, a name of robots.BACKENDS: pymunk rigid-body simulation or the analytic compliant equilibrium"""
-    out: Annotated[str, tyro.conf.arg(aliases=("-o",))] = "accuracy"
+    out: Annotated[str, Option(aliases=("-o",))] = "accuracy"
     """output folder: accuracy.json, accuracy.md and the figures (PNG, data JSON beside each)"""
     progress: bool = True
     """show a progress bar on stderr"""
@@ -320,7 +319,7 @@ def cli(argv: list[str] | None = None, prog: str = "python -m fourrrr.studies.ac
     from fourrrr.measure.choices import choices_text
 
     description = f"The accuracy study against the fit floor.\n\n{choices_text()}"
-    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog, description=description))
+    return run_reporting_errors(prog, main, parse_config(Args, argv, prog, description))
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """The main job's command line (``python training/train_residual.py``, ``fourrrr train-residual``).
 
 Train the residual-MLP compensator and tell the whole story (campaign -> calibrate -> train ->
-evaluate on P1..P8 -> Table V), CleanRL style: one dataclass of arguments, read by tyro.
+evaluate on P1..P8 -> Table V), CleanRL style: one dataclass of arguments, each field an option (``fourrrr.console.parse_config``).
 
     python training/train_residual.py                       # the embedded "paper" robot, pymunk, 48 poses
     python training/train_residual.py --robot 3rrr-120 --out /tmp/3rrr.json   # a shipped robot, or a .toml file
@@ -16,9 +16,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Annotated, Literal
 
-import tyro
-
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
+from fourrrr.console import Option, parse_config
 from fourrrr.errors import InputError
 from fourrrr.io.shipped import DEFAULT_CURVE_PNG, DEFAULT_RESIDUAL_OUT
 from fourrrr.model.description import RobotDescription
@@ -43,7 +42,7 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """measurement budget: this many Halton poses over the 120 mm square instead of --plan (48 = paper grid)"""
     measurements: str | None = None
     """train from a lab's measurement CSV (SPEC §10) instead of the simulator (no evaluation then)"""
-    out: Annotated[str, tyro.conf.arg(aliases=("-o",))] = DEFAULT_RESIDUAL_OUT
+    out: Annotated[str, Option(aliases=("-o",))] = DEFAULT_RESIDUAL_OUT
     """where the model goes: PATH.json (metadata) and PATH-<sha16>.pt (weights) beside it, relative to the working
     directory (never inside the installed package, whose shipped model is read as models/residual_mlp.json); empty
     string: do not save"""
@@ -156,4 +155,4 @@ def cli(argv: list[str] | None = None, prog: str = "train_residual.py") -> int:
     from fourrrr.measure.choices import choices_text
 
     description = f"{__doc__.splitlines()[0]}\n\n{choices_text()}"
-    return run_reporting_errors(prog, main, tyro.cli(Args, args=argv, prog=prog, description=description))
+    return run_reporting_errors(prog, main, parse_config(Args, argv, prog, description))

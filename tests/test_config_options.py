@@ -1,0 +1,78 @@
+"""A config dataclass as a command's options (``fourrrr.console.parse_config``), the one style of
+every command with a training or study config: each field an option with its docstring as help,
+typed by its annotation, a usage error one line naming the option (exit 2)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Annotated, Literal
+
+import pytest
+
+from fourrrr.console import Option, field_docs, parse_config
+
+
+@dataclass(frozen=True)
+class Base:
+    epochs: int = 1500
+    """full-batch Adam steps"""
+
+
+@dataclass(frozen=True)
+class Toy(Base):
+    lr: float = 1e-2
+    """learning
+    rate"""
+    robot: str | None = None
+    """a robot file"""
+    seed_of: int | None = None
+    """a seed, or None"""
+    select: bool = True
+    """cross-validate"""
+    budgets: tuple[int, ...] = (48, 100)
+    """budgets [poses]"""
+    variant: Literal["structured", "pose"] = "structured"
+    """which network"""
+    out: Annotated[str, Option(aliases=("-o",))] = "runs/x.json"
+    """where it goes"""
+    hidden_one: Annotated[int, Option(hidden=True)] = 7
+
+
+def test_every_field_is_an_option_of_its_type():
+    assert parse_config(Toy, [], "toy", "") == Toy()
+    got = parse_config(
+        Toy,
+        ["--epochs", "3", "--lr", "0.5", "--robot", "r.toml", "--seed-of", "None", "--no-select"]
+        + ["--budgets", "24", "48", "--variant", "pose", "-o", "m.json"],
+        "toy",
+        "",
+    )
+    assert got == Toy(3, 0.5, "r.toml", None, False, (24, 48), "pose", "m.json", 7)
+    assert parse_config(Toy, ["--seed-of", "5"], "toy", "").seed_of == 5
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--epochs", "abc"], "argument --epochs: 'abc' is not an int"),
+        (["--lr", "fast"], "argument --lr: 'fast' is not a float"),
+        (["--variant", "lstm"], "argument --variant: invalid choice: 'lstm'"),
+        (["--hidden-one", "3"], "unrecognized arguments: --hidden-one 3"),
+        (["--budgets"], "argument --budgets: expected at least one argument"),
+    ],
+)
+def test_a_bad_option_is_one_line_naming_it(capsys, argv, message):
+    with pytest.raises(SystemExit) as exc:
+        parse_config(Toy, argv, "toy", "")
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and err.count("\n") == 1 and err.startswith(f"toy: error: {message}"), err
+
+
+def test_the_help_is_each_fields_docstring_and_default(capsys):
+    assert field_docs(Toy)["lr"] == "learning rate" and field_docs(Toy)["epochs"] == "full-batch Adam steps"
+    with pytest.raises(SystemExit):
+        parse_config(Toy, ["--help"], "toy", "the toy")
+    text = " ".join(capsys.readouterr().out.split())
+    for part in ("full-batch Adam steps (default: 1500)", "budgets [poses] (default: 48 100)", "-o STR"):
+        assert part in text, part
+    assert "hidden-one" not in text
