@@ -86,18 +86,7 @@ def run_study(
     configs = [replace(cfg, seed=int(seed)) for seed in seeds]
     n_workers = max(1, min(len(configs), workers or os.cpu_count() or 1))
     jobs = [(str(base_file), c, approaches, evaluate, k == 0 and bool(out)) for k, c in enumerate(configs)]
-    rows: dict[int, tuple[dict, tuple[PolicyNet, bytes] | None]] = {}
-    if n_workers == 1:
-        for k, job in enumerate(jobs):
-            rows[k] = _seed_job(*job)
-            _log_seed(log, rows[k][0], evaluate)
-    else:
-        # one seed per process: the seeds are independent
-        with single_thread_pool(n_workers) as ex:
-            futs = {ex.submit(_seed_job, *job): k for k, job in enumerate(jobs)}
-            for f in cf.as_completed(futs):
-                rows[futs[f]] = f.result()
-                _log_seed(log, rows[futs[f]][0], evaluate)
+    rows = _run_seeds(jobs, n_workers, log, evaluate)
     res.per_seed = [rows[k][0] for k in range(len(jobs))]
     if out:
         saved = (rows[0][1], configs[0], rows[0][0])
@@ -115,46 +104,9 @@ def run_study(
     if saved is not None:
         policy, c, row = saved
         if policy is None:  # the first seed's job exports its policy whenever out is set
-            raise TypeError("cannot unpack non-iterable NoneType object")
+            raise RuntimeError("the first seed's training returned no policy to save, though out was given")
         actor, zdata = policy
-        meta = {
-            "training": {
-                **{k: v for k, v in c.settings().items() if k not in ("tensorboard", "progress")},
-                "robot": c.robot_record(),
-                "net_arch": list(c.net_arch),
-            },
-            "env_options": c.env_options(),
-            "source": {
-                "preset": c.preset,
-                "robot_seed": c.robot_seed,
-                "backend": c.backend,
-                "note": (
-                    "trained in FourRRR-v0"
-                    if c.robot_record() is None
-                    else f"trained in PlanarRRR-v0 of {c.robot.name!r}"
-                )
-                + (
-                    " on the preset's embedded robot"
-                    if c.robot_seed is None
-                    else f" on robot #{c.robot_seed} of the preset"
-                ),
-            },
-            "budget": {
-                "env_steps": row["steps"],
-                "measurements": row["measurements"],
-                "relabelled_transitions": row.get("relabelled_transitions", 0),
-                "note": "every env step (and every episode's home move) is one tracker measurement; "
-                "hindsight twins are relabelled copies of those, no measurement",
-            },
-            "seed": int(c.seed),
-        }
-        if evaluate:
-            meta["evaluation"] = {
-                "approaches_per_point": approaches,
-                "per_seed": _jsonable(res.per_seed),
-                "summary": _jsonable(res.summary),
-                "floor": _jsonable(res.floor),
-            }
+        meta = _policy_meta(c, row, res, approaches, evaluate)
         res.model_path = Path(cast("str | os.PathLike", out)).with_suffix(".json")
         save_policy(
             actor,
@@ -169,6 +121,67 @@ def run_study(
     res.timings["total_s"] = time.perf_counter() - t_start
     log(f"(total {res.timings['total_s']:.0f} s)")
     return res
+
+
+def _run_seeds(
+    jobs: list, n_workers: int, log: Any, evaluate: bool
+) -> dict[int, tuple[dict, tuple[PolicyNet, bytes] | None]]:
+    """Each seed's job (:func:`_seed_job`), in this process or one process per seed (the seeds are
+    independent and seeded: the rows do not depend on how many run at once); logged as they end."""
+    rows: dict[int, tuple[dict, tuple[PolicyNet, bytes] | None]] = {}
+    if n_workers == 1:
+        for k, job in enumerate(jobs):
+            rows[k] = _seed_job(*job)
+            _log_seed(log, rows[k][0], evaluate)
+        return rows
+    with single_thread_pool(n_workers) as ex:
+        futs = {ex.submit(_seed_job, *job): k for k, job in enumerate(jobs)}
+        for f in cf.as_completed(futs):
+            rows[futs[f]] = f.result()
+            _log_seed(log, rows[futs[f]][0], evaluate)
+    return rows
+
+
+def _policy_meta(c: RLTrainConfig, row: dict, res: StudyResult, approaches: int, evaluate: bool) -> dict:
+    """The saved policy's metadata: its training settings and env options, where it was trained, the
+    measurements it cost and, when evaluated, the held-out figures of every seed."""
+    meta = {
+        "training": {
+            **{k: v for k, v in c.settings().items() if k not in ("tensorboard", "progress")},
+            "robot": c.robot_record(),
+            "net_arch": list(c.net_arch),
+        },
+        "env_options": c.env_options(),
+        "source": {
+            "preset": c.preset,
+            "robot_seed": c.robot_seed,
+            "backend": c.backend,
+            "note": (
+                "trained in FourRRR-v0" if c.robot_record() is None else f"trained in PlanarRRR-v0 of {c.robot.name!r}"
+            )
+            + (
+                " on the preset's embedded robot"
+                if c.robot_seed is None
+                else f" on robot #{c.robot_seed} of the preset"
+            ),
+        },
+        "budget": {
+            "env_steps": row["steps"],
+            "measurements": row["measurements"],
+            "relabelled_transitions": row.get("relabelled_transitions", 0),
+            "note": "every env step (and every episode's home move) is one tracker measurement; "
+            "hindsight twins are relabelled copies of those, no measurement",
+        },
+        "seed": int(c.seed),
+    }
+    if evaluate:
+        meta["evaluation"] = {
+            "approaches_per_point": approaches,
+            "per_seed": _jsonable(res.per_seed),
+            "summary": _jsonable(res.summary),
+            "floor": _jsonable(res.floor),
+        }
+    return meta
 
 
 def _seed_job(
