@@ -220,6 +220,65 @@ def _warn(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def _cached(out: Path, jobs: list[Job]) -> tuple[dict[str, dict], list[Job]]:
+    """The jobs' valid cache entries by name, and the jobs to run (no entry, or one that is invalid:
+    said on stderr, then recomputed)."""
+    results: dict[str, dict] = {}
+    todo: list[Job] = []
+    for j in jobs:
+        r, why = load_cached(cache_path(out, j), j)
+        if why is not None:
+            _warn(f"cache entry {cache_path(out, j)} is invalid ({why}); recomputing")
+        if r is None:
+            todo.append(j)
+        else:
+            results[j.name] = r
+    return results, todo
+
+
+def _run_jobs(
+    eng, todo: list[Job], out: Path, results: dict[str, dict], n_jobs: int, driver_code: str, progress: bool, log
+) -> dict[str, float]:
+    """Run ``todo`` on the engine: each result checked against the driver's code and its schema, cached
+    unless it failed, put into ``results``; returns each job's wall time [s]. On any error or
+    interrupt the jobs not yet run are cancelled."""
+    from tqdm import tqdm
+
+    job_wall: dict[str, float] = {}
+    futs = {eng.executor.submit(engines.run_job, j.fn, j.args): j for j in todo}
+    bar = tqdm(
+        total=n_jobs,
+        initial=len(results),
+        desc="study",
+        unit="job",
+        file=sys.stderr,
+        disable=bar_disabled(progress),
+    )
+    try:
+        for f in cf.as_completed(futs):
+            j = futs[f]
+            r = jsonable(engines.check_code(j.name, f.result(), driver_code))
+            why = validate_result(j, r)
+            if why is not None:  # a bug: the job and its schema disagree (see _result_validators)
+                raise JobError(f"study job {j.name} returned a result unlike its schema ({why})")
+            failure = job_failure(r)
+            if failure is None:
+                atomic_write_json(cache_path(out, j), cache_entry(j, r))
+            else:
+                log(f"study: {j.name} failed ({one_line(failure)}); not cached, tried again next run")
+            results[j.name] = r
+            job_wall[j.name] = float(r.get("wall_s") or 0.0)
+            bar.set_postfix_str(j.name)
+            bar.update(1)
+    except BaseException:
+        for f in futs:
+            f.cancel()
+        raise
+    finally:
+        bar.close()
+    return job_wall
+
+
 def run_study(
     cfg: StudyConfig,
     out_dir: str | os.PathLike,
@@ -237,7 +296,6 @@ def run_study(
     ``address`` is given, else ``local``); address: a running Dask scheduler's (``tcp://HOST:PORT``);
     workers: the local pool's processes (default: the CPU cores) or the ``LocalCluster``'s (default 2).
     ``in_process``: the jobs run one after another in this process (the ``in-process`` engine)."""
-    from tqdm import tqdm
 
     engine = engines.engine_name("in-process" if in_process else engine, address)
     out = Path(out_dir)
@@ -246,16 +304,7 @@ def run_study(
     code = code_version()
     driver_code = cache.code_version()  # what the workers must run (``code``, the keys', may be pinned)
     jobs = plan_jobs(cfg, code)
-    results: dict[str, dict] = {}
-    todo: list[Job] = []
-    for j in jobs:
-        r, why = load_cached(cache_path(out, j), j)
-        if why is not None:
-            _warn(f"cache entry {cache_path(out, j)} is invalid ({why}); recomputing")
-        if r is None:
-            todo.append(j)
-        else:
-            results[j.name] = r
+    results, todo = _cached(out, jobs)
     summary = (
         f"study: {len(jobs)} jobs ({plural(cfg.robots, 'drawn robot')} + the embedded one, {len(cfg.curve_budgets)} "
         f"learning-curve budgets), {len(results)} cached, {len(todo)} to run"
@@ -268,37 +317,7 @@ def run_study(
         with engines.open_engine(engine, workers=workers, address=address, n_jobs=len(todo)) as eng:
             ran_on = engines.info(eng)
             log(f"{summary} on {eng.where}")
-            futs = {eng.executor.submit(engines.run_job, j.fn, j.args): j for j in todo}
-            bar = tqdm(
-                total=len(jobs),
-                initial=len(results),
-                desc="study",
-                unit="job",
-                file=sys.stderr,
-                disable=bar_disabled(progress),
-            )
-            try:
-                for f in cf.as_completed(futs):
-                    j = futs[f]
-                    r = jsonable(engines.check_code(j.name, f.result(), driver_code))
-                    why = validate_result(j, r)
-                    if why is not None:  # a bug: the job and its schema disagree (see _result_validators)
-                        raise JobError(f"study job {j.name} returned a result unlike its schema ({why})")
-                    failure = job_failure(r)
-                    if failure is None:
-                        atomic_write_json(cache_path(out, j), cache_entry(j, r))
-                    else:
-                        log(f"study: {j.name} failed ({one_line(failure)}); not cached, tried again next run")
-                    results[j.name] = r
-                    job_wall[j.name] = float(r.get("wall_s") or 0.0)
-                    bar.set_postfix_str(j.name)
-                    bar.update(1)
-            except BaseException:
-                for f in futs:
-                    f.cancel()
-                raise
-            finally:
-                bar.close()
+            job_wall = _run_jobs(eng, todo, out, results, len(jobs), driver_code, progress, log)
     # reload through JSON so the study sees exactly what the cache holds
     results = json.loads(json.dumps(jsonable(results)))
     study = assemble(cfg, jobs, results, code)
