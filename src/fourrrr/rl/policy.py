@@ -49,8 +49,8 @@ class RLCompensator:
     :class:`~fourrrr.rl.actor.PolicyNet` of a policy file (what :func:`~fourrrr.rl.policy_file.load_policy` gives; no SB3 needed),
     or an SB3 model while training and evaluating.
 
-    ``robot``: the robot the policy was trained for (a description, shipped name or path; default:
-    the base compensator's robot, else the paper's). Its chain count n fixes the policy's sizes
+    ``robot``: the robot the policy was trained for (a description; None: the base compensator's
+    robot, else the paper's). Its chain count n fixes the policy's sizes
     (6 + n observations, n actions) and its description the observation's normalisation;
     ``geometry`` is the base's (its ``robot`` is this robot), else the robot's nominal geometry.
 
