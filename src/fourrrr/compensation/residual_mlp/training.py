@@ -187,13 +187,41 @@ def _cv(
     k = sel.fold_count(int(groups.max()) + 1, minimum_poses(tgt, GEOMETRIC_IDW_METHOD, geometric_model.robot))
     if k is None:
         return out, fits
+    folds = sel.target_folds(tgt, k, cfg.seed)
+    lin_res, mlp_res = _fold_residuals(geometric_model, a, meas, tgt, cfg, noise, best, folds)
+    l_lin, l_mlp = sel.capped_loss(lin_res, weights, scale), sel.capped_loss(mlp_res, weights, scale)
+    paired = f"{len(folds)}-fold, paired with {best.name}"
+    scores[f"{best.name} ({len(folds)}-fold)"] = sel.summary(lin_res, l_lin, paired, gain)
+    scores[sel.MLP] = sel.summary(mlp_res, l_mlp, paired, gain)
+    # the one-standard-error rule: the simpler (linear) model stands unless the MLP is better by more
+    # than its score's standard error. A paired difference's SE is small whenever the two models
+    # are alike (weight decay keeps the MLP near its linear prior), so that test kept MLPs that
+    # were 2 % better in cross-validation and worse on P1..P8 (paper preset robots 0, 1)
+    mlp_c = replace(best, name=sel.MLP, mlp=True)
+    lin_k = replace(best, name=f"{best.name} ({len(folds)}-fold)")
+    chosen = mlp_c if sel.mlp_stands(l_lin, l_mlp, scores[best.name]["score"]) else best
+    return sel.Selection(chosen, [*candidates, lin_k, mlp_c], scores, len(folds), rule), fits
+
+
+def _fold_residuals(
+    geometric_model: Geometry,
+    a: npt.NDArray[np.float64],
+    meas: npt.NDArray[np.float64],
+    tgt: npt.NDArray[np.float64],
+    cfg: MLPTrainConfig,
+    noise: npt.NDArray[np.float64],
+    best: sel.Candidate,
+    folds: list,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The held-out residuals (m, 3) [mm, mm, rad] of the linear model ``best`` and of the MLP on top
+    of it, each fold fitted from scratch on the other folds (geometric calibration, re-identification,
+    the CV ensemble), paired fold by fold."""
     from fourrrr.compensation.calibrate import calibrate
 
     nominal = Geometry.nominal(geometric_model.robot)
     cv_cfg = replace(cfg, ensemble=sel.CV_ENSEMBLE, weight_decay=sel.MLP_WEIGHT_DECAY, progress=False)
     torch = torch_module()
     lin_res, mlp_res = np.empty_like(meas), np.empty_like(meas)
-    folds = sel.target_folds(tgt, k, cfg.seed)
     for te in folds:
         tr = np.setdiff1d(np.arange(len(meas)), te)
         start = calibrate(tgt[tr], a[tr], meas[tr], "geometric", nominal, drop_outliers=True).geometry
@@ -209,18 +237,7 @@ def _cv(
             eps = ensemble_forward("structured", params, torch.tensor(feats(a[te] + model.dalpha[None, :])))
         e = eps.numpy().mean(axis=0) * EPS_SCALE_RAD
         mlp_res[te] = meas[te] - p - np.einsum("nic,nc->ni", dalpha_transfer(model, p), e)
-    l_lin, l_mlp = sel.capped_loss(lin_res, weights, scale), sel.capped_loss(mlp_res, weights, scale)
-    paired = f"{len(folds)}-fold, paired with {best.name}"
-    scores[f"{best.name} ({len(folds)}-fold)"] = sel.summary(lin_res, l_lin, paired, gain)
-    scores[sel.MLP] = sel.summary(mlp_res, l_mlp, paired, gain)
-    # the one-standard-error rule: the simpler (linear) model stands unless the MLP is better by more
-    # than its score's standard error. A paired difference's SE is small whenever the two models
-    # are alike (weight decay keeps the MLP near its linear prior), so that test kept MLPs that
-    # were 2 % better in cross-validation and worse on P1..P8 (paper preset robots 0, 1)
-    mlp_c = replace(best, name=sel.MLP, mlp=True)
-    lin_k = replace(best, name=f"{best.name} ({len(folds)}-fold)")
-    chosen = mlp_c if sel.mlp_stands(l_lin, l_mlp, scores[best.name]["score"]) else best
-    return sel.Selection(chosen, [*candidates, lin_k, mlp_c], scores, len(folds), rule), fits
+    return lin_res, mlp_res
 
 
 def _train_structured(geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallback, noise, meta) -> TrainResult:
