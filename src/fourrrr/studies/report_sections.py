@@ -3,6 +3,8 @@ names): every number is read from the study, none computed here."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from fourrrr.calibration import IDENTIFICATION_METHODS, OURS, PAPER
@@ -17,19 +19,11 @@ __all__ = ["markdown"]
 
 def markdown(study: dict, figures: dict[str, str]) -> str:
     """``report.md``: its sections in order (``figures``: each figure's file name, by its name)."""
-    parts = [
-        _section_header(study),
-        _section_headline(study, figures),
-        _section_table_v(study),
-        _section_error_maps(study, figures),
-        _section_held_out_points(study, figures),
-        _section_table_iii(study),
-        _section_table_iv(study),
-        _section_gesi(study, figures),
-        _section_learning_curve(study, figures),
-        _section_how_computed(study),
-    ]
-    return "\n".join(line for part in parts for line in part) + "\n"
+    lines: list[str] = []
+    for title, section in SECTIONS:
+        lines += [] if title is None else [f"## {title}", ""]
+        lines += section(study, figures)
+    return "\n".join(lines) + "\n"
 
 
 def _table_v_rows(study: dict, block: dict, methods: list[str]) -> list[str]:
@@ -101,7 +95,7 @@ def _repro(study: dict, robot_seed, seed: int) -> str:
     return "python training/train_residual.py " + " ".join(args + ["--out", "/tmp/model.json"])
 
 
-def _section_header(study: dict) -> list[str]:
+def _section_header(study: dict, figures: dict[str, str]) -> list[str]:
     """The title, what generated it, the featured robot and the study's settings."""
     cfg = study["config"]
     feat = study["featured"]
@@ -170,8 +164,6 @@ def _section_headline(study: dict, figures: dict[str, str]) -> list[str]:
     nrob = len(study["robots"])
     L: list[str] = []
     add = L.append
-    add("## Headline: held-out accuracy over robots")
-    add("")
     add(
         f"True RMS position error |δ(x, y)| on P1..P8, mean ± std over the {plural(nrob, 'drawn robot')}; the paired columns "
         f"compare each method with the paper's method robot by robot (difference of RMS, robots where the method is "
@@ -204,15 +196,13 @@ def _section_headline(study: dict, figures: dict[str, str]) -> list[str]:
     return L
 
 
-def _section_table_v(study: dict) -> list[str]:
+def _section_table_v(study: dict, figures: dict[str, str]) -> list[str]:
     """The paper's Table V on the featured robot: P1..P8, the 120 mm and the 160 mm square."""
     cfg = study["config"]
     feat = study["featured"]
     fm = study["methods_featured"]
     L: list[str] = []
     add = L.append
-    add("## Table V: before and after calibration, every method")
-    add("")
     add(
         f"Featured robot ({feat['robot']}), **held-out points P1..P8**, true errors. The last two rows are the "
         f"paper's own Table V (its real robot, errors over its measured points); reduction = 1 − range after / range "
@@ -245,8 +235,6 @@ def _section_error_maps(study: dict, figures: dict[str, str]) -> list[str]:
     cfg = study["config"]
     L: list[str] = []
     add = L.append
-    add("## Figs. 13–15: error maps before and after")
-    add("")
     add(
         f"True errors (simulator, {cfg['backend']} backend) on a {cfg['map_grid']} × {cfg['map_grid']} grid over the "
         f"160 mm square, φ = 0, returning home between poses; black dots: the 48 calibration poses; green ×: the "
@@ -263,21 +251,17 @@ def _section_held_out_points(study: dict, figures: dict[str, str]) -> list[str]:
     """Fig. 16: the eight held-out points."""
     L: list[str] = []
     add = L.append
-    add("## Fig. 16: the eight held-out points")
-    add("")
     add(f"![Fig. 16]({figures['fig16_heldout.png']})")
     add("")
     return L
 
 
-def _section_table_iii(study: dict) -> list[str]:
+def _section_table_iii(study: dict, figures: dict[str, str]) -> list[str]:
     """Table III: ISO 9283 repeatability, beside the paper's."""
     feat = study["featured"]
     nrob = len(study["robots"])
     L: list[str] = []
     add = L.append
-    add("## Table III: repeatability (ISO 9283)")
-    add("")
     iso = feat["iso9283"]
     isum = study["iso_summary"]
     ref3 = study["paper_reference"]["table_iii"]
@@ -297,12 +281,10 @@ def _section_table_iii(study: dict) -> list[str]:
     return L
 
 
-def _section_table_iv(study: dict) -> list[str]:
+def _section_table_iv(study: dict, figures: dict[str, str]) -> list[str]:
     """Table IV: the identified parameters."""
     L: list[str] = []
     add = L.append
-    add("## Table IV: identified parameters")
-    add("")
     L.extend(_table_iv(study))
     add("")
     return L
@@ -312,8 +294,6 @@ def _section_gesi(study: dict, figures: dict[str, str]) -> list[str]:
     """Figs. 5-6: the GESI tables and charts."""
     L: list[str] = []
     add = L.append
-    add("## Figs. 5–6: global error sensitivity (GESI)")
-    add("")
     for key in ("fig5", "fig6"):
         g = study["gesi"][key]
         add(
@@ -337,8 +317,6 @@ def _section_learning_curve(study: dict, figures: dict[str, str]) -> list[str]:
     cfg = study["config"]
     L: list[str] = []
     add = L.append
-    add("## Learning curve")
-    add("")
     lc = study["learning_curve"]
     add(
         f"Held-out RMS |δxy| [µm] against the measurement budget (48: the paper's grid; others: scrambled Halton "
@@ -356,12 +334,10 @@ def _section_learning_curve(study: dict, figures: dict[str, str]) -> list[str]:
     return L
 
 
-def _section_how_computed(study: dict) -> list[str]:
+def _section_how_computed(study: dict, figures: dict[str, str]) -> list[str]:
     """Which library functions computed what, and the cache."""
     L: list[str] = []
     add = L.append
-    add("## How this was computed")
-    add("")
     add(
         "- Per robot, `fourrrr.studies.story.run_story` (what `training/train_residual.py` runs): the 48-pose laser-tracker "
         "campaign, the paper's calibration (linear identification at φ = 0 + IDW), ours (noise-weighted, "
@@ -377,6 +353,21 @@ def _section_how_computed(study: dict) -> list[str]:
         "version; rerunning the command resumes and only computes what is missing."
     )
     return L
+
+
+#: The report's sections in order: (its ``##`` heading, None for the title block; its lines).
+SECTIONS: tuple[tuple[str | None, Callable[[dict, dict[str, str]], list[str]]], ...] = (
+    (None, _section_header),
+    ("Headline: held-out accuracy over robots", _section_headline),
+    ("Table V: before and after calibration, every method", _section_table_v),
+    ("Figs. 13–15: error maps before and after", _section_error_maps),
+    ("Fig. 16: the eight held-out points", _section_held_out_points),
+    ("Table III: repeatability (ISO 9283)", _section_table_iii),
+    ("Table IV: identified parameters", _section_table_iv),
+    ("Figs. 5–6: global error sensitivity (GESI)", _section_gesi),
+    ("Learning curve", _section_learning_curve),
+    ("How this was computed", _section_how_computed),
+)
 
 
 def _rl_note(study: dict) -> str:
