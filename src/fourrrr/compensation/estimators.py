@@ -23,7 +23,7 @@ from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.compensation.registry import LEARNED_METHODS, METHODS, FitContext
 from fourrrr.compensation.residual_mlp import LearnedCompensator, MLPTrainConfig
-from fourrrr.errors import CalibrationError, InputError
+from fourrrr.errors import InputError
 from fourrrr.model.geometry import Geometry
 
 if TYPE_CHECKING:
@@ -76,6 +76,5 @@ class ResidualMLP:
         method = METHODS[LEARNED_METHODS[self.config.variant]]
         assert method.fit is not None  # a learned method is fitted from a campaign
         comp = method.fit(ctx)
-        if not isinstance(comp, LearnedCompensator):
-            raise CalibrationError(f"{method.label}: its fit gave no learned compensator")
+        assert isinstance(comp, LearnedCompensator)  # given its config, a learned method always trains one
         return comp
