@@ -61,6 +61,7 @@ class CSVFormatError(FourrrrError, ValueError):
             where.append(f"column {column!r}")
         super().__init__(f"{': '.join([', '.join(where), message]) if where else message}")
         self.path, self.row, self.line, self.column = path, row, line, column
+        self.message = message
 
 
 class ModelFileError(FourrrrError, ValueError):

@@ -7,7 +7,9 @@ are mm and angles rad. Poses are arrays of shape (n, 3) [mm, mm, rad].
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -22,6 +24,19 @@ from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import alpha_columns, as_batch, inverse, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
+
+
+def freeze_fields(obj: object, fields: dict[str, FloatArray], true_poses: npt.ArrayLike | None, n: int) -> None:
+    """Set a frozen campaign's checked arrays, and its ``true_poses`` (n, 3) when given, as read-only copies."""
+    if true_poses is not None:
+        t, _ = as_batch(true_poses, 3, "true_poses")
+        if t.shape[0] != n:
+            raise InputError(f"true_poses: {t.shape[0]} rows, targets has {n}")
+        fields["true_poses"] = t
+    for name, a in fields.items():
+        a = np.array(a, dtype=np.float64, copy=True)
+        a.setflags(write=False)
+        object.__setattr__(obj, name, a)
 
 
 @dataclass(frozen=True)
@@ -55,15 +70,7 @@ class Measurements:
             if a.shape[0] != n:
                 raise InputError(f"{name}: {a.shape[0]} rows, targets has {n}")
             fields[name] = a
-        if self.true_poses is not None:
-            t, _ = as_batch(self.true_poses, 3, "true_poses")
-            if t.shape[0] != n:
-                raise InputError(f"true_poses: {t.shape[0]} rows, targets has {n}")
-            fields["true_poses"] = t
-        for name, a in fields.items():
-            a = np.array(a, dtype=np.float64, copy=True)
-            a.setflags(write=False)
-            object.__setattr__(self, name, a)
+        freeze_fields(self, fields, self.true_poses, n)
 
     def __len__(self) -> int:
         return int(self.targets.shape[0])
@@ -154,6 +161,18 @@ def run_campaign(
     matters with joint clearance); the home moves are not measured. A tqdm progress bar
     goes to stderr unless ``progress=False``.
     """
+    t, cmds, home = campaign_commands(robot, targets, commands, model_geometry, mode)
+    true_poses, read = move_and_read(robot, cmds, home, tracker.measure, return_home, progress)
+    m1 = np.array([r[0] for r in read]).reshape(-1, 2)
+    m2 = np.array([r[1] for r in read]).reshape(-1, 2)
+    return Measurements(t, cmds, m1, m2, true_poses)
+
+
+def campaign_commands(
+    robot, targets: npt.ArrayLike, commands: npt.ArrayLike | None, model_geometry: Geometry | None, mode: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The targets (n, 3), the commands (n, n_chains) [rad] and the home command of a campaign
+    (:func:`run_campaign`'s rules)."""
     t, _ = as_batch(targets, 3, "targets")
     if model_geometry is not None:
         model = model_geometry
@@ -166,15 +185,21 @@ def run_campaign(
         cmds, _ = as_batch(commands, model.n_chains, "commands", columns=alpha_columns(model.n_chains))
         if cmds.shape[0] != t.shape[0]:
             raise InputError(f"commands: {cmds.shape[0]} rows, targets has {t.shape[0]}")
-    home = inverse(model, np.zeros(3), mode=mode)
-    n = t.shape[0]
+    return t, cmds, inverse(model, np.zeros(3), mode=mode)
+
+
+def move_and_read(
+    robot, cmds: FloatArray, home: FloatArray, read: Callable[[FloatArray], Any], return_home: bool, progress: bool
+) -> tuple[FloatArray, list[Any]]:
+    """Move ``robot`` to every command (from home first when ``return_home``) and ``read`` the
+    instrument at each pose reached: (the true poses (n, 3), the readings)."""
+    n = cmds.shape[0]
     true_poses = np.empty((n, 3))
-    m1 = np.empty((n, 2))
-    m2 = np.empty((n, 2))
+    out: list[Any] = []
     for j in tqdm(range(n), desc="measure", unit="pose", file=sys.stderr, disable=bar_disabled(progress), leave=False):
         if return_home:
             robot.move(home)
         pose = np.asarray(robot.move(cmds[j]), dtype=np.float64)
         true_poses[j] = pose
-        m1[j], m2[j] = tracker.measure(pose)
-    return Measurements(t, cmds, m1, m2, true_poses)
+        out.append(read(pose))
+    return true_poses, out

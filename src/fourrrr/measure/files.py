@@ -23,7 +23,7 @@ import io
 import math
 import os
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from decimal import Decimal, localcontext
 
 import numpy as np
@@ -112,7 +112,7 @@ def _check_duplicates(
     several times, each row with its own readings; only a row equal to another in *every* column is
     refused, a copy (a repeated move never reads bit-identical tracker points). A targets or
     commands table, which has no measured values, refuses a repeated target."""
-    measured = tuple(columns[-len(POINT_COLUMNS) :]) == POINT_COLUMNS
+    measured = len(columns) > 3 and not _ALPHA_COLUMN.fullmatch(columns[-1])  # point columns after the angles
     keys = table if measured else table[:, :3]
     seen: dict[tuple[float, ...], int] = {}
     for i, row in enumerate(keys):
@@ -149,15 +149,22 @@ def _format_table(columns: Sequence[str], values: FloatArray) -> str:
     return buf.getvalue()
 
 
-def _write_table(path, columns: Sequence[str], values: FloatArray, what: str) -> None:
+def write_table(path, columns: Sequence[str], values: FloatArray, what: str) -> None:
     _check_values(columns, values, what)
     _check_duplicates(values, columns, writing=True)
     atomic_write_text(path, _format_table(columns, values))
 
 
-def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int, robot: RobotDescription) -> FloatArray:
+def read_table(
+    path: str | os.PathLike,
+    columns: Sequence[str],
+    min_rows: int,
+    robot: RobotDescription,
+    to_base: Callable[[FloatArray], FloatArray] | None = None,
+) -> FloatArray:
     """Parse a CSV with exactly ``columns``; angles (``*_deg``) come back in rad. Shape (n, len(columns)).
-    Every row is checked for plausibility against ``robot`` (:func:`_check_rows`)."""
+    Every row is checked for plausibility against ``robot`` (:func:`_check_rows`); ``to_base`` maps
+    targets given in another frame (an instrument's) to the base-frame poses whose reach is checked."""
     data = read_input_bytes(path, "CSV file", MAX_CSV_BYTES, error=CSVFormatError)
     try:
         text = data.decode("utf-8-sig")
@@ -248,7 +255,7 @@ def _read_table(path: str | os.PathLike, columns: Sequence[str], min_rows: int, 
         raise CSVFormatError(f"{len(rows)} data rows, need at least {min_rows}", path=path)
     table = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))
     _check_duplicates(table, columns, path=path, lines=lines)
-    _check_rows(table, columns, path, lines, robot)
+    _check_rows(table, columns, path, lines, robot, to_base)
     return table
 
 
@@ -258,6 +265,7 @@ def _check_rows(
     path: str | os.PathLike,
     lines: Sequence[int],
     robot: RobotDescription,
+    to_base: Callable[[FloatArray], FloatArray] | None = None,
 ) -> None:
     """Refuse the first row (1-based, with its file line) that no pose of ``robot`` can give:
     a target out of the robot's reach (or |phi| > 180°), a command far from the target's inverse kinematics,
@@ -272,7 +280,7 @@ def _check_rows(
         i = int(turned[0])
         fail(i, "phi_deg", f"phi_deg = {math.degrees(targets[i, 2]):g} is outside -180 .. 180")
     try:
-        nominal = inverse(Geometry.nominal(robot), targets)
+        nominal = inverse(Geometry.nominal(robot), targets if to_base is None else to_base(targets))
     except WorkspaceError as exc:
         assert exc.index is not None
         fail(exc.index, "x_mm,y_mm,phi_deg", f"the target is out of reach of chain {exc.chain} of robot {robot.name!r}")
@@ -331,7 +339,7 @@ def write_csv(path: str | os.PathLike, measurements: Measurements) -> None:
     ``true_poses`` is not written."""
     m = measurements
     values = np.column_stack([m.targets, m.alpha_cmd, m.m1, m.m2])
-    _write_table(path, measurement_columns(m.n_chains), values, "measurements")
+    write_table(path, measurement_columns(m.n_chains), values, "measurements")
 
 
 def read_csv(path: str | os.PathLike, robot: RobotDescription = DEFAULT_ROBOT, min_rows: int = 1) -> Measurements:
@@ -339,19 +347,26 @@ def read_csv(path: str | os.PathLike, robot: RobotDescription = DEFAULT_ROBOT, m
     anything malformed (see module doc)."""
     desc = expect_robot(robot, "read_csv")
     n = desc.n_chains
-    t = _read_table(path, measurement_columns(n), min_rows, desc)
+    t = read_table(path, measurement_columns(n), min_rows, desc)
     return Measurements(targets=t[:, 0:3], alpha_cmd=t[:, 3 : 3 + n], m1=t[:, 3 + n : 5 + n], m2=t[:, 5 + n : 7 + n])
 
 
 def write_targets_csv(path: str | os.PathLike, targets: npt.ArrayLike) -> None:
     """Write target poses (n, 3) [mm, mm, rad] as ``x_mm,y_mm,phi_deg`` atomically."""
     t, _ = as_batch(targets, 3, "targets", finite=False)
-    _write_table(path, TARGET_COLUMNS, t, "targets")
+    write_table(path, TARGET_COLUMNS, t, "targets")
 
 
-def read_targets_csv(path: str | os.PathLike, robot: RobotDescription = DEFAULT_ROBOT, min_rows: int = 1) -> FloatArray:
-    """Read a targets CSV, every target in reach of ``robot`` (default the paper's); returns (n, 3) [mm, mm, rad]."""
-    return _read_table(path, TARGET_COLUMNS, min_rows, expect_robot(robot, "read_targets_csv"))
+def read_targets_csv(
+    path: str | os.PathLike,
+    robot: RobotDescription = DEFAULT_ROBOT,
+    min_rows: int = 1,
+    to_base: Callable[[FloatArray], FloatArray] | None = None,
+) -> FloatArray:
+    """Read a targets CSV, every target in reach of ``robot`` (default the paper's); returns (n, 3) [mm,
+    mm, rad]. ``to_base``: the map of targets given in an instrument's frame to base-frame poses (the
+    reach is checked there; the targets come back as the file gives them)."""
+    return read_table(path, TARGET_COLUMNS, min_rows, expect_robot(robot, "read_targets_csv"), to_base)
 
 
 def write_commands_csv(path: str | os.PathLike, targets: npt.ArrayLike, alpha_cmd: npt.ArrayLike) -> None:
@@ -367,7 +382,7 @@ def write_commands_csv(path: str | os.PathLike, targets: npt.ArrayLike, alpha_cm
     a, _ = as_batch(alpha_cmd, width, "alpha_cmd", finite=False)
     if a.shape[0] != t.shape[0]:
         raise InputError(f"alpha_cmd: {a.shape[0]} rows, targets has {t.shape[0]}; nothing written")
-    _write_table(path, command_columns(width), np.column_stack([t, a]), "commands")
+    write_table(path, command_columns(width), np.column_stack([t, a]), "commands")
 
 
 def read_commands_csv(
@@ -376,5 +391,5 @@ def read_commands_csv(
     """Read a commands CSV of ``robot`` (default the paper's); returns targets (m, 3) [mm, mm, rad]
     and alpha_cmd (m, n) [rad]."""
     desc = expect_robot(robot, "read_commands_csv")
-    t = _read_table(path, command_columns(desc.n_chains), min_rows, desc)
+    t = read_table(path, command_columns(desc.n_chains), min_rows, desc)
     return t[:, :3].copy(), t[:, 3:].copy()
