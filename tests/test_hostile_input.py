@@ -17,6 +17,7 @@ from hypothesis import strategies as st
 
 import fourrrr.compensation as compensation
 from fourrrr.compensation import GeometricCompensator, IDWCompensator, ModelFileError
+from fourrrr.compensation.framed import instrument_record
 from fourrrr.io import model_file
 from fourrrr.io.files import PathError
 from fourrrr.io.shipped import shipped_model
@@ -127,6 +128,7 @@ def _envelope(kind: str, payload, robot: dict | None = None) -> dict:
         "geometry_version": 1,
         "kind": kind,
         "robot": PAPER_RECORD if robot is None else robot,
+        "instrument": instrument_record().to_dict(),
         "payload": payload,
     }
     doc["sha256"] = model_file._digest(doc)

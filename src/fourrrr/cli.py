@@ -50,6 +50,30 @@ def _add_robot_file_arg(p: argparse.ArgumentParser, what: str = "the robot") -> 
     )
 
 
+def _instrument(args: argparse.Namespace):
+    """The instrument ``--instrument`` names (a shipped name or a TOML file; default the paper's tracker)."""
+    from fourrrr.measure.instrument import load_instrument
+
+    return load_instrument(getattr(args, "instrument", None))
+
+
+def _add_instrument_arg(p: argparse.ArgumentParser, what: str) -> None:
+    from fourrrr.measure.instrument import INSTRUMENT_FILES, PAPER_INSTRUMENT
+
+    p.add_argument(
+        "--instrument",
+        default=None,
+        metavar="FILE",
+        help=f"{what}: an instrument file (TOML, SPEC §12) or a shipped instrument "
+        f"({', '.join(INSTRUMENT_FILES)}; default: {PAPER_INSTRUMENT}, the paper's tracker in the base frame)",
+    )
+
+
+def _inputs(args: argparse.Namespace, *paths) -> list:
+    """The input files of a command: ``paths`` and the robot and instrument files it was given."""
+    return [*paths, *(f for f in (args.robot, getattr(args, "instrument", None)) if f)]
+
+
 def _add_robot_args(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that builds a simulated robot."""
     _add_robot_file_arg(p, "the simulated robot's nominal geometry")
@@ -86,18 +110,45 @@ def _add_measure(sub) -> None:
     )
     p.add_argument("--no-return-home", action="store_true", help="go straight from pose to pose (no home move)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    _add_instrument_arg(p, "the simulated instrument")
+    p.add_argument(
+        "--setup-seed",
+        type=SEED,
+        default=0,
+        help="draw the simulated instrument's setup N: an instrument-frame one 1.5-3 m away at any angle, "
+        "every point 1-3 mm off its nominal mount (default: 0; the paper's tracker is always exact)",
+    )
+    p.add_argument(
+        "--placement",
+        metavar="THETA_DEG,TX_MM,TY_MM",
+        default=None,
+        help="put the instrument frame here instead (base -> instrument: turned THETA_DEG, the base origin at "
+        "(TX_MM, TY_MM) in it)",
+    )
 
     def handler(args) -> int:
         from fourrrr.io.files import check_output
         from fourrrr.measure import LaserTracker, plan, run_campaign, write_csv
+        from fourrrr.measure.readings import run_instrument_campaign, write_readings_csv
+        from fourrrr.measure.setup import SimulatedInstrument, simulated_setup
 
-        check_output(args.out, "measurement CSV")
+        check_output(args.out, "measurement CSV", inputs=_inputs(args))
+        instrument = _instrument(args)
         robot = _robot_from_args(args)
-        tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
         targets = plan(args.plan, robot=robot.geometry.robot)
-        m = run_campaign(robot, tracker, targets, return_home=not args.no_return_home, progress=not args.no_progress)
-        write_csv(args.out, m)
-        print(f"wrote {args.out}: {m.summary_line()}")
+        home, progress = not args.no_return_home, not args.no_progress
+        if instrument.paper_layout and args.placement is None:  # SPEC §10 files, as ever
+            tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
+            m = run_campaign(robot, tracker, targets, return_home=home, progress=progress)
+            write_csv(args.out, m)
+            print(f"wrote {args.out}: {m.summary_line()}")
+            return 0
+        setup = simulated_setup(instrument, args.setup_seed, args.placement)
+        sim = SimulatedInstrument(setup, seed=[args.seed, 1])
+        readings = run_instrument_campaign(robot, sim, targets, return_home=home, progress=progress)
+        write_readings_csv(args.out, readings)
+        print(f"wrote {args.out}: {len(readings)} poses read by instrument {instrument.name!r}")
+        print(f"simulated setup (the truth a lab does not know): {setup.text()}")
         return 0
 
     p.set_defaults(handler=handler)
@@ -177,6 +228,7 @@ def _add_calibrate(sub) -> None:
     )
     p.add_argument("csv", help="measurement CSV (SPEC §10)")
     _add_robot_file_arg(p, "the robot the CSV was measured on")
+    _add_instrument_arg(p, "the instrument that read the CSV")
     p.add_argument(
         "--method",
         default=DEFAULT_CALIBRATION,
@@ -193,15 +245,22 @@ def _add_calibrate(sub) -> None:
 
     def run(args: argparse.Namespace) -> int:
         from fourrrr.calibration import COMPENSATION_METHODS, CalibrationError
-        from fourrrr.compensation.calibrate import calibrate
+        from fourrrr.compensation.calibrate import calibrate, framed, registered_measurements
         from fourrrr.compensation.registry import METHODS, FitContext
         from fourrrr.io.files import check_output
-        from fourrrr.measure import read_csv
+        from fourrrr.measure.readings import read_readings_csv
         from fourrrr.model.geometry import Geometry
 
         desc = _description(args)
-        check_output(args.out, "compensator file", inputs=[args.csv, *([args.robot] if args.robot else [])])
-        m = read_csv(args.csv, robot=desc)
+        instrument = _instrument(args)
+        check_output(args.out, "compensator file", inputs=_inputs(args, args.csv))
+        readings = read_readings_csv(args.csv, robot=desc, instrument=instrument)
+        try:
+            m, registration = registered_measurements(readings, Geometry.nominal(desc))
+        except CalibrationError as exc:
+            raise exc.in_file(args.csv, "nothing written") from None
+        if registration is not None:
+            print(registration.report() + "\n")
         if args.method not in COMPENSATION_METHODS:  # a registered method: its own fit, no identification report
             method = METHODS[args.method]
             if method.fit is None:
@@ -212,7 +271,7 @@ def _add_calibrate(sub) -> None:
                 raise exc.in_file(args.csv, "nothing written") from None
             if fitted is None:
                 raise InputError(f"--method {args.method}: its fit gave no compensator for {args.csv}")
-            fitted.save(args.out)
+            framed(fitted, instrument, registration).save(args.out)
             print(f"fitted {method.label} on {len(m.targets)} poses\nwrote {args.method} compensator to {args.out}")
             return 0
         try:  # too few poses (calibration.minimum_poses), outlying rows, a fit that does not converge
@@ -223,13 +282,13 @@ def _add_calibrate(sub) -> None:
                 args.method,
                 Geometry.nominal(desc),
                 drop_outliers=args.drop_outliers,
-                points=(m.m1, m.m2),
+                points=(m.m1, m.m2) if registration is None else None,
             )
         except CalibrationError as exc:
             raise exc.in_file(args.csv, "nothing written") from None
         assert comp.identification is not None  # calibrate builds it with its identification
         print(comp.identification.report(m.targets))
-        comp.save(args.out)
+        framed(comp, instrument, registration).save(args.out)
         print(f"\nwrote {args.method} compensator to {args.out}")
         return 0
 
@@ -252,27 +311,49 @@ def _add_compensate(sub) -> None:
         "x_mm,y_mm,phi_deg,sigma_x_mm,sigma_y_mm,sigma_phi_deg,learned_weight",
     )
     _add_robot_file_arg(p, "refuse a model calibrated for another robot than this one")
+    _add_instrument_arg(p, "refuse a model calibrated with another instrument than this one")
+    p.add_argument(
+        "--targets-frame",
+        choices=("instrument", "base"),
+        default="instrument",
+        help="instrument: the targets are in the frame of the instrument the model was calibrated with (its "
+        "point 1 and the platform's orientation there; default); base: in the robot's base frame",
+    )
 
     def run(args: argparse.Namespace) -> int:
         from fourrrr.compensation import load_compensator, model_files
+        from fourrrr.compensation.framed import FramedCompensator
         from fourrrr.io.files import check_output
         from fourrrr.measure import read_targets_csv, write_commands_csv
         from fourrrr.model.kinematics import WorkspaceError
 
-        inputs = [args.targets, *model_files(args.model), *([args.robot] if args.robot else [])]
+        inputs = _inputs(args, args.targets, *model_files(args.model))
         check_output(args.out, "commands CSV", inputs=inputs)
         if args.sigma is not None:
             if os.path.abspath(args.sigma) == os.path.abspath(args.out):
                 raise InputError(f"--sigma {args.sigma!r} is the commands CSV --out; give it its own file")
             check_output(args.sigma, "sigma CSV", inputs=inputs)
-        comp = load_compensator(args.model, robot=None if args.robot is None else _description(args))
-        if args.sigma is not None and not hasattr(comp, "predict_sigma"):
+        comp = load_compensator(
+            args.model,
+            robot=None if args.robot is None else _description(args),
+            instrument=None if args.instrument is None else _instrument(args),
+        )
+        base_frame = args.targets_frame == "base"
+        inner = comp
+        if isinstance(comp, FramedCompensator):
+            print(comp.frame_line(args.targets_frame))
+            inner = comp.inner
+        if args.sigma is not None and not hasattr(
+            comp.inner if isinstance(comp, FramedCompensator) else comp, "predict_sigma"
+        ):
             raise InputError(
                 f"--sigma: a {comp.kind} model carries no predictive uncertainty (a residual-mlp model does); nothing written"
             )
-        targets = read_targets_csv(args.targets, robot=comp.robot)
+        to_base = comp.to_base if isinstance(comp, FramedCompensator) and not base_frame else None
+        targets = read_targets_csv(args.targets, robot=comp.robot, to_base=to_base)
         try:
-            alpha = comp.command(targets)
+            base_targets = comp.to_base(targets, args.targets_frame) if isinstance(comp, FramedCompensator) else targets
+            alpha = inner.command(base_targets)
         except WorkspaceError as exc:
             if exc.index is None:
                 raise
@@ -283,8 +364,8 @@ def _add_compensate(sub) -> None:
                 chain=exc.chain,
                 index=exc.index,
             ) from None
-        sigma_text = None if args.sigma is None else _sigma_csv(comp, targets)
-        write_commands_csv(args.out, targets, alpha)
+        sigma_text = None if args.sigma is None else _sigma_csv(inner, base_targets, targets)
+        write_commands_csv(args.out, base_targets, alpha)  # the poses sent to the controller: base frame (SPEC §10)
         print(f"wrote {targets.shape[0]} commands ({comp.kind}) to {args.out}")
         if sigma_text is not None:
             from fourrrr.io.files import atomic_write_text
@@ -296,12 +377,13 @@ def _add_compensate(sub) -> None:
     p.set_defaults(handler=run)
 
 
-def _sigma_csv(comp, targets) -> str:
-    """The ``compensate --sigma`` table: per target its σ per DOF and the learned model's weight."""
+def _sigma_csv(comp, base_targets, targets) -> str:
+    """The ``compensate --sigma`` table: per target (as the file gives it) its σ per DOF and the learned
+    model's weight, both at its base-frame pose ``base_targets``."""
     import numpy as np
 
-    sigma = comp.predict_sigma(targets)
-    w = np.ones(len(targets)) if comp.domain is None else comp.domain.weight(targets)
+    sigma = comp.predict_sigma(base_targets)
+    w = np.ones(len(targets)) if comp.domain is None else comp.domain.weight(base_targets)
     lines = ["x_mm,y_mm,phi_deg,sigma_x_mm,sigma_y_mm,sigma_phi_deg,learned_weight"]
     for t, s, wi in zip(targets, sigma, w, strict=True):
         lines.append(

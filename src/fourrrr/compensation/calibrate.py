@@ -2,15 +2,23 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import COMPENSATION_METHODS, check_pose_count, identify_screened
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
+from fourrrr.calibration.registration import Registration, register
+from fourrrr.compensation.framed import FramedCompensator
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.determinism import single_threaded
-from fourrrr.errors import InputError
+from fourrrr.errors import CalibrationError, InputError
+from fourrrr.measure.campaign import Measurements
+from fourrrr.measure.files import MAX_MEASURED_DEVIATION_DEG, MAX_MEASURED_DEVIATION_MM
+from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument
+from fourrrr.measure.readings import Readings
 from fourrrr.model import forward
 from fourrrr.model.description import DEFAULT_ROBOT
 from fourrrr.model.geometry import Geometry
@@ -65,3 +73,34 @@ def calibrate(
     # commanding the model's IK for x then lands at x + residual(x).
     predicted = forward(ident.geometry, alpha_cmd, initial=measured)
     return IDWCompensator(comp, predicted, measured - predicted)
+
+
+def registered_measurements(readings: Readings, nominal: Geometry) -> tuple[Measurements, Registration | None]:
+    """An instrument's readings as base-frame measurements for every method to fit, and the registration
+    that brought them there (None for the paper's layout, whose points are the base frame's). A row
+    whose registered pose is far from its target (``MAX_MEASURED_DEVIATION_MM``, ``_DEG``: no pose of the
+    robot) is a :class:`CalibrationError` naming it."""
+    if readings.instrument.paper_layout:
+        return readings.as_measurements(), None
+    reg = register(readings, nominal)
+    m = reg.measurements(readings)
+    e = m.errors
+    dist = np.hypot(e[:, 0], e[:, 1])
+    bad = np.flatnonzero(
+        (dist > MAX_MEASURED_DEVIATION_MM) | (np.degrees(np.abs(e[:, 2])) > MAX_MEASURED_DEVIATION_DEG)
+    )
+    if bad.size:
+        i = int(bad[0])
+        raise CalibrationError(
+            f"row {i + 1}: registered in the base frame, the measured pose is {dist[i]:.4g} mm and "
+            f"{np.degrees(e[i, 2]):.3g}° from its target, more than {MAX_MEASURED_DEVIATION_MM:g} mm or "
+            f"{MAX_MEASURED_DEVIATION_DEG:g}°: not a pose of this robot"
+        )
+    return m, reg
+
+
+def framed(comp: Any, instrument: Instrument, registration: Registration | None) -> Any:
+    """``comp`` as the compensator of ``instrument``'s frame (itself for the paper's tracker)."""
+    if instrument == DEFAULT_INSTRUMENT and registration is None:
+        return comp
+    return FramedCompensator(comp, instrument, registration)

@@ -10,6 +10,7 @@ import numpy.typing as npt
 from fourrrr.calibration.identification import GEOMETRIC_METHOD, Identification
 from fourrrr.compensation.base import robot_record
 from fourrrr.compensation.model_files import write_model_file
+from fourrrr.io.model_file import InstrumentRecord
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import GEOMETRY_SCHEMA, Geometry
 from fourrrr.model.kinematics import inverse
@@ -51,5 +52,8 @@ class GeometricCompensator:
     def from_payload(cls, payload: dict) -> GeometricCompensator:
         return cls(Geometry.from_dict(payload["geometry"]), mode=int(payload.get("mode", 1)))
 
-    def save(self, path: str | os.PathLike) -> None:
-        write_model_file(path, self.kind, self.to_payload(), robot=robot_record(self.geometry.robot))
+    def save(self, path: str | os.PathLike, instrument: InstrumentRecord | None = None) -> None:
+        """Write the model file; ``instrument``: the instrument it was calibrated with (default the paper's tracker)."""
+        write_model_file(
+            path, self.kind, self.to_payload(), robot=robot_record(self.geometry.robot), instrument=instrument
+        )

@@ -14,6 +14,7 @@ from fourrrr.compensation.base import predistort, robot_record
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.compensation.model_files import write_model_file
 from fourrrr.errors import InputError
+from fourrrr.io.model_file import InstrumentRecord
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import as_batch
@@ -122,8 +123,11 @@ class IDWCompensator:
             payload["iterations"],
         )
 
-    def save(self, path: str | os.PathLike) -> None:
-        write_model_file(path, self.kind, self.to_payload(), robot=robot_record(self.geometry.robot))
+    def save(self, path: str | os.PathLike, instrument: InstrumentRecord | None = None) -> None:
+        """Write the model file; ``instrument``: the instrument it was calibrated with (default the paper's tracker)."""
+        write_model_file(
+            path, self.kind, self.to_payload(), robot=robot_record(self.geometry.robot), instrument=instrument
+        )
 
 
 def _pose_rows(max_rows: int = 10**6) -> dict:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from fourrrr.io.model_file import ModelFile, RobotRecord, read_envelope, validate, write_envelope
+from fourrrr.io.model_file import InstrumentRecord, ModelFile, RobotRecord, read_envelope, validate, write_envelope
 
 
 def read_model_envelope(path: str | os.PathLike, kind: str | None = None) -> ModelFile:
@@ -35,10 +35,12 @@ def write_model_file(
     sidecars: dict[str, tuple[str, bytes]] | None = None,
     *,
     robot: RobotRecord | None = None,
+    instrument: InstrumentRecord | None = None,
 ) -> Path:
     """Save a compensator of a registered ``kind`` (:func:`fourrrr.io.model_file.write_envelope`:
     sidecars first, then the envelope, each atomically). ``robot``: the robot the model was calibrated
-    for (default: the one the registry finds for the payload, e.g. its geometry's)."""
+    for (default: the one the registry finds for the payload, e.g. its geometry's); ``instrument``: the
+    instrument it was calibrated with (default: the paper's tracker in the base frame)."""
     from fourrrr.compensation.registry import GEOMETRY_VERSIONS, KINDS, robot_of_payload
     from fourrrr.errors import ModelFileError
 
@@ -46,4 +48,10 @@ def write_model_file(
         raise ModelFileError(f"{path}: unknown compensator kind {kind!r}; known: {', '.join(KINDS)}")
     if robot is None:
         robot = robot_of_payload(kind, payload, Path(path))
-    return write_envelope(path, kind, payload, sidecars, robot=robot, geometry_version=GEOMETRY_VERSIONS[0])
+    if instrument is None:
+        from fourrrr.compensation.framed import instrument_record
+
+        instrument = instrument_record()
+    return write_envelope(
+        path, kind, payload, sidecars, robot=robot, geometry_version=GEOMETRY_VERSIONS[0], instrument=instrument
+    )

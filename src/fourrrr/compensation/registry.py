@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD, GEOMETRIC_METHOD, PAPER
 from fourrrr.compensation.base import Compensator, robot_record
+from fourrrr.compensation.framed import FramedCompensator, parse_instrument_record
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.compensation.idw import IDW_SCHEMA, IDWCompensator
 from fourrrr.compensation.model_files import read_model_envelope
@@ -33,6 +34,7 @@ from fourrrr.errors import InputError, ModelFileError
 from fourrrr.io.distribution import entry_points
 from fourrrr.io.model_file import RobotRecord
 from fourrrr.io.shipped import model_or_shipped
+from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument, expect_instrument
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot, parse_robot_toml
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
 
@@ -212,12 +214,17 @@ def _model_geometry(comp: Any) -> Geometry | None:
     return None
 
 
-def load_compensator(path: str | os.PathLike, robot: RobotDescription | None = None) -> Compensator:
+def load_compensator(
+    path: str | os.PathLike, robot: RobotDescription | None = None, instrument: Instrument | None = None
+) -> Compensator:
     """Load any saved compensator; refuses corrupt, unknown or mismatched files. A repository default
     ``models/<name>`` that is not there (a wheel installed elsewhere) is the shipped model of that name.
 
     robot: the robot it is to command (None: whichever robot the file records). A model calibrated for another robot is refused with one line, as is a file whose recorded
-    robot does not parse, does not hash to its recorded SHA-256 or is not its geometry's robot."""
+    robot does not parse, does not hash to its recorded SHA-256 or is not its geometry's robot.
+    instrument: the instrument whose frame the targets are in (None: the one the file records); a
+    model calibrated with another is refused. A model calibrated with an instrument other than the
+    paper's tracker comes back as a :class:`~fourrrr.compensation.framed.FramedCompensator`."""
     path = model_or_shipped(path)
     found = read_model_envelope(path)
     model_robot = _parse_record(found.robot, Path(path))
@@ -239,6 +246,16 @@ def load_compensator(path: str | os.PathLike, robot: RobotDescription | None = N
             raise ModelFileError(
                 f"{path}: model was calibrated for robot {_describe(model_robot)}, not {_describe(wanted)}"
             )
+    model_instrument, registration = parse_instrument_record(found.instrument, path)
+    if instrument is not None:
+        wanted_i = expect_instrument(instrument, f"load_compensator {path}")
+        if wanted_i != model_instrument:
+            raise ModelFileError(
+                f"{path}: model was calibrated with instrument {model_instrument.name!r} (sha256 "
+                f"{model_instrument.sha256[:_SHA_SHOWN]}), not {wanted_i.name!r} (sha256 {wanted_i.sha256[:_SHA_SHOWN]})"
+            )
+    if registration is not None or model_instrument != DEFAULT_INSTRUMENT:
+        return FramedCompensator(comp, model_instrument, registration)
     return comp
 
 

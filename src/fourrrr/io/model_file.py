@@ -35,10 +35,12 @@ from fourrrr.io.files import atomic_write_bytes, read_input_bytes
 from fourrrr.io.shipped import model_or_shipped
 
 FILE_FORMAT = "fourrrr-compensator"
-#: 2: the checksum covers the whole envelope (kind and versions too); 3: and the robot it was calibrated for.
-FILE_FORMAT_VERSION = 3
-#: Format versions read: 2 (no robot recorded: the paper's robot) and this one.
-READ_FORMAT_VERSIONS = (2, FILE_FORMAT_VERSION)
+#: 2: the checksum covers the whole envelope (kind and versions too); 3: and the robot it was calibrated
+#: for; 4: and the instrument it was calibrated with (SPEC §12), with its registration.
+FILE_FORMAT_VERSION = 4
+#: Format versions read: 2 (no robot recorded: the paper's robot), 3 (no instrument recorded: the
+#: paper's tracker in the base frame) and this one.
+READ_FORMAT_VERSIONS = (2, 3, FILE_FORMAT_VERSION)
 #: Largest recorded robot-file text [characters] (a robot file is at most 1 MiB; today's are < 2 kB).
 MAX_ROBOT_TEXT = 1 << 20
 
@@ -56,6 +58,20 @@ class RobotRecord:
 
 
 @dataclass(frozen=True)
+class InstrumentRecord:
+    """The instrument a model was calibrated with, as a model file records it: the instrument's
+    SHA-256 (of its numbers), its instrument-file TOML text (SPEC §12) and its registration (frame,
+    mounts; None for an instrument read in the base frame at its nominal points)."""
+
+    sha256: str
+    text: str
+    registration: dict | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"sha256": self.sha256, "toml": self.text, "registration": self.registration}
+
+
+@dataclass(frozen=True)
 class ModelFile:
     """A model file, read and verified: its kind, its payload (schema-checked), the robot it records
     (None for a format-2 file: the paper's robot) and its format version."""
@@ -64,6 +80,7 @@ class ModelFile:
     payload: dict
     robot: RobotRecord | None
     format_version: int
+    instrument: InstrumentRecord | None = None
 
 
 #: Largest model JSON read [bytes]: a compensator's metadata is kilobytes (an IDW model of 10^5
@@ -75,6 +92,7 @@ MAX_SIDECAR_BYTES = 256 * 2**20
 _ENVELOPE_FIELDS: dict[int, tuple[str, ...]] = {
     2: ("format", "format_version", "geometry_version", "kind", "payload"),
     3: ("format", "format_version", "geometry_version", "kind", "robot", "payload"),
+    4: ("format", "format_version", "geometry_version", "kind", "robot", "instrument", "payload"),
 }
 
 
@@ -103,12 +121,13 @@ def write_envelope(
     *,
     robot: RobotRecord,
     geometry_version: int,
+    instrument: InstrumentRecord,
 ) -> Path:
     """Save a compensator: ``sidecars`` (``{field: (suffix, bytes)}``, e.g. ``{"weights_file": (".pt", b)}``)
     first, each under its content-addressed :func:`sidecar_name` (``payload[field]`` its name,
     ``payload[<field minus _file>_sha256]`` its SHA-256), then the JSON envelope (format, versions,
-    kind, robot, payload, checksum of all of them), each atomically. ``robot``: the robot the model
-    was calibrated for; ``geometry_version``: the version of its geometry parameters. The envelope
+    kind, robot, instrument, payload, checksum of all of them), each atomically. ``robot``: the robot
+    the model was calibrated for; ``instrument``: the instrument it was calibrated with; ``geometry_version``: the version of its geometry parameters. The envelope
     knows no kinds: ``fourrrr.compensation.write_model_file`` checks the kind and finds the robot.
     Sidecars of the model the JSON replaced that the new one does not use are removed last: at every
     moment the file at ``path`` is a whole model, the old one or the new one. Returns the JSON's path."""
@@ -128,6 +147,7 @@ def write_envelope(
         "geometry_version": geometry_version,
         "kind": kind,
         "robot": robot.to_dict(),
+        "instrument": instrument.to_dict(),
         "payload": payload,
     }
     doc["sha256"] = _digest(doc)
@@ -188,6 +208,18 @@ _ROBOT_RECORD_SCHEMA: dict = {
 }
 
 
+_INSTRUMENT_RECORD_SCHEMA: dict = {
+    "type": "object",
+    "required": ["sha256", "toml", "registration"],
+    "additionalProperties": False,
+    "properties": {
+        "sha256": {"type": "string", "pattern": "^[0-9a-f]{64}$"},
+        "toml": {"type": "string", "minLength": 1, "maxLength": MAX_ROBOT_TEXT},
+        "registration": {"type": ["object", "null"]},  # its own schema: the compensation layer's
+    },
+}
+
+
 def read_envelope(
     path: str | os.PathLike,
     *,
@@ -233,12 +265,21 @@ def read_envelope(
             raise ModelFileError(f"{path}: a format {version} model file must record its robot (field 'robot')")
         validate(doc.get("robot"), _ROBOT_RECORD_SCHEMA, path, "recorded robot")
         robot = RobotRecord(doc["robot"]["sha256"], doc["robot"]["toml"])
+    instrument = None
+    if "instrument" in fields:
+        if "instrument" not in doc:
+            raise ModelFileError(
+                f"{path}: a format {version} model file must record its instrument (field 'instrument')"
+            )
+        validate(doc.get("instrument"), _INSTRUMENT_RECORD_SCHEMA, path, "recorded instrument")
+        rec = doc["instrument"]
+        instrument = InstrumentRecord(rec["sha256"], rec["toml"], rec["registration"])
     found = doc["kind"]
     if found not in known_kinds:
         raise ModelFileError(f"{path}: unknown compensator kind {found!r}; known: {', '.join(known_kinds)}")
     if kind is not None and found != kind:
         raise ModelFileError(f"{path}: a {found!r} model, not {kind!r}")
-    return ModelFile(found, doc["payload"], robot, version)
+    return ModelFile(found, doc["payload"], robot, version, instrument)
 
 
 def validate(instance: Any, schema: dict, path: str | os.PathLike, what: str) -> None:

@@ -28,6 +28,7 @@ from fourrrr.compensation.residual_mlp.features import (
 from fourrrr.compensation.residual_mlp.network import POSE_OUT_SCALE, ensemble_forward, noise_weights, torch_module
 from fourrrr.compensation.residual_mlp.schema import KIND, VARIANTS, WEIGHTS_FORMAT
 from fourrrr.errors import InputError
+from fourrrr.io.model_file import InstrumentRecord
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
 from fourrrr.model.kinematics import WorkspaceError, as_batch
@@ -184,9 +185,10 @@ class LearnedCompensator:
         torch.save(dict(sorted(state.items())), buf)
         return buf.getvalue()
 
-    def save(self, path: str | os.PathLike) -> Path:
+    def save(self, path: str | os.PathLike, instrument: InstrumentRecord | None = None) -> Path:
         """Write the weights (``<stem>-<sha16>.pt``) then ``<stem>.json``, both atomically (see
-        ``compensation.write_model_file``); returns the weights path."""
+        ``compensation.write_model_file``; ``instrument``: the one it was calibrated with, default the
+        paper's tracker); returns the weights path."""
         import torch
 
         import fourrrr
@@ -238,6 +240,7 @@ class LearnedCompensator:
             payload,
             sidecars={"weights_file": (".pt", self.weights_bytes())},
             robot=robot_record(self.geometry.robot),
+            instrument=instrument,
         )
         return path.parent / read_model_file(path, KIND)[1]["weights_file"]
 

@@ -1,0 +1,259 @@
+"""Instruments in their own frame (SPEC §12): files, the registration, framed models, the CLI path."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fourrrr.calibration.registration import register
+from fourrrr.cli import main
+from fourrrr.compensation import load_compensator
+from fourrrr.compensation.framed import FramedCompensator
+from fourrrr.errors import CSVFormatError, InputError, ModelFileError
+from fourrrr.measure import plan, read_csv, test_points
+from fourrrr.measure.instrument import (
+    DEFAULT_INSTRUMENT,
+    INSTRUMENT_FILES,
+    parse_instrument_toml,
+    point_columns,
+    shipped_instrument,
+)
+from fourrrr.measure.readings import Readings, read_readings_csv, write_readings_csv
+from fourrrr.measure.setup import InstrumentSetup, Placement
+from fourrrr.model import inverse
+from fourrrr.model.description import DEFAULT_ROBOT
+from fourrrr.model.geometry import Geometry
+
+pytestmark = pytest.mark.xdist_group("test_instrument")
+
+NOMINAL = Geometry.nominal(DEFAULT_ROBOT)
+GOOD = """name = "t"
+frame = "instrument"
+sigma_mm = [0.001, 0.001]
+[[points]]
+uv_mm = [0.0, 0.0]
+[[points]]
+uv_mm = [100.0, 0.0]
+"""
+
+
+@pytest.mark.parametrize(
+    ("text", "names"),
+    [
+        (GOOD.replace('name = "t"\n', ""), "missing key 'name'"),
+        (GOOD + "colour = 1\n", "unknown key 'colour'"),
+        (GOOD.replace('"instrument"', '"lab"'), "frame: expected one of"),
+        (GOOD.replace("[0.001, 0.001]", "[0.0, 0.001]"), r"sigma_mm \(x\): must be a positive σ"),
+        (GOOD.replace("[0.001, 0.001]", "[0.001, nan]"), r"sigma_mm\[1\]: must be finite"),
+        (GOOD.replace("[0.001, 0.001]", "[0.001, -1e-3]"), r"sigma_mm \(y\)"),
+        (GOOD.replace("[100.0, 0.0]", "[0.5, 0.0]"), r"points\[2\]: uv_mm is 0.5 mm from points\[1\]"),
+        (GOOD.replace("[100.0, 0.0]", "[100.0]"), r"points\[2\].uv_mm: expected two numbers"),
+        (GOOD.replace("[100.0, 0.0]", "[5000.0, 0.0]"), r"points\[2\].uv_mm: .* more than 1000 mm"),
+        (GOOD.replace("[100.0, 0.0]", "[1" + "0" * 400 + ", 0.0]"), r"points\[2\].uv_mm\[0\]: must be finite"),
+        (GOOD.replace("uv_mm = [100.0, 0.0]", "xy_mm = [100.0, 0.0]"), r"points\[2\]: unknown key 'xy_mm'"),
+        (GOOD.split("[[points]]")[0], "missing key 'points'"),
+        (GOOD.split("[[points]]")[0] + "points = []\n", "an instrument reads 1 to 16 points, got 0"),
+        (
+            GOOD.split("[[points]]")[0] + "".join(f"[[points]]\nuv_mm = [{10.0 * k}, 0.0]\n" for k in range(17)),
+            "an instrument reads 1 to 16 points, got 17",
+        ),
+        ("name = [", "not valid TOML"),
+    ],
+)
+def test_a_bad_instrument_file_is_refused_in_one_line_naming_the_key(text, names):
+    with pytest.raises(InputError, match=names) as exc:
+        parse_instrument_toml(text, "instrument file lab.toml")
+    assert "\n" not in str(exc.value) and str(exc.value).startswith("instrument file lab.toml: ")
+
+
+def test_the_shipped_instruments_and_the_default():
+    assert set(INSTRUMENT_FILES) >= {"paper-tracker", "tracker-1smr", "tracker-2smr", "camera-3marker"}
+    assert DEFAULT_INSTRUMENT.paper_layout and DEFAULT_INSTRUMENT.sigma_mm == (1.048e-3, 1.071e-3)
+    assert point_columns(DEFAULT_INSTRUMENT) == ("m1x_mm", "m1y_mm", "m2x_mm", "m2y_mm")
+    assert point_columns(shipped_instrument("camera-3marker"))[-2:] == ("p3x_mm", "p3y_mm")
+    for name in INSTRUMENT_FILES:  # a written file reads back as the same instrument
+        inst = shipped_instrument(name)
+        assert parse_instrument_toml(inst.to_toml()) == inst
+
+
+def test_the_default_instrument_reads_todays_files_bit_for_bit(lab):
+    path = lab / "base.csv"
+    m = read_csv(path)
+    r = read_readings_csv(path)
+    same = r.as_measurements()
+    for a, b in ((m.targets, same.targets), (m.alpha_cmd, same.alpha_cmd), (m.m1, same.m1), (m.m2, same.m2)):
+        assert np.array_equal(a, b)
+
+
+def test_a_csv_of_another_instrument_is_refused_naming_its_columns(tmp_path):
+    r = _readings(shipped_instrument("camera-3marker"), Placement(1.0, 1500.0, -400.0), "paper48")
+    path = tmp_path / "cam.csv"
+    write_readings_csv(path, r)
+    with pytest.raises(
+        CSVFormatError, match="point columns of instrument 'tracker-2smr' .* are p1x_mm,p1y_mm,p2x_mm,p2y_mm"
+    ):
+        read_readings_csv(path, instrument=shipped_instrument("tracker-2smr"))
+    back = read_readings_csv(path, instrument=shipped_instrument("camera-3marker"))
+    assert np.array_equal(back.points, r.points)
+
+
+def _readings(instrument, placement, plan_name, uv=None, robot_geometry=NOMINAL):
+    """Noise-free readings of a robot (default the nominal one) by ``instrument`` at ``placement``."""
+    targets = plan(plan_name)
+    alpha = inverse(NOMINAL, targets)
+    from fourrrr.model import forward
+
+    poses = forward(robot_geometry, alpha, initial=targets)
+    setup = InstrumentSetup(instrument, placement, uv)
+    return Readings(targets, alpha, setup.points_of(poses), instrument, poses)
+
+
+@settings(max_examples=25, deadline=None)
+@given(theta_deg=st.floats(0.0, 360.0), dist_mm=st.floats(0.0, 5000.0), bearing=st.floats(0.0, 2 * math.pi))
+def test_the_frame_is_found_from_any_start(theta_deg, dist_mm, bearing):
+    """Any angle, any distance: the registration starts from the data, never from a guess."""
+    inst = shipped_instrument("tracker-2smr")
+    placement = Placement(math.radians(theta_deg), dist_mm * math.cos(bearing), dist_mm * math.sin(bearing))
+    uv = ((1.5, -2.0), (101.0, 2.5))
+    reg = register(_readings(inst, placement, "varied-phi", uv), NOMINAL)
+    # noise-free: recovered to far below a micron (the mounts' prior pulls by nanometres)
+    assert abs(math.remainder(reg.placement.theta_rad - placement.theta_rad, 2 * math.pi)) < 1e-8
+    assert math.hypot(reg.placement.tx_mm - placement.tx_mm, reg.placement.ty_mm - placement.ty_mm) < 1e-4
+    assert np.max(np.abs(reg.setup.uv - np.array(uv))) < 1e-4  # phi varied: the mounts are seen
+    assert not any(reg.held)
+
+
+def test_the_report_states_the_gauge_and_holds_what_the_plan_cannot_see():
+    inst = shipped_instrument("tracker-2smr")
+    uv = ((1.5, -2.0), (101.0, 2.5))
+    reg = register(_readings(inst, Placement(2.4, -1200.0, 1600.0), "paper48", uv), NOMINAL)
+    text = reg.report()
+    assert "gauge:" in text and "left to the geometric parameters" in text
+    assert all(reg.held) and "held at nominal" in text  # phi = 0 throughout: the mounts' shift is T's
+    poses = reg.poses_of(_readings(inst, Placement(2.4, -1200.0, 1600.0), "paper48", uv).points)
+    targets = plan("paper48")
+    # held or not, the registered poses are the nominal robot's to within the held offset's rotation
+    assert np.max(np.abs(poses[:, :2] - targets[:, :2])) < 1e-6
+
+
+def test_three_points_over_determine_the_pose():
+    inst = shipped_instrument("camera-3marker")
+    r = _readings(inst, Placement(-2.0, 2500.0, 300.0), "varied-phi", ((-41.0, -28.0), (42.0, -31.0), (1.0, 51.5)))
+    reg = register(r, NOMINAL)
+    assert np.max(np.abs(reg.poses_of(r.points) - r.true_poses)) < 1e-6
+
+
+def test_a_file_that_fits_no_rigid_frame_is_refused():
+    inst = shipped_instrument("tracker-2smr")
+    r = _readings(inst, Placement(0.3, 2000.0, 0.0), "paper48")
+    pts = np.array(r.points)
+    pts[:, [0, 1]] = pts[:, [1, 0]]  # points out of order
+    from fourrrr.errors import CalibrationError
+
+    with pytest.raises(CalibrationError, match="point"):
+        register(Readings(r.targets, r.alpha_cmd, pts, inst), NOMINAL)
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    """A lab's two-reflector tracker 2 m away turned 140°, through the CLI, and the same robot in the base frame."""
+    d = tmp_path_factory.mktemp("instrument-lab")
+    common = ["--robot-seed", "3", "--backend", "analytic", "--no-progress"]
+    place = ["--instrument", "tracker-2smr", "--placement", "140,-1200,1600"]
+    assert main(["measure", *common, *place, "-o", str(d / "lab.csv")]) == 0
+    assert main(["calibrate", str(d / "lab.csv"), "--instrument", "tracker-2smr", "-o", str(d / "lab.json")]) == 0
+    assert main(["measure", *common, "-o", str(d / "base.csv")]) == 0
+    assert main(["calibrate", str(d / "base.csv"), "-o", str(d / "base.json")]) == 0
+    return d
+
+
+def test_a_framed_model_records_its_instrument_and_commands_in_its_frame(lab, capsys):
+    from fourrrr.measure import read_commands_csv, write_targets_csv
+    from fourrrr.measure.setup import simulated_setup
+    from fourrrr.robots.presets import make_robot
+
+    comp = load_compensator(lab / "lab.json")
+    assert isinstance(comp, FramedCompensator) and comp.instrument == shipped_instrument("tracker-2smr")
+    truth = simulated_setup(shipped_instrument("tracker-2smr"), 0, "140,-1200,1600")
+    reg = comp.registration
+    assert abs(math.degrees(reg.placement.theta_rad) - 140.0) < 0.1  # the robot's own rotation is the rest
+    # the compensated robot puts the tool point on targets given in the instrument's frame
+    p = test_points()
+    targets = truth.tool_points(p)
+    write_targets_csv(lab / "t.csv", targets)
+    assert (
+        main(
+            ["compensate", "--model", str(lab / "lab.json"), "--targets", str(lab / "t.csv"), "-o", str(lab / "c.csv")]
+        )
+        == 0
+    )
+    assert "targets in the frame of instrument 'tracker-2smr'" in capsys.readouterr().out
+    _, alpha = read_commands_csv(lab / "c.csv")
+    write_targets_csv(lab / "tb.csv", p)
+    assert (
+        main(
+            [
+                "compensate",
+                "--model",
+                str(lab / "base.json"),
+                "--targets",
+                str(lab / "tb.csv"),
+                "-o",
+                str(lab / "cb.csv"),
+            ]
+        )
+        == 0
+    )
+    _, alpha_b = read_commands_csv(lab / "cb.csv")
+
+    def tool_error(commands, base_frame: bool) -> float:
+        robot = make_robot("paper", backend="analytic", robot_seed=3)
+        home = inverse(NOMINAL, np.zeros(3))
+        err = []
+        for a, t, pb in zip(commands, targets, p, strict=True):
+            robot.move(home)
+            pose = np.asarray(robot.move(a))
+            got = pose[:2] - pb[:2] if base_frame else truth.tool_points(pose[None])[0, :2] - t[:2]
+            err.append(np.hypot(*got))
+        return float(np.sqrt(np.mean(np.square(err))))
+
+    framed_um, base_um = tool_error(alpha, False) * 1e3, tool_error(alpha_b, True) * 1e3
+    assert framed_um <= 1.1 * base_um + 2.0, (framed_um, base_um)  # the frame and mounts cost nothing
+
+
+def test_a_model_is_refused_with_another_instruments_file(lab, capsys):
+    with pytest.raises(ModelFileError, match="calibrated with instrument 'tracker-2smr'"):
+        load_compensator(lab / "lab.json", instrument=shipped_instrument("camera-3marker"))
+    assert (
+        main(
+            [
+                "compensate",
+                "--model",
+                str(lab / "base.json"),
+                "--instrument",
+                "tracker-2smr",
+                "--targets",
+                "tests/data/targets.csv",
+                "-o",
+                str(lab / "x.csv"),
+            ]
+        )
+        == 2
+    )
+    assert "not 'tracker-2smr'" in capsys.readouterr().err
+    assert not (lab / "x.csv").exists()
+
+
+def test_a_frame_turned_past_180_degrees_gives_targets_of_the_base_range():
+    """An instrument turned 200°: a target's phi in its frame is near 200°; in the base frame it is near 0."""
+    inst = shipped_instrument("tracker-2smr")
+    uv = ((1.5, -2.0), (101.0, 2.5))
+    placement = Placement(math.radians(200.0), -2900.0, 800.0)
+    reg = register(_readings(inst, placement, "varied-phi", uv), NOMINAL)
+    p = test_points()
+    back = reg.targets_to_base(InstrumentSetup(inst, placement, uv).tool_points(p))
+    assert np.max(np.abs(back - p)) < 1e-4
