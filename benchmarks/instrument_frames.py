@@ -51,12 +51,14 @@ def one_robot(rs: int, instrument, plan_name: str, placement: str | None) -> dic
     base = run_campaign(robot, LaserTracker(seed=[0, 1]), targets, progress=False)
     readings = run_instrument_campaign(robot, SimulatedInstrument(setup, seed=[0, 1]), targets, progress=False)
     reg = register(readings, nominal)
-    m = reg.measurements(readings)
+    m = reg.measurements(readings, nominal)
     p = test_points(desc)
     out = {}
     for method in METHODS:
         c_base = calibrate(base.targets, base.alpha_cmd, base.measured_poses, method, nominal)
-        c_lab = FramedCompensator(calibrate(m.targets, m.alpha_cmd, m.measured_poses, method, nominal), instrument, reg)
+        c_lab = FramedCompensator(
+            calibrate(m.targets, m.alpha_cmd, m.measured_poses, method, nominal, sigma=m.sigma), instrument, reg
+        )
         out[method] = (tool_rms_um(robot, c_base, p, None), tool_rms_um(robot, c_lab, setup.tool_points(p), setup))
     return out
 

@@ -257,3 +257,78 @@ def test_a_frame_turned_past_180_degrees_gives_targets_of_the_base_range():
     p = test_points()
     back = reg.targets_to_base(InstrumentSetup(inst, placement, uv).tool_points(p))
     assert np.max(np.abs(back - p)) < 1e-4
+
+
+@pytest.mark.parametrize("name", ["tracker-2smr", "camera-3marker"])
+def test_the_pose_sigma_of_an_instrument_is_its_poses_scatter(name):
+    """σ as data: the pose σ every fit weighs by is the scatter of the poses the instrument's points give
+    (Monte Carlo of its own noise through the registration's pose estimate, within sampling error)."""
+    from fourrrr.calibration.registration import Registration
+    from fourrrr.measure.setup import SimulatedInstrument, pose_sigma
+
+    inst = shipped_instrument(name)
+    setup = InstrumentSetup(inst, Placement(0.7, 1800.0, -300.0))
+    poses = np.tile(np.array([[12.0, -7.0, 0.02]]), (4000, 1))
+    got = Registration(setup).poses_of(SimulatedInstrument(setup, seed=5).measure_points(poses))
+    scatter = np.std(got - poses, axis=0)
+    expected = pose_sigma(inst)
+    assert expected is not None
+    assert np.allclose(scatter, expected, rtol=0.06), (scatter, expected)  # 4000 draws: σ to ±2.2 % (1 s.e.)
+    assert pose_sigma(DEFAULT_INSTRUMENT) is None  # the paper's tracker keeps the shipped models' weights
+    one = pose_sigma(shipped_instrument("tracker-1smr"))
+    assert one is not None and np.isinf(one[2])
+
+
+def test_a_file_sigma_far_below_the_repeats_is_named():
+    from types import SimpleNamespace
+
+    from fourrrr.calibration.registration import sigma_against_repeats
+
+    inst = shipped_instrument("tracker-2smr")  # σ 1.2 µm
+    rep = SimpleNamespace(sigma_mm_mm_rad=np.array([4.5e-3, 3.9e-3, 1e-5]))
+    assert "below a third of the repeats' scatter" in sigma_against_repeats(inst, rep)
+    ok = sigma_against_repeats(inst, SimpleNamespace(sigma_mm_mm_rad=np.array([2e-3, 2e-3, 1e-5])))
+    assert ok is not None and "check sigma_mm" not in ok and "1.2 µm" in ok
+    assert sigma_against_repeats(inst, None) is None
+
+
+def test_one_point_is_calibrated_on_positions_and_holds_what_it_cannot_see(tmp_path, capsys):
+    """K = 1: no orientation; the fit uses the positions alone, holds what they cannot see, and the tool
+    point lands within 1.5x of the two-point calibration of the same robot."""
+    from fourrrr.compensation.calibrate import calibrate, registered_measurements
+    from fourrrr.measure.readings import run_instrument_campaign
+    from fourrrr.measure.setup import SimulatedInstrument, draw_setup
+    from fourrrr.robots.presets import make_robot
+
+    common = ["--robot-seed", "3", "--backend", "analytic", "--no-progress", "--instrument", "tracker-1smr"]
+    assert main(["measure", *common, "-o", str(tmp_path / "one.csv")]) == 0
+    capsys.readouterr()
+    assert (
+        main(["calibrate", str(tmp_path / "one.csv"), "--instrument", "tracker-1smr", "-o", str(tmp_path / "one.json")])
+        == 0
+    )
+    out = capsys.readouterr().out
+    assert "dphi not measured" in out and "unidentifiable combinations" in out
+    comp = load_compensator(tmp_path / "one.json")
+    rank = int(out.split("rank ")[1].split()[0])
+    assert rank < 20  # fewer than the two-point campaign's 20: what phi showed is held
+    errors = {}
+    for name in ("tracker-1smr", "tracker-2smr"):
+        inst = shipped_instrument(name)
+        setup = draw_setup(inst, [3, 7])
+        robot = make_robot("paper", backend="analytic", robot_seed=3)
+        r = run_instrument_campaign(robot, SimulatedInstrument(setup, seed=[0, 1]), plan("paper48"), progress=False)
+        m, reg = registered_measurements(r, NOMINAL)
+        c = FramedCompensator(
+            calibrate(m.targets, m.alpha_cmd, m.measured_poses, "geometric+idw", NOMINAL, sigma=m.sigma), inst, reg
+        )
+        p = test_points()
+        targets = setup.tool_points(p)
+        home = inverse(NOMINAL, np.zeros(3))
+        err = []
+        for a, t in zip(c.command(targets), targets, strict=True):
+            robot.move(home)
+            err.append(np.hypot(*(setup.tool_points(np.asarray(robot.move(a))[None])[0, :2] - t[:2])))
+        errors[name] = float(np.sqrt(np.mean(np.square(err))))
+    assert errors["tracker-1smr"] <= 1.5 * errors["tracker-2smr"], errors
+    assert comp.instrument.n_points == 1

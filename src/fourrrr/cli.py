@@ -245,6 +245,7 @@ def _add_calibrate(sub) -> None:
 
     def run(args: argparse.Namespace) -> int:
         from fourrrr.calibration import COMPENSATION_METHODS, CalibrationError
+        from fourrrr.calibration.registration import sigma_against_repeats
         from fourrrr.compensation.calibrate import calibrate, framed, registered_measurements
         from fourrrr.compensation.registry import METHODS, FitContext
         from fourrrr.io.files import check_output
@@ -261,6 +262,9 @@ def _add_calibrate(sub) -> None:
             raise exc.in_file(args.csv, "nothing written") from None
         if registration is not None:
             print(registration.report() + "\n")
+        sigma_line = sigma_against_repeats(instrument, m.repeatability())
+        if sigma_line:
+            print(sigma_line + "\n")
         if args.method not in COMPENSATION_METHODS:  # a registered method: its own fit, no identification report
             method = METHODS[args.method]
             if method.fit is None:
@@ -283,6 +287,7 @@ def _add_calibrate(sub) -> None:
                 Geometry.nominal(desc),
                 drop_outliers=args.drop_outliers,
                 points=(m.m1, m.m2) if registration is None else None,
+                sigma=m.sigma,
             )
         except CalibrationError as exc:
             raise exc.in_file(args.csv, "nothing written") from None

@@ -46,6 +46,23 @@ if TYPE_CHECKING:
     from fourrrr.calibration.outliers import OutlierScreen
 
 RANK_RTOL_EXACT = 1e-9  # unweighted solve: only exactly dependent directions (s < this × s_max) are dropped
+# Without phi (a one-point instrument) a handful of directions that the orientation used to show fall to
+# 1e-4 .. 1e-3 of s_max (robot 3 of the paper preset: 6 of them, 1.7 .. 15 of 1.19e4): kept, the ~100 µm
+# the reducers leave pull them to errors of 10-20 mm and the held-out error grows 1.6x (robots 0-9, the
+# paper's plan). Cut at the level where a two-point campaign's weakest kept direction sits (~1e-3): what
+# positions alone see as well as that stays identified, the rest is held at nominal and reported. The
+# paper's unweighted solve takes the same cut then.
+RANK_RTOL_POSITION_ONLY = 1e-3
+
+
+def rank_rtol(sigma: npt.ArrayLike | None, weighted: bool = True) -> float:
+    """The relative rank cut of a fit whose rows have the pose σ ``sigma`` (``RANK_RTOL_POSITION_ONLY``
+    when phi is not measured)."""
+    if sigma is not None and not np.isfinite(np.asarray(sigma, dtype=np.float64)[2]):
+        return RANK_RTOL_POSITION_ONLY
+    return RANK_RTOL_WEIGHTED if weighted else RANK_RTOL_EXACT
+
+
 # Gauss-Newton iteration cap: clean 48-pose campaigns of the paper's robots converge in 8-10
 # iterations, 20-pose Halton plans (slow along their weakly seen directions) in up to 19.
 MAX_ITER = 50
@@ -133,7 +150,9 @@ class Identification:
             f"rank {idf.rank} of {idf.n_params}   condition number {idf.condition_number:.3g}",
             "singular values: " + " ".join(f"{s:.3g}" for s in idf.singular_values),
             f"residual RMS: dx {self.residual_rms[0] * 1e3:.2f} µm, dy {self.residual_rms[1] * 1e3:.2f} µm, "
-            f"dphi {np.degrees(self.residual_rms[2]):.5f}°",
+            "dphi not measured (the instrument reads no orientation)"
+            if np.isnan(self.residual_rms[2])
+            else f"dphi {np.degrees(self.residual_rms[2]):.5f}°",
             "",
             f"{'parameter':<10}{'identified':>14}{'std':>12}  unit",
         ]
@@ -248,11 +267,17 @@ class FitResult:
 
 
 def fit_ours(
-    base: Geometry, alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64], max_iter: int
+    base: Geometry,
+    alpha_cmd: npt.NDArray[np.float64],
+    measured: npt.NDArray[np.float64],
+    max_iter: int,
+    sigma: npt.ArrayLike | None = None,
 ) -> FitResult:
-    """Gauss-Newton of method "ours" (see module doc); reports, does not raise, non-convergence."""
+    """Gauss-Newton of method "ours" (see module doc); reports, does not raise, non-convergence.
+    sigma: the pose σ (3,) the rows are weighted by (``measure.pose_weights``; None: the paper's tracker)."""
     n = measured.shape[0]
-    w = row_weights(n)
+    w = row_weights(n, sigma)
+    rtol = rank_rtol(sigma)
     scale = parameter_scale(base.n_chains)
     d = np.zeros(base.n_params)
     history: list[float] = []
@@ -266,7 +291,7 @@ def fit_ours(
         r: npt.NDArray[np.float64] = (measured - predicted).reshape(-1)
         history.append(float(np.sqrt(np.mean((w * r) ** 2))))
         a = stacked_jacobian(model, predicted, weighted=True) * w[:, None] / scale[None, :]
-        idf, pinv, sub = identifiability_of(a, scale, RANK_RTOL_WEIGHTED, base.param_names)
+        idf, pinv, sub = identifiability_of(a, scale, rtol, base.param_names)
         step = (pinv @ (w * r)) / scale
         t, failure = 1.0, None
         for _ in range(STEP_HALVINGS + 1):
@@ -297,8 +322,16 @@ def fit_ours(
             break
     assert idf is not None and sub is not None
     r = residual(d, base, alpha_cmd, measured).reshape(n, 3)
-    ident = Identification("ours", d, base.with_errors(d), idf, it, np.sqrt(np.mean(r**2, axis=0)), history)
+    rms = _unmeasured_nan(np.sqrt(np.mean(r**2, axis=0)), sigma)
+    ident = Identification("ours", d, base.with_errors(d), idf, it, rms, history)
     return FitResult(ident, sub, step_max < STEP_TOL, step_max)
+
+
+def _unmeasured_nan(rms: npt.NDArray[np.float64], sigma: npt.ArrayLike | None) -> npt.NDArray[np.float64]:
+    """A residual RMS per DOF (3,) with NaN for a DOF the instrument does not measure (σ = inf)."""
+    if sigma is not None:
+        rms = np.where(np.isfinite(np.asarray(sigma, dtype=np.float64)), rms, np.nan)
+    return rms
 
 
 def not_converged(fit: FitResult, max_iter: int) -> CalibrationError:
@@ -323,6 +356,7 @@ def identify(
     method: str = "ours",
     nominal: Geometry | None = None,
     max_iter: int = MAX_ITER,
+    sigma: npt.ArrayLike | None = None,
 ) -> Identification:
     """Identify the robot's 7n errors from measured poses.
 
@@ -331,7 +365,9 @@ def identify(
     poses [mm, mm, rad]. method: ``"paper"`` or ``"ours"`` (see module doc). nominal: the robot's
     nominal geometry (default: the paper's 4RRR), whose chains the commands drive. max_iter: the
     Gauss-Newton cap of ``"ours"``; reaching it without meeting ``STEP_TOL`` raises
-    :class:`CalibrationError`. No outlier test here: that is :func:`identify_screened`'s.
+    :class:`CalibrationError`. No outlier test here: that is :func:`identify_screened`'s. sigma: the
+    σ (3,) [mm, mm, rad] of one measured pose (None: the paper's tracker); a DOF of σ = inf is not
+    measured, and no method uses its rows.
     """
     if method not in IDENTIFICATION_METHODS:
         raise InputError(f"method must be one of {', '.join(IDENTIFICATION_METHODS)}, got {method!r}")
@@ -342,10 +378,12 @@ def identify(
     if method == PAPER:
         # Eq. 11 as printed: one unweighted solve about the nominal model at the targets.
         a = stacked_jacobian(base, targets, weighted=False)
-        idf, pinv, _ = identifiability_of(a, np.ones(base.n_params), RANK_RTOL_EXACT, base.param_names)
-        dx = (measured - forward(base, alpha_cmd, initial=targets)).reshape(-1)
+        seen = np.ones(3 * n) if sigma is None else np.tile(np.isfinite(np.asarray(sigma, dtype=np.float64)), n)
+        a = a * seen[:, None]  # an unmeasured DOF's rows are left out (zero rows change no solve)
+        idf, pinv, _ = identifiability_of(a, np.ones(base.n_params), rank_rtol(sigma, weighted=False), base.param_names)
+        dx = (measured - forward(base, alpha_cmd, initial=targets)).reshape(-1) * seen
         d = pinv @ dx
-        idf = replace(idf, std=_paper_std(pinv, n))
+        idf = replace(idf, std=_paper_std(pinv, n, sigma))
         try:
             model = base.with_errors(d)
         except InputError as exc:  # e.g. a 6RRR: its near-singular directions take millimetres
@@ -354,16 +392,20 @@ def identify(
                 f"the paper's linearisation does not hold on this robot's errors: use method 'ours'"
             ) from None
         r = residual(d, base, alpha_cmd, measured).reshape(n, 3)
-        return Identification(method, d, model, idf, 1, np.sqrt(np.mean(r**2, axis=0)))
-    fit = fit_ours(base, alpha_cmd, measured, max_iter)
+        return Identification(method, d, model, idf, 1, _unmeasured_nan(np.sqrt(np.mean(r**2, axis=0)), sigma))
+    fit = fit_ours(base, alpha_cmd, measured, max_iter, sigma)
     if not fit.converged:
         raise not_converged(fit, max_iter)
     return fit.identification
 
 
-def _paper_std(pinv: npt.NDArray[np.float64], n: int) -> npt.NDArray[np.float64]:
-    """Noise propagated through the paper's unweighted pseudo-inverse: sqrt(diag(P Σ Pᵀ)) [rad, mm]."""
-    sigma = np.tile(FIT_POSE_SIGMA, n)
+def _paper_std(
+    pinv: npt.NDArray[np.float64], n: int, pose_sigma: npt.ArrayLike | None = None
+) -> npt.NDArray[np.float64]:
+    """Noise propagated through the paper's unweighted pseudo-inverse: sqrt(diag(P Σ Pᵀ)) [rad, mm]
+    (an unmeasured DOF's rows are zero in P: their σ counts for nothing)."""
+    per_pose = FIT_POSE_SIGMA if pose_sigma is None else np.asarray(pose_sigma, dtype=np.float64)
+    sigma = np.tile(np.where(np.isfinite(per_pose), per_pose, 0.0), n)
     cov = (pinv * sigma[None, :] ** 2) @ pinv.T
     return np.sqrt(np.diag(cov))
 

@@ -20,7 +20,6 @@ import numpy.typing as npt
 
 from fourrrr.calibration.identification import (
     MAX_ITER,
-    RANK_RTOL_WEIGHTED,
     FitResult,
     Identification,
     Subspace,
@@ -30,6 +29,7 @@ from fourrrr.calibration.identification import (
     identify,
     lapack_svd,
     not_converged,
+    rank_rtol,
 )
 from fourrrr.calibration.pose_count import check_pose_count, identifiable_parameters
 from fourrrr.determinism import single_threaded
@@ -43,9 +43,17 @@ from fourrrr.measure import (
     pose_from_points,
     row_weights,
 )
+from fourrrr.measure.design import FIT_ROW_WEIGHTS
 from fourrrr.measure.tracker import orientation_sigma_rad
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
+
+
+def screen_floor(sigma: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+    """The floor of the screen's residual scale (3,) [mm, mm, rad]: the instrument's own pose σ, or for
+    None the paper's tracker's (``POSE_SIGMA``); an unmeasured DOF's is inf (its rows score 0)."""
+    return POSE_SIGMA if sigma is None else np.asarray(sigma, dtype=np.float64)
+
 
 #: Tracker noise of one measured pose (δx [mm], δy [mm], δφ [rad]): SPEC §6's per-axis σ, and the
 #: orientation noise of Eq. 12 from the tracker's own formula.
@@ -252,13 +260,17 @@ class _RowScreen:
         measured: npt.NDArray[np.float64],
         max_iter: int,
         points: tuple[npt.ArrayLike, npt.ArrayLike] | None,
+        sigma: npt.ArrayLike | None = None,
     ) -> None:
         self.base, self.targets, self.alpha_cmd, self.measured = base, targets, alpha_cmd, measured
-        self.max_iter, self.points = max_iter, points
+        self.max_iter, self.points, self.sigma = max_iter, points, sigma
         self.n = n = measured.shape[0]
         self.bound = outlier_threshold(n)
         self.trim = self.bound / OUTLIER_MARGIN  # the Gaussian bound: rows beyond it stay out of the core fit
-        self.w3 = row_weights(1)
+        self.w3 = row_weights(1, sigma)
+        # design_blocks weighs by the paper tracker's FIT_ROW_WEIGHTS: rescaled to the campaign's (1.0 for it)
+        self.block_scale = (self.w3 / FIT_ROW_WEIGHTS)[None, :, None]
+        self.floor = screen_floor(sigma)
         self.dist_off = self.dist_score = None
         self.mid: float | None = None
         if points is None:
@@ -287,10 +299,12 @@ class _RowScreen:
     def judge(self, wr, sub, a_out):
         """Leave-one-out residuals (n, 3) [mm, mm, rad], their scale (3,), pose score (n,), row score (n,)."""
         e, b = _leave_one_out(wr, self.kept, sub, a_out)
-        e, b = e / self.w3, b / self.w3  # back to mm, mm, rad
+        seen = self.w3 > 0  # a DOF the instrument does not read has weight 0 and no residual
+        e = np.divide(e, self.w3, out=np.zeros_like(e), where=seen)  # back to mm, mm, rad
+        b = np.divide(b, self.w3, out=np.zeros_like(b), where=seen)
         # robust scale over every testable row (rows out of the fit too: the median does not care, and
         # the scale cannot shrink as rows leave the core), never below the tracker's noise
-        scale = np.maximum(POSE_SIGMA, MAD_TO_SIGMA * np.median(np.abs(b[self.testable]), axis=0))
+        scale = np.maximum(self.floor, MAD_TO_SIGMA * np.median(np.abs(b[self.testable]), axis=0))
         pose_score = np.max(np.abs(b) / scale, axis=1)
         return e, scale, pose_score, pose_score if self.dist_score is None else np.maximum(pose_score, self.dist_score)
 
@@ -336,10 +350,10 @@ class _RowScreen:
         """Our fit on the kept rows, and every row judged against it."""
         kept, base = self.kept, self.base
         sel = slice(None) if kept.all() else kept
-        fit = fit_ours(base, self.alpha_cmd[sel], self.measured[sel], self.max_iter)
+        fit = fit_ours(base, self.alpha_cmd[sel], self.measured[sel], self.max_iter, self.sigma)
         model = fit.identification.geometry
         pred = forward(model, self.alpha_cmd, initial=self.measured)
-        a_out = np.empty((0, 3, base.n_params)) if kept.all() else design_blocks(pred[~kept], model)
+        a_out = np.empty((0, 3, base.n_params)) if kept.all() else design_blocks(pred[~kept], model) * self.block_scale
         return fit, self.judge((self.measured - pred) * self.w3, fit.subspace, a_out)
 
     def trim_linear(self) -> None:
@@ -348,12 +362,12 @@ class _RowScreen:
         geometry that cannot assemble): the worst row beyond the Gaussian bound leaves, and again."""
         base, kept = self.base, self.kept
         pred0 = forward(base, self.alpha_cmd, initial=self.measured)
-        a0 = design_blocks(pred0, base)
+        a0 = design_blocks(pred0, base) * self.block_scale
         wr0 = (self.measured - pred0) * self.w3
         while True:
             ak = (a0 if kept.all() else a0[kept]).reshape(-1, base.n_params)
             u, s, vt = lapack_svd(ak, full=ak.shape[0] < ak.shape[1])  # only a screen: economy always
-            rank = int(np.sum(s > RANK_RTOL_WEIGHTED * s[0]))
+            rank = int(np.sum(s > rank_rtol(self.sigma) * s[0]))
             sub = Subspace(u[:, :rank], s[:rank], vt[:rank].T)
             del u, ak
             step = sub.v @ ((sub.u.T @ wr0[kept].reshape(-1)) / sub.s)
@@ -391,15 +405,17 @@ def screen_rows(
     measured: npt.NDArray[np.float64],
     max_iter: int,
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+    sigma: npt.ArrayLike | None = None,
 ) -> tuple[OutlierScreen, FitResult]:
     """The outlier test (see :func:`screen_outliers`). Returns the screen and the final fit of method
-    "ours" on the rows it keeps (the same computation as ``identify`` on them).
+    "ours" on the rows it keeps (the same computation as ``identify`` on them). sigma: the pose σ
+    (3,) the campaign's instrument gives (None: the paper's tracker).
 
     The core fit: one at a time, the worst row beyond the Gaussian bound leaves the fit, which is
     repeated, so that no wrong row pulls the fit (and with it the others' residuals and their scale)
     while the rows are judged, first linearly, then nonlinearly; then the rows left out are readmitted
     one by one while they agree (on clean paper48 campaigns no row leaves it)."""
-    screen = _RowScreen(base, targets, alpha_cmd, measured, max_iter, points)
+    screen = _RowScreen(base, targets, alpha_cmd, measured, max_iter, points, sigma)
     screen.check_distances()
     screen.trim_linear()
     fit, judged = screen.readmit(*screen.trim_nonlinear())
@@ -458,11 +474,13 @@ def identify_screened(
     *,
     drop_outliers: bool = False,
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+    sigma: npt.ArrayLike | None = None,
 ) -> Identification:
     """:func:`identify` after the outlier test (:func:`screen_outliers`), the identification a
     calibration trusts. Outliers raise :class:`OutlierError` naming them; with ``drop_outliers`` they
     are left out of the fit and ``screen.dropped`` names them (``screen.kept``: the rows it used).
-    targets, alpha_cmd, measured, points as :func:`screen_outliers`; method ``"paper"`` or ``"ours"``.
+    targets, alpha_cmd, measured, points as :func:`screen_outliers`; method ``"paper"`` or ``"ours"``;
+    sigma: the pose σ (3,) of the campaign's instrument (None: the paper's tracker).
     """
     base = nominal if nominal is not None else Geometry.nominal()
     targets, alpha_cmd, measured = as_arrays(targets, alpha_cmd, measured)
@@ -470,12 +488,14 @@ def identify_screened(
     check_pose_count(targets, method, base)
     from fourrrr.calibration.repeat_screen import screen_repeated
 
-    screen, fit = screen_repeated(base, targets, alpha_cmd, measured, MAX_ITER, points)
+    screen, fit = screen_repeated(base, targets, alpha_cmd, measured, MAX_ITER, points, sigma)
     if screen.dropped and not drop_outliers:
         raise screen.error(targets)
     if screen.dropped or screen.slips:
         keep = screen.kept
         targets, alpha_cmd, measured = targets[keep], alpha_cmd[keep], measured[keep]
     # the screen's last fit is method "ours" on exactly these rows: the same numbers as identify's
-    ident = fit.identification if method == "ours" else identify(targets, alpha_cmd, measured, method, nominal)
+    ident = (
+        fit.identification if method == "ours" else identify(targets, alpha_cmd, measured, method, nominal, sigma=sigma)
+    )
     return replace(ident, screen=screen)

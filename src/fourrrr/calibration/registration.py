@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -37,7 +38,7 @@ from fourrrr.errors import CalibrationError, InputError
 from fourrrr.measure.campaign import Measurements
 from fourrrr.measure.instrument import Instrument
 from fourrrr.measure.readings import Readings
-from fourrrr.measure.setup import InstrumentSetup, Placement, platform_points
+from fourrrr.measure.setup import InstrumentSetup, Placement, platform_points, pose_sigma
 from fourrrr.measure.tracker import TRACKER_OFFSET_MM
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
@@ -81,17 +82,21 @@ class Registration:
         return self.setup.placement
 
     # --- the frames ---------------------------------------------------------------------------
-    def poses_of(self, points: npt.ArrayLike) -> FloatArray:
+    def poses_of(self, points: npt.ArrayLike, phi: npt.ArrayLike | None = None) -> FloatArray:
         """The platform poses (n, 3) [mm, mm, rad] in the base frame that the readings ``points``
-        (n, K, 2) [mm, instrument frame] give (module doc: the pose of a row)."""
+        (n, K, 2) [mm, instrument frame] give (module doc: the pose of a row). A one-point instrument
+        reads no orientation: ``phi`` (n,) [rad] places its point (the nominal robot's, which
+        :meth:`measurements` gives), and comes back as the poses' phi, which no fit weighs."""
         b = self.placement.to_base(points)
         w = self.setup.uv
         k = w.shape[0]
         if b.ndim != 3 or b.shape[1:] != (k, 2):
             raise InputError(f"points: shape {np.shape(points)}, expected (n, {k}, 2)")
         if k == 1:
-            raise InputError("a one-point instrument measures no orientation: its rows give no platform pose")
-        if k == 2:
+            if phi is None:
+                raise InputError("a one-point instrument measures no orientation: give phi to place its point")
+            phi = np.asarray(phi, dtype=np.float64).reshape(-1)
+        elif k == 2:
             d, dw = b[:, 1] - b[:, 0], w[1] - w[0]
             phi = np.arctan2(d[:, 1], d[:, 0]) - math.atan2(dw[1], dw[0])
         else:
@@ -101,18 +106,26 @@ class Registration:
             dot = np.sum(ww[None, :, 0] * bb[..., 0] + ww[None, :, 1] * bb[..., 1], axis=1)
             phi = np.arctan2(cross, dot)
         phi = np.arctan2(np.sin(phi), np.cos(phi))
-        ref = b[:, 0] if k == 2 else b.mean(axis=1)
-        anchor = w[0] if k == 2 else w.mean(axis=0)
+        ref = b[:, 0] if k <= 2 else b.mean(axis=1)
+        anchor = w[0] if k <= 2 else w.mean(axis=0)
         c, s = np.cos(phi), np.sin(phi)
         xy = np.column_stack([ref[:, 0] - (c * anchor[0] - s * anchor[1]), ref[:, 1] - (s * anchor[0] + c * anchor[1])])
         return np.column_stack([xy, phi])
 
-    def measurements(self, readings: Readings) -> Measurements:
+    def measurements(self, readings: Readings, nominal: Geometry | None = None) -> Measurements:
         """The readings as SPEC §10 measurements in the base frame: each row's pose as the paper's two
-        tracker points (M and M + 100 mm e(phi)) would read it, for every method to fit."""
-        poses = self.poses_of(readings.points)
+        tracker points (M and M + 100 mm e(phi)) would read it, for every method to fit, with the pose
+        σ the instrument gives (``sigma``: inf for phi with one point, whose rows take the phi of the
+        ``nominal`` robot, required then)."""
+        phi = None
+        if self.instrument.n_points == 1:
+            if nominal is None:
+                raise InputError("a one-point instrument's measurements need the nominal robot (nominal=)")
+            phi = np.atleast_2d(forward(nominal, readings.alpha_cmd, initial=readings.targets))[:, 2]
+        poses = self.poses_of(readings.points, phi)
         m2 = poses[:, :2] + TRACKER_OFFSET_MM * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
-        return Measurements(readings.targets, readings.alpha_cmd, poses[:, :2], m2, readings.true_poses)
+        sigma = pose_sigma(self.instrument, self.setup.uv)
+        return Measurements(readings.targets, readings.alpha_cmd, poses[:, :2], m2, readings.true_poses, sigma)
 
     def targets_to_base(self, targets: npt.ArrayLike) -> FloatArray:
         """Targets (n, 3) in the instrument frame (the tool point, point 1, and the platform's
@@ -179,6 +192,35 @@ class Registration:
                 "  (with two points the pose is point 1 and the direction to point 2: their distance is not used)"
             )
         return "\n".join(lines)
+
+
+SIGMA_RATIO_LIMIT = 3.0  # a file's σ beyond this factor of the repeats' scatter (either way) is named [-]
+
+
+def sigma_against_repeats(instrument: Instrument, repeatability: Any) -> str | None:
+    """Where a campaign repeats targets: the repeats' position scatter beside the instrument file's σ,
+    one line, saying so when the file's σ is below a third of it or above three times it (the repeats
+    hold the instrument's noise and the robot's repeatability: the file's σ cannot exceed them).
+    None when nothing is repeated."""
+    if repeatability is None:
+        return None
+    rep_xy = float(np.mean(np.asarray(repeatability.sigma_mm_mm_rad, dtype=np.float64)[:2]))
+    file_xy = float(np.mean(instrument.sigma))
+    line = (
+        f"repeatability of the repeated targets: {rep_xy * 1e3:.3g} µm per axis (robot and instrument); "
+        f"instrument {instrument.name!r} file σ: {file_xy * 1e3:.3g} µm"
+    )
+    if file_xy < rep_xy / SIGMA_RATIO_LIMIT:
+        return (
+            line
+            + f"; the file's σ is below a third of the repeats' scatter: the fits weigh these rows as if they were {rep_xy / file_xy:.3g}× more precise than they are (check sigma_mm)"
+        )
+    if file_xy > SIGMA_RATIO_LIMIT * rep_xy:
+        return (
+            line
+            + f"; the file's σ is {file_xy / rep_xy:.3g}× the repeats' scatter, which holds it: too large (check sigma_mm)"
+        )
+    return line
 
 
 def _kabsch(q: FloatArray, p: FloatArray) -> float:

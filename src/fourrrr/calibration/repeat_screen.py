@@ -8,7 +8,6 @@ import numpy.typing as npt
 
 from fourrrr.calibration.outliers import (
     OUTLIER_MARGIN,
-    POSE_SIGMA,
     REPEAT_MIN_SIZE,
     FitResult,
     OutlierScreen,
@@ -16,6 +15,7 @@ from fourrrr.calibration.outliers import (
     not_converged,
     outlier_threshold,
     point_distances,
+    screen_floor,
     screen_rows,
     tracker_point_offsets,
 )
@@ -33,6 +33,7 @@ def screen_repeated(
     measured: npt.NDArray[np.float64],
     max_iter: int,
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+    sigma: npt.ArrayLike | None = None,
 ) -> tuple[OutlierScreen, FitResult]:
     """:func:`screen_rows` for a campaign that may measure a target several times.
 
@@ -51,7 +52,7 @@ def screen_repeated(
     groups = repeat_groups(targets)
     counts = np.bincount(groups)
     if counts.max() < 2:
-        return screen_rows(base, targets, alpha_cmd, measured, max_iter, points)
+        return screen_rows(base, targets, alpha_cmd, measured, max_iter, points, sigma)
     err = measured - targets
     err[:, 2] = wrap_angle(err[:, 2])
     dist_off = dist_score = None
@@ -61,7 +62,8 @@ def screen_repeated(
         dist_off, dist_score, mid = point_distances(points)
         bad = dist_score > outlier_threshold(n)
     rep = repeatability(err[~bad], groups[~bad])
-    rep_scale = POSE_SIGMA if rep is None else np.maximum(POSE_SIGMA, rep.robust_sigma)
+    floor = screen_floor(sigma)
+    rep_scale = floor if rep is None else np.maximum(floor, rep.robust_sigma)
     judged = ~bad & (counts[groups] >= REPEAT_MIN_SIZE)
     rep_bound = outlier_threshold(max(int(judged.sum()), 1)) / OUTLIER_MARGIN
     rdev, rscore = np.full((n, 3), np.nan), np.full(n, np.nan)
@@ -73,7 +75,7 @@ def screen_repeated(
     centre = np.array([np.median(err[use & (groups == g)], axis=0) for g in present]).reshape(-1, 3)
     cmd = np.array([np.median(alpha_cmd[use & (groups == g)], axis=0) for g in present]).reshape(-1, alpha_cmd.shape[1])
     tg = np.array([targets[np.flatnonzero(groups == g)[0]] for g in present]).reshape(-1, 3)
-    pose_screen, _ = screen_rows(base, tg, cmd, tg + centre, max_iter)
+    pose_screen, _ = screen_rows(base, tg, cmd, tg + centre, max_iter, sigma=sigma)
     where = np.full(counts.size, -1)
     where[present] = np.arange(present.size)
     gi = where[groups]  # each row's target in the pose screen (-1: none of its rows is usable)
@@ -93,7 +95,7 @@ def screen_repeated(
             f"too many to drop (fewer than the {need} distinct poses a fit needs would be left): the data do not fit "
             f"this robot's model (wrong robot description, units or commands?)"
         )
-    fit = fit_ours(base, alpha_cmd[kept], measured[kept], max_iter)
+    fit = fit_ours(base, alpha_cmd[kept], measured[kept], max_iter, sigma)
     if not fit.converged:
         raise not_converged(fit, max_iter)
     screen = OutlierScreen(

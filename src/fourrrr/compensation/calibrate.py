@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -19,6 +20,7 @@ from fourrrr.measure.campaign import Measurements
 from fourrrr.measure.files import MAX_MEASURED_DEVIATION_DEG, MAX_MEASURED_DEVIATION_MM
 from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument
 from fourrrr.measure.readings import Readings
+from fourrrr.measure.setup import pose_sigma
 from fourrrr.model import forward
 from fourrrr.model.description import DEFAULT_ROBOT
 from fourrrr.model.geometry import Geometry
@@ -34,6 +36,7 @@ def calibrate(
     *,
     drop_outliers: bool = False,
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+    sigma: npt.ArrayLike | None = None,
 ) -> GeometricCompensator | IDWCompensator:
     """Identify and build the compensator of a method: ``paper`` (the paper's linear
     identification + IDW), ``geometric`` (ours) or ``geometric+idw`` (ours + IDW).
@@ -45,7 +48,9 @@ def calibrate(
     ``drop_outliers`` they are left out, the fit (and the IDW) uses the other rows, and
     ``identification.screen.dropped`` names them. points: the measured tracker points (m1, m2),
     (n, 2) each [mm], if known. Raises :class:`CalibrationError` for fewer poses than
-    ``calibration.minimum_poses`` or a fit that does not converge.
+    ``calibration.minimum_poses`` or a fit that does not converge. sigma: the σ (3,) [mm, mm, rad] of
+    one measured pose, which every fit weighs by (``Measurements.sigma``; None: the paper's tracker);
+    a DOF of σ = inf is not measured, and the IDW interpolates no residual of it.
 
     Returns the compensator, built whole: its ``identification`` is the fit it came from.
     """
@@ -61,7 +66,7 @@ def calibrate(
         )
     check_pose_count(targets, method, desc)
     ident = identify_screened(
-        targets, alpha_cmd, measured, ident_method, nominal, drop_outliers=drop_outliers, points=points
+        targets, alpha_cmd, measured, ident_method, nominal, drop_outliers=drop_outliers, points=points, sigma=sigma
     )
     comp = GeometricCompensator(ident.geometry, identification=ident)
     if not with_idw:
@@ -72,7 +77,10 @@ def calibrate(
     # The residual is keyed by the pose the calibrated model expects for the commands sent:
     # commanding the model's IK for x then lands at x + residual(x).
     predicted = forward(ident.geometry, alpha_cmd, initial=measured)
-    return IDWCompensator(comp, predicted, measured - predicted)
+    residuals = measured - predicted
+    if sigma is not None:  # what the instrument does not read has no residual to interpolate
+        residuals[:, ~np.isfinite(np.asarray(sigma, dtype=np.float64))] = 0.0
+    return IDWCompensator(comp, predicted, residuals)
 
 
 def registered_measurements(readings: Readings, nominal: Geometry) -> tuple[Measurements, Registration | None]:
@@ -81,9 +89,10 @@ def registered_measurements(readings: Readings, nominal: Geometry) -> tuple[Meas
     whose registered pose is far from its target (``MAX_MEASURED_DEVIATION_MM``, ``_DEG``: no pose of the
     robot) is a :class:`CalibrationError` naming it."""
     if readings.instrument.paper_layout:
-        return readings.as_measurements(), None
+        m = readings.as_measurements()
+        return replace(m, sigma=pose_sigma(readings.instrument)), None
     reg = register(readings, nominal)
-    m = reg.measurements(readings)
+    m = reg.measurements(readings, nominal)
     e = m.errors
     dist = np.hypot(e[:, 0], e[:, 1])
     bad = np.flatnonzero(

@@ -294,7 +294,10 @@ class FitContext:
 
             m = self.measurements
             nominal = Geometry.nominal(self.description)
-            self.calibrations[method] = calibrate(m.targets, m.alpha_cmd, m.measured_poses, method, nominal)
+            sigma = getattr(m, "sigma", None)
+            self.calibrations[method] = calibrate(
+                m.targets, m.alpha_cmd, m.measured_poses, method, nominal, sigma=sigma
+            )
         return self.calibrations[method]
 
 
@@ -349,6 +352,7 @@ def _mlp(variant: str) -> Fit:
             targets=m.targets,
             fallback=ctx.calibrate(DEFAULT_CALIBRATION),
             repeatability=None if rep is None else rep.sigma_mm_mm_rad,
+            sigma=getattr(m, "sigma", None),
         ).compensator
 
     return fit

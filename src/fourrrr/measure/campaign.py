@@ -46,7 +46,8 @@ class Measurements:
     targets: (m, 3) [mm, mm, rad], target poses. alpha_cmd: (m, n) [rad], the encoder
     angles commanded there, one per chain of the robot (n >= 3). m1, m2: (m, 2) [mm], measured
     O1' and O2'. true_poses: (m, 3) [mm, mm, rad], where the simulated robot really was (None for
-    measured data).
+    measured data). sigma: (3,) [mm, mm, rad] the σ of one measured pose (x, y, phi) that every fit
+    weighs it by (``inf``: not measured); None for the paper's tracker (``measure.FIT_POSE_SIGMA``).
     """
 
     targets: FloatArray
@@ -54,8 +55,15 @@ class Measurements:
     m1: FloatArray
     m2: FloatArray
     true_poses: FloatArray | None = None
+    sigma: FloatArray | None = None
 
     def __post_init__(self) -> None:
+        if self.sigma is not None:
+            s = np.array(self.sigma, dtype=np.float64).reshape(-1)
+            if s.shape != (3,) or not np.all(s > 0) or np.isnan(s).any():
+                raise InputError(f"sigma: expected three positive σ (x [mm], y [mm], phi [rad]), got {self.sigma!r}")
+            s.setflags(write=False)
+            object.__setattr__(self, "sigma", s)
         targets, _ = as_batch(self.targets, 3, "targets")
         n = targets.shape[0]
         fields: dict[str, FloatArray] = {"targets": targets}
@@ -101,6 +109,7 @@ class Measurements:
             self.m1[idx],
             self.m2[idx],
             None if self.true_poses is None else self.true_poses[idx],
+            self.sigma,
         )
 
     def repeat_groups(self) -> IntArray:

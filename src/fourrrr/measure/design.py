@@ -60,9 +60,22 @@ def parameter_scale(n_chains: int | None = None) -> npt.NDArray[np.float64]:
     return np.where(is_angle(n), ANGLE_SCALE_MM, 1.0)
 
 
-def row_weights(n_poses: int) -> npt.NDArray[np.float64]:
-    """Noise weights 1/σ for stacked rows (δx, δy, δφ per pose), shape (3 n,) [1/mm, 1/mm, 1/rad]."""
-    return np.tile(FIT_ROW_WEIGHTS, n_poses)
+def pose_weights(sigma: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+    """The weights 1/σ of one pose's rows (δx, δy, δφ), shape (3,) [1/mm, 1/mm, 1/rad]: for the pose σ
+    ``sigma`` (3,) [mm, mm, rad] an instrument gives (``inf`` for a DOF it does not measure: weight 0),
+    or, for None (the paper's tracker), ``FIT_ROW_WEIGHTS`` itself."""
+    if sigma is None:
+        return FIT_ROW_WEIGHTS.copy()
+    s = np.asarray(sigma, dtype=np.float64)
+    if s.shape != (3,) or not np.all(s > 0):
+        raise InputError(f"sigma: expected three positive σ (x [mm], y [mm], phi [rad]), got {sigma!r}")
+    return 1.0 / s
+
+
+def row_weights(n_poses: int, sigma: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
+    """Noise weights 1/σ for stacked rows (δx, δy, δφ per pose), shape (3 n,) [1/mm, 1/mm, 1/rad]
+    (``sigma`` as :func:`pose_weights`)."""
+    return np.tile(pose_weights(sigma), n_poses)
 
 
 def observability_o1(a: npt.NDArray[np.float64], n_poses: int) -> float:

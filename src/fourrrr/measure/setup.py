@@ -149,6 +149,32 @@ class InstrumentSetup:
         return f"instrument {self.instrument.name!r} {where}; points at {mounts} mm on the platform"
 
 
+def pose_sigma(instrument: Instrument, uv_mm: npt.ArrayLike | None = None) -> FloatArray | None:
+    """The σ (3,) [mm, mm, rad] of one platform pose (x, y, phi) that ``instrument``'s points give with
+    mounts ``uv_mm`` (K, 2) (default its nominal ones), from the file's σ (the mean of its axes): the
+    weight of every fit. K = 1: phi is not measured (σ inf). K = 2: Eq. 12's, point 1 and the direction
+    to point 2; K >= 3: the rigid fit's. None for the paper's tracker: the fits keep the weight every
+    shipped model was computed with (``measure.FIT_POSE_SIGMA``, its axes' σ rounded to 1.06 µm)."""
+    from fourrrr.measure.instrument import DEFAULT_INSTRUMENT
+    from fourrrr.measure.tracker import orientation_sigma_rad
+
+    if instrument == DEFAULT_INSTRUMENT and uv_mm is None:
+        return None
+    s = float(np.mean(instrument.sigma))
+    w = instrument.uv_mm if uv_mm is None else np.asarray(uv_mm, dtype=np.float64).reshape(-1, 2)
+    k = w.shape[0]
+    if k == 1:
+        return np.array([s, s, np.inf])
+    if k == 2:
+        s_phi = orientation_sigma_rad(s, float(np.hypot(*(w[1] - w[0]))))
+        s_pos = math.hypot(s, float(np.hypot(*w[0])) * s_phi)
+    else:
+        c = w.mean(axis=0)
+        s_phi = s / math.sqrt(float(np.sum((w - c) ** 2)))
+        s_pos = math.sqrt(s**2 / k + float(np.sum(c**2)) * s_phi**2)
+    return np.array([s_pos, s_pos, s_phi])
+
+
 def draw_setup(instrument: Instrument, seed: int | Sequence[int] | None) -> InstrumentSetup:
     """A lab's setup of ``instrument``, drawn as a preset draws a robot's errors: an instrument-frame
     instrument ``LAB_DISTANCE_MM`` from the robot at any angle and any bearing (a base-frame one stands at

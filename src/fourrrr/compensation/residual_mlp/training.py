@@ -56,10 +56,12 @@ class TrainResult:
     selection: sel.Selection | None = None
 
 
-def noise_sigma(repeatability: npt.ArrayLike | None = None) -> npt.NDArray[np.float64]:
-    """σ per pose DOF the fits weigh rows by: the tracker's, or the measured repeatability where it
-    is larger, shape (3,) [mm, mm, rad]."""
-    s = FIT_POSE_SIGMA.copy()
+def noise_sigma(
+    repeatability: npt.ArrayLike | None = None, sigma: npt.ArrayLike | None = None
+) -> npt.NDArray[np.float64]:
+    """σ per pose DOF the fits weigh rows by: the instrument's (``sigma``, (3,); None: the paper's
+    tracker), or the measured repeatability where it is larger, shape (3,) [mm, mm, rad]."""
+    s = FIT_POSE_SIGMA.copy() if sigma is None else np.array(sigma, dtype=np.float64)
     if repeatability is None:
         return s
     return np.maximum(s, np.asarray(repeatability, dtype=np.float64))
@@ -82,6 +84,7 @@ def train(
     targets: npt.ArrayLike | None = None,
     fallback: Any = None,
     repeatability: npt.ArrayLike | None = None,
+    sigma: npt.ArrayLike | None = None,
 ) -> TrainResult:
     """Train a residual model on top of a calibrated geometric model.
 
@@ -91,7 +94,8 @@ def train(
     forward kinematics of alpha_cmd, which is the target when the commands were its nominal inverse
     kinematics); fallback: the compensator outside the data's support and the cross-validation's
     baseline (default: the geometric calibration + IDW of these measurements); repeatability: (3,)
-    the measured per-DOF scatter of repeated poses [mm, mm, rad], if any.
+    the measured per-DOF scatter of repeated poses [mm, mm, rad], if any; sigma: the σ (3,) of one
+    measured pose of the campaign's instrument (None: the paper's tracker).
     """
     cfg = config or MLPTrainConfig()
     if cfg.variant not in VARIANTS:
@@ -112,7 +116,7 @@ def train(
         from fourrrr.compensation.calibrate import calibrate
 
         fallback = calibrate(tgt, a, meas, GEOMETRIC_IDW_METHOD, nominal, drop_outliers=True)
-    noise = noise_sigma(repeatability)
+    noise = noise_sigma(repeatability, sigma)
     meta: dict[str, Any] = {
         "training": {**cfg.to_dict(), "n_poses": int(a.shape[0]), "noise_sigma_mm_mm_rad": noise.tolist()},
         "training_data_sha256": data_hash(a, meas),
