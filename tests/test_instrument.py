@@ -332,3 +332,34 @@ def test_one_point_is_calibrated_on_positions_and_holds_what_it_cannot_see(tmp_p
         errors[name] = float(np.sqrt(np.mean(np.square(err))))
     assert errors["tracker-1smr"] <= 1.5 * errors["tracker-2smr"], errors
     assert comp.instrument.n_points == 1
+
+
+def test_the_learned_model_trains_in_the_instruments_frame(lab, capsys):
+    """train_residual.py --measurements --instrument: registered like calibrate, saved as a framed model
+    that puts the tool point on instrument-frame targets better than geometric + IDW does."""
+    from fourrrr.measure.setup import simulated_setup
+    from fourrrr.robots.presets import make_robot
+    from fourrrr.studies.train_residual import cli
+
+    out = lab / "mlp.json"
+    fast = ["--epochs", "150", "--ensemble", "1", "--harmonics", "4", "--no-select", "--no-progress"]
+    assert cli(["--measurements", str(lab / "lab.csv"), "--instrument", "tracker-2smr", "-o", str(out), *fast]) == 0
+    assert "registered on 48 rows" in capsys.readouterr().out
+    mlp = load_compensator(out)
+    assert isinstance(mlp, FramedCompensator) and mlp.kind == "residual-mlp"
+    truth = simulated_setup(shipped_instrument("tracker-2smr"), 0, "140,-1200,1600")
+    targets = truth.tool_points(test_points())
+    home = inverse(NOMINAL, np.zeros(3))
+
+    def tool_rms(comp) -> float:
+        robot = make_robot("paper", backend="analytic", robot_seed=3)
+        err = []
+        for a, t in zip(comp.command(targets), targets, strict=True):
+            robot.move(home)
+            err.append(np.hypot(*(truth.tool_points(np.asarray(robot.move(a))[None])[0, :2] - t[:2])))
+        return float(np.sqrt(np.mean(np.square(err))))
+
+    learned, idw = tool_rms(mlp), tool_rms(load_compensator(lab / "lab.json"))
+    assert learned < 0.5 * idw, (learned, idw)  # the reducers' error is learned in the instrument's frame too
+    assert cli(["--instrument", "tracker-2smr", "-o", str(lab / "sim.json")]) == 2  # no simulated lab campaign here
+    assert "--measurements" in capsys.readouterr().err

@@ -433,6 +433,7 @@ def screen_outliers(
     nominal: Geometry | None = None,
     max_iter: int = MAX_ITER,
     points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
+    sigma: npt.ArrayLike | None = None,
 ) -> OutlierScreen:
     """Test every measured pose against the geometric fit (method "ours") of the others.
 
@@ -461,7 +462,7 @@ def screen_outliers(
     check_pose_count(t, "ours", base)
     from fourrrr.calibration.repeat_screen import screen_repeated  # it builds on this module's screen
 
-    return screen_repeated(base, t, a, m, max_iter, points)[0]
+    return screen_repeated(base, t, a, m, max_iter, points, sigma)[0]
 
 
 @single_threaded

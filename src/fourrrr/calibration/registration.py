@@ -213,7 +213,8 @@ def sigma_against_repeats(instrument: Instrument, repeatability: Any) -> str | N
     if file_xy < rep_xy / SIGMA_RATIO_LIMIT:
         return (
             line
-            + f"; the file's σ is below a third of the repeats' scatter: the fits weigh these rows as if they were {rep_xy / file_xy:.3g}× more precise than they are (check sigma_mm)"
+            + f"; the file's σ is below a third of the repeats' scatter ({rep_xy / file_xy:.3g}×): the robot's own "
+            f"repeatability dominates, or the file's σ is too small (check sigma_mm)"
         )
     if file_xy > SIGMA_RATIO_LIMIT * rep_xy:
         return (

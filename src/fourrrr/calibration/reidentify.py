@@ -27,8 +27,8 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration.identification import check_command_width
-from fourrrr.measure import RANK_RTOL_WEIGHTED, parameter_scale, row_weights
+from fourrrr.calibration.identification import check_command_width, rank_rtol
+from fourrrr.measure import parameter_scale, row_weights
 from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry
@@ -215,7 +215,8 @@ def reidentify(
     model, phi, pred, r = state(theta)
     jg = pose_jacobian(model, pred, phi)[:, :, : scale.size] * w[None, :, None]
     sv, vt = np.linalg.svd(jg.reshape(-1, scale.size), full_matrices=False)[1:]
-    null = vt[sv <= RANK_RTOL_WEIGHTED * sv[0]]  # (k, 7n) unit directions of the scaled geometry
+    # (k, 7n) unit directions of the scaled geometry (phi unmeasured: the position-only cut, as identify's)
+    null = vt[sv <= rank_rtol(noise) * sv[0]]
     pen[: scale.size, : scale.size] += REID_RIDGE_NULL * null.T @ null
     s = robust_scale(r) if robust else 1.0
     j = objective(r, theta, s)

@@ -28,12 +28,14 @@ from fourrrr.errors import InputError
 from fourrrr.evaluation import baseline as evaluation
 from fourrrr.evaluation import metrics
 from fourrrr.io.shipped import DEFAULT_RESIDUAL_OUT
-from fourrrr.measure import LaserTracker, Measurements, read_csv, run_campaign, test_points
+from fourrrr.measure import LaserTracker, Measurements, run_campaign, test_points
 from fourrrr.measure import plan as named_plan
+from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.model.geometry import Geometry
 
 if TYPE_CHECKING:
+    from fourrrr.calibration.registration import Registration
     from fourrrr.compensation.base import Compensator
     from fourrrr.compensation.residual_mlp import LearnedCompensator
 
@@ -180,6 +182,7 @@ def run_story(
     plan: str = "paper48",
     budget: int | None = None,
     measurements: str | None = None,
+    instrument: Instrument | None = None,
     out: str = DEFAULT_RESIDUAL_OUT,
     variant: str = "structured",
     hp: Hyperparameters = HP,
@@ -189,14 +192,17 @@ def run_story(
     """The whole story (see module doc) on ``robot`` (default the paper's 4RRR), the learned
     methods trained with ``hp``: the campaign (or a lab's
     CSV), every method fitted, the chosen learned model saved at ``out``, every method evaluated on
-    P1..P8. Returns the figures; prints the table unless ``quiet``."""
+    P1..P8. Returns the figures; prints the table unless ``quiet``. ``instrument``: the one that read
+    the lab's ``measurements`` (default the paper's tracker); its frame is registered and the saved model
+    commands targets in that frame."""
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
 
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     desc = expect_robot(robot, "run_story")
+    registration = None
     if measurements is not None:
-        m, sim = _read_campaign(measurements, desc, hp, quiet), None
+        (m, registration), sim = _read_campaign(measurements, desc, hp, quiet, instrument), None
     else:
         m, sim = _simulated_campaign(desc, preset, robot_seed, seed, backend, plan, budget, hp, progress, quiet)
     points = test_points(desc)
@@ -235,7 +241,7 @@ def run_story(
                 "plan": plan if budget is None else f"halton{budget}",
             }
         )
-        model_path = _save_model(chosen, Path(out), points, source, quiet)
+        model_path = _save_model(chosen, Path(out), points, source, quiet, instrument, registration)
 
     unc = {k: c.predict_sigma(points) for k, c in comps.items() if hasattr(c, "predict_sigma")}
     errors = measured = None
@@ -256,21 +262,37 @@ def run_story(
     return StoryResult(errors, measured, table, model_path, unc, timings, stats)
 
 
-def _read_campaign(path: str, desc: RobotDescription, hp: Hyperparameters, quiet: bool) -> Measurements:
-    """A lab's measurement CSV, refused before any fit if it has too few poses for what is trained or
-    rows that disagree with the rest."""
-    m = read_csv(path, robot=desc)
+def _read_campaign(
+    path: str, desc: RobotDescription, hp: Hyperparameters, quiet: bool, instrument: Instrument | None = None
+) -> tuple[Measurements, Registration | None]:
+    """A lab's measurement CSV read by ``instrument`` (default the paper's tracker), registered into the
+    base frame (:func:`fourrrr.compensation.calibrate.registered_measurements`), refused before any fit if
+    it has too few poses for what is trained or rows that disagree with the rest. Returns the
+    measurements and the registration (None for the paper's layout)."""
+    from fourrrr.compensation.calibrate import registered_measurements
+    from fourrrr.measure.readings import read_readings_csv
+
+    inst = DEFAULT_INSTRUMENT if instrument is None else instrument
+    readings = read_readings_csv(path, robot=desc, instrument=inst)
     try:
+        m, registration = registered_measurements(readings, Geometry.nominal(desc))
         check_training_poses(m.targets, hp.harmonics, desc, hp.select)
         screen = screen_outliers(
-            m.targets, m.alpha_cmd, m.measured_poses, points=(m.m1, m.m2), nominal=Geometry.nominal(desc)
+            m.targets,
+            m.alpha_cmd,
+            m.measured_poses,
+            points=(m.m1, m.m2) if registration is None else None,
+            nominal=Geometry.nominal(desc),
+            sigma=m.sigma,
         )
         if screen.dropped:
             raise screen.error(m.targets)
     except CalibrationError as exc:
         raise exc.in_file(path, "nothing trained or written") from None
+    if registration is not None:
+        log_unless_quiet(registration.report(), quiet)
     log_unless_quiet(f"read {path}: {m.summary_line()}", quiet)
-    return m
+    return m, registration
 
 
 def _simulated_campaign(
@@ -297,11 +319,22 @@ def _simulated_campaign(
     return m, sim
 
 
-def _save_model(chosen: LearnedCompensator, path: Path, points, source: dict, quiet: bool) -> Path:
-    """The chosen model saved with its predictive σ at P1..P8 and where its data came from."""
+def _save_model(
+    chosen: LearnedCompensator,
+    path: Path,
+    points,
+    source: dict,
+    quiet: bool,
+    instrument: Instrument | None = None,
+    registration: Registration | None = None,
+) -> Path:
+    """The chosen model saved with its predictive σ at P1..P8 and where its data came from, recording the
+    instrument that read its data and the registration of its frame."""
+    from fourrrr.compensation.calibrate import framed
+
     chosen.meta["uncertainty"] = {"test_points_sigma_mm_mm_rad": chosen.predict_sigma(points).tolist()}
     chosen.meta["source"] = source
-    weights = chosen.save(path)
+    weights = framed(chosen, DEFAULT_INSTRUMENT if instrument is None else instrument, registration).save(path)
     log_unless_quiet(f"saved {path} (+ {Path(weights).name})", quiet)
     return path
 

@@ -42,6 +42,10 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """measurement budget: this many Halton poses over the 120 mm square instead of --plan (48 = paper grid)"""
     measurements: str | None = None
     """train from a lab's measurement CSV (SPEC §10) instead of the simulator (no evaluation then)"""
+    instrument: str | None = None
+    """the instrument that read --measurements: a shipped name (paper-tracker, tracker-1smr, tracker-2smr,
+    camera-3marker) or a .toml file (SPEC §12); its frame and mounts are registered and the model commands
+    targets in its frame; default the paper's tracker in the base frame"""
     out: Annotated[str, Option(aliases=("-o",))] = DEFAULT_RESIDUAL_OUT
     """where the model goes: PATH.json (metadata) and PATH-<sha16>.pt (weights) beside it, relative to the working
     directory (never inside the installed package, whose shipped model is read as models/residual_mlp.json); empty
@@ -69,6 +73,15 @@ def check_args(args: Args) -> RobotDescription:
     from fourrrr.model.description import load_robot
 
     robot = load_robot(args.robot)  # a robot file that cannot describe a robot: one line, before anything runs
+    if args.instrument is not None:
+        from fourrrr.measure.instrument import load_instrument
+
+        load_instrument(args.instrument)  # a bad instrument file: one line, before anything runs
+        if args.measurements is None:
+            raise InputError(
+                "--instrument reads a lab's --measurements CSV; to simulate one, measure it first: "
+                "fourrrr measure --instrument FILE -o lab.csv, then --measurements lab.csv"
+            )
     check_choices(args)  # --plan, --preset, --backend against their registries
     for name in ("seed", "robot_seed", "budget", "curve_seeds"):
         value = getattr(args, name)
@@ -77,7 +90,7 @@ def check_args(args: Args) -> RobotDescription:
     if args.out:
         if not args.out.endswith(".json"):
             raise InputError(f"--out {args.out!r} must end in .json (the weights go beside it)")
-        check_output(args.out, "model file", inputs=[args.measurements, args.robot])
+        check_output(args.out, "model file", inputs=[args.measurements, args.robot, args.instrument])
     if args.learning_curve:
         from pathlib import Path
 
@@ -93,6 +106,7 @@ def check_args(args: Args) -> RobotDescription:
 
 
 def main(args: Args) -> int:
+    from fourrrr.measure.instrument import load_instrument
     from fourrrr.studies import story as pipeline
 
     robot = check_args(args)
@@ -109,6 +123,7 @@ def main(args: Args) -> int:
         plan=args.plan,
         budget=args.budget,
         measurements=args.measurements,
+        instrument=None if args.instrument is None else load_instrument(args.instrument),
         out=args.out,
         variant=args.variant,
         hp=Hyperparameters(**{k: a[k] for k in HYPERPARAMETERS}),

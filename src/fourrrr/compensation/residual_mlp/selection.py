@@ -304,7 +304,7 @@ def screen_periods(
             m_inv = np.linalg.inv(a2.T @ a2 + np.diag(pen))
             e = (r0 - a2 @ (m_inv @ (a2.T @ r0))).reshape(-1, 3)
             out = loo_residuals(a, m_inv, e, groups)
-            scored.append((float(np.mean(capped_loss(out / w[None, :], w, scale))), c))
+            scored.append((float(np.mean(capped_loss(unweigh(out, w[None, :]), w, scale))), c))
     scored.sort(key=lambda t: t[0])
     return [c for _, c in scored[:keep]]
 
@@ -333,7 +333,14 @@ def press_residuals(
     a = pose_jacobian(model, pred, features(alpha_cmd + model.dalpha[None, :])) * (w[None, :] * sw)[:, :, None]
     m_inv = reid.covariance / reid.scale**2  # (A^T Ω A + P)^-1
     out = loo_residuals(a, m_inv, reid.residuals * w[None, :] * sw, groups)
-    return out / (w[None, :] * sw)
+    return unweigh(out, w[None, :] * sw)
+
+
+def unweigh(weighted: npt.NDArray[np.float64], w: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Residuals in noise units back to mm, mm, rad: ``weighted / w``, 0 where the weight is 0 (a DOF the
+    instrument does not read has no residual)."""
+    w = np.broadcast_to(w, weighted.shape)
+    return np.divide(weighted, w, out=np.zeros_like(weighted), where=w > 0)
 
 
 def idw_loo_residuals(

@@ -118,7 +118,12 @@ def train(
         fallback = calibrate(tgt, a, meas, GEOMETRIC_IDW_METHOD, nominal, drop_outliers=True)
     noise = noise_sigma(repeatability, sigma)
     meta: dict[str, Any] = {
-        "training": {**cfg.to_dict(), "n_poses": int(a.shape[0]), "noise_sigma_mm_mm_rad": noise.tolist()},
+        # null: a DOF the instrument does not read (JSON has no infinity)
+        "training": {
+            **cfg.to_dict(),
+            "n_poses": int(a.shape[0]),
+            "noise_sigma_mm_mm_rad": [float(v) if np.isfinite(v) else None for v in noise],
+        },
         "training_data_sha256": data_hash(a, meas),
     }
     if cfg.variant == "structured":
