@@ -1,12 +1,14 @@
 """What an instrument's own frame costs (issue 25, docs/instrument.md): every model-based method on the
 same robot, measured (a) by the paper's tracker in the base frame with exact mounts and (b) by a lab's
 instrument metres away at any angle, its points mm off their nominal mounts; the true tool-point error
-at P1..P8 in the frame the targets were given in.
+in the frame the targets were given in, at P1..P8 and on a 13 x 13 grid of the calibration square.
 
     python benchmarks/instrument_frames.py [--robots 10] [--instrument tracker-2smr] [--plan paper48]
+                                           [--placement THETA_DEG,TX_MM,TY_MM]
 
 Analytic backend (the compliant equilibrium; the same model class as pymunk's), the paper preset,
 robots 0..N-1, setup i drawn by ``draw_setup(instrument, [i, 7])`` unless ``--placement`` is given.
+The library does the work (``fourrrr.evaluation.baseline_study`` and ``instrument_study``).
 """
 
 from __future__ import annotations
@@ -16,51 +18,34 @@ import math
 
 import numpy as np
 
-from fourrrr.calibration.registration import register
-from fourrrr.compensation.calibrate import calibrate
-from fourrrr.compensation.framed import FramedCompensator
-from fourrrr.evaluation.baseline import evaluate
-from fourrrr.measure import LaserTracker, plan, run_campaign, test_points
+from fourrrr.evaluation.baseline import baseline_study
+from fourrrr.evaluation.instrument_study import instrument_study
+from fourrrr.measure import LaserTracker, plan
 from fourrrr.measure.instrument import load_instrument
-from fourrrr.measure.readings import run_instrument_campaign
-from fourrrr.measure.setup import InstrumentSetup, SimulatedInstrument, draw_setup, parse_placement
-from fourrrr.model.geometry import Geometry
+from fourrrr.measure.setup import InstrumentSetup, draw_setup, parse_placement
 from fourrrr.robots.presets import make_robot
 
 METHODS = ("paper", "geometric", "geometric+idw")
+DENSE_SIDE = 13
 
 
-def tool_rms_um(robot, comp, targets, setup: InstrumentSetup | None) -> float:
-    """RMS true tool-point error [µm] of ``comp`` at ``targets`` (instrument frame when ``setup``)."""
-    ev = evaluate(robot, comp, targets, seed=0)
-    attained = ev.true_errors + targets  # base-frame poses reached
-    if setup is None:
-        d = attained[:, :2] - targets[:, :2]
-    else:
-        d = setup.tool_points(attained)[:, :2] - targets[:, :2]
-    return float(np.sqrt(np.mean(np.sum(d**2, axis=1)))) * 1e3
+def rms_um(evaluation) -> float:
+    e = evaluation.true_errors
+    return float(np.sqrt(np.mean(e[:, 0] ** 2 + e[:, 1] ** 2))) * 1e3
 
 
-def one_robot(rs: int, instrument, plan_name: str, placement: str | None) -> dict[str, tuple[float, float]]:
+def one_robot(rs: int, instrument, plan_name: str, placement: str | None) -> dict[str, tuple[float, ...]]:
+    """Per method: (base P1..P8, instrument P1..P8, base grid, instrument grid) RMS |δxy| [µm]."""
     drawn = draw_setup(instrument, [rs, 7])
     setup = drawn if placement is None else InstrumentSetup(instrument, parse_placement(placement), drawn.uv_mm)
     robot = make_robot("paper", backend="analytic", seed=0, robot_seed=rs)
-    desc = robot.geometry.robot
-    nominal = Geometry.nominal(desc)
-    targets = plan(plan_name, robot=desc)
-    base = run_campaign(robot, LaserTracker(seed=[0, 1]), targets, progress=False)
-    readings = run_instrument_campaign(robot, SimulatedInstrument(setup, seed=[0, 1]), targets, progress=False)
-    reg = register(readings, nominal)
-    m = reg.measurements(readings, nominal)
-    p = test_points(desc)
-    out = {}
-    for method in METHODS:
-        c_base = calibrate(base.targets, base.alpha_cmd, base.measured_poses, method, nominal)
-        c_lab = FramedCompensator(
-            calibrate(m.targets, m.alpha_cmd, m.measured_poses, method, nominal, sigma=m.sigma), instrument, reg
-        )
-        out[method] = (tool_rms_um(robot, c_base, p, None), tool_rms_um(robot, c_lab, setup.tool_points(p), setup))
-    return out
+    targets = plan(plan_name, robot=robot.geometry.robot)
+    base = baseline_study(robot, LaserTracker(seed=[0, 1]), targets, DENSE_SIDE)
+    lab = instrument_study(robot, setup, targets, DENSE_SIDE)
+    return {
+        k: (rms_um(base["held_out"][k]), rms_um(lab["held_out"][k]), rms_um(base["dense"][k]), rms_um(lab["dense"][k]))
+        for k in METHODS
+    }
 
 
 def main() -> None:
@@ -71,23 +56,23 @@ def main() -> None:
     ap.add_argument("--placement", default=None, help="THETA_DEG,TX_MM,TY_MM instead of the drawn setups")
     args = ap.parse_args()
     instrument = load_instrument(args.instrument)
-    ratios: dict[str, list[float]] = {k: [] for k in METHODS}
-    sums: dict[str, list[tuple[float, float]]] = {k: [] for k in METHODS}
-    for rs in range(args.robots):
-        res = one_robot(rs, instrument, args.plan, args.placement)
-        for k, (b, i) in res.items():
-            ratios[k].append(i / b)
-            sums[k].append((b, i))
+    rows = [one_robot(rs, instrument, args.plan, args.placement) for rs in range(args.robots)]
     print(
         f"instrument {instrument.name!r}, plan {args.plan}, robots 0..{args.robots - 1}"
         + ("" if args.placement is None else f", placement {args.placement}")
     )
-    print("| method | base frame, exact mounts [µm] | instrument frame [µm] | ratio mean | ratio max |")
-    print("|---|---|---|---|---|")
+    print(
+        "| method | P1..P8 base [µm] | P1..P8 instrument [µm] | ratio mean / max | grid base [µm] | grid instrument [µm] | ratio mean / max |"
+    )
+    print("|---|---|---|---|---|---|---|")
     for k in METHODS:
-        b = math.sqrt(np.mean([x[0] ** 2 for x in sums[k]]))
-        i = math.sqrt(np.mean([x[1] ** 2 for x in sums[k]]))
-        print(f"| {k} | {b:.2f} | {i:.2f} | {np.mean(ratios[k]):.3f} | {max(ratios[k]):.3f} |")
+        v = np.array([r[k] for r in rows])
+        agg = [math.sqrt(float(np.mean(v[:, j] ** 2))) for j in range(4)]
+        held, grid = v[:, 1] / v[:, 0], v[:, 3] / v[:, 2]
+        print(
+            f"| {k} | {agg[0]:.2f} | {agg[1]:.2f} | {held.mean():.3f} / {held.max():.3f} | {agg[2]:.2f} | {agg[3]:.2f} | "
+            f"{grid.mean():.3f} / {grid.max():.3f} |"
+        )
 
 
 if __name__ == "__main__":

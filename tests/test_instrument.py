@@ -363,3 +363,41 @@ def test_the_learned_model_trains_in_the_instruments_frame(lab, capsys):
     assert learned < 0.5 * idw, (learned, idw)  # the reducers' error is learned in the instrument's frame too
     assert cli(["--instrument", "tracker-2smr", "-o", str(lab / "sim.json")]) == 2  # no simulated lab campaign here
     assert "--measurements" in capsys.readouterr().err
+
+
+def test_a_trackers_sigma_reaches_the_fits_it_measures_for():
+    """LaserTracker(sigma_x_mm=...) is data: its campaign carries the pose σ, and the identification's
+    parameter σ scales with it (a 5 µm tracker: 5 / 1.06 of the paper tracker's, the same plan)."""
+    from fourrrr.calibration import identify
+    from fourrrr.measure import FIT_WEIGHT_SIGMA_MM, LaserTracker, run_campaign
+    from fourrrr.robots.presets import make_robot
+
+    robot = make_robot("paper", backend="analytic", robot_seed=1)
+    m_paper = run_campaign(robot, LaserTracker(seed=[0, 1]), plan("varied-phi"), progress=False)
+    m_five = run_campaign(robot, LaserTracker(5e-3, 5e-3, seed=[0, 1]), plan("varied-phi"), progress=False)
+    assert m_paper.sigma is None  # the paper's tracker: the shipped models' weights, bit for bit
+    assert m_five.sigma is not None and np.allclose(m_five.sigma, [5e-3, 5e-3, math.sqrt(2) * 5e-3 / 100.0])
+    std_paper = identify(m_paper.targets, m_paper.alpha_cmd, m_paper.measured_poses).identifiability.std
+    five = identify(m_five.targets, m_five.alpha_cmd, m_five.measured_poses, sigma=m_five.sigma)
+    ratio = five.identifiability.std / std_paper
+    assert np.allclose(ratio[np.isfinite(ratio)], 5e-3 / FIT_WEIGHT_SIGMA_MM, rtol=0.02)
+    assert m_five.subset([0, 1]).sigma is m_five.sigma or np.array_equal(m_five.subset([0, 1]).sigma, m_five.sigma)
+
+
+def _rms_of(out: str, label: str) -> float:
+    """The RMS |δxy| [mm] of ``label``'s row of the first table in an evaluate printout."""
+    row = next(line for line in out.splitlines() if line.startswith(label))
+    return float(row[len(label) :].split()[-2] if "/" in row.split()[-1] else row.split()[-1])
+
+
+def test_evaluate_runs_a_labs_setup_end_to_end(capsys):
+    """fourrrr evaluate --instrument: every method through the registration, scored at the tool point in
+    the instrument's frame, as accurate as in the base frame (the same robot, the same moves)."""
+    common = ["--robot-seed", "2", "--backend", "analytic", "--dense", "3"]
+    assert main(["evaluate", *common]) == 0
+    base = capsys.readouterr().out
+    assert main(["evaluate", *common, "--instrument", "tracker-2smr", "--placement", "200,-2900,800"]) == 0
+    lab = capsys.readouterr().out
+    assert "true tool-point errors in the frame of instrument 'tracker-2smr'" in lab and "gauge:" in lab
+    for label in ("ours: geometric + IDW", "ours: geometric"):
+        assert _rms_of(lab, label) <= 1.1 * _rms_of(base, label), label

@@ -170,6 +170,15 @@ class FourRRREnv(PlanarRRREnv):
     - ``geometry``: a fixed true :class:`fourrrr.Geometry` instead of the preset's.
     - ``nongeometric``: False switches every non-geometric error off (default True).
     - ``tracker_noise``: False gives an ideal tracker (default True: σ = 1.048, 1.071 µm).
+    - ``instrument``: read the robot with a lab's instrument instead (SPEC §12: an instrument file, a
+      shipped name such as ``"tracker-1smr"`` or ``"camera-3marker"``, or a ``fourrrr`` ``Instrument``;
+      default None, the paper's tracker), standing in a setup drawn by ``instrument_setup_seed``
+      (default 0: 1.5-3 m away at any angle, its points 1-3 mm off their mounts). The observation keeps
+      the base-frame targets; the reward and ``info["target_pose"]``, ``["measured_pose"]``,
+      ``["true_pose"]`` and the errors are the tool point (the instrument's point 1) and the
+      orientation in the instrument's frame, as it reads them; a one-point instrument reads no
+      orientation (its phi error is 0). A ``base_compensator`` calibrated with the instrument is given
+      the targets in its frame.
     - ``episode_length``: steps per episode (default 50).
     - ``action_scale_rad``: correction at |action| = 1 (default 2e-3 rad).
     - ``base_compensator``: None / ``"none"`` (nominal inverse kinematics), a path of a saved
@@ -202,7 +211,8 @@ class FourRRREnv(PlanarRRREnv):
       within v0: a move the robot cannot make raises ``fourrrr.robots.analytic.MoveError`` (it
       raised pymunk's ``SimulationError`` and went on from a broken world), and the env is
       restored or demands a reset (Episode End); ``FourRRR-v0`` is ``PlanarRRR-v0`` on the paper's
-      robot, whose ``robot=`` argument takes any other.
+      robot, whose ``robot=`` argument takes any other. Added within v0: ``instrument`` and
+      ``instrument_setup_seed`` (issue 25); without them every seeded episode is unchanged.
     """
 
     env_id = ENV_ID

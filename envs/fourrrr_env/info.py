@@ -53,11 +53,13 @@ def step_info(
     model_geometry: Geometry,
     robot_seed: int,
     orientation_weight_mm_per_rad: float,
+    preload_pose: FloatArray | None = None,
 ) -> dict[str, Any]:
     """The info of a move to ``target`` (3,) from ``previous`` (3,) [mm, mm, rad] at ``cmd`` (n,) [rad],
     measured at ``m1``, ``m2`` (2,) [mm]; ``true_pose`` (3,) and ``torques`` (n,) [N·m] when the cell
     tells them (else NaN entries). The preload is :func:`preload_torque` of the controller's model
-    at the measured pose; ``weighted_error_mm`` weighs phi by ``orientation_weight_mm_per_rad``."""
+    at the measured pose (at ``preload_pose`` (3,), base frame, when the poses are an instrument's);
+    ``weighted_error_mm`` weighs phi by ``orientation_weight_mm_per_rad``."""
     m1 = np.array(m1, dtype=np.float64).reshape(2)
     m2 = np.array(m2, dtype=np.float64).reshape(2)
     measured = pose_from_points(m1, m2)
@@ -66,7 +68,7 @@ def step_info(
     if torques is None:
         torques, preload = np.full(model_geometry.n_chains, np.nan), math.nan
     else:
-        preload = preload_torque(model_geometry, measured, torques)
+        preload = preload_torque(model_geometry, measured if preload_pose is None else preload_pose, torques)
     return {
         "step": step,
         "target_pose": np.array(target, dtype=np.float64),

@@ -59,6 +59,8 @@ class EnvOptions:
     render_mode: str | None = None
     render_error_gain: float = RENDER_ERROR_GAIN
     render_size_px: int = RENDER_SIZE_PX
+    instrument: Any = None  # an Instrument, a shipped name or an instrument file; None: the paper's tracker
+    instrument_setup_seed: int = 0
 
     @classmethod
     def of(cls, options: dict[str, Any], env_id: str, takes_robot: bool = True) -> EnvOptions:
@@ -200,8 +202,9 @@ def build_cell(
     nongeometric: bool,
     tracker_noise: bool,
     robot: RobotDescription = DEFAULT_ROBOT,
+    tracker: Any = None,
 ) -> SimulatedCell:
-    """The simulated cell of the options (``fourrrr.measure.simulated_cell``)."""
+    """The simulated cell of the options (``fourrrr.measure.simulated_cell``; ``tracker``: an instrument's reader)."""
     return simulated_cell(
         preset,
         backend,
@@ -210,4 +213,5 @@ def build_cell(
         nongeometric=nongeometric,
         tracker_noise=tracker_noise,
         robot=robot,
+        tracker=tracker,
     )

@@ -25,6 +25,7 @@ from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.rl.spaces import HOME_POSE, reward_of_error, spaces_of
 from fourrrr_env import PLANAR_ENV_ID
 from fourrrr_env.info import step_info
+from fourrrr_env.instrument import instrument_view
 from fourrrr_env.options import (
     EnvOptions,
     build_cell,
@@ -133,6 +134,7 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
     - ``base_compensator``: None / ``"none"`` (the robot's nominal inverse kinematics), a saved
       compensator file or object; a model of another robot is refused with one line.
     - ``geometry``, ``cell``: a true geometry or a cell of this robot (another robot's is refused).
+    - ``instrument``, ``instrument_setup_seed``: a lab's instrument in a drawn setup (as ``FourRRR-v0``).
     - ``preset``, ``backend``, ``randomize``, ``nongeometric``, ``tracker_noise``,
       ``episode_length``, ``action_scale_rad``, ``reward_scale_mm``, ``preload_penalty``,
       ``reward_shape``, ``render_mode``, ``render_error_gain``, ``render_size_px``: as for
@@ -184,6 +186,9 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
         self.render_size_px = int(opts.render_size_px)
         self.model_geometry = Geometry.nominal(self.robot)  # the controller's model: base "none" and the null space
         self.base_compensator = resolve_compensator(opts.base_compensator, self.robot)
+        self.instrument_view = instrument_view(opts.instrument, opts.instrument_setup_seed)
+        if self.instrument_view is not None and opts.cell is not None:
+            raise InputError("cell is a given robot with its own instrument: instrument= does not apply to it")
         self._fixed_geometry = opts.geometry
         self._own_cell = opts.cell is None
         self.cell: RobotCell | None = opts.cell
@@ -212,6 +217,7 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
             nongeometric=self.nongeometric,
             tracker_noise=self.tracker_noise,
             robot=self.robot,
+            tracker=None if self.instrument_view is None else self.instrument_view.tracker(),
         )
 
     def base_commands(self, targets: npt.ArrayLike) -> FloatArray:
@@ -220,7 +226,9 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
         if self.base_compensator is None:
             out = inverse(self.model_geometry, t)
         else:
-            out = np.asarray(self.base_compensator.command(t), dtype=np.float64).reshape(t.shape[0], self.n_chains)
+            view = self.instrument_view
+            cmd = self.base_compensator.command(t) if view is None else view.commands_for(self.base_compensator, t)
+            out = np.asarray(cmd, dtype=np.float64).reshape(t.shape[0], self.n_chains)
         if not np.all(np.isfinite(out)):
             raise InputError("base compensator returned a non-finite command")
         return out
@@ -350,10 +358,18 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
     ) -> dict[str, Any]:
         """The info of a move to ``cmd`` (n,) [rad] measured at ``m1``, ``m2`` (2,) [mm]; keeps it for render."""
         true_pose = optional_attribute(self.cell, "true_pose", (3,))
+        previous = HOME_POSE if self._t == 0 else self._targets[self._t - 1]
+        base_target = np.asarray(target, dtype=np.float64)
+        view = self.instrument_view
+        if view is not None:  # the instrument's frame: its reading of the tool against the target's place there
+            target, previous = view.targets(target)[0], view.targets(previous)[0]
+            true_pose = None if true_pose is None else view.targets(true_pose)[0]
+            if not view.reads_orientation:  # one point reads no phi: the target's stands for it (no error)
+                m2 = np.asarray(m1, dtype=np.float64) + 100.0 * np.array([math.cos(target[2]), math.sin(target[2])])
         info = step_info(
             step=self._t,
             target=target,
-            previous=HOME_POSE if self._t == 0 else self._targets[self._t - 1],
+            previous=previous,
             base_cmd=base_cmd,
             correction=correction,
             cmd=cmd,
@@ -364,6 +380,7 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
             model_geometry=self.model_geometry,
             robot_seed=self._robot_seed,
             orientation_weight_mm_per_rad=self.spaces.orientation_weight_mm_per_rad,
+            preload_pose=None if view is None else base_target,
         )
         self._last = {
             "target": np.array(target, dtype=np.float64),

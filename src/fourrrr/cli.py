@@ -97,19 +97,8 @@ def _add_robot_args(p: argparse.ArgumentParser) -> None:
 # (measure / repeatability / sensitivity / calibrate / compensate are added below)
 
 
-def _add_measure(sub) -> None:
-    """``fourrrr measure -o data.csv``: a measurement campaign to a SPEC §10 CSV."""
-    p = sub.add_parser("measure", help="run a laser-tracker measurement campaign and write its CSV (SPEC §6, §10)")
-    _add_robot_args(p)
-    p.add_argument("-o", "--out", required=True, help="measurement CSV to write")
-    p.add_argument(
-        "--plan",
-        default="paper48",
-        choices=PLANS,
-        help=plan_help() + " (default: paper48)",
-    )
-    p.add_argument("--no-return-home", action="store_true", help="go straight from pose to pose (no home move)")
-    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+def _add_setup_args(p: argparse.ArgumentParser) -> None:
+    """``--instrument``, ``--setup-seed`` and ``--placement``: the simulated instrument and its setup."""
     _add_instrument_arg(p, "the simulated instrument")
     p.add_argument(
         "--setup-seed",
@@ -125,6 +114,22 @@ def _add_measure(sub) -> None:
         help="put the instrument frame here instead (base -> instrument: turned THETA_DEG, the base origin at "
         "(TX_MM, TY_MM) in it)",
     )
+
+
+def _add_measure(sub) -> None:
+    """``fourrrr measure -o data.csv``: a measurement campaign to a SPEC §10 CSV."""
+    p = sub.add_parser("measure", help="run a laser-tracker measurement campaign and write its CSV (SPEC §6, §10)")
+    _add_robot_args(p)
+    p.add_argument("-o", "--out", required=True, help="measurement CSV to write")
+    p.add_argument(
+        "--plan",
+        default="paper48",
+        choices=PLANS,
+        help=plan_help() + " (default: paper48)",
+    )
+    p.add_argument("--no-return-home", action="store_true", help="go straight from pose to pose (no home move)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    _add_setup_args(p)
 
     def handler(args) -> int:
         from fourrrr.io.files import check_output
@@ -414,6 +419,7 @@ def _add_evaluate(sub) -> None:
         default=25,
         help="dense grid side over the calibration square (the paper's: 120 mm; default 25)",
     )
+    _add_setup_args(p)
 
     def run(args: argparse.Namespace) -> int:
         from fourrrr.compensation.registry import METHODS
@@ -424,8 +430,20 @@ def _add_evaluate(sub) -> None:
         robot = _robot_from_args(args)
         desc = robot.geometry.robot
         targets = plan(args.plan, robot=desc)
-        study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), targets, args.dense, progress=True)
-        print(f"Held-out points P1..P8 ({desc.name}, {args.preset}, {args.backend}, plan {args.plan}, true errors):")
+        instrument = _instrument(args)
+        if instrument.paper_layout and args.placement is None:
+            study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), targets, args.dense, progress=True)
+            frame = "true errors"
+        else:
+            from fourrrr.evaluation.instrument_study import instrument_study
+            from fourrrr.measure.setup import simulated_setup
+
+            setup = simulated_setup(instrument, args.setup_seed, args.placement)
+            print(f"simulated setup (the truth a lab does not know): {setup.text()}")
+            study = instrument_study(robot, setup, targets, args.dense, seed=args.seed)
+            print(study["registration"].report() + "\n")
+            frame = f"true tool-point errors in the frame of instrument {instrument.name!r}"
+        print(f"Held-out points P1..P8 ({desc.name}, {args.preset}, {args.backend}, plan {args.plan}, {frame}):")
         from fourrrr.model.description import paper_robot
 
         print(table(study["held_out"], paper=desc == paper_robot()))

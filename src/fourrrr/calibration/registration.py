@@ -38,7 +38,14 @@ from fourrrr.errors import CalibrationError, InputError
 from fourrrr.measure.campaign import Measurements
 from fourrrr.measure.instrument import Instrument
 from fourrrr.measure.readings import Readings
-from fourrrr.measure.setup import InstrumentSetup, Placement, platform_points, pose_sigma
+from fourrrr.measure.setup import (
+    InstrumentSetup,
+    Placement,
+    layout_rotation,
+    platform_points,
+    platform_poses,
+    pose_sigma,
+)
 from fourrrr.measure.tracker import TRACKER_OFFSET_MM
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
@@ -87,30 +94,7 @@ class Registration:
         (n, K, 2) [mm, instrument frame] give (module doc: the pose of a row). A one-point instrument
         reads no orientation: ``phi`` (n,) [rad] places its point (the nominal robot's, which
         :meth:`measurements` gives), and comes back as the poses' phi, which no fit weighs."""
-        b = self.placement.to_base(points)
-        w = self.setup.uv
-        k = w.shape[0]
-        if b.ndim != 3 or b.shape[1:] != (k, 2):
-            raise InputError(f"points: shape {np.shape(points)}, expected (n, {k}, 2)")
-        if k == 1:
-            if phi is None:
-                raise InputError("a one-point instrument measures no orientation: give phi to place its point")
-            phi = np.asarray(phi, dtype=np.float64).reshape(-1)
-        elif k == 2:
-            d, dw = b[:, 1] - b[:, 0], w[1] - w[0]
-            phi = np.arctan2(d[:, 1], d[:, 0]) - math.atan2(dw[1], dw[0])
-        else:
-            bc, wc = b.mean(axis=1), w.mean(axis=0)
-            bb, ww = b - bc[:, None], w - wc
-            cross = np.sum(ww[None, :, 0] * bb[..., 1] - ww[None, :, 1] * bb[..., 0], axis=1)
-            dot = np.sum(ww[None, :, 0] * bb[..., 0] + ww[None, :, 1] * bb[..., 1], axis=1)
-            phi = np.arctan2(cross, dot)
-        phi = np.arctan2(np.sin(phi), np.cos(phi))
-        ref = b[:, 0] if k <= 2 else b.mean(axis=1)
-        anchor = w[0] if k <= 2 else w.mean(axis=0)
-        c, s = np.cos(phi), np.sin(phi)
-        xy = np.column_stack([ref[:, 0] - (c * anchor[0] - s * anchor[1]), ref[:, 1] - (s * anchor[0] + c * anchor[1])])
-        return np.column_stack([xy, phi])
+        return platform_poses(self.placement.to_base(points), self.setup.uv, phi)
 
     def measurements(self, readings: Readings, nominal: Geometry | None = None) -> Measurements:
         """The readings as SPEC §10 measurements in the base frame: each row's pose as the paper's two
@@ -133,7 +117,9 @@ class Registration:
         t = np.asarray(targets, dtype=np.float64)
         single = t.ndim == 1
         t = np.atleast_2d(t)
-        phi = wrap_angle(t[:, 2] - self.placement.theta_rad)  # an instrument turned 200° gives phi near 2 pi
+        # the instrument reads phi with the file's layout: its turn to the identified mounts is taken off
+        turn = self.placement.theta_rad + layout_rotation(self.instrument.uv_mm, self.setup.uv)
+        phi = wrap_angle(t[:, 2] - turn)  # an instrument turned 200° gives phi near 2 pi
         tool = self.placement.to_base(t[:, :2])
         w1 = self.setup.uv[0]
         c, s = np.cos(phi), np.sin(phi)

@@ -174,7 +174,7 @@ def run_campaign(
     true_poses, read = move_and_read(robot, cmds, home, tracker.measure, return_home, progress)
     m1 = np.array([r[0] for r in read]).reshape(-1, 2)
     m2 = np.array([r[1] for r in read]).reshape(-1, 2)
-    return Measurements(t, cmds, m1, m2, true_poses)
+    return Measurements(t, cmds, m1, m2, true_poses, getattr(tracker, "pose_sigma", None))
 
 
 def campaign_commands(

@@ -31,7 +31,7 @@ does not offer it. :class:`SimulatedCell` is the simulator's cell: any
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -155,10 +155,12 @@ def simulated_cell(
     nongeometric: bool = True,
     tracker_noise: bool = True,
     robot: RobotDescription = DEFAULT_ROBOT,
+    tracker: Any = None,
 ) -> SimulatedCell:
     """A simulated cell: the preset's robot on ``robot`` (default the paper's; ``robot_seed``: robot k
     of the preset's kind; ``geometry``: this true geometry instead), its non-geometric errors unless
-    switched off, a laser tracker (ideal without ``tracker_noise``)."""
+    switched off, a laser tracker (ideal without ``tracker_noise``), or ``tracker`` (e.g. a
+    :class:`~fourrrr.measure.setup.SimulatedInstrument` in its setup: the cell then reads in its frame)."""
     import dataclasses
 
     from fourrrr.model.nongeometric import NonGeometric
@@ -168,4 +170,6 @@ def simulated_cell(
     if geometry is not None:
         spec = dataclasses.replace(spec, geometry=geometry)
     ng = spec.nongeometric if nongeometric else NonGeometric.off()
-    return SimulatedCell(BACKENDS[backend](spec, ng, 0), LaserTracker() if tracker_noise else LaserTracker.ideal())
+    if tracker is None:
+        tracker = LaserTracker() if tracker_noise else LaserTracker.ideal()
+    return SimulatedCell(BACKENDS[backend](spec, ng, 0), tracker)

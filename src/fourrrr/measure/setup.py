@@ -91,6 +91,22 @@ class Placement:
         )
 
 
+def layout_rotation(uv_from: npt.ArrayLike, uv_to: npt.ArrayLike) -> float:
+    """The turn [rad] of the rigid fit that maps the point layout ``uv_from`` (K, 2) onto ``uv_to``
+    (K, 2) [mm] (K = 2: the turn of the line from point 1 to point 2; K = 1: 0, a point has no turn)."""
+    a = np.asarray(uv_from, dtype=np.float64).reshape(-1, 2)
+    b = np.asarray(uv_to, dtype=np.float64).reshape(-1, 2)
+    if a.shape[0] < 2:
+        return 0.0
+    if a.shape[0] == 2:
+        da, db = a[1] - a[0], b[1] - b[0]
+        return math.remainder(math.atan2(db[1], db[0]) - math.atan2(da[1], da[0]), 2 * math.pi)
+    a, b = a - a.mean(axis=0), b - b.mean(axis=0)
+    return math.atan2(
+        float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1]))
+    )
+
+
 def platform_points(poses: npt.ArrayLike, uv_mm: npt.ArrayLike) -> FloatArray:
     """The points at platform coordinates ``uv_mm`` (K, 2) [mm] for platform poses (n, 3) [mm, mm, rad]
     in the same frame: shape (n, K, 2) [mm]. Written out term by term so that the paper's points
@@ -133,11 +149,14 @@ class InstrumentSetup:
         return self.placement.to_instrument(platform_points(poses, self.uv))
 
     def tool_points(self, poses: npt.ArrayLike) -> FloatArray:
-        """The tool point (point 1) and the platform's orientation in the instrument frame for base-frame
-        poses (n, 3): shape (n, 3) [mm, mm, rad]."""
+        """The tool pose in the instrument frame for base-frame platform poses (n, 3): shape (n, 3) [mm,
+        mm, rad]: point 1, and the platform's orientation as the instrument reads it with the file's
+        nominal layout (K >= 2: the points' direction less the nominal one, so the mounts' own turn is
+        in it; K = 1: the platform's, which it does not read)."""
         p, _ = as_batch(poses, 3, "poses")
         xy = self.points_of(p)[:, 0]
-        return np.column_stack([xy, wrap_angle(p[:, 2] + self.placement.theta_rad)])
+        turn = layout_rotation(self.instrument.uv_mm, self.uv)
+        return np.column_stack([xy, wrap_angle(p[:, 2] + self.placement.theta_rad + turn)])
 
     def to_dict(self) -> dict:
         return {"placement": self.placement.to_dict(), "points_uv_mm": [list(p) for p in self.uv_mm or ()]}
@@ -217,6 +236,36 @@ def simulated_setup(
     return InstrumentSetup(instrument, parse_placement(placement), drawn.uv_mm)
 
 
+def platform_poses(points: npt.ArrayLike, uv_mm: npt.ArrayLike, phi: npt.ArrayLike | None = None) -> FloatArray:
+    """The platform poses (n, 3) [mm, mm, rad] whose points at ``uv_mm`` (K, 2) are ``points`` (n, K, 2)
+    [mm], in the points' frame. K = 2: point 1 and the direction to point 2 less the layout's (Eq. 12
+    generalised); K >= 3: the least-squares rigid fit of the layout to the points; K = 1 reads no
+    orientation: ``phi`` (n,) [rad] places the point and is the poses' phi."""
+    b = np.asarray(points, dtype=np.float64)
+    w = np.asarray(uv_mm, dtype=np.float64).reshape(-1, 2)
+    k = w.shape[0]
+    if b.ndim != 3 or b.shape[1:] != (k, 2):
+        raise InputError(f"points: shape {np.shape(points)}, expected (n, {k}, 2)")
+    if k == 1:
+        if phi is None:
+            raise InputError("a one-point instrument measures no orientation: give phi to place its point")
+        ang = np.asarray(phi, dtype=np.float64).reshape(-1)
+    elif k == 2:
+        d, dw = b[:, 1] - b[:, 0], w[1] - w[0]
+        ang = np.arctan2(d[:, 1], d[:, 0]) - math.atan2(dw[1], dw[0])
+    else:
+        bb, ww = b - b.mean(axis=1)[:, None], w - w.mean(axis=0)
+        cross = np.sum(ww[None, :, 0] * bb[..., 1] - ww[None, :, 1] * bb[..., 0], axis=1)
+        dot = np.sum(ww[None, :, 0] * bb[..., 0] + ww[None, :, 1] * bb[..., 1], axis=1)
+        ang = np.arctan2(cross, dot)
+    ang = np.arctan2(np.sin(ang), np.cos(ang))
+    ref = b[:, 0] if k <= 2 else b.mean(axis=1)
+    anchor = w[0] if k <= 2 else w.mean(axis=0)
+    c, s = np.cos(ang), np.sin(ang)
+    xy = np.column_stack([ref[:, 0] - (c * anchor[0] - s * anchor[1]), ref[:, 1] - (s * anchor[0] + c * anchor[1])])
+    return np.column_stack([xy, ang])
+
+
 class SimulatedInstrument:
     """An instrument of a setup reading its points with Gaussian noise of the file's σ per axis
     (``sigma_mm``, (2,) [mm], overrides it; 0 for an ideal one). seed: the noise stream (anything
@@ -242,6 +291,33 @@ class SimulatedInstrument:
     def reseed(self, seed: int | Sequence[int] | np.random.SeedSequence | None) -> None:
         """Restart the noise stream."""
         self._rng = np.random.default_rng(seed)
+
+    def read_tool(self, poses: npt.ArrayLike) -> FloatArray | None:
+        """What the instrument reads at the tool for base-frame platform poses (n, 3): (n, 3) [mm, mm, rad]
+        in its frame, point 1 and the orientation from its points with the file's layout (one noise draw,
+        :meth:`measure_points`); phi NaN for a one-point instrument, which reads none."""
+        pts = self.measure_points(poses)
+        xy = pts[:, 0]
+        if self.instrument.n_points == 1:
+            return np.column_stack([xy, np.full(len(xy), np.nan)])
+        return np.column_stack([xy, platform_poses(pts, self.instrument.uv_mm)[:, 2]])
+
+    def measure(self, pose: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """One pose (3,) read as the paper's tracker's two points would give it (the cell's interface,
+        ``RobotCell.move``): point 1 and a point 100 mm along the orientation read, in the instrument's
+        frame, each (2,) [mm]. A one-point instrument's second point is along the frame's x axis (it reads
+        no orientation: ``reads_orientation`` is False)."""
+        from fourrrr.measure.tracker import TRACKER_OFFSET_MM
+
+        tool = self.read_tool(np.asarray(pose, dtype=np.float64).reshape(1, 3))
+        assert tool is not None
+        phi = 0.0 if not math.isfinite(tool[0, 2]) else float(tool[0, 2])
+        m1 = tool[0, :2].copy()
+        return m1, m1 + TRACKER_OFFSET_MM * np.array([math.cos(phi), math.sin(phi)])
+
+    @property
+    def reads_orientation(self) -> bool:
+        return self.instrument.n_points >= 2
 
     def measure_points(self, poses: npt.ArrayLike) -> FloatArray:
         """Measured points for platform poses (n, 3) in the base frame [mm, mm, rad]: shape (n, K, 2) [mm]

@@ -68,6 +68,22 @@ class LaserTracker:
         self._rng = np.random.default_rng(seed)
 
     @property
+    def pose_sigma(self) -> FloatArray | None:
+        """The σ (3,) [mm, mm, rad] of one pose this tracker measures, which the fits of its campaign
+        weigh by (``Measurements.sigma``): its axes' mean σ and Eq. 12's orientation σ. None for the
+        paper's σ at the paper's offset (the fits keep ``measure.FIT_POSE_SIGMA``, the weight every
+        shipped model was computed with) and for an ideal tracker (σ 0 weighs nothing: the same)."""
+        s = 0.5 * (self.sigma_x_mm + self.sigma_y_mm)
+        paper = (self.sigma_x_mm, self.sigma_y_mm, self.offset_mm) == (
+            TRACKER_SIGMA_X_MM,
+            TRACKER_SIGMA_Y_MM,
+            TRACKER_OFFSET_MM,
+        )
+        if paper or s == 0.0:
+            return None
+        return np.array([s, s, orientation_sigma_rad(s, self.offset_mm)])
+
+    @property
     def sigma_phi_rad(self) -> float:
         """Standard deviation of the Eq. 12 orientation at phi = 0 [rad] (small-noise limit)."""
         return orientation_sigma_rad(self.sigma_y_mm, self.offset_mm)

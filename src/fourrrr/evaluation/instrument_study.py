@@ -1,0 +1,67 @@
+"""The model-based baseline with a lab's instrument (SPEC §12): a simulated robot measured by an
+instrument in its setup (metres away at any angle, its points mm off their mounts), every method
+calibrated through the registration, and each scored where the lab would score it: the true tool
+point (the instrument's point 1) and the platform's orientation, in the instrument's frame, at
+targets given there (the held-out points P1..P8 and the dense grid, as the true setup puts them).
+
+``fourrrr evaluate --instrument FILE`` runs it; ``benchmarks/instrument_frames.py`` compares it with
+the same robot measured by the paper's tracker in the base frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.compensation import FitContext, fit_methods
+from fourrrr.compensation.calibrate import framed, registered_measurements
+from fourrrr.evaluation.baseline import BASELINE_PLAN, EVAL_SEED_OFFSET, Evaluation
+from fourrrr.measure import LaserTracker, dense_grid, run_campaign, test_points
+from fourrrr.measure import plan as named_plan
+from fourrrr.measure.readings import run_instrument_campaign
+from fourrrr.measure.setup import InstrumentSetup, SimulatedInstrument
+from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import wrap_angle
+
+
+def evaluate_in_frame(
+    robot, compensator, setup: InstrumentSetup, base_targets: npt.ArrayLike, seed: int = 0
+) -> Evaluation:
+    """Command ``compensator`` (a framed one: targets in the instrument's frame) at the targets the true
+    ``setup`` puts at the base-frame poses ``base_targets`` (m, 3), move (home between), and compare the
+    true tool pose in the instrument's frame with the target: an :class:`Evaluation` whose errors are
+    (δx, δy of the tool point [mm], δφ [rad]) in that frame (``measured_errors``: as the instrument reads
+    them, its noise in)."""
+    targets = setup.tool_points(base_targets)
+    commands = compensator.command(targets)
+    robot.reseed([seed, EVAL_SEED_OFFSET])
+    m = run_campaign(robot, LaserTracker.ideal(), targets, commands=commands, progress=False)
+    assert m.true_poses is not None
+    read = SimulatedInstrument(setup, seed=[seed, EVAL_SEED_OFFSET + 1]).measure_points(m.true_poses)
+    true = setup.tool_points(m.true_poses) - targets
+    measured = np.column_stack([read[:, 0] - targets[:, :2], true[:, 2]])
+    for e in (true, measured):
+        e[:, 2] = wrap_angle(e[:, 2])
+    return Evaluation(compensator.kind, targets, measured, true)
+
+
+def instrument_study(
+    robot, setup: InstrumentSetup, plan: npt.ArrayLike | None = None, dense_n: int = 25, seed: int = 0
+) -> dict:
+    """The baseline of :func:`fourrrr.evaluation.baseline.baseline_study` with ``setup``'s instrument:
+    the plan (default :data:`BASELINE_PLAN`) read by it, the frame and mounts registered, every
+    model-based method fitted on the registered poses and framed, each evaluated in the instrument's
+    frame (:func:`evaluate_in_frame`) on P1..P8 and the dense grid. Returns {"readings", "registration",
+    "compensators", "held_out", "dense"}."""
+    desc = robot.geometry.robot
+    targets = named_plan(BASELINE_PLAN, robot=desc) if plan is None else plan
+    readings = run_instrument_campaign(robot, SimulatedInstrument(setup, seed=[seed, 1]), targets, progress=False)
+    m, reg = registered_measurements(readings, Geometry.nominal(desc))
+    comps = {
+        k: framed(c, setup.instrument, reg)
+        for k, c in fit_methods(FitContext(m, robot=desc), model_based_only=True).items()
+    }
+    grid = dense_grid(dense_n, desc.workspace.calibration_half_width_mm)
+    held = {k: evaluate_in_frame(robot, c, setup, test_points(desc), seed) for k, c in comps.items()}
+    dense = {k: evaluate_in_frame(robot, c, setup, grid, seed) for k, c in comps.items()}
+    return {"readings": readings, "registration": reg, "compensators": comps, "held_out": held, "dense": dense}
