@@ -401,3 +401,21 @@ def test_evaluate_runs_a_labs_setup_end_to_end(capsys):
     assert "true tool-point errors in the frame of instrument 'tracker-2smr'" in lab and "gauge:" in lab
     for label in ("ours: geometric + IDW", "ours: geometric"):
         assert _rms_of(lab, label) <= 1.1 * _rms_of(base, label), label
+
+
+def test_repeatability_with_an_instrument_reads_its_tool_point(capsys):
+    """ISO 9283 with a lab's instrument: RP is a scatter, the same whatever frame reads it (the same
+    robot, moves and noise seeds: within the instruments' noise difference); one point reads no RP_phi."""
+    common = ["repeatability", "--backend", "analytic", "--cycles", "5", "--no-progress", "--sensor", "tracker"]
+    assert main(common) == 0
+    base = capsys.readouterr().out
+    assert main([*common, "--instrument", "tracker-1smr"]) == 0
+    lab = capsys.readouterr().out
+    assert "read by instrument 'tracker-1smr'" in lab and "not read" in lab
+
+    def rp(out: str) -> np.ndarray:
+        rows = [line for line in out.splitlines() if line.startswith("P") and "±" in line]
+        return np.array([float(r.split()[1]) + float(r.split()[3]) for r in rows])
+
+    # RP = l + 3S [mm]: the servos' scatter (~5 µm) dominates the 1.05 / 1.2 µm of the two instruments
+    assert np.allclose(rp(lab), rp(base), atol=5e-3)

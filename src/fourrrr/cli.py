@@ -170,18 +170,42 @@ def _add_repeatability(sub) -> None:
         "--sensor",
         default="keyence",
         choices=("keyence", "tracker"),
-        help="keyence: the paper's 0.025 µm displacement sensor (default); tracker: the AT901-B",
+        help="keyence: the paper's 0.025 µm displacement sensor (default); tracker: the AT901-B, or the "
+        "instrument --instrument names",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    _add_setup_args(p)
 
     def handler(args) -> int:
+        import dataclasses
+
+        import numpy as np
+
         from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
         from fourrrr.measure import LaserTracker
+        from fourrrr.measure.setup import SimulatedInstrument, simulated_setup
+        from fourrrr.measure.tracker import PointReader
 
         robot = _robot_from_args(args)
-        sensor = keyence_sensor(seed=[args.seed, 1]) if args.sensor == "keyence" else LaserTracker(seed=[args.seed, 1])
+        instrument = _instrument(args)
+        sensor: PointReader
+        lab = not (instrument.paper_layout and args.placement is None)
+        if lab and args.sensor != "tracker":
+            raise InputError("--instrument is the sensor: give --sensor tracker with it")
+        setup = simulated_setup(instrument, args.setup_seed, args.placement) if lab else None
+        if setup is not None:  # the instrument's reading at the tool point, in its frame
+            sensor = SimulatedInstrument(setup, seed=[args.seed, 1])
+        elif args.sensor == "keyence":
+            sensor = keyence_sensor(seed=[args.seed, 1])
+        else:
+            sensor = LaserTracker(seed=[args.seed, 1])
         result = iso9283(robot, sensor, cycles=args.cycles, progress=not args.no_progress)
-        print(result.format_table(paper=True))
+        if setup is not None:  # the targets where the instrument sees them; an unread phi is not a repeatability
+            phi = result.attained_phi_rad if instrument.n_points >= 2 else np.full_like(result.attained_phi_rad, np.nan)
+            result = dataclasses.replace(result, points=setup.tool_points(result.points), attained_phi_rad=phi)
+            print(f"simulated setup (the truth a lab does not know): {setup.text()}")
+            print(f"read by instrument {instrument.name!r} at its point 1, in its frame")
+        print(result.format_table(paper=not lab))
         return 0
 
     p.set_defaults(handler=handler)

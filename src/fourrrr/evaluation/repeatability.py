@@ -32,6 +32,7 @@ from tqdm import tqdm
 from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
 from fourrrr.measure import LaserTracker, pose_from_points
+from fourrrr.measure.tracker import PointReader
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, Workspace, expect_robot
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import inverse
@@ -140,14 +141,15 @@ class RepeatabilityResult:
             if paper:
                 ref = PAPER_TABLE_III.get(name)
                 row += f"{(f'{ref[0]:.4f} ± {ref[1]:.4f}' if ref else '-'):>20}"
-            row += f"{'± ' + format(self.rp_phi_deg[j], '.5f'):>15}"
+            phi_text = "not read" if not np.isfinite(self.rp_phi_deg[j]) else "± " + format(self.rp_phi_deg[j], ".5f")
+            row += f"{phi_text:>15}"
             lines.append(row)
         return "\n".join(lines)
 
 
 def iso9283(
     robot,
-    tracker: LaserTracker,
+    tracker: PointReader,
     cycles: int = 30,
     points: npt.ArrayLike | None = None,
     *,

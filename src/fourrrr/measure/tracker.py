@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -30,6 +31,13 @@ def orientation_sigma_rad(sigma_mm: float, offset_mm: float) -> float:
     """σ of the Eq. 12 orientation from two points ``offset_mm`` apart, each read with σ ``sigma_mm``
     across the line between them (small-noise limit, phi = 0) [rad]: the one place of this formula."""
     return math.sqrt(2.0) * sigma_mm / offset_mm
+
+
+class PointReader(Protocol):
+    """What reads a pose as the paper's two tracker points (a :class:`LaserTracker`, or a
+    :class:`~fourrrr.measure.setup.SimulatedInstrument` at its tool point in its frame)."""
+
+    def measure(self, pose: npt.ArrayLike) -> tuple[FloatArray, FloatArray]: ...
 
 
 class LaserTracker:
