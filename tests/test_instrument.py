@@ -419,3 +419,21 @@ def test_repeatability_with_an_instrument_reads_its_tool_point(capsys):
 
     # RP = l + 3S [mm]: the servos' scatter (~5 µm) dominates the 1.05 / 1.2 µm of the two instruments
     assert np.allclose(rp(lab), rp(base), atol=5e-3)
+
+
+def test_the_accuracy_study_runs_in_an_instruments_frame():
+    """The accuracy study read by a lab's instrument: every method (the floor too) fitted through the
+    registration and scored at the tool point in its frame; the floor sits at the oracle's level there
+    as in the base frame, and the geometric calibration far above it (the reducers' error)."""
+    from dataclasses import asdict
+
+    from fourrrr.compensation.residual_mlp import Hyperparameters
+    from fourrrr.studies.accuracy import run_case
+    from fourrrr.studies.accuracy_summary import FLOOR, ORACLE
+
+    train = {**asdict(Hyperparameters()), "epochs": 50, "ensemble": 1, "select": False, "harmonics": 4}
+    kw = {"desc": DEFAULT_ROBOT, "preset": "paper", "backend": "analytic", "repeats": 1, "training": train}
+    lab = run_case(1, 0, "paper48", instrument=shipped_instrument("tracker-2smr"), **kw)["methods"]
+    floor, oracle, geo = (lab[k]["held_single_um"] for k in (FLOOR, ORACLE, "geometric"))
+    assert oracle <= floor <= 3.0 * oracle + 1.0, (oracle, floor)  # µm: the floor is the data's, not the frame's
+    assert geo > 10.0 * floor, (geo, floor)

@@ -37,7 +37,7 @@ from fourrrr.measure import LaserTracker, run_campaign
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.joint_basis import PeriodicFeatures
-from fourrrr.model.kinematics import as_batch, inverse
+from fourrrr.model.kinematics import as_batch, inverse, wrap_angle
 from fourrrr.model.nongeometric import NonGeometric
 
 FloatArray = npt.NDArray[np.float64]
@@ -199,8 +199,9 @@ def commands_or_nan(compensator: Any, points: FloatArray, n_chains: int) -> Floa
         return out
 
 
-def _move(robot: Any, cmds: FloatArray, points: FloatArray, noise: list[int]) -> FloatArray:
-    """True errors (m, 3) of moving ``robot`` (home between poses) to ``cmds``; noise: its stream."""
+def _move(robot: Any, cmds: FloatArray, points: FloatArray, noise: list[int], frame: Any = None) -> FloatArray:
+    """True errors (m, 3) of moving ``robot`` (home between poses) to ``cmds``; noise: its stream. With
+    ``frame`` (an :class:`~fourrrr.measure.setup.InstrumentSetup`), the tool pose's error in its frame."""
     out = np.full_like(points, np.nan)
     ok = np.all(np.isfinite(cmds), axis=1)
     if not ok.any():
@@ -214,7 +215,12 @@ def _move(robot: Any, cmds: FloatArray, points: FloatArray, noise: list[int]) ->
         return out
     if m.true_poses is None:
         raise InputError("score: the robot reports no true poses (a simulator is needed)")
-    out[ok] = m.true_poses - points[ok]
+    if frame is None:
+        out[ok] = m.true_poses - points[ok]
+    else:
+        err = frame.tool_points(m.true_poses) - frame.tool_points(points[ok])
+        err[:, 2] = wrap_angle(err[:, 2])
+        out[ok] = err
     return out
 
 
@@ -227,21 +233,24 @@ def score(
     *,
     bias: bool = True,
     noise_free: Any = None,
+    frame: Any = None,
 ) -> Score:
     """Score ``compensator`` on simulated ``robot`` at ``points`` (m, 3) [mm, mm, rad].
 
     Each of ``repeats`` passes reseeds the robot (:func:`repeat_seed`, so every method sees the same
     noise) and moves to each point from home; repeat 0 is ``evaluation.evaluate(seed=seed)``'s
     single pass. The bias part replays the same commands on ``noise_free`` (default: a
-    :func:`noise_free_copy` of the robot); ``bias=False`` leaves it NaN.
+    :func:`noise_free_copy` of the robot); ``bias=False`` leaves it NaN. ``frame``: an instrument's
+    setup; the errors are then the true tool pose's in its frame (the points stay the base-frame poses
+    whose place in it the compensator is asked for).
     """
     if repeats < 1:
         raise InputError(f"repeats must be >= 1, got {repeats}")
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     cmds = commands_or_nan(compensator, pts, robot.geometry.n_chains)
-    errors = np.stack([_move(robot, cmds, pts, repeat_seed(seed, r)) for r in range(repeats)])
+    errors = np.stack([_move(robot, cmds, pts, repeat_seed(seed, r), frame) for r in range(repeats)])
     quiet = None if not bias else (noise_free if noise_free is not None else noise_free_copy(robot))
-    b = _move(quiet, cmds, pts, [0, 0]) if quiet is not None else np.full_like(pts, np.nan)
+    b = _move(quiet, cmds, pts, [0, 0], frame) if quiet is not None else np.full_like(pts, np.nan)
     return Score(pts, errors, b)
 
 

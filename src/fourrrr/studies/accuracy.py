@@ -31,7 +31,9 @@ import numpy.typing as npt
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
 from fourrrr.console import Option, bar_disabled, parse_config
 from fourrrr.errors import InputError
+from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument, load_instrument
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot, load_robot
+from fourrrr.model.geometry import Geometry
 from fourrrr.studies.accuracy_summary import FLOOR, ORACLE, format_table, summary_record
 
 LABELS = {FLOOR: "floor (true model class, fitted)", ORACLE: "oracle (true geometry + transmission)"}
@@ -103,6 +105,27 @@ def method_record(comp: Any, held, dense) -> dict:
     return rec
 
 
+class InFrame:
+    """A framed compensator asked, for a base-frame pose, for that pose's place in its instrument's frame
+    (the true setup's, as a lab would give the target): the accuracy study's points stay base poses."""
+
+    def __init__(self, comp: Any, setup: Any) -> None:
+        self.comp, self.setup = comp, setup
+
+    def __getattr__(self, name: str) -> Any:
+        if name in ("comp", "setup"):
+            raise AttributeError(name)
+        inner = getattr(self.comp, "inner", self.comp)
+        if name in SIGMA_METHODS and callable(getattr(inner, name, None)):  # a σ asked at the target's place
+            return lambda targets: getattr(self.comp, name)(self.setup.tool_points(np.atleast_2d(targets)))
+        if name in SIGMA_METHODS:
+            raise AttributeError(name)
+        return getattr(self.comp, name)
+
+    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        return self.comp.command(self.setup.tool_points(np.atleast_2d(target_poses)))
+
+
 def run_case(
     robot_seed: int,
     noise_seed: int,
@@ -113,8 +136,13 @@ def run_case(
     backend: str,
     repeats: int,
     training: dict[str, Any],
+    instrument: Instrument | None = None,
+    setup_seed: int = 0,
 ) -> dict:
-    """One robot, noise seed and plan (a name) or Halton budget (an int): every method scored."""
+    """One robot, noise seed and plan (a name) or Halton budget (an int): every method scored. With
+    ``instrument`` (not the paper's tracker) the campaign is read by it in a setup drawn from
+    ``[setup_seed, robot_seed]``, every method (the floor too) is fitted through the registration,
+    and every score is the true tool pose's error in the instrument's frame."""
     from fourrrr.calibration import GEOMETRIC_METHOD
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.evaluation.floor import dense_targets, fit_floor, noise_free_copy, oracle_compensator, score
@@ -127,7 +155,20 @@ def run_case(
     t0 = time.perf_counter()
     sim = make_robot(preset, backend=backend, seed=noise_seed, robot_seed=robot_seed, robot=desc)
     targets = story.budget_plan(setting, noise_seed, desc) if isinstance(setting, int) else named_plan(setting, desc)
-    m = run_campaign(sim, LaserTracker(seed=[noise_seed, 1]), targets, progress=False)
+    setup = None
+    if instrument is None or instrument == DEFAULT_INSTRUMENT:
+        m = run_campaign(sim, LaserTracker(seed=[noise_seed, 1]), targets, progress=False)
+        registration = None
+    else:
+        from fourrrr.compensation.calibrate import registered_measurements
+        from fourrrr.measure.readings import run_instrument_campaign
+        from fourrrr.measure.setup import SimulatedInstrument, simulated_setup
+
+        setup = simulated_setup(instrument, [setup_seed, robot_seed])
+        readings = run_instrument_campaign(
+            sim, SimulatedInstrument(setup, seed=[noise_seed, 1]), targets, progress=False
+        )
+        m, registration = registered_measurements(readings, Geometry.nominal(desc))
     cfg = {**training, "seed": noise_seed, "progress": False}
     comps: dict[str, Any] = dict(
         story.fit_all(m, MLPTrainConfig(variant="structured", **cfg), MLPTrainConfig(variant="pose", **cfg), robot=desc)
@@ -135,19 +176,25 @@ def run_case(
     geometric = getattr(comps.get(GEOMETRIC_METHOD), "geometry", None)
     if geometric is None:
         raise InputError(f"the registry fitted no {GEOMETRIC_METHOD!r} method: the floor has no start")
-    comps[FLOOR] = fit_floor(geometric, m.alpha_cmd, m.measured_poses, sim.nongeometric)
-    comps[ORACLE] = oracle_compensator(sim)
+    comps[FLOOR] = fit_floor(geometric, m.alpha_cmd, m.measured_poses, sim.nongeometric, noise=m.sigma)
+    floor_fit = comps[FLOOR].reidentification
+    if setup is not None:  # asked for each base pose's place in the instrument's frame, through the registration
+        from fourrrr.compensation.calibrate import framed
+
+        assert instrument is not None
+        comps = {k: InFrame(framed(c, instrument, registration), setup) for k, c in comps.items()}
+    comps[ORACLE] = oracle_compensator(sim)  # the truth: commands the base poses themselves
     t_fit = time.perf_counter() - t0
     quiet = noise_free_copy(sim)
     held_pts, grid = test_points(desc), dense_targets(desc)
     methods = {}
     for k, comp in comps.items():
-        held = score(sim, comp, held_pts, noise_seed, repeats, noise_free=quiet)
-        dense = score(sim, comp, grid, noise_seed, 1, noise_free=quiet)
+        held = score(sim, comp, held_pts, noise_seed, repeats, noise_free=quiet, frame=setup)
+        dense = score(sim, comp, grid, noise_seed, 1, noise_free=quiet, frame=setup)
         methods[k] = method_record(comp, held, dense)
     oracle_held = np.asarray(methods[ORACLE]["held_errors"])
     point = np.tile(np.arange(len(held_pts)), repeats)
-    reid = comps[FLOOR].reidentification
+    reid = floor_fit
     return {
         "robot_seed": robot_seed,
         "noise_seed": noise_seed,
@@ -181,8 +228,11 @@ def accuracy_study(
     training: dict[str, Any] | None = None,
     out_json: str | Path | None = None,
     progress: bool = True,
+    instrument: Instrument | None = None,
+    setup_seed: int = 0,
 ) -> dict:
-    """The study (module doc): one case per (robot seed, noise seed, plan or budget).
+    """The study (module doc): one case per (robot seed, noise seed, plan or budget). ``instrument``:
+    a lab's instrument reads every campaign, in a setup drawn per robot (:func:`run_case`).
 
     budgets: Halton budgets [poses] (48: the paper's grid) instead of ``plans`` (the learning curve).
     training: hyper-parameters of the learned methods (default: ``Hyperparameters()``). out_json:
@@ -213,6 +263,11 @@ def accuracy_study(
             "settings": settings,
             "repeats": repeats,
             "training": train,
+            **(
+                {}
+                if instrument is None or instrument == DEFAULT_INSTRUMENT
+                else {"instrument": instrument.name, "instrument_sha256": instrument.sha256, "setup_seed": setup_seed}
+            ),
         },
         "labels": {**{k: m.label for k, m in METHODS.items()}, **LABELS},
         "runs": [],
@@ -220,7 +275,18 @@ def accuracy_study(
     t0 = time.perf_counter()
     for r, s, p in tqdm(cases, desc="accuracy", unit="case", file=sys.stderr, disable=bar_disabled(progress)):
         result["runs"].append(
-            run_case(r, s, p, desc=desc, preset=preset, backend=backend, repeats=repeats, training=train)
+            run_case(
+                r,
+                s,
+                p,
+                desc=desc,
+                preset=preset,
+                backend=backend,
+                repeats=repeats,
+                training=train,
+                instrument=instrument,
+                setup_seed=setup_seed,
+            )
         )
         result["wall_s"] = time.perf_counter() - t0
         if out_json is not None:
@@ -276,6 +342,12 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     """output folder: accuracy.json, accuracy.md and the figures (PNG, data JSON beside each)"""
     progress: bool = True
     """show a progress bar on stderr"""
+    instrument: str | None = None
+    """read every campaign with this instrument (a shipped name or a .toml file, SPEC §12) in a setup drawn
+    per robot (1.5-3 m away at any angle, its points 1-3 mm off their mounts), and score every method at the
+    tool point in its frame; default the paper's tracker in the base frame"""
+    setup_seed: int = 0
+    """the seed of the instruments' drawn setups (robot k's: [setup_seed, k])"""
 
 
 def main(args: Args) -> int:
@@ -285,6 +357,9 @@ def main(args: Args) -> int:
 
     check_choices(args)  # --plan (a tuple of names), --preset, --backend against their registries
     robot = load_robot(args.robot)  # the one resolution of --robot, before any work
+    instrument = load_instrument(args.instrument)  # and of --instrument
+    if args.setup_seed < 0:
+        raise InputError(f"--setup-seed is {args.setup_seed}, must be a non-negative integer")
     for name in ("robots", "first_robot", "repeats"):
         if getattr(args, name) < (1 if name != "first_robot" else 0):
             raise InputError(f"--{name.replace('_', '-')} is {getattr(args, name)}, too small")
@@ -302,6 +377,8 @@ def main(args: Args) -> int:
         training={k: a[k] for k in HYPERPARAMETERS},
         out_json=out / "accuracy.json",
         progress=args.progress,
+        instrument=instrument,
+        setup_seed=args.setup_seed,
     )
     table = format_table(result)
     atomic_write_text(out / "accuracy.md", table + "\n", "accuracy table")

@@ -61,6 +61,12 @@ def _pm(ms: tuple[float, float], digits: int = 1) -> str:
     return "—" if not math.isfinite(m) else f"{m:.{digits}f} ± {s:.{digits}f}"
 
 
+def _frame_text(config: dict) -> str:
+    """Where the errors are: the tool point in an instrument's frame, when the study was read by one."""
+    name = config.get("instrument")
+    return "" if name is None else f" of the tool point in the frame of instrument {name!r} (setups drawn per robot)"
+
+
 def format_table(result: dict) -> str:
     """Markdown tables, one per plan or budget: rows the methods, the floor and the oracle; mean ± std over runs."""
     labels, summary = result["labels"], summarise(result)
@@ -71,7 +77,7 @@ def format_table(result: dict) -> str:
         title = f"{setting} poses (Halton; 48: the paper's grid)" if setting.isdigit() else f"plan {setting}"
         lines = [
             f"**{title}**, {result['config']['preset']} preset, {n} runs (robots × noise seeds), "
-            f"RMS |δ(x, y)| [µm], true errors, mean ± std:",
+            f"RMS |δ(x, y)| [µm], true errors{_frame_text(result['config'])}, mean ± std:",
             "",
             f"| method | held-out 1 pass | held-out {reps} moves | held-out bias | dense | dense bias "
             "| dense / held-out | dense / held-out, bias | ÷ floor held-out | ÷ floor dense | not commanded |",
