@@ -20,6 +20,7 @@ from gymnasium import spaces
 
 from fourrrr.errors import InputError
 from fourrrr.measure import RobotCell, optional_attribute, restores_failed_move
+from fourrrr.measure.tracker import pose_points
 from fourrrr.model import Geometry, inverse
 from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.rl.spaces import HOME_POSE, reward_of_error, spaces_of
@@ -365,7 +366,7 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
             target, previous = view.targets(target)[0], view.targets(previous)[0]
             true_pose = None if true_pose is None else view.targets(true_pose)[0]
             if not view.reads_orientation:  # one point reads no phi: the target's stands for it (no error)
-                m2 = np.asarray(m1, dtype=np.float64) + 100.0 * np.array([math.cos(target[2]), math.sin(target[2])])
+                _, m2 = pose_points(np.array([[*np.asarray(m1, dtype=np.float64).reshape(2), target[2]]]))
         info = step_info(
             step=self._t,
             target=target,

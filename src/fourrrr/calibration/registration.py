@@ -46,7 +46,7 @@ from fourrrr.measure.setup import (
     platform_poses,
     pose_sigma,
 )
-from fourrrr.measure.tracker import TRACKER_OFFSET_MM
+from fourrrr.measure.tracker import pose_points
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import wrap_angle
@@ -107,9 +107,9 @@ class Registration:
                 raise InputError("a one-point instrument's measurements need the nominal robot (nominal=)")
             phi = np.atleast_2d(forward(nominal, readings.alpha_cmd, initial=readings.targets))[:, 2]
         poses = self.poses_of(readings.points, phi)
-        m2 = poses[:, :2] + TRACKER_OFFSET_MM * np.column_stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+        m1, m2 = pose_points(poses)
         sigma = pose_sigma(self.instrument, self.setup.uv)
-        return Measurements(readings.targets, readings.alpha_cmd, poses[:, :2], m2, readings.true_poses, sigma)
+        return Measurements(readings.targets, readings.alpha_cmd, m1, m2, readings.true_poses, sigma)
 
     def targets_to_base(self, targets: npt.ArrayLike) -> FloatArray:
         """Targets (n, 3) in the instrument frame (the tool point, point 1, and the platform's

@@ -21,7 +21,8 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError
-from fourrrr.measure.instrument import MAX_MOUNT_MM, Instrument
+from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, MAX_MOUNT_MM, Instrument
+from fourrrr.measure.tracker import orientation_sigma_rad, pose_points
 from fourrrr.model.kinematics import as_batch, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
@@ -174,9 +175,6 @@ def pose_sigma(instrument: Instrument, uv_mm: npt.ArrayLike | None = None) -> Fl
     weight of every fit. K = 1: phi is not measured (σ inf). K = 2: Eq. 12's, point 1 and the direction
     to point 2; K >= 3: the rigid fit's. None for the paper's tracker: the fits keep the weight every
     shipped model was computed with (``measure.FIT_POSE_SIGMA``, its axes' σ rounded to 1.06 µm)."""
-    from fourrrr.measure.instrument import DEFAULT_INSTRUMENT
-    from fourrrr.measure.tracker import orientation_sigma_rad
-
     if instrument == DEFAULT_INSTRUMENT and uv_mm is None:
         return None
     s = float(np.mean(instrument.sigma))
@@ -307,13 +305,12 @@ class SimulatedInstrument:
         ``RobotCell.move``): point 1 and a point 100 mm along the orientation read, in the instrument's
         frame, each (2,) [mm]. A one-point instrument's second point is along the frame's x axis (it reads
         no orientation: ``reads_orientation`` is False)."""
-        from fourrrr.measure.tracker import TRACKER_OFFSET_MM
-
         tool = self.read_tool(np.asarray(pose, dtype=np.float64).reshape(1, 3))
         assert tool is not None
-        phi = 0.0 if not math.isfinite(tool[0, 2]) else float(tool[0, 2])
-        m1 = tool[0, :2].copy()
-        return m1, m1 + TRACKER_OFFSET_MM * np.array([math.cos(phi), math.sin(phi)])
+        if not math.isfinite(tool[0, 2]):
+            tool[0, 2] = 0.0
+        m1, m2 = pose_points(tool)
+        return m1[0], m2[0]
 
     @property
     def reads_orientation(self) -> bool:

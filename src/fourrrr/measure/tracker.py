@@ -99,8 +99,7 @@ class LaserTracker:
     def true_points(self, poses: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         """Noise-free O1', O2' for poses (3,) or (n, 3) [mm, mm, rad]; each (2,) or (n, 2) [mm]."""
         p, single = as_batch(poses, 3, "poses")
-        m1 = p[:, :2].copy()
-        m2 = m1 + self.offset_mm * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=1)
+        m1, m2 = pose_points(p, self.offset_mm)
         return (m1[0], m2[0]) if single else (m1, m2)
 
     def measure(self, poses: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -118,6 +117,13 @@ class LaserTracker:
     def pose_from_points(m1: npt.ArrayLike, m2: npt.ArrayLike) -> FloatArray:
         """Eq. 12: pose (3,) or (n, 3) [mm, mm, rad] from O1', O2' of shape (2,) or (n, 2) [mm]."""
         return pose_from_points(m1, m2)
+
+
+def pose_points(poses: FloatArray, offset_mm: float = TRACKER_OFFSET_MM) -> tuple[FloatArray, FloatArray]:
+    """Eq. 12 backwards: the points O1' = (x, y) and O2' = O1' + ``offset_mm`` e(phi) of poses (n, 3)
+    [mm, mm, rad], each (n, 2) [mm] (how a pose reads as the paper's two tracker points)."""
+    m1 = poses[:, :2].copy()
+    return m1, m1 + offset_mm * np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], axis=1)
 
 
 def pose_from_points(m1: npt.ArrayLike, m2: npt.ArrayLike) -> FloatArray:
