@@ -69,6 +69,17 @@ def _add_instrument_arg(p: argparse.ArgumentParser, what: str) -> None:
     )
 
 
+def _lab_setup(args: argparse.Namespace):
+    """The simulated setup ``--instrument``, ``--setup-seed`` and ``--placement`` describe; None for the
+    paper's tracker in the base frame (the commands' paths of today)."""
+    from fourrrr.measure.setup import simulated_setup
+
+    instrument = _instrument(args)
+    if instrument.paper_layout and args.placement is None:
+        return None
+    return simulated_setup(instrument, args.setup_seed, args.placement)
+
+
 def _inputs(args: argparse.Namespace, *paths) -> list:
     """The input files of a command: ``paths`` and the robot and instrument files it was given."""
     return [*paths, *(f for f in (args.robot, getattr(args, "instrument", None)) if f)]
@@ -135,24 +146,23 @@ def _add_measure(sub) -> None:
         from fourrrr.io.files import check_output
         from fourrrr.measure import LaserTracker, plan, run_campaign, write_csv
         from fourrrr.measure.readings import run_instrument_campaign, write_readings_csv
-        from fourrrr.measure.setup import SimulatedInstrument, simulated_setup
+        from fourrrr.measure.setup import SimulatedInstrument
 
         check_output(args.out, "measurement CSV", inputs=_inputs(args))
-        instrument = _instrument(args)
+        setup = _lab_setup(args)
         robot = _robot_from_args(args)
         targets = plan(args.plan, robot=robot.geometry.robot)
         home, progress = not args.no_return_home, not args.no_progress
-        if instrument.paper_layout and args.placement is None:  # SPEC §10 files, as ever
+        if setup is None:  # SPEC §10 files, as ever
             tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
             m = run_campaign(robot, tracker, targets, return_home=home, progress=progress)
             write_csv(args.out, m)
             print(f"wrote {args.out}: {m.summary_line()}")
             return 0
-        setup = simulated_setup(instrument, args.setup_seed, args.placement)
         sim = SimulatedInstrument(setup, seed=[args.seed, 1])
         readings = run_instrument_campaign(robot, sim, targets, return_home=home, progress=progress)
         write_readings_csv(args.out, readings)
-        print(f"wrote {args.out}: {len(readings)} poses read by instrument {instrument.name!r}")
+        print(f"wrote {args.out}: {len(readings)} poses read by instrument {setup.instrument.name!r}")
         print(f"simulated setup (the truth a lab does not know): {setup.text()}")
         return 0
 
@@ -183,16 +193,15 @@ def _add_repeatability(sub) -> None:
 
         from fourrrr.evaluation.repeatability import iso9283, keyence_sensor
         from fourrrr.measure import LaserTracker
-        from fourrrr.measure.setup import SimulatedInstrument, simulated_setup
+        from fourrrr.measure.setup import SimulatedInstrument
         from fourrrr.measure.tracker import PointReader
 
         robot = _robot_from_args(args)
         instrument = _instrument(args)
         sensor: PointReader
-        lab = not (instrument.paper_layout and args.placement is None)
-        if lab and args.sensor != "tracker":
+        setup = _lab_setup(args)
+        if setup is not None and args.sensor != "tracker":
             raise InputError("--instrument is the sensor: give --sensor tracker with it")
-        setup = simulated_setup(instrument, args.setup_seed, args.placement) if lab else None
         if setup is not None:  # the instrument's reading at the tool point, in its frame
             sensor = SimulatedInstrument(setup, seed=[args.seed, 1])
         elif args.sensor == "keyence":
@@ -205,7 +214,7 @@ def _add_repeatability(sub) -> None:
             result = dataclasses.replace(result, points=setup.tool_points(result.points), attained_phi_rad=phi)
             print(f"simulated setup (the truth a lab does not know): {setup.text()}")
             print(f"read by instrument {instrument.name!r} at its point 1, in its frame")
-        print(result.format_table(paper=not lab))
+        print(result.format_table(paper=setup is None))
         return 0
 
     p.set_defaults(handler=handler)
@@ -454,19 +463,17 @@ def _add_evaluate(sub) -> None:
         robot = _robot_from_args(args)
         desc = robot.geometry.robot
         targets = plan(args.plan, robot=desc)
-        instrument = _instrument(args)
-        if instrument.paper_layout and args.placement is None:
+        setup = _lab_setup(args)
+        if setup is None:
             study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), targets, args.dense, progress=True)
             frame = "true errors"
         else:
             from fourrrr.evaluation.instrument_study import instrument_study
-            from fourrrr.measure.setup import simulated_setup
 
-            setup = simulated_setup(instrument, args.setup_seed, args.placement)
             print(f"simulated setup (the truth a lab does not know): {setup.text()}")
             study = instrument_study(robot, setup, targets, args.dense, seed=args.seed)
             print(study["registration"].report() + "\n")
-            frame = f"true tool-point errors in the frame of instrument {instrument.name!r}"
+            frame = f"true tool-point errors in the frame of instrument {setup.instrument.name!r}"
         print(f"Held-out points P1..P8 ({desc.name}, {args.preset}, {args.backend}, plan {args.plan}, {frame}):")
         from fourrrr.model.description import paper_robot
 
