@@ -13,6 +13,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.compensation.framed import FramedCompensator
+from fourrrr.evaluation.instrument_study import AtTruePlace
 from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument, load_instrument
 from fourrrr.measure.setup import InstrumentSetup, SimulatedInstrument, simulated_setup
 
@@ -41,7 +42,7 @@ class InstrumentView:
     def commands_for(self, compensator: Any, base_targets: FloatArray) -> Any:
         """A framed compensator (calibrated with this instrument) is given the targets in its frame."""
         if isinstance(compensator, FramedCompensator):
-            return compensator.command(self.targets(base_targets))
+            return AtTruePlace(compensator, self.setup).command(base_targets)
         return compensator.command(base_targets)
 
 

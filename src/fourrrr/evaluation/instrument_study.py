@@ -10,6 +10,8 @@ the same robot measured by the paper's tracker in the base frame.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 
@@ -22,6 +24,28 @@ from fourrrr.measure.readings import run_instrument_campaign
 from fourrrr.measure.setup import InstrumentSetup, SimulatedInstrument
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import wrap_angle
+
+
+class AtTruePlace:
+    """A framed compensator asked, for a base-frame pose, for that pose's place in its instrument's frame
+    as the true ``setup`` puts it (how a lab gives the target): a simulator's studies and envs keep base
+    poses as their targets. ``sigma_methods``: the predictive-σ methods to forward the same way (each
+    only where the inner compensator has it); every other attribute is the framed compensator's."""
+
+    def __init__(self, comp: Any, setup: InstrumentSetup, sigma_methods: tuple[str, ...] = ()) -> None:
+        self.comp, self.setup, self.sigma_methods = comp, setup, sigma_methods
+
+    def __getattr__(self, name: str) -> Any:
+        if name in ("comp", "setup", "sigma_methods"):
+            raise AttributeError(name)
+        if name in self.sigma_methods:
+            if not callable(getattr(getattr(self.comp, "inner", self.comp), name, None)):
+                raise AttributeError(name)
+            return lambda targets: getattr(self.comp, name)(self.setup.tool_points(np.atleast_2d(targets)))
+        return getattr(self.comp, name)
+
+    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        return self.comp.command(self.setup.tool_points(np.atleast_2d(target_poses)))
 
 
 def evaluate_in_frame(

@@ -105,27 +105,6 @@ def method_record(comp: Any, held, dense) -> dict:
     return rec
 
 
-class InFrame:
-    """A framed compensator asked, for a base-frame pose, for that pose's place in its instrument's frame
-    (the true setup's, as a lab would give the target): the accuracy study's points stay base poses."""
-
-    def __init__(self, comp: Any, setup: Any) -> None:
-        self.comp, self.setup = comp, setup
-
-    def __getattr__(self, name: str) -> Any:
-        if name in ("comp", "setup"):
-            raise AttributeError(name)
-        inner = getattr(self.comp, "inner", self.comp)
-        if name in SIGMA_METHODS and callable(getattr(inner, name, None)):  # a σ asked at the target's place
-            return lambda targets: getattr(self.comp, name)(self.setup.tool_points(np.atleast_2d(targets)))
-        if name in SIGMA_METHODS:
-            raise AttributeError(name)
-        return getattr(self.comp, name)
-
-    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        return self.comp.command(self.setup.tool_points(np.atleast_2d(target_poses)))
-
-
 def run_case(
     robot_seed: int,
     noise_seed: int,
@@ -180,9 +159,10 @@ def run_case(
     floor_fit = comps[FLOOR].reidentification
     if setup is not None:  # asked for each base pose's place in the instrument's frame, through the registration
         from fourrrr.compensation.calibrate import framed
+        from fourrrr.evaluation.instrument_study import AtTruePlace
 
         assert instrument is not None
-        comps = {k: InFrame(framed(c, instrument, registration), setup) for k, c in comps.items()}
+        comps = {k: AtTruePlace(framed(c, instrument, registration), setup, SIGMA_METHODS) for k, c in comps.items()}
     comps[ORACLE] = oracle_compensator(sim)  # the truth: commands the base poses themselves
     t_fit = time.perf_counter() - t0
     quiet = noise_free_copy(sim)
