@@ -81,12 +81,6 @@ class Readings:
         return Measurements(self.targets, self.alpha_cmd, self.points[:, 0], self.points[:, 1], self.true_poses)
 
 
-def readings_of(measurements: Measurements, instrument: Instrument = DEFAULT_INSTRUMENT) -> Readings:
-    """SPEC §10 measurements as the readings of a paper-layout instrument (default the paper's tracker)."""
-    m = measurements
-    return Readings(m.targets, m.alpha_cmd, np.stack([m.m1, m.m2], axis=1), instrument, m.true_poses)
-
-
 def readings_columns(n_chains: int, instrument: Instrument) -> tuple[str, ...]:
     """The measurement CSV header of a robot of ``n_chains`` chains read with ``instrument``."""
     return command_columns(n_chains) + point_columns(instrument)
