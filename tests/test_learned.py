@@ -163,6 +163,46 @@ def test_same_seed_same_bytes(planted):
     assert again.weights_bytes() == comp.weights_bytes()
 
 
+def test_training_steps_are_torch_adams_to_the_byte_without_importing_dynamo(planted, monkeypatch):
+    """residual_mlp.adam.ForeachAdam replays torch.optim.Adam(foreach=True) without torch.optim (whose
+    first call imports torch._dynamo, 1.7 s per process that trains): the same weights, byte for byte,
+    on the structured and the pose variant."""
+    import subprocess
+    import sys
+
+    import torch
+
+    from fourrrr.compensation.residual_mlp import adam
+
+    _, m, geo, _ = planted
+
+    class TorchAdam:
+        def __init__(self, params, lr):
+            self.opt = torch.optim.Adam(params, lr=lr, foreach=True)
+
+        def zero_grad(self):
+            self.opt.zero_grad()
+
+        def step(self):
+            self.opt.step()
+
+    for variant in ("structured", "pose"):
+        cfg = learned.MLPTrainConfig(variant=variant, seed=3, **{**FAST, "epochs": 150})
+        ours = learned.train(geo.geometry, m.alpha_cmd, m.measured_poses, cfg).compensator.weights_bytes()
+        with monkeypatch.context() as mp:
+            mp.setattr(adam, "ForeachAdam", TorchAdam)
+            theirs = learned.train(geo.geometry, m.alpha_cmd, m.measured_poses, cfg).compensator.weights_bytes()
+        assert ours == theirs, variant
+    # and a process that trains never imports the compiler stack
+    code = (
+        "import sys, numpy as np; from fourrrr.compensation.residual_mlp.network import MLPTrainConfig, fit_ensemble;"
+        "fit_ensemble('pose', np.zeros((8, 3)), None, np.zeros((8, 3)), MLPTrainConfig(epochs=3, ensemble=1));"
+        "print('torch._dynamo' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.stdout.strip() == "False", r.stderr[-2000:]
+
+
 def test_pose_variant_trains_and_predicts(planted):
     _, m, geo, _ = planted
     comp = learned.train(

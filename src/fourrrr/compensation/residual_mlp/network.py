@@ -158,6 +158,8 @@ def fit_ensemble(
     torch = torch_module()
     from tqdm import tqdm
 
+    from fourrrr.compensation.residual_mlp import adam
+
     threads = torch.get_num_threads()
     det = (torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled())
     torch.set_num_threads(1)
@@ -175,9 +177,9 @@ def fit_ensemble(
         pw = torch.ones(x.shape[0], dtype=torch.float64) if pose_weights is None else torch.tensor(pose_weights)
         jt = None if jac is None else torch.tensor(jac) * w[None, :, None] * EPS_SCALE_RAD  # (m, 3, n)
         out_scale = torch.tensor(POSE_OUT_SCALE) * w
-        # foreach: one call updates the five parameter tensors (the same float64 operations, so the
-        # same bytes as the per-tensor loop, measured; 7 % less training time in a 1.5 k-step fit)
-        opt = torch.optim.Adam(list(params.values()), lr=cfg.lr, foreach=True)
+        # torch.optim.Adam(foreach=True)'s arithmetic without torch.optim's import of torch._dynamo
+        # (residual_mlp.adam); foreach: one call updates the five parameter tensors
+        opt = adam.ForeachAdam(list(params.values()), lr=cfg.lr)
         n = x.shape[0]
         loss_v = float("nan")
 

@@ -321,7 +321,9 @@ def _joint_sigma(resid: npt.NDArray[np.float64], gain: npt.NDArray[np.float64], 
     """The joint scatter [rad] behind the x and y residuals (m, 3) [mm, mm, rad], ``gain`` (m, 3) their
     :func:`joint_scatter_gain`: the largest of the in-sample estimate (corrected for the parameters
     spent) and the cross-validation's RMS and interval scales (``cv``, the chosen candidate's score)."""
-    from scipy.stats import t as student_t
+    # scipy.special's quantile is what scipy.stats.t.ppf computes (the same bytes), without scipy.stats's
+    # 0.8 s import in every process that trains
+    from scipy.special import stdtrit
 
     z = resid[:, :2] / gain[:, :2]
     dof = max(z.size - p_eff * 2.0 / 3.0, 1.0)
@@ -332,7 +334,7 @@ def _joint_sigma(resid: npt.NDArray[np.float64], gain: npt.NDArray[np.float64], 
     kurtosis = float(np.mean(z**4) / max(np.mean(z**2) ** 2, 1e-300))
     nu = max(2.0 * dof / max(kurtosis - 1.0, 2.0), 1.0)
     level = 0.5 * (1.0 + math.erf(sel.INTERVAL_K / math.sqrt(2.0)))
-    return scale * float(student_t.ppf(level, nu)) / sel.INTERVAL_K
+    return scale * float(stdtrit(nu, level)) / sel.INTERVAL_K
 
 
 def _effective_parameters(
