@@ -2,9 +2,18 @@
 
 from __future__ import annotations
 
-import matplotlib
-import numpy as np
-import pytest
+import os
+
+# One thread per test process, set before numpy or torch load: pytest-xdist runs a process per core,
+# and a second BLAS / OpenMP / torch thread per process only spins against the other worker (measured:
+# 700 SAC steps took 11.1 s of CPU on one thread, 16.0 s on two, in the same wall time). Subprocesses
+# inherit it; the library's training pins its own threads anyway.
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import matplotlib  # noqa: E402 - after the thread settings
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
 
 matplotlib.use("Agg")
 
