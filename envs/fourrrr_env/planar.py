@@ -360,7 +360,7 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
         """The info of a move to ``cmd`` (n,) [rad] measured at ``m1``, ``m2`` (2,) [mm]; keeps it for render."""
         true_pose = optional_attribute(self.cell, "true_pose", (3,))
         previous = HOME_POSE if self._t == 0 else self._targets[self._t - 1]
-        base_target = np.asarray(target, dtype=np.float64)
+        base_target, base_previous = np.asarray(target, dtype=np.float64), np.asarray(previous, dtype=np.float64)
         view = self.instrument_view
         if view is not None:  # the instrument's frame: its reading of the tool against the target's place there
             target, previous = view.targets(target)[0], view.targets(previous)[0]
@@ -383,6 +383,8 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
             orientation_weight_mm_per_rad=self.spaces.orientation_weight_mm_per_rad,
             preload_pose=None if view is None else base_target,
         )
+        if view is not None:  # what the policy observes: the base-frame poses (hindsight relabels in them)
+            info["base_target_pose"], info["base_previous_target_pose"] = base_target.copy(), base_previous.copy()
         self._last = {
             "target": np.array(target, dtype=np.float64),
             "measured": info["measured_pose"].copy(),

@@ -80,6 +80,15 @@ def parse_instrument_record(
         raise ModelFileError(f"{path}: recorded registration: {exc}") from None
 
 
+def as_recorded(comp: Any, record: InstrumentRecord | None, path: str | os.PathLike) -> Any:
+    """``comp`` (loaded from the model file ``path``) framed as the file's instrument ``record`` says: a
+    :class:`FramedCompensator` for a model calibrated with a lab's instrument, else ``comp`` itself."""
+    instrument, registration = parse_instrument_record(record, path)
+    if registration is not None or instrument != DEFAULT_INSTRUMENT:
+        return FramedCompensator(comp, instrument, registration)
+    return comp
+
+
 class FramedCompensator:
     """``inner`` (any compensator of the base frame) commanding targets given in the frame of the
     instrument it was calibrated with. ``registration``: that instrument's identified frame and
@@ -99,6 +108,11 @@ class FramedCompensator:
     def __getattr__(self, name: str) -> Any:
         if name == "inner":  # not yet set (copy, unpickling): no recursion
             raise AttributeError(name)
+        if name == "command_from":  # an order-dependent inner (an RL policy): both arguments in the targets' frame
+            inner_from = self.inner.command_from  # AttributeError where the inner has none
+            return lambda target_poses, previous_poses, frame="instrument": inner_from(
+                self.to_base(target_poses, frame), self.to_base(previous_poses, frame)
+            )
         return getattr(self.inner, name)
 
     def frame_line(self, frame: str = "instrument") -> str:

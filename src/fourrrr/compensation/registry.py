@@ -26,7 +26,7 @@ from typing import TYPE_CHECKING, Any
 
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD, GEOMETRIC_METHOD, PAPER
 from fourrrr.compensation.base import Compensator, robot_record
-from fourrrr.compensation.framed import FramedCompensator, parse_instrument_record
+from fourrrr.compensation.framed import as_recorded, parse_instrument_record
 from fourrrr.compensation.geometric import GEOMETRIC_SCHEMA, GeometricCompensator
 from fourrrr.compensation.idw import IDW_SCHEMA, IDWCompensator
 from fourrrr.compensation.model_files import read_model_envelope
@@ -34,7 +34,7 @@ from fourrrr.errors import InputError, ModelFileError
 from fourrrr.io.distribution import entry_points
 from fourrrr.io.model_file import RobotRecord
 from fourrrr.io.shipped import model_or_shipped
-from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument, expect_instrument
+from fourrrr.measure.instrument import Instrument, expect_instrument
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot, parse_robot_toml
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
 
@@ -246,7 +246,7 @@ def load_compensator(
             raise ModelFileError(
                 f"{path}: model was calibrated for robot {_describe(model_robot)}, not {_describe(wanted)}"
             )
-    model_instrument, registration = parse_instrument_record(found.instrument, path)
+    model_instrument, _ = parse_instrument_record(found.instrument, path)
     if instrument is not None:
         wanted_i = expect_instrument(instrument, f"load_compensator {path}")
         if wanted_i != model_instrument:
@@ -254,9 +254,7 @@ def load_compensator(
                 f"{path}: model was calibrated with instrument {model_instrument.name!r} (sha256 "
                 f"{model_instrument.sha256[:_SHA_SHOWN]}), not {wanted_i.name!r} (sha256 {wanted_i.sha256[:_SHA_SHOWN]})"
             )
-    if registration is not None or model_instrument != DEFAULT_INSTRUMENT:
-        return FramedCompensator(comp, model_instrument, registration)
-    return comp
+    return as_recorded(comp, found.instrument, path)
 
 
 # --- methods ------------------------------------------------------------------------------------

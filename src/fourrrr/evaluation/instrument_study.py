@@ -61,12 +61,24 @@ def evaluate_in_frame(
     robot.reseed([seed, EVAL_SEED_OFFSET])
     m = run_campaign(robot, LaserTracker.ideal(), targets, commands=commands, progress=False)
     assert m.true_poses is not None
-    read = SimulatedInstrument(setup, seed=[seed, EVAL_SEED_OFFSET + 1]).measure_points(m.true_poses)
-    true = setup.tool_points(m.true_poses) - targets
+    true, measured = errors_in_frame(setup, m.true_poses, base_targets, [seed, EVAL_SEED_OFFSET + 1])
+    return Evaluation(compensator.kind, targets, measured, true)
+
+
+def errors_in_frame(
+    setup: InstrumentSetup, true_poses: npt.ArrayLike, base_targets: npt.ArrayLike, seed: Any
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The errors (m, 3) a lab scores in its instrument's frame, true and as read (the instrument's noise
+    from ``seed``), of the attained base-frame poses ``true_poses`` (m, 3) at the targets the true
+    ``setup`` puts at ``base_targets`` (m, 3): δx, δy of the tool point (its point 1) [mm] and δφ [rad]
+    (the read one keeps the true δφ: a one-point instrument reads none)."""
+    targets = setup.tool_points(base_targets)
+    read = SimulatedInstrument(setup, seed=seed).measure_points(true_poses)
+    true = setup.tool_points(true_poses) - targets
     measured = np.column_stack([read[:, 0] - targets[:, :2], true[:, 2]])
     for e in (true, measured):
         e[:, 2] = wrap_angle(e[:, 2])
-    return Evaluation(compensator.kind, targets, measured, true)
+    return true, measured
 
 
 def instrument_study(

@@ -3,10 +3,14 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
+from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument, expect_instrument
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.rl.spaces import EPISODE_LENGTH, spaces_of
+
+if TYPE_CHECKING:
+    from fourrrr.measure.setup import InstrumentSetup
 
 __all__ = [
     "ACTIVATIONS",
@@ -110,9 +114,40 @@ class RLTrainConfig(RLSettings):
 
     robot: RobotDescription = DEFAULT_ROBOT
     """the robot to train and test on (default the paper's 4RRR); the base compensator must be a model of it"""
+    instrument: Instrument = DEFAULT_INSTRUMENT
+    """the instrument the env reads with (SPEC §12; default the paper's tracker in the base frame); the
+    base compensator must have been calibrated with it"""
+    instrument_setup_seed: int = 0
+    """the simulated setup of ``instrument`` (``measure.setup.simulated_setup``: where it stands, its
+    points' mounts); unused for the paper's tracker"""
 
     def __post_init__(self) -> None:
         expect_robot(self.robot, "RLTrainConfig")
+        expect_instrument(self.instrument, "RLTrainConfig")
+
+    def instrument_options(self) -> dict:
+        """The env's ``instrument`` options (none for the paper's tracker: today's env, unchanged)."""
+        if self.instrument == DEFAULT_INSTRUMENT:
+            return {}
+        return {"instrument": self.instrument, "instrument_setup_seed": self.instrument_setup_seed}
+
+    def setup(self) -> InstrumentSetup | None:
+        """The instrument's simulated setup the env reads in (None: the paper's tracker, base frame)."""
+        if self.instrument == DEFAULT_INSTRUMENT:
+            return None
+        from fourrrr.measure.setup import simulated_setup
+
+        return simulated_setup(self.instrument, self.instrument_setup_seed)
+
+    def instrument_record(self) -> dict | None:
+        """The instrument as a policy file's ``source`` names it: None for the paper's tracker."""
+        if self.instrument == DEFAULT_INSTRUMENT:
+            return None
+        return {
+            "name": self.instrument.name,
+            "sha256": self.instrument.sha256,
+            "setup_seed": int(self.instrument_setup_seed),
+        }
 
     def settings(self) -> dict:
         """The settings as keyword arguments, but the robot (for ``dataclasses.replace`` or a record)."""

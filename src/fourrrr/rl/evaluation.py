@@ -10,7 +10,10 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.compensation import Compensator
+from fourrrr.compensation.framed import FramedCompensator
+from fourrrr.evaluation.instrument_study import AtTruePlace, errors_in_frame
 from fourrrr.measure import LaserTracker, test_points
+from fourrrr.measure.setup import InstrumentSetup
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription
 from fourrrr.rl.spaces import pose_error, spaces_of
 
@@ -33,11 +36,12 @@ EVAL_SEED = 1000  # evaluation streams are derived from [EVAL_SEED, seed]
 FLOOR_REPEATS = 20  # repeated identical approaches per point for the repeatability floor [-]
 
 
-def _cell(preset: str, backend: str, seed: int, robot: RobotDescription = DEFAULT_ROBOT):
+def _cell(preset: str, backend: str, seed: int, robot: RobotDescription = DEFAULT_ROBOT, robot_seed: int | None = None):
     from fourrrr.measure.cell import SimulatedCell
     from fourrrr.robots.presets import make_robot
 
-    cell = SimulatedCell(make_robot(preset, backend=backend, seed=0, robot=robot), LaserTracker())
+    sim = make_robot(preset, backend=backend, seed=0, robot=robot, robot_seed=robot_seed)
+    cell = SimulatedCell(sim, LaserTracker())
     cell.reset(seed)
     return cell
 
@@ -69,14 +73,23 @@ def approach_sequence(
     return seq, order
 
 
-def _commands(comp: Compensator | None, seq: FloatArray, robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
-    """Commands (m, n_chains) [rad] of ``comp`` for the targets (m, 3); None: the robot's nominal inverse kinematics."""
+def _commands(
+    comp: Compensator | None,
+    seq: FloatArray,
+    robot: RobotDescription = DEFAULT_ROBOT,
+    setup: InstrumentSetup | None = None,
+) -> FloatArray:
+    """Commands (m, n_chains) [rad] of ``comp`` for the base-frame targets (m, 3); None: the robot's
+    nominal inverse kinematics. A compensator calibrated with a lab's instrument is given each target
+    where the true ``setup`` puts it in that instrument's frame."""
     desc = robot
     if comp is None:
         from fourrrr.model.geometry import Geometry
         from fourrrr.model.kinematics import inverse
 
         return inverse(Geometry.nominal(desc), seq)
+    if setup is not None and isinstance(comp, FramedCompensator):
+        return np.asarray(AtTruePlace(comp, setup).command(seq), dtype=np.float64).reshape(seq.shape[0], desc.n_chains)
     return np.asarray(comp.command(seq), dtype=np.float64).reshape(seq.shape[0], desc.n_chains)
 
 
@@ -88,19 +101,43 @@ def run_sequence(
     backend: str = "pymunk",
     seed: int = 0,
     robot: RobotDescription = DEFAULT_ROBOT,
+    robot_seed: int | None = None,
+    setup: InstrumentSetup | None = None,
 ) -> dict[str, FloatArray]:
-    """Move a fresh robot cell of ``robot`` (noise streams from ``seed``) through ``cmds`` (m, n_chains);
-    true and measured errors (m, 3)."""
+    """Move a fresh robot cell of ``robot`` (robot ``robot_seed`` of the preset's kind, None its embedded
+    one; noise streams from ``seed``) through ``cmds`` (m, n_chains); true and measured errors (m, 3)
+    at the base-frame ``targets`` (m, 3), or with ``setup`` those of its instrument's frame
+    (``evaluation.instrument_study.errors_in_frame``: the tool point, as a lab scores it)."""
     from fourrrr.measure import pose_from_points
 
-    cell = _cell(preset, backend, seed, robot)
+    cell = _cell(preset, backend, seed, robot, robot_seed)
     true = np.empty_like(targets)
     meas = np.empty_like(targets)
     for i, c in enumerate(cmds):
         m1, m2 = cell.move(c)
         meas[i] = pose_from_points(np.asarray(m1), np.asarray(m2))
         true[i] = cell.true_pose
+    if setup is not None:
+        in_frame, read = errors_in_frame(setup, true, targets, [seed, 1])
+        return {"true": in_frame, "measured": read}
     return {"true": pose_error(true, targets), "measured": pose_error(meas, targets)}
+
+
+def _commanded_run(
+    comp: Compensator | None,
+    seq: FloatArray,
+    seed: int,
+    preset: str,
+    backend: str,
+    robot: RobotDescription,
+    robot_seed: int | None,
+    setup: InstrumentSetup | None,
+) -> dict[str, FloatArray]:
+    """``comp``'s commands for the sequence ``seq`` (m, 3), run on a fresh cell (:func:`run_sequence`)."""
+    cmds = _commands(comp, seq, robot, setup)
+    return run_sequence(
+        cmds, seq, preset=preset, backend=backend, seed=seed, robot=robot, robot_seed=robot_seed, setup=setup
+    )
 
 
 def evaluate_approaches(
@@ -111,19 +148,22 @@ def evaluate_approaches(
     preset: str = "paper",
     backend: str = "pymunk",
     robot: RobotDescription = DEFAULT_ROBOT,
+    robot_seed: int | None = None,
+    setup: InstrumentSetup | None = None,
 ) -> dict[str, dict[str, npt.NDArray[Any]]]:
     """The held-out test (module doc): errors at the held-out rows, ``{name: {"true", "measured", "point"}}``.
 
     Every compensator gets the same approach sequence and the same robot noise streams
     (``[EVAL_SEED, seed]``); commands are computed open loop for the whole sequence at once
     (an :class:`RLCompensator` sees each row's previous target). None = nominal inverse kinematics.
-    ``robot``: the robot (its P1..P8, its cell; default the paper's).
+    ``robot``: the robot (its P1..P8, its cell; default the paper's), ``robot_seed`` which one of the
+    preset's kind (None: its embedded robot). ``setup``: a lab's instrument in its true setup: the
+    compensators calibrated with it are given the targets in its frame, and the errors are its frame's.
     """
     seq, order = approach_sequence(approaches, seed, robot=robot)
     out = {}
     for name, comp in compensators.items():
-        cmds = _commands(comp, seq, robot)
-        r = run_sequence(cmds, seq, preset=preset, backend=backend, seed=EVAL_SEED + seed, robot=robot)
+        r = _commanded_run(comp, seq, EVAL_SEED + seed, preset, backend, robot, robot_seed, setup)
         out[name] = {"true": r["true"][1::2], "measured": r["measured"][1::2], "point": order}
     return out
 
@@ -146,8 +186,11 @@ def repeatability_floor(
     preset: str = "paper",
     backend: str = "pymunk",
     robot: RobotDescription = DEFAULT_ROBOT,
+    robot_seed: int | None = None,
+    setup: InstrumentSetup | None = None,
 ) -> dict[str, float]:
-    """The error a perfect deterministic model would still leave on the robot's P1..P8.
+    """The error a perfect deterministic model would still leave on the robot's P1..P8 (``robot_seed``,
+    ``setup``: as :func:`evaluate_approaches`).
 
     Each point is approached ``repeats`` times along the *same* path (the same previous target and
     the same commands); a deterministic compensator can at best remove the mean of those attained
@@ -163,8 +206,7 @@ def repeatability_floor(
     seq = np.empty((2 * order.size, 3))
     seq[0::2] = prev[order]
     seq[1::2] = points[order]
-    cmds = _commands(base, seq, robot)
-    r = run_sequence(cmds, seq, preset=preset, backend=backend, seed=EVAL_SEED + seed + 1, robot=robot)
+    r = _commanded_run(base, seq, EVAL_SEED + seed + 1, preset, backend, robot, robot_seed, setup)
     out = {}
     for key in ("true", "measured"):
         e = r[key][1::2]

@@ -198,6 +198,9 @@ class Hindsight:
     ``error_for(measured (k, 3), targets (k, 3)) -> (k, 3)``: the env's ``reward_error``, the error
     vector the reward is a norm of, stored beside every row for :class:`ErrorModelSAC` (None: not stored).
     ``copies = 0``: no twins (only the error vectors are stored).
+    ``reward_frame(targets (n, 3)) -> (n, 3)``: where the env's reward reads base-frame targets (a lab's
+    instrument: its frame, ``env.instrument_view.targets``; the steps' infos then carry the base-frame
+    ``base_target_pose`` and ``base_previous_target_pose`` the policy observes); None: the base frame.
     """
 
     base_command: Callable[[FloatArray], FloatArray]
@@ -210,6 +213,7 @@ class Hindsight:
     phi_weight_mm_per_rad: float = spaces_of().orientation_weight_mm_per_rad  # phi spread = sigma / this [mm/rad]
     seed: int = 0
     batch: int = 256  # measurements relabelled per base_command call (one call per step would cost ~15 ms)
+    reward_frame: Callable[[FloatArray], FloatArray] | None = None
 
     def __post_init__(self) -> None:
         if self.copies < 0:
@@ -275,7 +279,9 @@ class HindsightReplayBuffer(ReplayBuffer):
         def column(key: str) -> FloatArray:
             return np.array([info[key] for _, _, info in pending], dtype=np.float64)
 
-        prev, target = column("previous_target_pose"), column("target_pose")
+        framed = h.reward_frame is not None  # the observed poses are the base frame's, the reward's another
+        prev = column("base_previous_target_pose" if framed else "previous_target_pose")
+        target = column("base_target_pose" if framed else "target_pose")
         cmd, measured = column("alpha_cmd_rad"), column("measured_pose")
         scale = np.array([1.0, 1.0, 1.0 / h.phi_weight_mm_per_rad]) * h.sigma_mm
         targets = target[:, None, :] + h.rng.normal(0.0, 1.0, (n, k, 3)) * scale
@@ -283,6 +289,8 @@ class HindsightReplayBuffer(ReplayBuffer):
         actions = (cmd[:, None, :] - base) / h.action_scale_rad
         keep = np.all(np.abs(actions) <= 1.0, axis=2)
         obs = h.normalise(targets, np.repeat(prev[:, None, :], k, axis=1), base)
+        if h.reward_frame is not None:  # the twins' targets where the reward reads them
+            targets = h.reward_frame(targets.reshape(-1, 3)).reshape(n, k, 3)
         for i in range(n):
             rows = np.flatnonzero(keep[i])
             if rows.size == 0:

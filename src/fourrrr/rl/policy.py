@@ -23,6 +23,7 @@ __all__ = [
     "POLICY_DOMAIN_RAMP_MM",
     "POLICY_DOMAIN_RAMP_PHI_DEG",
     "RLCompensator",
+    "policy_compensator",
     "robot_of_compensator",
 ]
 
@@ -34,6 +35,21 @@ KIND = "rl-policy"
 POLICY_DOMAIN_RAMP_MM = 3.0  # x, y distance beyond the training square over which the correction fades [mm]
 POLICY_DOMAIN_PHI_MARGIN_DEG = 0.01  # |phi| beyond the training range still fully corrected [deg]
 POLICY_DOMAIN_RAMP_PHI_DEG = 0.1  # then faded out over this [deg]
+
+
+def policy_compensator(
+    model: Any, base: Any, action_scale_rad: float, meta: dict | None = None, robot: RobotDescription | None = None
+) -> Any:
+    """The policy ``model`` over ``base`` as a compensator: an :class:`RLCompensator`, framed as its base is
+    when the base was calibrated with a lab's instrument (a
+    :class:`~fourrrr.compensation.framed.FramedCompensator`): the policy then sees base-frame poses, as
+    in the env, and the targets it is given are in that instrument's frame."""
+    from fourrrr.compensation.framed import FramedCompensator
+
+    if isinstance(base, FramedCompensator):
+        inner = RLCompensator(model, base.inner, action_scale_rad, meta, robot)
+        return FramedCompensator(inner, base.instrument, base.registration)
+    return RLCompensator(model, base, action_scale_rad, meta, robot)
 
 
 def robot_of_compensator(comp: Any) -> RobotDescription | None:

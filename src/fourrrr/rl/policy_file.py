@@ -16,12 +16,14 @@ import numpy as np
 from fourrrr.compensation import (
     KINDS,
     ModelFileError,
+    read_model_envelope,
     read_model_file,
     read_sidecar,
     sidecar_name,
     validate,
     write_model_file,
 )
+from fourrrr.compensation.framed import as_recorded, parse_instrument_record
 from fourrrr.errors import InputError
 from fourrrr.model.description import RobotDescription, expect_robot
 from fourrrr.rl.actor import SQUASHED, WEIGHTS_FORMAT, ActorError, PolicyNet
@@ -128,6 +130,8 @@ def save_policy(
     from fourrrr.compensation import recorded_robot, robot_record
 
     robot = recorded_robot(base_file)
+    # a base calibrated with a lab's instrument: the policy takes targets in that frame too
+    instrument = read_model_envelope(base_file).instrument
     _check_sizes(actor.architecture, robot, path)
     payload = {
         "algorithm": algorithm.upper(),
@@ -151,7 +155,7 @@ def save_policy(
     }
     named.update({field: sidecar_name(path, data, suffix) for field, (suffix, data) in sidecars.items()})
     validate({**payload, **named}, PAYLOAD_SCHEMA, path, f"{KIND} model to save")
-    return write_model_file(path, KIND, payload, sidecars=sidecars, robot=robot_record(robot))
+    return write_model_file(path, KIND, payload, sidecars=sidecars, robot=robot_record(robot), instrument=instrument)
 
 
 #: Metadata of a compensator file that does not change what it commands: a base retrained to the
@@ -170,6 +174,13 @@ def _payload_digest(payload: dict) -> str:
         if k not in _VOLATILE_KEYS and not (k.endswith("_file") and f"{k.removesuffix('_file')}_sha256" in payload)
     }
     return hashlib.sha256(json.dumps(kept, sort_keys=True).encode()).hexdigest()
+
+
+def _frame_of(record: Any, path: str | os.PathLike) -> tuple[str, dict | None]:
+    """What a model file's instrument record means: (its instrument's SHA-256, its registration as a
+    dict; None in the base frame); a format-2 or 3 file's absent record is the paper's tracker."""
+    instrument, registration = parse_instrument_record(record, path)
+    return instrument.sha256, None if registration is None else registration.to_dict()
 
 
 def base_digest(path: str | os.PathLike) -> str:
@@ -230,7 +241,8 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
         )
     bpath = _find_base(path, payload["base_file"])
     # the base is read once: its digest is checked on the very payload it is built from
-    bkind, bpayload = read_model_file(bpath)
+    benvelope = read_model_envelope(bpath)
+    bkind, bpayload = benvelope.kind, benvelope.payload
     if bkind == KIND:
         raise ModelFileError(f"{path}: its base compensator {bpath} is itself an {KIND}; the base must be a model")
     if _payload_digest(bpayload) != payload["base_payload_sha256"]:
@@ -257,13 +269,22 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
             f"{path}: policy was trained for robot {robot.name!r} (sha256 {robot.sha256[:16]}), its base "
             f"compensator {bpath} is a model of {base_robot.name!r} (sha256 {base_robot.sha256[:16]})"
         )
+    if _frame_of(read_model_envelope(path).instrument, path) != _frame_of(benvelope.instrument, bpath):
+        raise ModelFileError(
+            f"{path}: the policy records another instrument or registration than its base compensator {bpath}"
+        )
+    # in the base frame: a policy whose base was calibrated with a lab's instrument is framed as its
+    # file records (load_compensator, load_policy), so the policy sees base-frame poses, as in the env
     return RLCompensator(actor, base, payload["action_scale_rad"], dict(payload), robot=robot)
 
 
-def load_policy(path: str | os.PathLike, robot: RobotDescription | None = None) -> RLCompensator:
+def load_policy(path: str | os.PathLike, robot: RobotDescription | None = None) -> Any:
     """Load an ``rl-policy`` file (``<stem>.json``) to command the robot: no unpickling, no SB3.
-    ``robot``: refuse, with one line, a policy trained for another robot (None: no check)."""
-    comp = from_payload(read_model_file(path, KIND)[1], Path(path))
+    ``robot``: refuse, with one line, a policy trained for another robot (None: no check). An
+    :class:`~fourrrr.rl.policy.RLCompensator`, framed (``compensation.framed.as_recorded``) when its
+    base was calibrated with a lab's instrument: its targets are then in that instrument's frame."""
+    found = read_model_envelope(path, KIND)
+    comp = as_recorded(from_payload(found.payload, Path(path)), found.instrument, path)
     if robot is not None:
         check_policy_robot(comp.robot, robot, path)
     return comp

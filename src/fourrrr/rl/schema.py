@@ -118,6 +118,17 @@ def _payload_schema() -> dict:
                     "seed": {"type": ["integer", "null"]},
                     "backend": _TEXT,
                     "note": _TEXT,
+                    # trained with a lab's instrument (its base was calibrated with it)
+                    "instrument": {
+                        "type": "object",
+                        "additionalProperties": False,
+                        "required": ["name", "sha256", "setup_seed"],
+                        "properties": {
+                            "name": _TEXT,
+                            "sha256": _HEX64,
+                            "setup_seed": {"type": "integer", "minimum": 0},
+                        },
+                    },
                 },
             },
             "budget": {

@@ -26,7 +26,7 @@ from fourrrr.rl.evaluation import (
     rms_stats,
     target_only_floor,
 )
-from fourrrr.rl.policy import RLCompensator
+from fourrrr.rl.policy import policy_compensator
 from fourrrr.rl.policy_file import save_policy, zip_bytes
 from fourrrr.rl.training import train
 
@@ -92,11 +92,13 @@ def run_study(
         saved = (rows[0][1], configs[0], rows[0][0])
     if evaluate:
         res.floor = repeatability_floor(
-            load_compensator(base_file, robot=cfg.robot),
+            load_compensator(base_file, robot=cfg.robot, instrument=cfg.instrument),
             seed=0,
             preset=cfg.preset,
             backend=cfg.backend,
             robot=cfg.robot,
+            robot_seed=cfg.robot_seed,
+            setup=cfg.setup(),
         )
         res.summary = _summarise(res.per_seed)
         res.table = format_table(res, cfg, approaches)
@@ -163,7 +165,9 @@ def _policy_meta(c: RLTrainConfig, row: dict, res: StudyResult, approaches: int,
                 " on the preset's embedded robot"
                 if c.robot_seed is None
                 else f" on robot #{c.robot_seed} of the preset"
-            ),
+            )
+            + ("" if c.instrument_record() is None else f", read by instrument {c.instrument.name!r} in its frame"),
+            **({} if c.instrument_record() is None else {"instrument": c.instrument_record()}),
         },
         "budget": {
             "env_steps": row["steps"],
@@ -191,7 +195,7 @@ def _seed_job(
     zip) if wanted). The actor is exported here, from the live model, so that saving it never
     needs to unpickle the zip."""
     model, base, info = train(base_file, c)
-    comp = RLCompensator(model, base, c.action_scale_rad, {"env_options": c.env_options()})
+    comp = policy_compensator(model, base, c.action_scale_rad, {"env_options": c.env_options()})
     row: dict[str, Any] = {"seed": int(c.seed), **info}
     if evaluate:
         t0 = time.perf_counter()
@@ -202,6 +206,8 @@ def _seed_job(
             preset=c.preset,
             backend=c.backend,
             robot=c.robot,
+            robot_seed=c.robot_seed,
+            setup=c.setup(),
         )
         row["eval_s"] = time.perf_counter() - t0
         for name, e in ev.items():

@@ -27,12 +27,14 @@ The saved policy is ``PATH.json`` with, beside it, the actor's weights as plain 
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, fields
 from typing import Annotated
 
 from fourrrr import rl
 from fourrrr.console import Option, parse_config
 from fourrrr.errors import InputError
+from fourrrr.measure.instrument import Instrument
 from fourrrr.model.description import RobotDescription
 
 
@@ -42,6 +44,13 @@ class Args(rl.RLSettings):
     robot: str | None = None
     """robot description file (SPEC §11) or shipped name (``3rrr-120``, ``4rrr-asym``) to train and
     test on; default the paper's 4RRR (the base compensator must be a model of this robot)"""
+    instrument: str | None = None
+    """instrument file (TOML, SPEC §12) or shipped name the env reads with, in its own frame, standing in
+    the simulated setup --setup-seed draws; the base compensator must have been calibrated
+    with it (fourrrr calibrate --instrument); default the paper's tracker in the base frame"""
+    setup_seed: int = 0
+    """the simulated setup of --instrument (where it stands, its points' mounts; as ``fourrrr measure
+    --setup-seed`` draws it): that of the campaign the base was calibrated from, for a simulated lab"""
     out: Annotated[str, Option(aliases=("-o",))] = rl.DEFAULT_OUT
     """where the first seed's policy goes: PATH.json (metadata), the actor's weights and the SB3 zip beside it,
     content-addressed (PATH-<sha16>.pt, PATH-<sha16>.zip); empty: do not save"""
@@ -57,15 +66,20 @@ class Args(rl.RLSettings):
     """seeds trained in parallel, one process each (0: one per CPU core)"""
 
 
-def check_args(args: Args) -> RobotDescription:
+def check_args(args: Args) -> tuple[RobotDescription, Instrument]:
     """Refuse, before any training, what would only fail after minutes or not at all; returns the
-    robot ``--robot`` names (its one resolution: the library is handed the description)."""
-    from fourrrr.compensation import model_files, recorded_robot
+    robot ``--robot`` and the instrument ``--instrument`` name (their one resolution: the library is
+    handed the descriptions)."""
+    from fourrrr.compensation import load_compensator, model_files, recorded_robot
     from fourrrr.io.files import check_output
     from fourrrr.measure.choices import check_choices
+    from fourrrr.measure.instrument import load_instrument
     from fourrrr.model.description import load_robot
 
     robot = load_robot(args.robot)  # a bad robot file: one line, before anything else
+    instrument = load_instrument(args.instrument)
+    if args.setup_seed < 0:
+        raise InputError(f"--setup-seed is {args.setup_seed}, must be a non-negative integer")
     check_choices(args, ("preset", "backend"))
     base_robot = recorded_robot(args.base)
     if base_robot != robot:
@@ -74,6 +88,8 @@ def check_args(args: Args) -> RobotDescription:
             f"not of {'--robot ' + repr(robot.name) if args.robot is not None else 'the paper robot (no --robot)'} "
             f"(sha256 {robot.sha256[:16]})"
         )
+    # a base calibrated with another instrument (or with one, and no --instrument): one line naming both
+    load_compensator(args.base, robot=robot, instrument=instrument)
     for name in ("total_timesteps", "approaches", "workers", "episode_length"):
         value = getattr(args, name, None)
         if isinstance(value, int) and value < 0:
@@ -83,13 +99,19 @@ def check_args(args: Args) -> RobotDescription:
     if args.out:
         if not args.out.endswith(".json"):
             raise InputError(f"--out {args.out!r} must end in .json (the actor and SB3 files go beside it)")
-        check_output(args.out, "policy file", inputs=model_files(args.base))
-    return robot
+        inputs: list[str | os.PathLike] = [*model_files(args.base), *(f for f in (args.robot, args.instrument) if f)]
+        check_output(args.out, "policy file", inputs=inputs)
+    return robot, instrument
 
 
 def main(args: Args) -> int:
-    robot = check_args(args)
-    cfg = rl.RLTrainConfig(**{f.name: getattr(args, f.name) for f in fields(rl.RLSettings)}, robot=robot)
+    robot, instrument = check_args(args)
+    cfg = rl.RLTrainConfig(
+        **{f.name: getattr(args, f.name) for f in fields(rl.RLSettings)},
+        robot=robot,
+        instrument=instrument,
+        instrument_setup_seed=args.setup_seed,
+    )
     rl.run_study(
         base_file=args.base,
         out=args.out or None,

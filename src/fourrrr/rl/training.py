@@ -85,6 +85,7 @@ def make_env(base: Compensator, cfg: RLTrainConfig, seed: int):
         from fourrrr.measure import simulated_cell
 
         extra["cell"] = simulated_cell(cfg.preset, cfg.backend, robot_seed=cfg.robot_seed, robot=cfg.robot)
+    extra.update(cfg.instrument_options())  # a lab's instrument: the env reads with it, in its frame
     if cfg.robot == DEFAULT_ROBOT:
         env = gym.make(ENV_ID, base_compensator=base, **cfg.env_options(), **extra)
     else:
@@ -152,6 +153,7 @@ def _off_policy_settings(
 
     policy: Any = "MlpPolicy"
     copies = cfg.hindsight_copies
+    view = env.unwrapped.instrument_view  # a lab's instrument: the reward reads in its frame
     kwargs.update(
         batch_size=cfg.batch_size,
         learning_starts=min(cfg.learning_starts, cfg.total_timesteps),
@@ -175,7 +177,7 @@ def _off_policy_settings(
         kwargs["replay_buffer_class"] = parts.HindsightReplayBuffer
         kwargs["replay_buffer_kwargs"] = {
             "hindsight": parts.Hindsight(
-                base_command=base.command,
+                base_command=env.unwrapped.base_commands,  # what the env commands (through a framed base's frame)
                 reward_for=env.unwrapped.reward_for,
                 normalise=env.unwrapped.spaces.normalise,
                 action_scale_rad=cfg.action_scale_rad,
@@ -184,6 +186,7 @@ def _off_policy_settings(
                 sigma_mm=cfg.hindsight_sigma_um * 1e-3,
                 phi_weight_mm_per_rad=env.unwrapped.spaces.orientation_weight_mm_per_rad,
                 seed=cfg.seed,
+                reward_frame=None if view is None else view.targets,
             )
         }
     return algo, policy
@@ -225,7 +228,7 @@ def train(base_file: str | os.PathLike, cfg: RLTrainConfig) -> tuple[Any, Compen
     import torch
 
     algo, error_model = _checked(cfg)
-    base = load_compensator(base_file, robot=cfg.robot)
+    base = load_compensator(base_file, robot=cfg.robot, instrument=cfg.instrument)
     threads = torch.get_num_threads()
     torch.set_num_threads(max(1, int(cfg.threads)))
     try:

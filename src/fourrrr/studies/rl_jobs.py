@@ -26,7 +26,7 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.measure import LaserTracker, run_campaign
     from fourrrr.measure import plan as named_plan
-    from fourrrr.rl.policy import RLCompensator
+    from fourrrr.rl.policy import policy_compensator
     from fourrrr.rl.training import RLTrainConfig, train
     from fourrrr.studies import story as pipeline
     from fourrrr.studies.jobs import FromHome, evaluate_map, job_description, metrics_dict, robot_of_job
@@ -55,7 +55,7 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
             progress=False,
         )
         model, trained_base, info = train(base_file, tcfg)
-        policy = RLCompensator(model, trained_base, tcfg.action_scale_rad, {"env_options": tcfg.env_options()})
+        policy = policy_compensator(model, trained_base, tcfg.action_scale_rad, {"env_options": tcfg.env_options()})
     comp = FromHome(policy)
     held = pipeline.evaluate(robot_of_job(cfg, robot_seed, seed), comp, seed=seed)["true"]
     mp = None
