@@ -147,6 +147,10 @@ BAD_ROBOTS = {
     "unknown key": ("mode = 1\n", "mode = 1\nfoo = 3\n", "foo"),
     "non-positive length": ("L1_mm = 245.0\n", "L1_mm = -245.0\n", "L1_mm"),
     "bad mode": ("mode = 1\n", "mode = 2\n", "mode"),
+    "float mode": ("mode = 1\n", "mode = 1.0\n", "mode"),  # SPEC §11: the integer 1 or -1
+    # integers Python will not convert (more than 4,300 digits) or a float cannot hold (400 digits)
+    "5000-digit integer": ("L1_mm = 245.0\n", "L1_mm = 1" + "0" * 5000 + "\n", "unreadable number"),
+    "400-digit integer": ("L1_mm = 245.0\n", "L1_mm = 1" + "0" * 400 + "\n", "L1_mm"),
 }
 
 

@@ -284,14 +284,14 @@ def test_phi_range_out_of_bounds(value):
     assert "workspace.phi_half_range_deg" in refusal(data)
 
 
-@pytest.mark.parametrize("mode", [0, 2, -2, True, False, "1", 0.5, [1], None])
+@pytest.mark.parametrize("mode", [0, 2, -2, True, False, "1", 0.5, 1.0, -1.0, [1], None])
 def test_mode_not_plus_minus_one(mode):
     data = paper_dict()
     data["chains"][1]["mode"] = mode
     assert "chains[2].mode" in refusal(data)
 
 
-@pytest.mark.parametrize("text", ["mode = 0", "mode = 2", "mode = -2", "mode = true", 'mode = "1"'])
+@pytest.mark.parametrize("text", ["mode = 0", "mode = 2", "mode = -2", "mode = true", 'mode = "1"', "mode = 1.0"])
 def test_mode_in_toml(text):
     toml = robot_text(paper_robot()).replace("mode = 1", text, 1)
     assert "chains[1].mode" in toml_refusal(toml)

@@ -24,7 +24,6 @@ import hashlib
 import json
 import math
 import os
-import sys
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -33,11 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError, PathError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from fourrrr.io.toml_values import load_toml, toml_number
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -133,22 +128,10 @@ class Instrument:
 
 
 # --- parsing ------------------------------------------------------------------------------
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{where}: expected a number, got {value!r}")
-    try:
-        v = float(value)
-    except OverflowError:  # an integer past a float's range
-        raise InputError(f"{where}: must be finite, got an integer of {len(str(abs(value)))} digits") from None
-    if not math.isfinite(v):
-        raise InputError(f"{where}: must be finite, got {value!r}")
-    return v
-
-
 def _pair(value: Any, where: str) -> tuple[float, float]:
     if not isinstance(value, list) or len(value) != 2:
         raise InputError(f"{where}: expected two numbers [x, y], got {value!r}")
-    return _number(value[0], f"{where}[0]"), _number(value[1], f"{where}[1]")
+    return toml_number(value[0], f"{where}[0]"), toml_number(value[1], f"{where}[1]")
 
 
 def _point(raw: Any, k: int) -> tuple[float, float]:
@@ -210,13 +193,7 @@ def parse_instrument(data: Any, source: str = "instrument") -> Instrument:
 
 def parse_instrument_toml(text: str, source: str = "instrument file") -> Instrument:
     """An instrument from TOML text."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: not valid TOML: {exc}") from None
-    except ValueError as exc:  # e.g. an integer of more digits than Python converts
-        raise InputError(f"{source}: unreadable number: {exc}") from None
-    return parse_instrument(data, source)
+    return parse_instrument(load_toml(text, source), source)
 
 
 def read_instrument_file(path: str | os.PathLike) -> Instrument:

@@ -32,7 +32,6 @@ import hashlib
 import json
 import math
 import os
-import sys
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -42,11 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError, PathError
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - Python 3.10
-    import tomli as tomllib
+from fourrrr.io.toml_values import load_toml, toml_number
 
 MIN_CHAINS = 3  # fewer chains cannot hold a planar platform's 3 DOF [-]
 MAX_CHAINS = 16  # bound on a file's chain count: far past any planar positioner [-]
@@ -251,17 +246,8 @@ def _toml_string(text: str) -> str:
 
 
 # --- parsing ------------------------------------------------------------------------------
-def _number(value: Any, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise InputError(f"{where}: expected a number, got {value!r}")
-    v = float(value)
-    if not math.isfinite(v):
-        raise InputError(f"{where}: must be finite, got {value!r}")
-    return v
-
-
 def _length(value: Any, where: str) -> float:
-    v = _number(value, where)
+    v = toml_number(value, where)
     if not 0.0 < v <= MAX_LENGTH_MM:
         raise InputError(f"{where}: must be a positive length up to {MAX_LENGTH_MM:g} mm, got {value!r}")
     return v
@@ -280,16 +266,16 @@ def _chain(raw: Any, i: int) -> ChainSpec:
     base = raw["base_xy_mm"]
     if not isinstance(base, list) or len(base) != 2:
         raise InputError(f"{where}.base_xy_mm: expected [x, y] in mm, got {base!r}")
-    bx, by = (_number(v, f"{where}.base_xy_mm") for v in base)
+    bx, by = (toml_number(v, f"{where}.base_xy_mm") for v in base)
     if max(abs(bx), abs(by)) > MAX_LENGTH_MM:
         raise InputError(f"{where}.base_xy_mm: |x|, |y| must be at most {MAX_LENGTH_MM:g} mm, got {base!r}")
     mode = raw["mode"]
-    if isinstance(mode, bool) or mode not in (1, -1):
+    if isinstance(mode, bool) or not isinstance(mode, int) or mode not in (1, -1):  # SPEC: the integer, not 1.0
         raise InputError(f"{where}.mode: the working mode is +1 or -1, got {mode!r}")
-    angle = _number(raw["platform_angle_deg"], f"{where}.platform_angle_deg")
+    angle = toml_number(raw["platform_angle_deg"], f"{where}.platform_angle_deg")
     if abs(angle) > 360.0:
         raise InputError(f"{where}.platform_angle_deg: must be within ±360°, got {angle!r}")
-    stiffness = _number(raw.get("stiffness", 1.0), f"{where}.stiffness")
+    stiffness = toml_number(raw.get("stiffness", 1.0), f"{where}.stiffness")
     if stiffness <= 0:
         raise InputError(f"{where}.stiffness: a relative servo stiffness must be positive, got {stiffness!r}")
     return ChainSpec(
@@ -315,7 +301,7 @@ def _workspace(raw: Any) -> Workspace:
     ws = Workspace(
         half_width_mm=_length(values["half_width_mm"], "workspace.half_width_mm"),
         calibration_half_width_mm=_length(values["calibration_half_width_mm"], "workspace.calibration_half_width_mm"),
-        phi_half_range_deg=_number(values["phi_half_range_deg"], "workspace.phi_half_range_deg"),
+        phi_half_range_deg=toml_number(values["phi_half_range_deg"], "workspace.phi_half_range_deg"),
     )
     if ws.calibration_half_width_mm > ws.half_width_mm:
         raise InputError(
@@ -455,11 +441,7 @@ def robot_from_dict(data: Any) -> RobotDescription:
 
 def parse_robot_toml(text: str, source: str = "robot file") -> RobotDescription:
     """A description from TOML text."""
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{source}: not valid TOML: {exc}") from None
-    return parse_robot(data, source)
+    return parse_robot(load_toml(text, source), source)
 
 
 def read_robot_file(path: str | Path) -> RobotDescription:
