@@ -361,8 +361,15 @@ def test_the_learned_model_trains_in_the_instruments_frame(lab, capsys):
 
     learned, idw = tool_rms(mlp), tool_rms(load_compensator(lab / "lab.json"))
     assert learned < 0.5 * idw, (learned, idw)  # the reducers' error is learned in the instrument's frame too
-    assert cli(["--instrument", "tracker-2smr", "-o", str(lab / "sim.json")]) == 2  # no simulated lab campaign here
-    assert "--measurements" in capsys.readouterr().err
+    # without --measurements the simulator's campaign is read by the instrument in a drawn setup, and the
+    # table scores the tool point in its frame
+    sim = ["--instrument", "tracker-2smr", "--setup-seed", "3", "--backend", "analytic", "-o", str(lab / "sim.json")]
+    assert cli([*sim, *fast]) == 0
+    printed = capsys.readouterr().out
+    assert "registered on 48 rows" in printed and "simulated setup (the truth a lab does not know)" in printed
+    assert "True pose errors of the tool point in the frame of instrument 'tracker-2smr'" in printed
+    assert "Same, as instrument 'tracker-2smr' read them" in printed
+    assert isinstance(load_compensator(lab / "sim.json"), FramedCompensator)
 
 
 def test_a_trackers_sigma_reaches_the_fits_it_measures_for():

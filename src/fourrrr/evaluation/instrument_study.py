@@ -101,3 +101,53 @@ def instrument_study(
     held = {k: evaluate_in_frame(robot, c, setup, test_points(desc), seed) for k, c in comps.items()}
     dense = {k: evaluate_in_frame(robot, c, setup, grid, seed) for k, c in comps.items()}
     return {"readings": readings, "registration": reg, "compensators": comps, "held_out": held, "dense": dense}
+
+
+class SimulatedLab:
+    """A simulated robot read by a lab's instrument in its true ``setup`` (the truth a lab does not know):
+    what the studies do with it, each step as ``fourrrr measure / calibrate / evaluate --instrument`` do.
+    :meth:`campaign` measures and registers, :meth:`framed` gives a base-frame compensator the targets
+    where the setup puts them, :meth:`evaluate` scores in the instrument's frame."""
+
+    def __init__(self, setup: InstrumentSetup) -> None:
+        self.setup = setup
+
+    @property
+    def instrument(self):
+        return self.setup.instrument
+
+    def campaign(self, robot, targets: npt.ArrayLike, seed: Any, progress: bool = False):
+        """The plan ``targets`` (m, 3) read by the instrument (its noise from ``seed``), registered:
+        (measurements of the registered poses, the registration)."""
+        inst = SimulatedInstrument(self.setup, seed=seed)
+        readings = run_instrument_campaign(robot, inst, targets, progress=progress)
+        return registered_measurements(readings, Geometry.nominal(robot.geometry.robot))
+
+    def framed(self, comp: Any, registration: Any) -> AtTruePlace:
+        """``comp`` (fitted on the registered poses) as a lab runs it: framed by the registration, given
+        each base-frame target at its place in the instrument's frame as the true setup puts it."""
+        return AtTruePlace(framed(comp, self.instrument, registration), self.setup)
+
+    def evaluate(self, robot, comp: Any, points: npt.ArrayLike | None, seed: int) -> dict[str, npt.NDArray[np.float64]]:
+        """``comp`` (a :meth:`framed` one) at the base-frame ``points`` (m, 3) (None: the robot's P1..P8),
+        home between: the true and read errors (m, 3) of the tool point in the instrument's frame
+        (:func:`evaluate_in_frame`)."""
+        inner = comp.comp if isinstance(comp, AtTruePlace) else comp
+        pts = test_points(robot.geometry.robot) if points is None else np.asarray(points, dtype=np.float64)
+        ev = evaluate_in_frame(robot, inner, self.setup, pts, seed)
+        assert ev.true_errors is not None
+        return {"true": ev.true_errors, "measured": ev.measured_errors}
+
+
+def simulated_lab(instrument: Any, setup_seed: int, robot_seed: int | None = None) -> SimulatedLab | None:
+    """The lab of ``instrument`` (None or the paper's tracker: None, today's base-frame path) in the setup
+    ``measure.setup.simulated_setup`` draws: from ``setup_seed`` for the preset's embedded robot (as
+    ``fourrrr measure --setup-seed`` and the env's ``instrument_setup_seed``), from ``[setup_seed,
+    robot_seed]`` for robot ``robot_seed`` (as the accuracy study)."""
+    from fourrrr.measure.instrument import DEFAULT_INSTRUMENT
+    from fourrrr.measure.setup import simulated_setup
+
+    if instrument is None or instrument == DEFAULT_INSTRUMENT:
+        return None
+    seed: Any = setup_seed if robot_seed is None else [setup_seed, robot_seed]
+    return SimulatedLab(simulated_setup(instrument, seed))

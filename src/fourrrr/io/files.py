@@ -185,3 +185,16 @@ def save_figure(fig, path: str | os.PathLike, **savefig_kwargs) -> Path:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", **savefig_kwargs)
     return atomic_write_bytes(path, buf.getvalue(), "figure")
+
+
+_PATH_NAME_CHARS = frozenset("abcdefghijklmnopqrstuvwxyzABCDEFGHIJKLMNOPQRSTUVWXYZ0123456789._-")
+MAX_PATH_NAME_CHARS = 64  # a name from a file, as one path component [characters]
+
+
+def name_for_path(text: str) -> str:
+    """Free text from a file (a robot's or an instrument's ``name``) as one safe path component: ASCII
+    letters, digits, ``.``, ``_`` and ``-`` kept, every other character ``-``, no leading dot (no ``..``,
+    no hidden file), at most :data:`MAX_PATH_NAME_CHARS`; never empty. A folder named after it stays
+    under its parent."""
+    safe = "".join(c if c in _PATH_NAME_CHARS else "-" for c in str(text)).lstrip(".")[:MAX_PATH_NAME_CHARS]
+    return safe or "unnamed"

@@ -7,6 +7,15 @@ from typing import Any
 
 from fourrrr.compensation.residual_mlp import DEFAULTS as HP
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
+from fourrrr.errors import InputError
+from fourrrr.measure.instrument import (
+    DEFAULT_INSTRUMENT,
+    PAPER_INSTRUMENT,
+    Instrument,
+    expect_instrument,
+    instrument_text,
+    parse_instrument_toml,
+)
 from fourrrr.model.description import DEFAULT_ROBOT, PAPER_ROBOT, RobotDescription, expect_robot
 from fourrrr.rl.config import RLTrainConfig
 
@@ -43,6 +52,9 @@ class StudyConfig:
     rl: bool = False  # train an RL policy for every robot of the study (``fourrrr report --rl``)
     rl_steps: int = RL_STEPS  # env steps (tracker measurements) per robot's policy
     quick: bool = False
+    instrument: Instrument = DEFAULT_INSTRUMENT  # reads every campaign (``fourrrr report --instrument``)
+    instrument_source: str = PAPER_INSTRUMENT  # how the command line named it (a shipped name or a file)
+    setup_seed: int = 0  # its simulated setups: the featured robot's from this, robot k's from [this, k]
 
     @classmethod
     def quick_config(cls, preset: str = "paper", robots: int = 1, **kw) -> StudyConfig:
@@ -67,6 +79,17 @@ class StudyConfig:
 
     def __post_init__(self) -> None:
         expect_robot(self.robot, "StudyConfig")
+        expect_instrument(self.instrument, "StudyConfig")
+        if self.rl and self.instrument != DEFAULT_INSTRUMENT:
+            raise InputError(
+                "--rl trains on the paper's tracker in the base frame; with --instrument, train the policy "
+                "with python training/train_rl.py --base MODEL --instrument FILE"
+            )
+
+    @property
+    def lab(self) -> bool:
+        """Whether a lab's instrument (not the paper's tracker) reads the campaigns."""
+        return self.instrument != DEFAULT_INSTRUMENT
 
     def map_half_width(self) -> float:
         """Half width of the error maps [mm]: ``map_half_width_mm``, else the robot's study square."""
@@ -80,8 +103,13 @@ class StudyConfig:
 
     def to_dict(self) -> dict:
         """study.json's ``config``: the robot as it was named (its numbers are study.json's ``robot``)."""
-        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in ("robot", "robot_source")}
+        skip = ("robot", "robot_source", "instrument", "instrument_source", "setup_seed")
+        d = {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
         d["curve_budgets"] = list(self.curve_budgets)
+        if self.lab:  # the paper's tracker: today's study.json, unchanged
+            d.update(
+                instrument=self.instrument.name, instrument_sha256=self.instrument.sha256, setup_seed=self.setup_seed
+            )
         return {"robot": self.robot_source, **d}
 
 
@@ -102,6 +130,8 @@ class JobConfig:
     map_half_width_mm: float
     curve_seeds: int
     rl_steps: int = RL_STEPS  # env steps of a policy trained in the study (``fourrrr report --rl``)
+    instrument: str | None = None  # the instrument file's TOML text (SPEC §12); None: the paper's tracker
+    setup_seed: int = 0  # its simulated setups (``evaluation.instrument_study.simulated_lab``)
 
     @classmethod
     def of(cls, cfg: StudyConfig) -> JobConfig:
@@ -116,8 +146,29 @@ class JobConfig:
             map_half_width_mm=cfg.map_half_width(),
             curve_seeds=cfg.curve_seeds,
             rl_steps=int(cfg.rl_steps),
+            instrument=instrument_text(cfg.instrument) if cfg.lab else None,
+            setup_seed=int(cfg.setup_seed),
         )
 
     def key_params(self, *names: str) -> dict[str, Any]:
-        """The named fields as the JSON a cache key hashes (the hyper-parameters as a dict)."""
-        return {k: asdict(self.training) if k == "training" else getattr(self, k) for k in names}
+        """The named fields as the JSON a cache key hashes (the hyper-parameters as a dict); a lab's
+        instrument and its setup seed join every key (the paper's tracker: today's keys)."""
+        out = {k: asdict(self.training) if k == "training" else getattr(self, k) for k in names}
+        if self.instrument is not None:
+            out.update(instrument=self.instrument, setup_seed=self.setup_seed)
+        return out
+
+    def lab(self, robot_seed: int | None):
+        """The simulated lab of robot ``robot_seed`` (``evaluation.instrument_study.simulated_lab``), None
+        for the paper's tracker."""
+        if self.instrument is None:
+            return None
+        from fourrrr.evaluation.instrument_study import simulated_lab
+
+        return simulated_lab(
+            parse_instrument_toml(self.instrument, "the study's instrument"), self.setup_seed, robot_seed
+        )
+
+    def instrument_description(self) -> Instrument | None:
+        """The instrument (None: the paper's tracker)."""
+        return None if self.instrument is None else parse_instrument_toml(self.instrument, "the study's instrument")

@@ -14,6 +14,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path, PurePosixPath
+from typing import Any
 
 import numpy as np
 
@@ -48,6 +49,8 @@ def _story(cfg: JobConfig, robot_seed, seed: int) -> dict:
         progress=False,
         quiet=True,
         hp=cfg.training,
+        instrument=cfg.instrument_description(),
+        setup_seed=cfg.setup_seed,
     )
     if r.errors is None:
         raise RuntimeError("a simulated robot's story has no true errors: the simulator reports its true pose")
@@ -132,9 +135,11 @@ class _Fixed:
         return self.commands
 
 
-def evaluate_map(robot, comp, points, seed: int) -> np.ndarray:
-    """True errors of ``comp`` at ``points`` (``pipeline.evaluate``); rows where the compensator's
-    command is out of reach (a learned model extrapolating outside the square it was trained on) are NaN."""
+def evaluate_map(robot, comp, points, seed: int, lab: Any = None) -> np.ndarray:
+    """True errors of ``comp`` at ``points`` (``pipeline.evaluate``; with ``lab``, a
+    ``SimulatedLab``: its tool point's in its instrument's frame, ``comp`` one it framed); rows where
+    the compensator's command is out of reach (a learned model extrapolating outside the square it was
+    trained on) are NaN."""
     from fourrrr.model.kinematics import WorkspaceError
     from fourrrr.studies import story as pipeline
 
@@ -156,7 +161,10 @@ def evaluate_map(robot, comp, points, seed: int) -> np.ndarray:
     out = np.full((len(pts), 3), np.nan)
     if ok.any():
         try:
-            out[ok] = pipeline.evaluate(robot, _Fixed(cmds[ok]), pts[ok], seed=seed)["true"]
+            if lab is None:
+                out[ok] = pipeline.evaluate(robot, _Fixed(cmds[ok]), pts[ok], seed=seed)["true"]
+            else:
+                out[ok] = lab.evaluate(robot, _Fixed(cmds[ok]), pts[ok], seed)["true"]
         except WorkspaceError:
             pass
     return out
@@ -189,20 +197,31 @@ def job_maps(cfg: JobConfig, robot_seed, seed: int) -> dict:
     t = time.perf_counter()
     robot = robot_of_job(cfg, robot_seed, seed)
     desc = robot.geometry.robot
-    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg.plan, robot=desc), progress=False)
+    lab = cfg.lab(robot_seed)  # a lab's instrument reads the campaign and scores the tool point in its frame
+    targets = named_plan(cfg.plan, robot=desc)
+    if lab is None:
+        m = run_campaign(robot, LaserTracker(seed=[seed, 1]), targets, progress=False)
+    else:
+        m, registration = lab.campaign(robot, targets, [seed, 1])
     comps = pipeline.fit_all(
         m,
         MLPTrainConfig.of(cfg.training, variant="structured", seed=seed),
         MLPTrainConfig.of(cfg.training, variant="pose", seed=seed),
         robot=desc,
     )
+    if lab is not None:
+        comps = {k: lab.framed(c, registration) for k, c in comps.items()}
     held = {}
     for k, comp in comps.items():
-        held[k] = pipeline.evaluate(robot, comp, seed=seed)["true"]
+        held[k] = (
+            pipeline.evaluate(robot, comp, seed=seed)["true"]
+            if lab is None
+            else lab.evaluate(robot, comp, None, seed)["true"]
+        )
     grid = workspace_grid(cfg.map_grid, cfg.map_half_width_mm)
     maps = {}
     for k, comp in comps.items():
-        maps[k] = evaluate_map(robot, comp, grid, seed)
+        maps[k] = evaluate_map(robot, comp, grid, seed, lab)
     nominal = Geometry.nominal(desc)
     plan_null = plan_identifiability(m.targets, desc).null_space
     idents = {
@@ -239,6 +258,7 @@ def job_curve(cfg: JobConfig, budget: int) -> dict:
         progress=False,
         quiet=True,
         hp=cfg.training,
+        lab_of=None if cfg.instrument is None else cfg.lab,
     )
     return {"budget": budget, "rms_um": {k: v[:, 0] for k, v in r["rms_um"].items()}, "wall_s": time.perf_counter() - t}
 

@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -33,8 +35,11 @@ def learning_curve(
     hp: Hyperparameters = HP,
     progress: bool = True,
     quiet: bool = False,
+    lab_of: Callable[[int], Any] | None = None,
 ) -> dict:
     """Held-out RMS position error against measurement budget, for robots ``robot_seed = 0..seeds-1``.
+    ``lab_of(robot_seed)``: the simulated lab (``evaluation.instrument_study.SimulatedLab``) whose
+    instrument reads that robot, scored at the tool point in its frame (None: the paper's tracker).
 
     Returns ``{"budgets": [...], "rms_um": {method: (seeds, budgets) array}}`` and writes a PNG.
     """
@@ -50,7 +55,12 @@ def learning_curve(
     jobs = [(s, j) for s in range(seeds) for j in range(len(budgets))]
     for s, j in tqdm(jobs, desc="learning curve", unit="fit", file=sys.stderr, disable=bar_disabled(progress)):
         sim = make_robot(preset, backend=backend, seed=s, robot_seed=s, robot=desc)
-        m = run_campaign(sim, LaserTracker(seed=[s, 1]), budget_plan(budgets[j], s, desc), progress=False)
+        lab = None if lab_of is None else lab_of(s)
+        plan = budget_plan(budgets[j], s, desc)
+        if lab is None:
+            m, registration = run_campaign(sim, LaserTracker(seed=[s, 1]), plan, progress=False), None
+        else:
+            m, registration = lab.campaign(sim, plan, [s, 1])
         comps = fit_all(
             m,
             MLPTrainConfig.of(hp, variant="structured", seed=s),
@@ -58,7 +68,10 @@ def learning_curve(
             robot=desc,
         )
         for k in curve_methods:
-            e = evaluate(sim, comps[k], seed=s)["true"]
+            if lab is None:
+                e = evaluate(sim, comps[k], seed=s)["true"]
+            else:
+                e = lab.evaluate(sim, lab.framed(comps[k], registration), None, s)["true"]
             rms[k][s, j] = metrics.error_stats(e).pos_rms_mm * 1e3
     result = {"budgets": budgets, "rms_um": rms, "seeds": seeds}
     lines = [f"{'method':<22}" + "".join(f"{b:>10d}" for b in budgets)]

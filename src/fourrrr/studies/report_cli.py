@@ -83,14 +83,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help=f"env steps per robot's policy with --rl (default {RL_STEPS:,}; --quick: {QUICK_RL_STEPS})",
     )
+    p.add_argument(
+        "--instrument",
+        default=None,
+        metavar="FILE",
+        help="read every campaign with this instrument (SPEC §12: a TOML file or a shipped name) in its own "
+        "frame, standing in a simulated setup; every error is then the tool point's in that frame "
+        "(default: the paper's tracker in the base frame)",
+    )
+    p.add_argument(
+        "--setup-seed",
+        type=counting_int(0, 2**32 - 1),
+        default=0,
+        help="the instrument's simulated setups: the featured robot's from N, robot k's from [N, k] (default 0)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
 
 
 def run(args: argparse.Namespace) -> int:
-    from fourrrr.io.files import check_output_folder
+    from fourrrr.io.files import check_output_folder, name_for_path
+    from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, PAPER_INSTRUMENT, load_instrument
     from fourrrr.model.description import PAPER_ROBOT, load_robot
 
     desc = load_robot(args.robot)  # the one resolution of --robot: a bad robot file is refused before any work
+    instrument = load_instrument(args.instrument)  # and of --instrument
     robots = args.robots if args.robots is not None else (1 if args.quick else 3)
     source = PAPER_ROBOT if args.robot is None else str(args.robot)
     kw = dict(
@@ -102,10 +118,16 @@ def run(args: argparse.Namespace) -> int:
         models_dir=args.models_dir,
     )
     kw["rl"] = bool(args.rl)
+    lab = instrument != DEFAULT_INSTRUMENT
+    if lab:
+        kw.update(instrument=instrument, instrument_source=str(args.instrument), setup_seed=int(args.setup_seed))
     if args.rl_steps is not None:
         kw["rl_steps"] = int(args.rl_steps)
     cfg = StudyConfig.quick_config(**kw) if args.quick else StudyConfig(**kw)
-    stem = args.preset if source == PAPER_ROBOT else f"{desc.name}-{args.preset}"
+    # names from a robot or instrument file: one safe path component each, the folder stays under reports/
+    stem = args.preset if source == PAPER_ROBOT else f"{name_for_path(desc.name)}-{args.preset}"
+    if lab:
+        stem += f"-{name_for_path(instrument.name)}" if instrument.name != PAPER_INSTRUMENT else "-instrument"
     out = check_output_folder(args.out or f"reports/{stem}{'-quick' if args.quick else ''}", "report folder")
     t0 = time.perf_counter()
     run_study(cfg, out, workers=args.workers, progress=not args.no_progress, engine=args.engine, address=args.address)

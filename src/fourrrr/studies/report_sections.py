@@ -70,8 +70,13 @@ def _engine_text(timing: dict) -> str:
 
 
 def _robot_arg(study: dict) -> list[str]:
-    robot = study["config"].get("robot", "paper-4rrr")
-    return [] if robot == "paper-4rrr" else ["--robot", str(robot)]
+    """The ``--robot`` (and a lab's ``--instrument``, ``--setup-seed``) arguments that name the study's robot."""
+    cfg = study["config"]
+    robot = cfg.get("robot", "paper-4rrr")
+    out = [] if robot == "paper-4rrr" else ["--robot", str(robot)]
+    if cfg.get("instrument") is not None:
+        out += ["--instrument", str(cfg["instrument"]), "--setup-seed", str(cfg["setup_seed"])]
+    return out
 
 
 def _repro(study: dict, robot_seed, seed: int) -> str:
@@ -129,6 +134,16 @@ def _section_header(study: dict, figures: dict[str, str]) -> list[str]:
             f"**Robot**: `{robot['name']}`, {n_chains} RRR chains ({7 * n_chains} geometric error parameters), "
             f"described by `{cfg['robot']}`; the paper's method and ours are applied to it unchanged. The rows "
             f"marked *paper's robot* are the paper's own 4RRR, for scale only."
+        )
+    if cfg.get("instrument") is not None:
+        add("")
+        add(
+            f"**Instrument**: every campaign is read by instrument `{cfg['instrument']}` (SPEC §12; sha256 "
+            f"{str(cfg['instrument_sha256'])[:16]}) in its own frame, standing in a simulated setup (the featured "
+            f"robot's from setup seed {cfg['setup_seed']}, robot k's from [{cfg['setup_seed']}, k]: metres away at "
+            "any angle, its points mm off their mounts); every method runs on the poses its frame and mounts were "
+            "registered to, and every error is the tool point's (its point 1) in its frame, at targets given "
+            "there. ISO 9283 still reads the Keyence sensor."
         )
     add("")
     add(

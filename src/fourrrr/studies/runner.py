@@ -181,7 +181,8 @@ def plan_jobs(cfg: StudyConfig, code: str | None = None) -> list[Job]:
                     {"policy": {"path": RL_TRAINED_POLICY, "sha256": None, "robot_seed": rs, "seed": seed}},
                 )
             )
-    for pol in [] if cfg.rl else find_policies(cfg.models_dir, cfg.preset, cfg.robot):
+    # a lab's instrument: the policies in models/ were trained on the paper's tracker, so none is looked for
+    for pol in [] if cfg.rl or cfg.lab else find_policies(cfg.models_dir, cfg.preset, cfg.robot):
         rs = pol["robot_seed"]
         if rs not in drawn:
             continue

@@ -183,6 +183,7 @@ def run_story(
     budget: int | None = None,
     measurements: str | None = None,
     instrument: Instrument | None = None,
+    setup_seed: int = 0,
     out: str = DEFAULT_RESIDUAL_OUT,
     variant: str = "structured",
     hp: Hyperparameters = HP,
@@ -193,18 +194,26 @@ def run_story(
     methods trained with ``hp``: the campaign (or a lab's
     CSV), every method fitted, the chosen learned model saved at ``out``, every method evaluated on
     P1..P8. Returns the figures; prints the table unless ``quiet``. ``instrument``: the one that read
-    the lab's ``measurements`` (default the paper's tracker); its frame is registered and the saved model
-    commands targets in that frame."""
+    the lab's ``measurements`` (default the paper's tracker), or that reads the simulated campaign in
+    the setup ``setup_seed`` draws (``evaluation.instrument_study.simulated_lab``: metres away at any
+    angle, its points mm off their mounts); its frame is registered, the saved model commands targets
+    in that frame, and a simulated robot is scored at the tool point in that frame."""
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
 
     t0 = time.perf_counter()
     timings: dict[str, float] = {}
     desc = expect_robot(robot, "run_story")
     registration = None
+    lab = None
     if measurements is not None:
         (m, registration), sim = _read_campaign(measurements, desc, hp, quiet, instrument), None
     else:
-        m, sim = _simulated_campaign(desc, preset, robot_seed, seed, backend, plan, budget, hp, progress, quiet)
+        from fourrrr.evaluation.instrument_study import simulated_lab
+
+        lab = simulated_lab(instrument, setup_seed, robot_seed)
+        m, sim, registration = _simulated_campaign(
+            desc, preset, robot_seed, seed, backend, plan, budget, hp, progress, quiet, lab
+        )
     points = test_points(desc)
     timings["campaign_s"] = time.perf_counter() - t0
 
@@ -239,6 +248,7 @@ def run_story(
                 "noise_seed": seed,
                 "backend": backend,
                 "plan": plan if budget is None else f"halton{budget}",
+                **({} if lab is None else {"instrument": lab.instrument.name, "setup_seed": setup_seed}),
             }
         )
         model_path = _save_model(chosen, Path(out), points, source, quiet, instrument, registration)
@@ -252,10 +262,13 @@ def run_story(
         t2 = time.perf_counter()
         errors, measured = {}, {}
         for k, comp in comps.items():
-            ev = evaluate(sim, comp, points, seed=seed)
+            if lab is None:
+                ev = evaluate(sim, comp, points, seed=seed)
+            else:  # as the lab scores it: the tool point in its instrument's frame, at targets given there
+                ev = lab.evaluate(sim, lab.framed(comp, registration), points, seed)
             errors[k], measured[k] = ev["true"], ev["measured"]
         timings["evaluate_s"] = time.perf_counter() - t2
-        table, stats = _story_table(errors, measured, unc, points, desc)
+        table, stats = _story_table(errors, measured, unc, points, desc, lab)
     timings["total_s"] = time.perf_counter() - t0
     table += f"\n(total {timings['total_s']:.1f} s)"
     log_unless_quiet(table, quiet)
@@ -306,17 +319,25 @@ def _simulated_campaign(
     hp: Hyperparameters,
     progress: bool,
     quiet: bool,
-) -> tuple[Measurements, Any]:
-    """The plan (or a Halton ``budget``) measured on the simulated robot: (measurements, robot)."""
+    lab: Any = None,
+) -> tuple[Measurements, Any, Registration | None]:
+    """The plan (or a Halton ``budget``) measured on the simulated robot, by the paper's tracker or by
+    ``lab``'s instrument (registered): (measurements, robot, registration or None)."""
     from fourrrr.robots.presets import make_robot
 
     targets = budget_plan(budget, seed, desc) if budget is not None else named_plan(plan, robot=desc)
     check_training_poses(targets, hp.harmonics, desc, hp.select)
     sim = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed, robot=desc)
-    m = run_campaign(sim, LaserTracker(seed=[seed, 1]), targets, progress=progress)
+    registration = None
+    if lab is None:
+        m = run_campaign(sim, LaserTracker(seed=[seed, 1]), targets, progress=progress)
+    else:
+        log_unless_quiet(f"simulated setup (the truth a lab does not know): {lab.setup.text()}", quiet)
+        m, registration = lab.campaign(sim, targets, [seed, 1], progress)
+        log_unless_quiet(registration.report(), quiet)
     tag = "" if robot_seed is None else f"#{robot_seed}"
     log_unless_quiet(f"campaign ({desc.name}, {backend}, {preset}{tag}): {m.summary_line()}", quiet)
-    return m, sim
+    return m, sim, registration
 
 
 def _save_model(
@@ -339,21 +360,24 @@ def _save_model(
     return path
 
 
-def _story_table(errors: dict, measured: dict, unc: dict, points, desc: RobotDescription) -> tuple[str, dict]:
-    """Table V of every method on P1..P8 (true and as measured), per point, and the predictive σ."""
+def _story_table(
+    errors: dict, measured: dict, unc: dict, points, desc: RobotDescription, lab: Any = None
+) -> tuple[str, dict]:
+    """Table V of every method on P1..P8 (true and as measured), per point, and the predictive σ;
+    ``lab``: the errors are its instrument's tool point in its frame, and it read them."""
     label = {k: METHODS[k].table_label for k in errors}
     stats = {label[k]: metrics.error_stats(e) for k, e in errors.items()}
     # the paper's own Table V rows are its robot's: beside another robot's they would read as that robot's
-    table = "True pose errors on the 8 held-out points P1..P8 (simulator truth):\n" + metrics.format_table_v(
+    where = "" if lab is None else f" of the tool point in the frame of instrument {lab.instrument.name!r}"
+    table = f"True pose errors{where} on the 8 held-out points P1..P8 (simulator truth):\n" + metrics.format_table_v(
         stats, before_key=label[BEFORE], paper=desc == DEFAULT_ROBOT
     )
     table += "\n\nPer held-out point (true errors):\n" + metrics.format_per_point(
         {label[k]: e for k, e in errors.items()}, points
     )
     mstats = {label[k]: metrics.error_stats(e) for k, e in measured.items()}
-    table += "\n\nSame, as the laser tracker measured them:\n" + metrics.format_table_v(
-        mstats, before_key=label[BEFORE], paper=False
-    )
+    reader = "the laser tracker measured them" if lab is None else f"instrument {lab.instrument.name!r} read them"
+    table += f"\n\nSame, as {reader}:\n" + metrics.format_table_v(mstats, before_key=label[BEFORE], paper=False)
     for k, u in unc.items():
         table += (
             f"\n{label[k]}: predictive σ of the true error at P1..P8: "

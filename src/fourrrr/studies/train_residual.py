@@ -43,9 +43,13 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     measurements: str | None = None
     """train from a lab's measurement CSV (SPEC §10) instead of the simulator (no evaluation then)"""
     instrument: str | None = None
-    """the instrument that read --measurements: a shipped name (paper-tracker, tracker-1smr, tracker-2smr,
-    camera-3marker) or a .toml file (SPEC §12); its frame and mounts are registered and the model commands
-    targets in its frame; default the paper's tracker in the base frame"""
+    """the instrument that read --measurements, or that reads the simulated campaign (standing in the setup
+    --setup-seed draws): a shipped name (paper-tracker, tracker-1smr, tracker-2smr, camera-3marker) or a
+    .toml file (SPEC §12); its frame and mounts are registered, the model commands targets in its frame and
+    a simulated robot is scored at the tool point there; default the paper's tracker in the base frame"""
+    setup_seed: int = 0
+    """the simulated instrument's setup (where it stands, its points' mounts; ``fourrrr measure
+    --setup-seed``); robot --robot-seed K: setup [N, K]"""
     out: Annotated[str, Option(aliases=("-o",))] = DEFAULT_RESIDUAL_OUT
     """where the model goes: PATH.json (metadata) and PATH-<sha16>.pt (weights) beside it, relative to the working
     directory (never inside the installed package, whose shipped model is read as models/residual_mlp.json); empty
@@ -77,13 +81,10 @@ def check_args(args: Args) -> RobotDescription:
         from fourrrr.measure.instrument import load_instrument
 
         load_instrument(args.instrument)  # a bad instrument file: one line, before anything runs
-        if args.measurements is None:
-            raise InputError(
-                "--instrument reads a lab's --measurements CSV; to simulate one, measure it first: "
-                "fourrrr measure --instrument FILE -o lab.csv, then --measurements lab.csv"
-            )
+        if args.learning_curve:
+            raise InputError("--learning-curve reads with the paper's tracker; --instrument applies to one story")
     check_choices(args)  # --plan, --preset, --backend against their registries
-    for name in ("seed", "robot_seed", "budget", "curve_seeds"):
+    for name in ("seed", "robot_seed", "budget", "curve_seeds", "setup_seed"):
         value = getattr(args, name)
         if value is not None and value < 0:
             raise InputError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
@@ -124,6 +125,7 @@ def main(args: Args) -> int:
         budget=args.budget,
         measurements=args.measurements,
         instrument=None if args.instrument is None else load_instrument(args.instrument),
+        setup_seed=args.setup_seed,
         out=args.out,
         variant=args.variant,
         hp=Hyperparameters(**{k: a[k] for k in HYPERPARAMETERS}),
