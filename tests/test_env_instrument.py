@@ -56,3 +56,24 @@ def test_a_bad_instrument_option_is_one_line():
         gym.make("FourRRR-v0", instrument="tracker-1smr", instrument_setup_seed=-1)
     with pytest.raises(Exception, match="no such instrument file"):
         gym.make("FourRRR-v0", instrument="no-such-instrument")
+
+
+def test_reset_options_complex_actions_and_a_nan_episode_length_are_one_line():
+    """Issue 28, class 9: reset options were silently ignored, a complex action lost its imaginary part
+    (a ComplexWarning), episode_length=nan was a bare ValueError."""
+    import warnings
+
+    from fourrrr.errors import InputError
+
+    env = gym.make("FourRRR-v0", backend="analytic")
+    with pytest.raises(InputError, match="takes no reset options, got 'episode_length'"):
+        env.reset(seed=0, options={"episode_length": 3})
+    obs, _ = env.reset(seed=0, options={})  # what SB3's vector envs pass
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(InputError, match="complex"):
+            env.step(np.array([0.1 + 1j, 0.0, 0.0, 0.0]))
+    for bad in (float("nan"), float("inf"), "5", 2.5):
+        with pytest.raises(InputError, match="episode_length must be an integer"):
+            gym.make("FourRRR-v0", backend="analytic", episode_length=bad)
+    assert gym.make("FourRRR-v0", backend="analytic", episode_length=3.0).unwrapped.episode_length == 3

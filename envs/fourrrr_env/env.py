@@ -212,7 +212,10 @@ class FourRRREnv(PlanarRRREnv):
       raised pymunk's ``SimulationError`` and went on from a broken world), and the env is
       restored or demands a reset (Episode End); ``FourRRR-v0`` is ``PlanarRRR-v0`` on the paper's
       robot, whose ``robot=`` argument takes any other. Added within v0: ``instrument`` and
-      ``instrument_setup_seed`` (issue 25); without them every seeded episode is unchanged.
+      ``instrument_setup_seed`` (issue 25); without them every seeded episode is unchanged. Also
+      within v0: ``reset(options=...)`` with any option is refused (none was ever read: an option
+      there was silently ignored), a complex action is refused (its imaginary part was dropped), and
+      ``episode_length=nan`` is the option's one-line error.
     """
 
     env_id = ENV_ID

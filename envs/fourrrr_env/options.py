@@ -135,7 +135,13 @@ def check_options(
             raise InputError(
                 f"cell is a robot of {_robot_line(cell_geometry.robot)}, the env's is {_robot_line(robot)}"
             )
-    if isinstance(episode_length, bool) or int(episode_length) != episode_length or episode_length < 1:
+    integral = (
+        isinstance(episode_length, (int, float, np.integer, np.floating))
+        and not isinstance(episode_length, bool)
+        and math.isfinite(episode_length)  # NaN and inf: no integer (int() of them raised a bare ValueError)
+        and int(episode_length) == episode_length
+    )
+    if not integral or episode_length < 1:
         raise InputError(f"episode_length must be an integer >= 1, got {episode_length!r}")
     for name, v in (("action_scale_rad", action_scale_rad), ("reward_scale_mm", reward_scale_mm)):
         if not (np.isfinite(v) and v > 0):
@@ -163,6 +169,8 @@ def check_options(
 
 def parse_action(action: Any, n_chains: int) -> npt.NDArray[np.float64]:
     """An action as ``n_chains`` finite numbers clipped to [-1, 1]; InputError naming the bad entry otherwise."""
+    if np.iscomplexobj(action):  # float64 would drop the imaginary part with a warning, not refuse it
+        raise InputError(f"action: expected {n_chains} real numbers, got complex values {action!r}")
     try:
         a = np.asarray(action, dtype=np.float64)
     except (TypeError, ValueError) as exc:

@@ -236,6 +236,11 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
 
     # --- Gymnasium API ----------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if options:  # none is read: an option here would be silently ignored (SB3 passes {})
+            raise InputError(
+                f"reset(options=...): {self.env_id} takes no reset options, got {', '.join(map(repr, options))}; "
+                "the env's options (episode_length, preset, ...) are gym.make's"
+            )
         super().reset(seed=seed)
         self._episode_rng_state = self.np_random.bit_generator.state
         self._actions = []
