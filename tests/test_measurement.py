@@ -277,6 +277,23 @@ def _set_cell(line: str, col: int, value: str) -> str:
         ),
         # a repeated target is a repeat measurement; a row equal to another in every column is a copy
         (lambda L: L[:5] + [L[2]], r"row 5, line 6: duplicates row 2 \(line 3\) in every column"),
+        # issue 28, class 3: what Python's float() reads but the format's numbers are not
+        (lambda L: [L[0].replace("x_mm", "x_mm ", 1)] + L[1:], r"line 1, column 'x_mm'.*'x_mm ' \(spaces"),
+        *[
+            (
+                lambda L, v=v: L[:3] + [_set_cell(L[3], 4, v)] + L[4:],
+                rf"row 3, line 4, column 'alpha2_deg': '{v}' is not a number \(ASCII decimal",
+            )
+            for v in ("1_0", "-60.03_9", "\uff11\uff10", "\u0661\u0660", "0x10", "1e")
+        ],
+        (
+            lambda L: L[:3] + [_set_cell(L[3], 4, "infinity")] + L[4:],
+            r"row 3, line 4, column 'alpha2_deg': 'infinity' is not a finite",
+        ),
+        (
+            lambda L: L[:3] + [_set_cell(L[3], 5, "1e300")] + L[4:],
+            r"row 3, line 4, column 'alpha3_deg': alpha3_deg = 1e\+300 is no joint angle",
+        ),
     ],
 )
 def test_malformed_csv_named(tmp_path, mutate, pattern):

@@ -41,6 +41,10 @@ FloatArray = npt.NDArray[np.float64]
 TARGET_COLUMNS: tuple[str, ...] = ("x_mm", "y_mm", "phi_deg")
 POINT_COLUMNS: tuple[str, ...] = ("m1x_mm", "m1y_mm", "m2x_mm", "m2y_mm")
 _ALPHA_COLUMN = re.compile(r"alpha[0-9]+_deg")
+# A cell's number: ASCII decimal, as the files are written (Python's float() also takes "1_0", full-width
+# and Arabic-Indic digits, "infinity"; none of them is a number of this format)
+_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.IGNORECASE)
 
 
 def alpha_columns_deg(n_chains: int) -> tuple[str, ...]:
@@ -63,6 +67,7 @@ MAX_CSV_BYTES = 2 * 2**30  # a CSV larger than this is not a campaign (10^7 rows
 # 0.5 mm and 0.3° (SPEC §5, Table V "before"), so these bounds are far outside anything real and
 # only catch columns that are not of one pose (swapped, wrong unit, another robot, a typo).
 MAX_COMMAND_DEVIATION_DEG = 5.0  # commanded alpha_n vs the nominal inverse kinematics of the row's target [deg]
+MAX_JOINT_ANGLE_DEG = 720.0  # |alpha_n| of a command: two turns either way (1e300 is no servo angle) [deg]
 MAX_MEASURED_DEVIATION_MM = 25.0  # measured platform centre O1' vs the row's target [mm]
 MAX_MEASURED_DEVIATION_DEG = 5.0  # measured orientation (O2' - O1') vs the row's target phi [deg]
 MIN_POINT_SEPARATION_MM = 1.0  # O1'-O2' closer than this: tracker noise swamps the orientation [mm]
@@ -179,8 +184,16 @@ def read_table(
         raise CSVFormatError(f"empty file, expected the header {','.join(columns)}", path=path, line=1) from None
     except csv.Error as exc:
         raise CSVFormatError(f"unreadable header: {exc}", path=path, line=1) from None
-    header = [h.strip() for h in header]
     expected = list(columns)
+    spaced = next((j for j, h in enumerate(header) if h != h.strip()), None)
+    if spaced is not None:  # "exactly" (docs/file-formats.md): a name with spaces is another name
+        raise CSVFormatError(
+            f"header column {spaced + 1} is {header[spaced]!r} (spaces around the name); expected exactly "
+            f"{','.join(expected)}",
+            path=path,
+            line=1,
+            column=header[spaced].strip(),
+        )
     angles = [h for h in header if _ALPHA_COLUMN.fullmatch(h)]
     angles_expected = [c for c in expected if _ALPHA_COLUMN.fullmatch(c)]
     if angles and angles_expected and len(angles) != len(angles_expected):  # a file of another robot
@@ -236,13 +249,20 @@ def read_table(
                 cell = text_cell.strip()
                 if not cell:
                     raise CSVFormatError("empty cell", path=path, row=row_no, line=line, column=name)
-                try:
-                    v = float(cell)
-                except ValueError:
+                if _NON_FINITE.fullmatch(cell):
                     raise CSVFormatError(
-                        f"{cell!r} is not a number", path=path, row=row_no, line=line, column=name
-                    ) from None
-                if not math.isfinite(v):
+                        f"{cell!r} is not a finite number", path=path, row=row_no, line=line, column=name
+                    )
+                if not _NUMBER.fullmatch(cell):
+                    raise CSVFormatError(
+                        f"{cell!r} is not a number (ASCII decimal, e.g. -60.039 or 1.5e-3)",
+                        path=path,
+                        row=row_no,
+                        line=line,
+                        column=name,
+                    )
+                v = float(cell)
+                if not math.isfinite(v):  # 1e999: a number past a float's range
                     raise CSVFormatError(
                         f"{cell!r} is not a finite number", path=path, row=row_no, line=line, column=name
                     )
@@ -286,6 +306,14 @@ def _check_rows(
         fail(exc.index, "x_mm,y_mm,phi_deg", f"the target is out of reach of chain {exc.chain} of robot {robot.name!r}")
     angles = alpha_columns_deg(robot.n_chains)
     if len(columns) > 3 and columns[3] == angles[0]:
+        huge = np.argwhere(np.abs(np.degrees(table[:, 3 : 3 + robot.n_chains])) > MAX_JOINT_ANGLE_DEG)
+        if huge.size:  # before wrapping: a wrapped 1e300 is any angle, and could pass the check below
+            i, n = (int(v) for v in huge[0])
+            fail(
+                i,
+                angles[n],
+                f"{angles[n]} = {math.degrees(table[i, 3 + n]):g} is no joint angle (|α| ≤ {MAX_JOINT_ANGLE_DEG:g}°)",
+            )
         dev = np.degrees(np.abs(wrap_angle(table[:, 3 : 3 + robot.n_chains] - nominal)))
         bad = np.argwhere(dev > MAX_COMMAND_DEVIATION_DEG)
         if bad.size:
