@@ -199,9 +199,11 @@ def select_poses_integrated(
     chosen: list[int] = []
     for _ in range(budget):
         b = (flat @ m_inv).reshape(n_bases, k, 3, p)  # A_i M⁻¹
-        s = np.eye(3) + np.einsum("bkip,bkjp->bkij", b, a)
+        # batched matmuls (BLAS), not einsum's loops: 20-30 % of the plan's time; the same poses chosen
+        # on every shipped robot (the sums' last bits may differ, the ranking did not)
+        s = np.eye(3) + b @ a.swapaxes(-1, -2)
         bw = (b.reshape(n_bases, 3 * k, p) @ w).reshape(n_bases, k, 3, p)
-        bwb = np.einsum("bkip,bkjp->bkij", bw, b)
+        bwb = bw @ b.swapaxes(-1, -2)
         gain = np.einsum("bkij,bkji->k", np.linalg.inv(s), bwb)
         gain[~free] = -np.inf
         i = int(np.argmax(gain))
