@@ -191,3 +191,30 @@ def test_only_our_errors_become_one_line(capsys):
     for bug in (ValueError("a bug"), KeyError("k"), ImportError("x")):
         with pytest.raises(type(bug)):
             run_reporting_errors("prog", fails, bug)
+
+
+@pytest.mark.parametrize(
+    "option, value, needle",
+    [
+        ("--epochs", "-1", "epochs (--epochs) is -1"),
+        ("--hidden", "0", "hidden (--hidden) is 0"),
+        ("--ensemble", "0", "ensemble (--ensemble) is 0"),
+        ("--harmonics", "0", "harmonics (--harmonics) is 0"),
+        ("--lr", "nan", "lr (--lr) is nan"),
+        ("--lr", "0", "lr (--lr) is 0.0"),
+        ("--weight-decay", "-1", "weight_decay (--weight-decay) is -1.0"),
+        ("--weight-decay", "inf", "weight_decay (--weight-decay) is inf"),
+    ],
+)
+def test_a_training_option_out_of_range_is_refused_before_anything_is_written(tmp_path, capsys, option, value, needle):
+    """Issue 28, class 5: --hidden 0 --no-select wrote the model before its refusal; --epochs -1 was
+    accepted and recorded. Every value is checked where the settings are made, before any work."""
+    from fourrrr.studies.train_residual import cli
+
+    out = tmp_path / "o.json"
+    with pytest.raises(SystemExit) as info:
+        cli([option, value, "--no-select", "--out", str(out), "--no-progress"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and needle in err, err
+    assert list(tmp_path.iterdir()) == []

@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
+from fourrrr.errors import InputError
+
 C = TypeVar("C")
 
 MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
@@ -170,4 +172,8 @@ def parse_config(cls: type[C], argv: list[str] | None, prog: str, description: s
     parser = OneLineParser(prog=prog, description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     add_config_options(parser, cls)
     ns = vars(parser.parse_args(argv))
-    return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in ns.items()})
+    try:
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in ns.items()})
+    except InputError as exc:  # a value the config's own checks refuse: a usage error too, before any work
+        parser.error(str(exc))  # exits 2
+        raise

@@ -10,6 +10,7 @@ byte-identical weights.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -18,6 +19,7 @@ import numpy.typing as npt
 
 from fourrrr.calibration import EPS_SCALE_RAD
 from fourrrr.console import bar_disabled
+from fourrrr.errors import InputError
 from fourrrr.measure import row_weights
 
 POSE_OUT_SCALE = np.array([1e-2, 1e-2, 1e-4])  # network output units of the pose residual [mm, mm, rad]
@@ -112,7 +114,23 @@ class Hyperparameters:
     """structured variant: choose the Fourier size, the MLP and its weight decay by cross-validation
     (False: train ``harmonics`` and ``weight_decay`` as given)"""
 
+    def __post_init__(self) -> None:
+        # every value checked where it is made, before any work: a run cannot fail (or write) halfway
+        for name, low in (("epochs", 0), ("ensemble", 1), ("hidden", 1), ("harmonics", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low or v > MAX_HYPERPARAMETER:
+                raise InputError(f"{name} (--{name}) is {v!r}, must be an integer in {low}..{MAX_HYPERPARAMETER:,}")
+        for name, positive in (("lr", True), ("weight_decay", False)):
+            v = getattr(self, name)
+            ok = isinstance(v, (int, float, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
+            if not ok or v < 0 or (positive and v == 0):
+                bound = "> 0" if positive else ">= 0"
+                raise InputError(f"{name} (--{name.replace('_', '-')}) is {v!r}, must be a finite number {bound}")
+        if not isinstance(self.select, (bool, np.bool_)):
+            raise InputError(f"select (--select / --no-select) is {self.select!r}, must be true or false")
 
+
+MAX_HYPERPARAMETER = 10**7  # the largest epochs, ensemble, hidden or harmonics a run takes (far past any use) [-]
 HYPERPARAMETERS = tuple(Hyperparameters.__dataclass_fields__)
 DEFAULTS = Hyperparameters()
 
