@@ -18,6 +18,29 @@ import pytest  # noqa: E402
 matplotlib.use("Agg")
 
 
+# The files whose tests take longest (a few minutes of CPU each, most of them one xdist_group that runs
+# on one worker), collected first: pytest-xdist hands work out in collection order, so a long group
+# started last kept one core busy while the other sat idle (the suite's wall was ~30 % above its CPU
+# time / 2). Only the order changes; every test still runs.
+LONGEST_FIRST = (
+    "test_report.py",
+    "test_study_engines.py",
+    "test_pipeline.py",
+    "test_rl_jobs.py",
+    "test_rl_parts.py",
+    "test_study_cache.py",
+    "test_silent_failures.py",
+    "test_train_residual.py",
+    "test_report_instrument.py",
+    "test_measurement.py",
+)
+
+
+def pytest_collection_modifyitems(items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(LONGEST_FIRST)))  # stable: the rest keep their order
+
+
 @pytest.fixture(scope="session")
 def paper_campaign():
     """The embedded paper robot (pymunk), measured on the paper's 48-pose plan: (robot, tracker, measurements)."""
