@@ -444,3 +444,30 @@ def test_the_accuracy_study_runs_in_an_instruments_frame():
     floor, oracle, geo = (lab[k]["held_single_um"] for k in (FLOOR, ORACLE, "geometric"))
     assert oracle <= floor <= 3.0 * oracle + 1.0, (oracle, floor)  # µm: the floor is the data's, not the frame's
     assert geo > 10.0 * floor, (geo, floor)
+
+
+def test_a_one_point_models_phi_sigma_is_not_a_number(tmp_path, capsys):
+    """K = 1 reads no orientation: the learned model's predictive σ of φ had a value no data stood behind
+    (0.088° on a one-reflector campaign); now it is NaN where the model is asked (its compensator and
+    ``compensate --sigma``), and x, y keep theirs."""
+    from fourrrr.measure import write_targets_csv
+    from fourrrr.measure.setup import simulated_setup
+    from fourrrr.studies.train_residual import cli
+
+    common = ["--backend", "analytic", "--no-progress", "--instrument", "tracker-1smr", "--setup-seed", "1"]
+    assert main(["measure", *common, "-o", str(tmp_path / "one.csv")]) == 0
+    fast = ["--epochs", "150", "--ensemble", "1", "--harmonics", "4", "--no-select", "--no-progress"]
+    out = tmp_path / "one.json"
+    assert (
+        cli(["--measurements", str(tmp_path / "one.csv"), "--instrument", "tracker-1smr", "-o", str(out), *fast]) == 0
+    )
+    comp = load_compensator(out)
+    sigma = comp.predict_sigma(test_points(), frame="base")
+    assert np.isnan(sigma[:, 2]).all() and np.all(np.isfinite(sigma[:, :2]) & (sigma[:, :2] > 0))
+    targets = simulated_setup(shipped_instrument("tracker-1smr"), 1).tool_points(test_points())
+    write_targets_csv(tmp_path / "t.csv", targets)
+    capsys.readouterr()
+    argv = ["compensate", "--model", str(out), "--targets", str(tmp_path / "t.csv"), "-o", str(tmp_path / "c.csv")]
+    assert main([*argv, "--sigma", str(tmp_path / "s.csv")]) == 0
+    rows = (tmp_path / "s.csv").read_text().splitlines()[1:]
+    assert len(rows) == 8 and all(r.split(",")[5] == "nan" for r in rows)

@@ -80,6 +80,15 @@ def parse_instrument_record(
         raise ModelFileError(f"{path}: recorded registration: {exc}") from None
 
 
+def unread_as_nan(sigma: npt.ArrayLike, instrument: Instrument) -> npt.NDArray[np.float64]:
+    """A predictive σ (n, 3) [mm, mm, rad] of a model calibrated with ``instrument``: its φ column NaN
+    when the instrument reads one point (no orientation), else as it is."""
+    out = np.array(sigma, dtype=np.float64)
+    if instrument.n_points < 2:
+        out[..., 2] = np.nan
+    return out
+
+
 def as_recorded(comp: Any, record: InstrumentRecord | None, path: str | os.PathLike) -> Any:
     """``comp`` (loaded from the model file ``path``) framed as the file's instrument ``record`` says: a
     :class:`FramedCompensator` for a model calibrated with a lab's instrument, else ``comp`` itself."""
@@ -136,8 +145,9 @@ class FramedCompensator:
 
     def predict_sigma(self, target_poses: npt.ArrayLike, frame: str = "instrument") -> npt.NDArray[np.float64]:
         """The inner model's predictive σ at the targets (its base-frame pose σ; the frame's rotation
-        leaves a per-axis σ of a round error as it is)."""
-        return self.inner.predict_sigma(self.to_base(target_poses, frame))
+        leaves a per-axis σ of a round error as it is). A one-point instrument reads no φ: nothing
+        measured it, so its σ is NaN (:func:`unread_as_nan`), not a number no data stands behind."""
+        return unread_as_nan(self.inner.predict_sigma(self.to_base(target_poses, frame)), self.instrument)
 
     def save(self, path: str | os.PathLike) -> object:
         return self.inner.save(path, instrument=instrument_record(self.instrument, self.registration))

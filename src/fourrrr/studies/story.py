@@ -253,7 +253,12 @@ def run_story(
         )
         model_path = _save_model(chosen, Path(out), points, source, quiet, instrument, registration)
 
+    reader = lab.instrument if lab is not None else instrument
     unc = {k: c.predict_sigma(points) for k, c in comps.items() if hasattr(c, "predict_sigma")}
+    if reader is not None:  # a one-point instrument: no phi σ (nothing measured phi)
+        from fourrrr.compensation.framed import unread_as_nan
+
+        unc = {k: unread_as_nan(u, reader) for k, u in unc.items()}
     errors = measured = None
     stats: dict[str, metrics.ErrorStats] = {}
     if sim is None:
@@ -382,7 +387,11 @@ def _story_table(
         table += (
             f"\n{label[k]}: predictive σ of the true error at P1..P8: "
             f"|xy| mean {np.mean(np.hypot(u[:, 0], u[:, 1])) * 1e3:.2f} µm, "
-            f"phi mean {np.degrees(np.mean(u[:, 2])):.5f}°"
+            + (
+                "phi not read (a one-point instrument)"
+                if np.isnan(u[:, 2]).all()
+                else f"phi mean {np.degrees(np.mean(u[:, 2])):.5f}°"
+            )
         )
     return table, stats
 
