@@ -126,3 +126,15 @@ def test_a_framed_base_without_its_instrument_is_refused_before_training(framed_
     assert cli([*base, "--instrument", INSTRUMENT, "--setup-seed", "-1"]) == 2
     assert "--setup-seed" in capsys.readouterr().err
     assert not (framed_base / "never.json").exists()
+
+
+def test_a_policy_is_refused_as_the_base_of_another_before_training(tmp_path, capsys):
+    """Issue 28, class 7: train_rl.py --base given an RL policy started a 20,000-step training on it."""
+    from fourrrr.io.shipped import shipped_model
+    from fourrrr.rl.train_cli import cli
+
+    policy = shipped_model("rl_policy.json")
+    assert cli(["--base", str(policy), "--out", str(tmp_path / "p.json"), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "is an rl-policy file; the base must be a model" in err
+    assert list(tmp_path.iterdir()) == []

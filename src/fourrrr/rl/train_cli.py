@@ -89,7 +89,11 @@ def check_args(args: Args) -> tuple[RobotDescription, Instrument]:
             f"(sha256 {robot.sha256[:16]})"
         )
     # a base calibrated with another instrument (or with one, and no --instrument): one line naming both
-    load_compensator(args.base, robot=robot, instrument=instrument)
+    base = load_compensator(args.base, robot=robot, instrument=instrument)
+    if base.kind == rl.KIND:  # a policy is trained on a model, never on another policy
+        raise InputError(
+            f"--base {args.base} is an {rl.KIND} file; the base must be a model (a residual-mlp, geometric, ...)"
+        )
     for name in ("total_timesteps", "approaches", "workers", "episode_length"):
         value = getattr(args, name, None)
         if isinstance(value, int) and value < 0:
