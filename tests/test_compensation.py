@@ -218,3 +218,23 @@ def test_3rrr_unreachable_target_names_row_and_chain():
         text = str(exc.value)
         assert exc.value.index == 2 and exc.value.chain in (1, 2, 3)
         assert f"chain {exc.value.chain}" in text and "\n" not in text
+
+
+def test_the_checksum_docs_file_formats_gives_is_the_one_files_carry(tmp_path, monkeypatch):
+    """Issue 28, class 8: docs/file-formats.md described format 2's five fields, which today's files
+    refuse. Its hand check, run as written, accepts a fresh file and refuses an edited one."""
+    import re
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "file-formats.md").read_text()
+    block = re.search(r"To check a file's checksum by hand.*?```python\n(.*?)```", doc, re.S)
+    assert block is not None
+    comp = GeometricCompensator(Geometry.nominal())
+    comp.save(tmp_path / "model.json")
+    monkeypatch.chdir(tmp_path)
+    exec(block.group(1), {})  # noqa: S102 - the docs' own snippet, on our own file
+    d = json.loads((tmp_path / "model.json").read_text())
+    d["format_version"] = 3  # relabelled: the hand check (and the loader) must fail
+    (tmp_path / "model.json").write_text(json.dumps(d))
+    with pytest.raises(AssertionError):
+        exec(block.group(1), {})  # noqa: S102
