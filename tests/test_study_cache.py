@@ -235,3 +235,33 @@ def test_a_policy_of_another_robot_is_not_in_the_study(tmp_path):
     paper = study.find_policies(tmp_path, "paper")
     assert [Path(p["path"]).name for p in paper] == ["rl_policy.json"]
     assert study.find_policies(tmp_path, "paper", shipped_robot("3rrr-120")) == []
+
+
+def test_a_fifo_or_a_link_to_dev_zero_in_the_cache_is_an_invalid_entry_not_a_hang(tmp_path):
+    """Issue 28, class 6: a cache entry replaced by a FIFO hung the report; one linked to /dev/zero was
+    read until MemoryError. Entries are read by the bounded, regular-file reader."""
+    import os
+    from types import SimpleNamespace
+
+    from fourrrr.studies.cache import load_cached
+
+    job = SimpleNamespace(name="robot-0", key="k")
+    fifo = tmp_path / "robot-0-fifo.json"
+    os.mkfifo(fifo)
+    zero = tmp_path / "robot-0-zero.json"
+    zero.symlink_to("/dev/zero")
+    for path, kind in ((fifo, "a FIFO"), (zero, "a character device")):
+        result, why = load_cached(path, job)
+        assert result is None and why is not None and kind in why and "not a regular file" in why, why
+    assert load_cached(tmp_path / "absent.json", job) == (None, None)
+
+
+def test_a_models_dir_that_is_not_a_folder_is_refused_before_any_work(tmp_path, capsys):
+    """Issue 28, class 6: --models-dir /dev/zero was silently ignored and the report written without its RL row."""
+    from fourrrr.cli import main
+
+    out = tmp_path / "r"
+    assert main(["report", "--quick", "--models-dir", "/dev/zero", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--models-dir /dev/zero: not a folder" in err
+    assert not out.exists()

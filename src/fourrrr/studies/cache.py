@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
-from fourrrr.errors import InputError
+from fourrrr.errors import InputError, PathError
 from fourrrr.io.distribution import entry_points, own_packages
+from fourrrr.io.files import read_input_bytes
 from fourrrr.studies.config import STUDY_FORMAT
 from fourrrr.studies.schemas import one_line, validate_result
 
@@ -163,16 +164,21 @@ def _refuse_constant(name: str):
     raise InputError(f"{name} is not JSON")  # json.loads would otherwise take NaN / Infinity
 
 
+MAX_CACHE_ENTRY_BYTES = (
+    512 * 2**20
+)  # one job's result; a quick study's largest is ~1 MB, a 10-robot one's maps ~20 MB [bytes]
+
+
 def load_cached(path: Path, job) -> tuple[dict | None, str | None]:
     """(result, None) for a good entry, (None, None) for none, (None, why) for one not to be trusted:
     not JSON, a field missing, another job's, a checksum that does not match (an edited or damaged
     result), or a result unlike what the job produces (:func:`validate_result`)."""
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
+    if not os.path.lexists(path):
         return None, None
-    except OSError as exc:
-        return None, f"unreadable: {exc.strerror or exc}"
+    try:  # the bounded, regular-file reader: a FIFO would block, a link to /dev/zero read without end
+        data = read_input_bytes(path, "cache entry", MAX_CACHE_ENTRY_BYTES)
+    except PathError as exc:
+        return None, one_line(str(exc).split(": ", 1)[-1])
     try:
         doc = json.loads(data, parse_constant=_refuse_constant)
     except (ValueError, RecursionError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors

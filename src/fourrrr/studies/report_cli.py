@@ -4,8 +4,10 @@ running the study (:mod:`fourrrr.studies.runner`) then writing the report (:mod:
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
+from fourrrr.errors import InputError
 from fourrrr.studies.config import QUICK_RL_STEPS, RL_STEPS, StudyConfig
 from fourrrr.studies.engines import CLI_ENGINES
 from fourrrr.studies.figures import FIGURES
@@ -105,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
     from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, PAPER_INSTRUMENT, load_instrument
     from fourrrr.model.description import PAPER_ROBOT, load_robot
 
+    if os.path.lexists(args.models_dir) and not os.path.isdir(args.models_dir):  # it was silently ignored
+        raise InputError(f"--models-dir {args.models_dir}: not a folder (where trained RL policies are looked for)")
     desc = load_robot(args.robot)  # the one resolution of --robot: a bad robot file is refused before any work
     instrument = load_instrument(args.instrument)  # and of --instrument
     robots = args.robots if args.robots is not None else (1 if args.quick else 3)
