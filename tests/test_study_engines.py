@@ -232,7 +232,42 @@ def test_an_unreachable_scheduler_is_one_line_naming_it(tmp_path, monkeypatch, c
     assert rc == 2
     assert len(err) == 1 and address in err[0] and "within 2 s" in err[0], err
     assert took < 30
-    assert not (tmp_path / "r" / "study.json").exists()
+    assert not (tmp_path / "r").exists()  # a failed start leaves nothing (it left r/ and r/cache/)
+
+
+def test_an_address_that_speaks_no_dask_or_another_scheme_is_one_line_within_its_deadline(
+    tmp_path, monkeypatch, capsys
+):
+    """Issue 28, class 4: an HTTP server at the address held the report without end; http:// or tls://
+    gave a traceback (or the line, then a 20 s wait and a TimeoutError traceback at exit)."""
+    import http.server
+    import threading
+
+    from fourrrr.cli import main
+
+    monkeypatch.setattr(engines, "CONNECT_TIMEOUT_S", 2.0)
+    # threaded: the Dask client's half-open connection holds its handler, not the server's loop
+    server = http.server.ThreadingHTTPServer((LOOPBACK, 0), http.server.SimpleHTTPRequestHandler)
+    server.daemon_threads = True
+    assert server.server_address[0] == LOOPBACK  # a test server binds the loopback only
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    port = server.server_address[1]
+    try:
+        for address, needle, limit_s in (
+            (f"tcp://{LOOPBACK}:{port}", "no Dask scheduler answered within 2 s", 2.0 + engines.CONNECT_GRACE_S + 5),
+            (f"http://{LOOPBACK}:{port}", "expected a Dask scheduler's TCP address", 5),
+            (f"tls://{LOOPBACK}:{port}", "expected a Dask scheduler's TCP address", 5),
+            ("tcp://host:99999", "port 1..65535", 5),
+        ):
+            t = time.perf_counter()
+            rc = main(["report", "--quick", "--out", str(tmp_path / "r"), "--no-progress", "--address", address])
+            took = time.perf_counter() - t
+            err = capsys.readouterr().err.strip().splitlines()
+            assert rc == 2 and len(err) == 1 and needle in err[0], (address, err)
+            assert took < limit_s, (address, took)
+            assert not (tmp_path / "r").exists()
+    finally:
+        server.shutdown()
 
 
 def test_a_result_of_other_code_is_refused_and_not_cached(tmp_path, monkeypatch):

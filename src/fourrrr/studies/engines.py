@@ -23,6 +23,7 @@ import concurrent.futures as cf
 import contextlib
 import functools
 import os
+import re
 import socket
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -37,6 +38,8 @@ from fourrrr.studies.schemas import one_line
 CLI_ENGINES = ("local", "dask")
 #: How long a connection to a Dask scheduler may take before the study gives up [s].
 CONNECT_TIMEOUT_S = 10.0
+CONNECT_GRACE_S = 5.0  # past CONNECT_TIMEOUT_S, the most a connection attempt may take, whatever answers [s]
+_ADDRESS = re.compile(r"tcp://([^\s/:]+|\[[0-9A-Fa-f:.]+\]):([0-9]{1,5})")  # tcp://HOST:PORT, IPv6 in brackets
 #: Reruns of a Dask job that raised (a worker that died is handled by the scheduler, which moves
 #: the job to another worker up to ``distributed.scheduler.allowed-failures`` times).
 RETRIES = 2
@@ -139,16 +142,45 @@ def _distributed():
     return distributed
 
 
+def check_address(address: str) -> str:
+    """``address`` if it is a Dask scheduler's TCP address ``tcp://HOST:PORT`` (port 1..65535), else one
+    line: another scheme (``http://``, ``tls://``, ``inproc://``, ...) is refused before any connection."""
+    m = _ADDRESS.fullmatch(address)
+    if m is None or not 1 <= int(m.group(2)) <= 65535:
+        raise InputError(
+            f"--address {address!r}: expected a Dask scheduler's TCP address tcp://HOST:PORT (port 1..65535)"
+        )
+    return address
+
+
 def _connect(distributed, address: str):
-    """A client of the scheduler at ``address``, or one line naming it."""
-    if "://" not in address or not address.split("://", 1)[1]:
-        raise InputError(f"--address {address!r}: expected a Dask scheduler address like tcp://HOST:PORT")
-    try:
-        return distributed.Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as exc:
-        raise ClusterError(
-            f"--address {address}: no Dask scheduler answered within {CONNECT_TIMEOUT_S:g} s ({one_line(str(exc), 120)})"
-        ) from None
+    """A client of the scheduler at ``address``, or one line naming it, within ``CONNECT_TIMEOUT_S`` +
+    ``CONNECT_GRACE_S`` whatever answers there: the client is made in a daemon thread, since a server that accepts the TCP
+    connection but speaks no Dask (an HTTP server) left ``Client()`` waiting without end."""
+    import threading
+
+    import dask
+
+    check_address(address)
+    made: dict = {}
+
+    def connect() -> None:
+        try:
+            with dask.config.set({"distributed.comm.timeouts.connect": f"{CONNECT_TIMEOUT_S}s"}):
+                made["client"] = distributed.Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+        except BaseException as exc:  # noqa: BLE001 - handed to the caller's thread
+            made["error"] = exc
+
+    t = threading.Thread(target=connect, name="fourrrr-dask-connect", daemon=True)
+    t.start()
+    t.join(CONNECT_TIMEOUT_S + CONNECT_GRACE_S)
+    exc = made.get("error")
+    if "client" in made:
+        return made["client"]
+    why = "no answer" if exc is None else one_line(f"{type(exc).__name__}: {exc}", 120)
+    raise ClusterError(
+        f"--address {address}: no Dask scheduler answered within {CONNECT_TIMEOUT_S:g} s ({why})"
+    ) from None
 
 
 def _close_workers(cluster: Any) -> None:

@@ -107,6 +107,10 @@ def run(args: argparse.Namespace) -> int:
     from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, PAPER_INSTRUMENT, load_instrument
     from fourrrr.model.description import PAPER_ROBOT, load_robot
 
+    if args.address is not None:  # its scheme and form, before any work (the connection comes later)
+        from fourrrr.studies.engines import check_address
+
+        check_address(args.address)
     if os.path.lexists(args.models_dir) and not os.path.isdir(args.models_dir):  # it was silently ignored
         raise InputError(f"--models-dir {args.models_dir}: not a folder (where trained RL policies are looked for)")
     desc = load_robot(args.robot)  # the one resolution of --robot: a bad robot file is refused before any work

@@ -299,8 +299,7 @@ def run_study(
     ``in_process``: the jobs run one after another in this process (the ``in-process`` engine)."""
 
     engine = engines.engine_name("in-process" if in_process else engine, address)
-    out = Path(out_dir)
-    (out / "cache").mkdir(parents=True, exist_ok=True)
+    out = Path(out_dir)  # made only once there is something to write: a failed start leaves nothing
     t0 = time.perf_counter()
     code = code_version()
     driver_code = cache.code_version()  # what the workers must run (``code``, the keys', may be pinned)
@@ -318,6 +317,7 @@ def run_study(
         with engines.open_engine(engine, workers=workers, address=address, n_jobs=len(todo)) as eng:
             ran_on = engines.info(eng)
             log(f"{summary} on {eng.where}")
+            (out / "cache").mkdir(parents=True, exist_ok=True)
             job_wall = _run_jobs(eng, todo, out, results, len(jobs), driver_code, progress, log)
     # reload through JSON so the study sees exactly what the cache holds
     results = json.loads(json.dumps(jsonable(results)))
@@ -331,6 +331,7 @@ def run_study(
         "jobs_run": len(todo),
         "job_wall_s": job_wall,
     }
+    out.mkdir(parents=True, exist_ok=True)
     atomic_write_json(out / "study.json", study)
     log(
         f"study: done in {study['timing']['wall_s']:.1f} s ({len(todo)} jobs run, "
