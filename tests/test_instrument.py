@@ -471,3 +471,22 @@ def test_a_one_point_models_phi_sigma_is_not_a_number(tmp_path, capsys):
     assert main([*argv, "--sigma", str(tmp_path / "s.csv")]) == 0
     rows = (tmp_path / "s.csv").read_text().splitlines()[1:]
     assert len(rows) == 8 and all(r.split(",")[5] == "nan" for r in rows)
+
+
+def test_the_learning_curve_runs_in_an_instruments_frame(tmp_path, capsys):
+    """train_residual.py --learning-curve --instrument: the accuracy study over the budgets, every campaign
+    read by the instrument in a setup drawn per robot, every error the tool point's in its frame (it was
+    refused: the learning curve read with the paper's tracker only)."""
+    import json
+
+    from fourrrr.studies.train_residual import cli
+
+    png = tmp_path / "curve.png"
+    args = ["--learning-curve", "--curve-seeds", "1", "--curve-budgets", "24", "--epochs", "100", "--ensemble", "2"]
+    args += ["--backend", "analytic", "--instrument", "tracker-2smr", "--curve-png", str(png), "--no-progress"]
+    assert cli(args) == 0
+    table = (tmp_path / "curve.md").read_text()
+    assert "1 run (robots × noise seeds)" in table
+    assert "of the tool point in the frame of instrument 'tracker-2smr'" in table
+    study = json.loads((tmp_path / "curve.study.json").read_text())
+    assert study["config"]["instrument"] == "tracker-2smr"

@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from fourrrr.console import plural
+
 FLOOR, ORACLE = "floor", "oracle"  # the study's two yardsticks, after the registry's methods
 SUMMARY_VERSION = 1
 SUMMARY_KEYS = ("held_single_um", "held_repeats_um", "held_bias_um", "dense_um", "dense_bias_um")
@@ -76,7 +78,7 @@ def format_table(result: dict) -> str:
         n = int(stats["_n"]["runs"][0])
         title = f"{setting} poses (Halton; 48: the paper's grid)" if setting.isdigit() else f"plan {setting}"
         lines = [
-            f"**{title}**, {result['config']['preset']} preset, {n} runs (robots × noise seeds), "
+            f"**{title}**, {result['config']['preset']} preset, {plural(n, 'run')} (robots × noise seeds), "
             f"RMS |δ(x, y)| [µm], true errors{_frame_text(result['config'])}, mean ± std:",
             "",
             f"| method | held-out 1 pass | held-out {reps} moves | held-out bias | dense | dense bias "

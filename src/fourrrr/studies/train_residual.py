@@ -81,8 +81,6 @@ def check_args(args: Args) -> RobotDescription:
         from fourrrr.measure.instrument import load_instrument
 
         load_instrument(args.instrument)  # a bad instrument file: one line, before anything runs
-        if args.learning_curve:
-            raise InputError("--learning-curve reads with the paper's tracker; --instrument applies to one story")
     check_choices(args)  # --plan, --preset, --backend against their registries
     for name in ("seed", "robot_seed", "budget", "curve_seeds", "setup_seed"):
         value = getattr(args, name)
@@ -141,6 +139,7 @@ def learning_curve(args: Args, robot: RobotDescription, training: dict) -> dict:
     from pathlib import Path
 
     from fourrrr.io.files import atomic_write_text
+    from fourrrr.measure.instrument import load_instrument
     from fourrrr.studies import accuracy, accuracy_figures
 
     png = Path(args.curve_png)
@@ -154,6 +153,8 @@ def learning_curve(args: Args, robot: RobotDescription, training: dict) -> dict:
         training=training,
         out_json=png.with_suffix(".study.json"),
         progress=args.progress,
+        instrument=None if args.instrument is None else load_instrument(args.instrument),
+        setup_seed=args.setup_seed,
     )
     table = accuracy.format_table(result)
     atomic_write_text(png.with_suffix(".md"), table + "\n", "learning-curve table")
