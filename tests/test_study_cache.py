@@ -265,3 +265,20 @@ def test_a_models_dir_that_is_not_a_folder_is_refused_before_any_work(tmp_path, 
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "--models-dir /dev/zero: not a folder" in err
     assert not out.exists()
+
+
+def test_a_study_file_that_is_a_fifo_or_no_json_is_one_line_not_a_hang(tmp_path):
+    """Issue 28, class 6: study.json and an accuracy result were read with read_text(): a FIFO there hung."""
+    import os
+
+    from fourrrr.errors import PathError
+    from fourrrr.studies.accuracy import read_result
+    from fourrrr.studies.report import write_report
+
+    os.mkfifo(tmp_path / "study.json")
+    with pytest.raises(PathError, match="study file: it is a FIFO, not a regular file"):
+        write_report(tmp_path)
+    (tmp_path / "result.json").write_text("{not json")
+    with pytest.raises(PathError, match="accuracy study result is not JSON"):
+        read_result(tmp_path / "result.json")
+    assert not (tmp_path / "report.md").exists()

@@ -13,6 +13,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import io
+import json
 import os
 import stat
 import tempfile
@@ -198,3 +199,16 @@ def name_for_path(text: str) -> str:
     under its parent."""
     safe = "".join(c if c in _PATH_NAME_CHARS else "-" for c in str(text)).lstrip(".")[:MAX_PATH_NAME_CHARS]
     return safe or "unnamed"
+
+
+MAX_STUDY_FILE_BYTES = 512 * 2**20  # a study's JSON (study.json, an accuracy study's result) [bytes]
+
+
+def read_json_file(path: str | os.PathLike, what: str, max_bytes: int = MAX_STUDY_FILE_BYTES) -> object:
+    """The JSON document in the regular file ``path`` (``what`` names it), read by :func:`read_input_bytes`
+    (a FIFO, a device or an oversized file is refused, not read without end); not JSON: one line."""
+    data = read_input_bytes(path, what, max_bytes)
+    try:
+        return json.loads(data)
+    except (ValueError, RecursionError) as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise PathError(f"{path}: the {what} is not JSON ({str(exc).splitlines()[0][:120]})") from None

@@ -23,7 +23,7 @@ import time
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, cast
 
 import numpy as np
 import numpy.typing as npt
@@ -292,7 +292,9 @@ def write_summary(result: dict, path: str | Path) -> Path:
 
 def read_result(path: str | Path) -> dict:
     """A result written by :func:`write_result` (nulls back to NaN in the summary figures)."""
-    return json.loads(Path(path).read_text(encoding="utf-8"))
+    from fourrrr.io.files import read_json_file
+
+    return cast(dict, read_json_file(path, "accuracy study result"))
 
 
 # --- command line -------------------------------------------------------------------------------

@@ -11,12 +11,12 @@ every number in ``report.md`` is read from ``study.json``.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from pathlib import Path
+from typing import cast
 
-from fourrrr.io.files import atomic_write_bytes
+from fourrrr.io.files import atomic_write_bytes, read_json_file
 from fourrrr.studies.figures import (
     FIGURES,
     fig_error_map,
@@ -32,7 +32,7 @@ def write_report(out_dir: str | os.PathLike) -> Path:
     """Write ``report.md`` and the figures from ``<out>/study.json``; returns the report path."""
 
     out = Path(out_dir)
-    study = json.loads((out / "study.json").read_text())
+    study = cast(dict, read_json_file(out / "study.json", "study file"))  # bounded, regular files only
     fm = [m for m in study["featured"]["held_out"]["stats"]]
     study["methods_featured"] = fm
     figs = {f: f for f in FIGURES}

@@ -42,10 +42,11 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from fourrrr.console import bar_disabled, plural
 from fourrrr.errors import JobError
+from fourrrr.io.files import read_json_file
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.rl.policy import KIND as RL_POLICY_KIND
 from fourrrr.studies import cache, engines
@@ -337,4 +338,4 @@ def run_study(
         f"study: done in {study['timing']['wall_s']:.1f} s ({len(todo)} jobs run, "
         f"{len(jobs) - len(todo)} from cache) -> {out / 'study.json'}"
     )
-    return json.loads((out / "study.json").read_text())
+    return cast(dict, read_json_file(out / "study.json", "study file"))
