@@ -269,7 +269,8 @@ def model_bundle(path: str | os.PathLike) -> dict:
     model reads (:func:`fourrrr.io.model_file.model_files`: the JSON, the sidecars it names, its base
     model's files) that exists, named by their POSIX path under their common folder, so that a base
     named by a relative path is found again where the bundle is unpacked."""
-    from fourrrr.io.model_file import model_files
+    from fourrrr.io.files import read_input_bytes
+    from fourrrr.io.model_file import MAX_SIDECAR_BYTES, model_files
 
     found = [Path(p).resolve() for p in model_files(path)]
     root = Path(os.path.commonpath([p.parent for p in found]))
@@ -277,7 +278,11 @@ def model_bundle(path: str | os.PathLike) -> dict:
         "path": str(path),
         "root": str(root),
         "main": found[0].relative_to(root).as_posix(),
-        "files": {p.relative_to(root).as_posix(): p.read_bytes() for p in found if p.is_file()},
+        "files": {  # bounded reads: a model's files are at most a sidecar's size
+            p.relative_to(root).as_posix(): read_input_bytes(p, "model file", MAX_SIDECAR_BYTES)
+            for p in found
+            if p.is_file()
+        },
     }
 
 

@@ -46,7 +46,8 @@ from typing import Any, cast
 
 from fourrrr.console import bar_disabled, plural
 from fourrrr.errors import JobError
-from fourrrr.io.files import read_json_file
+from fourrrr.io.files import read_input_bytes, read_json_file
+from fourrrr.io.model_file import MAX_SIDECAR_BYTES
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.rl.policy import KIND as RL_POLICY_KIND
 from fourrrr.studies import cache, engines
@@ -96,10 +97,10 @@ def find_policies(models_dir: str | os.PathLike, preset: str, robot: RobotDescri
                 continue
         except ModelFileError:
             continue
-        h = hashlib.sha256(p.read_bytes())
+        h = hashlib.sha256(read_input_bytes(p, "policy file", MAX_SIDECAR_BYTES))  # bounded, regular files only
         for side in sorted(p.parent.glob(p.stem + ".*")):
             if side != p and side.is_file():
-                h.update(side.read_bytes())
+                h.update(read_input_bytes(side, "policy file", MAX_SIDECAR_BYTES))
         raw_src = payload.get("source")
         src: dict[str, Any] = raw_src if isinstance(raw_src, dict) else {}
         pol_preset = src.get("preset", preset)
