@@ -162,8 +162,8 @@ def write_envelope(
 def _own_sidecars(path: Path) -> set[str]:
     """Names of the content-addressed sidecars the model JSON at ``path`` now refers to (empty when
     there is none, or it is not a readable model file of ours)."""
-    try:
-        doc = json.loads(path.read_bytes()) if path.is_file() else None
+    try:  # bounded, regular files only (read_input_bytes' refusals are ValueErrors)
+        doc = json.loads(read_input_bytes(path, "model file", MAX_MODEL_FILE_BYTES)) if path.is_file() else None
     except (OSError, ValueError, RecursionError):
         return set()
     payload = doc.get("payload") if isinstance(doc, dict) else None
@@ -352,7 +352,9 @@ def model_files(path: str | os.PathLike) -> list[Path]:
         out.append(p)
         try:
             small = p.is_file() and p.stat().st_size <= MAX_MODEL_FILE_BYTES
-            payload = json.loads(p.read_bytes()).get("payload", {}) if small else {}
+            payload = (
+                json.loads(read_input_bytes(p, "model file", MAX_MODEL_FILE_BYTES)).get("payload", {}) if small else {}
+            )
         except (OSError, ValueError, RecursionError, AttributeError):
             continue
         if not isinstance(payload, dict):
