@@ -52,7 +52,11 @@ __all__ = [
 
 
 def sha256_file(path: str | os.PathLike) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    """SHA-256 of the model file ``path`` (read bounded, regular files only)."""
+    from fourrrr.io.files import read_input_bytes
+    from fourrrr.io.model_file import MAX_MODEL_FILE_BYTES
+
+    return hashlib.sha256(read_input_bytes(path, "model file", MAX_MODEL_FILE_BYTES)).hexdigest()
 
 
 def versions() -> dict[str, str]:
