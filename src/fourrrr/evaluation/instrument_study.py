@@ -123,10 +123,11 @@ class SimulatedLab:
         readings = run_instrument_campaign(robot, inst, targets, progress=progress)
         return registered_measurements(readings, Geometry.nominal(robot.geometry.robot))
 
-    def framed(self, comp: Any, registration: Any) -> AtTruePlace:
+    def framed(self, comp: Any, registration: Any, sigma_methods: tuple[str, ...] = ()) -> AtTruePlace:
         """``comp`` (fitted on the registered poses) as a lab runs it: framed by the registration, given
-        each base-frame target at its place in the instrument's frame as the true setup puts it."""
-        return AtTruePlace(framed(comp, self.instrument, registration), self.setup)
+        each base-frame target at its place in the instrument's frame as the true setup puts it
+        (``sigma_methods``: as :class:`AtTruePlace`'s)."""
+        return AtTruePlace(framed(comp, self.instrument, registration), self.setup, sigma_methods)
 
     def evaluate(self, robot, comp: Any, points: npt.ArrayLike | None, seed: int) -> dict[str, npt.NDArray[np.float64]]:
         """``comp`` (a :meth:`framed` one) at the base-frame ``points`` (m, 3) (None: the robot's P1..P8),

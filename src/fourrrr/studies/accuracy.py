@@ -33,7 +33,6 @@ from fourrrr.console import Option, bar_disabled, parse_config
 from fourrrr.errors import InputError
 from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument, load_instrument
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot, load_robot
-from fourrrr.model.geometry import Geometry
 from fourrrr.studies.accuracy_summary import FLOOR, ORACLE, format_table, summary_record
 
 LABELS = {FLOOR: "floor (true model class, fitted)", ORACLE: "oracle (true geometry + transmission)"}
@@ -125,6 +124,7 @@ def run_case(
     from fourrrr.calibration import GEOMETRIC_METHOD
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.evaluation.floor import dense_targets, fit_floor, noise_free_copy, oracle_compensator, score
+    from fourrrr.evaluation.instrument_study import simulated_lab
     from fourrrr.measure import LaserTracker, run_campaign, test_points
     from fourrrr.measure import plan as named_plan
     from fourrrr.rl.evaluation import target_only_floor
@@ -134,20 +134,11 @@ def run_case(
     t0 = time.perf_counter()
     sim = make_robot(preset, backend=backend, seed=noise_seed, robot_seed=robot_seed, robot=desc)
     targets = story.budget_plan(setting, noise_seed, desc) if isinstance(setting, int) else named_plan(setting, desc)
-    setup = None
-    if instrument is None or instrument == DEFAULT_INSTRUMENT:
-        m = run_campaign(sim, LaserTracker(seed=[noise_seed, 1]), targets, progress=False)
-        registration = None
+    lab = simulated_lab(instrument, setup_seed, robot_seed)  # None: the paper's tracker, base frame
+    if lab is None:
+        m, registration = run_campaign(sim, LaserTracker(seed=[noise_seed, 1]), targets, progress=False), None
     else:
-        from fourrrr.compensation.calibrate import registered_measurements
-        from fourrrr.measure.readings import run_instrument_campaign
-        from fourrrr.measure.setup import SimulatedInstrument, simulated_setup
-
-        setup = simulated_setup(instrument, [setup_seed, robot_seed])
-        readings = run_instrument_campaign(
-            sim, SimulatedInstrument(setup, seed=[noise_seed, 1]), targets, progress=False
-        )
-        m, registration = registered_measurements(readings, Geometry.nominal(desc))
+        m, registration = lab.campaign(sim, targets, [noise_seed, 1])
     cfg = {**training, "seed": noise_seed, "progress": False}
     comps: dict[str, Any] = dict(
         story.fit_all(m, MLPTrainConfig(variant="structured", **cfg), MLPTrainConfig(variant="pose", **cfg), robot=desc)
@@ -157,20 +148,17 @@ def run_case(
         raise InputError(f"the registry fitted no {GEOMETRIC_METHOD!r} method: the floor has no start")
     comps[FLOOR] = fit_floor(geometric, m.alpha_cmd, m.measured_poses, sim.nongeometric, noise=m.sigma)
     floor_fit = comps[FLOOR].reidentification
-    if setup is not None:  # asked for each base pose's place in the instrument's frame, through the registration
-        from fourrrr.compensation.calibrate import framed
-        from fourrrr.evaluation.instrument_study import AtTruePlace
-
-        assert instrument is not None
-        comps = {k: AtTruePlace(framed(c, instrument, registration), setup, SIGMA_METHODS) for k, c in comps.items()}
+    if lab is not None:  # asked for each base pose's place in the instrument's frame, through the registration
+        comps = {k: lab.framed(c, registration, SIGMA_METHODS) for k, c in comps.items()}
     comps[ORACLE] = oracle_compensator(sim)  # the truth: commands the base poses themselves
     t_fit = time.perf_counter() - t0
     quiet = noise_free_copy(sim)
     held_pts, grid = test_points(desc), dense_targets(desc)
     methods = {}
+    frame = None if lab is None else lab.setup  # scored in the instrument's frame, as the lab scores
     for k, comp in comps.items():
-        held = score(sim, comp, held_pts, noise_seed, repeats, noise_free=quiet, frame=setup)
-        dense = score(sim, comp, grid, noise_seed, 1, noise_free=quiet, frame=setup)
+        held = score(sim, comp, held_pts, noise_seed, repeats, noise_free=quiet, frame=frame)
+        dense = score(sim, comp, grid, noise_seed, 1, noise_free=quiet, frame=frame)
         methods[k] = method_record(comp, held, dense)
     oracle_held = np.asarray(methods[ORACLE]["held_errors"])
     point = np.tile(np.arange(len(held_pts)), repeats)

@@ -161,13 +161,9 @@ class JobConfig:
     def lab(self, robot_seed: int | None):
         """The simulated lab of robot ``robot_seed`` (``evaluation.instrument_study.simulated_lab``), None
         for the paper's tracker."""
-        if self.instrument is None:
-            return None
         from fourrrr.evaluation.instrument_study import simulated_lab
 
-        return simulated_lab(
-            parse_instrument_toml(self.instrument, "the study's instrument"), self.setup_seed, robot_seed
-        )
+        return simulated_lab(self.instrument_description(), self.setup_seed, robot_seed)
 
     def instrument_description(self) -> Instrument | None:
         """The instrument (None: the paper's tracker)."""
