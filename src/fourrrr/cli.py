@@ -407,8 +407,7 @@ def _add_compensate(sub) -> None:
                 chain=exc.chain,
                 index=exc.index,
             ) from None
-        frame_of = comp.instrument if isinstance(comp, FramedCompensator) else None
-        sigma_text = None if args.sigma is None else _sigma_csv(inner, base_targets, targets, frame_of)
+        sigma_text = None if args.sigma is None else _sigma_csv(comp, base_targets, targets)
         write_commands_csv(args.out, base_targets, alpha)  # the poses sent to the controller: base frame (SPEC §10)
         print(f"wrote {targets.shape[0]} commands ({comp.kind}) to {args.out}")
         if sigma_text is not None:
@@ -421,17 +420,16 @@ def _add_compensate(sub) -> None:
     p.set_defaults(handler=run)
 
 
-def _sigma_csv(comp, base_targets, targets, instrument=None) -> str:
+def _sigma_csv(comp, base_targets, targets) -> str:
     """The ``compensate --sigma`` table: per target (as the file gives it) its σ per DOF and the learned
-    model's weight, both at its base-frame pose ``base_targets``; ``instrument``: the one the model
-    was calibrated with."""
+    model's weight, both at its base-frame pose ``base_targets``; a framed model's σ is its frame's (a
+    one-point instrument's φ: NaN, ``FramedCompensator.predict_sigma``)."""
     import numpy as np
 
-    sigma = comp.predict_sigma(base_targets)
-    if instrument is not None:  # a one-point instrument's model: its phi σ is NaN (nothing measured phi)
-        from fourrrr.compensation.framed import unread_as_nan
+    from fourrrr.compensation.framed import FramedCompensator
 
-        sigma = unread_as_nan(sigma, instrument)
+    framed = isinstance(comp, FramedCompensator)
+    sigma = comp.predict_sigma(base_targets, frame="base") if framed else comp.predict_sigma(base_targets)
     w = np.ones(len(targets)) if comp.domain is None else comp.domain.weight(base_targets)
     lines = ["x_mm,y_mm,phi_deg,sigma_x_mm,sigma_y_mm,sigma_phi_deg,learned_weight"]
     for t, s, wi in zip(targets, sigma, w, strict=True):
