@@ -136,6 +136,7 @@ def _rows(r: dict, detail: bool) -> list[tuple[str, str, str]]:
             f"{s(tr['wall_s'])} end to end",
             f"≤ {tr['limit_s']} s",
         ),
+        _large_row(r["large_campaign"], detail),
         ("`python training/train_rl.py` (3 seeds × 20,000 steps)", s(rl["wall_s"]), f"≤ {rl['limit_s'] // 60} min"),
         (
             f"`{rep['command']}`",
@@ -143,6 +144,20 @@ def _rows(r: dict, detail: bool) -> list[tuple[str, str, str]]:
             f"≤ {rep['limit_s'] // 60} min",
         ),
     ] + ([_engines_row(rep["engines"])] if detail and "engines" in rep else [])
+
+
+def _large_row(big: dict, detail: bool) -> tuple[str, str, str]:
+    fig = f"{s(big['train_residual_s'])}, peak {big['train_residual_peak_mb']:.0f} MB"
+    if detail:
+        fig += (
+            f"; `fourrrr calibrate` {s(big['calibrate_s'])} ({big['calibrate_peak_mb']:.0f} MB), `compensate` of "
+            f"{big['rows']:,} targets {s(big['compensate_s'])}"
+        )
+    return (
+        f"`train_residual.py --measurements`, a {big['rows']:,}-row CSV, {big['cores']} cores",
+        fig,
+        f"≤ {big['limit_s'] // 60} min",
+    )
 
 
 def _engines_row(eng: dict) -> tuple[str, str, str]:

@@ -26,6 +26,24 @@ from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import wrap_angle
 
 
+def _group_medians(
+    values: npt.NDArray[np.float64], groups: npt.NDArray[np.int64], present: npt.NDArray[np.int64]
+) -> npt.NDArray[np.float64]:
+    """The median (k, c) of the rows of ``values`` (m, c) of each group of ``present`` (k,), sorted, every
+    one of which has a row. Groups of one size at a time, as one batch: a loop over targets that
+    scanned every row for each took 60 s on a 10^5-row campaign."""
+    order = np.argsort(groups, kind="stable")
+    g, v = groups[order], values[order]
+    starts = np.flatnonzero(np.r_[True, g[1:] != g[:-1]])
+    sizes = np.diff(np.r_[starts, len(g)])
+    out = np.empty((len(starts), values.shape[1]))
+    for size in np.unique(sizes):
+        which = np.flatnonzero(sizes == size)
+        rows = starts[which][:, None] + np.arange(size)[None, :]
+        out[which] = np.median(v[rows], axis=1)
+    return out
+
+
 def screen_repeated(
     base: Geometry,
     targets: npt.NDArray[np.float64],
@@ -72,9 +90,11 @@ def screen_repeated(
     flagged[~bad] = flag_ok
     use = ~bad & ~flagged  # the rows each target's centre is taken from
     present = np.unique(groups[use])
-    centre = np.array([np.median(err[use & (groups == g)], axis=0) for g in present]).reshape(-1, 3)
-    cmd = np.array([np.median(alpha_cmd[use & (groups == g)], axis=0) for g in present]).reshape(-1, alpha_cmd.shape[1])
-    tg = np.array([targets[np.flatnonzero(groups == g)[0]] for g in present]).reshape(-1, 3)
+    centre = _group_medians(err[use], groups[use], present)
+    cmd = _group_medians(alpha_cmd[use], groups[use], present)
+    first = np.full(counts.size, -1)
+    first[groups[::-1]] = np.arange(n)[::-1]  # each target's first row
+    tg = targets[first[present]].reshape(-1, 3)
     pose_screen, _ = screen_rows(base, tg, cmd, tg + centre, max_iter, sigma=sigma)
     where = np.full(counts.size, -1)
     where[present] = np.arange(present.size)

@@ -24,6 +24,13 @@ MAX_IDW_POWER = 16.0  # a larger power is nearest-neighbour in all but name, and
 MAX_PREDISTORT_ITERATIONS = 50  # a file asking more is not ours (a crafted one could hang the caller) [-]
 EXACT_DISTANCE_MM = 1e-9  # closer than this a target *is* the measured pose [mm]
 PREDISTORT_ITERATIONS = 3  # fixed-point passes of x = target - e(x)
+# Eq. 13 sums over every point; past this many (a 48-pose campaign has 48) a query sums over its
+# IDW_NEIGHBOURS nearest, as Shepard's local form does: 1/d^3 weights fall off fast, and on a
+# 10^5-row campaign of the paper preset the far points moved an interpolated residual by 1.0 µm RMS
+# (5.3 µm at most) of its 50 µm, while a dense pass over 10^5 targets would take 10^10 distances
+IDW_DENSE_MAX_POINTS = 4096  # [-]
+IDW_NEIGHBOURS = 256  # [-]
+IDW_CHUNK_ENTRIES = 4_000_000  # distances held at once (32 MB of float64) [-]
 
 
 def idw(
@@ -32,25 +39,87 @@ def idw(
     queries: npt.NDArray[np.float64],
     orientation_mm_per_rad: float,
     power: float = IDW_POWER,
+    *,
+    point_groups: npt.NDArray[np.int64] | None = None,
+    query_groups: npt.NDArray[np.int64] | None = None,
 ) -> npt.NDArray[np.float64]:
     """Inverse-distance weighting (Eq. 13): values at queries, exact at the points.
 
     points: (m, 3) [mm, mm, rad]; values: (m, k); queries: (n, 3). Returns (n, k). The
     distance counts phi at ``orientation_mm_per_rad`` [mm/rad] (the robot's
     ``orientation_arc_mm_per_rad``: the arc a rad of phi sweeps on its platform, 112 mm for the paper's).
+    With ``point_groups`` (m,) and ``query_groups`` (n,), a query does not see the points of its own
+    group (a left-out target). Over all points up to :data:`IDW_DENSE_MAX_POINTS`; beyond, over the
+    :data:`IDW_NEIGHBOURS` nearest (a k-d tree: Shepard's local form, n log m instead of n m).
     """
-    # Squared distances column by column: no (n, m, 3) temporary, ~3x faster for large n.
-    d2 = np.subtract.outer(queries[:, 0], points[:, 0]) ** 2
-    d2 += np.subtract.outer(queries[:, 1], points[:, 1]) ** 2
-    d2 += (orientation_mm_per_rad * np.subtract.outer(queries[:, 2], points[:, 2])) ** 2
+    q = np.asarray(queries, dtype=np.float64).reshape(-1, 3)
+    if len(points) > IDW_DENSE_MAX_POINTS:
+        return _idw_local(points, values, q, orientation_mm_per_rad, power, point_groups, query_groups)
+    out = np.empty((len(q), values.shape[1]))
+    step = max(1, IDW_CHUNK_ENTRIES // max(len(points), 1))  # bounded memory: a block of queries at a time
+    for lo in range(0, len(q), step):
+        sl = slice(lo, lo + step)
+        # Squared distances column by column: no (n, m, 3) temporary, ~3x faster for large n.
+        d2 = np.subtract.outer(q[sl, 0], points[:, 0]) ** 2
+        d2 += np.subtract.outer(q[sl, 1], points[:, 1]) ** 2
+        d2 += (orientation_mm_per_rad * np.subtract.outer(q[sl, 2], points[:, 2])) ** 2
+        hidden = None
+        if point_groups is not None and query_groups is not None:
+            hidden = query_groups[sl, None] == point_groups[None, :]
+        out[sl] = _weighted(d2, values, power, hidden)
+    return out
+
+
+def _weighted(
+    d2: npt.NDArray[np.float64],
+    values: npt.NDArray[np.float64],
+    power: float,
+    hidden: npt.NDArray[np.bool_] | None,
+    idx: npt.NDArray[np.int64] | None = None,
+) -> npt.NDArray[np.float64]:
+    """Eq. 13 from squared distances d2 (n, j) to j points each (``idx`` (n, j) their rows in ``values``,
+    or all of them in order); ``hidden`` (n, j): points a query must not see."""
     exact = d2 < EXACT_DISTANCE_MM**2
+    if hidden is not None:
+        exact &= ~hidden
     d2 = np.maximum(d2, EXACT_DISTANCE_MM**2)
     f = 1.0 / (d2 * np.sqrt(d2)) if power == 3.0 else d2 ** (-0.5 * power)  # p = 3 without a pow()
     f[exact] = 0.0
-    out = (f @ values) / np.sum(f, axis=1, keepdims=True)
+    if hidden is not None:
+        f[hidden] = 0.0
+    if idx is None:
+        out = (f @ values) / np.sum(f, axis=1, keepdims=True)
+    else:
+        out = np.einsum("nj,njk->nk", f, values[idx]) / np.sum(f, axis=1, keepdims=True)
     hit = exact.any(axis=1)
     if hit.any():
-        out[hit] = values[np.argmax(exact[hit], axis=1)]
+        first = np.argmax(exact[hit], axis=1)
+        out[hit] = values[first if idx is None else idx[hit][np.arange(len(first)), first]]
+    return out
+
+
+def _idw_local(points, values, queries, arc, power, point_groups, query_groups) -> npt.NDArray[np.float64]:
+    """:func:`idw` over each query's nearest points (a k-d tree on (x, y, arc φ)); a query that must not
+    see its own group's points looks that many further."""
+    from scipy.spatial import cKDTree
+
+    scale = np.array([1.0, 1.0, arc])
+    tree = cKDTree(points * scale)
+    extra = 0
+    masked = point_groups is not None and query_groups is not None
+    if masked:
+        extra = int(np.bincount(point_groups).max())
+    k = min(len(points), IDW_NEIGHBOURS + extra)
+    out = np.empty((len(queries), values.shape[1]))
+    step = max(1, IDW_CHUNK_ENTRIES // (k * (2 + values.shape[1])))  # distances, indices and gathered values
+    for lo in range(0, len(queries), step):
+        sl = slice(lo, lo + step)
+        d, idx = tree.query(queries[sl] * scale, k=k)
+        hidden = None
+        if masked:
+            hidden = query_groups[sl, None] == point_groups[idx]
+            hidden |= np.cumsum(~hidden, axis=1) > IDW_NEIGHBOURS  # the nearest IDW_NEIGHBOURS it may see
+        out[sl] = _weighted(d**2, values, power, hidden, idx)
     return out
 
 

@@ -1,7 +1,7 @@
 """The residual MLP ensemble in torch: its parameters, forward pass, hyper-parameters and training.
 
-Trained full batch (Adam, float64) on the measured poses with a loss weighted by the fit's noise
-weights (``measure.row_weights``), with weight decay, as an ensemble of ``ensemble`` members with
+Trained full batch (Adam, float64; a campaign of more than ``MLP_BATCH_ROWS`` rows in seeded
+batches of that many) on the measured poses with a loss weighted by the fit's noise weights (``measure.row_weights``), with weight decay, as an ensemble of ``ensemble`` members with
 different initialisations; the ensemble spread is one term of the predictive σ
 (``LearnedCompensator.predict_sigma``). Training is deterministic: same data and seed give
 byte-identical weights.
@@ -22,6 +22,7 @@ from fourrrr.console import bar_disabled
 from fourrrr.errors import InputError
 from fourrrr.measure import row_weights
 
+MLP_BATCH_ROWS = 4096  # rows of a training step; a campaign up to this size trains full batch [-]
 POSE_OUT_SCALE = np.array([1e-2, 1e-2, 1e-4])  # network output units of the pose residual [mm, mm, rad]
 
 
@@ -166,7 +167,8 @@ def fit_ensemble(
     noise: npt.NDArray[np.float64] | None = None,
     pose_weights: npt.NDArray[np.float64] | None = None,
 ) -> tuple[dict[str, Any], float]:
-    """Full-batch Adam on the noise-weighted squared residual plus weight decay. Returns params, final loss.
+    """Adam on the noise-weighted squared residual plus weight decay, full batch (seeded batches of
+    :data:`MLP_BATCH_ROWS` rows beyond that many). Returns params, final loss (of the last batch).
 
     structured: x (m, n, F) the chains' features, jac (m, 3, n) their joint-offset columns, prior (n, F);
     pose: x (m, 3). target: (m, 3) pose residuals [mm, mm, rad]. noise: (3,) σ per DOF the loss is
@@ -204,18 +206,29 @@ def fit_ensemble(
         decayed = [p for k, p in params.items() if k in ("w1", "w2", "lin")]  # weight decay's tensors
         every = {**params, **fixed}  # the same tensors: Adam updates them in place
 
-        def data_loss():
-            """The ensemble's summed, pose-weighted mean squared residual in noise units (a tensor)."""
-            y = ensemble_forward(kind, every, xt)
-            pred = torch.einsum("nic,enc->eni", jt, y) if kind == "structured" else y * out_scale
-            return (((pred - rt[None]) ** 2) * pw[None, :, None]).sum() / (n * 3)
+        def data_loss(rows=None):
+            """The ensemble's summed, pose-weighted mean squared residual in noise units (a tensor), over
+            ``rows`` (a tensor of row indices) or every row."""
+            if rows is None:
+                xb, jb, rb, wb, nb = xt, jt, rt, pw, n
+            else:
+                xb, rb, wb, nb = xt[rows], rt[rows], pw[rows], len(rows)
+                jb = None if jt is None else jt[rows]
+            y = ensemble_forward(kind, every, xb)
+            pred = torch.einsum("nic,enc->eni", jb, y) if kind == "structured" else y * out_scale
+            return (((pred - rb[None]) ** 2) * wb[None, :, None]).sum() / (nb * 3)
+
+        # up to MLP_BATCH_ROWS rows each step is the full batch; a larger campaign draws a seeded batch of
+        # that many per step, so a step's cost is bounded and the same loss is estimated without bias
+        batches = None if n <= MLP_BATCH_ROWS else torch.Generator().manual_seed(int(cfg.seed) * 1000 + 999)
 
         bar = tqdm(
             range(cfg.epochs), desc=f"train {kind}", unit="step", leave=False, disable=bar_disabled(cfg.progress)
         )
         for step in bar:
             opt.zero_grad()
-            data = data_loss()
+            batch = None if batches is None else torch.randint(n, (MLP_BATCH_ROWS,), generator=batches)
+            data = data_loss(batch)
             reg = sum((p**2).sum() for p in decayed)
             loss = data + cfg.weight_decay * reg / cfg.ensemble
             loss.backward()
@@ -225,7 +238,11 @@ def fit_ensemble(
                 bar.set_postfix(loss=f"{loss_v:.3g}")
         if cfg.epochs == 0:
             with torch.no_grad():
-                loss_v = float(data_loss()) / cfg.ensemble
+                if n <= MLP_BATCH_ROWS:
+                    loss_v = float(data_loss()) / cfg.ensemble
+                else:  # block by block: the whole campaign's activations at once would be (E, m, n, hidden)
+                    blocks = torch.arange(n).split(MLP_BATCH_ROWS)
+                    loss_v = sum(float(data_loss(b)) * len(b) for b in blocks) / n / cfg.ensemble
         out = {k: p.detach().clone().contiguous() for k, p in params.items()}
         out.update({k: v.clone().contiguous() for k, v in fixed.items()})
         return out, loss_v

@@ -53,7 +53,7 @@ from fourrrr.calibration.reidentify import (
     pose_rms,
     robust_scale,
 )
-from fourrrr.compensation.idw import IDWCompensator, idw
+from fourrrr.compensation.idw import IDW_DENSE_MAX_POINTS, IDWCompensator, idw
 from fourrrr.compensation.residual_mlp.features import FourierFeatures, JointFeatures, PeriodicFeatures, dalpha_transfer
 from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
@@ -69,6 +69,11 @@ PERIOD_KEEP = 2  # the screen's best (period, harmonics) pairs fitted in full an
 MLP_WEIGHT_DECAY = 1.0  # the MLP candidate's weight decay (noise units); 0.1 interpolated the noise at 48 poses
 CV_FOLDS = 5  # folds of the MLP's paired cross-validation [-]
 CV_ENSEMBLE = 2  # ensemble members of the MLP inside the cross-validation [-]
+# past this many distinct targets the selection scores a seeded subsample of them (whole targets):
+# the choice of capacity needs the scores' differences, which 1,000 targets resolve to a few per cent
+# (their standard errors are recorded), and every candidate's fit and fold would otherwise grow
+# with the campaign (a 10^4-row campaign took 6 minutes)
+CV_MAX_TARGETS = 1000  # [-]
 CV_CAP = 4.0  # a left-out pose's loss turns from quadratic to linear at CV_CAP robust scales [-]
 BASELINE = "geometric+idw"
 MLP = "mlp"
@@ -126,8 +131,10 @@ class Selection:
     scores: dict[str, dict] = field(default_factory=dict)
     folds: int = CV_FOLDS
     rule: str = ""
+    subsample: dict | None = None  # {"targets": scored, "of": the campaign's, "seed"} when not all were
 
     def to_dict(self) -> dict:
+        extra = {} if self.subsample is None else {"subsample": self.subsample}
         return {
             "chosen": self.chosen.name,
             "harmonics": self.chosen.harmonics,
@@ -136,6 +143,7 @@ class Selection:
             "folds": self.folds,
             "rule": self.rule,
             "curve": [{"candidate": c.name, **self.scores[c.name]} for c in self.candidates if c.name in self.scores],
+            **extra,
         }
 
 
@@ -209,6 +217,20 @@ def target_groups(targets: npt.NDArray[np.float64]) -> npt.NDArray[np.int64]:
     """Group index (m,) of each row's target (m, 3): repeats of a target share one."""
     _, group = np.unique(np.asarray(targets), axis=0, return_inverse=True)
     return np.asarray(group, dtype=np.int64).reshape(-1)
+
+
+def cv_rows(targets: npt.NDArray[np.float64], seed: int, limit: int | None = None) -> npt.NDArray[np.int64] | None:
+    """Rows (k,) of a seeded subsample of ``limit`` (default :data:`CV_MAX_TARGETS`) whole targets of
+    ``targets`` (m, 3), in their order; None where there are no more targets than that (the
+    selection then scores them all)."""
+    limit = CV_MAX_TARGETS if limit is None else int(limit)
+    group = target_groups(targets)
+    n = int(group.max()) + 1
+    if n <= limit:
+        return None
+    keep = np.zeros(n, dtype=bool)
+    keep[np.random.default_rng(seed).choice(n, limit, replace=False)] = True
+    return np.flatnonzero(keep[group])
 
 
 def fold_count(n_targets: int, needed: int, k: int = CV_FOLDS) -> int | None:
@@ -354,13 +376,14 @@ def idw_loo_residuals(
     g = comp.geometry
     pred = forward(g, alpha_cmd, initial=measured)
     res = measured - pred
-    out = np.empty_like(res)
     arc = g.orientation_arc_mm_per_rad
-    for k in np.unique(groups):
+    if int(groups.max()) == int(groups.min()):  # one target only: nothing else to interpolate from
+        return res
+    if len(res) > IDW_DENSE_MAX_POINTS:  # every target at once, its own rows hidden (a k-d tree)
+        return res - idw(pred, res, pred, arc, comp.power, point_groups=groups, query_groups=groups)
+    out = np.empty_like(res)
+    for k in np.unique(groups):  # a campaign of the paper's size: the same sums as ever, target by target
         rows = groups == k
-        if rows.all():  # one target only: nothing else to interpolate from
-            out[rows] = res[rows]
-            continue
         out[rows] = res[rows] - idw(pred[~rows], res[~rows], pred[rows], arc, comp.power)
     return out
 
@@ -384,6 +407,7 @@ def mlp_inputs(
 __all__ = [
     "BASELINE",
     "CV_FOLDS",
+    "CV_MAX_TARGETS",
     "Candidate",
     "HARMONIC_CANDIDATES",
     "LOO",
@@ -393,6 +417,7 @@ __all__ = [
     "PERIOD_KEEP",
     "Selection",
     "capped_loss",
+    "cv_rows",
     "fit_candidate",
     "fold_count",
     "idw_loo_residuals",

@@ -231,7 +231,12 @@ def _fold_residuals(
     cv_cfg = replace(cfg, ensemble=sel.CV_ENSEMBLE, weight_decay=sel.MLP_WEIGHT_DECAY, progress=False)
     torch = torch_module()
     lin_res, mlp_res = np.empty_like(meas), np.empty_like(meas)
-    for te in folds:
+    from tqdm import tqdm
+
+    from fourrrr.console import bar_disabled
+
+    bar = tqdm(folds, desc="cross-validation", unit="fold", leave=False, disable=bar_disabled(cfg.progress))
+    for te in bar:
         tr = np.setdiff1d(np.arange(len(meas)), te)
         start = calibrate(tgt[tr], a[tr], meas[tr], "geometric", nominal, drop_outliers=True).geometry
         reid, feats = sel.fit_candidate(start, a[tr], meas[tr], best, noise, span_alpha=a)
@@ -252,14 +257,26 @@ def _fold_residuals(
 def _train_structured(geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallback, noise, meta) -> TrainResult:
     choice = None
     if cfg.select:
-        choice, fits = _cv(geometric_model, a, meas, tgt, cfg, noise, fallback)
+        rows = sel.cv_rows(tgt, cfg.seed)
+        sub = slice(None) if rows is None else rows
+        choice, fits = _cv(geometric_model, a[sub], meas[sub], tgt[sub], cfg, noise, fallback)
+        if rows is not None:
+            n_targets = int(sel.target_groups(tgt).max()) + 1
+            choice.subsample = {"targets": sel.CV_MAX_TARGETS, "of": n_targets, "seed": cfg.seed}
+            choice.rule += (
+                f"; scored on a seeded subsample of {sel.CV_MAX_TARGETS} of the {n_targets} targets (each score's"
+                " standard error is that of the subsample), the chosen model then fitted on every row"
+            )
         meta["training"]["cross_validation"] = choice.to_dict()
         chosen = choice.chosen
         lin = [c for c in choice.candidates if c.name in fits]
         # the MLP sits on the best linear candidate; the baseline keeps it for the model file's record
         linear = chosen if chosen.name in fits else min(lin, key=lambda c: choice.scores[c.name]["score"])
         harmonics = linear.harmonics
-        reid, feats = fits[linear.name]
+        if rows is None:
+            reid, feats = fits[linear.name]
+        else:  # the selection's fits saw the subsample only
+            reid, feats = sel.fit_candidate(geometric_model, a, meas, replace(linear, mlp=False), noise)
         base = choice.scores.get(sel.BASELINE)
         fallback_sigma = None if base is None else np.asarray(base["rms_mm_mm_rad"])
         use_mlp, learned, wd = chosen.mlp, chosen.name != sel.BASELINE, sel.MLP_WEIGHT_DECAY
