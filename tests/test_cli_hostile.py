@@ -166,7 +166,7 @@ def test_train_residual_path_problems_are_one_line(lab, tmp_path):
         (["--measurements", f"{lab}/data.csv", "--out", f"{lab}/data.csv"], "must end in .json"),
         (["--measurements", f"{lab}/folder", "--out", str(tmp_path / "m.json")], "a folder"),
         (["--measurements", f"{lab}/data.csv", "--out", f"{lab}/folder"], "must end in .json"),
-        (["--seed", "-1", "--out", str(tmp_path / "m.json")], "--seed is -1"),
+        (["--seed", "-1", "--out", str(tmp_path / "m.json")], "seed (--seed) is -1"),
     ):
         before = _state(lab)
         r = _train(tmp_path, *args)
@@ -200,10 +200,11 @@ def test_only_our_errors_become_one_line(capsys):
         ("--hidden", "0", "hidden (--hidden) is 0"),
         ("--ensemble", "0", "ensemble (--ensemble) is 0"),
         ("--harmonics", "0", "harmonics (--harmonics) is 0"),
-        ("--lr", "nan", "lr (--lr) is nan"),
+        ("--lr", "nan", "argument --lr: 'nan' is not a number"),
+        ("--lr", "9e39", "lr (--lr) is 9e+39"),
         ("--lr", "0", "lr (--lr) is 0.0"),
         ("--weight-decay", "-1", "weight_decay (--weight-decay) is -1.0"),
-        ("--weight-decay", "inf", "weight_decay (--weight-decay) is inf"),
+        ("--weight-decay", "inf", "argument --weight-decay: 'inf' is not a number"),
     ],
 )
 def test_a_training_option_out_of_range_is_refused_before_anything_is_written(tmp_path, capsys, option, value, needle):

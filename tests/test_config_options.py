@@ -4,12 +4,14 @@ typed by its annotation, a usage error one line naming the option (exit 2)."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from typing import Annotated, Literal
 
 import pytest
 
 from fourrrr.console import Option, field_docs, parse_config
+from fourrrr.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -54,8 +56,8 @@ def test_every_field_is_an_option_of_its_type():
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--epochs", "abc"], "argument --epochs: 'abc' is not an int"),
-        (["--lr", "fast"], "argument --lr: 'fast' is not a float"),
+        (["--epochs", "abc"], "argument --epochs: 'abc' is not an integer"),
+        (["--lr", "fast"], "argument --lr: 'fast' is not a number"),
         (["--variant", "lstm"], "argument --variant: invalid choice: 'lstm'"),
         (["--hidden-one", "3"], "unrecognized arguments: --hidden-one 3"),
         (["--budgets"], "argument --budgets: expected at least one argument"),
@@ -76,3 +78,30 @@ def test_the_help_is_each_fields_docstring_and_default(capsys):
     for part in ("full-batch Adam steps (default: 1500)", "budgets [poses] (default: 48 100)", "-o STR"):
         assert part in text, part
     assert "hidden-one" not in text
+
+
+@pytest.mark.parametrize(
+    "make, needle",
+    [
+        (lambda: __import__("fourrrr.rl.config", fromlist=["x"]).RLSettings(gamma=2.0), "gamma (--gamma) is 2.0"),
+        (
+            lambda: __import__("fourrrr.rl.config", fromlist=["x"]).RLSettings(net_arch=(64, 0)),
+            "net_arch (--net-arch) is 0",
+        ),
+        (lambda: __import__("fourrrr.rl.config", fromlist=["x"]).RLSettings(seed=2**40), "seed (--seed) is"),
+        (lambda: __import__("fourrrr.rl.config", fromlist=["x"]).RLSettings(ent_coef="-1"), "ent_coef (--ent-coef)"),
+        (lambda: __import__("fourrrr.rl.config", fromlist=["x"]).RLSettings(total_timesteps=10**40), "a huge integer"),
+        (lambda: __import__("fourrrr.compensation.residual_mlp", fromlist=["x"]).Hyperparameters(lr=9e39), "lr (--lr)"),
+        (
+            lambda: __import__("fourrrr.compensation.residual_mlp", fromlist=["x"]).Hyperparameters(
+                weight_decay=float("inf")
+            ),
+            "weight_decay",
+        ),
+    ],
+)
+def test_a_config_out_of_its_declared_range_is_refused_through_the_api_too(make, needle):
+    """Issue 28, class 5: the ranges live on the fields (console.Option low/high), checked where the config
+    is made, so the library's callers get the same refusal as the CLI (each of these was accepted before)."""
+    with pytest.raises(InputError, match=re.escape(needle)):
+        make()

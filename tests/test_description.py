@@ -168,7 +168,11 @@ small = st.floats(-1.0, 1.0, allow_nan=False)
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.sampled_from(sorted(ROBOT_FILES)), st.lists(small, min_size=7 * 4, max_size=7 * 4), st.text(max_size=40))
+@given(
+    st.sampled_from(sorted(ROBOT_FILES)),
+    st.lists(small, min_size=7 * 4, max_size=7 * 4),
+    st.text(max_size=40).filter(str.strip),
+)
 def test_to_toml_round_trips_exactly(name, shifts, label):
     """Any description (here the shipped ones moved by up to 1 mm / 1°, odd names) is read back
     from its own TOML with every number bit for bit."""
@@ -536,3 +540,13 @@ def test_turned_calibration_square_out_of_reach():
     assert "workspace.phi_half_range_deg" in msg and "chains[" in msg and "phi 90°" in msg
     data["workspace"]["phi_half_range_deg"] = 0.0  # no turned plans: nothing more to check
     assert parse_robot(data).workspace.phi_half_range_deg == 0.0
+
+
+@pytest.mark.parametrize("name", ["", "   ", "n" * 201, 5, ["a"]])
+def test_a_blank_long_or_non_text_name_is_refused_as_an_instruments_is(name):
+    """Issue 28 (the battery's one robot-file defect): a blank name was accepted for a robot, refused for an
+    instrument; both now take 1 to MAX_NAME_CHARS characters of text, and the message stays short."""
+    data = paper_dict()
+    data["name"] = name
+    msg = refusal(data)
+    assert "name: expected text of 1 to 200 characters" in msg and len(msg) < 200

@@ -8,7 +8,10 @@ import argparse
 import ast
 import dataclasses
 import inspect
+import math
+import numbers
 import os
+import re
 import sys
 import textwrap
 import types
@@ -21,7 +24,16 @@ from fourrrr.errors import InputError
 
 C = TypeVar("C")
 
+MAX_NUMBER_TEXT = 100  # characters of a number given as text: a longer one is not typed, it is pasted [-]
+# seeds a training run takes: torch and SB3 derive generators from seed * 1000 + member, which a 64-bit
+# seed overflows (a traceback deep inside torch)
+MAX_TRAINING_SEED = 2**32 - 1  # [-]
 MAX_SEED = 2**63 - 1  # numpy's SeedSequence takes any non-negative int; a wider one is a typo [-]
+# A number as text, in an option or a CSV cell: ASCII decimal, as the project writes them. Python's int()
+# and float() also take "1_0", full-width and Arabic-Indic digits, surrounding spaces, "infinity" and
+# "nan"; none of them is a number a user typed on purpose
+DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+INTEGER = re.compile(r"[+-]?[0-9]+")
 
 
 def plural(n: int, noun: str) -> str:
@@ -36,14 +48,28 @@ def bar_disabled(progress: bool) -> bool | None:
     return True if not progress else None
 
 
+def integer_text(text: str) -> int:
+    """An integer written in ASCII digits (:data:`INTEGER`); else argparse's type error."""
+    if not INTEGER.fullmatch(text) or len(text) > MAX_NUMBER_TEXT:
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not an integer (ASCII digits)")
+    return int(text)
+
+
+def decimal_text(text: str) -> float:
+    """A finite number written in ASCII decimal (:data:`DECIMAL`); else argparse's type error."""
+    if not DECIMAL.fullmatch(text) or len(text) > MAX_NUMBER_TEXT:
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a number (ASCII decimal, e.g. 0.5 or 3e-4)")
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"{text[:40]!r} is not a finite number")
+    return value
+
+
 def counting_int(minimum: int, maximum: int = MAX_SEED) -> Callable[[str], int]:
     """An argparse ``type``: an integer in [minimum, maximum]; argparse names the option in its error."""
 
     def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        value = integer_text(text)
         if not minimum <= value <= maximum:
             raise argparse.ArgumentTypeError(f"{value} is outside {minimum}..{maximum}")
         return value
@@ -88,10 +114,50 @@ def run_reporting_errors(prog: str, fn: Callable[..., Any], *args: Any) -> int:
 @dataclass(frozen=True)
 class Option:
     """How a config field appears on the command line, as ``typing.Annotated`` metadata:
-    ``aliases`` (``("-o",)``) beside its ``--long-name``, or ``hidden`` (not an option at all)."""
+    ``aliases`` (``("-o",)``) beside its ``--long-name``, or ``hidden`` (not an option at all); ``low``
+    and ``high``: the range of a number (or of each number of a tuple) that :func:`check_fields`
+    holds it to (default: an integer in 0..MAX_SEED, a finite number >= 0)."""
 
     aliases: tuple[str, ...] = ()
     hidden: bool = False
+    low: float | None = None
+    high: float | None = None
+
+
+def _field_kind(hint: Any) -> tuple[Any, Option, bool, bool]:
+    """(the scalar type, the Option, whether None is allowed, whether it is a tuple) of a field's hint."""
+    option = Option()
+    if typing.get_origin(hint) is typing.Annotated:
+        hint, *meta = typing.get_args(hint)
+        option = next((m for m in meta if isinstance(m, Option)), option)
+    members = typing.get_args(hint)
+    optional = typing.get_origin(hint) in (typing.Union, types.UnionType) and type(None) in members
+    kind = next(k for k in members if k is not type(None)) if optional else hint
+    many = typing.get_origin(kind) is tuple
+    return (typing.get_args(kind)[0] if many else kind), option, optional, many
+
+
+def check_fields(obj: Any) -> None:
+    """Refuse a config dataclass whose numbers are out of their fields' ranges (:class:`Option`'s ``low``
+    and ``high``; by default an integer in 0..MAX_SEED and a finite number >= 0): InputError naming
+    the field and its option. The one check of the config's numbers, for the CLI and the API alike."""
+    hints = typing.get_type_hints(type(obj), include_extras=True)
+    for f in dataclasses.fields(obj):
+        kind, option, optional, many = _field_kind(hints[f.name])
+        if kind not in (int, float):
+            continue
+        value = getattr(obj, f.name)
+        if value is None and optional:
+            continue
+        low = (0 if kind is int else 0.0) if option.low is None else option.low
+        high = (MAX_SEED if kind is int else math.inf) if option.high is None else option.high
+        for v in value if many and isinstance(value, tuple) else (value,):
+            number = isinstance(v, numbers.Integral if kind is int else numbers.Real) and not isinstance(v, bool)
+            if not number or not (low <= v <= high and (kind is int or math.isfinite(v))):
+                what, fmt = ("an integer", "{:,}") if kind is int else ("a finite number", "{:g}")
+                span = f"{fmt.format(low)}..{fmt.format(high)}" if high < math.inf else f">= {fmt.format(low)}"
+                shown = "a huge integer" if isinstance(v, numbers.Integral) and abs(int(v)) > MAX_SEED else repr(v)
+                raise InputError(f"{f.name} (--{f.name.replace('_', '-')}) is {shown}, must be {what} in {span}")
 
 
 def field_docs(cls: type) -> dict[str, str]:
@@ -124,12 +190,11 @@ def _scalar(kind: Any, optional: bool) -> Callable[[str], Any]:
     def parse(text: str) -> Any:
         if optional and text == "None":
             return None
-        try:
-            return kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(
-                f"{text!r} is not {'an' if kind is int else 'a'} {kind.__name__}"
-            ) from None
+        if kind is int:
+            return integer_text(text)
+        if kind is float:
+            return decimal_text(text)
+        return kind(text)
 
     return parse
 
@@ -141,10 +206,9 @@ def add_config_options(parser: argparse.ArgumentParser, cls: type) -> None:
     hints = typing.get_type_hints(cls, include_extras=True)
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
-        hint, option = hints[f.name], Option()
+        hint, option = hints[f.name], _field_kind(hints[f.name])[1]
         if typing.get_origin(hint) is typing.Annotated:
-            hint, *meta = typing.get_args(hint)
-            option = next((m for m in meta if isinstance(m, Option)), option)
+            hint = typing.get_args(hint)[0]
         if option.hidden:
             continue
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[operator]

@@ -29,6 +29,7 @@ from decimal import Decimal, localcontext
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.console import DECIMAL
 from fourrrr.errors import CSVFormatError, InputError
 from fourrrr.io.files import atomic_write_text, read_input_bytes
 from fourrrr.measure.campaign import Measurements
@@ -41,9 +42,6 @@ FloatArray = npt.NDArray[np.float64]
 TARGET_COLUMNS: tuple[str, ...] = ("x_mm", "y_mm", "phi_deg")
 POINT_COLUMNS: tuple[str, ...] = ("m1x_mm", "m1y_mm", "m2x_mm", "m2y_mm")
 _ALPHA_COLUMN = re.compile(r"alpha[0-9]+_deg")
-# A cell's number: ASCII decimal, as the files are written (Python's float() also takes "1_0", full-width
-# and Arabic-Indic digits, "infinity"; none of them is a number of this format)
-_NUMBER = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NON_FINITE = re.compile(r"[+-]?(?:inf|infinity|nan)", re.IGNORECASE)
 
 
@@ -253,7 +251,7 @@ def read_table(
                     raise CSVFormatError(
                         f"{cell!r} is not a finite number", path=path, row=row_no, line=line, column=name
                     )
-                if not _NUMBER.fullmatch(cell):
+                if not DECIMAL.fullmatch(cell):
                     raise CSVFormatError(
                         f"{cell!r} is not a number (ASCII decimal, e.g. -60.039 or 1.5e-3)",
                         path=path,

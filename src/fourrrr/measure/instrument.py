@@ -33,6 +33,7 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError, PathError
 from fourrrr.io.toml_values import load_toml, toml_number
+from fourrrr.model.description import MAX_NAME_CHARS
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -45,7 +46,6 @@ MIN_POINT_SEPARATION_MM = 1.0  # two reflectors closer than this are one place t
 MIN_SIGMA_MM = 1e-6
 MAX_SIGMA_MM = 10.0
 MAX_INSTRUMENT_FILE_BYTES = 1 << 20  # an instrument file larger than 1 MiB is not one [bytes]
-MAX_NAME_CHARS = 200
 
 INSTRUMENT_FILES_PACKAGE = "fourrrr.measure"
 INSTRUMENT_FILES_FOLDER = "instrument_files"
@@ -162,7 +162,7 @@ def parse_instrument(data: Any, source: str = "instrument") -> Instrument:
                 raise InputError(f"missing key {key!r}")
         name = data["name"]
         if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME_CHARS:
-            raise InputError(f"name: expected text of 1 to {MAX_NAME_CHARS} characters, got {name!r}")
+            raise InputError(f"name: expected text of 1 to {MAX_NAME_CHARS} characters, got {repr(name)[:60]}")
         frame = data["frame"]
         if frame not in FRAMES:
             raise InputError(f"frame: expected one of {', '.join(map(repr, FRAMES))}, got {frame!r}")

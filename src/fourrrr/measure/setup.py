@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.console import DECIMAL
 from fourrrr.errors import InputError
 from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, MAX_MOUNT_MM, Instrument
 from fourrrr.measure.tracker import orientation_sigma_rad, pose_points
@@ -212,12 +213,9 @@ def draw_setup(instrument: Instrument, seed: int | Sequence[int] | None) -> Inst
 def parse_placement(text: str) -> Placement:
     """``THETA_DEG,TX_MM,TY_MM`` (the ``--placement`` option) as a placement."""
     parts = text.split(",")
-    try:
-        if len(parts) != 3:
-            raise ValueError
-        theta_deg, tx, ty = (float(p) for p in parts)
-    except ValueError:
-        raise InputError(f"--placement: expected THETA_DEG,TX_MM,TY_MM (three numbers), got {text!r}") from None
+    if len(parts) != 3 or not all(DECIMAL.fullmatch(p) and math.isfinite(float(p)) for p in parts):
+        raise InputError(f"--placement: expected THETA_DEG,TX_MM,TY_MM (three finite ASCII numbers), got {text[:80]!r}")
+    theta_deg, tx, ty = (float(p) for p in parts)
     return Placement(math.radians(theta_deg), tx, ty)
 
 

@@ -71,6 +71,7 @@ PAPER_ROBOT = "paper-4rrr"
 _CHAIN_KEYS = ("base_xy_mm", "platform_radius_mm", "platform_angle_deg", "L1_mm", "L2_mm", "mode")
 _CHAIN_OPTIONAL = ("stiffness",)
 _TOP_KEYS = ("name", "chains", "workspace")
+MAX_NAME_CHARS = 200  # a robot's or an instrument's name: a label, not a document [characters]
 _WORKSPACE_DEFAULTS: dict[str, float] = {
     "half_width_mm": 80.0,
     "calibration_half_width_mm": 60.0,
@@ -413,8 +414,8 @@ def parse_robot(data: Any, source: str = "robot") -> RobotDescription:
         if "chains" not in data:
             raise InputError("missing key 'chains' (one [[chains]] table per chain)")
         name = data.get("name", "robot")
-        if not isinstance(name, str) or len(name) > 200:
-            raise InputError(f"name: expected text of at most 200 characters, got {name!r}")
+        if not isinstance(name, str) or not name.strip() or len(name) > MAX_NAME_CHARS:
+            raise InputError(f"name: expected text of 1 to {MAX_NAME_CHARS} characters, got {repr(name)[:60]}")
         try:
             name.encode("utf-8")
         except UnicodeEncodeError:

@@ -7,13 +7,11 @@ from typing import Any
 
 from fourrrr.rl.actor import SQUASHED, WEIGHTS_FORMAT
 from fourrrr.rl.actor import architecture_schema as actor_architecture_schema
-from fourrrr.rl.config import RLTrainConfig
+from fourrrr.rl.config import MAX_ACTION_SCALE_RAD, MAX_DOMAIN_HALF_WIDTH_MM, RLTrainConfig
 from fourrrr.rl.spaces import OBS_NORMALISATION_VERSION
 
 __all__ = ["MAX_ACTION_SCALE_RAD", "MAX_DOMAIN_HALF_WIDTH_MM", "MAX_FILE_PHI_HALF_RANGE_DEG", "PAYLOAD_SCHEMA"]
 
-MAX_ACTION_SCALE_RAD = 1e-2  # joint correction at |action| = 1 [rad]: ~1 mm at the platform, 30x today's
-MAX_DOMAIN_HALF_WIDTH_MM = 1e4  # training square half width [mm]: 10 m, past any planar positioner
 # (wider than the env's MAX_PHI_HALF_RANGE_DEG: a file may come from another env or a real cell)
 MAX_FILE_PHI_HALF_RANGE_DEG = 180.0  # training phi range a policy file may state [deg]
 _HEX64 = {"type": "string", "pattern": "^[0-9a-f]{64}$"}

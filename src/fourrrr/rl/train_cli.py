@@ -32,7 +32,7 @@ from dataclasses import dataclass, fields
 from typing import Annotated
 
 from fourrrr import rl
-from fourrrr.console import Option, parse_config
+from fourrrr.console import MAX_TRAINING_SEED, Option, parse_config
 from fourrrr.errors import InputError
 from fourrrr.measure.instrument import Instrument
 from fourrrr.model.description import RobotDescription
@@ -48,21 +48,21 @@ class Args(rl.RLSettings):
     """instrument file (TOML, SPEC §12) or shipped name the env reads with, in its own frame, standing in
     the simulated setup --setup-seed draws; the base compensator must have been calibrated
     with it (fourrrr calibrate --instrument); default the paper's tracker in the base frame"""
-    setup_seed: int = 0
+    setup_seed: Annotated[int, Option(high=MAX_TRAINING_SEED)] = 0
     """the simulated setup of --instrument (where it stands, its points' mounts; as ``fourrrr measure
     --setup-seed`` draws it): that of the campaign the base was calibrated from, for a simulated lab"""
     out: Annotated[str, Option(aliases=("-o",))] = rl.DEFAULT_OUT
     """where the first seed's policy goes: PATH.json (metadata), the actor's weights and the SB3 zip beside it,
     content-addressed (PATH-<sha16>.pt, PATH-<sha16>.zip); empty: do not save"""
-    seeds: tuple[int, ...] = (0, 1, 2)
+    seeds: Annotated[tuple[int, ...], Option(high=MAX_TRAINING_SEED)] = (0, 1, 2)
     """training seeds (SB3, env and evaluation streams); the figures are mean ± std over them"""
     base: str = rl.DEFAULT_BASE
     """base compensator file the policy corrects (any fourrrr compensator)"""
-    approaches: int = rl.APPROACHES
+    approaches: Annotated[int, Option(high=10**6)] = rl.APPROACHES
     """approaches of each held-out point from random previous targets in the test"""
     evaluate: bool = True
     """run the held-out test and the repeatability floor after training"""
-    workers: int = 0
+    workers: Annotated[int, Option(high=1024)] = 0
     """seeds trained in parallel, one process each (0: one per CPU core)"""
 
 

@@ -21,6 +21,7 @@ from fourrrr.rl.config import RLTrainConfig
 
 STUDY_FORMAT = 1
 RL_STEPS = RLTrainConfig.total_timesteps  # one policy per robot, trained as train_rl.py trains one seed
+MAX_ROBOTS = 10_000  # drawn robots a study may ask for (a day of report on a cluster) [-]
 QUICK_RL_STEPS = 300  # --quick: enough to run every stage of the training, no more
 
 

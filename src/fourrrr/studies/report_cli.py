@@ -8,7 +8,7 @@ import os
 import time
 
 from fourrrr.errors import InputError
-from fourrrr.studies.config import QUICK_RL_STEPS, RL_STEPS, StudyConfig
+from fourrrr.studies.config import MAX_ROBOTS, QUICK_RL_STEPS, RL_STEPS, StudyConfig
 from fourrrr.studies.engines import CLI_ENGINES
 from fourrrr.studies.figures import FIGURES
 from fourrrr.studies.report import __doc__ as REPORT_DOC
@@ -31,7 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset: its errors (default: paper)")
     p.add_argument(
         "--robots",
-        type=counting_int(1, 10_000),
+        type=counting_int(1, MAX_ROBOTS),
         default=None,
         help="drawn robots of the preset in the multi-robot study (default 3; --quick: 1)",
     )

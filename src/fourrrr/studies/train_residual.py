@@ -17,10 +17,12 @@ from dataclasses import asdict, dataclass
 from typing import Annotated, Literal
 
 from fourrrr.compensation.residual_mlp import HYPERPARAMETERS, Hyperparameters
-from fourrrr.console import Option, parse_config
+from fourrrr.compensation.residual_mlp.schema import MAX_SUPPORT_POINTS
+from fourrrr.console import MAX_TRAINING_SEED, Option, parse_config
 from fourrrr.errors import InputError
 from fourrrr.io.shipped import DEFAULT_CURVE_PNG, DEFAULT_RESIDUAL_OUT
 from fourrrr.model.description import RobotDescription
+from fourrrr.studies.config import MAX_ROBOTS
 
 
 @dataclass(frozen=True)
@@ -32,13 +34,13 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     tolerances)"""
     robot_seed: int | None = None
     """draw robot N of the preset's kind (default: the embedded robot)"""
-    seed: int = 0
+    seed: Annotated[int, Option(high=MAX_TRAINING_SEED)] = 0
     """servo-noise, tracker-noise and network-initialisation seed"""
     backend: str = "pymunk"
     """simulator, a name of robots.BACKENDS: pymunk rigid-body simulation or the analytic compliant equilibrium"""
     plan: str = "paper48"
     """named calibration plan, a name of measure.PLANS (ignored when --budget is given)"""
-    budget: int | None = None
+    budget: Annotated[int | None, Option(low=1, high=MAX_SUPPORT_POINTS)] = None
     """measurement budget: this many Halton poses over the 120 mm square instead of --plan (48 = paper grid)"""
     measurements: str | None = None
     """train from a lab's measurement CSV (SPEC §10) instead of the simulator (no evaluation then)"""
@@ -61,9 +63,9 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     learning_curve: bool = False
     """run the learning-curve study instead (held-out and dense-grid error vs budget, the floors beside
     them, >= 5 robots) and write its PNG, a coverage PNG beside it, its table and JSON"""
-    curve_budgets: tuple[int, ...] = (48, 100, 200, 400, 1600)
+    curve_budgets: Annotated[tuple[int, ...], Option(low=1, high=MAX_SUPPORT_POINTS)] = (48, 100, 200, 400, 1600)
     """budgets of the learning curve [poses]"""
-    curve_seeds: int = 5
+    curve_seeds: Annotated[int, Option(low=1, high=MAX_ROBOTS)] = 5
     """robots (robot_seed 0..N-1) of the learning curve"""
     curve_png: str = DEFAULT_CURVE_PNG
     """where the learning-curve PNG goes (its table, study JSON and coverage PNG beside it)"""

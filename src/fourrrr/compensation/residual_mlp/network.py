@@ -12,16 +12,18 @@ from __future__ import annotations
 import hashlib
 import math
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Annotated, Any
 
 import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration import EPS_SCALE_RAD
-from fourrrr.console import bar_disabled
+from fourrrr.console import Option, bar_disabled, check_fields
 from fourrrr.errors import InputError
 from fourrrr.measure import row_weights
 
+MAX_LEARNING_RATE = 1.0  # Adam's step is about lr in every weight: past 1 it only diverges [-]
+MAX_WEIGHT_DECAY = 1e6  # noise units; a million times the data term is a network held at zero [-]
 MLP_BATCH_ROWS = 4096  # rows of a training step; a campaign up to this size trains full batch [-]
 POSE_OUT_SCALE = np.array([1e-2, 1e-2, 1e-4])  # network output units of the pose residual [mm, mm, rad]
 
@@ -106,9 +108,9 @@ class Hyperparameters:
     harmonics: int = 12
     """Fourier harmonics of each chain's joint angle (structured variant; with --select, the
     cross-validation chooses among 2..16 instead)"""
-    lr: float = 1e-2
+    lr: Annotated[float, Option(high=MAX_LEARNING_RATE)] = 1e-2
     """Adam learning rate"""
-    weight_decay: float = 1e-1
+    weight_decay: Annotated[float, Option(high=MAX_WEIGHT_DECAY)] = 1e-1
     """L2 penalty on the network weights (in units of the noise-weighted loss); with --select, the
     cross-validation's choice replaces it"""
     select: bool = True
@@ -129,6 +131,7 @@ class Hyperparameters:
                 raise InputError(f"{name} (--{name.replace('_', '-')}) is {v!r}, must be a finite number {bound}")
         if not isinstance(self.select, (bool, np.bool_)):
             raise InputError(f"select (--select / --no-select) is {self.select!r}, must be true or false")
+        check_fields(self)  # the ranges the fields declare (a subclass's too: the training script's options)
 
 
 MAX_HYPERPARAMETER = 10**7  # the largest epochs, ensemble, hidden or harmonics a run takes (far past any use) [-]
