@@ -123,7 +123,9 @@ def test_a_framed_base_without_its_instrument_is_refused_before_training(framed_
     assert err.count("\n") == 1 and f"calibrated with instrument '{INSTRUMENT}'" in err
     assert cli([*base, "--instrument", "camera-3marker"]) == 2
     assert "not 'camera-3marker'" in capsys.readouterr().err
-    assert cli([*base, "--instrument", INSTRUMENT, "--setup-seed", "-1"]) == 2
+    with pytest.raises(SystemExit) as usage:  # out of the field's range: a usage error, at parse time
+        cli([*base, "--instrument", INSTRUMENT, "--setup-seed", "-1"])
+    assert usage.value.code == 2
     assert "--setup-seed" in capsys.readouterr().err
     assert not (framed_base / "never.json").exists()
 

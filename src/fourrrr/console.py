@@ -7,6 +7,7 @@ from __future__ import annotations
 import argparse
 import ast
 import dataclasses
+import functools
 import inspect
 import math
 import numbers
@@ -137,20 +138,29 @@ def _field_kind(hint: Any) -> tuple[Any, Option, bool, bool]:
     return (typing.get_args(kind)[0] if many else kind), option, optional, many
 
 
+@functools.cache
+def _numeric_fields(cls: type) -> tuple[tuple[Any, Any, float, float, bool, bool], ...]:
+    """(field, kind, low, high, optional, many) of each number field of the dataclass ``cls`` (its
+    type hints are resolved once per class: a config is made often)."""
+    hints = typing.get_type_hints(cls, include_extras=True)
+    out = []
+    for f in dataclasses.fields(cls):
+        kind, option, optional, many = _field_kind(hints[f.name])
+        if kind in (int, float):
+            low = (0 if kind is int else 0.0) if option.low is None else option.low
+            high = (MAX_SEED if kind is int else math.inf) if option.high is None else option.high
+            out.append((f, kind, low, high, optional, many))
+    return tuple(out)
+
+
 def check_fields(obj: Any) -> None:
     """Refuse a config dataclass whose numbers are out of their fields' ranges (:class:`Option`'s ``low``
     and ``high``; by default an integer in 0..MAX_SEED and a finite number >= 0): InputError naming
     the field and its option. The one check of the config's numbers, for the CLI and the API alike."""
-    hints = typing.get_type_hints(type(obj), include_extras=True)
-    for f in dataclasses.fields(obj):
-        kind, option, optional, many = _field_kind(hints[f.name])
-        if kind not in (int, float):
-            continue
+    for f, kind, low, high, optional, many in _numeric_fields(type(obj)):
         value = getattr(obj, f.name)
         if value is None and optional:
             continue
-        low = (0 if kind is int else 0.0) if option.low is None else option.low
-        high = (MAX_SEED if kind is int else math.inf) if option.high is None else option.high
         for v in value if many and isinstance(value, tuple) else (value,):
             number = isinstance(v, numbers.Integral if kind is int else numbers.Real) and not isinstance(v, bool)
             if not number or not (low <= v <= high and (kind is int or math.isfinite(v))):
