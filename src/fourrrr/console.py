@@ -157,7 +157,8 @@ def check_fields(obj: Any) -> None:
     """Refuse a config dataclass whose numbers are out of their fields' ranges (:class:`Option`'s ``low``
     and ``high``; by default an integer in 0..MAX_SEED and a finite number >= 0): InputError naming
     the field and its option. The one check of the config's numbers, for the CLI and the API alike."""
-    for f, kind, low, high, optional, many in _numeric_fields(type(obj)):
+    cls: type = type(obj)
+    for f, kind, low, high, optional, many in _numeric_fields(cls):
         value = getattr(obj, f.name)
         if value is None and optional:
             continue
