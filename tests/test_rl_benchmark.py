@@ -71,3 +71,14 @@ def test_a_policy_of_another_env_or_a_bad_option_is_one_line(capsys):
     with pytest.raises(SystemExit) as usage:
         main(["--policy", policy, "--approaches", "1_0"])
     assert usage.value.code == 2
+
+
+def test_one_seed_has_no_standard_error_and_its_json_says_null(tmp_path, capsys):
+    out = tmp_path / "one.json"
+    policy = str(shipped_model("rl_policy.json"))
+    assert (
+        main(["--policy", policy, "--seeds", "0", "--approaches", "2", "--backend", "analytic", "--json", str(out)])
+        == 0
+    )
+    assert "± n/a" in capsys.readouterr().out
+    assert json.loads(out.read_text())["score_se"] is None

@@ -50,12 +50,25 @@ class BenchmarkResult:
     per_seed: list[dict[str, float]] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
+        """As JSON takes it: a figure that is not a number (the SE of one seed, the score of a base already
+        at its floor) is null."""
+
+        def clean(x: Any) -> Any:
+            if isinstance(x, float) and not math.isfinite(x):
+                return None
+            if isinstance(x, dict):
+                return {k: clean(v) for k, v in x.items()}
+            if isinstance(x, (list, tuple)):
+                return [clean(v) for v in x]
+            return x
+
+        return clean(asdict(self))
 
     def text(self) -> str:
         trained = "unknown" if self.training_measurements is None else f"{self.training_measurements:,}"
         return (
-            f"{self.env_id} ({self.robot}): normalised score {self.score:.1f} ± {self.score_se:.1f} "
+            f"{self.env_id} ({self.robot}): normalised score {self.score:.1f} ± "
+            f"{'n/a' if not math.isfinite(self.score_se) else format(self.score_se, '.1f')} "
             f"(0 = base, 100 = target-only floor; {len(self.seeds)} seeds) | held-out RMS |δxy| base "
             f"{self.base_um:.2f} µm, policy {self.policy_um:.2f} µm, floor {self.floor_um:.2f} µm | "
             f"measurements: {trained} to train, {self.protocol_measurements:,} to score"
