@@ -143,3 +143,19 @@ def test_training_on_more_targets_than_the_selection_scores_records_it(monkeypat
     assert cv["subsample"] == {"targets": 150, "of": 600, "seed": 0}
     assert "150 of the 600 targets" in cv["rule"]
     assert res.reid is not None and res.reid.residuals.shape == (600, 3)  # the chosen model saw every row
+
+
+def test_more_targets_than_a_model_file_can_list_are_refused_before_training(paper_campaign, monkeypatch):
+    """A campaign of more distinct targets than a model file's domain may list (MAX_SUPPORT_POINTS) was
+    trained for minutes, then refused by the file's schema at the save: now before anything is fitted."""
+    from fourrrr.compensation.residual_mlp import training
+    from fourrrr.errors import InputError
+    from fourrrr.model.geometry import Geometry
+
+    _, _, m = paper_campaign
+    monkeypatch.setattr(training, "MAX_SUPPORT_POINTS", 40)
+    called = []
+    monkeypatch.setattr(training, "_train_structured", lambda *a, **k: called.append(1))
+    with pytest.raises(InputError, match="48 distinct targets: a model file's domain lists at most 40"):
+        training.train(Geometry.nominal(), m.alpha_cmd, m.measured_poses, targets=m.targets)
+    assert not called

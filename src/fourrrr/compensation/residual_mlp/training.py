@@ -37,7 +37,7 @@ from fourrrr.compensation.residual_mlp.network import (
     fit_ensemble,
     torch_module,
 )
-from fourrrr.compensation.residual_mlp.schema import VARIANTS
+from fourrrr.compensation.residual_mlp.schema import MAX_SUPPORT_POINTS, VARIANTS
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import ConvergenceWarning, InputError
 from fourrrr.measure.design import FIT_POSE_SIGMA
@@ -112,6 +112,12 @@ def train(
         tgt, _ = as_batch(targets, 3, "targets")
         if tgt.shape[0] != a.shape[0]:
             raise InputError(f"targets: {tgt.shape[0]} rows, alpha_cmd has {a.shape[0]}")
+    n_targets = len(np.unique(tgt, axis=0))
+    if n_targets > MAX_SUPPORT_POINTS:  # refused now, not by the model file's schema after the training
+        raise InputError(
+            f"{n_targets:,} distinct targets: a model file's domain lists at most {MAX_SUPPORT_POINTS:,} "
+            "(repeat targets, or train on a subset of them)"
+        )
     if fallback is None:
         from fourrrr.compensation.calibrate import calibrate
 
