@@ -78,8 +78,6 @@ def check_args(args: Args) -> tuple[RobotDescription, Instrument]:
 
     robot = load_robot(args.robot)  # a bad robot file: one line, before anything else
     instrument = load_instrument(args.instrument)
-    if args.setup_seed < 0:
-        raise InputError(f"--setup-seed is {args.setup_seed}, must be a non-negative integer")
     check_choices(args, ("preset", "backend"))
     base_robot = recorded_robot(args.base)
     if base_robot != robot:
@@ -94,11 +92,8 @@ def check_args(args: Args) -> tuple[RobotDescription, Instrument]:
         raise InputError(
             f"--base {args.base} is an {rl.KIND} file; the base must be a model (a residual-mlp, geometric, ...)"
         )
-    for name in ("total_timesteps", "approaches", "workers", "episode_length"):
-        value = getattr(args, name, None)
-        if isinstance(value, int) and value < 0:
-            raise InputError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
-    if any(s < 0 for s in args.seeds) or not args.seeds:
+    # the numbers' ranges: on the fields, refused when Args is made (console.check_fields)
+    if not args.seeds:
         raise InputError(f"--seeds {args.seeds} must be one or more non-negative integers")
     if args.out:
         if not args.out.endswith(".json"):

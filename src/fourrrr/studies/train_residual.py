@@ -84,10 +84,7 @@ def check_args(args: Args) -> RobotDescription:
 
         load_instrument(args.instrument)  # a bad instrument file: one line, before anything runs
     check_choices(args)  # --plan, --preset, --backend against their registries
-    for name in ("seed", "robot_seed", "budget", "curve_seeds", "setup_seed"):
-        value = getattr(args, name)
-        if value is not None and value < 0:
-            raise InputError(f"--{name.replace('_', '-')} is {value}, must be a non-negative integer")
+    # the numbers' ranges: on Args' fields, refused when it is made (console.check_fields)
     if args.out:
         if not args.out.endswith(".json"):
             raise InputError(f"--out {args.out!r} must end in .json (the weights go beside it)")

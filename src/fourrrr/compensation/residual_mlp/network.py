@@ -10,7 +10,6 @@ byte-identical weights.
 from __future__ import annotations
 
 import hashlib
-import math
 from dataclasses import asdict, dataclass
 from typing import Annotated, Any
 
@@ -22,6 +21,7 @@ from fourrrr.console import Option, bar_disabled, check_fields
 from fourrrr.errors import InputError
 from fourrrr.measure import row_weights
 
+MAX_HYPERPARAMETER = 10**7  # the largest epochs, ensemble, hidden or harmonics a run takes (far past any use) [-]
 MAX_LEARNING_RATE = 1.0  # Adam's step is about lr in every weight: past 1 it only diverges [-]
 MAX_WEIGHT_DECAY = 1e6  # noise units; a million times the data term is a network held at zero [-]
 MLP_BATCH_ROWS = 4096  # rows of a training step; a campaign up to this size trains full batch [-]
@@ -99,13 +99,13 @@ class Hyperparameters:
     """The residual MLP's training hyper-parameters: the one place their defaults live (the
     training script, the pipeline and the report study take them from here)."""
 
-    epochs: int = 1500
+    epochs: Annotated[int, Option(high=MAX_HYPERPARAMETER)] = 1500
     """full-batch Adam steps per ensemble"""
-    ensemble: int = 5
+    ensemble: Annotated[int, Option(low=1, high=MAX_HYPERPARAMETER)] = 5
     """ensemble members (different initialisations); their spread is one term of the predictive σ"""
-    hidden: int = 16
+    hidden: Annotated[int, Option(low=1, high=MAX_HYPERPARAMETER)] = 16
     """hidden units per MLP"""
-    harmonics: int = 12
+    harmonics: Annotated[int, Option(low=1, high=MAX_HYPERPARAMETER)] = 12
     """Fourier harmonics of each chain's joint angle (structured variant; with --select, the
     cross-validation chooses among 2..16 instead)"""
     lr: Annotated[float, Option(high=MAX_LEARNING_RATE)] = 1e-2
@@ -118,23 +118,15 @@ class Hyperparameters:
     (False: train ``harmonics`` and ``weight_decay`` as given)"""
 
     def __post_init__(self) -> None:
-        # every value checked where it is made, before any work: a run cannot fail (or write) halfway
-        for name, low in (("epochs", 0), ("ensemble", 1), ("hidden", 1), ("harmonics", 1)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low or v > MAX_HYPERPARAMETER:
-                raise InputError(f"{name} (--{name}) is {v!r}, must be an integer in {low}..{MAX_HYPERPARAMETER:,}")
-        for name, positive in (("lr", True), ("weight_decay", False)):
-            v = getattr(self, name)
-            ok = isinstance(v, (int, float, np.floating)) and not isinstance(v, bool) and math.isfinite(v)
-            if not ok or v < 0 or (positive and v == 0):
-                bound = "> 0" if positive else ">= 0"
-                raise InputError(f"{name} (--{name.replace('_', '-')}) is {v!r}, must be a finite number {bound}")
+        # every value checked where it is made, before any work: a run cannot fail (or write) halfway;
+        # the ranges are the fields' (a subclass's too: the training script's options)
+        check_fields(self)
+        if self.lr == 0:  # a range's bounds are inclusive; Adam's step size must not be
+            raise InputError(f"lr (--lr) is {self.lr!r}, must be a finite number > 0")
         if not isinstance(self.select, (bool, np.bool_)):
             raise InputError(f"select (--select / --no-select) is {self.select!r}, must be true or false")
-        check_fields(self)  # the ranges the fields declare (a subclass's too: the training script's options)
 
 
-MAX_HYPERPARAMETER = 10**7  # the largest epochs, ensemble, hidden or harmonics a run takes (far past any use) [-]
 HYPERPARAMETERS = tuple(Hyperparameters.__dataclass_fields__)
 DEFAULTS = Hyperparameters()
 
