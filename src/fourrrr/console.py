@@ -217,23 +217,17 @@ def add_config_options(parser: argparse.ArgumentParser, cls: type) -> None:
     hints = typing.get_type_hints(cls, include_extras=True)
     docs = field_docs(cls)
     for f in dataclasses.fields(cls):
-        hint, option = hints[f.name], _field_kind(hints[f.name])[1]
-        if typing.get_origin(hint) is typing.Annotated:
-            hint = typing.get_args(hint)[0]
+        kind, option, optional, many = _field_kind(hints[f.name])  # many: kind is a tuple's item
         if option.hidden:
             continue
         default = f.default if f.default is not dataclasses.MISSING else f.default_factory()  # type: ignore[operator]
         shown = " ".join(map(str, default)) if isinstance(default, tuple) else default
         args = {"dest": f.name, "default": default, "help": f"{docs.get(f.name, '')} (default: {shown})".strip()}
         names = ["--" + f.name.replace("_", "-"), *option.aliases]
-        members = typing.get_args(hint)
-        optional = typing.get_origin(hint) in (typing.Union, types.UnionType) and type(None) in members
-        kind = next(k for k in members if k is not type(None)) if optional else hint
-        if kind is bool:
+        if kind is bool and not many:
             parser.add_argument(*names, action=argparse.BooleanOptionalAction, **args)
-        elif typing.get_origin(kind) is tuple:
-            item = typing.get_args(kind)[0]
-            parser.add_argument(*names, nargs="+", type=_scalar(item, False), metavar=item.__name__.upper(), **args)
+        elif many:
+            parser.add_argument(*names, nargs="+", type=_scalar(kind, False), metavar=kind.__name__.upper(), **args)
         elif typing.get_origin(kind) is typing.Literal:
             parser.add_argument(*names, choices=typing.get_args(kind), **args)
         else:
