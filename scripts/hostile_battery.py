@@ -243,8 +243,9 @@ def classic(b: Battery) -> None:
     group("model files")
     doc = json.loads((W / "geo.json").read_text())
 
-    def model(name, mutate, rehash=True):
-        d = json.loads(json.dumps(doc))
+    def model(name, mutate, rehash=True, source=None):
+        """A copy of the geometric model (or of ``source``) changed by ``mutate``, re-signed unless not ``rehash``."""
+        d = json.loads(json.dumps(doc if source is None else source))
         mutate(d)
         if rehash:
             from fourrrr.io import model_file as compensation
@@ -361,13 +362,7 @@ def classic(b: Battery) -> None:
     idoc = json.loads((W / "idw.json").read_text())
 
     def imodel(name, mutate):
-        d = json.loads(json.dumps(idoc))
-        mutate(d)
-        from fourrrr.io import model_file as compensation
-
-        d["sha256"] = compensation._digest(d)
-        (W / name).write_text(json.dumps(d))
-        return name
+        return model(name, mutate, source=idoc)
 
     case(
         "idw iterations 1e9 (rehash)",
