@@ -131,6 +131,7 @@ def _rows(r: dict, detail: bool) -> list[tuple[str, str, str]]:
             steps,
             f"≥ {r['env']['target_steps_per_s']}",
         ),
+        _vector_row(r["vector_env"]),
         (
             "`python training/train_residual.py` (with its cross-validation)",
             f"{s(tr['wall_s'])} end to end",
@@ -144,6 +145,17 @@ def _rows(r: dict, detail: bool) -> list[tuple[str, str, str]]:
             f"≤ {rep['limit_s'] // 60} min",
         ),
     ] + ([_engines_row(rep["engines"])] if detail and "engines" in rep else [])
+
+
+def _vector_row(v: dict) -> tuple[str, str, str]:
+    rates = {row["num_envs"]: row["steps_per_s"] for row in v["throughput"]}
+    big = max(rates)
+    return (
+        f'vector env `make_vec("FourRRR-v0", num_envs=N)`, analytic, N = {" / ".join(map(str, sorted(rates)))}',
+        " / ".join(n(rates[k]) for k in sorted(rates))
+        + f" robot steps/s ({rates[big] / v['single_steps_per_s']:.0f}× one env)",
+        f"≥ {v['aim_steps_per_s']:,} at N = {big}",
+    )
 
 
 def _large_row(big: dict, detail: bool) -> tuple[str, str, str]:
@@ -184,6 +196,27 @@ def env_table(r: dict) -> str:
     return "\n".join(lines)
 
 
+def vector_table(r: dict) -> str:
+    v = r["vector_env"]
+    single = v["single_steps_per_s"]
+    lines = ["| robots N | backend | robot steps/s | × one `gym.make` env |", "|---|---|---|---|"]
+    lines.append(f"| 1 (`gym.make`) | analytic | {n(single)} | 1 |")
+    for row in [*v["throughput"], v["pymunk"]]:
+        form = "batched" if row["batched"] else "sub-envs in turn"
+        lines.append(
+            f"| {row['num_envs']} | {row['backend']}, {form} | {n(row['steps_per_s'])} | {row['steps_per_s'] / single:.1f} |"
+        )
+    eq = v["equality"]
+    lines.append("")
+    lines.append(
+        f"Against {eq['num_envs']} single envs over two episodes: observations and flags identical "
+        f"({eq['obs_flags_identical']}), rewards within {e(eq['max_reward_diff'])}, poses within "
+        f"{e(eq['max_pose_diff_mm'])} mm. The issue's aim: ≥ {v['aim_steps_per_s']:,} steps/s at N = 256 and "
+        f"≥ {v['aim_speedup']:.0f}× one env."
+    )
+    return "\n".join(lines)
+
+
 def report_line(r: dict) -> str:
     rep = r["report"]
     return (
@@ -218,6 +251,7 @@ BLOCKS: dict[tuple[str, str], Callable[[dict], str]] = {
     ("README.md", "benchmarks"): lambda r: _table(_rows(r, detail=False)),
     ("docs/benchmarks.md", "benchmarks"): lambda r: _table(_rows(r, detail=True)),
     ("docs/environment.md", "env-speed"): env_table,
+    ("docs/environment.md", "vector-speed"): vector_table,
     ("docs/reports.md", "report-time"): report_line,
     ("README.md", "choices"): choices_table,
 }

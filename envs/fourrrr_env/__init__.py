@@ -20,6 +20,11 @@ PLANAR_ENV_ID = "PlanarRRR-v0"  # any planar n-RRR (robot=)
 PLANAR_ENV_ENTRY_POINT = "fourrrr_env.planar:PlanarRRREnv"
 #: Every env id and its entry point.
 ENVS = {ENV_ID: ENTRY_POINT, PLANAR_ENV_ID: PLANAR_ENV_ENTRY_POINT}
+#: Every env id and its vector entry point (``gym.make_vec(id, num_envs=N)``: N robots as one batch).
+VECTOR_ENTRY_POINTS = {
+    ENV_ID: "fourrrr_env.vector:FourRRRVectorEnv",
+    PLANAR_ENV_ID: "fourrrr_env.vector:PlanarRRRVectorEnv",
+}
 
 __all__ = [
     "ENTRY_POINT",
@@ -29,6 +34,7 @@ __all__ = [
     "PLANAR_ENV_ENTRY_POINT",
     "PLANAR_ENV_ID",
     "PlanarRRREnv",
+    "VECTOR_ENTRY_POINTS",
     "register_envs",
 ]
 
@@ -42,7 +48,7 @@ def register_envs() -> bool:
         return False
     for env_id, entry_point in ENVS.items():
         if env_id not in gymnasium.registry:
-            gymnasium.register(id=env_id, entry_point=entry_point)
+            gymnasium.register(id=env_id, entry_point=entry_point, vector_entry_point=VECTOR_ENTRY_POINTS[env_id])
     return True
 
 

@@ -215,7 +215,9 @@ class FourRRREnv(PlanarRRREnv):
       ``instrument_setup_seed`` (issue 25); without them every seeded episode is unchanged. Also
       within v0: ``reset(options=...)`` with any option is refused (none was ever read: an option
       there was silently ignored), a complex action is refused (its imaginary part was dropped), and
-      ``episode_length=nan`` is the option's one-line error.
+      ``episode_length=nan`` is the option's one-line error. Added within v0: a vector entry point
+      (issue 26), ``gym.make_vec("FourRRR-v0", num_envs=N)`` steps N robots as one batch
+      (:class:`fourrrr_env.vector.FourRRRVectorEnv`); ``gym.make``'s env is unchanged.
     """
 
     env_id = ENV_ID

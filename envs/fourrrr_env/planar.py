@@ -145,7 +145,9 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
     ## Version History
 
     * v0: initial version, the general form of ``FourRRR-v0`` (issue 14); with the paper's robot
-      its observations, rewards and infos are those of ``FourRRR-v0``, bit for bit.
+      its observations, rewards and infos are those of ``FourRRR-v0``, bit for bit. Added within v0:
+      the vector entry point ``gym.make_vec("PlanarRRR-v0", num_envs=N, robot=...)``
+      (:class:`fourrrr_env.vector.PlanarRRRVectorEnv`, issue 26).
     """
 
     # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,
@@ -256,6 +258,19 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
         return self._observation(), info
 
     def _start_episode(self) -> dict[str, Any]:
+        self._draw_episode()
+        info = self._move(HOME_POSE, self._home_cmd, np.zeros(self.n_chains))
+        if self.preload_penalty > 0 and not np.all(np.isfinite(info["servo_torques_Nm"])):
+            raise InputError(
+                f"preload_penalty = {self.preload_penalty:g} needs servo torques, and the cell "
+                f"{type(self.cell).__name__} does not report servo_torques_Nm"
+            )
+        return info
+
+    def _draw_episode(self, commands: bool = True) -> None:
+        """Everything of a reset before the home move: a new robot (``randomize``), the targets and
+        (``commands``) their base commands, the cell reset; all drawn from ``np_random`` (the vector
+        env's reset too, which may command the targets of many envs at once)."""
         rng = self.np_random
         if self.randomize == "geometry":
             self._robot_seed = int(rng.integers(0, 2**31 - 1))
@@ -268,18 +283,12 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
         xy = rng.uniform(-hw, hw, size=(n, 2))
         phi = rng.uniform(-self.phi_half_range_rad, self.phi_half_range_rad, size=(n, 1))
         self._targets = np.hstack([xy, phi])
-        self._base_cmds = self.base_commands(self._targets)
-        self._home_cmd = self.base_commands(HOME_POSE)[0]
+        if commands:
+            self._base_cmds = self.base_commands(self._targets)
+            self._home_cmd = self.base_commands(HOME_POSE)[0]
         self._t = 0
         assert self.cell is not None
         self.cell.reset(cell_seed)
-        info = self._move(HOME_POSE, self._home_cmd, np.zeros(self.n_chains))
-        if self.preload_penalty > 0 and not np.all(np.isfinite(info["servo_torques_Nm"])):
-            raise InputError(
-                f"preload_penalty = {self.preload_penalty:g} needs servo torques, and the cell "
-                f"{type(self.cell).__name__} does not report servo_torques_Nm"
-            )
-        return info
 
     def _check_action(self, action: Any) -> npt.NDArray[np.float64]:
         return parse_action(action, self.n_chains)

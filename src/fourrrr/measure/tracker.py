@@ -119,6 +119,21 @@ class LaserTracker:
         return pose_from_points(m1, m2)
 
 
+def measure_rows(trackers: Sequence[LaserTracker], poses: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Each tracker's :meth:`LaserTracker.measure` of its pose, at once: ``trackers[j]`` reads ``poses[j]``
+    (k, 3) [mm, mm, rad], drawing from its own stream what its ``measure`` draws; O1', O2' each (k, 2) [mm]."""
+    p = np.asarray(poses, dtype=np.float64).reshape(len(trackers), 3)
+    noise = np.empty((len(trackers), 2, 2))
+    for j, t in enumerate(trackers):
+        t._rng.standard_normal(out=noise[j])  # the (1, 2, 2) block its measure draws
+    sigma = np.array([(t.sigma_x_mm, t.sigma_y_mm) for t in trackers]).reshape(-1, 2)
+    offset = np.array([t.offset_mm for t in trackers]).reshape(-1, 1)
+    noise *= sigma[:, None, :]
+    m1 = p[:, :2].copy()
+    m2 = m1 + offset * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=1)
+    return m1 + noise[:, 0], m2 + noise[:, 1]
+
+
 def pose_points(poses: FloatArray, offset_mm: float = TRACKER_OFFSET_MM) -> tuple[FloatArray, FloatArray]:
     """Eq. 12 backwards: the points O1' = (x, y) and O2' = O1' + ``offset_mm`` e(phi) of poses (n, 3)
     [mm, mm, rad], each (n, 2) [mm] (how a pose reads as the paper's two tracker points)."""

@@ -65,7 +65,7 @@ def _home_pinv(robot: RobotDescription, mode: int) -> npt.NDArray[np.float64]:
 _HOME_PINV: dict[tuple[RobotDescription, int], npt.NDArray[np.float64]] = {}
 
 
-def _linear_start(g: Geometry, alpha_true: npt.NDArray[np.float64], mode: int) -> npt.NDArray[np.float64]:
+def linear_start(g: Geometry, alpha_true: npt.NDArray[np.float64], mode: int) -> npt.NDArray[np.float64]:
     """First guess: the nominal robot's home Jacobian applied to the angle change."""
     key = (g.robot, mode)
     if key not in _HOME_PINV:
@@ -280,7 +280,7 @@ def forward(
     w = k / k.mean() if model == "servo" else np.ones(nc)
     alpha_true = a + g.dalpha[None, :]
     if initial is None:
-        pose = _linear_start(g, alpha_true, mode)
+        pose = linear_start(g, alpha_true, mode)
     else:
         pose = np.array(np.broadcast_to(np.asarray(initial, dtype=np.float64), (n, 3)))
     if n <= FAST_PATH_ROWS:

@@ -10,8 +10,9 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import chain_state, servo_jacobian
 
-__all__ = ["internal_force_basis", "internal_force_direction"]
+__all__ = ["internal_force_basis", "internal_force_bases", "internal_force_direction"]
 
 
 def _servo_rows(geometry: Geometry, pose: npt.ArrayLike) -> list[tuple[float, float, float]]:
@@ -71,3 +72,27 @@ def internal_force_direction(geometry: Geometry, pose: npt.ArrayLike) -> npt.NDA
     v = np.array([det3(r1, r2, r3), -det3(r0, r2, r3), det3(r0, r1, r3), -det3(r0, r1, r2)])
     v /= np.linalg.norm(v)
     return v if v[0] > 0 else -v
+
+
+def internal_force_bases(geometry: Geometry, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """:func:`internal_force_basis` at many poses (k, 3) [mm, mm, rad] at once, shape (k, n, n - 3):
+    the same bases (the same signs) to rounding, in array operations (the vector env's preload)."""
+    p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
+    jac = servo_jacobian(geometry, chain_state(geometry, p))  # (k, n, 3)
+    n = geometry.n_chains
+    if n == 3:
+        return np.zeros((p.shape[0], 3, 0))
+    if n == 4:  # the generalized cross product of J's columns: the signed 3x3 minors
+        r = [jac[:, c] for c in range(4)]  # the rows, each (k, 3)
+
+        def det3(a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], c: npt.NDArray[np.float64]):
+            return np.einsum("ki,ki->k", a, np.cross(b, c))
+
+        v = np.stack(
+            [det3(r[1], r[2], r[3]), -det3(r[0], r[2], r[3]), det3(r[0], r[1], r[3]), -det3(r[0], r[1], r[2])], 1
+        )
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        return (v * np.where(v[:, :1] > 0, 1.0, -1.0))[:, :, None]
+    u, _, _ = np.linalg.svd(jac, full_matrices=True)
+    basis = u[:, :, 3:]
+    return basis * np.where(basis[:, 0:1, :] < 0, -1.0, 1.0)

@@ -1,0 +1,151 @@
+#!/usr/bin/env python
+"""Throughput of the vector env, ``gym.make_vec("FourRRR-v0", num_envs=N, vectorization_mode="vector_entry_point")``,
+against one ``gym.make`` env, in robot steps per second (issue 26).
+
+    python benchmarks/bench_vector_env.py [--num-envs 1 16 64 256] [--steps 20000] [--repeat 3] [--json PATH]
+
+Paper preset, analytic backend, base compensator "none", 50-step episodes with their autoresets
+counted in, uniform random actions (seeded), best of ``--repeat`` runs of about ``--steps`` robot
+steps each; the single env's rate (same backend, resets included) is measured in the same run, so
+the speed-up compares like with like on this machine. Also: the pymunk backend's looped vector env
+at N = 16, and the largest difference between the vector env and N single envs
+(``SyncVectorEnv``) over two episodes at N = 16. The issue's aim: >= 50,000 steps/s at N = 256,
+>= 10x the single env.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import fourrrr  # noqa: F401  (registers FourRRR-v0 and its vector entry point)
+
+AIM_STEPS_PER_S = 50_000  # at N = 256, analytic backend [robot steps/s]
+AIM_SPEEDUP = 10.0  # over one gym.make env [-]
+
+
+def vector_rate(num_envs: int, backend: str, steps: int, repeat: int, seed: int) -> float:
+    envs = gym.make_vec("FourRRR-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", backend=backend)
+    batches = max(1, steps // num_envs)
+    acts = np.random.default_rng(seed).uniform(-1, 1, (min(batches, 500), *envs.action_space.shape))
+    best = math.inf
+    for _ in range(repeat):
+        envs.reset(seed=seed)
+        t0 = time.perf_counter()
+        for k in range(batches):
+            envs.step(acts[k % len(acts)])
+        best = min(best, time.perf_counter() - t0)
+    return {
+        "num_envs": num_envs,
+        "backend": backend,
+        "batched": bool(envs.unwrapped.batched),
+        "steps_per_s": batches * num_envs / best,
+    }
+
+
+def single_rate(backend: str, steps: int, repeat: int, seed: int) -> float:
+    env = gym.make("FourRRR-v0", backend=backend)
+    acts = np.random.default_rng(seed).uniform(-1, 1, (steps, 4))
+    best = math.inf
+    for _ in range(repeat):
+        env.reset(seed=seed)
+        t0 = time.perf_counter()
+        for a in acts:
+            if env.step(a)[3]:
+                env.reset()
+        best = min(best, time.perf_counter() - t0)
+    return steps / best
+
+
+def equality(num_envs: int, seed: int) -> dict:
+    """Largest |vector - sync| of the rewards and the poses over two episodes and an autoreset, and
+    whether the observations and flags are identical."""
+    kw = {"backend": "analytic", "episode_length": 50}
+    vec = gym.make_vec("FourRRR-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", **kw)
+    sync = gym.make_vec("FourRRR-v0", num_envs=num_envs, vectorization_mode="sync", **kw)
+    (ov, _), (os_, _) = vec.reset(seed=seed), sync.reset(seed=seed)
+    same = bool(np.array_equal(ov, os_))
+    d_reward = d_pose = 0.0
+    rng = np.random.default_rng(seed)
+    for _ in range(2 * 51):
+        a = rng.uniform(-1, 1, vec.action_space.shape)
+        (o1, r1, te1, tr1, i1), (o2, r2, te2, tr2, i2) = vec.step(a), sync.step(a)
+        same &= bool(np.array_equal(o1, o2) and np.array_equal(te1, te2) and np.array_equal(tr1, tr2))
+        d_reward = max(d_reward, float(np.max(np.abs(r1 - r2))))
+        d_pose = max(d_pose, float(np.max(np.abs(i1["true_pose"][:, :2] - i2["true_pose"][:, :2]))))
+    return {"num_envs": num_envs, "obs_flags_identical": same, "max_reward_diff": d_reward, "max_pose_diff_mm": d_pose}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--num-envs", type=int, nargs="+", default=[1, 16, 64, 256])
+    ap.add_argument("--steps", type=int, default=20_000, help="robot steps per timed run (default 20000)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs, the best counts (default 3)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", metavar="PATH", help="also write the numbers as JSON here")
+    args = ap.parse_args()
+
+    single = single_rate("analytic", 2000, args.repeat, args.seed)
+    rows = [
+        {
+            "num_envs": n,
+            "backend": "analytic",
+            "steps_per_s": vector_rate(n, "analytic", args.steps, args.repeat, args.seed),
+        }
+        for n in args.num_envs
+    ]
+    pymunk = {"num_envs": 16, "backend": "pymunk", "steps_per_s": vector_rate(16, "pymunk", 2000, 1, args.seed)}
+    eq = equality(16, args.seed)
+    print(
+        f"FourRRR-v0 vector env, preset paper, 50-step episodes (autoresets included), random actions; "
+        f"python {platform.python_version()}, {os.cpu_count()} CPUs"
+    )
+    print(f"single gym.make env, analytic: {single:,.0f} steps/s")
+    print(f"{'N':>5} {'backend':>9} {'form':>8} {'steps/s':>9} {'x single':>9}")
+    for r in [*rows, pymunk]:
+        form = "batched" if r["batched"] else "looped"
+        print(
+            f"{r['num_envs']:>5} {r['backend']:>9} {form:>8} {r['steps_per_s']:9,.0f} {r['steps_per_s'] / single:9.1f}"
+        )
+    big = max(rows, key=lambda r: r["num_envs"])
+    print(
+        f"aim at N = {big['num_envs']}: >= {AIM_STEPS_PER_S:,} steps/s "
+        f"{'met' if big['steps_per_s'] >= AIM_STEPS_PER_S else 'NOT met'} ({big['steps_per_s']:,.0f}); "
+        f">= {AIM_SPEEDUP:.0f}x single {'met' if big['steps_per_s'] >= AIM_SPEEDUP * single else 'NOT met'}"
+    )
+    print(
+        f"vs {eq['num_envs']} single envs: observations and flags identical: {eq['obs_flags_identical']}; "
+        f"max |reward diff| {eq['max_reward_diff']:.1e}, max |pose diff| {eq['max_pose_diff_mm']:.1e} mm"
+    )
+    if args.json:
+        from fourrrr.io.files import atomic_write_text
+
+        doc = {
+            "config": {
+                "steps": args.steps,
+                "repeat": args.repeat,
+                "seed": args.seed,
+                "python": platform.python_version(),
+                "cpus": os.cpu_count(),
+                "platform": sys.platform,
+            },
+            "single_steps_per_s": single,
+            "throughput": rows,
+            "pymunk": pymunk,
+            "equality": eq,
+            "aim_steps_per_s": AIM_STEPS_PER_S,
+            "aim_speedup": AIM_SPEEDUP,
+        }
+        atomic_write_text(args.json, json.dumps(doc, indent=2))
+
+
+if __name__ == "__main__":
+    main()
