@@ -367,6 +367,38 @@ def test_rl_zoo_hyperparameters_are_the_training_defaults():
     env.close()
 
 
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_rl_zoo_files_share_the_task_and_train(algo, tmp_path):
+    """Every hyperparams/*.yml poses sac.yml's task, and a few hundred steps of it train as rl-zoo would
+    build them (SB3's class with the file's hyperparameters; PPO's rollout shortened to 32 steps)."""
+    yaml = pytest.importorskip("yaml")
+    import gymnasium as gym
+    import torch
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from fourrrr.rl.algos import algorithm_class
+
+    files = sorted(p.stem for p in (ROOT / "hyperparams").glob("*.yml"))
+    assert files == ["ppo", "sac", "td3"]
+    task = yaml.safe_load((ROOT / "hyperparams" / "sac.yml").read_text())["FourRRR-v0"]["env_kwargs"]
+    hp = dict(yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())["FourRRR-v0"])
+    assert hp.pop("env_kwargs") == task and hp.pop("n_timesteps") == 20_000
+    env_kwargs = {**task, "base_compensator": str(BASE), "episode_length": 20}
+    venv = make_vec_env(lambda: gym.make("FourRRR-v0", **env_kwargs), n_envs=hp.pop("n_envs", 1), seed=0)
+    if "policy_kwargs" in hp:
+        hp["policy_kwargs"] = eval(hp["policy_kwargs"], {"dict": dict, "nn": torch.nn})
+    if algo == "ppo":
+        hp.update(n_steps=32, batch_size=64)
+    hp.pop("learning_starts", None) if algo != "sac" else hp.update(learning_starts=100)
+    model = algorithm_class(algo)(env=venv, seed=0, device="cpu", **hp)
+    before = [p.detach().clone() for p in model.policy.parameters()]
+    model.learn(300)
+    assert model.num_timesteps >= 256
+    assert any(not torch.equal(a, b) for a, b in zip(before, model.policy.parameters(), strict=True))
+    action, _ = model.predict(venv.reset(), deterministic=True)
+    assert np.all(np.abs(action) <= 1.0) and action.shape == (venv.num_envs, 4)
+
+
 # --- layering ---------------------------------------------------------------------------------------
 
 

@@ -1,0 +1,21 @@
+# rl-baselines3-zoo hyperparameters for FourRRR-v0 with PPO: stable-baselines3's own defaults (the
+# reference point of issue 26's benchmark) on 8 envs, on the task of hyperparams/sac.yml (the same
+# env_kwargs; tests/test_rl.py checks that they agree and trains each file a few hundred steps). A
+# single-file PPO on the envs' own batched vector env is examples/ppo_vector.py. Run from the
+# repository root:
+#
+#   python -m rl_zoo3.train --algo ppo --env FourRRR-v0 --gym-packages fourrrr \
+#       --conf-file hyperparams/ppo.yml --seed 0
+FourRRR-v0:
+  n_timesteps: 20000            # env steps = tracker measurements, over all envs
+  policy: 'MlpPolicy'
+  n_envs: 8
+  env_kwargs:
+    base_compensator: models/residual_mlp.json   # relative to the working directory
+    preset: paper
+    backend: pymunk
+    action_scale_rad: 0.0003    # joint correction at |action| = 1 [rad]
+    reward_scale_mm: 0.01       # reward -1 per 10 µm of weighted measured error [mm]
+    reward_shape: quadratic
+    episode_length: 50
+    workspace_half_width_mm: 60.0
