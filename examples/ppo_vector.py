@@ -118,7 +118,7 @@ def make_envs(args: Args, num_envs: int) -> gym.vector.VectorEnv:
         "action_scale_rad": args.action_scale_rad,
         "reward_scale_mm": args.reward_scale_mm,
         "reward_shape": args.reward_shape,
-        "autoreset_mode": gym.vector.AutoresetMode.SAME_STEP,
+        "autoreset_mode": "SameStep",  # gymnasium.vector.AutoresetMode.SAME_STEP (gymnasium >= 1.1)
     }
     if args.robot is not None:
         kwargs["robot"] = args.robot

@@ -13,7 +13,6 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.vector import AutoresetMode
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -25,17 +24,22 @@ from fourrrr.model.nullspace import internal_force_bases, internal_force_basis
 from fourrrr.robots.analytic import TORQUE_TO_NM
 from fourrrr.robots.analytic_batch import AnalyticBatch
 from fourrrr.robots.presets import make_robot
-from fourrrr_env.vector import FourRRRVectorEnv, PlanarRRRVectorEnv
+from fourrrr_env.vector import AutoresetMode, FourRRRVectorEnv, PlanarRRRVectorEnv
 
 POSE_TOL_MM = 1e-9  # FORWARD_TOL_MM
 # Per info entry, the tolerance its unit and the pose tolerance give (see the module doc).
 TOL = {"servo_torques_Nm": 1e-6, "preload_torque_Nm": 1e-6, "measured_error_phi_deg": 1e-9, "true_error_phi_deg": 1e-9}
 REWARD_TOL = 1e-8
+# gymnasium 1.0 (the floor) has next-step autoreset only: its SyncVectorEnv takes no autoreset_mode
+# and no reset_mask, so the other modes are compared with it from 1.1 on.
+SYNC_MODES = hasattr(gym.vector, "AutoresetMode")
+needs_sync_modes = pytest.mark.skipif(not SYNC_MODES, reason="gymnasium < 1.1: SyncVectorEnv has one autoreset mode")
 
 
 def _pair(env_id: str, n: int, mode: AutoresetMode = AutoresetMode.NEXT_STEP, **kw):
     vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kw)
-    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kw)
+    vector_kwargs = {"autoreset_mode": mode} if SYNC_MODES else {}
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", vector_kwargs=vector_kwargs, **kw)
     return vec, sync
 
 
@@ -79,6 +83,7 @@ def test_batched_equals_single_envs_across_autoresets():
     assert _run_equal(vec, sync, 14) == 6 * 2  # two autoresets of every row (NEXT_STEP)
 
 
+@needs_sync_modes
 def test_randomised_robots_and_same_step_autoreset():
     vec, sync = _pair(
         "FourRRR-v0", 4, AutoresetMode.SAME_STEP, backend="analytic", episode_length=3, randomize="geometry"
@@ -104,12 +109,13 @@ def test_pymunk_is_looped_and_identical():
 def test_registry_and_spaces():
     vec = gym.make_vec("FourRRR-v0", num_envs=5, backend="analytic")  # the vector entry point is the default
     assert isinstance(vec, FourRRRVectorEnv)
-    assert vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    assert vec.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP and vec.batched
     assert vec.observation_space.shape == (5, 10) and vec.action_space.shape == (5, 4)
     obs, _ = vec.reset(seed=0)
     assert vec.observation_space.contains(obs)
 
 
+@needs_sync_modes
 def test_reset_mask_and_seed_list():
     vec, sync = _pair("FourRRR-v0", 4, AutoresetMode.DISABLED, backend="analytic", episode_length=2)
     seeds = [5, None, 9, 11]

@@ -8,13 +8,14 @@ otherwise (pymunk, a lab's instrument, a given cell) it steps the sub-envs one a
 
 from __future__ import annotations
 
+import enum
 import os
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 import numpy.typing as npt
-from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from fourrrr.errors import InputError
@@ -25,6 +26,18 @@ from fourrrr.robots.analytic_batch import AnalyticBatch
 from fourrrr_env.env import FourRRREnv
 from fourrrr_env.info import step_infos
 from fourrrr_env.planar import PlanarRRREnv
+
+try:
+    from gymnasium.vector import AutoresetMode
+except ImportError:  # gymnasium 1.0 (the floor): only next-step autoreset, and no enum to name it
+
+    class AutoresetMode(enum.Enum):  # type: ignore[no-redef]
+        """Gymnasium 1.1's ``gymnasium.vector.AutoresetMode``, for the versions before it."""
+
+        NEXT_STEP = "NextStep"
+        SAME_STEP = "SameStep"
+        DISABLED = "Disabled"
+
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.intp]
@@ -238,7 +251,7 @@ class PlanarRRRVectorEnv(VectorEnv):
         return obs, rewards, np.zeros(self.num_envs, dtype=bool), truncations, infos
 
     def close_extras(self, **kwargs: Any) -> None:
-        for env in self.envs:
+        for env in getattr(self, "envs", ()):  # () when the constructor refused its arguments
             env.close()
 
     # --- rows -------------------------------------------------------------------------------------
