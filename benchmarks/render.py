@@ -217,6 +217,26 @@ def vector_table(r: dict) -> str:
     return "\n".join(lines)
 
 
+def tasks_table(r: dict) -> str:
+    t = r["tasks"]
+    seeds = len(t["config"]["seeds"])
+    lines = [
+        "| task | robot, preset | target-only floor (µm) | same-path floor (µm) | ratio |",
+        "|---|---|---|---|---|",
+    ]
+    for row in t["tasks"]:
+        lines.append(
+            f"| `{row['task']}` | {row['robot']}, `{row['preset']}` | {row['target_only_um']:.2f} ± "
+            f"{row['target_only_se_um']:.2f} | {row['same_path_um']:.2f} ± {row['same_path_se_um']:.2f} | "
+            f"{row['target_only_um'] / row['same_path_um']:.2f} |"
+        )
+    lines.append("")
+    lines.append(
+        f"RMS true |δxy| at P1..P8 with the nominal base, {t['config']['backend']} backend, mean ± SE over {seeds} seeds."
+    )
+    return "\n".join(lines)
+
+
 def report_line(r: dict) -> str:
     rep = r["report"]
     return (
@@ -252,6 +272,7 @@ BLOCKS: dict[tuple[str, str], Callable[[dict], str]] = {
     ("docs/benchmarks.md", "benchmarks"): lambda r: _table(_rows(r, detail=True)),
     ("docs/environment.md", "env-speed"): env_table,
     ("docs/environment.md", "vector-speed"): vector_table,
+    ("docs/environment.md", "tasks"): tasks_table,
     ("docs/reports.md", "report-time"): report_line,
     ("README.md", "choices"): choices_table,
 }

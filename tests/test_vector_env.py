@@ -83,6 +83,13 @@ def test_batched_equals_single_envs_across_autoresets():
     assert _run_equal(vec, sync, 14) == 6 * 2  # two autoresets of every row (NEXT_STEP)
 
 
+def test_backlash_task_batched_equals_single_envs():
+    """The dead band's joint directions are batched state too (issue 27's backlash, issue 26's task)."""
+    vec, sync = _pair("FourRRR-Backlash-v0", 5, backend="analytic", episode_length=4, randomize="geometry")
+    assert vec.unwrapped.batched and vec.unwrapped.envs[0].preset == "backlash"
+    _run_equal(vec, sync, 10)
+
+
 @needs_sync_modes
 def test_randomised_robots_and_same_step_autoreset():
     vec, sync = _pair(

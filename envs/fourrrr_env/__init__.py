@@ -25,6 +25,13 @@ VECTOR_ENTRY_POINTS = {
     ENV_ID: "fourrrr_env.vector:FourRRRVectorEnv",
     PLANAR_ENV_ID: "fourrrr_env.vector:PlanarRRRVectorEnv",
 }
+TASK_EPISODE_STEPS = 50  # the registered tasks' max_episode_steps: the envs' default episode_length [steps]
+#: The task variants (issue 26): id -> (the env id it is, its fixed options). Registered with
+#: ``max_episode_steps``; docs/environment.md gives each its floors (benchmarks/bench_tasks.py).
+TASKS = {
+    "FourRRR-Backlash-v0": (ENV_ID, {"preset": "backlash"}),  # the approach direction moves the platform
+    "ThreeRRR-v0": (PLANAR_ENV_ID, {"robot": "3rrr-120"}),  # the non-redundant 3RRR
+}
 
 __all__ = [
     "ENTRY_POINT",
@@ -34,6 +41,8 @@ __all__ = [
     "PLANAR_ENV_ENTRY_POINT",
     "PLANAR_ENV_ID",
     "PlanarRRREnv",
+    "TASKS",
+    "TASK_EPISODE_STEPS",
     "VECTOR_ENTRY_POINTS",
     "register_envs",
 ]
@@ -49,6 +58,15 @@ def register_envs() -> bool:
     for env_id, entry_point in ENVS.items():
         if env_id not in gymnasium.registry:
             gymnasium.register(id=env_id, entry_point=entry_point, vector_entry_point=VECTOR_ENTRY_POINTS[env_id])
+    for task_id, (base_id, kwargs) in TASKS.items():
+        if task_id not in gymnasium.registry:
+            gymnasium.register(
+                id=task_id,
+                entry_point=ENVS[base_id],
+                vector_entry_point=VECTOR_ENTRY_POINTS[base_id],
+                kwargs=dict(kwargs),
+                max_episode_steps=TASK_EPISODE_STEPS,
+            )
     return True
 
 

@@ -12,7 +12,13 @@ servo spring and set the passive-joint clearance:
   ``l̄ ± 3S`` shows (3S ≈ 4 l̄, a plain Gaussian gives 1.6 l̄);
 - radial clearance in the passive joints B_n, C_n: a pin in a hole of radius
   ``clearance_mm``; under axial load a follower link's pins sit on one side, so its
-  effective length changes by ±2·clearance with the sign of its tension.
+  effective length changes by ±2·clearance with the sign of its tension;
+- reducer backlash: a dead band of ``backlash_rad[n]`` per servo; the output lags the held
+  command by half of it on the side the joint last moved from (a move up leaves the link
+  ``b/2`` below the command, a move down ``b/2`` above; a repeated command keeps the side; the
+  robot is assembled centred). The joint's last direction of motion is robot state
+  (:meth:`NonGeometric.joint_direction`), so the same command gives a pose that depends on
+  where the joint came from.
 """
 
 from __future__ import annotations
@@ -25,9 +31,15 @@ import numpy.typing as npt
 
 from fourrrr.errors import InputError
 
+MAX_BACKLASH_RAD = float(np.radians(1.0))  # a dead band past 1° is a broken reducer, not a precision one [rad]
+
 
 def _no_harmonics() -> npt.NDArray[np.float64]:
     return np.zeros((0, 0))
+
+
+def _no_backlash() -> npt.NDArray[np.float64]:
+    return np.zeros(0)
 
 
 @dataclass(frozen=True)
@@ -40,6 +52,7 @@ class NonGeometric:
     default, is no transmission error on any chain (a robot checks n against its chains).
     transmission_phase_rad: shape (n, H) phase of each harmonic [rad].
     transmission_period_rad: joint-angle period of the first harmonic [rad].
+    backlash_rad: shape (n,) full dead band of each servo's reducer [rad]; (0,), the default, is none.
     """
 
     encoder_on: bool = True
@@ -54,6 +67,8 @@ class NonGeometric:
     servo_slip_rad: float = 0.0
     clearance_on: bool = True
     clearance_mm: float = 0.0
+    backlash_on: bool = True
+    backlash_rad: npt.NDArray[np.float64] = field(default_factory=_no_backlash)
 
     def __post_init__(self) -> None:
         amp = np.array(self.transmission_amp_rad, dtype=np.float64)
@@ -80,10 +95,19 @@ class NonGeometric:
             raise InputError(f"servo_slip_prob must be in [0, 1], got {self.servo_slip_prob}")
         if not 8 <= int(self.encoder_bits) <= 40:
             raise InputError(f"encoder_bits must be in 8..40, got {self.encoder_bits}")
+        backlash = np.array(self.backlash_rad, dtype=np.float64)
+        if backlash.ndim != 1 or not np.all(np.isfinite(backlash)) or np.any(backlash < 0):
+            raise InputError(f"backlash_rad: expected one finite value >= 0 per chain [rad], got {self.backlash_rad!r}")
+        if np.any(backlash > MAX_BACKLASH_RAD):
+            raise InputError(
+                f"backlash_rad: {backlash.max():g} rad is more than {MAX_BACKLASH_RAD:g} rad (1°) of dead band"
+            )
         amp.setflags(write=False)
         phase.setflags(write=False)
+        backlash.setflags(write=False)
         object.__setattr__(self, "transmission_amp_rad", amp)
         object.__setattr__(self, "transmission_phase_rad", phase)
+        object.__setattr__(self, "backlash_rad", backlash)
 
     @property
     def _phase(self) -> npt.NDArray[np.float64]:
@@ -97,15 +121,20 @@ class NonGeometric:
             raise InputError(
                 f"transmission_amp_rad: {rows} rows of harmonics for a robot of {n_chains} chains (one row per chain)"
             )
+        if self.backlash_rad.size and self.backlash_rad.size != n_chains:
+            raise InputError(
+                f"backlash_rad: {self.backlash_rad.size} dead bands for a robot of {n_chains} chains (one per chain)"
+            )
 
     @classmethod
     def off(cls) -> NonGeometric:
         """No non-geometric error at all: the robot is its geometry."""
-        return cls(encoder_on=False, transmission_on=False, noise_on=False, clearance_on=False)
+        return cls(encoder_on=False, transmission_on=False, noise_on=False, clearance_on=False, backlash_on=False)
 
     def only(self, *sources: str) -> NonGeometric:
-        """This model with only the named sources on (``encoder``, ``transmission``, ``noise``, ``clearance``)."""
-        known = ("encoder", "transmission", "noise", "clearance")
+        """This model with only the named sources on (``encoder``, ``transmission``, ``noise``, ``clearance``,
+        ``backlash``)."""
+        known = ("encoder", "transmission", "noise", "clearance", "backlash")
         for s in sources:
             if s not in known:
                 raise InputError(f"unknown non-geometric source {s!r}; known: {', '.join(known)}")
@@ -121,6 +150,25 @@ class NonGeometric:
     def effective_clearance_mm(self) -> float:
         """Radial clearance in force [mm] (0 when switched off)."""
         return self.clearance_mm if self.clearance_on else 0.0
+
+    @property
+    def has_backlash(self) -> bool:
+        """Whether a dead band acts (switched on, and some chain has one)."""
+        return self.backlash_on and bool(np.any(self.backlash_rad > 0))
+
+    def joint_direction(
+        self,
+        alpha_cmd: npt.NDArray[np.float64],
+        last_held: npt.NDArray[np.float64] | None,
+        direction: npt.NDArray[np.float64],
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """The held command (n,) [rad] of a move to ``alpha_cmd`` and each joint's direction of motion after
+        it (n,) [+1 up, -1 down, 0 never moved]: the sign of the change from ``last_held`` (None: the robot
+        was just assembled, nothing moved), or ``direction`` where the held command did not change."""
+        held = self.quantise(np.asarray(alpha_cmd, dtype=np.float64))
+        if last_held is None:
+            return held, np.array(direction, dtype=np.float64)
+        return held, np.where(held > last_held, 1.0, np.where(held < last_held, -1.0, direction))
 
     def quantise(self, alpha_cmd: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
         """Command the servo can actually hold, same shape [rad]."""
@@ -148,13 +196,21 @@ class NonGeometric:
         return self.servo_noise_rad * core + np.where(slips, self.servo_slip_rad * slip, 0.0)
 
     def rest_angles(
-        self, alpha_cmd: npt.NDArray[np.float64], dalpha: npt.NDArray[np.float64], rng: np.random.Generator
+        self,
+        alpha_cmd: npt.NDArray[np.float64],
+        dalpha: npt.NDArray[np.float64],
+        rng: np.random.Generator,
+        direction: npt.NDArray[np.float64] | None = None,
     ) -> npt.NDArray[np.float64]:
-        """Rest angles of the servo springs for commands ``alpha_cmd`` (n,) [rad].
+        """Rest angles of the servo springs for commands ``alpha_cmd`` (n,) [rad], the joints having
+        last moved in ``direction`` (n,) (:meth:`joint_direction`; None: centred in their dead band).
 
-        ``alpha_true = q(alpha_cmd) + dalpha + transmission(q(alpha_cmd) + dalpha) + noise``.
+        ``alpha_true = q + dalpha + transmission(q + dalpha) + noise``, q = the held command
+        ``q(alpha_cmd)``, less ``direction · backlash / 2`` when a dead band acts.
         """
         held = self.quantise(np.asarray(alpha_cmd, dtype=np.float64))
+        if direction is not None and self.has_backlash:
+            held = held - direction * (0.5 * self.backlash_rad)
         link = held + dalpha
         return link + self.transmission(link) + self.noise(rng, link.shape)
 
@@ -163,6 +219,10 @@ class NonGeometric:
         out = asdict(self)
         out["transmission_amp_rad"] = self.transmission_amp_rad.tolist()
         out["transmission_phase_rad"] = self._phase.tolist()
+        if self.backlash_rad.size:
+            out["backlash_rad"] = self.backlash_rad.tolist()
+        else:  # no dead band: the form every record before backlash had (their digests stand)
+            del out["backlash_rad"], out["backlash_on"]
         return out
 
     @classmethod

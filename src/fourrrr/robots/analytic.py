@@ -135,6 +135,8 @@ class AnalyticRobot(SettledState):
         self._side = np.zeros(n)  # pin side per follower link: +1 tension, -1 compression, 0 centred
         self._pose = np.zeros(3)
         self._torque = np.zeros(n)
+        self._last_held: npt.NDArray[np.float64] | None = None  # the held command of the last move (backlash)
+        self._direction = np.zeros(n)  # each joint's last direction of motion: +1, -1, 0 (assembled centred)
 
     def _with_clearance(self, side: npt.NDArray[np.float64]) -> Geometry:
         c = self.nongeometric.effective_clearance_mm
@@ -154,8 +156,9 @@ class AnalyticRobot(SettledState):
         # assemblies: the one nearest the previous pose (SPEC §11)
         initial = self._pose if self.geometry.n_chains == 3 else None
         rng_state = self._rng.bit_generator.state  # the noise draw comes first; a failed move must give it back
+        held, direction = joint_state(self.nongeometric, a, self._last_held, self._direction)
         try:
-            rest = self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng)
+            rest = self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng, direction)
             side = self._side.copy()
             for _ in range(4):  # a side switch can flip another link's load; settles in 1–2 passes
                 g = self._with_clearance(side)
@@ -173,4 +176,19 @@ class AnalyticRobot(SettledState):
                 raise UnreachableMoveError.of(exc) from None
             raise
         self._side, self._pose, self._torque = side, pose, torque
+        if direction is not None:
+            self._last_held, self._direction = held, direction
         return pose.copy()
+
+
+def joint_state(
+    nongeometric: NonGeometric,
+    alpha_cmd: npt.NDArray[np.float64],
+    last_held: npt.NDArray[np.float64] | None,
+    direction: npt.NDArray[np.float64],
+) -> tuple[npt.NDArray[np.float64] | None, npt.NDArray[np.float64] | None]:
+    """The held command and joint directions after a move to ``alpha_cmd`` (n,) [rad]
+    (``NonGeometric.joint_direction``), or (None, None) when no dead band acts (nothing to track)."""
+    if not nongeometric.has_backlash:
+        return None, None
+    return nongeometric.joint_direction(alpha_cmd, last_held, direction)

@@ -65,6 +65,10 @@ class AnalyticBatch:
         self._trans_phase = np.zeros((self.num, n, 0))
         self._trans_k = np.zeros(self.num)  # 2π / period [1/rad]
         self._draws = np.zeros(self.num, dtype=bool)  # whether the row draws servo noise
+        self._backlash = np.zeros(shape)  # each servo's dead band [rad] (0 where none acts)
+        self._last_held = np.zeros(shape)  # the held command of each row's last move [rad]
+        self._moved = np.zeros(self.num, dtype=bool)  # whether the row has moved since load (else centred)
+        self._direction = np.zeros(shape)  # each joint's last direction of motion: +1, -1, 0
         self._sigma = np.zeros(self.num)
         self._slip_prob = np.zeros(self.num)
         self._slip = np.zeros(self.num)
@@ -108,6 +112,8 @@ class AnalyticBatch:
         else:
             self._trans_amp[i] = 0.0
             self._trans_k[i] = 0.0
+        self._backlash[i] = ng.backlash_rad if ng.has_backlash else 0.0
+        self._moved[i], self._direction[i] = False, 0.0
         self._draws[i] = ng.noise_on and not (ng.servo_noise_rad == 0.0 and ng.servo_slip_prob == 0.0)
         self._sigma[i], self._slip_prob[i], self._slip[i] = ng.servo_noise_rad, ng.servo_slip_prob, ng.servo_slip_rad
         self.pose[i], self.torque[i], self.side[i] = 0.0, np.zeros(n), np.zeros(n)
@@ -131,7 +137,7 @@ class AnalyticBatch:
             raise InputError(f"move: row {int(rows[~self._loaded[rows]][0])} was never loaded with a robot")
         rngs = [self._rngs[i] for i in rows]
         try:
-            rest = self._rest_angles(rows, alpha_cmd, rngs)
+            rest, held, direction = self._rest_angles(rows, alpha_cmd, rngs)
             side = self.side[rows].copy()
             pose, torque = self._settle(rows, rest, side, None if self.n_chains == 3 else guess)
         except BaseException:
@@ -139,6 +145,7 @@ class AnalyticBatch:
             raise
         self._moves[rows] += self._draws[rows]
         self.pose[rows], self.torque[rows], self.side[rows] = pose, torque, side
+        self._last_held[rows], self._direction[rows], self._moved[rows] = held, direction, True
         return pose
 
     def _rewind(self, rows: npt.NDArray[np.intp]) -> None:
@@ -154,11 +161,19 @@ class AnalyticBatch:
                 rng.random(out=scratch)
                 rng.standard_normal(out=scratch)
 
-    def _rest_angles(self, rows: npt.NDArray[np.intp], alpha_cmd: FloatArray, rngs: list) -> FloatArray:
-        """``NonGeometric.rest_angles`` of every row, (k, n) [rad]; each row's draws from its own stream."""
+    def _rest_angles(
+        self, rows: npt.NDArray[np.intp], alpha_cmd: FloatArray, rngs: list
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``NonGeometric.rest_angles`` of every row, (k, n) [rad], each row's draws from its own stream;
+        with the held commands and the joints' directions after the move (``joint_direction``), (k, n)."""
         q = self._quantum[rows][:, None]
         held = np.where(q > 0, np.round(alpha_cmd / np.where(q > 0, q, 1.0)) * q, alpha_cmd)
-        link = held + self._dalpha[rows]
+        last, old = self._last_held[rows], self._direction[rows]
+        turned = np.where(held > last, 1.0, np.where(held < last, -1.0, old))
+        direction = np.where(self._moved[rows][:, None], turned, old)
+        backlash = self._backlash[rows]
+        output = np.where(backlash > 0, held - direction * (0.5 * backlash), held)  # the dead band's lag
+        link = output + self._dalpha[rows]
         amp = self._trans_amp[rows]
         if amp.shape[2]:
             h = np.arange(1, amp.shape[2] + 1)
@@ -176,7 +191,7 @@ class AnalyticBatch:
             rng.standard_normal(out=slip[j])
         slips = u < self._slip_prob[rows][:, None]
         noise = self._sigma[rows][:, None] * core + np.where(slips, self._slip[rows][:, None] * slip, 0.0)
-        return link + trans + noise
+        return link + trans + noise, held, direction
 
     def _settle(
         self, rows: npt.NDArray[np.intp], rest: FloatArray, side: FloatArray, guess: FloatArray | None

@@ -108,6 +108,17 @@ PAPER_NONGEOMETRIC = NonGeometric(
     clearance_mm=CLEARANCE_MM,
 )
 
+# Reducer backlash (issue 27): a dead band of 0.3-0.6 arcmin (0.005-0.01°) per servo, drawn uniformly.
+# Precision servo reducers of this class are specified at or below 1 arcmin (harmonic drives below
+# ~20 arcsec to 1 arcmin lost motion, reduced-backlash precision planetaries about 1 arcmin, standard
+# planetaries about 3 arcmin: e.g. robotics.zhinno.com/blog/robot-joint-backlash-explained.html); the
+# issue's measured case had 0.005-0.01° per joint. At the 4RRR's ~100 mm links 0.0075° moves an elbow
+# by ~13 µm, tens of times the servo scatter (SERVO_NOISE_RAD: 0.4 µm).
+BACKLASH_MIN_RAD = float(np.radians(0.005))  # [rad]
+BACKLASH_MAX_RAD = float(np.radians(0.01))  # [rad]
+BACKLASH_RAD = np.radians([0.0062, 0.0089, 0.0071, 0.0095])  # the embedded "backlash" robot's, one per servo [rad]
+BACKLASH_NONGEOMETRIC = replace(PAPER_NONGEOMETRIC, backlash_rad=BACKLASH_RAD)
+
 # Tolerances for drawing further robots of the paper's kind (1 sigma).
 PAPER_ANGLE_SIGMA_RAD = np.radians(0.05)
 PAPER_LENGTH_SIGMA_MM = 0.05
@@ -120,12 +131,15 @@ class Preset:
     errors: the embedded robot's geometric errors on the paper's 4RRR, shape (28,) [rad, mm], SPEC §2
     order (all zero: the kind is error-free on any robot). angle_sigma_rad, length_sigma_mm: 1 sigma
     of a drawn robot's errors; None: the kind has only the embedded robot (a robot_seed gives that one).
+    backlash_range_rad: a drawn robot's reducer dead bands, one per servo, uniform in this range
+    (drawn after everything else, so the other errors of robot k are those of the kind without it).
     """
 
     errors: npt.NDArray[np.float64]
     nongeometric: NonGeometric
     angle_sigma_rad: float | None = None
     length_sigma_mm: float | None = None
+    backlash_range_rad: tuple[float, float] | None = None  # a drawn robot's dead band per servo, uniform [rad]
 
     def spec(self, name: str, robot_seed: int | None = None) -> RobotSpec:
         """The embedded robot; with ``robot_seed`` (and tolerances), robot k of this kind."""
@@ -140,7 +154,13 @@ class Preset:
             self.nongeometric,
             transmission_phase_rad=rng.uniform(0, 2 * np.pi, phase.shape),
         )
-        return RobotSpec(f"{name}#{robot_seed}", Geometry.from_errors(d), ng)
+        return RobotSpec(f"{name}#{robot_seed}", Geometry.from_errors(d), self._with_backlash(ng, rng, phase.shape[0]))
+
+    def _with_backlash(self, ng: NonGeometric, rng: np.random.Generator, n_chains: int) -> NonGeometric:
+        """``ng`` with dead bands drawn from ``backlash_range_rad`` (unchanged without a range)."""
+        if self.backlash_range_rad is None:
+            return ng
+        return replace(ng, backlash_rad=rng.uniform(*self.backlash_range_rad, n_chains))
 
     def spec_for(self, name: str, robot: RobotDescription, robot_seed: int | None = None) -> RobotSpec:
         """This kind of robot on another description ``robot`` (n chains).
@@ -166,13 +186,21 @@ class Preset:
             transmission_phase_rad=rng.uniform(0, 2 * np.pi, (n, amp.shape[1])),
         )
         tag = "" if robot_seed is None else f"#{robot_seed}"
-        return RobotSpec(f"{name}@{robot.name}{tag}", Geometry.from_errors(d, robot), ng)
+        return RobotSpec(f"{name}@{robot.name}{tag}", Geometry.from_errors(d, robot), self._with_backlash(ng, rng, n))
 
 
 #: The robot presets by name (a new kind of robot: a ``Preset`` and a line here).
 PRESETS: dict[str, Preset] = {
     "nominal": Preset(np.zeros(PAPER_ERRORS.size), NonGeometric.off()),
     "paper": Preset(PAPER_ERRORS, PAPER_NONGEOMETRIC, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM),
+    # the paper's robot with reducer backlash (issue 27): its direction-dependent task (issue 26)
+    "backlash": Preset(
+        PAPER_ERRORS,
+        BACKLASH_NONGEOMETRIC,
+        PAPER_ANGLE_SIGMA_RAD,
+        PAPER_LENGTH_SIGMA_MM,
+        (BACKLASH_MIN_RAD, BACKLASH_MAX_RAD),
+    ),
 }
 
 

@@ -63,6 +63,7 @@ from fourrrr.robots.analytic import (
     UnreachableMoveError,
     chain_stiffness,
     check_command,
+    joint_state,
 )
 from fourrrr.robots.pymunk_parts import (
     DRIVING_LINK_MASS_KG,
@@ -157,6 +158,9 @@ class PymunkRobot(SettledState):
             alpha, theta, _, _ = chain_angles(self._chains[n], 0.0, 0.0, 0.0)
             self.add_chain(base, n, alpha, theta)
         self._side = np.zeros(nc)  # pin side per follower link: +1 tension, -1 compression, 0 centred
+        self._last_held: npt.NDArray[np.float64] | None = None  # the held command of the last move (backlash)
+        self._direction = np.zeros(nc)  # each joint's last direction of motion: +1, -1, 0 (assembled centred)
+        self._pending: tuple = (None, None)  # the held command and directions of the move under way
         self._rest = np.array([d.angle for d in self._drivers])
         self._pose = home
         self._torque = np.zeros(nc)
@@ -169,6 +173,7 @@ class PymunkRobot(SettledState):
         self._build_world()
         for a in np.array(self._history, dtype=np.float64).reshape(-1, self.geometry.n_chains):
             self._settle_at(a, self._rest_for(a))  # last_settle is move()'s: the failed move did not set it
+            self._commit_direction()
         self._needs_rebuild = False
 
     def _world(self) -> None:
@@ -319,13 +324,23 @@ class PymunkRobot(SettledState):
                 self._rebuild()  # now, so that the robot is right when the caller sees the error
             raise
         self._history.frombytes(a.tobytes())  # exact doubles, 32 bytes a move
+        self._commit_direction()
         self._needs_rebuild = False
         self.last_settle = settle
         return self._pose.copy()
 
     def _rest_for(self, a: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """True rest angles of the springs for command a (n,) [rad]: draws servo noise."""
-        return self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng)  # the same draws as AnalyticRobot.move
+        """True rest angles of the springs for command a (n,) [rad]: draws servo noise. The joints'
+        directions after the move wait in ``_pending`` until the move is carried out."""
+        self._pending = joint_state(self.nongeometric, a, self._last_held, self._direction)
+        direction = self._pending[1]
+        return self.nongeometric.rest_angles(a, self.geometry.dalpha, self._rng, direction)  # AnalyticRobot's draws
+
+    def _commit_direction(self) -> None:
+        """The move under way was carried out: its held command and joint directions are the robot's now."""
+        held, direction = self._pending
+        if direction is not None:
+            self._last_held, self._direction = held, direction
 
     def _settle_at(self, a: npt.NDArray[np.float64], rest: npt.NDArray[np.float64]) -> SettleInfo:
         """Set the springs' rest angles from ``rest`` (n,) [rad] (command ``a``), settle, keep pose and torques."""
