@@ -19,13 +19,10 @@ Mean and standard error over the seeds.
 from __future__ import annotations
 
 import argparse
-import json
 import math
-import os
-import platform
-import sys
 
 import numpy as np
+from common import machine, write_json
 
 import fourrrr  # noqa: F401  (registers the envs)
 from fourrrr.model.description import load_robot
@@ -76,19 +73,14 @@ def main() -> None:
             f"same-path floor {same:.2f} ± {same_se:.2f} µm, ratio {target / same:.2f}"
         )
     if args.json:
-        from fourrrr.io.files import atomic_write_text
-
         doc = {
-            "config": {
-                "seeds": args.seeds,
-                "backend": args.backend,
-                "python": platform.python_version(),
-                "cpus": os.cpu_count(),
-                "platform": sys.platform,
-            },
+            "config": machine(
+                seeds=args.seeds,
+                backend=args.backend,
+            ),
             "tasks": rows,
         }
-        atomic_write_text(args.json, json.dumps(doc, indent=2))
+        write_json(args.json, doc)
 
 
 if __name__ == "__main__":

@@ -16,15 +16,14 @@ at N = 16, and the largest difference between the vector env and N single envs
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import platform
-import sys
 import time
 
 import gymnasium as gym
 import numpy as np
+from common import machine, write_json
 
 import fourrrr  # noqa: F401  (registers FourRRR-v0 and its vector entry point)
 
@@ -126,17 +125,12 @@ def main() -> None:
         f"max |reward diff| {eq['max_reward_diff']:.1e}, max |pose diff| {eq['max_pose_diff_mm']:.1e} mm"
     )
     if args.json:
-        from fourrrr.io.files import atomic_write_text
-
         doc = {
-            "config": {
-                "steps": args.steps,
-                "repeat": args.repeat,
-                "seed": args.seed,
-                "python": platform.python_version(),
-                "cpus": os.cpu_count(),
-                "platform": sys.platform,
-            },
+            "config": machine(
+                steps=args.steps,
+                repeat=args.repeat,
+                seed=args.seed,
+            ),
             "single_steps_per_s": single,
             "throughput": rows,
             "pymunk": pymunk,
@@ -144,7 +138,7 @@ def main() -> None:
             "aim_steps_per_s": AIM_STEPS_PER_S,
             "aim_speedup": AIM_SPEEDUP,
         }
-        atomic_write_text(args.json, json.dumps(doc, indent=2))
+        write_json(args.json, doc)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import json
 import os
+import platform
+import sys
 from collections.abc import Callable
+
+
+def machine(**settings: object) -> dict:
+    """A benchmark's ``config`` record: its ``settings`` and the machine it ran on."""
+    return {**settings, "python": platform.python_version(), "cpus": os.cpu_count(), "platform": sys.platform}
 
 
 def pinned_cpus(cores: int) -> tuple[list[int] | None, Callable[[], None] | None]:
