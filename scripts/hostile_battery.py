@@ -923,6 +923,55 @@ except (InputError, gym.error.Error) as exc:
     for label, body in bodies.items():
         case(f"env {label}", ["script", "-c", snippet.format(body=body)])
 
+    group("vector env and tasks (issue 26)")
+    vec = 'v = gym.make_vec("FourRRR-v0", num_envs=4, backend="analytic")'
+    ready = vec + "; v.reset(seed=0)"
+    bodies = {
+        "num_envs 0": 'gym.make_vec("FourRRR-v0", num_envs=0, vectorization_mode="vector_entry_point")',
+        "num_envs -3": 'gym.make_vec("FourRRR-v0", num_envs=-3, vectorization_mode="vector_entry_point")',
+        "num_envs 2.5": 'gym.make_vec("FourRRR-v0", num_envs=2.5, vectorization_mode="vector_entry_point")',
+        "num_envs True": 'gym.make_vec("FourRRR-v0", num_envs=True, vectorization_mode="vector_entry_point")',
+        "num_envs 10**9": 'gym.make_vec("FourRRR-v0", num_envs=10**9, vectorization_mode="vector_entry_point")',
+        "autoreset_mode 'x'": 'gym.make_vec("FourRRR-v0", num_envs=2, autoreset_mode="x")',
+        "render_mode rgb_array": 'gym.make_vec("FourRRR-v0", num_envs=2, render_mode="rgb_array")',
+        "max_episode_steps 0": 'gym.make_vec("FourRRR-v0", num_envs=2, max_episode_steps=0)',
+        "max_episode_steps 'x'": 'gym.make_vec("FourRRR-v0", num_envs=2, max_episode_steps="x")',
+        "unknown option": 'gym.make_vec("FourRRR-v0", num_envs=2, episode_lenght=3)',
+        "step before reset": vec + "; v.step(np.zeros((4, 4)))",
+        "NaN actions": ready + "; a = np.zeros((4, 4)); a[2, 1] = np.nan; v.step(a)",
+        "inf actions": ready + "; v.step(np.full((4, 4), np.inf))",
+        "complex actions": ready + "; v.step(np.zeros((4, 4), complex))",
+        "actions of one env": ready + "; v.step(np.zeros(4))",
+        "actions (4, 5)": ready + "; v.step(np.zeros((4, 5)))",
+        "string actions": ready + '; v.step([["a"] * 4] * 4)',
+        "object actions": ready + "; v.step(np.full((4, 4), None, dtype=object))",
+        "seed list too short": vec + "; v.reset(seed=[1, 2])",
+        "seed -1": vec + "; v.reset(seed=-1)",
+        "seed 'x'": vec + '; v.reset(seed="x")',
+        "reset_mask before reset": vec + '; v.reset(options={"reset_mask": np.ones(4, bool)})',
+        "reset_mask all False": ready + '; v.reset(options={"reset_mask": np.zeros(4, bool)})',
+        "reset_mask of ints": ready + '; v.reset(options={"reset_mask": np.ones(4, int)})',
+        "reset_mask wrong shape": ready + '; v.reset(options={"reset_mask": np.ones(3, bool)})',
+        "reset_mask a list": ready + '; v.reset(options={"reset_mask": [True] * 4})',
+        "unknown reset option": ready + '; v.reset(options={"episode_length": 3})',
+        "unreachable batched move": (
+            'v = gym.make_vec("FourRRR-v0", num_envs=4, backend="analytic", action_scale_rad=1.0); '
+            "v.reset(seed=0); v.step(-np.ones((4, 4)))"
+        ),
+        "backlash task, unknown preset": 'gym.make("FourRRR-Backlash-v0", preset="x")',
+        "3RRR task, 4 actions": 'e = gym.make("ThreeRRR-v0", backend="analytic"); e.reset(seed=0); e.step(np.zeros(4))',
+    }
+    # the vector env's documented errors: InputError, gymnasium's (ResetNeeded), TypeError for an unknown
+    # keyword (as gym.make's), a robot's MoveError naming it
+    vector_snippet = snippet.replace(
+        "except (InputError, gym.error.Error)", "except (InputError, gym.error.Error, TypeError, MoveError)"
+    )
+    vector_snippet = vector_snippet.replace(
+        "from fourrrr.errors import InputError", "from fourrrr.errors import InputError, MoveError"
+    )
+    for label, body in bodies.items():
+        case(f"vector {label}", ["script", "-c", vector_snippet.format(body=body)])
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -377,6 +377,8 @@ class PlanarRRRVectorEnv(VectorEnv):
             return [None] * self.num_envs
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             return [int(seed) + i for i in range(self.num_envs)]
+        if not isinstance(seed, (list, tuple)):
+            raise InputError(f"seed: expected an integer, a list of {self.num_envs} seeds or None, got {seed!r}")
         seeds = list(seed)
         if len(seeds) != self.num_envs:
             raise InputError(f"seed: a list of {self.num_envs} seeds (one per env), got {len(seeds)}")

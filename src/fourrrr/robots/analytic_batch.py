@@ -283,7 +283,8 @@ class AnalyticBatch:
             return forward(gc, rest - gc.dalpha, initial=start)
         except WorkspaceError as exc:
             err = UnreachableMoveError.of(exc)
-            raise UnreachableMoveError(f"robot {i}: {err}", chain=err.chain, index=i) from None
+            text = str(err).replace("alpha_cmd row 1 (", "its command (", 1)  # the one row forward was given
+            raise UnreachableMoveError(f"robot {i}: {text}", chain=err.chain, index=i) from None
 
     def _torque_tension(
         self, c: _Rows, pose: FloatArray, rest: FloatArray, l2: FloatArray
