@@ -209,19 +209,16 @@ def test_max_episode_steps_truncates_earlier():
     robot_seed=st.integers(0, 10_000),
     cmd_seed=st.integers(0, 2**32 - 1),
     robot=st.sampled_from(["paper-4rrr", "3rrr-120"]),
+    preset=st.sampled_from(["paper", "backlash"]),
 )
-def test_batch_move_is_each_robots_move(robot_seed, cmd_seed, robot):
+def test_batch_move_is_each_robots_move(robot_seed, cmd_seed, robot, preset):
     """A batch of three robots of one kind, three moves: each row's pose is its robot's ``move``
-    within the solver tolerance, and each robot's noise stream is left where its own moves leave it."""
+    within the solver tolerance (with a dead band: by its joints' directions too), and each robot's
+    noise stream is left where its own moves leave it."""
     desc = load_robot(robot)
-    robots = [
-        make_robot("paper", backend="analytic", seed=robot_seed + k, robot_seed=robot_seed + k, robot=desc)
-        for k in range(3)
-    ]
-    twins = [
-        make_robot("paper", backend="analytic", seed=robot_seed + k, robot_seed=robot_seed + k, robot=desc)
-        for k in range(3)
-    ]
+    kind = {"backend": "analytic", "robot": desc}
+    robots = [make_robot(preset, seed=robot_seed + k, robot_seed=robot_seed + k, **kind) for k in range(3)]
+    twins = [make_robot(preset, seed=robot_seed + k, robot_seed=robot_seed + k, **kind) for k in range(3)]
     batch = AnalyticBatch(desc, 3)
     for i, r in enumerate(robots):
         batch.load(i, r)
