@@ -194,6 +194,32 @@ def test_bad_construction(kwargs, match):
         FourRRRVectorEnv(**kwargs)
 
 
+def test_three_rrr_task_with_large_corrections():
+    """The 3RRR's assembly is tracked from its previous pose: with corrections ten times the default
+    (0.02 rad) every row still lands where its gym.make env lands."""
+    vec, sync = _pair("ThreeRRR-v0", 8, backend="analytic", episode_length=6, action_scale_rad=0.02)
+    _run_equal(vec, sync, 13)
+
+
+def test_an_autoresetting_rows_action_is_not_read():
+    """NEXT_STEP: the step after a truncation resets that row and ignores its action, as SyncVectorEnv
+    does: a NaN there is no error."""
+    vec, sync = _pair("FourRRR-v0", 4, backend="analytic", episode_length=1)
+    vec.reset(seed=0), sync.reset(seed=0)
+    a = np.zeros((4, 4))
+    vec.step(a), sync.step(a)  # every row truncates
+    a[0, 0] = np.nan
+    (o1, *_), (o2, *_) = vec.step(a), sync.step(a)
+    assert np.array_equal(o1, o2)
+    with pytest.raises(InputError, match=r"actions\[0, 0\]"):
+        vec.step(a)  # now row 0 steps: its action is read
+
+
+def test_max_episode_steps_minus_one_is_no_limit():
+    vec = gym.make_vec("FourRRR-Backlash-v0", num_envs=4, backend="analytic", episode_length=60, max_episode_steps=-1)
+    assert vec.unwrapped.limit == 60
+
+
 def test_max_episode_steps_truncates_earlier():
     vec = FourRRRVectorEnv(num_envs=4, backend="analytic", episode_length=10, max_episode_steps=3)
     vec.reset(seed=0)

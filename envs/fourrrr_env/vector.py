@@ -61,7 +61,11 @@ class PlanarRRRVectorEnv(VectorEnv):
     (the default pymunk backend: one pymunk space per robot) steps the sub-envs in turn. Either way the
     observations, flags, infos' integers and every random draw equal those of N single envs given the
     same actions; poses, rewards and the infos' floats agree to the equilibrium solver's tolerance
-    (``FORWARD_TOL_MM`` = 1e-9 mm; the batched solve takes another floating-point path).
+    (``FORWARD_TOL_MM`` = 1e-9 mm; the batched solve takes another floating-point path). A row the
+    batched iteration cannot settle cleanly (a capped step, near a singularity) is solved by its
+    robot's own solver. One limit: a 3RRR driven to its singularities (an ``action_scale_rad`` a
+    hundred times the default) has no well-defined next assembly there, and rounding may settle a row
+    on another assembly than its single env, or fail where that one settles.
 
     ## Spaces
 
@@ -98,6 +102,10 @@ class PlanarRRRVectorEnv(VectorEnv):
     - every other argument: the single env's (``robot=`` for ``PlanarRRR-v0``), given to every sub-env;
       a ``base_compensator`` file is read once. ``render_mode`` is refused: render one ``gym.make`` env.
 
+    ``envs[i]`` are the sub-envs. In the batched form they draw the episodes and hold the robots, but
+    the steps are the vector env's: their own step count, last move and robot pose are not kept, so
+    render, pickle or inspect a ``gym.make`` env instead of them.
+
     ## Version History
 
     * v0: initial version (issue 26).
@@ -128,11 +136,13 @@ class PlanarRRRVectorEnv(VectorEnv):
         options.pop("render_mode", None)
         first = self._make_env(**options)
         limit = first.episode_length
+        if max_episode_steps == -1:  # gym.make's word for no time limit
+            max_episode_steps = None
         if max_episode_steps is not None:
             if isinstance(max_episode_steps, bool) or not isinstance(max_episode_steps, (int, np.integer)):
                 raise InputError(f"max_episode_steps: expected a positive integer, got {max_episode_steps!r}")
             if max_episode_steps < 1:
-                raise InputError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
+                raise InputError(f"max_episode_steps must be >= 1 (or -1: no limit), got {max_episode_steps}")
             limit = min(limit, int(max_episode_steps))
         self.limit = int(limit)  # steps per episode
         if isinstance(options.get("base_compensator"), (str, os.PathLike)):  # read the file once
@@ -200,7 +210,8 @@ class PlanarRRRVectorEnv(VectorEnv):
     def step(
         self, actions: Any
     ) -> tuple[npt.NDArray[np.float32], FloatArray, npt.NDArray[np.bool_], npt.NDArray[np.bool_], dict[str, Any]]:
-        a = self._check_actions(actions)
+        resetting_now = self._autoreset if self.autoreset_mode == AutoresetMode.NEXT_STEP else None
+        a = self._check_actions(actions, ignored=resetting_now)
         if self._failure is not None:
             raise gym.error.ResetNeeded(f"{self._failure}; call reset()")
         if not self._started:
@@ -297,9 +308,12 @@ class PlanarRRRVectorEnv(VectorEnv):
         part = self._batched_move(rows, self._base_cmds[rows, t], correction, self._targets[rows, t])
         self._t[rows] = t + 1
         part[1]["step"] = self._t[rows].astype(np.int64)
-        env = self.envs[0]
         info = part[1]
-        reward = env.reward_for(info["measured_pose"], info["target_pose"], info)
+        try:
+            reward = self.envs[0].reward_for(info["measured_pose"], info["target_pose"], info)
+        except BaseException as exc:  # the robots have moved (their step is counted): demand a reset
+            self._failure = f"the rewards of a batched move failed ({type(exc).__name__}: {exc})"
+            raise
         return self._observations(rows), np.asarray(reward, dtype=np.float64), part
 
     def _batched_move(self, rows: IntArray, base_cmd: FloatArray, correction: FloatArray, target: FloatArray) -> Part:
@@ -307,7 +321,25 @@ class PlanarRRRVectorEnv(VectorEnv):
         batch = self._batch
         assert batch is not None
         cmd = base_cmd + correction
-        pose = batch.move(rows, cmd, guess=target)
+        pose = batch.move(rows, cmd, guess=target)  # may raise: then nothing has moved
+        try:
+            return rows, self._moved_infos(rows, base_cmd, correction, cmd, target, pose)
+        except BaseException as exc:  # the robots have moved: the vector env cannot take the step back
+            self._failure = f"the infos of a batched move failed ({type(exc).__name__}: {exc})"
+            raise
+
+    def _moved_infos(
+        self,
+        rows: IntArray,
+        base_cmd: FloatArray,
+        correction: FloatArray,
+        cmd: FloatArray,
+        target: FloatArray,
+        pose: FloatArray,
+    ) -> dict[str, npt.NDArray[Any]]:
+        """The tracker's reading of the settled ``pose`` (k, 3) of ``rows`` and their infos."""
+        batch = self._batch
+        assert batch is not None
         m1, m2 = measure_rows([self._trackers[i] for i in rows], pose)
         t = self._t[rows]
         previous = np.where((t == 0)[:, None], 0.0, self._targets[rows, np.maximum(t - 1, 0)])
@@ -327,7 +359,7 @@ class PlanarRRRVectorEnv(VectorEnv):
             robot_seed=self._robot_seeds[rows],
             orientation_weight_mm_per_rad=env.spaces.orientation_weight_mm_per_rad,
         )
-        return rows, info
+        return info
 
     def _looped(self, rows: IntArray, actions: FloatArray | None) -> tuple[npt.NDArray[np.float32], Part]:
         """Reset (``actions`` None) or step each sub-env of ``rows`` in turn; observations and infos (with
@@ -391,8 +423,10 @@ class PlanarRRRVectorEnv(VectorEnv):
             raise InputError("reset_mask: at least one env to reset")
         return mask
 
-    def _check_actions(self, actions: Any) -> FloatArray:
-        """``actions`` as (N, n) finite numbers clipped to [-1, 1]; InputError naming the row and servo otherwise."""
+    def _check_actions(self, actions: Any, ignored: npt.NDArray[np.bool_] | None = None) -> FloatArray:
+        """``actions`` as (N, n) finite numbers clipped to [-1, 1]; InputError naming the row and servo
+        otherwise. ``ignored`` (N,): rows whose action is not used (a NEXT_STEP autoreset; SyncVectorEnv
+        does not read it either), so it may be anything of the right shape."""
         shape = (self.num_envs, self.n_chains)
         if np.iscomplexobj(actions):
             raise InputError(f"actions: expected real numbers of shape {shape}, got complex values")
@@ -403,10 +437,12 @@ class PlanarRRRVectorEnv(VectorEnv):
         if a.shape != shape:
             raise InputError(f"actions: expected shape {shape} (num_envs, n chains), got shape {a.shape}")
         bad = ~np.isfinite(a)
+        if ignored is not None:
+            bad &= ~ignored[:, None]
         if bad.any():
             i, j = np.argwhere(bad)[0]
             raise InputError(f"actions[{i}, {j}] (env {i}, correction of servo {j + 1}) is {a[i, j]}, must be finite")
-        return np.clip(a, -1.0, 1.0)
+        return np.clip(np.where(np.isfinite(a), a, 0.0), -1.0, 1.0)
 
 
 class FourRRRVectorEnv(PlanarRRRVectorEnv):

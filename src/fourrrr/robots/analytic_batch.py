@@ -16,6 +16,7 @@ and leaves every row as it was, noise streams included, as one robot's failed mo
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from typing import Any
 
@@ -34,6 +35,7 @@ FloatArray = npt.NDArray[np.float64]
 BATCH_ITERATIONS = 12  # Gauss-Newton iterations before a row goes to the scalar solver (as forward's fast path)
 STEP_CAP_MM, STEP_CAP_RAD = 50.0, 0.2  # one Gauss-Newton step at most [mm], [rad] (forward's cap)
 TWO_PI = 2 * np.pi
+ILL_CONDITIONED = 1e-9  # det(JᵀWJ) / (its trace / 3)³ below this: the scalar solver decides [-]
 CLEARANCE_PASSES = 4  # side switches settle in 1-2 passes; the robot allows 4 (AnalyticRobot.move)
 
 
@@ -206,7 +208,7 @@ class AnalyticBatch:
         for _ in range(CLEARANCE_PASSES):
             c = _Rows.of(self, rows[todo])
             l2 = self._l2_nominal[rows[todo]] + (self._dl2[rows[todo]] + 2 * clearance[todo, None] * side[todo])
-            p = self._equilibrium(c, rest[todo], l2, start)
+            p = self._equilibrium(c, rest[todo], l2, start, side[todo])
             t, tension = self._torque_tension(c, p, rest[todo], l2)
             pose[todo], torque[todo] = p, t
             new = np.where(np.abs(tension) > CLEARANCE_FLOAT_FORCE, np.sign(tension), side[todo])
@@ -218,10 +220,12 @@ class AnalyticBatch:
             start = pose[todo]  # a side switch moves the pose by microns: the same fixed point, fewer iterations
         return pose, torque
 
-    def _equilibrium(self, c: _Rows, rest: FloatArray, l2: FloatArray, start: FloatArray | None) -> FloatArray:
+    def _equilibrium(
+        self, c: _Rows, rest: FloatArray, l2: FloatArray, start: FloatArray | None, side: FloatArray
+    ) -> FloatArray:
         """The stiffness-weighted equilibrium (``forward``'s servo model) of rows ``c`` with follower
-        lengths ``l2`` (k, n) [mm] at rest angles ``rest`` (k, n) [rad], from ``start`` (k, 3) or the
-        robot's own first guess; poses (k, 3)."""
+        lengths ``l2`` (k, n) [mm] (pin sides ``side``) at rest angles ``rest`` (k, n) [rad], from
+        ``start`` (k, 3) or the robot's own first guess; poses (k, 3)."""
         n3 = self.n_chains == 3
         alpha_true = (rest - c.dalpha) + c.dalpha  # as forward forms it from the command
         if start is not None:
@@ -254,7 +258,13 @@ class AnalyticBatch:
                 sp = -(c02 * b0 + c12 * b1 + c22 * b2) / det
                 cap = np.maximum(1.0, np.maximum(np.hypot(sx, sy) / STEP_CAP_MM, np.abs(sp) / STEP_CAP_RAD))
                 bad = ~((np.abs(cos_arg) < 1.0).all(1) & (np.abs(s) >= 1e-12).all(1))
-                bad |= ~(np.abs(det) > 0.0) | ~np.isfinite(cap)
+                # a capped step (> 50 mm or 0.2 rad: far from the solution, near a singularity) points
+                # where rounding says, and the scalar solver may end elsewhere (a 3RRR on another
+                # assembly, or nowhere): such a row takes the robot's own path
+                bad |= ~(np.abs(det) > 0.0) | ~(cap == 1.0)
+                # near a singularity (a 3RRR's, mostly: JᵀJ's relative determinant ~1e-7 in the
+                # workspace in these units, ~1e-21 at the edge) rounding decides too
+                bad |= ~(np.abs(det) > ILL_CONDITIONED * ((h00 + h11 + h22) / 3.0) ** 3)
                 bad &= active
                 scalar |= bad
                 active &= ~bad
@@ -266,24 +276,22 @@ class AnalyticBatch:
         scalar |= active  # not settled in BATCH_ITERATIONS: the robot's solver decides
         scalar |= ~np.all(np.abs(c.terms(pose, l2)[0]) <= 1.0, axis=1)  # check_reach of the settled pose
         for j in np.flatnonzero(scalar):
-            pose[j] = self._scalar_forward(int(c.rows[j]), rest[j], l2[j], n3)
+            pose[j] = self._scalar_forward(int(c.rows[j]), rest[j], side[j], n3)
         return pose
 
-    def _scalar_forward(self, i: int, rest: FloatArray, l2: FloatArray, from_pose: bool) -> FloatArray:
-        """Row ``i`` through ``forward`` on its robot's geometry with these follower lengths; an
-        out-of-reach command is the robot's :class:`UnreachableMoveError`, naming the row."""
+    def _scalar_forward(self, i: int, rest: FloatArray, side: FloatArray, from_pose: bool) -> FloatArray:
+        """Row ``i`` through ``forward`` on its robot's geometry with pin sides ``side`` (n,), made as
+        the robot makes it (``AnalyticRobot._with_clearance``); an out-of-reach command is the robot's
+        :class:`UnreachableMoveError`, naming the row."""
         robot = self._robots[i]
         assert robot is not None
-        g = robot.geometry
-        d = g.errors.copy()
-        d[I_DL2::PARAMS_PER_CHAIN] = l2 - self._l2_nominal[i]
-        gc = g if np.array_equal(d, g.errors) else g.with_errors(d)
+        gc = robot._with_clearance(side)
         start = self.pose[i] if from_pose else None
         try:
             return forward(gc, rest - gc.dalpha, initial=start)
         except WorkspaceError as exc:
             err = UnreachableMoveError.of(exc)
-            text = str(err).replace("alpha_cmd row 1 (", "its command (", 1)  # the one row forward was given
+            text = re.sub(r"alpha_cmd row \d+ \(", "its command (", str(err), count=1)  # the one row forward had
             raise UnreachableMoveError(f"robot {i}: {text}", chain=err.chain, index=i) from None
 
     def _torque_tension(
