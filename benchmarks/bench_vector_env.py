@@ -31,7 +31,8 @@ AIM_STEPS_PER_S = 50_000  # at N = 256, analytic backend [robot steps/s]
 AIM_SPEEDUP = 10.0  # over one gym.make env [-]
 
 
-def vector_rate(num_envs: int, backend: str, steps: int, repeat: int, seed: int) -> float:
+def vector_rate(num_envs: int, backend: str, steps: int, repeat: int, seed: int) -> dict:
+    """Robot steps/s of a vector env of ``num_envs`` robots, and whether it batched them."""
     envs = gym.make_vec("FourRRR-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", backend=backend)
     batches = max(1, steps // num_envs)
     acts = np.random.default_rng(seed).uniform(-1, 1, (min(batches, 500), *envs.action_space.shape))
@@ -93,15 +94,8 @@ def main() -> None:
     args = ap.parse_args()
 
     single = single_rate("analytic", 2000, args.repeat, args.seed)
-    rows = [
-        {
-            "num_envs": n,
-            "backend": "analytic",
-            "steps_per_s": vector_rate(n, "analytic", args.steps, args.repeat, args.seed),
-        }
-        for n in args.num_envs
-    ]
-    pymunk = {"num_envs": 16, "backend": "pymunk", "steps_per_s": vector_rate(16, "pymunk", 2000, 1, args.seed)}
+    rows = [vector_rate(n, "analytic", args.steps, args.repeat, args.seed) for n in args.num_envs]
+    pymunk = vector_rate(16, "pymunk", 2000, 1, args.seed)
     eq = equality(16, args.seed)
     print(
         f"FourRRR-v0 vector env, preset paper, 50-step episodes (autoresets included), random actions; "
