@@ -23,9 +23,11 @@ import time
 
 import gymnasium as gym
 import numpy as np
+from bench_env import throughput
 from common import machine, write_json
 
 import fourrrr  # noqa: F401  (registers FourRRR-v0 and its vector entry point)
+from fourrrr.model.description import PAPER_ROBOT
 
 AIM_STEPS_PER_S = 50_000  # at N = 256, analytic backend [robot steps/s]
 AIM_SPEEDUP = 10.0  # over one gym.make env [-]
@@ -49,20 +51,6 @@ def vector_rate(num_envs: int, backend: str, steps: int, repeat: int, seed: int)
         "batched": bool(envs.unwrapped.batched),
         "steps_per_s": batches * num_envs / best,
     }
-
-
-def single_rate(backend: str, steps: int, repeat: int, seed: int) -> float:
-    env = gym.make("FourRRR-v0", backend=backend)
-    acts = np.random.default_rng(seed).uniform(-1, 1, (steps, 4))
-    best = math.inf
-    for _ in range(repeat):
-        env.reset(seed=seed)
-        t0 = time.perf_counter()
-        for a in acts:
-            if env.step(a)[3]:
-                env.reset()
-        best = min(best, time.perf_counter() - t0)
-    return steps / best
 
 
 def equality(num_envs: int, seed: int) -> dict:
@@ -93,7 +81,7 @@ def main() -> None:
     ap.add_argument("--json", metavar="PATH", help="also write the numbers as JSON here")
     args = ap.parse_args()
 
-    single = single_rate("analytic", 2000, args.repeat, args.seed)
+    single = throughput(PAPER_ROBOT, "analytic", 2000, args.repeat, args.seed)["steps_per_s"]  # bench_env's row
     rows = [vector_rate(n, "analytic", args.steps, args.repeat, args.seed) for n in args.num_envs]
     pymunk = vector_rate(16, "pymunk", 2000, 1, args.seed)
     eq = equality(16, args.seed)

@@ -342,7 +342,7 @@ class PlanarRRRVectorEnv(VectorEnv):
         assert batch is not None
         m1, m2 = measure_rows([self._trackers[i] for i in rows], pose)
         t = self._t[rows]
-        previous = np.where((t == 0)[:, None], 0.0, self._targets[rows, np.maximum(t - 1, 0)])
+        previous = self._previous_targets(rows)
         env = self.envs[0]
         info = step_infos(
             step=t.astype(np.int64),
@@ -385,10 +385,16 @@ class PlanarRRRVectorEnv(VectorEnv):
         part["_reward"] = np.asarray(rewards, dtype=np.float64)
         return np.stack(obs).astype(np.float32), (rows, part)
 
+    def _previous_targets(self, rows: IntArray) -> FloatArray:
+        """Where each of ``rows`` is (k, 3): the target before its current one, home before the first."""
+        t = self._t[rows]
+        return np.where((t == 0)[:, None], HOME_POSE, self._targets[rows, np.maximum(t - 1, 0)])
+
     def _observations(self, rows: IntArray) -> npt.NDArray[np.float32]:
         t = self._t[rows]
-        previous = np.where((t == 0)[:, None], 0.0, self._targets[rows, np.maximum(t - 1, 0)])
-        return self.envs[0].spaces.normalise(self._targets[rows, t], previous, self._base_cmds[rows, t])
+        return self.envs[0].spaces.normalise(
+            self._targets[rows, t], self._previous_targets(rows), self._base_cmds[rows, t]
+        )
 
     def _infos(self, parts: list[Part]) -> dict[str, Any]:
         """Gymnasium's vector info of row-wise ``parts``: each key (N, ...) with its ``_key`` mask."""

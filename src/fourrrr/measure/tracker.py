@@ -129,14 +129,14 @@ def measure_rows(trackers: Sequence[LaserTracker], poses: FloatArray) -> tuple[F
     sigma = np.array([(t.sigma_x_mm, t.sigma_y_mm) for t in trackers]).reshape(-1, 2)
     offset = np.array([t.offset_mm for t in trackers]).reshape(-1, 1)
     noise *= sigma[:, None, :]
-    m1 = p[:, :2].copy()
-    m2 = m1 + offset * np.stack([np.cos(p[:, 2]), np.sin(p[:, 2])], axis=1)
+    m1, m2 = pose_points(p, offset)  # each row its tracker's offset (k, 1)
     return m1 + noise[:, 0], m2 + noise[:, 1]
 
 
-def pose_points(poses: FloatArray, offset_mm: float = TRACKER_OFFSET_MM) -> tuple[FloatArray, FloatArray]:
+def pose_points(poses: FloatArray, offset_mm: float | FloatArray = TRACKER_OFFSET_MM) -> tuple[FloatArray, FloatArray]:
     """Eq. 12 backwards: the points O1' = (x, y) and O2' = O1' + ``offset_mm`` e(phi) of poses (n, 3)
-    [mm, mm, rad], each (n, 2) [mm] (how a pose reads as the paper's two tracker points)."""
+    [mm, mm, rad], each (n, 2) [mm] (how a pose reads as the paper's two tracker points); ``offset_mm``
+    one offset, or (n, 1) one per pose."""
     m1 = poses[:, :2].copy()
     return m1, m1 + offset_mm * np.stack([np.cos(poses[:, 2]), np.sin(poses[:, 2])], axis=1)
 

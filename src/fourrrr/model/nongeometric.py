@@ -23,6 +23,7 @@ servo spring and set the passive-joint clearance:
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any, cast
 
@@ -151,9 +152,9 @@ class NonGeometric:
         """Radial clearance in force [mm] (0 when switched off)."""
         return self.clearance_mm if self.clearance_on else 0.0
 
-    @property
+    @functools.cached_property
     def has_backlash(self) -> bool:
-        """Whether a dead band acts (switched on, and some chain has one)."""
+        """Whether a dead band acts (switched on, and some chain has one); read on every move, so kept."""
         return self.backlash_on and bool(np.any(self.backlash_rad > 0))
 
     def joint_direction(

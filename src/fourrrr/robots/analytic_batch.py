@@ -56,11 +56,12 @@ class AnalyticBatch:
         self._nominal = Geometry.nominal(robot)  # the linear start's Jacobian
         shape = (self.num, n)
         self._ox, self._oy, self._l1, self._l3, self._beta = (np.zeros(shape) for _ in range(5))
-        self._l2_nominal = np.tile(robot.L2, (self.num, 1))
         self._dl2, self._dalpha, self._kabs = (np.zeros(shape) for _ in range(3))
-        self._md = np.tile(robot.mode, (self.num, 1))  # working mode of each chain (mode +1)
-        self._ref = np.tile(robot.home_alpha(1), (self.num, 1))  # the angles' unwrapping centre
-        self._w = np.tile(robot.stiffness / robot.stiffness.mean(), (self.num, 1))  # forward's servo weights
+        # the description's, the same for every row (n,): they broadcast against the rows' (k, n)
+        self._l2_nominal = np.asarray(robot.L2, dtype=np.float64)
+        self._md = np.asarray(robot.mode, dtype=np.float64)  # working mode of each chain (mode +1)
+        self._ref = np.asarray(robot.home_alpha(1), dtype=np.float64)  # the angles' unwrapping centre
+        self._w = robot.stiffness / robot.stiffness.mean()  # forward's servo weights
         self._clearance = np.zeros(self.num)  # effective radial clearance [mm]
         self._quantum = np.zeros(self.num)  # encoder count [rad]; 0: not quantised
         self._trans_amp = np.zeros((self.num, n, 0))
@@ -102,18 +103,14 @@ class AnalyticBatch:
         self._clearance[i] = ng.effective_clearance_mm
         self._quantum[i] = ng.encoder_quantum_rad if ng.encoder_on else 0.0
         amp = ng.transmission_amp_rad if ng.transmission_on else np.zeros((0, 0))
+        self._trans_amp[i], self._trans_phase[i], self._trans_k[i] = 0.0, 0.0, 0.0
         if amp.size:
             h = amp.shape[1]
             if h > self._trans_amp.shape[2]:  # pad every row to the most harmonics (zero amplitude adds nothing)
                 pad = ((0, 0), (0, 0), (0, h - self._trans_amp.shape[2]))
                 self._trans_amp, self._trans_phase = np.pad(self._trans_amp, pad), np.pad(self._trans_phase, pad)
-            self._trans_amp[i] = 0.0
-            self._trans_phase[i] = 0.0
             self._trans_amp[i, :, :h], self._trans_phase[i, :, :h] = amp, ng._phase
             self._trans_k[i] = 2 * np.pi / ng.transmission_period_rad
-        else:
-            self._trans_amp[i] = 0.0
-            self._trans_k[i] = 0.0
         self._backlash[i] = ng.backlash_rad if ng.has_backlash else 0.0
         self._moved[i], self._direction[i] = False, 0.0
         self._draws[i] = ng.noise_on and not (ng.servo_noise_rad == 0.0 and ng.servo_slip_prob == 0.0)
@@ -137,9 +134,8 @@ class AnalyticBatch:
             return np.zeros((0, 3))
         if not self._loaded[rows].all():
             raise InputError(f"move: row {int(rows[~self._loaded[rows]][0])} was never loaded with a robot")
-        rngs = [self._rngs[i] for i in rows]
         try:
-            rest, held, direction = self._rest_angles(rows, alpha_cmd, rngs)
+            rest, held, direction = self._rest_angles(rows, alpha_cmd)
             side = self.side[rows].copy()
             pose, torque = self._settle(rows, rest, side, None if self.n_chains == 3 else guess)
         except BaseException:
@@ -164,7 +160,7 @@ class AnalyticBatch:
                 rng.standard_normal(out=scratch)
 
     def _rest_angles(
-        self, rows: npt.NDArray[np.intp], alpha_cmd: FloatArray, rngs: list
+        self, rows: npt.NDArray[np.intp], alpha_cmd: FloatArray
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``NonGeometric.rest_angles`` of every row, (k, n) [rad], each row's draws from its own stream;
         with the held commands and the joints' directions after the move (``joint_direction``), (k, n)."""
@@ -187,7 +183,7 @@ class AnalyticBatch:
         draws = self._draws[rows]
         u = np.ones_like(link)
         for j in np.flatnonzero(draws):  # the robot's three draws per chain, in its order
-            rng = rngs[j]
+            rng = self._rngs[rows[j]]
             rng.standard_normal(out=core[j])
             rng.random(out=u[j])
             rng.standard_normal(out=slip[j])
@@ -207,7 +203,7 @@ class AnalyticBatch:
         start = None if guess is None else np.array(guess, dtype=np.float64).reshape(k, 3)
         for _ in range(CLEARANCE_PASSES):
             c = _Rows.of(self, rows[todo])
-            l2 = self._l2_nominal[rows[todo]] + (self._dl2[rows[todo]] + 2 * clearance[todo, None] * side[todo])
+            l2 = self._l2_nominal + (self._dl2[rows[todo]] + 2 * clearance[todo, None] * side[todo])
             p = self._equilibrium(c, rest[todo], l2, start, side[todo])
             t, tension = self._torque_tension(c, p, rest[todo], l2)
             pose[todo], torque[todo] = p, t
@@ -244,8 +240,7 @@ class AnalyticBatch:
                 s = c.l1 * (ca * ey - sa * ex)  # L1 sin(theta - alpha)
                 inv_s = 1.0 / s
                 j0, j1, j2 = ex * inv_s, ey * inv_s, c.l3 * (cg * ey - sg * ex) * inv_s
-                r = alpha - alpha_true
-                r = r - TWO_PI * np.floor((r + np.pi) * (1.0 / TWO_PI))
+                r = wrap_near(alpha - alpha_true, 0.0)
                 wj0, wj1, wj2 = (j0, j1, j2) if c.unit_weights else (c.w * j0, c.w * j1, c.w * j2)
                 h00, h01, h02 = row_sum(wj0 * j0), row_sum(wj0 * j1), row_sum(wj0 * j2)
                 h11, h12, h22 = row_sum(wj1 * j1), row_sum(wj1 * j2), row_sum(wj2 * j2)
@@ -305,7 +300,8 @@ class AnalyticBatch:
 
 
 class _Rows:
-    """The chain constants of some rows of a batch, gathered once per pass, each (k, n)."""
+    """The chain constants of some rows of a batch, gathered once per pass, each (k, n); the
+    description's (``md``, ``ref``, ``w``) are (n,), the same for every row."""
 
     def __init__(self, rows: npt.NDArray[np.intp], **consts: FloatArray):
         self.rows = rows
@@ -321,7 +317,7 @@ class _Rows:
         return cls(
             rows,
             ox=b._ox[rows], oy=b._oy[rows], l1=b._l1[rows], l3=b._l3[rows], beta=b._beta[rows],
-            md=b._md[rows], ref=b._ref[rows], w=b._w[rows], dalpha=b._dalpha[rows], kabs=b._kabs[rows],
+            md=b._md, ref=b._ref, w=b._w, dalpha=b._dalpha[rows], kabs=b._kabs[rows],
         )  # fmt: skip
 
     def terms(self, p: FloatArray, l2: FloatArray) -> tuple[FloatArray, ...]:
