@@ -12,6 +12,11 @@ the base "none" (nominal inverse kinematics), the evaluation protocol of ``fourr
 - **same-path floor**: each point approached 20 times along the same path (the same previous target,
   the same commands); the scatter about the mean is servo noise and slips, what any deterministic
   compensator that also knows the approach can at best reach.
+- **oracle-tracking floor** (a task whose robot drifts, ``FourRRR-Drift-v0``): over the drifting
+  sequence, the target-only floor of the errors less what the drift did to each move: what a
+  compensator that knows the temperature can at best reach. Its target-only floor is that of a static
+  compensator on the drifting robot, and its same-path floor the robot's without drift (the servos'
+  scatter does not drift).
 A task where history matters has a target-only floor well above its same-path floor.
 Mean and standard error over the seeds.
 """
@@ -26,16 +31,20 @@ from common import machine, write_json
 
 import fourrrr  # noqa: F401  (registers the envs)
 from fourrrr.model.description import load_robot
-from fourrrr.rl.evaluation import evaluate_approaches, repeatability_floor, target_only_floor
+from fourrrr.rl.evaluation import evaluate_approaches, oracle_floor, repeatability_floor, rms_stats, target_only_floor
 from fourrrr_env import ENV_ID, TASKS
 
 
-def floors(preset: str, robot: str | None, backend: str, seed: int) -> dict:
+def floors(preset: str, robot: str | None, backend: str, seed: int, drift: bool = False) -> dict:
     desc = load_robot(robot)
     same = repeatability_floor(None, preset=preset, backend=backend, robot=desc, seed=seed)["true_pos_rms_um"]
-    ev = evaluate_approaches({"base": None}, preset=preset, backend=backend, robot=desc, seed=seed)
-    target = target_only_floor(ev["base"]["true"], ev["base"]["point"])["pos_rms_um"]
-    return {"seed": seed, "same_path_um": same, "target_only_um": target}
+    ev = evaluate_approaches({"base": None}, preset=preset, backend=backend, robot=desc, seed=seed, drift=drift)
+    b = ev["base"]
+    row = {"seed": seed, "same_path_um": same, "target_only_um": target_only_floor(b["true"], b["point"])["pos_rms_um"]}
+    if drift:
+        row["oracle_um"] = oracle_floor(b["true"], b["shift"], b["point"])["pos_rms_um"]
+        row["drift_rms_um"] = rms_stats(b["shift"])["pos_rms_um"]  # what the expansion does at P1..P8
+    return row
 
 
 def _mean_se(xs: list[float]) -> tuple[float, float]:
@@ -52,8 +61,8 @@ def main() -> None:
     tasks = {ENV_ID: {}} | {tid: dict(kw) for tid, (_, kw) in TASKS.items()}
     rows = []
     for tid, kw in tasks.items():
-        preset, robot = kw.get("preset", "paper"), kw.get("robot")
-        per_seed = [floors(preset, robot, args.backend, s) for s in args.seeds]
+        preset, robot, drift = kw.get("preset", "paper"), kw.get("robot"), kw.get("drift", "none") != "none"
+        per_seed = [floors(preset, robot, args.backend, s, drift) for s in args.seeds]
         same, same_se = _mean_se([r["same_path_um"] for r in per_seed])
         target, target_se = _mean_se([r["target_only_um"] for r in per_seed])
         rows.append(
@@ -68,6 +77,9 @@ def main() -> None:
                 "per_seed": per_seed,
             }
         )
+        if drift:
+            rows[-1]["oracle_um"], rows[-1]["oracle_se_um"] = _mean_se([r["oracle_um"] for r in per_seed])
+            rows[-1]["drift_rms_um"], rows[-1]["drift_rms_se_um"] = _mean_se([r["drift_rms_um"] for r in per_seed])
         print(
             f"{tid:>20} ({preset}, {load_robot(robot).name}): target-only floor {target:.2f} ± {target_se:.2f} µm, "
             f"same-path floor {same:.2f} ± {same_se:.2f} µm, ratio {target / same:.2f}"

@@ -221,18 +221,26 @@ def tasks_table(r: dict) -> str:
     t = r["tasks"]
     seeds = len(t["config"]["seeds"])
     lines = [
-        "| task | robot, preset | target-only floor (µm) | same-path floor (µm) | ratio |",
-        "|---|---|---|---|---|",
+        "| task | robot, preset | target-only floor (µm) | same-path floor (µm) | ratio | oracle-tracking floor (µm) |",
+        "|---|---|---|---|---|---|",
     ]
+    drifts = []
     for row in t["tasks"]:
+        oracle = f"{row['oracle_um']:.2f} ± {row['oracle_se_um']:.2f}" if "oracle_um" in row else "—"
         lines.append(
             f"| `{row['task']}` | {row['robot']}, `{row['preset']}` | {row['target_only_um']:.2f} ± "
             f"{row['target_only_se_um']:.2f} | {row['same_path_um']:.2f} ± {row['same_path_se_um']:.2f} | "
-            f"{row['target_only_um'] / row['same_path_um']:.2f} |"
+            f"{row['target_only_um'] / row['same_path_um']:.2f} | {oracle} |"
         )
+        if "drift_rms_um" in row:
+            drifts.append(
+                f"`{row['task']}`'s drift moves P1..P8 by {row['drift_rms_um']:.1f} ± {row['drift_rms_se_um']:.1f} µm RMS"
+            )
     lines.append("")
     lines.append(
-        f"RMS true |δxy| at P1..P8 with the nominal base, {t['config']['backend']} backend, mean ± SE over {seeds} seeds."
+        f"RMS true |δxy| at P1..P8 with the nominal base, {t['config']['backend']} backend, mean ± SE over {seeds} seeds"
+        + ("; " + "; ".join(drifts) if drifts else "")
+        + "."
     )
     return "\n".join(lines)
 

@@ -8,7 +8,7 @@
 # train_rl.py trains with by default (fourrrr.rl.parts: the error-model critic ErrorModelSAC, the
 # reward-shaped critic and the hindsight twins in the replay buffer). Expect it to need far more
 # measurements for the same gain; it is the reference point, and the way to run rl-zoo's tuning.
-FourRRR-v0:
+FourRRR-v0: &defaults
   n_timesteps: 20000            # env steps = tracker measurements (TrainConfig.total_timesteps)
   policy: 'MlpPolicy'
   learning_rate: 0.001
@@ -20,7 +20,7 @@ FourRRR-v0:
   gradient_steps: 2
   ent_coef: 0.01
   policy_kwargs: "dict(net_arch=[64, 64], activation_fn=nn.Tanh)"
-  env_kwargs:
+  env_kwargs: &task
     base_compensator: models/residual_mlp.json   # relative to the working directory
     preset: paper
     backend: pymunk
@@ -29,3 +29,21 @@ FourRRR-v0:
     reward_shape: quadratic
     episode_length: 50
     workspace_half_width_mm: 60.0
+# The registered variants (fourrrr_env.TASKS, docs/environment.md): the same settings; each env_kwargs
+# repeats its task's own options (a different one here would override the task's).
+FourRRR-Backlash-v0:
+  <<: *defaults
+  env_kwargs:
+    <<: *task
+    preset: backlash            # reducer dead bands: the approach direction moves the platform
+FourRRR-Drift-v0:
+  <<: *defaults
+  env_kwargs:
+    <<: *task
+    drift: thermal              # the robot expands with the hall's temperature
+    observe_error: true         # the last measured error is observed, to follow it
+ThreeRRR-v0:
+  <<: *defaults
+  env_kwargs:
+    <<: *task
+    base_compensator: models/residual_mlp_3rrr-120.json   # the shipped 3RRR's structured model

@@ -5,10 +5,10 @@
 #
 #   python -m rl_zoo3.train --algo td3 --env FourRRR-v0 --gym-packages fourrrr \
 #       --conf-file hyperparams/td3.yml --seed 0
-FourRRR-v0:
+FourRRR-v0: &defaults
   n_timesteps: 20000            # env steps = tracker measurements
   policy: 'MlpPolicy'
-  env_kwargs:
+  env_kwargs: &task
     base_compensator: models/residual_mlp.json   # relative to the working directory
     preset: paper
     backend: pymunk
@@ -17,3 +17,21 @@ FourRRR-v0:
     reward_shape: quadratic
     episode_length: 50
     workspace_half_width_mm: 60.0
+# The registered variants (fourrrr_env.TASKS, docs/environment.md): the same settings; each env_kwargs
+# repeats its task's own options (a different one here would override the task's).
+FourRRR-Backlash-v0:
+  <<: *defaults
+  env_kwargs:
+    <<: *task
+    preset: backlash            # reducer dead bands: the approach direction moves the platform
+FourRRR-Drift-v0:
+  <<: *defaults
+  env_kwargs:
+    <<: *task
+    drift: thermal              # the robot expands with the hall's temperature
+    observe_error: true         # the last measured error is observed, to follow it
+ThreeRRR-v0:
+  <<: *defaults
+  env_kwargs:
+    <<: *task
+    base_compensator: models/residual_mlp_3rrr-120.json   # the shipped 3RRR's structured model

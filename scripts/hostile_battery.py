@@ -972,6 +972,79 @@ except (InputError, gym.error.Error) as exc:
     for label, body in bodies.items():
         case(f"vector {label}", ["script", "-c", vector_snippet.format(body=body)])
 
+    group("drift task and reference results (issue 26)")
+    drift = 'e = gym.make("FourRRR-Drift-v0", backend="analytic"); e.reset(seed=0)'
+    bodies = {
+        "drift 'hot'": 'gym.make("FourRRR-v0", drift="hot")',
+        "drift None": 'gym.make("FourRRR-v0", drift=None)',
+        "drift with a given cell": (
+            "from fourrrr.measure import simulated_cell; "
+            'gym.make("FourRRR-v0", drift="thermal", cell=simulated_cell("paper", "analytic"))'
+        ),
+        "observe_error 'yes'": 'gym.make("FourRRR-v0", observe_error="yes")',
+        "observe_error 1": 'gym.make("FourRRR-v0", observe_error=1)',
+        "drift task, NaN action": drift + "; e.step(np.array([np.nan, 0, 0, 0]))",
+        "drift task, reset option": drift + '; e.reset(options={"drift": "none"})',
+        "feedback policy commanded open loop": (
+            "from fourrrr.rl.policy import RLCompensator; "
+            'p = RLCompensator(None, None, 3e-4, {"env_options": {"observe_error": True}}); p.command(np.zeros((2, 3)))'
+        ),
+        "feedback policy, NaN reading": (
+            "from fourrrr.rl.policy import RLCompensator; "
+            'p = RLCompensator(None, None, 3e-4, {"env_options": {"observe_error": True}}); '
+            "p.command_next(np.zeros(3), np.zeros(3), [np.nan, 0, 0])"
+        ),
+        "feedback fit without the reading": (
+            "from fourrrr.rl.supervised import fit_error_model; from fourrrr.model.description import DEFAULT_ROBOT; "
+            'fit_error_model(np.zeros((10, 10)), np.zeros((10, 3)), "feedback", 0, DEFAULT_ROBOT)'
+        ),
+        "supervised fit of 3 rows": (
+            "from fourrrr.rl.supervised import fit_error_model; from fourrrr.model.description import DEFAULT_ROBOT; "
+            'fit_error_model(np.zeros((3, 10)), np.zeros((3, 3)), "static", 0, DEFAULT_ROBOT)'
+        ),
+    }
+    for label, body in bodies.items():
+        case(f"drift {label}", ["script", "-c", vector_snippet.format(body=body)])
+    module = """
+import sys
+from fourrrr.rl.{module} import main
+raise SystemExit(main({argv!r}))
+"""
+    w.joinpath("not-json.json").write_text("{ nope")
+    w.joinpath("short.json").write_text('{"seeds": [0]}')
+    row = {"task": "FourRRR-v0", "method": "supervised, static", "seed": 0, "measurements": 100, "score": 1.0,
+           "um": 5.0, "base_um": 6.0, "floor_um": 5.0}  # fmt: skip
+    figures = {"tasks": [{"env_id": "FourRRR-v0", "preset": "paper", "robot": "paper-4rrr"}], "rows": [row],
+               "methods": ["supervised, static"], "seeds": [0], "budgets": [100], "backend": "analytic"}  # fmt: skip
+    w.joinpath("figures.json").write_text(json.dumps(figures))
+    other = {**figures, "tasks": [{"env_id": "ThreeRRR-v0", "preset": "paper", "robot": "3rrr-120"}],
+             "rows": [{**row, "task": "ThreeRRR-v0"}]}  # fmt: skip
+    w.joinpath("data").mkdir()
+    w.joinpath("data", "benchmark.json").write_text(json.dumps(other))  # where --out . would write the merge
+    reference = {
+        "unknown task": ["--out", "ref", "--tasks", "CartPole-v1"],
+        "unknown method": ["--out", "ref", "--methods", "DQN"],
+        "budget 10": ["--out", "ref", "--budgets", "10"],
+        "budget 1e9": ["--out", "ref", "--budgets", "1000000000"],
+        "budget x": ["--out", "ref", "--budgets", "x"],
+        "seed -1": ["--out", "ref", "--seeds", "-1"],
+        "workers 0": ["--out", "ref", "--workers", "0"],
+        "out a FIFO": ["--out", "fifo", "--from-json", "figures.json"],
+        "out inside the package": ["--out", str(REPO / "src/fourrrr"), "--from-json", "figures.json"],
+        "out the figures file itself": ["--out", ".", "--from-json", "figures.json", "data/benchmark.json"],
+        "from-json not JSON": ["--out", "ref", "--from-json", "not-json.json"],
+        "from-json missing keys": ["--out", "ref", "--from-json", "short.json"],
+        "from-json missing file": ["--out", "ref", "--from-json", "nowhere.json"],
+    }
+    for label, argv in reference.items():
+        case(f"reference {label}", ["script", "-c", module.format(module="reference", argv=argv)])
+    benchmark = {
+        "env not a fourrrr id": ["--policy", str(REPO / "models/rl_policy.json"), "--env", "CartPole-v1"],
+        "env of another task": ["--policy", str(REPO / "models/rl_policy.json"), "--env", "FourRRR-Drift-v0"],
+    }
+    for label, argv in benchmark.items():
+        case(f"benchmark {label}", ["script", "-c", module.format(module="benchmark", argv=argv)])
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

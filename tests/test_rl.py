@@ -399,6 +399,36 @@ def test_rl_zoo_files_share_the_task_and_train(algo, tmp_path):
     assert np.all(np.abs(action) <= 1.0) and action.shape == (venv.num_envs, 4)
 
 
+@pytest.mark.parametrize("algo", ["sac", "td3", "ppo"])
+def test_rl_zoo_files_have_every_task_with_its_own_options(algo):
+    """Each file poses every registered task with the FourRRR-v0 entry's hyperparameters, and sac.yml's
+    env_kwargs for it; those make the task as registered (its preset, robot or drift not overridden),
+    and a few random steps run."""
+    yaml = pytest.importorskip("yaml")
+    import gymnasium as gym
+
+    from fourrrr_env import TASKS
+
+    sac = yaml.safe_load((ROOT / "hyperparams" / "sac.yml").read_text())
+    entries = yaml.safe_load((ROOT / "hyperparams" / f"{algo}.yml").read_text())
+    assert set(entries) == {"FourRRR-v0", *TASKS}
+    first = {k: v for k, v in entries["FourRRR-v0"].items() if k != "env_kwargs"}
+    for task, (_, registered) in TASKS.items():
+        assert {k: v for k, v in entries[task].items() if k != "env_kwargs"} == first, task
+        kwargs = entries[task]["env_kwargs"]
+        assert kwargs == sac[task]["env_kwargs"], task
+        from fourrrr.io.shipped import model_or_shipped
+
+        base = str(model_or_shipped(kwargs["base_compensator"]))  # a shipped model of the task's robot
+        env = gym.make(task, **{**kwargs, "base_compensator": base, "backend": "analytic"})
+        for key, value in registered.items():
+            assert (env.unwrapped.robot.name if key == "robot" else getattr(env.unwrapped, key)) == value, (task, key)
+        env.reset(seed=0)
+        for _ in range(3):
+            env.step(env.action_space.sample())
+        env.close()
+
+
 # --- layering ---------------------------------------------------------------------------------------
 
 

@@ -55,8 +55,8 @@ def study_dir(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("driver")
     src = shipped_model("rl_policy.json").parent
     (d / "models").mkdir()
-    for p in [*src.glob("rl_policy*"), *src.glob("residual_mlp*")]:
-        (d / "models" / p.name).write_bytes(p.read_bytes())
+    for p in [*src.glob("rl_policy*"), *src.glob("residual_mlp.json"), *src.glob("residual_mlp-*.pt")]:
+        (d / "models" / p.name).write_bytes(p.read_bytes())  # the policy and its base: not the 3RRR's model
     return d
 
 

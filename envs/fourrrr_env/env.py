@@ -197,6 +197,17 @@ class FourRRREnv(PlanarRRREnv):
       at construction).
     - ``render_error_gain``: error magnification in the picture (default 1000).
     - ``render_size_px``: image side (default 400).
+    - ``drift``: ``"none"`` (default) or ``"thermal"``: the robot changes while it works (the hall's
+      air wanders about the calibration temperature, σ 1.5 K over hours; the structure follows with a
+      30 min lag; the aluminium base plate grows away from its dowel at chain 1, the steel links and
+      platform grow too: about 9 µm at the platform per kelvin; 10 s per move:
+      ``fourrrr.robots.thermal``). The thermal state outlives episodes: a seeded ``reset`` starts a new
+      history (the robot at the air's temperature, drawn), an unseeded one goes on. ``info`` then also
+      has ``thermal_shift_x_mm``, ``thermal_shift_y_mm``: what the expansion did to the move (an
+      oracle's knowledge, for floors; not observed).
+    - ``observe_error``: True appends 3 slots to the observation, the last move's measured error
+      (δx, δy, r·δφ) / 0.1 mm, clipped to [-1, 1] (the home move's at the first step): what the
+      instrument read last, which a policy needs to follow a drifting robot (default False).
 
     Pickling (and ``copy.deepcopy``) rebuilds the robot and replays the current episode
     from its seed and actions, rather than pickling the pymunk world; the copy continues
@@ -217,7 +228,9 @@ class FourRRREnv(PlanarRRREnv):
       there was silently ignored), a complex action is refused (its imaginary part was dropped), and
       ``episode_length=nan`` is the option's one-line error. Added within v0: a vector entry point
       (issue 26), ``gym.make_vec("FourRRR-v0", num_envs=N)`` steps N robots as one batch
-      (:class:`fourrrr_env.vector.FourRRRVectorEnv`); ``gym.make``'s env is unchanged.
+      (:class:`fourrrr_env.vector.FourRRRVectorEnv`); ``gym.make``'s env is unchanged. Added within
+      v0: ``drift`` and ``observe_error`` (issue 26, the task ``FourRRR-Drift-v0``); without them every
+      seeded episode is unchanged.
     """
 
     env_id = ENV_ID

@@ -32,6 +32,7 @@ RENDER_SIZE_PX = 400  # default side of the rgb_array image [px]
 MIN_RENDER_SIZE_PX, MAX_RENDER_SIZE_PX = 64, 4096  # allowed image side [px]
 
 RANDOMIZE = ("none", "geometry")
+DRIFTS = ("none", "thermal")  # the robot does not change / fourrrr.robots.thermal's expansion
 RENDER_MODES = ("rgb_array", "human")
 
 
@@ -61,6 +62,8 @@ class EnvOptions:
     render_size_px: int = RENDER_SIZE_PX
     instrument: Any = None  # an Instrument, a shipped name or an instrument file; None: the paper's tracker
     instrument_setup_seed: int = 0
+    drift: str = "none"
+    observe_error: bool = False
 
     @classmethod
     def of(cls, options: dict[str, Any], env_id: str, takes_robot: bool = True) -> EnvOptions:
@@ -102,6 +105,8 @@ def check_options(
     render_mode: str | None,
     render_error_gain: float,
     render_size_px: Any,
+    drift: str = "none",
+    observe_error: Any = False,
     **_: Any,
 ) -> None:
     """Refuse a bad combination of the env's arguments for the robot of ``spaces`` (InputError, or
@@ -115,6 +120,12 @@ def check_options(
         raise InputError(f"reward_shape must be one of {', '.join(REWARD_SHAPES)}, got {reward_shape!r}")
     if randomize not in RANDOMIZE:
         raise InputError(f"randomize must be one of {', '.join(RANDOMIZE)}, got {randomize!r}")
+    if not isinstance(drift, str) or drift not in DRIFTS:
+        raise InputError(f"drift must be one of {', '.join(DRIFTS)}, got {drift!r}")
+    if drift != "none" and cell is not None:
+        raise InputError("cell is a given robot: drift does not apply to it (a real robot drifts by itself)")
+    if not isinstance(observe_error, (bool, np.bool_)):
+        raise TypeError(f"observe_error: expected True or False, got {type(observe_error).__name__}")
     if randomize == "geometry" and preset == "nominal":
         raise InputError("randomize='geometry' needs a preset with tolerances; 'nominal' has none (use 'paper')")
     if randomize == "geometry" and geometry is not None:

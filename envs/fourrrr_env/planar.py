@@ -23,8 +23,9 @@ from fourrrr.measure import RobotCell, optional_attribute, restores_failed_move
 from fourrrr.measure.tracker import pose_points
 from fourrrr.model import Geometry, inverse
 from fourrrr.model.description import RobotDescription, load_robot
-from fourrrr.rl.spaces import HOME_POSE, reward_of_error, spaces_of
+from fourrrr.rl.spaces import FEEDBACK_SLOTS, HOME_POSE, reward_of_error, spaces_of
 from fourrrr_env import PLANAR_ENV_ID
+from fourrrr_env.drift import DriftOptions
 from fourrrr_env.info import step_info
 from fourrrr_env.instrument import instrument_view
 from fourrrr_env.options import (
@@ -41,7 +42,7 @@ from fourrrr_env.replay import ReplayPickling
 FloatArray = npt.NDArray[np.float64]
 
 
-class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
+class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, gym.Env):
     """
     ## Description
 
@@ -193,13 +194,15 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
         if self.instrument_view is not None and opts.cell is not None:
             raise InputError("cell is a given robot with its own instrument: instrument= does not apply to it")
         self._fixed_geometry = opts.geometry
+        self._init_drift(opts.drift, opts.observe_error)
         self._own_cell = opts.cell is None
         self.cell: RobotCell | None = opts.cell
         if self._own_cell and opts.randomize == "none":
             self.cell = self._build_cell(None)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.n_chains,), dtype=np.float32)
-        self.observation_space = spaces.Box(-1.0, 1.0, shape=(self.spaces.obs_size,), dtype=np.float32)
+        obs_size = self.spaces.obs_size + (FEEDBACK_SLOTS if self.observe_error else 0)
+        self.observation_space = spaces.Box(-1.0, 1.0, shape=(obs_size,), dtype=np.float32)
 
         self._targets: FloatArray | None = None  # (episode_length + 1, 3) [mm, mm, rad]
         self._base_cmds: FloatArray | None = None  # (episode_length + 1, n) [rad]
@@ -212,6 +215,9 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
         self._figure = None
 
     def _build_cell(self, robot_seed: int | None) -> RobotCell:
+        return self._attach_drift(self._build_simulated_cell(robot_seed))
+
+    def _build_simulated_cell(self, robot_seed: int | None) -> RobotCell:
         return build_cell(
             self.preset,
             self.backend,
@@ -244,6 +250,7 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
                 "the env's options (episode_length, preset, ...) are gym.make's"
             )
         super().reset(seed=seed)
+        self._reseed_drift(seed is not None, self.np_random)
         self._episode_rng_state = self.np_random.bit_generator.state
         self._actions = []
         self._failure = None
@@ -311,7 +318,10 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
     def _step_checked(self, a: npt.NDArray[np.float64]) -> tuple[float, dict[str, Any]]:
         t = self._t
         correction = self.action_scale_rad * a
+        slots = self._error_slots() if self.observe_error else None  # what the action was chosen on
         info = self._move(self._targets[t], self._base_cmds[t], correction)  # may raise: then t is unchanged
+        if slots is not None:  # a relabelled twin of this move observed the same reading
+            info["error_slots"] = slots
         self._t = t + 1
         info["step"] = self._t
         reward = self.reward_for(info["measured_pose"], info["target_pose"], info)
@@ -399,6 +409,8 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
         )
         if view is not None:  # what the policy observes: the base-frame poses (hindsight relabels in them)
             info["base_target_pose"], info["base_previous_target_pose"] = base_target.copy(), base_previous.copy()
+        if self.observe_error or self._thermal is not None:
+            self._record_error(info, self.cell, self.spaces.orientation_weight_mm_per_rad)
         self._last = {
             "target": np.array(target, dtype=np.float64),
             "measured": info["measured_pose"].copy(),
@@ -410,4 +422,5 @@ class PlanarRRREnv(Rendering, ReplayPickling, gym.Env):
     def _observation(self) -> npt.NDArray[np.float32]:
         t = self._t
         prev = HOME_POSE if t == 0 else self._targets[t - 1]
-        return self.spaces.normalise(self._targets[t], prev, self._base_cmds[t])
+        obs = self.spaces.normalise(self._targets[t], prev, self._base_cmds[t])
+        return np.concatenate([obs, self._error_slots()]) if self.observe_error else obs

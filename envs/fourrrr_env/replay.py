@@ -25,6 +25,7 @@ class ReplayPickling:
             "np_random_seed": self._np_random_seed,
             "np_random_state": None if self._np_random is None else self._np_random.bit_generator.state,
             "episode_rng_state": self._episode_rng_state,
+            "episode_thermal_state": getattr(self, "_episode_thermal_state", None),
             "actions": [a.copy() for a in self._actions],
             "failure": self._failure,
             "action_space": self.action_space,
@@ -46,6 +47,8 @@ class ReplayPickling:
         rng.bit_generator.state = state["episode_rng_state"]
         self._np_random, self._np_random_seed = rng, state["np_random_seed"]
         self._episode_rng_state = rng.bit_generator.state
+        self._restore_drift(state.get("episode_thermal_state"))  # the hall's state when the episode began
+        self._episode_thermal_state = state.get("episode_thermal_state")
         self._start_episode()
         for a in state["actions"]:  # the good steps only: a failed one left nothing to replay
             self._step_checked(self._check_action(a))

@@ -161,6 +161,8 @@ class PlanarRRRVectorEnv(VectorEnv):
             first.backend == "analytic"
             and first._own_cell
             and first.instrument_view is None
+            and first.drift == "none"  # a drifting robot and the observed error: the sub-envs step in turn
+            and not first.observe_error
             and self.num_envs >= BATCHED_MIN_ENVS
         )
         self._batch = AnalyticBatch(first.robot, self.num_envs) if self.batched else None

@@ -41,6 +41,7 @@ from fourrrr.measure.tracker import LaserTracker
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription
 from fourrrr.model.geometry import Geometry
 from fourrrr.robots.analytic import Robot, check_command
+from fourrrr.robots.thermal import ThermalDrift
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -99,9 +100,14 @@ class SimulatedCell:
     two independent streams spawned from ``seed``; the same seed and the same commands give
     bit-identical measurements. A move the robot refuses measures nothing (the tracker's
     stream is not touched), so the cell restores a failed move when its robot does.
+
+    ``drift``: a :class:`fourrrr.robots.thermal.ThermalDrift` (None: a robot that does not change): each
+    move's settled pose is moved by the thermal expansion of the moment, then its time passes. The drift
+    is the hall's and the robot's, not an episode's: ``reset`` leaves it as it is (its own ``reseed``
+    starts a new history); ``drift_shift`` is what it did to the last move (the oracle's knowledge).
     """
 
-    def __init__(self, robot: Robot, tracker: LaserTracker | None = None):
+    def __init__(self, robot: Robot, tracker: LaserTracker | None = None, drift: ThermalDrift | None = None):
         for method in ("move", "reseed"):
             if not callable(getattr(robot, method, None)):
                 raise TypeError(
@@ -109,7 +115,9 @@ class SimulatedCell:
                 )
         self.robot = robot
         self.tracker = tracker if tracker is not None else LaserTracker()
+        self.drift = drift
         self._true_pose: FloatArray | None = None
+        self.drift_shift = np.zeros(3)  # the last move's thermal shift (δx [mm], δy [mm], δφ [rad])
 
     def reset(self, seed: int | None = None) -> None:
         robot_stream, tracker_stream = np.random.SeedSequence(seed).spawn(2)
@@ -120,6 +128,10 @@ class SimulatedCell:
     def move(self, alpha_cmd: npt.ArrayLike) -> tuple[FloatArray, FloatArray]:
         a = check_command(alpha_cmd, self.robot.geometry.n_chains)
         pose = np.asarray(self.robot.move(a), dtype=np.float64)
+        if self.drift is not None:
+            self.drift_shift = self.drift.pose_shift(self.robot.geometry, pose)
+            pose = pose + self.drift_shift
+            self.drift.advance()
         self._true_pose = pose.copy()
         return self.tracker.measure(pose)
 

@@ -9,8 +9,11 @@ the policy and its base see the same approach sequence and the same noise stream
 normalised score is ``100 (e_base - e_policy) / (e_base - e_floor)``, e the RMS true position error
 at the held-out points [µm] and ``e_floor`` the base's target-only floor on that sequence (the scatter
 about each point's mean: what a model of the target alone can at best reach). 0 is the base, 100 the
-floor; above 100, a policy uses the approach. The score is the mean over seeds with its standard
-error. Beside it: the measurements the policy was trained on and those the protocol spends.
+floor; above 100, a policy uses the approach. On a drift task (``FourRRR-Drift-v0``) the robot drifts
+through the sequence, the policy commands move by move from the last reading, and ``e_floor`` is the
+oracle-tracking floor (the target-only floor of the errors less what the drift did: a compensator
+that knows the temperature). The score is the mean over seeds with its standard error. Beside it: the
+measurements the policy was trained on and those the protocol spends.
 """
 
 from __future__ import annotations
@@ -26,10 +29,17 @@ import numpy as np
 from fourrrr.console import MAX_TRAINING_SEED, OneLineParser, counting_int, run_reporting_errors
 from fourrrr.errors import InputError
 from fourrrr.rl.config import ENV_ID, PLANAR_ENV_ID
-from fourrrr.rl.evaluation import APPROACHES, evaluate_approaches, rms_stats, target_only_floor
+from fourrrr.rl.evaluation import APPROACHES, evaluate_approaches, oracle_floor, rms_stats, target_only_floor
 
 BENCHMARK_SEEDS = (0, 1, 2)  # evaluation seeds of the fixed protocol [-]
 MOVES_PER_APPROACH = 2  # a random previous target, then the held-out point: two measurements [-]
+
+
+def normalised_score(base_um: float, method_um: float, floor_um: float) -> float:
+    """The protocol's score: ``100 (base - method) / (base - floor)``, the figures RMS |δxy| [µm]; NaN
+    where the base is already at its floor."""
+    gap = base_um - floor_um
+    return 100.0 * (base_um - method_um) / gap if gap > 0 else math.nan
 
 
 @dataclass
@@ -48,6 +58,7 @@ class BenchmarkResult:
     seeds: tuple[int, ...]
     approaches: int
     per_seed: list[dict[str, float]] = field(default_factory=list)
+    floor: str = "target-only"  # "oracle-tracking" on a drift task
 
     def to_dict(self) -> dict[str, Any]:
         """As JSON takes it: a figure that is not a number (the SE of one seed, the score of a base already
@@ -69,27 +80,51 @@ class BenchmarkResult:
         return (
             f"{self.env_id} ({self.robot}): normalised score {self.score:.1f} ± "
             f"{'n/a' if not math.isfinite(self.score_se) else format(self.score_se, '.1f')} "
-            f"(0 = base, 100 = target-only floor; {len(self.seeds)} seeds) | held-out RMS |δxy| base "
+            f"(0 = base, 100 = {self.floor} floor; {len(self.seeds)} seeds) | held-out RMS |δxy| base "
             f"{self.base_um:.2f} µm, policy {self.policy_um:.2f} µm, floor {self.floor_um:.2f} µm | "
             f"measurements: {trained} to train, {self.protocol_measurements:,} to score"
         )
 
 
 def policy_task(policy: Any) -> dict[str, Any]:
-    """The task a policy was trained on, from its file's record: env id, preset, backend, robot, robot seed."""
+    """The task a policy was trained on, from its file's record: env id (the registered task whose
+    options are its own, else ``FourRRR-v0`` / ``PlanarRRR-v0``), preset, backend, robot, robot seed and
+    whether its robot drifted."""
     meta = getattr(policy, "meta", {}) or {}
     env = meta.get("env_options", {})
     source = meta.get("source", {})
     robot = policy.robot
     from fourrrr.model.description import DEFAULT_ROBOT
 
+    preset = env.get("preset", source.get("preset", "paper"))
+    drift = env.get("drift", "none") != "none"
     return {
-        "env_id": ENV_ID if robot == DEFAULT_ROBOT else PLANAR_ENV_ID,
-        "preset": env.get("preset", source.get("preset", "paper")),
+        "env_id": registered_task(robot, preset, drift) or (ENV_ID if robot == DEFAULT_ROBOT else PLANAR_ENV_ID),
+        "preset": preset,
         "backend": env.get("backend", source.get("backend", "pymunk")),
         "robot": robot,
         "robot_seed": source.get("robot_seed"),
+        "drift": drift,
     }
+
+
+def registered_task(robot: Any, preset: str, drift: bool) -> str | None:
+    """The registered task id (``fourrrr_env.TASKS``, read from Gymnasium's registry) of ``robot`` with
+    ``preset`` and ``drift``; None where none is exactly that (then its env is the base id)."""
+    import gymnasium as gym
+
+    import fourrrr  # noqa: F401  (registers the envs and their tasks)
+    from fourrrr.model.description import load_robot
+
+    for env_id, spec in gym.registry.items():
+        kw = spec.kwargs or {}
+        if not str(spec.entry_point).startswith("fourrrr_env.") or not kw:
+            continue  # the base ids and any other package's envs
+        if kw.get("preset", "paper") != preset or (kw.get("drift", "none") != "none") != drift:
+            continue
+        if load_robot(kw.get("robot")) == robot:
+            return env_id
+    return None
 
 
 def score_policy(
@@ -121,18 +156,23 @@ def score_policy(
             backend=backend or task["backend"],
             robot=task["robot"],
             robot_seed=task["robot_seed"],
+            drift=task["drift"],
         )
         base = rms_stats(ev["base"]["true"])["pos_rms_um"]
         pol = rms_stats(ev["policy"]["true"])["pos_rms_um"]
-        floor = target_only_floor(ev["base"]["true"], ev["base"]["point"])["pos_rms_um"]
-        gap = base - floor
+        b = ev["base"]
+        floor = (
+            oracle_floor(b["true"], b["shift"], b["point"])
+            if task["drift"]
+            else target_only_floor(b["true"], b["point"])
+        )["pos_rms_um"]
         rows.append(
             {
                 "seed": int(s),
                 "base_um": base,
                 "policy_um": pol,
                 "floor_um": floor,
-                "score": 100.0 * (base - pol) / gap if gap > 0 else math.nan,
+                "score": normalised_score(base, pol, floor),
             }
         )
     scores = np.array([r["score"] for r in rows])
@@ -147,10 +187,12 @@ def score_policy(
         policy_um=float(np.mean([r["policy_um"] for r in rows])),
         floor_um=float(np.mean([r["floor_um"] for r in rows])),
         training_measurements=budget.get("measurements"),
-        protocol_measurements=len(seeds) * 2 * n_points * approaches * MOVES_PER_APPROACH,  # base and policy
+        # base and policy; a drift run starts with a measured move home
+        protocol_measurements=len(seeds) * 2 * (n_points * approaches * MOVES_PER_APPROACH + int(task["drift"])),
         seeds=tuple(int(s) for s in seeds),
         approaches=int(approaches),
         per_seed=rows,
+        floor="oracle-tracking" if task["drift"] else "target-only",
     )
 
 
@@ -178,7 +220,7 @@ def main(argv: list[str] | None = None) -> int:
     prog = "python -m fourrrr.rl.benchmark"
     parser = OneLineParser(prog=prog, description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--policy", required=True, help="an rl-policy file (train_rl.py's output)")
-    parser.add_argument("--env", choices=(ENV_ID, PLANAR_ENV_ID), help="the policy's env id (checked against its file)")
+    parser.add_argument("--env", help="the policy's env id, a base id or a task (checked against its file)")
     parser.add_argument(
         "--seeds",
         nargs="+",

@@ -107,6 +107,10 @@ class RLSettings:
     """relabelled twins of each measurement in the replay buffer (SAC / TD3; 0: off); they cost no measurement"""
     hindsight_sigma_um: Annotated[float, Option(high=1e6)] = 15.0
     """spread of the relabelled targets about the move's target [µm] (phi: this / 112 mm)"""
+    drift: bool = False
+    """train in a robot that drifts, as ``FourRRR-Drift-v0`` (env options ``drift="thermal"``,
+    ``observe_error=True``: the robot expands with the hall's temperature, and the policy observes the
+    last measured error to follow it; its compensator then commands one move at a time)"""
     threads: Annotated[int, Option(low=1, high=1024)] = 1
     """torch threads"""
     tensorboard: str | None = None
@@ -190,4 +194,5 @@ class RLTrainConfig(RLSettings):
             "reward_shape": self.reward_shape,
             "episode_length": self.episode_length,
             "workspace_half_width_mm": self.half_width_mm(),
+            **({"drift": "thermal", "observe_error": True} if self.drift else {}),
         }

@@ -11,11 +11,12 @@ import numpy.typing as npt
 
 from fourrrr.compensation import Compensator
 from fourrrr.compensation.framed import FramedCompensator
+from fourrrr.errors import InputError
 from fourrrr.evaluation.instrument_study import AtTruePlace, errors_in_frame
 from fourrrr.measure import LaserTracker, test_points
 from fourrrr.measure.setup import InstrumentSetup
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription
-from fourrrr.rl.spaces import pose_error, spaces_of
+from fourrrr.rl.spaces import HOME_POSE, pose_error, spaces_of
 
 __all__ = [
     "APPROACHES",
@@ -23,6 +24,7 @@ __all__ = [
     "FLOOR_REPEATS",
     "approach_sequence",
     "evaluate_approaches",
+    "oracle_floor",
     "repeatability_floor",
     "rms_stats",
     "run_sequence",
@@ -36,12 +38,20 @@ EVAL_SEED = 1000  # evaluation streams are derived from [EVAL_SEED, seed]
 FLOOR_REPEATS = 20  # repeated identical approaches per point for the repeatability floor [-]
 
 
-def _cell(preset: str, backend: str, seed: int, robot: RobotDescription = DEFAULT_ROBOT, robot_seed: int | None = None):
+def _cell(
+    preset: str,
+    backend: str,
+    seed: int,
+    robot: RobotDescription = DEFAULT_ROBOT,
+    robot_seed: int | None = None,
+    drift_seed: Any = None,
+):
     from fourrrr.measure.cell import SimulatedCell
     from fourrrr.robots.presets import make_robot
+    from fourrrr.robots.thermal import ThermalDrift
 
     sim = make_robot(preset, backend=backend, seed=0, robot=robot, robot_seed=robot_seed)
-    cell = SimulatedCell(sim, LaserTracker())
+    cell = SimulatedCell(sim, LaserTracker(), drift=None if drift_seed is None else ThermalDrift(drift_seed))
     cell.reset(seed)
     return cell
 
@@ -94,7 +104,7 @@ def _commands(
 
 
 def run_sequence(
-    cmds: FloatArray,
+    cmds: FloatArray | None,
     targets: FloatArray,
     *,
     preset: str = "paper",
@@ -103,24 +113,42 @@ def run_sequence(
     robot: RobotDescription = DEFAULT_ROBOT,
     robot_seed: int | None = None,
     setup: InstrumentSetup | None = None,
+    drift_seed: Any = None,
+    feedback: Any = None,
 ) -> dict[str, FloatArray]:
     """Move a fresh robot cell of ``robot`` (robot ``robot_seed`` of the preset's kind, None its embedded
     one; noise streams from ``seed``) through ``cmds`` (m, n_chains); true and measured errors (m, 3)
     at the base-frame ``targets`` (m, 3), or with ``setup`` those of its instrument's frame
-    (``evaluation.instrument_study.errors_in_frame``: the tool point, as a lab scores it)."""
+    (``evaluation.instrument_study.errors_in_frame``: the tool point, as a lab scores it).
+
+    ``drift_seed``: the robot drifts (``fourrrr.robots.thermal``, its history from this seed); ``"shift"``
+    (m, 3) is then what the expansion did to each move. ``feedback``: a compensator that commands one move
+    at a time from the last measured error (``needs_feedback``, its ``command_next``); ``cmds`` is None then.
+    """
     from fourrrr.measure import pose_from_points
 
-    cell = _cell(preset, backend, seed, robot, robot_seed)
+    cell = _cell(preset, backend, seed, robot, robot_seed, drift_seed)
     true = np.empty_like(targets)
     meas = np.empty_like(targets)
-    for i, c in enumerate(cmds):
+    shift = np.zeros_like(targets)
+    weight = np.array([1.0, 1.0, spaces_of(robot).orientation_weight_mm_per_rad])
+    last = np.zeros(3)  # the last measured error (δx, δy, r δφ) [mm]
+    for i in range(targets.shape[0]):
+        if feedback is None:
+            assert cmds is not None  # the commands of an open-loop run
+            c = cmds[i]
+        else:
+            previous = targets[i - 1] if i > 0 else HOME_POSE
+            c = feedback.command_next(targets[i], previous, last)
         m1, m2 = cell.move(c)
         meas[i] = pose_from_points(np.asarray(m1), np.asarray(m2))
         true[i] = cell.true_pose
+        shift[i] = cell.drift_shift
+        last = pose_error(meas[i][None], targets[i][None])[0] * weight
     if setup is not None:
         in_frame, read = errors_in_frame(setup, true, targets, [seed, 1])
-        return {"true": in_frame, "measured": read}
-    return {"true": pose_error(true, targets), "measured": pose_error(meas, targets)}
+        return {"true": in_frame, "measured": read, "shift": shift}
+    return {"true": pose_error(true, targets), "measured": pose_error(meas, targets), "shift": shift}
 
 
 def _commanded_run(
@@ -132,12 +160,20 @@ def _commanded_run(
     robot: RobotDescription,
     robot_seed: int | None,
     setup: InstrumentSetup | None,
+    drift_seed: Any = None,
 ) -> dict[str, FloatArray]:
-    """``comp``'s commands for the sequence ``seq`` (m, 3), run on a fresh cell (:func:`run_sequence`)."""
+    """``comp``'s commands for the sequence ``seq`` (m, 3), run on a fresh cell (:func:`run_sequence`);
+    one that needs the last reading commands move by move."""
+    if getattr(comp, "needs_feedback", False):
+        if setup is not None:
+            raise InputError("a compensator that reads the last measured error is evaluated in the base frame only")
+        return run_sequence(None, seq, preset=preset, backend=backend, seed=seed, robot=robot,
+                            robot_seed=robot_seed, drift_seed=drift_seed, feedback=comp)  # fmt: skip
     cmds = _commands(comp, seq, robot, setup)
     return run_sequence(
-        cmds, seq, preset=preset, backend=backend, seed=seed, robot=robot, robot_seed=robot_seed, setup=setup
-    )
+        cmds, seq, preset=preset, backend=backend, seed=seed, robot=robot, robot_seed=robot_seed, setup=setup,
+        drift_seed=drift_seed,
+    )  # fmt: skip
 
 
 def evaluate_approaches(
@@ -150,22 +186,44 @@ def evaluate_approaches(
     robot: RobotDescription = DEFAULT_ROBOT,
     robot_seed: int | None = None,
     setup: InstrumentSetup | None = None,
+    drift: bool = False,
 ) -> dict[str, dict[str, npt.NDArray[Any]]]:
     """The held-out test (module doc): errors at the held-out rows, ``{name: {"true", "measured", "point"}}``.
 
     Every compensator gets the same approach sequence and the same robot noise streams
     (``[EVAL_SEED, seed]``); commands are computed open loop for the whole sequence at once
-    (an :class:`RLCompensator` sees each row's previous target). None = nominal inverse kinematics.
+    (an :class:`RLCompensator` sees each row's previous target), or move by move for a compensator
+    that reads the last measured error (``needs_feedback``). None = nominal inverse kinematics.
     ``robot``: the robot (its P1..P8, its cell; default the paper's), ``robot_seed`` which one of the
     preset's kind (None: its embedded robot). ``setup``: a lab's instrument in its true setup: the
     compensators calibrated with it are given the targets in its frame, and the errors are its frame's.
+
+    ``drift``: the robot drifts thermally through the sequence (the same history, ``[EVAL_SEED, seed,
+    2]``, for every compensator); each entry then has ``"shift"``, what the expansion did to each held-out
+    move, the knowledge of :func:`oracle_floor`. With ``drift`` or a compensator that needs the last
+    reading, every run starts with a measured move home (the env's reset does it too), not scored.
     """
     seq, order = approach_sequence(approaches, seed, robot=robot)
+    home_first = drift or any(getattr(c, "needs_feedback", False) for c in compensators.values())
+    if home_first:
+        seq = np.vstack([HOME_POSE[None, :], seq])
+    first = 1 if home_first else 0
+    drift_seed = [EVAL_SEED, seed, 2] if drift else None
     out = {}
     for name, comp in compensators.items():
-        r = _commanded_run(comp, seq, EVAL_SEED + seed, preset, backend, robot, robot_seed, setup)
-        out[name] = {"true": r["true"][1::2], "measured": r["measured"][1::2], "point": order}
+        r = _commanded_run(comp, seq, EVAL_SEED + seed, preset, backend, robot, robot_seed, setup, drift_seed)
+        held = slice(first + 1, None, 2)
+        out[name] = {"true": r["true"][held], "measured": r["measured"][held], "point": order}
+        if drift:
+            out[name]["shift"] = r["shift"][held]
     return out
+
+
+def oracle_floor(errors: FloatArray, shift: FloatArray, point: npt.NDArray[np.int64]) -> dict[str, float]:
+    """The drift task's floor: :func:`target_only_floor` of the errors (n, 3) less what the drift did to
+    each move (``shift`` (n, 3)): what a compensator that tracks the drift perfectly (it knows the
+    temperature) and knows the target can at best reach."""
+    return target_only_floor(np.asarray(errors) - np.asarray(shift), point)
 
 
 def rms_stats(errors: FloatArray) -> dict[str, float]:

@@ -233,7 +233,8 @@ class HindsightReplayBuffer(ReplayBuffer):
     is the original target, ~15 µm from the twin's.
 
     Needs each step's info keys ``previous_target_pose``, ``alpha_cmd_rad`` and ``measured_pose``
-    (``FourRRR-v0`` provides them). Without ``hindsight`` it is a plain ``ReplayBuffer`` (what a
+    (``FourRRR-v0`` provides them); an env with ``observe_error`` also gives ``error_slots``, the
+    reading the step observed, which its twins observe too. Without ``hindsight`` it is a plain ``ReplayBuffer`` (what a
     loaded model gets: the buffer is not part of a saved policy).
     """
 
@@ -289,6 +290,9 @@ class HindsightReplayBuffer(ReplayBuffer):
         actions = (cmd[:, None, :] - base) / h.action_scale_rad
         keep = np.all(np.abs(actions) <= 1.0, axis=2)
         obs = h.normalise(targets, np.repeat(prev[:, None, :], k, axis=1), base)
+        if "error_slots" in pending[0][2]:  # an env that observes the last reading: the twin saw the same
+            slots = np.repeat(column("error_slots")[:, None, :], k, axis=1).astype(np.float32)
+            obs = np.concatenate([obs, slots], axis=2)
         if h.reward_frame is not None:  # the twins' targets where the reward reads them
             targets = h.reward_frame(targets.reshape(-1, 3)).reshape(n, k, 3)
         for i in range(n):

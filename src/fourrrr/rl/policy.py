@@ -15,7 +15,7 @@ from fourrrr.errors import InputError
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import as_batch as _as_batch
-from fourrrr.rl.spaces import HOME_POSE, spaces_of
+from fourrrr.rl.spaces import FEEDBACK_SLOTS, HOME_POSE, feedback_slots, spaces_of
 
 __all__ = [
     "KIND",
@@ -114,6 +114,8 @@ class RLCompensator:
         options = self.meta.get("env_options", {})
         self.domain_half_width_mm = float(options.get("workspace_half_width_mm", self.spaces.workspace_half_width_mm))
         self.domain_phi_half_range_rad = math.radians(float(options.get("phi_half_range_deg", 0.0)))
+        # trained with observe_error: the policy reads the last measured error, so it commands move by move
+        self.needs_feedback = bool(options.get("observe_error", False))
 
     def domain_weight(self, target_poses: FloatArray) -> FloatArray:
         """Share of the policy's correction applied at targets (n, 3): 1 inside the training
@@ -128,6 +130,7 @@ class RLCompensator:
     def command(self, target_poses: npt.ArrayLike, previous: npt.ArrayLike | None = None) -> FloatArray:
         """Commands (n_chains,) or (m, n_chains) [rad] for targets (3,) or (n, 3) visited in order (see the class doc);
         ``previous``: the pose the robot is at before row 0 (default home)."""
+        self._refuse_open_loop()
         t, single = _as_batch(target_poses, 3, "target_poses")
         start = HOME_POSE if previous is None else np.asarray(previous, dtype=np.float64).reshape(3)
         out = self._commands(t, np.vstack([start[None, :], t[:-1]]))
@@ -137,17 +140,46 @@ class RLCompensator:
         """Commands (n, n_chains) [rad] for targets (n, 3), row i approached from ``previous_poses[i]`` (n, 3)
         [mm, mm, rad] rather than from the row before (e.g. home before every pose, as
         ``pipeline.evaluate`` moves)."""
+        self._refuse_open_loop()
         t, _ = _as_batch(target_poses, 3, "target_poses")
         prev, _ = _as_batch(previous_poses, 3, "previous_poses")
         if prev.shape != t.shape:
             raise InputError(f"previous_poses has {prev.shape[0]} rows for {t.shape[0]} targets")
         return self._commands(t, prev)
 
-    def _commands(self, t: FloatArray, prev: FloatArray) -> FloatArray:
-        """Base command + scaled deterministic action for targets (n, 3) approached from prev (n, 3)."""
+    def _refuse_open_loop(self) -> None:
+        if self.needs_feedback:
+            raise InputError(
+                "this policy observes the last measured error (trained with observe_error, e.g. on "
+                "FourRRR-Drift-v0): it commands one move at a time, command_next(target, previous, "
+                "last_error_mm), not a list of targets"
+            )
+
+    def command_next(
+        self, target_pose: npt.ArrayLike, previous_pose: npt.ArrayLike, last_error_mm: npt.ArrayLike
+    ) -> FloatArray:
+        """The command (n_chains,) [rad] of one move to ``target_pose`` (3,) from ``previous_pose`` (3,)
+        [mm, mm, rad] of a policy that reads the last measured error: ``last_error_mm`` (3,) (δx [mm], δy
+        [mm], r δφ [mm], r the robot's orientation weight) of the move just made (home's at the start),
+        as the env observes it. A policy that does not read it ignores it."""
+        t, _ = _as_batch(target_pose, 3, "target_pose")
+        prev, _ = _as_batch(previous_pose, 3, "previous_pose")
+        err = np.asarray(last_error_mm, dtype=np.float64).reshape(-1)
+        if err.shape != (FEEDBACK_SLOTS,) or not np.all(np.isfinite(err)):
+            raise InputError(
+                f"last_error_mm: expected {FEEDBACK_SLOTS} finite numbers (δx, δy, r δφ) [mm], got {err!r}"
+            )
+        return self._commands(t[:1], prev[:1], err[None, :] if self.needs_feedback else None)[0]
+
+    def _commands(self, t: FloatArray, prev: FloatArray, last_error_mm: FloatArray | None = None) -> FloatArray:
+        """Base command + scaled deterministic action for targets (n, 3) approached from prev (n, 3)
+        (``last_error_mm`` (n, 3): the reading a feedback policy observes)."""
         n = self.robot.n_chains
         base = np.asarray(self._base_commands(t), dtype=np.float64).reshape(t.shape[0], n)
-        action, _ = self.model.predict(self.spaces.normalise(t, prev, base), deterministic=True)
+        obs = self.spaces.normalise(t, prev, base)
+        if last_error_mm is not None:
+            obs = np.concatenate([obs, feedback_slots(last_error_mm)], axis=-1)
+        action, _ = self.model.predict(obs, deterministic=True)
         a = np.clip(np.asarray(action, dtype=np.float64).reshape(t.shape[0], n), -1.0, 1.0)
         weight = np.minimum(self.domain_weight(t), self.domain_weight(prev))
         return base + self.action_scale_rad * weight[:, None] * a

@@ -30,7 +30,7 @@ from fourrrr.rl.actor import SQUASHED, WEIGHTS_FORMAT, ActorError, PolicyNet
 from fourrrr.rl.algos import algorithm_class
 from fourrrr.rl.policy import KIND, RLCompensator, robot_of_compensator
 from fourrrr.rl.schema import PAYLOAD_SCHEMA
-from fourrrr.rl.spaces import OBS_NORMALISATION_VERSION, spaces_of
+from fourrrr.rl.spaces import FEEDBACK_SLOTS, OBS_NORMALISATION_VERSION, spaces_of
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -136,7 +136,7 @@ def save_policy(
     robot = recorded_robot(base_file)
     # a base calibrated with a lab's instrument: the policy takes targets in that frame too
     instrument = read_model_envelope(base_file).instrument
-    _check_sizes(actor.architecture, robot, path)
+    _check_sizes(actor.architecture, robot, path, bool((extra or {}).get("env_options", {}).get("observe_error")))
     payload = {
         "algorithm": algorithm.upper(),
         "architecture": actor.architecture,
@@ -204,13 +204,16 @@ def _find_base(path: Path, name: str) -> Path:
     raise ModelFileError(f"{path}: its base compensator {name} is missing (looked in {cand} and {beside})")
 
 
-def _check_sizes(arch: dict, robot: RobotDescription, path: Path) -> None:
-    """Refuse an actor whose sizes are not those of ``robot``'s env (6 + n observations, n actions)."""
+def _check_sizes(arch: dict, robot: RobotDescription, path: Path, observe_error: bool = False) -> None:
+    """Refuse an actor whose sizes are not those of ``robot``'s env (6 + n observations, n actions;
+    3 observations more where it observes the last measured error)."""
     sp = spaces_of(robot)
-    if arch["obs_size"] != sp.obs_size or arch["action_size"] != sp.n_chains:
+    obs_size = sp.obs_size + (FEEDBACK_SLOTS if observe_error else 0)
+    if arch["obs_size"] != obs_size or arch["action_size"] != sp.n_chains:
         raise ModelFileError(
             f"{path}: policy takes {arch['obs_size']} observations and gives {arch['action_size']} "
-            f"actions; the env of robot {robot.name!r} ({robot.n_chains} chains) has {sp.obs_size} and {sp.n_chains}"
+            f"actions; the env of robot {robot.name!r} ({robot.n_chains} chains"
+            f"{', observing the last error' if observe_error else ''}) has {obs_size} and {sp.n_chains}"
         )
 
 
@@ -237,7 +240,7 @@ def from_payload(payload: dict, path: str | os.PathLike) -> RLCompensator:
     validate(payload, PAYLOAD_SCHEMA, path, f"{KIND} model")  # also when called without read_model_file
     robot = recorded_robot(path)
     arch = payload["architecture"]
-    _check_sizes(arch, robot, path)
+    _check_sizes(arch, robot, path, bool(payload.get("env_options", {}).get("observe_error")))
     if arch["squash_output"] != SQUASHED[payload["algorithm"]]:
         raise ModelFileError(
             f"{path}: a {payload['algorithm']} actor has squash_output="

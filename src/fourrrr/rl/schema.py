@@ -69,6 +69,8 @@ def _payload_schema() -> dict:
             "episode_length": {"type": "integer", "minimum": 1},
             "workspace_half_width_mm": {"type": "number", "exclusiveMinimum": 0, "maximum": MAX_DOMAIN_HALF_WIDTH_MM},
             "phi_half_range_deg": {"type": "number", "minimum": 0, "maximum": MAX_FILE_PHI_HALF_RANGE_DEG},
+            "drift": {"enum": ["none", "thermal"]},
+            "observe_error": {"type": "boolean"},
         },
     }
     return {

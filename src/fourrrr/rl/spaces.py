@@ -38,6 +38,9 @@ __all__ = [
     "reward_error",
     "reward_of_error",
     "spaces_of",
+    "FEEDBACK_SLOTS",
+    "OBSERVED_ERROR_SCALE_MM",
+    "feedback_slots",
 ]
 
 EPISODE_LENGTH = 50  # default number of targets (steps) per episode [-]
@@ -50,6 +53,14 @@ ALPHA_OBS_SCALE_RAD = (
     0.6  # command slots: (alpha - alpha_home) / 0.6 rad; the paper's 160 mm square, ±10°, needs ≤ 0.51 [rad]
 )
 REWARD_SHAPES = ("linear", "squared", "quadratic")
+FEEDBACK_SLOTS = 3  # observe_error's slots after the 6 + n: the last measured (δx, δy, r δφ) [-]
+OBSERVED_ERROR_SCALE_MM = 0.1  # those slots' value 1: the paper's calibrated level (clipped to ±1) [mm]
+
+
+def feedback_slots(last_error_mm: npt.ArrayLike) -> npt.NDArray[np.float32]:
+    """The observed last measured error (..., 3) (δx [mm], δy [mm], r δφ [mm]) as observation slots
+    (..., 3), float32, clipped to [-1, 1]."""
+    return np.clip(np.asarray(last_error_mm, dtype=np.float64) / OBSERVED_ERROR_SCALE_MM, -1.0, 1.0).astype(np.float32)
 
 
 def obs_names(n_chains: int) -> tuple[str, ...]:

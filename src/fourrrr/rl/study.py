@@ -22,6 +22,7 @@ from fourrrr.rl.evaluation import (
     APPROACHES,
     FLOOR_REPEATS,
     evaluate_approaches,
+    oracle_floor,
     repeatability_floor,
     rms_stats,
     target_only_floor,
@@ -208,12 +209,15 @@ def _seed_job(
             robot=c.robot,
             robot_seed=c.robot_seed,
             setup=c.setup(),
+            drift=c.drift,  # a drift policy is tested on a drifting robot, move by move
         )
         row["eval_s"] = time.perf_counter() - t0
         for name, e in ev.items():
             for key in ("true", "measured"):
                 row[f"{name}_{key}"] = rms_stats(e[key])
         row["base_target_only_floor"] = target_only_floor(ev["base"]["true"], ev["base"]["point"])
+        if c.drift:  # what a compensator that knows the temperature could reach
+            row["base_oracle_floor"] = oracle_floor(ev["base"]["true"], ev["base"]["shift"], ev["base"]["point"])
         row["improvement"] = 1.0 - row["policy_true"]["pos_rms_um"] / row["base_true"]["pos_rms_um"]
     return row, ((PolicyNet.from_sb3(model), zip_bytes(model)) if want_policy else None)
 

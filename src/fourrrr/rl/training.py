@@ -192,16 +192,18 @@ def _off_policy_settings(
     return algo, policy
 
 
-def _learn(model: Any, env: Any, cfg: RLTrainConfig) -> dict:
-    """Run the training, then count what it cost: every step measures once; every reset moves the
-    robot home and measures it too."""
+def _learn(model: Any, env: Any, cfg: RLTrainConfig, callback: Any = None) -> dict:
+    """Run the training (``callback``: an SB3 callback beside the progress bar), then count what it
+    cost: every step measures once; every reset moves the robot home and measures it too."""
     if not cfg.tensorboard:
         model.set_logger(silent_logger())
     bar = _Progress.make(cfg.total_timesteps, f"{cfg.algorithm} seed {cfg.seed}", not cfg.progress)
     bar.reward_scale_mm = cfg.reward_scale_mm
     t0 = time.perf_counter()
     model.learn(
-        total_timesteps=cfg.total_timesteps, callback=bar, tb_log_name=f"{cfg.algorithm.lower()}_seed{cfg.seed}"
+        total_timesteps=cfg.total_timesteps,
+        callback=bar if callback is None else [bar, callback],
+        tb_log_name=f"{cfg.algorithm.lower()}_seed{cfg.seed}",
     )
     train_s = time.perf_counter() - t0
     counter = env.get_wrapper_attr("measurement_counts")
@@ -220,10 +222,11 @@ def _learn(model: Any, env: Any, cfg: RLTrainConfig) -> dict:
     }
 
 
-def train(base_file: str | os.PathLike, cfg: RLTrainConfig) -> tuple[Any, Compensator, dict]:
+def train(base_file: str | os.PathLike, cfg: RLTrainConfig, callback: Any = None) -> tuple[Any, Compensator, dict]:
     """Train a policy on top of the compensator in ``base_file``. Returns (SB3 model, base, info).
 
-    info: ``measurements`` (env steps = tracker measurements used), ``train_s``.
+    info: ``measurements`` (env steps = tracker measurements used), ``train_s``. ``callback``: an SB3
+    callback run beside the progress bar (the benchmark's checkpoints, ``fourrrr.rl.reference``).
     """
     import torch
 
@@ -251,7 +254,7 @@ def train(base_file: str | os.PathLike, cfg: RLTrainConfig) -> tuple[Any, Compen
         else:  # on-policy (PPO): no replay buffer, no Q critic
             kwargs.update(n_steps=min(1024, max(64, cfg.total_timesteps)), batch_size=64)
         model = algo(policy, env, **kwargs)
-        info = _learn(model, env, cfg)
+        info = _learn(model, env, cfg, callback)
         env.close()
     finally:
         torch.set_num_threads(threads)

@@ -1,0 +1,467 @@
+"""Reference results of the RL benchmark (issue 26, item 4): learning curves of SAC, TD3 and PPO
+and of the equal-budget supervised baseline on each registered task, scored on the fixed protocol.
+
+    python -m fourrrr.rl.reference --out docs        # docs/benchmark.md, its figure and its JSON
+
+For each task (:data:`REFERENCE_TASKS`), method (:data:`RL_METHODS` and the two supervised variants of
+:mod:`fourrrr.rl.supervised`) and seed: train (or collect and fit) on the task's robot, on top of the
+task's base compensator, and score at each measurement budget of :data:`REFERENCE_BUDGETS` on the
+protocol of :mod:`fourrrr.rl.benchmark` (P1..P8, 20 random approaches each; seed s trains and is scored
+on evaluation seed s): ``100 (e_base - e) / (e_base - e_floor)``, the floor the base's target-only floor.
+An RL run is one run to the largest budget, scored at each budget as it passes it (its policy then, no
+retraining); the supervised baseline fits on the first m measurements of one collection. Every
+measurement counts, home moves included. ``--from-json`` renders the page from figures already run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import sys
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from fourrrr.console import MAX_TRAINING_SEED, OneLineParser, counting_int, run_reporting_errors
+from fourrrr.errors import InputError
+from fourrrr.model.description import RobotDescription, load_robot
+from fourrrr.rl.benchmark import normalised_score
+from fourrrr.rl.config import ENV_ID, RLTrainConfig
+from fourrrr.rl.evaluation import evaluate_approaches, oracle_floor, rms_stats, target_only_floor
+from fourrrr.rl.supervised import INPUTS, SupervisedCompensator, collect, fit_error_model
+
+__all__ = [
+    "REFERENCE_BUDGETS",
+    "REFERENCE_TASKS",
+    "RL_METHODS",
+    "SUPERVISED_METHODS",
+    "Task",
+    "merge_figures",
+    "run_reference",
+]
+
+REFERENCE_BUDGETS = (1000, 2000, 5000, 10000, 20000)  # measurements at which every method is scored [-]
+REFERENCE_SEEDS = (0, 1, 2)
+REFERENCE_TASKS = (ENV_ID, "FourRRR-Backlash-v0", "FourRRR-Drift-v0", "ThreeRRR-v0")
+REFERENCE_BACKEND = "analytic"  # the simulator of the reference runs: the same physics as pymunk's, 3x faster
+MAX_BUDGET = 10**7  # measurements [-]
+#: The RL methods: name -> the :class:`~fourrrr.rl.config.RLSettings` it changes ("SAC (ours)": ``train_rl.py``'s
+#: error-model critic and hindsight twins, learning from measurement 256 so that the 1,000 and 2,000
+#: budgets see a trained policy, not its random warm-up). Every method trains in
+#: the project's RL env options (action scale 3e-4 rad, reward -1 per 10 µm, quadratic, 50-step
+#: episodes); "SB3 defaults" are SB3's algorithm hyperparameters (TD3: rl-zoo's 0.1 action noise, SB3 has
+#: none; PPO: n_steps 1024, batch 64, as ``train_rl.py`` runs it).
+RL_METHODS: dict[str, dict[str, Any]] = {
+    "SAC (ours)": {"learning_starts": 256},  # train_rl.py's tuned SAC, its random warm-up cut from 2,000 to 256
+    "SAC (SB3 defaults)": {
+        "critic": "mlp",
+        "hindsight_copies": 0,
+        "activation": "relu",
+        "net_arch": (256, 256),
+        "learning_rate": 3e-4,
+        "learning_starts": 100,
+        "gradient_steps": 1,
+        "ent_coef": "auto",
+        "gamma": 0.99,
+    },
+    "TD3 (SB3 defaults)": {
+        "algorithm": "TD3",
+        "critic": "mlp",
+        "hindsight_copies": 0,
+        "activation": "relu",
+        "net_arch": (400, 300),
+        "learning_rate": 1e-3,
+        "learning_starts": 100,
+        "gradient_steps": 1,
+        "action_noise_std": 0.1,
+        "gamma": 0.99,
+    },
+    "PPO (SB3 defaults)": {"algorithm": "PPO", "activation": "tanh", "learning_rate": 3e-4, "gamma": 0.99},
+}
+SUPERVISED_METHODS = tuple(f"supervised, {name}" for name in INPUTS)
+
+
+@dataclass(frozen=True)
+class Task:
+    """A registered env id and what it is: its preset, robot and whether its robot drifts (and the
+    last reading is observed), from the registry's options."""
+
+    env_id: str
+    preset: str
+    robot: RobotDescription
+    drift: bool = False
+
+    @classmethod
+    def of(cls, env_id: str) -> Task:
+        import gymnasium as gym
+
+        import fourrrr  # noqa: F401  (registers the envs and their tasks)
+
+        if env_id not in gym.registry or not env_id.endswith("-v0") or "RRR" not in env_id:
+            raise InputError(f"--tasks {env_id!r}: not a registered fourrrr task (e.g. {', '.join(REFERENCE_TASKS)})")
+        kwargs = dict(gym.spec(env_id).kwargs)
+        drift = kwargs.get("drift", "none") != "none"
+        if drift != bool(kwargs.get("observe_error", False)):  # RLSettings.drift sets both
+            raise InputError(
+                f"--tasks {env_id!r}: a task whose robot drifts must observe the last reading, and only it"
+            )
+        return cls(env_id, str(kwargs.get("preset", "paper")), load_robot(kwargs.get("robot")), drift)
+
+    def methods(self, methods: tuple[str, ...]) -> list[str]:
+        """Those of ``methods`` that apply: the supervised feedback variant reads what only a drift task observes."""
+        return [m for m in methods if m != "supervised, feedback" or self.drift]
+
+
+def task_base(task: Task) -> str:
+    """The base compensator file of ``task``: the shipped structured model of its robot
+    (:data:`fourrrr.io.shipped.SHIPPED_RESIDUALS`: the paper's 4RRR's, and the 3RRR's that
+    ``python training/train_residual.py --robot 3rrr-120`` trains); a robot without one is refused."""
+    from fourrrr.io.shipped import SHIPPED_RESIDUALS, model_or_shipped
+
+    if task.robot.name not in SHIPPED_RESIDUALS:
+        raise InputError(
+            f"--tasks {task.env_id}: no shipped model of robot {task.robot.name!r} to be the base "
+            f"(shipped: {', '.join(SHIPPED_RESIDUALS)})"
+        )
+    base = model_or_shipped(SHIPPED_RESIDUALS[task.robot.name])
+    from fourrrr.compensation import recorded_robot
+
+    if recorded_robot(base) != task.robot:
+        raise InputError(f"--tasks {task.env_id}: the shipped {base.name} is a model of another robot than its task's")
+    return str(base)
+
+
+def _config(task: Task, method: str, seed: int, timesteps: int) -> RLTrainConfig:
+    return replace(
+        RLTrainConfig(robot=task.robot, progress=False),
+        **RL_METHODS[method],
+        preset=task.preset,
+        backend=REFERENCE_BACKEND,
+        seed=int(seed),
+        total_timesteps=int(timesteps),
+        drift=task.drift,
+    )
+
+
+def _score(comps: dict[str, Any], task: Task, seed: int) -> dict[str, dict[str, float]]:
+    """Each compensator of ``comps`` (with ``"base"``) on the protocol at evaluation seed ``seed``; the floor
+    of a drift task is the oracle's (it knows what the drift did), else the target-only floor."""
+    ev = evaluate_approaches(
+        comps, seed=int(seed), preset=task.preset, backend=REFERENCE_BACKEND, robot=task.robot, drift=task.drift
+    )
+    base = rms_stats(ev["base"]["true"])["pos_rms_um"]
+    b = ev["base"]
+    floor = (
+        oracle_floor(b["true"], b["shift"], b["point"]) if task.drift else target_only_floor(b["true"], b["point"])
+    )["pos_rms_um"]
+    out = {}
+    for name, e in ev.items():
+        if name != "base":
+            um = rms_stats(e["true"])["pos_rms_um"]
+            out[name] = {"base_um": base, "um": um, "floor_um": floor, "score": normalised_score(base, um, floor)}
+    return out
+
+
+def _rl_job(env_id: str, method: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
+    """One RL run to the largest budget, scored as it passes each budget (a worker process's job)."""
+    import time
+
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from fourrrr.rl.policy import policy_compensator
+    from fourrrr.rl.training import train
+
+    task = Task.of(env_id)
+    cfg = _config(task, method, seed, max(budgets))
+    rows: list[dict[str, Any]] = []
+    pending = sorted(budgets)
+    t0 = time.perf_counter()
+
+    def checkpoint(model: Any, spent: int) -> None:
+        from fourrrr.compensation import load_compensator
+
+        base = load_compensator(base_file, robot=task.robot)
+        comp = policy_compensator(model, base, cfg.action_scale_rad, {"env_options": cfg.env_options()})
+        fig = _score({"base": base, "policy": comp}, task, seed)["policy"]
+        rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": pending.pop(0),
+                     "spent": spent, "elapsed_s": time.perf_counter() - t0, **fig})  # fmt: skip
+
+    class Checkpoints(BaseCallback):
+        """Scores the live policy when the measurements spent (steps + episodes' home moves) pass a budget."""
+
+        resets = 1  # the first reset's home move
+
+        def _on_step(self) -> bool:
+            self.resets += int(sum(self.locals.get("dones", [])))
+            spent = self.num_timesteps + self.resets
+            while pending and spent >= pending[0]:
+                checkpoint(self.model, spent)
+            return bool(pending)
+
+    model, _, info = train(base_file, cfg, callback=Checkpoints())
+    while pending:  # a budget the run's steps did not pass: its end
+        checkpoint(model, int(info["measurements"]))
+    return rows
+
+
+def _supervised_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
+    """One collection of the largest budget; each variant fitted on its first m measurements and scored."""
+    import time
+
+    from fourrrr.compensation import load_compensator
+
+    task = Task.of(env_id)
+    base = load_compensator(base_file, robot=task.robot)
+    opts = _config(task, "SAC (ours)", seed, max(budgets)).env_options()
+    t0 = time.perf_counter()
+    obs, err, _ = collect(env_id, max(budgets), int(seed), base=base, **opts)
+    moves_per_measurement = len(obs) / max(budgets)  # the rest are home moves
+    rows: list[dict[str, Any]] = []
+    for m in sorted(budgets):
+        k = int(round(m * moves_per_measurement))
+        comps: dict[str, Any] = {"base": base}
+        fits = {}
+        for name in INPUTS:
+            if f"supervised, {name}" not in task.methods(SUPERVISED_METHODS):
+                continue
+            net, fits[name] = fit_error_model(obs[:k], err[:k], name, int(seed), task.robot)
+            comps[f"supervised, {name}"] = SupervisedCompensator(base, net, name, task.robot)
+        for method, fig in _score(comps, task, seed).items():
+            rep = fits[method.removeprefix("supervised, ")]
+            rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": m, "spent": m,
+                         "elapsed_s": time.perf_counter() - t0, "fell_back": rep.fell_back, **fig})  # fmt: skip
+    return rows
+
+
+#: Order of the jobs, cheapest first (CPU per 20,000-measurement run on one core, about): so that a run
+#: cut short has whole rows of the cheap methods rather than a part of every one.
+JOB_ORDER = ("supervised", "PPO (SB3 defaults)", "SAC (ours)", "SAC (SB3 defaults)", "TD3 (SB3 defaults)")
+
+
+def _journal_rows(
+    journal: Path | None, budgets: tuple[int, ...]
+) -> tuple[list[dict[str, Any]], set[tuple[str, str, int]]]:
+    """The rows of the jobs a journal records as done at these ``budgets``, and their (task, job, seed)
+    keys; a torn last line (a run killed while writing it) is not a job done, nor one of other budgets."""
+    rows: list[dict[str, Any]] = []
+    done: set[tuple[str, str, int]] = set()
+    if journal is None or not journal.is_file():
+        return rows, done
+    for line in journal.read_text(encoding="utf-8").splitlines():
+        try:
+            entry = json.loads(line)
+        except json.JSONDecodeError:
+            continue
+        if entry.get("budgets") != list(budgets) or entry.get("backend") != REFERENCE_BACKEND:
+            continue
+        done.add((entry["task"], entry["job"], int(entry["seed"])))
+        rows += entry["rows"]
+    return rows, done
+
+
+def run_reference(
+    tasks: tuple[str, ...] = REFERENCE_TASKS,
+    methods: tuple[str, ...] = (*RL_METHODS, *SUPERVISED_METHODS),
+    seeds: tuple[int, ...] = REFERENCE_SEEDS,
+    budgets: tuple[int, ...] = REFERENCE_BUDGETS,
+    workers: int = 1,
+    progress: bool = True,
+    journal: Path | None = None,
+    run: bool = True,
+) -> dict[str, Any]:
+    """Every (task, method, seed) of the grid, ``workers`` processes at once (each seeded: the figures do
+    not depend on how many run at once), cheapest first (:data:`JOB_ORDER`). Returns the figures: ``rows``
+    (one per task, method, seed and budget) and the settings they were run with.
+
+    ``journal``: a JSON-lines file each finished job's rows are appended to; a job it already records
+    (same task, method and seed; the caller keeps it to one protocol) is not run again, so a run that was
+    stopped resumes where it stood. ``run=False``: only what the journal holds (the figures of a run
+    stopped partway; the page says what is missing)."""
+    from tqdm import tqdm
+
+    from fourrrr.determinism import single_thread_pool
+
+    unknown = [m for m in methods if m not in RL_METHODS and m not in SUPERVISED_METHODS]
+    if unknown:
+        raise InputError(
+            f"--methods {unknown[0]!r}: known are {', '.join(map(repr, (*RL_METHODS, *SUPERVISED_METHODS)))}"
+        )
+    if not (tasks and methods and seeds and budgets):
+        raise InputError("tasks, methods, seeds and budgets: at least one each")
+    task_list = [Task.of(t) for t in tasks]
+    bases = {t.env_id: task_base(t) for t in task_list}
+    rows, done = _journal_rows(journal, tuple(budgets))
+    jobs: list[tuple[str, str, int, tuple[Any, ...]]] = []  # (task, job name, seed, the call)
+    for t in task_list:
+        for s in seeds:
+            if any(m in SUPERVISED_METHODS for m in t.methods(methods)):
+                jobs.append(
+                    (
+                        t.env_id,
+                        "supervised",
+                        int(s),
+                        (_supervised_job, t.env_id, int(s), tuple(budgets), bases[t.env_id]),
+                    )
+                )
+            for m in methods:
+                if m in RL_METHODS:
+                    jobs.append((t.env_id, m, int(s), (_rl_job, t.env_id, m, int(s), tuple(budgets), bases[t.env_id])))
+    jobs = [j for j in jobs if j[:3] not in done] if run else []
+    jobs.sort(key=lambda j: (JOB_ORDER.index(j[1]) if j[1] in JOB_ORDER else len(JOB_ORDER), j[2], tasks.index(j[0])))
+    bar = tqdm(total=len(jobs), desc="reference runs", unit="run", file=sys.stderr, disable=not progress)
+    with single_thread_pool(max(1, workers)) as ex:
+        futures = {ex.submit(job[3][0], *job[3][1:]): job for job in jobs}
+        for f in cf.as_completed(futures):
+            task, name, seed, _ = futures[f]
+            got = f.result()
+            rows += got
+            if journal is not None:  # one line per job, appended whole
+                journal.parent.mkdir(parents=True, exist_ok=True)
+                with journal.open("a", encoding="utf-8") as fh:
+                    fh.write(
+                        json.dumps(
+                            {
+                                "task": task,
+                                "job": name,
+                                "seed": seed,
+                                "budgets": list(budgets),
+                                "backend": REFERENCE_BACKEND,
+                                "rows": got,
+                            },
+                            allow_nan=False,
+                        )
+                        + "\n"
+                    )
+            bar.update(1)
+    bar.close()
+    rows = [r for r in rows if r["method"] in methods and r["task"] in tasks and r["seed"] in seeds]
+    rows.sort(key=lambda r: (tasks.index(r["task"]), methods.index(r["method"]), r["seed"], r["measurements"]))
+    import platform
+
+    return {
+        "tasks": [{"env_id": t.env_id, "preset": t.preset, "robot": t.robot.name, "drift": t.drift} for t in task_list],
+        "methods": list(methods),
+        "rl_methods": {
+            m: {k: list(v) if isinstance(v, tuple) else v for k, v in RL_METHODS[m].items()}
+            for m in methods
+            if m in RL_METHODS
+        },
+        "seeds": [int(s) for s in seeds],
+        "budgets": [int(b) for b in budgets],
+        "backend": REFERENCE_BACKEND,
+        "machine": {"python": platform.python_version(), "platform": sys.platform, "workers": int(workers)},
+        "rows": rows,
+    }
+
+
+JOURNAL = "data/benchmark.journal.jsonl"  # the finished jobs of a run, in its output folder: a stopped run resumes
+FIGURE_KEYS = ("tasks", "methods", "seeds", "budgets", "backend", "rows")  # what a figures file holds
+ROW_KEYS = ("task", "method", "seed", "measurements", "score", "um", "base_um", "floor_um")  # and each row
+
+
+def _read_figures(path: str) -> dict[str, Any]:
+    """A figures file this command wrote, checked: one line naming the file and what is wrong otherwise."""
+    from fourrrr.io.files import read_json_file
+
+    data = read_json_file(path, "reference figures")  # a FIFO, a huge file or not JSON: one line
+    if not isinstance(data, dict):
+        raise InputError(f"{path}: not a figures file of python -m fourrrr.rl.reference (a JSON object)")
+    missing = [k for k in FIGURE_KEYS if k not in data]
+    if missing:
+        raise InputError(f"{path}: not a figures file of python -m fourrrr.rl.reference: no {', '.join(missing)}")
+    for i, row in enumerate(data["rows"] if isinstance(data["rows"], list) else [None]):
+        if not isinstance(row, dict) or any(k not in row for k in ROW_KEYS):
+            raise InputError(f"{path}: rows[{i}] needs {', '.join(ROW_KEYS)}")
+    if not all(isinstance(t, dict) and "env_id" in t for t in data["tasks"]):
+        raise InputError(f"{path}: every task needs its env_id")
+    return data
+
+
+def merge_figures(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """Figures of several runs as one: their tasks and methods in order of appearance, their rows; the
+    runs must share seeds, budgets and backend (one protocol), and a task's rows come from one run."""
+    if not parts:
+        raise InputError("--from-json: at least one file")
+    out = {**parts[0], "tasks": [], "methods": [], "rl_methods": {}, "rows": []}
+    for p in parts:
+        for key in ("seeds", "budgets", "backend"):
+            if p[key] != parts[0][key]:
+                raise InputError(f"--from-json: the files differ in {key} ({p[key]} against {parts[0][key]})")
+        for t in p["tasks"]:
+            if any(t["env_id"] == u["env_id"] for u in out["tasks"]):
+                raise InputError(f"--from-json: task {t['env_id']} is in more than one file")
+            out["tasks"].append(t)
+        out["methods"] += [m for m in p["methods"] if m not in out["methods"]]
+        out["rl_methods"].update(p.get("rl_methods", {}))
+        out["rows"] += p["rows"]
+    return out
+
+
+def _main(args: argparse.Namespace) -> int:
+    from fourrrr.io.files import atomic_write_text, check_output
+    from fourrrr.rl.reference_page import FIGURE, JSON, PAGE, render
+
+    out = Path(args.out)
+    inputs = args.from_json or []
+    outputs = (
+        (PAGE, "benchmark page"),
+        (FIGURE, "benchmark figure"),
+        (JSON, "reference figures"),
+        (JOURNAL, "journal"),
+    )
+    for name, what in outputs:
+        check_output(out / name, what, inputs=inputs)  # every output, before any work or write
+    if args.from_json:
+        figures = merge_figures([_read_figures(p) for p in args.from_json])
+        if len(args.from_json) > 1:
+            check_output(out / JSON, "reference figures", inputs=args.from_json)
+            atomic_write_text(out / JSON, json.dumps(figures, indent=1, allow_nan=False) + "\n")
+            print(f"wrote {out / JSON}")
+    else:
+        journal = out / JOURNAL
+        figures = run_reference(
+            tuple(args.tasks),
+            tuple(args.methods),
+            tuple(args.seeds),
+            tuple(args.budgets),
+            args.workers,
+            journal=journal,
+            run=not args.no_run,
+        )
+        check_output(out / JSON, "reference figures")
+        atomic_write_text(out / JSON, json.dumps(figures, indent=1, allow_nan=False) + "\n")
+        print(f"wrote {out / JSON}")
+    for path in render(figures, out):
+        print(f"wrote {path}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    prog = "python -m fourrrr.rl.reference"
+    parser = OneLineParser(prog=prog, description=(__doc__ or "").splitlines()[0])
+    parser.add_argument("--out", default="docs", help="folder of the page, its figure and its JSON (default docs)")
+    parser.add_argument("--tasks", nargs="+", default=list(REFERENCE_TASKS), help="registered task ids")
+    parser.add_argument("--methods", nargs="+", default=[*RL_METHODS, *SUPERVISED_METHODS], help="method names")
+    parser.add_argument(
+        "--seeds", nargs="+", type=counting_int(0, MAX_TRAINING_SEED), default=list(REFERENCE_SEEDS), help="seeds"
+    )
+    parser.add_argument(
+        "--budgets", nargs="+", type=counting_int(100, MAX_BUDGET), default=list(REFERENCE_BUDGETS), help="measurements"
+    )
+    parser.add_argument("--workers", type=counting_int(1, 256), default=2, help="processes at once")
+    parser.add_argument(
+        "--no-run",
+        action="store_true",
+        help="run nothing: the figures of the jobs the output folder's journal holds (a run stopped partway)",
+    )
+    parser.add_argument(
+        "--from-json",
+        nargs="+",
+        help="render the page from these JSON files of figures instead of running (several: merged, in order)",
+    )
+    return run_reporting_errors(prog, _main, parser.parse_args(argv))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))

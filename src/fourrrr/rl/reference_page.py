@@ -1,0 +1,283 @@
+"""docs/benchmark.md from the figures of :mod:`fourrrr.rl.reference`: its tables, its statements and
+its learning-curve figure (:func:`render`)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+__all__ = ["FIGURE", "JSON", "PAGE", "aggregate", "render"]
+
+PAGE = "benchmark.md"  # the page, in the output folder
+FIGURE = "figures/benchmark_curves.png"  # its figure, relative to the page
+JSON = "data/benchmark.json"  # the figures it is rendered from, relative to the page
+STATIC_TASK = "FourRRR-v0"  # the task of the 2,000-measurement aim
+EARLY_BUDGET = 2000  # measurements within which a method of ours should reach its gain [-]
+EARLY_FRACTION = 0.9  # "reaches its gain": this fraction of its score at the largest budget [-]
+SIGNIFICANCE = 2.0  # a difference counts when it exceeds this many standard errors of the difference [-]
+
+
+def _mean_se(values: list[float]) -> tuple[float, float]:
+    a = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=np.float64)
+    if a.size == 0:
+        return math.nan, math.nan
+    return float(a.mean()), float(a.std(ddof=1) / math.sqrt(a.size)) if a.size > 1 else math.nan
+
+
+def aggregate(figures: dict[str, Any]) -> dict[tuple[str, str, int], dict[str, float]]:
+    """(task, method, budget) -> mean and standard error over seeds of the score and of the RMS |δxy|
+    of the method, its base and the floor [µm]."""
+    groups: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
+    for r in figures["rows"]:
+        groups.setdefault((r["task"], r["method"], int(r["measurements"])), []).append(r)
+    out = {}
+    for key, rows in groups.items():
+        score, score_se = _mean_se([r["score"] for r in rows])
+        um, um_se = _mean_se([r["um"] for r in rows])
+        out[key] = {
+            "score": score,
+            "score_se": score_se,
+            "um": um,
+            "um_se": um_se,
+            "base_um": _mean_se([r["base_um"] for r in rows])[0],
+            "floor_um": _mean_se([r["floor_um"] for r in rows])[0],
+            "seeds": len(rows),
+            "fell_back": sum(bool(r.get("fell_back", False)) for r in rows),
+        }
+    return out
+
+
+def _fmt(v: float, se: float, digits: int = 0) -> str:
+    if not math.isfinite(v):
+        return "n/a"
+    return f"{v:.{digits}f}" + ("" if not math.isfinite(se) else f" ± {se:.{digits}f}")
+
+
+def _compare(a: dict[str, float], b: dict[str, float]) -> int:
+    """+1 where a's score beats b's by SIGNIFICANCE standard errors, -1 the other way, 0 within them."""
+    se = math.hypot(
+        a["score_se"] if math.isfinite(a["score_se"]) else 0.0, b["score_se"] if math.isfinite(b["score_se"]) else 0.0
+    )
+    d = a["score"] - b["score"]
+    if se == 0 or not math.isfinite(d):
+        return 0
+    return 1 if d > SIGNIFICANCE * se else -1 if d < -SIGNIFICANCE * se else 0
+
+
+def _best(agg: dict, task: str, methods: list[str], budget: int) -> tuple[str, dict[str, float]] | None:
+    cands = [(m, agg[(task, m, budget)]) for m in methods if (task, m, budget) in agg]
+    cands = [c for c in cands if math.isfinite(c[1]["score"])]
+    return max(cands, key=lambda c: c[1]["score"]) if cands else None
+
+
+def statements(figures: dict[str, Any]) -> list[str]:
+    """What the figures say, plainly: per task and budget whether the best RL method beats the best
+    supervised variant, and the two aims of the issue."""
+    agg = aggregate(figures)
+    methods = figures["methods"]
+    rl = [m for m in methods if not m.startswith("supervised")]
+    sup = [m for m in methods if m.startswith("supervised")]
+    lines = []
+    for t in figures["tasks"]:
+        task = t["env_id"]
+        parts = []
+        for b in figures["budgets"]:
+            best_rl, best_sup = _best(agg, task, rl, b), _best(agg, task, sup, b)
+            if best_rl is None or best_sup is None:
+                continue
+            verdict = {1: "RL beats", 0: "RL is level with", -1: "RL is behind"}[_compare(best_rl[1], best_sup[1])]
+            parts.append(
+                f"{b:,}: {verdict} the supervised baseline ({best_rl[0]} {best_rl[1]['score']:.0f} against "
+                f"{best_sup[0]} {best_sup[1]['score']:.0f})"
+            )
+        if parts:
+            lines.append(f"**{task}**, best method of each kind by measurements: " + "; ".join(parts) + ".")
+    ours = [m for m in rl if "ours" in m]
+    budgets = figures["budgets"]
+    if STATIC_TASK in [t["env_id"] for t in figures["tasks"]] and EARLY_BUDGET in budgets:
+        for m in ours:
+            early, last = agg.get((STATIC_TASK, m, EARLY_BUDGET)), agg.get((STATIC_TASK, m, max(budgets)))
+            if early is None or last is None or not math.isfinite(last["score"]):
+                continue
+            reached = last["score"] > 0 and early["score"] >= EARLY_FRACTION * last["score"]
+            lines.append(
+                f"Aim, {m} on {STATIC_TASK}: at {EARLY_BUDGET:,} measurements it scores {early['score']:.0f}, "
+                f"{'' if reached else 'not '}within {100 * EARLY_FRACTION:.0f} % of its {last['score']:.0f} at "
+                f"{max(budgets):,}: the aim is {'met' if reached else 'not met'}."
+            )
+    for t in figures["tasks"]:
+        task = t["env_id"]
+        if task == STATIC_TASK or not ours or not sup:
+            continue
+        wins = []
+        for b in budgets:
+            best_ours, best_sup = _best(agg, task, ours, b), _best(agg, task, sup, b)
+            if best_ours and best_sup:
+                wins.append(_compare(best_ours[1], best_sup[1]) > 0)
+        if wins:
+            lines.append(
+                f"Aim, a method of ours beating the supervised baseline on {task}: "
+                + ("met at every budget." if all(wins) else f"met at {sum(wins)} of {len(wins)} budgets.")
+            )
+    return lines
+
+
+def plot(figures: dict[str, Any], path: Path) -> Path:
+    """The learning curves: the score over measurements, one panel per task, mean ± standard error."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from fourrrr.io.files import save_figure
+
+    agg = aggregate(figures)
+    tasks = [t["env_id"] for t in figures["tasks"]]
+    fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 4.0), squeeze=False)
+    for ax, task in zip(axes[0], tasks, strict=True):
+        for m in figures["methods"]:
+            pts = [(b, agg[(task, m, b)]) for b in figures["budgets"] if (task, m, b) in agg]
+            if pts:
+                ax.errorbar(
+                    [p[0] for p in pts],
+                    [p[1]["score"] for p in pts],
+                    [0.0 if not math.isfinite(p[1]["score_se"]) else p[1]["score_se"] for p in pts],
+                    marker="o",
+                    ms=3,
+                    capsize=2,
+                    ls="--" if m.startswith("supervised") else "-",
+                    label=m,
+                )
+        ax.axhline(100, color="grey", lw=0.8, ls=":")
+        ax.axhline(0, color="black", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlabel("measurements")
+        ax.set_ylabel("normalised score (0 base, 100 target-only floor)")
+        ax.set_title(task)
+    axes[0][0].legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    out = save_figure(fig, path, dpi=110)
+    plt.close(fig)
+    return out
+
+
+def page(figures: dict[str, Any]) -> str:
+    """The page's Markdown."""
+    agg = aggregate(figures)
+    budgets = figures["budgets"]
+    n_seeds = len(figures["seeds"])
+    lines = [
+        "# RL benchmark: reference results",
+        "",
+        "<!-- generated by `python -m fourrrr.rl.reference --out docs`; edit fourrrr/rl/reference_page.py -->",
+        "",
+        "What a policy trained in the registered tasks reaches for a given number of tracker measurements,",
+        "and what a plain regression of the measured error reaches with the same number: the",
+        "**equal-budget supervised baseline** an RL method has to beat. Regenerate this page, its figure",
+        "and its JSON (`docs/data/benchmark.json`) with",
+        "",
+        "```bash",
+        "python -m fourrrr.rl.reference --out docs          # every task, method and seed (hours on 2 cores)",
+        "python -m fourrrr.rl.reference --out docs --from-json docs/data/benchmark.json   # the page only",
+        "```",
+        "",
+        "## Protocol",
+        "",
+        "- **Score** ([Environment](environment.md), `python -m fourrrr.rl.benchmark`): "
+        "100 (e_base − e) / (e_base − e_floor), e the RMS true |δxy| at P1..P8, each approached 20 times from "
+        "random previous targets; e_floor the base's target-only floor on the same sequence (the scatter "
+        "about each point's mean: what a compensator of the target alone can at best reach). 0 is the base, "
+        "100 the floor; **above 100 a method uses the approach** (only a task where the history matters "
+        "leaves room there). On `FourRRR-Drift-v0` the robot drifts through the sequence (the same thermal "
+        "history for every method), the methods that read the last measured error command move by move, "
+        "and e_floor is the **oracle-tracking floor**: the target-only floor of the errors less what the "
+        "drift did to each move, what a compensator that knows the temperature could reach.",
+        f"- **Seeds:** {', '.join(map(str, figures['seeds']))}; seed s trains (or collects) with seed s and "
+        f"is scored on evaluation seed s. Mean ± standard error over the {n_seeds} seeds.",
+        f"- **Budgets:** {', '.join(f'{b:,}' for b in budgets)} measurements, every env step and every "
+        "episode's home move counted. An RL run is one run to the largest budget, scored when it passes "
+        "each (its policy then); the supervised baseline fits on the first m measurements of one "
+        "collection (64 robots at once in the task's vector env, zero corrections).",
+        f"- **Simulator:** the {figures['backend']} equilibrium (the same physics as pymunk's), the "
+        "task's preset robot.",
+        "- **Base compensator:** the shipped structured model of the task's robot: `models/residual_mlp.json` "
+        "for the 4RRR tasks, `models/residual_mlp_3rrr-120.json` for `ThreeRRR-v0` (what "
+        "`python training/train_residual.py --robot 3rrr-120` trains: its 48 poses, each from home).",
+        "",
+        "## Methods",
+        "",
+        "All RL methods train in the project's RL env options (action 3e-4 rad per unit, reward −1 per "
+        "10 µm squared, 50-step episodes) and change only these settings of `fourrrr.rl.RLSettings`:",
+        "",
+        "| method | settings |",
+        "|---|---|",
+    ]
+    for m in figures["methods"]:
+        if m.startswith("supervised"):
+            what = (
+                "MLP of the measured error on the target"
+                + (" and the previous target" if m.endswith("history") else "")
+                + "; the base at target − prediction; a fifth held out to stop the fit, fall back to the base "
+                "where it does not beat it there (`fourrrr.rl.supervised`)"
+            )
+        else:
+            over = figures.get("rl_methods", {}).get(m, {})
+            what = (
+                ", ".join(f"{k}={v}" for k, v in over.items())
+                or "train_rl.py's defaults (error-model critic, hindsight twins)"
+            )
+        lines.append(f"| {m} | {what} |")
+    lines += ["", "## Results", "", f"![learning curves]({FIGURE})", ""]
+    for t in figures["tasks"]:
+        task = t["env_id"]
+        first = next((agg[(task, m, budgets[-1])] for m in figures["methods"] if (task, m, budgets[-1]) in agg), None)
+        lines += [f"### {task} ({t['robot']}, preset {t['preset']})", ""]
+        if first is not None:
+            lines += [
+                f"Base {first['base_um']:.2f} µm, target-only floor {first['floor_um']:.2f} µm (RMS true |δxy| at "
+                "P1..P8, mean over seeds). Score by measurements; last column the RMS |δxy| at the largest budget.",
+                "",
+            ]
+        lines.append("| method | " + " | ".join(f"{b:,}" for b in budgets) + f" | µm at {budgets[-1]:,} |")
+        lines.append("|---|" + "---|" * (len(budgets) + 1))
+        for m in figures["methods"]:
+            if m == "supervised, feedback" and not t.get("drift", False):
+                continue  # it reads what only a drift task observes
+            cells = [
+                _fmt(agg[(task, m, b)]["score"], agg[(task, m, b)]["score_se"]) if (task, m, b) in agg else ""
+                for b in budgets
+            ]
+            last = agg.get((task, m, budgets[-1]))
+            um = "" if last is None else _fmt(last["um"], last["um_se"], 2)
+            lines.append(f"| {m} | " + " | ".join(cells) + f" | {um} |")
+        short = [
+            f"{m} ({'no seed' if (task, m, budgets[-1]) not in agg else str(agg[(task, m, budgets[-1])]['seeds']) + ' of ' + str(n_seeds) + ' seeds'})"
+            for m in figures["methods"]
+            if (task, m, budgets[-1]) not in agg or agg[(task, m, budgets[-1])]["seeds"] < n_seeds
+        ]
+        short = [x for x in short if not (x.startswith("supervised, feedback") and not t.get("drift", False))]
+        if short:
+            lines += [
+                "",
+                f"**Not run to the end in this release:** {', '.join(short)}; their cells are the seeds that were.",
+            ]
+        fell = sum(agg[(task, m, b)]["fell_back"] for m in figures["methods"] for b in budgets if (task, m, b) in agg)
+        if fell:
+            lines += ["", f"The supervised fit fell back to the base in {fell} of its fits on this task."]
+        lines.append("")
+    lines += ["## What the figures say", ""]
+    lines += [f"- {s}" for s in statements(figures)]
+    lines.append("")
+    return "\n".join(lines)
+
+
+def render(figures: dict[str, Any], out: Path) -> list[Path]:
+    """Write the page and its figure into ``out`` (atomically); the paths written."""
+    from fourrrr.io.files import atomic_write_text, check_output
+
+    check_output(out / PAGE, "benchmark page")
+    fig = plot(figures, out / FIGURE)
+    return [fig, atomic_write_text(out / PAGE, page(figures))]
