@@ -81,6 +81,10 @@ class FourRRREnv(PlanarRRREnv):
     With the default 60 mm square the target slots stay within ±0.75, the command slots
     within about ±0.55. The previous target of the first step is home (0, 0, 0).
 
+    With ``observe_error=True`` (``FourRRR-Drift-v0``) the box is (13,): slots 10, 11, 12 are the last
+    move's measured δx, δy and r·δφ (r = 112 mm/rad) over 0.1 mm, clipped to [-1, 1]; the home move's
+    at the first step.
+
     ## Rewards
 
     Minus the weighted **measured** pose error at the target (what a real cell can see):

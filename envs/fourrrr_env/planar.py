@@ -139,7 +139,8 @@ class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, gym.Env):
     - ``instrument``, ``instrument_setup_seed``: a lab's instrument in a drawn setup (as ``FourRRR-v0``).
     - ``preset``, ``backend``, ``randomize``, ``nongeometric``, ``tracker_noise``,
       ``episode_length``, ``action_scale_rad``, ``reward_scale_mm``, ``preload_penalty``,
-      ``reward_shape``, ``render_mode``, ``render_error_gain``, ``render_size_px``: as for
+      ``reward_shape``, ``render_mode``, ``render_error_gain``, ``render_size_px``, ``drift``,
+      ``observe_error`` (3 more observation slots, 9 + n in all): as for
       ``FourRRR-v0`` (for another robot the "paper" preset draws its 7n errors with the paper's
       tolerances).
 
@@ -148,7 +149,8 @@ class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, gym.Env):
     * v0: initial version, the general form of ``FourRRR-v0`` (issue 14); with the paper's robot
       its observations, rewards and infos are those of ``FourRRR-v0``, bit for bit. Added within v0:
       the vector entry point ``gym.make_vec("PlanarRRR-v0", num_envs=N, robot=...)``
-      (:class:`fourrrr_env.vector.PlanarRRRVectorEnv`, issue 26).
+      (:class:`fourrrr_env.vector.PlanarRRRVectorEnv`, issue 26), and ``drift`` and ``observe_error``
+      (issue 26); without them every seeded episode is unchanged.
     """
 
     # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,

@@ -239,6 +239,22 @@ def _supervised_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file:
 JOB_ORDER = ("supervised", "PPO (SB3 defaults)", "SAC (ours)", "SAC (SB3 defaults)", "TD3 (SB3 defaults)")
 
 
+CHEAP_JOBS = 3  # the first of JOB_ORDER run for every seed first; the costly ones seed by seed after
+
+
+def _job_rank(tasks: tuple[str, ...]) -> Any:
+    """The sort key of a job (task, name, seed, call): the cheap methods first, every seed; then the costly
+    ones a seed at a time, so that a run cut short has each costly method on every task at seed 0."""
+
+    def rank(job: tuple[Any, ...]) -> tuple[int, int, int, int, int]:
+        order = JOB_ORDER.index(job[1]) if job[1] in JOB_ORDER else len(JOB_ORDER)
+        if order < CHEAP_JOBS:
+            return (0, 0, order, job[2], tasks.index(job[0]))
+        return (1, job[2], order, 0, tasks.index(job[0]))
+
+    return rank
+
+
 def _journal_rows(
     journal: Path | None, budgets: tuple[int, ...]
 ) -> tuple[list[dict[str, Any]], set[tuple[str, str, int]]]:
@@ -308,7 +324,7 @@ def run_reference(
                 if m in RL_METHODS:
                     jobs.append((t.env_id, m, int(s), (_rl_job, t.env_id, m, int(s), tuple(budgets), bases[t.env_id])))
     jobs = [j for j in jobs if j[:3] not in done] if run else []
-    jobs.sort(key=lambda j: (JOB_ORDER.index(j[1]) if j[1] in JOB_ORDER else len(JOB_ORDER), j[2], tasks.index(j[0])))
+    jobs.sort(key=_job_rank(tasks))
     bar = tqdm(total=len(jobs), desc="reference runs", unit="run", file=sys.stderr, disable=not progress)
     with single_thread_pool(max(1, workers)) as ex:
         futures = {ex.submit(job[3][0], *job[3][1:]): job for job in jobs}

@@ -155,9 +155,10 @@ def plot(figures: dict[str, Any], path: Path) -> Path:
         ax.axhline(0, color="black", lw=0.8)
         ax.set_xscale("log")
         ax.set_xlabel("measurements")
-        ax.set_ylabel("normalised score (0 base, 100 target-only floor)")
+        ax.set_ylabel("normalised score (0 base, 100 its floor)")
         ax.set_title(task)
-    axes[0][0].legend(fontsize=7, loc="best")
+    for ax in axes[0]:  # each panel its own: the drift task has a method the others do not
+        ax.legend(fontsize=6, loc="best")
     fig.tight_layout()
     out = save_figure(fig, path, dpi=110)
     plt.close(fig)
@@ -237,8 +238,9 @@ def page(figures: dict[str, Any]) -> str:
         lines += [f"### {task} ({t['robot']}, preset {t['preset']})", ""]
         if first is not None:
             lines += [
-                f"Base {first['base_um']:.2f} µm, target-only floor {first['floor_um']:.2f} µm (RMS true |δxy| at "
-                "P1..P8, mean over seeds). Score by measurements; last column the RMS |δxy| at the largest budget.",
+                f"Base {first['base_um']:.2f} µm, {'oracle-tracking' if t.get('drift') else 'target-only'} floor "
+                f"{first['floor_um']:.2f} µm (RMS true |δxy| at P1..P8, mean over seeds). Score by measurements; "
+                "last column the RMS |δxy| at the largest budget.",
                 "",
             ]
         lines.append("| method | " + " | ".join(f"{b:,}" for b in budgets) + f" | µm at {budgets[-1]:,} |")
