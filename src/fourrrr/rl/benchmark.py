@@ -29,7 +29,7 @@ import numpy as np
 from fourrrr.console import MAX_TRAINING_SEED, OneLineParser, counting_int, run_reporting_errors
 from fourrrr.errors import InputError
 from fourrrr.rl.config import ENV_ID, PLANAR_ENV_ID
-from fourrrr.rl.evaluation import APPROACHES, evaluate_approaches, oracle_floor, rms_stats, target_only_floor
+from fourrrr.rl.evaluation import APPROACHES, evaluate_approaches, rms_stats, task_floor
 
 BENCHMARK_SEEDS = (0, 1, 2)  # evaluation seeds of the fixed protocol [-]
 MOVES_PER_APPROACH = 2  # a random previous target, then the held-out point: two measurements [-]
@@ -160,12 +160,7 @@ def score_policy(
         )
         base = rms_stats(ev["base"]["true"])["pos_rms_um"]
         pol = rms_stats(ev["policy"]["true"])["pos_rms_um"]
-        b = ev["base"]
-        floor = (
-            oracle_floor(b["true"], b["shift"], b["point"])
-            if task["drift"]
-            else target_only_floor(b["true"], b["point"])
-        )["pos_rms_um"]
+        floor = task_floor(ev["base"])["pos_rms_um"]
         rows.append(
             {
                 "seed": int(s),

@@ -25,6 +25,7 @@ __all__ = [
     "approach_sequence",
     "evaluate_approaches",
     "oracle_floor",
+    "task_floor",
     "repeatability_floor",
     "rms_stats",
     "run_sequence",
@@ -217,6 +218,14 @@ def evaluate_approaches(
         if drift:
             out[name]["shift"] = r["shift"][held]
     return out
+
+
+def task_floor(entry: dict[str, npt.NDArray[Any]]) -> dict[str, float]:
+    """The floor of the protocol a compensator's :func:`evaluate_approaches` entry was run on: the
+    oracle-tracking floor where the robot drifted (the entry has its ``"shift"``), else the target-only floor."""
+    if "shift" in entry:
+        return oracle_floor(entry["true"], entry["shift"], entry["point"])
+    return target_only_floor(entry["true"], entry["point"])
 
 
 def oracle_floor(errors: FloatArray, shift: FloatArray, point: npt.NDArray[np.int64]) -> dict[str, float]:

@@ -28,7 +28,7 @@ from fourrrr.errors import InputError
 from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.rl.benchmark import normalised_score
 from fourrrr.rl.config import ENV_ID, RLTrainConfig
-from fourrrr.rl.evaluation import evaluate_approaches, oracle_floor, rms_stats, target_only_floor
+from fourrrr.rl.evaluation import evaluate_approaches, rms_stats, task_floor
 from fourrrr.rl.supervised import INPUTS, SupervisedCompensator, collect, fit_error_model
 
 __all__ = [
@@ -151,10 +151,7 @@ def _score(comps: dict[str, Any], task: Task, seed: int) -> dict[str, dict[str, 
         comps, seed=int(seed), preset=task.preset, backend=REFERENCE_BACKEND, robot=task.robot, drift=task.drift
     )
     base = rms_stats(ev["base"]["true"])["pos_rms_um"]
-    b = ev["base"]
-    floor = (
-        oracle_floor(b["true"], b["shift"], b["point"]) if task.drift else target_only_floor(b["true"], b["point"])
-    )["pos_rms_um"]
+    floor = task_floor(ev["base"])["pos_rms_um"]
     out = {}
     for name, e in ev.items():
         if name != "base":
