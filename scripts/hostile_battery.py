@@ -1045,6 +1045,70 @@ raise SystemExit(main({argv!r}))
     for label, argv in benchmark.items():
         case(f"benchmark {label}", ["script", "-c", module.format(module="benchmark", argv=argv)])
 
+    group("approach and backlash (issue 27)")
+    b.fixture(["measure", "--backend", "analytic", "--preset", "backlash", "--plan", "direction-varied",
+               "--no-progress", "-o", "dv.csv"])  # fmt: skip
+    dv = (w / "dv.csv").read_text().splitlines()
+    case("calibrate a campaign with approach columns", ["calibrate", "dv.csv", "-o", "dv.json"], expect_rc=0)
+
+    def dv_file(name: str, header: str | None = None, cell: tuple[int, int, str] | None = None) -> str:
+        rows = [r.split(",") for r in dv]
+        if header is not None:
+            rows[0] = header.split(",")
+        if cell is not None:
+            rows[cell[0]][cell[1]] = cell[2]
+        return b.write(name, "\n".join(",".join(r) for r in rows) + "\n")
+
+    head = dv[0].split(",")
+    three = ",".join(head[:-1])
+    swapped = ",".join(head[:7] + head[11:] + head[7:11])
+    for label, kwargs in {
+        "three approach columns of four": {"header": three},
+        "approach columns before the points": {"header": swapped},
+        "approach angle NaN": {"cell": (2, 12, "nan")},
+        "approach angle 1e9": {"cell": (2, 12, "1e9")},
+        "approach angle text": {"cell": (2, 12, "left")},
+        "approach angle empty": {"cell": (2, 12, "")},
+    }.items():
+        name = dv_file(label.replace(" ", "_") + ".csv", **kwargs)
+        case(f"csv {label}", ["calibrate", name, "-o", "m.json"])
+    case("direction-varied plan without returning home",
+         ["measure", "--backend", "analytic", "--plan", "direction-varied", "--no-return-home", "--no-progress",
+          "-o", "nr.csv"])  # fmt: skip
+    case("compensate --approach sideways",
+         ["compensate", "--model", str(REPO / "models/residual_mlp.json"), "--targets", "dv.csv", "-o", "c.csv",
+          "--approach", "sideways"])  # fmt: skip
+    shipped = json.loads((REPO / "models/residual_mlp.json").read_text())
+    shipped["payload"]["features"]["direction_column"] = "anything"
+    from fourrrr.io.model_file import _digest  # re-sealed, so that the loader's own check is what refuses it
+
+    shipped["sha256"] = _digest(shipped, shipped["format_version"])
+    b.write("bad-direction.json", json.dumps(shipped))
+    for f in (REPO / "models").glob("residual_mlp-*.pt"):
+        shutil.copy(f, w / f.name.replace("residual_mlp", "bad-direction"))
+    case("model file with a foreign direction column",
+         ["compensate", "--model", "bad-direction.json", "--targets", "targets.csv", "-o", "c.csv"])  # fmt: skip
+    api = {
+        "approach_cmd of 3 columns": (
+            "from fourrrr.measure import Measurements; "
+            "Measurements(np.zeros((2, 3)), np.zeros((2, 4)), np.zeros((2, 2)), np.ones((2, 2)), approach_cmd=np.zeros((2, 3)))"
+        ),
+        "approach_cmd of 1 row": (
+            "from fourrrr.measure import Measurements; "
+            "Measurements(np.zeros((2, 3)), np.zeros((2, 4)), np.zeros((2, 2)), np.ones((2, 2)), approach_cmd=np.zeros((1, 4)))"
+        ),
+        "approach_from of 2 rows for 48": (
+            "from fourrrr.measure import LaserTracker, plan, run_campaign; from fourrrr.robots import make_robot; "
+            'run_campaign(make_robot(backend="analytic"), LaserTracker(), plan("paper48"), approach_from=np.zeros((2, 3)), progress=False)'
+        ),
+        "directed basis without directions": (
+            "from fourrrr.model.joint_basis import DirectedFeatures, PeriodicFeatures; "
+            "DirectedFeatures(PeriodicFeatures.of_count(24, 2))(np.zeros((2, 4)))"
+        ),
+    }
+    for label, body in api.items():
+        case(f"approach {label}", ["script", "-c", snippet.format(body=body)])
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])

@@ -120,8 +120,11 @@ def test_poses_that_cannot_determine_the_mlp_reidentification_are_refused(tmp_pa
     assert "or lower --harmonics" in err
 
 
-def _candidate_harmonics(name: str) -> int:
-    return int(name.split("-h")[1].split()[0])
+def _candidate_unknowns(name: str, chains: int) -> int:
+    """A linear candidate's joint-error unknowns: 2 per harmonic per chain, and one per chain for the
+    backlash column (``+backlash``)."""
+    h = int(name.split("-h")[1].split()[0].removesuffix("+backlash"))
+    return chains * (2 * h + int("+backlash" in name))
 
 
 @pytest.mark.slow
@@ -153,7 +156,7 @@ def test_a_5rrr_and_a_6rrr_train_from_48_poses_with_no_capacity_option(tmp_path,
     p = identifiable_parameters(plan("paper48", robot=desc), desc)
     for c in cv["curve"]:
         if "-h" in c["candidate"]:
-            assert p + 2 * chains * _candidate_harmonics(c["candidate"]) <= 3 * 47, c["candidate"]
+            assert p + _candidate_unknowns(c["candidate"], chains) <= 3 * 47, c["candidate"]
 
 
 def test_an_outlier_row_is_refused(tmp_path, lab_lines):

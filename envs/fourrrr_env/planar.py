@@ -231,14 +231,21 @@ class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, gym.Env):
             tracker=None if self.instrument_view is None else self.instrument_view.tracker(),
         )
 
-    def base_commands(self, targets: npt.ArrayLike) -> FloatArray:
-        """Base compensator's commands for targets (m, 3) [mm, mm, rad] -> (m, n) [rad]."""
+    def base_commands(self, targets: npt.ArrayLike, sequence: bool = False) -> FloatArray:
+        """Base compensator's commands for targets (m, 3) [mm, mm, rad] -> (m, n) [rad]. ``sequence``: the
+        rows are an episode's, visited in order, and a base whose model depends on each joint's
+        approach (a residual model with the backlash term) commands each from the row before (the
+        first from home)."""
         t = np.atleast_2d(np.asarray(targets, dtype=np.float64))
-        if self.base_compensator is None:
+        base: Any = self.base_compensator
+        if base is None:
             out = inverse(self.model_geometry, t)
         else:
             view = self.instrument_view
-            cmd = self.base_compensator.command(t) if view is None else view.commands_for(self.base_compensator, t)
+            if sequence and view is None and getattr(base, "direction_dependent", False):
+                cmd = base.command(t, approach="previous")
+            else:
+                cmd = base.command(t) if view is None else view.commands_for(base, t)
             out = np.asarray(cmd, dtype=np.float64).reshape(t.shape[0], self.n_chains)
         if not np.all(np.isfinite(out)):
             raise InputError("base compensator returned a non-finite command")
@@ -293,7 +300,7 @@ class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, gym.Env):
         phi = rng.uniform(-self.phi_half_range_rad, self.phi_half_range_rad, size=(n, 1))
         self._targets = np.hstack([xy, phi])
         if commands:
-            self._base_cmds = self.base_commands(self._targets)
+            self._base_cmds = self.base_commands(self._targets, sequence=True)
             self._home_cmd = self.base_commands(HOME_POSE)[0]
         self._t = 0
         assert self.cell is not None

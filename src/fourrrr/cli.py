@@ -144,7 +144,7 @@ def _add_measure(sub) -> None:
 
     def handler(args) -> int:
         from fourrrr.io.files import check_output
-        from fourrrr.measure import LaserTracker, plan, run_campaign, write_csv
+        from fourrrr.measure import LaserTracker, plan, plan_approaches, run_campaign, write_csv
         from fourrrr.measure.readings import run_instrument_campaign, write_readings_csv
         from fourrrr.measure.setup import SimulatedInstrument
 
@@ -152,15 +152,20 @@ def _add_measure(sub) -> None:
         setup = _lab_setup(args)
         robot = _robot_from_args(args)
         targets = plan(args.plan, robot=robot.geometry.robot)
+        approach = plan_approaches(args.plan, robot=robot.geometry.robot)
+        if approach is not None and args.no_return_home:
+            raise InputError(f"--no-return-home: plan {args.plan!r} comes to every pose from a start of its own")
         home, progress = not args.no_return_home, not args.no_progress
         if setup is None:  # SPEC §10 files, as ever
             tracker = LaserTracker(seed=[args.seed, 1])  # a stream apart from the servo noise's
-            m = run_campaign(robot, tracker, targets, return_home=home, progress=progress)
+            m = run_campaign(robot, tracker, targets, return_home=home, progress=progress, approach_from=approach)
             write_csv(args.out, m)
             print(f"wrote {args.out}: {m.summary_line()}")
             return 0
         sim = SimulatedInstrument(setup, seed=[args.seed, 1])
-        readings = run_instrument_campaign(robot, sim, targets, return_home=home, progress=progress)
+        readings = run_instrument_campaign(
+            robot, sim, targets, return_home=home, progress=progress, approach_from=approach
+        )
         write_readings_csv(args.out, readings)
         print(f"wrote {args.out}: {len(readings)} poses read by instrument {setup.instrument.name!r}")
         print(f"simulated setup (the truth a lab does not know): {setup.text()}")
@@ -331,6 +336,9 @@ def _add_calibrate(sub) -> None:
             raise exc.in_file(args.csv, "nothing written") from None
         assert comp.identification is not None  # calibrate builds it with its identification
         print(comp.identification.report(m.targets))
+        from fourrrr.calibration import approach_statement
+
+        print(approach_statement(m.targets, m.alpha_cmd, m.approach_cmd))
         framed(comp, instrument, registration).save(args.out)
         print(f"\nwrote {args.method} compensator to {args.out}")
         return 0
@@ -361,6 +369,14 @@ def _add_compensate(sub) -> None:
         default="instrument",
         help="instrument: the targets are in the frame of the instrument the model was calibrated with (its "
         "point 1 and the platform's orientation there; default); base: in the robot's base frame",
+    )
+    p.add_argument(
+        "--approach",
+        choices=("home", "previous"),
+        default=None,
+        help="where the robot comes from to each target: home (it returns home before every move, as a "
+        "calibration campaign does) or previous (the file's rows in order, row 1 from home). A model with a "
+        "backlash term, and an RL policy, command by it; default: home, an RL policy's previous",
     )
 
     def run(args: argparse.Namespace) -> int:
@@ -396,7 +412,8 @@ def _add_compensate(sub) -> None:
         targets = read_targets_csv(args.targets, robot=comp.robot, to_base=to_base)
         try:
             base_targets = comp.to_base(targets, args.targets_frame) if isinstance(comp, FramedCompensator) else targets
-            alpha = inner.command(base_targets)
+            line, alpha = _approach_commands(inner, base_targets, args.approach)
+            print(line)
         except WorkspaceError as exc:
             if exc.index is None:
                 raise
@@ -418,6 +435,24 @@ def _add_compensate(sub) -> None:
         return 0
 
     p.set_defaults(handler=run)
+
+
+def _approach_commands(comp, targets, approach: str | None):
+    """(the line saying how ``comp`` takes the approach, its commands (m, n) [rad] for base-frame
+    targets (m, 3) approached as ``approach`` says: None is home, or an RL policy's row order)."""
+    import numpy as np
+
+    if hasattr(comp, "approach_line"):  # a learned model: its backlash term, if chosen, reads the approach
+        a = approach or "home"
+        return comp.approach_line(a), comp.command(targets, approach=a)
+    if hasattr(comp, "command_from"):  # an RL policy observes the previous target
+        if approach == "home":
+            line = "approach: every target from home (the policy is told so, as the robot returns home)"
+            return line, comp.command_from(targets, np.zeros_like(targets))
+        return "approach: each row from the previous row (row 1 from home), as the policy is told", comp.command(
+            targets
+        )
+    return f"approach: a {comp.kind} model does not depend on it", comp.command(targets)
 
 
 def _sigma_csv(comp, base_targets, targets) -> str:
@@ -462,20 +497,23 @@ def _add_evaluate(sub) -> None:
         from fourrrr.compensation.registry import METHODS
         from fourrrr.evaluation.baseline import baseline_study, table
         from fourrrr.evaluation.metrics import format_per_point
-        from fourrrr.measure import LaserTracker, plan, test_points
+        from fourrrr.measure import LaserTracker, plan, plan_approaches, test_points
 
         robot = _robot_from_args(args)
         desc = robot.geometry.robot
         targets = plan(args.plan, robot=desc)
+        approach = plan_approaches(args.plan, robot=desc)
         setup = _lab_setup(args)
         if setup is None:
-            study = baseline_study(robot, LaserTracker(seed=[args.seed, 1]), targets, args.dense, progress=True)
+            study = baseline_study(
+                robot, LaserTracker(seed=[args.seed, 1]), targets, args.dense, progress=True, approach_from=approach
+            )
             frame = "true errors"
         else:
             from fourrrr.evaluation.instrument_study import instrument_study
 
             print(f"simulated setup (the truth a lab does not know): {setup.text()}")
-            study = instrument_study(robot, setup, targets, args.dense, seed=args.seed)
+            study = instrument_study(robot, setup, targets, args.dense, seed=args.seed, approach_from=approach)
             print(study["registration"].report() + "\n")
             frame = f"true tool-point errors in the frame of instrument {setup.instrument.name!r}"
         print(f"Held-out points P1..P8 ({desc.name}, {args.preset}, {args.backend}, plan {args.plan}, {frame}):")

@@ -1,6 +1,7 @@
 """Model-based calibration of any planar n-RRR: identification, the outlier test, re-identification,
 sensitivity (GESI)."""
 
+from fourrrr.calibration.approach import approach_statement, both_sides
 from fourrrr.calibration.identification import (
     COMPENSATION_METHODS,
     GEOMETRIC_IDW_METHOD,
@@ -30,6 +31,8 @@ from fourrrr.calibration.sensitivity import GesiResult, figures, gesi, plot_gesi
 from fourrrr.errors import CalibrationError, OutlierError
 
 __all__ = [
+    "approach_statement",
+    "both_sides",
     "GEOMETRIC_IDW_METHOD",
     "GEOMETRIC_METHOD",
     "OURS",

@@ -109,7 +109,9 @@ class Registration:
         poses = self.poses_of(readings.points, phi)
         m1, m2 = pose_points(poses)
         sigma = pose_sigma(self.instrument, self.setup.uv)
-        return Measurements(readings.targets, readings.alpha_cmd, m1, m2, readings.true_poses, sigma)
+        return Measurements(
+            readings.targets, readings.alpha_cmd, m1, m2, readings.true_poses, sigma, readings.approach_cmd
+        )
 
     def targets_to_base(self, targets: npt.ArrayLike) -> FloatArray:
         """Targets (n, 3) in the instrument frame (the tool point, point 1, and the platform's

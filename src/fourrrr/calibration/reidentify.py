@@ -64,7 +64,9 @@ class JointBasis(Protocol):
     @property
     def width(self) -> int: ...
 
-    def __call__(self, alpha: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]: ...
+    def __call__(
+        self, alpha: npt.NDArray[np.float64], direction: npt.NDArray[np.float64] | None = None
+    ) -> npt.NDArray[np.float64]: ...
 
 
 ITERATION_LIMIT = "iteration limit"  # how a fit that ran out of iterations records its stop
@@ -137,10 +139,14 @@ def joint_error_prediction(
     features: JointBasis,
     alpha_cmd: npt.NDArray[np.float64],
     initial: npt.ArrayLike | None,
+    direction: npt.NDArray[np.float64] | None = None,
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """Where commands (m, n) [rad] land on ``model`` with the joint error of ``coef`` added at the
-    link angle ``alpha_cmd + dalpha``: (basis values (m, n, width), poses (m, 3) [mm, mm, rad])."""
-    phi = features(alpha_cmd + model.dalpha[None, :])
+    link angle ``alpha_cmd + dalpha``, each joint having approached in ``direction`` (m, n) (a
+    direction-dependent basis needs it): (basis values (m, n, width), poses (m, 3) [mm, mm, rad])."""
+    link = alpha_cmd + model.dalpha[None, :]
+    # a basis of the angle alone may take no direction (the JointBasis protocol before the backlash column)
+    phi = features(link) if direction is None else features(link, direction)
     return phi, forward(model, alpha_cmd + joint_error(phi, coef), initial=initial)
 
 
@@ -177,6 +183,7 @@ def reidentify(
     *,
     noise: npt.NDArray[np.float64] | None = None,
     robust: bool = True,
+    direction: npt.NDArray[np.float64] | None = None,
 ) -> Reidentification:
     """Geometry identified jointly with a linear per-chain joint error.
 
@@ -185,7 +192,9 @@ def reidentify(
     noise: (3,) σ per DOF [mm, mm, rad] the rows are weighted by (default: the fit's tracker-noise
     weights, ``measure.row_weights``). Ridge toward ``start`` (geometry) and zero (coef), so the
     directions the plan does not constrain stay at the geometric calibration; Huber-robust unless
-    ``robust`` is False. See the module doc for the objective and the stopping rule.
+    ``robust`` is False. direction: (m, n) each joint's approach direction to the pose
+    (``model.joint_basis.approach_direction``), which a basis with the backlash column reads. See the
+    module doc for the objective and the stopping rule.
     """
     alpha_cmd = np.asarray(alpha_cmd, dtype=np.float64)
     measured = np.asarray(measured, dtype=np.float64)
@@ -198,7 +207,9 @@ def reidentify(
 
     def state(theta: npt.NDArray[np.float64]):
         model = start.with_errors(theta[: scale.size] / scale)
-        phi, pred = joint_error_prediction(model, theta[scale.size :].reshape(nc, nf), features, alpha_cmd, measured)
+        phi, pred = joint_error_prediction(
+            model, theta[scale.size :].reshape(nc, nf), features, alpha_cmd, measured, direction
+        )
         return model, phi, pred, (measured - pred) * w[None, :]
 
     def omega_of(r: npt.NDArray[np.float64], s: float) -> npt.NDArray[np.float64]:

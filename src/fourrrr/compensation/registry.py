@@ -351,6 +351,7 @@ def _mlp(variant: str) -> Fit:
             fallback=ctx.calibrate(DEFAULT_CALIBRATION),
             repeatability=None if rep is None else rep.sigma_mm_mm_rad,
             sigma=getattr(m, "sigma", None),
+            approach_cmd=getattr(m, "approach_cmd", None),
         ).compensator
 
     return fit

@@ -93,17 +93,20 @@ def baseline_study(
     dense_n: int = 25,
     progress: bool = False,
     seed: int = 0,
+    approach_from: npt.ArrayLike | None = None,
 ) -> dict:
     """The model-based baseline end to end on ``robot`` (any n-RRR; its description is
     ``robot.geometry.robot``): campaign on ``plan`` (default: :data:`BASELINE_PLAN` scaled to the
     robot's calibration square), calibrate every method, evaluate on the 8 held-out points
     (``test_points``) and on a dense grid over the calibration square (the paper's: 120 mm).
 
+    ``approach_from``: the poses (m, 3) the plan comes to each target from (``measure.plan_approaches``).
+
     Returns {"measurements", "compensators", "held_out": {name: Evaluation}, "dense": {...}}.
     """
     desc = robot.geometry.robot
     targets = named_plan(BASELINE_PLAN, robot=desc) if plan is None else plan
-    m = run_campaign(robot, tracker, targets, progress=progress)
+    m = run_campaign(robot, tracker, targets, progress=progress, approach_from=approach_from)
     comps = baseline_compensators(m, desc)
     held = {k: evaluate(robot, c, test_points(desc), seed=seed, name=k) for k, c in comps.items()}
     grid = dense_grid(dense_n, desc.workspace.calibration_half_width_mm)

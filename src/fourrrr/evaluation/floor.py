@@ -4,15 +4,17 @@ Two yardsticks, both in the simulator's own model class:
 
 - the **fit floor** (:func:`fit_floor`): the true model class of the simulated robot (its
   geometry plus a per-chain transmission error made of the harmonics of the reducer's known period,
-  :class:`PeriodicFeatures`) fitted to the *same* noisy measurements a method gets. It is the best
+  :class:`PeriodicFeatures`, and where the robot has a dead band the backlash column of each joint's
+  approach direction, :class:`DirectedFeatures`) fitted to the *same* noisy measurements a method gets. It is the best
   any method could do with that data; what a method leaves above it is the method's, not the data's.
-- the **oracle** (:func:`oracle_compensator`): the true geometry and the true transmission error
-  of the simulated robot, inverted exactly. What it leaves is what no deterministic compensator can
+- the **oracle** (:func:`oracle_compensator`): the true geometry, the true transmission error and
+  the true dead band of the simulated robot, inverted exactly. What it leaves is what no deterministic compensator can
   remove: servo scatter and slips, encoder quantisation, joint clearance.
 
 Both are inverted in joint space (:class:`JointErrorCompensator`): the command solves
-``alpha_cmd + eps(alpha_cmd + dalpha) = IK(model, target)``, so the physical rest angles of the
-servos equal the model's inverse kinematics.
+``alpha_cmd + eps(alpha_cmd + dalpha, s) = IK(model, target)``, s each joint's direction from the
+home command (every scored move comes from home), so the physical rest angles of the servos equal
+the model's inverse kinematics.
 
 :func:`score` moves the robot to a compensator's commands ``repeats`` times with paired noise
 streams (the same seeds for every method) and replays the same commands on a noise-free copy of the
@@ -36,7 +38,7 @@ from fourrrr.evaluation.baseline import EVAL_SEED_OFFSET
 from fourrrr.measure import LaserTracker, run_campaign
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import Geometry
-from fourrrr.model.joint_basis import PeriodicFeatures
+from fourrrr.model.joint_basis import DirectedFeatures, PeriodicFeatures, approach_direction
 from fourrrr.model.kinematics import as_batch, inverse, wrap_angle
 from fourrrr.model.nongeometric import NonGeometric
 
@@ -55,6 +57,13 @@ def transmission_basis(nongeometric: NonGeometric) -> PeriodicFeatures:
     return PeriodicFeatures(nongeometric.transmission_period_rad, int(nongeometric.transmission_amp_rad.shape[1]))
 
 
+def true_basis(nongeometric: NonGeometric) -> PeriodicFeatures | DirectedFeatures:
+    """The robot's true model class of the joint error: :func:`transmission_basis`, with the backlash
+    column where a dead band acts."""
+    basis = transmission_basis(nongeometric)
+    return DirectedFeatures(basis) if nongeometric.has_backlash else basis
+
+
 def true_coefficients(nongeometric: NonGeometric) -> FloatArray:
     """The transmission error of ``nongeometric`` in :func:`transmission_basis` coordinates:
     shape (n, 2H) [EPS_SCALE_RAD] (zeros when the transmission error is switched off)."""
@@ -67,15 +76,17 @@ def true_coefficients(nongeometric: NonGeometric) -> FloatArray:
 class JointErrorCompensator:
     """Inverse kinematics of ``geometry`` with a known joint error inverted exactly.
 
-    joint_error: link angles (m, n) [rad] -> the error the servo adds there (m, n) [rad]. The
-    command solves ``a + joint_error(a + dalpha) = IK(geometry, target)`` by fixed-point iteration
-    (to :data:`FIXED_POINT_TOL_RAD`). A yardstick of the accuracy study, not a model file kind.
+    joint_error: (link angles (m, n) [rad], approach directions (m, n)) -> the error the servo adds
+    there (m, n) [rad]. The command solves ``a + joint_error(a + dalpha, s(a)) = IK(geometry,
+    target)`` by fixed-point iteration (to :data:`FIXED_POINT_TOL_RAD`), s(a) the direction of each
+    joint's move from the nominal home command (every scored move comes from home). A yardstick of
+    the accuracy study, not a model file kind.
     """
 
     def __init__(
         self,
         geometry: Geometry,
-        joint_error: Callable[[FloatArray], FloatArray],
+        joint_error: Callable[[FloatArray, FloatArray], FloatArray],
         kind: str = "joint-error",
         mode: int = 1,
         reidentification: Reidentification | None = None,
@@ -85,14 +96,16 @@ class JointErrorCompensator:
         self.kind = kind
         self.mode = mode
         self.reidentification = reidentification
+        self.home = inverse(Geometry.nominal(geometry.robot), np.zeros(3), mode=mode)
 
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Commands (n,) or (m, n) [rad] for targets (3,) or (m, 3) [mm, mm, rad]."""
+        """Commands (n,) or (m, n) [rad] for targets (3,) or (m, 3) [mm, mm, rad], each from home."""
         t, single = as_batch(target_poses, 3, "target_poses")
         ik = inverse(self.geometry, t, mode=self.mode)
         a = ik.copy()
         for _ in range(FIXED_POINT_MAX_ITER):
-            new = ik - self.joint_error(a + self.geometry.dalpha[None, :])
+            s = approach_direction(a, self.home[None, :])
+            new = ik - self.joint_error(a + self.geometry.dalpha[None, :], s)
             change = float(np.max(np.abs(new - a), initial=0.0))
             a = new
             if change < FIXED_POINT_TOL_RAD:
@@ -103,11 +116,24 @@ class JointErrorCompensator:
         raise InputError(f"{self.kind}: a yardstick of the accuracy study, not a model file; nothing written to {path}")
 
 
-def linear_joint_error(basis: Any, coef: FloatArray) -> Callable[[FloatArray], FloatArray]:
-    """``eps_n = EPS_SCALE_RAD * basis(link)_n @ coef_n`` (as ``calibration.reidentify`` models it):
-    link angles (m, n) [rad] -> (m, n) [rad]; coef: (n, basis.width) [EPS_SCALE_RAD]."""
+def linear_joint_error(basis: Any, coef: FloatArray) -> Callable[[FloatArray, FloatArray], FloatArray]:
+    """``eps_n = EPS_SCALE_RAD * basis(link, s)_n @ coef_n`` (as ``calibration.reidentify`` models it):
+    (link angles (m, n) [rad], directions (m, n)) -> (m, n) [rad]; coef: (n, basis.width) [EPS_SCALE_RAD]."""
     c = np.asarray(coef, dtype=np.float64)
-    return lambda link: joint_error(basis(link), c)
+    return lambda link, s: joint_error(basis(link, s), c)
+
+
+def true_joint_error(nongeometric: NonGeometric) -> Callable[[FloatArray, FloatArray], FloatArray]:
+    """The simulated servo's deterministic error at link angles (m, n) [rad] reached in directions
+    (m, n): the dead band's lag ``-s b / 2`` (where one acts), then the transmission error at the
+    output's angle (``NonGeometric.rest_angles`` without its noise)."""
+    half = 0.5 * nongeometric.backlash_rad if nongeometric.has_backlash else None
+
+    def eps(link: FloatArray, s: FloatArray) -> FloatArray:
+        lag = np.zeros_like(link) if half is None else -s * half[None, :]
+        return lag + nongeometric.transmission(link + lag)
+
+    return eps
 
 
 def fit_floor(
@@ -115,24 +141,30 @@ def fit_floor(
     alpha_cmd: FloatArray,
     measured: FloatArray,
     nongeometric: NonGeometric,
+    approach_cmd: FloatArray | None = None,
     **reidentify_kwargs: Any,
 ) -> JointErrorCompensator:
     """The fit floor: the robot's true model class fitted to a campaign, inverted exactly.
 
     geometric_model: the start (a geometric calibration of the campaign); alpha_cmd: (m, n) [rad];
     measured: (m, 3) [mm, mm, rad]; nongeometric: the simulated robot's, for its transmission period
-    and number of harmonics only (never its amplitudes). ``reidentify_kwargs`` go to
-    ``calibration.reidentify``. The fit is on the compensator's ``reidentification``.
+    and number of harmonics only (never its amplitudes), and whether a dead band acts (never its
+    width): then the directions of ``approach_cmd`` (m, n) [rad] (None: every pose from the nominal
+    home command). ``reidentify_kwargs`` go to ``calibration.reidentify``. The fit is on the
+    compensator's ``reidentification``.
     """
-    basis = transmission_basis(nongeometric)
-    fit = reidentify(geometric_model, alpha_cmd, measured, basis, **reidentify_kwargs)
+    basis = true_basis(nongeometric)
+    home = inverse(Geometry.nominal(geometric_model.robot), np.zeros(3))
+    start = home[None, :] if approach_cmd is None else np.asarray(approach_cmd, dtype=np.float64)
+    direction = approach_direction(alpha_cmd, start)
+    fit = reidentify(geometric_model, alpha_cmd, measured, basis, direction=direction, **reidentify_kwargs)
     return JointErrorCompensator(fit.geometry, linear_joint_error(basis, fit.coef), "floor", reidentification=fit)
 
 
 def oracle_compensator(robot: Any) -> JointErrorCompensator:
-    """Perfect knowledge: the simulated robot's true geometry and transmission error
+    """Perfect knowledge: the simulated robot's true geometry, transmission error and dead band
     (``robot.geometry``, ``robot.nongeometric``) inverted exactly."""
-    return JointErrorCompensator(robot.geometry, robot.nongeometric.transmission, "oracle")
+    return JointErrorCompensator(robot.geometry, true_joint_error(robot.nongeometric), "oracle")
 
 
 def noise_free_copy(robot: Any) -> Any:

@@ -82,7 +82,12 @@ def errors_in_frame(
 
 
 def instrument_study(
-    robot, setup: InstrumentSetup, plan: npt.ArrayLike | None = None, dense_n: int = 25, seed: int = 0
+    robot,
+    setup: InstrumentSetup,
+    plan: npt.ArrayLike | None = None,
+    dense_n: int = 25,
+    seed: int = 0,
+    approach_from: npt.ArrayLike | None = None,
 ) -> dict:
     """The baseline of :func:`fourrrr.evaluation.baseline.baseline_study` with ``setup``'s instrument:
     the plan (default :data:`BASELINE_PLAN`) read by it, the frame and mounts registered, every
@@ -91,7 +96,9 @@ def instrument_study(
     "compensators", "held_out", "dense"}."""
     desc = robot.geometry.robot
     targets = named_plan(BASELINE_PLAN, robot=desc) if plan is None else plan
-    readings = run_instrument_campaign(robot, SimulatedInstrument(setup, seed=[seed, 1]), targets, progress=False)
+    readings = run_instrument_campaign(
+        robot, SimulatedInstrument(setup, seed=[seed, 1]), targets, progress=False, approach_from=approach_from
+    )
     m, reg = registered_measurements(readings, Geometry.nominal(desc))
     comps = {
         k: framed(c, setup.instrument, reg)
@@ -116,11 +123,19 @@ class SimulatedLab:
     def instrument(self):
         return self.setup.instrument
 
-    def campaign(self, robot, targets: npt.ArrayLike, seed: Any, progress: bool = False):
-        """The plan ``targets`` (m, 3) read by the instrument (its noise from ``seed``), registered:
-        (measurements of the registered poses, the registration)."""
+    def campaign(
+        self,
+        robot,
+        targets: npt.ArrayLike,
+        seed: Any,
+        progress: bool = False,
+        approach_from: npt.ArrayLike | None = None,
+    ):
+        """The plan ``targets`` (m, 3) read by the instrument (its noise from ``seed``; each target from
+        ``approach_from``'s row, default home), registered: (measurements of the registered poses, the
+        registration)."""
         inst = SimulatedInstrument(self.setup, seed=seed)
-        readings = run_instrument_campaign(robot, inst, targets, progress=progress)
+        readings = run_instrument_campaign(robot, inst, targets, progress=progress, approach_from=approach_from)
         return registered_measurements(readings, Geometry.nominal(robot.geometry.robot))
 
     def framed(self, comp: Any, registration: Any, sigma_methods: tuple[str, ...] = ()) -> AtTruePlace:

@@ -48,6 +48,9 @@ class Measurements:
     O1' and O2'. true_poses: (m, 3) [mm, mm, rad], where the simulated robot really was (None for
     measured data). sigma: (3,) [mm, mm, rad] the σ of one measured pose (x, y, phi) that every fit
     weighs it by (``inf``: not measured); None for the paper's tracker (``measure.FIT_POSE_SIGMA``).
+    approach_cmd: (m, n) [rad], the command the robot came from to each pose (the joints' approach
+    directions: a reducer's dead band); None: every pose from the nominal home command, the paper's
+    protocol (SPEC §6).
     """
 
     targets: FloatArray
@@ -56,6 +59,7 @@ class Measurements:
     m2: FloatArray
     true_poses: FloatArray | None = None
     sigma: FloatArray | None = None
+    approach_cmd: FloatArray | None = None
 
     def __post_init__(self) -> None:
         if self.sigma is not None:
@@ -78,6 +82,11 @@ class Measurements:
             if a.shape[0] != n:
                 raise InputError(f"{name}: {a.shape[0]} rows, targets has {n}")
             fields[name] = a
+        if self.approach_cmd is not None:
+            a, _ = as_batch(self.approach_cmd, nc, "approach_cmd", columns=alpha_columns(nc))
+            if a.shape[0] != n:
+                raise InputError(f"approach_cmd: {a.shape[0]} rows, targets has {n}")
+            fields["approach_cmd"] = a
         freeze_fields(self, fields, self.true_poses, n)
 
     def __len__(self) -> int:
@@ -110,12 +119,18 @@ class Measurements:
             self.m2[idx],
             None if self.true_poses is None else self.true_poses[idx],
             self.sigma,
+            None if self.approach_cmd is None else self.approach_cmd[idx],
         )
 
     def repeat_groups(self) -> IntArray:
         """Group index of every row, shape (m,): rows of exactly equal targets (a target measured
-        several times) share one, numbered 0, 1, ... by first row (:func:`fourrrr.measure.repeats.repeat_groups`)."""
-        return repeat_groups(self.targets)
+        several times) share one, numbered 0, 1, ... by first row (:func:`fourrrr.measure.repeats.repeat_groups`);
+        with ``approach_cmd``, only rows that also moved every joint the same way (a repeat approaches
+        the same way, ISO 9283: a target approached from both sides is two poses where a dead band acts)."""
+        if self.approach_cmd is None:
+            return repeat_groups(self.targets)
+        sides = np.sign(self.alpha_cmd - self.approach_cmd)
+        return repeat_groups(np.column_stack([self.targets, sides]))
 
     def repeatability(self) -> Repeatability | None:
         """The within-target scatter of the measured pose (robot repeatability plus tracker noise),
@@ -158,6 +173,7 @@ def run_campaign(
     return_home: bool = True,
     mode: int = 1,
     progress: bool = True,
+    approach_from: npt.ArrayLike | None = None,
 ) -> Measurements:
     """Measure ``robot`` at ``targets`` (n, 3) [mm, mm, rad] with ``tracker``.
 
@@ -167,14 +183,34 @@ def run_campaign(
     (n_poses, n_chains) [rad] overrides that (e.g. compensated commands). With
     ``return_home`` (default, the paper's Steps 2–3) the robot goes to the model's home
     command before every measured pose, so every pose is approached the same way (this
-    matters with joint clearance); the home moves are not measured. A tqdm progress bar
-    goes to stderr unless ``progress=False``.
+    matters with joint clearance and backlash); the home moves are not measured. ``approach_from``
+    (n, 3) [mm, mm, rad]: the robot goes to the model's command of that pose before each measured
+    pose instead (a plan that approaches each pose from both sides, ``measure.plan_approaches``),
+    unmeasured too. A tqdm progress bar goes to stderr unless ``progress=False``.
+
+    The campaign records where each pose was approached from (``approach_cmd``) unless every pose
+    came from home (None, the paper's protocol).
     """
     t, cmds, home = campaign_commands(robot, targets, commands, model_geometry, mode)
-    true_poses, read = move_and_read(robot, cmds, home, tracker.measure, return_home, progress)
+    via = approach_commands(robot, t, approach_from, model_geometry, mode)
+    true_poses, read, came_from = move_and_read(robot, cmds, home, tracker.measure, return_home, progress, via)
     m1 = np.array([r[0] for r in read]).reshape(-1, 2)
     m2 = np.array([r[1] for r in read]).reshape(-1, 2)
-    return Measurements(t, cmds, m1, m2, true_poses, getattr(tracker, "pose_sigma", None))
+    approach = None if (return_home and via is None) else came_from
+    return Measurements(t, cmds, m1, m2, true_poses, getattr(tracker, "pose_sigma", None), approach)
+
+
+def approach_commands(
+    robot, targets: FloatArray, approach_from: npt.ArrayLike | None, model_geometry: Geometry | None, mode: int
+) -> FloatArray | None:
+    """The model's commands (n, n_chains) [rad] of the poses ``approach_from`` (n, 3) the robot comes
+    from to each of ``targets`` (n, 3); None where none are given."""
+    if approach_from is None:
+        return None
+    a, _ = as_batch(approach_from, 3, "approach_from")
+    if a.shape[0] != targets.shape[0]:
+        raise InputError(f"approach_from: {a.shape[0]} rows, targets has {targets.shape[0]}")
+    return campaign_commands(robot, a, None, model_geometry, mode)[1]
 
 
 def campaign_commands(
@@ -198,17 +234,33 @@ def campaign_commands(
 
 
 def move_and_read(
-    robot, cmds: FloatArray, home: FloatArray, read: Callable[[FloatArray], Any], return_home: bool, progress: bool
-) -> tuple[FloatArray, list[Any]]:
-    """Move ``robot`` to every command (from home first when ``return_home``) and ``read`` the
-    instrument at each pose reached: (the true poses (n, 3), the readings)."""
+    robot,
+    cmds: FloatArray,
+    home: FloatArray,
+    read: Callable[[FloatArray], Any],
+    return_home: bool,
+    progress: bool,
+    via: FloatArray | None = None,
+) -> tuple[FloatArray, list[Any], FloatArray]:
+    """Move ``robot`` to every command (from ``via``'s row first where given, else from home first
+    when ``return_home``) and ``read`` the instrument at each pose reached: (the true poses (n, 3),
+    the readings, the command each pose was approached from (n, n_chains) [rad]: the first from home,
+    where the robot is assembled)."""
     n = cmds.shape[0]
     true_poses = np.empty((n, 3))
+    came_from = np.empty_like(cmds)
     out: list[Any] = []
+    last = home
     for j in tqdm(range(n), desc="measure", unit="pose", file=sys.stderr, disable=bar_disabled(progress), leave=False):
-        if return_home:
+        if via is not None:
+            robot.move(via[j])
+            last = via[j]
+        elif return_home:
             robot.move(home)
+            last = home
+        came_from[j] = last
         pose = np.asarray(robot.move(cmds[j]), dtype=np.float64)
+        last = cmds[j]
         true_poses[j] = pose
         out.append(read(pose))
-    return true_poses, out
+    return true_poses, out, came_from

@@ -60,6 +60,12 @@ def measurement_columns(n_chains: int) -> tuple[str, ...]:
     return command_columns(n_chains) + POINT_COLUMNS
 
 
+def approach_columns_deg(n_chains: int) -> tuple[str, ...]:
+    """The optional last columns of a measurement CSV: the command each pose was approached from,
+    ``from_alpha1_deg`` .. ``from_alphan_deg`` (absent: every pose from home, SPEC §6)."""
+    return tuple(f"from_{c}" for c in alpha_columns_deg(n_chains))
+
+
 MAX_CSV_BYTES = 2 * 2**30  # a CSV larger than this is not a campaign (10^7 rows are ~1.5 GB) [bytes]
 # Plausibility of a row: what no measurement of this robot can be. The robot's errors are below
 # 0.5 mm and 0.3° (SPEC §5, Table V "before"), so these bounds are far outside anything real and
@@ -164,10 +170,12 @@ def read_table(
     min_rows: int,
     robot: RobotDescription,
     to_base: Callable[[FloatArray], FloatArray] | None = None,
+    optional: Sequence[str] = (),
 ) -> FloatArray:
-    """Parse a CSV with exactly ``columns``; angles (``*_deg``) come back in rad. Shape (n, len(columns)).
-    Every row is checked for plausibility against ``robot`` (:func:`_check_rows`); ``to_base`` maps
-    targets given in another frame (an instrument's) to the base-frame poses whose reach is checked."""
+    """Parse a CSV with exactly ``columns`` (or ``columns`` then ``optional``); angles (``*_deg``) come
+    back in rad. Shape (n, len(columns)) (or with the optional ones). Every row is checked for
+    plausibility against ``robot`` (:func:`_check_rows`); ``to_base`` maps targets given in another
+    frame (an instrument's) to the base-frame poses whose reach is checked."""
     data = read_input_bytes(path, "CSV file", MAX_CSV_BYTES, error=CSVFormatError)
     try:
         text = data.decode("utf-8-sig")
@@ -182,6 +190,8 @@ def read_table(
         raise CSVFormatError(f"empty file, expected the header {','.join(columns)}", path=path, line=1) from None
     except csv.Error as exc:
         raise CSVFormatError(f"unreadable header: {exc}", path=path, line=1) from None
+    if optional and header == [*columns, *optional]:
+        columns = (*columns, *optional)
     expected = list(columns)
     spaced = next((j for j, h in enumerate(header) if h != h.strip()), None)
     if spaced is not None:  # "exactly" (docs/file-formats.md): a name with spaces is another name
@@ -225,7 +235,8 @@ def read_table(
                 f"header column {j + 1} is {header[j]!r}, expected {expected[j]!r} (columns out of order)",
                 expected[j],
             )
-        raise CSVFormatError(f"{msg}; expected exactly {','.join(expected)}", path=path, line=1, column=col)
+        also = f" (optionally followed by {','.join(optional)})" if optional else ""
+        raise CSVFormatError(f"{msg}; expected exactly {','.join(expected)}{also}", path=path, line=1, column=col)
     deg = [c.endswith("_deg") for c in columns]
     rows: list[list[float]] = []
     lines: list[int] = []
@@ -324,8 +335,9 @@ def _check_rows(
                 f"({math.degrees(nominal[i, n]):.6g}°); more than {MAX_COMMAND_DEVIATION_DEG:g}° means the "
                 f"columns are not of one pose",
             )
-    if tuple(columns[-4:]) == POINT_COLUMNS:
-        m1, m2 = table[:, -4:-2], table[:, -2:]
+    if POINT_COLUMNS[0] in columns:
+        j = list(columns).index(POINT_COLUMNS[0])
+        m1, m2 = table[:, j : j + 2], table[:, j + 2 : j + 4]
         off = m1 - targets[:, :2]
         far = np.flatnonzero(np.hypot(off[:, 0], off[:, 1]) > MAX_MEASURED_DEVIATION_MM)
         if far.size:
@@ -361,11 +373,15 @@ def _check_rows(
 
 
 def write_csv(path: str | os.PathLike, measurements: Measurements) -> None:
-    """Write a measurement CSV (SPEC §10 header, one angle column per chain) atomically;
+    """Write a measurement CSV (SPEC §10 header, one angle column per chain) atomically, with the
+    approach columns (:func:`approach_columns_deg`) where the campaign records them;
     ``true_poses`` is not written."""
     m = measurements
-    values = np.column_stack([m.targets, m.alpha_cmd, m.m1, m.m2])
-    write_table(path, measurement_columns(m.n_chains), values, "measurements")
+    columns = measurement_columns(m.n_chains)
+    parts = [m.targets, m.alpha_cmd, m.m1, m.m2]
+    if m.approach_cmd is not None:
+        columns, parts = columns + approach_columns_deg(m.n_chains), [*parts, m.approach_cmd]
+    write_table(path, columns, np.column_stack(parts), "measurements")
 
 
 def read_csv(path: str | os.PathLike, robot: RobotDescription = DEFAULT_ROBOT, min_rows: int = 1) -> Measurements:
@@ -373,8 +389,36 @@ def read_csv(path: str | os.PathLike, robot: RobotDescription = DEFAULT_ROBOT, m
     anything malformed (see module doc)."""
     desc = expect_robot(robot, "read_csv")
     n = desc.n_chains
-    t = read_table(path, measurement_columns(n), min_rows, desc)
-    return Measurements(targets=t[:, 0:3], alpha_cmd=t[:, 3 : 3 + n], m1=t[:, 3 + n : 5 + n], m2=t[:, 5 + n : 7 + n])
+    t = read_table(path, measurement_columns(n), min_rows, desc, optional=approach_columns_deg(n))
+    t, approach = split_approach(t, 7 + n, n, path)
+    return Measurements(
+        targets=t[:, 0:3],
+        alpha_cmd=t[:, 3 : 3 + n],
+        m1=t[:, 3 + n : 5 + n],
+        m2=t[:, 5 + n : 7 + n],
+        approach_cmd=approach,
+    )
+
+
+def split_approach(
+    table: FloatArray, width: int, n_chains: int, path: str | os.PathLike
+) -> tuple[FloatArray, FloatArray | None]:
+    """A read table (m, width) or (m, width + n) as (its first ``width`` columns, the approach columns
+    (m, n) [rad] or None), each approach angle checked as a command's is (|α| at most two turns)."""
+    if table.shape[1] == width:
+        return table, None
+    approach = table[:, width:]
+    huge = np.argwhere(~(np.abs(np.degrees(approach)) <= MAX_JOINT_ANGLE_DEG))
+    if huge.size:
+        i, c = (int(v) for v in huge[0])
+        col = approach_columns_deg(n_chains)[c]
+        raise CSVFormatError(
+            f"{col} = {math.degrees(approach[i, c]):g} is no joint angle (|α| ≤ {MAX_JOINT_ANGLE_DEG:g}°)",
+            path=path,
+            row=i + 1,
+            column=col,
+        )
+    return table[:, :width], approach
 
 
 def write_targets_csv(path: str | os.PathLike, targets: npt.ArrayLike) -> None:

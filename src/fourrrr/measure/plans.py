@@ -5,6 +5,10 @@ that the CLI and the studies offer (a new plan: a builder and a line there). A p
 a robot's workspace (SPEC §11): its calibration square ``calibration_half_width_mm`` and, for
 the orientations, its ``phi_half_range_deg`` relative to the paper's; on the paper's robot the
 plans are the paper's. The held-out points P1..P8 sit at half the calibration half width.
+
+A builder may return (k, 6) instead: each row's target pose, then the pose the robot is to come
+from to it (a campaign's ``approach_from``; :func:`plan_approaches`). Every other plan approaches
+each pose from home, the paper's protocol.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ from fourrrr.errors import InputError
 from fourrrr.measure.design import select_poses_integrated
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.model.geometry import Geometry
+from fourrrr.model.kinematics import WorkspaceError, inverse
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -29,6 +34,11 @@ PLAN_GRID_SIDE = 7  # the paper's grid: 7 × 7 poses at 20 mm, the origin left o
 MAP_GRID_SIDE = 25  # error maps: 25 × 25 poses at 5 mm [-]
 PLAN_POSES = 48  # the paper's measurement budget, that of every named plan [-]
 VARIED_PHI_DEG = 2.0  # orientation of the varied-phi plan's checkerboard, ± this [deg]
+# the direction-varied plan comes to each pose once from home and once from a start this far from it
+# (10 mm moves a joint of the paper's robot by ~3°, through any precision reducer's dead band, < 0.01°) [mm]
+APPROACH_OFFSET_MM = 10.0
+APPROACH_DIRECTIONS = 36  # headings of the start poses tried around each target [-]
+APPROACH_PHI_DEG = (0.0, -1.0, 1.0)  # their orientations relative to the target's, on the paper's robot [deg]
 
 
 def _readonly(a: FloatArray) -> FloatArray:
@@ -162,6 +172,60 @@ def _varied_phi(robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     return varied_phi_plan(PLAN_GRID_SIDE, robot.workspace.calibration_half_width_mm, amp)
 
 
+def direction_varied_plan(
+    n_side: int = PLAN_GRID_SIDE,
+    half_width_mm: float = PLAN_HALF_WIDTH_MM,
+    offset_mm: float = APPROACH_OFFSET_MM,
+    model: Geometry | None = None,
+    phi_scale: float = 1.0,
+) -> FloatArray:
+    """Each pose approached from both sides: shape (2k, 6) [mm, mm, rad] rows of (target, the pose
+    approached from). The targets are the :func:`grid_plan` grid's "black" squares ((ix + iy) even,
+    the origin left out: k = 24 of the 7 × 7 grid), each twice in a row: from home, then from a start
+    ``offset_mm`` away chosen so that every joint of ``model`` (default: the paper's nominal robot)
+    comes the other way, the most joints and then the largest smallest joint move of the
+    :data:`APPROACH_DIRECTIONS` headings × :data:`APPROACH_PHI_DEG` (× ``phi_scale``) orientations tried."""
+    model = Geometry.nominal() if model is None else model
+    base = grid_plan(n_side, half_width_mm, 0.0, include_origin=True)
+    axis = _grid_axis(n_side, half_width_mm)
+    spacing = axis[1] - axis[0]
+    ix = np.rint((base[:, 0] - axis[0]) / spacing).astype(int)
+    iy = np.rint((base[:, 1] - axis[0]) / spacing).astype(int)
+    t = base[((ix + iy) % 2 == 0) & ~((base[:, 0] == 0.0) & (base[:, 1] == 0.0))]
+    home = inverse(model, np.zeros(3))
+    heading = 2 * np.pi * np.arange(APPROACH_DIRECTIONS) / APPROACH_DIRECTIONS
+    dphi = np.radians(np.asarray(APPROACH_PHI_DEG) * phi_scale)
+    offsets = np.array([[offset_mm * np.cos(h), offset_mm * np.sin(h), p] for p in dphi for h in heading])
+    rows = []
+    for target in t:
+        cmd = inverse(model, target)
+        want = np.sign(cmd - home)  # from home the joints come this way; the start must lie on that side
+        best, key = None, (-1, -np.inf)
+        for cand in target + offsets:
+            try:
+                start = inverse(model, cand)
+            except WorkspaceError:
+                continue
+            d = (start - cmd) * want
+            k = (int(np.sum(d > 0)), float(np.min(d)))
+            if k > key:
+                best, key = cand, k
+        if best is None:
+            raise InputError(f"direction-varied plan: no start pose {offset_mm:g} mm from target {target} is in reach")
+        rows += [np.hstack([target, np.zeros(3)]), np.hstack([target, best])]
+    return np.array(rows, dtype=np.float64)
+
+
+def _direction_varied(robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
+    """24 grid poses, each approached from home and from the other side (backlash)"""
+    return direction_varied_plan(
+        PLAN_GRID_SIDE,
+        robot.workspace.calibration_half_width_mm,
+        model=Geometry.nominal(robot),
+        phi_scale=_phi_scale(robot),
+    )
+
+
 def _optimal48(robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     """48 I-optimal poses (geometry + reducer joint errors)"""
     phi = tuple(p * _phi_scale(robot) for p in OPTIMAL_PHI_DEG)
@@ -169,12 +233,14 @@ def _optimal48(robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     return optimal_plan(PLAN_POSES, OPTIMAL_GRID_SIDE, half, phi, Geometry.nominal(robot))
 
 
-#: Named calibration plans, 48 poses each: name -> builder (robot description, default the paper's
-#: -> poses (48, 3) [mm, mm, rad]); the builder's docstring, one line, is its ``--plan`` help.
+#: Named calibration plans, 48 measured poses each: name -> builder (robot description, default the
+#: paper's -> poses (48, 3) [mm, mm, rad], or (48, 6) with the pose each is approached from); the
+#: builder's docstring, one line, is its ``--plan`` help.
 PLANS: dict[str, Callable[..., FloatArray]] = {
     "paper48": _paper48,
     "varied-phi": _varied_phi,
     "optimal48": _optimal48,
+    "direction-varied": _direction_varied,
 }
 
 
@@ -186,7 +252,18 @@ def _built(name: str, robot: RobotDescription) -> FloatArray:
 
 def plan(name: str, robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray:
     """A named plan from :data:`PLANS` over ``robot``'s workspace (default: the paper's robot),
-    shape (k, 3) [mm, mm, rad] (a copy)."""
+    shape (k, 3) [mm, mm, rad] (a copy): its targets."""
+    return _plan_rows(name, robot)[:, :3].copy()
+
+
+def plan_approaches(name: str, robot: RobotDescription = DEFAULT_ROBOT) -> FloatArray | None:
+    """The poses (k, 3) [mm, mm, rad] a named plan comes to each target from (a campaign's
+    ``approach_from``), or None: every target from home."""
+    rows = _plan_rows(name, robot)
+    return rows[:, 3:6].copy() if rows.shape[1] == 6 else None
+
+
+def _plan_rows(name: str, robot: RobotDescription) -> FloatArray:
     if name not in PLANS:
         raise InputError(f"unknown plan {name!r}; known: {', '.join(PLANS)}")
-    return _built(name, expect_robot(robot, f"plan {name!r}")).copy()
+    return _built(name, expect_robot(robot, f"plan {name!r}"))

@@ -18,8 +18,14 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import CSVFormatError, InputError
-from fourrrr.measure.campaign import Measurements, campaign_commands, freeze_fields, move_and_read
-from fourrrr.measure.files import command_columns, read_table, write_table
+from fourrrr.measure.campaign import (
+    Measurements,
+    approach_commands,
+    campaign_commands,
+    freeze_fields,
+    move_and_read,
+)
+from fourrrr.measure.files import approach_columns_deg, command_columns, read_table, split_approach, write_table
 from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument, expect_instrument, point_columns
 from fourrrr.measure.setup import SimulatedInstrument
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
@@ -33,13 +39,15 @@ FloatArray = npt.NDArray[np.float64]
 class Readings:
     """A campaign as ``instrument`` read it. targets (m, 3) [mm, mm, rad] base frame, alpha_cmd (m, n)
     [rad], points (m, K, 2) [mm] in the instrument's frame, true_poses (m, 3) where a simulated robot
-    really was (None for a lab's data)."""
+    really was (None for a lab's data), approach_cmd (m, n) [rad] where each pose was approached from
+    (None: from home; :class:`~fourrrr.measure.Measurements`)."""
 
     targets: FloatArray
     alpha_cmd: FloatArray
     points: FloatArray
     instrument: Instrument = DEFAULT_INSTRUMENT
     true_poses: FloatArray | None = None
+    approach_cmd: FloatArray | None = None
 
     def __post_init__(self) -> None:
         inst = expect_instrument(self.instrument, "Readings")
@@ -56,7 +64,13 @@ class Readings:
         if not np.all(np.isfinite(pts)):
             i = int(np.argwhere(~np.isfinite(pts))[0][0])
             raise InputError(f"points: row {i + 1} is not finite")
-        freeze_fields(self, {"targets": t, "alpha_cmd": a, "points": pts}, self.true_poses, n)
+        fields = {"targets": t, "alpha_cmd": a, "points": pts}
+        if self.approach_cmd is not None:
+            start, _ = as_batch(self.approach_cmd, nc, "approach_cmd", columns=alpha_columns(max(nc, 1)))
+            if start.shape[0] != n:
+                raise InputError(f"approach_cmd: {start.shape[0]} rows, targets has {n}")
+            fields["approach_cmd"] = start
+        freeze_fields(self, fields, self.true_poses, n)
 
     def __len__(self) -> int:
         return int(self.targets.shape[0])
@@ -69,7 +83,8 @@ class Readings:
         """The rows ``index`` (an index array or boolean mask)."""
         idx = np.asarray(index)
         true = None if self.true_poses is None else self.true_poses[idx]
-        return Readings(self.targets[idx], self.alpha_cmd[idx], self.points[idx], self.instrument, true)
+        approach = None if self.approach_cmd is None else self.approach_cmd[idx]
+        return Readings(self.targets[idx], self.alpha_cmd[idx], self.points[idx], self.instrument, true, approach)
 
     def as_measurements(self) -> Measurements:
         """The readings of the paper's layout (SPEC §6 points in the base frame) as SPEC §10 measurements."""
@@ -78,7 +93,10 @@ class Readings:
                 f"instrument {self.instrument.name!r} does not read the paper's two base-frame points: its "
                 f"readings need a registration (fourrrr.calibration.register)"
             )
-        return Measurements(self.targets, self.alpha_cmd, self.points[:, 0], self.points[:, 1], self.true_poses)
+        return Measurements(
+            self.targets, self.alpha_cmd, self.points[:, 0], self.points[:, 1], self.true_poses,
+            approach_cmd=self.approach_cmd,
+        )  # fmt: skip
 
 
 def readings_columns(n_chains: int, instrument: Instrument) -> tuple[str, ...]:
@@ -89,8 +107,11 @@ def readings_columns(n_chains: int, instrument: Instrument) -> tuple[str, ...]:
 def write_readings_csv(path: str | os.PathLike, readings: Readings) -> None:
     """Write a measurement CSV with the instrument's point columns, atomically (``true_poses`` is not written)."""
     r = readings
-    values = np.column_stack([r.targets, r.alpha_cmd, r.points.reshape(len(r), -1)])
-    write_table(path, readings_columns(r.n_chains, r.instrument), values, "measurements")
+    columns = readings_columns(r.n_chains, r.instrument)
+    parts = [r.targets, r.alpha_cmd, r.points.reshape(len(r), -1)]
+    if r.approach_cmd is not None:  # where each pose was approached from (absent: from home)
+        columns, parts = columns + approach_columns_deg(r.n_chains), [*parts, r.approach_cmd]
+    write_table(path, columns, np.column_stack(parts), "measurements")
 
 
 def read_readings_csv(
@@ -107,7 +128,7 @@ def read_readings_csv(
     n, k = desc.n_chains, inst.n_points
     columns = readings_columns(n, inst)
     try:
-        t = read_table(path, columns, min_rows, desc)
+        t = read_table(path, columns, min_rows, desc, optional=approach_columns_deg(n))
     except CSVFormatError as exc:
         if exc.line == 1 and exc.row is None:  # the header: say which instrument's columns were expected
             raise CSVFormatError(
@@ -118,7 +139,8 @@ def read_readings_csv(
                 column=exc.column,
             ) from None
         raise
-    return Readings(t[:, 0:3], t[:, 3 : 3 + n], t[:, 3 + n :].reshape(-1, k, 2), inst)
+    t, approach = split_approach(t, len(columns), n, path)
+    return Readings(t[:, 0:3], t[:, 3 : 3 + n], t[:, 3 + n :].reshape(-1, k, 2), inst, approach_cmd=approach)
 
 
 def run_instrument_campaign(
@@ -131,10 +153,15 @@ def run_instrument_campaign(
     return_home: bool = True,
     mode: int = 1,
     progress: bool = True,
+    approach_from: npt.ArrayLike | None = None,
 ) -> Readings:
     """:func:`~fourrrr.measure.run_campaign` read by a simulated instrument in its setup: the same
     moves, the same rules, the readings in the instrument's frame."""
     t, cmds, home = campaign_commands(robot, targets, commands, model_geometry, mode)
-    true_poses, read = move_and_read(robot, cmds, home, instrument.measure_points, return_home, progress)
+    via = approach_commands(robot, t, approach_from, model_geometry, mode)
+    true_poses, read, came_from = move_and_read(
+        robot, cmds, home, instrument.measure_points, return_home, progress, via
+    )
     points = np.concatenate(read, axis=0)
-    return Readings(t, cmds, points, instrument.instrument, true_poses)
+    approach = None if (return_home and via is None) else came_from
+    return Readings(t, cmds, points, instrument.instrument, true_poses, approach)

@@ -101,6 +101,9 @@ def _commands(
         return inverse(Geometry.nominal(desc), seq)
     if setup is not None and isinstance(comp, FramedCompensator):
         return np.asarray(AtTruePlace(comp, setup).command(seq), dtype=np.float64).reshape(seq.shape[0], desc.n_chains)
+    if getattr(comp, "direction_dependent", False):  # a backlash term: the rows are moved in order
+        directed: Any = comp
+        return np.asarray(directed.command(seq, approach="previous"), dtype=np.float64).reshape(seq.shape[0], -1)
     return np.asarray(comp.command(seq), dtype=np.float64).reshape(seq.shape[0], desc.n_chains)
 
 

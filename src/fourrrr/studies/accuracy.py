@@ -125,7 +125,7 @@ def run_case(
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
     from fourrrr.evaluation.floor import dense_targets, fit_floor, noise_free_copy, oracle_compensator, score
     from fourrrr.evaluation.instrument_study import simulated_lab
-    from fourrrr.measure import LaserTracker, run_campaign, test_points
+    from fourrrr.measure import LaserTracker, plan_approaches, run_campaign, test_points
     from fourrrr.measure import plan as named_plan
     from fourrrr.rl.evaluation import target_only_floor
     from fourrrr.robots.presets import make_robot
@@ -134,11 +134,13 @@ def run_case(
     t0 = time.perf_counter()
     sim = make_robot(preset, backend=backend, seed=noise_seed, robot_seed=robot_seed, robot=desc)
     targets = story.budget_plan(setting, noise_seed, desc) if isinstance(setting, int) else named_plan(setting, desc)
+    approach = None if isinstance(setting, int) else plan_approaches(setting, desc)
     lab = simulated_lab(instrument, setup_seed, robot_seed)  # None: the paper's tracker, base frame
     if lab is None:
-        m, registration = run_campaign(sim, LaserTracker(seed=[noise_seed, 1]), targets, progress=False), None
+        tracker = LaserTracker(seed=[noise_seed, 1])
+        m, registration = run_campaign(sim, tracker, targets, progress=False, approach_from=approach), None
     else:
-        m, registration = lab.campaign(sim, targets, [noise_seed, 1])
+        m, registration = lab.campaign(sim, targets, [noise_seed, 1], approach_from=approach)
     cfg = {**training, "seed": noise_seed, "progress": False}
     comps: dict[str, Any] = dict(
         story.fit_all(m, MLPTrainConfig(variant="structured", **cfg), MLPTrainConfig(variant="pose", **cfg), robot=desc)
@@ -146,7 +148,9 @@ def run_case(
     geometric = getattr(comps.get(GEOMETRIC_METHOD), "geometry", None)
     if geometric is None:
         raise InputError(f"the registry fitted no {GEOMETRIC_METHOD!r} method: the floor has no start")
-    comps[FLOOR] = fit_floor(geometric, m.alpha_cmd, m.measured_poses, sim.nongeometric, noise=m.sigma)
+    comps[FLOOR] = fit_floor(
+        geometric, m.alpha_cmd, m.measured_poses, sim.nongeometric, getattr(m, "approach_cmd", None), noise=m.sigma
+    )
     floor_fit = comps[FLOOR].reidentification
     if lab is not None:  # asked for each base pose's place in the instrument's frame, through the registration
         comps = {k: lab.framed(c, registration, SIGMA_METHODS) for k, c in comps.items()}

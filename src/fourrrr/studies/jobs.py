@@ -189,7 +189,7 @@ def job_maps(cfg: JobConfig, robot_seed, seed: int) -> dict:
     from fourrrr.calibration.pose_count import plan_identifiability
     from fourrrr.calibration.sensitivity import workspace_grid
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
-    from fourrrr.measure import LaserTracker, run_campaign
+    from fourrrr.measure import LaserTracker, plan_approaches, run_campaign
     from fourrrr.measure import plan as named_plan
     from fourrrr.model.geometry import Geometry
     from fourrrr.studies import story as pipeline
@@ -199,10 +199,11 @@ def job_maps(cfg: JobConfig, robot_seed, seed: int) -> dict:
     desc = robot.geometry.robot
     lab = cfg.lab(robot_seed)  # a lab's instrument reads the campaign and scores the tool point in its frame
     targets = named_plan(cfg.plan, robot=desc)
+    approach = plan_approaches(cfg.plan, robot=desc)
     if lab is None:
-        m = run_campaign(robot, LaserTracker(seed=[seed, 1]), targets, progress=False)
+        m = run_campaign(robot, LaserTracker(seed=[seed, 1]), targets, progress=False, approach_from=approach)
     else:
-        m, registration = lab.campaign(robot, targets, [seed, 1])
+        m, registration = lab.campaign(robot, targets, [seed, 1], approach_from=approach)
     comps = pipeline.fit_all(
         m,
         MLPTrainConfig.of(cfg.training, variant="structured", seed=seed),

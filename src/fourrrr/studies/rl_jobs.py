@@ -24,7 +24,7 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
     from fourrrr.calibration.sensitivity import workspace_grid
     from fourrrr.compensation.registry import LEARNED_METHODS
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
-    from fourrrr.measure import LaserTracker, run_campaign
+    from fourrrr.measure import LaserTracker, plan_approaches, run_campaign
     from fourrrr.measure import plan as named_plan
     from fourrrr.rl.policy import policy_compensator
     from fourrrr.rl.training import RLTrainConfig, train
@@ -34,7 +34,13 @@ def job_rl_train(cfg: JobConfig, robot_seed, seed: int) -> dict:
     t = time.perf_counter()
     desc = job_description(cfg)
     robot = robot_of_job(cfg, robot_seed, seed)
-    m = run_campaign(robot, LaserTracker(seed=[seed, 1]), named_plan(cfg.plan, robot=desc), progress=False)
+    m = run_campaign(
+        robot,
+        LaserTracker(seed=[seed, 1]),
+        named_plan(cfg.plan, robot=desc),
+        progress=False,
+        approach_from=plan_approaches(cfg.plan, robot=desc),
+    )
     base = pipeline.fit_all(
         m,
         MLPTrainConfig.of(cfg.training, variant="structured", seed=seed),

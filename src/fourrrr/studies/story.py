@@ -28,7 +28,7 @@ from fourrrr.errors import InputError
 from fourrrr.evaluation import baseline as evaluation
 from fourrrr.evaluation import metrics
 from fourrrr.io.shipped import DEFAULT_RESIDUAL_OUT
-from fourrrr.measure import LaserTracker, Measurements, run_campaign, test_points
+from fourrrr.measure import LaserTracker, Measurements, plan_approaches, run_campaign, test_points
 from fourrrr.measure import plan as named_plan
 from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
@@ -331,14 +331,15 @@ def _simulated_campaign(
     from fourrrr.robots.presets import make_robot
 
     targets = budget_plan(budget, seed, desc) if budget is not None else named_plan(plan, robot=desc)
+    approach = None if budget is not None else plan_approaches(plan, robot=desc)
     check_training_poses(targets, hp.harmonics, desc, hp.select)
     sim = make_robot(preset, backend=backend, seed=seed, robot_seed=robot_seed, robot=desc)
     registration = None
     if lab is None:
-        m = run_campaign(sim, LaserTracker(seed=[seed, 1]), targets, progress=progress)
+        m = run_campaign(sim, LaserTracker(seed=[seed, 1]), targets, progress=progress, approach_from=approach)
     else:
         log_unless_quiet(f"simulated setup (the truth a lab does not know): {lab.setup.text()}", quiet)
-        m, registration = lab.campaign(sim, targets, [seed, 1], progress)
+        m, registration = lab.campaign(sim, targets, [seed, 1], progress, approach_from=approach)
         log_unless_quiet(registration.report(), quiet)
     tag = "" if robot_seed is None else f"#{robot_seed}"
     log_unless_quiet(f"campaign ({desc.name}, {backend}, {preset}{tag}): {m.summary_line()}", quiet)
@@ -405,7 +406,8 @@ def training_line(comp: LearnedCompensator) -> str:
         parts.append(f"cross-validation skipped: {cv['skipped']}")
     elif cv:
         curve = ", ".join(f"{c['candidate']} {c['rms_xy_um']:.1f}" for c in cv["curve"])
-        parts.append(f"cross-validation (left-out RMS µm: {curve}) chose {cv['chosen']}")
+        why = f" ({cv['why']})" if cv.get("why") else ""
+        parts.append(f"cross-validation (left-out RMS µm: {curve}) chose {cv['chosen']}{why}")
     r = t.get("reidentification")
     if r:
         parts.append(

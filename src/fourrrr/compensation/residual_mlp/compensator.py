@@ -19,7 +19,9 @@ from fourrrr.compensation.model_files import read_model_file, write_model_file
 from fourrrr.compensation.residual_mlp.domain import Domain, Support
 from fourrrr.compensation.residual_mlp.features import (
     JointFeatures,
+    approach_direction,
     dalpha_transfer,
+    is_directed,
     joint_scatter_gain,
     link_angles,
     pose_in_scale_mm,
@@ -31,10 +33,19 @@ from fourrrr.errors import InputError
 from fourrrr.io.model_file import InstrumentRecord
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
-from fourrrr.model.kinematics import WorkspaceError, as_batch
+from fourrrr.model.kinematics import WorkspaceError, alpha_columns, as_batch, inverse
 
 PREDISTORT_TOL_MM = 1e-7  # the pre-distortion fixed point is reached when a step moves less [mm]
 PREDISTORT_MAX_ITER = 30
+# a direction-dependent model's commands and the directions they move the joints in are solved
+# together: directions from the commands, commands for those directions, until the directions
+# stand (a compensation of tens of µrad flips only a joint that barely moves; two passes suffice)
+DIRECTION_PASSES = 4
+#: How each target is approached (``command(..., approach=)``): ``home`` — the robot returns to the
+#: nominal home command before every target, as a calibration campaign and ``evaluate`` move;
+#: ``previous`` — row i from row i-1's command (row 0 from home), a targets file run in order.
+#: An array of commands (n_chains,) or (m, n_chains) [rad] gives each row's start itself.
+APPROACHES = ("home", "previous")
 
 
 class LearnedCompensator:
@@ -44,6 +55,10 @@ class LearnedCompensator:
     ensemble-mean predicted error ``e`` (iterated until the change is below 1e-7 mm), then
     commands the inverse kinematics of the geometry at ``x``. Any robot: ``geometry.robot``, its n
     chains each with their network (structured variant).
+
+    A model whose basis has the backlash column (``direction_dependent``) predicts the error of a
+    pose from each joint's approach direction too, so its command for a target depends on where the
+    robot comes from: ``command(targets, approach=)`` (:data:`APPROACHES`; default home).
     """
 
     kind = KIND
@@ -95,14 +110,52 @@ class LearnedCompensator:
     def n_members(self) -> int:
         return int(self.params["w1"].shape[0])
 
-    def predict_members(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Each member's predicted residual at poses (m, 3): shape (E, m, 3) [mm, mm, rad]."""
+    @property
+    def direction_dependent(self) -> bool:
+        """Whether the model's joint error depends on each joint's approach direction (backlash)."""
+        return is_directed(self.features)
+
+    @property
+    def home_command(self) -> npt.NDArray[np.float64]:
+        """The nominal home command, shape (n_chains,) [rad], where a campaign's robot returns before each pose."""
+        return inverse(Geometry.nominal(self.robot), np.zeros(3), mode=self.mode)
+
+    def approach_line(self, approach: str | npt.ArrayLike = "home") -> str:
+        """One line saying how the commands take the approach."""
+        if not self.direction_dependent:
+            return "approach: this model does not depend on it (no backlash term chosen)"
+        if isinstance(approach, str):
+            return {
+                "home": "approach: every target from home (the robot returns home before each move)",
+                "previous": "approach: each row from the previous row's command (row 1 from home)",
+            }[self._check_approach(approach)]
+        return "approach: each row from its given start command"
+
+    @staticmethod
+    def _check_approach(approach: str) -> str:
+        if approach not in APPROACHES:
+            raise InputError(f"approach must be one of {', '.join(APPROACHES)} or start commands, got {approach!r}")
+        return approach
+
+    def _directions(self, poses: npt.NDArray[np.float64]) -> npt.NDArray[np.float64] | None:
+        """A direction-dependent model's approach directions (m, n) at poses (m, 3) reached from home
+        (the geometry's commands there against the nominal home command); None for any other model."""
+        if not self.direction_dependent:
+            return None
+        return approach_direction(inverse(self.geometry, poses, mode=self.mode), self.home_command[None, :])
+
+    def predict_members(
+        self, poses: npt.ArrayLike, direction: npt.NDArray[np.float64] | None = None
+    ) -> npt.NDArray[np.float64]:
+        """Each member's predicted residual at poses (m, 3), each joint approached in ``direction``
+        (m, n) (a direction-dependent model; None: from home): shape (E, m, 3) [mm, mm, rad]."""
         torch = torch_module()
         p, _ = as_batch(poses, 3, "poses")
         with torch.no_grad():
             if self.variant == "structured":
                 assert self.features is not None
-                phi = self.features(link_angles(self.geometry, p))
+                s = self._directions(p) if direction is None and self.direction_dependent else direction
+                phi = self.features(link_angles(self.geometry, p), s)
                 eps = (
                     ensemble_forward("structured", self.params, torch.tensor(phi)).numpy() * EPS_SCALE_RAD
                 )  # (E, m, n)
@@ -110,13 +163,17 @@ class LearnedCompensator:
             y = ensemble_forward("pose", self.params, torch.tensor(pose_inputs(p, self.geometry))).numpy()
             return y * POSE_OUT_SCALE
 
-    def predict_error(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        """Ensemble-mean predicted residual, (m, 3) [mm, mm, rad]."""
-        return self.predict_members(poses).mean(axis=0)
+    def predict_error(
+        self, poses: npt.ArrayLike, direction: npt.NDArray[np.float64] | None = None
+    ) -> npt.NDArray[np.float64]:
+        """Ensemble-mean predicted residual, (m, 3) [mm, mm, rad] (``direction``: as :meth:`predict_members`)."""
+        return self.predict_members(poses, direction).mean(axis=0)
 
-    def predict_std(self, poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    def predict_std(
+        self, poses: npt.ArrayLike, direction: npt.NDArray[np.float64] | None = None
+    ) -> npt.NDArray[np.float64]:
         """Ensemble spread (predictive std) of the residual, (m, 3) [mm, mm, rad]."""
-        return self.predict_members(poses).std(axis=0, ddof=1 if self.n_members > 1 else 0)
+        return self.predict_members(poses, direction).std(axis=0, ddof=1 if self.n_members > 1 else 0)
 
     def predict_sigma(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Predictive σ of the true pose error after commanding targets (m, 3): shape (m, 3) [mm, mm, rad].
@@ -131,7 +188,8 @@ class LearnedCompensator:
         inside = w > 0.0
         if inside.any():
             x = _rows_of(inside, t, lambda: self.predistort(t[inside]))
-            v = self.predict_std(x) ** 2 if self.n_members > 1 else np.zeros_like(x)
+            s = self._directions(x)
+            v = self.predict_std(x, s) ** 2 if self.n_members > 1 else np.zeros_like(x)
             if self.residual_sigma is not None:
                 r = np.broadcast_to(self.residual_sigma[None, :] ** 2, v.shape).copy()
                 if self.joint_sigma is not None:
@@ -140,7 +198,7 @@ class LearnedCompensator:
             if self.covariance is not None and self.covariance.size and self.features is not None:
                 from fourrrr.calibration.reidentify import pose_jacobian
 
-                g = pose_jacobian(self.geometry, x, self.features(link_angles(self.geometry, x)))
+                g = pose_jacobian(self.geometry, x, self.features(link_angles(self.geometry, x), s))
                 v = v + np.einsum("mip,pq,miq->mi", g, self.covariance, g)
             var[inside] = v
         sigma_f = None if self.domain is None else getattr(self.domain, "fallback_sigma", None)
@@ -148,24 +206,69 @@ class LearnedCompensator:
             var = w[:, None] * var + (1.0 - w[:, None]) * np.asarray(sigma_f)[None, :] ** 2
         return np.sqrt(var)
 
-    def predistort(self, targets: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    def predistort(
+        self, targets: npt.NDArray[np.float64], direction: npt.NDArray[np.float64] | None = None
+    ) -> npt.NDArray[np.float64]:
+        """The poses x (m, 3) whose predicted error carries them onto ``targets`` (m, 3), each joint
+        approached in ``direction`` (m, n) (a direction-dependent model; None: from home)."""
         x = targets.copy()
         arc = self.geometry.orientation_arc_mm_per_rad
         for _ in range(PREDISTORT_MAX_ITER):
-            new = targets - self.predict_error(x)
+            new = targets - self.predict_error(x, direction)
             change = np.max(np.hypot(new[:, 0] - x[:, 0], new[:, 1] - x[:, 1]) + np.abs(new[:, 2] - x[:, 2]) * arc)
             x = new
             if change < PREDISTORT_TOL_MM:
                 break
         return x
 
-    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    def command(self, target_poses: npt.ArrayLike, approach: str | npt.ArrayLike = "home") -> npt.NDArray[np.float64]:
+        """Commands (n_chains,) or (m, n_chains) [rad] for targets (3,) or (m, 3) [mm, mm, rad], each
+        approached as ``approach`` says (:data:`APPROACHES`, or start commands (n_chains,) or (m, n_chains)
+        [rad]); a model without the backlash term commands the same whatever the approach."""
         t, single = as_batch(target_poses, 3, "target_poses")
+        start = None if isinstance(approach, str) else self._start_commands(approach, len(t))
+        if isinstance(approach, str):
+            self._check_approach(approach)
+        if not self.direction_dependent:
+            out = self._blend(t, None)
+            return out[0] if single else out
+        home = self.home_command
+        c = _rows_of(np.ones(len(t), dtype=bool), t, lambda: self.base.command(t))  # the uncompensated guess
+        s = None
+        for _ in range(DIRECTION_PASSES):
+            if start is not None:
+                origin = start
+            elif approach == "home":
+                origin = np.broadcast_to(home, c.shape)
+            else:  # previous: each row from the row before, the first from home
+                origin = np.vstack([home[None, :], c[:-1]])
+            new = approach_direction(c, origin)
+            if s is not None and np.array_equal(new, s):
+                break
+            s = new
+            c = self._blend(t, s)
+        return c[0] if single else c
+
+    def _start_commands(self, approach: npt.ArrayLike, m: int) -> npt.NDArray[np.float64]:
+        """Given start commands, (m, n_chains) [rad] (one row broadcast to every target)."""
+        n = self.geometry.n_chains
+        a = np.asarray(approach, dtype=np.float64)
+        rows, _ = as_batch(a, n, "approach", columns=alpha_columns(n))
+        if rows.shape[0] == 1:
+            rows = np.repeat(rows, m, axis=0)
+        if rows.shape[0] != m:
+            raise InputError(f"approach: {rows.shape[0]} start commands for {m} targets")
+        return rows
+
+    def _blend(self, t: npt.NDArray[np.float64], s: npt.NDArray[np.float64] | None) -> npt.NDArray[np.float64]:
+        """The learned commands (m, n) for targets t (m, 3), blended with the fallback's outside the
+        domain; ``s`` (m, n) the approach directions of a direction-dependent model."""
         w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
         out = np.zeros((len(t), self.geometry.n_chains))  # rows of weight 0 stay 0 in the learned share below
         inside = w > 0.0
         if inside.any():
-            out[inside] = _rows_of(inside, t, lambda: self.base.command(self.predistort(t[inside])))
+            si = None if s is None else s[inside]
+            out[inside] = _rows_of(inside, t, lambda: self.base.command(self.predistort(t[inside], si)))
         part = w < 1.0
         if part.any():
             fallback = self.fallback
@@ -173,7 +276,7 @@ class LearnedCompensator:
                 raise RuntimeError("a domain weight below 1 without a fallback: a domain always sets one")
             wp = w[part, None]
             out[part] = wp * out[part] + (1.0 - wp) * _rows_of(part, t, lambda: fallback.command(t[part]))
-        return out[0] if single else out
+        return out
 
     # --- files ---
     def weights_bytes(self) -> bytes:

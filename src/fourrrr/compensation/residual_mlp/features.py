@@ -13,9 +13,13 @@ from fourrrr.model.joint_basis import (
     ANGLE_MARGIN,
     ANGLE_PAD_RAD,
     JOINT_FEATURES,
+    DirectedFeatures,
     FourierFeatures,
     JointFeatures,
     PeriodicFeatures,
+    approach_direction,
+    features_from_dict,
+    is_directed,
 )
 from fourrrr.model.kinematics import chain_state
 
@@ -23,10 +27,14 @@ __all__ = [
     "ANGLE_MARGIN",
     "ANGLE_PAD_RAD",
     "JOINT_FEATURES",
+    "DirectedFeatures",
     "FourierFeatures",
     "JointFeatures",
     "PeriodicFeatures",
+    "approach_direction",
     "dalpha_transfer",
+    "features_from_dict",
+    "is_directed",
     "joint_scatter_gain",
     "link_angles",
     "pose_in_scale_mm",

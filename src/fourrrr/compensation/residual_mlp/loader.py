@@ -13,12 +13,19 @@ import numpy as np
 from fourrrr.compensation.model_files import read_model_file
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Domain, Support
-from fourrrr.compensation.residual_mlp.features import JOINT_FEATURES, FourierFeatures, JointFeatures
+from fourrrr.compensation.residual_mlp.features import (
+    JOINT_FEATURES,
+    DirectedFeatures,
+    FourierFeatures,
+    JointFeatures,
+    PeriodicFeatures,
+)
 from fourrrr.compensation.residual_mlp.network import expected_shapes, torch_module
 from fourrrr.compensation.residual_mlp.schema import KIND
 from fourrrr.errors import InputError, ModelFileError
 from fourrrr.io.model_file import read_sidecar
 from fourrrr.model.geometry import Geometry
+from fourrrr.model.joint_basis import DIRECTION_KEY, DIRECTION_TEXT
 
 
 def _features(payload: dict, path: Path, n_chains: int) -> tuple[JointFeatures | None, int]:
@@ -26,7 +33,19 @@ def _features(payload: dict, path: Path, n_chains: int) -> tuple[JointFeatures |
     checked already) and the network's input width."""
     f = payload["features"]
     if payload["variant"] != "structured":
+        if DIRECTION_KEY in f:
+            raise ModelFileError(f"{path}: residual-mlp: a pose-variant model has no {DIRECTION_KEY}")
         return None, 3  # pose inputs (x, y, r phi)
+    if DIRECTION_KEY in f:  # the backlash column after the angle basis
+        if f[DIRECTION_KEY] != DIRECTION_TEXT:
+            raise ModelFileError(f"{path}: residual-mlp features: {DIRECTION_KEY} must read {DIRECTION_TEXT!r}")
+        base, width = _angle_features({k: v for k, v in f.items() if k != DIRECTION_KEY}, path, n_chains)
+        return DirectedFeatures(base), width + 1
+    return _angle_features(f, path, n_chains)
+
+
+def _angle_features(f: dict, path: Path, n_chains: int) -> tuple[FourierFeatures | PeriodicFeatures, int]:
+    """A structured model's basis of the joint angle and its width."""
     if f["kind"] == "fourier-periodic":
         if "harmonics" not in f or "period_rad" not in f:
             raise ModelFileError(f"{path}: residual-mlp periodic features lack harmonics or period_rad")

@@ -14,6 +14,7 @@ from fourrrr.compensation.idw import IDW_SCHEMA
 from fourrrr.compensation.registry import RESIDUAL_MLP_KIND
 from fourrrr.model.description import MAX_CHAINS, MIN_CHAINS
 from fourrrr.model.geometry import GEOMETRY_SCHEMA, GEOMETRY_VERSION
+from fourrrr.model.joint_basis import DIRECTION_KEY
 
 KIND = RESIDUAL_MLP_KIND
 VARIANTS = ("structured", "pose")
@@ -130,6 +131,7 @@ PAYLOAD_SCHEMA: dict = {
                 "lo_rad": _numbers(MIN_CHAINS, MAX_CHAINS),  # one per chain (the loader checks the count)
                 "hi_rad": _numbers(MIN_CHAINS, MAX_CHAINS),
                 "input": {"type": "string"},
+                DIRECTION_KEY: {"type": "string"},  # the backlash column (the loader checks its text)
             },
         },
         "normalisation": {"type": "object"},

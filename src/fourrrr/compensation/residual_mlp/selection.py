@@ -54,7 +54,13 @@ from fourrrr.calibration.reidentify import (
     robust_scale,
 )
 from fourrrr.compensation.idw import IDW_DENSE_MAX_POINTS, IDWCompensator, idw
-from fourrrr.compensation.residual_mlp.features import FourierFeatures, JointFeatures, PeriodicFeatures, dalpha_transfer
+from fourrrr.compensation.residual_mlp.features import (
+    DirectedFeatures,
+    FourierFeatures,
+    JointFeatures,
+    PeriodicFeatures,
+    dalpha_transfer,
+)
 from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import Geometry
@@ -101,21 +107,36 @@ def periodic_name(n: int, h: int) -> str:
     return f"periodic-{n}x-h{h}"
 
 
+BACKLASH_SUFFIX = "+backlash"  # a candidate's name with the approach-direction column (a dead band per joint)
+# the best linear candidates (by their leave-one-target-out score) that are cross-validated again with the
+# backlash column as well [-]: the direction is a step the smooth bases of the others cannot fit either way
+BACKLASH_TWINS = 2
+
+
 @dataclass(frozen=True)
 class Candidate:
     """One model of the cross-validation: ``harmonics`` 0 is the baseline; ``period_count`` N > 0: the
-    basis is the harmonics of the period 360°/N (else a half-range series); ``mlp`` adds the MLP."""
+    basis is the harmonics of the period 360°/N (else a half-range series); ``mlp`` adds the MLP;
+    ``backlash``: the basis has the approach-direction column too (a reducer's dead band per joint)."""
 
     name: str
     harmonics: int = 0
     mlp: bool = False
     period_count: int = 0
+    backlash: bool = False
 
     def basis(self, span_alpha: npt.NDArray[np.float64]) -> JointFeatures:
         """This candidate's joint-angle basis; a half-range series spans the link angles span_alpha (k, n) [rad]."""
-        if self.period_count:
-            return PeriodicFeatures.of_count(self.period_count, self.harmonics)
-        return FourierFeatures.from_angles(span_alpha, self.harmonics)
+        base = (
+            PeriodicFeatures.of_count(self.period_count, self.harmonics)
+            if self.period_count
+            else FourierFeatures.from_angles(span_alpha, self.harmonics)
+        )
+        return DirectedFeatures(base) if self.backlash else base
+
+    def with_backlash(self) -> Candidate:
+        """This candidate with the approach-direction column."""
+        return Candidate(self.name + BACKLASH_SUFFIX, self.harmonics, self.mlp, self.period_count, True)
 
 
 @dataclass
@@ -132,14 +153,21 @@ class Selection:
     folds: int = CV_FOLDS
     rule: str = ""
     subsample: dict | None = None  # {"targets": scored, "of": the campaign's, "seed"} when not all were
+    why: str = ""  # why the chosen one, in a few words (the report prints it)
+    held_back: tuple[str, ...] = ()  # candidates scored but not eligible (+backlash twins within a standard error)
 
     def to_dict(self) -> dict:
-        extra = {} if self.subsample is None else {"subsample": self.subsample}
+        extra: dict = {} if self.subsample is None else {"subsample": self.subsample}
+        if self.why:
+            extra["why"] = self.why
+        if self.held_back:
+            extra["held_back"] = list(self.held_back)
         return {
             "chosen": self.chosen.name,
             "harmonics": self.chosen.harmonics,
             "period_count": self.chosen.period_count,
             "mlp": self.chosen.mlp,
+            "backlash": self.chosen.backlash,
             "folds": self.folds,
             "rule": self.rule,
             "curve": [{"candidate": c.name, **self.scores[c.name]} for c in self.candidates if c.name in self.scores],
@@ -159,6 +187,13 @@ def mlp_stands(l_lin: npt.NDArray[np.float64], l_mlp: npt.NDArray[np.float64], f
     the floor's 2.8)."""
     mean_mlp = float(np.mean(l_mlp))
     return mean_mlp < float(np.mean(l_lin)) - standard_error(l_lin) and mean_mlp < full_score
+
+
+def backlash_stands(with_term: dict, without: dict) -> bool:
+    """Whether a ``+backlash`` candidate's score (a :func:`summary`) beats the same basis without the
+    term by more than one standard error of the latter's (the one-standard-error rule: the simpler
+    model stands, so a robot without a dead band keeps the model it had)."""
+    return float(with_term["score"]) < float(without["score"]) - float(without["se"])
 
 
 def standard_error(loss: npt.NDArray[np.float64]) -> float:
@@ -259,14 +294,16 @@ def fit_candidate(
     candidate: Candidate,
     noise: npt.NDArray[np.float64],
     span_alpha: npt.NDArray[np.float64] | None = None,
+    direction: npt.NDArray[np.float64] | None = None,
 ) -> tuple[Reidentification, JointFeatures]:
     """A linear candidate: re-identification from ``start`` (m poses) on its basis. A half-range
     basis spans ``span_alpha`` (k, n) [rad] (default: alpha_cmd): in k-fold refits every pose's
     command, so a held-out edge pose is not outside its fold's basis (the commands are the plan,
-    known before anything is measured)."""
+    known before anything is measured). direction: (m, n) each joint's approach direction (read by
+    a backlash candidate)."""
     span = alpha_cmd if span_alpha is None else span_alpha
     feats = candidate.basis(span + start.dalpha[None, :])
-    return reidentify(start, alpha_cmd, measured, feats, noise=noise), feats
+    return reidentify(start, alpha_cmd, measured, feats, noise=noise, direction=direction), feats
 
 
 def loo_residuals(
@@ -332,10 +369,15 @@ def screen_periods(
 
 
 def linear_prediction(
-    reid: Reidentification, features: JointFeatures, alpha_cmd: npt.NDArray[np.float64], initial
+    reid: Reidentification,
+    features: JointFeatures,
+    alpha_cmd: npt.NDArray[np.float64],
+    initial,
+    direction: npt.NDArray[np.float64] | None = None,
 ) -> npt.NDArray[np.float64]:
-    """Where the re-identified model says commands (m, n) [rad] land: (m, 3) [mm, mm, rad]."""
-    return joint_error_prediction(reid.geometry, reid.coef, features, alpha_cmd, initial)[1]
+    """Where the re-identified model says commands (m, n) [rad] land, approached in ``direction``
+    (m, n): (m, 3) [mm, mm, rad]."""
+    return joint_error_prediction(reid.geometry, reid.coef, features, alpha_cmd, initial, direction)[1]
 
 
 def press_residuals(
@@ -345,14 +387,17 @@ def press_residuals(
     measured: npt.NDArray[np.float64],
     noise: npt.NDArray[np.float64],
     groups: npt.NDArray[np.int64],
+    direction: npt.NDArray[np.float64] | None = None,
 ) -> npt.NDArray[np.float64]:
     """Leave-one-target-out residuals (m, 3) [mm, mm, rad] of a converged linear candidate, from the
-    hat matrix of its final (Huber-weighted) Gauss-Newton system (see the module doc)."""
+    hat matrix of its final (Huber-weighted) Gauss-Newton system (see the module doc); direction:
+    (m, n) as its fit had it."""
     model = reid.geometry
     pred = measured - reid.residuals
     w = 1.0 / np.asarray(noise, dtype=np.float64)
     sw = np.sqrt(reid.pose_weights)[:, None]
-    a = pose_jacobian(model, pred, features(alpha_cmd + model.dalpha[None, :])) * (w[None, :] * sw)[:, :, None]
+    phi = features(alpha_cmd + model.dalpha[None, :], direction)
+    a = pose_jacobian(model, pred, phi) * (w[None, :] * sw)[:, :, None]
     m_inv = reid.covariance / reid.scale**2  # (A^T Ω A + P)^-1
     out = loo_residuals(a, m_inv, reid.residuals * w[None, :] * sw, groups)
     return unweigh(out, w[None, :] * sw)
@@ -394,22 +439,30 @@ def scale_of(residuals: npt.NDArray[np.float64], noise: npt.NDArray[np.float64])
 
 
 def mlp_inputs(
-    reid: Reidentification, feats: JointFeatures, alpha_cmd: npt.NDArray[np.float64], measured
+    reid: Reidentification,
+    feats: JointFeatures,
+    alpha_cmd: npt.NDArray[np.float64],
+    measured,
+    direction: npt.NDArray[np.float64] | None = None,
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """The MLP's training inputs on top of a linear candidate: features at the commanded angle plus
-    dalpha (what the re-identification uses), the joint-offset columns at the model's pose, and
-    that pose (m, 3) [mm, mm, rad] (the residual target is measured minus it)."""
+    dalpha (what the re-identification uses; with the approach ``direction`` (m, n) where the basis
+    reads it), the joint-offset columns at the model's pose, and that pose (m, 3) [mm, mm, rad] (the
+    residual target is measured minus it)."""
     model = reid.geometry
     pred = forward(model, alpha_cmd, initial=measured)
-    return feats(alpha_cmd + model.dalpha[None, :]), dalpha_transfer(model, pred), pred
+    return feats(alpha_cmd + model.dalpha[None, :], direction), dalpha_transfer(model, pred), pred
 
 
 __all__ = [
+    "BACKLASH_SUFFIX",
+    "BACKLASH_TWINS",
     "BASELINE",
     "CV_FOLDS",
     "CV_MAX_TARGETS",
     "Candidate",
     "HARMONIC_CANDIDATES",
+    "backlash_stands",
     "LOO",
     "MLP",
     "PERIOD_COUNTS",

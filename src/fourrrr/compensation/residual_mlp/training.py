@@ -29,7 +29,13 @@ from fourrrr.compensation.idw import IDWCompensator
 from fourrrr.compensation.residual_mlp import selection as sel
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Support
-from fourrrr.compensation.residual_mlp.features import JointFeatures, dalpha_transfer, joint_scatter_gain, pose_inputs
+from fourrrr.compensation.residual_mlp.features import (
+    JointFeatures,
+    approach_direction,
+    dalpha_transfer,
+    joint_scatter_gain,
+    pose_inputs,
+)
 from fourrrr.compensation.residual_mlp.network import (
     MLPTrainConfig,
     data_hash,
@@ -44,7 +50,7 @@ from fourrrr.measure.design import FIT_POSE_SIGMA
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.joint_basis import PERIOD_HARMONICS
-from fourrrr.model.kinematics import alpha_columns, as_batch
+from fourrrr.model.kinematics import alpha_columns, as_batch, inverse
 
 
 @dataclass
@@ -85,6 +91,7 @@ def train(
     fallback: Any = None,
     repeatability: npt.ArrayLike | None = None,
     sigma: npt.ArrayLike | None = None,
+    approach_cmd: npt.ArrayLike | None = None,
 ) -> TrainResult:
     """Train a residual model on top of a calibrated geometric model.
 
@@ -95,7 +102,10 @@ def train(
     kinematics); fallback: the compensator outside the data's support and the cross-validation's
     baseline (default: the geometric calibration + IDW of these measurements); repeatability: (3,)
     the measured per-DOF scatter of repeated poses [mm, mm, rad], if any; sigma: the σ (3,) of one
-    measured pose of the campaign's instrument (None: the paper's tracker).
+    measured pose of the campaign's instrument (None: the paper's tracker); approach_cmd: (m, n)
+    [rad] the command each pose was approached from (None: every pose from the nominal home
+    command, the campaign's protocol), which sets each joint's approach direction (a reducer's dead
+    band: the cross-validation's ``+backlash`` candidates read it).
     """
     cfg = config or MLPTrainConfig()
     if cfg.variant not in VARIANTS:
@@ -123,17 +133,21 @@ def train(
 
         fallback = calibrate(tgt, a, meas, GEOMETRIC_IDW_METHOD, nominal, drop_outliers=True)
     noise = noise_sigma(repeatability, sigma)
+    direction = approach_directions(nominal, a, approach_cmd)
     meta: dict[str, Any] = {
         # null: a DOF the instrument does not read (JSON has no infinity)
         "training": {
             **cfg.to_dict(),
             "n_poses": int(a.shape[0]),
             "noise_sigma_mm_mm_rad": [float(v) if np.isfinite(v) else None for v in noise],
+            "approach": "every pose from the nominal home command"
+            if approach_cmd is None
+            else "each pose from its recorded approach command",
         },
         "training_data_sha256": data_hash(a, meas),
     }
     if cfg.variant == "structured":
-        return _train_structured(geometric_model, a, meas, tgt, cfg, fallback, noise, meta)
+        return _train_structured(geometric_model, a, meas, tgt, cfg, fallback, noise, meta, direction)
     pred = forward(geometric_model, a, initial=meas)
     params, loss = fit_ensemble("pose", pose_inputs(pred, geometric_model), None, meas - pred, cfg, noise=noise)
     meta["training"]["final_loss"] = loss
@@ -145,6 +159,20 @@ def train(
     return TrainResult(comp, loss)
 
 
+def approach_directions(
+    nominal: Geometry, alpha_cmd: npt.NDArray[np.float64], approach_cmd: npt.ArrayLike | None
+) -> npt.NDArray[np.float64]:
+    """Each joint's approach direction (m, n) to the commands alpha_cmd (m, n) [rad]: from
+    ``approach_cmd`` (m, n) [rad], or (None) from the nominal home command, as a campaign that returns
+    home before every pose moves."""
+    if approach_cmd is None:
+        return approach_direction(alpha_cmd, inverse(nominal, np.zeros(3))[None, :])
+    start, _ = as_batch(approach_cmd, alpha_cmd.shape[1], "approach_cmd", columns=alpha_columns(alpha_cmd.shape[1]))
+    if start.shape != alpha_cmd.shape:
+        raise InputError(f"approach_cmd: {start.shape[0]} rows, alpha_cmd has {alpha_cmd.shape[0]}")
+    return approach_direction(alpha_cmd, start)
+
+
 def _cv(
     geometric_model: Geometry,
     a: npt.NDArray[np.float64],
@@ -153,9 +181,11 @@ def _cv(
     cfg: MLPTrainConfig,
     noise: npt.NDArray[np.float64],
     fallback: Any,
+    s: npt.NDArray[np.float64],
 ) -> tuple[sel.Selection, dict[str, tuple[Reidentification, JointFeatures]]]:
-    """The cross-validation of :mod:`selection` on these measurements; also the linear fits on
-    every pose (by candidate name), one of which becomes the model."""
+    """The cross-validation of :mod:`selection` on these measurements (each joint approached in the
+    direction s (m, n)); also the linear fits on every pose (by candidate name), one of which becomes
+    the model."""
     groups = sel.target_groups(tgt)
     weights = 1.0 / noise
     gain = joint_scatter_gain(geometric_model, meas)
@@ -170,7 +200,7 @@ def _cv(
             f"unknowns for {3 * (n_targets - 1)} equations with a target left out; measure more poses"
         )
     half_range = [sel.Candidate(sel.linear_name(h), h) for h in supported]
-    fits = {c.name: sel.fit_candidate(geometric_model, a, meas, c, noise) for c in half_range}
+    fits = {c.name: sel.fit_candidate(geometric_model, a, meas, c, noise, direction=s) for c in half_range}
     scale = sel.scale_of(fits[half_range[-1].name][0].residuals, noise)
     periodic = sel.screen_periods(
         geometric_model,
@@ -181,29 +211,56 @@ def _cv(
         scale,
         harmonics=sel.supported_harmonics(PERIOD_HARMONICS, n_targets, n_geom, n_chains),
     )
-    fits.update({c.name: sel.fit_candidate(geometric_model, a, meas, c, noise) for c in periodic})
+    fits.update({c.name: sel.fit_candidate(geometric_model, a, meas, c, noise, direction=s) for c in periodic})
     candidates = [sel.Candidate(sel.BASELINE), *half_range, *periodic]
     scores: dict[str, dict] = {}
     # a geometric fallback has no interpolation to leave a target out of: no baseline score then
     res = sel.idw_loo_residuals(fallback, a, meas, groups) if isinstance(fallback, IDWCompensator) else None
     if res is not None:
         scores[sel.BASELINE] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO, gain)
-    for name, (reid, feats) in fits.items():
-        res = sel.press_residuals(reid, feats, a, meas, noise, groups)
-        scores[name] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO, gain)
-    best = min((c for c in candidates if c.name in scores), key=lambda c: scores[c.name]["score"])
-    rule = (
-        "the lowest leave-one-target-out score; the MLP only where it beats its linear model on the same folds"
-        " by more than one standard error of the linear model's score, and its leave-one-target-out score too"
+
+    def score(names) -> None:
+        for name in names:
+            reid, feats = fits[name]
+            res = sel.press_residuals(reid, feats, a, meas, noise, groups, s)
+            scores[name] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO, gain)
+
+    score(list(fits))
+    # the backlash column beside the best smooth bases: a dead band is a step at the angle each joint
+    # came from, which the data resolve only where the directions vary (any joint moved both ways)
+    held_back: set[str] = set()
+    if bool(np.any(np.any(s > 0, axis=0) & np.any(s < 0, axis=0))):
+        ranked = sorted((c for c in candidates if c.name in fits), key=lambda c: scores[c.name]["score"])
+        # a twin has one unknown more per chain: only where the targets still determine it with one left out
+        room = [c for c in ranked if n_geom + n_chains * (2 * c.harmonics + 1) <= 3 * (n_targets - 1)]
+        twins = {c.name: c.with_backlash() for c in room[: sel.BACKLASH_TWINS]}
+        fits.update(
+            {t.name: sel.fit_candidate(geometric_model, a, meas, t, noise, direction=s) for t in twins.values()}
+        )
+        score([t.name for t in twins.values()])
+        candidates += list(twins.values())
+        # the one-standard-error rule again: the term stands only where it beats its own twin by more
+        # than that score's standard error (on the paper preset, no dead band, a twin scored 5.0 µm
+        # against 5.1 and, chosen, left more bias at P1..P8)
+        held_back = {t.name for base, t in twins.items() if not sel.backlash_stands(scores[t.name], scores[base])}
+    best = min(
+        (c for c in candidates if c.name in scores and c.name not in held_back), key=lambda c: scores[c.name]["score"]
     )
-    out = sel.Selection(best, candidates, scores, 0, rule)
+    rule = (
+        "the lowest leave-one-target-out score; a +backlash candidate only where it beats the same basis without"
+        " the term by more than one standard error of that score; the MLP only where it beats its linear model on"
+        " the same folds by more than one standard error of the linear model's score, and its leave-one-target-out"
+        " score too"
+    )
+    why = _why(best, held_back)
+    out = sel.Selection(best, candidates, scores, 0, rule, why=why, held_back=tuple(sorted(held_back)))
     if best.harmonics == 0:
         return out, fits
     k = sel.fold_count(int(groups.max()) + 1, minimum_poses(tgt, GEOMETRIC_IDW_METHOD, geometric_model.robot))
     if k is None:
         return out, fits
     folds = sel.target_folds(tgt, k, cfg.seed)
-    lin_res, mlp_res = _fold_residuals(geometric_model, a, meas, tgt, cfg, noise, best, folds)
+    lin_res, mlp_res = _fold_residuals(geometric_model, a, meas, tgt, cfg, noise, best, folds, s)
     l_lin, l_mlp = sel.capped_loss(lin_res, weights, scale), sel.capped_loss(mlp_res, weights, scale)
     paired = f"{len(folds)}-fold, paired with {best.name}"
     scores[f"{best.name} ({len(folds)}-fold)"] = sel.summary(lin_res, l_lin, paired, gain)
@@ -214,8 +271,23 @@ def _cv(
     # were 2 % better in cross-validation and worse on P1..P8 (paper preset robots 0, 1)
     mlp_c = replace(best, name=sel.MLP, mlp=True)
     lin_k = replace(best, name=f"{best.name} ({len(folds)}-fold)")
-    chosen = mlp_c if sel.mlp_stands(l_lin, l_mlp, scores[best.name]["score"]) else best
-    return sel.Selection(chosen, [*candidates, lin_k, mlp_c], scores, len(folds), rule), fits
+    if sel.mlp_stands(l_lin, l_mlp, scores[best.name]["score"]):
+        chosen, why = mlp_c, f"the MLP beat {best.name} on the same folds by more than a standard error"
+    else:
+        chosen = best
+    return sel.Selection(
+        chosen, [*candidates, lin_k, mlp_c], scores, len(folds), rule, why=why, held_back=tuple(sorted(held_back))
+    ), fits
+
+
+def _why(best: sel.Candidate, held_back: set[str]) -> str:
+    """Why the cross-validation's linear choice ``best`` stands, in a few words."""
+    if best.harmonics == 0:
+        return "no learned candidate beat geometric + IDW left out: the fallback commands everywhere"
+    if best.backlash:
+        return "the lowest left-out score; its backlash term beat the same basis by more than a standard error"
+    held = f"; {', '.join(sorted(held_back))} held back (within a standard error of its basis)" if held_back else ""
+    return "the lowest left-out score" + held
 
 
 def _fold_residuals(
@@ -227,6 +299,7 @@ def _fold_residuals(
     noise: npt.NDArray[np.float64],
     best: sel.Candidate,
     folds: list,
+    s: npt.NDArray[np.float64],
 ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
     """The held-out residuals (m, 3) [mm, mm, rad] of the linear model ``best`` and of the MLP on top
     of it, each fold fitted from scratch on the other folds (geometric calibration, re-identification,
@@ -245,27 +318,29 @@ def _fold_residuals(
     for te in bar:
         tr = np.setdiff1d(np.arange(len(meas)), te)
         start = calibrate(tgt[tr], a[tr], meas[tr], "geometric", nominal, drop_outliers=True).geometry
-        reid, feats = sel.fit_candidate(start, a[tr], meas[tr], best, noise, span_alpha=a)
-        lin_res[te] = meas[te] - sel.linear_prediction(reid, feats, a[te], meas[te])
-        x, jac, pred = sel.mlp_inputs(reid, feats, a[tr], meas[tr])
+        reid, feats = sel.fit_candidate(start, a[tr], meas[tr], best, noise, span_alpha=a, direction=s[tr])
+        lin_res[te] = meas[te] - sel.linear_prediction(reid, feats, a[te], meas[te], s[te])
+        x, jac, pred = sel.mlp_inputs(reid, feats, a[tr], meas[tr], s[tr])
         params, _ = fit_ensemble(
             "structured", x, jac, meas[tr] - pred, cv_cfg, reid.coef, noise=noise, pose_weights=reid.pose_weights
         )
         model = reid.geometry
         p = forward(model, a[te], initial=meas[te])
         with torch.no_grad():
-            eps = ensemble_forward("structured", params, torch.tensor(feats(a[te] + model.dalpha[None, :])))
+            eps = ensemble_forward("structured", params, torch.tensor(feats(a[te] + model.dalpha[None, :], s[te])))
         e = eps.numpy().mean(axis=0) * EPS_SCALE_RAD
         mlp_res[te] = meas[te] - p - np.einsum("nic,nc->ni", dalpha_transfer(model, p), e)
     return lin_res, mlp_res
 
 
-def _train_structured(geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallback, noise, meta) -> TrainResult:
+def _train_structured(
+    geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallback, noise, meta, s: npt.NDArray[np.float64]
+) -> TrainResult:
     choice = None
     if cfg.select:
         rows = sel.cv_rows(tgt, cfg.seed)
         sub = slice(None) if rows is None else rows
-        choice, fits = _cv(geometric_model, a[sub], meas[sub], tgt[sub], cfg, noise, fallback)
+        choice, fits = _cv(geometric_model, a[sub], meas[sub], tgt[sub], cfg, noise, fallback, s[sub])
         if rows is not None:
             n_targets = int(sel.target_groups(tgt).max()) + 1
             choice.subsample = {"targets": sel.CV_MAX_TARGETS, "of": n_targets, "seed": cfg.seed}
@@ -282,7 +357,7 @@ def _train_structured(geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallba
         if rows is None:
             reid, feats = fits[linear.name]
         else:  # the selection's fits saw the subsample only
-            reid, feats = sel.fit_candidate(geometric_model, a, meas, replace(linear, mlp=False), noise)
+            reid, feats = sel.fit_candidate(geometric_model, a, meas, replace(linear, mlp=False), noise, direction=s)
         base = choice.scores.get(sel.BASELINE)
         fallback_sigma = None if base is None else np.asarray(base["rms_mm_mm_rad"])
         use_mlp, learned, wd = chosen.mlp, chosen.name != sel.BASELINE, sel.MLP_WEIGHT_DECAY
@@ -301,7 +376,7 @@ def _train_structured(geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallba
             ConvergenceWarning,
             stacklevel=2,
         )
-    x, jac, pred = sel.mlp_inputs(reid, feats, a, meas)
+    x, jac, pred = sel.mlp_inputs(reid, feats, a, meas, s)
     run = replace(cfg, weight_decay=wd, harmonics=harmonics)
     if not use_mlp:
         run = replace(run, ensemble=1, epochs=0)  # no MLP: a zero read-out, the linear joint error alone
@@ -312,8 +387,8 @@ def _train_structured(geometric_model, a, meas, tgt, cfg: MLPTrainConfig, fallba
     model = reid.geometry
     # the fitted networks alone, to read their residual; the model returned is built whole from it
     core = LearnedCompensator(model, cfg.variant, params, feats, meta)
-    p_eff, covariance = _effective_parameters(reid, noise, model, pred, feats, a)
-    resid = meas - pred - core.predict_error(pred)
+    p_eff, covariance = _effective_parameters(reid, noise, model, pred, feats, a, s)
+    resid = meas - pred - core.predict_error(pred, s)
     sigma = _effective_sigma(resid, p_eff)
     joint_sigma = None
     if choice is not None and learned:
@@ -361,7 +436,7 @@ def _joint_sigma(resid: npt.NDArray[np.float64], gain: npt.NDArray[np.float64], 
 
 
 def _effective_parameters(
-    reid: Reidentification, noise, model, pred, feats, a
+    reid: Reidentification, noise, model, pred, feats, a, s
 ) -> tuple[float, npt.NDArray[np.float64]]:
     """The parameters the data paid for (the trace of the regularised fit's hat matrix) [-], and the
     fit's parameter covariance as the robust (sandwich) estimate, (p, p) in ``reid.covariance``'s units.
@@ -373,7 +448,7 @@ def _effective_parameters(
     themselves; a target's repeats are one pose each (their noise is independent)."""
     from fourrrr.calibration.reidentify import pose_jacobian
 
-    j = pose_jacobian(model, pred, feats(a + model.dalpha[None, :])) / noise[None, :, None]
+    j = pose_jacobian(model, pred, feats(a + model.dalpha[None, :], s)) / noise[None, :, None]
     j = j * np.sqrt(reid.pose_weights)[:, None, None]
     j2 = j.reshape(-1, j.shape[-1])
     b_inv = reid.covariance / reid.scale**2
