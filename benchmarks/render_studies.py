@@ -5,7 +5,9 @@ study summaries (``docs/data/accuracy-*.json``: each is the ``accuracy_summary.j
     python -m fourrrr.studies.accuracy --robots 10 --plan paper48 --out runs/a          # -> accuracy-paper48
     python -m fourrrr.studies.accuracy --robots 5 --plan paper48 varied-phi optimal48 --out runs/b  # -> plans
     python -m fourrrr.studies.accuracy --robots 5 --noise-seeds 0 1 2 3 4 --out runs/c  # -> accuracy-seeds
-    cp runs/a/accuracy_summary.json docs/data/accuracy-paper48.json   # (b, c likewise), then render.py
+    python -m fourrrr.studies.accuracy --robots 10 --preset backlash --plan paper48 direction-varied --out runs/d
+    cp runs/a/accuracy_summary.json docs/data/accuracy-paper48.json   # (b, c, d likewise), then render.py
+    python benchmarks/backlash_independent.py 5                        # -> docs/data/backlash-independent.json
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ SOURCES = {
     "accuracy-plans": "docs/data/accuracy-plans.json",
     "accuracy-seeds": "docs/data/accuracy-seeds.json",
     "accuracy-curve": "docs/data/accuracy-curve.json",
+    "accuracy-backlash": "docs/data/accuracy-backlash.json",
+    "backlash-independent": "docs/data/backlash-independent.json",
     "report-paper": "reports/paper/study.json",
 }
 LEARNED, PAPER, FLOOR, ORACLE = "mlp-structured", "paper", "floor", "oracle"
@@ -152,6 +156,77 @@ def accuracy_table(src: Src) -> str:
             f"P1..P8 over repeated moves and {f(m['dense_over_floor'], 2)} × on the dense grid, and "
             f"{m['held_repeats_um'][0] / st['target_only_um'][0]:.2f} × the oracle's target-only floor. Its "
             f"cross-validation chose {_chosen(st)} robots.",
+        ]
+    )
+
+
+_BACKLASH_METHODS = ("paper", "geometric+idw", LEARNED, FLOOR, ORACLE)
+
+
+def backlash_table(src: Src) -> str:
+    """docs/accuracy.md's backlash column: every method without a dead band (the paper preset) and with
+    one (the backlash preset, the same robots), from home and on the direction-varied plan."""
+    p48, bk = src["accuracy-paper48"], src["accuracy-backlash"]
+    cols = [
+        ("no dead band (`paper`), `paper48`", p48, "paper48"),
+        ("dead band (`backlash`), `paper48`", bk, "paper48"),
+        ("dead band (`backlash`), `direction-varied`", bk, "direction-varied"),
+    ]
+    reps = bk["config"]["repeats"]
+    head = "| method | " + " | ".join(c[0] for c in cols) + " |"
+    rows = [head, "|---|" + "---|" * len(cols)]
+    for k in _BACKLASH_METHODS:
+        cells = []
+        for _, doc, setting in cols:
+            m = doc["settings"][setting]["methods"][k]
+            ratio = "" if k == FLOOR else f" ({f(m['held_over_floor'], 2)} / {f(m['dense_over_floor'], 2)} ×)"
+            cells.append(f"{f(m['held_repeats_um'])} / {f(m['dense_um'])}{ratio}")
+        label = bk["labels"].get(k, k)
+        rows.append(f"| {label} | " + " | ".join(cells) + " |")
+    dv = bk["settings"]["direction-varied"]
+    return "\n".join(
+        [
+            f"Robots {_robots(bk)} of each preset (the same geometry and transmission; the backlash preset adds "
+            f"0.005–0.01° per servo), noise seed {bk['config']['noise_seeds'][0]}, {bk['config']['backend']}. "
+            f"RMS $|\\delta(x, y)|$ in µm, held-out over {reps} moves per point / dense grid (÷ the fit floor "
+            "of the same column: held-out / dense), mean over the robots; every move from home.",
+            "",
+            *rows,
+            "",
+            f"With the dead band the cross-validation chose {_chosen(bk['settings']['paper48'])} robots from home, "
+            f"{_chosen(dv)} robots on `direction-varied`; without it {_chosen(p48['settings']['paper48'])} robots.",
+        ]
+    )
+
+
+def independent_table(src: Src) -> str:
+    """The learned model on robots drawn apart from the presets, with a dead band."""
+    doc = src["backlash-independent"]
+    lines = [
+        "| robot (reducer) | plan | chosen | geometric + IDW | learned | floor | learned ÷ floor | learned ÷ geometric + IDW |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    worst, worse_than_idw = 0.0, 0
+    for r in doc["rows"]:
+        g, lr, fl = r["geometric+idw"], r[LEARNED], r[FLOOR]
+        ratio = (lr["held_um"] / fl["held_um"], lr["dense_um"] / fl["dense_um"])
+        if r["plan"] == "paper48":
+            worst = max(worst, *ratio)
+        worse_than_idw += int(lr["held_um"] > g["held_um"] or lr["dense_um"] > g["dense_um"])
+        lines.append(
+            f"| {r['robot']} (360°/{r['reducer_count']}, {r['reducer_harmonics']} h) | `{r['plan']}` | `{r['chosen']}` "
+            f"| {g['held_um']:.1f} / {g['dense_um']:.1f} "
+            f"| {lr['held_um']:.1f} / {lr['dense_um']:.1f} | {fl['held_um']:.1f} / {fl['dense_um']:.1f} "
+            f"| {ratio[0]:.2f} / {ratio[1]:.2f} | {lr['held_um'] / g['held_um']:.2f} / {lr['dense_um'] / g['dense_um']:.2f} |"
+        )
+    return "\n".join(
+        [
+            f"{doc['robots']} robots, held-out over {doc['repeats']} moves / dense, RMS $|\\delta(x, y)|$ in µm, true errors.",
+            "",
+            *lines,
+            "",
+            f"From home (`paper48`, the issue's case) the learned model is at most {worst:.2f} × its floor; it is worse "
+            f"than geometric + IDW on {worse_than_idw} of {len(doc['rows'])} rows.",
         ]
     )
 
@@ -361,6 +436,8 @@ BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
     ("docs/accuracy.md", "seeds-coverage"): (("accuracy-seeds",), seeds_coverage),
     ("docs/accuracy.md", "plans"): (("accuracy-plans",), plans_table),
     ("docs/accuracy.md", "curve-coverage"): (("accuracy-curve",), curve_coverage),
+    ("docs/accuracy.md", "backlash"): (("accuracy-paper48", "accuracy-backlash"), backlash_table),
+    ("docs/accuracy.md", "backlash-independent"): (("backlash-independent",), independent_table),
     ("docs/learned.md", "ten-robots"): (("accuracy-paper48",), learned_table),
     ("docs/learned.md", "learning-curve"): (("accuracy-curve",), curve_table),
     ("docs/reports.md", "report-paper"): (("report-paper",), report_summary),

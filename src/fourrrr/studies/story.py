@@ -18,7 +18,13 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration import CalibrationError, check_pose_count, identifiable_parameters, screen_outliers
+from fourrrr.calibration import (
+    CalibrationError,
+    approach_statement,
+    check_pose_count,
+    identifiable_parameters,
+    screen_outliers,
+)
 from fourrrr.calibration.reidentify import ITERATION_LIMIT
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.registry import BEFORE, DEFAULT_CALIBRATION, LEARNED_METHODS, METHODS, FitContext, fit_methods
@@ -233,6 +239,8 @@ def run_story(
     for k in LEARNED_METHODS.values():
         if k in comps:
             log_unless_quiet(f"{METHODS[k].table_label}: {training_line(cast('LearnedCompensator', comps[k]))}", quiet)
+            if getattr(comps[k], "direction_dependent", False):  # its backlash term: what the plan lets it know
+                log_unless_quiet(approach_statement(m.targets, m.alpha_cmd, m.approach_cmd), quiet)
 
     # the learned methods are fitted as LearnedCompensator
     chosen = cast("LearnedCompensator", comps[LEARNED_METHODS["structured" if variant == "structured" else "pose"]])
