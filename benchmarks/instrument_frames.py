@@ -20,7 +20,7 @@ import numpy as np
 
 from fourrrr.evaluation.baseline import baseline_study
 from fourrrr.evaluation.instrument_study import instrument_study
-from fourrrr.measure import LaserTracker, plan
+from fourrrr.measure import LaserTracker, plan, plan_approaches
 from fourrrr.measure.instrument import load_instrument
 from fourrrr.measure.setup import InstrumentSetup, draw_setup, parse_placement
 from fourrrr.robots.presets import make_robot
@@ -40,8 +40,9 @@ def one_robot(rs: int, instrument, plan_name: str, placement: str | None) -> dic
     setup = drawn if placement is None else InstrumentSetup(instrument, parse_placement(placement), drawn.uv_mm)
     robot = make_robot("paper", backend="analytic", seed=0, robot_seed=rs)
     targets = plan(plan_name, robot=robot.geometry.robot)
-    base = baseline_study(robot, LaserTracker(seed=[0, 1]), targets, DENSE_SIDE)
-    lab = instrument_study(robot, setup, targets, DENSE_SIDE)
+    approach = plan_approaches(plan_name, robot=robot.geometry.robot)  # a plan's own starts (direction-varied)
+    base = baseline_study(robot, LaserTracker(seed=[0, 1]), targets, DENSE_SIDE, approach_from=approach)
+    lab = instrument_study(robot, setup, targets, DENSE_SIDE, approach_from=approach)
     return {
         k: (rms_um(base["held_out"][k]), rms_um(lab["held_out"][k]), rms_um(base["dense"][k]), rms_um(lab["dense"][k]))
         for k in METHODS

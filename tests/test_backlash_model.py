@@ -32,6 +32,7 @@ from fourrrr.measure import (
     run_campaign,
     write_csv,
 )
+from fourrrr.model.description import DEFAULT_ROBOT
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.joint_basis import (
     DIRECTION_KEY,
@@ -306,7 +307,52 @@ def test_env_commands_a_direction_dependent_base_along_the_episode(trained, tmp_
     env = gym.make("FourRRR-Backlash-v0", backend="analytic", base_compensator=str(tmp_path / "b.json"))
     env.reset(seed=3)
     inner = env.unwrapped
-    want = inner.base_compensator.command(inner._targets, approach="previous")
+    # row 0 comes from the home move's command, the base's own of home (the robot is there)
+    want = inner.base_compensator.command(inner._targets, approach="previous", first=inner._home_cmd)
     np.testing.assert_array_equal(inner._base_cmds, want)
     assert not np.array_equal(want, inner.base_compensator.command(inner._targets))
     check_env(gym.make("FourRRR-Backlash-v0", backend="analytic", base_compensator=str(tmp_path / "b.json")).unwrapped)
+
+
+def test_a_framed_model_and_the_rl_protocol_pass_the_approach_on(trained):
+    """A direction-dependent model inside a framed one (calibrated with an instrument) takes the
+    approach through it; the protocol's sequences are moved in order, so they are commanded so."""
+    from fourrrr.compensation.framed import FramedCompensator
+    from fourrrr.measure.instrument import DEFAULT_INSTRUMENT
+    from fourrrr.rl.evaluation import _commands
+
+    comp = trained["backlash"][2]["mlp-structured"]
+    framed = FramedCompensator(comp, DEFAULT_INSTRUMENT, None)
+    t = np.array([[50.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(framed.command(t, "base", approach="previous"), comp.command(t, approach="previous"))
+    np.testing.assert_array_equal(_commands(framed, t, DEFAULT_ROBOT), comp.command(t, approach="previous"))
+    sigma = {a: comp.predict_sigma(t, approach=a) for a in ("home", "previous")}
+    assert np.all(np.isfinite(sigma["previous"])) and sigma["previous"].shape == (2, 3)
+
+
+def test_a_campaign_without_returning_home_records_its_first_pose_as_centred():
+    """Not returned home, the first pose was approached from nowhere the campaign knows: recorded from
+    itself (a direction of 0, centred, as the simulator assembles its robot); the rest from the row before."""
+    sim = make_robot("backlash", backend="analytic", seed=0)
+    t = plan("paper48")[:5]
+    m = run_campaign(sim, LaserTracker(seed=[0, 1]), t, return_home=False, progress=False)
+    np.testing.assert_array_equal(m.approach_cmd[0], m.alpha_cmd[0])
+    np.testing.assert_array_equal(m.approach_cmd[1:], m.alpha_cmd[:-1])
+    assert not approach_direction(m.alpha_cmd[0], m.approach_cmd[0]).any()
+
+
+def test_a_held_back_twin_never_becomes_the_model(monkeypatch):
+    """On a robot without a dead band the +backlash twins are held back; when the MLP (here forced) or
+    the fallback is chosen, the linear model under it is still the one the rule chose, not a twin."""
+    pytest.importorskip("torch")
+    from fourrrr.compensation.registry import FitContext, fit_methods
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig
+    from fourrrr.compensation.residual_mlp import selection as sel
+
+    monkeypatch.setattr(sel, "mlp_stands", lambda *a, **k: True)
+    _, m = _campaign("paper", "paper48")
+    cfg = MLPTrainConfig(variant="structured", seed=0, epochs=100, progress=False)
+    comp = fit_methods(FitContext(m, {"structured": cfg}))["mlp-structured"]
+    cv = comp.meta["training"]["cross_validation"]
+    assert cv["chosen"] == "mlp" and cv["held_back"], cv
+    assert not comp.direction_dependent and DIRECTION_KEY not in comp.meta["training"]["basis"]

@@ -231,19 +231,19 @@ class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, gym.Env):
             tracker=None if self.instrument_view is None else self.instrument_view.tracker(),
         )
 
-    def base_commands(self, targets: npt.ArrayLike, sequence: bool = False) -> FloatArray:
-        """Base compensator's commands for targets (m, 3) [mm, mm, rad] -> (m, n) [rad]. ``sequence``: the
-        rows are an episode's, visited in order, and a base whose model depends on each joint's
-        approach (a residual model with the backlash term) commands each from the row before (the
-        first from home)."""
+    def base_commands(self, targets: npt.ArrayLike, first: npt.ArrayLike | None = None) -> FloatArray:
+        """Base compensator's commands for targets (m, 3) [mm, mm, rad] -> (m, n) [rad]. ``first`` (n,)
+        [rad]: the rows are an episode's, visited in order from that command (the home move's), and a
+        base whose model depends on each joint's approach (a residual model with the backlash term)
+        commands each from the row before."""
         t = np.atleast_2d(np.asarray(targets, dtype=np.float64))
         base: Any = self.base_compensator
         if base is None:
             out = inverse(self.model_geometry, t)
         else:
             view = self.instrument_view
-            if sequence and view is None and getattr(base, "direction_dependent", False):
-                cmd = base.command(t, approach="previous")
+            if first is not None and view is None and getattr(base, "direction_dependent", False):
+                cmd = base.command(t, approach="previous", first=first)
             else:
                 cmd = base.command(t) if view is None else view.commands_for(base, t)
             out = np.asarray(cmd, dtype=np.float64).reshape(t.shape[0], self.n_chains)
@@ -300,8 +300,8 @@ class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, gym.Env):
         phi = rng.uniform(-self.phi_half_range_rad, self.phi_half_range_rad, size=(n, 1))
         self._targets = np.hstack([xy, phi])
         if commands:
-            self._base_cmds = self.base_commands(self._targets, sequence=True)
             self._home_cmd = self.base_commands(HOME_POSE)[0]
+            self._base_cmds = self.base_commands(self._targets, first=self._home_cmd)
         self._t = 0
         assert self.cell is not None
         self.cell.reset(cell_seed)

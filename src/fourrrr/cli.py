@@ -424,7 +424,7 @@ def _add_compensate(sub) -> None:
                 chain=exc.chain,
                 index=exc.index,
             ) from None
-        sigma_text = None if args.sigma is None else _sigma_csv(comp, base_targets, targets)
+        sigma_text = None if args.sigma is None else _sigma_csv(comp, base_targets, targets, args.approach or "home")
         write_commands_csv(args.out, base_targets, alpha)  # the poses sent to the controller: base frame (SPEC §10)
         print(f"wrote {targets.shape[0]} commands ({comp.kind}) to {args.out}")
         if sigma_text is not None:
@@ -455,7 +455,7 @@ def _approach_commands(comp, targets, approach: str | None):
     return f"approach: a {comp.kind} model does not depend on it", comp.command(targets)
 
 
-def _sigma_csv(comp, base_targets, targets) -> str:
+def _sigma_csv(comp, base_targets, targets, approach: str = "home") -> str:
     """The ``compensate --sigma`` table: per target (as the file gives it) its σ per DOF and the learned
     model's weight, both at its base-frame pose ``base_targets``; a framed model's σ is its frame's (a
     one-point instrument's φ: NaN, ``FramedCompensator.predict_sigma``)."""
@@ -464,7 +464,8 @@ def _sigma_csv(comp, base_targets, targets) -> str:
     from fourrrr.compensation.framed import FramedCompensator
 
     framed = isinstance(comp, FramedCompensator)
-    sigma = comp.predict_sigma(base_targets, frame="base") if framed else comp.predict_sigma(base_targets)
+    kw = {"approach": approach} if getattr(comp, "direction_dependent", False) else {}  # the moves it commands
+    sigma = comp.predict_sigma(base_targets, frame="base", **kw) if framed else comp.predict_sigma(base_targets, **kw)
     w = np.ones(len(targets)) if comp.domain is None else comp.domain.weight(base_targets)
     lines = ["x_mm,y_mm,phi_deg,sigma_x_mm,sigma_y_mm,sigma_phi_deg,learned_weight"]
     for t, s, wi in zip(targets, sigma, w, strict=True):

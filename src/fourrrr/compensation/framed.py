@@ -139,15 +139,29 @@ class FramedCompensator:
             return t
         return self.registration.targets_to_base(t)
 
-    def command(self, target_poses: npt.ArrayLike, frame: str = "instrument") -> npt.NDArray[np.float64]:
-        """Commands (n,) or (m, n) [rad] for targets (3,) or (m, 3) [mm, mm, rad] in ``frame``."""
-        return self.inner.command(self.to_base(target_poses, frame))
+    def command(
+        self, target_poses: npt.ArrayLike, frame: str = "instrument", approach: Any = "home"
+    ) -> npt.NDArray[np.float64]:
+        """Commands (n,) or (m, n) [rad] for targets (3,) or (m, 3) [mm, mm, rad] in ``frame``; ``approach``
+        (a direction-dependent inner model's, ``LearnedCompensator.command``) is joint-space, passed on."""
+        base = self.to_base(target_poses, frame)
+        if getattr(self.inner, "direction_dependent", False):
+            return self.inner.command(base, approach=approach)
+        return self.inner.command(base)
 
-    def predict_sigma(self, target_poses: npt.ArrayLike, frame: str = "instrument") -> npt.NDArray[np.float64]:
+    def predict_sigma(
+        self, target_poses: npt.ArrayLike, frame: str = "instrument", approach: Any = "home"
+    ) -> npt.NDArray[np.float64]:
         """The inner model's predictive σ at the targets (its base-frame pose σ; the frame's rotation
         leaves a per-axis σ of a round error as it is). A one-point instrument reads no φ: nothing
-        measured it, so its σ is NaN (:func:`unread_as_nan`), not a number no data stands behind."""
-        return unread_as_nan(self.inner.predict_sigma(self.to_base(target_poses, frame)), self.instrument)
+        measured it, so its σ is NaN (:func:`unread_as_nan`), not a number no data stands behind.
+        ``approach``: passed to a direction-dependent inner model."""
+        base = self.to_base(target_poses, frame)
+        if getattr(self.inner, "direction_dependent", False):
+            sigma = self.inner.predict_sigma(base, approach=approach)
+        else:
+            sigma = self.inner.predict_sigma(base)
+        return unread_as_nan(sigma, self.instrument)
 
     def save(self, path: str | os.PathLike) -> object:
         return self.inner.save(path, instrument=instrument_record(self.instrument, self.registration))

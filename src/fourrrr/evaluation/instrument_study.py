@@ -44,8 +44,13 @@ class AtTruePlace:
             return lambda targets: getattr(self.comp, name)(self.setup.tool_points(np.atleast_2d(targets)))
         return getattr(self.comp, name)
 
-    def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
-        return self.comp.command(self.setup.tool_points(np.atleast_2d(target_poses)))
+    def command(self, target_poses: npt.ArrayLike, approach: Any = "home") -> npt.NDArray[np.float64]:
+        """The framed compensator's commands for base-frame poses (m, 3), each at its place in the instrument's
+        frame; ``approach`` goes to a direction-dependent model (joint space, the same in any frame)."""
+        t = self.setup.tool_points(np.atleast_2d(target_poses))
+        if getattr(self.comp, "direction_dependent", False):
+            return self.comp.command(t, approach=approach)
+        return self.comp.command(t)
 
 
 def evaluate_in_frame(

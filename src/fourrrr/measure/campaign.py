@@ -21,6 +21,7 @@ from fourrrr.measure.repeats import IntArray, Repeatability, repeat_groups, repe
 from fourrrr.measure.tracker import LaserTracker, pose_from_points
 from fourrrr.model.description import MIN_CHAINS
 from fourrrr.model.geometry import Geometry
+from fourrrr.model.joint_basis import approach_direction
 from fourrrr.model.kinematics import alpha_columns, as_batch, inverse, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
@@ -129,7 +130,7 @@ class Measurements:
         the same way, ISO 9283: a target approached from both sides is two poses where a dead band acts)."""
         if self.approach_cmd is None:
             return repeat_groups(self.targets)
-        sides = np.sign(self.alpha_cmd - self.approach_cmd)
+        sides = approach_direction(self.alpha_cmd, self.approach_cmd)
         return repeat_groups(np.column_stack([self.targets, sides]))
 
     def repeatability(self) -> Repeatability | None:
@@ -244,13 +245,14 @@ def move_and_read(
 ) -> tuple[FloatArray, list[Any], FloatArray]:
     """Move ``robot`` to every command (from ``via``'s row first where given, else from home first
     when ``return_home``) and ``read`` the instrument at each pose reached: (the true poses (n, 3),
-    the readings, the command each pose was approached from (n, n_chains) [rad]: the first from home,
-    where the robot is assembled)."""
+    the readings, the command each pose was approached from (n, n_chains) [rad]; a first pose not
+    approached from anywhere is recorded as from itself, a direction of 0: no side is known, as of a
+    robot just assembled, whose joints sit centred in their dead bands)."""
     n = cmds.shape[0]
     true_poses = np.empty((n, 3))
     came_from = np.empty_like(cmds)
     out: list[Any] = []
-    last = home
+    last: FloatArray | None = None
     for j in tqdm(range(n), desc="measure", unit="pose", file=sys.stderr, disable=bar_disabled(progress), leave=False):
         if via is not None:
             robot.move(via[j])
@@ -258,7 +260,7 @@ def move_and_read(
         elif return_home:
             robot.move(home)
             last = home
-        came_from[j] = last
+        came_from[j] = cmds[j] if last is None else last
         pose = np.asarray(robot.move(cmds[j]), dtype=np.float64)
         last = cmds[j]
         true_poses[j] = pose

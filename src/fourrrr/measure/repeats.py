@@ -47,8 +47,8 @@ def repeat_groups(targets: npt.ArrayLike) -> IntArray:
     """Group index of every row of targets (m, 3) [mm, mm, rad] (or of any keys (m, k)): rows of exactly
     equal targets share one (-0.0 equals 0.0); groups are numbered 0, 1, ... in the order of their
     first row. Shape (m,)."""
-    t = np.atleast_2d(np.asarray(targets, dtype=np.float64))
-    t = t.reshape(t.shape[0], -1) + 0.0  # + 0.0: -0.0 -> 0.0
+    a = np.asarray(targets, dtype=np.float64)
+    t = (a.reshape(a.shape[0], -1) if a.ndim >= 2 else a.reshape(-1, 3)) + 0.0  # + 0.0: -0.0 -> 0.0
     if t.shape[0] == 0:
         return np.zeros(0, dtype=np.intp)
     _, first, inverse = np.unique(t, axis=0, return_index=True, return_inverse=True)

@@ -169,8 +169,13 @@ class DirectedFeatures:
 
     @classmethod
     def from_dict(cls, d: dict) -> DirectedFeatures:
+        if d.get(DIRECTION_KEY) != DIRECTION_TEXT:
+            raise InputError(f"features: {DIRECTION_KEY} must read {DIRECTION_TEXT!r}")
         base = {k: v for k, v in d.items() if k != DIRECTION_KEY}
-        return cls(JOINT_FEATURES[str(base.get("kind"))].from_dict(base))
+        kind = str(base.get("kind"))
+        if kind not in JOINT_FEATURES:
+            raise InputError(f"unknown feature kind {kind!r}")
+        return cls(JOINT_FEATURES[kind].from_dict(base))
 
 
 # a model file's features carry this key when the basis has the direction column (its text says what it is)

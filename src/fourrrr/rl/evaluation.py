@@ -99,12 +99,12 @@ def _commands(
         from fourrrr.model.kinematics import inverse
 
         return inverse(Geometry.nominal(desc), seq)
-    if setup is not None and isinstance(comp, FramedCompensator):
-        return np.asarray(AtTruePlace(comp, setup).command(seq), dtype=np.float64).reshape(seq.shape[0], desc.n_chains)
+    directed: Any = AtTruePlace(comp, setup) if setup is not None and isinstance(comp, FramedCompensator) else comp
     if getattr(comp, "direction_dependent", False):  # a backlash term: the rows are moved in order
-        directed: Any = comp
-        return np.asarray(directed.command(seq, approach="previous"), dtype=np.float64).reshape(seq.shape[0], -1)
-    return np.asarray(comp.command(seq), dtype=np.float64).reshape(seq.shape[0], desc.n_chains)
+        cmds = directed.command(seq, approach="previous")
+    else:
+        cmds = directed.command(seq)
+    return np.asarray(cmds, dtype=np.float64).reshape(seq.shape[0], desc.n_chains)
 
 
 def run_sequence(

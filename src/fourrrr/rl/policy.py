@@ -175,7 +175,7 @@ class RLCompensator:
         """Base command + scaled deterministic action for targets (n, 3) approached from prev (n, 3)
         (``last_error_mm`` (n, 3): the reading a feedback policy observes)."""
         n = self.robot.n_chains
-        base = np.asarray(self._base_commands(t), dtype=np.float64).reshape(t.shape[0], n)
+        base = np.asarray(self._base_commands(t, prev), dtype=np.float64).reshape(t.shape[0], n)
         obs = self.spaces.normalise(t, prev, base)
         if last_error_mm is not None:
             obs = np.concatenate([obs, feedback_slots(last_error_mm)], axis=-1)
@@ -184,12 +184,17 @@ class RLCompensator:
         weight = np.minimum(self.domain_weight(t), self.domain_weight(prev))
         return base + self.action_scale_rad * weight[:, None] * a
 
-    def _base_commands(self, t: FloatArray) -> FloatArray:
+    def _base_commands(self, t: FloatArray, prev: FloatArray | None = None) -> FloatArray:
         """The base's commands (n, n_chains) [rad] for targets (n, 3); an unreachable target is a
-        WorkspaceError naming *its* row of ``t``."""
+        WorkspaceError naming *its* row of ``t``. A base whose model depends on each joint's approach
+        (a residual model with the backlash term) commands each target from the base's command of its
+        ``prev`` (n, 3) pose, as the env's episodes do."""
         from fourrrr.model.kinematics import WorkspaceError
 
+        base: Any = self.base
         try:
+            if prev is not None and getattr(base, "direction_dependent", False):
+                return base.command(t, approach=base.command(prev))
             return self.base.command(t)
         except WorkspaceError as exc:
             first = exc

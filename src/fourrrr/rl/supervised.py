@@ -232,7 +232,10 @@ class SupervisedCompensator:
 
     def command(self, target_poses: npt.ArrayLike) -> FloatArray:
         seq = np.asarray(target_poses, dtype=np.float64).reshape(-1, 3)
-        return np.asarray(self.base.command(seq - self.predicted_error(seq)), dtype=np.float64)
+        aim = seq - self.predicted_error(seq)
+        if getattr(self.base, "direction_dependent", False):  # a backlash term: the rows are moved in order
+            return np.asarray(self.base.command(aim, approach="previous"), dtype=np.float64)
+        return np.asarray(self.base.command(aim), dtype=np.float64)
 
     def command_next(
         self, target_pose: npt.ArrayLike, previous_pose: npt.ArrayLike, last_error_mm: npt.ArrayLike

@@ -175,20 +175,24 @@ class LearnedCompensator:
         """Ensemble spread (predictive std) of the residual, (m, 3) [mm, mm, rad]."""
         return self.predict_members(poses, direction).std(axis=0, ddof=1 if self.n_members > 1 else 0)
 
-    def predict_sigma(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    def predict_sigma(
+        self, target_poses: npt.ArrayLike, approach: str | npt.ArrayLike = "home"
+    ) -> npt.NDArray[np.float64]:
         """Predictive σ of the true pose error after commanding targets (m, 3): shape (m, 3) [mm, mm, rad].
 
         Where the model commands: the parameter covariance carried to the pose (structured), the
         ensemble's spread and the scatter the fit left (in x and y, where ``joint_sigma`` is known,
         the servos' scatter through the kinematics at each target), in quadrature; where the fallback commands,
-        the fallback's cross-validated error; blended by the domain's weight (variances)."""
+        the fallback's cross-validated error; blended by the domain's weight (variances). ``approach``: as
+        :meth:`command`'s, for a model with the backlash term (the σ of the moves it commands)."""
         t, _ = as_batch(target_poses, 3, "target_poses")
         w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
         var = np.zeros((len(t), 3))
         inside = w > 0.0
+        directions = self._solve(t, approach)[1] if self.direction_dependent else None
         if inside.any():
-            x = _rows_of(inside, t, lambda: self.predistort(t[inside]))
-            s = self._directions(x)
+            s = None if directions is None else directions[inside]
+            x = _rows_of(inside, t, lambda: self.predistort(t[inside], s))
             v = self.predict_std(x, s) ** 2 if self.n_members > 1 else np.zeros_like(x)
             if self.residual_sigma is not None:
                 r = np.broadcast_to(self.residual_sigma[None, :] ** 2, v.shape).copy()
@@ -221,33 +225,45 @@ class LearnedCompensator:
                 break
         return x
 
-    def command(self, target_poses: npt.ArrayLike, approach: str | npt.ArrayLike = "home") -> npt.NDArray[np.float64]:
+    def command(
+        self, target_poses: npt.ArrayLike, approach: str | npt.ArrayLike = "home", first: npt.ArrayLike | None = None
+    ) -> npt.NDArray[np.float64]:
         """Commands (n_chains,) or (m, n_chains) [rad] for targets (3,) or (m, 3) [mm, mm, rad], each
         approached as ``approach`` says (:data:`APPROACHES`, or start commands (n_chains,) or (m, n_chains)
-        [rad]); a model without the backlash term commands the same whatever the approach."""
+        [rad]); ``first``: with ``"previous"``, the command row 0 comes from (default: the nominal home
+        command). A model without the backlash term commands the same whatever the approach."""
         t, single = as_batch(target_poses, 3, "target_poses")
+        c = self._solve(t, approach, first)[0]
+        return c[0] if single else c
+
+    def _solve(
+        self, t: npt.NDArray[np.float64], approach: str | npt.ArrayLike, first: npt.ArrayLike | None = None
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64] | None]:
+        """The commands (m, n) for targets t (m, 3) approached as ``approach`` says, and the directions
+        (m, n) they move the joints in (None for a model without the backlash term): directions from the
+        commands, commands for those directions, until the directions stand."""
         start = None if isinstance(approach, str) else self._start_commands(approach, len(t))
         if isinstance(approach, str):
             self._check_approach(approach)
         if not self.direction_dependent:
-            out = self._blend(t, None)
-            return out[0] if single else out
+            return self._blend(t, None), None
         home = self.home_command
-        c = _rows_of(np.ones(len(t), dtype=bool), t, lambda: self.base.command(t))  # the uncompensated guess
-        s = None
+        head = home if first is None else self._start_commands(first, 1)[0]
+        s = np.zeros((len(t), self.geometry.n_chains))
+        c = self._blend(t, s)  # centred: the first guess of where the commands lie
         for _ in range(DIRECTION_PASSES):
             if start is not None:
                 origin = start
             elif approach == "home":
                 origin = np.broadcast_to(home, c.shape)
-            else:  # previous: each row from the row before, the first from home
-                origin = np.vstack([home[None, :], c[:-1]])
+            else:  # previous: each row from the row before, the first from ``first`` (home)
+                origin = np.vstack([head[None, :], c[:-1]])
             new = approach_direction(c, origin)
-            if s is not None and np.array_equal(new, s):
+            if np.array_equal(new, s):
                 break
             s = new
             c = self._blend(t, s)
-        return c[0] if single else c
+        return c, s
 
     def _start_commands(self, approach: npt.ArrayLike, m: int) -> npt.NDArray[np.float64]:
         """Given start commands, (m, n_chains) [rad] (one row broadcast to every target)."""

@@ -350,9 +350,19 @@ def _train_structured(
             )
         meta["training"]["cross_validation"] = choice.to_dict()
         chosen = choice.chosen
-        lin = [c for c in choice.candidates if c.name in fits]
-        # the MLP sits on the best linear candidate; the baseline keeps it for the model file's record
-        linear = chosen if chosen.name in fits else min(lin, key=lambda c: choice.scores[c.name]["score"])
+        # the MLP sits on the linear candidate its folds were paired with; the baseline keeps the best
+        # one without the backlash term for the model file's record (its weight is 0 everywhere)
+        if chosen.name in fits:
+            linear = chosen
+        elif chosen.mlp:
+            linear = next(
+                c for c in choice.candidates
+                if c.name in fits and (c.harmonics, c.period_count, c.backlash)
+                == (chosen.harmonics, chosen.period_count, chosen.backlash)
+            )  # fmt: skip
+        else:
+            lin = [c for c in choice.candidates if c.name in fits and not c.backlash]
+            linear = min(lin, key=lambda c: choice.scores[c.name]["score"])
         harmonics = linear.harmonics
         if rows is None:
             reid, feats = fits[linear.name]
