@@ -234,7 +234,10 @@ class FourRRREnv(PlanarRRREnv):
       (issue 26), ``gym.make_vec("FourRRR-v0", num_envs=N)`` steps N robots as one batch
       (:class:`fourrrr_env.vector.FourRRRVectorEnv`); ``gym.make``'s env is unchanged. Added within
       v0: ``drift`` and ``observe_error`` (issue 26, the task ``FourRRR-Drift-v0``); without them every
-      seeded episode is unchanged.
+      seeded episode is unchanged. Changed within v0 (issue 27): a ``base_compensator`` whose model
+      has the backlash term (a structured model trained on a robot with a dead band) commands an
+      episode's targets in order, each from the one before (the first from the home move); every
+      other base, the shipped ones included, commands as before.
     """
 
     env_id = ENV_ID

@@ -150,7 +150,9 @@ class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, gym.Env):
       its observations, rewards and infos are those of ``FourRRR-v0``, bit for bit. Added within v0:
       the vector entry point ``gym.make_vec("PlanarRRR-v0", num_envs=N, robot=...)``
       (:class:`fourrrr_env.vector.PlanarRRRVectorEnv`, issue 26), and ``drift`` and ``observe_error``
-      (issue 26); without them every seeded episode is unchanged.
+      (issue 26); without them every seeded episode is unchanged. Changed within v0 (issue 27): a
+      ``base_compensator`` with the backlash term commands an episode's targets in order, each from
+      the one before (the first from the home move); every other base commands as before.
     """
 
     # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,
