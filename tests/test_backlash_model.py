@@ -356,3 +356,22 @@ def test_a_held_back_twin_never_becomes_the_model(monkeypatch):
     cv = comp.meta["training"]["cross_validation"]
     assert cv["chosen"] == "mlp" and cv["held_back"], cv
     assert not comp.direction_dependent and DIRECTION_KEY not in comp.meta["training"]["basis"]
+
+
+def test_a_poorly_conditioned_fit_saves_a_symmetric_covariance(tmp_path):
+    """Backlash robot 2 (paper48, noise seed 2) chooses 12 harmonics with the backlash column, 128
+    parameters: the sandwich covariance came out 1e-7 asymmetric by rounding, and the saved model
+    could not be loaded (found by ``fourrrr report --preset backlash``). It is symmetrised."""
+    pytest.importorskip("torch")
+    from fourrrr.compensation import load_compensator
+    from fourrrr.compensation.registry import FitContext, fit_methods
+    from fourrrr.compensation.residual_mlp import MLPTrainConfig
+
+    _, m = _campaign("backlash", "paper48", robot_seed=2, seed=2)
+    cfg = MLPTrainConfig(variant="structured", seed=2, progress=False)
+    comp = fit_methods(FitContext(m, {"structured": cfg}))["mlp-structured"]
+    assert comp.covariance.shape[0] > 100, comp.meta["training"]["cross_validation"]["chosen"]
+    np.testing.assert_array_equal(comp.covariance, comp.covariance.T)
+    comp.save(tmp_path / "m.json")
+    t = np.array([[30.0, 0.0, 0.0], [0.0, 30.0, 0.0]])
+    np.testing.assert_array_equal(load_compensator(tmp_path / "m.json").command(t), comp.command(t))

@@ -467,4 +467,7 @@ def _effective_parameters(
     g = np.einsum("mdp,md->mp", j, r)
     rows = j2.shape[0]
     meat = g.T @ g * rows / max(rows - p_eff, 1.0)
-    return p_eff, b_inv @ meat @ b_inv
+    cov = b_inv @ meat @ b_inv
+    # symmetric in exact arithmetic; with a poorly conditioned B (a 12-harmonic basis with the backlash
+    # column: 128 parameters) rounding left 1e-7 of asymmetry, which the model file's check refuses
+    return p_eff, 0.5 * (cov + cov.T)
