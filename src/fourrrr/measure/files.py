@@ -315,7 +315,8 @@ def _check_rows(
         fail(exc.index, "x_mm,y_mm,phi_deg", f"the target is out of reach of chain {exc.chain} of robot {robot.name!r}")
     angles = alpha_columns_deg(robot.n_chains)
     if len(columns) > 3 and columns[3] == angles[0]:
-        huge = np.argwhere(np.abs(np.degrees(table[:, 3 : 3 + robot.n_chains])) > MAX_JOINT_ANGLE_DEG)
+        with np.errstate(over="ignore"):  # 1e308 rad in degrees is inf: no joint angle either way
+            huge = np.argwhere(np.abs(np.degrees(table[:, 3 : 3 + robot.n_chains])) > MAX_JOINT_ANGLE_DEG)
         if huge.size:  # before wrapping: a wrapped 1e300 is any angle, and could pass the check below
             i, n = (int(v) for v in huge[0])
             fail(
@@ -408,7 +409,8 @@ def split_approach(
     if table.shape[1] == width:
         return table, None
     approach = table[:, width:]
-    huge = np.argwhere(~(np.abs(np.degrees(approach)) <= MAX_JOINT_ANGLE_DEG))
+    with np.errstate(over="ignore"):  # 1e308 rad in degrees is inf: no joint angle either way
+        huge = np.argwhere(~(np.abs(np.degrees(approach)) <= MAX_JOINT_ANGLE_DEG))
     if huge.size:
         i, c = (int(v) for v in huge[0])
         col = approach_columns_deg(n_chains)[c]
