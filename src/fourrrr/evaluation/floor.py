@@ -36,10 +36,11 @@ from fourrrr.calibration.reidentify import joint_error
 from fourrrr.errors import InputError, WorkspaceError
 from fourrrr.evaluation.baseline import EVAL_SEED_OFFSET
 from fourrrr.measure import LaserTracker, run_campaign
+from fourrrr.measure.campaign import campaign_directions
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.joint_basis import DirectedFeatures, PeriodicFeatures, approach_direction
-from fourrrr.model.kinematics import as_batch, inverse, wrap_angle
+from fourrrr.model.kinematics import as_batch, home_command, inverse, wrap_angle
 from fourrrr.model.nongeometric import NonGeometric
 
 FloatArray = npt.NDArray[np.float64]
@@ -96,7 +97,7 @@ class JointErrorCompensator:
         self.kind = kind
         self.mode = mode
         self.reidentification = reidentification
-        self.home = inverse(Geometry.nominal(geometry.robot), np.zeros(3), mode=mode)
+        self.home = home_command(Geometry.nominal(geometry.robot), mode=mode)
 
     def command(self, target_poses: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Commands (n,) or (m, n) [rad] for targets (3,) or (m, 3) [mm, mm, rad], each from home."""
@@ -154,9 +155,7 @@ def fit_floor(
     compensator's ``reidentification``.
     """
     basis = true_basis(nongeometric)
-    home = inverse(Geometry.nominal(geometric_model.robot), np.zeros(3))
-    start = home[None, :] if approach_cmd is None else np.asarray(approach_cmd, dtype=np.float64)
-    direction = approach_direction(alpha_cmd, start)
+    direction = campaign_directions(alpha_cmd, approach_cmd, home_command(Geometry.nominal(geometric_model.robot)))
     fit = reidentify(geometric_model, alpha_cmd, measured, basis, direction=direction, **reidentify_kwargs)
     return JointErrorCompensator(fit.geometry, linear_joint_error(basis, fit.coef), "floor", reidentification=fit)
 

@@ -22,7 +22,7 @@ from fourrrr.measure.tracker import LaserTracker, pose_from_points
 from fourrrr.model.description import MIN_CHAINS
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.joint_basis import approach_direction
-from fourrrr.model.kinematics import alpha_columns, as_batch, inverse, wrap_angle
+from fourrrr.model.kinematics import alpha_columns, as_batch, home_command, inverse, wrap_angle
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -38,6 +38,24 @@ def freeze_fields(obj: object, fields: dict[str, FloatArray], true_poses: npt.Ar
         a = np.array(a, dtype=np.float64, copy=True)
         a.setflags(write=False)
         object.__setattr__(obj, name, a)
+
+
+def checked_approach(approach_cmd: npt.ArrayLike, n_chains: int, rows: int, of: str = "targets") -> FloatArray:
+    """A campaign's ``approach_cmd``: (rows, n_chains) finite commands [rad], one per row of ``of``."""
+    a, _ = as_batch(approach_cmd, n_chains, "approach_cmd", columns=alpha_columns(max(n_chains, 1)))
+    if a.shape[0] != rows:
+        raise InputError(f"approach_cmd: {a.shape[0]} rows, {of} has {rows}")
+    return a
+
+
+def campaign_directions(alpha_cmd: FloatArray, approach_cmd: npt.ArrayLike | None, home: FloatArray) -> FloatArray:
+    """Each joint's approach direction (m, n) to a campaign's commands alpha_cmd (m, n) [rad]: from its
+    ``approach_cmd`` (m, n) [rad], or (None) from ``home`` (n,) [rad], as a campaign that returns home
+    before every pose moves (``model.joint_basis.approach_direction``)."""
+    if approach_cmd is None:
+        return approach_direction(alpha_cmd, np.asarray(home, dtype=np.float64)[None, :])
+    start = checked_approach(approach_cmd, alpha_cmd.shape[1], alpha_cmd.shape[0], of="alpha_cmd")
+    return approach_direction(alpha_cmd, start)
 
 
 @dataclass(frozen=True)
@@ -84,10 +102,7 @@ class Measurements:
                 raise InputError(f"{name}: {a.shape[0]} rows, targets has {n}")
             fields[name] = a
         if self.approach_cmd is not None:
-            a, _ = as_batch(self.approach_cmd, nc, "approach_cmd", columns=alpha_columns(nc))
-            if a.shape[0] != n:
-                raise InputError(f"approach_cmd: {a.shape[0]} rows, targets has {n}")
-            fields["approach_cmd"] = a
+            fields["approach_cmd"] = checked_approach(self.approach_cmd, nc, n)
         freeze_fields(self, fields, self.true_poses, n)
 
     def __len__(self) -> int:
@@ -231,7 +246,7 @@ def campaign_commands(
         cmds, _ = as_batch(commands, model.n_chains, "commands", columns=alpha_columns(model.n_chains))
         if cmds.shape[0] != t.shape[0]:
             raise InputError(f"commands: {cmds.shape[0]} rows, targets has {t.shape[0]}")
-    return t, cmds, inverse(model, np.zeros(3), mode=mode)
+    return t, cmds, home_command(model, mode=mode)
 
 
 def move_and_read(

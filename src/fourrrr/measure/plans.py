@@ -25,7 +25,7 @@ from fourrrr.errors import InputError
 from fourrrr.measure.design import select_poses_integrated
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.model.geometry import Geometry
-from fourrrr.model.kinematics import WorkspaceError, inverse
+from fourrrr.model.kinematics import WorkspaceError, home_command, inverse
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -192,7 +192,7 @@ def direction_varied_plan(
     ix = np.rint((base[:, 0] - axis[0]) / spacing).astype(int)
     iy = np.rint((base[:, 1] - axis[0]) / spacing).astype(int)
     t = base[((ix + iy) % 2 == 0) & ~((base[:, 0] == 0.0) & (base[:, 1] == 0.0))]
-    home = inverse(model, np.zeros(3))
+    home = home_command(model)
     heading = 2 * np.pi * np.arange(APPROACH_DIRECTIONS) / APPROACH_DIRECTIONS
     dphi = np.radians(np.asarray(APPROACH_PHI_DEG) * phi_scale)
     offsets = np.array([[offset_mm * np.cos(h), offset_mm * np.sin(h), p] for p in dphi for h in heading])

@@ -22,6 +22,7 @@ from fourrrr.measure.campaign import (
     Measurements,
     approach_commands,
     campaign_commands,
+    checked_approach,
     freeze_fields,
     move_and_read,
 )
@@ -66,10 +67,7 @@ class Readings:
             raise InputError(f"points: row {i + 1} is not finite")
         fields = {"targets": t, "alpha_cmd": a, "points": pts}
         if self.approach_cmd is not None:
-            start, _ = as_batch(self.approach_cmd, nc, "approach_cmd", columns=alpha_columns(max(nc, 1)))
-            if start.shape[0] != n:
-                raise InputError(f"approach_cmd: {start.shape[0]} rows, targets has {n}")
-            fields["approach_cmd"] = start
+            fields["approach_cmd"] = checked_approach(self.approach_cmd, nc, n)
         freeze_fields(self, fields, self.true_poses, n)
 
     def __len__(self) -> int:

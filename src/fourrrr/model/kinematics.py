@@ -124,6 +124,12 @@ def check_reach(geometry: Geometry, state: ChainState, what: str, rows: npt.NDAr
         )
 
 
+def home_command(geometry: Geometry, mode: int = 1) -> npt.NDArray[np.float64]:
+    """The command (n,) [rad] that puts ``geometry``'s rigid-link robot at home, the pose (0, 0, 0):
+    where a campaign's robot returns before each pose (SPEC §6), and so where a move "from home" starts."""
+    return inverse(geometry, np.zeros(3), mode=mode)
+
+
 def inverse(geometry: Geometry, poses: npt.ArrayLike, mode: int = 1) -> npt.NDArray[np.float64]:
     """Commanded (encoder) joint angles that put the rigid-link robot at ``poses``.
 

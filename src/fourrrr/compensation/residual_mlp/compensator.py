@@ -33,7 +33,7 @@ from fourrrr.errors import InputError
 from fourrrr.io.model_file import InstrumentRecord
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.geometry import GEOMETRY_VERSION, Geometry
-from fourrrr.model.kinematics import WorkspaceError, alpha_columns, as_batch, inverse
+from fourrrr.model.kinematics import WorkspaceError, alpha_columns, as_batch, home_command, inverse
 
 PREDISTORT_TOL_MM = 1e-7  # the pre-distortion fixed point is reached when a step moves less [mm]
 PREDISTORT_MAX_ITER = 30
@@ -118,7 +118,7 @@ class LearnedCompensator:
     @property
     def home_command(self) -> npt.NDArray[np.float64]:
         """The nominal home command, shape (n_chains,) [rad], where a campaign's robot returns before each pose."""
-        return inverse(Geometry.nominal(self.robot), np.zeros(3), mode=self.mode)
+        return home_command(Geometry.nominal(self.robot), mode=self.mode)
 
     def approach_line(self, approach: str | npt.ArrayLike = "home") -> str:
         """One line saying how the commands take the approach."""
@@ -189,10 +189,13 @@ class LearnedCompensator:
         w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
         var = np.zeros((len(t), 3))
         inside = w > 0.0
-        directions = self._solve(t, approach)[1] if self.direction_dependent else None
         if inside.any():
-            s = None if directions is None else directions[inside]
-            x = _rows_of(inside, t, lambda: self.predistort(t[inside], s))
+            if self.direction_dependent:  # the poses its commands aim at, and the directions they move in
+                _, directions, aimed = self._solve(t, approach)
+                assert directions is not None and aimed is not None  # a direction-dependent model has rows inside
+                s, x = directions[inside], aimed
+            else:
+                s, x = None, _rows_of(inside, t, lambda: self.predistort(t[inside]))
             v = self.predict_std(x, s) ** 2 if self.n_members > 1 else np.zeros_like(x)
             if self.residual_sigma is not None:
                 r = np.broadcast_to(self.residual_sigma[None, :] ** 2, v.shape).copy()
@@ -238,19 +241,21 @@ class LearnedCompensator:
 
     def _solve(
         self, t: npt.NDArray[np.float64], approach: str | npt.ArrayLike, first: npt.ArrayLike | None = None
-    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64] | None]:
-        """The commands (m, n) for targets t (m, 3) approached as ``approach`` says, and the directions
-        (m, n) they move the joints in (None for a model without the backlash term): directions from the
-        commands, commands for those directions, until the directions stand."""
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64] | None, npt.NDArray[np.float64] | None]:
+        """The commands (m, n) for targets t (m, 3) approached as ``approach`` says, the directions (m, n)
+        they move the joints in (None for a model without the backlash term), and the pre-distorted poses
+        of the rows the model commands (:meth:`_blend`): directions from the commands, commands for
+        those directions, until the directions stand."""
         start = None if isinstance(approach, str) else self._start_commands(approach, len(t))
         if isinstance(approach, str):
             self._check_approach(approach)
         if not self.direction_dependent:
-            return self._blend(t, None), None
+            c, x = self._blend(t, None)
+            return c, None, x
         home = self.home_command
         head = home if first is None else self._start_commands(first, 1)[0]
         s = np.zeros((len(t), self.geometry.n_chains))
-        c = self._blend(t, s)  # centred: the first guess of where the commands lie
+        c, x = self._blend(t, s)  # centred: the first guess of where the commands lie
         for _ in range(DIRECTION_PASSES):
             if start is not None:
                 origin = start
@@ -262,8 +267,8 @@ class LearnedCompensator:
             if np.array_equal(new, s):
                 break
             s = new
-            c = self._blend(t, s)
-        return c, s
+            c, x = self._blend(t, s)
+        return c, s, x
 
     def _start_commands(self, approach: npt.ArrayLike, m: int) -> npt.NDArray[np.float64]:
         """Given start commands, (m, n_chains) [rad] (one row broadcast to every target)."""
@@ -276,15 +281,20 @@ class LearnedCompensator:
             raise InputError(f"approach: {rows.shape[0]} start commands for {m} targets")
         return rows
 
-    def _blend(self, t: npt.NDArray[np.float64], s: npt.NDArray[np.float64] | None) -> npt.NDArray[np.float64]:
+    def _blend(
+        self, t: npt.NDArray[np.float64], s: npt.NDArray[np.float64] | None
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64] | None]:
         """The learned commands (m, n) for targets t (m, 3), blended with the fallback's outside the
-        domain; ``s`` (m, n) the approach directions of a direction-dependent model."""
+        domain, and the pre-distorted poses (k, 3) of the k rows the model commands (None: none);
+        ``s`` (m, n) the approach directions of a direction-dependent model."""
         w = np.ones(len(t)) if self.domain is None else self.domain.weight(t)
         out = np.zeros((len(t), self.geometry.n_chains))  # rows of weight 0 stay 0 in the learned share below
         inside = w > 0.0
+        x = None
         if inside.any():
             si = None if s is None else s[inside]
-            out[inside] = _rows_of(inside, t, lambda: self.base.command(self.predistort(t[inside], si)))
+            x = _rows_of(inside, t, lambda: self.predistort(t[inside], si))
+            out[inside] = _rows_of(inside, t, lambda: self.base.command(x))
         part = w < 1.0
         if part.any():
             fallback = self.fallback
@@ -292,7 +302,7 @@ class LearnedCompensator:
                 raise RuntimeError("a domain weight below 1 without a fallback: a domain always sets one")
             wp = w[part, None]
             out[part] = wp * out[part] + (1.0 - wp) * _rows_of(part, t, lambda: fallback.command(t[part]))
-        return out
+        return out, x
 
     # --- files ---
     def weights_bytes(self) -> bytes:

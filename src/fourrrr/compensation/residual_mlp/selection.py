@@ -94,8 +94,14 @@ def supported_harmonics(
     at most the 3 (``n_targets`` - 1) equations of the other targets. Beyond that the fit is decided
     by its ridge, not the data, and its left-out score means nothing (a 5RRR on 48 poses scored
     402 and 3,102 µm at h = 12 and 16)."""
-    cap = 3 * (int(n_targets) - 1)
-    return tuple(h for h in harmonics if identifiable + 2 * n_chains * int(h) <= cap)
+    return tuple(h for h in harmonics if determined(identifiable, 2 * n_chains * int(h), n_targets))
+
+
+def determined(identifiable: int, joint_unknowns: int, n_targets: int) -> bool:
+    """Whether a linear candidate of ``identifiable`` geometric parameters and ``joint_unknowns``
+    joint-error coefficients is determined by the 3 (``n_targets`` - 1) equations left when a target
+    is left out (:func:`supported_harmonics`)."""
+    return identifiable + joint_unknowns <= 3 * (int(n_targets) - 1)
 
 
 def linear_name(h: int) -> str:
@@ -470,6 +476,7 @@ __all__ = [
     "PERIOD_KEEP",
     "Selection",
     "capped_loss",
+    "determined",
     "cv_rows",
     "fit_candidate",
     "fold_count",

@@ -31,7 +31,6 @@ from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Support
 from fourrrr.compensation.residual_mlp.features import (
     JointFeatures,
-    approach_direction,
     dalpha_transfer,
     joint_scatter_gain,
     pose_inputs,
@@ -46,11 +45,12 @@ from fourrrr.compensation.residual_mlp.network import (
 from fourrrr.compensation.residual_mlp.schema import MAX_SUPPORT_POINTS, VARIANTS
 from fourrrr.determinism import single_threaded
 from fourrrr.errors import ConvergenceWarning, InputError
+from fourrrr.measure.campaign import campaign_directions
 from fourrrr.measure.design import FIT_POSE_SIGMA
 from fourrrr.model import forward
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.joint_basis import PERIOD_HARMONICS
-from fourrrr.model.kinematics import alpha_columns, as_batch, inverse
+from fourrrr.model.kinematics import alpha_columns, as_batch, home_command
 
 
 @dataclass
@@ -133,7 +133,7 @@ def train(
 
         fallback = calibrate(tgt, a, meas, GEOMETRIC_IDW_METHOD, nominal, drop_outliers=True)
     noise = noise_sigma(repeatability, sigma)
-    direction = approach_directions(nominal, a, approach_cmd)
+    direction = campaign_directions(a, approach_cmd, home_command(nominal))
     meta: dict[str, Any] = {
         # null: a DOF the instrument does not read (JSON has no infinity)
         "training": {
@@ -157,20 +157,6 @@ def train(
     domain = Support.from_targets(tgt, fallback, sigma)
     comp = LearnedCompensator(geometric_model, cfg.variant, params, None, meta, domain=domain, residual_sigma=sigma)
     return TrainResult(comp, loss)
-
-
-def approach_directions(
-    nominal: Geometry, alpha_cmd: npt.NDArray[np.float64], approach_cmd: npt.ArrayLike | None
-) -> npt.NDArray[np.float64]:
-    """Each joint's approach direction (m, n) to the commands alpha_cmd (m, n) [rad]: from
-    ``approach_cmd`` (m, n) [rad], or (None) from the nominal home command, as a campaign that returns
-    home before every pose moves."""
-    if approach_cmd is None:
-        return approach_direction(alpha_cmd, inverse(nominal, np.zeros(3))[None, :])
-    start, _ = as_batch(approach_cmd, alpha_cmd.shape[1], "approach_cmd", columns=alpha_columns(alpha_cmd.shape[1]))
-    if start.shape != alpha_cmd.shape:
-        raise InputError(f"approach_cmd: {start.shape[0]} rows, alpha_cmd has {alpha_cmd.shape[0]}")
-    return approach_direction(alpha_cmd, start)
 
 
 def _cv(
@@ -232,7 +218,7 @@ def _cv(
     if bool(np.any(np.any(s > 0, axis=0) & np.any(s < 0, axis=0))):
         ranked = sorted((c for c in candidates if c.name in fits), key=lambda c: scores[c.name]["score"])
         # a twin has one unknown more per chain: only where the targets still determine it with one left out
-        room = [c for c in ranked if n_geom + n_chains * (2 * c.harmonics + 1) <= 3 * (n_targets - 1)]
+        room = [c for c in ranked if sel.determined(n_geom, n_chains * (2 * c.harmonics + 1), n_targets)]
         twins = {c.name: c.with_backlash() for c in room[: sel.BACKLASH_TWINS]}
         fits.update(
             {t.name: sel.fit_candidate(geometric_model, a, meas, t, noise, direction=s) for t in twins.values()}
