@@ -148,13 +148,23 @@ def _rows(r: dict, detail: bool) -> list[tuple[str, str, str]]:
 
 
 def _vector_row(v: dict) -> tuple[str, str, str]:
-    rates = {row["num_envs"]: row["steps_per_s"] for row in v["throughput"]}
-    big = max(rates)
+    one = {row["num_envs"]: row["steps_per_s"] for row in v["throughput"] if row.get("workers", 1) == 1}
+    many = [row for row in v["throughput"] if row.get("workers", 1) > 1]
+    aim_n = v.get("aim_num_envs", max(one))
+    fig = (
+        " / ".join(n(one[k]) for k in sorted(one))
+        + f" robot steps/s ({one[aim_n] / v['single_steps_per_s']:.0f}× one env at N = {aim_n})"
+    )
+    if many:  # the rows in several processes (sharded.py): N = aim's and the largest
+        w = many[0]["workers"]
+        sharded = {row["num_envs"]: row["steps_per_s"] for row in many}
+        fig += f"; in {w} processes (`workers={w}`) " + ", ".join(
+            f"N = {k}: {n(sharded[k])}" for k in sorted(sharded) if k >= aim_n
+        )
     return (
-        f'vector env `make_vec("FourRRR-v0", num_envs=N)`, analytic, N = {" / ".join(map(str, sorted(rates)))}',
-        " / ".join(n(rates[k]) for k in sorted(rates))
-        + f" robot steps/s ({rates[big] / v['single_steps_per_s']:.0f}× one env)",
-        f"≥ {v['aim_steps_per_s']:,} at N = {big}",
+        f'vector env `make_vec("FourRRR-v0", num_envs=N)`, analytic, N = {" / ".join(map(str, sorted(one)))}',
+        fig,
+        f"≥ {v['aim_steps_per_s']:,} at N = {aim_n}",
     )
 
 
@@ -199,19 +209,24 @@ def env_table(r: dict) -> str:
 def vector_table(r: dict) -> str:
     v = r["vector_env"]
     single = v["single_steps_per_s"]
-    lines = ["| robots N | backend | robot steps/s | × one `gym.make` env |", "|---|---|---|---|"]
-    lines.append(f"| 1 (`gym.make`) | analytic | {n(single)} | 1 |")
+    lines = [
+        "| robots N | backend | processes | robot steps/s | × one `gym.make` env |",
+        "|---|---|---|---|---|",
+        f"| 1 (`gym.make`) | analytic | 1 | {n(single)} | 1 |",
+    ]
     for row in [*v["throughput"], v["pymunk"]]:
         form = "batched" if row["batched"] else "sub-envs in turn"
         lines.append(
-            f"| {row['num_envs']} | {row['backend']}, {form} | {n(row['steps_per_s'])} | {row['steps_per_s'] / single:.1f} |"
+            f"| {row['num_envs']} | {row['backend']}, {form} | {row.get('workers', 1)} | {n(row['steps_per_s'])} "
+            f"| {row['steps_per_s'] / single:.1f} |"
         )
     eq = v["equality"]
     lines.append("")
     lines.append(
         f"Against {eq['num_envs']} single envs over two episodes: observations and flags identical "
         f"({eq['obs_flags_identical']}), rewards within {e(eq['max_reward_diff'])}, poses within "
-        f"{e(eq['max_pose_diff_mm'])} mm. The issue's aim: ≥ {v['aim_steps_per_s']:,} steps/s at N = 256 and "
+        f"{e(eq['max_pose_diff_mm'])} mm. The issue's aim: ≥ {v['aim_steps_per_s']:,} steps/s at N = "
+        f"{v.get('aim_num_envs', 256)} and "
         f"≥ {v['aim_speedup']:.0f}× one env."
     )
     return "\n".join(lines)

@@ -958,13 +958,32 @@ except (InputError, gym.error.Error) as exc:
             'v = gym.make_vec("FourRRR-v0", num_envs=4, backend="analytic", action_scale_rad=1.0); '
             "v.reset(seed=0); v.step(-np.ones((4, 4)))"
         ),
+        "workers 0": 'gym.make_vec("FourRRR-v0", num_envs=4, workers=0)',
+        "workers 2.5": 'gym.make_vec("FourRRR-v0", num_envs=4, workers=2.5)',
+        "workers 'x'": 'gym.make_vec("FourRRR-v0", num_envs=4, workers="x")',
+        "workers > num_envs": 'gym.make_vec("FourRRR-v0", num_envs=2, workers=3)',
+        "context 'x'": 'gym.make_vec("FourRRR-v0", num_envs=4, workers=2, context="x")',
+        "sharded, NaN actions": (
+            'v = gym.make_vec("FourRRR-v0", num_envs=4, backend="analytic", workers=2); v.reset(seed=0); '
+            "a = np.zeros((4, 4)); a[3, 0] = np.nan; v.step(a)"
+        ),
+        "sharded, unreachable move": (
+            'v = gym.make_vec("FourRRR-v0", num_envs=4, backend="analytic", workers=2, action_scale_rad=1.0); '
+            "v.reset(seed=0); v.step(-np.ones((4, 4)))"
+        ),
+        "sharded, step after close": (
+            'v = gym.make_vec("FourRRR-v0", num_envs=4, backend="analytic", workers=2); v.reset(seed=0); '
+            "v.close(); v.step(np.zeros((4, 4)))"
+        ),
         "backlash task, unknown preset": 'gym.make("FourRRR-Backlash-v0", preset="x")',
         "3RRR task, 4 actions": 'e = gym.make("ThreeRRR-v0", backend="analytic"); e.reset(seed=0); e.step(np.zeros(4))',
     }
-    # the vector env's documented errors: InputError, gymnasium's (ResetNeeded), TypeError for an unknown
-    # keyword (as gym.make's), a robot's MoveError naming it
+    # the vector env's documented errors: InputError, gymnasium's (ResetNeeded; ClosedEnvironmentError, as
+    # AsyncVectorEnv's, for a sharded env stepped after close), TypeError for an unknown keyword (as
+    # gym.make's), a robot's MoveError naming it
     vector_snippet = snippet.replace(
-        "except (InputError, gym.error.Error)", "except (InputError, gym.error.Error, TypeError, MoveError)"
+        "except (InputError, gym.error.Error)",
+        "except (InputError, gym.error.Error, gym.error.ClosedEnvironmentError, TypeError, MoveError)",
     )
     vector_snippet = vector_snippet.replace(
         "from fourrrr.errors import InputError", "from fourrrr.errors import InputError, MoveError"

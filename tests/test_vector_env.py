@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from vector_infos import POSE_TOL_MM, REWARD_TOL, same_infos
 
 import fourrrr  # noqa: F401
 from fourrrr.errors import InputError, UnreachableMoveError
@@ -26,10 +27,6 @@ from fourrrr.robots.analytic_batch import AnalyticBatch
 from fourrrr.robots.presets import make_robot
 from fourrrr_env.vector import AutoresetMode, FourRRRVectorEnv, PlanarRRRVectorEnv
 
-POSE_TOL_MM = 1e-9  # FORWARD_TOL_MM
-# Per info entry, the tolerance its unit and the pose tolerance give (see the module doc).
-TOL = {"servo_torques_Nm": 1e-6, "preload_torque_Nm": 1e-6, "measured_error_phi_deg": 1e-9, "true_error_phi_deg": 1e-9}
-REWARD_TOL = 1e-8
 # gymnasium 1.0 (the floor) has next-step autoreset only: its SyncVectorEnv takes no autoreset_mode
 # and no reset_mask, so the other modes are compared with it from 1.1 on.
 SYNC_MODES = hasattr(gym.vector, "AutoresetMode")
@@ -43,27 +40,11 @@ def _pair(env_id: str, n: int, mode: AutoresetMode = AutoresetMode.NEXT_STEP, **
     return vec, sync
 
 
-def _same_infos(a: dict, b: dict, where: str) -> None:
-    assert set(a) == set(b), f"{where}: keys differ: {set(a) ^ set(b)}"
-    for key, x in a.items():
-        y = b[key]
-        if isinstance(x, dict):
-            _same_infos(x, y, f"{where}/{key}")
-        elif x.dtype == object:
-            assert all((p is None and q is None) or np.array_equal(p, q) for p, q in zip(x, y, strict=True)), key
-        else:
-            assert x.dtype == y.dtype and x.shape == y.shape, (where, key, x.dtype, y.dtype, x.shape, y.shape)
-            if x.dtype.kind in "biu":
-                assert np.array_equal(x, y), (where, key)
-            else:
-                np.testing.assert_allclose(x, y, rtol=0, atol=TOL.get(key, POSE_TOL_MM), err_msg=f"{where}: {key}")
-
-
 def _run_equal(vec, sync, steps: int, seed: int = 7) -> int:
     """Step both with the same random actions; assert equality; the number of resets seen."""
     (ov, iv), (os_, is_) = vec.reset(seed=seed), sync.reset(seed=seed)
     assert np.array_equal(ov, os_)
-    _same_infos(iv, is_, "reset")
+    same_infos(iv, is_, "reset")
     rng = np.random.default_rng(seed)
     resets = 0
     for t in range(steps):
@@ -72,7 +53,7 @@ def _run_equal(vec, sync, steps: int, seed: int = 7) -> int:
         assert np.array_equal(o1, o2), f"step {t}: observations differ"
         assert np.array_equal(te1, te2) and np.array_equal(tr1, tr2), f"step {t}: flags differ"
         np.testing.assert_allclose(r1, r2, rtol=0, atol=REWARD_TOL, err_msg=f"step {t}: rewards")
-        _same_infos(i1, i2, f"step {t}")
+        same_infos(i1, i2, f"step {t}")
         resets += int(np.sum(i1["step"] == 0))
     return resets
 
@@ -137,7 +118,7 @@ def test_reset_mask_and_seed_list():
         vec.step(a)
     mask = np.array([True, False, True, False])
     (ov, iv), (os_, is_) = vec.reset(options={"reset_mask": mask}), sync.reset(options={"reset_mask": mask})
-    _same_infos(iv, is_, "masked reset")
+    same_infos(iv, is_, "masked reset")
     assert np.array_equal(ov[mask], os_[mask])
     assert iv["_step"].tolist() == mask.tolist()
 

@@ -20,10 +20,11 @@ PLANAR_ENV_ID = "PlanarRRR-v0"  # any planar n-RRR (robot=)
 PLANAR_ENV_ENTRY_POINT = "fourrrr_env.planar:PlanarRRREnv"
 #: Every env id and its entry point.
 ENVS = {ENV_ID: ENTRY_POINT, PLANAR_ENV_ID: PLANAR_ENV_ENTRY_POINT}
-#: Every env id and its vector entry point (``gym.make_vec(id, num_envs=N)``: N robots as one batch).
+#: Every env id and its vector entry point (``gym.make_vec(id, num_envs=N)``: N robots as one batch;
+#: ``workers=W``: in W processes).
 VECTOR_ENTRY_POINTS = {
-    ENV_ID: "fourrrr_env.vector:FourRRRVectorEnv",
-    PLANAR_ENV_ID: "fourrrr_env.vector:PlanarRRRVectorEnv",
+    ENV_ID: "fourrrr_env.sharded:four_rrr_vector",
+    PLANAR_ENV_ID: "fourrrr_env.sharded:planar_rrr_vector",
 }
 TASK_EPISODE_STEPS = 50  # the registered tasks' max_episode_steps: the envs' default episode_length [steps]
 #: The task variants (issue 26): id -> (the env id it is, its fixed options). Registered with

@@ -101,6 +101,9 @@ class PlanarRRRVectorEnv(VectorEnv):
     - ``max_episode_steps``: a shorter truncation than ``episode_length`` (default None; the registry's).
     - every other argument: the single env's (``robot=`` for ``PlanarRRR-v0``), given to every sub-env;
       a ``base_compensator`` file is read once. ``render_mode`` is refused: render one ``gym.make`` env.
+    - ``workers`` (the entry point's, ``gym.make_vec(..., workers=W)``): step the robots in W processes
+      (``fourrrr_env.sharded.ShardedVectorEnv``, the same results; pays from a few hundred robots per
+      process), with ``context`` the multiprocessing start method. Default 1: this class.
 
     ``envs[i]`` are the sub-envs. In the batched form they draw the episodes and hold the robots, but
     the steps are the vector env's: their own step count, last move and robot pose are not kept, so
@@ -108,7 +111,8 @@ class PlanarRRRVectorEnv(VectorEnv):
 
     ## Version History
 
-    * v0: initial version (issue 26).
+    * v0: initial version (issue 26). Later, same results: ``workers=W`` steps the robots in W
+      processes.
     """
 
     single_env_class: type[PlanarRRREnv] = PlanarRRREnv
@@ -185,17 +189,12 @@ class PlanarRRRVectorEnv(VectorEnv):
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
-        opts = dict(options or {})
-        mask = opts.pop("reset_mask", None)
-        if opts:
-            raise InputError(
-                f"reset(options=...): the vector env takes only 'reset_mask', got {', '.join(map(repr, opts))}"
-            )
+        mask = reset_mask(options, self.num_envs)
         seeds = self._seeds(seed)
         if mask is None:
             rows = np.arange(self.num_envs)
         else:
-            rows = np.flatnonzero(self._check_mask(mask))
+            rows = np.flatnonzero(mask)
             if not self._started:
                 raise gym.error.ResetNeeded("reset(options={'reset_mask': ...}) needs a full reset() first")
         for i in rows:
@@ -424,33 +423,47 @@ class PlanarRRRVectorEnv(VectorEnv):
             raise InputError(f"seed: a list of {self.num_envs} seeds (one per env), got {len(seeds)}")
         return seeds
 
-    def _check_mask(self, mask: Any) -> npt.NDArray[np.bool_]:
-        if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (self.num_envs,):
-            raise InputError(f"reset_mask: expected a numpy bool array of shape ({self.num_envs},), got {mask!r}")
-        if not mask.any():
-            raise InputError("reset_mask: at least one env to reset")
-        return mask
-
     def _check_actions(self, actions: Any, ignored: npt.NDArray[np.bool_] | None = None) -> FloatArray:
-        """``actions`` as (N, n) finite numbers clipped to [-1, 1]; InputError naming the row and servo
-        otherwise. ``ignored`` (N,): rows whose action is not used (a NEXT_STEP autoreset; SyncVectorEnv
-        does not read it either), so it may be anything of the right shape."""
-        shape = (self.num_envs, self.n_chains)
-        if np.iscomplexobj(actions):
-            raise InputError(f"actions: expected real numbers of shape {shape}, got complex values")
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"actions: expected numbers of shape {shape} ({exc})") from None
-        if a.shape != shape:
-            raise InputError(f"actions: expected shape {shape} (num_envs, n chains), got shape {a.shape}")
-        bad = ~np.isfinite(a)
-        if ignored is not None:
-            bad &= ~ignored[:, None]
-        if bad.any():
-            i, j = np.argwhere(bad)[0]
-            raise InputError(f"actions[{i}, {j}] (env {i}, correction of servo {j + 1}) is {a[i, j]}, must be finite")
-        return np.clip(np.where(np.isfinite(a), a, 0.0), -1.0, 1.0)
+        return check_actions(actions, (self.num_envs, self.n_chains), ignored)
+
+
+def reset_mask(options: dict[str, Any] | None, num_envs: int) -> npt.NDArray[np.bool_] | None:
+    """The rows a ``reset(options=...)`` resets: its ``reset_mask`` (num_envs,) bool, checked, or None
+    for all; InputError for any other option or a mask that is not such an array or resets none."""
+    opts = dict(options or {})
+    mask = opts.pop("reset_mask", None)
+    if opts:
+        raise InputError(
+            f"reset(options=...): the vector env takes only 'reset_mask', got {', '.join(map(repr, opts))}"
+        )
+    if mask is None:
+        return None
+    if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_ or mask.shape != (num_envs,):
+        raise InputError(f"reset_mask: expected a numpy bool array of shape ({num_envs},), got {mask!r}")
+    if not mask.any():
+        raise InputError("reset_mask: at least one env to reset")
+    return mask
+
+
+def check_actions(actions: Any, shape: tuple[int, int], ignored: npt.NDArray[np.bool_] | None = None) -> FloatArray:
+    """``actions`` as ``shape`` (N, n) finite numbers clipped to [-1, 1]; InputError naming the row and
+    servo otherwise. ``ignored`` (N,): rows whose action is not used (a NEXT_STEP autoreset; SyncVectorEnv
+    does not read it either), so it may be anything of the right shape."""
+    if np.iscomplexobj(actions):
+        raise InputError(f"actions: expected real numbers of shape {shape}, got complex values")
+    try:
+        a = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"actions: expected numbers of shape {shape} ({exc})") from None
+    if a.shape != shape:
+        raise InputError(f"actions: expected shape {shape} (num_envs, n chains), got shape {a.shape}")
+    bad = ~np.isfinite(a)
+    if ignored is not None:
+        bad &= ~ignored[:, None]
+    if bad.any():
+        i, j = np.argwhere(bad)[0]
+        raise InputError(f"actions[{i}, {j}] (env {i}, correction of servo {j + 1}) is {a[i, j]}, must be finite")
+    return np.clip(np.where(np.isfinite(a), a, 0.0), -1.0, 1.0)
 
 
 class FourRRRVectorEnv(PlanarRRRVectorEnv):
