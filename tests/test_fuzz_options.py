@@ -14,6 +14,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import fourrrr.cli as cli
+import fourrrr.cli.parser as cli_parser
 from fourrrr import console
 from fourrrr.console import DECIMAL, INTEGER
 
@@ -71,7 +72,7 @@ def test_any_text_for_a_numeric_option_is_refused_in_one_line_or_a_finite_ascii_
         seen.append(args)
         return 0
 
-    monkeypatch.setattr(cli, "run_reporting_errors", recorder)
+    monkeypatch.setattr(cli_parser, "run_reporting_errors", recorder)  # what cli.main calls
     monkeypatch.setattr(console, "run_reporting_errors", recorder)  # the training scripts import it when called
     monkeypatch.chdir(tmp_path)
     needs = {"measure": ["-o", "x.csv"], "sensitivity": ["-o", "s"]}  # the commands' required options

@@ -171,7 +171,7 @@ def test_job_closure_has_what_the_jobs_run_and_not_the_report():
     ):
         assert need in files, need
     assert any(f.startswith("fourrrr/compensation/residual_mlp") for f in files)
-    assert "fourrrr/cli.py" not in files
+    assert not any(f.startswith("fourrrr/cli/") for f in files)
     assert not any(
         f.startswith(("fourrrr/studies/report", "fourrrr/studies/figures", "fourrrr/studies/runner")) for f in files
     )
