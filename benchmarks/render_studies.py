@@ -8,6 +8,8 @@ study summaries (``docs/data/accuracy-*.json``: each is the ``accuracy_summary.j
     python -m fourrrr.studies.accuracy --robots 10 --preset backlash --plan paper48 direction-varied --out runs/d
     cp runs/a/accuracy_summary.json docs/data/accuracy-paper48.json   # (b, c, d likewise), then render.py
     python benchmarks/backlash_independent.py 5                        # -> docs/data/backlash-independent.json
+    fourrrr report --rl --robots 10 --preset backlash --backend analytic -o runs/e
+    python benchmarks/render_studies.py --slim runs/e/study.json docs/data/report-backlash.json
 """
 
 from __future__ import annotations
@@ -24,7 +26,11 @@ SOURCES = {
     "accuracy-backlash": "docs/data/accuracy-backlash.json",
     "backlash-independent": "docs/data/backlash-independent.json",
     "report-paper": "reports/paper/study.json",
+    "report-backlash": "docs/data/report-backlash.json",
 }
+#: what the pages read of a report's study.json (--slim keeps these; of each robot, its STUDY_ROBOT_KEYS)
+STUDY_KEYS = ("config", "robot", "code_version", "methods", "summary", "paired_pos_rms", "robots", "timing")
+STUDY_ROBOT_KEYS = ("robot_seed", "seed", "stats", "rl_stats")
 LEARNED, PAPER, FLOOR, ORACLE = "mlp-structured", "paper", "floor", "oracle"
 ON_FLOOR = 1.05  # a ratio to the floor at most this is called "on the floor"
 K_INTERVAL = 2.0  # the coverage interval the pages quote: |e| <= 2 sigma
@@ -398,10 +404,12 @@ def report_summary(src: Src) -> str:
     )
 
 
-def rl_table(src: Src) -> str:
+def rl_table(src: Src, source: str = "report-paper") -> str:
+    """The RL row of a report's multi-robot table (``source``: its study), with the paired tests
+    against the policy's base."""
     from scipy import stats
 
-    study = src["report-paper"]
+    study = src[source]
     s, paired = study["summary"]["pos_rms_mm"], study["paired_pos_rms"]
     rl, mlp = _per_robot_um(study, RL), _per_robot_um(study, LEARNED)
     n = len(rl)
@@ -442,4 +450,33 @@ BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
     ("docs/learned.md", "learning-curve"): (("accuracy-curve",), curve_table),
     ("docs/reports.md", "report-paper"): (("report-paper",), report_summary),
     ("docs/rl.md", "rl-ten-robots"): (("report-paper",), rl_table),
+    ("docs/rl.md", "rl-backlash"): (("report-backlash",), lambda src: rl_table(src, "report-backlash")),
 }
+
+
+def slim(study: dict) -> dict:
+    """A report's study.json with only what the pages read (``STUDY_KEYS``): 1 MB becomes ~70 kB."""
+    out = {k: study[k] for k in STUDY_KEYS}
+    out["robots"] = [{k: r[k] for k in STUDY_ROBOT_KEYS} for r in study["robots"]]
+    return out
+
+
+def main() -> None:
+    import argparse
+    import json
+    from pathlib import Path
+
+    ap = argparse.ArgumentParser(description="Copy a report's study.json into docs/data/, slimmed (render.py renders)")
+    ap.add_argument("--slim", nargs=2, metavar=("STUDY_JSON", "OUT_JSON"), required=True)
+    args = ap.parse_args()
+    src, out = map(Path, args.slim)
+    if out.resolve() == src.resolve():
+        raise SystemExit(f"{out}: the output would replace its input")
+    from fourrrr.io.files import atomic_write_text
+
+    atomic_write_text(out, json.dumps(slim(json.loads(src.read_text(encoding="utf-8"))), indent=1) + "\n")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
