@@ -32,6 +32,7 @@ from fourrrr_env.vector import (
     FourRRRVectorEnv,
     PlanarRRRVectorEnv,
     check_actions,
+    env_seeds,
     reset_mask,
 )
 
@@ -146,7 +147,7 @@ class ShardedVectorEnv(VectorEnv):
     ) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
         self._check_open()
         mask = reset_mask(options, self.num_envs)
-        seeds = self._seeds(seed)
+        seeds = env_seeds(seed, self.num_envs)
         if mask is not None:
             if not self._started:
                 raise gym.error.ResetNeeded("reset(options={'reset_mask': ...}) needs a full reset() first")
@@ -155,7 +156,7 @@ class ShardedVectorEnv(VectorEnv):
             if mask is not None and not mask[sl].any():
                 continue
             sub = None if mask is None else {"reset_mask": mask[sl].copy()}
-            self._conns[k].send(("reset", (None if seeds is None else seeds[sl], sub)))
+            self._conns[k].send(("reset", (seeds[sl], sub)))
             sent.append(k)
         results = self._gather(sent, "reset")
         parts: list[dict[str, Any] | None] = [None] * self.workers
@@ -215,13 +216,13 @@ class ShardedVectorEnv(VectorEnv):
     def _receive(self, k: int, timeout: float | None = None) -> Any:
         conn = self._conns[k]
         if timeout is not None and not conn.poll(timeout):
-            raise RuntimeError(f"worker {k} (envs {self._range(k)}) did not answer in {timeout:.0f} s")
+            raise RuntimeError(f"{self._worker(k)} did not answer in {timeout:.0f} s")
         try:
             status, value = conn.recv()
         except EOFError:
-            raise RuntimeError(f"worker {k} (envs {self._range(k)}) ended without an answer") from None
+            raise RuntimeError(f"{self._worker(k)} ended without an answer") from None
         if status == "error":
-            raise _rebuilt(value, f"worker {k} (envs {self._range(k)})")
+            raise _rebuilt(value, self._worker(k))
         return value
 
     def _gather(self, workers: list[int], what: str) -> list[Any]:
@@ -238,20 +239,10 @@ class ShardedVectorEnv(VectorEnv):
             raise error
         return out
 
-    def _range(self, k: int) -> str:
+    def _worker(self, k: int) -> str:
+        """How messages name worker ``k``: "worker 1 (envs 4..7)"."""
         sl = self._slices[k]
-        return f"{sl.start}..{sl.stop - 1}"
-
-    def _seeds(self, seed: int | list[int | None] | None) -> list[int | None] | None:
-        if seed is None:
-            return None
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            return [int(seed) + i for i in range(self.num_envs)]
-        if not isinstance(seed, (list, tuple)):
-            raise InputError(f"seed: expected an integer, a list of {self.num_envs} seeds or None, got {seed!r}")
-        if len(seed) != self.num_envs:
-            raise InputError(f"seed: a list of {self.num_envs} seeds (one per env), got {len(seed)}")
-        return list(seed)
+        return f"worker {k} (envs {sl.start}..{sl.stop - 1})"
 
 
 def _serve(conn: Connection, cls_name: str, num_envs: int, offset: int, options: dict[str, Any]) -> None:

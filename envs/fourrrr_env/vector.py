@@ -190,7 +190,7 @@ class PlanarRRRVectorEnv(VectorEnv):
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[npt.NDArray[np.float32], dict[str, Any]]:
         mask = reset_mask(options, self.num_envs)
-        seeds = self._seeds(seed)
+        seeds = env_seeds(seed, self.num_envs)
         if mask is None:
             rows = np.arange(self.num_envs)
         else:
@@ -411,20 +411,23 @@ class PlanarRRRVectorEnv(VectorEnv):
         return out
 
     # --- input ------------------------------------------------------------------------------------
-    def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
-        if seed is None:
-            return [None] * self.num_envs
-        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-            return [int(seed) + i for i in range(self.num_envs)]
-        if not isinstance(seed, (list, tuple)):
-            raise InputError(f"seed: expected an integer, a list of {self.num_envs} seeds or None, got {seed!r}")
-        seeds = list(seed)
-        if len(seeds) != self.num_envs:
-            raise InputError(f"seed: a list of {self.num_envs} seeds (one per env), got {len(seeds)}")
-        return seeds
-
     def _check_actions(self, actions: Any, ignored: npt.NDArray[np.bool_] | None = None) -> FloatArray:
         return check_actions(actions, (self.num_envs, self.n_chains), ignored)
+
+
+def env_seeds(seed: int | list[int | None] | None, num_envs: int) -> list[int | None]:
+    """Each env's seed as ``SyncVectorEnv`` gives them: an integer s seeds env i with s + i, a list
+    gives each its own (None: not reseeded), None reseeds none; InputError for anything else."""
+    if seed is None:
+        return [None] * num_envs
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        return [int(seed) + i for i in range(num_envs)]
+    if not isinstance(seed, (list, tuple)):
+        raise InputError(f"seed: expected an integer, a list of {num_envs} seeds or None, got {seed!r}")
+    seeds = list(seed)
+    if len(seeds) != num_envs:
+        raise InputError(f"seed: a list of {num_envs} seeds (one per env), got {len(seeds)}")
+    return seeds
 
 
 def reset_mask(options: dict[str, Any] | None, num_envs: int) -> npt.NDArray[np.bool_] | None:
