@@ -30,22 +30,27 @@ FloatArray = npt.NDArray[np.float64]
 def freeze_fields(obj: object, fields: dict[str, FloatArray], true_poses: npt.ArrayLike | None, n: int) -> None:
     """Set a frozen campaign's checked arrays, and its ``true_poses`` (n, 3) when given, as read-only copies."""
     if true_poses is not None:
-        t, _ = as_batch(true_poses, 3, "true_poses")
-        if t.shape[0] != n:
-            raise InputError(f"true_poses: {t.shape[0]} rows, targets has {n}")
-        fields["true_poses"] = t
+        fields["true_poses"] = batch_rows(true_poses, 3, "true_poses", n)
     for name, a in fields.items():
         a = np.array(a, dtype=np.float64, copy=True)
         a.setflags(write=False)
         object.__setattr__(obj, name, a)
 
 
+def batch_rows(
+    values: npt.ArrayLike, width: int, name: str, rows: int, of: str = "targets", columns: tuple[str, ...] | None = None
+) -> FloatArray:
+    """``values`` as (rows, width) finite numbers (``as_batch``), one row per row of ``of``; InputError
+    naming ``name`` otherwise."""
+    a, _ = as_batch(values, width, name, columns=columns)
+    if a.shape[0] != rows:
+        raise InputError(f"{name}: {a.shape[0]} rows, {of} has {rows}")
+    return a
+
+
 def checked_approach(approach_cmd: npt.ArrayLike, n_chains: int, rows: int, of: str = "targets") -> FloatArray:
     """A campaign's ``approach_cmd``: (rows, n_chains) finite commands [rad], one per row of ``of``."""
-    a, _ = as_batch(approach_cmd, n_chains, "approach_cmd", columns=alpha_columns(max(n_chains, 1)))
-    if a.shape[0] != rows:
-        raise InputError(f"approach_cmd: {a.shape[0]} rows, {of} has {rows}")
-    return a
+    return batch_rows(approach_cmd, n_chains, "approach_cmd", rows, of, columns=alpha_columns(max(n_chains, 1)))
 
 
 def campaign_directions(alpha_cmd: FloatArray, approach_cmd: npt.ArrayLike | None, home: FloatArray) -> FloatArray:
@@ -97,10 +102,7 @@ class Measurements:
             )
         for name, width in (("alpha_cmd", nc), ("m1", 2), ("m2", 2)):
             columns = alpha_columns(nc) if name == "alpha_cmd" else None
-            a, _ = as_batch(getattr(self, name), width, name, columns=columns)
-            if a.shape[0] != n:
-                raise InputError(f"{name}: {a.shape[0]} rows, targets has {n}")
-            fields[name] = a
+            fields[name] = batch_rows(getattr(self, name), width, name, n, columns=columns)
         if self.approach_cmd is not None:
             fields["approach_cmd"] = checked_approach(self.approach_cmd, nc, n)
         freeze_fields(self, fields, self.true_poses, n)
@@ -223,9 +225,7 @@ def approach_commands(
     from to each of ``targets`` (n, 3); None where none are given."""
     if approach_from is None:
         return None
-    a, _ = as_batch(approach_from, 3, "approach_from")
-    if a.shape[0] != targets.shape[0]:
-        raise InputError(f"approach_from: {a.shape[0]} rows, targets has {targets.shape[0]}")
+    a = batch_rows(approach_from, 3, "approach_from", targets.shape[0])
     return campaign_commands(robot, a, None, model_geometry, mode)[1]
 
 
@@ -243,9 +243,7 @@ def campaign_commands(
     if commands is None:
         cmds = np.atleast_2d(inverse(model, t, mode=mode))
     else:
-        cmds, _ = as_batch(commands, model.n_chains, "commands", columns=alpha_columns(model.n_chains))
-        if cmds.shape[0] != t.shape[0]:
-            raise InputError(f"commands: {cmds.shape[0]} rows, targets has {t.shape[0]}")
+        cmds = batch_rows(commands, model.n_chains, "commands", t.shape[0], columns=alpha_columns(model.n_chains))
     return t, cmds, home_command(model, mode=mode)
 
 
