@@ -10,6 +10,8 @@ byte-identical weights.
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Callable
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass
 from typing import Annotated, Any
 
@@ -151,6 +153,54 @@ class MLPTrainConfig(Hyperparameters):
         }
 
 
+@contextmanager
+def training_torch():
+    """torch as training needs it: one thread and deterministic ops, the caller's settings restored
+    after (yields the torch module)."""
+    torch = torch_module()
+    threads = torch.get_num_threads()
+    det = (torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled())
+    torch.set_num_threads(1)
+    set_deterministic(True)
+    try:
+        yield torch
+    finally:
+        torch.set_num_threads(threads)
+        set_deterministic(*det)  # the caller's setting, as it was
+
+
+def adam_steps(
+    params: dict[str, Any], step_loss: Callable[[], tuple[Any, Any]], cfg: MLPTrainConfig, desc: str
+) -> npt.NDArray[np.float64]:
+    """``cfg.epochs`` Adam steps at ``cfg.lr`` on ``params`` (leaf tensors with ``requires_grad``):
+    each minimises the first tensor ``step_loss()`` returns; the second, a data loss summed over the
+    ``cfg.ensemble`` members (a scalar, or one per fit of several), is read every 100 steps (the bar
+    shows its sum). Returns its last reading per member (NaN after no step)."""
+    from tqdm import tqdm
+
+    from fourrrr.compensation.residual_mlp import adam
+
+    # torch.optim.Adam(foreach=True)'s arithmetic without torch.optim's import of torch._dynamo
+    # (residual_mlp.adam); foreach: one call updates the five parameter tensors
+    opt = adam.ForeachAdam(list(params.values()), lr=cfg.lr)
+    loss_v = np.array(np.nan)
+    bar = tqdm(range(cfg.epochs), desc=desc, unit="step", leave=False, disable=bar_disabled(cfg.progress))
+    for step in bar:
+        opt.zero_grad()
+        loss, data = step_loss()
+        loss.backward()
+        opt.step()
+        if step % 100 == 0 or step == cfg.epochs - 1:
+            loss_v = data.detach().numpy() / cfg.ensemble
+            bar.set_postfix(loss=f"{float(loss_v.sum()):.3g}")
+    return loss_v
+
+
+def decay_terms(params: dict[str, Any]) -> list[Any]:
+    """The tensors weight decay acts on: the weights, not the biases."""
+    return [p for k, p in params.items() if k in ("w1", "w2", "lin")]
+
+
 def fit_ensemble(
     kind: str,
     x: npt.NDArray[np.float64],
@@ -169,17 +219,9 @@ def fit_ensemble(
     pose: x (m, 3). target: (m, 3) pose residuals [mm, mm, rad]. noise: (3,) σ per DOF the loss is
     weighted by [mm, mm, rad] (default: :func:`noise_weights`'s); pose_weights: (m,) a weight per
     pose on its squared residual (the re-identification's Huber weights: a slip it down-weighted is
-    down-weighted here too; default all 1). ``cfg.epochs`` 0: the initial (zero read-out) parameters."""
-    torch = torch_module()
-    from tqdm import tqdm
-
-    from fourrrr.compensation.residual_mlp import adam
-
-    threads = torch.get_num_threads()
-    det = (torch.are_deterministic_algorithms_enabled(), torch.is_deterministic_algorithms_warn_only_enabled())
-    torch.set_num_threads(1)
-    set_deterministic(True)
-    try:
+    down-weighted here too; default all 1). ``cfg.epochs`` 0: the initial (zero read-out) parameters.
+    Several structured fits of one shape at once: :func:`fit_ensembles`."""
+    with training_torch() as torch:
         torch.manual_seed(cfg.seed)
         n_chains = x.shape[1] if kind == "structured" else 0
         params = initial_params(kind, cfg.ensemble, x.shape[-1], cfg.hidden, cfg.seed, n_chains)
@@ -192,13 +234,8 @@ def fit_ensemble(
         pw = torch.ones(x.shape[0], dtype=torch.float64) if pose_weights is None else torch.tensor(pose_weights)
         jt = None if jac is None else torch.tensor(jac) * w[None, :, None] * EPS_SCALE_RAD  # (m, 3, n)
         out_scale = torch.tensor(POSE_OUT_SCALE) * w
-        # torch.optim.Adam(foreach=True)'s arithmetic without torch.optim's import of torch._dynamo
-        # (residual_mlp.adam); foreach: one call updates the five parameter tensors
-        opt = adam.ForeachAdam(list(params.values()), lr=cfg.lr)
         n = x.shape[0]
-        loss_v = float("nan")
-
-        decayed = [p for k, p in params.items() if k in ("w1", "w2", "lin")]  # weight decay's tensors
+        decayed = decay_terms(params)
         every = {**params, **fixed}  # the same tensors: Adam updates them in place
 
         def data_loss(rows=None):
@@ -217,20 +254,13 @@ def fit_ensemble(
         # that many per step, so a step's cost is bounded and the same loss is estimated without bias
         batches = None if n <= MLP_BATCH_ROWS else torch.Generator().manual_seed(int(cfg.seed) * 1000 + 999)
 
-        bar = tqdm(
-            range(cfg.epochs), desc=f"train {kind}", unit="step", leave=False, disable=bar_disabled(cfg.progress)
-        )
-        for step in bar:
-            opt.zero_grad()
+        def step_loss():
             batch = None if batches is None else torch.randint(n, (MLP_BATCH_ROWS,), generator=batches)
             data = data_loss(batch)
             reg = sum((p**2).sum() for p in decayed)
-            loss = data + cfg.weight_decay * reg / cfg.ensemble
-            loss.backward()
-            opt.step()
-            if step % 100 == 0 or step == cfg.epochs - 1:
-                loss_v = float(data.detach()) / cfg.ensemble
-                bar.set_postfix(loss=f"{loss_v:.3g}")
+            return data + cfg.weight_decay * reg / cfg.ensemble, data
+
+        loss_v = float(adam_steps(params, step_loss, cfg, f"train {kind}"))
         if cfg.epochs == 0:
             with torch.no_grad():
                 if n <= MLP_BATCH_ROWS:
@@ -241,9 +271,6 @@ def fit_ensemble(
         out = {k: p.detach().clone().contiguous() for k, p in params.items()}
         out.update({k: v.clone().contiguous() for k, v in fixed.items()})
         return out, loss_v
-    finally:
-        torch.set_num_threads(threads)
-        set_deterministic(*det)  # the caller's setting, as it was
 
 
 def data_hash(alpha_cmd: npt.NDArray[np.float64], measured: npt.NDArray[np.float64]) -> str:

@@ -35,6 +35,7 @@ from fourrrr.compensation.residual_mlp.features import (
     joint_scatter_gain,
     pose_inputs,
 )
+from fourrrr.compensation.residual_mlp.grouped import fit_ensembles
 from fourrrr.compensation.residual_mlp.network import (
     MLPTrainConfig,
     data_hash,
@@ -301,15 +302,24 @@ def _fold_residuals(
     from fourrrr.console import bar_disabled
 
     bar = tqdm(folds, desc="cross-validation", unit="fold", leave=False, disable=bar_disabled(cfg.progress))
+    fitted = []  # per fold: its held-out rows, its linear fit on the others
+    xs, jacs, targets = [], [], []  # per fold: the MLP's inputs and residual target on its training rows
     for te in bar:
         tr = np.setdiff1d(np.arange(len(meas)), te)
         start = calibrate(tgt[tr], a[tr], meas[tr], "geometric", nominal, drop_outliers=True).geometry
         reid, feats = sel.fit_candidate(start, a[tr], meas[tr], best, noise, span_alpha=a, direction=s[tr])
         lin_res[te] = meas[te] - sel.linear_prediction(reid, feats, a[te], meas[te], s[te])
         x, jac, pred = sel.mlp_inputs(reid, feats, a[tr], meas[tr], s[tr])
-        params, _ = fit_ensemble(
-            "structured", x, jac, meas[tr] - pred, cv_cfg, reid.coef, noise=noise, pose_weights=reid.pose_weights
-        )
+        fitted.append((te, reid, feats))
+        xs.append(x)
+        jacs.append(jac)
+        targets.append(meas[tr] - pred)
+    # the folds' ensembles stepped as one (grouped.fit_ensembles): each its own fit, in a third of the time
+    reids = [f[1] for f in fitted]
+    ensembles = fit_ensembles(
+        xs, jacs, targets, cv_cfg, [r.coef for r in reids], noise=noise, pose_weights=[r.pose_weights for r in reids]
+    )
+    for (te, reid, feats), params in zip(fitted, ensembles, strict=True):
         model = reid.geometry
         p = forward(model, a[te], initial=meas[te])
         with torch.no_grad():
