@@ -57,11 +57,29 @@ def _module_file(name: str) -> Path | None:
     return Path(spec.origin) if spec is not None and spec.origin and spec.origin.endswith(".py") else None
 
 
-def source_closure(*modules: str) -> list[Path]:
-    """The source files of ``modules`` and of every module of this distribution they import, at any
-    depth, imports inside functions included (read from the code, nothing is imported), sorted."""
+_IMPORTS: dict[bytes, list[str]] = {}  # a source file's imported names, by its bytes: parsed once per process
+
+
+def _imported_names(source: bytes) -> list[str]:
+    """Every module name a source imports by absolute import, submodules imported by name included."""
     import ast
 
+    if source not in _IMPORTS:
+        names: list[str] = []
+        for node in ast.walk(ast.parse(source)):
+            if isinstance(node, ast.Import):
+                names += [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names.append(node.module)
+                names += [f"{node.module}.{a.name}" for a in node.names]  # submodules imported by name
+        _IMPORTS[source] = names
+    return _IMPORTS[source]
+
+
+def source_closure(*modules: str) -> list[Path]:
+    """The source files of ``modules`` and of every module of this distribution they import, at any
+    depth, imports inside functions included (read from the code, nothing is imported), sorted. A
+    file is parsed once per process for each content it has (a study asks several times)."""
     seen: dict[str, Path] = {}
     todo = list(modules)
     while todo:
@@ -73,12 +91,7 @@ def source_closure(*modules: str) -> list[Path]:
         parts = name.split(".")
         for pkg in (".".join(parts[:i]) for i in range(1, len(parts))):
             todo.append(pkg)  # a package's __init__ runs before its module
-        for node in ast.walk(ast.parse(path.read_bytes())):
-            if isinstance(node, ast.Import):
-                todo += [a.name for a in node.names]
-            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-                todo.append(node.module)
-                todo += [f"{node.module}.{a.name}" for a in node.names]  # submodules imported by name
+        todo += _imported_names(path.read_bytes())
     return sorted(set(seen.values()))
 
 
