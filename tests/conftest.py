@@ -10,6 +10,10 @@ import os
 # inherit it; the library's training pins its own threads anyway.
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+# One process per study's local pool, for the same reason: a pool of two spawned workers on top of two
+# test processes cost 10 s of CPU in imports per quick study against 5 for one (measured: 32.7 s of CPU
+# with two workers, 27.4 with one, 22.6 in-process). A test of the pool itself names its workers.
+os.environ.setdefault("FOURRRR_WORKERS", "1")
 
 import matplotlib  # noqa: E402 - after the thread settings
 import numpy as np  # noqa: E402

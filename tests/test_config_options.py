@@ -105,3 +105,31 @@ def test_a_config_out_of_its_declared_range_is_refused_through_the_api_too(make,
     is made, so the library's callers get the same refusal as the CLI (each of these was accepted before)."""
     with pytest.raises(InputError, match=re.escape(needle)):
         make()
+
+
+@pytest.mark.parametrize("raw", ["0", "-2", "2.5", "two", "1e3", "³", " 0 "])
+def test_a_workers_variable_that_is_no_process_count_is_refused_by_name(monkeypatch, raw):
+    from fourrrr.console import WORKERS_VAR, default_workers
+    from fourrrr.errors import InputError
+
+    monkeypatch.setenv(WORKERS_VAR, raw)
+    with pytest.raises(InputError, match=r"^\$FOURRRR_WORKERS is .*: expected a whole number of processes >= 1"):
+        default_workers()
+
+
+def test_the_workers_variable_sets_the_local_pools_default(monkeypatch):
+    """$FOURRRR_WORKERS where set (blanks around it allowed), else one process per CPU core; the study's
+    local engine opens that many, never more than it has jobs."""
+    import os
+
+    from fourrrr.console import WORKERS_VAR, default_workers
+    from fourrrr.studies import engines
+
+    monkeypatch.setenv(WORKERS_VAR, " 3 ")
+    assert default_workers() == 3
+    with engines.open_engine("local", n_jobs=2) as eng:
+        assert eng.workers == 2
+    monkeypatch.setenv(WORKERS_VAR, "")
+    assert default_workers() == (os.cpu_count() or 1)
+    monkeypatch.delenv(WORKERS_VAR)
+    assert default_workers() == (os.cpu_count() or 1)

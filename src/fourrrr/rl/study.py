@@ -13,6 +13,7 @@ from typing import Any, cast
 import numpy as np
 
 from fourrrr.compensation import load_compensator
+from fourrrr.console import default_workers
 from fourrrr.determinism import single_thread_pool
 from fourrrr.errors import InputError
 from fourrrr.rl.actor import SQUASHED, PolicyNet, exported_algorithm
@@ -65,7 +66,7 @@ def run_study(
 ) -> StudyResult:
     """Train one policy per seed, evaluate each against its base on the same approaches, print a table.
 
-    The seeds train in parallel, one process each, up to ``workers`` (default: the CPU count);
+    The seeds train in parallel, one process each, up to ``workers`` (default: ``$FOURRRR_WORKERS``, else the CPU count);
     each run is seeded, so the result does not depend on how many run at once.
 
     The policy of the first seed is saved to ``out`` (:func:`save_policy`: ``<stem>.json`` with the
@@ -85,7 +86,7 @@ def run_study(
     res = StudyResult()
     saved: tuple[tuple[PolicyNet, bytes] | None, RLTrainConfig, dict] | None = None
     configs = [replace(cfg, seed=int(seed)) for seed in seeds]
-    n_workers = max(1, min(len(configs), workers or os.cpu_count() or 1))
+    n_workers = max(1, min(len(configs), workers or default_workers()))
     jobs = [(str(base_file), c, approaches, evaluate, k == 0 and bool(out)) for k, c in enumerate(configs)]
     rows = _run_seeds(jobs, n_workers, log, evaluate)
     res.per_seed = [rows[k][0] for k in range(len(jobs))]

@@ -29,6 +29,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
+from fourrrr.console import default_workers
 from fourrrr.determinism import one_thread, single_thread_pool
 from fourrrr.errors import ClusterError, InputError, JobError, MissingDependencyError
 from fourrrr.studies.cache import code_version
@@ -129,7 +130,7 @@ def _in_process(workers: int | None, address: str | None, n_jobs: int) -> Iterat
 
 @contextlib.contextmanager
 def _local(workers: int | None, address: str | None, n_jobs: int) -> Iterator[Engine]:
-    n = max(1, min(workers or os.cpu_count() or 1, max(1, n_jobs)))
+    n = max(1, min(workers or default_workers(), max(1, n_jobs)))
     with single_thread_pool(n) as ex:
         yield Engine("local", ex, n, f"{n} local worker process(es)")
 

@@ -57,7 +57,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--workers",
         type=counting_int(1, 1024),
         default=None,
-        help="worker processes (default: all CPU cores; --engine dask: the LocalCluster's, default 2)",
+        help="worker processes (default: $FOURRRR_WORKERS, else all CPU cores; --engine dask: the LocalCluster's, default 2)",
     )
     p.add_argument(
         "--engine",

@@ -297,7 +297,7 @@ def run_study(
 
     engine: where the jobs run (:data:`fourrrr.studies.engines.ENGINES`; None: ``dask`` when an
     ``address`` is given, else ``local``); address: a running Dask scheduler's (``tcp://HOST:PORT``);
-    workers: the local pool's processes (default: the CPU cores) or the ``LocalCluster``'s (default 2).
+    workers: the local pool's processes (default: ``console.default_workers()``, ``$FOURRRR_WORKERS`` or the CPU cores) or the ``LocalCluster``'s (default 2).
     ``in_process``: the jobs run one after another in this process (the ``in-process`` engine)."""
 
     engine = engines.engine_name("in-process" if in_process else engine, address)
