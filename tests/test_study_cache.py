@@ -4,7 +4,8 @@ stderr line and recomputed; it never enters study.json and never crashes the stu
 failed is not cached.
 
 One quick study (1 drawn robot, one learning-curve budget, no RL policy) is run once; each test
-copies its cache, damages it and reruns. The code version is pinned so that the keys do not move
+copies its cache, damages it and reruns, in this process (the cache is the driver's: which engine
+ran a job does not enter it, tests/test_study_engines.py). The code version is pinned so that the keys do not move
 when someone edits the sources while the tests run."""
 
 from __future__ import annotations
@@ -56,7 +57,7 @@ def pinned_code():
 def clean(tmp_path_factory, pinned_code) -> tuple[Path, dict]:
     base = tmp_path_factory.mktemp("study")
     out = base / "clean"
-    study.run_study(_cfg(base / "no-models"), out, workers=2, progress=False, log=lambda *a: None)
+    study.run_study(_cfg(base / "no-models"), out, in_process=True, progress=False, log=lambda *a: None)
     return out, json.loads((out / "study.json").read_text())
 
 
@@ -72,7 +73,7 @@ def _rerun(clean, tmp_path, capsys, damage) -> tuple[dict, list[str], Path]:
     shutil.copytree(src / "cache", out / "cache")
     damage(out / "cache")
     capsys.readouterr()
-    got = study.run_study(_cfg(src.parent / "no-models"), out, workers=2, progress=False, log=lambda *a: None)
+    got = study.run_study(_cfg(src.parent / "no-models"), out, in_process=True, progress=False, log=lambda *a: None)
     return got, capsys.readouterr().err.splitlines(), out
 
 
@@ -109,7 +110,9 @@ def test_an_edited_number_never_enters_the_study(clean, tmp_path, capsys):
     assert got["timing"]["jobs_run"] == 1
     # the recomputed entry is a good one again: the next run takes everything from the cache, silently
     capsys.readouterr()
-    again = study.run_study(_cfg(clean[0].parent / "no-models"), out, workers=1, progress=False, log=lambda *a: None)
+    again = study.run_study(
+        _cfg(clean[0].parent / "no-models"), out, in_process=True, progress=False, log=lambda *a: None
+    )
     assert again["timing"]["jobs_run"] == 0 and not _warnings(capsys.readouterr().err.splitlines())
 
 
@@ -210,12 +213,12 @@ def test_a_failed_job_is_not_cached(clean, tmp_path, monkeypatch):
     out = tmp_path / "out"
     shutil.copytree(src / "cache", out / "cache")
     cfg = _cfg(src.parent / "no-models")
-    got = study.run_study(cfg, out, workers=1, progress=False, log=lambda *a: None)
+    got = study.run_study(cfg, out, in_process=True, progress=False, log=lambda *a: None)
     (name,) = got["rl"]["results"]
     assert got["rl"]["results"][name]["error"], got["rl"]["results"][name]
     assert got["timing"]["jobs_run"] == 1
     assert not list((out / "cache").glob("rl-*.json"))
-    again = study.run_study(cfg, out, workers=1, progress=False, log=lambda *a: None)
+    again = study.run_study(cfg, out, in_process=True, progress=False, log=lambda *a: None)
     assert again["timing"]["jobs_run"] == 1 and again["rl"]["results"][name]["error"]
 
 
@@ -282,3 +285,35 @@ def test_a_study_file_that_is_a_fifo_or_no_json_is_one_line_not_a_hang(tmp_path)
     with pytest.raises(PathError, match="accuracy study result is not JSON"):
         read_result(tmp_path / "result.json")
     assert not (tmp_path / "report.md").exists()
+
+
+def test_a_study_in_one_process_keeps_the_jobs_it_finished_when_interrupted(clean, tmp_path, monkeypatch):
+    """With one worker the jobs run in the command's own process, one at a time, each cached before the
+    next starts: Ctrl-C during the second of three jobs to run leaves the first one's entry, and the
+    rerun computes only the two it did not finish."""
+    from fourrrr.studies import engines
+
+    src, want = clean
+    cfg = _cfg(src.parent / "no-models")
+    out = tmp_path / "out"
+    shutil.copytree(src / "cache", out / "cache")
+    for job in ("robot-0", "curve-24", "robot-featured"):  # three jobs to run again
+        _entry(out / "cache", job).unlink()
+    real, calls = engines.run_job, []
+
+    def interrupted_second(fn, args):
+        calls.append(fn.__name__)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return real(fn, args)
+
+    monkeypatch.setattr(engines, "run_job", interrupted_second)
+    with pytest.raises(KeyboardInterrupt):
+        study.run_study(cfg, out, workers=1, progress=False, log=lambda *a: None)
+    assert len(calls) == 2  # the third job was never started
+    assert len(list((out / "cache").glob("*.json"))) == 2  # the one finished beside the maps' entry
+    monkeypatch.setattr(engines, "run_job", real)
+    got = study.run_study(cfg, out, workers=1, progress=False, log=lambda *a: None)
+    assert got["timing"]["jobs_run"] == 2
+    assert (got["timing"]["engine"], got["timing"]["workers"]) == ("local", 1)
+    assert _numbers(got) == _numbers(want)

@@ -2,7 +2,8 @@
 executor and a way to close it.
 
 - ``local`` (the default): a process pool of this machine's cores
-  (:func:`fourrrr.determinism.single_thread_pool`).
+  (:func:`fourrrr.determinism.single_thread_pool`); of one worker (``--workers 1``,
+  ``$FOURRRR_WORKERS=1``, or a study of one job to run), the jobs run in this process instead.
 - ``dask``: a ``dask.distributed`` cluster. With an address (``tcp://HOST:PORT``) it connects to a
   running scheduler (a ``dask scheduler``, a dask-jobqueue ``SLURMCluster``, ...); without one it
   starts a ``LocalCluster`` on this machine, bound to 127.0.0.1, with no dashboard. Each job is
@@ -57,7 +58,8 @@ WORKER_CLOSE_TIMEOUT_S = 30.0
 @dataclass
 class Engine:
     """An open engine: submit jobs with ``executor.submit(run_job, fn, args)`` and wait on the
-    futures with ``concurrent.futures.as_completed``."""
+    futures with ``concurrent.futures.as_completed`` (an :class:`InProcess` executor runs each job as
+    it is submitted: submit them one at a time, as ``runner._finished`` does)."""
 
     name: str
     executor: cf.Executor
@@ -110,7 +112,7 @@ def check_code(job_name: str, envelope: dict, driver_code: str) -> dict:
 # --- the engines ----------------------------------------------------------------------------------
 
 
-class _InProcess(cf.Executor):
+class InProcess(cf.Executor):
     """Runs each job at once in this process: what a registry patched here (a test's) needs, since
     the pool's spawned workers import the registry afresh."""
 
@@ -125,12 +127,16 @@ class _InProcess(cf.Executor):
 
 @contextlib.contextmanager
 def _in_process(workers: int | None, address: str | None, n_jobs: int) -> Iterator[Engine]:
-    yield Engine("in-process", _InProcess(), 1, "this process")
+    yield Engine("in-process", InProcess(), 1, "this process")
 
 
 @contextlib.contextmanager
 def _local(workers: int | None, address: str | None, n_jobs: int) -> Iterator[Engine]:
     n = max(1, min(workers or default_workers(), max(1, n_jobs)))
+    if n == 1:  # a pool of one process runs nothing beside this one: its jobs run here, without the
+        # ~5 s of imports a spawned worker pays (as the RL study's seeds do), on one thread (run_job)
+        yield Engine("local", InProcess(), 1, "this process (one worker)")
+        return
     with single_thread_pool(n) as ex:
         yield Engine("local", ex, n, f"{n} local worker process(es)")
 

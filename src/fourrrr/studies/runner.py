@@ -40,6 +40,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Generator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
@@ -239,6 +240,24 @@ def _cached(out: Path, jobs: list[Job]) -> tuple[dict[str, dict], list[Job]]:
     return results, todo
 
 
+def _finished(eng, todo: list[Job]) -> Generator[tuple[Job, cf.Future], None, None]:
+    """(job, its future) as each job of ``todo`` finishes: a pool's in any order; in this process
+    (:class:`engines.InProcess`) one after the other, each run only once the caller has handled the
+    one before (cached it), so that an interrupted study keeps what it finished. Closing the
+    generator cancels the pool's jobs not yet run."""
+    if isinstance(eng.executor, engines.InProcess):
+        for j in todo:
+            yield j, eng.executor.submit(engines.run_job, j.fn, j.args)
+        return
+    futs = {eng.executor.submit(engines.run_job, j.fn, j.args): j for j in todo}
+    try:
+        for f in cf.as_completed(futs):
+            yield futs[f], f
+    finally:
+        for f in futs:
+            f.cancel()
+
+
 def _run_jobs(
     eng, todo: list[Job], out: Path, results: dict[str, dict], n_jobs: int, driver_code: str, progress: bool, log
 ) -> dict[str, float]:
@@ -248,7 +267,6 @@ def _run_jobs(
     from tqdm import tqdm
 
     job_wall: dict[str, float] = {}
-    futs = {eng.executor.submit(engines.run_job, j.fn, j.args): j for j in todo}
     bar = tqdm(
         total=n_jobs,
         initial=len(results),
@@ -257,9 +275,9 @@ def _run_jobs(
         file=sys.stderr,
         disable=bar_disabled(progress),
     )
+    done = _finished(eng, todo)
     try:
-        for f in cf.as_completed(futs):
-            j = futs[f]
+        for j, f in done:
             r = jsonable(engines.check_code(j.name, f.result(), driver_code))
             why = validate_result(j, r)
             if why is not None:  # a bug: the job and its schema disagree (see _result_validators)
@@ -273,11 +291,8 @@ def _run_jobs(
             job_wall[j.name] = float(r.get("wall_s") or 0.0)
             bar.set_postfix_str(j.name)
             bar.update(1)
-    except BaseException:
-        for f in futs:
-            f.cancel()
-        raise
     finally:
+        done.close()  # the jobs not yet run are cancelled (an error, an interrupt) before the pool closes
         bar.close()
     return job_wall
 
