@@ -23,22 +23,12 @@ from fourrrr.compensation.residual_mlp.network import (
     MLPTrainConfig,
     adam_steps,
     decay_terms,
+    ensemble_forward,
     fit_ensemble,
     initial_params,
     noise_weights,
-    torch_module,
     training_torch,
 )
-
-
-def grouped_forward(params: dict[str, Any], x):
-    """:func:`~fourrrr.compensation.residual_mlp.network.ensemble_forward` of the structured variant
-    for G fits at once: x (G, m, n, F), every parameter with a leading G axis -> (G, E, m, n)."""
-    torch = torch_module()
-    h = torch.tanh(torch.einsum("gncf,gecfh->gench", x, params["w1"]) + params["b1"][:, :, None])
-    y = torch.einsum("gench,gecho->genco", h, params["w2"]) + params["b2"][:, :, None]
-    y = y + torch.einsum("gncf,gecfo->genco", x, params["lin"])
-    return y[..., 0] + torch.einsum("gncf,gcf->gnc", x, params["prior"])[:, None]
 
 
 def _padded(arrays: list[npt.NDArray[np.float64]], rows: int) -> npt.NDArray[np.float64]:
@@ -91,7 +81,7 @@ def fit_ensembles(
         decayed = decay_terms(params)
 
         def step_loss():
-            pred = torch.einsum("gnic,genc->geni", jt, grouped_forward(every, xt))
+            pred = torch.einsum("gnic,genc->geni", jt, ensemble_forward("structured", every, xt))
             data = (((pred - rt[:, None]) ** 2) * pw[:, None, :, None]).sum(dim=(1, 2, 3)) / per_fit
             reg = sum((p**2).sum(dim=tuple(range(1, p.dim()))) for p in decayed)
             # the fits' losses summed: no term couples two fits, so each one's gradient is its own

@@ -80,14 +80,16 @@ def initial_params(kind: str, n_members: int, width: int, hidden: int, seed: int
 
 
 def ensemble_forward(kind: str, params: dict[str, Any], x):
-    """Ensemble forward. structured: x (m, n, F) -> (E, m, n), n chains; pose: x (m, F) -> (E, m, 3)."""
+    """Ensemble forward. structured: x (m, n, F) -> (E, m, n), n chains; pose: x (m, F) -> (E, m, 3).
+    structured, G fits at once (``grouped.fit_ensembles``): x (G, m, n, F) and every parameter with a
+    leading G axis -> (G, E, m, n)."""
     torch = torch_module()
-    if kind == "structured":
-        h = torch.tanh(torch.einsum("ncf,ecfh->ench", x, params["w1"]) + params["b1"][:, None])
-        y = torch.einsum("ench,echo->enco", h, params["w2"]) + params["b2"][:, None]
-        y = y + torch.einsum("ncf,ecfo->enco", x, params["lin"])
+    if kind == "structured":  # "..." is the fits' axis, where there is one; b1/b2 broadcast over the rows
+        h = torch.tanh(torch.einsum("...ncf,...ecfh->...ench", x, params["w1"]) + params["b1"].unsqueeze(-3))
+        y = torch.einsum("...ench,...echo->...enco", h, params["w2"]) + params["b2"].unsqueeze(-3)
+        y = y + torch.einsum("...ncf,...ecfo->...enco", x, params["lin"])
         # the linear Fourier joint error of the re-identification, fixed: the MLP learns what it misses
-        return y[..., 0] + torch.einsum("ncf,cf->nc", x, params["prior"])[None]
+        return y[..., 0] + torch.einsum("...ncf,...cf->...nc", x, params["prior"]).unsqueeze(-3)
     h = torch.tanh(torch.einsum("nf,efh->enh", x, params["w1"]) + params["b1"][:, None])
     return (
         torch.einsum("enh,eho->eno", h, params["w2"])
