@@ -107,7 +107,7 @@ def test_a_config_out_of_its_declared_range_is_refused_through_the_api_too(make,
         make()
 
 
-@pytest.mark.parametrize("raw", ["0", "-2", "2.5", "two", "1e3", "³", " 0 "])
+@pytest.mark.parametrize("raw", ["0", "-2", "2.5", "two", "1e3", "³", " 0 ", "1025"])
 def test_a_workers_variable_that_is_no_process_count_is_refused_by_name(monkeypatch, raw):
     from fourrrr.console import WORKERS_VAR, default_workers
     from fourrrr.errors import InputError

@@ -249,15 +249,20 @@ def parse_config(cls: type[C], argv: list[str] | None, prog: str, description: s
 
 
 WORKERS_VAR = "FOURRRR_WORKERS"  # the local pools' default process count, where a command is given none
+MAX_WORKERS = 1024  # the most processes a local pool opens (--workers, $FOURRRR_WORKERS) [-]
 
 
 def default_workers() -> int:
     """The processes a local pool opens when its caller names none: ``$FOURRRR_WORKERS`` where it is
     set (a machine shared with other work, or a test runner that already runs a process per core),
-    else one per CPU core. A value that is not a whole number >= 1 is refused, naming the variable."""
+    else one per CPU core. A value that ``--workers`` would refuse is refused, naming the variable."""
     raw = os.environ.get(WORKERS_VAR, "").strip()
     if not raw:
         return os.cpu_count() or 1
-    if not (raw.isascii() and raw.isdigit()) or int(raw) < 1:
-        raise InputError(f"${WORKERS_VAR} is {raw!r}: expected a whole number of processes >= 1, or unset")
-    return int(raw)
+    try:
+        return counting_int(1, MAX_WORKERS)(raw)
+    except argparse.ArgumentTypeError as exc:
+        raise InputError(
+            f"${WORKERS_VAR} is {raw!r}: expected a whole number of processes >= 1 (at most {MAX_WORKERS}), "
+            f"or unset ({exc})"
+        ) from None

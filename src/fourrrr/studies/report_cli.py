@@ -19,7 +19,7 @@ from fourrrr.studies.runner import run_study
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    from fourrrr.console import counting_int
+    from fourrrr.console import MAX_WORKERS, counting_int
     from fourrrr.robots.presets import BACKENDS, PRESETS
 
     p.add_argument(
@@ -55,7 +55,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--workers",
-        type=counting_int(1, 1024),
+        type=counting_int(1, MAX_WORKERS),
         default=None,
         help="worker processes (default: $FOURRRR_WORKERS, else all CPU cores; --engine dask: the LocalCluster's, default 2)",
     )
