@@ -94,6 +94,34 @@ def test_round_trip_batched_equals_rows(p, d, model, mode):
     np.testing.assert_allclose(q, rows, rtol=0, atol=1e-11)
 
 
+big_batch_st = st.lists(poses_st, min_size=9, max_size=30).map(np.array)  # past forward's plain-float path
+
+
+@settings(max_examples=25, deadline=None)
+@given(big_batch_st, big_batch_st, errors_st, models, st.floats(0.0, 20.0))
+def test_a_rows_settled_pose_does_not_depend_on_the_rest_of_its_batch(p1, p2, d, model, start_mm):
+    """The batched solver settles each row to the same bits alone or beside other rows, from the
+    nominal guess or from a start up to 20 mm off (which the backtracking has to bring back); a row
+    it cannot settle is refused by its index in either batch."""
+    g = Geometry.from_errors(d)
+    a1, a2 = inverse(g, p1), inverse(g, p2)
+    s1 = p1 + start_mm * np.sin(np.arange(p1.size)).reshape(p1.shape) * np.array([1.0, 1.0, 1e-3])
+    s2 = p2 - start_mm
+
+    def settle(a, start):
+        try:
+            return forward(g, a, model=model, initial=start)
+        except WorkspaceError as exc:
+            return exc.index
+
+    both = settle(np.concatenate([a1, a2]), np.concatenate([s1, s2]))
+    alone = settle(a1, s1), settle(a2, s2)
+    if isinstance(both, np.ndarray):
+        assert np.array_equal(both[: len(p1)], alone[0]) and np.array_equal(both[len(p1) :], alone[1])
+    else:  # the first row refused: in a1, or in a2 with a1 settled
+        assert both == alone[0] if not isinstance(alone[0], np.ndarray) else both == len(p1) + alone[1]
+
+
 @settings(max_examples=30, deadline=None)
 @given(batch_st, errors_st)
 def test_servo_forward_is_compliant_equilibrium(p, d):

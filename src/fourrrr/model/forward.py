@@ -38,22 +38,32 @@ def _solve_normal(
 ) -> npt.NDArray[np.float64]:
     """Weighted least-squares step (JᵀWJ)⁻¹JᵀWr for a batch of n×3 systems, shape (m, 3).
 
-    Explicit 3×3 cofactor inverse: ~5× faster than batched ``np.linalg.solve`` here.
+    Explicit 3×3 cofactor inverse: ~5× faster than batched ``np.linalg.solve`` here. The sums over
+    the chains run in chain order, one vectorised add per chain: a row's step does not depend on
+    the other rows in the batch, nor on how numpy's reductions group their terms.
     """
     jw = jac * w[None, :, None]
-    h = [[np.sum(jw[:, :, i] * jac[:, :, j], axis=1) for j in range(3)] for i in range(3)]
-    b = [np.sum(jw[:, :, i] * r, axis=1) for i in range(3)]
-    c00 = h[1][1] * h[2][2] - h[1][2] * h[2][1]
-    c01 = h[1][2] * h[2][0] - h[1][0] * h[2][2]
-    c02 = h[1][0] * h[2][1] - h[1][1] * h[2][0]
-    c11 = h[0][0] * h[2][2] - h[0][2] * h[2][0]
-    c12 = h[0][1] * h[2][0] - h[0][0] * h[2][1]
-    c22 = h[0][0] * h[1][1] - h[0][1] * h[1][0]
-    det = h[0][0] * c00 + h[0][1] * c01 + h[0][2] * c02
-    x0 = (c00 * b[0] + c01 * b[1] + c02 * b[2]) / det
-    x1 = (c01 * b[0] + c11 * b[1] + c12 * b[2]) / det
-    x2 = (c02 * b[0] + c12 * b[1] + c22 * b[2]) / det
-    return np.stack([x0, x1, x2], axis=1)
+    prod = jw[:, :, :, None] * jac[:, :, None, :]  # (m, n, 3, 3): w_n J_ni J_nj
+    rhs = jw * r[:, :, None]  # (m, n, 3): w_n J_ni r_n
+    h, b = prod[:, 0], rhs[:, 0]
+    for k in range(1, jac.shape[1]):
+        h, b = h + prod[:, k], b + rhs[:, k]
+    h00, h01, h02 = h[:, 0, 0], h[:, 0, 1], h[:, 0, 2]
+    h10, h11, h12 = h[:, 1, 0], h[:, 1, 1], h[:, 1, 2]
+    h20, h21, h22 = h[:, 2, 0], h[:, 2, 1], h[:, 2, 2]
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    c00 = h11 * h22 - h12 * h21
+    c01 = h12 * h20 - h10 * h22
+    c02 = h10 * h21 - h11 * h20
+    c11 = h00 * h22 - h02 * h20
+    c12 = h01 * h20 - h00 * h21
+    c22 = h00 * h11 - h01 * h10
+    det = h00 * c00 + h01 * c01 + h02 * c02
+    x = np.empty((jac.shape[0], 3))
+    x[:, 0] = (c00 * b0 + c01 * b1 + c02 * b2) / det
+    x[:, 1] = (c01 * b0 + c11 * b1 + c12 * b2) / det
+    x[:, 2] = (c02 * b0 + c12 * b1 + c22 * b2) / det
+    return x
 
 
 def _home_pinv(robot: RobotDescription, mode: int) -> npt.NDArray[np.float64]:
@@ -91,7 +101,8 @@ def _terms(
     cos_arg = (g.L1**2 + dist**2 - g.L2**2) / (2 * g.L1 * dist)
     if model == "servo":
         ref = g.robot.home_alpha(mode)
-        alpha = np.arctan2(dy, dx) + (mode * g.mode) * np.arccos(np.clip(cos_arg, -1.0, 1.0))
+        # minimum(maximum()) is np.clip without its Python wrapper: this loop is overhead-bound
+        alpha = np.arctan2(dy, dx) + (mode * g.mode) * np.arccos(np.minimum(np.maximum(cos_arg, -1.0), 1.0))
         alpha = ref + wrap_angle(alpha - ref)
         r = wrap_angle(alpha - alpha_true)
     else:
@@ -101,7 +112,8 @@ def _terms(
     length = np.hypot(ex, ey)
     ex, ey = ex / length, ey / length
     s_tg = cg * ey - sg * ex  # sin(θ - γ)
-    jac = np.stack([ex, ey, g.L3 * s_tg], axis=-1)
+    jac = np.empty((*ex.shape, 3))  # filled by column: np.stack costs more than the arithmetic here
+    jac[..., 0], jac[..., 1], jac[..., 2] = ex, ey, g.L3 * s_tg
     if model == "servo":
         with np.errstate(divide="ignore", invalid="ignore"):  # a stretched chain (sin(θ - α) = 0) is
             jac = jac / (g.L1 * (ca * ey - sa * ex))[..., None]  # singular: inf, which the caller refuses
@@ -241,6 +253,67 @@ def _fallback_minimise(
     return None
 
 
+def _gauss_newton(
+    g: Geometry,
+    model: str,
+    mode: int,
+    alpha_true: npt.NDArray[np.float64],
+    w: npt.NDArray[np.float64],
+    pose: npt.NDArray[np.float64],
+    prev_pose: npt.NDArray[np.float64],
+    failed: npt.NDArray[np.bool_],
+    rows: npt.NDArray[np.intp],
+    tol: float,
+    max_iter: int,
+) -> npt.NDArray[np.intp]:
+    """Batched Gauss-Newton with backtracking on ``rows`` of ``pose`` (m, 3), in place.
+
+    Marks in ``failed`` (m,) the rows whose step became non-finite, leaves in ``prev_pose`` each
+    row's last accepted pose, and returns the rows still moving after ``max_iter`` iterations.
+    Every iteration computes the whole working set and selects per row with masks (fancy indexing
+    costs more than the arithmetic of a few hundred rows); the set is compacted when fewer than
+    half its rows still move. A row's arithmetic does not depend on the others in the set.
+    """
+    arc = g.orientation_arc_mm_per_rad
+    idx = rows
+    p, p_prev = pose[idx], prev_pose[idx]
+    obj_prev = np.full(idx.size, np.inf)
+    s_prev = np.zeros((idx.size, 3))
+    a_true = alpha_true[idx]
+    live = np.ones(idx.size, dtype=bool)
+    with np.errstate(all="ignore"):
+        for _ in range(max_iter):
+            r, jac, cos_arg = _terms(g, p, a_true, model, mode)
+            obj = (w * r**2).sum(axis=1)
+            # Backtracking: a Gauss-Newton step that raised the objective (or left the reachable
+            # set) is halved from the previous pose instead; far from the solution GN can overshoot.
+            worse = ~(obj <= obj_prev * (1 + 1e-9) + 1e-30) | (np.abs(cos_arg) > 1).any(axis=1)
+            step = -_solve_normal(jac, r, w)
+            scale = np.maximum(1.0, np.maximum(np.hypot(step[:, 0], step[:, 1]) / 50.0, np.abs(step[:, 2]) / 0.2))
+            step /= scale[:, None]  # cap a step at 50 mm / 0.2 rad
+            finite = np.isfinite(step).all(axis=1)
+            acc, rej = live & ~worse, live & worse
+            failed[idx[acc & ~finite]] = True
+            ok = acc & finite
+            ok3, rej3 = ok[:, None], rej[:, None]
+            p_prev = np.where(ok3, p, p_prev)
+            obj_prev = np.where(ok, obj, obj_prev)
+            s_prev = np.where(ok3, step, np.where(rej3, s_prev * 0.5, s_prev))
+            moved = np.where(ok3, p + step, np.where(rej3, p_prev + s_prev, p))
+            size = np.hypot(s_prev[:, 0], s_prev[:, 1]) + np.abs(s_prev[:, 2]) * arc
+            done = (ok | rej) & (size < tol)
+            p = np.where((rej & done)[:, None], p_prev, moved)
+            live = (ok | rej) & ~done
+            if not live.any():
+                break
+            if 2 * np.count_nonzero(live) < idx.size:  # compact: the settled rows leave the working set
+                pose[idx], prev_pose[idx] = p, p_prev
+                idx, p, p_prev, obj_prev, s_prev, a_true = (x[live] for x in (idx, p, p_prev, obj_prev, s_prev, a_true))
+                live = live[live]
+    pose[idx], prev_pose[idx] = p, p_prev
+    return idx[live]
+
+
 def forward(
     geometry: Geometry,
     alpha_cmd: npt.ArrayLike,
@@ -293,39 +366,9 @@ def forward(
         todo = np.arange(n)
     if todo.size == 0:  # every row converged in the plain-float solver, in reach at each iterate
         return pose[0] if single else pose
-    active = todo
     failed = np.zeros(n, dtype=bool)
     prev_pose = pose.copy()
-    prev_obj = np.full(n, np.inf)
-    prev_step = np.zeros((n, 3))
-    with np.errstate(all="ignore"):
-        for _ in range(max_iter):
-            p = pose[active]
-            r, jac, cos_arg = _terms(g, p, alpha_true[active], model, mode)
-            obj = np.sum(w * r**2, axis=1)
-            # Backtracking: a Gauss-Newton step that raised the objective (or left the reachable
-            # set) is halved from the previous pose instead; far from the solution GN can overshoot.
-            worse = ~(obj <= prev_obj[active] * (1 + 1e-9) + 1e-30) | (np.abs(cos_arg) > 1).any(axis=1)
-            acc = active[~worse]
-            rej = active[worse]
-            step = -_solve_normal(jac[~worse], r[~worse], w)
-            scale = np.maximum(1.0, np.maximum(np.hypot(step[:, 0], step[:, 1]) / 50.0, np.abs(step[:, 2]) / 0.2))
-            step /= scale[:, None]  # cap a step at 50 mm / 0.2 rad
-            bad = ~np.all(np.isfinite(step), axis=1)
-            failed[acc[bad]] = True
-            ok = acc[~bad]
-            prev_pose[ok], prev_obj[ok], prev_step[ok] = pose[ok], obj[~worse][~bad], step[~bad]
-            pose[ok] = pose[ok] + step[~bad]
-            prev_step[rej] *= 0.5
-            pose[rej] = prev_pose[rej] + prev_step[rej]
-            arc = g.orientation_arc_mm_per_rad
-            size_ok = np.hypot(step[~bad, 0], step[~bad, 1]) + np.abs(step[~bad, 2]) * arc
-            size_rej = np.hypot(prev_step[rej, 0], prev_step[rej, 1]) + np.abs(prev_step[rej, 2]) * arc
-            done = np.concatenate([ok[size_ok < tol], rej[size_rej < tol]])
-            pose[rej[size_rej < tol]] = prev_pose[rej[size_rej < tol]]
-            active = np.setdiff1d(np.concatenate([ok, rej]), done, assume_unique=True)
-            if active.size == 0:
-                break
+    active = _gauss_newton(g, model, mode, alpha_true, w, pose, prev_pose, failed, todo, tol, max_iter)
     for i in active:  # large-residual rows where Gauss-Newton crawls: quasi-Newton on the objective
         sol = _fallback_minimise(g, model, alpha_true[i], w, prev_pose[i], mode)
         if sol is None:
