@@ -364,3 +364,18 @@ def test_an_unreachable_pose_is_named_in_millimetres():
     msg = str(exc.value)
     assert "chain 2" in msg and "|C2 - O2| = 543.261 mm" in msg and "3.000 .. 487.000 mm" in msg
     assert "law-of-cosines" not in msg
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.tuples(st.floats(-600, 600), st.floats(-600, 600), angle), min_size=1, max_size=5), errors_st)
+def test_in_reach_agrees_with_check_reach(p, d):
+    """forward's quick test of its settled poses decides as the full check that names the chain."""
+    from fourrrr.model.kinematics import check_reach, in_reach
+
+    g, poses = Geometry.from_errors(d), np.array(p)
+    try:
+        check_reach(g, chain_state(g, poses), "poses", poses)
+        refused = False
+    except WorkspaceError:
+        refused = True
+    assert in_reach(g, poses) is not refused

@@ -23,6 +23,7 @@ from fourrrr.model.kinematics import (
     as_batch,
     chain_state,
     check_reach,
+    in_reach,
     reach_text,
     servo_jacobian,
     wrap_angle,
@@ -375,6 +376,8 @@ def forward(
             failed[i] = True
         else:
             pose[i] = sol
+    if not failed.any() and in_reach(g, pose):  # the usual end: no angles needed for a message
+        return pose[0] if single else pose
     state = chain_state(g, pose, mode)
     if failed.any():
         i = int(np.flatnonzero(failed)[0])

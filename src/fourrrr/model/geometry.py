@@ -198,10 +198,9 @@ class Geometry:
                 f"errors: expected {PARAMS_PER_CHAIN * n} values for the {n} chains of {self.robot.name} "
                 f"(7 per chain, SPEC §2 order), got {d.size}"
             )
-        names = param_names(n)
-        for name, value in zip(names, d, strict=True):
-            if not np.isfinite(value):
-                raise InputError(f"errors: {name} is {value}, must be finite")
+        if not np.isfinite(d).all():  # one test for the usual case: a fit builds thousands of geometries
+            i = int(np.flatnonzero(~np.isfinite(d))[0])
+            raise InputError(f"errors: {param_names(n)[i]} is {d[i]}, must be finite")
         d.setflags(write=False)
         self.errors: npt.NDArray[np.float64] = d
         # Derived per-chain arrays, computed once: kinematics reads them in every iteration.
@@ -215,12 +214,13 @@ class Geometry:
         self._base = r.base + blocks[:, [I_DXO, I_DYO]]
         for arr in (self._L1, self._L2, self._L3, self._beta, self._dalpha, self._base):
             arr.setflags(write=False)
-        for c in range(n):
-            for label, arr in (("L1", self.L1), ("L2", self.L2), ("L3", self.L3)):
-                if arr[c] <= 0:
-                    raise InputError(
-                        f"chain {c + 1}: {label} + d{label}_{c + 1} = {arr[c]:.6g} mm is not a positive length"
-                    )
+        if not (self._L1.min() > 0 and self._L2.min() > 0 and self._L3.min() > 0):
+            for c in range(n):
+                for label, arr in (("L1", self.L1), ("L2", self.L2), ("L3", self.L3)):
+                    if arr[c] <= 0:
+                        raise InputError(
+                            f"chain {c + 1}: {label} + d{label}_{c + 1} = {arr[c]:.6g} mm is not a positive length"
+                        )
         self._check_assembles()
 
     # --- construction -------------------------------------------------------------------
@@ -327,8 +327,11 @@ class Geometry:
 
     def _check_assembles(self) -> None:
         # Every chain must close at the home pose, or the robot cannot be built.
-        c = self.platform_joints(np.zeros(3))[0]
-        dist = np.linalg.norm(c - self.base, axis=1)
+        # C_n at home without platform_joints' batching (the same numbers: phi = 0, and |C - O| as norm forms it)
+        dx, dy = self.L3 * np.cos(self.beta) - self.base[:, 0], self.L3 * np.sin(self.beta) - self.base[:, 1]
+        dist = np.sqrt(dx * dx + dy * dy)
+        if ((np.abs(self.L1 - self.L2) < dist) & (dist < self.L1 + self.L2)).all():
+            return
         for n in range(self.n_chains):
             lo, hi = abs(self.L1[n] - self.L2[n]), self.L1[n] + self.L2[n]
             if not lo < dist[n] < hi:

@@ -91,11 +91,7 @@ def chain_state(geometry: Geometry, poses: npt.NDArray[np.float64], mode: int = 
     No reachability check: ``cos_arg`` is clipped for the angles and returned raw.
     """
     g = geometry
-    c = g.platform_joints(poses)  # (m, n, 2)
-    d = c - g.base[None]
-    dist = np.hypot(d[..., 0], d[..., 1])
-    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # a pose far out of reach gives
-        cos_arg = (g.L1**2 + dist**2 - g.L2**2) / (2 * g.L1 * dist)  # inf/nan: refused by check_reach
+    c, d, dist, cos_arg = _reach(g, poses)
     ref = g.robot.home_alpha(mode)
     alpha = np.arctan2(d[..., 1], d[..., 0]) + (mode * g.mode) * np.arccos(np.clip(cos_arg, -1.0, 1.0))
     alpha = ref + wrap_angle(alpha - ref)
@@ -104,6 +100,24 @@ def chain_state(geometry: Geometry, poses: npt.NDArray[np.float64], mode: int = 
     theta = np.arctan2(c[..., 1] - by, c[..., 0] - bx)
     gamma = g.beta[None, :] + poses[:, 2:3]
     return ChainState(alpha=alpha, theta=theta, gamma=gamma, cos_arg=cos_arg, dist_mm=dist)
+
+
+def _reach(
+    g: Geometry, poses: npt.NDArray[np.float64]
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """Platform joints C (m, n, 2) [mm], C - O (m, n, 2) [mm], |C - O| (m, n) [mm] and the law-of-cosines
+    argument (m, n) at poses (m, 3): what a chain's reach is judged by."""
+    c = g.platform_joints(poses)
+    d = c - g.base[None]
+    dist = np.hypot(d[..., 0], d[..., 1])
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # a pose far out of reach gives
+        cos_arg = (g.L1**2 + dist**2 - g.L2**2) / (2 * g.L1 * dist)  # inf/nan: refused by check_reach
+    return c, d, dist, cos_arg
+
+
+def in_reach(geometry: Geometry, poses: npt.NDArray[np.float64]) -> bool:
+    """Whether every chain reaches every pose (m, 3) (``check_reach`` would pass), without the angles."""
+    return bool(np.all(np.abs(_reach(geometry, poses)[3]) <= 1.0))
 
 
 def reach_text(geometry: Geometry, state: ChainState, i: int, n: int) -> str:
