@@ -48,8 +48,8 @@ def cli_args(args: list[str]) -> list[str] | None:
     return [TRAINING[name], *args[2:]] if name in TRAINING else None
 
 
-def run_subprocess(args: list[str], cwd: Path, deadline: float) -> tuple[object, str]:
-    env = dict(os.environ, MPLBACKEND="Agg")
+def run_subprocess(args: list[str], cwd: Path, deadline: float, env_vars: dict | None = None) -> tuple[object, str]:
+    env = dict(os.environ, MPLBACKEND="Agg", **(env_vars or {}))
     cmd = [PY, "-m", "fourrrr.cli", *args] if args[0] != "script" else [PY, *args[1:]]
     try:
         r = subprocess.run(cmd, cwd=cwd, capture_output=True, text=True, timeout=deadline, env=env)
@@ -58,9 +58,9 @@ def run_subprocess(args: list[str], cwd: Path, deadline: float) -> tuple[object,
     return r.returncode, r.stderr
 
 
-def run_fast(args: list[str], cwd: Path, deadline: float) -> tuple[object, str]:
+def run_fast(args: list[str], cwd: Path, deadline: float, env_vars: dict | None = None) -> tuple[object, str]:
     """One case in a fork of this process (the imports are done once, here): its stdout and stderr at the
-    file-descriptor level, killed with its own children at the deadline."""
+    file-descriptor level, killed with its own children at the deadline; ``env_vars`` set in the fork only."""
     from fourrrr.cli import main
 
     with tempfile.TemporaryFile() as err:
@@ -69,6 +69,7 @@ def run_fast(args: list[str], cwd: Path, deadline: float) -> tuple[object, str]:
             code = 1
             try:
                 os.setpgid(0, 0)  # its own process group: a pool it starts dies with it
+                os.environ.update(env_vars or {})
                 os.chdir(cwd)
                 devnull = os.open(os.devnull, os.O_WRONLY)
                 os.dup2(devnull, 1)
@@ -130,17 +131,18 @@ def snap(w: Path) -> dict:
 class Battery:
     def __init__(self, w: Path, fast: bool):
         self.w, self.fast = w, fast
-        self.cases: list[tuple[str, str, list[str], int, object]] = []
+        self.cases: list[tuple[str, str, list[str], int, object, dict[str, str]]] = []
         self.current = "misc"
 
     def group(self, name: str) -> None:
         self.current = name
 
-    def case(self, name, args, expect_rc=2, setup=None) -> None:
-        self.cases.append((self.current, name, [str(a) for a in args], expect_rc, setup))
+    def case(self, name, args, expect_rc=2, setup=None, env=None) -> None:
+        """``env``: environment variables the case's command runs with (the rest as this process's)."""
+        self.cases.append((self.current, name, [str(a) for a in args], expect_rc, setup, dict(env or {})))
 
-    def run(self, args: list[str], deadline: float = DEADLINE_S) -> tuple[object, str]:
-        return (run_fast if self.fast else run_subprocess)(args, self.w, deadline)
+    def run(self, args: list[str], deadline: float = DEADLINE_S, env: dict | None = None) -> tuple[object, str]:
+        return (run_fast if self.fast else run_subprocess)(args, self.w, deadline, env)
 
     def fixture(self, args: list[str]) -> None:
         rc, err = self.run(args, 600.0)
@@ -530,6 +532,15 @@ def classic(b: Battery) -> None:
     group("report, training, env")
     case("report --robots 0", ["report", "--robots", "0", "--out", "rep"])
     case("report --workers -2", ["report", "--workers", "-2", "--out", "rep"])
+    for value in ("0", "two", "1025", " -3 "):  # the pools' default where no --workers is given
+        case(
+            f"report, FOURRRR_WORKERS={value!r}", ["report", "--quick", "--out", "rep"], env={"FOURRRR_WORKERS": value}
+        )
+    case(
+        "train_rl seeds, FOURRRR_WORKERS='-1'",
+        ["script", "training/train_rl.py", "--seeds", "0", "1", "--total-timesteps", "200", "--out", "p.json"],
+        env={"FOURRRR_WORKERS": "-1"},
+    )
     case("report --out a file", ["report", "--quick", "--out", "good.csv"])
     case(
         "train_rl --out = base",
@@ -1154,12 +1165,12 @@ def main(argv: list[str] | None = None) -> int:
     cases = [c for c in b.cases if not args.group or any(c[0].startswith(g) for g in args.group)]
     rows = []
     t0 = time.perf_counter()
-    for grp, name, cargs, expect, setup in cases:
+    for grp, name, cargs, expect, setup, env in cases:
         if setup:
             setup()
         before = snap(w)
         t = time.perf_counter()
-        rc, err = b.run(cargs)
+        rc, err = b.run(cargs, env=env)
         took = time.perf_counter() - t
         after = snap(w)
         changed = sorted(k.replace(str(w) + "/", "") for k in set(before) | set(after) if before.get(k) != after.get(k))
