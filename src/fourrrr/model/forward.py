@@ -32,6 +32,7 @@ from fourrrr.model.kinematics import (
 FORWARD_TOL_MM = 1e-9  # Gauss-Newton stops when the step is below this [mm, mm*rad scale]
 FORWARD_MAX_ITER = 30
 FAST_PATH_ROWS = 8  # up to this many commands go through the plain-float solver first
+STEP_CAP_MM, STEP_CAP_RAD = 50.0, 0.2  # one Gauss-Newton step at most [mm], [rad]: far from the solution GN overshoots
 
 
 def _solve_normal(
@@ -196,7 +197,7 @@ def _forward_one(
         sx = -(c00 * b0 + c01 * b1 + c02 * b2) / det
         sy = -(c01 * b0 + c11 * b1 + c12 * b2) / det
         sp = -(c02 * b0 + c12 * b1 + c22 * b2) / det
-        cap = max(1.0, math.hypot(sx, sy) / 50.0, abs(sp) / 0.2)  # same 50 mm / 0.2 rad cap as batched
+        cap = max(1.0, math.hypot(sx, sy) / STEP_CAP_MM, abs(sp) / STEP_CAP_RAD)  # the batched solver's cap
         if not math.isfinite(cap):
             return None
         sx, sy, sp = sx / cap, sy / cap, sp / cap
@@ -290,8 +291,10 @@ def _gauss_newton(
             # set) is halved from the previous pose instead; far from the solution GN can overshoot.
             worse = ~(obj <= obj_prev * (1 + 1e-9) + 1e-30) | (np.abs(cos_arg) > 1).any(axis=1)
             step = -_solve_normal(jac, r, w)
-            scale = np.maximum(1.0, np.maximum(np.hypot(step[:, 0], step[:, 1]) / 50.0, np.abs(step[:, 2]) / 0.2))
-            step /= scale[:, None]  # cap a step at 50 mm / 0.2 rad
+            scale = np.maximum(
+                1.0, np.maximum(np.hypot(step[:, 0], step[:, 1]) / STEP_CAP_MM, np.abs(step[:, 2]) / STEP_CAP_RAD)
+            )
+            step /= scale[:, None]
             finite = np.isfinite(step).all(axis=1)
             acc, rej = live & ~worse, live & worse
             failed[idx[acc & ~finite]] = True

@@ -26,14 +26,13 @@ import numpy.typing as npt
 from fourrrr.errors import InputError, UnreachableMoveError
 from fourrrr.model import WorkspaceError, forward
 from fourrrr.model.description import RobotDescription
-from fourrrr.model.forward import FORWARD_TOL_MM, linear_start
+from fourrrr.model.forward import FORWARD_TOL_MM, STEP_CAP_MM, STEP_CAP_RAD, linear_start
 from fourrrr.model.geometry import I_DL2, PARAMS_PER_CHAIN, Geometry
 from fourrrr.robots.analytic import CLEARANCE_FLOAT_FORCE, AnalyticRobot
 
 FloatArray = npt.NDArray[np.float64]
 
 BATCH_ITERATIONS = 12  # Gauss-Newton iterations before a row goes to the scalar solver (as forward's fast path)
-STEP_CAP_MM, STEP_CAP_RAD = 50.0, 0.2  # one Gauss-Newton step at most [mm], [rad] (forward's cap)
 TWO_PI = 2 * np.pi
 ILL_CONDITIONED = 1e-9  # det(JᵀWJ) / (its trace / 3)³ below this: the scalar solver decides [-]
 CLEARANCE_PASSES = 4  # side switches settle in 1-2 passes; the robot allows 4 (AnalyticRobot.move)
