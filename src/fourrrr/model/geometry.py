@@ -323,13 +323,15 @@ class Geometry:
         """Platform joints C_n for poses of shape (m, 3) [mm, mm, rad]; returns (m, n, 2) [mm]."""
         p = np.atleast_2d(np.asarray(poses, dtype=np.float64))
         gamma = self.beta[None, :] + p[:, 2:3]
-        return p[:, None, :2] + self.L3[None, :, None] * np.stack([np.cos(gamma), np.sin(gamma)], axis=-1)
+        c = np.empty((*gamma.shape, 2))  # filled by column: np.stack costs more than the arithmetic of a few rows
+        c[..., 0] = p[:, 0:1] + self.L3 * np.cos(gamma)
+        c[..., 1] = p[:, 1:2] + self.L3 * np.sin(gamma)
+        return c
 
     def _check_assembles(self) -> None:
         # Every chain must close at the home pose, or the robot cannot be built.
-        # C_n at home without platform_joints' batching (the same numbers: phi = 0, and |C - O| as norm forms it)
-        dx, dy = self.L3 * np.cos(self.beta) - self.base[:, 0], self.L3 * np.sin(self.beta) - self.base[:, 1]
-        dist = np.sqrt(dx * dx + dy * dy)
+        d = self.platform_joints(np.zeros(3))[0] - self.base
+        dist = np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1])  # np.linalg.norm's sum, without its overhead
         if ((np.abs(self.L1 - self.L2) < dist) & (dist < self.L1 + self.L2)).all():
             return
         for n in range(self.n_chains):
