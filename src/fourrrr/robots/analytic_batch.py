@@ -10,6 +10,9 @@ row's result is the one its robot's ``move`` gives, to the equilibrium solver's 
 solve differs. A row the batched iteration does not settle quickly (near the reach limit, far from
 its start) is solved by the robot's own scalar path, so every row gets what ``forward`` gives it.
 
+Where numba is installed the equilibrium runs compiled, row by row (:mod:`fourrrr.robots.analytic_kernel`,
+the same formulas; ~2x the vector env's steps at 256 robots); ``kernel=False`` keeps the numpy path.
+
 A move in which any row fails (out of reach) raises :class:`UnreachableMoveError` naming the row
 and leaves every row as it was, noise streams included, as one robot's failed move does.
 """
@@ -29,6 +32,7 @@ from fourrrr.model.description import RobotDescription
 from fourrrr.model.forward import FORWARD_TOL_MM, STEP_CAP_MM, STEP_CAP_RAD, linear_start
 from fourrrr.model.geometry import I_DL2, PARAMS_PER_CHAIN, Geometry
 from fourrrr.robots.analytic import CLEARANCE_FLOAT_FORCE, AnalyticRobot
+from fourrrr.robots.analytic_kernel import KERNEL_AVAILABLE, settle_rows
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -45,22 +49,41 @@ class AnalyticBatch:
     here, not in the loaded robot object, whose noise stream (its ``numpy`` Generator) the row draws from.
     """
 
-    def __init__(self, robot: RobotDescription, num: int):
+    def __init__(self, robot: RobotDescription, num: int, kernel: bool | None = None):
         if num < 1:
             raise InputError(f"num: at least one robot, got {num}")
+        if kernel and not KERNEL_AVAILABLE:
+            raise InputError("kernel: the compiled equilibrium needs numba (pip install 'fourrrr[fast]')")
+        #: whether the equilibrium runs compiled (numba; default: where installed) or in numpy
+        self.kernel = KERNEL_AVAILABLE if kernel is None else bool(kernel)
         self.robot = robot
         self.num = int(num)
         n = robot.n_chains
         self.n_chains = n
         self._nominal = Geometry.nominal(robot)  # the linear start's Jacobian
         shape = (self.num, n)
-        self._ox, self._oy, self._l1, self._l3, self._beta = (np.zeros(shape) for _ in range(5))
+        # base x, y, L1, L3, cos and sin of beta of every row, one block (6, num, n) for the kernel
+        self._chain = np.zeros((6, *shape))
+        self._ox, self._oy, self._l1, self._l3 = self._chain[0], self._chain[1], self._chain[2], self._chain[3]
+        self._beta = np.zeros(shape)
         self._dl2, self._dalpha, self._kabs = (np.zeros(shape) for _ in range(3))
         # the description's, the same for every row (n,): they broadcast against the rows' (k, n)
         self._l2_nominal = np.asarray(robot.L2, dtype=np.float64)
         self._md = np.asarray(robot.mode, dtype=np.float64)  # working mode of each chain (mode +1)
         self._ref = np.asarray(robot.home_alpha(1), dtype=np.float64)  # the angles' unwrapping centre
         self._w = robot.stiffness / robot.stiffness.mean()  # forward's servo weights
+        unit = np.full(n, float(np.all(self._w == 1.0)))  # equal servo stiffnesses: the weights drop out
+        self._description = np.stack([self._md, self._ref, self._w, unit, self._l2_nominal])  # the kernel's (5, n)
+        self._limits = np.array(
+            [
+                robot.orientation_arc_mm_per_rad,
+                FORWARD_TOL_MM,
+                STEP_CAP_MM,
+                STEP_CAP_RAD,
+                ILL_CONDITIONED,
+                CLEARANCE_FLOAT_FORCE,
+            ]
+        )
         self._clearance = np.zeros(self.num)  # effective radial clearance [mm]
         self._quantum = np.zeros(self.num)  # encoder count [rad]; 0: not quantised
         self._trans_amp = np.zeros((self.num, n, 0))
@@ -96,6 +119,7 @@ class AnalyticBatch:
         self._loaded[i] = True
         self._ox[i], self._oy[i] = g.base[:, 0], g.base[:, 1]
         self._l1[i], self._l3[i], self._beta[i] = g.L1, g.L3, g.beta
+        self._chain[4, i], self._chain[5, i] = np.cos(g.beta), np.sin(g.beta)
         self._dl2[i] = g.errors[I_DL2::PARAMS_PER_CHAIN]
         self._dalpha[i] = g.dalpha
         self._kabs[i] = robot.stiffness * g.stiffness
@@ -194,7 +218,50 @@ class AnalyticBatch:
         self, rows: npt.NDArray[np.intp], rest: FloatArray, side: FloatArray, guess: FloatArray | None
     ) -> tuple[FloatArray, FloatArray]:
         """The equilibrium of every row with its pin sides ``side`` (k, n), updated in place as the
-        robot updates them; returns (pose (k, 3), torque (k, n))."""
+        robot updates them; returns (pose (k, 3), torque (k, n)). Compiled where ``self.kernel``; a row
+        the kernel flags (one the scalar solver decides) goes through the numpy path from the start."""
+        if not self.kernel:
+            return self._settle_numpy(rows, rest, side, guess)
+        k = rows.size
+        dalpha = self._dalpha[rows]
+        alpha_true = (rest - dalpha) + dalpha  # as forward forms it from the command
+        given = None if guess is None else np.array(guess, dtype=np.float64).reshape(k, 3)
+        before = side.copy()
+        pose, torque, flagged = settle_rows(
+            self._first_iterate(rows, alpha_true, given),
+            alpha_true,
+            rest,
+            side,
+            self._dl2[rows],
+            self._clearance[rows],
+            self._chain[:, rows],
+            self._description,
+            self._kabs[rows],
+            self._limits,
+            (BATCH_ITERATIONS, CLEARANCE_PASSES),
+        )
+        if flagged.any():
+            j = np.flatnonzero(flagged)
+            sides = before[j]
+            pose[j], torque[j] = self._settle_numpy(rows[j], rest[j], sides, None if given is None else given[j])
+            side[j] = sides
+        return pose, torque
+
+    def _first_iterate(
+        self, rows: npt.NDArray[np.intp], alpha_true: FloatArray, start: FloatArray | None
+    ) -> FloatArray:
+        """The rows' first Gauss-Newton iterate (k, 3): ``start``, else a 3RRR's previous pose (the
+        assembly nearest it, AnalyticRobot.move), else the nominal home Jacobian's linear guess."""
+        if start is not None:
+            return start.copy()
+        if self.n_chains == 3:
+            return self.pose[rows].copy()
+        return linear_start(self._nominal, alpha_true, 1)
+
+    def _settle_numpy(
+        self, rows: npt.NDArray[np.intp], rest: FloatArray, side: FloatArray, guess: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray]:
+        """``_settle`` in numpy, all rows one array operation at a time."""
         k = rows.size
         pose, torque = np.zeros((k, 3)), np.zeros((k, self.n_chains))
         todo = np.arange(k)
@@ -223,12 +290,7 @@ class AnalyticBatch:
         ``start`` (k, 3) or the robot's own first guess; poses (k, 3)."""
         n3 = self.n_chains == 3
         alpha_true = (rest - c.dalpha) + c.dalpha  # as forward forms it from the command
-        if start is not None:
-            pose = start.copy()
-        elif n3:  # a 3RRR: the assembly nearest the previous pose (AnalyticRobot.move)
-            pose = self.pose[c.rows].copy()
-        else:
-            pose = linear_start(self._nominal, alpha_true, 1)
+        pose = self._first_iterate(c.rows, alpha_true, start)
         k = c.rows.size
         arc = self.robot.orientation_arc_mm_per_rad
         active = np.ones(k, dtype=bool)
