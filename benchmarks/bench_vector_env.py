@@ -12,7 +12,9 @@ the speed-up compares like with like on this machine. Also: the pymunk backend's
 at N = 16, and the largest difference between the vector env and N single envs
 (``SyncVectorEnv``) over two episodes at N = 16. With ``--workers W`` > 1 (default 2) the sizes of
 64 robots and more are measured again with ``workers=W`` (the rows in W processes, sharded.py). The
-issue's aim: >= 50,000 steps/s at N = 256 (the faster form counts), >= 10x the single env.
+issue's aim: >= 50,000 steps/s at N = 256 (the faster form counts), >= 10x the single env. The
+batched solve runs compiled where numba is installed (the ``fast`` extra); the numpy path is measured
+at N = 256 beside it.
 """
 
 from __future__ import annotations
@@ -37,12 +39,16 @@ AIM_NUM_ENVS = 256  # robots of the aim's batch [-]
 AIM_SPEEDUP = 10.0  # over one gym.make env [-]
 
 
-def vector_rate(num_envs: int, backend: str, steps: int, repeat: int, seed: int, workers: int = 1) -> dict:
-    """Robot steps/s of a vector env of ``num_envs`` robots in ``workers`` processes, and whether it
-    batched them."""
+def vector_rate(
+    num_envs: int, backend: str, steps: int, repeat: int, seed: int, workers: int = 1, compiled: bool = True
+) -> dict:
+    """Robot steps/s of a vector env of ``num_envs`` robots in ``workers`` processes, whether it
+    batched them, and whether its batched solve ran compiled (``compiled=False``: the numpy path)."""
     envs = gym.make_vec(
         "FourRRR-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", backend=backend, workers=workers
     )
+    if not compiled:  # the numpy path, for the comparison row (one process: its batch is here)
+        envs.unwrapped._batch.kernel = envs.unwrapped.compiled = False
     batches = max(2 * TASK_EPISODE_STEPS, steps // num_envs)  # two episodes at least: every row's resets count
     acts = np.random.default_rng(seed).uniform(-1, 1, (min(batches, 500), *envs.action_space.shape))
     best = math.inf
@@ -59,6 +65,7 @@ def vector_rate(num_envs: int, backend: str, steps: int, repeat: int, seed: int,
         "backend": backend,
         "workers": workers,
         "batched": batched,
+        "compiled": bool(envs.unwrapped.compiled),
         "steps_per_s": batches * num_envs / best,
     }
 
@@ -99,6 +106,7 @@ def main() -> None:
     if args.workers > 1:  # the same robots in several processes (envs/fourrrr_env/sharded.py)
         many = [n for n in args.num_envs if n >= 64]  # below, the pipes' cost is most of a step
         rows += [vector_rate(n, "analytic", args.steps, args.repeat, args.seed, args.workers) for n in many]
+    numpy_path = vector_rate(AIM_NUM_ENVS, "analytic", args.steps, args.repeat, args.seed, compiled=False)
     pymunk = vector_rate(16, "pymunk", 2000, 1, args.seed)
     eq = equality(16, args.seed)
     print(
@@ -107,8 +115,8 @@ def main() -> None:
     )
     print(f"single gym.make env, analytic: {single:,.0f} steps/s")
     print(f"{'N':>5} {'backend':>9} {'form':>8} {'workers':>8} {'steps/s':>9} {'x single':>9}")
-    for r in [*rows, pymunk]:
-        form = "batched" if r["batched"] else "looped"
+    for r in [*rows, numpy_path, pymunk]:
+        form = ("compiled" if r["compiled"] else "batched") if r["batched"] else "looped"
         print(
             f"{r['num_envs']:>5} {r['backend']:>9} {form:>8} {r['workers']:>8} {r['steps_per_s']:9,.0f} "
             f"{r['steps_per_s'] / single:9.1f}"
@@ -133,6 +141,7 @@ def main() -> None:
             ),
             "single_steps_per_s": single,
             "throughput": rows,
+            "numpy_path": numpy_path,
             "pymunk": pymunk,
             "equality": eq,
             "aim_steps_per_s": AIM_STEPS_PER_S,

@@ -155,6 +155,8 @@ def _vector_row(v: dict) -> tuple[str, str, str]:
         " / ".join(n(one[k]) for k in sorted(one))
         + f" robot steps/s ({one[aim_n] / v['single_steps_per_s']:.0f}× one env at N = {aim_n})"
     )
+    if "numpy_path" in v and any(row.get("compiled") for row in v["throughput"]):  # numpy's beside it
+        fig += f", compiled (numba; the numpy path: {n(v['numpy_path']['steps_per_s'])} at N = {aim_n})"
     if many:  # the rows in several processes (sharded.py): N = aim's and the largest
         w = many[0]["workers"]
         sharded = {row["num_envs"]: row["steps_per_s"] for row in many}
@@ -214,8 +216,10 @@ def vector_table(r: dict) -> str:
         "|---|---|---|---|---|",
         f"| 1 (`gym.make`) | analytic | 1 | {n(single)} | 1 |",
     ]
-    for row in [*v["throughput"], v["pymunk"]]:
-        form = "batched" if row["batched"] else "sub-envs in turn"
+    for row in [*v["throughput"], *([v["numpy_path"]] if "numpy_path" in v else []), v["pymunk"]]:
+        form = (
+            ("batched, compiled" if row.get("compiled") else "batched, numpy") if row["batched"] else "sub-envs in turn"
+        )
         lines.append(
             f"| {row['num_envs']} | {row['backend']}, {form} | {row.get('workers', 1)} | {n(row['steps_per_s'])} "
             f"| {row['steps_per_s'] / single:.1f} |"

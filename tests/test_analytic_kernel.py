@@ -8,12 +8,14 @@ go through the numpy path, so their results are the numpy path's to the bit.
 
 from __future__ import annotations
 
+import gymnasium as gym
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from vector_infos import POSE_TOL_MM
 
+import fourrrr  # noqa: F401  (registers the envs)
 from fourrrr.errors import InputError, UnreachableMoveError
 from fourrrr.model import Geometry, inverse
 from fourrrr.model.description import load_robot
@@ -122,3 +124,11 @@ def test_kernel_without_numba_is_refused(monkeypatch):
         AnalyticBatch(load_robot("paper-4rrr"), 2, kernel=True)
     assert AnalyticBatch(load_robot("paper-4rrr"), 2).kernel is False
     assert analytic_kernel.KERNEL_AVAILABLE  # the module's own flag is untouched: numba is here
+
+
+def test_the_vector_env_says_whether_it_runs_compiled():
+    kw = {"num_envs": 4, "vectorization_mode": "vector_entry_point"}
+    batched = gym.make_vec("FourRRR-v0", backend="analytic", **kw)
+    assert batched.unwrapped.batched and batched.unwrapped.compiled
+    looped = gym.make_vec("FourRRR-v0", backend="pymunk", **kw)
+    assert not looped.unwrapped.batched and not looped.unwrapped.compiled

@@ -136,6 +136,7 @@ class ShardedVectorEnv(VectorEnv):
         self.render_mode = None
         self.n_chains, self.limit = first["n_chains"], first["limit"]
         self.batched = all(f["batched"] for f in facts)
+        self.compiled = all(f["compiled"] for f in facts)  # every worker's batched solve runs compiled (numba)
         self._obs = np.zeros((self.num_envs, *self.single_observation_space.shape), dtype=np.float32)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._started = False
@@ -259,6 +260,7 @@ def _serve(conn: Connection, cls_name: str, num_envs: int, offset: int, options:
                     "n_chains": env.n_chains,
                     "limit": env.limit,
                     "batched": bool(env.batched),
+                    "compiled": bool(env.compiled),
                 },
             )
         )

@@ -63,7 +63,9 @@ class PlanarRRRVectorEnv(VectorEnv):
     same actions; poses, rewards and the infos' floats agree to the equilibrium solver's tolerance
     (``FORWARD_TOL_MM`` = 1e-9 mm; the batched solve takes another floating-point path). A row the
     batched iteration cannot settle cleanly (a capped step, near a singularity) is solved by its
-    robot's own solver. One limit: a 3RRR driven to its singularities (an ``action_scale_rad`` a
+    robot's own solver. Where numba is installed (the ``fast`` extra) the batched solve runs compiled,
+    the same formulas row by row (``fourrrr.robots.analytic_kernel``; ``compiled`` says whether it
+    does): about twice the steps per second at N = 256, the same results. One limit: a 3RRR driven to its singularities (an ``action_scale_rad`` a
     hundred times the default) has no well-defined next assembly there, and rounding may settle a row
     on another assembly than its single env, or fail where that one settles.
 
@@ -112,7 +114,7 @@ class PlanarRRRVectorEnv(VectorEnv):
     ## Version History
 
     * v0: initial version (issue 26). Later, same results: ``workers=W`` steps the robots in W
-      processes.
+      processes; with numba installed the batched solve runs compiled (about twice as fast at N = 256).
     """
 
     single_env_class: type[PlanarRRREnv] = PlanarRRREnv
@@ -170,6 +172,7 @@ class PlanarRRRVectorEnv(VectorEnv):
             and self.num_envs >= BATCHED_MIN_ENVS
         )
         self._batch = AnalyticBatch(first.robot, self.num_envs) if self.batched else None
+        self.compiled = self._batch is not None and self._batch.kernel  # the batched solve runs compiled (numba)
         n, length = self.n_chains, first.episode_length + 1
         self._targets = np.zeros((self.num_envs, length, 3))
         self._base_cmds = np.zeros((self.num_envs, length, n))
