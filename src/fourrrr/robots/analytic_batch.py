@@ -33,11 +33,11 @@ from fourrrr.model.forward import FORWARD_TOL_MM, STEP_CAP_MM, STEP_CAP_RAD, lin
 from fourrrr.model.geometry import I_DL2, PARAMS_PER_CHAIN, Geometry
 from fourrrr.robots.analytic import CLEARANCE_FLOAT_FORCE, AnalyticRobot
 from fourrrr.robots.analytic_kernel import KERNEL_AVAILABLE, settle_rows
+from fourrrr.robots.batch_terms import BatchRows, row_sum, wrap_near
 
 FloatArray = npt.NDArray[np.float64]
 
 BATCH_ITERATIONS = 12  # Gauss-Newton iterations before a row goes to the scalar solver (as forward's fast path)
-TWO_PI = 2 * np.pi
 ILL_CONDITIONED = 1e-9  # det(JᵀWJ) / (its trace / 3)³ below this: the scalar solver decides [-]
 CLEARANCE_PASSES = 4  # side switches settle in 1-2 passes; the robot allows 4 (AnalyticRobot.move)
 
@@ -268,7 +268,7 @@ class AnalyticBatch:
         clearance = self._clearance[rows]
         start = None if guess is None else np.array(guess, dtype=np.float64).reshape(k, 3)
         for _ in range(CLEARANCE_PASSES):
-            c = _Rows.of(self, rows[todo])
+            c = self._rows_of(rows[todo])
             l2 = self._l2_nominal + (self._dl2[rows[todo]] + 2 * clearance[todo, None] * side[todo])
             p = self._equilibrium(c, rest[todo], l2, start, side[todo])
             t, tension = self._torque_tension(c, p, rest[todo], l2)
@@ -283,7 +283,7 @@ class AnalyticBatch:
         return pose, torque
 
     def _equilibrium(
-        self, c: _Rows, rest: FloatArray, l2: FloatArray, start: FloatArray | None, side: FloatArray
+        self, c: BatchRows, rest: FloatArray, l2: FloatArray, start: FloatArray | None, side: FloatArray
     ) -> FloatArray:
         """The stiffness-weighted equilibrium (``forward``'s servo model) of rows ``c`` with follower
         lengths ``l2`` (k, n) [mm] (pin sides ``side``) at rest angles ``rest`` (k, n) [rad], from
@@ -351,7 +351,7 @@ class AnalyticBatch:
             raise UnreachableMoveError(f"robot {i}: {text}", chain=err.chain, index=i) from None
 
     def _torque_tension(
-        self, c: _Rows, pose: FloatArray, rest: FloatArray, l2: FloatArray
+        self, c: BatchRows, pose: FloatArray, rest: FloatArray, l2: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """``follower_tension`` of every row: servo torques (k, n) [kg·mm²/s²] and tensions (k, n) [kg·mm/s²]."""
         _, alpha, ex, ey, _, _, ca, sa = c.terms(pose, l2)
@@ -359,58 +359,10 @@ class AnalyticBatch:
         tension = -torque / (c.l1 * (ca * ey - sa * ex))  # L1 sin(theta - alpha)
         return torque, tension
 
-
-class _Rows:
-    """The chain constants of some rows of a batch, gathered once per pass, each (k, n); the
-    description's (``md``, ``ref``, ``w``) are (n,), the same for every row."""
-
-    def __init__(self, rows: npt.NDArray[np.intp], **consts: FloatArray):
-        self.rows = rows
-        self.ox, self.oy, self.l1, self.l3 = consts["ox"], consts["oy"], consts["l1"], consts["l3"]
-        self.beta, self.md, self.ref, self.w = consts["beta"], consts["md"], consts["ref"], consts["w"]
-        self.cb, self.sb = np.cos(self.beta), np.sin(self.beta)
-        self.unit_weights = bool(np.all(self.w == 1.0))  # equal servo stiffnesses: the weights drop out
-        self.dalpha, self.kabs = consts["dalpha"], consts["kabs"]
-
-    @classmethod
-    def of(cls, batch: AnalyticBatch, rows: npt.NDArray[np.intp]) -> _Rows:
-        b = batch
-        return cls(
+    def _rows_of(self, rows: npt.NDArray[np.intp]) -> BatchRows:
+        """The chain constants of ``rows`` (k,), gathered once per pass."""
+        return BatchRows(
             rows,
-            ox=b._ox[rows], oy=b._oy[rows], l1=b._l1[rows], l3=b._l3[rows], beta=b._beta[rows],
-            md=b._md, ref=b._ref, w=b._w, dalpha=b._dalpha[rows], kabs=b._kabs[rows],
+            ox=self._ox[rows], oy=self._oy[rows], l1=self._l1[rows], l3=self._l3[rows], beta=self._beta[rows],
+            md=self._md, ref=self._ref, w=self._w, dalpha=self._dalpha[rows], kabs=self._kabs[rows],
         )  # fmt: skip
-
-    def terms(self, p: FloatArray, l2: FloatArray) -> tuple[FloatArray, ...]:
-        """At poses ``p`` (k, 3) with follower lengths ``l2``: the law-of-cosines argument, alpha, the
-        unit follower direction (ex, ey), cos and sin of gamma, cos and sin of alpha, each (k, n).
-
-        The same quantities as ``forward``'s, with fewer transcendental calls (they dominate at these
-        sizes): cos and sin of gamma = beta + phi and of alpha by the angle-sum identities, |C - B| =
-        L2 by construction, the unwrapping by ``floor``."""
-        cp, sp = np.cos(p[:, 2:3]), np.sin(p[:, 2:3])
-        cg, sg = self.cb * cp - self.sb * sp, self.sb * cp + self.cb * sp
-        dx, dy = p[:, 0:1] + self.l3 * cg - self.ox, p[:, 1:2] + self.l3 * sg - self.oy
-        dist = np.sqrt(dx * dx + dy * dy)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            cos_arg = (self.l1 * self.l1 + dist * dist - l2 * l2) / (2 * self.l1 * dist)
-            c = np.clip(cos_arg, -1.0, 1.0)
-            alpha = wrap_near(np.arctan2(dy, dx) + self.md * np.arccos(c), self.ref)
-            ux, uy, sn = dx / dist, dy / dist, self.md * np.sqrt(1.0 - c * c)  # atan2's direction, sin(acos c)
-            ca, sa = ux * c - uy * sn, uy * c + ux * sn
-            ex, ey = (dx - self.l1 * ca) / l2, (dy - self.l1 * sa) / l2
-        return cos_arg, alpha, ex, ey, cg, sg, ca, sa
-
-
-def wrap_near(a: FloatArray, ref: FloatArray | float) -> FloatArray:
-    """``a`` [rad] moved by whole turns to within pi of ``ref`` (``ref + wrap_angle(a - ref)``, by floor)."""
-    d = a - ref
-    return a - TWO_PI * np.floor((d + np.pi) * (1.0 / TWO_PI))
-
-
-def row_sum(x: FloatArray) -> FloatArray:
-    """Sum over the chains of (k, n) -> (k,): column by column (numpy's axis reduction costs more at n <= 8)."""
-    out = x[:, 0].copy()
-    for c in range(1, x.shape[1]):
-        out += x[:, c]
-    return out

@@ -29,13 +29,14 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.robots.batch_terms import TWO_PI
+
 FloatArray = npt.NDArray[np.float64]
 
 #: Whether numba is importable, so that :func:`settle_rows` can run.
 KERNEL_AVAILABLE = importlib.util.find_spec("numba") is not None
 
-TWO_PI = 2 * math.pi
-INV_TWO_PI = 1.0 / TWO_PI
+INV_TWO_PI = 1.0 / TWO_PI  # as the numpy path's wrap_near multiplies by it
 
 _compiled: Callable[..., Any] | None = None
 
@@ -99,7 +100,7 @@ def _chain_terms(
     md: float,
     ref: float,
 ) -> tuple[float, float, float, float, float, float, float, float]:
-    """One chain of ``_Rows.terms`` at pose (p0, p1) with cos and sin of phi (cp, sp): the law-of-
+    """One chain of ``BatchRows.terms`` at pose (p0, p1) with cos and sin of phi (cp, sp): the law-of-
     cosines argument, alpha [rad], the unit follower direction (ex, ey), cos and sin of gamma and of
     alpha. numba compiles it (and inlines it into the kernel)."""
     cg = cb * cp - sb * sp
@@ -132,7 +133,7 @@ def _settle_rows(
     passes: int,
 ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.bool_]]:
     # numba compiles this; every expression is written as analytic_batch's numpy path writes it
-    # (_Rows.terms, _equilibrium, _torque_tension, _settle), operand for operand, so that the
+    # (BatchRows.terms, _equilibrium, _torque_tension, _settle_numpy), operand for operand, so that the
     # floating-point results agree
     k, n = rest.shape
     arc, tol, cap_mm, cap_rad, ill, float_force = limits[0], limits[1], limits[2], limits[3], limits[4], limits[5]
