@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import pickle
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from fourrrr.measure import plan, read_csv, test_points
 from fourrrr.measure.instrument import (
     DEFAULT_INSTRUMENT,
     INSTRUMENT_FILES,
+    Instrument,
     parse_instrument_toml,
     point_columns,
     shipped_instrument,
@@ -490,3 +492,20 @@ def test_the_learning_curve_runs_in_an_instruments_frame(tmp_path, capsys):
     assert "of the tool point in the frame of instrument 'tracker-2smr'" in table
     study = json.loads((tmp_path / "curve.study.json").read_text())
     assert study["config"]["instrument"] == "tracker-2smr"
+
+
+# any text, and text made mostly of what a TOML string must escape
+NAMES = st.one_of(st.text(max_size=40), st.text(st.sampled_from('"\\\x00\t\n\x1f\x7f a'), max_size=12))
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(sorted(INSTRUMENT_FILES)), NAMES.filter(str.strip))
+def test_a_written_instrument_reads_back_whatever_its_name(name, label):
+    """Any name the parser accepts (quotes, backslashes, control characters, DEL: TOML's forbidden
+    ones escaped) is read back from the instrument's own TOML, and so survives a pickle (a study's
+    worker gets the instrument that way)."""
+    inst = shipped_instrument(name)
+    named = Instrument(label, inst.frame, inst.sigma_mm, inst.points)
+    back = parse_instrument_toml(named.to_toml())
+    assert back == named and back.name == label and back.points == named.points
+    assert pickle.loads(pickle.dumps(named)).name == label

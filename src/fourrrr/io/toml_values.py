@@ -1,5 +1,6 @@
 """TOML text and its numbers as the description files read them (robot files, SPEC §11; instrument
-files, SPEC §12): :func:`load_toml` and :func:`toml_number`, every refusal one line naming the key."""
+files, SPEC §12): :func:`load_toml` and :func:`toml_number`, every refusal one line naming the key;
+and :func:`toml_string`, a name as the files write it back."""
 
 from __future__ import annotations
 
@@ -38,3 +39,17 @@ def toml_number(value: Any, where: str) -> float:
     if not math.isfinite(v):
         raise InputError(f"{where}: must be finite, got {value!r}")
     return v
+
+
+def toml_string(text: str) -> str:
+    """``text`` as a TOML basic string that reads back as ``text``: quotes, backslashes and the
+    control characters TOML forbids there (U+0000..U+001F, U+007F) escaped."""
+    out = []
+    for ch in text:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'

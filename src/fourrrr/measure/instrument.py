@@ -32,7 +32,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError, PathError
-from fourrrr.io.toml_values import load_toml, toml_number
+from fourrrr.io.toml_values import load_toml, toml_number, toml_string
 from fourrrr.model.description import MAX_NAME_CHARS
 
 FloatArray = npt.NDArray[np.float64]
@@ -118,7 +118,7 @@ class Instrument:
     def to_toml(self) -> str:
         """The instrument as an instrument file (floats written to round-trip exactly)."""
         lines = [
-            f"name = {json.dumps(self.name, ensure_ascii=False)}",
+            f"name = {toml_string(self.name)}",
             f'frame = "{self.frame}"',
             f"sigma_mm = [{self.sigma_mm[0]!r}, {self.sigma_mm[1]!r}]",
         ]

@@ -41,7 +41,7 @@ import numpy as np
 import numpy.typing as npt
 
 from fourrrr.errors import InputError, PathError
-from fourrrr.io.toml_values import load_toml, toml_number
+from fourrrr.io.toml_values import load_toml, toml_number, toml_string
 
 MIN_CHAINS = 3  # fewer chains cannot hold a planar platform's 3 DOF [-]
 MAX_CHAINS = 16  # bound on a file's chain count: far past any planar positioner [-]
@@ -218,7 +218,7 @@ class RobotDescription:
 
     def to_toml(self) -> str:
         """The description as a robot file (floats written to round-trip exactly)."""
-        lines = [f"name = {_toml_string(self.name)}", ""]
+        lines = [f"name = {toml_string(self.name)}", ""]
         for c in self.to_dict()["chains"]:
             lines.append("[[chains]]")
             lines.append(f"base_xy_mm = [{c['base_xy_mm'][0]!r}, {c['base_xy_mm'][1]!r}]")
@@ -231,19 +231,6 @@ class RobotDescription:
         for key, value in self.to_dict()["workspace"].items():
             lines.append(f"{key} = {value!r}")
         return "\n".join(lines) + "\n"
-
-
-def _toml_string(text: str) -> str:
-    """``text`` as a TOML basic string: quotes, backslashes and control characters escaped."""
-    out = []
-    for ch in text:
-        if ch in '"\\':
-            out.append("\\" + ch)
-        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
-            out.append(f"\\u{ord(ch):04x}")
-        else:
-            out.append(ch)
-    return '"' + "".join(out) + '"'
 
 
 # --- parsing ------------------------------------------------------------------------------
