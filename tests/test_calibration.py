@@ -18,6 +18,7 @@ from fourrrr.calibration import (
     outliers,
     pose_count,
     screen_outliers,
+    screened,
     stacked_jacobian,
 )
 from fourrrr.calibration import identification as calibration
@@ -357,7 +358,7 @@ def test_outlier_threshold_is_bonferroni_with_margin():
 
 def test_non_converged_fit_is_an_error_not_a_result(paper_campaign, monkeypatch):
     m = paper_campaign[2]
-    monkeypatch.setattr(outliers, "MAX_ITER", 3)  # the fit needs 8 here
+    monkeypatch.setattr(screened, "MAX_ITER", 3)  # the fit needs 8 here
     with pytest.raises(CalibrationError, match="did not converge in 3 iterations"):
         calibrate(*_args(m), "geometric")
     with pytest.raises(CalibrationError, match=r"method 'ours'.*did not converge in 1 iterations.*last parameter step"):

@@ -139,7 +139,7 @@ class CalibrationError(FourrrrError, ValueError):
 class OutlierError(CalibrationError):
     """Rows of a campaign that disagree with the fit of the others (``screen``: the test)."""
 
-    def __init__(self, message: str, screen: Any = None):  # a calibration.outliers.OutlierScreen
+    def __init__(self, message: str, screen: Any = None):  # a calibration.outlier_screen.OutlierScreen
         super().__init__(message)
         self.screen = screen
 

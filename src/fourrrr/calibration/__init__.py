@@ -19,7 +19,8 @@ from fourrrr.calibration.identification import (
     robot_of,
     stacked_jacobian,
 )
-from fourrrr.calibration.outliers import OutlierScreen, identify_screened, outlier_threshold, screen_outliers
+from fourrrr.calibration.outlier_screen import OutlierScreen
+from fourrrr.calibration.outliers import outlier_threshold
 from fourrrr.calibration.pose_count import (
     check_pose_count,
     identifiable_parameters,
@@ -27,6 +28,7 @@ from fourrrr.calibration.pose_count import (
     plan_identifiability,
 )
 from fourrrr.calibration.reidentify import EPS_SCALE_RAD, JointBasis, Reidentification, reidentify
+from fourrrr.calibration.screened import identify_screened, screen_outliers
 from fourrrr.calibration.sensitivity import GesiResult, figures, gesi, plot_gesi, workspace_grid
 from fourrrr.errors import CalibrationError, OutlierError
 

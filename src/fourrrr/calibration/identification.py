@@ -19,7 +19,7 @@ memory and time linear in the number of poses m.
 The robot is that of the ``nominal`` geometry (default: the paper's 4RRR, 28 parameters).
 How many parameters a plan can identify (7n with phi varied, 5n at one orientation, where each
 chain's dbeta, dL3 merge with its dXO, dYO) and how many poses it needs: :mod:`fourrrr.calibration.pose_count`.
-The outlier test that a calibration runs first is in :mod:`fourrrr.calibration.outliers`.
+The outlier test that a calibration runs first is in :mod:`fourrrr.calibration.screened`.
 
 The residual ``residual(d, ...)`` is a pure function of the parameter vector.
 """
@@ -43,7 +43,7 @@ from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import alpha_columns
 
 if TYPE_CHECKING:
-    from fourrrr.calibration.outliers import OutlierScreen
+    from fourrrr.calibration.outlier_screen import OutlierScreen
 
 RANK_RTOL_EXACT = 1e-9  # unweighted solve: only exactly dependent directions (s < this × s_max) are dropped
 # Without phi (a one-point instrument) a handful of directions that the orientation used to show fall to

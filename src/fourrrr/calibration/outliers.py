@@ -1,7 +1,8 @@
 """The outlier test of a campaign: every measured pose against the geometric fit of the others.
 
-``fourrrr.compensation.calibrate`` (through :func:`identify_screened`) tests every measured pose against the others before it trusts them
-(:func:`screen_outliers`): the pose residual (δx, δy, δφ) of Eq. 12 against the geometric fit
+``fourrrr.compensation.calibrate`` (through ``identify_screened``, module ``screened``) tests every
+measured pose against the others before it trusts them (``screen_outliers``; this module's
+:func:`screen_rows` is the test, ``outlier_screen.OutlierScreen`` its result): the pose residual (δx, δy, δφ) of Eq. 12 against the geometric fit
 of the *other* rows (a core fit that no suspect row pulls), standardised by a robust residual
 scale that is never below the tracker's noise, against a Bonferroni bound over the 3n residuals
 with a margin for the unmodelled (transmission) errors a real robot leaves; with the tracker
@@ -12,28 +13,22 @@ of the fit. :func:`fourrrr.calibration.pose_count.minimum_poses` says how many p
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
 from statistics import NormalDist
 
 import numpy as np
 import numpy.typing as npt
 
 from fourrrr.calibration.identification import (
-    MAX_ITER,
     FitResult,
-    Identification,
     Subspace,
-    as_arrays,
-    check_command_width,
     fit_ours,
-    identify,
     lapack_svd,
     not_converged,
     rank_rtol,
 )
-from fourrrr.calibration.pose_count import check_pose_count, identifiable_parameters
-from fourrrr.determinism import single_threaded
-from fourrrr.errors import CalibrationError, OutlierError
+from fourrrr.calibration.outlier_screen import MAX_LISTED_ROWS, OutlierScreen
+from fourrrr.calibration.pose_count import identifiable_parameters
+from fourrrr.errors import CalibrationError
 from fourrrr.measure import (
     MAD_TO_SIGMA,
     TRACKER_OFFSET_MM,
@@ -72,108 +67,6 @@ OUTLIER_ALPHA = 1e-3  # family-wise false-alarm probability of the test, were th
 # O2' across the platform (m2y_mm, orientation only) from 1.5 mm (0.86°) on.
 OUTLIER_MARGIN = 2.5
 LEVERAGE_FLOOR = 1e-12  # eigenvalues of I - H below this: a direction one pose alone determines [-]
-MAX_LISTED_ROWS = 10  # an outlier message names at most this many rows
-# A row is judged against its own repeats in a group of at least this many rows: of two rows that
-# disagree neither can be named (the geometric test still judges both).
-REPEAT_MIN_SIZE = 3
-
-
-@dataclass(frozen=True)
-class OutlierScreen:
-    """The outlier test of a campaign (see :func:`screen_outliers`).
-
-    residuals: (n, 3) each row's measured pose minus the pose that the fit of the *other* rows
-    predicts for its commands [mm, mm, rad] (linearised for a row in the fit, exact for a row left
-    out). scale: (3,) the robust residual scale per DOF [mm, mm, rad], never below the tracker noise
-    ``POSE_SIGMA``. score: (n,) each row's largest standardised pose residual [-]; threshold: the
-    bound on it and on ``distance_score`` [-]. dropped: 0-based indices of the rows the fit leaves
-    out, ascending. With the tracker points known: distance_score (n,) [-] and distance_offset
-    (n,) [mm], how far |O2' - O1'| of each row is from the campaign's median; point_offsets (n, 2)
-    [mm], how far the measured O1', O2' lie from where the fit of the other rows puts them.
-
-    With repeated targets (see :func:`screen_outliers`): slips, 0-based indices of the rows that
-    disagree with their own repeats (a servo slip, a tracker glitch) but lie within the geometric
-    test's bound, left out of the fit like ``dropped`` but not refused (ascending, disjoint from it); repeat_deviation (n, 3) [mm, mm, rad], each row's deviation from
-    the median of its other repeats, and repeat_score (n,) [-], its largest ratio to repeat_scale (3,)
-    [mm, mm, rad] (NaN for rows of targets measured fewer than ``REPEAT_MIN_SIZE`` times);
-    repeat_threshold [-], the bound on repeat_score. Without repeats all are empty or None.
-    """
-
-    residuals: npt.NDArray[np.float64]
-    scale: npt.NDArray[np.float64]
-    score: npt.NDArray[np.float64]
-    threshold: float
-    dropped: tuple[int, ...]
-    distance_score: npt.NDArray[np.float64] | None = None
-    distance_offset: npt.NDArray[np.float64] | None = None
-    point_offsets: npt.NDArray[np.float64] | None = None
-    slips: tuple[int, ...] = ()
-    repeat_deviation: npt.NDArray[np.float64] | None = None
-    repeat_score: npt.NDArray[np.float64] | None = None
-    repeat_scale: npt.NDArray[np.float64] | None = None
-    repeat_threshold: float | None = None
-
-    @property
-    def kept(self) -> npt.NDArray[np.bool_]:
-        """(n,) True for the rows the fit uses (neither dropped nor slips)."""
-        keep = np.ones(self.score.shape[0], dtype=bool)
-        keep[list(self.dropped)] = False
-        keep[list(self.slips)] = False
-        return keep
-
-    def describe_rows(self, targets: npt.NDArray[np.float64], rows: tuple[int, ...] | None = None) -> list[str]:
-        """Each row (default: the dropped ones) in words, e.g. ``row 17 (x_mm=-20, y_mm=-20, phi_deg=0):
-        9.932 mm from the fit of the others (δx +9.932 mm, δy -0.072 mm, δφ +0.0319°; 174× the residual
-        scale), O1' (m1x_mm, m1y_mm) 9.932 mm off, O2' (m2x_mm, m2y_mm) 0.079 mm off, |O2' - O1'|
-        -9.998 mm from the campaign's median``; at most ``MAX_LISTED_ROWS`` of them, then ``and N more``."""
-        rows = self.dropped if rows is None else rows
-        parts = []
-        for i in rows[:MAX_LISTED_ROWS]:
-            x, y, phi = targets[i]
-            ex, ey, ephi = self.residuals[i]
-            text = (
-                f"row {i + 1} (x_mm={x:g}, y_mm={y:g}, phi_deg={np.degrees(phi):g}): {np.hypot(ex, ey):.3f} mm "
-                f"from the fit of the others (δx {ex:+.3f} mm, δy {ey:+.3f} mm, δφ {np.degrees(ephi):+.4f}°; "
-                f"{self.score[i]:.1f}× the residual scale)"
-            )
-            if self.point_offsets is not None and self.distance_offset is not None:
-                text += (
-                    f", O1' (m1x_mm, m1y_mm) {self.point_offsets[i, 0]:.3f} mm off, O2' (m2x_mm, m2y_mm) "
-                    f"{self.point_offsets[i, 1]:.3f} mm off, |O2' - O1'| {self.distance_offset[i]:+.3f} mm "
-                    f"from the campaign's median"
-                )
-            if (
-                self.repeat_score is not None
-                and self.repeat_deviation is not None
-                and np.isfinite(self.repeat_score[i])
-            ):
-                dx, dy, dphi = self.repeat_deviation[i]
-                text += (
-                    f", {np.hypot(dx, dy) * 1e3:.1f} µm and {np.degrees(dphi):+.4f}° from the median of its other "
-                    f"repeats ({self.repeat_score[i]:.1f}× the repeatability)"
-                )
-            parts.append(text)
-        if len(rows) > MAX_LISTED_ROWS:
-            parts.append(f"and {len(rows) - MAX_LISTED_ROWS} more")
-        return parts
-
-    def scale_text(self) -> str:
-        """The residual scale and the bound, in words."""
-        return (
-            f"residual scale {self.scale[0] * 1e3:.1f} µm, {self.scale[1] * 1e3:.1f} µm, "
-            f"{np.degrees(self.scale[2]):.4f}° (x, y, phi), bound {self.threshold:.2f}× that"
-        )
-
-    def error(self, targets: npt.NDArray[np.float64]) -> OutlierError:
-        """The refusal of the dropped rows: one line naming each (see :meth:`describe_rows`), and what to do."""
-        k = len(self.dropped)
-        return OutlierError(
-            f"{k} measured pose{'s' if k > 1 else ''} of {self.score.shape[0]} disagree{'' if k > 1 else 's'} with the "
-            f"geometric fit of the others beyond the tracker noise and the unmodelled errors ({self.scale_text()}): "
-            f"{'; '.join(self.describe_rows(targets))}; check {'these rows' if k > 1 else 'that row'}, or drop "
-            f"{'them' if k > 1 else 'it'} explicitly (--drop-outliers)",
-            self,
-        )
 
 
 def outlier_threshold(n_poses: int) -> float:
@@ -423,80 +316,3 @@ def screen_rows(
     if not fit.converged:
         raise not_converged(fit, max_iter)
     return screen.result(judged, tuple(int(j) for j in np.flatnonzero(~screen.kept))), fit
-
-
-@single_threaded
-def screen_outliers(
-    targets: npt.ArrayLike,
-    alpha_cmd: npt.ArrayLike,
-    measured: npt.ArrayLike,
-    nominal: Geometry | None = None,
-    max_iter: int = MAX_ITER,
-    points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-    sigma: npt.ArrayLike | None = None,
-) -> OutlierScreen:
-    """Test every measured pose against the geometric fit (method "ours") of the others.
-
-    Per row, the pose residual (δx, δy, δφ) against the fit of the other rows, standardised by its
-    own covariance (a pose's leverage in the plan) and by a robust residual scale per DOF: the
-    larger of the tracker noise ``POSE_SIGMA`` and the median absolute standardised residual
-    (× ``MAD_TO_SIGMA``), which takes in the unmodelled errors a real robot leaves (the paper
-    robot's: ~50-190 µm after a geometric fit, 50-180 times the tracker's 1 µm). The rows are judged
-    against a core fit: one at a time, the worst row beyond the Gaussian Bonferroni bound leaves the
-    fit and the fit is repeated (linear about the nominal model first, so that a gross outlier cannot
-    steer the nonlinear fit), so that no wrong row can pull the fit and hide itself or swell the
-    others' residuals. A row whose largest standardised residual against the core fit exceeds
-    :func:`outlier_threshold` (that bound times ``OUTLIER_MARGIN``) is an outlier; every other row
-    comes back for the final fit. targets, alpha_cmd, measured, nominal as :func:`identify`. points: the
-    measured tracker points (m1, m2), (n, 2) each [mm], if known: then a row whose two points are not
-    the platform's fixed distance apart (robust scale, never below the tracker noise, same bound) is
-    an outlier too, whatever its pose (at phi = 0 a wrong m2x_mm leaves the pose unchanged), and the
-    messages say how far each point is off. A target measured several times is judged as one pose
-    (the median of its rows), and each of its rows against its other repeats (at least
-    ``REPEAT_MIN_SIZE`` rows): see :func:`fourrrr.calibration.repeat_screen.screen_repeated` and ``OutlierScreen.slips``. Raises :class:`CalibrationError` when the final fit does
-    not converge, or when so many rows disagree that fewer poses than a fit needs would be left.
-    """
-    base = nominal if nominal is not None else Geometry.nominal()
-    t, a, m = as_arrays(targets, alpha_cmd, measured)
-    check_command_width(a, base)
-    check_pose_count(t, "ours", base)
-    from fourrrr.calibration.repeat_screen import screen_repeated  # it builds on this module's screen
-
-    return screen_repeated(base, t, a, m, max_iter, points, sigma)[0]
-
-
-@single_threaded
-def identify_screened(
-    targets: npt.ArrayLike,
-    alpha_cmd: npt.ArrayLike,
-    measured: npt.ArrayLike,
-    method: str = "ours",
-    nominal: Geometry | None = None,
-    *,
-    drop_outliers: bool = False,
-    points: tuple[npt.ArrayLike, npt.ArrayLike] | None = None,
-    sigma: npt.ArrayLike | None = None,
-) -> Identification:
-    """:func:`identify` after the outlier test (:func:`screen_outliers`), the identification a
-    calibration trusts. Outliers raise :class:`OutlierError` naming them; with ``drop_outliers`` they
-    are left out of the fit and ``screen.dropped`` names them (``screen.kept``: the rows it used).
-    targets, alpha_cmd, measured, points as :func:`screen_outliers`; method ``"paper"`` or ``"ours"``;
-    sigma: the pose σ (3,) of the campaign's instrument (None: the paper's tracker).
-    """
-    base = nominal if nominal is not None else Geometry.nominal()
-    targets, alpha_cmd, measured = as_arrays(targets, alpha_cmd, measured)
-    check_command_width(alpha_cmd, base)
-    check_pose_count(targets, method, base)
-    from fourrrr.calibration.repeat_screen import screen_repeated
-
-    screen, fit = screen_repeated(base, targets, alpha_cmd, measured, MAX_ITER, points, sigma)
-    if screen.dropped and not drop_outliers:
-        raise screen.error(targets)
-    if screen.dropped or screen.slips:
-        keep = screen.kept
-        targets, alpha_cmd, measured = targets[keep], alpha_cmd[keep], measured[keep]
-    # the screen's last fit is method "ours" on exactly these rows: the same numbers as identify's
-    ident = (
-        fit.identification if method == "ours" else identify(targets, alpha_cmd, measured, method, nominal, sigma=sigma)
-    )
-    return replace(ident, screen=screen)

@@ -6,11 +6,10 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.calibration.outlier_screen import REPEAT_MIN_SIZE, OutlierScreen
 from fourrrr.calibration.outliers import (
     OUTLIER_MARGIN,
-    REPEAT_MIN_SIZE,
     FitResult,
-    OutlierScreen,
     fit_ours,
     not_converged,
     outlier_threshold,
