@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 
 from fourrrr.calibration.repeat_screen import _group_medians
 from fourrrr.compensation.idw import EXACT_DISTANCE_MM, IDW_DENSE_MAX_POINTS, IDW_NEIGHBOURS, idw
-from fourrrr.compensation.residual_mlp import selection as sel
+from fourrrr.compensation.residual_mlp import folds
 from fourrrr.compensation.residual_mlp.network import MLP_BATCH_ROWS, MLPTrainConfig, fit_ensemble
 
 ARC_MM_PER_RAD = 112.0  # the paper robot's orientation arc [mm/rad]
@@ -78,7 +78,7 @@ def test_left_out_idw_of_a_large_campaign_matches_leaving_each_target_out(paper_
     a = np.repeat(m.alpha_cmd, k, axis=0)
     meas = np.repeat(m.measured_poses, k, axis=0) + np.random.default_rng(0).normal(0, 1e-3, (48 * k, 3)) * [1, 1, 1e-3]
     groups = np.arange(48 * k) // 2  # pairs of rows share a target
-    out = sel.idw_loo_residuals(comp, a, meas, groups)
+    out = folds.idw_loo_residuals(comp, a, meas, groups)
     pred = forward(comp.geometry, a, initial=meas)
     res = meas - pred
     for i in (0, 1, 3000, 48 * k - 1):
@@ -99,14 +99,14 @@ def test_group_medians_are_each_groups_median(labels, seed):
 
 def test_selection_scores_a_seeded_subsample_of_whole_targets():
     rng = np.random.default_rng(4)
-    few = rng.uniform(-60, 60, (sel.CV_MAX_TARGETS, 3))
-    assert sel.cv_rows(np.repeat(few, 2, axis=0), 0) is None  # every target scored
-    many = np.repeat(rng.uniform(-60, 60, (3 * sel.CV_MAX_TARGETS, 3)), 2, axis=0)
-    rows = sel.cv_rows(many, 7)
-    assert rows is not None and len(rows) == 2 * sel.CV_MAX_TARGETS  # whole targets: both repeats of each
-    assert len(np.unique(many[rows], axis=0)) == sel.CV_MAX_TARGETS
-    np.testing.assert_array_equal(rows, sel.cv_rows(many, 7))
-    assert not np.array_equal(rows, sel.cv_rows(many, 8))
+    few = rng.uniform(-60, 60, (folds.CV_MAX_TARGETS, 3))
+    assert folds.cv_rows(np.repeat(few, 2, axis=0), 0) is None  # every target scored
+    many = np.repeat(rng.uniform(-60, 60, (3 * folds.CV_MAX_TARGETS, 3)), 2, axis=0)
+    rows = folds.cv_rows(many, 7)
+    assert rows is not None and len(rows) == 2 * folds.CV_MAX_TARGETS  # whole targets: both repeats of each
+    assert len(np.unique(many[rows], axis=0)) == folds.CV_MAX_TARGETS
+    np.testing.assert_array_equal(rows, folds.cv_rows(many, 7))
+    assert not np.array_equal(rows, folds.cv_rows(many, 8))
 
 
 def test_mlp_training_past_the_batch_limit_is_seeded_and_learns():
@@ -131,7 +131,7 @@ def test_training_on_more_targets_than_the_selection_scores_records_it(monkeypat
     from fourrrr.model.geometry import Geometry
     from fourrrr.robots.presets import make_robot
 
-    monkeypatch.setattr(sel, "CV_MAX_TARGETS", 150)
+    monkeypatch.setattr(folds, "CV_MAX_TARGETS", 150)
     rng = np.random.default_rng(6)
     targets = np.column_stack([rng.uniform(-60, 60, (600, 2)), np.zeros(600)])
     m = run_campaign(make_robot("paper", backend="analytic"), LaserTracker(seed=1), targets, progress=False)

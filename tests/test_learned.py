@@ -125,8 +125,9 @@ def test_the_screen_finds_a_planted_reducer_period(planted):
     tracker's noise at P1..P8."""
     robot, m, geo, comp = planted
     from fourrrr.compensation.residual_mlp import selection as sel
+    from fourrrr.compensation.residual_mlp.folds import target_groups
 
-    groups = sel.target_groups(m.targets)
+    groups = target_groups(m.targets)
     noise = learned.noise_sigma()
     top = sel.screen_periods(geo.geometry, m.alpha_cmd, m.measured_poses, noise, groups, 1.0)
     assert top[0].period_count == 30

@@ -7,6 +7,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fourrrr.compensation.residual_mlp import folds
 from fourrrr.compensation.residual_mlp import selection as sel
 
 
@@ -36,8 +37,8 @@ def test_loo_residuals_are_the_refits(seed, n_targets, repeats, p, ragged):
     m_inv = np.linalg.inv(a2.T @ a2 + pen)
     e = r - np.einsum("mip,p->mi", a, m_inv @ (a2.T @ r2))
     want = _refit_loo(a, pen, r, groups)
-    np.testing.assert_allclose(sel.loo_residuals(a, m_inv, e, groups), want, rtol=1e-7, atol=1e-9)
-    np.testing.assert_allclose(sel.loo_residuals(a, m_inv, e, groups, batched=False), want, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(folds.loo_residuals(a, m_inv, e, groups), want, rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(folds.loo_residuals(a, m_inv, e, groups, batched=False), want, rtol=1e-7, atol=1e-9)
 
 
 def test_the_mlp_must_also_beat_the_linear_model_left_out():

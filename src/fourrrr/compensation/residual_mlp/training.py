@@ -26,6 +26,7 @@ from fourrrr.calibration import (
 )
 from fourrrr.calibration.identification import GEOMETRIC_IDW_METHOD
 from fourrrr.compensation.idw import IDWCompensator
+from fourrrr.compensation.residual_mlp import folds as cv_folds
 from fourrrr.compensation.residual_mlp import selection as sel
 from fourrrr.compensation.residual_mlp.compensator import LearnedCompensator
 from fourrrr.compensation.residual_mlp.domain import Support
@@ -173,7 +174,7 @@ def _cv(
     """The cross-validation of :mod:`selection` on these measurements (each joint approached in the
     direction s (m, n)); also the linear fits on every pose (by candidate name), one of which becomes
     the model."""
-    groups = sel.target_groups(tgt)
+    groups = cv_folds.target_groups(tgt)
     weights = 1.0 / noise
     gain = joint_scatter_gain(geometric_model, meas)
     # only the candidates these targets can determine (the capacity follows the pose and chain count)
@@ -202,14 +203,14 @@ def _cv(
     candidates = [sel.Candidate(sel.BASELINE), *half_range, *periodic]
     scores: dict[str, dict] = {}
     # a geometric fallback has no interpolation to leave a target out of: no baseline score then
-    res = sel.idw_loo_residuals(fallback, a, meas, groups) if isinstance(fallback, IDWCompensator) else None
+    res = cv_folds.idw_loo_residuals(fallback, a, meas, groups) if isinstance(fallback, IDWCompensator) else None
     if res is not None:
         scores[sel.BASELINE] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO, gain)
 
     def score(names) -> None:
         for name in names:
             reid, feats = fits[name]
-            res = sel.press_residuals(reid, feats, a, meas, noise, groups, s)
+            res = cv_folds.press_residuals(reid, feats, a, meas, noise, groups, s)
             scores[name] = sel.summary(res, sel.capped_loss(res, weights, scale), sel.LOO, gain)
 
     score(list(fits))
@@ -243,10 +244,10 @@ def _cv(
     out = sel.Selection(best, candidates, scores, 0, rule, why=why, held_back=tuple(sorted(held_back)))
     if best.harmonics == 0:
         return out, fits
-    k = sel.fold_count(int(groups.max()) + 1, minimum_poses(tgt, GEOMETRIC_IDW_METHOD, geometric_model.robot))
+    k = cv_folds.fold_count(int(groups.max()) + 1, minimum_poses(tgt, GEOMETRIC_IDW_METHOD, geometric_model.robot))
     if k is None:
         return out, fits
-    folds = sel.target_folds(tgt, k, cfg.seed)
+    folds = cv_folds.target_folds(tgt, k, cfg.seed)
     lin_res, mlp_res = _fold_residuals(geometric_model, a, meas, tgt, cfg, noise, best, folds, s)
     l_lin, l_mlp = sel.capped_loss(lin_res, weights, scale), sel.capped_loss(mlp_res, weights, scale)
     paired = f"{len(folds)}-fold, paired with {best.name}"
@@ -334,14 +335,14 @@ def _train_structured(
 ) -> TrainResult:
     choice = None
     if cfg.select:
-        rows = sel.cv_rows(tgt, cfg.seed)
+        rows = cv_folds.cv_rows(tgt, cfg.seed)
         sub = slice(None) if rows is None else rows
         choice, fits = _cv(geometric_model, a[sub], meas[sub], tgt[sub], cfg, noise, fallback, s[sub])
         if rows is not None:
-            n_targets = int(sel.target_groups(tgt).max()) + 1
-            choice.subsample = {"targets": sel.CV_MAX_TARGETS, "of": n_targets, "seed": cfg.seed}
+            n_targets = int(cv_folds.target_groups(tgt).max()) + 1
+            choice.subsample = {"targets": cv_folds.CV_MAX_TARGETS, "of": n_targets, "seed": cfg.seed}
             choice.rule += (
-                f"; scored on a seeded subsample of {sel.CV_MAX_TARGETS} of the {n_targets} targets (each score's"
+                f"; scored on a seeded subsample of {cv_folds.CV_MAX_TARGETS} of the {n_targets} targets (each score's"
                 " standard error is that of the subsample), the chosen model then fitted on every row"
             )
         meta["training"]["cross_validation"] = choice.to_dict()
