@@ -50,7 +50,7 @@ def test_twins_of_a_move_are_scored_where_the_reward_reads_them(framed_base):
     """A twin at the real target itself (spread → 0) scores what the step scored: the relabeller observes
     base-frame poses and reads the reward in the instrument's frame, as the env does. Mixed frames would
     put the twin metres from the measured point (a reward of order -1e10)."""
-    from fourrrr.rl import parts
+    from fourrrr.rl import hindsight
 
     base = load_compensator(framed_base / "base.json")
     env = _env(base)
@@ -62,7 +62,7 @@ def test_twins_of_a_move_are_scored_where_the_reward_reads_them(framed_base):
         infos.append(info)
         rewards.append(r)
     assert all(np.hypot(*i["target_pose"][:2]) > 1000.0 for i in infos)  # the reward's targets: metres away
-    h = parts.Hindsight(
+    h = hindsight.Hindsight(
         base_command=u.base_commands,
         reward_for=u.reward_for,
         normalise=u.spaces.normalise,
@@ -71,7 +71,7 @@ def test_twins_of_a_move_are_scored_where_the_reward_reads_them(framed_base):
         sigma_mm=1e-9,
         reward_frame=u.instrument_view.targets,
     )
-    buf = parts.HindsightReplayBuffer(64, u.observation_space, u.action_space, device="cpu", hindsight=h)
+    buf = hindsight.HindsightReplayBuffer(64, u.observation_space, u.action_space, device="cpu", hindsight=h)
     buf._pending = [(np.zeros(u.observation_space.shape, dtype=np.float32), np.array(False), i) for i in infos]
     buf.flush()
     twins = buf.rewards[: buf.pos, 0]

@@ -15,7 +15,7 @@ torch = pytest.importorskip("torch")
 import fourrrr  # noqa: E402,F401  registers FourRRR-v0
 from fourrrr.compensation import GeometricCompensator  # noqa: E402
 from fourrrr.model.geometry import Geometry  # noqa: E402
-from fourrrr.rl import parts  # noqa: E402
+from fourrrr.rl import hindsight, parts  # noqa: E402
 from fourrrr.rl.spaces import normalise_observation, spaces_of  # noqa: E402
 from fourrrr.rl.training import silent_logger  # noqa: E402
 
@@ -45,7 +45,7 @@ def _deterministic_env(reward_shape: str):
 @pytest.mark.parametrize("reward_shape", ["linear", "squared", "quadratic"])
 def test_hindsight_twins_are_what_the_robot_would_have_scored(reward_shape):
     env, base = _deterministic_env(reward_shape)
-    h = parts.Hindsight(
+    h = hindsight.Hindsight(
         base_command=base.command,
         reward_for=env.reward_for,
         normalise=normalise_observation,
@@ -56,7 +56,7 @@ def test_hindsight_twins_are_what_the_robot_would_have_scored(reward_shape):
         seed=3,
         batch=4,
     )
-    buf = parts.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu", hindsight=h)
+    buf = hindsight.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu", hindsight=h)
     obs, _ = env.reset(seed=0)
     rng = np.random.default_rng(0)
     cmds, rows, next_obs = [], [], []
@@ -175,9 +175,9 @@ def test_error_model_critic_is_a_norm_of_an_affine_error():
 def test_hindsight_rejects_bad_settings():
     env, base = _deterministic_env("linear")
     with pytest.raises(ValueError, match="copies"):
-        parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD, copies=-1)
+        hindsight.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD, copies=-1)
     with pytest.raises(ValueError, match="sigma"):
-        parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD, sigma_mm=0.0)
+        hindsight.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD, sigma_mm=0.0)
     with pytest.raises(ValueError, match="reward_shape"):
         parts.ErrorModelCritic(
             env.observation_space, env.action_space, [8], torch.nn.Flatten(), 10, reward_shape="cubic"
@@ -186,11 +186,13 @@ def test_hindsight_rejects_bad_settings():
 
 def test_hindsight_buffer_takes_one_env():
     env, base = _deterministic_env("linear")
-    h = parts.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD)
+    h = hindsight.Hindsight(base.command, env.reward_for, normalise_observation, SCALE_RAD)
     with pytest.raises(ValueError, match="n_envs=2"):
-        parts.HindsightReplayBuffer(100, env.observation_space, env.action_space, device="cpu", n_envs=2, hindsight=h)
+        hindsight.HindsightReplayBuffer(
+            100, env.observation_space, env.action_space, device="cpu", n_envs=2, hindsight=h
+        )
     with pytest.raises(ValueError, match="optimize_memory_usage"):
-        parts.HindsightReplayBuffer(
+        hindsight.HindsightReplayBuffer(
             100,
             env.observation_space,
             env.action_space,
@@ -229,7 +231,7 @@ def _planted_sac(offset, *, gamma=0.0, error_for=True):
         workspace_half_width_mm=20.0,
     )
     u = env.unwrapped
-    h = parts.Hindsight(
+    h = hindsight.Hindsight(
         base_command=base.command,
         reward_for=u.reward_for,
         normalise=normalise_observation,
@@ -248,7 +250,7 @@ def _planted_sac(offset, *, gamma=0.0, error_for=True):
         ent_coef=0.001,
         seed=0,
         device="cpu",
-        replay_buffer_class=parts.HindsightReplayBuffer,
+        replay_buffer_class=hindsight.HindsightReplayBuffer,
         replay_buffer_kwargs={"hindsight": h},
         policy_kwargs={"net_arch": [32, 32], "activation_fn": torch.nn.Tanh, "reward_shape": "quadratic"},
     )

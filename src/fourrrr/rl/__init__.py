@@ -8,8 +8,9 @@ the robot came from (joint clearance) and the use of the redundant servos as pre
 one robot's: its sizes are that robot's (6 + n observations, n actions), its file records the robot
 (the envelope's, that of its base model), and :func:`load_policy` with ``robot=`` refuses another's.
 
-This package is the only library code that imports stable-baselines3: :mod:`fourrrr.rl.parts`
-holds the SB3 subclasses, and the modules import it inside functions, for training only
+This package is the only library code that imports stable-baselines3: :mod:`fourrrr.rl.parts` and
+its replay buffer, :mod:`fourrrr.rl.hindsight`, hold the SB3 subclasses, and the modules import them
+inside functions, for training only
 (``import fourrrr`` never imports SB3, ``import fourrrr.rl`` imports neither SB3 nor torch, and
 commanding a saved policy imports torch but not SB3). No module here imports the env package
 ``fourrrr_env`` (it sits above the library): training makes the env with ``gymnasium.make``.
@@ -24,7 +25,7 @@ Modules, one concept each: :mod:`~fourrrr.rl.spaces` (the env's observation and 
 - :func:`train`: train SAC (default), TD3, PPO or any algorithm of :data:`ALGOS`; every env step
   is one tracker measurement, so the training budget in measurements equals ``total_timesteps``
   (plus one home move per episode).
-  SAC and TD3 use, by default, the pieces of :mod:`fourrrr.rl.parts` that make the reward's
+  SAC and TD3 use, by default, the pieces of :mod:`fourrrr.rl.parts` (and its replay buffer, :mod:`fourrrr.rl.hindsight`) that make the reward's
   information usable at this noise level: hindsight twins of every measurement in the replay buffer
   (the reward the same command would have earned for nearby targets: exact, and free of
   measurements), a critic shaped like the reward (a norm of an error affine in the action), and

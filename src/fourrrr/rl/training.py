@@ -149,7 +149,7 @@ def _off_policy_settings(
 ) -> tuple[Any, Any]:
     """SAC / TD3: the replay and exploration settings into ``kwargs``; returns the (algorithm, policy)
     to build: the error-model critic's where ``cfg.critic`` asks for it, with the hindsight buffer."""
-    from fourrrr.rl import parts
+    from fourrrr.rl import hindsight
 
     policy: Any = "MlpPolicy"
     copies = cfg.hindsight_copies
@@ -174,9 +174,9 @@ def _off_policy_settings(
         if cfg.critic == "error-model":
             algo = error_model[0]
     if copies or cfg.critic == "error-model":
-        kwargs["replay_buffer_class"] = parts.HindsightReplayBuffer
+        kwargs["replay_buffer_class"] = hindsight.HindsightReplayBuffer
         kwargs["replay_buffer_kwargs"] = {
-            "hindsight": parts.Hindsight(
+            "hindsight": hindsight.Hindsight(
                 base_command=env.unwrapped.base_commands,  # what the env commands (through a framed base's frame)
                 reward_for=env.unwrapped.reward_for,
                 normalise=env.unwrapped.spaces.normalise,
