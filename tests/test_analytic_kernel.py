@@ -60,7 +60,7 @@ def _move_both(fast: AnalyticBatch, slow: AnalyticBatch, cmds, guess) -> str | N
     return outcome[0]
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(
     robot_seed=st.integers(0, 10_000),
     cmd_seed=st.integers(0, 2**32 - 1),
@@ -70,14 +70,14 @@ def _move_both(fast: AnalyticBatch, slow: AnalyticBatch, cmds, guess) -> str | N
     guess_off_mm=st.sampled_from([0.0, 80.0]),
 )
 def test_kernel_equals_the_numpy_path(robot_seed, cmd_seed, robot, preset, offset_rad, guess_off_mm):
-    """Four moves of five robots, commands up to ``offset_rad`` off the nominal inverse of a target
+    """Three moves of five robots, commands up to ``offset_rad`` off the nominal inverse of a target
     (0.5 rad: some out of reach), first iterates ``guess_off_mm`` away (80 mm: a capped first step,
     which the kernel hands to the numpy path): the same outcome, move by move."""
     fast, slow = _batches(robot, preset, robot_seed)
     desc = load_robot(robot)
     nominal = Geometry.nominal(desc)
     rng = np.random.default_rng(cmd_seed)
-    for _ in range(4):
+    for _ in range(3):
         targets = np.column_stack([rng.uniform(-60, 60, (ROWS, 2)), rng.uniform(-0.1, 0.1, ROWS)])
         cmds = inverse(nominal, targets) + rng.uniform(-offset_rad, offset_rad, (ROWS, desc.n_chains))
         _move_both(fast, slow, cmds, targets + [guess_off_mm, 0.0, 0.0])

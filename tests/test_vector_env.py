@@ -25,7 +25,8 @@ from fourrrr.model.nullspace import internal_force_bases, internal_force_basis
 from fourrrr.robots.analytic import TORQUE_TO_NM
 from fourrrr.robots.analytic_batch import AnalyticBatch
 from fourrrr.robots.presets import make_robot
-from fourrrr_env.vector import AutoresetMode, FourRRRVectorEnv, PlanarRRRVectorEnv
+from fourrrr_env.vector import FourRRRVectorEnv, PlanarRRRVectorEnv
+from fourrrr_env.vector_args import AutoresetMode
 
 # gymnasium 1.0 (the floor) has next-step autoreset only: its SyncVectorEnv takes no autoreset_mode
 # and no reset_mask, so the other modes are compared with it from 1.1 on.

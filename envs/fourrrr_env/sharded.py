@@ -26,15 +26,8 @@ from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from fourrrr.errors import InputError
-from fourrrr_env.vector import (
-    MAX_NUM_ENVS,
-    AutoresetMode,
-    FourRRRVectorEnv,
-    PlanarRRRVectorEnv,
-    check_actions,
-    env_seeds,
-    reset_mask,
-)
+from fourrrr_env.vector import FourRRRVectorEnv, PlanarRRRVectorEnv
+from fourrrr_env.vector_args import MAX_NUM_ENVS, AutoresetMode, check_actions, env_seeds, reset_mask
 
 START_TIMEOUT_S = 120.0  # a worker's import and build of its envs [s]; far above the ~2 s it takes
 CLOSE_TIMEOUT_S = 10.0  # a worker's close before it is terminated [s]
