@@ -13,8 +13,9 @@ import fourrrr  # noqa: F401  (registers the envs)
 from fourrrr.errors import InputError
 from fourrrr.model.description import DEFAULT_ROBOT, load_robot
 from fourrrr.rl.benchmark import registered_task
-from fourrrr.rl.reference import RL_METHODS, SUPERVISED_METHODS, Task, main, merge_figures
+from fourrrr.rl.reference import main, merge_figures
 from fourrrr.rl.reference_page import aggregate, statements
+from fourrrr.rl.reference_setup import RL_METHODS, SUPERVISED_METHODS, Task
 from fourrrr.rl.supervised import SupervisedCompensator, collect, fit_error_model, input_columns
 
 UM = 1e-3  # [mm]

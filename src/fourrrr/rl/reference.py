@@ -3,9 +3,9 @@ and of the equal-budget supervised baseline on each registered task, scored on t
 
     python -m fourrrr.rl.reference --out docs        # docs/benchmark.md, its figure and its JSON
 
-For each task (:data:`REFERENCE_TASKS`), method (:data:`RL_METHODS` and the two supervised variants of
-:mod:`fourrrr.rl.supervised`) and seed: train (or collect and fit) on the task's robot, on top of the
-task's base compensator, and score at each measurement budget of :data:`REFERENCE_BUDGETS` on the
+For each task (``reference_setup.REFERENCE_TASKS``), method (``RL_METHODS`` and the supervised
+variants of :mod:`fourrrr.rl.supervised`) and seed: train (or collect and fit) on the task's robot, on top of the
+task's base compensator, and score at each measurement budget of ``REFERENCE_BUDGETS`` on the
 protocol of :mod:`fourrrr.rl.benchmark` (P1..P8, 20 random approaches each; seed s trains and is scored
 on evaluation seed s): ``100 (e_base - e) / (e_base - e_floor)``, the floor the base's target-only floor.
 An RL run is one run to the largest budget, scored at each budget as it passes it (its policy then, no
@@ -19,117 +19,32 @@ import argparse
 import concurrent.futures as cf
 import json
 import sys
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from fourrrr.console import MAX_TRAINING_SEED, OneLineParser, counting_int, run_reporting_errors
 from fourrrr.errors import InputError
-from fourrrr.model.description import RobotDescription, load_robot
 from fourrrr.rl.benchmark import normalised_score
-from fourrrr.rl.config import ENV_ID, RLTrainConfig
+from fourrrr.rl.config import RLTrainConfig
 from fourrrr.rl.evaluation import evaluate_approaches, rms_stats, task_floor
+from fourrrr.rl.reference_setup import (
+    MAX_BUDGET,
+    REFERENCE_BACKEND,
+    REFERENCE_BUDGETS,
+    REFERENCE_SEEDS,
+    REFERENCE_TASKS,
+    RL_METHODS,
+    SUPERVISED_METHODS,
+    Task,
+    task_base,
+)
 from fourrrr.rl.supervised import INPUTS, SupervisedCompensator, collect, fit_error_model
 
 __all__ = [
-    "REFERENCE_BUDGETS",
-    "REFERENCE_TASKS",
-    "RL_METHODS",
-    "SUPERVISED_METHODS",
-    "Task",
     "merge_figures",
     "run_reference",
 ]
-
-REFERENCE_BUDGETS = (1000, 2000, 5000, 10000, 20000)  # measurements at which every method is scored [-]
-REFERENCE_SEEDS = (0, 1, 2)
-REFERENCE_TASKS = (ENV_ID, "FourRRR-Backlash-v0", "FourRRR-Drift-v0", "ThreeRRR-v0")
-REFERENCE_BACKEND = "analytic"  # the simulator of the reference runs: the same physics as pymunk's, 3x faster
-MAX_BUDGET = 10**7  # measurements [-]
-#: The RL methods: name -> the :class:`~fourrrr.rl.config.RLSettings` it changes ("SAC (ours)": ``train_rl.py``'s
-#: error-model critic and hindsight twins, learning from measurement 256 so that the 1,000 and 2,000
-#: budgets see a trained policy, not its random warm-up). Every method trains in
-#: the project's RL env options (action scale 3e-4 rad, reward -1 per 10 µm, quadratic, 50-step
-#: episodes); "SB3 defaults" are SB3's algorithm hyperparameters (TD3: rl-zoo's 0.1 action noise, SB3 has
-#: none; PPO: n_steps 1024, batch 64, as ``train_rl.py`` runs it).
-RL_METHODS: dict[str, dict[str, Any]] = {
-    "SAC (ours)": {"learning_starts": 256},  # train_rl.py's tuned SAC, its random warm-up cut from 2,000 to 256
-    "SAC (SB3 defaults)": {
-        "critic": "mlp",
-        "hindsight_copies": 0,
-        "activation": "relu",
-        "net_arch": (256, 256),
-        "learning_rate": 3e-4,
-        "learning_starts": 100,
-        "gradient_steps": 1,
-        "ent_coef": "auto",
-        "gamma": 0.99,
-    },
-    "TD3 (SB3 defaults)": {
-        "algorithm": "TD3",
-        "critic": "mlp",
-        "hindsight_copies": 0,
-        "activation": "relu",
-        "net_arch": (400, 300),
-        "learning_rate": 1e-3,
-        "learning_starts": 100,
-        "gradient_steps": 1,
-        "action_noise_std": 0.1,
-        "gamma": 0.99,
-    },
-    "PPO (SB3 defaults)": {"algorithm": "PPO", "activation": "tanh", "learning_rate": 3e-4, "gamma": 0.99},
-}
-SUPERVISED_METHODS = tuple(f"supervised, {name}" for name in INPUTS)
-
-
-@dataclass(frozen=True)
-class Task:
-    """A registered env id and what it is: its preset, robot and whether its robot drifts (and the
-    last reading is observed), from the registry's options."""
-
-    env_id: str
-    preset: str
-    robot: RobotDescription
-    drift: bool = False
-
-    @classmethod
-    def of(cls, env_id: str) -> Task:
-        import gymnasium as gym
-
-        import fourrrr  # noqa: F401  (registers the envs and their tasks)
-
-        if env_id not in gym.registry or not env_id.endswith("-v0") or "RRR" not in env_id:
-            raise InputError(f"--tasks {env_id!r}: not a registered fourrrr task (e.g. {', '.join(REFERENCE_TASKS)})")
-        kwargs = dict(gym.spec(env_id).kwargs)
-        drift = kwargs.get("drift", "none") != "none"
-        if drift != bool(kwargs.get("observe_error", False)):  # RLSettings.drift sets both
-            raise InputError(
-                f"--tasks {env_id!r}: a task whose robot drifts must observe the last reading, and only it"
-            )
-        return cls(env_id, str(kwargs.get("preset", "paper")), load_robot(kwargs.get("robot")), drift)
-
-    def methods(self, methods: tuple[str, ...]) -> list[str]:
-        """Those of ``methods`` that apply: the supervised feedback variant reads what only a drift task observes."""
-        return [m for m in methods if m != "supervised, feedback" or self.drift]
-
-
-def task_base(task: Task) -> str:
-    """The base compensator file of ``task``: the shipped structured model of its robot
-    (:data:`fourrrr.io.shipped.SHIPPED_RESIDUALS`: the paper's 4RRR's, and the 3RRR's that
-    ``python training/train_residual.py --robot 3rrr-120`` trains); a robot without one is refused."""
-    from fourrrr.io.shipped import SHIPPED_RESIDUALS, model_or_shipped
-
-    if task.robot.name not in SHIPPED_RESIDUALS:
-        raise InputError(
-            f"--tasks {task.env_id}: no shipped model of robot {task.robot.name!r} to be the base "
-            f"(shipped: {', '.join(SHIPPED_RESIDUALS)})"
-        )
-    base = model_or_shipped(SHIPPED_RESIDUALS[task.robot.name])
-    from fourrrr.compensation import recorded_robot
-
-    if recorded_robot(base) != task.robot:
-        raise InputError(f"--tasks {task.env_id}: the shipped {base.name} is a model of another robot than its task's")
-    return str(base)
 
 
 def _config(task: Task, method: str, seed: int, timesteps: int) -> RLTrainConfig:
