@@ -5,14 +5,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import numpy as np
-
-from fourrrr.calibration import IDENTIFICATION_METHODS, OURS, PAPER
 from fourrrr.compensation.registry import REFERENCE
 from fourrrr.console import plural
 from fourrrr.rl.plugin import RL_METHOD
 from fourrrr.studies.config import QUICK_RL_STEPS, RL_STEPS
 from fourrrr.studies.figures import mean_std_text, method_label, p_text
+from fourrrr.studies.report_tables import section_table_iii, section_table_iv
 
 __all__ = ["markdown"]
 
@@ -271,40 +269,6 @@ def _section_held_out_points(study: dict, figures: dict[str, str]) -> list[str]:
     return L
 
 
-def _section_table_iii(study: dict, figures: dict[str, str]) -> list[str]:
-    """Table III: ISO 9283 repeatability, beside the paper's."""
-    feat = study["featured"]
-    nrob = len(study["robots"])
-    L: list[str] = []
-    add = L.append
-    iso = feat["iso9283"]
-    isum = study["iso_summary"]
-    ref3 = study["paper_reference"]["table_iii"]
-    add(f"{iso['cycles']} cycles P6 → P1, 1 mm apart, Keyence-like sensor (0.025 µm); RP = l̄ ± 3S [mm].")
-    add("")
-    add(
-        f"| test point | featured robot | {plural(nrob, 'drawn robot')}: l̄ (mean ± std) | 3S (mean ± std) | paper (Table III) |"
-    )
-    add("|---|---|---|---|---|")
-    for j, name in enumerate(iso["names"]):
-        pp = ref3.get(name)
-        add(
-            f"| {name} | {iso['l_bar_mm'][j]:.4f} ± {iso['three_s_mm'][j]:.4f} | {mean_std_text(isum['l_bar_mm'][j], 4)} | "
-            f"{mean_std_text(isum['three_s_mm'][j], 4)} | {'—' if pp is None else f'{pp[0]:.4f} ± {pp[1]:.4f}'} |"
-        )
-    add("")
-    return L
-
-
-def _section_table_iv(study: dict, figures: dict[str, str]) -> list[str]:
-    """Table IV: the identified parameters."""
-    L: list[str] = []
-    add = L.append
-    L.extend(_table_iv(study))
-    add("")
-    return L
-
-
 def _section_gesi(study: dict, figures: dict[str, str]) -> list[str]:
     """Figs. 5-6: the GESI tables and charts."""
     L: list[str] = []
@@ -377,8 +341,8 @@ SECTIONS: tuple[tuple[str | None, Callable[[dict, dict[str, str]], list[str]]], 
     ("Table V: before and after calibration, every method", _section_table_v),
     ("Figs. 13–15: error maps before and after", _section_error_maps),
     ("Fig. 16: the eight held-out points", _section_held_out_points),
-    ("Table III: repeatability (ISO 9283)", _section_table_iii),
-    ("Table IV: identified parameters", _section_table_iv),
+    ("Table III: repeatability (ISO 9283)", section_table_iii),
+    ("Table IV: identified parameters", section_table_iv),
     ("Figs. 5–6: global error sensitivity (GESI)", _section_gesi),
     ("Learning curve", _section_learning_curve),
     ("How this was computed", _section_how_computed),
@@ -415,56 +379,3 @@ def _rl_note(study: dict) -> str:
         + "; ".join(parts)
         + ". Robots without a policy show —."
     )
-
-
-def _table_iv(study: dict) -> list[str]:
-    feat = study["featured"]
-    ids = feat["identification"]
-    names = study["param_names"]
-    true = feat["true_errors"]
-    ref = study["paper_reference"]["table_iv"]
-    rows = []
-    for key, what in (
-        (PAPER, "paper's method (one unweighted solve about the nominal model)"),
-        (OURS, "ours (noise-weighted, servo-compliant, iterated, truncated SVD)"),
-    ):
-        d = ids[key]
-        rows.append(
-            f"- {what}: rank {d['rank']} of {len(names)}, condition number {d['condition_number']:.3g}, "
-            f"residual RMS δx {d['residual_rms'][0] * 1e3:.2f} µm, δy {d['residual_rms'][1] * 1e3:.2f} µm, "
-            f"δφ {np.degrees(d['residual_rms'][2]) * 1e3:.3f} m°."
-        )
-    rows.append(
-        f"- Not identifiable at φ = 0 ({len(ids['ours']['null_combinations'])} directions, minimum-norm "
-        f"solution taken): " + "; ".join(f"`{c}`" for c in ids["ours"]["null_combinations"]) + "."
-    )
-    rows.append("")
-    # the paper's Table IV is its 4RRR's: beside another robot's parameters it would read as theirs
-    paper_robot = study["config"].get("robot", "paper-4rrr") == "paper-4rrr"
-    rows.append(
-        "Identified value ± σ (σ from the tracker noise) [mrad, µm]; *true*: the simulated robot's error; "
-        "identifiable: the parameter's axis has no component in the null space of the plan"
-        + ("; last column: the paper's Table IV as printed (its units and row labels)." if paper_robot else ".")
-    )
-    rows.append("")
-    rows.append(
-        "| parameter | true | paper's method ± σ | ours ± σ | identifiable |"
-        + (" paper's Table IV |" if paper_robot else "")
-    )
-    rows.append("|---|---|---|---|---|" + ("---|" if paper_robot else ""))
-    for i, n in enumerate(names):
-        kind, chain = n.rsplit("_", 1)
-        unit = "mrad" if kind in ("dalpha", "dbeta") else "µm"
-        pv = ref.get(kind)
-        pv_s = "—" if pv is None else f"{pv[1][int(chain) - 1]:.4f} {pv[0]}"
-        cells = []
-        for key in IDENTIFICATION_METHODS:
-            d = ids[key]
-            std = d["std"][i]
-            cells.append(f"{d['errors'][i] * 1e3:.2f} ± {'—' if std is None else f'{std * 1e3:.2f}'}")
-        ok = ids["ours"]["identifiable"][i]
-        rows.append(
-            f"| {n} ({unit}) | {true[i] * 1e3:.2f} | {cells[0]} | {cells[1]} | {'yes' if ok else 'no'} |"
-            + (f" {pv_s} |" if paper_robot else "")
-        )
-    return rows
