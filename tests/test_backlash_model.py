@@ -225,10 +225,10 @@ def test_cross_validation_takes_the_term_only_where_the_robot_has_a_dead_band(tr
 
 def test_the_fallback_is_said_when_no_learned_candidate_beats_it():
     from fourrrr.compensation.residual_mlp import selection as sel
-    from fourrrr.compensation.residual_mlp.training import _why
+    from fourrrr.compensation.residual_mlp.cross_validation import why_chosen
 
-    assert "fallback commands everywhere" in _why(sel.Candidate(sel.BASELINE), set())
-    assert _why(sel.Candidate("linear-h8", 8), set()) == "the lowest left-out score"
+    assert "fallback commands everywhere" in why_chosen(sel.Candidate(sel.BASELINE), set())
+    assert why_chosen(sel.Candidate("linear-h8", 8), set()) == "the lowest left-out score"
     # a twin stands only by more than one standard error of its basis's score
     assert sel.backlash_stands({"score": 1.0}, {"score": 2.0, "se": 0.5})
     assert not sel.backlash_stands({"score": 1.6}, {"score": 2.0, "se": 0.5})
