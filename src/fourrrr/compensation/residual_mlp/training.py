@@ -1,7 +1,7 @@
 """Training a residual model on top of a calibrated geometric model (both variants).
 
 The structured variant's capacity is chosen by cross-validation on the measurements alone
-(``selection``): the geometric calibration + IDW, the re-identified geometry with a linear Fourier
+(``cross_validation`` runs the candidates of ``selection``): the geometric calibration + IDW, the re-identified geometry with a linear Fourier
 joint error of each candidate size, or that plus the MLP. The chosen model is then fitted on every
 pose; its predictive σ combines the re-identification's parameter covariance, the residual scatter
 and (with the MLP) the ensemble's spread.
