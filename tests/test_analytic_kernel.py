@@ -8,6 +8,9 @@ go through the numpy path, so their results are the numpy path's to the bit.
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -119,11 +122,24 @@ def test_unreachable_row_is_named_and_nothing_moves():
 
 
 def test_kernel_without_numba_is_refused(monkeypatch):
-    monkeypatch.setattr(analytic_batch, "KERNEL_AVAILABLE", False)
+    monkeypatch.setattr(analytic_batch, "kernel_available", lambda: False)
     with pytest.raises(InputError, match="kernel: the compiled equilibrium needs numba"):
         AnalyticBatch(load_robot("paper-4rrr"), 2, kernel=True)
     assert AnalyticBatch(load_robot("paper-4rrr"), 2).kernel is False
-    assert analytic_kernel.KERNEL_AVAILABLE  # the module's own flag is untouched: numba is here
+    assert AnalyticBatch(load_robot("paper-4rrr"), 2, kernel=False).kernel is False
+
+
+def test_a_numba_that_does_not_import_warns_and_the_numpy_path_runs(monkeypatch):
+    """A numba built for another numpy fails at import: the batch says why, once, and runs numpy."""
+    monkeypatch.setattr(analytic_kernel, "_available", None)
+    real_find_spec = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: object() if name == "numba" else real_find_spec(name, *a)
+    )
+    monkeypatch.setitem(sys.modules, "numba", None)  # installed, but import numba raises ImportError
+    with pytest.warns(RuntimeWarning, match=r"numba is installed but does not import \(ModuleNotFoundError"):
+        assert analytic_kernel.kernel_available() is False
+    assert AnalyticBatch(load_robot("paper-4rrr"), 2).kernel is False  # asked once: no second warning
 
 
 def test_the_vector_env_says_whether_it_runs_compiled():

@@ -32,7 +32,7 @@ from fourrrr.model.description import RobotDescription
 from fourrrr.model.forward import FORWARD_TOL_MM, STEP_CAP_MM, STEP_CAP_RAD, linear_start
 from fourrrr.model.geometry import I_DL2, PARAMS_PER_CHAIN, Geometry
 from fourrrr.robots.analytic import CLEARANCE_FLOAT_FORCE, AnalyticRobot
-from fourrrr.robots.analytic_kernel import KERNEL_AVAILABLE, settle_rows
+from fourrrr.robots.analytic_kernel import kernel_available, settle_rows
 from fourrrr.robots.batch_terms import BatchRows, row_sum, wrap_near
 
 FloatArray = npt.NDArray[np.float64]
@@ -52,10 +52,11 @@ class AnalyticBatch:
     def __init__(self, robot: RobotDescription, num: int, kernel: bool | None = None):
         if num < 1:
             raise InputError(f"num: at least one robot, got {num}")
-        if kernel and not KERNEL_AVAILABLE:
+        available = kernel_available() if kernel is None or kernel else False
+        if kernel and not available:
             raise InputError("kernel: the compiled equilibrium needs numba (pip install 'fourrrr[fast]')")
-        #: whether the equilibrium runs compiled (numba; default: where installed) or in numpy
-        self.kernel = KERNEL_AVAILABLE if kernel is None else bool(kernel)
+        #: whether the equilibrium runs compiled (numba; default: where it imports) or in numpy
+        self.kernel = available if kernel is None else bool(kernel)
         self.robot = robot
         self.num = int(num)
         n = robot.n_chains

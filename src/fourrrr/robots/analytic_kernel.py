@@ -14,8 +14,9 @@ ill-conditioned or singular normal matrix, out of reach, not settled in ``BATCH_
 flagged here instead, and the batch solves it again from the start by the numpy path, which gives a
 row the same result whatever else is in its batch.
 
-numba is an optional dependency (the ``fast`` extra, and the test extra): without it
-:data:`KERNEL_AVAILABLE` is False and the batch keeps its numpy path. The first call in a process
+numba is an optional dependency (the ``fast`` extra, and the test extra): without it, or where it is
+installed but does not import (a numba built for another numpy: a RuntimeWarning says why),
+:func:`kernel_available` is False and the batch keeps its numpy path. The first call in a process
 compiles the kernel (~2-3 s); nothing is cached on disk, so nothing is written beside the package.
 """
 
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import importlib.util
 import math
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -33,12 +35,32 @@ from fourrrr.robots.batch_terms import TWO_PI
 
 FloatArray = npt.NDArray[np.float64]
 
-#: Whether numba is importable, so that :func:`settle_rows` can run.
-KERNEL_AVAILABLE = importlib.util.find_spec("numba") is not None
+_available: bool | None = None  # kernel_available's answer, once asked
 
 INV_TWO_PI = 1.0 / TWO_PI  # as the numpy path's wrap_near multiplies by it
 
 _compiled: Callable[..., Any] | None = None
+
+
+def kernel_available() -> bool:
+    """Whether numba imports here, so that :func:`settle_rows` can run (asked once per process; a numba
+    that is installed but fails to import warns once, naming the reason, and counts as absent)."""
+    global _available
+    if _available is None:
+        _available = False
+        if importlib.util.find_spec("numba") is not None:
+            try:
+                import numba  # noqa: F401  (its import checks its numpy and llvmlite)
+
+                _available = True
+            except Exception as exc:  # numba raises ImportError, or others, for a numpy it was not built for
+                warnings.warn(
+                    f"numba is installed but does not import ({type(exc).__name__}: {exc}); the vector env's "
+                    "batched solve runs its numpy path",
+                    RuntimeWarning,
+                    stacklevel=2,
+                )
+    return _available
 
 
 def settle_rows(
