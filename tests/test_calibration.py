@@ -11,6 +11,7 @@ from fourrrr.calibration import (
     COMPENSATION_METHODS,
     CalibrationError,
     OutlierError,
+    identifiability,
     identify,
     identify_screened,
     minimum_poses,
@@ -383,7 +384,7 @@ def test_economy_svd_equals_full_svd_on_48_poses(paper_campaign, monkeypatch):
     larger campaigns get gives the same identification to 1e-12 relative."""
     m = paper_campaign[2]
     full = identify(*_args(m), "ours")
-    monkeypatch.setattr(calibration, "FULL_SVD_MAX_ROWS", 0)
+    monkeypatch.setattr(identifiability, "FULL_SVD_MAX_ROWS", 0)
     econ = identify(*_args(m), "ours")
     rel = lambda a, b: np.linalg.norm(a - b) / np.linalg.norm(b)  # noqa: E731
     assert rel(econ.errors, full.errors) < 1e-12

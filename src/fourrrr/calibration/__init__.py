@@ -2,6 +2,7 @@
 sensitivity (GESI)."""
 
 from fourrrr.calibration.approach import approach_statement, both_sides
+from fourrrr.calibration.identifiability import Identifiability
 from fourrrr.calibration.identification import (
     COMPENSATION_METHODS,
     GEOMETRIC_IDW_METHOD,
@@ -9,7 +10,6 @@ from fourrrr.calibration.identification import (
     IDENTIFICATION_METHODS,
     OURS,
     PAPER,
-    Identifiability,
     Identification,
     RobotLike,
     check_command_width,

@@ -18,14 +18,8 @@ from statistics import NormalDist
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration.identification import (
-    FitResult,
-    Subspace,
-    fit_ours,
-    lapack_svd,
-    not_converged,
-    rank_rtol,
-)
+from fourrrr.calibration.identifiability import Subspace, lapack_svd, rank_rtol
+from fourrrr.calibration.identification import FitResult, fit_ours, not_converged
 from fourrrr.calibration.outlier_screen import MAX_LISTED_ROWS, OutlierScreen
 from fourrrr.calibration.pose_count import identifiable_parameters
 from fourrrr.errors import CalibrationError

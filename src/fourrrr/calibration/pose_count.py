@@ -13,16 +13,14 @@ import functools
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.calibration.identifiability import RANK_RTOL_EXACT, Identifiability, identifiability_of
 from fourrrr.calibration.identification import (
     COMPENSATION_METHODS,
     GEOMETRIC_METHOD,
     IDENTIFICATION_METHODS,
     OURS,
     PAPER,
-    RANK_RTOL_EXACT,
-    Identifiability,
     RobotLike,
-    identifiability_of,
     robot_of,
     stacked_jacobian,
 )

@@ -27,7 +27,8 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
-from fourrrr.calibration.identification import check_command_width, rank_rtol
+from fourrrr.calibration.identifiability import rank_rtol
+from fourrrr.calibration.identification import check_command_width
 from fourrrr.measure import parameter_scale, row_weights
 from fourrrr.model import forward
 from fourrrr.model.error_model import transfer_matrix
