@@ -48,7 +48,7 @@ def vector_rate(
         "FourRRR-v0", num_envs=num_envs, vectorization_mode="vector_entry_point", backend=backend, workers=workers
     )
     if not compiled:  # the numpy path, for the comparison row (one process: its batch is here)
-        envs.unwrapped._batch.kernel = envs.unwrapped.compiled = False
+        envs.unwrapped._batch.kernel = False
     batches = max(2 * TASK_EPISODE_STEPS, steps // num_envs)  # two episodes at least: every row's resets count
     acts = np.random.default_rng(seed).uniform(-1, 1, (min(batches, 500), *envs.action_space.shape))
     best = math.inf

@@ -165,7 +165,6 @@ class PlanarRRRVectorEnv(VectorEnv):
             and self.num_envs >= BATCHED_MIN_ENVS
         )
         self._batch = AnalyticBatch(first.robot, self.num_envs) if self.batched else None
-        self.compiled = self._batch is not None and self._batch.kernel  # the batched solve runs compiled (numba)
         n, length = self.n_chains, first.episode_length + 1
         self._targets = np.zeros((self.num_envs, length, 3))
         self._base_cmds = np.zeros((self.num_envs, length, n))
@@ -177,6 +176,11 @@ class PlanarRRRVectorEnv(VectorEnv):
         self._trackers: list[Any] = [None] * self.num_envs  # each row's tracker (batched backend)
         self._started = False
         self._failure: str | None = None
+
+    @property
+    def compiled(self) -> bool:
+        """Whether the batched solve runs compiled (numba): the batch's own setting."""
+        return self._batch is not None and self._batch.kernel
 
     def _make_env(self, **options: Any) -> PlanarRRREnv:
         return self.single_env_class(**options)
