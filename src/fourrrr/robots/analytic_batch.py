@@ -63,10 +63,9 @@ class AnalyticBatch:
         self.n_chains = n
         self._nominal = Geometry.nominal(robot)  # the linear start's Jacobian
         shape = (self.num, n)
-        # base x, y, L1, L3, cos and sin of beta of every row, one block (6, num, n) for the kernel
+        # base x, y, L1, L3, cos and sin of beta of every row, one block (6, num, n): the kernel takes it whole
         self._chain = np.zeros((6, *shape))
         self._ox, self._oy, self._l1, self._l3 = self._chain[0], self._chain[1], self._chain[2], self._chain[3]
-        self._beta = np.zeros(shape)
         self._dl2, self._dalpha, self._kabs = (np.zeros(shape) for _ in range(3))
         # the description's, the same for every row (n,): they broadcast against the rows' (k, n)
         self._l2_nominal = np.asarray(robot.L2, dtype=np.float64)
@@ -119,7 +118,7 @@ class AnalyticBatch:
         self._moves[i] = 0
         self._loaded[i] = True
         self._ox[i], self._oy[i] = g.base[:, 0], g.base[:, 1]
-        self._l1[i], self._l3[i], self._beta[i] = g.L1, g.L3, g.beta
+        self._l1[i], self._l3[i] = g.L1, g.L3
         self._chain[4, i], self._chain[5, i] = np.cos(g.beta), np.sin(g.beta)
         self._dl2[i] = g.errors[I_DL2::PARAMS_PER_CHAIN]
         self._dalpha[i] = g.dalpha
@@ -364,6 +363,7 @@ class AnalyticBatch:
         """The chain constants of ``rows`` (k,), gathered once per pass."""
         return BatchRows(
             rows,
-            ox=self._ox[rows], oy=self._oy[rows], l1=self._l1[rows], l3=self._l3[rows], beta=self._beta[rows],
+            ox=self._ox[rows], oy=self._oy[rows], l1=self._l1[rows], l3=self._l3[rows],
+            cb=self._chain[4, rows], sb=self._chain[5, rows],
             md=self._md, ref=self._ref, w=self._w, dalpha=self._dalpha[rows], kabs=self._kabs[rows],
         )  # fmt: skip

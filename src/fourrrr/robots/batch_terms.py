@@ -23,8 +23,8 @@ class BatchRows:
     def __init__(self, rows: npt.NDArray[np.intp], **consts: FloatArray):
         self.rows = rows
         self.ox, self.oy, self.l1, self.l3 = consts["ox"], consts["oy"], consts["l1"], consts["l3"]
-        self.beta, self.md, self.ref, self.w = consts["beta"], consts["md"], consts["ref"], consts["w"]
-        self.cb, self.sb = np.cos(self.beta), np.sin(self.beta)
+        self.cb, self.sb = consts["cb"], consts["sb"]  # cos and sin of beta, computed once at the row's load
+        self.md, self.ref, self.w = consts["md"], consts["ref"], consts["w"]
         self.unit_weights = bool(np.all(self.w == 1.0))  # equal servo stiffnesses: the weights drop out
         self.dalpha, self.kabs = consts["dalpha"], consts["kabs"]
 
