@@ -137,6 +137,8 @@ def run_sequence(
     shift = np.zeros_like(targets)
     weight = np.array([1.0, 1.0, spaces_of(robot).orientation_weight_mm_per_rad])
     last = np.zeros(3)  # the last measured error (δx, δy, r δφ) [mm]
+    if feedback is not None and hasattr(feedback, "reset"):
+        feedback.reset()  # a compensator with a state of its own (a filter) starts each run afresh
     for i in range(targets.shape[0]):
         if feedback is None:
             assert cmds is not None  # the commands of an open-loop run

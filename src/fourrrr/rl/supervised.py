@@ -29,7 +29,7 @@ from fourrrr.errors import InputError
 from fourrrr.model.description import RobotDescription
 from fourrrr.rl.spaces import FEEDBACK_SLOTS, HOME_POSE, feedback_slots, spaces_of
 
-__all__ = ["INPUTS", "SupervisedCompensator", "collect", "fit_error_model", "input_columns"]
+__all__ = ["INPUTS", "Moves", "SupervisedCompensator", "collect", "collect_moves", "fit_error_model", "input_columns"]
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -59,16 +59,33 @@ MAX_UPDATES = 20_000  # Adam steps at most, whatever the budget [-]
 ERROR_UNIT_UM = 1e3  # the fit's unit: errors in µm, phi as its arc on the platform radius [µm/mm]
 
 
-def collect(
-    env_id: str, measurements: int, seed: int, *, base: Any, **env_options: Any
-) -> tuple[FloatArray, FloatArray, int]:
-    """Spend ``measurements`` measurements in ``env_id``'s vector env (seeded ``seed``, ``COLLECT_ENVS``
-    robots, zero corrections, ``env_options`` beside ``base_compensator=base``).
+@dataclass
+class Moves:
+    """What :func:`collect_moves` measured: per target move (k rows, in the order they were made) the
+    observation (k, 6 + n [+ 3]), the measured error (k, 3) [mm, mm, rad], the target and the previous
+    target (k, 3) [mm, mm, rad] and which of the robots moved (k,) [-]; and the measurements spent (home
+    moves included)."""
 
-    Returns (observations (k, 6 + n), measured errors (k, 3) [mm, mm, rad], measurements spent), k the
-    target moves among them: an episode's home move is a measurement too (the RL budget counts it), and
-    it is spent but not a row.
-    """
+    obs: FloatArray
+    err: FloatArray
+    target: FloatArray
+    previous: FloatArray
+    robot_index: npt.NDArray[np.intp]
+    spent: int
+
+    def first(self, k: int, spent: int) -> Moves:
+        """The first ``k`` moves, which the first ``spent`` measurements made."""
+        cut = slice(0, k)
+        return Moves(self.obs[cut], self.err[cut], self.target[cut], self.previous[cut], self.robot_index[cut], spent)
+
+
+def collect_moves(
+    env_id: str, measurements: int, seed: int, *, base: Any, num_envs: int = COLLECT_ENVS, **env_options: Any
+) -> Moves:
+    """Spend ``measurements`` measurements in ``env_id``'s vector env (seeded ``seed``, ``num_envs``
+    robots, zero corrections, ``env_options`` beside ``base_compensator=base``). An episode's home move
+    is a measurement too (the RL budget counts it): it is spent but not a row. One robot's rows, in
+    order, are its moves in time (its drift goes on through them)."""
     import gymnasium as gym
 
     import fourrrr  # noqa: F401  (registers the envs)
@@ -77,7 +94,7 @@ def collect(
         raise InputError(f"measurements must be >= 1, got {measurements}")
     envs = gym.make_vec(
         env_id,
-        num_envs=min(COLLECT_ENVS, measurements),
+        num_envs=min(num_envs, measurements),
         vectorization_mode="vector_entry_point",
         base_compensator=base,
         **env_options,
@@ -85,7 +102,7 @@ def collect(
     try:
         obs, _ = envs.reset(seed=seed)
         spent = envs.num_envs  # the first home moves
-        xs, ys = [], []
+        xs, ys, ts, ps, ids = [], [], [], [], []
         zeros = np.zeros(np.shape(envs.action_space.sample()), dtype=np.float32)
         while spent < measurements:
             nxt, _, _, _, info = envs.step(zeros)
@@ -97,12 +114,26 @@ def collect(
             )
             xs.append(obs[take])
             ys.append(err[take])
+            ts.append(np.asarray(info["target_pose"], dtype=np.float64)[take])
+            ps.append(np.asarray(info["previous_target_pose"], dtype=np.float64)[take])
+            ids.append(take)
             obs = nxt
     finally:
         envs.close()
     if not xs:
-        return np.empty((0, np.shape(obs)[-1])), np.empty((0, 3)), spent
-    return np.concatenate(xs).astype(np.float64), np.concatenate(ys), spent
+        none = np.empty((0, 3))
+        return Moves(np.empty((0, np.shape(obs)[-1])), none, none, none, np.empty(0, np.intp), spent)
+    cat = np.concatenate
+    return Moves(cat(xs).astype(np.float64), cat(ys), cat(ts), cat(ps), cat(ids), spent)
+
+
+def collect(
+    env_id: str, measurements: int, seed: int, *, base: Any, **env_options: Any
+) -> tuple[FloatArray, FloatArray, int]:
+    """:func:`collect_moves` with ``COLLECT_ENVS`` robots: (observations (k, 6 + n), measured errors
+    (k, 3) [mm, mm, rad], measurements spent), k the target moves among them."""
+    moves = collect_moves(env_id, measurements, seed, base=base, **env_options)
+    return moves.obs, moves.err, moves.spent
 
 
 def _scale(robot: RobotDescription) -> FloatArray:

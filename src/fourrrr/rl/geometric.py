@@ -1,0 +1,259 @@
+"""The model-based reference of the RL benchmark: re-identify the robot's geometry from the task's
+measurements, and follow it move by move where the instrument's last reading is observed.
+
+The error the base compensator leaves at a target is, to first order in a geometric error vector
+``θ`` (7n,) [rad or mm] (what the base's identification missed, and what a thermal expansion adds),
+``e(x) = Je_W(x) θ``: the servo-weighted error-transfer matrix of :mod:`fourrrr.model.error_model` at the
+target, on the robot's nominal geometry. Three methods of ours use it (:data:`VARIANTS`):
+
+- ``static``: a ridge fit of ``θ`` to the measured errors of the budget's zero-correction moves
+  (:func:`fit_geometric`, its ridge chosen on the held-out robots, falling back to the base where it
+  does not beat it there), commanding the base at ``target - Je_W θ``: a calibration with the budget;
+- ``history``: the same with a reducer's dead band, one more parameter per servo: ``b_n s_n`` added to
+  its angle error, ``s_n`` = ±1 the sign of the joint's move from the previous target to this one
+  (nominal inverse kinematics): the approach direction, as a linear model of what backlash does;
+- ``tracking`` (a task that observes the last reading): ``θ`` as a random walk followed by a Kalman
+  filter from every reading (:class:`GeometricCompensator`), its start the static fit. How fast ``θ``
+  walks and how far a new run's robot starts from the fit are chosen on the held-out robots, by how
+  well the filter predicts each of their moves from the moves before: the data say whether, and how
+  fast, the robot drifts; nothing of the simulator's thermal model is known to it.
+
+Parameters are scaled to the RMS of their column over the calibration square (each then in mm of
+platform displacement), so that one ridge and one random-walk step suit all of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from fourrrr.errors import InputError
+from fourrrr.model.description import RobotDescription
+from fourrrr.model.error_model import transfer_matrix
+from fourrrr.model.geometry import I_DALPHA, PARAMS_PER_CHAIN, Geometry
+from fourrrr.model.kinematics import inverse
+from fourrrr.rl.spaces import HOME_POSE, spaces_of
+
+__all__ = ["COLLECT_ROBOTS", "VARIANTS", "GeometricCompensator", "GeometricFit", "fit_geometric"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: The variants: name -> whether it reads the last measured error (and is run move by move).
+VARIANTS = {"static": False, "history": False, "tracking": True}
+DIRECTIONAL = ("history",)  # the variants with a dead band per servo
+COLLECT_ROBOTS = 10  # robots measured at once while collecting: long enough histories to see a drift [-]
+HELD_OUT_EVERY = 5  # every 5th robot's moves choose the ridge and the filter's walk [-]
+GRID_SIDE = 7  # the column scales' grid over the calibration square [points per side]
+RIDGE_GRID = (1e-4, 1e-3, 1e-2, 0.1, 1.0, 10.0, 100.0)  # ridge on the scaled parameters [-]
+WALK_GRID_MM = (0.0, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3)  # a scaled parameter's step per move [mm]
+START_GRID_MM = (0.0, 1e-3, 3e-3, 1e-2)  # a new run's robot from the fit, per scaled parameter [mm]
+SCALE_CUT = 1e-9  # columns below this fraction of the largest scale carry nothing: dropped [-]
+
+
+@dataclass(frozen=True)
+class GeometricFit:
+    """A fitted geometric error model: ``theta`` (p,) the scaled parameters [mm], ``cov`` (p, p) their
+    posterior covariance [mm²], ``noise_mm`` (3,) the scatter of a reading about the model (δx, δy, r δφ)
+    [mm], ``walk_mm`` the filter's step per move and ``start_mm`` a new run's spread [mm] (0, 0: static);
+    ``ridge`` the one chosen, ``fell_back`` whether the fit lost to the base on the held-out moves."""
+
+    robot: RobotDescription
+    theta: FloatArray
+    cov: FloatArray
+    noise_mm: FloatArray
+    walk_mm: float
+    start_mm: float
+    ridge: float
+    fell_back: bool
+
+
+class _Features:
+    """``diag(1, 1, r) Je_W(x) / scale``: (m, 3, p) [mm per scaled unit] at targets (m, 3)."""
+
+    def __init__(self, robot: RobotDescription):
+        self.robot = robot
+        self.geometry = Geometry.nominal(robot)
+        self.weight = np.array([1.0, 1.0, spaces_of(robot).orientation_weight_mm_per_rad])
+        hw = spaces_of(robot).workspace_half_width_mm
+        g = np.linspace(-hw, hw, GRID_SIDE)
+        grid = np.column_stack([np.repeat(g, GRID_SIDE), np.tile(g, GRID_SIDE), np.zeros(GRID_SIDE**2)])
+        raw = self._raw(grid)
+        scale = np.sqrt(np.mean(raw**2, axis=(0, 1)))
+        keep = scale > SCALE_CUT * scale.max()
+        self.inv_scale = np.where(keep, 1.0 / np.where(keep, scale, 1.0), 0.0)
+
+    def _raw(self, targets: FloatArray) -> FloatArray:
+        je = transfer_matrix(self.geometry, np.asarray(targets, dtype=np.float64).reshape(-1, 3), weighted=True)
+        return np.asarray(je * self.weight[None, :, None], dtype=np.float64)
+
+    def __call__(self, targets: FloatArray, previous: FloatArray | None = None) -> FloatArray:
+        """Features (m, 3, p) at ``targets`` (m, 3); with ``previous`` (m, 3) the targets moved from, n more
+        (m, 3, p + n): each servo's angle column times the sign of its move (its dead band's side)."""
+        raw = self._raw(targets)
+        f = raw * self.inv_scale[None, None, :]
+        if previous is None:
+            return f
+        alpha = slice(I_DALPHA, None, PARAMS_PER_CHAIN)
+        side = np.sign(inverse(self.geometry, targets) - inverse(self.geometry, previous))  # (m, n)
+        return np.concatenate([f, f[:, :, alpha] * side[:, None, :]], axis=2)
+
+
+def _ridge(f: FloatArray, y: FloatArray, ridge: float) -> tuple[FloatArray, FloatArray]:
+    """θ (p,) and (FᵀF + ridge I)⁻¹ (p, p) of features (k, 3, p), readings (k, 3) [mm]."""
+    a = f.reshape(-1, f.shape[-1])
+    gram_inv = np.linalg.inv(a.T @ a + ridge * np.eye(a.shape[1]))
+    return gram_inv @ (a.T @ y.reshape(-1)), gram_inv
+
+
+class _Filter:
+    """The Kalman filter of a random-walk ``θ`` read through ``y = F θ + noise``."""
+
+    def __init__(self, fit: GeometricFit):
+        self.fit = fit
+        self.theta = fit.theta.copy()
+        p = fit.theta.size
+        self.cov = fit.cov + fit.start_mm**2 * np.eye(p)
+        self._walk = fit.walk_mm**2 * np.eye(p)
+        self._noise = np.diag(fit.noise_mm**2)
+
+    def predict(self, f: FloatArray) -> FloatArray:
+        """The predicted reading (3,) [mm] of a move with features ``f`` (3, p)."""
+        return np.asarray(f @ self.theta, dtype=np.float64)
+
+    def update(self, f: FloatArray, y: FloatArray) -> None:
+        """Take a move's reading ``y`` (3,) [mm], then one move's walk."""
+        ph = self.cov @ f.T
+        gain = ph @ np.linalg.inv(f @ ph + self._noise)
+        self.theta = self.theta + gain @ (y - f @ self.theta)
+        self.cov = self.cov - gain @ ph.T
+        self.cov = 0.5 * (self.cov + self.cov.T) + self._walk
+
+
+def _one_step_mse(fit: GeometricFit, sequences: list[tuple[FloatArray, FloatArray]]) -> float:
+    """Mean squared error [mm²] of the filter's prediction of each move from the moves before it, over
+    ``sequences`` of (features (k, 3, p), readings (k, 3))."""
+    total, count = 0.0, 0
+    for f, y in sequences:
+        kf = _Filter(fit)
+        for i in range(len(y)):
+            total += float(np.sum((y[i] - kf.predict(f[i])) ** 2))
+            kf.update(f[i], y[i])
+        count += len(y)
+    return total / max(count, 1)
+
+
+def fit_geometric(moves: Any, robot: RobotDescription, variant: str) -> GeometricFit:
+    """The geometric error model (variant ``variant``) of zero-correction ``moves``
+    (:class:`fourrrr.rl.supervised.Moves`: targets, previous targets, measured errors and which robot made
+    each, one robot's rows in time order). Every ``HELD_OUT_EVERY``-th robot is held out: the ridge is
+    the one that predicts its moves best (the base's zero where none beats it); ``tracking``: the filter's
+    walk and start spread are the pair that predicts each of its moves best from the ones before. The
+    final fit uses every row.
+    """
+    if variant not in VARIANTS:
+        raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+    target, err, robot_index = moves.target, moves.err, moves.robot_index
+    if len(target) < 5:
+        raise InputError(f"a fit needs at least 5 measured moves, got {len(target)}")
+    features = _Features(robot)
+    f = features(target, moves.previous if variant in DIRECTIONAL else None)
+    y = err * features.weight
+    robots = np.unique(robot_index)
+    held = (
+        np.isin(robot_index, robots[HELD_OUT_EVERY - 1 :: HELD_OUT_EVERY])
+        if robots.size > 1
+        else np.zeros(len(y), bool)
+    )
+    if not held.any():  # one robot: its last fifth in time is the held-out part
+        held[int(0.8 * len(y)) :] = True
+    train = ~held
+    base_mse = float(np.mean(np.sum(y[held] ** 2, axis=1)))
+    scores = {}
+    for ridge in RIDGE_GRID:
+        theta, _ = _ridge(f[train], y[train], ridge)
+        scores[ridge] = float(np.mean(np.sum((y[held] - f[held] @ theta) ** 2, axis=1)))
+    ridge = min(scores, key=lambda r: scores[r])
+    fell_back = scores[ridge] >= base_mse
+    theta, gram_inv = _ridge(f[train], y[train], ridge)
+    resid = y[train] - f[train] @ theta
+    noise = np.sqrt(np.mean(resid**2, axis=0))
+    fit = GeometricFit(robot, theta, gram_inv * float(np.mean(noise**2)), noise, 0.0, 0.0, ridge, fell_back)
+    if fell_back:
+        fit = replace(fit, theta=np.zeros_like(theta), cov=np.zeros_like(gram_inv))
+    if VARIANTS[variant]:
+        seqs = [(f[robot_index == r], y[robot_index == r]) for r in np.unique(robot_index[held])]
+        if robots.size == 1:
+            seqs = [(f[held], y[held])]
+        trials = {
+            (w, s): _one_step_mse(replace(fit, walk_mm=w, start_mm=s), seqs)
+            for w in WALK_GRID_MM
+            for s in START_GRID_MM
+        }
+        walk, start = min(trials, key=lambda k: trials[k])
+        fit = replace(fit, walk_mm=walk, start_mm=start)
+    if not fell_back:  # the chosen ridge on every row
+        theta, gram_inv = _ridge(f, y, ridge)
+        fit = replace(fit, theta=theta, cov=gram_inv * float(np.mean(noise**2)))
+    return fit
+
+
+class GeometricCompensator:
+    """The base compensator at ``target - predicted error`` of a :class:`GeometricFit` (kind
+    ``"geometric-reference"``). ``variant="tracking"`` reads the last measured error: it commands one
+    move at a time (``needs_feedback``, :meth:`command_next`), each reading updating its filter, and
+    :meth:`reset` starts a new run from the fit."""
+
+    kind = "geometric-reference"
+
+    def __init__(self, base: Any, fit: GeometricFit, variant: str):
+        if variant not in VARIANTS:
+            raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
+        self.base, self.fit, self.variant = base, fit, variant
+        self.needs_feedback = VARIANTS[variant]
+        self._features = _Features(fit.robot)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new run: the filter back at the fit, no move pending."""
+        self._filter = _Filter(self.fit)
+        self._pending: tuple[FloatArray, FloatArray] | None = None  # the last move's features and prediction
+
+    def _base_command(self, aim: FloatArray) -> FloatArray:
+        if getattr(self.base, "direction_dependent", False):  # a backlash term: the rows are moved in order
+            return np.asarray(self.base.command(aim, approach="previous"), dtype=np.float64)
+        return np.asarray(self.base.command(aim), dtype=np.float64)
+
+    def predicted_error(self, targets: FloatArray) -> FloatArray:
+        """The fit's predicted error (m, 3) [mm, mm, rad] of the moves to ``targets`` (m, 3), in order (row
+        i moves from row i - 1, row 0 from home)."""
+        seq = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+        prev = np.vstack([HOME_POSE.reshape(1, 3), seq[:-1]]) if self.variant in DIRECTIONAL else None
+        f = self._features(seq, prev)
+        return np.asarray(f @ self.fit.theta, dtype=np.float64) / self._features.weight
+
+    def command(self, target_poses: npt.ArrayLike) -> FloatArray:
+        if self.needs_feedback:
+            raise InputError("the tracking variant reads the last measured error: command_next, one move at a time")
+        seq = np.asarray(target_poses, dtype=np.float64).reshape(-1, 3)
+        return self._base_command(seq - self.predicted_error(seq))
+
+    def command_next(
+        self, target_pose: npt.ArrayLike, previous_pose: npt.ArrayLike, last_error_mm: npt.ArrayLike
+    ) -> FloatArray:
+        """One move's command (n,) [rad] to ``target_pose`` (3,), the last reading ``last_error_mm`` (3,)
+        (δx, δy, r δφ) [mm] of the move before (to ``previous_pose``, as :meth:`RLCompensator.command_next`).
+
+        That move was commanded at its target less the prediction, so its reading plus the prediction
+        is what the base alone would have read there: the filter's observation."""
+        del previous_pose  # the pending move knows its own target
+        if self._pending is not None:
+            f_prev, predicted = self._pending
+            self._filter.update(f_prev, np.asarray(last_error_mm, dtype=np.float64).reshape(3) + predicted)
+        t = np.asarray(target_pose, dtype=np.float64).reshape(1, 3)
+        f = self._features(t)[0]
+        predicted = self._filter.predict(f)
+        self._pending = (f, predicted)
+        return self._base_command(t - predicted / self._features.weight).reshape(-1)
