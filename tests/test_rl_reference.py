@@ -15,7 +15,7 @@ from fourrrr.model.description import DEFAULT_ROBOT, load_robot
 from fourrrr.rl.benchmark import registered_task
 from fourrrr.rl.reference import main, merge_figures
 from fourrrr.rl.reference_page import aggregate, statements
-from fourrrr.rl.reference_setup import RL_METHODS, SUPERVISED_METHODS, Task
+from fourrrr.rl.reference_setup import GEOMETRIC_METHODS, RL_METHODS, SUPERVISED_METHODS, Task
 from fourrrr.rl.supervised import SupervisedCompensator, collect, fit_error_model, input_columns
 
 UM = 1e-3  # [mm]
@@ -88,6 +88,8 @@ def test_tasks_are_read_from_the_registry_and_policies_find_theirs():
     drift = Task.of("FourRRR-Drift-v0")
     assert drift.drift and "supervised, feedback" in drift.methods(SUPERVISED_METHODS)
     assert "supervised, feedback" not in Task.of("FourRRR-v0").methods(SUPERVISED_METHODS)
+    assert drift.methods(GEOMETRIC_METHODS) == list(GEOMETRIC_METHODS)
+    assert "geometric, tracking (ours)" not in Task.of("FourRRR-v0").methods(GEOMETRIC_METHODS)
     with pytest.raises(InputError, match="not a registered fourrrr task"):
         Task.of("CartPole-v1")
     assert registered_task(DEFAULT_ROBOT, "paper", False) is None  # the base id itself
@@ -98,12 +100,14 @@ def test_tasks_are_read_from_the_registry_and_policies_find_theirs():
 
 def test_a_small_reference_run_writes_its_figures_page_and_plot(tmp_path, capsys):
     argv = ["--out", str(tmp_path), "--tasks", "FourRRR-v0", "--seeds", "0", "--budgets", "300", "600",
-            "--methods", "PPO (SB3 defaults)", "supervised, static", "--workers", "1"]  # fmt: skip
+            "--methods", "PPO (SB3 defaults)", "supervised, static", "geometric, history (ours)",
+            "geometric, tracking (ours)", "--workers", "1"]  # fmt: skip
     assert main(argv) == 0
     figures = json.loads((tmp_path / "data" / "benchmark.json").read_text())
     rows = figures["rows"]
+    # the tracking method reads what only a drift task observes: no row on FourRRR-v0
     assert {(r["method"], r["measurements"]) for r in rows} == {
-        (m, b) for m in ("PPO (SB3 defaults)", "supervised, static") for b in (300, 600)
+        (m, b) for m in ("PPO (SB3 defaults)", "supervised, static", "geometric, history (ours)") for b in (300, 600)
     }
     for r in rows:
         want = 100.0 * (r["base_um"] - r["um"]) / (r["base_um"] - r["floor_um"])
@@ -157,3 +161,36 @@ def test_a_stopped_run_resumes_from_its_journal_and_renders_what_it_has(tmp_path
     assert run_reference(**kw, journal=journal, run=False)["rows"] == first["rows"]
     other = run_reference(**{**kw, "budgets": (300,)}, journal=journal, run=False)
     assert other["rows"] == []  # the journal's job was run at other budgets
+
+
+def test_the_shipped_page_journal_and_figures_agree(tmp_path):
+    """docs/benchmark.md is what docs/data/benchmark.json renders to, and the journal a run of the page's
+    command resumes from holds exactly those figures' rows: the command would run nothing and change nothing."""
+    from pathlib import Path
+
+    from fourrrr.rl.reference import JOURNAL, run_reference
+
+    docs = Path(__file__).resolve().parents[1] / "docs"
+    shipped = json.loads((docs / "data" / "benchmark.json").read_text())
+    held = run_reference(
+        tuple(t["env_id"] for t in shipped["tasks"]), tuple(shipped["methods"]), tuple(shipped["seeds"]),
+        tuple(shipped["budgets"]), journal=docs / JOURNAL, run=False, progress=False,
+    )  # fmt: skip
+    assert held["rows"] == shipped["rows"]
+    assert main(["--out", str(tmp_path), "--from-json", str(docs / "data" / "benchmark.json")]) == 0
+    assert (tmp_path / "benchmark.md").read_text() == (docs / "benchmark.md").read_text()
+
+
+def test_methods_are_compared_paired_by_seed():
+    """Two methods 5 points apart on every seed, whose seeds' scores spread by hundreds (a seed's floor
+    moves them all): paired, one beats the other; a difference that changes sign is level."""
+    from fourrrr.rl.reference_page import _compare
+
+    spread = [0.0, 300.0, -200.0]
+    rows = [{"task": "T", "method": m, "seed": s, "measurements": 100, "score": spread[s] + off + 0.1 * s * s}
+            for m, off in (("a", 5.0), ("b", 0.0), ("c", 0.0)) for s in range(3)]  # fmt: skip
+    rows += [{**r, "method": "d", "score": r["score"] + (-1) ** r["seed"] * 8} for r in rows if r["method"] == "b"]
+    figures = {"rows": rows}
+    assert _compare(figures, "T", 100, "a", "b") == 1 and _compare(figures, "T", 100, "b", "a") == -1
+    assert _compare(figures, "T", 100, "b", "c") == 0  # the same scores
+    assert _compare(figures, "T", 100, "d", "b") == 0  # +8, -8, +8: within its standard errors

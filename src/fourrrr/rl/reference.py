@@ -19,16 +19,13 @@ import argparse
 import concurrent.futures as cf
 import json
 import sys
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from fourrrr.console import MAX_TRAINING_SEED, OneLineParser, counting_int, run_reporting_errors
 from fourrrr.errors import InputError
-from fourrrr.rl.benchmark import normalised_score
-from fourrrr.rl.config import RLTrainConfig
-from fourrrr.rl.evaluation import evaluate_approaches, rms_stats, task_floor
 from fourrrr.rl.reference_setup import (
+    GEOMETRIC_METHODS,
     MAX_BUDGET,
     REFERENCE_BACKEND,
     REFERENCE_BUDGETS,
@@ -37,7 +34,9 @@ from fourrrr.rl.reference_setup import (
     RL_METHODS,
     SUPERVISED_METHODS,
     Task,
+    score_compensators,
     task_base,
+    task_config,
 )
 from fourrrr.rl.supervised import INPUTS, SupervisedCompensator, collect, fit_error_model
 
@@ -45,34 +44,6 @@ __all__ = [
     "merge_figures",
     "run_reference",
 ]
-
-
-def _config(task: Task, method: str, seed: int, timesteps: int) -> RLTrainConfig:
-    return replace(
-        RLTrainConfig(robot=task.robot, progress=False),
-        **RL_METHODS[method],
-        preset=task.preset,
-        backend=REFERENCE_BACKEND,
-        seed=int(seed),
-        total_timesteps=int(timesteps),
-        drift=task.drift,
-    )
-
-
-def _score(comps: dict[str, Any], task: Task, seed: int) -> dict[str, dict[str, float]]:
-    """Each compensator of ``comps`` (with ``"base"``) on the protocol at evaluation seed ``seed``; the floor
-    of a drift task is the oracle's (it knows what the drift did), else the target-only floor."""
-    ev = evaluate_approaches(
-        comps, seed=int(seed), preset=task.preset, backend=REFERENCE_BACKEND, robot=task.robot, drift=task.drift
-    )
-    base = rms_stats(ev["base"]["true"])["pos_rms_um"]
-    floor = task_floor(ev["base"])["pos_rms_um"]
-    out = {}
-    for name, e in ev.items():
-        if name != "base":
-            um = rms_stats(e["true"])["pos_rms_um"]
-            out[name] = {"base_um": base, "um": um, "floor_um": floor, "score": normalised_score(base, um, floor)}
-    return out
 
 
 def _rl_job(env_id: str, method: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
@@ -85,7 +56,7 @@ def _rl_job(env_id: str, method: str, seed: int, budgets: tuple[int, ...], base_
     from fourrrr.rl.training import train
 
     task = Task.of(env_id)
-    cfg = _config(task, method, seed, max(budgets))
+    cfg = task_config(task, method, seed, max(budgets))
     rows: list[dict[str, Any]] = []
     pending = sorted(budgets)
     t0 = time.perf_counter()
@@ -95,7 +66,7 @@ def _rl_job(env_id: str, method: str, seed: int, budgets: tuple[int, ...], base_
 
         base = load_compensator(base_file, robot=task.robot)
         comp = policy_compensator(model, base, cfg.action_scale_rad, {"env_options": cfg.env_options()})
-        fig = _score({"base": base, "policy": comp}, task, seed)["policy"]
+        fig = score_compensators({"base": base, "policy": comp}, task, seed)["policy"]
         rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": pending.pop(0),
                      "spent": spent, "elapsed_s": time.perf_counter() - t0, **fig})  # fmt: skip
 
@@ -125,7 +96,7 @@ def _supervised_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file:
 
     task = Task.of(env_id)
     base = load_compensator(base_file, robot=task.robot)
-    opts = _config(task, "SAC (ours)", seed, max(budgets)).env_options()
+    opts = task_config(task, "SAC (ours)", seed, max(budgets)).env_options()
     t0 = time.perf_counter()
     obs, err, _ = collect(env_id, max(budgets), int(seed), base=base, **opts)
     moves_per_measurement = len(obs) / max(budgets)  # the rest are home moves
@@ -139,19 +110,48 @@ def _supervised_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file:
                 continue
             net, fits[name] = fit_error_model(obs[:k], err[:k], name, int(seed), task.robot)
             comps[f"supervised, {name}"] = SupervisedCompensator(base, net, name, task.robot)
-        for method, fig in _score(comps, task, seed).items():
+        for method, fig in score_compensators(comps, task, seed).items():
             rep = fits[method.removeprefix("supervised, ")]
             rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": m, "spent": m,
                          "elapsed_s": time.perf_counter() - t0, "fell_back": rep.fell_back, **fig})  # fmt: skip
     return rows
 
 
+def _geometric_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
+    """One collection of the largest budget (``geometric.COLLECT_ROBOTS`` robots at once: long histories);
+    each variant fitted on its first m measurements and scored."""
+    import time
+
+    from fourrrr.compensation import load_compensator
+    from fourrrr.rl.geometric import COLLECT_ROBOTS, GeometricCompensator, fit_geometric
+    from fourrrr.rl.supervised import collect_moves
+
+    task = Task.of(env_id)
+    base = load_compensator(base_file, robot=task.robot)
+    opts = task_config(task, "SAC (ours)", seed, max(budgets)).env_options()
+    t0 = time.perf_counter()
+    moves = collect_moves(env_id, max(budgets), int(seed), base=base, num_envs=COLLECT_ROBOTS, **opts)
+    rows: list[dict[str, Any]] = []
+    for m in sorted(budgets):
+        part = moves.first(int(round(m * len(moves.err) / max(budgets))), m)
+        comps: dict[str, Any] = {"base": base}
+        fits = {}
+        for method in task.methods(GEOMETRIC_METHODS):
+            variant = method.removeprefix("geometric, ").removesuffix(" (ours)")
+            fits[method] = fit_geometric(part, task.robot, variant)
+            comps[method] = GeometricCompensator(base, fits[method], variant)
+        for method, fig in score_compensators(comps, task, seed).items():
+            rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": m, "spent": m,
+                         "elapsed_s": time.perf_counter() - t0, "fell_back": fits[method].fell_back, **fig})  # fmt: skip
+    return rows
+
+
 #: Order of the jobs, cheapest first (CPU per 20,000-measurement run on one core, about): so that a run
 #: cut short has whole rows of the cheap methods rather than a part of every one.
-JOB_ORDER = ("supervised", "PPO (SB3 defaults)", "SAC (ours)", "SAC (SB3 defaults)", "TD3 (SB3 defaults)")
+JOB_ORDER = ("geometric", "supervised", "PPO (SB3 defaults)", "SAC (ours)", "SAC (SB3 defaults)", "TD3 (SB3 defaults)")
 
 
-CHEAP_JOBS = 3  # the first of JOB_ORDER run for every seed first; the costly ones seed by seed after
+CHEAP_JOBS = 4  # the first of JOB_ORDER run for every seed first; the costly ones seed by seed after
 
 
 def _job_rank(tasks: tuple[str, ...]) -> Any:
@@ -190,7 +190,7 @@ def _journal_rows(
 
 def run_reference(
     tasks: tuple[str, ...] = REFERENCE_TASKS,
-    methods: tuple[str, ...] = (*RL_METHODS, *SUPERVISED_METHODS),
+    methods: tuple[str, ...] = (*RL_METHODS, *SUPERVISED_METHODS, *GEOMETRIC_METHODS),
     seeds: tuple[int, ...] = REFERENCE_SEEDS,
     budgets: tuple[int, ...] = REFERENCE_BUDGETS,
     workers: int = 1,
@@ -210,11 +210,10 @@ def run_reference(
 
     from fourrrr.determinism import single_thread_pool
 
-    unknown = [m for m in methods if m not in RL_METHODS and m not in SUPERVISED_METHODS]
+    known = (*RL_METHODS, *SUPERVISED_METHODS, *GEOMETRIC_METHODS)
+    unknown = [m for m in methods if m not in known]
     if unknown:
-        raise InputError(
-            f"--methods {unknown[0]!r}: known are {', '.join(map(repr, (*RL_METHODS, *SUPERVISED_METHODS)))}"
-        )
+        raise InputError(f"--methods {unknown[0]!r}: known are {', '.join(map(repr, known))}")
     if not (tasks and methods and seeds and budgets):
         raise InputError("tasks, methods, seeds and budgets: at least one each")
     task_list = [Task.of(t) for t in tasks]
@@ -232,6 +231,9 @@ def run_reference(
                         (_supervised_job, t.env_id, int(s), tuple(budgets), bases[t.env_id]),
                     )
                 )
+            if t.methods(tuple(m for m in methods if m in GEOMETRIC_METHODS)):
+                call = (_geometric_job, t.env_id, int(s), tuple(budgets), bases[t.env_id])
+                jobs.append((t.env_id, "geometric", int(s), call))
             for m in methods:
                 if m in RL_METHODS:
                     jobs.append((t.env_id, m, int(s), (_rl_job, t.env_id, m, int(s), tuple(budgets), bases[t.env_id])))
@@ -370,7 +372,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = OneLineParser(prog=prog, description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--out", default="docs", help="folder of the page, its figure and its JSON (default docs)")
     parser.add_argument("--tasks", nargs="+", default=list(REFERENCE_TASKS), help="registered task ids")
-    parser.add_argument("--methods", nargs="+", default=[*RL_METHODS, *SUPERVISED_METHODS], help="method names")
+    parser.add_argument(
+        "--methods", nargs="+", default=[*RL_METHODS, *SUPERVISED_METHODS, *GEOMETRIC_METHODS], help="method names"
+    )
     parser.add_argument(
         "--seeds", nargs="+", type=counting_int(0, MAX_TRAINING_SEED), default=list(REFERENCE_SEEDS), help="seeds"
     )

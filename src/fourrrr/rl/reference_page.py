@@ -17,6 +17,18 @@ JSON = "data/benchmark.json"  # the figures it is rendered from, relative to the
 STATIC_TASK = "FourRRR-v0"  # the task of the 2,000-measurement aim
 EARLY_BUDGET = 2000  # measurements within which a method of ours should reach its gain [-]
 EARLY_FRACTION = 0.9  # "reaches its gain": this fraction of its score at the largest budget [-]
+#: What each geometric method is, in the methods table (fourrrr.rl.geometric).
+GEOMETRIC_WHAT = {
+    "static": "not RL: a ridge fit of the robot's 7n geometric errors through the error-transfer matrix "
+    "Je_W to the measured errors, the ridge chosen on held-out robots (fall back to the base where no fit "
+    "beats it there); the base at target − Je_W θ (`fourrrr.rl.geometric`)",
+    "history": "as static, with a dead band per servo: b_n times the sign of the joint's move from the "
+    "previous target (n more parameters)",
+    "tracking": "not RL: the static fit as the start of a Kalman filter of θ as a random walk, updated "
+    "from every reading; its walk and a new robot's spread chosen on held-out robots by one-move-ahead "
+    "prediction (nothing of the thermal model is known to it)",
+}
+LINE_STYLES = {"RL": "-", "supervised": "--", "model-based": ":"}  # the curves of each kind of method
 SIGNIFICANCE = 2.0  # a difference counts when it exceeds this many standard errors of the difference [-]
 
 
@@ -56,15 +68,24 @@ def _fmt(v: float, se: float, digits: int = 0) -> str:
     return f"{v:.{digits}f}" + ("" if not math.isfinite(se) else f" ± {se:.{digits}f}")
 
 
-def _compare(a: dict[str, float], b: dict[str, float]) -> int:
-    """+1 where a's score beats b's by SIGNIFICANCE standard errors, -1 the other way, 0 within them."""
-    se = math.hypot(
-        a["score_se"] if math.isfinite(a["score_se"]) else 0.0, b["score_se"] if math.isfinite(b["score_se"]) else 0.0
-    )
-    d = a["score"] - b["score"]
-    if se == 0 or not math.isfinite(d):
+def _compare(figures: dict[str, Any], task: str, budget: int, a: str, b: str) -> int:
+    """+1 where method ``a`` scores above ``b`` by SIGNIFICANCE standard errors of their difference, -1 the
+    other way, 0 within them. Paired by seed: both are scored on each seed's same evaluation sequence and
+    robot noise, so a seed's floor and base, which move every score of that seed, cancel."""
+    scores: dict[str, dict[int, float]] = {a: {}, b: {}}
+    for r in figures["rows"]:
+        if r["task"] == task and int(r["measurements"]) == budget and r["method"] in scores:
+            scores[r["method"]][int(r["seed"])] = float(r["score"])
+    seeds = sorted(set(scores[a]) & set(scores[b]))
+    d = np.array([scores[a][s] - scores[b][s] for s in seeds], dtype=np.float64)
+    d = d[np.isfinite(d)]
+    if d.size < 2:
         return 0
-    return 1 if d > SIGNIFICANCE * se else -1 if d < -SIGNIFICANCE * se else 0
+    se = float(d.std(ddof=1) / math.sqrt(d.size))
+    mean = float(d.mean())
+    if se == 0:
+        return int(np.sign(mean))
+    return 1 if mean > SIGNIFICANCE * se else -1 if mean < -SIGNIFICANCE * se else 0
 
 
 def _best(agg: dict, task: str, methods: list[str], budget: int) -> tuple[str, dict[str, float]] | None:
@@ -74,28 +95,32 @@ def _best(agg: dict, task: str, methods: list[str], budget: int) -> tuple[str, d
 
 
 def statements(figures: dict[str, Any]) -> list[str]:
-    """What the figures say, plainly: per task and budget whether the best RL method beats the best
-    supervised variant, and the two aims of the issue."""
+    """What the figures say, plainly: per task and budget whether the best RL method, and the best
+    model-based one, beats the best supervised variant, and the two aims of the issue."""
+    from fourrrr.rl.reference_setup import method_kind
+
     agg = aggregate(figures)
     methods = figures["methods"]
-    rl = [m for m in methods if not m.startswith("supervised")]
-    sup = [m for m in methods if m.startswith("supervised")]
+    kinds = {k: [m for m in methods if method_kind(m) == k] for k in ("RL", "supervised", "model-based")}
+    sup = kinds["supervised"]
+    verdicts = {1: "beats", 0: "is level with", -1: "is behind"}
     lines = []
     for t in figures["tasks"]:
         task = t["env_id"]
-        parts = []
-        for b in figures["budgets"]:
-            best_rl, best_sup = _best(agg, task, rl, b), _best(agg, task, sup, b)
-            if best_rl is None or best_sup is None:
-                continue
-            verdict = {1: "RL beats", 0: "RL is level with", -1: "RL is behind"}[_compare(best_rl[1], best_sup[1])]
-            parts.append(
-                f"{b:,}: {verdict} the supervised baseline ({best_rl[0]} {best_rl[1]['score']:.0f} against "
-                f"{best_sup[0]} {best_sup[1]['score']:.0f})"
-            )
-        if parts:
-            lines.append(f"**{task}**, best method of each kind by measurements: " + "; ".join(parts) + ".")
-    ours = [m for m in rl if "ours" in m]
+        for kind in ("RL", "model-based"):
+            parts = []
+            for b in figures["budgets"]:
+                best, best_sup = _best(agg, task, kinds[kind], b), _best(agg, task, sup, b)
+                if best is None or best_sup is None:
+                    continue
+                verdict = verdicts[_compare(figures, task, b, best[0], best_sup[0])]
+                parts.append(
+                    f"{b:,}: {kind} {verdict} the supervised baseline ({best[0]} {best[1]['score']:.0f} against "
+                    f"{best_sup[0]} {best_sup[1]['score']:.0f})"
+                )
+            if parts:
+                lines.append(f"**{task}**, best {kind} method by measurements: " + "; ".join(parts) + ".")
+    ours = [m for m in methods if "ours" in m]
     budgets = figures["budgets"]
     if STATIC_TASK in [t["env_id"] for t in figures["tasks"]] and EARLY_BUDGET in budgets:
         for m in ours:
@@ -112,16 +137,18 @@ def statements(figures: dict[str, Any]) -> list[str]:
         task = t["env_id"]
         if task == STATIC_TASK or not ours or not sup:
             continue
-        wins = []
-        for b in budgets:
-            best_ours, best_sup = _best(agg, task, ours, b), _best(agg, task, sup, b)
-            if best_ours and best_sup:
-                wins.append(_compare(best_ours[1], best_sup[1]) > 0)
-        if wins:
-            lines.append(
-                f"Aim, a method of ours beating the supervised baseline on {task}: "
-                + ("met at every budget." if all(wins) else f"met at {sum(wins)} of {len(wins)} budgets.")
-            )
+        for kind in ("RL", "model-based"):
+            mine = [m for m in ours if method_kind(m) == kind]
+            wins = []
+            for b in budgets:
+                best_ours, best_sup = _best(agg, task, mine, b), _best(agg, task, sup, b)
+                if best_ours and best_sup:
+                    wins.append(_compare(figures, task, b, best_ours[0], best_sup[0]) > 0)
+            if wins:
+                lines.append(
+                    f"Aim, a method of ours ({kind}) beating the supervised baseline on {task}: "
+                    + ("met at every budget." if all(wins) else f"met at {sum(wins)} of {len(wins)} budgets.")
+                )
     return lines
 
 
@@ -133,6 +160,7 @@ def plot(figures: dict[str, Any], path: Path) -> Path:
     import matplotlib.pyplot as plt
 
     from fourrrr.io.files import save_figure
+    from fourrrr.rl.reference_setup import method_kind
 
     agg = aggregate(figures)
     tasks = [t["env_id"] for t in figures["tasks"]]
@@ -148,7 +176,8 @@ def plot(figures: dict[str, Any], path: Path) -> Path:
                     marker="o",
                     ms=3,
                     capsize=2,
-                    ls="--" if m.startswith("supervised") else "-",
+                    ls=LINE_STYLES[method_kind(m)],
+                    color=f"C{figures['methods'].index(m) % 10}",  # a method's colour in every panel
                     label=m,
                 )
         ax.axhline(100, color="grey", lw=0.8, ls=":")
@@ -167,6 +196,8 @@ def plot(figures: dict[str, Any], path: Path) -> Path:
 
 def page(figures: dict[str, Any]) -> str:
     """The page's Markdown."""
+    from fourrrr.rl.reference_setup import FEEDBACK_METHODS, method_kind
+
     agg = aggregate(figures)
     budgets = figures["budgets"]
     n_seeds = len(figures["seeds"])
@@ -177,13 +208,19 @@ def page(figures: dict[str, Any]) -> str:
         "",
         "What a policy trained in the registered tasks reaches for a given number of tracker measurements,",
         "and what a plain regression of the measured error reaches with the same number: the",
-        "**equal-budget supervised baseline** an RL method has to beat. Regenerate this page, its figure",
-        "and its JSON (`docs/data/benchmark.json`) with",
+        "**equal-budget supervised baseline** an RL method has to beat. Beside them, model-based methods",
+        "of ours (a geometric re-identification, and a filter that follows a drifting robot): not RL, the",
+        "mark of what the same measurements allow. Regenerate this page, its figure and its JSON",
+        "(`docs/data/benchmark.json`) with",
         "",
         "```bash",
-        "python -m fourrrr.rl.reference --out docs          # every task, method and seed (hours on 2 cores)",
+        "python -m fourrrr.rl.reference --out docs          # the jobs its journal does not hold yet, then the page",
         "python -m fourrrr.rl.reference --out docs --from-json docs/data/benchmark.json   # the page only",
         "```",
+        "",
+        "The journal (`docs/data/benchmark.journal.jsonl`) holds every finished job (task, method, seed);",
+        "a run does only what it lacks. Without it the command runs every task, method and seed anew",
+        "(about 4.7 CPU-hours of jobs: with 2 workers on 2 cores about 2.5 hours).",
         "",
         "## Protocol",
         "",
@@ -201,7 +238,8 @@ def page(figures: dict[str, Any]) -> str:
         f"- **Budgets:** {', '.join(f'{b:,}' for b in budgets)} measurements, every env step and every "
         "episode's home move counted. An RL run is one run to the largest budget, scored when it passes "
         "each (its policy then); the supervised baseline fits on the first m measurements of one "
-        "collection (64 robots at once in the task's vector env, zero corrections).",
+        "collection (64 robots at once in the task's vector env, zero corrections), the geometric ones on "
+        "the first m of a collection of 10 robots at once (longer histories of each, to see a drift in).",
         f"- **Simulator:** the {figures['backend']} equilibrium (the same physics as pymunk's), the "
         "task's preset robot.",
         "- **Base compensator:** the shipped structured model of the task's robot: `models/residual_mlp.json` "
@@ -217,7 +255,9 @@ def page(figures: dict[str, Any]) -> str:
         "|---|---|",
     ]
     for m in figures["methods"]:
-        if m.startswith("supervised"):
+        if m.startswith("geometric"):
+            what = GEOMETRIC_WHAT[m.removeprefix("geometric, ").removesuffix(" (ours)")]
+        elif m.startswith("supervised"):
             what = (
                 "MLP of the measured error on the target"
                 + (" and the previous target" if m.endswith("history") else "")
@@ -245,9 +285,8 @@ def page(figures: dict[str, Any]) -> str:
             ]
         lines.append("| method | " + " | ".join(f"{b:,}" for b in budgets) + f" | µm at {budgets[-1]:,} |")
         lines.append("|---|" + "---|" * (len(budgets) + 1))
-        for m in figures["methods"]:
-            if m == "supervised, feedback" and not t.get("drift", False):
-                continue  # it reads what only a drift task observes
+        shown = [m for m in figures["methods"] if m not in FEEDBACK_METHODS or t.get("drift", False)]
+        for m in shown:  # a feedback method reads what only a drift task observes
             cells = [
                 _fmt(agg[(task, m, b)]["score"], agg[(task, m, b)]["score_se"]) if (task, m, b) in agg else ""
                 for b in budgets
@@ -257,18 +296,21 @@ def page(figures: dict[str, Any]) -> str:
             lines.append(f"| {m} | " + " | ".join(cells) + f" | {um} |")
         short = [
             f"{m} ({'no seed' if (task, m, budgets[-1]) not in agg else str(agg[(task, m, budgets[-1])]['seeds']) + ' of ' + str(n_seeds) + ' seeds'})"
-            for m in figures["methods"]
+            for m in shown
             if (task, m, budgets[-1]) not in agg or agg[(task, m, budgets[-1])]["seeds"] < n_seeds
         ]
-        short = [x for x in short if not (x.startswith("supervised, feedback") and not t.get("drift", False))]
         if short:
             lines += [
                 "",
                 f"**Not run to the end in this release:** {', '.join(short)}; their cells are the seeds that were.",
             ]
-        fell = sum(agg[(task, m, b)]["fell_back"] for m in figures["methods"] for b in budgets if (task, m, b) in agg)
-        if fell:
-            lines += ["", f"The supervised fit fell back to the base in {fell} of its fits on this task."]
+        for kind in ("supervised", "model-based"):
+            fits = [agg[(task, m, b)] for m in shown if method_kind(m) == kind for b in budgets if (task, m, b) in agg]
+            fell = sum(f["fell_back"] for f in fits)
+            if fell:
+                what = "supervised" if kind == "supervised" else "geometric"
+                n_fits = sum(f["seeds"] for f in fits)
+                lines += ["", f"The {what} fit fell back to the base in {fell} of its {n_fits} fits on this task."]
         lines.append("")
     lines += ["## What the figures say", ""]
     lines += [f"- {s}" for s in statements(figures)]

@@ -1,16 +1,20 @@
 """The reference runs' protocol (:mod:`fourrrr.rl.reference`): the tasks, seeds, measurement budgets
-and simulator, the methods (:data:`RL_METHODS`, :data:`SUPERVISED_METHODS`), and what a task is
-(:class:`Task`) with its base compensator (:func:`task_base`).
+and simulator, the methods (:data:`RL_METHODS`, :data:`SUPERVISED_METHODS`, :data:`GEOMETRIC_METHODS`;
+:func:`method_kind`), what a task is (:class:`Task`) with its base compensator (:func:`task_base`), and
+how a method is scored (:func:`score_compensators`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 from fourrrr.errors import InputError
 from fourrrr.model.description import RobotDescription, load_robot
-from fourrrr.rl.config import ENV_ID
+from fourrrr.rl.benchmark import normalised_score
+from fourrrr.rl.config import ENV_ID, RLTrainConfig
+from fourrrr.rl.evaluation import evaluate_approaches, rms_stats, task_floor
+from fourrrr.rl.geometric import VARIANTS
 from fourrrr.rl.supervised import INPUTS
 
 REFERENCE_BUDGETS = (1000, 2000, 5000, 10000, 20000)  # measurements at which every method is scored [-]
@@ -52,6 +56,18 @@ RL_METHODS: dict[str, dict[str, Any]] = {
     "PPO (SB3 defaults)": {"algorithm": "PPO", "activation": "tanh", "learning_rate": 3e-4, "gamma": 0.99},
 }
 SUPERVISED_METHODS = tuple(f"supervised, {name}" for name in INPUTS)
+#: The model-based methods of ours (:mod:`fourrrr.rl.geometric`): not RL, the mark an RL method of a task
+#: can be held to; the tracking one reads the last measured error.
+GEOMETRIC_METHODS = tuple(f"geometric, {name} (ours)" for name in VARIANTS)
+#: The methods that read the last measured error, which only a drift task observes.
+FEEDBACK_METHODS = ("supervised, feedback", "geometric, tracking (ours)")
+
+
+def method_kind(method: str) -> str:
+    """``"supervised"``, ``"model-based"`` or ``"RL"``: which kind of method ``method`` is."""
+    if method in SUPERVISED_METHODS:
+        return "supervised"
+    return "model-based" if method in GEOMETRIC_METHODS else "RL"
 
 
 @dataclass(frozen=True)
@@ -81,8 +97,8 @@ class Task:
         return cls(env_id, str(kwargs.get("preset", "paper")), load_robot(kwargs.get("robot")), drift)
 
     def methods(self, methods: tuple[str, ...]) -> list[str]:
-        """Those of ``methods`` that apply: the supervised feedback variant reads what only a drift task observes."""
-        return [m for m in methods if m != "supervised, feedback" or self.drift]
+        """Those of ``methods`` that apply: the feedback methods read what only a drift task observes."""
+        return [m for m in methods if m not in FEEDBACK_METHODS or self.drift]
 
 
 def task_base(task: Task) -> str:
@@ -102,3 +118,32 @@ def task_base(task: Task) -> str:
     if recorded_robot(base) != task.robot:
         raise InputError(f"--tasks {task.env_id}: the shipped {base.name} is a model of another robot than its task's")
     return str(base)
+
+
+def task_config(task: Task, method: str, seed: int, timesteps: int) -> RLTrainConfig:
+    """The RL training configuration of ``method`` on ``task`` (its settings over the project's)."""
+    return replace(
+        RLTrainConfig(robot=task.robot, progress=False),
+        **RL_METHODS[method],
+        preset=task.preset,
+        backend=REFERENCE_BACKEND,
+        seed=int(seed),
+        total_timesteps=int(timesteps),
+        drift=task.drift,
+    )
+
+
+def score_compensators(comps: dict[str, Any], task: Task, seed: int) -> dict[str, dict[str, float]]:
+    """Each compensator of ``comps`` (with ``"base"``) on the protocol at evaluation seed ``seed``; the floor
+    of a drift task is the oracle's (it knows what the drift did), else the target-only floor."""
+    ev = evaluate_approaches(
+        comps, seed=int(seed), preset=task.preset, backend=REFERENCE_BACKEND, robot=task.robot, drift=task.drift
+    )
+    base = rms_stats(ev["base"]["true"])["pos_rms_um"]
+    floor = task_floor(ev["base"])["pos_rms_um"]
+    out = {}
+    for name, e in ev.items():
+        if name != "base":
+            um = rms_stats(e["true"])["pos_rms_um"]
+            out[name] = {"base_um": base, "um": um, "floor_um": floor, "score": normalised_score(base, um, floor)}
+    return out
