@@ -11,6 +11,7 @@ from fourrrr.errors import InputError
 from fourrrr.model.description import DEFAULT_ROBOT
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import I_DALPHA, I_DXO, PARAMS_PER_CHAIN, Geometry
+from fourrrr.model.joint_basis import EPS_SCALE_RAD, PeriodicFeatures
 from fourrrr.model.kinematics import inverse
 from fourrrr.rl.geometric import GeometricCompensator, fit_geometric
 from fourrrr.rl.spaces import HOME_POSE
@@ -19,6 +20,7 @@ from fourrrr.rl.supervised import Moves
 UM = 1e-3  # [mm]
 NOMINAL = Geometry.nominal(DEFAULT_ROBOT)
 P = PARAMS_PER_CHAIN * DEFAULT_ROBOT.n_chains
+JOINT = PeriodicFeatures.of_count(24, 2)  # a reducer's transmission error: 15° period, 2 harmonics
 # a reading's (δx, δy, r δφ) [mm] as a pose error [mm, mm, rad]
 TO_POSE = np.array([1.0, 1.0, 1.0 / DEFAULT_ROBOT.orientation_arc_mm_per_rad])
 
@@ -89,7 +91,7 @@ def test_a_planted_dead_band_is_told_apart_by_the_approach_and_only_by_the_histo
     err = je @ d + np.einsum("kin,n->ki", je[:, :, I_DALPHA::PARAMS_PER_CHAIN] * side[:, None, :], half_band)
     err += _noise(rng, target.shape)
     moves = _moves(target, previous, err, idx)
-    hist = GeometricCompensator(_PoseBase(), fit_geometric(moves, DEFAULT_ROBOT, "history"), "history")
+    hist = GeometricCompensator(_PoseBase(), fit_geometric(moves, DEFAULT_ROBOT, "history", JOINT), "history")
     static = GeometricCompensator(_PoseBase(), fit_geometric(moves, DEFAULT_ROBOT, "static"), "static")
     point = np.array([[10.0, -20.0, 0.0]])
     from_a, from_b = np.array([[-50.0, -50.0, 0.0]]), np.array([[50.0, 40.0, 0.0]])
@@ -102,6 +104,31 @@ def test_a_planted_dead_band_is_told_apart_by_the_approach_and_only_by_the_histo
     assert np.hypot(*want[:2]) > 5 * UM  # a difference far above the tolerance
     same = [static.predicted_error(np.vstack([p, point]))[1] for p in (from_a, from_b)]
     np.testing.assert_array_equal(same[0], same[1])
+
+
+def test_a_planted_transmission_error_is_recovered_by_the_structured_variant_alone():
+    """A joint error periodic in each servo's angle (the base's basis): the structured fit finds it, the
+    geometry alone does not; without the base's basis the structured variant is refused in one line."""
+    target, previous, idx, d, rng = _planted(4)
+    coef = rng.normal(0, 0.05, (DEFAULT_ROBOT.n_chains, JOINT.width))  # x EPS_SCALE_RAD: 50 µrad per term
+    alpha = inverse(NOMINAL, target)
+    eps = EPS_SCALE_RAD * np.einsum("knf,nf->kn", JOINT(alpha), coef)  # each servo's angle error [rad]
+    je = _je(target)
+    err = je @ d + np.einsum("kin,kn->ki", je[:, :, I_DALPHA::PARAMS_PER_CHAIN], eps) + _noise(rng, target.shape)
+    moves = _moves(target, previous, err, idx)
+    new = _targets(np.random.default_rng(10), 200)
+    je_new = _je(new)
+    eps_new = EPS_SCALE_RAD * np.einsum("knf,nf->kn", JOINT(inverse(NOMINAL, new)), coef)
+    true = je_new @ d + np.einsum("kin,kn->ki", je_new[:, :, I_DALPHA::PARAMS_PER_CHAIN], eps_new)
+
+    def left(variant: str) -> float:
+        comp = GeometricCompensator(_PoseBase(), fit_geometric(moves, DEFAULT_ROBOT, variant, JOINT), variant)
+        return float(np.sqrt(np.mean((comp.predicted_error(new) - true)[:, :2] ** 2)))
+
+    assert left("structured") < 0.3 * UM  # 44 parameters from 3,000 moves of 1 µm noise
+    assert left("static") > 2 * UM  # what the transmission error leaves a geometric fit
+    with pytest.raises(InputError, match="joint-error basis"):
+        fit_geometric(moves, DEFAULT_ROBOT, "structured")
 
 
 def test_the_tracking_filter_follows_a_drift_the_static_fit_cannot():
@@ -120,7 +147,7 @@ def test_the_tracking_filter_follows_a_drift_the_static_fit_cannot():
     err = _je(target) @ direction * shift[:, None] + _noise(rng, target.shape)
     order = np.argsort(np.tile(np.arange(per), robots), kind="stable")  # in time: the robots interleaved
     moves = _moves(target[order], target[order], err[order], idx[order])
-    fit = fit_geometric(moves, DEFAULT_ROBOT, "tracking")
+    fit = fit_geometric(moves, DEFAULT_ROBOT, "tracking", JOINT)
     assert fit.walk_mm > 0 and fit.start_mm > 0  # the held-out robots show a walk and a spread
     comp = GeometricCompensator(_PoseBase(), fit, "tracking")
     assert comp.needs_feedback
@@ -142,7 +169,7 @@ def test_the_tracking_filter_follows_a_drift_the_static_fit_cannot():
 
     left = run(8e-5, 0.03)
     settled = left[50:, :2]
-    # the drift goes from 30 to 54 µm; the filter leaves the 1 µm noise and about as much lag (1.4 µm)
+    # the drift goes from 30 to 54 µm; the filter leaves the 1 µm noise and about as much lag (1.6 µm)
     assert np.sqrt(np.mean(settled**2)) < 2.0 * UM
     static = GeometricCompensator(_PoseBase(), fit_geometric(moves, DEFAULT_ROBOT, "static"), "static")
     seq = _targets(np.random.default_rng(5), 300)

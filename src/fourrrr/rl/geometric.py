@@ -4,16 +4,20 @@ measurements, and follow it move by move where the instrument's last reading is 
 The error the base compensator leaves at a target is, to first order in a geometric error vector
 ``θ`` (7n,) [rad or mm] (what the base's identification missed, and what a thermal expansion adds),
 ``e(x) = Je_W(x) θ``: the servo-weighted error-transfer matrix of :mod:`fourrrr.model.error_model` at the
-target, on the robot's nominal geometry. Three methods of ours use it (:data:`VARIANTS`):
+target, on the robot's nominal geometry. Four methods of ours use it (:data:`VARIANTS`):
 
 - ``static``: a ridge fit of ``θ`` to the measured errors of the budget's zero-correction moves
   (:func:`fit_geometric`, its ridge chosen on the held-out robots, falling back to the base where it
   does not beat it there), commanding the base at ``target - Je_W θ``: a calibration with the budget;
-- ``history``: the same with a reducer's dead band, one more parameter per servo: ``b_n s_n`` added to
-  its angle error, ``s_n`` = ±1 the sign of the joint's move from the previous target to this one
-  (nominal inverse kinematics): the approach direction, as a linear model of what backlash does;
-- ``tracking`` (a task that observes the last reading): ``θ`` as a random walk followed by a Kalman
-  filter from every reading (:class:`GeometricCompensator`), its start the static fit. How fast ``θ``
+- ``structured``: the static fit with the base's own joint-error basis beside the geometry (a reducer's
+  transmission error, periodic in each joint's angle): the shipped model class re-identified on the
+  budget's measurements;
+- ``history``: the structured fit with a reducer's dead band, one more parameter per servo: ``b_n s_n``
+  added to its angle error, ``s_n`` = ±1 the sign of the joint's move from the previous target to this
+  one (nominal inverse kinematics): the approach direction, as a linear model of what backlash does;
+- ``tracking`` (a task that observes the last reading): the structured model's parameters as a random
+  walk followed by a Kalman filter from every reading (:class:`GeometricCompensator`), its start the
+  structured fit. How fast ``θ``
   walks and how far a new run's robot starts from the fit are chosen on the held-out robots, by how
   well the filter predicts each of their moves from the moves before: the data say whether, and how
   fast, the robot drifts; nothing of the simulator's thermal model is known to it.
@@ -34,6 +38,7 @@ from fourrrr.errors import InputError
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import I_DALPHA, PARAMS_PER_CHAIN, Geometry
+from fourrrr.model.joint_basis import approach_direction, is_directed, joint_error_columns
 from fourrrr.model.kinematics import inverse
 from fourrrr.rl.spaces import HOME_POSE, spaces_of
 
@@ -42,8 +47,9 @@ __all__ = ["COLLECT_ROBOTS", "VARIANTS", "GeometricCompensator", "GeometricFit",
 FloatArray = npt.NDArray[np.float64]
 
 #: The variants: name -> whether it reads the last measured error (and is run move by move).
-VARIANTS = {"static": False, "history": False, "tracking": True}
+VARIANTS = {"static": False, "structured": False, "history": False, "tracking": True}
 DIRECTIONAL = ("history",)  # the variants with a dead band per servo
+JOINT_BASIS = ("structured", "history", "tracking")  # the variants with the base's joint-error basis
 COLLECT_ROBOTS = 10  # robots measured at once while collecting: long enough histories to see a drift [-]
 HELD_OUT_EVERY = 5  # every 5th robot's moves choose the ridge and the filter's walk [-]
 GRID_SIDE = 7  # the column scales' grid over the calibration square [points per side]
@@ -68,14 +74,17 @@ class GeometricFit:
     start_mm: float
     ridge: float
     fell_back: bool
+    joint: Any = None  # the joint-error basis of the structured variant (the base's angle basis)
 
 
 class _Features:
-    """``diag(1, 1, r) Je_W(x) / scale``: (m, 3, p) [mm per scaled unit] at targets (m, 3)."""
+    """``diag(1, 1, r) Je_W(x) / scale``: (m, 3, p) [mm per scaled unit] at targets (m, 3); with a joint
+    basis ``joint`` (the base's), its columns of each servo's joint error after the geometric ones."""
 
-    def __init__(self, robot: RobotDescription):
+    def __init__(self, robot: RobotDescription, joint: Any = None):
         self.robot = robot
         self.geometry = Geometry.nominal(robot)
+        self.joint = joint
         self.weight = np.array([1.0, 1.0, spaces_of(robot).orientation_weight_mm_per_rad])
         hw = spaces_of(robot).workspace_half_width_mm
         g = np.linspace(-hw, hw, GRID_SIDE)
@@ -86,7 +95,11 @@ class _Features:
         self.inv_scale = np.where(keep, 1.0 / np.where(keep, scale, 1.0), 0.0)
 
     def _raw(self, targets: FloatArray) -> FloatArray:
-        je = transfer_matrix(self.geometry, np.asarray(targets, dtype=np.float64).reshape(-1, 3), weighted=True)
+        x = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+        je = transfer_matrix(self.geometry, x, weighted=True)
+        if self.joint is not None:  # a joint error moves the pose as the joint's offset does, times its basis
+            phi = self.joint(inverse(self.geometry, x), None)
+            je = np.concatenate([je, joint_error_columns(je[:, :, I_DALPHA::PARAMS_PER_CHAIN], phi)], axis=2)
         return np.asarray(je * self.weight[None, :, None], dtype=np.float64)
 
     def __call__(self, targets: FloatArray, previous: FloatArray | None = None) -> FloatArray:
@@ -96,9 +109,17 @@ class _Features:
         f = raw * self.inv_scale[None, None, :]
         if previous is None:
             return f
-        alpha = slice(I_DALPHA, None, PARAMS_PER_CHAIN)
-        side = np.sign(inverse(self.geometry, targets) - inverse(self.geometry, previous))  # (m, n)
+        alpha = slice(I_DALPHA, PARAMS_PER_CHAIN * self.robot.n_chains, PARAMS_PER_CHAIN)
+        side = approach_direction(inverse(self.geometry, targets), inverse(self.geometry, previous))  # (m, n)
         return np.concatenate([f, f[:, :, alpha] * side[:, None, :]], axis=2)
+
+
+def angle_basis(joint: Any) -> Any:
+    """The angle part of a structured model's joint basis (its dead-band column, if any, is the history
+    variant's own term); a base without one: refused, naming what the structured variant needs."""
+    if joint is None:
+        raise InputError("the structured variant needs the base's joint-error basis (a structured residual model)")
+    return joint.base if is_directed(joint) else joint
 
 
 def _ridge(f: FloatArray, y: FloatArray, ridge: float) -> tuple[FloatArray, FloatArray]:
@@ -145,8 +166,9 @@ def _one_step_mse(fit: GeometricFit, sequences: list[tuple[FloatArray, FloatArra
     return total / max(count, 1)
 
 
-def fit_geometric(moves: Any, robot: RobotDescription, variant: str) -> GeometricFit:
-    """The geometric error model (variant ``variant``) of zero-correction ``moves``
+def fit_geometric(moves: Any, robot: RobotDescription, variant: str, joint: Any = None) -> GeometricFit:
+    """The geometric error model (variant ``variant``; ``structured``: with ``joint``, the base's joint
+    basis, :func:`angle_basis`) of zero-correction ``moves``
     (:class:`fourrrr.rl.supervised.Moves`: targets, previous targets, measured errors and which robot made
     each, one robot's rows in time order). Every ``HELD_OUT_EVERY``-th robot is held out: the ridge is
     the one that predicts its moves best (the base's zero where none beats it); ``tracking``: the filter's
@@ -158,7 +180,8 @@ def fit_geometric(moves: Any, robot: RobotDescription, variant: str) -> Geometri
     target, err, robot_index = moves.target, moves.err, moves.robot_index
     if len(target) < 5:
         raise InputError(f"a fit needs at least 5 measured moves, got {len(target)}")
-    features = _Features(robot)
+    joint = angle_basis(joint) if variant in JOINT_BASIS else None
+    features = _Features(robot, joint)
     f = features(target, moves.previous if variant in DIRECTIONAL else None)
     y = err * features.weight
     robots = np.unique(robot_index)
@@ -180,7 +203,7 @@ def fit_geometric(moves: Any, robot: RobotDescription, variant: str) -> Geometri
     theta, gram_inv = _ridge(f[train], y[train], ridge)
     resid = y[train] - f[train] @ theta
     noise = np.sqrt(np.mean(resid**2, axis=0))
-    fit = GeometricFit(robot, theta, gram_inv * float(np.mean(noise**2)), noise, 0.0, 0.0, ridge, fell_back)
+    fit = GeometricFit(robot, theta, gram_inv * float(np.mean(noise**2)), noise, 0.0, 0.0, ridge, fell_back, joint)
     if fell_back:
         fit = replace(fit, theta=np.zeros_like(theta), cov=np.zeros_like(gram_inv))
     if VARIANTS[variant]:
@@ -213,7 +236,7 @@ class GeometricCompensator:
             raise InputError(f"variant must be one of {', '.join(VARIANTS)}, got {variant!r}")
         self.base, self.fit, self.variant = base, fit, variant
         self.needs_feedback = VARIANTS[variant]
-        self._features = _Features(fit.robot)
+        self._features = _Features(fit.robot, fit.joint)
         self.reset()
 
     def reset(self) -> None:

@@ -138,7 +138,7 @@ def _geometric_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file: 
         fits = {}
         for method in task.methods(GEOMETRIC_METHODS):
             variant = method.removeprefix("geometric, ").removesuffix(" (ours)")
-            fits[method] = fit_geometric(part, task.robot, variant)
+            fits[method] = fit_geometric(part, task.robot, variant, getattr(base, "features", None))
             comps[method] = GeometricCompensator(base, fits[method], variant)
         for method, fig in score_compensators(comps, task, seed).items():
             rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": m, "spent": m,

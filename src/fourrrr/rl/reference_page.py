@@ -22,9 +22,11 @@ GEOMETRIC_WHAT = {
     "static": "not RL: a ridge fit of the robot's 7n geometric errors through the error-transfer matrix "
     "Je_W to the measured errors, the ridge chosen on held-out robots (fall back to the base where no fit "
     "beats it there); the base at target − Je_W θ (`fourrrr.rl.geometric`)",
-    "history": "as static, with a dead band per servo: b_n times the sign of the joint's move from the "
+    "history": "as structured, with a dead band per servo: b_n times the sign of the joint's move from the "
     "previous target (n more parameters)",
-    "tracking": "not RL: the static fit as the start of a Kalman filter of θ as a random walk, updated "
+    "structured": "as static, with the base's own joint-error basis (each servo's transmission error, "
+    "periodic in its angle) beside the geometry: the shipped model class re-identified on the budget",
+    "tracking": "not RL: the structured fit as the start of a Kalman filter of its parameters as a random walk, updated "
     "from every reading; its walk and a new robot's spread chosen on held-out robots by one-move-ahead "
     "prediction (nothing of the thermal model is known to it)",
 }
