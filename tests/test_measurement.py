@@ -356,7 +356,9 @@ def test_failed_write_never_clobbers(tmp_path, monkeypatch):
     assert os.listdir(tmp_path) == ["data.csv"]
     # A failure while formatting (mid-file) too.
     monkeypatch.undo()
-    monkeypatch.setattr(mm, "_deg_text", lambda x: (_ for _ in ()).throw(RuntimeError("mid-write")))
+    import fourrrr.measure.csv_table as table
+
+    monkeypatch.setattr(table, "_deg_text", lambda x: (_ for _ in ()).throw(RuntimeError("mid-write")))
     with pytest.raises(RuntimeError, match="mid-write"):
         write_csv(path, _measurements(6, seed=1))
     assert path.read_bytes() == before
