@@ -5,6 +5,7 @@ from fourrrr.compensation.calibrate import calibrate
 from fourrrr.compensation.estimators import Calibration, ResidualMLP
 from fourrrr.compensation.geometric import GeometricCompensator
 from fourrrr.compensation.idw import IDWCompensator, idw
+from fourrrr.compensation.loading import load_compensator, recorded_robot
 from fourrrr.compensation.model_files import read_model_envelope, read_model_file, write_model_file
 from fourrrr.compensation.registry import (
     KINDS,
@@ -14,8 +15,6 @@ from fourrrr.compensation.registry import (
     Method,
     Registry,
     fit_methods,
-    load_compensator,
-    recorded_robot,
     register_kind,
     register_method,
 )

@@ -15,7 +15,8 @@ from fourrrr.io.model_file import InstrumentRecord, ModelFile, RobotRecord, read
 def read_model_envelope(path: str | os.PathLike, kind: str | None = None) -> ModelFile:
     """Read, verify and validate a compensator file: its kind, payload, the robot it records and its
     format version. With ``kind``, a file of another kind is refused."""
-    from fourrrr.compensation.registry import GEOMETRY_VERSIONS, KINDS  # the registry imports the kinds' modules
+    from fourrrr.compensation.loading import GEOMETRY_VERSIONS
+    from fourrrr.compensation.registry import KINDS  # the registry imports the kinds' modules
 
     found = read_envelope(path, known_kinds=tuple(KINDS), geometry_versions=GEOMETRY_VERSIONS, kind=kind)
     validate(found.payload, KINDS[found.kind].schema(), path, f"{found.kind} model")
@@ -41,7 +42,8 @@ def write_model_file(
     sidecars first, then the envelope, each atomically). ``robot``: the robot the model was calibrated
     for (default: the one the registry finds for the payload, e.g. its geometry's); ``instrument``: the
     instrument it was calibrated with (default: the paper's tracker in the base frame)."""
-    from fourrrr.compensation.registry import GEOMETRY_VERSIONS, KINDS, robot_of_payload
+    from fourrrr.compensation.loading import GEOMETRY_VERSIONS, robot_of_payload
+    from fourrrr.compensation.registry import KINDS
     from fourrrr.errors import ModelFileError
 
     if kind not in KINDS:
