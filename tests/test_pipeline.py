@@ -13,6 +13,7 @@ pytest.importorskip("torch")
 
 from fourrrr.evaluation.metrics import error_stats, reduction_pct  # noqa: E402
 from fourrrr.studies import story as pipeline  # noqa: E402
+from fourrrr.studies import training_poses  # noqa: E402
 
 ROBOTS = range(5)
 
@@ -37,10 +38,10 @@ def test_minimum_training_poses_counts_the_reidentification_unknowns():
     from fourrrr.measure import plan
 
     flat, varied = plan("paper48"), plan("varied-phi")
-    assert pipeline.minimum_training_poses(flat, 12) == 39  # ceil((20 + 96) / 3)
-    assert pipeline.minimum_training_poses(varied, 12) == 42  # ceil((28 + 96) / 3)
-    assert pipeline.minimum_training_poses(flat, 1) == 20  # (20 + 8) / 3 < the calibration's 20
-    pipeline.check_training_poses(flat, 12)  # the paper's 48 poses: 144 equations for 116 unknowns
+    assert training_poses.minimum_training_poses(flat, 12) == 39  # ceil((20 + 96) / 3)
+    assert training_poses.minimum_training_poses(varied, 12) == 42  # ceil((28 + 96) / 3)
+    assert training_poses.minimum_training_poses(flat, 1) == 20  # (20 + 8) / 3 < the calibration's 20
+    training_poses.check_training_poses(flat, 12)  # the paper's 48 poses: 144 equations for 116 unknowns
 
 
 def test_run_story_refuses_a_lab_csv_too_small_to_train_from(tmp_path):
