@@ -176,6 +176,18 @@ def test_the_tracking_filter_follows_a_drift_the_static_fit_cannot():
     drift = _je(seq) @ direction * (0.03 + 8e-5 * np.arange(300))[:, None]
     assert np.sqrt(np.mean((drift - static.predicted_error(seq))[50:, :2] ** 2)) > 10 * UM  # what it leaves
     np.testing.assert_array_equal(run(8e-5, 0.03), left)  # reset: a second run is the same run
+    # a bad reading is refused in one line and loses nothing: the filter goes on as if it had not come
+    comp.reset()
+    first = comp.command_next(seq[0], HOME_POSE, np.zeros(3))
+    state = comp._filter.theta.copy()
+    for bad, match in (([np.nan, 0.0, 0.0], "last_error_mm"), ([0.0, 0.0], "last_error_mm")):
+        with pytest.raises(InputError, match=match):
+            comp.command_next(seq[1], seq[0], bad)
+    with pytest.raises(InputError, match="target_pose"):
+        comp.command_next([np.inf, 0.0, 0.0], seq[0], np.zeros(3))
+    np.testing.assert_array_equal(comp._filter.theta, state)
+    comp.reset()
+    np.testing.assert_array_equal(comp.command_next(seq[0], HOME_POSE, np.zeros(3)), first)
 
 
 def test_variants_are_checked():

@@ -39,8 +39,8 @@ from fourrrr.model.description import RobotDescription
 from fourrrr.model.error_model import transfer_matrix
 from fourrrr.model.geometry import I_DALPHA, PARAMS_PER_CHAIN, Geometry
 from fourrrr.model.joint_basis import approach_direction, is_directed, joint_error_columns
-from fourrrr.model.kinematics import inverse
-from fourrrr.rl.spaces import HOME_POSE, spaces_of
+from fourrrr.model.kinematics import as_batch, inverse
+from fourrrr.rl.spaces import FEEDBACK_SLOTS, HOME_POSE, spaces_of
 
 __all__ = ["COLLECT_ROBOTS", "VARIANTS", "GeometricCompensator", "GeometricFit", "fit_geometric"]
 
@@ -271,11 +271,17 @@ class GeometricCompensator:
 
         That move was commanded at its target less the prediction, so its reading plus the prediction
         is what the base alone would have read there: the filter's observation."""
-        del previous_pose  # the pending move knows its own target
+        t, _ = as_batch(target_pose, 3, "target_pose")
+        as_batch(previous_pose, 3, "previous_pose")  # checked; the pending move knows its own target
+        err = np.asarray(last_error_mm, dtype=np.float64).reshape(-1)
+        if err.shape != (FEEDBACK_SLOTS,) or not np.all(np.isfinite(err)):  # before the filter changes
+            raise InputError(
+                f"last_error_mm: expected {FEEDBACK_SLOTS} finite numbers (δx, δy, r δφ) [mm], got {err!r}"
+            )
         if self._pending is not None:
             f_prev, predicted = self._pending
-            self._filter.update(f_prev, np.asarray(last_error_mm, dtype=np.float64).reshape(3) + predicted)
-        t = np.asarray(target_pose, dtype=np.float64).reshape(1, 3)
+            self._filter.update(f_prev, err + predicted)
+        t = t[:1]
         f = self._features(t)[0]
         predicted = self._filter.predict(f)
         self._pending = (f, predicted)
