@@ -200,3 +200,21 @@ def test_variants_are_checked():
     fit = fit_geometric(moves, DEFAULT_ROBOT, "static")
     with pytest.raises(InputError, match="variant must be one of"):
         GeometricCompensator(_PoseBase(), fit, "oracle")
+
+
+def test_every_evaluation_run_starts_the_filter_afresh():
+    """The protocol runs each compensator on a fresh robot from home; a filter that kept what it learnt
+    in one run would start the next elsewhere. The same tracking compensator twice in one evaluation
+    gives the same errors, and a filter that walks does change its commands within a run."""
+    from fourrrr.compensation import load_compensator
+    from fourrrr.rl.evaluation import evaluate_approaches
+    from fourrrr.rl.geometric import GeometricFit
+
+    base = load_compensator("models/residual_mlp.json")
+    fit = GeometricFit(DEFAULT_ROBOT, np.zeros(P), np.zeros((P, P)), np.full(3, 5 * UM), 1e-4, 3e-3, 1.0, False)
+    comp = GeometricCompensator(base, fit, "tracking")
+    ev = evaluate_approaches(
+        {"base": base, "first": comp, "again": comp}, approaches=2, seed=0, backend="analytic", drift=True
+    )
+    np.testing.assert_array_equal(ev["first"]["true"], ev["again"]["true"])
+    assert not np.array_equal(ev["first"]["true"], ev["base"]["true"])  # its readings moved its commands

@@ -182,15 +182,17 @@ def test_the_shipped_page_journal_and_figures_agree(tmp_path):
 
 
 def test_methods_are_compared_paired_by_seed():
-    """Two methods 5 points apart on every seed, whose seeds' scores spread by hundreds (a seed's floor
-    moves them all): paired, one beats the other; a difference that changes sign is level."""
+    """Differences of the RMS error on each seed's same sequence, whose seeds' errors spread by µm (a
+    seed's robot noise moves them all): 0.5, 0.6, 0.7 µm lower is a win (t = 10 > 4.3, the 95 % bound of
+    3 seeds), 0.5, -0.3, 0.9 is not (t = 1.05), nor is no difference."""
     from fourrrr.rl.reference_page import _compare
 
-    spread = [0.0, 300.0, -200.0]
-    rows = [{"task": "T", "method": m, "seed": s, "measurements": 100, "score": spread[s] + off + 0.1 * s * s}
-            for m, off in (("a", 5.0), ("b", 0.0), ("c", 0.0)) for s in range(3)]  # fmt: skip
-    rows += [{**r, "method": "d", "score": r["score"] + (-1) ** r["seed"] * 8} for r in rows if r["method"] == "b"]
+    spread = [5.0, 8.0, 3.0]
+    lower = {"a": [0.5, 0.6, 0.7], "b": [0.0, 0.0, 0.0], "c": [0.0, 0.0, 0.0], "d": [0.5, -0.3, 0.9]}
+    rows = [{"task": "T", "method": m, "seed": s, "measurements": 100, "um": spread[s] - off[s]}
+            for m, off in lower.items() for s in range(3)]  # fmt: skip
     figures = {"rows": rows}
     assert _compare(figures, "T", 100, "a", "b") == 1 and _compare(figures, "T", 100, "b", "a") == -1
-    assert _compare(figures, "T", 100, "b", "c") == 0  # the same scores
-    assert _compare(figures, "T", 100, "d", "b") == 0  # +8, -8, +8: within its standard errors
+    assert _compare(figures, "T", 100, "b", "c") == 0  # the same errors
+    assert _compare(figures, "T", 100, "d", "b") == 0  # a mean of 0.37 µm with a standard error of 0.35
+    assert _compare(figures, "T", 100, "a", "d") == 0  # 0, 0.9, -0.2: within its standard errors

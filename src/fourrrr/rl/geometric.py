@@ -7,8 +7,8 @@ The error the base compensator leaves at a target is, to first order in a geomet
 target, on the robot's nominal geometry. Four methods of ours use it (:data:`VARIANTS`):
 
 - ``static``: a ridge fit of ``θ`` to the measured errors of the budget's zero-correction moves
-  (:func:`fit_geometric`, its ridge chosen on the held-out robots, falling back to the base where it
-  does not beat it there), commanding the base at ``target - Je_W θ``: a calibration with the budget;
+  (:func:`fit_geometric`, its ridge chosen on held-out runs, falling back to the base where it does
+  not beat it there), commanding the base at ``target - Je_W θ``: a calibration with the budget;
 - ``structured``: the static fit with the base's own joint-error basis beside the geometry (a reducer's
   transmission error, periodic in each joint's angle): the shipped model class re-identified on the
   budget's measurements;
@@ -17,9 +17,8 @@ target, on the robot's nominal geometry. Four methods of ours use it (:data:`VAR
   one (nominal inverse kinematics): the approach direction, as a linear model of what backlash does;
 - ``tracking`` (a task that observes the last reading): the structured model's parameters as a random
   walk followed by a Kalman filter from every reading (:class:`GeometricCompensator`), its start the
-  structured fit. How fast ``θ``
-  walks and how far a new run's robot starts from the fit are chosen on the held-out robots, by how
-  well the filter predicts each of their moves from the moves before: the data say whether, and how
+  structured fit. How fast the parameters walk and how far a new run starts from the fit are chosen on
+  held-out runs, by how well the filter predicts each of their moves from the moves before: the data say whether, and how
   fast, the robot drifts; nothing of the simulator's thermal model is known to it.
 
 Parameters are scaled to the RMS of their column over the calibration square (each then in mm of
@@ -50,8 +49,10 @@ FloatArray = npt.NDArray[np.float64]
 VARIANTS = {"static": False, "structured": False, "history": False, "tracking": True}
 DIRECTIONAL = ("history",)  # the variants with a dead band per servo
 JOINT_BASIS = ("structured", "history", "tracking")  # the variants with the base's joint-error basis
-COLLECT_ROBOTS = 10  # robots measured at once while collecting: long enough histories to see a drift [-]
-HELD_OUT_EVERY = 5  # every 5th robot's moves choose the ridge and the filter's walk [-]
+# runs measured at once while collecting (the task's robot, each run its own noise and thermal history):
+# few enough that each history is long enough to show a drift [-]
+COLLECT_ROBOTS = 10
+HELD_OUT_EVERY = 5  # every 5th run's moves choose the ridge and the filter's walk [-]
 GRID_SIDE = 7  # the column scales' grid over the calibration square [points per side]
 RIDGE_GRID = (1e-4, 1e-3, 1e-2, 0.1, 1.0, 10.0, 100.0)  # ridge on the scaled parameters [-]
 WALK_GRID_MM = (0.0, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3)  # a scaled parameter's step per move [mm]
@@ -184,13 +185,9 @@ def fit_geometric(moves: Any, robot: RobotDescription, variant: str, joint: Any 
     features = _Features(robot, joint)
     f = features(target, moves.previous if variant in DIRECTIONAL else None)
     y = err * features.weight
-    robots = np.unique(robot_index)
-    held = (
-        np.isin(robot_index, robots[HELD_OUT_EVERY - 1 :: HELD_OUT_EVERY])
-        if robots.size > 1
-        else np.zeros(len(y), bool)
-    )
-    if not held.any():  # one robot: its last fifth in time is the held-out part
+    runs = np.unique(robot_index)
+    held = np.isin(robot_index, runs[HELD_OUT_EVERY - 1 :: HELD_OUT_EVERY])
+    if not held.any():  # fewer runs than HELD_OUT_EVERY: each run's last fifth in time is held out
         held[int(0.8 * len(y)) :] = True
     train = ~held
     base_mse = float(np.mean(np.sum(y[held] ** 2, axis=1)))
@@ -207,16 +204,18 @@ def fit_geometric(moves: Any, robot: RobotDescription, variant: str, joint: Any 
     if fell_back:
         fit = replace(fit, theta=np.zeros_like(theta), cov=np.zeros_like(gram_inv))
     if VARIANTS[variant]:
-        seqs = [(f[robot_index == r], y[robot_index == r]) for r in np.unique(robot_index[held])]
-        if robots.size == 1:
-            seqs = [(f[held], y[held])]
+        # each held-out history from its start, or (split in time) each run's held-out end: never a row
+        # the start was fitted on
+        rows = [(robot_index == r) & held for r in np.unique(robot_index[held])]
+        seqs = [(f[r], y[r]) for r in rows]
         trials = {
             (w, s): _one_step_mse(replace(fit, walk_mm=w, start_mm=s), seqs)
             for w in WALK_GRID_MM
             for s in START_GRID_MM
         }
         walk, start = min(trials, key=lambda k: trials[k])
-        fit = replace(fit, walk_mm=walk, start_mm=start)
+        # the base itself only where the start is the base's and the filter does not move
+        fit = replace(fit, walk_mm=walk, start_mm=start, fell_back=fell_back and walk == 0 and start == 0)
     if not fell_back:  # the chosen ridge on every row
         theta, gram_inv = _ridge(f, y, ridge)
         fit = replace(fit, theta=theta, cov=gram_inv * float(np.mean(noise**2)))
@@ -272,7 +271,7 @@ class GeometricCompensator:
         That move was commanded at its target less the prediction, so its reading plus the prediction
         is what the base alone would have read there: the filter's observation."""
         t, _ = as_batch(target_pose, 3, "target_pose")
-        as_batch(previous_pose, 3, "previous_pose")  # checked; the pending move knows its own target
+        as_batch(previous_pose, 3, "previous_pose")
         err = np.asarray(last_error_mm, dtype=np.float64).reshape(-1)
         if err.shape != (FEEDBACK_SLOTS,) or not np.all(np.isfinite(err)):  # before the filter changes
             raise InputError(
@@ -285,4 +284,8 @@ class GeometricCompensator:
         f = self._features(t)[0]
         predicted = self._filter.predict(f)
         self._pending = (f, predicted)
-        return self._base_command(t - predicted / self._features.weight).reshape(-1)
+        aim = t - predicted / self._features.weight
+        if getattr(self.base, "direction_dependent", False):  # the move comes from the previous target
+            prev = np.asarray(previous_pose, dtype=np.float64).reshape(1, 3)
+            return np.asarray(self.base.command(np.vstack([prev, aim]), approach="previous"))[-1]
+        return np.asarray(self.base.command(aim), dtype=np.float64).reshape(-1)

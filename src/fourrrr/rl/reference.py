@@ -34,6 +34,7 @@ from fourrrr.rl.reference_setup import (
     RL_METHODS,
     SUPERVISED_METHODS,
     Task,
+    method_kind,
     score_compensators,
     task_base,
     task_config,
@@ -167,15 +168,13 @@ def _job_rank(tasks: tuple[str, ...]) -> Any:
     return rank
 
 
-def _journal_rows(
-    journal: Path | None, budgets: tuple[int, ...]
-) -> tuple[list[dict[str, Any]], set[tuple[str, str, int]]]:
-    """The rows of the jobs a journal records as done at these ``budgets``, and their (task, job, seed)
-    keys; a torn last line (a run killed while writing it) is not a job done, nor one of other budgets."""
-    rows: list[dict[str, Any]] = []
-    done: set[tuple[str, str, int]] = set()
+def _journal_rows(journal: Path | None, budgets: tuple[int, ...]) -> dict[tuple[str, str, int], list[dict[str, Any]]]:
+    """The rows of each job a journal records as done at these ``budgets``, by (task, job, seed); a later
+    line of a job supersedes an earlier one (the job was run again, with more methods); a torn last line
+    (a run killed while writing it) is not a job done, nor one of other budgets."""
+    done: dict[tuple[str, str, int], list[dict[str, Any]]] = {}
     if journal is None or not journal.is_file():
-        return rows, done
+        return done
     for line in journal.read_text(encoding="utf-8").splitlines():
         try:
             entry = json.loads(line)
@@ -183,9 +182,14 @@ def _journal_rows(
             continue
         if entry.get("budgets") != list(budgets) or entry.get("backend") != REFERENCE_BACKEND:
             continue
-        done.add((entry["task"], entry["job"], int(entry["seed"])))
-        rows += entry["rows"]
-    return rows, done
+        done[(entry["task"], entry["job"], int(entry["seed"]))] = entry["rows"]
+    return done
+
+
+def _job_of(method: str) -> str:
+    """The job whose run gives ``method``'s rows: its own for an RL method, one per kind for the others."""
+    kind = method_kind(method)
+    return {"supervised": "supervised", "model-based": "geometric"}.get(kind, method)
 
 
 def run_reference(
@@ -217,8 +221,9 @@ def run_reference(
     if not (tasks and methods and seeds and budgets):
         raise InputError("tasks, methods, seeds and budgets: at least one each")
     task_list = [Task.of(t) for t in tasks]
+    by_id = {t.env_id: t for t in task_list}
     bases = {t.env_id: task_base(t) for t in task_list}
-    rows, done = _journal_rows(journal, tuple(budgets))
+    done = _journal_rows(journal, tuple(budgets))
     jobs: list[tuple[str, str, int, tuple[Any, ...]]] = []  # (task, job name, seed, the call)
     for t in task_list:
         for s in seeds:
@@ -237,7 +242,16 @@ def run_reference(
             for m in methods:
                 if m in RL_METHODS:
                     jobs.append((t.env_id, m, int(s), (_rl_job, t.env_id, m, int(s), tuple(budgets), bases[t.env_id])))
-    jobs = [j for j in jobs if j[:3] not in done] if run else []
+
+    def covered(task: str, job: str, seed: int) -> bool:
+        """Whether the journal's run of this job gave every asked method of it (a variant added since: no)."""
+        have = {r["method"] for r in done.get((task, job, seed), [])}
+        wanted = {m for m in by_id[task].methods(methods) if _job_of(m) == job}
+        return (task, job, seed) in done and wanted <= have
+
+    jobs = [j for j in jobs if not covered(*j[:3])] if run else []
+    again = {j[:3] for j in jobs}
+    rows = [r for key, got in done.items() if key not in again for r in got]
     jobs.sort(key=_job_rank(tasks))
     bar = tqdm(total=len(jobs), desc="reference runs", unit="run", file=sys.stderr, disable=not progress)
     with single_thread_pool(max(1, workers)) as ex:

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 __all__ = ["FIGURE", "JSON", "PAGE", "aggregate", "render"]
 
@@ -20,18 +21,18 @@ EARLY_FRACTION = 0.9  # "reaches its gain": this fraction of its score at the la
 #: What each geometric method is, in the methods table (fourrrr.rl.geometric).
 GEOMETRIC_WHAT = {
     "static": "not RL: a ridge fit of the robot's 7n geometric errors through the error-transfer matrix "
-    "Je_W to the measured errors, the ridge chosen on held-out robots (fall back to the base where no fit "
+    "Je_W to the measured errors, the ridge chosen on held-out runs (fall back to the base where no fit "
     "beats it there); the base at target − Je_W θ (`fourrrr.rl.geometric`)",
     "history": "as structured, with a dead band per servo: b_n times the sign of the joint's move from the "
     "previous target (n more parameters)",
     "structured": "as static, with the base's own joint-error basis (each servo's transmission error, "
     "periodic in its angle) beside the geometry: the shipped model class re-identified on the budget",
     "tracking": "not RL: the structured fit as the start of a Kalman filter of its parameters as a random walk, updated "
-    "from every reading; its walk and a new robot's spread chosen on held-out robots by one-move-ahead "
+    "from every reading; its walk and a new run's start spread chosen on held-out runs by one-move-ahead "
     "prediction (nothing of the thermal model is known to it)",
 }
 LINE_STYLES = {"RL": "-", "supervised": "--", "model-based": ":"}  # the curves of each kind of method
-SIGNIFICANCE = 2.0  # a difference counts when it exceeds this many standard errors of the difference [-]
+CONFIDENCE = 0.95  # a difference counts where a paired t-test over the seeds finds it at this level [-]
 
 
 def _mean_se(values: list[float]) -> tuple[float, float]:
@@ -70,24 +71,35 @@ def _fmt(v: float, se: float, digits: int = 0) -> str:
     return f"{v:.{digits}f}" + ("" if not math.isfinite(se) else f" ± {se:.{digits}f}")
 
 
-def _compare(figures: dict[str, Any], task: str, budget: int, a: str, b: str) -> int:
-    """+1 where method ``a`` scores above ``b`` by SIGNIFICANCE standard errors of their difference, -1 the
-    other way, 0 within them. Paired by seed: both are scored on each seed's same evaluation sequence and
-    robot noise, so a seed's floor and base, which move every score of that seed, cancel."""
-    scores: dict[str, dict[int, float]] = {a: {}, b: {}}
+def _paired(figures: dict[str, Any], task: str, budget: int, a: str, b: str) -> npt.NDArray[np.float64]:
+    """Per seed that scored both at ``budget`` on ``task``, how much lower ``a``'s RMS error is than
+    ``b``'s [µm] (positive: ``a`` is better; finite ones). The error, not the score: a seed's score is
+    divided by its own base-to-floor gap, which would add the seeds' spread of that gap to a difference
+    both methods made on the same sequence."""
+    um: dict[str, dict[int, float]] = {a: {}, b: {}}
     for r in figures["rows"]:
-        if r["task"] == task and int(r["measurements"]) == budget and r["method"] in scores:
-            scores[r["method"]][int(r["seed"])] = float(r["score"])
-    seeds = sorted(set(scores[a]) & set(scores[b]))
-    d = np.array([scores[a][s] - scores[b][s] for s in seeds], dtype=np.float64)
-    d = d[np.isfinite(d)]
+        if r["task"] == task and int(r["measurements"]) == budget and r["method"] in um:
+            um[r["method"]][int(r["seed"])] = float(r["um"])
+    seeds = sorted(set(um[a]) & set(um[b]))
+    d = np.array([um[b][s] - um[a][s] for s in seeds], dtype=np.float64)
+    return d[np.isfinite(d)]
+
+
+def _compare(figures: dict[str, Any], task: str, budget: int, a: str, b: str) -> int:
+    """+1 where method ``a`` leaves less error than ``b``, -1 the other way, 0 where the data cannot
+    tell: a paired t-test of :func:`_paired`'s differences over the seeds at CONFIDENCE (two-sided).
+    Paired, because both are scored on each seed's same evaluation sequence and robot noise."""
+    from scipy import stats
+
+    d = _paired(figures, task, budget, a, b)
     if d.size < 2:
         return 0
     se = float(d.std(ddof=1) / math.sqrt(d.size))
     mean = float(d.mean())
-    if se == 0:
+    if se == 0:  # the same difference on every seed
         return int(np.sign(mean))
-    return 1 if mean > SIGNIFICANCE * se else -1 if mean < -SIGNIFICANCE * se else 0
+    bound = float(stats.t.ppf(0.5 + CONFIDENCE / 2, d.size - 1)) * se
+    return 1 if mean > bound else -1 if mean < -bound else 0
 
 
 def _best(agg: dict, task: str, methods: list[str], budget: int) -> tuple[str, dict[str, float]] | None:
@@ -116,9 +128,10 @@ def statements(figures: dict[str, Any]) -> list[str]:
                 if best is None or best_sup is None:
                     continue
                 verdict = verdicts[_compare(figures, task, b, best[0], best_sup[0])]
+                d = _paired(figures, task, b, best[0], best_sup[0])
                 parts.append(
                     f"{b:,}: {kind} {verdict} the supervised baseline ({best[0]} {best[1]['score']:.0f} against "
-                    f"{best_sup[0]} {best_sup[1]['score']:.0f})"
+                    f"{best_sup[0]} {best_sup[1]['score']:.0f}; better on {int((d > 0).sum())} of {d.size} seeds)"
                 )
             if parts:
                 lines.append(f"**{task}**, best {kind} method by measurements: " + "; ".join(parts) + ".")
@@ -141,15 +154,18 @@ def statements(figures: dict[str, Any]) -> list[str]:
             continue
         for kind in ("RL", "model-based"):
             mine = [m for m in ours if method_kind(m) == kind]
-            wins = []
+            wins, every_seed = [], []
             for b in budgets:
                 best_ours, best_sup = _best(agg, task, mine, b), _best(agg, task, sup, b)
                 if best_ours and best_sup:
                     wins.append(_compare(figures, task, b, best_ours[0], best_sup[0]) > 0)
+                    d = _paired(figures, task, b, best_ours[0], best_sup[0])
+                    every_seed.append(bool(d.size) and bool((d > 0).all()))
             if wins:
                 lines.append(
                     f"Aim, a method of ours ({kind}) beating the supervised baseline on {task}: "
-                    + ("met at every budget." if all(wins) else f"met at {sum(wins)} of {len(wins)} budgets.")
+                    + ("met at every budget" if all(wins) else f"met at {sum(wins)} of {len(wins)} budgets")
+                    + f" by the t-test; better on every seed at {sum(every_seed)} of {len(every_seed)}."
                 )
     return lines
 
@@ -166,6 +182,8 @@ def plot(figures: dict[str, Any], path: Path) -> Path:
 
     agg = aggregate(figures)
     tasks = [t["env_id"] for t in figures["tasks"]]
+    cmap = plt.get_cmap("tab20")
+    colours = [cmap(i) for i in (*range(0, 20, 2), *range(1, 20, 2))]  # the dark ones first
     fig, axes = plt.subplots(1, len(tasks), figsize=(5.2 * len(tasks), 4.0), squeeze=False)
     for ax, task in zip(axes[0], tasks, strict=True):
         for m in figures["methods"]:
@@ -179,7 +197,7 @@ def plot(figures: dict[str, Any], path: Path) -> Path:
                     ms=3,
                     capsize=2,
                     ls=LINE_STYLES[method_kind(m)],
-                    color=f"C{figures['methods'].index(m) % 10}",  # a method's colour in every panel
+                    color=colours[figures["methods"].index(m) % len(colours)],  # one per method, in every panel
                     label=m,
                 )
         ax.axhline(100, color="grey", lw=0.8, ls=":")
@@ -236,12 +254,18 @@ def page(figures: dict[str, Any]) -> str:
         "and e_floor is the **oracle-tracking floor**: the target-only floor of the errors less what the "
         "drift did to each move, what a compensator that knows the temperature could reach.",
         f"- **Seeds:** {', '.join(map(str, figures['seeds']))}; seed s trains (or collects) with seed s and "
-        f"is scored on evaluation seed s. Mean ± standard error over the {n_seeds} seeds.",
+        f"is scored on evaluation seed s. Mean ± standard error over the {n_seeds} seeds. Where the page "
+        "says one method beats another, a paired t-test over the seeds finds its RMS error lower at "
+        f"{100 * CONFIDENCE:.0f} % (two-sided; with 3 seeds the mean difference must exceed 4.3 of its "
+        "standard errors). Paired, because each seed's two errors are on the same sequence; the error, "
+        "not the score, because a seed's score is divided by its own base-to-floor gap. The compared "
+        "methods are the best of each kind by mean score, which favours them a little.",
         f"- **Budgets:** {', '.join(f'{b:,}' for b in budgets)} measurements, every env step and every "
         "episode's home move counted. An RL run is one run to the largest budget, scored when it passes "
         "each (its policy then); the supervised baseline fits on the first m measurements of one "
         "collection (64 robots at once in the task's vector env, zero corrections), the geometric ones on "
-        "the first m of a collection of 10 robots at once (longer histories of each, to see a drift in).",
+        "the first m of a collection of 10 at once (longer histories of each, to see a drift in). Each of "
+        "these robots is a run of the task's one robot, with its own noise and thermal history.",
         f"- **Simulator:** the {figures['backend']} equilibrium (the same physics as pymunk's), the "
         "task's preset robot.",
         "- **Base compensator:** the shipped structured model of the task's robot: `models/residual_mlp.json` "
