@@ -381,13 +381,17 @@ def test_too_few_poses_are_refused(n, plan_name):
 
 def test_economy_svd_equals_full_svd_on_48_poses(paper_campaign, monkeypatch):
     """Up to FULL_SVD_MAX_ROWS the full SVD is kept (bit for bit as before); the economy one that
-    larger campaigns get gives the same identification to 1e-12 relative."""
+    larger campaigns get gives the same identification to rounding: the two factorisations differ by
+    a few ulps, which a least-squares solution amplifies by up to κ² (κ the kept condition number,
+    829 here: Golub & Van Loan's bound), 1.5e-10 relative. Seen: 6.7e-13 to 1.05e-12 by numpy build."""
     m = paper_campaign[2]
     full = identify(*_args(m), "ours")
     monkeypatch.setattr(identifiability, "FULL_SVD_MAX_ROWS", 0)
     econ = identify(*_args(m), "ours")
     rel = lambda a, b: np.linalg.norm(a - b) / np.linalg.norm(b)  # noqa: E731
-    assert rel(econ.errors, full.errors) < 1e-12
+    kappa = full.identifiability.condition_number
+    assert 100 < kappa < 1e4  # the plan's conditioning, which sets the bound
+    assert rel(econ.errors, full.errors) < kappa**2 * np.finfo(np.float64).eps
     assert rel(econ.identifiability.singular_values, full.identifiability.singular_values) < 1e-12
     assert rel(econ.identifiability.std, full.identifiability.std) < 1e-12
     p = lambda v: v.T @ v  # noqa: E731  projector onto the unidentifiable directions (sign-free)
