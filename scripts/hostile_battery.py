@@ -1028,6 +1028,17 @@ except (InputError, gym.error.Error) as exc:
             "from fourrrr.rl.supervised import fit_error_model; from fourrrr.model.description import DEFAULT_ROBOT; "
             'fit_error_model(np.zeros((10, 10)), np.zeros((10, 3)), "feedback", 0, DEFAULT_ROBOT)'
         ),
+        "tracking compensator, NaN reading": (
+            "from fourrrr.rl.geometric import GeometricCompensator, GeometricFit; "
+            "from fourrrr.model.description import DEFAULT_ROBOT; "
+            "f = GeometricFit(DEFAULT_ROBOT, np.zeros(28), np.zeros((28, 28)), np.ones(3), 0.0, 0.0, 1.0, False); "
+            'GeometricCompensator(None, f, "tracking").command_next(np.zeros(3), np.zeros(3), [np.nan, 0, 0])'
+        ),
+        "geometric fit of 3 moves": (
+            "from fourrrr.rl.geometric import fit_geometric; from fourrrr.rl.supervised import Moves; "
+            "from fourrrr.model.description import DEFAULT_ROBOT; z = np.zeros((3, 3)); "
+            'fit_geometric(Moves(np.zeros((3, 10)), z, z, z, np.zeros(3, int), 3), DEFAULT_ROBOT, "static")'
+        ),
         "supervised fit of 3 rows": (
             "from fourrrr.rl.supervised import fit_error_model; from fourrrr.model.description import DEFAULT_ROBOT; "
             'fit_error_model(np.zeros((3, 10)), np.zeros((3, 3)), "static", 0, DEFAULT_ROBOT)'
@@ -1054,6 +1065,14 @@ raise SystemExit(main({argv!r}))
     reference = {
         "unknown task": ["--out", "ref", "--tasks", "CartPole-v1"],
         "unknown method": ["--out", "ref", "--methods", "DQN"],
+        "feedback method, no drift task": [
+            "--out",
+            "ref",
+            "--tasks",
+            "FourRRR-v0",
+            "--methods",
+            "geometric, tracking (ours)",
+        ],
         "budget 10": ["--out", "ref", "--budgets", "10"],
         "budget 1e9": ["--out", "ref", "--budgets", "1000000000"],
         "budget x": ["--out", "ref", "--budgets", "x"],

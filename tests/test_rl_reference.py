@@ -101,11 +101,10 @@ def test_tasks_are_read_from_the_registry_and_policies_find_theirs():
 def test_a_small_reference_run_writes_its_figures_page_and_plot(tmp_path, capsys):
     argv = ["--out", str(tmp_path), "--tasks", "FourRRR-v0", "--seeds", "0", "--budgets", "300", "600",
             "--methods", "PPO (SB3 defaults)", "supervised, static", "geometric, history (ours)",
-            "geometric, tracking (ours)", "--workers", "1"]  # fmt: skip
+            "--workers", "1"]  # fmt: skip
     assert main(argv) == 0
     figures = json.loads((tmp_path / "data" / "benchmark.json").read_text())
     rows = figures["rows"]
-    # the tracking method reads what only a drift task observes: no row on FourRRR-v0
     assert {(r["method"], r["measurements"]) for r in rows} == {
         (m, b) for m in ("PPO (SB3 defaults)", "supervised, static", "geometric, history (ours)") for b in (300, 600)
     }
@@ -142,6 +141,15 @@ def test_an_unknown_method_is_one_line(capsys):
     assert main(["--out", "/tmp/never", "--methods", "DQN"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--methods 'DQN'" in err and all(m in err for m in RL_METHODS)
+
+
+def test_a_feedback_method_without_a_drift_task_is_one_line_not_an_empty_page(tmp_path, capsys):
+    for method in ("geometric, tracking (ours)", "supervised, feedback"):
+        argv = ["--out", str(tmp_path), "--tasks", "FourRRR-v0", "ThreeRRR-v0", "--methods", method]
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and f"--methods {method!r}" in err and "FourRRR-Drift-v0" in err
+    assert not any(tmp_path.iterdir())  # nothing written
 
 
 def test_a_stopped_run_resumes_from_its_journal_and_renders_what_it_has(tmp_path):

@@ -221,6 +221,13 @@ def run_reference(
     if not (tasks and methods and seeds and budgets):
         raise InputError("tasks, methods, seeds and budgets: at least one each")
     task_list = [Task.of(t) for t in tasks]
+    for m in methods:  # one that reads the last reading needs a task that observes it, or it is no run
+        if not any(t.methods((m,)) for t in task_list):
+            drift_ids = ", ".join(t for t in REFERENCE_TASKS if Task.of(t).drift)
+            raise InputError(
+                f"--methods {m!r} reads the last measured error, which none of --tasks observes "
+                f"(a drift task does: {drift_ids})"
+            )
     by_id = {t.env_id: t for t in task_list}
     bases = {t.env_id: task_base(t) for t in task_list}
     done = _journal_rows(journal, tuple(budgets))
