@@ -24,6 +24,7 @@ from typing import Any
 
 from fourrrr.console import MAX_TRAINING_SEED, OneLineParser, counting_int, run_reporting_errors
 from fourrrr.errors import InputError
+from fourrrr.rl.reference_jobs import geometric_job, rl_job, supervised_job
 from fourrrr.rl.reference_setup import (
     GEOMETRIC_METHODS,
     MAX_BUDGET,
@@ -35,116 +36,13 @@ from fourrrr.rl.reference_setup import (
     SUPERVISED_METHODS,
     Task,
     method_kind,
-    score_compensators,
     task_base,
-    task_config,
 )
-from fourrrr.rl.supervised import INPUTS, SupervisedCompensator, collect, fit_error_model
 
 __all__ = [
     "merge_figures",
     "run_reference",
 ]
-
-
-def _rl_job(env_id: str, method: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
-    """One RL run to the largest budget, scored as it passes each budget (a worker process's job)."""
-    import time
-
-    from stable_baselines3.common.callbacks import BaseCallback
-
-    from fourrrr.rl.policy import policy_compensator
-    from fourrrr.rl.training import train
-
-    task = Task.of(env_id)
-    cfg = task_config(task, method, seed, max(budgets))
-    rows: list[dict[str, Any]] = []
-    pending = sorted(budgets)
-    t0 = time.perf_counter()
-
-    def checkpoint(model: Any, spent: int) -> None:
-        from fourrrr.compensation import load_compensator
-
-        base = load_compensator(base_file, robot=task.robot)
-        comp = policy_compensator(model, base, cfg.action_scale_rad, {"env_options": cfg.env_options()})
-        fig = score_compensators({"base": base, "policy": comp}, task, seed)["policy"]
-        rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": pending.pop(0),
-                     "spent": spent, "elapsed_s": time.perf_counter() - t0, **fig})  # fmt: skip
-
-    class Checkpoints(BaseCallback):
-        """Scores the live policy when the measurements spent (steps + episodes' home moves) pass a budget."""
-
-        resets = 1  # the first reset's home move
-
-        def _on_step(self) -> bool:
-            self.resets += int(sum(self.locals.get("dones", [])))
-            spent = self.num_timesteps + self.resets
-            while pending and spent >= pending[0]:
-                checkpoint(self.model, spent)
-            return bool(pending)
-
-    model, _, info = train(base_file, cfg, callback=Checkpoints())
-    while pending:  # a budget the run's steps did not pass: its end
-        checkpoint(model, int(info["measurements"]))
-    return rows
-
-
-def _supervised_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
-    """One collection of the largest budget; each variant fitted on its first m measurements and scored."""
-    import time
-
-    from fourrrr.compensation import load_compensator
-
-    task = Task.of(env_id)
-    base = load_compensator(base_file, robot=task.robot)
-    opts = task_config(task, "SAC (ours)", seed, max(budgets)).env_options()
-    t0 = time.perf_counter()
-    obs, err, _ = collect(env_id, max(budgets), int(seed), base=base, **opts)
-    moves_per_measurement = len(obs) / max(budgets)  # the rest are home moves
-    rows: list[dict[str, Any]] = []
-    for m in sorted(budgets):
-        k = int(round(m * moves_per_measurement))
-        comps: dict[str, Any] = {"base": base}
-        fits = {}
-        for name in INPUTS:
-            if f"supervised, {name}" not in task.methods(SUPERVISED_METHODS):
-                continue
-            net, fits[name] = fit_error_model(obs[:k], err[:k], name, int(seed), task.robot)
-            comps[f"supervised, {name}"] = SupervisedCompensator(base, net, name, task.robot)
-        for method, fig in score_compensators(comps, task, seed).items():
-            rep = fits[method.removeprefix("supervised, ")]
-            rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": m, "spent": m,
-                         "elapsed_s": time.perf_counter() - t0, "fell_back": rep.fell_back, **fig})  # fmt: skip
-    return rows
-
-
-def _geometric_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
-    """One collection of the largest budget (``geometric.COLLECT_ROBOTS`` robots at once: long histories);
-    each variant fitted on its first m measurements and scored."""
-    import time
-
-    from fourrrr.compensation import load_compensator
-    from fourrrr.rl.geometric import COLLECT_ROBOTS, GeometricCompensator, fit_geometric
-    from fourrrr.rl.supervised import collect_moves
-
-    task = Task.of(env_id)
-    base = load_compensator(base_file, robot=task.robot)
-    opts = task_config(task, "SAC (ours)", seed, max(budgets)).env_options()
-    t0 = time.perf_counter()
-    moves = collect_moves(env_id, max(budgets), int(seed), base=base, num_envs=COLLECT_ROBOTS, **opts)
-    rows: list[dict[str, Any]] = []
-    for m in sorted(budgets):
-        part = moves.first(int(round(m * len(moves.err) / max(budgets))), m)
-        comps: dict[str, Any] = {"base": base}
-        fits = {}
-        for method in task.methods(GEOMETRIC_METHODS):
-            variant = method.removeprefix("geometric, ").removesuffix(" (ours)")
-            fits[method] = fit_geometric(part, task.robot, variant, getattr(base, "features", None))
-            comps[method] = GeometricCompensator(base, fits[method], variant)
-        for method, fig in score_compensators(comps, task, seed).items():
-            rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": m, "spent": m,
-                         "elapsed_s": time.perf_counter() - t0, "fell_back": fits[method].fell_back, **fig})  # fmt: skip
-    return rows
 
 
 #: Order of the jobs, cheapest first (CPU per 20,000-measurement run on one core, about): so that a run
@@ -240,15 +138,15 @@ def run_reference(
                         t.env_id,
                         "supervised",
                         int(s),
-                        (_supervised_job, t.env_id, int(s), tuple(budgets), bases[t.env_id]),
+                        (supervised_job, t.env_id, int(s), tuple(budgets), bases[t.env_id]),
                     )
                 )
             if t.methods(tuple(m for m in methods if m in GEOMETRIC_METHODS)):
-                call = (_geometric_job, t.env_id, int(s), tuple(budgets), bases[t.env_id])
+                call = (geometric_job, t.env_id, int(s), tuple(budgets), bases[t.env_id])
                 jobs.append((t.env_id, "geometric", int(s), call))
             for m in methods:
                 if m in RL_METHODS:
-                    jobs.append((t.env_id, m, int(s), (_rl_job, t.env_id, m, int(s), tuple(budgets), bases[t.env_id])))
+                    jobs.append((t.env_id, m, int(s), (rl_job, t.env_id, m, int(s), tuple(budgets), bases[t.env_id])))
 
     def covered(task: str, job: str, seed: int) -> bool:
         """Whether the journal's run of this job gave every asked method of it (a variant added since: no)."""
