@@ -18,12 +18,9 @@ from gymnasium.vector import VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from fourrrr.errors import InputError
-from fourrrr.measure.tracker import measure_rows
 from fourrrr.rl.spaces import HOME_POSE
-from fourrrr.robots.analytic import TORQUE_TO_NM
 from fourrrr.robots.analytic_batch import AnalyticBatch
 from fourrrr_env.env import FourRRREnv
-from fourrrr_env.info import step_infos
 from fourrrr_env.planar import PlanarRRREnv
 from fourrrr_env.vector_args import (
     AUTORESET_MODES,
@@ -33,14 +30,13 @@ from fourrrr_env.vector_args import (
     env_seeds,
     reset_mask,
 )
+from fourrrr_env.vector_moves import BatchedMoves, IntArray, Part
 
 FloatArray = npt.NDArray[np.float64]
-IntArray = npt.NDArray[np.intp]
 BATCHED_MIN_ENVS = 4  # below this many robots the sub-envs' own scalar solver is faster than one numpy pass [-]
-Part = tuple[IntArray, dict[str, npt.NDArray[Any]]]  # rows, and their info entries (a leading axis per row)
 
 
-class PlanarRRRVectorEnv(VectorEnv):
+class PlanarRRRVectorEnv(BatchedMoves, VectorEnv):
     """
     ## Description
 
@@ -316,51 +312,6 @@ class PlanarRRRVectorEnv(VectorEnv):
             self._failure = f"the rewards of a batched move failed ({type(exc).__name__}: {exc})"
             raise
         return self._observations(rows), np.asarray(reward, dtype=np.float64), part
-
-    def _batched_move(self, rows: IntArray, base_cmd: FloatArray, correction: FloatArray, target: FloatArray) -> Part:
-        """Move ``rows`` to ``base_cmd + correction`` (k, n) for ``target`` (k, 3); their infos (one numpy pass)."""
-        batch = self._batch
-        assert batch is not None
-        cmd = base_cmd + correction
-        pose = batch.move(rows, cmd, guess=target)  # may raise: then nothing has moved
-        try:
-            return rows, self._moved_infos(rows, base_cmd, correction, cmd, target, pose)
-        except BaseException as exc:  # the robots have moved: the vector env cannot take the step back
-            self._failure = f"the infos of a batched move failed ({type(exc).__name__}: {exc})"
-            raise
-
-    def _moved_infos(
-        self,
-        rows: IntArray,
-        base_cmd: FloatArray,
-        correction: FloatArray,
-        cmd: FloatArray,
-        target: FloatArray,
-        pose: FloatArray,
-    ) -> dict[str, npt.NDArray[Any]]:
-        """The tracker's reading of the settled ``pose`` (k, 3) of ``rows`` and their infos."""
-        batch = self._batch
-        assert batch is not None
-        m1, m2 = measure_rows([self._trackers[i] for i in rows], pose)
-        t = self._t[rows]
-        previous = self._previous_targets(rows)
-        env = self.envs[0]
-        info = step_infos(
-            step=t.astype(np.int64),
-            target=target,
-            previous=previous,
-            base_cmd=base_cmd,
-            correction=correction,
-            cmd=cmd,
-            m1=m1,
-            m2=m2,
-            true_pose=pose,
-            torques_Nm=batch.torque[rows] * TORQUE_TO_NM,
-            model_geometry=env.model_geometry,
-            robot_seed=self._robot_seeds[rows],
-            orientation_weight_mm_per_rad=env.spaces.orientation_weight_mm_per_rad,
-        )
-        return info
 
     def _looped(self, rows: IntArray, actions: FloatArray | None) -> tuple[npt.NDArray[np.float32], Part]:
         """Reset (``actions`` None) or step each sub-env of ``rows`` in turn; observations and infos (with
