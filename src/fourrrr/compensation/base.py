@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Callable
-from typing import Protocol, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
@@ -52,3 +52,12 @@ def predistort(
     for _ in range(iterations):
         x = targets - error(x)
     return x
+
+
+def command_in_order(comp: Any, aims: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """``comp``'s commands (m, n) [rad] for the poses ``aims`` (m, 3) moved to in order: a compensator
+    whose model depends on each joint's approach (``direction_dependent``, a backlash term) commands row
+    i as approached from row i - 1 (row 0 from home); any other commands each row alone."""
+    if getattr(comp, "direction_dependent", False):
+        return np.asarray(comp.command(aims, approach="previous"), dtype=np.float64)
+    return np.asarray(comp.command(aims), dtype=np.float64)

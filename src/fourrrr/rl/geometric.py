@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.compensation.base import command_in_order
 from fourrrr.errors import InputError
 from fourrrr.model.description import RobotDescription
 from fourrrr.model.error_model import transfer_matrix
@@ -90,29 +91,30 @@ class _Features:
         hw = spaces_of(robot).workspace_half_width_mm
         g = np.linspace(-hw, hw, GRID_SIDE)
         grid = np.column_stack([np.repeat(g, GRID_SIDE), np.tile(g, GRID_SIDE), np.zeros(GRID_SIDE**2)])
-        raw = self._raw(grid)
+        raw = self._raw(grid, inverse(self.geometry, grid))
         scale = np.sqrt(np.mean(raw**2, axis=(0, 1)))
         keep = scale > SCALE_CUT * scale.max()
         self.inv_scale = np.where(keep, 1.0 / np.where(keep, scale, 1.0), 0.0)
 
-    def _raw(self, targets: FloatArray) -> FloatArray:
-        x = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
-        je = transfer_matrix(self.geometry, x, weighted=True)
+    def _raw(self, targets: FloatArray, alpha: FloatArray) -> FloatArray:
+        """Unscaled features at ``targets`` (m, 3) whose nominal joint angles are ``alpha`` (m, n) [rad]."""
+        je = transfer_matrix(self.geometry, targets, weighted=True)
         if self.joint is not None:  # a joint error moves the pose as the joint's offset does, times its basis
-            phi = self.joint(inverse(self.geometry, x), None)
+            phi = self.joint(alpha, None)
             je = np.concatenate([je, joint_error_columns(je[:, :, I_DALPHA::PARAMS_PER_CHAIN], phi)], axis=2)
         return np.asarray(je * self.weight[None, :, None], dtype=np.float64)
 
     def __call__(self, targets: FloatArray, previous: FloatArray | None = None) -> FloatArray:
         """Features (m, 3, p) at ``targets`` (m, 3); with ``previous`` (m, 3) the targets moved from, n more
         (m, 3, p + n): each servo's angle column times the sign of its move (its dead band's side)."""
-        raw = self._raw(targets)
-        f = raw * self.inv_scale[None, None, :]
+        x = np.asarray(targets, dtype=np.float64).reshape(-1, 3)
+        alpha = inverse(self.geometry, x)
+        f = self._raw(x, alpha) * self.inv_scale[None, None, :]
         if previous is None:
             return f
-        alpha = slice(I_DALPHA, PARAMS_PER_CHAIN * self.robot.n_chains, PARAMS_PER_CHAIN)
-        side = approach_direction(inverse(self.geometry, targets), inverse(self.geometry, previous))  # (m, n)
-        return np.concatenate([f, f[:, :, alpha] * side[:, None, :]], axis=2)
+        geometric = slice(I_DALPHA, PARAMS_PER_CHAIN * self.robot.n_chains, PARAMS_PER_CHAIN)
+        side = approach_direction(alpha, inverse(self.geometry, previous))  # (m, n)
+        return np.concatenate([f, f[:, :, geometric] * side[:, None, :]], axis=2)
 
 
 def angle_basis(joint: Any) -> Any:
@@ -134,7 +136,6 @@ class _Filter:
     """The Kalman filter of a random-walk ``θ`` read through ``y = F θ + noise``."""
 
     def __init__(self, fit: GeometricFit):
-        self.fit = fit
         self.theta = fit.theta.copy()
         p = fit.theta.size
         self.cov = fit.cov + fit.start_mm**2 * np.eye(p)
@@ -191,13 +192,11 @@ def fit_geometric(moves: Any, robot: RobotDescription, variant: str, joint: Any 
         held[int(0.8 * len(y)) :] = True
     train = ~held
     base_mse = float(np.mean(np.sum(y[held] ** 2, axis=1)))
-    scores = {}
-    for ridge in RIDGE_GRID:
-        theta, _ = _ridge(f[train], y[train], ridge)
-        scores[ridge] = float(np.mean(np.sum((y[held] - f[held] @ theta) ** 2, axis=1)))
+    fits = {ridge: _ridge(f[train], y[train], ridge) for ridge in RIDGE_GRID}
+    scores = {r: float(np.mean(np.sum((y[held] - f[held] @ fits[r][0]) ** 2, axis=1))) for r in RIDGE_GRID}
     ridge = min(scores, key=lambda r: scores[r])
     fell_back = scores[ridge] >= base_mse
-    theta, gram_inv = _ridge(f[train], y[train], ridge)
+    theta, gram_inv = fits[ridge]
     resid = y[train] - f[train] @ theta
     noise = np.sqrt(np.mean(resid**2, axis=0))
     fit = GeometricFit(robot, theta, gram_inv * float(np.mean(noise**2)), noise, 0.0, 0.0, ridge, fell_back, joint)
@@ -243,11 +242,6 @@ class GeometricCompensator:
         self._filter = _Filter(self.fit)
         self._pending: tuple[FloatArray, FloatArray] | None = None  # the last move's features and prediction
 
-    def _base_command(self, aim: FloatArray) -> FloatArray:
-        if getattr(self.base, "direction_dependent", False):  # a backlash term: the rows are moved in order
-            return np.asarray(self.base.command(aim, approach="previous"), dtype=np.float64)
-        return np.asarray(self.base.command(aim), dtype=np.float64)
-
     def predicted_error(self, targets: FloatArray) -> FloatArray:
         """The fit's predicted error (m, 3) [mm, mm, rad] of the moves to ``targets`` (m, 3), in order (row
         i moves from row i - 1, row 0 from home)."""
@@ -260,7 +254,7 @@ class GeometricCompensator:
         if self.needs_feedback:
             raise InputError("the tracking variant reads the last measured error: command_next, one move at a time")
         seq = np.asarray(target_poses, dtype=np.float64).reshape(-1, 3)
-        return self._base_command(seq - self.predicted_error(seq))
+        return command_in_order(self.base, seq - self.predicted_error(seq))
 
     def command_next(
         self, target_pose: npt.ArrayLike, previous_pose: npt.ArrayLike, last_error_mm: npt.ArrayLike
@@ -271,7 +265,7 @@ class GeometricCompensator:
         That move was commanded at its target less the prediction, so its reading plus the prediction
         is what the base alone would have read there: the filter's observation."""
         t, _ = as_batch(target_pose, 3, "target_pose")
-        as_batch(previous_pose, 3, "previous_pose")
+        prev, _ = as_batch(previous_pose, 3, "previous_pose")
         err = np.asarray(last_error_mm, dtype=np.float64).reshape(-1)
         if err.shape != (FEEDBACK_SLOTS,) or not np.all(np.isfinite(err)):  # before the filter changes
             raise InputError(
@@ -285,7 +279,6 @@ class GeometricCompensator:
         predicted = self._filter.predict(f)
         self._pending = (f, predicted)
         aim = t - predicted / self._features.weight
-        if getattr(self.base, "direction_dependent", False):  # the move comes from the previous target
-            prev = np.asarray(previous_pose, dtype=np.float64).reshape(1, 3)
-            return np.asarray(self.base.command(np.vstack([prev, aim]), approach="previous"))[-1]
-        return np.asarray(self.base.command(aim), dtype=np.float64).reshape(-1)
+        if getattr(self.base, "direction_dependent", False):  # its command depends on the move's start
+            aim = np.vstack([prev[:1], aim])
+        return command_in_order(self.base, aim)[-1]

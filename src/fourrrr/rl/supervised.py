@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from fourrrr.compensation.base import command_in_order
 from fourrrr.errors import InputError
 from fourrrr.model.description import RobotDescription
 from fourrrr.rl.spaces import FEEDBACK_SLOTS, HOME_POSE, feedback_slots, spaces_of
@@ -263,10 +264,7 @@ class SupervisedCompensator:
 
     def command(self, target_poses: npt.ArrayLike) -> FloatArray:
         seq = np.asarray(target_poses, dtype=np.float64).reshape(-1, 3)
-        aim = seq - self.predicted_error(seq)
-        if getattr(self.base, "direction_dependent", False):  # a backlash term: the rows are moved in order
-            return np.asarray(self.base.command(aim, approach="previous"), dtype=np.float64)
-        return np.asarray(self.base.command(aim), dtype=np.float64)
+        return command_in_order(self.base, seq - self.predicted_error(seq))
 
     def command_next(
         self, target_pose: npt.ArrayLike, previous_pose: npt.ArrayLike, last_error_mm: npt.ArrayLike
