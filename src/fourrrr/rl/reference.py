@@ -130,23 +130,17 @@ def run_reference(
     bases = {t.env_id: task_base(t) for t in task_list}
     done = _journal_rows(journal, tuple(budgets))
     jobs: list[tuple[str, str, int, tuple[Any, ...]]] = []  # (task, job name, seed, the call)
+    collections = {"supervised": supervised_job, "geometric": geometric_job}  # one job gives every variant
     for t in task_list:
+        names = list(dict.fromkeys(_job_of(m) for m in t.methods(methods)))  # in order, each once
         for s in seeds:
-            if any(m in SUPERVISED_METHODS for m in t.methods(methods)):
-                jobs.append(
-                    (
-                        t.env_id,
-                        "supervised",
-                        int(s),
-                        (supervised_job, t.env_id, int(s), tuple(budgets), bases[t.env_id]),
-                    )
-                )
-            if t.methods(tuple(m for m in methods if m in GEOMETRIC_METHODS)):
-                call = (geometric_job, t.env_id, int(s), tuple(budgets), bases[t.env_id])
-                jobs.append((t.env_id, "geometric", int(s), call))
-            for m in methods:
-                if m in RL_METHODS:
-                    jobs.append((t.env_id, m, int(s), (rl_job, t.env_id, m, int(s), tuple(budgets), bases[t.env_id])))
+            for name in names:
+                rest = (int(s), tuple(budgets), bases[t.env_id])
+                if name in collections:
+                    call: tuple[Any, ...] = (collections[name], t.env_id, *rest)
+                else:  # an RL method's own run
+                    call = (rl_job, t.env_id, name, *rest)
+                jobs.append((t.env_id, name, int(s), call))
 
     def covered(task: str, job: str, seed: int) -> bool:
         """Whether the journal's run of this job gave every asked method of it (a variant added since: no)."""

@@ -57,8 +57,12 @@ def rl_job(env_id: str, method: str, seed: int, budgets: tuple[int, ...], base_f
     return rows
 
 
-def supervised_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
-    """One collection of the largest budget; each variant fitted on its first m measurements and scored."""
+def _collection_job(
+    env_id: str, seed: int, budgets: tuple[int, ...], base_file: str, collect_all: Any, fit_all: Any
+) -> list[dict[str, Any]]:
+    """One zero-correction collection of the largest budget (``collect_all(task, base, options)``), and for
+    each budget m the variants ``fit_all(task, base, collected, m)`` fits on its first m measurements
+    (method -> (compensator, whether it fell back to the base)), scored."""
     import time
 
     from fourrrr.compensation import load_compensator
@@ -67,49 +71,57 @@ def supervised_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file: 
     base = load_compensator(base_file, robot=task.robot)
     opts = task_config(task, "SAC (ours)", seed, max(budgets)).env_options()
     t0 = time.perf_counter()
-    obs, err, _ = collect(env_id, max(budgets), int(seed), base=base, **opts)
-    moves_per_measurement = len(obs) / max(budgets)  # the rest are home moves
+    collected = collect_all(task, base, opts)
     rows: list[dict[str, Any]] = []
     for m in sorted(budgets):
-        k = int(round(m * moves_per_measurement))
-        comps: dict[str, Any] = {"base": base}
-        fits = {}
-        for name in INPUTS:
-            if f"supervised, {name}" not in task.methods(SUPERVISED_METHODS):
-                continue
-            net, fits[name] = fit_error_model(obs[:k], err[:k], name, int(seed), task.robot)
-            comps[f"supervised, {name}"] = SupervisedCompensator(base, net, name, task.robot)
+        fitted = fit_all(task, base, collected, m)
+        comps = {"base": base, **{method: comp for method, (comp, _) in fitted.items()}}
         for method, fig in score_compensators(comps, task, seed).items():
-            rep = fits[method.removeprefix("supervised, ")]
             rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": m, "spent": m,
-                         "elapsed_s": time.perf_counter() - t0, "fell_back": rep.fell_back, **fig})  # fmt: skip
+                         "elapsed_s": time.perf_counter() - t0, "fell_back": fitted[method][1], **fig})  # fmt: skip
     return rows
+
+
+def supervised_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
+    """One collection of the largest budget (``supervised.COLLECT_ENVS`` robots at once); each supervised
+    variant fitted on its first m measurements and scored."""
+    last = max(budgets)
+
+    def collect_all(task: Task, base: Any, opts: dict[str, Any]) -> Any:
+        return collect(env_id, last, int(seed), base=base, **opts)
+
+    def fit_all(task: Task, base: Any, collected: Any, m: int) -> dict[str, tuple[Any, bool]]:
+        obs, err, _ = collected
+        k = int(round(m * (len(obs) / last)))  # the rest of the m measurements are home moves
+        fitted = {}
+        for name in INPUTS:
+            method = f"supervised, {name}"
+            if method in task.methods(SUPERVISED_METHODS):
+                net, report = fit_error_model(obs[:k], err[:k], name, int(seed), task.robot)
+                fitted[method] = (SupervisedCompensator(base, net, name, task.robot), report.fell_back)
+        return fitted
+
+    return _collection_job(env_id, seed, budgets, base_file, collect_all, fit_all)
 
 
 def geometric_job(env_id: str, seed: int, budgets: tuple[int, ...], base_file: str) -> list[dict[str, Any]]:
     """One collection of the largest budget (``geometric.COLLECT_ROBOTS`` robots at once: long histories);
-    each variant fitted on its first m measurements and scored."""
-    import time
-
-    from fourrrr.compensation import load_compensator
+    each geometric variant fitted on its first m measurements and scored."""
     from fourrrr.rl.geometric import COLLECT_ROBOTS, GeometricCompensator, fit_geometric
     from fourrrr.rl.supervised import collect_moves
 
-    task = Task.of(env_id)
-    base = load_compensator(base_file, robot=task.robot)
-    opts = task_config(task, "SAC (ours)", seed, max(budgets)).env_options()
-    t0 = time.perf_counter()
-    moves = collect_moves(env_id, max(budgets), int(seed), base=base, num_envs=COLLECT_ROBOTS, **opts)
-    rows: list[dict[str, Any]] = []
-    for m in sorted(budgets):
-        part = moves.first(int(round(m * len(moves.err) / max(budgets))), m)
-        comps: dict[str, Any] = {"base": base}
-        fits = {}
+    last = max(budgets)
+
+    def collect_all(task: Task, base: Any, opts: dict[str, Any]) -> Any:
+        return collect_moves(env_id, last, int(seed), base=base, num_envs=COLLECT_ROBOTS, **opts)
+
+    def fit_all(task: Task, base: Any, moves: Any, m: int) -> dict[str, tuple[Any, bool]]:
+        part = moves.first(int(round(m * len(moves.err) / last)), m)
+        fitted = {}
         for method in task.methods(GEOMETRIC_METHODS):
             variant = method.removeprefix("geometric, ").removesuffix(" (ours)")
-            fits[method] = fit_geometric(part, task.robot, variant, getattr(base, "features", None))
-            comps[method] = GeometricCompensator(base, fits[method], variant)
-        for method, fig in score_compensators(comps, task, seed).items():
-            rows.append({"task": env_id, "method": method, "seed": int(seed), "measurements": m, "spent": m,
-                         "elapsed_s": time.perf_counter() - t0, "fell_back": fits[method].fell_back, **fig})  # fmt: skip
-    return rows
+            fit = fit_geometric(part, task.robot, variant, getattr(base, "features", None))
+            fitted[method] = (GeometricCompensator(base, fit, variant), fit.fell_back)
+        return fitted
+
+    return _collection_job(env_id, seed, budgets, base_file, collect_all, fit_all)
