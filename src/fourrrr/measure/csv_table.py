@@ -126,10 +126,10 @@ def parse_table(
     min_rows: int,
     robot: RobotDescription,
     optional: Sequence[str] = (),
-) -> tuple[FloatArray, list[int]]:
+) -> tuple[FloatArray, list[int], tuple[str, ...]]:
     """Parse a CSV with exactly ``columns`` (or ``columns`` then ``optional``); angles (``*_deg``) come
-    back in rad. Returns the table (n, len(columns)) (or with the optional ones) and each row's file
-    line. A header of another joint count names ``robot``; a copied row is refused; what a row's values
+    back in rad. Returns the table (n, len(columns)) (or with the optional ones), each row's file line
+    and the columns the file had. A header of another joint count names ``robot``; a copied row is refused; what a row's values
     mean is the caller's to check."""
     data = read_input_bytes(path, "CSV file", MAX_CSV_BYTES, error=CSVFormatError)
     try:
@@ -239,9 +239,4 @@ def parse_table(
         raise CSVFormatError(f"{len(rows)} data rows, need at least {min_rows}", path=path)
     table = np.array(rows, dtype=np.float64).reshape(len(rows), len(columns))
     _check_duplicates(table, columns, path=path, lines=lines)
-    return table, lines
-
-
-def table_columns(columns: Sequence[str], optional: Sequence[str], width: int) -> tuple[str, ...]:
-    """The columns a table of ``width`` read with ``columns`` and ``optional`` has."""
-    return (*columns, *optional) if optional and width == len(columns) + len(optional) else tuple(columns)
+    return table, lines, tuple(columns)

@@ -26,7 +26,7 @@ import numpy.typing as npt
 
 from fourrrr.errors import CSVFormatError, InputError
 from fourrrr.measure.campaign import Measurements
-from fourrrr.measure.csv_table import parse_table, table_columns, write_table
+from fourrrr.measure.csv_table import parse_table, write_table
 from fourrrr.model.description import DEFAULT_ROBOT, MIN_CHAINS, RobotDescription, expect_robot
 from fourrrr.model.geometry import Geometry
 from fourrrr.model.kinematics import WorkspaceError, as_batch, inverse, wrap_angle
@@ -80,8 +80,8 @@ def read_table(
     angles (``*_deg``) come back in rad. Shape (n, len(columns)) (or with the optional ones). Every row
     is checked for plausibility against ``robot`` (:func:`_check_rows`); ``to_base`` maps targets given
     in another frame (an instrument's) to the base-frame poses whose reach is checked."""
-    table, lines = parse_table(path, columns, min_rows, robot, optional)
-    _check_rows(table, table_columns(columns, optional, table.shape[1]), path, lines, robot, to_base)
+    table, lines, found = parse_table(path, columns, min_rows, robot, optional)
+    _check_rows(table, found, path, lines, robot, to_base)
     return table
 
 
