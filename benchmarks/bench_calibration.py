@@ -35,7 +35,7 @@ from fourrrr.compensation import calibrate
 from fourrrr.measure import LaserTracker, plan, run_campaign, write_csv
 from fourrrr.model.description import PAPER_ROBOT, load_robot
 from fourrrr.model.geometry import Geometry
-from fourrrr.robots.presets import PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM, make_robot
+from fourrrr.robots.presets import NO_BACKLASH_PRESET, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM, make_robot
 
 ROBOTS = {PAPER_ROBOT: "", "3rrr-120": "3rrr_"}  # robot -> prefix of its figures' keys
 
@@ -160,7 +160,7 @@ def small(robot: str, n_targets: int) -> dict[str, float]:
     """The 48-pose figures of ``robot``: calibrate per method, the CLI, batched compensation."""
     prefix, desc = ROBOTS[robot], load_robot(robot)
     nominal = Geometry.nominal(desc)
-    sim = make_robot("paper", seed=0, robot=desc)
+    sim = make_robot(NO_BACKLASH_PRESET, seed=0, robot=desc)  # the committed figures' robot
     m = run_campaign(sim, LaserTracker(seed=1), plan("paper48", robot=desc), progress=False)
     results: dict[str, float] = {}
     for method in ("paper", "geometric", "geometric+idw"):

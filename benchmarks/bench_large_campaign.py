@@ -30,11 +30,11 @@ CORES = 2  # CI's and the issue's machine [-]
 def campaign_csv(path: Path, rows: int, seed: int = 0) -> None:
     """Write a simulated ``rows``-row measurement CSV (SPEC §10) to ``path``."""
     from fourrrr.measure import LaserTracker, run_campaign, write_csv
-    from fourrrr.robots.presets import make_robot
+    from fourrrr.robots.presets import NO_BACKLASH_PRESET, make_robot
 
     rng = np.random.default_rng(seed)
     targets = np.column_stack([np.round(rng.uniform(-60.0, 60.0, (rows, 2)), 3), np.zeros(rows)])
-    robot = make_robot("paper", backend="analytic", seed=seed)
+    robot = make_robot(NO_BACKLASH_PRESET, backend="analytic", seed=seed)  # the committed figures' robot
     write_csv(path, run_campaign(robot, LaserTracker(), targets, return_home=False, progress=False))
 
 

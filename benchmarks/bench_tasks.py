@@ -32,6 +32,7 @@ from common import machine, write_json
 import fourrrr  # noqa: F401  (registers the envs)
 from fourrrr.model.description import load_robot
 from fourrrr.rl.evaluation import evaluate_approaches, oracle_floor, repeatability_floor, rms_stats, target_only_floor
+from fourrrr.robots import NO_BACKLASH_PRESET
 from fourrrr_env import ENV_ID, TASKS
 
 
@@ -61,7 +62,7 @@ def main() -> None:
     tasks = {ENV_ID: {}} | {tid: dict(kw) for tid, (_, kw) in TASKS.items()}
     rows = []
     for tid, kw in tasks.items():
-        preset, robot, drift = kw.get("preset", "paper"), kw.get("robot"), kw.get("drift", "none") != "none"
+        preset, robot, drift = kw.get("preset", NO_BACKLASH_PRESET), kw.get("robot"), kw.get("drift", "none") != "none"
         per_seed = [floors(preset, robot, args.backend, s, drift) for s in args.seeds]
         same, same_se = _mean_se([r["same_path_um"] for r in per_seed])
         target, target_se = _mean_se([r["target_only_um"] for r in per_seed])

@@ -1,6 +1,6 @@
 """The learned model against its floor in a lab's instrument frame (issue 25, docs/instrument.md): the
 structured model and the fit floor (the true model class fitted to the same noisy data) on robots
-0..N-1 of the paper preset, measured (a) by the paper's tracker in the base frame and (b) by an
+0..N-1 of the paper-no-backlash preset (the robot of the committed figures), measured (a) by the paper's tracker in the base frame and (b) by an
 instrument in a drawn setup, the true tool-point error at P1..P8 and on a 13 x 13 grid [µm].
 
     python benchmarks/instrument_floor.py [INSTRUMENT] [N_ROBOTS]     # default tracker-2smr 5
@@ -23,7 +23,7 @@ from fourrrr.measure.instrument import shipped_instrument
 from fourrrr.measure.readings import run_instrument_campaign
 from fourrrr.measure.setup import SimulatedInstrument, draw_setup
 from fourrrr.model.geometry import Geometry
-from fourrrr.robots.presets import make_robot
+from fourrrr.robots.presets import NO_BACKLASH_PRESET, make_robot
 
 
 def rms(e):
@@ -34,7 +34,7 @@ def main() -> None:
     inst = shipped_instrument(sys.argv[1] if len(sys.argv) > 1 else "tracker-2smr")
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 5
     for rs in range(n):
-        robot = make_robot("paper", backend="analytic", seed=0, robot_seed=rs)
+        robot = make_robot(NO_BACKLASH_PRESET, backend="analytic", seed=0, robot_seed=rs)
         desc = robot.geometry.robot
         nom = Geometry.nominal(desc)
         T = plan("paper48")

@@ -6,7 +6,7 @@ in the frame the targets were given in, at P1..P8 and on a 13 x 13 grid of the c
     python benchmarks/instrument_frames.py [--robots 10] [--instrument tracker-2smr] [--plan paper48]
                                            [--placement THETA_DEG,TX_MM,TY_MM]
 
-Analytic backend (the compliant equilibrium; the same model class as pymunk's), the paper preset,
+Analytic backend (the compliant equilibrium; the same model class as pymunk's), the paper-no-backlash preset (the robot of the committed figures),
 robots 0..N-1, setup i drawn by ``draw_setup(instrument, [i, 7])`` unless ``--placement`` is given.
 The library does the work (``fourrrr.evaluation.baseline_study`` and ``instrument_study``).
 """
@@ -23,7 +23,7 @@ from fourrrr.evaluation.instrument_study import instrument_study
 from fourrrr.measure import LaserTracker, plan, plan_approaches
 from fourrrr.measure.instrument import load_instrument
 from fourrrr.measure.setup import InstrumentSetup, draw_setup, parse_placement
-from fourrrr.robots.presets import make_robot
+from fourrrr.robots.presets import NO_BACKLASH_PRESET, make_robot
 
 METHODS = ("paper", "geometric", "geometric+idw")
 DENSE_SIDE = 13
@@ -38,7 +38,7 @@ def one_robot(rs: int, instrument, plan_name: str, placement: str | None) -> dic
     """Per method: (base P1..P8, instrument P1..P8, base grid, instrument grid) RMS |δxy| [µm]."""
     drawn = draw_setup(instrument, [rs, 7])
     setup = drawn if placement is None else InstrumentSetup(instrument, parse_placement(placement), drawn.uv_mm)
-    robot = make_robot("paper", backend="analytic", seed=0, robot_seed=rs)
+    robot = make_robot(NO_BACKLASH_PRESET, backend="analytic", seed=0, robot_seed=rs)
     targets = plan(plan_name, robot=robot.geometry.robot)
     approach = plan_approaches(plan_name, robot=robot.geometry.robot)  # a plan's own starts (direction-varied)
     base = baseline_study(robot, LaserTracker(seed=[0, 1]), targets, DENSE_SIDE, approach_from=approach)

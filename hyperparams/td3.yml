@@ -10,7 +10,7 @@ FourRRR-v0: &defaults
   policy: 'MlpPolicy'
   env_kwargs: &task
     base_compensator: models/residual_mlp.json   # relative to the working directory
-    preset: paper
+    preset: paper-no-backlash   # FourRRR-v0's robot (the paper preset without its dead band)
     backend: pymunk
     action_scale_rad: 0.0003    # joint correction at |action| = 1 [rad]
     reward_scale_mm: 0.01       # reward -1 per 10 µm of weighted measured error [mm]
@@ -23,7 +23,7 @@ FourRRR-Backlash-v0:
   <<: *defaults
   env_kwargs:
     <<: *task
-    preset: backlash            # reducer dead bands: the approach direction moves the platform
+    preset: paper               # the paper preset: its reducers' dead bands, the approach moves the platform
 FourRRR-Drift-v0:
   <<: *defaults
   env_kwargs:

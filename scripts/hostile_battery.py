@@ -1055,10 +1055,10 @@ raise SystemExit(main({argv!r}))
     w.joinpath("short.json").write_text('{"seeds": [0]}')
     row = {"task": "FourRRR-v0", "method": "supervised, static", "seed": 0, "measurements": 100, "score": 1.0,
            "um": 5.0, "base_um": 6.0, "floor_um": 5.0}  # fmt: skip
-    figures = {"tasks": [{"env_id": "FourRRR-v0", "preset": "paper", "robot": "paper-4rrr"}], "rows": [row],
+    figures = {"tasks": [{"env_id": "FourRRR-v0", "preset": "paper-no-backlash", "robot": "paper-4rrr"}], "rows": [row],
                "methods": ["supervised, static"], "seeds": [0], "budgets": [100], "backend": "analytic"}  # fmt: skip
     w.joinpath("figures.json").write_text(json.dumps(figures))
-    other = {**figures, "tasks": [{"env_id": "ThreeRRR-v0", "preset": "paper", "robot": "3rrr-120"}],
+    other = {**figures, "tasks": [{"env_id": "ThreeRRR-v0", "preset": "paper-no-backlash", "robot": "3rrr-120"}],
              "rows": [{**row, "task": "ThreeRRR-v0"}]}  # fmt: skip
     w.joinpath("data").mkdir()
     w.joinpath("data", "benchmark.json").write_text(json.dumps(other))  # where --out . would write the merge
@@ -1095,7 +1095,7 @@ raise SystemExit(main({argv!r}))
         case(f"benchmark {label}", ["script", "-c", module.format(module="benchmark", argv=argv)])
 
     group("approach and backlash (issue 27)")
-    b.fixture(["measure", "--backend", "analytic", "--preset", "backlash", "--plan", "direction-varied",
+    b.fixture(["measure", "--backend", "analytic", "--preset", "paper", "--plan", "direction-varied",
                "--no-progress", "-o", "dv.csv"])  # fmt: skip
     dv = (w / "dv.csv").read_text().splitlines()
     case("calibrate a campaign with approach columns", ["calibrate", "dv.csv", "-o", "dv.json"], expect_rc=0)

@@ -68,7 +68,7 @@ def _move_both(fast: AnalyticBatch, slow: AnalyticBatch, cmds, guess) -> str | N
     robot_seed=st.integers(0, 10_000),
     cmd_seed=st.integers(0, 2**32 - 1),
     robot=st.sampled_from(["paper-4rrr", "3rrr-120", "4rrr-asym"]),
-    preset=st.sampled_from(["paper", "backlash"]),
+    preset=st.sampled_from(["paper-no-backlash", "paper"]),
     offset_rad=st.sampled_from([2e-3, 0.05, 0.5]),
     guess_off_mm=st.sampled_from([0.0, 80.0]),
 )
@@ -89,7 +89,7 @@ def test_kernel_equals_the_numpy_path(robot_seed, cmd_seed, robot, preset, offse
 def test_flagged_rows_take_the_numpy_path(monkeypatch):
     """A first iterate 80 mm off caps the step: the kernel flags those rows, and the numpy path solves
     exactly them, from the start."""
-    fast, slow = _batches("paper-4rrr", "paper", 3)
+    fast, slow = _batches("paper-4rrr", "paper-no-backlash", 3)
     solved = []
     numpy_path = AnalyticBatch._settle_numpy
 
@@ -111,7 +111,7 @@ def test_flagged_rows_take_the_numpy_path(monkeypatch):
 
 
 def test_unreachable_row_is_named_and_nothing_moves():
-    fast, slow = _batches("paper-4rrr", "paper", 11)
+    fast, slow = _batches("paper-4rrr", "paper-no-backlash", 11)
     targets = np.zeros((ROWS, 3))
     cmds = inverse(Geometry.nominal(load_robot("paper-4rrr")), targets)
     _move_both(fast, slow, cmds, targets)

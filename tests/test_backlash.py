@@ -25,7 +25,7 @@ from fourrrr.robots.presets import BACKLASH_MAX_RAD, BACKLASH_MIN_RAD, PRESETS, 
 from fourrrr.robots.pymunk_robot import PymunkRobot
 from fourrrr_env import TASK_EPISODE_STEPS, TASKS
 
-SPEC = robot_spec("backlash")
+SPEC = robot_spec("paper")
 B = SPEC.nongeometric.backlash_rad  # (4,) [rad]
 LOW, MID, HIGH = (
     inverse(SPEC.geometry.nominal_of(), np.array([p]))[0] for p in ([-20, -15, 0], [10, 5, 0], [30, 25, 0])
@@ -89,20 +89,89 @@ def test_pymunk_replay_after_a_failed_move_keeps_the_directions():
 
 
 def test_presets_draw_the_dead_band_and_keep_the_others():
-    assert robot_spec("paper").nongeometric.backlash_rad.size == 0
+    assert robot_spec("paper-no-backlash").nongeometric.backlash_rad.size == 0
     assert not robot_spec("nominal").nongeometric.has_backlash
     assert np.all((B >= BACKLASH_MIN_RAD) & (B <= BACKLASH_MAX_RAD))
     for k in (0, 7):
-        drawn, paper = robot_spec("backlash", k), robot_spec("paper", k)
+        drawn, paper = robot_spec("paper", k), robot_spec("paper-no-backlash", k)
         assert drawn.geometry == paper.geometry  # drawn after the other errors
         np.testing.assert_array_equal(drawn.nongeometric._phase, paper.nongeometric._phase)
         band = drawn.nongeometric.backlash_rad
         assert band.shape == (4,) and np.all((band >= BACKLASH_MIN_RAD) & (band <= BACKLASH_MAX_RAD))
-    assert "backlash" in PRESETS
+    assert {"paper", "paper-no-backlash"} <= set(PRESETS) and "backlash" not in PRESETS  # renamed: issue 27
     # a record without a dead band keeps the form it always had (digests of earlier files stand)
-    assert "backlash_rad" not in robot_spec("paper").nongeometric.to_dict()
+    assert "backlash_rad" not in robot_spec("paper-no-backlash").nongeometric.to_dict()
     back = NonGeometric.from_dict(SPEC.nongeometric.to_dict())
     np.testing.assert_array_equal(back.backlash_rad, B)
+
+
+@pytest.mark.parametrize("robot_name", ["paper-4rrr", "3rrr-120", "4rrr-asym"])
+def test_paper_preset_is_the_no_backlash_robot_with_a_dead_band(robot_name):
+    """Issue 27: "paper" is "paper-no-backlash" plus a dead band, robot by robot, on every shipped robot:
+    the same geometry and every other non-geometric error bit for bit (what lets every figure measured
+    before the rename keep its numbers under the new name), and a dead band of a precision reducer."""
+    from fourrrr.model.description import load_robot
+
+    desc = load_robot(robot_name)
+    for k in (None, 0, 3, 9):
+        with_band, without = robot_spec("paper", k, desc), robot_spec("paper-no-backlash", k, desc)
+        assert with_band.geometry == without.geometry
+        band = with_band.nongeometric.backlash_rad
+        assert band.shape == (desc.n_chains,) and np.all((band >= BACKLASH_MIN_RAD) & (band <= BACKLASH_MAX_RAD))
+        assert not without.nongeometric.has_backlash
+        stripped = dataclasses.replace(with_band.nongeometric, backlash_rad=np.zeros(0))
+        assert stripped.to_dict() == without.nongeometric.to_dict()
+    if robot_name == "paper-4rrr":  # the embedded robot's own four, 0.0062-0.0095° [deg]
+        np.testing.assert_allclose(
+            np.degrees(robot_spec("paper").nongeometric.backlash_rad), [0.0062, 0.0089, 0.0071, 0.0095]
+        )
+
+
+def test_the_envs_keep_their_robot_and_the_backlash_task_is_the_paper_preset():
+    """FourRRR-v0's default robot is "paper-no-backlash" (its seeded episodes never change);
+    FourRRR-Backlash-v0 is preset="paper": seeded rollouts equal those of the explicit preset."""
+    kw = {"backend": "analytic", "episode_length": 6}
+    pairs = [
+        (gym.make("FourRRR-v0", **kw), gym.make("FourRRR-v0", preset="paper-no-backlash", **kw)),
+        (gym.make("FourRRR-Backlash-v0", **kw), gym.make("FourRRR-v0", preset="paper", **kw)),
+        (gym.make("PlanarRRR-v0", robot="3rrr-120", **kw), gym.make("ThreeRRR-v0", preset="paper-no-backlash", **kw)),
+    ]
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-1, 1, (6, 4)).astype(np.float32)
+    for a, b in pairs:
+        assert a.unwrapped.preset == b.unwrapped.preset
+        oa, ob = a.reset(seed=5)[0], b.reset(seed=5)[0]
+        np.testing.assert_array_equal(oa, ob)
+        for act in actions[:, : a.action_space.shape[0]]:
+            (oa, ra, *_), (ob, rb, *_) = a.step(act), b.step(act)
+            np.testing.assert_array_equal(oa, ob)
+            assert ra == rb
+    assert gym.make("FourRRR-v0", **kw).unwrapped.preset == "paper-no-backlash"
+
+
+def test_the_shipped_models_name_the_robot_they_were_trained_on():
+    """The shipped models were trained on the robot now called "paper-no-backlash" and say so; the
+    shipped policy is then FourRRR-v0's (not FourRRR-Backlash-v0's)."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from fourrrr.compensation import load_compensator
+    from fourrrr.io.shipped import shipped_model
+    from fourrrr.rl.benchmark import policy_task
+
+    for name in ("residual_mlp.json", "residual_mlp_3rrr-120.json", "rl_policy.json"):
+        assert json.loads(shipped_model(name).read_text())["payload"]["source"]["preset"] == "paper-no-backlash"
+    task = policy_task(load_compensator(shipped_model("rl_policy.json")))
+    assert task["env_id"] == "FourRRR-v0" and task["preset"] == "paper-no-backlash"
+    script = Path(__file__).resolve().parents[1] / "scripts" / "relabel_presets.py"
+    assert subprocess.run([sys.executable, str(script), "--check"], capture_output=True).returncode == 0
+
+
+def test_the_old_preset_name_is_refused_in_one_line():
+    with pytest.raises(ValueError, match=r"unknown preset 'backlash'; known: nominal, paper, paper-no-backlash"):
+        robot_spec("backlash")
 
 
 @pytest.mark.parametrize("bad", [[-1e-4] * 4, [np.nan] * 4, [0.1] * 4, [[1e-4] * 4]])
@@ -120,11 +189,11 @@ def test_dead_band_of_another_chain_count_is_refused():
 
 
 def test_env_rollout_lags_by_the_approach():
-    """The backlash preset's env against the paper preset's, same seed and actions (the same targets,
+    """The paper preset's env (with the dead band) against paper-no-backlash's, same seed and actions (the same targets,
     robot errors and noise streams): each step's true pose differs by the dead band's first-order
     effect for the direction each joint moved in."""
     kw = {"backend": "analytic", "episode_length": 12}
-    envs = [gym.make("FourRRR-v0", preset=p, **kw) for p in ("backlash", "paper")]
+    envs = [gym.make("FourRRR-v0", preset=p, **kw) for p in ("paper", "paper-no-backlash")]
     infos = [e.reset(seed=4)[1] for e in envs]
     previous = infos[0]["alpha_cmd_rad"]
     g = Geometry.nominal()

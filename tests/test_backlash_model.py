@@ -95,7 +95,7 @@ def test_reidentify_recovers_the_dead_band_from_a_direction_varied_plan():
     and the clearance's ±2 µm are what is left)."""
     from fourrrr.compensation.calibrate import calibrate
 
-    sim = make_robot("backlash", backend="analytic", seed=0, nongeometric=True)
+    sim = make_robot("paper", backend="analytic", seed=0, nongeometric=True)
     quiet = noise_free_copy(sim)
     m = run_campaign(
         quiet, LaserTracker(seed=[0, 1]), plan("direction-varied"), progress=False,
@@ -127,13 +127,13 @@ def test_direction_varied_plan_approaches_every_pose_from_both_sides():
 
 
 def test_campaign_records_where_each_pose_came_from():
-    sim, m = _campaign("backlash", "direction-varied")
+    sim, m = _campaign("paper", "direction-varied")
     nominal = Geometry.nominal()
     np.testing.assert_array_equal(m.approach_cmd[0::2], np.broadcast_to(inverse(nominal, np.zeros(3)), (24, 4)))
     np.testing.assert_array_equal(m.approach_cmd[1::2], inverse(nominal, plan_approaches("direction-varied")[1::2]))
     # a target approached from both sides is two poses, not a repeat: a dead band acts between them
     assert m.repeatability() is None
-    _, home = _campaign("backlash", "paper48")
+    _, home = _campaign("paper", "paper48")
     assert home.approach_cmd is None  # from home: the paper's protocol, recorded as before
     # the two approaches of one target differ by the dead band's lag: tens of µm (the repeat scatter is ~3)
     gap = np.hypot(*(m.true_poses[0::2, :2] - m.true_poses[1::2, :2]).T) * 1e3
@@ -141,7 +141,7 @@ def test_campaign_records_where_each_pose_came_from():
 
 
 def test_approach_statement_says_what_the_plan_separates():
-    _, m = _campaign("backlash", "direction-varied")
+    _, m = _campaign("paper", "direction-varied")
     assert approach_statement(m.targets, m.alpha_cmd, None).startswith("approach: every pose from home")
     text = approach_statement(m.targets, m.alpha_cmd, m.approach_cmd)
     assert text.startswith("approach: 24 of 24 targets reached from both sides")
@@ -151,7 +151,7 @@ def test_approach_statement_says_what_the_plan_separates():
 
 
 def test_measurement_csv_carries_the_approach(tmp_path):
-    _, m = _campaign("backlash", "direction-varied")
+    _, m = _campaign("paper", "direction-varied")
     path = tmp_path / "dv.csv"
     write_csv(path, m)
     header = path.read_text().splitlines()[0]
@@ -160,7 +160,7 @@ def test_measurement_csv_carries_the_approach(tmp_path):
     np.testing.assert_array_equal(back.approach_cmd, m.approach_cmd)
     np.testing.assert_array_equal(back.alpha_cmd, m.alpha_cmd)
     # a from-home campaign's file keeps the SPEC §10 header
-    _, home = _campaign("paper", "paper48")
+    _, home = _campaign("paper-no-backlash", "paper48")
     write_csv(tmp_path / "home.csv", home)
     assert read_csv(tmp_path / "home.csv").approach_cmd is None
     # a bad approach angle is named by row and column
@@ -182,14 +182,16 @@ def test_oracle_and_floor_know_the_dead_band():
     truth leaves its lag, ~10 µm."""
     from fourrrr.evaluation.floor import JointErrorCompensator
 
-    sim = make_robot("backlash", backend="analytic", seed=0)
+    sim = make_robot("paper", backend="analytic", seed=0)
     quiet = noise_free_copy(sim)
     oracle = score(quiet, oracle_compensator(quiet), TEST_POINTS, 0, bias=False).rms_um()
     blind = JointErrorCompensator(quiet.geometry, lambda link, s: quiet.nongeometric.transmission(link))
     without = score(quiet, blind, TEST_POINTS, 0, bias=False).rms_um()
     assert oracle < 3.0 and without > 3 * oracle, (oracle, without)
     assert isinstance(true_basis(sim.nongeometric), DirectedFeatures)
-    assert true_basis(make_robot("paper", backend="analytic").nongeometric) == transmission_basis(sim.nongeometric)
+    assert true_basis(make_robot("paper-no-backlash", backend="analytic").nongeometric) == transmission_basis(
+        sim.nongeometric
+    )
 
 
 # --- the cross-validation decides, and the compensator takes the approach -----------------------------
@@ -204,7 +206,7 @@ def trained():
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
 
     out = {}
-    for preset in ("backlash", "paper"):
+    for preset in ("paper", "paper-no-backlash"):
         sim, m = _campaign(preset, "paper48")
         cfg = MLPTrainConfig(variant="structured", seed=0, epochs=300, progress=False)
         out[preset] = (sim, m, fit_methods(FitContext(m, {"structured": cfg})))
@@ -213,14 +215,14 @@ def trained():
 
 def test_cross_validation_takes_the_term_only_where_the_robot_has_a_dead_band(trained):
     chosen = {k: v[2]["mlp-structured"].meta["training"]["cross_validation"] for k, v in trained.items()}
-    assert chosen["backlash"]["backlash"] and chosen["backlash"]["chosen"].endswith("+backlash")
-    assert not chosen["paper"]["backlash"], chosen["paper"]["chosen"]
+    assert chosen["paper"]["backlash"] and chosen["paper"]["chosen"].endswith("+backlash")
+    assert not chosen["paper-no-backlash"]["backlash"], chosen["paper-no-backlash"]["chosen"]
     # the paper robot's twins were scored, and held back by the one-standard-error rule
-    assert any(c["candidate"].endswith("+backlash") for c in chosen["paper"]["curve"])
-    assert not trained["paper"][2]["mlp-structured"].direction_dependent
+    assert any(c["candidate"].endswith("+backlash") for c in chosen["paper-no-backlash"]["curve"])
+    assert not trained["paper-no-backlash"][2]["mlp-structured"].direction_dependent
     # the report says why: the term's own win, or the twins held back
-    assert "backlash term beat the same basis" in chosen["backlash"]["why"] or chosen["backlash"]["chosen"] == "mlp"
-    assert chosen["paper"]["held_back"] and "held back" in chosen["paper"]["why"]
+    assert "backlash term beat the same basis" in chosen["paper"]["why"] or chosen["paper"]["chosen"] == "mlp"
+    assert chosen["paper-no-backlash"]["held_back"] and "held back" in chosen["paper-no-backlash"]["why"]
 
 
 def test_the_fallback_is_said_when_no_learned_candidate_beats_it():
@@ -237,7 +239,7 @@ def test_the_fallback_is_said_when_no_learned_candidate_beats_it():
 def test_learned_model_is_near_its_floor_and_better_than_geometric_idw(trained):
     """Backlash robot 0, from home: within 1.3× the fit floor (the true class, dead band included) on
     P1..P8's bias and never worse than geometric + IDW."""
-    sim, m, comps = trained["backlash"]
+    sim, m, comps = trained["paper"]
     quiet = noise_free_copy(sim)
     floor = fit_floor(comps["geometric"].geometry, m.alpha_cmd, m.measured_poses, sim.nongeometric)
     b = {k: score(sim, c, TEST_POINTS, 0, 1, noise_free=quiet).rms_um("bias") for k, c in
@@ -248,7 +250,7 @@ def test_learned_model_is_near_its_floor_and_better_than_geometric_idw(trained):
 def test_commands_depend_on_the_approach_and_survive_the_model_file(trained, tmp_path):
     from fourrrr.compensation import load_compensator
 
-    comp = trained["backlash"][2]["mlp-structured"]
+    comp = trained["paper"][2]["mlp-structured"]
     assert comp.direction_dependent
     t = np.array([[50.0, 0.0, 0.0], [10.0, 0.0, 0.0], [-20.0, 25.0, 0.0]])
     home = comp.command(t)
@@ -256,7 +258,7 @@ def test_commands_depend_on_the_approach_and_survive_the_model_file(trained, tmp
     np.testing.assert_array_equal(home[0], prev[0])  # row 1 from home either way
     # moved in order on the noise-free robot (row 2 comes from (50, 0): every joint reverses), the
     # commands that know it land closer than those made for a move from home
-    sim = trained["backlash"][0]
+    sim = trained["paper"][0]
     err = {}
     for name, cmds in (("home", home), ("previous", prev)):
         quiet = noise_free_copy(sim)
@@ -271,7 +273,7 @@ def test_commands_depend_on_the_approach_and_survive_the_model_file(trained, tmp
     with pytest.raises(InputError, match="approach must be one of"):
         comp.command(t, approach="sideways")
     # a model without the term commands the same whatever the approach
-    plain = trained["paper"][2]["mlp-structured"]
+    plain = trained["paper-no-backlash"][2]["mlp-structured"]
     np.testing.assert_array_equal(plain.command(t), plain.command(t, approach="previous"))
     assert "does not depend" in plain.approach_line("previous")
 
@@ -280,7 +282,7 @@ def test_compensate_cli_says_the_approach(trained, tmp_path, capsys):
     from fourrrr.cli import main
     from fourrrr.measure import read_commands_csv, write_targets_csv
 
-    comp = trained["backlash"][2]["mlp-structured"]
+    comp = trained["paper"][2]["mlp-structured"]
     comp.save(tmp_path / "m.json")
     write_targets_csv(tmp_path / "t.csv", np.array([[50.0, 0.0, 0.0], [10.0, 0.0, 0.0]]))
     outs = {}
@@ -302,7 +304,7 @@ def test_env_commands_a_direction_dependent_base_along_the_episode(trained, tmp_
 
     import fourrrr  # noqa: F401  registers the ids
 
-    comp = trained["backlash"][2]["mlp-structured"]
+    comp = trained["paper"][2]["mlp-structured"]
     comp.save(tmp_path / "b.json")
     env = gym.make("FourRRR-Backlash-v0", backend="analytic", base_compensator=str(tmp_path / "b.json"))
     env.reset(seed=3)
@@ -321,7 +323,7 @@ def test_a_framed_model_and_the_rl_protocol_pass_the_approach_on(trained):
     from fourrrr.measure.instrument import DEFAULT_INSTRUMENT
     from fourrrr.rl.evaluation import _commands
 
-    comp = trained["backlash"][2]["mlp-structured"]
+    comp = trained["paper"][2]["mlp-structured"]
     framed = FramedCompensator(comp, DEFAULT_INSTRUMENT, None)
     t = np.array([[50.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
     np.testing.assert_array_equal(framed.command(t, "base", approach="previous"), comp.command(t, approach="previous"))
@@ -333,7 +335,7 @@ def test_a_framed_model_and_the_rl_protocol_pass_the_approach_on(trained):
 def test_a_campaign_without_returning_home_records_its_first_pose_as_centred():
     """Not returned home, the first pose was approached from nowhere the campaign knows: recorded from
     itself (a direction of 0, centred, as the simulator assembles its robot); the rest from the row before."""
-    sim = make_robot("backlash", backend="analytic", seed=0)
+    sim = make_robot("paper", backend="analytic", seed=0)
     t = plan("paper48")[:5]
     m = run_campaign(sim, LaserTracker(seed=[0, 1]), t, return_home=False, progress=False)
     np.testing.assert_array_equal(m.approach_cmd[0], m.alpha_cmd[0])
@@ -350,7 +352,7 @@ def test_a_held_back_twin_never_becomes_the_model(monkeypatch):
     from fourrrr.compensation.residual_mlp import selection as sel
 
     monkeypatch.setattr(sel, "mlp_stands", lambda *a, **k: True)
-    _, m = _campaign("paper", "paper48")
+    _, m = _campaign("paper-no-backlash", "paper48")
     cfg = MLPTrainConfig(variant="structured", seed=0, epochs=100, progress=False)
     comp = fit_methods(FitContext(m, {"structured": cfg}))["mlp-structured"]
     cv = comp.meta["training"]["cross_validation"]
@@ -367,7 +369,7 @@ def test_a_poorly_conditioned_fit_saves_a_symmetric_covariance(tmp_path):
     from fourrrr.compensation.registry import FitContext, fit_methods
     from fourrrr.compensation.residual_mlp import MLPTrainConfig
 
-    _, m = _campaign("backlash", "paper48", robot_seed=2, seed=2)
+    _, m = _campaign("paper", "paper48", robot_seed=2, seed=2)
     cfg = MLPTrainConfig(variant="structured", seed=2, progress=False)
     comp = fit_methods(FitContext(m, {"structured": cfg}))["mlp-structured"]
     assert comp.covariance.shape[0] > 100, comp.meta["training"]["cross_validation"]["chosen"]

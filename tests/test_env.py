@@ -375,7 +375,9 @@ class MeasurementOnlyCell:
     """What a real robot's driver offers: move and measure, no true pose, no torques."""
 
     def __init__(self):
-        self._inner = SimulatedCell(AnalyticRobot(robot_spec("paper").geometry, robot_spec("paper").nongeometric))
+        self._inner = SimulatedCell(
+            AnalyticRobot(robot_spec("paper-no-backlash").geometry, robot_spec("paper-no-backlash").nongeometric)
+        )
 
     def move(self, alpha_cmd):
         return self._inner.move(alpha_cmd)

@@ -83,7 +83,7 @@ def test_collect_spends_exactly_its_budget_home_moves_included():
 
 
 def test_tasks_are_read_from_the_registry_and_policies_find_theirs():
-    assert Task.of("FourRRR-Backlash-v0").preset == "backlash"
+    assert Task.of("FourRRR-Backlash-v0").preset == "paper"
     assert Task.of("ThreeRRR-v0").robot.name == "3rrr-120"
     drift = Task.of("FourRRR-Drift-v0")
     assert drift.drift and "supervised, feedback" in drift.methods(SUPERVISED_METHODS)
@@ -92,10 +92,10 @@ def test_tasks_are_read_from_the_registry_and_policies_find_theirs():
     assert "geometric, tracking (ours)" not in Task.of("FourRRR-v0").methods(GEOMETRIC_METHODS)
     with pytest.raises(InputError, match="not a registered fourrrr task"):
         Task.of("CartPole-v1")
-    assert registered_task(DEFAULT_ROBOT, "paper", False) is None  # the base id itself
-    assert registered_task(DEFAULT_ROBOT, "backlash", False) == "FourRRR-Backlash-v0"
-    assert registered_task(DEFAULT_ROBOT, "paper", True) == "FourRRR-Drift-v0"
-    assert registered_task(load_robot("3rrr-120"), "paper", False) == "ThreeRRR-v0"
+    assert registered_task(DEFAULT_ROBOT, "paper-no-backlash", False) is None  # the base id itself
+    assert registered_task(DEFAULT_ROBOT, "paper", False) == "FourRRR-Backlash-v0"
+    assert registered_task(DEFAULT_ROBOT, "paper-no-backlash", True) == "FourRRR-Drift-v0"
+    assert registered_task(load_robot("3rrr-120"), "paper-no-backlash", False) == "ThreeRRR-v0"
 
 
 def test_a_small_reference_run_writes_its_figures_page_and_plot(tmp_path, capsys):

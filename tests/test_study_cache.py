@@ -235,9 +235,10 @@ def test_a_policy_of_another_robot_is_not_in_the_study(tmp_path):
         shutil.copy(p, tmp_path / p.name)
     for p in src.parent.glob("residual_mlp*"):
         shutil.copy(p, tmp_path / p.name)
-    paper = study.find_policies(tmp_path, "paper")
+    paper = study.find_policies(tmp_path, "paper-no-backlash")  # the robot it was trained on
     assert [Path(p["path"]).name for p in paper] == ["rl_policy.json"]
-    assert study.find_policies(tmp_path, "paper", shipped_robot("3rrr-120")) == []
+    assert study.find_policies(tmp_path, "paper-no-backlash", shipped_robot("3rrr-120")) == []
+    assert study.find_policies(tmp_path, "paper") == []  # not a policy of the robot with the dead band
 
 
 def test_a_fifo_or_a_link_to_dev_zero_in_the_cache_is_an_invalid_entry_not_a_hang(tmp_path):

@@ -37,7 +37,10 @@ pytestmark = pytest.mark.xdist_group("test_study_engines")
 
 LOOPBACK = "127.0.0.1"
 START_S = 90  # the most a scheduler or worker may take to start on a busy machine [s]
-CFG = study.StudyConfig.quick_config(robots=2, curve_budgets=(24,), map_grid=5, models_dir="models")
+# the shipped policy's robot, so that the study has its RL job (a policy is one of the preset it was trained on)
+CFG = study.StudyConfig.quick_config(
+    "paper-no-backlash", robots=2, curve_budgets=(24,), map_grid=5, models_dir="models"
+)
 N_JOBS = 1 + 2 + 1 + 1 + 1  # the featured robot, 2 drawn ones, the maps, one curve budget, the policy
 
 

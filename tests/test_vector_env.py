@@ -68,7 +68,7 @@ def test_batched_equals_single_envs_across_autoresets():
 def test_backlash_task_batched_equals_single_envs():
     """The dead band's joint directions are batched state too (issue 27's backlash, issue 26's task)."""
     vec, sync = _pair("FourRRR-Backlash-v0", 5, backend="analytic", episode_length=4, randomize="geometry")
-    assert vec.unwrapped.batched and vec.unwrapped.envs[0].preset == "backlash"
+    assert vec.unwrapped.batched and vec.unwrapped.envs[0].preset == "paper"
     _run_equal(vec, sync, 10)
 
 
@@ -217,7 +217,7 @@ def test_max_episode_steps_truncates_earlier():
     robot_seed=st.integers(0, 10_000),
     cmd_seed=st.integers(0, 2**32 - 1),
     robot=st.sampled_from(["paper-4rrr", "3rrr-120"]),
-    preset=st.sampled_from(["paper", "backlash"]),
+    preset=st.sampled_from(["paper-no-backlash", "paper"]),
 )
 def test_batch_move_is_each_robots_move(robot_seed, cmd_seed, robot, preset):
     """A batch of three robots of one kind, three moves: each row's pose is its robot's ``move``

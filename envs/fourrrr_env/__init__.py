@@ -30,7 +30,7 @@ TASK_EPISODE_STEPS = 50  # the registered tasks' max_episode_steps: the envs' de
 #: The task variants (issue 26): id -> (the env id it is, its fixed options). Registered with
 #: ``max_episode_steps``; docs/environment.md gives each its floors (benchmarks/bench_tasks.py).
 TASKS = {
-    "FourRRR-Backlash-v0": (ENV_ID, {"preset": "backlash"}),  # the approach direction moves the platform
+    "FourRRR-Backlash-v0": (ENV_ID, {"preset": "paper"}),  # the paper preset: its dead band moves the platform
     "ThreeRRR-v0": (PLANAR_ENV_ID, {"robot": "3rrr-120"}),  # the non-redundant 3RRR
     # the robot expands with the hall's temperature; the last reading is observed, to follow it
     "FourRRR-Drift-v0": (ENV_ID, {"drift": "thermal", "observe_error": True}),

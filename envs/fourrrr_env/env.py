@@ -162,10 +162,12 @@ class FourRRREnv(PlanarRRREnv):
 
     ```python
     import fourrrr, gymnasium as gym
-    env = gym.make("FourRRR-v0", preset="paper", backend="pymunk", episode_length=50)
+    env = gym.make("FourRRR-v0", preset="paper-no-backlash", backend="pymunk", episode_length=50)
     ```
 
-    - ``preset``: ``"paper"`` (default; the embedded robot with non-geometric errors) or
+    - ``preset``: ``"paper-no-backlash"`` (default; the embedded robot with every non-geometric error
+      but a reducer dead band), ``"paper"`` (the same robot with its reducers' dead band, 0.005-0.01°
+      per servo: the library's default robot, registered as ``FourRRR-Backlash-v0``) or
       ``"nominal"`` (error-free).
     - ``backend``: ``"pymunk"`` (default; rigid-body simulation) or ``"analytic"``
       (compliant equilibrium, ``fourrrr.robots.analytic.AnalyticRobot``).
@@ -237,7 +239,12 @@ class FourRRREnv(PlanarRRREnv):
       seeded episode is unchanged. Changed within v0 (issue 27): a ``base_compensator`` whose model
       has the backlash term (a structured model trained on a robot with a dead band) commands an
       episode's targets in order, each from the one before (the first from the home move); every
-      other base, the shipped ones included, commands as before.
+      other base, the shipped ones included, commands as before. Renamed within v0 (issue 27): the
+      ``"paper"`` preset now has its reducers' dead band and is the library's default robot; the
+      robot without it, this env's default and the robot of every seeded episode before, is
+      ``preset="paper-no-backlash"``, so ``gym.make("FourRRR-v0")`` is unchanged bit for bit; the
+      former ``"backlash"`` preset is ``"paper"`` (``FourRRR-Backlash-v0``, unchanged too). An
+      explicit ``preset="paper"`` now gets the dead band.
     """
 
     env_id = ENV_ID

@@ -21,7 +21,7 @@ from fourrrr.model import Geometry
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription
 from fourrrr.rl.policy import robot_of_compensator
 from fourrrr.rl.spaces import EPISODE_LENGTH, REWARD_SHAPES, RobotSpaces
-from fourrrr.robots import BACKENDS, PRESETS
+from fourrrr.robots import BACKENDS, NO_BACKLASH_PRESET, PRESETS
 
 # The env's own defaults: a correction and a reward unit at the level of the paper's calibrated
 # robot. ``fourrrr.rl.RLTrainConfig`` trains on top of a far better base with smaller ones.
@@ -42,7 +42,9 @@ class EnvOptions:
     type and default (the envs' class docstrings say what each does; :func:`check_options` checks
     them against the robot). ``workspace_half_width_mm`` None: the robot's calibration square."""
 
-    preset: str = "paper"
+    # The paper's robot without its dead band: FourRRR-v0's seeded episodes never change. The paper
+    # preset (with it) is preset="paper", registered as FourRRR-Backlash-v0.
+    preset: str = NO_BACKLASH_PRESET
     backend: str = "pymunk"
     randomize: str = "none"
     geometry: Geometry | None = None

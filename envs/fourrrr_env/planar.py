@@ -140,8 +140,9 @@ class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, MeasuredMoves, gym.E
       ``episode_length``, ``action_scale_rad``, ``reward_scale_mm``, ``preload_penalty``,
       ``reward_shape``, ``render_mode``, ``render_error_gain``, ``render_size_px``, ``drift``,
       ``observe_error`` (3 more observation slots, 9 + n in all): as for
-      ``FourRRR-v0`` (for another robot the "paper" preset draws its 7n errors with the paper's
-      tolerances).
+      ``FourRRR-v0`` (default ``"paper-no-backlash"``; for another robot the "paper" and
+      "paper-no-backlash" presets draw its 7n errors with the paper's tolerances, "paper" a dead band
+      per servo too).
 
     ## Version History
 
@@ -151,7 +152,9 @@ class PlanarRRREnv(Rendering, ReplayPickling, DriftOptions, MeasuredMoves, gym.E
       (:class:`fourrrr_env.vector.PlanarRRRVectorEnv`, issue 26), and ``drift`` and ``observe_error``
       (issue 26); without them every seeded episode is unchanged. Changed within v0 (issue 27): a
       ``base_compensator`` with the backlash term commands an episode's targets in order, each from
-      the one before (the first from the home move); every other base commands as before.
+      the one before (the first from the home move); every other base commands as before. Renamed
+      within v0 (issue 27): the default preset is ``"paper-no-backlash"``, the former ``"paper"``
+      (every seeded episode unchanged); ``"paper"`` now draws a reducer dead band per servo too.
     """
 
     # The class lists every mode it supports (so gymnasium.make hands "human" to the constructor,

@@ -18,7 +18,7 @@ from fourrrr.measure import RANK_RTOL_WEIGHTED
 
 RANK_RTOL_EXACT = 1e-9  # unweighted solve: only exactly dependent directions (s < this × s_max) are dropped
 # Without phi (a one-point instrument) a handful of directions that the orientation used to show fall to
-# 1e-4 .. 1e-3 of s_max (robot 3 of the paper preset: 6 of them, 1.7 .. 15 of 1.19e4): kept, the ~100 µm
+# 1e-4 .. 1e-3 of s_max (robot 3 of the paper-no-backlash preset: 6 of them, 1.7 .. 15 of 1.19e4): kept, the ~100 µm
 # the reducers leave pull them to errors of 10-20 mm and the held-out error grows 1.6x (robots 0-9, the
 # paper's plan). Cut at the level where a two-point campaign's weakest kept direction sits (~1e-3): what
 # positions alone see as well as that stays identified, the rest is held at nominal and reported. The

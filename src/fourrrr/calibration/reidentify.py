@@ -14,7 +14,7 @@ r_i the pose residual in noise units (1/σ per DOF), ρ Huber's loss on the pose
 (a servo slip is an outlier, not a fact about the geometry), s a robust (MAD) scale, θ0 the
 starting geometric calibration and zero joint error. Each step is halved until J decreases; the
 loop stops when J changes by less than :data:`REID_REL_TOL` of itself or the step is negligible.
-Measured on the paper preset (robot 0, 48 .. 1,600 poses): the undamped, barely regularised loop
+Measured on the paper-no-backlash preset (robot 0, 48 .. 1,600 poses): the undamped, barely regularised loop
 this replaces diverged along the directions a phi = 0 plan barely constrains (per-chain joint
 offsets of 8 mrad against a true ~1.5) and reported its *linearised* misfit, hiding it.
 """
@@ -47,7 +47,7 @@ REID_RIDGE_GEOM = 0.1
 # effects reach them (with 0.1 alone they drifted 4.8 mm on 100 scattered noisy poses)
 REID_RIDGE_NULL = 1e4
 # Tikhonov weight on the joint-error coefficients [per unit of EPS_SCALE_RAD, noise units]; 0.1 .. 10
-# gave the same held-out error on the paper preset, 1e-3 let unconstrained directions run to mrad
+# gave the same held-out error on the paper-no-backlash preset, 1e-3 let unconstrained directions run to mrad
 REID_RIDGE_EPS = 1.0
 REID_REL_TOL = 1e-9  # converged: the objective fell by less than this fraction of itself [-]
 REID_STEP_TOL = 1e-9  # converged: the largest scaled parameter step is below this [mm]

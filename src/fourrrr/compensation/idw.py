@@ -26,7 +26,7 @@ EXACT_DISTANCE_MM = 1e-9  # closer than this a target *is* the measured pose [mm
 PREDISTORT_ITERATIONS = 3  # fixed-point passes of x = target - e(x)
 # Eq. 13 sums over every point; past this many (a 48-pose campaign has 48) a query sums over its
 # IDW_NEIGHBOURS nearest, as Shepard's local form does: 1/d^3 weights fall off fast, and on a
-# 10^5-row campaign of the paper preset the far points moved an interpolated residual by 1.0 µm RMS
+# 10^5-row campaign of the paper-no-backlash preset the far points moved an interpolated residual by 1.0 µm RMS
 # (5.3 µm at most) of its 50 µm, while a dense pass over 10^5 targets would take 10^10 distances
 IDW_DENSE_MAX_POINTS = 4096  # [-]
 IDW_NEIGHBOURS = 256  # [-]

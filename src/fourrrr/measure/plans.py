@@ -133,7 +133,7 @@ OPTIMAL_GRID_SIDE = 13  # candidate grid per orientation over the 120 mm square 
 # geometry and a reducer's periodic joint error of any period the learned model looks for. Chosen
 # D-optimal instead (the most information on the parameters), its poses sat at the square's edges:
 # for the geometry alone every method, the fit floor included, was 1.4x the grid's error at P1..P8
-# (paper preset robots 0..4); with a 6-harmonic joint error too, 3 % above the grid there (6.6
+# (paper-no-backlash preset robots 0..4); with a 6-harmonic joint error too, 3 % above the grid there (6.6
 # against 6.4 µm over 10 moves, bias 2.9 against 2.3). The I-optimal plan is at or below the grid on every
 # figure (docs/accuracy.md)
 

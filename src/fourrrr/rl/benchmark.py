@@ -30,6 +30,7 @@ from fourrrr.console import MAX_TRAINING_SEED, OneLineParser, counting_int, run_
 from fourrrr.errors import InputError
 from fourrrr.rl.config import ENV_ID, PLANAR_ENV_ID
 from fourrrr.rl.evaluation import APPROACHES, evaluate_approaches, rms_stats, task_floor
+from fourrrr.robots import NO_BACKLASH_PRESET
 
 BENCHMARK_SEEDS = (0, 1, 2)  # evaluation seeds of the fixed protocol [-]
 MOVES_PER_APPROACH = 2  # a random previous target, then the held-out point: two measurements [-]
@@ -96,7 +97,8 @@ def policy_task(policy: Any) -> dict[str, Any]:
     robot = policy.robot
     from fourrrr.model.description import DEFAULT_ROBOT
 
-    preset = env.get("preset", source.get("preset", "paper"))
+    # a file without one is from before the presets were recorded: FourRRR-v0's robot
+    preset = env.get("preset", source.get("preset", NO_BACKLASH_PRESET))
     drift = env.get("drift", "none") != "none"
     return {
         "env_id": registered_task(robot, preset, drift) or (ENV_ID if robot == DEFAULT_ROBOT else PLANAR_ENV_ID),
@@ -120,7 +122,7 @@ def registered_task(robot: Any, preset: str, drift: bool) -> str | None:
         kw = spec.kwargs or {}
         if not str(spec.entry_point).startswith("fourrrr_env.") or not kw:
             continue  # the base ids and any other package's envs
-        if kw.get("preset", "paper") != preset or (kw.get("drift", "none") != "none") != drift:
+        if kw.get("preset", NO_BACKLASH_PRESET) != preset or (kw.get("drift", "none") != "none") != drift:
             continue
         if load_robot(kw.get("robot")) == robot:
             return env_id

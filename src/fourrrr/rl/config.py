@@ -11,6 +11,7 @@ from fourrrr.measure.instrument import DEFAULT_INSTRUMENT, Instrument, expect_in
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.rl.actor import MAX_LAYER_UNITS
 from fourrrr.rl.spaces import EPISODE_LENGTH, spaces_of
+from fourrrr.robots import NO_BACKLASH_PRESET
 
 if TYPE_CHECKING:
     from fourrrr.measure.setup import InstrumentSetup
@@ -60,9 +61,10 @@ class RLSettings:
     """env steps per training seed; each is one tracker measurement (the training budget)"""
     seed: Annotated[int, Option(high=MAX_TRAINING_SEED)] = 0
     """SB3, env and evaluation seed of a single training run (the study sets it per seed)"""
-    preset: str = "paper"
-    """robot preset to train and test on, a name of robots.PRESETS: for another robot, "paper" draws
-    its errors with the paper's tolerances"""
+    preset: str = NO_BACKLASH_PRESET
+    """robot preset to train and test on, a name of robots.PRESETS (default: FourRRR-v0's robot, the
+    paper's without its reducers' dead band; "paper": with it, FourRRR-Backlash-v0's); for another
+    robot either draws its errors with the paper's tolerances"""
     robot_seed: int | None = None
     """train on robot N of the preset's kind (``robots.robot_spec(preset, N)``); None: its embedded robot"""
     backend: str = "pymunk"

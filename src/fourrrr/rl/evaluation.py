@@ -17,6 +17,7 @@ from fourrrr.measure import LaserTracker, test_points
 from fourrrr.measure.setup import InstrumentSetup
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription
 from fourrrr.rl.spaces import HOME_POSE, pose_error, spaces_of
+from fourrrr.robots import NO_BACKLASH_PRESET
 
 __all__ = [
     "APPROACHES",
@@ -111,7 +112,7 @@ def run_sequence(
     cmds: FloatArray | None,
     targets: FloatArray,
     *,
-    preset: str = "paper",
+    preset: str = NO_BACKLASH_PRESET,
     backend: str = "pymunk",
     seed: int = 0,
     robot: RobotDescription = DEFAULT_ROBOT,
@@ -187,7 +188,7 @@ def evaluate_approaches(
     *,
     approaches: int = APPROACHES,
     seed: int = 0,
-    preset: str = "paper",
+    preset: str = NO_BACKLASH_PRESET,
     backend: str = "pymunk",
     robot: RobotDescription = DEFAULT_ROBOT,
     robot_seed: int | None = None,
@@ -255,7 +256,7 @@ def repeatability_floor(
     *,
     repeats: int = FLOOR_REPEATS,
     seed: int = 0,
-    preset: str = "paper",
+    preset: str = NO_BACKLASH_PRESET,
     backend: str = "pymunk",
     robot: RobotDescription = DEFAULT_ROBOT,
     robot_seed: int | None = None,

@@ -16,6 +16,7 @@ from fourrrr.rl.config import ENV_ID, RLTrainConfig
 from fourrrr.rl.evaluation import evaluate_approaches, rms_stats, task_floor
 from fourrrr.rl.geometric import VARIANTS
 from fourrrr.rl.supervised import INPUTS
+from fourrrr.robots import NO_BACKLASH_PRESET
 
 REFERENCE_BUDGETS = (1000, 2000, 5000, 10000, 20000)  # measurements at which every method is scored [-]
 REFERENCE_SEEDS = (0, 1, 2)
@@ -94,7 +95,7 @@ class Task:
             raise InputError(
                 f"--tasks {env_id!r}: a task whose robot drifts must observe the last reading, and only it"
             )
-        return cls(env_id, str(kwargs.get("preset", "paper")), load_robot(kwargs.get("robot")), drift)
+        return cls(env_id, str(kwargs.get("preset", NO_BACKLASH_PRESET)), load_robot(kwargs.get("robot")), drift)
 
     def methods(self, methods: tuple[str, ...]) -> list[str]:
         """Those of ``methods`` that apply: the feedback methods read what only a drift task observes."""

@@ -8,11 +8,23 @@ from fourrrr.robots.analytic import (
     check_command,
     follower_tension,
 )
-from fourrrr.robots.presets import BACKENDS, PRESETS, Preset, RobotSpec, make_robot, preset_geometry, robot_spec
+from fourrrr.robots.presets import (
+    BACKENDS,
+    NO_BACKLASH_PRESET,
+    PAPER_PRESET,
+    PRESETS,
+    Preset,
+    RobotSpec,
+    make_robot,
+    preset_geometry,
+    robot_spec,
+)
 from fourrrr.robots.pymunk_robot import PymunkRobot, SettleInfo
 
 __all__ = [
     "BACKENDS",
+    "NO_BACKLASH_PRESET",
+    "PAPER_PRESET",
     "PRESETS",
     "AnalyticRobot",
     "MoveError",

@@ -1,6 +1,7 @@
-"""Named robots: the embedded default ``"paper"`` robot, the error-free ``"nominal"`` one,
-and random robots of the same kind (for multi-robot studies), on the paper's 4RRR or on any
-robot description (SPEC §11).
+"""Named robots: the embedded default ``"paper"`` robot, the same robot without its reducers'
+dead band (``"paper-no-backlash"``, the robot of ``FourRRR-v0`` and of every result before issue
+27), the error-free ``"nominal"`` one, and random robots of the same kind (for multi-robot
+studies), on the paper's 4RRR or on any robot description (SPEC §11).
 
 A preset fixes the true geometry (7n errors) and the non-geometric errors. ``robot_spec(name)``
 gives the embedded robot; ``robot_spec(name, robot_seed=k)`` draws robot k of that kind
@@ -108,7 +109,8 @@ PAPER_NONGEOMETRIC = NonGeometric(
     clearance_mm=CLEARANCE_MM,
 )
 
-# Reducer backlash (issue 27): a dead band of 0.3-0.6 arcmin (0.005-0.01°) per servo, drawn uniformly.
+# Reducer backlash (issue 27), on the paper preset: a dead band of 0.3-0.6 arcmin (0.005-0.01°) per
+# servo, drawn uniformly. The paper's servos are Yaskawa Sigma-V motors behind an unnamed reducer (§5).
 # Precision servo reducers of this class are specified at or below 1 arcmin (harmonic drives below
 # ~20 arcsec to 1 arcmin lost motion, reduced-backlash precision planetaries about 1 arcmin, standard
 # planetaries about 3 arcmin: e.g. robotics.zhinno.com/blog/robot-joint-backlash-explained.html); the
@@ -116,8 +118,14 @@ PAPER_NONGEOMETRIC = NonGeometric(
 # by ~13 µm, tens of times the servo scatter (SERVO_NOISE_RAD: 0.4 µm).
 BACKLASH_MIN_RAD = float(np.radians(0.005))  # [rad]
 BACKLASH_MAX_RAD = float(np.radians(0.01))  # [rad]
-BACKLASH_RAD = np.radians([0.0062, 0.0089, 0.0071, 0.0095])  # the embedded "backlash" robot's, one per servo [rad]
+BACKLASH_RAD = np.radians([0.0062, 0.0089, 0.0071, 0.0095])  # the embedded "paper" robot's, one per servo [rad]
 BACKLASH_NONGEOMETRIC = replace(PAPER_NONGEOMETRIC, backlash_rad=BACKLASH_RAD)
+
+PAPER_PRESET = "paper"  # the default robot of every command and study
+# The paper's robot without a dead band: FourRRR-v0's and PlanarRRR-v0's default, so that their
+# seeded episodes never change, and the robot of every result from before issue 27. Robot k of it
+# is robot k of "paper" but for the dead band (drawn last).
+NO_BACKLASH_PRESET = "paper-no-backlash"
 
 # Tolerances for drawing further robots of the paper's kind (1 sigma).
 PAPER_ANGLE_SIGMA_RAD = np.radians(0.05)
@@ -192,20 +200,20 @@ class Preset:
 #: The robot presets by name (a new kind of robot: a ``Preset`` and a line here).
 PRESETS: dict[str, Preset] = {
     "nominal": Preset(np.zeros(PAPER_ERRORS.size), NonGeometric.off()),
-    "paper": Preset(PAPER_ERRORS, PAPER_NONGEOMETRIC, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM),
-    # the paper's robot with reducer backlash (issue 27): its direction-dependent task (issue 26)
-    "backlash": Preset(
+    # the paper's robot with its reducers' dead band (issue 27); FourRRR-Backlash-v0 (issue 26)
+    PAPER_PRESET: Preset(
         PAPER_ERRORS,
         BACKLASH_NONGEOMETRIC,
         PAPER_ANGLE_SIGMA_RAD,
         PAPER_LENGTH_SIGMA_MM,
         (BACKLASH_MIN_RAD, BACKLASH_MAX_RAD),
     ),
+    NO_BACKLASH_PRESET: Preset(PAPER_ERRORS, PAPER_NONGEOMETRIC, PAPER_ANGLE_SIGMA_RAD, PAPER_LENGTH_SIGMA_MM),
 }
 
 
 def robot_spec(
-    name: str = "paper", robot_seed: int | None = None, robot: RobotDescription = DEFAULT_ROBOT
+    name: str = PAPER_PRESET, robot_seed: int | None = None, robot: RobotDescription = DEFAULT_ROBOT
 ) -> RobotSpec:
     """The preset's robot; with ``robot_seed``, a random robot of the same kind.
 
@@ -241,7 +249,7 @@ BACKENDS = {"pymunk": _pymunk, "analytic": _analytic}
 
 
 def make_robot(
-    preset: str = "paper",
+    preset: str = PAPER_PRESET,
     *,
     backend: str = "pymunk",
     seed: int | None = 0,

@@ -97,7 +97,7 @@ def cross_validate(
         score([t.name for t in twins.values()])
         candidates += list(twins.values())
         # the one-standard-error rule again: the term stands only where it beats its own twin by more
-        # than that score's standard error (on the paper preset, no dead band, a twin scored 5.0 µm
+        # than that score's standard error (on the paper-no-backlash preset, a twin scored 5.0 µm
         # against 5.1 and, chosen, left more bias at P1..P8)
         held_back = {t.name for base, t in twins.items() if not sel.backlash_stands(scores[t.name], scores[base])}
     best = min(
@@ -125,7 +125,7 @@ def cross_validate(
     # the one-standard-error rule: the simpler (linear) model stands unless the MLP is better by more
     # than its score's standard error. A paired difference's SE is small whenever the two models
     # are alike (weight decay keeps the MLP near its linear prior), so that test kept MLPs that
-    # were 2 % better in cross-validation and worse on P1..P8 (paper preset robots 0, 1)
+    # were 2 % better in cross-validation and worse on P1..P8 (paper-no-backlash preset robots 0, 1)
     mlp_c = replace(best, name=sel.MLP, mlp=True)
     lin_k = replace(best, name=f"{best.name} ({len(folds)}-fold)")
     if sel.mlp_stands(l_lin, l_mlp, scores[best.name]["score"]):

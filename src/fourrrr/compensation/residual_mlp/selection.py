@@ -12,7 +12,7 @@ drive (360°/N of joint angle), not of the plan. The screen scores every period 
 identity on the fit linearised at the geometric calibration (milliseconds each), and the best
 :data:`PERIOD_KEEP` are fitted in full and cross-validated with the rest. Where the data show a
 period, its basis continues past the measured poses as the error itself does; a half-range
-series can only be held at its edge value there (measured, paper preset robots 0..2, 100
+series can only be held at its edge value there (measured, paper-no-backlash preset robots 0..2, 100
 scattered poses: dense-grid bias 6.5..7.0 µm with the best half-range basis, its error at the
 square's corners up to 58 µm).
 
@@ -69,7 +69,7 @@ from fourrrr.model.joint_basis import PERIOD_COUNTS, PERIOD_HARMONICS
 INTERVAL_K = 2.0  # the predictive σ is set so that ±INTERVAL_K σ holds as much as a Gaussian's would [-]
 HARMONIC_CANDIDATES = (2, 4, 6, 8, 12, 16)  # Fourier harmonics per chain tried by cross-validation [-]
 # reducer periods screened: model.joint_basis.PERIOD_COUNTS, 360°/N of joint angle for N = 2..60
-# (180° .. 6°; the paper preset's is N = 24). Beyond 60 the paper's 20 mm grid samples a chain's
+# (180° .. 6°; the paper-no-backlash preset's is N = 24). Beyond 60 the paper's 20 mm grid samples a chain's
 # angle less than twice a period
 PERIOD_KEEP = 2  # the screen's best (period, harmonics) pairs fitted in full and cross-validated [-]
 MLP_WEIGHT_DECAY = 1.0  # the MLP candidate's weight decay (noise units); 0.1 interpolated the noise at 48 poses
@@ -182,7 +182,7 @@ def mlp_stands(l_lin: npt.NDArray[np.float64], l_mlp: npt.NDArray[np.float64], f
 
     The k-fold linear twin is handicapped, a fifth of the poses short: a basis near what 48 poses
     identify refits badly on 38. An MLP on top then repairs the handicap, not the model (measured:
-    paper preset robot 1 on a D-optimal-φ grid plan, the linear twin 25.1 against 10.5 left out,
+    paper-no-backlash preset robot 1 on a D-optimal-φ grid plan, the linear twin 25.1 against 10.5 left out,
     the MLP 16.1 and kept by the paired rule alone; it doubled the bias at P1..P8, 5.8 µm against
     the floor's 2.8)."""
     mean_mlp = float(np.mean(l_mlp))
@@ -216,7 +216,7 @@ def capped_loss(
 def interval_sigma(resid: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
     """Per column, the σ whose ±``INTERVAL_K`` σ holds a Gaussian's share of the residuals (m, k):
     (k,), in the residuals' units. A servo that slips now and then makes the scatter heavy-tailed, so its RMS
-    holds fewer than that at ±2 RMS (the paper preset's kind of scatter: 92 %)."""
+    holds fewer than that at ±2 RMS (the paper-no-backlash preset's kind of scatter: 92 %)."""
     level = math.erf(INTERVAL_K / math.sqrt(2.0))
     return np.quantile(np.abs(resid), level, axis=0) / INTERVAL_K
 
@@ -241,7 +241,7 @@ def summary(
     if gain is not None:
         # x and y pooled: both read the same servos' scatter, through the kinematics, so together
         # they estimate it from twice the rows (one campaign's y alone read 2.3 µm where the robot's
-        # moves scatter 3.4 µm, paper preset noise seed 0)
+        # moves scatter 3.4 µm, paper-no-backlash preset noise seed 0)
         z = (resid[:, :2] / gain[:, :2]).reshape(-1, 1)
         out["joint_rms_rad"] = float(np.sqrt(np.mean(z**2)))
         out["joint_interval_sigma_rad"] = float(interval_sigma(z)[0])

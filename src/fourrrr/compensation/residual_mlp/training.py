@@ -222,7 +222,7 @@ def _train_structured(
     if choice is not None and learned:
         # the in-sample scatter, even corrected for the parameters spent, follows the campaign's noise
         # draw and misses the model class's misfit; the cross-validated error at a left-out target has
-        # both, so the predictive σ's floor is the larger of the two (paper preset, robots 0-4: the
+        # both, so the predictive σ's floor is the larger of the two (paper-no-backlash preset, robots 0-4: the
         # in-sample y scatter was 2.2-3.5 µm against 3.4 µm of scatter at new targets)
         key = sel.MLP if chosen.mlp else chosen.name
         cv = choice.scores[key]
@@ -270,7 +270,7 @@ def _effective_parameters(
     fit's parameter covariance as the robust (sandwich) estimate, (p, p) in ``reid.covariance``'s units.
 
     ``reid.covariance`` is s² (AᵀΩA + P)⁻¹ with s the Huber fit's robust scale: right for Gaussian
-    noise, too small where servo slips make it heavy-tailed (paper preset robots 0-4: the dense
+    noise, too small where servo slips make it heavy-tailed (paper-no-backlash preset robots 0-4: the dense
     grid's noise-free error 2.0 µm RMS per axis against 0.8-1.0 µm predicted). The sandwich
     B⁻¹ (Σ_i g_i g_iᵀ) B⁻¹, g_i pose i's term of the gradient, reads the spread from the residuals
     themselves; a target's repeats are one pose each (their noise is independent)."""
