@@ -240,3 +240,20 @@ def test_the_rl_dots_of_the_study_figure_are_in_micrometres_like_every_other_row
     assert robot_pos_rms_um(robot, "ours-mlp-structured") == pytest.approx(5.6)
     assert robot_pos_rms_um(robot, RL_METHOD) == pytest.approx(5.2)
     assert robot_pos_rms_um({"stats": {}, "rl_stats": None}, RL_METHOD) is None
+
+
+def test_reproduce_lines_name_a_preset_other_than_the_default():
+    """A report's reproduce line ran the default preset whatever the study's was: the committed
+    paper-no-backlash report's said `train_residual.py --out ...`, which trains the paper preset."""
+    import json
+    from pathlib import Path
+
+    from fourrrr.studies.report_sections import _repro
+
+    study = json.loads(
+        (Path(__file__).resolve().parents[1] / "reports" / "paper-no-backlash" / "study.json").read_text()
+    )
+    assert study["config"]["preset"] == "paper-no-backlash"
+    assert "--preset paper-no-backlash --robot-seed 3 --seed 3 " in _repro(study, 3, 3)
+    study["config"]["preset"] = "paper"
+    assert "--preset" not in _repro(study, None, 0)

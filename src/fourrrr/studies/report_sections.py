@@ -8,6 +8,7 @@ from collections.abc import Callable
 from fourrrr.compensation.registry import REFERENCE
 from fourrrr.console import plural
 from fourrrr.rl.plugin import RL_METHOD
+from fourrrr.robots import PAPER_PRESET
 from fourrrr.studies.config import QUICK_RL_STEPS, RL_STEPS
 from fourrrr.studies.figures import mean_std_text, method_label, p_text
 from fourrrr.studies.report_tables import section_table_iii, section_table_iv
@@ -80,6 +81,8 @@ def _robot_arg(study: dict) -> list[str]:
 def _repro(study: dict, robot_seed, seed: int) -> str:
     cfg = study["config"]
     args = _robot_arg(study)
+    if cfg.get("preset", PAPER_PRESET) != PAPER_PRESET:  # train_residual.py's default is the paper preset
+        args += ["--preset", str(cfg["preset"])]
     if robot_seed is not None:
         args += ["--robot-seed", str(robot_seed)]
     if seed != 0:
