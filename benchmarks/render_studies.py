@@ -2,14 +2,14 @@
 study summaries (``docs/data/accuracy-*.json``: each is the ``accuracy_summary.json`` that
 ``python -m fourrrr.studies.accuracy`` writes, copied) and the paper report's ``study.json``.
 
-    python -m fourrrr.studies.accuracy --robots 10 --plan paper48 --out runs/a          # -> accuracy-paper48
-    python -m fourrrr.studies.accuracy --robots 5 --plan paper48 varied-phi optimal48 --out runs/b  # -> plans
-    python -m fourrrr.studies.accuracy --robots 5 --noise-seeds 0 1 2 3 4 --out runs/c  # -> accuracy-seeds
-    python -m fourrrr.studies.accuracy --robots 10 --preset backlash --plan paper48 direction-varied --out runs/d
+    python -m fourrrr.studies.accuracy --robots 10 --preset paper-no-backlash --plan paper48 --out runs/a  # -> accuracy-paper48
+    python -m fourrrr.studies.accuracy --robots 5 --preset paper-no-backlash --plan paper48 varied-phi optimal48 --out runs/b  # -> plans
+    python -m fourrrr.studies.accuracy --robots 5 --preset paper-no-backlash --noise-seeds 0 1 2 3 4 --out runs/c  # -> accuracy-seeds
+    python -m fourrrr.studies.accuracy --robots 10 --preset paper --plan paper48 direction-varied --out runs/d
     cp runs/a/accuracy_summary.json docs/data/accuracy-paper48.json   # (b, c, d likewise), then render.py
     python benchmarks/backlash_independent.py 5                        # -> docs/data/backlash-independent.json
-    fourrrr report --rl --robots 10 --preset backlash --backend analytic -o runs/e
-    python benchmarks/render_studies.py --slim runs/e/study.json docs/data/report-backlash.json
+    fourrrr report --rl --robots 10 --preset paper --backend analytic -o runs/e
+    python benchmarks/render_studies.py --slim runs/e/study.json docs/data/report-paper.json
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ SOURCES = {
     "accuracy-curve": "docs/data/accuracy-curve.json",
     "accuracy-backlash": "docs/data/accuracy-backlash.json",
     "backlash-independent": "docs/data/backlash-independent.json",
-    "report-paper": "reports/paper/study.json",
-    "report-backlash": "docs/data/report-backlash.json",
+    "report-no-backlash": "reports/paper-no-backlash/study.json",
+    "report-paper": "docs/data/report-paper.json",
 }
 #: what the pages read of a report's study.json (--slim keeps these; of each robot, its STUDY_ROBOT_KEYS)
 STUDY_KEYS = ("config", "robot", "code_version", "methods", "summary", "paired_pos_rms", "robots", "timing")
@@ -92,22 +92,33 @@ def _chosen(st: dict) -> str:
 # --- README -------------------------------------------------------------------------------------
 
 
-def headline(src: Src) -> str:
-    """README's accuracy paragraph: the featured robot (the paper report) and robots 0-9 (the study)."""
-    held = src["report-paper"]["featured"]["held_out"]["stats"]
-    ours, theirs = held[LEARNED]["pos_rms_mm"] * 1e3, held[PAPER]["pos_rms_mm"] * 1e3
-    st = _setting(src, "accuracy-paper48")
-    m, fl, pp = st["methods"][LEARNED], st["methods"][FLOOR], st["methods"][PAPER]
-    reps = src["accuracy-paper48"]["config"]["repeats"]
+def _floor_sentence(m: dict, fl: dict, pp: dict) -> str:
+    """What the structured model leaves over the repeated moves and on the dense grid, against its floor."""
     return (
-        f"On the embedded robot the structured residual model leaves **{ours:.1f} µm** RMS on P1–P8 against "
-        f"{theirs:.1f} µm for the paper's method with IDW. Over robots {_robots(src['accuracy-paper48'])} of the paper preset it "
-        f"leaves {pm(m['held_repeats_um'])} µm over {reps} repeated moves per held-out point and "
-        f"{pm(m['dense_um'])} µm on a dense grid of the calibration square: "
+        f"{pm(m['held_repeats_um'])} µm over the repeated moves and {pm(m['dense_um'])} µm on the dense grid: "
         f"{_floor_words(m['held_over_floor'][0], m['dense_over_floor'][0])} "
         f"({f(m['held_over_floor'], 2)} and {f(m['dense_over_floor'], 2)} × the simulator's true model class "
         f"fitted to the same noisy measurements, {f(fl['held_repeats_um'])} and {f(fl['dense_um'])} µm), where "
-        f"the paper's method leaves {f(pp['held_repeats_um'])} and {f(pp['dense_um'])} µm."
+        f"the paper's method leaves {f(pp['held_repeats_um'])} and {f(pp['dense_um'])} µm"
+    )
+
+
+def headline(src: Src) -> str:
+    """README's accuracy paragraph: robots 0-9 of the paper preset (the backlash study's from-home plan),
+    the same robots without the dead band (the accuracy study), and the no-backlash report's featured robot."""
+    bk, nb = _setting(src, "accuracy-backlash"), _setting(src, "accuracy-paper48")
+    held = src["report-no-backlash"]["featured"]["held_out"]["stats"]
+    ours, theirs = held[LEARNED]["pos_rms_mm"] * 1e3, held[PAPER]["pos_rms_mm"] * 1e3
+    reps = src["accuracy-backlash"]["config"]["repeats"]
+    m = nb["methods"][LEARNED]
+    sentence = lambda st: _floor_sentence(st["methods"][LEARNED], st["methods"][FLOOR], st["methods"][PAPER])  # noqa: E731
+    return (
+        f"Over robots {_robots(src['accuracy-backlash'])} of the paper preset, whose servo reducers have a dead band "
+        f"of 0.005–0.01°, the structured residual model leaves {sentence(bk)} ({reps} moves per held-out point "
+        f"P1–P8, each from home; a dense grid of the calibration square). Without the dead band "
+        f"(`paper-no-backlash`, `FourRRR-v0`'s robot) it leaves {f(m['held_repeats_um'])} and {f(m['dense_um'])} µm "
+        f"({f(m['held_over_floor'], 2)} and {f(m['dense_over_floor'], 2)} × its floor), and on that preset's "
+        f"embedded robot **{ours:.1f} µm** RMS on P1–P8 against {theirs:.1f} µm for the paper's method with IDW."
     )
 
 
@@ -137,9 +148,12 @@ def _methods_rows(doc: dict, st: dict) -> list[str]:
     return rows
 
 
-def accuracy_table(src: Src) -> str:
-    doc = src["accuracy-paper48"]
-    st = _setting(src, "accuracy-paper48")
+def accuracy_table(src: Src, source: str = "accuracy-paper48") -> str:
+    """docs/accuracy.md's full table of one study's ``paper48`` plan (``source``: its summary)."""
+    doc = src[source]
+    st = _setting(src, source)
+    plans = len(doc["settings"])
+    wall = f"wall time {doc['wall_s']:.0f} s" + (f" for the study's {plans} plans" if plans > 1 else "")
     reps = doc["config"]["repeats"]
     m = st["methods"][LEARNED]
     head = (
@@ -149,7 +163,7 @@ def accuracy_table(src: Src) -> str:
     return "\n".join(
         [
             f"{_runs_text(st, 'robots')}, noise seed {doc['config']['noise_seeds'][0]}, {st['n_poses']} poses, "
-            f"{doc['config']['backend']}; wall time {doc['wall_s']:.0f} s. RMS $|\\delta(x, y)|$ in "
+            f"{doc['config']['backend']}, preset `{doc['config']['preset']}`; {wall}. RMS $|\\delta(x, y)|$ in "
             "µm, true errors, mean ± std over the robots (the ratios: mean over the robots of each robot's ratio).",
             "",
             head,
@@ -170,13 +184,13 @@ _BACKLASH_METHODS = ("paper", "geometric+idw", LEARNED, FLOOR, ORACLE)
 
 
 def backlash_table(src: Src) -> str:
-    """docs/accuracy.md's backlash column: every method without a dead band (the paper preset) and with
-    one (the backlash preset, the same robots), from home and on the direction-varied plan."""
+    """docs/accuracy.md's backlash column: every method with a dead band (the paper preset) and without
+    one (``paper-no-backlash``, the same robots), from home and on the direction-varied plan."""
     p48, bk = src["accuracy-paper48"], src["accuracy-backlash"]
     cols = [
-        ("no dead band (`paper`), `paper48`", p48, "paper48"),
-        ("dead band (`backlash`), `paper48`", bk, "paper48"),
-        ("dead band (`backlash`), `direction-varied`", bk, "direction-varied"),
+        ("no dead band (`paper-no-backlash`), `paper48`", p48, "paper48"),
+        ("dead band (`paper`), `paper48`", bk, "paper48"),
+        ("dead band (`paper`), `direction-varied`", bk, "direction-varied"),
     ]
     reps = bk["config"]["repeats"]
     head = "| method | " + " | ".join(c[0] for c in cols) + " |"
@@ -192,7 +206,7 @@ def backlash_table(src: Src) -> str:
     dv = bk["settings"]["direction-varied"]
     return "\n".join(
         [
-            f"Robots {_robots(bk)} of each preset (the same geometry and transmission; the backlash preset adds "
+            f"Robots {_robots(bk)} of each preset (the same geometry and transmission; the paper preset adds a dead band of "
             f"0.005–0.01° per servo), noise seed {bk['config']['noise_seeds'][0]}, {bk['config']['backend']}. "
             f"RMS $|\\delta(x, y)|$ in µm, held-out over {reps} moves per point / dense grid (÷ the fit floor "
             "of the same column: held-out / dense), mean over the robots; every move from home.",
@@ -285,7 +299,8 @@ def seeds_coverage(src: Src) -> str:
     mean = lambda rows, key: sum(r[key][0] for r in rows) / len(rows)  # noqa: E731
     return (
         f"Over robots {_robots(doc)} and noise seeds {', '.join(cov['per_noise_seed'])} ({st['runs']} campaigns, "
-        f"`--robots {len(doc['config']['robots'])} --noise-seeds {' '.join(map(str, doc['config']['noise_seeds']))}`, "
+        f"`--robots {len(doc['config']['robots'])} --preset {doc['config']['preset']} --noise-seeds "
+        f"{' '.join(map(str, doc['config']['noise_seeds']))}`, "
         f"{doc['wall_s']:.0f} s) the coverage at 2σ is "
         f"**{pct2(_cov(cov['all'], 'x'), _cov(cov['all'], 'y'))}** in $x$ / $y$; per noise seed {per}. "
         f"On seeds {', '.join(rest)} the structured model leaves {mean(m, 'held_repeats_um'):.2f} µm over the "
@@ -392,19 +407,19 @@ def _per_robot_um(study: dict, method: str) -> list[float]:
 
 
 def report_summary(src: Src) -> str:
-    study = src["report-paper"]
+    study = src["report-no-backlash"]
     s = study["summary"]["pos_rms_mm"]
     um = lambda k: f"{s[k]['mean'] * 1e3:.1f} ± {s[k]['std'] * 1e3:.1f}"  # noqa: E731
     t = study["timing"]
     return (
-        f"The committed `reports/paper/report.md` (`fourrrr report --preset paper --robots {len(study['robots'])} "
+        f"The committed `reports/paper-no-backlash/report.md` (`fourrrr report --preset paper-no-backlash --robots {len(study['robots'])} "
         f"--rl`, {t['wall_s']:,.0f} s on {t['workers']} {t['engine']} workers of {t['cpu_count']} cores) leaves, over "
         f"robots {study['robots'][0]['robot_seed']}–{study['robots'][-1]['robot_seed']} on P1–P8 in one pass, {um(LEARNED)} µm with the structured model and "
         f"{um(RL)} µm with its RL policies."
     )
 
 
-def rl_table(src: Src, source: str = "report-paper") -> str:
+def rl_table(src: Src, source: str = "report-no-backlash") -> str:
     """The RL row of a report's multi-robot table (``source``: its study), with the paired tests
     against the policy's base."""
     from scipy import stats
@@ -437,7 +452,11 @@ def rl_table(src: Src, source: str = "report-paper") -> str:
 
 #: (page, block name) -> (the sources it reads, what renders it)
 BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
-    ("README.md", "accuracy"): (("report-paper", "accuracy-paper48"), headline),
+    ("README.md", "accuracy"): (("report-no-backlash", "accuracy-paper48", "accuracy-backlash"), headline),
+    ("docs/accuracy.md", "accuracy-paper"): (
+        ("accuracy-backlash",),
+        lambda src: accuracy_table(src, "accuracy-backlash"),
+    ),
     ("docs/accuracy.md", "accuracy-paper48"): (("accuracy-paper48",), accuracy_table),
     ("docs/accuracy.md", "single-pass"): (("accuracy-paper48", "accuracy-seeds"), single_pass),
     ("docs/accuracy.md", "coverage"): (("accuracy-paper48",), coverage),
@@ -448,9 +467,9 @@ BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
     ("docs/accuracy.md", "backlash-independent"): (("backlash-independent",), independent_table),
     ("docs/learned.md", "ten-robots"): (("accuracy-paper48",), learned_table),
     ("docs/learned.md", "learning-curve"): (("accuracy-curve",), curve_table),
-    ("docs/reports.md", "report-paper"): (("report-paper",), report_summary),
-    ("docs/rl.md", "rl-ten-robots"): (("report-paper",), rl_table),
-    ("docs/rl.md", "rl-backlash"): (("report-backlash",), lambda src: rl_table(src, "report-backlash")),
+    ("docs/reports.md", "report-paper"): (("report-no-backlash",), report_summary),
+    ("docs/rl.md", "rl-ten-robots"): (("report-no-backlash",), rl_table),
+    ("docs/rl.md", "rl-backlash"): (("report-paper",), lambda src: rl_table(src, "report-paper")),
 }
 
 
