@@ -26,6 +26,7 @@ SOURCES = {
     "accuracy-backlash": "docs/data/accuracy-backlash.json",
     "backlash-independent": "docs/data/backlash-independent.json",
     "report-no-backlash": "reports/paper-no-backlash/study.json",
+    "report-paper-pymunk": "reports/paper/study.json",
     "report-paper": "docs/data/report-paper.json",
 }
 #: what the pages read of a report's study.json (--slim keeps these; of each robot, its STUDY_ROBOT_KEYS)
@@ -406,16 +407,25 @@ def _per_robot_um(study: dict, method: str) -> list[float]:
     return [(r[key] if method == RL else r[key][method])["pos_rms_mm"] * 1e3 for r in study["robots"]]
 
 
-def report_summary(src: Src) -> str:
-    study = src["report-no-backlash"]
+REPORT_FOLDERS = {"report-paper-pymunk": "reports/paper", "report-no-backlash": "reports/paper-no-backlash"}
+
+
+def report_summary(src: Src, source: str = "report-no-backlash") -> str:
+    """One committed report's command, wall time and what its structured model (and RL policies) leave."""
+    study = src[source]
     s = study["summary"]["pos_rms_mm"]
     um = lambda k: f"{s[k]['mean'] * 1e3:.1f} ± {s[k]['std'] * 1e3:.1f}"  # noqa: E731
-    t = study["timing"]
+    t, cfg = study["timing"], study["config"]
+    cmd = f"fourrrr report --preset {cfg['preset']} --robots {len(study['robots'])}" + (
+        " --rl" if cfg.get("rl") else ""
+    )
+    engine = f"{t['engine']} workers" if t["engine"] != "local" else "local worker processes"
+    rl = f" and {um(RL)} µm with its RL policies" if RL in s else ""
     return (
-        f"The committed `reports/paper-no-backlash/report.md` (`fourrrr report --preset paper-no-backlash --robots {len(study['robots'])} "
-        f"--rl`, {t['wall_s']:,.0f} s on {t['workers']} {t['engine']} workers of {t['cpu_count']} cores) leaves, over "
-        f"robots {study['robots'][0]['robot_seed']}–{study['robots'][-1]['robot_seed']} on P1–P8 in one pass, {um(LEARNED)} µm with the structured model and "
-        f"{um(RL)} µm with its RL policies."
+        f"The committed `{REPORT_FOLDERS[source]}/report.md` (`{cmd}`, {t['wall_s']:,.0f} s on {t['workers']} "
+        f"{engine} of {t['cpu_count']} cores) leaves, over robots {study['robots'][0]['robot_seed']}–"
+        f"{study['robots'][-1]['robot_seed']} on P1–P8 in one pass, {um(LEARNED)} µm with the structured model{rl}, "
+        f"where the paper's method leaves {um(PAPER)} µm."
     )
 
 
@@ -468,6 +478,10 @@ BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
     ("docs/learned.md", "ten-robots"): (("accuracy-paper48",), learned_table),
     ("docs/learned.md", "learning-curve"): (("accuracy-curve",), curve_table),
     ("docs/reports.md", "report-paper"): (("report-no-backlash",), report_summary),
+    ("docs/reports.md", "report-dead-band"): (
+        ("report-paper-pymunk",),
+        lambda src: report_summary(src, "report-paper-pymunk"),
+    ),
     ("docs/rl.md", "rl-ten-robots"): (("report-no-backlash",), rl_table),
     ("docs/rl.md", "rl-backlash"): (("report-paper",), lambda src: rl_table(src, "report-paper")),
 }

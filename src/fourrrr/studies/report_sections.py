@@ -367,8 +367,8 @@ def _rl_note(study: dict) -> str:
         )
     if not rl["policies"]:
         return (
-            f"**{method_label(study, RL_METHOD)}: not trained** — no `models/*.json` of kind `rl-policy` was found; RL "
-            f"training takes minutes per robot, so it is not part of the per-robot study."
+            f"**{method_label(study, RL_METHOD)}: not trained** — no `models/*.json` of kind `rl-policy` trained on "
+            f"this robot and preset (`{cfg['preset']}`) was found; `--rl` trains one per robot as jobs of the study."
         )
     parts = []
     for _name, r in rl["results"].items():
