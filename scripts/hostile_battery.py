@@ -206,6 +206,8 @@ def classic(b: Battery) -> None:
     case("measure -o empty", ["measure", "--backend", "analytic", "--no-progress", "-o", ""])
     case("measure --seed -1", ["measure", "--seed", "-1", "-o", "x.csv"])
     case("measure --robot-seed x", ["measure", "--robot-seed", "x", "-o", "x.csv"])
+    case("measure --preset backlash (renamed: paper)", ["measure", "--preset", "backlash", "-o", "x.csv"])
+    case("report --preset backlash (renamed: paper)", ["report", "--preset", "backlash", "--quick", "-o", "r"])
     case("sensitivity -o a file", ["sensitivity", "-o", "good.csv", "--grid", "5"])
     case("sensitivity --grid 0", ["sensitivity", "-o", "s", "--grid", "0"])
     case("repeatability --cycles 1", ["repeatability", "--cycles", "1"])
@@ -987,6 +989,7 @@ except (InputError, gym.error.Error) as exc:
             "v.close(); v.step(np.zeros((4, 4)))"
         ),
         "backlash task, unknown preset": 'gym.make("FourRRR-Backlash-v0", preset="x")',
+        "FourRRR-v0, the renamed preset": 'gym.make("FourRRR-v0", preset="backlash")',
         "3RRR task, 4 actions": 'e = gym.make("ThreeRRR-v0", backend="analytic"); e.reset(seed=0); e.step(np.zeros(4))',
     }
     # the vector env's documented errors: InputError, gymnasium's (ResetNeeded; ClosedEnvironmentError, as

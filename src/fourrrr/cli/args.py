@@ -75,7 +75,10 @@ def add_robot_args(p: argparse.ArgumentParser) -> None:
     """Options shared by every command that builds a simulated robot."""
     add_robot_file_arg(p, "the simulated robot's nominal geometry")
     p.add_argument(
-        "--preset", default="paper", choices=PRESETS, help="robot preset: its errors, on --robot (default: paper)"
+        "--preset",
+        default="paper",
+        choices=PRESETS,
+        help="robot preset: its errors, on --robot (default: paper, with its reducers' dead band; paper-no-backlash without)",
     )
     p.add_argument(
         "--robot-seed", type=SEED, default=None, help="draw robot N of the preset's kind instead of the embedded one"

@@ -28,7 +28,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="FILE",
         help="robot description file (TOML, SPEC §11) or shipped robot name (default: paper-4rrr)",
     )
-    p.add_argument("--preset", default="paper", choices=PRESETS, help="robot preset: its errors (default: paper)")
+    p.add_argument(
+        "--preset",
+        default="paper",
+        choices=PRESETS,
+        help="robot preset: its errors (default: paper, with its reducers' dead band; paper-no-backlash without)",
+    )
     p.add_argument(
         "--robots",
         type=counting_int(1, MAX_ROBOTS),

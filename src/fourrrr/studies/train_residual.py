@@ -30,8 +30,9 @@ class Args(Hyperparameters):  # epochs, ensemble, hidden, harmonics, lr, weight_
     robot: str | None = None
     """robot description: a shipped name (paper-4rrr, 3rrr-120, 4rrr-asym) or a .toml file (SPEC §11); default the paper's 4RRR"""
     preset: str = "paper"
-    """robot preset to simulate, a name of robots.PRESETS (on --robot: "paper" draws its errors with the paper's
-    tolerances)"""
+    """robot preset to simulate, a name of robots.PRESETS: "paper", the paper's robot with its reducers' dead band;
+    "paper-no-backlash", the same without it (the shipped models' robot); on --robot either draws its errors with
+    the paper's tolerances"""
     robot_seed: int | None = None
     """draw robot N of the preset's kind (default: the embedded robot)"""
     seed: Annotated[int, Option(high=MAX_TRAINING_SEED)] = 0
