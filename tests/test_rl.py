@@ -219,6 +219,22 @@ def test_approach_sequence_is_seeded_and_complete():
     assert np.all(np.abs(seq[0::2, :2]) <= 60.0)
 
 
+def test_the_default_base_is_the_shipped_model_from_any_folder(tmp_path, monkeypatch):
+    """train_rl.py's default base "models/residual_mlp.json" names the shipped model from a folder with no
+    models/: the training read it, and the save (after the training) read "models/..." relative to the
+    working directory and failed, the trained policy lost. The saved policy loads, on that base."""
+    from fourrrr import rl
+    from fourrrr.compensation import load_compensator
+    from fourrrr.io.shipped import shipped_model
+
+    monkeypatch.chdir(tmp_path)
+    cfg = rl.RLTrainConfig(total_timesteps=120, learning_starts=60, batch_size=16, backend="analytic", progress=False)
+    rl.run_study(out="p.json", seeds=(0,), approaches=1, evaluate=False, config=cfg, quiet=True, workers=1)
+    payload = json.loads((tmp_path / "p.json").read_text())["payload"]
+    assert (tmp_path / payload["base_file"]).resolve() == shipped_model("residual_mlp.json").resolve()
+    assert load_compensator(tmp_path / "p.json").kind == rl.KIND
+
+
 def test_parallel_seeds_equal_sequential(tmp_path):
     """Each seed is its own seeded run: training them in two processes changes no figure."""
     from fourrrr import rl
