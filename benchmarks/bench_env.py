@@ -107,7 +107,7 @@ def main() -> None:
     det = {f"{r}/{b}": determinism(r, b, 50, args.seed) for r in args.robots for b in backends}
 
     print(
-        f"FourRRR-v0 (paper-4rrr) and PlanarRRR-v0, preset paper, 50-step episodes (resets included), "
+        f"FourRRR-v0 (paper-4rrr) and PlanarRRR-v0, preset paper-no-backlash (their default), 50-step episodes (resets included), "
         f"random actions; python {platform.python_version()}, {os.cpu_count()} CPUs"
     )
     print(f"{'robot':>11} {'backend':>9} {'steps/s':>9} {'ms/step':>8} {'reset ms':>9} {'same seed == ':>13}")

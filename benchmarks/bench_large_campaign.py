@@ -4,7 +4,7 @@ through `fourrrr calibrate` and `fourrrr compensate` (10^5 targets on the 10^5-p
 
 Run: python benchmarks/bench_large_campaign.py [--rows 100000] [--json PATH]
 
-The CSV is a simulated campaign (the analytic backend, the paper preset's embedded robot, random
+The CSV is a simulated campaign (the analytic backend, the paper-no-backlash preset's embedded robot, random
 targets over the 120 mm square at φ = 0, straight from pose to pose); each command runs as a child
 pinned to two cores, and its peak resident memory is the child's own (``ru_maxrss``).
 """

@@ -51,13 +51,20 @@ def main() -> int:
         from fourrrr.compensation.registry import BEFORE, METHODS
         from fourrrr.evaluation.metrics import reduction_pct
         from fourrrr.model.description import load_robot
+        from fourrrr.robots import NO_BACKLASH_PRESET
         from fourrrr.studies import story as pipeline
 
         L = {k: m.table_label for k, m in METHODS.items()}
         rms = {k: [] for k in ("paper", "geometric+idw", "mlp-structured", "mlp-pose")}
         for s in range(args.seeds):
             res = pipeline.run_story(
-                robot=load_robot(args.robot), robot_seed=s, seed=s, out="", progress=False, quiet=True
+                robot=load_robot(args.robot),
+                preset=NO_BACKLASH_PRESET,  # the committed figures' robot
+                robot_seed=s,
+                seed=s,
+                out="",
+                progress=False,
+                quiet=True,
             )
             for k in rms:
                 rms[k].append(res.stats[L[k]].pos_rms_mm * 1e3)

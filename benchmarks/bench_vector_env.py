@@ -110,7 +110,7 @@ def main() -> None:
     pymunk = vector_rate(16, "pymunk", 2000, 1, args.seed)
     eq = equality(16, args.seed)
     print(
-        f"FourRRR-v0 vector env, preset paper, 50-step episodes (autoresets included), random actions; "
+        f"FourRRR-v0 vector env, preset paper-no-backlash (its default), 50-step episodes (autoresets included), random actions; "
         f"python {platform.python_version()}, {os.cpu_count()} CPUs"
     )
     print(f"single gym.make env, analytic: {single:,.0f} steps/s")

@@ -5,6 +5,7 @@ study summaries (``docs/data/accuracy-*.json``: each is the ``accuracy_summary.j
     python -m fourrrr.studies.accuracy --robots 10 --preset paper-no-backlash --plan paper48 --out runs/a  # -> accuracy-paper48
     python -m fourrrr.studies.accuracy --robots 5 --preset paper-no-backlash --plan paper48 varied-phi optimal48 --out runs/b  # -> plans
     python -m fourrrr.studies.accuracy --robots 5 --preset paper-no-backlash --noise-seeds 0 1 2 3 4 --out runs/c  # -> accuracy-seeds
+    python -m fourrrr.studies.accuracy --robots 5 --budgets 48 100 200 400 1600 --preset paper-no-backlash --out runs/f  # -> curve
     python -m fourrrr.studies.accuracy --robots 10 --preset paper --plan paper48 direction-varied --out runs/d
     cp runs/a/accuracy_summary.json docs/data/accuracy-paper48.json   # (b, c, d likewise), then render.py
     python benchmarks/backlash_independent.py 5                        # -> docs/data/backlash-independent.json
@@ -26,8 +27,8 @@ SOURCES = {
     "accuracy-backlash": "docs/data/accuracy-backlash.json",
     "backlash-independent": "docs/data/backlash-independent.json",
     "report-no-backlash": "reports/paper-no-backlash/study.json",
-    "report-paper-pymunk": "reports/paper/study.json",
-    "report-paper": "docs/data/report-paper.json",
+    "report-dead-band": "reports/paper/study.json",
+    "report-dead-band-rl": "docs/data/report-paper.json",
 }
 #: what the pages read of a report's study.json (--slim keeps these; of each robot, its STUDY_ROBOT_KEYS)
 STUDY_KEYS = ("config", "robot", "code_version", "methods", "summary", "paired_pos_rms", "robots", "timing")
@@ -407,7 +408,7 @@ def _per_robot_um(study: dict, method: str) -> list[float]:
     return [(r[key] if method == RL else r[key][method])["pos_rms_mm"] * 1e3 for r in study["robots"]]
 
 
-REPORT_FOLDERS = {"report-paper-pymunk": "reports/paper", "report-no-backlash": "reports/paper-no-backlash"}
+REPORT_FOLDERS = {"report-dead-band": "reports/paper", "report-no-backlash": "reports/paper-no-backlash"}
 
 
 def report_summary(src: Src, source: str = "report-no-backlash") -> str:
@@ -477,13 +478,13 @@ BLOCKS: dict[tuple[str, str], tuple[tuple[str, ...], Callable[[Src], str]]] = {
     ("docs/accuracy.md", "backlash-independent"): (("backlash-independent",), independent_table),
     ("docs/learned.md", "ten-robots"): (("accuracy-paper48",), learned_table),
     ("docs/learned.md", "learning-curve"): (("accuracy-curve",), curve_table),
-    ("docs/reports.md", "report-paper"): (("report-no-backlash",), report_summary),
+    ("docs/reports.md", "report-no-backlash"): (("report-no-backlash",), report_summary),
     ("docs/reports.md", "report-dead-band"): (
-        ("report-paper-pymunk",),
-        lambda src: report_summary(src, "report-paper-pymunk"),
+        ("report-dead-band",),
+        lambda src: report_summary(src, "report-dead-band"),
     ),
     ("docs/rl.md", "rl-ten-robots"): (("report-no-backlash",), rl_table),
-    ("docs/rl.md", "rl-backlash"): (("report-paper",), lambda src: rl_table(src, "report-paper")),
+    ("docs/rl.md", "rl-backlash"): (("report-dead-band-rl",), lambda src: rl_table(src, "report-dead-band-rl")),
 }
 
 

@@ -98,9 +98,9 @@ def main() -> None:
     noise_seeds = 1
     best = (np.inf, None)
     if args.from_preset:
-        from fourrrr.robots.presets import robot_spec
+        from fourrrr.robots.presets import NO_BACKLASH_PRESET, robot_spec
 
-        spec = robot_spec("paper")
+        spec = robot_spec(NO_BACKLASH_PRESET)  # the preset was tuned without the dead band
         ng = replace(spec.nongeometric, clearance_on=False)
         noise_seeds = 3
         m = metrics(spec.geometry, ng, noise_seeds)

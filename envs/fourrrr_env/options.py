@@ -129,7 +129,9 @@ def check_options(
     if not isinstance(observe_error, (bool, np.bool_)):
         raise TypeError(f"observe_error: expected True or False, got {type(observe_error).__name__}")
     if randomize == "geometry" and preset == "nominal":
-        raise InputError("randomize='geometry' needs a preset with tolerances; 'nominal' has none (use 'paper')")
+        raise InputError(
+            "randomize='geometry' needs a preset with tolerances; 'nominal' has none (use 'paper' or 'paper-no-backlash')"
+        )
     if randomize == "geometry" and geometry is not None:
         raise InputError("geometry fixes the robot, randomize='geometry' draws one per reset: pass one of them")
     if geometry is not None and not isinstance(geometry, Geometry):

@@ -53,7 +53,7 @@ OUTLIER_ALPHA = 1e-3  # family-wise false-alarm probability of the test, were th
 # The residual a geometric fit leaves on a real robot is a smooth systematic field (the reducers'
 # transmission error), not Gaussian noise. The margin a clean campaign needs (its largest score
 # against the Gaussian Bonferroni bound, through screen_outliers), measured with the analytic backend
-# on drawn 'paper' robots: paper48 and varied-phi at most 0.98 (500 robots each), Halton 24 and 30
+# on drawn 'paper' robots (now 'paper-no-backlash': no dead band): paper48 and varied-phi at most 0.98 (500 robots each), Halton 24 and 30
 # poses 1.8 and 1.3 (500 each), the I-optimal optimal48 1.18 (1,000; a D-optimal plan chosen for the geometry
 # alone reached 2.04, at a pose it sampled alone, e.g. (-30, -60, +2°), whose transmission error no
 # other pose shows). 2.5 keeps them all in with 20 % to spare. On the embedded robot (residual scale ~60 µm and 0.06°) a 1 mm error of m1x_mm or m2x_mm

@@ -25,8 +25,9 @@ DEFAULT_CURVE_PNG = f"{RUNS_DIR}/learning_curve.png"
 #: The shipped residual model, as the commands name it (``models/<name>`` resolves to the shipped file).
 SHIPPED_RESIDUAL = f"models/{DEFAULT_RESIDUAL_MODEL}"
 #: The shipped structured residual model of each shipped robot, as the commands name it: the paper's 4RRR's
-#: above; the 3RRR's is ``python training/train_residual.py --robot 3rrr-120`` (the "paper" preset's
-#: 3RRR, pymunk, seed 0, its 48-pose plan), the base of ``ThreeRRR-v0``'s reference results.
+#: above; the 3RRR's is ``python training/train_residual.py --robot 3rrr-120 --preset paper-no-backlash``
+#: (that preset's 3RRR, pymunk, seed 0, its 48-pose plan), the base of ``ThreeRRR-v0``'s reference results.
+#: Both were trained on the robot without the reducers' dead band (``robots.NO_BACKLASH_PRESET``).
 SHIPPED_RESIDUALS = {"paper-4rrr": SHIPPED_RESIDUAL, "3rrr-120": "models/residual_mlp_3rrr-120.json"}
 
 

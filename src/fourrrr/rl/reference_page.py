@@ -270,7 +270,8 @@ def page(figures: dict[str, Any]) -> str:
         "task's preset robot.",
         "- **Base compensator:** the shipped structured model of the task's robot: `models/residual_mlp.json` "
         "for the 4RRR tasks, `models/residual_mlp_3rrr-120.json` for `ThreeRRR-v0` (what "
-        "`python training/train_residual.py --robot 3rrr-120` trains: its 48 poses, each from home).",
+        "`python training/train_residual.py --robot 3rrr-120 --preset paper-no-backlash` trains: its 48 poses, "
+        "each from home; both are models of the robot without the reducers' dead band).",
         "",
         "## Methods",
         "",

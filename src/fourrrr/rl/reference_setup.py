@@ -105,7 +105,8 @@ class Task:
 def task_base(task: Task) -> str:
     """The base compensator file of ``task``: the shipped structured model of its robot
     (:data:`fourrrr.io.shipped.SHIPPED_RESIDUALS`: the paper's 4RRR's, and the 3RRR's that
-    ``python training/train_residual.py --robot 3rrr-120`` trains); a robot without one is refused."""
+    ``python training/train_residual.py --robot 3rrr-120 --preset paper-no-backlash`` trains); a robot
+    without one is refused."""
     from fourrrr.io.shipped import SHIPPED_RESIDUALS, model_or_shipped
 
     if task.robot.name not in SHIPPED_RESIDUALS:

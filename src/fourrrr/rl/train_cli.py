@@ -28,6 +28,7 @@ The saved policy is ``PATH.json`` with, beside it, the actor's weights as plain 
 from __future__ import annotations
 
 import os
+import sys
 from dataclasses import dataclass, fields
 from typing import Annotated
 
@@ -91,6 +92,13 @@ def check_args(args: Args) -> tuple[RobotDescription, Instrument]:
     if base.kind == rl.KIND:  # a policy is trained on a model, never on another policy
         raise InputError(
             f"--base {args.base} is an {rl.KIND} file; the base must be a model (a residual-mlp, geometric, ...)"
+        )
+    trained_on = (getattr(base, "meta", None) or {}).get("source", {}).get("preset")
+    if trained_on is not None and trained_on != args.preset:  # allowed (the benchmark's backlash task does it), said
+        print(
+            f"train_rl.py: --base {args.base} was trained on preset {trained_on!r}; the policy trains and is "
+            f"scored on --preset {args.preset!r}",
+            file=sys.stderr,
         )
     # the numbers' ranges: on the fields, refused when Args is made (console.check_fields)
     if not args.seeds:

@@ -81,7 +81,7 @@ def _robot_arg(study: dict) -> list[str]:
 def _repro(study: dict, robot_seed, seed: int) -> str:
     cfg = study["config"]
     args = _robot_arg(study)
-    if cfg.get("preset", PAPER_PRESET) != PAPER_PRESET:  # train_residual.py's default is the paper preset
+    if cfg["preset"] != PAPER_PRESET:  # train_residual.py's default is the paper preset
         args += ["--preset", str(cfg["preset"])]
     if robot_seed is not None:
         args += ["--robot-seed", str(robot_seed)]

@@ -51,6 +51,7 @@ from fourrrr.io.files import read_input_bytes, read_json_file
 from fourrrr.io.model_file import MAX_SIDECAR_BYTES
 from fourrrr.model.description import DEFAULT_ROBOT, RobotDescription, expect_robot
 from fourrrr.rl.policy import KIND as RL_POLICY_KIND
+from fourrrr.robots import NO_BACKLASH_PRESET
 from fourrrr.studies import cache, engines
 from fourrrr.studies.cache import (
     atomic_write_json,
@@ -104,7 +105,8 @@ def find_policies(models_dir: str | os.PathLike, preset: str, robot: RobotDescri
                 h.update(read_input_bytes(side, "policy file", MAX_SIDECAR_BYTES))
         raw_src = payload.get("source")
         src: dict[str, Any] = raw_src if isinstance(raw_src, dict) else {}
-        pol_preset = src.get("preset", preset)
+        # a file that records no preset is from before presets were recorded: the no-backlash robot's
+        pol_preset = src.get("preset", NO_BACKLASH_PRESET)
         if pol_preset != preset:
             continue
         out.append(
