@@ -188,7 +188,7 @@ def _engines_row(eng: dict) -> tuple[str, str, str]:
     return (
         f"`fourrrr report --quick --robots 2`, local pool / {eng['workers']}-worker Dask `LocalCluster`",
         f"{s(eng['local']['study_wall_s'])} / {s(eng['dask']['study_wall_s'])}: ratio {eng['ratio']:.2f}, "
-        f"+{eng['overhead_per_job_s']:.2f} s per job",
+        f"{eng['overhead_per_job_s']:+.2f} s per job",
         "—",
     )
 

@@ -56,7 +56,9 @@ OUTLIER_ALPHA = 1e-3  # family-wise false-alarm probability of the test, were th
 # on drawn 'paper' robots (now 'paper-no-backlash': no dead band): paper48 and varied-phi at most 0.98 (500 robots each), Halton 24 and 30
 # poses 1.8 and 1.3 (500 each), the I-optimal optimal48 1.18 (1,000; a D-optimal plan chosen for the geometry
 # alone reached 2.04, at a pose it sampled alone, e.g. (-30, -60, +2°), whose transmission error no
-# other pose shows). 2.5 keeps them all in with 20 % to spare. On the embedded robot (residual scale ~60 µm and 0.06°) a 1 mm error of m1x_mm or m2x_mm
+# other pose shows). 2.5 keeps them all in with 20 % to spare. On the dead-band "paper" robots (issue 27,
+# 500 each, analytic): paper48 0.97, varied-phi 0.98, optimal48 1.12, direction-varied 1.09.
+# On the embedded robot (residual scale ~60 µm and 0.06°) a 1 mm error of m1x_mm or m2x_mm
 # is then caught in every row (by the points' distance), of m1y_mm in 45-47 of 48 rows; an error of
 # O2' across the platform (m2y_mm, orientation only) from 1.5 mm (0.86°) on.
 OUTLIER_MARGIN = 2.5
