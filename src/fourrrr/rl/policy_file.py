@@ -130,8 +130,11 @@ def save_policy(
         actor, zdata = model, training_zip
     else:
         actor, zdata = PolicyNet.from_sb3(model), training_zip if training_zip is not None else zip_bytes(model)
-    base_file = Path(base_file)
     from fourrrr.compensation import recorded_robot, robot_record
+    from fourrrr.io.shipped import model_or_shipped
+
+    # as every reader of a model file does: "models/<name>" is the shipped model from any working directory
+    base_file = model_or_shipped(base_file)
 
     robot = recorded_robot(base_file)
     # a base calibrated with a lab's instrument: the policy takes targets in that frame too

@@ -16,7 +16,6 @@ from fourrrr.compensation import load_compensator
 from fourrrr.console import default_workers
 from fourrrr.determinism import single_thread_pool
 from fourrrr.errors import InputError
-from fourrrr.io.shipped import model_or_shipped
 from fourrrr.rl.actor import SQUASHED, PolicyNet, exported_algorithm
 from fourrrr.rl.algos import algorithm_class
 from fourrrr.rl.config import DEFAULT_BASE, DEFAULT_OUT, RLTrainConfig
@@ -74,9 +73,6 @@ def run_study(
     evaluation figures in its metadata, the actor's weights and the SB3 training zip beside it).
     """
     cfg = config or RLTrainConfig()
-    # the default "models/residual_mlp.json" names the shipped model from any working directory: resolved
-    # once here, so that the policy's save (after the training) reads the same file the training did
-    base_file = model_or_shipped(base_file)
     algo = algorithm_class(cfg.algorithm)
     if out and exported_algorithm(algo) is None:
         raise InputError(
